@@ -1,0 +1,218 @@
+"""The design space: every (T_y, h), each assumption decided in each family of T.
+
+``enumerate_designs`` evaluates (p+1)*p! designs (120 for the paper's model),
+``choose_design`` applies the paper's rule of Sec. V (`sec:design`): among the
+designs whose observer exists and whose attacks on the state equation are
+quantifiable (`ass:polesE`, `ass:polesF`, `ass:rank` for one and the same T), take
+the one with the largest class of quantifiable attacks, i.e. the largest
+number 1 + h of attacks moved into the state equation.  Ties are broken by the
+lexicographically smallest ``order`` (it keeps y_2 in the order of y~).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import permutations
+
+import numpy as np
+import sympy as sp
+
+from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, pinv, rank_check, s
+from .extended import ExtendedSystem, extend
+from .model import LinearModel, parameter_values
+from .progress import Progress
+from .transform import FAMILIES, Transformed, min_norm, selection_family
+
+__all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "evaluate_design",
+           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS"]
+
+ASSUMPTIONS = ("ass:polesE", "ass:polesF", "ass:rank")
+
+
+@dataclass
+class MemberResult:
+    """The three checks for one T of one family."""
+
+    family: str
+    witness: tuple[str, ...]
+    polesE: object  #: PairPoles of (A11, E1)
+    polesF: object  #: PairPoles of (A11, F1)
+    rank: object  #: RankCheck of A21 A11^+ F1 - F2
+    numeric: dict  #: cross-check at the parameter values
+
+    @property
+    def verdicts(self) -> dict[str, bool | None]:
+        """{"ass:polesE": ..., "ass:polesF": ..., "ass:rank": ...}."""
+        return {"ass:polesE": self.polesE.verdict, "ass:polesF": self.polesF.verdict,
+                "ass:rank": self.rank.verdict}
+
+    @property
+    def all_hold(self) -> bool:
+        """All three assumptions hold for this one T."""
+        return all(v is True for v in self.verdicts.values())
+
+    def to_json(self) -> dict:
+        """Evidence of this member."""
+        return {"S": list(self.witness), "ass:polesE": self.polesE.to_json(),
+                "ass:polesF": self.polesF.to_json(), "ass:rank": self.rank.to_json(),
+                "numeric": self.numeric}
+
+
+@dataclass
+class DesignResult:
+    """One design (T_y, h) with its members in each family."""
+
+    ext: ExtendedSystem
+    members: dict[str, list[MemberResult]]
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        """1-based indices of y~ in the rows of T_y y~."""
+        return self.ext.order
+
+    @property
+    def h(self) -> int:
+        """Filter dimension."""
+        return self.ext.h
+
+    def family_verdict(self, family: str) -> dict[str, bool]:
+        """An assumption holds in a family when at least one member satisfies it."""
+        ms = self.members[family]
+        out = {a: any(m.verdicts[a] is True for m in ms) for a in ASSUMPTIONS}
+        out["all"] = any(m.all_hold for m in ms)
+        return out
+
+    def witness(self, family: str) -> dict[str, list[str] | None]:
+        """The first member satisfying each assumption (and all three at once)."""
+        ms = self.members[family]
+        out = {}
+        for a in ASSUMPTIONS:
+            m = next((m for m in ms if m.verdicts[a] is True), None)
+            out[a] = list(m.witness) if m else None
+        m = next((m for m in ms if m.all_hold), None)
+        out["all"] = list(m.witness) if m else None
+        return out
+
+    def signature(self) -> tuple:
+        """What must not depend on the order within y1 and y2: verdicts and pole sets per family."""
+        sig = []
+        for fam in FAMILIES:
+            v = self.family_verdict(fam)
+            poles = tuple(sorted({tuple(str(p) for p in m.polesE.poles) for m in self.members[fam]}))
+            ranks = tuple(sorted({m.rank.rank for m in self.members[fam]}))
+            sig.append((fam, tuple(sorted(v.items())), poles, ranks))
+        return tuple(sig)
+
+    def to_json(self) -> dict:
+        """The object of ``design_space.json``'s ``"designs"`` list."""
+        out = {"order": list(self.order), "h": self.h, "y1": list(self.ext.y1), "y2": list(self.ext.y2),
+               "quantifiable_dim": self.h + 1}
+        for fam in FAMILIES:
+            fv = self.family_verdict(fam)
+            out[fam] = {**{a: fv[a] for a in ASSUMPTIONS}, "all": fv["all"],
+                        "witness": self.witness(fam),
+                        "members": [m.to_json() for m in self.members[fam]]}
+        return out
+
+
+def _num(M: sp.Matrix, vals) -> np.ndarray:
+    return np.array(sp.Matrix(M).subs(vals).evalf(), dtype=float).reshape(M.shape)
+
+
+def _numeric_check(t: Transformed, pe, rk, vals) -> dict:
+    """Cross-check the exact verdicts at the parameter values (tolerance NUMERIC_RTOL)."""
+    A11, E1 = _num(t.A11, vals), _num(t.E1, vals)
+    lam = numeric_pair_poles(A11, E1)
+    sym_poly = sp.Poly(sp.prod([(s - p) for p in pe.poles]) if pe.poles else sp.Integer(1), s)
+    sym_c = np.array([complex(c.subs(vals)) for c in sym_poly.all_coeffs()])
+    num_c = np.poly(lam) if lam.size else np.array([1.0])
+    coeff_err = float(np.max(np.abs(sym_c - num_c) / (1 + np.abs(sym_c)))) if len(sym_c) == len(num_c) else float("inf")
+    stable = bool(np.all(lam.real < -NUMERIC_RTOL)) if lam.size else True
+    if t.A11.rows:
+        G = _num(t.A21, vals) @ np.linalg.pinv(A11, rcond=NUMERIC_RTOL) @ _num(t.F1, vals) - _num(t.F2, vals)
+    else:
+        G = -_num(t.F2, vals)
+    nrank = numeric_rank(G)
+    agrees = (len(lam) == pe.dim and coeff_err < NUMERIC_RTOL * 1e3 and nrank == rk.rank
+              and (pe.verdict is None or stable == pe.verdict))
+    return {"agrees": bool(agrees), "dim": int(len(lam)), "charpoly_rel_err": float(f"{coeff_err:.3e}"),
+            "rank": nrank, "rtol": NUMERIC_RTOL}
+
+
+def evaluate_member(t: Transformed, vals=None) -> MemberResult:
+    """Decide the three assumptions for one transformed system (and cross-check at ``vals``)."""
+    pe = pair_poles(t.A11, t.E1)
+    pf = pair_poles(t.A11, t.F1)
+    rk = rank_check(t.A11, t.A21, t.F1, t.F2, _rank_Fe(t.ext))
+    num = _numeric_check(t, pe, rk, vals) if vals is not None else {}
+    return MemberResult(t.family, t.witness, pe, pf, rk, num)
+
+
+def _rank_Fe(ext: ExtendedSystem) -> int:
+    return int(sp.Matrix(ext.F_e).rank(simplify=True))
+
+
+def evaluate_design(model: LinearModel, order, h: int, vals=None) -> DesignResult:
+    """All members of both families for one design."""
+    ext = extend(model, order, h)
+    members = {"selection": [evaluate_member(t, vals) for t in selection_family(ext)],
+               "min_norm": [evaluate_member(min_norm(ext), vals)]}
+    return DesignResult(ext, members)
+
+
+@dataclass
+class DesignSpace:
+    """Every design of a model, with the chosen one."""
+
+    model: LinearModel
+    designs: list[DesignResult]
+    params_source: str = ""
+    chosen: DesignResult | None = field(default=None)
+
+    def get(self, order, h) -> DesignResult:
+        """The design with this order and h."""
+        order = tuple(order)
+        for d in self.designs:
+            if d.order == order and d.h == h:
+                return d
+        raise KeyError(f"no design with order {list(order)} and h = {h}")
+
+
+def ordering_classes(designs: list[DesignResult]) -> list[dict]:
+    """Group designs by (set of y1, set of y2); report whether each group has one signature.
+
+    This is the test that the order of the outputs within y1 and within y2 changes no verdict.
+    """
+    groups: dict[tuple, list[DesignResult]] = {}
+    for d in designs:
+        key = (tuple(sorted(d.ext.y1)), tuple(sorted(d.ext.y2)))
+        groups.setdefault(key, []).append(d)
+    out = []
+    for (y1, y2), ds in sorted(groups.items(), key=lambda kv: (len(kv[0][1]), kv[0])):
+        sigs = {d.signature() for d in ds}
+        out.append({"y1": list(y1), "y2": list(y2), "h": len(y2), "designs": [list(d.order) for d in ds],
+                    "uniform": len(sigs) == 1, "representative": ds[0]})
+    return out
+
+
+def choose_design(designs: list[DesignResult]) -> DesignResult | None:
+    """The paper's rule (Sec. V): admissible designs, largest h, then smallest order."""
+    ok = [d for d in designs if any(d.family_verdict(f)["all"] for f in FAMILIES)]
+    if not ok:
+        return None
+    return sorted(ok, key=lambda d: (-d.h, d.order))[0]
+
+
+def enumerate_designs(model: LinearModel, params=None, progress: bool | None = None) -> DesignSpace:
+    """Evaluate every (T_y, h) of ``model``; cross-check numerically at ``params`` when given."""
+    vals = parameter_values(model, params) if params is not None else None
+    p = model.p
+    todo = [(order, h) for h in range(p + 1) for order in permutations(range(1, p + 1))]
+    designs = []
+    with Progress(len(todo), "enumerate", enabled=progress) as bar:
+        for order, h in todo:
+            designs.append(evaluate_design(model, order, h, vals))
+            bar.update(note=f"{list(order)} h={h}")
+    space = DesignSpace(model, designs, getattr(params, "source", ""))
+    space.chosen = choose_design(designs)
+    return space

@@ -1,0 +1,117 @@
+"""The extended system of Sec. II-C (`ssec:extended_sys`) for one design (T_y, h)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .errors import ModelError
+from .model import LinearModel, filter_gain
+
+__all__ = ["ExtendedSystem", "extend", "permutation_matrix"]
+
+
+def permutation_matrix(order: tuple[int, ...]) -> sp.Matrix:
+    """T_y with (T_y y~)_k = y~(order[k]) (1-based ``order``)."""
+    p = len(order)
+    T = sp.zeros(p, p)
+    for k, j in enumerate(order):
+        T[k, j - 1] = 1
+    return T
+
+
+@dataclass(frozen=True)
+class ExtendedSystem:
+    """Extended system x = [x~; z] of Sec. II-C for one design.  Attribute names follow the paper."""
+
+    model: LinearModel
+    order: tuple[int, ...]  #: 1-based indices of y~ in the rows of T_y y~
+    h: int  #: dimension of y_{i,2} (the filtered outputs)
+    T_y: sp.ImmutableMatrix  #: output permutation
+    A_f: sp.ImmutableMatrix  #: filter gain matrix A_f = -diag(f_j) < 0
+    A_e: sp.ImmutableMatrix  #: [[A, 0], [-A_f C_2, A_f]]
+    B_e: sp.ImmutableMatrix  #: [[B, 0], [0, -A_f]], input [u_a; c_2]
+    E_e: sp.ImmutableMatrix  #: [[E, 0], [0, -A_f]], uncertainty [eta~; zeta_2]
+    F_e: sp.ImmutableMatrix  #: [[F, 0], [0, -A_f]], attack Delta = [Delta u; Delta y_2]
+    C_e: sp.ImmutableMatrix  #: [[C_1, 0], [0, I_h]]
+    c: sp.ImmutableMatrix  #: [c_1; 0]
+    D: sp.ImmutableMatrix  #: [I_{p-h}; 0], noise zeta_1
+    H: sp.ImmutableMatrix  #: [I_{p-h}; 0], output attack Delta y_1 (the paper's calligraphic H is I)
+
+    @property
+    def y1(self) -> tuple[int, ...]:
+        """1-based indices of y~ kept in the output equation (y_{i,1})."""
+        return self.order[: self.model.p - self.h]
+
+    @property
+    def y2(self) -> tuple[int, ...]:
+        """1-based indices of y~ moved into the state equation through the filter z (y_{i,2})."""
+        return self.order[self.model.p - self.h:]
+
+    @property
+    def n(self) -> int:
+        """Dimension of the extended state x = [x~; z]."""
+        return self.model.n0 + self.h
+
+    @property
+    def p(self) -> int:
+        """Dimension of the extended output y = [y_1; z] (equals the model's p)."""
+        return self.model.p
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the extended state: the model's states, then z_j for each filtered channel j."""
+        return self.model.states + tuple(f"z_{j}" for j in self.y2)
+
+    @property
+    def filter_symbols(self) -> tuple[sp.Symbol, ...]:
+        """f_j for the filtered channels, in the order of y_2."""
+        return tuple(filter_gain(j) for j in self.y2)
+
+
+def extend(model: LinearModel, order, h: int) -> ExtendedSystem:
+    """Build the extended system of Sec. II-C for T_y given by ``order`` and filter dimension ``h``.
+
+    Parameters
+    ----------
+    model : LinearModel
+    order : sequence of int
+        A permutation of 1..p: row k of T_y y~ is y~(order[k]).
+    h : int
+        0 <= h <= p, number of outputs filtered into the state equation.
+
+    Raises
+    ------
+    ModelError
+        If ``order`` is not a permutation of 1..p or ``h`` is outside 0..p.
+    """
+    p = model.p
+    order = tuple(int(j) for j in order)
+    if sorted(order) != list(range(1, p + 1)):
+        raise ModelError(f"order must be a permutation of 1..{p}; got {list(order)}")
+    if not 0 <= h <= p:
+        raise ModelError(f"h must be in 0..{p}; got {h}")
+    T_y = permutation_matrix(order)
+    Cy, cy = T_y * model.C, T_y * model.c
+    C1, C2 = Cy[: p - h, :], Cy[p - h:, :]
+    c1 = cy[: p - h, :]
+    A_f = -sp.diag(*[filter_gain(j) for j in order[p - h:]]) if h else sp.zeros(0, 0)
+    n0 = model.n0
+
+    def blk(top_left, bottom_right):
+        return sp.diag(top_left, bottom_right) if h else sp.Matrix(top_left)
+
+    A_e = sp.Matrix(sp.BlockMatrix([[model.A, sp.zeros(n0, h)], [-A_f * C2, A_f]])) if h else model.A
+    B_e = blk(model.B, -A_f)
+    E_e = blk(model.E, -A_f)
+    F_e = blk(model.F, -A_f)
+    C_e = blk(C1, sp.eye(h))
+    c = sp.Matrix.vstack(c1, sp.zeros(h, 1))
+    D = sp.Matrix.vstack(sp.eye(p - h), sp.zeros(h, p - h))
+    im = sp.ImmutableMatrix
+    ext = ExtendedSystem(model, order, h, im(T_y), im(A_f), im(A_e), im(B_e), im(E_e), im(F_e),
+                         im(C_e), im(c), im(D), im(D))
+    if ext.C_e.shape != (p, ext.n):
+        raise ModelError(f"C_e must be ({p}, {ext.n}); got {ext.C_e.shape}")  # pragma: no cover
+    return ext

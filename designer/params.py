@@ -1,0 +1,192 @@
+"""Parameters: Table 1 (`tab:param`) as a frozen, validated dataclass loaded from TOML.
+
+Every value is checked at construction.  A bad file raises
+:class:`~designer.errors.ParameterError` whose message names the key, the value
+found and what was expected; the CLI turns it into exit status 2.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import sympy as sp
+
+from .errors import ParameterError
+
+__all__ = ["Params", "load_params", "default_params_path", "SCHEMA"]
+
+#: table -> key -> kind ("float", "vector", "pair", "str").  Vectors are "per channel" (length p).
+SCHEMA: dict[str, dict[str, str]] = {
+    "": {"model": "str"},
+    "initial": {k: "float" for k in ("p_prev", "v_prev", "a_prev", "p", "v", "a")},
+    "vehicle": {"tau_prev": "float", "tau": "float", "L": "float", "r_tau": "float", "r_tau_bounds": "pair"},
+    "controller": {"h_ref": "float", "r": "float", "kp": "float", "kd": "float"},
+    "observer": {"a_fil": "vector", "A_nu": "vector", "A22s": "vector", "rho": "vector"},
+    "bounds": {"Delta_u_bar": "float", "Delta_y_bar": "vector", "eta_tilde_bar": "float", "zeta_bar": "vector"},
+}
+
+
+def default_params_path() -> Path:
+    """The Table 1 file shipped inside the package."""
+    return Path(str(resources.files("designer") / "data" / "table1.toml"))
+
+
+def _where(table: str, key: str) -> str:
+    return f"[{table}].{key}" if table else key
+
+
+def _number(where: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{where} must be a number; got {value!r}")
+    if not math.isfinite(value):
+        raise ParameterError(f"{where} must be finite; got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Params:
+    """Table 1 of the paper plus the bounds it leaves implicit.  Vectors are per channel of y~."""
+
+    model: str
+    initial: dict = field(repr=False)
+    tau_prev: float
+    tau: float
+    L: float
+    r_tau: float
+    r_tau_bounds: tuple[float, float]
+    h_ref: float
+    r: float
+    kp: float
+    kd: float
+    a_fil: tuple[float, ...]
+    A_nu: tuple[float, ...]
+    A22s: tuple[float, ...]
+    rho: tuple[float, ...]
+    Delta_u_bar: float
+    Delta_y_bar: tuple[float, ...]
+    eta_tilde_bar: float
+    zeta_bar: tuple[float, ...]
+    source: str = "table1.toml"
+
+    def __post_init__(self):
+        def positive(key, table, v):
+            if not v > 0:
+                raise ParameterError(f"{_where(table, key)} must be > 0; got {v!r}")
+
+        for key, table in (("tau_prev", "vehicle"), ("tau", "vehicle"), ("r_tau", "vehicle"),
+                           ("h_ref", "controller"), ("kp", "controller"), ("kd", "controller")):
+            positive(key, table, getattr(self, key))
+        if self.L < 0:
+            raise ParameterError(f"[vehicle].L must be >= 0; got {self.L!r}")
+        lo, hi = self.r_tau_bounds
+        if not 0 < lo < hi:
+            raise ParameterError(
+                f"[vehicle].r_tau_bounds must be [lo, hi] with 0 < lo < hi; got {[lo, hi]!r}")
+        if not lo <= self.r_tau <= hi:
+            raise ParameterError(
+                f"[vehicle].r_tau_bounds {[lo, hi]!r} must bracket [vehicle].r_tau = {self.r_tau!r}")
+        for key in ("a_fil", "A_nu", "A22s"):
+            for j, v in enumerate(getattr(self, key)):
+                if not v < 0:
+                    raise ParameterError(
+                        f"[observer].{key}[{j}] must be < 0 (the diagonal gain must be negative "
+                        f"definite); got {v!r}")
+        for j, v in enumerate(self.rho):
+            if not v > 0:
+                raise ParameterError(f"[observer].rho[{j}] must be > 0; got {v!r}")
+        for key in ("Delta_y_bar", "zeta_bar"):
+            for j, v in enumerate(getattr(self, key)):
+                if v < 0:
+                    raise ParameterError(f"[bounds].{key}[{j}] must be >= 0; got {v!r}")
+        for key in ("Delta_u_bar", "eta_tilde_bar"):
+            if getattr(self, key) < 0:
+                raise ParameterError(f"[bounds].{key} must be >= 0; got {getattr(self, key)!r}")
+        lengths = {k: len(getattr(self, k)) for k in ("a_fil", "A_nu", "A22s", "rho", "Delta_y_bar", "zeta_bar")}
+        if len(set(lengths.values())) != 1:
+            raise ParameterError(f"per-channel vectors must all have the same length p; got lengths {lengths}")
+
+    @property
+    def p(self) -> int:
+        """Number of measured channels (length of y~)."""
+        return len(self.rho)
+
+    @property
+    def tau_hat(self) -> float:
+        """tau_hat_{i-1} = r_tau * tau_{i-1} (ass:sys_uncertainty)."""
+        return self.r_tau * self.tau_prev
+
+    def exact(self, key: str):
+        """The value of ``key`` as an exact sympy Rational (decimal text, not binary float)."""
+        v = getattr(self, key)
+        if isinstance(v, tuple):
+            return tuple(sp.Rational(repr(x)) for x in v)
+        return sp.Rational(repr(v))
+
+
+def _parse(raw: dict, source: str) -> Params:
+    flat: dict = {}
+    known_tables = set(SCHEMA) - {""}
+    for key in raw:
+        if key not in SCHEMA[""] and key not in known_tables:
+            raise ParameterError(f"unknown key {key!r} at top level; expected one of "
+                                 f"{sorted(set(SCHEMA['']) | known_tables)}")
+    for table, keys in SCHEMA.items():
+        if table == "":
+            section = raw
+        else:
+            if table not in raw:
+                raise ParameterError(f"missing table [{table}]; expected keys {sorted(keys)}")
+            section = raw[table]
+            if not isinstance(section, dict):
+                raise ParameterError(f"[{table}] must be a table; got {section!r}")
+            for key in section:
+                if key not in keys:
+                    raise ParameterError(f"unknown key {_where(table, key)}; expected one of {sorted(keys)}")
+        for key, kind in keys.items():
+            where = _where(table, key)
+            if key not in section:
+                raise ParameterError(f"missing key {where} ({kind})")
+            v = section[key]
+            if kind == "str":
+                if not isinstance(v, str):
+                    raise ParameterError(f"{where} must be a string; got {v!r}")
+            elif kind == "float":
+                v = _number(where, v)
+            else:
+                if not isinstance(v, list) or not v:
+                    raise ParameterError(f"{where} must be a non-empty list of numbers; got {v!r}")
+                v = tuple(_number(f"{where}[{j}]", x) for j, x in enumerate(v))
+                if kind == "pair" and len(v) != 2:
+                    raise ParameterError(f"{where} must be [lo, hi]; got {list(v)!r}")
+            if table == "initial":
+                flat.setdefault("initial", {})[key] = v
+            else:
+                flat[key] = v
+    return Params(source=source, **flat)
+
+
+def load_params(path: str | Path | None = None) -> Params:
+    """Load and validate a parameter file; ``None`` loads Table 1 shipped with the package.
+
+    Raises
+    ------
+    ParameterError
+        If the file is unreadable, is not TOML, or any key is missing, unknown or out of range.
+    """
+    p = default_params_path() if path is None else Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read parameter file {str(p)!r}: {exc}") from exc
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"parameter file {str(p)!r} is not valid TOML: {exc}") from exc
+    try:
+        return _parse(raw, p.name)
+    except ParameterError as exc:
+        raise ParameterError(f"{p.name}: {exc}") from None
