@@ -12,6 +12,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from types import MappingProxyType
 
 import sympy as sp
 
@@ -27,6 +28,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "controller": {"h_ref": "float", "r": "float", "kp": "float", "kd": "float"},
     "observer": {"a_fil": "vector", "A_nu": "vector", "A22s": "vector", "rho": "vector"},
     "bounds": {"Delta_u_bar": "float", "Delta_y_bar": "vector", "eta_tilde_bar": "float", "zeta_bar": "vector"},
+    "simulation": {"dt": "float", "t_end": "float", "seed": "int", "method": "str", "boundary_layer": "float"},
 }
 
 
@@ -70,6 +72,11 @@ class Params:
     Delta_y_bar: tuple[float, ...]
     eta_tilde_bar: float
     zeta_bar: tuple[float, ...]
+    dt: float
+    t_end: float
+    seed: int
+    method: str
+    boundary_layer: float
     source: str = "table1.toml"
 
     def __post_init__(self):
@@ -105,6 +112,17 @@ class Params:
         for key in ("Delta_u_bar", "eta_tilde_bar"):
             if getattr(self, key) < 0:
                 raise ParameterError(f"[bounds].{key} must be >= 0; got {getattr(self, key)!r}")
+        if not 0 < self.dt <= 0.1:
+            raise ParameterError(f"[simulation].dt must be in (0, 0.1] s; got {self.dt!r}")
+        if not self.t_end > self.dt:
+            raise ParameterError(f"[simulation].t_end must be > dt = {self.dt!r}; got {self.t_end!r}")
+        if self.seed < 0:
+            raise ParameterError(f"[simulation].seed must be >= 0; got {self.seed!r}")
+        if self.method not in ("euler", "rk4"):
+            raise ParameterError(f"[simulation].method must be 'euler' or 'rk4'; got {self.method!r}")
+        if self.boundary_layer < 0:
+            raise ParameterError(f"[simulation].boundary_layer must be >= 0 (0 = sign); got {self.boundary_layer!r}")
+        object.__setattr__(self, "initial", MappingProxyType(dict(self.initial)))
         lengths = {k: len(getattr(self, k)) for k in ("a_fil", "A_nu", "A22s", "rho", "Delta_y_bar", "zeta_bar")}
         if len(set(lengths.values())) != 1:
             raise ParameterError(f"per-channel vectors must all have the same length p; got lengths {lengths}")
@@ -154,6 +172,9 @@ def _parse(raw: dict, source: str) -> Params:
             if kind == "str":
                 if not isinstance(v, str):
                     raise ParameterError(f"{where} must be a string; got {v!r}")
+            elif kind == "int":
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise ParameterError(f"{where} must be an integer; got {v!r}")
             elif kind == "float":
                 v = _number(where, v)
             else:

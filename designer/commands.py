@@ -1,0 +1,35 @@
+"""The ``enumerate`` subcommand (designer layer)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["add_arguments", "run"]
+
+HELP = "enumerate every (T_y, h) and decide its assumptions"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """enumerate takes only the common --params and --out."""
+
+
+def run(args) -> int:
+    """Write DIR/design_space.json and DIR/design_space.md."""
+    from .enumerate import enumerate_designs
+    from .io import atomic_write_text, write_json
+    from .model import get_model
+    from .params import load_params
+    from .summary import design_space_json, design_space_markdown
+
+    params = load_params(args.params)
+    model = get_model(params.model)
+    space = enumerate_designs(model, params)
+    doc = design_space_json(space)
+    md = design_space_markdown(space)
+    write_json(args.out / "design_space.json", doc)
+    atomic_write_text(args.out / "design_space.md", md)
+    ch = doc["chosen"]
+    chosen = "none" if ch is None else f"order {ch['order']}, h = {ch['h']}"
+    print(f"{len(space.designs)} designs of model {model.name}; chosen: {chosen}; "
+          f"wrote {args.out / 'design_space.json'} and {args.out / 'design_space.md'}")
+    return 0
