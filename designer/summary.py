@@ -12,9 +12,17 @@ def _ch(model, idx) -> str:
     return "[" + ", ".join(f"{j}:{model.outputs[j - 1]}" for j in idx) + "]"
 
 
-def design_space_json(space: DesignSpace) -> dict:
-    """The JSON document of ``platoon-smo enumerate`` (deterministic)."""
+def design_space_json(space: DesignSpace, general: dict | None = None) -> dict:
+    """The JSON document of ``platoon-smo enumerate`` (deterministic).
+
+    ``general`` (from the proofs layer) maps (order tuple, h) to the object of the
+    third family ``"general"``: {"ass:polesE": bool|None, "ass:polesF": ..., "ass:rank": ..., ...evidence}.
+    """
     classes = ordering_classes(space.designs)
+    designs = [d.to_json() for d in space.designs]
+    if general is not None:
+        for d, js in zip(space.designs, designs):
+            js["general"] = general[(tuple(d.order), d.h)]
     return {
         "model": {"name": space.model.name, "states": list(space.model.states),
                   "outputs": list(space.model.outputs), "p": space.model.p},
@@ -23,7 +31,7 @@ def design_space_json(space: DesignSpace) -> dict:
                      "min_norm": "T^-1 = [null(C_e), C_e^T (C_e C_e^T)^-1]"},
         "rule": "an assumption holds in a family when at least one member T satisfies it; 'all' needs one T "
                 "satisfying all three",
-        "designs": [d.to_json() for d in space.designs],
+        "designs": designs,
         "ordering_invariance": {
             "holds": all(c["uniform"] for c in classes), "groups": len(classes),
             "split_groups": [{"y1": c["y1"], "y2": c["y2"]} for c in classes if not c["uniform"]]},
@@ -39,8 +47,8 @@ def _yn(v) -> str:
     return {True: "yes", False: "no", None: "?"}[v]
 
 
-def design_space_markdown(space: DesignSpace) -> str:
-    """One row per class of designs that share y1 and y2 as sets."""
+def design_space_markdown(space: DesignSpace, general: dict | None = None) -> str:
+    """One row per class of designs that share y1 and y2 as sets (``general`` adds that family's columns)."""
     m = space.model
     classes = ordering_classes(space.designs)
     L = [f"# Design space of model `{m.name}`", "",
@@ -58,7 +66,8 @@ def design_space_markdown(space: DesignSpace) -> str:
         L += [f"Chosen design (Sec. V rule): **order {list(c.order)}, h = {c.h}**, "
               f"x1 = {c.witness('selection')['all']} (selection family).", ""]
     head = "| y1 | y2 | h | designs | " + " | ".join(
-        f"{fam} {a.split(':')[1]}" for fam in FAMILIES for a in ASSUMPTIONS) + " | poles (selection) | poles (min_norm) | rank / 1+h |"
+        f"{fam} {a.split(':')[1]}" for fam in FAMILIES for a in ASSUMPTIONS) + (
+        " | " + " | ".join(f"general {a.split(':')[1]}" for a in ASSUMPTIONS) if general is not None else "") + " | poles (selection) | poles (min_norm) | rank / 1+h |"
     L += [head, "|" + "---|" * (head.count("|") - 1)]
     for c in classes:
         d = c["representative"]
@@ -66,6 +75,9 @@ def design_space_markdown(space: DesignSpace) -> str:
         for fam in FAMILIES:
             fv = d.family_verdict(fam)
             cells += [_yn(fv[a]) for a in ASSUMPTIONS]
+        if general is not None:
+            g = general[(tuple(d.order), d.h)]
+            cells += [_yn(g.get(a)) for a in ASSUMPTIONS]
         psel = sorted({"{" + ", ".join(map(str, mm.polesE.poles)) + "}" for mm in d.members["selection"]})
         pmn = ["{" + ", ".join(map(str, mm.polesE.poles)) + "}" for mm in d.members["min_norm"]]
         ranks = sorted({mm.rank.rank for mm in d.members["selection"] + d.members["min_norm"]})
