@@ -106,7 +106,19 @@ def pinv(A: sp.Matrix) -> sp.Matrix:
     """Moore-Penrose pseudo-inverse over rational functions, from a full-rank factorisation A = Bf Cf.
 
     Valid generically (off the degenerate set where the rank of A drops).
+
+    Examples
+    --------
+    >>> pinv(sp.Matrix([[1, 0], [0, 0]]))
+    Matrix([
+    [1, 0],
+    [0, 0]])
     """
+    return sp.Matrix(_pinv_cached(sp.ImmutableMatrix(A)))
+
+
+@lru_cache(maxsize=None)
+def _pinv_cached(A: sp.ImmutableMatrix) -> sp.ImmutableMatrix:
     if A.rows == 0 or A.cols == 0:
         return sp.zeros(A.cols, A.rows)
     dA = _dm(A)
@@ -117,7 +129,7 @@ def pinv(A: sp.Matrix) -> sp.Matrix:
     Bf = dA.extract(list(range(A.rows)), list(pivots))
     Cf = rref.extract(list(range(r)), list(range(A.cols)))
     P = Cf.transpose() * (Cf * Cf.transpose()).inv() * (Bf.transpose() * Bf).inv() * Bf.transpose()
-    return P.to_Matrix().applyfunc(sp.cancel)
+    return sp.ImmutableMatrix(P.to_Matrix())
 
 
 # --------------------------------------------------------------------------- stability of polynomials
@@ -281,7 +293,10 @@ def pair_poles(A: sp.Matrix, B: sp.Matrix) -> PairPoles:
 
 
 def _rank_core(A11, A21, F1, F2):
-    G = (A21 * pinv(sp.Matrix(A11)) * F1 - F2).applyfunc(sp.cancel) if A11.rows else -sp.Matrix(F2)
+    if A11.rows:
+        G = (_dm(A21) * _dm(pinv(sp.Matrix(A11))) * _dm(F1) - _dm(F2)).to_Matrix()
+    else:
+        G = -sp.Matrix(F2)
     return _pivot_factors(G)
 
 

@@ -116,7 +116,7 @@ class DesignResult:
 
 
 def _num(M: sp.Matrix, vals) -> np.ndarray:
-    return np.array(sp.Matrix(M).subs(vals).evalf(), dtype=float).reshape(M.shape)
+    return np.array(sp.Matrix(M).xreplace(vals).evalf(), dtype=float).reshape(M.shape)
 
 
 def _numeric_check(t: Transformed, pe, rk, vals) -> dict:

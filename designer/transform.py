@@ -14,10 +14,12 @@ the search over K belongs to ``proofs``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from itertools import combinations
 from typing import Iterator
 
 import sympy as sp
+from sympy.polys.matrices import DomainMatrix
 
 from .errors import ModelError
 from .extended import ExtendedSystem
@@ -53,23 +55,39 @@ class Transformed:
         return self.ext.n - self.ext.p
 
 
+def _dm(M) -> DomainMatrix:
+    return DomainMatrix.from_Matrix(sp.Matrix(M))
+
+
+@lru_cache(maxsize=256)
+def _ext_dms(ext: ExtendedSystem) -> tuple[DomainMatrix, ...]:
+    """A_e, B_e, E_e, F_e, C_e as DomainMatrices, converted once per design."""
+    return tuple(_dm(M) for M in (ext.A_e, ext.B_e, ext.E_e, ext.F_e, ext.C_e))
+
+
 def _blocks(ext: ExtendedSystem, T: sp.Matrix, Tinv: sp.Matrix, family: str, witness) -> Transformed:
-    n1 = ext.n - ext.p
-    check = ext.C_e * Tinv
+    """All blocks of eq. (SMO_system), computed exactly over the field of rational functions."""
+    n1, n = ext.n - ext.p, ext.n
+    dT, dTi = _dm(T), _dm(Tinv)
+    dA, dB, dE, dF, dC = _ext_dms(ext)
     want = sp.Matrix.hstack(sp.zeros(ext.p, n1), sp.eye(ext.p))
-    if (check - want).applyfunc(sp.cancel) != sp.zeros(*want.shape):
+    check = (dC * dTi).to_Matrix()
+    if check != want:
         raise ModelError(f"T does not satisfy C_e T^-1 = [0 I_p]; got C_e T^-1 = {check.tolist()}")
-    T1, T2 = T[:n1, :], T[n1:, :]
-    Ti1, Ti2 = Tinv[:, :n1], Tinv[:, n1:]
+    TA = dT * dA * dTi
+    TB, TE, TF = dT * dB, dT * dE, dT * dF
+    top, bot, left, right = list(range(n1)), list(range(n1, n)), list(range(n1)), list(range(n1, n))
 
-    def c(M):
-        return sp.ImmutableMatrix(M.applyfunc(sp.cancel))
+    def blk(M: DomainMatrix, rows, cols) -> sp.ImmutableMatrix:
+        if not rows or not cols:
+            return sp.ImmutableMatrix(sp.zeros(len(rows), len(cols)))
+        return sp.ImmutableMatrix(M.extract(rows, cols).to_Matrix())
 
-    A = ext.A_e
+    ub, ue, uf = (list(range(M.shape[1])) for M in (TB, TE, TF))
     return Transformed(
         ext, family, tuple(witness), sp.ImmutableMatrix(T), sp.ImmutableMatrix(Tinv),
-        c(T1 * A * Ti1), c(T1 * A * Ti2), c(T2 * A * Ti1), c(T2 * A * Ti2),
-        c(T1 * ext.B_e), c(T2 * ext.B_e), c(T1 * ext.E_e), c(T2 * ext.E_e), c(T1 * ext.F_e), c(T2 * ext.F_e))
+        blk(TA, top, left), blk(TA, top, right), blk(TA, bot, left), blk(TA, bot, right),
+        blk(TB, top, ub), blk(TB, bot, ub), blk(TE, top, ue), blk(TE, bot, ue), blk(TF, top, uf), blk(TF, bot, uf))
 
 
 def transform(ext: ExtendedSystem, T: sp.Matrix, family: str = "general", witness=()) -> Transformed:
@@ -84,16 +102,28 @@ def transform(ext: ExtendedSystem, T: sp.Matrix, family: str = "general", witnes
 
 def selection_family(ext: ExtendedSystem) -> Iterator[Transformed]:
     """Every T = [S; C_e] where S selects n-p coordinates of x and T is invertible (family (a))."""
-    n1 = ext.n - ext.p
+    n1, n, p = ext.n - ext.p, ext.n, ext.p
     names = ext.state_names
-    for idx in combinations(range(ext.n), n1):
-        S = sp.zeros(n1, ext.n)
+    C = sp.Matrix(ext.C_e)
+    for idx in combinations(range(n), n1):
+        rest = [j for j in range(n) if j not in idx]
+        CJ = C.extract(list(range(p)), rest)
+        if _dm(CJ).det() == 0:  # det T = +-det(C_e[:, rest])
+            continue
+        S = sp.zeros(n1, n)
         for r, j in enumerate(idx):
             S[r, j] = 1
-        T = sp.Matrix.vstack(S, ext.C_e)
-        if sp.cancel(T.det()) == 0:
-            continue
-        yield _blocks(ext, T, T.inv(), "selection", [names[j] for j in idx])
+        T = sp.Matrix.vstack(S, C)
+        # x_I = x1 and C_J x_J + C_I x_I = x2 give T^-1 in closed form
+        CJi = _dm(CJ).to_field().inv().to_Matrix()
+        CI = C.extract(list(range(p)), list(idx))
+        Tinv = sp.zeros(n, n)
+        for r, j in enumerate(idx):
+            Tinv[j, r] = 1
+        lower = (-CJi * CI).row_join(CJi)
+        for r, j in enumerate(rest):
+            Tinv[j, :] = lower[r, :]
+        yield _blocks(ext, T, Tinv, "selection", [names[j] for j in idx])
 
 
 def min_norm(ext: ExtendedSystem) -> Transformed:

@@ -1,0 +1,25 @@
+"""Shared fixtures: the enumeration is computed once per test session (it takes seconds)."""
+
+import pytest
+
+from designer.enumerate import enumerate_designs
+from designer.model import cacc2, cacc2_no_accel
+from designer.params import load_params
+
+
+@pytest.fixture(scope="session")
+def params():
+    """Table 1 as shipped."""
+    return load_params()
+
+
+@pytest.fixture(scope="session")
+def space(params):
+    """All 120 designs of the paper's model, cross-checked at Table 1's values."""
+    return enumerate_designs(cacc2(), params, progress=False)
+
+
+@pytest.fixture(scope="session")
+def space_no_accel():
+    """All 24 designs of car i without an acceleration sensor."""
+    return enumerate_designs(cacc2_no_accel(), progress=False)
