@@ -12,6 +12,24 @@ def _ch(model, idx) -> str:
     return "[" + ", ".join(f"{j}:{model.outputs[j - 1]}" for j in idx) + "]"
 
 
+def _degenerate(space: DesignSpace) -> list[dict]:
+    """Every member check whose verdict or rank changes on a variety of positive parameter values."""
+    out = []
+    for d in space.designs:
+        for fam, ms in d.members.items():
+            for m in ms:
+                for name, res in (("ass:polesE", m.polesE), ("ass:polesF", m.polesF), ("ass:rank", m.rank)):
+                    for deg in res.degenerate:
+                        out.append({"order": list(d.order), "h": d.h, "family": fam, "S": list(m.witness),
+                                    "assumption": name, **deg})
+    return out
+
+
+def _same_EF(space: DesignSpace) -> bool:
+    return all(m.polesE.poles == m.polesF.poles and m.polesE.verdict == m.polesF.verdict
+               for d in space.designs for ms in d.members.values() for m in ms)
+
+
 def design_space_json(space: DesignSpace, general: dict | None = None) -> dict:
     """The JSON document of ``platoon-smo enumerate`` (deterministic).
 
@@ -32,6 +50,7 @@ def design_space_json(space: DesignSpace, general: dict | None = None) -> dict:
         "rule": "an assumption holds in a family when at least one member T satisfies it; 'all' needs one T "
                 "satisfying all three",
         "designs": designs,
+        "degenerate_values": _degenerate(space),
         "ordering_invariance": {
             "holds": all(c["uniform"] for c in classes), "groups": len(classes),
             "split_groups": [{"y1": c["y1"], "y2": c["y2"]} for c in classes if not c["uniform"]]},
@@ -57,8 +76,15 @@ def design_space_markdown(space: DesignSpace, general: dict | None = None) -> st
          "Verdicts are exact, for all positive values of the parameters (generic ranks; degenerate values "
          "are listed in design_space.json). A family satisfies an assumption when one of its T does; "
          "`all` needs one T that satisfies all three. Poles are those of the pair (A11, E1) "
-         "(`ass:polesE`); `ass:polesF` has the same poles here because F_e and E_e share their column space "
-         "in this model.", "",
+         "(`ass:polesE`). " + (
+             "`ass:polesF` has the same poles for every member T (checked), as F_e and E_e share their column "
+             "space in this model." if _same_EF(space) else
+             "`ass:polesF` differs from `ass:polesE` for some members; see design_space.json."), "",
+         ("Degenerate parameter values: **none** — no pivot of any Krylov or rank elimination can vanish "
+          "for positive parameters, so every verdict holds for all positive values."
+          if not _degenerate(space) else
+          f"Degenerate parameter values: {len(_degenerate(space))} member checks change on a variety "
+          "(listed under `degenerate_values` in design_space.json)."), "",
          f"Ordering invariance: **{'holds' if all(c['uniform'] for c in classes) else 'FAILS'}** "
          f"({len(classes)} classes; every ordering inside y1 and y2 gives the same verdicts and poles).", ""]
     if space.chosen:
