@@ -1,0 +1,346 @@
+"""The deploy bundle: CasADi-generated C, the hand-written C API, Makefile, example and README.
+
+:func:`write_bundle` generates the three SX functions of :mod:`codegen.observer` with fixed
+options (``with_header``, ``casadi_real = double``, ``main = False``), writes ``smo_design.h``
+(dimensions, sample time and the default runtime configuration derived from
+``proofs.bounds.threshold_constants``), copies the templates of ``codegen/c/`` and writes a
+synthetic recording ``example_input.csv`` for the example ``smo_replay``.  Everything is written
+atomically and deterministically (same inputs -> same bytes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tempfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from designer.errors import ParameterError
+from designer.io import atomic_write_bytes, dumps_json
+from designer.numeric import NumericDesign
+
+from .observer import METHODS, THRESHOLD_MODES, build_functions, estimate_gain, layout
+
+__all__ = ["BundleConfig", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
+           "default_transient", "example_recording", "ERRATA"]
+
+#: hand-written files copied from codegen/c (README.md and Makefile are filled in)
+TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "Makefile", "README.md")
+#: files the bundle writes besides the templates
+GENERATED_FILES = ("smo_generated.c", "smo_generated.h", "smo_design.h", "example_input.csv", "design.json")
+
+#: errata this layer relies on or found (ids for reports/claims.json; details in the docstrings)
+ERRATA = ("thm:attack_est/sign", "thm:attack_est/pinv", "tab:param/A_nu", "thm:threshold/recursion",
+          "thm:threshold/t_bar")
+
+#: length [s], attack time [s] and attack size [m/s^2 on y~(4)] of the synthetic example recording
+_EXAMPLE = {"t_end": 3.0, "t_attack": 1.5, "attack_a": 2.0, "noise_fraction": 0.1, "transient": 0.5}
+
+
+def _r(x: float):
+    """Round to 12 significant digits for JSON; infinities as the string 'inf'."""
+    x = float(x)
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return float(f"{x:.12g}")
+
+
+def _rl(a) -> list:
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0:
+        return _r(a)
+    return [_rl(v) for v in a]
+
+
+@dataclass(frozen=True)
+class BundleConfig:
+    """The runtime configuration written as the bundle's default (C ``smo_config``)."""
+
+    rho: np.ndarray  #: (p,) sliding gain
+    ratio: np.ndarray  #: (p,) e2dot_bar / e2dot_under, inf where e2dot_under <= 0
+    t_bar: np.ndarray  #: (p,) band-crossing margin [s]
+    epsilon: float  #: boundary layer (0 = sgn)
+    t_transient: float  #: alarm suppressed for t < t_transient [s]
+    threshold_mode: str  #: "printed" or "once"
+
+    def par(self) -> np.ndarray:
+        """The packed parameter vector of the generated functions (Layout.par_slices)."""
+        return np.concatenate([self.rho, self.ratio, self.t_bar,
+                               [self.epsilon, self.t_transient, THRESHOLD_MODES[self.threshold_mode]]])
+
+
+def default_transient(nd: NumericDesign) -> float:
+    """Default alarm transient: 5 time constants of the slowest EOI channel, 5 / min|A_nu| [s].
+
+    The paper allows an initial transient without saying how long; after 5 / |a| the EOI filter
+    has forgotten its initial value and the reaching phase to within e^-5 < 1 %.
+    """
+    return 5.0 / float(np.min(np.abs(np.diag(nd.A_nu))))
+
+
+def default_config(nd: NumericDesign, threshold_mode: str = "once", t_transient: float | None = None,
+                   epsilon: float | None = None, horizon: float | None = None, constants=None) -> BundleConfig:
+    """The default runtime configuration from ``proofs.bounds.threshold_constants(nd)``.
+
+    ratio = e2dot_bar / e2dot_under (+inf where e2dot_under <= 0: no sliding guarantee, the
+    threshold stays at +-rho).  t_bar: mode "printed" uses the printed 2 e2_bar0 / e2dot_bar;
+    mode "once" uses 2 e2_bar0 / e2dot_under (erratum ``thm:threshold/t_bar``: the extra positive
+    time a band |e2| <= e2_bar0 allows over the whole history is at most the slowest crossing,
+    sum t_+ <= r sum t_- + 2 e2_bar0 / e2dot_under; the fastest crossing 2 e2_bar0 / e2dot_bar
+    does not bound it).
+    """
+    from proofs.bounds import threshold_constants
+
+    if threshold_mode not in THRESHOLD_MODES:
+        raise ParameterError(f"threshold mode must be one of {sorted(THRESHOLD_MODES)}; got {threshold_mode!r}")
+    tc = constants if constants is not None else threshold_constants(nd, horizon)
+    under = np.asarray(tc.e2dot_under, dtype=float)
+    bar = np.asarray(tc.e2dot_bar, dtype=float)
+    e2b = np.asarray(tc.e2_bar0, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(under > 0, bar / np.where(under > 0, under, 1.0), np.inf)
+        if threshold_mode == "printed":
+            t_bar = np.asarray(tc.t_bar, dtype=float).copy()
+        else:
+            t_bar = np.where(e2b == 0, 0.0, np.where(under > 0, 2 * e2b / np.where(under > 0, under, 1.0), np.inf))
+    ratio = np.maximum(ratio, 1.0)  # bar >= under always; guards rounding only
+    tt = default_transient(nd) if t_transient is None else float(t_transient)
+    eps = float(nd.params.boundary_layer if epsilon is None else epsilon)
+    if not (math.isfinite(tt) and tt >= 0):
+        raise ParameterError(f"alarm transient must be a finite number >= 0 s; got {t_transient!r}")
+    if not (math.isfinite(eps) and eps >= 0):
+        raise ParameterError(f"boundary layer epsilon must be a finite number >= 0; got {epsilon!r}")
+    return BundleConfig(rho=np.asarray(tc.rho, dtype=float).copy(), ratio=ratio, t_bar=t_bar, epsilon=eps,
+                        t_transient=tt, threshold_mode=threshold_mode)
+
+
+def _c_num(x: float) -> str:
+    x = float(x)
+    if math.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    return repr(x)
+
+
+def _c_array(a) -> str:
+    return "{" + ", ".join(_c_num(v) for v in np.asarray(a, dtype=float).reshape(-1)) + "}"
+
+
+def _c_strings(names) -> str:
+    return "{" + ", ".join(f'"{n}"' for n in names) + "}"
+
+
+_UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2"}
+
+
+def _channel_names(nd: NumericDesign) -> list[str]:
+    outs = nd.model.outputs
+    y1 = [outs[j - 1] for j in nd.ext.y1]
+    z = ["z_" + outs[j - 1] for j in nd.ext.y2]
+    return y1 + z
+
+
+def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig) -> str:
+    L = layout(nd)
+    outs = nd.model.outputs
+    lines = [
+        "/* smo_design.h -- generated by `platoon-smo codegen`; do not edit.",
+        f" * Design: T_y order {list(nd.order)} (1-based indices of y~), h = {nd.h}; dt = {dt!r} s, {method}.",
+        " * Default configuration from proofs.bounds.threshold_constants (see README.md). */",
+        "#ifndef SMO_DESIGN_H", "#define SMO_DESIGN_H", "",
+        "#include <math.h> /* INFINITY */", "",
+        f"#define SMO_P {L.p}          /* outputs y = [y1; z] */",
+        f"#define SMO_H {L.h}          /* filtered outputs z */",
+        f"#define SMO_NX {L.n}         /* x_T = [x1; x2] */",
+        f"#define SMO_NXT {L.n_tilde}        /* physical state x~ */",
+        f"#define SMO_NDELTA {L.n_delta}     /* Delta = [Delta u; Delta y2] */",
+        f"#define SMO_NU {L.n_u}         /* u_a = [u_prev received, u] */",
+        f"#define SMO_NS {L.ns}",
+        f"#define SMO_NEV {L.nev}",
+        f"#define SMO_NPAR {L.npar}",
+        f"#define SMO_DT {dt!r}",
+        f'#define SMO_METHOD "{method}"',
+        f'#define SMO_ORDER "{",".join(str(j) for j in nd.order)}"',
+        f'#define SMO_Y_NAMES "{", ".join(outs)}"',
+        f'#define SMO_Y_UNITS "{", ".join(_UNITS.get(o, "?") for o in outs)}"',
+        f"#define SMO_Y_CHANNEL_NAMES {_c_strings(_channel_names(nd))}",
+        f"#define SMO_XTILDE_NAMES {_c_strings(nd.model.states)}",
+        f"#define SMO_DEFAULT_RHO {_c_array(cfg.rho)}",
+        f"#define SMO_DEFAULT_RATIO {_c_array(cfg.ratio)}",
+        f"#define SMO_DEFAULT_T_BAR {_c_array(cfg.t_bar)}",
+        f"#define SMO_DEFAULT_EPSILON {_c_num(cfg.epsilon)}",
+        f"#define SMO_DEFAULT_T_TRANSIENT {_c_num(cfg.t_transient)}",
+        f"#define SMO_DEFAULT_THRESHOLD_MODE {THRESHOLD_MODES[cfg.threshold_mode]} /* {cfg.threshold_mode} */",
+        "", "#endif /* SMO_DESIGN_H */", ""]
+    return "\n".join(lines)
+
+
+def _numeric_model(nd: NumericDesign):
+    from designer.model import parameter_values
+    from designer.numeric import _f
+
+    vals = parameter_values(nd.model, nd.params)
+    ev = lambda M: _f(sp.Matrix(M).subs(vals))  # noqa: E731
+    return ev(nd.model.A), ev(nd.model.B), ev(nd.model.E), ev(nd.model.C), ev(nd.model.c).reshape(-1)
+
+
+def example_recording(nd: NumericDesign, dt: float, t_end: float = _EXAMPLE["t_end"],
+                      t_attack: float = _EXAMPLE["t_attack"], attack_a: float = _EXAMPLE["attack_a"],
+                      noise_fraction: float = _EXAMPLE["noise_fraction"], seed: int | None = None) -> np.ndarray:
+    """A synthetic recording for the example: rows [t, u_prev, u, y~(1..p)].
+
+    The true plant is eq. (CACC_model) with eta~ = (r_tau - 1)(u_{i-1} - a_{i-1}) (explicit Euler
+    at dt); car i-1 applies 0.5 sin(0.5 t) m/s^2, car i a PD spacing law with feed-forward of the
+    received u_{i-1}; uniform noise within ``noise_fraction`` times the bounds zeta_bar (seeded);
+    from ``t_attack`` on, ``attack_a`` is added to the measurement y~(p) (the acceleration for
+    cacc2).  Not the closed loop of the paper (that is codegen.simulation's job).
+    """
+    prm = nd.params
+    A, B, E, C, ct = _numeric_model(nd)
+    rng = np.random.default_rng(prm.seed if seed is None else seed)
+    n = int(round(t_end / dt))
+    x = np.array([prm.initial[k] for k in nd.model.states], dtype=float)
+    zb = np.asarray(prm.zeta_bar, dtype=float)
+    rows = np.empty((n, 1 + 2 + nd.p))
+    ia_prev = nd.model.states.index("a_prev") if "a_prev" in nd.model.states else None
+    for k in range(n):
+        t = k * dt
+        y = C @ x + ct + noise_fraction * zb * rng.uniform(-1.0, 1.0, nd.p)
+        if t >= t_attack:
+            y[-1] += attack_a
+        u_prev = 0.5 * math.sin(0.5 * t)
+        gap, rel = y[0], y[1] if nd.p > 1 else 0.0
+        v = y[2] if nd.p > 2 else 0.0
+        u = u_prev + prm.kp * (gap - prm.r - prm.h_ref * v) + prm.kd * rel
+        rows[k] = np.concatenate([[t, u_prev, u], y])
+        a_prev = x[ia_prev] if ia_prev is not None else 0.0
+        eta = (prm.r_tau - 1.0) * (u_prev - a_prev)
+        x = x + dt * (A @ x + B @ np.array([u_prev, u]) + E[:, 0] * eta)
+    return rows
+
+
+def _csv(nd: NumericDesign, rows: np.ndarray) -> str:
+    head = "t,u_prev,u," + ",".join(nd.model.outputs)
+    body = "\n".join(",".join(f"{v:.10g}" for v in r) for r in rows)
+    return head + "\n" + body + "\n"
+
+
+def _template(name: str) -> str:
+    return (resources.files("codegen") / "c" / name).read_text(encoding="utf-8")
+
+
+def _fill(text: str, values: dict[str, str]) -> str:
+    for k, v in values.items():
+        text = text.replace(f"@{k}@", v)
+    return text
+
+
+def _generate_casadi(funcs: dict[str, ca.Function]) -> dict[str, bytes]:
+    cg = ca.CodeGenerator("smo_generated.c", {"with_header": True, "casadi_real": "double",
+                                              "casadi_int": "long long int", "main": False, "mex": False,
+                                              "verbose": False, "cpp": False})
+    for f in funcs.values():
+        cg.add(f)
+    with tempfile.TemporaryDirectory() as tmp:
+        cg.generate(tmp + "/")
+        return {nm: (Path(tmp) / nm).read_bytes() for nm in ("smo_generated.c", "smo_generated.h")}
+
+
+def _readme_values(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig, info: dict, tc) -> dict:
+    outs = nd.model.outputs
+    chan = _channel_names(nd)
+    rows_y = "\n".join(f"| {j + 1} | `{o}` | {_UNITS.get(o, '?')} |" for j, o in enumerate(outs))
+    rows_ch = "\n".join(
+        f"| {j} | `{c}` | {_r(cfg.rho[j])} | {_r(cfg.ratio[j])} | {_r(cfg.t_bar[j])} |"
+        for j, c in enumerate(chan))
+    delta = ["Delta_u (on u_prev, m/s^2)"] + [f"Delta_y2 on `{outs[j - 1]}` ({_UNITS.get(outs[j - 1], '?')})"
+                                              for j in nd.ext.y2]
+    rows_d = "\n".join(f"| {j} | {d} |" for j, d in enumerate(delta))
+    return {
+        "ORDER": ",".join(str(j) for j in nd.order), "H": str(nd.h), "DT": repr(dt), "METHOD": method,
+        "P": str(nd.p), "NX": str(nd.n), "NXT": str(nd.model.n0), "NDELTA": str(1 + nd.h),
+        "Y_TABLE": rows_y, "CHANNEL_TABLE": rows_ch, "DELTA_TABLE": rows_d,
+        "XTILDE": ", ".join(f"`{s}`" for s in nd.model.states),
+        "MODE": cfg.threshold_mode, "TRANSIENT": repr(cfg.t_transient), "EPSILON": repr(cfg.epsilon),
+        "HORIZON": repr(float(tc.horizon)), "RANK": f"{info['rank']} (needed {info['rank_needed']})",
+        "EXAMPLE_TRANSIENT": repr(_EXAMPLE["transient"]),
+        "SLIDING": ", ".join(f"`{c}`" for c, ok in zip(chan, np.asarray(tc.e2dot_under) > 0) if not ok) or "none",
+    }
+
+
+def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None, method: str | None = None,
+                 threshold_mode: str = "once", t_transient: float | None = None, epsilon: float | None = None,
+                 horizon: float | None = None, example: bool = True) -> dict:
+    """Write the deploy bundle of one design into ``out_dir``; return its summary (design.json).
+
+    Parameters
+    ----------
+    nd : NumericDesign
+    out_dir : directory (created)
+    dt, method : sample time [s] and "euler" | "rk4"; default ``[simulation]`` of the parameters
+    threshold_mode : "once" (default) or "printed", see :mod:`codegen.observer`
+    t_transient : alarm transient [s]; default :func:`default_transient`
+    epsilon : boundary layer; default ``[simulation].boundary_layer``
+    horizon : validity horizon [s] of the e1 bound; default ``[simulation].t_end``
+    example : write example_input.csv (synthetic recording) for ``make check``
+
+    Raises
+    ------
+    ParameterError
+        On a bad dt, method, mode, transient or epsilon (the message names the value).
+    """
+    from proofs.bounds import threshold_constants
+
+    dt = float(nd.params.dt if dt is None else dt)
+    method = nd.params.method if method is None else method
+    if not (math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"--dt must be a finite number > 0 s; got {dt!r}")
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
+    out = Path(out_dir)
+    tc = threshold_constants(nd, horizon)
+    cfg = default_config(nd, threshold_mode, t_transient, epsilon, constants=tc)
+    funcs = build_functions(nd, dt, method)
+    gain, info = estimate_gain(nd)
+    files: dict[str, bytes] = dict(_generate_casadi(funcs))
+    files["smo_design.h"] = _design_header(nd, dt, method, cfg).encode()
+    values = _readme_values(nd, dt, method, cfg, info, tc)
+    for name in TEMPLATE_FILES:
+        files[name] = _fill(_template(name), values).encode()
+    if example:
+        files["example_input.csv"] = _csv(nd, example_recording(nd, dt)).encode()
+    step = funcs["smo_gen_step"]
+    L = layout(nd)
+    summary = {
+        "design": {"order": list(nd.order), "h": nd.h, "witness": list(nd.transformed.witness),
+                   "channels": _channel_names(nd), "y_tilde": list(nd.model.outputs),
+                   "x_tilde": list(nd.model.states)},
+        "dt": _r(dt), "method": method,
+        "dims": {"p": L.p, "h": L.h, "n": L.n, "n_tilde": L.n_tilde, "n_delta": L.n_delta, "ns": L.ns,
+                 "nev": L.nev, "npar": L.npar},
+        "work": {nm: {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()), "sz_iw": int(f.sz_iw()),
+                      "sz_w": int(f.sz_w()), "n_instructions": int(f.n_instructions())}
+                 for nm, f in funcs.items()},
+        "default_config": {"rho": _rl(cfg.rho), "ratio": _rl(cfg.ratio), "t_bar": _rl(cfg.t_bar),
+                           "epsilon": _r(cfg.epsilon), "t_transient": _r(cfg.t_transient),
+                           "threshold_mode": cfg.threshold_mode},
+        "threshold_constants": {"e2_bar0": _rl(tc.e2_bar0), "e2dot_bar": _rl(tc.e2dot_bar),
+                                "e2dot_under": _rl(tc.e2dot_under), "t_bar_printed": _rl(tc.t_bar),
+                                "e1_tilde": _rl(tc.e1_tilde), "horizon": _r(tc.horizon),
+                                "errata": list(tc.errata)},
+        "estimate": {"gain_minus_G_pinv": _rl(gain), "G": _rl(info["G"]), "G_pinv_form": _rl(info["G_pinv_form"]),
+                     "forms_agree": info["forms_agree"], "rank": info["rank"], "rank_needed": info["rank_needed"]},
+        "errata": list(ERRATA),
+        "n_steps_example": int(round(_EXAMPLE["t_end"] / dt)) if example else 0,
+        "step_count_nodes": int(step.n_nodes()),
+    }
+    files["design.json"] = dumps_json(summary).encode()
+    summary["files"] = {nm: hashlib.sha256(b).hexdigest() for nm, b in sorted(files.items())}
+    for nm, data in sorted(files.items()):
+        atomic_write_bytes(out / nm, data)
+    return summary

@@ -1,0 +1,337 @@
+"""The observer and detector of car i as CasADi SX functions, ready for code generation.
+
+Symbols (paper -> code): A11..A22, B1, B2, A12, A22^s (``A22s``), A22^{-s} = A22 - A22^s, c, c2,
+A_f, A_nu, rho, nu, nu_fil, x_T = [x1; x2] = T x (``xhat``), z (input filter of Sec. II-C),
+Delta_hat (``estimate``), thm:threshold's nu_bar_fil (``thr_hi``) and its mirror image (``thr_lo``).
+
+One call of ``smo_gen_step`` advances everything by one sample of length ``dt``:
+
+1. y = [y1; z] with [y1; y2] = T_y y~_meas (the raw attacked measurements, in y~ order);
+2. e_y = xhat2 + c - y,  nu = -rho sgn(e_y)  (sgn(0) = 0, as eq. (SMO)), or -rho sat(e_y/epsilon);
+3. the event logic of `thm:threshold` per channel (below) and the alarm;
+4. the attack estimate Delta_hat = -G^+ nu_fil (erratum ``thm:attack_est/sign``, see
+   :func:`estimate_gain`);
+5. the continuous states s = [z; xhat; nu_fil] integrated over [t_k, t_k + dt] by explicit Euler or
+   RK4 with u_a, y~_meas and nu held (zero-order hold):
+   dz/dt = A_f (z - y2);  dxhat/dt = A xhat + B [u_a; c2] - [A12; A22^{-s}] e_y + [0; nu]
+   (eq. (SMO)); dnu_fil/dt = A_nu (nu_fil - nu) (eq. (EOI)).  e_y is re-evaluated in each RK4 stage
+   (it is linear in s); nu is the sample's.
+
+Every output describes the instant t_k = k dt (the state before the update), so the alarm at t_k
+compares nu_fil(t_k) with the threshold valid at t_k.
+
+Threshold event logic (`thm:threshold`), channel j.  An event is a change of the sign of nu_j
+(zeros do not count: the last non-zero sign is kept).  When nu_j turns positive at t_{2k} after a
+negative period of length t_- (measured, in samples times dt), with ratio r = e2dot_bar / e2dot_under,
+t_+ = r t_-, t~ = t_- + t_+, a = A_nu,jj < 0::
+
+    nu_bar_fil0(t_{2k}) = e^{a t~} base + (1 - 2 e^{a t_+} + e^{a t~}) rho      (the printed form)
+    nu_bar_fil(t_{2k})  = e^{a t_bar} nu_bar_fil0(t_{2k}) + (1 - e^{a t_bar}) rho
+
+``base`` is nu_bar_fil(t_{2k-2}) as printed (mode 0, "printed") or nu_bar_fil0(t_{2k-2}) (mode 1,
+"once": the band-crossing margin t_bar applied once, not compounded every cycle; see
+``THRESHOLD_MODES``).  The lower threshold is the same construction with the roles of the signs
+exchanged: updated when nu_j turns negative after a positive period t_+ (measured), with the worst
+negative period t_- = r t_+, and the mirrored values (-rho in place of rho).  Both start at +-rho
+(|nu_fil| <= rho always holds when |nu_fil(0)| <= rho).  A ratio of +inf (e2dot_under <= 0: no
+sliding guarantee) gives the vacuous threshold +-rho on that channel.  The alarm of channel j is
+nu_fil_j > thr_hi_j or nu_fil_j < thr_lo_j, raised only for t_k >= t_transient.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from designer.errors import ParameterError
+from designer.numeric import NumericDesign
+
+__all__ = ["Layout", "layout", "build_functions", "estimate_gain", "initial_guess_matrix",
+           "THRESHOLD_MODES", "METHODS", "STEP_INPUTS", "STEP_OUTPUTS", "FUNCTION_NAMES"]
+
+#: integration schemes of the continuous states
+METHODS = ("euler", "rk4")
+
+#: threshold recursion of `thm:threshold`: name -> code in the parameter vector
+THRESHOLD_MODES = {"printed": 0, "once": 1}
+
+#: names of the generated C functions (prefixed so they never clash with the hand-written API)
+FUNCTION_NAMES = ("smo_gen_step", "smo_gen_init", "smo_gen_guess")
+
+STEP_INPUTS = ("s", "ev", "u_a", "y_meas", "par")
+STEP_OUTPUTS = ("s_next", "ev_next", "t", "y", "e_y", "nu", "nu_fil", "thr_hi", "thr_lo",
+                "estimate", "alarm", "xhat")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Sizes and slices of the vectors the generated functions exchange.
+
+    s   = [z (h); xhat = x_T (n); nu_fil (p)]                     continuous states
+    ev  = [k; last_sign (p); k_start (p); thr_hi0 (p); thr_lo0 (p); thr_hi (p); thr_lo (p)]
+    par = [rho (p); ratio (p); t_bar (p); epsilon; t_transient; mode]
+    """
+
+    p: int  #: outputs y = [y1; z]
+    h: int  #: filtered outputs z
+    n: int  #: extended state x_T = [x1; x2]
+    n_tilde: int  #: physical state x~
+    n_delta: int  #: attack vector Delta = [Delta u; Delta y2] (1 + h)
+    n_u: int = 2  #: received inputs u_a = [u_{i-1,a}; u_i]
+
+    @property
+    def ns(self) -> int:
+        """Length of s."""
+        return self.h + self.n + self.p
+
+    @property
+    def nev(self) -> int:
+        """Length of ev."""
+        return 1 + 6 * self.p
+
+    @property
+    def npar(self) -> int:
+        """Length of par."""
+        return 3 * self.p + 3
+
+    def s_slices(self) -> dict[str, slice]:
+        """z, xhat, nu_fil inside s."""
+        h, n, p = self.h, self.n, self.p
+        return {"z": slice(0, h), "xhat": slice(h, h + n), "nu_fil": slice(h + n, h + n + p)}
+
+    def ev_slices(self) -> dict[str, slice]:
+        """k, last_sign, k_start, thr_hi0, thr_lo0, thr_hi, thr_lo inside ev."""
+        p = self.p
+        names = ("last_sign", "k_start", "thr_hi0", "thr_lo0", "thr_hi", "thr_lo")
+        out = {"k": slice(0, 1)}
+        out.update({nm: slice(1 + i * p, 1 + (i + 1) * p) for i, nm in enumerate(names)})
+        return out
+
+    def par_slices(self) -> dict[str, slice]:
+        """rho, ratio, t_bar, epsilon, t_transient, mode inside par."""
+        p = self.p
+        return {"rho": slice(0, p), "ratio": slice(p, 2 * p), "t_bar": slice(2 * p, 3 * p),
+                "epsilon": slice(3 * p, 3 * p + 1), "t_transient": slice(3 * p + 1, 3 * p + 2),
+                "mode": slice(3 * p + 2, 3 * p + 3)}
+
+
+def layout(nd: NumericDesign) -> Layout:
+    """The :class:`Layout` of a numeric design."""
+    return Layout(p=nd.p, h=nd.h, n=nd.n, n_tilde=nd.model.n0, n_delta=1 + nd.h)
+
+
+def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, dict]:
+    """The gain of the attack estimate Delta_hat = -G^+ nu_fil, and how G was formed.
+
+    G = A21 A11^+ F1 - F2 (`thm:attack_est`).  Erratum ``thm:attack_est/sign``: in sliding
+    (e_y = 0, noiseless, Delta_y1 = 0) eq. (SMO_err_dyn) gives nu_eq = -A21 e1 + F2 Delta + E2 eta
+    and de1/dt = A11 e1 - E1 eta - F1 Delta gives e1 -> +A11^{-1} (F1 Delta + E1 eta) on the
+    modes driven by F1, so nu_fil -> -G Delta (+ eta terms) and the estimate is -G^+ nu_fil (the
+    paper prints +G^+ nu_fil and e1 -> -A11^+ (...)).
+
+    A11 may be singular (the chosen design: integrators of p_{i-1}, p_i, v_i).  The final value of
+    e1 under a constant F1 Delta is then A11^{-1} restricted to the controllable subspace of
+    (A11, F1), not A11^+ in general (erratum ``thm:attack_est/pinv``).  G is formed from that final
+    value (``info["G_source"] == "final_value"``) and compared with the printed A11^+ form.
+
+    Returns
+    -------
+    gain : (1+h, p) array, -G^+
+    info : dict with G, G_pinv_form, rank, whether the two forms agree (relative ``rtol``)
+    """
+    A11, A21, F1, F2 = nd.A11, nd.A21, nd.F1, nd.F2
+    n1 = A11.shape[0]
+    G_pinv = A21 @ np.linalg.pinv(A11) @ F1 - F2
+    # controllable subspace of (A11, F1): orthonormal basis of the Krylov matrix
+    K = np.hstack([np.linalg.matrix_power(A11, i) @ F1 for i in range(max(n1, 1))]) if n1 else np.zeros((0, 0))
+    if K.size:
+        U, sv, _ = np.linalg.svd(K)
+        r = int(np.sum(sv > rtol * max(1.0, sv[0] if sv.size else 0.0)))
+        V = U[:, :r]
+    else:
+        V = np.zeros((n1, 0))
+    if V.shape[1]:
+        Ac = V.T @ A11 @ V
+        Fc = V.T @ F1
+        eig = np.linalg.eigvals(Ac)
+        if np.any(eig.real >= 0):
+            raise ParameterError(f"the modes of A11 driven by F1 are not all stable (ass:polesF fails): "
+                                 f"eigenvalues {np.sort_complex(eig).tolist()}; no final value for e1")
+        e1_map = V @ np.linalg.solve(Ac, Fc)
+    else:
+        e1_map = np.zeros_like(F1)
+    G = A21 @ e1_map - F2
+    agree = bool(np.allclose(G, G_pinv, rtol=rtol, atol=rtol * max(1.0, float(np.abs(G).max(initial=0)))))
+    rank = int(np.linalg.matrix_rank(G))
+    info = {"G": G, "G_pinv_form": G_pinv, "forms_agree": agree, "rank": rank, "rank_needed": 1 + nd.h,
+            "G_source": "final_value"}
+    return -np.linalg.pinv(G), info
+
+
+def initial_guess_matrix(nd: NumericDesign) -> np.ndarray:
+    """C~^+ : the minimum-norm x~ that reproduces a measurement y~ - c~ (for ``smo_gen_guess``)."""
+    from designer.numeric import _f
+
+    return np.linalg.pinv(_f(nd.model.C))
+
+
+def _c_tilde(nd: NumericDesign) -> np.ndarray:
+    from designer.model import parameter_values
+    from designer.numeric import _f
+    import sympy as sp
+
+    return _f(sp.Matrix(nd.model.c).subs(parameter_values(nd.model, nd.params))).reshape(-1)
+
+
+def _dm(M: np.ndarray) -> ca.DM:
+    return ca.DM(np.asarray(M, dtype=float))
+
+
+def build_functions(nd: NumericDesign, dt: float, method: str = "rk4") -> dict[str, ca.Function]:
+    """The three SX functions that are code-generated.
+
+    Parameters
+    ----------
+    nd : NumericDesign
+    dt : float
+        Sample time [s], > 0 and finite.
+    method : "euler" or "rk4"
+
+    Returns
+    -------
+    dict name -> casadi.Function
+        ``smo_gen_step(s, ev, u_a, y_meas, par) -> (s_next, ev_next, t, y, e_y, nu, nu_fil, thr_hi,
+        thr_lo, estimate, alarm, xhat)``;
+        ``smo_gen_init(xt0, z0, par) -> (s0, ev0)``: x_T(0) = T [x~(0); z(0)], nu_fil(0) = 0,
+        thresholds +-rho;
+        ``smo_gen_guess(y_meas) -> (xt0, z0)``: x~(0) = C~^+ (y~ - c~), z(0) = y2.
+    """
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
+    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be a finite number > 0 s; got {dt!r}")
+    dt = float(dt)
+    L = layout(nd)
+    p, h, n = L.p, L.h, L.n
+    order = [j - 1 for j in nd.order]
+    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
+    B = np.vstack([nd.B1, nd.B2])
+    Lgain = np.vstack([nd.A12, nd.A22 - nd.A22s])  # gain of e_y in eq. (SMO)
+    a_nu = np.diag(nd.A_nu)
+    if np.any(a_nu >= 0):
+        raise ParameterError(f"A_nu must be negative definite (eq. (EOI)); got diagonal {a_nu.tolist()}")
+    gain, _ = estimate_gain(nd)
+
+    s = ca.SX.sym("s", L.ns)
+    ev = ca.SX.sym("ev", L.nev)
+    u_a = ca.SX.sym("u_a", 2)
+    y_meas = ca.SX.sym("y_meas", p)
+    par = ca.SX.sym("par", L.npar)
+    ss, es, ps = L.s_slices(), L.ev_slices(), L.par_slices()
+    rho = par[ps["rho"]]
+    ratio = par[ps["ratio"]]
+    t_bar = par[ps["t_bar"]]
+    eps = par[ps["epsilon"]][0]
+    t_tr = par[ps["t_transient"]][0]
+    mode = par[ps["mode"]][0]
+
+    y_ord = ca.vertcat(*[y_meas[j] for j in order])
+    y1m = y_ord[: p - h]
+    y2m = y_ord[p - h:]
+    u = ca.vertcat(u_a, _dm(nd.c2.reshape(-1, 1))) if h else u_a
+    c = _dm(nd.c.reshape(-1, 1))
+
+    def outputs_of(sv):
+        z = sv[ss["z"]]
+        xhat = sv[ss["xhat"]]
+        y = ca.vertcat(y1m, z)
+        e_y = xhat[n - p:] + c - y
+        return z, xhat, y, e_y
+
+    z0, xhat0, y0, e_y0 = outputs_of(s)
+    nf0 = s[ss["nu_fil"]]
+    eps_safe = ca.if_else(eps > 0, eps, 1.0)
+    sat = ca.fmin(ca.fmax(e_y0 / eps_safe, -1.0), 1.0)
+    nu = -rho * ca.if_else(eps > 0, sat, ca.sign(e_y0))
+
+    def f(sv):
+        z, xhat, _, e_y = outputs_of(sv)
+        nf = sv[ss["nu_fil"]]
+        dz = ca.mtimes(_dm(nd.A_f), z - y2m) if h else ca.SX(0, 1)
+        dx = ca.mtimes(_dm(A), xhat) + ca.mtimes(_dm(B), u) - ca.mtimes(_dm(Lgain), e_y) \
+            + ca.vertcat(ca.SX.zeros(n - p), nu)
+        dnf = _dm(a_nu.reshape(-1, 1)) * (nf - nu)
+        return ca.vertcat(dz, dx, dnf)
+
+    if method == "euler":
+        s_next = s + dt * f(s)
+    else:
+        k1 = f(s)
+        k2 = f(s + (dt / 2) * k1)
+        k3 = f(s + (dt / 2) * k2)
+        k4 = f(s + dt * k3)
+        s_next = s + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    # --- event logic of thm:threshold, per channel ----------------------------------------------
+    k = ev[0]
+    last = ev[es["last_sign"]]
+    kst = ev[es["k_start"]]
+    hi0, lo0 = ev[es["thr_hi0"]], ev[es["thr_lo0"]]
+    hi, lo = ev[es["thr_hi"]], ev[es["thr_lo"]]
+    new = {nm: [] for nm in ("last", "kst", "hi0", "lo0", "hi", "lo")}
+    for j in range(p):
+        sg = ca.sign(nu[j])
+        changed = ca.logic_and(sg != 0, sg != last[j])
+        flip = ca.logic_and(changed, last[j] != 0)
+        to_pos = ca.logic_and(flip, sg > 0)
+        to_neg = ca.logic_and(flip, sg < 0)
+        d = (k - kst[j]) * dt  # length of the period that just ended
+        tw = ratio[j] * d  # worst-case length of the coming period of the opposite sign
+        tt = d + tw
+        a = float(a_nu[j])
+        e_tt = ca.exp(a * tt)
+        e_tw = ca.exp(a * tw)
+        e_b = ca.exp(a * t_bar[j])
+        K = (1 - 2 * e_tw + e_tt) * rho[j]
+        base_hi = ca.if_else(mode == 0, hi[j], hi0[j])
+        base_lo = ca.if_else(mode == 0, lo[j], lo0[j])
+        hi0_new = e_tt * base_hi + K
+        lo0_new = e_tt * base_lo - K
+        hi_new = e_b * hi0_new + (1 - e_b) * rho[j]
+        lo_new = e_b * lo0_new - (1 - e_b) * rho[j]
+        new["hi0"].append(ca.if_else(to_pos, hi0_new, hi0[j]))
+        new["hi"].append(ca.if_else(to_pos, hi_new, hi[j]))
+        new["lo0"].append(ca.if_else(to_neg, lo0_new, lo0[j]))
+        new["lo"].append(ca.if_else(to_neg, lo_new, lo[j]))
+        new["last"].append(ca.if_else(changed, sg, last[j]))
+        new["kst"].append(ca.if_else(changed, k, kst[j]))
+    thr_hi = ca.vertcat(*new["hi"])
+    thr_lo = ca.vertcat(*new["lo"])
+    ev_next = ca.vertcat(k + 1, ca.vertcat(*new["last"]), ca.vertcat(*new["kst"]), ca.vertcat(*new["hi0"]),
+                         ca.vertcat(*new["lo0"]), thr_hi, thr_lo)
+    t = k * dt
+    active = t >= t_tr
+    alarm = ca.vertcat(*[ca.logic_and(active, ca.logic_or(nf0[j] > thr_hi[j], nf0[j] < thr_lo[j]))
+                         for j in range(p)])
+    estimate = ca.mtimes(_dm(gain), nf0)
+
+    step = ca.Function("smo_gen_step", [s, ev, u_a, y_meas, par],
+                       [s_next, ev_next, t, y0, e_y0, nu, nf0, thr_hi, thr_lo, estimate, alarm, xhat0],
+                       list(STEP_INPUTS), list(STEP_OUTPUTS))
+
+    xt0 = ca.SX.sym("xt0", L.n_tilde)
+    zz0 = ca.SX.sym("z0", h)
+    par0 = ca.SX.sym("par", L.npar)
+    rho0 = par0[ps["rho"]]
+    s_init = ca.vertcat(zz0, ca.mtimes(_dm(nd.T), ca.vertcat(xt0, zz0)), ca.SX.zeros(p))
+    ev_init = ca.vertcat(ca.SX(0), ca.SX.zeros(p), ca.SX.zeros(p), rho0, -rho0, rho0, -rho0)
+    init = ca.Function("smo_gen_init", [xt0, zz0, par0], [s_init, ev_init], ["xt0", "z0", "par"], ["s0", "ev0"])
+
+    ym = ca.SX.sym("y_meas", p)
+    Cp = initial_guess_matrix(nd)
+    xt_guess = ca.mtimes(_dm(Cp), ym - _dm(_c_tilde(nd).reshape(-1, 1)))
+    z_guess = ca.vertcat(*[ym[j] for j in order[p - h:]]) if h else ca.SX(0, 1)
+    guess = ca.Function("smo_gen_guess", [ym], [xt_guess, z_guess], ["y_meas"], ["xt0", "z0"])
+    return {"smo_gen_step": step, "smo_gen_init": init, "smo_gen_guess": guess}
