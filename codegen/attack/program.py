@@ -1,0 +1,397 @@
+"""Worst-case undetected attacks: one linear program per event sample, in cvxpy, solved by Clarabel.
+
+Symbols: Delta = [Delta_u; Delta_y2], Delta_y1, nu_eq, nu_fil (EOI), rho, Delta_bar, nu_bar_inf (the
+threshold envelope of :mod:`codegen.attack.envelope`); gap and rel_speed are the true ones.
+
+Formulation (exact at the samples of the ZOH model of :mod:`codegen.attack.model`)
+-----------------------------------------------------------------------------------
+Variables: the states X_0..X_N and the held inputs w_0..w_{N-1} of the attack generator of one class.
+Constraints, for every sample j up to the event sample k (right and left limits where the signal jumps):
+
+* X_0 = healthy state at the attack start, X_{j+1} = Ad X_j + Bd w_j;
+* |Delta_u| <= Delta_u_bar, |Delta_y~(i)| <= Delta_y_bar(i) (ass:bound) at every sample of the horizon;
+* |nu_fil_j| <= f_thr nu_bar_inf                  (undetected: below the threshold);
+* |nu_eq_j| <= f_slide rho                          (the observer keeps sliding, so nu_eq is the EOI's input).
+
+Harm, two convex versions (the minimum over samples of the gap is concave in the attack, so the
+program is solved for each candidate event sample k and the best k is kept -- exact over the grid):
+
+* ``min_gap``:  minimise gap_k;
+* ``crash_speed``: maximise the closing speed -rel_speed_k subject to gap_j >= 0 for j < k and
+  gap_k <= 0 (k is the first sample at or past contact).  Only k with min_gap(k) <= 0 are tried.
+
+The status of each solve must be in :data:`ACCEPTED`; the solution is re-simulated with numpy and every
+constraint re-checked (tolerances :data:`VERIFY_RTOL`, :data:`VERIFY_ATOL`), else
+:class:`~designer.errors.SolverFailed`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import warnings
+
+import cvxpy as cp
+import numpy as np
+
+from designer.errors import ParameterError, SolverFailed
+from designer.numeric import NumericDesign
+
+from .model import CLASSES, Discrete, build_model, discretise
+
+__all__ = ["ProgramSpec", "Solution", "ClassResult", "AttackPrograms", "solve_class", "ACCEPTED",
+           "VERIFY_RTOL", "VERIFY_ATOL", "attack_bounds", "CLARABEL_ATTEMPTS", "healthy_start"]
+
+#: solver statuses accepted as a solution (anything else raises SolverFailed)
+ACCEPTED = frozenset({cp.OPTIMAL})
+#: statuses accepted for a crash program (no crash possible at that sample)
+ACCEPTED_CRASH = frozenset({cp.OPTIMAL, cp.INFEASIBLE})
+#: Clarabel settings tried in turn: the defaults, then a larger static regularisation (the stealthy
+#: programs are degenerate -- nu_eq is nearly independent of the attack -- and the default
+#: factorisation can stall at NumericalError a few digits short of the optimum), then no equilibration
+CLARABEL_ATTEMPTS = ({}, {"static_regularization_constant": 1e-7}, {"equilibrate_enable": False})
+#: re-verification: a constraint g <= b counts as satisfied if g - b <= VERIFY_ATOL + VERIFY_RTOL |b|
+VERIFY_RTOL = 1e-6
+VERIFY_ATOL = 1e-6
+#: bound used for constraints switched off after the event sample
+_OFF = 1e4
+
+
+@dataclass(frozen=True)
+class ProgramSpec:
+    """Settings of the attack programs of one class.
+
+    Attributes
+    ----------
+    cls : attack class (quantifiable, stealthy, nonstealthy)
+    horizon : length [s] of the attack window
+    dt : program step [s] (exact ZOH)
+    start : time [s] the attack starts (healthy before)
+    slide_fraction : |nu_eq| <= slide_fraction * rho keeps the observer sliding
+    threshold_fraction : |nu_fil| <= threshold_fraction * nu_bar_inf (1 = the envelope itself)
+    sweep : spacing [s] of the coarse grid of event samples
+    """
+
+    cls: str
+    horizon: float = 20.0
+    dt: float = 0.1
+    start: float = 5.0
+    slide_fraction: float = 0.9
+    threshold_fraction: float = 1.0
+    sweep: float = 2.0
+
+    def __post_init__(self):
+        if self.cls not in CLASSES:
+            raise ParameterError(f"attack class must be one of {list(CLASSES)}; got {self.cls!r}")
+        for key in ("horizon", "dt", "sweep"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ParameterError(f"{key} must be a finite number > 0 s; got {v!r}")
+        if not (np.isfinite(self.start) and self.start >= 0):
+            raise ParameterError(f"start must be a finite number >= 0 s; got {self.start!r}")
+        for key in ("slide_fraction", "threshold_fraction"):
+            v = getattr(self, key)
+            if not (np.isfinite(v) and 0 < v <= 1):
+                raise ParameterError(f"{key} must be in (0, 1]; got {v!r}")
+        if self.dt > self.horizon:
+            raise ParameterError(f"dt = {self.dt!r} s must not exceed the horizon {self.horizon!r} s")
+        for key in ("horizon", "start", "sweep"):
+            ratio = getattr(self, key) / self.dt
+            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+                raise ParameterError(f"{key} = {getattr(self, key)!r} s must be a multiple of dt = {self.dt!r} s")
+
+    @property
+    def N(self) -> int:
+        """Number of program steps."""
+        return int(round(self.horizon / self.dt))
+
+    @property
+    def k_start(self) -> int:
+        """Samples of healthy run before the attack."""
+        return int(round(self.start / self.dt))
+
+
+def attack_bounds(nd: NumericDesign) -> np.ndarray:
+    """[Delta_u_bar, Delta_y_bar(1..p)] in y~ order (ass:bound)."""
+    P = nd.params
+    return np.array([P.Delta_u_bar, *P.Delta_y_bar], dtype=float)
+
+
+@dataclass
+class Solution:
+    """One solved program: the event sample, the attack inputs, the states, the verification."""
+
+    objective: str  #: "min_gap" or "crash_speed"
+    k: int  #: event sample (0..N) counted from the attack start
+    value: float  #: gap_k [m] (min_gap) or closing speed v_i - v_{i-1} at k [m/s] (crash_speed)
+    status: str
+    W: np.ndarray  #: (N, nw) held inputs
+    X: np.ndarray  #: (N+1, nx) re-simulated states
+    verification: dict
+
+
+@dataclass
+class ClassResult:
+    """The outcome of the programs of one class."""
+
+    spec: ProgramSpec
+    threshold: np.ndarray  #: (p,) nu_bar_inf used (y order), before threshold_fraction
+    disc: Discrete
+    X_start: np.ndarray
+    min_gap: Solution  #: best min-gap program over the grid
+    crash: Solution | None  #: best crash-speed program (None: no crash possible in the horizon)
+    first_crash_k: int | None  #: earliest event sample with min gap <= 0 found
+    sweep: list = field(default_factory=list)  #: [(objective, k, status, value)]
+
+    @property
+    def best(self) -> Solution:
+        """The crash-speed optimum when a crash is possible, else the min-gap optimum."""
+        return self.crash if self.crash is not None else self.min_gap
+
+
+class AttackPrograms:
+    """The two parametrised LPs of one class (compiled once, re-solved for each event sample k)."""
+
+    def __init__(self, disc: Discrete, X_start: np.ndarray, spec: ProgramSpec, threshold: np.ndarray):
+        m = disc.model
+        nd = m.nd
+        N, nx, nw, p = spec.N, m.nx, m.nw, nd.p
+        self.disc, self.spec, self.N = disc, spec, N
+        self.thr = np.asarray(threshold, float) * spec.threshold_fraction
+        self.slide = spec.slide_fraction * nd.rho
+        self.bars = attack_bounds(nd)
+        self.X_start = np.asarray(X_start, float)
+        X = cp.Variable((N + 1, nx), name="X")
+        W = cp.Variable((N, nw), name="w")
+        self.X, self.W = X, W
+
+        def out(name, Xs):
+            C, D = m.outputs[name]
+            return Xs @ C.T + W @ D.T
+
+        cons = [X[0] == self.X_start, X[1:] == X[:-1] @ disc.Ad.T + W @ disc.Bd.T]
+        for Xs in (X[:-1], X[1:]):
+            a = out("attack", Xs)
+            cons += [a <= self.bars[None, :], -a <= self.bars[None, :]]
+        self.Thr = cp.Parameter((N + 1, p), nonneg=True, name="threshold")
+        self.Slide = cp.Parameter((N, p), nonneg=True, name="slide")
+        nu = X @ m.outputs["nu_fil"][0].T
+        cons += [nu <= self.Thr, -nu <= self.Thr]
+        for Xs in (X[:-1], X[1:]):
+            q = out("nu_eq", Xs)
+            cons += [q <= self.Slide, -q <= self.Slide]
+        gap = (X @ m.outputs["gap"][0].T)[:, 0]
+        rel = (X @ m.outputs["rel_speed"][0].T)[:, 0]
+        self.c = cp.Parameter(N + 1, name="select")
+        self.mask = cp.Parameter(N + 1, nonneg=True, name="before")
+        self.p_gap = cp.Problem(cp.Minimize(self.c @ gap), cons)
+        self.p_crash = cp.Problem(cp.Minimize(self.c @ rel),
+                                  cons + [cp.multiply(self.mask, gap) >= 0, self.c @ gap <= 0])
+
+    def _set(self, k: int) -> None:
+        N, p = self.N, self.thr.size
+        if not 1 <= k <= N:
+            raise ParameterError(f"event sample k must be in 1..{N}; got {k}")
+        T = np.full((N + 1, p), _OFF)
+        T[: k + 1] = self.thr
+        S = np.full((N, p), _OFF)
+        S[:k] = self.slide
+        self.Thr.value = T
+        self.Slide.value = S
+        c = np.zeros(N + 1)
+        c[k] = 1.0
+        self.c.value = c
+        mask = np.zeros(N + 1)
+        mask[:k] = 1.0
+        self.mask.value = mask
+
+    def solve(self, objective: str, k: int) -> Solution | None:
+        """Solve the ``min_gap`` or ``crash_speed`` program for event sample k.
+
+        Returns None for an infeasible crash program (no crash at k).
+
+        Raises
+        ------
+        SolverFailed
+            Status outside the accepted set, or the re-verification fails.
+        """
+        self._set(k)
+        prob = self.p_gap if objective == "min_gap" else self.p_crash
+        accepted = ACCEPTED if objective == "min_gap" else ACCEPTED_CRASH
+        tried = []
+        for settings in CLARABEL_ATTEMPTS:
+            try:
+                with warnings.catch_warnings():  # the status is checked explicitly below
+                    warnings.simplefilter("ignore", UserWarning)
+                    prob.solve(solver=cp.CLARABEL, **settings)
+            except cp.error.SolverError as exc:
+                tried.append((settings, f"SolverError: {exc}"))
+                continue
+            tried.append((settings, prob.status))
+            if prob.status in accepted:
+                break
+        else:
+            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: no Clarabel attempt returned a status in "
+                               f"{sorted(accepted)}: {tried}")
+        if prob.status == cp.INFEASIBLE:
+            return None
+        W = np.asarray(self.W.value, float)
+        X, ver = self.verify(W, k, objective)
+        val = X[k] @ self.disc.model.outputs["gap" if objective == "min_gap" else "rel_speed"][0][0]
+        if objective == "crash_speed":
+            val = -val
+        solver_val = prob.value if objective == "min_gap" else -prob.value
+        ver["objective_solver"] = float(solver_val)
+        ver["clarabel_settings"] = dict(tried[-1][0])
+        if abs(val - solver_val) > VERIFY_ATOL + VERIFY_RTOL * max(1.0, abs(val)) * 10:
+            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: status {prob.status!r} but the "
+                               f"re-simulated objective {val!r} differs from the solver's {solver_val!r}")
+        return Solution(objective, k, float(val), prob.status, W, X, ver)
+
+    def verify(self, W: np.ndarray, k: int, objective: str) -> tuple[np.ndarray, dict]:
+        """Re-simulate W with numpy and recompute every constraint's worst violation up to sample k.
+
+        Raises
+        ------
+        SolverFailed
+            If any violation exceeds VERIFY_ATOL + VERIFY_RTOL |bound|.
+        """
+        m = self.disc.model
+        X = self.disc.simulate(self.X_start, W)
+        rows = {}
+
+        def check(name, val, bound):
+            excess = np.abs(val) - bound
+            worst = float(np.max(excess - VERIFY_RTOL * np.abs(bound))) if val.size else -np.inf
+            rows[name] = float(np.max(excess)) if val.size else None
+            return worst <= VERIFY_ATOL
+
+        ok = True
+        for lim, Xs in (("right", X[:-1]), ("left", X[1:])):
+            ok &= check(f"attack_{lim}", m.out("attack", Xs, W), self.bars[None, :])
+            ok &= check(f"nu_eq_{lim}", m.out("nu_eq", Xs, W)[:k], self.slide[None, :])
+        nu = X[: k + 1] @ m.outputs["nu_fil"][0].T
+        ok &= check("nu_fil", nu, self.thr[None, :])
+        gap = X @ m.outputs["gap"][0][0]
+        if objective == "crash_speed":
+            rows["gap_before"] = float(np.max(-gap[:k])) if k else None
+            rows["gap_at"] = float(gap[k])
+            ok &= (rows["gap_before"] is None or rows["gap_before"] <= VERIFY_ATOL) and gap[k] <= VERIFY_ATOL
+        margin = self.thr[None, :] - np.abs(nu)
+        ver = {"max_excess": rows, "passed": bool(ok),
+               "threshold_margin_min": [float(x) for x in margin.min(axis=0)],
+               "rtol": VERIFY_RTOL, "atol": VERIFY_ATOL}
+        if not ok:
+            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: solver reported optimal but the "
+                               f"re-simulated solution violates constraints: {rows}")
+        return X, ver
+
+
+def healthy_start(disc: Discrete, spec: ProgramSpec) -> np.ndarray:
+    """The state at the attack start after a healthy (w = 0) run from Table 1's initial state."""
+    W0 = np.zeros((spec.k_start, disc.model.nw))
+    return disc.simulate(disc.model.X0, W0)[-1]
+
+
+def _grid(N: int, step: int) -> list[int]:
+    ks = list(range(step, N + 1, step))
+    if not ks or ks[-1] != N:
+        ks.append(N)
+    return ks
+
+
+def _refine(evaluate, kb: int, step: int, lo: int, hi: int, better) -> int:
+    """Local search at sample resolution around grid sample ``kb``: halve the spacing, move to the
+    best of kb - s, kb, kb + s (within [lo, hi]) until s = 1.  Returns the best sample found."""
+    s = step
+    while s > 1:
+        s = (s + 1) // 2
+        for k in (kb - s, kb + s):
+            if lo <= k <= hi and better(evaluate(k), evaluate(kb)):
+                kb = k
+    return kb
+
+
+def solve_class(nd: NumericDesign, spec: ProgramSpec, threshold: np.ndarray, progress=None) -> ClassResult:
+    """Solve the programs of one class over a grid of event samples and keep the worst case.
+
+    Parameters
+    ----------
+    nd : the numeric design (chosen design of Sec. V by default)
+    spec : ProgramSpec
+    threshold : (p,) threshold envelope nu_bar_inf (y order)
+    progress : optional callable(str) for progress messages
+
+    Notes
+    -----
+    1. ``min_gap`` on the grid of event samples (spacing ``spec.sweep``) in increasing order, stopping
+       at the first grid sample where a crash (gap <= 0) is possible.  Without a crash, the best grid
+       sample is refined by a local search at sample resolution (:func:`_refine`): harm = min gap.
+    2. With a crash: the first crash sample is located by bisection between the last grid sample
+       without and the first with a crash (assumes min_gap(k) changes sign once there), then
+       ``crash_speed`` is solved on the grid from it to the horizon and refined locally: harm = the
+       largest closing speed at contact.  The grid and local search make the result the best over the
+       samples visited (a valid attack; a lower bound on the worst case over all k).
+    """
+    say = progress or (lambda s: None)
+    model = build_model(nd, spec.cls)
+    disc = discretise(model, spec.dt)
+    X_start = healthy_start(disc, spec)
+    progs = AttackPrograms(disc, X_start, spec, threshold)
+    N = spec.N
+    step = max(1, int(round(spec.sweep / spec.dt)))
+    sweep = []
+    gap_sols: dict[int, Solution] = {}
+
+    def gap_at(k):
+        if k not in gap_sols:
+            gap_sols[k] = progs.solve("min_gap", k)
+            sweep.append(("min_gap", k, gap_sols[k].status, gap_sols[k].value))
+        return gap_sols[k]
+
+    grid = _grid(N, step)
+    first = None
+    for k in grid:
+        if gap_at(k).value <= 0:
+            first = k
+            break
+    if first is None:
+        kb = min(grid, key=lambda k: gap_sols[k].value)
+        kb = _refine(gap_at, kb, step, 1, N, lambda a, b: a.value < b.value)
+        say(f"{spec.cls}: no crash within the horizon; min gap {gap_sols[kb].value:.4g} m")
+        return ClassResult(spec, np.asarray(threshold, float), disc, X_start, gap_sols[kb], None, None, sweep)
+    lo = max([k for k in grid if k < first] or [0])
+    hi = first
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if gap_at(mid).value <= 0:
+            hi = mid
+        else:
+            lo = mid
+    first = hi
+    say(f"{spec.cls}: first possible crash at {first * spec.dt:.4g} s after the attack start")
+    crash_sols: dict[int, Solution | None] = {}
+
+    def crash_at(k):
+        if k not in crash_sols:
+            crash_sols[k] = progs.solve("crash_speed", k)
+            s = crash_sols[k]
+            sweep.append(("crash_speed", k, "infeasible" if s is None else s.status,
+                          None if s is None else s.value))
+        return crash_sols[k]
+
+    def crash_better(a, b):
+        return a is not None and (b is None or a.value > b.value)
+
+    cgrid = [first] + [k for k in grid if k > first]
+    for k in cgrid:
+        crash_at(k)
+    feas = [k for k in cgrid if crash_sols[k] is not None]
+    if feas:
+        kb = max(feas, key=lambda k: crash_sols[k].value)
+        _refine(crash_at, kb, step, first, N, crash_better)
+    say(f"{spec.cls}: crash-speed sweep done ({len(crash_sols)} programs)")
+    cands = [s for s in crash_sols.values() if s is not None]
+    best_crash = max(cands, key=lambda s: (s.value, -s.k)) if cands else None
+    best_gap = min(gap_sols.values(), key=lambda s: (s.value, s.k))
+    return ClassResult(spec, np.asarray(threshold, float), disc, X_start, best_gap, best_crash, first, sweep)
