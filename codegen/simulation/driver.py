@@ -1,0 +1,190 @@
+"""The compiled closed loop: sim_driver.c linked with the generated observer bundle, called through ctypes.
+
+:func:`build_driver` writes the codegen bundle (:func:`codegen.bundle.write_bundle`) for the design, dt
+and integration method, hashes its sources together with ``sim_driver.c`` and the compiler command,
+and builds ``libsimloop.so`` with gcc into ``<build_root>/<hash>/`` unless it is already there (content
+cache).  The default build root is ``build/simulation`` of the repository (gitignored) or
+``$PLATOON_SMO_BUILD``; tests pass a temporary directory.  :meth:`CompiledLoop.run` runs all K samples
+of all N cars in one C call (:mod:`.loop` documents the sample).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from designer.errors import ModelError, SignalError
+from designer.numeric import NumericDesign
+
+from .loop import LoopInputs, LoopResult
+from .noise import seed_key
+from .plant import Platoon
+
+__all__ = ["CompiledLoop", "build_driver", "default_build_root", "CFLAGS", "observer_initial_state"]
+
+#: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE)
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra")
+
+_DRIVER_C = Path(__file__).with_name("sim_driver.c")
+_SOURCES = ("smo_generated.c", "smo_api.c")
+
+
+def default_build_root() -> Path:
+    """$PLATOON_SMO_BUILD, else build/simulation next to the package (the repository's gitignored build/)."""
+    env = os.environ.get("PLATOON_SMO_BUILD")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "build" / "simulation"
+
+
+def observer_initial_state(nd: NumericDesign, platoon: Platoon, link: int) -> tuple[np.ndarray, np.ndarray]:
+    """x~(0) = [p, v, a] of cars j-1 and j (true initial state) and z(0) = y2 of the noise-free y~(0)."""
+    s0 = platoon.s0
+    xt0 = np.concatenate([s0[link - 1, :3], s0[link, :3]])
+    y0 = platoon.measure(s0)[link - 1]
+    z0 = np.array([y0[j - 1] for j in nd.ext.y2], dtype=float)
+    return xt0, z0
+
+
+@dataclass
+class CompiledLoop:
+    """A built driver library for one design, dt and method."""
+
+    lib: ctypes.CDLL
+    path: Path
+    nd: NumericDesign
+    dt: float
+    method: str
+    bundle_summary: dict
+
+    def run(self, platoon: Platoon, inputs: LoopInputs, t_transient: float | None = None,
+            threshold_mode: str | None = None, epsilon: float | None = None) -> LoopResult:
+        """All K samples of the closed loop in C.  None keeps the bundle's default configuration.
+
+        Raises
+        ------
+        SignalError
+            On bad inputs, or when the observer reports an error (the code and the sample are named).
+        """
+        from codegen.observer import THRESHOLD_MODES
+
+        if abs(platoon.dt - self.dt) > 1e-15 * max(1.0, self.dt):
+            raise SignalError(f"the platoon is discretised at dt = {platoon.dt!r} but the observer at {self.dt!r}")
+        N = platoon.n
+        inputs.validate(N)
+        K, link, M = inputs.n_steps, inputs.link, inputs.decimate
+        nl = N - 1
+        xt0 = np.zeros((nl, 6))
+        z0 = np.zeros((nl, max(self.nd.h, 1)))
+        for j in range(1, N):
+            a, b = observer_initial_state(self.nd, platoon, j)
+            xt0[j - 1] = a
+            z0[j - 1, :self.nd.h] = b
+        use_defaults = t_transient is None and threshold_mode is None and epsilon is None
+        cfg = self.bundle_summary["default_config"]
+        tt = float(cfg["t_transient"] if t_transient is None else t_transient)
+        mode = THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode]
+        eps = float(cfg["epsilon"] if epsilon is None else epsilon)
+        obs = ctypes.create_string_buffer(self.lib.sim_sizeof_state() * nl)
+        o = {k: np.zeros((K, 4)) for k in ("y_meas", "nu_fil", "threshold", "threshold_lo", "estimate")}
+        u_recv = np.zeros(K)
+        alarm = np.zeros(K, dtype=np.uint8)
+        gap = np.zeros(K)
+        rel = np.zeros(K)
+        pair = np.zeros((K, 2, 4))
+        states = np.zeros(((K - 1) // M + 1, N, 4))
+        first_alarm = np.zeros(nl, dtype=np.int64)
+        first_crash = np.zeros(nl, dtype=np.int64)
+        crash_rel = np.zeros(nl)
+        min_gap = np.zeros(nl)
+        k_fail = ctypes.c_long(0)
+        c = np.ascontiguousarray
+        arrs = [c(platoon.Ad), c(platoon.Bd), c(platoon.s0)]
+        ins = [c(inputs.zeta_bar, dtype=float), c(inputs.delta_u), c(inputs.delta_y), c(inputs.d), c(xt0), c(z0)]
+        P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+        rc = self.lib.sim_run(
+            N, K, link, inputs.d_car, M, P(arrs[0]), P(arrs[1]), P(arrs[2]),
+            ctypes.c_double(platoon.L), ctypes.c_double(platoon.r), ctypes.c_double(platoon.h_ref),
+            ctypes.c_uint64(seed_key(inputs.seed)), ctypes.c_long(inputs.hold), P(ins[0]),
+            P(ins[1]), P(ins[2]), P(ins[3]), P(ins[4]), P(ins[5]),
+            ctypes.c_double(tt), ctypes.c_int(mode), ctypes.c_double(eps), ctypes.c_int(int(use_defaults)),
+            ctypes.cast(obs, ctypes.c_void_p), P(o["y_meas"]), P(u_recv), P(o["nu_fil"]), P(o["threshold"]), P(o["threshold_lo"]),
+            P(alarm), P(o["estimate"]), P(gap), P(rel), P(pair), P(states),
+            P(first_alarm), P(first_crash), P(crash_rel), P(min_gap), ctypes.byref(k_fail))
+        if rc != 0:
+            what = "bad driver arguments" if rc == -101 else self.lib.smo_strerror(rc).decode()
+            raise SignalError(f"the compiled loop failed with code {rc} ({what}) at sample {k_fail.value}")
+        return LoopResult(platoon.dt, M, o["y_meas"], u_recv, o["nu_fil"], o["threshold"], o["threshold_lo"],
+                          alarm, o["estimate"], gap, rel, pair, states, first_alarm, first_crash, crash_rel,
+                          min_gap, link=link, backend="c")
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
+    lib.sim_run.restype = i
+    lib.sim_run.argtypes = ([i, L, i, i, i, v, v, v, d, d, d, ctypes.c_uint64, L, v, v, v, v, v, v, d, i, d, i, v]
+                            + [v] * 16)
+    lib.sim_sizeof_state.restype = i
+    lib.smo_strerror.restype = ctypes.c_char_p
+    lib.smo_strerror.argtypes = [i]
+
+
+def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None = None,
+                 build_root: str | Path | None = None, cc: str | None = None) -> CompiledLoop:
+    """Generate the observer bundle, build (or reuse) the driver library, and load it.
+
+    Parameters
+    ----------
+    nd : NumericDesign
+    dt, method : sample time and integration scheme of the observer; default the [simulation] table
+    build_root : cache directory; default :func:`default_build_root`
+    cc : C compiler; default $CC or gcc
+
+    Raises
+    ------
+    ModelError
+        If no C compiler is found or the build fails (the compiler's message is included).
+    """
+    from codegen.bundle import write_bundle
+
+    dt = float(nd.params.dt if dt is None else dt)
+    method = nd.params.method if method is None else method
+    cc = cc or os.environ.get("CC") or "gcc"
+    if shutil.which(cc) is None:
+        raise ModelError(f"C compiler {cc!r} not found (set $CC); the compiled loop needs one")
+    root = Path(build_root) if build_root is not None else default_build_root()
+    with tempfile.TemporaryDirectory(prefix="smo_bundle_") as tmp:
+        summary = write_bundle(nd, tmp, dt=dt, method=method, example=False)
+        h = hashlib.sha256()
+        for name in sorted(os.listdir(tmp)):
+            h.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes() + b"\0")
+        h.update(_DRIVER_C.read_bytes())
+        h.update(" ".join((cc,) + CFLAGS).encode())
+        key = h.hexdigest()[:20]
+        dest = root / key
+        lib_path = dest / "libsimloop.so"
+        if not lib_path.exists():
+            dest.mkdir(parents=True, exist_ok=True)
+            work = Path(tempfile.mkdtemp(prefix=".build_", dir=dest))
+            for name in os.listdir(tmp):
+                shutil.copy(Path(tmp) / name, work / name)
+            shutil.copy(_DRIVER_C, work / _DRIVER_C.name)
+            out = work / "libsimloop.so"
+            cmd = [cc, *CFLAGS, "-I", str(work), str(work / _DRIVER_C.name),
+                   *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise ModelError(f"building the simulation driver failed ({' '.join(cmd)}):\n{proc.stderr}")
+            os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
+            shutil.rmtree(work, ignore_errors=True)
+    lib = ctypes.CDLL(str(lib_path))
+    _declare(lib)
+    return CompiledLoop(lib, lib_path, nd, dt, method, summary)

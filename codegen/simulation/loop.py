@@ -1,0 +1,191 @@
+"""The closed loop, sample by sample: what one run takes in and gives back, and a pure numpy loop of it.
+
+One sample k (t_k = k dt) of a string of N cars, link j = car j observing car j-1 (j = 1..N-1):
+
+1. y~_j = [gap, rel_speed, v_j, a_j](s_k) + zeta~_j(k) (+ Delta_y~(k) on the attacked link);
+   u_recv_j = u_{j-1} + d_{j-1}(k) (+ Delta_u(k) on the attacked link)            (Sec. II-B)
+2. the observer of link j steps with u_a = [u_recv_j, u_j], y~_j                     (eqs. (SMO), (EOI))
+3. e, de of the Ploeg controller from y~_j; every car advances by the exact ZOH step  (:mod:`.plant`)
+
+The compiled driver (:mod:`.driver`) runs exactly this in C; :func:`run_numpy` runs it with one Python
+iteration per sample (the reference for the benchmark and for cross-checks on short horizons).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from designer.errors import SignalError
+
+from .noise import noise_block
+from .plant import Platoon
+
+__all__ = ["LoopInputs", "LoopResult", "run_numpy", "MONITOR_FIELDS"]
+
+#: full-rate arrays recorded for the monitored link
+MONITOR_FIELDS = ("y_meas", "u_recv", "nu_fil", "threshold", "alarm", "estimate")
+
+
+@dataclass(frozen=True)
+class LoopInputs:
+    """Everything a run needs besides the platoon and the observer.
+
+    Attributes
+    ----------
+    n_steps : number of samples K (t_k = k dt, k = 0..K-1)
+    link : attacked (and monitored) link j in 1..N-1 (car j observes car j-1)
+    delta_u : (K,) injection on the received u_{j-1} of that link
+    delta_y : (K, 4) injection on y~ of that link, in y~ order
+    d_car : car whose engine gets the additive input d (-1: none)
+    d : (K,) that input (the imitated world of the stealthy scenario)
+    seed, hold, zeta_bar : noise (:mod:`.noise`)
+    decimate : samples between rows of the decimated per-car record
+    """
+
+    n_steps: int
+    link: int
+    delta_u: np.ndarray
+    delta_y: np.ndarray
+    d_car: int
+    d: np.ndarray
+    seed: int
+    hold: int
+    zeta_bar: np.ndarray
+    decimate: int = 100
+
+    def validate(self, n_cars: int) -> None:
+        """Raise SignalError naming the first bad field."""
+        K = self.n_steps
+        if K < 1:
+            raise SignalError(f"n_steps must be >= 1; got {K}")
+        if not 1 <= self.link <= n_cars - 1:
+            raise SignalError(f"the attacked link must be in 1..{n_cars - 1}; got {self.link}")
+        if not -1 <= self.d_car <= n_cars - 1:
+            raise SignalError(f"d_car must be -1 or a car index in 0..{n_cars - 1}; got {self.d_car}")
+        for name, shape in (("delta_u", (K,)), ("delta_y", (K, 4)), ("d", (K,))):
+            a = getattr(self, name)
+            if a.shape != shape:
+                raise SignalError(f"{name} must have shape {shape}; got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                bad = int(np.flatnonzero(~np.isfinite(a.reshape(K, -1)).any(axis=1))[0])
+                raise SignalError(f"{name} must be finite; first non-finite value at sample {bad}")
+        if self.decimate < 1:
+            raise SignalError(f"decimate must be >= 1; got {self.decimate}")
+
+
+@dataclass
+class LoopResult:
+    """What a run gives back.
+
+    Full rate (K samples) for the monitored link: ``y_meas`` (K, 4) the attacked noisy y~,
+    ``u_recv`` (K,), ``nu_fil`` (K, 4), ``threshold`` (K, 4) upper and ``threshold_lo`` (K, 4) lower thresholds, ``alarm`` (K,) uint8, ``estimate`` (K, 4),
+    ``gap``, ``rel_speed`` (K,) true values, ``pair`` (K, 2, 4) the states [p, v, a, u] of cars j-1 and j.
+    Decimated (every ``decimate`` samples, from k = 0): ``states`` (M, N, 4) = [p, v, a, u] per car.
+    Per link, full rate: ``first_alarm`` (N-1,) sample index or -1, ``first_crash`` (N-1,) sample index
+    of the first gap <= 0 or -1, ``crash_rel_speed`` (N-1,), ``min_gap`` (N-1,).
+    """
+
+    dt: float
+    decimate: int
+    y_meas: np.ndarray
+    u_recv: np.ndarray
+    nu_fil: np.ndarray
+    threshold: np.ndarray
+    threshold_lo: np.ndarray
+    alarm: np.ndarray
+    estimate: np.ndarray
+    gap: np.ndarray
+    rel_speed: np.ndarray
+    pair: np.ndarray
+    states: np.ndarray
+    first_alarm: np.ndarray
+    first_crash: np.ndarray
+    crash_rel_speed: np.ndarray
+    min_gap: np.ndarray
+    link: int = 1
+    backend: str = "numpy"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        """(K,) sample times."""
+        return np.arange(self.gap.shape[0]) * self.dt
+
+
+def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult:
+    """The closed loop with one Python iteration per sample (numpy arrays for the N cars).
+
+    Parameters
+    ----------
+    platoon : Platoon
+    inputs : LoopInputs
+    make_observer : callable(link j, s0 (N, 4)) -> object with ``step(u_a (2,), y (4,)) -> dict`` giving
+        ``nu_fil`` (4,), ``threshold`` (4,), ``threshold_lo`` (4,), ``alarm`` (0/1), ``estimate`` (4,)
+
+    Returns
+    -------
+    LoopResult
+    """
+    N = platoon.n
+    inputs.validate(N)
+    K, link, M = inputs.n_steps, inputs.link, inputs.decimate
+    obs = [make_observer(j, platoon.s0) for j in range(1, N)]
+    s = platoon.s0.copy()
+    out = {k: np.zeros((K, 4)) for k in ("y_meas", "nu_fil", "threshold", "threshold_lo", "estimate")}
+    u_recv_rec = np.zeros(K)
+    alarm_rec = np.zeros(K, dtype=np.uint8)
+    gap_rec = np.zeros(K)
+    rel_rec = np.zeros(K)
+    pair = np.zeros((K, 2, 4))
+    states = np.zeros(((K - 1) // M + 1, N, 4))
+    first_alarm = -np.ones(N - 1, dtype=np.int64)
+    first_crash = -np.ones(N - 1, dtype=np.int64)
+    crash_rel = np.zeros(N - 1)
+    min_gap = np.full(N - 1, np.inf)
+    w = np.zeros((N, 4))
+    dvec = np.zeros(N)
+    chunk = 4096
+    for k in range(K):
+        if k % chunk == 0:
+            zeta = noise_block(inputs.seed, k, min(K, k + chunk), N - 1, inputs.zeta_bar, inputs.hold)
+        if k % M == 0:
+            states[k // M] = s
+        pair[k] = s[link - 1:link + 1]
+        dvec[:] = 0.0
+        if inputs.d_car >= 0:
+            dvec[inputs.d_car] = inputs.d[k]
+        y_true = platoon.measure(s)
+        y = y_true + zeta[k % chunk]
+        y[link - 1] += inputs.delta_y[k]
+        u_recv = s[:-1, 3] + dvec[:-1]
+        u_recv[link - 1] += inputs.delta_u[k]
+        for j in range(1, N):
+            o = obs[j - 1].step(np.array([u_recv[j - 1], s[j, 3]]), y[j - 1])
+            if o["alarm"] and first_alarm[j - 1] < 0:
+                first_alarm[j - 1] = k
+            if j == link:
+                out["nu_fil"][k] = o["nu_fil"]
+                out["threshold"][k] = o["threshold"]
+                out["threshold_lo"][k] = o["threshold_lo"]
+                out["estimate"][k] = o["estimate"]
+                alarm_rec[k] = o["alarm"]
+        g = y_true[:, 0]
+        min_gap = np.minimum(min_gap, g)
+        newc = (g <= 0) & (first_crash < 0)
+        first_crash[newc] = k
+        crash_rel[newc] = y_true[newc, 1]
+        out["y_meas"][k] = y[link - 1]
+        u_recv_rec[k] = u_recv[link - 1]
+        gap_rec[k] = y_true[link - 1, 0]
+        rel_rec[k] = y_true[link - 1, 1]
+        e, de = platoon.controller_inputs(y)
+        w[1:, 0] = e
+        w[1:, 1] = de
+        w[1:, 2] = u_recv
+        w[:, 3] = dvec
+        s = np.einsum("nij,nj->ni", platoon.Ad, s) + np.einsum("nij,nj->ni", platoon.Bd, w)
+    return LoopResult(platoon.dt, M, out["y_meas"], u_recv_rec, out["nu_fil"], out["threshold"],
+                      out["threshold_lo"], alarm_rec, out["estimate"], gap_rec, rel_rec, pair, states,
+                      first_alarm, first_crash, crash_rel, min_gap, link=link)

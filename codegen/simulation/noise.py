@@ -1,0 +1,69 @@
+"""Bounded, zero-mean, seeded measurement noise zeta~ (eq. (car_model), `ass:bound`), identical in C and numpy.
+
+The noise is counter based: sample k, link j, channel c gets
+
+    zeta = zeta_bar[c] * (2 U - 1),   U = splitmix64(seed_key + index * golden) / 2^64 on 53 bits,
+    index = ((k // hold) * n_links + j) * 4 + c
+
+so it is a pure function of (seed, k, j, c).  The C driver evaluates the same integer arithmetic, so the
+compiled loop, the numpy loop and the imitated world of the stealthy scenario all see bit-identical
+noise without storing N x 600 000 x 4 numbers.  Each value is uniform on [-zeta_bar, zeta_bar)
+(zero mean, bounded by zeta_bar as `ass:bound` needs).  ``hold`` samples share one value (a sensor that
+refreshes every ``hold * dt`` seconds); the default 1 draws a new value every sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designer.errors import ParameterError
+
+__all__ = ["noise_block", "seed_key", "GOLDEN", "MASK64"]
+
+MASK64 = (1 << 64) - 1
+GOLDEN = 0x9E3779B97F4A7C15
+
+
+def seed_key(seed: int) -> int:
+    """The 64-bit key of a seed (splitmix64 of the seed, so nearby seeds give unrelated streams)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"the noise seed must be an integer >= 0; got {seed!r}")
+    return int(_mix(np.array([int(seed) & MASK64], dtype=np.uint64))[0])
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """splitmix64 finaliser on uint64 arrays (wrapping arithmetic)."""
+    z = z.copy()
+    z ^= z >> np.uint64(30)
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    return z
+
+
+def noise_block(seed: int, k0: int, k1: int, n_links: int, zeta_bar, hold: int = 1) -> np.ndarray:
+    """zeta~ for samples k0 <= k < k1 of every link, shape (k1 - k0, n_links, 4), in y~ order.
+
+    Parameters
+    ----------
+    seed : noise seed (>= 0)
+    k0, k1 : sample range
+    n_links : number of observed links (N - 1)
+    zeta_bar : (4,) bound per channel of y~
+    hold : samples per noise value (>= 1)
+    """
+    zb = np.asarray(zeta_bar, dtype=float)
+    if zb.shape != (4,) or not np.all(np.isfinite(zb)) or np.any(zb < 0):
+        raise ParameterError(f"zeta_bar must be 4 finite numbers >= 0; got {zeta_bar!r}")
+    if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
+        raise ParameterError(f"the noise hold must be an integer number of samples >= 1; got {hold!r}")
+    key = np.uint64(seed_key(seed))
+    k = (np.arange(k0, k1, dtype=np.uint64) // np.uint64(hold))[:, None, None]
+    j = np.arange(n_links, dtype=np.uint64)[None, :, None]
+    c = np.arange(4, dtype=np.uint64)[None, None, :]
+    idx = (k * np.uint64(n_links) + j) * np.uint64(4) + c
+    with np.errstate(over="ignore"):
+        z = _mix(key + idx * np.uint64(GOLDEN))
+    u = (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return zb * (2.0 * u - 1.0)

@@ -1,0 +1,145 @@
+/*
+ * sim_driver.c -- the closed loop of a string of N cars, every follower running the generated
+ * observer and detector (smo_api.h) on its predecessor; one call runs all K samples.
+ *
+ * Sample k (t_k = k dt), link j = car j observing car j-1 (j = 1..N-1), as codegen/simulation/loop.py:
+ *   y~_j     = [p_{j-1} - p_j - L, v_{j-1} - v_j, v_j, a_j] + zeta~_j(k) (+ delta_y(k) on link `link`)
+ *   u_recv_j = u_{j-1} + d_{j-1}(k)                              (+ delta_u(k) on link `link`)
+ *   smo_step(link j, [u_recv_j, u_j], y~_j)
+ *   e = y~(1) - (r + h_ref y~(3)), de = y~(2) - h_ref y~(4)     (Ploeg controller, Sec. II-A)
+ *   s_j <- Ad_j s_j + Bd_j [e, de, u_recv_j, d_j]                (exact ZOH step, plant.py)
+ * The noise is the counter-based splitmix64 of codegen/simulation/noise.py (bit-identical).
+ * No dynamic allocation: the caller passes the N-1 observer states and every output array.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "smo_api.h"
+
+#define SIM_OK 0
+#define SIM_ERR_ARG (-101)
+
+static uint64_t sim_mix(uint64_t z) {
+    z ^= z >> 30;
+    z *= 0xBF58476D1CE4E5B9ULL;
+    z ^= z >> 27;
+    z *= 0x94D049BB133111EBULL;
+    z ^= z >> 31;
+    return z;
+}
+
+static double sim_noise(uint64_t key, long k, long hold, int n_links, int j, int c, double bar) {
+    uint64_t idx = (((uint64_t)(k / hold)) * (uint64_t)n_links + (uint64_t)j) * 4u + (uint64_t)c;
+    uint64_t z = sim_mix(key + idx * 0x9E3779B97F4A7C15ULL);
+    double u = (double)(z >> 11) * (1.0 / 9007199254740992.0);
+    return bar * (2.0 * u - 1.0);
+}
+
+int sim_sizeof_state(void) { return (int)sizeof(smo_state); }
+
+/* Returns SIM_OK, SIM_ERR_ARG, or the first negative smo_* code (with *k_fail the sample). */
+int sim_run(int n, long K, int link, int d_car, int decimate,
+            const double *Ad, const double *Bd, const double *s0,
+            double L, double r, double h_ref,
+            uint64_t key, long hold, const double *zeta_bar,
+            const double *delta_u, const double *delta_y, const double *d,
+            const double *xt0, const double *z0,
+            double t_transient, int threshold_mode, double epsilon, int use_defaults,
+            smo_state *obs,
+            double *y_meas_out, double *u_recv_out, double *nu_fil_out, double *thr_out,
+            double *thr_lo_out, unsigned char *alarm_out, double *est_out, double *gap_out,
+            double *rel_out, double *pair_out, double *states_out,
+            long *first_alarm, long *first_crash, double *crash_rel, double *min_gap, long *k_fail) {
+    smo_config cfg;
+    smo_output o;
+    double s[4 * 1024], sn[4];
+    double y[4], ua[2], w[4], ur;
+    int j, c, i, rc;
+    long k;
+    if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
+        decimate < 1 || hold < 1 || SMO_P != 4 || SMO_NU != 2)
+        return SIM_ERR_ARG;
+    smo_default_config(&cfg);
+    if (!use_defaults) {
+        cfg.t_transient = t_transient;
+        cfg.threshold_mode = threshold_mode;
+        cfg.epsilon = epsilon;
+    }
+    for (j = 1; j < n; ++j) {
+        rc = smo_init(&obs[j - 1], &cfg, xt0 + (j - 1) * SMO_NXT, z0 + (j - 1) * (SMO_H > 0 ? SMO_H : 1));
+        if (rc != SMO_OK) {
+            *k_fail = -1;
+            return rc;
+        }
+        first_alarm[j - 1] = -1;
+        first_crash[j - 1] = -1;
+        crash_rel[j - 1] = 0.0;
+        min_gap[j - 1] = INFINITY;
+    }
+    memcpy(s, s0, sizeof(double) * 4 * (size_t)n);
+    for (k = 0; k < K; ++k) {
+        if (k % decimate == 0) memcpy(states_out + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
+        memcpy(pair_out + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
+        /* followers from the back, so every car still sees its predecessor's state at t_k */
+        for (j = n - 1; j >= 1; --j) {
+            const double *sp = s + 4 * (j - 1), *sj = s + 4 * j;
+            double gap = sp[0] - sj[0] - L, rel = sp[1] - sj[1];
+            y[0] = gap;
+            y[1] = rel;
+            y[2] = sj[1];
+            y[3] = sj[2];
+            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, k, hold, n - 1, j - 1, c, zeta_bar[c]);
+            ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
+            if (j == link) {
+                for (c = 0; c < 4; ++c) y[c] += delta_y[4 * k + c];
+                ur += delta_u[k];
+            }
+            if (gap < min_gap[j - 1]) min_gap[j - 1] = gap;
+            if (gap <= 0.0 && first_crash[j - 1] < 0) {
+                first_crash[j - 1] = k;
+                crash_rel[j - 1] = rel;
+            }
+            ua[0] = ur;
+            ua[1] = sj[3];
+            rc = smo_step(&obs[j - 1], ua, y, &o);
+            if (rc != SMO_OK) {
+                *k_fail = k;
+                return rc;
+            }
+            if (o.alarm && first_alarm[j - 1] < 0) first_alarm[j - 1] = k;
+            if (j == link) {
+                memcpy(y_meas_out + 4 * k, y, sizeof y);
+                u_recv_out[k] = ur;
+                memcpy(nu_fil_out + 4 * k, o.nu_fil, sizeof(double) * 4);
+                memcpy(thr_out + 4 * k, o.threshold, sizeof(double) * 4);
+                memcpy(thr_lo_out + 4 * k, o.threshold_lo, sizeof(double) * 4);
+                memcpy(est_out + 4 * k, o.estimate, sizeof(double) * 4);
+                alarm_out[k] = (unsigned char)o.alarm;
+                gap_out[k] = gap;
+                rel_out[k] = rel;
+            }
+            /* exact ZOH step of car j with [e, de, u_recv, d] held */
+            w[0] = y[0] - (r + h_ref * y[2]);
+            w[1] = y[1] - h_ref * y[3];
+            w[2] = ur;
+            w[3] = (d_car == j ? d[k] : 0.0);
+            for (i = 0; i < 4; ++i) {
+                const double *a = Ad + 16 * j + 4 * i, *b = Bd + 16 * j + 4 * i;
+                sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] +
+                        b[0] * w[0] + b[1] * w[1] + b[2] * w[2] + b[3] * w[3];
+            }
+            memcpy(s + 4 * j, sn, sizeof sn);
+        }
+        /* the leader (car 0): no controller, engine input u_0 + d_0 */
+        w[0] = w[1] = w[2] = 0.0;
+        w[3] = (d_car == 0 ? d[k] : 0.0);
+        for (i = 0; i < 4; ++i) {
+            const double *a = Ad + 4 * i, *b = Bd + 4 * i;
+            sn[i] = a[0] * s[0] + a[1] * s[1] + a[2] * s[2] + a[3] * s[3] + b[3] * w[3];
+        }
+        memcpy(s, sn, sizeof sn);
+    }
+    *k_fail = -1;
+    return SIM_OK;
+}
