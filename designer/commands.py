@@ -17,12 +17,12 @@ def run(args) -> int:
     """Write DIR/design_space.json and DIR/design_space.md."""
     from .enumerate import enumerate_designs
     from .io import atomic_write_text, write_json
-    from .model import get_model
+    from .model import model_for
     from .params import load_params
     from .summary import design_space_json, design_space_markdown
 
     params = load_params(args.params)
-    model = get_model(params.model)
+    model = model_for(params)
     space = enumerate_designs(model, params)
     doc = design_space_json(space)
     md = design_space_markdown(space)

@@ -34,7 +34,7 @@ from ._matrix import as_matrix
 from .errors import ModelError
 
 __all__ = ["LinearModel", "Symbols", "SYM", "MODELS", "get_model", "cacc2", "cacc2_printed", "filter_gain",
-           "parameter_values",
+           "parameter_values", "select_outputs", "model_for",
            "cacc2_no_accel"]
 
 
@@ -179,12 +179,37 @@ MODELS: dict[str, Callable[[], LinearModel]] = {
 }
 
 
-def get_model(name: str) -> LinearModel:
-    """Look a model up by name, with a clear error listing the known ones."""
+def select_outputs(model: LinearModel, sensors) -> LinearModel:
+    """The same model with only the named outputs, in the given order (a different sensor set).
+
+    Raises
+    ------
+    ModelError
+        If a name is not an output of ``model`` or is repeated.
+    """
+    sensors = tuple(sensors)
+    unknown = [s for s in sensors if s not in model.outputs]
+    if unknown or not sensors or len(set(sensors)) != len(sensors):
+        raise ModelError(f"sensors must be distinct outputs of model {model.name!r} "
+                         f"{list(model.outputs)}; got {list(sensors)}")
+    rows = [model.outputs.index(s) for s in sensors]
+    return LinearModel(f"{model.name}[{','.join(sensors)}]", model.states, model.inputs, sensors,
+                       model.A, model.B, model.E, model.F, model.C.extract(rows, list(range(model.n0))),
+                       model.c.extract(rows, [0]), f"{model.description}; sensors {list(sensors)}")
+
+
+def get_model(name: str, sensors=None) -> LinearModel:
+    """Look a model up by name (optionally keeping only some of its outputs), with a clear error."""
     try:
-        return MODELS[name]()
+        model = MODELS[name]()
     except KeyError:
         raise ModelError(f"unknown model {name!r}; expected one of {sorted(MODELS)}") from None
+    return model if sensors is None else select_outputs(model, sensors)
+
+
+def model_for(params) -> LinearModel:
+    """The model a parameter file chooses: ``model = NAME`` and the optional ``sensors = [...]``."""
+    return get_model(params.model, params.sensors)
 
 
 def parameter_values(model: LinearModel, params) -> dict[sp.Symbol, sp.Rational]:

@@ -16,7 +16,7 @@ import sympy as sp
 from .enumerate import evaluate_member
 from .errors import AssumptionViolated
 from .extended import ExtendedSystem, extend
-from .model import LinearModel, get_model, parameter_values
+from .model import LinearModel, model_for, parameter_values
 from .params import Params
 from .transform import Transformed, min_norm, selection_family
 
@@ -114,7 +114,7 @@ def numeric_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = 
     from .params import load_params
 
     params = params or load_params()
-    model = model or get_model(params.model)
+    model = model or model_for(params)
     ext = extend(model, order, h)
     members = list(selection_family(ext)) if family == "selection" else [min_norm(ext)]
     results = [(t, evaluate_member(t)) for t in members]

@@ -32,6 +32,10 @@ SCHEMA: dict[str, dict[str, str]] = {
 }
 
 
+#: optional keys: table -> key -> kind
+OPTIONAL: dict[str, dict[str, str]] = {"": {"sensors": "strlist"}}
+
+
 def default_params_path() -> Path:
     """The Table 1 file shipped inside the package."""
     return Path(str(resources.files("designer") / "data" / "table1.toml"))
@@ -77,6 +81,7 @@ class Params:
     seed: int
     method: str
     boundary_layer: float
+    sensors: tuple[str, ...] | None = None  #: optional subset/order of the model's outputs
     source: str = "table1.toml"
 
     def __post_init__(self):
@@ -148,10 +153,16 @@ class Params:
 def _parse(raw: dict, source: str) -> Params:
     flat: dict = {}
     known_tables = set(SCHEMA) - {""}
+    top = set(SCHEMA[""]) | set(OPTIONAL[""]) | known_tables
     for key in raw:
-        if key not in SCHEMA[""] and key not in known_tables:
-            raise ParameterError(f"unknown key {key!r} at top level; expected one of "
-                                 f"{sorted(set(SCHEMA['']) | known_tables)}")
+        if key not in top:
+            raise ParameterError(f"unknown key {key!r} at top level; expected one of {sorted(top)}")
+    if "sensors" in raw:
+        v = raw["sensors"]
+        if (not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v)
+                or len(set(v)) != len(v)):
+            raise ParameterError(f"sensors must be a non-empty list of distinct output names; got {v!r}")
+        flat["sensors"] = tuple(v)
     for table, keys in SCHEMA.items():
         if table == "":
             section = raw

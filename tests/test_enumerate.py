@@ -112,3 +112,21 @@ def test_json_and_markdown(space):
         assert all(isinstance(d0[fam][a], bool) for a in ASSUMPTIONS)
     md = design_space_markdown(space)
     assert md.count("\n| [") == 16 and "Ordering invariance: **holds**" in md
+
+
+def test_sensor_set_from_the_parameter_file(space_no_accel):
+    # examples/no_accel.toml: model cacc2 with sensors [gap, rel_speed, v]; no code change needed
+    from pathlib import Path
+
+    from designer.enumerate import enumerate_designs
+    from designer.model import model_for
+    from designer.params import load_params
+
+    params = load_params(Path(__file__).parent.parent / "examples" / "no_accel.toml")
+    model = model_for(params)
+    assert model.outputs == ("gap", "rel_speed", "v")
+    space = enumerate_designs(model, params, progress=False)
+    assert len(space.designs) == 24
+    ref = {(d.order, d.h): d.signature() for d in space_no_accel.designs}
+    assert all(ref[(d.order, d.h)] == d.signature() for d in space.designs)
+    assert all(m.numeric["agrees"] for d in space.designs for ms in d.members.values() for m in ms)

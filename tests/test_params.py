@@ -88,3 +88,22 @@ def test_not_utf8(tmp_path):
     p.write_bytes(b"\xff\xfe model")
     with pytest.raises(ParameterError, match=r"cannot read parameter file"):
         load_params(p)
+
+
+@pytest.mark.parametrize("value, match", [
+    ('["gap", "gap"]', r"sensors must be a non-empty list of distinct output names"),
+    ("[]", r"sensors must be a non-empty list"),
+    ('"gap"', r"sensors must be a non-empty list"),
+])
+def test_bad_sensor_list(tmp_path, value, match):
+    with pytest.raises(ParameterError, match=match):
+        load_params(write(tmp_path, replace('model = "cacc2"', f'model = "cacc2"\nsensors = {value}')))
+
+
+def test_unknown_sensor_is_a_model_error(tmp_path):
+    from designer.errors import ModelError
+    from designer.model import model_for
+
+    p = load_params(write(tmp_path, replace('model = "cacc2"', 'model = "cacc2"\nsensors = ["gap", "lidar"]')))
+    with pytest.raises(ModelError, match=r"sensors must be distinct outputs of model 'cacc2'"):
+        model_for(p)
