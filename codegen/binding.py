@@ -1,0 +1,253 @@
+"""ctypes binding of a built deploy bundle: :class:`Observer` with ``init``, ``step`` and ``run``.
+
+``run`` loops in C (``smo_run``): one Python call for a whole recording.  Each Observer owns its
+own ``smo_state`` buffer, so several observers of the same library run independently (the C
+code has no global mutable state).  Symbols follow :mod:`codegen.observer` (nu, nu_fil, rho,
+thresholds of `thm:threshold`, estimate of `thm:attack_est`).
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from designer.errors import ParameterError, SignalError
+
+__all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS"]
+
+#: error codes of smo_api.h
+ERROR_CODES = {0: "SMO_OK", -1: "SMO_ERR_NULL", -2: "SMO_ERR_NONFINITE", -3: "SMO_ERR_CONFIG",
+               -4: "SMO_ERR_WORK", -5: "SMO_ERR_NUMERIC", -6: "SMO_ERR_GENERATED", -7: "SMO_ERR_ARG"}
+
+#: fields of smo_output, in order
+OUTPUT_FIELDS = ("t", "y", "e_y", "nu", "nu_fil", "threshold", "threshold_lo", "estimate", "xhat",
+                 "alarm", "alarm_mask")
+
+_MODES = {"printed": 0, "once": 1}
+
+
+class BuildFailed(RuntimeError):
+    """``make`` failed on a bundle; the message carries its output."""
+
+
+def build_library(bundle_dir: str | Path, target: str = "libsmo.so") -> Path:
+    """Run ``make <target>`` in the bundle (incremental) and return the path of the target."""
+    d = Path(bundle_dir)
+    if not (d / "Makefile").is_file():
+        raise ParameterError(f"{str(d)!r} is not a codegen bundle (no Makefile); run `platoon-smo codegen` first")
+    proc = subprocess.run(["make", "-s", "-C", str(d), target], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildFailed(f"make {target} in {d} failed ({proc.returncode}):\n{proc.stdout}{proc.stderr}")
+    return d / target
+
+
+def _structs(dims):
+    P, H, NX, NXT, ND, NS, NEV, NPAR, NU = dims
+    dbl = C.c_double
+
+    class Config(C.Structure):
+        _fields_ = [("rho", dbl * P), ("ratio", dbl * P), ("t_bar", dbl * P), ("epsilon", dbl),
+                    ("t_transient", dbl), ("threshold_mode", C.c_int)]
+
+    class Output(C.Structure):
+        _fields_ = [("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),
+                    ("threshold", dbl * P), ("threshold_lo", dbl * P), ("estimate", dbl * ND),
+                    ("xhat", dbl * NX), ("alarm", C.c_int), ("alarm_mask", C.c_int)]
+
+    return Config, Output
+
+
+def _vec(x, n: int, name: str) -> np.ndarray:
+    a = np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1))
+    if a.shape != (n,):
+        raise SignalError(f"{name} must have {n} elements; got shape {np.shape(x)}")
+    return a
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(C.POINTER(C.c_double))
+
+
+class Observer:
+    """One observer instance over a built bundle library.
+
+    Parameters
+    ----------
+    library : path of ``libsmo.so``, or of a bundle directory (built with make if needed)
+
+    Examples
+    --------
+    >>> obs = Observer("reports/smo_bundle")            # doctest: +SKIP
+    >>> obs.init(y_meas=y0)                              # doctest: +SKIP
+    >>> out = obs.run(U, Y)                              # doctest: +SKIP
+    >>> out["alarm"].any()                               # doctest: +SKIP
+    """
+
+    def __init__(self, library: str | Path):
+        path = Path(library)
+        if path.is_dir():
+            path = build_library(path)
+        self.path = path.resolve()
+        self.lib = lib = C.CDLL(str(self.path))
+        dims = (C.c_int * 9)()
+        lib.smo_dims(dims)
+        self.dims = tuple(int(v) for v in dims)
+        self.p, self.h, self.nx, self.nxt, self.ndelta, self.ns, self.nev, self.npar, self.nu = self.dims
+        self.Config, self.Output = _structs(self.dims)
+        for fn in ("smo_sizeof_state", "smo_sizeof_config", "smo_sizeof_output"):
+            getattr(lib, fn).restype = C.c_size_t
+        if lib.smo_sizeof_config() != C.sizeof(self.Config) or lib.smo_sizeof_output() != C.sizeof(self.Output):
+            raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: config "
+                              f"{lib.smo_sizeof_config()} vs {C.sizeof(self.Config)}, output "
+                              f"{lib.smo_sizeof_output()} vs {C.sizeof(self.Output)} bytes")
+        lib.smo_sample_time.restype = C.c_double
+        lib.smo_strerror.restype = C.c_char_p
+        lib.smo_strerror.argtypes = [C.c_int]
+        self.dt = float(lib.smo_sample_time())
+        self._state = C.create_string_buffer(int(lib.smo_sizeof_state()))
+        self._initialised = False
+        dp = C.POINTER(C.c_double)
+        lib.smo_init.argtypes = [C.c_void_p, C.POINTER(self.Config), dp, dp]
+        lib.smo_init_from_measurement.argtypes = [C.c_void_p, C.POINTER(self.Config), dp]
+        lib.smo_step.argtypes = [C.c_void_p, dp, dp, C.POINTER(self.Output)]
+        lib.smo_run.argtypes = [C.c_void_p, C.c_long, dp, dp, C.POINTER(self.Output), C.POINTER(C.c_long)]
+        lib.smo_get_internal.argtypes = [C.c_void_p, dp, dp]
+        lib.smo_set_internal.argtypes = [C.c_void_p, dp, dp]
+        lib.smo_check_config.argtypes = [C.POINTER(self.Config)]
+        lib.smo_default_config.argtypes = [C.POINTER(self.Config)]
+
+    # -- configuration --------------------------------------------------------------------------
+    def default_config(self) -> dict:
+        """The configuration compiled into the bundle (smo_default_config)."""
+        cfg = self.Config()
+        self.lib.smo_default_config(C.byref(cfg))
+        return self._cfg_dict(cfg)
+
+    def _cfg_dict(self, cfg) -> dict:
+        mode = {v: k for k, v in _MODES.items()}[cfg.threshold_mode]
+        return {"rho": np.array(cfg.rho[:]), "ratio": np.array(cfg.ratio[:]), "t_bar": np.array(cfg.t_bar[:]),
+                "epsilon": cfg.epsilon, "t_transient": cfg.t_transient, "threshold_mode": mode}
+
+    def _cfg_struct(self, overrides: dict):
+        d = self.default_config()
+        unknown = set(overrides) - set(d)
+        if unknown:
+            raise ParameterError(f"unknown configuration keys {sorted(unknown)}; expected some of {sorted(d)}")
+        d.update({k: v for k, v in overrides.items() if v is not None})
+        cfg = self.Config()
+        for key in ("rho", "ratio", "t_bar"):
+            v = np.asarray(d[key], dtype=float).reshape(-1)
+            if v.shape != (self.p,):
+                raise ParameterError(f"config {key} must have {self.p} elements; got {v.tolist()}")
+            getattr(cfg, key)[:] = v.tolist()
+        cfg.epsilon = float(d["epsilon"])
+        cfg.t_transient = float(d["t_transient"])
+        if d["threshold_mode"] not in _MODES:
+            raise ParameterError(f"threshold_mode must be one of {sorted(_MODES)}; got {d['threshold_mode']!r}")
+        cfg.threshold_mode = _MODES[d["threshold_mode"]]
+        rc = self.lib.smo_check_config(C.byref(cfg))
+        if rc != 0:
+            raise ParameterError(f"configuration rejected by smo_check_config ({ERROR_CODES.get(rc, rc)}): "
+                                 f"{ {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()} } "
+                                 "(rho > 0, ratio >= 1, t_bar >= 0, epsilon >= 0, t_transient >= 0 expected)")
+        return cfg
+
+    def _check(self, rc: int, what: str):
+        if rc != 0:
+            msg = self.lib.smo_strerror(rc).decode()
+            raise SignalError(f"{what}: {ERROR_CODES.get(rc, rc)} ({msg})")
+
+    # -- API --------------------------------------------------------------------------------------
+    def init(self, xtilde0=None, z0=None, y_meas=None, **config) -> None:
+        """Start the observer: from ``xtilde0`` (and ``z0``) or from one measurement ``y_meas``.
+
+        Keyword arguments override the default configuration (rho, ratio, t_bar, epsilon,
+        t_transient, threshold_mode).
+        """
+        cfg = self._cfg_struct(config)
+        if y_meas is not None:
+            if xtilde0 is not None or z0 is not None:
+                raise ParameterError("give either y_meas or xtilde0 (and z0), not both")
+            y = _vec(y_meas, self.p, "y_meas")
+            rc = self.lib.smo_init_from_measurement(self._state, C.byref(cfg), _ptr(y))
+        else:
+            if xtilde0 is None:
+                raise ParameterError("init needs xtilde0 (and z0) or y_meas")
+            xt = _vec(xtilde0, self.nxt, "xtilde0")
+            z = _vec(np.zeros(self.h) if z0 is None else z0, self.h, "z0")
+            rc = self.lib.smo_init(self._state, C.byref(cfg), _ptr(xt), _ptr(z) if self.h else None)
+        self._check(rc, "smo_init")
+        self._initialised = True
+
+    def _need_init(self):
+        if not self._initialised:
+            raise SignalError("Observer.init must be called before step/run")
+
+    def _out_dict(self, o) -> dict:
+        return {f: (np.array(getattr(o, f)[:]) if f not in ("t", "alarm", "alarm_mask") else getattr(o, f))
+                for f in OUTPUT_FIELDS}
+
+    def step(self, u_a, y_meas) -> dict:
+        """One sample; returns the smo_output fields.  Non-finite input raises SignalError, state untouched."""
+        self._need_init()
+        u = _vec(u_a, self.nu, "u_a")
+        y = _vec(y_meas, self.p, "y_meas")
+        o = self.Output()
+        self._check(self.lib.smo_step(self._state, _ptr(u), _ptr(y), C.byref(o)), "smo_step")
+        return self._out_dict(o)
+
+    def step_code(self, u_a, y_meas) -> int:
+        """Like :meth:`step` but returns the C return code and discards the outputs (for tests)."""
+        self._need_init()
+        u = np.ascontiguousarray(np.asarray(u_a, dtype=float).reshape(self.nu))
+        y = np.ascontiguousarray(np.asarray(y_meas, dtype=float).reshape(self.p))
+        return int(self.lib.smo_step(self._state, _ptr(u), _ptr(y), None))
+
+    def run(self, U, Y) -> dict:
+        """Loop over the rows of U (n, 2) and Y (n, p) in C; returns a dict of stacked arrays.
+
+        Raises SignalError at the first sample the C code rejects, naming its index.
+        """
+        self._need_init()
+        U = np.ascontiguousarray(np.asarray(U, dtype=float))
+        Y = np.ascontiguousarray(np.asarray(Y, dtype=float))
+        if U.ndim != 2 or U.shape[1] != self.nu or Y.ndim != 2 or Y.shape[1] != self.p or len(U) != len(Y):
+            raise SignalError(f"run needs U (n, {self.nu}) and Y (n, {self.p}); got {U.shape} and {Y.shape}")
+        n = len(U)
+        out = (self.Output * n)()
+        done = C.c_long(0)
+        rc = self.lib.smo_run(self._state, n, _ptr(U), _ptr(Y), out, C.byref(done))
+        arr = np.frombuffer(out, dtype=np.dtype(self.Output), count=n) if n else None
+        res = {f: (np.array(arr[f]) if n else np.zeros((0,))) for f in OUTPUT_FIELDS}
+        if rc != 0:
+            msg = self.lib.smo_strerror(rc).decode()
+            raise SignalError(f"smo_run stopped at sample {done.value} of {n}: {ERROR_CODES.get(rc, rc)} ({msg})")
+        return res
+
+    def get_internal(self) -> tuple[np.ndarray, np.ndarray]:
+        """(s, ev): the internal vectors (layout codegen.observer.Layout)."""
+        s, ev = np.zeros(self.ns), np.zeros(self.nev)
+        self._check(self.lib.smo_get_internal(self._state, _ptr(s), _ptr(ev)), "smo_get_internal")
+        return s, ev
+
+    def set_internal(self, s, ev) -> None:
+        """Overwrite the internal vectors (checkpoint restore, tests)."""
+        self._need_init()
+        s = _vec(s, self.ns, "s")
+        ev = _vec(ev, self.nev, "ev")
+        self._check(self.lib.smo_set_internal(self._state, _ptr(s), _ptr(ev)), "smo_set_internal")
+
+    def state_bytes(self) -> bytes:
+        """A copy of the raw smo_state (for the no-change-on-error test and checkpoints)."""
+        return bytes(self._state.raw)
+
+    def par(self) -> np.ndarray:
+        """The packed parameter vector of the current configuration (as the generated code sees it)."""
+        self._need_init()
+        cfg = self.Config.from_buffer_copy(self._state.raw[:C.sizeof(self.Config)])
+        d = self._cfg_dict(cfg)
+        return np.concatenate([d["rho"], d["ratio"], d["t_bar"],
+                               [d["epsilon"], d["t_transient"], _MODES[d["threshold_mode"]]]])
