@@ -22,7 +22,10 @@ from sympy.polys.matrices import DomainMatrix
 __all__ = ["PairPoles", "RankCheck", "pair_poles", "rank_check", "is_hurwitz_poly",
            "controllable_subspace", "pinv", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL"]
 
-#: relative tolerance of the numeric cross-checks (singular values and eigenvalues)
+#: relative tolerance of the numeric cross-checks: singular values (rank decisions) and the
+#: coefficients of the characteristic polynomial of A on its controllable subspace.  Coefficients,
+#: not eigenvalues, are compared because a Jordan block at 0 of size k moves its computed
+#: eigenvalues by about eps**(1/k) while the coefficients stay accurate to about eps.
 NUMERIC_RTOL = 1e-9
 
 s = sp.Symbol("s")

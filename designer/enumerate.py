@@ -133,7 +133,7 @@ def _numeric_check(t: Transformed, pe, rk, vals) -> dict:
     else:
         G = -_num(t.F2, vals)
     nrank = numeric_rank(G)
-    agrees = (len(lam) == pe.dim and coeff_err < NUMERIC_RTOL * 1e3 and nrank == rk.rank
+    agrees = (len(lam) == pe.dim and coeff_err < NUMERIC_RTOL and nrank == rk.rank
               and (pe.verdict is None or stable == pe.verdict))
     return {"agrees": bool(agrees), "dim": int(len(lam)), "charpoly_rel_err": float(f"{coeff_err:.3e}"),
             "rank": nrank, "rtol": NUMERIC_RTOL}
