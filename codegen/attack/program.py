@@ -17,8 +17,9 @@ Harm, two convex versions (the minimum over samples of the gap is concave in the
 program is solved for each candidate event sample k and the best k is kept -- exact over the grid):
 
 * ``min_gap``:  minimise gap_k;
-* ``crash_speed``: maximise the closing speed -rel_speed_k subject to gap_j >= 0 for j < k and
-  gap_k <= 0 (k is the first sample at or past contact).  Only k with min_gap(k) <= 0 are tried.
+* ``crash_speed``: maximise the closing speed -rel_speed_k subject to gap_j >= 0 for j < k (and
+  >= clearance until clearance_window before k: no grazing contact earlier) and gap_k <= 0 (k is the
+  first sample at or past contact).  Only k with min_gap(k) <= 0 are tried.
 
 The status of each solve must be in :data:`ACCEPTED`; the solution is re-simulated with numpy and every
 constraint re-checked (tolerances :data:`VERIFY_RTOL`, :data:`VERIFY_ATOL`), else
@@ -70,6 +71,14 @@ class ProgramSpec:
     slide_fraction : |nu_eq| <= slide_fraction * rho keeps the observer sliding
     threshold_fraction : |nu_fil| <= threshold_fraction * nu_bar_inf (1 = the envelope itself)
     sweep : spacing [s] of the coarse grid of event samples
+    clearance : crash_speed programs keep gap >= clearance [m] until ``clearance_window`` s before the
+        event sample (and gap >= 0 until the event), so the crash happens at the event and not at an
+        earlier grazing contact (which noise would turn into one)
+    clearance_window : see ``clearance`` [s]
+
+    The defaults leave 10 % of the threshold and of rho for what the program does not model (noise,
+    chattering, the sampled loop): with ``threshold_fraction = 1`` the re-simulated optimum of the
+    quantifiable class crosses the C threshold on the v and a channels by a few 1e-3 (measured).
     """
 
     cls: str
@@ -77,8 +86,10 @@ class ProgramSpec:
     dt: float = 0.1
     start: float = 5.0
     slide_fraction: float = 0.9
-    threshold_fraction: float = 1.0
+    threshold_fraction: float = 0.9
     sweep: float = 2.0
+    clearance: float = 0.5
+    clearance_window: float = 1.0
 
     def __post_init__(self):
         if self.cls not in CLASSES:
@@ -93,6 +104,10 @@ class ProgramSpec:
             v = getattr(self, key)
             if not (np.isfinite(v) and 0 < v <= 1):
                 raise ParameterError(f"{key} must be in (0, 1]; got {v!r}")
+        if not (np.isfinite(self.clearance) and self.clearance >= 0):
+            raise ParameterError(f"clearance must be a finite number >= 0 m; got {self.clearance!r}")
+        if not (np.isfinite(self.clearance_window) and self.clearance_window >= 0):
+            raise ParameterError(f"clearance_window must be a finite number >= 0 s; got {self.clearance_window!r}")
         if self.dt > self.horizon:
             raise ParameterError(f"dt = {self.dt!r} s must not exceed the horizon {self.horizon!r} s")
         for key in ("horizon", "start", "sweep"):
@@ -184,9 +199,10 @@ class AttackPrograms:
         rel = (X @ m.outputs["rel_speed"][0].T)[:, 0]
         self.c = cp.Parameter(N + 1, name="select")
         self.mask = cp.Parameter(N + 1, nonneg=True, name="before")
+        self.clear = cp.Parameter(N + 1, nonneg=True, name="clearance")
         self.p_gap = cp.Problem(cp.Minimize(self.c @ gap), cons)
         self.p_crash = cp.Problem(cp.Minimize(self.c @ rel),
-                                  cons + [cp.multiply(self.mask, gap) >= 0, self.c @ gap <= 0])
+                                  cons + [cp.multiply(self.mask, gap) >= self.clear, self.c @ gap <= 0])
 
     def _set(self, k: int) -> None:
         N, p = self.N, self.thr.size
@@ -204,6 +220,15 @@ class AttackPrograms:
         mask = np.zeros(N + 1)
         mask[:k] = 1.0
         self.mask.value = mask
+        self.clear.value = self._clearance(k)
+
+    def _clearance(self, k: int) -> np.ndarray:
+        """Lower bound on gap_j for j < k in the crash program: clearance until the window, then 0."""
+        cl = np.zeros(self.N + 1)
+        kw = k - int(round(self.spec.clearance_window / self.spec.dt))
+        if kw > 0:
+            cl[:kw] = self.spec.clearance
+        return cl
 
     def solve(self, objective: str, k: int) -> Solution | None:
         """Solve the ``min_gap`` or ``crash_speed`` program for event sample k.
@@ -274,7 +299,7 @@ class AttackPrograms:
         ok &= check("nu_fil", nu, self.thr[None, :])
         gap = X @ m.outputs["gap"][0][0]
         if objective == "crash_speed":
-            rows["gap_before"] = float(np.max(-gap[:k])) if k else None
+            rows["gap_before"] = float(np.max(self._clearance(k)[:k] - gap[:k])) if k else None
             rows["gap_at"] = float(gap[k])
             ok &= (rows["gap_before"] is None or rows["gap_before"] <= VERIFY_ATOL) and gap[k] <= VERIFY_ATOL
         margin = self.thr[None, :] - np.abs(nu)
