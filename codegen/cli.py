@@ -23,6 +23,7 @@ DEFAULT_OUT = Path("reports")
 COMMANDS: dict[str, str] = {
     "enumerate": "designer.commands",
     "codegen": "codegen.commands",
+    "simulate": "codegen.simulation.commands",
     "report": "codegen.report",
 }
 

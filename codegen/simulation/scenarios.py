@@ -180,13 +180,23 @@ def sine_response_peak(nd: NumericDesign, omega: float, horizon: float, dt: floa
     M[:n, n:] = Bw
     M[n:, n:] = W
     Phi = expm(M * dt)
+    n1 = nd.A11.shape[0]
+    steps = int(round(horizon / dt))
+    blk = 256
+    X = np.zeros((n + 2, blk))
     x = np.zeros(n + 2)
     x[n + 1] = 1.0  # sin(0) = 0, cos(0) = 1
-    n1 = nd.A11.shape[0]
-    peak = np.zeros(nd.p)
-    for _ in range(int(round(horizon / dt))):
+    for i in range(blk):  # the first block sample by sample, then whole blocks at once
         x = Phi @ x
-        peak = np.maximum(peak, np.abs(x[n1:n]))
+        X[:, i] = x
+    Pb = np.linalg.matrix_power(Phi, blk)
+    peak = np.zeros(nd.p)
+    done = 0
+    while done < steps:
+        take = min(blk, steps - done)
+        peak = np.maximum(peak, np.abs(X[n1:n, :take]).max(axis=1))
+        done += take
+        X = Pb @ X
     return peak
 
 
@@ -284,7 +294,11 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
     j = ctx.link
     tau_prev = float(ctx.platoon.tau[j - 1])
     Y, y1, y1d, y1dd = filtered_ramp(t, ctx.t_on, STEALTHY_SLOPE, STEALTHY_T)
-    du_gen = tau_prev * y1dd + y1d  # the input car j-1 must apply (true tau_{j-1}; thm:undetectable/sign)
+    # the input car j-1 must apply (true tau_{j-1}; erratum thm:undetectable/sign), held over each
+    # sample and taken at its midpoint so the imitated car's speed follows Delta y1 to O(dt^2)
+    tm = t + 0.5 * ctx.platoon.dt
+    _, _, md, mdd = filtered_ramp(tm, ctx.t_on, STEALTHY_SLOPE, STEALTHY_T)
+    du_gen = tau_prev * mdd + md
     ref_inputs = ctx.inputs(d_car=j - 1, d=du_gen)
     ref = ctx.run(ref_inputs)
     # car j's data in both worlds: received input and noise-free y~ (the noise is identical)
@@ -300,31 +314,31 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
         delta[:, 1 + i] = dy[:, ch - 1]
     gen_err = {"delta_y1_vs_filtered_ramp": float(np.max(np.abs(dy[:, 1] - y1))),
                "delta_gap_vs_integral": float(np.max(np.abs(dy[:, 0] - Y))),
-               "delta_u_vs_formula": float(np.max(np.abs(delta_u - du_gen)))}
+               "delta_u_vs_formula_at_t": float(np.max(np.abs(delta_u - (tau_prev * y1dd + y1d))))}
     over = np.flatnonzero(np.any(np.abs(delta) > nd.Delta_bar, axis=1))
     meta = {"slope": STEALTHY_SLOPE, "filter_T": STEALTHY_T, "tau_prev_true": tau_prev,
             "construction": "difference of car j's data between the imitated world and the healthy world",
             "generator_vs_construction": gen_err,
             "exceeds_Delta_bar_from": None if over.size == 0 else float(t[over[0]])}
-    meta.update(_proofs_generator_check(nd, t, y1, du_gen, Y, tau_prev))
+    meta.update(_proofs_generator_check(ctx.params, nd, t, Y, y1, y1d, y1dd, delta_u, dy))
     return Scenario(name, "stealthy attack of thm:undetectable: Delta y1 a filtered ramp of positive slope",
                     ctx.inputs(delta_u, dy), delta, dy[:, 1:2].copy(), meta, reference=ref,
                     reference_inputs=ref_inputs, healthy=healthy)
 
 
-def _proofs_generator_check(nd, t, y1, du_gen, Y, tau_prev) -> dict:
-    """Compare with proofs.stealthy's generator when it exists (layer below); else say so."""
+def _proofs_generator_check(params, nd, t, Y, y1, y1d, y1dd, delta_u, dy) -> dict:
+    """Compare the construction with proofs.stealthy's generator (layer below), if it is there."""
     try:
-        from proofs import stealthy as ps  # noqa: F401
+        from proofs.stealthy import stealthy_attack
     except ImportError:
         return {"proofs_stealthy": "not available; generator derived here (Delta u = tau_{i-1} y1'' + y1', "
                                    "Delta gap = int y1)"}
-    gen = getattr(ps, "stealthy_attack", None) or getattr(ps, "generate", None)
-    if gen is None:
-        return {"proofs_stealthy": f"module found but no known generator function; names: "
-                                   f"{sorted(n for n in dir(ps) if not n.startswith('_'))}"}
-    try:
-        out = gen(nd, t, y1)
-    except Exception as exc:  # the interface is not agreed; report instead of failing the run
-        return {"proofs_stealthy": f"generator call failed: {type(exc).__name__}: {exc}"}
-    return {"proofs_stealthy": "compared", "proofs_output_keys": sorted(out) if isinstance(out, dict) else str(type(out))}
+    gen = stealthy_attack(t, y1, y1d, y1dd, order=nd.order, h=nd.h, params=params, variant="true",
+                          int_Delta_y1=Y)
+    gy = np.asarray(gen["Delta_y"])
+    return {"proofs_stealthy": {
+        "compared": "proofs.stealthy.stealthy_attack(variant='true') against the simulated construction",
+        "tau_used": gen.get("tau_used"),
+        "max_abs_diff_delta_u": float(np.max(np.abs(np.asarray(gen["Delta_u"]) - delta_u))),
+        "max_abs_diff_delta_y": [float(np.max(np.abs(gy[c] - dy[:, c]))) for c in range(gy.shape[0])],
+        "note": "differences are the O(dt) of sampling Delta u (received at t_k, applied over the sample)"}}

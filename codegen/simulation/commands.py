@@ -1,0 +1,71 @@
+"""The ``simulate`` subcommand (simulation layer): Sec. VI's scenarios with the generated observer in the loop."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "closed-loop attack simulations (healthy, quantifiable, stealthy, nonstealthy) checked against the paper"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """--scenario NAME|all, --seed S, --vehicles N, --link J, --t-end S, --csv-every S, --strict, --build-dir DIR."""
+    from .run import CSV_EVERY, HEALTHY_SEEDS
+    from .scenarios import SCENARIOS
+
+    p.add_argument("--scenario", default="all", choices=list(SCENARIOS) + ["all"],
+                   help="scenario to run (default: all)")
+    p.add_argument("--seed", type=int, default=None, help="noise seed (default: [simulation].seed)")
+    p.add_argument("--vehicles", type=int, default=2, metavar="N",
+                   help="cars in the string, car 0 leads (default 2: the paper's pair)")
+    p.add_argument("--link", type=int, default=1, metavar="J",
+                   help="attacked link: car J observing car J-1 (default 1)")
+    p.add_argument("--t-end", type=float, default=None, metavar="S", help="horizon [s] (default [simulation].t_end)")
+    p.add_argument("--csv-every", type=float, default=CSV_EVERY, metavar="S",
+                   help=f"seconds between CSV rows (default {CSV_EVERY:g})")
+    p.add_argument("--healthy-seeds", type=int, default=HEALTHY_SEEDS, metavar="K",
+                   help=f"seeds of the healthy no-false-alarm check (default {HEALTHY_SEEDS})")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when a check fails (default: report it in the JSON, exit 0)")
+    p.add_argument("--build-dir", default=None, metavar="DIR",
+                   help="cache of the compiled loop (default $PLATOON_SMO_BUILD or build/simulation)")
+
+
+def run(args) -> int:
+    """Write DIR/sim_<scenario>.csv/.json (and the stealthy reference), and the figures.
+
+    A failed check is a finding, not an error: it is printed and recorded in the JSON's
+    ``errata_candidates``, and the status is 0 unless ``--strict`` (then 3).  Bad arguments raise
+    ParameterError (exit 2).
+    """
+    from designer.errors import ParameterError
+    from designer.numeric import numeric_design
+    from designer.params import load_params
+
+    from .figures import write_figures
+    from .run import simulate
+    from .scenarios import SCENARIOS
+
+    if args.healthy_seeds < 1:
+        raise ParameterError(f"--healthy-seeds must be >= 1; got {args.healthy_seeds}")
+    params = load_params(args.params)
+    nd = numeric_design(params=params)
+    names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    outcomes = simulate(names, params=params, out=args.out, seed=args.seed, vehicles=args.vehicles,
+                        link=args.link, t_end=args.t_end, build_root=args.build_dir, csv_every=args.csv_every,
+                        nd=nd, healthy_seeds=args.healthy_seeds)
+    figs = write_figures(outcomes, nd, args.out)
+    bad = 0
+    for nm, o in outcomes.items():
+        s = o.summary
+        crash = s["crash"]
+        crash_txt = "no crash" if crash["time"] is None else f"crash at {crash['time']:g} s, {crash['rel_speed']:+.3g} m/s"
+        alarm = "no alarm" if s["first_alarm_time"] is None else f"alarm at {s['first_alarm_time']:g} s"
+        failed = [k for k, c in s["checks"].items() if not c["pass"]]
+        bad += len(failed)
+        verdict = "all checks pass" if not failed else f"FAILED: {', '.join(failed)}"
+        print(f"{nm}: {alarm}, {crash_txt}; {verdict} -> {args.out / ('sim_' + nm + '.json')}")
+    if figs:
+        print("figures: " + ", ".join(str(p) for p in figs))
+    return 3 if (bad and args.strict) else 0

@@ -1,0 +1,248 @@
+"""Run scenarios end to end: build the loop, construct the attacks, simulate, check, write CSV and JSON.
+
+Files (``DIR``):
+
+* ``sim_<scenario>.csv``: columns ``t, gap, rel_speed, attack_u, attack_y1..attack_y4, nu_fil_1..4,
+  threshold_1..4, alarm, estimate_1..4`` (the issue's list, in that order), followed by the additive
+  ``threshold_lo_1..4`` (the lower threshold of `thm:threshold`'s mirror construction; the alarm uses
+  both).  nu_fil, thresholds in y order (chosen design: rel_speed, z_gap, z_v, z_a), estimates in the
+  order of Delta = [Delta u; Delta y2].  Decimated: one row every ``csv_every`` seconds (sample values
+  at that instant), except ``alarm``, which is 1 if any sample since the previous row raised it.
+* ``sim_<scenario>.json``: summary (first alarm, crash, final estimates, checks with margins, errata
+  candidates), floats rounded to 12 significant digits, no timings: identical on every run.
+* ``sim_stealthy_reference.csv``: the imitated world of the stealthy scenario, same format.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from designer.errors import ParameterError
+from designer.io import atomic_write_text, write_json
+from designer.numeric import NumericDesign, numeric_design
+from designer.params import Params, load_params
+
+from .checks import STEALTH_ATOL, check_scenario, crash_info
+from .loop import LoopResult
+from .plant import build_platoon
+from .scenarios import SCENARIOS, T_ON, Scenario, SimContext, build_scenario
+
+__all__ = ["Outcome", "simulate", "write_csv", "csv_text", "CSV_COLUMNS", "HEALTHY_SEEDS", "CSV_EVERY",
+           "rounded"]
+
+#: the issue's columns, in order; ``threshold_lo_1..4`` follow them
+CSV_COLUMNS = (["t", "gap", "rel_speed", "attack_u"] + [f"attack_y{c}" for c in range(1, 5)]
+               + [f"nu_fil_{c}" for c in range(1, 5)] + [f"threshold_{c}" for c in range(1, 5)] + ["alarm"]
+               + [f"estimate_{c}" for c in range(1, 5)])
+_EXTRA_COLUMNS = [f"threshold_lo_{c}" for c in range(1, 5)]
+#: seconds between CSV rows (decimation of the dt-rate record)
+CSV_EVERY = 0.05
+#: number of seeds of the healthy no-false-alarm check (seed, seed + 1, ...)
+HEALTHY_SEEDS = 5
+
+#: what each scenario's printed claim is (Sec. VI), for errata candidates
+_CLAIMS = {
+    "healthy": "thm:threshold: the threshold bounds the healthy EOI, no false detection",
+    "quantifiable": "Sec. VI-C: the attacks are correctly estimated, not detected, and cause a low-speed crash",
+    "stealthy": "Sec. VI-D / thm:undetectable: the EOI is unaffected, no estimate is correct, a high-speed crash",
+    "nonstealthy": "Sec. VI-E: only Delta(3), Delta(4) estimated correctly, not detected, almost no effect",
+}
+
+
+def rounded(obj):
+    """JSON-ready copy: numpy -> lists, floats to 12 significant digits, non-finite -> None."""
+    if isinstance(obj, dict):
+        return {str(k): rounded(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return rounded(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        x = float(obj)
+        return float(f"{x:.12g}") + 0.0 if np.isfinite(x) else None
+    return obj
+
+
+@dataclass
+class Outcome:
+    """One simulated scenario."""
+
+    scenario: Scenario
+    result: LoopResult
+    checks: dict
+    summary: dict = field(default_factory=dict)
+
+
+def _rows(res: LoopResult, sc: Scenario | None, every: int) -> np.ndarray:
+    K = res.gap.shape[0]
+    idx = np.arange(0, K, every)
+    t = idx * res.dt
+    if sc is not None:
+        du, dy = sc.inputs.delta_u[idx], sc.inputs.delta_y[idx]
+    else:
+        du, dy = np.zeros(idx.size), np.zeros((idx.size, 4))
+    # alarm: any alarm in (previous row, this row]; the first row is sample 0 alone
+    c = np.concatenate([[0], np.cumsum(res.alarm.astype(np.int64))])
+    prev = np.concatenate([[-1], idx[:-1]])
+    alarm_any = ((c[idx + 1] - c[prev + 1]) > 0).astype(float)
+    cols = [t, res.gap[idx], res.rel_speed[idx], du, dy, res.nu_fil[idx], res.threshold[idx], alarm_any,
+            res.estimate[idx], res.threshold_lo[idx]]
+    return np.column_stack([c if c.ndim == 2 else c[:, None] for c in cols])
+
+
+def csv_text(res: LoopResult, sc: Scenario | None, every: int) -> str:
+    """The CSV of one run (see the module docstring), 10 significant digits."""
+    rows = _rows(res, sc, every)
+    buf = io.StringIO()
+    buf.write(",".join(CSV_COLUMNS + _EXTRA_COLUMNS) + "\n")
+    alarm_col = CSV_COLUMNS.index("alarm")
+    for r in rows:
+        buf.write(",".join(str(int(v)) if i == alarm_col else f"{v + 0.0:.10g}" for i, v in enumerate(r)) + "\n")
+    return buf.getvalue()
+
+
+def write_csv(path: Path, res: LoopResult, sc: Scenario | None, every: int) -> Path:
+    """Write :func:`csv_text` atomically."""
+    return atomic_write_text(path, csv_text(res, sc, every))
+
+
+def _link_table(res: LoopResult) -> list[dict]:
+    out = []
+    for j in range(res.first_alarm.size):
+        fa, fc = int(res.first_alarm[j]), int(res.first_crash[j])
+        out.append({"link": j + 1, "first_alarm_time": None if fa < 0 else fa * res.dt,
+                    "crash_time": None if fc < 0 else fc * res.dt,
+                    "crash_rel_speed": None if fc < 0 else float(res.crash_rel_speed[j]),
+                    "min_gap": float(res.min_gap[j])})
+    return out
+
+
+def _errata(name: str, checks: dict, csv_name: str) -> list[dict]:
+    found = []
+    for key, c in checks.items():
+        if isinstance(c, dict) and "pass" in c and not c["pass"]:
+            found.append({"id": f"sim:{name}/{key}", "where": _CLAIMS[name], "printed": c.get("what"),
+                          "found": f"fails with margin {c.get('margin')}",
+                          "evidence": f"{csv_name} and this file's checks.{key}"})
+    return found
+
+
+def simulate(names, params: Params | None = None, out: Path | None = None, seed: int | None = None,
+             vehicles: int = 2, link: int = 1, t_end: float | None = None, dt: float | None = None,
+             build_root=None, csv_every: float = CSV_EVERY, nd: NumericDesign | None = None,
+             healthy_seeds: int = HEALTHY_SEEDS) -> dict[str, Outcome]:
+    """Simulate the named scenarios (the compiled loop), check them, and write the files into ``out``.
+
+    Parameters
+    ----------
+    names : scenario names (subset of :data:`~codegen.simulation.scenarios.SCENARIOS`)
+    params : Params; default Table 1
+    out : output directory; None writes nothing
+    seed : noise seed; default ``[simulation].seed``
+    vehicles : N >= 2 cars; the attack and the recorded channels are on ``link``
+    link : attacked link j (car j observes car j-1), 1 <= j <= N-1
+    t_end, dt : horizon and sample time; default the [simulation] table
+    build_root : driver build cache (see :mod:`.driver`)
+    csv_every : seconds between CSV rows
+    nd : the numeric design; default the chosen design at ``params``
+    healthy_seeds : seeds of the healthy check
+
+    Raises
+    ------
+    ParameterError
+        Unknown scenario, bad N, link, horizon or decimation.
+    """
+    from .driver import build_driver
+
+    names = list(names)
+    for nm in names:
+        if nm not in SCENARIOS:
+            raise ParameterError(f"unknown scenario {nm!r}; expected one of {list(SCENARIOS) + ['all']}")
+    P = params or load_params()
+    nd = nd or numeric_design(params=P)
+    dt = float(P.dt if dt is None else dt)
+    t_end = float(P.t_end if t_end is None else t_end)
+    seed = int(P.seed if seed is None else seed)
+    if not (np.isfinite(t_end) and t_end > T_ON + 5.0):
+        raise ParameterError(f"t_end must exceed the attack onset {T_ON:g} s by at least 5 s; got {t_end!r}")
+    if isinstance(vehicles, bool) or not isinstance(vehicles, (int, np.integer)) or vehicles < 2:
+        raise ParameterError(f"--vehicles must be an integer >= 2; got {vehicles!r}")
+    if isinstance(link, bool) or not isinstance(link, (int, np.integer)) or not 1 <= link <= vehicles - 1:
+        raise ParameterError(f"--link must be in 1..{vehicles - 1} for {vehicles} vehicles; got {link!r}")
+    every = int(round(csv_every / dt))
+    if every < 1 or abs(every * dt - csv_every) > 1e-9 * csv_every:
+        raise ParameterError(f"csv_every must be a positive multiple of dt = {dt:g} s; got {csv_every!r}")
+    platoon = build_platoon(P, vehicles, dt)
+    loop = build_driver(nd, dt, P.method, build_root)
+    K = int(round(t_end / dt))
+    run = lambda inp: loop.run(platoon, inp)  # noqa: E731
+    ctx = SimContext(P, nd, platoon, run, K, seed, link=link, decimate=every)
+    t_tr = float(loop.bundle_summary["default_config"]["t_transient"])
+    healthy = run(ctx.inputs())
+    outcomes: dict[str, Outcome] = {}
+    for nm in names:
+        sc = build_scenario(nm, ctx, healthy)
+        res = healthy if nm == "healthy" else run(sc.inputs)
+        res.extra["t_on"] = ctx.t_on
+        checks = check_scenario(nm, nd, res, sc.delta, t_tr, healthy=healthy, reference=sc.reference)
+        if nm == "healthy":
+            per_seed = []
+            for s in range(seed, seed + healthy_seeds):
+                r = healthy if s == seed else run(replace_seed(ctx.inputs(), s))
+                c = check_scenario("healthy", nd, r, sc.delta, t_tr)["no_false_alarm"]
+                per_seed.append({"seed": s, "pass": c["pass"], "margin": c["margin"],
+                                 "margin_per_channel": c["margin_per_channel"],
+                                 "first_alarm_time": c["first_alarm_time"]})
+            checks["no_false_alarm_over_seeds"] = {
+                "pass": all(p["pass"] for p in per_seed), "margin": min(p["margin"] for p in per_seed),
+                "seeds": per_seed, "what": f"no_false_alarm for seeds {seed}..{seed + healthy_seeds - 1}"}
+        csv_name = f"sim_{nm}.csv"
+        fa = int(res.first_alarm[link - 1])
+        summary = {
+            "scenario": nm, "description": sc.description,
+            "design": {"order": list(nd.order), "h": nd.h, "channels_y": [f"y~({j})" for j in nd.order],
+                       "delta": ["Delta u"] + [f"Delta y~({j})" for j in nd.ext.y2]},
+            "params": P.source, "dt": dt, "t_end": t_end, "method": P.method, "seed": seed,
+            "vehicles": vehicles, "link": link, "attack_onset": ctx.t_on,
+            "observer_config": loop.bundle_summary["default_config"],
+            "first_alarm_time": None if fa < 0 else fa * dt,
+            "crash": crash_info(res),
+            "final_estimates": res.estimate[-1], "final_attack": sc.delta[-1],
+            "attack": sc.meta, "checks": checks,
+            "all_pass": all(c["pass"] for c in checks.values()),
+            "errata_candidates": _errata(nm, checks, csv_name),
+            "csv": {"file": csv_name, "every_s": csv_every, "rows": len(range(0, K, every)),
+                    "columns": CSV_COLUMNS + _EXTRA_COLUMNS,
+                    "note": (f"decimated from dt = {dt:g} s to one row every {csv_every:g} s (sample values); "
+                             "alarm = 1 if any sample since the previous row raised it; threshold_k is the "
+                             "upper, threshold_lo_k the lower threshold")},
+            "backend": res.backend,
+        }
+        if vehicles > 2:
+            summary["links"] = _link_table(res)
+        if nm == "stealthy":
+            summary["reference_csv"] = "sim_stealthy_reference.csv"
+            summary["stealth_atol"] = STEALTH_ATOL
+        outcomes[nm] = Outcome(sc, res, checks, rounded(summary))
+        if out is not None:
+            out = Path(out)
+            write_csv(out / csv_name, res, sc, every)
+            if nm == "stealthy":
+                write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every)
+            write_json(out / f"sim_{nm}.json", outcomes[nm].summary)
+    return outcomes
+
+
+def replace_seed(inputs, seed: int):
+    """The same loop inputs with another noise seed."""
+    from dataclasses import replace
+
+    return replace(inputs, seed=int(seed))
