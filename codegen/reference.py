@@ -159,7 +159,7 @@ class ReferenceObserver:
         t = k * dt
         alarm = np.array([1.0 if (t >= t_tr and (nf[j] > hi[j] or nf[j] < lo[j])) else 0.0 for j in range(p)])
         ev_next = np.concatenate([[k + 1], last, kst, hi0, lo0, hi, lo])
-        return {"s_next": s_next, "ev_next": ev_next, "t": np.array([t]), "y": y, "e_y": e_y, "nu": nu,
+        return {"s_next": s_next, "ev_next": ev_next, "t": t, "y": y, "e_y": e_y, "nu": nu,
                 "nu_fil": nf.copy(), "thr_hi": hi, "thr_lo": lo, "estimate": self.gain @ nf, "alarm": alarm,
                 "xhat": s[self.h:self.h + self.n].copy()}
 
