@@ -31,7 +31,7 @@ __all__ = ["BundleConfig", "default_config", "write_bundle", "TEMPLATE_FILES", "
            "default_transient", "example_recording", "ERRATA"]
 
 #: hand-written files copied from codegen/c (README.md and Makefile are filled in)
-TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "Makefile", "README.md")
+TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "smo_selftest.c", "Makefile", "README.md")
 #: files the bundle writes besides the templates
 GENERATED_FILES = ("smo_generated.c", "smo_generated.h", "smo_design.h", "example_input.csv", "design.json")
 

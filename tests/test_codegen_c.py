@@ -330,3 +330,9 @@ def test_c_clean_under_address_and_undefined_sanitizers(bundles, tmp_path):
         assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
         assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
     assert proc.stdout.count("sample skipped") == 2
+
+
+def test_selftest_program_passes(bundles):
+    proc = subprocess.run(["make", "-s", "-C", str(bundles["rk4"]), "selftest"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "smo_selftest: passed (0 failures)" in proc.stdout

@@ -2,7 +2,8 @@
 #
 #   make            libsmo.a, libsmo.so and the example smo_replay
 #   make check      replay example_input.csv and print the alarms
-#   make sanitize   the example built with -fsanitize=address,undefined, run on example_input.csv
+#   make selftest   build and run smo_selftest (every API function and error path)
+#   make sanitize   smo_selftest and the example built with -fsanitize=address,undefined, and run
 #   make clean
 #
 # Every file is compiled with -std=c99 -O2 -Wall -Wextra -Werror.  CasADi's generated
@@ -20,7 +21,7 @@ EXAMPLE_TRANSIENT ?= @EXAMPLE_TRANSIENT@
 
 OBJS = smo_generated.o smo_api.o
 
-.PHONY: all check sanitize clean
+.PHONY: all check selftest sanitize clean
 
 all: libsmo.a libsmo.so smo_replay
 
@@ -43,13 +44,29 @@ smo_replay: smo_replay.c smo_api.h smo_design.h libsmo.a
 check: smo_replay
 	./smo_replay example_input.csv $(EXAMPLE_TRANSIENT)
 
-smo_replay_san: smo_replay.c smo_api.c smo_generated.c smo_api.h smo_design.h smo_generated.h
-	$(CC) -std=c99 -Wall -Wextra -Werror $(SAN) -c smo_generated.c $(GEN_SILENCE) -o smo_generated_san.o
-	$(CC) -std=c99 -Wall -Wextra -Werror $(SAN) -c smo_api.c -o smo_api_san.o
-	$(CC) -std=c99 -Wall -Wextra -Werror $(SAN) smo_replay.c smo_api_san.o smo_generated_san.o $(LDLIBS) -o $@
+smo_selftest: smo_selftest.c smo_api.h smo_design.h libsmo.a
+	$(CC) $(STRICT) smo_selftest.c libsmo.a $(LDLIBS) -o $@
 
-sanitize: smo_replay_san
+selftest: smo_selftest
+	./smo_selftest
+
+SAN_OBJS = smo_generated_san.o smo_api_san.o
+
+smo_generated_san.o: smo_generated.c smo_generated.h
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(GEN_SILENCE) $(SAN) -c smo_generated.c -o $@
+
+smo_api_san.o: smo_api.c smo_api.h smo_design.h smo_generated.h
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) -c smo_api.c -o $@
+
+smo_replay_san: smo_replay.c $(SAN_OBJS)
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) smo_replay.c $(SAN_OBJS) $(LDLIBS) -o $@
+
+smo_selftest_san: smo_selftest.c $(SAN_OBJS)
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) smo_selftest.c $(SAN_OBJS) $(LDLIBS) -o $@
+
+sanitize: smo_selftest_san smo_replay_san
+	./smo_selftest_san
 	./smo_replay_san example_input.csv $(EXAMPLE_TRANSIENT)
 
 clean:
-	rm -f *.o libsmo.a libsmo.so smo_replay smo_replay_san
+	rm -f *.o libsmo.a libsmo.so smo_replay smo_replay_san smo_selftest smo_selftest_san
