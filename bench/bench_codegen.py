@@ -1,0 +1,120 @@
+"""Steps per second of the observer/detector step, side by side in one run.
+
+    /work/venv/bin/python bench/bench_codegen.py [--dt S] [--method rk4|euler] [--seconds S]
+
+Measures, for the chosen design (or --design ORDER:H):
+  1. the generated C in a C loop (smo_run through one ctypes call), with and without outputs;
+  2. the numpy reference (codegen.reference), one Python call per step;
+  3. the CasADi function called from Python (casadi.Function.__call__ on numpy arrays), per step.
+All on the same recorded input (the bundle's example recording).  Prints a table; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes as C
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from codegen.binding import Observer  # noqa: E402
+from codegen.bundle import write_bundle  # noqa: E402
+from codegen.commands import parse_design  # noqa: E402
+from codegen.observer import build_functions  # noqa: E402
+from codegen.reference import ReferenceObserver  # noqa: E402
+from designer.numeric import CHOSEN, numeric_design  # noqa: E402
+
+__all__ = ["main"]
+
+
+def _timeit(fn, min_seconds: float) -> tuple[int, float]:
+    """Call fn() (which returns the number of steps it did) until min_seconds have passed."""
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        steps += fn()
+        dt = time.perf_counter() - t0
+        if dt >= min_seconds:
+            return steps, dt
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--design", default=None, metavar="ORDER:H")
+    ap.add_argument("--dt", type=float, default=1e-4)
+    ap.add_argument("--method", choices=("euler", "rk4"), default="rk4")
+    ap.add_argument("--seconds", type=float, default=1.5, help="minimum wall time per measurement")
+    args = ap.parse_args(argv)
+    order, h = parse_design(args.design, 4) if args.design else CHOSEN
+    nd = numeric_design(order, h)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_bundle(nd, tmp, dt=args.dt, method=args.method)
+        obs = Observer(tmp)
+        rows = np.loadtxt(Path(tmp) / "example_input.csv", delimiter=",", skiprows=1)
+        U = np.ascontiguousarray(rows[:, 1:3])
+        Y = np.ascontiguousarray(rows[:, 3:])
+        n = len(U)
+        obs.init(y_meas=Y[0])
+
+        def c_loop_out():
+            obs.run(U, Y)
+            return n
+
+        dp = C.POINTER(C.c_double)
+        Up, Yp = U.ctypes.data_as(dp), Y.ctypes.data_as(dp)
+
+        def c_loop_no_out():
+            rc = obs.lib.smo_run(obs._state, n, Up, Yp, None, None)
+            if rc:
+                raise RuntimeError(rc)
+            return n
+
+        ref = ReferenceObserver(nd, args.dt, args.method)
+        par = obs.par()
+        s, ev = ref.init(*ref.guess(Y[0]), par)
+        state = {"s": s, "ev": ev, "k": 0}
+        m = 500
+
+        def numpy_ref():
+            for _ in range(m):
+                k = state["k"] % n
+                r = ref.step(state["s"], state["ev"], U[k], Y[k], par)
+                state["s"], state["ev"], state["k"] = r["s_next"], r["ev_next"], state["k"] + 1
+            return m
+
+        f = build_functions(nd, args.dt, args.method)["smo_gen_step"]
+        cs = {"s": s.copy(), "ev": ev.copy(), "k": 0}
+
+        def casadi_py():
+            for _ in range(m):
+                k = cs["k"] % n
+                r = f(cs["s"], cs["ev"], U[k], Y[k], par)
+                cs["s"], cs["ev"], cs["k"] = np.asarray(r[0]).ravel(), np.asarray(r[1]).ravel(), cs["k"] + 1
+            return m
+
+        rows_out = []
+        for name, fn in (("C loop (smo_run), outputs to numpy", c_loop_out),
+                         ("C loop (smo_run), no outputs", c_loop_no_out),
+                         ("numpy reference, per step", numpy_ref),
+                         ("CasADi Function call from Python, per step", casadi_py)):
+            fn()  # warm-up
+            steps, sec = _timeit(fn, args.seconds)
+            rows_out.append((name, steps, sec, steps / sec))
+        ops = f.n_instructions()
+    c_rate = rows_out[1][3]
+    print(f"observer step, design {list(nd.order)}, h = {nd.h}, dt = {args.dt} s, {args.method}; "
+          f"{ops} CasADi instructions per step; {platform.processor() or platform.machine()}, "
+          f"python {platform.python_version()}")
+    print(f"{'implementation':46s} {'steps':>10s} {'seconds':>8s} {'steps/s':>12s} {'vs C':>8s}")
+    for name, steps, sec, rate in rows_out:
+        print(f"{name:46s} {steps:10d} {sec:8.3f} {rate:12.4g} {c_rate / rate:7.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
