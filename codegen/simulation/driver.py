@@ -24,7 +24,7 @@ import numpy as np
 from designer.errors import ModelError, SignalError
 from designer.numeric import NumericDesign
 
-from .loop import LoopInputs, LoopResult
+from .loop import LoopInputs, LoopResult, observer_initial_state
 from .noise import seed_key
 from .plant import Platoon
 
@@ -43,15 +43,6 @@ def default_build_root() -> Path:
     if env:
         return Path(env)
     return Path(__file__).resolve().parents[2] / "build" / "simulation"
-
-
-def observer_initial_state(nd: NumericDesign, platoon: Platoon, link: int) -> tuple[np.ndarray, np.ndarray]:
-    """x~(0) = [p, v, a] of cars j-1 and j (true initial state) and z(0) = y2 of the noise-free y~(0)."""
-    s0 = platoon.s0
-    xt0 = np.concatenate([s0[link - 1, :3], s0[link, :3]])
-    y0 = platoon.measure(s0)[link - 1]
-    z0 = np.array([y0[j - 1] for j in nd.ext.y2], dtype=float)
-    return xt0, z0
 
 
 @dataclass

@@ -18,11 +18,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from designer.errors import SignalError
+from designer.numeric import NumericDesign
 
 from .noise import noise_block
 from .plant import Platoon
 
-__all__ = ["LoopInputs", "LoopResult", "run_numpy", "MONITOR_FIELDS"]
+__all__ = ["LoopInputs", "LoopResult", "run_numpy", "MONITOR_FIELDS", "observer_initial_state",
+           "ReferenceLinkObserver"]
 
 #: full-rate arrays recorded for the monitored link
 MONITOR_FIELDS = ("y_meas", "u_recv", "nu_fil", "threshold", "alarm", "estimate")
@@ -189,3 +191,41 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
     return LoopResult(platoon.dt, M, out["y_meas"], u_recv_rec, out["nu_fil"], out["threshold"],
                       out["threshold_lo"], alarm_rec, out["estimate"], gap_rec, rel_rec, pair, states,
                       first_alarm, first_crash, crash_rel, min_gap, link=link)
+
+
+def observer_initial_state(nd: NumericDesign, platoon: Platoon, link: int) -> tuple[np.ndarray, np.ndarray]:
+    """x~(0) = [p, v, a] of cars j-1 and j (true initial state) and z(0) = y2 of the noise-free y~(0)."""
+    s0 = platoon.s0
+    xt0 = np.concatenate([s0[link - 1, :3], s0[link, :3]])
+    y0 = platoon.measure(s0)[link - 1]
+    z0 = np.array([y0[j - 1] for j in nd.ext.y2], dtype=float)
+    return xt0, z0
+
+
+class ReferenceLinkObserver:
+    """codegen.reference.ReferenceObserver (the numpy observer) behind the interface of :func:`run_numpy`.
+
+    Uses the same default runtime configuration as the generated bundle
+    (:func:`codegen.bundle.default_config`), so it runs the same equations as the C step.
+    """
+
+    def __init__(self, nd: NumericDesign, platoon: Platoon, link: int, method: str | None = None, cfg=None):
+        from codegen.bundle import default_config
+        from codegen.reference import ReferenceObserver
+
+        self.ref = ReferenceObserver(nd, platoon.dt, nd.params.method if method is None else method)
+        self.par = (cfg or default_config(nd)).par()
+        xt0, z0 = observer_initial_state(nd, platoon, link)
+        self.s, self.ev = self.ref.init(xt0, z0, self.par)
+
+    @classmethod
+    def factory(cls, nd: NumericDesign, platoon: Platoon, method: str | None = None, cfg=None):
+        """make_observer(link, s0) for :func:`run_numpy`."""
+        return lambda link, s0: cls(nd, platoon, link, method, cfg)
+
+    def step(self, u_a: np.ndarray, y: np.ndarray) -> dict:
+        """One sample: the values at t_k, then the state advances."""
+        r = self.ref.step(self.s, self.ev, u_a, y, self.par)
+        self.s, self.ev = r["s_next"], r["ev_next"]
+        return {"nu_fil": r["nu_fil"], "threshold": r["thr_hi"], "threshold_lo": r["thr_lo"],
+                "alarm": int(np.any(r["alarm"])), "estimate": r["estimate"]}

@@ -1,0 +1,134 @@
+"""Sec. VI end to end: the four scenarios at Table 1 (dt = 1e-4 s, 60 s), checked against the paper.
+
+Each check is computed by codegen.simulation.checks from the simulated signals (margins in the JSON);
+a failure here is a finding about the paper (or a bug), never a tolerance to widen.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from codegen.cli import main
+from codegen.simulation.run import CSV_COLUMNS, simulate
+from codegen.simulation.scenarios import SCENARIOS
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+_EXPECTED_CHECKS = {
+    "healthy": {"no_false_alarm", "no_false_alarm_over_seeds"},
+    "quantifiable": {"undetected", "estimates_converge", "crash_low_speed"},
+    "stealthy": {"undetected", "nu_fil_equals_reference", "estimates_miss_attack", "crash_high_speed"},
+    "nonstealthy": {"undetected", "estimates_3_4_correct", "estimates_1_2_wrong", "little_effect"},
+}
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory):
+    return tmp_path_factory.mktemp("simbuild")
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory, build):
+    out = tmp_path_factory.mktemp("sim_all")
+    return out, simulate(list(SCENARIOS), out=out, build_root=build)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_checks_pass(full, name):
+    _, outcomes = full
+    checks = outcomes[name].summary["checks"]
+    assert set(checks) == _EXPECTED_CHECKS[name]
+    failed = {k: (c["margin"], c["what"]) for k, c in checks.items() if not c["pass"]}
+    assert not failed, failed
+
+
+@pytest.mark.slow
+def test_stealthy_data_equal_imitated_world(full):
+    _, o = full
+    sc, res = o["stealthy"].scenario, o["stealthy"].result
+    ref = sc.reference
+    # car i's data: the received input exactly, the measurements to the rounding of 100 m positions
+    assert np.max(np.abs(res.u_recv - ref.u_recv)) <= 1e-12
+    assert np.max(np.abs(res.y_meas - ref.y_meas)) <= 1e-9
+    # the imitated world does not crash, the real one does
+    assert ref.first_crash[0] < 0 and res.first_crash[0] > 0
+    # construction against proofs.stealthy's generator: Delta u differs by the half-sample offset of the
+    # held input (|d/dt Delta u| dt / 2 <= 1 m/s^3 * 0.5e-4 s), Delta gap by the O(dt^2) midpoint error
+    cmp_ = o["stealthy"].summary["attack"]["proofs_stealthy"]
+    assert cmp_["max_abs_diff_delta_u"] <= 5e-5
+    assert max(cmp_["max_abs_diff_delta_y"]) <= 1e-6
+
+
+@pytest.mark.slow
+def test_quantifiable_attack_signs_follow_attack_goal(full):
+    _, o = full
+    amp = np.array(o["quantifiable"].summary["attack"]["amplitude"])
+    # eq. (attack_goal): Delta u, Delta gap > 0; Delta v, Delta a < 0; Delta y~(2) = 0 (ass:noH)
+    assert amp[0] > 0 and amp[1] > 0 and amp[2] < 0 and amp[3] < 0
+    assert not o["quantifiable"].scenario.inputs.delta_y[:, 1].any()
+
+
+@pytest.mark.slow
+def test_files_and_csv_columns(full):
+    out, _ = full
+    for name in SCENARIOS:
+        head = (out / f"sim_{name}.csv").read_text().splitlines()[0].split(",")
+        assert head[:len(CSV_COLUMNS)] == CSV_COLUMNS
+        doc = json.loads((out / f"sim_{name}.json").read_text())
+        assert {"first_alarm_time", "crash", "final_estimates", "checks"} <= set(doc)
+    assert (out / "sim_stealthy_reference.csv").exists()
+    total = sum(p.stat().st_size for p in out.iterdir())
+    assert total < 3_000_000  # committed reports stay small (decimated CSV)
+
+
+@pytest.mark.slow
+def test_json_is_deterministic(tmp_path, build):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        simulate(["quantifiable"], out=d, build_root=build, t_end=16.0, healthy_seeds=1)
+    for f in ("sim_quantifiable.json", "sim_quantifiable.csv"):
+        assert (a / f).read_bytes() == (b / f).read_bytes()
+
+
+@pytest.mark.slow
+def test_string_of_vehicles_attack_on_one_link(tmp_path, build):
+    o = simulate(["quantifiable"], out=tmp_path, build_root=build, t_end=16.0, vehicles=4, link=2,
+                 healthy_seeds=1)
+    links = o["quantifiable"].summary["links"]
+    assert [d["link"] for d in links] == [1, 2, 3]
+    assert all(d["first_alarm_time"] is None for d in links)
+    res = o["quantifiable"].result
+    assert res.states.shape[1] == 4
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--vehicles", "1"], "--vehicles must be an integer >= 2"),
+    (["--vehicles", "3", "--link", "3"], "--link must be in 1..2"),
+    (["--t-end", "12"], "t_end must exceed the attack onset"),
+    (["--csv-every", "0.00015"], "csv_every must be a positive multiple of dt"),
+])
+def test_cli_rejects_bad_arguments(tmp_path, capsys, argv, match):
+    assert main(["simulate", "--scenario", "healthy", "--out", str(tmp_path), *argv]) == 2
+    assert match in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_rejects_unknown_scenario(tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--scenario", "bogus", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+@pytest.mark.slow
+def test_cli_writes_files(tmp_path, build, capsys):
+    rc = main(["simulate", "--scenario", "quantifiable", "--t-end", "16", "--healthy-seeds", "1",
+               "--out", str(tmp_path), "--build-dir", str(build)])
+    assert rc == 0
+    assert "quantifiable: no alarm" in capsys.readouterr().out
+    assert {p.name for p in tmp_path.iterdir()} >= {"sim_quantifiable.csv", "sim_quantifiable.json",
+                                                     "fig_estimates.png", "fig_eoi.png", "fig_platoon.png"}
