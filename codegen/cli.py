@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "enumerate": "designer.commands",
     "codegen": "codegen.commands",
     "simulate": "codegen.simulation.commands",
+    "attack": "codegen.attack.commands",
     "report": "codegen.report",
 }
 

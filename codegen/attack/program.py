@@ -303,8 +303,10 @@ class AttackPrograms:
             rows["gap_at"] = float(gap[k])
             ok &= (rows["gap_before"] is None or rows["gap_before"] <= VERIFY_ATOL) and gap[k] <= VERIFY_ATOL
         margin = self.thr[None, :] - np.abs(nu)
+        env = self.thr / self.spec.threshold_fraction
         ver = {"max_excess": rows, "passed": bool(ok),
                "threshold_margin_min": [float(x) for x in margin.min(axis=0)],
+               "envelope_margin_min": [float(x) for x in (env[None, :] - np.abs(nu)).min(axis=0)],
                "rtol": VERIFY_RTOL, "atol": VERIFY_ATOL}
         if not ok:
             raise SolverFailed(f"{self.spec.cls} {objective} k={k}: solver reported optimal but the "

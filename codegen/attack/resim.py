@@ -31,6 +31,7 @@ class Resim:
     """One re-simulation: the attack applied at the simulation rate and the loop's result."""
 
     attack: np.ndarray  #: (K, 1+p) [Delta_u, Delta_y~(1..p)] at t = k dt
+    inputs: object  #: codegen.simulation.loop.LoopInputs of the noisy run
     result: object  #: codegen.simulation.loop.LoopResult
     metrics: dict
     noiseless: object | None = None  #: LoopResult of the same attack without noise
@@ -74,7 +75,7 @@ class simulator:  # noqa: N801 - a small cache object, used like a function
 
 
 def loop_metrics(res, t_from: float, t_transient: float, k_event: int | None = None) -> dict:
-    """Verdict of one run: first alarm, crash, min gap, margins to the upper/lower thresholds (y order).
+    """Verdict of one run: first alarm, crash, min gap (null after a crash), margins to the thresholds.
 
     Margins, the max |nu_fil| and "undetected" are taken from max(t_from, t_transient) to the crash
     (if any), else to the event sample ``k_event`` (default: the end of the run).
@@ -93,7 +94,7 @@ def loop_metrics(res, t_from: float, t_transient: float, k_event: int | None = N
             "verdict_until_time": _r(k_end * res.dt),
             "crash_time": None if fc < 0 else _r(fc * res.dt),
             "closing_speed_at_crash": None if fc < 0 else _r(-res.crash_rel_speed[0]),
-            "min_gap": _r(res.min_gap[0]),
+            "min_gap": None if fc >= 0 else _r(res.gap[sel].min()) if sel.any() else None,
             "threshold_margin_per_channel": _r(per), "threshold_margin": _r(per.min()),
             "max_abs_nu_fil": _r(nu_max),
             "threshold_min": _r(res.threshold[sel].min(axis=0)),
@@ -144,7 +145,8 @@ def resimulate(sim: simulator, cr: ClassResult, sol: Solution | None = None, see
     sol = cr.best if sol is None else sol
     tt = float(sim.drv.bundle_summary["default_config"]["t_transient"] if t_transient is None else t_transient)
     full, k_event = _full_attack(sim, cr, sol)
-    res = sim.run(sim.inputs(full[:, 0], full[:, 1:], noise=True, seed=seed))
+    inputs = sim.inputs(full[:, 0], full[:, 1:], noise=True, seed=seed)
+    res = sim.run(inputs)
     quiet = sim.run(sim.inputs(full[:, 0], full[:, 1:], noise=False))
     metrics = loop_metrics(res, cr.spec.start, tt, k_event)
     metrics["noiseless"] = loop_metrics(quiet, cr.spec.start, tt, k_event)
@@ -160,7 +162,7 @@ def resimulate(sim: simulator, cr: ClassResult, sol: Solution | None = None, see
     gap_err = float(np.max(np.abs(gap_pred - quiet.gap[idx])))
     model_error = {"max_abs_nu_fil_error": _r(err), "max_abs_gap_error": _r(gap_err),
                    "what": "program prediction at its samples vs the noiseless compiled loop"}
-    return Resim(full, res, metrics, quiet, model_error)
+    return Resim(full, inputs, res, metrics, quiet, model_error)
 
 
 def handcrafted(sim: simulator, cls: str, t_on: float, t_end: float, t_transient: float | None = None) -> dict:

@@ -1,0 +1,111 @@
+"""The ``attack`` subcommand (layer 5): worst-case undetected attacks per class, re-simulated in C."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+__all__ = ["HELP", "add_arguments", "run", "CLASS_CHOICES"]
+
+HELP = "worst-case undetected attack per class by linear programming, re-simulated with the C observer"
+
+#: values of --class
+CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """--class NAME, --horizon S and the program's settings."""
+    from .program import ProgramSpec
+
+    d = ProgramSpec("quantifiable")
+    p.add_argument("--class", dest="attack_class", required=True, metavar="NAME",
+                   help=f"attack class: one of {', '.join(CLASS_CHOICES)}")
+    p.add_argument("--horizon", type=float, default=d.horizon, metavar="S",
+                   help=f"length of the attack window [s] (default {d.horizon:g})")
+    p.add_argument("--start", type=float, default=None, metavar="S",
+                   help="attack start [s] (default: the simulation scenarios' onset, 10 s)")
+    p.add_argument("--dt", type=float, default=d.dt, metavar="S", help=f"program step [s] (default {d.dt:g})")
+    p.add_argument("--threshold-fraction", type=float, default=d.threshold_fraction, metavar="F",
+                   help=f"share of the threshold envelope the attack may use (default {d.threshold_fraction:g})")
+    p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
+
+
+def _err(msg: str) -> int:
+    print(f"platoon-smo attack: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args) -> int:
+    """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
+    from designer.errors import ParameterError
+    from designer.io import atomic_write_text, write_json
+    from designer.numeric import numeric_design
+    from designer.params import load_params
+    from proofs.bounds import threshold_constants
+
+    from .envelope import threshold_envelope
+    from .program import ProgramSpec, solve_class
+    from .summary import class_summary, markdown, program_csv, resim_csv
+
+    name = args.attack_class
+    if name not in CLASS_CHOICES:
+        return _err(f"--class must be one of {', '.join(CLASS_CHOICES)}; got {name!r}")
+    classes = ("quantifiable", "stealthy", "nonstealthy") if name == "all" else (name,)
+    params = load_params(args.params)
+    start = args.start
+    if start is None:
+        try:
+            from codegen.simulation.scenarios import T_ON
+            start = float(T_ON)
+        except ImportError:  # pragma: no cover - the simulation layer ships with the package
+            start = 10.0
+    specs = []
+    for c in classes:
+        try:
+            specs.append(ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start,
+                                     threshold_fraction=args.threshold_fraction))
+        except ParameterError as exc:
+            return _err(str(exc))
+    nd = numeric_design(params=params)
+    tc = threshold_constants(nd)
+    thr = threshold_envelope(tc)
+    quiet = not sys.stdout.isatty()
+    say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
+    sim, note = None, None
+    if not args.no_resim:
+        from .resim import simulator
+        sim = simulator(nd)
+    else:
+        note = "skipped (--no-resim)"
+    docs = []
+    for spec in specs:
+        t0 = time.perf_counter()
+        cr = solve_class(nd, spec, thr, progress=say)
+        t_solve = time.perf_counter() - t0
+        rs = hand = None
+        if sim is not None:
+            from .resim import handcrafted, resimulate
+            rs = resimulate(sim, cr)
+            hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
+        doc = class_summary(cr, tc, rs, hand, note)
+        docs.append(doc)
+        out = args.out
+        atomic_write_text(out / f"attack_{spec.cls}.csv", program_csv(cr, cr.best))
+        if rs is not None:
+            atomic_write_text(out / f"attack_{spec.cls}_resim.csv", resim_csv(rs))
+        write_json(out / f"attack_{spec.cls}.json", doc)
+        h = doc["harm"]
+        harm = (f"crash at {h['crash_time']:g} s, closing speed {h['closing_speed_at_crash']:.4g} m/s"
+                if h["kind"] == "crash_speed" else f"no crash; min gap {h['min_gap']:.4g} m")
+        verdict = ("not re-simulated" if rs is None else
+                   ("undetected" if rs.metrics["undetected"] else f"DETECTED at {rs.metrics['first_alarm_time']} s")
+                   + f" in the C loop (margin {rs.metrics['threshold_margin']:.3g})")
+        print(f"{spec.cls}: {harm}; {len(cr.sweep)} LPs in {t_solve:.2f} s; {verdict}")
+    if name == "all":
+        write_json(args.out / "attack_summary.json", {"classes": docs})
+        atomic_write_text(args.out / "attack_summary.md", markdown(docs))
+    else:
+        atomic_write_text(args.out / f"attack_{name}.md", markdown(docs))
+    print(f"wrote {args.out}/attack_*.csv, attack_*.json and the Markdown summary")
+    return 0
