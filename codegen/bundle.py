@@ -36,8 +36,7 @@ TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "smo_selftest.c", "M
 GENERATED_FILES = ("smo_generated.c", "smo_generated.h", "smo_design.h", "example_input.csv", "design.json")
 
 #: errata this layer relies on or found (ids for reports/claims.json; details in the docstrings)
-ERRATA = ("thm:attack_est/sign", "thm:attack_est/pinv", "tab:param/A_nu", "thm:threshold/recursion",
-          "thm:threshold/t_bar")
+ERRATA = ("thm:attack_est/sign", "tab:param/A_nu", "thm:threshold/recursion", "thm:threshold/t_bar")
 
 #: length [s], attack time [s] and attack size [m/s^2 on y~(4)] of the synthetic example recording
 _EXAMPLE = {"t_end": 3.0, "t_attack": 1.5, "attack_a": 2.0, "noise_fraction": 0.1, "transient": 0.5}
@@ -85,7 +84,8 @@ def default_transient(nd: NumericDesign) -> float:
 
 
 def default_config(nd: NumericDesign, threshold_mode: str = "once", t_transient: float | None = None,
-                   epsilon: float | None = None, horizon: float | None = None, constants=None) -> BundleConfig:
+                   epsilon: float | None = None, horizon: float | None = None, constants=None,
+                   dt: float = 0.0) -> BundleConfig:
     """The default runtime configuration from ``proofs.bounds.threshold_constants(nd)``.
 
     ratio = e2dot_bar / e2dot_under (+inf where e2dot_under <= 0: no sliding guarantee, the
@@ -93,7 +93,8 @@ def default_config(nd: NumericDesign, threshold_mode: str = "once", t_transient:
     mode "once" uses 2 e2_bar0 / e2dot_under (erratum ``thm:threshold/t_bar``: the extra positive
     time a band |e2| <= e2_bar0 allows over the whole history is at most the slowest crossing,
     sum t_+ <= r sum t_- + 2 e2_bar0 / e2dot_under; the fastest crossing 2 e2_bar0 / e2dot_bar
-    does not bound it).
+    does not bound it).  With sampling at ``dt`` (nu held over a sample) e2 overshoots the band by
+    at most e2dot_bar dt, so mode "once" uses the band e2_bar0 + e2dot_bar dt.
     """
     from proofs.bounds import threshold_constants
 
@@ -108,7 +109,10 @@ def default_config(nd: NumericDesign, threshold_mode: str = "once", t_transient:
         if threshold_mode == "printed":
             t_bar = np.asarray(tc.t_bar, dtype=float).copy()
         else:
-            t_bar = np.where(e2b == 0, 0.0, np.where(under > 0, 2 * e2b / np.where(under > 0, under, 1.0), np.inf))
+            band = e2b + bar * float(dt)
+            t_bar = np.where(band == 0, 0.0, np.where(under > 0, 2 * band / np.where(under > 0, under, 1.0), np.inf))
+    if not (math.isfinite(float(dt)) and float(dt) >= 0):
+        raise ParameterError(f"dt must be a finite number >= 0 s; got {dt!r}")
     ratio = np.maximum(ratio, 1.0)  # bar >= under always; guards rounding only
     tt = default_transient(nd) if t_transient is None else float(t_transient)
     eps = float(nd.params.boundary_layer if epsilon is None else epsilon)
@@ -304,7 +308,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
     out = Path(out_dir)
     tc = threshold_constants(nd, horizon)
-    cfg = default_config(nd, threshold_mode, t_transient, epsilon, constants=tc)
+    cfg = default_config(nd, threshold_mode, t_transient, epsilon, constants=tc, dt=dt)
     funcs = build_functions(nd, dt, method)
     gain, info = estimate_gain(nd)
     files: dict[str, bytes] = dict(_generate_casadi(funcs))

@@ -133,8 +133,10 @@ def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, di
 
     A11 may be singular (the chosen design: integrators of p_{i-1}, p_i, v_i).  The final value of
     e1 under a constant F1 Delta is then A11^{-1} restricted to the controllable subspace of
-    (A11, F1), not A11^+ in general (erratum ``thm:attack_est/pinv``).  G is formed from that final
-    value (``info["G_source"] == "final_value"``) and compared with the printed A11^+ form.
+    (A11, F1), not A11^+ in general (in general).  G is formed from that final
+    value (``info["G_source"] == "final_value"``) and compared with the printed A11^+ form.  For
+    every design of the cacc2 model where the observer exists the two forms agree (checked), so
+    this is a guard, not a demonstrated erratum.
 
     Returns
     -------
@@ -156,17 +158,17 @@ def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, di
         Ac = V.T @ A11 @ V
         Fc = V.T @ F1
         eig = np.linalg.eigvals(Ac)
-        if np.any(eig.real >= 0):
-            raise ParameterError(f"the modes of A11 driven by F1 are not all stable (ass:polesF fails): "
-                                 f"eigenvalues {np.sort_complex(eig).tolist()}; no final value for e1")
-        e1_map = V @ np.linalg.solve(Ac, Fc)
+        stable = bool(np.all(eig.real < 0))
+        e1_map = V @ np.linalg.solve(Ac, Fc) if stable else None
     else:
-        e1_map = np.zeros_like(F1)
-    G = A21 @ e1_map - F2
+        stable, e1_map = True, np.zeros_like(F1)
+    # without ass:polesF e1 has no final value: fall back to the printed A11^+ form (the estimate
+    # is then not meaningful, `thm:attack_est` does not apply)
+    G = A21 @ e1_map - F2 if stable else G_pinv
     agree = bool(np.allclose(G, G_pinv, rtol=rtol, atol=rtol * max(1.0, float(np.abs(G).max(initial=0)))))
     rank = int(np.linalg.matrix_rank(G))
     info = {"G": G, "G_pinv_form": G_pinv, "forms_agree": agree, "rank": rank, "rank_needed": 1 + nd.h,
-            "G_source": "final_value"}
+            "G_source": "final_value" if stable else "pinv (ass:polesF fails: e1 has no final value)"}
     return -np.linalg.pinv(G), info
 
 

@@ -93,7 +93,19 @@ def test_default_config_from_threshold_constants(nd):
     assert cfg.t_transient == 5.0
 
 
+def test_once_margin_includes_one_sample_overshoot(nd):
+    from proofs.bounds import threshold_constants
+
+    tc = threshold_constants(nd)
+    dt = 1e-3
+    cfg = default_config(nd, "once", dt=dt)
+    j = 0  # y1 = rel_speed: the only channel with e2_bar0 > 0 (zeta1_bar = 0.3, Table 1)
+    assert_allclose(cfg.t_bar[j], 2 * (tc.e2_bar0[j] + tc.e2dot_bar[j] * dt) / tc.e2dot_under[j], rtol=1e-15)
+    assert cfg.t_bar[j] > default_config(nd, "once").t_bar[j]
+
+
 @pytest.mark.parametrize("kw, match", [({"threshold_mode": "both"}, "threshold mode"),
+                                       ({"dt": -1.0}, "dt"),
                                        ({"t_transient": float("nan")}, "transient"),
                                        ({"epsilon": -1.0}, "epsilon")])
 def test_default_config_rejects_bad_values(nd, kw, match):

@@ -248,7 +248,7 @@ def test_bad_config_is_rejected(bundles, kw, match):
 
 def test_default_config_compiled_in(nd, bundles):
     cfg = Observer(bundles["rk4"]).default_config()
-    ref = default_config(nd)
+    ref = default_config(nd, dt=BUNDLES["rk4"][0])
     assert_allclose(cfg["ratio"], ref.ratio, rtol=0, atol=0)
     assert_allclose(cfg["t_bar"], ref.t_bar, rtol=0, atol=0)
     assert_allclose(cfg["rho"], nd.rho, rtol=0, atol=0)
@@ -288,7 +288,8 @@ def test_threshold_update_by_hand(nd, bundles):
         else:
             tw, tt = ratio[j] * d, (1 + ratio[j]) * d
             lo0 = math.exp(a * tt) * -3.0 - (1 - 2 * math.exp(a * tw) + math.exp(a * tt)) * rho[j]
-            assert math.isclose(out["threshold_lo"][j], lo0, rel_tol=1e-13)  # t_bar = 0 on z channels
+            lo = math.exp(a * t_bar[j]) * lo0 - (1 - math.exp(a * t_bar[j])) * rho[j]
+            assert math.isclose(out["threshold_lo"][j], lo, rel_tol=1e-13)
 
 
 def test_bundle_is_deterministic(nd, tmp_path):
