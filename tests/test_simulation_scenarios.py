@@ -132,3 +132,15 @@ def test_cli_writes_files(tmp_path, build, capsys):
     assert "quantifiable: no alarm" in capsys.readouterr().out
     assert {p.name for p in tmp_path.iterdir()} >= {"sim_quantifiable.csv", "sim_quantifiable.json",
                                                      "fig_estimates.png", "fig_eoi.png", "fig_platoon.png"}
+
+
+@pytest.mark.slow
+def test_printed_stealthy_form_is_not_stealthy(full):
+    # erratum thm:undetectable/delta2_sign: with dDelta_(2)/dt = -Delta y1 (printed) the z_gap EOI leaves
+    # the imitated world's by ~rho (it saturates), with +Delta y1 it stays within the O(dt) sampling
+    # difference of the generator (2.3e-3 measured; tolerance 1e-2, far below rho = 11.5)
+    _, o = full
+    v = o["stealthy"].summary["generator_variants"]
+    assert max(v["generator_true"]["max_abs_diff_nu_fil"]) < 1e-2
+    assert v["printed"]["max_abs_diff_nu_fil"][1] > 10.0
+    assert max(v["printed"]["max_abs_diff_y_meas"]) > 100.0

@@ -29,7 +29,7 @@ from designer.params import Params, load_params
 from .checks import STEALTH_ATOL, check_scenario, crash_info
 from .loop import LoopResult
 from .plant import build_platoon
-from .scenarios import SCENARIOS, T_ON, Scenario, SimContext, build_scenario
+from .scenarios import GENERATOR_VARIANTS, SCENARIOS, T_ON, Scenario, SimContext, build_scenario, stealthy_variant_inputs
 
 __all__ = ["Outcome", "simulate", "write_csv", "csv_text", "CSV_COLUMNS", "HEALTHY_SEEDS", "CSV_EVERY",
            "rounded"]
@@ -231,6 +231,7 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
         if nm == "stealthy":
             summary["reference_csv"] = "sim_stealthy_reference.csv"
             summary["stealth_atol"] = STEALTH_ATOL
+            summary["generator_variants"] = _stealthy_variants(ctx, sc.reference)
         outcomes[nm] = Outcome(sc, res, checks, rounded(summary))
         if out is not None:
             out = Path(out)
@@ -239,6 +240,30 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
                 write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every)
             write_json(out / f"sim_{nm}.json", outcomes[nm].summary)
     return outcomes
+
+
+def _stealthy_variants(ctx: SimContext, ref: LoopResult) -> dict:
+    """The stealthy attack straight from the generator formulas (no difference construction), against the
+    imitated world: evidence for the errata ``thm:undetectable/delta2_sign`` and ``thm:undetectable/tau``."""
+    out = {}
+    for v in GENERATOR_VARIANTS:
+        inp, _ = stealthy_variant_inputs(ctx, v)
+        r = ctx.run(inp)
+        j = ctx.link - 1
+        fa, fc = int(r.first_alarm[j]), int(r.first_crash[j])
+        out[v] = {"max_abs_diff_nu_fil": np.max(np.abs(r.nu_fil - ref.nu_fil), axis=0),
+                  "max_abs_diff_y_meas": np.max(np.abs(r.y_meas - ref.y_meas), axis=0),
+                  "max_abs_diff_u_recv": float(np.max(np.abs(r.u_recv - ref.u_recv))),
+                  "min_margin_to_thresholds": np.minimum((r.threshold - r.nu_fil).min(axis=0),
+                                                         (r.nu_fil - r.threshold_lo).min(axis=0)),
+                  "first_alarm_time": None if fa < 0 else fa * r.dt,
+                  "crash_time": None if fc < 0 else fc * r.dt,
+                  "crash_rel_speed": None if fc < 0 else float(r.crash_rel_speed[j])}
+    out["note"] = ("generator_true: Delta u = tau_{i-1} y1'' + y1' sampled at t_k, Delta gap = +int y1; "
+                   "generator_nominal: tau_hat instead; printed: thm:undetectable statement 3 as printed "
+                   "(tau_hat, dDelta_(2)/dt = -Delta y1) in our output convention.  Differences are against "
+                   "the imitated world (sim_stealthy_reference.csv).")
+    return out
 
 
 def replace_seed(inputs, seed: int):

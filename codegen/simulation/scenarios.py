@@ -342,3 +342,36 @@ def _proofs_generator_check(params, nd, t, Y, y1, y1d, y1dd, delta_u, dy) -> dic
         "max_abs_diff_delta_u": float(np.max(np.abs(np.asarray(gen["Delta_u"]) - delta_u))),
         "max_abs_diff_delta_y": [float(np.max(np.abs(gy[c] - dy[:, c]))) for c in range(gy.shape[0])],
         "note": "differences are the O(dt) of sampling Delta u (received at t_k, applied over the sample)"}}
+
+
+#: variants of the stealthy attack taken straight from a generator formula (no difference construction):
+#: name -> (time constant used, sign of Delta gap = sign * int Delta y1)
+GENERATOR_VARIANTS = {"generator_true": ("tau_prev", +1.0), "generator_nominal": ("tau_hat", +1.0),
+                      "printed": ("tau_hat", -1.0)}
+
+
+def stealthy_variant_inputs(ctx: SimContext, variant: str) -> tuple[LoopInputs, np.ndarray]:
+    """The stealthy attack of a generator formula applied directly (evidence for thm:undetectable errata).
+
+    ``generator_true``: Delta u = tau_{i-1} y1'' + y1', Delta gap = +int y1 (corrected form, true model);
+    ``generator_nominal``: tau_hat in place of tau_{i-1} (what car i's model knows);
+    ``printed``: statement 3 of thm:undetectable as printed, in our output convention
+    (Delta u = tau_hat y1'' + y1', dDelta_(2)/dt = -Delta y1).  Delta y~(3) = Delta y~(4) = 0 in all.
+
+    Returns (LoopInputs, Delta (K, 1+h)).
+    """
+    if variant not in GENERATOR_VARIANTS:
+        raise ParameterError(f"unknown stealthy variant {variant!r}; expected one of {sorted(GENERATOR_VARIANTS)}")
+    nd, t = ctx.nd, ctx.t
+    which, sign = GENERATOR_VARIANTS[variant]
+    tau = float(ctx.platoon.tau[ctx.link - 1]) if which == "tau_prev" else float(ctx.params.tau_hat)
+    Y, y1, y1d, y1dd = filtered_ramp(t, ctx.t_on, STEALTHY_SLOPE, STEALTHY_T)
+    du = tau * y1dd + y1d
+    dy = np.zeros((ctx.n_steps, 4))
+    dy[:, 0] = sign * Y
+    dy[:, 1] = y1
+    delta = np.zeros((ctx.n_steps, 1 + nd.h))
+    delta[:, 0] = du
+    for i, ch in enumerate(nd.ext.y2):
+        delta[:, 1 + i] = dy[:, ch - 1]
+    return ctx.inputs(du, dy), delta
