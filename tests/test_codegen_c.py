@@ -337,3 +337,25 @@ def test_selftest_program_passes(bundles):
     proc = subprocess.run(["make", "-s", "-C", str(bundles["rk4"]), "selftest"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "smo_selftest: passed (0 failures)" in proc.stdout
+
+
+@pytest.mark.parametrize("design", ["2134:0", "2314:2"])
+def test_other_designs_match_reference(design, tmp_path):
+    """Any design for which the observer exists generates, builds and agrees with the reference."""
+    from codegen.commands import parse_design
+
+    order, h = parse_design(design, 4)
+    ndx = numeric_design(order, h)
+    write_bundle(ndx, tmp_path, dt=1e-3, method="rk4", example=False)
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path), "libsmo.so", "selftest"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    obs = Observer(tmp_path)
+    ref = ReferenceObserver(ndx, 1e-3, "rk4")
+    L = layout(ndx)
+    assert obs.dims[:3] == (L.p, L.h, L.n)
+    obs.init(xtilde0=np.zeros(L.n_tilde), z0=np.zeros(L.h), t_transient=0.0)
+    par = obs.par()
+    rng = np.random.default_rng(3)
+    for i in range(60):
+        s, ev = _random_state(rng, ndx, L, par)
+        _compare_step(obs, ref, s, ev, rng.normal(0, 2, 2), rng.normal(0, 3, L.p), par, f"{design} sample {i}")
