@@ -1,0 +1,93 @@
+"""Tests of ``platoon-smo attack`` and of the re-simulation of an optimal attack in the compiled C loop."""
+
+import json
+
+import numpy as np
+import pytest
+
+from codegen.cli import main
+
+
+@pytest.fixture
+def build_env(tmp_path_factory, monkeypatch):
+    """Build the C loop in a temporary cache (never in the repository)."""
+    root = tmp_path_factory.getbasetemp() / "attack_build"
+    monkeypatch.setenv("PLATOON_SMO_BUILD", str(root))
+    return root
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--class", "bogus"], "--class must be one of quantifiable, stealthy, nonstealthy, all; got 'bogus'"),
+    (["--class", "stealthy", "--horizon", "-1"], "horizon must be a finite number > 0 s; got -1.0"),
+    (["--class", "all", "--horizon", "2.05"], "horizon = 2.05 s must be a multiple of dt = 0.1 s"),
+    (["--class", "quantifiable", "--threshold-fraction", "2"], r"threshold_fraction must be in \(0, 1\]; got 2.0"),
+])
+def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys, argv, match):
+    out = tmp_path / "out"
+    assert main(["attack", *argv, "--out", str(out), "--no-resim"]) == 2
+    import re
+    assert re.search(match, capsys.readouterr().err)
+    assert not out.exists()
+
+
+def test_missing_class_is_an_argparse_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["attack", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "--class" in capsys.readouterr().err
+
+
+def test_program_only_run_writes_deterministic_files(tmp_path):
+    argv = ["attack", "--class", "quantifiable", "--horizon", "2", "--start", "1", "--no-resim"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main([*argv, "--out", str(a)]) == 0
+    assert main([*argv, "--out", str(b)]) == 0
+    names = sorted(p.name for p in a.iterdir())
+    assert names == ["attack_quantifiable.csv", "attack_quantifiable.json", "attack_quantifiable.md"]
+    for n in names:
+        assert (a / n).read_bytes() == (b / n).read_bytes(), n
+    doc = json.loads((a / "attack_quantifiable.json").read_text())
+    assert doc["resimulation"] == {"done": False, "reason": "skipped (--no-resim)"}
+    assert doc["program"]["statuses"] == ["optimal"]
+    assert doc["program"]["verification"]["passed"] is True
+    header = (a / "attack_quantifiable.csv").read_text().splitlines()[0].split(",")
+    assert header[:6] == ["t", "attack_u", "attack_y1", "attack_y2", "attack_y3", "attack_y4"]
+    # quantifiable: no attack on the relative speed (ass:noH)
+    rows = np.loadtxt(a / "attack_quantifiable.csv", delimiter=",", skiprows=1)
+    assert np.all(rows[:, 3] == 0.0)
+
+
+@pytest.mark.slow
+def test_stealthy_resimulation_agrees_with_the_program(tmp_path, build_env):
+    out = tmp_path / "out"
+    assert main(["attack", "--class", "stealthy", "--horizon", "3", "--start", "6", "--out", str(out)]) == 0
+    doc = json.loads((out / "attack_stealthy.json").read_text())
+    rs = doc["resimulation"]
+    assert rs["done"] is True
+    # linear sliding model vs the C observer (sgn, dt = 1e-4, noiseless): a wrong sign or gain in the
+    # model would give O(0.1..1) errors; chattering of nu leaves O(rho |A_nu| dt) = O(1e-3) ripple
+    assert max(rs["model_error"]["max_abs_nu_fil_error"]) < 1e-2
+    assert rs["model_error"]["max_abs_gap_error"] < 1e-2
+    from codegen.simulation.run import CSV_COLUMNS
+
+    header = (out / "attack_stealthy_resim.csv").read_text().splitlines()[0].split(",")
+    assert header[:len(CSV_COLUMNS)] == list(CSV_COLUMNS)
+    assert doc["handcrafted"] is not None and "undetected" in doc["handcrafted"]
+
+
+@pytest.mark.slow
+def test_quantifiable_optimum_stays_undetected_in_the_c_loop(build_env):
+    # the program leaves 10 % of the threshold envelope for noise and sampling (threshold_fraction 0.9)
+    from proofs.bounds import threshold_constants
+
+    from codegen.attack.envelope import threshold_envelope
+    from codegen.attack.program import ProgramSpec, solve_class
+    from codegen.attack.resim import resimulate, simulator
+    from designer.numeric import numeric_design
+
+    nd = numeric_design()
+    cr = solve_class(nd, ProgramSpec("quantifiable", horizon=4.0, start=6.0), threshold_envelope(threshold_constants(nd)))
+    rs = resimulate(simulator(nd), cr)
+    assert rs.metrics["undetected"], rs.metrics
+    assert rs.metrics["threshold_margin"] > 0
+    assert max(rs.model_error["max_abs_nu_fil_error"]) < 1e-2
