@@ -214,7 +214,7 @@ class ReferenceLinkObserver:
         from codegen.reference import ReferenceObserver
 
         self.ref = ReferenceObserver(nd, platoon.dt, nd.params.method if method is None else method)
-        self.par = (cfg or default_config(nd)).par()
+        self.par = (cfg or default_config(nd, dt=platoon.dt)).par()  # same one-sample band margin as the bundle
         xt0, z0 = observer_initial_state(nd, platoon, link)
         self.s, self.ev = self.ref.init(xt0, z0, self.par)
 
