@@ -26,7 +26,8 @@ Derivation (healthy, Delta = Delta_y1 = 0, eq. (SMO_err_dyn))::
   rho > |A21| e1_tilde + |A22 D| zeta1_bar + |E2| eta_bar (+ |F2| Delta_bar with attacks).
   The printed |A22| zeta1_bar needs the D (erratum ``prop:err_bounds/dims``); like the paper we take
   dzeta_1/dt = 0 (erratum ``prop:err_bounds/zeta_dot``: the derivative of the noise enters de_y/dt).
-* t_bar = 2 e2_bar0 / e2dot_bar (`thm:threshold`).
+* t_bar = 2 e2_bar0 / e2dot_bar (`thm:threshold`, as printed: the SHORTEST time e2 needs to cross
+  its band); ``t_bar_max`` = 2 e2_bar0 / e2dot_under is the longest (erratum ``thm:threshold/t_bar``).
 """
 
 from __future__ import annotations
@@ -74,6 +75,9 @@ class ThresholdConstants:
     w: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: (p,) disturbance bound on de2/dt
     sliding_guaranteed: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  #: e2dot_under > 0
     metzler: bool = False  #: A11 Metzler (e^{A11 s} >= 0, integral exact by Van Loan)
+    #: (p,) 2 e2_bar0 / e2dot_under: the LONGEST one-sided period of nu compatible with the bounds
+    #: (erratum ``thm:threshold/t_bar``; inf where e2dot_under <= 0 and e2_bar0 > 0)
+    t_bar_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def valid(self) -> bool:
@@ -184,6 +188,10 @@ def threshold_constants(nd: NumericDesign, horizon: float | None = None,
     e2dot_bar = nd.rho + w
     e2dot_under = nd.rho - w  # erratum prop:err_bounds/e2dot_lower: printed +|A21| e1_lower
     t_bar = 2 * e2_bar0 / e2dot_bar
+    with np.errstate(divide="ignore"):
+        t_bar_max = np.where(e2_bar0 == 0, 0.0,
+                             np.where(e2dot_under > 0, 2 * e2_bar0 / np.where(e2dot_under > 0, e2dot_under, 1.0),
+                                      np.inf))
     a_nu = np.diag(nd.A_nu).copy()
     if np.any(a_nu >= 0):
         raise ParameterError(f"A_nu must be negative definite (eq. (EOI)); got diagonal {a_nu.tolist()}")
@@ -194,7 +202,7 @@ def threshold_constants(nd: NumericDesign, horizon: float | None = None,
         t_bar=t_bar, e1_tilde=e1_tilde, horizon=horizon,
         rho_condition=rho_condition(nd, e1_tilde, attack=True), errata=ERRATA_IDS,
         rho_condition_healthy=rho_condition(nd, e1_tilde, attack=False), w=w,
-        sliding_guaranteed=e2dot_under > 0, metzler=_is_metzler(nd.A11))
+        sliding_guaranteed=e2dot_under > 0, metzler=_is_metzler(nd.A11), t_bar_max=t_bar_max)
 
 
 def max_valid_horizon(nd: NumericDesign, e1_0: np.ndarray | None = None, t_max: float = 1e4,

@@ -1,0 +1,86 @@
+"""`thm:threshold` (Theorem 1): the event-based detection threshold nu_bar_fil of eq. (threshold)."""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+
+from ..bounds import max_valid_horizon
+from ..derive import threshold_recursion
+from ._base import Context, claim, erratum, num
+
+__all__ = ["LABEL", "check"]
+
+LABEL = "thm:threshold"
+
+
+def check(ctx: Context):
+    nd, tc = ctx.nd, ctx.tc
+    rec = threshold_recursion()
+    a = sp.Symbol("a", negative=True)
+    tp, tm, rho = sp.symbols("t_p t_m rho", positive=True)
+    gap = sp.factor(sp.expand(rec["minus_then_plus"] - rec["plus_then_minus"]))
+    want = sp.factor(2 * rho * (1 - sp.exp(a * tp)) * (1 - sp.exp(a * tm)))
+    conservative = sp.simplify(gap - want) == 0
+    # t_bar: printed = shortest one-sided period; the longest admissible one is 2 e2_bar0 / e2dot_under
+    ch = 0  # the y1 channel (only channel with e2_bar0 > 0)
+    anu, r = float(tc.A_nu[ch]), float(tc.rho[ch])
+    tb, tbm = float(tc.t_bar[ch]), float(tc.t_bar_max[ch])
+    from_zero_printed = (1 - np.exp(anu * tb)) * r
+    from_zero_reach = (1 - np.exp(anu * tbm)) * r
+    horizon_ok = max_valid_horizon(nd)
+    pre = [
+        {"name": "ass:bound, ass:polesE (chosen design, selection witness)", "holds": True, "detail": ""},
+        {"name": "e2dot_under > 0 on every channel (sliding guaranteed) over the horizon", "holds":
+            bool(np.all(tc.sliding_guaranteed)),
+         "detail": f"e2dot_under = {num(tc.e2dot_under)} at horizon {tc.horizon} s; valid for horizons < "
+                   f"{num(horizon_ok)} s (z_gap channel: the e1 bound grows with t)"},
+        {"name": "A_nu < 0 (eq. (EOI))", "holds": bool(np.all(tc.A_nu < 0)),
+         "detail": f"A_nu = {num(tc.A_nu)} as shipped; Table 1 prints +I_4 (erratum tab:param/A_nu)"},
+    ]
+    evidence = {
+        "filter_step": "dnu_fil/dt = a (nu_fil - c) over T: nu_fil(T) = e^{aT} nu_fil(0) + (1 - e^{aT}) c "
+                       f"(checked by substitution: {rec['ode_check']})",
+        "plus_then_minus": str(rec["plus_then_minus"]), "minus_then_plus": str(rec["minus_then_plus"]),
+        "printed_nu_bar_fil0": str(rec["printed"]),
+        "printed_equals_minus_then_plus": rec["printed_is_minus_then_plus"],
+        "printed_equals_plus_then_minus": rec["printed_is_plus_then_minus"],
+        "difference_minus_then_plus_minus_plus_then_minus": str(gap), "difference_is_2rho(1-e^{at+})(1-e^{at-})": conservative,
+        "t_bar_printed": num(tc.t_bar), "t_bar_longest_admissible": [num(x) if np.isfinite(x) else "inf"
+                                                                     for x in tc.t_bar_max],
+        "rel_speed_channel_from_nu_fil_0": {"printed_threshold_after_t_bar": num(from_zero_printed),
+                                            "reachable_after_longest_positive_period": num(from_zero_reach)},
+        "t_k_plus": "t_k+ = (e2dot_bar / e2dot_under) t_k- is the longest positive period after a negative one "
+                    "(crossing the same band at the slowest and fastest rates), consistent with a worst case; "
+                    "t_bar = 2 e2_bar0 / e2dot_bar is the shortest time to cross the band 2 e2_bar0",
+    }
+    summary = ("The recursion is the exact EOI response to a negative period followed by a positive one, the "
+               "reverse of the order the statement assumes; the printed order ends higher by "
+               "2 rho (1 - e^{A t+})(1 - e^{A t-}) >= 0, so it still bounds the stated order (conservative). "
+               "t_bar = 2 e2_bar0 / e2dot_bar is the shortest one-sided period; a positive period may last up to "
+               "2 e2_bar0 / e2dot_under under the same bounds, and then nu_fil exceeds (8) "
+               f"(rel_speed channel from 0: {num(from_zero_reach)} > {num(from_zero_printed)}). The threshold "
+               f"needs e2dot_under > 0, which for Table 1 and the chosen T holds only on horizons < "
+               f"{num(horizon_ok)} s.")
+    errata = [
+        erratum("thm:threshold/order", "thm:threshold (Theorem 1), nu_bar_fil0",
+                "e^{A t~} nu_bar(t_{2k-2}) + (1 - 2 e^{A t+} + e^{A t~}) rho, with nu > 0 on [t_{2k}, t_{2k+1}]",
+                "that expression is the response to nu < 0 for t- THEN nu > 0 for t+; for the stated order "
+                "(positive then negative) it is e^{A t~} nu_bar + (2 e^{A t-} - e^{A t~} - 1) rho, which it "
+                "bounds from above",
+                f"exact solution of eq. (EOI): printed == minus-then-plus: {rec['printed_is_minus_then_plus']}; "
+                f"difference {gap} >= 0"),
+        erratum("thm:threshold/t_bar", "thm:threshold (Theorem 1), t_bar",
+                "t_bar = 2 e2_bar0 / e2dot_bar",
+                "t_bar = 2 e2_bar0 / e2dot_under (the longest one-sided period the bounds allow); "
+                "proofs.bounds returns both (t_bar, t_bar_max)",
+                f"rel_speed channel, chosen design: printed {num(tb)} s < admissible {num(tbm)} s; from "
+                f"nu_fil = 0 the printed (8) gives {num(from_zero_printed)} but {num(from_zero_reach)} is reachable"),
+        erratum("thm:threshold/proposition", "Sec. III-C, thm:threshold, thm:attack_est",
+                "'Proposition \\ref{prop:err_bounds}'", "Lemma 1 (prop:err_bounds is a lemma environment)",
+                f"compiled number of prop:err_bounds: {ctx.number('prop:err_bounds')}"),
+    ]
+    stmt = ("With rho as in prop:err_bounds, the EOI of eq. (EOI) stays below the threshold nu_bar_fil of eq. "
+            "(threshold), computed per sign-change period of nu from the bounds of prop:err_bounds, so the "
+            "detector has no false alarms.")
+    return claim(ctx, LABEL, "holds-with-conditions", stmt, summary, evidence, pre), errata
