@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from designer.errors import ModelError
 from designer.io import atomic_write_text
 
 __all__ = ["HELP", "add_arguments", "run", "STEPS", "index_markdown"]
@@ -78,19 +79,43 @@ def index_markdown(out: Path) -> str:
             summary = str(c.get("summary", "")).replace("|", "\\|").replace("\n", " ")
             L.append(f"| `{c.get('id')}` | {c.get('number')} | **{c.get('verdict')}** | {summary} |")
         L += ["", f"{len(cl.get('errata', []))} errata: see [claims.md](claims.md) · [claims.json](claims.json)", ""]
+    cg = _load(out / "codegen.json")
+    if cg:
+        d = cg.get("design", {})
+        L += ["## Generated observer and detector", "",
+              f"- Design order {d.get('order')}, h = {d.get('h')}; dt = {cg.get('dt')} s, {cg.get('method')}; "
+              f"threshold mode `{(cg.get('default_config') or {}).get('threshold_mode')}`; "
+              f"{len(cg.get('files', []))} files in [{cg.get('bundle_dir')}/]({cg.get('bundle_dir')}/) "
+              f"(integrator's guide: [{cg.get('bundle_dir')}/README.md]({cg.get('bundle_dir')}/README.md)).",
+              f"- Errata the generated code relies on: {', '.join(f'`{e}`' for e in cg.get('errata', []))}.",
+              "- [codegen.json](codegen.json)", ""]
     sims = sorted(p for p in out.glob("sim_*.json"))
     if sims:
-        L += ["## Simulations", "", "| scenario | first alarm [s] | crash [s] | checks |", "|---|---|---|---|"]
+        L += ["## Simulations (generated C observer in the loop)", "",
+              "| scenario | first alarm [s] | crash [s] | rel. speed at crash [m/s] | checks |",
+              "|---|---|---|---|---|"]
         for p in sims:
             s = _load(p) or {}
             checks = s.get("checks", {})
-            items = checks.items() if isinstance(checks, dict) else [(c.get("name"), c) for c in checks]
-            passed = [f"{k}: {'pass' if (v.get('pass') if isinstance(v, dict) else v) else 'FAIL'}"
-                      for k, v in items]
-            crash = s.get("crash_time", (s.get("crash") or {}).get("time") if isinstance(s.get("crash"), dict) else None)
-            L.append(f"| [{p.stem}]({p.name}) | {s.get('first_alarm_time', s.get('first_alarm'))} | {crash} | "
-                     f"{'; '.join(passed)} |")
-        L.append("")
+            passed = [f"{k}: {'pass' if v.get('pass') else '**FAIL**'}" for k, v in sorted(checks.items())]
+            crash = s.get("crash") or {}
+            L.append(f"| [{p.stem}]({p.name}) | {s.get('first_alarm_time')} | {crash.get('time', '—')} | "
+                     f"{crash.get('rel_speed', '—')} | {'; '.join(passed)} |")
+        L += ["", "Figures (Fig. 1 to 3 of the paper, three attack scenarios side by side): "
+              "[fig_estimates.png](fig_estimates.png) · [fig_eoi.png](fig_eoi.png) · "
+              "[fig_platoon.png](fig_platoon.png)", "", "![platoon](fig_platoon.png)", ""]
+    at = _load(out / "attack_summary.json")
+    if at:
+        L += ["## Worst-case undetected attacks (cvxpy + Clarabel)", "",
+              "| class | optimal: crash [s] / closing speed [m/s] | re-simulated in C: undetected, margin | "
+              "paper's hand-crafted attack: crash [s] / closing speed / min gap [m] |", "|---|---|---|---|"]
+        for c in at.get("classes", []):
+            cmp_ = c.get("comparison", {})
+            o, r, hc = cmp_.get("optimal_program", {}), cmp_.get("optimal_resimulated", {}), cmp_.get("handcrafted", {})
+            L.append(f"| {c.get('class')} | {o.get('crash_time')} / {o.get('closing_speed_at_crash')} | "
+                     f"{'yes' if r.get('undetected') else '**no**'}, {r.get('threshold_margin')} | "
+                     f"{hc.get('crash_time')} / {hc.get('closing_speed_at_crash')} / {hc.get('min_gap')} |")
+        L += ["", "- [attack_summary.md](attack_summary.md) · [attack_summary.json](attack_summary.json)", ""]
     files = sorted(p.name for p in out.iterdir() if p.is_file() and p.name != "README.md" and not p.name.startswith("."))
     dirs = sorted(p.name for p in out.iterdir() if p.is_dir())
     L += ["## All files", ""]
@@ -104,8 +129,10 @@ def run(args) -> int:
     from .cli import COMMANDS, build_parser
 
     out: Path = args.out
-    steps = [(name, extra) for name, extra in STEPS if name in COMMANDS]
     missing = [name for name, _ in STEPS if name not in COMMANDS]
+    if missing:  # a build without a layer cannot regenerate reports/ in full
+        raise ModelError(f"report: subcommands {missing} are not registered in codegen.cli.COMMANDS")
+    steps = STEPS
     parser = build_parser()
     for k, (name, extra) in enumerate(steps, 1):
         argv = [name, "--out", str(out), *extra]
@@ -120,7 +147,5 @@ def run(args) -> int:
             return status
         print(f"      done in {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
     atomic_write_text(out / "README.md", index_markdown(out))
-    if missing:
-        print(f"report: steps not available in this build: {missing}", file=sys.stderr)
     print(f"wrote {out / 'README.md'}")
     return 0

@@ -9,7 +9,7 @@ import numpy as np
 import sympy as sp
 
 from designer.errors import ModelError
-from designer.model import LinearModel, get_model, parameter_values
+from designer.model import LinearModel, model_for, parameter_values
 from designer.params import Params, load_params
 
 from ..numbering import numbering, paper_text
@@ -49,7 +49,7 @@ class Context:
     def load(cls, params_path=None, progress: bool | None = False) -> "Context":
         """From a parameter file (None: Table 1) and the paper copy in proofs/data."""
         params = load_params(params_path)
-        return cls(params, get_model(params.model), paper_text(), progress)
+        return cls(params, model_for(params), paper_text(), progress)
 
     @cached_property
     def numbers(self) -> dict[str, str]:

@@ -9,9 +9,30 @@ from ..bounds import max_valid_horizon
 from ..derive import threshold_recursion
 from ._base import Context, claim, erratum, num
 
-__all__ = ["LABEL", "check"]
+__all__ = ["LABEL", "check", "recursion_fixed_points"]
 
 LABEL = "thm:threshold"
+
+
+def recursion_fixed_points() -> dict:
+    """Fixed points of eq. (threshold) for periodic switching (t_-, t_+ = r t_-), exactly, and their t_- -> 0 limits.
+
+    Printed: nu_bar(t_2k) = theta nu0(t_2k) + (1 - theta) rho with nu0(t_2k) = beta nu_bar(t_2k-2)
+    + (1 - 2 gamma + beta) rho, theta = e^{a t_bar}, beta = e^{a t~}, gamma = e^{a t+}: the base is the
+    previous THRESHOLD, so the margin (1 - theta) rho is compounded every period.  "Once": the base is
+    the previous nu0 (the filter's own worst case), the margin applied once.
+    """
+    a = sp.Symbol("a", negative=True)
+    tm, r, tb, rho = sp.symbols("t_m r t_bar rho", positive=True)
+    x = sp.Symbol("x")
+    th, beta, gamma = sp.exp(a * tb), sp.exp(a * tm * (1 + r)), sp.exp(a * r * tm)
+    printed = sp.solve(sp.Eq(x, th * (beta * x + (1 - 2 * gamma + beta) * rho) + (1 - th) * rho), x)[0]
+    nu0 = sp.solve(sp.Eq(x, beta * x + (1 - 2 * gamma + beta) * rho), x)[0]
+    once = th * nu0 + (1 - th) * rho
+    return {"printed": sp.simplify(printed / rho), "once": sp.simplify(once / rho),
+            "printed_limit_fast_switching": sp.limit(printed / rho, tm, 0, "+"),
+            "once_limit_fast_switching": sp.simplify(sp.limit(once / rho, tm, 0, "+")),
+            "symbols": (a, tm, r, tb, rho)}
 
 
 def check(ctx: Context):
@@ -29,6 +50,13 @@ def check(ctx: Context):
     from_zero_printed = (1 - np.exp(anu * tb)) * r
     from_zero_reach = (1 - np.exp(anu * tbm)) * r
     horizon_ok = max_valid_horizon(nd)
+    fp = recursion_fixed_points()
+    a_s, tm_s, r_s, tb_s, _ = fp["symbols"]
+    ratio = float(tc.e2dot_bar[ch] / tc.e2dot_under[ch])
+    at = {a_s: anu, r_s: ratio, tb_s: tbm}
+    fp_num = {f"t_minus={dtm:g}s": {"printed_over_rho": num(float(fp["printed"].subs(at).subs(tm_s, dtm)), 6),
+                                   "once_over_rho": num(float(fp["once"].subs(at).subs(tm_s, dtm)), 6)}
+              for dtm in (1e-4, 1e-2, 1.0)}
     pre = [
         {"name": "ass:bound, ass:polesE (chosen design, selection witness)", "holds": True, "detail": ""},
         {"name": "e2dot_under > 0 on every channel (sliding guaranteed) over the horizon", "holds":
@@ -50,6 +78,10 @@ def check(ctx: Context):
                                                                      for x in tc.t_bar_max],
         "rel_speed_channel_from_nu_fil_0": {"printed_threshold_after_t_bar": num(from_zero_printed),
                                             "reachable_after_longest_positive_period": num(from_zero_reach)},
+        "recursion_fixed_point_over_rho": {"printed": str(fp["printed"]), "once": str(fp["once"]),
+                                           "printed_as_t_minus_to_0": str(fp["printed_limit_fast_switching"]),
+                                           "once_as_t_minus_to_0": str(fp["once_limit_fast_switching"]),
+                                           "rel_speed_channel": fp_num},
         "t_k_plus": "t_k+ = (e2dot_bar / e2dot_under) t_k- is the longest positive period after a negative one "
                     "(crossing the same band at the slowest and fastest rates), consistent with a worst case; "
                     "t_bar = 2 e2_bar0 / e2dot_bar is the shortest time to cross the band 2 e2_bar0",
@@ -76,6 +108,15 @@ def check(ctx: Context):
                 "proofs.bounds returns both (t_bar, t_bar_max)",
                 f"rel_speed channel, chosen design: printed {num(tb)} s < admissible {num(tbm)} s; from "
                 f"nu_fil = 0 the printed (8) gives {num(from_zero_printed)} but {num(from_zero_reach)} is reachable"),
+        erratum("thm:threshold/recursion", "thm:threshold (Theorem 1), eq. (threshold)",
+                "nu_bar_fil0(t_2k) = e^{A t~} nu_bar_fil(t_{2k-2}) + ...: the base is the previous threshold, "
+                "which already contains the margin (1 - e^{A t_bar}) rho",
+                "base = the previous nu_bar_fil0 (the filter's worst case), margin (1 - e^{A t_bar}) rho added once; "
+                "the printed form still bounds the EOI but compounds the margin every period",
+                f"fixed point of the printed recursion / rho -> {fp['printed_limit_fast_switching']} as the switching "
+                f"period t_- -> 0 (the sliding regime, nu switches every sample): the threshold tends to rho, "
+                f"which |nu_fil| <= rho never exceeds, so no attack can be detected; the once form tends to "
+                f"{fp['once_limit_fast_switching']}. rel_speed channel of the chosen design: {fp_num}"),
         erratum("thm:threshold/proposition", "Sec. III-C, thm:threshold, thm:attack_est",
                 "'Proposition \\ref{prop:err_bounds}'", "Lemma 1 (prop:err_bounds is a lemma environment)",
                 f"compiled number of prop:err_bounds: {ctx.number('prop:err_bounds')}"),

@@ -1,0 +1,81 @@
+"""Time the worst-case attack programs (issue 6), side by side in one run.
+
+    python bench/bench_attack.py [--horizon S] [--dt S] [--repeat R]
+
+For each class (quantifiable, stealthy, nonstealthy) at the default horizon:
+  1. the whole search of ``codegen.attack.program.solve_class`` (all LPs of the event-sample sweep);
+  2. one ``min_gap`` LP at the last sample, through cvxpy with Clarabel (parameters re-set, so cvxpy
+     reuses its compiled problem), against the same LP through cvxpy with SciPy's HiGHS when
+     available, and the agreement of their optima.
+Prints a table and writes bench/out/bench_attack.json. Asserts nothing; not part of reports/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--horizon", type=float, default=20.0, help="attack window [s] (default 20)")
+    ap.add_argument("--dt", type=float, default=0.1, help="program step [s] (default 0.1)")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of the single LP (best of)")
+    a = ap.parse_args(argv)
+
+    import cvxpy as cp
+
+    from codegen.attack.envelope import threshold_envelope
+    from codegen.attack.model import build_model, discretise
+    from codegen.attack.program import AttackPrograms, ProgramSpec, healthy_start, solve_class
+    from designer.numeric import numeric_design
+    from proofs.bounds import threshold_constants
+
+    nd = numeric_design()
+    thr = threshold_envelope(threshold_constants(nd))
+    rows = []
+    for cls in ("quantifiable", "stealthy", "nonstealthy"):
+        spec = ProgramSpec(cls, horizon=a.horizon, dt=a.dt, start=10.0)
+        t0 = time.perf_counter()
+        cr = solve_class(nd, spec, thr)
+        t_search = time.perf_counter() - t0
+        disc = discretise(build_model(nd, cls), spec.dt)
+        progs = AttackPrograms(disc, healthy_start(disc, spec), spec, thr)
+        progs.solve("min_gap", spec.N)  # compile once
+        best = float("inf")
+        for _ in range(a.repeat):
+            t0 = time.perf_counter()
+            sol = progs.solve("min_gap", spec.N)
+            best = min(best, time.perf_counter() - t0)
+        row = {"class": cls, "LPs_in_search": len(cr.sweep), "search_s": round(t_search, 3),
+               "one_LP_clarabel_s": round(best, 4), "one_LP_value_clarabel": sol.value,
+               "variables": int(sum(v.size for v in progs.p_gap.variables())),
+               "constraints": int(sum(c.size for c in progs.p_gap.constraints))}
+        if "SCIPY" in cp.installed_solvers():
+            best_h = float("inf")
+            for _ in range(a.repeat):
+                t0 = time.perf_counter()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    progs.p_gap.solve(solver=cp.SCIPY, scipy_options={"method": "highs"})
+                best_h = min(best_h, time.perf_counter() - t0)
+            row.update({"one_LP_highs_s": round(best_h, 4), "one_LP_value_highs": float(progs.p_gap.value),
+                        "highs_status": progs.p_gap.status})
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    out = Path(__file__).parent / "out"
+    out.mkdir(exist_ok=True)
+    (out / "bench_attack.json").write_text(json.dumps({"horizon": a.horizon, "dt": a.dt, "rows": rows},
+                                                      indent=1, sort_keys=True) + "\n")
+    print(f"\n{'class':<14}{'LPs':>5}{'search [s]':>12}{'1 LP Clarabel [s]':>19}{'1 LP HiGHS [s]':>16}")
+    for r in rows:
+        print(f"{r['class']:<14}{r['LPs_in_search']:>5}{r['search_s']:>12.2f}{r['one_LP_clarabel_s']:>19.4f}"
+              f"{r.get('one_LP_highs_s', float('nan')):>16.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
