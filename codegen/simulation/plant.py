@@ -16,7 +16,7 @@ The loop samples the measurements at t_k and holds e, de, u_recv and d over [t_k
 and controller dynamics are linear, so the step is the exact zero-order-hold discretisation
 s_{k+1} = Ad s_k + Bd w_k with w = [e, de, u_recv, d] (matrix exponential; no integration error).
 The measurement sign convention is the designer's (positive gap while car j is behind car j-1, rel_speed
-= v_{j-1} - v_j; erratum ``eq:car_model``).
+= v_{j-1} - v_j; erratum ``eq:car_model/sign``).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ G = A21 A11^+ F1 - F2 (`thm:attack_est`), nu_fil (eq. (EOI)).
   (`ass:bound`).
 * ``stealthy`` (`thm:undetectable`): the imitated world is the healthy world in which car j-1 really
   applied the input that car j receives: its engine gets the extra input Delta u_gen =
-  tau_{j-1} Delta y1'' + Delta y1' (true model; erratum ``thm:undetectable/sign``) with Delta y1 a
+  tau_{j-1} Delta y1'' + Delta y1' (true model; erratum ``thm:undetectable/delta2_sign``) with Delta y1 a
   filtered ramp of positive slope.  The real world's attack is the difference of car j's data between
   the imitated world and the healthy real world (car j-1 unattacked), so car j's data are those of
   the imitated world up to rounding: Delta u = u_recv^ref - u_recv^real, Delta y~ = y~^ref - y~^real
@@ -22,7 +22,7 @@ G = A21 A11^+ F1 - F2 (`thm:attack_est`), nu_fil (eq. (EOI)).
 * ``nonstealthy``: Delta y1 = A sin(omega (t - t_on)), Delta(1) = Delta(2) = 0, Delta(3), Delta(4) as in
   ``quantifiable``.  A and omega from the sliding-mode equivalent dynamics (noiseless, e_y = 0):
   de1/dt = A11 e1 + A12 H Delta y1,  nu_eq = -A21 e1 - A22 H Delta y1 + H dDelta y1/dt
-  (lem:attack_est with erratum ``lem:attack_est/sign``), filtered by eq. (EOI): omega maximises the
+  (lem:attack_est with erratum ``lem:attack_est/F2_sign``), filtered by eq. (EOI): omega maximises the
   amplitude A that keeps the peak of |nu_fil| below ``FRACTION`` of the room left by the
   Delta(3), Delta(4) steps.
 """

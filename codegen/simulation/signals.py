@@ -28,7 +28,7 @@ def filtered_ramp(t: np.ndarray, t_on: float, slope: float, T: float) -> tuple[n
     With s = t - t_on >= 0:  y = slope (s - 2T + (s + 2T) e^{-s/T}),
     y' = slope (1 - (1 + s/T) e^{-s/T}),  y'' = slope (s / T^2) e^{-s/T},  y = y' = y'' = 0 before t_on,
     and its integral Y = slope (s^2/2 - 2 T s + 3 T^2 - (T s + 3 T^2) e^{-s/T}) (Y(0) = 0; used for
-    Delta gap = int Delta y1, `thm:undetectable` with erratum ``thm:undetectable/sign``).
+    Delta gap = int Delta y1, `thm:undetectable` with erratum ``thm:undetectable/delta2_sign``).
 
     Returns
     -------
