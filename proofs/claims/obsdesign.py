@@ -1,0 +1,192 @@
+"""`thm:obsdesign` (Theorem 3): "the observer and threshold exist iff Delta y1 includes Delta y~(2)".
+
+Symbols: y1 (the outputs kept in the output equation, y_{i,1} = first p - h rows of T_y y~), y~(2) the
+relative velocity; A11, E1 of eq. (SMO_system); the proof reduces existence to `ass:polesE` (poles of
+(A11, E1) in C^-), so the theorem is: ass:polesE holds iff y~(2) is in y1.
+
+ass:polesE depends on the state transformation T, which the paper leaves open.  The statement is decided
+in each family of T, over all (p+1) p! designs:
+
+* ``selection``: some T whose x1 is a subset of the extended state's coordinates (designer, exact);
+* ``min_norm``: the T with T^-1 = [null(C_e), C_e^+] (designer, exact);
+* ``general``: some admissible T at all (proofs.general_T via ctx.general, exact at the parameter values).
+
+The condition "ass:polesE iff S is a subset of y1" is re-derived from the space: every subset S of the
+outputs is tested against every design (:func:`inclusion_conditions`).
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+
+import sympy as sp
+
+from designer.assumptions import pair_poles
+
+from ._base import Context, claim, erratum, fmt
+
+__all__ = ["LABEL", "check", "inclusion_conditions", "output_names", "family_verdicts", "REL_SPEED"]
+
+LABEL = "thm:obsdesign"
+
+#: 1-based index of the relative velocity measurement y~(2) in y~ (the paper's Delta y~_{i,(2)})
+REL_SPEED = 2
+
+
+def output_names(model) -> list[str]:
+    """Names of y~ in the model's order (1-based index j is names[j - 1])."""
+    return list(model.outputs)
+
+
+def inclusion_conditions(designs, predicate, p: int) -> list[tuple[int, ...]]:
+    """Every S subset of {1..p} with: predicate(d) <=> S is a subset of set(d.ext.y1), for all ``designs``.
+
+    Returns the matching subsets, smallest first (empty list: no condition of this form).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> ds = [NS(ext=NS(y1=y1)) for y1 in [(1, 2), (2,), (1,), ()]]
+    >>> inclusion_conditions(ds, lambda d: 2 in d.ext.y1, 2)
+    [(2,)]
+    """
+    truth = [(set(d.ext.y1), bool(predicate(d))) for d in designs]
+    out = []
+    for k in range(p + 1):
+        for S in combinations(range(1, p + 1), k):
+            if all((set(S) <= y1) == v for y1, v in truth):
+                out.append(S)
+    return out
+
+
+def family_verdicts(ctx: Context, d) -> dict[str, bool | None]:
+    """ass:polesE for one design in each family (selection, min_norm: some member; general: some T)."""
+    g = ctx.general[(tuple(d.order), d.h)]
+    return {"selection": d.family_verdict("selection")["ass:polesE"],
+            "min_norm": d.family_verdict("min_norm")["ass:polesE"], "general": g["ass:polesE"]}
+
+
+def _reverify_general(ctx: Context, d) -> dict:
+    """Exact re-check of ctx.general's T_K for ass:polesE: poles of (A11 - K A21, E1 - K E2) at the values."""
+    from designer.transform import min_norm, selection_family
+
+    e = ctx.general[(tuple(d.order), d.h)]
+    if e["base"]["family"] == "selection":
+        base = next(t for t in selection_family(d.ext) if list(t.witness) == list(e["base"]["S"]))
+    else:
+        base = min_norm(d.ext)
+    K = sp.Matrix([[sp.Rational(x) for x in row] for row in e["K"]])
+    A11 = (sp.Matrix(base.A11) - K * sp.Matrix(base.A21)).xreplace(ctx.vals)
+    E1 = (sp.Matrix(base.E1) - K * sp.Matrix(base.E2)).xreplace(ctx.vals)
+    pe = pair_poles(A11, E1)
+    return {"order": list(d.order), "h": d.h, "y1": list(d.ext.y1), "base": e["base"], "K": e["K"],
+            "poles": [str(x) for x in pe.poles], "ass:polesE": pe.verdict}
+
+
+def _cond_text(conds, names) -> str:
+    """'{rel_speed} in y1' from inclusion_conditions; 'always' for the empty set, 'no condition' for none."""
+    if not conds:
+        return "no condition of the form S in y1"
+    return " or ".join("always" if not S else "{" + ", ".join(names[j - 1] for j in S) + "} in y1" for S in conds)
+
+
+def _verdict_of(results: dict[str, bool]) -> str:
+    if all(results.values()):
+        return "holds"
+    return "coordinate-dependent" if any(results.values()) else "fails"
+
+
+def check(ctx: Context):
+    space = ctx.space
+    p = ctx.model.p
+    names = output_names(ctx.model)
+    fams = ("selection", "min_norm", "general")
+    table = {(d.order, d.h): family_verdicts(ctx, d) for d in space.designs}
+    conds = {f: inclusion_conditions(space.designs, lambda d, f=f: table[(d.order, d.h)][f] is True, p) for f in fams}
+    undecided = {f: sum(1 for d in space.designs if table[(d.order, d.h)][f] is None) for f in fams}
+    stated = lambda d: REL_SPEED in d.ext.y1  # noqa: E731 - the theorem's condition
+    per = {}
+    for f in fams:
+        if_fail = [d for d in space.designs if stated(d) and table[(d.order, d.h)][f] is not True]
+        only_if_fail = [d for d in space.designs if not stated(d) and table[(d.order, d.h)][f] is True]
+        per[f] = {"holds": not if_fail and not only_if_fail and undecided[f] == 0,
+                  "count_polesE": sum(1 for d in space.designs if table[(d.order, d.h)][f] is True),
+                  "condition": [[names[j - 1] for j in S] for S in conds[f]],
+                  "if_direction_fails_on": len(if_fail), "only_if_direction_fails_on": len(only_if_fail),
+                  "first_if_counterexample": (None if not if_fail else
+                                              {"order": list(if_fail[0].order), "h": if_fail[0].h,
+                                               "y1": list(if_fail[0].ext.y1)}),
+                  "first_only_if_counterexample": (None if not only_if_fail else
+                                                   {"order": list(only_if_fail[0].order), "h": only_if_fail[0].h,
+                                                    "y1": list(only_if_fail[0].ext.y1)})}
+        per[f]["_only_if"] = only_if_fail
+    # the chosen design under min_norm: poles of (A11, E1) (exact, generic) and at the parameter values
+    c = ctx.chosen
+    mn = c.members["min_norm"][0]
+    from designer.transform import min_norm
+    t_mn = min_norm(c.ext)
+    pe_vals = pair_poles(sp.Matrix(t_mn.A11).xreplace(ctx.vals), sp.Matrix(t_mn.E1).xreplace(ctx.vals))
+    sel_ok = [m for m in c.members["selection"] if m.polesE.verdict is True]
+    chosen_ev = {"order": list(c.order), "h": c.h, "y1": list(c.ext.y1),
+                 "min_norm_polesE": mn.polesE.verdict, "min_norm_poles": [str(x) for x in mn.polesE.poles],
+                 "min_norm_poles_at_params": [str(x) for x in pe_vals.poles],
+                 "min_norm_has_pole_at_0": any(sp.simplify(x) == 0 for x in mn.polesE.poles),
+                 "min_norm_A11": fmt(sp.Matrix(t_mn.A11)), "min_norm_E1": fmt(sp.Matrix(t_mn.E1)),
+                 "selection_members_with_polesE": len(sel_ok),
+                 "selection_witness": None if not sel_ok else {"S": list(sel_ok[0].witness),
+                                                               "poles": [str(x) for x in sel_ok[0].polesE.poles]}}
+    # re-verify the general witnesses on one design per y1 set that lacks y~(2) (the only-if counterexamples)
+    seen, reverified = set(), []
+    for d in per["general"]["_only_if"]:
+        key = tuple(sorted(d.ext.y1))
+        if key not in seen:
+            seen.add(key)
+            reverified.append(_reverify_general(ctx, d))
+    for f in fams:
+        per[f].pop("_only_if")
+    results = {f: per[f]["holds"] for f in fams}
+    verdict = _verdict_of(results)
+    evidence = {"designs": len(space.designs), "per_family": per, "undecided": undecided,
+                "chosen_design": chosen_ev, "general_witnesses_reverified": reverified,
+                "general_witnesses_reverified_all_hold": all(r["ass:polesE"] is True for r in reverified),
+                "scope": "selection/min_norm exact over the positive parameters (generic); general exact at "
+                         "the parameter values of the params file"}
+    pre = [{"name": "ass:bound", "holds": True, "detail": "independent of the design (the proof sets it aside)"},
+           {"name": "existence of observer and threshold <=> ass:polesE (thm:threshold, prop:err_bounds)",
+            "holds": None, "detail": "taken from the paper's proof; the observer gain A22^s also needs no more"}]
+
+    def _c(f):
+        return _cond_text(conds[f], names)
+    def _fam_txt(f):
+        r = per[f]
+        if r["holds"]:
+            return "the theorem holds"
+        parts = []
+        if r["if_direction_fails_on"]:
+            cx = r["first_if_counterexample"]
+            parts.append(f"'if' fails on {r['if_direction_fails_on']} designs (e.g. {cx['order']}, h = {cx['h']})")
+        if r["only_if_direction_fails_on"]:
+            cx = r["first_only_if_counterexample"]
+            parts.append(f"'only if' fails on {r['only_if_direction_fails_on']} designs (e.g. y1 = "
+                         f"{[names[j - 1] for j in cx['y1']]}, h = {cx['h']})")
+        return "; ".join(parts) or f"undecided on {undecided[f]} designs"
+    holding = [f for f in fams if per[f]["holds"]]
+    summary = (f"Decided per family of T over {len(space.designs)} designs. Selection T: ass:polesE holds iff "
+               f"{_c('selection')} ({per['selection']['count_polesE']} designs): {_fam_txt('selection')}. "
+               f"min_norm T: iff {_c('min_norm')} ({per['min_norm']['count_polesE']} designs): "
+               f"{_fam_txt('min_norm')}; the chosen design {list(c.order)}, h = {c.h} has min_norm poles of "
+               f"(A11, E1) {chosen_ev['min_norm_poles']} (pole at 0: {chosen_ev['min_norm_has_pole_at_0']}). "
+               f"Some T (general): ass:polesE holds on {per['general']['count_polesE']} designs: "
+               f"{_fam_txt('general')}. The statement holds for the families {holding or 'none'} only.")
+    stmt = ("The observer (SMO) and threshold (threshold) exist, i.e. ass:polesE holds, iff Delta y1 includes the "
+            "relative velocity measurement attack Delta y~(2) (y~(2) in y1).")
+    errata = [erratum(
+        "thm:obsdesign/T", "thm:obsdesign (Theorem 3) and its proof",
+        "the observer and threshold exist iff Delta y1 includes Delta y~(2) (T not specified)",
+        f"with x1 chosen among the extended state's coordinates (selection T): ass:polesE holds for some such T "
+        f"iff {_c('selection')}; with T^-1 = [null(C_e), C_e^+]: iff {_c('min_norm')}; for some admissible T: "
+        f"{_c('general')} ({per['general']['count_polesE']} of {len(space.designs)} designs)",
+        f"chosen design {list(c.order)}, h = {c.h}: min_norm poles of (A11, E1) {chosen_ev['min_norm_poles']}; "
+        f"general T_K witnesses re-verified exactly (y1 without y~(2), all poles in C^-): "
+        f"{[(r['y1'], r['ass:polesE']) for r in reverified]}")]
+    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata
