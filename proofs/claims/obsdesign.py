@@ -153,8 +153,8 @@ def check(ctx: Context):
                          "the parameter values of the params file"}
     pre = [{"name": "ass:bound", "holds": True, "detail": "independent of the design (the proof sets it aside)"},
            {"name": "existence of observer and threshold <=> ass:polesE (thm:threshold, prop:err_bounds)",
-            "holds": None, "detail": "taken from the paper's proof: rho and A22^s can always be chosen, ass:polesE is the "
-                      "design-dependent condition"}]
+            "holds": None, "detail": "taken from the paper's proof: rho and A22^s can always be chosen, "
+                                     "ass:polesE is the design-dependent condition"}]
 
     def _c(f):
         return _cond_text(conds[f], names)
