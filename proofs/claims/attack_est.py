@@ -1,0 +1,291 @@
+"""`thm:attack_est` (Theorem 2): under ass:bound .. ass:rank the EOI estimates a constant attack.
+
+Paper symbols: A11, A21, E1, E2, F1, F2 of eq. (SMO_system); nu_fil of eq. (EOI); Delta = [Delta u;
+Delta y_2]; G = A21 A11^+ F1 - F2 (the matrix of ass:rank); L_B = lim_{s->0} (sI - A11)^{-1} B
+(proofs.derive.final_value_operator); W_y = lim_{t->oo} A21 e^{A11 t} (free response seen by the EOI).
+
+Printed (statement and proof):  e1 -> -A11^+ (|E1| [-eta_bar, eta_bar] + F1 Delta),
+nu_fil -> G Delta + (A21 A11^+ |E1| + |E2|) [-eta_bar, eta_bar],  and  G^+ nu_fil - Delta -> the eta box.
+Derived (noiseless, Delta_y1 = 0, constant Delta and eta, e1(0) = 0):  de1/dt = A11 e1 - E1 eta - F1 Delta
+gives e1 -> -L_F Delta - L_E eta; with the corrected lem:attack_est (nu_eq = -A21 e1 + F2 Delta + E2 eta)
+nu_fil -> -G Delta + (E2 + A21 L_E) eta with G = -A21 L_F - F2, so the estimate is Delta_hat = -G^+ nu_fil
+(erratum ``thm:attack_est/sign``); G^+ nu_fil, as printed, tends to -Delta.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+from scipy.linalg import expm
+from sympy.polys.matrices import DomainMatrix
+
+from designer.assumptions import is_hurwitz_poly, pinv
+from designer.errors import AssumptionViolated
+from designer.transform import Transformed, min_norm, selection_family
+
+from ..derive import attack_estimate_chain, s, simulate_error_system
+from ._base import Context, claim, erratum, fmt, num
+
+__all__ = ["LABEL", "check", "SIM_DELTA", "SIM_ATOL", "FREE_T", "FREE_ATOL", "free_output_limit",
+           "survey"]
+
+LABEL = "thm:attack_est"
+
+#: constant attack [Delta u, Delta y_2 (gap, v, a)] of the numeric corroboration; mixed signs so a sign
+#: slip cannot hide, small enough that |F2| Delta + |A21| e1(oo) < rho on every channel (checked)
+SIM_DELTA = (1.5, 0.4, -0.3, 0.2)
+
+#: abs. tolerance on |Delta_hat(t_end) - Delta| in the simulation: the EOI filter tail
+#: e^{A_nu t_end} max|G Delta| is ~7e-4 at t_end = 8 s, A_nu = -1, plus Euler chattering O(rho dt) = 1e-3
+SIM_ATOL = 5e-3
+
+#: horizon [s] and abs. tolerance of the numeric check A21 e^{A11 T} ~ W_y (slowest decaying mode of the
+#: chosen A11 is e^{-T / tau_hat} ~ 1e-236 at T = 60 s: only round-off remains)
+FREE_T = 60.0
+FREE_ATOL = 1e-9
+
+
+def _inv_resolvent(A: sp.Matrix) -> sp.Matrix:
+    m = A.rows
+    return DomainMatrix.from_Matrix(s * sp.eye(m) - A).to_field().inv().to_Matrix()
+
+
+def free_output_limit(A21: sp.Matrix, A11: sp.Matrix) -> sp.Matrix:
+    """W_y = lim_{t->oo} A21 e^{A11 t} = lim_{s->0} s A21 (sI - A11)^{-1} (final value theorem).
+
+    Raises
+    ------
+    AssumptionViolated
+        If some entry of s A21 (sI - A11)^{-1} has a pole outside C^- (the limit does not exist).
+
+    Examples
+    --------
+    >>> free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 0], [0, -1]]))   # integrator keeps e(0)
+    Matrix([[1, 0]])
+    """
+    A11, A21 = sp.Matrix(A11), sp.Matrix(A21)
+    if A11.rows == 0:
+        return sp.zeros(A21.rows, 0)
+    R = (s * A21 * _inv_resolvent(A11)).applyfunc(sp.cancel)
+    out = sp.zeros(*R.shape)
+    for i in range(R.rows):
+        for j in range(R.cols):
+            n_, d_ = sp.fraction(sp.cancel(R[i, j]))
+            ok, cond = is_hurwitz_poly(d_)
+            if ok is not True:
+                raise AssumptionViolated(f"s A21 (sI - A11)^-1 entry ({i}, {j}) = {R[i, j]} has poles outside C^- "
+                                         f"(Hurwitz verdict {ok}, conditions {cond})")
+            out[i, j] = sp.cancel(n_.subs(s, 0) / d_.subs(s, 0))
+    return out
+
+
+def _members(d) -> list[Transformed]:
+    """The selection and min_norm members of a design whose observer exists (ass:polesE holds)."""
+    ok = {tuple(m.witness) for m in d.members["selection"] if m.polesE.verdict is True}
+    out = []
+    if ok:
+        for t in selection_family(d.ext):
+            if tuple(t.witness) in ok:
+                out.append(t)
+                if len(out) == len(ok):
+                    break
+    if d.members["min_norm"][0].polesE.verdict is True:
+        out.append(min_norm(d.ext))
+    return out
+
+
+def _abs(M: sp.Matrix) -> sp.Matrix:
+    return M.applyfunc(sp.Abs)
+
+
+def _bounds(t: Transformed, chain: dict, vals: dict, eta_bar: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
+    """(printed, derived) elementwise bound on |Delta_hat - Delta| at the parameter values (exact).
+
+    printed: |G^+ (A21 A11^+ |E1| + |E2|)| eta_bar (the tight box of the printed set);
+    derived: |G^+ (E2 + A21 L_E)| eta_bar (Delta_hat - Delta = -G^+ (E2 + A21 L_E) eta).
+    """
+    ev = lambda M: sp.Matrix(M).xreplace(vals)  # noqa: E731  exact (vals are Rationals)
+    A11, A21, E1, E2 = ev(t.A11), ev(t.A21), ev(t.E1), ev(t.E2)
+    Gp = pinv(ev(chain["G"]))
+    printed = _abs(Gp * (A21 * pinv(A11) * _abs(E1) + _abs(E2))) * eta_bar
+    derived = _abs(Gp * ev(chain["eta_gain"])) * eta_bar
+    return printed, derived
+
+
+def _eta_bar(ctx: Context, ext) -> sp.Matrix:
+    """eta_bar = [eta~_bar; zeta_2_bar] of a design, exact (ass:bound)."""
+    zb = ctx.params.exact("zeta_bar")
+    return sp.Matrix([ctx.params.exact("eta_tilde_bar")] + [zb[j - 1] for j in ext.y2])
+
+
+def survey(ctx: Context) -> dict:
+    """Every design with an observer (selection + min_norm members with ass:polesE), exact.
+
+    Counts the members where G (final value) equals the printed A21 A11^+ F1 - F2, where the e1 final
+    value has the opposite sign of the printed -A11^+ F1 Delta (and is non-zero), and, for members with
+    ass:rank, where the printed eta bound equals the derived one at the parameter values.
+    """
+    n = n_G = n_e1_nonzero = n_e1_flip = n_rank = n_bound = 0
+    n_A11_singular = 0
+    bad: list[str] = []
+    for d in ctx.space.designs:
+        ranked = {tuple(m.witness) for m in d.members["selection"] if m.rank.verdict is True}
+        mn_rank = d.members["min_norm"][0].rank.verdict is True
+        eb = _eta_bar(ctx, d.ext)
+        for t in _members(d):
+            c = attack_estimate_chain(t)  # raises if the final value does not exist (ass:polesF fails)
+            n += 1
+            n_A11_singular += int(sp.Matrix(t.A11).det() == 0)
+            n_G += int(c["G_equals_printed"])
+            nz = c["e1_coeff"] != sp.zeros(*c["e1_coeff"].shape)
+            n_e1_nonzero += int(nz)
+            n_e1_flip += int(nz and c["e1_sign_flipped"])
+            if not c["G_equals_printed"]:
+                bad.append(f"{list(d.order)} h={d.h} {t.family} {list(t.witness)}")
+            if (t.family == "selection" and tuple(t.witness) in ranked) or (t.family == "min_norm" and mn_rank):
+                n_rank += 1
+                pb, db = _bounds(t, c, ctx.vals, eb)
+                n_bound += int(pb == db)
+    return {"members_with_observer": n, "A11_singular": n_A11_singular, "G_equals_printed": n_G,
+            "G_differs": bad, "e1_coeff_nonzero": n_e1_nonzero, "e1_sign_opposite_to_printed": n_e1_flip,
+            "members_with_rank": n_rank, "printed_eta_bound_equals_derived": n_bound,
+            "scope": "families selection and min_norm of every (T_y, h); bounds exact at the parameter values"}
+
+
+def check(ctx: Context):
+    """The claim record of `thm:attack_est` and its errata (exact on the chosen design, simulated, surveyed)."""
+    nd = ctx.nd
+    t = nd.transformed
+    ch = attack_estimate_chain(t)
+    A11, A21, F1 = sp.Matrix(t.A11), sp.Matrix(t.A21), sp.Matrix(t.F1)
+    q = 1 + nd.h
+    det = sp.factor(A11.det())
+    G = ch["G"]
+    Gp = pinv(G)
+    # the sign chain, exact: nu_fil(oo) = nu_coeff Delta (eta = 0)
+    printed_estimate = (Gp * ch["nu_coeff"]).applyfunc(sp.cancel)  # Delta_hat = G^+ nu_fil -> this * Delta
+    derived_estimate = (-Gp * ch["nu_coeff"]).applyfunc(sp.cancel)
+    printed_is_minus_identity = printed_estimate == -sp.eye(q)
+    derived_is_identity = derived_estimate == sp.eye(q)
+    # the eta bound of the statement at the chosen design (exact at Table 1)
+    pb, db = _bounds(t, ch, ctx.vals, _eta_bar(ctx, nd.ext))
+    # free response: W_y e1(0) stays in nu_fil (A11 has eigenvalue 0 seen by A21)
+    Wy = free_output_limit(A21, A11)
+    bias = (Gp * Wy).applyfunc(sp.cancel)  # Delta_hat = -G^+ nu_fil gains +G^+ W_y e1(0)
+    Wy_num = np.array(Wy.xreplace(ctx.vals).evalf(), dtype=float)
+    free_num = nd.A21 @ expm(nd.A11 * FREE_T)
+    free_err = float(np.max(np.abs(free_num - Wy_num)))
+    # numeric corroboration: eq. (SMO_err_dyn) + eq. (EOI), noiseless, constant Delta
+    Delta = np.array(SIM_DELTA[:q], dtype=float)
+    e1_inf = np.array(ch["e1_coeff"].xreplace(ctx.vals).evalf(), dtype=float) @ Delta
+    reach = np.abs(nd.A21) @ np.abs(e1_inf) + np.abs(nd.F2) @ np.abs(Delta)
+    sim_ok = bool(np.all(nd.rho > reach))
+    sim = simulate_error_system(nd, Delta)
+    Gn = np.array(G.xreplace(ctx.vals).evalf(), dtype=float)
+    Gpn = np.linalg.pinv(Gn)
+    est_derived = -Gpn @ sim["nu_fil"]  # erratum thm:attack_est/sign: Delta_hat = -G^+ nu_fil
+    est_printed = Gpn @ sim["nu_fil"]
+    err_d = float(np.max(np.abs(est_derived - Delta)))
+    err_p = float(np.max(np.abs(est_printed - Delta)))
+    err_p_minus = float(np.max(np.abs(est_printed + Delta)))
+    e1_sim_err = float(np.max(np.abs(sim["e1"] - e1_inf)))
+    # the printed statement: lim G^+ nu_fil - Delta in the box +-pb; with eta = 0 it is -2 Delta
+    outside = [bool(abs(2 * Delta[k]) > float(pb[k])) for k in range(q)]
+    sv = survey(ctx)
+    wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
+    tc = ctx.tc
+    pre = [
+        {"name": "ass:bound", "holds": True, "detail": "Delta_bar, eta_bar given by Table 1"},
+        {"name": "ass:polesE (chosen design, selection witness)", "holds": wit.polesE.verdict,
+         "detail": f"x1 = {list(t.witness)}; poles {[str(p) for p in wit.polesE.poles]}"},
+        {"name": "ass:noH (Delta_y1 = 0)", "holds": None, "detail": "a restriction on the attack; the "
+                                                                    "simulation takes Delta_y1 = 0"},
+        {"name": "ass:polesF (chosen design)", "holds": wit.polesF.verdict,
+         "detail": f"poles {[str(p) for p in wit.polesF.poles]}; L_F = {fmt(ch['L_F'])}"},
+        {"name": "ass:rank (chosen design)", "holds": wit.rank.verdict,
+         "detail": f"G = {fmt(G)}; rank {wit.rank.rank} (1 + h = {q})"},
+        {"name": "A11 invertible (the proof writes A11^+ for the final value)", "holds": det != 0,
+         "detail": f"det(A11) = {det}; A21 A11^+ F1 - F2 nevertheless equals the final-value G: "
+                   f"{ch['G_equals_printed']}"},
+        {"name": "rho as in prop:err_bounds (with |F2| Delta_bar), Table 1", "holds": tc.rho_condition["holds"],
+         "detail": f"margins {tc.rho_condition['margin']} (y order {list(nd.order)}); the simulation uses a "
+                   f"smaller constant attack: |A21||e1(oo)| + |F2||Delta| = {num(reach)} < rho = "
+                   f"{num(nd.rho)}: {sim_ok}"},
+        {"name": "e1(0) in ker W_y (not stated; needed because A21 sees the integrators of A11)",
+         "holds": None, "detail": f"W_y = lim A21 e^(A11 t) = {fmt(Wy)}; otherwise Delta_hat keeps the bias "
+                                  f"G^+ W_y e1(0), G^+ W_y = {fmt(bias)}"},
+        {"name": "Delta and eta constant (final value theorem)", "holds": None,
+         "detail": "the statement says nothing about it; the simulation uses constant Delta, eta = 0"},
+    ]
+    evidence = {
+        "A11_det": str(det), "A11_eigenvalues": dict(sorted((str(k), v) for k, v in A11.eigenvals().items())),
+        "L_F": fmt(ch["L_F"]),
+        "G_final_value": fmt(G), "G_printed_A11_pinv": fmt(ch["G_printed"]),
+        "G_equals_printed": ch["G_equals_printed"],
+        "e1_final_coeff_of_Delta_derived": fmt(ch["e1_coeff"]),
+        "e1_final_coeff_of_Delta_printed": fmt(ch["e1_coeff_printed"]),
+        "e1_sign_opposite": ch["e1_sign_flipped"],
+        "nu_fil_final_coeff_of_Delta_derived": fmt(ch["nu_coeff"]),
+        "printed_estimate_G+_nu_fil_is_minus_Delta": printed_is_minus_identity,
+        "corrected_estimate_minus_G+_nu_fil_is_Delta": derived_is_identity,
+        "eta_gain_derived_E2_plus_A21_L_E": fmt(ch["eta_gain"]),
+        "eta_bound_printed": [str(x) for x in pb], "eta_bound_derived": [str(x) for x in db],
+        "eta_bound_equal": pb == db,
+        "free_response": {"W_y": fmt(Wy), "G+_W_y": fmt(bias),
+                          f"max_abs(A21 expm(A11 {FREE_T:g}) - W_y)": num(free_err, 3),
+                          "tolerance": FREE_ATOL},
+        "all_designs": sv,
+        "simulation": {"Delta": num(Delta), "t_end_s": sim["t_end"], "dt_s": sim["dt"], "method": "Euler, sgn",
+                       "nu_fil_end": num(sim["nu_fil"], 8), "minus_G_Delta": num(-Gn @ Delta, 8),
+                       "Delta_hat_corrected_-G+nu_fil": num(est_derived, 8),
+                       "Delta_hat_printed_G+nu_fil": num(est_printed, 8),
+                       "max_abs_err_corrected": num(err_d, 3), "max_abs_err_printed": num(err_p, 3),
+                       "max_abs(printed + Delta)": num(err_p_minus, 3), "tolerance": SIM_ATOL,
+                       "e1_end": num(sim["e1"], 8), "e1_final_value_derived": num(e1_inf, 8),
+                       "max_abs_err_e1": num(e1_sim_err, 3)},
+        "counterexample_printed_statement": {
+            "Delta": num(Delta), "eta": 0, "lim G+ nu_fil - Delta": num(-2 * Delta),
+            "printed_box_half_widths": [str(x) for x in pb], "outside_box_per_component": outside},
+    }
+    printed_holds = printed_estimate == sp.eye(q) and err_p <= SIM_ATOL
+    verdict = "holds-with-conditions" if printed_holds else "fails"
+    summary = (f"As printed the estimate has the wrong sign: G^+ nu_fil tends to -Delta (exact on the chosen design; "
+               f"simulation with constant Delta = {num(Delta)}: |G^+ nu_fil + Delta| = {num(err_p_minus, 2)}, "
+               f"|G^+ nu_fil - Delta| = {num(err_p, 3)}). Two sign slips (lem:attack_est's -F2 Delta and the "
+               f"proof's e1 -> -A11^+ F1 Delta; the final value is +A11^+ F1 Delta) leave G = A21 A11^+ F1 - F2 "
+               f"right but flip nu_fil -> -G Delta; the correct estimate -G^+ nu_fil recovers Delta "
+               f"(error {num(err_d, 2)} <= {SIM_ATOL}). A11 is singular (det {det}) yet the A11^+ form equals the "
+               f"final-value G on all {sv['members_with_observer']} observer members, and the eta bound equals the "
+               f"derived one on all {sv['members_with_rank']} members with ass:rank. Needs e1(0) in ker W_y (A21 "
+               f"sees the integrators p_(i-1) - p and v of A11, a constant initial error biases Delta_hat) and, "
+               f"with Table 1, the rho condition with |F2| Delta_bar fails on the z channels.")
+    errata = []
+    if printed_is_minus_identity:
+        errata.append(erratum("thm:attack_est/sign", "thm:attack_est (Theorem 2), statement and proof",
+                "lim nu_fil in (A21 A11^+ F1 - F2) Delta + ...; lim (A21 A11^+ F1 - F2)^+ nu_fil - Delta in "
+                "(A21 A11^+ F1 - F2)^+ (A21 A11^+ |E1| + |E2|) [-eta_bar, eta_bar]",
+                "with G = A21 A11^+ F1 - F2: lim nu_fil = -G Delta + (E2 + A21 L_E) eta, so Delta_hat = -G^+ nu_fil "
+                "and lim (-G^+ nu_fil) - Delta = -G^+ (E2 + A21 L_E) eta in |G^+ (E2 + A21 L_E)| [-eta_bar, eta_bar]",
+                f"exact on the chosen design: G^+ nu_fil(oo) = {fmt(printed_estimate)} Delta; Euler simulation of "
+                f"eq. (SMO_err_dyn) + (EOI), Delta = {num(Delta)}: G^+ nu_fil(8 s) = {num(est_printed, 5)}, "
+                f"-G^+ nu_fil(8 s) = {num(est_derived, 5)}"))
+    if ch["e1_sign_flipped"] and ch["e1_coeff"] != sp.zeros(*ch["e1_coeff"].shape):
+        errata.append(erratum("thm:attack_est/e1_final", "proof of thm:attack_est (Theorem 2), final value of e1",
+                "lim e1 in -A11^+ (|E1| [-eta_bar, eta_bar] + F1 Delta)",
+                "de1/dt = A11 e1 - E1 eta - F1 Delta gives lim e1 = -L_F Delta - L_E eta, L_B = lim_{s->0} "
+                "(sI - A11)^{-1} B; here -L_F = +A11^+ F1 (sign opposite to the printed one)",
+                f"chosen design: derived coefficient of Delta {fmt(ch['e1_coeff'])}, printed "
+                f"{fmt(ch['e1_coeff_printed'])}; opposite and non-zero on {sv['e1_sign_opposite_to_printed']} of "
+                f"{sv['members_with_observer']} observer members; simulated e1(8 s) = {num(sim['e1'], 5)}"))
+    if Wy != sp.zeros(*Wy.shape):
+        errata.append(erratum("thm:attack_est/e1_initial", "proof of thm:attack_est (Theorem 2), final value theorem",
+                "if and only if ass:polesE and ass:polesF hold, the final value theorem applies to e1 "
+                "(no condition on e1(0))",
+                "A11 is singular; the free response A21 e^{A11 t} e1(0) -> W_y e1(0) != 0 stays in nu_fil, so "
+                "lim Delta_hat = Delta + G^+ W_y e1(0) + (eta term): needs e1(0) in ker W_y",
+                f"W_y = lim_{{s->0}} s A21 (sI - A11)^{{-1}} = {fmt(Wy)}, G^+ W_y = {fmt(bias)}; numerically "
+                f"max |A21 expm(A11 {FREE_T:g} s) - W_y| = {num(free_err, 3)}"))
+    stmt = ("Noiseless, rho as in prop:err_bounds, ass:bound .. ass:rank: (A21 A11^+ F1 - F2)^+ nu_fil - Delta "
+            "tends to (A21 A11^+ F1 - F2)^+ (A21 A11^+ |E1| + |E2|) [-eta_bar, eta_bar], so the attack is "
+            "quantifiable.")
+    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata
