@@ -171,6 +171,7 @@ def test_attack_est_initial_error_bias(ctx, est):
     assert_allclose(b30, b60, atol=1e-12)
     assert_allclose(b60, [0, -1, 0, 0], atol=1e-12)  # hand-derived: G^+ = diag(1, -1/f, -1/f, -1/f)
     assert "thm:attack_est/e1_initial" in _errata(est)
+    assert est[0]["evidence"]["free_response"]["agrees"] is True
 
 
 def test_attack_est_rho_precondition_matches_bounds(est, ctx):

@@ -157,7 +157,7 @@ def check(ctx: Context):
     nd = ctx.nd
     t = nd.transformed
     ch = attack_estimate_chain(t)
-    A11, A21, F1 = sp.Matrix(t.A11), sp.Matrix(t.A21), sp.Matrix(t.F1)
+    A11, A21 = sp.Matrix(t.A11), sp.Matrix(t.A21)
     q = 1 + nd.h
     det = sp.factor(A11.det())
     G = ch["G"]
@@ -233,7 +233,7 @@ def check(ctx: Context):
         "eta_bound_equal": pb == db,
         "free_response": {"W_y": fmt(Wy), "G+_W_y": fmt(bias),
                           f"max_abs(A21 expm(A11 {FREE_T:g}) - W_y)": num(free_err, 3),
-                          "tolerance": FREE_ATOL},
+                          "tolerance": FREE_ATOL, "agrees": free_err <= FREE_ATOL},
         "all_designs": sv,
         "simulation": {"Delta": num(Delta), "t_end_s": sim["t_end"], "dt_s": sim["dt"], "method": "Euler, sgn",
                        "nu_fil_end": num(sim["nu_fil"], 8), "minus_G_Delta": num(-Gn @ Delta, 8),
