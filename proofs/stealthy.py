@@ -46,7 +46,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from designer.errors import ModelError, ParameterError, SignalError
 from designer.extended import ExtendedSystem, extend
-from designer.model import SYM, LinearModel, get_model, parameter_values
+from designer.model import SYM, LinearModel, model_for, parameter_values
 from designer.numeric import CHOSEN
 from designer.params import Params, load_params
 
@@ -176,7 +176,7 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
         Its first and second time derivatives (exact, as the attacker designs them).
     order, h : the design; default the chosen one of Sec. V.
     params : Params (default Table 1): tau_{i-1}, r_tau, filter gains.
-    model : LinearModel (default the one ``params`` names).
+    model : LinearModel (default the one ``params`` names, with its optional ``sensors`` choice: model_for).
     variant : "true" (default: tau_{i-1}, physically stealthy) or "nominal" (tau_hat, as printed).
     int_Delta_y1 : optional array of int_0^t Delta_y1; when given it is used for every 1/s factor
         (exact); otherwise the cumulative trapezoid rule on ``t`` is used.
@@ -208,7 +208,7 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
     ``thm:undetectable/delta2_sign`` and ``thm:undetectable/tau`` apply.
     """
     params = params or load_params()
-    model = model or get_model(params.model)
+    model = model or model_for(params)
     ext = extend(model, order, h)
     p, r = ext.p, ext.p - ext.h
     if r == 0:
