@@ -1,0 +1,212 @@
+"""Tests of lem:undetectable and thm:undetectable (proofs.claims.undetectable_lemma, proofs.claims.undetectable)."""
+
+from itertools import permutations
+
+import pytest
+import sympy as sp
+
+from designer.enumerate import DesignSpace, choose_design, evaluate_design
+from designer.extended import extend
+from designer.model import SYM, LinearModel, cacc2, cacc2_printed, filter_gain, parameter_values
+from designer.params import load_params
+from proofs.claims._base import Context
+from proofs.claims import undetectable as U
+from proofs.claims import undetectable_lemma as L
+from proofs.numbering import paper_text
+from proofs.stealthy import s, stealthy_class
+
+CHOSEN = ((2, 1, 3, 4), 3)
+#: a handful of designs, one per h, plus the chosen one and two that fail ass:polesE in both families
+SMALL = [((2, 1, 3, 4), 3), ((1, 2, 3, 4), 0), ((2, 1, 3, 4), 1), ((1, 2, 3, 4), 2), ((1, 4, 2, 3), 3),
+         ((1, 2, 3, 4), 4), ((3, 1, 2, 4), 3)]
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    """A Context on Table 1 with a small design space (the full enumeration is not needed here) and a
+    stand-in for ctx.general built from the selection / min_norm families only."""
+    P = load_params()
+    m = cacc2()
+    c = Context(P, m, paper_text())
+    vals = parameter_values(m, P)
+    designs = [evaluate_design(m, o, h, vals) for o, h in SMALL]
+    space = DesignSpace(m, designs, chosen=choose_design(designs))
+    c.__dict__["space"] = space
+    c.__dict__["general"] = {(tuple(d.order), d.h): {"all": any(d.family_verdict(f)["all"]
+                                                                for f in ("selection", "min_norm"))}
+                             for d in designs}
+    return c
+
+
+@pytest.fixture(scope="module")
+def theorem(ctx):
+    return U.check(ctx)
+
+
+def _double_integrator() -> LinearModel:
+    """Textbook 2-state plant: p' = v, v' = u - Delta u (F = -B), outputs y~ = [p, v]."""
+    A = sp.Matrix([[0, 1], [0, 0]])
+    B = sp.Matrix([0, 1])
+    return LinearModel("dint", ("p", "v"), ("u",), ("p", "v"), A, B, B, -B, sp.eye(2), sp.zeros(2, 1))
+
+
+# ---------------------------------------------------------------- machinery on textbook cases
+
+def test_inverse_laplace_textbook_pairs():
+    t = U.t
+    # standard table: 1/(s(s+1)) <-> 1 - e^-t; 1/(s+2)^2 <-> t e^-2t; 2/s^3 <-> t^2
+    assert sp.simplify(U.inverse_laplace(1 / (s * (s + 1))) - (1 - sp.exp(-t))) == 0
+    assert sp.simplify(U.inverse_laplace(1 / (s + 2) ** 2) - t * sp.exp(-2 * t)) == 0
+    assert sp.simplify(U.inverse_laplace(2 / s ** 3) - t ** 2) == 0
+    with pytest.raises(ValueError, match="strictly proper"):
+        U.inverse_laplace(s / (s + 1))
+
+
+def test_double_integrator_stealthy_class_by_hand():
+    # hand-derived: dv = -Delta_u/s, dp = -Delta_u/s^2; y1 = v: Delta_u = s Delta_v; filtered p: Delta_p = Delta_v/s
+    m = _double_integrator()
+    cls = stealthy_class(extend(m, (2, 1), 1))
+    assert (cls.M - sp.Matrix([s, 1 / s])).applyfunc(sp.cancel) == sp.zeros(2, 1)
+    assert cls.rank == 2 and cls.kernel.cols == 0 and cls.compat.rows == 0
+    g = U.physical_generator(cls)
+    assert len(g) == 1 and g[0]["free"] == "Delta_y~(2):v"
+    assert {k: sp.cancel(v) for k, v in g[0]["channels"].items()} == {"Delta_u": s, "p": 1 / s, "v": 1}
+    assert "Delta_u = w'" in U.describe(cls) and "p = int w [y2]" in U.describe(cls)
+    # h = 0 (both outputs in y1): one compatibility condition Delta_p = Delta_v / s; h = 2: a kernel
+    both = stealthy_class(extend(m, (1, 2), 0))
+    assert both.compat.rows == 1
+    full = stealthy_class(extend(m, (1, 2), 2))
+    assert full.kernel.cols == 1
+    assert U._same_class(U.physical_generator(both)[0], g[0]) and U._same_class(U.physical_generator(full)[0], g[0])
+
+
+def test_double_integrator_substitution_and_a_wrong_generator():
+    m = _double_integrator()
+    ext = extend(m, (2, 1), 1)
+    vals = {filter_gain(1): sp.Integer(3)}
+    W = 1 / s ** 3  # w = t^2/2: w(0) = 0
+    ok = U.substitution_check(ext, sp.Matrix([s, 1 / s]) * W, sp.Matrix([W]), vals)
+    assert ok["dx0_zero"] and ok["ode_holds"] and ok["invariant"]
+    bad = U.substitution_check(ext, sp.Matrix([2 * s, 1 / s]) * W, sp.Matrix([W]), vals)
+    assert bad["ode_holds"] and not bad["invariant"]
+
+
+def test_operator_rendering():
+    tau = SYM.tau_prev
+    assert U._op(s * (tau * s + 1)) == "tau_prev*w'' + w'"
+    assert U._op(1 / s) == "int w"
+    assert U._op(sp.Integer(0)) == "0"
+    assert U._op(1 / (s + 1)).startswith("[")
+
+
+# ---------------------------------------------------------------- lem:undetectable
+
+@pytest.mark.parametrize("plant", ["nominal", "true"])
+def test_lemma_output_difference_is_noise_free_symbolically(plant):
+    r = L.output_difference(extend(cacc2(), *CHOSEN), plant)
+    assert r["equal"] and r["noise_free"] and r["proof_form"]
+    assert not (r["difference"].free_symbols & {sp.Symbol("Z1_1"), sp.Symbol("Eta1"), sp.Symbol("Eta2")})
+
+
+def test_lemma_verdict(ctx):
+    c, errata = L.check(ctx)
+    assert c["verdict"] == "holds" and c["number"] == "Lemma 4" and errata == []
+    assert all(not v["failing"] for v in c["evidence"]["per_plant"].values())
+
+
+# ---------------------------------------------------------------- thm:undetectable
+
+def test_theorem_items(theorem):
+    c, errata = theorem
+    ev = c["evidence"]
+    assert c["verdict"] == "fails" and c["number"] == "Theorem 4"
+    assert ev["dDelta_(2)/dt sign flipped (printed -Delta_y1, derived +Delta_y1)"]
+    assert ev["other items agree in the printed signs"]
+    assert ev["1 => 3 (class unique: kernel empty, no compatibility condition)"] and ev["rank_G"] == 4
+    assert ev["proof_second_derivative_line_agrees (our signs)"]
+    ids = {e["id"] for e in errata}
+    assert {"thm:undetectable/delta2_sign", "thm:undetectable/tau", "thm:undetectable/initial_conditions",
+            "ssec:extended_sys/calH", "thm:undetectable/eoi_equivalence", "thm:undetectable/proof_rows"} <= ids
+
+
+def test_chosen_design_substitution(theorem, ctx):
+    sub = theorem[0]["evidence"]["substitution (W(s) = 1/(s^2 (2 s + 1)), filtered ramp)"]
+    assert all(sub["true generator, true plant"].values())
+    assert all(sub["nominal generator, nominal plant (eta fixed)"].values())
+    assert not sub["nominal generator, true plant"]["invariant"]
+    assert not sub["printed statement 3, printed signs, nominal plant"]["invariant"]
+
+
+def test_substitution_on_a_second_design(ctx):
+    # y1 = gap, h = 3 (not the chosen design): the free signal is w = Delta gap, Delta u = tau w''' + w''
+    ext = extend(cacc2(), (1, 4, 2, 3), 3)
+    g = U.physical_generator(stealthy_class(ext, "true"))
+    assert len(g) == 1 and g[0]["free"] == "Delta_y~(1):gap"
+    assert sp.cancel(g[0]["channels"]["Delta_u"] - s ** 2 * (SYM.tau_prev * s + 1)) == 0
+    W = 1 / s ** 5  # w = t^4/24: w, w', w'' vanish at 0
+    r = U.substitution_check(ext, g[0]["Delta"] * W, g[0]["Delta_y1"] * W, ctx.vals, "true")
+    assert r["dx0_zero"] and r["ode_holds"] and r["invariant"]
+    # the same generator is not stealthy for the nominal plant (tau_hat != tau_{i-1} at Table 1)
+    assert not U.substitution_check(ext, g[0]["Delta"] * W, g[0]["Delta_y1"] * W, ctx.vals, "nominal")["invariant"]
+
+
+def test_nominal_generator_not_stealthy_in_true_plant():
+    ext = extend(cacc2(), *CHOSEN)
+    nom = stealthy_class(ext, "nominal")
+    res = U.output_residual(ext, nom.M, sp.Matrix([1]), "true")
+    tp, r = SYM.tau_prev, SYM.r_tau
+    # hand-derived: rel_speed residual 1 - (tau_hat s + 1)/(tau s + 1) = -(r_tau - 1) tau s / (tau s + 1)
+    assert sp.cancel(res[0] + (r - 1) * tp * s / (tp * s + 1)) == 0
+    assert res[1] != 0 and res[2] == 0 and res[3] == 0
+    assert res.subs(r, 1).applyfunc(sp.cancel) == sp.zeros(4, 1)
+
+
+def test_printed_statement_residual_on_z_gap():
+    D, Y = U.printed_generator("printed")
+    res = U.output_residual(extend(cacc2_printed(), *CHOSEN), D, Y, "nominal")
+    f1 = filter_gain(1)
+    # Delta_(2) printed -1/s vs derived +1/s: the filtered gap sees -2/s through f1/(s + f1)
+    assert sp.cancel(res[1] + 2 * f1 / (s * (s + f1))) == 0 and res[0] == 0 and res[2] == res[3] == 0
+
+
+def test_step_violates_missing_initial_conditions(theorem):
+    ic = theorem[0]["evidence"]["initial conditions: Delta_y1 = 1 (step), Delta_(1) = 0, Delta_(2) = t"]
+    assert not ic["invariant"] and ic["residual(t)"][0] == "1"
+
+
+def test_explicit_proof_rows_signs():
+    rows = U.explicit_proof_rows()["rows"]
+    assert rows["dDelta_(2)/dt"]["agree"]
+    assert not rows["dDelta_(3)/dt"]["agree"] and not rows["dDelta_(4)/dt"]["agree"]
+    assert not rows["Delta_y1''"]["agree"]
+    assert all(v["agree_at_dx1_5=0"] for v in rows.values())
+
+
+def test_reaching_counterexample_to_statement_2(ctx):
+    r = U.reaching_counterexample(ctx)
+    assert r["found"] and r["de(T1) = 0 exactly"] and r["de solves the difference ODE"]
+    assert r["signs of e_y equal in both worlds"] and r["no channel slides before T1"]
+    assert r["max_abs_Delta_y1_sampled"] > 0
+
+
+# ---------------------------------------------------------------- every design
+
+def test_class_depends_only_on_the_plant():
+    # the generator of every design spans one line in the (Delta_u, Delta y~) coordinates: the imitated world
+    m = cacc2()
+    ref = U.physical_generator(stealthy_class(extend(m, *CHOSEN)))[0]
+    for h in range(5):
+        for order in permutations(range(1, 5)):
+            g = U.physical_generator(stealthy_class(extend(m, order, h)))
+            assert len(g) == 1 and U._same_class(g[0], ref), (order, h)
+
+
+def test_stealthy_classes_entries(ctx):
+    out = U.stealthy_classes(ctx)
+    keep = [(list(d.order), d.h) for d in ctx.space.designs if ctx.general[(tuple(d.order), d.h)]["all"]]
+    assert sorted(keep, key=lambda x: (x[1], x[0])) == [(e["order"], e["h"]) for e in out]
+    assert all(e["same_class_as_theorem_design"] and e["variant"] == "true" for e in out)
+    chosen = next(e for e in out if (e["order"], e["h"]) == ([2, 1, 3, 4], 3))
+    assert chosen["rank_G"] == 4 and chosen["free"] == ["Delta_y~(2):rel_speed"]
+    assert "Delta_u = tau_prev*w'' + w'" in chosen["description"] and "gap = int w [y2]" in chosen["description"]
+    assert out == U.stealthy_classes(ctx)  # deterministic
