@@ -124,6 +124,7 @@ def test_theorem_items(theorem):
     assert ev["other items agree in the printed signs"]
     assert ev["1 => 3 (class unique: kernel empty, no compatibility condition)"] and ev["rank_G"] == 4
     assert ev["proof_second_derivative_line_agrees (our signs)"]
+    assert ev["designs whose stealthy class (true plant, in Delta_u, Delta y~ coordinates) is this one"] == "7 of 7"
     ids = {e["id"] for e in errata}
     assert {"thm:undetectable/delta2_sign", "thm:undetectable/tau", "thm:undetectable/initial_conditions",
             "ssec:extended_sys/calH", "thm:undetectable/eoi_equivalence", "thm:undetectable/proof_rows"} <= ids

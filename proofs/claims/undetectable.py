@@ -515,6 +515,11 @@ def check(ctx: Context):
     second_ours = stealthy_second_derivative(ctx.nd.transformed)
     reach = reaching_counterexample(ctx)
     H_is_D = sp.Matrix(ext.H) == sp.Matrix(ext.D)
+    # the class in (Delta_u, Delta y~) coordinates, design by design (the imitated world does not depend on T_y, h)
+    ref = physical_generator(true)
+    same = [d for d in ctx.space.designs
+            if (lambda g: len(g) == 1 and len(ref) == 1 and _same_class(g[0], ref[0]))(
+                physical_generator(stealthy_class(d.ext, "true")))]
 
     pre = [
         {"name": "the chosen design is the theorem's (T_y = [e2 e1 e3 e4], h = 3)", "holds": chosen_ok,
@@ -550,6 +555,8 @@ def check(ctx: Context):
         "initial conditions: Delta_y1 = 1 (step), Delta_(1) = 0, Delta_(2) = t": {
             "invariant": step_check["invariant"], "residual(t)": step_check["residual"]},
         "H = D (calH = I)": bool(H_is_D),
+        "designs whose stealthy class (true plant, in Delta_u, Delta y~ coordinates) is this one":
+            f"{len(same)} of {len(ctx.space.designs)}",
         "statement_2": {"1 => 2": "holds: the observer eq. (SMO) and eq. (EOI) are driven by (u_a, y) only; "
                                   "identical inputs and initial state give identical nu_fil",
                         "2 => 1 in ideal sliding on [0, inf) in both worlds": "holds: e_y = 0 and equal nu make "
@@ -566,9 +573,10 @@ def check(ctx: Context):
     summary = (f"Derived for T_y = [e2 e1 e3 e4], h = 3 (our signs): every stealthy attack is Delta u = "
                f"tau Delta_y1'' + Delta_y1', dDelta_(2)/dt = +Delta_y1, Delta_(3) = Delta_(4) = 0 with "
                f"Delta_y1(0) = Delta_y1'(0) = 0 (unique: {unique}, rank G = {true.rank}; exact substitution of a "
-               f"filtered ramp: invariant = {sub_true['invariant']}). Printed statement 3: dDelta_(2)/dt = -Delta_y1 "
-               f"leaves the residual {res_printed[1]} on z_gap; with tau_hat it is stealthy only while eta is held "
-               f"fixed, in the true plant the residual on rel_speed is {res_nom_true[0]} (zero only for r_tau = 1), "
+               f"filtered ramp: invariant = {sub_true['invariant']}; the same class for {len(same)} of "
+               f"{len(ctx.space.designs)} designs: the data of the imitated world). Printed statement 3: "
+               f"dDelta_(2)/dt = -Delta_y1 leaves the residual {res_printed[1]} on z_gap; with tau_hat it is "
+               f"stealthy only while eta is held fixed, in the true plant the residual on rel_speed is {res_nom_true[0]} (zero only for r_tau = 1), "
                f"so the attacker needs tau_{{i-1}}; the initial conditions are missing (a step Delta_y1 satisfies "
                f"the ODEs, residual {step_check['residual'][0]}). Statement 2: stealthy => nu_fil unchanged holds; "
                f"the converse " + ("fails: an attack on rel_speed during the observer's reaching phase leaves nu "
@@ -596,7 +604,8 @@ def check(ctx: Context):
             "thm:undetectable/initial_conditions", "thm:undetectable (Theorem 4), statement 3",
             "no initial conditions", "Delta y1(0) = Delta y1'(0) = 0 and Delta_(2..4)(0) = 0 (dx(0) = 0)",
             f"Delta y1 = 1 (t >= 0), Delta_(1) = 0, Delta_(2) = t satisfy the (sign-corrected) ODEs for t > 0 "
-            f"but the output residual is {step_check['residual']}"))
+            f"but the output residual is {step_check['residual']}; Delta y1'(0) != 0 would need an impulse in "
+            f"Delta u (a_(i-1) of the imitated world jumps), excluded by ass:bound"))
     if rows_slip:
         errata.append(erratum(
             "thm:undetectable/proof_rows", "proof of thm:undetectable, the explicit system in x_{1,(5)}",
