@@ -211,3 +211,5 @@ def test_stealthy_classes_entries(ctx):
     assert chosen["rank_G"] == 4 and chosen["free"] == ["Delta_y~(2):rel_speed"]
     assert "Delta_u = tau_prev*w'' + w'" in chosen["description"] and "gap = int w [y2]" in chosen["description"]
     assert out == U.stealthy_classes(ctx)  # deterministic
+    only_chosen = {k: {"all": k == CHOSEN} for k in ctx.general}
+    assert [(e["order"], e["h"]) for e in U.stealthy_classes(ctx, general=only_chosen)] == [([2, 1, 3, 4], 3)]

@@ -269,7 +269,7 @@ def _same_class(a: dict, b: dict) -> bool:
     return DomainMatrix.from_Matrix(M).to_field().rank() == 1
 
 
-def stealthy_classes(ctx: Context, variant: str = "true") -> list[dict]:
+def stealthy_classes(ctx: Context, variant: str = "true", general: dict | None = None) -> list[dict]:
     """The stealthy class of every design whose observer exists and whose attacks are estimated.
 
     Criterion: ``ass:polesE``, ``ass:polesF`` and ``ass:rank`` hold for one and the same T, i.e.
@@ -281,13 +281,15 @@ def stealthy_classes(ctx: Context, variant: str = "true") -> list[dict]:
     "free" (the free signals) and "same_class_as_theorem_design" (the generators span the same line in
     the (Delta_u, Delta y~) coordinates as the one of `thm:undetectable`'s design).  Order: (h, order).
     Every design is derived directly (about 3 s for all 120; no mapping between orderings needed).
+    ``general`` replaces ``ctx.general`` (e.g. proofs.verify.general_family_decided(ctx)).
     """
+    general = ctx.general if general is None else general
     designs = sorted(ctx.space.designs, key=lambda d: (d.h, tuple(d.order)))
     ref_ext = _theorem_ext(ctx)
     ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
     out = []
     for d in designs:
-        g = ctx.general[(tuple(d.order), d.h)]
+        g = general[(tuple(d.order), d.h)]
         if g["all"] is not True:
             continue
         fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]), "general")
