@@ -22,6 +22,7 @@ DEFAULT_OUT = Path("reports")
 #: subcommand -> module providing HELP, add_arguments(parser), run(args)
 COMMANDS: dict[str, str] = {
     "enumerate": "designer.commands",
+    "verify": "proofs.commands",
     "codegen": "codegen.commands",
     "simulate": "codegen.simulation.commands",
     "attack": "codegen.attack.commands",

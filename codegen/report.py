@@ -57,6 +57,30 @@ def _describe(name: str) -> str:
     return ""
 
 
+def _findings(out: Path, attacks: dict | None) -> list[str]:
+    """Contradictions with Sec. VI, computed from the JSON (no text is fixed in advance)."""
+    F = []
+    for p in sorted(out.glob("sim_*.json")):
+        for c in (_load(p) or {}).get("errata_candidates") or []:
+            F.append(f"`{p.stem}`: {c if isinstance(c, str) else json.dumps(c, sort_keys=True)}")
+    # the classes for which Sec. VI concludes that the harm is limited
+    paper = {"quantifiable": "significant, but limited harm (a low-speed crash)",
+             "nonstealthy": "the potential harm while avoiding detection is very limited"}
+    for c in (attacks or {}).get("classes", []):
+        cmp_ = c.get("comparison", {})
+        r, hc = cmp_.get("optimal_resimulated", {}), cmp_.get("handcrafted", {})
+        v_opt, v_hc = r.get("closing_speed_at_crash"), hc.get("closing_speed_at_crash")
+        if c.get("class") in paper and r.get("undetected") and v_opt is not None and (v_hc is None or v_opt > v_hc):
+            was = (f"a crash at {v_hc} m/s" if v_hc is not None else f"no crash (min gap {hc.get('min_gap')} m)")
+            F.append(f"{c.get('class')}: the paper concludes \"{paper.get(c.get('class'), '')}\"; an undetected "
+                     f"attack of this class (re-simulated with the C observer) crashes at {v_opt} m/s closing speed "
+                     f"after {r.get('crash_time')} s, where the paper's hand-crafted attack gives {was}.")
+        if (c.get("handcrafted") or {}).get("exceeds_Delta_bar"):
+            F.append(f"{c.get('class')}: the paper's hand-crafted attack violates `ass:bound` "
+                     f"(max |Delta| = {c['handcrafted'].get('max_abs_Delta')} > Delta_bar).")
+    return F
+
+
 def index_markdown(out: Path) -> str:
     """The index ``reports/README.md``: links and headline results, deterministic."""
     L = ["# platoon-smo reports", "",
@@ -116,6 +140,11 @@ def index_markdown(out: Path) -> str:
                      f"{'yes' if r.get('undetected') else '**no**'}, {r.get('threshold_margin')} | "
                      f"{hc.get('crash_time')} / {hc.get('closing_speed_at_crash')} / {hc.get('min_gap')} |")
         L += ["", "- [attack_summary.md](attack_summary.md) · [attack_summary.json](attack_summary.json)", ""]
+    findings = _findings(out, at)
+    if findings:
+        L += ["## Findings of the simulation and optimisation layers", "",
+              "Where the closed loop or the attack programs contradict the paper's Sec. VI (the proofs layer "
+              "cannot see these results: data flows one way).", ""] + [f"- {f}" for f in findings] + [""]
     files = sorted(p.name for p in out.iterdir() if p.is_file() and p.name != "README.md" and not p.name.startswith("."))
     dirs = sorted(p.name for p in out.iterdir() if p.is_dir())
     L += ["## All files", ""]

@@ -10,7 +10,7 @@ While the observer of eq. (SMO) slides (e_y = 0, noiseless: e2 = H Delta_y1), eq
     dnu_fil/dt = A_nu (nu_fil - nu_eq)                                   (eq. (EOI))
 
 (from de2/dt = H dDelta_y1/dt and A22^s H Delta_y1 + A22^{-s} H Delta_y1 = A22 H Delta_y1).  The
-sign of F2 Delta is + (finding 7 / erratum ``lem:attack_est/F2_sign``: `lem:attack_est` prints -F2 Delta).
+sign of F2 Delta is + (erratum ``lem:attack_est/F2_sign``: `lem:attack_est` prints -F2 Delta).
 The true world: car i-1 drives at constant speed (u_{i-1} = 0, true tau_{i-1}); car i applies the
 controller of Sec. II-A to the *attacked* data::
 
@@ -81,7 +81,7 @@ def generator(nd: NumericDesign, cls: str) -> Generator:
     * ``stealthy`` (output invariance, `thm:undetectable` for the chosen design y1 = y~(2)):
       w = d^2 Delta_y1/dt^2, g = [Delta_y1, dDelta_y1/dt, Delta_gap] with
       Delta_u = tau_{i-1} d^2Delta_y1/dt^2 + dDelta_y1/dt, dDelta_gap/dt = +Delta_y1, Delta_v = Delta_a = 0.
-      The attacker knows the true tau_{i-1} (finding 5 / erratum ``thm:undetectable/delta2_sign``: the printed
+      The attacker knows the true tau_{i-1} (errata ``thm:undetectable/tau`` and ``thm:undetectable/delta2_sign``: the printed
       statement 3 has dDelta_(2)/dt = -Delta y1 and Delta_(1) = -tau_hat Delta_y1'' - Delta_y1', which
       with our output signs (Delta = attacked - true, rel_speed = v_{i-1} - v_i) become the + forms).
 

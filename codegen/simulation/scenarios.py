@@ -14,7 +14,7 @@ G = A21 A11^+ F1 - F2 (`thm:attack_est`), nu_fil (eq. (EOI)).
   (`ass:bound`).
 * ``stealthy`` (`thm:undetectable`): the imitated world is the healthy world in which car j-1 really
   applied the input that car j receives: its engine gets the extra input Delta u_gen =
-  tau_{j-1} Delta y1'' + Delta y1' (true model; erratum ``thm:undetectable/delta2_sign``) with Delta y1 a
+  tau_{j-1} Delta y1'' + Delta y1' (true model; erratum ``thm:undetectable/tau``) with Delta y1 a
   filtered ramp of positive slope.  The real world's attack is the difference of car j's data between
   the imitated world and the healthy real world (car j-1 unattacked), so car j's data are those of
   the imitated world up to rounding: Delta u = u_recv^ref - u_recv^real, Delta y~ = y~^ref - y~^real

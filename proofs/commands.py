@@ -1,0 +1,41 @@
+"""The ``verify`` subcommand (proofs layer)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "check every formal claim of the paper; write claims.json/md and the design space with the general-T family"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """verify takes only the common --params and --out."""
+
+
+def run(args) -> int:
+    """Write DIR/claims.json, DIR/claims.md, and DIR/design_space.{json,md} with the family "general"."""
+    from designer.io import atomic_write_text, write_json
+    from designer.summary import design_space_json, design_space_markdown
+
+    from .claims import Context
+    from .verify import claims_markdown, general_family_decided, verify_document
+
+    ctx = Context.load(args.params, progress=None)
+    doc = verify_document(ctx, progress=None)
+    general = general_family_decided(ctx)
+    # render everything before writing anything: a failure leaves the directory as it was
+    ds_json = design_space_json(ctx.space, general)
+    ds_md = design_space_markdown(ctx.space, general)
+    md = claims_markdown(doc)
+    write_json(args.out / "design_space.json", ds_json)
+    atomic_write_text(args.out / "design_space.md", ds_md)
+    write_json(args.out / "claims.json", doc)
+    atomic_write_text(args.out / "claims.md", md)
+    counts: dict[str, int] = {}
+    for c in doc["claims"]:
+        counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+    print(f"{len(doc['claims'])} claims ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}), "
+          f"{len(doc['errata'])} errata, {len(doc['stealthy'])} stealthy classes; wrote {args.out}/claims.json, "
+          f"claims.md, design_space.json (with family 'general')")
+    return 0

@@ -1,0 +1,137 @@
+"""proofs.verify (claims.json/md), the verify subcommand, and `platoon-smo report` end to end."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from codegen.cli import COMMANDS, main
+from designer.params import default_params_path
+from proofs.claims import MODULES, VERDICTS, Context
+from proofs.numbering import numbering
+from proofs.verify import claims_markdown, verify_document
+
+REPORTS = Path(__file__).resolve().parent.parent / "reports"
+
+#: every claim the proofs issue names, by label
+LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent", "thm:attack_est",
+          "thm:obsdesign", "lem:undetectable", "thm:undetectable", "sec:design", "tab:param"}
+
+
+@pytest.fixture(scope="module")
+def doc(params, space):
+    from designer.model import model_for
+    from proofs.numbering import paper_text
+
+    ctx = Context(params, model_for(params), paper_text())
+    ctx.__dict__["space"] = space  # reuse the session's enumeration
+    return verify_document(ctx, progress=False)
+
+
+def test_numbering_counts_each_environment_separately():
+    tex = (r"\begin{lemma}\label{l1}\end{lemma}\begin{theorem}\label{t1}\end{theorem}"
+           r"\begin{equation}\label{e1}x\end{equation}\begin{lemma}\label{l2}\end{lemma}"
+           r"% \begin{lemma}\label{commented}\end{lemma}"
+           "\n" r"\begin{table}\caption{x}\label{tab}\end{table}")
+    assert numbering(tex) == {"l1": "Lemma 1", "t1": "Theorem 1", "e1": "eq. (1)", "l2": "Lemma 2",
+                              "tab": "Table I"}
+
+
+def test_every_claim_is_checked_once_with_a_known_verdict(doc):
+    ids = [c["id"] for c in doc["claims"]]
+    assert sorted(ids) == sorted(LABELS) and len(ids) == len(MODULES)
+    for c in doc["claims"]:
+        assert c["verdict"] in VERDICTS
+        assert c["number"] != "?", c["id"]
+        assert c["summary"] and c["statement"] and isinstance(c["evidence"], dict) and c["evidence"]
+        for p in c["preconditions"]:
+            assert set(p) >= {"name", "holds", "detail"}
+
+
+def test_compiled_numbers_match_the_paper(doc):
+    num = {c["id"]: c["number"] for c in doc["claims"]}
+    assert num["prop:err_bounds"] == "Lemma 1" and num["thm:threshold"] == "Theorem 1"
+    assert num["lem:equivalent"] == "Lemma 3" and num["thm:obsdesign"] == "Theorem 3"
+    assert num["tab:param"] == "Table I"
+
+
+def test_errata_are_complete_records_with_unique_ids(doc):
+    ids = [e["id"] for e in doc["errata"]]
+    assert ids == sorted(set(ids))
+    for e in doc["errata"]:
+        for k in ("where", "printed", "correct", "evidence"):
+            assert isinstance(e[k], str) and e[k].strip(), (e["id"], k)
+
+
+def test_every_erratum_the_code_relies_on_is_reported(doc):
+    """The layers above cite errata by id; each must exist in claims.json."""
+    from codegen.bundle import ERRATA
+    from proofs.bounds import ERRATA_IDS
+
+    ids = {e["id"] for e in doc["errata"]}
+    missing = (set(ERRATA) | set(ERRATA_IDS)) - ids
+    assert not missing, missing
+
+
+def test_errata_cited_in_code_comments_exist(doc):
+    ids = {e["id"] for e in doc["errata"]}
+    root = Path(__file__).resolve().parent.parent
+    cited = set()
+    for pkg in ("designer", "proofs", "codegen"):
+        for f in (root / pkg).rglob("*.py"):
+            cited |= set(re.findall(r"erratum[^`\n]*?``([a-z]+:[A-Za-z0-9_]+/[A-Za-z0-9_]+)``", f.read_text()))
+    assert cited, "the code cites no erratum: the pattern is broken"
+    assert not (cited - ids), sorted(cited - ids)
+
+
+def test_stealthy_classes_cover_the_chosen_design(doc):
+    st = doc["stealthy"]
+    keys = [(d["h"], d["order"]) for d in st]
+    assert keys == sorted(keys) and len(set(map(str, keys))) == len(keys)
+    assert ([2, 1, 3, 4], 3) in [(d["order"], d["h"]) for d in st]
+
+
+def test_claims_markdown_has_a_section_per_claim_and_the_errata_table(doc):
+    md = claims_markdown(doc)
+    for c in doc["claims"]:
+        assert f"## {c['id'].replace(':', '')}" in md
+    assert "## Errata" in md and md.count("\n| `") >= len(doc["errata"])
+    assert claims_markdown(doc) == md
+
+
+def test_verify_bad_params_exit_2_and_write_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(default_params_path().read_text().replace("tau = 0.1 ", "tau = nan "))
+    out = tmp_path / "out"
+    assert main(["verify", "--params", str(bad), "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_report_refuses_to_run_without_every_layer(tmp_path, monkeypatch, capsys):
+    monkeypatch.delitem(COMMANDS, "attack")
+    assert main(["report", "--out", str(tmp_path / "r")]) == 2
+    assert "attack" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_report_end_to_end(tmp_path):
+    """`platoon-smo report` writes every report; the exact ones match the committed reports/."""
+    out = tmp_path / "r"
+    assert main(["report", "--out", str(out)]) == 0
+    for name in ("design_space.json", "claims.json", "codegen.json", "attack_summary.json", "README.md",
+                 "fig_estimates.png", "fig_eoi.png", "fig_platoon.png", "sim_stealthy_reference.csv"):
+        assert (out / name).is_file(), name
+    for s in ("healthy", "quantifiable", "stealthy", "nonstealthy"):
+        sim = json.loads((out / f"sim_{s}.json").read_text())
+        assert sim["all_pass"], (s, {k: v["pass"] for k, v in sim["checks"].items()})
+    index = (out / "README.md").read_text()
+    for f in out.iterdir():
+        if f.is_file() and f.name != "README.md":
+            assert f"]({f.name})" in index, f.name
+    # the exact results must be what is committed (regenerate reports/ when they change)
+    assert (out / "design_space.json").read_text() == (REPORTS / "design_space.json").read_text()
+    new, old = json.loads((out / "claims.json").read_text()), json.loads((REPORTS / "claims.json").read_text())
+    assert [(c["id"], c["verdict"]) for c in new["claims"]] == [(c["id"], c["verdict"]) for c in old["claims"]]
+    assert [e["id"] for e in new["errata"]] == [e["id"] for e in old["errata"]]
