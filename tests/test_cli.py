@@ -50,3 +50,22 @@ def test_unknown_subcommand_exit_2():
 def test_help_lists_enumerate():
     r = run("--help")
     assert r.returncode == 0 and "enumerate" in r.stdout
+
+
+def test_every_data_file_of_the_packages_ships_in_the_wheel():
+    """A file the code reads at run time (C templates, the driver, Table 1, the paper) must be package data."""
+    import fnmatch
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    missing = []
+    for pkg in ("designer", "proofs", "codegen"):
+        for f in (root / pkg).rglob("*"):
+            if f.is_dir() or f.suffix in (".py", ".pyc") or "__pycache__" in f.parts:
+                continue
+            rel = f.relative_to(root / pkg).as_posix()
+            if not any(fnmatch.fnmatch(rel, g) for g in data.get(pkg, [])):
+                missing.append(f"{pkg}/{rel}")
+    assert not missing, f"not in [tool.setuptools.package-data]: {missing}"

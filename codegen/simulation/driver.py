@@ -38,11 +38,17 @@ _SOURCES = ("smo_generated.c", "smo_api.c")
 
 
 def default_build_root() -> Path:
-    """$PLATOON_SMO_BUILD, else build/simulation next to the package (the repository's gitignored build/)."""
+    """$PLATOON_SMO_BUILD; else the repository's gitignored build/simulation when running from a checkout;
+    else (an installed package, whose directory may not be writable) $XDG_CACHE_HOME/platoon-smo/simulation
+    (default ~/.cache)."""
     env = os.environ.get("PLATOON_SMO_BUILD")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2] / "build" / "simulation"
+    repo = Path(__file__).resolve().parents[2]
+    if (repo / "pyproject.toml").is_file():
+        return repo / "build" / "simulation"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return cache / "platoon-smo" / "simulation"
 
 
 @dataclass
