@@ -107,9 +107,11 @@ def design_space_markdown(space: DesignSpace, general: dict | None = None) -> st
         psel = sorted({"{" + ", ".join(map(str, mm.polesE.poles)) + "}" for mm in d.members["selection"]})
         pmn = ["{" + ", ".join(map(str, mm.polesE.poles)) + "}" for mm in d.members["min_norm"]]
         ranks = sorted({mm.rank.rank for mm in d.members["selection"] + d.members["min_norm"]})
-        L.append(f"| {_ch(m, c['y1'])} | {_ch(m, c['y2'])} | {c['h']} | {len(c['designs'])} | "
+        members = ", ".join("".join(map(str, o)) for o in sorted(c["designs"]))
+        L.append(f"| {_ch(m, c['y1'])} | {_ch(m, c['y2'])} | {c['h']} | {len(c['designs'])}: {members} | "
                  + " | ".join(cells) + f" | {'; '.join(psel)} | {'; '.join(pmn)} | "
                  f"{'/'.join(map(str, ranks))} / {c['h'] + 1} |")
-    L += ["", "Members of the selection family are listed per design in design_space.json "
+    L += ["", "`designs` lists each design of the class by its order (e.g. 2134 = T_y rows y~(2), y~(1), y~(3), "
+          "y~(4)) with the class's h. Members of the selection family are listed per design in design_space.json "
           "(`S` = the coordinates kept as x1)."]
     return "\n".join(L) + "\n"
