@@ -32,8 +32,8 @@ def ctx():
     designs = [evaluate_design(m, o, h, vals) for o, h in SMALL]
     space = DesignSpace(m, designs, chosen=choose_design(designs))
     c.__dict__["space"] = space
-    c.__dict__["general"] = {(tuple(d.order), d.h): {"all": any(d.family_verdict(f)["all"]
-                                                                for f in ("selection", "min_norm"))}
+    c.__dict__["general"] = {(tuple(d.order), d.h): {a: any(d.family_verdict(f)[a] for f in ("selection", "min_norm"))
+                                                     for a in ("all", "ass:polesE")}
                              for d in designs}
     return c
 
@@ -204,12 +204,15 @@ def test_class_depends_only_on_the_plant():
 
 def test_stealthy_classes_entries(ctx):
     out = U.stealthy_classes(ctx)
-    keep = [(list(d.order), d.h) for d in ctx.space.designs if ctx.general[(tuple(d.order), d.h)]["all"]]
+    # every design whose observer exists (ass:polesE for some T)
+    keep = [(list(d.order), d.h) for d in ctx.space.designs if ctx.general[(tuple(d.order), d.h)]["ass:polesE"]]
     assert sorted(keep, key=lambda x: (x[1], x[0])) == [(e["order"], e["h"]) for e in out]
-    assert all(e["same_class_as_theorem_design"] and e["variant"] == "true" for e in out)
+    assert all(e["quantified"] == ctx.general[(tuple(e["order"]), e["h"])]["all"] for e in out)
+    assert all(e["same_class_as_theorem_design"] for e in out)
+    assert all(e["variant"] == "true" for e in out)
     chosen = next(e for e in out if (e["order"], e["h"]) == ([2, 1, 3, 4], 3))
     assert chosen["rank_G"] == 4 and chosen["free"] == ["Delta_y~(2):rel_speed"]
     assert "Delta_u = tau_prev*w'' + w'" in chosen["description"] and "gap = int w [y2]" in chosen["description"]
     assert out == U.stealthy_classes(ctx)  # deterministic
-    only_chosen = {k: {"all": k == CHOSEN} for k in ctx.general}
+    only_chosen = {k: {"all": k == CHOSEN, "ass:polesE": k == CHOSEN} for k in ctx.general}
     assert [(e["order"], e["h"]) for e in U.stealthy_classes(ctx, general=only_chosen)] == [([2, 1, 3, 4], 3)]

@@ -20,12 +20,17 @@ LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent"
 
 
 @pytest.fixture(scope="module")
-def doc(params, space):
+def ctx(params, space):
     from designer.model import model_for
     from proofs.numbering import paper_text
 
-    ctx = Context(params, model_for(params), paper_text())
-    ctx.__dict__["space"] = space  # reuse the session's enumeration
+    c = Context(params, model_for(params), paper_text())
+    c.__dict__["space"] = space  # reuse the session's enumeration
+    return c
+
+
+@pytest.fixture(scope="module")
+def doc(ctx):
     return verify_document(ctx, progress=False)
 
 
@@ -85,8 +90,11 @@ def test_errata_cited_in_code_comments_exist(doc):
     assert not (cited - ids), sorted(cited - ids)
 
 
-def test_stealthy_classes_cover_the_chosen_design(doc):
+def test_stealthy_classes_cover_every_design_whose_observer_exists(doc, ctx):
     st = doc["stealthy"]
+    exists = sorted((d.h, list(d.order)) for d in ctx.space.designs
+                    if ctx.general[(tuple(d.order), d.h)]["ass:polesE"] is True)
+    assert [(d["h"], d["order"]) for d in st] == exists
     keys = [(d["h"], d["order"]) for d in st]
     assert keys == sorted(keys) and len(set(map(str, keys))) == len(keys)
     assert ([2, 1, 3, 4], 3) in [(d["order"], d["h"]) for d in st]
@@ -131,7 +139,8 @@ def test_report_end_to_end(tmp_path):
         if f.is_file() and f.name != "README.md":
             assert f"]({f.name})" in index, f.name
     # the exact results must be what is committed (regenerate reports/ when they change)
-    assert (out / "design_space.json").read_text() == (REPORTS / "design_space.json").read_text()
+    for name in ("design_space.json", "design_space.md"):  # exact results; claims.md has floats
+        assert (out / name).read_text() == (REPORTS / name).read_text(), f"reports/{name} is stale"
     new, old = json.loads((out / "claims.json").read_text()), json.loads((REPORTS / "claims.json").read_text())
     assert [(c["id"], c["verdict"]) for c in new["claims"]] == [(c["id"], c["verdict"]) for c in old["claims"]]
     assert [e["id"] for e in new["errata"]] == [e["id"] for e in old["errata"]]

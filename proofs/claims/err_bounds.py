@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from ..bounds import max_valid_horizon, threshold_constants
+from ..bounds import e1_bound, max_valid_horizon, threshold_constants
 from ..derive import reachability_rate
 from ._base import Context, claim, erratum, fmt, num
 
@@ -70,9 +70,13 @@ def check(ctx: Context):
     A11 = sp.Matrix(t.A11)
     det = sp.factor(A11.det())
     eig = {str(k): v for k, v in A11.eigenvals().items()}
-    T = sp.Symbol("t", positive=True)
-    # growth: the integrator p_prev driven by zeta_1 through A12 D (exact, Table 1 values)
-    grow = nd.zeta1_bar[0] * 1.0
+    # growth of the corrected healthy e1 bound: with a zero eigenvalue of A11 driven by the noise the
+    # integral of |e^{A11 s}| grows linearly; measured as the slope between 20 s and 40 s per coordinate
+    b20, b40 = e1_bound(nd, 20.0), e1_bound(nd, 40.0)
+    slope = (b40 - b20) / 20.0
+    b80 = e1_bound(nd, 80.0)
+    linear = bool(np.allclose((b80 - b40) / 40.0, slope, rtol=1e-6, atol=1e-9))  # constant slope: unbounded
+    grow = float(slope.max())
     wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
     cx1 = counterexample_non_metzler()
     rr = reachability_rate(t)
@@ -80,7 +84,10 @@ def check(ctx: Context):
     horizon_ok = max_valid_horizon(nd)
     tc_ok = threshold_constants(nd, horizon=min(1.0, horizon_ok / 2))
     pre = [
-        {"name": "ass:bound", "holds": True, "detail": "bounds given by Table 1 (Delta_bar, eta_bar, zeta1_bar)"},
+        {"name": "ass:bound", "holds": bool(all(np.all(np.isfinite(b)) and np.all(b >= 0)
+                                                for b in (nd.Delta_bar, nd.eta_bar, nd.zeta1_bar))),
+         "detail": f"finite non-negative bounds Delta_bar = {num(nd.Delta_bar)}, eta_bar = {num(nd.eta_bar)}, "
+                   f"zeta1_bar = {num(nd.zeta1_bar)}"},
         {"name": "ass:polesE (chosen design, selection witness)", "holds": wit.polesE.verdict,
          "detail": f"x1 = {list(t.witness)}; poles of (A11, E1) = {[str(p) for p in wit.polesE.poles]}"},
         {"name": "A11 invertible (the printed bound inverts it)", "holds": det != 0,
@@ -92,7 +99,11 @@ def check(ctx: Context):
     ]
     evidence = {
         "A11_det": str(det), "A11_eigenvalues": eig,
-        "e1_bound_growth": f"e1_tilde(p_prev) = zeta1_bar * t = {grow} t -> infinity (integrator driven by A12 D zeta_1)",
+        "e1_bound_growth": {"x1": [str(w) for w in t.witness], "e1_tilde_20s": num(b20), "e1_tilde_40s": num(b40),
+                            "slope_per_s_20_40": num(slope), "same_slope_40_80 (rtol 1e-6)": linear,
+                            "consequence": (f"e1_tilde grows linearly (up to {num(grow)} per s on "
+                                            f"{t.witness[int(np.argmax(slope))]}): unbounded"
+                                            if linear and grow > 0 else "bounded")},
         "corrected_e1_bound": "|e1(t)| <= |e^{A11 t}| |e1(0)| + int_0^t |e^{A11 s}| ds (|A12 D| zeta1_bar + |E1| eta_bar)",
         "corrected_e2dot": "rho - w <= |de2/dt| <= rho + w, w = |A21| e1_tilde + |A22^s| e2_bar0 + |A22^{-s} D| zeta1_bar "
                            "+ |E2| eta_bar",
@@ -109,13 +120,28 @@ def check(ctx: Context):
                           "note": "the reachability condition also needs rho > ... + |D| zeta1_dot_bar, absent "
                                   "from the paper (like the paper, proofs.bounds takes dzeta_1/dt = 0)"},
     }
-    verdict = "fails"
-    summary = ("As printed the bounds fail: A11 is singular for the chosen design (no A11^-1, and the e1 bound "
-               "grows without limit because p_prev integrates zeta_1), e^{A11 t} is not an elementwise bound "
-               "when A11 is not Metzler, and the |de2/dt| bounds use the signed e1 bounds (counterexamples "
-               "with e1(0) != 0). Corrected forms (proofs.bounds) hold on a finite horizon; with Table 1 the "
-               f"healthy rho condition holds only for horizons < {num(horizon_ok)} s and the printed one "
-               "(with |F2| Delta_bar = 50) fails on the z channels.")
+    violated = {
+        "A11 singular (the printed bound inverts A11)": det == 0,
+        "e1 bound grows without limit (zero eigenvalue of A11 driven by noise)": linear and grow > 0,
+        "printed e1 bound violated for a non-Metzler A11": bool(cx1["violated_at_t=1"]),
+        "printed lower |de2/dt| bound violated": any(v["lower_violated"] for v in cx2.values()),
+        "printed upper |de2/dt| bound violated": any(v["upper_violated"] for v in cx2.values()),
+    }
+    failures = [k for k, v in violated.items() if v]
+    evidence["printed_statement_violations"] = violated
+    if failures:
+        verdict = "fails"
+    elif not (tc.rho_condition_healthy["holds"] and all(p["holds"] is not False for p in pre[:2])):
+        verdict = "holds-with-conditions"
+    else:
+        verdict = "holds"
+    summary = (("As printed the bounds fail: " + "; ".join(failures) + ". " if failures else
+                "The printed bounds hold at the chosen design. ")
+               + "Corrected forms (proofs.bounds) hold on a finite horizon; with Table 1 the "
+               f"healthy rho condition holds only for horizons < {num(horizon_ok)} s"
+               + ("" if tc.rho_condition["holds"] else
+                  " and the printed one (with |F2| Delta_bar) fails on the channels with margins "
+                  f"{[m for m in num(tc.rho_condition['margin']) if m < 0]}") + ".")
     errata = [
         erratum("prop:err_bounds/e1_bound", "prop:err_bounds (Lemma 1), e1 bounds",
                 "e1_bar = e^{A11 t} e1(0) - A11^{-1}(I - e^{A11 t})(|A12| zeta1_bar + |E1| eta_bar), "

@@ -50,6 +50,7 @@ def check(ctx: Context):
     from_zero_printed = (1 - np.exp(anu * tb)) * r
     from_zero_reach = (1 - np.exp(anu * tbm)) * r
     horizon_ok = max_valid_horizon(nd)
+    wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(nd.transformed.witness))
     fp = recursion_fixed_points()
     a_s, tm_s, r_s, tb_s, _ = fp["symbols"]
     ratio = float(tc.e2dot_bar[ch] / tc.e2dot_under[ch])
@@ -58,7 +59,8 @@ def check(ctx: Context):
                                    "once_over_rho": num(float(fp["once"].subs(at).subs(tm_s, dtm)), 6)}
               for dtm in (1e-4, 1e-2, 1.0)}
     pre = [
-        {"name": "ass:bound, ass:polesE (chosen design, selection witness)", "holds": True, "detail": ""},
+        {"name": "ass:polesE (chosen design, selection witness)", "holds": wit.polesE.verdict,
+         "detail": f"x1 = {list(wit.witness)}; poles of (A11, E1) = {[str(p) for p in wit.polesE.poles]}"},
         {"name": "e2dot_under > 0 on every channel (sliding guaranteed) over the horizon", "holds":
             bool(np.all(tc.sliding_guaranteed)),
          "detail": f"e2dot_under = {num(tc.e2dot_under)} at horizon {tc.horizon} s; valid for horizons < "
@@ -124,4 +126,17 @@ def check(ctx: Context):
     stmt = ("With rho as in prop:err_bounds, the EOI of eq. (EOI) stays below the threshold nu_bar_fil of eq. "
             "(threshold), computed per sign-change period of nu from the bounds of prop:err_bounds, so the "
             "detector has no false alarms.")
-    return claim(ctx, LABEL, "holds-with-conditions", stmt, summary, evidence, pre), errata
+    # verdict from the computed facts: the printed recursion must bound the stated order (conservative),
+    # and the printed t_bar must cover the longest admissible positive period; where it does not, the
+    # statement holds only in the corrected form (t_bar_max) and under the preconditions checked above
+    printed_tbar_covers = bool(np.all(tc.t_bar >= tc.t_bar_max))
+    order_ok = bool(rec["printed_is_plus_then_minus"] or conservative)
+    pre_ok = all(p["holds"] is not False for p in pre)
+    if order_ok and printed_tbar_covers and rec["printed_is_plus_then_minus"] and pre_ok:
+        verdict = "holds"
+    elif order_ok:
+        verdict = "holds-with-conditions"  # corrected t_bar and the preconditions listed
+    else:
+        verdict = "fails"
+    evidence["printed_t_bar_covers_longest_period"] = printed_tbar_covers
+    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata

@@ -272,10 +272,11 @@ def _same_class(a: dict, b: dict) -> bool:
 def stealthy_classes(ctx: Context, variant: str = "true", general: dict | None = None) -> list[dict]:
     """The stealthy class of every design whose observer exists and whose attacks are estimated.
 
-    Criterion: ``ass:polesE``, ``ass:polesF`` and ``ass:rank`` hold for one and the same T, i.e.
-    ``ctx.general[(order, h)]["all"] is True`` (which already includes the selection and min_norm
-    families; "criterion" names the first family that has such a T).  The class itself does not depend on
-    T (def:stealthy involves only the extended system), so this only selects which designs are listed.
+    Criterion: the observer exists, i.e. ``ass:polesE`` holds for some T
+    (``general[(order, h)]["ass:polesE"] is True``; `thm:obsdesign`).  "quantified" says whether the
+    design also estimates attacks (``ass:polesE``, ``ass:polesF``, ``ass:rank`` for one T: "all"), and
+    "criterion" names the first family that has such a T.  The class itself does not depend on T
+    (def:stealthy involves only the extended system), so this only selects which designs are listed.
 
     Each entry is :meth:`StealthyClass.to_json` plus "description" (:func:`describe`), "criterion",
     "free" (the free signals) and "same_class_as_theorem_design" (the generators span the same line in
@@ -290,14 +291,16 @@ def stealthy_classes(ctx: Context, variant: str = "true", general: dict | None =
     out = []
     for d in designs:
         g = general[(tuple(d.order), d.h)]
-        if g["all"] is not True:
+        if g["ass:polesE"] is not True:
             continue
-        fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]), "general")
+        fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]),
+                   "general" if g["all"] is True else None)
         cls = stealthy_class(d.ext, variant)
         gens = physical_generator(cls)
         entry = cls.to_json()
         same = len(gens) == len(ref) == 1 and _same_class(gens[0], ref[0])
-        entry.update({"description": describe(cls), "criterion": fam, "free": [x["free"] for x in gens],
+        entry.update({"description": describe(cls), "criterion": fam, "quantified": g["all"],
+                      "free": [x["free"] for x in gens],
                       "same_class_as_theorem_design": bool(same)})
         out.append(entry)
     return out
