@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input, 1 for a failed solver)."""
     args = build_parser().parse_args(argv)
     try:
+        if args.out.exists() and not args.out.is_dir():
+            raise ParameterError(f"--out must be a directory; got {str(args.out)!r}, an existing file")
         return args.func(args)
     except (ParameterError, ModelError, AssumptionViolated, SignalError) as exc:
         print(f"platoon-smo {args.command}: error: {exc}", file=sys.stderr)

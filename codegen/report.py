@@ -76,8 +76,9 @@ def _findings(out: Path, attacks: dict | None) -> list[str]:
                      f"attack of this class (re-simulated with the C observer) crashes at {v_opt} m/s closing speed "
                      f"after {r.get('crash_time')} s, where the paper's hand-crafted attack gives {was}.")
         if (c.get("handcrafted") or {}).get("exceeds_Delta_bar"):
-            F.append(f"{c.get('class')}: the paper's hand-crafted attack violates `ass:bound` "
-                     f"(max |Delta| = {c['handcrafted'].get('max_abs_Delta')} > Delta_bar).")
+            F.append(f"{c.get('class')}: the paper's hand-crafted attack violates `ass:bound` before the crash "
+                     f"(max |Delta| = {c['handcrafted'].get('max_abs_Delta')} > Delta_bar until "
+                     f"{c['handcrafted'].get('max_abs_Delta_until_time')} s).")
     return F
 
 

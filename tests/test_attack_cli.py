@@ -21,6 +21,7 @@ def build_env(tmp_path_factory, monkeypatch):
     (["--class", "stealthy", "--horizon", "-1"], "horizon must be a finite number > 0 s; got -1.0"),
     (["--class", "all", "--horizon", "2.05"], "horizon = 2.05 s must be a multiple of dt = 0.1 s"),
     (["--class", "quantifiable", "--threshold-fraction", "2"], r"threshold_fraction must be in \(0, 1\]; got 2.0"),
+    (["--class", "quantifiable", "--horizon", "1e9"], r"1e\+10 program steps, more than 10000"),
 ])
 def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys, argv, match):
     out = tmp_path / "out"

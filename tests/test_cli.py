@@ -69,3 +69,11 @@ def test_every_data_file_of_the_packages_ships_in_the_wheel():
             if not any(fnmatch.fnmatch(rel, g) for g in data.get(pkg, [])):
                 missing.append(f"{pkg}/{rel}")
     assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
+
+
+def test_out_that_is_a_file_exits_2(tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("keep me")
+    assert main(["codegen", "--out", str(f)]) == 2
+    assert "--out must be a directory" in capsys.readouterr().err
+    assert f.read_text() == "keep me"

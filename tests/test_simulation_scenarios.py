@@ -111,6 +111,9 @@ def test_string_of_vehicles_attack_on_one_link(tmp_path, build):
     (["--vehicles", "3", "--link", "3"], "--link must be in 1..2"),
     (["--t-end", "12"], "t_end must exceed the attack onset"),
     (["--csv-every", "0.00015"], "csv_every must be a positive multiple of dt"),
+    (["--vehicles", "2000"], "--vehicles must be <= 1024"),
+    (["--t-end", "1e9"], "samples, more than the 2e+07"),
+    (["--t-end", "nan"], "--t-end must be a finite number of seconds; got nan"),
 ])
 def test_cli_rejects_bad_arguments(tmp_path, capsys, argv, match):
     assert main(["simulate", "--scenario", "healthy", "--out", str(tmp_path), *argv]) == 2

@@ -10,6 +10,9 @@ __all__ = ["HELP", "add_arguments", "run", "CLASS_CHOICES"]
 
 HELP = "worst-case undetected attack per class by linear programming, re-simulated with the C observer"
 
+#: largest number of program steps (horizon / dt) per LP
+MAX_STEPS = 10_000
+
 #: values of --class
 CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
 
@@ -60,6 +63,10 @@ def run(args) -> int:
             start = float(T_ON)
         except ImportError:  # pragma: no cover - the simulation layer ships with the package
             start = 10.0
+    if args.horizon == args.horizon and args.dt == args.dt and args.dt > 0 and args.horizon / args.dt > MAX_STEPS:
+        return _err(f"--horizon {args.horizon:g} s at --dt {args.dt:g} s is {args.horizon / args.dt:.3g} program "
+                    f"steps, more than {MAX_STEPS} (each step adds ~25 variables and ~60 constraints to every LP); "
+                    "shorten --horizon or raise --dt")
     specs = []
     for c in classes:
         try:

@@ -176,8 +176,13 @@ def handcrafted(sim: simulator, cls: str, t_on: float, t_end: float, t_transient
     sc = build_scenario(cls, ctx)
     res = sim.run(sc.inputs)
     out = loop_metrics(res, t_on, tt)
-    dmax = np.abs(sc.delta[int(round(t_on / sim.dt)):]).max(axis=0) if K > 0 else None
+    # the same window as the other metrics: from the onset to the crash (after a crash the attack has
+    # done its harm; the paper's ramp keeps growing there, which says nothing about ass:bound)
+    fc = int(res.first_crash[0])
+    k_end = fc if fc >= 0 else sc.delta.shape[0] - 1
+    dmax = np.abs(sc.delta[int(round(t_on / sim.dt)): k_end + 1]).max(axis=0) if K > 0 else None
     out["max_abs_Delta"] = _r(dmax)
+    out["max_abs_Delta_until_time"] = _r(k_end * sim.dt)
     out["exceeds_Delta_bar"] = bool(np.any(dmax > sim.nd.Delta_bar + 1e-12))
     out["description"] = sc.description
     return out

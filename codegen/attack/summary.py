@@ -80,7 +80,9 @@ def _harm(cr: ClassResult) -> dict:
            "min_gap_program": {"time": _r(spec.start + cr.min_gap.k * spec.dt), "gap": _r(cr.min_gap.value)}}
     if cr.crash is not None:
         out.update({"kind": "crash_speed", "crash_time": _r(spec.start + b.k * spec.dt),
-                    "closing_speed_at_crash": _r(b.value)})
+                    "closing_speed_at_crash": _r(b.value),
+                    # the best event sample is the last one: a longer --horizon gives a faster crash
+                    "at_horizon_end": bool(b.k == spec.N)})
     else:
         out.update({"kind": "min_gap", "crash_time": None, "closing_speed_at_crash": None,
                     "min_gap": _r(b.value), "min_gap_time": _r(spec.start + b.k * spec.dt)})
@@ -172,6 +174,9 @@ def markdown(docs: list[dict]) -> str:
                   f"Program: {d['program']['n_programs']} LPs, statuses {d['program']['statuses']}, "
                   f"window {d['program']['start']:g} s + {d['program']['horizon']:g} s at dt = {d['program']['dt']:g} s; "
                   f"threshold used {d['program']['threshold_used']}.", "",
+                  *([f"The worst crash found is at the end of the window (event sample = horizon): the harm grows "
+                     f"with `--horizon`, so {d['harm']['closing_speed_at_crash']} m/s is a lower bound for longer "
+                     "attacks.", ""] if d["harm"].get("at_horizon_end") else []),
                   "| attack | undetected | crash time [s] | closing speed [m/s] | min gap [m] | threshold margin |",
                   "|---|---|---|---|---|---|"]
         op = c["optimal_program"]
@@ -192,7 +197,8 @@ def markdown(docs: list[dict]) -> str:
                           f"{me['max_abs_nu_fil_error']}, max |gap error| {me['max_abs_gap_error']} m."]
         h = d.get("handcrafted")
         if h and h.get("exceeds_Delta_bar"):
-            lines += ["", f"The hand-crafted attack exceeds Delta_bar (max |Delta| = {h['max_abs_Delta']}, "
-                          "`ass:bound`); the optimal one respects it."]
+            lines += ["", f"The hand-crafted attack exceeds Delta_bar before the crash (max |Delta| = "
+                          f"{h['max_abs_Delta']} until {h.get('max_abs_Delta_until_time')} s, `ass:bound`); "
+                          "the optimal one respects it."]
         lines.append("")
     return "\n".join(lines)

@@ -32,6 +32,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="cache of the compiled loop (default $PLATOON_SMO_BUILD or build/simulation)")
 
 
+#: largest string the compiled loop accepts (sim_driver.c: double s[4 * 1024])
+MAX_VEHICLES = 1024
+#: largest number of samples a run may record (~350 B each, measured with --t-end 200: 7 GB);
+#: only the attacked link is recorded, so this does not grow with --vehicles
+MAX_SAMPLES = 20_000_000
+
+
 def run(args) -> int:
     """Write DIR/sim_<scenario>.csv/.json (and the stealthy reference), and the figures.
 
@@ -50,6 +57,18 @@ def run(args) -> int:
     if args.healthy_seeds < 1:
         raise ParameterError(f"--healthy-seeds must be >= 1; got {args.healthy_seeds}")
     params = load_params(args.params)
+    if isinstance(args.vehicles, int) and args.vehicles > MAX_VEHICLES:
+        raise ParameterError(f"--vehicles must be <= {MAX_VEHICLES} (the compiled loop's fixed state size); "
+                             f"got {args.vehicles}")
+    t_end = params.t_end if args.t_end is None else args.t_end
+    if isinstance(t_end, (int, float)) and t_end == t_end and t_end != float("inf"):
+        samples = t_end / params.dt
+        if samples > MAX_SAMPLES:
+            raise ParameterError(f"--t-end {t_end:g} s at dt = {params.dt:g} s is {samples:.3g} samples, more than "
+                                 f"the {MAX_SAMPLES:.0e} whose records fit in memory (~350 B each, measured); "
+                                 "shorten --t-end")
+    elif args.t_end is not None:
+        raise ParameterError(f"--t-end must be a finite number of seconds; got {args.t_end!r}")
     nd = numeric_design(params=params)
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     outcomes = simulate(names, params=params, out=args.out, seed=args.seed, vehicles=args.vehicles,
