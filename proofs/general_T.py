@@ -193,8 +193,15 @@ def search_design(ext: ExtendedSystem, vals, required_rank: int) -> dict | None:
                         return hit
                     if first is None:
                         first = hit
-            # a base's smallest V is found; try the next base only for ass:rank
+    # every V of every base is tried until one T also has ass:rank; else the first T with the poles
     return first
+
+
+def rank_check_required(ext: ExtendedSystem) -> int:
+    """rank(F_e), exactly: the rank that `ass:rank` requires of A21 A11^+ F1 - F2."""
+    from sympy.polys.matrices import DomainMatrix
+
+    return int(DomainMatrix.from_Matrix(sp.Matrix(ext.F_e)).to_field().rank())
 
 
 def _base_like(ext: ExtendedSystem, base_family: str, S: tuple[str, ...]) -> Transformed | None:
@@ -232,7 +239,7 @@ def general_family(model: LinearModel, params, designs=None) -> dict:
     out = {}
     for order, h in todo:
         ext = extend(model, order, h)
-        req = 1 + h  # rank(F_e) = 1 + h for the CACC model (F = -E, A_f invertible)
+        req = rank_check_required(ext)  # ass:rank asks for rank(F_e) (= 1 + h in the CACC model)
         key = (tuple(sorted(ext.y1)), tuple(sorted(ext.y2)))
         entry = {"scope": f"exact at the parameter values of {getattr(params, 'source', 'params')}",
                  "ass:polesE": None, "ass:polesF": None, "ass:rank": False if p < req else None,

@@ -80,7 +80,11 @@ class Context:
                     e.setdefault("from_family", {})[a] = [f for f in ("selection", "min_norm")
                                                            if d.family_verdict(f)[a]][0]
             if e["all"] is not True and any(d.family_verdict(f)["all"] for f in ("selection", "min_norm")):
+                # one T of that family satisfies all three (generic over the parameters); "K" and "base"
+                # keep describing the LMI T of proofs.general_T, which may be another T
+                f = next(f for f in ("selection", "min_norm") if d.family_verdict(f)["all"])
                 e["all"] = True
+                e["all_witness"] = {"family": f, "S": d.witness(f)["all"]}
         return g
 
     @cached_property

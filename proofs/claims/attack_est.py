@@ -195,7 +195,9 @@ def check(ctx: Context):
     wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
     tc = ctx.tc
     pre = [
-        {"name": "ass:bound", "holds": True, "detail": "Delta_bar, eta_bar given by Table 1"},
+        {"name": "ass:bound", "holds": bool(all(np.all(np.isfinite(b)) and np.all(b >= 0)
+                                                for b in (nd.Delta_bar, nd.eta_bar))),
+         "detail": f"finite non-negative Delta_bar = {num(nd.Delta_bar)}, eta_bar = {num(nd.eta_bar)}"},
         {"name": "ass:polesE (chosen design, selection witness)", "holds": wit.polesE.verdict,
          "detail": f"x1 = {list(t.witness)}; poles {[str(p) for p in wit.polesE.poles]}"},
         {"name": "ass:noH (Delta_y1 = 0)", "holds": None, "detail": "a restriction on the attack; the "

@@ -540,7 +540,15 @@ def check(ctx: Context):
             f"further away or moving away) needs dy~(1)/dp_(i-1) > 0, dy~(2)/dv_(i-1) > 0: printed "
             f"{_dec(sens['cacc2_printed'][0])}, {_dec(sens['cacc2_printed'][1])}, ours {_dec(sens['cacc2'][0])}, "
             f"{_dec(sens['cacc2'][1])}"))
-    verdict = "fails" if errata else "holds"
+    # "fails": a printed value is wrong for the equation it enters or contradicts the text; notation,
+    # units and missing values alone make the table usable only with the readings we state
+    wrong_values = {"tab:param/A_nu", "tab:param/rho", "tab:param/speed"}
+    if any(e["id"] in wrong_values for e in errata):
+        verdict = "fails"
+    elif errata:
+        verdict = "holds-with-conditions"
+    else:
+        verdict = "holds"
     ids = [e["id"] for e in errata]
     departed = sorted(k for k, c in comparison.items() if c["status"] != "same")
     phrases = {

@@ -10,7 +10,8 @@ world and the imitated healthy one (same x(0), U, Eta, Z1: the reading of `def:s
 exactly with the noise present and with the noise set to zero; the lemma holds iff both are the same
 expression and neither contains Z1 (or Eta, U, x(0)).  x2 = C_e x for every admissible T, so the check
 on the extended system is the check on eq. (SMO_system) for every T.  It is done for the nominal model
-(tau_hat, eta an exogenous input) and the true plant (tau_{i-1}), for every design.
+(tau_hat, eta an exogenous input) and the true plant (tau_{i-1}): symbolically for the chosen design,
+and exactly at the parameter values for one design per h (all 120 would take 15-25 s).
 """
 
 from __future__ import annotations
