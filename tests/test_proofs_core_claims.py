@@ -347,10 +347,6 @@ def test_err_bounds_verdict_follows_its_facts(ctx, monkeypatch):
     assert c["verdict"] != "fails"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="proofs/claims/err_bounds.py:78-79: the growth test calls a bounded e1 bound "
-                          "(A11 = -I, slope 20-40 s ~1e-9) 'linear' (np.allclose atol=1e-9) and grow > 0 "
-                          "-> 'grows without limit'")
 def test_err_bounds_growth_test_on_a_slowly_converging_hurwitz_A11(ctx, monkeypatch):
     _no_counterexamples(monkeypatch)
     c, _ = err_bounds.check(_with_A11(ctx, 1.0))

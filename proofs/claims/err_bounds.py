@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
+from designer.assumptions import pair_poles
+
 from ..bounds import e1_bound, max_valid_horizon, threshold_constants
 from ..derive import reachability_rate
 from ._base import Context, claim, erratum, fmt, num
@@ -70,12 +72,14 @@ def check(ctx: Context):
     A11 = sp.Matrix(t.A11)
     det = sp.factor(A11.det())
     eig = {str(k): v for k, v in A11.eigenvals().items()}
-    # growth of the corrected healthy e1 bound: with a zero eigenvalue of A11 driven by the noise the
-    # integral of |e^{A11 s}| grows linearly; measured as the slope between 20 s and 40 s per coordinate
+    # Does the healthy e1 grow without limit?  Exactly: the noise enters de1/dt through [A12 D, E1]; a pole
+    # of that pair off the open left half-plane lets a constant admissible noise drive e1 to infinity, so
+    # every bound grows.  The corrected bound's slope between 20 s and 40 s is recorded as illustration.
+    drive = sp.Matrix.hstack(sp.Matrix(t.A12) * sp.Matrix(t.ext.D), sp.Matrix(t.E1))
+    noise_poles = pair_poles(A11, drive)
+    unbounded = noise_poles.verdict is False
     b20, b40 = e1_bound(nd, 20.0), e1_bound(nd, 40.0)
     slope = (b40 - b20) / 20.0
-    b80 = e1_bound(nd, 80.0)
-    linear = bool(np.allclose((b80 - b40) / 40.0, slope, rtol=1e-6, atol=1e-9))  # constant slope: unbounded
     grow = float(slope.max())
     wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
     cx1 = counterexample_non_metzler()
@@ -99,11 +103,13 @@ def check(ctx: Context):
     ]
     evidence = {
         "A11_det": str(det), "A11_eigenvalues": eig,
-        "e1_bound_growth": {"x1": [str(w) for w in t.witness], "e1_tilde_20s": num(b20), "e1_tilde_40s": num(b40),
-                            "slope_per_s_20_40": num(slope), "same_slope_40_80 (rtol 1e-6)": linear,
-                            "consequence": (f"e1_tilde grows linearly (up to {num(grow)} per s on "
-                                            f"{t.witness[int(np.argmax(slope))]}): unbounded"
-                                            if linear and grow > 0 else "bounded")},
+        "e1_bound_growth": {"x1": [str(w) for w in t.witness],
+                            "poles_of_(A11, [A12 D, E1])": [str(p) for p in noise_poles.poles],
+                            "all_in_open_LHP": noise_poles.verdict,
+                            "e1_tilde_20s": num(b20), "e1_tilde_40s": num(b40), "slope_per_s_20_40": num(slope),
+                            "consequence": (f"a constant admissible noise drives e1 without limit; the bound grows "
+                                            f"by up to {num(grow)} per s on {t.witness[int(np.argmax(slope))]}"
+                                            if unbounded else "bounded")},
         "corrected_e1_bound": "|e1(t)| <= |e^{A11 t}| |e1(0)| + int_0^t |e^{A11 s}| ds (|A12 D| zeta1_bar + |E1| eta_bar)",
         "corrected_e2dot": "rho - w <= |de2/dt| <= rho + w, w = |A21| e1_tilde + |A22^s| e2_bar0 + |A22^{-s} D| zeta1_bar "
                            "+ |E2| eta_bar",
@@ -122,7 +128,7 @@ def check(ctx: Context):
     }
     violated = {
         "A11 singular (the printed bound inverts A11)": det == 0,
-        "e1 bound grows without limit (zero eigenvalue of A11 driven by noise)": linear and grow > 0,
+        "e1 bound grows without limit (zero eigenvalue of A11 driven by noise)": unbounded,
         "printed e1 bound violated for a non-Metzler A11": bool(cx1["violated_at_t=1"]),
         "printed lower |de2/dt| bound violated": any(v["lower_violated"] for v in cx2.values()),
         "printed upper |de2/dt| bound violated": any(v["upper_violated"] for v in cx2.values()),
