@@ -10,6 +10,9 @@ Files (``DIR``):
   at that instant), except ``alarm``, which is 1 if any sample since the previous row raised it.
 * ``sim_<scenario>.json``: summary (first alarm, crash, final estimates, checks with margins, errata
   candidates), floats rounded to 12 significant digits, no timings: identical on every run.
+  ``all_pass`` is three-valued (:func:`all_pass`): true when every check passes, false when one fails,
+  null when none fails but some check is undecided (``pass`` null: "undecidable" estimate claims or a
+  "vacuous" detection check), listed in ``undecided_checks``; a null is not a pass.
 * ``sim_stealthy_reference.csv``: the imitated world of the stealthy scenario, same format.
 """
 
@@ -31,8 +34,8 @@ from .loop import LoopResult
 from .plant import build_platoon
 from .scenarios import GENERATOR_VARIANTS, SCENARIOS, T_ON, Scenario, SimContext, build_scenario, stealthy_variant_inputs
 
-__all__ = ["Outcome", "simulate", "write_csv", "csv_text", "CSV_COLUMNS", "HEALTHY_SEEDS", "CSV_EVERY",
-           "rounded"]
+__all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "CSV_COLUMNS", "HEALTHY_SEEDS",
+           "CSV_EVERY", "rounded"]
 
 #: the issue's columns, in order; ``threshold_lo_1..4`` follow them
 CSV_COLUMNS = (["t", "gap", "rel_speed", "attack_u"] + [f"attack_y{c}" for c in range(1, 5)]
@@ -125,13 +128,64 @@ def _link_table(res: LoopResult) -> list[dict]:
     return out
 
 
+def all_pass(checks: dict) -> bool | None:
+    """A scenario's verdict from its checks' ``pass`` values: False if any check fails (False); else
+    None if any check is undecided (null: "undecidable" or "vacuous", no evidence either way); else True.
+    A null is never counted as a pass."""
+    vals = [c["pass"] for c in checks.values()]
+    if any(v is False for v in vals):
+        return False
+    if any(v is None for v in vals):
+        return None
+    return True
+
+
 def _errata(name: str, checks: dict, csv_name: str) -> list[dict]:
+    """Erratum candidates of one scenario: failed checks, undecidable checks, and the channels where the
+    `thm:attack_est` bound is too large for the scenario's attack to be judged (computed from the checks)."""
     found = []
     for key, c in checks.items():
-        if isinstance(c, dict) and "pass" in c and not c["pass"]:
+        if not (isinstance(c, dict) and "pass" in c):
+            continue
+        if c["pass"] is False:
             found.append({"id": f"sim:{name}/{key}", "where": _CLAIMS[name], "printed": c.get("what"),
                           "found": f"fails with margin {c.get('margin')}",
                           "evidence": f"{csv_name} and this file's checks.{key}"})
+        elif c["pass"] is None:
+            found.append({"id": f"sim:{name}/{key}/{c.get('status', 'undecided')}", "where": _CLAIMS[name],
+                          "printed": c.get("what"),
+                          "found": (f"not decidable from the simulation ({c.get('status')}): "
+                                    + "; ".join(f"{d['channel']}: {d['status']}" for d in c.get("channels", [])
+                                                if isinstance(d, dict) and "status" in d)),
+                          "evidence": f"{csv_name} and this file's checks.{key}"})
+    # channels carrying an attack on which the bound cannot tell the attack from a zero estimate
+    seen = {}
+    for key, c in checks.items():
+        for d in (c.get("channels") or []) if isinstance(c, dict) and "decide_factor" in c else []:
+            a, b = d.get("attack_min_abs"), d.get("bound")
+            if a is not None and b is not None and a > 0 and not d.get("attack_exceeds_bound"):
+                seen.setdefault(d["channel"], (a, b, key, c["decide_factor"]))
+    if seen:
+        terms = next(c["bound_terms"] for c in checks.values() if isinstance(c, dict) and "bound_terms" in c)
+        absM, eta = np.asarray(terms["abs_M"], dtype=float), np.asarray(terms["eta_bar"], dtype=float)
+
+        def _src(ch):
+            j = int(ch[len("Delta("):-1]) - 1
+            contrib = absM[j] * eta
+            q = int(np.argmax(contrib))
+            return (f"{rounded(float(contrib[q]))} of it from |M_{j + 1}{q + 1}| eta_bar({q + 1}) = "
+                    f"{rounded(float(absM[j, q]))} * {rounded(float(eta[q]))}")
+
+        parts = [f"{ch}: bound {b} ({_src(ch)}) vs min |Delta| {a} over the final window (checks.{key})"
+                 for ch, (a, b, key, _) in sorted(seen.items())]
+        k = next(iter(seen.values()))[3]
+        found.append({"id": f"sim:{name}/attack_est_bound_resolution", "where": "thm:attack_est with Table I",
+                      "printed": "the attacks are (or are not) estimated within the bound of thm:attack_est",
+                      "found": ("the thm:attack_est bound |M| eta_bar (from Table I's eta_bar = "
+                                f"{terms['eta_bar']}) is not smaller than the attack by the factor {k:g} on "
+                                + "; ".join(parts) + ": a zero estimate and the true attack both lie within "
+                                "(or near) the bound there, so these estimates cannot be judged by the theorem"),
+                      "evidence": f"{csv_name} and this file's checks (channels, bound_terms)"})
     return found
 
 
@@ -200,9 +254,12 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
                 c = check_scenario("healthy", nd, r, sc.delta, t_tr)["no_false_alarm"]
                 per_seed.append({"seed": s, "pass": c["pass"], "margin": c["margin"],
                                  "margin_per_channel": c["margin_per_channel"],
+                                 "vacuous_channels": c["vacuous_channels"],
                                  "first_alarm_time": c["first_alarm_time"]})
+            margins = [p["margin"] for p in per_seed if p["margin"] is not None]
             checks["no_false_alarm_over_seeds"] = {
-                "pass": all(p["pass"] for p in per_seed), "margin": min(p["margin"] for p in per_seed),
+                "pass": all_pass({p["seed"]: p for p in per_seed}),
+                "margin": min(margins) if margins else None,
                 "seeds": per_seed, "what": f"no_false_alarm for seeds {seed}..{seed + healthy_seeds - 1}"}
         csv_name = f"sim_{nm}.csv"
         fa = int(res.first_alarm[link - 1])
@@ -217,7 +274,8 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
             "crash": crash_info(res),
             "final_estimates": res.estimate[-1], "final_attack": sc.delta[-1],
             "attack": sc.meta, "checks": checks,
-            "all_pass": all(c["pass"] for c in checks.values()),
+            "all_pass": all_pass(checks),
+            "undecided_checks": sorted(k for k, c in checks.items() if c["pass"] is None),
             "errata_candidates": _errata(nm, checks, csv_name),
             "csv": {"file": csv_name, "every_s": csv_every, "rows": len(range(0, K, every)),
                     "columns": CSV_COLUMNS + _EXTRA_COLUMNS,
