@@ -122,7 +122,8 @@ def index_markdown(out: Path) -> str:
         for p in sims:
             s = _load(p) or {}
             checks = s.get("checks", {})
-            passed = [f"{k}: {'pass' if v.get('pass') else '**FAIL**'}" for k, v in sorted(checks.items())]
+            word = {True: "pass", False: "**FAIL**", None: "undecidable"}
+            passed = [f"{k}: {word[v.get('pass')]}" for k, v in sorted(checks.items())]
             crash = s.get("crash") or {}
             L.append(f"| [{p.stem}]({p.name}) | {s.get('first_alarm_time')} | {crash.get('time', '—')} | "
                      f"{crash.get('rel_speed', '—')} | {'; '.join(passed)} |")

@@ -37,14 +37,22 @@ def full(tmp_path_factory, build):
     return out, simulate(list(SCENARIOS), out=out, build_root=build)
 
 
+#: checks that Table 1's attack sizes leave undecided (|Delta| within 2x the thm:attack_est bound)
+_UNDECIDED = {"nonstealthy": {"estimates_3_4_correct"}}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_checks_pass(full, name):
     _, outcomes = full
     checks = outcomes[name].summary["checks"]
     assert set(checks) == _EXPECTED_CHECKS[name]
-    failed = {k: (c["margin"], c["what"]) for k, c in checks.items() if not c["pass"]}
+    failed = {k: (c["margin"], c["what"]) for k, c in checks.items() if c["pass"] is False}
     assert not failed, failed
+    # undecidable (pass = null): the thm:attack_est bound cannot separate these attacks from zero (Table 1)
+    undecided = {k for k, c in checks.items() if c["pass"] is None}
+    assert undecided == _UNDECIDED.get(name, set()), undecided
+    assert outcomes[name].summary["all_pass"] is (None if undecided else True)
 
 
 @pytest.mark.slow

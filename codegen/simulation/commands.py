@@ -81,9 +81,12 @@ def run(args) -> int:
         crash = s["crash"]
         crash_txt = "no crash" if crash["time"] is None else f"crash at {crash['time']:g} s, {crash['rel_speed']:+.3g} m/s"
         alarm = "no alarm" if s["first_alarm_time"] is None else f"alarm at {s['first_alarm_time']:g} s"
-        failed = [k for k, c in s["checks"].items() if not c["pass"]]
+        failed = [k for k, c in s["checks"].items() if c["pass"] is False]
+        undecided = [k for k, c in s["checks"].items() if c["pass"] is None]
         bad += len(failed)
-        verdict = "all checks pass" if not failed else f"FAILED: {', '.join(failed)}"
+        verdict = ("all checks pass" if not failed and not undecided else
+                   "; ".join(([f"FAILED: {', '.join(failed)}"] if failed else [])
+                             + ([f"UNDECIDED: {', '.join(undecided)}"] if undecided else [])))
         print(f"{nm}: {alarm}, {crash_txt}; {verdict} -> {args.out / ('sim_' + nm + '.json')}")
     if figs:
         print("figures: " + ", ".join(str(p) for p in figs))
