@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import ast
 import json
 
 from .claims import Context, check_all
@@ -24,50 +23,29 @@ VERDICT_MEANING = {
 
 
 def general_family_decided(ctx: Context) -> dict:
-    """ctx.general with ``ass:rank`` decided where `lem:equivalent`'s analysis decides it.
+    """ctx.general with ``ass:rank`` decided as `lem:equivalent` decides it (computed once, cached on ctx).
 
-    proofs.general_T leaves ass:rank undecided (None) where its T_K does not reach rank 1 + h.  Two
-    further facts from :mod:`proofs.claims.equivalent` decide it: the T-free bound
-    rank G <= r_bar = rank [C_e F_e, C_e A_e N] (False where r_bar < 1 + h, for every T), and an exact
-    witness T = [[M, -M K], [0, I]] T_0 (True).  "all" (one T for the three assumptions) becomes True
-    only when that witness also passes ass:polesE and ass:polesF, checked exactly; otherwise it stays
-    None (no single T found, none excluded).
+    ass:rank is decided in the basis-invariant final-value form (erratum ``ass:rank/basis``,
+    :func:`proofs.claims.equivalent.general_rank_decisions`): False where the T-free bound
+    min(r_bar, r_P) < 1 + h, True only with an exact witness T that satisfies ass:polesF and has
+    rank(-A21 L_F - F2) = 1 + h, None otherwise.  "all" is True only when that witness also passes
+    ass:polesE, False when ass:rank is False, else None.
     """
-    import sympy as sp
+    cached = ctx.__dict__.get("_general_decided")
+    if cached is not None:
+        return cached
+    from .claims.equivalent import general_rank_decisions
 
-    from designer.assumptions import pair_poles
-    from designer.transform import selection_family
-
-    from .claims.equivalent import G_matrix, exact_rank, rank_bound, search_rank_witness
-
+    dec = general_rank_decisions(ctx)
     out = {}
     for d in ctx.space.designs:
-        e = dict(ctx.general[(tuple(d.order), d.h)])
-        req = 1 + d.h
-        if e["ass:rank"] is None:
-            rbar, _ = rank_bound(d.ext.A_e, d.ext.F_e, d.ext.C_e)
-            if rbar < req:
-                e["ass:rank"], e["all"] = False, False
-                e["rank_evidence"] = f"rank G <= r_bar = rank [C_e F_e, C_e A_e N] = {rbar} < 1 + h = {req} for every T"
-            else:
-                base = list(selection_family(d.ext))[0]
-                w = search_rank_witness(base, ctx.vals, req)
-                if w is not None:
-                    e["ass:rank"] = True
-                    e["rank_evidence"] = {"T": "[[M, -M K], [0, I]] T_0", "base_S": w["base_S"], "M": w["M"],
-                                          "K_rank": w["K"], "rank": w["rank"]}
-                    # fmt() output: nested lists of integer strings
-                    M, K = (sp.Matrix([[sp.Rational(x) for x in row] for row in ast.literal_eval(w[k])])
-                            for k in ("M", "K"))
-                    b = {k: sp.Matrix(getattr(base, k)).xreplace(ctx.vals) for k in ("A11", "A21", "E1", "E2", "F1", "F2")}
-                    Mi = M.inv()
-                    A11 = M * (b["A11"] - K * b["A21"]) * Mi
-                    pe = pair_poles(A11, M * (b["E1"] - K * b["E2"])).verdict
-                    pf = pair_poles(A11, M * (b["F1"] - K * b["F2"])).verdict
-                    G = G_matrix(A11, b["A21"] * Mi, M * (b["F1"] - K * b["F2"]), b["F2"])
-                    if pe is True and pf is True and exact_rank(G) == req:
-                        e["all"] = True  # else stays None: no single T found, none excluded
-        out[(tuple(d.order), d.h)] = e
+        key = (tuple(d.order), d.h)
+        e, r = dict(ctx.general[key]), dec[key]
+        e["ass:rank"], e["all"] = r["verdict"], r["all"]
+        e["rank_evidence"] = {"form": "final-value G = -A21 L_F - F2", "r_bar": r["r_bar"], "r_P": r["r_P"],
+                              "required": r["required"], "decided_by": r["by"], "witness": r["witness"]}
+        out[key] = e
+    ctx.__dict__["_general_decided"] = out
     return out
 
 

@@ -14,28 +14,43 @@ and any matrix X in place of A11^+, col(A21 X F1 - F2) lies in col[C_e F_e, C_e 
 
     rank G <= min(1 + h, r_bar),  r_bar := rank [C_e F_e, C_e A_e N]            (T-free).
 
-The bound is a generic rank over the positive parameters, so at any parameter value rank G <= r_bar still
-holds.  Witnesses of rank G = 1 + h are searched in the selection and min_norm members, in the general
-family (ctx.general, T_K) and, where those fail, among T = [[M, -M K], [0, I]] T_0 with small integer M, K
-(M changes the basis of x1, which A11^+ does not commute with); witnesses are exact at the parameter values.
+The printed G is not well posed: A11 is singular for every T (:func:`common_kernel`), the issue defines T
+only up to a change of basis x1 -> M x1, and A11^+ does not commute with M, so rank(A21 A11^+ F1 - F2)
+changes with M (erratum ``ass:rank/basis``).  The G that `thm:attack_est` uses is the final-value one,
+G = -A21 L_F - F2 with L_F = lim_{s->0} (sI - A11)^-1 F1 (:func:`final_value_G`, defined where ass:polesF
+holds, = A21 A11^-1 F1 - F2 for invertible A11).  It is invariant under M, and it is the value at s = 0 of
+G(s) = -A21 (sI - A11)^-1 F1 - F2 = -P_B(s)^-1 P(s), P(s) = C_e (sI - A_e)^-1 F_e, P_B(s) = C_e (sI - A_e)^-1
+T^-1 [0; I] (invertible), and T_K multiplies G(s) by (I + A21 (sI - A11)^-1 K)^-1 on the left.  So the
+normal rank of G(s) is T-free and bounds the rank of its value at 0:
+
+    rank G <= r_P := normal rank of C_e (sI - A_e)^-1 F_e  (<= r_bar)          (every T with ass:polesF).
+
+The general family decides ass:rank in this final-value form (:func:`general_rank_decisions`): False where
+min(r_bar, r_P) < 1 + h, True with an exact witness T (ctx.general's T_K, else a selection or min_norm T)
+that satisfies ass:polesF and has rank G = 1 + h, None otherwise.  The (M, K) search of the printed form
+(:func:`search_rank_witness`) is kept only as the evidence of erratum ``ass:rank/basis``.
 """
 
 from __future__ import annotations
 
+import ast
 import random
 
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from designer.assumptions import pinv
+from designer.assumptions import pair_poles, pinv
+from designer.errors import AssumptionViolated
 from designer.extended import ExtendedSystem
 from designer.transform import Transformed
+
+from ..derive import final_value_operator, s as _s
 
 from ._base import Context, claim, erratum, fmt
 from .obsdesign import _cond_text, inclusion_conditions, output_names
 
-__all__ = ["LABEL", "check", "G_matrix", "exact_rank", "rank_bound", "common_kernel", "search_rank_witness",
-           "SEARCH_SEED", "SEARCH_TRIALS"]
+__all__ = ["LABEL", "check", "G_matrix", "final_value_G", "exact_rank", "rank_bound", "transfer_rank",
+           "common_kernel", "search_rank_witness", "general_rank_decisions", "SEARCH_SEED", "SEARCH_TRIALS"]
 
 LABEL = "lem:equivalent"
 
@@ -78,6 +93,54 @@ def rank_bound(A_e: sp.Matrix, F_e: sp.Matrix, C_e: sp.Matrix) -> tuple[int, sp.
     return exact_rank(W), W
 
 
+def final_value_G(A11: sp.Matrix, A21: sp.Matrix, F1: sp.Matrix, F2: sp.Matrix) -> sp.Matrix | None:
+    """G = -A21 L_F - F2, L_F = lim_{s->0} (sI - A11)^-1 F1 (thm:attack_est's G); None unless ass:polesF holds.
+
+    Invariant under x1 -> M x1 (A11 -> M A11 M^-1, A21 -> A21 M^-1, F1 -> M F1); -F2 when x1 is empty.
+
+    Examples
+    --------
+    Double integrator, x1 = vel, position measured (A11 = 0: no final value), and with K = 1 (A11 = -1):
+
+    >>> final_value_G(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]])) is None
+    True
+    >>> final_value_G(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    Matrix([[-1]])
+    """
+    A11, A21, F1, F2 = (sp.Matrix(X) for X in (A11, A21, F1, F2))
+    if A11.rows == 0:
+        return -F2
+    # erratum ass:rank/basis: the printed A21 A11^+ F1 - F2 depends on the basis of x1 (A11 singular)
+    if pair_poles(A11, F1).verdict is not True:
+        return None
+    try:
+        L = final_value_operator(A11, F1)
+    except AssumptionViolated:  # pragma: no cover - excluded by ass:polesF
+        return None
+    return (-A21 * L - F2).applyfunc(sp.cancel)
+
+
+def transfer_rank(A_e: sp.Matrix, F_e: sp.Matrix, C_e: sp.Matrix) -> int:
+    """r_P = normal rank of C_e (sI - A_e)^-1 F_e = rank [[sI - A_e, F_e], [C_e, 0]] - n (Rosenbrock), exact.
+
+    T-free upper bound of the rank of the final-value G for every T (module docstring).
+
+    Examples
+    --------
+    Double integrator, position measured, force attacked: 1/s^2 has rank 1; two copies of the same
+    attack column give rank 1, not 2:
+
+    >>> A, C = sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([[1, 0]])
+    >>> transfer_rank(A, sp.Matrix([0, 1]), C), transfer_rank(A, sp.Matrix([[0, 0], [1, 1]]), sp.eye(2))
+    (1, 1)
+    """
+    A_e, F_e, C_e = (sp.Matrix(X) for X in (A_e, F_e, C_e))
+    n = A_e.rows
+    R = sp.Matrix.vstack(sp.Matrix.hstack(_s * sp.eye(n) - A_e, F_e),
+                         sp.Matrix.hstack(C_e, sp.zeros(C_e.rows, F_e.cols)))
+    return exact_rank(R) - n
+
+
 def common_kernel(ext: ExtendedSystem) -> sp.Matrix:
     """A basis of null([A_e; C_e]): unobservable modes at s = 0, eigenvectors of A11 at 0 for every T.
 
@@ -89,21 +152,30 @@ def common_kernel(ext: ExtendedSystem) -> sp.Matrix:
 
 
 def _blocks_at(t: Transformed, vals) -> dict[str, sp.Matrix]:
-    return {k: sp.Matrix(getattr(t, k)).xreplace(vals) for k in ("A11", "A21", "F1", "F2")}
+    return {k: sp.Matrix(getattr(t, k)).xreplace(vals) for k in ("A11", "A21", "E1", "E2", "F1", "F2")}
+
+
+def _G4(b: dict) -> dict[str, sp.Matrix]:
+    return {k: b[k] for k in ("A11", "A21", "F1", "F2")}
 
 
 def _blocks_MK(b: dict, M: sp.Matrix, K: sp.Matrix) -> dict[str, sp.Matrix]:
-    """Blocks for T = [[M, -M K], [0, I]] T_0: A11 -> M (A11 - K A21) M^-1, A21 -> A21 M^-1, F1 -> M (F1 - K F2)."""
+    """Blocks for T = [[M, -M K], [0, I]] T_0: A11 -> M (A11 - K A21) M^-1, A21 -> A21 M^-1, B1 -> M (B1 - K B2)."""
     Mi = M.inv()
-    return {"A11": M * (b["A11"] - K * b["A21"]) * Mi, "A21": b["A21"] * Mi,
-            "F1": M * (b["F1"] - K * b["F2"]), "F2": b["F2"]}
+    out = {"A11": M * (b["A11"] - K * b["A21"]) * Mi, "A21": b["A21"] * Mi,
+           "F1": M * (b["F1"] - K * b["F2"]), "F2": b["F2"]}
+    if "E1" in b:
+        out.update({"E1": M * (b["E1"] - K * b["E2"]), "E2": b["E2"]})
+    return out
 
 
 def search_rank_witness(base: Transformed, vals, required: int, seed: int = SEARCH_SEED,
                         trials: int = SEARCH_TRIALS) -> dict | None:
-    """Deterministic search of T = [[M, -M K], [0, I]] T_0 (integer M, K in -3..3) with rank G = ``required``.
+    """Deterministic search of T = [[M, -M K], [0, I]] T_0 (integer M, K in -3..3) with printed rank = ``required``.
 
-    Exact at ``vals``.  Returns {"M", "K", "rank", "trial"} as strings/ints, or None.
+    The printed rank is rank(A21 A11^+ F1 - F2) (:func:`G_matrix`), exact at ``vals``.  Returns
+    {"base_S", "M", "K", "rank", "trial"} as strings/ints, or None.  Used only as evidence of erratum
+    ``ass:rank/basis`` (the printed rank changes with M).
     """
     b = _blocks_at(base, vals)
     n1, p = b["A11"].rows, b["A21"].rows
@@ -113,8 +185,7 @@ def search_rank_witness(base: Transformed, vals, required: int, seed: int = SEAR
         K = sp.Matrix(n1, p, lambda i, j: rng.randint(-3, 3)) if trial % 2 else sp.zeros(n1, p)
         if M.det() == 0:
             continue
-        bb = _blocks_MK(b, M, K)
-        r = exact_rank(G_matrix(bb["A11"], bb["A21"], bb["F1"], bb["F2"]))
+        r = exact_rank(G_matrix(**_G4(_blocks_MK(b, M, K))))
         if r == required:
             return {"base_S": list(base.witness), "M": fmt(M), "K": fmt(K), "rank": r, "trial": trial}
     return None
@@ -122,19 +193,6 @@ def search_rank_witness(base: Transformed, vals, required: int, seed: int = SEAR
 
 def _K_of(entry: dict) -> sp.Matrix:
     return sp.Matrix([[sp.Rational(x) for x in row] for row in entry["K"]])
-
-
-def _general_rank(ctx: Context, d, req: int) -> dict | None:
-    """Exact re-verification of ctx.general's T_K for ass:rank (rank at the parameter values)."""
-    e = ctx.general[(tuple(d.order), d.h)]
-    if e.get("K") is None or e["base"] is None or e["base"]["family"] != "selection":
-        return None
-    base = next(m for m in _selection(d.ext) if list(m.witness) == list(e["base"]["S"]))
-    b = _blocks_at(base, ctx.vals)
-    K = _K_of(e)
-    bb = _blocks_MK(b, sp.eye(b["A11"].rows), K)
-    r = exact_rank(G_matrix(bb["A11"], bb["A21"], bb["F1"], bb["F2"]))
-    return {"base_S": list(base.witness), "K": fmt(K), "rank": r} if r == req else None
 
 
 def _selection(ext):
@@ -146,15 +204,120 @@ def _design_key(d) -> dict:
     return {"order": list(d.order), "h": d.h, "y1": list(d.ext.y1), "y2": list(d.ext.y2)}
 
 
+def _candidates(ctx: Context, d):
+    """Witness candidates (source, T_0, K): ctx.general's T_K, then the selection and min_norm T with ass:polesF."""
+    from designer.transform import min_norm
+
+    from designer.transform import selection_family
+
+    e = ctx.general[(tuple(d.order), d.h)]
+    if e.get("K") is not None and e.get("base") is not None:
+        if e["base"]["family"] == "selection":
+            base = next((t for t in selection_family(d.ext) if list(t.witness) == list(e["base"]["S"])), None)
+        else:
+            base = min_norm(d.ext)
+        if base is not None:
+            yield "general_T_K", base, _K_of(e)
+    ok = {tuple(m.witness) for m in d.members["selection"] if m.polesF.verdict is True}
+    for t in (selection_family(d.ext) if ok else ()):
+        if tuple(t.witness) in ok:
+            yield "selection", t, None
+    if d.members["min_norm"][0].polesF.verdict is True:
+        yield "min_norm", min_norm(d.ext), None
+
+
+def _decide(ctx: Context, d) -> dict:
+    """ass:rank for some T in the final-value form (module docstring): verdict, bounds and witness."""
+    ext, req = d.ext, 1 + d.h
+    rbar, W = rank_bound(ext.A_e, ext.F_e, ext.C_e)
+    at = lambda X: sp.Matrix(X).xreplace(ctx.vals)  # noqa: E731
+    rP = transfer_rank(at(ext.A_e), at(ext.F_e), at(ext.C_e))
+    out = {"required": req, "r_bar": rbar, "r_P": rP, "bound_matrix": fmt(W), "witness": None}
+    if min(rbar, rP) < req:
+        out.update({"verdict": False, "all": False, "by": "r_bar" if rbar < req else "r_P"})
+        return out
+    for src, base, K in _candidates(ctx, d):
+        b = _blocks_at(base, ctx.vals)
+        if K is not None:
+            b = _blocks_MK(b, sp.eye(b["A11"].rows), K)
+        G = final_value_G(**_G4(b))
+        if G is None or exact_rank(G) != req:
+            continue
+        pe = pair_poles(b["A11"], b["E1"]).verdict if b["A11"].rows else True
+        out.update({"verdict": True, "all": True if pe is True else None, "by": src, "witness": {
+            "source": src, "base_family": base.family, "base_S": list(base.witness),
+            "K": None if K is None else fmt(K), "rank_final_value": req, "ass:polesF": True, "ass:polesE": pe,
+            "rank_printed_form_A11^+": exact_rank(G_matrix(**_G4(b)))}})
+        return out
+    out.update({"verdict": None, "all": None, "by": None})
+    return out
+
+
+def general_rank_decisions(ctx: Context) -> dict:
+    """{(order, h): decision} of :func:`_decide` for every design, computed once per ctx (cached on it).
+
+    A decision has "verdict" (ass:rank for some T, final-value G: True / False / None), "all" (that T also
+    satisfies ass:polesE and ass:polesF), "r_bar", "r_P", "required", "by" and "witness" (JSON-able).
+    """
+    cached = ctx.__dict__.get("_rank_decisions")
+    if cached is None:
+        cached = {(tuple(d.order), d.h): _decide(ctx, d) for d in ctx.space.designs}
+        ctx.__dict__["_rank_decisions"] = cached
+    return cached
+
+
+def _basis_counterexamples(ctx: Context, dec: dict) -> list[dict]:
+    """Designs (one per set y1 and h) with rank G <= r_P < 1 + h for every T where the printed A11^+ form still
+    reaches 1 + h for some M.
+
+    For each: the printed rank of the same T_0 and K with M = I and with the found M, the poles of (A11, F1) of
+    that T, and (on ctx.general's T_K) the final-value G for M = I and for the found M (equal: basis-invariant).
+    """
+    out, seen = [], set()
+    for d in ctx.space.designs:
+        r = dec[(tuple(d.order), d.h)]
+        cls = (tuple(sorted(d.ext.y1)), d.h)
+        if r["verdict"] is not False or r["r_bar"] < r["required"] or cls in seen:
+            continue
+        seen.add(cls)  # one design per (set y1, h): the order within y1 and y2 is a relabelling
+        from designer.transform import selection_family
+
+        base = next(selection_family(d.ext))
+        w = search_rank_witness(base, ctx.vals, r["required"])
+        if w is None:
+            continue
+        b = _blocks_at(base, ctx.vals)
+        M = sp.Matrix([[sp.Rational(x) for x in row] for row in ast.literal_eval(w["M"])])
+        K = sp.Matrix([[sp.Rational(x) for x in row] for row in ast.literal_eval(w["K"])])
+        bI, bM = _blocks_MK(b, sp.eye(M.rows), K), _blocks_MK(b, M, K)
+        pf = pair_poles(bM["A11"], bM["F1"])
+        cx = {**_design_key(d), "base_S": w["base_S"], "M": w["M"], "K": w["K"], "needed": r["required"],
+              "rank_printed_M=I": exact_rank(G_matrix(**_G4(bI))), "rank_printed_M": w["rank"],
+              "ass:polesF_at_this_T": pf.verdict, "poles_(A11,F1)_at_this_T": [str(x) for x in pf.poles],
+              "r_P_every_T": r["r_P"], "r_bar": r["r_bar"]}
+        tk = None if out else next((c for c in _candidates(ctx, d) if c[0] == "general_T_K"), None)
+        if tk is not None and M.rows == tk[1].n1:  # the invariance demo once (first design)
+            bk = _blocks_MK(_blocks_at(tk[1], ctx.vals), sp.eye(M.rows), tk[2])
+            G1 = final_value_G(**_G4(bk))
+            G2 = final_value_G(**_G4(_blocks_MK(bk, M, sp.zeros(M.rows, bk["A21"].rows))))
+            cx["general_T_K"] = {
+                "base_S": list(tk[1].witness), "rank_final_value": None if G1 is None else exact_rank(G1),
+                "final_value_G_same_for_M": G1 is not None and G2 is not None and G1 == G2,
+                "rank_printed_M=I": exact_rank(G_matrix(**_G4(bk))),
+                "rank_printed_M": exact_rank(G_matrix(**_G4(_blocks_MK(bk, M, sp.zeros(M.rows, bk["A21"].rows)))))}
+        out.append(cx)
+    return out
+
+
 def check(ctx: Context):
     space = ctx.space
     names = output_names(ctx.model)
     p = ctx.model.p
+    dec = general_rank_decisions(ctx)
     rows, fe_ok, kernels = [], True, set()
     per_family = {f: {"if_holds": True, "only_if_holds": True, "rank_true": 0, "counterexamples": []}
                   for f in ("selection", "min_norm", "general")}
-    general_sources = {"selection": 0, "min_norm": 0, "general_T_K": 0, "search_M_K": 0}
-    searched, bound_fail, undecided = [], [], []
+    general_sources = {"general_T_K": 0, "selection": 0, "min_norm": 0}
     class_seen: dict[str, set] = {f: set() for f in per_family}
     for d in space.designs:
         ext, h = d.ext, d.h
@@ -163,36 +326,12 @@ def check(ctx: Context):
         fe_ok &= rFe == req
         ker = common_kernel(ext)
         kernels.add((ker.cols, tuple(str(x) for x in ker[: ext.model.n0, :])))
-        rbar, W = rank_bound(ext.A_e, ext.F_e, ext.C_e)
+        r = dec[(tuple(d.order), h)]
         sel_ranks = sorted({m.rank.rank for m in d.members["selection"]})
         mn_rank = d.members["min_norm"][0].rank.rank
-        fam_rank = {"selection": max(sel_ranks) == req, "min_norm": mn_rank == req}
-        # the general family: bound (every T) and witnesses
-        witness = None
-        if rbar < req:
-            g_ok = False
-            bound_fail.append({**_design_key(d), "r_bar": rbar, "needed": req, "p": p})
-        else:
-            m_sel = next((m for m in d.members["selection"] if m.rank.verdict), None)
-            if m_sel is not None:
-                witness, src = {"family": "selection", "S": list(m_sel.witness), "rank": m_sel.rank.rank}, "selection"
-            elif d.members["min_norm"][0].rank.verdict:
-                witness, src = {"family": "min_norm", "rank": mn_rank}, "min_norm"
-            else:
-                w = _general_rank(ctx, d, req)
-                src = "general_T_K"
-                if w is None:
-                    w = search_rank_witness(_selection(ext)[0], ctx.vals, req)
-                    src = "search_M_K"
-                    if w is not None:
-                        searched.append({**_design_key(d), **w})
-                witness = None if w is None else {"family": src, **w}
-            if witness is not None:
-                general_sources[src] += 1
-            g_ok = True if witness is not None else None
-            if witness is None:
-                undecided.append(_design_key(d))
-        fam_rank["general"] = g_ok
+        fam_rank = {"selection": max(sel_ranks) == req, "min_norm": mn_rank == req, "general": r["verdict"]}
+        if r["verdict"] is True:
+            general_sources[r["by"]] += 1
         for f, ok in fam_rank.items():
             per_family[f]["rank_true"] += ok is True
             if p >= req and ok is False:
@@ -205,20 +344,28 @@ def check(ctx: Context):
                         best = max(d.members["selection"], key=lambda m: m.rank.rank)
                         cx.update({"rank_found_max_over_selection_T": best.rank.rank, "ranks_over_selection_T":
                                    sel_ranks, "T_witness_S": list(best.witness),
-                                   "rank_at_params": exact_rank(G_matrix(**_blocks_at(
-                                       next(t for t in _selection(ext) if t.witness == best.witness), ctx.vals)))})
+                                   "rank_at_params": exact_rank(G_matrix(**_G4(_blocks_at(
+                                       next(t for t in _selection(ext) if t.witness == best.witness), ctx.vals))))})
                     elif f == "min_norm":
                         cx.update({"rank_found": mn_rank})
                     else:
-                        cx.update({"r_bar_every_T": rbar, "bound_matrix": fmt(W)})
+                        cx.update({"r_bar_every_T": r["r_bar"], "r_P_every_T": r["r_P"],
+                                   "bound_matrix": r["bound_matrix"]})
                     per_family[f]["counterexamples"].append(cx)
             if p < req and ok is True:
                 per_family[f]["only_if_holds"] = False
-        rows.append({"design": d, "rbar": rbar, "req": req, "general": g_ok, "fam": fam_rank})
+        rows.append({"design": d, "r": r, "req": req})
     # correct characterisations
     sel_conds = inclusion_conditions(space.designs, lambda d: d.family_verdict("selection")["ass:rank"], p)
     mn_conds = inclusion_conditions(space.designs, lambda d: d.family_verdict("min_norm")["ass:rank"], p)
-    iff_bound = all((r["rbar"] >= r["req"]) == (r["general"] is True) for r in rows)
+    undecided = [_design_key(x["design"]) for x in rows if x["r"]["verdict"] is None]
+    iff_P = all((x["r"]["r_P"] >= x["req"]) == (x["r"]["verdict"] is True) for x in rows) and not undecided
+    iff_bar = all((x["r"]["r_bar"] >= x["req"]) == (x["r"]["verdict"] is True) for x in rows) and not undecided
+    bar_not_enough = [{**_design_key(x["design"]), "r_bar": x["r"]["r_bar"], "r_P": x["r"]["r_P"],
+                       "needed": x["req"]} for x in rows if x["r"]["r_bar"] >= x["req"] > x["r"]["r_P"]]
+    n_bar = sum(1 for x in rows if x["r"]["by"] == "r_bar")
+    n_P = sum(1 for x in rows if x["r"]["by"] == "r_P")
+    basis_cx = _basis_counterexamples(ctx, dec)
     n_p_ok = sum(1 for d in space.designs if p >= 1 + d.h)
     only_if = all(per_family[f]["only_if_holds"] for f in per_family)
     if_any = any(per_family[f]["if_holds"] for f in per_family)
@@ -233,18 +380,25 @@ def check(ctx: Context):
             "null_of_[A_e;C_e]_on_x~": sorted({k[1] for k in kernels}),
             "note": "v = common shift of p_prev and p (A_e v = 0, C_e v = 0) is v = T^-1 [w; 0] with A11 w = 0 "
                     "for every admissible T: ass:rank always goes through the pseudo-inverse of a singular A11, "
-                    "and A11^+ depends on T"},
+                    "and A11^+ depends on T, also on the basis of x1 (erratum ass:rank/basis)"},
         "only_if_direction": {f: per_family[f]["only_if_holds"] for f in per_family},
         "if_direction": {f: per_family[f]["if_holds"] for f in per_family},
         "rank_holds_count": {f: per_family[f]["rank_true"] for f in per_family},
         "counterexamples_if": {f: per_family[f]["counterexamples"] for f in per_family},
         "selection_family_condition": [[names[j - 1] for j in S] for S in sel_conds],
         "min_norm_family_condition": [[names[j - 1] for j in S] for S in mn_conds],
-        "general_family": {"r_bar_below_1+h": len(bound_fail), "witnesses_by_source": general_sources,
-                           "search_witnesses": searched, "undecided": undecided,
-                           "iff_r_bar_ge_1+h_verified_on_all_designs": iff_bound and not undecided,
-                           "scope": "r_bar generic over positive parameters (an upper bound at every value); "
-                                    "witnesses exact at the parameter values (selection/min_norm ranks generic)"},
+        "general_family": {
+            "form": "final-value G = -A21 L_F - F2 (proofs.derive.final_value_operator), for T with ass:polesF; "
+                    "basis-invariant (erratum ass:rank/basis)",
+            "rank_true": sum(1 for x in rows if x["r"]["verdict"] is True),
+            "rank_false_by_r_bar": n_bar, "rank_false_by_r_P_only": n_P,
+            "witnesses_by_source": general_sources, "undecided": undecided,
+            "r_bar_ge_1+h_but_r_P_below": bar_not_enough,
+            "iff_r_P_ge_1+h_verified_on_all_designs": iff_P,
+            "iff_r_bar_ge_1+h_verified_on_all_designs": iff_bar,
+            "printed_form_basis_counterexamples": basis_cx,
+            "scope": "r_bar generic over positive parameters (an upper bound at every value); r_P and the "
+                     "witnesses exact at the parameter values"},
     }
     pre = [{"name": "rank(F_e) = 1 + h (second equality of ass:rank)", "holds": fe_ok,
             "detail": "F_e = diag(F, -A_f), F = -B_hat_(i-1) != 0 and A_f invertible; exact rank on all designs"}]
@@ -254,31 +408,66 @@ def check(ctx: Context):
     gen_cx = per_family["general"]["counterexamples"]
     ex_sel = (f"e.g. y1 = {_y(sel_cx[0])}, h = {sel_cx[0]['h']}: rank {sel_cx[0]['rank_found_max_over_selection_T']}"
               f" < {sel_cx[0]['needed']}") if sel_cx else "no counterexample"
-    ex_gen = "; ".join(f"y1 = {_y(c)}, h = {c['h']}" for c in gen_cx) or "none"
+    ex_gen = "; ".join(f"y1 = {_y(c)}, h = {c['h']}: rank <= {min(c['r_bar_every_T'], c['r_P_every_T'])}"
+                       for c in gen_cx) or "none"
     only_if_txt = "holds for every T: G has p rows" if only_if else "FAILS (a design with p < 1 + h has ass:rank)"
     if_txt = ("holds in every family" if if_all else
               "fails in the families " + ", ".join(f for f in per_family if not per_family[f]["if_holds"]))
+    if iff_P:
+        gen_iff = (f"for some T (final-value G, ass:polesF) it holds iff r_P = normal rank of C_e (sI - A_e)^-1 F_e "
+                   f">= 1 + h (verified on all {len(space.designs)} designs: bound for every T, exact witness T)")
+    else:
+        gen_iff = (f"for some T (final-value G) r_P >= 1 + h is necessary; {len(undecided)} designs stay undecided")
+    bx = basis_cx[0] if basis_cx else None
+    basis_txt = ("" if bx is None else
+                 f" The printed A11^+ form depends on the basis of x1: y1 = {_y(bx)}, h = {bx['h']}, same T_0 and K, "
+                 f"rank {bx['rank_printed_M=I']} with M = I and {bx['rank_printed_M']} with another M, while the "
+                 f"final-value G has rank <= r_P = {bx['r_P_every_T']} for every T.")
     summary = (f"The 'only if' direction (ass:rank => p >= 1 + h) {only_if_txt}. The 'if' direction "
-               f"(p >= 1 + h => ass:rank) {if_txt}: selection T ({ex_sel}); for every T, r_bar = "
-               f"rank[C_e F_e, C_e A_e N] bounds rank G, and r_bar < 1 + h on "
-               f"{len(bound_fail) - (len(space.designs) - n_p_ok)} designs with p >= 1 + h ({ex_gen}). The printed "
-               f"proof proves only the 'only if' direction (twice). A11 is singular for every T, so the rank depends "
-               f"on T through A11^+. Correct: for selection and min_norm T, ass:rank holds iff {cond_txt}; for some "
-               f"T it holds iff r_bar >= 1 + h (verified on all {len(space.designs)} designs: "
-               f"{iff_bound and not undecided}).")
+               f"(p >= 1 + h => ass:rank) {if_txt}: selection T ({ex_sel}); for every T (final-value G), "
+               f"rank G <= min(r_bar, r_P) < 1 + h on {n_bar + n_P - (len(space.designs) - n_p_ok)} designs with "
+               f"p >= 1 + h ({ex_gen}). The printed proof proves only the 'only if' direction (twice). A11 is "
+               f"singular for every T.{basis_txt} Correct: for selection and min_norm T (printed form), ass:rank "
+               f"holds iff {cond_txt}; {gen_iff}; r_bar = rank[C_e F_e, C_e A_e N] >= 1 + h is not sufficient "
+               f"({len(bar_not_enough)} designs).")
     stmt = ("Assumption ass:rank (rank(A21 A11^+ F1 - F2) = rank(F_e) = 1 + h) holds iff p >= 1 + h, i.e. the "
             "number of attacks in the state equation is at most the number of outputs.")
+    gen_correct = ("for some admissible T with ass:polesF (final-value G = -A21 L_F - F2): ass:rank iff the normal "
+                   "rank of C_e (sI - A_e)^-1 F_e is 1 + h" if iff_P else
+                   "for some admissible T: normal rank of C_e (sI - A_e)^-1 F_e = 1 + h is necessary (not shown "
+                   "sufficient on every design)")
     errata = [erratum(
         "lem:equivalent/if", "lem:equivalent (Lemma 3) and its proof",
         "ass:rank holds iff p >= 1 + h (the proof's 'if' part shows ass:rank => p >= 1 + h, its 'only if' part "
         "the contrapositive of the same implication)",
         f"ass:rank => p >= 1 + h only (necessary, not sufficient). For the selection and min_norm T: ass:rank "
-        f"iff {cond_txt}. For some admissible T: ass:rank iff rank[C_e F_e, C_e A_e N] >= 1 + h, N a basis of "
-        f"null(C_e) (a T-free condition, since rank G <= rank[C_e F_e, C_e A_e N] for every T)",
+        f"iff {cond_txt}. {gen_correct[0].upper() + gen_correct[1:]} (a T-free condition: rank G <= normal rank "
+        f"of C_e (sI - A_e)^-1 F_e <= rank[C_e F_e, C_e A_e N] for every T, N a basis of null(C_e))",
         "counterexamples (design, h, rank found vs needed): "
         + "; ".join(f"y1 = {c['y1']}, h = {c['h']}: rank {c['rank_found_max_over_selection_T']} < {c['needed']} "
                     f"(selection T, best S = {c['T_witness_S']})"
                     for c in per_family["selection"]["counterexamples"])
-        + "; every T: " + "; ".join(f"y1 = {c['y1']}, h = {c['h']}: rank <= {c['r_bar_every_T']} < {c['needed']}"
+        + "; every T: " + "; ".join(f"y1 = {c['y1']}, h = {c['h']}: rank <= min(r_bar = {c['r_bar_every_T']}, "
+                                   f"r_P = {c['r_P_every_T']}) < {c['needed']}"
                                    for c in per_family["general"]["counterexamples"]))]
+    if bx is not None:
+        tk = bx.get("general_T_K") or {}
+        errata.append(erratum(
+            "ass:rank/basis", f"ass:rank ({ctx.number('ass:rank')}) with T of eq. (SMO_system), used by "
+                              "lem:equivalent and thm:attack_est",
+            "rank(A21 A11^+ F1 - F2) = rank(F_e) = 1 + h, T defined only up to a change of basis x1 -> M x1",
+            "A11 is singular for every admissible T and A11^+ does not commute with M, so the printed rank depends "
+            "on M (ill-posed). Correct: rank(G) = 1 + h with the final-value G = -A21 L_F - F2, L_F = "
+            "lim_{s->0} (sI - A11)^-1 F1, for a T with ass:polesF (= A21 A11^-1 F1 - F2 when A11 is invertible; "
+            "invariant under M; the G of thm:attack_est's estimate); rank G <= normal rank of "
+            "C_e (sI - A_e)^-1 F_e for every T",
+            f"design {bx['order']}, h = {bx['h']} (y1 = {_y(bx)}): T_0 = selection x1 = {bx['base_S']}, K = "
+            f"{bx['K']}: rank(A21 A11^+ F1 - F2) = {bx['rank_printed_M=I']} with M = I and {bx['rank_printed_M']} "
+            f"with M = {bx['M']} (exact at the parameter values); at that T ass:polesF is "
+            f"{bx['ass:polesF_at_this_T']} (poles of (A11, F1) {bx['poles_(A11,F1)_at_this_T']}: no final value). "
+            f"Final-value G: rank <= r_P = {bx['r_P_every_T']} < {bx['needed']} for every T; on the general "
+            f"family's T_K rank {tk.get('rank_final_value')}, same G for M: {tk.get('final_value_G_same_for_M')} "
+            f"(printed form there: {tk.get('rank_printed_M=I')} with M = I, {tk.get('rank_printed_M')} with M); "
+            f"{len(bar_not_enough)} designs with r_bar >= 1 + h > r_P ({len(basis_cx)} classes of set y1 and h, "
+            f"each with such an M)"))
     return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata
