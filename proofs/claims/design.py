@@ -5,7 +5,8 @@ Symbols: T_y (output permutation, printed by its columns e_i), h (filter dimensi
 
 The section claims that the chosen design satisfies `ass:polesE`, `ass:polesF` and `ass:rank` ("inherently")
 and makes the largest class of attacks quantifiable (1 + h attacks in the state equation).  Checked here:
-the printed design is parsed from the paper and compared with designer.enumerate.choose_design; the three
+the printed design is parsed from the paper and compared with the rule re-derived here from the member
+verdicts (:func:`rederive_choice`) and with ctx.chosen; the three
 assumptions are decided for the chosen design in the selection and min_norm families (exact) and the
 general family (ctx.general); the largest admissible h is searched in every family.  The footnote of the
 proof of `thm:obsdesign` counts the designs; the printed count is parsed and evaluated.
@@ -19,13 +20,14 @@ import re
 import sympy as sp
 from sympy.parsing.sympy_parser import parse_expr, standard_transformations
 
-from designer.enumerate import choose_design, ordering_classes
+from designer.enumerate import ordering_classes
 from designer.extended import permutation_matrix
 
 from ._base import Context, claim, erratum, fmt
 from .obsdesign import output_names
 
-__all__ = ["LABEL", "check", "section_number", "printed_design", "printed_count", "admissible_by_family"]
+__all__ = ["LABEL", "check", "section_number", "printed_design", "printed_count", "admissible_by_family",
+           "rederive_choice"]
 
 LABEL = "sec:design"
 
@@ -84,15 +86,37 @@ def printed_count(tex: str) -> dict:
 
 
 def admissible_by_family(ctx: Context) -> dict[str, list]:
-    """Designs with ass:polesE, ass:polesF and ass:rank for one and the same T, per family."""
+    """Designs with ass:polesE, ass:polesF and ass:rank for one and the same T, per family.
+
+    General family: ass:rank in the basis-invariant final-value form (erratum ass:rank/basis), as decided by
+    proofs.claims.equivalent.general_rank_decisions.
+    """
+    from .equivalent import general_rank_decisions
+
+    dec = general_rank_decisions(ctx)
     out = {"selection": [], "min_norm": [], "general": []}
     for d in ctx.space.designs:
         for f in ("selection", "min_norm"):
             if d.family_verdict(f)["all"]:
                 out[f].append(d)
-        if ctx.general[(tuple(d.order), d.h)]["all"] is True:
+        if dec[(tuple(d.order), d.h)]["all"] is True:
             out["general"].append(d)
     return out
+
+
+def rederive_choice(designs) -> object | None:
+    """Sec. V's rule from the member verdicts: some selection or min_norm T with ass:polesE, ass:polesF and ass:rank
+    (each verdict True), then the largest h, then the smallest order.  None if no design is admissible.
+
+    Written out here (not designer.enumerate.choose_design), so comparing it with ctx.chosen is a check.
+    """
+    adm = [d for d in designs
+           if any(m.polesE.verdict is True and m.polesF.verdict is True and m.rank.verdict is True
+                  for f in ("selection", "min_norm") for m in d.members[f])]
+    if not adm:
+        return None
+    h_max = max(d.h for d in adm)
+    return min((d for d in adm if d.h == h_max), key=lambda d: tuple(d.order))
 
 
 def _max_class(ds: list) -> dict:
@@ -107,15 +131,18 @@ def check(ctx: Context):
     p = ctx.model.p
     names = output_names(ctx.model)
     pr = printed_design(tex)
-    rederived = choose_design(space.designs)
+    rederived = rederive_choice(space.designs)
     c = ctx.chosen
-    same_choice = rederived is not None and rederived.order == c.order and rederived.h == c.h
-    T_chosen = permutation_matrix(c.order)
-    matches_printed = pr["T_y"] == T_chosen and pr["h"] == c.h
+    same_choice = rederived is not None and tuple(rederived.order) == tuple(c.order) and rederived.h == c.h
+    matches_printed = (rederived is not None and pr["T_y"] == permutation_matrix(rederived.order)
+                       and pr["h"] == rederived.h)
     # the three assumptions for the chosen design, per family
     sel_all = [m for m in c.members["selection"] if m.all_hold]
     mn = c.members["min_norm"][0]
-    g = ctx.general[(tuple(c.order), c.h)]
+    from .equivalent import general_rank_decisions
+
+    r_c = general_rank_decisions(ctx)[(tuple(c.order), c.h)]  # ass:rank in the final-value form
+    g = {**ctx.general[(tuple(c.order), c.h)], "ass:rank": r_c["verdict"], "all": r_c["all"]}
     w = sel_all[0] if sel_all else None
     fam = {"selection": bool(sel_all), "min_norm": mn.all_hold, "general": g["all"] is True}
     chosen_ev = {
@@ -158,8 +185,8 @@ def check(ctx: Context):
         "printed": {"text": pr["text"], "T_y_columns": pr["columns"], "T_y": fmt(pr["T_y"]), "h": pr["h"],
                     "T_y_symmetric": pr["T_y"] == pr["T_y"].T},
         "rederived": {"order": None if rederived is None else list(rederived.order),
-                      "h": None if rederived is None else rederived.h, "rule": "designer.enumerate.choose_design: "
-                      "all three assumptions for one T (selection or min_norm), largest h, smallest order"},
+                      "h": None if rederived is None else rederived.h, "rule": "rederive_choice (from the member "
+                      "verdicts): all three assumptions for one T (selection or min_norm), largest h, smallest order"},
         "rederived_equals_ctx_chosen": same_choice, "printed_equals_rederived": matches_printed,
         "chosen": chosen_ev,
         "largest_class": {"per_family": {f: {"h_max": v["h_max"], "y1_sets_at_h_max":
@@ -175,7 +202,8 @@ def check(ctx: Context):
            {"name": "same for the min_norm T", "holds": fam["min_norm"],
             "detail": f"poles of (A11, E1) {chosen_ev['min_norm']['poles_(A11,E1)']}"}]
     tie_txt = ", ".join("[" + ", ".join(names[j - 1] for j in s) + "]" for s in ties)
-    summary = (f"choose_design re-derives order {None if rederived is None else list(rederived.order)}, h = "
+    summary = (f"The rule of Sec. V, re-derived from the member verdicts, gives order "
+               f"{None if rederived is None else list(rederived.order)}, h = "
                f"{None if rederived is None else rederived.h} (printed T_y columns {pr['columns']}, h = {pr['h']}: "
                f"match {matches_printed}). For the selection T with x1 = {None if w is None else list(w.witness)} "
                f"the poles of (A11, E1) are {chosen_ev['selection'] and chosen_ev['selection']['poles_(A11,E1)']} "

@@ -23,9 +23,10 @@ import sympy as sp
 
 from designer.assumptions import pair_poles
 
-from ._base import Context, claim, erratum, fmt
+from ._base import Context, claim, erratum, fmt, num
 
-__all__ = ["LABEL", "check", "inclusion_conditions", "output_names", "family_verdicts", "REL_SPEED"]
+__all__ = ["LABEL", "check", "inclusion_conditions", "output_names", "family_verdicts", "threshold_precondition",
+           "REL_SPEED"]
 
 LABEL = "thm:obsdesign"
 
@@ -81,6 +82,30 @@ def _reverify_general(ctx: Context, d) -> dict:
     pe = pair_poles(A11, E1)
     return {"order": list(d.order), "h": d.h, "y1": list(d.ext.y1), "base": e["base"], "K": e["K"],
             "poles": [str(x) for x in pe.poles], "ass:polesE": pe.verdict}
+
+
+def threshold_precondition(ctx: Context) -> dict:
+    """Does ass:polesE suffice for the threshold?  The healthy bounds of `prop:err_bounds` on the chosen design.
+
+    The proof of `thm:obsdesign` takes "rho and A22^s can always be chosen" for granted; with the corrected e1
+    bound (driven by |A12 D| zeta1_bar + |E1| eta_bar through a singular A11, so it grows with t) the
+    sliding condition e2dot_under > 0 of `thm:threshold` holds only for horizons below
+    proofs.bounds.max_valid_horizon.  Computed on the chosen design at the params file's horizon t_end.
+    """
+    from ..bounds import max_valid_horizon
+
+    tc = ctx.tc
+    t_ok = max_valid_horizon(ctx.nd, t_max=tc.horizon)  # inf: valid over the whole horizon
+    holds = bool(tc.valid)
+    below = None if t_ok == float("inf") else num(t_ok, 6)
+    return {"holds": holds, "horizon_s": tc.horizon, "valid_for_horizons_below_s": below,
+            "e2dot_under": num(tc.e2dot_under), "sliding_guaranteed": [bool(x) for x in tc.sliding_guaranteed],
+            "detail": (f"chosen design {list(ctx.chosen.order)}, h = {ctx.chosen.h} (ass:polesE holds): "
+                       f"prop:err_bounds' e1 bound grows through |A12 D| zeta1_bar and the singular A11; e2dot_under = "
+                       f"{num(tc.e2dot_under)} at t_end = {tc.horizon} s, so sliding (and the threshold of "
+                       f"thm:threshold) is guaranteed "
+                       + ("over the whole horizon" if holds else
+                          f"only for horizons < {num(t_ok, 6)} s (proofs.bounds.max_valid_horizon)"))}
 
 
 def _cond_text(conds, names) -> str:
@@ -145,16 +170,17 @@ def check(ctx: Context):
     for f in fams:
         per[f].pop("_only_if")
     results = {f: per[f]["holds"] for f in fams}
+    thr = threshold_precondition(ctx)
     verdict = _verdict_of(results)
     evidence = {"designs": len(space.designs), "per_family": per, "undecided": undecided,
                 "chosen_design": chosen_ev, "general_witnesses_reverified": reverified,
                 "general_witnesses_reverified_all_hold": all(r["ass:polesE"] is True for r in reverified),
+                "threshold_given_polesE": {k: v for k, v in thr.items() if k != "detail"},
                 "scope": "selection/min_norm exact over the positive parameters (generic); general exact at "
                          "the parameter values of the params file"}
     pre = [{"name": "ass:bound", "holds": True, "detail": "independent of the design (the proof sets it aside)"},
-           {"name": "existence of observer and threshold <=> ass:polesE (thm:threshold, prop:err_bounds)",
-            "holds": None, "detail": "taken from the paper's proof: rho and A22^s can always be chosen, "
-                                     "ass:polesE is the design-dependent condition"}]
+           {"name": "the threshold exists on the horizon once ass:polesE holds (thm:threshold needs the healthy "
+                    "bounds of prop:err_bounds)", "holds": thr["holds"], "detail": thr["detail"]}]
 
     def _c(f):
         return _cond_text(conds[f], names)
@@ -178,7 +204,11 @@ def check(ctx: Context):
                f"{_fam_txt('min_norm')}; the chosen design {list(c.order)}, h = {c.h} has min_norm poles of "
                f"(A11, E1) {chosen_ev['min_norm_poles']} (pole at 0: {chosen_ev['min_norm_has_pole_at_0']}). "
                f"Some T (general): ass:polesE holds on {per['general']['count_polesE']} designs: "
-               f"{_fam_txt('general')}. The statement holds for the families {holding or 'none'} only.")
+               f"{_fam_txt('general')}. The statement holds for the families {holding or 'none'} only"
+               + ("." if thr["holds"] else
+                  f", and its 'if' direction only as 'the observer exists': the threshold also needs the healthy "
+                  f"bounds of prop:err_bounds, which on the chosen design hold only for horizons < "
+                  f"{thr['valid_for_horizons_below_s']} s (not t_end = {thr['horizon_s']} s)."))
     stmt = ("The observer (SMO) and threshold (threshold) exist, i.e. ass:polesE holds, iff Delta y1 includes the "
             "relative velocity measurement attack Delta y~(2) (y~(2) in y1).")
     errata = [erratum(
