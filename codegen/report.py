@@ -62,7 +62,11 @@ def _findings(out: Path, attacks: dict | None) -> list[str]:
     F = []
     for p in sorted(out.glob("sim_*.json")):
         for c in (_load(p) or {}).get("errata_candidates") or []:
-            F.append(f"`{p.stem}`: {c if isinstance(c, str) else json.dumps(c, sort_keys=True)}")
+            if isinstance(c, dict) and "found" in c:
+                F.append(f"[{p.stem}]({p.name}) `{c.get('id', '')}`: {c['found']}"
+                         + (f" (paper: {c['printed']})" if c.get("printed") else ""))
+            else:
+                F.append(f"[{p.stem}]({p.name}): {c if isinstance(c, str) else json.dumps(c, sort_keys=True)}")
     # the classes for which Sec. VI concludes that the harm is limited
     paper = {"quantifiable": "significant, but limited harm (a low-speed crash)",
              "nonstealthy": "the potential harm while avoiding detection is very limited"}
