@@ -31,7 +31,8 @@ from .plant import Platoon
 __all__ = ["CompiledLoop", "build_driver", "default_build_root", "CFLAGS", "observer_initial_state"]
 
 #: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE)
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra")
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+          "-Wno-unused-parameter")  # the one warning CasADi's generated file needs silenced (as in the bundle)
 
 _DRIVER_C = Path(__file__).with_name("sim_driver.c")
 _SOURCES = ("smo_generated.c", "smo_api.c")
