@@ -17,7 +17,7 @@ from itertools import permutations
 import numpy as np
 import sympy as sp
 
-from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, pinv, rank_check, s
+from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
 from .extended import ExtendedSystem, extend
 from .model import LinearModel, parameter_values
 from .progress import Progress

@@ -23,3 +23,16 @@ def space(params):
 def space_no_accel():
     """All 24 designs of car i without an acceleration sensor."""
     return enumerate_designs(cacc2_no_accel(), progress=False)
+
+
+@pytest.fixture(scope="session")
+def ctx(params, space):
+    """proofs.claims.Context on Table 1 reusing the session's design space (its general-T family and
+    other caches are then computed once for all proofs tests)."""
+    from designer.model import model_for
+    from proofs.claims import Context
+    from proofs.numbering import paper_text
+
+    c = Context(params, model_for(params), paper_text())
+    c.__dict__["space"] = space
+    return c

@@ -5,7 +5,6 @@ pair whose poles you can read off, and asserts the verdict and the evidence.
 """
 
 import numpy as np
-import pytest
 import sympy as sp
 
 from designer.assumptions import (is_hurwitz_poly, numeric_pair_poles, pair_poles, pinv, rank_check, s)

@@ -151,7 +151,6 @@ def test_c_trajectory_across_sign_changes_matches_reference(nd, bundles):
     ref = ReferenceObserver(nd, *BUNDLES["rk4"])
     obs.init(y_meas=Y[0], t_transient=0.5)
     par = obs.par()
-    L = layout(nd)
     flips = 0
     picks = list(range(0, 1500)) + list(range(15000, 15500))  # start (reaching, sliding) and the attack onset
     prev_sign = None

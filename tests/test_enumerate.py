@@ -1,8 +1,5 @@
 """The design space: 120 designs, ordering invariance, the chosen design, a second model by hand."""
 
-from itertools import permutations
-
-import pytest
 
 from designer.enumerate import ASSUMPTIONS, choose_design, evaluate_design, ordering_classes
 from designer.model import cacc2, cacc2_printed

@@ -18,15 +18,13 @@ from scipy.linalg import expm, orth
 
 from designer.errors import AssumptionViolated, SolverFailed
 from designer.extended import extend
-from designer.model import model_for, parameter_values
+from designer.model import parameter_values
 from designer.summary import design_space_json
 from proofs.bounds import max_valid_horizon, threshold_constants
 from proofs.claims import attack_est_lemma, err_bounds, threshold
-from proofs.claims._base import Context
 from proofs.derive import (equivalent_injection, final_value_operator, lyapunov_rate, reachability_rate,
                            stealthy_second_derivative, threshold_recursion)
 from proofs.general_T import ALPHA, lmi_injection, verify_K
-from proofs.numbering import paper_text
 
 #: solve_ivp tolerances of the numeric integrations (rtol, atol)
 IVP_RTOL, IVP_ATOL = 1e-10, 1e-12
@@ -40,14 +38,6 @@ STAB_TOL = 1e-9
 POLE_MATCH_TOL = 1e-8
 #: Euler simulation of lem:attack_est (dt = 1e-4 s, 8 s) vs the exact final value
 SIM_TOL = 1e-2
-
-
-@pytest.fixture(scope="module")
-def ctx(params, space):
-    """Context on the session's cached design space (Table 1)."""
-    c = Context(params, model_for(params), paper_text())
-    c.__dict__["space"] = space
-    return c
 
 
 @pytest.fixture(scope="module")

@@ -10,21 +10,12 @@ import pytest
 import sympy as sp
 
 from designer.extended import extend, permutation_matrix
-from designer.model import model_for, parameter_values
+from designer.model import parameter_values
 from designer.transform import min_norm, selection_family
 from proofs.claims import design, equivalent, obsdesign
 from proofs.bounds import threshold_constants
-from proofs.claims._base import VERDICTS, Context
-from proofs.numbering import paper_text
+from proofs.claims._base import VERDICTS
 from proofs.verify import general_family_decided
-
-
-@pytest.fixture(scope="module")
-def ctx(params, space):
-    """Context on the session's cached design space (Table 1)."""
-    c = Context(params, model_for(params), paper_text())
-    c.__dict__["space"] = space
-    return c
 
 
 @pytest.fixture(scope="module")

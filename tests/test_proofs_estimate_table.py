@@ -14,18 +14,8 @@ from numpy.testing import assert_allclose
 from scipy.linalg import expm
 
 from designer.errors import AssumptionViolated
-from designer.model import get_model
 from proofs.claims import attack_est, table1
-from proofs.claims._base import Context
 from proofs.derive import final_value_operator, simulate_error_system
-from proofs.numbering import paper_text
-
-
-@pytest.fixture(scope="module")
-def ctx(params, space):
-    c = Context(params, get_model(params.model), paper_text())
-    c.__dict__["space"] = space  # reuse the session enumeration
-    return c
 
 
 @pytest.fixture(scope="module")

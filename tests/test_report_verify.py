@@ -8,7 +8,7 @@ import pytest
 
 from codegen.cli import COMMANDS, main
 from designer.params import default_params_path
-from proofs.claims import MODULES, VERDICTS, Context
+from proofs.claims import MODULES, VERDICTS
 from proofs.numbering import numbering
 from proofs.verify import claims_markdown, verify_document
 
@@ -17,16 +17,6 @@ REPORTS = Path(__file__).resolve().parent.parent / "reports"
 #: every claim the proofs issue names, by label
 LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent", "thm:attack_est",
           "thm:obsdesign", "lem:undetectable", "thm:undetectable", "sec:design", "tab:param"}
-
-
-@pytest.fixture(scope="module")
-def ctx(params, space):
-    from designer.model import model_for
-    from proofs.numbering import paper_text
-
-    c = Context(params, model_for(params), paper_text())
-    c.__dict__["space"] = space  # reuse the session's enumeration
-    return c
 
 
 @pytest.fixture(scope="module")

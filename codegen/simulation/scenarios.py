@@ -29,7 +29,7 @@ G = A21 A11^+ F1 - F2 (`thm:attack_est`), nu_fil (eq. (EOI)).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np

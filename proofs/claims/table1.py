@@ -549,7 +549,6 @@ def check(ctx: Context):
         verdict = "holds-with-conditions"
     else:
         verdict = "holds"
-    ids = [e["id"] for e in errata]
     departed = sorted(k for k, c in comparison.items() if c["status"] != "same")
     phrases = {
         "tab:param/A_nu": f"A_nu printed {_decs(a_nu)} must be < 0 for a stable EOI filter",
