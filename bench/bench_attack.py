@@ -3,7 +3,7 @@
     python bench/bench_attack.py [--horizon S] [--dt S] [--repeat R]
 
 For each class (quantifiable, stealthy, nonstealthy) at the default horizon:
-  1. the whole search of ``codegen.attack.program.solve_class`` (all LPs of the event-sample sweep);
+  1. the whole search of ``platoon_smo.attack.program.solve_class`` (all LPs of the event-sample sweep);
   2. one ``min_gap`` LP at the last sample, through cvxpy with Clarabel (parameters re-set, so cvxpy
      reuses its compiled problem), against the same LP through cvxpy with SciPy's HiGHS when
      available, and the agreement of their optima.
@@ -28,11 +28,11 @@ def main(argv=None) -> int:
 
     import cvxpy as cp
 
-    from codegen.attack.envelope import threshold_envelope
-    from codegen.attack.model import build_model, discretise
-    from codegen.attack.program import AttackPrograms, ProgramSpec, healthy_start, solve_class
-    from designer.numeric import numeric_design
-    from proofs.bounds import threshold_constants
+    from platoon_smo.attack.envelope import threshold_envelope
+    from platoon_smo.attack.model import build_model, discretise
+    from platoon_smo.attack.program import AttackPrograms, ProgramSpec, healthy_start, solve_class
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.proofs.bounds import threshold_constants
 
     nd = numeric_design()
     thr = threshold_envelope(threshold_constants(nd))

@@ -4,7 +4,7 @@
 
 Measures, for the chosen design (or --design ORDER:H):
   1. the generated C in a C loop (smo_run through one ctypes call), with and without outputs;
-  2. the numpy reference (codegen.reference), one Python call per step;
+  2. the numpy reference (platoon_smo.codegen.reference), one Python call per step;
   3. the CasADi function called from Python (casadi.Function.__call__ on numpy arrays), per step.
 All on the same recorded input (the bundle's example recording).  Prints a table; asserts nothing.
 """
@@ -23,12 +23,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from codegen.binding import Observer  # noqa: E402
-from codegen.bundle import write_bundle  # noqa: E402
-from codegen.commands import parse_design  # noqa: E402
-from codegen.observer import build_functions  # noqa: E402
-from codegen.reference import ReferenceObserver  # noqa: E402
-from designer.numeric import CHOSEN, numeric_design  # noqa: E402
+from platoon_smo.codegen.binding import Observer  # noqa: E402
+from platoon_smo.codegen.bundle import write_bundle  # noqa: E402
+from platoon_smo.codegen.commands import parse_design  # noqa: E402
+from platoon_smo.codegen.observer import build_functions  # noqa: E402
+from platoon_smo.codegen.reference import ReferenceObserver  # noqa: E402
+from platoon_smo.designer.numeric import CHOSEN, numeric_design  # noqa: E402
 
 __all__ = ["main"]
 

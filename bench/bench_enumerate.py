@@ -15,9 +15,9 @@ import statistics
 import time
 
 from designer import assumptions, transform
-from designer.enumerate import enumerate_designs
-from designer.model import cacc2, cacc2_no_accel
-from designer.params import load_params
+from platoon_smo.designer.enumerate import enumerate_designs
+from platoon_smo.designer.model import cacc2, cacc2_no_accel
+from platoon_smo.designer.params import load_params
 
 
 def _clear():

@@ -2,7 +2,7 @@
 
 1. The compiled loop (sim_driver.c + the generated observer, one C call): the paper's 60 s at
    dt = 1e-4 s (600 000 samples), two cars, healthy.
-2. The same loop in pure numpy (codegen.simulation.loop.run_numpy with codegen.reference's observer),
+2. The same loop in pure numpy (platoon_smo.simulation.loop.run_numpy with platoon_smo.codegen.reference's observer),
    on a shorter horizon, extrapolated per sample; its agreement with the compiled loop is printed.
 3. python-control: the same sampled loop as a discrete-time ``control.nlsys`` (dt = 1e-4, states =
    the cars, the observer's continuous states and its event-logic registers) run by
@@ -39,8 +39,8 @@ def _control_system(nd, pl, cfg):
     """The sampled loop as a discrete-time control.nlsys; returns (sys, x0)."""
     import control
 
-    from codegen.reference import ReferenceObserver
-    from codegen.simulation.loop import observer_initial_state
+    from platoon_smo.codegen.reference import ReferenceObserver
+    from platoon_smo.simulation.loop import observer_initial_state
 
     ref = ReferenceObserver(nd, pl.dt, nd.params.method)
     par = cfg.par()
@@ -77,12 +77,12 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("out") / "bench_simulation.json")
     a = ap.parse_args()
 
-    from codegen.bundle import default_config
-    from codegen.simulation.driver import build_driver
-    from codegen.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
-    from codegen.simulation.noise import noise_block
-    from designer.numeric import numeric_design
-    from designer.params import load_params
+    from platoon_smo.codegen.bundle import default_config
+    from platoon_smo.simulation.driver import build_driver
+    from platoon_smo.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
+    from platoon_smo.simulation.noise import noise_block
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.designer.params import load_params
 
     P = load_params()
     nd = numeric_design(params=P)
@@ -92,7 +92,7 @@ def main() -> int:
         t0 = time.perf_counter()
         loop = build_driver(nd, build_root=build)
         t_build = time.perf_counter() - t0
-        from codegen.simulation.plant import build_platoon
+        from platoon_smo.simulation.plant import build_platoon
 
         def inputs(K):
             return LoopInputs(K, 1, np.zeros(K), np.zeros((K, 4)), -1, np.zeros(K), P.seed, 1, zb, 100)

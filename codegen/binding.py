@@ -2,7 +2,7 @@
 
 ``run`` loops in C (``smo_run``): one Python call for a whole recording.  Each Observer owns its
 own ``smo_state`` buffer, so several observers of the same library run independently (the C
-code has no global mutable state).  Symbols follow :mod:`codegen.observer` (nu, nu_fil, rho,
+code has no global mutable state).  Symbols follow :mod:`platoon_smo.codegen.observer` (nu, nu_fil, rho,
 thresholds of `thm:threshold`, estimate of `thm:attack_est`).
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from designer.errors import ParameterError, SignalError
+from platoon_smo.common.errors import ParameterError, SignalError
 
 __all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS"]
 
@@ -228,7 +228,7 @@ class Observer:
         return res
 
     def get_internal(self) -> tuple[np.ndarray, np.ndarray]:
-        """(s, ev): the internal vectors (layout codegen.observer.Layout)."""
+        """(s, ev): the internal vectors (layout platoon_smo.codegen.observer.Layout)."""
         s, ev = np.zeros(self.ns), np.zeros(self.nev)
         self._check(self.lib.smo_get_internal(self._state, _ptr(s), _ptr(ev)), "smo_get_internal")
         return s, ev

@@ -6,7 +6,7 @@ import argparse
 import math
 import re
 
-from designer.errors import ParameterError
+from platoon_smo.common.errors import ParameterError
 
 __all__ = ["HELP", "add_arguments", "run", "parse_design", "BUNDLE_DIR", "SUMMARY_FILE"]
 
@@ -85,10 +85,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Write DIR/smo_bundle/ (the bundle) and DIR/codegen.json (its summary)."""
-    from designer.io import write_json
-    from designer.model import get_model
-    from designer.numeric import CHOSEN, numeric_design
-    from designer.params import load_params
+    from platoon_smo.common.io import write_json
+    from platoon_smo.designer.model import get_model
+    from platoon_smo.designer.numeric import CHOSEN, numeric_design
+    from platoon_smo.designer.params import load_params
 
     from .bundle import write_bundle
 

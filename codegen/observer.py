@@ -45,8 +45,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from designer.errors import ParameterError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.numeric import NumericDesign
 
 __all__ = ["Layout", "layout", "build_functions", "estimate_gain", "initial_guess_matrix",
            "THRESHOLD_MODES", "METHODS", "STEP_INPUTS", "STEP_OUTPUTS", "FUNCTION_NAMES"]
@@ -174,14 +174,14 @@ def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, di
 
 def initial_guess_matrix(nd: NumericDesign) -> np.ndarray:
     """C~^+ : the minimum-norm x~ that reproduces a measurement y~ - c~ (for ``smo_gen_guess``)."""
-    from designer.numeric import _f
+    from platoon_smo.designer.numeric import _f
 
     return np.linalg.pinv(_f(nd.model.C))
 
 
 def _c_tilde(nd: NumericDesign) -> np.ndarray:
-    from designer.model import parameter_values
-    from designer.numeric import _f
+    from platoon_smo.designer.model import parameter_values
+    from platoon_smo.designer.numeric import _f
     import sympy as sp
 
     return _f(sp.Matrix(nd.model.c).subs(parameter_values(nd.model, nd.params))).reshape(-1)

@@ -1,9 +1,9 @@
 """An independent numpy implementation of the observer step, to check the generated C against.
 
-Symbols as in :mod:`codegen.observer` (A11..A22, B1, B2, A22^s, A_f, A_nu, rho, nu, nu_fil, G).
+Symbols as in :mod:`platoon_smo.codegen.observer` (A11..A22, B1, B2, A22^s, A_f, A_nu, rho, nu, nu_fil, G).
 The equations are written again here from the NumericDesign matrices with plain numpy and
 ``if`` statements; nothing is taken from the CasADi graph.  Vector layouts (s, ev, par) are
-those of :class:`codegen.observer.Layout`, the only thing shared.
+those of :class:`platoon_smo.codegen.observer.Layout`, the only thing shared.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import math
 import numpy as np
 import scipy.linalg as sla
 
-from designer.errors import ParameterError, SignalError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ParameterError, SignalError
+from platoon_smo.designer.numeric import NumericDesign
 
 from .observer import METHODS, layout
 
@@ -47,7 +47,7 @@ class ReferenceObserver:
         self.Af = nd.A_f.copy()
         self.T = nd.T.copy()
         self.gain = self._gain()
-        from designer.model import parameter_values
+        from platoon_smo.designer.model import parameter_values
         import sympy as sp
         vals = parameter_values(nd.model, nd.params)
         C = np.array(sp.Matrix(nd.model.C).subs(vals).evalf(), dtype=float)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .errors import ModelError
+from platoon_smo.common.errors import ModelError
 
 __all__ = ["as_matrix"]
 

@@ -16,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     """Write DIR/design_space.json and DIR/design_space.md."""
     from .enumerate import enumerate_designs
-    from .io import atomic_write_text, write_json
+    from platoon_smo.common.io import atomic_write_text, write_json
     from .model import model_for
     from .params import load_params
     from .summary import design_space_json, design_space_markdown

@@ -20,7 +20,7 @@ import sympy as sp
 from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
 from .extended import ExtendedSystem, extend
 from .model import LinearModel, parameter_values
-from .progress import Progress
+from platoon_smo.common.progress import Progress
 from .transform import FAMILIES, Transformed, min_norm, selection_family
 
 __all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "evaluate_design",

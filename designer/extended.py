@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .errors import ModelError
+from platoon_smo.common.errors import ModelError
 from .model import LinearModel, filter_gain
 
 __all__ = ["ExtendedSystem", "extend", "permutation_matrix"]

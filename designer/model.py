@@ -31,7 +31,7 @@ from typing import Callable
 import sympy as sp
 
 from ._matrix import as_matrix
-from .errors import ModelError
+from platoon_smo.common.errors import ModelError
 
 __all__ = ["LinearModel", "Symbols", "SYM", "MODELS", "get_model", "cacc2", "cacc2_printed", "filter_gain",
            "parameter_values", "select_outputs", "model_for",
@@ -218,7 +218,7 @@ def parameter_values(model: LinearModel, params) -> dict[sp.Symbol, sp.Rational]
     Floats of the TOML file become Rationals through their decimal text (0.1 -> 1/10).
     """
     if params.p != model.p:
-        from .errors import ParameterError
+        from platoon_smo.common.errors import ParameterError
         raise ParameterError(f"model {model.name!r} has p = {model.p} outputs but the per-channel vectors "
                              f"of the parameter file have length {params.p}")
     vals = {SYM.tau_prev: params.exact("tau_prev"), SYM.tau: params.exact("tau"),

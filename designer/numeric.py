@@ -14,7 +14,7 @@ import numpy as np
 import sympy as sp
 
 from .enumerate import evaluate_member
-from .errors import AssumptionViolated
+from platoon_smo.common.errors import AssumptionViolated
 from .extended import ExtendedSystem, extend
 from .model import LinearModel, model_for, parameter_values
 from .params import Params
@@ -22,7 +22,7 @@ from .transform import Transformed, min_norm, selection_family
 
 __all__ = ["NumericDesign", "numeric_design", "CHOSEN"]
 
-#: the detector design of Sec. V, as derived by designer.enumerate.choose_design (tested)
+#: the detector design of Sec. V, as derived by platoon_smo.designer.enumerate.choose_design (tested)
 CHOSEN = ((2, 1, 3, 4), 3)
 
 

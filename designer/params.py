@@ -1,7 +1,7 @@
 """Parameters: Table 1 (`tab:param`) as a frozen, validated dataclass loaded from TOML.
 
 Every value is checked at construction.  A bad file raises
-:class:`~designer.errors.ParameterError` whose message names the key, the value
+:class:`~platoon_smo.common.errors.ParameterError` whose message names the key, the value
 found and what was expected; the CLI turns it into exit status 2.
 """
 
@@ -16,7 +16,7 @@ from types import MappingProxyType
 
 import sympy as sp
 
-from .errors import ParameterError
+from platoon_smo.common.errors import ParameterError
 
 __all__ = ["Params", "load_params", "default_params_path", "SCHEMA"]
 
@@ -38,7 +38,7 @@ OPTIONAL: dict[str, dict[str, str]] = {"": {"sensors": "strlist"}}
 
 def default_params_path() -> Path:
     """The Table 1 file shipped inside the package."""
-    return Path(str(resources.files("designer") / "data" / "table1.toml"))
+    return Path(str(resources.files("platoon_smo.designer") / "data" / "table1.toml"))
 
 
 def _where(table: str, key: str) -> str:

@@ -21,7 +21,7 @@ from typing import Iterator
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from .errors import ModelError
+from platoon_smo.common.errors import ModelError
 from .extended import ExtendedSystem
 
 __all__ = ["Transformed", "transform", "selection_family", "min_norm", "general_T", "FAMILIES"]

@@ -38,8 +38,8 @@ import numpy as np
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
-from designer.errors import ParameterError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.numeric import NumericDesign
 
 __all__ = ["ThresholdConstants", "threshold_constants", "abs_expm_integral", "e1_bound",
            "rho_condition", "max_valid_horizon", "ERRATA_IDS", "QUAD_EPSABS"]

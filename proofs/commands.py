@@ -15,8 +15,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Write DIR/claims.json, DIR/claims.md, and DIR/design_space.{json,md} with the family "general"."""
-    from designer.io import atomic_write_text, write_json
-    from designer.summary import design_space_json, design_space_markdown
+    from platoon_smo.common.io import atomic_write_text, write_json
+    from platoon_smo.designer.summary import design_space_json, design_space_markdown
 
     from .claims import Context
     from .verify import claims_markdown, general_family_decided, verify_document

@@ -11,9 +11,9 @@ import numpy as np
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from designer.assumptions import pinv
-from designer.errors import AssumptionViolated
-from designer.transform import Transformed
+from platoon_smo.designer.assumptions import pinv
+from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.designer.transform import Transformed
 
 __all__ = ["error_symbols", "equivalent_injection", "lyapunov_rate", "final_value_operator",
            "attack_estimate_chain", "threshold_recursion", "stealthy_second_derivative",

@@ -15,7 +15,7 @@ conditions split, for the rows "out" of V and "in" V:
   A^T P + P A - C^T Y^T - Y C + 2 alpha P < -eps I, K_in = P^-1 Y.
 
 The solver status is checked against :data:`ACCEPTED`, K is rounded to rationals, and the result
-is re-verified exactly at the parameter values with ``designer.assumptions.pair_poles`` and
+is re-verified exactly at the parameter values with ``platoon_smo.designer.assumptions.pair_poles`` and
 ``rank_check``.  Scope: the verdicts are exact at the (rational) parameter values of the params file.
 ``True`` comes with K; ``False`` only where it is proven (ass:rank when p < 1 + h: the matrix has p
 rows); everything else that the search does not find is ``None`` (undecided).
@@ -32,11 +32,11 @@ from itertools import combinations
 import numpy as np
 import sympy as sp
 
-from designer.assumptions import is_hurwitz_poly, pair_poles, rank_check, s
-from designer.errors import SolverFailed
-from designer.extended import ExtendedSystem, extend
-from designer.model import LinearModel, parameter_values
-from designer.transform import Transformed, min_norm, selection_family
+from platoon_smo.designer.assumptions import is_hurwitz_poly, pair_poles, rank_check, s
+from platoon_smo.common.errors import SolverFailed
+from platoon_smo.designer.extended import ExtendedSystem, extend
+from platoon_smo.designer.model import LinearModel, parameter_values
+from platoon_smo.designer.transform import Transformed, min_norm, selection_family
 
 __all__ = ["lmi_injection", "general_family", "search_design", "verify_K", "ACCEPTED", "MAX_DEN", "ALPHA"]
 

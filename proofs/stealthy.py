@@ -44,11 +44,11 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.signal import lsim
 from sympy.polys.matrices import DomainMatrix
 
-from designer.errors import ModelError, ParameterError, SignalError
-from designer.extended import ExtendedSystem, extend
-from designer.model import SYM, LinearModel, model_for, parameter_values
-from designer.numeric import CHOSEN
-from designer.params import Params, load_params
+from platoon_smo.common.errors import ModelError, ParameterError, SignalError
+from platoon_smo.designer.extended import ExtendedSystem, extend
+from platoon_smo.designer.model import SYM, LinearModel, model_for, parameter_values
+from platoon_smo.designer.numeric import CHOSEN
+from platoon_smo.designer.params import Params, load_params
 
 __all__ = ["StealthyClass", "stealthy_class", "stealthy_attack", "VARIANTS", "s"]
 

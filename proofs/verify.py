@@ -1,7 +1,7 @@
 """claims.json and claims.md: every verdict of the proofs layer as data and as a document to read.
 
-``verify_document(ctx)`` runs every claim module (:mod:`proofs.claims`), the general-T search
-(:mod:`proofs.general_T`) and the stealthy classes of every design, and returns the JSON document;
+``verify_document(ctx)`` runs every claim module (:mod:`platoon_smo.proofs.claims`), the general-T search
+(:mod:`platoon_smo.proofs.general_T`) and the stealthy classes of every design, and returns the JSON document;
 ``claims_markdown(doc)`` renders it for a human reader.  Both are deterministic.
 """
 
@@ -26,7 +26,7 @@ def general_family_decided(ctx: Context) -> dict:
     """ctx.general with ``ass:rank`` decided as `lem:equivalent` decides it (computed once, cached on ctx).
 
     ass:rank is decided in the basis-invariant final-value form (erratum ``ass:rank/basis``,
-    :func:`proofs.claims.equivalent.general_rank_decisions`): False where the T-free bound
+    :func:`platoon_smo.proofs.claims.equivalent.general_rank_decisions`): False where the T-free bound
     min(r_bar, r_P) < 1 + h, True only with an exact witness T that satisfies ass:polesF and has
     rank(-A21 L_F - F2) = 1 + h, None otherwise.  "all" is True only when that witness also passes
     ass:polesE, False when ass:rank is False, else None.

@@ -2,9 +2,9 @@
 
 import pytest
 
-from designer.enumerate import enumerate_designs
-from designer.model import cacc2, cacc2_no_accel
-from designer.params import load_params
+from platoon_smo.designer.enumerate import enumerate_designs
+from platoon_smo.designer.model import cacc2, cacc2_no_accel
+from platoon_smo.designer.params import load_params
 
 
 @pytest.fixture(scope="session")
@@ -27,11 +27,11 @@ def space_no_accel():
 
 @pytest.fixture(scope="session")
 def ctx(params, space):
-    """proofs.claims.Context on Table 1 reusing the session's design space (its general-T family and
+    """platoon_smo.proofs.claims.Context on Table 1 reusing the session's design space (its general-T family and
     other caches are then computed once for all proofs tests)."""
-    from designer.model import model_for
-    from proofs.claims import Context
-    from proofs.numbering import paper_text
+    from platoon_smo.designer.model import model_for
+    from platoon_smo.proofs.claims import Context
+    from platoon_smo.proofs.numbering import paper_text
 
     c = Context(params, model_for(params), paper_text())
     c.__dict__["space"] = space

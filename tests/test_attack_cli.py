@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from codegen.cli import main
+from platoon_smo.cli import main
 
 
 @pytest.fixture
@@ -69,7 +69,7 @@ def test_stealthy_resimulation_agrees_with_the_program(tmp_path, build_env):
     # model would give O(0.1..1) errors; chattering of nu leaves O(rho |A_nu| dt) = O(1e-3) ripple
     assert max(rs["model_error"]["max_abs_nu_fil_error"]) < 1e-2
     assert rs["model_error"]["max_abs_gap_error"] < 1e-2
-    from codegen.simulation.run import CSV_COLUMNS
+    from platoon_smo.simulation.run import CSV_COLUMNS
 
     header = (out / "attack_stealthy_resim.csv").read_text().splitlines()[0].split(",")
     assert header[:len(CSV_COLUMNS)] == list(CSV_COLUMNS)
@@ -79,12 +79,12 @@ def test_stealthy_resimulation_agrees_with_the_program(tmp_path, build_env):
 @pytest.mark.slow
 def test_quantifiable_optimum_stays_undetected_in_the_c_loop(build_env):
     # the program leaves 10 % of the threshold envelope for noise and sampling (threshold_fraction 0.9)
-    from proofs.bounds import threshold_constants
+    from platoon_smo.proofs.bounds import threshold_constants
 
-    from codegen.attack.envelope import threshold_envelope
-    from codegen.attack.program import ProgramSpec, solve_class
-    from codegen.attack.resim import resimulate, simulator
-    from designer.numeric import numeric_design
+    from platoon_smo.attack.envelope import threshold_envelope
+    from platoon_smo.attack.program import ProgramSpec, solve_class
+    from platoon_smo.attack.resim import resimulate, simulator
+    from platoon_smo.designer.numeric import numeric_design
 
     nd = numeric_design()
     cr = solve_class(nd, ProgramSpec("quantifiable", horizon=4.0, start=6.0), threshold_envelope(threshold_constants(nd)))

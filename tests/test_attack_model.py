@@ -1,4 +1,4 @@
-"""Tests of codegen.attack.model, .envelope and .signals: the linear sliding-EOI model the programs use."""
+"""Tests of platoon_smo.attack.model, .envelope and .signals: the linear sliding-EOI model the programs use."""
 
 from dataclasses import replace
 
@@ -7,11 +7,11 @@ import pytest
 import sympy as sp
 from numpy.testing import assert_allclose
 
-from codegen.attack.envelope import fixed_point, threshold_envelope
-from codegen.attack.model import CLASSES, build_model, discretise, generator
-from codegen.attack.signals import attack_on_grid, program_attack
-from designer.errors import ModelError, ParameterError
-from designer.numeric import numeric_design
+from platoon_smo.attack.envelope import fixed_point, threshold_envelope
+from platoon_smo.attack.model import CLASSES, build_model, discretise, generator
+from platoon_smo.attack.signals import attack_on_grid, program_attack
+from platoon_smo.common.errors import ModelError, ParameterError
+from platoon_smo.designer.numeric import numeric_design
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +41,8 @@ def test_constant_delta_u_gives_minus_d_on_nu_fil_1(nd):
 @pytest.mark.parametrize("delta", [[0.3, 0.0, 0.0, 0.0], [0.0, 0.4, 0.0, 0.0], [0.0, 0.0, -0.02, 0.0],
                                    [0.1, -0.2, 0.03, -0.1]])
 def test_steady_eoi_equals_minus_G_delta(nd, delta):
-    # thm:attack_est with erratum thm:attack_est/sign: nu_fil -> -G Delta, G from codegen.observer
-    from codegen.observer import estimate_gain
+    # thm:attack_est with erratum thm:attack_est/sign: nu_fil -> -G Delta, G from platoon_smo.codegen.observer
+    from platoon_smo.codegen.observer import estimate_gain
 
     _, info = estimate_gain(nd)
     m, X, W = _steady(nd, "quantifiable", delta)
@@ -70,12 +70,12 @@ def test_stealthy_eoi_vanishes_without_model_mismatch(nd):
 
 
 def test_stealthy_generator_matches_proofs_transfer(nd):
-    # proofs.stealthy derives Delta(s) = M(s) Delta_Y1(s) (variant "true"); ours: Delta_u = tau s^2 + s,
+    # platoon_smo.proofs.stealthy derives Delta(s) = M(s) Delta_Y1(s) (variant "true"); ours: Delta_u = tau s^2 + s,
     # Delta_gap = 1/s, Delta_v = Delta_a = 0 per unit Delta_Y1
-    from proofs.stealthy import s as S
-    from proofs.stealthy import stealthy_class
+    from platoon_smo.proofs.stealthy import s as S
+    from platoon_smo.proofs.stealthy import stealthy_class
 
-    from designer.model import parameter_values
+    from platoon_smo.designer.model import parameter_values
 
     sc = stealthy_class(nd.ext, "true")
     vals = parameter_values(nd.model, nd.params)
@@ -172,7 +172,7 @@ def test_envelope_hand_values():
 
 
 def test_envelope_of_chosen_design_is_below_rho(nd):
-    from proofs.bounds import threshold_constants
+    from platoon_smo.proofs.bounds import threshold_constants
 
     thr = threshold_envelope(threshold_constants(nd))
     assert np.all(thr > 0) and np.all(thr <= nd.rho)

@@ -1,4 +1,4 @@
-"""Tests of codegen.attack.program: the cvxpy/Clarabel programs against an independent condensed LP
+"""Tests of platoon_smo.attack.program: the cvxpy/Clarabel programs against an independent condensed LP
 solved by scipy.optimize.linprog (HiGHS), and every error path."""
 
 import numpy as np
@@ -6,12 +6,12 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import linprog
 
-import codegen.attack.program as prog
-from codegen.attack.envelope import threshold_envelope
-from codegen.attack.model import build_model, discretise
-from codegen.attack.program import AttackPrograms, ProgramSpec, attack_bounds, healthy_start, solve_class
-from designer.errors import ParameterError, SolverFailed
-from designer.numeric import numeric_design
+import platoon_smo.attack.program as prog
+from platoon_smo.attack.envelope import threshold_envelope
+from platoon_smo.attack.model import build_model, discretise
+from platoon_smo.attack.program import AttackPrograms, ProgramSpec, attack_bounds, healthy_start, solve_class
+from platoon_smo.common.errors import ParameterError, SolverFailed
+from platoon_smo.designer.numeric import numeric_design
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,7 @@ def nd():
 
 @pytest.fixture(scope="module")
 def thr(nd):
-    from proofs.bounds import threshold_constants
+    from platoon_smo.proofs.bounds import threshold_constants
 
     return threshold_envelope(threshold_constants(nd))
 

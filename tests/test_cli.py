@@ -6,12 +6,12 @@ import sys
 
 import pytest
 
-from codegen.cli import main
-from designer.params import default_params_path
+from platoon_smo.cli import main
+from platoon_smo.designer.params import default_params_path
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "codegen.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "platoon_smo.cli", *args], capture_output=True, text=True)
 
 
 @pytest.mark.slow
@@ -59,15 +59,18 @@ def test_every_data_file_of_the_packages_ships_in_the_wheel():
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
-    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    setup = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    data, dirs = setup["package-data"], setup["package-dir"]
     missing = []
-    for pkg in ("designer", "proofs", "codegen"):
-        for f in (root / pkg).rglob("*"):
+    for pkg, folder in dirs.items():
+        for f in (root / folder).rglob("*"):
             if f.is_dir() or f.suffix in (".py", ".pyc") or "__pycache__" in f.parts:
                 continue
-            rel = f.relative_to(root / pkg).as_posix()
-            if not any(fnmatch.fnmatch(rel, g) for g in data.get(pkg, [])):
-                missing.append(f"{pkg}/{rel}")
+            rel = f.relative_to(root / folder).as_posix()
+            owner = next((q for q, d in dirs.items() if q != pkg and q.startswith(pkg + ".")
+                          and f.is_relative_to(root / d)), None)
+            if owner is None and not any(fnmatch.fnmatch(rel, g) for g in data.get(pkg, [])):
+                missing.append(f"{folder}/{rel}")
     assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
 
 

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from codegen.bundle import default_config, default_transient
-from codegen.cli import main
-from codegen.commands import parse_design
-from codegen.observer import build_functions, estimate_gain, layout
-from codegen.reference import ReferenceObserver
-from designer.errors import ParameterError
-from designer.numeric import numeric_design
+from platoon_smo.codegen.bundle import default_config, default_transient
+from platoon_smo.cli import main
+from platoon_smo.codegen.commands import parse_design
+from platoon_smo.codegen.observer import build_functions, estimate_gain, layout
+from platoon_smo.codegen.reference import ReferenceObserver
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.numeric import numeric_design
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +77,7 @@ def test_estimate_gain_of_chosen_design(nd):
 
 
 def test_default_config_from_threshold_constants(nd):
-    from proofs.bounds import threshold_constants
+    from platoon_smo.proofs.bounds import threshold_constants
 
     tc = threshold_constants(nd)
     cfg = default_config(nd, "once")
@@ -94,7 +94,7 @@ def test_default_config_from_threshold_constants(nd):
 
 
 def test_once_margin_includes_one_sample_overshoot(nd):
-    from proofs.bounds import threshold_constants
+    from platoon_smo.proofs.bounds import threshold_constants
 
     tc = threshold_constants(nd)
     dt = 1e-3
@@ -131,7 +131,7 @@ def test_functions_have_named_inputs_and_outputs(nd):
 
 def _plant_run(nd, dt, T, d_u=0.0, d_y=np.zeros(4), t_att=1.0):
     """Noise-free closed loop (leader at constant speed) with constant attacks from t_att."""
-    from codegen.bundle import _numeric_model
+    from platoon_smo.codegen.bundle import _numeric_model
 
     prm = nd.params
     A, B, E, C, ct = _numeric_model(nd)

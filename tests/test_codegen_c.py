@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from codegen.binding import Observer
-from codegen.bundle import default_config, write_bundle
-from codegen.observer import layout
-from codegen.reference import ReferenceObserver
-from designer.errors import ParameterError, SignalError
-from designer.numeric import numeric_design
+from platoon_smo.codegen.binding import Observer
+from platoon_smo.codegen.bundle import default_config, write_bundle
+from platoon_smo.codegen.observer import layout
+from platoon_smo.codegen.reference import ReferenceObserver
+from platoon_smo.common.errors import ParameterError, SignalError
+from platoon_smo.designer.numeric import numeric_design
 
 pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
                                 reason="needs make and a C compiler")
@@ -341,7 +341,7 @@ def test_selftest_program_passes(bundles):
 @pytest.mark.parametrize("design", ["2134:0", "2314:2"])
 def test_other_designs_match_reference(design, tmp_path):
     """Any design for which the observer exists generates, builds and agrees with the reference."""
-    from codegen.commands import parse_design
+    from platoon_smo.codegen.commands import parse_design
 
     order, h = parse_design(design, 4)
     ndx = numeric_design(order, h)

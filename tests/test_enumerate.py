@@ -1,9 +1,9 @@
 """The design space: 120 designs, ordering invariance, the chosen design, a second model by hand."""
 
 
-from designer.enumerate import ASSUMPTIONS, choose_design, evaluate_design, ordering_classes
-from designer.model import cacc2, cacc2_printed
-from designer.summary import design_space_json, design_space_markdown
+from platoon_smo.designer.enumerate import ASSUMPTIONS, choose_design, evaluate_design, ordering_classes
+from platoon_smo.designer.model import cacc2, cacc2_printed
+from platoon_smo.designer.summary import design_space_json, design_space_markdown
 
 
 def test_120_designs(space):
@@ -115,9 +115,9 @@ def test_sensor_set_from_the_parameter_file(space_no_accel):
     # examples/no_accel.toml: model cacc2 with sensors [gap, rel_speed, v]; no code change needed
     from pathlib import Path
 
-    from designer.enumerate import enumerate_designs
-    from designer.model import model_for
-    from designer.params import load_params
+    from platoon_smo.designer.enumerate import enumerate_designs
+    from platoon_smo.designer.model import model_for
+    from platoon_smo.designer.params import load_params
 
     params = load_params(Path(__file__).parent.parent / "examples" / "no_accel.toml")
     model = model_for(params)

@@ -3,10 +3,10 @@
 import pytest
 import sympy as sp
 
-from designer.errors import ModelError
-from designer.extended import extend, permutation_matrix
-from designer.model import cacc2, filter_gain
-from designer.transform import general_T, min_norm, selection_family, transform
+from platoon_smo.common.errors import ModelError
+from platoon_smo.designer.extended import extend, permutation_matrix
+from platoon_smo.designer.model import cacc2, filter_gain
+from platoon_smo.designer.transform import general_T, min_norm, selection_family, transform
 
 
 def test_permutation_matrix_rows():

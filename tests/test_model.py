@@ -3,8 +3,8 @@
 import pytest
 import sympy as sp
 
-from designer.errors import ModelError
-from designer.model import SYM, LinearModel, cacc2, cacc2_no_accel, cacc2_printed, get_model, parameter_values
+from platoon_smo.common.errors import ModelError
+from platoon_smo.designer.model import SYM, LinearModel, cacc2, cacc2_no_accel, cacc2_printed, get_model, parameter_values
 
 t = sp.Symbol("t")
 

@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from designer.errors import ParameterError
-from designer.params import default_params_path, load_params
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.params import default_params_path, load_params
 
 BASE = default_params_path().read_text()
 
@@ -101,8 +101,8 @@ def test_bad_sensor_list(tmp_path, value, match):
 
 
 def test_unknown_sensor_is_a_model_error(tmp_path):
-    from designer.errors import ModelError
-    from designer.model import model_for
+    from platoon_smo.common.errors import ModelError
+    from platoon_smo.designer.model import model_for
 
     p = load_params(write(tmp_path, replace('model = "cacc2"', 'model = "cacc2"\nsensors = ["gap", "lidar"]')))
     with pytest.raises(ModelError, match=r"sensors must be distinct outputs of model 'cacc2'"):

@@ -1,12 +1,12 @@
-"""Tests of proofs.bounds: the corrected healthy bounds of prop:err_bounds and thm:threshold's constants."""
+"""Tests of platoon_smo.proofs.bounds: the corrected healthy bounds of prop:err_bounds and thm:threshold's constants."""
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from designer.errors import ParameterError
-from designer.numeric import numeric_design
-from proofs.bounds import abs_expm_integral, e1_bound, max_valid_horizon, threshold_constants
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.numeric import numeric_design
+from platoon_smo.proofs.bounds import abs_expm_integral, e1_bound, max_valid_horizon, threshold_constants
 
 
 @pytest.fixture(scope="module")

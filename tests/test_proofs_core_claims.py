@@ -1,7 +1,7 @@
-"""proofs.derive, prop:err_bounds, thm:threshold, lem:attack_est and proofs.general_T, re-derived independently.
+"""platoon_smo.proofs.derive, prop:err_bounds, thm:threshold, lem:attack_est and platoon_smo.proofs.general_T, re-derived independently.
 
-Textbook cases use small stand-ins of designer.transform.Transformed (types.SimpleNamespace with the
-attributes proofs.derive reads: A11 .. F2, n1, ext.p, ext.h, ext.H, ext.D) whose answers are written
+Textbook cases use small stand-ins of platoon_smo.designer.transform.Transformed (types.SimpleNamespace with the
+attributes platoon_smo.proofs.derive reads: A11 .. F2, n1, ext.p, ext.h, ext.H, ext.D) whose answers are written
 out by hand here.  The verdicts of the three claim modules are re-derived by other routes (numpy,
 scipy.integrate.solve_ivp, scipy.linalg.expm, sympy dsolve) and, where the module computes the
 verdict from a fact, the fact source is monkeypatched to show the verdict flips.
@@ -16,15 +16,15 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm, orth
 
-from designer.errors import AssumptionViolated, SolverFailed
-from designer.extended import extend
-from designer.model import parameter_values
-from designer.summary import design_space_json
-from proofs.bounds import max_valid_horizon, threshold_constants
-from proofs.claims import attack_est_lemma, err_bounds, threshold
-from proofs.derive import (equivalent_injection, final_value_operator, lyapunov_rate, reachability_rate,
+from platoon_smo.common.errors import AssumptionViolated, SolverFailed
+from platoon_smo.designer.extended import extend
+from platoon_smo.designer.model import parameter_values
+from platoon_smo.designer.summary import design_space_json
+from platoon_smo.proofs.bounds import max_valid_horizon, threshold_constants
+from platoon_smo.proofs.claims import attack_est_lemma, err_bounds, threshold
+from platoon_smo.proofs.derive import (equivalent_injection, final_value_operator, lyapunov_rate, reachability_rate,
                            stealthy_second_derivative, threshold_recursion)
-from proofs.general_T import ALPHA, lmi_injection, verify_K
+from platoon_smo.proofs.general_T import ALPHA, lmi_injection, verify_K
 
 #: solve_ivp tolerances of the numeric integrations (rtol, atol)
 IVP_RTOL, IVP_ATOL = 1e-10, 1e-12
@@ -34,7 +34,7 @@ DET_TOL = 1e-9
 CTRB_RCOND = 1e-9
 #: a pole counts as stable when its real part is below -STAB_TOL
 STAB_TOL = 1e-9
-#: numeric poles vs the exact pole list of proofs.general_T (observed worst 7e-15 on Table 1)
+#: numeric poles vs the exact pole list of platoon_smo.proofs.general_T (observed worst 7e-15 on Table 1)
 POLE_MATCH_TOL = 1e-8
 #: Euler simulation of lem:attack_est (dt = 1e-4 s, 8 s) vs the exact final value
 SIM_TOL = 1e-2
@@ -459,7 +459,7 @@ def test_attack_est_lemma_verdict_flips_with_the_derivation(ctx, monkeypatch):
     assert c["verdict"] == "holds-with-conditions"
 
 
-# --------------------------------------------------------------------------- proofs.general_T
+# --------------------------------------------------------------------------- platoon_smo.proofs.general_T
 def test_lmi_injection_double_integrator_decay_alpha():
     A, C = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[1.0, 0.0]])
     K = lmi_injection(A, C)
@@ -509,7 +509,7 @@ def _ctrb_poles(A, B):
 
 
 def _numeric_blocks(ext, vals, S):
-    """Blocks of eq. (SMO_system) for T = [S; C_e] in floats (independent of designer.transform)."""
+    """Blocks of eq. (SMO_system) for T = [S; C_e] in floats (independent of platoon_smo.designer.transform)."""
     f = lambda M: np.array(sp.Matrix(M).subs(vals).evalf(), dtype=float)  # noqa: E731
     A, E, F, C = f(ext.A_e), f(ext.E_e), f(ext.F_e), f(ext.C_e)
     names = list(ext.state_names)
@@ -538,7 +538,7 @@ def test_general_family_K_gives_stable_poles_numerically(ctx):
         for pair in ("E", "F"):
             poles = _ctrb_poles(A, b[f"{pair}1"] - K @ b[f"{pair}2"])
             assert np.all(poles.real < -STAB_TOL), ((order, h), pair, poles)
-        # cross-check the exact pole list of (A11 - K A21, E1 - K E2) recorded by proofs.general_T
+        # cross-check the exact pole list of (A11 - K A21, E1 - K E2) recorded by platoon_smo.proofs.general_T
         pe = np.sort_complex(_ctrb_poles(A, b["E1"] - K @ b["E2"]))
         exact = np.sort_complex(np.array([complex(sp.N(sp.sympify(p))) for p in e["poles"]]))
         assert len(pe) == len(exact) and np.allclose(pe, exact, atol=POLE_MATCH_TOL), ((order, h), pe, exact)

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from designer.extended import extend, permutation_matrix
-from designer.model import parameter_values
-from designer.transform import min_norm, selection_family
-from proofs.claims import design, equivalent, obsdesign
-from proofs.bounds import threshold_constants
-from proofs.claims._base import VERDICTS
-from proofs.verify import general_family_decided
+from platoon_smo.designer.extended import extend, permutation_matrix
+from platoon_smo.designer.model import parameter_values
+from platoon_smo.designer.transform import min_norm, selection_family
+from platoon_smo.proofs.claims import design, equivalent, obsdesign
+from platoon_smo.proofs.bounds import threshold_constants
+from platoon_smo.proofs.claims._base import VERDICTS
+from platoon_smo.proofs.verify import general_family_decided
 
 
 @pytest.fixture(scope="module")
@@ -344,7 +344,7 @@ def test_obsdesign_general_polesE_count_rederived_numerically(results, ctx, para
 
 
 def test_obsdesign_threshold_precondition_is_computed(results, ctx):
-    # prop:err_bounds: the healthy bounds hold on 7 s, not on 7.5 s nor on t_end (proofs.bounds directly)
+    # prop:err_bounds: the healthy bounds hold on 7 s, not on 7.5 s nor on t_end (platoon_smo.proofs.bounds directly)
     pre = {p["name"]: p for p in results["thm:obsdesign"][0]["preconditions"]}
     thr = next(p for n, p in pre.items() if n.startswith("the threshold exists"))
     assert threshold_constants(ctx.nd, 7.0).valid and not threshold_constants(ctx.nd, 7.5).valid
@@ -402,7 +402,7 @@ def test_rederive_choice_rule_on_hand_made_designs():
 
 
 def test_design_rederived_choice_agrees_with_designer(space, results):
-    from designer.enumerate import choose_design
+    from platoon_smo.designer.enumerate import choose_design
 
     ev = results["sec:design"][0]["evidence"]
     c = choose_design(space.designs)

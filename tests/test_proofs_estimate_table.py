@@ -1,4 +1,4 @@
-"""Tests of the claim modules thm:attack_est (proofs.claims.attack_est) and tab:param (proofs.claims.table1).
+"""Tests of the claim modules thm:attack_est (platoon_smo.proofs.claims.attack_est) and tab:param (platoon_smo.proofs.claims.table1).
 
 Each verdict and erratum is re-derived here by an independent route (numpy/scipy instead of the sympy
 final-value operator, plain arithmetic on the parsed table, regular expressions on the LaTeX source).
@@ -13,9 +13,9 @@ import sympy as sp
 from numpy.testing import assert_allclose
 from scipy.linalg import expm
 
-from designer.errors import AssumptionViolated
-from proofs.claims import attack_est, table1
-from proofs.derive import final_value_operator, simulate_error_system
+from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.proofs.claims import attack_est, table1
+from platoon_smo.proofs.derive import final_value_operator, simulate_error_system
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +83,7 @@ def test_attack_est_verdict_and_errata_ids(est):
 
 
 def test_attack_est_sign_chain_rederived_numerically(ctx):
-    # independent of proofs.derive: e1(oo) = -lim int_0^T e^{A11 s} ds F1 Delta (Van Loan, T large; the F1
+    # independent of platoon_smo.proofs.derive: e1(oo) = -lim int_0^T e^{A11 s} ds F1 Delta (Van Loan, T large; the F1
     # direction is the stable a_(i-1) mode), nu_eq = -A21 e1 + F2 Delta (corrected lem:attack_est),
     # G = A21 pinv(A11) F1 - F2 with numpy's pseudo-inverse
     nd = ctx.nd

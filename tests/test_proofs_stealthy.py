@@ -1,4 +1,4 @@
-"""Tests of proofs.stealthy: the derived generator of stealthy attacks (def:stealthy, thm:undetectable)."""
+"""Tests of platoon_smo.proofs.stealthy: the derived generator of stealthy attacks (def:stealthy, thm:undetectable)."""
 
 import numpy as np
 import pytest
@@ -6,11 +6,11 @@ import sympy as sp
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from designer.errors import ParameterError, SignalError
-from designer.extended import extend
-from designer.model import SYM, cacc2, cacc2_printed
-from designer.params import load_params
-from proofs.stealthy import s, stealthy_attack, stealthy_class
+from platoon_smo.common.errors import ParameterError, SignalError
+from platoon_smo.designer.extended import extend
+from platoon_smo.designer.model import SYM, cacc2, cacc2_printed
+from platoon_smo.designer.params import load_params
+from platoon_smo.proofs.stealthy import s, stealthy_attack, stealthy_class
 
 
 def _ramp(t, a=1.0, T=2.0):

@@ -1,19 +1,19 @@
-"""Tests of lem:undetectable and thm:undetectable (proofs.claims.undetectable_lemma, proofs.claims.undetectable)."""
+"""Tests of lem:undetectable and thm:undetectable (platoon_smo.proofs.claims.undetectable_lemma, platoon_smo.proofs.claims.undetectable)."""
 
 from itertools import permutations
 
 import pytest
 import sympy as sp
 
-from designer.enumerate import DesignSpace, choose_design, evaluate_design
-from designer.extended import extend
-from designer.model import SYM, LinearModel, cacc2, cacc2_printed, filter_gain, parameter_values
-from designer.params import load_params
-from proofs.claims._base import Context
-from proofs.claims import undetectable as U
-from proofs.claims import undetectable_lemma as L
-from proofs.numbering import paper_text
-from proofs.stealthy import s, stealthy_class
+from platoon_smo.designer.enumerate import DesignSpace, choose_design, evaluate_design
+from platoon_smo.designer.extended import extend
+from platoon_smo.designer.model import SYM, LinearModel, cacc2, cacc2_printed, filter_gain, parameter_values
+from platoon_smo.designer.params import load_params
+from platoon_smo.proofs.claims._base import Context
+from platoon_smo.proofs.claims import undetectable as U
+from platoon_smo.proofs.claims import undetectable_lemma as L
+from platoon_smo.proofs.numbering import paper_text
+from platoon_smo.proofs.stealthy import s, stealthy_class
 
 CHOSEN = ((2, 1, 3, 4), 3)
 #: a handful of designs, one per h, plus the chosen one and two that fail ass:polesE in both families

@@ -1,4 +1,4 @@
-"""proofs.verify (claims.json/md), the verify subcommand, and `platoon-smo report` end to end."""
+"""platoon_smo.proofs.verify (claims.json/md), the verify subcommand, and `platoon-smo report` end to end."""
 
 import json
 import re
@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from codegen.cli import COMMANDS, main
-from designer.params import default_params_path
-from proofs.claims import MODULES, VERDICTS
-from proofs.numbering import numbering
-from proofs.verify import claims_markdown, verify_document
+from platoon_smo.cli import COMMANDS, main
+from platoon_smo.designer.params import default_params_path
+from platoon_smo.proofs.claims import MODULES, VERDICTS
+from platoon_smo.proofs.numbering import numbering
+from platoon_smo.proofs.verify import claims_markdown, verify_document
 
 REPORTS = Path(__file__).resolve().parent.parent / "reports"
 
@@ -61,8 +61,8 @@ def test_errata_are_complete_records_with_unique_ids(doc):
 
 def test_every_erratum_the_code_relies_on_is_reported(doc):
     """The layers above cite errata by id; each must exist in claims.json."""
-    from codegen.bundle import ERRATA
-    from proofs.bounds import ERRATA_IDS
+    from platoon_smo.codegen.bundle import ERRATA
+    from platoon_smo.proofs.bounds import ERRATA_IDS
 
     ids = {e["id"] for e in doc["errata"]}
     missing = (set(ERRATA) | set(ERRATA_IDS)) - ids

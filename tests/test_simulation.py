@@ -1,4 +1,4 @@
-"""codegen.simulation building blocks: plant, noise, signals, the compiled loop against the numpy loop.
+"""platoon_smo.simulation building blocks: plant, noise, signals, the compiled loop against the numpy loop.
 
 Tolerances are stated where used.  The compiled loop and the numpy loop run the same operations in
 double precision (the observer step agrees to 1e-12 by tests/test_codegen_c.py; the plant and the
@@ -14,16 +14,16 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.signal import cont2discrete
 
-from designer.errors import ParameterError, SignalError
-from designer.numeric import numeric_design
-from codegen.simulation.driver import build_driver
-from codegen.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
-from codegen.simulation.noise import noise_block, seed_key
-from codegen.simulation.plant import build_platoon, car_matrices
-from codegen.simulation.scenarios import (SimContext, attack_goal_signs, eoi_gain, sine_response_peak,
+from platoon_smo.common.errors import ParameterError, SignalError
+from platoon_smo.designer.numeric import numeric_design
+from platoon_smo.simulation.driver import build_driver
+from platoon_smo.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
+from platoon_smo.simulation.noise import noise_block, seed_key
+from platoon_smo.simulation.plant import build_platoon, car_matrices
+from platoon_smo.simulation.scenarios import (SimContext, attack_goal_signs, eoi_gain, sine_response_peak,
                                           _equivalent_system)
-from codegen.simulation.checks import estimate_bound
-from codegen.simulation.signals import filtered_ramp, sinusoid, step
+from platoon_smo.simulation.checks import estimate_bound
+from platoon_smo.simulation.signals import filtered_ramp, sinusoid, step
 
 needs_cc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 

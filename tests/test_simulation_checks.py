@@ -1,4 +1,4 @@
-"""The closed-loop check functions of codegen.simulation.checks on synthetic records with known answers.
+"""The closed-loop check functions of platoon_smo.simulation.checks on synthetic records with known answers.
 
 Every check is fed data that must pass, data that must fail, and (estimate claims) data the
 `thm:attack_est` bound cannot decide; no simulation is run here (fast, no compiler).
@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codegen.simulation.checks import (CRASH_SPEED_SPLIT, DECIDE_FACTOR, LITTLE_EFFECT_GAP, STEALTH_ATOL,
+from platoon_smo.simulation.checks import (CRASH_SPEED_SPLIT, DECIDE_FACTOR, LITTLE_EFFECT_GAP, STEALTH_ATOL,
                                        WINDOW, _crash_check, bound_matrix, check_scenario, detection_check,
                                        estimate_bound, estimate_check, little_effect_check,
                                        stealthy_equality_check)
-from codegen.simulation.loop import LoopResult
-from codegen.simulation.run import _errata, all_pass
+from platoon_smo.simulation.loop import LoopResult
+from platoon_smo.simulation.run import _errata, all_pass
 
 DT = 0.01
 K = 2001  # 20 s
@@ -241,7 +241,7 @@ def test_all_pass_is_three_valued():
 def test_bound_of_table1_cannot_judge_delta_u(params):
     # bound = |M| eta_bar; with Table I the Delta u bound is eta_bar's first entry, the size of the
     # Sec. VI Delta u attacks (~1): the finding recorded as sim:<scenario>/attack_est_bound_resolution
-    from designer.numeric import numeric_design
+    from platoon_smo.designer.numeric import numeric_design
 
     nd = numeric_design(params=params)
     b = estimate_bound(nd)
@@ -252,7 +252,7 @@ def test_bound_of_table1_cannot_judge_delta_u(params):
 def test_check_scenario_nonstealthy_undecidable_path_and_errata(params):
     """The chosen design with synthetic records: Delta(3), Delta(4) at half the bound are undecidable, so
     the check is null (not a pass), all_pass is null, and both findings are recorded."""
-    from designer.numeric import numeric_design
+    from platoon_smo.designer.numeric import numeric_design
 
     nd = numeric_design(params=params)
     bound = estimate_bound(nd)

@@ -1,6 +1,6 @@
 """Sec. VI end to end: the four scenarios at Table 1 (dt = 1e-4 s, 60 s), checked against the paper.
 
-Each check is computed by codegen.simulation.checks from the simulated signals (margins in the JSON);
+Each check is computed by platoon_smo.simulation.checks from the simulated signals (margins in the JSON);
 a failure here is a finding about the paper (or a bug), never a tolerance to widen.
 """
 
@@ -12,9 +12,9 @@ import shutil
 import numpy as np
 import pytest
 
-from codegen.cli import main
-from codegen.simulation.run import CSV_COLUMNS, simulate
-from codegen.simulation.scenarios import SCENARIOS
+from platoon_smo.cli import main
+from platoon_smo.simulation.run import CSV_COLUMNS, simulate
+from platoon_smo.simulation.scenarios import SCENARIOS
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
@@ -65,7 +65,7 @@ def test_stealthy_data_equal_imitated_world(full):
     assert np.max(np.abs(res.y_meas - ref.y_meas)) <= 1e-9
     # the imitated world does not crash, the real one does
     assert ref.first_crash[0] < 0 and res.first_crash[0] > 0
-    # construction against proofs.stealthy's generator: Delta u differs by the half-sample offset of the
+    # construction against platoon_smo.proofs.stealthy's generator: Delta u differs by the half-sample offset of the
     # held input (|d/dt Delta u| dt / 2 <= 1 m/s^3 * 0.5e-4 s), Delta gap by the O(dt^2) midpoint error
     cmp_ = o["stealthy"].summary["attack"]["proofs_stealthy"]
     assert cmp_["max_abs_diff_delta_u"] <= 5e-5

@@ -1,15 +1,15 @@
 """One module per formal claim of the paper, in the order the paper states them.
 
 Each module exposes ``LABEL`` (the LaTeX label) and ``check(ctx) -> (claim, errata)``, where
-``claim`` is built by :func:`proofs.claims._base.claim` and ``errata`` is a list built by
-:func:`proofs.claims._base.erratum`.  :func:`check_all` runs them all.
+``claim`` is built by :func:`platoon_smo.proofs.claims._base.claim` and ``errata`` is a list built by
+:func:`platoon_smo.proofs.claims._base.erratum`.  :func:`check_all` runs them all.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from designer.progress import Progress
+from platoon_smo.common.progress import Progress
 
 from ._base import VERDICTS, Context
 

@@ -8,9 +8,9 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from designer.errors import ModelError
-from designer.model import LinearModel, model_for, parameter_values
-from designer.params import Params, load_params
+from platoon_smo.common.errors import ModelError
+from platoon_smo.designer.model import LinearModel, model_for, parameter_values
+from platoon_smo.designer.params import Params, load_params
 
 from ..numbering import numbering, paper_text
 
@@ -63,13 +63,13 @@ class Context:
 
     @cached_property
     def space(self):
-        """designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families)."""
-        from designer.enumerate import enumerate_designs
+        """platoon_smo.designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families)."""
+        from platoon_smo.designer.enumerate import enumerate_designs
         return enumerate_designs(self.model, self.params, progress=self.progress)
 
     @cached_property
     def general(self) -> dict:
-        """The general-T family {(order, h): {...}} (proofs.general_T)."""
+        """The general-T family {(order, h): {...}} (platoon_smo.proofs.general_T)."""
         from ..general_T import general_family
         g = general_family(self.model, self.params)
         for d in self.space.designs:  # selection and min_norm members are members of the general family
@@ -81,7 +81,7 @@ class Context:
                                                            if d.family_verdict(f)[a]][0]
             if e["all"] is not True and any(d.family_verdict(f)["all"] for f in ("selection", "min_norm")):
                 # one T of that family satisfies all three (generic over the parameters); "K" and "base"
-                # keep describing the LMI T of proofs.general_T, which may be another T
+                # keep describing the LMI T of platoon_smo.proofs.general_T, which may be another T
                 f = next(f for f in ("selection", "min_norm") if d.family_verdict(f)["all"])
                 e["all"] = True
                 e["all_witness"] = {"family": f, "S": d.witness(f)["all"]}
@@ -89,7 +89,7 @@ class Context:
 
     @cached_property
     def chosen(self):
-        """The chosen design (designer.enumerate.choose_design)."""
+        """The chosen design (platoon_smo.designer.enumerate.choose_design)."""
         if self.space.chosen is None:
             raise ModelError("no design satisfies ass:polesE, ass:polesF and ass:rank for one T")
         return self.space.chosen
@@ -97,13 +97,13 @@ class Context:
     @cached_property
     def nd(self):
         """NumericDesign of the chosen design (selection family witness)."""
-        from designer.numeric import numeric_design
+        from platoon_smo.designer.numeric import numeric_design
         c = self.chosen
         return numeric_design(c.order, c.h, self.params, self.model)
 
     @cached_property
     def tc(self):
-        """proofs.bounds.ThresholdConstants of the chosen design at the default horizon."""
+        """platoon_smo.proofs.bounds.ThresholdConstants of the chosen design at the default horizon."""
         from ..bounds import threshold_constants
         return threshold_constants(self.nd)
 

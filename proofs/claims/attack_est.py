@@ -2,7 +2,7 @@
 
 Paper symbols: A11, A21, E1, E2, F1, F2 of eq. (SMO_system); nu_fil of eq. (EOI); Delta = [Delta u;
 Delta y_2]; G = A21 A11^+ F1 - F2 (the matrix of ass:rank); L_B = lim_{s->0} (sI - A11)^{-1} B
-(proofs.derive.final_value_operator); W_y = lim_{t->oo} A21 e^{A11 t} (free response seen by the EOI).
+(platoon_smo.proofs.derive.final_value_operator); W_y = lim_{t->oo} A21 e^{A11 t} (free response seen by the EOI).
 
 Printed (statement and proof):  e1 -> -A11^+ (|E1| [-eta_bar, eta_bar] + F1 Delta),
 nu_fil -> G Delta + (A21 A11^+ |E1| + |E2|) [-eta_bar, eta_bar],  and  G^+ nu_fil - Delta -> the eta box.
@@ -19,9 +19,9 @@ import sympy as sp
 from scipy.linalg import expm
 from sympy.polys.matrices import DomainMatrix
 
-from designer.assumptions import is_hurwitz_poly, pinv
-from designer.errors import AssumptionViolated
-from designer.transform import Transformed, min_norm, selection_family
+from platoon_smo.designer.assumptions import is_hurwitz_poly, pinv
+from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.designer.transform import Transformed, min_norm, selection_family
 
 from ..derive import attack_estimate_chain, s, simulate_error_system
 from ._base import Context, claim, erratum, fmt, num

@@ -20,8 +20,8 @@ import re
 import sympy as sp
 from sympy.parsing.sympy_parser import parse_expr, standard_transformations
 
-from designer.enumerate import ordering_classes
-from designer.extended import permutation_matrix
+from platoon_smo.designer.enumerate import ordering_classes
+from platoon_smo.designer.extended import permutation_matrix
 
 from ._base import Context, claim, erratum, fmt
 from .obsdesign import output_names
@@ -89,7 +89,7 @@ def admissible_by_family(ctx: Context) -> dict[str, list]:
     """Designs with ass:polesE, ass:polesF and ass:rank for one and the same T, per family.
 
     General family: ass:rank in the basis-invariant final-value form (erratum ass:rank/basis), as decided by
-    proofs.claims.equivalent.general_rank_decisions.
+    platoon_smo.proofs.claims.equivalent.general_rank_decisions.
     """
     from .equivalent import general_rank_decisions
 
@@ -108,7 +108,7 @@ def rederive_choice(designs) -> object | None:
     """Sec. V's rule from the member verdicts: some selection or min_norm T with ass:polesE, ass:polesF and ass:rank
     (each verdict True), then the largest h, then the smallest order.  None if no design is admissible.
 
-    Written out here (not designer.enumerate.choose_design), so comparing it with ctx.chosen is a check.
+    Written out here (not platoon_smo.designer.enumerate.choose_design), so comparing it with ctx.chosen is a check.
     """
     adm = [d for d in designs
            if any(m.polesE.verdict is True and m.polesF.verdict is True and m.rank.verdict is True
@@ -222,7 +222,7 @@ def check(ctx: Context):
         f"giving ${cnt['printed']}$ possible combinations (parsed: {cnt['parsed']} = {printed_val} for p = {p})",
         f"(p+1) p! = (p+1)! = {correct_val} combinations ({len(oc)} = 2^p distinct designs up to the order within "
         f"y1 and y2, which changes no verdict)",
-        f"designer.enumerate.enumerate_designs enumerates {len(space.designs)} designs"), erratum(
+        f"platoon_smo.designer.enumerate.enumerate_designs enumerates {len(space.designs)} designs"), erratum(
         "sec:design/T", "Sec. V, choice of the design and 'inherently satisfied'",
         "by lem:equivalent and thm:obsdesign, h = p - 1 with y1 = y~(2) makes ass:polesE, ass:polesF and ass:rank "
         "inherently satisfied",

@@ -39,10 +39,10 @@ import random
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from designer.assumptions import pair_poles, pinv
-from designer.errors import AssumptionViolated
-from designer.extended import ExtendedSystem
-from designer.transform import Transformed
+from platoon_smo.designer.assumptions import pair_poles, pinv
+from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.designer.extended import ExtendedSystem
+from platoon_smo.designer.transform import Transformed
 
 from ..derive import final_value_operator, s as _s
 
@@ -196,7 +196,7 @@ def _K_of(entry: dict) -> sp.Matrix:
 
 
 def _selection(ext):
-    from designer.transform import selection_family
+    from platoon_smo.designer.transform import selection_family
     return list(selection_family(ext))
 
 
@@ -206,9 +206,9 @@ def _design_key(d) -> dict:
 
 def _candidates(ctx: Context, d):
     """Witness candidates (source, T_0, K): ctx.general's T_K, then the selection and min_norm T with ass:polesF."""
-    from designer.transform import min_norm
+    from platoon_smo.designer.transform import min_norm
 
-    from designer.transform import selection_family
+    from platoon_smo.designer.transform import selection_family
 
     e = ctx.general[(tuple(d.order), d.h)]
     if e.get("K") is not None and e.get("base") is not None:
@@ -280,7 +280,7 @@ def _basis_counterexamples(ctx: Context, dec: dict) -> list[dict]:
         if r["verdict"] is not False or r["r_bar"] < r["required"] or cls in seen:
             continue
         seen.add(cls)  # one design per (set y1, h): the order within y1 and y2 is a relabelling
-        from designer.transform import selection_family
+        from platoon_smo.designer.transform import selection_family
 
         base = next(selection_family(d.ext))
         w = search_rank_witness(base, ctx.vals, r["required"])
@@ -388,7 +388,7 @@ def check(ctx: Context):
         "selection_family_condition": [[names[j - 1] for j in S] for S in sel_conds],
         "min_norm_family_condition": [[names[j - 1] for j in S] for S in mn_conds],
         "general_family": {
-            "form": "final-value G = -A21 L_F - F2 (proofs.derive.final_value_operator), for T with ass:polesF; "
+            "form": "final-value G = -A21 L_F - F2 (platoon_smo.proofs.derive.final_value_operator), for T with ass:polesF; "
                     "basis-invariant (erratum ass:rank/basis)",
             "rank_true": sum(1 for x in rows if x["r"]["verdict"] is True),
             "rank_false_by_r_bar": n_bar, "rank_false_by_r_P_only": n_P,

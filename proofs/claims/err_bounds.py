@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from designer.assumptions import pair_poles
+from platoon_smo.designer.assumptions import pair_poles
 
 from ..bounds import e1_bound, max_valid_horizon, threshold_constants
 from ..derive import reachability_rate
@@ -124,7 +124,7 @@ def check(ctx: Context):
         "zeta_dot_term": {"derived_de_y": str(list(rr["de_y"])), "matches_expected_form": rr["agree"],
                           "contains_dzeta": rr["has_dzeta"],
                           "note": "the reachability condition also needs rho > ... + |D| zeta1_dot_bar, absent "
-                                  "from the paper (like the paper, proofs.bounds takes dzeta_1/dt = 0)"},
+                                  "from the paper (like the paper, platoon_smo.proofs.bounds takes dzeta_1/dt = 0)"},
     }
     violated = {
         "A11 singular (the printed bound inverts A11)": det == 0,
@@ -143,7 +143,7 @@ def check(ctx: Context):
         verdict = "holds"
     summary = (("As printed the bounds fail: " + "; ".join(failures) + ". " if failures else
                 "The printed bounds hold at the chosen design. ")
-               + "Corrected forms (proofs.bounds) hold on a finite horizon; with Table 1 the "
+               + "Corrected forms (platoon_smo.proofs.bounds) hold on a finite horizon; with Table 1 the "
                f"healthy rho condition holds only for horizons < {num(horizon_ok)} s"
                + ("" if tc.rho_condition["holds"] else
                   " and the printed one (with |F2| Delta_bar) fails on the channels with margins "

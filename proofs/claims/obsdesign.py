@@ -9,7 +9,7 @@ in each family of T, over all (p+1) p! designs:
 
 * ``selection``: some T whose x1 is a subset of the extended state's coordinates (designer, exact);
 * ``min_norm``: the T with T^-1 = [null(C_e), C_e^+] (designer, exact);
-* ``general``: some admissible T at all (proofs.general_T via ctx.general, exact at the parameter values).
+* ``general``: some admissible T at all (platoon_smo.proofs.general_T via ctx.general, exact at the parameter values).
 
 The condition "ass:polesE iff S is a subset of y1" is re-derived from the space: every subset S of the
 outputs is tested against every design (:func:`inclusion_conditions`).
@@ -21,7 +21,7 @@ from itertools import combinations
 
 import sympy as sp
 
-from designer.assumptions import pair_poles
+from platoon_smo.designer.assumptions import pair_poles
 
 from ._base import Context, claim, erratum, fmt, num
 
@@ -69,7 +69,7 @@ def family_verdicts(ctx: Context, d) -> dict[str, bool | None]:
 
 def _reverify_general(ctx: Context, d) -> dict:
     """Exact re-check of ctx.general's T_K for ass:polesE: poles of (A11 - K A21, E1 - K E2) at the values."""
-    from designer.transform import min_norm, selection_family
+    from platoon_smo.designer.transform import min_norm, selection_family
 
     e = ctx.general[(tuple(d.order), d.h)]
     if e["base"]["family"] == "selection":
@@ -90,7 +90,7 @@ def threshold_precondition(ctx: Context) -> dict:
     The proof of `thm:obsdesign` takes "rho and A22^s can always be chosen" for granted; with the corrected e1
     bound (driven by |A12 D| zeta1_bar + |E1| eta_bar through a singular A11, so it grows with t) the
     sliding condition e2dot_under > 0 of `thm:threshold` holds only for horizons below
-    proofs.bounds.max_valid_horizon.  Computed on the chosen design at the params file's horizon t_end.
+    platoon_smo.proofs.bounds.max_valid_horizon.  Computed on the chosen design at the params file's horizon t_end.
     """
     from ..bounds import max_valid_horizon
 
@@ -105,7 +105,7 @@ def threshold_precondition(ctx: Context) -> dict:
                        f"{num(tc.e2dot_under)} at t_end = {tc.horizon} s, so sliding (and the threshold of "
                        f"thm:threshold) is guaranteed "
                        + ("over the whole horizon" if holds else
-                          f"only for horizons < {num(t_ok, 6)} s (proofs.bounds.max_valid_horizon)"))}
+                          f"only for horizons < {num(t_ok, 6)} s (platoon_smo.proofs.bounds.max_valid_horizon)"))}
 
 
 def _cond_text(conds, names) -> str:
@@ -148,7 +148,7 @@ def check(ctx: Context):
     # the chosen design under min_norm: poles of (A11, E1) (exact, generic) and at the parameter values
     c = ctx.chosen
     mn = c.members["min_norm"][0]
-    from designer.transform import min_norm
+    from platoon_smo.designer.transform import min_norm
     t_mn = min_norm(c.ext)
     pe_vals = pair_poles(sp.Matrix(t_mn.A11).xreplace(ctx.vals), sp.Matrix(t_mn.E1).xreplace(ctx.vals))
     sel_ok = [m for m in c.members["selection"] if m.polesE.verdict is True]

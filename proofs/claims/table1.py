@@ -20,8 +20,8 @@ from decimal import Decimal
 import numpy as np
 import sympy as sp
 
-from designer.model import cacc2, cacc2_printed
-from designer.params import SCHEMA
+from platoon_smo.designer.model import cacc2, cacc2_printed
+from platoon_smo.designer.params import SCHEMA
 
 from ._base import Context, claim, erratum, num
 

@@ -107,7 +107,7 @@ def check(ctx: Context):
         erratum("thm:threshold/t_bar", "thm:threshold (Theorem 1), t_bar",
                 "t_bar = 2 e2_bar0 / e2dot_bar",
                 "t_bar = 2 e2_bar0 / e2dot_under (the longest one-sided period the bounds allow); "
-                "proofs.bounds returns both (t_bar, t_bar_max)",
+                "platoon_smo.proofs.bounds returns both (t_bar, t_bar_max)",
                 f"rel_speed channel, chosen design: printed {num(tb)} s < admissible {num(tbm)} s; from "
                 f"nu_fil = 0 the printed (8) gives {num(from_zero_printed)} but {num(from_zero_reach)} is reachable"),
         erratum("thm:threshold/recursion", "thm:threshold (Theorem 1), eq. (threshold)",

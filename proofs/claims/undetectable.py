@@ -7,10 +7,10 @@ healthy world), w the free signal of a stealthy class, W(s) its Laplace transfor
 
 What is checked (item by item against statement 3 and the proof):
 
-* the generator, derived by :func:`proofs.stealthy.stealthy_class` ("nominal": tau_hat with eta held
+* the generator, derived by :func:`platoon_smo.proofs.stealthy.stealthy_class` ("nominal": tau_hat with eta held
   fixed, as printed; "true": tau_{i-1}), in our output convention and in the printed one
   (``cacc2_printed``);
-* the proof's double-derivative line (:func:`proofs.derive.stealthy_second_derivative`) and the
+* the proof's double-derivative line (:func:`platoon_smo.proofs.derive.stealthy_second_derivative`) and the
   explicit system the proof writes next (:func:`explicit_proof_rows`);
 * substitution (:func:`substitution_check`): for a concrete W(s), dx(t) is the exact inverse Laplace
   transform and is substituted into d(dx)/dt = A_e dx + F_e Delta, dx(0) = 0 and C_e dx = -H Delta_y1;
@@ -29,9 +29,9 @@ from math import ceil, factorial, log10
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from designer.extended import ExtendedSystem, extend
-from designer.model import SYM, cacc2_printed
-from designer.transform import Transformed, selection_family
+from platoon_smo.designer.extended import ExtendedSystem, extend
+from platoon_smo.designer.model import SYM, cacc2_printed
+from platoon_smo.designer.transform import Transformed, selection_family
 
 from ..derive import stealthy_second_derivative
 from ..stealthy import VARIANTS, StealthyClass, s, stealthy_class
@@ -282,7 +282,7 @@ def stealthy_classes(ctx: Context, variant: str = "true", general: dict | None =
     "free" (the free signals) and "same_class_as_theorem_design" (the generators span the same line in
     the (Delta_u, Delta y~) coordinates as the one of `thm:undetectable`'s design).  Order: (h, order).
     Every design is derived directly (about 3 s for all 120; no mapping between orderings needed).
-    ``general`` replaces ``ctx.general`` (e.g. proofs.verify.general_family_decided(ctx)).
+    ``general`` replaces ``ctx.general`` (e.g. platoon_smo.proofs.verify.general_family_decided(ctx)).
     """
     general = ctx.general if general is None else general
     designs = sorted(ctx.space.designs, key=lambda d: (d.h, tuple(d.order)))
@@ -350,7 +350,7 @@ def explicit_proof_rows(model=None) -> dict:
     dx1 = sp.Matrix(sp.symbols("dx1_1:6"))
     A21, A11 = sp.Matrix(tt.A21), sp.Matrix(tt.A11)
     fl, fr = r["first"]
-    # names of proofs.derive.error_symbols: Dy1_1 = Delta_y1, dDy1_1 = its derivative, ddDy1_1 = the second
+    # names of platoon_smo.proofs.derive.error_symbols: Dy1_1 = Delta_y1, dDy1_1 = its derivative, ddDy1_1 = the second
     ddy, d2, d3, d4, dx12 = sp.symbols("ddDy1_1 dDelta_2 dDelta_3 dDelta_4 dx1_2")
     sol = sp.solve(list(A21 * A11 * dx1 - r["derived"]) + [(fl - fr)[0]], [ddy, d2, d3, d4, dx12], dict=True)
     if len(sol) != 1:  # pragma: no cover - the identity is linear with a unique solution
@@ -626,7 +626,7 @@ def check(ctx: Context):
             "ssec:extended_sys/calH", "Sec. II-C (H = [calH; 0] of the extended system), used in lem:attack_est, "
             "lem:undetectable, thm:undetectable", "calH (never defined)",
             "calH = I_{p-h}: Delta y1 enters y_{i,1} = C_1 x~ + c_1 + Delta y1 + zeta_1 with unit gain, so H = D",
-            "the output equation of y_{i,1} in Sec. II-C has Delta y1 with coefficient 1; designer.extended "
+            "the output equation of y_{i,1} in Sec. II-C has Delta y1 with coefficient 1; platoon_smo.designer.extended "
             "builds H = D = [I_{p-h}; 0]"))
     if reach.get("found"):
         errata.append(erratum(

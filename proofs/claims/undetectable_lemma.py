@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from designer.extended import ExtendedSystem
+from platoon_smo.designer.extended import ExtendedSystem
 
 from .undetectable import plant_matrices, resolvent
 from ._base import Context, claim

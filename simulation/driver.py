@@ -1,6 +1,6 @@
 """The compiled closed loop: sim_driver.c linked with the generated observer bundle, called through ctypes.
 
-:func:`build_driver` writes the codegen bundle (:func:`codegen.bundle.write_bundle`) for the design, dt
+:func:`build_driver` writes the codegen bundle (:func:`platoon_smo.codegen.bundle.write_bundle`) for the design, dt
 and integration method, hashes its sources together with ``sim_driver.c`` and the compiler command,
 and builds ``libsimloop.so`` with gcc into ``<build_root>/<hash>/`` unless it is already there (content
 cache).  The default build root is ``build/simulation`` of the repository (gitignored) or
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from designer.errors import ModelError, SignalError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ModelError, SignalError
+from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import LoopInputs, LoopResult, observer_initial_state
 from .noise import seed_key
@@ -45,7 +45,7 @@ def default_build_root() -> Path:
     env = os.environ.get("PLATOON_SMO_BUILD")
     if env:
         return Path(env)
-    repo = Path(__file__).resolve().parents[2]
+    repo = Path(__file__).resolve().parents[1]
     if (repo / "pyproject.toml").is_file():
         return repo / "build" / "simulation"
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
@@ -72,7 +72,7 @@ class CompiledLoop:
         SignalError
             On bad inputs, or when the observer reports an error (the code and the sample are named).
         """
-        from codegen.observer import THRESHOLD_MODES
+        from platoon_smo.codegen.observer import THRESHOLD_MODES
 
         if abs(platoon.dt - self.dt) > 1e-15 * max(1.0, self.dt):
             raise SignalError(f"the platoon is discretised at dt = {platoon.dt!r} but the observer at {self.dt!r}")
@@ -151,7 +151,7 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
     ModelError
         If no C compiler is found or the build fails (the compiler's message is included).
     """
-    from codegen.bundle import write_bundle
+    from platoon_smo.codegen.bundle import write_bundle
 
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from designer.io import atomic_write_bytes
+from platoon_smo.common.io import atomic_write_bytes
 
 __all__ = ["write_figures", "FIGURE_FILES", "COLUMN_ORDER"]
 

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from designer.errors import ParameterError
-from designer.params import Params
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.params import Params
 
 __all__ = ["Platoon", "build_platoon", "car_matrices", "STATE_NAMES", "INPUT_NAMES"]
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from designer.errors import ParameterError
+from platoon_smo.common.errors import ParameterError
 
 __all__ = ["noise_block", "seed_key", "GOLDEN", "MASK64"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from designer.errors import SignalError
+from platoon_smo.common.errors import SignalError
 
 __all__ = ["step", "filtered_ramp", "sinusoid"]
 

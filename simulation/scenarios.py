@@ -35,8 +35,8 @@ from typing import Callable
 import numpy as np
 from scipy.linalg import expm
 
-from designer.errors import AssumptionViolated, ParameterError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import AssumptionViolated, ParameterError
+from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import LoopInputs, LoopResult
 from .plant import Platoon
@@ -118,7 +118,7 @@ def attack_goal_signs(nd: NumericDesign) -> np.ndarray:
 
 def eoi_gain(nd: NumericDesign) -> np.ndarray:
     """-G: the steady-state map Delta -> nu_fil (noiseless, Delta y1 = 0; erratum thm:attack_est/sign)."""
-    from codegen.observer import estimate_gain
+    from platoon_smo.codegen.observer import estimate_gain
 
     _, info = estimate_gain(nd)
     return -info["G"]
@@ -327,9 +327,9 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
 
 
 def _proofs_generator_check(params, nd, t, Y, y1, y1d, y1dd, delta_u, dy) -> dict:
-    """Compare the construction with proofs.stealthy's generator (layer below), if it is there."""
+    """Compare the construction with platoon_smo.proofs.stealthy's generator (layer below), if it is there."""
     try:
-        from proofs.stealthy import stealthy_attack
+        from platoon_smo.proofs.stealthy import stealthy_attack
     except ImportError:
         return {"proofs_stealthy": "not available; generator derived here (Delta u = tau_{i-1} y1'' + y1', "
                                    "Delta gap = int y1)"}
@@ -337,7 +337,7 @@ def _proofs_generator_check(params, nd, t, Y, y1, y1d, y1dd, delta_u, dy) -> dic
                           int_Delta_y1=Y)
     gy = np.asarray(gen["Delta_y"])
     return {"proofs_stealthy": {
-        "compared": "proofs.stealthy.stealthy_attack(variant='true') against the simulated construction",
+        "compared": "platoon_smo.proofs.stealthy.stealthy_attack(variant='true') against the simulated construction",
         "tau_used": gen.get("tau_used"),
         "max_abs_diff_delta_u": float(np.max(np.abs(np.asarray(gen["Delta_u"]) - delta_u))),
         "max_abs_diff_delta_y": [float(np.max(np.abs(gy[c] - dy[:, c]))) for c in range(gy.shape[0])],

@@ -13,7 +13,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from designer.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
+from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -21,12 +21,12 @@ DEFAULT_OUT = Path("reports")
 
 #: subcommand -> module providing HELP, add_arguments(parser), run(args)
 COMMANDS: dict[str, str] = {
-    "enumerate": "designer.commands",
-    "verify": "proofs.commands",
-    "codegen": "codegen.commands",
-    "simulate": "codegen.simulation.commands",
-    "attack": "codegen.attack.commands",
-    "report": "codegen.report",
+    "enumerate": "platoon_smo.designer.commands",
+    "verify": "platoon_smo.proofs.commands",
+    "codegen": "platoon_smo.codegen.commands",
+    "simulate": "platoon_smo.simulation.commands",
+    "attack": "platoon_smo.attack.commands",
+    "report": "platoon_smo.report",
 }
 
 

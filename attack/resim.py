@@ -2,13 +2,13 @@
 
 The program assumed ideal sliding, a noiseless observer and the threshold at its envelope; here the
 same attack (exact between program samples, :mod:`.signals`) is injected into the compiled loop of
-:mod:`codegen.simulation.driver` (true platoon, Ploeg controller, generated SMO with sgn, EOI and the
+:mod:`platoon_smo.simulation.driver` (true platoon, Ploeg controller, generated SMO with sgn, EOI and the
 event-based threshold of `thm:threshold`, seeded noise), and the verdict is measured: first alarm,
 crash time and relative speed, min gap, margin to the threshold.  A noiseless run of the same attack
 measures how well the program's linear model predicts the C observer's nu_fil.
 
 The paper's hand-crafted attack of each class (Sec. VI, as built by
-:func:`codegen.simulation.scenarios.build_scenario`) is run on the same window for the comparison.
+:func:`platoon_smo.simulation.scenarios.build_scenario`) is run on the same window for the comparison.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from designer.errors import ParameterError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.designer.numeric import NumericDesign
 
 from .program import ClassResult, Solution
 from .signals import attack_on_grid
@@ -31,8 +31,8 @@ class Resim:
     """One re-simulation: the attack applied at the simulation rate and the loop's result."""
 
     attack: np.ndarray  #: (K, 1+p) [Delta_u, Delta_y~(1..p)] at t = k dt
-    inputs: object  #: codegen.simulation.loop.LoopInputs of the noisy run
-    result: object  #: codegen.simulation.loop.LoopResult
+    inputs: object  #: platoon_smo.simulation.loop.LoopInputs of the noisy run
+    result: object  #: platoon_smo.simulation.loop.LoopResult
     metrics: dict
     noiseless: object | None = None  #: LoopResult of the same attack without noise
     model_error: dict | None = None  #: predicted vs simulated nu_fil (noiseless run)
@@ -51,8 +51,8 @@ class simulator:  # noqa: N801 - a small cache object, used like a function
     """The compiled loop for a design (built once; cached by the simulation layer on disk)."""
 
     def __init__(self, nd: NumericDesign, build_root=None):
-        from codegen.simulation.driver import build_driver
-        from codegen.simulation.plant import build_platoon
+        from platoon_smo.simulation.driver import build_driver
+        from platoon_smo.simulation.plant import build_platoon
 
         self.nd = nd
         self.drv = build_driver(nd, build_root=build_root)
@@ -65,7 +65,7 @@ class simulator:  # noqa: N801 - a small cache object, used like a function
 
     def inputs(self, delta_u: np.ndarray, delta_y: np.ndarray, noise: bool = True, seed: int | None = None):
         """LoopInputs for link 1 of the two-car platoon."""
-        from codegen.simulation.loop import LoopInputs
+        from platoon_smo.simulation.loop import LoopInputs
 
         P = self.nd.params
         K = delta_u.shape[0]
@@ -167,7 +167,7 @@ def resimulate(sim: simulator, cr: ClassResult, sol: Solution | None = None, see
 
 def handcrafted(sim: simulator, cls: str, t_on: float, t_end: float, t_transient: float | None = None) -> dict:
     """The paper's hand-crafted attack of class ``cls`` (issue 5's scenario) on [0, t_end], its metrics."""
-    from codegen.simulation.scenarios import SimContext, build_scenario
+    from platoon_smo.simulation.scenarios import SimContext, build_scenario
 
     P = sim.nd.params
     tt = float(sim.drv.bundle_summary["default_config"]["t_transient"] if t_transient is None else t_transient)

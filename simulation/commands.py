@@ -46,9 +46,9 @@ def run(args) -> int:
     ``errata_candidates``, and the status is 0 unless ``--strict`` (then 3).  Bad arguments raise
     ParameterError (exit 2).
     """
-    from designer.errors import ParameterError
-    from designer.numeric import numeric_design
-    from designer.params import load_params
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.designer.params import load_params
 
     from .figures import write_figures
     from .run import simulate

@@ -61,12 +61,12 @@ def program_csv(cr: ClassResult, sol) -> str:
 
 
 def resim_csv(rs, every: float | None = None) -> str:
-    """The re-simulation written by ``simulate``'s own writer (:func:`codegen.simulation.run.csv_text`):
+    """The re-simulation written by ``simulate``'s own writer (:func:`platoon_smo.simulation.run.csv_text`):
     same columns, decimation (one row every ``every`` s, default its CSV_EVERY) and number format."""
     from types import SimpleNamespace
 
-    from codegen.simulation.run import CSV_EVERY as SIM_EVERY
-    from codegen.simulation.run import csv_text
+    from platoon_smo.simulation.run import CSV_EVERY as SIM_EVERY
+    from platoon_smo.simulation.run import csv_text
 
     dt = rs.result.dt
     n = max(1, int(round((SIM_EVERY if every is None else every) / dt)))

@@ -2,14 +2,14 @@
 
 The program holds its decision w_k over [t_k, t_k + dt]; the attack generator dg/dt = Ag g + Bg w is
 linear, so g(t_k + s) = e^{Ag s} g_k + int_0^s e^{Ag r} dr Bg w_k exactly, and the injections
-[Delta_u; Delta_y~] = Ca g + Da w (:class:`codegen.attack.model.Generator`).
+[Delta_u; Delta_y~] = Ca g + Da w (:class:`platoon_smo.attack.model.Generator`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from designer.errors import ParameterError
+from platoon_smo.common.errors import ParameterError
 
 from .model import Discrete, zoh
 

@@ -1,7 +1,7 @@
 """The healthy steady envelope of the detection threshold of `thm:threshold`, fixed for the programs.
 
 Symbols: rho (sliding gain), A_nu (EOI gain, < 0), e2dot_bar / e2dot_under (upper / lower bounds on
-|de2/dt| while sliding, `prop:err_bounds` in the corrected form of :mod:`proofs.bounds`), t_bar =
+|de2/dt| while sliding, `prop:err_bounds` in the corrected form of :mod:`platoon_smo.proofs.bounds`), t_bar =
 2 e2_bar0 / e2dot_bar, w = (e2dot_bar - e2dot_under) / 2 = rho-independent disturbance bound.
 
 Derivation
@@ -54,7 +54,7 @@ def fixed_point(rho: float, a_nu: float, t_minus: float, ratio: float) -> float:
 
 
 def threshold_envelope(tc) -> np.ndarray:
-    """nu_bar_inf per channel (y order) from :class:`proofs.bounds.ThresholdConstants` ``tc``."""
+    """nu_bar_inf per channel (y order) from :class:`platoon_smo.proofs.bounds.ThresholdConstants` ``tc``."""
     rho = np.asarray(tc.rho, float)
     a = np.asarray(tc.A_nu, float)
     w = (np.asarray(tc.e2dot_bar, float) - np.asarray(tc.e2dot_under, float)) / 2.0

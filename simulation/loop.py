@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from designer.errors import SignalError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import SignalError
+from platoon_smo.designer.numeric import NumericDesign
 
 from .noise import noise_block
 from .plant import Platoon
@@ -203,15 +203,15 @@ def observer_initial_state(nd: NumericDesign, platoon: Platoon, link: int) -> tu
 
 
 class ReferenceLinkObserver:
-    """codegen.reference.ReferenceObserver (the numpy observer) behind the interface of :func:`run_numpy`.
+    """platoon_smo.codegen.reference.ReferenceObserver (the numpy observer) behind the interface of :func:`run_numpy`.
 
     Uses the same default runtime configuration as the generated bundle
-    (:func:`codegen.bundle.default_config`), so it runs the same equations as the C step.
+    (:func:`platoon_smo.codegen.bundle.default_config`), so it runs the same equations as the C step.
     """
 
     def __init__(self, nd: NumericDesign, platoon: Platoon, link: int, method: str | None = None, cfg=None):
-        from codegen.bundle import default_config
-        from codegen.reference import ReferenceObserver
+        from platoon_smo.codegen.bundle import default_config
+        from platoon_smo.codegen.reference import ReferenceObserver
 
         self.ref = ReferenceObserver(nd, platoon.dt, nd.params.method if method is None else method)
         self.par = (cfg or default_config(nd, dt=platoon.dt)).par()  # same one-sample band margin as the bundle

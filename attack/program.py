@@ -1,9 +1,9 @@
 """Worst-case undetected attacks: one linear program per event sample, in cvxpy, solved by Clarabel.
 
 Symbols: Delta = [Delta_u; Delta_y2], Delta_y1, nu_eq, nu_fil (EOI), rho, Delta_bar, nu_bar_inf (the
-threshold envelope of :mod:`codegen.attack.envelope`); gap and rel_speed are the true ones.
+threshold envelope of :mod:`platoon_smo.attack.envelope`); gap and rel_speed are the true ones.
 
-Formulation (exact at the samples of the ZOH model of :mod:`codegen.attack.model`)
+Formulation (exact at the samples of the ZOH model of :mod:`platoon_smo.attack.model`)
 -----------------------------------------------------------------------------------
 Variables: the states X_0..X_N and the held inputs w_0..w_{N-1} of the attack generator of one class.
 Constraints, for every sample j up to the event sample k (right and left limits where the signal jumps):
@@ -23,7 +23,7 @@ program is solved for each candidate event sample k and the best k is kept -- ex
 
 The status of each solve must be in :data:`ACCEPTED`; the solution is re-simulated with numpy and every
 constraint re-checked (tolerances :data:`VERIFY_RTOL`, :data:`VERIFY_ATOL`), else
-:class:`~designer.errors.SolverFailed`.
+:class:`~platoon_smo.common.errors.SolverFailed`.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from designer.errors import ParameterError, SolverFailed
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ParameterError, SolverFailed
+from platoon_smo.designer.numeric import NumericDesign
 
 from .model import CLASSES, Discrete, build_model, discretise
 

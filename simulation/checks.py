@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from designer.numeric import NumericDesign
+from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import LoopResult
 
@@ -51,7 +51,7 @@ VACUOUS_RTOL = 1e-12
 
 def bound_matrix(nd: NumericDesign) -> np.ndarray:
     """M = G^+ (A21 A11^+ |E1| + |E2|), G = A21 A11^+ F1 - F2: the bound of `thm:attack_est` is |M| eta_bar."""
-    from codegen.observer import estimate_gain
+    from platoon_smo.codegen.observer import estimate_gain
 
     gain, info = estimate_gain(nd)
     return np.linalg.pinv(info["G"]) @ (nd.A21 @ np.linalg.pinv(nd.A11) @ np.abs(nd.E1) + np.abs(nd.E2))

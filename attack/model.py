@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from designer.errors import ModelError, ParameterError
-from designer.numeric import NumericDesign
+from platoon_smo.common.errors import ModelError, ParameterError
+from platoon_smo.designer.numeric import NumericDesign
 
 __all__ = ["CLASSES", "Generator", "AttackModel", "Discrete", "generator", "build_model", "discretise",
            "ATTACK_NAMES"]

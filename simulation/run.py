@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from designer.errors import ParameterError
-from designer.io import atomic_write_text, write_json
-from designer.numeric import NumericDesign, numeric_design
-from designer.params import Params, load_params
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.io import atomic_write_text, write_json
+from platoon_smo.designer.numeric import NumericDesign, numeric_design
+from platoon_smo.designer.params import Params, load_params
 
 from .checks import STEALTH_ATOL, check_scenario, crash_info
 from .loop import LoopResult
@@ -197,7 +197,7 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
 
     Parameters
     ----------
-    names : scenario names (subset of :data:`~codegen.simulation.scenarios.SCENARIOS`)
+    names : scenario names (subset of :data:`~platoon_smo.simulation.scenarios.SCENARIOS`)
     params : Params; default Table 1
     out : output directory; None writes nothing
     seed : noise seed; default ``[simulation].seed``

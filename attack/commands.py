@@ -41,11 +41,11 @@ def _err(msg: str) -> int:
 
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
-    from designer.errors import ParameterError
-    from designer.io import atomic_write_text, write_json
-    from designer.numeric import numeric_design
-    from designer.params import load_params
-    from proofs.bounds import threshold_constants
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.common.io import atomic_write_text, write_json
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.designer.params import load_params
+    from platoon_smo.proofs.bounds import threshold_constants
 
     from .envelope import threshold_envelope
     from .program import ProgramSpec, solve_class
@@ -59,7 +59,7 @@ def run(args) -> int:
     start = args.start
     if start is None:
         try:
-            from codegen.simulation.scenarios import T_ON
+            from platoon_smo.simulation.scenarios import T_ON
             start = float(T_ON)
         except ImportError:  # pragma: no cover - the simulation layer ships with the package
             start = 10.0

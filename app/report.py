@@ -14,8 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-from designer.errors import ModelError
-from designer.io import atomic_write_text
+from platoon_smo.common.errors import ModelError
+from platoon_smo.common.io import atomic_write_text
 
 __all__ = ["HELP", "add_arguments", "run", "STEPS", "index_markdown"]
 
@@ -166,7 +166,7 @@ def run(args) -> int:
     out: Path = args.out
     missing = [name for name, _ in STEPS if name not in COMMANDS]
     if missing:  # a build without a layer cannot regenerate reports/ in full
-        raise ModelError(f"report: subcommands {missing} are not registered in codegen.cli.COMMANDS")
+        raise ModelError(f"report: subcommands {missing} are not registered in platoon_smo.cli.COMMANDS")
     steps = STEPS
     parser = build_parser()
     for k, (name, extra) in enumerate(steps, 1):
