@@ -58,7 +58,7 @@ def test_every_data_file_of_the_packages_ships_in_the_wheel():
     import tomllib
     from pathlib import Path
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     setup = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
     data, dirs = setup["package-data"], setup["package-dir"]
     missing = []

@@ -119,7 +119,7 @@ def test_sensor_set_from_the_parameter_file(space_no_accel):
     from platoon_smo.designer.model import model_for
     from platoon_smo.designer.params import load_params
 
-    params = load_params(Path(__file__).parent.parent / "examples" / "no_accel.toml")
+    params = load_params(Path(__file__).resolve().parents[2] / "examples" / "no_accel.toml")
     model = model_for(params)
     assert model.outputs == ("gap", "rel_speed", "v")
     space = enumerate_designs(model, params, progress=False)

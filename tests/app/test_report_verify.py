@@ -12,7 +12,7 @@ from platoon_smo.proofs.claims import MODULES, VERDICTS
 from platoon_smo.proofs.numbering import numbering
 from platoon_smo.proofs.verify import claims_markdown, verify_document
 
-REPORTS = Path(__file__).resolve().parent.parent / "reports"
+REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
 #: every claim the proofs issue names, by label
 LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent", "thm:attack_est",
@@ -71,7 +71,7 @@ def test_every_erratum_the_code_relies_on_is_reported(doc):
 
 def test_errata_cited_in_code_comments_exist(doc):
     ids = {e["id"] for e in doc["errata"]}
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     cited = set()
     for pkg in ("designer", "proofs", "codegen"):
         for f in (root / pkg).rglob("*.py"):
