@@ -33,6 +33,7 @@ t_bar > 0 would tend to rho at fast switching, i.e. a larger threshold, so ours 
 from __future__ import annotations
 
 import numpy as np
+from platoon_smo.common.numbers import rnd
 
 __all__ = ["threshold_envelope", "fixed_point", "envelope_json"]
 
@@ -65,10 +66,10 @@ def threshold_envelope(tc) -> np.ndarray:
 
 def envelope_json(tc) -> dict:
     """The envelope with the constants it came from (rounded to 12 significant digits)."""
-    r = lambda v: [float(f"{x:.12g}") for x in np.asarray(v, float)]  # noqa: E731
+    r = lambda v: [rnd(x) for x in np.asarray(v, float)]  # noqa: E731
     return {"threshold": r(threshold_envelope(tc)), "rho": r(tc.rho), "A_nu": r(tc.A_nu),
             "e2dot_bar": r(tc.e2dot_bar), "e2dot_under": r(tc.e2dot_under), "t_bar": r(tc.t_bar),
-            "bounds_horizon": float(f"{tc.horizon:.12g}"),
+            "bounds_horizon": rnd(tc.horizon),
             "formula": "e^{A_nu t_bar} min(w, rho) + (1 - e^{A_nu t_bar}) rho, w = (e2dot_bar - e2dot_under)/2; "
                        "rho where e2dot_under <= 0",
             "errata": list(tc.errata)}

@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign
 
 from .program import ClassResult, Solution
@@ -43,8 +43,7 @@ def _r(x):
         return None
     if isinstance(x, (list, tuple, np.ndarray)):
         return [_r(v) for v in np.asarray(x, dtype=float).tolist()]
-    x = float(x)
-    return float(f"{x:.12g}") if np.isfinite(x) else None
+    return rnd(x, REPORT_SIG)
 
 
 class simulator:  # noqa: N801 - a small cache object, used like a function

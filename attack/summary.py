@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
 
 from .envelope import envelope_json
 from .model import ATTACK_NAMES
@@ -27,15 +28,14 @@ def _r(x):
         return None
     if isinstance(x, (list, tuple, np.ndarray)):
         return [_r(v) for v in np.asarray(x, dtype=float).tolist()]
-    x = float(x)
-    return float(f"{x:.12g}") if np.isfinite(x) else None
+    return rnd(x, REPORT_SIG)
 
 
 def _csv(header, rows: np.ndarray, ints=()) -> str:
     buf = io.StringIO()
     buf.write(",".join(header) + "\n")
     for row in rows:
-        buf.write(",".join(str(int(v)) if j in ints else f"{v:.12g}" for j, v in enumerate(row)) + "\n")
+        buf.write(",".join(str(int(v)) if j in ints else fmt(v) for j, v in enumerate(row)) + "\n")
     return buf.getvalue()
 
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import sympy as sp
-
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_bytes, dumps_json
+from platoon_smo.common.numbers import EXACT_SIG, fmt, rnd
 from platoon_smo.designer.numeric import NumericDesign
 
 from .observer import METHODS, THRESHOLD_MODES, build_functions, estimate_gain, layout
@@ -43,11 +43,11 @@ _EXAMPLE = {"t_end": 3.0, "t_attack": 1.5, "attack_a": 2.0, "noise_fraction": 0.
 
 
 def _r(x: float):
-    """Round to 12 significant digits for JSON; infinities as the string 'inf'."""
+    """Round to EXACT_SIG significant digits for JSON; infinities as the string 'inf'."""
     x = float(x)
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
-    return float(f"{x:.12g}")
+    return rnd(x, EXACT_SIG)
 
 
 def _rl(a) -> list:
@@ -230,7 +230,7 @@ def example_recording(nd: NumericDesign, dt: float, t_end: float = _EXAMPLE["t_e
 
 def _csv(nd: NumericDesign, rows: np.ndarray) -> str:
     head = "t,u_prev,u," + ",".join(nd.model.outputs)
-    body = "\n".join(",".join(f"{v:.10g}" for v in r) for r in rows)
+    body = "\n".join(",".join(fmt(v, 8) for v in r) for r in rows)
     return head + "\n" + body + "\n"
 
 
@@ -343,7 +343,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         "n_steps_example": int(round(_EXAMPLE["t_end"] / dt)) if example else 0,
         "step_count_nodes": int(step.n_nodes()),
     }
-    files["design.json"] = dumps_json(summary).encode()
+    files["design.json"] = dumps_json(summary, EXACT_SIG).encode()
     summary["files"] = {nm: hashlib.sha256(b).hexdigest() for nm, b in sorted(files.items())}
     for nm, data in sorted(files.items()):
         atomic_write_bytes(out / nm, data)

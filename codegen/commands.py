@@ -86,6 +86,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     """Write DIR/smo_bundle/ (the bundle) and DIR/codegen.json (its summary)."""
     from platoon_smo.common.io import write_json
+    from platoon_smo.common.numbers import EXACT_SIG
     from platoon_smo.designer.model import get_model
     from platoon_smo.designer.numeric import CHOSEN, numeric_design
     from platoon_smo.designer.params import load_params
@@ -103,7 +104,7 @@ def run(args) -> int:
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
                            t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon)
     summary["bundle_dir"] = BUNDLE_DIR
-    write_json(args.out / SUMMARY_FILE, summary)
+    write_json(args.out / SUMMARY_FILE, summary, EXACT_SIG)
     print(f"codegen: design {list(nd.order)}, h = {nd.h}, dt = {summary['dt']} s, {summary['method']}, "
           f"threshold {summary['default_config']['threshold_mode']}; wrote {out}/ "
           f"({len(summary['files'])} files) and {args.out / SUMMARY_FILE}")

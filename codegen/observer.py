@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-
+import sympy as sp
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.designer.numeric import NumericDesign
 
@@ -122,7 +122,22 @@ def layout(nd: NumericDesign) -> Layout:
     return Layout(p=nd.p, h=nd.h, n=nd.n, n_tilde=nd.model.n0, n_delta=1 + nd.h)
 
 
-def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, dict]:
+def _exact_blocks(nd: NumericDesign) -> dict[str, sp.Matrix]:
+    """A11, A21, F1, F2 of the witness T as exact matrices at the parameter values (Rationals)."""
+    from platoon_smo.designer.model import parameter_values
+
+    vals = parameter_values(nd.model, nd.params)
+    return {k: sp.Matrix(getattr(nd.transformed, k)).xreplace(vals).applyfunc(sp.nsimplify)
+            for k in ("A11", "A21", "F1", "F2")}
+
+
+def _floats(M: sp.Matrix) -> np.ndarray:
+    """Exact matrix -> float array, each entry rounded once (no numerical linear algebra in between)."""
+    return np.array([[float(sp.Rational(x)) if x.is_Rational else float(sp.N(x, 30)) for x in M.tolist()[i]]
+                     for i in range(M.rows)], dtype=float).reshape(M.shape)
+
+
+def estimate_gain(nd: NumericDesign) -> tuple[np.ndarray, dict]:
     """The gain of the attack estimate Delta_hat = -G^+ nu_fil, and how G was formed.
 
     G = A21 A11^+ F1 - F2 (`thm:attack_est`).  Erratum ``thm:attack_est/sign``: in sliding
@@ -131,60 +146,45 @@ def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, di
     modes driven by F1, so nu_fil -> -G Delta (+ eta terms) and the estimate is -G^+ nu_fil (the
     paper prints +G^+ nu_fil and e1 -> -A11^+ (...)).
 
-    A11 may be singular (the chosen design: integrators of p_{i-1}, p_i, v_i).  The final value of
-    e1 under a constant F1 Delta is then A11^{-1} restricted to the controllable subspace of
-    (A11, F1), not A11^+ in general (in general).  G is formed from that final
-    value (``info["G_source"] == "final_value"``) and compared with the printed A11^+ form.  For
-    every design of the cacc2 model where the observer exists the two forms agree (checked), so
-    this is a guard, not a demonstrated erratum.
+    A11 may be singular (the chosen design: integrators of p_{i-1}, p_i, v_i).  G is then formed
+    from the final value of e1, G = -A21 L_F - F2 with L_F = lim_{s->0} (sI - A11)^-1 F1
+    (:func:`platoon_smo.proofs.rank.final_value_G`, basis-invariant, erratum ``ass:rank/basis``),
+    and compared with the printed A11^+ form.  Everything is exact (Rationals at the parameter
+    values) and rounded to float once, so the generated constants are the same on every machine
+    and exact zeros stay zero.
 
     Returns
     -------
     gain : (1+h, p) array, -G^+
-    info : dict with G, G_pinv_form, rank, whether the two forms agree (relative ``rtol``)
+    info : dict with G, G_pinv_form (float arrays), rank, rank_needed, whether the two forms are
+        equal exactly, and ``G_source`` ("final_value", or "pinv" where `ass:polesF` fails and e1
+        has no final value: the estimate is then not meaningful, `thm:attack_est` does not apply)
     """
-    A11, A21, F1, F2 = nd.A11, nd.A21, nd.F1, nd.F2
-    n1 = A11.shape[0]
-    G_pinv = A21 @ np.linalg.pinv(A11) @ F1 - F2
-    # controllable subspace of (A11, F1): orthonormal basis of the Krylov matrix
-    K = np.hstack([np.linalg.matrix_power(A11, i) @ F1 for i in range(max(n1, 1))]) if n1 else np.zeros((0, 0))
-    if K.size:
-        U, sv, _ = np.linalg.svd(K)
-        r = int(np.sum(sv > rtol * max(1.0, sv[0] if sv.size else 0.0)))
-        V = U[:, :r]
-    else:
-        V = np.zeros((n1, 0))
-    if V.shape[1]:
-        Ac = V.T @ A11 @ V
-        Fc = V.T @ F1
-        eig = np.linalg.eigvals(Ac)
-        stable = bool(np.all(eig.real < 0))
-        e1_map = V @ np.linalg.solve(Ac, Fc) if stable else None
-    else:
-        stable, e1_map = True, np.zeros_like(F1)
-    # without ass:polesF e1 has no final value: fall back to the printed A11^+ form (the estimate
-    # is then not meaningful, `thm:attack_est` does not apply)
-    G = A21 @ e1_map - F2 if stable else G_pinv
-    agree = bool(np.allclose(G, G_pinv, rtol=rtol, atol=rtol * max(1.0, float(np.abs(G).max(initial=0)))))
-    rank = int(np.linalg.matrix_rank(G))
-    info = {"G": G, "G_pinv_form": G_pinv, "forms_agree": agree, "rank": rank, "rank_needed": 1 + nd.h,
-            "G_source": "final_value" if stable else "pinv (ass:polesF fails: e1 has no final value)"}
-    return -np.linalg.pinv(G), info
+    from platoon_smo.proofs.rank import G_matrix, exact_rank, final_value_G
+
+    b = _exact_blocks(nd)
+    G_pinv = G_matrix(**b)
+    G_fv = final_value_G(**b)
+    G = G_fv if G_fv is not None else G_pinv
+    gain = -(G.pinv() if G.rows and G.cols else sp.zeros(G.cols, G.rows)).applyfunc(sp.nsimplify)
+    info = {"G": _floats(G), "G_pinv_form": _floats(G_pinv), "forms_agree": bool(G == G_pinv),
+            "rank": exact_rank(G), "rank_needed": 1 + nd.h,
+            "G_source": "final_value" if G_fv is not None else "pinv (ass:polesF fails: e1 has no final value)"}
+    return _floats(gain), info
 
 
 def initial_guess_matrix(nd: NumericDesign) -> np.ndarray:
-    """C~^+ : the minimum-norm x~ that reproduces a measurement y~ - c~ (for ``smo_gen_guess``)."""
-    from platoon_smo.designer.numeric import _f
+    """C~^+ : the minimum-norm x~ that reproduces a measurement y~ - c~ (for ``smo_gen_guess``), exact."""
+    from platoon_smo.designer.model import parameter_values
 
-    return np.linalg.pinv(_f(nd.model.C))
+    C = sp.Matrix(nd.model.C).xreplace(parameter_values(nd.model, nd.params))
+    return _floats(C.pinv())
 
 
 def _c_tilde(nd: NumericDesign) -> np.ndarray:
     from platoon_smo.designer.model import parameter_values
-    from platoon_smo.designer.numeric import _f
-    import sympy as sp
 
-    return _f(sp.Matrix(nd.model.c).subs(parameter_values(nd.model, nd.params))).reshape(-1)
+    return _floats(sp.Matrix(nd.model.c).xreplace(parameter_values(nd.model, nd.params))).reshape(-1)
 
 
 def _dm(M: np.ndarray) -> ca.DM:

@@ -7,6 +7,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from .numbers import REPORT_SIG, round_floats
+
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_json", "dumps_json"]
 
 
@@ -41,11 +43,17 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def dumps_json(obj) -> str:
-    """Serialise ``obj`` the same way on every run: sorted keys, fixed indent, no NaN."""
+def dumps_json(obj, sig: int | None = REPORT_SIG) -> str:
+    """Serialise ``obj`` the same way on every run: sorted keys, fixed indent, no NaN.
+
+    Floats are rounded to ``sig`` significant digits (:mod:`platoon_smo.common.numbers`; default
+    :data:`REPORT_SIG`, pass ``EXACT_SIG`` for values from the exact design, None for no rounding).
+    """
+    if sig is not None:
+        obj = round_floats(obj, sig)
     return json.dumps(obj, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
-def write_json(path: str | os.PathLike, obj) -> Path:
-    """Write ``obj`` as deterministic JSON, atomically."""
-    return atomic_write_text(path, dumps_json(obj))
+def write_json(path: str | os.PathLike, obj, sig: int | None = REPORT_SIG) -> Path:
+    """Write ``obj`` as deterministic JSON (see :func:`dumps_json`), atomically."""
+    return atomic_write_text(path, dumps_json(obj, sig))

@@ -16,11 +16,11 @@ from itertools import permutations
 
 import numpy as np
 import sympy as sp
+from platoon_smo.common.progress import Progress
 
 from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
 from .extended import ExtendedSystem, extend
 from .model import LinearModel, parameter_values
-from platoon_smo.common.progress import Progress
 from .transform import FAMILIES, Transformed, min_norm, selection_family
 
 __all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "evaluate_design",
@@ -135,8 +135,9 @@ def _numeric_check(t: Transformed, pe, rk, vals) -> dict:
     nrank = numeric_rank(G)
     agrees = (len(lam) == pe.dim and coeff_err < NUMERIC_RTOL and nrank == rk.rank
               and (pe.verdict is None or stable == pe.verdict))
-    return {"agrees": bool(agrees), "dim": int(len(lam)), "charpoly_rel_err": float(f"{coeff_err:.3e}"),
-            "rank": nrank, "rtol": NUMERIC_RTOL}
+    # the error itself is round-off (it moves with the LAPACK build), so only its verdict against
+    # the named tolerance is reported: committed reports carry no machine-dependent digits
+    return {"agrees": bool(agrees), "dim": int(len(lam)), "rank": nrank, "rtol": NUMERIC_RTOL}
 
 
 def evaluate_member(t: Transformed, vals=None) -> MemberResult:

@@ -35,11 +35,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.numbers import rnd
+from platoon_smo.designer.numeric import NumericDesign
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
-
-from platoon_smo.common.errors import ParameterError
-from platoon_smo.designer.numeric import NumericDesign
 
 __all__ = ["ThresholdConstants", "threshold_constants", "abs_expm_integral", "e1_bound",
            "rho_condition", "max_valid_horizon", "ERRATA_IDS", "QUAD_EPSABS"]
@@ -149,8 +149,8 @@ def rho_condition(nd: NumericDesign, e1_tilde: np.ndarray, attack: bool) -> dict
     if attack:
         rhs = rhs + np.abs(nd.F2) @ nd.Delta_bar
     margin = nd.rho - rhs
-    return {"holds": bool(np.all(margin > 0)), "margin": [float(f"{m:.12g}") for m in margin],
-            "rhs": [float(f"{r:.12g}") for r in rhs], "attack_included": bool(attack)}
+    return {"holds": bool(np.all(margin > 0)), "margin": [rnd(m) for m in margin],
+            "rhs": [rnd(r) for r in rhs], "attack_included": bool(attack)}
 
 
 def threshold_constants(nd: NumericDesign, horizon: float | None = None,

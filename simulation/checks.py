@@ -23,7 +23,7 @@ Conditions (symbols as in the paper; channels in y order, estimates in Delta ord
 from __future__ import annotations
 
 import numpy as np
-
+from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import LoopResult
@@ -65,10 +65,7 @@ def estimate_bound(nd: NumericDesign) -> np.ndarray:
 def _r(x):
     if isinstance(x, (list, tuple, np.ndarray)):
         return [_r(v) for v in np.asarray(x, dtype=float).tolist()]
-    x = float(x)
-    if not np.isfinite(x):
-        return None
-    return float(f"{x:.12g}")
+    return rnd(x, REPORT_SIG)
 
 
 def _vacuous(res: LoopResult, sel: np.ndarray, rho: np.ndarray) -> np.ndarray:

@@ -23,16 +23,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
+from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
 from platoon_smo.designer.numeric import NumericDesign, numeric_design
 from platoon_smo.designer.params import Params, load_params
 
 from .checks import STEALTH_ATOL, check_scenario, crash_info
 from .loop import LoopResult
 from .plant import build_platoon
-from .scenarios import GENERATOR_VARIANTS, SCENARIOS, T_ON, Scenario, SimContext, build_scenario, stealthy_variant_inputs
+from .scenarios import (
+    GENERATOR_VARIANTS,
+    SCENARIOS,
+    T_ON,
+    Scenario,
+    SimContext,
+    build_scenario,
+    stealthy_variant_inputs,
+)
 
 __all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "CSV_COLUMNS", "HEALTHY_SEEDS",
            "CSV_EVERY", "rounded"]
@@ -69,8 +77,7 @@ def rounded(obj):
     if isinstance(obj, (int, np.integer)):
         return int(obj)
     if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        return float(f"{x:.12g}") + 0.0 if np.isfinite(x) else None
+        return rnd(obj, REPORT_SIG)
     return obj
 
 
@@ -102,13 +109,13 @@ def _rows(res: LoopResult, sc: Scenario | None, every: int) -> np.ndarray:
 
 
 def csv_text(res: LoopResult, sc: Scenario | None, every: int) -> str:
-    """The CSV of one run (see the module docstring), 10 significant digits."""
+    """The CSV of one run (see the module docstring), REPORT_SIG significant digits."""
     rows = _rows(res, sc, every)
     buf = io.StringIO()
     buf.write(",".join(CSV_COLUMNS + _EXTRA_COLUMNS) + "\n")
     alarm_col = CSV_COLUMNS.index("alarm")
     for r in rows:
-        buf.write(",".join(str(int(v)) if i == alarm_col else f"{v + 0.0:.10g}" for i, v in enumerate(r)) + "\n")
+        buf.write(",".join(str(int(v)) if i == alarm_col else fmt(v) for i, v in enumerate(r)) + "\n")
     return buf.getvalue()
 
 
