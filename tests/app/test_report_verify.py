@@ -5,8 +5,8 @@ import re
 from pathlib import Path
 
 import pytest
-
 from platoon_smo.cli import COMMANDS, main
+from platoon_smo.compare import compare_dirs
 from platoon_smo.designer.params import default_params_path
 from platoon_smo.proofs.claims import MODULES, VERDICTS
 from platoon_smo.proofs.numbering import numbering
@@ -128,9 +128,29 @@ def test_report_end_to_end(tmp_path):
     for f in out.iterdir():
         if f.is_file() and f.name != "README.md":
             assert f"]({f.name})" in index, f.name
-    # the exact results must be what is committed (regenerate reports/ when they change)
-    for name in ("design_space.json", "design_space.md"):  # exact results; claims.md has floats
-        assert (out / name).read_text() == (REPORTS / name).read_text(), f"reports/{name} is stale"
+    # what reproduces must be what is committed (regenerate reports/ when it changes): exact reports
+    # byte for byte, numerical ones within REPORT_RTOL, LP optima by value (platoon_smo.compare.RULES)
+    diffs, skipped = compare_dirs(out, REPORTS)
+    assert not diffs, "reports/ is stale or does not reproduce:\n" + "\n".join(map(str, diffs))
     new, old = json.loads((out / "claims.json").read_text()), json.loads((REPORTS / "claims.json").read_text())
     assert [(c["id"], c["verdict"]) for c in new["claims"]] == [(c["id"], c["verdict"]) for c in old["claims"]]
     assert [e["id"] for e in new["errata"]] == [e["id"] for e in old["errata"]]
+
+
+def test_compare_dirs_catches_a_changed_number(tmp_path):
+    """The golden comparison can fail: a verdict, a simulated number and an exact byte are each caught."""
+    import shutil
+
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    for name in ("design_space.md", "sim_healthy.json"):
+        shutil.copy(REPORTS / name, ref / name)
+    new = tmp_path / "new"
+    shutil.copytree(ref, new)
+    assert compare_dirs(new, ref) == ([], [])
+    doc = json.loads((new / "sim_healthy.json").read_text())
+    doc["checks"] = {k: {**v, "margin": (v.get("margin") or 0) * 1.01 + 1e-3} for k, v in doc["checks"].items()}
+    (new / "sim_healthy.json").write_text(json.dumps(doc))
+    (new / "design_space.md").write_text((ref / "design_space.md").read_text() + " ")
+    diffs, _ = compare_dirs(new, ref)
+    assert {d.path for d in diffs} == {"sim_healthy.json", "design_space.md"}, diffs
