@@ -35,8 +35,16 @@ class _Parser(argparse.ArgumentParser):
         super().error(message)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser, one subparser per entry of COMMANDS."""
+def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser, one subparser per entry of COMMANDS.
+
+    Parameters
+    ----------
+    full : set of str, optional
+        The subcommands whose own arguments are added (their ``add_arguments`` may import a layer's
+        numerical stack); None adds all.  The others get only ``--params``/``--out`` and their help
+        line, so ``platoon-smo --help`` imports nothing heavy.
+    """
     ap = _Parser(prog="platoon-smo",
                  description="Design, verify, generate and simulate SMO attack detectors for CACC platoons.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
@@ -47,14 +55,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help="parameter file (TOML); default: Table 1 shipped with the package")
         p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                        help="output directory (default: reports/)")
-        mod.add_arguments(p)
+        if full is None or name in full:
+            mod.add_arguments(p)
         p.set_defaults(func=mod.run)
     return ap
 
 
+def _command_of(argv: list[str]) -> set[str]:
+    """The subcommand named in argv (the first token that is one), as a set for build_parser."""
+    return {next((a for a in argv if a in COMMANDS), "")} - {""}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input, 1 for a failed solver)."""
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(_command_of(argv)).parse_args(argv)
     try:
         if args.out.exists() and not args.out.is_dir():
             raise ParameterError(f"--out must be a directory; got {str(args.out)!r}, an existing file")

@@ -1,13 +1,23 @@
-"""Worst-case undetected attacks by convex optimisation (layer 5 of platoon-smo, issue 6).
+"""Worst-case undetected attacks by convex optimisation (layer 5 of platoon-smo).
 
 :mod:`.model` builds the linear platoon + sliding-observer error + EOI model and the attack generator of
 each class; :mod:`.envelope` fixes the threshold at its healthy steady envelope (`thm:threshold`);
 :mod:`.program` writes and solves the linear programs (cvxpy + Clarabel) and re-verifies them.
+The names below are imported on first use, so that ``import platoon_smo.attack`` stays cheap.
 """
 
-from .envelope import threshold_envelope
-from .model import CLASSES, build_model, discretise, generator
-from .program import ProgramSpec, solve_class
+from __future__ import annotations
+
+import importlib
 
 __all__ = ["CLASSES", "build_model", "discretise", "generator", "threshold_envelope", "ProgramSpec",
            "solve_class"]
+
+_WHERE = {"threshold_envelope": ".envelope", "CLASSES": ".model", "build_model": ".model",
+          "discretise": ".model", "generator": ".model", "ProgramSpec": ".program", "solve_class": ".program"}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(importlib.import_module(_WHERE[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
