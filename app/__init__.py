@@ -35,8 +35,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from platoon_smo.designer.numeric import NumericDesign
     from platoon_smo.designer.params import Params
 
-__all__ = ["load_params", "enumerate_designs", "evaluate_design", "numeric_design", "generate_bundle",
-           "simulate", "__version__"]
+__all__ = ["load_params", "enumerate_designs", "evaluate_design", "numeric_design", "to_statespace",
+           "generate_bundle", "simulate", "__version__"]
 
 __version__ = "0.2.0"
 
@@ -167,6 +167,33 @@ def numeric_design(order=(2, 1, 3, 4), h: int = 3, params: Params | None = None,
     from platoon_smo.designer.numeric import numeric_design as _nd
 
     return _nd(tuple(order), int(h), params=params, **kw)
+
+
+def to_statespace(nd: NumericDesign, kind: str = "plant"):
+    """A design as a python-control ``StateSpace`` with named signals (optional extra ``control``).
+
+    Parameters
+    ----------
+    nd : NumericDesign
+        From :func:`numeric_design`.
+    kind : {"plant", "error"}
+        The extended plant (A_e, [B_e E_e F_e], C_e) of Sec. II-C, or the observer error system of
+        eq. (SMO_err_dyn) with the injection nu as an input.
+
+    Returns
+    -------
+    control.StateSpace
+
+    Examples
+    --------
+    >>> import platoon_smo
+    >>> err = platoon_smo.to_statespace(platoon_smo.numeric_design(), "error")
+    >>> err.noutputs, list(err.output_labels)[:2]
+    (4, ['e_y_rel_speed', 'e_y_gap'])
+    """
+    from platoon_smo.designer.interop import to_statespace as _ss
+
+    return _ss(nd, kind)
 
 
 def generate_bundle(out_dir: str | Path, nd: NumericDesign | None = None, **kw) -> dict:
