@@ -13,9 +13,9 @@ Examples
 --------
 >>> from platoon_smo.designer.numeric import numeric_design
 >>> from platoon_smo.designer.interop import to_statespace
->>> plant = to_statespace(numeric_design(), "plant")      # doctest: +SKIP (needs python-control)
->>> plant.noutputs, plant.ninputs                          # doctest: +SKIP
-(4, 10)
+>>> plant = to_statespace(numeric_design(), "plant")      # needs python-control
+>>> plant.nstates, plant.noutputs, plant.ninputs
+(9, 4, 13)
 """
 
 from __future__ import annotations
