@@ -20,7 +20,8 @@ import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
 __all__ = ["PairPoles", "RankCheck", "pair_poles", "rank_check", "is_hurwitz_poly",
-           "controllable_subspace", "pinv", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL"]
+           "controllable_subspace", "pinv", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL",
+           "observed_poles"]
 
 #: relative tolerance of the numeric cross-checks: singular values (rank decisions) and the
 #: coefficients of the characteristic polynomial of A on its controllable subspace.  Coefficients,
@@ -322,6 +323,31 @@ def rank_check(A11: sp.Matrix, A21: sp.Matrix, F1: sp.Matrix, F2: sp.Matrix, req
             degenerate.append({"where": " , ".join(f"{k} = {v}" for k, v in sub.items()),
                                "rank": r2, "holds": r2 == required})
     return RankCheck(rank == required, rank, required, degenerate)
+
+
+def observed_poles(A: sp.Matrix, B: sp.Matrix, C: sp.Matrix) -> PairPoles:
+    """Poles of C (sI - A)^-1 B: the eigenvalues of A on the part controllable from B and observable from C.
+
+    The minimal-realisation poles (Kalman decomposition, exact).  With C = A21 and B = E1 this is the
+    part of the pair (A11, E1) of `ass:polesE` that the sliding channels see (a mode of A11 that A21
+    does not see never enters de2/dt of eq. (SMO_err_dyn)).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> A = sp.Matrix([[0, 0], [0, -1]])                       # an integrator nobody sees
+    >>> observed_poles(A, sp.Matrix([1, 1]), sp.Matrix([[0, 1]])).poles
+    [-1]
+    """
+    A, B, C = sp.Matrix(A), sp.Matrix(B), sp.Matrix(C)
+    Q, _ = controllable_subspace(A, B)
+    if Q.cols == 0:
+        return PairPoles(True, [], 0)
+    dQ = _dm(Q)
+    Qp = (dQ.transpose() * dQ).inv() * dQ.transpose()
+    Ac = (Qp * _dm(A) * dQ).to_Matrix()
+    Cc = (_dm(C) * dQ).to_Matrix() if C.rows else sp.zeros(0, Q.cols)
+    return pair_poles(Ac.T, Cc.T)
 
 
 # --------------------------------------------------------------------------- numeric cross-checks

@@ -4,23 +4,33 @@
 family that satisfies all three assumptions (the witness; `ass:polesE` at least
 is required for the observer to exist), and evaluates every block of eq.
 (SMO_system) plus the observer gains of eq. (SMO) and (EOI) at the parameter values.
+
+An explicit exact ``T`` (any admissible T, e.g. T = T_K T_0 of the general family) replaces the
+witness: it is validated (shape, invertible, C_e T^-1 = [0 I_p]) and the observer must exist for it
+in the sense the sliding channels need (the modes of (A11, E1) that A21 sees are in C^-; erratum
+``ass:polesE/observable``); the printed `ass:polesE` is recorded in ``NumericDesign.assumptions``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
 
+from .assumptions import observed_poles, pair_poles
 from .enumerate import evaluate_member
-from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.common.errors import AssumptionViolated, ModelError
 from .extended import ExtendedSystem, extend
 from .model import LinearModel, model_for, parameter_values
 from .params import Params
-from .transform import Transformed, min_norm, selection_family
+from .transform import Transformed, min_norm, selection_family, transform
 
-__all__ = ["NumericDesign", "numeric_design", "CHOSEN"]
+__all__ = ["NumericDesign", "numeric_design", "CHOSEN", "DEPLOY_OPTIONS"]
+
+#: what ``NumericDesign.deploy`` may say: the paper's witness T, an explicit T handed in, the
+#: stabilised T = T_K T_0 of platoon_smo.proofs.stabilised (option (b) of issue 9)
+DEPLOY_OPTIONS = ("paper", "explicit", "stabilised")
 
 #: the detector design of Sec. V, as derived by platoon_smo.designer.enumerate.choose_design (tested)
 CHOSEN = ((2, 1, 3, 4), 3)
@@ -64,6 +74,9 @@ class NumericDesign:
     Delta_bar: np.ndarray  #: (1+h,) bound on Delta = [Delta u; Delta y_2]
     eta_bar: np.ndarray  #: (1+h,) bound on eta = [eta~; zeta_2]
     zeta1_bar: np.ndarray  #: (p-h,) bound on zeta_1
+    deploy: str = "paper"  #: which T: one of DEPLOY_OPTIONS ("paper" = the family's witness)
+    T_source: str = ""  #: how T was obtained, e.g. "selection x1 = [...]" or "T_K T_0, K = [[...]]"
+    assumptions: dict = field(default_factory=dict)  #: explicit T only: exact verdicts at the parameter values
 
     @property
     def order(self) -> tuple[int, ...]:
@@ -93,7 +106,9 @@ class NumericDesign:
 
 def numeric_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = None,
                    model: LinearModel | None = None, family: str = "selection",
-                   witness: tuple[str, ...] | None = None, require_all: bool = False) -> NumericDesign:
+                   witness: tuple[str, ...] | None = None, require_all: bool = False,
+                   T: sp.MatrixBase | None = None, deploy: str | None = None,
+                   T_source: str = "") -> NumericDesign:
     """Evaluate a design at the parameter values.
 
     Parameters
@@ -105,17 +120,29 @@ def numeric_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = 
     witness : the coordinates S of x1 (selection family); default the first member
         satisfying all three assumptions, else the first satisfying `ass:polesE`.
     require_all : raise unless `ass:polesF` and `ass:rank` hold too.
+    T : (n, n) sympy Matrix, optional
+        An explicit exact T with C_e T^-1 = [0 I_p] (rational entries or expressions in the model's
+        symbols); replaces ``family`` and ``witness``.  Default None: the family's witness, unchanged.
+    deploy : one of DEPLOY_OPTIONS; default "paper" without T, "explicit" with T.
+    T_source : free text recorded in the result (how T was obtained).
 
     Raises
     ------
     AssumptionViolated
-        If no member of the family satisfies `ass:polesE` (the observer does not exist).
+        If no member of the family satisfies `ass:polesE` (the observer does not exist); with an
+        explicit T, if a pole of (A11, E1) that A21 sees is not in C^- (poles listed).
+    ModelError
+        An explicit T of the wrong shape, singular, or with C_e T^-1 != [0 I_p] (the product is shown).
     """
     from .params import load_params
 
     params = params or load_params()
     model = model or model_for(params)
     ext = extend(model, order, h)
+    if T is not None:
+        return _explicit(ext, model, params, T, deploy or "explicit", T_source)
+    if deploy not in (None, "paper"):
+        raise ModelError(f"deploy={deploy!r} needs an explicit T; without T the design is the paper's witness")
     members = list(selection_family(ext)) if family == "selection" else [min_norm(ext)]
     results = [(t, evaluate_member(t)) for t in members]
     if witness is not None:
@@ -132,6 +159,43 @@ def numeric_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = 
         raise AssumptionViolated(f"design {list(ext.order)}, h={h}: no T of the {family} family satisfies "
                                  f"{need}; poles of (A11, E1) per member: {worst}")
     t, _ = pick
+    return _evaluate(ext, model, params, t)
+
+
+def _explicit(ext: ExtendedSystem, model: LinearModel, params: Params, T, deploy: str,
+              T_source: str) -> NumericDesign:
+    """Validate an explicit T and evaluate it (erratum ``ass:polesE/observable``)."""
+    if deploy not in DEPLOY_OPTIONS:
+        raise ModelError(f"deploy must be one of {list(DEPLOY_OPTIONS)}; got {deploy!r}")
+    try:
+        T = sp.Matrix(T)
+    except Exception as exc:  # sympy raises a zoo of types here
+        raise ModelError(f"T must be a matrix; got {type(T).__name__}: {exc}") from exc
+    if T.shape != (ext.n, ext.n):
+        raise ModelError(f"T must be ({ext.n}, {ext.n}) for design {list(ext.order)}, h={ext.h}; got shape {T.shape}")
+    vals = parameter_values(model, params)
+    if any(not sp.sympify(x).xreplace(vals).is_number for x in T):
+        raise ModelError(f"T must be exact in the model's symbols; free symbols left at the parameter values: "
+                         f"{sorted({str(y) for x in T for y in sp.sympify(x).xreplace(vals).free_symbols})}")
+    t = transform(ext, T, family="general")  # ModelError: singular, or C_e T^-1 != [0 I_p] (shown)
+    at = lambda M: sp.Matrix(M).xreplace(vals)  # noqa: E731
+    A11, E1, F1, A21 = at(t.A11), at(t.E1), at(t.F1), at(t.A21)
+    pe, pf = pair_poles(A11, E1), pair_poles(A11, F1)
+    seen = observed_poles(A11, E1, A21)
+    if seen.verdict is not True:
+        raise AssumptionViolated(
+            f"T does not give an observer for design {list(ext.order)}, h={ext.h}: the poles of (A11, E1) that "
+            f"A21 sees are {[str(x) for x in seen.poles]} at the parameter values (all must be in C^-); "
+            f"eigenvalues of A11: {[str(x) for x in A11.eigenvals(multiple=True)]}")
+    facts = {"ass:polesE": pe.verdict, "ass:polesE_poles": [str(x) for x in pe.poles],
+             "ass:polesE_observed": seen.verdict, "ass:polesE_observed_poles": [str(x) for x in seen.poles],
+             "ass:polesF": pf.verdict, "ass:polesF_poles": [str(x) for x in pf.poles],
+             "scope": f"exact at the parameter values of {getattr(params, 'source', 'params')}"}
+    return _evaluate(ext, model, params, t, deploy, T_source or "explicit T", facts)
+
+
+def _evaluate(ext: ExtendedSystem, model: LinearModel, params: Params, t: Transformed, deploy: str = "paper",
+              T_source: str | None = None, facts: dict | None = None) -> NumericDesign:
     vals = parameter_values(model, params)
     ev = lambda M: _f(sp.Matrix(M).subs(vals))  # noqa: E731
     p, hh = ext.p, ext.h
@@ -147,4 +211,5 @@ def numeric_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = 
         np.diag([params.A_nu[k] for k in idx]),
         np.array([params.Delta_u_bar] + [params.Delta_y_bar[k] for k in y2idx]),
         np.array([params.eta_tilde_bar] + [params.zeta_bar[k] for k in y2idx]),
-        np.array([params.zeta_bar[k] for k in y1idx]))
+        np.array([params.zeta_bar[k] for k in y1idx]),
+        deploy, T_source if T_source is not None else f"{t.family} x1 = {list(t.witness)}", facts or {})
