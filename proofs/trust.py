@@ -24,11 +24,12 @@ Infinite-horizon bound (:func:`infinite_horizon`).  For e1(0) = 0, per channel j
 sup_t |A21_j e1(t)| <= sum_k d_bar_k int_0^inf |A21_j e^{A11 s} b_k| ds,  b_k the columns of
 B_d = [A12 D, -E1], d_bar = [zeta1_bar; eta_bar] (the L1 norm of the impulse response, the smallest bound
 that holds for every admissible noise).  It is finite iff the minimal realisation of (A11, B_d, A21_j) is
-Hurwitz (decided exactly).  The integral is bounded rigorously: on a grid of step delta,
-int |f| <= delta (|f(s_k)| + |f(s_k+1)|) / 2 + delta^2 / 4 * Lip_k, with Lip_k from f' and a Lyapunov
-certificate P (exact rationals, verified by Sylvester's criterion) that gives |c e^{A s} b| <=
-||c||_{P^-1} ||b||_P e^{-alpha s} for the tail.  Only the values f(s_k), f'(s_k) are floating point
-(expm, relative error far below the safety factor :data:`FLOAT_SAFETY`).
+Hurwitz (decided exactly).  The integral is bounded rigorously: on a grid s_k = k delta, with x_k = e^{A s_k} b,
+f(s_k + tau) = c x_k + tau c A x_k + r(tau), |r(tau)| <= ||c|| (||A|| tau)^2 / 2 e^{||A|| tau} ||x_k|| (Taylor
+remainder of the exponential series), so int |f| over the interval <= the exact integral of the linear part
++ ||c|| ||A||^2 e^{||A|| delta} ||x_k|| delta^3 / 6; beyond s_end a Lyapunov certificate P (exact rationals,
+verified by Sylvester's criterion) gives |c e^{A s} b| <= ||c||_{P^-1} ||b||_P e^{-alpha s}.  Only the values
+x_k are floating point (expm, relative error far below the safety factor :data:`FLOAT_SAFETY`).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ from .bounds import ThresholdConstants
 __all__ = ["TrustModes", "trust_modes", "ICEquivalence", "ic_equivalent_attacks", "ramp_equivalent_noise",
            "eoi_final_value_G", "AttackTrust", "attack_trust", "LyapunovCertificate", "lyapunov_certificate",
            "ChannelBound", "l1_bound", "InfiniteHorizon", "infinite_horizon", "all_time_constants",
-           "channel_status", "attack_names", "channel_names", "minimal_realisation", "blocks_at", "FLOAT_SAFETY", "GRID_STEPS", "TAIL_DECADES"]
+           "channel_status", "attack_names", "channel_names", "minimal_realisation", "blocks_at", "FLOAT_SAFETY",
+           "GRID_STEPS", "TAIL_DECADES"]
 
 #: relative safety factor on the floating-point part of the L1 bounds (expm values on the grid)
 FLOAT_SAFETY = 1e-9
@@ -587,6 +589,34 @@ def minimal_realisation(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix) -> tuple[sp.Ma
     return Am, Bm, cm
 
 
+def _grid_states(A: np.ndarray, B: np.ndarray, delta: float, steps: int, block: int = 256) -> np.ndarray:
+    """x_k = e^{A k delta} B for k < steps, by blocks of powers of e^{A delta} (vectorised)."""
+    Phi = expm(A * delta)
+    pw = np.empty((block,) + A.shape)
+    pw[0] = np.eye(A.shape[0])
+    for j in range(1, block):
+        pw[j] = Phi @ pw[j - 1]
+    jump = Phi @ pw[-1]
+    out = np.empty((steps,) + B.shape)
+    X = B.copy()
+    for k0 in range(0, steps, block):
+        n = min(block, steps - k0)
+        out[k0:k0 + n] = pw[:n] @ X
+        X = jump @ X
+    return out
+
+
+def _float_minimal(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, dim: int):
+    """The minimal realisation in orthonormal float coordinates (for the grid; c e^{A s} B is basis-free)."""
+    Q, _ = controllable_subspace(A, B)
+    Qf, _r = np.linalg.qr(np.array(Q.evalf(), dtype=float))
+    Af, Bf, cf = (np.array(sp.Matrix(M).evalf(), dtype=float) for M in (A, B, c))
+    Ac, Bc, cc = Qf.T @ Af @ Qf, Qf.T @ Bf, cf @ Qf
+    Ob = np.vstack([cc @ np.linalg.matrix_power(Ac, k) for k in range(Ac.shape[0])])
+    V = np.linalg.svd(Ob)[2][:dim, :]
+    return V @ Ac @ V.T, V @ Bc, (cc @ V.T).reshape(-1)
+
+
 def l1_bound(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, d_bar, steps: int = GRID_STEPS) -> ChannelBound:
     """Upper bound on sup_t |c x(t)|, dx/dt = A x + B w, x(0) = 0, |w_k| <= d_bar_k (exact rational A, B, c).
 
@@ -607,33 +637,30 @@ def l1_bound(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, d_bar, steps: int = GRID_
         return ChannelBound(verdict, math.inf, poles, Am.rows, [math.inf] * B.cols)
     cert = lyapunov_certificate(Am)
     a = float(cert.alpha)
-    Pinv = cert.P.inv()
-    kap_c = _qform_sqrt(cm.T, Pinv)  # ||c||_{P^-1}
-    kap_d = _qform_sqrt((cm * Am).T, Pinv)  # ||c A||_{P^-1}
-    kap_dd = _qform_sqrt((cm * Am * Am).T, Pinv)  # ||c A^2||_{P^-1}
+    kap_c = _qform_sqrt(cm.T, cert.P.inv())  # ||c||_{P^-1}
     bP = [_qform_sqrt(Bm[:, k], cert.P) for k in range(Bm.cols)]
     s_end = TAIL_DECADES * math.log(10.0) / a
     delta = s_end / steps
-    An, Bn = np.array(Am.evalf(), dtype=float), np.array(Bm.evalf(), dtype=float)
-    cn, cAn = np.array(cm.evalf(), dtype=float).reshape(-1), np.array((cm * Am).evalf(), dtype=float).reshape(-1)
-    Phi = expm(An * delta)
-    X = Bn.copy()
-    f = np.empty((steps + 1, Bm.cols))
-    fd = np.empty((steps + 1, Bm.cols))
-    for k in range(steps + 1):
-        f[k], fd[k] = cn @ X, cAn @ X
-        X = Phi @ X
-    sk = np.arange(steps) * delta
-    decay = np.exp(-a * sk)
-    head = delta * (np.abs(f[:-1]) + np.abs(f[1:])).sum(axis=0) / 2
-    lip = np.abs(fd[:-1]) + delta * kap_dd * np.outer(decay, bP)  # sup |f'| on each interval
-    slack = (delta ** 2 / 4) * lip.sum(axis=0)
+    An, Bn, cn = _float_minimal(A, B, c, Am.rows)
+    cAn = cn @ An
+    nA, nc = float(np.linalg.norm(An, 2)), float(np.linalg.norm(cn))
+    Xs = _grid_states(An, Bn, delta, steps)  # (steps, m, ncols): x_k = e^{A s_k} B
+    a0, a1 = np.einsum("i,kij->kj", cn, Xs), np.einsum("i,kij->kj", cAn, Xs)
+    xn = np.linalg.norm(Xs, axis=1)
+    # on [s_k, s_k + delta]: c e^{A tau} x_k = a0 + a1 tau + r(tau),
+    # |r| <= ||c|| (||A|| tau)^2 / 2 e^{||A|| tau} ||x_k||
+    b_ = a0 + a1 * delta
+    same = a0 * b_ >= 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lin = np.where(same, delta * np.abs(a0 + b_) / 2, (a0 ** 2 + b_ ** 2) / (2 * np.abs(a1)))
+    head = lin.sum(axis=0)
+    slack = (nc * nA ** 2 * math.exp(nA * delta) * delta ** 3 / 6) * xn.sum(axis=0)
     tail = np.array([kap_c * bk * math.exp(-a * s_end) / a for bk in bP])
     per = (head + slack + tail) * (1 + FLOAT_SAFETY) + FLOAT_SAFETY * np.array([kap_c * bk / a for bk in bP])
     bound = float(np.dot(per, d_bar))
     grid = {"s_end": s_end, "steps": steps, "delta": delta, "head": float(np.dot(head, d_bar)),
-            "lipschitz_slack": float(np.dot(slack, d_bar)), "tail": float(np.dot(tail, d_bar)),
-            "kappa_c": kap_c, "kappa_cA": kap_d}
+            "taylor_remainder": float(np.dot(slack, d_bar)), "tail": float(np.dot(tail, d_bar)),
+            "norm_A": nA, "kappa_c": kap_c}
     return ChannelBound(True, bound, poles, Am.rows, [float(x) for x in per], cert, grid)
 
 
