@@ -54,7 +54,7 @@ from .bounds import ThresholdConstants
 __all__ = ["TrustModes", "trust_modes", "ICEquivalence", "ic_equivalent_attacks", "ramp_equivalent_noise",
            "eoi_final_value_G", "AttackTrust", "attack_trust", "LyapunovCertificate", "lyapunov_certificate",
            "ChannelBound", "l1_bound", "InfiniteHorizon", "infinite_horizon", "all_time_constants",
-           "channel_status", "attack_names", "channel_names", "minimal_realisation", "blocks_at", "FLOAT_SAFETY",
+           "channel_status", "printed_poles_without_trust", "attack_names", "channel_names", "minimal_realisation", "blocks_at", "FLOAT_SAFETY",
            "GRID_STEPS", "TAIL_DECADES"]
 
 #: relative safety factor on the floating-point part of the L1 bounds (expm values on the grid)
@@ -259,6 +259,7 @@ def trust_modes(t: Transformed, vals: dict | None = None) -> TrustModes:
     und = [p for p, f in flags if f is None]
     Ob = _cancel(sp.Matrix.vstack(*[A21 * A11 ** k for k in range(n1)]))
     N = _nullspace(Ob)
+    N = _normalise_rows(N.T).T if N.cols else N
     Rt = _colspace(Ob.T)  # observable functionals, as columns
     lefts, rights = [], []
     for lam in sorted(set(dep), key=sp.default_sort_key):
@@ -471,6 +472,41 @@ def attack_trust(t: Transformed, vals: dict | None = None, modes: TrustModes | N
                     "estimate_moves_with_initial_error": bool(moves.cols and any(x != 0 for x in moves.row(j)))}
     ok = all(_in_span(_cancel(G * ic.basis[:, i]), S) for i in range(ic.basis.cols))
     return AttackTrust(G, rank, names, ker, tr, axes, ic, ok)
+
+
+def printed_poles_without_trust(t: Transformed, vals: dict | None = None) -> dict:
+    """Can any T = T_K T_0 without trust-dependent modes satisfy the printed `ass:polesE` / `ass:polesF`?
+
+    Such a T leaves only the unobservable modes of (A11, A21) off the open left half-plane (output injection
+    cannot move them).  Where they are a simple eigenvalue 0 with right eigenvector w (one unobservable
+    direction, as in the CACC model), A11 - K A21 has a left eigenvector l at 0 with l w != 0, and the pair
+    (A11 - K A21, E1 - K E2) keeps the pole 0 unless l E1 = kappa E2 with kappa = l K.  So the printed
+    assumption can hold only if  l A11 = kappa A21,  l E1 = kappa E2  (resp. l F1 = kappa F2)  has a
+    solution with l w != 0.  Solved exactly for (l, kappa).
+    """
+    b = blocks_at(t, vals)
+    A11, A21 = b["A11"], b["A21"]
+    n1, p = A11.rows, A21.rows
+    modes = trust_modes(t, vals)
+    N = modes.unobservable
+    out = {"unobservable_dim": N.cols, "unobservable_basis": _mtxt(N.T),
+           "unobservable_eigenvalues": None, "applies": False}
+    if N.cols != 1:
+        out["note"] = "the argument needs exactly one unobservable direction"
+        return out
+    w = N[:, 0]
+    lam = _cancel((A11 * w))
+    if any(x != 0 for x in lam):
+        out["note"] = "the unobservable direction is not an eigenvector at 0"
+        return out
+    out["applies"], out["unobservable_eigenvalues"] = True, ["0"]
+    for name, X1, X2 in (("ass:polesE", b["E1"], b["E2"]), ("ass:polesF", b["F1"], b["F2"])):
+        M = sp.Matrix.vstack(sp.Matrix.hstack(A11, X1), sp.Matrix.hstack(-A21, -X2))  # [l, kappa] M = 0
+        ns = _nullspace(M.T)  # columns [l; kappa]
+        lw = [sp.cancel((ns[:n1, i].T * w)[0, 0]) for i in range(ns.cols)]
+        out[name] = {"solutions_[l,kappa]": _mtxt(ns.T), "l_w": [_txt(x) for x in lw],
+                     "some_T_without_trust_satisfies_it": any(x != 0 for x in lw)}
+    return out
 
 
 # --------------------------------------------------------------------------- Lyapunov certificate, L1 bounds

@@ -19,6 +19,7 @@ __all__ = ["MODULES", "check_all", "Context", "VERDICTS"]
 MODULES: tuple[str, ...] = (
     "err_bounds",          # prop:err_bounds (Lemma 1)
     "threshold",           # thm:threshold (Theorem 1)
+    "all_time",            # thm:threshold with prop:err_bounds for all time (issue 9: trust, option (b))
     "attack_est_lemma",    # lem:attack_est (Lemma 2)
     "equivalent",          # lem:equivalent (Lemma 3)
     "attack_est",          # thm:attack_est (Theorem 2)

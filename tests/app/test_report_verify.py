@@ -16,7 +16,8 @@ REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
 #: every claim the proofs issue names, by label
 LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent", "thm:attack_est",
-          "thm:obsdesign", "lem:undetectable", "thm:undetectable", "sec:design", "tab:param"}
+          "thm:obsdesign", "lem:undetectable", "thm:undetectable", "sec:design", "tab:param",
+          "thm:threshold-all-time"}  # the all-time finding of issue 9 (proofs/claims/all_time.py)
 
 
 @pytest.fixture(scope="module")
