@@ -8,13 +8,15 @@ import re
 
 from platoon_smo.common.errors import ParameterError
 
-__all__ = ["HELP", "add_arguments", "run", "parse_design", "BUNDLE_DIR", "SUMMARY_FILE"]
+__all__ = ["HELP", "add_arguments", "run", "parse_design", "deploy_record", "BUNDLE_DIR", "SUMMARY_FILE", "DEPLOY"]
 
 HELP = "generate the C observer and detector (CasADi) and write the deploy bundle"
 
 #: the bundle goes to DIR/BUNDLE_DIR, its summary to DIR/SUMMARY_FILE
 BUNDLE_DIR = "smo_bundle"
 SUMMARY_FILE = "codegen.json"
+#: deployment options of --deploy (issue 9): the paper's T, or option (b) (platoon_smo.proofs.stabilised)
+DEPLOY = ("paper", "stabilised")
 
 
 def parse_design(text: str, p: int) -> tuple[tuple[int, ...], int]:
@@ -80,7 +82,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epsilon", type=_nonneg("--epsilon"), default=None, metavar="E",
                    help="boundary layer sat(e/E); 0 = sgn; default [simulation].boundary_layer")
     p.add_argument("--horizon", type=_positive("--horizon"), default=None, metavar="S",
-                   help="validity horizon of the e1 bound [s]; default [simulation].t_end")
+                   help="validity horizon of the e1 bound [s]; default [simulation].t_end (paper only)")
+    p.add_argument("--deploy", choices=DEPLOY, default="paper",
+                   help="which T: the paper's witness (default), or the stabilised T = T_K T_0 of option (b) "
+                        "(no trust-dependent mode; all-time thresholds)")
+    p.add_argument("--alpha", type=_positive("--alpha"), default=None, metavar="A",
+                   help="decay rate [1/s] of the stabilised modes (--deploy stabilised); default "
+                        "platoon_smo.proofs.stabilised.ALPHA")
 
 
 def run(args) -> int:
@@ -95,16 +103,56 @@ def run(args) -> int:
     params = load_params(args.params)
     model = get_model(params.model)
     order, h = parse_design(args.design, model.p) if args.design is not None else CHOSEN
-    nd = numeric_design(order, h, params=params, model=model)
+    deploy = getattr(args, "deploy", "paper")
+    alpha = getattr(args, "alpha", None)
+    if deploy not in DEPLOY:
+        raise ParameterError(f"--deploy must be one of {list(DEPLOY)}; got {deploy!r}")
+    if deploy == "paper" and alpha is not None:
+        raise ParameterError(f"--alpha {alpha!r} applies only to --deploy stabilised")
+    if deploy == "stabilised" and args.horizon is not None:
+        raise ParameterError(f"--horizon {args.horizon!r} applies only to --deploy paper (the stabilised bundle's "
+                             "thresholds hold for all time)")
     dt = params.dt if args.dt is None else args.dt
     if dt > 0.1:
         raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
+    record, constants = None, None
+    if deploy == "paper":
+        nd = numeric_design(order, h, params=params, model=model)
+    else:
+        from platoon_smo.proofs.stabilised import ALPHA, stabilised_design
+
+        sd = stabilised_design(order, h, params, alpha=ALPHA if alpha is None else alpha)
+        nd, constants, record = sd.nd, sd.constants, deploy_record(sd)
     out = args.out / BUNDLE_DIR
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
-                           t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon)
+                           t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon,
+                           constants=constants, deploy=record)
     summary["bundle_dir"] = BUNDLE_DIR
     write_json(args.out / SUMMARY_FILE, summary)
-    print(f"codegen: design {list(nd.order)}, h = {nd.h}, dt = {summary['dt']} s, {summary['method']}, "
+    print(f"codegen: design {list(nd.order)}, h = {nd.h}, "
+          + ("" if record is None else f"deploy {deploy} (alpha = {record['alpha']}), ")
+          + f"dt = {summary['dt']} s, {summary['method']}, "
           f"threshold {summary['default_config']['threshold_mode']}; wrote {out}/ "
           f"({len(summary['files'])} files) and {args.out / SUMMARY_FILE}")
     return 0
+
+
+def deploy_record(sd) -> dict:
+    """What design.json / codegen.json record of a stabilised design: option, exact T and K (sympy strings), facts."""
+    from platoon_smo.proofs.trust import _mtxt, channel_names
+
+    v = sd.verification
+    chan = channel_names(sd.nd.transformed)
+    return {
+        "option": "stabilised", "constants_source": "platoon_smo.proofs.trust.all_time_constants (horizon inf)",
+        "T_0": f"{sd.base.family} x1 = {list(sd.base.witness)}", "alpha": sd.alpha,
+        "K": _mtxt(sd.K), "K_rows": list(sd.base.witness), "K_columns": chan, "T": _mtxt(sd.T),
+        "state_x": list(sd.nd.ext.state_names),
+        "verification": {k: v[k] for k in ("ok", "observable_poles", "stabilised_part_decay", "ass:polesE",
+                                           "ass:polesF", "ass:polesE_observed", "ass:polesF_observed",
+                                           "rank_G", "rank_G_bound_without_trust", "scope")},
+        "rank_G": sd.attacks.rank, "rank_needed": 1 + sd.h,
+        "quantifiable": [k for k, a in sd.attacks.axes.items() if a["quantifiable"]],
+        "steady_invisible": [k for k, a in sd.attacks.axes.items() if not a["visible"]],
+        "status": dict(sd.status), "trust_free": sd.modes.trust_free,
+        "all_time_A21_e1_bound": [float(f"{b.bound:.12g}") for b in sd.horizon.A21e1]}

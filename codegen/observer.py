@@ -162,14 +162,46 @@ def estimate_gain(nd: NumericDesign, rtol: float = 1e-9) -> tuple[np.ndarray, di
         e1_map = V @ np.linalg.solve(Ac, Fc) if stable else None
     else:
         stable, e1_map = True, np.zeros_like(F1)
-    # without ass:polesF e1 has no final value: fall back to the printed A11^+ form (the estimate
-    # is then not meaningful, `thm:attack_est` does not apply)
-    G = A21 @ e1_map - F2 if stable else G_pinv
+    # without ass:polesF e1 has no final value; the EOI still has one when the modes F1 excites and that
+    # are not stable are invisible to A21 (erratum ``ass:polesE/observable``): G = C_o A_o^-1 B_o - F2 on the
+    # part of (A11, F1) that A21 sees.  Else fall back to the printed A11^+ form (the estimate is then not
+    # meaningful, `thm:attack_est` does not apply)
+    source = "final_value"
+    if stable:
+        G = A21 @ e1_map - F2
+    else:
+        Go = _observed_final_value(A11, A21, F1, V, rtol)
+        if Go is not None:
+            G, source = Go - F2, "final_value (part A21 sees; ass:polesF fails on an unobserved mode)"
+        else:
+            G, source = G_pinv, "pinv (ass:polesF fails: e1 has no final value)"
     agree = bool(np.allclose(G, G_pinv, rtol=rtol, atol=rtol * max(1.0, float(np.abs(G).max(initial=0)))))
-    rank = int(np.linalg.matrix_rank(G))
+    if source == "final_value":  # the paper's designs: unchanged (default numpy tolerances)
+        rank = int(np.linalg.matrix_rank(G))
+        gain = -np.linalg.pinv(G)
+    else:  # an exactly rank-deficient G (attack directions the EOI forgets) has round-off entries: cut at rtol
+        tol = rtol * max(1.0, float(np.linalg.norm(G, 2)))
+        rank = int(np.linalg.matrix_rank(G, tol=tol))
+        gain = -np.linalg.pinv(G, rcond=rtol)
     info = {"G": G, "G_pinv_form": G_pinv, "forms_agree": agree, "rank": rank, "rank_needed": 1 + nd.h,
-            "G_source": "final_value" if stable else "pinv (ass:polesF fails: e1 has no final value)"}
-    return -np.linalg.pinv(G), info
+            "G_source": source}
+    return gain, info
+
+
+def _observed_final_value(A11, A21, F1, V, rtol):
+    """C_o A_o^-1 B_o for the part of (A11, F1) (controllable basis V) that A21 sees, or None if not Hurwitz."""
+    Ac, Fc, Cc = V.T @ A11 @ V, V.T @ F1, A21 @ V
+    m = Ac.shape[0]
+    Ob = np.vstack([Cc @ np.linalg.matrix_power(Ac, k) for k in range(m)])
+    _, sv, Wt = np.linalg.svd(Ob)
+    r = int(np.sum(sv > rtol * max(1.0, sv[0] if sv.size else 0.0)))
+    if r == 0:
+        return np.zeros((A21.shape[0], F1.shape[1]))
+    W = Wt[:r, :]
+    Ao, Bo, Co = W @ Ac @ W.T, W @ Fc, Cc @ W.T
+    if not np.all(np.linalg.eigvals(Ao).real < 0):
+        return None
+    return Co @ np.linalg.solve(Ao, Bo)
 
 
 def initial_guess_matrix(nd: NumericDesign) -> np.ndarray:

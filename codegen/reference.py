@@ -18,7 +18,11 @@ from platoon_smo.designer.numeric import NumericDesign
 
 from .observer import METHODS, layout
 
-__all__ = ["ReferenceObserver"]
+__all__ = ["ReferenceObserver", "PINV_RCOND"]
+
+#: relative singular-value cut of the reference's pinv of G (a G the EOI makes exactly rank deficient, e.g. the
+#: stabilised T of option (b), has round-off entries in its zero columns)
+PINV_RCOND = 1e-9
 
 
 class ReferenceObserver:
@@ -56,17 +60,25 @@ class ReferenceObserver:
         self.p, self.h, self.n = p, h, n
 
     def _gain(self) -> np.ndarray:
-        """-G^+ with G from the final value of e1 on the modes of A11 driven by F1."""
+        """-G^+ with G from the final value of A21 e1 on the modes of A11 that A21 sees and F1 drives.
+
+        Observable part of (A11, A21) first, then its part driven by F1 (the reverse order of
+        codegen.observer.estimate_gain, an independent route to the same G; erratum ``ass:polesE/observable``).
+        """
         nd = self.nd
         n1 = nd.A11.shape[0]
-        krylov = np.hstack([np.linalg.matrix_power(nd.A11, i) @ nd.F1 for i in range(n1)])
-        V = sla.orth(krylov) if np.any(krylov) else np.zeros((n1, 0))
+        obs = np.vstack([nd.A21 @ np.linalg.matrix_power(nd.A11, i) for i in range(n1)]) if n1 else np.zeros((0, 0))
+        W = sla.orth(obs.T) if np.any(obs) else np.zeros((n1, 0))  # columns: observable functionals
+        Ao, Fo, Co = W.T @ nd.A11 @ W, W.T @ nd.F1, nd.A21 @ W
+        m = Ao.shape[0]
+        krylov = np.hstack([np.linalg.matrix_power(Ao, i) @ Fo for i in range(m)]) if m else np.zeros((0, 0))
+        V = sla.orth(krylov) if np.any(krylov) else np.zeros((m, 0))
         if V.shape[1]:
-            e1_of_delta = V @ np.linalg.solve(V.T @ nd.A11 @ V, V.T @ nd.F1)  # 0 = A11 e1 - F1 Delta
+            e1_of_delta = V @ np.linalg.solve(V.T @ Ao @ V, V.T @ Fo)  # 0 = A11 e1 - F1 Delta, observed part
         else:
-            e1_of_delta = np.zeros_like(nd.F1)
-        G = nd.A21 @ e1_of_delta - nd.F2
-        return -np.linalg.pinv(G)
+            e1_of_delta = np.zeros_like(Fo)
+        G = Co @ e1_of_delta - nd.F2
+        return -np.linalg.pinv(G, rcond=PINV_RCOND)
 
     # -- pieces ------------------------------------------------------------------------------
     def _split(self, s):
