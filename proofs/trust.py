@@ -51,11 +51,11 @@ from platoon_smo.designer.transform import Transformed
 
 from .bounds import ThresholdConstants
 
-__all__ = ["TrustModes", "trust_modes", "ICEquivalence", "ic_equivalent_attacks", "ramp_equivalent_noise",
-           "eoi_final_value_G", "AttackTrust", "attack_trust", "LyapunovCertificate", "lyapunov_certificate",
-           "ChannelBound", "l1_bound", "InfiniteHorizon", "infinite_horizon", "all_time_constants",
-           "channel_status", "printed_poles_without_trust", "attack_names", "channel_names", "minimal_realisation", "blocks_at", "FLOAT_SAFETY",
-           "GRID_STEPS", "TAIL_DECADES"]
+__all__ = ["TrustModes", "trust_modes", "modes_of", "ICEquivalence", "ic_equivalent_attacks",
+           "ramp_equivalent_noise", "eoi_final_value_G", "AttackTrust", "attack_trust", "LyapunovCertificate",
+           "lyapunov_certificate", "ChannelBound", "l1_bound", "InfiniteHorizon", "infinite_horizon",
+           "all_time_constants", "channel_status", "printed_poles_without_trust", "attack_names", "channel_names",
+           "minimal_realisation", "blocks_at", "FLOAT_SAFETY", "GRID_STEPS", "TAIL_DECADES"]
 
 #: relative safety factor on the floating-point part of the L1 bounds (expm values on the grid)
 FLOAT_SAFETY = 1e-9
@@ -246,9 +246,32 @@ def trust_modes(t: Transformed, vals: dict | None = None) -> TrustModes:
     (['0', '0'], ['-p + p_prev', 'a/10 + v'])
     """
     b = blocks_at(t, vals)
-    A11, A21, T = b["A11"], b["A21"], b["T"]
+    n1 = b["A11"].rows
+    return modes_of(b["A11"], b["A21"], sp.Matrix.hstack(b["A12"] * b["D"], b["E1"]), b["T"][:n1, :],
+                    t.ext.state_names)
+
+
+def modes_of(A11: sp.Matrix, A21: sp.Matrix, drive: sp.Matrix | None = None, T1: sp.Matrix | None = None,
+             names=None) -> TrustModes:
+    """:func:`trust_modes` for explicit matrices: de1/dt = A11 e1 + drive w, the EOI sees A21 e1.
+
+    ``T1`` (rows of T for x1, default I) and ``names`` (of the coordinates T1 acts on, default e1_1, e1_2, ...)
+    only name the modes.
+
+    Examples
+    --------
+    A double integrator seen through its position: both zeros are trust-dependent (a Jordan block), the
+    position is the only left eigenvector and the drive on the velocity reaches both:
+
+    >>> tm = modes_of(sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([[1, 0]]), sp.Matrix([[0], [1]]))
+    >>> [str(x) for x in tm.trust_dependent], tm.names["left"], tm.names["undriven"]
+    (['0', '0'], ['e1_1', 'e1_2'], [])
+    """
+    A11, A21 = sp.Matrix(A11), sp.Matrix(A21)
     n1 = A11.rows
-    xnames = t.ext.state_names
+    drive = sp.zeros(n1, 0) if drive is None else sp.Matrix(drive)
+    T = sp.eye(n1) if T1 is None else sp.Matrix(T1)
+    xnames = tuple(names) if names is not None else tuple(f"e1_{i + 1}" for i in range(T.cols))
     if n1 == 0:
         z = sp.zeros(0, 0)
         return TrustModes([], [], [], z, z, z, sp.zeros(A21.rows, 0), z, {"left": [], "undriven": []})
@@ -278,14 +301,13 @@ def trust_modes(t: Transformed, vals: dict | None = None) -> TrustModes:
     right = sp.Matrix.hstack(*rights) if rights else sp.zeros(n1, 0)
     sig = _colspace(_cancel(A21 * _nullspace(_cancel(Ob * A11)))) if n1 else sp.zeros(A21.rows, 0)
     # healthy drive of e1 (eq. (SMO_err_dyn)): which trust-dependent coordinates does it never reach?
-    Bd = sp.Matrix.hstack(b["A12"] * b["D"], b["E1"])
-    Q, _ = controllable_subspace(A11, Bd)
+    Q, _ = controllable_subspace(A11, drive) if drive.cols else (sp.zeros(n1, 0), [])
     if left.rows and Q.cols:
         coef = _nullspace((left * Q).T)  # u with (u left) Q = 0: the combinations the drive never reaches
         undriven = _normalise_rows(_cancel(coef.T * left)) if coef.cols else sp.zeros(0, n1)
     else:
         undriven = left
-    T1 = T[:n1, :]
+    T1 = T
     names = {"left": [_combo(list(_cancel(w * T1)), xnames) for w in (left.row(i) for i in range(left.rows))],
              "undriven": [_combo(list(_cancel(w * T1)), xnames) for w in (undriven.row(i)
                                                                           for i in range(undriven.rows))]}
@@ -486,7 +508,7 @@ def printed_poles_without_trust(t: Transformed, vals: dict | None = None) -> dic
     """
     b = blocks_at(t, vals)
     A11, A21 = b["A11"], b["A21"]
-    n1, p = A11.rows, A21.rows
+    n1 = A11.rows
     modes = trust_modes(t, vals)
     N = modes.unobservable
     out = {"unobservable_dim": N.cols, "unobservable_basis": _mtxt(N.T),
