@@ -160,16 +160,23 @@ def estimate_gain(nd: NumericDesign) -> tuple[np.ndarray, dict]:
         equal exactly, and ``G_source`` ("final_value", or "pinv" where `ass:polesF` fails and e1
         has no final value: the estimate is then not meaningful, `thm:attack_est` does not apply)
     """
+    from platoon_smo.designer.assumptions import observed_poles
     from platoon_smo.proofs.rank import G_matrix, exact_rank, final_value_G
+    from platoon_smo.proofs.trust import eoi_final_value_G
 
     b = _exact_blocks(nd)
     G_pinv = G_matrix(**b)
-    G_fv = final_value_G(**b)
-    G = G_fv if G_fv is not None else G_pinv
+    G, source = final_value_G(**b), "final_value"
+    if G is None and observed_poles(b["A11"], b["F1"], b["A21"]).verdict is True:
+        # without ass:polesF e1 has no final value; the EOI still has one when the modes F1 excites and
+        # that are not stable are invisible to A21 (erratum ``ass:polesE/observable``)
+        G = eoi_final_value_G(**b)
+        source = "final_value (part A21 sees; ass:polesF fails on an unobserved mode)"
+    if G is None:  # the estimate is then not meaningful, `thm:attack_est` does not apply
+        G, source = G_pinv, "pinv (ass:polesF fails: e1 has no final value)"
     gain = -(G.pinv() if G.rows and G.cols else sp.zeros(G.cols, G.rows)).applyfunc(sp.nsimplify)
     info = {"G": _floats(G), "G_pinv_form": _floats(G_pinv), "forms_agree": bool(G == G_pinv),
-            "rank": exact_rank(G), "rank_needed": 1 + nd.h,
-            "G_source": "final_value" if G_fv is not None else "pinv (ass:polesF fails: e1 has no final value)"}
+            "rank": exact_rank(G), "rank_needed": 1 + nd.h, "G_source": source}
     return _floats(gain), info
 
 
