@@ -1,23 +1,41 @@
 """The ``platoon-smo`` console script: a thin argparse layer over the library.
 
 Each subcommand lives in the layer it belongs to, as a module with ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``; this file only registers them.
-Every subcommand takes ``--params FILE`` and ``--out DIR``.  Bad input (parameter
-files, arguments) prints one clear message and exits with status 2, writing nothing.
+``add_arguments(parser)`` and ``run(args) -> int``, and optionally ``validate(args)`` (argument
+checks that need the parameters, run before anything is computed), ``outputs(args)`` (the names it
+writes, checked against what --out holds before anything is computed), ``WRITES = False`` (it writes
+nothing) and ``SEEDED = True`` (its outputs depend on the noise seed); this file only registers them.
+
+Every run of a writing command (:func:`main`):
+
+1. checks every argument, the parameter file and the output location (bad input: one line on
+   stderr, exit status 2, nothing written);
+2. writes into a staging directory inside --out, and moves the files into place only when the
+   command succeeded (:class:`platoon_smo.common.outputs.StagedRun`), recording them in
+   ``DIR/manifest.json``; a directory that does not match its manifest is reported first;
+3. exits 130 on SIGINT and 143 on SIGTERM with one line, leaving --out as it was; temporaries of
+   runs that were killed are removed by the next run.
+
+Without --out a command writes to ./reports; when ./reports already holds files, only
+``platoon-smo report`` (the writer of the committed reports) may replace them, other commands
+need --out DIR or --force.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args"]
 
 DEFAULT_OUT = Path("reports")
+#: commands that may replace a non-empty ./reports without --out or --force
+DEFAULT_OUT_WRITERS = frozenset({"report"})
 
 #: subcommand -> module providing HELP, add_arguments(parser), run(args)
 COMMANDS: dict[str, str] = {
@@ -27,12 +45,29 @@ COMMANDS: dict[str, str] = {
     "simulate": "platoon_smo.simulation.commands",
     "attack": "platoon_smo.attack.commands",
     "report": "platoon_smo.report",
+    "check": "platoon_smo.check",
 }
+
+#: exit statuses
+EXIT_BAD_INPUT, EXIT_FAILED, EXIT_SIGINT = 2, 1, 130
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse already exits 2; keep its message format
-        super().error(message)
+    def error(self, message):
+        """One line on stderr and exit status 2 (argparse's status; its usage block is left out)."""
+        m = re.match(r"argument (\S+?)(?:/\S+)?: (.*)$", message, re.S)
+        if m and m.group(2).startswith(m.group(1) + " "):  # our validators name the option already
+            message = m.group(2)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _out_arg(text: str) -> Path:
+    from platoon_smo.common.validate import out_path
+
+    try:
+        return out_path(text)
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
@@ -53,8 +88,12 @@ def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         p.add_argument("--params", type=Path, default=None, metavar="FILE",
                        help="parameter file (TOML); default: Table 1 shipped with the package")
-        p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
-                       help="output directory (default: reports/)")
+        p.add_argument("--out", type=_out_arg, default=None, metavar="DIR",
+                       help="output directory (default: reports/; when it holds files, only 'report' "
+                            "replaces them without --force)")
+        if getattr(mod, "WRITES", True):
+            p.add_argument("--force", action="store_true",
+                           help="write into ./reports even when --out is not given and it holds files")
         if full is None or name in full:
             mod.add_arguments(p)
         p.set_defaults(func=mod.run)
@@ -66,20 +105,163 @@ def _command_of(argv: list[str]) -> set[str]:
     return {next((a for a in argv if a in COMMANDS), "")} - {""}
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (2 for bad input, 1 for a failed solver)."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(_command_of(argv)).parse_args(argv)
+def _resolve_out(args) -> None:
+    """Default --out, and the rule that protects a non-empty ./reports."""
+    explicit = args.out is not None
+    if not explicit:
+        args.out = DEFAULT_OUT
+    if explicit or args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False):
+        return
     try:
-        if args.out.exists() and not args.out.is_dir():
-            raise ParameterError(f"--out must be a directory; got {str(args.out)!r}, an existing file")
+        held = args.out.is_dir() and any(not e.name.startswith(".") for e in args.out.iterdir())
+    except OSError:
+        held = False
+    if held:
+        raise ParameterError(f"no --out given and ./{args.out} already holds results (in a checkout: the committed "
+                             f"reports, which only 'platoon-smo report' regenerates); pass --out DIR, or --force to "
+                             f"overwrite ./{args.out}")
+
+
+def validate_args(args) -> None:
+    """Every check that can be made before computing: the parameter file and values, the command's arguments.
+
+    Raises
+    ------
+    ParameterError
+        The first bad input, named.
+    """
+    from platoon_smo.common.validate import check_input_file
+    from platoon_smo.designer.params import load_params
+
+    if args.params is not None:
+        check_input_file(args.params, "parameter file")
+    load_params(args.params)
+    mod = importlib.import_module(COMMANDS[args.command])
+    if hasattr(mod, "validate"):
+        mod.validate(args)
+
+
+def _jsonable(v):
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    return str(v)
+
+
+#: distributions whose versions a manifest records
+_VERSIONED = ("platoon-smo", "numpy", "scipy", "sympy", "casadi", "cvxpy", "clarabel", "matplotlib")
+
+
+def run_record(args) -> dict:
+    """The manifest's record of a run: command, options, parameter file hash, seed, design, versions."""
+    import hashlib
+    import platform
+    import tomllib
+    from importlib import metadata
+
+    from platoon_smo.common.validate import read_input_file
+    from platoon_smo.designer.params import default_params_path
+
+    mod = importlib.import_module(COMMANDS[args.command])
+    skip = {"func", "out", "final_out", "command", "params", "force", "committed"}
+    options = {k: _jsonable(v) for k, v in sorted(vars(args).items()) if k not in skip}
+    pfile = default_params_path() if args.params is None else Path(args.params)
+    data = read_input_file(pfile, "parameter file")
+    rec = {"command": args.command, "options": options,
+           "params": {"file": pfile.name, "path": None if args.params is None else str(args.params),
+                      "sha256": hashlib.sha256(data).hexdigest()},
+           "design": getattr(args, "design", None) or "default"}
+    if getattr(mod, "SEEDED", False) or args.command == "report":
+        s = getattr(args, "seed", None)
+        if s is None:
+            s = tomllib.loads(data.decode("utf-8")).get("simulation", {}).get("seed")
+        rec["seed"] = s
+    versions = {"python": platform.python_version()}
+    for dist in _VERSIONED:
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    rec["versions"] = versions
+    return rec
+
+
+def _say(args, kind: str, text: str) -> None:
+    print(f"platoon-smo {args.command}: {kind}: {text}", file=sys.stderr, flush=True)
+
+
+def _execute(args) -> int:
+    from platoon_smo.common.manifest import check
+    from platoon_smo.common.outputs import StagedRun, private_tempdir
+    from platoon_smo.common.validate import check_targets, output_dir
+
+    mod = importlib.import_module(COMMANDS[args.command])
+    _resolve_out(args)
+    if not getattr(mod, "WRITES", True):
         return args.func(args)
+    output_dir(args.out)
+    validate_args(args)
+    if hasattr(mod, "outputs"):
+        check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
+    state = check(args.out)
+    for p in state.problems:
+        _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")
+    final = args.out
+    with private_tempdir(), StagedRun(final) as run:
+        if run.reaped:
+            n = len(run.reaped)
+            _say(args, "note", f"removed {n} {'temporary' if n == 1 else 'temporaries'} of runs that were killed "
+                               f"({', '.join(run.reaped[:3])}{', ...' if len(run.reaped) > 3 else ''})")
+        args.out, args.final_out = run.stage, final
+        try:
+            status = args.func(args)
+        finally:
+            args.out = final
+        if status in (0, 3):  # 3: checks failed (a finding): the outputs are complete
+            run.commit(run_record(args))
+            args.committed = True
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status.
+
+    0 success; 1 a solver failed or the system refused (disk full, ...); 2 bad input (nothing
+    written); 3 a check failed (``simulate --strict``, ``check``); 130 SIGINT; 128 + N another signal N (143 SIGTERM).
+    """
+    from platoon_smo.common.outputs import Terminated, signals_as_exceptions
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = build_parser(_command_of(argv)).parse_args(argv)
+    except KeyboardInterrupt:
+        print("platoon-smo: interrupted", file=sys.stderr)
+        return EXIT_SIGINT
+    try:
+        with signals_as_exceptions():
+            return _execute(args)
     except (ParameterError, ModelError, AssumptionViolated, SignalError) as exc:
-        print(f"platoon-smo {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        _say(args, "error", str(exc))
+        return EXIT_BAD_INPUT
     except SolverFailed as exc:
-        print(f"platoon-smo {args.command}: solver failed: {exc}", file=sys.stderr)
-        return 1
+        _say(args, "solver failed", str(exc))
+        return EXIT_FAILED
+    except (KeyboardInterrupt, Terminated) as exc:
+        what = "SIGINT" if isinstance(exc, KeyboardInterrupt) else f"signal {exc.signum}"
+        left = ("its outputs were already in place" if getattr(args, "committed", False)
+                else "nothing of this run was written")
+        _say(args, "interrupted", f"stopped by {what}; {left}")
+        return EXIT_SIGINT if isinstance(exc, KeyboardInterrupt) else 128 + exc.signum
+    except MemoryError:
+        _say(args, "error", "out of memory")
+        return EXIT_FAILED
+    except OSError as exc:
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        _say(args, "error", f"{exc.strerror or exc}{where}")
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -15,6 +15,10 @@ What reproduces on another machine, and how it is compared (:data:`RULES`, first
 * ``shape`` -- the optimal attack signals themselves (CSV): the same header and number of rows.
 * ``masked`` -- Markdown renderings of the JSON: the same text with the numbers masked (the numbers
   are checked in the JSON they render).
+* ``manifest`` -- ``manifest.json`` (:mod:`platoon_smo.common.manifest`): the files listed, the
+  commands, their options, parameter hashes and seeds are compared; the package versions, the
+  parameter file's path and the files' hashes (each file is compared by its own rule) are not
+  (:data:`MANIFEST_MACHINE_KEYS`).
 * ``skip`` -- PNG figures: their bytes depend on the matplotlib and freetype builds.
 
 Examples
@@ -35,7 +39,8 @@ from pathlib import Path
 
 from platoon_smo.common.numbers import REPORT_RTOL
 
-__all__ = ["RULES", "ATTACK_POINT_KEYS", "ATOL", "Difference", "compare_dirs", "close_text", "rule_for"]
+__all__ = ["RULES", "ATTACK_POINT_KEYS", "MANIFEST_MACHINE_KEYS", "ATOL", "Difference", "compare_dirs",
+           "close_text", "rule_for"]
 
 #: absolute floor of the numeric comparison: residuals below it are round-off or solver tolerance
 ATOL = 1e-9
@@ -43,6 +48,7 @@ ATOL = 1e-9
 #: file pattern (relative path) -> mode; first match wins
 RULES: list[tuple[str, str]] = [
     ("*.png", "skip"),
+    ("manifest.json", "manifest"),
     ("smo_bundle/smo_generated.*", "casadi"),
     ("smo_bundle/design.json", "casadi"),
     ("codegen.json", "casadi"),
@@ -63,6 +69,9 @@ ATTACK_POINT_KEYS = (
     "*resimulation.noiseless.max_abs_nu_fil*", "*resimulation.noiseless.threshold*",
     "*optimal_resimulated.threshold_margin*",
 )
+
+#: keys of manifest.json that depend on the machine, not on the results
+MANIFEST_MACHINE_KEYS = ("runs*.versions.*", "runs*.params.path", "files.*.sha256")
 
 _NUM = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
@@ -186,7 +195,8 @@ def compare_dirs(new: str | Path, ref: str | Path, rtol: float = REPORT_RTOL,
             if not close_text(ta, tb, mask=True):
                 diffs.append(Difference(rel, mode, "text differs beyond its numbers"))
         elif rel.endswith(".json"):
-            d = _json_diff(json.loads(ta), json.loads(tb), ATTACK_POINT_KEYS if mode == "attack" else (), rtol, atol)
+            ignore = {"attack": ATTACK_POINT_KEYS, "manifest": MANIFEST_MACHINE_KEYS}.get(mode, ())
+            d = _json_diff(json.loads(ta), json.loads(tb), ignore, rtol, atol)
             if d:
                 diffs.append(Difference(rel, mode, d))
         elif not close_text(ta, tb, rtol, atol):

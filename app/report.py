@@ -16,8 +16,9 @@ from pathlib import Path
 
 from platoon_smo.common.errors import ModelError
 from platoon_smo.common.io import atomic_write_text
+from platoon_smo.common.manifest import MANIFEST
 
-__all__ = ["HELP", "add_arguments", "run", "STEPS", "index_markdown"]
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "STEPS", "index_markdown"]
 
 HELP = "regenerate all of reports/ (design space, claims, codegen bundle, simulations, attacks) and its index"
 
@@ -35,6 +36,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """report takes only the common --params and --out."""
 
 
+def _steps(args):
+    """(name, parsed arguments) of every step, writing into ``args.out``."""
+    from .cli import COMMANDS, build_parser
+
+    missing = [name for name, _ in STEPS if name not in COMMANDS]
+    if missing:  # a build without a layer cannot regenerate reports/ in full
+        raise ModelError(f"report: subcommands {missing} are not registered in platoon_smo.cli.COMMANDS")
+    parser = build_parser({name for name, _ in STEPS})
+    subs = []
+    for name, extra in STEPS:
+        argv = [name, "--out", str(args.out), *extra]
+        if args.params is not None:
+            argv += ["--params", str(args.params)]
+        subs.append((argv, parser.parse_args(argv)))
+    return subs
+
+
+def validate(args) -> None:
+    """Validate every step's arguments before the first one runs."""
+    from .cli import validate_args
+
+    for _, sub in _steps(args):
+        validate_args(sub)
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out: the outputs of every step and the index."""
+    import importlib
+
+    from .cli import COMMANDS
+
+    names = ["README.md"]
+    for _, sub in _steps(args):
+        mod = importlib.import_module(COMMANDS[sub.command])
+        names += [n for n in getattr(mod, "outputs", lambda a: [])(sub) if n not in names]
+    return names
+
+
 def _load(path: Path):
     try:
         return json.loads(path.read_text())
@@ -50,6 +89,7 @@ def _describe(name: str) -> str:
         "sim_": "closed-loop simulation",
         "fig_": "figure",
         "attack_": "worst-case undetected attack",
+        MANIFEST: "the files of each run with their sha256, the command, parameters and package versions",
     }
     for k, v in table.items():
         if name.startswith(k):
@@ -151,8 +191,9 @@ def index_markdown(out: Path) -> str:
         L += ["## Findings of the simulation and optimisation layers", "",
               "Where the closed loop or the attack programs contradict the paper's Sec. VI (the proofs layer "
               "cannot see these results: data flows one way).", ""] + [f"- {f}" for f in findings] + [""]
-    files = sorted(p.name for p in out.iterdir() if p.is_file() and p.name != "README.md" and not p.name.startswith("."))
-    dirs = sorted(p.name for p in out.iterdir() if p.is_dir())
+    files = sorted({p.name for p in out.iterdir() if p.is_file() and p.name != "README.md"
+                    and not p.name.startswith(".")} | {MANIFEST})  # the manifest is written after the index
+    dirs = sorted(p.name for p in out.iterdir() if p.is_dir() and not p.name.startswith("."))
     L += ["## All files", ""]
     L += [f"- [{f}]({f}) {('— ' + _describe(f)) if _describe(f) else ''}".rstrip() for f in files]
     L += [f"- [{d}/]({d}/)" for d in dirs]
@@ -160,27 +201,29 @@ def index_markdown(out: Path) -> str:
 
 
 def run(args) -> int:
-    """Run every step of STEPS into args.out, then write the index."""
-    from .cli import COMMANDS, build_parser
+    """Run every step of STEPS into args.out, then write the index.
+
+    The CLI stages the whole report (:class:`platoon_smo.common.outputs.StagedRun`): the files move
+    into place only after the index is written, so an interrupted report leaves the old one intact.
+    """
+    from platoon_smo.common.outputs import final_path
+
+    from .cli import validate_args
 
     out: Path = args.out
-    missing = [name for name, _ in STEPS if name not in COMMANDS]
-    if missing:  # a build without a layer cannot regenerate reports/ in full
-        raise ModelError(f"report: subcommands {missing} are not registered in platoon_smo.cli.COMMANDS")
-    steps = STEPS
-    parser = build_parser()
-    for k, (name, extra) in enumerate(steps, 1):
-        argv = [name, "--out", str(out), *extra]
-        if args.params is not None:
-            argv += ["--params", str(args.params)]
-        print(f"[{k}/{len(steps)}] platoon-smo {' '.join(argv)}", file=sys.stderr, flush=True)
+    steps = _steps(args)
+    for _, sub in steps:  # every step's arguments, before the first computes
+        validate_args(sub)
+    for k, (argv, sub) in enumerate(steps, 1):
+        shown = [str(final_path(args, a)) if a == str(out) else a for a in argv]
+        print(f"[{k}/{len(steps)}] platoon-smo {' '.join(shown)}", file=sys.stderr, flush=True)
         t0 = time.monotonic()
-        sub = parser.parse_args(argv)
+        sub.final_out = getattr(args, "final_out", None)
         status = sub.func(sub)
         if status != 0:
-            print(f"report: step {name} failed with status {status}", file=sys.stderr)
+            print(f"report: step {sub.command} failed with status {status}", file=sys.stderr)
             return status
         print(f"      done in {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
     atomic_write_text(out / "README.md", index_markdown(out))
-    print(f"wrote {out / 'README.md'}")
+    print(f"wrote {final_path(args, out / 'README.md')}")
     return 0

@@ -6,12 +6,17 @@ import argparse
 import sys
 import time
 
-__all__ = ["HELP", "add_arguments", "run", "CLASS_CHOICES"]
+from platoon_smo.common import validate as V
+from platoon_smo.common.limits import MAX_SAMPLES, MAX_START_STEPS, SAMPLE_BYTES
+from platoon_smo.common.limits import MAX_PROGRAM_STEPS as MAX_STEPS
+from platoon_smo.common.outputs import final_path
+
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "CLASS_CHOICES", "MAX_STEPS", "SEEDED"]
 
 HELP = "worst-case undetected attack per class by linear programming, re-simulated with the C observer"
 
-#: largest number of program steps (horizon / dt) per LP
-MAX_STEPS = 10_000
+#: the outputs depend on the noise seed (the re-simulation in the C loop)
+SEEDED = True
 
 #: values of --class
 CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
@@ -34,14 +39,69 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
 
 
-def _err(msg: str) -> int:
-    print(f"platoon-smo attack: error: {msg}", file=sys.stderr)
-    return 2
+def _classes(name: str) -> tuple[str, ...]:
+    return ("quantifiable", "stealthy", "nonstealthy") if name == "all" else (name,)
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out."""
+    name = args.attack_class
+    files = []
+    for c in _classes(name):
+        files += [f"attack_{c}.csv", f"attack_{c}.json"] + ([] if args.no_resim else [f"attack_{c}_resim.csv"])
+    files += ["attack_summary.json", "attack_summary.md"] if name == "all" else [f"attack_{name}.md"]
+    return files
+
+
+def _start(args) -> float:
+    if args.start is not None:
+        return args.start
+    try:
+        from platoon_smo.simulation.scenarios import T_ON
+        return float(T_ON)
+    except ImportError:  # pragma: no cover - the simulation layer ships with the package
+        return 10.0
+
+
+def validate(args) -> None:
+    """Check the arguments and their consequences before anything is computed.
+
+    Raises
+    ------
+    ParameterError
+        An unknown class, a bad horizon, dt, start or fraction, more than MAX_STEPS program steps, a
+        healthy run before the start longer than MAX_START_STEPS steps, or (with the re-simulation) a
+        closed-loop run longer than MAX_SAMPLES samples (the message names the value).
+    """
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.designer.params import load_params
+
+    from .program import ProgramSpec
+    from .resim import TAIL
+
+    name = args.attack_class
+    if name not in CLASS_CHOICES:
+        raise ParameterError(f"--class must be one of {', '.join(CLASS_CHOICES)}; got {name!r}")
+    if args.horizon == args.horizon and args.dt == args.dt and args.dt > 0 and args.horizon / args.dt > MAX_STEPS:
+        raise ParameterError(f"--horizon {args.horizon:g} s at --dt {args.dt:g} s is {args.horizon / args.dt:.3g} "
+                             f"program steps, more than {MAX_STEPS} (each step adds ~25 variables and ~60 constraints "
+                             "to every LP); shorten --horizon or raise --dt")
+    start = _start(args)
+    for c in _classes(name):
+        ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
+    V.within_limit(start / args.dt, MAX_START_STEPS,
+                   f"--start {start:g} s at --dt {args.dt:g} s: the healthy run before the attack (start / dt steps)",
+                   "choose an earlier --start or a larger --dt (common.limits.MAX_START_STEPS)", bytes_each=100)
+    if not args.no_resim:
+        params = load_params(args.params)
+        K = (start + args.horizon + TAIL) / params.dt
+        V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --horizon {args.horizon:g} s at dt = {params.dt:g} s: "
+                       "the re-simulation in the C loop (samples)",
+                       "choose an earlier --start, or --no-resim (common.limits.MAX_SAMPLES)", bytes_each=SAMPLE_BYTES)
 
 
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
-    from platoon_smo.common.errors import ParameterError
     from platoon_smo.common.io import atomic_write_text, write_json
     from platoon_smo.designer.numeric import numeric_design
     from platoon_smo.designer.params import load_params
@@ -51,29 +111,13 @@ def run(args) -> int:
     from .program import ProgramSpec, solve_class
     from .summary import class_summary, markdown, program_csv, resim_csv
 
+    validate(args)  # idempotent; the CLI has called it before staging the run
     name = args.attack_class
-    if name not in CLASS_CHOICES:
-        return _err(f"--class must be one of {', '.join(CLASS_CHOICES)}; got {name!r}")
-    classes = ("quantifiable", "stealthy", "nonstealthy") if name == "all" else (name,)
+    classes = _classes(name)
     params = load_params(args.params)
-    start = args.start
-    if start is None:
-        try:
-            from platoon_smo.simulation.scenarios import T_ON
-            start = float(T_ON)
-        except ImportError:  # pragma: no cover - the simulation layer ships with the package
-            start = 10.0
-    if args.horizon == args.horizon and args.dt == args.dt and args.dt > 0 and args.horizon / args.dt > MAX_STEPS:
-        return _err(f"--horizon {args.horizon:g} s at --dt {args.dt:g} s is {args.horizon / args.dt:.3g} program "
-                    f"steps, more than {MAX_STEPS} (each step adds ~25 variables and ~60 constraints to every LP); "
-                    "shorten --horizon or raise --dt")
-    specs = []
-    for c in classes:
-        try:
-            specs.append(ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start,
-                                     threshold_fraction=args.threshold_fraction))
-        except ParameterError as exc:
-            return _err(str(exc))
+    start = _start(args)
+    specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
+             for c in classes]
     nd = numeric_design(params=params)
     tc = threshold_constants(nd)
     thr = threshold_envelope(tc)
@@ -114,5 +158,5 @@ def run(args) -> int:
         atomic_write_text(args.out / "attack_summary.md", markdown(docs))
     else:
         atomic_write_text(args.out / f"attack_{name}.md", markdown(docs))
-    print(f"wrote {args.out}/attack_*.csv, attack_*.json and the Markdown summary")
+    print(f"wrote {final_path(args, args.out)}/attack_*.csv, attack_*.json and the Markdown summary")
     return 0

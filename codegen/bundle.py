@@ -193,6 +193,7 @@ def _numeric_model(nd: NumericDesign):
     return ev(nd.model.A), ev(nd.model.B), ev(nd.model.E), ev(nd.model.C), ev(nd.model.c).reshape(-1)
 
 
+@np.errstate(over="ignore", invalid="ignore")  # divergence is detected below and reported, not warned about
 def example_recording(nd: NumericDesign, dt: float, t_end: float = _EXAMPLE["t_end"],
                       t_attack: float = _EXAMPLE["t_attack"], attack_a: float = _EXAMPLE["attack_a"],
                       noise_fraction: float = _EXAMPLE["noise_fraction"], seed: int | None = None) -> np.ndarray:
@@ -225,6 +226,11 @@ def example_recording(nd: NumericDesign, dt: float, t_end: float = _EXAMPLE["t_e
         a_prev = x[ia_prev] if ia_prev is not None else 0.0
         eta = (prm.r_tau - 1.0) * (u_prev - a_prev)
         x = x + dt * (A @ x + B @ np.array([u_prev, u]) + E[:, 0] * eta)
+    if not np.all(np.isfinite(rows)):  # a diverging loop (e.g. huge gains at a large dt) must not ship NaN rows
+        k = int(np.argmax(~np.all(np.isfinite(rows), axis=1)))
+        raise ParameterError(f"the example recording diverges (non-finite from t = {k * dt:g} s) with dt = {dt!r} s, "
+                             f"kp = {prm.kp!r}, kd = {prm.kd!r}: the explicit Euler loop is unstable; "
+                             "reduce dt or the controller gains")
     return rows
 
 

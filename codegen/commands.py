@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import re
 
+from platoon_smo.common import validate as V
 from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.limits import MAX_EXAMPLE_SAMPLES, MAX_HORIZON, MIN_DT
+from platoon_smo.common.outputs import final_path
 
-__all__ = ["HELP", "add_arguments", "run", "parse_design", "BUNDLE_DIR", "SUMMARY_FILE"]
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "parse_design", "BUNDLE_DIR", "SUMMARY_FILE",
+           "SEEDED"]
+
+#: the outputs depend on the noise seed (the example recording of the bundle)
+SEEDED = True
 
 HELP = "generate the C observer and detector (CasADi) and write the deploy bundle"
 
@@ -80,7 +88,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epsilon", type=_nonneg("--epsilon"), default=None, metavar="E",
                    help="boundary layer sat(e/E); 0 = sgn; default [simulation].boundary_layer")
     p.add_argument("--horizon", type=_positive("--horizon"), default=None, metavar="S",
-                   help="validity horizon of the e1 bound [s]; default [simulation].t_end")
+                   help=f"validity horizon of the e1 bound [s], at most {MAX_HORIZON:g}; default [simulation].t_end")
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out (a trailing / marks a directory)."""
+    return [BUNDLE_DIR + "/", SUMMARY_FILE]
+
+
+def validate(args) -> None:
+    """Check the arguments and their consequences before anything is computed.
+
+    Raises
+    ------
+    ParameterError
+        A dt outside [MIN_DT, 0.1] s or unstable for the method, an example recording (3 s at dt)
+        longer than MAX_EXAMPLE_SAMPLES, a horizon beyond MAX_HORIZON (the message names the value).
+    """
+    from platoon_smo.designer.params import load_params
+
+    from .bundle import _EXAMPLE
+
+    params = load_params(args.params)
+    dt = params.dt if args.dt is None else args.dt
+    if dt > 0.1:
+        raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
+    if dt < MIN_DT:
+        raise ParameterError(f"--dt must be >= {MIN_DT:g} s (common.limits.MIN_DT); got {dt!r}")
+    V.within_limit(round(_EXAMPLE["t_end"] / dt), MAX_EXAMPLE_SAMPLES,
+                   f"--dt {dt!r} s: the example recording of the bundle ({_EXAMPLE['t_end']:g} s / dt samples)",
+                   "raise --dt (common.limits.MAX_EXAMPLE_SAMPLES)", bytes_each=7 * 8 + 90)
+    if args.dt is not None or args.method is not None:
+        try:  # the stability of the fixed step, as for the parameter file's own dt and method
+            dataclasses.replace(params, dt=dt, method=params.method if args.method is None else args.method)
+        except ParameterError as exc:
+            raise ParameterError(f"--dt {dt!r} / --method: {exc}") from None
+    if args.horizon is not None and args.horizon > MAX_HORIZON:
+        raise ParameterError(f"--horizon must be <= {MAX_HORIZON:g} s (11.6 days: the e1 bound grows with the "
+                             f"horizon and overflows far beyond it; common.limits.MAX_HORIZON); got {args.horizon!r}")
 
 
 def run(args) -> int:
@@ -96,16 +141,16 @@ def run(args) -> int:
     params = load_params(args.params)
     model = get_model(params.model)
     order, h = parse_design(args.design, model.p) if args.design is not None else CHOSEN
-    nd = numeric_design(order, h, params=params, model=model)
     dt = params.dt if args.dt is None else args.dt
     if dt > 0.1:
         raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
+    nd = numeric_design(order, h, params=params, model=model)
     out = args.out / BUNDLE_DIR
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
                            t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon)
     summary["bundle_dir"] = BUNDLE_DIR
     write_json(args.out / SUMMARY_FILE, summary, EXACT_SIG)
     print(f"codegen: design {list(nd.order)}, h = {nd.h}, dt = {summary['dt']} s, {summary['method']}, "
-          f"threshold {summary['default_config']['threshold_mode']}; wrote {out}/ "
-          f"({len(summary['files'])} files) and {args.out / SUMMARY_FILE}")
+          f"threshold {summary['default_config']['threshold_mode']}; wrote {final_path(args, out)}/ "
+          f"({len(summary['files'])} files) and {final_path(args, args.out / SUMMARY_FILE)}")
     return 0

@@ -8,6 +8,7 @@ import tempfile
 from pathlib import Path
 
 from .numbers import REPORT_SIG, round_floats
+from .temps import temp_prefix
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_json", "dumps_json"]
 
@@ -15,11 +16,13 @@ __all__ = ["atomic_write_text", "atomic_write_bytes", "write_json", "dumps_json"
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file and ``os.replace``.
 
-    A reader never sees a half-written file: either the old content or the new.
+    A reader never sees a half-written file: either the old content or the new.  The temporary is
+    named after this process (:func:`platoon_smo.common.temps.temp_prefix`), so that one left by a
+    killed process is removed by the next run (:func:`platoon_smo.common.temps.reap_stale`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix("tmp"), suffix=f".{path.name}.tmp", dir=path.parent)
     try:
         umask = os.umask(0)
         os.umask(umask)

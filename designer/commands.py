@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_arguments", "run"]
+from platoon_smo.common.outputs import final_path
+
+__all__ = ["add_arguments", "outputs", "run"]
 
 HELP = "enumerate every (T_y, h) and decide its assumptions"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """enumerate takes only the common --params and --out."""
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out."""
+    return ["design_space.json", "design_space.md"]
 
 
 def run(args) -> int:
@@ -31,5 +38,6 @@ def run(args) -> int:
     ch = doc["chosen"]
     chosen = "none" if ch is None else f"order {ch['order']}, h = {ch['h']}"
     print(f"{len(space.designs)} designs of model {model.name}; chosen: {chosen}; "
-          f"wrote {args.out / 'design_space.json'} and {args.out / 'design_space.md'}")
+          f"wrote {final_path(args, args.out / 'design_space.json')} and "
+          f"{final_path(args, args.out / 'design_space.md')}")
     return 0

@@ -17,8 +17,10 @@ from types import MappingProxyType
 import sympy as sp
 
 from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.limits import MAX_DT, MAX_SEED, MIN_DT
+from platoon_smo.common.validate import read_input_file
 
-__all__ = ["Params", "load_params", "default_params_path", "SCHEMA"]
+__all__ = ["Params", "load_params", "default_params_path", "SCHEMA", "RANGES", "STABLE_STEP"]
 
 #: table -> key -> kind ("float", "vector", "pair", "str").  Vectors are "per channel" (length p).
 SCHEMA: dict[str, dict[str, str]] = {
@@ -34,6 +36,36 @@ SCHEMA: dict[str, dict[str, str]] = {
 
 #: optional keys: table -> key -> kind
 OPTIONAL: dict[str, dict[str, str]] = {"": {"sensors": "strlist"}}
+
+#: (table, key) -> (lo, hi, unit, reason): the range of every number, both ends included, checked after
+#: the sign conditions of :class:`Params`.  Wide enough for any car and any tuning; narrow enough that
+#: what follows from a value stays finite (kp = 1e300 made 29,998 NaN rows; tau = 1e-300 a singular
+#: matrix).  Entries of vectors are checked one by one; "*" stands for every key of the table.
+RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
+    ("initial", "*"): (-1e6, 1e6, "m, m/s or m/s^2", "a state of a car on a road"),
+    ("vehicle", "tau_prev"): (1e-3, 100.0, "s", "a driveline lag; 1/tau is a pole of the model"),
+    ("vehicle", "tau"): (1e-3, 100.0, "s", "a driveline lag; 1/tau is a pole of the model"),
+    ("vehicle", "L"): (0.0, 100.0, "m", "a vehicle length"),
+    ("vehicle", "r_tau"): (1e-3, 1e3, "", "a ratio of time constants"),
+    ("vehicle", "r_tau_bounds"): (1e-3, 1e3, "", "bounds of a ratio of time constants"),
+    ("controller", "h_ref"): (1e-3, 100.0, "s", "a time headway"),
+    ("controller", "r"): (0.0, 1e3, "m", "a standstill distance"),
+    ("controller", "kp"): (1e-6, 1e3, "1/s^2", "a spacing-controller gain; larger ones overflow the loop"),
+    ("controller", "kd"): (1e-6, 1e3, "1/s", "a spacing-controller gain; larger ones overflow the loop"),
+    ("observer", "a_fil"): (-1e6, -1e-9, "1/s", "a filter pole"),
+    ("observer", "A_nu"): (-1e6, -1e-9, "1/s", "a filter pole"),
+    ("observer", "A22s"): (-1e6, -1e-9, "1/s", "an observer gain"),
+    ("observer", "rho"): (1e-9, 1e6, "", "a sliding gain"),
+    ("bounds", "*"): (0.0, 1e6, "", "a bound on an attack, a disturbance or noise"),
+    ("simulation", "dt"): (MIN_DT, MAX_DT, "s", "the SMO needs a small step; below 1 us a second is a "
+                                                "million samples"),
+    ("simulation", "t_end"): (1e-6, 1e6, "s", "a simulated horizon"),
+    ("simulation", "boundary_layer"): (0.0, 1e3, "", "the width of sat(e/epsilon)"),
+}
+
+#: largest |pole| dt of a real pole that the fixed-step methods integrate stably (the real-axis end
+#: of the stability region: 2 for explicit Euler, 2.785 for classical RK4)
+STABLE_STEP = {"euler": 2.0, "rk4": 2.785}
 
 
 def default_params_path() -> Path:
@@ -131,6 +163,38 @@ class Params:
         lengths = {k: len(getattr(self, k)) for k in ("a_fil", "A_nu", "A22s", "rho", "Delta_y_bar", "zeta_bar")}
         if len(set(lengths.values())) != 1:
             raise ParameterError(f"per-channel vectors must all have the same length p; got lengths {lengths}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed >= MAX_SEED:
+            raise ParameterError(f"[simulation].seed must be an integer in [0, 2**63); got {self.seed!r}")
+        self._check_ranges()
+        self._check_step()
+
+    def _check_ranges(self) -> None:
+        """Every number within :data:`RANGES` (the message names the key, the value, the range and why)."""
+        for table, keys in SCHEMA.items():
+            for key in keys:
+                rng = RANGES.get((table, key)) or RANGES.get((table, "*"))
+                if rng is None:
+                    continue
+                lo, hi, unit, why = rng
+                v = self.initial[key] if table == "initial" else getattr(self, key)
+                for j, x in (enumerate(v) if isinstance(v, tuple) else [(None, v)]):
+                    if not lo <= x <= hi:
+                        where = _where(table, key) + ("" if j is None else f"[{j}]")
+                        raise ParameterError(f"{where} must be in [{lo:g}, {hi:g}]{' ' + unit if unit else ''} "
+                                             f"({why}); got {x!r}")
+
+    def _check_step(self) -> None:
+        """dt small enough for the fixed-step method to integrate every real pole stably (:data:`STABLE_STEP`)."""
+        limit = STABLE_STEP[self.method]
+        poles = [("[vehicle].tau_prev", 1.0 / self.tau_prev), ("[vehicle].tau", 1.0 / self.tau),
+                 ("[vehicle].tau_prev * r_tau", 1.0 / (self.tau_prev * self.r_tau))]
+        poles += [(f"[observer].{k}[{j}]", abs(x)) for k in ("a_fil", "A_nu", "A22s")
+                  for j, x in enumerate(getattr(self, k))]
+        where, pole = max(poles, key=lambda wp: wp[1])
+        if pole * self.dt > limit:
+            raise ParameterError(f"[simulation].dt = {self.dt!r} s is too large for the pole {pole:.4g} 1/s of "
+                                 f"{where}: {self.method} is unstable for |pole| dt > {limit} "
+                                 f"(here {pole * self.dt:.3g}); use dt <= {limit / pole:.3g} s")
 
     @property
     def p(self) -> int:
@@ -207,12 +271,15 @@ def load_params(path: str | Path | None = None) -> Params:
     Raises
     ------
     ParameterError
-        If the file is unreadable, is not TOML, or any key is missing, unknown or out of range.
+        If the file is unreadable, not a regular file, larger than 1 MiB
+        (:data:`~platoon_smo.common.limits.MAX_PARAMS_BYTES`), not TOML, or any key is missing,
+        unknown or out of range (:data:`RANGES`).
     """
     p = default_params_path() if path is None else Path(path)
+    data = read_input_file(p, "parameter file")  # a regular file of at most 1 MiB, read without blocking
     try:
-        text = p.read_bytes().decode("utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ParameterError(f"cannot read parameter file {str(p)!r}: {exc}") from exc
     try:
         raw = tomllib.loads(text)

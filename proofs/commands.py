@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["HELP", "add_arguments", "run"]
+from platoon_smo.common.outputs import final_path
+
+__all__ = ["HELP", "add_arguments", "outputs", "run"]
 
 HELP = "check every formal claim of the paper; write claims.json/md and the design space with the general-T family"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """verify takes only the common --params and --out."""
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out."""
+    return ["design_space.json", "design_space.md", "claims.json", "claims.md"]
 
 
 def run(args) -> int:
@@ -36,6 +43,7 @@ def run(args) -> int:
     for c in doc["claims"]:
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
     print(f"{len(doc['claims'])} claims ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}), "
-          f"{len(doc['errata'])} errata, {len(doc['stealthy'])} stealthy classes; wrote {args.out}/claims.json, "
+          f"{len(doc['errata'])} errata, {len(doc['stealthy'])} stealthy classes; "
+          f"wrote {final_path(args, args.out)}/claims.json, "
           f"claims.md, design_space.json (with family 'general')")
     return 0

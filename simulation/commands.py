@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["HELP", "add_arguments", "run"]
+from platoon_smo.common import validate as V
+from platoon_smo.common.limits import MAX_HEALTHY_SEEDS, MAX_SAMPLES, MAX_SEED, MAX_VEHICLES, SAMPLE_BYTES
+from platoon_smo.common.outputs import final_path
+
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "SEEDED"]
+
+#: the outputs depend on the noise seed
+SEEDED = True
 
 HELP = "closed-loop attack simulations (healthy, quantifiable, stealthy, nonstealthy) checked against the paper"
 
@@ -32,11 +39,63 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="cache of the compiled loop (default $PLATOON_SMO_BUILD or build/simulation)")
 
 
-#: largest string the compiled loop accepts (sim_driver.c: double s[4 * 1024])
-MAX_VEHICLES = 1024
-#: largest number of samples a run may record (~350 B each, measured with --t-end 200: 7 GB);
-#: only the attacked link is recorded, so this does not grow with --vehicles
-MAX_SAMPLES = 20_000_000
+def outputs(args) -> list[str]:
+    """What a run writes into --out."""
+    from .figures import COLUMN_ORDER, FIGURE_FILES
+    from .scenarios import SCENARIOS
+
+    names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    files = [f"sim_{nm}.{ext}" for nm in names for ext in ("csv", "json")]
+    if "stealthy" in names:
+        files.append("sim_stealthy_reference.csv")
+    if any(nm in COLUMN_ORDER for nm in names):
+        files += list(FIGURE_FILES)
+    return files
+
+
+def validate(args) -> None:
+    """Check the arguments and their consequences before anything is computed.
+
+    Raises
+    ------
+    ParameterError
+        A bad seed (outside [0, 2**63)), number of vehicles, horizon, CSV spacing, number of healthy
+        seeds or build directory, or a run of more than MAX_SAMPLES samples (the message names the value).
+    """
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.designer.params import load_params
+
+    from .driver import default_build_root
+
+    if args.healthy_seeds < 1:
+        raise ParameterError(f"--healthy-seeds must be >= 1; got {args.healthy_seeds}")
+    if args.healthy_seeds > MAX_HEALTHY_SEEDS:
+        raise ParameterError(f"--healthy-seeds must be <= {MAX_HEALTHY_SEEDS} (each is one more full closed-loop "
+                             f"run; common.limits.MAX_HEALTHY_SEEDS); got {args.healthy_seeds}")
+    params = load_params(args.params)
+    seed = params.seed if args.seed is None else V.seed(args.seed, "--seed")
+    if seed + args.healthy_seeds > MAX_SEED:
+        raise ParameterError(f"--seed {seed} with --healthy-seeds {args.healthy_seeds}: the healthy check uses seeds "
+                             f"up to {seed + args.healthy_seeds - 1}, beyond 2**63 - 1")
+    if isinstance(args.vehicles, int) and args.vehicles > MAX_VEHICLES:
+        raise ParameterError(f"--vehicles must be <= {MAX_VEHICLES} (the compiled loop's fixed state size); "
+                             f"got {args.vehicles}")
+    t_end = params.t_end if args.t_end is None else args.t_end
+    if isinstance(t_end, (int, float)) and t_end == t_end and t_end != float("inf"):
+        samples = t_end / params.dt
+        if samples > MAX_SAMPLES:
+            raise ParameterError(f"--t-end {t_end:g} s at dt = {params.dt:g} s is {samples:.3g} samples, more than "
+                                 f"the {MAX_SAMPLES:.0e} whose records fit in memory (~{SAMPLE_BYTES} B each, "
+                                 f"measured: {V.human_bytes(samples * SAMPLE_BYTES)}); shorten --t-end")
+    elif args.t_end is not None:
+        raise ParameterError(f"--t-end must be a finite number of seconds; got {args.t_end!r}")
+    every = V.number(args.csv_every, "--csv-every", lo=0, hi=t_end, lo_open=True, unit="s",
+                     why="seconds between CSV rows, at most the horizon")
+    if every < params.dt:
+        raise ParameterError(f"--csv-every must be >= dt = {params.dt:g} s (one row per sample at most); got {every!r}")
+    root = args.build_dir if args.build_dir is not None else default_build_root()
+    V.output_dir(V.out_path(str(root), "--build-dir"), "--build-dir" if args.build_dir is not None
+                 else "the build cache ($PLATOON_SMO_BUILD or build/simulation)")
 
 
 def run(args) -> int:
@@ -46,7 +105,6 @@ def run(args) -> int:
     ``errata_candidates``, and the status is 0 unless ``--strict`` (then 3).  Bad arguments raise
     ParameterError (exit 2).
     """
-    from platoon_smo.common.errors import ParameterError
     from platoon_smo.designer.numeric import numeric_design
     from platoon_smo.designer.params import load_params
 
@@ -54,21 +112,8 @@ def run(args) -> int:
     from .run import simulate
     from .scenarios import SCENARIOS
 
-    if args.healthy_seeds < 1:
-        raise ParameterError(f"--healthy-seeds must be >= 1; got {args.healthy_seeds}")
+    validate(args)  # idempotent; the CLI has called it before staging the run
     params = load_params(args.params)
-    if isinstance(args.vehicles, int) and args.vehicles > MAX_VEHICLES:
-        raise ParameterError(f"--vehicles must be <= {MAX_VEHICLES} (the compiled loop's fixed state size); "
-                             f"got {args.vehicles}")
-    t_end = params.t_end if args.t_end is None else args.t_end
-    if isinstance(t_end, (int, float)) and t_end == t_end and t_end != float("inf"):
-        samples = t_end / params.dt
-        if samples > MAX_SAMPLES:
-            raise ParameterError(f"--t-end {t_end:g} s at dt = {params.dt:g} s is {samples:.3g} samples, more than "
-                                 f"the {MAX_SAMPLES:.0e} whose records fit in memory (~350 B each, measured); "
-                                 "shorten --t-end")
-    elif args.t_end is not None:
-        raise ParameterError(f"--t-end must be a finite number of seconds; got {args.t_end!r}")
     nd = numeric_design(params=params)
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     outcomes = simulate(names, params=params, out=args.out, seed=args.seed, vehicles=args.vehicles,
@@ -87,7 +132,8 @@ def run(args) -> int:
         verdict = ("all checks pass" if not failed and not undecided else
                    "; ".join(([f"FAILED: {', '.join(failed)}"] if failed else [])
                              + ([f"UNDECIDED: {', '.join(undecided)}"] if undecided else [])))
-        print(f"{nm}: {alarm}, {crash_txt}; {verdict} -> {args.out / ('sim_' + nm + '.json')}")
+        shown = final_path(args, args.out / f"sim_{nm}.json")
+        print(f"{nm}: {alarm}, {crash_txt}; {verdict} -> {shown}")
     if figs:
-        print("figures: " + ", ".join(str(p) for p in figs))
+        print("figures: " + ", ".join(str(final_path(args, p)) for p in figs))
     return 3 if (bad and args.strict) else 0

@@ -3,7 +3,9 @@
 :func:`build_driver` writes the codegen bundle (:func:`platoon_smo.codegen.bundle.write_bundle`) for the design, dt
 and integration method, hashes its sources together with ``sim_driver.c`` and the compiler command,
 and builds ``libsimloop.so`` with gcc into ``<build_root>/<hash>/`` unless it is already there (content
-cache).  The default build root is ``build/simulation`` of the repository (gitignored) or
+cache; the compiler's identity is part of the hash, and a cached library is loaded only after
+:func:`platoon_smo.common.buildcache.load_verified` checked it against the sidecar written by the
+build).  The default build root is ``build/simulation`` of the repository (gitignored) or
 ``$PLATOON_SMO_BUILD``; tests pass a temporary directory.  :meth:`CompiledLoop.run` runs all K samples
 of all N cars in one C call (:mod:`.loop` documents the sample).
 """
@@ -15,13 +17,16 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from platoon_smo.common.buildcache import compiler_identity, load_verified, record
 from platoon_smo.common.errors import ModelError, SignalError
+from platoon_smo.common.temps import reap_stale, temp_prefix
 from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import LoopInputs, LoopResult, observer_initial_state
@@ -166,23 +171,34 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
             h.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes() + b"\0")
         h.update(_DRIVER_C.read_bytes())
         h.update(" ".join((cc,) + CFLAGS).encode())
+        h.update(compiler_identity(cc).encode())
         key = h.hexdigest()[:20]
         dest = root / key
         lib_path = dest / "libsimloop.so"
-        if not lib_path.exists():
+        # a cached library is loaded only if this cache built it (sidecar sha256, owner, permissions)
+        lib, why = load_verified(lib_path, key)
+        if lib is None:
+            if os.path.lexists(lib_path):
+                print(f"platoon-smo: ignoring the cached {lib_path}: {why}; rebuilding it", file=sys.stderr)
             dest.mkdir(parents=True, exist_ok=True)
-            work = Path(tempfile.mkdtemp(prefix=".build_", dir=dest))
-            for name in os.listdir(tmp):
-                shutil.copy(Path(tmp) / name, work / name)
-            shutil.copy(_DRIVER_C, work / _DRIVER_C.name)
-            out = work / "libsimloop.so"
-            cmd = [cc, *CFLAGS, "-I", str(work), str(work / _DRIVER_C.name),
-                   *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise ModelError(f"building the simulation driver failed ({' '.join(cmd)}):\n{proc.stderr}")
-            os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
-            shutil.rmtree(work, ignore_errors=True)
-    lib = ctypes.CDLL(str(lib_path))
+            reap_stale(dest)
+            work = Path(tempfile.mkdtemp(prefix=temp_prefix("build"), dir=dest))
+            try:
+                for name in os.listdir(tmp):
+                    shutil.copy(Path(tmp) / name, work / name)
+                shutil.copy(_DRIVER_C, work / _DRIVER_C.name)
+                out = work / "libsimloop.so"
+                cmd = [cc, *CFLAGS, "-I", str(work), str(work / _DRIVER_C.name),
+                       *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise ModelError(f"building the simulation driver failed ({' '.join(cmd)}):\n{proc.stderr}")
+                os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
+                record(lib_path, key)
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
+            lib, why = load_verified(lib_path, key)
+            if lib is None:
+                raise ModelError(f"the simulation driver just built at {lib_path} does not verify: {why}")
     _declare(lib)
     return CompiledLoop(lib, lib_path, nd, dt, method, summary)

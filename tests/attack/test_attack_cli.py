@@ -44,7 +44,7 @@ def test_program_only_run_writes_deterministic_files(tmp_path):
     assert main([*argv, "--out", str(a)]) == 0
     assert main([*argv, "--out", str(b)]) == 0
     names = sorted(p.name for p in a.iterdir())
-    assert names == ["attack_quantifiable.csv", "attack_quantifiable.json", "attack_quantifiable.md"]
+    assert names == ["attack_quantifiable.csv", "attack_quantifiable.json", "attack_quantifiable.md", "manifest.json"]
     for n in names:
         assert (a / n).read_bytes() == (b / n).read_bytes(), n
     doc = json.loads((a / "attack_quantifiable.json").read_text())

@@ -1,0 +1,52 @@
+"""Explicit size limits: what a run may read, allocate and record, checked before it starts.
+
+Every limit is a constant here, with the cost it bounds, so that a command refuses an input whose
+consequences do not fit (``codegen --dt 1e-8``: a 3e8-sample example recording, 16.8 GB) with a
+message naming the value, instead of dying in a MemoryError after minutes.  The checks are done by
+:func:`platoon_smo.common.validate.within_limit` before anything is allocated or written.
+"""
+
+from __future__ import annotations
+
+__all__ = ["MAX_PARAMS_BYTES", "MAX_SAMPLES", "SAMPLE_BYTES", "MAX_VEHICLES", "MAX_EXAMPLE_SAMPLES",
+           "MAX_PROGRAM_STEPS", "MAX_START_STEPS", "MAX_HORIZON", "MAX_HEALTHY_SEEDS", "MAX_SEED",
+           "MIN_DT", "MAX_DT"]
+
+#: largest parameter file read (Table 1 is 2.6 kB); a bigger file, a device or a FIFO is refused unread
+MAX_PARAMS_BYTES = 1 << 20
+
+#: largest number of samples a closed-loop run may record, ``t_end / dt`` (one run of every
+#: scenario keeps ~350 B per sample: measured with ``simulate --t-end 200``, 7 GB at this limit)
+MAX_SAMPLES = 20_000_000
+#: bytes a closed-loop run keeps per sample (the measurement behind :data:`MAX_SAMPLES`)
+SAMPLE_BYTES = 350
+
+#: largest string of cars the compiled loop accepts (sim_driver.c: ``double s[4 * 1024]``)
+MAX_VEHICLES = 1024
+
+#: largest synthetic recording ``example_input.csv`` of the deploy bundle (3 s at dt; each row is
+#: 7 floats in memory and ~90 B of CSV: 56 MB + 90 MB at this limit, dt = 3 us)
+MAX_EXAMPLE_SAMPLES = 1_000_000
+
+#: largest number of steps (horizon / dt) of one attack program (each step adds ~25 variables and
+#: ~60 constraints to every LP)
+MAX_PROGRAM_STEPS = 10_000
+#: largest healthy run before an attack starts, start / dt program steps (one state and one input
+#: vector of floats each: ~100 B per step)
+MAX_START_STEPS = 1_000_000
+
+#: longest validity horizon [s] of the e1 bound (11.6 days): the bound grows with the horizon (A11
+#: has eigenvalues on the imaginary axis) and its evaluation overflows to inf far beyond this
+MAX_HORIZON = 1e6
+
+#: most seeds of the healthy no-false-alarm check (each is one more full closed-loop run)
+MAX_HEALTHY_SEEDS = 100
+
+#: noise seeds are integers in [0, MAX_SEED): the generators take 64 bits, and a larger seed would
+#: silently alias a smaller one (2**64 + 1 would be seed 1)
+MAX_SEED = 2 ** 63
+
+#: the range of every sample time dt [s] (observer, plant, bundle): the SMO needs a small one,
+#: and below MIN_DT a second of simulation is a million samples
+MIN_DT = 1e-6
+MAX_DT = 0.1
