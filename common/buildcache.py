@@ -6,8 +6,8 @@ After a successful build, :func:`record` writes a sidecar ``<name>.so.sha256`` h
 SHA-256 of the library.  :func:`load_verified` loads a library only when
 
 * the sidecar exists and names the same key,
-* the library's bytes, read through the very file descriptor that is then passed to ``dlopen``
-  (``/proc/self/fd/N``: no window to swap the file between check and load), hash to the recorded value,
+* the library's bytes hash to the recorded value (and exactly those bytes are loaded, from a private
+  copy: no window to swap the file between check and load),
 * the library, its sidecar and their directory belong to the current user and are not writable by
   group or others.
 
@@ -26,10 +26,12 @@ import os
 import shutil
 import stat
 import subprocess
+import tempfile
 from pathlib import Path
 
 from .errors import ModelError
 from .io import atomic_write_text
+from .temps import temp_prefix
 
 __all__ = ["record", "load_verified", "verify", "compiler_identity", "SIDECAR_SUFFIX"]
 
@@ -74,10 +76,10 @@ def _unsafe(st: os.stat_result, what: str) -> str | None:
     return None
 
 
-def verify(lib: str | os.PathLike, key: str, fd: int | None = None) -> str | None:
+def verify(lib: str | os.PathLike, key: str, data: bytes | None = None) -> str | None:
     """Why the cached library ``lib`` must not be loaded; None when it may.
 
-    ``fd``, when given, is an open descriptor of ``lib`` whose bytes are hashed (the same file is loaded).
+    ``data``, when given, are the library's bytes as read for loading (they are what is hashed).
     """
     lib = Path(lib)
     side = _sidecar(lib)
@@ -97,14 +99,7 @@ def verify(lib: str | os.PathLike, key: str, fd: int | None = None) -> str | Non
         meta = json.loads(side.read_text())
         if not isinstance(meta, dict) or meta.get("key") != key:
             return f"its sidecar names another key ({meta.get('key') if isinstance(meta, dict) else meta!r})"
-        h = hashlib.sha256()
-        if fd is None:
-            h.update(lib.read_bytes())
-        else:
-            os.lseek(fd, 0, os.SEEK_SET)
-            for chunk in iter(lambda: os.read(fd, 1 << 20), b""):
-                h.update(chunk)
-        if h.hexdigest() != meta.get("sha256"):
+        if hashlib.sha256(lib.read_bytes() if data is None else data).hexdigest() != meta.get("sha256"):
             return "its SHA-256 differs from the one recorded after the build"
     except FileNotFoundError:
         return "it does not exist"
@@ -115,6 +110,11 @@ def verify(lib: str | os.PathLike, key: str, fd: int | None = None) -> str | Non
 
 def load_verified(lib: str | os.PathLike, key: str) -> tuple[ctypes.CDLL | None, str | None]:
     """Load ``lib`` if :func:`verify` accepts it: (the library, None), else (None, the reason).
+
+    The bytes are read once; those bytes are hashed, copied to a private file of a fresh name and
+    loaded from there (then the copy is removed).  So what runs is what was checked, even if the cache
+    entry is replaced in between, and ``dlopen`` cannot hand back another library loaded earlier under
+    the same name (it matches loaded libraries by name first).
 
     Raises
     ------
@@ -129,14 +129,22 @@ def load_verified(lib: str | os.PathLike, key: str) -> tuple[ctypes.CDLL | None,
     except OSError as exc:
         return None, f"it cannot be opened ({exc.strerror or exc})"
     try:
-        why = verify(lib, key, fd)
-        if why is not None:
-            return None, why
-        via = f"/proc/self/fd/{fd}"
-        target = via if os.path.exists(via) else str(lib)
+        with os.fdopen(fd, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        return None, f"it cannot be read ({exc.strerror or exc})"
+    why = verify(lib, key, data)
+    if why is not None:
+        return None, why
+    d = tempfile.mkdtemp(prefix=temp_prefix("lib"))  # 0700, in the run's private temporary directory
+    try:
+        copy = Path(d) / lib.name
+        fdc = os.open(copy, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o500)
+        with os.fdopen(fdc, "wb") as fh:
+            fh.write(data)
         try:
-            return ctypes.CDLL(target), None
+            return ctypes.CDLL(str(copy)), None
         except OSError as exc:
             raise ModelError(f"cannot load the verified library {lib}: {exc}") from None
     finally:
-        os.close(fd)
+        shutil.rmtree(d, ignore_errors=True)
