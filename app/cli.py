@@ -106,11 +106,12 @@ def _command_of(argv: list[str]) -> set[str]:
 
 
 def _resolve_out(args) -> None:
-    """Default --out, and the rule that protects a non-empty ./reports."""
+    """Default --out, and the rule that protects a non-empty ./reports from commands that write."""
     explicit = args.out is not None
     if not explicit:
         args.out = DEFAULT_OUT
-    if explicit or args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False):
+    writes = getattr(importlib.import_module(COMMANDS[args.command]), "WRITES", True)
+    if explicit or not writes or args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False):
         return
     try:
         held = args.out.is_dir() and any(not e.name.startswith(".") for e in args.out.iterdir())

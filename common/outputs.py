@@ -113,6 +113,22 @@ def final_path(args, path) -> Path:
         return path
 
 
+@contextmanager
+def _locked(directory: Path):
+    """An exclusive ``flock`` on the directory itself (no lock file is left behind); a no-op without flock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 class StagedRun:
     """Stage a run's outputs inside ``out`` and move them into place at the end, or not at all.
 
@@ -184,9 +200,9 @@ class StagedRun:
         if self.stage is None or self.committed:
             raise RuntimeError("commit() outside the run or twice")
         files = self.files()
-        check_targets(self.out, files + [MANIFEST], self.name)
         hashes = {rel: sha256_file(self.stage / rel) for rel in files}
-        with signals_held():
+        with signals_held(), _locked(self.out):  # one commit at a time per directory (the manifest is shared)
+            check_targets(self.out, files + [MANIFEST], self.name)
             for rel in files:
                 dst = self.out / rel
                 dst.parent.mkdir(parents=True, exist_ok=True)

@@ -284,9 +284,10 @@ def check_targets(out: Path, names, name: str = "--out") -> None:
             except OSError as exc:
                 raise ParameterError(f"{name}: cannot inspect {str(q)!r}: {exc.strerror}") from None
             if stat.S_ISLNK(st.st_mode):
-                if not last:  # a symlinked parent: writes would land outside --out
-                    raise ParameterError(f"{name}: {str(q)!r} is a symlink where the run writes into a directory")
-                continue  # replaced by the new entry
+                if not last or is_dir:  # writes through it would land outside --out
+                    raise ParameterError(f"{name}: {str(q)!r} is a symlink where the run writes into a directory; "
+                                         "move it away or choose another --out")
+                continue  # a file output replaces the link itself
             mode_dir = stat.S_ISDIR(st.st_mode)
             if (not last or is_dir) and not mode_dir:
                 raise ParameterError(f"{name}: the run writes the directory {rel.rstrip('/') + '/'!r} but "

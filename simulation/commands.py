@@ -66,6 +66,7 @@ def validate(args) -> None:
     from platoon_smo.designer.params import load_params
 
     from .driver import default_build_root
+    from .scenarios import T_ON
 
     if args.healthy_seeds < 1:
         raise ParameterError(f"--healthy-seeds must be >= 1; got {args.healthy_seeds}")
@@ -77,11 +78,17 @@ def validate(args) -> None:
     if seed + args.healthy_seeds > MAX_SEED:
         raise ParameterError(f"--seed {seed} with --healthy-seeds {args.healthy_seeds}: the healthy check uses seeds "
                              f"up to {seed + args.healthy_seeds - 1}, beyond 2**63 - 1")
-    if isinstance(args.vehicles, int) and args.vehicles > MAX_VEHICLES:
+    if isinstance(args.vehicles, bool) or not isinstance(args.vehicles, int) or args.vehicles < 2:
+        raise ParameterError(f"--vehicles must be an integer >= 2; got {args.vehicles!r}")
+    if args.vehicles > MAX_VEHICLES:
         raise ParameterError(f"--vehicles must be <= {MAX_VEHICLES} (the compiled loop's fixed state size); "
                              f"got {args.vehicles}")
+    if isinstance(args.link, bool) or not isinstance(args.link, int) or not 1 <= args.link <= args.vehicles - 1:
+        raise ParameterError(f"--link must be in 1..{args.vehicles - 1} for {args.vehicles} vehicles; got {args.link!r}")
     t_end = params.t_end if args.t_end is None else args.t_end
     if isinstance(t_end, (int, float)) and t_end == t_end and t_end != float("inf"):
+        if not t_end > T_ON + 5.0:
+            raise ParameterError(f"t_end must exceed the attack onset {T_ON:g} s by at least 5 s; got {t_end!r}")
         samples = t_end / params.dt
         if samples > MAX_SAMPLES:
             raise ParameterError(f"--t-end {t_end:g} s at dt = {params.dt:g} s is {samples:.3g} samples, more than "

@@ -85,6 +85,12 @@ def _build_cache(tmp_path_factory, monkeypatch):
     (["simulate", "--seed", str(2 ** 63 - 2), "--healthy-seeds", "5"], "beyond 2**63 - 1"),
     (["simulate", "--healthy-seeds", "1000"], "1000"),
     (["simulate", "--t-end", "inf"], "inf"),
+    (["simulate", "--t-end", "-5"], "got -5.0"),
+    (["simulate", "--t-end", "1e308"], "1e+308"),
+    (["simulate", "--vehicles", "1"], "got 1"),
+    (["simulate", "--vehicles", "3", "--link", "0"], "got 0"),
+    (["attack", "--class", "stealthy", "--threshold-fraction", "nan", "--no-resim"], "nan"),
+    (["attack", "--class", "stealthy", "--horizon", "1e308", "--dt", "1e-300", "--no-resim"], "program steps"),
     (["attack", "--class", "all", "--no-resim", "--start", "1e9"], "1e+09"),  # was: 298 GiB allocation
     (["attack", "--class", "quantifiable", "--start", "1e5"], "re-simulation"),  # 1e9 C-loop samples
     (["attack", "--class", "stealthy", "--start", "nan", "--no-resim"], "nan"),
@@ -257,3 +263,5 @@ def test_bare_command_writes_an_empty_or_missing_reports(tmp_path, monkeypatch):
     args = build_parser({"report"}).parse_args(["report"])
     (tmp_path / "reports" / "README.md").write_text("x")
     _resolve_out(args)  # report is the writer of reports/
+    args = build_parser({"check"}).parse_args(["check"])
+    _resolve_out(args)  # check writes nothing
