@@ -84,7 +84,8 @@ def validate(args) -> None:
         raise ParameterError(f"--vehicles must be <= {MAX_VEHICLES} (the compiled loop's fixed state size); "
                              f"got {args.vehicles}")
     if isinstance(args.link, bool) or not isinstance(args.link, int) or not 1 <= args.link <= args.vehicles - 1:
-        raise ParameterError(f"--link must be in 1..{args.vehicles - 1} for {args.vehicles} vehicles; got {args.link!r}")
+        raise ParameterError(f"--link must be in 1..{args.vehicles - 1} for {args.vehicles} vehicles; "
+                             f"got {args.link!r}")
     t_end = params.t_end if args.t_end is None else args.t_end
     if isinstance(t_end, (int, float)) and t_end == t_end and t_end != float("inf"):
         if not t_end > T_ON + 5.0:

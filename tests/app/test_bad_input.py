@@ -265,3 +265,23 @@ def test_bare_command_writes_an_empty_or_missing_reports(tmp_path, monkeypatch):
     _resolve_out(args)  # report is the writer of reports/
     args = build_parser({"check"}).parse_args(["check"])
     _resolve_out(args)  # check writes nothing
+
+
+def test_out_that_cannot_be_written_fails_before_computing_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    """A read-only file system (simulated: root ignores permissions) is found when the run stages its outputs,
+    before anything is computed; the directories the run created for --out are removed again."""
+    import errno
+    import tempfile
+
+    from platoon_smo.common import outputs
+
+    real = tempfile.mkdtemp
+
+    def read_only(*a, dir=None, **kw):
+        if dir is not None and Path(dir).is_relative_to(tmp_path / "new"):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+        return real(*a, dir=dir, **kw)
+
+    monkeypatch.setattr(outputs.tempfile, "mkdtemp", read_only)
+    assert_refused(capsys, ["enumerate", "--out", str(tmp_path / "new" / "out")], "Read-only file system",
+                   tmp_path / "new")
