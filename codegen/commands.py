@@ -105,11 +105,14 @@ def validate(args) -> None:
         A dt outside [MIN_DT, 0.1] s or unstable for the method, an example recording (3 s at dt)
         longer than MAX_EXAMPLE_SAMPLES, a horizon beyond MAX_HORIZON (the message names the value).
     """
+    from platoon_smo.designer.model import get_model
     from platoon_smo.designer.params import load_params
 
     from .bundle import _EXAMPLE
 
     params = load_params(args.params)
+    if args.design is not None:
+        parse_design(args.design, get_model(params.model).p)
     dt = params.dt if args.dt is None else args.dt
     if dt > 0.1:
         raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
