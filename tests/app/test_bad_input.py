@@ -119,11 +119,14 @@ def _out_cases(tmp_path: Path):
         "under a dangling symlink": (str(tmp_path / "dangling" / "x"), "dangling symlink"),
         "empty": ("", "got ''"),
         "blank": ("  ", "got '  '"),
+        "/dev/null": ("/dev/null", "an existing character device"),
+        "a name too long": (str(tmp_path / ("x" * 300)), "File name too long"),
     }
 
 
 @pytest.mark.parametrize("case", ["under a file", "an existing file", "a FIFO", "in /proc", "in /sys",
-                                  "a dangling symlink", "under a dangling symlink", "empty", "blank"])
+                                  "a dangling symlink", "under a dangling symlink", "empty", "blank", "/dev/null",
+                                  "a name too long"])
 @pytest.mark.parametrize("command", [["enumerate"], ["codegen"], ["simulate", "--scenario", "healthy"],
                                      ["attack", "--class", "stealthy", "--no-resim"], ["report"]])
 def test_bad_out_is_refused_before_computing(tmp_path, capsys, monkeypatch, case, command):
@@ -184,7 +187,10 @@ def test_params_that_are_not_a_small_regular_file(tmp_path, capsys):
     os.mkfifo(fifo)  # was: hangs
     big = tmp_path / "big.toml"
     big.write_bytes(b"#" * ((1 << 20) + 1))
+    (tmp_path / "loop1").symlink_to(tmp_path / "loop2")
+    (tmp_path / "loop2").symlink_to(tmp_path / "loop1")
     cases = [("/dev/zero", "character device"),  # was: MemoryError after 42 s
+             (str(tmp_path / "loop1"), "Too many levels of symbolic links"),
              (str(fifo), "FIFO"), (str(tmp_path), "a directory"), (str(big), "more than the limit 1048576"),
              (str(tmp_path / "missing.toml"), "cannot read parameter file")]
     for path, needle in cases:
