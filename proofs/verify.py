@@ -26,7 +26,7 @@ def general_family_decided(ctx: Context) -> dict:
     """ctx.general with ``ass:rank`` decided as `lem:equivalent` decides it (computed once, cached on ctx).
 
     ass:rank is decided in the basis-invariant final-value form (erratum ``ass:rank/basis``,
-    :func:`platoon_smo.proofs.claims.equivalent.general_rank_decisions`): False where the T-free bound
+    :func:`platoon_smo.proofs.claims.lem_equivalent.general_rank_decisions`): False where the T-free bound
     min(r_bar, r_P) < 1 + h, True only with an exact witness T that satisfies ass:polesF and has
     rank(-A21 L_F - F2) = 1 + h, None otherwise.  "all" is True only when that witness also passes
     ass:polesE, False when ass:rank is False, else None.
@@ -34,7 +34,7 @@ def general_family_decided(ctx: Context) -> dict:
     cached = ctx.__dict__.get("_general_decided")
     if cached is not None:
         return cached
-    from .claims.equivalent import general_rank_decisions
+    from .claims.lem_equivalent import general_rank_decisions
 
     dec = general_rank_decisions(ctx)
     out = {}
@@ -52,7 +52,7 @@ def general_family_decided(ctx: Context) -> dict:
 def verify_document(ctx: Context, progress: bool | None = None) -> dict:
     """The claims.json document: {"claims", "errata", "stealthy", ...} (deterministic)."""
     claims, errata = check_all(ctx, progress)
-    from .claims.undetectable import stealthy_classes
+    from .claims.thm_undetectable import stealthy_classes
 
     return {
         "paper": "Keijzer & Ferrari, Detection of Network and Sensor Cyber-Attacks in Platoons of Cooperative "

@@ -15,18 +15,19 @@ from ._base import VERDICTS, Context
 
 __all__ = ["MODULES", "check_all", "Context", "VERDICTS"]
 
-#: claim modules, in the order of the paper
+#: claim modules, in the order of the paper; each module's name is its LABEL with ':' -> '_'
+#: (adding a claim is one line here)
 MODULES: tuple[str, ...] = (
-    "err_bounds",          # prop:err_bounds (Lemma 1)
-    "threshold",           # thm:threshold (Theorem 1)
-    "attack_est_lemma",    # lem:attack_est (Lemma 2)
-    "equivalent",          # lem:equivalent (Lemma 3)
-    "attack_est",          # thm:attack_est (Theorem 2)
-    "obsdesign",           # thm:obsdesign (Theorem 3)
-    "design",              # sec:design (Sec. V): the chosen design
-    "undetectable_lemma",  # lem:undetectable (Lemma 4)
-    "undetectable",        # thm:undetectable (Theorem 4)
-    "table1",              # tab:param (Table I)
+    "prop_err_bounds",    # Lemma 1
+    "thm_threshold",      # Theorem 1
+    "lem_attack_est",     # Lemma 2
+    "lem_equivalent",     # Lemma 3
+    "thm_attack_est",     # Theorem 2
+    "thm_obsdesign",      # Theorem 3
+    "sec_design",         # Sec. V: the chosen design
+    "lem_undetectable",   # Lemma 4
+    "thm_undetectable",   # Theorem 4
+    "tab_param",          # Table I
 )
 
 

@@ -21,7 +21,7 @@ from platoon_smo.designer.extended import extend
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.summary import design_space_json
 from platoon_smo.proofs.bounds import max_valid_horizon, threshold_constants
-from platoon_smo.proofs.claims import attack_est_lemma, err_bounds, threshold
+from platoon_smo.proofs.claims import lem_attack_est, prop_err_bounds, thm_threshold
 from platoon_smo.proofs.derive import (equivalent_injection, final_value_operator, lyapunov_rate, reachability_rate,
                            stealthy_second_derivative, threshold_recursion)
 from platoon_smo.proofs.general_T import ALPHA, lmi_injection, verify_K
@@ -43,7 +43,7 @@ SIM_TOL = 1e-2
 @pytest.fixture(scope="module")
 def results(ctx):
     """check(ctx) of the three claim modules, once."""
-    return {m.LABEL: m.check(ctx) for m in (err_bounds, threshold, attack_est_lemma)}
+    return {m.LABEL: m.check(ctx) for m in (prop_err_bounds, thm_threshold, lem_attack_est)}
 
 
 def _vec(name, k):
@@ -255,7 +255,7 @@ def test_non_metzler_counterexample_by_solve_ivp():
     printed_upper = -np.linalg.solve(A, (np.eye(2) - expm(A)) @ wbar)  # -A^-1 (I - e^{A}) w_bar
     assert abs(e_at_1[0] - (1 - 2 / np.e)) < 1e-8
     assert e_at_1[0] > 0 > printed_upper[0]  # the printed "upper bound" lies below the trajectory
-    cx = err_bounds.counterexample_non_metzler()
+    cx = prop_err_bounds.counterexample_non_metzler()
     tt = sp.Symbol("t")
     assert abs(float(sp.sympify(cx["e1(t)"]).subs(tt, 1)) - e_at_1[0]) < 1e-8
     assert abs(float(sp.sympify(cx["printed_upper(t)"]).subs(tt, 1)) - printed_upper[0]) < 1e-8
@@ -268,7 +268,7 @@ def test_e2dot_counterexample_recomputed(ctx):
     i_aprev = witness.index("a_prev")
     rho, zb = float(nd.rho[0]), float(nd.zeta1_bar[0])
     A22ms = nd.A22 - nd.A22s
-    cx = err_bounds.counterexample_e2dot(ctx)
+    cx = prop_err_bounds.counterexample_e2dot(ctx)
     for sign in (+1, -1):
         e1 = np.zeros(nd.A11.shape[0])
         e1[i_aprev] = 2.0 * sign
@@ -314,8 +314,8 @@ def test_e1_grows_without_limit_on_a_healthy_trajectory(ctx, results):
 
 
 def _no_counterexamples(monkeypatch):
-    monkeypatch.setattr(err_bounds, "counterexample_non_metzler", lambda: {"violated_at_t=1": False})
-    monkeypatch.setattr(err_bounds, "counterexample_e2dot", lambda _c: {
+    monkeypatch.setattr(prop_err_bounds, "counterexample_non_metzler", lambda: {"violated_at_t=1": False})
+    monkeypatch.setattr(prop_err_bounds, "counterexample_e2dot", lambda _c: {
         k: {"printed_lower": 0.0, "printed_upper": 0.0, "realisable_min": 0.0, "realisable_max": 0.0,
             "lower_violated": False, "upper_violated": False} for k in ("e1_aprev=+2", "e1_aprev=-2")})
 
@@ -330,16 +330,16 @@ def _with_A11(ctx, lam):
 
 def test_err_bounds_verdict_follows_its_facts(ctx, monkeypatch):
     _no_counterexamples(monkeypatch)
-    c, _ = err_bounds.check(ctx)  # A11 still singular, e1 bound still growing
+    c, _ = prop_err_bounds.check(ctx)  # A11 still singular, e1 bound still growing
     assert c["verdict"] == "fails"
-    c, _ = err_bounds.check(_with_A11(ctx, 10.0))  # A11 Hurwitz, invertible, no counterexample
+    c, _ = prop_err_bounds.check(_with_A11(ctx, 10.0))  # A11 Hurwitz, invertible, no counterexample
     assert not any(c["evidence"]["printed_statement_violations"].values())
     assert c["verdict"] != "fails"
 
 
 def test_err_bounds_growth_test_on_a_slowly_converging_hurwitz_A11(ctx, monkeypatch):
     _no_counterexamples(monkeypatch)
-    c, _ = err_bounds.check(_with_A11(ctx, 1.0))
+    c, _ = prop_err_bounds.check(_with_A11(ctx, 1.0))
     assert c["evidence"]["printed_statement_violations"][
         "e1 bound grows without limit (zero eigenvalue of A11 driven by noise)"] is False
 
@@ -390,7 +390,7 @@ def _fp_map(x, a, tm, r, tb):
 
 
 def test_recursion_fixed_points_numeric():
-    fp = threshold.recursion_fixed_points()
+    fp = thm_threshold.recursion_fixed_points()
     a_s, tm_s, r_s, tb_s, _ = fp["symbols"]
     a, r, tb = -1.0, 1.5, 0.2
     printed = sp.lambdify((a_s, tm_s, r_s, tb_s), fp["printed"])
@@ -417,8 +417,8 @@ def test_threshold_verdict_follows_its_facts(ctx, monkeypatch):
     # if the printed recursion were the LOWER of the two orders (not conservative), the verdict is "fails"
     real = threshold_recursion()
     swapped = dict(real, minus_then_plus=real["plus_then_minus"], plus_then_minus=real["minus_then_plus"])
-    monkeypatch.setattr(threshold, "threshold_recursion", lambda: swapped)
-    c, _ = threshold.check(ctx)
+    monkeypatch.setattr(thm_threshold, "threshold_recursion", lambda: swapped)
+    c, _ = thm_threshold.check(ctx)
     assert c["evidence"]["difference_is_2rho(1-e^{at+})(1-e^{at-})"] is False
     assert c["verdict"] == "fails"
 
@@ -445,17 +445,17 @@ def test_attack_est_lemma_verdict_and_simulated_limit(ctx, results):
 
 
 def test_attack_est_lemma_verdict_flips_with_the_derivation(ctx, monkeypatch):
-    real = attack_est_lemma.equivalent_injection
+    real = lem_attack_est.equivalent_injection
 
     def agreeing(t):
         out = real(t)
         return dict(out, derived_minus_printed=sp.zeros(t.ext.p, 1))
 
-    monkeypatch.setattr(attack_est_lemma, "equivalent_injection", agreeing)
-    monkeypatch.setattr(attack_est_lemma, "simulate_error_system",  # skip the 2 s simulation: not a verdict input
+    monkeypatch.setattr(lem_attack_est, "equivalent_injection", agreeing)
+    monkeypatch.setattr(lem_attack_est, "simulate_error_system",  # skip the 2 s simulation: not a verdict input
                         lambda nd, D: {"e1": np.zeros(nd.A11.shape[0]), "nu_fil": np.zeros(nd.p), "t_end": 0.0,
                                        "dt": 0.0})
-    c, _ = attack_est_lemma.check(ctx)
+    c, _ = lem_attack_est.check(ctx)
     assert c["verdict"] == "holds-with-conditions"
 
 

@@ -12,7 +12,7 @@ import sympy as sp
 from platoon_smo.designer.extended import extend, permutation_matrix
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.transform import min_norm, selection_family
-from platoon_smo.proofs.claims import design, equivalent, obsdesign
+from platoon_smo.proofs.claims import lem_equivalent, sec_design, thm_obsdesign
 from platoon_smo.proofs.bounds import threshold_constants
 from platoon_smo.proofs.claims._base import VERDICTS
 from platoon_smo.proofs.verify import general_family_decided
@@ -21,7 +21,7 @@ from platoon_smo.proofs.verify import general_family_decided
 @pytest.fixture(scope="module")
 def results(ctx):
     """check(ctx) of the three modules, once."""
-    return {m.LABEL: m.check(ctx) for m in (equivalent, obsdesign, design)}
+    return {m.LABEL: m.check(ctx) for m in (lem_equivalent, thm_obsdesign, sec_design)}
 
 
 def _vals(params, model):
@@ -69,50 +69,50 @@ def _num_transfer_rank(ext, vals, s0=0.37 + 0.81j):
 def test_inclusion_conditions_finds_the_single_required_output():
     # hand-made: the predicate is "2 in y1", so the only S with (S subset y1) <=> predicate is {2}
     ds = [NS(ext=NS(y1=y1)) for y1 in [(1, 2, 3), (2,), (1, 3), (3,), ()]]
-    assert obsdesign.inclusion_conditions(ds, lambda d: 2 in d.ext.y1, 3) == [(2,)]
+    assert thm_obsdesign.inclusion_conditions(ds, lambda d: 2 in d.ext.y1, 3) == [(2,)]
 
 
 def test_inclusion_conditions_empty_when_no_subset_condition_fits():
     # "exactly one output in y1" is not of the form S subset y1
     ds = [NS(ext=NS(y1=y1)) for y1 in [(1, 2), (1,), (2,), ()]]
-    assert obsdesign.inclusion_conditions(ds, lambda d: len(d.ext.y1) == 1, 2) == []
+    assert thm_obsdesign.inclusion_conditions(ds, lambda d: len(d.ext.y1) == 1, 2) == []
 
 
 def test_inclusion_conditions_always_true_gives_empty_set():
     ds = [NS(ext=NS(y1=y1)) for y1 in [(1,), ()]]
-    assert obsdesign.inclusion_conditions(ds, lambda d: True, 1) == [()]
+    assert thm_obsdesign.inclusion_conditions(ds, lambda d: True, 1) == [()]
 
 
 def test_G_matrix_of_double_integrator_depends_on_T():
     # double integrator (pos' = vel, vel' = attack), pos measured: x1 = vel, x2 = pos.
     # hand-derived: A11 = 0, A21 = 1, F1 = 1, F2 = 0 -> G = 1 * 0^+ * 1 - 0 = 0 (rank 0);
     # T_K with K = 1: A11 = -1, F1 = 1 -> G = 1 * (-1)^-1 * 1 = -1 (rank 1).
-    G0 = equivalent.G_matrix(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
-    G1 = equivalent.G_matrix(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    G0 = lem_equivalent.G_matrix(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    G1 = lem_equivalent.G_matrix(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
     assert G0 == sp.Matrix([[0]])
     assert G1 == sp.Matrix([[-1]])
 
 
 def test_rank_bound_of_double_integrator_is_attained():
     # hand-derived: null(C) = e2, C A e2 = 1, C F = 0 -> r_bar = rank [0, 1] = 1 (= rank G1 above)
-    r, W = equivalent.rank_bound(sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([0, 1]), sp.Matrix([[1, 0]]))
+    r, W = lem_equivalent.rank_bound(sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([0, 1]), sp.Matrix([[1, 0]]))
     assert r == 1
     assert W == sp.Matrix([[0, 1]])
 
 
 def test_exact_rank_on_symbolic_matrix():
     a = sp.Symbol("a", positive=True)
-    assert equivalent.exact_rank(sp.Matrix([[a, 1], [a ** 2, a]])) == 1
-    assert equivalent.exact_rank(sp.Matrix([[a, 1], [1, a]])) == 2  # generic rank (drops at a = 1)
-    assert equivalent.exact_rank(sp.zeros(2, 0)) == 0
+    assert lem_equivalent.exact_rank(sp.Matrix([[a, 1], [a ** 2, a]])) == 1
+    assert lem_equivalent.exact_rank(sp.Matrix([[a, 1], [1, a]])) == 2  # generic rank (drops at a = 1)
+    assert lem_equivalent.exact_rank(sp.zeros(2, 0)) == 0
 
 
 def test_final_value_G_of_double_integrator_and_its_basis_invariance():
     # x1 = vel: A11 = 0 (pole at 0 from F1): no final value; with K = 1, A11 = -1: G = -1 * 1 * 1 - 0 = -1.
     # Change of basis x1 -> 3 x1: A11 -> -1, A21 -> 1/3, F1 -> 3: same G (hand-derived).
-    assert equivalent.final_value_G(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]])) is None
-    G = equivalent.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
-    G3 = equivalent.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[sp.Rational(1, 3)]]), sp.Matrix([[3]]),
+    assert lem_equivalent.final_value_G(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]])) is None
+    G = lem_equivalent.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    G3 = lem_equivalent.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[sp.Rational(1, 3)]]), sp.Matrix([[3]]),
                                   sp.Matrix([[0]]))
     assert G == G3 == sp.Matrix([[-1]])
 
@@ -123,16 +123,16 @@ def test_printed_pinv_form_depends_on_basis_textbook():
     # its pinv is [[-1, -1], [1, 1]] / 4; A21 M^-1 = [1, 0], M F1 = [0, 1]: G = -1/4 (rank 1).
     A11, A21, F1, F2 = sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([[1, 0]]), sp.Matrix([0, 1]), sp.Matrix([[0]])
     M = sp.Matrix([[1, 0], [1, 1]])
-    assert equivalent.G_matrix(A11, A21, F1, F2) == sp.Matrix([[0]])
-    assert equivalent.G_matrix(M * A11 * M.inv(), A21 * M.inv(), M * F1, F2) == sp.Matrix([[-sp.Rational(1, 4)]])
+    assert lem_equivalent.G_matrix(A11, A21, F1, F2) == sp.Matrix([[0]])
+    assert lem_equivalent.G_matrix(M * A11 * M.inv(), A21 * M.inv(), M * F1, F2) == sp.Matrix([[-sp.Rational(1, 4)]])
 
 
 def test_transfer_rank_textbook():
     # 1/s^2 (double integrator): rank 1; C = I, A = 0, F = I: I/s rank 2; two equal attack columns: rank 1
     A, C = sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([[1, 0]])
-    assert equivalent.transfer_rank(A, sp.Matrix([0, 1]), C) == 1
-    assert equivalent.transfer_rank(sp.zeros(2, 2), sp.eye(2), sp.eye(2)) == 2
-    assert equivalent.transfer_rank(sp.zeros(2, 2), sp.Matrix([[1, 1], [0, 0]]), sp.eye(2)) == 1
+    assert lem_equivalent.transfer_rank(A, sp.Matrix([0, 1]), C) == 1
+    assert lem_equivalent.transfer_rank(sp.zeros(2, 2), sp.eye(2), sp.eye(2)) == 2
+    assert lem_equivalent.transfer_rank(sp.zeros(2, 2), sp.Matrix([[1, 1], [0, 0]]), sp.eye(2)) == 1
 
 
 def test_T_K_multiplies_G_of_s_by_an_invertible_factor_numerically():
@@ -148,22 +148,22 @@ def test_T_K_multiplies_G_of_s_by_an_invertible_factor_numerically():
 
 
 def test_section_number_and_printed_count_parsing():
-    assert design.section_number(r"\section{A}\label{x}\section{B}\label{y}", "y") == "Sec. II"
-    assert design.section_number(r"\section{A}", "missing") == "?"
+    assert sec_design.section_number(r"\section{A}\label{x}\section{B}\label{y}", "y") == "Sec. II"
+    assert sec_design.section_number(r"\section{A}", "missing") == "?"
     p = sp.Symbol("p", positive=True, integer=True)
-    c = design.printed_count("giving $p+1!$ possible combinations")
+    c = sec_design.printed_count("giving $p+1!$ possible combinations")
     assert sp.simplify(c["expr"] - (p + 1)) == 0  # postfix factorial binds tighter than +
-    c2 = design.printed_count("giving $(p+1)!$ possible combinations")
+    c2 = sec_design.printed_count("giving $(p+1)!$ possible combinations")
     assert c2["expr"].subs(p, 4) == 120
 
 
 def test_printed_design_parses_columns():
     tex = r"giving the design $h=3$, $T_y=\left[\begin{matrix}e_2&e_1&e_3&e_4\end{matrix}\right]$"
-    pr = design.printed_design(tex)
+    pr = sec_design.printed_design(tex)
     assert pr["h"] == 3 and pr["columns"] == [2, 1, 3, 4]
     assert pr["T_y"] == permutation_matrix((2, 1, 3, 4))
     with pytest.raises(ValueError, match="printed design"):
-        design.printed_design("no design here")
+        sec_design.printed_design("no design here")
 
 
 # --------------------------------------------------------------------------- lem:equivalent
@@ -396,9 +396,9 @@ def test_rederive_choice_rule_on_hand_made_designs():
 
     ds = [d((1, 2), 0, [m(True, True, True)]), d((2, 1), 1, [m(True, True, True)]),
           d((1, 2), 1, [m(True, None, True)], [m(True, True, True)]), d((1, 2), 2, [m(True, True, None)])]
-    got = design.rederive_choice(ds)
+    got = sec_design.rederive_choice(ds)
     assert (got.order, got.h) == ((1, 2), 1)
-    assert design.rederive_choice([d((1, 2), 0, [m(False, True, True)])]) is None
+    assert sec_design.rederive_choice([d((1, 2), 0, [m(False, True, True)])]) is None
 
 
 def test_design_rederived_choice_agrees_with_designer(space, results):
@@ -416,6 +416,6 @@ def test_design_no_admissible_design_with_h_equal_p(space):
 
 
 def test_claims_are_deterministic_json(ctx, results):
-    for m in (equivalent, obsdesign, design):
+    for m in (lem_equivalent, thm_obsdesign, sec_design):
         again = m.check(ctx)
         assert json.dumps(again, sort_keys=True) == json.dumps(results[m.LABEL], sort_keys=True)

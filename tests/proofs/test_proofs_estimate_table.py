@@ -1,4 +1,4 @@
-"""Tests of the claim modules thm:attack_est (platoon_smo.proofs.claims.attack_est) and tab:param (platoon_smo.proofs.claims.table1).
+"""Tests of the claim modules thm:attack_est (platoon_smo.proofs.claims.thm_attack_est) and tab:param (platoon_smo.proofs.claims.tab_param).
 
 Each verdict and erratum is re-derived here by an independent route (numpy/scipy instead of the sympy
 final-value operator, plain arithmetic on the parsed table, regular expressions on the LaTeX source).
@@ -14,18 +14,18 @@ from numpy.testing import assert_allclose
 from scipy.linalg import expm
 
 from platoon_smo.common.errors import AssumptionViolated
-from platoon_smo.proofs.claims import attack_est, table1
+from platoon_smo.proofs.claims import tab_param, thm_attack_est
 from platoon_smo.proofs.derive import final_value_operator, simulate_error_system
 
 
 @pytest.fixture(scope="module")
 def est(ctx):
-    return attack_est.check(ctx)
+    return thm_attack_est.check(ctx)
 
 
 @pytest.fixture(scope="module")
 def tab(ctx):
-    return table1.check(ctx)
+    return tab_param.check(ctx)
 
 
 def _errata(result):
@@ -62,7 +62,7 @@ def test_final_value_operator_rejects_driven_integrator():
 
 def test_free_output_limit_integrator_plus_lag():
     # A = [[0, 1], [0, -1]]: e^{At} = [[1, 1 - e^-t], [0, e^-t]] (hand-derived); C e^{At} -> [1, 1]
-    W = attack_est.free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, -1]]))
+    W = thm_attack_est.free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, -1]]))
     assert W == sp.Matrix([[1, 1]])
     assert_allclose(np.array([[1.0, 0.0]]) @ expm(np.array([[0.0, 1.0], [0.0, -1.0]]) * 40.0), [[1, 1]], atol=1e-12)
 
@@ -70,7 +70,7 @@ def test_free_output_limit_integrator_plus_lag():
 def test_free_output_limit_rejects_double_integrator():
     # C e^{At} = [1, t] for the double integrator: no limit
     with pytest.raises(AssumptionViolated, match="poles outside"):
-        attack_est.free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, 0]]))
+        thm_attack_est.free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, 0]]))
 
 
 # --------------------------------------------------------------------------- thm:attack_est
@@ -89,7 +89,7 @@ def test_attack_est_sign_chain_rederived_numerically(ctx):
     nd = ctx.nd
     G = nd.A21 @ np.linalg.pinv(nd.A11) @ nd.F1 - nd.F2
     Gp = np.linalg.pinv(G)
-    D = np.array(attack_est.SIM_DELTA)
+    D = np.array(thm_attack_est.SIM_DELTA)
     e1 = -_van_loan_integral(nd.A11, 40.0) @ nd.F1 @ D
     nu = -nd.A21 @ e1 + nd.F2 @ D
     assert_allclose(-Gp @ nu, D, atol=1e-9)  # corrected estimate recovers Delta
@@ -101,16 +101,16 @@ def test_attack_est_sign_chain_rederived_numerically(ctx):
 
 def test_attack_est_simulation_corroborates(est):
     sim = est[0]["evidence"]["simulation"]
-    assert sim["max_abs_err_corrected"] <= attack_est.SIM_ATOL
-    assert sim["max_abs(printed + Delta)"] <= attack_est.SIM_ATOL
-    assert sim["max_abs_err_printed"] > 100 * attack_est.SIM_ATOL
+    assert sim["max_abs_err_corrected"] <= thm_attack_est.SIM_ATOL
+    assert sim["max_abs(printed + Delta)"] <= thm_attack_est.SIM_ATOL
+    assert sim["max_abs_err_printed"] > 100 * thm_attack_est.SIM_ATOL
 
 
 def test_attack_est_second_simulation_other_attack(ctx):
     # another constant attack, all signs flipped from SIM_DELTA; tolerance from the EOI filter tail
     # e^{A_nu t} max|G Delta| max|G^+| plus the Euler chattering rho dt |A_nu| max|G^+| (both derived)
     nd = ctx.nd
-    D = -np.array(attack_est.SIM_DELTA)
+    D = -np.array(thm_attack_est.SIM_DELTA)
     t_end, dt = 6.0, 1e-4
     sim = simulate_error_system(nd, D, t_end=t_end, dt=dt)
     G = nd.A21 @ np.linalg.pinv(nd.A11) @ nd.F1 - nd.F2
@@ -184,7 +184,7 @@ SMALL = r"""
 
 
 def test_parse_table_textbook():
-    t = table1.parse_table(SMALL, "tab:small")
+    t = tab_param.parse_table(SMALL, "tab:small")
     assert set(t) == {"a", "b", "c", "d", "e", "f"}
     assert t["a"].values == (sp.Rational(-5, 2),) and t["a"].dims == ((1, 0),)
     assert t["b"].values == (sp.Rational(3, 10),) and t["b"].dims == ((1, -1),)
@@ -196,21 +196,21 @@ def test_parse_table_textbook():
 
 def test_parse_table_missing_label():
     with pytest.raises(ValueError, match="no table"):
-        table1.parse_table(SMALL, "tab:nope")
+        tab_param.parse_table(SMALL, "tab:nope")
 
 
 @pytest.mark.parametrize("u, want", [("m", (1, 0)), ("s^{-2}", (0, -2)), (r"\frac{m}{s^2}", (1, -2)),
                                      ("-", (0, 0)), ("km", None)])
 def test_parse_unit(u, want):
-    assert table1.parse_unit(u) == want
+    assert tab_param.parse_unit(u) == want
 
 
 # --------------------------------------------------------------------------- tab:param
 def test_table_every_retyped_name_is_in_the_tex(ctx):
-    parsed = table1.parse_table(ctx.tex)
-    assert set(parsed) == set(table1.TABLE_KEYS)
+    parsed = tab_param.parse_table(ctx.tex)
+    assert set(parsed) == set(tab_param.TABLE_KEYS)
     body = ctx.tex[ctx.tex.index(r"\label{tab:param}"):]
-    for name in table1.TABLE_KEYS:
+    for name in tab_param.TABLE_KEYS:
         assert f"${name}$" in body
 
 
@@ -239,7 +239,7 @@ def test_table_A_nu_sign_from_tex(ctx, tab, params):
 
 
 def test_table_speed_and_initial_gap(ctx, tab):
-    t = table1.parse_table(ctx.tex)
+    t = tab_param.parse_table(ctx.tex)
     val = lambda k: t[k].values[0]  # noqa: E731
     text_speed = sp.Rational(re.search(r"constant speed of \$([\d.]+)", ctx.tex).group(1))
     assert text_speed == sp.Rational(17, 2) and val("v_0(0)") == val("v_1(0)") == 8
@@ -252,7 +252,7 @@ def test_table_speed_and_initial_gap(ctx, tab):
 
 
 def test_table_car_model_sign_printed_gap(ctx, tab):
-    t = table1.parse_table(ctx.tex)
+    t = tab_param.parse_table(ctx.tex)
     printed = t["p_1(0)"].values[0] - t["p_0(0)"].values[0] - t["L_1"].values[0]  # p_i - p_(i-1) - L_i
     assert printed == sp.Rational(-1545, 100)
     assert tab[0]["evidence"]["car_model_sign"]["printed_gap_at_t0_m"] == "-15.45"
@@ -291,11 +291,11 @@ def test_table_ours(tab, params):
 
 
 def test_table_h_notation(ctx, tab):
-    t = table1.parse_table(ctx.tex)
+    t = tab_param.parse_table(ctx.tex)
     assert t["h"].dims == ((0, 1),) and ctx.chosen.h == 3
     assert "h_ref = 0.7 s" in _errata(tab)["tab:param/h_notation"]["correct"]
 
 
 def test_table_check_is_deterministic(ctx, tab):
-    again = table1.check(ctx)
+    again = tab_param.check(ctx)
     assert json.dumps(again, sort_keys=False) == json.dumps(tab, sort_keys=False)

@@ -1,4 +1,4 @@
-"""Tests of lem:undetectable and thm:undetectable (platoon_smo.proofs.claims.undetectable_lemma, platoon_smo.proofs.claims.undetectable)."""
+"""Tests of lem:undetectable and thm:undetectable (platoon_smo.proofs.claims.lem_undetectable, platoon_smo.proofs.claims.thm_undetectable)."""
 
 from itertools import permutations
 
@@ -10,8 +10,8 @@ from platoon_smo.designer.extended import extend
 from platoon_smo.designer.model import SYM, LinearModel, cacc2, cacc2_printed, filter_gain, parameter_values
 from platoon_smo.designer.params import load_params
 from platoon_smo.proofs.claims._base import Context
-from platoon_smo.proofs.claims import undetectable as U
-from platoon_smo.proofs.claims import undetectable_lemma as L
+from platoon_smo.proofs.claims import thm_undetectable as U
+from platoon_smo.proofs.claims import lem_undetectable as L
 from platoon_smo.proofs.numbering import paper_text
 from platoon_smo.proofs.stealthy import s, stealthy_class
 

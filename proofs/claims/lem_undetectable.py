@@ -20,7 +20,7 @@ import sympy as sp
 
 from platoon_smo.designer.extended import ExtendedSystem
 
-from .undetectable import plant_matrices, resolvent
+from .thm_undetectable import plant_matrices, resolvent
 from ._base import Context, claim
 
 __all__ = ["LABEL", "check", "output_difference"]

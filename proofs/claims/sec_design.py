@@ -24,7 +24,7 @@ from platoon_smo.designer.enumerate import ordering_classes
 from platoon_smo.designer.extended import permutation_matrix
 
 from ._base import Context, claim, erratum, fmt
-from .obsdesign import output_names
+from .thm_obsdesign import output_names
 
 __all__ = ["LABEL", "check", "section_number", "printed_design", "printed_count", "admissible_by_family",
            "rederive_choice"]
@@ -89,9 +89,9 @@ def admissible_by_family(ctx: Context) -> dict[str, list]:
     """Designs with ass:polesE, ass:polesF and ass:rank for one and the same T, per family.
 
     General family: ass:rank in the basis-invariant final-value form (erratum ass:rank/basis), as decided by
-    platoon_smo.proofs.claims.equivalent.general_rank_decisions.
+    platoon_smo.proofs.claims.lem_equivalent.general_rank_decisions.
     """
-    from .equivalent import general_rank_decisions
+    from .lem_equivalent import general_rank_decisions
 
     dec = general_rank_decisions(ctx)
     out = {"selection": [], "min_norm": [], "general": []}
@@ -139,7 +139,7 @@ def check(ctx: Context):
     # the three assumptions for the chosen design, per family
     sel_all = [m for m in c.members["selection"] if m.all_hold]
     mn = c.members["min_norm"][0]
-    from .equivalent import general_rank_decisions
+    from .lem_equivalent import general_rank_decisions
 
     r_c = general_rank_decisions(ctx)[(tuple(c.order), c.h)]  # ass:rank in the final-value form
     g = {**ctx.general[(tuple(c.order), c.h)], "ass:rank": r_c["verdict"], "all": r_c["all"]}

@@ -42,7 +42,7 @@ from platoon_smo.designer.transform import Transformed
 from platoon_smo.proofs.rank import G_matrix, common_kernel, exact_rank, final_value_G, rank_bound, transfer_rank
 
 from ._base import Context, claim, erratum, fmt
-from .obsdesign import _cond_text, inclusion_conditions, output_names
+from .thm_obsdesign import _cond_text, inclusion_conditions, output_names
 
 __all__ = ["LABEL", "check", "G_matrix", "final_value_G", "exact_rank", "rank_bound", "transfer_rank",
            "common_kernel", "search_rank_witness", "general_rank_decisions", "SEARCH_SEED", "SEARCH_TRIALS"]
