@@ -38,7 +38,8 @@ from platoon_smo.designer.extended import ExtendedSystem, extend
 from platoon_smo.designer.model import LinearModel, parameter_values
 from platoon_smo.designer.transform import Transformed, min_norm, selection_family
 
-__all__ = ["lmi_injection", "general_family", "search_design", "verify_K", "ACCEPTED", "MAX_DEN", "ALPHA"]
+__all__ = ["lmi_injection", "general_family", "search_design", "verify_K", "entry_base", "entry_K", "ACCEPTED",
+           "MAX_DEN", "ALPHA"]
 
 #: accepted cvxpy statuses of the LMI (anything else: SolverFailed / next candidate)
 ACCEPTED = {"optimal"}
@@ -269,3 +270,17 @@ def general_family(model: LinearModel, params, designs=None) -> dict:
                                   "rank": ver["rank"]})
         out[(tuple(order), h)] = entry
     return out
+
+
+def entry_base(ext: ExtendedSystem, entry: dict) -> Transformed | None:
+    """The base T_0 of a general-family entry (its "base": family and S), or None if the design has no such member."""
+    if entry.get("base") is None:
+        return None
+    if entry["base"]["family"] == "selection":
+        return next((t for t in selection_family(ext) if list(t.witness) == list(entry["base"]["S"])), None)
+    return min_norm(ext)
+
+
+def entry_K(entry: dict) -> sp.Matrix:
+    """The gain K of a general-family entry (rows: x1 of T_0, columns: y), exact."""
+    return sp.Matrix([[sp.Rational(x) for x in row] for row in entry["K"]])

@@ -2,7 +2,8 @@
 
 ieeeconf declares each \\newtheorem with its own counter, so Assumptions, Lemmas, Theorems,
 Definitions and Remarks are numbered separately; equations count every unstarred equation
-environment; tables are numbered in Roman numerals (IEEE style, "TABLE I").
+environment; tables are numbered in Roman numerals (IEEE style, "TABLE I"), and so are the sections
+(:func:`section_number`, "Sec. V").
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-__all__ = ["numbering", "paper_text", "PAPER_PATH", "ENVIRONMENTS"]
+__all__ = ["numbering", "section_number", "label_number", "paper_text", "PAPER_PATH", "ENVIRONMENTS"]
 
 #: the copy of the paper the proofs layer reads (identical to ../shared/paper.tex)
 PAPER_PATH = Path(__file__).parent / "data" / "paper.tex"
@@ -61,3 +62,33 @@ def numbering(tex: str) -> dict[str, str]:
             out[val] = f"{ENVIRONMENTS[current]} ({num})" if current == "equation" else f"{ENVIRONMENTS[current]} {num}"
             current = None
     return out
+
+
+def section_number(tex: str, label: str) -> str:
+    """'Sec. V' for the label of the fifth \\section (the compiled IEEE numbering), '?' if absent.
+
+    Examples
+    --------
+    >>> section_number(r"\\section{A}\\label{a}\\section{B}\\label{b}", "b")
+    'Sec. II'
+    """
+    pos = tex.find(r"\label{" + label + "}")
+    if pos < 0:
+        return "?"
+    n = len(re.findall(r"\\section\{", tex[:pos]))
+    return f"Sec. {_ROMAN[n]}" if 0 < n < len(_ROMAN) else "?"
+
+
+def label_number(tex: str, label: str, numbers: dict[str, str] | None = None) -> str:
+    """The compiled number of any label: a numbered environment (:func:`numbering`, or ``numbers`` when given)
+    or a section (:func:`section_number`); '?' when the paper has no such label.
+
+    Examples
+    --------
+    >>> label_number(r"\\section{A}\\label{sec:a}\\begin{lemma}\\label{lem:b}\\end{lemma}", "lem:b")
+    'Lemma 1'
+    >>> label_number(r"\\section{A}\\label{sec:a}", "sec:a")
+    'Sec. I'
+    """
+    numbers = numbering(tex) if numbers is None else numbers
+    return numbers[label] if label in numbers else section_number(tex, label)

@@ -50,12 +50,17 @@ from platoon_smo.designer.model import SYM, LinearModel, model_for, parameter_va
 from platoon_smo.designer.numeric import CHOSEN
 from platoon_smo.designer.params import Params, load_params
 
-__all__ = ["StealthyClass", "stealthy_class", "stealthy_attack", "VARIANTS", "s"]
+from .laplace import inverse_laplace, resolvent, s, t
 
-s = sp.Symbol("s")
+__all__ = ["StealthyClass", "stealthy_class", "stealthy_attack", "stealthy_classes", "VARIANTS", "THEOREM_DESIGN",
+           "s", "plant_matrices", "output_residual", "substitution_check", "physical_generator", "describe",
+           "same_class", "theorem_ext"]
 
 #: "true": the attacker knows tau_{i-1} (physically stealthy); "nominal": tau_hat as printed.
 VARIANTS = ("true", "nominal")
+
+#: the design of Sec. V that `thm:undetectable` is stated for: T_y = [e2 e1 e3 e4], h = 3 (y1 = rel_speed)
+THEOREM_DESIGN = ((2, 1, 3, 4), 3)
 
 
 @dataclass(frozen=True)
@@ -86,7 +91,15 @@ class StealthyClass:
                 "rank_G": self.rank}
 
 
-def _model_for(ext: ExtendedSystem, variant: str) -> tuple[sp.Matrix, sp.Matrix]:
+def plant_matrices(ext: ExtendedSystem, variant: str = "true") -> tuple[sp.Matrix, sp.Matrix]:
+    """(A, F) of the plant the attack acts on: "nominal" (A_e, F_e with tau_hat, eta held fixed) or "true"
+    (tau_hat -> tau_{i-1}: the physical car i-1, eta~ absorbed).
+
+    Raises
+    ------
+    ParameterError
+        If ``variant`` is not one of :data:`VARIANTS`.
+    """
     if variant not in VARIANTS:
         raise ParameterError(f"variant must be one of {VARIANTS}; got {variant!r}")
     A, F = sp.Matrix(ext.A_e), sp.Matrix(ext.F_e)
@@ -97,10 +110,9 @@ def _model_for(ext: ExtendedSystem, variant: str) -> tuple[sp.Matrix, sp.Matrix]
 
 @lru_cache(maxsize=None)
 def _class_cached(ext: ExtendedSystem, variant: str) -> StealthyClass:
-    A, F = _model_for(ext, variant)
-    n, p, h = ext.n, ext.p, ext.h
-    X = DomainMatrix.from_Matrix(s * sp.eye(n) - A).to_field().inv().to_Matrix()
-    G = (sp.Matrix(ext.C_e) * X * F).applyfunc(sp.factor)
+    A, F = plant_matrices(ext, variant)
+    p, h = ext.p, ext.h
+    G = (sp.Matrix(ext.C_e) * resolvent(A) * F).applyfunc(sp.factor)
     q, r = G.cols, p - h
     aug = sp.Matrix.hstack(G, -sp.Matrix(ext.H)) if r else G
     R, piv = DomainMatrix.from_Matrix(aug).to_field().rref()
@@ -139,6 +151,223 @@ def stealthy_class(ext: ExtendedSystem, variant: str = "true") -> StealthyClass:
         Model the attacker uses for car i-1: tau_{i-1} (default) or tau_hat (as printed).
     """
     return _class_cached(ext, variant)
+
+
+def output_residual(ext: ExtendedSystem, Delta_s: sp.Matrix, Delta_y1_s: sp.Matrix, plant: str = "true") -> sp.Matrix:
+    """Y(Delta, Delta_y1)(s) - Y(0, 0)(s) = C_e (sI - A)^{-1} F_e Delta(s) + H Delta_Y1(s) (zero iff stealthy).
+
+    ``plant`` is a variant of :func:`plant_matrices` ("true" or "nominal").
+    """
+    A, F = plant_matrices(ext, plant)
+    R = sp.Matrix(ext.C_e) * resolvent(A) * F * sp.Matrix(Delta_s) + sp.Matrix(ext.H) * sp.Matrix(Delta_y1_s)
+    return R.applyfunc(sp.factor)
+
+
+def substitution_check(ext: ExtendedSystem, Delta_s: sp.Matrix, Delta_y1_s: sp.Matrix, vals: dict,
+                       plant: str = "true") -> dict:
+    """Time-domain check by substitution at the parameter values ``vals`` (all exact).
+
+    Delta(t), Delta_y1(t) and dx(t) = L^-1[(sI - A)^{-1} F_e Delta(s)] are computed with
+    :func:`inverse_laplace`; then dx(0) = 0, d(dx)/dt - A dx - F_e Delta = 0 and C_e dx + H Delta_y1 = 0
+    are checked by substitution (sympy expand, identically in t).
+
+    Returns
+    -------
+    dict
+        "dx0_zero", "ode_holds", "invariant" (bools), "residual" (the output residual r(t) as strings),
+        "Delta_t", "Delta_y1_t", "dx_t" (Delta(t), Delta_y1(t), dx(t) as strings), "plant".
+    """
+    A, F = plant_matrices(ext, plant)
+    A, F = A.xreplace(vals), F.xreplace(vals)
+    D_s = sp.Matrix(Delta_s).xreplace(vals).applyfunc(sp.cancel)
+    Y_s = sp.Matrix(Delta_y1_s).xreplace(vals).applyfunc(sp.cancel)
+    X_s = (resolvent(A) * F * D_s).applyfunc(sp.cancel)
+    D_t, Y_t, X_t = (M.applyfunc(inverse_laplace) for M in (D_s, Y_s, X_s))
+    ode = (X_t.diff(t) - A * X_t - F * D_t).applyfunc(sp.expand)
+    res = (sp.Matrix(ext.C_e) * X_t + sp.Matrix(ext.H) * Y_t).applyfunc(sp.expand)
+    return {"plant": plant, "dx0_zero": X_t.subs(t, 0).applyfunc(sp.simplify) == sp.zeros(X_t.rows, 1),
+            "ode_holds": ode == sp.zeros(ode.rows, 1), "invariant": res == sp.zeros(res.rows, 1),
+            "residual": [str(x) for x in res], "Delta_t": [str(x) for x in D_t],
+            "Delta_y1_t": [str(x) for x in Y_t], "dx_t": [str(x) for x in X_t]}
+
+
+def _channel_names(ext: ExtendedSystem) -> tuple[list[str], list[str]]:
+    """Names of the Delta coordinates and of the Delta_y1 coordinates (as in StealthyClass.to_json)."""
+    out = ext.model.outputs
+    return (["Delta_u"] + [f"Delta_y~({j}):{out[j - 1]}" for j in ext.y2],
+            [f"Delta_y~({j}):{out[j - 1]}" for j in ext.y1])
+
+
+def _nullspace_rref(C: sp.Matrix) -> list[tuple[int, sp.Matrix]]:
+    """(free column, basis vector with 1 there) of null(C) over the rational functions in s."""
+    n = C.cols
+    if C.rows == 0:
+        return [(c, sp.eye(n)[:, c]) for c in range(n)]
+    R, piv = DomainMatrix.from_Matrix(C).to_field().rref()
+    R = R.to_Matrix()
+    out = []
+    for c in (c for c in range(n) if c not in piv):
+        v = sp.zeros(n, 1)
+        v[c] = 1
+        for i, pc in enumerate(piv):
+            v[pc] = sp.factor(-R[i, c])
+        out.append((c, v))
+    return out
+
+
+def physical_generator(cls: StealthyClass) -> list[dict]:
+    """Every free signal w of a stealthy class, with the attack it generates on every channel.
+
+    The class is Delta(s) = M Delta_Y1 + N Phi with compat Delta_Y1 = 0: a basis of the Delta_Y1 allowed by
+    compat (one free y1 channel each), then the kernel columns (one free Delta coordinate each).
+
+    Returns
+    -------
+    list of dict
+        "free" (channel name of w), "Delta" ((1+h, 1) Matrix), "Delta_y1" ((p-h, 1) Matrix),
+        "channels" ({"Delta_u": e(s), <output name>: e(s), ...} in y~ order: injection = e(s) W(s)).
+    """
+    ext = cls.ext
+    dn, yn = _channel_names(ext)
+    r = ext.p - ext.h
+    gens = []
+    if r:
+        for c, v in _nullspace_rref(sp.Matrix(cls.compat)):
+            gens.append((yn[c], (sp.Matrix(cls.M) * v).applyfunc(sp.factor), v))
+    if cls.kernel.cols:  # the kernel columns belong, in order, to the non-pivot columns of rref(G)
+        _, piv = DomainMatrix.from_Matrix(sp.Matrix(cls.G)).to_field().rref()
+        free = [c for c in range(cls.G.cols) if c not in piv]
+        for k, c in enumerate(free):
+            gens.append((dn[c], sp.Matrix(cls.kernel[:, k]), sp.zeros(r, 1)))
+    out = []
+    for free, D, Y in gens:
+        ch = {"Delta_u": D[0]}
+        for j in range(1, ext.p + 1):
+            name = ext.model.outputs[j - 1]
+            ch[name] = Y[ext.y1.index(j)] if j in ext.y1 else D[1 + ext.y2.index(j)]
+        out.append({"free": free, "Delta": D, "Delta_y1": Y, "channels": ch})
+    return out
+
+
+def _laurent(expr: sp.Expr) -> dict[int, sp.Expr] | None:
+    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s."""
+    num_, den = sp.fraction(sp.cancel(sp.sympify(expr)))
+    Q = sp.Poly(den, s)
+    if len(Q.terms()) != 1:
+        return None
+    (m,), cq = Q.terms()[0]
+    out: dict[int, sp.Expr] = {}
+    for (k,), c in sp.Poly(num_, s).terms():
+        out[k - m] = sp.factor(c / cq)
+    return out
+
+
+def _op(expr: sp.Expr, w: str = "w") -> str:
+    """Time-domain reading of expr(s) acting on w: derivatives w', integrals int w, or a filter."""
+    expr = sp.factor(expr)
+    if expr == 0:
+        return "0"
+    terms = _laurent(expr)
+    if terms is None:
+        return f"[{expr}](s) {w}"
+    parts = []
+    for k in sorted(terms, reverse=True):
+        sig = w + "'" * k if 0 < k <= 3 else (f"{w}^({k})" if k > 3 else "int " * (-k) + w)
+        c = terms[k]
+        parts.append(sig if c == 1 else (f"-{sig}" if c == -1 else f"{c}*{sig}"))
+    return " + ".join(parts).replace("+ -", "- ")
+
+
+def _ic_order(channels: dict) -> int:
+    """d = the highest derivative of w any channel uses: w^(j)(0) = 0 is needed for j < d (dx(0) = 0)."""
+    d = 0
+    for e in channels.values():
+        terms = _laurent(e)
+        if terms is None:
+            num_, den = sp.fraction(sp.cancel(e))
+            d = max(d, sp.degree(num_, s) - sp.degree(den, s))
+        elif terms:
+            d = max(d, max(terms))
+    return int(d)
+
+
+def describe(cls: StealthyClass) -> str:
+    """One plain line: the free signal, the attack on every channel, the compatibility conditions."""
+    ext = cls.ext
+    gens = physical_generator(cls)
+    if not gens:
+        return "no stealthy attack (the only attack with y(Delta, Delta y1) = y(0, 0) is zero)"
+    tags = {ext.model.outputs[j - 1]: "y1" for j in ext.y1} | {ext.model.outputs[j - 1]: "y2" for j in ext.y2}
+    lines = []
+    for g in gens:
+        d = _ic_order(g["channels"])
+        ic = f", w^(j)(0) = 0 for j < {d}" if d else ""
+        chans = "; ".join(f"{k} = {_op(v)}" + (f" [{tags[k]}]" if k in tags else "") for k, v in g["channels"].items())
+        lines.append(f"w = {g['free']} free{ic}: {chans}")
+    tail = f" ({cls.compat.rows} compatibility condition(s) on Delta_y1, kernel dim {cls.kernel.cols})"
+    return " | ".join(lines) + tail
+
+
+def same_class(a: dict, b: dict) -> bool:
+    """Two generators span the same line in the (Delta_u, Delta y~) coordinates."""
+    keys = list(a["channels"])
+    if keys != list(b["channels"]):
+        return False
+    M = sp.Matrix([[a["channels"][k] for k in keys], [b["channels"][k] for k in keys]])
+    return DomainMatrix.from_Matrix(M).to_field().rank() == 1
+
+
+def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
+    """The stealthy class of every design whose observer exists, and whether its attacks are estimated.
+
+    Criterion: the observer exists, i.e. ``ass:polesE`` holds for some T
+    (``general[(order, h)]["ass:polesE"] is True``; `thm:obsdesign`).  "quantified" says whether the
+    design also estimates attacks (``ass:polesE``, ``ass:polesF``, ``ass:rank`` for one T: "all"), and
+    "criterion" names the first family that has such a T.  The class itself does not depend on T
+    (def:stealthy involves only the extended system), so this only selects which designs are listed.
+
+    Parameters
+    ----------
+    space : platoon_smo.designer.enumerate.DesignSpace
+    general : {(order, h): entry} of the general family (e.g. ``Context.general_decided``, which has
+        ass:rank decided as `lem:equivalent` decides it)
+    variant : "true" (default) or "nominal" (:func:`plant_matrices`)
+
+    Returns
+    -------
+    list of dict
+        :meth:`StealthyClass.to_json` plus "description" (:func:`describe`), "criterion", "quantified",
+        "free" (the free signals) and "same_class_as_theorem_design" (the generators span the same line in
+        the (Delta_u, Delta y~) coordinates as the one of `thm:undetectable`'s design).  Order: (h, order).
+        Every design is derived directly (about 3 s for all 120; no mapping between orderings needed).
+    """
+    designs = sorted(space.designs, key=lambda d: (d.h, tuple(d.order)))
+    ref_ext = theorem_ext(space.model)
+    ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
+    out = []
+    for d in designs:
+        g = general[(tuple(d.order), d.h)]
+        if g["ass:polesE"] is not True:
+            continue
+        fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]),
+                   "general" if g["all"] is True else None)
+        cls = stealthy_class(d.ext, variant)
+        gens = physical_generator(cls)
+        entry = cls.to_json()
+        same = len(gens) == len(ref) == 1 and same_class(gens[0], ref[0])
+        entry.update({"description": describe(cls), "criterion": fam, "quantified": g["all"],
+                      "free": [x["free"] for x in gens],
+                      "same_class_as_theorem_design": bool(same)})
+        out.append(entry)
+    return out
+
+
+def theorem_ext(model: LinearModel) -> ExtendedSystem | None:
+    """The extended system of :data:`THEOREM_DESIGN`; None for a model without its four outputs."""
+    order, h = THEOREM_DESIGN
+    if model.p != len(order) or "rel_speed" not in model.outputs:
+        return None
+    return extend(model, order, h)
 
 
 def _split(expr: sp.Expr) -> tuple[list[float], sp.Expr, sp.Expr]:

@@ -23,36 +23,21 @@ VERDICT_MEANING = {
 
 
 def general_family_decided(ctx: Context) -> dict:
-    """ctx.general with ``ass:rank`` decided as `lem:equivalent` decides it (computed once, cached on ctx).
+    """ctx.general with ``ass:rank`` decided as `lem:equivalent` decides it (computed once: ``ctx.general_decided``).
 
     ass:rank is decided in the basis-invariant final-value form (erratum ``ass:rank/basis``,
-    :func:`platoon_smo.proofs.claims.lem_equivalent.general_rank_decisions`): False where the T-free bound
+    :func:`platoon_smo.proofs.rank.decided_general_family`): False where the T-free bound
     min(r_bar, r_P) < 1 + h, True only with an exact witness T that satisfies ass:polesF and has
     rank(-A21 L_F - F2) = 1 + h, None otherwise.  "all" is True only when that witness also passes
     ass:polesE, False when ass:rank is False, else None.
     """
-    cached = ctx.__dict__.get("_general_decided")
-    if cached is not None:
-        return cached
-    from .claims.lem_equivalent import general_rank_decisions
-
-    dec = general_rank_decisions(ctx)
-    out = {}
-    for d in ctx.space.designs:
-        key = (tuple(d.order), d.h)
-        e, r = dict(ctx.general[key]), dec[key]
-        e["ass:rank"], e["all"] = r["verdict"], r["all"]
-        e["rank_evidence"] = {"form": "final-value G = -A21 L_F - F2", "r_bar": r["r_bar"], "r_P": r["r_P"],
-                              "required": r["required"], "decided_by": r["by"], "witness": r["witness"]}
-        out[key] = e
-    ctx.__dict__["_general_decided"] = out
-    return out
+    return ctx.general_decided
 
 
 def verify_document(ctx: Context, progress: bool | None = None) -> dict:
     """The claims.json document: {"claims", "errata", "stealthy", ...} (deterministic)."""
     claims, errata = check_all(ctx, progress)
-    from .claims.thm_undetectable import stealthy_classes
+    from .stealthy import stealthy_classes
 
     return {
         "paper": "Keijzer & Ferrari, Detection of Network and Sensor Cyber-Attacks in Platoons of Cooperative "
@@ -62,7 +47,7 @@ def verify_document(ctx: Context, progress: bool | None = None) -> dict:
         "verdicts": VERDICT_MEANING,
         "claims": claims,
         "errata": errata,
-        "stealthy": stealthy_classes(ctx, general=general_family_decided(ctx)),
+        "stealthy": stealthy_classes(ctx.space, general_family_decided(ctx)),
     }
 
 

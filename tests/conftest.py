@@ -33,6 +33,4 @@ def ctx(params, space):
     from platoon_smo.proofs.claims import Context
     from platoon_smo.proofs.numbering import paper_text
 
-    c = Context(params, model_for(params), paper_text())
-    c.__dict__["space"] = space
-    return c
+    return Context(params, model_for(params), paper_text(), design_space=space)

@@ -2,54 +2,49 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
-import numpy as np
-import sympy as sp
-
 from platoon_smo.common.errors import ModelError
+from platoon_smo.common.reprs import short_repr
 from platoon_smo.designer.model import LinearModel, model_for, parameter_values
 from platoon_smo.designer.params import Params, load_params
 
-from ..numbering import numbering, paper_text
+from ..evidence import Evidence, fmt, num
+from ..numbering import label_number, numbering, paper_text
 
-__all__ = ["Context", "claim", "erratum", "VERDICTS", "fmt", "num"]
+__all__ = ["Context", "claim", "erratum", "precondition", "VERDICTS", "Evidence", "fmt", "num"]
 
 #: the allowed verdicts of a claim
 VERDICTS = ("holds", "holds-with-conditions", "coordinate-dependent", "fails")
 
 
-def fmt(x) -> str:
-    """Deterministic string of an exact expression or matrix."""
-    if isinstance(x, sp.MatrixBase):
-        return str([[str(sp.factor(e)) for e in x.row(i)] for i in range(x.rows)])
-    return str(x)
-
-
-def num(x, digits: int = 12):
-    """Floats (or arrays of them) rounded to ``digits`` significant digits, as plain JSON."""
-    a = np.asarray(x, dtype=float)
-    if a.ndim == 0:
-        return float(f"{float(a):.{digits}g}")
-    return [num(v, digits) for v in a]
-
-
-@dataclass
+@dataclass(repr=False)
 class Context:
-    """Everything the claims need, computed once: params, model, design space, general family."""
+    """Everything the claims need, computed once on first use: params, model, design space, general family.
+
+    Every derived quantity is a :func:`functools.cached_property` of the Context (no other cache).
+    ``design_space`` and ``general_family`` may be given (a test's smaller space, a stand-in family); they are
+    then used as given.
+    """
 
     params: Params
     model: LinearModel
     tex: str
     progress: bool | None = False
-    _general: dict | None = field(default=None, repr=False)
+    design_space: object | None = None  #: a given DesignSpace (None: enumerated on first use)
+    general_family: dict | None = None  #: a given general family, used as is (None: searched on first use)
 
     @classmethod
     def load(cls, params_path=None, progress: bool | None = False) -> "Context":
         """From a parameter file (None: Table 1) and the paper copy in proofs/data."""
         params = load_params(params_path)
         return cls(params, model_for(params), paper_text(), progress)
+
+    def __repr__(self) -> str:
+        done = [k for k in ("space", "general", "rank_decisions", "general_decided", "nd", "tc") if k in self.__dict__]
+        return (f"{short_repr(self, ('model', 'progress'))[:-1]}, params={self.params.source!r}, "
+                f"computed={done})")
 
     @cached_property
     def numbers(self) -> dict[str, str]:
@@ -64,12 +59,16 @@ class Context:
     @cached_property
     def space(self):
         """platoon_smo.designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families)."""
+        if self.design_space is not None:
+            return self.design_space
         from platoon_smo.designer.enumerate import enumerate_designs
         return enumerate_designs(self.model, self.params, progress=self.progress)
 
     @cached_property
     def general(self) -> dict:
         """The general-T family {(order, h): {...}} (platoon_smo.proofs.general_T)."""
+        if self.general_family is not None:
+            return self.general_family
         from ..general_T import general_family
         g = general_family(self.model, self.params)
         for d in self.space.designs:  # selection and min_norm members are members of the general family
@@ -86,6 +85,18 @@ class Context:
                 e["all"] = True
                 e["all_witness"] = {"family": f, "S": d.witness(f)["all"]}
         return g
+
+    @cached_property
+    def rank_decisions(self) -> dict:
+        """{(order, h): decision} of ass:rank for some T, final-value form (platoon_smo.proofs.rank.decide_rank)."""
+        from ..rank import general_rank_decisions
+        return general_rank_decisions(self.space, self.general, self.vals)
+
+    @cached_property
+    def general_decided(self) -> dict:
+        """:attr:`general` with ass:rank and "all" as `lem:equivalent` decides them (rank.decided_general_family)."""
+        from ..rank import decided_general_family
+        return decided_general_family(self.space, self.general, self.rank_decisions)
 
     @cached_property
     def chosen(self):
@@ -108,8 +119,8 @@ class Context:
         return threshold_constants(self.nd)
 
     def number(self, label: str) -> str:
-        """Compiled number of a label, or '?' when the paper has no such label."""
-        return self.numbers.get(label, "?")
+        """Compiled number of a label (a numbered environment or a section), '?' when the paper has none."""
+        return label_number(self.tex, label, self.numbers)
 
 
 def claim(ctx: Context, label: str, verdict: str, statement: str, summary: str, evidence: dict,
@@ -119,6 +130,11 @@ def claim(ctx: Context, label: str, verdict: str, statement: str, summary: str, 
         raise ValueError(f"verdict must be one of {VERDICTS}; got {verdict!r}")
     return {"id": label, "number": ctx.number(label), "verdict": verdict, "statement": statement,
             "summary": summary, "evidence": evidence, "preconditions": preconditions}
+
+
+def precondition(key: str, name: str, holds: bool | None, detail: str = "") -> dict:
+    """One entry of a claim's "preconditions" list: a short key, the condition in words, holds, detail."""
+    return {"key": key, "name": name, "holds": holds, "detail": detail}
 
 
 def erratum(eid: str, where: str, printed: str, correct: str, evidence: str) -> dict:

@@ -34,137 +34,23 @@ that satisfies ass:polesF and has rank G = 1 + h, None otherwise.  The (M, K) se
 from __future__ import annotations
 
 import ast
-import random
 
 import sympy as sp
 from platoon_smo.designer.assumptions import pair_poles
-from platoon_smo.designer.transform import Transformed
-from platoon_smo.proofs.rank import G_matrix, common_kernel, exact_rank, final_value_G, rank_bound, transfer_rank
+from platoon_smo.designer.transform import selection_family
+from platoon_smo.proofs.rank import (blocks_at, blocks_MK, common_kernel, exact_rank, final_G, printed_G,
+                                     search_rank_witness, witness_candidates)
 
-from ._base import Context, claim, erratum, fmt
-from .thm_obsdesign import _cond_text, inclusion_conditions, output_names
+from ..conditions import condition_text, inclusion_conditions, output_names
+from ._base import Context, claim, erratum
 
-__all__ = ["LABEL", "check", "G_matrix", "final_value_G", "exact_rank", "rank_bound", "transfer_rank",
-           "common_kernel", "search_rank_witness", "general_rank_decisions", "SEARCH_SEED", "SEARCH_TRIALS"]
+__all__ = ["LABEL", "check"]
 
 LABEL = "lem:equivalent"
-
-#: seed and number of trials of the (M, K) witness search (deterministic)
-SEARCH_SEED = 0
-SEARCH_TRIALS = 40
-
-
-def _blocks_at(t: Transformed, vals) -> dict[str, sp.Matrix]:
-    return {k: sp.Matrix(getattr(t, k)).xreplace(vals) for k in ("A11", "A21", "E1", "E2", "F1", "F2")}
-
-
-def _G4(b: dict) -> dict[str, sp.Matrix]:
-    return {k: b[k] for k in ("A11", "A21", "F1", "F2")}
-
-
-def _blocks_MK(b: dict, M: sp.Matrix, K: sp.Matrix) -> dict[str, sp.Matrix]:
-    """Blocks for T = [[M, -M K], [0, I]] T_0: A11 -> M (A11 - K A21) M^-1, A21 -> A21 M^-1, B1 -> M (B1 - K B2)."""
-    Mi = M.inv()
-    out = {"A11": M * (b["A11"] - K * b["A21"]) * Mi, "A21": b["A21"] * Mi,
-           "F1": M * (b["F1"] - K * b["F2"]), "F2": b["F2"]}
-    if "E1" in b:
-        out.update({"E1": M * (b["E1"] - K * b["E2"]), "E2": b["E2"]})
-    return out
-
-
-def search_rank_witness(base: Transformed, vals, required: int, seed: int = SEARCH_SEED,
-                        trials: int = SEARCH_TRIALS) -> dict | None:
-    """Deterministic search of T = [[M, -M K], [0, I]] T_0 (integer M, K in -3..3) with printed rank = ``required``.
-
-    The printed rank is rank(A21 A11^+ F1 - F2) (:func:`G_matrix`), exact at ``vals``.  Returns
-    {"base_S", "M", "K", "rank", "trial"} as strings/ints, or None.  Used only as evidence of erratum
-    ``ass:rank/basis`` (the printed rank changes with M).
-    """
-    b = _blocks_at(base, vals)
-    n1, p = b["A11"].rows, b["A21"].rows
-    rng = random.Random(seed)
-    for trial in range(trials):
-        M = sp.Matrix(n1, n1, lambda i, j: rng.randint(-3, 3))
-        K = sp.Matrix(n1, p, lambda i, j: rng.randint(-3, 3)) if trial % 2 else sp.zeros(n1, p)
-        if M.det() == 0:
-            continue
-        r = exact_rank(G_matrix(**_G4(_blocks_MK(b, M, K))))
-        if r == required:
-            return {"base_S": list(base.witness), "M": fmt(M), "K": fmt(K), "rank": r, "trial": trial}
-    return None
-
-
-def _K_of(entry: dict) -> sp.Matrix:
-    return sp.Matrix([[sp.Rational(x) for x in row] for row in entry["K"]])
-
-
-def _selection(ext):
-    from platoon_smo.designer.transform import selection_family
-    return list(selection_family(ext))
 
 
 def _design_key(d) -> dict:
     return {"order": list(d.order), "h": d.h, "y1": list(d.ext.y1), "y2": list(d.ext.y2)}
-
-
-def _candidates(ctx: Context, d):
-    """Witness candidates (source, T_0, K): ctx.general's T_K, then the selection and min_norm T with ass:polesF."""
-    from platoon_smo.designer.transform import min_norm, selection_family
-
-    e = ctx.general[(tuple(d.order), d.h)]
-    if e.get("K") is not None and e.get("base") is not None:
-        if e["base"]["family"] == "selection":
-            base = next((t for t in selection_family(d.ext) if list(t.witness) == list(e["base"]["S"])), None)
-        else:
-            base = min_norm(d.ext)
-        if base is not None:
-            yield "general_T_K", base, _K_of(e)
-    ok = {tuple(m.witness) for m in d.members["selection"] if m.polesF.verdict is True}
-    for t in (selection_family(d.ext) if ok else ()):
-        if tuple(t.witness) in ok:
-            yield "selection", t, None
-    if d.members["min_norm"][0].polesF.verdict is True:
-        yield "min_norm", min_norm(d.ext), None
-
-
-def _decide(ctx: Context, d) -> dict:
-    """ass:rank for some T in the final-value form (module docstring): verdict, bounds and witness."""
-    ext, req = d.ext, 1 + d.h
-    rbar, W = rank_bound(ext.A_e, ext.F_e, ext.C_e)
-    at = lambda X: sp.Matrix(X).xreplace(ctx.vals)  # noqa: E731
-    rP = transfer_rank(at(ext.A_e), at(ext.F_e), at(ext.C_e))
-    out = {"required": req, "r_bar": rbar, "r_P": rP, "bound_matrix": fmt(W), "witness": None}
-    if min(rbar, rP) < req:
-        out.update({"verdict": False, "all": False, "by": "r_bar" if rbar < req else "r_P"})
-        return out
-    for src, base, K in _candidates(ctx, d):
-        b = _blocks_at(base, ctx.vals)
-        if K is not None:
-            b = _blocks_MK(b, sp.eye(b["A11"].rows), K)
-        G = final_value_G(**_G4(b))
-        if G is None or exact_rank(G) != req:
-            continue
-        pe = pair_poles(b["A11"], b["E1"]).verdict if b["A11"].rows else True
-        out.update({"verdict": True, "all": True if pe is True else None, "by": src, "witness": {
-            "source": src, "base_family": base.family, "base_S": list(base.witness),
-            "K": None if K is None else fmt(K), "rank_final_value": req, "ass:polesF": True, "ass:polesE": pe,
-            "rank_printed_form_A11^+": exact_rank(G_matrix(**_G4(b)))}})
-        return out
-    out.update({"verdict": None, "all": None, "by": None})
-    return out
-
-
-def general_rank_decisions(ctx: Context) -> dict:
-    """{(order, h): decision} of :func:`_decide` for every design, computed once per ctx (cached on it).
-
-    A decision has "verdict" (ass:rank for some T, final-value G: True / False / None), "all" (that T also
-    satisfies ass:polesE and ass:polesF), "r_bar", "r_P", "required", "by" and "witness" (JSON-able).
-    """
-    cached = ctx.__dict__.get("_rank_decisions")
-    if cached is None:
-        cached = {(tuple(d.order), d.h): _decide(ctx, d) for d in ctx.space.designs}
-        ctx.__dict__["_rank_decisions"] = cached
-    return cached
 
 
 def _basis_counterexamples(ctx: Context, dec: dict) -> list[dict]:
@@ -181,31 +67,30 @@ def _basis_counterexamples(ctx: Context, dec: dict) -> list[dict]:
         if r["verdict"] is not False or r["r_bar"] < r["required"] or cls in seen:
             continue
         seen.add(cls)  # one design per (set y1, h): the order within y1 and y2 is a relabelling
-        from platoon_smo.designer.transform import selection_family
-
         base = next(selection_family(d.ext))
         w = search_rank_witness(base, ctx.vals, r["required"])
         if w is None:
             continue
-        b = _blocks_at(base, ctx.vals)
+        b = blocks_at(base, ctx.vals)
         M = sp.Matrix([[sp.Rational(x) for x in row] for row in ast.literal_eval(w["M"])])
         K = sp.Matrix([[sp.Rational(x) for x in row] for row in ast.literal_eval(w["K"])])
-        bI, bM = _blocks_MK(b, sp.eye(M.rows), K), _blocks_MK(b, M, K)
+        bI, bM = blocks_MK(b, sp.eye(M.rows), K), blocks_MK(b, M, K)
         pf = pair_poles(bM["A11"], bM["F1"])
         cx = {**_design_key(d), "base_S": w["base_S"], "M": w["M"], "K": w["K"], "needed": r["required"],
-              "rank_printed_M=I": exact_rank(G_matrix(**_G4(bI))), "rank_printed_M": w["rank"],
+              "rank_printed_M=I": exact_rank(printed_G((bI))), "rank_printed_M": w["rank"],
               "ass:polesF_at_this_T": pf.verdict, "poles_(A11,F1)_at_this_T": [str(x) for x in pf.poles],
               "r_P_every_T": r["r_P"], "r_bar": r["r_bar"]}
-        tk = None if out else next((c for c in _candidates(ctx, d) if c[0] == "general_T_K"), None)
+        tk = None if out else next((c for c in witness_candidates(d, ctx.general[(tuple(d.order), d.h)])
+                                    if c[0] == "general_T_K"), None)
         if tk is not None and M.rows == tk[1].n1:  # the invariance demo once (first design)
-            bk = _blocks_MK(_blocks_at(tk[1], ctx.vals), sp.eye(M.rows), tk[2])
-            G1 = final_value_G(**_G4(bk))
-            G2 = final_value_G(**_G4(_blocks_MK(bk, M, sp.zeros(M.rows, bk["A21"].rows))))
+            bk = blocks_MK(blocks_at(tk[1], ctx.vals), sp.eye(M.rows), tk[2])
+            G1 = final_G((bk))
+            G2 = final_G((blocks_MK(bk, M, sp.zeros(M.rows, bk["A21"].rows))))
             cx["general_T_K"] = {
                 "base_S": list(tk[1].witness), "rank_final_value": None if G1 is None else exact_rank(G1),
                 "final_value_G_same_for_M": G1 is not None and G2 is not None and G1 == G2,
-                "rank_printed_M=I": exact_rank(G_matrix(**_G4(bk))),
-                "rank_printed_M": exact_rank(G_matrix(**_G4(_blocks_MK(bk, M, sp.zeros(M.rows, bk["A21"].rows)))))}
+                "rank_printed_M=I": exact_rank(printed_G((bk))),
+                "rank_printed_M": exact_rank(printed_G((blocks_MK(bk, M, sp.zeros(M.rows, bk["A21"].rows)))))}
         out.append(cx)
     return out
 
@@ -214,7 +99,7 @@ def check(ctx: Context):
     space = ctx.space
     names = output_names(ctx.model)
     p = ctx.model.p
-    dec = general_rank_decisions(ctx)
+    dec = ctx.rank_decisions
     rows, fe_ok, kernels = [], True, set()
     per_family = {f: {"if_holds": True, "only_if_holds": True, "rank_true": 0, "counterexamples": []}
                   for f in ("selection", "min_norm", "general")}
@@ -245,8 +130,8 @@ def check(ctx: Context):
                         best = max(d.members["selection"], key=lambda m: m.rank.rank)
                         cx.update({"rank_found_max_over_selection_T": best.rank.rank, "ranks_over_selection_T":
                                    sel_ranks, "T_witness_S": list(best.witness),
-                                   "rank_at_params": exact_rank(G_matrix(**_G4(_blocks_at(
-                                       next(t for t in _selection(ext) if t.witness == best.witness), ctx.vals))))})
+                                   "rank_at_params": exact_rank(printed_G((blocks_at(
+                                       next(t for t in selection_family(ext) if t.witness == best.witness), ctx.vals))))})
                     elif f == "min_norm":
                         cx.update({"rank_found": mn_rank})
                     else:
@@ -272,7 +157,7 @@ def check(ctx: Context):
     if_any = any(per_family[f]["if_holds"] for f in per_family)
     if_all = all(per_family[f]["if_holds"] for f in per_family)
     verdict = "holds" if (only_if and if_all) else ("coordinate-dependent" if only_if and if_any else "fails")
-    cond_txt = _cond_text(sel_conds, names)
+    cond_txt = condition_text(sel_conds, names)
     evidence = {
         "designs": len(space.designs), "designs_with_p_ge_1+h": n_p_ok,
         "rank_F_e_equals_1+h_for_all": fe_ok,

@@ -20,14 +20,13 @@ import sympy as sp
 
 from platoon_smo.designer.extended import ExtendedSystem
 
-from .thm_undetectable import plant_matrices, resolvent
+from ..laplace import resolvent, s
+from ..stealthy import plant_matrices
 from ._base import Context, claim
 
 __all__ = ["LABEL", "check", "output_difference"]
 
 LABEL = "lem:undetectable"
-
-s = sp.Symbol("s")
 
 
 def _vec(name: str, k: int) -> sp.Matrix:

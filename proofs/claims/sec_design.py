@@ -23,31 +23,13 @@ from sympy.parsing.sympy_parser import parse_expr, standard_transformations
 from platoon_smo.designer.enumerate import ordering_classes
 from platoon_smo.designer.extended import permutation_matrix
 
+from ..conditions import output_names
 from ._base import Context, claim, erratum, fmt
-from .thm_obsdesign import output_names
 
-__all__ = ["LABEL", "check", "section_number", "printed_design", "printed_count", "admissible_by_family",
+__all__ = ["LABEL", "check", "printed_design", "printed_count", "admissible_by_family",
            "rederive_choice"]
 
 LABEL = "sec:design"
-
-_ROMAN = ["", "I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X"]
-
-
-def section_number(tex: str, label: str) -> str:
-    """'Sec. V' for the label of the fifth \\section (the compiled IEEE numbering), '?' if absent.
-
-    Examples
-    --------
-    >>> section_number(r"\\section{A}\\label{a}\\section{B}\\label{b}", "b")
-    'Sec. II'
-    """
-    pos = tex.find(r"\label{" + label + "}")
-    if pos < 0:
-        return "?"
-    n = len(re.findall(r"\\section\{", tex[:pos]))
-    return f"Sec. {_ROMAN[n]}" if 0 < n < len(_ROMAN) else "?"
-
 
 def printed_design(tex: str) -> dict:
     """The design printed in Sec. V: h and the columns of T_y (1-based indices of e_i), with T_y built from them.
@@ -89,11 +71,9 @@ def admissible_by_family(ctx: Context) -> dict[str, list]:
     """Designs with ass:polesE, ass:polesF and ass:rank for one and the same T, per family.
 
     General family: ass:rank in the basis-invariant final-value form (erratum ass:rank/basis), as decided by
-    platoon_smo.proofs.claims.lem_equivalent.general_rank_decisions.
+    platoon_smo.proofs.rank.general_rank_decisions (ctx.rank_decisions).
     """
-    from .lem_equivalent import general_rank_decisions
-
-    dec = general_rank_decisions(ctx)
+    dec = ctx.rank_decisions
     out = {"selection": [], "min_norm": [], "general": []}
     for d in ctx.space.designs:
         for f in ("selection", "min_norm"):
@@ -139,9 +119,7 @@ def check(ctx: Context):
     # the three assumptions for the chosen design, per family
     sel_all = [m for m in c.members["selection"] if m.all_hold]
     mn = c.members["min_norm"][0]
-    from .lem_equivalent import general_rank_decisions
-
-    r_c = general_rank_decisions(ctx)[(tuple(c.order), c.h)]  # ass:rank in the final-value form
+    r_c = ctx.rank_decisions[(tuple(c.order), c.h)]  # ass:rank in the final-value form
     g = {**ctx.general[(tuple(c.order), c.h)], "ass:rank": r_c["verdict"], "all": r_c["all"]}
     w = sel_all[0] if sel_all else None
     fam = {"selection": bool(sel_all), "min_norm": mn.all_hold, "general": g["all"] is True}
@@ -231,6 +209,4 @@ def check(ctx: Context):
         f"{chosen_ev['min_norm']['poles_(A11,E1)']}); lem:equivalent cannot give ass:rank (its 'if' direction is "
         f"false, erratum lem:equivalent/if)",
         f"min_norm verdicts {chosen_ev['min_norm']}")]
-    out = claim(ctx, LABEL, verdict, stmt, summary, evidence, pre)
-    out["number"] = section_number(tex, LABEL)  # ctx.number knows only numbered environments, not sections
-    return out, errata
+    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata

@@ -2,7 +2,8 @@
 
 Paper symbols: A11, A21, E1, E2, F1, F2 of eq. (SMO_system); nu_fil of eq. (EOI); Delta = [Delta u;
 Delta y_2]; G = A21 A11^+ F1 - F2 (the matrix of ass:rank); L_B = lim_{s->0} (sI - A11)^{-1} B
-(platoon_smo.proofs.derive.final_value_operator); W_y = lim_{t->oo} A21 e^{A11 t} (free response seen by the EOI).
+(platoon_smo.proofs.derive.final_value_operator); W_y = lim_{t->oo} A21 e^{A11 t} (free response seen by the EOI,
+platoon_smo.proofs.laplace.free_output_limit).
 
 Printed (statement and proof):  e1 -> -A11^+ (|E1| [-eta_bar, eta_bar] + F1 Delta),
 nu_fil -> G Delta + (A21 A11^+ |E1| + |E2|) [-eta_bar, eta_bar],  and  G^+ nu_fil - Delta -> the eta box.
@@ -17,17 +18,15 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 from scipy.linalg import expm
-from sympy.polys.matrices import DomainMatrix
 
-from platoon_smo.designer.assumptions import is_hurwitz_poly, pinv
-from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.designer.assumptions import pinv
 from platoon_smo.designer.transform import Transformed, min_norm, selection_family
 
-from ..derive import attack_estimate_chain, s, simulate_error_system
+from ..derive import attack_estimate_chain, simulate_error_system
+from ..laplace import free_output_limit
 from ._base import Context, claim, erratum, fmt, num
 
-__all__ = ["LABEL", "check", "SIM_DELTA", "SIM_ATOL", "FREE_T", "FREE_ATOL", "free_output_limit",
-           "survey"]
+__all__ = ["LABEL", "check", "SIM_DELTA", "SIM_ATOL", "FREE_T", "FREE_ATOL", "survey"]
 
 LABEL = "thm:attack_est"
 
@@ -43,40 +42,6 @@ SIM_ATOL = 5e-3
 #: chosen A11 is e^{-T / tau_hat} ~ 1e-236 at T = 60 s: only round-off remains)
 FREE_T = 60.0
 FREE_ATOL = 1e-9
-
-
-def _inv_resolvent(A: sp.Matrix) -> sp.Matrix:
-    m = A.rows
-    return DomainMatrix.from_Matrix(s * sp.eye(m) - A).to_field().inv().to_Matrix()
-
-
-def free_output_limit(A21: sp.Matrix, A11: sp.Matrix) -> sp.Matrix:
-    """W_y = lim_{t->oo} A21 e^{A11 t} = lim_{s->0} s A21 (sI - A11)^{-1} (final value theorem).
-
-    Raises
-    ------
-    AssumptionViolated
-        If some entry of s A21 (sI - A11)^{-1} has a pole outside C^- (the limit does not exist).
-
-    Examples
-    --------
-    >>> free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 0], [0, -1]]))   # integrator keeps e(0)
-    Matrix([[1, 0]])
-    """
-    A11, A21 = sp.Matrix(A11), sp.Matrix(A21)
-    if A11.rows == 0:
-        return sp.zeros(A21.rows, 0)
-    R = (s * A21 * _inv_resolvent(A11)).applyfunc(sp.cancel)
-    out = sp.zeros(*R.shape)
-    for i in range(R.rows):
-        for j in range(R.cols):
-            n_, d_ = sp.fraction(sp.cancel(R[i, j]))
-            ok, cond = is_hurwitz_poly(d_)
-            if ok is not True:
-                raise AssumptionViolated(f"s A21 (sI - A11)^-1 entry ({i}, {j}) = {R[i, j]} has poles outside C^- "
-                                         f"(Hurwitz verdict {ok}, conditions {cond})")
-            out[i, j] = sp.cancel(n_.subs(s, 0) / d_.subs(s, 0))
-    return out
 
 
 def _members(d) -> list[Transformed]:

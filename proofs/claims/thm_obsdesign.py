@@ -12,52 +12,25 @@ in each family of T, over all (p+1) p! designs:
 * ``general``: some admissible T at all (platoon_smo.proofs.general_T via ctx.general, exact at the parameter values).
 
 The condition "ass:polesE iff S is a subset of y1" is re-derived from the space: every subset S of the
-outputs is tested against every design (:func:`inclusion_conditions`).
+outputs is tested against every design (:func:`platoon_smo.proofs.conditions.inclusion_conditions`).
 """
 
 from __future__ import annotations
-
-from itertools import combinations
 
 import sympy as sp
 
 from platoon_smo.designer.assumptions import pair_poles
 
+from ..conditions import condition_text, inclusion_conditions, output_names
+from ..general_T import entry_base, entry_K
 from ._base import Context, claim, erratum, fmt, num
 
-__all__ = ["LABEL", "check", "inclusion_conditions", "output_names", "family_verdicts", "threshold_precondition",
-           "REL_SPEED"]
+__all__ = ["LABEL", "check", "family_verdicts", "threshold_precondition", "REL_SPEED"]
 
 LABEL = "thm:obsdesign"
 
 #: 1-based index of the relative velocity measurement y~(2) in y~ (the paper's Delta y~_{i,(2)})
 REL_SPEED = 2
-
-
-def output_names(model) -> list[str]:
-    """Names of y~ in the model's order (1-based index j is names[j - 1])."""
-    return list(model.outputs)
-
-
-def inclusion_conditions(designs, predicate, p: int) -> list[tuple[int, ...]]:
-    """Every S subset of {1..p} with: predicate(d) <=> S is a subset of set(d.ext.y1), for all ``designs``.
-
-    Returns the matching subsets, smallest first (empty list: no condition of this form).
-
-    Examples
-    --------
-    >>> from types import SimpleNamespace as NS
-    >>> ds = [NS(ext=NS(y1=y1)) for y1 in [(1, 2), (2,), (1,), ()]]
-    >>> inclusion_conditions(ds, lambda d: 2 in d.ext.y1, 2)
-    [(2,)]
-    """
-    truth = [(set(d.ext.y1), bool(predicate(d))) for d in designs]
-    out = []
-    for k in range(p + 1):
-        for S in combinations(range(1, p + 1), k):
-            if all((set(S) <= y1) == v for y1, v in truth):
-                out.append(S)
-    return out
 
 
 def family_verdicts(ctx: Context, d) -> dict[str, bool | None]:
@@ -69,14 +42,8 @@ def family_verdicts(ctx: Context, d) -> dict[str, bool | None]:
 
 def _reverify_general(ctx: Context, d) -> dict:
     """Exact re-check of ctx.general's T_K for ass:polesE: poles of (A11 - K A21, E1 - K E2) at the values."""
-    from platoon_smo.designer.transform import min_norm, selection_family
-
     e = ctx.general[(tuple(d.order), d.h)]
-    if e["base"]["family"] == "selection":
-        base = next(t for t in selection_family(d.ext) if list(t.witness) == list(e["base"]["S"]))
-    else:
-        base = min_norm(d.ext)
-    K = sp.Matrix([[sp.Rational(x) for x in row] for row in e["K"]])
+    base, K = entry_base(d.ext, e), entry_K(e)
     A11 = (sp.Matrix(base.A11) - K * sp.Matrix(base.A21)).xreplace(ctx.vals)
     E1 = (sp.Matrix(base.E1) - K * sp.Matrix(base.E2)).xreplace(ctx.vals)
     pe = pair_poles(A11, E1)
@@ -106,13 +73,6 @@ def threshold_precondition(ctx: Context) -> dict:
                        f"thm:threshold) is guaranteed "
                        + ("over the whole horizon" if holds else
                           f"only for horizons < {num(t_ok, 6)} s (platoon_smo.proofs.bounds.max_valid_horizon)"))}
-
-
-def _cond_text(conds, names) -> str:
-    """'{rel_speed} in y1' from inclusion_conditions; 'always' for the empty set, 'no condition' for none."""
-    if not conds:
-        return "no condition of the form S in y1"
-    return " or ".join("always" if not S else "{" + ", ".join(names[j - 1] for j in S) + "} in y1" for S in conds)
 
 
 def _verdict_of(results: dict[str, bool]) -> str:
@@ -183,7 +143,7 @@ def check(ctx: Context):
                     "bounds of prop:err_bounds)", "holds": thr["holds"], "detail": thr["detail"]}]
 
     def _c(f):
-        return _cond_text(conds[f], names)
+        return condition_text(conds[f], names)
     def _fam_txt(f):
         r = per[f]
         if r["holds"]:

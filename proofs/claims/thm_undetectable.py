@@ -12,14 +12,16 @@ What is checked (item by item against statement 3 and the proof):
   (``cacc2_printed``);
 * the proof's double-derivative line (:func:`platoon_smo.proofs.derive.stealthy_second_derivative`) and the
   explicit system the proof writes next (:func:`explicit_proof_rows`);
-* substitution (:func:`substitution_check`): for a concrete W(s), dx(t) is the exact inverse Laplace
-  transform and is substituted into d(dx)/dt = A_e dx + F_e Delta, dx(0) = 0 and C_e dx = -H Delta_y1;
-* the nominal generator in the true plant (:func:`output_residual`): not stealthy for r_tau != 1;
+* substitution (:func:`platoon_smo.proofs.stealthy.substitution_check`): for a concrete W(s), dx(t) is the exact
+  inverse Laplace transform and is substituted into d(dx)/dt = A_e dx + F_e Delta, dx(0) = 0 and
+  C_e dx = -H Delta_y1;
+* the nominal generator in the true plant (:func:`platoon_smo.proofs.stealthy.output_residual`): not stealthy
+  for r_tau != 1;
 * statement 2 (EOI unchanged): 1 => 2 since the observer is driven by (u_a, y) only; 2 => 1 fails
   during the reaching phase (:func:`reaching_counterexample`, exact).
 
-:func:`stealthy_classes` writes the class of every design whose observer exists (key "stealthy" of
-claims.json).
+The class of every design whose observer exists (key "stealthy" of claims.json) is
+:func:`platoon_smo.proofs.stealthy.stealthy_classes`; the Laplace machinery is :mod:`platoon_smo.proofs.laplace`.
 """
 
 from __future__ import annotations
@@ -29,288 +31,22 @@ from math import ceil, factorial, log10
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from platoon_smo.designer.extended import ExtendedSystem, extend
+from platoon_smo.designer.extended import extend
 from platoon_smo.designer.model import SYM, cacc2_printed
 from platoon_smo.designer.transform import Transformed, selection_family
 
 from ..derive import stealthy_second_derivative
-from ..stealthy import VARIANTS, StealthyClass, s, stealthy_class
+from ..laplace import inverse_laplace, resolvent, s, t
+from ..stealthy import (THEOREM_DESIGN, output_residual, physical_generator, same_class, stealthy_class,
+                        substitution_check, theorem_ext)
 from ._base import Context, claim, erratum, num
 
-__all__ = ["LABEL", "THEOREM_DESIGN", "RAMP", "check", "stealthy_classes", "physical_generator", "describe",
-           "inverse_laplace", "resolvent", "plant_matrices", "output_residual", "substitution_check",
-           "explicit_proof_rows",
-           "printed_generator", "reaching_counterexample", "t"]
+__all__ = ["LABEL", "RAMP", "check", "explicit_proof_rows", "printed_generator", "reaching_counterexample"]
 
 LABEL = "thm:undetectable"
 
-#: the design of Sec. V the theorem is stated for: T_y = [e2 e1 e3 e4], h = 3 (y1 = rel_speed)
-THEOREM_DESIGN = ((2, 1, 3, 4), 3)
-
 #: W(s) of the substitution check: a ramp of slope 1 filtered by 1/(2 s + 1) (w(0) = w'(0) = 0)
 RAMP = 1 / (s ** 2 * (2 * s + 1))
-
-t = sp.Symbol("t", nonnegative=True)
-
-
-# --------------------------------------------------------------------------- exact machinery
-
-def inverse_laplace(F: sp.Expr) -> sp.Expr:
-    """Exact inverse Laplace transform of a strictly proper rational F(s) (residues at every pole).
-
-    f(t) = sum_poles a of mult m: 1/(m-1)! d^(m-1)/ds^(m-1) [(s - a)^m F(s) e^{s t}] at s = a.
-
-    Raises
-    ------
-    ValueError
-        If F is not rational in s or not strictly proper (its inverse would contain impulses).
-
-    Examples
-    --------
-    >>> inverse_laplace(1 / (s * (s + 1)))
-    1 - exp(-t)
-    """
-    F = sp.cancel(sp.sympify(F))
-    if F == 0:
-        return sp.Integer(0)
-    num_, den = sp.fraction(F)
-    if not (num_.is_polynomial(s) and den.is_polynomial(s)):
-        raise ValueError(f"F(s) must be rational in s; got {F}")
-    P, Q = sp.Poly(num_, s), sp.Poly(den, s)
-    if P.degree() >= Q.degree():
-        raise ValueError(f"F(s) must be strictly proper (no impulses); got degree {P.degree()} >= {Q.degree()}")
-    poles = sp.roots(Q)
-    if sum(poles.values()) != Q.degree():
-        raise ValueError(f"could not find every pole of {den} exactly")
-    out = sp.Integer(0)
-    for a, m in poles.items():
-        g = sp.cancel(F * (s - a) ** m)
-        for j in range(m):
-            dj = sp.diff(g, s, j).subs(s, a)
-            out += sp.binomial(m - 1, j) * dj * t ** (m - 1 - j) * sp.exp(a * t) / factorial(m - 1)
-    return sp.expand(out)
-
-
-def plant_matrices(ext: ExtendedSystem, plant: str) -> tuple[sp.Matrix, sp.Matrix]:
-    """(A, F) of the plant the attack acts on: "nominal" (tau_hat, eta fixed) or "true" (tau_{i-1})."""
-    if plant not in VARIANTS:
-        raise ValueError(f"plant must be one of {VARIANTS}; got {plant!r}")
-    A, F = sp.Matrix(ext.A_e), sp.Matrix(ext.F_e)
-    if plant == "true":  # the physical car i-1: tau_hat -> tau_{i-1}, eta~ absorbed
-        A, F = A.subs(SYM.r_tau, 1), F.subs(SYM.r_tau, 1)
-    return A, F
-
-
-def resolvent(A: sp.Matrix) -> sp.Matrix:
-    """(sI - A)^{-1}, exactly over the rational functions in s."""
-    return DomainMatrix.from_Matrix(s * sp.eye(A.rows) - sp.Matrix(A)).to_field().inv().to_Matrix()
-
-
-def output_residual(ext: ExtendedSystem, Delta_s: sp.Matrix, Delta_y1_s: sp.Matrix, plant: str = "true") -> sp.Matrix:
-    """Y(Delta, Delta_y1)(s) - Y(0, 0)(s) = C_e (sI - A)^{-1} F_e Delta(s) + H Delta_Y1(s) (zero iff stealthy)."""
-    A, F = plant_matrices(ext, plant)
-    R = sp.Matrix(ext.C_e) * resolvent(A) * F * sp.Matrix(Delta_s) + sp.Matrix(ext.H) * sp.Matrix(Delta_y1_s)
-    return R.applyfunc(sp.factor)
-
-
-def substitution_check(ext: ExtendedSystem, Delta_s: sp.Matrix, Delta_y1_s: sp.Matrix, vals: dict,
-                       plant: str = "true") -> dict:
-    """Time-domain check by substitution at the parameter values ``vals`` (all exact).
-
-    Delta(t), Delta_y1(t) and dx(t) = L^-1[(sI - A)^{-1} F_e Delta(s)] are computed with
-    :func:`inverse_laplace`; then dx(0) = 0, d(dx)/dt - A dx - F_e Delta = 0 and C_e dx + H Delta_y1 = 0
-    are checked by substitution (sympy expand, identically in t).
-
-    Returns
-    -------
-    dict
-        "dx0_zero", "ode_holds", "invariant" (bools), "residual" (the output residual r(t) as strings),
-        "Delta(t)", "Delta_y1(t)", "dx(t)" (strings), "plant".
-    """
-    A, F = plant_matrices(ext, plant)
-    A, F = A.xreplace(vals), F.xreplace(vals)
-    D_s = sp.Matrix(Delta_s).xreplace(vals).applyfunc(sp.cancel)
-    Y_s = sp.Matrix(Delta_y1_s).xreplace(vals).applyfunc(sp.cancel)
-    X_s = (resolvent(A) * F * D_s).applyfunc(sp.cancel)
-    D_t, Y_t, X_t = (M.applyfunc(inverse_laplace) for M in (D_s, Y_s, X_s))
-    ode = (X_t.diff(t) - A * X_t - F * D_t).applyfunc(sp.expand)
-    res = (sp.Matrix(ext.C_e) * X_t + sp.Matrix(ext.H) * Y_t).applyfunc(sp.expand)
-    return {"plant": plant, "dx0_zero": X_t.subs(t, 0).applyfunc(sp.simplify) == sp.zeros(X_t.rows, 1),
-            "ode_holds": ode == sp.zeros(ode.rows, 1), "invariant": res == sp.zeros(res.rows, 1),
-            "residual": [str(x) for x in res], "Delta(t)": [str(x) for x in D_t],
-            "Delta_y1(t)": [str(x) for x in Y_t], "dx(t)": [str(x) for x in X_t]}
-
-
-# --------------------------------------------------------------------------- generators per design
-
-def _channel_names(ext: ExtendedSystem) -> tuple[list[str], list[str]]:
-    """Names of the Delta coordinates and of the Delta_y1 coordinates (as in StealthyClass.to_json)."""
-    out = ext.model.outputs
-    return (["Delta_u"] + [f"Delta_y~({j}):{out[j - 1]}" for j in ext.y2],
-            [f"Delta_y~({j}):{out[j - 1]}" for j in ext.y1])
-
-
-def _nullspace_rref(C: sp.Matrix) -> list[tuple[int, sp.Matrix]]:
-    """(free column, basis vector with 1 there) of null(C) over the rational functions in s."""
-    n = C.cols
-    if C.rows == 0:
-        return [(c, sp.eye(n)[:, c]) for c in range(n)]
-    R, piv = DomainMatrix.from_Matrix(C).to_field().rref()
-    R = R.to_Matrix()
-    out = []
-    for c in (c for c in range(n) if c not in piv):
-        v = sp.zeros(n, 1)
-        v[c] = 1
-        for i, pc in enumerate(piv):
-            v[pc] = sp.factor(-R[i, c])
-        out.append((c, v))
-    return out
-
-
-def physical_generator(cls: StealthyClass) -> list[dict]:
-    """Every free signal w of a stealthy class, with the attack it generates on every channel.
-
-    The class is Delta(s) = M Delta_Y1 + N Phi with compat Delta_Y1 = 0: a basis of the Delta_Y1 allowed by
-    compat (one free y1 channel each), then the kernel columns (one free Delta coordinate each).
-
-    Returns
-    -------
-    list of dict
-        "free" (channel name of w), "Delta" ((1+h, 1) Matrix), "Delta_y1" ((p-h, 1) Matrix),
-        "channels" ({"Delta_u": e(s), <output name>: e(s), ...} in y~ order: injection = e(s) W(s)).
-    """
-    ext = cls.ext
-    dn, yn = _channel_names(ext)
-    r = ext.p - ext.h
-    gens = []
-    if r:
-        for c, v in _nullspace_rref(sp.Matrix(cls.compat)):
-            gens.append((yn[c], (sp.Matrix(cls.M) * v).applyfunc(sp.factor), v))
-    if cls.kernel.cols:  # the kernel columns belong, in order, to the non-pivot columns of rref(G)
-        _, piv = DomainMatrix.from_Matrix(sp.Matrix(cls.G)).to_field().rref()
-        free = [c for c in range(cls.G.cols) if c not in piv]
-        for k, c in enumerate(free):
-            gens.append((dn[c], sp.Matrix(cls.kernel[:, k]), sp.zeros(r, 1)))
-    out = []
-    for free, D, Y in gens:
-        ch = {"Delta_u": D[0]}
-        for j in range(1, ext.p + 1):
-            name = ext.model.outputs[j - 1]
-            ch[name] = Y[ext.y1.index(j)] if j in ext.y1 else D[1 + ext.y2.index(j)]
-        out.append({"free": free, "Delta": D, "Delta_y1": Y, "channels": ch})
-    return out
-
-
-def _laurent(expr: sp.Expr) -> dict[int, sp.Expr] | None:
-    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s."""
-    num_, den = sp.fraction(sp.cancel(sp.sympify(expr)))
-    Q = sp.Poly(den, s)
-    if len(Q.terms()) != 1:
-        return None
-    (m,), cq = Q.terms()[0]
-    out: dict[int, sp.Expr] = {}
-    for (k,), c in sp.Poly(num_, s).terms():
-        out[k - m] = sp.factor(c / cq)
-    return out
-
-
-def _op(expr: sp.Expr, w: str = "w") -> str:
-    """Time-domain reading of expr(s) acting on w: derivatives w', integrals int w, or a filter."""
-    expr = sp.factor(expr)
-    if expr == 0:
-        return "0"
-    terms = _laurent(expr)
-    if terms is None:
-        return f"[{expr}](s) {w}"
-    parts = []
-    for k in sorted(terms, reverse=True):
-        sig = w + "'" * k if 0 < k <= 3 else (f"{w}^({k})" if k > 3 else "int " * (-k) + w)
-        c = terms[k]
-        parts.append(sig if c == 1 else (f"-{sig}" if c == -1 else f"{c}*{sig}"))
-    return " + ".join(parts).replace("+ -", "- ")
-
-
-def _ic_order(channels: dict) -> int:
-    """d = the highest derivative of w any channel uses: w^(j)(0) = 0 is needed for j < d (dx(0) = 0)."""
-    d = 0
-    for e in channels.values():
-        terms = _laurent(e)
-        if terms is None:
-            num_, den = sp.fraction(sp.cancel(e))
-            d = max(d, sp.degree(num_, s) - sp.degree(den, s))
-        elif terms:
-            d = max(d, max(terms))
-    return int(d)
-
-
-def describe(cls: StealthyClass) -> str:
-    """One plain line: the free signal, the attack on every channel, the compatibility conditions."""
-    ext = cls.ext
-    gens = physical_generator(cls)
-    if not gens:
-        return "no stealthy attack (the only attack with y(Delta, Delta y1) = y(0, 0) is zero)"
-    tags = {ext.model.outputs[j - 1]: "y1" for j in ext.y1} | {ext.model.outputs[j - 1]: "y2" for j in ext.y2}
-    lines = []
-    for g in gens:
-        d = _ic_order(g["channels"])
-        ic = f", w^(j)(0) = 0 for j < {d}" if d else ""
-        chans = "; ".join(f"{k} = {_op(v)}" + (f" [{tags[k]}]" if k in tags else "") for k, v in g["channels"].items())
-        lines.append(f"w = {g['free']} free{ic}: {chans}")
-    tail = f" ({cls.compat.rows} compatibility condition(s) on Delta_y1, kernel dim {cls.kernel.cols})"
-    return " | ".join(lines) + tail
-
-
-def _same_class(a: dict, b: dict) -> bool:
-    """Two generators span the same line in the (Delta_u, Delta y~) coordinates."""
-    keys = list(a["channels"])
-    if keys != list(b["channels"]):
-        return False
-    M = sp.Matrix([[a["channels"][k] for k in keys], [b["channels"][k] for k in keys]])
-    return DomainMatrix.from_Matrix(M).to_field().rank() == 1
-
-
-def stealthy_classes(ctx: Context, variant: str = "true", general: dict | None = None) -> list[dict]:
-    """The stealthy class of every design whose observer exists and whose attacks are estimated.
-
-    Criterion: the observer exists, i.e. ``ass:polesE`` holds for some T
-    (``general[(order, h)]["ass:polesE"] is True``; `thm:obsdesign`).  "quantified" says whether the
-    design also estimates attacks (``ass:polesE``, ``ass:polesF``, ``ass:rank`` for one T: "all"), and
-    "criterion" names the first family that has such a T.  The class itself does not depend on T
-    (def:stealthy involves only the extended system), so this only selects which designs are listed.
-
-    Each entry is :meth:`StealthyClass.to_json` plus "description" (:func:`describe`), "criterion",
-    "free" (the free signals) and "same_class_as_theorem_design" (the generators span the same line in
-    the (Delta_u, Delta y~) coordinates as the one of `thm:undetectable`'s design).  Order: (h, order).
-    Every design is derived directly (about 3 s for all 120; no mapping between orderings needed).
-    ``general`` replaces ``ctx.general`` (e.g. platoon_smo.proofs.verify.general_family_decided(ctx)).
-    """
-    general = ctx.general if general is None else general
-    designs = sorted(ctx.space.designs, key=lambda d: (d.h, tuple(d.order)))
-    ref_ext = _theorem_ext(ctx)
-    ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
-    out = []
-    for d in designs:
-        g = general[(tuple(d.order), d.h)]
-        if g["ass:polesE"] is not True:
-            continue
-        fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]),
-                   "general" if g["all"] is True else None)
-        cls = stealthy_class(d.ext, variant)
-        gens = physical_generator(cls)
-        entry = cls.to_json()
-        same = len(gens) == len(ref) == 1 and _same_class(gens[0], ref[0])
-        entry.update({"description": describe(cls), "criterion": fam, "quantified": g["all"],
-                      "free": [x["free"] for x in gens],
-                      "same_class_as_theorem_design": bool(same)})
-        out.append(entry)
-    return out
-
-
-def _theorem_ext(ctx: Context) -> ExtendedSystem | None:
-    order, h = THEOREM_DESIGN
-    if ctx.model.p != len(order) or "rel_speed" not in ctx.model.outputs:
-        return None
-    return extend(ctx.model, order, h)
 
 
 # --------------------------------------------------------------------------- the printed statement
@@ -478,7 +214,7 @@ def reaching_counterexample(ctx: Context, T1=sp.Rational(1, 4)) -> dict:
 # --------------------------------------------------------------------------- the claim
 
 def check(ctx: Context):
-    ext = _theorem_ext(ctx)
+    ext = theorem_ext(ctx.model)
     if ext is None:
         raise ValueError(f"thm:undetectable is stated for the 4-output model with rel_speed; got {ctx.model.name}")
     vals = ctx.vals
@@ -523,7 +259,7 @@ def check(ctx: Context):
     # the class in (Delta_u, Delta y~) coordinates, design by design (the imitated world does not depend on T_y, h)
     ref = physical_generator(true)
     same = [d for d in ctx.space.designs
-            if (lambda g: len(g) == 1 and len(ref) == 1 and _same_class(g[0], ref[0]))(
+            if (lambda g: len(g) == 1 and len(ref) == 1 and same_class(g[0], ref[0]))(
                 physical_generator(stealthy_class(d.ext, "true")))]
 
     pre = [
@@ -552,7 +288,7 @@ def check(ctx: Context):
             | {"residual(t)": sub_nom_in_true["residual"]},
             "printed statement 3, printed signs, nominal plant": {k: sub_printed[k] for k in keys}
             | {"residual(t)": sub_printed["residual"]},
-            "Delta(t) true": sub_true["Delta(t)"], "dx(t) true": sub_true["dx(t)"]},
+            "Delta(t) true": sub_true["Delta_t"], "dx(t) true": sub_true["dx_t"]},
         "residual(s) per unit Delta_Y1: nominal generator in the true plant": [str(x) for x in res_nom_true],
         "nominal residual vanishes at r_tau = 1": bool(res_nom_true_at_rtau1),
         "residual(s) per unit Delta_Y1: printed statement 3 (printed signs, nominal plant)":

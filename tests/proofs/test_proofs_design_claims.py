@@ -12,7 +12,9 @@ import sympy as sp
 from platoon_smo.designer.extended import extend, permutation_matrix
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.transform import min_norm, selection_family
+from platoon_smo.proofs import conditions, rank
 from platoon_smo.proofs.claims import lem_equivalent, sec_design, thm_obsdesign
+from platoon_smo.proofs.numbering import section_number
 from platoon_smo.proofs.bounds import threshold_constants
 from platoon_smo.proofs.claims._base import VERDICTS
 from platoon_smo.proofs.verify import general_family_decided
@@ -69,50 +71,50 @@ def _num_transfer_rank(ext, vals, s0=0.37 + 0.81j):
 def test_inclusion_conditions_finds_the_single_required_output():
     # hand-made: the predicate is "2 in y1", so the only S with (S subset y1) <=> predicate is {2}
     ds = [NS(ext=NS(y1=y1)) for y1 in [(1, 2, 3), (2,), (1, 3), (3,), ()]]
-    assert thm_obsdesign.inclusion_conditions(ds, lambda d: 2 in d.ext.y1, 3) == [(2,)]
+    assert conditions.inclusion_conditions(ds, lambda d: 2 in d.ext.y1, 3) == [(2,)]
 
 
 def test_inclusion_conditions_empty_when_no_subset_condition_fits():
     # "exactly one output in y1" is not of the form S subset y1
     ds = [NS(ext=NS(y1=y1)) for y1 in [(1, 2), (1,), (2,), ()]]
-    assert thm_obsdesign.inclusion_conditions(ds, lambda d: len(d.ext.y1) == 1, 2) == []
+    assert conditions.inclusion_conditions(ds, lambda d: len(d.ext.y1) == 1, 2) == []
 
 
 def test_inclusion_conditions_always_true_gives_empty_set():
     ds = [NS(ext=NS(y1=y1)) for y1 in [(1,), ()]]
-    assert thm_obsdesign.inclusion_conditions(ds, lambda d: True, 1) == [()]
+    assert conditions.inclusion_conditions(ds, lambda d: True, 1) == [()]
 
 
 def test_G_matrix_of_double_integrator_depends_on_T():
     # double integrator (pos' = vel, vel' = attack), pos measured: x1 = vel, x2 = pos.
     # hand-derived: A11 = 0, A21 = 1, F1 = 1, F2 = 0 -> G = 1 * 0^+ * 1 - 0 = 0 (rank 0);
     # T_K with K = 1: A11 = -1, F1 = 1 -> G = 1 * (-1)^-1 * 1 = -1 (rank 1).
-    G0 = lem_equivalent.G_matrix(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
-    G1 = lem_equivalent.G_matrix(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    G0 = rank.G_matrix(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    G1 = rank.G_matrix(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
     assert G0 == sp.Matrix([[0]])
     assert G1 == sp.Matrix([[-1]])
 
 
 def test_rank_bound_of_double_integrator_is_attained():
     # hand-derived: null(C) = e2, C A e2 = 1, C F = 0 -> r_bar = rank [0, 1] = 1 (= rank G1 above)
-    r, W = lem_equivalent.rank_bound(sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([0, 1]), sp.Matrix([[1, 0]]))
+    r, W = rank.rank_bound(sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([0, 1]), sp.Matrix([[1, 0]]))
     assert r == 1
     assert W == sp.Matrix([[0, 1]])
 
 
 def test_exact_rank_on_symbolic_matrix():
     a = sp.Symbol("a", positive=True)
-    assert lem_equivalent.exact_rank(sp.Matrix([[a, 1], [a ** 2, a]])) == 1
-    assert lem_equivalent.exact_rank(sp.Matrix([[a, 1], [1, a]])) == 2  # generic rank (drops at a = 1)
-    assert lem_equivalent.exact_rank(sp.zeros(2, 0)) == 0
+    assert rank.exact_rank(sp.Matrix([[a, 1], [a ** 2, a]])) == 1
+    assert rank.exact_rank(sp.Matrix([[a, 1], [1, a]])) == 2  # generic rank (drops at a = 1)
+    assert rank.exact_rank(sp.zeros(2, 0)) == 0
 
 
 def test_final_value_G_of_double_integrator_and_its_basis_invariance():
     # x1 = vel: A11 = 0 (pole at 0 from F1): no final value; with K = 1, A11 = -1: G = -1 * 1 * 1 - 0 = -1.
     # Change of basis x1 -> 3 x1: A11 -> -1, A21 -> 1/3, F1 -> 3: same G (hand-derived).
-    assert lem_equivalent.final_value_G(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]])) is None
-    G = lem_equivalent.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
-    G3 = lem_equivalent.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[sp.Rational(1, 3)]]), sp.Matrix([[3]]),
+    assert rank.final_value_G(sp.Matrix([[0]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]])) is None
+    G = rank.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[1]]), sp.Matrix([[1]]), sp.Matrix([[0]]))
+    G3 = rank.final_value_G(sp.Matrix([[-1]]), sp.Matrix([[sp.Rational(1, 3)]]), sp.Matrix([[3]]),
                                   sp.Matrix([[0]]))
     assert G == G3 == sp.Matrix([[-1]])
 
@@ -123,16 +125,16 @@ def test_printed_pinv_form_depends_on_basis_textbook():
     # its pinv is [[-1, -1], [1, 1]] / 4; A21 M^-1 = [1, 0], M F1 = [0, 1]: G = -1/4 (rank 1).
     A11, A21, F1, F2 = sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([[1, 0]]), sp.Matrix([0, 1]), sp.Matrix([[0]])
     M = sp.Matrix([[1, 0], [1, 1]])
-    assert lem_equivalent.G_matrix(A11, A21, F1, F2) == sp.Matrix([[0]])
-    assert lem_equivalent.G_matrix(M * A11 * M.inv(), A21 * M.inv(), M * F1, F2) == sp.Matrix([[-sp.Rational(1, 4)]])
+    assert rank.G_matrix(A11, A21, F1, F2) == sp.Matrix([[0]])
+    assert rank.G_matrix(M * A11 * M.inv(), A21 * M.inv(), M * F1, F2) == sp.Matrix([[-sp.Rational(1, 4)]])
 
 
 def test_transfer_rank_textbook():
     # 1/s^2 (double integrator): rank 1; C = I, A = 0, F = I: I/s rank 2; two equal attack columns: rank 1
     A, C = sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([[1, 0]])
-    assert lem_equivalent.transfer_rank(A, sp.Matrix([0, 1]), C) == 1
-    assert lem_equivalent.transfer_rank(sp.zeros(2, 2), sp.eye(2), sp.eye(2)) == 2
-    assert lem_equivalent.transfer_rank(sp.zeros(2, 2), sp.Matrix([[1, 1], [0, 0]]), sp.eye(2)) == 1
+    assert rank.transfer_rank(A, sp.Matrix([0, 1]), C) == 1
+    assert rank.transfer_rank(sp.zeros(2, 2), sp.eye(2), sp.eye(2)) == 2
+    assert rank.transfer_rank(sp.zeros(2, 2), sp.Matrix([[1, 1], [0, 0]]), sp.eye(2)) == 1
 
 
 def test_T_K_multiplies_G_of_s_by_an_invertible_factor_numerically():
@@ -148,8 +150,8 @@ def test_T_K_multiplies_G_of_s_by_an_invertible_factor_numerically():
 
 
 def test_section_number_and_printed_count_parsing():
-    assert sec_design.section_number(r"\section{A}\label{x}\section{B}\label{y}", "y") == "Sec. II"
-    assert sec_design.section_number(r"\section{A}", "missing") == "?"
+    assert section_number(r"\section{A}\label{x}\section{B}\label{y}", "y") == "Sec. II"
+    assert section_number(r"\section{A}", "missing") == "?"
     p = sp.Symbol("p", positive=True, integer=True)
     c = sec_design.printed_count("giving $p+1!$ possible combinations")
     assert sp.simplify(c["expr"] - (p + 1)) == 0  # postfix factorial binds tighter than +

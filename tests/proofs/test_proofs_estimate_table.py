@@ -16,6 +16,7 @@ from scipy.linalg import expm
 from platoon_smo.common.errors import AssumptionViolated
 from platoon_smo.proofs.claims import tab_param, thm_attack_est
 from platoon_smo.proofs.derive import final_value_operator, simulate_error_system
+from platoon_smo.proofs.laplace import free_output_limit
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,7 @@ def test_final_value_operator_rejects_driven_integrator():
 
 def test_free_output_limit_integrator_plus_lag():
     # A = [[0, 1], [0, -1]]: e^{At} = [[1, 1 - e^-t], [0, e^-t]] (hand-derived); C e^{At} -> [1, 1]
-    W = thm_attack_est.free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, -1]]))
+    W = free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, -1]]))
     assert W == sp.Matrix([[1, 1]])
     assert_allclose(np.array([[1.0, 0.0]]) @ expm(np.array([[0.0, 1.0], [0.0, -1.0]]) * 40.0), [[1, 1]], atol=1e-12)
 
@@ -70,7 +71,7 @@ def test_free_output_limit_integrator_plus_lag():
 def test_free_output_limit_rejects_double_integrator():
     # C e^{At} = [1, t] for the double integrator: no limit
     with pytest.raises(AssumptionViolated, match="poles outside"):
-        thm_attack_est.free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, 0]]))
+        free_output_limit(sp.Matrix([[1, 0]]), sp.Matrix([[0, 1], [0, 0]]))
 
 
 # --------------------------------------------------------------------------- thm:attack_est

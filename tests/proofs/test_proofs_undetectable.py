@@ -1,4 +1,5 @@
-"""Tests of lem:undetectable and thm:undetectable (platoon_smo.proofs.claims.lem_undetectable, platoon_smo.proofs.claims.thm_undetectable)."""
+"""Tests of lem:undetectable and thm:undetectable (platoon_smo.proofs.claims.lem_undetectable, .thm_undetectable) and of the
+stealthy-class and Laplace machinery they use (platoon_smo.proofs.stealthy, platoon_smo.proofs.laplace)."""
 
 from itertools import permutations
 
@@ -9,11 +10,13 @@ from platoon_smo.designer.enumerate import DesignSpace, choose_design, evaluate_
 from platoon_smo.designer.extended import extend
 from platoon_smo.designer.model import SYM, LinearModel, cacc2, cacc2_printed, filter_gain, parameter_values
 from platoon_smo.designer.params import load_params
-from platoon_smo.proofs.claims._base import Context
-from platoon_smo.proofs.claims import thm_undetectable as U
+from platoon_smo.proofs import stealthy as S
 from platoon_smo.proofs.claims import lem_undetectable as L
+from platoon_smo.proofs.claims import thm_undetectable as U
+from platoon_smo.proofs.claims._base import Context
+from platoon_smo.proofs.laplace import inverse_laplace, t
 from platoon_smo.proofs.numbering import paper_text
-from platoon_smo.proofs.stealthy import s, stealthy_class
+from platoon_smo.proofs.stealthy import s, stealthy_class, stealthy_classes
 
 CHOSEN = ((2, 1, 3, 4), 3)
 #: a handful of designs, one per h, plus the chosen one and two that fail ass:polesE in both families
@@ -27,15 +30,13 @@ def ctx():
     stand-in for ctx.general built from the selection / min_norm families only."""
     P = load_params()
     m = cacc2()
-    c = Context(P, m, paper_text())
     vals = parameter_values(m, P)
     designs = [evaluate_design(m, o, h, vals) for o, h in SMALL]
     space = DesignSpace(m, designs, chosen=choose_design(designs))
-    c.__dict__["space"] = space
-    c.__dict__["general"] = {(tuple(d.order), d.h): {a: any(d.family_verdict(f)[a] for f in ("selection", "min_norm"))
-                                                     for a in ("all", "ass:polesE")}
-                             for d in designs}
-    return c
+    general = {(tuple(d.order), d.h): {a: any(d.family_verdict(f)[a] for f in ("selection", "min_norm"))
+                                       for a in ("all", "ass:polesE")}
+               for d in designs}
+    return Context(P, m, paper_text(), design_space=space, general_family=general)
 
 
 @pytest.fixture(scope="module")
@@ -53,13 +54,12 @@ def _double_integrator() -> LinearModel:
 # ---------------------------------------------------------------- machinery on textbook cases
 
 def test_inverse_laplace_textbook_pairs():
-    t = U.t
     # standard table: 1/(s(s+1)) <-> 1 - e^-t; 1/(s+2)^2 <-> t e^-2t; 2/s^3 <-> t^2
-    assert sp.simplify(U.inverse_laplace(1 / (s * (s + 1))) - (1 - sp.exp(-t))) == 0
-    assert sp.simplify(U.inverse_laplace(1 / (s + 2) ** 2) - t * sp.exp(-2 * t)) == 0
-    assert sp.simplify(U.inverse_laplace(2 / s ** 3) - t ** 2) == 0
+    assert sp.simplify(inverse_laplace(1 / (s * (s + 1))) - (1 - sp.exp(-t))) == 0
+    assert sp.simplify(inverse_laplace(1 / (s + 2) ** 2) - t * sp.exp(-2 * t)) == 0
+    assert sp.simplify(inverse_laplace(2 / s ** 3) - t ** 2) == 0
     with pytest.raises(ValueError, match="strictly proper"):
-        U.inverse_laplace(s / (s + 1))
+        inverse_laplace(s / (s + 1))
 
 
 def test_double_integrator_stealthy_class_by_hand():
@@ -68,16 +68,16 @@ def test_double_integrator_stealthy_class_by_hand():
     cls = stealthy_class(extend(m, (2, 1), 1))
     assert (cls.M - sp.Matrix([s, 1 / s])).applyfunc(sp.cancel) == sp.zeros(2, 1)
     assert cls.rank == 2 and cls.kernel.cols == 0 and cls.compat.rows == 0
-    g = U.physical_generator(cls)
+    g = S.physical_generator(cls)
     assert len(g) == 1 and g[0]["free"] == "Delta_y~(2):v"
     assert {k: sp.cancel(v) for k, v in g[0]["channels"].items()} == {"Delta_u": s, "p": 1 / s, "v": 1}
-    assert "Delta_u = w'" in U.describe(cls) and "p = int w [y2]" in U.describe(cls)
+    assert "Delta_u = w'" in S.describe(cls) and "p = int w [y2]" in S.describe(cls)
     # h = 0 (both outputs in y1): one compatibility condition Delta_p = Delta_v / s; h = 2: a kernel
     both = stealthy_class(extend(m, (1, 2), 0))
     assert both.compat.rows == 1
     full = stealthy_class(extend(m, (1, 2), 2))
     assert full.kernel.cols == 1
-    assert U._same_class(U.physical_generator(both)[0], g[0]) and U._same_class(U.physical_generator(full)[0], g[0])
+    assert S.same_class(S.physical_generator(both)[0], g[0]) and S.same_class(S.physical_generator(full)[0], g[0])
 
 
 def test_double_integrator_substitution_and_a_wrong_generator():
@@ -85,18 +85,18 @@ def test_double_integrator_substitution_and_a_wrong_generator():
     ext = extend(m, (2, 1), 1)
     vals = {filter_gain(1): sp.Integer(3)}
     W = 1 / s ** 3  # w = t^2/2: w(0) = 0
-    ok = U.substitution_check(ext, sp.Matrix([s, 1 / s]) * W, sp.Matrix([W]), vals)
+    ok = S.substitution_check(ext, sp.Matrix([s, 1 / s]) * W, sp.Matrix([W]), vals)
     assert ok["dx0_zero"] and ok["ode_holds"] and ok["invariant"]
-    bad = U.substitution_check(ext, sp.Matrix([2 * s, 1 / s]) * W, sp.Matrix([W]), vals)
+    bad = S.substitution_check(ext, sp.Matrix([2 * s, 1 / s]) * W, sp.Matrix([W]), vals)
     assert bad["ode_holds"] and not bad["invariant"]
 
 
 def test_operator_rendering():
     tau = SYM.tau_prev
-    assert U._op(s * (tau * s + 1)) == "tau_prev*w'' + w'"
-    assert U._op(1 / s) == "int w"
-    assert U._op(sp.Integer(0)) == "0"
-    assert U._op(1 / (s + 1)).startswith("[")
+    assert S._op(s * (tau * s + 1)) == "tau_prev*w'' + w'"
+    assert S._op(1 / s) == "int w"
+    assert S._op(sp.Integer(0)) == "0"
+    assert S._op(1 / (s + 1)).startswith("[")
 
 
 # ---------------------------------------------------------------- lem:undetectable
@@ -141,20 +141,20 @@ def test_chosen_design_substitution(theorem, ctx):
 def test_substitution_on_a_second_design(ctx):
     # y1 = gap, h = 3 (not the chosen design): the free signal is w = Delta gap, Delta u = tau w''' + w''
     ext = extend(cacc2(), (1, 4, 2, 3), 3)
-    g = U.physical_generator(stealthy_class(ext, "true"))
+    g = S.physical_generator(stealthy_class(ext, "true"))
     assert len(g) == 1 and g[0]["free"] == "Delta_y~(1):gap"
     assert sp.cancel(g[0]["channels"]["Delta_u"] - s ** 2 * (SYM.tau_prev * s + 1)) == 0
     W = 1 / s ** 5  # w = t^4/24: w, w', w'' vanish at 0
-    r = U.substitution_check(ext, g[0]["Delta"] * W, g[0]["Delta_y1"] * W, ctx.vals, "true")
+    r = S.substitution_check(ext, g[0]["Delta"] * W, g[0]["Delta_y1"] * W, ctx.vals, "true")
     assert r["dx0_zero"] and r["ode_holds"] and r["invariant"]
     # the same generator is not stealthy for the nominal plant (tau_hat != tau_{i-1} at Table 1)
-    assert not U.substitution_check(ext, g[0]["Delta"] * W, g[0]["Delta_y1"] * W, ctx.vals, "nominal")["invariant"]
+    assert not S.substitution_check(ext, g[0]["Delta"] * W, g[0]["Delta_y1"] * W, ctx.vals, "nominal")["invariant"]
 
 
 def test_nominal_generator_not_stealthy_in_true_plant():
     ext = extend(cacc2(), *CHOSEN)
     nom = stealthy_class(ext, "nominal")
-    res = U.output_residual(ext, nom.M, sp.Matrix([1]), "true")
+    res = S.output_residual(ext, nom.M, sp.Matrix([1]), "true")
     tp, r = SYM.tau_prev, SYM.r_tau
     # hand-derived: rel_speed residual 1 - (tau_hat s + 1)/(tau s + 1) = -(r_tau - 1) tau s / (tau s + 1)
     assert sp.cancel(res[0] + (r - 1) * tp * s / (tp * s + 1)) == 0
@@ -164,7 +164,7 @@ def test_nominal_generator_not_stealthy_in_true_plant():
 
 def test_printed_statement_residual_on_z_gap():
     D, Y = U.printed_generator("printed")
-    res = U.output_residual(extend(cacc2_printed(), *CHOSEN), D, Y, "nominal")
+    res = S.output_residual(extend(cacc2_printed(), *CHOSEN), D, Y, "nominal")
     f1 = filter_gain(1)
     # Delta_(2) printed -1/s vs derived +1/s: the filtered gap sees -2/s through f1/(s + f1)
     assert sp.cancel(res[1] + 2 * f1 / (s * (s + f1))) == 0 and res[0] == 0 and res[2] == res[3] == 0
@@ -195,15 +195,15 @@ def test_reaching_counterexample_to_statement_2(ctx):
 def test_class_depends_only_on_the_plant():
     # the generator of every design spans one line in the (Delta_u, Delta y~) coordinates: the imitated world
     m = cacc2()
-    ref = U.physical_generator(stealthy_class(extend(m, *CHOSEN)))[0]
+    ref = S.physical_generator(stealthy_class(extend(m, *CHOSEN)))[0]
     for h in range(5):
         for order in permutations(range(1, 5)):
-            g = U.physical_generator(stealthy_class(extend(m, order, h)))
-            assert len(g) == 1 and U._same_class(g[0], ref), (order, h)
+            g = S.physical_generator(stealthy_class(extend(m, order, h)))
+            assert len(g) == 1 and S.same_class(g[0], ref), (order, h)
 
 
 def test_stealthy_classes_entries(ctx):
-    out = U.stealthy_classes(ctx)
+    out = stealthy_classes(ctx.space, ctx.general)
     # every design whose observer exists (ass:polesE for some T)
     keep = [(list(d.order), d.h) for d in ctx.space.designs if ctx.general[(tuple(d.order), d.h)]["ass:polesE"]]
     assert sorted(keep, key=lambda x: (x[1], x[0])) == [(e["order"], e["h"]) for e in out]
@@ -213,6 +213,6 @@ def test_stealthy_classes_entries(ctx):
     chosen = next(e for e in out if (e["order"], e["h"]) == ([2, 1, 3, 4], 3))
     assert chosen["rank_G"] == 4 and chosen["free"] == ["Delta_y~(2):rel_speed"]
     assert "Delta_u = tau_prev*w'' + w'" in chosen["description"] and "gap = int w [y2]" in chosen["description"]
-    assert out == U.stealthy_classes(ctx)  # deterministic
+    assert out == stealthy_classes(ctx.space, ctx.general)  # deterministic
     only_chosen = {k: {"all": k == CHOSEN, "ass:polesE": k == CHOSEN} for k in ctx.general}
-    assert [(e["order"], e["h"]) for e in U.stealthy_classes(ctx, general=only_chosen)] == [([2, 1, 3, 4], 3)]
+    assert [(e["order"], e["h"]) for e in stealthy_classes(ctx.space, only_chosen)] == [([2, 1, 3, 4], 3)]
