@@ -16,17 +16,29 @@ and exactly at the parameter values for one design per h (all 120 would take 15-
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import sympy as sp
 
 from platoon_smo.designer.extended import ExtendedSystem
 
 from ..laplace import resolvent, s
 from ..stealthy import plant_matrices
-from ._base import Context, claim
+from ._base import Context, Evidence, claim, precondition
 
-__all__ = ["LABEL", "check", "output_difference"]
+__all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "UndetectableLemmaEvidence", "derive", "verdict", "check",
+           "output_difference"]
 
 LABEL = "lem:undetectable"
+
+STATEMENT = ("For system (SMO_system): an attack is stealthy when zeta_{i,1} = 0 iff it is stealthy when "
+             "zeta_{i,1} != 0.")
+
+#: where the toolkit applies the result: stealthy attacks are derived noise-free for every design
+APPLIED_IN = (("proofs/stealthy.py", "stealthy_class"),)
+
+#: the errata this claim can report
+ERRATA = ()
 
 
 def _vec(name: str, k: int) -> sp.Matrix:
@@ -79,7 +91,32 @@ def output_difference(ext: ExtendedSystem, plant: str = "nominal", vals: dict | 
             "proof_form": is_zero(noisy - proof)}
 
 
-def check(ctx: Context):
+@dataclass(frozen=True, repr=False)
+class UndetectableLemmaEvidence(Evidence):
+    """What `lem:undetectable`'s verdict and text are computed from."""
+
+    per_plant: dict  #: {"nominal"|"true": {"designs", "failing", "scope"}}: one design per h, exact at the values
+    chosen: dict  #: {"nominal"|"true": output_difference(...)} of the chosen design, symbolic
+
+    @property
+    def holds(self) -> bool:
+        """Both statements reduce to the same noise-free condition on every design checked."""
+        chosen_ok = all(r["equal"] and r["noise_free"] and r["proof_form"] for r in self.chosen.values())
+        return chosen_ok and all(not v["failing"] for v in self.per_plant.values())
+
+    def to_json(self) -> dict:
+        return {
+            "method": "exact Laplace-domain outputs with symbolic x(0), U, Eta = [eta~; zeta_2], Z1 = zeta_1",
+            "per_plant": self.per_plant,
+            "chosen_design_symbolic": {pl: {k: r[k] for k in ("equal", "noise_free", "proof_form")}
+                                       for pl, r in self.chosen.items()},
+            "chosen_design_difference": [str(sp.factor(x)) for x in self.chosen["nominal"]["difference"]],
+            "also_independent_of": "zeta_{i,2} (through the filter), eta, u_a and x(0)",
+        }
+
+
+def derive(ctx: Context) -> UndetectableLemmaEvidence:
+    """Output differences with and without noise: one design per h at the values, the chosen one symbolically."""
     per_plant = {}
     # one design per h (the first order; every y1/y2 split size) exactly at the parameter values, and the
     # chosen design symbolically: the check is structural (linearity), ~0.2 s per design and plant
@@ -95,26 +132,35 @@ def check(ctx: Context):
         per_plant[plant] = {"designs": [[list(d.order), d.h] for d in reps], "failing": bad,
                             "scope": "exact at the parameter values"}
     chosen = {pl: output_difference(ctx.chosen.ext, pl) for pl in ("nominal", "true")}  # symbolic
-    chosen_ok = all(r["equal"] and r["noise_free"] and r["proof_form"] for r in chosen.values())
-    holds = chosen_ok and all(not v["failing"] for v in per_plant.values())
-    pre = [{"name": "both worlds share the noise realisation, x(0), the known input u_a and eta (def:stealthy)",
-            "holds": True,
-            "detail": "implicit in def:stealthy's y_{i,a}(Delta, t) = y_{i,a}(0, t); with independent noise no "
-                      "attack could be stealthy. In the true plant eta~ is not an input (tau_{i-1} is used)"}]
-    evidence = {
-        "method": "exact Laplace-domain outputs with symbolic x(0), U, Eta = [eta~; zeta_2], Z1 = zeta_1",
-        "per_plant": per_plant,
-        "chosen_design_symbolic": {pl: {k: r[k] for k in ("equal", "noise_free", "proof_form")}
-                                   for pl, r in chosen.items()},
-        "chosen_design_difference": [str(sp.factor(x)) for x in chosen["nominal"]["difference"]],
-        "also_independent_of": "zeta_{i,2} (through the filter), eta, u_a and x(0)",
-    }
-    summary = ("For one design per h (exact at the parameter values) and the chosen one (symbolically), and "
-               "both the nominal model and the true plant, the output difference between "
-               "the attacked and the imitated healthy world is C_e (sI - A)^{-1} F_e Delta + H Delta_Y1, the same "
-               "expression with and without zeta_{i,1} (and zeta_{i,2}, eta): the two statements are equivalent, "
-               "as the proof says (linearity, noise entering additively and identically in both worlds)."
-               if holds else "The output difference depends on the noise for some design: see evidence.")
-    stmt = ("For system (SMO_system): an attack is stealthy when zeta_{i,1} = 0 iff it is stealthy when "
-            "zeta_{i,1} != 0.")
-    return claim(ctx, LABEL, "holds" if holds else "fails", stmt, summary, evidence, pre), []
+    return UndetectableLemmaEvidence(per_plant, chosen)
+
+
+def verdict(ev: UndetectableLemmaEvidence) -> str:
+    """'holds' when every difference is noise-free and the same with and without noise, else 'fails'."""
+    return "holds" if ev.holds else "fails"
+
+
+def preconditions(ev: UndetectableLemmaEvidence) -> list[dict]:
+    """The reading of def:stealthy the lemma needs."""
+    return [precondition(
+        "shared_realisation", "both worlds share the noise realisation, x(0), the known input u_a and eta "
+        "(def:stealthy)", True,
+        "implicit in def:stealthy's y_{i,a}(Delta, t) = y_{i,a}(0, t); with independent noise no "
+        "attack could be stealthy. In the true plant eta~ is not an input (tau_{i-1} is used)")]
+
+
+def summary(ev: UndetectableLemmaEvidence) -> str:
+    """The verdict in one sentence."""
+    if not ev.holds:
+        return "The output difference depends on the noise for some design: see evidence."
+    return ("For one design per h (exact at the parameter values) and the chosen one (symbolically), and "
+            "both the nominal model and the true plant, the output difference between "
+            "the attacked and the imitated healthy world is C_e (sI - A)^{-1} F_e Delta + H Delta_Y1, the same "
+            "expression with and without zeta_{i,1} (and zeta_{i,2}, eta): the two statements are equivalent, "
+            "as the proof says (linearity, noise entering additively and identically in both worlds).")
+
+
+def check(ctx: Context):
+    """The claim record of `lem:undetectable` (no errata)."""
+    ev = derive(ctx)
+    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), []

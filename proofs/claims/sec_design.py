@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass
 
 import sympy as sp
 from sympy.parsing.sympy_parser import parse_expr, standard_transformations
@@ -24,12 +25,22 @@ from platoon_smo.designer.enumerate import ordering_classes
 from platoon_smo.designer.extended import permutation_matrix
 
 from ..conditions import output_names
-from ._base import Context, claim, erratum, fmt
+from ._base import Context, Evidence, claim, erratum, fmt, precondition
 
-__all__ = ["LABEL", "check", "printed_design", "printed_count", "admissible_by_family",
-           "rederive_choice"]
+__all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "DesignEvidence", "derive", "verdict", "check",
+           "printed_design", "printed_count", "admissible_by_family", "rederive_choice"]
 
 LABEL = "sec:design"
+
+STATEMENT = ("The chosen design h = 3, T_y = [e2 e1 e3 e4] (y1 = relative velocity) satisfies ass:polesE, ass:polesF "
+             "and ass:rank inherently and makes the largest possible class of attacks quantifiable; the number of "
+             "designs is p! (p+1) (footnote: 'p+1!').")
+
+#: where the toolkit applies the result: the rule of Sec. V and the design it gives
+APPLIED_IN = (("designer/enumerate.py", "choose_design"), ("designer/numeric.py", "CHOSEN"))
+
+#: the errata this claim can report
+ERRATA = ("sec:design/count", "sec:design/T")
 
 def printed_design(tex: str) -> dict:
     """The design printed in Sec. V: h and the columns of T_y (1-based indices of e_i), with T_y built from them.
@@ -106,107 +117,175 @@ def _max_class(ds: list) -> dict:
     return {"h_max": hm, "y1_sets_at_h_max": sorted({tuple(sorted(d.ext.y1)) for d in ds if d.h == hm})}
 
 
-def check(ctx: Context):
+@dataclass(frozen=True, repr=False)
+class DesignEvidence(Evidence):
+    """What `sec:design`'s verdict and text are computed from."""
+
+    NOTES = {"chosen.selection.poles_A11_E1": "poles of (A11, E1) of the selection witness",
+             "chosen.selection.poles_A11_F1": "poles of (A11, F1) of the selection witness",
+             "chosen.min_norm.poles_A11_E1": "poles of (A11, E1) of the min_norm T",
+             "design_count.correct_count": "(p+1) p!", "design_count.two_pow_p": "2**p"}
+
+    names: list  #: output names of y~
+    printed: dict  #: printed_design(tex)
+    rederived: object | None  #: rederive_choice(designs): the DesignResult, or None
+    same_choice: bool  #: rederived is ctx.chosen
+    matches_printed: bool  #: rederived is the printed design
+    chosen: dict  #: the chosen design's three assumptions per family (JSON)
+    witness: tuple | None  #: x1 of the first selection member with all three
+    witness_rank: int | None  #: its rank G
+    families_all: dict  #: family -> all three assumptions for one T of that family
+    admissible: dict  #: family -> number of admissible designs
+    classes: dict  #: family -> {"h_max", "y1_sets_at_h_max"}
+    h_best: int | None
+    chosen_h: int
+    ties: list  #: y1 sets (1-based) admissible at h_best in some family
+    same_h_orders: list  #: orders of the chosen y1 set at the chosen h (selection family)
+    count: dict  #: printed_count(tex)
+    printed_value: int  #: the printed count at p
+    p: int
+    n_designs: int
+    n_classes: int  #: designs up to the order within y1 and y2
+    uniform: bool  #: the order within y1 and y2 changes no verdict
+
+    @property
+    def largest(self) -> bool:
+        """The chosen design has the largest admissible h."""
+        return self.h_best is not None and self.chosen_h == self.h_best
+
+    def _y1(self, sets) -> list:
+        return [[self.names[j - 1] for j in st] for st in sets]
+
+    def to_json(self) -> dict:
+        pr, r = self.printed, self.rederived
+        return self.with_notes({
+            "printed": {"text": pr["text"], "T_y_columns": pr["columns"], "T_y": fmt(pr["T_y"]), "h": pr["h"],
+                        "T_y_symmetric": pr["T_y"] == pr["T_y"].T},
+            "rederived": {"order": None if r is None else list(r.order), "h": None if r is None else r.h,
+                          "rule": "rederive_choice (from the member verdicts): all three assumptions for one T "
+                                  "(selection or min_norm), largest h, smallest order"},
+            "rederived_equals_ctx_chosen": self.same_choice, "printed_equals_rederived": self.matches_printed,
+            "chosen": self.chosen,
+            "largest_class": {"per_family": {f: {"h_max": v["h_max"],
+                                                 "y1_sets_at_h_max": self._y1(v["y1_sets_at_h_max"]),
+                                                 "admissible_designs": self.admissible[f]}
+                                             for f, v in self.classes.items()},
+                              "h_best": self.h_best, "chosen_has_h_best": self.largest,
+                              "y1_sets_at_h_best_any_family": self._y1(self.ties),
+                              "equivalent_orders_of_chosen": self.same_h_orders},
+            "design_count": {"footnote": self.count["footnote"], "printed": self.count["printed"],
+                             "printed_parsed": self.count["parsed"], "printed_value_at_p": self.printed_value,
+                             "p": self.p, "correct_count": (self.p + 1) * math.factorial(self.p),
+                             "enumerated": self.n_designs, "printed_is_correct": self.printed_value == self.n_designs,
+                             "distinct_designs_up_to_order_in_y1_y2": self.n_classes, "two_pow_p": 2 ** self.p,
+                             "order_within_y1_y2_changes_no_verdict": self.uniform},
+        })
+
+
+def derive(ctx: Context) -> DesignEvidence:
+    """The printed design and count, the re-derived choice, the chosen design's assumptions per family."""
     space, tex = ctx.space, ctx.tex
     p = ctx.model.p
     names = output_names(ctx.model)
     pr = printed_design(tex)
     rederived = rederive_choice(space.designs)
     c = ctx.chosen
-    same_choice = rederived is not None and tuple(rederived.order) == tuple(c.order) and rederived.h == c.h
-    matches_printed = (rederived is not None and pr["T_y"] == permutation_matrix(rederived.order)
-                       and pr["h"] == rederived.h)
     # the three assumptions for the chosen design, per family
     sel_all = [m for m in c.members["selection"] if m.all_hold]
     mn = c.members["min_norm"][0]
     r_c = ctx.rank_decisions[(tuple(c.order), c.h)]  # ass:rank in the final-value form
     g = {**ctx.general[(tuple(c.order), c.h)], "ass:rank": r_c["verdict"], "all": r_c["all"]}
     w = sel_all[0] if sel_all else None
-    fam = {"selection": bool(sel_all), "min_norm": mn.all_hold, "general": g["all"] is True}
-    chosen_ev = {
+    chosen = {
         "order": list(c.order), "h": c.h, "y1": [names[j - 1] for j in c.ext.y1],
         "y2": [names[j - 1] for j in c.ext.y2], "quantifiable_attacks": 1 + c.h,
         "selection": None if w is None else {
             "witness_x1": list(w.witness), "members_with_all_three": len(sel_all),
             "members": len(c.members["selection"]),
-            "poles_(A11,E1)": [str(x) for x in w.polesE.poles], "poles_(A11,F1)": [str(x) for x in w.polesF.poles],
+            "poles_A11_E1": [str(x) for x in w.polesE.poles], "poles_A11_F1": [str(x) for x in w.polesF.poles],
             "rank_G": w.rank.rank, "rank_needed": w.rank.required,
             "rank_degenerate": w.rank.degenerate, "polesE_degenerate": w.polesE.degenerate},
         "min_norm": {"ass:polesE": mn.polesE.verdict, "ass:polesF": mn.polesF.verdict, "ass:rank": mn.rank.verdict,
-                     "poles_(A11,E1)": [str(x) for x in mn.polesE.poles], "rank_G": mn.rank.rank},
+                     "poles_A11_E1": [str(x) for x in mn.polesE.poles], "rank_G": mn.rank.rank},
         "general": {a: g[a] for a in ("ass:polesE", "ass:polesF", "ass:rank", "all")},
     }
     adm = admissible_by_family(ctx)
     classes = {f: _max_class(ds) for f, ds in adm.items()}
     h_best = max((v["h_max"] for v in classes.values() if v["h_max"] is not None), default=None)
-    largest = h_best is not None and c.h == h_best
-    ties = sorted({s for v in classes.values() if v["h_max"] == h_best for s in v["y1_sets_at_h_max"]})
-    same_h_orders = [list(d.order) for d in adm["selection"] if d.h == c.h and set(d.ext.y1) == set(c.ext.y1)]
-    # footnote count
     cnt = printed_count(tex)
-    printed_val = int(cnt["expr"].subs(sp.Symbol("p", positive=True, integer=True), p))
-    correct_val = (p + 1) * math.factorial(p)
     oc = ordering_classes(space.designs)
-    count_ev = {"footnote": cnt["footnote"], "printed": cnt["printed"], "printed_parsed": cnt["parsed"],
-                "printed_value_at_p": printed_val, "p": p, "correct_(p+1)*p!": correct_val,
-                "enumerated": len(space.designs), "printed_is_correct": printed_val == len(space.designs),
-                "distinct_designs_up_to_order_in_y1_y2": len(oc), "2**p": 2 ** p,
-                "order_within_y1_y2_changes_no_verdict": all(o["uniform"] for o in oc)}
-    holds_sel = same_choice and matches_printed and fam["selection"] and largest
-    if holds_sel and fam["min_norm"]:
-        verdict = "holds" if len(ties) == 1 else "holds-with-conditions"
-    elif holds_sel:
-        verdict = "coordinate-dependent"
-    else:
-        verdict = "fails"
-    evidence = {
-        "printed": {"text": pr["text"], "T_y_columns": pr["columns"], "T_y": fmt(pr["T_y"]), "h": pr["h"],
-                    "T_y_symmetric": pr["T_y"] == pr["T_y"].T},
-        "rederived": {"order": None if rederived is None else list(rederived.order),
-                      "h": None if rederived is None else rederived.h, "rule": "rederive_choice (from the member "
-                      "verdicts): all three assumptions for one T (selection or min_norm), largest h, smallest order"},
-        "rederived_equals_ctx_chosen": same_choice, "printed_equals_rederived": matches_printed,
-        "chosen": chosen_ev,
-        "largest_class": {"per_family": {f: {"h_max": v["h_max"], "y1_sets_at_h_max":
-                                             [[names[j - 1] for j in s] for s in v["y1_sets_at_h_max"]],
-                                             "admissible_designs": len(adm[f])} for f, v in classes.items()},
-                          "h_best": h_best, "chosen_has_h_best": largest,
-                          "y1_sets_at_h_best_any_family": [[names[j - 1] for j in s] for s in ties],
-                          "equivalent_orders_of_chosen": same_h_orders},
-        "design_count": count_ev,
-    }
-    pre = [{"name": "ass:polesE, ass:polesF, ass:rank for one selection T", "holds": fam["selection"],
-            "detail": "" if w is None else f"x1 = {list(w.witness)}"},
-           {"name": "same for the min_norm T", "holds": fam["min_norm"],
-            "detail": f"poles of (A11, E1) {chosen_ev['min_norm']['poles_(A11,E1)']}"}]
-    tie_txt = ", ".join("[" + ", ".join(names[j - 1] for j in s) + "]" for s in ties)
-    summary = (f"The rule of Sec. V, re-derived from the member verdicts, gives order "
-               f"{None if rederived is None else list(rederived.order)}, h = "
-               f"{None if rederived is None else rederived.h} (printed T_y columns {pr['columns']}, h = {pr['h']}: "
-               f"match {matches_printed}). For the selection T with x1 = {None if w is None else list(w.witness)} "
-               f"the poles of (A11, E1) are {chosen_ev['selection'] and chosen_ev['selection']['poles_(A11,E1)']} "
-               f"and rank G = {None if w is None else w.rank.rank} = 1 + h; for the min_norm T ass:polesE "
-               f"{'holds' if mn.polesE.verdict else 'fails'} (poles {chosen_ev['min_norm']['poles_(A11,E1)']}), so "
-               f"'inherently satisfied' depends on T. No admissible design has h > {h_best}; at h = {h_best} the y1 "
-               f"sets admissible in some family are {tie_txt} (general T adds more than the selection family), "
-               f"so the choice is largest but not unique for general T. The footnote's count "
-               f"'{cnt['printed']}' evaluates to {printed_val}, the enumeration has {len(space.designs)} = (p+1) p! "
-               f"designs ({len(oc)} = 2^p distinct up to the order within y1 and y2).")
-    stmt = ("The chosen design h = 3, T_y = [e2 e1 e3 e4] (y1 = relative velocity) satisfies ass:polesE, ass:polesF "
-            "and ass:rank inherently and makes the largest possible class of attacks quantifiable; the number of "
-            "designs is p! (p+1) (footnote: 'p+1!').")
-    errata = [erratum(
+    return DesignEvidence(
+        names=names, printed=pr, rederived=rederived,
+        same_choice=rederived is not None and tuple(rederived.order) == tuple(c.order) and rederived.h == c.h,
+        matches_printed=(rederived is not None and pr["T_y"] == permutation_matrix(rederived.order)
+                         and pr["h"] == rederived.h),
+        chosen=chosen, witness=None if w is None else tuple(w.witness), witness_rank=None if w is None else w.rank.rank,
+        families_all={"selection": bool(sel_all), "min_norm": mn.all_hold, "general": g["all"] is True},
+        admissible={f: len(ds) for f, ds in adm.items()}, classes=classes, h_best=h_best, chosen_h=c.h,
+        ties=sorted({st for v in classes.values() if v["h_max"] == h_best for st in v["y1_sets_at_h_max"]}),
+        same_h_orders=[list(d.order) for d in adm["selection"] if d.h == c.h and set(d.ext.y1) == set(c.ext.y1)],
+        count=cnt, printed_value=int(cnt["expr"].subs(sp.Symbol("p", positive=True, integer=True), p)), p=p,
+        n_designs=len(space.designs), n_classes=len(oc), uniform=all(o["uniform"] for o in oc))
+
+
+def verdict(ev: DesignEvidence) -> str:
+    """'holds' when the printed design is the rule's and all three assumptions hold for the selection and
+    min_norm T with a unique largest class; 'coordinate-dependent' when only the selection T has them."""
+    holds_sel = ev.same_choice and ev.matches_printed and ev.families_all["selection"] and ev.largest
+    if holds_sel and ev.families_all["min_norm"]:
+        return "holds" if len(ev.ties) == 1 else "holds-with-conditions"
+    if holds_sel:
+        return "coordinate-dependent"
+    return "fails"
+
+
+def preconditions(ev: DesignEvidence) -> list[dict]:
+    """All three assumptions for one T, in the selection and the min_norm family."""
+    return [precondition("selection_all_three", "ass:polesE, ass:polesF, ass:rank for one selection T",
+                         ev.families_all["selection"], "" if ev.witness is None else f"x1 = {list(ev.witness)}"),
+            precondition("min_norm_all_three", "same for the min_norm T", ev.families_all["min_norm"],
+                         f"poles of (A11, E1) {ev.chosen['min_norm']['poles_A11_E1']}")]
+
+
+def summary(ev: DesignEvidence) -> str:
+    """The re-derived choice, the witness, the largest class and the count, in words."""
+    r, pr, c, cnt = ev.rederived, ev.printed, ev.chosen, ev.count
+    tie_txt = ", ".join("[" + ", ".join(ev.names[j - 1] for j in st) + "]" for st in ev.ties)
+    return (f"The rule of Sec. V, re-derived from the member verdicts, gives order "
+            f"{None if r is None else list(r.order)}, h = "
+            f"{None if r is None else r.h} (printed T_y columns {pr['columns']}, h = {pr['h']}: "
+            f"match {ev.matches_printed}). For the selection T with x1 = "
+            f"{None if ev.witness is None else list(ev.witness)} "
+            f"the poles of (A11, E1) are {c['selection'] and c['selection']['poles_A11_E1']} "
+            f"and rank G = {ev.witness_rank} = 1 + h; for the min_norm T ass:polesE "
+            f"{'holds' if c['min_norm']['ass:polesE'] else 'fails'} (poles {c['min_norm']['poles_A11_E1']}), so "
+            f"'inherently satisfied' depends on T. No admissible design has h > {ev.h_best}; at h = {ev.h_best} the "
+            f"y1 sets admissible in some family are {tie_txt} (general T adds more than the selection family), "
+            f"so the choice is largest but not unique for general T. The footnote's count "
+            f"'{cnt['printed']}' evaluates to {ev.printed_value}, the enumeration has {ev.n_designs} = (p+1) p! "
+            f"designs ({ev.n_classes} = 2^p distinct up to the order within y1 and y2).")
+
+
+def errata(ev: DesignEvidence) -> list[dict]:
+    """The footnote's count and 'inherently satisfied'."""
+    cnt, mn = ev.count, ev.chosen["min_norm"]
+    return [erratum(
         "sec:design/count", "proof of thm:obsdesign (Theorem 3), footnote; Sec. V",
-        f"giving ${cnt['printed']}$ possible combinations (parsed: {cnt['parsed']} = {printed_val} for p = {p})",
-        f"(p+1) p! = (p+1)! = {correct_val} combinations ({len(oc)} = 2^p distinct designs up to the order within "
-        f"y1 and y2, which changes no verdict)",
-        f"platoon_smo.designer.enumerate.enumerate_designs enumerates {len(space.designs)} designs"), erratum(
+        f"giving ${cnt['printed']}$ possible combinations (parsed: {cnt['parsed']} = {ev.printed_value} for "
+        f"p = {ev.p})",
+        f"(p+1) p! = (p+1)! = {(ev.p + 1) * math.factorial(ev.p)} combinations ({ev.n_classes} = 2^p distinct "
+        f"designs up to the order within y1 and y2, which changes no verdict)",
+        f"platoon_smo.designer.enumerate.enumerate_designs enumerates {ev.n_designs} designs"), erratum(
         "sec:design/T", "Sec. V, choice of the design and 'inherently satisfied'",
         "by lem:equivalent and thm:obsdesign, h = p - 1 with y1 = y~(2) makes ass:polesE, ass:polesF and ass:rank "
         "inherently satisfied",
-        f"they hold for the selection T with x1 = {None if w is None else list(w.witness)} (direct exact check: "
-        f"rank G = {None if w is None else w.rank.rank}), not for the min_norm T (poles "
-        f"{chosen_ev['min_norm']['poles_(A11,E1)']}); lem:equivalent cannot give ass:rank (its 'if' direction is "
-        f"false, erratum lem:equivalent/if)",
-        f"min_norm verdicts {chosen_ev['min_norm']}")]
-    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata
+        f"they hold for the selection T with x1 = {None if ev.witness is None else list(ev.witness)} (direct exact "
+        f"check: rank G = {ev.witness_rank}), not for the min_norm T (poles {mn['poles_A11_E1']}); lem:equivalent "
+        f"cannot give ass:rank (its 'if' direction is false, erratum lem:equivalent/if)",
+        f"min_norm verdicts {mn}")]
+
+
+def check(ctx: Context):
+    """The claim record of `sec:design` and its errata."""
+    ev = derive(ctx)
+    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)

@@ -23,12 +23,25 @@ import sympy as sp
 from platoon_smo.designer.model import cacc2, cacc2_printed
 from platoon_smo.designer.params import SCHEMA
 
-from ._base import Context, claim, erratum, num
+from ._base import Context, Evidence, claim, erratum, num, precondition
 
-__all__ = ["LABEL", "check", "TableEntry", "parse_table", "parse_unit", "TABLE_KEYS", "OUTPUT_UNITS",
+__all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "TableEvidence", "derive", "verdict", "check",
+           "TableEntry", "parse_table", "parse_unit", "TABLE_KEYS", "OUTPUT_UNITS",
            "shipped_value", "text_facts"]
 
 LABEL = "tab:param"
+
+STATEMENT = "Table I lists the parameters used in the simulations of Sec. VI."
+
+#: where the toolkit applies the result: the shipped parameter file (with its departures) and its loader
+APPLIED_IN = (("designer/data/table1.toml", "rho"), ("designer/params.py", "load_params"))
+
+#: the errata this claim can report
+ERRATA = ("tab:param/A_nu", "tab:param/speed", "tab:param/initial_gap", "tab:param/rho", "tab:param/h_notation",
+          "tab:param/r_tau", "tab:param/M_units", "tab:param/gain_units", "eq:car_model/sign")
+
+#: the errata that mean a printed value is wrong for the equation it enters or contradicts the text
+WRONG_VALUES = ("tab:param/A_nu", "tab:param/rho", "tab:param/speed")
 
 #: units (exponents of m, s) of the measurements y~ of eq. (car_model), by model output name
 OUTPUT_UNITS = {"gap": (1, 0), "rel_speed": (1, -1), "v": (1, -1), "a": (1, -2)}
@@ -57,7 +70,7 @@ _READING = {"initial": "initial state", "scalar": "scalar", "attack_vec": "[firs
             "design]", "y1": "per channel of y1 of the chosen design", "y2": "per channel of y2 of the chosen design",
             "all": "per channel of y~ (order of the units printed for M)"}
 
-_NU, _DELTA, _RTAU = r"A_\nu", r"\bar{\Delta}", r"r_{\tau}"
+_NU, _DELTA, _RTAU, _FIL = r"A_\nu", r"\bar{\Delta}", r"r_{\tau}", r"A_\text{fil}"
 
 #: the shipped departures from a printed value, by table entry -> erratum id
 DEPARTURES = {r"A_\nu": "tab:param/A_nu"}
@@ -323,15 +336,171 @@ def _expected_dims(ctx: Context) -> dict[str, tuple]:
     }
 
 
-def check(ctx: Context):
-    """The claim record of `tab:param` and its errata (printed values parsed from ``ctx.tex``)."""
-    tab = parse_table(ctx.tex)
-    facts = text_facts(ctx.tex)
-    nd, tc = ctx.nd, ctx.tc
-    v = lambda name, k=0: tab[name].values[k]  # noqa: E731
-    # ---------------------------------------------------------------- (a) printed vs shipped
-    comparison = {}
-    unexplained = []
+#: the sign conditions on the table's gains: key of evidence.signs -> in words
+SIGNS = {"A_nu_negative": "A_nu < 0 (eq. (EOI))", "A_fil_negative": "A_fil < 0 (A_f of Sec. II-C)",
+         "A22s_negative": "A_22^s < 0 (eq. (SMO))", "rho_positive": "rho = M > 0 (eq. (SMO))",
+         "physical_constants_positive": "positive physical constants"}
+
+#: the dimension conditions: key of evidence.dimensions -> in words
+DIMENSIONS = {"Delta_bar_has_1_plus_h": "Delta_bar has 1 + h entries",
+              "eta_bar_has_1_plus_h": "eta_bar has 1 + h entries",
+              "zeta_1_bar_has_p_minus_h": "zeta_1_bar has p - h entries",
+              "A_nu_A22s_M_have_p": "A_nu, A_22^s, M have p entries"}
+
+
+@dataclass(frozen=True, repr=False)
+class TableEvidence(Evidence):
+    """What `tab:param`'s verdict and text are computed from (the table parsed from the paper's LaTeX)."""
+
+    NOTES = {**{f"signs.{k}": v for k, v in SIGNS.items()}, **{f"dimensions.{k}": v for k, v in DIMENSIONS.items()},
+             "EOI_filter.nu_fil_10s_printed_A_nu": "nu_fil(10 s) with the printed A_nu",
+             "EOI_filter.nu_fil_10s_shipped_A_nu": "nu_fil(10 s) with the shipped A_nu",
+             "r_tau.bounds_required": "bounds on r_tau required by ass:sys_uncertainty",
+             "r_tau.max_abs_u_minus_a_m_s2": "max |u - a| [m/s^2] that eta_tilde_bar implies"}
+    DATA_MAPS = ("printed_vs_shipped", "our_reading_of_the_table", "units")
+
+    tab: dict  #: parse_table(tex): entry name -> TableEntry
+    facts: dict  #: text_facts(tex)
+    comparison: dict  #: entry -> {"printed", "shipped", "params_key", "status"}
+    unexplained: list  #: entries that differ without an erratum, or have no Params key
+    missing_keys: list  #: TABLE_KEYS entries absent from the table
+    x0: dict  #: the table's initial state
+    sens: dict  #: model name -> (d y~(1) / d p_(i-1), d y~(2) / d v_(i-1))
+    gap0: sp.Expr  #: initial gap, our sign
+    gap0_printed: sp.Expr  #: initial gap, printed sign
+    v_text: sp.Expr | None  #: the text's constant speed
+    filter: dict  #: the EOI filter from 0 under nu = 1: "solution", "ode_ok", "printed", "shipped" (at 10 s)
+    F2D: np.ndarray  #: |F2| Delta_bar (y order)
+    rho_tab_y: np.ndarray  #: M in y order
+    admissible: list  #: largest admissible Delta_bar per channel ("any", "none" or a number)
+    units: dict  #: entry -> {"printed", "printed_dims", "required_dims", "consistent"}
+    unit_bad: list  #: entries with inconsistent units
+    ours: list  #: shipped values no table entry gives
+    shipped: dict  #: {"A_nu", "r_tau_bounds"} as shipped
+    design: dict  #: {"h", "p", "order"} of the chosen design
+    rho: np.ndarray  #: shipped rho (y order)
+    tc: object  #: ThresholdConstants (rho conditions)
+
+    def v(self, name: str, k: int = 0):
+        """Entry ``k`` of table entry ``name`` (exact)."""
+        return self.tab[name].values[k]
+
+    @property
+    def a_nu_ok(self) -> bool:
+        """Every printed A_nu entry is negative."""
+        return all(x < 0 for x in self.tab[_NU].values)
+
+    @property
+    def v_tab(self):
+        """The table's speed v_1(0)."""
+        return self.v("v_1(0)")
+
+    @property
+    def gap_eq_table(self):
+        """r + h_ref v at the table's speed."""
+        return self.v("r") + self.v("h") * self.v_tab
+
+    @property
+    def gap_eq_text(self):
+        """r + h_ref v at the text's speed (None without it)."""
+        return None if self.v_text is None else self.v("r") + self.v("h") * self.v_text
+
+    @property
+    def e0(self):
+        """Ploeg controller error e = y~(1) - (r + h_ref y~(3)) at t = 0."""
+        return self.gap0 - self.gap_eq_table
+
+    @property
+    def du0(self):
+        """du/dt(0) with u = u_prev = a = 0 and de/dt = y~(2) - h_ref a = 0."""
+        return self.v("k_p") * self.e0
+
+    def signs(self) -> dict:
+        """SIGNS key -> the sign condition, printed values and whether it holds."""
+        tab, facts, v = self.tab, self.facts, self.v
+        return {
+            "A_nu_negative": {"required_in_text": facts["A_nu_negative"], "printed": _decs(tab[_NU].values),
+                              "holds": self.a_nu_ok},
+            "A_fil_negative": {"required_in_text": facts["A_f_negative"], "printed": _decs(tab[_FIL].values),
+                               "holds": all(x < 0 for x in tab[_FIL].values),
+                               "dimension": len(tab[_FIL].values), "h_of_chosen_design": self.design["h"]},
+            "A22s_negative": {"required_in_text": facts["A22s_negative"], "printed": _decs(tab[r"A_{22}^s"].values),
+                              "holds": all(x < 0 for x in tab[r"A_{22}^s"].values)},
+            "rho_positive": {"required_in_text": facts["rho_positive"], "printed": _decs(tab["M"].values),
+                             "holds": all(x > 0 for x in tab["M"].values)},
+            "physical_constants_positive": {"holds": all(v(k) > 0 for k in (r"\tau_0", r"\tau_1", "L_1", _RTAU,
+                                                                           "h", "r", "k_p", "k_d"))},
+        }
+
+    def dimensions(self) -> dict:
+        """DIMENSIONS key -> whether the entry has the length its equation needs."""
+        tab, h, p = self.tab, self.design["h"], self.design["p"]
+        return {"Delta_bar_has_1_plus_h": len(tab[_DELTA].values) == 1 + h,
+                "eta_bar_has_1_plus_h": len(tab[r"\bar{\eta}"].values) == 1 + h,
+                "zeta_1_bar_has_p_minus_h": len(tab[r"\bar{\zeta}_1"].values) == p - h,
+                "A_nu_A22s_M_have_p": all(len(tab[k].values) == p for k in (_NU, r"A_{22}^s", "M"))}
+
+    def to_json(self) -> dict:
+        facts, v, tc, f = self.facts, self.v, self.tc, self.filter
+        kmh = _kmh
+        return self.with_notes({
+            "printed_vs_shipped": self.comparison,
+            "unexplained_differences": self.unexplained,
+            "ours_not_in_table": self.ours,
+            "our_reading_of_the_table": {name: _READING[TABLE_KEYS[name][0]] + " -> " + ".".join(TABLE_KEYS[name][1:])
+                                         for name in sorted(TABLE_KEYS)},
+            "speed": {"text_m_s": _dec(self.v_text), "text_km_h_approx": _dec(facts["speed_km_h_approx"]),
+                      "table_v0_v1_m_s": [_dec(v("v_0(0)")), _dec(self.v_tab)],
+                      "km_h_of_text_speed": _dec(kmh(self.v_text)) if self.v_text is not None else None,
+                      "km_h_of_table_speed": _dec(kmh(self.v_tab))},
+            "initial_gap": {"gap0_our_sign_m": _dec(self.gap0), "gap0_printed_sign_m": _dec(self.gap0_printed),
+                            "equilibrium_r_plus_h_v_table_speed_m": _dec(self.gap_eq_table),
+                            "equilibrium_r_plus_h_v_text_speed_m": _dec(self.gap_eq_text),
+                            "offset_from_equilibrium_table_speed_m": _dec(self.e0),
+                            "du_dt_at_t0_m_s3": _dec(self.du0),
+                            "gap0_equals_equilibrium_at_text_speed": self.gap_eq_text == self.gap0},
+            "car_model_sign": {"printed_gap_formula_in_text": facts["printed_gap"],
+                               "crash_condition_in_text_y1_leq_0": facts["crash_condition_gap_leq_0"],
+                               "printed_gap_at_t0_m": _dec(self.gap0_printed), "crashed_at_t0_with_printed_sign":
+                                   bool(self.gap0_printed <= 0), "our_gap_at_t0_m": _dec(self.gap0),
+                               "attack_goal_in_text_maximal_Delta_y1_Delta_y2": facts["attack_goal_gap_maximal"],
+                               "d_y1_d_p_prev_ours_printed": [_dec(self.sens["cacc2"][0]),
+                                                              _dec(self.sens["cacc2_printed"][0])],
+                               "d_y2_d_v_prev_ours_printed": [_dec(self.sens["cacc2"][1]),
+                                                              _dec(self.sens["cacc2_printed"][1])]},
+            "signs": self.signs(), "dimensions": self.dimensions(),
+            "EOI_filter": {"solution": f"nu_fil(t) = {f['solution']} (nu_fil(0) = 0, nu = 1; checked by "
+                                       f"substitution: {f['ode_ok']})",
+                           "nu_fil_10s_printed_A_nu": _dec(f["printed"]), "as_float": num(float(f["printed"])),
+                           "nu_fil_10s_shipped_A_nu": num(float(f["shipped"]), 12)},
+            "rho_condition": {"F2_abs_Delta_bar": num(self.F2D), "rho_table_in_y_order": num(self.rho_tab_y),
+                              "with_attack": tc.rho_condition, "healthy": tc.rho_condition_healthy,
+                              "horizon_s": tc.horizon,
+                              "F2_Delta_bar_alone_exceeds_every_M_entry_on": self.exceeds_every_M(),
+                              "largest_admissible_Delta_bar_per_channel": self.admissible},
+            "units": self.units, "units_inconsistent": self.unit_bad,
+            "notation": {"h_in_table": self.tab["h"].raw,
+                         "h_is_filter_dimension_in_text": facts["h_is_filter_dimension"],
+                         "headway_is_h_ref_in_text": facts["headway_is_h_ref"],
+                         "filter_dimension_chosen": self.design["h"], "M_defined_in_text": facts["symbol_M_in_text"]},
+            "r_tau": {"printed": self.tab[_RTAU].raw, "bounds_required": facts["r_tau_bounds_known"],
+                      "bounds_in_table": False, "shipped_bounds": list(self.shipped["r_tau_bounds"]),
+                      "max_abs_u_minus_a_m_s2": _dec(v(r"\bar{\eta}") / abs(v(_RTAU) - 1))},
+        })
+
+    def exceeds_every_M(self) -> list[int]:
+        """Channels (y order) where |F2| Delta_bar alone exceeds every entry of M."""
+        return [int(k) for k in range(self.design["p"]) if self.F2D[k] > float(max(self.tab["M"].values))]
+
+
+def _kmh(x):
+    """m/s -> km/h, exact."""
+    return x * sp.Rational(18, 5)
+
+
+def _comparison(tab: dict, ctx: Context) -> tuple[dict, list]:
+    """(a) printed vs shipped: entry -> record, and the entries that differ without an erratum."""
+    comparison, unexplained = {}, []
     for name in sorted(tab):
         if name not in TABLE_KEYS:
             unexplained.append(f"{name} (no Params key)")
@@ -343,70 +512,39 @@ def check(ctx: Context):
             unexplained.append(name)
         comparison[name] = {"printed": _decs(tab[name].values), "shipped": _decs(shipped),
                             "params_key": ".".join(TABLE_KEYS[name][1:]), "status": status}
-    missing_keys = sorted(set(TABLE_KEYS) - set(tab))
-    # ---------------------------------------------------------------- speed and initial gap
+    return comparison, unexplained
+
+
+def _initial_outputs(tab: dict) -> tuple[dict, dict, dict]:
+    """The table's initial state, the initial outputs and the sensitivities of gap and rel_speed, both sign
+    conventions of eq. (car_model)."""
+    v = lambda name: tab[name].values[0]  # noqa: E731
     x0 = {"p_prev": v("p_0(0)"), "v_prev": v("v_0(0)"), "a_prev": v("a_0(0)"),
           "p": v("p_1(0)"), "v": v("v_1(0)"), "a": v("a_1(0)")}
-    L = v("L_1")
     out0, sens = {}, {}
     for model in (cacc2(), cacc2_printed()):
         x = sp.Matrix([x0[st] for st in model.states])
-        y = (model.C * x + model.c).xreplace({sym: L for sym in model.c.free_symbols})
+        y = (model.C * x + model.c).xreplace({sym: v("L_1") for sym in model.c.free_symbols})
         out0[model.name] = dict(zip(model.outputs, y))
         # "car i-1 further away / moving away" = p_(i-1) resp. v_(i-1) larger: sign of the output's sensitivity
         sens[model.name] = (model.C[model.outputs.index("gap"), model.states.index("p_prev")],
                             model.C[model.outputs.index("rel_speed"), model.states.index("v_prev")])
-    gap0, gap0_printed = out0["cacc2"]["gap"], out0["cacc2_printed"]["gap"]
-    r_, h_ref = v("r"), v("h")
-    v_tab = v("v_1(0)")
-    v_text = facts["speed_m_s"]
-    gap_eq_table = r_ + h_ref * v_tab
-    gap_eq_text = r_ + h_ref * v_text if v_text is not None else None
-    e0 = gap0 - gap_eq_table  # Ploeg controller error e = y~(1) - (r + h_ref y~(3)) at t = 0
-    du0 = v("k_p") * e0  # du/dt(0) with u = u_prev = a = 0 and de/dt = y~(2) - h_ref a = 0
-    kmh = lambda x: x * sp.Rational(18, 5)  # noqa: E731  m/s -> km/h
-    # ---------------------------------------------------------------- (b) signs of the gains
-    a_nu = tab[r"A_\nu"].values
-    a_nu_ok = all(x < 0 for x in a_nu)
+    return x0, out0, sens
+
+
+def _eoi_filter(tab: dict, ctx: Context) -> dict:
+    """(b) dnu_fil/dt = a (nu_fil - nu) from 0 under nu = 1, solved and checked; its value at 10 s."""
     a_sym, t_sym, n0, nu = sp.Symbol("a"), sp.Symbol("t", nonnegative=True), sp.Integer(0), sp.Integer(1)
-    sol = sp.exp(a_sym * t_sym) * n0 + (1 - sp.exp(a_sym * t_sym)) * nu  # dnu_fil/dt = a (nu_fil - nu)
-    ode_ok = sp.simplify(sp.diff(sol, t_sym) - a_sym * (sol - nu)) == 0
-    filt_printed = sol.subs({a_sym: a_nu[0], t_sym: 10})
-    filt_shipped = sol.subs({a_sym: sp.Rational(repr(ctx.params.A_nu[0])), t_sym: 10})
-    signs = {
-        "A_nu < 0 (eq. (EOI))": {"required_in_text": facts["A_nu_negative"], "printed": _decs(a_nu),
-                                 "holds": a_nu_ok},
-        "A_fil < 0 (A_f of Sec. II-C)": {"required_in_text": facts["A_f_negative"],
-                                         "printed": _decs(tab[r"A_\text{fil}"].values),
-                                         "holds": all(x < 0 for x in tab[r"A_\text{fil}"].values),
-                                         "dimension": len(tab[r"A_\text{fil}"].values), "h_of_chosen_design": nd.h},
-        "A_22^s < 0 (eq. (SMO))": {"required_in_text": facts["A22s_negative"],
-                                   "printed": _decs(tab[r"A_{22}^s"].values),
-                                   "holds": all(x < 0 for x in tab[r"A_{22}^s"].values)},
-        "rho = M > 0 (eq. (SMO))": {"required_in_text": facts["rho_positive"],
-                                    "printed": _decs(tab["M"].values),
-                                    "holds": all(x > 0 for x in tab["M"].values)},
-        "positive physical constants": {"holds": all(v(k) > 0 for k in (r"\tau_0", r"\tau_1", "L_1", r"r_{\tau}",
-                                                                       "h", "r", "k_p", "k_d"))},
-    }
-    dims_ok = {"Delta_bar has 1 + h entries": len(tab[r"\bar{\Delta}"].values) == 1 + nd.h,
-               "eta_bar has 1 + h entries": len(tab[r"\bar{\eta}"].values) == 1 + nd.h,
-               "zeta_1_bar has p - h entries": len(tab[r"\bar{\zeta}_1"].values) == nd.p - nd.h,
-               "A_nu, A_22^s, M have p entries": all(len(tab[k].values) == nd.p for k in (r"A_\nu", r"A_{22}^s", "M"))}
-    # ---------------------------------------------------------------- (c) the rho condition
-    F2 = np.array(sp.Matrix(nd.transformed.F2).xreplace(ctx.vals).evalf(), dtype=float)
-    Dbar = np.array([float(x) for x in tab[r"\bar{\Delta}"].values])
-    F2D = np.abs(F2) @ Dbar
-    rho_tab_y = np.array([float(tab["M"].values[j - 1]) for j in nd.order])  # M in y~ order -> y order
-    healthy = np.array(tc.rho_condition_healthy["margin"])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        admissible = np.where(F2D > 0, healthy / np.where(F2D > 0, F2D, 1.0), np.inf)
-    #: per channel: no attack term ("any"), healthy condition already violated ("none"), else the bound
-    admissible_txt = ["any" if not np.isfinite(x) else ("none" if x <= 0 else num(x, 6)) for x in admissible]
-    # ---------------------------------------------------------------- (e) units
+    sol = sp.exp(a_sym * t_sym) * n0 + (1 - sp.exp(a_sym * t_sym)) * nu
+    return {"solution": sol, "ode_ok": sp.simplify(sp.diff(sol, t_sym) - a_sym * (sol - nu)) == 0,
+            "printed": sol.subs({a_sym: tab[_NU].values[0], t_sym: 10}),
+            "shipped": sol.subs({a_sym: sp.Rational(repr(ctx.params.A_nu[0])), t_sym: 10})}
+
+
+def _units(tab: dict, ctx: Context) -> tuple[dict, list]:
+    """(e) the printed units against the ones the equations require."""
     expected = _expected_dims(ctx)
-    units = {}
-    unit_bad = []
+    units, unit_bad = {}, []
     for name in sorted(tab):
         if name not in expected:
             continue
@@ -416,157 +554,176 @@ def check(ctx: Context):
                        "required_dims": [_dims_str(d) for d in want], "consistent": ok}
         if not ok:
             unit_bad.append(name)
-    ours = _ours(ctx)
-    # ---------------------------------------------------------------- verdict, evidence, errata
-    pre = [
-        {"name": "Table I parsed from the paper's LaTeX", "holds": not missing_keys,
-         "detail": f"{len(tab)} entries; table entries without a Params key: {unexplained or 'none'}; "
-                   f"expected but absent: {missing_keys or 'none'}"},
-        {"name": "A_nu < 0 as eq. (EOI) requires", "holds": a_nu_ok, "detail": f"printed A_nu = {tab[_NU].raw}"},
-        {"name": "rho condition of prop:err_bounds with |F2| Delta_bar", "holds": tc.rho_condition["holds"],
-         "detail": f"rho = {num(nd.rho)} vs rhs {tc.rho_condition['rhs']} (y order {list(nd.order)})"},
+    return units, unit_bad
+
+
+def derive(ctx: Context) -> TableEvidence:
+    """Parse Table I from ``ctx.tex`` and compute every fact its verdict and errata rest on."""
+    tab = parse_table(ctx.tex)
+    nd, tc = ctx.nd, ctx.tc
+    comparison, unexplained = _comparison(tab, ctx)
+    x0, out0, sens = _initial_outputs(tab)
+    facts = text_facts(ctx.tex)
+    # (c) the rho condition
+    F2 = np.array(sp.Matrix(nd.transformed.F2).xreplace(ctx.vals).evalf(), dtype=float)
+    F2D = np.abs(F2) @ np.array([float(x) for x in tab[_DELTA].values])
+    healthy = np.array(tc.rho_condition_healthy["margin"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        admissible = np.where(F2D > 0, healthy / np.where(F2D > 0, F2D, 1.0), np.inf)
+    units, unit_bad = _units(tab, ctx)
+    return TableEvidence(
+        tab=tab, facts=facts, comparison=comparison, unexplained=unexplained,
+        missing_keys=sorted(set(TABLE_KEYS) - set(tab)), x0=x0, sens=sens, gap0=out0["cacc2"]["gap"],
+        gap0_printed=out0["cacc2_printed"]["gap"], v_text=facts["speed_m_s"], filter=_eoi_filter(tab, ctx),
+        F2D=F2D, rho_tab_y=np.array([float(tab["M"].values[j - 1]) for j in nd.order]),  # M in y~ order -> y order
+        # per channel: no attack term ("any"), healthy condition already violated ("none"), else the bound
+        admissible=["any" if not np.isfinite(x) else ("none" if x <= 0 else num(x, 6)) for x in admissible],
+        units=units, unit_bad=unit_bad, ours=_ours(ctx),
+        shipped={"A_nu": list(ctx.params.A_nu), "r_tau_bounds": ctx.params.r_tau_bounds},
+        design={"h": nd.h, "p": nd.p, "order": list(nd.order)}, rho=nd.rho, tc=tc)
+
+
+def preconditions(ev: TableEvidence) -> list[dict]:
+    """The table parsed, A_nu's sign and the rho condition."""
+    tc = ev.tc
+    return [
+        precondition("table_parsed", "Table I parsed from the paper's LaTeX", not ev.missing_keys,
+                     f"{len(ev.tab)} entries; table entries without a Params key: {ev.unexplained or 'none'}; "
+                     f"expected but absent: {ev.missing_keys or 'none'}"),
+        precondition("A_nu_negative", "A_nu < 0 as eq. (EOI) requires", ev.a_nu_ok,
+                     f"printed A_nu = {ev.tab[_NU].raw}"),
+        precondition("rho_condition", "rho condition of prop:err_bounds with |F2| Delta_bar", tc.rho_condition["holds"],
+                     f"rho = {num(ev.rho)} vs rhs {tc.rho_condition['rhs']} (y order {ev.design['order']})"),
     ]
-    evidence = {
-        "printed_vs_shipped": comparison,
-        "unexplained_differences": unexplained,
-        "ours_not_in_table": ours,
-        "our_reading_of_the_table": {name: _READING[TABLE_KEYS[name][0]] + " -> " + ".".join(TABLE_KEYS[name][1:])
-                                     for name in sorted(TABLE_KEYS)},
-        "speed": {"text_m_s": _dec(v_text), "text_km_h_approx": _dec(facts["speed_km_h_approx"]),
-                  "table_v0_v1_m_s": [_dec(v("v_0(0)")), _dec(v_tab)],
-                  "km_h_of_text_speed": _dec(kmh(v_text)) if v_text is not None else None,
-                  "km_h_of_table_speed": _dec(kmh(v_tab))},
-        "initial_gap": {"gap0_our_sign_m": _dec(gap0), "gap0_printed_sign_m": _dec(gap0_printed),
-                        "equilibrium_r_plus_h_v_table_speed_m": _dec(gap_eq_table),
-                        "equilibrium_r_plus_h_v_text_speed_m": _dec(gap_eq_text),
-                        "offset_from_equilibrium_table_speed_m": _dec(e0),
-                        "du_dt_at_t0_m_s3": _dec(du0),
-                        "gap0_equals_equilibrium_at_text_speed": gap_eq_text == gap0},
-        "car_model_sign": {"printed_gap_formula_in_text": facts["printed_gap"],
-                           "crash_condition_in_text_y1_leq_0": facts["crash_condition_gap_leq_0"],
-                           "printed_gap_at_t0_m": _dec(gap0_printed), "crashed_at_t0_with_printed_sign":
-                               bool(gap0_printed <= 0), "our_gap_at_t0_m": _dec(gap0),
-                           "attack_goal_in_text_maximal_Delta_y1_Delta_y2": facts["attack_goal_gap_maximal"],
-                           "d_y1_d_p_prev_ours_printed": [_dec(sens["cacc2"][0]), _dec(sens["cacc2_printed"][0])],
-                           "d_y2_d_v_prev_ours_printed": [_dec(sens["cacc2"][1]), _dec(sens["cacc2_printed"][1])]},
-        "signs": signs, "dimensions": dims_ok,
-        "EOI_filter": {"solution": f"nu_fil(t) = {sol} (nu_fil(0) = 0, nu = 1; checked by substitution: {ode_ok})",
-                       "nu_fil(10 s)_printed_A_nu": _dec(filt_printed), "as_float": num(float(filt_printed)),
-                       "nu_fil(10 s)_shipped_A_nu": num(float(filt_shipped), 12)},
-        "rho_condition": {"F2_abs_Delta_bar": num(F2D), "rho_table_in_y_order": num(rho_tab_y),
-                          "with_attack": tc.rho_condition, "healthy": tc.rho_condition_healthy,
-                          "horizon_s": tc.horizon,
-                          "F2_Delta_bar_alone_exceeds_every_M_entry_on": [int(k) for k in range(nd.p)
-                                                                          if F2D[k] > float(max(tab["M"].values))],
-                          "largest_admissible_Delta_bar_per_channel": admissible_txt},
-        "units": units, "units_inconsistent": unit_bad,
-        "notation": {"h_in_table": tab["h"].raw, "h_is_filter_dimension_in_text": facts["h_is_filter_dimension"],
-                     "headway_is_h_ref_in_text": facts["headway_is_h_ref"], "filter_dimension_chosen": nd.h,
-                     "M_defined_in_text": facts["symbol_M_in_text"]},
-        "r_tau": {"printed": tab[r"r_{\tau}"].raw,
-                  "bounds_required_by_ass:sys_uncertainty": facts["r_tau_bounds_known"],
-                  "bounds_in_table": False, "shipped_bounds": list(ctx.params.r_tau_bounds),
-                  "eta_tilde_bar_implies_max_abs(u-a)_m_s2": _dec(v(r"\bar{\eta}") / abs(v(r"r_{\tau}") - 1))},
-    }
-    errata = []
-    if not a_nu_ok:
-        errata.append(erratum(
+
+
+def errata(ev: TableEvidence) -> list[dict]:
+    """Every printed value, unit or notation of Table I that is wrong or needs a reading."""
+    return _value_errata(ev) + _reading_errata(ev)
+
+
+def _value_errata(ev: TableEvidence) -> list[dict]:
+    """The printed values that are wrong for the equation they enter or contradict the text."""
+    tab, facts, v, tc, out = ev.tab, ev.facts, ev.v, ev.tc, []
+    gap0, v_tab, v_text = ev.gap0, ev.v_tab, ev.v_text
+    L, order = v("L_1"), ev.design["order"]
+    if not ev.a_nu_ok:
+        fp = ev.filter["printed"]
+        out.append(erratum(
             "tab:param/A_nu", "Table I, A_nu", f"A_nu = {tab[_NU].raw}",
-            f"A_nu < 0 (eq. (EOI)); we ship A_nu = diag({list(ctx.params.A_nu)})",
+            f"A_nu < 0 (eq. (EOI)); we ship A_nu = diag({ev.shipped['A_nu']})",
             f"eq. (EOI) requires A_nu < 0 (stated in the text: {facts['A_nu_negative']}); with the printed "
             f"A_nu the filter dnu_fil/dt = A_nu (nu_fil - nu) is unstable: from 0 under nu = 1, nu_fil(10 s) = "
-            f"{sp.simplify(filt_printed)} = {num(float(filt_printed), 6)}"))
+            f"{sp.simplify(fp)} = {num(float(fp), 6)}"))
     if v_text is not None and v_text != v_tab:
-        errata.append(erratum(
+        out.append(erratum(
             "tab:param/speed", "Sec. VI-A text vs Table I, v_0(0), v_1(0)",
             f"text: constant speed {_dec(v_text)} m/s (~{facts['speed_km_h_approx']} km/h); table: {_dec(v_tab)} m/s",
             f"one speed; {_dec(v_text)} m/s makes the table's initial positions an equilibrium "
             "(see tab:param/initial_gap)"
-            if gap_eq_text == gap0 else "one speed",
-            f"{_dec(v_text)} m/s = {_dec(kmh(v_text))} km/h, {_dec(v_tab)} m/s = {_dec(kmh(v_tab))} km/h; initial gap "
-            f"p_0(0) - p_1(0) - L_1 = {_dec(gap0)} m; r + h_ref v = {_dec(gap_eq_text)} m at the text's speed, "
-            f"{_dec(gap_eq_table)} m at the table's"))
-    if e0 != 0:
-        errata.append(erratum(
+            if ev.gap_eq_text == gap0 else "one speed",
+            f"{_dec(v_text)} m/s = {_dec(_kmh(v_text))} km/h, {_dec(v_tab)} m/s = {_dec(_kmh(v_tab))} km/h; initial "
+            f"gap p_0(0) - p_1(0) - L_1 = {_dec(gap0)} m; r + h_ref v = {_dec(ev.gap_eq_text)} m at the text's "
+            f"speed, {_dec(ev.gap_eq_table)} m at the table's"))
+    if ev.e0 != 0:
+        out.append(erratum(
             "tab:param/initial_gap", "Table I, p_1(0) with v_0(0) = v_1(0)",
             f"p_0(0) = {_dec(v('p_0(0)'))} m, p_1(0) = {_dec(v('p_1(0)'))} m, L_1 = {_dec(L)} m, v = {_dec(v_tab)} m/s",
-            f"a constant-speed start needs gap = r + h_ref v: p_1(0) = {_dec(x0['p_prev'] - L - gap_eq_table)} m at "
-            f"{_dec(v_tab)} m/s (or v = {_dec(v_text)} m/s with the printed positions)",
-            f"gap(0) = {_dec(gap0)} m vs r + h_ref v = {_dec(gap_eq_table)} m: controller error e(0) = {_dec(e0)} m, "
-            f"du/dt(0) = k_p e(0) = {_dec(du0)} m/s^3 != 0 (the platoon starts off equilibrium)"))
+            f"a constant-speed start needs gap = r + h_ref v: p_1(0) = {_dec(ev.x0['p_prev'] - L - ev.gap_eq_table)} "
+            f"m at {_dec(v_tab)} m/s (or v = {_dec(v_text)} m/s with the printed positions)",
+            f"gap(0) = {_dec(gap0)} m vs r + h_ref v = {_dec(ev.gap_eq_table)} m: controller error e(0) = "
+            f"{_dec(ev.e0)} m, du/dt(0) = k_p e(0) = {_dec(ev.du0)} m/s^3 != 0 (the platoon starts off equilibrium)"))
     if not tc.rho_condition["holds"]:
-        errata.append(erratum(
+        out.append(erratum(
             "tab:param/rho", "Table I, M (= rho) with Delta_bar",
             f"M = {tab['M'].raw}, Delta_bar = {tab[_DELTA].raw}",
             "rho > |A21| e1_tilde + |A22 D| zeta1_bar + |E2| eta_bar + |F2| Delta_bar (prop:err_bounds, "
-            f"lem:attack_est, thm:attack_est): per channel (y order {list(nd.order)}) rho > {tc.rho_condition['rhs']}",
-            f"|F2| Delta_bar = {num(F2D)} alone exceeds every entry of M (max {_dec(max(tab['M'].values))}); margins "
-            f"{tc.rho_condition['margin']} at horizon {tc.horizon} s; with the printed M the healthy margins allow "
-            f"Delta_bar <= {admissible_txt} per channel"))
+            f"lem:attack_est, thm:attack_est): per channel (y order {order}) rho > {tc.rho_condition['rhs']}",
+            f"|F2| Delta_bar = {num(ev.F2D)} alone exceeds every entry of M (max {_dec(max(tab['M'].values))}); "
+            f"margins {tc.rho_condition['margin']} at horizon {tc.horizon} s; with the printed M the healthy margins "
+            f"allow Delta_bar <= {ev.admissible} per channel"))
+    return out
+
+
+def _reading_errata(ev: TableEvidence) -> list[dict]:
+    """Notation, units and missing values: the table is usable only with the readings stated here."""
+    tab, facts, v, out = ev.tab, ev.facts, ev.v, []
+    gap0, gap0_printed, sens = ev.gap0, ev.gap0_printed, ev.sens
     if facts["h_is_filter_dimension"] and facts["headway_is_h_ref"] and tab["h"].dims[0] == _S:
-        errata.append(erratum(
+        out.append(erratum(
             "tab:param/h_notation", "Table I, h", f"h = {tab['h'].raw}",
-            f"h_ref = {_dec(v('h'))} s (time headway of Sec. II-A); h is the filter dimension (h = {nd.h} in the "
-            "chosen design)",
+            f"h_ref = {_dec(v('h'))} s (time headway of Sec. II-A); h is the filter dimension (h = {ev.design['h']} "
+            "in the chosen design)",
             "Sec. II-C defines h as the dimension of y_{i,2}; the controller of Sec. II-A writes the headway h_ref"))
     if facts["r_tau_bounds_known"]:
-        errata.append(erratum(
+        out.append(erratum(
             "tab:param/r_tau", "Table I, r_tau", f"r_tau = {tab[_RTAU].raw} only",
-            f"the bounds on r_tau that ass:sys_uncertainty assumes known; we ship {list(ctx.params.r_tau_bounds)} "
+            f"the bounds on r_tau that ass:sys_uncertainty assumes known; we ship {list(ev.shipped['r_tau_bounds'])} "
             "(ours)",
             "ass:sys_uncertainty: r_tau unknown, upper and lower bounds known; the table gives the true value only"))
-    if "M" in unit_bad:
-        errata.append(erratum(
+    units = ev.units
+    if "M" in ev.unit_bad:
+        out.append(erratum(
             "tab:param/M_units", "Table I, M",
             f"M = {tab['M'].raw} (M is not defined in the text)",
             f"rho of eq. (SMO), units of y per second: {units['M']['required_dims']} (y~ order)",
             f"nu = -rho sgn(e_y) enters de2/dt (eq. (SMO_err_dyn)); printed units {units['M']['printed_dims']}"))
-    if "k_p" in unit_bad or "k_d" in unit_bad:
-        errata.append(erratum(
+    if "k_p" in ev.unit_bad or "k_d" in ev.unit_bad:
+        out.append(erratum(
             "tab:param/gain_units", "Table I, k_p and k_d vs the controller of Sec. II-A",
-            f"k_p = {tab['k_p'].raw}, k_d = {tab['k_d'].raw} with du/dt = -u/h_ref + k_p e + k_d de/dt + u_(i-1)/h_ref",
+            f"k_p = {tab['k_p'].raw}, k_d = {tab['k_d'].raw} with du/dt = -u/h_ref + k_p e + k_d de/dt + "
+            f"u_(i-1)/h_ref",
             f"in the printed controller k_p has units {units['k_p']['required_dims'][0]} and k_d "
             f"{units['k_d']['required_dims'][0]}; the printed units fit a PD term scaled by 1/h_ref",
             f"[du/dt] = m s^-3, [e] = m, [de/dt] = m s^-1 (controller text printed as assumed: "
             f"{facts['controller_pd_unscaled']}); we simulate the printed equation with the printed numbers"))
     if gap0_printed <= 0 and facts["printed_gap"] and sens["cacc2_printed"][0] < 0:
-        errata.append(erratum(
+        out.append(erratum(
             "eq:car_model/sign", "eq. (car_model), outputs y~(1), y~(2)",
             "y~(1) = p_i - p_(i-1) - L_i, y~(2) = v_i - v_(i-1)",
             "y~(1) = p_(i-1) - p_i - L_i (gap), y~(2) = v_(i-1) - v_i (its derivative)",
             f"with Table I's initial positions the printed y~(1)(0) = {_dec(gap0_printed)} m <= 0, the paper's own "
             f"crash condition (Sec. VI-B, y~_(i,(1)) <= 0); ours gives {_dec(gap0)} m; the controller's equilibrium "
-            f"needs y~(1) = r + h_ref v > 0, and eq. (attack_goal) ('maximal' Delta y~(1), Delta y~(2) signal car i-1 "
-            f"further away or moving away) needs dy~(1)/dp_(i-1) > 0, dy~(2)/dv_(i-1) > 0: printed "
+            f"needs y~(1) = r + h_ref v > 0, and eq. (attack_goal) ('maximal' Delta y~(1), Delta y~(2) signal car "
+            f"i-1 further away or moving away) needs dy~(1)/dp_(i-1) > 0, dy~(2)/dv_(i-1) > 0: printed "
             f"{_dec(sens['cacc2_printed'][0])}, {_dec(sens['cacc2_printed'][1])}, ours {_dec(sens['cacc2'][0])}, "
             f"{_dec(sens['cacc2'][1])}"))
-    # "fails": a printed value is wrong for the equation it enters or contradicts the text; notation,
-    # units and missing values alone make the table usable only with the readings we state
-    wrong_values = {"tab:param/A_nu", "tab:param/rho", "tab:param/speed"}
-    if any(e["id"] in wrong_values for e in errata):
-        verdict = "fails"
-    elif errata:
-        verdict = "holds-with-conditions"
-    else:
-        verdict = "holds"
-    departed = sorted(k for k, c in comparison.items() if c["status"] != "same")
+    return out
+
+
+def verdict(ev: TableEvidence) -> str:
+    """'fails': a printed value is wrong for the equation it enters or contradicts the text (WRONG_VALUES);
+    notation, units and missing values alone make the table usable only with the readings we state."""
+    ids = {e["id"] for e in errata(ev)}
+    if ids & set(WRONG_VALUES):
+        return "fails"
+    return "holds-with-conditions" if ids else "holds"
+
+
+def summary(ev: TableEvidence) -> str:
+    """The departures, each erratum in a phrase, and the count of our own values."""
+    departed = sorted(k for k, c in ev.comparison.items() if c["status"] != "same")
     phrases = {
-        "tab:param/A_nu": f"A_nu printed {_decs(a_nu)} must be < 0 for a stable EOI filter",
-        "tab:param/speed": f"speed {_dec(v_tab)} m/s in the table vs {_dec(v_text)} m/s in the text",
-        "tab:param/initial_gap": f"initial gap {_dec(gap0)} m vs r + h_ref v = {_dec(gap_eq_table)} m "
-                                 f"({_dec(gap_eq_text)} m at the text's speed)",
-        "tab:param/rho": f"|F2| Delta_bar = {num(F2D)} exceeds rho (M) on channels "
-                         f"{[int(k) for k in range(nd.p) if F2D[k] > rho_tab_y[k]]} (y order)",
+        "tab:param/A_nu": f"A_nu printed {_decs(ev.tab[_NU].values)} must be < 0 for a stable EOI filter",
+        "tab:param/speed": f"speed {_dec(ev.v_tab)} m/s in the table vs {_dec(ev.v_text)} m/s in the text",
+        "tab:param/initial_gap": f"initial gap {_dec(ev.gap0)} m vs r + h_ref v = {_dec(ev.gap_eq_table)} m "
+                                 f"({_dec(ev.gap_eq_text)} m at the text's speed)",
+        "tab:param/rho": f"|F2| Delta_bar = {num(ev.F2D)} exceeds rho (M) on channels "
+                         f"{[int(k) for k in range(ev.design['p']) if ev.F2D[k] > ev.rho_tab_y[k]]} (y order)",
         "tab:param/h_notation": "h (headway) clashes with h (filter dimension)",
         "tab:param/r_tau": "r_tau bounds missing",
         "tab:param/M_units": "M is rho; its units miss 1/s",
         "tab:param/gain_units": "k_p, k_d units do not fit the printed controller",
-        "eq:car_model/sign": f"the printed gap sign gives y~(1)(0) = {_dec(gap0_printed)} m",
+        "eq:car_model/sign": f"the printed gap sign gives y~(1)(0) = {_dec(ev.gap0_printed)} m",
     }
-    summary = (f"Parsed {len(tab)} entries of Table I from the paper's LaTeX. The shipped table1.toml differs from "
-               f"the printed values in {departed or 'none'}"
-               + (f" and without an erratum in {unexplained}" if unexplained else "") + ". "
-               + "; ".join(f"{phrases.get(e['id'], e['id'])} ({e['id']})" for e in errata)
-               + f". {len(ours)} shipped values are ours (not in the table).")
-    stmt = "Table I lists the parameters used in the simulations of Sec. VI."
-    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata
+    return (f"Parsed {len(ev.tab)} entries of Table I from the paper's LaTeX. The shipped table1.toml differs from "
+            f"the printed values in {departed or 'none'}"
+            + (f" and without an erratum in {ev.unexplained}" if ev.unexplained else "") + ". "
+            + "; ".join(f"{phrases.get(e['id'], e['id'])} ({e['id']})" for e in errata(ev))
+            + f". {len(ev.ours)} shipped values are ours (not in the table).")
+
+
+def check(ctx: Context):
+    """The claim record of `tab:param` and its errata (printed values parsed from ``ctx.tex``)."""
+    ev = derive(ctx)
+    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)

@@ -17,17 +17,33 @@ outputs is tested against every design (:func:`platoon_smo.proofs.conditions.inc
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import sympy as sp
 
 from platoon_smo.designer.assumptions import pair_poles
 
 from ..conditions import condition_text, inclusion_conditions, output_names
 from ..general_T import entry_base, entry_K
-from ._base import Context, claim, erratum, fmt, num
+from ._base import Context, Evidence, claim, erratum, fmt, num, precondition
 
-__all__ = ["LABEL", "check", "family_verdicts", "threshold_precondition", "REL_SPEED"]
+__all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "ObsDesignEvidence", "derive", "verdict", "check",
+           "family_verdicts", "threshold_precondition", "REL_SPEED", "FAMILIES"]
 
 LABEL = "thm:obsdesign"
+
+STATEMENT = ("The observer (SMO) and threshold (threshold) exist, i.e. ass:polesE holds, iff Delta y1 includes the "
+             "relative velocity measurement attack Delta y~(2) (y~(2) in y1).")
+
+#: where the toolkit applies the result: ass:polesE decided for every design in every family of T
+APPLIED_IN = (("designer/enumerate.py", "enumerate_designs"), ("proofs/general_T.py", "general_family"),
+              ("designer/numeric.py", "numeric_design"))
+
+#: the errata this claim can report
+ERRATA = ("thm:obsdesign/T",)
+
+#: the families of T the statement is decided in
+FAMILIES = ("selection", "min_norm", "general")
 
 #: 1-based index of the relative velocity measurement y~(2) in y~ (the paper's Delta y~_{i,(2)})
 REL_SPEED = 2
@@ -75,36 +91,62 @@ def threshold_precondition(ctx: Context) -> dict:
                           f"only for horizons < {num(t_ok, 6)} s (platoon_smo.proofs.bounds.max_valid_horizon)"))}
 
 
-def _verdict_of(results: dict[str, bool]) -> str:
-    if all(results.values()):
-        return "holds"
-    return "coordinate-dependent" if any(results.values()) else "fails"
+def _design_ref(d) -> dict | None:
+    return None if d is None else {"order": list(d.order), "h": d.h, "y1": list(d.ext.y1)}
 
 
-def check(ctx: Context):
+@dataclass(frozen=True, repr=False)
+class ObsDesignEvidence(Evidence):
+    """What `thm:obsdesign`'s verdict and text are computed from (all designs, three families of T)."""
+
+    n_designs: int
+    names: list  #: output names of y~
+    per_family: dict  #: family -> {"holds", "count_polesE", "condition", "if_direction_fails_on", ...}
+    conditions: dict  #: family -> inclusion_conditions (1-based subsets S of y~)
+    undecided: dict  #: family -> number of designs with ass:polesE undecided
+    chosen: dict  #: the chosen design under min_norm (poles of (A11, E1)) and its selection witness
+    reverified: list  #: general T_K witnesses re-verified exactly (one per y1 set without y~(2))
+    threshold: dict  #: threshold_precondition(ctx)
+
+    def holds_in(self, family: str) -> bool:
+        """Both directions hold in ``family`` and nothing is undecided there."""
+        return self.per_family[family]["holds"]
+
+    def condition(self, family: str) -> str:
+        """The condition found in ``family``, in words."""
+        return condition_text(self.conditions[family], self.names)
+
+    def to_json(self) -> dict:
+        return {"designs": self.n_designs, "per_family": self.per_family, "undecided": self.undecided,
+                "chosen_design": self.chosen, "general_witnesses_reverified": self.reverified,
+                "general_witnesses_reverified_all_hold": all(r["ass:polesE"] is True for r in self.reverified),
+                "threshold_given_polesE": {k: v for k, v in self.threshold.items() if k != "detail"},
+                "scope": "selection/min_norm exact over the positive parameters (generic); general exact at "
+                         "the parameter values of the params file"}
+
+
+def derive(ctx: Context) -> ObsDesignEvidence:
+    """ass:polesE per family for every design, the conditions found, the chosen design, the re-verified T_K."""
     space = ctx.space
     p = ctx.model.p
     names = output_names(ctx.model)
-    fams = ("selection", "min_norm", "general")
     table = {(d.order, d.h): family_verdicts(ctx, d) for d in space.designs}
-    conds = {f: inclusion_conditions(space.designs, lambda d, f=f: table[(d.order, d.h)][f] is True, p) for f in fams}
-    undecided = {f: sum(1 for d in space.designs if table[(d.order, d.h)][f] is None) for f in fams}
+    conds = {f: inclusion_conditions(space.designs, lambda d, f=f: table[(d.order, d.h)][f] is True, p)
+             for f in FAMILIES}
+    undecided = {f: sum(1 for d in space.designs if table[(d.order, d.h)][f] is None) for f in FAMILIES}
     stated = lambda d: REL_SPEED in d.ext.y1  # noqa: E731 - the theorem's condition
-    per = {}
-    for f in fams:
+    per, only_if_general = {}, []
+    for f in FAMILIES:
         if_fail = [d for d in space.designs if stated(d) and table[(d.order, d.h)][f] is not True]
         only_if_fail = [d for d in space.designs if not stated(d) and table[(d.order, d.h)][f] is True]
         per[f] = {"holds": not if_fail and not only_if_fail and undecided[f] == 0,
                   "count_polesE": sum(1 for d in space.designs if table[(d.order, d.h)][f] is True),
                   "condition": [[names[j - 1] for j in S] for S in conds[f]],
                   "if_direction_fails_on": len(if_fail), "only_if_direction_fails_on": len(only_if_fail),
-                  "first_if_counterexample": (None if not if_fail else
-                                              {"order": list(if_fail[0].order), "h": if_fail[0].h,
-                                               "y1": list(if_fail[0].ext.y1)}),
-                  "first_only_if_counterexample": (None if not only_if_fail else
-                                                   {"order": list(only_if_fail[0].order), "h": only_if_fail[0].h,
-                                                    "y1": list(only_if_fail[0].ext.y1)})}
-        per[f]["_only_if"] = only_if_fail
+                  "first_if_counterexample": _design_ref(if_fail[0] if if_fail else None),
+                  "first_only_if_counterexample": _design_ref(only_if_fail[0] if only_if_fail else None)}
+        if f == "general":
+            only_if_general = only_if_fail
     # the chosen design under min_norm: poles of (A11, E1) (exact, generic) and at the parameter values
     c = ctx.chosen
     mn = c.members["min_norm"][0]
@@ -112,72 +154,89 @@ def check(ctx: Context):
     t_mn = min_norm(c.ext)
     pe_vals = pair_poles(sp.Matrix(t_mn.A11).xreplace(ctx.vals), sp.Matrix(t_mn.E1).xreplace(ctx.vals))
     sel_ok = [m for m in c.members["selection"] if m.polesE.verdict is True]
-    chosen_ev = {"order": list(c.order), "h": c.h, "y1": list(c.ext.y1),
-                 "min_norm_polesE": mn.polesE.verdict, "min_norm_poles": [str(x) for x in mn.polesE.poles],
-                 "min_norm_poles_at_params": [str(x) for x in pe_vals.poles],
-                 "min_norm_has_pole_at_0": any(sp.simplify(x) == 0 for x in mn.polesE.poles),
-                 "min_norm_A11": fmt(sp.Matrix(t_mn.A11)), "min_norm_E1": fmt(sp.Matrix(t_mn.E1)),
-                 "selection_members_with_polesE": len(sel_ok),
-                 "selection_witness": None if not sel_ok else {"S": list(sel_ok[0].witness),
-                                                               "poles": [str(x) for x in sel_ok[0].polesE.poles]}}
+    chosen = {"order": list(c.order), "h": c.h, "y1": list(c.ext.y1),
+              "min_norm_polesE": mn.polesE.verdict, "min_norm_poles": [str(x) for x in mn.polesE.poles],
+              "min_norm_poles_at_params": [str(x) for x in pe_vals.poles],
+              "min_norm_has_pole_at_0": any(sp.simplify(x) == 0 for x in mn.polesE.poles),
+              "min_norm_A11": fmt(sp.Matrix(t_mn.A11)), "min_norm_E1": fmt(sp.Matrix(t_mn.E1)),
+              "selection_members_with_polesE": len(sel_ok),
+              "selection_witness": None if not sel_ok else {"S": list(sel_ok[0].witness),
+                                                            "poles": [str(x) for x in sel_ok[0].polesE.poles]}}
     # re-verify the general witnesses on one design per y1 set that lacks y~(2) (the only-if counterexamples)
     seen, reverified = set(), []
-    for d in per["general"]["_only_if"]:
+    for d in only_if_general:
         key = tuple(sorted(d.ext.y1))
         if key not in seen:
             seen.add(key)
             reverified.append(_reverify_general(ctx, d))
-    for f in fams:
-        per[f].pop("_only_if")
-    results = {f: per[f]["holds"] for f in fams}
-    thr = threshold_precondition(ctx)
-    verdict = _verdict_of(results)
-    evidence = {"designs": len(space.designs), "per_family": per, "undecided": undecided,
-                "chosen_design": chosen_ev, "general_witnesses_reverified": reverified,
-                "general_witnesses_reverified_all_hold": all(r["ass:polesE"] is True for r in reverified),
-                "threshold_given_polesE": {k: v for k, v in thr.items() if k != "detail"},
-                "scope": "selection/min_norm exact over the positive parameters (generic); general exact at "
-                         "the parameter values of the params file"}
-    pre = [{"name": "ass:bound", "holds": True, "detail": "independent of the design (the proof sets it aside)"},
-           {"name": "the threshold exists on the horizon once ass:polesE holds (thm:threshold needs the healthy "
-                    "bounds of prop:err_bounds)", "holds": thr["holds"], "detail": thr["detail"]}]
+    return ObsDesignEvidence(len(space.designs), names, per, conds, undecided, chosen, reverified,
+                             threshold_precondition(ctx))
 
-    def _c(f):
-        return condition_text(conds[f], names)
-    def _fam_txt(f):
-        r = per[f]
-        if r["holds"]:
-            return "the theorem holds"
-        parts = []
-        if r["if_direction_fails_on"]:
-            cx = r["first_if_counterexample"]
-            parts.append(f"'if' fails on {r['if_direction_fails_on']} designs (e.g. {cx['order']}, h = {cx['h']})")
-        if r["only_if_direction_fails_on"]:
-            cx = r["first_only_if_counterexample"]
-            parts.append(f"'only if' fails on {r['only_if_direction_fails_on']} designs (e.g. y1 = "
-                         f"{[names[j - 1] for j in cx['y1']]}, h = {cx['h']})")
-        return "; ".join(parts) or f"undecided on {undecided[f]} designs"
-    holding = [f for f in fams if per[f]["holds"]]
-    summary = (f"Decided per family of T over {len(space.designs)} designs. Selection T: ass:polesE holds iff "
-               f"{_c('selection')} ({per['selection']['count_polesE']} designs): {_fam_txt('selection')}. "
-               f"min_norm T: iff {_c('min_norm')} ({per['min_norm']['count_polesE']} designs): "
-               f"{_fam_txt('min_norm')}; the chosen design {list(c.order)}, h = {c.h} has min_norm poles of "
-               f"(A11, E1) {chosen_ev['min_norm_poles']} (pole at 0: {chosen_ev['min_norm_has_pole_at_0']}). "
-               f"Some T (general): ass:polesE holds on {per['general']['count_polesE']} designs: "
-               f"{_fam_txt('general')}. The statement holds for the families {holding or 'none'} only"
-               + ("." if thr["holds"] else
-                  f", and its 'if' direction only as 'the observer exists': the threshold also needs the healthy "
-                  f"bounds of prop:err_bounds, which on the chosen design hold only for horizons < "
-                  f"{thr['valid_for_horizons_below_s']} s (not t_end = {thr['horizon_s']} s)."))
-    stmt = ("The observer (SMO) and threshold (threshold) exist, i.e. ass:polesE holds, iff Delta y1 includes the "
-            "relative velocity measurement attack Delta y~(2) (y~(2) in y1).")
-    errata = [erratum(
+
+def verdict(ev: ObsDesignEvidence) -> str:
+    """'holds' in every family, 'coordinate-dependent' in some, 'fails' in none."""
+    results = [ev.holds_in(f) for f in FAMILIES]
+    if all(results):
+        return "holds"
+    return "coordinate-dependent" if any(results) else "fails"
+
+
+def preconditions(ev: ObsDesignEvidence) -> list[dict]:
+    """ass:bound (set aside by the proof) and the threshold's own precondition."""
+    return [precondition("ass_bound", "ass:bound", True, "independent of the design (the proof sets it aside)"),
+            precondition("threshold_exists", "the threshold exists on the horizon once ass:polesE holds "
+                         "(thm:threshold needs the healthy bounds of prop:err_bounds)", ev.threshold["holds"],
+                         ev.threshold["detail"])]
+
+
+def _family_text(ev: ObsDesignEvidence, f: str) -> str:
+    r = ev.per_family[f]
+    if r["holds"]:
+        return "the theorem holds"
+    parts = []
+    if r["if_direction_fails_on"]:
+        cx = r["first_if_counterexample"]
+        parts.append(f"'if' fails on {r['if_direction_fails_on']} designs (e.g. {cx['order']}, h = {cx['h']})")
+    if r["only_if_direction_fails_on"]:
+        cx = r["first_only_if_counterexample"]
+        parts.append(f"'only if' fails on {r['only_if_direction_fails_on']} designs (e.g. y1 = "
+                     f"{[ev.names[j - 1] for j in cx['y1']]}, h = {cx['h']})")
+    return "; ".join(parts) or f"undecided on {ev.undecided[f]} designs"
+
+
+def summary(ev: ObsDesignEvidence) -> str:
+    """The verdict per family, the chosen design's min_norm poles and the threshold's horizon."""
+    per, c, thr = ev.per_family, ev.chosen, ev.threshold
+    holding = [f for f in FAMILIES if per[f]["holds"]]
+    return (f"Decided per family of T over {ev.n_designs} designs. Selection T: ass:polesE holds iff "
+            f"{ev.condition('selection')} ({per['selection']['count_polesE']} designs): "
+            f"{_family_text(ev, 'selection')}. min_norm T: iff {ev.condition('min_norm')} "
+            f"({per['min_norm']['count_polesE']} designs): {_family_text(ev, 'min_norm')}; the chosen design "
+            f"{c['order']}, h = {c['h']} has min_norm poles of (A11, E1) {c['min_norm_poles']} (pole at 0: "
+            f"{c['min_norm_has_pole_at_0']}). Some T (general): ass:polesE holds on {per['general']['count_polesE']} "
+            f"designs: {_family_text(ev, 'general')}. The statement holds for the families {holding or 'none'} only"
+            + ("." if thr["holds"] else
+               f", and its 'if' direction only as 'the observer exists': the threshold also needs the healthy "
+               f"bounds of prop:err_bounds, which on the chosen design hold only for horizons < "
+               f"{thr['valid_for_horizons_below_s']} s (not t_end = {thr['horizon_s']} s)."))
+
+
+def errata(ev: ObsDesignEvidence) -> list[dict]:
+    """Erratum ``thm:obsdesign/T``: the statement depends on T."""
+    c = ev.chosen
+    return [erratum(
         "thm:obsdesign/T", "thm:obsdesign (Theorem 3) and its proof",
         "the observer and threshold exist iff Delta y1 includes Delta y~(2) (T not specified)",
         f"with x1 chosen among the extended state's coordinates (selection T): ass:polesE holds for some such T "
-        f"iff {_c('selection')}; with T^-1 = [null(C_e), C_e^+]: iff {_c('min_norm')}; for some admissible T: "
-        f"{_c('general')} ({per['general']['count_polesE']} of {len(space.designs)} designs)",
-        f"chosen design {list(c.order)}, h = {c.h}: min_norm poles of (A11, E1) {chosen_ev['min_norm_poles']}; "
+        f"iff {ev.condition('selection')}; with T^-1 = [null(C_e), C_e^+]: iff {ev.condition('min_norm')}; for "
+        f"some admissible T: {ev.condition('general')} ({ev.per_family['general']['count_polesE']} of "
+        f"{ev.n_designs} designs)",
+        f"chosen design {c['order']}, h = {c['h']}: min_norm poles of (A11, E1) {c['min_norm_poles']}; "
         f"general T_K witnesses re-verified exactly (y1 without y~(2), all poles in C^-): "
-        f"{[(r['y1'], r['ass:polesE']) for r in reverified]}")]
-    return claim(ctx, LABEL, verdict, stmt, summary, evidence, pre), errata
+        f"{[(r['y1'], r['ass:polesE']) for r in ev.reverified]}")]
+
+
+def check(ctx: Context):
+    """The claim record of `thm:obsdesign` and its errata."""
+    ev = derive(ctx)
+    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)

@@ -240,8 +240,8 @@ def test_chosen_A11_singular_numeric_and_exact(ctx):
 def test_err_bounds_verdict_and_preconditions(results):
     c, errata = results["prop:err_bounds"]
     assert c["verdict"] == "fails"
-    pre = {p["name"]: p["holds"] for p in c["preconditions"]}
-    assert pre["A11 invertible (the printed bound inverts it)"] is False
+    pre = {p["key"]: p["holds"] for p in c["preconditions"]}
+    assert pre["A11_invertible"] is False
     assert c["evidence"]["A11_det"] == "0"
     assert {"prop:err_bounds/e1_bound", "prop:err_bounds/e2dot_lower", "prop:err_bounds/e2dot_upper"} <= \
         {e["id"] for e in errata}
@@ -257,9 +257,9 @@ def test_non_metzler_counterexample_by_solve_ivp():
     assert e_at_1[0] > 0 > printed_upper[0]  # the printed "upper bound" lies below the trajectory
     cx = prop_err_bounds.counterexample_non_metzler()
     tt = sp.Symbol("t")
-    assert abs(float(sp.sympify(cx["e1(t)"]).subs(tt, 1)) - e_at_1[0]) < 1e-8
-    assert abs(float(sp.sympify(cx["printed_upper(t)"]).subs(tt, 1)) - printed_upper[0]) < 1e-8
-    assert cx["violated_at_t=1"] is True
+    assert abs(float(sp.sympify(cx["e1_t"]).subs(tt, 1)) - e_at_1[0]) < 1e-8
+    assert abs(float(sp.sympify(cx["printed_upper_t"]).subs(tt, 1)) - printed_upper[0]) < 1e-8
+    assert cx["violated_at_t1"] is True
 
 
 def test_e2dot_counterexample_recomputed(ctx):
@@ -284,7 +284,7 @@ def test_e2dot_counterexample_recomputed(ctx):
         noise = (abs(A22ms[0, 0]) + abs(nd.A22s[0, 0])) * zb + float(np.abs(nd.E2[0]) @ nd.eta_bar)
         lower = float(np.abs(nd.A21[0]) @ e1) - noise + rho  # printed, with the signed e1 bound e1(0)
         upper = float(np.abs(nd.A21[0]) @ e1) + noise + rho
-        got = cx["e1_aprev=%+d" % (2 * sign)]
+        got = cx["e1_aprev_plus_2" if sign > 0 else "e1_aprev_minus_2"]
         assert np.isclose(got["printed_lower"], lower) and np.isclose(got["printed_upper"], upper)
         assert np.isclose(got["realisable_min"], min(real)) and np.isclose(got["realisable_max"], max(real))
         if sign > 0:
@@ -307,17 +307,15 @@ def test_e1_grows_without_limit_on_a_healthy_trajectory(ctx, results):
     g = ev["e1_bound_growth"]
     assert g["slope_per_s_20_40"][i] >= slope - 1e-9 and g["e1_tilde_40s"][i] >= e[40.0][i] - 1e-9
     assert ev["printed_statement_violations"] == {
-        "A11 singular (the printed bound inverts A11)": True,
-        "e1 bound grows without limit (zero eigenvalue of A11 driven by noise)": True,
-        "printed e1 bound violated for a non-Metzler A11": True,
-        "printed lower |de2/dt| bound violated": True, "printed upper |de2/dt| bound violated": True}
+        "A11_singular": True, "e1_bound_unbounded": True, "e1_bound_non_metzler": True,
+        "e2dot_lower_violated": True, "e2dot_upper_violated": True}
 
 
 def _no_counterexamples(monkeypatch):
-    monkeypatch.setattr(prop_err_bounds, "counterexample_non_metzler", lambda: {"violated_at_t=1": False})
+    monkeypatch.setattr(prop_err_bounds, "counterexample_non_metzler", lambda: {"violated_at_t1": False})
     monkeypatch.setattr(prop_err_bounds, "counterexample_e2dot", lambda _c: {
         k: {"printed_lower": 0.0, "printed_upper": 0.0, "realisable_min": 0.0, "realisable_max": 0.0,
-            "lower_violated": False, "upper_violated": False} for k in ("e1_aprev=+2", "e1_aprev=-2")})
+            "lower_violated": False, "upper_violated": False} for k in ("e1_aprev_plus_2", "e1_aprev_minus_2")})
 
 
 def _with_A11(ctx, lam):
@@ -340,8 +338,7 @@ def test_err_bounds_verdict_follows_its_facts(ctx, monkeypatch):
 def test_err_bounds_growth_test_on_a_slowly_converging_hurwitz_A11(ctx, monkeypatch):
     _no_counterexamples(monkeypatch)
     c, _ = prop_err_bounds.check(_with_A11(ctx, 1.0))
-    assert c["evidence"]["printed_statement_violations"][
-        "e1 bound grows without limit (zero eigenvalue of A11 driven by noise)"] is False
+    assert c["evidence"]["printed_statement_violations"]["e1_bound_unbounded"] is False
 
 
 # --------------------------------------------------------------------------- thm:threshold
@@ -350,7 +347,7 @@ def test_threshold_verdict_and_evidence(ctx, results):
     assert c["verdict"] == "holds-with-conditions"
     ev = c["evidence"]
     assert ev["printed_equals_minus_then_plus"] is True and ev["printed_equals_plus_then_minus"] is False
-    assert ev["difference_is_2rho(1-e^{at+})(1-e^{at-})"] is True
+    assert ev["difference_is_conservative"] is True
     tc = ctx.tc
     anu, r = float(tc.A_nu[0]), float(tc.rho[0])
     tb, tbm = float(tc.t_bar[0]), float(tc.t_bar_max[0])
@@ -361,11 +358,11 @@ def test_threshold_verdict_and_evidence(ctx, results):
     got = ev["rel_speed_channel_from_nu_fil_0"]
     assert np.isclose(got["printed_threshold_after_t_bar"], printed8)
     assert np.isclose(got["reachable_after_longest_positive_period"], reach) and reach > printed8
-    pre = {p["name"].split(" (")[0]: p["holds"] for p in c["preconditions"]}
-    assert pre["A_nu < 0"] is bool(np.all(np.asarray(tc.A_nu) < 0)) is True
+    pre = {p["key"]: p["holds"] for p in c["preconditions"]}
+    assert pre["A_nu_negative"] is bool(np.all(np.asarray(tc.A_nu) < 0)) is True
     # the sliding precondition is the sign of e2dot_under at the default horizon (False: the z_gap channel's
     # e1 bound grows with t), and holds on half the valid horizon
-    slide = next(p["holds"] for p in c["preconditions"] if p["name"].startswith("e2dot_under > 0"))
+    slide = pre["sliding_guaranteed"]
     assert slide is bool(np.all(tc.e2dot_under > 0))
     short = threshold_constants(ctx.nd, horizon=max_valid_horizon(ctx.nd) / 2)
     assert np.all(short.e2dot_under > 0)
@@ -419,7 +416,7 @@ def test_threshold_verdict_follows_its_facts(ctx, monkeypatch):
     swapped = dict(real, minus_then_plus=real["plus_then_minus"], plus_then_minus=real["minus_then_plus"])
     monkeypatch.setattr(thm_threshold, "threshold_recursion", lambda: swapped)
     c, _ = thm_threshold.check(ctx)
-    assert c["evidence"]["difference_is_2rho(1-e^{at+})(1-e^{at-})"] is False
+    assert c["evidence"]["difference_is_conservative"] is False
     assert c["verdict"] == "fails"
 
 

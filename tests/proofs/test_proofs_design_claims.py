@@ -176,13 +176,13 @@ def test_equivalent_verdict_and_directions(results):
     ev = c["evidence"]
     assert ev["only_if_direction"] == {"selection": True, "min_norm": True, "general": True}
     assert ev["if_direction"] == {"selection": False, "min_norm": False, "general": False}
-    assert ev["rank_F_e_equals_1+h_for_all"] is True
+    assert ev["rank_F_e_equals_1_plus_h"] is True
     g = ev["general_family"]
     assert g["undecided"] == []
-    assert g["iff_r_P_ge_1+h_verified_on_all_designs"] is True
-    assert g["iff_r_bar_ge_1+h_verified_on_all_designs"] is False
+    assert g["iff_r_P_ge_1_plus_h_on_all"] is True
+    assert g["iff_r_bar_ge_1_plus_h_on_all"] is False
     assert g["rank_true"] == 80 and g["rank_false_by_r_bar"] == 34 and g["rank_false_by_r_P_only"] == 6
-    assert {tuple(x["y1"]) for x in g["r_bar_ge_1+h_but_r_P_below"]} == {(3,)}
+    assert {tuple(x["y1"]) for x in g["r_bar_ge_1_plus_h_but_r_P_below"]} == {(3,)}
     assert [e["id"] for e in errata] == ["lem:equivalent/if", "ass:rank/basis"]
     assert c["number"] == "Lemma 3"
 
@@ -347,8 +347,8 @@ def test_obsdesign_general_polesE_count_rederived_numerically(results, ctx, para
 
 def test_obsdesign_threshold_precondition_is_computed(results, ctx):
     # prop:err_bounds: the healthy bounds hold on 7 s, not on 7.5 s nor on t_end (platoon_smo.proofs.bounds directly)
-    pre = {p["name"]: p for p in results["thm:obsdesign"][0]["preconditions"]}
-    thr = next(p for n, p in pre.items() if n.startswith("the threshold exists"))
+    pre = {p["key"]: p for p in results["thm:obsdesign"][0]["preconditions"]}
+    thr = pre["threshold_exists"]
     assert threshold_constants(ctx.nd, 7.0).valid and not threshold_constants(ctx.nd, 7.5).valid
     assert thr["holds"] is threshold_constants(ctx.nd).valid is False
     ev = results["thm:obsdesign"][0]["evidence"]["threshold_given_polesE"]

@@ -103,7 +103,7 @@ def test_attack_est_sign_chain_rederived_numerically(ctx):
 def test_attack_est_simulation_corroborates(est):
     sim = est[0]["evidence"]["simulation"]
     assert sim["max_abs_err_corrected"] <= thm_attack_est.SIM_ATOL
-    assert sim["max_abs(printed + Delta)"] <= thm_attack_est.SIM_ATOL
+    assert sim["max_abs_printed_plus_Delta"] <= thm_attack_est.SIM_ATOL
     assert sim["max_abs_err_printed"] > 100 * thm_attack_est.SIM_ATOL
 
 
@@ -166,8 +166,8 @@ def test_attack_est_initial_error_bias(ctx, est):
 
 
 def test_attack_est_rho_precondition_matches_bounds(est, ctx):
-    pre = {p["name"].split(" (")[0]: p for p in est[0]["preconditions"]}
-    assert pre["rho as in prop:err_bounds"]["holds"] is ctx.tc.rho_condition["holds"] is False
+    pre = {p["key"]: p for p in est[0]["preconditions"]}
+    assert pre["rho_condition"]["holds"] is ctx.tc.rho_condition["holds"] is False
 
 
 # --------------------------------------------------------------------------- table parser

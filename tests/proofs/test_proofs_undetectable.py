@@ -120,22 +120,22 @@ def test_theorem_items(theorem):
     c, errata = theorem
     ev = c["evidence"]
     assert c["verdict"] == "fails" and c["number"] == "Theorem 4"
-    assert ev["dDelta_(2)/dt sign flipped (printed -Delta_y1, derived +Delta_y1)"]
-    assert ev["other items agree in the printed signs"]
-    assert ev["1 => 3 (class unique: kernel empty, no compatibility condition)"] and ev["rank_G"] == 4
-    assert ev["proof_second_derivative_line_agrees (our signs)"]
-    assert ev["designs whose stealthy class (true plant, in Delta_u, Delta y~ coordinates) is this one"] == "7 of 7"
+    assert ev["delta2_sign_flipped"]
+    assert ev["other_items_agree"]
+    assert ev["class_unique"] and ev["rank_G"] == 4
+    assert ev["proof_second_derivative_agrees"]
+    assert ev["designs_with_this_class"] == "7 of 7"
     ids = {e["id"] for e in errata}
     assert {"thm:undetectable/delta2_sign", "thm:undetectable/tau", "thm:undetectable/initial_conditions",
             "ssec:extended_sys/calH", "thm:undetectable/eoi_equivalence", "thm:undetectable/proof_rows"} <= ids
 
 
 def test_chosen_design_substitution(theorem, ctx):
-    sub = theorem[0]["evidence"]["substitution (W(s) = 1/(s^2 (2 s + 1)), filtered ramp)"]
-    assert all(sub["true generator, true plant"].values())
-    assert all(sub["nominal generator, nominal plant (eta fixed)"].values())
-    assert not sub["nominal generator, true plant"]["invariant"]
-    assert not sub["printed statement 3, printed signs, nominal plant"]["invariant"]
+    sub = theorem[0]["evidence"]["substitution"]
+    assert all(sub["true_in_true"].values())
+    assert all(sub["nominal_in_nominal"].values())
+    assert not sub["nominal_in_true"]["invariant"]
+    assert not sub["printed_in_nominal"]["invariant"]
 
 
 def test_substitution_on_a_second_design(ctx):
@@ -171,22 +171,22 @@ def test_printed_statement_residual_on_z_gap():
 
 
 def test_step_violates_missing_initial_conditions(theorem):
-    ic = theorem[0]["evidence"]["initial conditions: Delta_y1 = 1 (step), Delta_(1) = 0, Delta_(2) = t"]
-    assert not ic["invariant"] and ic["residual(t)"][0] == "1"
+    ic = theorem[0]["evidence"]["step_without_initial_conditions"]
+    assert not ic["invariant"] and ic["residual_t"][0] == "1"
 
 
 def test_explicit_proof_rows_signs():
     rows = U.explicit_proof_rows()["rows"]
-    assert rows["dDelta_(2)/dt"]["agree"]
-    assert not rows["dDelta_(3)/dt"]["agree"] and not rows["dDelta_(4)/dt"]["agree"]
-    assert not rows["Delta_y1''"]["agree"]
-    assert all(v["agree_at_dx1_5=0"] for v in rows.values())
+    assert rows["dDelta_2"]["agree"]
+    assert not rows["dDelta_3"]["agree"] and not rows["dDelta_4"]["agree"]
+    assert not rows["ddDelta_y1"]["agree"]
+    assert all(v["agree_at_dx15_zero"] for v in rows.values())
 
 
 def test_reaching_counterexample_to_statement_2(ctx):
     r = U.reaching_counterexample(ctx)
-    assert r["found"] and r["de(T1) = 0 exactly"] and r["de solves the difference ODE"]
-    assert r["signs of e_y equal in both worlds"] and r["no channel slides before T1"]
+    assert r["found"] and r["de_T1_zero"] and r["de_solves_ode"]
+    assert r["signs_equal"] and r["no_early_sliding"]
     assert r["max_abs_Delta_y1_sampled"] > 0
 
 
