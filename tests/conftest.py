@@ -34,3 +34,11 @@ def ctx(params, space):
     from platoon_smo.proofs.numbering import paper_text
 
     return Context(params, model_for(params), paper_text(), design_space=space)
+
+
+@pytest.fixture(scope="session")
+def doc(ctx):
+    """claims.json of Table 1 (platoon_smo.proofs.verify.verify_document), computed once per session."""
+    from platoon_smo.proofs.verify import verify_document
+
+    return verify_document(ctx, progress=False)

@@ -1,8 +1,17 @@
 """One module per formal claim of the paper, in the order the paper states them.
 
-Each module exposes ``LABEL`` (the LaTeX label) and ``check(ctx) -> (claim, errata)``, where
-``claim`` is built by :func:`platoon_smo.proofs.claims._base.claim` and ``errata`` is a list built by
-:func:`platoon_smo.proofs.claims._base.erratum`.  :func:`check_all` runs them all.
+A claim module is named by its label (``lem_equivalent`` for ``lem:equivalent``) and exposes
+
+* ``LABEL`` (the LaTeX label) and ``check(ctx) -> (claim, errata)``, where ``claim`` is built by
+  :func:`platoon_smo.proofs.claims._base.claim` and ``errata`` is a list built by
+  :func:`platoon_smo.proofs.claims._base.erratum`;
+* ``ERRATA``: the ids of the errata it can report (:func:`check_all` refuses any other);
+* ``APPLIED_IN``: (file, name) pairs of the code that applies the result (the README's claims map,
+  :mod:`platoon_smo.proofs.claims_map`).
+
+``check`` derives a typed evidence object first (``derive(ctx)``, a subclass of
+:class:`platoon_smo.proofs.evidence.Evidence`), then the verdict and the text from it.
+:func:`check_all` runs them all.  Adding a claim is a new module and one line in :data:`MODULES`.
 """
 
 from __future__ import annotations
@@ -13,7 +22,7 @@ from platoon_smo.common.progress import Progress
 
 from ._base import VERDICTS, Context
 
-__all__ = ["MODULES", "check_all", "Context", "VERDICTS"]
+__all__ = ["MODULES", "modules", "check_all", "Context", "VERDICTS"]
 
 #: claim modules, in the order of the paper; each module's name is its LABEL with ':' -> '_'
 #: (adding a claim is one line here)
@@ -31,21 +40,30 @@ MODULES: tuple[str, ...] = (
 )
 
 
+def modules() -> list:
+    """The claim modules of :data:`MODULES`, imported, in the order of the paper."""
+    return [importlib.import_module(f"{__name__}.{name}") for name in MODULES]
+
+
 def check_all(ctx: Context, progress: bool | None = None) -> tuple[list[dict], list[dict]]:
     """Run every claim module; returns (claims, errata), errata sorted by id.
 
     Raises
     ------
     ValueError
-        If two modules report the same erratum id with different content, or a verdict is unknown.
+        If two modules report the same erratum id with different content, a verdict is unknown, or a
+        module reports an erratum it does not declare in its ``ERRATA``.
     """
     claims, errata = [], {}
     with Progress(len(MODULES), "verify", enabled=progress) as bar:
-        for name in MODULES:
-            mod = importlib.import_module(f"{__name__}.{name}")
+        for mod in modules():
+            name = mod.__name__.rsplit(".", 1)[1]
             c, errs = mod.check(ctx)
             if c["verdict"] not in VERDICTS:
                 raise ValueError(f"{name}: verdict {c['verdict']!r} not in {VERDICTS}")
+            undeclared = sorted({e["id"] for e in errs} - set(getattr(mod, "ERRATA", ())))
+            if undeclared:
+                raise ValueError(f"{name} reports errata {undeclared} that its ERRATA does not declare")
             claims.append(c)
             for e in errs:
                 old = errata.get(e["id"])

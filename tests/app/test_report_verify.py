@@ -10,18 +10,13 @@ from platoon_smo.compare import compare_dirs
 from platoon_smo.designer.params import default_params_path
 from platoon_smo.proofs.claims import MODULES, VERDICTS
 from platoon_smo.proofs.numbering import numbering
-from platoon_smo.proofs.verify import claims_markdown, verify_document
+from platoon_smo.proofs.verify import claims_markdown
 
 REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
 #: every claim the proofs issue names, by label
 LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent", "thm:attack_est",
           "thm:obsdesign", "lem:undetectable", "thm:undetectable", "sec:design", "tab:param"}
-
-
-@pytest.fixture(scope="module")
-def doc(ctx):
-    return verify_document(ctx, progress=False)
 
 
 def test_numbering_counts_each_environment_separately():
