@@ -22,7 +22,8 @@ and eta~ = (r_tau - 1)(u_{i-1} - a_{i-1}) with the true u_{i-1} (zeta_2 = 0: noi
 Every signal is linear in the state X = [x~ (6); u_i; 1; e1 (n-p); nu_fil (p); g] of one LTI system
 whose input w (held constant between samples) parametrises the attack of one class through the
 attack generator g (:class:`Generator`).  :func:`discretise` gives the exact zero-order-hold
-discretisation (scipy ``expm`` of the augmented matrix), so the programs are exact at the samples.
+discretisation (scipy ``expm`` of the augmented matrix, platoon_smo.simulation.plant.zoh), so the programs are
+exact at the samples.
 """
 
 from __future__ import annotations
@@ -30,10 +31,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
-
 from platoon_smo.common.errors import ModelError, ParameterError
 from platoon_smo.designer.numeric import NumericDesign
+from platoon_smo.simulation.plant import zoh
 
 __all__ = ["CLASSES", "Generator", "AttackModel", "Discrete", "generator", "build_model", "discretise",
            "ATTACK_NAMES"]
@@ -305,16 +305,6 @@ class Discrete:
         for k in range(W.shape[0]):
             X[k + 1] = self.Ad @ X[k] + self.Bd @ W[k]
         return X
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]."""
-    nx, nw = B.shape
-    M = np.zeros((nx + nw, nx + nw))
-    M[:nx, :nx] = A
-    M[:nx, nx:] = B
-    E = expm(M * dt)
-    return E[:nx, :nx], E[:nx, nx:]
 
 
 def discretise(model: AttackModel, dt: float) -> Discrete:

@@ -11,7 +11,9 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 
-from .model import Discrete, zoh
+from platoon_smo.simulation.plant import zoh
+
+from .model import Discrete
 
 __all__ = ["attack_on_grid", "program_attack"]
 

@@ -90,6 +90,22 @@ def _solve_positive(expr: sp.Expr) -> dict | None:
     return None
 
 
+def _degenerate_values(factors) -> list[tuple[dict, str]]:
+    """(substitution, its text) for every pivot factor that can vanish at positive parameter values.
+
+    The substitution is one point of that factor's zero set (:func:`_solve_positive`); a verdict computed
+    generically may change there (the degenerate set of the check).
+    """
+    out = []
+    for fac in factors:
+        if not _can_vanish(fac):
+            continue
+        sub = _solve_positive(fac)
+        if sub is not None:
+            out.append((sub, " , ".join(f"{k} = {v}" for k, v in sub.items())))
+    return out
+
+
 def controllable_subspace(A: sp.Matrix, B: sp.Matrix) -> tuple[sp.Matrix, list[sp.Expr]]:
     """A basis of the controllable subspace of (A, B) and the pivot factors of its Krylov matrix."""
     n = A.rows
@@ -253,16 +269,10 @@ def _poles_core(A: sp.Matrix, B: sp.Matrix):
 def _pair_poles_cached(A: sp.ImmutableMatrix, B: sp.ImmutableMatrix) -> PairPoles:
     verdict, poles, dim, conditions, factors = _poles_core(A, B)
     degenerate = []
-    for fac in factors:
-        if not _can_vanish(fac):
-            continue
-        sub = _solve_positive(fac)
-        if sub is None:
-            continue
+    for sub, where in _degenerate_values(factors):
         v2, poles2, dim2, _, _ = _poles_core(A.subs(sub), B.subs(sub))
         if dim2 != dim or v2 != verdict:
-            degenerate.append({"where": " , ".join(f"{k} = {v}" for k, v in sub.items()),
-                               "holds": v2, "dim": dim2, "poles": [str(p) for p in poles2]})
+            degenerate.append({"where": where, "holds": v2, "dim": dim2, "poles": [str(p) for p in poles2]})
     return PairPoles(verdict, poles, dim, conditions, degenerate)
 
 
@@ -311,16 +321,10 @@ def rank_check(A11: sp.Matrix, A21: sp.Matrix, F1: sp.Matrix, F2: sp.Matrix, req
     """
     rank, factors = _rank_core(A11, A21, F1, F2)
     degenerate = []
-    for fac in factors:
-        if not _can_vanish(fac):
-            continue
-        sub = _solve_positive(fac)
-        if sub is None:
-            continue
+    for sub, where in _degenerate_values(factors):
         r2, _ = _rank_core(A11.subs(sub), A21.subs(sub), F1.subs(sub), F2.subs(sub))
         if r2 != rank:
-            degenerate.append({"where": " , ".join(f"{k} = {v}" for k, v in sub.items()),
-                               "rank": r2, "holds": r2 == required})
+            degenerate.append({"where": where, "rank": r2, "holds": r2 == required})
     return RankCheck(rank == required, rank, required, degenerate)
 
 

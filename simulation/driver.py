@@ -24,7 +24,7 @@ import numpy as np
 from platoon_smo.common.errors import ModelError, SignalError
 from platoon_smo.designer.numeric import NumericDesign
 
-from .loop import LoopInputs, LoopResult, observer_initial_state
+from .loop import LoopInputs, LoopResult, observer_initial_state, recording_buffers
 from .noise import seed_key
 from .plant import Platoon
 
@@ -35,6 +35,9 @@ CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
           "-Wno-unused-parameter")  # the one warning CasADi's generated file needs silenced (as in the bundle)
 
 _DRIVER_C = Path(__file__).with_name("sim_driver.c")
+#: the recording buffers (platoon_smo.simulation.loop.recording_buffers) in the order sim_run takes them
+_RECORDED = ("y_meas", "u_recv", "nu_fil", "threshold", "threshold_lo", "alarm", "estimate", "gap", "rel_speed",
+             "pair", "states", "first_alarm", "first_crash", "crash_rel_speed", "min_gap")
 _SOURCES = ("smo_generated.c", "smo_api.c")
 
 
@@ -92,17 +95,7 @@ class CompiledLoop:
         mode = THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode]
         eps = float(cfg["epsilon"] if epsilon is None else epsilon)
         obs = ctypes.create_string_buffer(self.lib.sim_sizeof_state() * nl)
-        o = {k: np.zeros((K, 4)) for k in ("y_meas", "nu_fil", "threshold", "threshold_lo", "estimate")}
-        u_recv = np.zeros(K)
-        alarm = np.zeros(K, dtype=np.uint8)
-        gap = np.zeros(K)
-        rel = np.zeros(K)
-        pair = np.zeros((K, 2, 4))
-        states = np.zeros(((K - 1) // M + 1, N, 4))
-        first_alarm = np.zeros(nl, dtype=np.int64)
-        first_crash = np.zeros(nl, dtype=np.int64)
-        crash_rel = np.zeros(nl)
-        min_gap = np.zeros(nl)
+        o = recording_buffers(K, N, M)  # the C loop writes every entry (markers and min_gap included)
         k_fail = ctypes.c_long(0)
         c = np.ascontiguousarray
         arrs = [c(platoon.Ad), c(platoon.Bd), c(platoon.s0)]
@@ -114,15 +107,11 @@ class CompiledLoop:
             ctypes.c_uint64(seed_key(inputs.seed)), ctypes.c_long(inputs.hold), P(ins[0]),
             P(ins[1]), P(ins[2]), P(ins[3]), P(ins[4]), P(ins[5]),
             ctypes.c_double(tt), ctypes.c_int(mode), ctypes.c_double(eps), ctypes.c_int(int(use_defaults)),
-            ctypes.cast(obs, ctypes.c_void_p), P(o["y_meas"]), P(u_recv), P(o["nu_fil"]), P(o["threshold"]), P(o["threshold_lo"]),
-            P(alarm), P(o["estimate"]), P(gap), P(rel), P(pair), P(states),
-            P(first_alarm), P(first_crash), P(crash_rel), P(min_gap), ctypes.byref(k_fail))
+            ctypes.cast(obs, ctypes.c_void_p), *(P(o[k]) for k in _RECORDED), ctypes.byref(k_fail))
         if rc != 0:
             what = "bad driver arguments" if rc == -101 else self.lib.smo_strerror(rc).decode()
             raise SignalError(f"the compiled loop failed with code {rc} ({what}) at sample {k_fail.value}")
-        return LoopResult(platoon.dt, M, o["y_meas"], u_recv, o["nu_fil"], o["threshold"], o["threshold_lo"],
-                          alarm, o["estimate"], gap, rel, pair, states, first_alarm, first_crash, crash_rel,
-                          min_gap, link=link, backend="c")
+        return LoopResult(platoon.dt, M, **o, link=link, backend="c")
 
 
 def _declare(lib: ctypes.CDLL) -> None:

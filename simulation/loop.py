@@ -116,6 +116,25 @@ class LoopResult:
         return np.arange(self.gap.shape[0]) * self.dt
 
 
+def recording_buffers(K: int, N: int, decimate: int) -> dict[str, np.ndarray]:
+    """The arrays a run fills, keyed by the :class:`LoopResult` field they become (zeros; per-link markers -1,
+    min_gap +inf).  Both backends (:func:`run_numpy`, platoon_smo.simulation.driver) record into these.
+
+    Examples
+    --------
+    >>> b = recording_buffers(K=5, N=3, decimate=2)
+    >>> b["nu_fil"].shape, b["states"].shape, b["first_alarm"].tolist(), b["min_gap"].tolist()
+    ((5, 4), (3, 3, 4), [-1, -1], [inf, inf])
+    """
+    out = {k: np.zeros((K, 4)) for k in ("y_meas", "nu_fil", "threshold", "threshold_lo", "estimate")}
+    out.update({"u_recv": np.zeros(K), "alarm": np.zeros(K, dtype=np.uint8), "gap": np.zeros(K),
+                "rel_speed": np.zeros(K), "pair": np.zeros((K, 2, 4)),
+                "states": np.zeros(((K - 1) // decimate + 1, N, 4)),
+                "first_alarm": -np.ones(N - 1, dtype=np.int64), "first_crash": -np.ones(N - 1, dtype=np.int64),
+                "crash_rel_speed": np.zeros(N - 1), "min_gap": np.full(N - 1, np.inf)})
+    return out
+
+
 def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult:
     """The closed loop with one Python iteration per sample (numpy arrays for the N cars).
 
@@ -135,17 +154,10 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
     K, link, M = inputs.n_steps, inputs.link, inputs.decimate
     obs = [make_observer(j, platoon.s0) for j in range(1, N)]
     s = platoon.s0.copy()
-    out = {k: np.zeros((K, 4)) for k in ("y_meas", "nu_fil", "threshold", "threshold_lo", "estimate")}
-    u_recv_rec = np.zeros(K)
-    alarm_rec = np.zeros(K, dtype=np.uint8)
-    gap_rec = np.zeros(K)
-    rel_rec = np.zeros(K)
-    pair = np.zeros((K, 2, 4))
-    states = np.zeros(((K - 1) // M + 1, N, 4))
-    first_alarm = -np.ones(N - 1, dtype=np.int64)
-    first_crash = -np.ones(N - 1, dtype=np.int64)
-    crash_rel = np.zeros(N - 1)
-    min_gap = np.full(N - 1, np.inf)
+    out = recording_buffers(K, N, M)
+    u_recv_rec, alarm_rec, gap_rec, rel_rec = out["u_recv"], out["alarm"], out["gap"], out["rel_speed"]
+    pair, states, first_alarm, first_crash = out["pair"], out["states"], out["first_alarm"], out["first_crash"]
+    crash_rel = out["crash_rel_speed"]
     w = np.zeros((N, 4))
     dvec = np.zeros(N)
     chunk = 4096
@@ -174,7 +186,7 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
                 out["estimate"][k] = o["estimate"]
                 alarm_rec[k] = o["alarm"]
         g = y_true[:, 0]
-        min_gap = np.minimum(min_gap, g)
+        np.minimum(out["min_gap"], g, out=out["min_gap"])
         newc = (g <= 0) & (first_crash < 0)
         first_crash[newc] = k
         crash_rel[newc] = y_true[newc, 1]
@@ -188,9 +200,7 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
         w[1:, 2] = u_recv
         w[:, 3] = dvec
         s = np.einsum("nij,nj->ni", platoon.Ad, s) + np.einsum("nij,nj->ni", platoon.Bd, w)
-    return LoopResult(platoon.dt, M, out["y_meas"], u_recv_rec, out["nu_fil"], out["threshold"],
-                      out["threshold_lo"], alarm_rec, out["estimate"], gap_rec, rel_rec, pair, states,
-                      first_alarm, first_crash, crash_rel, min_gap, link=link)
+    return LoopResult(platoon.dt, M, **out, link=link)
 
 
 def observer_initial_state(nd: NumericDesign, platoon: Platoon, link: int) -> tuple[np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ from scipy.linalg import expm
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.designer.params import Params
 
-__all__ = ["Platoon", "build_platoon", "car_matrices", "STATE_NAMES", "INPUT_NAMES"]
+__all__ = ["Platoon", "build_platoon", "car_matrices", "zoh", "STATE_NAMES", "INPUT_NAMES"]
 
 #: per-car state
 STATE_NAMES = ("p", "v", "a", "u")
@@ -57,7 +57,15 @@ def car_matrices(tau: float, h_ref: float, kp: float, kd: float, leader: bool) -
     return A, B
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]].
+
+    Examples
+    --------
+    >>> Ad, Bd = zoh(np.array([[0.0]]), np.array([[1.0]]), 0.5)   # integrator: Ad = 1, Bd = dt
+    >>> float(Ad[0, 0]), float(Bd[0, 0])
+    (1.0, 0.5)
+    """
     n, m = B.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
@@ -143,5 +151,5 @@ def build_platoon(params: Params, n_vehicles: int = 2, dt: float | None = None) 
     Bd = np.zeros((n, 4, 4))
     for j in range(n):
         A[j], B[j] = car_matrices(tau[j], params.h_ref, params.kp, params.kd, leader=(j == 0))
-        Ad[j], Bd[j] = _zoh(A[j], B[j], dt)
+        Ad[j], Bd[j] = zoh(A[j], B[j], dt)
     return Platoon(n, dt, tau, params.L, params.h_ref, params.r, params.kp, params.kd, A, B, Ad, Bd, s0)
