@@ -19,7 +19,7 @@ import sympy as sp
 from platoon_smo.common.progress import Progress
 
 from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
-from .extended import ExtendedSystem, extend
+from .extended import ExtendedSystem, HasDesign, extend
 from .model import LinearModel, parameter_values
 from .transform import FAMILIES, Transformed, min_norm, selection_family
 
@@ -29,7 +29,7 @@ __all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "ev
 ASSUMPTIONS = ("ass:polesE", "ass:polesF", "ass:rank")
 
 
-@dataclass
+@dataclass(repr=False)
 class MemberResult:
     """The three checks for one T of one family."""
 
@@ -51,6 +51,9 @@ class MemberResult:
         """All three assumptions hold for this one T."""
         return all(v is True for v in self.verdicts.values())
 
+    def __repr__(self) -> str:
+        return f"MemberResult(family={self.family!r}, witness={self.witness}, verdicts={self.verdicts})"
+
     def to_json(self) -> dict:
         """Evidence of this member."""
         return {"S": list(self.witness), "ass:polesE": self.polesE.to_json(),
@@ -58,22 +61,17 @@ class MemberResult:
                 "numeric": self.numeric}
 
 
-@dataclass
-class DesignResult:
+@dataclass(repr=False)
+class DesignResult(HasDesign):
     """One design (T_y, h) with its members in each family."""
 
     ext: ExtendedSystem
     members: dict[str, list[MemberResult]]
 
-    @property
-    def order(self) -> tuple[int, ...]:
-        """1-based indices of y~ in the rows of T_y y~."""
-        return self.ext.order
-
-    @property
-    def h(self) -> int:
-        """Filter dimension."""
-        return self.ext.h
+    def __repr__(self) -> str:
+        members = {f: len(m) for f, m in self.members.items()}
+        all_three = {f: self.family_verdict(f)["all"] for f in self.members}
+        return f"DesignResult(order={self.order}, h={self.h}, members={members}, all_three={all_three})"
 
     def family_verdict(self, family: str) -> dict[str, bool]:
         """An assumption holds in a family when at least one member satisfies it."""
@@ -161,7 +159,7 @@ def evaluate_design(model: LinearModel, order, h: int, vals=None) -> DesignResul
     return DesignResult(ext, members)
 
 
-@dataclass
+@dataclass(repr=False)
 class DesignSpace:
     """Every design of a model, with the chosen one."""
 
@@ -169,6 +167,11 @@ class DesignSpace:
     designs: list[DesignResult]
     params_source: str = ""
     chosen: DesignResult | None = field(default=None)
+
+    def __repr__(self) -> str:
+        chosen = None if self.chosen is None else (self.chosen.order, self.chosen.h)
+        return (f"DesignSpace(model={self.model.name!r}, designs={len(self.designs)}, chosen={chosen}, "
+                f"params={self.params_source!r})")
 
     def get(self, order, h) -> DesignResult:
         """The design with this order and h."""

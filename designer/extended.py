@@ -7,9 +7,11 @@ from dataclasses import dataclass
 import sympy as sp
 
 from platoon_smo.common.errors import ModelError
+from platoon_smo.common.reprs import short_repr
+
 from .model import LinearModel, filter_gain
 
-__all__ = ["ExtendedSystem", "extend", "permutation_matrix"]
+__all__ = ["ExtendedSystem", "HasDesign", "extend", "permutation_matrix"]
 
 
 def permutation_matrix(order: tuple[int, ...]) -> sp.Matrix:
@@ -21,7 +23,7 @@ def permutation_matrix(order: tuple[int, ...]) -> sp.Matrix:
     return T
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ExtendedSystem:
     """Extended system x = [x~; z] of Sec. II-C for one design.  Attribute names follow the paper."""
 
@@ -68,6 +70,36 @@ class ExtendedSystem:
     def filter_symbols(self) -> tuple[sp.Symbol, ...]:
         """f_j for the filtered channels, in the order of y_2."""
         return tuple(filter_gain(j) for j in self.y2)
+
+    def __repr__(self) -> str:
+        return short_repr(self, ("order", "h", "y1", "y2", "n", "p"))[:-1] + f", model={self.model.name!r})"
+
+
+class HasDesign:
+    """Mixin of the results that carry one design's extended system as ``ext``: its order, h, n and p."""
+
+    __slots__ = ()
+    ext: ExtendedSystem
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        """1-based indices of y~ in the rows of T_y y~."""
+        return self.ext.order
+
+    @property
+    def h(self) -> int:
+        """Filter dimension."""
+        return self.ext.h
+
+    @property
+    def n(self) -> int:
+        """Extended state dimension."""
+        return self.ext.n
+
+    @property
+    def p(self) -> int:
+        """Output dimension."""
+        return self.ext.p
 
 
 def extend(model: LinearModel, order, h: int) -> ExtendedSystem:

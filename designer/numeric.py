@@ -15,7 +15,7 @@ import sympy as sp
 
 from .enumerate import evaluate_member
 from platoon_smo.common.errors import AssumptionViolated
-from .extended import ExtendedSystem, extend
+from .extended import ExtendedSystem, HasDesign, extend
 from .model import LinearModel, model_for, parameter_values
 from .params import Params
 from .transform import Transformed, min_norm, selection_family
@@ -31,8 +31,8 @@ def _f(M) -> np.ndarray:
     return np.array(M.evalf(), dtype=float).reshape(M.shape)
 
 
-@dataclass(frozen=True)
-class NumericDesign:
+@dataclass(frozen=True, repr=False)
+class NumericDesign(HasDesign):
     """Every matrix of eqs. (SMO_system), (SMO), (EOI) as float arrays, plus the exact sources.
 
     Channel vectors (rho, A22s, A_nu) are in the order of y = [y_1; z] (i.e. T_y y~).
@@ -66,29 +66,14 @@ class NumericDesign:
     zeta1_bar: np.ndarray  #: (p-h,) bound on zeta_1
 
     @property
-    def order(self) -> tuple[int, ...]:
-        """1-based indices of y~ in the rows of T_y y~."""
-        return self.ext.order
-
-    @property
-    def h(self) -> int:
-        """Filter dimension."""
-        return self.ext.h
-
-    @property
-    def n(self) -> int:
-        """Extended state dimension."""
-        return self.ext.n
-
-    @property
-    def p(self) -> int:
-        """Output dimension."""
-        return self.ext.p
-
-    @property
     def A22_minus_s(self) -> np.ndarray:
         """A_22^{-s} = A_22 - A_22^s (eq. (SMO))."""
         return self.A22 - self.A22s
+
+    def __repr__(self) -> str:
+        t = self.transformed
+        return (f"NumericDesign(order={self.order}, h={self.h}, family={t.family!r}, witness={t.witness}, "
+                f"n={self.n}, p={self.p}, params={getattr(self.params, 'source', '?')!r})")
 
 
 def numeric_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = None,

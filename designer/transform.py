@@ -29,7 +29,7 @@ __all__ = ["Transformed", "transform", "selection_family", "min_norm", "general_
 FAMILIES = ("selection", "min_norm")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Transformed:
     """The blocks of eq. (SMO_system) for one T.  Names follow the paper."""
 
@@ -53,6 +53,10 @@ class Transformed:
     def n1(self) -> int:
         """Dimension of x1 (n - p)."""
         return self.ext.n - self.ext.p
+
+    def __repr__(self) -> str:
+        return (f"Transformed(order={self.ext.order}, h={self.ext.h}, family={self.family!r}, "
+                f"witness={self.witness}, n1={self.n1})")
 
 
 def _dm(M) -> DomainMatrix:
