@@ -6,14 +6,13 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from platoon_smo.common.errors import ModelError
-from platoon_smo.common.reprs import short_repr
 from platoon_smo.designer.model import LinearModel, model_for, parameter_values
 from platoon_smo.designer.params import Params, load_params
 
 from ..evidence import Evidence, fmt, num
 from ..numbering import label_number, numbering, paper_text
 
-__all__ = ["Context", "claim", "erratum", "precondition", "VERDICTS", "Evidence", "fmt", "num"]
+__all__ = ["Context", "claim", "record", "erratum", "precondition", "VERDICTS", "Evidence", "fmt", "num"]
 
 #: the allowed verdicts of a claim
 VERDICTS = ("holds", "holds-with-conditions", "coordinate-dependent", "fails")
@@ -43,8 +42,7 @@ class Context:
 
     def __repr__(self) -> str:
         done = [k for k in ("space", "general", "rank_decisions", "general_decided", "nd", "tc") if k in self.__dict__]
-        return (f"{short_repr(self, ('model', 'progress'))[:-1]}, params={self.params.source!r}, "
-                f"computed={done})")
+        return f"Context(model={self.model.name!r}, params={self.params.source!r}, computed={done})"
 
     @cached_property
     def numbers(self) -> dict[str, str]:
@@ -130,6 +128,18 @@ def claim(ctx: Context, label: str, verdict: str, statement: str, summary: str, 
         raise ValueError(f"verdict must be one of {VERDICTS}; got {verdict!r}")
     return {"id": label, "number": ctx.number(label), "verdict": verdict, "statement": statement,
             "summary": summary, "evidence": evidence, "preconditions": preconditions}
+
+
+def record(ctx: Context, mod) -> tuple[dict, list[dict]]:
+    """The claim record and errata of a claim module, in its three steps.
+
+    ``mod.derive(ctx)`` computes the typed evidence; ``mod.verdict``, ``mod.preconditions``, ``mod.summary`` and
+    ``mod.errata`` (optional: none without it) compute the rest from that evidence only.
+    """
+    ev = mod.derive(ctx)
+    errata = mod.errata(ev) if hasattr(mod, "errata") else []
+    return claim(ctx, mod.LABEL, mod.verdict(ev), mod.STATEMENT, mod.summary(ev), ev.to_json(),
+                 mod.preconditions(ev)), errata
 
 
 def precondition(key: str, name: str, holds: bool | None, detail: str = "") -> dict:

@@ -9,13 +9,14 @@ a constant attack corroborates the derived limit.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
 
 from ..derive import equivalent_injection, lyapunov_rate, simulate_error_system
-from ._base import Context, Evidence, claim, erratum, num, precondition
+from ._base import Context, Evidence, erratum, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "SIM_DELTA", "AttackEstLemmaEvidence", "derive",
            "verdict", "check"]
@@ -130,6 +131,5 @@ def errata(ev: AttackEstLemmaEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `lem:attack_est` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `lem:attack_est` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

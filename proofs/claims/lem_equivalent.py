@@ -34,6 +34,7 @@ that satisfies ass:polesF and has rank G = 1 + h, None otherwise.  The (M, K) se
 
 from __future__ import annotations
 
+import sys
 import ast
 from dataclasses import dataclass
 
@@ -44,7 +45,7 @@ from platoon_smo.proofs.rank import (blocks_at, blocks_MK, common_kernel, exact_
                                      search_rank_witness, witness_candidates)
 
 from ..conditions import condition_text, inclusion_conditions, output_names
-from ._base import Context, Evidence, claim, erratum, precondition
+from ._base import Context, Evidence, erratum, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "EquivalentEvidence", "derive", "verdict", "check",
            "FAMILIES"]
@@ -351,6 +352,5 @@ def errata(ev: EquivalentEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `lem:equivalent` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `lem:equivalent` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

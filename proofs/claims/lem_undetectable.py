@@ -16,6 +16,7 @@ and exactly at the parameter values for one design per h (all 120 would take 15-
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import sympy as sp
@@ -24,7 +25,7 @@ from platoon_smo.designer.extended import ExtendedSystem
 
 from ..laplace import resolvent, s
 from ..stealthy import plant_matrices
-from ._base import Context, Evidence, claim, precondition
+from ._base import Context, Evidence, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "UndetectableLemmaEvidence", "derive", "verdict", "check",
            "output_difference"]
@@ -161,6 +162,5 @@ def summary(ev: UndetectableLemmaEvidence) -> str:
 
 
 def check(ctx: Context):
-    """The claim record of `lem:undetectable` (no errata)."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), []
+    """The claim record of `lem:undetectable` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

@@ -9,6 +9,7 @@ against the chosen design (A11 singular, noise drives a zero pole) and two count
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,7 @@ from platoon_smo.designer.assumptions import pair_poles
 
 from ..bounds import e1_bound, max_valid_horizon, threshold_constants
 from ..derive import reachability_rate
-from ._base import Context, Evidence, claim, erratum, fmt, num, precondition
+from ._base import Context, Evidence, erratum, fmt, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "ErrBoundsEvidence", "derive", "verdict", "check",
            "counterexample_non_metzler", "counterexample_e2dot", "VIOLATIONS"]
@@ -277,6 +278,5 @@ def errata(ev: ErrBoundsEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `prop:err_bounds` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `prop:err_bounds` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

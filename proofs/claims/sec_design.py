@@ -14,6 +14,7 @@ proof of `thm:obsdesign` counts the designs; the printed count is parsed and eva
 
 from __future__ import annotations
 
+import sys
 import math
 import re
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from platoon_smo.designer.enumerate import ordering_classes
 from platoon_smo.designer.extended import permutation_matrix
 
 from ..conditions import output_names
-from ._base import Context, Evidence, claim, erratum, fmt, precondition
+from ._base import Context, Evidence, erratum, fmt, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "DesignEvidence", "derive", "verdict", "check",
            "printed_design", "printed_count", "admissible_by_family", "rederive_choice"]
@@ -286,6 +287,5 @@ def errata(ev: DesignEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `sec:design` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `sec:design` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

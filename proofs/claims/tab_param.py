@@ -13,6 +13,7 @@ Car i-1 is car 0 and car i is car 1 of the table.
 
 from __future__ import annotations
 
+import sys
 import re
 from dataclasses import dataclass
 from decimal import Decimal
@@ -23,7 +24,7 @@ import sympy as sp
 from platoon_smo.designer.model import cacc2, cacc2_printed
 from platoon_smo.designer.params import SCHEMA
 
-from ._base import Context, Evidence, claim, erratum, num, precondition
+from ._base import Context, Evidence, erratum, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "TableEvidence", "derive", "verdict", "check",
            "TableEntry", "parse_table", "parse_unit", "TABLE_KEYS", "OUTPUT_UNITS",
@@ -724,6 +725,5 @@ def summary(ev: TableEvidence) -> str:
 
 
 def check(ctx: Context):
-    """The claim record of `tab:param` and its errata (printed values parsed from ``ctx.tex``)."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `tab:param` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

@@ -15,6 +15,7 @@ nu_fil -> -G Delta + (E2 + A21 L_E) eta with G = -A21 L_F - F2, so the estimate 
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,7 @@ from platoon_smo.designer.transform import Transformed, min_norm, selection_fami
 
 from ..derive import attack_estimate_chain, simulate_error_system
 from ..laplace import free_output_limit
-from ._base import Context, Evidence, claim, erratum, fmt, num, precondition
+from ._base import Context, Evidence, erratum, fmt, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "AttackEstEvidence", "derive", "verdict", "check",
            "SIM_DELTA", "SIM_ATOL", "FREE_T", "FREE_ATOL", "survey"]
@@ -357,6 +358,5 @@ def errata(ev: AttackEstEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `thm:attack_est` and its errata (exact on the chosen design, simulated, surveyed)."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `thm:attack_est` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

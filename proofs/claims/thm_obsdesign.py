@@ -17,6 +17,7 @@ outputs is tested against every design (:func:`platoon_smo.proofs.conditions.inc
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import sympy as sp
@@ -25,7 +26,7 @@ from platoon_smo.designer.assumptions import pair_poles
 
 from ..conditions import condition_text, inclusion_conditions, output_names
 from ..general_T import entry_base, entry_K
-from ._base import Context, Evidence, claim, erratum, fmt, num, precondition
+from ._base import Context, Evidence, erratum, fmt, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "ObsDesignEvidence", "derive", "verdict", "check",
            "family_verdicts", "threshold_precondition", "REL_SPEED", "FAMILIES"]
@@ -237,6 +238,5 @@ def errata(ev: ObsDesignEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `thm:obsdesign` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `thm:obsdesign` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

@@ -9,6 +9,7 @@ with the longest positive period the bounds of `prop:err_bounds` allow (platoon_
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +17,7 @@ import sympy as sp
 
 from ..bounds import max_valid_horizon
 from ..derive import threshold_recursion
-from ._base import Context, Evidence, claim, erratum, num, precondition
+from ._base import Context, Evidence, erratum, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "ThresholdEvidence", "derive", "verdict", "check",
            "recursion_fixed_points"]
@@ -226,6 +227,5 @@ def errata(ev: ThresholdEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `thm:threshold` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `thm:threshold` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

@@ -26,6 +26,7 @@ The class of every design whose observer exists (key "stealthy" of claims.json) 
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from math import ceil, factorial, log10
 
@@ -40,7 +41,7 @@ from ..derive import stealthy_second_derivative
 from ..laplace import inverse_laplace, resolvent, s, t
 from ..stealthy import (THEOREM_DESIGN, output_residual, physical_generator, same_class, stealthy_class,
                         substitution_check, theorem_ext)
-from ._base import Context, Evidence, claim, erratum, num, precondition
+from ._base import Context, Evidence, erratum, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "UndetectableEvidence", "derive", "verdict", "check",
            "RAMP", "ROWS", "ITEMS", "FAILURES", "explicit_proof_rows", "printed_generator", "reaching_counterexample"]
@@ -502,6 +503,5 @@ def errata(ev: UndetectableEvidence) -> list[dict]:
 
 
 def check(ctx: Context):
-    """The claim record of `thm:undetectable` and its errata."""
-    ev = derive(ctx)
-    return claim(ctx, LABEL, verdict(ev), STATEMENT, summary(ev), ev.to_json(), preconditions(ev)), errata(ev)
+    """The claim record of `thm:undetectable` and its errata: :func:`derive`, then everything else from the evidence."""
+    return record(ctx, sys.modules[__name__])

@@ -102,3 +102,9 @@ def test_write_readme_replaces_only_the_section(tmp_path):
     readme.write_text("no markers\n")
     with pytest.raises(ValueError, match="claims-map"):
         write_readme(readme, ROOT)
+
+
+def test_context_repr_is_short_and_says_what_is_computed(ctx):
+    assert ctx.space is not None
+    r = repr(ctx)
+    assert len(r) < 200 and r.startswith("Context(model='cacc2', params=") and "'space'" in r, r
