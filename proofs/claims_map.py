@@ -56,8 +56,8 @@ def claims_map(root: Path, tex: str | None = None) -> str:
         name = mod.__name__.rsplit(".", 1)[1]
         path = f"proofs/claims/{name}.py"
         test = "<br>".join(f"[{Path(t).name}]({t})" for t in tests.get(name, [])) or "none"
-        errata = "<br>".join(f"`{e}`" for e in mod.ERRATA) or "none"
-        applied = "<br>".join(f"[{f}]({f}) `{n}`" for f, n in mod.APPLIED_IN) or "none"
+        errata = "<br>".join(f"`{e}`" for e in getattr(mod, "ERRATA", ())) or "none"
+        applied = "<br>".join(f"[{f}]({f}) `{n}`" for f, n in getattr(mod, "APPLIED_IN", ())) or "none"
         rows.append(f"| {label_number(tex, mod.LABEL)} | `{mod.LABEL}` | [{path}]({path}) | {test} | {errata} | "
                     f"{applied} |")
     return "\n".join(rows) + "\n"

@@ -5,13 +5,15 @@ A claim module is named by its label (``lem_equivalent`` for ``lem:equivalent``)
 * ``LABEL`` (the LaTeX label) and ``check(ctx) -> (claim, errata)``, where ``claim`` is built by
   :func:`platoon_smo.proofs.claims._base.claim` and ``errata`` is a list built by
   :func:`platoon_smo.proofs.claims._base.erratum`;
-* ``ERRATA``: the ids of the errata it can report (:func:`check_all` refuses any other);
+* ``STATEMENT`` (the claim in our words) and ``ERRATA``: the ids of the errata it can report
+  (:func:`check_all` refuses any other);
 * ``APPLIED_IN``: (file, name) pairs of the code that applies the result (the README's claims map,
   :mod:`platoon_smo.proofs.claims_map`).
 
 ``check`` derives a typed evidence object first (``derive(ctx)``, a subclass of
 :class:`platoon_smo.proofs.evidence.Evidence`), then the verdict and the text from it.
-:func:`check_all` runs them all.  Adding a claim is a new module and one line in :data:`MODULES`.
+:func:`check_all` runs them all.  Adding a claim is a new module and one line in :data:`MODULES` (then
+``python -m platoon_smo.proofs.claims_map README.md`` refreshes the README's map).
 """
 
 from __future__ import annotations
@@ -61,8 +63,9 @@ def check_all(ctx: Context, progress: bool | None = None) -> tuple[list[dict], l
             c, errs = mod.check(ctx)
             if c["verdict"] not in VERDICTS:
                 raise ValueError(f"{name}: verdict {c['verdict']!r} not in {VERDICTS}")
-            undeclared = sorted({e["id"] for e in errs} - set(getattr(mod, "ERRATA", ())))
-            if undeclared:
+            declared = getattr(mod, "ERRATA", None)  # a module without ERRATA is flagged by the registry test
+            undeclared = sorted({e["id"] for e in errs} - set(declared or ()))
+            if declared is not None and undeclared:
                 raise ValueError(f"{name} reports errata {undeclared} that its ERRATA does not declare")
             claims.append(c)
             for e in errs:

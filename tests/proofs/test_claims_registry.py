@@ -33,7 +33,8 @@ def test_module_declares_statement_errata_and_applications(mod):
     for path, name in mod.APPLIED_IN:
         f = ROOT / path
         assert f.is_file(), f"{mod.LABEL}: APPLIED_IN names a missing file {path}"
-        assert name in f.read_text(encoding="utf-8"), f"{mod.LABEL}: {name!r} does not occur in {path}"
+        assert re.search(rf"(?<![\w-]){re.escape(name)}(?!\w)", f.read_text(encoding="utf-8")), \
+            f"{mod.LABEL}: {name!r} does not occur in {path}"
 
 
 def test_declared_errata_are_exactly_the_reported_ones(doc):
