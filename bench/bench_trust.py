@@ -24,7 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from platoon_smo.designer.model import parameter_values  # noqa: E402
 from platoon_smo.designer.numeric import numeric_design  # noqa: E402
-from platoon_smo.proofs.claims import Context, all_time  # noqa: E402
+from platoon_smo.proofs.claims import Context  # noqa: E402
+from platoon_smo.proofs.claims import thm_threshold_all_time as all_time  # noqa: E402
 from platoon_smo.proofs.stabilised import stabilised_design  # noqa: E402
 from platoon_smo.proofs.trust import attack_trust, infinite_horizon, trust_modes  # noqa: E402
 

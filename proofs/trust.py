@@ -406,7 +406,7 @@ def eoi_final_value_G(A11: sp.Matrix, A21: sp.Matrix, F1: sp.Matrix, F2: sp.Matr
     """G = -A21 (sI - A11)^-1 F1 - F2 at s = 0, or None when A21 (sI - A11)^-1 F1 has a pole at s = 0.
 
     Noiseless, in sliding, a constant attack Delta gives nu_fil -> -G Delta (erratum ``thm:attack_est/sign``).
-    Equal to platoon_smo.proofs.claims.equivalent.final_value_G where `ass:polesF` holds; defined also where
+    Equal to platoon_smo.proofs.rank.final_value_G where `ass:polesF` holds; defined also where
     a mode excited by F1 is not seen by A21 (which `ass:polesF` would exclude; erratum ``ass:polesE/observable``).
 
     Examples
@@ -526,7 +526,7 @@ def printed_poles_without_trust(t: Transformed, vals: dict | None = None) -> dic
         M = sp.Matrix.vstack(sp.Matrix.hstack(A11, X1), sp.Matrix.hstack(-A21, -X2))  # [l, kappa] M = 0
         ns = _nullspace(M.T)  # columns [l; kappa]
         lw = [sp.cancel((ns[:n1, i].T * w)[0, 0]) for i in range(ns.cols)]
-        out[name] = {"solutions_[l,kappa]": _mtxt(ns.T), "l_w": [_txt(x) for x in lw],
+        out[name] = {"solutions_l_kappa": _mtxt(ns.T), "l_w": [_txt(x) for x in lw],
                      "some_T_without_trust_satisfies_it": any(x != 0 for x in lw)}
     return out
 

@@ -1,8 +1,19 @@
 """One module per formal claim of the paper, in the order the paper states them.
 
-Each module exposes ``LABEL`` (the LaTeX label) and ``check(ctx) -> (claim, errata)``, where
-``claim`` is built by :func:`platoon_smo.proofs.claims._base.claim` and ``errata`` is a list built by
-:func:`platoon_smo.proofs.claims._base.erratum`.  :func:`check_all` runs them all.
+A claim module is named by its label (``lem_equivalent`` for ``lem:equivalent``) and exposes
+
+* ``LABEL`` (the LaTeX label) and ``check(ctx) -> (claim, errata)``, where ``claim`` is built by
+  :func:`platoon_smo.proofs.claims._base.claim` and ``errata`` is a list built by
+  :func:`platoon_smo.proofs.claims._base.erratum`;
+* ``STATEMENT`` (the claim in our words) and ``ERRATA``: the ids of the errata it can report
+  (:func:`check_all` refuses any other);
+* ``APPLIED_IN``: (file, name) pairs of the code that applies the result (the README's claims map,
+  :mod:`platoon_smo.proofs.claims_map`).
+
+``check`` derives a typed evidence object first (``derive(ctx)``, a subclass of
+:class:`platoon_smo.proofs.evidence.Evidence`), then the verdict and the text from it.
+:func:`check_all` runs them all.  Adding a claim is a new module and one line in :data:`MODULES` (then
+``python -m platoon_smo.proofs.claims_map README.md`` refreshes the README's map).
 """
 
 from __future__ import annotations
@@ -13,22 +24,28 @@ from platoon_smo.common.progress import Progress
 
 from ._base import VERDICTS, Context
 
-__all__ = ["MODULES", "check_all", "Context", "VERDICTS"]
+__all__ = ["MODULES", "modules", "check_all", "Context", "VERDICTS"]
 
-#: claim modules, in the order of the paper
+#: claim modules, in the order of the paper; each module's name is its LABEL with ':' -> '_'
+#: (adding a claim is one line here)
 MODULES: tuple[str, ...] = (
-    "err_bounds",          # prop:err_bounds (Lemma 1)
-    "threshold",           # thm:threshold (Theorem 1)
-    "all_time",            # thm:threshold with prop:err_bounds for all time (issue 9: trust, option (b))
-    "attack_est_lemma",    # lem:attack_est (Lemma 2)
-    "equivalent",          # lem:equivalent (Lemma 3)
-    "attack_est",          # thm:attack_est (Theorem 2)
-    "obsdesign",           # thm:obsdesign (Theorem 3)
-    "design",              # sec:design (Sec. V): the chosen design
-    "undetectable_lemma",  # lem:undetectable (Lemma 4)
-    "undetectable",        # thm:undetectable (Theorem 4)
-    "table1",              # tab:param (Table I)
+    "prop_err_bounds",    # Lemma 1
+    "thm_threshold",      # Theorem 1
+    "thm_threshold_all_time",  # thm:threshold with prop:err_bounds for all time (issue 9: trust, option (b))
+    "lem_attack_est",     # Lemma 2
+    "lem_equivalent",     # Lemma 3
+    "thm_attack_est",     # Theorem 2
+    "thm_obsdesign",      # Theorem 3
+    "sec_design",         # Sec. V: the chosen design
+    "lem_undetectable",   # Lemma 4
+    "thm_undetectable",   # Theorem 4
+    "tab_param",          # Table I
 )
+
+
+def modules() -> list:
+    """The claim modules of :data:`MODULES`, imported, in the order of the paper."""
+    return [importlib.import_module(f"{__name__}.{name}") for name in MODULES]
 
 
 def check_all(ctx: Context, progress: bool | None = None) -> tuple[list[dict], list[dict]]:
@@ -37,15 +54,20 @@ def check_all(ctx: Context, progress: bool | None = None) -> tuple[list[dict], l
     Raises
     ------
     ValueError
-        If two modules report the same erratum id with different content, or a verdict is unknown.
+        If two modules report the same erratum id with different content, a verdict is unknown, or a
+        module reports an erratum it does not declare in its ``ERRATA``.
     """
     claims, errata = [], {}
     with Progress(len(MODULES), "verify", enabled=progress) as bar:
-        for name in MODULES:
-            mod = importlib.import_module(f"{__name__}.{name}")
+        for mod in modules():
+            name = mod.__name__.rsplit(".", 1)[1]
             c, errs = mod.check(ctx)
             if c["verdict"] not in VERDICTS:
                 raise ValueError(f"{name}: verdict {c['verdict']!r} not in {VERDICTS}")
+            declared = getattr(mod, "ERRATA", None)  # a module without ERRATA is flagged by the registry test
+            undeclared = sorted({e["id"] for e in errs} - set(declared or ()))
+            if declared is not None and undeclared:
+                raise ValueError(f"{name} reports errata {undeclared} that its ERRATA does not declare")
             claims.append(c)
             for e in errs:
                 old = errata.get(e["id"])

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from platoon_smo.proofs.claims import MODULES, all_time
+from platoon_smo.proofs.claims import MODULES
+from platoon_smo.proofs.claims import thm_threshold_all_time as all_time
 
 
 @pytest.fixture(scope="module")
@@ -13,7 +14,7 @@ def checked(ctx):
 
 
 def test_registered_after_thm_threshold():
-    assert MODULES.index("all_time") == MODULES.index("threshold") + 1
+    assert MODULES.index("thm_threshold_all_time") == MODULES.index("thm_threshold") + 1
 
 
 def test_verdict_and_root_cause(checked):

@@ -13,7 +13,7 @@ from platoon_smo.common.errors import ParameterError, SolverFailed
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.transform import general_T
 from platoon_smo.proofs import stabilised as stab_mod
-from platoon_smo.proofs.claims.equivalent import exact_rank
+from platoon_smo.proofs.rank import exact_rank
 from platoon_smo.proofs.stabilised import quotient, stabilised_design, verify_K
 from platoon_smo.proofs.trust import blocks_at, eoi_final_value_G, trust_modes
 

@@ -23,9 +23,13 @@ from ..bounds import max_valid_horizon
 from ..trust import (_j, attack_trust, channel_names, eoi_final_value_G, ic_equivalent_attacks, infinite_horizon,
                      all_time_constants, blocks_at, channel_status, printed_poles_without_trust,
                      ramp_equivalent_noise, trust_modes)
-from ._base import Context, claim, erratum, fmt
+import sys
+from dataclasses import dataclass
 
-__all__ = ["LABEL", "check", "stabilised", "ramp_conflict", "issue_T_L", "ISSUE_POLES"]
+from ..evidence import Evidence
+from ._base import Context, erratum, fmt, precondition, record
+
+__all__ = ["LABEL", "STATEMENT", "ERRATA", "APPLIED_IN", "check", "stabilised", "ramp_conflict", "issue_T_L", "ISSUE_POLES"]
 
 #: the poles the issue placed the A21-observable modes of A11 + L A21 at
 ISSUE_POLES = (-1.0, -1.5, -2.0, -2.5)
@@ -33,14 +37,18 @@ ISSUE_POLES = (-1.0, -1.5, -2.0, -2.5)
 LABEL = "thm:threshold-all-time"
 
 
+STATEMENT = ("The threshold of thm:threshold, built from the bounds of prop:err_bounds, bounds the healthy EOI for "
+             "all time on every channel (the paper states no horizon), also when the observer is not started at "
+             "the true state.")
+ERRATA = ("ass:polesE/observable",)
+#: the code that applies the result: option (b)'s T and its all-time constants, the bundle that deploys them
+APPLIED_IN = (("proofs/stabilised.py", "stabilised_design"), ("proofs/trust.py", "all_time_constants"),
+              ("codegen/commands.py", "deploy_record"), ("codegen/observer.py", "estimate_gain"))
+
+
 def stabilised(ctx: Context, keep_undriven: bool = False):
     """platoon_smo.proofs.stabilised.stabilised_design of the chosen design, computed once per ctx."""
-    key = f"_stabilised_{keep_undriven}"
-    if key not in ctx.__dict__:
-        from ..stabilised import stabilised_design
-        c = ctx.chosen
-        ctx.__dict__[key] = stabilised_design(c.order, c.h, ctx.params, keep_undriven=keep_undriven)
-    return ctx.__dict__[key]
+    return ctx.stabilised_keep_undriven if keep_undriven else ctx.stabilised
 
 
 def ramp_conflict(t, vals, ramp: dict) -> list[dict]:
@@ -82,7 +90,9 @@ def issue_T_L(ctx: Context) -> dict:
     from scipy.signal import place_poles
 
     from ..stabilised import _rat, quotient
-    from .equivalent import G_matrix, exact_rank
+    from platoon_smo.designer.transform import general_T
+
+    from ..rank import G_matrix, exact_rank
 
     t = ctx.nd.transformed
     b = blocks_at(t, ctx.vals)
@@ -92,7 +102,7 @@ def issue_T_L(ctx: Context) -> dict:
     K = (q["Rp"] * sp.Matrix(Kb.shape[0], Kb.shape[1], lambda i, j: _rat(Kb[i, j]))).applyfunc(sp.cancel)
     A11, F1 = b["A11"] - K * b["A21"], b["F1"] - K * b["F2"]
     G = eoi_final_value_G(A11, b["A21"], F1, b["F2"])
-    obs = trust_modes(__import__("platoon_smo.designer.transform", fromlist=["general_T"]).general_T(t, K), ctx.vals)
+    obs = trust_modes(general_T(t, K), ctx.vals)
     return {"poles_asked": list(ISSUE_POLES), "observed_poles": [str(sp.N(x, 6)) for x in obs.observed],
             "rank_G_final_value": None if G is None else exact_rank(G),
             "rank_printed_pinv_form": exact_rank(G_matrix(A11, b["A21"], F1, b["F2"])),
@@ -123,7 +133,8 @@ def _design_facts(ctx: Context, nd, label: str, sd=None) -> dict:
             "_objects": (modes, att, ih, tc, st)}
 
 
-def check(ctx: Context):
+def _compute(ctx: Context):
+    """Everything the claim is made of (one pass: the stabilised designs and bounds are shared)."""
     nd = ctx.nd
     t = nd.transformed
     vals = ctx.vals
@@ -176,14 +187,14 @@ def check(ctx: Context):
                        "final value (erratum ass:rank/basis); with the observed final value it is 2"}
     wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
     pre = [
-        {"name": "ass:polesE (paper's T, selection witness)", "holds": wit.polesE.verdict,
-         "detail": f"x1 = {list(t.witness)}; poles of (A11, E1) = {[str(p) for p in wit.polesE.poles]}"},
-        {"name": "option (b) K verified exactly", "holds": bool(sd.verification["ok"]),
-         "detail": f"decay {sd.verification['stabilised_part_decay']}; observed ass:polesE "
-                   f"{sd.verification['ass:polesE_observed']}"},
-        {"name": "Lyapunov certificates of the all-time bounds verified exactly (Sylvester)",
-         "holds": all(b.certificate is None or b.certificate.verify() for b in ih_p.A21e1 + ih_b.A21e1),
-         "detail": "platoon_smo.proofs.trust.l1_bound"},
+        precondition("polesE_paper_T", "ass:polesE (paper's T, selection witness)", wit.polesE.verdict,
+                     f"x1 = {list(t.witness)}; poles of (A11, E1) = {[str(p) for p in wit.polesE.poles]}"),
+        precondition("K_verified", "option (b) K verified exactly", bool(sd.verification["ok"]),
+                     f"decay {sd.verification['stabilised_part_decay']}; observed ass:polesE "
+                     f"{sd.verification['ass:polesE_observed']}"),
+        precondition("certificates_verified", "Lyapunov certificates of the all-time bounds verified exactly "
+                     "(Sylvester)", all(b.certificate is None or b.certificate.verify() for b in ih_p.A21e1 + ih_b.A21e1),
+                     "platoon_smo.proofs.trust.l1_bound"),
     ]
     evidence = {
         "root_cause": root,
@@ -205,7 +216,7 @@ def check(ctx: Context):
                 "decays in the EOI) the EOI of d tends to the healthy one: G d = 0. Hence rank G <= "
                 f"1 + h - {ic.basis.cols} = {rank_bound} for every such T, and {ic_dirs} are never quantifiable "
                 "without a trusted initial condition."),
-            "no_T_quantifies_gap_with_an_all_time_trust_free_guarantee": (
+            "no_trust_free_T_quantifies_gap": (
                 "constant noise c on y1 = rel_speed gives the output of the initial change delta0 (v_prev + c) plus "
                 "the ramp attack c t on the gap sensor (T-free, exact: ramp_equivalent_noise). For any T with "
                 "G e_gap != 0 (gap attacks quantifiable) the ramp part of the EOI grows like G e_gap c t; so either "
@@ -220,9 +231,6 @@ def check(ctx: Context):
                 f"({printed['ass:polesE']['l_w'] if printed.get('applies') else 'n/a'}), so the printed ass:polesE and "
                 "ass:polesF fail for every such T, although the modes A21 sees are all stable")},
     }
-    paper_ok = not bad_p
-    b_ok = not bad_b
-    verdict = "holds" if paper_ok else ("coordinate-dependent" if b_ok else "fails")
     summary = (
         f"Root cause confirmed exactly: A11 of the paper's T has eigenvalues {eig}; A21 sees two of the three zeros, "
         f"the modes {modes_p.names['left']} (symbolically {modes_sym.names['left']}), which never forget an initial "
@@ -237,9 +245,6 @@ def check(ctx: Context):
         f"Keeping the undriven trust-dependent mode gives rank {sd3.attacks.rank} ({q_3}) with {keep_trusted} all "
         f"time only from a trusted start. The issue's rank 3 for its pole-placed T_L is refuted: exactly "
         f"{issue_TL['rank_G_final_value']} (the 3 is the printed A11^+ form, {issue_TL['rank_printed_pinv_form']}).")
-    stmt = ("The threshold of thm:threshold, built from the bounds of prop:err_bounds, bounds the healthy EOI for all "
-            "time on every channel (the paper states no horizon), also when the observer is not started at the true "
-            "state.")
     errata = [erratum(
         "ass:polesE/observable", f"ass:polesE ({ctx.number('ass:polesE')}) and ass:polesF ({ctx.number('ass:polesF')}) "
                                  "as hypotheses of prop:err_bounds, thm:threshold and thm:attack_est",
@@ -252,6 +257,64 @@ def check(ctx: Context):
         f"{printed.get('ass:polesE', {}).get('l_w')}), yet option (b)'s T has finite all-time bounds "
         f"{stab['all_time_bound_A21_e1']} on every channel and observed poles "
         f"{sd.verification['ass:polesE_observed_poles']}")]
-    out = claim(ctx, LABEL, verdict, stmt, summary, evidence, pre)
-    out["number"] = f"{ctx.number('thm:threshold')} with {ctx.number('prop:err_bounds')}, for all time"
-    return out, errata
+    return AllTimeEvidence(facts=evidence, pre=tuple(pre), paper_not_all_time=tuple(bad_p),
+                           option_b_not_all_time=tuple(bad_b), summary_text=summary, errata_list=tuple(errata),
+                           number=f"{ctx.number('thm:threshold')} with {ctx.number('prop:err_bounds')}, for all time")
+
+
+@dataclass(frozen=True, repr=False)
+class AllTimeEvidence(Evidence):
+    """What the all-time verdict and text are computed from (chosen design, Table 1; paper's T and option (b))."""
+
+    DATA_MAPS = ("root_cause.A11_eigenvalues_at_params", "root_cause.A11_eigenvalues_symbolic",
+                 "paper_T.bound_poles", "option_b.bound_poles", "option_b_keep_undriven.bound_poles",
+                 "paper_T.initial_error_decays", "option_b.initial_error_decays",
+                 "option_b_keep_undriven.initial_error_decays", "paper_T.status", "option_b.status",
+                 "option_b_keep_undriven.status")
+
+    facts: dict  #: the evidence object of claims.json
+    pre: tuple  #: the preconditions (ass:polesE of the witness, K verified, certificates verified)
+    paper_not_all_time: tuple  #: channels without an all-time threshold for the paper's T
+    option_b_not_all_time: tuple  #: the same for option (b)
+    summary_text: str  #: the one-paragraph summary
+    errata_list: tuple  #: erratum ass:polesE/observable with its evidence
+    number: str  #: compiled numbers this finding combines
+
+    def to_json(self) -> dict:
+        return self.facts
+
+
+def derive(ctx: Context) -> AllTimeEvidence:
+    """The facts (see the module docstring)."""
+    return _compute(ctx)
+
+
+def verdict(ev: AllTimeEvidence) -> str:
+    """holds: every channel all time for the paper's T; coordinate-dependent: only for option (b); else fails."""
+    if not ev.paper_not_all_time:
+        return "holds"
+    return "coordinate-dependent" if not ev.option_b_not_all_time else "fails"
+
+
+def preconditions(ev: AllTimeEvidence) -> list[dict]:
+    return list(ev.pre)
+
+
+def summary(ev: AllTimeEvidence) -> str:
+    return ev.summary_text
+
+
+def errata(ev: AllTimeEvidence) -> list[dict]:
+    return list(ev.errata_list)
+
+
+def check(ctx: Context):
+    """The claim record and errata (platoon_smo.proofs.claims._base.record), numbered as the finding it is."""
+    out, errs = record(ctx, sys.modules[__name__])
+    out["number"] = derive_number(ctx)
+    return out, errs
+
+
+def derive_number(ctx: Context) -> str:
+    """'Theorem 1 with Lemma 1, for all time': this finding has no number of its own in the paper."""
+    return f"{ctx.number('thm:threshold')} with {ctx.number('prop:err_bounds')}, for all time"
