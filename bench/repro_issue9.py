@@ -1,0 +1,158 @@
+"""Reproduce issue 9's failures of the deployed detector with the bundle's own API (ctypes binding).
+
+    python bench/repro_issue9.py [--t-end S] [--healthy N] [--out DIR]
+
+Uses only what an integrator has: the bundle built by ``write_bundle`` at Table 1's dt, the binding's
+``Observer.init(y_meas=...)`` (``smo_init_from_measurement``), ``Observer.run`` (``smo_run``) and
+``set_internal``, and recordings of the closed loop (two cars, the leader manoeuvring with seeded
+sinusoidal engine inputs, noise uniform at Table 1's bounds zeta_bar, every sample a new value).
+A NaN gap is "skipped" as the original bundle README said (``SMO_ERR_NONFINITE``: skip the sample), i.e.
+its rows never reach the observer.  Prints one line per case; writes nothing unless --out.
+
+Mechanism printed for the healthy runs: the latched alarm is on z_v, and it happens exactly when the
+dead-reckoned v mode starts with |e_v(0) + e_a(0)/10| above threshold_v / 5 (A21 sees e_v with gain 5, the
+v mode of A11 is an integrator: nu_fil(z_v) -> -5 (e_v(0) + e_a(0) tau) and never decays).
+This is a script, not a test: it asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from platoon_smo.codegen.binding import Observer  # noqa: E402
+from platoon_smo.codegen.bundle import write_bundle  # noqa: E402
+from platoon_smo.designer.numeric import numeric_design  # noqa: E402
+from platoon_smo.designer.params import load_params  # noqa: E402
+from platoon_smo.simulation.driver import build_driver  # noqa: E402
+from platoon_smo.simulation.loop import LoopInputs  # noqa: E402
+from platoon_smo.simulation.plant import build_platoon  # noqa: E402
+
+__all__ = ["main"]
+
+
+def _leader(seed: int, t: np.ndarray) -> np.ndarray:
+    """Three seeded sinusoids (0.2..0.8 m/s^2, 0.1..1 rad/s) on the leader's engine, zero at t = 0."""
+    rng = np.random.default_rng(seed)
+    d = np.zeros_like(t)
+    for _ in range(3):
+        A, w, ph = rng.uniform(0.2, 0.8), rng.uniform(0.1, 1.0), rng.uniform(0, 2 * np.pi)
+        d += A * np.sin(w * t + ph) - A * np.sin(ph)
+    return d
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-end", type=float, default=40.0)
+    ap.add_argument("--healthy", type=int, default=100, help="healthy recordings (12 s each)")
+    args = ap.parse_args(argv)
+    P = load_params()
+    nd = numeric_design(params=P)
+    dt = P.dt
+    plat = build_platoon(P, 2, dt)
+    tmp = tempfile.mkdtemp(prefix="repro9_")
+    loop = build_driver(nd, dt, P.method, Path(tmp) / "build")
+    write_bundle(nd, Path(tmp) / "bundle", dt=dt)
+    obs = Observer(Path(tmp) / "bundle")
+    zb = np.asarray(P.zeta_bar, float)
+
+    def record(seed, t_end, du=None, dy=None):
+        K = int(round(t_end / dt))
+        t = np.arange(K) * dt
+        inp = LoopInputs(K, 1, np.zeros(K) if du is None else du(t), np.zeros((K, 4)) if dy is None else dy(t),
+                         0, _leader(seed, t), seed, 1, zb, 1000)
+        r = loop.run(plat, inp)
+        return np.stack([r.u_recv, r.pair[:, 1, 3]], 1), r.y_meas.copy(), r
+
+    def line(name, o, n_end=10_000):
+        al = o["alarm"].astype(bool)
+        last = np.flatnonzero(al)[-1] * dt if al.any() else None
+        print(f"{name:30s} alarm samples {int(al.sum()):7d}  last alarm {last}  latched {bool(al[-n_end:].any())}  "
+              f"max|nu_fil| over the last 5 s {np.abs(o['nu_fil'][-50_000:]).max(0).round(3).tolist()}")
+
+    # 1. healthy, measurement-based start
+    latched, sep = 0, []
+    for s in range(args.healthy):
+        U, Y, r = record(s, 12.0)
+        obs.init(y_meas=Y[0])
+        o = obs.run(U, Y)
+        lat = bool(o["alarm"][-10_000:].any())
+        latched += lat
+        ev0 = Y[0, 2] - r.pair[0, 1, 1]
+        ea0 = Y[0, 3] - r.pair[0, 1, 2]
+        sep.append((lat, abs(ev0 + ea0 * P.tau), sorted(set(np.unique(o["alarm_mask"][o["alarm"] > 0]).tolist()))))
+    lat_m = [x[1] for x in sep if x[0]]
+    ok_m = [x[1] for x in sep if not x[0]]
+    print(f"healthy 12 s, smo_init_from_measurement: {latched} of {args.healthy} latch an alarm; "
+          f"alarm masks {sorted({m for x in sep for m in x[2]})}; |e_v(0)+tau e_a(0)| latched >= "
+          f"{min(lat_m) if lat_m else None}, not latched <= {max(ok_m) if ok_m else None}; threshold_v/5 = "
+          f"{o['threshold'][-1][2] / 5:.4f}")
+    # 2. faults on one 40 s drive (seed 3)
+    U, Y, r = record(3, args.t_end)
+    K = len(U)
+    k0 = int(20 / dt)
+    obs.init(y_meas=Y[0])
+    line("healthy (seed 3)", obs.run(U, Y))
+    for g in (0.01, 0.1, 0.5, 1.0, 5.0):
+        keep = np.ones(K, bool)
+        keep[k0:k0 + int(round(g / dt))] = False
+        obs.init(y_meas=Y[0])
+        line(f"NaN gap {g} s, skipped", obs.run(U[keep], Y[keep]))
+    Yf = Y.copy()
+    Yf[k0:k0 + int(1 / dt)] = Y[k0]
+    obs.init(y_meas=Y[0])
+    line("sensor freeze 1 s", obs.run(U, Yf))
+    for sp in (1e3, 1e50, 1e300):
+        Us = U.copy()
+        Us[k0, 0] = sp
+        obs.init(y_meas=Y[0])
+        o = obs.run(Us, Y)
+        line(f"u_prev spike {sp:g}", o)
+        xh = o["xhat"][-1]
+        print(f"{'':30s} final z_gap-mode error {xh[0] - xh[2] - P.L - r.gap[-1]:.4g} m, max |xhat| {np.abs(o['xhat']).max():.3g}")
+    # 3. step attacks from 20 s, closed loop
+    t = np.arange(K) * dt
+    for name, col, amp in (("gap +2 m", 0, 2.0), ("rel_speed +0.5 m/s", 1, 0.5), ("v -0.5 m/s", 2, -0.5),
+                           ("a -1 m/s^2", 3, -1.0), ("u_prev +1 m/s^2", None, 1.0)):
+        def dy(tt, col=col, amp=amp):
+            d = np.zeros((len(tt), 4))
+            if col is not None:
+                d[tt >= 20, col] = amp
+            return d
+        du = (lambda tt, amp=amp: np.where(tt >= 20, amp, 0.0)) if col is None else None
+        Ua, Ya, _ = record(3, args.t_end, du=du, dy=dy)
+        obs.init(y_meas=Ya[0])
+        o = obs.run(Ua, Ya)
+        fa = np.flatnonzero(o["alarm"].astype(bool) & (t >= 20))
+        print(f"step attack {name:20s} first alarm after onset {None if not fa.size else round(fa[0] * dt - 20, 4)} s; "
+              f"final estimate Delta_hat {o['estimate'][-1].round(3).tolist()}")
+    # 4. checkpoints with a corrupt counter
+    obs.init(y_meas=Y[0])
+    obs.run(U[:1000], Y[:1000])
+    s, ev = obs.get_internal()
+    for bad in (-1.0, 0.5, 1e300):
+        ev2 = ev.copy()
+        ev2[0] = bad
+        obs.init(y_meas=Y[0])
+        try:
+            obs.set_internal(s, ev2)
+            acc = "accepted"
+            try:
+                obs.run(U[1000:3000], Y[1000:3000])
+                after = "later steps run"
+            except Exception as exc:  # noqa: BLE001 - the point is to print what happens
+                after = f"later steps fail: {exc}"
+        except Exception as exc:  # noqa: BLE001
+            acc, after = f"rejected ({exc})", ""
+        print(f"set_internal with counter k = {bad:g}: {acc}; {after}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
