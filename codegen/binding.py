@@ -1,8 +1,10 @@
 """ctypes binding of a built deploy bundle: :class:`Observer` with ``init``, ``step`` and ``run``.
 
-``run`` loops in C (``smo_run``): one Python call for a whole recording.  Each Observer owns its
-own ``smo_state`` buffer, so several observers of the same library run independently (the C
-code has no global mutable state).  Symbols follow :mod:`platoon_smo.codegen.observer` (nu, nu_fil, rho,
+``run`` loops in C (``smo_run``, the raw step) and ``run_update`` (``smo_run_update``, the step with the
+fault policy): one Python call for a whole recording.  Each Observer owns its own ``smo_state`` buffer,
+so several observers of the same library run independently (the C code has no global mutable state).
+The symbols carry the bundle's prefix (``design.json`` next to the library, default ``smo_``).
+Symbols follow :mod:`platoon_smo.codegen.observer` (nu, nu_fil, rho,
 thresholds of `thm:threshold`, estimate of `thm:attack_est`).
 """
 
@@ -16,15 +18,29 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError, SignalError
 
-__all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS"]
+__all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS", "PHASES", "EVENTS",
+           "CONFIG_FIELDS"]
 
 #: error codes of smo_api.h
 ERROR_CODES = {0: "SMO_OK", -1: "SMO_ERR_NULL", -2: "SMO_ERR_NONFINITE", -3: "SMO_ERR_CONFIG",
-               -4: "SMO_ERR_WORK", -5: "SMO_ERR_NUMERIC", -6: "SMO_ERR_GENERATED", -7: "SMO_ERR_ARG"}
+               -4: "SMO_ERR_WORK", -5: "SMO_ERR_NUMERIC", -6: "SMO_ERR_GENERATED", -7: "SMO_ERR_ARG",
+               -8: "SMO_ERR_IMPLAUSIBLE", -9: "SMO_ERR_CHECKPOINT"}
 
 #: fields of smo_output, in order
-OUTPUT_FIELDS = ("t", "y", "e_y", "nu", "nu_fil", "threshold", "threshold_lo", "estimate", "xhat",
-                 "alarm", "alarm_mask")
+OUTPUT_FIELDS = ("t", "y", "e_y", "nu", "nu_fil", "threshold", "threshold_lo", "estimate", "xhat", "k",
+                 "alarm", "alarm_mask", "alarm_raw", "alarm_mask_raw", "phase", "events")
+_SCALAR_FIELDS = ("t", "k", "alarm", "alarm_mask", "alarm_raw", "alarm_mask_raw", "phase", "events")
+
+#: SMO_PHASE_* of smo_api.h
+PHASES = {"normal": 0, "coast": 1, "reach": 2, "window": 3, "hold": 4, "pending": 5}
+#: SMO_EVENT_* bits of smo_api.h
+EVENTS = {"unusable": 1, "nonfinite": 2, "implausible": 4, "trust_point": 8, "correction": 16, "rearmed": 32,
+          "numeric": 64}
+#: fields of smo_config (dict keys of Observer.default_config)
+CONFIG_FIELDS = ("rho", "ratio", "t_bar", "epsilon", "t_transient", "u_lo", "u_hi", "y_lo", "y_hi",
+                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach")
+_VEC = {"rho": "p", "ratio": "p", "t_bar": "p", "u_lo": "nu", "u_hi": "nu", "y_lo": "p", "y_hi": "p"}
+_INT = ("n_window", "n_hold", "n_short", "n_reach")
 
 _MODES = {"printed": 0, "once": 1}
 
@@ -45,19 +61,55 @@ def build_library(bundle_dir: str | Path, target: str = "libsmo.so") -> Path:
 
 
 def _structs(dims):
-    P, H, NX, NXT, ND, NS, NEV, NPAR, NU = dims
-    dbl = C.c_double
+    P, H, NX, NXT, ND, NS, NEV, NPAR, NU, _version = dims
+    dbl, i32, i64, u32 = C.c_double, C.c_int, C.c_int64, C.c_uint32
 
     class Config(C.Structure):
         _fields_ = [("rho", dbl * P), ("ratio", dbl * P), ("t_bar", dbl * P), ("epsilon", dbl),
-                    ("t_transient", dbl), ("threshold_mode", C.c_int)]
+                    ("t_transient", dbl), ("u_lo", dbl * NU), ("u_hi", dbl * NU), ("y_lo", dbl * P),
+                    ("y_hi", dbl * P), ("threshold_mode", i32), ("n_window", i32), ("n_hold", i32),
+                    ("n_short", i32), ("n_reach", i32)]
+
+    class State(C.Structure):
+        _fields_ = [("magic", u32), ("version", u32), ("design_id", u32), ("checksum", u32), ("k", i64),
+                    ("k_trust", i64), ("k_phase_end", i64), ("gap", i64), ("n_acc", i64), ("phase", C.c_int32),
+                    ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("s", dbl * NS),
+                    ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU)]
 
     class Output(C.Structure):
         _fields_ = [("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),
                     ("threshold", dbl * P), ("threshold_lo", dbl * P), ("estimate", dbl * ND),
-                    ("xhat", dbl * NX), ("alarm", C.c_int), ("alarm_mask", C.c_int)]
+                    ("xhat", dbl * NX), ("k", i64), ("alarm", i32), ("alarm_mask", i32), ("alarm_raw", i32),
+                    ("alarm_mask_raw", i32), ("phase", i32), ("events", i32)]
 
-    return Config, Output
+    return Config, Output, State
+
+
+def _prefix_of(lib_path: Path) -> str:
+    """The bundle's symbol prefix from design.json next to the library (default ``smo_``)."""
+    import json
+
+    f = lib_path.parent / "design.json"
+    if f.is_file():
+        try:
+            return str(json.loads(f.read_text(encoding="utf-8")).get("prefix", "smo_"))
+        except (OSError, ValueError):
+            return "smo_"
+    return "smo_"
+
+
+class _Lib:
+    """The bundle's functions under their short names (``smo_step`` -> ``<prefix>step``)."""
+
+    def __init__(self, lib: C.CDLL, prefix: str):
+        self._lib, self._prefix = lib, prefix
+
+    def __getattr__(self, name: str):
+        if not name.startswith("smo_"):
+            raise AttributeError(name)
+        f = getattr(self._lib, self._prefix + name[len("smo_"):])
+        setattr(self, name, f)
+        return f
 
 
 def _vec(x, n: int, name: str) -> np.ndarray:
@@ -86,23 +138,27 @@ class Observer:
     >>> out["alarm"].any()                               # doctest: +SKIP
     """
 
-    def __init__(self, library: str | Path):
+    def __init__(self, library: str | Path, prefix: str | None = None):
         path = Path(library)
         if path.is_dir():
             path = build_library(path)
         self.path = path.resolve()
-        self.lib = lib = C.CDLL(str(self.path))
-        dims = (C.c_int * 9)()
+        self.prefix = _prefix_of(self.path) if prefix is None else prefix
+        self.cdll = C.CDLL(str(self.path))
+        self.lib = lib = _Lib(self.cdll, self.prefix)
+        dims = (C.c_int * 10)()
         lib.smo_dims(dims)
         self.dims = tuple(int(v) for v in dims)
-        self.p, self.h, self.nx, self.nxt, self.ndelta, self.ns, self.nev, self.npar, self.nu = self.dims
-        self.Config, self.Output = _structs(self.dims)
+        self.p, self.h, self.nx, self.nxt, self.ndelta, self.ns, self.nev, self.npar, self.nu, self.version = self.dims
+        self.Config, self.Output, self.State = _structs(self.dims)
         for fn in ("smo_sizeof_state", "smo_sizeof_config", "smo_sizeof_output"):
             getattr(lib, fn).restype = C.c_size_t
-        if lib.smo_sizeof_config() != C.sizeof(self.Config) or lib.smo_sizeof_output() != C.sizeof(self.Output):
+        if (lib.smo_sizeof_config() != C.sizeof(self.Config) or lib.smo_sizeof_output() != C.sizeof(self.Output)
+                or lib.smo_sizeof_state() != C.sizeof(self.State)):
             raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: config "
                               f"{lib.smo_sizeof_config()} vs {C.sizeof(self.Config)}, output "
-                              f"{lib.smo_sizeof_output()} vs {C.sizeof(self.Output)} bytes")
+                              f"{lib.smo_sizeof_output()} vs {C.sizeof(self.Output)}, state "
+                              f"{lib.smo_sizeof_state()} vs {C.sizeof(self.State)} bytes")
         lib.smo_sample_time.restype = C.c_double
         lib.smo_strerror.restype = C.c_char_p
         lib.smo_strerror.argtypes = [C.c_int]
@@ -113,9 +169,16 @@ class Observer:
         lib.smo_init.argtypes = [C.c_void_p, C.POINTER(self.Config), dp, dp]
         lib.smo_init_from_measurement.argtypes = [C.c_void_p, C.POINTER(self.Config), dp]
         lib.smo_step.argtypes = [C.c_void_p, dp, dp, C.POINTER(self.Output)]
+        lib.smo_update.argtypes = [C.c_void_p, dp, dp, C.POINTER(self.Output)]
+        lib.smo_resync.argtypes = [C.c_void_p, dp]
+        lib.smo_request_resync.argtypes = [C.c_void_p]
         lib.smo_run.argtypes = [C.c_void_p, C.c_long, dp, dp, C.POINTER(self.Output), C.POINTER(C.c_long)]
+        lib.smo_run_update.argtypes = [C.c_void_p, C.c_long, dp, dp, C.POINTER(self.Output), C.POINTER(C.c_long)]
         lib.smo_get_internal.argtypes = [C.c_void_p, dp, dp]
         lib.smo_set_internal.argtypes = [C.c_void_p, dp, dp]
+        lib.smo_save.argtypes = [C.c_void_p, C.c_void_p]
+        lib.smo_restore.argtypes = [C.c_void_p, C.c_void_p]
+        lib.smo_check_state.argtypes = [C.c_void_p]
         lib.smo_check_config.argtypes = [C.POINTER(self.Config)]
         lib.smo_default_config.argtypes = [C.POINTER(self.Config)]
 
@@ -128,8 +191,10 @@ class Observer:
 
     def _cfg_dict(self, cfg) -> dict:
         mode = {v: k for k, v in _MODES.items()}[cfg.threshold_mode]
-        return {"rho": np.array(cfg.rho[:]), "ratio": np.array(cfg.ratio[:]), "t_bar": np.array(cfg.t_bar[:]),
-                "epsilon": cfg.epsilon, "t_transient": cfg.t_transient, "threshold_mode": mode}
+        d = {k: np.array(getattr(cfg, k)[:]) for k in _VEC}
+        d.update({"epsilon": cfg.epsilon, "t_transient": cfg.t_transient, "threshold_mode": mode})
+        d.update({k: int(getattr(cfg, k)) for k in _INT})
+        return {k: d[k] for k in CONFIG_FIELDS}
 
     def _cfg_struct(self, overrides: dict):
         d = self.default_config()
@@ -138,13 +203,19 @@ class Observer:
             raise ParameterError(f"unknown configuration keys {sorted(unknown)}; expected some of {sorted(d)}")
         d.update({k: v for k, v in overrides.items() if v is not None})
         cfg = self.Config()
-        for key in ("rho", "ratio", "t_bar"):
+        for key, dim in _VEC.items():
+            n = self.p if dim == "p" else self.nu
             v = np.asarray(d[key], dtype=float).reshape(-1)
-            if v.shape != (self.p,):
-                raise ParameterError(f"config {key} must have {self.p} elements; got {v.tolist()}")
+            if v.shape != (n,):
+                raise ParameterError(f"config {key} must have {n} elements; got {v.tolist()}")
             getattr(cfg, key)[:] = v.tolist()
         cfg.epsilon = float(d["epsilon"])
         cfg.t_transient = float(d["t_transient"])
+        for key in _INT:
+            v = d[key]
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ParameterError(f"config {key} must be an integer number of samples; got {v!r}")
+            cfg.__setattr__(key, int(v))
         if d["threshold_mode"] not in _MODES:
             raise ParameterError(f"threshold_mode must be one of {sorted(_MODES)}; got {d['threshold_mode']!r}")
         cfg.threshold_mode = _MODES[d["threshold_mode"]]
@@ -152,7 +223,8 @@ class Observer:
         if rc != 0:
             raise ParameterError(f"configuration rejected by smo_check_config ({ERROR_CODES.get(rc, rc)}): "
                                  f"{ {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()} } "
-                                 "(rho > 0, ratio >= 1, t_bar >= 0, epsilon >= 0, t_transient >= 0 expected)")
+                                 "(rho > 0, ratio >= 1, t_bar >= 0, epsilon >= 0, t_transient >= 0, lo < hi, "
+                                 "sample counts >= 0 expected)")
         return cfg
 
     def _check(self, rc: int, what: str):
@@ -187,7 +259,7 @@ class Observer:
             raise SignalError("Observer.init must be called before step/run")
 
     def _out_dict(self, o) -> dict:
-        return {f: (np.array(getattr(o, f)[:]) if f not in ("t", "alarm", "alarm_mask") else getattr(o, f))
+        return {f: (np.array(getattr(o, f)[:]) if f not in _SCALAR_FIELDS else getattr(o, f))
                 for f in OUTPUT_FIELDS}
 
     def step(self, u_a, y_meas) -> dict:
@@ -199,6 +271,48 @@ class Observer:
         self._check(self.lib.smo_step(self._state, _ptr(u), _ptr(y), C.byref(o)), "smo_step")
         return self._out_dict(o)
 
+    def update(self, u_a, y_meas) -> dict:
+        """One sample with the fault policy (``smo_update``): never rejects data; returns the smo_output fields."""
+        self._need_init()
+        u = np.ascontiguousarray(np.asarray(u_a, dtype=float).reshape(-1))
+        y = np.ascontiguousarray(np.asarray(y_meas, dtype=float).reshape(-1))
+        if u.shape != (self.nu,) or y.shape != (self.p,):
+            raise SignalError(f"update needs u_a ({self.nu},) and y_meas ({self.p},); got {u.shape} and {y.shape}")
+        o = self.Output()
+        self._check(self.lib.smo_update(self._state, _ptr(u), _ptr(y), C.byref(o)), "smo_update")
+        return self._out_dict(o)
+
+    def resync(self, y_meas) -> None:
+        """A trust point now (``smo_resync``): re-initialise from y_meas; SignalError if it is unusable."""
+        self._need_init()
+        y = _vec(y_meas, self.p, "y_meas")
+        self._check(self.lib.smo_resync(self._state, _ptr(y)), "smo_resync")
+
+    def request_resync(self) -> None:
+        """Make the next usable sample of update/run_update a trust point (``smo_request_resync``)."""
+        self._need_init()
+        self._check(self.lib.smo_request_resync(self._state), "smo_request_resync")
+
+    def save(self) -> bytes:
+        """A validated, checksummed checkpoint of the state (``smo_save``)."""
+        self._need_init()
+        buf = C.create_string_buffer(C.sizeof(self.State))
+        self._check(self.lib.smo_save(self._state, buf), "smo_save")
+        return bytes(buf.raw)
+
+    def restore(self, checkpoint: bytes) -> None:
+        """Restore a checkpoint (``smo_restore``); SignalError (state untouched) if it is corrupt."""
+        data = bytes(checkpoint)
+        if len(data) != C.sizeof(self.State):
+            raise SignalError(f"a checkpoint has {C.sizeof(self.State)} bytes; got {len(data)}")
+        buf = C.create_string_buffer(data, len(data))
+        self._check(self.lib.smo_restore(self._state, buf), "smo_restore")
+        self._initialised = True
+
+    def state(self):
+        """A copy of the state as the ctypes struct (fields of smo_state)."""
+        return self.State.from_buffer_copy(self._state.raw[:C.sizeof(self.State)])
+
     def step_code(self, u_a, y_meas) -> int:
         """Like :meth:`step` but returns the C return code and discards the outputs (for tests)."""
         self._need_init()
@@ -207,10 +321,17 @@ class Observer:
         return int(self.lib.smo_step(self._state, _ptr(u), _ptr(y), None))
 
     def run(self, U, Y) -> dict:
-        """Loop over the rows of U (n, 2) and Y (n, p) in C; returns a dict of stacked arrays.
+        """Loop smo_step over the rows of U (n, 2) and Y (n, p) in C; returns a dict of stacked arrays.
 
         Raises SignalError at the first sample the C code rejects, naming its index.
         """
+        return self._run("smo_run", U, Y)
+
+    def run_update(self, U, Y) -> dict:
+        """Loop smo_update (the fault policy) over the rows of U (n, 2) and Y (n, p) in C (NaN allowed)."""
+        return self._run("smo_run_update", U, Y)
+
+    def _run(self, fn: str, U, Y) -> dict:
         self._need_init()
         U = np.ascontiguousarray(np.asarray(U, dtype=float))
         Y = np.ascontiguousarray(np.asarray(Y, dtype=float))
@@ -219,12 +340,12 @@ class Observer:
         n = len(U)
         out = (self.Output * n)()
         done = C.c_long(0)
-        rc = self.lib.smo_run(self._state, n, _ptr(U), _ptr(Y), out, C.byref(done))
+        rc = getattr(self.lib, fn)(self._state, n, _ptr(U), _ptr(Y), out, C.byref(done))
         arr = np.frombuffer(out, dtype=np.dtype(self.Output), count=n) if n else None
         res = {f: (np.array(arr[f]) if n else np.zeros((0,))) for f in OUTPUT_FIELDS}
         if rc != 0:
             msg = self.lib.smo_strerror(rc).decode()
-            raise SignalError(f"smo_run stopped at sample {done.value} of {n}: {ERROR_CODES.get(rc, rc)} ({msg})")
+            raise SignalError(f"{fn} stopped at sample {done.value} of {n}: {ERROR_CODES.get(rc, rc)} ({msg})")
         return res
 
     def get_internal(self) -> tuple[np.ndarray, np.ndarray]:
@@ -247,7 +368,6 @@ class Observer:
     def par(self) -> np.ndarray:
         """The packed parameter vector of the current configuration (as the generated code sees it)."""
         self._need_init()
-        cfg = self.Config.from_buffer_copy(self._state.raw[:C.sizeof(self.Config)])
-        d = self._cfg_dict(cfg)
+        d = self._cfg_dict(self.state().cfg)
         return np.concatenate([d["rho"], d["ratio"], d["t_bar"],
                                [d["epsilon"], d["t_transient"], _MODES[d["threshold_mode"]]]])

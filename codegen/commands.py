@@ -66,7 +66,7 @@ def _nonneg(name):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S."""
+    """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S, --prefix, --thresholds."""
     p.add_argument("--design", default=None, metavar="ORDER:H",
                    help="design (T_y order, h), e.g. 2134:3 or 2,1,3,4:3; default the chosen design of Sec. V")
     p.add_argument("--dt", type=_positive("--dt"), default=None, metavar="S",
@@ -81,6 +81,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="boundary layer sat(e/E); 0 = sgn; default [simulation].boundary_layer")
     p.add_argument("--horizon", type=_positive("--horizon"), default=None, metavar="S",
                    help="validity horizon of the e1 bound [s]; default [simulation].t_end")
+    p.add_argument("--prefix", default="smo_", metavar="NAME_",
+                   help="C symbol prefix of every exported function (two bundles link into one binary); default smo_")
+    p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
+                   help="default thresholds: from the trust-point policy (default) or e1(0) = 0 as the paper")
 
 
 def run(args) -> int:
@@ -101,7 +105,8 @@ def run(args) -> int:
         raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
     out = args.out / BUNDLE_DIR
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
-                           t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon)
+                           t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon,
+                           prefix=getattr(args, "prefix", "smo_"), thresholds=getattr(args, "thresholds", "trust"))
     summary["bundle_dir"] = BUNDLE_DIR
     write_json(args.out / SUMMARY_FILE, summary)
     print(f"codegen: design {list(nd.order)}, h = {nd.h}, dt = {summary['dt']} s, {summary['method']}, "

@@ -63,6 +63,15 @@ class CompiledLoop:
     method: str
     bundle_summary: dict
 
+    @property
+    def observer_config(self) -> dict:
+        """The configuration the loop's observers run with: the bundle's default with the thresholds of an
+        observer started at the true state (``ideal_config``, e1(0) = 0) and no plausibility limits."""
+        d = self.bundle_summary["default_config"]
+        ideal = self.bundle_summary.get("ideal_config", {})
+        return {"rho": d["rho"], "ratio": ideal.get("ratio", d["ratio"]), "t_bar": ideal.get("t_bar", d["t_bar"]),
+                "epsilon": d["epsilon"], "t_transient": d["t_transient"], "threshold_mode": d["threshold_mode"]}
+
     def run(self, platoon: Platoon, inputs: LoopInputs, t_transient: float | None = None,
             threshold_mode: str | None = None, epsilon: float | None = None) -> LoopResult:
         """All K samples of the closed loop in C.  None keeps the bundle's default configuration.

@@ -269,7 +269,7 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
                        "delta": ["Delta u"] + [f"Delta y~({j})" for j in nd.ext.y2]},
             "params": P.source, "dt": dt, "t_end": t_end, "method": P.method, "seed": seed,
             "vehicles": vehicles, "link": link, "attack_onset": ctx.t_on,
-            "observer_config": loop.bundle_summary["default_config"],
+            "observer_config": loop.observer_config,
             "first_alarm_time": None if fa < 0 else fa * dt,
             "crash": crash_info(res),
             "final_estimates": res.estimate[-1], "final_attack": sc.delta[-1],

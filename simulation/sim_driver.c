@@ -61,6 +61,21 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
         decimate < 1 || hold < 1 || SMO_P != 4 || SMO_NU != 2)
         return SIM_ERR_ARG;
     smo_default_config(&cfg);
+    {
+        /* the observer starts at the TRUE state here (the paper's setting, e1(0) = 0): the thresholds of
+         * that case, and no plausibility limits (the study explores attacks and crashes beyond them) */
+        static const double ratio[SMO_P] = SMO_IDEAL_RATIO, t_bar[SMO_P] = SMO_IDEAL_T_BAR;
+        memcpy(cfg.ratio, ratio, sizeof ratio);
+        memcpy(cfg.t_bar, t_bar, sizeof t_bar);
+        for (c = 0; c < SMO_NU; ++c) {
+            cfg.u_lo[c] = -INFINITY;
+            cfg.u_hi[c] = INFINITY;
+        }
+        for (c = 0; c < SMO_P; ++c) {
+            cfg.y_lo[c] = -INFINITY;
+            cfg.y_hi[c] = INFINITY;
+        }
+    }
     if (!use_defaults) {
         cfg.t_transient = t_transient;
         cfg.threshold_mode = threshold_mode;

@@ -246,12 +246,31 @@ def test_bad_config_is_rejected(bundles, kw, match):
 
 
 def test_default_config_compiled_in(nd, bundles):
+    """The compiled default thresholds are those of the trust-point policy (the deployed observer starts from
+    a measurement); design.json keeps the e1(0) = 0 ones as ``ideal_config`` (what the simulation uses)."""
+    import json
+
+    from platoon_smo.codegen.trust import physical_limits, trust_policy
+
+    dt = BUNDLES["rk4"][0]
     cfg = Observer(bundles["rk4"]).default_config()
-    ref = default_config(nd, dt=BUNDLES["rk4"][0])
+    pol = trust_policy(nd, dt)
+    ref = default_config(nd, dt=dt, constants=pol.constants)
+    ideal = default_config(nd, dt=dt)
     assert_allclose(cfg["ratio"], ref.ratio, rtol=0, atol=0)
     assert_allclose(cfg["t_bar"], ref.t_bar, rtol=0, atol=0)
     assert_allclose(cfg["rho"], nd.rho, rtol=0, atol=0)
     assert cfg["threshold_mode"] == "once" and cfg["t_transient"] == ref.t_transient
+    lim = physical_limits(nd)
+    for key in ("u_lo", "u_hi", "y_lo", "y_hi"):
+        assert_allclose(cfg[key], getattr(lim, key), rtol=0, atol=0)
+    assert (cfg["n_window"], cfg["n_hold"], cfg["n_short"], cfg["n_reach"]) == \
+        (pol.n_window, pol.n_hold, pol.n_short, pol.n_reach)
+    summary = json.loads((bundles["rk4"] / "design.json").read_text())
+    assert_allclose(summary["ideal_config"]["ratio"][:1] + summary["ideal_config"]["ratio"][2:],
+                    np.delete(ideal.ratio, 1), rtol=1e-11)
+    # the trust-point thresholds are wider where the initial error of a dead-reckoned mode shows (z_v)
+    assert ref.ratio[2] > ideal.ratio[2]
 
 
 def test_threshold_update_by_hand(nd, bundles):
@@ -315,21 +334,25 @@ def test_c_clean_under_address_and_undefined_sanitizers(bundles, tmp_path):
     rows = np.loadtxt(d / "example_input.csv", delimiter=",", skiprows=1)[:4000]
     text = (d / "example_input.csv").read_text().splitlines()[0] + "\n"
     body = [",".join(f"{v:.10g}" for v in r) for r in rows]
-    body[100] = body[100].rsplit(",", 1)[0] + ",nan"  # non-finite samples: skipped, state untouched
+    body[100] = body[100].rsplit(",", 1)[0] + ",nan"  # non-finite samples: bridged by the policy
     body[200] = body[200].rsplit(",", 1)[0] + ",inf"
+    body[300] = body[300].split(",", 1)[0] + ",1e300," + body[300].split(",", 2)[2]  # implausible u_prev
     csv = tmp_path / "with_bad_rows.csv"
     csv.write_text(text + "\n".join(body) + "\n")
     env_ok = subprocess.run(["make", "-s", "-C", str(d), "smo_replay_san"], capture_output=True, text=True)
     if env_ok.returncode != 0 and "asan" in env_ok.stderr.lower():
         pytest.skip(f"sanitizer runtime unavailable: {env_ok.stderr[:200]}")
     assert env_ok.returncode == 0, env_ok.stderr
-    for args in (["make", "-s", "-C", str(d), "sanitize"], [str(d / "smo_replay_san"), str(csv), "0.1"]):
+    for args in (["make", "-s", "-C", str(d), "sanitize"], [str(d / "smo_replay_san"), "--raw", str(csv), "0.1"],
+                 [str(d / "smo_replay_san"), str(csv)]):
         proc = subprocess.run(args, capture_output=True, text=True,
                               env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
                                    "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1", "PATH": "/usr/bin:/bin"})
         assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
         assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
-    assert proc.stdout.count("sample skipped") == 2
+        if "--raw" in args:
+            assert proc.stdout.count("sample skipped") == 3
+    assert "unusable samples: 3;" in proc.stdout and proc.stdout.count("trust point:") == 3
 
 
 def test_selftest_program_passes(bundles):

@@ -1,0 +1,690 @@
+"""The trust-point policy of the deployed detector and its proven constants (issue 9, option (a)).
+
+Symbols (paper -> code): A11, A12, A21, A22, A22^s (``A22s``), E1, E2, D, rho, A_nu as in eq.
+(SMO_system), (SMO), (EOI); e1 = x1_hat - x1, e2 = x2_hat - x2, e_y = e2 - D zeta_1 (healthy);
+zeta~ the noise of y~ (bound ``zeta_bar``), eta~ the model uncertainty (bound ``eta_tilde_bar``);
+C~, c~ the output map of eq. (car_model), S = T^-1 restricted to x~ (x~ = S x_T).
+
+Why a policy is needed.  The SMO corrects x2 only; x1 follows de1/dt = A11 e1 + A12 D zeta_1 - E1 eta
+whatever e_y does (the -A12 e_y injection of eq. (SMO) cancels A12 (e2 - D zeta_1) exactly).  An
+error in a mode of A11 that is not asymptotically stable and that A21 sees (a *trust mode*; for the
+chosen design the gap p_{i-1} - p_i and v_i) never decays, and the EOI reads -A21 e1 as a constant
+attack (`lem:attack_est`).  `prop:err_bounds` and `thm:threshold` assume e1(0) = 0, which no
+deployment has.  This module makes the initial error explicit instead:
+
+* **trust point** (start, restart, checkpoint restore, long gap, numeric fault): the observer is
+  re-initialised from one measurement (x~ = C~^+ (y~ - c~), z = y2, so e_y = 0), then the weighted
+  residual r = y~ - y~_hat of ``n_window`` samples is averaged and the trust modes are corrected,
+  x1_hat += K_corr r_bar with K_corr = V (W M V)^+ W (V: basis of the trust modes, M = C~ S_1 the map of
+  x1 into y~, W = diag(1 / zeta_bar)).  Alarms are held through the window and ``n_hold`` more samples;
+  then the thresholds restart at +-rho (their value at init), which `thm:threshold` needs as its only
+  initial condition (|nu_fil| <= rho always holds).
+* **short gap** (<= ``n_short`` unusable samples, from a bound): the observer coasts (model prediction,
+  inputs held, nu = 0), holds alarms for the proven reaching time ``n_reach`` and then runs the same
+  window correction (no re-initialisation); a longer gap is a trust point.
+* **thresholds**: the constants of `thm:threshold` are computed from the error box that this policy
+  guarantees after a trust point (not from e1(0) = 0), so that the healthy EOI stays inside them for
+  every admissible noise, initial state and leader manoeuvre.
+
+Proof of the error box (all elementwise, exact for the sampled linear error dynamics).  With
+Phi = e^{A11 dt}, Psi = int_0^dt e^{A11 s} ds, L_m = sum_{l<m} Phi^l and a window of W samples after the
+re-initialisation at sample 0 (its residual is 0 since C~ C~^+ = I), the error right after the correction is
+
+    e1+ = F0 e1(0) + sum_{i=0}^{W} F(i) Psi (G1 zeta(i) + G_eta eta~(i))
+          + (1/W) K_corr sum_{j=1}^{W} ((I - N2 D P1) zeta(j) - N2 e_y(j))
+    F0 = Phi^{W+1} - (1/W) K_corr M Phi L_W,    F(i) = Phi^{W-i} - (1/W) K_corr M L_{W-i}
+
+(G1 = A12 D P1 - E1_zeta2 P2, G_eta = -E1_eta~, N2 = C~ S_2 the map of x2 into y~, P1 / P2 select the y1 /
+y2 entries of y~, |e_y| <= 2 rho dt the one-sample chattering band).  F0 annihilates the trust modes
+(K_corr M V = V), so the prior error in them does not matter.  e1(0) is T_1x (C~^+ zeta(0) - B_n xi) after
+a re-initialisation (xi = B_n^T x~ the part of the state one sample cannot see, bounded by the physical
+ranges; the directions that A21 and y~ never see are dropped exactly as the unobservable subspace U),
+or the post-coast box after a short gap.  For tau >= 0 after the correction,
+
+    |A21 e1(tau)| <= sum_src |A21 e^{A11 tau} G_src| b_src
+                     + int_0^tau |A21 e^{A11 s} [G1, G_eta]| ds [zeta_bar; eta_bar]
+
+and w = sup_{tau in [t_hold, horizon]} of that (grid of ``GRID`` points, like ``proofs.bounds.e1_bound``;
+the forced term is monotone in tau) replaces |A21| e1_tilde in ``proofs.bounds.threshold_constants``.
+A channel whose w converges (horizon vs 10 horizon within ``CONVERGED_RTOL``) keeps its guarantee for
+all time after a trust point; a channel with rho <= w + |A22 D| zeta1_bar + |E2| eta_bar has no sliding
+guarantee and its threshold is +-rho (vacuous).
+
+What the policy cannot distinguish: an attack that is present and constant on a trust mode at a trust
+point (for the chosen design a gap or v-sensor bias, or a rel_speed bias integrated into the gap) is
+absorbed by the window correction and reads as zero afterwards; a constant attack on a stable mode
+(a_{i-1} through u_{i-1}, a_i) is still seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm, schur
+
+from platoon_smo.common.errors import ModelError, ParameterError
+from platoon_smo.designer.numeric import NumericDesign
+
+__all__ = ["TrustPolicy", "Limits", "trust_policy", "build_policy_functions", "POLICY_FUNCTIONS", "physical_limits",
+           "PHYSICAL", "WINDOW_S", "GRID",
+           "SUBSPACE_RTOL", "STABLE_TOL", "CONVERGED_RTOL", "HOLD_TIME_CONSTANTS", "SHORT_GAP_MAX_S",
+           "QUAD_ATOL"]
+
+#: physical ranges behind the plausibility limits (our choice; Table 1 has none): |a|, |u| <= 10 m/s^2
+#: (about 1 g, beyond any road vehicle), |v| <= 70 m/s (252 km/h), gap <= 250 m (automotive radar range)
+PHYSICAL = {"a_max": 10.0, "v_max": 70.0, "gap_max": 250.0}
+
+#: length of the residual-averaging window after a trust point [s]
+WINDOW_S = 0.1
+#: grid points of the sup over tau (as proofs.bounds._SUP_GRID)
+GRID = 2001
+#: relative tolerance of the subspace decisions (rank of the observability matrix, of V)
+SUBSPACE_RTOL = 1e-9
+#: an eigenvalue of A11 with Re > -STABLE_TOL is not asymptotically stable (a trust mode candidate)
+STABLE_TOL = 1e-9
+#: relative tolerance of 'a soft resync does not widen w'
+CONVERGED_RTOL = 1e-9
+#: the hold after the window lasts this many time constants of the slowest stable mode of A11
+HOLD_TIME_CONSTANTS = 5.0
+#: longest gap searched for the short-gap bound [s]
+SHORT_GAP_MAX_S = 1.0
+#: the integrand |Om e^{A t} G| of a forced bound counts as decayed (bound converged) below this
+QUAD_ATOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Plausibility limits of the raw inputs (C ``smo_config`` u_lo/u_hi/y_lo/y_hi) and the state ranges."""
+
+    u_lo: np.ndarray  #: (2,) lower limit of u_a = [u_{i-1} received, u_i] [m/s^2]
+    u_hi: np.ndarray  #: (2,)
+    y_lo: np.ndarray  #: (p,) lower limit of y~ (y~ order)
+    y_hi: np.ndarray  #: (p,)
+    x_range: np.ndarray  #: (n0,) |x~_k| <= x_range_k (inf for positions)
+
+    def as_dict(self) -> dict:
+        """JSON-friendly copy."""
+        return {k: getattr(self, k).tolist() for k in ("u_lo", "u_hi", "y_lo", "y_hi", "x_range")}
+
+
+def physical_limits(nd: NumericDesign, physical: dict | None = None) -> Limits:
+    """Default plausibility limits: the physical range widened by the attack bound and the noise bound.
+
+    A bounded attack (`ass:bound`, |Delta| <= Delta_bar) must reach the detector, so every limit is
+    the physical range (:data:`PHYSICAL`) plus Delta_bar plus zeta_bar of the channel:
+    gap in [-L - Delta_bar - zeta_bar, gap_max + Delta_bar + zeta_bar], |rel_speed| <= 2 v_max + ...,
+    |v| <= v_max + ..., |a| <= a_max + ...; |u_{i-1}|, |u_i| <= a_max + Delta_u_bar.  Outputs of other
+    models get +-inf (no limit).
+    """
+    ph = dict(PHYSICAL)
+    ph.update(physical or {})
+    for k, v in ph.items():
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ParameterError(f"physical range {k} must be a finite number > 0; got {v!r}")
+    P = nd.params
+    zb = np.asarray(P.zeta_bar, float)
+    db = np.asarray(P.Delta_y_bar, float)
+    lo, hi = [], []
+    for j, name in enumerate(nd.model.outputs):
+        m = db[j] + zb[j]
+        if name == "gap":
+            lo.append(-float(P.L) - m)
+            hi.append(ph["gap_max"] + m)
+        elif name == "rel_speed":
+            lo.append(-2 * ph["v_max"] - m)
+            hi.append(2 * ph["v_max"] + m)
+        elif name == "v":
+            lo.append(-ph["v_max"] - m)
+            hi.append(ph["v_max"] + m)
+        elif name == "a":
+            lo.append(-ph["a_max"] - m)
+            hi.append(ph["a_max"] + m)
+        else:
+            lo.append(-math.inf)
+            hi.append(math.inf)
+    um = ph["a_max"] + float(P.Delta_u_bar)
+    xr = []
+    for s in nd.model.states:
+        if s.startswith("p"):
+            xr.append(math.inf)
+        elif s.startswith("v"):
+            xr.append(ph["v_max"])
+        elif s.startswith("a"):
+            xr.append(ph["a_max"])
+        else:
+            xr.append(math.inf)
+    return Limits(np.array([-um, -um]), np.array([um, um]), np.array(lo), np.array(hi), np.array(xr))
+
+
+@dataclass(frozen=True)
+class TrustPolicy:
+    """The policy constants of one design at one dt, and the proofs behind them (see the module docstring).
+
+    Sample counts are what the C API uses (``smo_config``); times are in seconds.
+    """
+
+    dt: float
+    n_window: int  #: residual samples averaged after a trust point (0 when there are no trust modes)
+    n_hold: int  #: samples held after the correction
+    n_short: int  #: longest gap (unusable samples) bridged by coasting; longer -> trust point
+    n_reach: int  #: samples held after a short gap (proven reaching time of the post-coast e_y)
+    V: np.ndarray  #: (n1, m) orthonormal basis of the trust modes
+    K_corr: np.ndarray  #: (n1, p) x1_hat += K_corr r_bar (r = y~ - y~_hat, y~ order)
+    M: np.ndarray  #: (p, n1) map of x1 into y~
+    Q1: np.ndarray  #: (n1, r1) orthonormal basis of U^perp in x1 (U: never seen by A21 or y~)
+    w_a21: np.ndarray  #: (p,) sup |A21 e1| after the hold (replaces |A21| e1_tilde)
+    rhs: np.ndarray  #: (p,) rho-condition right-hand side after the hold
+    sliding: np.ndarray  #: (p,) bool, rho > rhs: sliding and a finite threshold on that channel
+    all_time: np.ndarray  #: (p,) bool, the channel's bound converges with the horizon
+    window_sliding: np.ndarray  #: (p,) bool, rho > rhs also through the window after a re-initialisation
+    constants: object  #: proofs.bounds.ThresholdConstants built from w_a21 (for bundle.default_config)
+    horizon: float
+    report: dict = field(default_factory=dict)  #: numbers for design.json / the README
+
+    def __repr__(self) -> str:  # short: the matrices are in report
+        return (f"TrustPolicy(dt={self.dt!r}, n_window={self.n_window}, n_hold={self.n_hold}, "
+                f"n_short={self.n_short}, n_reach={self.n_reach}, trust_modes={self.V.shape[1]}, "
+                f"sliding={self.sliding.tolist()}, all_time={self.all_time.tolist()})")
+
+    @property
+    def hold_after_trust_point(self) -> float:
+        """Proven length [s] of the alarm hold after a trust point: window + hold (+1 sample)."""
+        return (1 + self.n_window + self.n_hold) * self.dt
+
+    @property
+    def hold_after_short_gap(self) -> float:
+        """Proven length [s] of the alarm hold after the end of a short gap: reach + window + hold."""
+        return (self.n_reach + self.n_window + self.n_hold) * self.dt
+
+
+# ----------------------------------------------------------------------------------------------------
+def _model(nd: NumericDesign):
+    from platoon_smo.designer.model import parameter_values
+    from platoon_smo.designer.numeric import _f
+    import sympy as sp
+
+    vals = parameter_values(nd.model, nd.params)
+    C = _f(sp.Matrix(nd.model.C).subs(vals))
+    c = _f(sp.Matrix(nd.model.c).subs(vals)).reshape(-1)
+    return C, c
+
+
+def _orth(A: np.ndarray, rtol: float = SUBSPACE_RTOL) -> np.ndarray:
+    """Orthonormal basis of range(A) (SVD, relative rank tolerance)."""
+    if A.size == 0:
+        return np.zeros((A.shape[0], 0))
+    U, s, _ = np.linalg.svd(A, full_matrices=False)
+    r = int(np.sum(s > rtol * max(1.0, s[0] if s.size else 0.0)))
+    return U[:, :r]
+
+
+def _null(A: np.ndarray, n: int, rtol: float = SUBSPACE_RTOL) -> np.ndarray:
+    """Orthonormal basis of null(A) (A has n columns)."""
+    if A.size == 0:
+        return np.eye(n)
+    _, s, Vt = np.linalg.svd(A, full_matrices=True)
+    r = int(np.sum(s > rtol * max(1.0, s[0] if s.size else 0.0)))
+    return Vt[r:].T
+
+
+def _vanloan(A: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(e^{A t}, int_0^t e^{A s} ds)."""
+    m = A.shape[0]
+    Mx = np.zeros((2 * m, 2 * m))
+    Mx[:m, :m] = A
+    Mx[:m, m:] = np.eye(m)
+    E = expm(Mx * t)
+    return E[:m, :m], E[:m, m:]
+
+
+def _abs_int(Om: np.ndarray, A: np.ndarray, G: np.ndarray, t: float, cells: int | None = None) -> np.ndarray:
+    """An upper bound of int_0^t |Om e^{A s} G| ds (elementwise): the upper Riemann sum on ``cells`` cells.
+
+    On a cell [s_k, s_k + D], |Om e^{A s} G| <= |Om e^{A s_k}| |e^{A (s - s_k)}| |G| <= |Om e^{A s_k}| e^{|A| D} |G|
+    (|e^{A sigma}| <= e^{|A| sigma} entrywise, nondecreasing in sigma), so the sum is an upper bound that
+    converges as D -> 0 (overestimate about |A| D; default D <= 1 ms or t / 20000).
+    """
+    rows, cols = Om.shape[0], G.shape[1]
+    if t <= 0:
+        return np.zeros((rows, cols))
+    n = cells or int(min(max(200, math.ceil(t / 1e-3)), 20000))
+    D = t / n
+    ED = expm(A * D)
+    Mc = expm(np.abs(A) * D)
+    acc = np.zeros((rows, A.shape[0]))
+    R = Om.copy()
+    for k in range(n):
+        if k and k % 5000 == 0:
+            R = Om @ expm(A * (k * D))  # re-anchor: no round-off accumulation over long horizons
+        acc += np.abs(R)
+        R = R @ ED
+    return D * acc @ Mc @ np.abs(G)
+
+
+def _expm_grid(A: np.ndarray, t0: float, t1: float, m: int) -> np.ndarray:
+    """e^{A t} for m points t of linspace(t0, t1, m), by repeated multiplication re-anchored every 200."""
+    ts = np.linspace(t0, t1, m)
+    out = np.empty((m,) + A.shape)
+    step = expm(A * (ts[1] - ts[0])) if m > 1 else np.eye(A.shape[0])
+    for k, t in enumerate(ts):
+        out[k] = expm(A * t) if k % 200 == 0 else out[k - 1] @ step
+    return out
+
+
+def _decays(Om: np.ndarray, A: np.ndarray, G: np.ndarray, t: float) -> bool:
+    """|Om e^{A t} G| <= QUAD_ATOL: the integrand of the forced bound has decayed by t (it converges)."""
+    return bool(np.all(np.abs(Om @ expm(A * t) @ G) <= QUAD_ATOL))
+
+
+def _decompose(nd: NumericDesign, C: np.ndarray):
+    """U (dropped: never seen by e2, A21 or y~), its complement Q1 in x1, and the trust modes V."""
+    n, p = nd.n, nd.p
+    n1 = n - p
+    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
+    S = np.linalg.inv(nd.T)[: nd.model.n0, :]
+    Cobs = np.vstack([np.hstack([np.zeros((p, n1)), np.eye(p)]), C @ S])
+    Om = np.vstack([Cobs @ np.linalg.matrix_power(A, i) for i in range(n)])
+    U = _null(Om, n)
+    if U.shape[1] and np.abs(U[n1:]).max() > 1e-9:  # pragma: no cover - [0 I] is part of Cobs
+        raise ModelError("the unobservable subspace has x2 components")
+    U1 = U[:n1]
+    Q1 = _null(U1.T, n1) if U1.shape[1] else np.eye(n1)
+    # center-unstable invariant subspace of A11 (sorted real Schur form)
+    if n1:
+        _, Z, sdim = schur(nd.A11, output="real", sort=lambda re, im: re > -STABLE_TOL)
+        Wcu = Z[:, :sdim]
+    else:
+        Wcu = np.zeros((0, 0))
+    V = _orth(Q1 @ (Q1.T @ Wcu)) if Wcu.size else np.zeros((n1, 0))
+    return A, S, U1, Q1, V
+
+
+_CACHE: dict = {}
+
+
+def _fingerprint(nd: NumericDesign, *args) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for M in (nd.T, nd.A11, nd.A12, nd.A21, nd.A22, nd.E1, nd.E2, nd.F2, nd.D, nd.rho, nd.A22s, nd.A_nu,
+              nd.zeta1_bar, nd.eta_bar, nd.Delta_bar, np.asarray(nd.params.zeta_bar, float)):
+        h.update(np.ascontiguousarray(M, dtype=float).tobytes() + b"|")
+    h.update(repr((nd.order, nd.h, nd.params.t_end, nd.params.eta_tilde_bar, nd.params.L, nd.params.Delta_u_bar,
+                   tuple(nd.params.Delta_y_bar), nd.model.outputs, nd.model.states) + args).encode())
+    return h.hexdigest()
+
+
+def trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, window_s: float = WINDOW_S,
+                 limits: Limits | None = None, hold_s: float | None = None) -> TrustPolicy:
+    """Derive the trust-point policy and its threshold constants for ``nd`` sampled at ``dt`` (memoised).
+
+    See :func:`_trust_policy` for the parameters.
+    """
+    lim = limits or physical_limits(nd)
+    key = _fingerprint(nd, float(dt), horizon, float(window_s), hold_s,
+                       tuple(np.concatenate([lim.u_lo, lim.u_hi, lim.y_lo, lim.y_hi, lim.x_range]).tolist()))
+    if key not in _CACHE:
+        if len(_CACHE) >= 32:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = _trust_policy(nd, dt, horizon, window_s, lim, hold_s)
+    return _CACHE[key]
+
+
+def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, window_s: float = WINDOW_S,
+                  limits: Limits | None = None, hold_s: float | None = None) -> TrustPolicy:
+    """Derive the trust-point policy and its threshold constants for ``nd`` sampled at ``dt``.
+
+    Parameters
+    ----------
+    nd : NumericDesign (any T: the paper's selection, or a stabilised T_K T_0)
+    dt : sample time [s]
+    horizon : validity horizon [s] after a trust point; default ``params.t_end``
+    window_s : residual-averaging window [s] (:data:`WINDOW_S`)
+    limits : plausibility limits; default :func:`physical_limits`
+    hold_s : hold after the correction [s]; default :data:`HOLD_TIME_CONSTANTS` time constants of the
+        slowest stable mode of A11 (any value is sound: the thresholds use the sup after it)
+
+    Raises
+    ------
+    ParameterError
+        On a bad dt, horizon, window or hold.
+    ModelError
+        If the state that one sample cannot see enters the observed errors with an infinite range
+        (no finite trust box exists).
+    """
+    from platoon_smo.proofs.bounds import ThresholdConstants, rho_condition
+
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be a finite number > 0 s; got {dt!r}")
+    H = float(nd.params.t_end if horizon is None else horizon)
+    if not (math.isfinite(H) and H > 0):
+        raise ParameterError(f"horizon must be a finite number > 0 s; got {horizon!r}")
+    if not (math.isfinite(window_s) and window_s >= 0):
+        raise ParameterError(f"window must be a finite number >= 0 s; got {window_s!r}")
+    lim = limits or physical_limits(nd)
+    n, p = nd.n, nd.p
+    n1, n0 = n - p, nd.model.n0
+    C, _ = _model(nd)
+    A, S, U1, Q1, V = _decompose(nd, C)
+    m = V.shape[1]
+    y1i = [j - 1 for j in nd.ext.y1]
+    y2i = [j - 1 for j in nd.ext.y2]
+    P1 = np.eye(p)[y1i]
+    P2 = np.eye(p)[y2i]
+    zb = np.asarray(nd.params.zeta_bar, float)
+    eb = float(nd.params.eta_tilde_bar)
+    M = C @ S[:, :n1]
+    N2 = C @ S[:, n1:]
+    Wt = np.diag(1.0 / np.maximum(zb, 1e-12))
+    K_corr = V @ np.linalg.pinv(Wt @ M @ V) @ Wt if m else np.zeros((n1, p))
+    W = int(round(window_s / dt)) if m else 0
+    G1 = nd.A12 @ nd.D @ P1 - nd.E1[:, 1:] @ P2  # zeta~ (y~ order) -> de1/dt
+    Geta = -nd.E1[:, :1]  # eta~ -> de1/dt
+    rho = nd.rho
+    band = 2.0 * rho * dt  # |e_y| while sliding, one sample of chattering
+    fixed = np.abs(nd.A22 @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar  # rho condition, e1-free part
+
+    # --- the stable modes and the hold -----------------------------------------------------------------
+    eig = np.linalg.eigvals(nd.A11) if n1 else np.zeros(0)
+    stable = eig[eig.real < -STABLE_TOL]
+    sigma = float(np.min(-stable.real)) if stable.size else math.inf
+    t_hold = (HOLD_TIME_CONSTANTS / sigma if math.isfinite(sigma) else 0.0) if hold_s is None else float(hold_s)
+    if not (math.isfinite(t_hold) and t_hold >= 0):
+        raise ParameterError(f"hold must be a finite number >= 0 s; got {hold_s!r}")
+    n_hold = int(math.ceil(t_hold / dt - 1e-9))
+    t_hold = n_hold * dt
+
+    # --- sources of e1 right after the correction (full re-initialisation) ------------------------------
+    Phi, Psi = _vanloan(nd.A11, dt)
+    Cp = np.linalg.pinv(C)
+    T1x = nd.T[:n1, :n0]
+    null_C = _null(C, n0)  # B_n
+    null_C[np.abs(null_C) < SUBSPACE_RTOL] = 0.0  # round-off only: 0 * inf must not make NaN below
+    with np.errstate(invalid="ignore"):
+        xi_bar = (np.where(np.abs(null_C.T) > 0, np.abs(null_C.T) * lim.x_range, 0.0).sum(axis=1)
+                  if null_C.shape[1] else np.zeros(0))
+    # drop the null directions whose e1 image lies in U (never seen): exact up to SUBSPACE_RTOL
+    Bx = -T1x @ null_C
+    keep = []
+    for k in range(Bx.shape[1]):
+        vis = np.linalg.norm(Q1.T @ Bx[:, k])
+        if vis > SUBSPACE_RTOL * max(1.0, np.linalg.norm(Bx[:, k])):
+            if not math.isfinite(xi_bar[k]):
+                raise ModelError(f"the part of x~ that one measurement cannot see (direction "
+                                 f"{null_C[:, k].round(6).tolist()} of x~) is observed later but has no finite "
+                                 "physical range: no finite trust box")
+            keep.append(k)
+    Bx, xi_bar = Bx[:, keep], xi_bar[keep]
+    C0 = T1x @ Cp  # zeta~(0) -> e1(0)
+
+    # window maps
+    Phis = [np.eye(n1)]
+    for _ in range(W + 1):
+        Phis.append(Phis[-1] @ Phi)
+    Ls = [np.zeros((n1, n1))]
+    for j in range(W + 1):
+        Ls.append(Ls[-1] + Phis[j])
+    KM = K_corr @ M
+    invW = 1.0 / W if W else 0.0
+    F0 = Phis[W + 1] - invW * KM @ Phi @ Ls[W]
+
+    def F(i):
+        return Phis[W - i] - invW * KM @ Ls[W - i]
+
+    cols, bounds = [], []
+    for i in range(W + 1):
+        Fi = F(i)
+        cz = Fi @ Psi @ G1
+        if i >= 1:
+            cz = cz + invW * K_corr @ (np.eye(p) - N2 @ nd.D @ P1)
+        cols.append(cz)
+        bounds.append(zb)
+        cols.append(Fi @ Psi @ Geta)
+        bounds.append([eb])
+        if i >= 1:
+            cols.append(-invW * K_corr @ N2)
+            bounds.append(band)
+    C_win = np.hstack(cols)
+    b_win = np.concatenate([np.asarray(b, float) for b in bounds])
+    # full re-initialisation: zeta~(0) also enters e1(0)
+    C_full = np.hstack([C_win, F0 @ C0, F0 @ Bx])
+    b_full = np.concatenate([b_win, zb, xi_bar])
+
+    # --- sup over tau after the hold ------------------------------------------------------------------
+    taus = np.linspace(t_hold, H, GRID)
+    Gf = np.hstack([G1, Geta])
+    bf = np.concatenate([zb, [eb]])
+    exps = _expm_grid(nd.A11, t_hold, H, GRID)  # (GRID, n1, n1)
+
+    def free_terms(Cs, bs, Om):
+        """(GRID, rows): |Om e^{A11 tau} Cs| bs for every tau of the grid (chunked)."""
+        out = np.empty((len(taus), Om.shape[0]))
+        for a in range(0, len(taus), 64):
+            R = np.einsum("ij,gjk->gik", Om, exps[a:a + 64]) @ Cs
+            out[a:a + 64] = np.abs(R) @ bs
+        return out
+
+    forced_H = _abs_int(nd.A21, nd.A11, Gf, H) @ bf
+    decayed = np.array([_decays(nd.A21[j:j + 1], nd.A11, Gf, H) for j in range(p)])
+    win_a21 = free_terms(C_win, b_win, nd.A21)  # the window's own noise, common to both kinds of resync
+    w_full = np.max(win_a21 + free_terms(np.hstack([F0 @ C0, F0 @ Bx]), np.concatenate([zb, xi_bar]), nd.A21),
+                    axis=0) + forced_H
+    # box of e1 in Q1 coordinates after the hold (start box of a short gap)
+    C_full = np.hstack([C_win, F0 @ C0, F0 @ Bx])
+    b_full = np.concatenate([b_win, zb, xi_bar])
+    beta1 = np.max(free_terms(C_full, b_full, Q1.T), axis=0) + _abs_int(Q1.T, nd.A11, Gf, H) @ bf
+    # through the window after a re-initialisation (sliding needed for the residual of the y1 channels)
+    t_win = np.linspace(0.0, (W + 1) * dt, 51)
+    pre = np.zeros(p)
+    Cpre = np.hstack([C0, Bx])
+    bpre = np.concatenate([zb, xi_bar])
+    for t in t_win:
+        pre = np.maximum(pre, np.abs(nd.A21 @ expm(nd.A11 * t) @ Cpre) @ bpre)
+    pre = pre + _abs_int(nd.A21, nd.A11, Gf, (W + 1) * dt) @ bf
+    window_sliding = rho > pre + fixed
+
+    # --- short gaps: coast, reach, window ----------------------------------------------------------------
+    FQ = np.array([np.abs(nd.A21 @ E @ F0 @ Q1) for E in exps])  # (GRID, p, r1)
+    n_short, n_reach, short_info = _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf,
+                                              dt, W, N2, win_a21, FQ, forced_H, w_full, t_hold)
+    w_soft = short_info.pop("w_soft", None)
+    if n_short and (n_reach + W + n_hold) >= (1 + W + n_hold):
+        # coasting would not re-arm the detector sooner than a trust point: every gap is long
+        short_info.update({"n_short_bound": n_short, "short_gap_bound_s": n_short * dt, "n_short": 0,
+                           "short_gap_s": 0.0, "n_reach": 0, "reach_s": 0.0,
+                           "why": "a soft resync after the longest short gap re-arms no sooner than a trust point"})
+        n_short, n_reach, w_soft = 0, 0, None
+    w = w_full if w_soft is None else np.maximum(w_full, w_soft)
+    rhs = w + fixed
+    sliding = rho > rhs
+    e2_bar0 = nd.D @ nd.zeta1_bar
+    A22ms = nd.A22 - nd.A22s
+    ww = w + np.abs(nd.A22s) @ e2_bar0 + np.abs(A22ms @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar
+    e2dot_bar = rho + ww
+    e2dot_under = rho - ww
+    with np.errstate(divide="ignore"):
+        t_bar_max = np.where(e2_bar0 == 0, 0.0, np.where(e2dot_under > 0, 2 * e2_bar0 / np.where(
+            e2dot_under > 0, e2dot_under, 1.0), np.inf))
+    e1_tilde = np.abs(Q1) @ beta1
+    hc = rho_condition(nd, np.zeros(n1), attack=False)
+    hc.update({"holds": bool(np.all(sliding)), "margin": [float(f"{x:.12g}") for x in rho - rhs],
+               "rhs": [float(f"{x:.12g}") for x in rhs]})
+    ac = dict(hc)
+    rhs_a = rhs + np.abs(nd.F2) @ nd.Delta_bar
+    ac.update({"holds": bool(np.all(rho > rhs_a)), "margin": [float(f"{x:.12g}") for x in rho - rhs_a],
+               "rhs": [float(f"{x:.12g}") for x in rhs_a], "attack_included": True})
+    tc = ThresholdConstants(
+        rho=rho.copy(), A_nu=np.diag(nd.A_nu).copy(), e2_bar0=e2_bar0, e2dot_bar=e2dot_bar,
+        e2dot_under=e2dot_under, t_bar=2 * e2_bar0 / e2dot_bar, e1_tilde=e1_tilde, horizon=H,
+        rho_condition=ac, errata=("prop:err_bounds/e1_bound", "prop:err_bounds/e2dot_lower",
+                                  "prop:err_bounds/dims", "prop:err_bounds/zeta_dot", "prop:err_bounds/e1_0"),
+        rho_condition_healthy=hc, w=ww, sliding_guaranteed=e2dot_under > 0,
+        metzler=False, t_bar_max=t_bar_max)
+    # the free part is a sup over [t_hold, horizon] that has settled (stable modes decayed, trust modes
+    # constant); the forced part is the one that can grow with the horizon
+    all_time = sliding & decayed
+    report = {
+        "trust_modes": int(m), "V": V.round(12).tolist(), "K_corr": K_corr.round(12).tolist(),
+        "window_s": W * dt, "hold_s": t_hold, "n_window": W, "n_hold": n_hold,
+        "hold_after_trust_point_s": (1 + W + n_hold) * dt,
+        "slowest_stable_rate": sigma if math.isfinite(sigma) else None,
+        "w_a21": w.tolist(), "w_a21_full_resync": w_full.tolist(), "rho_condition_rhs": rhs.tolist(),
+        "sliding": sliding.tolist(), "all_time": all_time.tolist(), "window_sliding": window_sliding.tolist(),
+        "forced_horizon": forced_H.tolist(), "forced_decayed_by_horizon": decayed.tolist(),
+        "invisible_state_bound": xi_bar.tolist(), "horizon_s": H, "dt": dt,
+        "limits": lim.as_dict(), **short_info,
+    }
+    return TrustPolicy(dt=dt, n_window=W, n_hold=n_hold, n_short=n_short, n_reach=n_reach, V=V, K_corr=K_corr,
+                       M=M, Q1=Q1, w_a21=w, rhs=rhs, sliding=sliding, all_time=all_time,
+                       window_sliding=window_sliding, constants=tc, horizon=H, report=report)
+
+
+def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W, N2, win_a21, FQ, forced_H,
+               w_full, t_hold):
+    """The longest coast (unusable samples, inputs held, nu = 0) that a soft resync recovers from.
+
+    Coast error dynamics (the z filter is fed the prediction, so zeta_2 is replaced by the prediction error
+    P2 C~ S e_T): de_T/dt = A_c e_T - E_eta~ eta~ + B_u du,  A_c = A - E_zeta2 P2 C~ S, |du| <= u_hi - u_lo.
+    In the coordinates [Q1^T e1; e2] (U is A_c-invariant), |e(g)| <= |e^{A_r g}| beta0 + int_0^g |e^{A_r s} G| ds b.
+    A gap of g is short if afterwards (i) rho_j > |A21 e1| + fixed_j on every channel that slides when
+    healthy and every y1 channel the residual uses, over the reaching time and the window (sup over 1 s):
+    then |e_y,j| reaches 0 within |e_y,j| / (rho_j - rhs_j) (per channel, as `prop:err_bounds`' Lyapunov
+    argument); and (ii) the soft resync (window correction without re-initialisation) leaves w no larger
+    than a full resync does, so that short gaps do not widen the thresholds.
+    Returns (n_short, n_reach, info with the post-window w of a soft resync).
+    """
+    n, p = nd.n, nd.p
+    n1 = n - p
+    r1 = Q1.shape[1]
+    Qf = np.zeros((n, r1 + p))
+    Qf[:n1, :r1] = Q1
+    Qf[n1:, r1:] = np.eye(p)
+    E = np.vstack([nd.E1, nd.E2])
+    B = np.vstack([nd.B1, nd.B2])
+    Ac = A - E[:, 1:] @ P2 @ C @ S
+    Ar = Qf.T @ Ac @ Qf
+    Gc = Qf.T @ np.hstack([-E[:, :1], B[:, :2]])
+    bc = np.concatenate([[float(nd.params.eta_tilde_bar)], lim.u_hi - lim.u_lo])
+    beta0 = np.concatenate([beta1, np.abs(nd.D) @ nd.zeta1_bar + band])
+    healthy = rho > w_full + fixed
+    need = healthy | (np.abs(N2).sum(axis=0) > 0)
+    info = {"short_gap_channels_checked": need.tolist()}
+    if not np.all(np.isfinite(bc)) or not np.all(np.isfinite(beta0)):
+        info.update({"n_short": 0, "why": "infinite input range or start box"})
+        return 0, 0, info
+    A21r = nd.A21 @ Q1
+    Ao = Q1.T @ nd.A11 @ Q1
+    E_o = _expm_grid(Ao, 0.0, 1.0, 101)
+    forced_1 = _abs_int(nd.A21, nd.A11, Gf, 1.0) @ bf
+    tolw = 1e-12 + CONVERGED_RTOL * np.abs(w_full)
+
+    def evaluate(g):
+        Eg = expm(Ar * g)
+        forced = _abs_int(np.eye(r1 + p), Ar, Gc, g, cells=max(20, int(round(g / dt)))) @ bc
+        b1 = (np.abs(Eg) @ beta0 + forced)[:r1]
+        # e_y = e2 - D zeta_1 with zeta constant over the gap (erratum prop:err_bounds/zeta_dot, as the
+        # healthy bounds): e_y(g) = [e^{A_r g} (eps_y(0) + [0; D zeta_1])]_2 - D zeta_1 + forced
+        Dz = np.zeros((r1 + p, nd.D.shape[1]))
+        Dz[r1:] = nd.D
+        ey = (np.abs(Eg) @ np.concatenate([beta1, band]) + np.abs(Eg @ Dz - Dz) @ nd.zeta1_bar + forced)[r1:]
+        pre = np.max([np.abs(A21r @ Et) @ b1 for Et in E_o], axis=0) + forced_1
+        rhs = pre + fixed
+        if not np.all(rho[need] > rhs[need]):
+            return False, math.inf, None, "rho condition"
+        t_r = float(np.max(np.where(need, ey / np.where(rho > rhs, rho - rhs, 1.0), 0.0)))
+        if t_r > 1.0:
+            return False, t_r, None, "reaching time > 1 s"
+        n_r = int(math.ceil(t_r / dt - 1e-9))
+        # box at the start of the window: sup over the reaching time (e1 follows the healthy dynamics)
+        bstart = np.max([np.abs(expm(Ao * t)) @ b1 for t in np.linspace(0.0, n_r * dt, 21)], axis=0) \
+            + _abs_int(Q1.T, nd.A11, Gf, n_r * dt) @ bf
+        w_soft = np.max(win_a21 + FQ @ bstart, axis=0) + forced_H
+        if np.any(w_soft[healthy] > w_full[healthy] + tolw[healthy]):
+            return False, t_r, w_soft, "soft resync would widen the thresholds"
+        return True, t_r, w_soft, ""
+
+    ok1, _, _, why = evaluate(dt)
+    if not ok1:
+        info.update({"n_short": 0, "n_reach": 0, "why": f"one coasted sample already fails: {why}"})
+        return 0, 0, info
+    lo, hi = 1, max(1, int(SHORT_GAP_MAX_S / dt))
+    if evaluate(hi * dt)[0]:
+        lo = hi
+    else:
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if evaluate(mid * dt)[0] else (lo, mid)
+    _, t_r, w_soft, _ = evaluate(lo * dt)
+    why_not = evaluate((lo + 1) * dt)[3]
+    n_reach = int(math.ceil(t_r / dt - 1e-9))
+    info.update({"n_short": int(lo), "short_gap_s": lo * dt, "n_reach": n_reach, "reach_s": n_reach * dt,
+                 "hold_after_short_gap_s": (n_reach + W) * dt + t_hold, "w_soft": w_soft,
+                 "w_a21_soft_resync": w_soft.tolist(), "coast_du_bound": bc[1:].tolist(),
+                 "longer_gap_fails_by": why_not})
+    return int(lo), n_reach, info
+
+
+#: generated C functions of the policy (besides observer.FUNCTION_NAMES)
+POLICY_FUNCTIONS = ("smo_gen_coast", "smo_gen_resid", "smo_gen_correct")
+
+
+def build_policy_functions(nd: NumericDesign, pol: TrustPolicy, dt: float, method: str = "rk4") -> dict:
+    """The SX functions of the policy, code-generated next to the observer's.
+
+    ``smo_gen_coast(s, u_a) -> s_next``: one sample of pure model prediction (no output injection, nu = 0):
+    dxhat/dt = A xhat + B [u_a; c2], dz/dt = A_f (z - y2_hat), dnu_fil/dt = A_nu nu_fil, with y~_hat =
+    C~ S xhat + c~ (Euler or RK4 like the step); ``smo_gen_resid(s, y_meas) -> r``: r = y~ - y~_hat (y~ order);
+    ``smo_gen_correct(s, r_bar) -> s_next``: x1_hat += K_corr r_bar.
+    """
+    import casadi as ca
+
+    from .observer import METHODS, layout
+
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
+    L = layout(nd)
+    p, h, n = L.p, L.h, L.n
+    n1 = n - p
+    ss = L.s_slices()
+    C, c = _model(nd)
+    S = np.linalg.inv(nd.T)[: nd.model.n0, :]
+    CS = C @ S
+    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
+    B = np.vstack([nd.B1, nd.B2])
+    a_nu = np.diag(nd.A_nu)
+    y2 = [j - 1 for j in nd.ext.y2]
+    dm = lambda M: ca.DM(np.asarray(M, dtype=float))  # noqa: E731
+
+    s = ca.SX.sym("s", L.ns)
+    u_a = ca.SX.sym("u_a", 2)
+    y_meas = ca.SX.sym("y_meas", p)
+    r_bar = ca.SX.sym("r_bar", p)
+    u = ca.vertcat(u_a, dm(nd.c2.reshape(-1, 1))) if h else u_a
+
+    def yhat(sv):
+        return ca.mtimes(dm(CS), sv[ss["xhat"]]) + dm(c.reshape(-1, 1))
+
+    def f(sv):
+        z, xhat, nf = sv[ss["z"]], sv[ss["xhat"]], sv[ss["nu_fil"]]
+        yh = yhat(sv)
+        dz = ca.mtimes(dm(nd.A_f), z - ca.vertcat(*[yh[j] for j in y2])) if h else ca.SX(0, 1)
+        dx = ca.mtimes(dm(A), xhat) + ca.mtimes(dm(B), u)
+        return ca.vertcat(dz, dx, dm(a_nu.reshape(-1, 1)) * nf)
+
+    if method == "euler":
+        s_next = s + dt * f(s)
+    else:
+        k1 = f(s)
+        k2 = f(s + (dt / 2) * k1)
+        k3 = f(s + (dt / 2) * k2)
+        k4 = f(s + dt * k3)
+        s_next = s + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    coast = ca.Function("smo_gen_coast", [s, u_a], [s_next], ["s", "u_a"], ["s_next"])
+    resid = ca.Function("smo_gen_resid", [s, y_meas], [y_meas - yhat(s)], ["s", "y_meas"], ["r"])
+    dx1 = ca.mtimes(dm(pol.K_corr), r_bar) if n1 else ca.SX(0, 1)
+    corr = ca.vertcat(s[: h], s[h: h + n1] + dx1, s[h + n1:])
+    correct = ca.Function("smo_gen_correct", [s, r_bar], [corr], ["s", "r_bar"], ["s_next"])
+    return {"smo_gen_coast": coast, "smo_gen_resid": resid, "smo_gen_correct": correct}
