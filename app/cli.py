@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "verify": "platoon_smo.proofs.commands",
     "codegen": "platoon_smo.codegen.commands",
     "simulate": "platoon_smo.simulation.commands",
+    "faults": "platoon_smo.simulation.fault_commands",
     "attack": "platoon_smo.attack.commands",
     "report": "platoon_smo.report",
 }

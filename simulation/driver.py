@@ -28,7 +28,8 @@ from .loop import LoopInputs, LoopResult, observer_initial_state
 from .noise import seed_key
 from .plant import Platoon
 
-__all__ = ["CompiledLoop", "build_driver", "default_build_root", "CFLAGS", "observer_initial_state"]
+__all__ = ["CompiledLoop", "build_driver", "compile_with_bundle", "default_build_root", "CFLAGS",
+           "observer_initial_state"]
 
 #: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE)
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
@@ -144,6 +145,54 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.smo_strerror.argtypes = [i]
 
 
+def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: float | None = None,
+                        method: str | None = None, build_root: str | Path | None = None, cc: str | None = None,
+                        bundle_kwargs: dict | None = None) -> tuple[Path, dict]:
+    """Write the bundle of ``nd``, build ``driver_c`` with its C into a cached shared library; (path, summary).
+
+    The cache key hashes the bundle's files, the driver source and the compiler command (see the module
+    docstring); ``bundle_kwargs`` go to :func:`platoon_smo.codegen.bundle.write_bundle`.
+
+    Raises
+    ------
+    ModelError
+        If no C compiler is found or the build fails (the compiler's message is included).
+    """
+    from platoon_smo.codegen.bundle import write_bundle
+
+    dt = float(nd.params.dt if dt is None else dt)
+    method = nd.params.method if method is None else method
+    cc = cc or os.environ.get("CC") or "gcc"
+    if shutil.which(cc) is None:
+        raise ModelError(f"C compiler {cc!r} not found (set $CC); the compiled loop needs one")
+    root = Path(build_root) if build_root is not None else default_build_root()
+    with tempfile.TemporaryDirectory(prefix="smo_bundle_") as tmp:
+        summary = write_bundle(nd, tmp, dt=dt, method=method, example=False, **(bundle_kwargs or {}))
+        h = hashlib.sha256()
+        for name in sorted(os.listdir(tmp)):
+            h.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes() + b"\0")
+        h.update(driver_c.read_bytes())
+        h.update(" ".join((cc,) + CFLAGS).encode())
+        key = h.hexdigest()[:20]
+        dest = root / key
+        lib_path = dest / lib_name
+        if not lib_path.exists():
+            dest.mkdir(parents=True, exist_ok=True)
+            work = Path(tempfile.mkdtemp(prefix=".build_", dir=dest))
+            for name in os.listdir(tmp):
+                shutil.copy(Path(tmp) / name, work / name)
+            shutil.copy(driver_c, work / driver_c.name)
+            out = work / lib_name
+            cmd = [cc, *CFLAGS, "-I", str(work), str(work / driver_c.name),
+                   *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise ModelError(f"building {driver_c.name} failed ({' '.join(cmd)}):\n{proc.stderr}")
+            os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
+            shutil.rmtree(work, ignore_errors=True)
+    return lib_path, summary
+
+
 def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None = None,
                  build_root: str | Path | None = None, cc: str | None = None) -> CompiledLoop:
     """Generate the observer bundle, build (or reuse) the driver library, and load it.
@@ -160,38 +209,9 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
     ModelError
         If no C compiler is found or the build fails (the compiler's message is included).
     """
-    from platoon_smo.codegen.bundle import write_bundle
-
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method
-    cc = cc or os.environ.get("CC") or "gcc"
-    if shutil.which(cc) is None:
-        raise ModelError(f"C compiler {cc!r} not found (set $CC); the compiled loop needs one")
-    root = Path(build_root) if build_root is not None else default_build_root()
-    with tempfile.TemporaryDirectory(prefix="smo_bundle_") as tmp:
-        summary = write_bundle(nd, tmp, dt=dt, method=method, example=False)
-        h = hashlib.sha256()
-        for name in sorted(os.listdir(tmp)):
-            h.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes() + b"\0")
-        h.update(_DRIVER_C.read_bytes())
-        h.update(" ".join((cc,) + CFLAGS).encode())
-        key = h.hexdigest()[:20]
-        dest = root / key
-        lib_path = dest / "libsimloop.so"
-        if not lib_path.exists():
-            dest.mkdir(parents=True, exist_ok=True)
-            work = Path(tempfile.mkdtemp(prefix=".build_", dir=dest))
-            for name in os.listdir(tmp):
-                shutil.copy(Path(tmp) / name, work / name)
-            shutil.copy(_DRIVER_C, work / _DRIVER_C.name)
-            out = work / "libsimloop.so"
-            cmd = [cc, *CFLAGS, "-I", str(work), str(work / _DRIVER_C.name),
-                   *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise ModelError(f"building the simulation driver failed ({' '.join(cmd)}):\n{proc.stderr}")
-            os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
-            shutil.rmtree(work, ignore_errors=True)
+    lib_path, summary = compile_with_bundle(nd, _DRIVER_C, "libsimloop.so", dt, method, build_root, cc)
     lib = ctypes.CDLL(str(lib_path))
     _declare(lib)
     return CompiledLoop(lib, lib_path, nd, dt, method, summary)

@@ -1,0 +1,86 @@
+"""The ``faults`` subcommand (simulation layer): the fault-injection matrix of issue 9 with the generated C in the loop."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "fault-injection matrix: gaps, NaN bursts, freezes, restarts, restores, spikes, step attacks (C in the loop)"
+
+
+def _count(name, lo):
+    def conv(s: str) -> int:
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer; got {s!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}; got {s!r}")
+        return v
+    return conv
+
+
+def _seconds(name, lo):
+    def conv(s: str) -> float:
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
+        if not (v == v and v != float("inf") and v >= lo):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= {lo}; got {s!r}")
+        return v
+    return conv
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """--design ORDER:H, --seeds N, --t-end S, --healthy N, --healthy-t-end S, --cases NAME,..., --no-figures."""
+    p.add_argument("--design", default=None, metavar="ORDER:H", help="design; default the chosen design of Sec. V")
+    p.add_argument("--seeds", type=_count("--seeds", 1), default=3, metavar="N",
+                   help="seeds per fault case, worst case reported (default 3)")
+    p.add_argument("--t-end", type=_seconds("--t-end", 12.0), default=20.0, metavar="S",
+                   help="length of a fault recording [s] (faults at 10 s; default 20)")
+    p.add_argument("--healthy", type=_count("--healthy", 0), default=1000, metavar="N",
+                   help="healthy recordings with a measurement-based start (default 1000)")
+    p.add_argument("--healthy-t-end", type=_seconds("--healthy-t-end", 1.0), default=20.0, metavar="S",
+                   help="length of a healthy recording [s] (default 20)")
+    p.add_argument("--cases", default=None, metavar="NAME,...", help="run only these cases (default: all)")
+    p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
+                   help="the bundle's default thresholds for the policy mode (default trust)")
+    p.add_argument("--no-figures", action="store_true", help="skip the two figures")
+    p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
+
+
+def run(args) -> int:
+    """Write DIR/faults.json, DIR/faults.md and the figures."""
+    from platoon_smo.codegen.commands import parse_design
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.designer.model import get_model
+    from platoon_smo.designer.numeric import CHOSEN, numeric_design
+    from platoon_smo.designer.params import load_params
+
+    from .faults import build_rig, default_cases, write_matrix
+
+    params = load_params(args.params)
+    model = get_model(params.model)
+    order, h = parse_design(args.design, model.p) if args.design is not None else CHOSEN
+    nd = numeric_design(order, h, params=params, model=model)
+    cases = default_cases()
+    if args.cases:
+        want = [c.strip() for c in args.cases.split(",") if c.strip()]
+        known = {c.name for c in cases}
+        bad = [c for c in want if c not in known]
+        if bad:
+            raise ParameterError(f"unknown --cases {bad}; expected some of {sorted(known)}")
+        cases = [c for c in cases if c.name in want]
+    rig = build_rig(nd, build_root=args.build_dir, bundle_kwargs={"thresholds": args.thresholds})
+    args.out.mkdir(parents=True, exist_ok=True)
+    res = write_matrix(rig, args.out, figures=not args.no_figures, cases=cases, seeds=tuple(range(args.seeds)),
+                       t_end=args.t_end, healthy=args.healthy, healthy_t_end=args.healthy_t_end)
+    t = res["targets"]
+    hc = res["healthy"]
+    print(f"faults: design {list(nd.order)}, h = {nd.h}; {len(res['cases'])} cases x {args.seeds} seeds; "
+          + (f"healthy {args.healthy}: legacy {hc['legacy']['latched']} latched / {hc['legacy']['with_alarm']} "
+             f"with an alarm, policy {hc['policy']['latched']} / {hc['policy']['with_alarm']}; " if hc else "")
+          + f"0 latched (policy): {t['zero_latched_false_alarms_policy']}; wrote {args.out}/faults.json, faults.md")
+    return 0

@@ -1,0 +1,268 @@
+/*
+ * fault_driver.c -- one recording of the fault-injection matrix with the generated detector in the loop:
+ * two cars (car 0 leads, car 1 observes it), the closed loop of sim_driver.c (exact ZOH, Ploeg
+ * controller on the attacked noisy measurements), a step attack on the link, and faults on the
+ * DETECTOR's data path (acquisition: the controller keeps its own sensor values, so every fault case of
+ * one seed shares the plant trajectory).  The detector runs the bundle's fault policy (smo_update) or,
+ * for the before/after comparison, the pre-issue-9 use of the raw step (mode FD_LEGACY: smo_step, the
+ * e1(0) = 0 thresholds, no plausibility limits, unusable samples skipped as the old README said).
+ * Metrics are accumulated on the fly; an optional decimated trace feeds the figures.
+ *
+ * Sample k (t_k = k dt): y~ = [gap, rel, v_1, a_1](s_k) + zeta~(k) + attack; u_recv = u_0 + d_0(k) + attack;
+ * the detector sees (u_recv, u_1, y~) after the detector-side fault of that sample.
+ * No dynamic allocation; the caller passes every array.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "smo_api.h"
+
+#define FD_OK 0
+#define FD_ERR_ARG (-101)
+
+#define FD_POLICY 0
+#define FD_LEGACY 1
+
+/* detector-side fault kinds */
+#define FD_NONE 0
+#define FD_NAN 1     /* fields in `mask` NaN for n samples from k0 */
+#define FD_FREEZE 2  /* fields in `mask` hold their value of k0 for n samples */
+#define FD_SPIKE 3   /* fields in `mask` take `value` at k0 (n samples) */
+#define FD_RESTART 4 /* the detector restarts at k0: a new state from the measurement */
+#define FD_RESTORE 5 /* a checkpoint saved at k0 - n is restored at k0 (corrupt if value != 0) */
+
+typedef struct {
+    long n_alarm;            /* alarm samples (whole run) */
+    long n_alarm_after;      /* alarm samples at k >= k_eval */
+    long k_last_alarm;       /* -1: none */
+    long k_first_alarm_eval; /* first alarm at k >= k_eval, -1: none */
+    long k_last_rearm;       /* last re-arm (policy) or last sample the detector resumed (legacy) */
+    long n_unusable;
+    long n_trust;
+    long n_numeric;          /* legacy: steps refused as non-finite (a wedged state) */
+    long n_held;             /* samples not armed at k >= k_eval */
+    long restore_rc;         /* smo_restore's code (FD_RESTORE) */
+    double max_abs_nu_fil[4];   /* after the last re-arm (or k_eval for legacy) */
+    double max_ratio[4];        /* max nu_fil / thr_hi or nu_fil / thr_lo (same sign), after it */
+    double estimate_final[4];
+    double estimate_mean_last[4]; /* mean over the last second */
+} fd_metrics;
+
+int fd_sizeof_state(void) { return (int)sizeof(smo_state); }
+int fd_sizeof_metrics(void) { return (int)sizeof(fd_metrics); }
+
+static uint64_t fd_mix(uint64_t z) {
+    z ^= z >> 30;
+    z *= 0xBF58476D1CE4E5B9ULL;
+    z ^= z >> 27;
+    z *= 0x94D049BB133111EBULL;
+    z ^= z >> 31;
+    return z;
+}
+
+/* noise.py / sim_driver.c: one link (n_links = 1, j = 0) */
+static double fd_noise(uint64_t key, long k, int c, double bar) {
+    uint64_t idx = ((uint64_t)k) * 4u + (uint64_t)c;
+    uint64_t z = fd_mix(key + idx * 0x9E3779B97F4A7C15ULL);
+    double u = (double)(z >> 11) * (1.0 / 9007199254740992.0);
+    return bar * (2.0 * u - 1.0);
+}
+
+static void fd_reset_after(fd_metrics *m) {
+    int c;
+    for (c = 0; c < 4; ++c) {
+        m->max_abs_nu_fil[c] = 0.0;
+        m->max_ratio[c] = 0.0;
+    }
+}
+
+/*
+ * Ad, Bd: (2, 4, 4) exact ZOH per car, s0: (2, 4); d: (K,) engine input of the leader (manoeuvre);
+ * attack: channel atk_ch (0..3 on y~, 4 on u_prev, -1 none) of size atk_amp from k_atk;
+ * fault: kind, k0, n, mask (bits 0..1 u_a, 2..5 y~), value; k_eval: the sample after which the run is
+ * judged (the fault's end or the attack's onset).  trace: (K / every, 1 + 4 * 4 + 3) or NULL.
+ */
+int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double L, double r, double h_ref,
+           uint64_t key, const double *zeta_bar, const double *d, int atk_ch, double atk_amp, long k_atk,
+           int kind, long k0, long n, int mask, double value, long k_eval, int mode, smo_state *st,
+           smo_state *ckpt, fd_metrics *m, double *trace, long every) {
+    smo_config cfg;
+    smo_output o;
+    double s[8], sn[4], y[4], yd[4], yfrz[6], ud[2], w[4], ur;
+    double sum_est[4];
+    long k, n_last = 0;
+    int i, c, rc, armed, started;
+    if (K < 1 || n < 0 || every < 0 || atk_ch < -1 || atk_ch > 4 || SMO_P != 4 || SMO_NU != 2 ||
+        (mode != FD_POLICY && mode != FD_LEGACY))
+        return FD_ERR_ARG;
+    memset(m, 0, sizeof *m);
+    m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = -1;
+    fd_reset_after(m);
+    memset(sum_est, 0, sizeof sum_est);
+    memset(yfrz, 0, sizeof yfrz);
+    smo_default_config(&cfg);
+    if (mode == FD_LEGACY) {
+        static const double ratio[SMO_P] = SMO_IDEAL_RATIO, t_bar[SMO_P] = SMO_IDEAL_T_BAR;
+        memcpy(cfg.ratio, ratio, sizeof ratio);
+        memcpy(cfg.t_bar, t_bar, sizeof t_bar);
+        for (c = 0; c < SMO_NU; ++c) {
+            cfg.u_lo[c] = -INFINITY;
+            cfg.u_hi[c] = INFINITY;
+        }
+        for (c = 0; c < SMO_P; ++c) {
+            cfg.y_lo[c] = -INFINITY;
+            cfg.y_hi[c] = INFINITY;
+        }
+    }
+    memcpy(s, s0, sizeof s);
+    started = 0;
+    for (k = 0; k < K; ++k) {
+        const double *sp = s, *sj = s + 4;
+        double gap = sp[0] - sj[0] - L, rel = sp[1] - sj[1];
+        y[0] = gap;
+        y[1] = rel;
+        y[2] = sj[1];
+        y[3] = sj[2];
+        for (c = 0; c < 4; ++c) y[c] += fd_noise(key, k, c, zeta_bar[c]);
+        ur = sp[3] + d[k];
+        if (atk_ch >= 0 && k >= k_atk) {
+            if (atk_ch < 4) y[atk_ch] += atk_amp;
+            else ur += atk_amp;
+        }
+        /* the detector's copy of the sample, after the detector-side fault */
+        ud[0] = ur;
+        ud[1] = sj[3];
+        memcpy(yd, y, sizeof y);
+        if (kind == FD_FREEZE && k == k0) {
+            memcpy(yfrz, ud, sizeof ud);
+            memcpy(yfrz + 2, y, sizeof y);
+        }
+        if ((kind == FD_NAN || kind == FD_FREEZE || kind == FD_SPIKE) && k >= k0 && k < k0 + n) {
+            for (c = 0; c < 6; ++c) {
+                double *f = c < 2 ? &ud[c] : &yd[c - 2];
+                if (!(mask & (1 << c))) continue;
+                if (kind == FD_NAN) *f = NAN;
+                else if (kind == FD_FREEZE) *f = yfrz[c];
+                else *f = value;
+            }
+        }
+        if (kind == FD_RESTART && k == k0) started = 0;
+        if (kind == FD_RESTORE && st && ckpt) {
+            if (k == k0 - n && started) {
+                rc = smo_save(st, ckpt);
+                if (rc != SMO_OK) return rc;
+                if (value != 0.0) { /* corrupt counter (what used to wedge every later step) */
+                    ckpt->k = -1;
+                    ckpt->ev[SMO_EV_K] = -1.0;
+                }
+            }
+            if (k == k0 && started) {
+                if (mode == FD_POLICY) {
+                    m->restore_rc = smo_restore(st, ckpt);
+                    if (m->restore_rc != SMO_OK) {
+                        rc = smo_request_resync(st); /* the README: a rejected checkpoint -> a trust point */
+                        if (rc != SMO_OK) return rc;
+                    }
+                } else {
+                    memcpy(st, ckpt, sizeof *st); /* before issue 9: smo_set_internal accepted it as is */
+                    st->checksum = 0;
+                    m->restore_rc = SMO_OK;
+                }
+            }
+        }
+        memset(&o, 0, sizeof o);
+        armed = 0;
+        if (!started) {
+            rc = smo_init_from_measurement(st, &cfg, yd);
+            if (rc == SMO_OK) {
+                started = 1;
+                m->n_trust += 1;
+                if (mode == FD_LEGACY) m->k_last_rearm = k;
+            } else if (rc != SMO_ERR_NONFINITE && rc != SMO_ERR_IMPLAUSIBLE) {
+                return rc;
+            }
+        }
+        if (started) {
+            if (mode == FD_POLICY) {
+                rc = smo_update(st, ud, yd, &o);
+                if (rc != SMO_OK) return rc;
+                if (o.events & SMO_EVENT_UNUSABLE) m->n_unusable += 1;
+                if (o.events & SMO_EVENT_TRUST_POINT) m->n_trust += 1;
+                if (o.events & SMO_EVENT_REARMED) {
+                    m->k_last_rearm = k;
+                    fd_reset_after(m);
+                }
+                armed = o.phase == SMO_PHASE_NORMAL;
+            } else {
+                rc = smo_step(st, ud, yd, &o);
+                if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE) {
+                    m->n_unusable += 1; /* skipped: state untouched, no output */
+                } else if (rc == SMO_ERR_NUMERIC) {
+                    m->n_numeric += 1; /* the old README: abort; counted here to see how long it lasts */
+                } else if (rc != SMO_OK) {
+                    return rc;
+                } else {
+                    armed = (double)k * SMO_DT >= cfg.t_transient;
+                }
+            }
+        }
+        if (armed) {
+            if (o.alarm) {
+                m->n_alarm += 1;
+                m->k_last_alarm = k;
+                if (k >= k_eval) {
+                    m->n_alarm_after += 1;
+                    if (m->k_first_alarm_eval < 0) m->k_first_alarm_eval = k;
+                }
+            }
+            if (k >= k_eval && (mode == FD_LEGACY || m->k_last_rearm >= 0)) {
+                for (c = 0; c < 4; ++c) {
+                    double a = fabs(o.nu_fil[c]), q;
+                    if (a > m->max_abs_nu_fil[c]) m->max_abs_nu_fil[c] = a;
+                    q = o.nu_fil[c] >= 0 ? o.nu_fil[c] / o.threshold[c] : o.nu_fil[c] / o.threshold_lo[c];
+                    if (q > m->max_ratio[c]) m->max_ratio[c] = q;
+                }
+            }
+            if (k >= K - (long)(1.0 / SMO_DT + 0.5)) {
+                for (c = 0; c < 4; ++c) sum_est[c] += o.estimate[c];
+                n_last += 1;
+            }
+            memcpy(m->estimate_final, o.estimate, sizeof o.estimate);
+        } else if (k >= k_eval && started) {
+            m->n_held += 1;
+        }
+        if (trace && every > 0 && k % every == 0) {
+            double *row = trace + (k / every) * 20;
+            row[0] = (double)k * SMO_DT;
+            for (c = 0; c < 4; ++c) {
+                row[1 + c] = o.nu_fil[c];
+                row[5 + c] = o.threshold[c];
+                row[9 + c] = o.threshold_lo[c];
+                row[13 + c] = o.estimate[c];
+            }
+            row[17] = (double)(armed && o.alarm);
+            row[18] = started ? (double)(mode == FD_POLICY ? o.phase : (armed ? 0 : 4)) : 5.0;
+            row[19] = gap;
+        }
+        if (trace && every > 0 && armed && o.alarm) trace[(k / every) * 20 + 17] = 1.0;
+        /* controller of car 1 on its own (attacked, noisy) sensor values; exact ZOH of both cars */
+        w[0] = y[0] - (r + h_ref * y[2]);
+        w[1] = y[1] - h_ref * y[3];
+        w[2] = ur;
+        w[3] = 0.0;
+        for (i = 0; i < 4; ++i) {
+            const double *a = Ad + 16 + 4 * i, *b = Bd + 16 + 4 * i;
+            sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] + b[0] * w[0] + b[1] * w[1] +
+                    b[2] * w[2] + b[3] * w[3];
+        }
+        memcpy(s + 4, sn, sizeof sn);
+        for (i = 0; i < 4; ++i) {
+            const double *a = Ad + 4 * i, *b = Bd + 4 * i;
+            sn[i] = a[0] * s[0] + a[1] * s[1] + a[2] * s[2] + a[3] * s[3] + b[3] * d[k];
+        }
+        memcpy(s, sn, sizeof sn);
+    }
+    for (c = 0; c < 4; ++c) m->estimate_mean_last[c] = n_last ? sum_est[c] / (double)n_last : NAN;
+    return FD_OK;
+}

@@ -1,0 +1,504 @@
+"""The fault-injection matrix of issue 9, with the generated detector in the loop (``fault_driver.c``).
+
+Every recording is the closed loop of two cars (the leader manoeuvring with seeded sinusoidal engine
+inputs, noise uniform at Table 1's bounds zeta_bar, one new value per sample), run in C together with the
+bundle's detector.  Two ways to run the detector are compared on the same recordings:
+
+* ``policy``: the deployed use, ``smo_update`` (the fault policy of :mod:`platoon_smo.codegen.trust`: trust
+  points, the residual window, the proven hold, plausibility limits) with the bundle's default thresholds;
+* ``legacy``: the pre-issue-9 use, ``smo_step`` with the e1(0) = 0 thresholds, no plausibility limits, an
+  unusable sample skipped (the old README's advice), a checkpoint written back as it is.
+
+Faults act on the detector's data path (acquisition); the controller keeps its own sensor values, so all
+fault cases of one seed share the plant trajectory.  Step attacks act on the link (controller and detector
+see them).  Per case: latched alarm (an alarm in the last second), alarm samples, time to clear (from the
+end of the fault until the detector is armed and silent for the rest of the run), max |nu_fil| and max
+nu_fil / threshold after recovery, detection delay and the final estimate of an attack.
+
+Outputs of :func:`write_matrix` (``--out``): ``faults.json``, ``faults.md``, ``fig_fault_alarm.png`` (the alarm
+around three faults, legacy vs policy) and ``fig_fault_clear.png`` (time to clear against gap length).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import io
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from platoon_smo.common.errors import ParameterError, SignalError
+from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
+from platoon_smo.designer.numeric import NumericDesign
+
+from .noise import seed_key
+from .plant import build_platoon
+from .run import rounded
+
+__all__ = ["Case", "CaseResult", "FaultRig", "build_rig", "default_cases", "leader_profile", "run_matrix",
+           "write_matrix", "healthy_counts", "MODES", "KINDS", "ATTACK_CHANNELS", "FIELDS", "GAP_LENGTHS",
+           "FAULT_FILES"]
+
+_DRIVER_C = Path(__file__).with_name("fault_driver.c")
+
+#: detector modes of fault_driver.c
+MODES = {"policy": 0, "legacy": 1}
+#: detector-side fault kinds of fault_driver.c
+KINDS = {"none": 0, "nan": 1, "freeze": 2, "spike": 3, "restart": 4, "restore": 5}
+#: attacked channel -> index in fault_driver.c (y~ order, then u_prev)
+ATTACK_CHANNELS = {"gap": 0, "rel_speed": 1, "v": 2, "a": 3, "u_prev": 4}
+#: fields of the detector's sample, bit index of the fault mask
+FIELDS = {"u_prev": 0, "u": 1, "gap": 2, "rel_speed": 3, "v": 4, "a": 5}
+#: gap lengths of the matrix [s]
+GAP_LENGTHS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+#: files written by write_matrix
+FAULT_FILES = ("faults.json", "faults.md", "fig_fault_alarm.png", "fig_fault_clear.png")
+
+#: seconds at the end of a run that decide "latched"
+_LATCH_S = 1.0
+#: estimate criterion of the issue: within 20 % by the end of a 15 s window
+_EST_RTOL = 0.2
+_EST_WINDOW = 15.0
+_DETECT_S = 2.0
+
+
+class _Metrics(ctypes.Structure):
+    _fields_ = [("n_alarm", ctypes.c_long), ("n_alarm_after", ctypes.c_long), ("k_last_alarm", ctypes.c_long),
+                ("k_first_alarm_eval", ctypes.c_long), ("k_last_rearm", ctypes.c_long),
+                ("n_unusable", ctypes.c_long), ("n_trust", ctypes.c_long), ("n_numeric", ctypes.c_long),
+                ("n_held", ctypes.c_long), ("restore_rc", ctypes.c_long),
+                ("max_abs_nu_fil", ctypes.c_double * 4), ("max_ratio", ctypes.c_double * 4),
+                ("estimate_final", ctypes.c_double * 4), ("estimate_mean_last", ctypes.c_double * 4)]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One row of the matrix: a detector-side fault, a step attack, or nothing (healthy).
+
+    t0 [s]: the fault's start (restart / restore: its instant); duration [s]: NaN burst, gap, freeze
+    length, or how old the restored checkpoint is; fields: which sample fields it hits; value: the spike's
+    value (restore: 1 = corrupt the checkpoint's counter).
+    """
+
+    name: str
+    group: str
+    kind: str = "none"
+    t0: float = 0.0
+    duration: float = 0.0
+    fields: tuple[str, ...] = ()
+    value: float = 0.0
+    attack: str | None = None
+    amplitude: float = 0.0
+
+    @property
+    def t_end_fault(self) -> float:
+        """When the fault is over (the run is judged from here)."""
+        if self.attack:
+            return self.t0
+        if self.kind in ("nan", "freeze"):
+            return self.t0 + self.duration
+        if self.kind == "spike":
+            return self.t0 + max(self.duration, 0.0)
+        return self.t0
+
+
+def default_cases(t_fault: float = 10.0, t_attack: float = 5.0) -> list[Case]:
+    """The issue's matrix: NaN bursts, gaps, freezes, a restart, restores, spikes and step attacks."""
+    ys = ("gap", "rel_speed", "v", "a")
+    cases = [Case("healthy", "healthy")]
+    for g in (0.01, 0.1, 0.5, 1.0, 5.0):
+        cases.append(Case(f"nan_v_{g:g}s", "nan burst", "nan", t_fault, g, ("v",)))
+    for g in GAP_LENGTHS:
+        cases.append(Case(f"gap_{g:g}s", "data gap", "nan", t_fault, g, tuple(FIELDS)))
+    for g in (0.1, 0.5, 1.0, 2.0):
+        cases.append(Case(f"freeze_{g:g}s", "sensor freeze", "freeze", t_fault, g, ys))
+    cases.append(Case("restart", "restart", "restart", t_fault))
+    cases.append(Case("restore_stale_2s", "checkpoint", "restore", t_fault, 2.0))
+    cases.append(Case("restore_corrupt", "checkpoint", "restore", t_fault, 2.0, value=1.0))
+    for v in (1e3, 1e50, 1e300):
+        for f in ("u_prev",) + ys:
+            cases.append(Case(f"spike_{f}_{v:g}", "spike", "spike", t_fault, 1e-4, (f,), v))
+    for ch, amp in (("gap", 2.0), ("rel_speed", 0.5), ("v", -0.5), ("a", -1.0), ("u_prev", 1.0)):
+        cases.append(Case(f"attack_{ch}", "step attack", attack=ch, amplitude=amp, t0=t_attack))
+    return cases
+
+
+def leader_profile(seed: int, t: np.ndarray) -> np.ndarray:
+    """The leader's engine input [m/s^2]: three seeded sinusoids (0.2-0.8 m/s^2, 0.1-1 rad/s), 0 at t = 0."""
+    rng = np.random.default_rng(seed)
+    d = np.zeros_like(t)
+    for _ in range(3):
+        A, w, ph = rng.uniform(0.2, 0.8), rng.uniform(0.1, 1.0), rng.uniform(0, 2 * np.pi)
+        d += A * np.sin(w * t + ph) - A * np.sin(ph)
+    return d
+
+
+@dataclass
+class CaseResult:
+    """The metrics of one case in one mode on one seed (JSON-ready via :meth:`as_dict`)."""
+
+    case: str
+    mode: str
+    seed: int
+    t_end: float
+    latched: bool
+    alarm_samples: int
+    alarm_samples_after: int
+    time_to_clear: float | None  #: s after the fault's end; None when latched
+    detection_delay: float | None  #: attacks: s from the onset to the first alarm
+    max_abs_nu_fil: list  #: after recovery, per channel (y order)
+    max_ratio: list  #: nu_fil / threshold after recovery, per channel
+    estimate: list  #: mean over the last second
+    unusable: int
+    trust_points: int
+    refused_steps: int  #: legacy: steps refused as non-finite (a wedged state)
+    restore_rc: int
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """Rounded dict."""
+        return rounded(self.__dict__)
+
+
+@dataclass
+class FaultRig:
+    """The built fault driver for one design, dt and method, with the platoon of the parameters."""
+
+    lib: ctypes.CDLL
+    path: Path
+    nd: NumericDesign
+    dt: float
+    summary: dict
+
+    def __post_init__(self):
+        self.platoon = build_platoon(self.nd.params, 2, self.dt)
+        self.state = ctypes.create_string_buffer(self.lib.fd_sizeof_state())
+        self.ckpt = ctypes.create_string_buffer(self.lib.fd_sizeof_state())
+        if self.lib.fd_sizeof_metrics() != ctypes.sizeof(_Metrics):
+            raise SignalError("fault_driver.c and faults.py disagree on fd_metrics")
+
+    @property
+    def policy(self) -> dict:
+        """The bundle's trust-point policy report (design.json)."""
+        return self.summary["trust_policy"]
+
+    def run(self, case: Case, mode: str, seed: int, t_end: float, trace_every: int = 0):
+        """One recording; returns (CaseResult, trace or None)."""
+        if mode not in MODES:
+            raise ParameterError(f"mode must be one of {sorted(MODES)}; got {mode!r}")
+        dt = self.dt
+        K = int(round(t_end / dt))
+        if K < 10 or not math.isfinite(t_end):
+            raise ParameterError(f"t_end must be a finite number of seconds >= 10 dt; got {t_end!r}")
+        t = np.arange(K) * dt
+        d = np.ascontiguousarray(leader_profile(seed, t))
+        pl = self.platoon
+        zb = np.ascontiguousarray(np.asarray(self.nd.params.zeta_bar, float))
+        k0 = int(round(case.t0 / dt))
+        n = max(1, int(round(case.duration / dt))) if case.kind in ("nan", "freeze", "spike", "restore") else 0
+        mask = 0
+        for f in case.fields:
+            mask |= 1 << FIELDS[f]
+        k_eval = int(round(case.t_end_fault / dt))
+        atk = ATTACK_CHANNELS[case.attack] if case.attack else -1
+        m = _Metrics()
+        tr = None
+        if trace_every:
+            tr = np.zeros(((K - 1) // trace_every + 1, 20))
+        P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+        Ad, Bd, s0 = (np.ascontiguousarray(a) for a in (pl.Ad, pl.Bd, pl.s0))
+        rc = self.lib.fd_run(K, P(Ad), P(Bd), P(s0), pl.L, pl.r, pl.h_ref, ctypes.c_uint64(seed_key(seed)),
+                             P(zb), P(d), atk, float(case.amplitude), k0, KINDS[case.kind], k0, n, mask,
+                             float(case.value), k_eval, MODES[mode], self.state, self.ckpt, ctypes.byref(m),
+                             P(tr) if tr is not None else None, int(trace_every))
+        if rc != 0:
+            raise SignalError(f"fault_driver failed with code {rc} on case {case.name!r} ({mode}, seed {seed})")
+        n_latch = int(round(_LATCH_S / dt))
+        latched = m.k_last_alarm >= K - n_latch if not case.attack else False
+        if case.attack:
+            ttc = None
+        elif latched:
+            ttc = None
+        else:
+            resume = (m.k_last_rearm + 1) if mode == "policy" else k_eval
+            last = m.k_last_alarm + 1 if m.k_last_alarm >= k_eval else 0
+            ttc = max(0, max(resume, last) - k_eval) * dt
+        delay = (m.k_first_alarm_eval - k_eval) * dt if case.attack and m.k_first_alarm_eval >= 0 else None
+        res = CaseResult(case.name, mode, seed, t_end, bool(latched), int(m.n_alarm), int(m.n_alarm_after), ttc,
+                         delay, list(m.max_abs_nu_fil), list(m.max_ratio), list(m.estimate_mean_last),
+                         int(m.n_unusable), int(m.n_trust), int(m.n_numeric), int(m.restore_rc))
+        return res, tr
+
+
+def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = None, build_root=None,
+              bundle_kwargs: dict | None = None) -> FaultRig:
+    """Generate the bundle of ``nd`` (any option), build the fault driver with it (cached), load it."""
+    from .driver import compile_with_bundle
+
+    dt = float(nd.params.dt if dt is None else dt)
+    path, summary = compile_with_bundle(nd, _DRIVER_C, "libfaults.so", dt, method, build_root,
+                                        bundle_kwargs=bundle_kwargs)
+    lib = ctypes.CDLL(str(path))
+    v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
+    lib.fd_run.restype = i
+    lib.fd_run.argtypes = [L, v, v, v, d, d, d, ctypes.c_uint64, v, v, i, d, L, i, L, L, i, d, L, i, v, v, v, v, L]
+    lib.fd_sizeof_state.restype = i
+    lib.fd_sizeof_metrics.restype = i
+    return FaultRig(lib, path, nd, dt, summary)
+
+
+# ---- the matrix -----------------------------------------------------------------------------------------
+def _delta_index(nd: NumericDesign, channel: str) -> int | None:
+    """Index of the attacked channel in Delta = [Delta u; Delta y2], None if it is in y1 (not quantifiable)."""
+    if channel == "u_prev":
+        return 0
+    j = nd.model.outputs.index(channel) + 1
+    return 1 + list(nd.ext.y2).index(j) if j in nd.ext.y2 else None
+
+
+def healthy_counts(rig: FaultRig, n: int, t_end: float, first_seed: int = 0, modes=("legacy", "policy")) -> dict:
+    """False alarms over ``n`` healthy recordings (measurement-based start) per mode."""
+    out = {}
+    case = Case("healthy", "healthy")
+    for mode in modes:
+        runs = [rig.run(case, mode, s, t_end)[0] for s in range(first_seed, first_seed + n)]
+        alarmed = [r.seed for r in runs if r.alarm_samples > 0]
+        latched = [r.seed for r in runs if r.latched]
+        ratio = np.max([r.max_ratio for r in runs], axis=0)
+        out[mode] = {"recordings": n, "t_end": t_end, "with_alarm": len(alarmed), "latched": len(latched),
+                     "alarm_samples": int(sum(r.alarm_samples for r in runs)),
+                     "seeds_with_alarm": alarmed[:50], "max_ratio_per_channel": ratio.tolist(),
+                     "max_abs_nu_fil_per_channel": np.max([r.max_abs_nu_fil for r in runs], axis=0).tolist()}
+    return out
+
+
+def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, attack_t_end: float | None = None,
+               healthy: int = 1000, healthy_t_end: float = 20.0, progress=None) -> dict:
+    """Run every case in both modes on every seed, plus the healthy count; returns the JSON dict."""
+    nd = rig.nd
+    cases = default_cases() if cases is None else list(cases)
+    pol = rig.policy
+    bound_trust = float(pol["hold_after_trust_point_s"])
+    rows = []
+    for c in cases:
+        te = (attack_t_end or (c.t0 + _EST_WINDOW + 1.0)) if c.attack else t_end
+        if not c.attack and c.t_end_fault + _LATCH_S + bound_trust > te:
+            raise ParameterError(f"t_end {te} s is too short for case {c.name} (fault until {c.t_end_fault} s)")
+        per_mode = {}
+        for mode in MODES:
+            res = [rig.run(c, mode, s, te)[0] for s in seeds]
+            per_mode[mode] = _summarise(nd, c, res)
+            if progress:
+                progress(c.name, mode)
+        rows.append({"case": c.name, "group": c.group, "kind": c.kind, "t0": c.t0, "duration": c.duration,
+                     "fields": list(c.fields), "value": c.value, "attack": c.attack, "amplitude": c.amplitude,
+                     "t_end": te, **per_mode})
+    counts = healthy_counts(rig, healthy, healthy_t_end) if healthy else {}
+    return rounded({
+        "design": {"order": list(nd.order), "h": nd.h, "channels": rig.summary["design"]["channels"],
+                   "witness": list(nd.transformed.witness)},
+        "dt": rig.dt, "seeds": list(seeds), "policy": {k: pol.get(k) for k in (
+            "n_window", "n_hold", "hold_after_trust_point_s", "n_short", "short_gap_s", "hold_after_short_gap_s",
+            "trust_modes", "sliding", "all_time", "w_a21")},
+        "thresholds": {"policy": rig.summary["default_config"]["ratio"],
+                       "legacy": rig.summary["ideal_config"]["ratio"]},
+        "proven_bound_s": {"trust_point": bound_trust, "short_gap": pol.get("hold_after_short_gap_s")},
+        "healthy": counts, "cases": rows,
+        "targets": _targets(rows, counts),
+        "noise": "uniform at zeta_bar, a new value every sample (simulation.noise, seeded)",
+        "leader": "three seeded sinusoids on the leader's engine (simulation.faults.leader_profile)",
+    })
+
+
+def _summarise(nd, c: Case, res: list[CaseResult]) -> dict:
+    """Worst case over the seeds."""
+    ttc = [r.time_to_clear for r in res]
+    d = {"latched_runs": sum(r.latched for r in res), "alarm_samples_max": max(r.alarm_samples for r in res),
+         "alarm_samples_after_max": max(r.alarm_samples_after for r in res),
+         "time_to_clear_max": None if any(x is None for x in ttc) or c.attack else max(ttc),
+         "max_abs_nu_fil": np.max([r.max_abs_nu_fil for r in res], axis=0).tolist(),
+         "max_ratio": np.max([r.max_ratio for r in res], axis=0).tolist(),
+         "unusable": res[0].unusable, "trust_points": res[0].trust_points,
+         "refused_steps_max": max(r.refused_steps for r in res), "restore_rc": res[0].restore_rc}
+    if c.attack:
+        delays = [r.detection_delay for r in res]
+        d["detection_delay_max"] = None if any(x is None for x in delays) else max(delays)
+        d["detected_within_2s"] = all(x is not None and x <= _DETECT_S for x in delays)
+        idx = _delta_index(nd, c.attack)
+        if idx is None:
+            d["estimate"] = None
+            d["estimated_within_20pct"] = False
+            d["why_not_estimated"] = ("the attacked output is in y1 (ass:noH fails): thm:attack_est does not "
+                                      "apply; the observer integrates it into the dead-reckoned gap")
+        else:
+            est = [r.estimate[idx] for r in res]
+            rel = [abs(e - c.amplitude) / abs(c.amplitude) for e in est]
+            d["estimate"] = est
+            d["estimate_rel_error_max"] = max(rel)
+            d["estimated_within_20pct"] = max(rel) <= _EST_RTOL
+        d["meets_target"] = d["detected_within_2s"] or d["estimated_within_20pct"]
+    return d
+
+
+def _targets(rows, counts) -> dict:
+    """The issue's targets, evaluated (policy mode)."""
+    faults = [r for r in rows if not r["attack"]]
+    attacks = [r for r in rows if r["attack"]]
+    return {
+        "zero_latched_false_alarms_policy": (all(r["policy"]["latched_runs"] == 0 for r in faults)
+                                             and (not counts or counts["policy"]["latched"] == 0)),
+        "zero_latched_false_alarms_legacy": (all(r["legacy"]["latched_runs"] == 0 for r in faults)
+                                             and (not counts or counts["legacy"]["latched"] == 0)),
+        "attacks_meeting_target_policy": [r["case"] for r in attacks if r["policy"]["meets_target"]],
+        "attacks_missing_target_policy": [r["case"] for r in attacks if not r["policy"]["meets_target"]],
+        "attacks_meeting_target_legacy": [r["case"] for r in attacks if r["legacy"]["meets_target"]],
+    }
+
+
+# ---- files ----------------------------------------------------------------------------------------------
+def _fmt(x, nd=3):
+    if x is None:
+        return "latched" if nd == "ttc" else "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.{nd}g}" if isinstance(nd, int) else f"{x:.3g}"
+    return str(x)
+
+
+def _markdown(res: dict) -> str:
+    ch = res["design"]["channels"]
+    pol = res["policy"]
+    lines = [
+        "# Fault-injection matrix (issue 9)", "",
+        f"Design T_y order {res['design']['order']}, h = {res['design']['h']}, dt = {res['dt']} s; seeds "
+        f"{res['seeds']} (worst case shown); noise {res['noise']}; leader {res['leader']}.", "",
+        "* **policy**: `smo_update` with the bundle's default thresholds (the trust-point policy: window "
+        f"{pol['n_window']} samples, hold {pol['n_hold']} samples, re-armed {pol['hold_after_trust_point_s']} s "
+        "after a trust point: the proven bound).",
+        "* **legacy**: `smo_step` with the e1(0) = 0 thresholds, no plausibility limits, unusable samples "
+        "skipped, checkpoints written back as they are (the bundle before issue 9).", "",
+        "## Healthy drives, measurement-based start", "",
+        "| mode | recordings | length [s] | with an alarm | latched | max nu_fil / threshold per channel |",
+        "|---|---|---|---|---|---|"]
+    for mode, c in res["healthy"].items():
+        lines.append(f"| {mode} | {c['recordings']} | {c['t_end']} | {c['with_alarm']} | {c['latched']} | "
+                     + ", ".join(f"{ch[j]} {_fmt(v)}" for j, v in enumerate(c["max_ratio_per_channel"])) + " |")
+    lines += ["", "## Faults", "",
+              "time to clear: from the end of the fault until the detector is armed and silent for the rest "
+              "of the run (policy: the re-arming after the hold; \"latched\": an alarm in the last second).  "
+              "max ratio: the largest nu_fil / threshold after recovery (< 1: inside the thresholds).", "",
+              "| case | legacy: latched / alarm samples / time to clear [s] | policy: latched / alarm samples / "
+              "time to clear [s] | policy max ratio after recovery | policy max abs nu_fil after recovery |",
+              "|---|---|---|---|---|"]
+    for r in res["cases"]:
+        if r["attack"]:
+            continue
+        lg, po = r["legacy"], r["policy"]
+        ttc_l = "latched" if lg["latched_runs"] else _fmt(lg["time_to_clear_max"])
+        ttc_p = "latched" if po["latched_runs"] else _fmt(po["time_to_clear_max"])
+        lines.append(f"| {r['case']} | {_fmt(bool(lg['latched_runs']))} / {lg['alarm_samples_max']} / {ttc_l} | "
+                     f"{_fmt(bool(po['latched_runs']))} / {po['alarm_samples_max']} / {ttc_p} | "
+                     f"{max(po['max_ratio']):.3g} ({ch[int(np.argmax(po['max_ratio']))]}) | "
+                     + ", ".join(f"{v:.3g}" for v in po["max_abs_nu_fil"]) + " |")
+    lines += ["", "## Step attacks (onset at t0; 15 s window)", "",
+              "Target: an alarm within 2 s, or (quantifiable classes) the estimate within 20 % at the end.", "",
+              "| attack | size | legacy delay [s] | policy delay [s] | policy estimate (rel. error) | meets target |",
+              "|---|---|---|---|---|---|"]
+    for r in res["cases"]:
+        if not r["attack"]:
+            continue
+        lg, po = r["legacy"], r["policy"]
+        est = ("n/a: " + po["why_not_estimated"]) if po["estimate"] is None else \
+            f"{', '.join(f'{e:.3g}' for e in po['estimate'])} ({po['estimate_rel_error_max']:.2g})"
+        lines.append(f"| {r['attack']} | {r['amplitude']} | {_fmt(lg['detection_delay_max'])} | "
+                     f"{_fmt(po['detection_delay_max'])} | {est} | {_fmt(po['meets_target'])} |")
+    t = res["targets"]
+    lines += ["", "## Targets", "",
+              f"* 0 latched false alarms (policy): **{_fmt(t['zero_latched_false_alarms_policy'])}**; "
+              f"legacy: {_fmt(t['zero_latched_false_alarms_legacy'])}.",
+              f"* attacks meeting the target (policy): {t['attacks_meeting_target_policy']}; missing: "
+              f"{t['attacks_missing_target_policy']}.", ""]
+    return "\n".join(lines)
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ch = rig.summary["design"]["channels"]
+    j = ch.index("z_v") if "z_v" in ch else 0
+    picks = [c for c in default_cases() if c.name in ("gap_0.5s", "spike_u_prev_1e+300", "restart")]
+    every = max(1, int(round(1e-3 / rig.dt)))
+    fig, axes = plt.subplots(len(picks), 2, figsize=(11, 2.6 * len(picks)), sharex=True, squeeze=False)
+    for row, c in enumerate(picks):
+        for col, mode in enumerate(("legacy", "policy")):
+            ax = axes[row][col]
+            _, tr = rig.run(c, mode, seed, t_end, trace_every=every)
+            t = tr[:, 0]
+            sel = (t >= c.t0 - 2.0) & (t <= c.t_end_fault + 4.0)
+            held = tr[:, 18] != 0
+            ax.plot(t[sel], tr[sel, 1 + j], lw=0.8, label=f"nu_fil {ch[j]}")
+            ax.plot(t[sel], np.where(held, np.nan, tr[:, 5 + j])[sel], "k--", lw=0.7, label="thresholds")
+            ax.plot(t[sel], np.where(held, np.nan, tr[:, 9 + j])[sel], "k--", lw=0.7)
+            ax.fill_between(t[sel], -1, 1, where=held[sel], color="0.85", transform=ax.get_xaxis_transform(),
+                            label="not armed")
+            al = tr[:, 17] > 0
+            if np.any(al[sel]):
+                ax.plot(t[sel][al[sel]], np.zeros(int(al[sel].sum())), "r|", ms=8, label="alarm")
+            ax.axvspan(c.t0, max(c.t_end_fault, c.t0 + rig.dt), color="orange", alpha=0.3, label="fault")
+            lim = 1.5 * float(np.nanmax(np.abs(np.where(held, np.nan, tr[:, 5 + j])[sel]), initial=0.5))
+            ax.set_ylim(-lim, lim)
+            ax.set_title(f"{c.name}: {mode}", fontsize=9)
+            if row == len(picks) - 1:
+                ax.set_xlabel("t [s]")
+    axes[0][0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    p1 = atomic_write_bytes(out / "fig_fault_alarm.png", _png(fig))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    bound = float(rig.policy["hold_after_trust_point_s"])
+    res = {m: [] for m in MODES}
+    for g in GAP_LENGTHS:
+        c = Case(f"gap_{g:g}s", "data gap", "nan", 10.0, g, tuple(FIELDS))
+        for m in MODES:
+            r, _ = rig.run(c, m, seed, t_end)
+            res[m].append(r.time_to_clear)
+    top = t_end - 10.0
+    for m, mk in (("legacy", "o-"), ("policy", "s-")):
+        y = [top if v is None else v for v in res[m]]
+        ax.plot(GAP_LENGTHS, y, mk, label=m + (" (at the top: latched)" if m == "legacy" else ""))
+    ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"proven bound {bound:g} s (policy)")
+    ax.set_xscale("log")
+    ax.set_xlabel("gap length [s]")
+    ax.set_ylabel("time to clear after the gap [s]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p2 = atomic_write_bytes(out / "fig_fault_clear.png", _png(fig))
+    plt.close(fig)
+    return [p1, p2]
+
+
+def write_matrix(rig: FaultRig, out: Path, figures: bool = True, **kw) -> dict:
+    """Run the matrix (:func:`run_matrix` keywords) and write faults.json, faults.md and the figures."""
+    res = run_matrix(rig, **kw)
+    out = Path(out)
+    write_json(out / "faults.json", res)
+    atomic_write_text(out / "faults.md", _markdown(res))
+    if figures:
+        _figures(rig, out, int(res["seeds"][0]), float(kw.get("t_end", 20.0)))
+    return res
+
+
+def _with(case: Case, **kw) -> Case:
+    return replace(case, **kw)
