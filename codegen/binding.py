@@ -35,12 +35,12 @@ _SCALAR_FIELDS = ("t", "k", "alarm", "alarm_mask", "alarm_raw", "alarm_mask_raw"
 PHASES = {"normal": 0, "coast": 1, "reach": 2, "window": 3, "hold": 4, "pending": 5}
 #: SMO_EVENT_* bits of smo_api.h
 EVENTS = {"unusable": 1, "nonfinite": 2, "implausible": 4, "trust_point": 8, "correction": 16, "rearmed": 32,
-          "numeric": 64}
+          "numeric": 64, "stuck": 128}
 #: fields of smo_config (dict keys of Observer.default_config)
 CONFIG_FIELDS = ("rho", "ratio", "t_bar", "epsilon", "t_transient", "u_lo", "u_hi", "y_lo", "y_hi",
-                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach")
+                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach", "n_stuck")
 _VEC = {"rho": "p", "ratio": "p", "t_bar": "p", "u_lo": "nu", "u_hi": "nu", "y_lo": "p", "y_hi": "p"}
-_INT = ("n_window", "n_hold", "n_short", "n_reach")
+_INT = ("n_window", "n_hold", "n_short", "n_reach", "n_stuck")
 
 _MODES = {"printed": 0, "once": 1}
 
@@ -68,13 +68,14 @@ def _structs(dims):
         _fields_ = [("rho", dbl * P), ("ratio", dbl * P), ("t_bar", dbl * P), ("epsilon", dbl),
                     ("t_transient", dbl), ("u_lo", dbl * NU), ("u_hi", dbl * NU), ("y_lo", dbl * P),
                     ("y_hi", dbl * P), ("threshold_mode", i32), ("n_window", i32), ("n_hold", i32),
-                    ("n_short", i32), ("n_reach", i32)]
+                    ("n_short", i32), ("n_reach", i32), ("n_stuck", i32)]
 
     class State(C.Structure):
         _fields_ = [("magic", u32), ("version", u32), ("design_id", u32), ("checksum", u32), ("k", i64),
                     ("k_trust", i64), ("k_phase_end", i64), ("gap", i64), ("n_acc", i64), ("phase", C.c_int32),
                     ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("s", dbl * NS),
-                    ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU)]
+                    ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU), ("y_prev", dbl * P),
+                    ("n_same", i64 * P)]
 
     class Output(C.Structure):
         _fields_ = [("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),

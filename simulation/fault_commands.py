@@ -1,4 +1,4 @@
-"""The ``faults`` subcommand (simulation layer): the fault-injection matrix of issue 9 with the generated C in the loop."""
+"""The ``faults`` subcommand (simulation layer): issue 9's fault-injection matrix, the generated C in the loop."""
 
 from __future__ import annotations
 

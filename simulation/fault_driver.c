@@ -81,11 +81,12 @@ static void fd_reset_after(fd_metrics *m) {
  * Ad, Bd: (2, 4, 4) exact ZOH per car, s0: (2, 4); d: (K,) engine input of the leader (manoeuvre);
  * attack: channel atk_ch (0..3 on y~, 4 on u_prev, -1 none) of size atk_amp from k_atk;
  * fault: kind, k0, n, mask (bits 0..1 u_a, 2..5 y~), value; k_eval: the sample after which the run is
- * judged (the fault's end or the attack's onset).  trace: (K / every, 1 + 4 * 4 + 3) or NULL.
+ * judged (the fault's end or the attack's onset); n_stuck >= 0 overrides cfg.n_stuck (-1: the bundle's).
+ * trace: (K / every, 1 + 4 * 4 + 3) or NULL.
  */
 int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double L, double r, double h_ref,
            uint64_t key, const double *zeta_bar, const double *d, int atk_ch, double atk_amp, long k_atk,
-           int kind, long k0, long n, int mask, double value, long k_eval, int mode, smo_state *st,
+           int kind, long k0, long n, int mask, double value, long k_eval, int mode, int n_stuck, smo_state *st,
            smo_state *ckpt, fd_metrics *m, double *trace, long every) {
     smo_config cfg;
     smo_output o;
@@ -102,6 +103,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
     memset(sum_est, 0, sizeof sum_est);
     memset(yfrz, 0, sizeof yfrz);
     smo_default_config(&cfg);
+    if (n_stuck >= 0) cfg.n_stuck = n_stuck;
     if (mode == FD_LEGACY) {
         static const double ratio[SMO_P] = SMO_IDEAL_RATIO, t_bar[SMO_P] = SMO_IDEAL_T_BAR;
         memcpy(cfg.ratio, ratio, sizeof ratio);

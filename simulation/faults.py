@@ -90,6 +90,7 @@ class Case:
     value: float = 0.0
     attack: str | None = None
     amplitude: float = 0.0
+    n_stuck: int = -1  #: >= 0: the policy's stuck-sensor detection (cfg.n_stuck) for this case; -1: default (off)
 
     @property
     def t_end_fault(self) -> float:
@@ -113,6 +114,8 @@ def default_cases(t_fault: float = 10.0, t_attack: float = 5.0) -> list[Case]:
         cases.append(Case(f"gap_{g:g}s", "data gap", "nan", t_fault, g, tuple(FIELDS)))
     for g in (0.1, 0.5, 1.0, 2.0):
         cases.append(Case(f"freeze_{g:g}s", "sensor freeze", "freeze", t_fault, g, ys))
+    for g in (0.5, 1.0, 2.0):  # with stuck detection for sensors refreshing at >= 100 Hz
+        cases.append(Case(f"freeze_{g:g}s_stuck100", "sensor freeze", "freeze", t_fault, g, ys, n_stuck=100))
     cases.append(Case("restart", "restart", "restart", t_fault))
     cases.append(Case("restore_stale_2s", "checkpoint", "restore", t_fault, 2.0))
     cases.append(Case("restore_corrupt", "checkpoint", "restore", t_fault, 2.0, value=1.0))
@@ -210,7 +213,8 @@ class FaultRig:
         Ad, Bd, s0 = (np.ascontiguousarray(a) for a in (pl.Ad, pl.Bd, pl.s0))
         rc = self.lib.fd_run(K, P(Ad), P(Bd), P(s0), pl.L, pl.r, pl.h_ref, ctypes.c_uint64(seed_key(seed)),
                              P(zb), P(d), atk, float(case.amplitude), k0, KINDS[case.kind], k0, n, mask,
-                             float(case.value), k_eval, MODES[mode], self.state, self.ckpt, ctypes.byref(m),
+                             float(case.value), k_eval, MODES[mode], int(case.n_stuck), self.state, self.ckpt,
+                             ctypes.byref(m),
                              P(tr) if tr is not None else None, int(trace_every))
         if rc != 0:
             raise SignalError(f"fault_driver failed with code {rc} on case {case.name!r} ({mode}, seed {seed})")
@@ -242,7 +246,8 @@ def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = N
     lib = ctypes.CDLL(str(path))
     v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
     lib.fd_run.restype = i
-    lib.fd_run.argtypes = [L, v, v, v, d, d, d, ctypes.c_uint64, v, v, i, d, L, i, L, L, i, d, L, i, v, v, v, v, L]
+    lib.fd_run.argtypes = [L, v, v, v, d, d, d, ctypes.c_uint64, v, v, i, d, L, i, L, L, i, d, L, i, i, v, v, v, v,
+                           L]
     lib.fd_sizeof_state.restype = i
     lib.fd_sizeof_metrics.restype = i
     return FaultRig(lib, path, nd, dt, summary)
@@ -397,6 +402,8 @@ def _markdown(res: dict) -> str:
             continue
         lg, po = r["legacy"], r["policy"]
         ttc_l = "latched" if lg["latched_runs"] else _fmt(lg["time_to_clear_max"])
+        if lg["refused_steps_max"]:
+            ttc_l = f"wedged: {lg['refused_steps_max']} steps refused"
         ttc_p = "latched" if po["latched_runs"] else _fmt(po["time_to_clear_max"])
         lines.append(f"| {r['case']} | {_fmt(bool(lg['latched_runs']))} / {lg['alarm_samples_max']} / {ttc_l} | "
                      f"{_fmt(bool(po['latched_runs']))} / {po['alarm_samples_max']} / {ttc_p} | "

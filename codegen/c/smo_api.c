@@ -104,6 +104,7 @@ int smo_default_config(smo_config *cfg) {
     cfg->n_hold = SMO_DEFAULT_N_HOLD;
     cfg->n_short = SMO_DEFAULT_N_SHORT;
     cfg->n_reach = SMO_DEFAULT_N_REACH;
+    cfg->n_stuck = SMO_DEFAULT_N_STUCK;
     return SMO_OK;
 }
 
@@ -130,7 +131,8 @@ int smo_check_config(const smo_config *cfg) {
         return SMO_ERR_CONFIG;
     if (cfg->threshold_mode != SMO_THRESHOLD_PRINTED && cfg->threshold_mode != SMO_THRESHOLD_ONCE)
         return SMO_ERR_CONFIG;
-    if (cfg->n_window < 0 || cfg->n_hold < 0 || cfg->n_short < 0 || cfg->n_reach < 0) return SMO_ERR_CONFIG;
+    if (cfg->n_window < 0 || cfg->n_hold < 0 || cfg->n_short < 0 || cfg->n_reach < 0 || cfg->n_stuck < 0)
+        return SMO_ERR_CONFIG;
     return SMO_OK;
 }
 
@@ -151,6 +153,7 @@ static void smo_copy_config(smo_config *dst, const smo_config *src) {
     dst->n_hold = src->n_hold;
     dst->n_short = src->n_short;
     dst->n_reach = src->n_reach;
+    dst->n_stuck = src->n_stuck;
 }
 
 static void smo_pack(const smo_config *cfg, double par[SMO_NPAR]) {
@@ -237,6 +240,8 @@ static int smo_reinit(smo_state *st, const double y_meas[]) {
     rc = smo_load_initial(st, xt0, z0);
     if (rc != SMO_OK) return rc;
     smo_enter_window(st);
+    memcpy(st->y_prev, y_meas, sizeof st->y_prev);
+    memset(st->n_same, 0, sizeof st->n_same);
     return SMO_OK;
 }
 
@@ -404,9 +409,22 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
     rc = smo_classify(&st->cfg, u_a, y_meas);
+    /* stuck sensors: a y~ channel bit-identical for cfg.n_stuck samples (NaN never equals) */
+    for (j = 0; j < SMO_P; ++j) {
+        if (y_meas[j] == st->y_prev[j]) {
+            st->n_same[j] += 1;
+        } else {
+            st->n_same[j] = 0;
+            if (isfinite(y_meas[j])) st->y_prev[j] = y_meas[j];
+        }
+        if (st->cfg.n_stuck > 0 && st->n_same[j] >= st->cfg.n_stuck && rc == SMO_OK) {
+            rc = SMO_ERR_IMPLAUSIBLE;
+            events |= SMO_EVENT_STUCK;
+        }
+    }
     if (rc != SMO_OK) {
         /* unusable sample: bridge it */
-        events = SMO_EVENT_UNUSABLE | (rc == SMO_ERR_NONFINITE ? SMO_EVENT_NONFINITE : SMO_EVENT_IMPLAUSIBLE);
+        events |= SMO_EVENT_UNUSABLE | (rc == SMO_ERR_NONFINITE ? SMO_EVENT_NONFINITE : SMO_EVENT_IMPLAUSIBLE);
         if (st->phase != SMO_PHASE_COAST && st->phase != SMO_PHASE_PENDING) {
             st->gap_soft = st->phase == SMO_PHASE_NORMAL;
             st->phase = SMO_PHASE_COAST;
@@ -598,9 +616,11 @@ int smo_check_state(const smo_state *st) {
     if (st->gap < 0 || st->gap > st->k || st->n_acc < 0 || st->n_acc > st->cfg.n_window) return SMO_ERR_CHECKPOINT;
     if (st->k_phase_end < 0 || st->k_phase_end > st->k + 1 + (int64_t)st->cfg.n_hold + st->cfg.n_reach)
         return SMO_ERR_CHECKPOINT;
-    if (!smo_all_finite(st->acc, SMO_P) || !smo_all_finite(st->u_last, SMO_NU)) return SMO_ERR_CHECKPOINT;
+    if (!smo_all_finite(st->acc, SMO_P) || !smo_all_finite(st->u_last, SMO_NU) || !smo_all_finite(st->y_prev, SMO_P))
+        return SMO_ERR_CHECKPOINT;
     for (j = 0; j < SMO_P; ++j) {
         if (fabs(st->acc[j]) > SMO_STATE_ABS_MAX) return SMO_ERR_CHECKPOINT;
+        if (st->n_same[j] < 0 || st->n_same[j] > st->k + 1) return SMO_ERR_CHECKPOINT;
     }
     return SMO_OK;
 }

@@ -101,6 +101,7 @@ extern "C" {
 #define SMO_EVENT_CORRECTION 16  /* the window correction was applied after this sample */
 #define SMO_EVENT_REARMED 32     /* the hold ended after this sample; thresholds restarted at +-rho */
 #define SMO_EVENT_NUMERIC 64     /* the step produced a non-finite value: trust point instead */
+#define SMO_EVENT_STUCK 128      /* ... unusable because a y~ channel is stuck (cfg.n_stuck) */
 
 /* Runtime configuration, copied into the state by smo_init.  smo_default_config fills the values
  * derived at generation (codegen.trust / proofs.bounds of the design; README). */
@@ -119,6 +120,8 @@ typedef struct {
     int n_hold;           /* smo_update: samples held after the correction, >= 0                 */
     int n_short;          /* smo_update: longest gap bridged by coasting; longer = trust point   */
     int n_reach;          /* smo_update: samples held after a short gap (reaching time), >= 0    */
+    int n_stuck;          /* smo_update: a y~ channel bit-identical for this many samples is stuck
+                           * (unusable until it changes); 0 = off (default: sensors may hold values) */
 } smo_config;
 
 /* The whole observer state.  Plain data, no pointers, padding zeroed: equal states compare equal
@@ -141,6 +144,8 @@ typedef struct {
     double ev[SMO_NEV];   /* [k; last sign; k start; thr_hi0; thr_lo0; thr_hi; thr_lo] (P each) */
     double acc[SMO_P];    /* residual sum of the window (y~ order) */
     double u_last[SMO_NU]; /* last usable u_a (held while coasting) */
+    double y_prev[SMO_P];  /* last finite value of each y~ channel (stuck detection) */
+    int64_t n_same[SMO_P]; /* consecutive samples equal to y_prev */
 } smo_state;
 
 /* Everything the observer says about sample t_k.  Channel order is y = [y1; z] = T_y order

@@ -124,6 +124,7 @@ int main(int argc, char **argv) {
                 return 1;
             }
             started = 1;
+            ++n_trust;
             if (!raw) printf("t=%.6f  trust point (start)\n", v[0]);
         }
         if (raw) {

@@ -248,6 +248,19 @@ def test_a_gap_ends_in_a_trust_point_and_nan_fields_are_reported(bundle):
     assert tp.tolist() == [1150]
 
 
+def test_stuck_sensor_detection_turns_a_freeze_into_a_gap(bundle):
+    obs = Observer(bundle)
+    obs.init(y_meas=Y0, n_stuck=5)
+    U, Y = _drive(2000)
+    Y[1000:1300, 2] = Y[1000, 2]  # v frozen for 300 samples
+    out = obs.run_update(U, Y)
+    stuck = np.flatnonzero(out["events"] & EVENTS["stuck"])
+    assert stuck[0] == 1005 and stuck[-1] == 1299 and len(stuck) == 295  # the 6th equal sample on
+    assert np.flatnonzero(out["events"] & EVENTS["trust_point"]).tolist() == [1300]  # the gap ends in one
+    obs.init(y_meas=Y0)  # default: off
+    assert not np.any(obs.run_update(U, Y)["events"] & EVENTS["stuck"])
+
+
 def test_numeric_fault_in_memory_is_repaired_by_a_trust_point(bundle):
     obs = Observer(bundle)
     obs.init(y_meas=Y0)

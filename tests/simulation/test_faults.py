@@ -48,7 +48,7 @@ def test_policy_recovers_from_every_fault(rig, case):
     r, _ = rig.run(c, "policy", SEED, _t_end(c))
     assert not r.latched
     bound = rig.policy["hold_after_trust_point_s"]
-    if c.kind == "freeze":
+    if c.kind == "freeze" and c.n_stuck < 0:
         # a held sensor value is a legal sample: the detector flags the inconsistency while it lasts
         # (a fault, not a false alarm) and clears after it
         assert r.time_to_clear is not None and r.time_to_clear < AFTER - 1.0
