@@ -1,11 +1,14 @@
 """Steps per second of the observer/detector step, side by side in one run.
 
-    /work/venv/bin/python bench/bench_codegen.py [--dt S] [--method rk4|euler] [--seconds S]
+    /work/venv/bin/python bench/bench_codegen.py [--dt S] [--method rk4|euler] [--seconds S] [--old-rev REV]
 
 Measures, for the chosen design (or --design ORDER:H):
   1. the generated C in a C loop (smo_run through one ctypes call), with and without outputs;
-  2. the numpy reference (platoon_smo.codegen.reference), one Python call per step;
-  3. the CasADi function called from Python (casadi.Function.__call__ on numpy arrays), per step.
+  2. the step with the fault policy (smo_run_update: plausibility checks, stuck tracking, phases), no outputs;
+  3. the pre-hardening step (smo_api.c/.h of git revision --old-rev, default the commit before the
+     hardening, compiled against the same generated code), no outputs;
+  4. the numpy reference (platoon_smo.codegen.reference), one Python call per step;
+  5. the CasADi function called from Python (casadi.Function.__call__ on numpy arrays), per step.
 All on the same recorded input (the bundle's example recording).  Prints a table; asserts nothing.
 """
 
@@ -14,6 +17,8 @@ from __future__ import annotations
 import argparse
 import ctypes as C
 import platform
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -32,6 +37,29 @@ from platoon_smo.designer.numeric import CHOSEN, numeric_design  # noqa: E402
 
 __all__ = ["main"]
 
+#: the last commit before the C API was hardened (issue 9): its smo_api.c/.h are the "old" step
+OLD_REV = "8784d36"
+_REPO = Path(__file__).resolve().parents[1]
+
+
+def _old_library(bundle: Path, rev: str) -> Path | None:
+    """libsmo_old.so: git's smo_api.c/.h of ``rev`` built with the bundle's generated code, or None."""
+    if shutil.which("git") is None:
+        return None
+    old = bundle / "old"
+    old.mkdir(exist_ok=True)
+    for name in ("smo_api.c", "smo_api.h"):
+        proc = subprocess.run(["git", "-C", str(_REPO), "show", f"{rev}:codegen/c/{name}"], capture_output=True)
+        if proc.returncode != 0:
+            return None
+        (old / name).write_bytes(proc.stdout)
+    for name in ("smo_design.h", "smo_generated.c", "smo_generated.h"):
+        shutil.copy(bundle / name, old / name)
+    lib = old / "libsmo_old.so"
+    cmd = ["cc", "-std=c99", "-O2", "-fPIC", "-shared", "-Wno-unused-parameter", "-I", str(old),
+           str(old / "smo_api.c"), str(old / "smo_generated.c"), "-o", str(lib), "-lm"]
+    return lib if subprocess.run(cmd, capture_output=True).returncode == 0 else None
+
 
 def _timeit(fn, min_seconds: float) -> tuple[int, float]:
     """Call fn() (which returns the number of steps it did) until min_seconds have passed."""
@@ -49,6 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=1e-4)
     ap.add_argument("--method", choices=("euler", "rk4"), default="rk4")
     ap.add_argument("--seconds", type=float, default=1.5, help="minimum wall time per measurement")
+    ap.add_argument("--old-rev", default=OLD_REV, help="git revision of the pre-hardening smo_api.c/.h")
     args = ap.parse_args(argv)
     order, h = parse_design(args.design, 4) if args.design else CHOSEN
     nd = numeric_design(order, h)
@@ -74,6 +103,32 @@ def main(argv=None) -> int:
                 raise RuntimeError(rc)
             return n
 
+        pol = Observer(tmp)
+        pol.init(y_meas=Y[0])
+
+        def c_policy_no_out():
+            rc = pol.lib.smo_run_update(pol._state, n, Up, Yp, None, None)
+            if rc:
+                raise RuntimeError(rc)
+            return n
+
+        old_path = _old_library(Path(tmp), args.old_rev)
+        old_fn = None
+        if old_path is not None:
+            old = C.CDLL(str(old_path))
+            old.smo_sizeof_state.restype = old.smo_sizeof_config.restype = C.c_size_t
+            ost = C.create_string_buffer(int(old.smo_sizeof_state()))
+            ocfg = C.create_string_buffer(int(old.smo_sizeof_config()))
+            old.smo_default_config(ocfg)
+            if old.smo_init_from_measurement(ost, ocfg, Yp) != 0:
+                raise RuntimeError("old smo_init_from_measurement failed")
+
+            def old_fn():
+                rc = old.smo_run(ost, C.c_long(n), Up, Yp, None, None)
+                if rc:
+                    raise RuntimeError(rc)
+                return n
+
         ref = ReferenceObserver(nd, args.dt, args.method)
         par = obs.par()
         s, ev = ref.init(*ref.guess(Y[0]), par)
@@ -98,10 +153,14 @@ def main(argv=None) -> int:
             return m
 
         rows_out = []
-        for name, fn in (("C loop (smo_run), outputs to numpy", c_loop_out),
-                         ("C loop (smo_run), no outputs", c_loop_no_out),
-                         ("numpy reference, per step", numpy_ref),
-                         ("CasADi Function call from Python, per step", casadi_py)):
+        impls = [("C loop (smo_run), outputs to numpy", c_loop_out),
+                 ("C loop (smo_run), no outputs", c_loop_no_out),
+                 ("policy (smo_run_update), no outputs", c_policy_no_out)]
+        if old_fn is not None:
+            impls.append((f"pre-hardening smo_run ({args.old_rev}), no outputs", old_fn))
+        impls += [("numpy reference, per step", numpy_ref),
+                  ("CasADi Function call from Python, per step", casadi_py)]
+        for name, fn in impls:
             fn()  # warm-up
             steps, sec = _timeit(fn, args.seconds)
             rows_out.append((name, steps, sec, steps / sec))
@@ -110,9 +169,11 @@ def main(argv=None) -> int:
     print(f"observer step, design {list(nd.order)}, h = {nd.h}, dt = {args.dt} s, {args.method}; "
           f"{ops} CasADi instructions per step; {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
-    print(f"{'implementation':46s} {'steps':>10s} {'seconds':>8s} {'steps/s':>12s} {'vs C':>8s}")
+    print(f"{'implementation':52s} {'steps':>10s} {'seconds':>8s} {'steps/s':>12s} {'vs C':>8s}")
     for name, steps, sec, rate in rows_out:
-        print(f"{name:46s} {steps:10d} {sec:8.3f} {rate:12.4g} {c_rate / rate:7.1f}x")
+        print(f"{name:52s} {steps:10d} {sec:8.3f} {rate:12.4g} {c_rate / rate:7.2f}x")
+    if old_fn is None:
+        print(f"(pre-hardening step not measured: git or revision {args.old_rev} unavailable)")
     return 0
 
 
