@@ -182,6 +182,9 @@ class TrustPolicy:
     constants: object  #: proofs.bounds.ThresholdConstants built from w_a21 (for bundle.default_config)
     horizon: float
     report: dict = field(default_factory=dict)  #: numbers for design.json / the README
+    #: the proof's linear maps (for independent checks): C_full (n1, m) and b_full (m,) map the sources
+    #: after a re-initialisation to e1 right after the correction; labels (m,) name each column
+    sources: dict = field(default_factory=dict, repr=False)
 
     def __repr__(self) -> str:  # short: the matrices are in report
         return (f"TrustPolicy(dt={self.dt!r}, n_window={self.n_window}, n_hold={self.n_hold}, "
@@ -434,7 +437,7 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     def F(i):
         return Phis[W - i] - invW * KM @ Ls[W - i]
 
-    cols, bounds = [], []
+    cols, bounds, labels = [], [], []
     for i in range(W + 1):
         Fi = F(i)
         cz = Fi @ Psi @ G1
@@ -442,16 +445,16 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
             cz = cz + invW * K_corr @ (np.eye(p) - N2 @ nd.D @ P1)
         cols.append(cz)
         bounds.append(zb)
+        labels += [("zeta", i, c) for c in range(p)]
         cols.append(Fi @ Psi @ Geta)
         bounds.append([eb])
+        labels.append(("eta", i, 0))
         if i >= 1:
             cols.append(-invW * K_corr @ N2)
             bounds.append(band)
+            labels += [("e_y", i, c) for c in range(p)]
     C_win = np.hstack(cols)
     b_win = np.concatenate([np.asarray(b, float) for b in bounds])
-    # full re-initialisation: zeta~(0) also enters e1(0)
-    C_full = np.hstack([C_win, F0 @ C0, F0 @ Bx])
-    b_full = np.concatenate([b_win, zb, xi_bar])
 
     # --- sup over tau after the hold ------------------------------------------------------------------
     taus = np.linspace(t_hold, H, GRID)
@@ -472,9 +475,11 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     win_a21 = free_terms(C_win, b_win, nd.A21)  # the window's own noise, common to both kinds of resync
     w_full = np.max(win_a21 + free_terms(np.hstack([F0 @ C0, F0 @ Bx]), np.concatenate([zb, xi_bar]), nd.A21),
                     axis=0) + forced_H
-    # box of e1 in Q1 coordinates after the hold (start box of a short gap)
+    # box of e1 in Q1 coordinates after the hold (start box of a short gap); a full re-initialisation:
+    # zeta~(0) also enters e1(0) (as a separate source: |a| + |b| >= |a + b|, an upper bound)
     C_full = np.hstack([C_win, F0 @ C0, F0 @ Bx])
     b_full = np.concatenate([b_win, zb, xi_bar])
+    labels += [("zeta0", 0, c) for c in range(p)] + [("xi", 0, k) for k in range(Bx.shape[1])]
     beta1 = np.max(free_terms(C_full, b_full, Q1.T), axis=0) + _abs_int(Q1.T, nd.A11, Gf, H) @ bf
     # through the window after a re-initialisation (sliding needed for the residual of the y1 channels)
     t_win = np.linspace(0.0, (W + 1) * dt, 51)
@@ -539,7 +544,9 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     }
     return TrustPolicy(dt=dt, n_window=W, n_hold=n_hold, n_short=n_short, n_reach=n_reach, V=V, K_corr=K_corr,
                        M=M, Q1=Q1, w_a21=w, rhs=rhs, sliding=sliding, all_time=all_time,
-                       window_sliding=window_sliding, constants=tc, horizon=H, report=report)
+                       window_sliding=window_sliding, constants=tc, horizon=H, report=report,
+                       sources={"C_full": C_full, "b_full": b_full, "labels": labels, "null_C": null_C[:, keep],
+                                "t_hold": t_hold, "forced_H": forced_H})
 
 
 def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W, N2, win_a21, FQ, forced_H,
