@@ -43,6 +43,8 @@ typedef struct {
     long n_numeric;          /* legacy: steps refused as non-finite (a wedged state) */
     long n_held;             /* samples not armed at k >= k_eval */
     long restore_rc;         /* smo_restore's code (FD_RESTORE) */
+    long k_tight;            /* first sample after the last re-arm with every finite threshold within twice
+                              * its value just before the fault (sensitivity back), -1: never */
     double max_abs_nu_fil[4];   /* after the last re-arm (or k_eval for legacy) */
     double max_ratio[4];        /* max nu_fil / thr_hi or nu_fil / thr_lo (same sign), after it */
     double estimate_final[4];
@@ -91,14 +93,15 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
     smo_config cfg;
     smo_output o;
     double s[8], sn[4], y[4], yd[4], yfrz[6], ud[2], w[4], ur;
-    double sum_est[4];
+    double sum_est[4], thr_pre[4];
     long k, n_last = 0;
     int i, c, rc, armed, started;
     if (K < 1 || n < 0 || every < 0 || atk_ch < -1 || atk_ch > 4 || SMO_P != 4 || SMO_NU != 2 ||
         (mode != FD_POLICY && mode != FD_LEGACY))
         return FD_ERR_ARG;
     memset(m, 0, sizeof *m);
-    m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = -1;
+    m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = m->k_tight = -1;
+    for (c = 0; c < 4; ++c) thr_pre[c] = INFINITY;
     fd_reset_after(m);
     memset(sum_est, 0, sizeof sum_est);
     memset(yfrz, 0, sizeof yfrz);
@@ -193,6 +196,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                 if (o.events & SMO_EVENT_TRUST_POINT) m->n_trust += 1;
                 if (o.events & SMO_EVENT_REARMED) {
                     m->k_last_rearm = k;
+                    m->k_tight = -1;
                     fd_reset_after(m);
                 }
                 armed = o.phase == SMO_PHASE_NORMAL;
@@ -208,6 +212,17 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                     armed = (double)k * SMO_DT >= cfg.t_transient;
                 }
             }
+        }
+        if (armed && k == k0 - 1) {
+            for (c = 0; c < 4; ++c) thr_pre[c] = fmin(o.threshold[c], -o.threshold_lo[c]);
+        }
+        if (armed && k >= k_eval && m->k_tight < 0 && (mode == FD_LEGACY || m->k_last_rearm >= 0)) {
+            int tight = 1;
+            for (c = 0; c < 4; ++c) {
+                if (thr_pre[c] < cfg.rho[c] && (o.threshold[c] > 2.0 * thr_pre[c] || -o.threshold_lo[c] > 2.0 * thr_pre[c]))
+                    tight = 0;
+            }
+            if (tight) m->k_tight = k;
         }
         if (armed) {
             if (o.alarm) {

@@ -67,7 +67,7 @@ class _Metrics(ctypes.Structure):
     _fields_ = [("n_alarm", ctypes.c_long), ("n_alarm_after", ctypes.c_long), ("k_last_alarm", ctypes.c_long),
                 ("k_first_alarm_eval", ctypes.c_long), ("k_last_rearm", ctypes.c_long),
                 ("n_unusable", ctypes.c_long), ("n_trust", ctypes.c_long), ("n_numeric", ctypes.c_long),
-                ("n_held", ctypes.c_long), ("restore_rc", ctypes.c_long),
+                ("n_held", ctypes.c_long), ("restore_rc", ctypes.c_long), ("k_tight", ctypes.c_long),
                 ("max_abs_nu_fil", ctypes.c_double * 4), ("max_ratio", ctypes.c_double * 4),
                 ("estimate_final", ctypes.c_double * 4), ("estimate_mean_last", ctypes.c_double * 4)]
 
@@ -157,6 +157,8 @@ class CaseResult:
     trust_points: int
     refused_steps: int  #: legacy: steps refused as non-finite (a wedged state)
     restore_rc: int
+    time_to_sensitive: float | None = None  #: s after the fault's end until every finite threshold is within
+    #: twice its pre-fault value again (None: never, or no fault)
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -229,9 +231,10 @@ class FaultRig:
             last = m.k_last_alarm + 1 if m.k_last_alarm >= k_eval else 0
             ttc = max(0, max(resume, last) - k_eval) * dt
         delay = (m.k_first_alarm_eval - k_eval) * dt if case.attack and m.k_first_alarm_eval >= 0 else None
+        tts = (m.k_tight - k_eval) * dt if (m.k_tight >= 0 and not case.attack and case.kind != "none") else None
         res = CaseResult(case.name, mode, seed, t_end, bool(latched), int(m.n_alarm), int(m.n_alarm_after), ttc,
                          delay, list(m.max_abs_nu_fil), list(m.max_ratio), list(m.estimate_mean_last),
-                         int(m.n_unusable), int(m.n_trust), int(m.n_numeric), int(m.restore_rc))
+                         int(m.n_unusable), int(m.n_trust), int(m.n_numeric), int(m.restore_rc), tts)
         return res, tr
 
 
@@ -325,7 +328,9 @@ def _summarise(nd, c: Case, res: list[CaseResult]) -> dict:
          "max_abs_nu_fil": np.max([r.max_abs_nu_fil for r in res], axis=0).tolist(),
          "max_ratio": np.max([r.max_ratio for r in res], axis=0).tolist(),
          "unusable": res[0].unusable, "trust_points": res[0].trust_points,
-         "refused_steps_max": max(r.refused_steps for r in res), "restore_rc": res[0].restore_rc}
+         "refused_steps_max": max(r.refused_steps for r in res), "restore_rc": res[0].restore_rc,
+         "time_to_sensitive_max": (None if any(r.time_to_sensitive is None for r in res)
+                                   else max(r.time_to_sensitive for r in res))}
     if c.attack:
         delays = [r.detection_delay for r in res]
         d["detection_delay_max"] = None if any(x is None for x in delays) else max(delays)
@@ -394,9 +399,12 @@ def _markdown(res: dict) -> str:
               "time to clear: from the end of the fault until the detector is armed and silent for the rest "
               "of the run (policy: the re-arming after the hold; \"latched\": an alarm in the last second).  "
               "max ratio: the largest nu_fil / threshold after recovery (< 1: inside the thresholds).", "",
+              "time to sensitive: until every finite threshold is within twice its value before the fault (after a "
+              "trust point the thresholds restart at +-rho and narrow at the EOI's rate).", "",
               "| case | legacy: latched / alarm samples / time to clear [s] | policy: latched / alarm samples / "
-              "time to clear [s] | policy max ratio after recovery | policy max abs nu_fil after recovery |",
-              "|---|---|---|---|---|"]
+              "time to clear [s] | policy time to sensitive [s] | policy max ratio after recovery | "
+              "policy max abs nu_fil after recovery |",
+              "|---|---|---|---|---|---|"]
     for r in res["cases"]:
         if r["attack"]:
             continue
@@ -407,7 +415,7 @@ def _markdown(res: dict) -> str:
         ttc_p = "latched" if po["latched_runs"] else _fmt(po["time_to_clear_max"])
         lines.append(f"| {r['case']} | {_fmt(bool(lg['latched_runs']))} / {lg['alarm_samples_max']} / {ttc_l} | "
                      f"{_fmt(bool(po['latched_runs']))} / {po['alarm_samples_max']} / {ttc_p} | "
-                     f"{max(po['max_ratio']):.3g} ({ch[int(np.argmax(po['max_ratio']))]}) | "
+                     f"{_fmt(po['time_to_sensitive_max'])} | {max(po['max_ratio']):.3g} ({ch[int(np.argmax(po['max_ratio']))]}) | "
                      + ", ".join(f"{v:.3g}" for v in po["max_abs_nu_fil"]) + " |")
     lines += ["", "## Step attacks (onset at t0; 15 s window)", "",
               "Target: an alarm within 2 s, or (quantifiable classes) the estimate within 20 % at the end.", "",
@@ -461,9 +469,12 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
                             label="not armed")
             al = tr[:, 17] > 0
             if np.any(al[sel]):
-                ax.plot(t[sel][al[sel]], np.zeros(int(al[sel].sum())), "r|", ms=8, label="alarm")
+                ax.plot(t[sel][al[sel]], np.zeros(int(al[sel].sum())), "r|", ms=8, label="alarm (any channel)")
             ax.axvspan(c.t0, max(c.t_end_fault, c.t0 + rig.dt), color="orange", alpha=0.3, label="fault")
-            lim = 1.5 * float(np.nanmax(np.abs(np.where(held, np.nan, tr[:, 5 + j])[sel]), initial=0.5))
+            pre = (t >= c.t0 - 1.0) & (t < c.t0) & ~held
+            thr_pre = float(np.max(tr[pre, 5 + j])) if pre.any() else 1.0
+            peak = float(np.nanmax(np.abs(tr[sel, 1 + j]), initial=0.0))
+            lim = max(2.5 * thr_pre, min(1.2 * peak, 6.0 * thr_pre))
             ax.set_ylim(-lim, lim)
             ax.set_title(f"{c.name}: {mode}", fontsize=9)
             if row == len(picks) - 1:
@@ -486,6 +497,7 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
         y = [top if v is None else v for v in res[m]]
         ax.plot(GAP_LENGTHS, y, mk, label=m + (" (at the top: latched)" if m == "legacy" else ""))
     ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"proven bound {bound:g} s (policy)")
+    ax.text(GAP_LENGTHS[0], top, "latched", va="bottom", fontsize=8)
     ax.set_xscale("log")
     ax.set_xlabel("gap length [s]")
     ax.set_ylabel("time to clear after the gap [s]")
