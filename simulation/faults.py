@@ -415,7 +415,8 @@ def _markdown(res: dict) -> str:
         ttc_p = "latched" if po["latched_runs"] else _fmt(po["time_to_clear_max"])
         lines.append(f"| {r['case']} | {_fmt(bool(lg['latched_runs']))} / {lg['alarm_samples_max']} / {ttc_l} | "
                      f"{_fmt(bool(po['latched_runs']))} / {po['alarm_samples_max']} / {ttc_p} | "
-                     f"{_fmt(po['time_to_sensitive_max'])} | {max(po['max_ratio']):.3g} ({ch[int(np.argmax(po['max_ratio']))]}) | "
+                     f"{_fmt(po['time_to_sensitive_max'])} | {max(po['max_ratio']):.3g} "
+                     f"({ch[int(np.argmax(po['max_ratio']))]}) | "
                      + ", ".join(f"{v:.3g}" for v in po["max_abs_nu_fil"]) + " |")
     lines += ["", "## Step attacks (onset at t0; 15 s window)", "",
               "Target: an alarm within 2 s, or (quantifiable classes) the estimate within 20 % at the end.", "",

@@ -248,6 +248,31 @@ def test_a_gap_ends_in_a_trust_point_and_nan_fields_are_reported(bundle):
     assert tp.tolist() == [1150]
 
 
+@pytest.mark.parametrize("gap, soft", [(30, True), (50, True), (51, False)])
+def test_short_gaps_coast_and_long_gaps_are_trust_points(bundle, gap, soft):
+    """With n_short = 50 (configurable; Table 1's bound gives 0): a gap of <= 50 samples is coasted and ends
+    in the reaching hold and the window without a re-initialisation; one more sample is a trust point."""
+    obs = Observer(bundle)
+    obs.init(y_meas=Y0, n_short=50, n_reach=10)
+    cfg = obs.default_config()
+    n0 = 1 + cfg["n_window"] + cfg["n_hold"] + 20  # armed by then
+    U, Y = _drive(n0 + gap + 200 + cfg["n_window"] + cfg["n_hold"])
+    Y[n0:n0 + gap] = np.nan
+    out = obs.run_update(U, Y)
+    end = n0 + gap
+    tp = np.flatnonzero(out["events"] & EVENTS["trust_point"]).tolist()
+    if soft:
+        assert tp == []
+        assert np.all(out["phase"][end:end + 10] == PHASES["reach"])
+        assert out["phase"][end + 10] == PHASES["window"]
+        corr = np.flatnonzero(out["events"] & EVENTS["correction"])
+        assert corr[-1] == end + 10 + cfg["n_window"] - 1
+    else:
+        assert tp == [end]
+    rearm = np.flatnonzero(out["events"] & EVENTS["rearmed"])
+    assert rearm[-1] > end and np.all(out["alarm"] == 0)
+
+
 def test_stuck_sensor_detection_turns_a_freeze_into_a_gap(bundle):
     obs = Observer(bundle)
     obs.init(y_meas=Y0, n_stuck=5)
