@@ -76,7 +76,7 @@ def _nonneg(name):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S."""
+    """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S, --prefix, --thresholds."""
     p.add_argument("--design", default=None, metavar="ORDER:H",
                    help="design (T_y order, h), e.g. 2134:3 or 2,1,3,4:3; default the chosen design of Sec. V")
     p.add_argument("--dt", type=_positive("--dt"), default=None, metavar="S",
@@ -99,6 +99,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="decay rate [1/s] of the stabilised modes (--deploy stabilised); default "
                         "platoon_smo.proofs.stabilised.ALPHA")
 
+    p.add_argument("--prefix", default="smo_", metavar="NAME_",
+                   help="C symbol prefix of every exported function (two bundles link into one binary); default smo_")
+    p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
+                   help="default thresholds: from the trust-point policy (default) or e1(0) = 0 as the paper")
 
 def outputs(args) -> list[str]:
     """What a run writes into --out (a trailing / marks a directory)."""
@@ -176,7 +180,8 @@ def run(args) -> int:
     out = args.out / BUNDLE_DIR
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
                            t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon,
-                           constants=constants, deploy=record)
+                           constants=constants, deploy=record, prefix=getattr(args, "prefix", "smo_"),
+                           thresholds=getattr(args, "thresholds", "trust"))
     summary["bundle_dir"] = BUNDLE_DIR
     write_json(args.out / SUMMARY_FILE, summary, EXACT_SIG)
     print(f"codegen: design {list(nd.order)}, h = {nd.h}, "

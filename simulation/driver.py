@@ -33,7 +33,8 @@ from .loop import LoopInputs, LoopResult, observer_initial_state, recording_buff
 from .noise import seed_key
 from .plant import Platoon
 
-__all__ = ["CompiledLoop", "build_driver", "default_build_root", "CFLAGS", "observer_initial_state"]
+__all__ = ["CompiledLoop", "build_driver", "compile_with_bundle", "default_build_root", "CFLAGS",
+           "observer_initial_state"]
 
 #: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE)
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
@@ -70,6 +71,15 @@ class CompiledLoop:
     dt: float
     method: str
     bundle_summary: dict
+
+    @property
+    def observer_config(self) -> dict:
+        """The configuration the loop's observers run with: the bundle's default with the thresholds of an
+        observer started at the true state (``ideal_config``, e1(0) = 0) and no plausibility limits."""
+        d = self.bundle_summary["default_config"]
+        ideal = self.bundle_summary.get("ideal_config", {})
+        return {"rho": d["rho"], "ratio": ideal.get("ratio", d["ratio"]), "t_bar": ideal.get("t_bar", d["t_bar"]),
+                "epsilon": d["epsilon"], "t_transient": d["t_transient"], "threshold_mode": d["threshold_mode"]}
 
     def run(self, platoon: Platoon, inputs: LoopInputs, t_transient: float | None = None,
             threshold_mode: str | None = None, epsilon: float | None = None) -> LoopResult:
@@ -129,6 +139,72 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.smo_strerror.argtypes = [i]
 
 
+def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: float | None = None,
+                        method: str | None = None, build_root: str | Path | None = None, cc: str | None = None,
+                        bundle_kwargs: dict | None = None) -> tuple[ctypes.CDLL, Path, dict]:
+    """Write the bundle of ``nd``, build ``driver_c`` with its C into a cached shared library, verify and load it.
+
+    The cache key hashes the bundle's files, the driver source, the compiler command and the compiler's
+    identity (see the module docstring); a cached library is loaded only if this cache built it (sidecar
+    sha256, owner, permissions: platoon_smo.common.buildcache).  ``bundle_kwargs`` go to
+    :func:`platoon_smo.codegen.bundle.write_bundle`.
+
+    Returns
+    -------
+    (lib, path, summary) : the loaded library, its cache path and the bundle summary
+
+    Raises
+    ------
+    ModelError
+        If no C compiler is found, the build fails (the compiler's message is included), or a library just
+        built does not verify.
+    """
+    from platoon_smo.codegen.bundle import write_bundle
+
+    dt = float(nd.params.dt if dt is None else dt)
+    method = nd.params.method if method is None else method
+    cc = cc or os.environ.get("CC") or "gcc"
+    if shutil.which(cc) is None:
+        raise ModelError(f"C compiler {cc!r} not found (set $CC); the compiled loop needs one")
+    root = Path(build_root) if build_root is not None else default_build_root()
+    with tempfile.TemporaryDirectory(prefix="smo_bundle_") as tmp:
+        summary = write_bundle(nd, tmp, dt=dt, method=method, example=False, **(bundle_kwargs or {}))
+        h = hashlib.sha256()
+        for name in sorted(os.listdir(tmp)):
+            h.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes() + b"\0")
+        h.update(driver_c.read_bytes())
+        h.update(" ".join((cc,) + CFLAGS).encode())
+        h.update(compiler_identity(cc).encode())
+        key = h.hexdigest()[:20]
+        dest = root / key
+        lib_path = dest / lib_name
+        lib, why = load_verified(lib_path, key)
+        if lib is None:
+            if os.path.lexists(lib_path):
+                print(f"platoon-smo: ignoring the cached {lib_path}: {why}; rebuilding it", file=sys.stderr)
+            dest.mkdir(parents=True, exist_ok=True)
+            reap_stale(dest)
+            work = Path(tempfile.mkdtemp(prefix=temp_prefix("build"), dir=dest))
+            try:
+                for name in os.listdir(tmp):
+                    shutil.copy(Path(tmp) / name, work / name)
+                shutil.copy(driver_c, work / driver_c.name)
+                out = work / lib_name
+                cmd = [cc, *CFLAGS, "-I", str(work), str(work / driver_c.name),
+                       *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise ModelError(f"building {driver_c.name} failed ({' '.join(cmd)}):\n{proc.stderr}")
+                os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
+                record(lib_path, key)
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
+            lib, why = load_verified(lib_path, key)
+            if lib is None:
+                raise ModelError(f"the library just built at {lib_path} does not verify: {why}")
+    return lib, lib_path, summary
+
+
 def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None = None,
                  build_root: str | Path | None = None, cc: str | None = None) -> CompiledLoop:
     """Generate the observer bundle, build (or reuse) the driver library, and load it.
@@ -145,49 +221,8 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
     ModelError
         If no C compiler is found or the build fails (the compiler's message is included).
     """
-    from platoon_smo.codegen.bundle import write_bundle
-
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method
-    cc = cc or os.environ.get("CC") or "gcc"
-    if shutil.which(cc) is None:
-        raise ModelError(f"C compiler {cc!r} not found (set $CC); the compiled loop needs one")
-    root = Path(build_root) if build_root is not None else default_build_root()
-    with tempfile.TemporaryDirectory(prefix="smo_bundle_") as tmp:
-        summary = write_bundle(nd, tmp, dt=dt, method=method, example=False)
-        h = hashlib.sha256()
-        for name in sorted(os.listdir(tmp)):
-            h.update(name.encode() + b"\0" + (Path(tmp) / name).read_bytes() + b"\0")
-        h.update(_DRIVER_C.read_bytes())
-        h.update(" ".join((cc,) + CFLAGS).encode())
-        h.update(compiler_identity(cc).encode())
-        key = h.hexdigest()[:20]
-        dest = root / key
-        lib_path = dest / "libsimloop.so"
-        # a cached library is loaded only if this cache built it (sidecar sha256, owner, permissions)
-        lib, why = load_verified(lib_path, key)
-        if lib is None:
-            if os.path.lexists(lib_path):
-                print(f"platoon-smo: ignoring the cached {lib_path}: {why}; rebuilding it", file=sys.stderr)
-            dest.mkdir(parents=True, exist_ok=True)
-            reap_stale(dest)
-            work = Path(tempfile.mkdtemp(prefix=temp_prefix("build"), dir=dest))
-            try:
-                for name in os.listdir(tmp):
-                    shutil.copy(Path(tmp) / name, work / name)
-                shutil.copy(_DRIVER_C, work / _DRIVER_C.name)
-                out = work / "libsimloop.so"
-                cmd = [cc, *CFLAGS, "-I", str(work), str(work / _DRIVER_C.name),
-                       *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise ModelError(f"building the simulation driver failed ({' '.join(cmd)}):\n{proc.stderr}")
-                os.replace(out, lib_path)  # atomic: a concurrent builder sees the old or the new library
-                record(lib_path, key)
-            finally:
-                shutil.rmtree(work, ignore_errors=True)
-            lib, why = load_verified(lib_path, key)
-            if lib is None:
-                raise ModelError(f"the simulation driver just built at {lib_path} does not verify: {why}")
+    lib, lib_path, summary = compile_with_bundle(nd, _DRIVER_C, "libsimloop.so", dt, method, build_root, cc)
     _declare(lib)
     return CompiledLoop(lib, lib_path, nd, dt, method, summary)
