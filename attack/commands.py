@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold-fraction", type=float, default=d.threshold_fraction, metavar="F",
                    help=f"share of the threshold envelope the attack may use (default {d.threshold_fraction:g})")
     p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
+    p.add_argument("--deploy", choices=("paper", "stabilised"), default="paper",
+                   help="the detector attacked: the paper's T (default) or option (b), the stabilised T = T_K T_0 "
+                        "with its all-time thresholds (platoon_smo.proofs.stabilised)")
 
 
 def _classes(name: str) -> tuple[str, ...]:
@@ -118,8 +121,14 @@ def run(args) -> int:
     start = _start(args)
     specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
              for c in classes]
-    nd = numeric_design(params=params)
-    tc = threshold_constants(nd)
+    if getattr(args, "deploy", "paper") == "stabilised":
+        from platoon_smo.proofs.stabilised import stabilised_design
+
+        sd = stabilised_design(params=params)
+        nd, tc = sd.nd, sd.constants  # all-time thresholds (issue 9, option (b))
+    else:
+        nd = numeric_design(params=params)
+        tc = threshold_constants(nd)
     thr = threshold_envelope(tc)
     quiet = not sys.stdout.isatty()
     say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
@@ -140,6 +149,7 @@ def run(args) -> int:
             rs = resimulate(sim, cr)
             hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
         doc = class_summary(cr, tc, rs, hand, note)
+        doc["deploy"] = getattr(args, "deploy", "paper")
         docs.append(doc)
         out = args.out
         atomic_write_text(out / f"attack_{spec.cls}.csv", program_csv(cr, cr.best))

@@ -413,6 +413,12 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         raise ParameterError(f"thresholds must be one of {list(THRESHOLD_SOURCES)}; got {thresholds!r}")
     prefix = check_prefix(prefix)
     out = Path(out_dir)
+    if constants is None and getattr(nd, "deploy", "paper") == "stabilised":
+        # option (b) (issue 9): its thresholds hold for all time, whoever builds the bundle (simulate, faults,
+        # attack re-simulation), not only `codegen --deploy stabilised`
+        from platoon_smo.proofs.trust import all_time_constants
+
+        constants = all_time_constants(nd)
     tc = threshold_constants(nd, horizon) if constants is None else constants
     lim = limits or physical_limits(nd)
     kw = {} if window is None else {"window_s": float(window)}
