@@ -460,10 +460,21 @@ def _policy_values(pol: TrustPolicy, lim: Limits, nd: NumericDesign, prefix: str
     """README placeholders of the fault policy."""
     chan = _channel_names(nd)
     rep = pol.report
+    cfg_ratio = np.maximum(1.0, (nd.rho + pol.constants.w) / np.where(pol.sliding, nd.rho - pol.constants.w, 1.0))
+    a = np.abs(np.diag(nd.A_nu))
+
+    def tight(j):
+        # fast switching (t_+ = ratio t_-): the recursion's fixed point is rho (r - 1) / (r + 1) and it is
+        # approached as e^{A_nu t}; within twice the fixed point after ln((rho - hi*) / hi*) / |A_nu|
+        if not pol.sliding[j]:
+            return "-"
+        hs = nd.rho[j] * (cfg_ratio[j] - 1) / (cfg_ratio[j] + 1)
+        return "-" if hs <= 0 else f"{_r(math.log((nd.rho[j] - hs) / hs) / a[j]):.3g}"
+
     rows = "\n".join(
         f"| {j} | `{c}` | {_r(pol.w_a21[j])} | {'yes' if pol.sliding[j] else 'no (threshold +-rho)'} | "
         f"{'all time' if pol.all_time[j] else ('no guarantee' if not pol.sliding[j] else f'{_r(pol.horizon)} s')} | "
-        f"{_r(ideal.ratio[j])} |"
+        f"{tight(j)} | {_r(ideal.ratio[j])} |"
         for j, c in enumerate(chan))
     lims = "\n".join(f"| `{o}` | {_r(lim.y_lo[j])} | {_r(lim.y_hi[j])} |" for j, o in enumerate(nd.model.outputs))
     lims += f"\n| `u_prev` | {_r(lim.u_lo[0])} | {_r(lim.u_hi[0])} |\n| `u` | {_r(lim.u_lo[1])} | {_r(lim.u_hi[1])} |"
