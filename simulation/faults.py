@@ -91,12 +91,13 @@ class Case:
     attack: str | None = None
     amplitude: float = 0.0
     n_stuck: int = -1  #: >= 0: the policy's stuck-sensor detection (cfg.n_stuck) for this case; -1: default (off)
+    t_attack: float | None = None  #: attack onset when it differs from t0 (an attack after a fault)
 
     @property
     def t_end_fault(self) -> float:
-        """When the fault is over (the run is judged from here)."""
+        """When the fault is over (the run is judged from here; an attack: its onset)."""
         if self.attack:
-            return self.t0
+            return self.t0 if self.t_attack is None else self.t_attack
         if self.kind in ("nan", "freeze"):
             return self.t0 + self.duration
         if self.kind == "spike":
@@ -124,6 +125,12 @@ def default_cases(t_fault: float = 10.0, t_attack: float = 5.0) -> list[Case]:
             cases.append(Case(f"spike_{f}_{v:g}", "spike", "spike", t_fault, 1e-4, (f,), v))
     for ch, amp in (("gap", 2.0), ("rel_speed", 0.5), ("v", -0.5), ("a", -1.0), ("u_prev", 1.0)):
         cases.append(Case(f"attack_{ch}", "step attack", attack=ch, amplitude=amp, t0=t_attack))
+    # the blind spot: a gap bias already present at a trust point (a restart at the attack's onset)
+    cases.append(Case("attack_gap_at_restart", "step attack", "restart", t_attack, attack="gap", amplitude=2.0))
+    # what a trust point costs: the same attacks starting 1 s after a restart (thresholds still narrowing)
+    for ch, amp in (("v", -0.5), ("a", -1.0)):
+        cases.append(Case(f"attack_{ch}_1s_after_restart", "step attack", "restart", t_attack, attack=ch,
+                          amplitude=amp, t_attack=t_attack + 1.0))
     return cases
 
 
@@ -213,8 +220,9 @@ class FaultRig:
             tr = np.zeros(((K - 1) // trace_every + 1, 20))
         P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
         Ad, Bd, s0 = (np.ascontiguousarray(a) for a in (pl.Ad, pl.Bd, pl.s0))
+        k_atk = int(round((case.t0 if case.t_attack is None else case.t_attack) / dt))
         rc = self.lib.fd_run(K, P(Ad), P(Bd), P(s0), pl.L, pl.r, pl.h_ref, ctypes.c_uint64(seed_key(seed)),
-                             P(zb), P(d), atk, float(case.amplitude), k0, KINDS[case.kind], k0, n, mask,
+                             P(zb), P(d), atk, float(case.amplitude), k_atk, KINDS[case.kind], k0, n, mask,
                              float(case.value), k_eval, MODES[mode], int(case.n_stuck), self.state, self.ckpt,
                              ctypes.byref(m),
                              P(tr) if tr is not None else None, int(trace_every))
@@ -290,7 +298,7 @@ def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, 
     bound_trust = float(pol["hold_after_trust_point_s"])
     rows = []
     for c in cases:
-        te = (attack_t_end or (c.t0 + _EST_WINDOW + 1.0)) if c.attack else t_end
+        te = (attack_t_end or (c.t_end_fault + _EST_WINDOW + 1.0)) if c.attack else t_end
         if not c.attack and c.t_end_fault + _LATCH_S + bound_trust > te:
             raise ParameterError(f"t_end {te} s is too short for case {c.name} (fault until {c.t_end_fault} s)")
         per_mode = {}
@@ -348,6 +356,9 @@ def _summarise(nd, c: Case, res: list[CaseResult]) -> dict:
             d["estimate_rel_error_max"] = max(rel)
             d["estimated_within_20pct"] = max(rel) <= _EST_RTOL
         d["meets_target"] = d["detected_within_2s"] or d["estimated_within_20pct"]
+        if not d["meets_target"] and c.kind != "none" and (c.t_attack is None or c.t_attack <= c.t0):
+            d["why_not_estimated"] = ("the attack was already present at a trust point: the window corrected it "
+                                      "into the dead-reckoned mode (what the policy cannot distinguish)")
     return d
 
 
@@ -422,13 +433,16 @@ def _markdown(res: dict) -> str:
               "Target: an alarm within 2 s, or (quantifiable classes) the estimate within 20 % at the end.", "",
               "| attack | size | legacy delay [s] | policy delay [s] | policy estimate (rel. error) | meets target |",
               "|---|---|---|---|---|---|"]
+    # (rows *_1s_after_restart: the attack starts 1 s after a restart, the thresholds still narrowing)
     for r in res["cases"]:
         if not r["attack"]:
             continue
         lg, po = r["legacy"], r["policy"]
         est = ("n/a: " + po["why_not_estimated"]) if po["estimate"] is None else \
             f"{', '.join(f'{e:.3g}' for e in po['estimate'])} ({po['estimate_rel_error_max']:.2g})"
-        lines.append(f"| {r['attack']} | {r['amplitude']} | {_fmt(lg['detection_delay_max'])} | "
+        if po["estimate"] is not None and po.get("why_not_estimated"):
+            est += "; " + po["why_not_estimated"]
+        lines.append(f"| {r['case'][len('attack_'):]} | {r['amplitude']} | {_fmt(lg['detection_delay_max'])} | "
                      f"{_fmt(po['detection_delay_max'])} | {est} | {_fmt(po['meets_target'])} |")
     t = res["targets"]
     lines += ["", "## Targets", "",

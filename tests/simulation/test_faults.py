@@ -30,7 +30,9 @@ def rig(tmp_path_factory):
 
 
 def _short(c: Case) -> Case:
-    return replace(c, t0=T0 if not c.attack else 2.0)
+    if not c.attack:
+        return replace(c, t0=T0)
+    return replace(c, t0=2.0, t_attack=None if c.t_attack is None else 3.0)
 
 
 FAULTS = [c for c in default_cases() if c.group not in ("healthy", "step attack")]
@@ -99,8 +101,11 @@ def test_step_attacks_meet_the_target_or_say_why(rig, case):
     from platoon_smo.simulation.faults import _summarise
 
     c = _short(case)
-    res = [rig.run(c, "policy", SEED, c.t0 + 8.0)[0]]
+    res = [rig.run(c, "policy", SEED, c.t_end_fault + 8.0)[0]]
     d = _summarise(rig.nd, c, res)
+    if c.name == "attack_gap_at_restart":  # the stated blind spot
+        assert not d["meets_target"] and "trust point" in d["why_not_estimated"]
+        return
     if c.attack == "rel_speed":
         # the paper's T: Delta y1 is neither estimated (ass:noH) nor seen by a finite threshold (z_gap)
         assert not d["meets_target"] and "y1" in d["why_not_estimated"]
