@@ -47,6 +47,7 @@ COMMANDS: dict[str, str] = {
     "attack": "platoon_smo.attack.commands",
     "report": "platoon_smo.report",
     "check": "platoon_smo.check",
+    "options": "platoon_smo.options",
 }
 
 #: exit statuses

@@ -47,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", default=None, metavar="NAME,...", help="run only these cases (default: all)")
     p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
                    help="the bundle's default thresholds for the policy mode (default trust)")
+    p.add_argument("--deploy", choices=("paper", "stabilised"), default="paper",
+                   help="the detector under test: the paper's T (default) or option (b), the stabilised T = T_K T_0 "
+                        "with all-time thresholds (platoon_smo.proofs.stabilised)")
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
 
@@ -64,7 +67,12 @@ def run(args) -> int:
     params = load_params(args.params)
     model = get_model(params.model)
     order, h = parse_design(args.design, model.p) if args.design is not None else CHOSEN
-    nd = numeric_design(order, h, params=params, model=model)
+    if getattr(args, "deploy", "paper") == "stabilised":
+        from platoon_smo.proofs.stabilised import stabilised_design
+
+        nd = stabilised_design(order, h, params).nd  # its bundle takes the all-time thresholds
+    else:
+        nd = numeric_design(order, h, params=params, model=model)
     cases = default_cases()
     if args.cases:
         want = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -79,7 +87,7 @@ def run(args) -> int:
                        t_end=args.t_end, healthy=args.healthy, healthy_t_end=args.healthy_t_end)
     t = res["targets"]
     hc = res["healthy"]
-    print(f"faults: design {list(nd.order)}, h = {nd.h}; {len(res['cases'])} cases x {args.seeds} seeds; "
+    print(f"faults: design {list(nd.order)}, h = {nd.h}, deploy {nd.deploy}; {len(res['cases'])} cases x {args.seeds} seeds; "
           + (f"healthy {args.healthy}: legacy {hc['legacy']['latched']} latched / {hc['legacy']['with_alarm']} "
              f"with an alarm, policy {hc['policy']['latched']} / {hc['policy']['with_alarm']}; " if hc else "")
           + f"0 latched (policy): {t['zero_latched_false_alarms_policy']}; wrote {args.out}/faults.json, faults.md")

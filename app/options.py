@@ -1,0 +1,193 @@
+"""``platoon-smo options``: the deployment options of issue 9 side by side (option x property).
+
+Reads what the layers below wrote, computes nothing of its own:
+
+* ``claims.json`` -- the finding ``thm:threshold-all-time`` (platoon_smo.proofs.claims.thm_threshold_all_time):
+  per option, which attack directions are estimated (rank G), which only relative to a trusted start, and
+  whether each channel's threshold holds for all time;
+* ``faults.json`` and ``deploy_stabilised/faults.json`` -- the fault-injection matrix with the generated C
+  in the loop (platoon_smo.simulation.faults): latched false alarms, time to clear after each fault,
+  detection delay and estimate of each step attack;
+* ``attack_summary.json`` and ``deploy_stabilised/attack_summary.json`` -- the worst-case undetected harm
+  of each attack class, re-synthesised against each option (platoon_smo.attack).
+
+The options: **(legacy)** today's bundle, the paper's T without the fault policy (the ``legacy`` mode of
+the matrix); **(a)** the paper's T with the trust-point policy (``smo_update``, the default bundle);
+**(b)** the stabilised T = T_K T_0 of platoon_smo.proofs.stabilised with its all-time thresholds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.io import atomic_write_text, write_json
+
+__all__ = ["HELP", "add_arguments", "outputs", "run", "tradeoff", "markdown", "STABILISED_DIR", "FILES"]
+
+HELP = "the deployment options of the chosen design side by side (reads claims, faults and attack reports)"
+
+#: where ``report`` writes the option-(b) runs of faults and attack, inside --out
+STABILISED_DIR = "deploy_stabilised"
+#: what this command writes
+FILES = ("options.json", "options.md")
+
+OPTIONS = ("legacy", "a", "b")
+_NAMES = {"legacy": "paper's T, no fault policy (before issue 9)",
+          "a": "(a) paper's T + trust-point policy (default bundle)",
+          "b": "(b) stabilised T = T_K T_0, all-time thresholds"}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """options takes only --out (the directory holding the reports it reads)."""
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out."""
+    return list(FILES)
+
+
+def _load(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ParameterError(f"{path} is missing: run 'platoon-smo report' (or the command that writes it) "
+                             "first") from None
+    except ValueError as exc:
+        raise ParameterError(f"{path} is not valid JSON: {exc}") from None
+
+
+def _claim(claims: dict, label: str) -> dict:
+    for c in claims["claims"]:
+        if c["id"] == label:
+            return c
+    raise ParameterError(f"claims.json has no claim {label!r}; regenerate it with 'platoon-smo verify'")
+
+
+def _fault_props(faults: dict, mode: str) -> dict:
+    rows = faults["cases"]
+    out = {"latched_healthy": None, "healthy_runs": None, "latched_fault_runs": 0, "time_to_clear": {},
+           "detection_delay": {}, "estimated_within_20pct": {}, "meets_target": {}}
+    hc = faults.get("healthy") or {}
+    if mode in hc:
+        out["latched_healthy"] = hc[mode]["latched"]
+        out["healthy_runs"] = hc[mode].get("runs", hc[mode].get("n"))
+    for r in rows:
+        m = r[mode]
+        if r["attack"]:
+            out["detection_delay"][r["case"]] = m.get("detection_delay_max")
+            out["estimated_within_20pct"][r["case"]] = m.get("estimated_within_20pct")
+            out["meets_target"][r["case"]] = m.get("meets_target")
+        else:
+            out["latched_fault_runs"] += int(m["latched_runs"])
+            out["time_to_clear"][r["case"]] = m.get("time_to_clear_max")
+    return out
+
+
+def _harm(attacks: dict) -> dict:
+    out = {}
+    for doc in attacks["classes"]:
+        h = doc["harm"]
+        rs = doc.get("resimulation") or {}
+        out[doc["class"]] = {"kind": h["kind"], "closing_speed_at_crash": h.get("closing_speed_at_crash"),
+                             "crash_time": h.get("crash_time"), "min_gap": h.get("min_gap"),
+                             "undetected_in_C_loop": rs.get("undetected")}
+    return out
+
+
+def tradeoff(out: str | Path) -> dict:
+    """The option x property table as data (see the module docstring for the sources).
+
+    Raises
+    ------
+    ParameterError
+        A source report is missing or malformed (the message names the file and the command that writes it).
+    """
+    out = Path(out)
+    finding = _claim(_load(out / "claims.json"), "thm:threshold-all-time")["evidence"]
+    fa, fb = _load(out / "faults.json"), _load(out / STABILISED_DIR / "faults.json")
+    ha, hb = _load(out / "attack_summary.json"), _load(out / STABILISED_DIR / "attack_summary.json")
+    trust = {"a": finding["paper_T"], "b": finding["option_b"]}
+    table = {}
+    for opt in OPTIONS:
+        src = trust["b" if opt == "b" else "a"]
+        axes = src["attacks"]["axes"]
+        faults = _fault_props(fb if opt == "b" else fa, "policy" if opt != "legacy" else "legacy")
+        table[opt] = {
+            "name": _NAMES[opt],
+            "rank_G": src["attacks"]["rank_G"],
+            "estimated": [k for k, v in axes.items() if v["quantifiable"] and not v["trust_relative"]],
+            "estimated_only_from_a_trusted_start": [k for k, v in axes.items() if v["trust_relative"]],
+            "not_estimated": [k for k, v in axes.items() if not v["quantifiable"]],
+            "threshold_status": src["status"],
+            "all_time_on_every_channel": all(s == "all time" for s in src["status"].values()),
+            **faults,
+            "worst_undetected_harm": _harm(hb if opt == "b" else ha),
+        }
+    return {"options": table, "channels": list(trust["a"]["status"]),
+            "sources": ["claims.json (thm:threshold-all-time)", "faults.json", f"{STABILISED_DIR}/faults.json",
+                        "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json"],
+            "default_rule": ("the default bundle is option (a): it keeps the paper's design and every attack "
+                             "direction it estimates, and its trust-point policy clears every fault; option (b) is "
+                             "the choice where no trusted start can be had (every channel all time, but constant "
+                             "gap and v attacks are no longer estimated)")}
+
+
+def _cell(x) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    if isinstance(x, (list, tuple)):
+        return ", ".join(map(str, x)) if x else "none"
+    return str(x)
+
+
+def markdown(doc: dict) -> str:
+    """The table as Markdown: one column per option, one row per property."""
+    t = doc["options"]
+    cols = list(OPTIONS)
+    L = ["# Deployment options of the chosen design (issue 9)", "",
+         "| property | " + " | ".join(t[o]["name"] for o in cols) + " |",
+         "|---|" + "---|" * len(cols)]
+
+    def row(label, fn):
+        L.append(f"| {label} | " + " | ".join(_cell(fn(t[o])) for o in cols) + " |")
+
+    row("rank G (attack directions estimated)", lambda o: o["rank_G"])
+    row("estimated", lambda o: o["estimated"])
+    row("estimated only from a trusted start", lambda o: o["estimated_only_from_a_trusted_start"])
+    row("not estimated (detected while they change)", lambda o: o["not_estimated"])
+    for c in doc["channels"]:
+        row(f"threshold on {c}", lambda o, c=c: o["threshold_status"][c])
+    row("latched false alarms, healthy drives (measurement start)",
+        lambda o: None if o["latched_healthy"] is None else f"{o['latched_healthy']} of {o['healthy_runs']}")
+    row("latched false alarms, fault runs", lambda o: o["latched_fault_runs"])
+    cases = sorted({k for o in t.values() for k in o["time_to_clear"]})
+    for k in cases:
+        row(f"time to clear after {k} [s]", lambda o, k=k: o["time_to_clear"].get(k))
+    attacks = sorted({k for o in t.values() for k in o["detection_delay"]})
+    for k in attacks:
+        row(f"{k}: detection delay [s] / estimated within 20 %",
+            lambda o, k=k: f"{_cell(o['detection_delay'].get(k))} / {_cell(o['estimated_within_20pct'].get(k))}")
+    classes = sorted({k for o in t.values() for k in o["worst_undetected_harm"]})
+    for k in classes:
+        row(f"worst undetected {k} attack: closing speed at crash [m/s]",
+            lambda o, k=k: (o["worst_undetected_harm"].get(k) or {}).get("closing_speed_at_crash"))
+    L += ["", f"Default: {doc['default_rule']}.", "",
+          "Sources: " + ", ".join(f"`{s}`" for s in doc["sources"]) + ". The legacy and (a) columns share the "
+          "paper's T, so their attack synthesis is the same; (b)'s is re-run against its own thresholds.", ""]
+    return "\n".join(L)
+
+
+def run(args) -> int:
+    """Write DIR/options.json and DIR/options.md from the reports in DIR."""
+    doc = tradeoff(args.out)
+    write_json(args.out / "options.json", doc)
+    atomic_write_text(args.out / "options.md", markdown(doc))
+    print(f"options: wrote {args.out / 'options.json'} and options.md")
+    return 0
