@@ -17,10 +17,13 @@ from functools import lru_cache
 
 import numpy as np
 import sympy as sp
+from sympy import QQ
+from sympy.polys.constructor import construct_domain
 from sympy.polys.matrices import DomainMatrix
+from sympy.polys.polyerrors import CoercionFailed
 
 __all__ = ["PairPoles", "RankCheck", "pair_poles", "rank_check", "is_hurwitz_poly",
-           "controllable_subspace", "pinv", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL"]
+           "controllable_subspace", "pinv", "generic_rank", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL"]
 
 #: relative tolerance of the numeric cross-checks: singular values (rank decisions) and the
 #: coefficients of the characteristic polynomial of A on its controllable subspace.  Coefficients,
@@ -33,7 +36,99 @@ s = sp.Symbol("s")
 
 # --------------------------------------------------------------------------- exact linear algebra
 def _dm(M: sp.Matrix) -> DomainMatrix:
-    return DomainMatrix.from_Matrix(sp.Matrix(M)).to_field()
+    """M over the field of its entries (see :func:`_dms`)."""
+    return _dms(M)[0]
+
+
+def _dms(*Ms) -> tuple[DomainMatrix, ...]:
+    """The matrices over one field: the one ``_dm`` would build for their concatenation.
+
+    For entries that are rational functions with rational coefficients (every matrix of the
+    designer), the field is ZZ(x_1, ..., x_k) over their symbols, generators sorted as
+    construct_domain sorts them, and each distinct entry is converted once per field (memoised):
+    the blocks of eq. (SMO_system) share most of their entries.  An element of that field prints
+    (to_sympy) exactly as in the field construct_domain would choose for any subset of the
+    matrices.  Other entries (floats, algebraic numbers) take construct_domain's own choice.
+    """
+    Ms = [M if isinstance(M, sp.MatrixBase) else sp.Matrix(M) for M in Ms]
+    flat = [e for M in Ms for row in M.tolist() for e in row]  # row-major
+    try:
+        syms: set = set()
+        for e in flat:
+            syms |= _symbols_of(e)
+        K = _field_of(frozenset(syms))
+        elems = [_element(K, e) for e in flat]
+    except _NotRationalFunction:
+        return _dms_constructed(Ms, flat)
+    out, k = [], 0
+    for M in Ms:
+        r, c = M.shape
+        out.append(DomainMatrix([elems[k + i * c: k + (i + 1) * c] for i in range(r)], (r, c), K))
+        k += r * c
+    return tuple(out)
+
+
+class _NotRationalFunction(Exception):
+    """An entry that is not a rational function over QQ (float, algebraic number, function)."""
+
+
+_SYMBOLS: dict = {}
+_ELEMENTS: dict = {}
+
+
+def clear_caches() -> None:
+    """Forget every memoised conversion and cached result of this module (for benchmarks)."""
+    _SYMBOLS.clear()
+    _ELEMENTS.clear()
+    for f in (_field_of, _numerator_factors, _can_vanish, _pinv_cached, _hurwitz_cached, _roots_cached,
+              _charpoly_poles, _pair_poles_cached, _rank_check_cached):
+        f.cache_clear()
+
+
+def _symbols_of(e) -> frozenset:
+    out = _SYMBOLS.get(e)
+    if out is None:
+        if e.has(sp.Float) or not e.is_rational_function():
+            raise _NotRationalFunction(e)
+        out = _SYMBOLS[e] = frozenset(e.free_symbols)
+    return out
+
+
+@lru_cache(maxsize=256)
+def _field_of(syms: frozenset):
+    """ZZ(syms) with construct_domain's order of the generators (QQ without symbols)."""
+    if not syms:
+        return QQ
+    K, _ = construct_domain(list(syms), field=True)
+    return K
+
+
+def _element(K, e):
+    key = (K, e)
+    out = _ELEMENTS.get(key)
+    if out is None:
+        try:
+            out = _ELEMENTS[key] = K.from_sympy(e)
+        except CoercionFailed as exc:
+            raise _NotRationalFunction(e) from exc
+    return out
+
+
+def _dms_constructed(Ms, flat) -> tuple[DomainMatrix, ...]:
+    """:func:`_dms` by sympy's domain construction over all entries."""
+    if flat:
+        K0, elems = construct_domain(flat)
+        K = K0.get_field()
+        if K != K0:
+            elems = [K.convert_from(e, K0) for e in elems]
+    else:
+        K, elems = QQ, []
+    out, k = [], 0
+    for M in Ms:
+        r, c = M.shape
+        out.append(DomainMatrix([elems[k + i * c: k + (i + 1) * c] for i in range(r)], (r, c), K))
+        k += r * c
+    return tuple(out)
 
 
 def _pivot_factors(M: sp.Matrix) -> tuple[int, list[sp.Expr]]:
@@ -44,10 +139,16 @@ def _pivot_factors(M: sp.Matrix) -> tuple[int, list[sp.Expr]]:
     """
     if M.rows == 0 or M.cols == 0:
         return 0, []
-    dm = _dm(M)
+    return _pivot_factors_dm(_dm(M))
+
+
+def _pivot_factors_dm(dm: DomainMatrix) -> tuple[int, list[sp.Expr]]:
+    """:func:`_pivot_factors` of a DomainMatrix over a field."""
+    nr, nc = dm.shape
+    if nr == 0 or nc == 0:
+        return 0, []
     K = dm.domain
     rows = [list(r) for r in dm.to_list()]
-    nr, nc = len(rows), len(rows[0])
     piv_row, pivots = 0, []
     for col in range(nc):
         pr = next((r for r in range(piv_row, nr) if rows[r][col] != K.zero), None)
@@ -65,13 +166,20 @@ def _pivot_factors(M: sp.Matrix) -> tuple[int, list[sp.Expr]]:
             break
     factors: list[sp.Expr] = []
     for pv in pivots:
-        num = sp.numer(sp.together(K.to_sympy(pv)))
-        for fac, _ in sp.factor_list(num)[1]:
-            if fac.free_symbols and fac not in factors:
+        for fac in _numerator_factors(K.to_sympy(pv)):
+            if fac not in factors:
                 factors.append(fac)
     return len(pivots), factors
 
 
+@lru_cache(maxsize=4096)
+def _numerator_factors(e: sp.Expr) -> tuple[sp.Expr, ...]:
+    """The irreducible factors with symbols of the numerator of ``e`` (cached: pivots recur)."""
+    num = sp.numer(sp.together(e))
+    return tuple(fac for fac, _ in sp.factor_list(num)[1] if fac.free_symbols)
+
+
+@lru_cache(maxsize=4096)
 def _can_vanish(expr: sp.Expr) -> bool:
     """False when a polynomial in positive symbols has coefficients of one sign (never zero)."""
     poly = sp.Poly(sp.expand(expr), *sorted(expr.free_symbols, key=str))
@@ -95,14 +203,36 @@ def controllable_subspace(A: sp.Matrix, B: sp.Matrix) -> tuple[sp.Matrix, list[s
     n = A.rows
     if B.cols == 0 or n == 0:
         return sp.zeros(n, 0), []
-    blocks, cur = [], sp.Matrix(B)
+    dQ, factors = _controllable_dm(*_dms(A, B))
+    return (dQ.to_Matrix() if dQ.shape[1] else sp.zeros(n, 0)), factors
+
+
+def _controllable_dm(dA: DomainMatrix, dB: DomainMatrix) -> tuple[DomainMatrix, list[sp.Expr]]:
+    """:func:`controllable_subspace` over the field of dA and dB (exact Krylov matrix [B, AB, ...])."""
+    n = dA.shape[0]
+    blocks, cur = [], dB
     for _ in range(n):
         blocks.append(cur)
-        cur = (A * cur).applyfunc(sp.cancel)
-    Kr = sp.Matrix.hstack(*blocks)
-    rank, factors = _pivot_factors(Kr)
-    basis = _dm(Kr).columnspace().to_Matrix() if rank else sp.zeros(n, 0)
+        cur = dA * cur
+    Kr = blocks[0].hstack(*blocks[1:])
+    rank, factors = _pivot_factors_dm(Kr)
+    basis = Kr.columnspace() if rank else DomainMatrix.zeros((n, 0), dA.domain)
     return basis, factors
+
+
+def generic_rank(M: sp.Matrix) -> int:
+    """Rank of M over the field of rational functions of its entries (exact; the rank for all
+    parameter values off the degenerate set).
+
+    Examples
+    --------
+    >>> a = sp.Symbol("a", positive=True)
+    >>> generic_rank(sp.Matrix([[a, 1], [a**2, a]]))
+    1
+    """
+    if M.rows == 0 or M.cols == 0:
+        return 0
+    return int(_dm(M).rank())
 
 
 def pinv(A: sp.Matrix) -> sp.Matrix:
@@ -150,8 +280,19 @@ def is_hurwitz_poly(poly: sp.Expr) -> tuple[bool | None, list[sp.Expr]]:
     """Routh-Hurwitz test of a monic-izable polynomial in ``s`` with coefficients over positive symbols.
 
     Returns (verdict, conditions): ``conditions`` are the expressions that must be
-    positive when the verdict is None (it depends on the parameters).
+    positive when the verdict is None (it depends on the parameters).  Cached by polynomial.
     """
+    verdict, conditions = _hurwitz_cached(sp.sympify(poly))
+    return verdict, list(conditions)
+
+
+@lru_cache(maxsize=4096)
+def _hurwitz_cached(poly: sp.Expr) -> tuple[bool | None, tuple[sp.Expr, ...]]:
+    verdict, conditions = _hurwitz(poly)
+    return verdict, tuple(conditions)
+
+
+def _hurwitz(poly: sp.Expr) -> tuple[bool | None, list[sp.Expr]]:
     P = sp.Poly(sp.cancel(poly), s)
     coeffs = [sp.cancel(c / P.LC()) for c in P.all_coeffs()]
     deg = P.degree()
@@ -183,14 +324,19 @@ def is_hurwitz_poly(poly: sp.Expr) -> tuple[bool | None, list[sp.Expr]]:
 
 
 def _roots_of(factor: sp.Expr) -> list[sp.Expr]:
+    return list(_roots_cached(factor))
+
+
+@lru_cache(maxsize=4096)
+def _roots_cached(factor: sp.Expr) -> tuple[sp.Expr, ...]:
     P = sp.Poly(factor, s)
     if P.degree() <= 2:
         rts = sp.roots(P)
         out = []
         for r, m in rts.items():
             out += [sp.factor(r)] * m
-        return out
-    return [sp.CRootOf(P, k) for k in range(P.degree())]  # pragma: no cover - not met in the CACC model
+        return tuple(out)
+    return tuple(sp.CRootOf(P, k) for k in range(P.degree()))  # pragma: no cover - not met in the CACC model
 
 
 # --------------------------------------------------------------------------- results
@@ -226,14 +372,26 @@ class RankCheck:
 
 
 def _poles_core(A: sp.Matrix, B: sp.Matrix):
-    Q, factors = controllable_subspace(A, B)
-    dim = Q.cols
+    if B.cols == 0 or A.rows == 0:
+        return True, [], 0, [], []
+    dA, dB = _dms(A, B)
+    dQ, factors = _controllable_dm(dA, dB)
+    dim = dQ.shape[1]
     if dim == 0:
         return True, [], 0, [], factors
-    dQ = _dm(Q)
     QtQ = dQ.transpose() * dQ
-    Ac = (QtQ.inv() * dQ.transpose() * _dm(A) * dQ).to_Matrix()
-    cp = sp.factor_list(sp.numer(sp.together(Ac.charpoly(s).as_expr())))
+    Ac = QtQ.inv() * dQ.transpose() * dA * dQ
+    # the expression of sympy's Matrix.charpoly(s) (PurePoly over the matrix's domain), from the
+    # DomainMatrix directly
+    cp_expr = sp.PurePoly(Ac.charpoly(), s, domain=Ac.domain).as_expr()
+    verdict, poles, conditions = _charpoly_poles(cp_expr)
+    return verdict, list(poles), dim, list(conditions), factors
+
+
+@lru_cache(maxsize=4096)
+def _charpoly_poles(cp_expr: sp.Expr) -> tuple[bool | None, tuple, tuple]:
+    """Verdict, sorted poles and Routh conditions of a characteristic polynomial (cached by expression)."""
+    cp = sp.factor_list(sp.numer(sp.together(cp_expr)))
     poles, verdict, conditions = [], True, []
     for fac, mult in cp[1]:
         if not fac.has(s):
@@ -246,7 +404,7 @@ def _poles_core(A: sp.Matrix, B: sp.Matrix):
             verdict = None
         conditions += conds
     poles.sort(key=sp.default_sort_key)
-    return verdict, poles, dim, conditions, factors
+    return verdict, tuple(poles), tuple(conditions)
 
 
 @lru_cache(maxsize=None)
@@ -297,18 +455,24 @@ def pair_poles(A: sp.Matrix, B: sp.Matrix) -> PairPoles:
 
 def _rank_core(A11, A21, F1, F2):
     if A11.rows:
-        G = (_dm(A21) * _dm(pinv(sp.Matrix(A11))) * _dm(F1) - _dm(F2)).to_Matrix()
-    else:
-        G = -sp.Matrix(F2)
-    return _pivot_factors(G)
+        dA21, dP, dF1, dF2 = _dms(A21, _pinv_cached(sp.ImmutableMatrix(A11)), F1, F2)
+        return _pivot_factors_dm(dA21 * dP * dF1 - dF2)
+    return _pivot_factors(-sp.Matrix(F2))
 
 
 def rank_check(A11: sp.Matrix, A21: sp.Matrix, F1: sp.Matrix, F2: sp.Matrix, required: int) -> RankCheck:
     """`ass:rank`: rank(A21 A11^+ F1 - F2) == ``required`` (= rank(F_e) = 1 + h for the CACC model).
 
     The rank is the generic rank over the positive parameters; values at which it
-    drops are listed in ``degenerate``.
+    drops are listed in ``degenerate``.  Results are cached by the content of the matrices.
     """
+    im = sp.ImmutableMatrix
+    return _rank_check_cached(im(A11), im(A21), im(F1), im(F2), int(required))
+
+
+@lru_cache(maxsize=None)
+def _rank_check_cached(A11: sp.ImmutableMatrix, A21: sp.ImmutableMatrix, F1: sp.ImmutableMatrix,
+                       F2: sp.ImmutableMatrix, required: int) -> RankCheck:
     rank, factors = _rank_core(A11, A21, F1, F2)
     degenerate = []
     for fac in factors:

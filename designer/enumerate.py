@@ -12,19 +12,20 @@ lexicographically smallest ``order`` (it keeps y_2 in the order of y~).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from itertools import permutations
 
 import numpy as np
 import sympy as sp
 from platoon_smo.common.progress import Progress
 
-from .assumptions import NUMERIC_RTOL, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
+from .assumptions import NUMERIC_RTOL, generic_rank, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
 from .extended import ExtendedSystem, extend
 from .model import LinearModel, parameter_values
 from .transform import FAMILIES, Transformed, min_norm, selection_family
 
 __all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "evaluate_design",
-           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS"]
+           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS", "clear_caches"]
 
 ASSUMPTIONS = ("ass:polesE", "ass:polesF", "ass:rank")
 
@@ -115,16 +116,52 @@ class DesignResult:
         return out
 
 
+def _vals_key(vals) -> frozenset:
+    return frozenset(vals.items())
+
+
+@lru_cache(maxsize=4096)
+def _num_cached(M: sp.ImmutableMatrix, vals_key: frozenset) -> np.ndarray:
+    out = np.array(M.xreplace(dict(vals_key)).evalf(), dtype=float).reshape(M.shape)
+    out.setflags(write=False)
+    return out
+
+
 def _num(M: sp.Matrix, vals) -> np.ndarray:
-    return np.array(sp.Matrix(M).xreplace(vals).evalf(), dtype=float).reshape(M.shape)
+    return _num_cached(sp.ImmutableMatrix(M), _vals_key(vals))
+
+
+#: cross-checks by the content of the blocks they read ((A11, E1, A21, F1, F2) and the values)
+_NUMERIC_CACHE: dict = {}
 
 
 def _numeric_check(t: Transformed, pe, rk, vals) -> dict:
-    """Cross-check the exact verdicts at the parameter values (tolerance NUMERIC_RTOL)."""
+    """Cross-check the exact verdicts at the parameter values (tolerance NUMERIC_RTOL).
+
+    ``pe`` and ``rk`` are the exact results of the same blocks (pair_poles(A11, E1), rank_check), so
+    the check depends only on the blocks and ``vals``: it is computed once per distinct content.
+    """
+    key = (t.A11, t.E1, t.A21, t.F1, t.F2, _vals_key(vals))
+    hit = _NUMERIC_CACHE.get(key)
+    if hit is None:
+        hit = _NUMERIC_CACHE[key] = _numeric_compute(t, pe, rk, vals)
+    return dict(hit)
+
+
+@lru_cache(maxsize=1024)
+def _poly_coeffs_at(poles: tuple, vals_key: frozenset) -> np.ndarray:
+    """Coefficients of prod(s - pole) at the parameter values, as complex numbers."""
+    vals = dict(vals_key)
+    sym_poly = sp.Poly(sp.prod([(s - p) for p in poles]) if poles else sp.Integer(1), s)
+    out = np.array([complex(c.subs(vals)) for c in sym_poly.all_coeffs()])
+    out.setflags(write=False)
+    return out
+
+
+def _numeric_compute(t: Transformed, pe, rk, vals) -> dict:
     A11, E1 = _num(t.A11, vals), _num(t.E1, vals)
     lam = numeric_pair_poles(A11, E1)
-    sym_poly = sp.Poly(sp.prod([(s - p) for p in pe.poles]) if pe.poles else sp.Integer(1), s)
-    sym_c = np.array([complex(c.subs(vals)) for c in sym_poly.all_coeffs()])
+    sym_c = _poly_coeffs_at(tuple(pe.poles), _vals_key(vals))
     num_c = np.poly(lam) if lam.size else np.array([1.0])
     coeff_err = float(np.max(np.abs(sym_c - num_c) / (1 + np.abs(sym_c)))) if len(sym_c) == len(num_c) else float("inf")
     stable = bool(np.all(lam.real < -NUMERIC_RTOL)) if lam.size else True
@@ -150,7 +187,12 @@ def evaluate_member(t: Transformed, vals=None) -> MemberResult:
 
 
 def _rank_Fe(ext: ExtendedSystem) -> int:
-    return int(sp.Matrix(ext.F_e).rank(simplify=True))
+    return _rank_of(ext.F_e)
+
+
+@lru_cache(maxsize=256)
+def _rank_of(M: sp.ImmutableMatrix) -> int:
+    return generic_rank(M)
 
 
 def evaluate_design(model: LinearModel, order, h: int, vals=None) -> DesignResult:
@@ -202,6 +244,21 @@ def choose_design(designs: list[DesignResult]) -> DesignResult | None:
     if not ok:
         return None
     return sorted(ok, key=lambda d: (-d.h, d.order))[0]
+
+
+def clear_caches() -> None:
+    """Forget every cache of the designer's exact checks (benchmarks time cold runs with it).
+
+    The caches are keyed by exact content (matrices, expressions, parameter values), so clearing them
+    changes no result, only the time the next enumeration takes.
+    """
+    from . import assumptions, transform
+
+    assumptions.clear_caches()
+    transform.clear_caches()
+    _NUMERIC_CACHE.clear()
+    for f in (_num_cached, _poly_coeffs_at, _rank_of):
+        f.cache_clear()
 
 
 def enumerate_designs(model: LinearModel, params=None, progress: bool | None = None) -> DesignSpace:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import sympy as sp
-
 from platoon_smo.common.errors import ModelError
+
 from .model import LinearModel, filter_gain
 
 __all__ = ["ExtendedSystem", "extend", "permutation_matrix"]
@@ -70,6 +70,22 @@ class ExtendedSystem:
         return tuple(filter_gain(j) for j in self.y2)
 
 
+def _assemble(blocks: list[list[sp.MatrixBase]]) -> sp.ImmutableMatrix:
+    """The block matrix [[M11, M12, ...], ...] with the blocks' own entries (no BlockMatrix detour)."""
+    flat, cols = [], sum(M.cols for M in blocks[0])
+    for brow in blocks:
+        lists = [M.tolist() for M in brow]
+        for i in range(brow[0].rows):
+            for L in lists:
+                flat += L[i]
+    return sp.ImmutableMatrix(len(flat) // cols if cols else sum(r[0].rows for r in blocks), cols, flat)
+
+
+def _block_diag(M1: sp.MatrixBase, M2: sp.MatrixBase) -> sp.ImmutableMatrix:
+    """sp.diag(M1, M2), assembled in one pass."""
+    return _assemble([[M1, sp.zeros(M1.rows, M2.cols)], [sp.zeros(M2.rows, M1.cols), M2]])
+
+
 def extend(model: LinearModel, order, h: int) -> ExtendedSystem:
     """Build the extended system of Sec. II-C for T_y given by ``order`` and filter dimension ``h``.
 
@@ -98,14 +114,18 @@ def extend(model: LinearModel, order, h: int) -> ExtendedSystem:
     c1 = cy[: p - h, :]
     A_f = -sp.diag(*[filter_gain(j) for j in order[p - h:]]) if h else sp.zeros(0, 0)
     n0 = model.n0
+    minus_Af = -A_f
 
     def blk(top_left, bottom_right):
-        return sp.diag(top_left, bottom_right) if h else sp.Matrix(top_left)
+        return _block_diag(top_left, bottom_right) if h else sp.Matrix(top_left)
 
-    A_e = sp.Matrix(sp.BlockMatrix([[model.A, sp.zeros(n0, h)], [-A_f * C2, A_f]])) if h else model.A
-    B_e = blk(model.B, -A_f)
-    E_e = blk(model.E, -A_f)
-    F_e = blk(model.F, -A_f)
+    if h:  # [[A, 0], [-A_f C_2, A_f]]
+        A_e = _assemble([[model.A, sp.zeros(n0, h)], [minus_Af * C2, A_f]])
+    else:
+        A_e = model.A
+    B_e = blk(model.B, minus_Af)
+    E_e = blk(model.E, minus_Af)
+    F_e = blk(model.F, minus_Af)
     C_e = blk(C1, sp.eye(h))
     c = sp.Matrix.vstack(c1, sp.zeros(h, 1))
     D = sp.Matrix.vstack(sp.eye(p - h), sp.zeros(h, p - h))

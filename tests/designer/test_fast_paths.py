@@ -1,0 +1,106 @@
+"""The fast exact paths of the designer (issue 13) against their references, value and print alike.
+
+The enumeration's output is compared byte for byte with the committed reports by the end-to-end
+test; these tests pin the pieces: every block of eq. (SMO_system) of the one-field products equals,
+expression for expression (``srepr``), the block of plain DomainMatrix products in the domains sympy
+constructs; one field for a group of matrices prints every entry as the field of each matrix alone;
+the null-space basis and the integer determinants equal sympy's.
+"""
+
+import random
+from itertools import permutations
+
+import pytest
+import sympy as sp
+
+from platoon_smo.common.errors import ModelError
+from platoon_smo.designer import assumptions, transform
+from platoon_smo.designer.extended import extend
+from platoon_smo.designer.model import cacc2, cacc2_no_accel
+from platoon_smo.designer.transform import general_T, min_norm, selection_family
+
+BLOCKS = ("T", "Tinv", "A11", "A12", "A21", "A22", "B1", "B2", "E1", "E2", "F1", "F2")
+
+
+def _same(t, r) -> None:
+    assert (t.family, t.witness) == (r.family, r.witness)
+    for k in BLOCKS:
+        assert sp.srepr(getattr(t, k)) == sp.srepr(getattr(r, k)), (t.ext.order, t.ext.h, t.witness, k)
+
+
+def _designs(model, orders=None):
+    p = model.p
+    for h in range(p + 1):
+        for order in (orders or permutations(range(1, p + 1))):
+            yield extend(model, order, h)
+
+
+CASES = [("cacc2_no_accel", None), ("cacc2", [(2, 1, 3, 4), (1, 2, 3, 4), (4, 3, 2, 1), (3, 1, 4, 2)])]
+
+
+@pytest.mark.parametrize("name, orders", CASES)
+def test_one_field_blocks_equal_the_reference_products(name, orders):
+    model = {"cacc2": cacc2, "cacc2_no_accel": cacc2_no_accel}[name]()
+    n = 0
+    for ext in _designs(model, orders):
+        for t in list(selection_family(ext)) + [min_norm(ext)]:
+            _same(t, transform._blocks_reference(ext, t.T, t.Tinv, t.family, t.witness))
+            n += 1
+    assert n > 40
+
+
+def test_general_T_blocks_equal_the_reference():
+    ext = extend(cacc2(), (2, 1, 3, 4), 3)
+    base = next(selection_family(ext))
+    K = sp.Matrix(base.n1, ext.p, lambda i, j: sp.Rational(i - 2 * j, 7))
+    t = general_T(base, K)
+    _same(t, transform._blocks_reference(ext, t.T, t.Tinv, "general", ()))
+    assert t.A11 == (base.A11 - K * base.A21).applyfunc(sp.cancel)
+
+
+def test_a_T_with_a_float_takes_the_reference_path():
+    """Floats are not exact: such a T goes to the reference products, which reject it as before (the
+    float 1.0 of C_e T^-1 is not the exact 1 of [0 I])."""
+    ext = extend(cacc2(), (2, 1, 3, 4), 3)
+    base = next(selection_family(ext))
+    K = sp.zeros(base.n1, ext.p)
+    K[0, 0] = sp.Float(0.5)
+    with pytest.raises(ModelError, match=r"C_e T\^-1 = \[0 I_p\]"):
+        general_T(base, K)
+
+
+def test_one_field_for_a_group_prints_each_entry_as_its_own_field():
+    ext = extend(cacc2(), (2, 1, 3, 4), 3)
+    for t in list(selection_family(ext))[:6] + [min_norm(ext)]:
+        group = (t.A11, t.A21, t.E1, t.F1, t.F2)
+        fast = assumptions._dms(*group)
+        for M, dM in zip(group, fast):
+            alone = assumptions._dms_constructed([M], list(M))[0]
+            assert sp.srepr(dM.to_Matrix()) == sp.srepr(alone.to_Matrix())
+        joint = assumptions._dms_constructed(list(group), [e for M in group for e in M])
+        for dM, dJ in zip(fast, joint):
+            assert dM.to_Matrix() == dJ.to_Matrix()
+
+
+@pytest.mark.parametrize("model", [cacc2(), cacc2_no_accel()], ids=["cacc2", "cacc2_no_accel"])
+def test_nullspace_basis_is_sympys(model):
+    for ext in _designs(model):
+        got = transform._nullspace(transform._dm_exact(ext.C_e)).to_Matrix()
+        want = sp.Matrix(ext.C_e).nullspace()
+        assert got == (sp.Matrix.hstack(*want) if want else sp.zeros(ext.n, 0))
+
+
+def test_bareiss_determinant_is_exact():
+    rng = random.Random(13)
+    for _ in range(300):
+        n = rng.randint(1, 6)
+        rows = [[rng.randint(-3, 3) for _ in range(n)] for _ in range(n)]
+        if rng.random() < 0.3:  # singular on purpose: a repeated row
+            rows[-1] = list(rows[0])
+        assert transform._bareiss_det([r[:] for r in rows]) == sp.Matrix(rows).det()
+
+
+def test_generic_rank_matches_sympy_rank():
+    a, b = sp.symbols("a b", positive=True)
+    for M in (sp.Matrix([[a, 1], [a**2, a]]), sp.Matrix([[a, b], [1, 1 / a]]), sp.zeros(2, 3), sp.eye(3)):
+        assert assumptions.generic_rank(M) == M.rank(simplify=True)
