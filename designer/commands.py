@@ -15,7 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Write DIR/design_space.json and DIR/design_space.md."""
-    from .enumerate import enumerate_designs
+    from .enumerate import design_space
     from platoon_smo.common.io import atomic_write_text, write_json
     from .model import model_for
     from .params import load_params
@@ -23,7 +23,7 @@ def run(args) -> int:
 
     params = load_params(args.params)
     model = model_for(params)
-    space = enumerate_designs(model, params)
+    space = design_space(model, params)
     doc = design_space_json(space)
     md = design_space_markdown(space)
     write_json(args.out / "design_space.json", doc)

@@ -25,7 +25,7 @@ from .model import LinearModel, parameter_values
 from .transform import FAMILIES, Transformed, min_norm, selection_family
 
 __all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "evaluate_design",
-           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS", "clear_caches"]
+           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS", "clear_caches", "design_space"]
 
 ASSUMPTIONS = ("ass:polesE", "ass:polesF", "ass:rank")
 
@@ -254,11 +254,34 @@ def clear_caches() -> None:
     """
     from . import assumptions, transform
 
+    from .extended import _extend
+
     assumptions.clear_caches()
     transform.clear_caches()
+    _extend.cache_clear()
     _NUMERIC_CACHE.clear()
+    _SPACES.clear()
     for f in (_num_cached, _poly_coeffs_at, _rank_of):
         f.cache_clear()
+
+
+#: design spaces computed in this process, by (model, parameter values, params source)
+_SPACES: dict = {}
+
+
+def design_space(model: LinearModel, params=None, progress: bool | None = None) -> DesignSpace:
+    """:func:`enumerate_designs`, once per process for the same model and parameter values.
+
+    ``platoon-smo enumerate`` and ``verify`` (the proofs' Context) both ask for the design space;
+    when they run in one process (``platoon-smo report``) the second gets the first's.  The result
+    is shared: treat it as read-only.
+    """
+    vals = parameter_values(model, params) if params is not None else None
+    key = (model, None if vals is None else frozenset(vals.items()), getattr(params, "source", ""))
+    space = _SPACES.get(key)
+    if space is None:
+        space = _SPACES[key] = enumerate_designs(model, params, progress)
+    return space
 
 
 def enumerate_designs(model: LinearModel, params=None, progress: bool | None = None) -> DesignSpace:

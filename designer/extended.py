@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 from platoon_smo.common.errors import ModelError
@@ -102,8 +103,13 @@ def extend(model: LinearModel, order, h: int) -> ExtendedSystem:
     ModelError
         If ``order`` is not a permutation of 1..p or ``h`` is outside 0..p.
     """
+    return _extend(model, tuple(int(j) for j in order), h)
+
+
+@lru_cache(maxsize=1024)
+def _extend(model: LinearModel, order: tuple[int, ...], h: int) -> ExtendedSystem:
+    """:func:`extend`, once per (model, order, h): ExtendedSystem is immutable."""
     p = model.p
-    order = tuple(int(j) for j in order)
     if sorted(order) != list(range(1, p + 1)):
         raise ModelError(f"order must be a permutation of 1..{p}; got {list(order)}")
     if not 0 <= h <= p:

@@ -7,8 +7,11 @@ A_nu of eq. (EOI), G = A21 X F1 - F2 with X the final-value operator of (A11, .)
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import sympy as sp
+from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.designer.assumptions import pinv
@@ -101,6 +104,42 @@ def final_value_operator(A: sp.Matrix, B: sp.Matrix) -> sp.Matrix:
     m = A.rows
     if m == 0:
         return sp.zeros(0, B.cols)
+    return sp.Matrix(_final_value_cached(sp.ImmutableMatrix(A), sp.ImmutableMatrix(B)))
+
+
+@lru_cache(maxsize=4096)
+def _final_value_cached(A: sp.ImmutableMatrix, B: sp.ImmutableMatrix) -> sp.ImmutableMatrix:
+    """:func:`final_value_operator` by content (the claims ask for the same pairs again and again)."""
+    if not (A.free_symbols or B.free_symbols):
+        L = _final_value_numeric(A, B)
+        if L is not None:
+            return L
+    return sp.ImmutableMatrix(_final_value_symbolic(A, B))
+
+
+def _final_value_numeric(A: sp.ImmutableMatrix, B: sp.ImmutableMatrix) -> sp.ImmutableMatrix | None:
+    """The final-value operator of rational A, B over QQ(s): (sI - A)^-1 B entry by entry, each a reduced
+    fraction n(s)/d(s), valued n(0)/d(0).  None when an entry has a pole at 0 (the symbolic path then
+    raises with its message)."""
+    K = QQ.frac_field(s)
+    m = A.rows
+    M = DomainMatrix([[K.from_sympy((s if i == j else 0) - A[i, j]) for j in range(m)] for i in range(m)],
+                     (m, m), K)
+    dB = DomainMatrix([[K.from_sympy(B[i, j]) for j in range(B.cols)] for i in range(B.rows)], B.shape, K)
+    R = M.inv() * dB
+    ring = K.field.ring
+    out = sp.zeros(m, B.cols)
+    for i, row in R.to_sdm().items():
+        for j, v in row.items():
+            n0, d0 = v.numer.evaluate(ring.gens[0], 0), v.denom.evaluate(ring.gens[0], 0)
+            if not d0:
+                return None
+            out[i, j] = QQ.to_sympy(QQ.convert(n0) / QQ.convert(d0))
+    return sp.ImmutableMatrix(out)
+
+
+def _final_value_symbolic(A: sp.Matrix, B: sp.Matrix) -> sp.Matrix:
+    m = A.rows
     X = DomainMatrix.from_Matrix(s * sp.eye(m) - A).to_field().inv().to_Matrix()
     R = (X * B).applyfunc(sp.cancel)
     out = sp.zeros(m, B.cols)
@@ -199,11 +238,14 @@ def simulate_error_system(nd, Delta: np.ndarray, t_end: float = 8.0, dt: float =
     e2 = np.zeros(A21.shape[0])
     nf = np.zeros(A21.shape[0])
     steps = int(round(t_end / dt))
+    # loop-invariant terms, computed once (the same floating-point operations as inside the loop)
+    Hdy1 = H @ dy1
+    A12Hdy1, F1D, A22msHdy1, F2D = A12 @ Hdy1, F1 @ Delta, A22ms @ Hdy1, F2 @ Delta
     for _ in range(steps):
-        ey = e2 - H @ dy1
+        ey = e2 - Hdy1
         nu = -rho * np.sign(ey)
-        de1 = A11 @ e1 + A12 @ (H @ dy1) - F1 @ Delta
-        de2 = A21 @ e1 + A22s @ e2 + A22ms @ (H @ dy1) - F2 @ Delta + nu
+        de1 = A11 @ e1 + A12Hdy1 - F1D
+        de2 = A21 @ e1 + A22s @ e2 + A22msHdy1 - F2D + nu
         nf = nf + dt * Anu * (nf - nu)
         e1, e2 = e1 + dt * de1, e2 + dt * de2
     return {"e1": e1, "e2": e2, "nu_fil": nf, "t_end": t_end, "dt": dt}

@@ -27,6 +27,7 @@ coordinates and of the output channels, then re-verified exactly on each design.
 from __future__ import annotations
 
 from fractions import Fraction
+from functools import lru_cache
 from itertools import combinations
 
 import numpy as np
@@ -149,8 +150,31 @@ def _candidate(blocks: dict, V: tuple[int, ...]) -> sp.Matrix | None:
 
 
 def _blocks_at(t: Transformed, vals) -> dict:
-    return {k: sp.Matrix(getattr(t, k)).subs(vals).applyfunc(sp.nsimplify)
-            for k in ("A11", "A21", "E1", "E2", "F1", "F2")}
+    """A11, A21, E1, E2, F1, F2 of ``t`` at the parameter values: each entry ``nsimplify(e.subs(vals))``.
+
+    Computed once per (T, values) and per distinct entry (the claims ask for the same bases again and
+    again); every call returns fresh mutable copies.
+    """
+    at = _blocks_at_cached(t, frozenset(vals.items()))
+    return {k: sp.Matrix(M) for k, M in at.items()}
+
+
+@lru_cache(maxsize=1024)
+def _blocks_at_cached(t: Transformed, vals_key: frozenset) -> dict:
+    vals = dict(vals_key)
+
+    def at(e):
+        key = (e, vals_key)
+        v = _AT.get(key)
+        if v is None:
+            v = _AT[key] = sp.nsimplify(e.subs(vals))  # Matrix.subs(vals).applyfunc(nsimplify), entrywise
+        return v
+
+    return {k: sp.ImmutableMatrix(getattr(t, k).applyfunc(at)) for k in ("A11", "A21", "E1", "E2", "F1", "F2")}
+
+
+#: entry -> its value at the parameters (see :func:`_blocks_at`)
+_AT: dict = {}
 
 
 def verify_K(blocks: dict, K: sp.Matrix, required_rank: int) -> dict:

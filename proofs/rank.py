@@ -11,21 +11,20 @@ from __future__ import annotations
 
 import sympy as sp
 from platoon_smo.common.errors import AssumptionViolated
-from platoon_smo.designer.assumptions import pair_poles, pinv
+from platoon_smo.designer.assumptions import generic_rank, pair_poles, pinv
 from platoon_smo.designer.extended import ExtendedSystem
 from platoon_smo.proofs.derive import final_value_operator
 from platoon_smo.proofs.derive import s as _s
-from sympy.polys.matrices import DomainMatrix
 
 __all__ = ["exact_rank", "G_matrix", "rank_bound", "final_value_G", "transfer_rank", "common_kernel"]
 
 
 def exact_rank(M: sp.Matrix) -> int:
-    """Exact rank over the field of the entries (rationals or rational functions)."""
-    M = sp.Matrix(M)
-    if M.rows == 0 or M.cols == 0:
-        return 0
-    return int(DomainMatrix.from_Matrix(M).to_field().rank())
+    """Exact rank over the field of the entries (rationals or rational functions).
+
+    The designer's :func:`~platoon_smo.designer.assumptions.generic_rank` (memoised conversions).
+    """
+    return generic_rank(sp.Matrix(M))
 
 
 def G_matrix(A11: sp.Matrix, A21: sp.Matrix, F1: sp.Matrix, F2: sp.Matrix) -> sp.Matrix:

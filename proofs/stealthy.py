@@ -80,9 +80,9 @@ class StealthyClass:
         names = ["Delta_u"] + [f"Delta_y~({j}):{e.model.outputs[j - 1]}" for j in e.y2]
         return {"order": list(e.order), "h": e.h, "variant": self.variant,
                 "Delta": names, "Delta_y1": [f"Delta_y~({j}):{e.model.outputs[j - 1]}" for j in e.y1],
-                "M": [[str(sp.factor(x)) for x in self.M.row(i)] for i in range(self.M.rows)],
-                "kernel": [[str(sp.factor(x)) for x in self.kernel.row(i)] for i in range(self.kernel.rows)],
-                "compat": [[str(sp.factor(x)) for x in self.compat.row(i)] for i in range(self.compat.rows)],
+                "M": [[str(_factor(x)) for x in self.M.row(i)] for i in range(self.M.rows)],
+                "kernel": [[str(_factor(x)) for x in self.kernel.row(i)] for i in range(self.kernel.rows)],
+                "compat": [[str(_factor(x)) for x in self.compat.row(i)] for i in range(self.compat.rows)],
                 "rank_G": self.rank}
 
 
@@ -95,16 +95,29 @@ def _model_for(ext: ExtendedSystem, variant: str) -> tuple[sp.Matrix, sp.Matrix]
     return A, F
 
 
+_FACTORED: dict = {}
+
+
+def _factor(e: sp.Expr) -> sp.Expr:
+    """sp.factor, memoised by expression (the designs share most entries of G and of its rref)."""
+    out = _FACTORED.get(e)
+    if out is None:
+        out = _FACTORED[e] = sp.factor(e)
+    return out
+
+
 @lru_cache(maxsize=None)
 def _class_cached(ext: ExtendedSystem, variant: str) -> StealthyClass:
     A, F = _model_for(ext, variant)
     n, p, h = ext.n, ext.p, ext.h
-    X = DomainMatrix.from_Matrix(s * sp.eye(n) - A).to_field().inv().to_Matrix()
-    G = (sp.Matrix(ext.C_e) * X * F).applyfunc(sp.factor)
+    dX = DomainMatrix.from_Matrix(s * sp.eye(n) - A).to_field().inv()
+    # G = C_e (sI - A)^-1 F over the field of (sI - A)^-1, each entry factored (canonical form)
+    dC, dF = (DomainMatrix.from_Matrix(sp.Matrix(M)).convert_to(dX.domain) for M in (ext.C_e, F))
+    G = (dC * dX * dF).to_Matrix().applyfunc(_factor)
     q, r = G.cols, p - h
     aug = sp.Matrix.hstack(G, -sp.Matrix(ext.H)) if r else G
     R, piv = DomainMatrix.from_Matrix(aug).to_field().rref()
-    R = R.to_Matrix().applyfunc(sp.factor)
+    R = R.to_Matrix().applyfunc(_factor)
     piv = [c for c in piv if c < q]
     free = [c for c in range(q) if c not in piv]
     M = sp.zeros(q, r)
@@ -124,8 +137,8 @@ def _class_cached(ext: ExtendedSystem, variant: str) -> StealthyClass:
         N[c, k] = 1
     compat = sp.Matrix.vstack(*compat_rows) if compat_rows else sp.zeros(0, r)
     im = sp.ImmutableMatrix
-    return StealthyClass(ext, variant, im(G), im(M.applyfunc(sp.factor)), im(N.applyfunc(sp.factor)),
-                         im(compat.applyfunc(sp.factor)))
+    return StealthyClass(ext, variant, im(G), im(M.applyfunc(_factor)), im(N.applyfunc(_factor)),
+                         im(compat.applyfunc(_factor)))
 
 
 def stealthy_class(ext: ExtendedSystem, variant: str = "true") -> StealthyClass:

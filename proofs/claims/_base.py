@@ -63,9 +63,12 @@ class Context:
 
     @cached_property
     def space(self):
-        """platoon_smo.designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families)."""
-        from platoon_smo.designer.enumerate import enumerate_designs
-        return enumerate_designs(self.model, self.params, progress=self.progress)
+        """platoon_smo.designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families).
+
+        Shared with ``platoon-smo enumerate`` when both run in one process (designer.enumerate.design_space).
+        """
+        from platoon_smo.designer.enumerate import design_space
+        return design_space(self.model, self.params, progress=self.progress)
 
     @cached_property
     def general(self) -> dict:

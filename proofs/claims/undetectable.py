@@ -24,6 +24,7 @@ claims.json).
 
 from __future__ import annotations
 
+from functools import lru_cache
 from math import ceil, factorial, log10
 
 import sympy as sp
@@ -170,6 +171,8 @@ def _nullspace_rref(C: sp.Matrix) -> list[tuple[int, sp.Matrix]]:
 def physical_generator(cls: StealthyClass) -> list[dict]:
     """Every free signal w of a stealthy class, with the attack it generates on every channel.
 
+    Derived once per class (cached); each call returns fresh lists and dicts.
+
     The class is Delta(s) = M Delta_Y1 + N Phi with compat Delta_Y1 = 0: a basis of the Delta_Y1 allowed by
     compat (one free y1 channel each), then the kernel columns (one free Delta coordinate each).
 
@@ -179,6 +182,12 @@ def physical_generator(cls: StealthyClass) -> list[dict]:
         "free" (channel name of w), "Delta" ((1+h, 1) Matrix), "Delta_y1" ((p-h, 1) Matrix),
         "channels" ({"Delta_u": e(s), <output name>: e(s), ...} in y~ order: injection = e(s) W(s)).
     """
+    return [{**g, "Delta": sp.Matrix(g["Delta"]), "Delta_y1": sp.Matrix(g["Delta_y1"]),
+             "channels": dict(g["channels"])} for g in _generator_cached(cls)]
+
+
+@lru_cache(maxsize=None)
+def _generator_cached(cls: StealthyClass) -> tuple[dict, ...]:
     ext = cls.ext
     dn, yn = _channel_names(ext)
     r = ext.p - ext.h
@@ -197,13 +206,19 @@ def physical_generator(cls: StealthyClass) -> list[dict]:
         for j in range(1, ext.p + 1):
             name = ext.model.outputs[j - 1]
             ch[name] = Y[ext.y1.index(j)] if j in ext.y1 else D[1 + ext.y2.index(j)]
-        out.append({"free": free, "Delta": D, "Delta_y1": Y, "channels": ch})
-    return out
+        out.append({"free": free, "Delta": sp.ImmutableMatrix(D), "Delta_y1": sp.ImmutableMatrix(Y), "channels": ch})
+    return tuple(out)
 
 
 def _laurent(expr: sp.Expr) -> dict[int, sp.Expr] | None:
-    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s."""
-    num_, den = sp.fraction(sp.cancel(sp.sympify(expr)))
+    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s (cached)."""
+    out = _laurent_cached(sp.sympify(expr))
+    return None if out is None else dict(out)
+
+
+@lru_cache(maxsize=None)
+def _laurent_cached(expr: sp.Expr) -> tuple | None:
+    num_, den = sp.fraction(sp.cancel(expr))
     Q = sp.Poly(den, s)
     if len(Q.terms()) != 1:
         return None
@@ -211,9 +226,10 @@ def _laurent(expr: sp.Expr) -> dict[int, sp.Expr] | None:
     out: dict[int, sp.Expr] = {}
     for (k,), c in sp.Poly(num_, s).terms():
         out[k - m] = sp.factor(c / cq)
-    return out
+    return tuple(out.items())
 
 
+@lru_cache(maxsize=None)
 def _op(expr: sp.Expr, w: str = "w") -> str:
     """Time-domain reading of expr(s) acting on w: derivatives w', integrals int w, or a filter."""
     expr = sp.factor(expr)
@@ -243,6 +259,7 @@ def _ic_order(channels: dict) -> int:
     return int(d)
 
 
+@lru_cache(maxsize=None)
 def describe(cls: StealthyClass) -> str:
     """One plain line: the free signal, the attack on every channel, the compatibility conditions."""
     ext = cls.ext

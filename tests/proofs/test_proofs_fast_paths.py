@@ -1,0 +1,88 @@
+"""The faster exact paths of the proofs layer (issue 13) against the paths they replace.
+
+claims.json is compared with the committed report by the end-to-end test; these tests pin the pieces:
+the final-value operator of rational matrices over QQ(s) equals the symbolic route entry for entry
+(including the pole at s = 0 it must refuse), the parameter values of the blocks equal
+``Matrix.subs(vals).applyfunc(nsimplify)``, and the Euler corroboration with hoisted invariants is
+bit-identical to the loop that recomputes them.
+"""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.designer.transform import min_norm, selection_family
+from platoon_smo.proofs import derive
+from platoon_smo.proofs.general_T import _blocks_at
+
+
+def _numeric_blocks(ctx, limit=60):
+    out = []
+    for d in ctx.space.designs:
+        for t in list(selection_family(d.ext))[:3] + [min_norm(d.ext)]:
+            out.append(_blocks_at(t, ctx.vals))
+            if len(out) >= limit:
+                return out
+    return out
+
+
+def test_final_value_over_QQ_s_equals_the_symbolic_route(ctx):
+    n_ok = 0
+    for b in _numeric_blocks(ctx):
+        for B in (b["F1"], b["E1"]):
+            A, B = sp.ImmutableMatrix(b["A11"]), sp.ImmutableMatrix(B)
+            if A.rows == 0:
+                continue
+            fast = derive._final_value_numeric(A, B)
+            try:
+                slow = derive._final_value_symbolic(A, B)
+            except AssumptionViolated:
+                assert fast is None
+                continue
+            assert fast is not None and sp.srepr(fast) == sp.srepr(sp.ImmutableMatrix(slow))
+            n_ok += 1
+    assert n_ok > 20
+    # a pole at 0 (double integrator driven at the velocity): the fast path declines, the symbolic one raises
+    A, B = sp.ImmutableMatrix([[0, 1], [0, 0]]), sp.ImmutableMatrix([0, 1])
+    assert derive._final_value_numeric(A, B) is None
+    with pytest.raises(AssumptionViolated):
+        derive._final_value_symbolic(A, B)
+
+
+def test_final_value_refuses_a_pole_at_zero_with_the_symbolic_message():
+    with pytest.raises(AssumptionViolated, match="pole at s = 0"):
+        derive.final_value_operator(sp.Matrix([[0, 1], [0, 0]]), sp.Matrix([0, 1]))
+    assert derive.final_value_operator(sp.Matrix([[-2]]), sp.Matrix([[1]])) == sp.Matrix([[sp.Rational(1, 2)]])
+
+
+def test_blocks_at_values_equal_subs_then_nsimplify(ctx):
+    d = ctx.chosen
+    for t in list(selection_family(d.ext))[:4] + [min_norm(d.ext)]:
+        got = _blocks_at(t, ctx.vals)
+        for k, M in got.items():
+            want = sp.Matrix(getattr(t, k)).subs(ctx.vals).applyfunc(sp.nsimplify)
+            assert sp.srepr(M) == sp.srepr(want), k
+        got["A11"][0, 0] = 12345  # callers get their own copy
+        assert _blocks_at(t, ctx.vals)["A11"] != got["A11"]
+
+
+def test_error_simulation_with_hoisted_terms_is_bit_identical(ctx):
+    nd = ctx.nd
+    Delta = np.array([1.5, 0.4, -0.3, 0.2])
+    got = derive.simulate_error_system(nd, Delta, t_end=0.05, Delta_y1=0.1)
+    # the loop as it was: every term recomputed at every step
+    A11, A21, F1, F2 = nd.A11, nd.A21, nd.F1, nd.F2
+    A12, A22s, A22ms, H = nd.A12, nd.A22s, nd.A22 - nd.A22s, nd.H
+    rho, Anu, dt = nd.rho, np.diag(nd.A_nu), 1e-4
+    dy1 = np.full(H.shape[1], 0.1)
+    e1, e2, nf = np.zeros(A11.shape[0]), np.zeros(A21.shape[0]), np.zeros(A21.shape[0])
+    for _ in range(int(round(0.05 / dt))):
+        ey = e2 - H @ dy1
+        nu = -rho * np.sign(ey)
+        de1 = A11 @ e1 + A12 @ (H @ dy1) - F1 @ Delta
+        de2 = A21 @ e1 + A22s @ e2 + A22ms @ (H @ dy1) - F2 @ Delta + nu
+        nf = nf + dt * Anu * (nf - nu)
+        e1, e2 = e1 + dt * de1, e2 + dt * de2
+    for k, v in (("e1", e1), ("e2", e2), ("nu_fil", nf)):
+        assert np.array_equal(got[k], v), k
