@@ -4,4 +4,5 @@ import sys
 
 from platoon_smo.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # not when a spawned process re-imports it (platoon-smo report --jobs 2)
+    sys.exit(main())

@@ -1,15 +1,24 @@
 """``platoon-smo report``: regenerate every report in ``reports/`` and write its index.
 
-Runs the subcommands in the order of the data flow (designer -> proofs -> codegen ->
-simulation -> attack), each into the same directory, then writes ``README.md``,
-an index that links every file and quotes the headline results from the JSON.
-Nothing here computes a result of its own: it only calls the layers below.
+Runs the subcommands of the data flow (designer -> proofs -> codegen -> simulation -> attack),
+each into the same directory, then writes ``README.md``, an index that links every file and
+quotes the headline results from the JSON.  Nothing here computes a result of its own: it only
+calls the layers below.
+
+The steps form two lanes that share no file (:data:`LANES`): [enumerate -> verify] and
+[codegen -> simulate -> attack].  With ``--jobs 2`` (the default on a machine with two or more
+CPUs) the second lane runs in a child process beside the first; every step writes the same files
+as in the serial order, and the steps' own output is printed in step order.  ``--jobs 1`` runs
+the steps one after the other.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,7 +26,7 @@ from pathlib import Path
 from platoon_smo.common.errors import ModelError
 from platoon_smo.common.io import atomic_write_text
 
-__all__ = ["HELP", "add_arguments", "run", "STEPS", "index_markdown"]
+__all__ = ["HELP", "add_arguments", "run", "STEPS", "LANES", "index_markdown"]
 
 HELP = "regenerate all of reports/ (design space, claims, codegen bundle, simulations, attacks) and its index"
 
@@ -31,8 +40,19 @@ STEPS: list[tuple[str, list[str]]] = [
 ]
 
 
+#: indices into STEPS of the two lanes: no step of one reads a file the other writes
+LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1), (2, 3, 4))
+
+
+def _default_jobs() -> int:
+    return 2 if (os.cpu_count() or 1) >= 2 else 1
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """report takes only the common --params and --out."""
+    """--jobs N: 2 runs the two lanes of LANES in parallel, 1 runs every step in turn."""
+    p.add_argument("--jobs", type=int, choices=(1, 2), default=_default_jobs(), metavar="N",
+                   help="1: run the steps one after the other; 2: run [enumerate, verify] beside "
+                        "[codegen, simulate, attack] in two processes (default: 2 with two or more CPUs)")
 
 
 def _load(path: Path):
@@ -159,28 +179,150 @@ def index_markdown(out: Path) -> str:
     return "\n".join(L) + "\n"
 
 
+def _argv(name: str, extra: list[str], out: Path, params) -> list[str]:
+    argv = [name, "--out", str(out), *extra]
+    if params is not None:
+        argv += ["--params", str(params)]
+    return argv
+
+
+class _NoTTY(io.TextIOBase):
+    """stderr for a lane running beside another: the same stream, but progress bars stay off."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        return self._stream.write(text)
+
+    def flush(self):
+        self._stream.flush()
+
+    def isatty(self):
+        return False
+
+
+def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params, capture: bool):
+    """Run step k (1-based) of ``total``; returns (status, its stdout if captured, seconds)."""
+    from .cli import build_parser
+
+    argv = _argv(name, extra, out, params)
+    print(f"[{k}/{total}] platoon-smo {' '.join(argv)}", file=sys.stderr, flush=True)
+    t0 = time.monotonic()
+    sub = build_parser({name}).parse_args(argv)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf) if capture else contextlib.nullcontext():
+        status = sub.func(sub)
+    dt = time.monotonic() - t0
+    if status == 0:
+        print(f"      {name} done in {dt:.1f} s", file=sys.stderr, flush=True)
+    return status, buf.getvalue(), dt
+
+
+def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn) -> None:
+    """Run the steps of one lane in a child process and send [(index, status or exception, stdout)].
+
+    The lane stops at the first step that fails, as the serial report does.
+    """
+    sys.stderr = _NoTTY(sys.__stderr__)
+    done = []
+    try:
+        for i in lane:
+            name, extra = steps[i]
+            buf = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(buf):
+                    status, _, _ = _run_step(i + 1, len(steps), name, extra, out, params, capture=False)
+            except Exception as exc:  # re-raised by the parent, in step order
+                done.append((i, exc, buf.getvalue()))
+                break
+            done.append((i, status, buf.getvalue()))
+            if status != 0:
+                break
+    finally:
+        conn.send(done)
+        conn.close()
+
+
+def _serial(steps, out: Path, params) -> int:
+    for k, (name, extra) in enumerate(steps, 1):
+        status, _, _ = _run_step(k, len(steps), name, extra, out, params, capture=False)
+        if status != 0:
+            print(f"report: step {name} failed with status {status}", file=sys.stderr)
+            return status
+    return 0
+
+
+def _parallel(steps, lanes, out: Path, params) -> int:
+    """Lane 2 in a child process, lane 1 here; stdout of the steps in step order, the first failure wins.
+
+    A failing step of lane 1 stops lane 2 too (the child is terminated), as it would never have
+    started in the serial order.
+    """
+    import multiprocessing as mp
+
+    first, second = lanes
+    print(f"report: {' -> '.join(steps[i][0] for i in first)} beside {' -> '.join(steps[i][0] for i in second)} "
+          "(2 processes; --jobs 1 runs them in turn)", file=sys.stderr, flush=True)
+    ctx = mp.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_run_lane, args=(steps, second, out, params, send), name="platoon-smo report lane 2")
+    child.start()
+    send.close()
+    mine: list[tuple[int, object, str]] = []
+    theirs: list[tuple[int, object, str]] = []
+    saved, sys.stderr = sys.stderr, _NoTTY(sys.stderr)
+    try:
+        for i in first:
+            name, extra = steps[i]
+            try:
+                status, text, _ = _run_step(i + 1, len(steps), name, extra, out, params, capture=True)
+            except Exception as exc:
+                mine.append((i, exc, ""))
+                break
+            mine.append((i, status, text))
+            if status != 0:
+                break
+        failed = any(isinstance(st, BaseException) or st != 0 for _, st, _ in mine)
+        if not failed:
+            try:
+                theirs = recv.recv()
+            except EOFError:  # the child died without a word (killed, out of memory)
+                theirs = [(second[0], RuntimeError(f"report: lane {[steps[i][0] for i in second]} ended "
+                                                   f"without a result (exit code {child.exitcode})"), "")]
+    finally:
+        sys.stderr = saved
+        if child.is_alive() and (not theirs or failed):
+            child.terminate()
+        child.join()
+        recv.close()
+    for i, status, text in sorted(mine + theirs, key=lambda r: r[0]):
+        sys.stdout.write(text)
+        if isinstance(status, BaseException):
+            sys.stdout.flush()
+            raise status
+        if status != 0:
+            print(f"report: step {steps[i][0]} failed with status {status}", file=sys.stderr)
+            return status
+    sys.stdout.flush()
+    return 0
+
+
 def run(args) -> int:
-    """Run every step of STEPS into args.out, then write the index."""
-    from .cli import COMMANDS, build_parser
+    """Run every step of STEPS into args.out (two lanes in parallel with --jobs 2), then write the index."""
+    from .cli import COMMANDS
 
     out: Path = args.out
     missing = [name for name, _ in STEPS if name not in COMMANDS]
     if missing:  # a build without a layer cannot regenerate reports/ in full
         raise ModelError(f"report: subcommands {missing} are not registered in platoon_smo.cli.COMMANDS")
-    steps = STEPS
-    parser = build_parser()
-    for k, (name, extra) in enumerate(steps, 1):
-        argv = [name, "--out", str(out), *extra]
-        if args.params is not None:
-            argv += ["--params", str(args.params)]
-        print(f"[{k}/{len(steps)}] platoon-smo {' '.join(argv)}", file=sys.stderr, flush=True)
-        t0 = time.monotonic()
-        sub = parser.parse_args(argv)
-        status = sub.func(sub)
-        if status != 0:
-            print(f"report: step {name} failed with status {status}", file=sys.stderr)
-            return status
-        print(f"      done in {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
+    from platoon_smo.designer.params import load_params
+
+    load_params(args.params)  # bad input fails here, before any lane writes
+    jobs = getattr(args, "jobs", 1)
+    status = _parallel(STEPS, LANES, out, args.params) if jobs == 2 else _serial(STEPS, out, args.params)
+    if status != 0:
+        return status
     atomic_write_text(out / "README.md", index_markdown(out))
     print(f"wrote {out / 'README.md'}")
     return 0

@@ -154,3 +154,42 @@ def test_compare_dirs_catches_a_changed_number(tmp_path):
     (new / "design_space.md").write_text((ref / "design_space.md").read_text() + " ")
     diffs, _ = compare_dirs(new, ref)
     assert {d.path for d in diffs} == {"sim_healthy.json", "design_space.md"}, diffs
+
+
+def test_report_lanes_cover_every_step_once_in_data_flow_order():
+    from platoon_smo.report import LANES, STEPS
+
+    flat = [i for lane in LANES for i in lane]
+    assert sorted(flat) == list(range(len(STEPS)))
+    assert all(list(lane) == sorted(lane) for lane in LANES)
+    names = [[STEPS[i][0] for i in lane] for lane in LANES]
+    assert names == [["enumerate", "verify"], ["codegen", "simulate", "attack"]]
+
+
+def test_report_two_lanes_write_what_the_serial_order_writes(tmp_path, capsys):
+    """The parallel driver on two light steps: same files, byte for byte, and the steps' stdout in step order."""
+    from platoon_smo.report import _parallel, _serial
+
+    steps = [("codegen", []), ("enumerate", [])]
+    a, b = tmp_path / "serial", tmp_path / "parallel"
+    assert _serial(steps, a, None) == 0
+    serial_out = capsys.readouterr().out
+    assert _parallel(steps, ((1,), (0,)), b, None) == 0
+    par_out = capsys.readouterr().out
+    assert serial_out.index("codegen:") < serial_out.index("120 designs")
+    assert par_out.index("codegen:") < par_out.index("120 designs")  # step order, not finishing order
+    diffs, _ = compare_dirs(b, a)
+    assert not diffs, diffs
+    files = sorted(p.relative_to(a).as_posix() for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b).as_posix() for p in b.rglob("*") if p.is_file())
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+def test_report_failing_lane_step_returns_its_status(tmp_path, capsys):
+    from platoon_smo.report import _parallel
+
+    steps = [("enumerate", []), ("attack", ["--class", "bogus"])]
+    assert _parallel(steps, ((0,), (1,)), tmp_path / "r", None) == 2
+    assert "report: step attack failed with status 2" in capsys.readouterr().err  # the child's own message
+    # goes to the inherited stderr file descriptor, which capsys does not see
