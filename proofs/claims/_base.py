@@ -56,11 +56,15 @@ class Context:
 
     @cached_property
     def space(self):
-        """platoon_smo.designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families)."""
+        """platoon_smo.designer.enumerate.DesignSpace of the model (all (p+1) p! designs, both families).
+
+        The one handed to the Context, else the one ``platoon-smo enumerate`` computed in this process
+        (designer.enumerate.design_space), else computed here.
+        """
         if self.design_space is not None:
             return self.design_space
-        from platoon_smo.designer.enumerate import enumerate_designs
-        return enumerate_designs(self.model, self.params, progress=self.progress)
+        from platoon_smo.designer.enumerate import design_space
+        return design_space(self.model, self.params, progress=self.progress)
 
     @cached_property
     def general(self) -> dict:
