@@ -1,0 +1,75 @@
+"""platoon-smo options: the option x property table is assembled from the reports, and says which is which."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.options import STABILISED_DIR, markdown, tradeoff
+
+CH = ["rel_speed", "z_gap", "z_v", "z_a"]
+
+
+def _axes(q, tr):
+    return {n: {"visible": True, "quantifiable": n in q, "trust_relative": n in tr}
+            for n in ("u_prev", "gap", "v", "a")}
+
+
+def _faults(latched_legacy, latched_policy, ttc, delay):
+    case = lambda name, attack, pol, leg: {"case": name, "attack": attack, "policy": pol, "legacy": leg}  # noqa: E731
+    fault = {"latched_runs": 0, "time_to_clear_max": ttc}
+    return {"healthy": {"legacy": {"latched": latched_legacy, "runs": 1000},
+                        "policy": {"latched": latched_policy, "runs": 1000}},
+            "cases": [case("gap_0.5s", False, fault, {"latched_runs": 3, "time_to_clear_max": None}),
+                      case("step_gap", "gap", {"detection_delay_max": delay, "estimated_within_20pct": False,
+                                               "meets_target": True},
+                           {"detection_delay_max": None, "estimated_within_20pct": False, "meets_target": False})]}
+
+
+def _attacks(speed):
+    return {"classes": [{"class": "quantifiable", "harm": {"kind": "crash_speed", "closing_speed_at_crash": speed,
+                                                           "crash_time": 30.0}, "resimulation": {"undetected": True}}]}
+
+
+@pytest.fixture
+def reports(tmp_path):
+    ev = {"paper_T": {"status": dict(zip(CH, ["all time", "finite horizon only", "all time from a trusted start",
+                                              "all time"])),
+                      "attacks": {"rank_G": 4, "axes": _axes({"u_prev", "gap", "v", "a"}, {"gap", "v"})}},
+          "option_b": {"status": dict.fromkeys(CH, "all time"),
+                       "attacks": {"rank_G": 2, "axes": _axes({"u_prev", "a"}, set())}}}
+    (tmp_path / "claims.json").write_text(json.dumps({"claims": [{"id": "thm:threshold-all-time", "evidence": ev}]}))
+    (tmp_path / STABILISED_DIR).mkdir()
+    (tmp_path / "faults.json").write_text(json.dumps(_faults(5, 0, 0.7, 0.1)))
+    (tmp_path / STABILISED_DIR / "faults.json").write_text(json.dumps(_faults(0, 0, 0.3, 0.4)))
+    (tmp_path / "attack_summary.json").write_text(json.dumps(_attacks(4.66)))
+    (tmp_path / STABILISED_DIR / "attack_summary.json").write_text(json.dumps(_attacks(5.89)))
+    return tmp_path
+
+
+def test_each_column_reads_its_own_option(reports):
+    t = tradeoff(reports)["options"]
+    assert t["legacy"]["latched_healthy"] == 5 and t["a"]["latched_healthy"] == 0
+    assert t["legacy"]["latched_fault_runs"] == 3 and t["a"]["latched_fault_runs"] == 0
+    assert t["a"]["time_to_clear"] == {"gap_0.5s": 0.7} and t["b"]["time_to_clear"] == {"gap_0.5s": 0.3}
+    assert t["a"]["detection_delay"] == {"step_gap": 0.1} and t["legacy"]["detection_delay"] == {"step_gap": None}
+    assert t["a"]["estimated"] == ["u_prev", "a"] and t["a"]["estimated_only_from_a_trusted_start"] == ["gap", "v"]
+    assert t["b"]["rank_G"] == 2 and t["b"]["not_estimated"] == ["gap", "v"]
+    assert t["b"]["all_time_on_every_channel"] and not t["a"]["all_time_on_every_channel"]
+    assert t["a"]["worst_undetected_harm"]["quantifiable"]["closing_speed_at_crash"] == 4.66
+    assert t["b"]["worst_undetected_harm"]["quantifiable"]["closing_speed_at_crash"] == 5.89
+
+
+def test_markdown_has_a_row_per_property_and_a_column_per_option(reports):
+    md = markdown(tradeoff(reports))
+    assert "| threshold on z_gap | finite horizon only | finite horizon only | all time |" in md
+    assert "| latched false alarms, healthy drives (measurement start) | 5 of 1000 | 0 of 1000 | 0 of 1000 |" in md
+    assert "| step_gap: detection delay [s] / estimated within 20 % | — / no | 0.1 / no | 0.4 / no |" in md
+
+
+def test_a_missing_report_names_the_file_and_the_command(reports):
+    (reports / STABILISED_DIR / "faults.json").unlink()
+    with pytest.raises(ParameterError, match=r"deploy_stabilised/faults.json is missing: run 'platoon-smo report'"):
+        tradeoff(reports)
