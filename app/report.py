@@ -271,11 +271,26 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
     return status, buf.getvalue(), dt
 
 
+def _die_with_parent() -> None:
+    """Linux: the lane gets SIGKILL when the report process dies (a killed report leaves no orphan lane
+    computing into its staging directory, holding its pipes).  Elsewhere a no-op."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        pass
+
+
 def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn) -> None:
     """Run the steps of one lane in a child process and send [(index, status or exception, stdout)].
 
     The lane stops at the first step that fails, as the serial report does.
     """
+    _die_with_parent()
     sys.stderr = _NoTTY(sys.__stderr__)
     done = []
     try:

@@ -213,5 +213,6 @@ def test_a_run_that_fails_after_writing_moves_nothing(tmp_path, monkeypatch):
 
     monkeypatch.setattr(verify_cmd, "run", fail)
     monkeypatch.setattr(report, "STEPS", [("enumerate", []), ("verify", [])])
-    assert main(["report", "--out", str(out)]) == 1
+    monkeypatch.setattr(report, "AFTER", ())
+    assert main(["report", "--out", str(out), "--jobs", "1"]) == 1  # in this process: the stand-in applies
     assert {q.name: q.read_bytes() for q in out.iterdir()} == before  # no design_space.*, no index

@@ -153,13 +153,14 @@ def test_compare_dirs_catches_a_changed_number(tmp_path):
 
 
 def test_report_lanes_cover_every_step_once_in_data_flow_order():
-    from platoon_smo.report import LANES, STEPS
+    from platoon_smo.report import AFTER, LANES, STEPS
 
-    flat = [i for lane in LANES for i in lane]
+    flat = [i for lane in LANES for i in lane] + list(AFTER)
     assert sorted(flat) == list(range(len(STEPS)))
     assert all(list(lane) == sorted(lane) for lane in LANES)
     names = [[STEPS[i][0] for i in lane] for lane in LANES]
-    assert names == [["enumerate", "verify"], ["codegen", "simulate", "attack"]]
+    assert names == [["enumerate", "verify"], ["codegen", "simulate", "faults", "faults", "attack", "attack"]]
+    assert [STEPS[i][0] for i in AFTER] == ["options"]  # it reads both lanes' reports
 
 
 def test_report_two_lanes_write_what_the_serial_order_writes(tmp_path, capsys):
@@ -182,10 +183,11 @@ def test_report_two_lanes_write_what_the_serial_order_writes(tmp_path, capsys):
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
 
 
-def test_report_failing_lane_step_returns_its_status(tmp_path, capsys):
+def test_report_failing_lane_step_raises_its_error(tmp_path):
+    """A step that refuses its arguments in the child lane: the parent re-raises its error (the CLI maps it to 2)."""
+    from platoon_smo.common.errors import ParameterError
     from platoon_smo.report import _parallel
 
     steps = [("enumerate", []), ("attack", ["--class", "bogus"])]
-    assert _parallel(steps, ((0,), (1,)), tmp_path / "r", None) == 2
-    assert "report: step attack failed with status 2" in capsys.readouterr().err  # the child's own message
-    # goes to the inherited stderr file descriptor, which capsys does not see
+    with pytest.raises(ParameterError, match="--class must be one of"):
+        _parallel(steps, ((0,), (1,)), tmp_path / "r", None)
