@@ -40,7 +40,7 @@ STEPS: list[tuple[str, list[str]]] = [
     ("codegen", []),
     ("simulate", ["--scenario", "all"]),
     ("faults", []),
-    ("faults", ["--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
+    ("faults", ["--deploy", "stabilised", "--t-end", "30", "--out", "{out}/" + STABILISED_DIR]),  # its hold is longer
     ("attack", ["--class", "all"]),
     ("attack", ["--class", "all", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
     ("options", []),
