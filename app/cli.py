@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "codegen": "platoon_smo.codegen.commands",
     "simulate": "platoon_smo.simulation.commands",
     "attack": "platoon_smo.attack.commands",
+    "campaign": "platoon_smo.campaign.commands",
     "report": "platoon_smo.report",
 }
 

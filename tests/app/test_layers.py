@@ -1,7 +1,7 @@
 """The one-way data flow: a module imports its own layer and the ones below, never the ones above.
 
-common (0) -> designer (1) -> proofs (2) -> codegen (3) -> simulation (4) -> attack (5) -> the top
-(6: the facade ``platoon_smo``, the CLI and ``report``).  Imports are read from the source with
+common (0) -> designer (1) -> proofs (2) -> codegen (3) -> simulation (4) -> attack (5) -> campaign (6)
+-> the top (7: the facade ``platoon_smo``, the CLI and ``report``).  Imports are read from the source with
 :mod:`ast`, including the ones inside functions (lazy imports count the same).
 """
 
@@ -17,10 +17,10 @@ ROOT = Path(__file__).resolve().parents[2]
 SETUP = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
 
 #: subpackage -> layer; anything else under platoon_smo is the top layer
-LAYERS = {"common": 0, "designer": 1, "proofs": 2, "codegen": 3, "simulation": 4, "attack": 5}
-TOP = 6
+LAYERS = {"common": 0, "designer": 1, "proofs": 2, "codegen": 3, "simulation": 4, "attack": 5, "campaign": 6}
+TOP = 7
 #: the generic names the installed package must never claim (issue 10)
-BARE = {"designer", "proofs", "codegen", "simulation", "attack", "common", "app"}
+BARE = {"designer", "proofs", "codegen", "simulation", "attack", "campaign", "common", "app"}
 
 
 def layer_of(module: str) -> int | None:

@@ -1,0 +1,705 @@
+"""The campaign spec (TOML): what a campaign sweeps, validated like the params file, and the runs it plans.
+
+Every bad key or value raises :class:`~platoon_smo.common.errors.ParameterError` whose message names
+the key, the value found and what was expected (the CLI exits with status 2 and writes nothing).
+
+The file (``examples/campaign_small.toml`` is a worked example)::
+
+    [campaign]
+    seed = 2024          # campaign seed (integer >= 0): every run's noise seed and draws derive from it
+    doe = "sampled"      # "grid" (Cartesian product x `seeds`) or "sampled" (`samples` draws per cell)
+    samples = 20         # sampled: runs per (attack, magnitude, onset); grid: `seeds = N` instead
+    t_end = 30.0         # s, horizon of every run (default [simulation].t_end)
+    # dt, method         # observer sample time / integration (default the params file's [simulation])
+    # link = 1           # attacked and monitored link (car `link` observes car `link - 1`)
+    # chunk = 16         # runs per Dask task (default: a cost model aiming at ~2 s per task)
+    # params = "my.toml" # parameter file, relative to this file (default Table 1, or --params)
+
+    [sweep]              # the axes; each is a value, a list of values, {values = [...]} or
+                         # {range = [lo, hi]} (sampled: uniform; grid: add levels = n for linspace)
+    r_tau = {range = [1.0, 1.2]}   # within [vehicle].r_tau_bounds: sets the leader's true tau_{i-1}
+    noise = {range = [0.0, 1.0]}   # fraction of [bounds].zeta_bar, 0 .. 1 (its bound)
+    tau = 0.1                      # car i's own engine constant; a value list only (each is a design)
+    vehicles = [2, 3]              # platoon length N
+    leader = 0.0                   # m/s^2: the leader's input u_0 = leader sin(2 pi t / 20 s); 0 is the paper's
+                                   # constant speed, where eta~ = (r_tau - 1)(u_0 - a_0) = 0: r_tau has no effect
+    design = ["2134:3"]            # detector designs, ORDER:H as in `codegen --design`
+    deploy = ["paper"]             # deployment options (issue 9); "paper" is today's bundle
+    fault = ["none"]               # faults of the fault-injection matrix (issue 9)
+
+    [[attack]]
+    class = "healthy"              # healthy | step | quantifiable | stealthy | nonstealthy
+    samples = 200                  # per-attack override of the count (and `sweep = {...}` of the axes)
+
+    [[attack]]
+    class = "step"
+    channel = "gap"                # gap | rel_speed | v | a | u_prev
+    magnitude = [0.5, 1.0, 2.0]    # step: the signed size in the channel's unit (m, m/s, m/s^2)
+    onset = 10.0                   # s (default 10 s, Sec. VI's T_ON)
+
+    [[attack]]
+    class = "quantifiable"         # Sec. VI's constructions; magnitude scales them (1 = the paper's)
+    magnitude = [0.5, 1.0, 2.0]
+    knowledge = "nominal"          # "nominal": built once at the nominal point and replayed in every
+                                   # run; "exact": rebuilt in each run's own world (perfect knowledge)
+
+The nominal point is the params file (r_tau, tau, noise at its bound, seed ``[simulation].seed``) with
+the fewest cars the link needs: for every cell, magnitude, onset, design and deploy option the plan
+adds one run there (role ``"reference"``), the paper's single run next to the statistics.  All other
+runs (role ``"sample"``) take the noise seed ``derive_seed(campaign seed, run index)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.io import dumps_json
+from platoon_smo.designer.params import Params, load_params
+
+from . import plugins
+
+__all__ = ["CampaignSpec", "AttackCell", "Axis", "load_spec", "parse_spec", "plan", "derive_seeds",
+           "chunk_ranges", "params_fields", "params_from_fields", "design_label", "parse_design",
+           "CLASSES", "SEC6_CLASSES", "CHANNELS", "CHANNEL_UNITS", "AXES", "DOES", "KNOWLEDGE",
+           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "T_ON", "LEADER_PERIOD", "INPUT_COLUMNS"]
+
+#: attack classes: no attack, a step on one channel, and Sec. VI's three constructions
+CLASSES = ("healthy", "step", "quantifiable", "stealthy", "nonstealthy")
+SEC6_CLASSES = ("quantifiable", "stealthy", "nonstealthy")
+#: step channels -> ("y", column of y~) or ("u", None) for the received u_{i-1}
+CHANNELS = {"gap": ("y", 0), "rel_speed": ("y", 1), "v": ("y", 2), "a": ("y", 3), "u_prev": ("u", None)}
+CHANNEL_UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2", "u_prev": "m/s^2"}
+#: the sweep axes, outermost first in a grid (runs sharing a compiled loop stay together)
+AXES = ("design", "deploy", "tau", "vehicles", "fault", "leader", "r_tau", "noise")
+DOES = ("grid", "sampled")
+KNOWLEDGE = ("nominal", "exact")
+#: Sec. VI's attack onset [s] (platoon_smo.simulation.scenarios.T_ON), the default onset
+T_ON = 10.0
+#: largest number of runs one spec may plan (the run table is held in memory: ~200 B a run)
+MAX_RUNS = 5_000_000
+#: largest number of samples a run may have (platoon_smo.simulation.commands.MAX_SAMPLES)
+MAX_SAMPLES = 20_000_000
+#: cost model of the default chunk size: seconds per sample and link of the compiled loop (measured
+#: with bench/bench_simulation.py, ~0.25 s per 600 000 samples, rounded up); a constant, so that the
+#: chunk layout (and so resuming) depends on the spec alone, never on the machine
+RUN_COST_S = 4e-7
+#: the default chunk aims at this many seconds of compute per Dask task (scheduling costs ~2 ms)
+CHUNK_TARGET_S = 2.0
+_MAX_CHUNK = 4096
+
+_TOP = {"campaign", "sweep", "attack"}
+_CAMPAIGN_KEYS = {"seed", "doe", "samples", "seeds", "t_end", "dt", "method", "link", "chunk", "params", "name"}
+_ATTACK_KEYS = {"class", "name", "channel", "magnitude", "onset", "knowledge", "samples", "seeds", "sweep"}
+_CONTINUOUS = ("r_tau", "noise", "leader")
+#: period [s] of the leader's manoeuvre u_0(t) = leader * sin(2 pi t / LEADER_PERIOD)
+LEADER_PERIOD = 20.0
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One sweep axis: discrete ``values``, or a continuous ``range`` (``levels`` points in a grid)."""
+
+    name: str
+    values: tuple | None = None
+    range: tuple[float, float] | None = None
+    levels: int | None = None
+
+    def grid_values(self) -> tuple:
+        """The values a grid takes: the list, or ``levels`` evenly spaced points of the range."""
+        if self.values is not None:
+            return self.values
+        lo, hi = self.range
+        return tuple(float(x) for x in np.linspace(lo, hi, self.levels))
+
+    def to_json(self) -> dict:
+        """Normalised form (part of the spec hash)."""
+        if self.values is not None:
+            return {"values": list(self.values)}
+        d = {"range": list(self.range)}
+        if self.levels is not None:
+            d["levels"] = self.levels
+        return d
+
+
+@dataclass(frozen=True)
+class AttackCell:
+    """One ``[[attack]]`` entry with its sweep resolved (campaign axes overridden by its own)."""
+
+    index: int
+    name: str
+    cls: str
+    channel: str  #: "" unless class = "step"
+    magnitudes: tuple[float, ...]  #: () for healthy
+    onsets: tuple[float, ...]  #: () for healthy
+    knowledge: str  #: "" unless a Sec. VI class
+    count: int  #: samples (sampled) or seeds (grid) per magnitude and onset
+    axes: dict  #: axis name -> Axis
+
+    def to_json(self) -> dict:
+        """Normalised form (part of the spec hash)."""
+        return {"name": self.name, "class": self.cls, "channel": self.channel, "magnitude": list(self.magnitudes),
+                "onset": list(self.onsets), "knowledge": self.knowledge, "count": self.count,
+                "sweep": {a: self.axes[a].to_json() for a in AXES}}
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A validated campaign spec.  ``normalized`` (JSON) and ``hash`` identify it for resuming."""
+
+    source: str
+    name: str
+    seed: int
+    doe: str
+    t_end: float
+    dt: float
+    method: str
+    link: int
+    chunk: int
+    params: Params = dataclasses.field(repr=False)
+    cells: tuple[AttackCell, ...] = dataclasses.field(repr=False)
+    normalized: dict = dataclasses.field(repr=False)
+    hash: str = ""
+
+    @property
+    def n_steps(self) -> int:
+        """Samples per run, K = round(t_end / dt)."""
+        return int(round(self.t_end / self.dt))
+
+
+# --------------------------------------------------------------------------------------------- helpers
+
+def _number(where: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ParameterError(f"{where} must be a number; got {v!r}")
+    if not math.isfinite(v):
+        raise ParameterError(f"{where} must be finite; got {v!r}")
+    return float(v)
+
+
+def _int(where: str, v, lo: int | None = None, hi: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ParameterError(f"{where} must be an integer; got {v!r}")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in {lo}..{hi}"
+        raise ParameterError(f"{where} must be an integer {rng}; got {v!r}")
+    return int(v)
+
+
+def _str(where: str, v, choices=None) -> str:
+    if not isinstance(v, str) or not v:
+        raise ParameterError(f"{where} must be a non-empty string; got {v!r}")
+    if choices is not None and v not in choices:
+        raise ParameterError(f"{where} must be one of {list(choices)}; got {v!r}")
+    return v
+
+
+def _numbers(where: str, v, check) -> tuple[float, ...]:
+    """A number or a non-empty list of distinct numbers, each passed through ``check(where_j, x)``."""
+    items = v if isinstance(v, list) else [v]
+    if not items:
+        raise ParameterError(f"{where} must be a number or a non-empty list of numbers; got {v!r}")
+    out = tuple(check(f"{where}[{j}]" if isinstance(v, list) else where, x) for j, x in enumerate(items))
+    if len(set(out)) != len(out):
+        raise ParameterError(f"{where} must not repeat a value; got {v!r}")
+    return out
+
+
+def design_label(order, h) -> str:
+    """``ORDER:H``, e.g. ``2134:3`` (the CLI's ``--design`` form)."""
+    return "".join(str(int(j)) for j in order) + f":{int(h)}"
+
+
+def parse_design(where: str, v, p: int) -> str:
+    """A design as ``"2134:3"`` or ``{order = [2, 1, 3, 4], h = 3}``, checked against p outputs; its label."""
+    if isinstance(v, str):
+        txt = v
+        if ":" not in txt or not txt.split(":")[0].isdigit() or not txt.split(":")[1].isdigit():
+            raise ParameterError(f"{where} must be ORDER:H (e.g. '2134:3') or {{order = [...], h = H}}; got {v!r}")
+        order, h = [int(c) for c in txt.split(":")[0]], int(txt.split(":")[1])
+    elif isinstance(v, dict):
+        extra = set(v) - {"order", "h"}
+        if extra or "order" not in v or "h" not in v:
+            raise ParameterError(f"{where} must be {{order = [...], h = H}}; got {v!r}")
+        order = v["order"]
+        if not isinstance(order, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in order):
+            raise ParameterError(f"{where}.order must be a list of integers; got {order!r}")
+        h = _int(f"{where}.h", v["h"])
+    else:
+        raise ParameterError(f"{where} must be ORDER:H (e.g. '2134:3') or {{order = [...], h = H}}; got {v!r}")
+    if sorted(order) != list(range(1, p + 1)):
+        raise ParameterError(f"{where}: the order must be a permutation of 1..{p} (the outputs y~); got {order!r}")
+    if not 0 <= h <= p:
+        raise ParameterError(f"{where}: h must be in 0..{p}; got {h!r}")
+    return design_label(order, h)
+
+
+def params_fields(P: Params) -> dict:
+    """The fields of a Params as a plain, picklable and JSON-ready dict."""
+    d = {f.name: getattr(P, f.name) for f in dataclasses.fields(P)}
+    d["initial"] = dict(d["initial"])
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def params_from_fields(d: dict) -> Params:
+    """Inverse of :func:`params_fields` (validated again by Params)."""
+    kw = dict(d)
+    for k in ("r_tau_bounds", "a_fil", "A_nu", "A22s", "rho", "Delta_y_bar", "zeta_bar"):
+        kw[k] = tuple(kw[k])
+    if kw.get("sensors") is not None:
+        kw["sensors"] = tuple(kw["sensors"])
+    return Params(**kw)
+
+
+# ----------------------------------------------------------------------------------------------- axes
+
+def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
+    """Parse one sweep axis and check its values against their declared bounds."""
+    lo_r, hi_r = P.r_tau_bounds
+
+    def check_value(w, x):
+        if name == "r_tau":
+            x = _number(w, x)
+            if not lo_r <= x <= hi_r:
+                raise ParameterError(f"{w} must lie within [vehicle].r_tau_bounds = {[lo_r, hi_r]} "
+                                     f"(ass:sys_uncertainty); got {x!r}")
+            return x
+        if name == "noise":
+            x = _number(w, x)
+            if not 0.0 <= x <= 1.0:
+                raise ParameterError(f"{w} is a fraction of [bounds].zeta_bar and must lie in [0, 1] "
+                                     f"(ass:bound: the noise is bounded by zeta_bar); got {x!r}")
+            return x
+        if name == "leader":
+            x = _number(w, x)
+            # |u_0 - a_0| <= leader * omega * tau_{i-1} for u_0 = leader sin(omega t) from rest (tau da/dt = u - a),
+            # so |eta~| = |r_tau - 1| |u_0 - a_0| stays within [bounds].eta_tilde_bar (ass:bound) if:
+            omega = 2 * math.pi / LEADER_PERIOD
+            worst = max(abs(lo_r - 1), abs(hi_r - 1)) * x * omega * (P.r_tau * P.tau_prev / lo_r)
+            if x < 0 or worst > P.eta_tilde_bar:
+                raise ParameterError(f"{w} is the amplitude [m/s^2] of the leader's input u_0 = A sin(2 pi t / "
+                                     f"{LEADER_PERIOD:g} s) and must be >= 0 with |r_tau - 1| A omega tau_(i-1) <= "
+                                     f"[bounds].eta_tilde_bar = {P.eta_tilde_bar:g} (ass:bound); got {x!r}")
+            return x
+        if name == "tau":
+            x = _number(w, x)
+            if not x > 0:
+                raise ParameterError(f"{w} (car i's engine time constant) must be > 0 s; got {x!r}")
+            return x
+        if name == "vehicles":
+            return _int(w, x, link + 1, 1024)
+        if name == "design":
+            return parse_design(w, x, P.p)
+        if name == "deploy":
+            x = _str(w, x)
+            plugins.check_deploy(w, x)
+            return x
+        if name == "fault":
+            x = _str(w, x)
+            plugins.check_fault(w, x)
+            return x
+        raise AssertionError(name)  # pragma: no cover
+
+    if isinstance(v, dict) and name != "design":
+        keys = set(v)
+        if keys == {"values"}:
+            vals = v["values"]
+            if not isinstance(vals, list) or not vals:
+                raise ParameterError(f"{where}.values must be a non-empty list; got {vals!r}")
+        elif keys in ({"range"}, {"range", "levels"}):
+            if name not in _CONTINUOUS:
+                raise ParameterError(f"{where}: only {list(_CONTINUOUS)} take a range; {name} takes a value "
+                                     f"or a list of values" + (" (each tau is a design of its own, built once "
+                                                               "per worker)" if name == "tau" else "")
+                                     + f"; got {v!r}")
+            r = v["range"]
+            if not isinstance(r, list) or len(r) != 2:
+                raise ParameterError(f"{where}.range must be [lo, hi]; got {r!r}")
+            lo, hi = check_value(f"{where}.range[0]", r[0]), check_value(f"{where}.range[1]", r[1])
+            if not lo < hi:
+                raise ParameterError(f"{where}.range must have lo < hi; got {r!r}")
+            levels = None
+            if doe == "grid":
+                if "levels" not in v:
+                    raise ParameterError(f"{where}: a range in a grid needs levels = N (N >= 2 evenly spaced "
+                                         f"points), or give values; got {v!r}")
+                levels = _int(f"{where}.levels", v["levels"], 2, 1000)
+            elif "levels" in v:
+                raise ParameterError(f"{where}.levels applies to doe = 'grid' only (a sampled range is drawn "
+                                     f"uniformly); got {v!r}")
+            return Axis(name, range=(lo, hi), levels=levels)
+        else:
+            raise ParameterError(f"{where} must be a value, a list, {{values = [...]}} or {{range = [lo, hi]}}; "
+                                 f"got {v!r}")
+    else:
+        vals = v if isinstance(v, list) else [v]
+        if not vals:
+            raise ParameterError(f"{where} must not be an empty list")
+    out = tuple(check_value(f"{where}[{j}]", x) for j, x in enumerate(vals))
+    if len(set(out)) != len(out):
+        raise ParameterError(f"{where} must not repeat a value; got {v!r}")
+    return Axis(name, values=out)
+
+
+def _default_axes(P: Params) -> dict:
+    from platoon_smo.designer.numeric import CHOSEN
+
+    return {"design": design_label(*CHOSEN), "deploy": "paper", "tau": P.tau, "vehicles": None, "fault": "none",
+            "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0}
+
+
+def _sweep(where: str, raw, doe: str, P: Params, link: int, base: dict | None) -> dict:
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{where} must be a table of axes; got {raw!r}")
+    for k in raw:
+        if k not in AXES:
+            raise ParameterError(f"unknown axis {where}.{k}; expected one of {list(AXES)}")
+    out = dict(base) if base is not None else {}
+    defaults = _default_axes(P)
+    for a in AXES:
+        if a in raw:
+            out[a] = _axis(f"{where}.{a}", a, raw[a], doe, P, link)
+        elif a not in out:
+            d = defaults[a] if a != "vehicles" else link + 1
+            out[a] = Axis(a, values=(d,))
+    return out
+
+
+# -------------------------------------------------------------------------------------------- parsing
+
+def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
+               params_path: str | Path | None = None) -> CampaignSpec:
+    """Validate a parsed TOML spec (see the module docstring); ``params_path`` is the CLI's --params.
+
+    Raises
+    ------
+    ParameterError
+        Naming the key, the value and what was expected.
+    """
+    for k in raw:
+        if k not in _TOP:
+            raise ParameterError(f"unknown key {k!r} at top level; expected {sorted(_TOP)}")
+    if "campaign" not in raw or not isinstance(raw["campaign"], dict):
+        raise ParameterError(f"missing table [campaign] (keys {sorted(_CAMPAIGN_KEYS)})")
+    c = raw["campaign"]
+    for k in c:
+        if k not in _CAMPAIGN_KEYS:
+            raise ParameterError(f"unknown key [campaign].{k}; expected one of {sorted(_CAMPAIGN_KEYS)}")
+    # the parameter file: the spec's own, or --params, or Table 1
+    if "params" in c and params_path is not None:
+        raise ParameterError(f"give the parameter file either as [campaign].params = {c['params']!r} or with "
+                             f"--params {str(params_path)!r}, not both")
+    if "params" in c:
+        rel = Path(_str("[campaign].params", c["params"]))
+        ppath = rel if rel.is_absolute() or base_dir is None else Path(base_dir) / rel
+    else:
+        ppath = params_path
+    try:
+        P = load_params(ppath)
+    except ParameterError as exc:
+        raise ParameterError(f"[campaign].params: {exc}") from None
+    for k in ("seed", "doe"):
+        if k not in c:
+            raise ParameterError(f"missing key [campaign].{k}" + (" (an integer >= 0)" if k == "seed"
+                                                                   else f" (one of {list(DOES)})"))
+    seed = _int("[campaign].seed", c["seed"], 0, 2**63 - 1)
+    doe = _str("[campaign].doe", c["doe"], DOES)
+    dt = _number("[campaign].dt", c["dt"]) if "dt" in c else P.dt
+    if not 0 < dt <= 0.1:
+        raise ParameterError(f"[campaign].dt must be in (0, 0.1] s; got {dt!r}")
+    from platoon_smo.codegen.observer import METHODS
+
+    method = _str("[campaign].method", c["method"], sorted(METHODS)) if "method" in c else P.method
+    t_end = _number("[campaign].t_end", c["t_end"]) if "t_end" in c else P.t_end
+    if not t_end > 0:
+        raise ParameterError(f"[campaign].t_end must be > 0 s; got {t_end!r}")
+    K = int(round(t_end / dt))
+    if K < 2:
+        raise ParameterError(f"[campaign].t_end = {t_end!r} s is less than two samples of dt = {dt!r} s")
+    if K > MAX_SAMPLES:
+        raise ParameterError(f"[campaign].t_end = {t_end:g} s at dt = {dt:g} s is {K:.3g} samples, more than "
+                             f"the {MAX_SAMPLES:.0e} a run may record; shorten t_end")
+    link = _int("[campaign].link", c["link"], 1, 1023) if "link" in c else 1
+    name = _str("[campaign].name", c["name"]) if "name" in c else Path(source).stem
+    count_key, other = ("samples", "seeds") if doe == "sampled" else ("seeds", "samples")
+    if other in c:
+        raise ParameterError(f"[campaign].{other} does not apply to doe = {doe!r} (use {count_key}); "
+                             f"got {other} = {c[other]!r}")
+    default_count = _int(f"[campaign].{count_key}", c[count_key], 1, MAX_RUNS) if count_key in c else None
+    base = _sweep("[sweep]", raw.get("sweep", {}), doe, P, link, None)
+    # attacks
+    atk = raw.get("attack")
+    if not isinstance(atk, list) or not atk or not all(isinstance(a, dict) for a in atk):
+        raise ParameterError(f"the spec needs at least one [[attack]] table (class one of {list(CLASSES)}); "
+                             f"got {atk!r}")
+    cells, names = [], set()
+    for i, a in enumerate(atk):
+        w = f"attack[{i}]"
+        for k in a:
+            if k not in _ATTACK_KEYS:
+                raise ParameterError(f"unknown key {w}.{k}; expected one of {sorted(_ATTACK_KEYS)}")
+        if "class" not in a:
+            raise ParameterError(f"missing key {w}.class (one of {list(CLASSES)})")
+        cls = _str(f"{w}.class", a["class"], CLASSES)
+        channel = ""
+        if cls == "step":
+            if "channel" not in a:
+                raise ParameterError(f"missing key {w}.channel (one of {list(CHANNELS)}) for a step attack")
+            channel = _str(f"{w}.channel", a["channel"], list(CHANNELS))
+        elif "channel" in a:
+            raise ParameterError(f"{w}.channel applies to class = 'step' only; got channel = {a['channel']!r} "
+                                 f"for class {cls!r}")
+        nm = _str(f"{w}.name", a["name"]) if "name" in a else (f"step_{channel}" if cls == "step" else cls)
+        if nm in names:
+            raise ParameterError(f"{w}.name: two attacks are named {nm!r}; give each a distinct name")
+        names.add(nm)
+        if cls == "healthy":
+            for k in ("magnitude", "onset", "knowledge"):
+                if k in a:
+                    raise ParameterError(f"{w}.{k} does not apply to class = 'healthy'; got {a[k]!r}")
+            mags, onsets, knowledge = (), (), ""
+        else:
+            if cls == "step":
+                if "magnitude" not in a:
+                    raise ParameterError(f"missing key {w}.magnitude (the step size in "
+                                         f"{CHANNEL_UNITS[channel]}, a number or a list)")
+
+                def mag(wj, x):
+                    x = _number(wj, x)
+                    if x == 0:
+                        raise ParameterError(f"{wj} must be non-zero (a zero step is the healthy class); got {x!r}")
+                    return x
+            else:
+                def mag(wj, x):
+                    x = _number(wj, x)
+                    if not x > 0:
+                        raise ParameterError(f"{wj} scales Sec. VI's {cls} attack (1 = the paper's) and must be "
+                                             f"> 0; got {x!r}")
+                    return x
+            mags = _numbers(f"{w}.magnitude", a.get("magnitude", 1.0), mag)
+
+            def onset(wj, x):
+                x = _number(wj, x)
+                if not 0.0 <= x < t_end:
+                    raise ParameterError(f"{wj} must be in [0, t_end = {t_end:g}) s; got {x!r}")
+                return x
+            onsets = _numbers(f"{w}.onset", a.get("onset", T_ON), onset)
+            if cls in SEC6_CLASSES:
+                knowledge = _str(f"{w}.knowledge", a["knowledge"], KNOWLEDGE) if "knowledge" in a else "nominal"
+            elif "knowledge" in a:
+                raise ParameterError(f"{w}.knowledge applies to Sec. VI's classes {list(SEC6_CLASSES)} only; "
+                                     f"got {a['knowledge']!r} for class {cls!r}")
+            else:
+                knowledge = ""
+        if other in a:
+            raise ParameterError(f"{w}.{other} does not apply to doe = {doe!r} (use {count_key}); got {a[other]!r}")
+        if count_key in a:
+            count = _int(f"{w}.{count_key}", a[count_key], 1, MAX_RUNS)
+        elif default_count is not None:
+            count = default_count
+        else:
+            raise ParameterError(f"missing key {count_key}: give [campaign].{count_key} or {w}.{count_key} "
+                                 f"(runs per magnitude and onset)")
+        axes = _sweep(f"{w}.sweep", a.get("sweep", {}), doe, P, link, base)
+        cells.append(AttackCell(i, nm, cls, channel, mags, onsets, knowledge, count, axes))
+    spec_cells = tuple(cells)
+    n_runs = _count_runs(spec_cells, doe)
+    if n_runs > MAX_RUNS:
+        raise ParameterError(f"the spec plans {n_runs} runs, more than the {MAX_RUNS} one campaign may hold; "
+                             f"reduce samples/seeds or the sweep")
+    if "chunk" in c:
+        chunk = _int("[campaign].chunk", c["chunk"], 1, _MAX_CHUNK)
+    else:
+        chunk = _default_chunk(spec_cells, K, doe)
+    normalized = {
+        "format": 1,
+        "campaign": {"name": name, "seed": seed, "doe": doe, "t_end": t_end, "dt": dt, "method": method,
+                     "link": link, "chunk": chunk, "runs": n_runs},
+        "params": {"source": P.source, "values": params_fields(P)},
+        "attacks": [cell.to_json() for cell in spec_cells],
+    }
+    hashed = {**normalized, "campaign": {k: v for k, v in normalized["campaign"].items() if k != "name"}}
+    h = hashlib.sha256(dumps_json(hashed).encode()).hexdigest()[:16]  # the name (file stem) is a label only
+    return CampaignSpec(source, name, seed, doe, t_end, dt, method, link, chunk, P, spec_cells, normalized, h)
+
+
+def load_spec(path: str | Path, params_path: str | Path | None = None) -> CampaignSpec:
+    """Read and validate a spec file.
+
+    Raises
+    ------
+    ParameterError
+        If the file is unreadable, not TOML, or any key is missing, unknown or out of range.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"campaign spec {str(p)!r} is not a readable file")
+    if p.stat().st_size > 1_000_000:
+        raise ParameterError(f"campaign spec {str(p)!r} is larger than 1 MB; a spec is a short TOML file")
+    try:
+        text = p.read_bytes().decode("utf-8")
+        raw = tomllib.loads(text)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read campaign spec {str(p)!r}: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"campaign spec {str(p)!r} is not valid TOML: {exc}") from exc
+    try:
+        return parse_spec(raw, p.name, p.parent, params_path)
+    except ParameterError as exc:
+        raise ParameterError(f"{p.name}: {exc}") from None
+
+
+# ------------------------------------------------------------------------------------------- planning
+
+def _n_ref(cell: AttackCell) -> int:
+    nm = max(1, len(cell.magnitudes)) * max(1, len(cell.onsets))
+    return nm * len(cell.axes["design"].values) * len(cell.axes["deploy"].values)
+
+
+def _n_sample(cell: AttackCell, doe: str) -> int:
+    nm = max(1, len(cell.magnitudes)) * max(1, len(cell.onsets))
+    if doe == "sampled":
+        return nm * cell.count
+    return nm * cell.count * math.prod(len(cell.axes[a].grid_values()) for a in AXES)
+
+
+def _count_runs(cells, doe: str) -> int:
+    return sum(_n_ref(c) + _n_sample(c, doe) for c in cells)
+
+
+def _default_chunk(cells, K: int, doe: str) -> int:
+    """Runs per task from the constant cost model (see RUN_COST_S): ~CHUNK_TARGET_S of compute."""
+    tot_runs, tot_cost = 0, 0.0
+    for c in cells:
+        n = _n_sample(c, doe)
+        veh = c.axes["vehicles"].grid_values()
+        links = float(np.mean([v - 1 for v in veh]))
+        mult = 1.0
+        if c.knowledge == "exact":
+            mult = 3.0 if c.cls == "stealthy" else 2.0
+        tot_runs += n
+        tot_cost += n * K * links * RUN_COST_S * mult
+    per_run = tot_cost / max(tot_runs, 1)
+    return int(min(_MAX_CHUNK, max(1, math.ceil(CHUNK_TARGET_S / max(per_run, 1e-9)))))
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """splitmix64 finaliser on uint64 arrays (as platoon_smo.simulation.noise)."""
+    z = z.copy()
+    z ^= z >> np.uint64(30)
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    return z
+
+
+def derive_seeds(campaign_seed: int, run_index) -> np.ndarray:
+    """Noise seed of each run: splitmix64(k + (index + 1) * golden) >> 1, k the campaign's SeedSequence key.
+
+    A pure function of (campaign seed, run index): it does not depend on chunking, on the number of
+    workers or on the order in which runs complete.  63 bits, so it fits a signed int64 column.
+    """
+    key = np.random.SeedSequence(int(campaign_seed)).generate_state(1, np.uint64)[0]
+    idx = np.asarray(run_index, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        z = _mix(key + (idx + np.uint64(1)) * _GOLDEN)
+    return (z >> np.uint64(1)).astype(np.int64)
+
+
+#: input columns of the run table, in order
+INPUT_COLUMNS = ("run", "role", "cell", "attack", "class", "channel", "magnitude", "onset", "knowledge", "design",
+                 "deploy", "fault", "tau", "vehicles", "leader", "r_tau", "noise", "seed")
+
+
+def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
+    """The run table: one entry per run, columns :data:`INPUT_COLUMNS` (numpy arrays, strings as object).
+
+    Reference runs (the nominal point, see the module docstring) come first, then the sample runs cell
+    by cell.  Sampled draws come from ``default_rng(SeedSequence(campaign seed, spawn_key=(cell,)))``.
+    """
+    P = spec.params
+    cols: dict[str, list] = {k: [] for k in INPUT_COLUMNS if k not in ("run", "seed")}
+
+    def add(cell, n, mag, on, axes_vals, role):
+        cols["role"].append(np.full(n, role, dtype=object))
+        cols["cell"].append(np.full(n, cell.index, dtype=np.int32))
+        cols["attack"].append(np.full(n, cell.name, dtype=object))
+        cols["class"].append(np.full(n, cell.cls, dtype=object))
+        cols["channel"].append(np.full(n, cell.channel, dtype=object))
+        cols["knowledge"].append(np.full(n, cell.knowledge, dtype=object))
+        cols["magnitude"].append(np.broadcast_to(np.asarray(mag, float), (n,)).copy())
+        cols["onset"].append(np.broadcast_to(np.asarray(on, float), (n,)).copy())
+        for a in AXES:
+            v = axes_vals[a]
+            dtype = object if a in ("design", "deploy", "fault") else (np.int32 if a == "vehicles" else float)
+            arr = np.empty(n, dtype=dtype)
+            arr[:] = v
+            cols[a].append(arr)
+
+    def mag_onsets(cell):
+        if cell.cls == "healthy":
+            return [(np.nan, np.nan)]
+        return [(m, o) for m in cell.magnitudes for o in cell.onsets]
+
+    for cell in spec.cells:  # reference runs: the nominal point
+        for d in cell.axes["design"].values:
+            for dep in cell.axes["deploy"].values:
+                for m, o in mag_onsets(cell):
+                    add(cell, 1, m, o, {"design": d, "deploy": dep, "tau": P.tau, "vehicles": spec.link + 1,
+                                        "fault": "none", "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0},
+                        "reference")
+    n_ref = sum(len(x) for x in cols["role"])
+    for cell in spec.cells:
+        mo = mag_onsets(cell)
+        if spec.doe == "grid":
+            values = [cell.axes[a].grid_values() for a in AXES]
+            combos = list(itertools.product(*values))
+            for m, o in mo:
+                n = len(combos) * cell.count
+                idx = np.repeat(np.arange(len(combos)), cell.count)
+                vals = {a: np.array([combos[i][k] for i in idx], dtype=object) for k, a in enumerate(AXES)}
+                vals = {a: (v.astype(float) if a in ("tau", "leader", "r_tau", "noise") else
+                            v.astype(np.int32) if a == "vehicles" else v) for a, v in vals.items()}
+                add(cell, n, m, o, vals, "sample")
+        else:
+            rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(cell.index,)))
+            n = cell.count * len(mo)
+            vals = {}
+            for a in AXES:
+                ax = cell.axes[a]
+                if ax.values is not None:
+                    pick = rng.integers(0, len(ax.values), size=n) if len(ax.values) > 1 else np.zeros(n, int)
+                    arr = np.empty(n, dtype=object if a in ("design", "deploy", "fault") else
+                                   (np.int32 if a == "vehicles" else float))
+                    arr[:] = [ax.values[i] for i in pick]
+                    vals[a] = arr
+                else:
+                    lo, hi = ax.range
+                    vals[a] = lo + (hi - lo) * rng.random(n)
+            for j, (m, o) in enumerate(mo):
+                sl = slice(j * cell.count, (j + 1) * cell.count)
+                add(cell, cell.count, m, o, {a: v[sl] for a, v in vals.items()}, "sample")
+    table = {k: (np.concatenate(v) if v else np.array([])) for k, v in cols.items()}
+    n = len(table["role"])
+    table["run"] = np.arange(n, dtype=np.int64)
+    seeds = derive_seeds(spec.seed, table["run"])
+    seeds[:n_ref] = P.seed  # the paper's single runs keep the params file's seed
+    table["seed"] = seeds
+    return {k: table[k] for k in INPUT_COLUMNS}
+
+
+def chunk_ranges(n_runs: int, chunk: int) -> list[tuple[int, int]]:
+    """[lo, hi) run ranges of the chunks: consecutive runs, ``chunk`` per task (the last may be shorter)."""
+    return [(lo, min(n_runs, lo + chunk)) for lo in range(0, n_runs, chunk)]

@@ -1,0 +1,234 @@
+"""Statistics of a campaign: false-alarm rate, detection probability and harm, with exact intervals.
+
+Proportions carry the Clopper-Pearson (exact binomial) 95 % interval, from the beta quantiles
+``[B(0.025; k, n - k + 1), B(0.975; k + 1, n - k)]`` (lo = 0 for k = 0, hi = 1 for k = n), computed
+with :func:`scipy.stats.beta.ppf`.  Quantiles are numpy's default (linear interpolation).  Every
+float of ``campaign.json`` is rounded to :data:`DIGITS` significant digits, so round-off noise of a
+different BLAS or compiler never reaches committed files.
+
+Definitions (runs whose ``error`` is empty; reference runs are reported apart, never counted):
+
+* false alarm: a healthy run with any alarm on the monitored link (the detector itself holds alarms
+  for t < t_transient);
+* detected: an attack run with an alarm at some t >= onset; the delay is counted only for runs
+  without an alarm before the onset (``alarm_before_onset`` counts the others: with a latching
+  detector those are detected trivially, and the table says how many there are);
+* harm: the smallest true gap of the monitored link, and at a crash (gap <= 0) the closing speed
+  v_i - v_{i-1}; "undetected crash": a crash without an alarm at t >= onset.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["clopper_pearson", "proportion", "quantiles", "sig", "rounded", "aggregate", "channel_names",
+           "DIGITS", "QUANTILES"]
+
+#: significant digits of every float in campaign.json
+DIGITS = 6
+#: the quantile levels reported
+QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
+_NAMES = {1: "gap", 2: "rel_speed", 3: "v", 4: "a"}
+
+
+def sig(x, digits: int = DIGITS):
+    """``x`` rounded to ``digits`` significant digits; None for non-finite values."""
+    x = float(x)
+    if not math.isfinite(x):
+        return None
+    return float(f"{x:.{digits}g}") + 0.0
+
+
+def rounded(obj, digits: int = DIGITS):
+    """JSON-ready copy with every float rounded by :func:`sig`."""
+    if isinstance(obj, dict):
+        return {str(k): rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(v, digits) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return rounded(obj.tolist(), digits)
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return sig(obj, digits)
+    return obj
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float] | None:
+    """Exact (Clopper-Pearson) interval of a binomial proportion k / n; None when n = 0."""
+    from scipy.stats import beta
+
+    k, n = int(k), int(n)
+    if n == 0:
+        return None
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n; got k = {k}, n = {n}")
+    a = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+def proportion(flags) -> dict:
+    """{"estimate", "ci95", "k", "n"} of a boolean array."""
+    f = np.asarray(flags, dtype=bool)
+    n, k = int(f.size), int(f.sum())
+    ci = clopper_pearson(k, n)
+    return {"estimate": (k / n) if n else None, "ci95": list(ci) if ci else None, "k": k, "n": n}
+
+
+def quantiles(x) -> dict | None:
+    """{"n", "min", "q05", "q25", "q50", "q75", "q95", "max"} of the finite values of ``x``; None if none."""
+    v = np.asarray(x, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    q = np.quantile(v, QUANTILES)
+    d = {"n": int(v.size), "min": float(v.min())}
+    d.update({f"q{int(round(100 * p)):02d}": float(val) for p, val in zip(QUANTILES, q)})
+    d["max"] = float(v.max())
+    return d
+
+
+def channel_names(design: str) -> list[str]:
+    """Names of the y channels of a design ``ORDER:H`` (margin_1..4): y1 plain, the filtered y2 as z_*."""
+    order_s, h_s = design.split(":")
+    order, h = [int(c) for c in order_s], int(h_s)
+    p = len(order)
+    return [(_NAMES.get(j, f"y{j}") if k < p - h else "z_" + _NAMES.get(j, f"y{j}")) for k, j in enumerate(order)]
+
+
+def _groups(cols: dict, mask: np.ndarray, keys: tuple[str, ...]):
+    """(key values, index array) for each distinct combination of ``keys`` among ``mask``, in first-run order."""
+    idx = np.flatnonzero(mask)
+    seen: dict = {}
+    for i in idx:
+        k = tuple(_key(cols[c][i]) for c in keys)
+        seen.setdefault(k, []).append(i)
+    return [(k, np.array(v)) for k, v in seen.items()]
+
+
+def _key(v):
+    if isinstance(v, (float, np.floating)):
+        return None if not np.isfinite(v) else float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    return v
+
+
+_GROUP = ("attack", "magnitude", "onset", "design", "deploy", "fault")
+
+
+def _noise_groups(noise: np.ndarray):
+    """Distinct noise levels (at most 12), else five bins of width 0.2 on [0, 1]."""
+    levels = np.unique(noise)
+    if levels.size <= 12:
+        return [({"noise": float(lv)}, noise == lv) for lv in levels]
+    edges = np.linspace(0.0, 1.0, 6)
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (noise >= a) & ((noise < b) if b < 1.0 else (noise <= b))
+        out.append(({"noise": float((a + b) / 2), "noise_bin": [float(a), float(b)]}, m))
+    return out
+
+
+def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
+    """The content of campaign.json (floats not yet rounded) from the run table ``cols`` (numpy columns)."""
+    from .spec import CHANNEL_UNITS
+
+    ok = cols["error"] == ""
+    sample = (cols["role"] == "sample") & ok
+    ref = (cols["role"] == "reference") & ok
+    healthy = cols["class"] == "healthy"
+    n = cols["run"].size
+    by_class = {}
+    for cell in spec.cells:
+        m = cols["cell"] == cell.index
+        by_class[cell.name] = {"class": cell.cls, "runs": int(np.sum(m & (cols["role"] == "sample"))),
+                               "reference": int(np.sum(m & (cols["role"] == "reference"))),
+                               "errors": int(np.sum(m & ~ok))}
+    runs = {"total": int(n), "sample": int(np.sum(cols["role"] == "sample")),
+            "reference": int(np.sum(cols["role"] == "reference")), "errors": int(np.sum(~ok)), "by_attack": by_class,
+            "error_messages": sorted(set(cols["error"][~ok].tolist()))[:20]}
+    # false alarms
+    h = sample & healthy
+    far = proportion(cols["alarm"][h])
+    far["what"] = ("healthy sample runs with an alarm on the monitored link, Clopper-Pearson 95 % interval; "
+                   "observer started at the true state (as platoon-smo simulate)")
+    far["any_link"] = proportion(cols["alarm_any_link"][h])
+    far["first_alarm"] = quantiles(cols["first_alarm"][h])
+    far["min_margin"] = quantiles(cols["min_margin"][h])
+    far["by_noise"] = []
+    for lab, m in _noise_groups(cols["noise"][h]):
+        rec = dict(lab)
+        rec.update(proportion(cols["alarm"][h][m]))
+        far["by_noise"].append(rec)
+    far["by_variant"] = []
+    for k, ix in _groups(cols, h, ("attack", "design", "deploy", "fault")):
+        rec = dict(zip(("attack", "design", "deploy", "fault"), k))
+        rec.update(proportion(cols["alarm"][ix]))
+        rec["min_margin"] = quantiles(cols["min_margin"][ix])
+        far["by_variant"].append(rec)
+    # the paper's single runs (nominal point)
+    reference = []
+    ref_index = {}
+    for k, ix in _groups(cols, ref, _GROUP):
+        i = int(ix[0])
+        rec = dict(zip(_GROUP, k))
+        rec.update({"class": cols["class"][i], "run": int(cols["run"][i]), "seed": int(cols["seed"][i]),
+                    "alarm": bool(cols["alarm"][i]), "first_alarm": cols["first_alarm"][i],
+                    "detected": bool(cols["detected"][i]), "detection_delay": cols["detection_delay"][i],
+                    "crash": bool(cols["crash"][i]), "crash_time": cols["crash_time"][i],
+                    "closing_speed": cols["closing_speed"][i], "min_gap": cols["min_gap"][i],
+                    "min_margin": cols["min_margin"][i]})
+        reference.append(rec)
+        ref_index[k] = rec
+    # detection and harm per (attack, magnitude, onset, design, deploy, fault)
+    detection, harm = [], []
+    for k, ix in _groups(cols, sample, _GROUP):
+        base = dict(zip(_GROUP, k))
+        i0 = int(ix[0])
+        cls, ch = cols["class"][i0], cols["channel"][i0]
+        base.update({"class": cls, "channel": ch or None, "unit": CHANNEL_UNITS.get(ch) if ch else None,
+                     "knowledge": cols["knowledge"][i0] or None})
+        nominal = ref_index.get(tuple(k[:5]) + ("none",))
+        crash = cols["crash"][ix]
+        det = cols["detected"][ix]
+        hrec = dict(base)
+        hrec.update({"n": int(ix.size), "crash": proportion(crash), "min_gap": quantiles(cols["min_gap"][ix]),
+                     "closing_speed": quantiles(cols["closing_speed"][ix][crash]),
+                     "min_margin": quantiles(cols["min_margin"][ix]),
+                     "nominal": None if nominal is None else {x: nominal[x] for x in
+                                                              ("crash", "closing_speed", "min_gap")}})
+        if cls != "healthy":
+            hrec["undetected_crash"] = proportion(crash & ~det)
+            drec = dict(base)
+            drec.update({"n": int(ix.size), "probability": proportion(det),
+                         "alarm_before_onset": int(np.sum(cols["alarm_before_onset"][ix])),
+                         "delay": quantiles(cols["detection_delay"][ix]),
+                         "crash": proportion(crash), "undetected_crash": proportion(crash & ~det),
+                         "nominal": None if nominal is None else {x: nominal[x] for x in
+                                                                  ("detected", "detection_delay", "crash",
+                                                                   "closing_speed", "min_gap")}})
+            detection.append(drec)
+        harm.append(hrec)
+    designs = sorted(set(cols["design"].tolist()))
+    return {"name": spec.name, "spec_hash": spec.hash, "spec": spec.normalized, "versions": versions,
+            "builds": builds, "runs": runs, "false_alarm_rate": far, "detection": detection, "harm": harm,
+            "reference_runs": reference,
+            "margin_channels": {d: channel_names(d) for d in designs},
+            "definitions": {
+                "false_alarm": "healthy run with any alarm on the monitored link",
+                "detected": "alarm at some t >= onset on the monitored link",
+                "detection_delay": "first alarm at t >= onset minus onset [s]; only runs without an alarm before "
+                                   "the onset",
+                "crash": "true gap of the monitored link <= 0; closing_speed = v_i - v_{i-1} at that sample [m/s]",
+                "min_margin": "min over t >= t_transient and the 4 channels of min(thr_hi - nu_fil, nu_fil - thr_lo)",
+                "ci95": "Clopper-Pearson exact binomial interval (scipy.stats.beta)",
+                "reference": "the paper's single run: params file's r_tau, tau, seed, noise at its bound, link + 1 "
+                             "cars, no fault",
+            }}

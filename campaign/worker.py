@@ -1,0 +1,323 @@
+"""What a Dask worker runs: a chunk of runs through the compiled closed loop, and each run's outcomes.
+
+A worker process keeps one cache (:func:`loop_for`): the numeric design and the compiled loop of each
+(params, design, deploy option, tau, dt, method) are built or loaded once, on first use
+(:func:`platoon_smo.simulation.driver.build_driver` keeps its own content-addressed cache on disk, so
+a second worker on the same machine only loads the library).  The attacks of Sec. VI built at the
+nominal point (knowledge "nominal") are cached the same way.
+
+One run (:func:`run_one`):
+
+1. the world: the true leader's engine tau_{i-1} = tau_hat / r_tau (tau_hat = r_tau tau_{i-1} of the
+   params file, what car i's model uses: `ass:sys_uncertainty`), car i's own tau (known to car i, so
+   the design is built at it), noise zeta~ uniform on noise * zeta_bar (`ass:bound`), N cars;
+2. the attack on ``link`` from ``onset``: none; a step of ``magnitude`` on one channel of y~ or on the
+   received u_{i-1}; or Sec. VI's construction (:func:`platoon_smo.simulation.scenarios.build_scenario`)
+   scaled by ``magnitude``, built at the nominal point and replayed ("nominal") or rebuilt in the run's
+   world ("exact");
+3. the compiled loop (or the fault hook, :mod:`.plugins`), with the observer started at the true
+   state as in ``platoon-smo simulate``; a leader manoeuvre (``leader`` > 0) is car 0's engine input
+   d = leader sin(2 pi t / 20 s), added to the run after the attack is built (Sec. VI's constructions
+   assume the paper's constant-speed leader; the loop is linear, so the stealthy construction, a
+   difference of two worlds with the same leader, stays exact);
+4. the outcomes (:data:`OUTCOME_COLUMNS`, :func:`measure`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from platoon_smo.common.errors import SignalError
+from platoon_smo.common.io import dumps_json
+
+from . import plugins
+from .spec import CHANNELS, LEADER_PERIOD, params_from_fields
+
+__all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world_params", "run_one", "run_chunk", "measure",
+           "OUTCOME_COLUMNS", "clear_cache"]
+
+#: outcome columns -> dtype ("f8" NaN where undefined, "bool", "str")
+OUTCOME_COLUMNS = {
+    "alarm": "bool",  #: any alarm on the monitored link (the detector holds alarms for t < t_transient)
+    "first_alarm": "f8",  #: time of the first alarm sample [s]
+    "alarm_before_onset": "bool",  #: an alarm at some t < onset (attack runs)
+    "detected": "bool",  #: an alarm at some t >= onset (attack runs)
+    "detection_delay": "f8",  #: first alarm at t >= onset minus onset [s]; NaN if none or alarm before onset
+    "alarm_any_link": "bool",  #: any link's detector raised an alarm
+    "crash": "bool",  #: the gap of the monitored link reached 0
+    "crash_time": "f8",  #: [s]
+    "closing_speed": "f8",  #: v_i - v_{i-1} at the crash [m/s] (> 0: car i runs into car i-1)
+    "min_gap": "f8",  #: smallest true gap of the monitored link [m]
+    "crash_any_link": "bool",
+    "min_gap_any_link": "f8",
+    "margin_1": "f8",  #: smallest distance of nu_fil to the nearer threshold, t >= t_transient, y channel 1
+    "margin_2": "f8",
+    "margin_3": "f8",
+    "margin_4": "f8",
+    "min_margin": "f8",  #: smallest of margin_1..4 (< 0: the EOI left the band, an alarm)
+    "build": "str",  #: content key of the compiled loop that ran (platoon_smo.simulation.driver)
+    "error": "str",  #: "" or the SignalError of a run the loop refused
+}
+
+
+@dataclass(frozen=True)
+class WorkerSpec:
+    """What every run of a campaign shares (small and picklable: sent with every chunk)."""
+
+    params: dict  #: platoon_smo.campaign.spec.params_fields of the params file
+    dt: float
+    method: str
+    t_end: float
+    link: int
+    build_dir: str | None = None
+
+    @property
+    def n_steps(self) -> int:
+        """Samples per run K."""
+        return int(round(self.t_end / self.dt))
+
+    @property
+    def params_key(self) -> str:
+        """Hash of the params (part of the cache key)."""
+        return hashlib.sha256(dumps_json(self.params).encode()).hexdigest()[:16]
+
+
+@dataclass
+class LoopEntry:
+    """A numeric design and its compiled loop, cached per worker process."""
+
+    key: tuple
+    params: object  #: Params the design was built at (tau = the run's tau)
+    nd: object
+    loop: object
+    t_transient: float
+    build: str
+
+
+_LOCK = threading.RLock()
+_LOOPS: dict[tuple, LoopEntry] = {}
+_ATTACKS: OrderedDict = OrderedDict()
+_MAX_ATTACKS = 8  # each holds (K, 5) doubles: 24 MB at 60 s and dt = 1e-4
+
+
+def clear_cache() -> None:
+    """Forget the cached loops and nominal attacks of this process (tests, benchmarks)."""
+    with _LOCK:
+        _LOOPS.clear()
+        _ATTACKS.clear()
+
+
+def single_threaded_blas() -> bool:
+    """Limit BLAS to one thread in this process (once); False if threadpoolctl is not installed.
+
+    The workers are the parallelism.  With OpenBLAS's default threads on this 2-core machine one 8 x 8
+    expm (each car's exact ZOH step, :func:`platoon_smo.simulation.plant.build_platoon`) took 8 ms
+    instead of 12 us: thread start-up and sync, not arithmetic (measured, see bench/bench_campaign.py).
+    """
+    global _BLAS_DONE
+    if _BLAS_DONE is None:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:
+            _BLAS_DONE = False
+        else:
+            threadpool_limits(1)
+            _BLAS_DONE = True
+    return _BLAS_DONE
+
+
+_BLAS_DONE: bool | None = None
+
+
+def loop_for(ws: WorkerSpec, design: str, deploy: str, tau: float) -> LoopEntry:
+    """The cached design and compiled loop for (params, design, deploy, tau, dt, method); built on first use."""
+    key = (ws.params_key, design, deploy, float(tau), ws.dt, ws.method, ws.build_dir)
+    e = _LOOPS.get(key)
+    if e is not None:
+        return e
+    with _LOCK:
+        single_threaded_blas()
+        e = _LOOPS.get(key)
+        if e is None:
+            from platoon_smo.designer.numeric import numeric_design
+            from platoon_smo.simulation.driver import build_driver
+
+            P = dataclasses.replace(params_from_fields(ws.params), tau=float(tau))
+            order_s, h_s = design.split(":")
+            nd = numeric_design(tuple(int(c) for c in order_s), int(h_s), params=P)
+            nd = plugins.deployed_design(nd, deploy)
+            loop = build_driver(nd, ws.dt, ws.method, ws.build_dir)
+            tt = float(loop.bundle_summary["default_config"]["t_transient"])
+            e = LoopEntry(key, P, nd, loop, tt, loop.path.parent.name)
+            _LOOPS[key] = e
+    return e
+
+
+def world_params(entry: LoopEntry, r_tau: float, noise: float):
+    """The true world's Params: tau_{i-1} = tau_hat / r_tau, zeta_bar scaled by ``noise``."""
+    P = entry.params
+    tau_hat = P.r_tau * P.tau_prev
+    return dataclasses.replace(P, r_tau=float(r_tau), tau_prev=tau_hat / float(r_tau),
+                               zeta_bar=tuple(float(noise) * z for z in P.zeta_bar))
+
+
+def _inputs(ws: WorkerSpec, du, dy, seed: int, zeta_bar, leader: float = 0.0):
+    """LoopInputs of one run; ``leader`` > 0 adds the leader's manoeuvre as car 0's engine input d."""
+    from platoon_smo.simulation.loop import LoopInputs
+
+    K = ws.n_steps
+    if leader:
+        d = float(leader) * np.sin(2 * np.pi * np.arange(K) * ws.dt / LEADER_PERIOD)
+        return LoopInputs(K, ws.link, du, dy, 0, d, int(seed), 1, np.asarray(zeta_bar, float), K)
+    return LoopInputs(K, ws.link, du, dy, -1, np.zeros(K), int(seed), 1, np.asarray(zeta_bar, float), K)
+
+
+def _context(ws: WorkerSpec, entry: LoopEntry, world, platoon, seed: int, onset: float):
+    from platoon_smo.simulation.scenarios import SimContext
+
+    run = lambda inp: entry.loop.run(platoon, inp)  # noqa: E731
+    return SimContext(world, entry.nd, platoon, run, ws.n_steps, int(seed), link=ws.link, hold=1,
+                      decimate=ws.n_steps, t_on=float(onset))
+
+
+def _nominal_attack(ws: WorkerSpec, entry: LoopEntry, cls: str, onset: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sec. VI's construction at the nominal point (the params file's world and seed, link + 1 cars)."""
+    key = (entry.key, cls, float(onset), ws.n_steps, ws.link)
+    with _LOCK:
+        hit = _ATTACKS.get(key)
+        if hit is not None:
+            _ATTACKS.move_to_end(key)
+            return hit
+        from platoon_smo.simulation.plant import build_platoon
+        from platoon_smo.simulation.scenarios import build_scenario
+
+        P = entry.params
+        platoon = build_platoon(P, ws.link + 1, ws.dt)
+        sc = build_scenario(cls, _context(ws, entry, P, platoon, P.seed, onset))
+        hit = (sc.inputs.delta_u.copy(), sc.inputs.delta_y.copy())
+        _ATTACKS[key] = hit
+        while len(_ATTACKS) > _MAX_ATTACKS:
+            _ATTACKS.popitem(last=False)
+        return hit
+
+
+def _colmin(x: np.ndarray) -> np.ndarray:
+    """Column minima of a C-contiguous (K, p) array; the same values as ``x.min(axis=0)``, 8x faster for
+    p = 4 (numpy reduces a narrow axis 0 element by element; here 64 rows at a time, then the rest)."""
+    K, p = x.shape
+    m = K - K % 64
+    parts = []
+    if m:
+        parts.append(x[:m].reshape(-1, 64 * p).min(axis=0).reshape(64, p).min(axis=0))
+    if m < K:
+        parts.append(x[m:].min(axis=0))
+    return np.min(parts, axis=0)
+
+
+def measure(res, onset: float, t_transient: float, link: int) -> dict:
+    """The outcomes of one run (see :data:`OUTCOME_COLUMNS`) from its LoopResult."""
+    j = link - 1
+    dt = res.dt
+    al = np.flatnonzero(res.alarm)
+    nan = float("nan")
+    out = {"alarm": bool(al.size), "first_alarm": float(al[0] * dt) if al.size else nan,
+           "alarm_before_onset": False, "detected": False, "detection_delay": nan}
+    if np.isfinite(onset):
+        k_on = int(np.ceil(onset / dt - 1e-9))
+        before = bool(al.size and al[0] < k_on)
+        after = al[al >= k_on]
+        out["alarm_before_onset"] = before
+        out["detected"] = bool(after.size)
+        if after.size and not before:
+            out["detection_delay"] = float(after[0] * dt - onset)
+    out["alarm_any_link"] = bool(np.any(res.first_alarm >= 0))
+    fc = int(res.first_crash[j])
+    out["crash"] = fc >= 0
+    out["crash_time"] = float(fc * dt) if fc >= 0 else nan
+    out["closing_speed"] = float(-res.crash_rel_speed[j]) if fc >= 0 else nan
+    out["min_gap"] = float(res.min_gap[j])
+    out["crash_any_link"] = bool(np.any(res.first_crash >= 0))
+    out["min_gap_any_link"] = float(np.min(res.min_gap))
+    k_tr = int(np.ceil(t_transient / dt - 1e-9))
+    if k_tr < res.nu_fil.shape[0]:
+        nu = res.nu_fil[k_tr:]
+        buf = np.subtract(res.threshold[k_tr:], nu)
+        m = _colmin(buf)
+        np.subtract(nu, res.threshold_lo[k_tr:], out=buf)
+        m = np.minimum(m, _colmin(buf))
+    else:
+        m = np.full(4, nan)
+    for c in range(4):
+        out[f"margin_{c + 1}"] = float(m[c])
+    out["min_margin"] = float(np.min(m))
+    return out
+
+
+def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
+    """One run; returns (outcomes, seconds spent inside the compiled loop of the measured run)."""
+    from platoon_smo.simulation.plant import build_platoon
+
+    entry = loop_for(ws, row["design"], row["deploy"], row["tau"])
+    world = world_params(entry, row["r_tau"], row["noise"])
+    platoon = build_platoon(world, int(row["vehicles"]), ws.dt)
+    K = ws.n_steps
+    cls, onset, m, seed = row["class"], float(row["onset"]), float(row["magnitude"]), int(row["seed"])
+    t = np.arange(K) * ws.dt
+    du, dy = np.zeros(K), np.zeros((K, 4))
+    try:
+        if cls == "step":
+            kind, col = CHANNELS[row["channel"]]
+            on = np.where(t >= onset, m, 0.0)
+            if kind == "u":
+                du = on
+            else:
+                dy[:, col] = on
+        elif cls != "healthy":
+            if row["knowledge"] == "nominal":
+                ndu, ndy = _nominal_attack(ws, entry, cls, onset)
+                du, dy = m * ndu, m * ndy
+            else:
+                from platoon_smo.simulation.scenarios import build_scenario
+
+                sc = build_scenario(cls, _context(ws, entry, world, platoon, seed, onset))
+                du, dy = m * sc.inputs.delta_u, m * sc.inputs.delta_y
+        inputs = _inputs(ws, du, dy, seed, world.zeta_bar, float(row["leader"]))
+        t0 = time.perf_counter()
+        res = plugins.run_with_fault(entry.loop, platoon, inputs, row["fault"])
+        loop_s = time.perf_counter() - t0
+    except SignalError as exc:
+        out = {k: (False if v == "bool" else "" if v == "str" else float("nan")) for k, v in OUTCOME_COLUMNS.items()}
+        out["build"], out["error"] = entry.build, str(exc)
+        return out, 0.0
+    out = measure(res, onset, entry.t_transient, ws.link)
+    out["build"], out["error"] = entry.build, ""
+    return out, loop_s
+
+
+def run_chunk(ws: WorkerSpec, rows: dict) -> dict:
+    """All runs of one chunk (``rows``: input columns of the run table); the Dask task.
+
+    Returns ``{"columns": outcome columns (numpy), "seconds": wall time of the chunk, "loop_seconds":
+    time inside the compiled loop, "pid": the worker process}``; timings never reach runs.parquet.
+    """
+    t0 = time.perf_counter()
+    n = len(rows["run"])
+    cols = {k: [] for k in OUTCOME_COLUMNS}
+    loop_s = 0.0
+    for i in range(n):
+        o, s = run_one(ws, {k: v[i] for k, v in rows.items()})
+        loop_s += s
+        for k in OUTCOME_COLUMNS:
+            cols[k].append(o[k])
+    out = {}
+    for k, kind in OUTCOME_COLUMNS.items():
+        out[k] = np.array(cols[k], dtype=bool if kind == "bool" else object if kind == "str" else np.float64)
+    return {"columns": out, "seconds": time.perf_counter() - t0, "loop_seconds": loop_s, "pid": os.getpid()}
