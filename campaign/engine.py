@@ -3,8 +3,9 @@ chunks on a cluster, then assemble runs.parquet and write campaign.json, campaig
 
 * Cluster: by default an in-process :class:`distributed.LocalCluster` (``workers`` single-threaded
   workers in this process, Dask's in-process transport, no port opened, no dashboard; the compiled
-  loop is called through ctypes, which releases the GIL, so the workers run in parallel); with ``scheduler`` an existing cluster (``dask scheduler`` and
-  ``dask worker`` elsewhere: the workers need platoon-smo installed and a C compiler).
+  loop is called through ctypes, which releases the GIL, so the workers run in parallel); with
+  ``scheduler`` an existing cluster (``dask scheduler`` and ``dask worker`` elsewhere: the workers need
+  platoon-smo installed and a C compiler).
 * Chunks: consecutive runs, ``spec.chunk`` per task (from the spec, never from the cluster, so that
   the part files are the same whatever computed them).  At most ``3 x threads`` chunks are in flight;
   each part file is written atomically by this process as soon as its chunk returns, so a killed
@@ -26,7 +27,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError
 from platoon_smo.common.io import write_json
 from platoon_smo.common.progress import Progress

@@ -56,7 +56,7 @@ def markdown(s: dict, command: str) -> str:
          f"attack and monitoring on link {c['link']}; the observer starts at the true state (as "
          "`platoon-smo simulate`), so alarms that a measurement-based start would latch (issue 9) are not "
          "in these runs.",
-         f"- Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(s["versions"].items())) + ".", "",
+         "- Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(s["versions"].items())) + ".", "",
          "## False alarms (healthy runs)", "",
          f"**{_ci(far)}** ({far['k']} of {far['n']} healthy runs raised an alarm on the monitored link; "
          f"any link: {_ci(far['any_link'])}). Smallest threshold margin over the healthy runs: "

@@ -34,15 +34,14 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-
 from platoon_smo.common.errors import SignalError
 from platoon_smo.common.io import dumps_json
 
 from . import plugins
 from .spec import CHANNELS, LEADER_PERIOD, params_from_fields
 
-__all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world_params", "run_one", "run_chunk", "measure",
-           "OUTCOME_COLUMNS", "clear_cache"]
+__all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world_params", "run_one", "run_chunk",
+           "measure", "OUTCOME_COLUMNS", "clear_cache"]
 
 #: outcome columns -> dtype ("f8" NaN where undefined, "bool", "str")
 OUTCOME_COLUMNS = {

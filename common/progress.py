@@ -39,7 +39,8 @@ class Progress:
         el = time.monotonic() - self.t0
         eta = ""
         if self.eta:
-            eta = f" ETA {_clock(el * (self.total - self.done) / self.done)}" if 0 < self.done < self.total else " ETA 0:00"
+            left = el * (self.total - self.done) / self.done if 0 < self.done < self.total else 0.0
+            eta = f" ETA {_clock(left)}"
         self.stream.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total} "
                           f"{el:5.1f}s{eta} {note[:30]:<30}")
         self.stream.flush()

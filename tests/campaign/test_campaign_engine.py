@@ -6,10 +6,9 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-
 from platoon_smo.campaign import store as store_mod
 from platoon_smo.campaign.engine import local_cluster, run_campaign
-from platoon_smo.campaign.spec import load_spec, plan
+from platoon_smo.campaign.spec import load_spec
 from platoon_smo.cli import main
 
 SPEC = """
@@ -82,7 +81,8 @@ def _same(a, b) -> bool:
 def test_outputs_of_a_small_campaign(one_worker):
     s = json.loads((one_worker / "campaign.json").read_text())
     assert s["runs"]["total"] == N_RUNS and s["runs"]["reference"] == 4 and s["runs"]["errors"] == 0
-    assert sorted(p.name for p in (one_worker / "parts").iterdir()) == [f"part-{c:06d}.parquet" for c in range(N_CHUNKS)]
+    parts = sorted(p.name for p in (one_worker / "parts").iterdir())
+    assert parts == [f"part-{c:06d}.parquet" for c in range(N_CHUNKS)]
     t = pq.read_table(one_worker / "runs.parquet")
     assert t.num_rows == N_RUNS and t.column("run").to_pylist() == list(range(N_RUNS))
     for col in ("first_alarm", "detection_delay", "crash", "min_gap", "closing_speed", "min_margin"):
