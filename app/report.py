@@ -2,7 +2,8 @@
 
 Runs the subcommands in the order of the data flow (designer -> proofs -> codegen ->
 simulation -> attack), each into the same directory, then writes ``README.md``,
-an index that links every file and quotes the headline results from the JSON.
+an index that links every file and quotes the headline results from the JSON (including the
+campaign in ``campaign/`` when it is there: ``platoon-smo campaign`` makes it, ``report`` does not).
 Nothing here computes a result of its own: it only calls the layers below.
 """
 
@@ -86,6 +87,30 @@ def _findings(out: Path, attacks: dict | None) -> list[str]:
     return F
 
 
+def _campaign_section(out: Path) -> list[str]:
+    """The campaign of ``out/campaign/`` (written by ``platoon-smo campaign examples/campaign_paper.toml
+    --out reports/campaign``, not by ``report``: it takes tens of minutes), quoted from its campaign.json."""
+    cp = _load(out / "campaign" / "campaign.json")
+    if not cp:
+        return []
+    far, runs = cp.get("false_alarm_rate") or {}, cp.get("runs") or {}
+
+    def ci(r):
+        lo, hi = (r.get("ci95") or [None, None])
+        return f"{r.get('k')} of {r.get('n')} runs: {r.get('estimate')} [{lo}, {hi}]"
+
+    L = ["## Campaign: detection statistics at scale (Dask)", "",
+         f"- `{cp.get('name')}` (spec hash `{cp.get('spec_hash')}`): {runs.get('total')} runs of the C loop "
+         f"({runs.get('reference')} at the nominal point), made by `platoon-smo campaign "
+         f"examples/{cp.get('name')}.toml --out {out.name}/campaign`.",
+         f"- False alarms of healthy runs (95 % Clopper-Pearson): {ci(far)}."]
+    L += [f"  - {r.get('attack')}: {ci(r)}" for r in far.get("by_variant") or []]
+    L += ["- [campaign/campaign.md](campaign/campaign.md) (detection probability of each attack against its size, "
+          "harm, the paper's single runs) · [campaign/campaign.json](campaign/campaign.json)", "",
+          "![detection](campaign/fig_detection.png)", ""]
+    return L
+
+
 def index_markdown(out: Path) -> str:
     """The index ``reports/README.md``: links and headline results, deterministic."""
     L = ["# platoon-smo reports", "",
@@ -146,6 +171,7 @@ def index_markdown(out: Path) -> str:
                      f"{'yes' if r.get('undetected') else '**no**'}, {r.get('threshold_margin')} | "
                      f"{hc.get('crash_time')} / {hc.get('closing_speed_at_crash')} / {hc.get('min_gap')} |")
         L += ["", "- [attack_summary.md](attack_summary.md) · [attack_summary.json](attack_summary.json)", ""]
+    L += _campaign_section(out)
     findings = _findings(out, at)
     if findings:
         L += ["## Findings of the simulation and optimisation layers", "",

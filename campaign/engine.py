@@ -2,7 +2,7 @@
 chunks on a cluster, then assemble runs.parquet and write campaign.json, campaign.md and the figures.
 
 * Cluster: by default an in-process :class:`distributed.LocalCluster` (``workers`` single-threaded
-  workers in this process, Dask's in-process transport, no port opened, no dashboard; the compiled
+  workers in this process, Dask's in-process transport; its HTTP routes on 127.0.0.1 only; the compiled
   loop is called through ctypes, which releases the GIL, so the workers run in parallel); with
   ``scheduler`` an existing cluster (``dask scheduler`` and ``dask worker`` elsewhere: the workers need
   platoon-smo installed and a C compiler).
@@ -117,13 +117,16 @@ def prepare(spec: CampaignSpec) -> None:
 def local_cluster(workers: int, tcp: bool = False):
     """The default in-process LocalCluster: ``workers`` single-threaded workers, no dashboard.
 
-    By default the scheduler and the workers talk through Dask's in-process transport (no port is
-    opened); ``tcp=True`` listens on 127.0.0.1 instead, so that another client can reach it (tests, bench).
+    By default the scheduler and the workers talk through Dask's in-process transport; ``tcp=True``
+    listens on 127.0.0.1 instead, so that another client can reach it (tests, bench).
     """
     from dask.distributed import LocalCluster
 
     kw = {"protocol": "tcp", "host": "127.0.0.1"} if tcp else {}
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=False, dashboard_address=None,
+    # the scheduler always serves HTTP (health and metrics routes, even without a dashboard): on the
+    # loopback interface and a free port, never on 0.0.0.0:8787
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0",
+                        worker_dashboard_address="127.0.0.1:0",
                         silence_logs=logging.ERROR, **kw)
 
 

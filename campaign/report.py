@@ -85,7 +85,7 @@ def markdown(s: dict, command: str) -> str:
     L += ["", "![detection](fig_detection.png)", "", "## Harm", "",
           "Smallest true gap of the monitored link, and the closing speed v_i - v_{i-1} at a crash (gap <= 0).", "",
           "| attack | magnitude | runs | min gap median [q05, q95] m | P(crash) | closing speed median [q05, q95] m/s "
-          "| nominal min gap / closing speed |", "|---|---|---|---|---|---|---|"]
+          "| P(crash on any link) [cars] | nominal min gap / closing speed |", "|---|---|---|---|---|---|---|---|"]
     for r in s["harm"]:
         g, v = r["min_gap"], r["closing_speed"]
         gs = "–" if g is None else f"{_f(g['q50'])} [{_f(g['q05'])}, {_f(g['q95'])}]"
@@ -93,7 +93,9 @@ def markdown(s: dict, command: str) -> str:
         nom = r.get("nominal")
         ns = "–" if nom is None else f"{_f(nom['min_gap'])} / {_f(nom['closing_speed'])}"
         mag = "–" if r["magnitude"] is None else _f(r["magnitude"])
-        L.append(f"| {r['attack']}{_variant(r, multi)} | {mag} | {r['n']} | {gs} | {_ci(r['crash'])} | {vs} | {ns} |")
+        cars = ",".join(str(v) for v in r["vehicles"])
+        L.append(f"| {r['attack']}{_variant(r, multi)} | {mag} | {r['n']} | {gs} | {_ci(r['crash'])} | {vs} | "
+                 f"{_ci(r['crash_any_link'])} [{cars}] | {ns} |")
     L += ["", "![harm](fig_harm.png)", "", "## The paper's single runs (nominal point)", "",
           "| attack | magnitude | onset [s] | seed | first alarm [s] | crash [s] | closing speed [m/s] | min gap [m] "
           "| min margin |", "|---|---|---|---|---|---|---|---|---|"]

@@ -14,7 +14,9 @@ Definitions (runs whose ``error`` is empty; reference runs are reported apart, n
   without an alarm before the onset (``alarm_before_onset`` counts the others: with a latching
   detector those are detected trivially, and the table says how many there are);
 * harm: the smallest true gap of the monitored link, and at a crash (gap <= 0) the closing speed
-  v_i - v_{i-1}; "undetected crash": a crash without an alarm at t >= onset.
+  v_i - v_{i-1}; "undetected crash": a crash without an alarm at t >= onset; ``crash_any_link`` and
+  ``min_gap_any_link`` look at every link of the string (the cars behind the attacked link: the
+  string is one-directional, so the platoon length changes only these).
 """
 
 from __future__ import annotations
@@ -202,6 +204,9 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
         hrec.update({"n": int(ix.size), "crash": proportion(crash), "min_gap": quantiles(cols["min_gap"][ix]),
                      "closing_speed": quantiles(cols["closing_speed"][ix][crash]),
                      "min_margin": quantiles(cols["min_margin"][ix]),
+                     "crash_any_link": proportion(cols["crash_any_link"][ix]),
+                     "min_gap_any_link": quantiles(cols["min_gap_any_link"][ix]),
+                     "vehicles": sorted({int(v) for v in cols["vehicles"][ix]}),
                      "nominal": None if nominal is None else {x: nominal[x] for x in
                                                               ("crash", "closing_speed", "min_gap")}})
         if cls != "healthy":

@@ -222,3 +222,15 @@ def test_r_tau_has_no_effect_while_the_leader_cruises(build_dir):
     assert all(o[(0.0, 1.0)][k] == o[(0.0, 1.2)][k] for k in floats)
     differ = [k for k in floats if o[(1.0, 1.0)][k] != o[(1.0, 1.2)][k]]
     assert "margin_1" in differ, differ
+
+
+def test_the_reports_index_quotes_a_campaign_in_its_folder(one_worker, tmp_path):
+    import shutil
+
+    from platoon_smo.report import index_markdown
+
+    assert "## Campaign" not in index_markdown(tmp_path)
+    shutil.copytree(one_worker, tmp_path / "campaign")
+    md = index_markdown(tmp_path)
+    far = json.loads((one_worker / "campaign.json").read_text())["false_alarm_rate"]
+    assert "## Campaign" in md and f"{far['k']} of {far['n']} runs" in md and "campaign/campaign.md" in md
