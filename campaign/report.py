@@ -138,7 +138,8 @@ def _figures(s: dict, out: Path) -> list[Path]:
             lo = [r["probability"]["ci95"][0] for r in rs]
             hi = [r["probability"]["ci95"][1] for r in rs]
             a.fill_between(x, lo, hi, color="tab:blue", alpha=0.25, lw=0, label="95 % CI")
-            a.plot(x, p, "o-", color="tab:blue", ms=3, label="P(detect)")
+            a.errorbar(x, p, yerr=[[pi - li for pi, li in zip(p, lo)], [hi_ - pi for pi, hi_ in zip(p, hi)]],
+                       fmt="o-", color="tab:blue", ms=3, capsize=2, label="P(detect)")
             nx = [r["magnitude"] for r in rs if r.get("nominal")]
             ny = [1.0 if r["nominal"]["detected"] else 0.0 for r in rs if r.get("nominal")]
             if nx:

@@ -159,3 +159,39 @@ def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["campaign", str(p), "--out", str(out), "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "--workers" in capsys.readouterr().err and not out.exists()
+
+
+class _Stream:
+    def __init__(self, tty):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_has_an_eta_on_a_terminal_and_is_quiet_on_a_pipe():
+    from platoon_smo.common.progress import Progress
+
+    for tty in (True, False):
+        st = _Stream(tty)
+        with Progress(10, "campaign", stream=st, eta=True) as bar:
+            bar.update(4)
+            bar.update(6)
+        assert ("ETA" in st.text and "10/10" in st.text) if tty else st.text == ""
+
+
+def test_ctrl_c_keeps_the_parts_and_exits_130(tmp_path, monkeypatch, capsys):
+    from platoon_smo.campaign import engine
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(engine, "run_campaign", interrupted)
+    assert main(["campaign", str(_spec(GOOD, tmp_path)), "--out", str(tmp_path / "out")]) == 130
+    assert "re-run the same command" in capsys.readouterr().err
