@@ -91,7 +91,8 @@ def main() -> int:
 
     from platoon_smo.campaign.engine import run_campaign
     from platoon_smo.campaign.spec import load_spec, params_fields, plan
-    from platoon_smo.campaign.worker import WorkerSpec, _inputs, clear_cache, loop_for, run_one, world_params
+    from platoon_smo.campaign.worker import (WorkerSpec, _inputs, clear_cache, loop_for, run_one,
+                                             single_threaded_blas, world_params)
     from platoon_smo.designer.params import load_params
     from platoon_smo.simulation.plant import build_platoon
 
@@ -104,7 +105,8 @@ def main() -> int:
     n_runs = int(table["run"].size)
     P = load_params()
     ws = WorkerSpec(params_fields(P), spec.dt, spec.method, spec.t_end, 1, str(build))
-    entry = loop_for(ws, "2134:3", "paper", P.tau)  # builds the library once (and limits BLAS to one thread)
+    single_threaded_blas()  # as on a worker
+    entry = loop_for(ws, "2134:3", "paper", P.tau)  # builds the library once
     K = ws.n_steps
     world = world_params(entry, P.r_tau, 1.0)
     pl = build_platoon(world, 2, ws.dt)

@@ -98,7 +98,7 @@ def prepare(spec: CampaignSpec) -> None:
     seen: dict = {}
     for cell in spec.cells:
         for d in cell.axes["design"].values:
-            for tau in cell.axes["tau"].grid_values():
+            for tau in sorted(set(cell.axes["tau"].grid_values()) | {spec.params.tau}):  # + the nominal point
                 key = (d, float(tau))
                 if key not in seen:
                     order_s, h_s = d.split(":")
@@ -152,10 +152,22 @@ def _client(scheduler: str | None, workers: int):
     cluster = local_cluster(workers)
     client = Client(cluster)
     try:
-        yield client
+        with _blas_restored():  # the workers limit BLAS to one thread: give the caller its own limits back
+            yield client
     finally:
         client.close()
         cluster.close()
+
+
+@contextmanager
+def _blas_restored():
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    with threadpool_limits(1):
+        yield
 
 
 def _default_workers() -> int:

@@ -12,7 +12,8 @@ The file (``examples/campaign_small.toml`` is a worked example)::
     t_end = 30.0         # s, horizon of every run (default [simulation].t_end)
     # dt, method         # observer sample time / integration (default the params file's [simulation])
     # link = 1           # attacked and monitored link (car `link` observes car `link - 1`)
-    # chunk = 16         # runs per Dask task (default: a cost model aiming at ~2 s per task)
+    # chunk = 16         # runs per Dask task (default: a cost model aiming at ~2 s per task, and at
+                         # most ~2000 part files)
     # params = "my.toml" # parameter file, relative to this file (default Table 1, or --params)
 
     [sweep]              # the axes; each is a value, a list of values, {values = [...]} or
@@ -69,7 +70,7 @@ from . import plugins
 __all__ = ["CampaignSpec", "AttackCell", "Axis", "load_spec", "parse_spec", "plan", "derive_seeds",
            "chunk_ranges", "params_fields", "params_from_fields", "design_label", "parse_design",
            "CLASSES", "SEC6_CLASSES", "CHANNELS", "CHANNEL_UNITS", "AXES", "DOES", "KNOWLEDGE",
-           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "T_ON", "LEADER_PERIOD", "INPUT_COLUMNS"]
+           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD", "INPUT_COLUMNS"]
 
 #: attack classes: no attack, a step on one channel, and Sec. VI's three constructions
 CLASSES = ("healthy", "step", "quantifiable", "stealthy", "nonstealthy")
@@ -93,6 +94,8 @@ MAX_SAMPLES = 20_000_000
 RUN_COST_S = 4e-7
 #: the default chunk aims at this many seconds of compute per Dask task (scheduling costs ~2 ms)
 CHUNK_TARGET_S = 2.0
+#: ... but makes no more than about this many part files (10^6 runs: chunks of 500)
+MAX_PARTS = 2000
 _MAX_CHUNK = 4096
 
 _TOP = {"campaign", "sweep", "attack"}
@@ -587,7 +590,9 @@ def _default_chunk(cells, K: int, doe: str) -> int:
         tot_runs += n
         tot_cost += n * K * links * RUN_COST_S * mult
     per_run = tot_cost / max(tot_runs, 1)
-    return int(min(_MAX_CHUNK, max(1, math.ceil(CHUNK_TARGET_S / max(per_run, 1e-9)))))
+    by_cost = math.ceil(CHUNK_TARGET_S / max(per_run, 1e-9))
+    by_parts = math.ceil((tot_runs + sum(_n_ref(c) for c in cells)) / MAX_PARTS)
+    return int(min(_MAX_CHUNK, max(1, by_cost, by_parts)))
 
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)

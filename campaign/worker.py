@@ -115,25 +115,22 @@ def clear_cache() -> None:
 
 
 def single_threaded_blas() -> bool:
-    """Limit BLAS to one thread in this process (once); False if threadpoolctl is not installed.
+    """Limit BLAS to one thread in this process; False if threadpoolctl is not installed.
 
-    The workers are the parallelism.  With OpenBLAS's default threads on this 2-core machine one 8 x 8
-    expm (each car's exact ZOH step, :func:`platoon_smo.simulation.plant.build_platoon`) took 8 ms
-    instead of 12 us: thread start-up and sync, not arithmetic (measured, see bench/bench_campaign.py).
+    Called by every chunk (:func:`run_chunk`), so that every run of a campaign computes with the same
+    BLAS (its results cannot depend on how many threads a BLAS call happened to get), and because the
+    workers are the parallelism: with OpenBLAS's default threads on a 2-core machine one 8 x 8 expm (each
+    car's exact ZOH step, :func:`platoon_smo.simulation.plant.build_platoon`) took 8 ms instead of
+    12 us (thread start-up and sync, not arithmetic; bench/bench_campaign.py).  The limit stays for the
+    life of the process: a worker process is the campaign's; the in-process cluster of
+    :func:`platoon_smo.campaign.engine.run_campaign` restores the caller's limits when it ends.
     """
-    global _BLAS_DONE
-    if _BLAS_DONE is None:
-        try:
-            from threadpoolctl import threadpool_limits
-        except ImportError:
-            _BLAS_DONE = False
-        else:
-            threadpool_limits(1)
-            _BLAS_DONE = True
-    return _BLAS_DONE
-
-
-_BLAS_DONE: bool | None = None
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return False
+    threadpool_limits(1)
+    return True
 
 
 def loop_for(ws: WorkerSpec, design: str, deploy: str, tau: float) -> LoopEntry:
@@ -143,7 +140,6 @@ def loop_for(ws: WorkerSpec, design: str, deploy: str, tau: float) -> LoopEntry:
     if e is not None:
         return e
     with _LOCK:
-        single_threaded_blas()
         e = _LOOPS.get(key)
         if e is None:
             from platoon_smo.designer.numeric import numeric_design
@@ -308,6 +304,7 @@ def run_chunk(ws: WorkerSpec, rows: dict) -> dict:
     time inside the compiled loop, "pid": the worker process}``; timings never reach runs.parquet.
     """
     t0 = time.perf_counter()
+    single_threaded_blas()
     n = len(rows["run"])
     cols = {k: [] for k in OUTCOME_COLUMNS}
     loop_s = 0.0
