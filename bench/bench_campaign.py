@@ -91,8 +91,15 @@ def main() -> int:
 
     from platoon_smo.campaign.engine import run_campaign
     from platoon_smo.campaign.spec import load_spec, params_fields, plan
-    from platoon_smo.campaign.worker import (WorkerSpec, _inputs, clear_cache, loop_for, run_one,
-                                             single_threaded_blas, world_params)
+    from platoon_smo.campaign.worker import (
+        WorkerSpec,
+        _inputs,
+        clear_cache,
+        loop_for,
+        run_one,
+        single_threaded_blas,
+        world_params,
+    )
     from platoon_smo.designer.params import load_params
     from platoon_smo.simulation.plant import build_platoon
 

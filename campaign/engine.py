@@ -228,7 +228,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str, scheduler:
             comp_s, loop_s, cluster_s = _compute(client, ws, table, ranges, todo, store, progress)
     else:
         store.init(spec.normalized, spec_text)
-    t = store.assemble(len(ranges))
+    t = store.assemble(len(ranges), n)
     cols = {k: _numpy(t.column(k)) for k in t.column_names}
     builds = sorted({b for b in cols["build"].tolist() if b})
     summary = rounded(aggregate(cols, spec, versions(), builds))

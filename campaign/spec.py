@@ -70,7 +70,8 @@ from . import plugins
 __all__ = ["CampaignSpec", "AttackCell", "Axis", "load_spec", "parse_spec", "plan", "derive_seeds",
            "chunk_ranges", "params_fields", "params_from_fields", "design_label", "parse_design",
            "CLASSES", "SEC6_CLASSES", "CHANNELS", "CHANNEL_UNITS", "AXES", "DOES", "KNOWLEDGE",
-           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD", "INPUT_COLUMNS"]
+           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD",
+           "INPUT_COLUMNS"]
 
 #: attack classes: no attack, a step on one channel, and Sec. VI's three constructions
 CLASSES = ("healthy", "step", "quantifiable", "stealthy", "nonstealthy")

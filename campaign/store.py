@@ -4,8 +4,10 @@
 ``DIR/parts/part-NNNNNN.parquet`` holds the runs of chunk NNNNNN (inputs and outcomes), written
 atomically (temporary file + ``os.replace``) as soon as the chunk is done.  Re-running the same spec
 into the same directory keeps every valid part and computes the others; a part that cannot be read,
-or whose runs or spec hash do not match, is deleted and computed again.  A directory that holds
-another campaign (another spec hash), or other files, is refused.
+or whose runs or spec hash do not match, is deleted and computed again.  When every chunk is there,
+the parts are concatenated into ``DIR/runs.parquet`` (atomically) and then removed: a complete
+runs.parquet whose spec hash and runs match stands for all chunks (a re-run computes nothing).  A
+directory that holds another campaign (another spec hash), or other files, is refused.
 """
 
 from __future__ import annotations
@@ -120,9 +122,29 @@ class Store:
         return (meta.get(b"spec_hash", b"").decode() == self.hash and runs.shape == (hi - lo,)
                 and bool(np.array_equal(runs, np.arange(lo, hi))))
 
+    def _complete_runs(self, n_runs: int) -> bool:
+        """DIR/runs.parquet is readable, of this spec, and holds runs 0..n_runs-1 in order."""
+        import pyarrow.parquet as pq
+
+        p = self.out / RUNS
+        if not p.exists():
+            return False
+        try:
+            t = pq.read_table(p, columns=["run"])
+            meta = t.schema.metadata or {}
+            runs = t.column("run").to_numpy()
+        except Exception:  # noqa: BLE001 - an unreadable runs.parquet is rebuilt
+            return False
+        return meta.get(b"spec_hash", b"").decode() == self.hash and bool(np.array_equal(runs, np.arange(n_runs)))
+
     def done(self, ranges) -> tuple[set[int], list[int]]:
-        """(chunks whose part is valid, chunks whose part was invalid and has been deleted)."""
+        """(chunks already done, chunks whose part was invalid and has been deleted).
+
+        A complete runs.parquet of this spec stands for every chunk."""
         ok, bad = set(), []
+        n_runs = ranges[-1][1] if ranges else 0
+        if self._complete_runs(n_runs):
+            return set(range(len(ranges))), bad
         if not self.parts.is_dir():
             return ok, bad
         present = {int(p.stem.split("-")[1]) for p in self.parts.glob("part-*.parquet")
@@ -140,8 +162,10 @@ class Store:
         t = to_arrow(columns, {"spec_hash": self.hash, "chunk": c})
         return atomic_write_bytes(self.part_path(c), _parquet_bytes(t))
 
-    def assemble(self, n_chunks: int):
-        """Concatenate the parts into DIR/runs.parquet (atomically); returns the pyarrow Table.
+    def assemble(self, n_chunks: int, n_runs: int):
+        """Concatenate the parts into DIR/runs.parquet (atomically), remove them; returns the pyarrow Table.
+
+        If the parts are gone and DIR/runs.parquet is complete (a finished campaign), that is read instead.
 
         Raises
         ------
@@ -152,6 +176,10 @@ class Store:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        present = all(self.part_path(c).exists() for c in range(n_chunks))
+        if not present and self._complete_runs(n_runs):
+            self._remove_parts()
+            return pq.read_table(self.out / RUNS)
         tables = []
         for c in range(n_chunks):
             p = self.part_path(c)
@@ -170,4 +198,11 @@ class Store:
                                  f"loop ({mixed}): the code changed since the first chunks; give a new --out")
         t = t.replace_schema_metadata({"spec_hash": self.hash, "name": self.name})
         atomic_write_bytes(self.out / RUNS, _parquet_bytes(t))
-        return t
+        self._remove_parts()  # runs.parquet now holds every run
+        return pq.read_table(self.out / RUNS)
+
+    def _remove_parts(self) -> None:
+        if self.parts.is_dir():
+            for f in self.parts.iterdir():
+                f.unlink(missing_ok=True)
+            self.parts.rmdir()

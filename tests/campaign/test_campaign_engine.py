@@ -81,8 +81,7 @@ def _same(a, b) -> bool:
 def test_outputs_of_a_small_campaign(one_worker):
     s = json.loads((one_worker / "campaign.json").read_text())
     assert s["runs"]["total"] == N_RUNS and s["runs"]["reference"] == 4 and s["runs"]["errors"] == 0
-    parts = sorted(p.name for p in (one_worker / "parts").iterdir())
-    assert parts == [f"part-{c:06d}.parquet" for c in range(N_CHUNKS)]
+    assert not (one_worker / "parts").exists()  # complete: runs.parquet holds every run, the parts are gone
     t = pq.read_table(one_worker / "runs.parquet")
     assert t.num_rows == N_RUNS and t.column("run").to_pylist() == list(range(N_RUNS))
     for col in ("first_alarm", "detection_delay", "crash", "min_gap", "closing_speed", "min_margin"):
@@ -154,6 +153,12 @@ def test_interrupted_campaign_resumes_to_the_same_result(one_worker, spec_path, 
     res = run_campaign(spec, out, spec_path.read_text(), workers=1, build_dir=build_dir, progress=False,
                        figures=False)
     assert res.computed == 0 and res.reused == N_CHUNKS and _files(out)[0] == ref_json
+    # a corrupt runs.parquet (and no parts left) is no evidence of anything: everything is computed again
+    runs = out / "runs.parquet"
+    runs.write_bytes(runs.read_bytes()[:-64])
+    res = run_campaign(spec, out, spec_path.read_text(), workers=2, build_dir=build_dir, progress=False,
+                       figures=False)
+    assert res.computed == N_CHUNKS and _files(out)[0] == ref_json
 
 
 def test_another_spec_in_the_same_directory_is_refused(one_worker, spec_path, build_dir, tmp_path, capsys):
