@@ -9,8 +9,10 @@
   options in ``DEPLOY_OPTIONS``.
 * **Faults** (sweep axis ``fault``).  ``"none"`` is built in.  Any other name is run by
   :data:`FAULT_HOOK`, ``run_with_fault(loop: CompiledLoop, platoon: Platoon, inputs: LoopInputs,
-  fault: str) -> LoopResult`` (the fault-injection matrix of issue 9 owns what each fault is and
-  when it strikes).  A module may list its faults in ``FAULTS``.
+  fault: str, initial=None) -> LoopResult`` (the fault-injection matrix of issue 9 owns what each
+  fault is and when it strikes; ``initial``, given only for ``start = "measurement"``, is the
+  observers' initial state as :meth:`~platoon_smo.simulation.driver.CompiledLoop.run` takes it).  A
+  module may list its faults in ``FAULTS``.
 
 If the hook is not installed, a spec naming such an option fails at validation with a
 ParameterError that names the option and the missing function (exit 2, nothing written).
@@ -83,11 +85,12 @@ def deployed_design(nd, option: str):
     return fn(nd, option)
 
 
-def run_with_fault(loop, platoon, inputs, fault: str):
-    """Run the compiled loop with ``fault`` injected ("none": the plain run)."""
+def run_with_fault(loop, platoon, inputs, fault: str, initial=None):
+    """Run the compiled loop with ``fault`` injected ("none": the plain run); ``initial`` as
+    :meth:`platoon_smo.simulation.driver.CompiledLoop.run` (passed to the hook as a keyword if given)."""
     if fault == BUILTIN_FAULT:
-        return loop.run(platoon, inputs)
+        return loop.run(platoon, inputs, initial=initial)
     fn, _, why = _hook(FAULT_HOOK)
     if fn is None:
         raise ParameterError(f"fault {fault!r}: {why}")
-    return fn(loop, platoon, inputs, fault)
+    return fn(loop, platoon, inputs, fault) if initial is None else fn(loop, platoon, inputs, fault, initial=initial)

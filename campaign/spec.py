@@ -25,6 +25,8 @@ The file (``examples/campaign_small.toml`` is a worked example)::
     leader = 0.0                   # m/s^2: the leader's input u_0 = leader sin(2 pi t / 20 s); 0 is the paper's
                                    # constant speed, where eta~ = (r_tau - 1)(u_0 - a_0) = 0: r_tau has no effect
     design = ["2134:3"]            # detector designs, ORDER:H as in `codegen --design`
+    start = "true"                 # observer start: "true" state (as simulate) or "measurement" (as the
+                                   # bundle's smo_init_from_measurement, issue 9's latched false alarms)
     deploy = ["paper"]             # deployment options (issue 9); "paper" is today's bundle
     fault = ["none"]               # faults of the fault-injection matrix (issue 9)
 
@@ -70,7 +72,7 @@ from . import plugins
 __all__ = ["CampaignSpec", "AttackCell", "Axis", "load_spec", "parse_spec", "plan", "derive_seeds",
            "chunk_ranges", "params_fields", "params_from_fields", "design_label", "parse_design",
            "CLASSES", "SEC6_CLASSES", "CHANNELS", "CHANNEL_UNITS", "AXES", "DOES", "KNOWLEDGE",
-           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD",
+           "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD", "STARTS",
            "INPUT_COLUMNS"]
 
 #: attack classes: no attack, a step on one channel, and Sec. VI's three constructions
@@ -80,7 +82,10 @@ SEC6_CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 CHANNELS = {"gap": ("y", 0), "rel_speed": ("y", 1), "v": ("y", 2), "a": ("y", 3), "u_prev": ("u", None)}
 CHANNEL_UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2", "u_prev": "m/s^2"}
 #: the sweep axes, outermost first in a grid (runs sharing a compiled loop stay together)
-AXES = ("design", "deploy", "tau", "vehicles", "fault", "leader", "r_tau", "noise")
+AXES = ("design", "deploy", "start", "tau", "vehicles", "fault", "leader", "r_tau", "noise")
+#: observer starts: at the true state (as platoon-smo simulate) or from the first measurement (as the
+#: bundle's smo_init_from_measurement: x~(0) = C~^+ (y~(0) - c~), z(0) = y2(0), noise included)
+STARTS = ("true", "measurement")
 DOES = ("grid", "sampled")
 KNOWLEDGE = ("nominal", "exact")
 #: Sec. VI's attack onset [s] (platoon_smo.simulation.scenarios.T_ON), the default onset
@@ -305,6 +310,8 @@ def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
             x = _str(w, x)
             plugins.check_deploy(w, x)
             return x
+        if name == "start":
+            return _str(w, x, STARTS)
         if name == "fault":
             x = _str(w, x)
             plugins.check_fault(w, x)
@@ -355,7 +362,8 @@ def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
 def _default_axes(P: Params) -> dict:
     from platoon_smo.designer.numeric import CHOSEN
 
-    return {"design": design_label(*CHOSEN), "deploy": "paper", "tau": P.tau, "vehicles": None, "fault": "none",
+    return {"design": design_label(*CHOSEN), "deploy": "paper", "start": "true", "tau": P.tau, "vehicles": None,
+            "fault": "none",
             "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0}
 
 
@@ -625,7 +633,7 @@ def derive_seeds(campaign_seed: int, run_index) -> np.ndarray:
 
 #: input columns of the run table, in order
 INPUT_COLUMNS = ("run", "role", "cell", "attack", "class", "channel", "magnitude", "onset", "knowledge", "design",
-                 "deploy", "fault", "tau", "vehicles", "leader", "r_tau", "noise", "seed")
+                 "deploy", "start", "fault", "tau", "vehicles", "leader", "r_tau", "noise", "seed")
 
 
 def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
@@ -648,7 +656,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
         cols["onset"].append(np.broadcast_to(np.asarray(on, float), (n,)).copy())
         for a in AXES:
             v = axes_vals[a]
-            dtype = object if a in ("design", "deploy", "fault") else (np.int32 if a == "vehicles" else float)
+            dtype = object if a in ("design", "deploy", "start", "fault") else (np.int32 if a == "vehicles" else float)
             arr = np.empty(n, dtype=dtype)
             arr[:] = v
             cols[a].append(arr)
@@ -662,7 +670,8 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
         for d in cell.axes["design"].values:
             for dep in cell.axes["deploy"].values:
                 for m, o in mag_onsets(cell):
-                    add(cell, 1, m, o, {"design": d, "deploy": dep, "tau": P.tau, "vehicles": spec.link + 1,
+                    add(cell, 1, m, o, {"design": d, "deploy": dep, "start": "true", "tau": P.tau,
+                                        "vehicles": spec.link + 1,
                                         "fault": "none", "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0},
                         "reference")
     n_ref = sum(len(x) for x in cols["role"])
@@ -686,7 +695,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 ax = cell.axes[a]
                 if ax.values is not None:
                     pick = rng.integers(0, len(ax.values), size=n) if len(ax.values) > 1 else np.zeros(n, int)
-                    arr = np.empty(n, dtype=object if a in ("design", "deploy", "fault") else
+                    arr = np.empty(n, dtype=object if a in ("design", "deploy", "start", "fault") else
                                    (np.int32 if a == "vehicles" else float))
                     arr[:] = [ax.values[i] for i in pick]
                     vals[a] = arr

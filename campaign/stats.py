@@ -122,7 +122,7 @@ def _key(v):
     return v
 
 
-_GROUP = ("attack", "magnitude", "onset", "design", "deploy", "fault")
+_GROUP = ("attack", "magnitude", "onset", "design", "deploy", "fault", "start")
 
 
 def _noise_groups(noise: np.ndarray):
@@ -160,8 +160,11 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
     h = sample & healthy
     far = proportion(cols["alarm"][h])
     far["what"] = ("healthy sample runs with an alarm on the monitored link, Clopper-Pearson 95 % interval; "
-                   "observer started at the true state (as platoon-smo simulate)")
+                   "pooled over the healthy attacks (see by_variant for each, and its observer start)")
     far["any_link"] = proportion(cols["alarm_any_link"][h])
+    far["latched"] = proportion(cols["alarm_at_end"][h])
+    far["latched"]["what"] = "healthy runs whose alarm is still raised at the end of the run"
+    far["alarm_fraction"] = quantiles(cols["alarm_fraction"][h][cols["alarm"][h]])
     far["first_alarm"] = quantiles(cols["first_alarm"][h])
     far["min_margin"] = quantiles(cols["min_margin"][h])
     far["by_noise"] = []
@@ -170,9 +173,10 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
         rec.update(proportion(cols["alarm"][h][m]))
         far["by_noise"].append(rec)
     far["by_variant"] = []
-    for k, ix in _groups(cols, h, ("attack", "design", "deploy", "fault")):
-        rec = dict(zip(("attack", "design", "deploy", "fault"), k))
+    for k, ix in _groups(cols, h, ("attack", "design", "deploy", "fault", "start")):
+        rec = dict(zip(("attack", "design", "deploy", "fault", "start"), k))
         rec.update(proportion(cols["alarm"][ix]))
+        rec["latched"] = proportion(cols["alarm_at_end"][ix])
         rec["min_margin"] = quantiles(cols["min_margin"][ix])
         far["by_variant"].append(rec)
     # the paper's single runs (nominal point)
@@ -197,7 +201,7 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
         cls, ch = cols["class"][i0], cols["channel"][i0]
         base.update({"class": cls, "channel": ch or None, "unit": CHANNEL_UNITS.get(ch) if ch else None,
                      "knowledge": cols["knowledge"][i0] or None})
-        nominal = ref_index.get(tuple(k[:5]) + ("none",))
+        nominal = ref_index.get(tuple(k[:5]) + ("none", "true"))
         crash = cols["crash"][ix]
         det = cols["detected"][ix]
         hrec = dict(base)
@@ -227,7 +231,7 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
             "reference_runs": reference,
             "margin_channels": {d: channel_names(d) for d in designs},
             "definitions": {
-                "false_alarm": "healthy run with any alarm on the monitored link",
+                "false_alarm": "healthy run with any alarm on the monitored link; latched: still raised at the end",
                 "detected": "alarm at some t >= onset on the monitored link",
                 "detection_delay": "first alarm at t >= onset minus onset [s]; only runs without an alarm before "
                                    "the onset",
@@ -235,5 +239,7 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
                 "min_margin": "min over t >= t_transient and the 4 channels of min(thr_hi - nu_fil, nu_fil - thr_lo)",
                 "ci95": "Clopper-Pearson exact binomial interval (scipy.stats.beta)",
                 "reference": "the paper's single run: params file's r_tau, tau, seed, noise at its bound, link + 1 "
-                             "cars, no fault",
+                             "cars, no fault, observer started at the true state",
+                "start": "true: the observer starts at the true state (as platoon-smo simulate); measurement: from "
+                         "the first noisy measurement, as the bundle's smo_init_from_measurement",
             }}

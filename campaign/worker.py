@@ -16,10 +16,12 @@ One run (:func:`run_one`):
    scaled by ``magnitude``, built at the nominal point and replayed ("nominal") or rebuilt in the run's
    world ("exact");
 3. the compiled loop (or the fault hook, :mod:`.plugins`), with the observer started at the true
-   state as in ``platoon-smo simulate``; a leader manoeuvre (``leader`` > 0) is car 0's engine input
-   d = leader sin(2 pi t / 20 s), added to the run after the attack is built (Sec. VI's constructions
-   assume the paper's constant-speed leader; the loop is linear, so the stealthy construction, a
-   difference of two worlds with the same leader, stays exact);
+   state as in ``platoon-smo simulate`` (start "true") or from the first measurement as the deployed
+   bundle's ``smo_init_from_measurement`` (start "measurement", :func:`measurement_start`); a leader
+   manoeuvre (``leader`` > 0) is car 0's engine input d = leader sin(2 pi t / 20 s), added to the
+   run after the attack is built (Sec. VI's constructions assume the paper's constant-speed leader;
+   the loop is linear, so the stealthy construction, a difference of two worlds with the same
+   leader, stays exact);
 4. the outcomes (:data:`OUTCOME_COLUMNS`, :func:`measure`).
 """
 
@@ -41,12 +43,14 @@ from . import plugins
 from .spec import CHANNELS, LEADER_PERIOD, params_from_fields
 
 __all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world_params", "run_one", "run_chunk",
-           "measure", "OUTCOME_COLUMNS", "clear_cache"]
+           "measure", "measurement_start", "OUTCOME_COLUMNS", "clear_cache"]
 
 #: outcome columns -> dtype ("f8" NaN where undefined, "bool", "str")
 OUTCOME_COLUMNS = {
     "alarm": "bool",  #: any alarm on the monitored link (the detector holds alarms for t < t_transient)
     "first_alarm": "f8",  #: time of the first alarm sample [s]
+    "alarm_at_end": "bool",  #: the alarm is still raised at the last sample (a latched alarm, issue 9)
+    "alarm_fraction": "f8",  #: share of the samples at t >= t_transient with the alarm raised
     "alarm_before_onset": "bool",  #: an alarm at some t < onset (attack runs)
     "detected": "bool",  #: an alarm at some t >= onset (attack runs)
     "detection_delay": "f8",  #: first alarm at t >= onset minus onset [s]; NaN if none or alarm before onset
@@ -99,6 +103,29 @@ class LoopEntry:
     loop: object
     t_transient: float
     build: str
+    guess: object = None  #: the bundle's smo_gen_guess as a CasADi function (start = "measurement"), lazily
+
+
+def measurement_start(entry: LoopEntry, platoon, inputs) -> tuple[np.ndarray, np.ndarray]:
+    """(xt0 (N-1, 6), z0 (N-1, h)) from each link's first measurement y~(0), noise and attack included:
+    what the deployed bundle's ``smo_init_from_measurement`` computes (the same generated expression,
+    x~(0) = C~^+ (y~(0) - c~), z(0) = y2(0), :func:`platoon_smo.codegen.observer.build_functions`)."""
+    from platoon_smo.simulation.noise import noise_block
+
+    with _LOCK:
+        if entry.guess is None:
+            from platoon_smo.codegen.observer import build_functions
+
+            entry.guess = build_functions(entry.nd, entry.loop.dt, entry.loop.method)["smo_gen_guess"]
+    N = platoon.n
+    y = platoon.measure(platoon.s0) + noise_block(inputs.seed, 0, 1, N - 1, inputs.zeta_bar, inputs.hold)[0]
+    y[inputs.link - 1] += inputs.delta_y[0]
+    xt0, z0 = [], []
+    for j in range(N - 1):
+        a, b = entry.guess(y[j])
+        xt0.append(np.asarray(a, dtype=float).reshape(-1))
+        z0.append(np.asarray(b, dtype=float).reshape(-1))
+    return np.array(xt0), np.array(z0).reshape(N - 1, entry.nd.h)
 
 
 _LOCK = threading.RLock()
@@ -233,6 +260,9 @@ def measure(res, onset: float, t_transient: float, link: int) -> dict:
         out["detected"] = bool(after.size)
         if after.size and not before:
             out["detection_delay"] = float(after[0] * dt - onset)
+    out["alarm_at_end"] = bool(res.alarm[-1])
+    k_tr0 = min(int(np.ceil(t_transient / dt - 1e-9)), res.alarm.size - 1)
+    out["alarm_fraction"] = float(np.count_nonzero(res.alarm[k_tr0:]) / (res.alarm.size - k_tr0))
     out["alarm_any_link"] = bool(np.any(res.first_alarm >= 0))
     fc = int(res.first_crash[j])
     out["crash"] = fc >= 0
@@ -285,8 +315,9 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
                 sc = build_scenario(cls, _context(ws, entry, world, platoon, seed, onset))
                 du, dy = m * sc.inputs.delta_u, m * sc.inputs.delta_y
         inputs = _inputs(ws, du, dy, seed, world.zeta_bar, float(row["leader"]))
+        initial = measurement_start(entry, platoon, inputs) if row["start"] == "measurement" else None
         t0 = time.perf_counter()
-        res = plugins.run_with_fault(entry.loop, platoon, inputs, row["fault"])
+        res = plugins.run_with_fault(entry.loop, platoon, inputs, row["fault"], initial=initial)
         loop_s = time.perf_counter() - t0
     except SignalError as exc:
         out = {k: (False if v == "bool" else "" if v == "str" else float("nan")) for k, v in OUTCOME_COLUMNS.items()}

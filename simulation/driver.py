@@ -64,8 +64,12 @@ class CompiledLoop:
     bundle_summary: dict
 
     def run(self, platoon: Platoon, inputs: LoopInputs, t_transient: float | None = None,
-            threshold_mode: str | None = None, epsilon: float | None = None) -> LoopResult:
+            threshold_mode: str | None = None, epsilon: float | None = None, initial=None) -> LoopResult:
         """All K samples of the closed loop in C.  None keeps the bundle's default configuration.
+
+        ``initial`` = (xt0 (N-1, 6), z0 (N-1, h)) starts each link's observer there (e.g. from a first
+        measurement, as the bundle's ``smo_init_from_measurement``); None: at the true state
+        (:func:`.loop.observer_initial_state`).
 
         Raises
         ------
@@ -82,10 +86,19 @@ class CompiledLoop:
         nl = N - 1
         xt0 = np.zeros((nl, 6))
         z0 = np.zeros((nl, max(self.nd.h, 1)))
-        for j in range(1, N):
-            a, b = observer_initial_state(self.nd, platoon, j)
-            xt0[j - 1] = a
-            z0[j - 1, :self.nd.h] = b
+        if initial is None:
+            for j in range(1, N):
+                a, b = observer_initial_state(self.nd, platoon, j)
+                xt0[j - 1] = a
+                z0[j - 1, :self.nd.h] = b
+        else:  # an explicit start (campaign's start = "measurement")
+            a, b = (np.asarray(v, dtype=float) for v in initial)
+            finite = bool(np.all(np.isfinite(a)) and np.all(np.isfinite(b)))
+            if a.shape != (nl, 6) or b.shape != (nl, self.nd.h) or not finite:
+                raise SignalError(f"initial must be finite arrays of shapes {(nl, 6)} and {(nl, self.nd.h)}; got "
+                                  f"{a.shape} and {b.shape}")
+            xt0[:] = a
+            z0[:, :self.nd.h] = b
         use_defaults = t_transient is None and threshold_mode is None and epsilon is None
         cfg = self.bundle_summary["default_config"]
         tt = float(cfg["t_transient"] if t_transient is None else t_transient)

@@ -221,7 +221,8 @@ def test_r_tau_has_no_effect_while_the_leader_cruises(build_dir):
     P = load_params()
     ws = WorkerSpec(params_fields(P), P.dt, P.method, 8.0, 1, str(build_dir))
     row = {"design": "2134:3", "deploy": "paper", "tau": P.tau, "noise": 1.0, "vehicles": 2, "fault": "none",
-           "class": "healthy", "channel": "", "magnitude": np.nan, "onset": np.nan, "knowledge": "", "seed": 9}
+           "class": "healthy", "channel": "", "magnitude": np.nan, "onset": np.nan, "knowledge": "", "seed": 9,
+           "start": "true"}
     o = {(lead, r): run_one(ws, {**row, "leader": lead, "r_tau": r})[0] for lead in (0.0, 1.0) for r in (1.0, 1.2)}
     floats = [k for k, v in o[(0.0, 1.0)].items() if isinstance(v, float) and np.isfinite(v)]
     assert all(o[(0.0, 1.0)][k] == o[(0.0, 1.2)][k] for k in floats)
@@ -239,3 +240,35 @@ def test_the_reports_index_quotes_a_campaign_in_its_folder(one_worker, tmp_path)
     md = index_markdown(tmp_path)
     far = json.loads((one_worker / "campaign.json").read_text())["false_alarm_rate"]
     assert "## Campaign" in md and f"{far['k']} of {far['n']} runs" in md and "campaign/campaign.md" in md
+
+
+def test_measurement_start_is_the_bundles_guess_from_the_first_sample(build_dir):
+    """start = "measurement": x~(0) = C~^+ (y~(0) - c~) reproduces the first (noisy) measurement; the run differs
+    from the true-state start only through that start."""
+    from platoon_smo.campaign.spec import params_fields
+    from platoon_smo.campaign.worker import WorkerSpec, _inputs, loop_for, measurement_start, run_one, world_params
+    from platoon_smo.designer.numeric import _f
+    from platoon_smo.designer.params import load_params
+    from platoon_smo.simulation.noise import noise_block
+    from platoon_smo.simulation.plant import build_platoon
+
+    P = load_params()
+    ws = WorkerSpec(params_fields(P), P.dt, P.method, 8.0, 1, str(build_dir))
+    e = loop_for(ws, "2134:3", "paper", P.tau)
+    w = world_params(e, P.r_tau, 1.0)
+    pl = build_platoon(w, 3, ws.dt)
+    K = ws.n_steps
+    inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), 4, w.zeta_bar)
+    xt0, z0 = measurement_start(e, pl, inp)
+    y0 = pl.measure(pl.s0) + noise_block(4, 0, 1, 2, w.zeta_bar)[0]
+    C = _f(e.nd.model.C)
+    c = np.array([-P.L, 0.0, 0.0, 0.0])
+    assert np.allclose(xt0 @ C.T + c, y0, atol=1e-12)  # C~ has full row rank: the guess reproduces y~(0)
+    assert np.allclose(z0, y0[:, [j - 1 for j in e.nd.ext.y2]], atol=0)
+    row = {"design": "2134:3", "deploy": "paper", "tau": P.tau, "noise": 1.0, "vehicles": 2, "fault": "none",
+           "class": "healthy", "channel": "", "magnitude": np.nan, "onset": np.nan, "knowledge": "", "seed": 9,
+           "leader": 0.5, "r_tau": 1.1}
+    a, _ = run_one(ws, {**row, "start": "true"})
+    b, _ = run_one(ws, {**row, "start": "measurement"})
+    assert a["min_gap"] == b["min_gap"]  # the plant does not see the observer's start ...
+    assert a["margin_1"] != b["margin_1"]  # ... the EOI does
