@@ -1,8 +1,9 @@
 """Benchmark of the campaign engine (platoon-smo campaign), side by side in one run.
 
-1. The bare compiled loop: ``CompiledLoop.run`` of one healthy run (BLAS single-threaded, as on a worker).
+1. The bare compiled loop: ``CompiledLoop.run`` of healthy runs (BLAS single-threaded, as on a worker).
 2. A worker's runs without Dask: ``platoon_smo.campaign.worker.run_one`` (world, attack, loop, outcomes)
-   for the same runs, so the per-run overhead against the bare loop is what the campaign adds.
+   for the same runs, timed in interleaved pairs with 1. (the machine's load drifts), so that the median
+   ratio is the per-run overhead the campaign adds to the bare loop.
 3. The same campaign through Dask: an in-process LocalCluster with 1 and with 2 workers, and a
    ``dask scheduler`` plus one ``dask worker`` started as processes on 127.0.0.1.  For each: runs per
    second (while chunks were computed, and end to end with start-up, aggregation and figures), and
@@ -85,7 +86,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=48, help="sampled runs per attack (two attacks)")
     ap.add_argument("--t-end", type=float, default=30.0, help="horizon of each run [s]")
     ap.add_argument("--chunk", type=int, default=8, help="runs per Dask task")
-    ap.add_argument("--repeat", type=int, default=5, help="repetitions of the bare-loop timing")
+    ap.add_argument("--repeat", type=int, default=7, help="interleaved (bare loop, run_one) timing pairs")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("out") / "bench_campaign.json")
     a = ap.parse_args()
 
@@ -115,28 +116,27 @@ def main() -> int:
     single_threaded_blas()  # as on a worker
     entry = loop_for(ws, "2134:3", "paper", P.tau)  # builds the library once
     K = ws.n_steps
-    world = world_params(entry, P.r_tau, 1.0)
-    pl = build_platoon(world, 2, ws.dt)
-    inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), 5, world.zeta_bar)
-    bare = []
-    for _ in range(a.repeat):
+    # bare loop and run_one interleaved on the same healthy runs (the machine's load drifts: pairs, not means)
+    rows = [{k: v[i] for k, v in table.items()} for i in range(n_runs)]
+    healthy = [r for r in rows if r["class"] == "healthy"][: max(a.repeat, 3)]
+    run_one(ws, healthy[0])  # warm
+    bare, direct, inside = [], [], []
+    for r in healthy:
+        world = world_params(entry, r["r_tau"], r["noise"])
+        pl = build_platoon(world, int(r["vehicles"]), ws.dt)
+        inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), int(r["seed"]), world.zeta_bar, float(r["leader"]))
         t0 = time.perf_counter()
         entry.loop.run(pl, inp)
         bare.append(time.perf_counter() - t0)
-    bare_s = float(np.median(bare))
-    # the worker's runs, without Dask (the same rows as the campaign)
-    rows = [{k: v[i] for k, v in table.items()} for i in range(n_runs)]
-    run_one(ws, rows[-1])  # the nominal attacks are not used here; warm the cache
-    t0 = time.perf_counter()
-    loop_in = 0.0
-    for r in rows:
-        _, s = run_one(ws, r)
-        loop_in += s
-    direct_s = (time.perf_counter() - t0) / n_runs
-    loop_in /= n_runs
+        t0 = time.perf_counter()
+        _, s_in = run_one(ws, r)
+        direct.append(time.perf_counter() - t0)
+        inside.append(s_in)
+    bare_s, direct_s, loop_in = (float(np.median(x)) for x in (bare, direct, inside))
+    ratio = float(np.median(np.array(direct) / np.array(bare)))
     results = {"runs": n_runs, "t_end": a.t_end, "samples_per_run": K, "chunk": spec.chunk,
                "bare_loop_s": bare_s, "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
-               "overhead_vs_bare": direct_s / bare_s - 1.0, "engines": {}, "load_before": _load()}
+               "overhead_vs_bare": ratio - 1.0, "pairs": len(healthy), "engines": {}, "load_before": _load()}
     print(f"load average before: {results['load_before']} (2 cores shared)")
     engines = [("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
                ("scheduler + 1 worker process (127.0.0.1)", None)]
@@ -179,7 +179,8 @@ def main() -> int:
     print(f"one run: {a.t_end:g} s drive, {K} samples, 2 cars, chunk = {spec.chunk}, {n_runs} runs")
     print(f"{'':44s} {'s/run':>8s} {'runs/s':>8s} {'vs bare':>8s}")
     print(f"{'bare compiled loop (CompiledLoop.run)':44s} {bare_s:8.3f} {1 / bare_s:8.2f} {'1.00':>8s}")
-    print(f"{'worker run_one, no Dask':44s} {direct_s:8.3f} {1 / direct_s:8.2f} {direct_s / bare_s:8.2f}")
+    print(f"{'worker run_one, no Dask':44s} {direct_s:8.3f} {1 / direct_s:8.2f} {ratio:8.2f}  (median of "
+          f"{len(healthy)} interleaved pairs)")
     print()
     print(f"{'engine':44s} {'runs/s':>8s} {'e2e':>8s} {'sched %':>8s} {'ms/task':>8s} {'load':>16s}")
     for name, e in results["engines"].items():
