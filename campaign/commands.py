@@ -29,8 +29,14 @@ def run(args) -> int:
     Bad specs, a directory holding another campaign, an unreachable scheduler: ParameterError (exit 2,
     nothing written).  Ctrl-C keeps the chunks already written (exit 130; re-run the same command).
     """
+    import importlib.util
     import sys
 
+    from platoon_smo.common.errors import ParameterError
+
+    missing = [m for m in ("dask", "distributed", "pyarrow") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ParameterError(f"platoon-smo campaign needs {', '.join(missing)}: pip install 'platoon-smo[campaign]'")
     from .engine import run_campaign
     from .spec import load_spec
 
