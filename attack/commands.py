@@ -7,8 +7,8 @@ import sys
 import time
 
 from platoon_smo.common import validate as V
-from platoon_smo.common.limits import MAX_SAMPLES, MAX_START_STEPS, SAMPLE_BYTES
 from platoon_smo.common.limits import MAX_PROGRAM_STEPS as MAX_STEPS
+from platoon_smo.common.limits import MAX_SAMPLES, MAX_START_STEPS, SAMPLE_BYTES
 from platoon_smo.common.outputs import final_path
 
 __all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "CLASS_CHOICES", "MAX_STEPS", "SEEDED"]

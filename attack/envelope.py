@@ -33,6 +33,7 @@ t_bar > 0 would tend to rho at fast switching, i.e. a larger threshold, so ours 
 from __future__ import annotations
 
 import numpy as np
+
 from platoon_smo.common.numbers import rnd
 
 __all__ = ["threshold_envelope", "fixed_point", "envelope_json"]

@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from platoon_smo.common.errors import ModelError, ParameterError
 from platoon_smo.designer.numeric import NumericDesign
 from platoon_smo.simulation.plant import zoh

@@ -28,9 +28,8 @@ constraint re-checked (tolerances :data:`VERIFY_RTOL`, :data:`VERIFY_ATOL`), els
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import warnings
+from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np

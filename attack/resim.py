@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign

@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 
 from platoon_smo.common.errors import ParameterError
-
 from platoon_smo.simulation.plant import zoh
 
 from .model import Discrete

@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+
 from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
 
 from .envelope import envelope_json

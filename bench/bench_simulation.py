@@ -46,7 +46,7 @@ def _control_system(nd, pl, cfg):
     par = cfg.par()
     xt0, z0 = observer_initial_state(nd, pl, 1)
     s0, ev0 = ref.init(xt0, z0, par)
-    ns, nev = s0.size, ev0.size
+    ns = s0.size
     x0 = np.concatenate([pl.s0.reshape(-1), s0, ev0])
     nf = slice(8 + nd.h + nd.n, 8 + nd.h + nd.n + nd.p)
 
@@ -78,11 +78,11 @@ def main() -> int:
     a = ap.parse_args()
 
     from platoon_smo.codegen.bundle import default_config
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.designer.params import load_params
     from platoon_smo.simulation.driver import build_driver
     from platoon_smo.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
     from platoon_smo.simulation.noise import noise_block
-    from platoon_smo.designer.numeric import numeric_design
-    from platoon_smo.designer.params import load_params
 
     P = load_params()
     nd = numeric_design(params=P)

@@ -115,7 +115,8 @@ def main(argv=None) -> int:
         o = obs.run(Us, Y)
         line(f"u_prev spike {sp:g}", o)
         xh = o["xhat"][-1]
-        print(f"{'':30s} final z_gap-mode error {xh[0] - xh[2] - P.L - r.gap[-1]:.4g} m, max |xhat| {np.abs(o['xhat']).max():.3g}")
+        err = xh[0] - xh[2] - P.L - r.gap[-1]
+        print(f"{'':30s} final z_gap-mode error {err:.4g} m, max |xhat| {np.abs(o['xhat']).max():.3g}")
     # 3. step attacks from 20 s, closed loop
     t = np.arange(K) * dt
     for name, col, amp in (("gap +2 m", 0, 2.0), ("rel_speed +0.5 m/s", 1, 0.5), ("v -0.5 m/s", 2, -0.5),

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError
 from platoon_smo.common.io import write_json
 from platoon_smo.common.progress import Progress

@@ -63,6 +63,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import dumps_json
 from platoon_smo.designer.params import Params, load_params

@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
 

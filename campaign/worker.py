@@ -36,6 +36,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+
 from platoon_smo.common.errors import SignalError
 from platoon_smo.common.io import dumps_json
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import sympy as sp
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_bytes, dumps_json
 from platoon_smo.common.numbers import EXACT_SIG, fmt, rnd

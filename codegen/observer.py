@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 import sympy as sp
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.designer.numeric import NumericDesign
 

@@ -51,8 +51,9 @@ class ReferenceObserver:
         self.Af = nd.A_f.copy()
         self.T = nd.T.copy()
         self.gain = self._gain()
-        from platoon_smo.designer.model import parameter_values
         import sympy as sp
+
+        from platoon_smo.designer.model import parameter_values
         vals = parameter_values(nd.model, nd.params)
         C = np.array(sp.Matrix(nd.model.C).subs(vals).evalf(), dtype=float)
         self.ct = np.array(sp.Matrix(nd.model.c).subs(vals).evalf(), dtype=float).reshape(-1)

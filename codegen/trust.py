@@ -204,9 +204,10 @@ class TrustPolicy:
 
 # ----------------------------------------------------------------------------------------------------
 def _model(nd: NumericDesign):
+    import sympy as sp
+
     from platoon_smo.designer.model import parameter_values
     from platoon_smo.designer.numeric import _f
-    import sympy as sp
 
     vals = parameter_values(nd.model, nd.params)
     C = _f(sp.Matrix(nd.model.C).subs(vals))

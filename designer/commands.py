@@ -22,8 +22,9 @@ def outputs(args) -> list[str]:
 
 def run(args) -> int:
     """Write DIR/design_space.json and DIR/design_space.md."""
-    from .enumerate import design_space
     from platoon_smo.common.io import atomic_write_text, write_json
+
+    from .enumerate import design_space
     from .model import model_for
     from .params import load_params
     from .summary import design_space_json, design_space_markdown

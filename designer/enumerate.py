@@ -17,6 +17,7 @@ from itertools import permutations
 
 import numpy as np
 import sympy as sp
+
 from platoon_smo.common.progress import Progress
 
 from .assumptions import NUMERIC_RTOL, generic_rank, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
@@ -256,7 +257,6 @@ def clear_caches() -> None:
     changes no result, only the time the next enumeration takes.
     """
     from . import assumptions, transform
-
     from .extended import _extend
 
     assumptions.clear_caches()

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import sympy as sp
+
 from platoon_smo.common.errors import ModelError
 from platoon_smo.common.reprs import short_repr
 

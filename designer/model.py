@@ -30,8 +30,9 @@ from typing import Callable
 
 import sympy as sp
 
-from ._matrix import as_matrix
 from platoon_smo.common.errors import ModelError
+
+from ._matrix import as_matrix
 
 __all__ = ["LinearModel", "Symbols", "SYM", "MODELS", "get_model", "cacc2", "cacc2_printed", "filter_gain",
            "parameter_values", "select_outputs", "model_for",

@@ -18,9 +18,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.errors import AssumptionViolated, ModelError
+
 from .assumptions import observed_poles, pair_poles
 from .enumerate import evaluate_member
-from platoon_smo.common.errors import AssumptionViolated, ModelError
 from .extended import ExtendedSystem, HasDesign, extend
 from .model import LinearModel, model_for, parameter_values
 from .params import Params

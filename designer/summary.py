@@ -93,7 +93,8 @@ def design_space_markdown(space: DesignSpace, general: dict | None = None) -> st
               f"x1 = {c.witness('selection')['all']} (selection family).", ""]
     head = "| y1 | y2 | h | designs | " + " | ".join(
         f"{fam} {a.split(':')[1]}" for fam in FAMILIES for a in ASSUMPTIONS) + (
-        " | " + " | ".join(f"general {a.split(':')[1]}" for a in ASSUMPTIONS) if general is not None else "") + " | poles (selection) | poles (min_norm) | rank / 1+h |"
+        " | " + " | ".join(f"general {a.split(':')[1]}" for a in ASSUMPTIONS) if general is not None else "") \
+        + " | poles (selection) | poles (min_norm) | rank / 1+h |"
     L += [head, "|" + "---|" * (head.count("|") - 1)]
     for c in classes:
         d = c["representative"]

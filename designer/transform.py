@@ -20,11 +20,12 @@ from math import gcd
 from typing import Iterator
 
 import sympy as sp
-from platoon_smo.common.errors import ModelError
 from sympy.polys.constructor import construct_domain
 from sympy.polys.domains.domain import Domain
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.polyerrors import CoercionFailed
+
+from platoon_smo.common.errors import ModelError
 
 from .extended import ExtendedSystem
 from .model import filter_gain

@@ -35,11 +35,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.integrate import quad_vec
+from scipy.linalg import expm
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.numbers import rnd
 from platoon_smo.designer.numeric import NumericDesign
-from scipy.integrate import quad_vec
-from scipy.linalg import expm
 
 __all__ = ["ThresholdConstants", "threshold_constants", "abs_expm_integral", "e1_bound",
            "rho_condition", "max_valid_horizon", "ERRATA_IDS", "QUAD_EPSABS"]

@@ -14,8 +14,8 @@ import sympy as sp
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from platoon_smo.designer.assumptions import pinv
 from platoon_smo.common.errors import AssumptionViolated
+from platoon_smo.designer.assumptions import pinv
 from platoon_smo.designer.transform import Transformed
 
 __all__ = ["error_symbols", "equivalent_injection", "lyapunov_rate", "final_value_operator",

@@ -33,8 +33,8 @@ from itertools import combinations
 import numpy as np
 import sympy as sp
 
-from platoon_smo.designer.assumptions import is_hurwitz_poly, pair_poles, rank_check, s
 from platoon_smo.common.errors import SolverFailed
+from platoon_smo.designer.assumptions import is_hurwitz_poly, pair_poles, rank_check, s
 from platoon_smo.designer.extended import ExtendedSystem, extend
 from platoon_smo.designer.model import LinearModel, parameter_values
 from platoon_smo.designer.transform import Transformed, min_norm, selection_family

@@ -19,6 +19,7 @@ from __future__ import annotations
 import random
 
 import sympy as sp
+
 from platoon_smo.common.errors import AssumptionViolated
 from platoon_smo.designer.assumptions import generic_rank, pair_poles, pinv
 from platoon_smo.designer.extended import ExtendedSystem

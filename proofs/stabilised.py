@@ -41,9 +41,24 @@ from platoon_smo.designer.transform import Transformed, general_T
 
 from .bounds import ThresholdConstants
 from .general_T import lmi_injection
-from .trust import (AttackTrust, InfiniteHorizon, LyapunovCertificate, TrustModes, _cancel, _mtxt, _nullspace,
-                    _rowbasis, _txt, all_time_constants, attack_trust, blocks_at, channel_status, infinite_horizon,
-                    lyapunov_certificate, trust_modes)
+from .trust import (
+    AttackTrust,
+    InfiniteHorizon,
+    LyapunovCertificate,
+    TrustModes,
+    _cancel,
+    _mtxt,
+    _nullspace,
+    _rowbasis,
+    _txt,
+    all_time_constants,
+    attack_trust,
+    blocks_at,
+    channel_status,
+    infinite_horizon,
+    lyapunov_certificate,
+    trust_modes,
+)
 
 __all__ = ["StabilisedDesign", "stabilised_design", "verify_K", "quotient", "ALPHA", "MAX_DEN"]
 

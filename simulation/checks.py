@@ -23,6 +23,7 @@ Conditions (symbols as in the paper; channels in y order, estimates in Delta ord
 from __future__ import annotations
 
 import numpy as np
+
 from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+
 from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
 from platoon_smo.designer.numeric import NumericDesign

@@ -82,7 +82,8 @@ class LoopResult:
     """What a run gives back.
 
     Full rate (K samples) for the monitored link: ``y_meas`` (K, 4) the attacked noisy y~,
-    ``u_recv`` (K,), ``nu_fil`` (K, 4), ``threshold`` (K, 4) upper and ``threshold_lo`` (K, 4) lower thresholds, ``alarm`` (K,) uint8, ``estimate`` (K, 4),
+    ``u_recv`` (K,), ``nu_fil`` (K, 4), ``threshold`` (K, 4) upper and ``threshold_lo`` (K, 4) lower thresholds,
+    ``alarm`` (K,) uint8, ``estimate`` (K, 4),
     ``gap``, ``rel_speed`` (K,) true values, ``pair`` (K, 2, 4) the states [p, v, a, u] of cars j-1 and j.
     Decimated (every ``decimate`` samples, from k = 0): ``states`` (M, N, 4) = [p, v, a, u] per car.
     Per link, full rate: ``first_alarm`` (N-1,) sample index or -1, ``first_crash`` (N-1,) sample index

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
 from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd

@@ -34,15 +34,24 @@ that satisfies ass:polesF and has rank G = 1 + h, None otherwise.  The (M, K) se
 
 from __future__ import annotations
 
-import sys
 import ast
+import sys
 from dataclasses import dataclass
 
 import sympy as sp
+
 from platoon_smo.designer.assumptions import pair_poles
 from platoon_smo.designer.transform import selection_family
-from platoon_smo.proofs.rank import (blocks_at, blocks_MK, common_kernel, exact_rank, final_G, printed_G,
-                                     search_rank_witness, witness_candidates)
+from platoon_smo.proofs.rank import (
+    blocks_at,
+    blocks_MK,
+    common_kernel,
+    exact_rank,
+    final_G,
+    printed_G,
+    search_rank_witness,
+    witness_candidates,
+)
 
 from ..conditions import condition_text, inclusion_conditions, output_names
 from ._base import Context, Evidence, erratum, precondition, record

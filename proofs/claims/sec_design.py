@@ -14,9 +14,9 @@ proof of `thm:obsdesign` counts the designs; the printed count is parsed and eva
 
 from __future__ import annotations
 
-import sys
 import math
 import re
+import sys
 from dataclasses import dataclass
 
 import sympy as sp

@@ -13,8 +13,8 @@ Car i-1 is car 0 and car i is car 1 of the table.
 
 from __future__ import annotations
 
-import sys
 import re
+import sys
 from dataclasses import dataclass
 from decimal import Decimal
 

@@ -15,18 +15,29 @@ attack forces an unbounded EOI under admissible noise or an initial error, for e
 
 from __future__ import annotations
 
+import sys
+from dataclasses import dataclass
+
 import sympy as sp
 
 from platoon_smo.designer.assumptions import observed_poles
 
 from ..bounds import max_valid_horizon
-from ..trust import (_j, attack_trust, channel_names, eoi_final_value_G, ic_equivalent_attacks, infinite_horizon,
-                     all_time_constants, blocks_at, channel_status, printed_poles_without_trust,
-                     ramp_equivalent_noise, trust_modes)
-import sys
-from dataclasses import dataclass
-
 from ..evidence import Evidence
+from ..trust import (
+    _j,
+    all_time_constants,
+    attack_trust,
+    blocks_at,
+    channel_names,
+    channel_status,
+    eoi_final_value_G,
+    ic_equivalent_attacks,
+    infinite_horizon,
+    printed_poles_without_trust,
+    ramp_equivalent_noise,
+    trust_modes,
+)
 from ._base import Context, erratum, fmt, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "ERRATA", "APPLIED_IN", "check", "stabilised", "ramp_conflict", "issue_T_L", "ISSUE_POLES"]
@@ -89,10 +100,10 @@ def issue_T_L(ctx: Context) -> dict:
     import numpy as np
     from scipy.signal import place_poles
 
-    from ..stabilised import _rat, quotient
     from platoon_smo.designer.transform import general_T
 
     from ..rank import G_matrix, exact_rank
+    from ..stabilised import _rat, quotient
 
     t = ctx.nd.transformed
     b = blocks_at(t, ctx.vals)

@@ -39,8 +39,15 @@ from platoon_smo.designer.transform import Transformed, selection_family
 
 from ..derive import stealthy_second_derivative
 from ..laplace import inverse_laplace, resolvent, s, t
-from ..stealthy import (THEOREM_DESIGN, output_residual, physical_generator, same_class, stealthy_class,
-                        substitution_check, theorem_ext)
+from ..stealthy import (
+    THEOREM_DESIGN,
+    output_residual,
+    physical_generator,
+    same_class,
+    stealthy_class,
+    substitution_check,
+    theorem_ext,
+)
 from ._base import Context, Evidence, erratum, num, precondition, record
 
 __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "UndetectableEvidence", "derive", "verdict", "check",

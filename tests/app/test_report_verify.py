@@ -5,6 +5,7 @@ import re
 from pathlib import Path
 
 import pytest
+
 from platoon_smo.cli import COMMANDS, main
 from platoon_smo.compare import compare_dirs
 from platoon_smo.designer.params import default_params_path

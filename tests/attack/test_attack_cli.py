@@ -79,12 +79,11 @@ def test_stealthy_resimulation_agrees_with_the_program(tmp_path, build_env):
 @pytest.mark.slow
 def test_quantifiable_optimum_stays_undetected_in_the_c_loop(build_env):
     # the program leaves 10 % of the threshold envelope for noise and sampling (threshold_fraction 0.9)
-    from platoon_smo.proofs.bounds import threshold_constants
-
     from platoon_smo.attack.envelope import threshold_envelope
     from platoon_smo.attack.program import ProgramSpec, solve_class
     from platoon_smo.attack.resim import resimulate, simulator
     from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.proofs.bounds import threshold_constants
 
     nd = numeric_design()
     cr = solve_class(nd, ProgramSpec("quantifiable", horizon=4.0, start=6.0), threshold_envelope(threshold_constants(nd)))

@@ -72,10 +72,9 @@ def test_stealthy_eoi_vanishes_without_model_mismatch(nd):
 def test_stealthy_generator_matches_proofs_transfer(nd):
     # platoon_smo.proofs.stealthy derives Delta(s) = M(s) Delta_Y1(s) (variant "true"); ours: Delta_u = tau s^2 + s,
     # Delta_gap = 1/s, Delta_v = Delta_a = 0 per unit Delta_Y1
+    from platoon_smo.designer.model import parameter_values
     from platoon_smo.proofs.stealthy import s as S
     from platoon_smo.proofs.stealthy import stealthy_class
-
-    from platoon_smo.designer.model import parameter_values
 
     sc = stealthy_class(nd.ext, "true")
     vals = parameter_values(nd.model, nd.params)

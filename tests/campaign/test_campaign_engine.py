@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+
 from platoon_smo.campaign import store as store_mod
 from platoon_smo.campaign.engine import local_cluster, run_campaign
 from platoon_smo.campaign.spec import load_spec

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from platoon_smo.campaign.spec import chunk_ranges, derive_seeds, load_spec, parse_spec, plan
 from platoon_smo.cli import main
 from platoon_smo.common.errors import ParameterError

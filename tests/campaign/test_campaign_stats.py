@@ -4,8 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from platoon_smo.campaign.stats import channel_names, clopper_pearson, proportion, quantiles, rounded, sig
 from scipy.stats import binomtest
+
+from platoon_smo.campaign.stats import channel_names, clopper_pearson, proportion, quantiles, rounded, sig
 
 
 @pytest.mark.parametrize("k,n", [(0, 1), (0, 10), (3, 10), (10, 10), (1, 10000), (0, 10000), (57, 200)])

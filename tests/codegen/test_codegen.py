@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from platoon_smo.codegen.bundle import default_config, default_transient
 from platoon_smo.cli import main
+from platoon_smo.codegen.bundle import default_config, default_transient
 from platoon_smo.codegen.commands import parse_design
 from platoon_smo.codegen.observer import build_functions, estimate_gain, layout
 from platoon_smo.codegen.reference import ReferenceObserver

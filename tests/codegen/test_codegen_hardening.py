@@ -13,6 +13,7 @@ import subprocess
 
 import numpy as np
 import pytest
+
 from platoon_smo.codegen.binding import EVENTS, PHASES, Observer
 from platoon_smo.codegen.bundle import write_bundle
 from platoon_smo.codegen.observer import layout

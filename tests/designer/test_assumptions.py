@@ -7,7 +7,7 @@ pair whose poles you can read off, and asserts the verdict and the evidence.
 import numpy as np
 import sympy as sp
 
-from platoon_smo.designer.assumptions import (is_hurwitz_poly, numeric_pair_poles, pair_poles, pinv, rank_check, s)
+from platoon_smo.designer.assumptions import is_hurwitz_poly, numeric_pair_poles, pair_poles, pinv, rank_check, s
 
 a, b = sp.symbols("a b", positive=True)
 

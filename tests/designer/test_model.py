@@ -4,7 +4,15 @@ import pytest
 import sympy as sp
 
 from platoon_smo.common.errors import ModelError
-from platoon_smo.designer.model import SYM, LinearModel, cacc2, cacc2_no_accel, cacc2_printed, get_model, parameter_values
+from platoon_smo.designer.model import (
+    SYM,
+    LinearModel,
+    cacc2,
+    cacc2_no_accel,
+    cacc2_printed,
+    get_model,
+    parameter_values,
+)
 
 t = sp.Symbol("t")
 

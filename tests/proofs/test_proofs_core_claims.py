@@ -1,4 +1,5 @@
-"""platoon_smo.proofs.derive, prop:err_bounds, thm:threshold, lem:attack_est and platoon_smo.proofs.general_T, re-derived independently.
+"""platoon_smo.proofs.derive, prop:err_bounds, thm:threshold, lem:attack_est and
+platoon_smo.proofs.general_T, re-derived independently.
 
 Textbook cases use small stand-ins of platoon_smo.designer.transform.Transformed (types.SimpleNamespace with the
 attributes platoon_smo.proofs.derive reads: A11 .. F2, n1, ext.p, ext.h, ext.H, ext.D) whose answers are written
@@ -22,8 +23,14 @@ from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.summary import design_space_json
 from platoon_smo.proofs.bounds import max_valid_horizon, threshold_constants
 from platoon_smo.proofs.claims import lem_attack_est, prop_err_bounds, thm_threshold
-from platoon_smo.proofs.derive import (equivalent_injection, final_value_operator, lyapunov_rate, reachability_rate,
-                           stealthy_second_derivative, threshold_recursion)
+from platoon_smo.proofs.derive import (
+    equivalent_injection,
+    final_value_operator,
+    lyapunov_rate,
+    reachability_rate,
+    stealthy_second_derivative,
+    threshold_recursion,
+)
 from platoon_smo.proofs.general_T import ALPHA, lmi_injection, verify_K
 
 #: solve_ivp tolerances of the numeric integrations (rtol, atol)

@@ -13,10 +13,10 @@ from platoon_smo.designer.extended import extend, permutation_matrix
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.transform import min_norm, selection_family
 from platoon_smo.proofs import conditions, rank
-from platoon_smo.proofs.claims import lem_equivalent, sec_design, thm_obsdesign
-from platoon_smo.proofs.numbering import section_number
 from platoon_smo.proofs.bounds import threshold_constants
+from platoon_smo.proofs.claims import lem_equivalent, sec_design, thm_obsdesign
 from platoon_smo.proofs.claims._base import VERDICTS
+from platoon_smo.proofs.numbering import section_number
 from platoon_smo.proofs.verify import general_family_decided
 
 

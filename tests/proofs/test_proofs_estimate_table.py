@@ -1,4 +1,5 @@
-"""Tests of the claim modules thm:attack_est (platoon_smo.proofs.claims.thm_attack_est) and tab:param (platoon_smo.proofs.claims.tab_param).
+"""Tests of the claim modules thm:attack_est (platoon_smo.proofs.claims.thm_attack_est) and tab:param
+(platoon_smo.proofs.claims.tab_param).
 
 Each verdict and erratum is re-derived here by an independent route (numpy/scipy instead of the sympy
 final-value operator, plain arithmetic on the parsed table, regular expressions on the LaTeX source).

@@ -16,10 +16,22 @@ from scipy.linalg import expm, null_space, orth
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.numeric import numeric_design
 from platoon_smo.proofs.rank import final_value_G
-from platoon_smo.proofs.trust import (LyapunovCertificate, all_time_constants, attack_trust, blocks_at,
-                                      channel_status, eoi_final_value_G, ic_equivalent_attacks, infinite_horizon,
-                                      l1_bound, lyapunov_certificate, modes_of, printed_poles_without_trust,
-                                      ramp_equivalent_noise, trust_modes)
+from platoon_smo.proofs.trust import (
+    LyapunovCertificate,
+    all_time_constants,
+    attack_trust,
+    blocks_at,
+    channel_status,
+    eoi_final_value_G,
+    ic_equivalent_attacks,
+    infinite_horizon,
+    l1_bound,
+    lyapunov_certificate,
+    modes_of,
+    printed_poles_without_trust,
+    ramp_equivalent_noise,
+    trust_modes,
+)
 
 NUM_TOL = 1e-9
 SIM_RTOL = 1e-9

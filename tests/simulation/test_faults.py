@@ -12,6 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from platoon_smo.designer.numeric import numeric_design
 from platoon_smo.simulation.faults import Case, build_rig, default_cases
 

@@ -16,13 +16,18 @@ from scipy.signal import cont2discrete
 
 from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.designer.numeric import numeric_design
+from platoon_smo.simulation.checks import estimate_bound
 from platoon_smo.simulation.driver import build_driver
 from platoon_smo.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
 from platoon_smo.simulation.noise import noise_block, seed_key
 from platoon_smo.simulation.plant import build_platoon, car_matrices
-from platoon_smo.simulation.scenarios import (SimContext, attack_goal_signs, eoi_gain, sine_response_peak,
-                                          _equivalent_system)
-from platoon_smo.simulation.checks import estimate_bound
+from platoon_smo.simulation.scenarios import (
+    SimContext,
+    _equivalent_system,
+    attack_goal_signs,
+    eoi_gain,
+    sine_response_peak,
+)
 from platoon_smo.simulation.signals import filtered_ramp, sinusoid, step
 
 needs_cc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")

@@ -9,10 +9,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from platoon_smo.simulation.checks import (CRASH_SPEED_SPLIT, DECIDE_FACTOR, LITTLE_EFFECT_GAP, STEALTH_ATOL,
-                                       WINDOW, _crash_check, bound_matrix, check_scenario, detection_check,
-                                       estimate_bound, estimate_check, little_effect_check,
-                                       stealthy_equality_check)
+from platoon_smo.simulation.checks import (
+    CRASH_SPEED_SPLIT,
+    DECIDE_FACTOR,
+    LITTLE_EFFECT_GAP,
+    STEALTH_ATOL,
+    WINDOW,
+    _crash_check,
+    bound_matrix,
+    check_scenario,
+    detection_check,
+    estimate_bound,
+    estimate_check,
+    little_effect_check,
+    stealthy_equality_check,
+)
 from platoon_smo.simulation.loop import LoopResult
 from platoon_smo.simulation.run import _errata, all_pass
 
