@@ -216,7 +216,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str, scheduler:
     table = plan(spec)
     n = int(table["run"].size)
     ranges = chunk_ranges(n, spec.chunk)
-    done, invalid = store.done(ranges) if (out / "manifest.json").exists() else (set(), [])
+    done, invalid = store.done(ranges, table) if (out / "manifest.json").exists() else (set(), [])
     todo = [c for c in range(len(ranges)) if c not in done]
     ws = worker_spec(spec, build_dir)
     comp_s = loop_s = cluster_s = 0.0

@@ -641,6 +641,8 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
 
     Reference runs (the nominal point, see the module docstring) come first, then the sample runs cell
     by cell.  Sampled draws come from ``default_rng(SeedSequence(campaign seed, spawn_key=(cell,)))``.
+    Any change to the order or the draws of this plan must bump ``normalized["format"]`` (part of the
+    spec hash), so that part files of the old plan are never resumed as the new one's.
     """
     P = spec.params
     cols: dict[str, list] = {k: [] for k in INPUT_COLUMNS if k not in ("run", "seed")}

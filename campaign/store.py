@@ -109,7 +109,7 @@ class Store:
         """File of chunk ``c``."""
         return self.parts / f"part-{c:06d}.parquet"
 
-    def _valid(self, c: int, lo: int, hi: int) -> bool:
+    def _valid(self, c: int, lo: int, hi: int, plan: dict | None) -> bool:
         import pyarrow.parquet as pq
 
         p = self.part_path(c)
@@ -117,10 +117,15 @@ class Store:
             t = pq.read_table(p)
             meta = t.schema.metadata or {}
             runs = t.column("run").to_numpy()
-        except Exception:  # noqa: BLE001 - any unreadable part is recomputed
+            if not (meta.get(b"spec_hash", b"").decode() == self.hash and runs.shape == (hi - lo,)
+                    and bool(np.array_equal(runs, np.arange(lo, hi)))):
+                return False
+            if plan is not None:  # the part's runs are the plan's runs (seed and attack of every row)
+                return (bool(np.array_equal(t.column("seed").to_numpy(), plan["seed"][lo:hi]))
+                        and t.column("attack").to_pylist() == list(plan["attack"][lo:hi]))
+            return True
+        except Exception:  # noqa: BLE001 - any unreadable or malformed part is recomputed
             return False
-        return (meta.get(b"spec_hash", b"").decode() == self.hash and runs.shape == (hi - lo,)
-                and bool(np.array_equal(runs, np.arange(lo, hi))))
 
     def _complete_runs(self, n_runs: int) -> bool:
         """DIR/runs.parquet is readable, of this spec, and holds runs 0..n_runs-1 in order."""
@@ -137,10 +142,11 @@ class Store:
             return False
         return meta.get(b"spec_hash", b"").decode() == self.hash and bool(np.array_equal(runs, np.arange(n_runs)))
 
-    def done(self, ranges) -> tuple[set[int], list[int]]:
+    def done(self, ranges, plan: dict | None = None) -> tuple[set[int], list[int]]:
         """(chunks already done, chunks whose part was invalid and has been deleted).
 
-        A complete runs.parquet of this spec stands for every chunk."""
+        A complete runs.parquet of this spec stands for every chunk; a part must be readable, of this
+        spec hash, and hold the planned runs (with ``plan``: the same seed and attack on every row)."""
         ok, bad = set(), []
         n_runs = ranges[-1][1] if ranges else 0
         if self._complete_runs(n_runs):
@@ -150,7 +156,7 @@ class Store:
         present = {int(p.stem.split("-")[1]) for p in self.parts.glob("part-*.parquet")
                    if p.stem.split("-")[1].isdigit()}
         for c in sorted(present):
-            if c < len(ranges) and self._valid(c, *ranges[c]):
+            if c < len(ranges) and self._valid(c, *ranges[c], plan):
                 ok.add(c)
             else:
                 self.part_path(c).unlink(missing_ok=True)
