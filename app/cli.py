@@ -4,7 +4,7 @@ Each subcommand lives in the layer it belongs to, as a module with ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``, and optionally ``validate(args)`` (argument
 checks that need the parameters, run before anything is computed), ``outputs(args)`` (the names it
 writes, checked against what --out holds before anything is computed), ``WRITES = False`` (it writes
-nothing) and ``SEEDED = True`` (its outputs depend on the noise seed); this file only registers them.
+nothing), ``STAGED = False`` (it writes atomically into --out itself and resumes from what is there) and ``SEEDED = True`` (its outputs depend on the noise seed); this file only registers them.
 
 Every run of a writing command (:func:`main`):
 
@@ -208,6 +208,8 @@ def _execute(args) -> int:
         return args.func(args)
     output_dir(args.out)
     validate_args(args)
+    if not getattr(mod, "STAGED", True):  # it writes atomically, chunk by chunk, into --out itself (campaign)
+        return args.func(args)
     if hasattr(mod, "outputs"):
         check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
     state = check(args.out)

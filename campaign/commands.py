@@ -7,6 +7,9 @@ from pathlib import Path
 
 __all__ = ["HELP", "add_arguments", "run"]
 
+#: the campaign writes its chunks atomically into --out and resumes from them: not staged by the CLI
+STAGED = False
+
 HELP = ("detection statistics at scale on Dask: false-alarm rate, detection probability and harm over a "
         "TOML spec of sweeps (resumable; see examples/campaign_small.toml)")
 
