@@ -73,7 +73,7 @@ def _fault_props(faults: dict, mode: str) -> dict:
     hc = faults.get("healthy") or {}
     if mode in hc:
         out["latched_healthy"] = hc[mode]["latched"]
-        out["healthy_runs"] = hc[mode].get("runs", hc[mode].get("n"))
+        out["healthy_runs"] = hc[mode]["recordings"]
     for r in rows:
         m = r[mode]
         if r["attack"]:

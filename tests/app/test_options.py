@@ -20,8 +20,8 @@ def _axes(q, tr):
 def _faults(latched_legacy, latched_policy, ttc, delay):
     case = lambda name, attack, pol, leg: {"case": name, "attack": attack, "policy": pol, "legacy": leg}  # noqa: E731
     fault = {"latched_runs": 0, "time_to_clear_max": ttc}
-    return {"healthy": {"legacy": {"latched": latched_legacy, "runs": 1000},
-                        "policy": {"latched": latched_policy, "runs": 1000}},
+    return {"healthy": {"legacy": {"latched": latched_legacy, "recordings": 1000},
+                        "policy": {"latched": latched_policy, "recordings": 1000}},
             "cases": [case("gap_0.5s", False, fault, {"latched_runs": 3, "time_to_clear_max": None}),
                       case("step_gap", "gap", {"detection_delay_max": delay, "estimated_within_20pct": False,
                                                "meets_target": True},
