@@ -4,7 +4,8 @@ Each subcommand lives in the layer it belongs to, as a module with ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``, and optionally ``validate(args)`` (argument
 checks that need the parameters, run before anything is computed), ``outputs(args)`` (the names it
 writes, checked against what --out holds before anything is computed), ``WRITES = False`` (it writes
-nothing), ``STAGED = False`` (it writes atomically into --out itself and resumes from what is there) and ``SEEDED = True`` (its outputs depend on the noise seed); this file only registers them.
+nothing), ``STAGED = False`` (it writes atomically into --out itself and resumes from what is there)
+and ``SEEDED = True`` (its outputs depend on the noise seed); this file only registers them.
 
 Every run of a writing command (:func:`main`):
 
