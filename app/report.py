@@ -205,6 +205,12 @@ def index_markdown(out: Path) -> str:
             summary = str(c.get("summary", "")).replace("|", "\\|").replace("\n", " ")
             L.append(f"| `{c.get('id')}` | {c.get('number')} | **{c.get('verdict')}** | {summary} |")
         L += ["", f"{len(cl.get('errata', []))} errata: see [claims.md](claims.md) · [claims.json](claims.json)", ""]
+    opt = out / "options.md"
+    if opt.is_file():  # the trade-off table of issue 9, as platoon-smo options wrote it
+        table = [ln for ln in opt.read_text().splitlines() if ln.startswith("|")]
+        L += ["## Deployment options (option x property)", "", *table, "",
+              "Which to deploy and why: [options.md](options.md) · [options.json](options.json); the "
+              "option-(b) fault matrix and attacks are in [deploy_stabilised/](deploy_stabilised/).", ""]
     cg = _load(out / "codegen.json")
     if cg:
         d = cg.get("design", {})

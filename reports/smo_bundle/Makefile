@@ -41,7 +41,8 @@ libsmo.so: $(OBJS)
 smo_replay: smo_replay.c smo_api.h smo_design.h libsmo.a
 	$(CC) $(STRICT) smo_replay.c libsmo.a $(LDLIBS) -o $@
 
-check: smo_replay
+check: smo_selftest smo_replay
+	./smo_selftest
 	./smo_replay example_input.csv $(EXAMPLE_TRANSIENT)
 
 smo_selftest: smo_selftest.c smo_api.h smo_design.h libsmo.a

@@ -15,7 +15,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) smo_generated_ ## ID
+  #define CASADI_PREFIX(ID) smo__ ## ID
 #endif
 
 #include <math.h>
@@ -32,6 +32,9 @@ extern "C" {
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f2 CASADI_PREFIX(f2)
+#define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
@@ -81,13 +84,13 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void smo_generated_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void smo__casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int smo_generated_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int smo_generated_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int smo__casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int smo__casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {16, 1, 1};
 static const casadi_int casadi_s1[3] = {25, 1, 1};
@@ -1266,34 +1269,27 @@ CASADI_SYMBOL_EXPORT int smo_gen_init_work_bytes(casadi_int *sz_arg, casadi_int*
 
 /* smo_gen_guess:(y_meas[4])->(xt0[6],z0[3]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0, a1, a2, a3, a4, a5;
-  a0=4.9999999999999978e-01;
+  casadi_real a0, a1, a2, a3;
+  a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
   a2=-4.;
   a2=(a1-a2);
   a0=(a0*a2);
   if (res[0]!=0) res[0][0]=a0;
-  a0=9.9999999999999956e-01;
-  a3=arg[0]? arg[0][1] : 0;
-  a0=(a0*a3);
-  a4=9.9999999999999989e-01;
-  a5=arg[0]? arg[0][2] : 0;
-  a4=(a4*a5);
-  a0=(a0+a4);
+  a0=arg[0]? arg[0][1] : 0;
+  a3=arg[0]? arg[0][2] : 0;
+  a0=(a0+a3);
   if (res[0]!=0) res[0][1]=a0;
   a0=0.;
   if (res[0]!=0) res[0][2]=a0;
-  a0=-4.9999999999999989e-01;
+  a0=-5.0000000000000000e-01;
   a0=(a0*a2);
   if (res[0]!=0) res[0][3]=a0;
-  a0=1.7389847338170069e-16;
-  a0=(a0*a3);
-  a0=(a0+a5);
-  if (res[0]!=0) res[0][4]=a0;
+  if (res[0]!=0) res[0][4]=a3;
   a0=arg[0]? arg[0][3] : 0;
   if (res[0]!=0) res[0][5]=a0;
   if (res[1]!=0) res[1][0]=a1;
-  if (res[1]!=0) res[1][1]=a5;
+  if (res[1]!=0) res[1][1]=a3;
   if (res[1]!=0) res[1][2]=a0;
   return 0;
 }
@@ -1366,6 +1362,713 @@ CASADI_SYMBOL_EXPORT int smo_gen_guess_work(casadi_int *sz_arg, casadi_int* sz_r
 CASADI_SYMBOL_EXPORT int smo_gen_guess_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* smo_gen_coast:(s[16],u_a[2])->(s_next[16]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=1.6666666666666667e-05;
+  a02=-5.;
+  a03=arg[0]? arg[0][3] : 0;
+  a04=arg[0]? arg[0][5] : 0;
+  a05=(a03-a04);
+  a06=-4.;
+  a05=(a05+a06);
+  a05=(a00-a05);
+  a07=(a02*a05);
+  a08=-10.;
+  a09=-2.5000000000000001e-04;
+  a05=(a09*a05);
+  a05=(a00+a05);
+  a10=5.0000000000000002e-05;
+  a11=arg[0]? arg[0][6] : 0;
+  a12=arg[0]? arg[0][8] : 0;
+  a13=(a11+a12);
+  a14=(a10*a13);
+  a14=(a03+a14);
+  a15=(a10*a11);
+  a15=(a04+a15);
+  a16=(a14-a15);
+  a16=(a16+a06);
+  a05=(a05-a16);
+  a16=(a08*a05);
+  a07=(a07+a16);
+  a05=(a09*a05);
+  a05=(a00+a05);
+  a16=arg[0]? arg[0][7] : 0;
+  a17=(a10*a16);
+  a17=(a11+a17);
+  a18=arg[0]? arg[0][4] : 0;
+  a19=(a18-a16);
+  a20=(a10*a19);
+  a20=(a12+a20);
+  a20=(a17+a20);
+  a21=(a10*a20);
+  a21=(a03+a21);
+  a22=(a10*a17);
+  a22=(a04+a22);
+  a23=(a21-a22);
+  a23=(a23+a06);
+  a05=(a05-a23);
+  a23=(a08*a05);
+  a07=(a07+a23);
+  a23=-5.0000000000000001e-04;
+  a05=(a23*a05);
+  a05=(a00+a05);
+  a24=1.0000000000000000e-04;
+  a25=(a08*a16);
+  a26=10.;
+  a27=arg[1]? arg[1][1] : 0;
+  a28=(a26*a27);
+  a25=(a25+a28);
+  a28=(a10*a25);
+  a28=(a16+a28);
+  a29=(a10*a28);
+  a29=(a11+a29);
+  a30=-9.0909090909090899e+00;
+  a31=(a30*a18);
+  a32=9.0909090909090899e+00;
+  a33=arg[1]? arg[1][0] : 0;
+  a34=(a32*a33);
+  a31=(a31+a34);
+  a34=(a10*a31);
+  a34=(a18+a34);
+  a35=(a34-a28);
+  a36=(a10*a35);
+  a36=(a12+a36);
+  a36=(a29+a36);
+  a37=(a24*a36);
+  a37=(a03+a37);
+  a38=(a24*a29);
+  a38=(a04+a38);
+  a39=(a37-a38);
+  a39=(a39+a06);
+  a05=(a05-a39);
+  a05=(a02*a05);
+  a07=(a07+a05);
+  a07=(a01*a07);
+  a00=(a00+a07);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[0]? arg[0][1] : 0;
+  a07=(a00-a11);
+  a05=(a02*a07);
+  a07=(a09*a07);
+  a07=(a00+a07);
+  a07=(a07-a17);
+  a39=(a08*a07);
+  a05=(a05+a39);
+  a07=(a09*a07);
+  a07=(a00+a07);
+  a07=(a07-a29);
+  a39=(a08*a07);
+  a05=(a05+a39);
+  a07=(a23*a07);
+  a07=(a00+a07);
+  a39=(a08*a28);
+  a06=(a26*a27);
+  a39=(a39+a06);
+  a06=(a10*a39);
+  a06=(a16+a06);
+  a40=(a24*a06);
+  a40=(a11+a40);
+  a07=(a07-a40);
+  a07=(a02*a07);
+  a05=(a05+a07);
+  a05=(a01*a05);
+  a00=(a00+a05);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=arg[0]? arg[0][2] : 0;
+  a05=(a00-a16);
+  a07=(a02*a05);
+  a05=(a09*a05);
+  a05=(a00+a05);
+  a05=(a05-a28);
+  a41=(a08*a05);
+  a07=(a07+a41);
+  a09=(a09*a05);
+  a09=(a00+a09);
+  a09=(a09-a06);
+  a05=(a08*a09);
+  a07=(a07+a05);
+  a23=(a23*a09);
+  a23=(a00+a23);
+  a09=(a08*a06);
+  a05=(a26*a27);
+  a09=(a09+a05);
+  a05=(a24*a09);
+  a05=(a16+a05);
+  a23=(a23-a05);
+  a23=(a02*a23);
+  a07=(a07+a23);
+  a07=(a01*a07);
+  a00=(a00+a07);
+  if (res[0]!=0) res[0][2]=a00;
+  a20=(2.*a20);
+  a13=(a13+a20);
+  a36=(2.*a36);
+  a13=(a13+a36);
+  a34=(a30*a34);
+  a36=(a32*a33);
+  a34=(a34+a36);
+  a36=(a10*a34);
+  a36=(a18+a36);
+  a20=(a36-a06);
+  a00=(a24*a20);
+  a00=(a12+a00);
+  a00=(a40+a00);
+  a13=(a13+a00);
+  a13=(a01*a13);
+  a13=(a03+a13);
+  if (res[0]!=0) res[0][3]=a13;
+  a34=(2.*a34);
+  a31=(a31+a34);
+  a36=(a30*a36);
+  a34=(a32*a33);
+  a36=(a36+a34);
+  a34=(2.*a36);
+  a31=(a31+a34);
+  a36=(a24*a36);
+  a36=(a18+a36);
+  a30=(a30*a36);
+  a32=(a32*a33);
+  a30=(a30+a32);
+  a31=(a31+a30);
+  a31=(a01*a31);
+  a18=(a18+a31);
+  if (res[0]!=0) res[0][4]=a18;
+  a18=(2.*a17);
+  a18=(a11+a18);
+  a31=(2.*a29);
+  a18=(a18+a31);
+  a18=(a18+a40);
+  a18=(a01*a18);
+  a18=(a04+a18);
+  if (res[0]!=0) res[0][5]=a18;
+  a18=(2.*a28);
+  a18=(a16+a18);
+  a31=(2.*a06);
+  a18=(a18+a31);
+  a18=(a18+a05);
+  a18=(a01*a18);
+  a18=(a11+a18);
+  if (res[0]!=0) res[0][6]=a18;
+  a39=(2.*a39);
+  a25=(a25+a39);
+  a09=(2.*a09);
+  a25=(a25+a09);
+  a08=(a08*a05);
+  a26=(a26*a27);
+  a08=(a08+a26);
+  a25=(a25+a08);
+  a25=(a01*a25);
+  a25=(a16+a25);
+  if (res[0]!=0) res[0][7]=a25;
+  a35=(2.*a35);
+  a19=(a19+a35);
+  a20=(2.*a20);
+  a19=(a19+a20);
+  a36=(a36-a05);
+  a19=(a19+a36);
+  a19=(a01*a19);
+  a12=(a12+a19);
+  if (res[0]!=0) res[0][8]=a12;
+  a12=arg[0]? arg[0][9] : 0;
+  a19=5.;
+  a03=(a19*a03);
+  a04=(a02*a04);
+  a03=(a03+a04);
+  a04=(a02*a12);
+  a03=(a03+a04);
+  a04=-20.;
+  a03=(a03+a04);
+  a14=(a19*a14);
+  a15=(a02*a15);
+  a14=(a14+a15);
+  a15=(a10*a03);
+  a15=(a12+a15);
+  a15=(a02*a15);
+  a14=(a14+a15);
+  a14=(a14+a04);
+  a15=(2.*a14);
+  a03=(a03+a15);
+  a21=(a19*a21);
+  a22=(a02*a22);
+  a21=(a21+a22);
+  a14=(a10*a14);
+  a14=(a12+a14);
+  a14=(a02*a14);
+  a21=(a21+a14);
+  a21=(a21+a04);
+  a14=(2.*a21);
+  a03=(a03+a14);
+  a37=(a19*a37);
+  a38=(a02*a38);
+  a37=(a37+a38);
+  a21=(a24*a21);
+  a21=(a12+a21);
+  a21=(a02*a21);
+  a37=(a37+a21);
+  a37=(a37+a04);
+  a03=(a03+a37);
+  a03=(a01*a03);
+  a12=(a12+a03);
+  if (res[0]!=0) res[0][9]=a12;
+  a12=arg[0]? arg[0][10] : 0;
+  a11=(a19*a11);
+  a03=(a02*a12);
+  a11=(a11+a03);
+  a17=(a19*a17);
+  a03=(a10*a11);
+  a03=(a12+a03);
+  a03=(a02*a03);
+  a17=(a17+a03);
+  a03=(2.*a17);
+  a11=(a11+a03);
+  a29=(a19*a29);
+  a17=(a10*a17);
+  a17=(a12+a17);
+  a17=(a02*a17);
+  a29=(a29+a17);
+  a17=(2.*a29);
+  a11=(a11+a17);
+  a40=(a19*a40);
+  a29=(a24*a29);
+  a29=(a12+a29);
+  a29=(a02*a29);
+  a40=(a40+a29);
+  a11=(a11+a40);
+  a11=(a01*a11);
+  a12=(a12+a11);
+  if (res[0]!=0) res[0][10]=a12;
+  a12=arg[0]? arg[0][11] : 0;
+  a16=(a19*a16);
+  a11=(a02*a12);
+  a16=(a16+a11);
+  a28=(a19*a28);
+  a11=(a10*a16);
+  a11=(a12+a11);
+  a11=(a02*a11);
+  a28=(a28+a11);
+  a11=(2.*a28);
+  a16=(a16+a11);
+  a06=(a19*a06);
+  a28=(a10*a28);
+  a28=(a12+a28);
+  a28=(a02*a28);
+  a06=(a06+a28);
+  a28=(2.*a06);
+  a16=(a16+a28);
+  a19=(a19*a05);
+  a06=(a24*a06);
+  a06=(a12+a06);
+  a02=(a02*a06);
+  a19=(a19+a02);
+  a16=(a16+a19);
+  a16=(a01*a16);
+  a12=(a12+a16);
+  if (res[0]!=0) res[0][11]=a12;
+  a12=arg[0]? arg[0][12] : 0;
+  a16=(a10*a12);
+  a16=(a12-a16);
+  a19=(-a16);
+  a19=(2.*a19);
+  a19=(a19-a12);
+  a16=(a10*a16);
+  a16=(a12-a16);
+  a02=(-a16);
+  a02=(2.*a02);
+  a19=(a19+a02);
+  a16=(a24*a16);
+  a16=(a12-a16);
+  a19=(a19-a16);
+  a19=(a01*a19);
+  a12=(a12+a19);
+  if (res[0]!=0) res[0][12]=a12;
+  a12=arg[0]? arg[0][13] : 0;
+  a19=(a10*a12);
+  a19=(a12-a19);
+  a16=(-a19);
+  a16=(2.*a16);
+  a16=(a16-a12);
+  a19=(a10*a19);
+  a19=(a12-a19);
+  a02=(-a19);
+  a02=(2.*a02);
+  a16=(a16+a02);
+  a19=(a24*a19);
+  a19=(a12-a19);
+  a16=(a16-a19);
+  a16=(a01*a16);
+  a12=(a12+a16);
+  if (res[0]!=0) res[0][13]=a12;
+  a12=arg[0]? arg[0][14] : 0;
+  a16=(a10*a12);
+  a16=(a12-a16);
+  a19=(-a16);
+  a19=(2.*a19);
+  a19=(a19-a12);
+  a16=(a10*a16);
+  a16=(a12-a16);
+  a02=(-a16);
+  a02=(2.*a02);
+  a19=(a19+a02);
+  a16=(a24*a16);
+  a16=(a12-a16);
+  a19=(a19-a16);
+  a19=(a01*a19);
+  a12=(a12+a19);
+  if (res[0]!=0) res[0][14]=a12;
+  a12=arg[0]? arg[0][15] : 0;
+  a19=(a10*a12);
+  a19=(a12-a19);
+  a16=(-a19);
+  a16=(2.*a16);
+  a16=(a16-a12);
+  a10=(a10*a19);
+  a10=(a12-a10);
+  a19=(-a10);
+  a19=(2.*a19);
+  a16=(a16+a19);
+  a24=(a24*a10);
+  a24=(a12-a24);
+  a16=(a16-a24);
+  a01=(a01*a16);
+  a12=(a12+a01);
+  if (res[0]!=0) res[0][15]=a12;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_coast(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_coast_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_coast_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_coast_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_coast_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_coast_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_coast_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real smo_gen_coast_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_coast_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "s";
+    case 1: return "u_a";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_coast_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "s_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_coast_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_coast_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_coast_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_coast_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* smo_gen_resid:(s[16],y_meas[4])->(r[4]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2;
+  a0=arg[1]? arg[1][0] : 0;
+  a1=arg[0]? arg[0][3] : 0;
+  a2=arg[0]? arg[0][5] : 0;
+  a1=(a1-a2);
+  a2=-4.;
+  a1=(a1+a2);
+  a0=(a0-a1);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[1]? arg[1][1] : 0;
+  a1=arg[0]? arg[0][8] : 0;
+  a0=(a0-a1);
+  if (res[0]!=0) res[0][1]=a0;
+  a0=arg[1]? arg[1][2] : 0;
+  a1=arg[0]? arg[0][6] : 0;
+  a0=(a0-a1);
+  if (res[0]!=0) res[0][2]=a0;
+  a0=arg[1]? arg[1][3] : 0;
+  a1=arg[0]? arg[0][7] : 0;
+  a0=(a0-a1);
+  if (res[0]!=0) res[0][3]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_resid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_resid_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_resid_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_resid_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_resid_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_resid_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_resid_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real smo_gen_resid_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_resid_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "s";
+    case 1: return "y_meas";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_resid_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "r";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_resid_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_resid_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_resid_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_resid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* smo_gen_correct:(s[16],r_bar[4])->(s_next[16]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5;
+  a0=arg[0]? arg[0][0] : 0;
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[0]? arg[0][1] : 0;
+  if (res[0]!=0) res[0][1]=a0;
+  a0=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][2]=a0;
+  a0=arg[0]? arg[0][3] : 0;
+  a1=5.0000000000120404e-01;
+  a2=arg[1]? arg[1][0] : 0;
+  a1=(a1*a2);
+  a3=-1.0933798978325726e-15;
+  a4=arg[1]? arg[1][2] : 0;
+  a3=(a3*a4);
+  a1=(a1+a3);
+  a3=-3.8424979392157911e-33;
+  a5=arg[1]? arg[1][3] : 0;
+  a3=(a3*a5);
+  a1=(a1+a3);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][3]=a0;
+  a0=arg[0]? arg[0][4] : 0;
+  a1=3.0266502399168682e-31;
+  a1=(a1*a2);
+  a3=-1.5325385901749780e-16;
+  a3=(a3*a4);
+  a1=(a1+a3);
+  a3=-8.5183405471981906e-35;
+  a3=(a3*a5);
+  a1=(a1+a3);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][4]=a0;
+  a0=arg[0]? arg[0][5] : 0;
+  a1=-4.9999999999879607e-01;
+  a1=(a1*a2);
+  a3=-8.1693300692572730e-16;
+  a3=(a3*a4);
+  a1=(a1+a3);
+  a3=2.7806848156180757e-33;
+  a3=(a3*a5);
+  a1=(a1+a3);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][5]=a0;
+  a0=arg[0]? arg[0][6] : 0;
+  a1=-8.8311740653358151e-16;
+  a1=(a1*a2);
+  a1=(a1+a4);
+  a3=5.5583204245614517e-19;
+  a3=(a3*a5);
+  a1=(a1+a3);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][6]=a0;
+  a0=arg[0]? arg[0][7] : 0;
+  a1=-1.8365089874877592e-32;
+  a1=(a1*a2);
+  a2=1.3895801061403630e-17;
+  a2=(a2*a4);
+  a1=(a1+a2);
+  a2=7.7237314855242493e-36;
+  a2=(a2*a5);
+  a1=(a1+a2);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][7]=a0;
+  a0=arg[0]? arg[0][8] : 0;
+  if (res[0]!=0) res[0][8]=a0;
+  a0=arg[0]? arg[0][9] : 0;
+  if (res[0]!=0) res[0][9]=a0;
+  a0=arg[0]? arg[0][10] : 0;
+  if (res[0]!=0) res[0][10]=a0;
+  a0=arg[0]? arg[0][11] : 0;
+  if (res[0]!=0) res[0][11]=a0;
+  a0=arg[0]? arg[0][12] : 0;
+  if (res[0]!=0) res[0][12]=a0;
+  a0=arg[0]? arg[0][13] : 0;
+  if (res[0]!=0) res[0][13]=a0;
+  a0=arg[0]? arg[0][14] : 0;
+  if (res[0]!=0) res[0][14]=a0;
+  a0=arg[0]? arg[0][15] : 0;
+  if (res[0]!=0) res[0][15]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_correct_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_correct_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_correct_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_correct_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_correct_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_correct_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real smo_gen_correct_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_correct_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "s";
+    case 1: return "r_bar";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_correct_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "s_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_correct_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_correct_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

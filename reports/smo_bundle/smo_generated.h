@@ -71,9 +71,63 @@ int smo_gen_guess_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define smo_gen_guess_SZ_RES 2
 #define smo_gen_guess_SZ_IW 0
 #define smo_gen_guess_SZ_W 0
-void smo_generated_casadi_version(int* major, int* minor, int* patch);
-int smo_generated_casadi_int_size(void);
-int smo_generated_casadi_real_size(void);
+int smo_gen_coast(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int smo_gen_coast_checkout(void);
+void smo_gen_coast_release(int mem);
+void smo_gen_coast_incref(void);
+void smo_gen_coast_decref(void);
+casadi_int smo_gen_coast_n_in(void);
+casadi_int smo_gen_coast_n_out(void);
+casadi_real smo_gen_coast_default_in(casadi_int i);
+const char* smo_gen_coast_name_in(casadi_int i);
+const char* smo_gen_coast_name_out(casadi_int i);
+const casadi_int* smo_gen_coast_sparsity_in(casadi_int i);
+const casadi_int* smo_gen_coast_sparsity_out(casadi_int i);
+int smo_gen_coast_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int smo_gen_coast_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define smo_gen_coast_SZ_ARG 2
+#define smo_gen_coast_SZ_RES 1
+#define smo_gen_coast_SZ_IW 0
+#define smo_gen_coast_SZ_W 0
+int smo_gen_resid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int smo_gen_resid_checkout(void);
+void smo_gen_resid_release(int mem);
+void smo_gen_resid_incref(void);
+void smo_gen_resid_decref(void);
+casadi_int smo_gen_resid_n_in(void);
+casadi_int smo_gen_resid_n_out(void);
+casadi_real smo_gen_resid_default_in(casadi_int i);
+const char* smo_gen_resid_name_in(casadi_int i);
+const char* smo_gen_resid_name_out(casadi_int i);
+const casadi_int* smo_gen_resid_sparsity_in(casadi_int i);
+const casadi_int* smo_gen_resid_sparsity_out(casadi_int i);
+int smo_gen_resid_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int smo_gen_resid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define smo_gen_resid_SZ_ARG 2
+#define smo_gen_resid_SZ_RES 1
+#define smo_gen_resid_SZ_IW 0
+#define smo_gen_resid_SZ_W 0
+int smo_gen_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int smo_gen_correct_checkout(void);
+void smo_gen_correct_release(int mem);
+void smo_gen_correct_incref(void);
+void smo_gen_correct_decref(void);
+casadi_int smo_gen_correct_n_in(void);
+casadi_int smo_gen_correct_n_out(void);
+casadi_real smo_gen_correct_default_in(casadi_int i);
+const char* smo_gen_correct_name_in(casadi_int i);
+const char* smo_gen_correct_name_out(casadi_int i);
+const casadi_int* smo_gen_correct_sparsity_in(casadi_int i);
+const casadi_int* smo_gen_correct_sparsity_out(casadi_int i);
+int smo_gen_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int smo_gen_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define smo_gen_correct_SZ_ARG 2
+#define smo_gen_correct_SZ_RES 1
+#define smo_gen_correct_SZ_IW 0
+#define smo_gen_correct_SZ_W 0
+void smo__casadi_version(int* major, int* minor, int* patch);
+int smo__casadi_int_size(void);
+int smo__casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif
