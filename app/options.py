@@ -132,7 +132,8 @@ def tradeoff(out: str | Path) -> dict:
             "default_rule": ("the default bundle is option (a): it keeps the paper's design and every attack "
                              "direction it estimates, and its trust-point policy clears every fault; option (b) is "
                              "the choice where no trusted start can be had (every channel all time, but constant "
-                             "gap and v attacks are no longer estimated)")}
+                             "gap and v attacks are neither estimated nor, in the fault matrix, detected: they equal "
+                             "an initial error, which option (b) forgets by construction)")}
 
 
 def _cell(x) -> str:
