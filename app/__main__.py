@@ -4,5 +4,5 @@ import sys
 
 from platoon_smo.cli import main
 
-if __name__ == "__main__":  # not when a spawned process re-imports it (platoon-smo report --jobs 2)
+if __name__ == "__main__":  # the report's second lane is spawned: it re-imports this module without running it
     sys.exit(main())
