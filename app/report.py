@@ -365,7 +365,7 @@ def _parallel(steps, lanes, out: Path, params) -> int:
     import multiprocessing as mp
 
     first, second = lanes
-    print(f"report: {' -> '.join(steps[i][0] for i in first)} beside {' -> '.join(steps[i][0] for i in second)} "
+    print(f"[lanes] {' -> '.join(steps[i][0] for i in first)} beside {' -> '.join(steps[i][0] for i in second)} "
           "(2 processes; --jobs 1 runs them in turn)", file=sys.stderr, flush=True)
     ctx = mp.get_context("spawn")
     recv, send = ctx.Pipe(duplex=False)
