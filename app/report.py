@@ -103,7 +103,8 @@ def _campaign_section(out: Path) -> list[str]:
          f"- `{cp.get('name')}` (spec hash `{cp.get('spec_hash')}`): {runs.get('total')} runs of the C loop "
          f"({runs.get('reference')} at the nominal point), made by `platoon-smo campaign "
          f"examples/{cp.get('name')}.toml --out {out.name}/campaign`.",
-         f"- False alarms of healthy runs (95 % Clopper-Pearson): {ci(far)}."]
+         f"- False alarms of healthy runs (95 % Clopper-Pearson), per healthy attack (the pooled rate mixes their "
+         f"conditions: {ci(far)}):"]
     L += [f"  - {r.get('attack')}: {ci(r)}" for r in far.get("by_variant") or []]
     L += ["- [campaign/campaign.md](campaign/campaign.md) (detection probability of each attack against its size, "
           "harm, the paper's single runs) · [campaign/campaign.json](campaign/campaign.json)", "",

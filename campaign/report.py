@@ -58,7 +58,9 @@ def markdown(s: dict, command: str) -> str:
          "`smo_init_from_measurement`, which issue 9 found to latch false alarms).",
          "- Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(s["versions"].items())) + ".", "",
          "## False alarms (healthy runs)", "",
-         f"**{_ci(far)}** ({far['k']} of {far['n']} healthy runs raised an alarm on the monitored link; "
+         f"**{_ci(far)}** ({far['k']} of {far['n']} healthy runs raised an alarm on the monitored link"
+         + (f", pooled over {len(far['by_variant'])} healthy attacks of different conditions: read each one's "
+            "rate in the table below" if len(far.get("by_variant") or []) > 1 else "") + "; "
          f"any link: {_ci(far['any_link'])}; still raised at the end of the run: {_ci(far['latched'])}). "
          "Smallest threshold margin over the healthy runs: "
          + (f"median {_f(far['min_margin']['q50'])}, 5 % quantile {_f(far['min_margin']['q05'])}, "
