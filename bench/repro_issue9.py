@@ -12,7 +12,10 @@ its rows never reach the observer.  Prints one line per case; writes nothing unl
 Mechanism printed for the healthy runs: the latched alarm is on z_v, and it happens exactly when the
 dead-reckoned v mode starts with |e_v(0) + e_a(0)/10| above threshold_v / 5 (A21 sees e_v with gain 5, the
 v mode of A11 is an integrator: nu_fil(z_v) -> -5 (e_v(0) + e_a(0) tau) and never decays).
-This is a script, not a test: it asserts nothing.
+This is a script, not a test: it asserts nothing.  On the hardened bundle it configures the observer as
+the pre-issue-9 bundle was (the e1(0) = 0 thresholds of design.json's ``ideal_config``, no plausibility
+limits) and keeps using the raw step, so it reproduces the same failures; ``platoon-smo faults`` compares
+that use with the fault policy (``smo_update``).
 """
 
 from __future__ import annotations
@@ -61,6 +64,17 @@ def main(argv=None) -> int:
     write_bundle(nd, Path(tmp) / "bundle", dt=dt)
     obs = Observer(Path(tmp) / "bundle")
     zb = np.asarray(P.zeta_bar, float)
+    legacy = {}
+    if "u_lo" in obs.default_config():  # the hardened bundle: configure it as the old one was
+        import json
+
+        ideal = json.loads((Path(tmp) / "bundle" / "design.json").read_text())["ideal_config"]
+        inf = np.inf
+        legacy = {"ratio": [inf if r == "inf" else r for r in ideal["ratio"]],
+                  "t_bar": [inf if r == "inf" else r for r in ideal["t_bar"]],
+                  "u_lo": [-inf, -inf], "u_hi": [inf, inf], "y_lo": [-inf] * 4, "y_hi": [inf] * 4}
+    init = obs.init
+    obs.init = lambda **kw: init(**kw, **legacy)
 
     def record(seed, t_end, du=None, dy=None):
         K = int(round(t_end / dt))
