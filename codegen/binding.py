@@ -60,7 +60,7 @@ def build_library(bundle_dir: str | Path, target: str = "libsmo.so") -> Path:
     return d / target
 
 
-def _structs(dims):
+def _structs(dims, npre: int = 1):
     P, H, NX, NXT, ND, NS, NEV, NPAR, NU, _version = dims
     dbl, i32, i64, u32 = C.c_double, C.c_int, C.c_int64, C.c_uint32
 
@@ -73,7 +73,7 @@ def _structs(dims):
     class State(C.Structure):
         _fields_ = [("magic", u32), ("version", u32), ("design_id", u32), ("checksum", u32), ("k", i64),
                     ("k_trust", i64), ("k_phase_end", i64), ("gap", i64), ("n_acc", i64), ("phase", C.c_int32),
-                    ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("s", dbl * NS),
+                    ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("pre", dbl * max(npre, 1)), ("s", dbl * NS),
                     ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU), ("y_prev", dbl * P),
                     ("n_same", i64 * P)]
 
@@ -86,17 +86,32 @@ def _structs(dims):
     return Config, Output, State
 
 
-def _prefix_of(lib_path: Path) -> str:
-    """The bundle's symbol prefix from design.json next to the library (default ``smo_``)."""
+def _design_json(lib_path: Path) -> dict:
+    """design.json next to the library ({} if absent or unreadable)."""
     import json
 
     f = lib_path.parent / "design.json"
     if f.is_file():
         try:
-            return str(json.loads(f.read_text(encoding="utf-8")).get("prefix", "smo_"))
+            d = json.loads(f.read_text(encoding="utf-8"))
+            return d if isinstance(d, dict) else {}
         except (OSError, ValueError):
-            return "smo_"
-    return "smo_"
+            return {}
+    return {}
+
+
+def _prefix_of(lib_path: Path) -> str:
+    """The bundle's symbol prefix from design.json next to the library (default ``smo_``)."""
+    return str(_design_json(lib_path).get("prefix", "smo_"))
+
+
+def _npre_of(lib_path: Path, lib, dims) -> int:
+    """Length of smo_state.pre: design.json's dims.npre, else what the state's size leaves for it."""
+    npre = _design_json(lib_path).get("dims", {}).get("npre")
+    if isinstance(npre, int) and npre >= 0:
+        return npre
+    base = C.sizeof(_structs(dims, 1)[2]) - C.sizeof(C.c_double)
+    return max((int(lib.smo_sizeof_state()) - base) // C.sizeof(C.c_double), 1)
 
 
 class _Lib:
@@ -151,9 +166,10 @@ class Observer:
         lib.smo_dims(dims)
         self.dims = tuple(int(v) for v in dims)
         self.p, self.h, self.nx, self.nxt, self.ndelta, self.ns, self.nev, self.npar, self.nu, self.version = self.dims
-        self.Config, self.Output, self.State = _structs(self.dims)
         for fn in ("smo_sizeof_state", "smo_sizeof_config", "smo_sizeof_output"):
             getattr(lib, fn).restype = C.c_size_t
+        self.npre = _npre_of(self.path, lib, self.dims)
+        self.Config, self.Output, self.State = _structs(self.dims, self.npre)
         if (lib.smo_sizeof_config() != C.sizeof(self.Config) or lib.smo_sizeof_output() != C.sizeof(self.Output)
                 or lib.smo_sizeof_state() != C.sizeof(self.State)):
             raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: config "

@@ -33,7 +33,7 @@ from .trust import Limits, TrustPolicy, build_policy_functions, physical_limits,
 
 __all__ = ["BundleConfig", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
            "default_transient", "example_recording", "ERRATA", "THRESHOLD_SOURCES", "STATE_VERSION",
-           "STATE_MAGIC", "check_prefix"]
+           "STATE_MAGIC", "check_prefix", "split_parametric", "c_functions"]
 
 #: hand-written files copied from codegen/c (README.md and Makefile are filled in)
 TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "smo_selftest.c", "Makefile", "README.md")
@@ -48,7 +48,8 @@ ERRATA = ("thm:attack_est/sign", "tab:param/A_nu", "thm:threshold/recursion", "t
 THRESHOLD_SOURCES = ("trust", "ideal")
 
 #: layout version of smo_state (checkpoints of another version are rejected) and its magic number 'SMOS'
-STATE_VERSION = 2
+#: (3: smo_state.pre, the step's subexpressions of the configuration alone, issue 13)
+STATE_VERSION = 3
 STATE_MAGIC = 0x534D4F53
 
 #: length [s], attack time [s] and attack size [m/s^2 on y~(4)] of the synthetic example recording
@@ -175,7 +176,8 @@ def _macros(prefix: str, names, items) -> list[str]:
 
 
 def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig, ideal: BundleConfig,
-                   lim: Limits, pol: TrustPolicy, prefix: str, design_id: int, deploy: dict | None = None) -> str:
+                   lim: Limits, pol: TrustPolicy, prefix: str, design_id: int, deploy: dict | None = None,
+                   npre: int = 0) -> str:
     L = layout(nd)
     outs = nd.model.outputs
     ss, es = L.s_slices(), L.ev_slices()
@@ -201,6 +203,7 @@ def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig,
         f"#define SMO_NS {L.ns}",
         f"#define SMO_NEV {L.nev}",
         f"#define SMO_NPAR {L.npar}",
+        f"#define SMO_NPRE {npre}      /* subexpressions of par alone (smo_gen_pre, smo_state.pre) */",
         f"#define SMO_DT {dt!r}",
         f'#define SMO_METHOD "{method}"',
         f'#define SMO_ORDER "{",".join(str(j) for j in nd.order)}"',
@@ -216,9 +219,9 @@ def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig,
         f"#define SMO_EV_LO0 {es['thr_lo0'].start}", f"#define SMO_EV_HI {es['thr_hi'].start}",
         f"#define SMO_EV_LO {es['thr_lo'].start}",
         "", "/* argument and result indices of the generated step (codegen.observer.STEP_INPUTS/OUTPUTS) */",
-        *_macros("SMO_IN_", STEP_INPUTS, range(len(STEP_INPUTS))),
+        *_macros("SMO_IN_", STEP_INPUTS + ("pre",), range(len(STEP_INPUTS) + 1)),
         *_macros("SMO_OUT_", STEP_OUTPUTS, range(len(STEP_OUTPUTS))),
-        f"#define SMO_N_IN {len(STEP_INPUTS)}", f"#define SMO_N_OUT {len(STEP_OUTPUTS)}",
+        f"#define SMO_N_IN {len(STEP_INPUTS) + 1}", f"#define SMO_N_OUT {len(STEP_OUTPUTS)}",
         "", "/* default configuration (smo_default_config) */",
         f"#define SMO_DEFAULT_RHO {_c_array(cfg.rho)}",
         f"#define SMO_DEFAULT_RATIO {_c_array(cfg.ratio)}",
@@ -314,6 +317,50 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
         return f
     xs = f.sx_in()
     return ca.Function(name, xs, f.call(xs), f.name_in(), f.name_out())
+
+
+def split_parametric(step: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """The step with its subexpressions of ``par`` alone computed once per configuration (issue 13).
+
+    exp(A_nu,jj t_bar_j) of `thm:threshold`, (1 - exp(A_nu,jj t_bar_j)) rho_j, the mode and boundary-layer
+    tests depend on the configuration only, not on the sample.  ``casadi.extract_parametric`` lifts them out:
+
+    * ``smo_gen_pre(par) -> pre``: those subexpressions (equal ones once), evaluated by smo_init into
+      ``smo_state.pre``;
+    * ``smo_gen_step(s, ev, u_a, y_meas, par, pre) -> (the outputs of the step)``: the rest of the step.
+
+    The same operations on the same operands in the same order: the composition is bit-identical to
+    ``step`` (tests/codegen/test_codegen_speed.py compares them bit for bit).
+    """
+    xs = step.sx_in()
+    outs = step.call(xs)
+    par = xs[STEP_INPUTS.index("par")]
+    flat = ca.vertcat(*[ca.vec(o) for o in outs])
+    expr, syms, pars = ca.extract_parametric(flat, par)
+    unique: dict[str, int] = {}
+    kept = []
+    for e in pars:
+        key = str(e)
+        if key not in unique:
+            unique[key] = len(kept)
+            kept.append(e)
+    pre = ca.SX.sym("pre", len(kept))
+    expr = ca.substitute([expr], list(syms), [pre[unique[str(e)]] for e in pars])[0] if pars else expr
+    parts, offset = [], 0
+    for o in outs:
+        n = o.numel()
+        parts.append(ca.reshape(expr[offset:offset + n], o.size1(), o.size2()))
+        offset += n
+    fast = ca.Function(step.name(), xs + [pre], parts, step.name_in() + ["pre"], step.name_out())
+    pre_expr = ca.vertcat(*kept) if kept else ca.SX(0, 1)
+    return fast, ca.Function("smo_gen_pre", [par], [pre_expr], ["par"], ["pre"])
+
+
+def c_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function]:
+    """The functions as code-generated: ``smo_gen_step`` split by :func:`split_parametric`, plus ``smo_gen_pre``."""
+    out = dict(funcs)
+    out["smo_gen_step"], out["smo_gen_pre"] = split_parametric(funcs["smo_gen_step"])
+    return out
 
 
 def _generate_casadi(funcs: dict[str, ca.Function], prefix: str) -> dict[str, bytes]:
@@ -432,10 +479,11 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
     funcs = dict(build_functions(nd, dt, method))
     funcs.update(build_policy_functions(nd, pol, dt, method))
     gain, info = estimate_gain(nd)
-    files: dict[str, bytes] = dict(_generate_casadi(funcs, prefix))
+    cfuncs = c_functions(funcs)
+    files: dict[str, bytes] = dict(_generate_casadi(cfuncs, prefix))
     design_id = zlib.crc32(files["smo_generated.c"]) & 0xFFFFFFFF
     files["smo_design.h"] = _design_header(nd, dt, method, cfg, ideal, lim, pol, prefix, design_id,
-                                           deploy).encode()
+                                           deploy, int(cfuncs["smo_gen_pre"].numel_out(0))).encode()
     values = _readme_values(nd, dt, method, cfg, info, pol.constants if use_pol else tc)
     values.update(_policy_values(pol, lim, nd, prefix, thresholds, ideal))
     for name in TEMPLATE_FILES:
@@ -455,10 +503,10 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         "dt": _r(dt), "method": method, "prefix": prefix, "design_id": f"0x{design_id:08x}",
         "state_version": STATE_VERSION,
         "dims": {"p": L.p, "h": L.h, "n": L.n, "n_tilde": L.n_tilde, "n_delta": L.n_delta, "ns": L.ns,
-                 "nev": L.nev, "npar": L.npar},
+                 "nev": L.nev, "npar": L.npar, "npre": int(cfuncs["smo_gen_pre"].numel_out(0))},
         "work": {nm: {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()), "sz_iw": int(f.sz_iw()),
                       "sz_w": int(f.sz_w()), "n_instructions": int(f.n_instructions())}
-                 for nm, f in funcs.items()},
+                 for nm, f in cfuncs.items()},
         "thresholds": thresholds,
         "default_config": {"rho": _rl(cfg.rho), "ratio": _rl(cfg.ratio), "t_bar": _rl(cfg.t_bar),
                            "epsilon": _r(cfg.epsilon), "t_transient": _r(cfg.t_transient),

@@ -124,6 +124,9 @@ typedef struct {
                            * (unusable until it changes); 0 = off (default: sensors may hold values) */
 } smo_config;
 
+/* length of smo_state.pre: SMO_NPRE (smo_design.h), at least 1 (C99 has no empty arrays) */
+#define SMO_NPRE_DIM (SMO_NPRE > 0 ? SMO_NPRE : 1)
+
 /* The whole observer state.  Plain data, no pointers, padding zeroed: equal states compare equal
  * with memcmp.  Checkpoint it with smo_save / smo_restore (validated, checksummed). */
 typedef struct {
@@ -140,6 +143,7 @@ typedef struct {
     int32_t gap_soft;     /* the gap began while armed: a short one may end in a soft resync */
     smo_config cfg;
     double par[SMO_NPAR]; /* cfg packed for the generated code */
+    double pre[SMO_NPRE_DIM]; /* the step's subexpressions of par alone (smo_gen_pre at init) */
     double s[SMO_NS];     /* [z (H); x_T hat (NX); nu_fil (P)] */
     double ev[SMO_NEV];   /* [k; last sign; k start; thr_hi0; thr_lo0; thr_hi; thr_lo] (P each) */
     double acc[SMO_P];    /* residual sum of the window (y~ order) */
