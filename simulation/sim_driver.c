@@ -29,8 +29,10 @@ static uint64_t sim_mix(uint64_t z) {
     return z;
 }
 
-static double sim_noise(uint64_t key, long k, long hold, int n_links, int j, int c, double bar) {
-    uint64_t idx = (((uint64_t)(k / hold)) * (uint64_t)n_links + (uint64_t)j) * 4u + (uint64_t)c;
+/* kq = k / hold, the index of sample k's hold block: computed once per sample by the caller, not per
+ * noise value (a 64-bit division; issue 13) */
+static double sim_noise(uint64_t key, uint64_t kq, int n_links, int j, int c, double bar) {
+    uint64_t idx = (kq * (uint64_t)n_links + (uint64_t)j) * 4u + (uint64_t)c;
     uint64_t z = sim_mix(key + idx * 0x9E3779B97F4A7C15ULL);
     double u = (double)(z >> 11) * (1.0 / 9007199254740992.0);
     return bar * (2.0 * u - 1.0);
@@ -57,6 +59,7 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
     double y[4], ua[2], w[4], ur;
     int j, c, i, rc;
     long k;
+    uint64_t kq;
     if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
         decimate < 1 || hold < 1 || SMO_P != 4 || SMO_NU != 2)
         return SIM_ERR_ARG;
@@ -94,6 +97,7 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
     }
     memcpy(s, s0, sizeof(double) * 4 * (size_t)n);
     for (k = 0; k < K; ++k) {
+        kq = (uint64_t)(k / hold);
         if (k % decimate == 0) memcpy(states_out + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
         memcpy(pair_out + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
         /* followers from the back, so every car still sees its predecessor's state at t_k */
@@ -104,7 +108,7 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
             y[1] = rel;
             y[2] = sj[1];
             y[3] = sj[2];
-            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, k, hold, n - 1, j - 1, c, zeta_bar[c]);
+            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, kq, n - 1, j - 1, c, zeta_bar[c]);
             ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
             if (j == link) {
                 for (c = 0; c < 4; ++c) y[c] += delta_y[4 * k + c];
