@@ -238,16 +238,32 @@ def simulate_error_system(nd, Delta: np.ndarray, t_end: float = 8.0, dt: float =
     e2 = np.zeros(A21.shape[0])
     nf = np.zeros(A21.shape[0])
     steps = int(round(t_end / dt))
-    # loop-invariant terms, computed once (the same floating-point operations as inside the loop)
+    # loop-invariant terms computed once, and every step written into preallocated arrays: the same
+    # floating-point operations, in the same order, as
+    #   ey = e2 - H dy1;  nu = -rho sgn(ey);  de1 = A11 e1 + A12 H dy1 - F1 Delta;
+    #   de2 = A21 e1 + A22s e2 + A22ms H dy1 - F2 Delta + nu;  nf += dt Anu (nf - nu);  e += dt de
     Hdy1 = H @ dy1
     A12Hdy1, F1D, A22msHdy1, F2D = A12 @ Hdy1, F1 @ Delta, A22ms @ Hdy1, F2 @ Delta
+    neg_rho, dtAnu = -rho, dt * Anu
+    ey, nu, de1, de2, tmp, dnf = (np.empty_like(x) for x in (e2, e2, e1, e2, e2, nf))
     for _ in range(steps):
-        ey = e2 - Hdy1
-        nu = -rho * np.sign(ey)
-        de1 = A11 @ e1 + A12Hdy1 - F1D
-        de2 = A21 @ e1 + A22s @ e2 + A22msHdy1 - F2D + nu
-        nf = nf + dt * Anu * (nf - nu)
-        e1, e2 = e1 + dt * de1, e2 + dt * de2
+        np.subtract(e2, Hdy1, out=ey)
+        np.multiply(neg_rho, np.sign(ey, out=nu), out=nu)
+        np.matmul(A11, e1, out=de1)
+        de1 += A12Hdy1
+        de1 -= F1D
+        np.matmul(A21, e1, out=de2)
+        de2 += np.matmul(A22s, e2, out=tmp)
+        de2 += A22msHdy1
+        de2 -= F2D
+        de2 += nu
+        np.subtract(nf, nu, out=dnf)
+        np.multiply(dtAnu, dnf, out=dnf)
+        nf += dnf
+        de1 *= dt
+        de2 *= dt
+        e1 += de1
+        e2 += de2
     return {"e1": e1, "e2": e2, "nu_fil": nf, "t_end": t_end, "dt": dt}
 
 
