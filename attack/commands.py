@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -40,6 +41,72 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--deploy", choices=("paper", "stabilised"), default="paper",
                    help="the detector attacked: the paper's T (default) or option (b), the stabilised T = T_K T_0 "
                         "with its all-time thresholds (platoon_smo.proofs.stabilised)")
+    p.add_argument("--jobs", type=int, choices=(1, 2), default=2 if (os.cpu_count() or 1) >= 2 else 1,
+                   metavar="N", help="with --class all, 2 solves the last class in a second process beside the "
+                                     "others (the same programs, the same results); default 2 with two or more CPUs")
+
+
+def _design(params, deploy: str):
+    """(nd, threshold constants) of the detector attacked: the paper's T or option (b)."""
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.proofs.bounds import threshold_constants
+
+    if deploy == "stabilised":
+        from platoon_smo.proofs.stabilised import stabilised_design
+
+        sd = stabilised_design(params=params)
+        return sd.nd, sd.constants  # all-time thresholds (issue 9, option (b))
+    nd = numeric_design(params=params)
+    return nd, threshold_constants(nd)
+
+
+def _class_remote(params_path, deploy: str, spec, progress: bool, resim: bool, note):
+    """One class in a worker process, start to end: :func:`_class_texts` on the worker's own design,
+    programs and compiled loop (loaded from the cache the main process filled).
+
+    Each class builds its own programs (a fresh cvxpy problem and Clarabel solver), so a class solved
+    here gives bit for bit what it gives in the main process."""
+    from platoon_smo.designer.params import load_params
+
+    from .envelope import threshold_envelope
+
+    nd, tc = _design(load_params(params_path), deploy)
+    sim = None
+    if resim:
+        from .resim import simulator
+        sim = simulator(nd)
+    say = (lambda s: print(s, flush=True)) if progress else (lambda s: None)
+    return _class_texts(nd, spec, threshold_envelope(tc), tc, sim, note, say, deploy)
+
+
+def _class_texts(nd, spec, thr, tc, sim, note, say, deploy: str) -> tuple[dict, dict[str, str], str]:
+    """Solve one class, re-simulate its optimum: (summary document, {file name: text}, the line to print)."""
+    from platoon_smo.common.io import dumps_json
+
+    from .program import solve_class
+    from .summary import class_summary, program_csv, resim_csv
+
+    t0 = time.perf_counter()
+    cr = solve_class(nd, spec, thr, progress=say)
+    t_solve = time.perf_counter() - t0
+    rs = hand = None
+    if sim is not None:
+        from .resim import handcrafted, resimulate
+        rs = resimulate(sim, cr)
+        hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
+    doc = class_summary(cr, tc, rs, hand, note)
+    doc["deploy"] = deploy
+    files = {f"attack_{spec.cls}.csv": program_csv(cr, cr.best)}
+    if rs is not None:
+        files[f"attack_{spec.cls}_resim.csv"] = resim_csv(rs)
+    files[f"attack_{spec.cls}.json"] = dumps_json(doc)  # what write_json writes
+    h = doc["harm"]
+    harm = (f"crash at {h['crash_time']:g} s, closing speed {h['closing_speed_at_crash']:.4g} m/s"
+            if h["kind"] == "crash_speed" else f"no crash; min gap {h['min_gap']:.4g} m")
+    verdict = ("not re-simulated" if rs is None else
+               ("undetected" if rs.metrics["undetected"] else f"DETECTED at {rs.metrics['first_alarm_time']} s")
+               + f" in the C loop (margin {rs.metrics['threshold_margin']:.3g})")
+    return doc, files, f"{spec.cls}: {harm}; {len(cr.sweep)} LPs in {t_solve:.2f} s; {verdict}"
 
 
 def _classes(name: str) -> tuple[str, ...]:
@@ -106,13 +173,11 @@ def validate(args) -> None:
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
     from platoon_smo.common.io import atomic_write_text, write_json
-    from platoon_smo.designer.numeric import numeric_design
     from platoon_smo.designer.params import load_params
-    from platoon_smo.proofs.bounds import threshold_constants
 
     from .envelope import threshold_envelope
-    from .program import ProgramSpec, solve_class
-    from .summary import class_summary, markdown, program_csv, resim_csv
+    from .program import ProgramSpec
+    from .summary import markdown
 
     validate(args)  # idempotent; the CLI has called it before staging the run
     name = args.attack_class
@@ -121,48 +186,39 @@ def run(args) -> int:
     start = _start(args)
     specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
              for c in classes]
-    if getattr(args, "deploy", "paper") == "stabilised":
-        from platoon_smo.proofs.stabilised import stabilised_design
-
-        sd = stabilised_design(params=params)
-        nd, tc = sd.nd, sd.constants  # all-time thresholds (issue 9, option (b))
-    else:
-        nd = numeric_design(params=params)
-        tc = threshold_constants(nd)
+    deploy = getattr(args, "deploy", "paper")
+    nd, tc = _design(params, deploy)
     thr = threshold_envelope(tc)
     quiet = not sys.stdout.isatty()
     say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
     sim, note = None, None
     if not args.no_resim:
         from .resim import simulator
-        sim = simulator(nd)
+        sim = simulator(nd)  # builds (or loads) the compiled loop; a worker then finds it in the cache
     else:
         note = "skipped (--no-resim)"
+    remote, pool = {}, None
+    if getattr(args, "jobs", 1) == 2 and len(specs) > 1:  # the last class beside the others
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, deploy, specs[-1], not quiet,
+                                            sim is not None, note)
     docs = []
-    for spec in specs:
-        t0 = time.perf_counter()
-        cr = solve_class(nd, spec, thr, progress=say)
-        t_solve = time.perf_counter() - t0
-        rs = hand = None
-        if sim is not None:
-            from .resim import handcrafted, resimulate
-            rs = resimulate(sim, cr)
-            hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
-        doc = class_summary(cr, tc, rs, hand, note)
-        doc["deploy"] = getattr(args, "deploy", "paper")
-        docs.append(doc)
-        out = args.out
-        atomic_write_text(out / f"attack_{spec.cls}.csv", program_csv(cr, cr.best))
-        if rs is not None:
-            atomic_write_text(out / f"attack_{spec.cls}_resim.csv", resim_csv(rs))
-        write_json(out / f"attack_{spec.cls}.json", doc)
-        h = doc["harm"]
-        harm = (f"crash at {h['crash_time']:g} s, closing speed {h['closing_speed_at_crash']:.4g} m/s"
-                if h["kind"] == "crash_speed" else f"no crash; min gap {h['min_gap']:.4g} m")
-        verdict = ("not re-simulated" if rs is None else
-                   ("undetected" if rs.metrics["undetected"] else f"DETECTED at {rs.metrics['first_alarm_time']} s")
-                   + f" in the C loop (margin {rs.metrics['threshold_margin']:.3g})")
-        print(f"{spec.cls}: {harm}; {len(cr.sweep)} LPs in {t_solve:.2f} s; {verdict}")
+    try:
+        for spec in specs:
+            if spec.cls in remote:
+                doc, files, line = remote[spec.cls].result()
+            else:
+                doc, files, line = _class_texts(nd, spec, thr, tc, sim, note, say, deploy)
+            for fname, text in files.items():  # the order and the bytes of the serial run
+                atomic_write_text(args.out / fname, text)
+            print(line)
+            docs.append(doc)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     if name == "all":
         write_json(args.out / "attack_summary.json", {"classes": docs})
         atomic_write_text(args.out / "attack_summary.md", markdown(docs))

@@ -12,7 +12,12 @@ HELP = "check every formal claim of the paper; write claims.json/md and the desi
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """verify takes only the common --params and --out."""
+    """--jobs N: 2 checks about half of the claims in a second process (the same document)."""
+    import os
+
+    p.add_argument("--jobs", type=int, choices=(1, 2), default=2 if (os.cpu_count() or 1) >= 2 else 1,
+                   metavar="N", help="2: check the claims that do not need the general-T family in a second "
+                                     "process (the same claims.json); default 2 with two or more CPUs")
 
 
 def outputs(args) -> list[str]:
@@ -29,7 +34,7 @@ def run(args) -> int:
     from .verify import claims_markdown, general_family_decided, verify_document
 
     ctx = Context.load(args.params, progress=None)
-    doc = verify_document(ctx, progress=None)
+    doc = verify_document(ctx, progress=None, jobs=getattr(args, "jobs", 1), params_path=args.params)
     general = general_family_decided(ctx)
     # render everything before writing anything: a failure leaves the directory as it was
     ds_json = design_space_json(ctx.space, general)

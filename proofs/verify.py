@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import json
 
-from .claims import Context, check_all
+from .claims import Context, check_all, check_modules
 
-__all__ = ["verify_document", "claims_markdown", "general_family_decided", "VERDICT_MEANING"]
+__all__ = ["verify_document", "claims_markdown", "general_family_decided", "VERDICT_MEANING", "SIDE_MODULES"]
 
 #: what each verdict means (printed in claims.md)
 VERDICT_MEANING = {
@@ -34,11 +34,42 @@ def general_family_decided(ctx: Context) -> dict:
     return ctx.general_decided
 
 
-def verify_document(ctx: Context, progress: bool | None = None) -> dict:
-    """The claims.json document: {"claims", "errata", "stealthy", ...} (deterministic)."""
-    claims, errata = check_all(ctx, progress)
+#: claim modules a two-process verify checks in the second process: none of them reads ctx.general,
+#: and together they take about half of the work (the general-T family, lem:equivalent, the all-time
+#: thresholds and the stealthy classes of every design stay in the first)
+SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_attack_est", "lem_undetectable", "thm_undetectable")
+
+
+def _side_checks(params_path, names) -> dict:
+    """check_modules in a spawned worker, on a Context of its own loaded from the same parameter file."""
+    return check_modules(Context.load(params_path, progress=False), names)
+
+
+def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, params_path=None) -> dict:
+    """The claims.json document: {"claims", "errata", "stealthy", ...} (deterministic).
+
+    ``jobs=2`` checks :data:`SIDE_MODULES` in a second (spawned) process on a Context loaded from
+    ``params_path`` (the file ``ctx`` was loaded from; None: Table 1) while this one checks the others;
+    the document is the same as with ``jobs=1`` (every module reads only its Context).
+    """
+    from .claims import MODULES
     from .stealthy import stealthy_classes
 
+    if jobs not in (1, 2):
+        raise ValueError(f"jobs must be 1 or 2; got {jobs!r}")
+    done = None
+    if jobs == 2:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
+            fut = pool.submit(_side_checks, params_path, SIDE_MODULES)
+            done = check_modules(ctx, [m for m in MODULES if m not in SIDE_MODULES])
+            stealthy = stealthy_classes(ctx.space, general_family_decided(ctx))
+            done.update(fut.result())
+    claims, errata = check_all(ctx, progress, done=done)
+    if done is None:
+        stealthy = stealthy_classes(ctx.space, general_family_decided(ctx))
     return {
         "paper": "Keijzer & Ferrari, Detection of Network and Sensor Cyber-Attacks in Platoons of Cooperative "
                  "Autonomous Vehicles: a Sliding-Mode Observer Approach (proofs/data/paper.tex)",
@@ -47,7 +78,7 @@ def verify_document(ctx: Context, progress: bool | None = None) -> dict:
         "verdicts": VERDICT_MEANING,
         "claims": claims,
         "errata": errata,
-        "stealthy": stealthy_classes(ctx.space, general_family_decided(ctx)),
+        "stealthy": stealthy,
     }
 
 

@@ -42,3 +42,15 @@ def doc(ctx):
     from platoon_smo.proofs.verify import verify_document
 
     return verify_document(ctx, progress=False)
+
+
+@pytest.fixture(scope="session")
+def report_dir(tmp_path_factory):
+    """One `platoon-smo report` (Table 1, two lanes) into a temporary directory, run once per session and
+    read by the end-to-end test and the two-process verify test (tests/app/test_report_verify.py; with
+    pytest-xdist's --dist loadfile they share one worker)."""
+    from platoon_smo.cli import main
+
+    out = tmp_path_factory.mktemp("report") / "r"
+    assert main(["report", "--out", str(out)]) == 0
+    return out

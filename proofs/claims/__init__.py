@@ -24,7 +24,7 @@ from platoon_smo.common.progress import Progress
 
 from ._base import VERDICTS, Context
 
-__all__ = ["MODULES", "modules", "check_all", "Context", "VERDICTS"]
+__all__ = ["MODULES", "modules", "check_all", "check_modules", "Context", "VERDICTS"]
 
 #: claim modules, in the order of the paper; each module's name is its LABEL with ':' -> '_'
 #: (adding a claim is one line here)
@@ -48,8 +48,16 @@ def modules() -> list:
     return [importlib.import_module(f"{__name__}.{name}") for name in MODULES]
 
 
-def check_all(ctx: Context, progress: bool | None = None) -> tuple[list[dict], list[dict]]:
+def check_modules(ctx: Context, names) -> dict[str, tuple[dict, list[dict]]]:
+    """{name: check(ctx)} for the named claim modules (the worker of a two-process verify)."""
+    return {name: importlib.import_module(f"{__name__}.{name}").check(ctx) for name in names}
+
+
+def check_all(ctx: Context, progress: bool | None = None, done: dict | None = None) -> tuple[list[dict], list[dict]]:
     """Run every claim module; returns (claims, errata), errata sorted by id.
+
+    ``done`` maps module names to their ``check(ctx)`` result computed elsewhere (another process on
+    the same parameters); those modules are not run again, and their results are checked like the others.
 
     Raises
     ------
@@ -58,10 +66,11 @@ def check_all(ctx: Context, progress: bool | None = None) -> tuple[list[dict], l
         module reports an erratum it does not declare in its ``ERRATA``.
     """
     claims, errata = [], {}
+    done = done or {}
     with Progress(len(MODULES), "verify", enabled=progress) as bar:
         for mod in modules():
             name = mod.__name__.rsplit(".", 1)[1]
-            c, errs = mod.check(ctx)
+            c, errs = done[name] if name in done else mod.check(ctx)
             if c["verdict"] not in VERDICTS:
                 raise ValueError(f"{name}: verdict {c['verdict']!r} not in {VERDICTS}")
             declared = getattr(mod, "ERRATA", None)  # a module without ERRATA is flagged by the registry test

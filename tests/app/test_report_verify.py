@@ -111,10 +111,9 @@ def test_report_refuses_to_run_without_every_layer(tmp_path, monkeypatch, capsys
 
 
 @pytest.mark.slow
-def test_report_end_to_end(tmp_path):
+def test_report_end_to_end(report_dir):
     """`platoon-smo report` writes every report; the exact ones match the committed reports/."""
-    out = tmp_path / "r"
-    assert main(["report", "--out", str(out)]) == 0
+    out = report_dir
     for name in ("design_space.json", "claims.json", "codegen.json", "attack_summary.json", "README.md",
                  "fig_estimates.png", "fig_eoi.png", "fig_platoon.png", "sim_stealthy_reference.csv"):
         assert (out / name).is_file(), name
@@ -192,3 +191,19 @@ def test_report_failing_lane_step_raises_its_error(tmp_path):
     steps = [("enumerate", []), ("attack", ["--class", "bogus"])]
     with pytest.raises(ParameterError, match="--class must be one of"):
         _parallel(steps, ((0,), (1,)), tmp_path / "r", None)
+
+
+@pytest.mark.slow
+def test_verify_in_two_processes_writes_what_one_process_writes(report_dir, tmp_path):
+    """`verify --jobs 2` (proofs.verify.SIDE_MODULES in a spawned worker; the report's verify on two or more
+    CPUs) against `verify --jobs 1`: claims and design space byte for byte."""
+    import os
+
+    one = tmp_path / "v1"
+    assert main(["verify", "--jobs", "1", "--out", str(one)]) == 0
+    two = report_dir  # its verify ran with the default --jobs, 2 on two or more CPUs
+    if (os.cpu_count() or 1) < 2:
+        two = tmp_path / "v2"
+        assert main(["verify", "--jobs", "2", "--out", str(two)]) == 0
+    for f in ("claims.json", "claims.md", "design_space.json", "design_space.md"):
+        assert (two / f).read_bytes() == (one / f).read_bytes(), f

@@ -58,6 +58,18 @@ def test_program_only_run_writes_deterministic_files(tmp_path):
     assert np.all(rows[:, 3] == 0.0)
 
 
+def test_all_classes_in_two_processes_write_what_one_process_writes(tmp_path):
+    """--jobs 2 solves the last class in a spawned worker: every file equal, byte for byte, to --jobs 1."""
+    argv = ["attack", "--class", "all", "--horizon", "2", "--start", "1", "--no-resim"]
+    a, b = tmp_path / "serial", tmp_path / "parallel"
+    assert main([*argv, "--jobs", "1", "--out", str(a)]) == 0
+    assert main([*argv, "--jobs", "2", "--out", str(b)]) == 0
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir()) and "attack_nonstealthy.json" in names
+    for n in set(names) - {"manifest.json"}:  # the manifest records the arguments, --jobs included
+        assert (a / n).read_bytes() == (b / n).read_bytes(), n
+
+
 @pytest.mark.slow
 def test_stealthy_resimulation_agrees_with_the_program(tmp_path, build_env):
     out = tmp_path / "out"
