@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from platoon_smo.codegen.binding import Observer  # noqa: E402
-from platoon_smo.codegen.bundle import write_bundle  # noqa: E402
+from platoon_smo.codegen.bundle import _generate_casadi, write_bundle  # noqa: E402
 from platoon_smo.codegen.commands import parse_design  # noqa: E402
 from platoon_smo.codegen.observer import build_functions  # noqa: E402
 from platoon_smo.codegen.reference import ReferenceObserver  # noqa: E402
@@ -42,8 +42,9 @@ OLD_REV = "8784d36"
 _REPO = Path(__file__).resolve().parents[1]
 
 
-def _old_library(bundle: Path, rev: str) -> Path | None:
-    """libsmo_old.so: git's smo_api.c/.h of ``rev`` built with the bundle's generated code, or None."""
+def _old_library(bundle: Path, rev: str, funcs: dict) -> Path | None:
+    """libsmo_old.so: git's smo_api.c/.h of ``rev`` built with the generated code of ``funcs`` (the
+    unsplit step of codegen.observer: the old API passes no ``pre``), or None."""
     if shutil.which("git") is None:
         return None
     old = bundle / "old"
@@ -53,8 +54,9 @@ def _old_library(bundle: Path, rev: str) -> Path | None:
         if proc.returncode != 0:
             return None
         (old / name).write_bytes(proc.stdout)
-    for name in ("smo_design.h", "smo_generated.c", "smo_generated.h"):
-        shutil.copy(bundle / name, old / name)
+    shutil.copy(bundle / "smo_design.h", old / "smo_design.h")
+    for name, data in _generate_casadi(funcs, "smo_").items():
+        (old / name).write_bytes(data)
     lib = old / "libsmo_old.so"
     cmd = ["cc", "-std=c99", "-O2", "-fPIC", "-shared", "-Wno-unused-parameter", "-I", str(old),
            str(old / "smo_api.c"), str(old / "smo_generated.c"), "-o", str(lib), "-lm"]
@@ -112,7 +114,7 @@ def main(argv=None) -> int:
                 raise RuntimeError(rc)
             return n
 
-        old_path = _old_library(Path(tmp), args.old_rev)
+        old_path = _old_library(Path(tmp), args.old_rev, build_functions(nd, args.dt, args.method))
         old_fn = None
         if old_path is not None:
             old = C.CDLL(str(old_path))
