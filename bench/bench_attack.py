@@ -7,7 +7,14 @@ For each class (quantifiable, stealthy, nonstealthy) at the default horizon:
   2. one ``min_gap`` LP at the last sample, through cvxpy with Clarabel (parameters re-set, so cvxpy
      reuses its compiled problem), against the same LP through cvxpy with SciPy's HiGHS when
      available, and the agreement of their optima.
-Prints a table and writes bench/out/bench_attack.json. Asserts nothing; not part of reports/.
+Prints a table with the target of issue 13 (whole search <= 1.5 s per class) and writes
+bench/out/bench_attack.json. Asserts nothing; not part of reports/.
+
+Why the target is not met by solving the LPs in parallel: Clarabel (through cvxpy's solver cache)
+returns bit-different solutions for the first solve of a problem (a new solver) and for later ones
+(an updated solver), and an updated solver keeps the settings of an earlier retry; a worker process
+would need to replay the serial history to reproduce the serial results exactly.  The column
+``fresh = updated`` shows it on one LP.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     import cvxpy as cp
+    import numpy as np
 
     from platoon_smo.attack.envelope import threshold_envelope
     from platoon_smo.attack.model import build_model, discretise
@@ -39,18 +47,20 @@ def main(argv=None) -> int:
     rows = []
     for cls in ("quantifiable", "stealthy", "nonstealthy"):
         spec = ProgramSpec(cls, horizon=a.horizon, dt=a.dt, start=10.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cr = solve_class(nd, spec, thr)
-        t_search = time.perf_counter() - t0
+        t_search, c_search = time.perf_counter() - t0, time.process_time() - c0
         disc = discretise(build_model(nd, cls), spec.dt)
         progs = AttackPrograms(disc, healthy_start(disc, spec), spec, thr)
-        progs.solve("min_gap", spec.N)  # compile once
+        fresh = progs.solve("min_gap", spec.N)  # compile once (a new Clarabel solver)
         best = float("inf")
         for _ in range(a.repeat):
             t0 = time.perf_counter()
             sol = progs.solve("min_gap", spec.N)
             best = min(best, time.perf_counter() - t0)
         row = {"class": cls, "LPs_in_search": len(cr.sweep), "search_s": round(t_search, 3),
+               "search_cpu_s": round(c_search, 3), "target_s": 1.5,
+               "fresh_equals_updated": bool(np.array_equal(fresh.W, sol.W)),
                "one_LP_clarabel_s": round(best, 4), "one_LP_value_clarabel": sol.value,
                "variables": int(sum(v.size for v in progs.p_gap.variables())),
                "constraints": int(sum(c.size for c in progs.p_gap.constraints))}
@@ -70,10 +80,12 @@ def main(argv=None) -> int:
     out.mkdir(exist_ok=True)
     (out / "bench_attack.json").write_text(json.dumps({"horizon": a.horizon, "dt": a.dt, "rows": rows},
                                                       indent=1, sort_keys=True) + "\n")
-    print(f"\n{'class':<14}{'LPs':>5}{'search [s]':>12}{'1 LP Clarabel [s]':>19}{'1 LP HiGHS [s]':>16}")
+    print(f"\n{'class':<14}{'LPs':>5}{'search [s]':>12}{'CPU [s]':>9}{'target':>8}{'1 LP Clarabel [s]':>19}"
+          f"{'1 LP HiGHS [s]':>16}  fresh = updated")
     for r in rows:
-        print(f"{r['class']:<14}{r['LPs_in_search']:>5}{r['search_s']:>12.2f}{r['one_LP_clarabel_s']:>19.4f}"
-              f"{r.get('one_LP_highs_s', float('nan')):>16.4f}")
+        print(f"{r['class']:<14}{r['LPs_in_search']:>5}{r['search_s']:>12.2f}{r['search_cpu_s']:>9.2f}"
+              f"{'<= 1.5':>8}{r['one_LP_clarabel_s']:>19.4f}{r.get('one_LP_highs_s', float('nan')):>16.4f}"
+              f"  {'yes' if r['fresh_equals_updated'] else 'no (bits differ)'}")
     return 0
 
 
