@@ -32,7 +32,7 @@ from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
 
-__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args"]
+__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args", "refuse_mixed"]
 
 DEFAULT_OUT = Path("reports")
 #: commands that may replace a non-empty ./reports without --out or --force
@@ -42,6 +42,7 @@ DEFAULT_OUT_WRITERS = frozenset({"report"})
 COMMANDS: dict[str, str] = {
     "enumerate": "platoon_smo.designer.commands",
     "verify": "platoon_smo.proofs.commands",
+    "design": "platoon_smo.codegen.design",
     "codegen": "platoon_smo.codegen.commands",
     "simulate": "platoon_smo.simulation.commands",
     "faults": "platoon_smo.simulation.fault_commands",
@@ -179,6 +180,8 @@ def run_record(args) -> dict:
            "params": {"file": pfile.name, "path": None if args.params is None else str(args.params),
                       "sha256": hashlib.sha256(data).hexdigest()},
            "design": getattr(args, "design", None) or "default"}
+    if getattr(args, "provenance", None) is not None:  # the resolved design and canonical params hash (issue 11)
+        rec["provenance"] = args.provenance
     if getattr(mod, "SEEDED", False) or args.command == "report":
         s = getattr(args, "seed", None)
         if s is None:
@@ -192,6 +195,60 @@ def run_record(args) -> dict:
             versions[dist] = None
     rec["versions"] = versions
     return rec
+
+
+def _describe_design(d) -> str:
+    if not d:
+        return "no design"
+    return (f"design {''.join(map(str, d['order']))}:{d['h']}" + ("" if d["deploy"] == "paper" else f" ({d['deploy']})")
+            + f" of model {d['model']}")
+
+
+def refuse_mixed(out: Path, prov: dict | None, outputs: list[str]) -> None:
+    """Refuse a run whose design or parameters differ from those of a run whose files stay in ``out``.
+
+    ``prov`` is the run's provenance ({"design": ref or None, "params_sha256"}); a recorded run whose every
+    file this run rewrites (``outputs``; a trailing / covers a directory) is replaced, not mixed.  Runs recorded
+    without a provenance (older versions) are not compared.
+
+    Raises
+    ------
+    ParameterError
+        Naming the other run, its design or parameters, and the files that would stay.
+    """
+    from platoon_smo.common.manifest import ManifestError, load
+
+    if prov is None:
+        return
+    try:
+        doc = load(out)
+    except ManifestError:
+        return  # reported as a problem of the directory before the run
+    if not doc:
+        return
+    mine = [o for o in outputs if not o.endswith("/")]
+    dirs = [o for o in outputs if o.endswith("/")]
+    for k, r in enumerate(doc["runs"]):
+        other = r.get("provenance")
+        if not isinstance(other, dict):
+            continue
+        kept = sorted(f for f, e in doc["files"].items() if e["run"] == k and f not in mine
+                      and not any(f.startswith(d) for d in dirs))
+        if not kept:
+            continue
+        shown = ", ".join(kept[:3]) + (", ..." if len(kept) > 3 else "")
+        if other.get("params_sha256") != prov.get("params_sha256"):
+            raise ParameterError(f"--out {out} holds outputs of '{r.get('command')}' made with other parameters "
+                                 f"(sha256 {str(other.get('params_sha256'))[:12]}..., here "
+                                 f"{str(prov.get('params_sha256'))[:12]}...: {shown}); one directory holds one "
+                                 "parameter set: choose another --out")
+        a, b = other.get("design"), prov.get("design")
+        if a is not None and b is not None and a != b:
+            raise ParameterError(f"--out {out} holds outputs of '{r.get('command')}' for {_describe_design(a)} "
+                                 f"({shown}); this run is for {_describe_design(b)}: one directory holds one design; "
+                                 f"pass --design {''.join(map(str, a['order']))}:{a['h']}"
+                                 + ("" if a["deploy"] == "paper" else f" --deploy {a['deploy']}")
+                                 + " (or the design.json of that run), or choose another --out")
 
 
 def _say(args, kind: str, text: str) -> None:
@@ -213,6 +270,7 @@ def _execute(args) -> int:
         return args.func(args)
     if hasattr(mod, "outputs"):
         check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
+    refuse_mixed(args.out, getattr(args, "provenance", None), list(getattr(mod, "outputs", lambda a: [])(args)))
     state = check(args.out)
     for p in state.problems:
         _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")

@@ -77,8 +77,9 @@ def _nonneg(name):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S, --prefix, --thresholds."""
-    p.add_argument("--design", default=None, metavar="ORDER:H",
-                   help="design (T_y order, h), e.g. 2134:3 or 2,1,3,4:3; default the chosen design of Sec. V")
+    from .design import add_design_arguments
+
+    add_design_arguments(p)  # --design ORDER:H|FILE, --deploy, --alpha
     p.add_argument("--dt", type=_positive("--dt"), default=None, metavar="S",
                    help="sample time [s]; default [simulation].dt of the parameters")
     p.add_argument("--method", choices=("euler", "rk4"), default=None,
@@ -92,12 +93,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=_positive("--horizon"), default=None, metavar="S",
                    help=f"validity horizon of the e1 bound [s], at most {MAX_HORIZON:g}; default [simulation].t_end "
                         "(paper only)")
-    p.add_argument("--deploy", choices=DEPLOY, default="paper",
-                   help="which T: the paper's witness (default), or the stabilised T = T_K T_0 of option (b) "
-                        "(no trust-dependent mode; all-time thresholds)")
-    p.add_argument("--alpha", type=_positive("--alpha"), default=None, metavar="A",
-                   help="decay rate [1/s] of the stabilised modes (--deploy stabilised); default "
-                        "platoon_smo.proofs.stabilised.ALPHA")
 
     p.add_argument("--prefix", default="smo_", metavar="NAME_",
                    help="C symbol prefix of every exported function (two bundles link into one binary); default smo_")
@@ -118,14 +113,17 @@ def validate(args) -> None:
         A dt outside [MIN_DT, 0.1] s or unstable for the method, an example recording (3 s at dt)
         longer than MAX_EXAMPLE_SAMPLES, a horizon beyond MAX_HORIZON (the message names the value).
     """
-    from platoon_smo.designer.model import get_model
     from platoon_smo.designer.params import load_params
 
     from .bundle import _EXAMPLE
+    from .design import choose_from_args, provenance
 
     params = load_params(args.params)
-    if args.design is not None:
-        parse_design(args.design, get_model(params.model).p)
+    choice = choose_from_args(args, params)  # the design, the sensors, --deploy/--alpha (exit 2 when bad)
+    args.provenance = provenance(choice)
+    if choice.deploy == "stabilised" and args.horizon is not None:
+        raise ParameterError(f"--horizon {args.horizon!r} applies only to --deploy paper (the stabilised bundle's "
+                             "thresholds hold for all time)")
     dt = params.dt if args.dt is None else args.dt
     if dt > 0.1:
         raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
@@ -148,41 +146,30 @@ def run(args) -> int:
     """Write DIR/smo_bundle/ (the bundle) and DIR/codegen.json (its summary)."""
     from platoon_smo.common.io import write_json
     from platoon_smo.common.numbers import EXACT_SIG
-    from platoon_smo.designer.model import get_model
-    from platoon_smo.designer.numeric import CHOSEN, numeric_design
     from platoon_smo.designer.params import load_params
 
     from .bundle import write_bundle
+    from .design import build, choose_from_args, provenance
 
     params = load_params(args.params)
-    model = get_model(params.model)
-    order, h = parse_design(args.design, model.p) if args.design is not None else CHOSEN
-    deploy = getattr(args, "deploy", "paper")
-    alpha = getattr(args, "alpha", None)
-    if deploy not in DEPLOY:
-        raise ParameterError(f"--deploy must be one of {list(DEPLOY)}; got {deploy!r}")
-    if deploy == "paper" and alpha is not None:
-        raise ParameterError(f"--alpha {alpha!r} applies only to --deploy stabilised")
+    choice = choose_from_args(args, params)
+    deploy = choice.deploy
     if deploy == "stabilised" and args.horizon is not None:
         raise ParameterError(f"--horizon {args.horizon!r} applies only to --deploy paper (the stabilised bundle's "
                              "thresholds hold for all time)")
     dt = params.dt if args.dt is None else args.dt
     if dt > 0.1:
         raise ParameterError(f"--dt must be <= 0.1 s for the sliding mode to be meaningful; got {dt!r}")
-    record, constants = None, None
-    if deploy == "paper":
-        nd = numeric_design(order, h, params=params, model=model)
-    else:
-        from platoon_smo.proofs.stabilised import ALPHA, stabilised_design
-
-        sd = stabilised_design(order, h, params, alpha=ALPHA if alpha is None else alpha)
-        nd, constants, record = sd.nd, sd.constants, deploy_record(sd)
+    b = build(choice, params)
+    nd, record = b.nd, b.record
+    constants = b.constants if deploy == "stabilised" else None  # the paper's: from --horizon, in write_bundle
     out = args.out / BUNDLE_DIR
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
                            t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon,
                            constants=constants, deploy=record, prefix=getattr(args, "prefix", "smo_"),
                            thresholds=getattr(args, "thresholds", "trust"))
     summary["bundle_dir"] = BUNDLE_DIR
+    summary["provenance"] = provenance(choice)
     write_json(args.out / SUMMARY_FILE, summary, EXACT_SIG)
     print(f"codegen: design {list(nd.order)}, h = {nd.h}, "
           + ("" if record is None else f"deploy {deploy} (alpha = {record['alpha']}), ")

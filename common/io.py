@@ -10,7 +10,7 @@ from pathlib import Path
 from .numbers import REPORT_SIG, round_floats
 from .temps import temp_prefix
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "write_json", "dumps_json"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "write_json", "dumps_json", "stamp_json"]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -60,3 +60,18 @@ def dumps_json(obj, sig: int | None = REPORT_SIG) -> str:
 def write_json(path: str | os.PathLike, obj, sig: int | None = REPORT_SIG) -> Path:
     """Write ``obj`` as deterministic JSON (see :func:`dumps_json`), atomically."""
     return atomic_write_text(path, dumps_json(obj, sig))
+
+
+def stamp_json(paths, provenance: dict, key: str = "provenance") -> None:
+    """Add ``{key: provenance}`` to each JSON object file of ``paths`` that exists (rewritten atomically).
+
+    The values already in the file are written back unrounded (they were rounded when first written).
+    """
+    for p in paths:
+        p = Path(p)
+        if not p.is_file():
+            continue
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        if isinstance(doc, dict):
+            doc[key] = provenance
+            write_json(p, doc, sig=None)

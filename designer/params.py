@@ -20,7 +20,7 @@ from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.limits import MAX_DT, MAX_SEED, MIN_DT
 from platoon_smo.common.validate import read_input_file
 
-__all__ = ["Params", "load_params", "default_params_path", "SCHEMA", "RANGES", "STABLE_STEP"]
+__all__ = ["Params", "load_params", "default_params_path", "params_sha256", "SCHEMA", "RANGES", "STABLE_STEP"]
 
 #: table -> key -> kind ("float", "vector", "pair", "str").  Vectors are "per channel" (length p).
 SCHEMA: dict[str, dict[str, str]] = {
@@ -212,6 +212,22 @@ class Params:
         if isinstance(v, tuple):
             return tuple(sp.Rational(repr(x)) for x in v)
         return sp.Rational(repr(v))
+
+
+def params_sha256(params: Params) -> str:
+    """The hex SHA-256 of the parameter values, canonical: sorted keys, floats by repr, no comments or source name.
+
+    Two files that differ only in comments, layout or name hash the same; a different value, sensor set or
+    model does not.  Output JSONs and design.json record it (issue 11).
+    """
+    import dataclasses
+    import hashlib
+    import json
+
+    doc = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if f.name != "source"}
+    doc["initial"] = dict(doc["initial"])
+    text = json.dumps(doc, sort_keys=True, default=list, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def _parse(raw: dict, source: str) -> Params:

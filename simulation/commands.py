@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from platoon_smo.codegen.design import provenance
 from platoon_smo.common import validate as V
 from platoon_smo.common.limits import MAX_HEALTHY_SEEDS, MAX_SAMPLES, MAX_SEED, MAX_VEHICLES, SAMPLE_BYTES
 from platoon_smo.common.outputs import final_path
@@ -34,9 +35,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--healthy-seeds", type=int, default=HEALTHY_SEEDS, metavar="K",
                    help=f"seeds of the healthy no-false-alarm check (default {HEALTHY_SEEDS})")
     p.add_argument("--strict", action="store_true",
-                   help="exit with status 3 when a check fails (default: report it in the JSON, exit 0)")
+                   help="exit with status 3 when a check fails or is undecided (default: report it in the JSON, "
+                        "exit 0)")
     p.add_argument("--build-dir", default=None, metavar="DIR",
                    help="cache of the compiled loop (default $PLATOON_SMO_BUILD or build/simulation)")
+    from platoon_smo.codegen.design import add_design_arguments
+
+    add_design_arguments(p, deploy=False)  # --design ORDER:H|FILE (issue 11)
 
 
 def outputs(args) -> list[str]:
@@ -104,16 +109,30 @@ def validate(args) -> None:
     root = args.build_dir if args.build_dir is not None else default_build_root()
     V.output_dir(V.out_path(str(root), "--build-dir"), "--build-dir" if args.build_dir is not None
                  else "the build cache ($PLATOON_SMO_BUILD or build/simulation)")
+    args.provenance = provenance(_choice(args, params))
+
+
+def _choice(args, params):
+    """The design of --design (deploy paper only: the scenarios' thresholds are the paper's)."""
+    from platoon_smo.codegen.design import choose_from_args
+    from platoon_smo.common.errors import ParameterError
+
+    choice = choose_from_args(args, params)
+    if choice.deploy != "paper":
+        raise ParameterError(f"--design {args.design}: simulate runs the paper's T (deploy 'paper'); the design file "
+                             f"is deploy {choice.deploy!r} (its detector is exercised by 'faults' and 'attack')")
+    return choice
 
 
 def run(args) -> int:
     """Write DIR/sim_<scenario>.csv/.json (and the stealthy reference), and the figures.
 
     A failed check is a finding, not an error: it is printed and recorded in the JSON's
-    ``errata_candidates``, and the status is 0 unless ``--strict`` (then 3).  Bad arguments raise
-    ParameterError (exit 2).
+    ``errata_candidates``, and the status is 0 unless ``--strict`` (then 3, also when a check is undecided).
+    Bad arguments raise ParameterError (exit 2).
     """
-    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.codegen.design import build
+    from platoon_smo.common.io import stamp_json
     from platoon_smo.designer.params import load_params
 
     from .figures import write_figures
@@ -122,12 +141,14 @@ def run(args) -> int:
 
     validate(args)  # idempotent; the CLI has called it before staging the run
     params = load_params(args.params)
-    nd = numeric_design(params=params)
+    choice = _choice(args, params)
+    nd = build(choice, params).nd
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     outcomes = simulate(names, params=params, out=args.out, seed=args.seed, vehicles=args.vehicles,
                         link=args.link, t_end=args.t_end, build_root=args.build_dir, csv_every=args.csv_every,
                         nd=nd, healthy_seeds=args.healthy_seeds)
     figs = write_figures(outcomes, nd, args.out)
+    stamp_json([args.out / f"sim_{nm}.json" for nm in outcomes], provenance(choice))
     bad = 0
     for nm, o in outcomes.items():
         s = o.summary
@@ -136,7 +157,7 @@ def run(args) -> int:
         alarm = "no alarm" if s["first_alarm_time"] is None else f"alarm at {s['first_alarm_time']:g} s"
         failed = [k for k, c in s["checks"].items() if c["pass"] is False]
         undecided = [k for k, c in s["checks"].items() if c["pass"] is None]
-        bad += len(failed)
+        bad += len(failed) + (len(undecided) if args.strict else 0)
         verdict = ("all checks pass" if not failed and not undecided else
                    "; ".join(([f"FAILED: {', '.join(failed)}"] if failed else [])
                              + ([f"UNDECIDED: {', '.join(undecided)}"] if undecided else [])))
