@@ -56,6 +56,10 @@ LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1), (2, 3, 4, 5, 6, 7))
 AFTER: tuple[int, ...] = (8,)
 
 
+#: steps that take --design (the report passes its own --design to them, issue 11)
+DESIGNED = frozenset({"codegen", "simulate", "faults", "attack"})
+
+
 def _default_jobs() -> int:
     return 2 if (os.cpu_count() or 1) >= 2 else 1
 
@@ -65,6 +69,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, choices=(1, 2), default=_default_jobs(), metavar="N",
                    help="1: run the steps one after the other; 2: run [enumerate, verify] beside "
                         "[codegen, simulate, attack] in two processes (default: 2 with two or more CPUs)")
+    p.add_argument("--design", default=None, metavar="ORDER:H|FILE",
+                   help="the design of every step that takes one (codegen, simulate, faults, attack; option (b)'s "
+                        "steps take its ORDER:H); default the chosen design of the parameters' model")
+
+
+def _with_design(args) -> list[tuple[str, list[str]]]:
+    """STEPS with ``--design ORDER:H`` of the report's design added to the steps of DESIGNED (none without --design)."""
+    if getattr(args, "design", None) is None:
+        return list(STEPS)
+    from platoon_smo.codegen.design import choose_from_args
+
+    c = choose_from_args(args)
+    if c.deploy != "paper":
+        from platoon_smo.common.errors import ParameterError
+        raise ParameterError(f"--design {args.design}: the report's design must be deploy 'paper' (option (b) is "
+                             f"derived from it in {STABILISED_DIR}/); the file is deploy {c.deploy!r}")
+    lbl = ",".join(map(str, c.order)) + f":{c.h}"
+    return [(n, extra + ["--design", lbl]) if n in DESIGNED else (n, extra) for n, extra in STEPS]
 
 
 def _steps(args):
@@ -76,7 +98,7 @@ def _steps(args):
         raise ModelError(f"report: subcommands {missing} are not registered in platoon_smo.cli.COMMANDS")
     parser = build_parser({name for name, _ in STEPS})
     subs = []
-    for name, extra in STEPS:
+    for name, extra in _with_design(args):
         argv = _argv(name, extra, args.out, args.params)
         subs.append((argv, parser.parse_args(argv)))
     return subs
@@ -84,10 +106,13 @@ def _steps(args):
 
 def validate(args) -> None:
     """Validate every step's arguments before the first one runs."""
+    from platoon_smo.codegen.design import choose_from_args, provenance
+
     from .cli import validate_args
 
     for _, sub in _steps(args):
         validate_args(sub)
+    args.provenance = provenance(choose_from_args(args))
 
 
 def outputs(args) -> list[str]:
@@ -426,13 +451,14 @@ def run(args) -> int:
     for _, sub in _steps(args):  # every step's arguments, before the first computes
         validate_args(sub)
     jobs = getattr(args, "jobs", 1)
-    lanes = tuple(i for i in range(len(STEPS)) if i not in AFTER)
+    steps = _with_design(args)
+    lanes = tuple(i for i in range(len(steps)) if i not in AFTER)
     if jobs == 2:
-        status = _parallel(STEPS, LANES, out, args.params)
+        status = _parallel(steps, LANES, out, args.params)
         if status == 0:
-            status = _serial(STEPS, out, args.params, only=AFTER)
+            status = _serial(steps, out, args.params, only=AFTER)
     else:
-        status = _serial(STEPS, out, args.params, only=lanes + AFTER)
+        status = _serial(steps, out, args.params, only=lanes + AFTER)
     if status != 0:
         return status
     atomic_write_text(out / "README.md", index_markdown(out))

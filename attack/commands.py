@@ -37,9 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold-fraction", type=float, default=d.threshold_fraction, metavar="F",
                    help=f"share of the threshold envelope the attack may use (default {d.threshold_fraction:g})")
     p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
-    p.add_argument("--deploy", choices=("paper", "stabilised"), default="paper",
-                   help="the detector attacked: the paper's T (default) or option (b), the stabilised T = T_K T_0 "
-                        "with its all-time thresholds (platoon_smo.proofs.stabilised)")
+    from platoon_smo.codegen.design import add_design_arguments
+
+    add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b): all-time thresholds), --alpha
 
 
 def _classes(name: str) -> tuple[str, ...]:
@@ -95,8 +95,13 @@ def validate(args) -> None:
     V.within_limit(start / args.dt, MAX_START_STEPS,
                    f"--start {start:g} s at --dt {args.dt:g} s: the healthy run before the attack (start / dt steps)",
                    "choose an earlier --start or a larger --dt (common.limits.MAX_START_STEPS)", bytes_each=100)
+    params = load_params(args.params)
+    from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
+
+    require_loop_outputs(params, "attack")
+
+    args.provenance = provenance(choose_from_args(args, params))
     if not args.no_resim:
-        params = load_params(args.params)
         K = (start + args.horizon + TAIL) / params.dt
         V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --horizon {args.horizon:g} s at dt = {params.dt:g} s: "
                        "the re-simulation in the C loop (samples)",
@@ -105,10 +110,9 @@ def validate(args) -> None:
 
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
+    from platoon_smo.codegen.design import build, choose_from_args, provenance
     from platoon_smo.common.io import atomic_write_text, write_json
-    from platoon_smo.designer.numeric import numeric_design
     from platoon_smo.designer.params import load_params
-    from platoon_smo.proofs.bounds import threshold_constants
 
     from .envelope import threshold_envelope
     from .program import ProgramSpec, solve_class
@@ -121,14 +125,9 @@ def run(args) -> int:
     start = _start(args)
     specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
              for c in classes]
-    if getattr(args, "deploy", "paper") == "stabilised":
-        from platoon_smo.proofs.stabilised import stabilised_design
-
-        sd = stabilised_design(params=params)
-        nd, tc = sd.nd, sd.constants  # all-time thresholds (issue 9, option (b))
-    else:
-        nd = numeric_design(params=params)
-        tc = threshold_constants(nd)
+    choice = choose_from_args(args, params)
+    b = build(choice, params)
+    nd, tc = b.nd, b.constants  # option (b): the all-time thresholds (issue 9)
     thr = threshold_envelope(tc)
     quiet = not sys.stdout.isatty()
     say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
@@ -149,7 +148,8 @@ def run(args) -> int:
             rs = resimulate(sim, cr)
             hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
         doc = class_summary(cr, tc, rs, hand, note)
-        doc["deploy"] = getattr(args, "deploy", "paper")
+        doc["deploy"] = choice.deploy
+        doc["provenance"] = provenance(choice)
         docs.append(doc)
         out = args.out
         atomic_write_text(out / f"attack_{spec.cls}.csv", program_csv(cr, cr.best))
@@ -164,7 +164,7 @@ def run(args) -> int:
                    + f" in the C loop (margin {rs.metrics['threshold_margin']:.3g})")
         print(f"{spec.cls}: {harm}; {len(cr.sweep)} LPs in {t_solve:.2f} s; {verdict}")
     if name == "all":
-        write_json(args.out / "attack_summary.json", {"classes": docs})
+        write_json(args.out / "attack_summary.json", {"classes": docs, "provenance": provenance(choice)})
         atomic_write_text(args.out / "attack_summary.md", markdown(docs))
     else:
         atomic_write_text(args.out / f"attack_{name}.md", markdown(docs))

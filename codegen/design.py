@@ -26,10 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ParameterError
+from platoon_smo.designer.advice import design_label as _label
+from platoon_smo.designer.advice import no_design_message
 
 __all__ = ["FORMAT", "KIND", "DESIGN_FILE", "DEPLOY", "DesignChoice", "Built", "add_design_arguments", "choose",
            "choose_from_args", "build", "design_document", "write_design", "load_design_file", "provenance",
-           "no_design_message", "HELP", "add_arguments", "validate", "outputs", "run"]
+           "no_design_message", "LOOP_OUTPUTS", "require_loop_outputs", "HELP", "add_arguments", "validate", "outputs", "run"]
 
 #: format of design.json (bumped when a key changes meaning)
 FORMAT = 1
@@ -119,53 +121,6 @@ def _positive_float(name):
     return conv
 
 
-def _label(order, h) -> str:
-    return ("".join if len(order) < 10 else ",".join)(str(j) for j in order) + f":{h}"
-
-
-def no_design_message(model, params) -> str:
-    """Why no design of ``model`` is admissible, and which measurement must be added for one to exist.
-
-    Decided exactly: every output of the model's full sensor set that ``model`` lacks is added in turn
-    and the design space re-enumerated (:func:`platoon_smo.designer.enumerate.design_space`).
-    """
-    from platoon_smo.designer.enumerate import choose_design, design_space
-    from platoon_smo.designer.model import MODELS, select_outputs
-
-    base_name = model.name.split("[", 1)[0]
-    text = (f"no design of model {model.name!r} (outputs {list(model.outputs)}) is admissible: none satisfies "
-            "ass:polesE, ass:polesF and ass:rank for one T (see 'platoon-smo enumerate')")
-    full = MODELS[base_name]() if base_name in MODELS else None
-    if full is None:
-        return text + "; the model has no larger sensor set to add from"
-    missing = [o for o in full.outputs if o not in model.outputs]
-    if not missing:
-        return text + "; every output of the model is measured already"
-    found = []
-    for o in missing:
-        trial = select_outputs(full, tuple(model.outputs) + (o,))
-        try:
-            ch = choose_design(design_space(trial, _widened(params, trial), progress=False).designs)
-        except ParameterError:
-            ch = None
-        if ch is not None:
-            found.append(f"{o!r} (then design {_label(ch.order, ch.h)} of {list(trial.outputs)})")
-    if not found:
-        return text + f"; adding any one of the missing measurements {missing} does not make one admissible either"
-    return text + "; add the measurement " + " or ".join(found) + " to 'sensors' (and its per-channel values)"
-
-
-def _widened(params, model):
-    """``params`` with one more channel (the last entry repeated) for a trial sensor set of ``model``."""
-    import dataclasses
-
-    if params.p == model.p:
-        return params
-    kw = {k: tuple(getattr(params, k)) + (getattr(params, k)[-1],) * (model.p - params.p)
-          for k in ("a_fil", "A_nu", "A22s", "rho", "Delta_y_bar", "zeta_bar")}
-    return dataclasses.replace(params, sensors=tuple(model.outputs), **kw)
-
-
 def _admissible_list(space, k: int = 3) -> str:
     from platoon_smo.designer.transform import FAMILIES
 
@@ -253,6 +208,30 @@ def provenance(choice: DesignChoice | None, params=None) -> dict:
 
     sha = choice.params_sha256 if choice is not None else params_sha256(params)
     return {"design": None if choice is None else choice.ref(), "params_sha256": sha}
+
+
+#: the measurements the compiled closed loops (simulation/sim_driver.c, fault_driver.c) and the attack programs
+#: (attack/model.py) are written for: y~ of the two-car model in this order
+LOOP_OUTPUTS = ("gap", "rel_speed", "v", "a")
+
+
+def require_loop_outputs(params, command: str) -> None:
+    """Refuse, before computing, a sensor set the closed loop of ``command`` does not take (exit 2).
+
+    Raises
+    ------
+    ParameterError
+        Naming the model's outputs and the ones the loop needs.
+    """
+    from platoon_smo.designer.model import model_for
+
+    model = model_for(params)
+    if tuple(model.outputs) != LOOP_OUTPUTS or model.n0 != 6:
+        raise ParameterError(
+            f"{command}: model {model.name!r} measures {list(model.outputs)}; the closed loop of '{command}' (the "
+            f"compiled driver and its Ploeg controller{', and the attack programs' if command == 'attack' else ''}) "
+            f"takes exactly y~ = {list(LOOP_OUTPUTS)} of the two-car model; 'enumerate', 'design' and 'codegen' take "
+            f"any sensor set")
 
 
 def _mtxt(M) -> list[list[str]]:

@@ -302,6 +302,25 @@ def load_params(path: str | Path | None = None) -> Params:
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"parameter file {str(p)!r} is not valid TOML: {exc}") from exc
     try:
-        return _parse(raw, p.name)
+        params = _parse(raw, p.name)
+        _check_model(params)
+        return params
     except ParameterError as exc:
         raise ParameterError(f"{p.name}: {exc}") from None
+
+
+def _check_model(params: Params) -> None:
+    """``model`` names a model, ``sensors`` are distinct outputs of it, and the per-channel vectors have its p."""
+    from platoon_smo.common.errors import ModelError
+
+    from .model import get_model
+
+    try:
+        model = get_model(params.model, params.sensors)
+    except ModelError as exc:
+        key = "sensors" if params.sensors is not None and "sensors" in str(exc) else "model"
+        raise ParameterError(f"{key}: {exc}") from None
+    if model.p != params.p:
+        raise ParameterError(f"model {model.name!r} measures p = {model.p} outputs {list(model.outputs)} but the "
+                             f"per-channel vectors of [observer] and [bounds] have length {params.p}; give one entry "
+                             "per output, in the order of 'sensors'")

@@ -6,13 +6,21 @@ import argparse
 
 from platoon_smo.common.outputs import final_path
 
-__all__ = ["HELP", "add_arguments", "outputs", "run"]
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run"]
 
 HELP = "check every formal claim of the paper; write claims.json/md and the design space with the general-T family"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """verify takes only the common --params and --out."""
+
+
+def validate(args) -> None:
+    """Record the run's provenance: the parameters' hash (verify covers the whole design space, not one design)."""
+    from platoon_smo.designer.commands import provenance
+    from platoon_smo.designer.params import load_params
+
+    args.provenance = provenance(load_params(args.params))
 
 
 def outputs(args) -> list[str]:
@@ -32,7 +40,10 @@ def run(args) -> int:
     doc = verify_document(ctx, progress=None)
     general = general_family_decided(ctx)
     # render everything before writing anything: a failure leaves the directory as it was
+    from platoon_smo.designer.commands import provenance
+
     ds_json = design_space_json(ctx.space, general)
+    ds_json["provenance"] = doc["provenance"] = provenance(ctx.params)
     ds_md = design_space_markdown(ctx.space, general)
     md = claims_markdown(doc)
     write_json(args.out / "design_space.json", ds_json)

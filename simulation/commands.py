@@ -79,6 +79,9 @@ def validate(args) -> None:
         raise ParameterError(f"--healthy-seeds must be <= {MAX_HEALTHY_SEEDS} (each is one more full closed-loop "
                              f"run; common.limits.MAX_HEALTHY_SEEDS); got {args.healthy_seeds}")
     params = load_params(args.params)
+    from platoon_smo.codegen.design import require_loop_outputs
+
+    require_loop_outputs(params, "simulate")
     seed = params.seed if args.seed is None else V.seed(args.seed, "--seed")
     if seed + args.healthy_seeds > MAX_SEED:
         raise ParameterError(f"--seed {seed} with --healthy-seeds {args.healthy_seeds}: the healthy check uses seeds "

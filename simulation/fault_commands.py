@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["HELP", "add_arguments", "run"]
+__all__ = ["HELP", "add_arguments", "validate", "run"]
 
 HELP = "fault-injection matrix: gaps, NaN bursts, freezes, restarts, restores, spikes, step attacks (C in the loop)"
 
@@ -35,7 +35,6 @@ def _seconds(name, lo):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--design ORDER:H, --seeds N, --t-end S, --healthy N, --healthy-t-end S, --cases NAME,..., --no-figures."""
-    p.add_argument("--design", default=None, metavar="ORDER:H", help="design; default the chosen design of Sec. V")
     p.add_argument("--seeds", type=_count("--seeds", 1), default=3, metavar="N",
                    help="seeds per fault case, worst case reported (default 3)")
     p.add_argument("--t-end", type=_seconds("--t-end", 12.0), default=20.0, metavar="S",
@@ -47,32 +46,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", default=None, metavar="NAME,...", help="run only these cases (default: all)")
     p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
                    help="the bundle's default thresholds for the policy mode (default trust)")
-    p.add_argument("--deploy", choices=("paper", "stabilised"), default="paper",
-                   help="the detector under test: the paper's T (default) or option (b), the stabilised T = T_K T_0 "
-                        "with all-time thresholds (platoon_smo.proofs.stabilised)")
+    from platoon_smo.codegen.design import add_design_arguments
+
+    add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b)), --alpha (issue 11)
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
 
 
+def validate(args) -> None:
+    """Choose the design before staging (exit 2 when bad) and record its provenance."""
+    from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
+    from platoon_smo.designer.params import load_params
+
+    params = load_params(args.params)
+    require_loop_outputs(params, "faults")
+    args.provenance = provenance(choose_from_args(args, params))
+
+
 def run(args) -> int:
     """Write DIR/faults.json, DIR/faults.md and the figures."""
-    from platoon_smo.codegen.commands import parse_design
+    from platoon_smo.codegen.design import build, choose_from_args, provenance
     from platoon_smo.common.errors import ParameterError
-    from platoon_smo.designer.model import get_model
-    from platoon_smo.designer.numeric import CHOSEN, numeric_design
+    from platoon_smo.common.io import stamp_json
     from platoon_smo.designer.params import load_params
 
     from .faults import build_rig, default_cases, write_matrix
 
     params = load_params(args.params)
-    model = get_model(params.model)
-    order, h = parse_design(args.design, model.p) if args.design is not None else CHOSEN
-    if getattr(args, "deploy", "paper") == "stabilised":
-        from platoon_smo.proofs.stabilised import stabilised_design
-
-        nd = stabilised_design(order, h, params).nd  # its bundle takes the all-time thresholds
-    else:
-        nd = numeric_design(order, h, params=params, model=model)
+    choice = choose_from_args(args, params)
+    nd = build(choice, params).nd  # option (b): its bundle takes the all-time thresholds
     cases = default_cases()
     if args.cases:
         want = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -85,6 +87,7 @@ def run(args) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     res = write_matrix(rig, args.out, figures=not args.no_figures, cases=cases, seeds=tuple(range(args.seeds)),
                        t_end=args.t_end, healthy=args.healthy, healthy_t_end=args.healthy_t_end)
+    stamp_json([args.out / "faults.json"], provenance(choice))
     t = res["targets"]
     hc = res["healthy"]
     print(f"faults: design {list(nd.order)}, h = {nd.h}, deploy {nd.deploy}; {len(res['cases'])} cases x {args.seeds} seeds; "

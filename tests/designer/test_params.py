@@ -100,10 +100,12 @@ def test_bad_sensor_list(tmp_path, value, match):
         load_params(write(tmp_path, replace('model = "cacc2"', f'model = "cacc2"\nsensors = {value}')))
 
 
-def test_unknown_sensor_is_a_model_error(tmp_path):
-    from platoon_smo.common.errors import ModelError
-    from platoon_smo.designer.model import model_for
+def test_unknown_sensor_is_rejected_when_the_file_is_loaded(tmp_path):
+    """Issue 11: an unknown sensor is bad input of the parameter file (every command exits 2 before computing)."""
+    with pytest.raises(ParameterError, match=r"sensors: sensors must be distinct outputs of model 'cacc2'.*'lidar'"):
+        load_params(write(tmp_path, replace('model = "cacc2"', 'model = "cacc2"\nsensors = ["gap", "lidar"]')))
 
-    p = load_params(write(tmp_path, replace('model = "cacc2"', 'model = "cacc2"\nsensors = ["gap", "lidar"]')))
-    with pytest.raises(ModelError, match=r"sensors must be distinct outputs of model 'cacc2'"):
-        model_for(p)
+
+def test_vectors_must_have_one_entry_per_sensor(tmp_path):
+    with pytest.raises(ParameterError, match=r"measures p = 2 outputs \['gap', 'v'\] but the per-channel vectors"):
+        load_params(write(tmp_path, replace('model = "cacc2"', 'model = "cacc2"\nsensors = ["gap", "v"]')))
