@@ -116,12 +116,16 @@ def _resolve_out(args) -> None:
     if not explicit:
         args.out = DEFAULT_OUT
     writes = getattr(importlib.import_module(COMMANDS[args.command]), "WRITES", True)
-    if explicit or not writes or args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False):
+    if explicit or not writes:
         return
     try:
         held = args.out.is_dir() and any(not e.name.startswith(".") for e in args.out.iterdir())
     except OSError:
         held = False
+    if held and (args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False)):
+        _say(args, "note", f"no --out given: replacing the results in ./{args.out} (in a checkout: the committed "
+                           "reports); they change only if this run succeeds")
+        return
     if held:
         raise ParameterError(f"no --out given and ./{args.out} already holds results (in a checkout: the committed "
                              f"reports, which only 'platoon-smo report' regenerates); pass --out DIR, or --force to "

@@ -23,23 +23,41 @@ CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """--class NAME, --horizon S and the program's settings."""
+    """--class NAME, --window S, --step S and the program's settings (--horizon, --dt: deprecated aliases)."""
     from .program import ProgramSpec
 
     d = ProgramSpec("quantifiable")
     p.add_argument("--class", dest="attack_class", required=True, metavar="NAME",
                    help=f"attack class: one of {', '.join(CLASS_CHOICES)}")
-    p.add_argument("--horizon", type=float, default=d.horizon, metavar="S",
-                   help=f"length of the attack window [s] (default {d.horizon:g})")
+    p.add_argument("--window", dest="horizon", type=float, default=d.horizon, metavar="S",
+                   help=f"length of the attack window [s] (default {d.horizon:g}); codegen's --horizon is another "
+                        "thing (the validity horizon of the e1 bound)")
+    p.add_argument("--horizon", dest="horizon", type=float, action=_Deprecated, new="--window", help=argparse.SUPPRESS)
     p.add_argument("--start", type=float, default=None, metavar="S",
                    help="attack start [s] (default: the simulation scenarios' onset, 10 s)")
-    p.add_argument("--dt", type=float, default=d.dt, metavar="S", help=f"program step [s] (default {d.dt:g})")
+    p.add_argument("--step", dest="dt", type=float, default=d.dt, metavar="S",
+                   help=f"step of the linear programs [s] (default {d.dt:g}); the C loop re-simulates at the "
+                        "parameters' [simulation].dt (codegen's --dt is the bundle's sample time)")
+    p.add_argument("--dt", dest="dt", type=float, action=_Deprecated, new="--step", help=argparse.SUPPRESS)
     p.add_argument("--threshold-fraction", type=float, default=d.threshold_fraction, metavar="F",
                    help=f"share of the threshold envelope the attack may use (default {d.threshold_fraction:g})")
     p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
     from platoon_smo.codegen.design import add_design_arguments
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b): all-time thresholds), --alpha
+
+
+class _Deprecated(argparse.Action):
+    """An old spelling of an option: sets the same value, with a warning naming the new spelling (issue 11)."""
+
+    def __init__(self, option_strings, dest, new: str, **kw):
+        self.new = new
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"platoon-smo attack: warning: {option_string} is deprecated (it meant something else in codegen); "
+              f"use {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
 
 
 def _classes(name: str) -> tuple[str, ...]:
@@ -86,15 +104,15 @@ def validate(args) -> None:
     if name not in CLASS_CHOICES:
         raise ParameterError(f"--class must be one of {', '.join(CLASS_CHOICES)}; got {name!r}")
     if args.horizon == args.horizon and args.dt == args.dt and args.dt > 0 and args.horizon / args.dt > MAX_STEPS:
-        raise ParameterError(f"--horizon {args.horizon:g} s at --dt {args.dt:g} s is {args.horizon / args.dt:.3g} "
+        raise ParameterError(f"--window {args.horizon:g} s at --step {args.dt:g} s is {args.horizon / args.dt:.3g} "
                              f"program steps, more than {MAX_STEPS} (each step adds ~25 variables and ~60 constraints "
-                             "to every LP); shorten --horizon or raise --dt")
+                             "to every LP); shorten --window or raise --step")
     start = _start(args)
     for c in _classes(name):
         ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
     V.within_limit(start / args.dt, MAX_START_STEPS,
-                   f"--start {start:g} s at --dt {args.dt:g} s: the healthy run before the attack (start / dt steps)",
-                   "choose an earlier --start or a larger --dt (common.limits.MAX_START_STEPS)", bytes_each=100)
+                   f"--start {start:g} s at --step {args.dt:g} s: the healthy run before the attack (start / step)",
+                   "choose an earlier --start or a larger --step (common.limits.MAX_START_STEPS)", bytes_each=100)
     params = load_params(args.params)
     from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
 
@@ -103,7 +121,7 @@ def validate(args) -> None:
     args.provenance = provenance(choose_from_args(args, params))
     if not args.no_resim:
         K = (start + args.horizon + TAIL) / params.dt
-        V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --horizon {args.horizon:g} s at dt = {params.dt:g} s: "
+        V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --window {args.horizon:g} s at dt = {params.dt:g} s: "
                        "the re-simulation in the C loop (samples)",
                        "choose an earlier --start, or --no-resim (common.limits.MAX_SAMPLES)", bytes_each=SAMPLE_BYTES)
 

@@ -18,10 +18,10 @@ def build_env(tmp_path_factory, monkeypatch):
 
 @pytest.mark.parametrize("argv, match", [
     (["--class", "bogus"], "--class must be one of quantifiable, stealthy, nonstealthy, all; got 'bogus'"),
-    (["--class", "stealthy", "--horizon", "-1"], "horizon must be a finite number > 0 s; got -1.0"),
-    (["--class", "all", "--horizon", "2.05"], "horizon = 2.05 s must be a multiple of dt = 0.1 s"),
+    (["--class", "stealthy", "--window", "-1"], "horizon must be a finite number > 0 s; got -1.0"),
+    (["--class", "all", "--window", "2.05"], "horizon = 2.05 s must be a multiple of dt = 0.1 s"),
     (["--class", "quantifiable", "--threshold-fraction", "2"], r"threshold_fraction must be in \(0, 1\]; got 2.0"),
-    (["--class", "quantifiable", "--horizon", "1e9"], r"1e\+10 program steps, more than 10000"),
+    (["--class", "quantifiable", "--window", "1e9"], r"1e\+10 program steps, more than 10000"),
 ])
 def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys, argv, match):
     out = tmp_path / "out"
@@ -39,7 +39,7 @@ def test_missing_class_is_an_argparse_error(tmp_path, capsys):
 
 
 def test_program_only_run_writes_deterministic_files(tmp_path):
-    argv = ["attack", "--class", "quantifiable", "--horizon", "2", "--start", "1", "--no-resim"]
+    argv = ["attack", "--class", "quantifiable", "--window", "2", "--start", "1", "--no-resim"]
     a, b = tmp_path / "a", tmp_path / "b"
     assert main([*argv, "--out", str(a)]) == 0
     assert main([*argv, "--out", str(b)]) == 0
