@@ -15,12 +15,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """verify takes only the common --params and --out."""
 
 
+#: the outputs the paper's claims are stated for (thm:undetectable and others need rel_speed and a_i)
+PAPER_OUTPUTS = ("gap", "rel_speed", "v", "a")
+
+
 def validate(args) -> None:
-    """Record the run's provenance: the parameters' hash (verify covers the whole design space, not one design)."""
+    """Refuse a sensor set the claims are not stated for; record the provenance (the parameters' hash).
+
+    Raises
+    ------
+    ParameterError
+        The model does not measure y~ = [gap, rel_speed, v, a] (the claims of the paper are about that model).
+    """
+    from platoon_smo.common.errors import ParameterError
     from platoon_smo.designer.commands import provenance
+    from platoon_smo.designer.model import model_for
     from platoon_smo.designer.params import load_params
 
-    args.provenance = provenance(load_params(args.params))
+    params = load_params(args.params)
+    model = model_for(params)
+    if tuple(model.outputs) != PAPER_OUTPUTS:
+        raise ParameterError(f"verify: model {model.name!r} measures {list(model.outputs)}; the paper's claims are "
+                             f"stated for y~ = {list(PAPER_OUTPUTS)} (thm:undetectable needs rel_speed and a_i); "
+                             "'enumerate' decides the assumptions of every design of this sensor set")
+    args.provenance = provenance(params)
 
 
 def outputs(args) -> list[str]:

@@ -1,0 +1,76 @@
+"""examples/no_accel.toml through every command (issue 11): a car without its acceleration sensor.
+
+Covered: enumerate -> design -> codegen (from the design file, same --out) -> the bundle's ``make check``
+(compiled C, self-test and the example replay, p = 3), and the commands whose compiled loop is written for
+y~ = [gap, rel_speed, v, a] (simulate, faults, attack), verify (the paper's claims are stated for that model)
+and report (which runs them all) refuse before computing, with exit 2 and the reason.
+CPU cost: one 24-design enumeration (~1 s), one bundle (~3 s), one C build.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from platoon_smo.cli import main
+
+NO_ACCEL = Path(__file__).resolve().parents[2] / "examples" / "no_accel.toml"
+
+
+@pytest.fixture(scope="module")
+def flow(tmp_path_factory):
+    d = tmp_path_factory.mktemp("no_accel")
+    P = ["--params", str(NO_ACCEL), "--out", str(d)]
+    assert main(["enumerate", *P]) == 0
+    assert main(["design", *P]) == 0
+    assert main(["codegen", "--design", str(d / "design.json"), *P]) == 0
+    return d
+
+
+def test_enumerate_honours_the_sensor_set(flow):
+    doc = json.loads((flow / "design_space.json").read_text())
+    assert doc["model"]["outputs"] == ["gap", "rel_speed", "v"] and len(doc["designs"]) == 24
+    assert (doc["chosen"]["order"], doc["chosen"]["h"]) == ([2, 1, 3], 2)
+
+
+def test_design_and_codegen_carry_the_same_three_channel_design(flow):
+    design = json.loads((flow / "design.json").read_text())
+    cg = json.loads((flow / "codegen.json").read_text())
+    assert design["model"]["name"] == "cacc2[gap,rel_speed,v]" and design["order"] == [2, 1, 3]
+    assert design["channels_y"] == ["rel_speed", "z_gap", "z_v"] and len(design["numeric"]["rho"]) == 3
+    assert cg["design"]["order"] == [2, 1, 3] and cg["dims"]["p"] == 3
+    assert cg["provenance"] == design["provenance"]
+    man = json.loads((flow / "manifest.json").read_text())
+    assert {r["command"] for r in man["runs"]} == {"enumerate", "design", "codegen"}
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None, reason="needs make and a C compiler")
+def test_bundle_builds_and_passes_make_check(flow, tmp_path):
+    b = tmp_path / "bundle"
+    shutil.copytree(flow / "smo_bundle", b)
+    proc = subprocess.run(["make", "-s", "-C", str(b), "check"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "#define SMO_P 3" in (b / "smo_design.h").read_text()
+
+
+@pytest.mark.parametrize("argv", [["simulate", "--scenario", "healthy"], ["faults"],
+                                  ["attack", "--class", "quantifiable"], ["verify"], ["report"]])
+def test_closed_loop_commands_refuse_the_sensor_set_before_computing(argv, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main([*argv, "--params", str(NO_ACCEL), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "measures ['gap', 'rel_speed', 'v']" in err
+    assert ("takes exactly y~ = ['gap', 'rel_speed', 'v', 'a']" in err
+            or (argv[0] in ("verify", "report") and "the paper's claims are stated for y~" in err))
+    assert not out.exists() or not any(p for p in out.iterdir() if not p.name.startswith("."))
+
+
+def test_unknown_sensor_is_rejected_by_codegen(tmp_path, capsys):
+    p = tmp_path / "foo.toml"
+    p.write_text(NO_ACCEL.read_text().replace('sensors = ["gap", "rel_speed", "v"]', 'sensors = ["foo", "v", "a"]'))
+    assert main(["codegen", "--params", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "sensors must be distinct outputs of model 'cacc2'" in capsys.readouterr().err
