@@ -93,6 +93,9 @@ def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         p.add_argument("--params", type=Path, default=None, metavar="FILE",
                        help="parameter file (TOML); default: Table 1 shipped with the package")
+        p.add_argument("--model", type=Path, default=None, metavar="FILE",
+                       help="model file (TOML: states, inputs, outputs, A, B, E, F, C, c over named positive "
+                            "parameters); replaces the parameter file's model")
         p.add_argument("--out", type=_out_arg, default=None, metavar="DIR",
                        help="output directory (default: reports/; when it holds files, only 'report' "
                             "replaces them without --force)")
@@ -130,6 +133,16 @@ def _resolve_out(args) -> None:
         raise ParameterError(f"no --out given and ./{args.out} already holds results (in a checkout: the committed "
                              f"reports, which only 'platoon-smo report' regenerates); pass --out DIR, or --force to "
                              f"overwrite ./{args.out}")
+
+
+def _model_file(args) -> Path | None:
+    """--model FILE, checked (a readable regular file of at most 1 MiB)."""
+    from platoon_smo.common.validate import check_input_file
+
+    m = getattr(args, "model", None)
+    if m is not None:
+        check_input_file(m, "model file")
+    return m
 
 
 def validate_args(args) -> None:
@@ -176,7 +189,7 @@ def run_record(args) -> dict:
     from platoon_smo.designer.params import default_params_path
 
     mod = importlib.import_module(COMMANDS[args.command])
-    skip = {"func", "out", "final_out", "command", "params", "force", "committed"}
+    skip = {"func", "out", "final_out", "command", "params", "force", "committed", "provenance"}
     options = {k: _jsonable(v) for k, v in sorted(vars(args).items()) if k not in skip}
     pfile = default_params_path() if args.params is None else Path(args.params)
     data = read_input_file(pfile, "parameter file")
@@ -260,11 +273,24 @@ def _say(args, kind: str, text: str) -> None:
 
 
 def _execute(args) -> int:
+    """:func:`_run` with --model FILE in force for this run only."""
+    from platoon_smo.designer.params import set_model_override
+
+    try:
+        return _run(args)
+    finally:
+        set_model_override(None)
+
+
+def _run(args) -> int:
     from platoon_smo.common.manifest import check
     from platoon_smo.common.outputs import StagedRun, private_tempdir
     from platoon_smo.common.validate import check_targets, output_dir
 
+    from platoon_smo.designer.params import set_model_override
+
     mod = importlib.import_module(COMMANDS[args.command])
+    set_model_override(_model_file(args))
     _resolve_out(args)
     if not getattr(mod, "WRITES", True):
         return args.func(args)

@@ -76,8 +76,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _with_design(args) -> list[tuple[str, list[str]]]:
     """STEPS with ``--design ORDER:H`` of the report's design added to the steps of DESIGNED (none without --design)."""
+    model = [] if getattr(args, "model", None) is None else ["--model", str(Path(args.model).resolve())]
     if getattr(args, "design", None) is None:
-        return list(STEPS)
+        return [(n, extra + model) for n, extra in STEPS]
     from platoon_smo.codegen.design import choose_from_args
 
     c = choose_from_args(args)
@@ -86,7 +87,7 @@ def _with_design(args) -> list[tuple[str, list[str]]]:
         raise ParameterError(f"--design {args.design}: the report's design must be deploy 'paper' (option (b) is "
                              f"derived from it in {STABILISED_DIR}/); the file is deploy {c.deploy!r}")
     lbl = ",".join(map(str, c.order)) + f":{c.h}"
-    return [(n, extra + ["--design", lbl]) if n in DESIGNED else (n, extra) for n, extra in STEPS]
+    return [(n, extra + model + (["--design", lbl] if n in DESIGNED else [])) for n, extra in STEPS]
 
 
 def _steps(args):
@@ -322,6 +323,9 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
     print(f"[{k}/{total}] platoon-smo {' '.join(argv)}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     sub = build_parser({name}).parse_args(argv)
+    from platoon_smo.designer.params import set_model_override
+
+    set_model_override(getattr(sub, "model", None))  # a lane in its own process gets the report's --model too
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf) if capture else contextlib.nullcontext():
         status = sub.func(sub)

@@ -87,6 +87,8 @@ class LinearModel:
     C: sp.ImmutableMatrix
     c: sp.ImmutableMatrix
     description: str = ""
+    #: values of the model's own named parameters (a model file's [parameters]), as (Symbol, Rational) pairs
+    values: tuple = ()
 
     def __post_init__(self):
         n0, p = len(self.states), len(self.outputs)
@@ -196,21 +198,28 @@ def select_outputs(model: LinearModel, sensors) -> LinearModel:
     rows = [model.outputs.index(s) for s in sensors]
     return LinearModel(f"{model.name}[{','.join(sensors)}]", model.states, model.inputs, sensors,
                        model.A, model.B, model.E, model.F, model.C.extract(rows, list(range(model.n0))),
-                       model.c.extract(rows, [0]), f"{model.description}; sensors {list(sensors)}")
+                       model.c.extract(rows, [0]), f"{model.description}; sensors {list(sensors)}", model.values)
 
 
 def get_model(name: str, sensors=None) -> LinearModel:
-    """Look a model up by name (optionally keeping only some of its outputs), with a clear error."""
-    try:
-        model = MODELS[name]()
-    except KeyError:
-        raise ModelError(f"unknown model {name!r}; expected one of {sorted(MODELS)}") from None
+    """Look a model up by name, or load a model file (``*.toml``, :mod:`.model_file`), optionally keeping only
+    some of its outputs, with a clear error."""
+    from .model_file import is_model_file, load_model_file
+
+    if is_model_file(name):
+        model = load_model_file(name)
+    else:
+        try:
+            model = MODELS[name]()
+        except KeyError:
+            raise ModelError(f"unknown model {name!r}; expected one of {sorted(MODELS)} or a model file "
+                             "(*.toml)") from None
     return model if sensors is None else select_outputs(model, sensors)
 
 
 def model_for(params) -> LinearModel:
-    """The model a parameter file chooses: ``model = NAME`` and the optional ``sensors = [...]``."""
-    return get_model(params.model, params.sensors)
+    """The model a parameter file chooses: ``model = NAME`` or a model file, and the optional ``sensors = [...]``."""
+    return get_model(getattr(params, "model_path", None) or params.model, params.sensors)
 
 
 def parameter_values(model: LinearModel, params) -> dict[sp.Symbol, sp.Rational]:
@@ -226,4 +235,5 @@ def parameter_values(model: LinearModel, params) -> dict[sp.Symbol, sp.Rational]
             SYM.r_tau: params.exact("r_tau"), SYM.L: params.exact("L")}
     for j, a in enumerate(params.exact("a_fil"), start=1):
         vals[filter_gain(j)] = -a
+    vals.update(dict(model.values))  # a model file's own [parameters]
     return vals

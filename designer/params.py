@@ -20,7 +20,7 @@ from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.limits import MAX_DT, MAX_SEED, MIN_DT
 from platoon_smo.common.validate import read_input_file
 
-__all__ = ["Params", "load_params", "default_params_path", "params_sha256", "SCHEMA", "RANGES", "STABLE_STEP"]
+__all__ = ["Params", "load_params", "default_params_path", "params_sha256", "set_model_override", "SCHEMA", "RANGES", "STABLE_STEP"]
 
 #: table -> key -> kind ("float", "vector", "pair", "str").  Vectors are "per channel" (length p).
 SCHEMA: dict[str, dict[str, str]] = {
@@ -115,6 +115,7 @@ class Params:
     boundary_layer: float
     sensors: tuple[str, ...] | None = None  #: optional subset/order of the model's outputs
     source: str = "table1.toml"
+    model_path: str | None = None  #: absolute path of the model file when ``model`` names one (``*.toml``)
 
     def __post_init__(self):
         def positive(key, table, v):
@@ -224,8 +225,12 @@ def params_sha256(params: Params) -> str:
     import hashlib
     import json
 
-    doc = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if f.name != "source"}
+    from .model_file import model_file_sha256
+
+    doc = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if f.name not in ("source", "model_path")}
     doc["initial"] = dict(doc["initial"])
+    if params.model_path is not None:  # the model file's content, not where it lies
+        doc["model"] = "file sha256 " + model_file_sha256(params.model_path)
     text = json.dumps(doc, sort_keys=True, default=list, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -303,22 +308,48 @@ def load_params(path: str | Path | None = None) -> Params:
         raise ParameterError(f"parameter file {str(p)!r} is not valid TOML: {exc}") from exc
     try:
         params = _parse(raw, p.name)
+        params = _with_model_file(params, p)
         _check_model(params)
         return params
     except ParameterError as exc:
         raise ParameterError(f"{p.name}: {exc}") from None
 
 
+#: a model file that replaces every parameter file's ``model`` (``--model FILE``; set by the CLI, see
+#: :func:`set_model_override`)
+_MODEL_OVERRIDE: list = [None]
+
+
+def set_model_override(path) -> None:
+    """``--model FILE``: every later :func:`load_params` of this process uses that model file (None: no override)."""
+    _MODEL_OVERRIDE[0] = None if path is None else str(Path(path).resolve())
+
+
+def _with_model_file(params: Params, where: Path) -> Params:
+    """Resolve ``model = "file.toml"`` relative to the parameter file (or apply --model FILE)."""
+    import dataclasses
+
+    from .model_file import is_model_file
+
+    if _MODEL_OVERRIDE[0] is not None:
+        return dataclasses.replace(params, model=_MODEL_OVERRIDE[0], model_path=_MODEL_OVERRIDE[0])
+    if is_model_file(params.model):
+        path = Path(params.model)
+        path = path if path.is_absolute() else (where.resolve().parent / path)
+        return dataclasses.replace(params, model_path=str(path.resolve()))
+    return params
+
+
 def _check_model(params: Params) -> None:
     """``model`` names a model, ``sensors`` are distinct outputs of it, and the per-channel vectors have its p."""
     from platoon_smo.common.errors import ModelError
 
-    from .model import get_model
+    from .model import model_for
 
     try:
-        model = get_model(params.model, params.sensors)
+        model = model_for(params)
     except ModelError as exc:
-        key = "sensors" if params.sensors is not None and "sensors" in str(exc) else "model"
+        key = "sensors" if params.sensors is not None and str(exc).startswith("sensors") else "model"
         raise ParameterError(f"{key}: {exc}") from None
     if model.p != params.p:
         raise ParameterError(f"model {model.name!r} measures p = {model.p} outputs {list(model.outputs)} but the "
