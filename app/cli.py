@@ -286,7 +286,6 @@ def _run(args) -> int:
     from platoon_smo.common.manifest import check
     from platoon_smo.common.outputs import StagedRun, private_tempdir
     from platoon_smo.common.validate import check_targets, output_dir
-
     from platoon_smo.designer.params import set_model_override
 
     mod = importlib.import_module(COMMANDS[args.command])
