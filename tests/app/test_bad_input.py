@@ -90,12 +90,12 @@ def _build_cache(tmp_path_factory, monkeypatch):
     (["simulate", "--vehicles", "1"], "got 1"),
     (["simulate", "--vehicles", "3", "--link", "0"], "got 0"),
     (["attack", "--class", "stealthy", "--threshold-fraction", "nan", "--no-resim"], "nan"),
-    (["attack", "--class", "stealthy", "--horizon", "1e308", "--dt", "1e-300", "--no-resim"], "program steps"),
+    (["attack", "--class", "stealthy", "--window", "1e308", "--step", "1e-300", "--no-resim"], "program steps"),
     (["attack", "--class", "all", "--no-resim", "--start", "1e9"], "1e+09"),  # was: 298 GiB allocation
     (["attack", "--class", "quantifiable", "--start", "1e5"], "re-simulation"),  # 1e9 C-loop samples
     (["attack", "--class", "stealthy", "--start", "nan", "--no-resim"], "nan"),
-    (["attack", "--class", "stealthy", "--horizon", "inf", "--no-resim"], "inf"),
-    (["attack", "--class", "stealthy", "--dt", "0", "--no-resim"], "0.0"),
+    (["attack", "--class", "stealthy", "--window", "inf", "--no-resim"], "inf"),
+    (["attack", "--class", "stealthy", "--step", "0", "--no-resim"], "0.0"),
 ])
 def test_argument_is_refused_before_computing(tmp_path, capsys, argv, needle):
     out = tmp_path / "out"

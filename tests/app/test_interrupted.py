@@ -189,7 +189,7 @@ def test_a_later_command_warns_about_an_inconsistent_directory(tmp_path, capsys)
     out = tmp_path / "out"
     _previous_run(out)
     (out / "sim_healthy.json").write_text("edited by hand")
-    assert main(["attack", "--class", "quantifiable", "--horizon", "1", "--start", "1", "--no-resim",
+    assert main(["attack", "--class", "quantifiable", "--window", "1", "--start", "1", "--no-resim",
                  "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "warning:" in err and "1 file differs from manifest.json (sim_healthy.json)" in err

@@ -61,7 +61,7 @@ def test_program_only_run_writes_deterministic_files(tmp_path):
 @pytest.mark.slow
 def test_stealthy_resimulation_agrees_with_the_program(tmp_path, build_env):
     out = tmp_path / "out"
-    assert main(["attack", "--class", "stealthy", "--horizon", "3", "--start", "6", "--out", str(out)]) == 0
+    assert main(["attack", "--class", "stealthy", "--window", "3", "--start", "6", "--out", str(out)]) == 0
     doc = json.loads((out / "attack_stealthy.json").read_text())
     rs = doc["resimulation"]
     assert rs["done"] is True
