@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["HELP", "add_arguments", "validate", "run"]
+__all__ = ["HELP", "add_arguments", "outputs", "validate", "run"]
 
 HELP = "fault-injection matrix: gaps, NaN bursts, freezes, restarts, restores, spikes, step attacks (C in the loop)"
 
@@ -51,6 +51,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b)), --alpha (issue 11)
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
+
+
+def outputs(args) -> list[str]:
+    """What a run writes into --out (FAULT_FILES; the figures unless --no-figures)."""
+    from .faults import FAULT_FILES
+
+    return [f for f in FAULT_FILES if not (args.no_figures and f.endswith(".png"))]
 
 
 def validate(args) -> None:

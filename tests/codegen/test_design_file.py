@@ -171,3 +171,18 @@ def test_no_admissible_design_names_the_measurement_to_add(tmp_path, capsys):
     assert "add the measurement 'rel_speed'" in doc["no_design"]
     with pytest.raises(AssumptionViolated, match="add the measurement 'rel_speed'"):
         choose(load_params(p))
+
+
+def test_report_passes_its_design_and_model_to_the_steps_that_take_them(design_dir):
+    import argparse
+
+    from platoon_smo.report import DESIGNED, STEPS, _with_design
+
+    args = argparse.Namespace(params=None, design=str(design_dir / DESIGN_FILE), deploy=None, alpha=None,
+                              model=None)
+    steps = _with_design(args)
+    assert [n for n, _ in steps] == [n for n, _ in STEPS]
+    for (n, extra), (_, old) in zip(steps, STEPS):
+        assert extra == old + (["--design", "2,1,3,4:3"] if n in DESIGNED else [])
+    args.design, args.model = None, EXAMPLES / "cacc2_model.toml"
+    assert all(extra[-2:] == ["--model", str(args.model.resolve())] for _, extra in _with_design(args))
