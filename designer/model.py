@@ -219,7 +219,7 @@ def get_model(name: str, sensors=None) -> LinearModel:
 
 def model_for(params) -> LinearModel:
     """The model a parameter file chooses: ``model = NAME`` or a model file, and the optional ``sensors = [...]``."""
-    return get_model(getattr(params, "model_path", None) or params.model, params.sensors)
+    return get_model(params.model, params.sensors)
 
 
 def parameter_values(model: LinearModel, params) -> dict[sp.Symbol, sp.Rational]:

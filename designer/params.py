@@ -90,7 +90,7 @@ def _number(where: str, value) -> float:
 class Params:
     """Table 1 of the paper plus the bounds it leaves implicit.  Vectors are per channel of y~."""
 
-    model: str
+    model: str  #: a built-in model (designer.model.MODELS) or a model file, made absolute when loaded (*.toml)
     initial: dict = field(repr=False)
     tau_prev: float
     tau: float
@@ -116,7 +116,6 @@ class Params:
     boundary_layer: float
     sensors: tuple[str, ...] | None = None  #: optional subset/order of the model's outputs
     source: str = "table1.toml"
-    model_path: str | None = None  #: absolute path of the model file when ``model`` names one (``*.toml``)
 
     def __post_init__(self):
         def positive(key, table, v):
@@ -226,12 +225,12 @@ def params_sha256(params: Params) -> str:
     import hashlib
     import json
 
-    from .model_file import model_file_sha256
+    from .model_file import is_model_file, model_file_sha256
 
-    doc = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if f.name not in ("source", "model_path")}
+    doc = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if f.name != "source"}
     doc["initial"] = dict(doc["initial"])
-    if params.model_path is not None:  # the model file's content, not where it lies
-        doc["model"] = "file sha256 " + model_file_sha256(params.model_path)
+    if is_model_file(params.model):  # the model file's content, not where it lies
+        doc["model"] = "file sha256 " + model_file_sha256(params.model)
     text = json.dumps(doc, sort_keys=True, default=list, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -333,11 +332,11 @@ def _with_model_file(params: Params, where: Path) -> Params:
     from .model_file import is_model_file
 
     if _MODEL_OVERRIDE[0] is not None:
-        return dataclasses.replace(params, model=_MODEL_OVERRIDE[0], model_path=_MODEL_OVERRIDE[0])
-    if is_model_file(params.model):
+        return dataclasses.replace(params, model=_MODEL_OVERRIDE[0])
+    if is_model_file(params.model):  # ``model`` becomes the file's absolute path (no new field: Params' keys stay)
         path = Path(params.model)
         path = path if path.is_absolute() else (where.resolve().parent / path)
-        return dataclasses.replace(params, model_path=str(path.resolve()))
+        return dataclasses.replace(params, model=str(path.resolve()))
     return params
 
 

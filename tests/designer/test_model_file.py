@@ -30,7 +30,7 @@ def test_example_model_file_is_exactly_cacc2():
 def test_params_file_naming_a_model_file_gives_the_same_design_space():
     P = load_params(EXAMPLES / "table1_model_file.toml")
     m = model_for(P)
-    assert m.name == "cacc2_file" and P.model_path == str(MODEL.resolve())
+    assert m.name == "cacc2_file" and P.model == str(MODEL.resolve())
     a, b = design_space(m, P, progress=False), design_space(cacc2(), load_params(), progress=False)
     assert [(d.order, d.h) for d in a.designs] == [(d.order, d.h) for d in b.designs]
     assert [[mm.verdicts for mm in d.members["selection"]] for d in a.designs] == \
