@@ -10,7 +10,8 @@ and ``SEEDED = True`` (its outputs depend on the noise seed); this file only reg
 Every run of a writing command (:func:`main`):
 
 1. checks every argument, the parameter file and the output location (bad input: one line on
-   stderr, exit status 2, nothing written);
+   stderr, exit status 2, nothing written), and refuses to put outputs of another design or other
+   parameters beside those --out holds (:func:`refuse_mixed`, from the runs' ``provenance``);
 2. writes into a staging directory inside --out, and moves the files into place only when the
    command succeeded (:class:`platoon_smo.common.outputs.StagedRun`), recording them in
    ``DIR/manifest.json``; a directory that does not match its manifest is reported first;
