@@ -10,7 +10,8 @@ and ``SEEDED = True`` (its outputs depend on the noise seed); this file only reg
 Every run of a writing command (:func:`main`):
 
 1. checks every argument, the parameter file and the output location (bad input: one line on
-   stderr, exit status 2, nothing written);
+   stderr, exit status 2, nothing written), and refuses to put outputs of another design or other
+   parameters beside those --out holds (:func:`refuse_mixed`, from the runs' ``provenance``);
 2. writes into a staging directory inside --out, and moves the files into place only when the
    command succeeded (:class:`platoon_smo.common.outputs.StagedRun`), recording them in
    ``DIR/manifest.json``; a directory that does not match its manifest is reported first;
@@ -32,7 +33,7 @@ from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
 
-__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args"]
+__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args", "refuse_mixed"]
 
 DEFAULT_OUT = Path("reports")
 #: commands that may replace a non-empty ./reports without --out or --force
@@ -42,6 +43,7 @@ DEFAULT_OUT_WRITERS = frozenset({"report"})
 COMMANDS: dict[str, str] = {
     "enumerate": "platoon_smo.designer.commands",
     "verify": "platoon_smo.proofs.commands",
+    "design": "platoon_smo.codegen.design",
     "codegen": "platoon_smo.codegen.commands",
     "simulate": "platoon_smo.simulation.commands",
     "faults": "platoon_smo.simulation.fault_commands",
@@ -92,6 +94,9 @@ def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         p.add_argument("--params", type=Path, default=None, metavar="FILE",
                        help="parameter file (TOML); default: Table 1 shipped with the package")
+        p.add_argument("--model", type=Path, default=None, metavar="FILE",
+                       help="model file (TOML: states, inputs, outputs, A, B, E, F, C, c over named positive "
+                            "parameters); replaces the parameter file's model")
         p.add_argument("--out", type=_out_arg, default=None, metavar="DIR",
                        help="output directory (default: reports/; when it holds files, only 'report' "
                             "replaces them without --force)")
@@ -115,16 +120,30 @@ def _resolve_out(args) -> None:
     if not explicit:
         args.out = DEFAULT_OUT
     writes = getattr(importlib.import_module(COMMANDS[args.command]), "WRITES", True)
-    if explicit or not writes or args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False):
+    if explicit or not writes:
         return
     try:
         held = args.out.is_dir() and any(not e.name.startswith(".") for e in args.out.iterdir())
     except OSError:
         held = False
+    if held and (args.command in DEFAULT_OUT_WRITERS or getattr(args, "force", False)):
+        _say(args, "note", f"no --out given: replacing the results in ./{args.out} (in a checkout: the committed "
+                           "reports); they change only if this run succeeds")
+        return
     if held:
         raise ParameterError(f"no --out given and ./{args.out} already holds results (in a checkout: the committed "
                              f"reports, which only 'platoon-smo report' regenerates); pass --out DIR, or --force to "
                              f"overwrite ./{args.out}")
+
+
+def _model_file(args) -> Path | None:
+    """--model FILE, checked (a readable regular file of at most 1 MiB)."""
+    from platoon_smo.common.validate import check_input_file
+
+    m = getattr(args, "model", None)
+    if m is not None:
+        check_input_file(m, "model file")
+    return m
 
 
 def validate_args(args) -> None:
@@ -171,7 +190,7 @@ def run_record(args) -> dict:
     from platoon_smo.designer.params import default_params_path
 
     mod = importlib.import_module(COMMANDS[args.command])
-    skip = {"func", "out", "final_out", "command", "params", "force", "committed"}
+    skip = {"func", "out", "final_out", "command", "params", "force", "committed", "provenance"}
     options = {k: _jsonable(v) for k, v in sorted(vars(args).items()) if k not in skip}
     pfile = default_params_path() if args.params is None else Path(args.params)
     data = read_input_file(pfile, "parameter file")
@@ -179,6 +198,8 @@ def run_record(args) -> dict:
            "params": {"file": pfile.name, "path": None if args.params is None else str(args.params),
                       "sha256": hashlib.sha256(data).hexdigest()},
            "design": getattr(args, "design", None) or "default"}
+    if getattr(args, "provenance", None) is not None:  # the resolved design and canonical params hash (issue 11)
+        rec["provenance"] = args.provenance
     if getattr(mod, "SEEDED", False) or args.command == "report":
         s = getattr(args, "seed", None)
         if s is None:
@@ -194,16 +215,82 @@ def run_record(args) -> dict:
     return rec
 
 
+def _describe_design(d) -> str:
+    if not d:
+        return "no design"
+    return (f"design {''.join(map(str, d['order']))}:{d['h']}" + ("" if d["deploy"] == "paper" else f" ({d['deploy']})")
+            + f" of model {d['model']}")
+
+
+def refuse_mixed(out: Path, prov: dict | None, outputs: list[str]) -> None:
+    """Refuse a run whose design or parameters differ from those of a run whose files stay in ``out``.
+
+    ``prov`` is the run's provenance ({"design": ref or None, "params_sha256"}); a recorded run whose every
+    file this run rewrites (``outputs``; a trailing / covers a directory) is replaced, not mixed.  Runs recorded
+    without a provenance (older versions) are not compared.
+
+    Raises
+    ------
+    ParameterError
+        Naming the other run, its design or parameters, and the files that would stay.
+    """
+    from platoon_smo.common.manifest import ManifestError, load
+
+    if prov is None:
+        return
+    try:
+        doc = load(out)
+    except ManifestError:
+        return  # reported as a problem of the directory before the run
+    if not doc:
+        return
+    mine = [o for o in outputs if not o.endswith("/")]
+    dirs = [o for o in outputs if o.endswith("/")]
+    for k, r in enumerate(doc["runs"]):
+        other = r.get("provenance")
+        if not isinstance(other, dict):
+            continue
+        kept = sorted(f for f, e in doc["files"].items() if e["run"] == k and f not in mine
+                      and not any(f.startswith(d) for d in dirs))
+        if not kept:
+            continue
+        shown = ", ".join(kept[:3]) + (", ..." if len(kept) > 3 else "")
+        if other.get("params_sha256") != prov.get("params_sha256"):
+            raise ParameterError(f"--out {out} holds outputs of '{r.get('command')}' made with other parameters "
+                                 f"(sha256 {str(other.get('params_sha256'))[:12]}..., here "
+                                 f"{str(prov.get('params_sha256'))[:12]}...: {shown}); one directory holds one "
+                                 "parameter set: choose another --out")
+        a, b = other.get("design"), prov.get("design")
+        if a is not None and b is not None and a != b:
+            raise ParameterError(f"--out {out} holds outputs of '{r.get('command')}' for {_describe_design(a)} "
+                                 f"({shown}); this run is for {_describe_design(b)}: one directory holds one design; "
+                                 f"pass --design {''.join(map(str, a['order']))}:{a['h']}"
+                                 + ("" if a["deploy"] == "paper" else f" --deploy {a['deploy']}")
+                                 + " (or the design.json of that run), or choose another --out")
+
+
 def _say(args, kind: str, text: str) -> None:
     print(f"platoon-smo {args.command}: {kind}: {text}", file=sys.stderr, flush=True)
 
 
 def _execute(args) -> int:
+    """:func:`_run` with --model FILE in force for this run only."""
+    from platoon_smo.designer.params import set_model_override
+
+    try:
+        return _run(args)
+    finally:
+        set_model_override(None)
+
+
+def _run(args) -> int:
     from platoon_smo.common.manifest import check
     from platoon_smo.common.outputs import StagedRun, private_tempdir
     from platoon_smo.common.validate import check_targets, output_dir
+    from platoon_smo.designer.params import set_model_override
 
     mod = importlib.import_module(COMMANDS[args.command])
+    set_model_override(_model_file(args))
     _resolve_out(args)
     if not getattr(mod, "WRITES", True):
         return args.func(args)
@@ -213,6 +300,7 @@ def _execute(args) -> int:
         return args.func(args)
     if hasattr(mod, "outputs"):
         check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
+    refuse_mixed(args.out, getattr(args, "provenance", None), list(getattr(mod, "outputs", lambda a: [])(args)))
     state = check(args.out)
     for p in state.problems:
         _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")

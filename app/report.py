@@ -39,13 +39,13 @@ HELP = "regenerate all of reports/ (design space, claims, codegen bundle, simula
 #: (subcommand, extra arguments), in the order of the data flow
 STEPS: list[tuple[str, list[str]]] = [
     ("enumerate", []),
-    ("verify", []),
+    ("verify", ["--jobs", "1"]),  # the report's --jobs runs the lanes side by side: a step adds no process
     ("codegen", []),
     ("simulate", ["--scenario", "all"]),
     ("faults", []),
     ("faults", ["--deploy", "stabilised", "--t-end", "30", "--out", "{out}/" + STABILISED_DIR]),  # its hold is longer
-    ("attack", ["--class", "all"]),
-    ("attack", ["--class", "all", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
+    ("attack", ["--class", "all", "--jobs", "1"]),
+    ("attack", ["--class", "all", "--jobs", "1", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
     ("options", []),
 ]
 
@@ -54,6 +54,10 @@ STEPS: list[tuple[str, list[str]]] = [
 LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1), (2, 3, 4, 5, 6, 7))
 #: indices into STEPS that read what both lanes wrote (run after them, in turn)
 AFTER: tuple[int, ...] = (8,)
+
+
+#: steps that take --design (the report passes its own --design to them, issue 11)
+DESIGNED = frozenset({"codegen", "simulate", "faults", "attack"})
 
 
 def _default_jobs() -> int:
@@ -65,6 +69,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, choices=(1, 2), default=_default_jobs(), metavar="N",
                    help="1: run the steps one after the other; 2: run [enumerate, verify] beside "
                         "[codegen, simulate, attack] in two processes (default: 2 with two or more CPUs)")
+    p.add_argument("--design", default=None, metavar="ORDER:H|FILE",
+                   help="the design of every step that takes one (codegen, simulate, faults, attack; option (b)'s "
+                        "steps take its ORDER:H); default the chosen design of the parameters' model")
+
+
+def _with_design(args) -> list[tuple[str, list[str]]]:
+    """STEPS with ``--design ORDER:H`` of the report's design added to the steps of DESIGNED (none without --design)."""
+    model = [] if getattr(args, "model", None) is None else ["--model", str(Path(args.model).resolve())]
+    if getattr(args, "design", None) is None:
+        return [(n, extra + model) for n, extra in STEPS]
+    from platoon_smo.codegen.design import choose_from_args
+
+    c = choose_from_args(args)
+    if c.deploy != "paper":
+        from platoon_smo.common.errors import ParameterError
+        raise ParameterError(f"--design {args.design}: the report's design must be deploy 'paper' (option (b) is "
+                             f"derived from it in {STABILISED_DIR}/); the file is deploy {c.deploy!r}")
+    lbl = ",".join(map(str, c.order)) + f":{c.h}"
+    return [(n, extra + model + (["--design", lbl] if n in DESIGNED else [])) for n, extra in STEPS]
 
 
 def _steps(args):
@@ -76,7 +99,7 @@ def _steps(args):
         raise ModelError(f"report: subcommands {missing} are not registered in platoon_smo.cli.COMMANDS")
     parser = build_parser({name for name, _ in STEPS})
     subs = []
-    for name, extra in STEPS:
+    for name, extra in _with_design(args):
         argv = _argv(name, extra, args.out, args.params)
         subs.append((argv, parser.parse_args(argv)))
     return subs
@@ -84,10 +107,13 @@ def _steps(args):
 
 def validate(args) -> None:
     """Validate every step's arguments before the first one runs."""
+    from platoon_smo.codegen.design import choose_from_args, provenance
+
     from .cli import validate_args
 
     for _, sub in _steps(args):
         validate_args(sub)
+    args.provenance = provenance(choose_from_args(args))
 
 
 def outputs(args) -> list[str]:
@@ -297,6 +323,9 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
     print(f"[{k}/{total}] platoon-smo {' '.join(argv)}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     sub = build_parser({name}).parse_args(argv)
+    from platoon_smo.designer.params import set_model_override
+
+    set_model_override(getattr(sub, "model", None))  # a lane in its own process gets the report's --model too
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf) if capture else contextlib.nullcontext():
         status = sub.func(sub)
@@ -426,13 +455,14 @@ def run(args) -> int:
     for _, sub in _steps(args):  # every step's arguments, before the first computes
         validate_args(sub)
     jobs = getattr(args, "jobs", 1)
-    lanes = tuple(i for i in range(len(STEPS)) if i not in AFTER)
+    steps = _with_design(args)
+    lanes = tuple(i for i in range(len(steps)) if i not in AFTER)
     if jobs == 2:
-        status = _parallel(STEPS, LANES, out, args.params)
+        status = _parallel(steps, LANES, out, args.params)
         if status == 0:
-            status = _serial(STEPS, out, args.params, only=AFTER)
+            status = _serial(steps, out, args.params, only=AFTER)
     else:
-        status = _serial(STEPS, out, args.params, only=lanes + AFTER)
+        status = _serial(steps, out, args.params, only=lanes + AFTER)
     if status != 0:
         return status
     atomic_write_text(out / "README.md", index_markdown(out))

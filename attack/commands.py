@@ -24,63 +24,73 @@ CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """--class NAME, --horizon S and the program's settings."""
+    """--class NAME, --window S, --step S and the program's settings (--horizon, --dt: deprecated aliases)."""
     from .program import ProgramSpec
 
     d = ProgramSpec("quantifiable")
     p.add_argument("--class", dest="attack_class", required=True, metavar="NAME",
                    help=f"attack class: one of {', '.join(CLASS_CHOICES)}")
-    p.add_argument("--horizon", type=float, default=d.horizon, metavar="S",
-                   help=f"length of the attack window [s] (default {d.horizon:g})")
+    p.add_argument("--window", dest="horizon", type=float, default=d.horizon, metavar="S",
+                   help=f"length of the attack window [s] (default {d.horizon:g}); codegen's --horizon is another "
+                        "thing (the validity horizon of the e1 bound)")
+    p.add_argument("--horizon", dest="horizon", type=float, action=_Deprecated, new="--window", help=argparse.SUPPRESS)
     p.add_argument("--start", type=float, default=None, metavar="S",
                    help="attack start [s] (default: the simulation scenarios' onset, 10 s)")
-    p.add_argument("--dt", type=float, default=d.dt, metavar="S", help=f"program step [s] (default {d.dt:g})")
+    p.add_argument("--step", dest="dt", type=float, default=d.dt, metavar="S",
+                   help=f"step of the linear programs [s] (default {d.dt:g}); the C loop re-simulates at the "
+                        "parameters' [simulation].dt (codegen's --dt is the bundle's sample time)")
+    p.add_argument("--dt", dest="dt", type=float, action=_Deprecated, new="--step", help=argparse.SUPPRESS)
     p.add_argument("--threshold-fraction", type=float, default=d.threshold_fraction, metavar="F",
                    help=f"share of the threshold envelope the attack may use (default {d.threshold_fraction:g})")
     p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
-    p.add_argument("--deploy", choices=("paper", "stabilised"), default="paper",
-                   help="the detector attacked: the paper's T (default) or option (b), the stabilised T = T_K T_0 "
-                        "with its all-time thresholds (platoon_smo.proofs.stabilised)")
+    from platoon_smo.codegen.design import add_design_arguments
+
+    add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b): all-time thresholds), --alpha
     p.add_argument("--jobs", type=int, choices=(1, 2), default=2 if (os.cpu_count() or 1) >= 2 else 1,
                    metavar="N", help="with --class all, 2 solves the last class in a second process beside the "
                                      "others (the same programs, the same results); default 2 with two or more CPUs")
 
 
-def _design(params, deploy: str):
-    """(nd, threshold constants) of the detector attacked: the paper's T or option (b)."""
-    from platoon_smo.designer.numeric import numeric_design
-    from platoon_smo.proofs.bounds import threshold_constants
+class _Deprecated(argparse.Action):
+    """An old spelling of an option: sets the same value, with a warning naming the new spelling (issue 11)."""
 
-    if deploy == "stabilised":
-        from platoon_smo.proofs.stabilised import stabilised_design
+    def __init__(self, option_strings, dest, new: str, **kw):
+        self.new = new
+        super().__init__(option_strings, dest, **kw)
 
-        sd = stabilised_design(params=params)
-        return sd.nd, sd.constants  # all-time thresholds (issue 9, option (b))
-    nd = numeric_design(params=params)
-    return nd, threshold_constants(nd)
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"platoon-smo attack: warning: {option_string} is deprecated (it meant something else in codegen); "
+              f"use {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
 
 
-def _class_remote(params_path, deploy: str, spec, progress: bool, resim: bool, note):
-    """One class in a worker process, start to end: :func:`_class_texts` on the worker's own design,
-    programs and compiled loop (loaded from the cache the main process filled).
+def _class_remote(params_path, model_path, design, deploy, alpha, spec, progress: bool, resim: bool, note):
+    """One class in a worker process, start to end: :func:`_class_texts` on the worker's own design (the same
+    --params, --model, --design, --deploy, --alpha), programs and compiled loop (loaded from the cache the main
+    process filled).
 
     Each class builds its own programs (a fresh cvxpy problem and Clarabel solver), so a class solved
     here gives bit for bit what it gives in the main process."""
-    from platoon_smo.designer.params import load_params
+    from platoon_smo.codegen.design import build, choose
+    from platoon_smo.designer.params import load_params, set_model_override
 
     from .envelope import threshold_envelope
 
-    nd, tc = _design(load_params(params_path), deploy)
+    set_model_override(model_path)
+    params = load_params(params_path)
+    choice = choose(params, design, deploy, alpha)
+    b = build(choice, params)
     sim = None
     if resim:
         from .resim import simulator
-        sim = simulator(nd)
+        sim = simulator(b.nd)
     say = (lambda s: print(s, flush=True)) if progress else (lambda s: None)
-    return _class_texts(nd, spec, threshold_envelope(tc), tc, sim, note, say, deploy)
+    return _class_texts(b.nd, choice, spec, threshold_envelope(b.constants), b.constants, sim, note, say)
 
 
-def _class_texts(nd, spec, thr, tc, sim, note, say, deploy: str) -> tuple[dict, dict[str, str], str]:
+def _class_texts(nd, choice, spec, thr, tc, sim, note, say) -> tuple[dict, dict[str, str], str]:
     """Solve one class, re-simulate its optimum: (summary document, {file name: text}, the line to print)."""
+    from platoon_smo.codegen.design import provenance
     from platoon_smo.common.io import dumps_json
 
     from .program import solve_class
@@ -95,7 +105,8 @@ def _class_texts(nd, spec, thr, tc, sim, note, say, deploy: str) -> tuple[dict, 
         rs = resimulate(sim, cr)
         hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
     doc = class_summary(cr, tc, rs, hand, note)
-    doc["deploy"] = deploy
+    doc["deploy"] = choice.deploy
+    doc["provenance"] = provenance(choice)
     files = {f"attack_{spec.cls}.csv": program_csv(cr, cr.best)}
     if rs is not None:
         files[f"attack_{spec.cls}_resim.csv"] = resim_csv(rs)
@@ -153,25 +164,31 @@ def validate(args) -> None:
     if name not in CLASS_CHOICES:
         raise ParameterError(f"--class must be one of {', '.join(CLASS_CHOICES)}; got {name!r}")
     if args.horizon == args.horizon and args.dt == args.dt and args.dt > 0 and args.horizon / args.dt > MAX_STEPS:
-        raise ParameterError(f"--horizon {args.horizon:g} s at --dt {args.dt:g} s is {args.horizon / args.dt:.3g} "
+        raise ParameterError(f"--window {args.horizon:g} s at --step {args.dt:g} s is {args.horizon / args.dt:.3g} "
                              f"program steps, more than {MAX_STEPS} (each step adds ~25 variables and ~60 constraints "
-                             "to every LP); shorten --horizon or raise --dt")
+                             "to every LP); shorten --window or raise --step")
     start = _start(args)
     for c in _classes(name):
         ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
     V.within_limit(start / args.dt, MAX_START_STEPS,
-                   f"--start {start:g} s at --dt {args.dt:g} s: the healthy run before the attack (start / dt steps)",
-                   "choose an earlier --start or a larger --dt (common.limits.MAX_START_STEPS)", bytes_each=100)
+                   f"--start {start:g} s at --step {args.dt:g} s: the healthy run before the attack (start / step)",
+                   "choose an earlier --start or a larger --step (common.limits.MAX_START_STEPS)", bytes_each=100)
+    params = load_params(args.params)
+    from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
+
+    require_loop_outputs(params, "attack")
+
+    args.provenance = provenance(choose_from_args(args, params))
     if not args.no_resim:
-        params = load_params(args.params)
         K = (start + args.horizon + TAIL) / params.dt
-        V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --horizon {args.horizon:g} s at dt = {params.dt:g} s: "
+        V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --window {args.horizon:g} s at dt = {params.dt:g} s: "
                        "the re-simulation in the C loop (samples)",
                        "choose an earlier --start, or --no-resim (common.limits.MAX_SAMPLES)", bytes_each=SAMPLE_BYTES)
 
 
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
+    from platoon_smo.codegen.design import build, choose_from_args, provenance
     from platoon_smo.common.io import atomic_write_text, write_json
     from platoon_smo.designer.params import load_params
 
@@ -186,15 +203,16 @@ def run(args) -> int:
     start = _start(args)
     specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
              for c in classes]
-    deploy = getattr(args, "deploy", "paper")
-    nd, tc = _design(params, deploy)
+    choice = choose_from_args(args, params)
+    b = build(choice, params)
+    nd, tc = b.nd, b.constants  # option (b): the all-time thresholds (issue 9)
     thr = threshold_envelope(tc)
     quiet = not sys.stdout.isatty()
     say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
     sim, note = None, None
     if not args.no_resim:
         from .resim import simulator
-        sim = simulator(nd)  # builds (or loads) the compiled loop; a worker then finds it in the cache
+        sim = simulator(nd)
     else:
         note = "skipped (--no-resim)"
     remote, pool = {}, None
@@ -202,16 +220,19 @@ def run(args) -> int:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        from platoon_smo.designer.params import model_override
+
         pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
-        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, deploy, specs[-1], not quiet,
-                                            sim is not None, note)
+        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, model_override(), getattr(args, "design", None),
+                                            getattr(args, "deploy", None), getattr(args, "alpha", None), specs[-1],
+                                            not quiet, sim is not None, note)
     docs = []
     try:
         for spec in specs:
             if spec.cls in remote:
                 doc, files, line = remote[spec.cls].result()
             else:
-                doc, files, line = _class_texts(nd, spec, thr, tc, sim, note, say, deploy)
+                doc, files, line = _class_texts(nd, choice, spec, thr, tc, sim, note, say)
             for fname, text in files.items():  # the order and the bytes of the serial run
                 atomic_write_text(args.out / fname, text)
             print(line)
@@ -220,7 +241,7 @@ def run(args) -> int:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     if name == "all":
-        write_json(args.out / "attack_summary.json", {"classes": docs})
+        write_json(args.out / "attack_summary.json", {"classes": docs, "provenance": provenance(choice)})
         atomic_write_text(args.out / "attack_summary.md", markdown(docs))
     else:
         atomic_write_text(args.out / f"attack_{name}.md", markdown(docs))

@@ -20,7 +20,8 @@ from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.limits import MAX_DT, MAX_SEED, MIN_DT
 from platoon_smo.common.validate import read_input_file
 
-__all__ = ["Params", "load_params", "default_params_path", "SCHEMA", "RANGES", "STABLE_STEP"]
+__all__ = ["Params", "load_params", "default_params_path", "params_sha256", "set_model_override", "model_override", "SCHEMA", "RANGES",
+           "STABLE_STEP"]
 
 #: table -> key -> kind ("float", "vector", "pair", "str").  Vectors are "per channel" (length p).
 SCHEMA: dict[str, dict[str, str]] = {
@@ -89,7 +90,7 @@ def _number(where: str, value) -> float:
 class Params:
     """Table 1 of the paper plus the bounds it leaves implicit.  Vectors are per channel of y~."""
 
-    model: str
+    model: str  #: a built-in model (designer.model.MODELS) or a model file, made absolute when loaded (*.toml)
     initial: dict = field(repr=False)
     tau_prev: float
     tau: float
@@ -214,6 +215,26 @@ class Params:
         return sp.Rational(repr(v))
 
 
+def params_sha256(params: Params) -> str:
+    """The hex SHA-256 of the parameter values, canonical: sorted keys, floats by repr, no comments or source name.
+
+    Two files that differ only in comments, layout or name hash the same; a different value, sensor set or
+    model does not.  Output JSONs and design.json record it (issue 11).
+    """
+    import dataclasses
+    import hashlib
+    import json
+
+    from .model_file import is_model_file, model_file_sha256
+
+    doc = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if f.name != "source"}
+    doc["initial"] = dict(doc["initial"])
+    if is_model_file(params.model):  # the model file's content, not where it lies
+        doc["model"] = "file sha256 " + model_file_sha256(params.model)
+    text = json.dumps(doc, sort_keys=True, default=list, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def _parse(raw: dict, source: str) -> Params:
     flat: dict = {}
     known_tables = set(SCHEMA) - {""}
@@ -286,6 +307,56 @@ def load_params(path: str | Path | None = None) -> Params:
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"parameter file {str(p)!r} is not valid TOML: {exc}") from exc
     try:
-        return _parse(raw, p.name)
+        params = _parse(raw, p.name)
+        params = _with_model_file(params, p)
+        _check_model(params)
+        return params
     except ParameterError as exc:
         raise ParameterError(f"{p.name}: {exc}") from None
+
+
+#: a model file that replaces every parameter file's ``model`` (``--model FILE``; set by the CLI, see
+#: :func:`set_model_override`)
+_MODEL_OVERRIDE: list = [None]
+
+
+def set_model_override(path) -> None:
+    """``--model FILE``: every later :func:`load_params` of this process uses that model file (None: no override)."""
+    _MODEL_OVERRIDE[0] = None if path is None else str(Path(path).resolve())
+
+
+def model_override() -> str | None:
+    """The --model FILE in force (:func:`set_model_override`), or None; a worker process sets it again."""
+    return _MODEL_OVERRIDE[0]
+
+
+def _with_model_file(params: Params, where: Path) -> Params:
+    """Resolve ``model = "file.toml"`` relative to the parameter file (or apply --model FILE)."""
+    import dataclasses
+
+    from .model_file import is_model_file
+
+    if _MODEL_OVERRIDE[0] is not None:
+        return dataclasses.replace(params, model=_MODEL_OVERRIDE[0])
+    if is_model_file(params.model):  # ``model`` becomes the file's absolute path (no new field: Params' keys stay)
+        path = Path(params.model)
+        path = path if path.is_absolute() else (where.resolve().parent / path)
+        return dataclasses.replace(params, model=str(path.resolve()))
+    return params
+
+
+def _check_model(params: Params) -> None:
+    """``model`` names a model, ``sensors`` are distinct outputs of it, and the per-channel vectors have its p."""
+    from platoon_smo.common.errors import ModelError
+
+    from .model import model_for
+
+    try:
+        model = model_for(params)
+    except ModelError as exc:
+        key = "sensors" if params.sensors is not None and str(exc).startswith("sensors") else "model"
+        raise ParameterError(f"{key}: {exc}") from None
+    if model.p != params.p:
+        raise ParameterError(f"model {model.name!r} measures p = {model.p} outputs {list(model.outputs)} but the "
+                             f"per-channel vectors of [observer] and [bounds] have length {params.p}; give one entry "
+                             "per output, in the order of 'sensors'")

@@ -6,7 +6,7 @@ import argparse
 
 from platoon_smo.common.outputs import final_path
 
-__all__ = ["HELP", "add_arguments", "outputs", "run"]
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run"]
 
 HELP = "check every formal claim of the paper; write claims.json/md and the design space with the general-T family"
 
@@ -18,6 +18,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, choices=(1, 2), default=2 if (os.cpu_count() or 1) >= 2 else 1,
                    metavar="N", help="2: check the claims that do not need the general-T family in a second "
                                      "process (the same claims.json); default 2 with two or more CPUs")
+
+
+#: the outputs the paper's claims are stated for (thm:undetectable and others need rel_speed and a_i)
+PAPER_OUTPUTS = ("gap", "rel_speed", "v", "a")
+
+
+def validate(args) -> None:
+    """Refuse a sensor set the claims are not stated for; record the provenance (the parameters' hash).
+
+    Raises
+    ------
+    ParameterError
+        The model does not measure y~ = [gap, rel_speed, v, a] (the claims of the paper are about that model).
+    """
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.designer.commands import provenance
+    from platoon_smo.designer.model import model_for
+    from platoon_smo.designer.params import load_params
+
+    params = load_params(args.params)
+    model = model_for(params)
+    if tuple(model.outputs) != PAPER_OUTPUTS:
+        raise ParameterError(f"verify: model {model.name!r} measures {list(model.outputs)}; the paper's claims are "
+                             f"stated for y~ = {list(PAPER_OUTPUTS)} (thm:undetectable needs rel_speed and a_i); "
+                             "'enumerate' decides the assumptions of every design of this sensor set")
+    args.provenance = provenance(params)
 
 
 def outputs(args) -> list[str]:
@@ -37,7 +63,10 @@ def run(args) -> int:
     doc = verify_document(ctx, progress=None, jobs=getattr(args, "jobs", 1), params_path=args.params)
     general = general_family_decided(ctx)
     # render everything before writing anything: a failure leaves the directory as it was
+    from platoon_smo.designer.commands import provenance
+
     ds_json = design_space_json(ctx.space, general)
+    ds_json["provenance"] = doc["provenance"] = provenance(ctx.params)
     ds_md = design_space_markdown(ctx.space, general)
     md = claims_markdown(doc)
     write_json(args.out / "design_space.json", ds_json)
