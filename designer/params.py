@@ -20,8 +20,8 @@ from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.limits import MAX_DT, MAX_SEED, MIN_DT
 from platoon_smo.common.validate import read_input_file
 
-__all__ = ["Params", "load_params", "default_params_path", "params_sha256", "set_model_override", "model_override", "SCHEMA", "RANGES",
-           "STABLE_STEP"]
+__all__ = ["Params", "load_params", "default_params_path", "params_sha256", "set_model_override", "model_override",
+           "SCHEMA", "RANGES", "STABLE_STEP"]
 
 #: table -> key -> kind ("float", "vector", "pair", "str").  Vectors are "per channel" (length p).
 SCHEMA: dict[str, dict[str, str]] = {
