@@ -8,6 +8,9 @@ Two precisions:
   round-off residuals): their trailing digits move with the numpy / LAPACK / solver build, and
   digits beyond these are noise that must not reach committed files.
 
+A third, :data:`TEXT_SIG` (4 significant digits), is for what a person reads: every number in the prose and
+tables of a generated markdown file goes through :func:`show` (full precision stays in the JSON).
+
 Rounding cannot make every numerical result byte-identical across builds (a value can sit on a
 rounding boundary, and a degenerate LP can have many optimal points), so the golden tests compare
 numerical reports with the tolerance :data:`REPORT_RTOL` and only exact reports byte for byte.
@@ -16,13 +19,19 @@ numerical reports with the tolerance :data:`REPORT_RTOL` and only exact reports 
 from __future__ import annotations
 
 import math
+import re
 
-__all__ = ["EXACT_SIG", "REPORT_SIG", "REPORT_RTOL", "rnd", "round_floats", "fmt"]
+__all__ = ["EXACT_SIG", "REPORT_SIG", "TEXT_SIG", "REPORT_RTOL", "MISSING", "rnd", "round_floats", "fmt", "show",
+           "show_text", "readable"]
 
 #: significant digits of values derived from the exact design
 EXACT_SIG = 12
 #: significant digits of numerical results in committed reports
 REPORT_SIG = 6
+#: significant digits of numbers in generated markdown (prose and tables)
+TEXT_SIG = 4
+#: what a markdown cell shows for a missing value (never ``None``)
+MISSING = "n/a"
 #: relative tolerance at which two builds' numerical reports are called the same (golden tests)
 REPORT_RTOL = 1e-4
 
@@ -70,3 +79,79 @@ def fmt(x, sig: int = REPORT_SIG) -> str:
     if not math.isfinite(x):
         return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
     return f"{x + 0.0:.{sig}g}"
+
+
+def show(x, sig: int = TEXT_SIG) -> str:
+    """Text of a value for a markdown report: floats to ``sig`` significant digits, containers element-wise.
+
+    ``None`` becomes :data:`MISSING`, booleans "yes"/"no", NaN "nan", strings are kept; no exponent between
+    1e-4 and 1e6 and no ``-0``.
+
+    >>> show(16.37372), show(0.000588), show([1.5, 2, None]), show(True), show(-0.0), show(123456.7)
+    ('16.37', '0.000588', '[1.5, 2, n/a]', 'yes', '0', '123500')
+    """
+    if x is None:
+        return MISSING
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, dict):
+        return "{" + ", ".join(f"{k}: {show(v, sig)}" for k, v in x.items()) + "}"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(show(v, sig) for v in x) + "]"
+    if hasattr(x, "tolist"):  # numpy scalar or array
+        return show(x.tolist(), sig)
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if not math.isfinite(v):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    v = float(f"{v:.{sig}g}") + 0.0
+    if v == 0:
+        return "0"
+    if 1e-4 <= abs(v) < 1e6:
+        out = f"{v:.{max(sig - 1 - math.floor(math.log10(abs(v))), 0)}f}"
+        return out.rstrip("0").rstrip(".") if "." in out else out
+    return f"{v:.{sig - 1}e}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+_FLOAT_IN_TEXT = re.compile(r"(?<![\w.])-?\d+\.\d+(?:[eE][-+]?\d+)?(?![\w.]*\d)")
+
+
+def show_text(text: str, sig: int = TEXT_SIG) -> str:
+    """``text`` with every decimal number of more than ``sig`` significant digits rounded by :func:`show` (prose
+    written with full-precision numbers, such as the claim summaries, made readable; integers are kept).
+
+    >>> show_text("horizons < 7.16666666449 s; margins [-129.25, 0.000588235, 2.5], 60.0 s, v1.2.3")
+    'horizons < 7.167 s; margins [-129.2, 0.0005882, 2.5], 60.0 s, v1.2.3'
+    """
+    def sub(m):
+        t = m.group(0)
+        digits = t.lstrip("-").split("e")[0].split("E")[0].replace(".", "").lstrip("0")
+        return show(float(t), sig) if len(digits) > sig else t
+    return _FLOAT_IN_TEXT.sub(sub, text)
+
+
+#: a Python list or dict of quoted strings inside a text: ['a', 'b'] or {'-10': 1}
+_QUOTED_LIST = re.compile(r"[\[{](?:(?:'[^'\[\]{}]*'|[^,'\[\]{}]+)(?:: [^,\]}]+)?(?:, )?)+[\]}]")
+#: one quoted item of such a list
+_QUOTED_ITEM = re.compile(r"(?<=[\[{ ])'([^'\[\]{}]*)'(?=[,\]}:])")
+
+
+def readable(text) -> str:
+    """Prose for a markdown report: numbers to 4 significant digits (:func:`show_text`) and
+    Python list reprs unquoted (``['gap', 'v']`` -> ``[gap, v]``).
+
+    >>> readable("modes ['-p + p_prev', 'a/10 + v'], eigenvalues {'-10': 1, '0': 3}, t < 7.16666666449 s")
+    'modes [-p + p_prev, a/10 + v], eigenvalues {-10: 1, 0: 3}, t < 7.167 s'
+    >>> readable("Delta_bar <= ['any', 'none', 0.217, 0.205]; Delta u = tau Delta_y1'' + Delta_y1'")
+    "Delta_bar <= [any, none, 0.217, 0.205]; Delta u = tau Delta_y1'' + Delta_y1'"
+    """
+    if not isinstance(text, str):
+        return show(text)
+    text = _QUOTED_LIST.sub(lambda m: _QUOTED_ITEM.sub(r"\1", m.group(0)), text)
+    return show_text(text)

@@ -7,19 +7,15 @@
 
 from __future__ import annotations
 
-import json
+import re
+
+from platoon_smo.common.numbers import MISSING, readable
 
 from .claims import Context, check_all
+from .claims._base import VERDICT_MEANING
 
-__all__ = ["verify_document", "claims_markdown", "general_family_decided", "VERDICT_MEANING"]
-
-#: what each verdict means (printed in claims.md)
-VERDICT_MEANING = {
-    "holds": "the statement is true as printed, under its own hypotheses",
-    "holds-with-conditions": "true only under conditions the paper does not state (listed), or in a corrected form",
-    "coordinate-dependent": "true for some choices of the transformation T and false for others",
-    "fails": "false as printed; a verified counterexample is given and the toolkit uses the corrected form",
-}
+__all__ = ["verify_document", "claims_markdown", "general_family_decided", "VERDICT_MEANING",
+           "evidence_markdown", "anchor"]
 
 
 def general_family_decided(ctx: Context) -> dict:
@@ -52,43 +48,108 @@ def verify_document(ctx: Context, progress: bool | None = None) -> dict:
 
 
 def _cell(x) -> str:
-    s = x if isinstance(x, str) else json.dumps(x, sort_keys=True)
-    return s.replace("|", "\\|").replace("\n", " ")
+    """A markdown table cell: a readable value, pipes escaped, on one line."""
+    if isinstance(x, (list, tuple)) and x and all(isinstance(r, (list, tuple)) for r in x):
+        s = "; ".join("[" + ", ".join(readable(v) for v in r) + "]" for r in x)  # a matrix: one row per [...]
+    elif isinstance(x, (list, tuple)):
+        s = ", ".join(readable(v) for v in x) if x else "(none)"
+    elif isinstance(x, dict):
+        s = "; ".join(f"{k}: {_cell(v)}" for k, v in x.items()) if x else "(none)"
+    else:
+        s = readable(x) if x is not None else MISSING
+    return s.replace("|", "\\|").replace("\n", " ") or "(empty)"
 
 
-def _evidence_lines(ev, indent: int = 0) -> list[str]:
-    pad = "  " * indent
-    out = []
-    for k in sorted(ev) if isinstance(ev, dict) else range(len(ev)):
+def anchor(label: str) -> str:
+    """The HTML id of a claim's section in claims.md (``prop:err_bounds`` -> ``prop-err_bounds``)."""
+    return re.sub(r"[^A-Za-z0-9_-]", "-", label)
+
+
+def _flat(d: dict, prefix: str = "") -> list[tuple[str, object]]:
+    """(dotted key, value) rows of a nested dict; lists of dicts stay one value (rendered as their own table)."""
+    rows = []
+    for k in sorted(d):
+        v, key = d[k], f"{prefix}{k}"
+        if isinstance(v, dict) and v:
+            rows += _flat(v, key + ".")
+        else:
+            rows.append((key, v))
+    return rows
+
+
+def _is_records(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(r, dict) for r in v)
+
+
+def _records_table(rows: list[dict]) -> list[str]:
+    cols = sorted({k for r in rows for k in r})
+    return (["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+            + ["| " + " | ".join(_cell(r.get(c)) for c in cols) + " |" for r in rows])
+
+
+def evidence_markdown(ev: dict) -> list[str]:
+    """The evidence of one claim as tables: the top-level values in one table, then one table per nested
+    object (rows = its dotted keys) and per list of records (columns = their keys).  ``notes`` (what a key
+    means, by dotted path) becomes the third column "meaning"."""
+    notes = ev.get("notes", {}) if isinstance(ev.get("notes"), dict) else {}
+    ev = {k: v for k, v in ev.items() if k != "notes"}
+
+    def table(rows, prefix=""):
+        plain = [(k, v) for k, v in rows if not _is_records(v)]
+        meant = any(prefix + k in notes for k, _ in plain)
+        out = (["| quantity | value | meaning |", "|---|---|---|"] if meant else
+               ["| quantity | value |", "|---|---|"])
+        for k, v in plain:
+            m = f" {_cell(notes[prefix + k])} |" if prefix + k in notes else " |"
+            out.append(f"| {k} | {_cell(v)} |" + (m if meant else ""))
+        tails = []
+        for k, v in rows:
+            if _is_records(v):
+                tails += ["", f"**{prefix + k}** ({len(v)} rows)", ""] + _records_table(v)
+        return (out if plain else []) + tails
+
+    top = [(k, v) for k, v in sorted(ev.items()) if not (isinstance(v, dict) and v)]
+    L = table(top)
+    for k in sorted(ev):
         v = ev[k]
         if isinstance(v, dict) and v:
-            out.append(f"{pad}- **{k}**:")
-            out += _evidence_lines(v, indent + 1)
-        else:
-            s = v if isinstance(v, str) else json.dumps(v, sort_keys=True)
-            out.append(f"{pad}- **{k}**: `{s}`" if len(s) < 160 and "`" not in s else f"{pad}- **{k}**: {s}")
-    return out
+            L += ["", f"**{k}**", ""] + table(_flat(v), k + ".")
+    return L
 
 
 def claims_markdown(doc: dict) -> str:
-    """claims.md: an index, one section per claim, the errata table and the stealthy classes."""
+    """claims.md: the verdict vocabulary, a one-page verdict table, one section per claim (headed by its compiled
+    number and label, evidence as tables), the errata table and the stealthy classes.  Numbers are shown to 4
+    significant digits (claims.json keeps them in full)."""
     L = ["# Claims of the paper, checked", "",
          f"Paper: {doc['paper']}. Model `{doc['model']}`, parameters `{doc['params']}`. Generated by "
-         "`platoon-smo verify`; do not edit. Every verdict is re-derived by the test suite.", "",
-         "Verdicts: " + "; ".join(f"**{k}**: {v}" for k, v in doc["verdicts"].items()) + ".", "",
-         "| claim | number | verdict | summary |", "|---|---|---|---|"]
+         "`platoon-smo verify`; do not edit. Every verdict is re-derived by the test suite. Numbers are shown to "
+         "4 significant digits; claims.json has them in full.", "",
+         "## Verdicts", "",
+         "| claim | verdict | corrected form | in one line |", "|---|---|---|---|"]
     for c in doc["claims"]:
-        L.append(f"| [`{c['id']}`](#{c['id'].replace(':', '')}) | {c['number']} | **{c['verdict']}** | "
-                 f"{_cell(c['summary'])} |")
+        cor = c.get("corrected")
+        cf = MISSING if cor is None else {True: "holds", False: "**fails**", None: "undecided"}[cor["holds"]]
+        L.append(f"| [{c['number']}](#{anchor(c['id'])}) `{c['id']}` | **{c['verdict']}** | {cf} | "
+                 f"{_cell(c.get('headline') or c['summary'])} |")
+    L += ["", "What the verdicts mean (a verdict judges the statement as printed; the column \"corrected form\" "
+          "says whether the corrected statement given in the claim's section holds):", "",
+          "| verdict | meaning |", "|---|---|"]
+    order = [k for k in VERDICT_MEANING if k in doc["verdicts"]] + sorted(set(doc["verdicts"]) - set(VERDICT_MEANING))
+    L += [f"| **{k}** | {_cell(doc['verdicts'][k])} |" for k in order]
     for c in doc["claims"]:
-        L += ["", f"## {c['id'].replace(':', '')}", "",
-              f"`{c['id']}` ({c['number']}): **{c['verdict']}**", "",
-              f"*Statement (our words).* {c['statement']}", "", f"*Verdict.* {c['summary']}", "",
-              "*Preconditions.*", "", "| precondition | holds | detail |", "|---|---|---|"]
+        L += ["", f'<a id="{anchor(c["id"])}"></a>', "", f"## {c['number']}: `{c['id']}`", "",
+              f"**Verdict: {c['verdict']}.** {readable(c.get('headline', ''))}", "",
+              f"*Statement (our words).* {readable(c['statement'])}", "", f"*Finding.* {readable(c['summary'])}", ""]
+        cor = c.get("corrected")
+        if cor is not None:
+            h = {True: "holds", False: "fails", None: "undecided"}[cor["holds"]]
+            L += [f"*Corrected form ({h}).* {readable(cor['form'])}", ""]
+        L += ["*Preconditions.*", "", "| precondition | holds | detail |", "|---|---|---|"]
         for p in c["preconditions"]:
-            h = {True: "yes", False: "**no**", None: "n/a"}[p["holds"]]
+            h = {True: "yes", False: "**no**", None: MISSING}[p["holds"]]
             L.append(f"| {_cell(p['name'])} | {h} | {_cell(p.get('detail', ''))} |")
-        L += ["", "*Evidence.*", ""] + _evidence_lines(c["evidence"])
+        L += ["", "*Evidence.*", ""] + evidence_markdown(c["evidence"])
     L += ["", "## Errata", "",
           f"{len(doc['errata'])} places where the paper is wrong or inconsistent. The toolkit uses the "
           "corrected form everywhere; the code names the erratum id in a comment.", "",
@@ -103,6 +164,6 @@ def claims_markdown(doc: dict) -> str:
               "(`thm:undetectable` is the chosen design's case). Full expressions in claims.json under `stealthy`.",
               "", "| order | h | y1 | rank G | description |", "|---|---|---|---|---|"]
         for d in st:
-            L.append(f"| {d.get('order')} | {d.get('h')} | {_cell(d.get('Delta_y1', ''))} | {d.get('rank_G')} | "
-                     f"{_cell(d.get('description', ''))} |")
+            L.append(f"| {_cell(d.get('order'))} | {_cell(d.get('h'))} | {_cell(d.get('Delta_y1', ''))} | "
+                     f"{_cell(d.get('rank_G'))} | {_cell(d.get('description', ''))} |")
     return "\n".join(L) + "\n"

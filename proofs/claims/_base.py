@@ -12,10 +12,25 @@ from platoon_smo.designer.params import Params, load_params
 from ..evidence import Evidence, fmt, num
 from ..numbering import label_number, numbering, paper_text
 
-__all__ = ["Context", "claim", "record", "erratum", "precondition", "VERDICTS", "Evidence", "fmt", "num"]
+__all__ = ["Context", "claim", "record", "erratum", "precondition", "VERDICTS", "VERDICT_MEANING", "HEADLINE_MAX",
+           "Evidence", "fmt", "num"]
 
+#: the verdict vocabulary, defined once (claims.json "verdicts" and the table at the top of claims.md render it).
+#: A verdict judges the statement AS PRINTED; whether a corrected statement holds is a separate field
+#: ("corrected") of every claim that does not simply hold, so a false statement with a true repair still "fails".
+VERDICT_MEANING = {
+    "holds": "the statement is true as printed, under its own hypotheses",
+    "holds-with-conditions": "the printed conclusion is true once hypotheses the paper does not state are added "
+                             "(listed under Preconditions); nothing printed is changed",
+    "coordinate-dependent": "true for some choices of the transformation T and false for others (the families "
+                            "are named)",
+    "fails": "false as printed: a verified counterexample is given (a corrected form, when one holds, is stated "
+             "separately under 'corrected form' and used by the toolkit)",
+}
 #: the allowed verdicts of a claim
-VERDICTS = ("holds", "holds-with-conditions", "coordinate-dependent", "fails")
+VERDICTS = tuple(VERDICT_MEANING)
+#: longest one-line headline of a claim (the verdict table of claims.md)
+HEADLINE_MAX = 200
 
 
 @dataclass(repr=False)
@@ -138,24 +153,44 @@ class Context:
 
 
 def claim(ctx: Context, label: str, verdict: str, statement: str, summary: str, evidence: dict,
-          preconditions: list[dict]) -> dict:
-    """One entry of claims.json's "claims" list (verdict checked against VERDICTS)."""
+          preconditions: list[dict], headline: str, corrected: dict | None = None) -> dict:
+    """One entry of claims.json's "claims" list.
+
+    ``headline`` is the verdict in at most :data:`HEADLINE_MAX` characters; ``corrected`` is
+    ``{"holds": bool | None, "form": str}``, the corrected statement and whether it holds, required for every
+    verdict but "holds".
+
+    Raises
+    ------
+    ValueError
+        On a verdict outside :data:`VERDICTS`, a headline that is empty or too long, or a verdict other than
+        "holds" without a ``corrected`` entry.
+    """
     if verdict not in VERDICTS:
         raise ValueError(f"verdict must be one of {VERDICTS}; got {verdict!r}")
-    return {"id": label, "number": ctx.number(label), "verdict": verdict, "statement": statement,
-            "summary": summary, "evidence": evidence, "preconditions": preconditions}
+    if not headline or len(headline) > HEADLINE_MAX:
+        raise ValueError(f"{label}: headline must have 1..{HEADLINE_MAX} characters; got {len(headline)}: {headline!r}")
+    if verdict != "holds" and (corrected is None or set(corrected) != {"holds", "form"}):
+        raise ValueError(f"{label}: verdict {verdict!r} needs corrected = {{'holds': ..., 'form': ...}}; "
+                         f"got {corrected!r}")
+    return {"id": label, "number": ctx.number(label), "verdict": verdict, "headline": headline,
+            "corrected": corrected, "statement": statement, "summary": summary, "evidence": evidence,
+            "preconditions": preconditions}
 
 
 def record(ctx: Context, mod) -> tuple[dict, list[dict]]:
     """The claim record and errata of a claim module, in its three steps.
 
-    ``mod.derive(ctx)`` computes the typed evidence; ``mod.verdict``, ``mod.preconditions``, ``mod.summary`` and
-    ``mod.errata`` (optional: none without it) compute the rest from that evidence only.
+    ``mod.derive(ctx)`` computes the typed evidence; ``mod.verdict``, ``mod.preconditions``, ``mod.summary``,
+    ``mod.headline``, ``mod.corrected`` (needed unless the verdict is "holds") and ``mod.errata`` (optional:
+    none without it) compute the rest from that evidence only.
     """
     ev = mod.derive(ctx)
     errata = mod.errata(ev) if hasattr(mod, "errata") else []
-    return claim(ctx, mod.LABEL, mod.verdict(ev), mod.STATEMENT, mod.summary(ev), ev.to_json(),
-                 mod.preconditions(ev)), errata
+    verdict = mod.verdict(ev)
+    corrected = mod.corrected(ev) if hasattr(mod, "corrected") and verdict != "holds" else None
+    return claim(ctx, mod.LABEL, verdict, mod.STATEMENT, mod.summary(ev), ev.to_json(),
+                 mod.preconditions(ev), mod.headline(ev), corrected), errata
 
 
 def precondition(key: str, name: str, holds: bool | None, detail: str = "") -> dict:

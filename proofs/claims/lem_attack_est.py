@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.numbers import show
+
 from ..derive import equivalent_injection, lyapunov_rate, simulate_error_system
 from ._base import Context, Evidence, erratum, num, precondition, record
 
@@ -128,6 +130,21 @@ def errata(ev: AttackEstLemmaEvidence) -> list[dict]:
         "lim nu_fil in -A21 e1 + F2 Delta + H dDelta_y1/dt - A22 H Delta_y1 + |E2| [-eta_bar, eta_bar]",
         f"sympy solve of eq. (SMO_err_dyn) in sliding: derived - printed = {list(ev.derived_minus_printed)} "
         f"(= 2 F2 Delta); simulation nu_fil(8 s) = {num(ev.sim['nu_fil'], 6)} vs derived {num(ev.derived_limit, 6)}")]
+
+
+def headline(ev: AttackEstLemmaEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    if ev.sign_slip:
+        return (f"The printed -F2 Delta has the wrong sign: a simulation converges to +F2 Delta (error "
+                f"{show(ev.err_derived)}), not to the printed limit (error {show(ev.err_printed)}).")
+    return "The printed equivalent injection is the derived one, once e1 converges."
+
+
+def corrected(ev: AttackEstLemmaEvidence) -> dict:
+    """nu_eq with +F2 Delta, checked against the simulated limit."""
+    return {"holds": bool(ev.err_derived < 0.01 * max(1.0, ev.err_printed)),
+            "form": "nu_eq = -A21 e1 + F2 Delta + H dDelta_y1/dt - A22 H Delta_y1 + E2 eta (simulated limit "
+                    f"error {show(ev.err_derived)})"}
 
 
 def check(ctx: Context):

@@ -360,6 +360,22 @@ def errata(ev: EquivalentEvidence) -> list[dict]:
     return out
 
 
+def headline(ev: EquivalentEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    bad = [f for f, v in ev.per_family.items() if not v["if_holds"]]
+    if not bad:
+        return "Both directions hold in every family of T."
+    return (f"'only if' holds; 'if' (p >= 1 + h => ass:rank) fails for the {', '.join(bad)} T: "
+            f"ass:rank holds for some T iff r_P >= 1 + h.")
+
+
+def corrected(ev: EquivalentEvidence) -> dict:
+    """ass:rank for some T iff r_P >= 1 + h (decided on every design, or undecided where ev.undecided)."""
+    return {"holds": None if ev.undecided else True,
+            "form": "ass:rank holds for some T iff r_P = normal rank of C_e (sI - A_e)^-1 F_e >= 1 + h "
+                    f"(bound and exact witness on {ev.n_designs} designs; undecided on {len(ev.undecided)})"}
+
+
 def check(ctx: Context):
     """The claim record of `lem:equivalent` and its errata: :func:`derive`, then everything else from the evidence."""
     return record(ctx, sys.modules[__name__])

@@ -161,6 +161,18 @@ def summary(ev: UndetectableLemmaEvidence) -> str:
             "as the proof says (linearity, noise entering additively and identically in both worlds).")
 
 
+def headline(ev: UndetectableLemmaEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    if not ev.holds:
+        return "The output difference depends on the noise for some design."
+    return "The two forms of def:stealthy are equivalent: the output difference is free of noise on every design checked."
+
+
+def corrected(ev: UndetectableLemmaEvidence) -> dict:
+    """No corrected form is derived."""
+    return {"holds": None, "form": "none derived"}
+
+
 def check(ctx: Context):
     """The claim record of `lem:undetectable` and its errata: :func:`derive`, then everything else from the evidence."""
     return record(ctx, sys.modules[__name__])

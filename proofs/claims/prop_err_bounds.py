@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.numbers import show
 from platoon_smo.designer.assumptions import pair_poles
 
 from ..bounds import e1_bound, max_valid_horizon, threshold_constants
@@ -275,6 +276,22 @@ def errata(ev: ErrBoundsEvidence) -> list[dict]:
                 "de_y/dt = A21 e1 + A22^s e_y + A22 D zeta_1 - E2 eta - F2 Delta + nu - D dzeta_1/dt "
                 "(derived from eq. (SMO_err_dyn) with e2 = e_y + D zeta_1)"),
     ]
+
+
+def headline(ev: ErrBoundsEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    n = sum(bool(v) for v in ev.violations.values())
+    if n:
+        return (f"{n} of the printed bounds fail (A11 is singular, the e1 bound grows without limit); "
+                f"corrected bounds hold only on horizons < {show(ev.horizon_ok)} s.")
+    return f"The printed bounds hold at the chosen design, on horizons < {show(ev.horizon_ok)} s."
+
+
+def corrected(ev: ErrBoundsEvidence) -> dict:
+    """The corrected bounds (platoon_smo.proofs.bounds) and whether they hold with Table 1 over the horizon."""
+    return {"holds": bool(ev.horizon_ok > 0),  # the corrected bounds hold on the horizon [0, horizon_ok)
+            "form": f"bounds with e^{{A11 t}} instead of A11^-1 (platoon_smo.proofs.bounds); the healthy rho condition "
+                    f"holds only on horizons < {show(ev.horizon_ok)} s, not over {show(ev.tc.horizon)} s"}
 
 
 def check(ctx: Context):

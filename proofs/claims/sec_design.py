@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import sympy as sp
 from sympy.parsing.sympy_parser import parse_expr, standard_transformations
 
+from platoon_smo.common.numbers import show
 from platoon_smo.designer.enumerate import ordering_classes
 from platoon_smo.designer.extended import permutation_matrix
 
@@ -284,6 +285,19 @@ def errata(ev: DesignEvidence) -> list[dict]:
         f"check: rank G = {ev.witness_rank}), not for the min_norm T (poles {mn['poles_A11_E1']}); lem:equivalent "
         f"cannot give ass:rank (its 'if' direction is false, erratum lem:equivalent/if)",
         f"min_norm verdicts {mn}")]
+
+
+def headline(ev: DesignEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    fam = [f for f, v in ev.families_all.items() if v]
+    return (f"The rule gives the printed design (match: {show(ev.matches_printed)}); all three assumptions hold "
+            f"for the {', '.join(fam) or 'no'} T, so 'inherently satisfied' depends on T.")
+
+
+def corrected(ev: DesignEvidence) -> dict:
+    """The design rule with the family of T named."""
+    return {"holds": bool(ev.families_all["selection"]),
+            "form": "the rule holds for the selection T (the min_norm T fails ass:polesE on the chosen design)"}
 
 
 def check(ctx: Context):

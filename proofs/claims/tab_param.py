@@ -724,6 +724,23 @@ def summary(ev: TableEvidence) -> str:
             + f". {len(ev.ours)} shipped values are ours (not in the table).")
 
 
+def headline(ev: TableEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    ids = [e["id"] for e in errata(ev)]
+    wrong = [i.split("/")[-1] for i in ids if i in WRONG_VALUES]
+    if wrong:
+        return (f"{len(wrong)} printed values are wrong ({', '.join(wrong)}); {len(ids) - len(wrong)} more errata "
+                f"in notation and units; {len(ev.ours)} shipped values are ours.")
+    return f"{len(ids)} errata in notation and units; {len(ev.ours)} shipped values are ours."
+
+
+def corrected(ev: TableEvidence) -> dict:
+    """The shipped table1.toml: the printed values with the errata applied."""
+    return {"holds": not ev.unexplained,
+            "form": "table1.toml: the printed values with the errata applied (A_nu < 0, our rho) and our values "
+                    "where the table has none"}
+
+
 def check(ctx: Context):
     """The claim record of `tab:param` and its errata: :func:`derive`, then everything else from the evidence."""
     return record(ctx, sys.modules[__name__])

@@ -22,6 +22,7 @@ import numpy as np
 import sympy as sp
 from scipy.linalg import expm
 
+from platoon_smo.common.numbers import show
 from platoon_smo.designer.assumptions import pinv
 from platoon_smo.designer.transform import Transformed, min_norm, selection_family
 
@@ -355,6 +356,21 @@ def errata(ev: AttackEstEvidence) -> list[dict]:
             f"W_y = lim_{{s->0}} s A21 (sI - A11)^{{-1}} = {fmt(ev.Wy)}, G^+ W_y = {fmt(ev.bias)}; numerically "
             f"max |A21 expm(A11 {FREE_T:g} s) - W_y| = {num(ev.free_err, 3)}"))
     return out
+
+
+def headline(ev: AttackEstEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    if verdict(ev) == "fails":
+        return (f"As printed G^+ nu_fil tends to -Delta (simulated error {show(ev.err_printed)}); the corrected "
+                f"estimate -G^+ nu_fil recovers Delta (error {show(ev.err_derived)}).")
+    return "G^+ nu_fil tends to Delta under the conditions listed."
+
+
+def corrected(ev: AttackEstEvidence) -> dict:
+    """The estimate -G^+ nu_fil, checked in simulation against SIM_ATOL."""
+    return {"holds": bool(ev.err_derived <= SIM_ATOL),
+            "form": f"Delta_hat = -G^+ nu_fil (simulated error {show(ev.err_derived)} <= {show(SIM_ATOL)}); needs "
+                    "e1(0) in ker W_y"}
 
 
 def check(ctx: Context):

@@ -237,6 +237,21 @@ def errata(ev: ObsDesignEvidence) -> list[dict]:
         f"{[(r['y1'], r['ass:polesE']) for r in ev.reverified]}")]
 
 
+def headline(ev: ObsDesignEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    good = [f for f in FAMILIES if ev.holds_in(f)]
+    bad = [f for f in FAMILIES if not ev.holds_in(f)]
+    return (f"Holds for the {', '.join(good) or 'no'} T, fails for the {', '.join(bad) or 'no'} T; the threshold "
+            "also needs the healthy bounds of Lemma 1 (finite horizon).")
+
+
+def corrected(ev: ObsDesignEvidence) -> dict:
+    """The theorem restricted to the families of T in which it holds."""
+    good = [f for f in FAMILIES if ev.holds_in(f)]
+    return {"holds": bool(good), "form": f"the statement for the {', '.join(good) or 'no'} family of T, "
+                                         "on horizons where the healthy bounds hold"}
+
+
 def check(ctx: Context):
     """The claim record of `thm:obsdesign` and its errata: :func:`derive`, then everything else from the evidence."""
     return record(ctx, sys.modules[__name__])

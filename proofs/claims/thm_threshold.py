@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.numbers import show
+
 from ..bounds import max_valid_horizon
 from ..derive import threshold_recursion
 from ._base import Context, Evidence, erratum, num, precondition, record
@@ -171,14 +173,13 @@ def preconditions(ev: ThresholdEvidence) -> list[dict]:
 
 def verdict(ev: ThresholdEvidence) -> str:
     """From the computed facts: the printed recursion must bound the stated order (conservative), and the printed
-    t_bar must cover the longest admissible positive period; where it does not, the statement holds only in
-    the corrected form (t_bar_max) and under the preconditions."""
+    t_bar must cover the longest admissible positive period.  Where it does not, nu_fil exceeds the printed
+    threshold under the paper's own bounds: the statement is false as printed ("fails"), and only the corrected
+    form (t_bar_max, :func:`corrected`) holds, under the preconditions."""
     pre_ok = all(p["holds"] is not False for p in preconditions(ev))
-    if ev.order_ok and ev.printed_tbar_covers and ev.rec["printed_is_plus_then_minus"] and pre_ok:
-        return "holds"
-    if ev.order_ok:
-        return "holds-with-conditions"  # corrected t_bar and the preconditions listed
-    return "fails"
+    if not (ev.order_ok and ev.printed_tbar_covers):
+        return "fails"
+    return "holds" if ev.rec["printed_is_plus_then_minus"] and pre_ok else "holds-with-conditions"
 
 
 def summary(ev: ThresholdEvidence) -> str:
@@ -224,6 +225,23 @@ def errata(ev: ThresholdEvidence) -> list[dict]:
                 "'Proposition \\ref{prop:err_bounds}'", "Lemma 1 (prop:err_bounds is a lemma environment)",
                 f"compiled number of prop:err_bounds: {ev.number_err_bounds}"),
     ]
+
+
+def headline(ev: ThresholdEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    if not ev.order_ok:
+        return "The printed recursion is below the stated order of periods: the threshold can be exceeded."
+    if not ev.printed_tbar_covers:
+        return (f"The printed t_bar is too short: nu_fil reaches {show(ev.from_zero_reach)} > "
+                f"{show(ev.from_zero_printed)} (the threshold); with the longest period it bounds nu_fil.")
+    return "The threshold bounds the EOI once the unstated preconditions hold."
+
+
+def corrected(ev: ThresholdEvidence) -> dict:
+    """The threshold with the longest admissible positive period t_bar_max in place of t_bar."""
+    return {"holds": bool(ev.order_ok),
+            "form": "eq. (threshold) with t_bar_max = 2 e2_bar0 / e2dot_under in place of t_bar; needs "
+                    f"e2dot_under > 0, on the chosen design only for horizons < {show(ev.horizon_ok)} s"}
 
 
 def check(ctx: Context):

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from platoon_smo.common.numbers import show
 from platoon_smo.designer.assumptions import observed_poles
 
 from ..bounds import max_valid_horizon
@@ -317,6 +318,22 @@ def summary(ev: AllTimeEvidence) -> str:
 
 def errata(ev: AllTimeEvidence) -> list[dict]:
     return list(ev.errata_list)
+
+
+def headline(ev: AllTimeEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    p = ", ".join(ev.paper_not_all_time) or "no channel"
+    rank_b = ev.facts.get("option_b", {}).get("attacks", {}).get("rank_G")
+    b = ("every channel has one" if not ev.option_b_not_all_time else
+         f"{', '.join(ev.option_b_not_all_time)} still lack one")
+    return (f"Paper's T: no all-time threshold on {p}; with the stabilised T_K T_0 (option (b)) {b}, "
+            f"at the price of rank G = {show(rank_b)}.")
+
+
+def corrected(ev: AllTimeEvidence) -> dict:
+    """Option (b), the stabilised T_K T_0."""
+    return {"holds": not ev.option_b_not_all_time,
+            "form": "the stabilised T = T_K T_0 (option (b)): all-time thresholds on every channel"}
 
 
 def check(ctx: Context):

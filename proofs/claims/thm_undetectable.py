@@ -509,6 +509,23 @@ def errata(ev: UndetectableEvidence) -> list[dict]:
     return out
 
 
+def headline(ev: UndetectableEvidence) -> str:
+    """The verdict in one line (the verdict table of claims.md)."""
+    bad = [FAILURES[k] for k, v in ev.failures.items() if v]
+    if bad:
+        return (f"{len(bad)} failures, e.g. {bad[0]}; the derived class (dDelta_(2)/dt = +Delta_y1, zero initial "
+                "conditions) is stealthy.")
+    return "Every stealthy attack is of the printed form."
+
+
+def corrected(ev: UndetectableEvidence) -> dict:
+    """The derived class of stealthy attacks (our signs, with initial conditions), checked by substitution."""
+    ok = bool(ev.sub["true_in_true"]["invariant"] and ev.sub["nominal_in_nominal"]["invariant"] and ev.unique)
+    return {"holds": ok,
+            "form": "Delta u = tau Delta_y1'' + Delta_y1', dDelta_(2)/dt = +Delta_y1, Delta_(3) = Delta_(4) = 0, "
+                    "Delta_y1(0) = Delta_y1'(0) = 0 (tau_{i-1} known to the attacker)"}
+
+
 def check(ctx: Context):
     """The claim record of `thm:undetectable` and its errata: :func:`derive`, then everything else from the evidence."""
     return record(ctx, sys.modules[__name__])

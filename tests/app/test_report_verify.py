@@ -10,8 +10,9 @@ from platoon_smo.cli import COMMANDS, main
 from platoon_smo.compare import compare_dirs
 from platoon_smo.designer.params import default_params_path
 from platoon_smo.proofs.claims import MODULES, VERDICTS
+from platoon_smo.proofs.claims._base import HEADLINE_MAX, VERDICT_MEANING
 from platoon_smo.proofs.numbering import numbering
-from platoon_smo.proofs.verify import claims_markdown
+from platoon_smo.proofs.verify import anchor, claims_markdown
 
 REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
@@ -89,10 +90,45 @@ def test_stealthy_classes_cover_every_design_whose_observer_exists(doc, ctx):
 
 def test_claims_markdown_has_a_section_per_claim_and_the_errata_table(doc):
     md = claims_markdown(doc)
-    for c in doc["claims"]:
-        assert f"## {c['id'].replace(':', '')}" in md
+    for c in doc["claims"]:  # headed by compiled number and label, reachable from the verdict table
+        assert f"## {c['number']}: `{c['id']}`" in md
+        assert f'<a id="{anchor(c["id"])}"></a>' in md and f"](#{anchor(c['id'])})" in md
+    assert "## thm" not in md and "## prop" not in md  # no mangled labels as headings
     assert "## Errata" in md and md.count("\n| `") >= len(doc["errata"])
     assert claims_markdown(doc) == md
+
+
+def test_claims_markdown_opens_with_a_short_verdict_table(doc):
+    md = claims_markdown(doc)
+    top = md.split("\n## ")[1]  # the first section: the verdict table and the vocabulary
+    assert top.startswith("Verdicts")
+    rows = [ln for ln in top.splitlines() if ln.startswith("| [")]
+    assert len(rows) == len(doc["claims"])
+    for c in doc["claims"]:
+        assert 0 < len(c["headline"]) <= HEADLINE_MAX, c["id"]
+        assert c["verdict"] == "holds" or set(c["corrected"]) == {"holds", "form"}, c["id"]
+    for v, meaning in VERDICT_MEANING.items():  # the vocabulary, defined once, rendered once
+        assert md.count(f"\n| **{v}** | ") == 1 and meaning.split(" (")[0][:40] in md
+
+
+def test_claims_markdown_has_no_python_reprs_none_cells_or_long_numbers(doc):
+    md = claims_markdown(doc)
+    assert "None" not in md.replace("none derived", "")
+    assert "['" not in md and "{'" not in md  # no Python list/dict reprs
+    decimals = re.findall(r"(?<![\w.])-?\d+\.\d+(?![\w.]*\d)", md)
+    long_numbers = [x for x in decimals if len(x.lstrip("-").replace(".", "").lstrip("0")) > 4]
+    assert decimals and not long_numbers, long_numbers[:5]  # 4 significant digits at most
+
+
+def test_fails_is_false_as_printed_even_with_a_corrected_form(doc):
+    """The vocabulary: a verdict judges the printed statement; a corrected form that holds does not lift it."""
+    for c in doc["claims"]:
+        if c["verdict"] == "holds-with-conditions":  # nothing printed is changed: no printed counterexample
+            assert not any(c["evidence"].get("printed_statement_violations", {}).values()), c["id"]
+    th = next(c for c in doc["claims"] if c["id"] == "thm:threshold")
+    assert th["verdict"] == "fails" and th["corrected"]["holds"] is True
+    ae = next(c for c in doc["claims"] if c["id"] == "thm:attack_est")
+    assert ae["verdict"] == "fails" and ae["corrected"]["holds"] is True
 
 
 def test_verify_bad_params_exit_2_and_write_nothing(tmp_path):

@@ -351,7 +351,8 @@ def test_err_bounds_growth_test_on_a_slowly_converging_hurwitz_A11(ctx, monkeypa
 # --------------------------------------------------------------------------- thm:threshold
 def test_threshold_verdict_and_evidence(ctx, results):
     c, errata = results["thm:threshold"]
-    assert c["verdict"] == "holds-with-conditions"
+    # the printed t_bar is too short, so nu_fil exceeds the printed (8): false as printed, the corrected form holds
+    assert c["verdict"] == "fails" and c["corrected"]["holds"] is True and "t_bar_max" in c["corrected"]["form"]
     ev = c["evidence"]
     assert ev["printed_equals_minus_then_plus"] is True and ev["printed_equals_plus_then_minus"] is False
     assert ev["difference_is_conservative"] is True
@@ -424,7 +425,7 @@ def test_threshold_verdict_follows_its_facts(ctx, monkeypatch):
     monkeypatch.setattr(thm_threshold, "threshold_recursion", lambda: swapped)
     c, _ = thm_threshold.check(ctx)
     assert c["evidence"]["difference_is_conservative"] is False
-    assert c["verdict"] == "fails"
+    assert c["verdict"] == "fails" and c["corrected"]["holds"] is False  # not even the corrected form bounds it
 
 
 # --------------------------------------------------------------------------- lem:attack_est
