@@ -24,6 +24,7 @@ from pathlib import Path
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
+from platoon_smo.common.numbers import readable
 
 __all__ = ["HELP", "add_arguments", "outputs", "run", "tradeoff", "markdown", "STABILISED_DIR", "FILES"]
 
@@ -35,7 +36,7 @@ STABILISED_DIR = "deploy_stabilised"
 FILES = ("options.json", "options.md")
 
 OPTIONS = ("legacy", "a", "b")
-_NAMES = {"legacy": "paper's T, no fault policy (before issue 9)",
+_NAMES = {"legacy": "paper's T, no fault policy (the first bundle)",
           "a": "(a) paper's T + trust-point policy (default bundle)",
           "b": "(b) stabilised T = T_K T_0, all-time thresholds"}
 
@@ -152,7 +153,7 @@ def markdown(doc: dict) -> str:
     """The table as Markdown: one column per option, one row per property."""
     t = doc["options"]
     cols = list(OPTIONS)
-    L = ["# Deployment options of the chosen design (issue 9)", "",
+    L = ["# Deployment options of the chosen design", "",
          "| property | " + " | ".join(t[o]["name"] for o in cols) + " |",
          "|---|" + "---|" * len(cols)]
 
@@ -182,7 +183,7 @@ def markdown(doc: dict) -> str:
     L += ["", f"Default: {doc['default_rule']}.", "",
           "Sources: " + ", ".join(f"`{s}`" for s in doc["sources"]) + ". The legacy and (a) columns share the "
           "paper's T, so their attack synthesis is the same; (b)'s is re-run against its own thresholds.", ""]
-    return "\n".join(L)
+    return readable("\n".join(L))  # 4 significant digits, no Python reprs
 
 
 def run(args) -> int:

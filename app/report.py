@@ -29,6 +29,7 @@ from pathlib import Path
 from platoon_smo.common.errors import ModelError
 from platoon_smo.common.io import atomic_write_text
 from platoon_smo.common.manifest import MANIFEST
+from platoon_smo.common.numbers import show, show_text
 
 from .options import STABILISED_DIR
 
@@ -203,7 +204,7 @@ def index_markdown(out: Path) -> str:
     if cl:
         L += ["## Claims of the paper", "", "| claim | number | verdict | summary |", "|---|---|---|---|"]
         for c in cl.get("claims", []):
-            summary = str(c.get("summary", "")).replace("|", "\\|").replace("\n", " ")
+            summary = str(c.get("headline") or c.get("summary", "")).replace("|", "\\|").replace("\n", " ")
             L.append(f"| `{c.get('id')}` | {c.get('number')} | **{c.get('verdict')}** | {summary} |")
         L += ["", f"{len(cl.get('errata', []))} errata: see [claims.md](claims.md) · [claims.json](claims.json)", ""]
     opt = out / "options.md"
@@ -233,9 +234,11 @@ def index_markdown(out: Path) -> str:
             word = {True: "pass", False: "**FAIL**", None: "undecidable"}
             passed = [f"{k}: {word[v.get('pass')]}" for k, v in sorted(checks.items())]
             crash = s.get("crash") or {}
-            L.append(f"| [{p.stem}]({p.name}) | {s.get('first_alarm_time')} | {crash.get('time', '—')} | "
-                     f"{crash.get('rel_speed', '—')} | {'; '.join(passed)} |")
-        L += ["", "Figures (Fig. 1 to 3 of the paper, three attack scenarios side by side): "
+            fa = s.get("first_alarm_time")
+            L.append(f"| [{p.stem}]({p.name}) | {'none' if fa is None else show(fa)} | "
+                     f"{'—' if crash.get('time') is None else show(crash['time'])} | "
+                     f"{'—' if crash.get('rel_speed') is None else show(crash['rel_speed'])} | {'; '.join(passed)} |")
+        L += ["", "Figures (as Fig. 1 to 3 of the paper, three attack scenarios side by side): "
               "[fig_estimates.png](fig_estimates.png) · [fig_eoi.png](fig_eoi.png) · "
               "[fig_platoon.png](fig_platoon.png)", "", "![platoon](fig_platoon.png)", ""]
     at = _load(out / "attack_summary.json")
@@ -246,16 +249,21 @@ def index_markdown(out: Path) -> str:
         for c in at.get("classes", []):
             cmp_ = c.get("comparison", {})
             o, r, hc = cmp_.get("optimal_program", {}), cmp_.get("optimal_resimulated", {}), cmp_.get("handcrafted", {})
-            L.append(f"| {c.get('class')} | {o.get('crash_time')} / {o.get('closing_speed_at_crash')} | "
-                     f"{'yes' if r.get('undetected') else '**no**'}, {r.get('threshold_margin')} | "
-                     f"{hc.get('crash_time')} / {hc.get('closing_speed_at_crash')} / {hc.get('min_gap')} |")
-        L += ["", "- [attack_summary.md](attack_summary.md) · [attack_summary.json](attack_summary.json)", ""]
+            d_ = lambda v: "—" if v is None else show(v)  # noqa: E731 - no crash / no min gap
+            L.append(f"| {c.get('class')} | {d_(o.get('crash_time'))} / {d_(o.get('closing_speed_at_crash'))} | "
+                     f"{'yes' if r.get('undetected') else '**no**'}, {d_(r.get('threshold_margin'))} | "
+                     f"{d_(hc.get('crash_time'))} / {d_(hc.get('closing_speed_at_crash'))} / {d_(hc.get('min_gap'))} |")
+        L += ["", "The hand-crafted attack is the run of the simulation table above (`simulate --scenario`, "
+              "sized on the healthy run over the whole simulation horizon), so both tables give it the same "
+              "crash time and speed; the closing speed here is v_i - v_(i-1) > 0, the relative speed there "
+              "v_(i-1) - v_i < 0.", "",
+              "- [attack_summary.md](attack_summary.md) · [attack_summary.json](attack_summary.json)", ""]
     L += _campaign_section(out)
     findings = _findings(out, at)
     if findings:
         L += ["## Findings of the simulation and optimisation layers", "",
               "Where the closed loop or the attack programs contradict the paper's Sec. VI (the proofs layer "
-              "cannot see these results: data flows one way).", ""] + [f"- {f}" for f in findings] + [""]
+              "cannot see these results: data flows one way).", ""] + [f"- {show_text(f)}" for f in findings] + [""]
     files = sorted({p.name for p in out.iterdir() if p.is_file() and p.name != "README.md"
                     and not p.name.startswith(".")} | {MANIFEST})  # the manifest is written after the index
     dirs = sorted(p.name for p in out.iterdir() if p.is_dir() and not p.name.startswith("."))

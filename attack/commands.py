@@ -147,7 +147,8 @@ def run(args) -> int:
         if sim is not None:
             from .resim import handcrafted, resimulate
             rs = resimulate(sim, cr)
-            hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
+            # the simulate run itself (its horizon, not the attack window): one result per hand-crafted attack
+            hand = handcrafted(sim, spec.cls, spec.start)
         doc = class_summary(cr, tc, rs, hand, note)
         doc["deploy"] = getattr(args, "deploy", "paper")
         docs.append(doc)

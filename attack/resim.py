@@ -165,13 +165,21 @@ def resimulate(sim: simulator, cr: ClassResult, sol: Solution | None = None, see
     return Resim(full, inputs, res, metrics, quiet, model_error)
 
 
-def handcrafted(sim: simulator, cls: str, t_on: float, t_end: float, t_transient: float | None = None) -> dict:
-    """The paper's hand-crafted attack of class ``cls`` (issue 5's scenario) on [0, t_end], its metrics."""
+def handcrafted(sim: simulator, cls: str, t_on: float, t_end: float | None = None,
+                t_transient: float | None = None) -> dict:
+    """The paper's hand-crafted attack of class ``cls`` (the ``simulate --scenario`` scenario) on [0, t_end].
+
+    ``t_end`` defaults to the [simulation] horizon of the parameters, the one ``simulate`` runs: the scenario
+    sizes its steps on the room the healthy run of the same length leaves below the thresholds, so only that
+    horizon gives the very run of sim_<cls>.json (a 40 s run leaves more room than a 60 s one: the quantifiable
+    steps were 0.3 % larger and crashed at 16.36 s instead of 16.37 s).
+    """
     from platoon_smo.simulation.scenarios import SimContext, build_scenario
 
     P = sim.nd.params
     tt = float(sim.drv.bundle_summary["default_config"]["t_transient"] if t_transient is None else t_transient)
-    K = int(round(t_end / sim.dt)) + 1
+    t_end = float(P.t_end if t_end is None else t_end)
+    K = int(round(t_end / sim.dt))  # as simulation.run.simulate
     ctx = SimContext(P, sim.nd, sim.platoon, sim.run, K, int(P.seed), t_on=t_on)
     sc = build_scenario(cls, ctx)
     res = sim.run(sc.inputs)

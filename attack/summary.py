@@ -10,7 +10,8 @@ import io
 
 import numpy as np
 
-from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
+from platoon_smo.common.channels import channel_names
+from platoon_smo.common.numbers import REPORT_SIG, fmt, readable, rnd, show
 
 from .envelope import envelope_json
 from .model import ATTACK_NAMES
@@ -98,7 +99,8 @@ def class_summary(cr: ClassResult, tc, rs=None, hand=None, resim_note: str | Non
     att = m.out("attack", b.X[:-1], b.W)[: b.k]
     doc = {
         "class": spec.cls,
-        "design": {"order": list(nd.order), "h": nd.h, "y_channels": [nd.model.outputs[j - 1] for j in nd.order]},
+        "design": {"order": list(nd.order), "h": nd.h,  # names: platoon_smo.common.channels
+                   "y_channels": channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2)},
         "program": {
             "start": _r(spec.start), "horizon": _r(spec.horizon), "dt": _r(spec.dt), "sweep": _r(spec.sweep),
             "slide_fraction": _r(spec.slide_fraction), "threshold_fraction": _r(spec.threshold_fraction),
@@ -152,31 +154,31 @@ def _comparison(doc: dict) -> dict:
 
 
 def _fmt(v, unit=""):
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    return f"{v:.4g}{unit}"
+    """A number of the markdown report (platoon_smo.common.numbers.show: 4 significant digits, no None)."""
+    return "—" if v is None else show(v) + unit
 
 
 def markdown(docs: list[dict]) -> str:
     """One Markdown report for the classes in ``docs``."""
-    lines = ["# Worst-case undetected attacks (issue 6)", "",
+    lines = ["# Worst-case undetected attacks", "",
              "Each attack maximises the harm while the EOI stays below the healthy threshold envelope of "
              "`thm:threshold` (times the threshold fraction), with |Delta| <= Delta_bar and the observer sliding. "
              "Harm is the closing speed v_i - v_{i-1} at the first contact (gap <= 0) when a crash is possible "
              "within the horizon, else the minimum gap. `resimulated` is the same attack in the compiled loop "
              "(generated C observer, noise, event-based threshold); `hand-crafted` is the paper's attack of "
-             "the class (Sec. VI) on the same window. Margin = min over the run of the distance of nu_fil to "
-             "the nearer threshold (positive: undetected with that much room).", ""]
+             "the class (Sec. VI) as `simulate --scenario CLASS` runs it: the same run as sim_CLASS.json, "
+             "hence the same numbers (its steps are sized on the room the healthy run over the whole "
+             "simulation horizon leaves below the thresholds, so it is not re-sized on the attack window). "
+             "Margin = min over the run of the distance of nu_fil to the nearer threshold (positive: "
+             "undetected with that much room).", ""]
     for d in docs:
         c = d["comparison"]
         lines += [f"## {d['class']}", "",
-                  f"Program: {d['program']['n_programs']} LPs, statuses {d['program']['statuses']}, "
-                  f"window {d['program']['start']:g} s + {d['program']['horizon']:g} s at dt = {d['program']['dt']:g} s; "
-                  f"threshold used {d['program']['threshold_used']}.", "",
+                  f"Program: {d['program']['n_programs']} LPs, statuses {show(d['program']['statuses'])}, "
+                  f"window {show(d['program']['start'])} s + {show(d['program']['horizon'])} s at dt = "
+                  f"{show(d['program']['dt'])} s; threshold used {show(d['program']['threshold_used'])}.", "",
                   *([f"The worst crash found is at the end of the window (event sample = horizon): the harm grows "
-                     f"with `--horizon`, so {d['harm']['closing_speed_at_crash']} m/s is a lower bound for longer "
+                     f"with `--horizon`, so {_fmt(d['harm']['closing_speed_at_crash'])} m/s is a lower bound for longer "
                      "attacks.", ""] if d["harm"].get("at_horizon_end") else []),
                   "| attack | undetected | crash time [s] | closing speed [m/s] | min gap [m] | threshold margin |",
                   "|---|---|---|---|---|---|"]
@@ -195,11 +197,11 @@ def markdown(docs: list[dict]) -> str:
         else:
             me = d["resimulation"]["model_error"]
             lines += ["", f"Program vs noiseless compiled loop: max |nu_fil error| per channel "
-                          f"{me['max_abs_nu_fil_error']}, max |gap error| {me['max_abs_gap_error']} m."]
+                          f"{show(me['max_abs_nu_fil_error'])}, max |gap error| {show(me['max_abs_gap_error'])} m."]
         h = d.get("handcrafted")
         if h and h.get("exceeds_Delta_bar"):
             lines += ["", f"The hand-crafted attack exceeds Delta_bar before the crash (max |Delta| = "
-                          f"{h['max_abs_Delta']} until {h.get('max_abs_Delta_until_time')} s, `ass:bound`); "
+                          f"{show(h['max_abs_Delta'])} until {show(h.get('max_abs_Delta_until_time'))} s, `ass:bound`); "
                           "the optimal one respects it."]
         lines.append("")
-    return "\n".join(lines)
+    return readable("\n".join(lines))  # 4 significant digits, no Python reprs

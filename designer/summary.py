@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from platoon_smo.common.numbers import readable
+
 from .enumerate import ASSUMPTIONS, DesignSpace, ordering_classes
 from .transform import FAMILIES
 
@@ -115,4 +117,4 @@ def design_space_markdown(space: DesignSpace, general: dict | None = None) -> st
     L += ["", "`designs` lists each design of the class by its order (e.g. 2134 = T_y rows y~(2), y~(1), y~(3), "
           "y~(4)) with the class's h. Members of the selection family are listed per design in design_space.json "
           "(`S` = the coordinates kept as x1)."]
-    return "\n".join(L) + "\n"
+    return readable("\n".join(L)) + "\n"  # 4 significant digits, no Python reprs

@@ -91,3 +91,30 @@ def test_quantifiable_optimum_stays_undetected_in_the_c_loop(build_env):
     assert rs.metrics["undetected"], rs.metrics
     assert rs.metrics["threshold_margin"] > 0
     assert max(rs.model_error["max_abs_nu_fil_error"]) < 1e-2
+
+
+@pytest.mark.slow
+def test_handcrafted_attack_is_the_simulate_run(tmp_path, build_env):
+    """The attack report's hand-crafted row is the run of ``simulate --scenario`` (one result, not two): the
+    scenario sizes its steps on the healthy run's room over the simulation horizon, so a shorter run (the attack
+    window) would give larger steps and an earlier crash (16.36 s vs 16.37 s with Table 1)."""
+    from platoon_smo.attack.resim import handcrafted, simulator
+    from platoon_smo.designer.numeric import numeric_design
+    from platoon_smo.designer.params import default_params_path, load_params
+
+    text = default_params_path().read_text()
+    assert "t_end = 60.0" in text
+    params = tmp_path / "short.toml"
+    params.write_text(text.replace("t_end = 60.0", "t_end = 20.0"))
+    out = tmp_path / "sim"
+    assert main(["simulate", "--scenario", "quantifiable", "--params", str(params), "--out", str(out)]) == 0
+    sim_doc = json.loads((out / "sim_quantifiable.json").read_text())
+    P = load_params(params)
+    nd = numeric_design(tuple(sim_doc["design"]["order"]), sim_doc["design"]["h"], P)
+    sim = simulator(nd)
+    hand = handcrafted(sim, "quantifiable", float(sim_doc["attack_onset"]))
+    assert sim_doc["crash"] and hand["crash_time"] == sim_doc["crash"]["time"]
+    assert hand["closing_speed_at_crash"] == -sim_doc["crash"]["rel_speed"]
+    shorter = handcrafted(sim, "quantifiable", float(sim_doc["attack_onset"]), t_end=15.0)
+    # a shorter healthy run leaves at least as much room: steps at least as large (the sizing depends on it)
+    assert all(a >= b for a, b in zip(shorter["max_abs_Delta"], hand["max_abs_Delta"]))
