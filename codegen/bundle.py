@@ -23,9 +23,10 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.channels import channel_names, delta_names, unit
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_bytes, dumps_json
-from platoon_smo.common.numbers import EXACT_SIG, fmt, rnd
+from platoon_smo.common.numbers import EXACT_SIG, fmt, rnd, show
 from platoon_smo.designer.numeric import NumericDesign
 
 from .observer import METHODS, STEP_INPUTS, STEP_OUTPUTS, THRESHOLD_MODES, build_functions, estimate_gain, layout
@@ -156,10 +157,8 @@ _UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2"}
 
 
 def _channel_names(nd: NumericDesign) -> list[str]:
-    outs = nd.model.outputs
-    y1 = [outs[j - 1] for j in nd.ext.y1]
-    z = ["z_" + outs[j - 1] for j in nd.ext.y2]
-    return y1 + z
+    """The channels of y = [y1; z] (the one naming scheme: platoon_smo.common.channels)."""
+    return channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2)
 
 
 def check_prefix(prefix: str) -> str:
@@ -331,17 +330,19 @@ def _generate_casadi(funcs: dict[str, ca.Function], prefix: str) -> dict[str, by
 def _readme_values(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig, info: dict, tc) -> dict:
     outs = nd.model.outputs
     chan = _channel_names(nd)
-    rows_y = "\n".join(f"| {j + 1} | `{o}` | {_UNITS.get(o, '?')} |" for j, o in enumerate(outs))
+    rows_y = "\n".join(f"| {j} | `{o}` | y~({j + 1}) | {_UNITS.get(o, '?')} |" for j, o in enumerate(outs))
     rows_ch = "\n".join(
-        f"| {j} | `{c}` | {_r(cfg.rho[j])} | {_r(cfg.ratio[j])} | {_r(cfg.t_bar[j])} |"
+        f"| {j} | `{c}` | {show(cfg.rho[j])} | {show(cfg.ratio[j])} | {show(cfg.t_bar[j])} |"
         for j, c in enumerate(chan))
-    delta = ["Delta_u (on u_prev, m/s^2)"] + [f"Delta_y2 on `{outs[j - 1]}` ({_UNITS.get(outs[j - 1], '?')})"
-                                              for j in nd.ext.y2]
-    rows_d = "\n".join(f"| {j} | {d} |" for j, d in enumerate(delta))
+    what = ["on the received u_prev"] + [f"on the measurement `{outs[j - 1]}`" for j in nd.ext.y2]
+    rows_d = "\n".join(f"| {j} | `{d}` | {w} | {unit(d)} |"
+                        for j, (d, w) in enumerate(zip(delta_names(outs, nd.ext.y2), what)))
     return {
         "ORDER": ",".join(str(j) for j in nd.order), "H": str(nd.h), "DT": repr(dt), "METHOD": method,
         "P": str(nd.p), "NX": str(nd.n), "NXT": str(nd.model.n0), "NDELTA": str(1 + nd.h),
         "Y_TABLE": rows_y, "CHANNEL_TABLE": rows_ch, "DELTA_TABLE": rows_d,
+        "Y_NAMES": ", ".join(f"`{o}`" for o in outs), "Y_CSV": ",".join(outs), "CHANNEL_NAMES": ", ".join(f"`{c}`" for c in chan),
+        "DELTA_NAMES": ", ".join(f"`{d}`" for d in delta_names(outs, nd.ext.y2)),
         "XTILDE": ", ".join(f"`{s}`" for s in nd.model.states),
         "MODE": cfg.threshold_mode, "TRANSIENT": repr(cfg.t_transient), "EPSILON": repr(cfg.epsilon),
         "HORIZON": repr(float(tc.horizon)), "RANK": f"{info['rank']} (needed {info['rank_needed']})",
@@ -520,9 +521,9 @@ def _policy_values(pol: TrustPolicy, lim: Limits, nd: NumericDesign, prefix: str
         return "-" if hs <= 0 else f"{_r(math.log((nd.rho[j] - hs) / hs) / a[j]):.3g}"
 
     rows = "\n".join(
-        f"| {j} | `{c}` | {_r(pol.w_a21[j])} | {'yes' if pol.sliding[j] else 'no (threshold +-rho)'} | "
-        f"{'all time' if pol.all_time[j] else ('no guarantee' if not pol.sliding[j] else f'{_r(pol.horizon)} s')} | "
-        f"{tight(j)} | {_r(ideal.ratio[j])} |"
+        f"| {j} | `{c}` | {show(pol.w_a21[j])} | {'yes' if pol.sliding[j] else 'no (threshold +-rho)'} | "
+        f"{'all time' if pol.all_time[j] else ('no guarantee' if not pol.sliding[j] else f'{show(pol.horizon)} s')} | "
+        f"{tight(j)} | {show(ideal.ratio[j])} |"
         for j, c in enumerate(chan))
     lims = "\n".join(f"| `{o}` | {_r(lim.y_lo[j])} | {_r(lim.y_hi[j])} |" for j, o in enumerate(nd.model.outputs))
     lims += f"\n| `u_prev` | {_r(lim.u_lo[0])} | {_r(lim.u_hi[0])} |\n| `u` | {_r(lim.u_lo[1])} | {_r(lim.u_hi[1])} |"

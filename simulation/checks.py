@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from platoon_smo.common.channels import channel_names
 from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign
 
@@ -275,7 +276,7 @@ def check_scenario(name: str, nd: NumericDesign, res: LoopResult, delta: np.ndar
     """All checks of one scenario (see the module docstring)."""
     bound = estimate_bound(nd)
     nd_ = 1 + nd.h
-    names = [f"y~({j})" for j in nd.order]
+    names = channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2)  # platoon_smo.common.channels
     out = {"no_false_alarm" if name == "healthy" else "undetected": detection_check(res, t_transient, nd.rho,
                                                                                     names)}
     if name == "quantifiable":

@@ -41,15 +41,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def outputs(args) -> list[str]:
     """What a run writes into --out."""
-    from .figures import COLUMN_ORDER, FIGURE_FILES
+    from .figures import figure_files, links_figure_file
     from .scenarios import SCENARIOS
 
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     files = [f"sim_{nm}.{ext}" for nm in names for ext in ("csv", "json")]
     if "stealthy" in names:
         files.append("sim_stealthy_reference.csv")
-    if any(nm in COLUMN_ORDER for nm in names):
-        files += list(FIGURE_FILES)
+    files += list(figure_files(names))  # one-scenario runs have their own names: never overwrite the three-column ones
+    if getattr(args, "vehicles", 2) > 2:  # every link of the platoon
+        files += [f"sim_{nm}_links.csv" for nm in names] + [links_figure_file(nm) for nm in names]
     return files
 
 

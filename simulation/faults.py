@@ -29,8 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from platoon_smo.common.channels import injection_unit, math_label
 from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
+from platoon_smo.common.numbers import readable
 from platoon_smo.designer.numeric import NumericDesign
 
 from .noise import seed_key
@@ -392,14 +394,14 @@ def _markdown(res: dict) -> str:
     ch = res["design"]["channels"]
     pol = res["policy"]
     lines = [
-        "# Fault-injection matrix (issue 9)", "",
+        "# Fault-injection matrix", "",
         f"Design T_y order {res['design']['order']}, h = {res['design']['h']}, dt = {res['dt']} s; seeds "
         f"{res['seeds']} (worst case shown); noise {res['noise']}; leader {res['leader']}.", "",
         "* **policy**: `smo_update` with the bundle's default thresholds (the trust-point policy: window "
         f"{pol['n_window']} samples, hold {pol['n_hold']} samples, re-armed {pol['hold_after_trust_point_s']} s "
         "after a trust point: the proven bound).",
         "* **legacy**: `smo_step` with the e1(0) = 0 thresholds, no plausibility limits, unusable samples "
-        "skipped, checkpoints written back as they are (the bundle before issue 9).", "",
+        "skipped, checkpoints written back as they are (the bundle before the fault policy).", "",
         "## Healthy drives, measurement-based start", "",
         "| mode | recordings | length [s] | with an alarm | latched | max nu_fil / threshold per channel |",
         "|---|---|---|---|---|---|"]
@@ -450,7 +452,7 @@ def _markdown(res: dict) -> str:
               f"legacy: {_fmt(t['zero_latched_false_alarms_legacy'])}.",
               f"* attacks meeting the target (policy): {t['attacks_meeting_target_policy']}; missing: "
               f"{t['attacks_missing_target_policy']}.", ""]
-    return "\n".join(lines)
+    return readable("\n".join(lines))  # 4 significant digits, no Python reprs
 
 
 def _png(fig) -> bytes:
@@ -477,7 +479,7 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
             t = tr[:, 0]
             sel = (t >= c.t0 - 2.0) & (t <= c.t_end_fault + 4.0)
             held = tr[:, 18] != 0
-            ax.plot(t[sel], tr[sel, 1 + j], lw=0.8, label=f"nu_fil {ch[j]}")
+            ax.plot(t[sel], tr[sel, 1 + j], lw=0.8, label=r"$\nu_{\mathrm{fil}}$, " + math_label(ch[j]))
             ax.plot(t[sel], np.where(held, np.nan, tr[:, 5 + j])[sel], "k--", lw=0.7, label="thresholds")
             ax.plot(t[sel], np.where(held, np.nan, tr[:, 9 + j])[sel], "k--", lw=0.7)
             ax.fill_between(t[sel], -1, 1, where=held[sel], color="0.85", transform=ax.get_xaxis_transform(),
@@ -492,8 +494,9 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
             lim = max(2.5 * thr_pre, min(1.2 * peak, 6.0 * thr_pre))
             ax.set_ylim(-lim, lim)
             ax.set_title(f"{c.name}: {mode}", fontsize=9)
+            ax.set_ylabel(r"$\nu_{\mathrm{fil}}$, " + f"{math_label(ch[j])} [{injection_unit(ch[j], math=True)}]")
             if row == len(picks) - 1:
-                ax.set_xlabel("t [s]")
+                ax.set_xlabel("$t$ [s]")
     axes[0][0].legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     p1 = atomic_write_bytes(out / "fig_fault_alarm.png", _png(fig))
@@ -514,7 +517,7 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
     ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"proven bound {bound:g} s (policy)")
     ax.text(GAP_LENGTHS[0], top, "latched", va="bottom", fontsize=8)
     ax.set_xscale("log")
-    ax.set_xlabel("gap length [s]")
+    ax.set_xlabel("length of the data gap [s]")
     ax.set_ylabel("time to clear after the gap [s]")
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from platoon_smo.common.channels import channel_names, delta_names
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
 from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
@@ -43,7 +44,8 @@ from .scenarios import (
     stealthy_variant_inputs,
 )
 
-__all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "CSV_COLUMNS", "HEALTHY_SEEDS",
+__all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "links_csv_text", "links_csv_columns",
+           "CSV_COLUMNS", "HEALTHY_SEEDS",
            "CSV_EVERY", "rounded"]
 
 #: the issue's columns, in order; ``threshold_lo_1..4`` follow them
@@ -120,6 +122,35 @@ def csv_text(res: LoopResult, sc: Scenario | None, every: int) -> str:
     return buf.getvalue()
 
 
+def _column_names(nd: NumericDesign) -> dict[str, str]:
+    """{numbered CSV column: the name of its signal} (measurements, channels and attacks by name)."""
+    outs = list(nd.model.outputs)
+    chan = channel_names(outs, nd.ext.y1, nd.ext.y2)
+    out = {f"attack_y{j + 1}": f"attack on {o}" for j, o in enumerate(outs)}
+    for k, c in enumerate(chan):
+        out.update({f"nu_fil_{k + 1}": f"nu_fil {c}", f"threshold_{k + 1}": f"threshold {c}",
+                    f"threshold_lo_{k + 1}": f"threshold_lo {c}"})
+    out.update({f"estimate_{k + 1}": f"estimate {d}" for k, d in enumerate(delta_names(outs, nd.ext.y2))})
+    return out
+
+
+def links_csv_columns(n: int) -> list[str]:
+    """Columns of sim_<scenario>_links.csv for ``n`` vehicles: t, gap_j and rel_speed_j of links j = 1..n-1,
+    v_c and a_c of cars c = 0..n-1."""
+    return (["t"] + [f"gap_{j}" for j in range(1, n)] + [f"rel_speed_{j}" for j in range(1, n)]
+            + [f"v_{c}" for c in range(n)] + [f"a_{c}" for c in range(n)])
+
+
+def links_csv_text(res: LoopResult, L: float) -> str:
+    """The CSV of every link and car of a run, at the decimated rate of ``res.states`` (REPORT_SIG digits)."""
+    from .figures import link_signals
+
+    sig = link_signals(res, L)
+    n = res.states.shape[1]
+    rows = np.column_stack([sig["t"], sig["gap"], sig["rel_speed"], sig["v"], sig["a"]])
+    return ",".join(links_csv_columns(n)) + "\n" + "".join(",".join(fmt(v) for v in r) + "\n" for r in rows)
+
+
 def write_csv(path: Path, res: LoopResult, sc: Scenario | None, every: int) -> Path:
     """Write :func:`csv_text` atomically."""
     return atomic_write_text(path, csv_text(res, sc, every))
@@ -188,7 +219,7 @@ def _errata(name: str, checks: dict, csv_name: str) -> list[dict]:
                  for ch, (a, b, key, _) in sorted(seen.items())]
         k = next(iter(seen.values()))[3]
         found.append({"id": f"sim:{name}/attack_est_bound_resolution", "where": "thm:attack_est with Table I",
-                      "printed": "the attacks are (or are not) estimated within the bound of thm:attack_est",
+                      "printed": "thm:attack_est: |Delta_hat - Delta| <= |M| eta_bar once sliding",
                       "found": ("the thm:attack_est bound |M| eta_bar (from Table I's eta_bar = "
                                 f"{terms['eta_bar']}) is not smaller than the attack by the factor {k:g} on "
                                 + "; ".join(parts) + ": a zero estimate and the true attack both lie within "
@@ -273,8 +304,9 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
         fa = int(res.first_alarm[link - 1])
         summary = {
             "scenario": nm, "description": sc.description,
-            "design": {"order": list(nd.order), "h": nd.h, "channels_y": [f"y~({j})" for j in nd.order],
-                       "delta": ["Delta u"] + [f"Delta y~({j})" for j in nd.ext.y2]},
+            "design": {"order": list(nd.order), "h": nd.h,  # names: platoon_smo.common.channels
+                       "channels_y": channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2),
+                       "delta": delta_names(nd.model.outputs, nd.ext.y2)},
             "params": P.source, "dt": dt, "t_end": t_end, "method": P.method, "seed": seed,
             "vehicles": vehicles, "link": link, "attack_onset": ctx.t_on,
             "observer_config": loop.observer_config,
@@ -289,11 +321,19 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
                     "columns": CSV_COLUMNS + _EXTRA_COLUMNS,
                     "note": (f"decimated from dt = {dt:g} s to one row every {csv_every:g} s (sample values); "
                              "alarm = 1 if any sample since the previous row raised it; threshold_k is the "
-                             "upper, threshold_lo_k the lower threshold")},
+                             "upper, threshold_lo_k the lower threshold; the suffix k of nu_fil_k, threshold_k, "
+                             "threshold_lo_k, estimate_k and attack_yk is 1 + the index: 'column_names' "
+                             "gives each its name (platoon_smo.common.channels)"),
+                    "column_names": _column_names(nd)},
             "backend": res.backend,
         }
         if vehicles > 2:
             summary["links"] = _link_table(res)
+            summary["links_csv"] = {"file": f"sim_{nm}_links.csv", "every_s": csv_every,
+                                    "columns": links_csv_columns(vehicles),
+                                    "note": "every link j = 1..N-1 (car j follows car j-1; gap_j [m], "
+                                            "rel_speed_j = v_(j-1) - v_j [m/s], true values) and every car "
+                                            "c = 0..N-1 (v_c [m/s], a_c [m/s^2]); car 0 leads"}
         if nm == "stealthy":
             summary["reference_csv"] = "sim_stealthy_reference.csv"
             summary["stealth_atol"] = STEALTH_ATOL
@@ -302,6 +342,8 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
         if out is not None:
             out = Path(out)
             write_csv(out / csv_name, res, sc, every)
+            if vehicles > 2:
+                atomic_write_text(out / f"sim_{nm}_links.csv", links_csv_text(res, float(P.L)))
             if nm == "stealthy":
                 write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every)
             write_json(out / f"sim_{nm}.json", outcomes[nm].summary)

@@ -16,6 +16,10 @@
  *   u_a[SMO_NU]      = [u_{i-1} as received over the network, u_i of car i itself]   [m/s^2]
  *   y_meas[SMO_P]    = the measurements y~ of car i in y~ order (attacked or not):
  *                      SMO_Y_NAMES, units SMO_Y_UNITS (see smo_design.h / README)
+ * Names and indices (README "Channel names"): every array index counts from 0; measurements are named by
+ * the model's outputs (SMO_Y_NAMES), the channels of y = [y1; z] (y, e_y, nu, nu_fil, threshold*, rho,
+ * bits of alarm_mask) by SMO_Y_CHANNEL_NAMES ("z_" marks a filtered one), the attack estimate entries
+ * Delta_u, Delta_<measurement>.
  *
  * smo_update -- the deployable step with the fault policy (README "Fault policy"): any sample is
  *   accepted; an unusable one (NaN, +-Inf, or outside the plausibility limits of smo_config) is

@@ -278,7 +278,8 @@ def test_check_scenario_nonstealthy_undecidable_path_and_errata(params):
     assert checks["estimates_3_4_correct"]["pass"] is None
     assert checks["estimates_1_2_wrong"]["pass"] is True
     assert checks["estimates_1_2_wrong"]["decided_channels"] == ["Delta(2)"]
-    assert checks["undetected"]["vacuous_channels"] == [f"y~({nd.order[1]})"]
+    # channels are named by the scheme of platoon_smo.common.channels (the second channel: z_gap)
+    assert checks["undetected"]["vacuous_channels"] == [f"z_{nd.model.outputs[nd.order[1] - 1]}"] == ["z_gap"]
     assert all_pass(checks) is None
     ids = [e["id"] for e in _errata("nonstealthy", checks, "x.csv")]
     assert ids == ["sim:nonstealthy/estimates_3_4_correct/undecidable", "sim:nonstealthy/attack_est_bound_resolution"]

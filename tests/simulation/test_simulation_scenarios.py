@@ -141,8 +141,34 @@ def test_cli_writes_files(tmp_path, build, capsys):
                "--out", str(tmp_path), "--build-dir", str(build)])
     assert rc == 0
     assert "quantifiable: no alarm" in capsys.readouterr().out
-    assert {p.name for p in tmp_path.iterdir()} >= {"sim_quantifiable.csv", "sim_quantifiable.json",
-                                                     "fig_estimates.png", "fig_eoi.png", "fig_platoon.png"}
+    names = {p.name for p in tmp_path.iterdir()}
+    # one scenario: its own figure names, never the three-column fig_eoi.png of `simulate --scenario all`
+    assert names >= {"sim_quantifiable.csv", "sim_quantifiable.json", "fig_estimates_quantifiable.png",
+                     "fig_eoi_quantifiable.png", "fig_platoon_quantifiable.png"}
+    assert not names & {"fig_estimates.png", "fig_eoi.png", "fig_platoon.png"}
+    assert not any(n.endswith("_links.csv") for n in names)  # two vehicles: the scenario CSV is the one link
+
+
+@pytest.mark.slow
+def test_vehicles_n_writes_every_link(tmp_path, build, capsys):
+    rc = main(["simulate", "--scenario", "quantifiable", "--t-end", "16", "--healthy-seeds", "1", "--vehicles", "4",
+               "--link", "2", "--out", str(tmp_path), "--build-dir", str(build)])
+    assert rc == 0
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"sim_quantifiable_links.csv", "fig_links_quantifiable.png"} <= names
+    lines = (tmp_path / "sim_quantifiable_links.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header == (["t", "gap_1", "gap_2", "gap_3", "rel_speed_1", "rel_speed_2", "rel_speed_3"]
+                      + [f"v_{c}" for c in range(4)] + [f"a_{c}" for c in range(4)])
+    rows = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
+    doc = json.loads((tmp_path / "sim_quantifiable.json").read_text())
+    assert doc["links_csv"]["columns"] == header and len(doc["links"]) == 3
+    # the attacked link of the links CSV is the link of the scenario CSV (same run, same rows)
+    sim = np.loadtxt(tmp_path / "sim_quantifiable.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] == sim.shape[0] and np.allclose(rows[:, 2], sim[:, 1], rtol=1e-5, atol=1e-5)
+    # rel_speed_j = v_(j-1) - v_j, and the unattacked links' gaps stay positive
+    assert np.allclose(rows[:, 5], rows[:, 8] - rows[:, 9], atol=1e-4)
+    assert rows[:, 1].min() > 0 and rows[:, 3].min() > 0
 
 
 @pytest.mark.slow
