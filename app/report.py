@@ -29,7 +29,7 @@ from pathlib import Path
 from platoon_smo.common.errors import ModelError
 from platoon_smo.common.io import atomic_write_text
 from platoon_smo.common.manifest import MANIFEST
-from platoon_smo.common.numbers import show, show_text
+from platoon_smo.common.numbers import readable, show, show_text
 
 from .options import STABILISED_DIR
 
@@ -204,7 +204,7 @@ def index_markdown(out: Path) -> str:
     if cl:
         L += ["## Claims of the paper", "", "| claim | number | verdict | summary |", "|---|---|---|---|"]
         for c in cl.get("claims", []):
-            summary = str(c.get("headline") or c.get("summary", "")).replace("|", "\\|").replace("\n", " ")
+            summary = readable(str(c.get("headline") or c.get("summary", ""))).replace("|", "\\|").replace("\n", " ")
             L.append(f"| `{c.get('id')}` | {c.get('number')} | **{c.get('verdict')}** | {summary} |")
         L += ["", f"{len(cl.get('errata', []))} errata: see [claims.md](claims.md) · [claims.json](claims.json)", ""]
     opt = out / "options.md"

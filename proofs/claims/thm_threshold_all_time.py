@@ -255,7 +255,7 @@ def _compute(ctx: Context):
         f"without trust: rank G <= {rank_bound} (constant {ic_dirs} attacks equal an initial change), and "
         "quantifying constant gap attacks forces an unbounded EOI under admissible noise or an initial error. "
         f"Keeping the undriven trust-dependent mode gives rank {sd3.attacks.rank} ({q_3}) with {keep_trusted} all "
-        f"time only from a trusted start. The issue's rank 3 for its pole-placed T_L is refuted: exactly "
+        f"time only from a trusted start. The rank 3 once reported for a pole-placed T_L is refuted: exactly "
         f"{issue_TL['rank_G_final_value']} (the 3 is the printed A11^+ form, {issue_TL['rank_printed_pinv_form']}).")
     errata = [erratum(
         "ass:polesE/observable", f"ass:polesE ({ctx.number('ass:polesE')}) and ass:polesF ({ctx.number('ass:polesF')}) "
