@@ -14,6 +14,11 @@ Files (``DIR``):
   null when none fails but some check is undecided (``pass`` null: "undecidable" estimate claims or a
   "vacuous" detection check), listed in ``undecided_checks``; a null is not a pass.
 * ``sim_stealthy_reference.csv``: the imitated world of the stealthy scenario, same format.
+* ``sim_<scenario>_links.csv`` (``vehicles`` > 2): every link's gap and relative speed and every car's speed
+  and acceleration at the CSV rate (:func:`links_csv_text`).
+
+Channels are named by :mod:`platoon_smo.common.channels` in the JSON; the numbered CSV columns (the issue's
+list) carry the suffix index + 1, and the JSON's ``csv.column_names`` names each.
 """
 
 from __future__ import annotations
