@@ -113,7 +113,8 @@ def evidence_markdown(ev: dict) -> list[str]:
     for k in sorted(ev):
         v = ev[k]
         if isinstance(v, dict) and v:
-            L += ["", f"**{k}**", ""] + table(_flat(v), k + ".")
+            block = table(_flat(v), k + ".")
+            L += (["", f"**{k}**", ""] if block and block[0] else []) + block  # records only: their own headings
     return L
 
 
