@@ -103,7 +103,8 @@ def _class_texts(nd, choice, spec, thr, tc, sim, note, say) -> tuple[dict, dict[
     if sim is not None:
         from .resim import handcrafted, resimulate
         rs = resimulate(sim, cr)
-        hand = handcrafted(sim, spec.cls, spec.start, spec.start + spec.horizon)
+        # the simulate run itself (its horizon, not the attack window): one result per hand-crafted attack
+        hand = handcrafted(sim, spec.cls, spec.start)
     doc = class_summary(cr, tc, rs, hand, note)
     doc["deploy"] = choice.deploy
     doc["provenance"] = provenance(choice)
