@@ -55,10 +55,14 @@ def markdown(s: dict, command: str) -> str:
          f"- Each run: {c['t_end']:g} s at dt = {c['dt']:g} s ({c['method']}), the generated C observer in the loop, "
          f"attack and monitoring on link {c['link']}; the observer starts at the true state (as "
          "`platoon-smo simulate`) unless a row says start `measurement` (as the bundle's "
-         "`smo_init_from_measurement`, which issue 9 found to latch false alarms).",
+         "`smo_init_from_measurement`, from which issue 9 found the raw step to latch false alarms).",
+         "- Detector (deploy option): " + "; ".join(f"`{k}` = {v['option']}, {v['T']}, {v['step']}, {v['config']}"
+                                                   for k, v in sorted(s.get("detectors", {}).items())) + ".",
          "- Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(s["versions"].items())) + ".", "",
          "## False alarms (healthy runs)", "",
-         f"**{_ci(far)}** ({far['k']} of {far['n']} healthy runs raised an alarm on the monitored link"
+         f"**{_ci(far)}** ({far['k']} of {far['n']} healthy runs"
+         + (f" of the detector {', '.join('`' + d + '`' for d in far['deploy'])}" if far.get("deploy") else "")
+         + " raised an alarm on the monitored link"
          + (f", pooled over {len(far['by_variant'])} healthy attacks of different conditions: read each one's "
             "rate in the table below" if len(far.get("by_variant") or []) > 1 else "") + "; "
          f"any link: {_ci(far['any_link'])}; still raised at the end of the run: {_ci(far['latched'])}). "

@@ -27,7 +27,9 @@ The file (``examples/campaign_small.toml`` is a worked example)::
     design = ["2134:3"]            # detector designs, ORDER:H as in `codegen --design`
     start = "true"                 # observer start: "true" state (as simulate) or "measurement" (as the
                                    # bundle's smo_init_from_measurement, issue 9's latched false alarms)
-    deploy = ["paper"]             # deployment options (issue 9); "paper" is today's bundle
+    deploy = ["paper"]             # the detector (campaign/plugins.py DETECTORS): "paper" = option (a), the
+                                   # deployed bundle (paper's T, fault policy smo_update); "stabilised" =
+                                   # option (b); "legacy" = the raw smo_step of platoon-smo simulate
     fault = ["none"]               # faults of the fault-injection matrix (issue 9)
 
     [[attack]]
@@ -532,7 +534,8 @@ def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
     else:
         chunk = _default_chunk(spec_cells, K, doe)
     normalized = {
-        "format": 1,
+        # 2: deploy "paper" runs the fault policy (smo_update); "legacy" is the raw step format 1 ran
+        "format": 2,
         "campaign": {"name": name, "seed": seed, "doe": doe, "t_end": t_end, "dt": dt, "method": method,
                      "link": link, "chunk": chunk, "runs": n_runs},
         "params": {"source": P.source, "values": params_fields(P)},

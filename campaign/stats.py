@@ -25,6 +25,8 @@ import math
 
 import numpy as np
 
+from . import plugins
+
 __all__ = ["clopper_pearson", "proportion", "quantiles", "sig", "rounded", "aggregate", "channel_names",
            "DIGITS", "QUANTILES"]
 
@@ -157,10 +159,17 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
             "reference": int(np.sum(cols["role"] == "reference")), "errors": int(np.sum(~ok)), "by_attack": by_class,
             "error_messages": sorted(set(cols["error"][~ok].tolist()))[:20]}
     # false alarms
-    h = sample & healthy
+    h_all = sample & healthy
+    policy = np.array([plugins.uses_policy(d) for d in cols["deploy"]], dtype=bool) if n else np.zeros(0, bool)
+    # the pooled rate is the deployed detector's: the legacy raw step's runs (a comparison) only in by_variant,
+    # unless the campaign ran nothing else
+    h = h_all & policy if np.any(h_all & policy) else h_all
     far = proportion(cols["alarm"][h])
     far["what"] = ("healthy sample runs with an alarm on the monitored link, Clopper-Pearson 95 % interval; "
-                   "pooled over the healthy attacks (see by_variant for each, and its observer start)")
+                   "pooled over the healthy attacks (see by_variant for each, and its observer start)"
+                   + ("; the deployed detectors' runs only (the legacy raw step's are in by_variant)"
+                      if np.any(h_all & ~h) else ""))
+    far["deploy"] = sorted(set(cols["deploy"][h].tolist()))
     far["any_link"] = proportion(cols["alarm_any_link"][h])
     far["latched"] = proportion(cols["alarm_at_end"][h])
     far["latched"]["what"] = "healthy runs whose alarm is still raised at the end of the run"
@@ -173,11 +182,13 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
         rec.update(proportion(cols["alarm"][h][m]))
         far["by_noise"].append(rec)
     far["by_variant"] = []
-    for k, ix in _groups(cols, h, ("attack", "design", "deploy", "fault", "start")):
+    for k, ix in _groups(cols, h_all, ("attack", "design", "deploy", "fault", "start")):
         rec = dict(zip(("attack", "design", "deploy", "fault", "start"), k))
         rec.update(proportion(cols["alarm"][ix]))
         rec["latched"] = proportion(cols["alarm_at_end"][ix])
         rec["min_margin"] = quantiles(cols["min_margin"][ix])
+        rec["armed_at"] = quantiles(cols["armed_at"][ix])
+        rec["unusable_runs"] = int(np.sum(cols["unusable"][ix] > 0))
         far["by_variant"].append(rec)
     # the paper's single runs (nominal point)
     reference = []
@@ -226,8 +237,9 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
             detection.append(drec)
         harm.append(hrec)
     designs = sorted(set(cols["design"].tolist()))
+    detectors = {d: plugins.detector(d) for d in sorted(set(cols["deploy"].tolist()))}
     return {"name": spec.name, "spec_hash": spec.hash, "spec": spec.normalized, "versions": versions,
-            "builds": builds, "runs": runs, "false_alarm_rate": far, "detection": detection, "harm": harm,
+            "builds": builds, "detectors": detectors, "runs": runs, "false_alarm_rate": far, "detection": detection, "harm": harm,
             "reference_runs": reference,
             "margin_channels": {d: channel_names(d) for d in designs},
             "definitions": {
@@ -242,4 +254,12 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
                              "cars, no fault, observer started at the true state",
                 "start": "true: the observer starts at the true state (as platoon-smo simulate); measurement: from "
                          "the first noisy measurement, as the bundle's smo_init_from_measurement",
+                "deploy": "the detector that ran (see detectors): paper = option (a), the paper's T through the "
+                          "bundle's fault policy smo_update (the deployed detector); stabilised = option (b), the "
+                          "stabilised T through the same policy; legacy = the raw smo_step with the e1(0) = 0 "
+                          "thresholds and no plausibility limits (as platoon-smo simulate)",
+                "armed_at": "first sample at t >= t_transient with the monitored link's detector armed [s]: the "
+                            "policy holds its alarm through the trust-point window and hold after a measurement "
+                            "start and after a gap (legacy: t_transient); the margins of a policy run count its "
+                            "armed samples only",
             }}

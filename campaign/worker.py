@@ -15,9 +15,13 @@ One run (:func:`run_one`):
    received u_{i-1}; or Sec. VI's construction (:func:`platoon_smo.simulation.scenarios.build_scenario`)
    scaled by ``magnitude``, built at the nominal point and replayed ("nominal") or rebuilt in the run's
    world ("exact");
-3. the compiled loop (or the fault hook, :mod:`.plugins`), with the observer started at the true
-   state as in ``platoon-smo simulate`` (start "true") or from the first measurement as the deployed
-   bundle's ``smo_init_from_measurement`` (start "measurement", :func:`measurement_start`); a leader
+3. the compiled loop (or the fault hook, :mod:`.plugins`) with the detector of the run's deploy option
+   (:data:`platoon_smo.campaign.plugins.DETECTORS`): the bundle's fault policy ``smo_update``
+   (:meth:`~platoon_smo.simulation.driver.CompiledLoop.run_policy`, options "paper" and "stabilised": the
+   deployed detector) or the raw ``smo_step`` of ``platoon-smo simulate`` (option "legacy"); the observer
+   started at the true state (start "true") or from the first measurement as the deployed bundle's
+   ``smo_init_from_measurement`` (start "measurement"; the policy does it in C, the legacy loop from
+   :func:`measurement_start`); a leader
    manoeuvre (``leader`` > 0) is car 0's engine input d = leader sin(2 pi t / 20 s), added to the
    run after the attack is built (Sec. VI's constructions assume the paper's constant-speed leader;
    the loop is linear, so the stealthy construction, a difference of two worlds with the same
@@ -67,6 +71,9 @@ OUTCOME_COLUMNS = {
     "margin_3": "f8",
     "margin_4": "f8",
     "min_margin": "f8",  #: smallest of margin_1..4 (< 0: the EOI left the band, an alarm)
+    "armed_at": "f8",  #: first sample at t >= t_transient with the monitored link's detector armed [s] (NaN: never)
+    "unusable": "f8",  #: samples of the monitored link the policy bridged (NaN / implausible; legacy: 0)
+    "trust_points": "f8",  #: trust points of the monitored link's policy, its first start included (legacy: 0)
     "build": "str",  #: content key of the compiled loop that ran (platoon_smo.simulation.driver)
     "error": "str",  #: "" or the SignalError of a run the loop refused
 }
@@ -170,13 +177,11 @@ def loop_for(ws: WorkerSpec, design: str, deploy: str, tau: float) -> LoopEntry:
     with _LOCK:
         e = _LOOPS.get(key)
         if e is None:
-            from platoon_smo.designer.numeric import numeric_design
             from platoon_smo.simulation.driver import build_driver
 
             P = dataclasses.replace(params_from_fields(ws.params), tau=float(tau))
             order_s, h_s = design.split(":")
-            nd = numeric_design(tuple(int(c) for c in order_s), int(h_s), params=P)
-            nd = plugins.deployed_design(nd, deploy)
+            nd = plugins.design_for(tuple(int(c) for c in order_s), int(h_s), P, deploy)
             loop = build_driver(nd, ws.dt, ws.method, ws.build_dir)
             tt = float(loop.bundle_summary["default_config"]["t_transient"])
             e = LoopEntry(key, P, nd, loop, tt, loop.path.parent.name)
@@ -245,8 +250,10 @@ def _colmin(x: np.ndarray) -> np.ndarray:
     return np.min(parts, axis=0)
 
 
-def measure(res, onset: float, t_transient: float, link: int) -> dict:
-    """The outcomes of one run (see :data:`OUTCOME_COLUMNS`) from its LoopResult."""
+def measure(res, onset: float, t_transient: float, link: int, trace=None) -> dict:
+    """The outcomes of one run (see :data:`OUTCOME_COLUMNS`) from its LoopResult; ``trace`` is the
+    :class:`~platoon_smo.simulation.driver.PolicyTrace` of a policy run (the margins then count only the
+    armed samples at t >= t_transient: while the policy holds its alarm the thresholds are not in force)."""
     j = link - 1
     dt = res.dt
     al = np.flatnonzero(res.alarm)
@@ -273,11 +280,27 @@ def measure(res, onset: float, t_transient: float, link: int) -> dict:
     out["crash_any_link"] = bool(np.any(res.first_crash >= 0))
     out["min_gap_any_link"] = float(np.min(res.min_gap))
     k_tr = int(np.ceil(t_transient / dt - 1e-9))
-    if k_tr < res.nu_fil.shape[0]:
-        nu = res.nu_fil[k_tr:]
-        buf = np.subtract(res.threshold[k_tr:], nu)
+    if trace is not None:
+        k0 = min(k_tr, res.alarm.size)
+        on = np.flatnonzero(trace.armed[k0:])
+        out["armed_at"] = float((on[0] + k0) * dt) if on.size else nan
+        out["unusable"] = float(trace.n_unusable[j])
+        out["trust_points"] = float(trace.n_trust[j])
+        keep = trace.armed[k_tr:].astype(bool) if k_tr < res.nu_fil.shape[0] else np.zeros(0, bool)
+        if keep.all():
+            keep = None  # every sample: the fast path below
+    else:
+        out["armed_at"] = float(min(k_tr, res.alarm.size - 1) * dt)
+        out["unusable"] = 0.0
+        out["trust_points"] = 0.0
+        keep = None
+    if k_tr < res.nu_fil.shape[0] and (keep is None or keep.any()):
+        nu, hi, lo = res.nu_fil[k_tr:], res.threshold[k_tr:], res.threshold_lo[k_tr:]
+        if keep is not None:
+            nu, hi, lo = nu[keep], hi[keep], lo[keep]
+        buf = np.subtract(hi, nu)
         m = _colmin(buf)
-        np.subtract(nu, res.threshold_lo[k_tr:], out=buf)
+        np.subtract(nu, lo, out=buf)
         m = np.minimum(m, _colmin(buf))
     else:
         m = np.full(4, nan)
@@ -316,15 +339,21 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
                 sc = build_scenario(cls, _context(ws, entry, world, platoon, seed, onset))
                 du, dy = m * sc.inputs.delta_u, m * sc.inputs.delta_y
         inputs = _inputs(ws, du, dy, seed, world.zeta_bar, float(row["leader"]))
-        initial = measurement_start(entry, platoon, inputs) if row["start"] == "measurement" else None
-        t0 = time.perf_counter()
-        res = plugins.run_with_fault(entry.loop, platoon, inputs, row["fault"], initial=initial)
+        trace = None
+        if plugins.uses_policy(row["deploy"]) and row["fault"] == plugins.BUILTIN_FAULT:
+            t0 = time.perf_counter()
+            res, trace = entry.loop.run_policy(platoon, inputs, start=row["start"])
+        else:
+            initial = measurement_start(entry, platoon, inputs) if row["start"] == "measurement" else None
+            t0 = time.perf_counter()
+            res = plugins.run_with_fault(entry.loop, platoon, inputs, row["fault"], initial=initial,
+                                         detector="policy" if plugins.uses_policy(row["deploy"]) else "legacy")
         loop_s = time.perf_counter() - t0
     except SignalError as exc:
         out = {k: (False if v == "bool" else "" if v == "str" else float("nan")) for k, v in OUTCOME_COLUMNS.items()}
         out["build"], out["error"] = entry.build, str(exc)
         return out, 0.0
-    out = measure(res, onset, entry.t_transient, ws.link)
+    out = measure(res, onset, entry.t_transient, ws.link, trace)
     out["build"], out["error"] = entry.build, ""
     return out, loop_s
 

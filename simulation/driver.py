@@ -33,7 +33,7 @@ from .loop import LoopInputs, LoopResult, observer_initial_state, recording_buff
 from .noise import seed_key
 from .plant import Platoon
 
-__all__ = ["CompiledLoop", "build_driver", "compile_with_bundle", "default_build_root", "CFLAGS",
+__all__ = ["CompiledLoop", "PolicyTrace", "POLICY_STARTS", "build_driver", "compile_with_bundle", "default_build_root", "CFLAGS",
            "observer_initial_state"]
 
 #: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE)
@@ -142,11 +142,97 @@ class CompiledLoop:
         return LoopResult(platoon.dt, M, **o, link=link, backend="c")
 
 
+    def run_policy(self, platoon: Platoon, inputs: LoopInputs, start: str = "measurement",
+                   t_transient: float | None = None, threshold_mode: str | None = None,
+                   epsilon: float | None = None) -> tuple[LoopResult, PolicyTrace]:
+        """All K samples of the closed loop in C with the DEPLOYED detector on every link: the bundle's
+        fault policy (``smo_update``) with its default configuration (thresholds, plausibility limits,
+        trust-point window and hold), as the fault matrix's ``policy`` mode (``fault_driver.c``).
+
+        ``start`` = "measurement": each observer starts from its first usable measurement
+        (``smo_init_from_measurement``, as a deployed car does); "true": at the true state
+        (:func:`.loop.observer_initial_state`, ``smo_init``).  :meth:`run` (the raw ``smo_step``, what
+        ``platoon-smo simulate`` runs) is unchanged.  The LoopResult's ``alarm`` is the policy's decision
+        (0 while it is not armed); the :class:`PolicyTrace` says when it was armed.
+
+        Raises
+        ------
+        SignalError
+            On bad inputs, a bad ``start``, or when the observer reports an error (code and sample named).
+        """
+        from platoon_smo.codegen.observer import THRESHOLD_MODES
+
+        if start not in POLICY_STARTS:
+            raise SignalError(f"start must be one of {list(POLICY_STARTS)}; got {start!r}")
+        if abs(platoon.dt - self.dt) > 1e-15 * max(1.0, self.dt):
+            raise SignalError(f"the platoon is discretised at dt = {platoon.dt!r} but the observer at {self.dt!r}")
+        N = platoon.n
+        inputs.validate(N)
+        K, link, M = inputs.n_steps, inputs.link, inputs.decimate
+        nl = N - 1
+        xt0 = np.zeros((nl, 6))
+        z0 = np.zeros((nl, max(self.nd.h, 1)))
+        if start == "true":
+            for j in range(1, N):
+                a, b = observer_initial_state(self.nd, platoon, j)
+                xt0[j - 1] = a
+                z0[j - 1, :self.nd.h] = b
+        use_defaults = t_transient is None and threshold_mode is None and epsilon is None
+        cfg = self.bundle_summary["default_config"]
+        tt = float(cfg["t_transient"] if t_transient is None else t_transient)
+        mode = THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode]
+        eps = float(cfg["epsilon"] if epsilon is None else epsilon)
+        obs = ctypes.create_string_buffer(self.lib.sim_sizeof_state() * nl)
+        o = recording_buffers(K, N, M)
+        armed = np.zeros(K, dtype=np.uint8)
+        n_unusable = np.zeros(nl, dtype=np.int64)
+        n_trust = np.zeros(nl, dtype=np.int64)
+        k_fail = ctypes.c_long(0)
+        c = np.ascontiguousarray
+        arrs = [c(platoon.Ad), c(platoon.Bd), c(platoon.s0)]
+        ins = [c(inputs.zeta_bar, dtype=float), c(inputs.delta_u), c(inputs.delta_y), c(inputs.d), c(xt0), c(z0)]
+        P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+        rc = self.lib.sim_run_policy(
+            N, K, link, inputs.d_car, M, P(arrs[0]), P(arrs[1]), P(arrs[2]),
+            ctypes.c_double(platoon.L), ctypes.c_double(platoon.r), ctypes.c_double(platoon.h_ref),
+            ctypes.c_uint64(seed_key(inputs.seed)), ctypes.c_long(inputs.hold), P(ins[0]),
+            P(ins[1]), P(ins[2]), P(ins[3]), P(ins[4]), P(ins[5]), ctypes.c_int(POLICY_STARTS[start]),
+            ctypes.c_double(tt), ctypes.c_int(mode), ctypes.c_double(eps), ctypes.c_int(int(use_defaults)),
+            ctypes.cast(obs, ctypes.c_void_p), *(P(o[k]) for k in _RECORDED), P(armed), P(n_unusable),
+            P(n_trust), ctypes.byref(k_fail))
+        if rc != 0:
+            what = "bad driver arguments" if rc == -101 else self.lib.smo_strerror(rc).decode()
+            raise SignalError(f"the compiled loop (policy) failed with code {rc} ({what}) at sample {k_fail.value}")
+        return LoopResult(platoon.dt, M, **o, link=link, backend="c"), PolicyTrace(armed, n_unusable, n_trust)
+
+
+#: observer starts of :meth:`CompiledLoop.run_policy` -> sim_run_policy's ``start``
+POLICY_STARTS = {"true": 0, "measurement": 1}
+
+
+@dataclass
+class PolicyTrace:
+    """What :meth:`CompiledLoop.run_policy` adds to the LoopResult: ``armed`` (K,) uint8 of the monitored
+    link (1: phase NORMAL, the alarm is the detector's decision), and per link (N-1,) the samples the policy
+    bridged (``n_unusable``) and its trust points (``n_trust``, the first start included)."""
+
+    armed: np.ndarray
+    n_unusable: np.ndarray
+    n_trust: np.ndarray
+
+    def __repr__(self) -> str:
+        return (f"PolicyTrace(armed {int(np.count_nonzero(self.armed))}/{self.armed.size}, "
+                f"unusable {self.n_unusable.tolist()}, trust {self.n_trust.tolist()})")
+
+
 def _declare(lib: ctypes.CDLL) -> None:
     v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
     lib.sim_run.restype = i
     lib.sim_run.argtypes = ([i, L, i, i, i, v, v, v, d, d, d, ctypes.c_uint64, L, v, v, v, v, v, v, d, i, d, i, v]
                             + [v] * 16)
+    lib.sim_run_policy.restype = i
+    lib.sim_run_policy.argtypes = ([i, L, i, i, i, v, v, v, d, d, d, ctypes.c_uint64, L, v, v, v, v, v, v, i, d, i,
+                                    d, i, v] + [v] * 19)
     lib.sim_sizeof_state.restype = i
     lib.smo_strerror.restype = ctypes.c_char_p
     lib.smo_strerror.argtypes = [i]

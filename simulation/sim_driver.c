@@ -158,3 +158,147 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
     *k_fail = -1;
     return SIM_OK;
 }
+
+/*
+ * sim_run_policy -- the same closed loop with the DEPLOYED detector: every link runs the bundle's fault
+ * policy (smo_update, codegen/c/smo_api.c) with the bundle's default configuration (its thresholds, its
+ * plausibility limits, the trust-point window and hold), as simulation/fault_driver.c does in mode
+ * FD_POLICY.  sim_run above (the raw smo_step with the e1(0) = 0 thresholds and no limits, what
+ * `platoon-smo simulate` runs) is left as it is.
+ *
+ * start = 0: each observer starts at (xt0, z0) (smo_init, armed from t_transient on);
+ * start = 1: from its first usable measurement y~ (smo_init_from_measurement, noise and attack included;
+ *            a sample the limits refuse is skipped and the next one tried), then the policy's window and
+ *            hold before it arms.
+ * Extra outputs: armed_out (K,) of the monitored link (1: phase NORMAL, out->alarm is the decision);
+ * n_unusable / n_trust (N-1,) per link: samples the policy bridged, trust points it took (the first included).
+ */
+int sim_run_policy(int n, long K, int link, int d_car, int decimate,
+                   const double *Ad, const double *Bd, const double *s0,
+                   double L, double r, double h_ref,
+                   uint64_t key, long hold, const double *zeta_bar,
+                   const double *delta_u, const double *delta_y, const double *d,
+                   const double *xt0, const double *z0, int start,
+                   double t_transient, int threshold_mode, double epsilon, int use_defaults,
+                   smo_state *obs,
+                   double *y_meas_out, double *u_recv_out, double *nu_fil_out, double *thr_out,
+                   double *thr_lo_out, unsigned char *alarm_out, double *est_out, double *gap_out,
+                   double *rel_out, double *pair_out, double *states_out,
+                   long *first_alarm, long *first_crash, double *crash_rel, double *min_gap,
+                   unsigned char *armed_out, long *n_unusable, long *n_trust, long *k_fail) {
+    smo_config cfg;
+    smo_output o;
+    double s[4 * 1024], sn[4];
+    double y[4], ua[2], w[4], ur;
+    unsigned char started[1024];
+    int j, c, i, rc, armed;
+    long k;
+    if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
+        decimate < 1 || hold < 1 || (start != 0 && start != 1) || SMO_P != 4 || SMO_NU != 2)
+        return SIM_ERR_ARG;
+    smo_default_config(&cfg); /* the deployed configuration, limits included */
+    if (!use_defaults) {
+        cfg.t_transient = t_transient;
+        cfg.threshold_mode = threshold_mode;
+        cfg.epsilon = epsilon;
+    }
+    for (j = 1; j < n; ++j) {
+        started[j - 1] = 0;
+        if (start == 0) {
+            rc = smo_init(&obs[j - 1], &cfg, xt0 + (j - 1) * SMO_NXT, z0 + (j - 1) * (SMO_H > 0 ? SMO_H : 1));
+            if (rc != SMO_OK) {
+                *k_fail = -1;
+                return rc;
+            }
+            started[j - 1] = 1;
+        }
+        first_alarm[j - 1] = -1;
+        first_crash[j - 1] = -1;
+        crash_rel[j - 1] = 0.0;
+        min_gap[j - 1] = INFINITY;
+        n_unusable[j - 1] = 0;
+        n_trust[j - 1] = 0;
+    }
+    memcpy(s, s0, sizeof(double) * 4 * (size_t)n);
+    for (k = 0; k < K; ++k) {
+        if (k % decimate == 0) memcpy(states_out + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
+        memcpy(pair_out + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
+        for (j = n - 1; j >= 1; --j) {
+            const double *sp = s + 4 * (j - 1), *sj = s + 4 * j;
+            double gap = sp[0] - sj[0] - L, rel = sp[1] - sj[1];
+            y[0] = gap;
+            y[1] = rel;
+            y[2] = sj[1];
+            y[3] = sj[2];
+            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, k, hold, n - 1, j - 1, c, zeta_bar[c]);
+            ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
+            if (j == link) {
+                for (c = 0; c < 4; ++c) y[c] += delta_y[4 * k + c];
+                ur += delta_u[k];
+            }
+            if (gap < min_gap[j - 1]) min_gap[j - 1] = gap;
+            if (gap <= 0.0 && first_crash[j - 1] < 0) {
+                first_crash[j - 1] = k;
+                crash_rel[j - 1] = rel;
+            }
+            ua[0] = ur;
+            ua[1] = sj[3];
+            memset(&o, 0, sizeof o);
+            armed = 0;
+            if (!started[j - 1]) {
+                rc = smo_init_from_measurement(&obs[j - 1], &cfg, y);
+                if (rc == SMO_OK) {
+                    started[j - 1] = 1;
+                    n_trust[j - 1] += 1;
+                } else if (rc != SMO_ERR_NONFINITE && rc != SMO_ERR_IMPLAUSIBLE) {
+                    *k_fail = k;
+                    return rc;
+                } else {
+                    n_unusable[j - 1] += 1;
+                }
+            }
+            if (started[j - 1]) {
+                rc = smo_update(&obs[j - 1], ua, y, &o);
+                if (rc != SMO_OK) {
+                    *k_fail = k;
+                    return rc;
+                }
+                if (o.events & SMO_EVENT_UNUSABLE) n_unusable[j - 1] += 1;
+                if (o.events & SMO_EVENT_TRUST_POINT) n_trust[j - 1] += 1;
+                armed = o.phase == SMO_PHASE_NORMAL;
+            }
+            if (o.alarm && first_alarm[j - 1] < 0) first_alarm[j - 1] = k;
+            if (j == link) {
+                memcpy(y_meas_out + 4 * k, y, sizeof y);
+                u_recv_out[k] = ur;
+                memcpy(nu_fil_out + 4 * k, o.nu_fil, sizeof(double) * 4);
+                memcpy(thr_out + 4 * k, o.threshold, sizeof(double) * 4);
+                memcpy(thr_lo_out + 4 * k, o.threshold_lo, sizeof(double) * 4);
+                memcpy(est_out + 4 * k, o.estimate, sizeof(double) * 4);
+                alarm_out[k] = (unsigned char)o.alarm;
+                armed_out[k] = (unsigned char)armed;
+                gap_out[k] = gap;
+                rel_out[k] = rel;
+            }
+            w[0] = y[0] - (r + h_ref * y[2]);
+            w[1] = y[1] - h_ref * y[3];
+            w[2] = ur;
+            w[3] = (d_car == j ? d[k] : 0.0);
+            for (i = 0; i < 4; ++i) {
+                const double *a = Ad + 16 * j + 4 * i, *b = Bd + 16 * j + 4 * i;
+                sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] +
+                        b[0] * w[0] + b[1] * w[1] + b[2] * w[2] + b[3] * w[3];
+            }
+            memcpy(s + 4 * j, sn, sizeof sn);
+        }
+        w[0] = w[1] = w[2] = 0.0;
+        w[3] = (d_car == 0 ? d[k] : 0.0);
+        for (i = 0; i < 4; ++i) {
+            const double *a = Ad + 4 * i, *b = Bd + 4 * i;
+            sn[i] = a[0] * s[0] + a[1] * s[1] + a[2] * s[2] + a[3] * s[3] + b[3] * w[3];
+        }
+        memcpy(s, sn, sizeof sn);
+    }
+    *k_fail = -1;
+    return SIM_OK;
+}

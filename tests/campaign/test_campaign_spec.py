@@ -117,7 +117,7 @@ BAD = [
     ("knowledge on a step", GOOD.replace('channel = "gap"', 'channel = "gap"\nknowledge = "exact"'),
      "attack[1].knowledge"),
     ("deploy option whose module is missing", GOOD.replace("vehicles = [2, 3]", 'vehicles = [2, 3]\ndeploy = '
-                                                           '["paper", "stabilised"]'), "deployed_design"),
+                                                           '["paper", "tuned"]'), "deployed_design"),
     ("fault whose module is missing", GOOD.replace("vehicles = [2, 3]", 'vehicles = [2, 3]\nfault = ["nan_0.5s"]'),
      "run_with_fault"),
     ("bad design", GOOD.replace("vehicles = [2, 3]", 'vehicles = [2, 3]\ndesign = ["2234:3"]'), "permutation"),
