@@ -19,7 +19,14 @@ What reproduces on another machine, and how it is compared (:data:`RULES`, first
   commands, their options, parameter hashes and seeds are compared; the package versions, the
   parameter file's path and the files' hashes (each file is compared by its own rule) are not
   (:data:`MANIFEST_MACHINE_KEYS`).
-* ``skip`` -- PNG figures: their bytes depend on the matplotlib and freetype builds.
+* ``skip`` -- PNG figures: their bytes depend on the matplotlib and freetype builds; parquet tables:
+  their bytes carry the writer's version (the campaign's table is summarised in its campaign.json).
+
+Folders that ``platoon-smo report`` does not write (:data:`EXTERNAL`) are compared only when the new run
+has them: ``campaign/`` is made by ``platoon-smo campaign examples/campaign_paper.toml --out
+reports/campaign`` (tens of minutes; its determinism is checked by tests/campaign), so a new run
+without it is no difference, and the index's section that quotes it (``## Campaign``) is left out of
+the comparison of ``README.md`` on both sides.  Any other missing or changed file still is.
 
 Examples
 --------
@@ -39,7 +46,7 @@ from pathlib import Path
 
 from platoon_smo.common.numbers import REPORT_RTOL
 
-__all__ = ["RULES", "ATTACK_POINT_KEYS", "MANIFEST_MACHINE_KEYS", "ATOL", "Difference", "compare_dirs",
+__all__ = ["RULES", "EXTERNAL", "ATTACK_POINT_KEYS", "MANIFEST_MACHINE_KEYS", "ATOL", "Difference", "compare_dirs",
            "close_text", "rule_for"]
 
 #: absolute floor of the numeric comparison: residuals below it are round-off or solver tolerance
@@ -48,6 +55,7 @@ ATOL = 1e-9
 #: file pattern (relative path) -> mode; first match wins
 RULES: list[tuple[str, str]] = [
     ("*.png", "skip"),
+    ("*.parquet", "skip"),
     ("manifest.json", "manifest"),
     ("smo_bundle/smo_generated.*", "casadi"),
     ("smo_bundle/design.json", "casadi"),
@@ -61,6 +69,16 @@ RULES: list[tuple[str, str]] = [
     ("*.md", "masked"),
     ("*", "numbers"),
 ]
+
+#: folders of the reference that ``platoon-smo report`` does not write: folder -> (what makes it, the heading of
+#: the index section that quotes it); compared only if the new run has them
+EXTERNAL: dict[str, tuple[str, str]] = {
+    "campaign": ("made by `platoon-smo campaign examples/campaign_paper.toml --out reports/campaign`, not by "
+                 "`platoon-smo report`; its determinism is checked by tests/campaign", "## Campaign"),
+}
+
+_SKIP_REASONS = {".png": "PNG bytes depend on the matplotlib/freetype build",
+                 ".parquet": "parquet bytes carry the writer's version (the table is summarised in campaign.json)"}
 
 #: JSON keys (dotted, ``*`` matches one level) that describe the LP's particular optimal point
 ATTACK_POINT_KEYS = (
@@ -146,6 +164,17 @@ def _casadi_version_of(path: Path) -> str | None:
     return m.group(1) if m else None
 
 
+def _without_section(text: str, heading: str) -> str:
+    """``text`` without the Markdown section that starts with the line ``heading...`` (up to the next ``## ``)."""
+    out, skip = [], False
+    for line in text.splitlines(keepends=True):
+        if line.startswith("## "):
+            skip = line.startswith(heading)
+        if not skip:
+            out.append(line)
+    return "".join(out)
+
+
 def compare_dirs(new: str | Path, ref: str | Path, rtol: float = REPORT_RTOL,
                  atol: float = ATOL) -> tuple[list[Difference], list[str]]:
     """Compare every file of ``ref`` with its namesake in ``new`` (:data:`RULES`).
@@ -163,14 +192,17 @@ def compare_dirs(new: str | Path, ref: str | Path, rtol: float = REPORT_RTOL,
     gen, gen_new = ref / "smo_bundle" / "smo_generated.c", new / "smo_bundle" / "smo_generated.c"
     ref_casadi = _casadi_version_of(gen) if gen.is_file() else None
     here_casadi = _casadi_version_of(gen_new) if gen_new.is_file() else None
+    absent = {d: why for d, why in EXTERNAL.items() if (ref / d).is_dir() and not (new / d).exists()}
+    for d, (why, _) in sorted(absent.items()):
+        skipped.append(f"{d}/: external, not in the new run ({why})")
     for f in sorted(p for p in ref.rglob("*") if p.is_file()):
         rel = f.relative_to(ref).as_posix()
-        if any(part.startswith(".") for part in Path(rel).parts):
+        if any(part.startswith(".") for part in Path(rel).parts) or Path(rel).parts[0] in absent:
             continue
         mode = rule_for(rel)
         g = new / rel
         if mode == "skip":
-            skipped.append(f"{rel}: PNG bytes depend on the matplotlib/freetype build")
+            skipped.append(f"{rel}: {_SKIP_REASONS.get(Path(rel).suffix, 'not compared')}")
             continue
         if not g.is_file():
             diffs.append(Difference(rel, mode, "missing in the new run"))
@@ -192,6 +224,9 @@ def compare_dirs(new: str | Path, ref: str | Path, rtol: float = REPORT_RTOL,
             if la[:1] != lb[:1] or len(la) != len(lb):
                 diffs.append(Difference(rel, mode, f"header or row count differs ({len(la)} vs {len(lb)} lines)"))
         elif mode == "masked":
+            if rel == "README.md":  # the index: without the sections quoting an absent external folder
+                for _, heading in absent.values():
+                    ta, tb = _without_section(ta, heading), _without_section(tb, heading)
             if not close_text(ta, tb, mask=True):
                 diffs.append(Difference(rel, mode, "text differs beyond its numbers"))
         elif rel.endswith(".json"):

@@ -175,9 +175,12 @@ def _campaign_section(out: Path) -> list[str]:
          f"- `{cp.get('name')}` (spec hash `{cp.get('spec_hash')}`): {runs.get('total')} runs of the C loop "
          f"({runs.get('reference')} at the nominal point), made by `platoon-smo campaign "
          f"examples/{cp.get('name')}.toml --out {out.name}/campaign`.",
+         "- Detectors (deploy option): " + "; ".join(f"`{k}` = {v.get('step')}, {v.get('T')}"
+                                                     for k, v in sorted((cp.get("detectors") or {}).items())) + ".",
          f"- False alarms of healthy runs (95 % Clopper-Pearson), per healthy attack (the pooled rate mixes their "
          f"conditions: {ci(far)}):"]
-    L += [f"  - {r.get('attack')}: {ci(r)}" for r in far.get("by_variant") or []]
+    L += [f"  - {r.get('attack')} (`{r.get('deploy')}`, start {r.get('start')}): {ci(r)}; latched "
+          f"{(r.get('latched') or {}).get('k')}" for r in far.get("by_variant") or []]
     L += ["- [campaign/campaign.md](campaign/campaign.md) (detection probability of each attack against its size, "
           "harm, the paper's single runs) · [campaign/campaign.json](campaign/campaign.json)", "",
           "![detection](campaign/fig_detection.png)", ""]
