@@ -1,6 +1,8 @@
 """Benchmark of the campaign engine (platoon-smo campaign), side by side in one run.
 
-1. The bare compiled loop: ``CompiledLoop.run`` of healthy runs (BLAS single-threaded, as on a worker).
+1. The bare compiled loop of the detector the campaign runs (deploy "paper": the bundle's fault policy,
+   ``CompiledLoop.run_policy``) on healthy runs (BLAS single-threaded, as on a worker), and next to it the
+   raw step of ``platoon-smo simulate`` (``CompiledLoop.run``, deploy "legacy"): what the policy costs.
 2. A worker's runs without Dask: ``platoon_smo.campaign.worker.run_one`` (world, attack, loop, outcomes)
    for the same runs, timed in interleaved pairs with 1. (the machine's load drifts), so that the median
    ratio is the per-run overhead the campaign adds to the bare loop.
@@ -120,22 +122,26 @@ def main() -> int:
     rows = [{k: v[i] for k, v in table.items()} for i in range(n_runs)]
     healthy = [r for r in rows if r["class"] == "healthy"][: max(a.repeat, 3)]
     run_one(ws, healthy[0])  # warm
-    bare, direct, inside = [], [], []
+    bare, raw, direct, inside = [], [], [], []
     for r in healthy:
         world = world_params(entry, r["r_tau"], r["noise"])
         pl = build_platoon(world, int(r["vehicles"]), ws.dt)
         inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), int(r["seed"]), world.zeta_bar, float(r["leader"]))
         t0 = time.perf_counter()
-        entry.loop.run(pl, inp)
+        entry.loop.run_policy(pl, inp, start=r["start"])  # the detector of deploy "paper" (the spec's)
         bare.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        entry.loop.run(pl, inp)  # the raw step (deploy "legacy", platoon-smo simulate)
+        raw.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         _, s_in = run_one(ws, r)
         direct.append(time.perf_counter() - t0)
         inside.append(s_in)
-    bare_s, direct_s, loop_in = (float(np.median(x)) for x in (bare, direct, inside))
+    bare_s, raw_s, direct_s, loop_in = (float(np.median(x)) for x in (bare, raw, direct, inside))
     ratio = float(np.median(np.array(direct) / np.array(bare)))
     results = {"runs": n_runs, "t_end": a.t_end, "samples_per_run": K, "chunk": spec.chunk,
-               "bare_loop_s": bare_s, "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
+               "bare_loop_s": bare_s, "bare_raw_step_loop_s": raw_s,
+               "policy_vs_raw_step": float(np.median(np.array(bare) / np.array(raw))), "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
                "overhead_vs_bare": ratio - 1.0, "pairs": len(healthy), "engines": {}, "load_before": _load()}
     print(f"load average before: {results['load_before']} (2 cores shared)")
     engines = [("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
@@ -178,14 +184,16 @@ def main() -> int:
     print()
     print(f"one run: {a.t_end:g} s drive, {K} samples, 2 cars, chunk = {spec.chunk}, {n_runs} runs")
     print(f"{'':44s} {'s/run':>8s} {'runs/s':>8s} {'vs bare':>8s}")
-    print(f"{'bare compiled loop (CompiledLoop.run)':44s} {bare_s:8.3f} {1 / bare_s:8.2f} {'1.00':>8s}")
+    print(f"{'bare compiled loop, policy (run_policy)':44s} {bare_s:8.3f} {1 / bare_s:8.2f} {'1.00':>8s}")
+    print(f"{'bare compiled loop, raw step (run)':44s} {raw_s:8.3f} {1 / raw_s:8.2f} {raw_s / bare_s:8.2f}")
     print(f"{'worker run_one, no Dask':44s} {direct_s:8.3f} {1 / direct_s:8.2f} {ratio:8.2f}  (median of "
           f"{len(healthy)} interleaved pairs)")
     print()
     print(f"{'engine':44s} {'runs/s':>8s} {'e2e':>8s} {'sched %':>8s} {'ms/task':>8s} {'load':>16s}")
     for name, e in results["engines"].items():
         print(f"{name:44s} {e['runs_per_s']:8.2f} {e['runs_per_s_end_to_end']:8.2f} "
-              f"{100 * e['scheduling_overhead']:8.1f} {1e3 * e['per_task_overhead_s']:8.1f} {e['load_after']:>16s}")
+              f"{100 * e['scheduling_overhead']:8.1f} {1e3 * e['per_task_overhead_s']:8.1f} {e['load_after']:>16s}"
+              f"  {'< 5 %' if e['scheduling_overhead'] < 0.05 else '>= 5 % (issue 14 target: < 5 %)'}")
     x = results["extrapolation_1e6"]
     print()
     print(f"10^6 runs: {x['core_hours']:.1f} worker-thread hours ({x['per_run_per_thread_s']:.3f} s per run and "

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text
 
-__all__ = ["write_report", "markdown", "FIGURES"]
+__all__ = ["write_report", "markdown", "findings", "FIGURES", "DETECT_P"]
 
 FIGURES = ("fig_detection.png", "fig_false_alarm.png", "fig_harm.png")
 
@@ -34,6 +34,62 @@ def _ci(p):
         return "–"
     lo, hi = p["ci95"]
     return f"{_f(p['estimate'])} [{_f(lo)}, {_f(hi)}]"
+
+
+#: a step size counts as "detected" when the lower end of its 95 % interval of P(detect) reaches this
+DETECT_P = 0.9
+
+
+def _rate(p) -> str:
+    return f"{p['k']} of {p['n']} ({_ci(p)})"
+
+
+def findings(s: dict) -> list[str]:
+    """What the campaign says, read from campaign.json alone (the "Findings" section of campaign.md):
+    false alarms per healthy attack and detector, the raw step against the policy from the same start,
+    the smallest step per channel detected with P >= DETECT_P (lower 95 % bound), and Sec. VI's classes
+    over the uncertainty next to the paper's single run."""
+    F = []
+    far = s["false_alarm_rate"]
+    det = s.get("detectors") or {}
+    for r in far.get("by_variant") or []:
+        d = det.get(r["deploy"], {})
+        F.append(f"Healthy `{r['attack']}` (detector `{r['deploy']}`: {d.get('step', '?')}; start {r['start']}): "
+                 f"false alarms {_rate(r)}, still raised at the end {_rate(r['latched'])}.")
+    by = {}
+    for r in far.get("by_variant") or []:
+        by.setdefault((r["design"], r["fault"], r["start"]), []).append(r)
+    for (design, fault, start), rs in sorted(by.items()):
+        raw = [r for r in rs if r["deploy"] == "legacy"]
+        pol = [r for r in rs if r["deploy"] != "legacy"]
+        if raw and pol:
+            F.append(f"Same start ({start}), raw step against the policy: the raw step latched "
+                     + ", ".join(f"{r['latched']['k']} of {r['latched']['n']}" for r in raw)
+                     + "; the policy (" + ", ".join(f"`{r['deploy']}`" for r in pol) + ") latched "
+                     + ", ".join(f"{r['latched']['k']} of {r['latched']['n']}" for r in pol)
+                     + " and alarmed in " + ", ".join(f"{r['k']} of {r['n']}" for r in pol) + ".")
+    steps = {}
+    for r in s["detection"]:
+        if r["class"] == "step":
+            steps.setdefault((r["channel"], r["deploy"], r["start"]), []).append(r)
+    for (ch, dep, start), rs in sorted(steps.items()):
+        rs = sorted(rs, key=lambda r: r["magnitude"])
+        ok = [r for r in rs if r["probability"]["ci95"] and r["probability"]["ci95"][0] >= DETECT_P]
+        unit = rs[0].get("unit") or ""
+        sizes = ", ".join(f"{_f(r['magnitude'])}: {_f(r['probability']['estimate'])}" for r in rs)
+        F.append(f"Step on `{ch}` (`{dep}`, start {start}): P(detect) per size [{unit}] {sizes}; "
+                 + (f"smallest size detected with P >= {DETECT_P:g} (lower 95 % bound): {_f(ok[0]['magnitude'])} {unit}."
+                    if ok else f"no size tried is detected with P >= {DETECT_P:g} (lower 95 % bound)."))
+    for r in s["detection"]:
+        if r["class"] in ("quantifiable", "stealthy", "nonstealthy") and r["magnitude"] == 1.0:
+            nom = r.get("nominal")
+            ns = "–" if nom is None else (f"{'detected' if nom['detected'] else 'undetected'}, "
+                                         + (f"crash at {_f(nom['closing_speed'])} m/s" if nom["crash"] else "no crash"))
+            F.append(f"Sec. VI `{r['attack']}` at the paper's size (`{r['deploy']}`, knowledge "
+                     f"{r.get('knowledge') or '–'}): the paper's single run {ns}; over the uncertainty P(detect) "
+                     f"{_ci(r['probability'])}, P(crash) {_ci(r['crash'])}, P(undetected crash) "
+                     f"{_ci(r['undetected_crash'])} ({r['n']} runs).")
+    return F
 
 
 def _variant(r, multi):
@@ -81,7 +137,10 @@ def markdown(s: dict, command: str) -> str:
             ms = "–" if m is None else f"{_f(m['q50'])} [{_f(m['min'])}]"
             L.append(f"| {r['attack']} | {r['design']}, {r['deploy']}, {r['fault']}, start {r['start']} | {r['n']} | "
                      f"{r['k']} | {_ci(r)} | {_ci(r['latched'])} | {ms} |")
-    L += ["", "![false alarms](fig_false_alarm.png)", "", "## Detection", "",
+    L += ["", "![false alarms](fig_false_alarm.png)", "", "## Findings", "",
+          "Read from the tables of this file (generated; every number is in campaign.json).", ""]
+    L += [f"- {x}" for x in findings(s)]
+    L += ["", "## Detection", "",
           "Detected: an alarm at some t >= onset. The delay counts runs without an alarm before the onset; "
           "`pre` is the number of runs whose alarm was already raised before the onset. "
           "*Nominal*: the paper's single run at the same magnitude (D detected, – not; crash closing speed).", "",

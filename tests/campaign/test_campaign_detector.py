@@ -80,4 +80,8 @@ def test_campaign_json_names_the_detector_of_each_deploy_option(tmp_path, build_
     assert s["detectors"]["paper"]["step"].startswith("smo_update") and s["detectors"]["paper"]["option"] == "(a)"
     assert s["detectors"]["legacy"]["step"].startswith("smo_step")
     assert {r["deploy"] for r in s["false_alarm_rate"]["by_variant"]} == {"paper", "legacy"}
-    assert "smo_update" in (out / "campaign.md").read_text()
+    md = (out / "campaign.md").read_text()
+    assert "smo_update" in md and "## Findings" in md
+    raw = next(r for r in s["false_alarm_rate"]["by_variant"] if r["deploy"] == "legacy")
+    assert f"the raw step latched {raw['latched']['k']} of {raw['latched']['n']}" in md
+    assert s["false_alarm_rate"]["deploy"] == ["paper"]  # the pooled rate is the deployed detector's
