@@ -141,7 +141,8 @@ def main() -> int:
     ratio = float(np.median(np.array(direct) / np.array(bare)))
     results = {"runs": n_runs, "t_end": a.t_end, "samples_per_run": K, "chunk": spec.chunk,
                "bare_loop_s": bare_s, "bare_raw_step_loop_s": raw_s,
-               "policy_vs_raw_step": float(np.median(np.array(bare) / np.array(raw))), "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
+               "policy_vs_raw_step": float(np.median(np.array(bare) / np.array(raw))),
+               "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
                "overhead_vs_bare": ratio - 1.0, "pairs": len(healthy), "engines": {}, "load_before": _load()}
     print(f"load average before: {results['load_before']} (2 cores shared)")
     engines = [("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
