@@ -14,7 +14,8 @@ One run (:func:`run_one`):
 2. the attack on ``link`` from ``onset``: none; a step of ``magnitude`` on one channel of y~ or on the
    received u_{i-1}; or Sec. VI's construction (:func:`platoon_smo.simulation.scenarios.build_scenario`)
    scaled by ``magnitude``, built at the nominal point and replayed ("nominal") or rebuilt in the run's
-   world ("exact");
+   world ("exact"); either way built with the raw step's loop (:meth:`CompiledLoop.run`, the paper's
+   setting: observer at the true state, the e1(0) = 0 thresholds), whatever detector then replays it;
 3. the compiled loop (or the fault hook, :mod:`.plugins`) with the detector of the run's deploy option
    (:data:`platoon_smo.campaign.plugins.DETECTORS`): the bundle's fault policy ``smo_update``
    (:meth:`~platoon_smo.simulation.driver.CompiledLoop.run_policy`, options "paper" and "stabilised": the
