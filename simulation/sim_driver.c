@@ -197,6 +197,7 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
     unsigned char started[1024];
     int j, c, i, rc, armed;
     long k;
+    uint64_t kq;
     if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
         decimate < 1 || hold < 1 || (start != 0 && start != 1) || SMO_P != 4 || SMO_NU != 2)
         return SIM_ERR_ARG;
@@ -225,6 +226,7 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
     }
     memcpy(s, s0, sizeof(double) * 4 * (size_t)n);
     for (k = 0; k < K; ++k) {
+        kq = (uint64_t)(k / hold);
         if (k % decimate == 0) memcpy(states_out + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
         memcpy(pair_out + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
         for (j = n - 1; j >= 1; --j) {
@@ -234,7 +236,7 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
             y[1] = rel;
             y[2] = sj[1];
             y[3] = sj[2];
-            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, k, hold, n - 1, j - 1, c, zeta_bar[c]);
+            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, kq, n - 1, j - 1, c, zeta_bar[c]);
             ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
             if (j == link) {
                 for (c = 0; c < 4; ++c) y[c] += delta_y[4 * k + c];
