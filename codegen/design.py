@@ -215,8 +215,11 @@ def provenance(choice: DesignChoice | None, params=None) -> dict:
 LOOP_OUTPUTS = ("gap", "rel_speed", "v", "a")
 
 
-def require_loop_outputs(params, command: str) -> None:
+def require_loop_outputs(params, command: str, subset: bool = False) -> None:
     """Refuse, before computing, a sensor set the closed loop of ``command`` does not take (exit 2).
+
+    ``subset``: the command's loop feeds its observer any of the four measurements, in the model's order
+    (``simulate``: platoon_smo.simulation.loop.observer_rows); else it takes exactly LOOP_OUTPUTS.
 
     Raises
     ------
@@ -226,7 +229,14 @@ def require_loop_outputs(params, command: str) -> None:
     from platoon_smo.designer.model import model_for
 
     model = model_for(params)
-    if tuple(model.outputs) != LOOP_OUTPUTS or model.n0 != 6:
+    outs = tuple(model.outputs)
+    if subset and model.n0 == 6 and set(outs) <= set(LOOP_OUTPUTS) and len(set(outs)) == len(outs):
+        return
+    if subset:
+        raise ParameterError(
+            f"{command}: model {model.name!r} measures {list(outs)}; the closed loop of '{command}' measures "
+            f"y~ = {list(LOOP_OUTPUTS)} of the two-car model and its observer reads distinct ones of them")
+    if outs != LOOP_OUTPUTS or model.n0 != 6:
         raise ParameterError(
             f"{command}: model {model.name!r} measures {list(model.outputs)}; the closed loop of '{command}' (the "
             f"compiled driver and its Ploeg controller{', and the attack programs' if command == 'attack' else ''}) "

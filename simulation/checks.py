@@ -288,7 +288,9 @@ def check_scenario(name: str, nd: NumericDesign, res: LoopResult, delta: np.ndar
         out["estimates_miss_attack"] = estimate_check(res, delta, bound, active, "outside")
         out["crash_high_speed"] = _crash_check(res, "high")
     elif name == "nonstealthy":
-        out["estimates_3_4_correct"] = estimate_check(res, delta, bound, [2, 3], "within")
+        kept = list(range(2, nd_))  # Delta(3..1+h): the filtered outputs other than the gap (Table 1: v, a)
+        out["estimates_" + "_".join(str(j + 1) for j in kept) + "_correct"] = estimate_check(res, delta, bound, kept,
+                                                                                             "within")
         # Delta(1) = Delta(2) = 0 here: "not estimated correctly" = |Delta_hat| > DECIDE_FACTOR * bound over
         # the same final window as the 'correct' check (Delta y1 != 0 breaks ass:noH)
         out["estimates_1_2_wrong"] = estimate_check(res, delta, bound, [0, 1], "outside")

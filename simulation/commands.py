@@ -82,7 +82,7 @@ def validate(args) -> None:
     params = load_params(args.params)
     from platoon_smo.codegen.design import require_loop_outputs
 
-    require_loop_outputs(params, "simulate")
+    require_loop_outputs(params, "simulate", subset=True)
     seed = params.seed if args.seed is None else V.seed(args.seed, "--seed")
     if seed + args.healthy_seeds > MAX_SEED:
         raise ParameterError(f"--seed {seed} with --healthy-seeds {args.healthy_seeds}: the healthy check uses seeds "

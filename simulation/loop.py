@@ -2,7 +2,9 @@
 
 One sample k (t_k = k dt) of a string of N cars, link j = car j observing car j-1 (j = 1..N-1):
 
-1. y~_j = [gap, rel_speed, v_j, a_j](s_k) + zeta~_j(k) (+ Delta_y~(k) on the attacked link);
+1. y~_j = [gap, rel_speed, v_j, a_j](s_k) + zeta~_j(k) (+ Delta_y~(k) on the attacked link): the four
+   measurements of the car (the Ploeg controller reads them all); the observer reads the rows
+   :func:`observer_rows` of them, the model's outputs in the model's order (all four, in order, for Table 1);
    u_recv_j = u_{j-1} + d_{j-1}(k) (+ Delta_u(k) on the attacked link)            (Sec. II-B)
 2. the observer of link j steps with u_a = [u_recv_j, u_j], y~_j                     (eqs. (SMO), (EOI))
 3. e, de of the Ploeg controller from y~_j; every car advances by the exact ZOH step  (:mod:`.plant`)
@@ -17,14 +19,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from platoon_smo.common.errors import SignalError
+from platoon_smo.common.errors import ModelError, SignalError
 from platoon_smo.designer.numeric import NumericDesign
 
 from .noise import noise_block
 from .plant import Platoon
 
 __all__ = ["LoopInputs", "LoopResult", "run_numpy", "MONITOR_FIELDS", "observer_initial_state",
-           "ReferenceLinkObserver"]
+           "ReferenceLinkObserver", "MEASUREMENTS", "observer_rows", "to_measurements", "measurement_zeta_bar"]
+
+#: the four measurements of every follower in the loop, in the order of y_meas and delta_y
+MEASUREMENTS = ("gap", "rel_speed", "v", "a")
 
 #: full-rate arrays recorded for the monitored link
 MONITOR_FIELDS = ("y_meas", "u_recv", "nu_fil", "threshold", "alarm", "estimate")
@@ -39,10 +44,11 @@ class LoopInputs:
     n_steps : number of samples K (t_k = k dt, k = 0..K-1)
     link : attacked (and monitored) link j in 1..N-1 (car j observes car j-1)
     delta_u : (K,) injection on the received u_{j-1} of that link
-    delta_y : (K, 4) injection on y~ of that link, in y~ order
+    delta_y : (K, 4) injection on the four measurements of that link (:data:`MEASUREMENTS` order; a row the
+        observer does not read still reaches the controller)
     d_car : car whose engine gets the additive input d (-1: none)
     d : (K,) that input (the imitated world of the stealthy scenario)
-    seed, hold, zeta_bar : noise (:mod:`.noise`)
+    seed, hold, zeta_bar : noise (:mod:`.noise`); zeta_bar (4,) per measurement (:func:`measurement_zeta_bar`)
     decimate : samples between rows of the decimated per-car record
     """
 
@@ -75,15 +81,19 @@ class LoopInputs:
                 raise SignalError(f"{name} must be finite; first non-finite value at sample {bad}")
         if self.decimate < 1:
             raise SignalError(f"decimate must be >= 1; got {self.decimate}")
+        zb = np.asarray(self.zeta_bar)
+        if zb.shape != (len(MEASUREMENTS),):
+            raise SignalError(f"zeta_bar must have one bound per measurement {list(MEASUREMENTS)}; got shape "
+                              f"{zb.shape} (measurement_zeta_bar maps a model's per-channel vector)")
 
 
 @dataclass
 class LoopResult:
     """What a run gives back.
 
-    Full rate (K samples) for the monitored link: ``y_meas`` (K, 4) the attacked noisy y~,
-    ``u_recv`` (K,), ``nu_fil`` (K, 4), ``threshold`` (K, 4) upper and ``threshold_lo`` (K, 4) lower thresholds,
-    ``alarm`` (K,) uint8, ``estimate`` (K, 4),
+    Full rate (K samples) for the monitored link: ``y_meas`` (K, 4) the attacked noisy measurements
+    (:data:`MEASUREMENTS`), ``u_recv`` (K,), ``nu_fil`` (K, p), ``threshold`` (K, p) upper and ``threshold_lo``
+    (K, p) lower thresholds (design order y = [y1; z]), ``alarm`` (K,) uint8, ``estimate`` (K, 1+h),
     ``gap``, ``rel_speed`` (K,) true values, ``pair`` (K, 2, 4) the states [p, v, a, u] of cars j-1 and j.
     Decimated (every ``decimate`` samples, from k = 0): ``states`` (M, N, 4) = [p, v, a, u] per car.
     Per link, full rate: ``first_alarm`` (N-1,) sample index or -1, ``first_crash`` (N-1,) sample index
@@ -117,9 +127,10 @@ class LoopResult:
         return np.arange(self.gap.shape[0]) * self.dt
 
 
-def recording_buffers(K: int, N: int, decimate: int) -> dict[str, np.ndarray]:
+def recording_buffers(K: int, N: int, decimate: int, p: int = 4, n_delta: int = 4) -> dict[str, np.ndarray]:
     """The arrays a run fills, keyed by the :class:`LoopResult` field they become (zeros; per-link markers -1,
     min_gap +inf).  Both backends (:func:`run_numpy`, platoon_smo.simulation.driver) record into these.
+    ``p``: the observer's outputs (columns of nu_fil and the thresholds); ``n_delta`` = 1 + h (the estimate).
 
     Examples
     --------
@@ -127,7 +138,8 @@ def recording_buffers(K: int, N: int, decimate: int) -> dict[str, np.ndarray]:
     >>> b["nu_fil"].shape, b["states"].shape, b["first_alarm"].tolist(), b["min_gap"].tolist()
     ((5, 4), (3, 3, 4), [-1, -1], [inf, inf])
     """
-    out = {k: np.zeros((K, 4)) for k in ("y_meas", "nu_fil", "threshold", "threshold_lo", "estimate")}
+    out = {k: np.zeros((K, p)) for k in ("nu_fil", "threshold", "threshold_lo")}
+    out.update({"y_meas": np.zeros((K, 4)), "estimate": np.zeros((K, n_delta))})
     out.update({"u_recv": np.zeros(K), "alarm": np.zeros(K, dtype=np.uint8), "gap": np.zeros(K),
                 "rel_speed": np.zeros(K), "pair": np.zeros((K, 2, 4)),
                 "states": np.zeros(((K - 1) // decimate + 1, N, 4)),
@@ -144,7 +156,8 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
     platoon : Platoon
     inputs : LoopInputs
     make_observer : callable(link j, s0 (N, 4)) -> object with ``step(u_a (2,), y (4,)) -> dict`` giving
-        ``nu_fil`` (4,), ``threshold`` (4,), ``threshold_lo`` (4,), ``alarm`` (0/1), ``estimate`` (4,)
+        ``nu_fil`` (p,), ``threshold`` (p,), ``threshold_lo`` (p,), ``alarm`` (0/1), ``estimate`` (1+h,);
+        ``y`` is the four measurements (the observer picks its rows); attributes ``p``, ``n_delta`` (default 4)
 
     Returns
     -------
@@ -155,7 +168,7 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
     K, link, M = inputs.n_steps, inputs.link, inputs.decimate
     obs = [make_observer(j, platoon.s0) for j in range(1, N)]
     s = platoon.s0.copy()
-    out = recording_buffers(K, N, M)
+    out = recording_buffers(K, N, M, getattr(obs[0], "p", 4), getattr(obs[0], "n_delta", 4))
     u_recv_rec, alarm_rec, gap_rec, rel_rec = out["u_recv"], out["alarm"], out["gap"], out["rel_speed"]
     pair, states, first_alarm, first_crash = out["pair"], out["states"], out["first_alarm"], out["first_crash"]
     crash_rel = out["crash_rel_speed"]
@@ -204,11 +217,57 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
     return LoopResult(platoon.dt, M, **out, link=link)
 
 
+def observer_rows(nd: NumericDesign) -> tuple[int, ...]:
+    """0-based rows of :data:`MEASUREMENTS` the observer of ``nd`` reads: its model's outputs, in the model's order.
+
+    Raises
+    ------
+    ModelError
+        If the model has an output the loop does not measure, or its physical state is not the two-car
+        x~ = [p, v, a] of cars i-1 and i.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as S
+    >>> observer_rows(S(model=S(outputs=("gap", "rel_speed", "v"), n0=6)))
+    (0, 1, 2)
+    """
+    outs = tuple(nd.model.outputs)
+    bad = [o for o in outs if o not in MEASUREMENTS]
+    if bad or len(set(outs)) != len(outs) or getattr(nd.model, "n0", 6) != 6:
+        raise ModelError(f"the closed loop measures {list(MEASUREMENTS)} of the two-car state; model "
+                         f"{getattr(nd.model, 'name', '?')!r} has outputs {list(outs)}")
+    return tuple(MEASUREMENTS.index(o) for o in outs)
+
+
+def to_measurements(nd: NumericDesign, dy: np.ndarray) -> np.ndarray:
+    """(K, 4) injection on the four measurements from (K, p) in the model's y~ order (zero on the unread rows)."""
+    dy = np.asarray(dy, dtype=float)
+    out = np.zeros((dy.shape[0], len(MEASUREMENTS)))
+    out[:, list(observer_rows(nd))] = dy
+    return out
+
+
+def measurement_zeta_bar(nd: NumericDesign, zeta_bar) -> np.ndarray:
+    """(4,) noise bounds of the four measurements from the model's per-channel ``zeta_bar`` (model order).
+
+    A measurement the model does not have gets 0: the parameters give it no noise bound (for Table 1,
+    the identity).
+    """
+    zb = np.asarray(zeta_bar, dtype=float)
+    rows = list(observer_rows(nd))
+    if zb.shape != (len(rows),):
+        raise SignalError(f"zeta_bar must have one bound per output {list(nd.model.outputs)}; got shape {zb.shape}")
+    out = np.zeros(len(MEASUREMENTS))
+    out[rows] = zb
+    return out
+
+
 def observer_initial_state(nd: NumericDesign, platoon: Platoon, link: int) -> tuple[np.ndarray, np.ndarray]:
     """x~(0) = [p, v, a] of cars j-1 and j (true initial state) and z(0) = y2 of the noise-free y~(0)."""
     s0 = platoon.s0
     xt0 = np.concatenate([s0[link - 1, :3], s0[link, :3]])
-    y0 = platoon.measure(s0)[link - 1]
+    y0 = platoon.measure(s0)[link - 1][list(observer_rows(nd))]
     z0 = np.array([y0[j - 1] for j in nd.ext.y2], dtype=float)
     return xt0, z0
 
@@ -228,6 +287,8 @@ class ReferenceLinkObserver:
         self.par = (cfg or default_config(nd, dt=platoon.dt)).par()  # same one-sample band margin as the bundle
         xt0, z0 = observer_initial_state(nd, platoon, link)
         self.s, self.ev = self.ref.init(xt0, z0, self.par)
+        self.rows = list(observer_rows(nd))
+        self.p, self.n_delta = nd.p, 1 + nd.h
 
     @classmethod
     def factory(cls, nd: NumericDesign, platoon: Platoon, method: str | None = None, cfg=None):
@@ -236,7 +297,7 @@ class ReferenceLinkObserver:
 
     def step(self, u_a: np.ndarray, y: np.ndarray) -> dict:
         """One sample: the values at t_k, then the state advances."""
-        r = self.ref.step(self.s, self.ev, u_a, y, self.par)
+        r = self.ref.step(self.s, self.ev, u_a, np.asarray(y)[self.rows], self.par)
         self.s, self.ev = r["s_next"], r["ev_next"]
         return {"nu_fil": r["nu_fil"], "threshold": r["thr_hi"], "threshold_lo": r["thr_lo"],
                 "alarm": int(np.any(r["alarm"])), "estimate": r["estimate"]}

@@ -37,7 +37,7 @@ from platoon_smo.designer.numeric import NumericDesign, numeric_design
 from platoon_smo.designer.params import Params, load_params
 
 from .checks import STEALTH_ATOL, check_scenario, crash_info
-from .loop import LoopResult
+from .loop import MEASUREMENTS, LoopResult, observer_rows
 from .plant import build_platoon
 from .scenarios import (
     GENERATOR_VARIANTS,
@@ -53,11 +53,19 @@ __all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "links_cs
            "CSV_COLUMNS", "HEALTHY_SEEDS",
            "CSV_EVERY", "rounded"]
 
-#: the issue's columns, in order; ``threshold_lo_1..4`` follow them
-CSV_COLUMNS = (["t", "gap", "rel_speed", "attack_u"] + [f"attack_y{c}" for c in range(1, 5)]
-               + [f"nu_fil_{c}" for c in range(1, 5)] + [f"threshold_{c}" for c in range(1, 5)] + ["alarm"]
-               + [f"estimate_{c}" for c in range(1, 5)])
-_EXTRA_COLUMNS = [f"threshold_lo_{c}" for c in range(1, 5)]
+
+
+def csv_columns(p: int = 4, n_delta: int = 4) -> tuple[list[str], list[str]]:
+    """(the issue's columns, the additive ``threshold_lo_*``) for an observer of p outputs and 1+h = n_delta
+    estimates; ``attack_y1..4`` are always the four measurements [gap, rel_speed, v, a] of the loop."""
+    main = (["t", "gap", "rel_speed", "attack_u"] + [f"attack_y{c}" for c in range(1, 5)]
+            + [f"nu_fil_{c}" for c in range(1, p + 1)] + [f"threshold_{c}" for c in range(1, p + 1)] + ["alarm"]
+            + [f"estimate_{c}" for c in range(1, n_delta + 1)])
+    return main, [f"threshold_lo_{c}" for c in range(1, p + 1)]
+
+
+#: the issue's columns, in order, for the paper's y~ (p = 4, h = 3); ``threshold_lo_1..4`` follow them
+CSV_COLUMNS, _EXTRA_COLUMNS = csv_columns()
 #: seconds between CSV rows (decimation of the dt-rate record)
 CSV_EVERY = 0.05
 #: number of seeds of the healthy no-false-alarm check (seed, seed + 1, ...)
@@ -119,9 +127,10 @@ def _rows(res: LoopResult, sc: Scenario | None, every: int) -> np.ndarray:
 def csv_text(res: LoopResult, sc: Scenario | None, every: int) -> str:
     """The CSV of one run (see the module docstring), REPORT_SIG significant digits."""
     rows = _rows(res, sc, every)
+    main, extra = csv_columns(res.nu_fil.shape[1], res.estimate.shape[1])
     buf = io.StringIO()
-    buf.write(",".join(CSV_COLUMNS + _EXTRA_COLUMNS) + "\n")
-    alarm_col = CSV_COLUMNS.index("alarm")
+    buf.write(",".join(main + extra) + "\n")
+    alarm_col = main.index("alarm")
     for r in rows:
         buf.write(",".join(str(int(v)) if i == alarm_col else fmt(v) for i, v in enumerate(r)) + "\n")
     return buf.getvalue()
@@ -131,7 +140,7 @@ def _column_names(nd: NumericDesign) -> dict[str, str]:
     """{numbered CSV column: the name of its signal} (measurements, channels and attacks by name)."""
     outs = list(nd.model.outputs)
     chan = channel_names(outs, nd.ext.y1, nd.ext.y2)
-    out = {f"attack_y{j + 1}": f"attack on {o}" for j, o in enumerate(outs)}
+    out = {f"attack_y{j + 1}": f"attack on {o}" for j, o in enumerate(MEASUREMENTS)}  # the loop's four
     for k, c in enumerate(chan):
         out.update({f"nu_fil_{k + 1}": f"nu_fil {c}", f"threshold_{k + 1}": f"threshold {c}",
                     f"threshold_lo_{k + 1}": f"threshold_lo {c}"})
@@ -284,6 +293,7 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
     run = lambda inp: loop.run(platoon, inp)  # noqa: E731
     ctx = SimContext(P, nd, platoon, run, K, seed, link=link, decimate=every)
     t_tr = float(loop.bundle_summary["default_config"]["t_transient"])
+    rows = observer_rows(nd)
     healthy = run(ctx.inputs())
     outcomes: dict[str, Outcome] = {}
     for nm in names:
@@ -323,7 +333,7 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
             "undecided_checks": sorted(k for k, c in checks.items() if c["pass"] is None),
             "errata_candidates": _errata(nm, checks, csv_name),
             "csv": {"file": csv_name, "every_s": csv_every, "rows": len(range(0, K, every)),
-                    "columns": CSV_COLUMNS + _EXTRA_COLUMNS,
+                    "columns": sum(csv_columns(nd.p, 1 + nd.h), []),
                     "note": (f"decimated from dt = {dt:g} s to one row every {csv_every:g} s (sample values); "
                              "alarm = 1 if any sample since the previous row raised it; threshold_k is the "
                              "upper, threshold_lo_k the lower threshold; the suffix k of nu_fil_k, threshold_k, "
@@ -332,6 +342,8 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
                     "column_names": _column_names(nd)},
             "backend": res.backend,
         }
+        if rows != tuple(range(len(MEASUREMENTS))):  # another sensor set: what the observer does not read
+            summary["observer_reads"] = _observer_reads(nd, sc)
         if vehicles > 2:
             summary["links"] = _link_table(res)
             summary["links_csv"] = {"file": f"sim_{nm}_links.csv", "every_s": csv_every,
@@ -353,6 +365,22 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
                 write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every)
             write_json(out / f"sim_{nm}.json", outcomes[nm].summary)
     return outcomes
+
+
+def _observer_reads(nd: NumericDesign, sc: Scenario) -> dict:
+    """Which of the four measurements the observer reads, and the attacked ones it does not (the controller
+    still does)."""
+    rows = observer_rows(nd)
+    hit = [MEASUREMENTS[c] for c in range(len(MEASUREMENTS)) if np.any(sc.inputs.delta_y[:, c] != 0)]
+    unread = [m for m in hit if MEASUREMENTS.index(m) not in rows]
+    zb = sc.inputs.zeta_bar
+    return {"measurements": list(MEASUREMENTS), "observer_reads": [MEASUREMENTS[r] for r in rows],
+            "noise_bound": {m: float(zb[c]) for c, m in enumerate(MEASUREMENTS)},
+            "noise_note": "a measurement outside the model has no zeta_bar in the parameters: noise-free (0)",
+            "attacked_measurements": hit, "attacked_not_read": unread,
+            "note": ("the controller reads all four measurements; the observer only its model's outputs"
+                     + (f": the attack on {unread} reaches the controller but not the detector" if unread
+                        else "; this scenario attacks no measurement the observer does not read"))}
 
 
 def _stealthy_variants(ctx: SimContext, ref: LoopResult) -> dict:

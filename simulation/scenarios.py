@@ -38,7 +38,7 @@ from scipy.linalg import expm
 from platoon_smo.common.errors import AssumptionViolated, ParameterError
 from platoon_smo.designer.numeric import NumericDesign
 
-from .loop import LoopInputs, LoopResult
+from .loop import LoopInputs, LoopResult, measurement_zeta_bar, observer_rows, to_measurements
 from .plant import Platoon
 from .signals import filtered_ramp, sinusoid, step
 
@@ -55,8 +55,8 @@ T_ON = 10.0
 STEALTHY_SLOPE = 1.0
 STEALTHY_T = 1.0
 
-#: sign of eq. (attack_goal) per channel of y~ (our convention: gap, rel_speed maximal; v_i, a_i minimal)
-_GOAL_Y = {1: +1.0, 2: +1.0, 3: -1.0, 4: -1.0}
+#: sign of eq. (attack_goal) per measurement (our convention: gap, rel_speed maximal; v_i, a_i minimal)
+_GOAL_Y = {"gap": +1.0, "rel_speed": +1.0, "v": -1.0, "a": -1.0}
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ class SimContext:
         return LoopInputs(K, self.link, np.zeros(K) if delta_u is None else np.asarray(delta_u, float),
                           np.zeros((K, 4)) if delta_y is None else np.asarray(delta_y, float), d_car,
                           np.zeros(K) if d is None else np.asarray(d, float), self.seed, self.hold,
-                          np.asarray(self.params.zeta_bar, float), self.decimate)
+                          measurement_zeta_bar(self.nd, self.params.zeta_bar), self.decimate)
 
 
 @dataclass
@@ -113,7 +113,7 @@ class Scenario:
 
 def attack_goal_signs(nd: NumericDesign) -> np.ndarray:
     """(1+h,) signs of eq. (attack_goal) for Delta = [Delta u; Delta y2]: Delta u maximal (+1)."""
-    return np.array([1.0] + [_GOAL_Y[j] for j in nd.ext.y2])
+    return np.array([1.0] + [_GOAL_Y[nd.model.outputs[j - 1]] for j in nd.ext.y2])
 
 
 def eoi_gain(nd: NumericDesign) -> np.ndarray:
@@ -125,14 +125,14 @@ def eoi_gain(nd: NumericDesign) -> np.ndarray:
 
 
 def _delta_to_y(nd: NumericDesign, delta: np.ndarray, delta_y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Delta u (K,), Delta y~ (K, 4)) from Delta (K, 1+h) and Delta y1 (K, p-h)."""
+    """(Delta u (K,), Delta on the four measurements (K, 4)) from Delta (K, 1+h) and Delta y1 (K, p-h)."""
     K = delta.shape[0]
     dy = np.zeros((K, nd.p))
     for i, j in enumerate(nd.ext.y2):
         dy[:, j - 1] = delta[:, 1 + i]
     for i, j in enumerate(nd.ext.y1):
         dy[:, j - 1] = delta_y1[:, i]
-    return delta[:, 0].copy(), dy
+    return delta[:, 0].copy(), to_measurements(nd, dy)
 
 
 def _room(healthy: LoopResult, t: np.ndarray, t_on: float) -> np.ndarray:
@@ -263,9 +263,10 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
         du, dy = _delta_to_y(nd, delta, zero_y1)
         return Scenario(name, "steps on Delta u and the filtered outputs from t_on, Delta y~(2) = 0 (ass:noH)",
                         ctx.inputs(du, dy), delta, zero_y1, meta, healthy=healthy)
-    if tuple(nd.ext.y1) != (2,):
+    if [nd.model.outputs[j - 1] for j in nd.ext.y1] != ["rel_speed"]:
         raise AssumptionViolated(f"the {name} scenario follows thm:undetectable, stated for y1 = y~(2) "
                                  f"(relative speed); this design has y1 = y~{list(nd.ext.y1)}")
+    rel = nd.model.outputs.index("rel_speed")  # per-channel vectors (Delta_y_bar) follow the model's outputs
     t = ctx.t
     if name == "nonstealthy":
         dq, qmeta = _quantifiable_delta(ctx, healthy)
@@ -279,7 +280,7 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
             peak = sine_response_peak(nd, float(om), horizon)
             ok = peak > 1e-12
             amp = float(np.min(FRACTION * room[ok] / peak[ok])) if np.any(ok) else 0.0
-            amp = min(amp, float(ctx.params.Delta_y_bar[1]))
+            amp = min(amp, float(ctx.params.Delta_y_bar[rel]))
             if best is None or amp > best[1]:
                 best = (float(om), amp, peak)
         om, amp, peak = best
@@ -310,8 +311,9 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
     dy[:, 1] = ref.pair[:, 0, 1] - healthy.pair[:, 0, 1]  # Delta rel_speed = v_{j-1}^ref - v_{j-1}^real
     delta = np.zeros((K, 1 + nd.h))
     delta[:, 0] = delta_u
+    rows = observer_rows(nd)
     for i, ch in enumerate(nd.ext.y2):
-        delta[:, 1 + i] = dy[:, ch - 1]
+        delta[:, 1 + i] = dy[:, rows[ch - 1]]
     gen_err = {"delta_y1_vs_filtered_ramp": float(np.max(np.abs(dy[:, 1] - y1))),
                "delta_gap_vs_integral": float(np.max(np.abs(dy[:, 0] - Y))),
                "delta_u_vs_formula_at_t": float(np.max(np.abs(delta_u - (tau_prev * y1dd + y1d))))}
@@ -372,6 +374,7 @@ def stealthy_variant_inputs(ctx: SimContext, variant: str) -> tuple[LoopInputs, 
     dy[:, 1] = y1
     delta = np.zeros((ctx.n_steps, 1 + nd.h))
     delta[:, 0] = du
+    rows = observer_rows(nd)
     for i, ch in enumerate(nd.ext.y2):
-        delta[:, 1 + i] = dy[:, ch - 1]
+        delta[:, 1 + i] = dy[:, rows[ch - 1]]
     return ctx.inputs(du, dy), delta

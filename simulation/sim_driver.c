@@ -5,10 +5,13 @@
  * Sample k (t_k = k dt), link j = car j observing car j-1 (j = 1..N-1), as codegen/simulation/loop.py:
  *   y~_j     = [p_{j-1} - p_j - L, v_{j-1} - v_j, v_j, a_j] + zeta~_j(k) (+ delta_y(k) on link `link`)
  *   u_recv_j = u_{j-1} + d_{j-1}(k)                              (+ delta_u(k) on link `link`)
- *   smo_step(link j, [u_recv_j, u_j], y~_j)
+ *   smo_step(link j, [u_recv_j, u_j], y_obs_j),  y_obs_j = y~_j[SIM_OBS_ROWS]: the model's outputs, in its order
  *   e = y~(1) - (r + h_ref y~(3)), de = y~(2) - h_ref y~(4)     (Ploeg controller, Sec. II-A)
  *   s_j <- Ad_j s_j + Bd_j [e, de, u_recv_j, d_j]                (exact ZOH step, plant.py)
  * The noise is the counter-based splitmix64 of codegen/simulation/noise.py (bit-identical).
+ * The controller reads all four measurements; the observer only the rows SIM_OBS_ROWS (sim_rows.h, written
+ * at build time from the model's output names by driver.py; {0, 1, 2, 3} for the paper's y~).  Its arrays
+ * (nu_fil, thresholds) have SMO_P columns, the estimate SMO_NDELTA.
  * No dynamic allocation: the caller passes the N-1 observer states and every output array.
  */
 #include <math.h>
@@ -16,6 +19,12 @@
 #include <string.h>
 
 #include "smo_api.h"
+#include "sim_rows.h"
+
+#if SMO_P < 1 || SMO_P > 4
+#error "the closed loop measures four signals: the observer reads 1..4 of them"
+#endif
+static const int sim_rows[SMO_P] = SIM_OBS_ROWS;
 
 #define SIM_OK 0
 #define SIM_ERR_ARG (-101)
@@ -56,12 +65,12 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
     smo_config cfg;
     smo_output o;
     double s[4 * 1024], sn[4];
-    double y[4], ua[2], w[4], ur;
+    double y[4], yo[SMO_P], ua[2], w[4], ur;
     int j, c, i, rc;
     long k;
     uint64_t kq;
     if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
-        decimate < 1 || hold < 1 || SMO_P != 4 || SMO_NU != 2)
+        decimate < 1 || hold < 1 || SMO_NU != 2)
         return SIM_ERR_ARG;
     smo_default_config(&cfg);
     {
@@ -121,7 +130,8 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
             }
             ua[0] = ur;
             ua[1] = sj[3];
-            rc = smo_step(&obs[j - 1], ua, y, &o);
+            for (c = 0; c < SMO_P; ++c) yo[c] = y[sim_rows[c]];
+            rc = smo_step(&obs[j - 1], ua, yo, &o);
             if (rc != SMO_OK) {
                 *k_fail = k;
                 return rc;
@@ -130,10 +140,10 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
             if (j == link) {
                 memcpy(y_meas_out + 4 * k, y, sizeof y);
                 u_recv_out[k] = ur;
-                memcpy(nu_fil_out + 4 * k, o.nu_fil, sizeof(double) * 4);
-                memcpy(thr_out + 4 * k, o.threshold, sizeof(double) * 4);
-                memcpy(thr_lo_out + 4 * k, o.threshold_lo, sizeof(double) * 4);
-                memcpy(est_out + 4 * k, o.estimate, sizeof(double) * 4);
+                memcpy(nu_fil_out + SMO_P * k, o.nu_fil, sizeof(double) * SMO_P);
+                memcpy(thr_out + SMO_P * k, o.threshold, sizeof(double) * SMO_P);
+                memcpy(thr_lo_out + SMO_P * k, o.threshold_lo, sizeof(double) * SMO_P);
+                memcpy(est_out + SMO_NDELTA * k, o.estimate, sizeof(double) * SMO_NDELTA);
                 alarm_out[k] = (unsigned char)o.alarm;
                 gap_out[k] = gap;
                 rel_out[k] = rel;
@@ -193,13 +203,13 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
     smo_config cfg;
     smo_output o;
     double s[4 * 1024], sn[4];
-    double y[4], ua[2], w[4], ur;
+    double y[4], yo[SMO_P], ua[2], w[4], ur;
     unsigned char started[1024];
     int j, c, i, rc, armed;
     long k;
     uint64_t kq;
     if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
-        decimate < 1 || hold < 1 || (start != 0 && start != 1) || SMO_P != 4 || SMO_NU != 2)
+        decimate < 1 || hold < 1 || (start != 0 && start != 1) || SMO_NU != 2)
         return SIM_ERR_ARG;
     smo_default_config(&cfg); /* the deployed configuration, limits included */
     if (!use_defaults) {
@@ -249,10 +259,11 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
             }
             ua[0] = ur;
             ua[1] = sj[3];
+            for (c = 0; c < SMO_P; ++c) yo[c] = y[sim_rows[c]];
             memset(&o, 0, sizeof o);
             armed = 0;
             if (!started[j - 1]) {
-                rc = smo_init_from_measurement(&obs[j - 1], &cfg, y);
+                rc = smo_init_from_measurement(&obs[j - 1], &cfg, yo);
                 if (rc == SMO_OK) {
                     started[j - 1] = 1;
                     n_trust[j - 1] += 1;
@@ -264,7 +275,7 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
                 }
             }
             if (started[j - 1]) {
-                rc = smo_update(&obs[j - 1], ua, y, &o);
+                rc = smo_update(&obs[j - 1], ua, yo, &o);
                 if (rc != SMO_OK) {
                     *k_fail = k;
                     return rc;
@@ -277,10 +288,10 @@ int sim_run_policy(int n, long K, int link, int d_car, int decimate,
             if (j == link) {
                 memcpy(y_meas_out + 4 * k, y, sizeof y);
                 u_recv_out[k] = ur;
-                memcpy(nu_fil_out + 4 * k, o.nu_fil, sizeof(double) * 4);
-                memcpy(thr_out + 4 * k, o.threshold, sizeof(double) * 4);
-                memcpy(thr_lo_out + 4 * k, o.threshold_lo, sizeof(double) * 4);
-                memcpy(est_out + 4 * k, o.estimate, sizeof(double) * 4);
+                memcpy(nu_fil_out + SMO_P * k, o.nu_fil, sizeof(double) * SMO_P);
+                memcpy(thr_out + SMO_P * k, o.threshold, sizeof(double) * SMO_P);
+                memcpy(thr_lo_out + SMO_P * k, o.threshold_lo, sizeof(double) * SMO_P);
+                memcpy(est_out + SMO_NDELTA * k, o.estimate, sizeof(double) * SMO_NDELTA);
                 alarm_out[k] = (unsigned char)o.alarm;
                 armed_out[k] = (unsigned char)armed;
                 gap_out[k] = gap;
