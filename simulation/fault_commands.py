@@ -66,7 +66,7 @@ def validate(args) -> None:
     from platoon_smo.designer.params import load_params
 
     params = load_params(args.params)
-    require_loop_outputs(params, "faults")
+    require_loop_outputs(params, "faults", subset=True)
     args.provenance = provenance(choose_from_args(args, params))
 
 

@@ -9,7 +9,10 @@
  * Metrics are accumulated on the fly; an optional decimated trace feeds the figures.
  *
  * Sample k (t_k = k dt): y~ = [gap, rel, v_1, a_1](s_k) + zeta~(k) + attack; u_recv = u_0 + d_0(k) + attack;
- * the detector sees (u_recv, u_1, y~) after the detector-side fault of that sample.
+ * the detector sees (u_recv, u_1, y~) after the detector-side fault of that sample, and reads the rows
+ * SIM_OBS_ROWS of y~ (sim_rows.h, its model's outputs in its order; all four for Table 1).  Per-channel
+ * metrics and the trace fill SMO_P (nu_fil, thresholds) and SMO_NDELTA (estimate) entries of their 4; the
+ * rest stay 0.
  * No dynamic allocation; the caller passes every array.
  */
 #include <math.h>
@@ -17,6 +20,12 @@
 #include <string.h>
 
 #include "smo_api.h"
+#include "sim_rows.h"
+
+#if SMO_P < 1 || SMO_P > 4 || SMO_NDELTA > 4
+#error "the loop measures four signals: the detector reads 1..4 of them and estimates at most 4 attacks"
+#endif
+static const int fd_rows[SMO_P] = SIM_OBS_ROWS;
 
 #define FD_OK 0
 #define FD_ERR_ARG (-101)
@@ -92,11 +101,11 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
            smo_state *ckpt, fd_metrics *m, double *trace, long every) {
     smo_config cfg;
     smo_output o;
-    double s[8], sn[4], y[4], yd[4], yfrz[6], ud[2], w[4], ur;
+    double s[8], sn[4], y[4], yd[4], yo[SMO_P], yfrz[6], ud[2], w[4], ur;
     double sum_est[4], thr_pre[4];
     long k, n_last = 0;
     int i, c, rc, armed, started;
-    if (K < 1 || n < 0 || every < 0 || atk_ch < -1 || atk_ch > 4 || SMO_P != 4 || SMO_NU != 2 ||
+    if (K < 1 || n < 0 || every < 0 || atk_ch < -1 || atk_ch > 4 || SMO_NU != 2 ||
         (mode != FD_POLICY && mode != FD_LEGACY))
         return FD_ERR_ARG;
     memset(m, 0, sizeof *m);
@@ -152,6 +161,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                 else *f = value;
             }
         }
+        for (c = 0; c < SMO_P; ++c) yo[c] = yd[fd_rows[c]];
         if (kind == FD_RESTART && k == k0) started = 0;
         if (kind == FD_RESTORE && st && ckpt) {
             if (k == k0 - n && started) {
@@ -179,7 +189,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
         memset(&o, 0, sizeof o);
         armed = 0;
         if (!started) {
-            rc = smo_init_from_measurement(st, &cfg, yd);
+            rc = smo_init_from_measurement(st, &cfg, yo);
             if (rc == SMO_OK) {
                 started = 1;
                 m->n_trust += 1;
@@ -190,7 +200,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
         }
         if (started) {
             if (mode == FD_POLICY) {
-                rc = smo_update(st, ud, yd, &o);
+                rc = smo_update(st, ud, yo, &o);
                 if (rc != SMO_OK) return rc;
                 if (o.events & SMO_EVENT_UNUSABLE) m->n_unusable += 1;
                 if (o.events & SMO_EVENT_TRUST_POINT) m->n_trust += 1;
@@ -201,7 +211,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                 }
                 armed = o.phase == SMO_PHASE_NORMAL;
             } else {
-                rc = smo_step(st, ud, yd, &o);
+                rc = smo_step(st, ud, yo, &o);
                 if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE) {
                     m->n_unusable += 1; /* skipped: state untouched, no output */
                 } else if (rc == SMO_ERR_NUMERIC) {
@@ -214,11 +224,11 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
             }
         }
         if (armed && k == k0 - 1) {
-            for (c = 0; c < 4; ++c) thr_pre[c] = fmin(o.threshold[c], -o.threshold_lo[c]);
+            for (c = 0; c < SMO_P; ++c) thr_pre[c] = fmin(o.threshold[c], -o.threshold_lo[c]);
         }
         if (armed && k >= k_eval && m->k_tight < 0 && (mode == FD_LEGACY || m->k_last_rearm >= 0)) {
             int tight = 1;
-            for (c = 0; c < 4; ++c) {
+            for (c = 0; c < SMO_P; ++c) {
                 if (thr_pre[c] < cfg.rho[c] && (o.threshold[c] > 2.0 * thr_pre[c] || -o.threshold_lo[c] > 2.0 * thr_pre[c]))
                     tight = 0;
             }
@@ -234,7 +244,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                 }
             }
             if (k >= k_eval && (mode == FD_LEGACY || m->k_last_rearm >= 0)) {
-                for (c = 0; c < 4; ++c) {
+                for (c = 0; c < SMO_P; ++c) {
                     double a = fabs(o.nu_fil[c]), q;
                     if (a > m->max_abs_nu_fil[c]) m->max_abs_nu_fil[c] = a;
                     q = o.nu_fil[c] >= 0 ? o.nu_fil[c] / o.threshold[c] : o.nu_fil[c] / o.threshold_lo[c];
@@ -242,7 +252,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                 }
             }
             if (k >= K - (long)(1.0 / SMO_DT + 0.5)) {
-                for (c = 0; c < 4; ++c) sum_est[c] += o.estimate[c];
+                for (c = 0; c < SMO_NDELTA; ++c) sum_est[c] += o.estimate[c];
                 n_last += 1;
             }
             memcpy(m->estimate_final, o.estimate, sizeof o.estimate);
@@ -252,12 +262,12 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
         if (trace && every > 0 && k % every == 0) {
             double *row = trace + (k / every) * 20;
             row[0] = (double)k * SMO_DT;
-            for (c = 0; c < 4; ++c) {
+            for (c = 0; c < SMO_P; ++c) {
                 row[1 + c] = o.nu_fil[c];
                 row[5 + c] = o.threshold[c];
                 row[9 + c] = o.threshold_lo[c];
-                row[13 + c] = o.estimate[c];
             }
+            for (c = 0; c < SMO_NDELTA; ++c) row[13 + c] = o.estimate[c];
             row[17] = (double)(armed && o.alarm);
             row[18] = started ? (double)(mode == FD_POLICY ? o.phase : (armed ? 0 : 4)) : 5.0;
             row[19] = gap;
@@ -280,6 +290,6 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
         }
         memcpy(s, sn, sizeof sn);
     }
-    for (c = 0; c < 4; ++c) m->estimate_mean_last[c] = n_last ? sum_est[c] / (double)n_last : NAN;
+    for (c = 0; c < SMO_NDELTA; ++c) m->estimate_mean_last[c] = n_last ? sum_est[c] / (double)n_last : NAN;
     return FD_OK;
 }

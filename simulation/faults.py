@@ -35,6 +35,7 @@ from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_j
 from platoon_smo.common.numbers import readable
 from platoon_smo.designer.numeric import NumericDesign
 
+from .loop import MEASUREMENTS, measurement_zeta_bar, observer_rows
 from .noise import seed_key
 from .plant import build_platoon
 from .run import rounded
@@ -209,7 +210,7 @@ class FaultRig:
         t = np.arange(K) * dt
         d = np.ascontiguousarray(leader_profile(seed, t))
         pl = self.platoon
-        zb = np.ascontiguousarray(np.asarray(self.nd.params.zeta_bar, float))
+        zb = np.ascontiguousarray(measurement_zeta_bar(self.nd, self.nd.params.zeta_bar))  # (4,): 0 off the model
         k0 = int(round(case.t0 / dt))
         n = max(1, int(round(case.duration / dt))) if case.kind in ("nan", "freeze", "spike", "restore") else 0
         mask = 0
@@ -243,8 +244,9 @@ class FaultRig:
             ttc = max(0, max(resume, last) - k_eval) * dt
         delay = (m.k_first_alarm_eval - k_eval) * dt if case.attack and m.k_first_alarm_eval >= 0 else None
         tts = (m.k_tight - k_eval) * dt if (m.k_tight >= 0 and not case.attack and case.kind != "none") else None
+        p, nd_ = self.nd.p, 1 + self.nd.h  # the driver fills p (1 + h) of the 4 entries
         res = CaseResult(case.name, mode, seed, t_end, bool(latched), int(m.n_alarm), int(m.n_alarm_after), ttc,
-                         delay, list(m.max_abs_nu_fil), list(m.max_ratio), list(m.estimate_mean_last),
+                         delay, list(m.max_abs_nu_fil)[:p], list(m.max_ratio)[:p], list(m.estimate_mean_last)[:nd_],
                          int(m.n_unusable), int(m.n_trust), int(m.n_numeric), int(m.restore_rc), tts)
         return res, tr
 
@@ -252,11 +254,12 @@ class FaultRig:
 def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = None, build_root=None,
               bundle_kwargs: dict | None = None) -> FaultRig:
     """Generate the bundle of ``nd`` (any option), build the fault driver with it (cached), load it."""
-    from .driver import compile_with_bundle
+    from .driver import compile_with_bundle, rows_header
 
     dt = float(nd.params.dt if dt is None else dt)
     lib, path, summary = compile_with_bundle(nd, _DRIVER_C, "libfaults.so", dt, method, build_root,
-                                             bundle_kwargs=bundle_kwargs)
+                                             bundle_kwargs=bundle_kwargs,
+                                             extra_files={"sim_rows.h": rows_header(nd)})
     v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
     lib.fd_run.restype = i
     lib.fd_run.argtypes = [L, v, v, v, d, d, d, ctypes.c_uint64, v, v, i, d, L, i, L, L, i, d, L, i, i, v, v, v, v,
@@ -271,6 +274,8 @@ def _delta_index(nd: NumericDesign, channel: str) -> int | None:
     """Index of the attacked channel in Delta = [Delta u; Delta y2], None if it is in y1 (not quantifiable)."""
     if channel == "u_prev":
         return 0
+    if channel not in nd.model.outputs:  # a measurement the detector does not read (controller only)
+        return None
     j = nd.model.outputs.index(channel) + 1
     return 1 + list(nd.ext.y2).index(j) if j in nd.ext.y2 else None
 
@@ -313,7 +318,15 @@ def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, 
                      "fields": list(c.fields), "value": c.value, "attack": c.attack, "amplitude": c.amplitude,
                      "t_end": te, **per_mode})
     counts = healthy_counts(rig, healthy, healthy_t_end) if healthy else {}
-    return rounded({
+    reads = {}
+    if observer_rows(nd) != tuple(range(len(MEASUREMENTS))):  # another sensor set: say what the detector reads
+        reads = {"observer_reads": {
+            "measurements": list(MEASUREMENTS), "detector_reads": list(nd.model.outputs),
+            "noise_bound": dict(zip(MEASUREMENTS, measurement_zeta_bar(nd, nd.params.zeta_bar).tolist())),
+            "note": "faults and attacks act on the four measurements; the controller reads all four, the detector "
+                    "only its model's outputs (a case on another measurement reaches the controller alone); a "
+                    "measurement outside the model has no zeta_bar in the parameters: noise-free (0)"}}
+    return rounded({**reads,
         "design": {"order": list(nd.order), "h": nd.h, "channels": rig.summary["design"]["channels"],
                    "witness": list(nd.transformed.witness)},
         "dt": rig.dt, "seeds": list(seeds), "policy": {k: pol.get(k) for k in (
@@ -346,7 +359,12 @@ def _summarise(nd, c: Case, res: list[CaseResult]) -> dict:
         d["detection_delay_max"] = None if any(x is None for x in delays) else max(delays)
         d["detected_within_2s"] = all(x is not None and x <= _DETECT_S for x in delays)
         idx = _delta_index(nd, c.attack)
-        if idx is None:
+        if idx is None and c.attack not in nd.model.outputs and c.attack != "u_prev":
+            d["estimate"] = None
+            d["estimated_within_20pct"] = False
+            d["why_not_estimated"] = (f"the attacked measurement {c.attack} is not an output of model "
+                                      f"{nd.model.name!r}: only the controller reads it, the detector cannot see it")
+        elif idx is None:
             d["estimate"] = None
             d["estimated_within_20pct"] = False
             d["why_not_estimated"] = ("the attacked output is in y1 (ass:noH fails): thm:attack_est does not "

@@ -124,3 +124,35 @@ def test_table1_simulate_is_byte_identical_to_the_committed_csv(tmp_path):
     names = sorted(p.name for p in (ROOT / "reports").glob("sim_*.csv"))
     assert len(names) == 5
     assert {n: _sha(out / n) for n in names} == {n: _sha(ROOT / "reports" / n) for n in names}
+
+
+@needs_cc
+def test_faults_runs_for_no_accel(tmp_path):
+    """The fault matrix on the 3-output detector: a case on a_i (not read) reaches the controller alone."""
+    out = tmp_path / "f"
+    assert main(["faults", "--params", str(NO_ACCEL), "--seeds", "1", "--healthy", "1", "--healthy-t-end", "2",
+                 "--cases", "healthy,attack_v,attack_a,spike_a_1000,gap_0.5s", "--no-figures",
+                 "--out", str(out)]) == 0
+    doc = json.loads((out / "faults.json").read_text())
+    assert doc["design"]["order"] == [2, 1, 3] and doc["observer_reads"]["detector_reads"] == ["gap", "rel_speed", "v"]
+    rows = {r["case"]: r for r in doc["cases"]}
+    assert len(rows["healthy"]["policy"]["max_ratio"]) == 3
+    a = rows["attack_a"]["policy"]
+    assert a["estimate"] is None and "not an output of model" in a["why_not_estimated"]
+    assert a["detection_delay_max"] is None  # the detector cannot see it
+    v = rows["attack_v"]["policy"]  # v is a filtered output of 213:2: estimated (Delta_v)
+    assert v["estimated_within_20pct"] is True
+    assert rows["spike_a_1000"]["policy"]["alarm_samples_max"] == 0
+
+
+@pytest.mark.slow
+@needs_cc
+def test_table1_faults_is_byte_identical_to_the_committed_report(tmp_path):
+    """The 4-output path of ``faults``: with the report's options (app/report.py) the committed faults.json."""
+    committed = json.loads((ROOT / "reports" / "faults.json").read_text())
+    out = tmp_path / "f"
+    cases = ",".join(r["case"] for r in committed["cases"][:6])
+    assert main(["faults", "--seeds", str(len(committed["seeds"])), "--healthy", "0", "--cases", cases,
+                 "--no-figures", "--out", str(out)]) == 0
+    mine = json.loads((out / "faults.json").read_text())
+    assert mine["cases"] == committed["cases"][:6]
