@@ -177,7 +177,7 @@ def validate(args) -> None:
     params = load_params(args.params)
     from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
 
-    require_loop_outputs(params, "attack")
+    require_loop_outputs(params, "attack", subset=True)
 
     args.provenance = provenance(choose_from_args(args, params))
     if not args.no_resim:

@@ -42,8 +42,18 @@ __all__ = ["CLASSES", "Generator", "AttackModel", "Discrete", "generator", "buil
 #: the attack classes of Sec. III-B (def:stealthy, def:quantifiable, def:nonstealthy)
 CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 
-#: the injections in y~ order (columns attack_u, attack_y1 .. attack_y4 of ``simulate``)
+#: the injections on u and on the four measurements [gap, rel_speed, v, a] of the loop (columns attack_u,
+#: attack_y1 .. attack_y4 of ``simulate``); a measurement the model does not have is never attacked here
 ATTACK_NAMES = ("attack_u", "attack_y1", "attack_y2", "attack_y3", "attack_y4")
+
+
+#: the four measurements [gap, rel_speed, v, a] as rows over x~ = [p_prev, v_prev, a_prev, p, v, a]
+_KINEMATICS = ((1, 0, 0, -1, 0, 0), (0, 1, 0, 0, -1, 0), (0, 0, 0, 0, 1, 0), (0, 0, 0, 0, 0, 1))
+
+
+def _family(nd: NumericDesign) -> str:
+    """The model's name without its sensor choice (``cacc2[gap,rel_speed,v]`` -> ``cacc2``)."""
+    return nd.model.name.split("[", 1)[0]
 
 
 @dataclass(frozen=True)
@@ -134,9 +144,11 @@ def generator(nd: NumericDesign, cls: str) -> Generator:
                          + tuple(f"dDelta_y{j + 1}/dt" for j in y1),
                          tuple(f"Delta_y{j + 1}" for j in y1))
     # stealthy
-    if nd.model.name != "cacc2" or tuple(nd.ext.y1) != (2,):
-        raise ModelError(f"the stealthy generator is derived for model cacc2 with y1 = y~(2) (rel_speed); "
-                         f"got model {nd.model.name!r}, y1 = {list(nd.ext.y1)}")
+    outs = list(nd.model.outputs)
+    if _family(nd) != "cacc2" or [outs[j - 1] for j in nd.ext.y1] != ["rel_speed"] or "gap" not in outs:
+        raise ModelError(f"the stealthy generator is derived for model cacc2 with y1 = y~(2) (rel_speed) and the gap "
+                         f"measured; got model {nd.model.name!r}, y1 = {list(nd.ext.y1)}")
+    i_gap, i_rel = outs.index("gap"), outs.index("rel_speed")
     tau_prev = nd.params.tau_prev
     Ag = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])  # [Dy1, Dy1', Dgap]
     Bg = np.array([[0.0], [1.0], [0.0]])
@@ -144,8 +156,8 @@ def generator(nd: NumericDesign, cls: str) -> Generator:
     Da = np.zeros((na, 1))
     Ca[0, 1] = 1.0  # Delta_u = Dy1' + tau_prev Dy1''
     Da[0, 0] = tau_prev
-    Ca[1 + 0, 2] = 1.0  # Delta gap
-    Ca[1 + 1, 0] = 1.0  # Delta rel_speed = Delta_y1
+    Ca[1 + i_gap, 2] = 1.0  # Delta gap
+    Ca[1 + i_rel, 0] = 1.0  # Delta rel_speed = Delta_y1
     Cd = np.array([[0.0, 1.0, 0.0]])
     return Generator(cls, Ag, Bg, Ca, Da, Cd, np.zeros((1, 1)), ("d2Delta_y1/dt2",),
                      ("Delta_y1", "dDelta_y1/dt", "Delta_gap"))
@@ -155,7 +167,8 @@ def generator(nd: NumericDesign, cls: str) -> Generator:
 class AttackModel:
     """Continuous-time LTI dX/dt = A X + B w with named linear outputs Y = C X + D w.
 
-    ``outputs[name] = (C, D)``; names: ``gap``, ``rel_speed`` (true), ``attack`` (1+p rows, y~ order),
+    ``outputs[name] = (C, D)``; names: ``gap``, ``rel_speed`` (true), ``attack`` (1+4 rows: Delta_u and the
+    four measurements [gap, rel_speed, v, a]; zero on a measurement outside the model),
     ``Delta`` (1+h, design order), ``nu_eq`` (p), ``nu_fil`` (p), ``u`` (car i's control).
     """
 
@@ -191,9 +204,12 @@ def build_model(nd: NumericDesign, cls: str) -> AttackModel:
     ParameterError, ModelError
         From :func:`generator`; ModelError also if the model is not the two-car cacc2 family.
     """
-    if nd.model.name not in ("cacc2", "cacc2_printed") or nd.model.n0 != 6 or nd.p != 4:
-        raise ModelError(f"the attack programs need the two-car model with y~ = [gap, rel_speed, v, a]; "
+    from platoon_smo.simulation.loop import MEASUREMENTS, observer_rows
+
+    if _family(nd) not in ("cacc2", "cacc2_printed") or nd.model.n0 != 6:
+        raise ModelError(f"the attack programs need the two-car model (outputs among {list(MEASUREMENTS)}); "
                          f"got model {nd.model.name!r}")
+    rows = observer_rows(nd)  # ModelError: an output the loop does not measure
     gen = generator(nd, cls)
     P = nd.params
     p, h = nd.p, nd.h
@@ -204,16 +220,22 @@ def build_model(nd: NumericDesign, cls: str) -> AttackModel:
     i_nu = i_e1 + n1
     i_g = i_nu + p
     nx = i_g + ng
-    Csym = np.array(nd.model.C.subs({}).evalf(), dtype=float) if nd.model.C.free_symbols == set() else None
-    if Csym is None:  # pragma: no cover - cacc2's C is numeric
+    Cmod = np.array(nd.model.C.subs({}).evalf(), dtype=float) if nd.model.C.free_symbols == set() else None
+    if Cmod is None:  # pragma: no cover - cacc2's C is numeric
         raise ModelError("C must be numeric")
+    # the four measurements the controller reads: the model's rows, the kinematics for the others
+    Csym = np.array(_KINEMATICS, dtype=float)
+    Csym[list(rows)] = Cmod
     ctil = np.array([-P.L, 0.0, 0.0, 0.0])
-    # attack maps on [X; w]
-    Ca = np.zeros((1 + p, nx))
-    Ca[:, i_g:] = gen.Ca
-    Da = gen.Da
-    # y~a = C x~ + c~ + Delta_y~
-    Cy = np.zeros((p, nx))
+    # attack maps on [X; w]: rows Delta_u, then the model's outputs (y~ order), moved onto the four measurements
+    Cm = np.zeros((1 + p, nx))
+    Cm[:, i_g:] = gen.Ca
+    Ca = np.zeros((1 + len(MEASUREMENTS), nx))
+    Da = np.zeros((1 + len(MEASUREMENTS), nw))
+    Ca[[0, *(1 + r for r in rows)]] = Cm
+    Da[[0, *(1 + r for r in rows)]] = gen.Da
+    # y~a = C x~ + c~ + Delta_y~ (the four measurements)
+    Cy = np.zeros((len(MEASUREMENTS), nx))
     Cy[:, i_x:i_x + 6] = Csym
     Cy[:, i_one] = ctil
     Cy += Ca[1:]
@@ -243,10 +265,10 @@ def build_model(nd: NumericDesign, cls: str) -> AttackModel:
     # design quantities: Delta = [Delta_u; Delta_y2], Delta_y1, dDelta_y1/dt, eta = [eta~; 0]
     y1 = [j - 1 for j in nd.ext.y1]
     y2 = [j - 1 for j in nd.ext.y2]
-    CD = np.vstack([Ca[0]] + [Ca[1 + j] for j in y2])
-    DD = np.vstack([Da[0]] + [Da[1 + j] for j in y2])
-    Cy1 = np.vstack([Ca[1 + j] for j in y1]) if y1 else np.zeros((0, nx))
-    Dy1 = np.vstack([Da[1 + j] for j in y1]) if y1 else np.zeros((0, nw))
+    CD = np.vstack([Ca[0]] + [Ca[1 + rows[j]] for j in y2])
+    DD = np.vstack([Da[0]] + [Da[1 + rows[j]] for j in y2])
+    Cy1 = np.vstack([Ca[1 + rows[j]] for j in y1]) if y1 else np.zeros((0, nx))
+    Dy1 = np.vstack([Da[1 + rows[j]] for j in y1]) if y1 else np.zeros((0, nw))
     Cdy1 = np.zeros((p - h, nx))
     Cdy1[:, i_g:] = gen.Cd
     Ddy1 = gen.Dd

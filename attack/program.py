@@ -126,9 +126,15 @@ class ProgramSpec:
 
 
 def attack_bounds(nd: NumericDesign) -> np.ndarray:
-    """[Delta_u_bar, Delta_y_bar(1..p)] in y~ order (ass:bound)."""
+    """[Delta_u_bar, bound on each of the four measurements [gap, rel_speed, v, a]] (ass:bound): Delta_y_bar
+    of the model's outputs; 0 on a measurement outside the model (these programs attack the design's channels)."""
+    from platoon_smo.simulation.loop import MEASUREMENTS, observer_rows
+
     P = nd.params
-    return np.array([P.Delta_u_bar, *P.Delta_y_bar], dtype=float)
+    out = np.zeros(1 + len(MEASUREMENTS))
+    out[0] = P.Delta_u_bar
+    out[[1 + r for r in observer_rows(nd)]] = np.asarray(P.Delta_y_bar, dtype=float)
+    return out
 
 
 @dataclass

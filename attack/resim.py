@@ -20,6 +20,7 @@ import numpy as np
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign
+from platoon_smo.simulation.loop import to_measurements
 
 from .program import ClassResult, Solution
 from .signals import attack_on_grid
@@ -65,11 +66,11 @@ class simulator:  # noqa: N801 - a small cache object, used like a function
 
     def inputs(self, delta_u: np.ndarray, delta_y: np.ndarray, noise: bool = True, seed: int | None = None):
         """LoopInputs for link 1 of the two-car platoon."""
-        from platoon_smo.simulation.loop import LoopInputs
+        from platoon_smo.simulation.loop import LoopInputs, measurement_zeta_bar
 
         P = self.nd.params
         K = delta_u.shape[0]
-        zb = np.asarray(P.zeta_bar, float) if noise else np.zeros(4)
+        zb = measurement_zeta_bar(self.nd, P.zeta_bar) if noise else np.zeros(4)  # (4,): 0 off the model
         return LoopInputs(K, 1, np.ascontiguousarray(delta_u, float), np.ascontiguousarray(delta_y, float), -1,
                           np.zeros(K), int(P.seed if seed is None else seed), 1, zb, 100)
 
@@ -120,12 +121,14 @@ def _extended(cr: ClassResult, sol: Solution, tail_steps: int) -> tuple[np.ndarr
 def _full_attack(sim: simulator, cr: ClassResult, sol: Solution, tail: float = TAIL) -> tuple[np.ndarray, int]:
     """The attack at every simulation sample from 0 to the event plus ``tail`` (zeros before the start).
 
-    Returns the (K, 1+p) attack and the simulation sample of the event.
+    Returns the (K, 1+4) attack (Delta_u, then the four measurements [gap, rel_speed, v, a]; zero on one
+    outside the model) and the simulation sample of the event.
     """
     spec = cr.spec
     nt = int(np.ceil(tail / cr.disc.dt - 1e-9))
     X, W = _extended(cr, sol, nt)
-    A = attack_on_grid(cr.disc, X, W, sim.dt, k_end=sol.k + nt)
+    A = attack_on_grid(cr.disc, X, W, sim.dt, k_end=sol.k + nt)  # (., 1+p): Delta_u, the model's outputs
+    A = np.hstack([A[:, :1], to_measurements(cr.disc.model.nd, A[:, 1:])])  # on the four measurements
     k0 = int(round(spec.start / sim.dt))
     if abs(k0 * sim.dt - spec.start) > 1e-9:
         raise ParameterError(f"attack start {spec.start!r} s is not a multiple of the simulation dt {sim.dt!r} s")

@@ -2,10 +2,10 @@
 
 Covered: enumerate -> design -> codegen (from the design file, same --out) -> the bundle's ``make check``
 (compiled C, self-test and the example replay, p = 3), and the commands whose compiled loop is written for
-y~ = [gap, rel_speed, v, a] (attack), verify (the paper's claims are stated for that model)
+y~ = [gap, rel_speed, v, a], verify (the paper's claims are stated for that model)
 and report (which runs them all) refuse before computing, with exit 2 and the reason.
 CPU cost: one 24-design enumeration (~1 s), one bundle (~3 s), one C build.
-``simulate`` and ``faults`` run for this sensor set: tests/simulation/test_sensor_subset.py.
+``simulate``, ``faults`` and ``attack`` run for this sensor set: tests/simulation/test_sensor_subset.py.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def test_bundle_builds_and_passes_make_check(flow, tmp_path):
     assert "#define SMO_P 3" in (b / "smo_design.h").read_text()
 
 
-@pytest.mark.parametrize("argv", [["attack", "--class", "quantifiable"], ["verify"], ["report"]])
+@pytest.mark.parametrize("argv", [["verify"], ["report"]])
 def test_closed_loop_commands_refuse_the_sensor_set_before_computing(argv, tmp_path, capsys):
     out = tmp_path / "o"
     assert main([*argv, "--params", str(NO_ACCEL), "--out", str(out)]) == 2

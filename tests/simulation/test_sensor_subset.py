@@ -156,3 +156,37 @@ def test_table1_faults_is_byte_identical_to_the_committed_report(tmp_path):
                  "--no-figures", "--out", str(out)]) == 0
     mine = json.loads((out / "faults.json").read_text())
     assert mine["cases"] == committed["cases"][:6]
+
+
+def test_attack_model_moves_the_design_channels_onto_the_four_measurements(na, params):
+    """attack/model.py for 213:2: the 'attack' output has rows [Delta_u, gap, rel_speed, v, a], a never attacked;
+    for Table 1 the rows are the model's own (the 4-output model is the identity case)."""
+    from platoon_smo.attack.model import build_model
+    from platoon_smo.attack.program import attack_bounds
+
+    P, nd = na
+    for cls in ("quantifiable", "stealthy", "nonstealthy"):
+        m = build_model(nd, cls)
+        Ca, Da = m.outputs["attack"]
+        assert Ca.shape[0] == 5 and not np.any(Ca[4]) and not np.any(Da[4]), cls
+        assert m.outputs["nu_fil"][0].shape[0] == 3
+    assert attack_bounds(nd).tolist() == [10.0, 10.0, 10.0, 10.0, 0.0]
+    assert attack_bounds(numeric_design(params=params)).tolist() == [10.0, *params.Delta_y_bar]
+
+
+@needs_cc
+def test_attack_all_classes_for_no_accel_agree_with_the_compiled_loop(tmp_path):
+    """The LPs of the three classes on the 3-output design, re-simulated in the compiled loop: the program's
+    nu_fil and gap at its samples against the noiseless C run within 1e-2 (the bound of tests/attack)."""
+    out = tmp_path / "a"
+    assert main(["attack", "--class", "all", "--window", "5", "--params", str(NO_ACCEL), "--out", str(out)]) == 0
+    for cls in ("quantifiable", "stealthy", "nonstealthy"):
+        doc = json.loads((out / f"attack_{cls}.json").read_text())
+        assert doc["design"]["order"] == [2, 1, 3], cls
+        me = doc["resimulation"]["model_error"]
+        assert len(me["max_abs_nu_fil_error"]) == 3 and max(me["max_abs_nu_fil_error"]) < 1e-2, cls
+        assert me["max_abs_gap_error"] < 1e-2, cls
+        head = (out / f"attack_{cls}.csv").read_text().splitlines()[0].split(",")
+        assert head[:6] == ["t", "attack_u", "attack_y1", "attack_y2", "attack_y3", "attack_y4"]
+        col = [float(r.split(",")[5]) for r in (out / f"attack_{cls}.csv").read_text().splitlines()[1:]]
+        assert max(map(abs, col)) == 0.0, cls  # a_i: not an output of the model, not attacked by these programs
