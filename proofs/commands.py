@@ -20,17 +20,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                      "process (the same claims.json); default 2 with two or more CPUs")
 
 
-#: the outputs the paper's claims are stated for (thm:undetectable and others need rel_speed and a_i)
-PAPER_OUTPUTS = ("gap", "rel_speed", "v", "a")
+#: the outputs the paper's claims are stated for; a claim stated for them alone is "not-applicable" to another
+#: sensor set of the two-car model (proofs/claims/_base.py PAPER_MODEL_ONLY)
+from .claims._base import PAPER_OUTPUTS  # noqa: E402
 
 
 def validate(args) -> None:
-    """Refuse a sensor set the claims are not stated for; record the provenance (the parameters' hash).
+    """Refuse a model the claims are not stated for; record the provenance (the parameters' hash).
+
+    Another sensor set of the two-car model runs: the claims stated for y~ = [gap, rel_speed, v, a] alone are
+    reported "not-applicable" with the reason, the others are checked for it.
 
     Raises
     ------
     ParameterError
-        The model does not measure y~ = [gap, rel_speed, v, a] (the claims of the paper are about that model).
+        The model is not the two-car model, or measures something outside y~ = [gap, rel_speed, v, a].
     """
     from platoon_smo.common.errors import ParameterError
     from platoon_smo.designer.commands import provenance
@@ -39,10 +43,10 @@ def validate(args) -> None:
 
     params = load_params(args.params)
     model = model_for(params)
-    if tuple(model.outputs) != PAPER_OUTPUTS:
+    if model.n0 != 6 or not set(model.outputs) <= set(PAPER_OUTPUTS):
         raise ParameterError(f"verify: model {model.name!r} measures {list(model.outputs)}; the paper's claims are "
-                             f"stated for y~ = {list(PAPER_OUTPUTS)} (thm:undetectable needs rel_speed and a_i); "
-                             "'enumerate' decides the assumptions of every design of this sensor set")
+                             f"stated for the two-car model with outputs among y~ = {list(PAPER_OUTPUTS)} "
+                             "('enumerate' decides the assumptions of every design of this sensor set)")
     args.provenance = provenance(params)
 
 

@@ -22,7 +22,7 @@ import importlib
 
 from platoon_smo.common.progress import Progress
 
-from ._base import VERDICTS, Context
+from ._base import VERDICTS, Context, applies, not_applicable
 
 __all__ = ["MODULES", "modules", "check_all", "check_modules", "Context", "VERDICTS"]
 
@@ -50,7 +50,12 @@ def modules() -> list:
 
 def check_modules(ctx: Context, names) -> dict[str, tuple[dict, list[dict]]]:
     """{name: check(ctx)} for the named claim modules (the worker of a two-process verify)."""
-    return {name: importlib.import_module(f"{__name__}.{name}").check(ctx) for name in names}
+    return {name: _check(ctx, importlib.import_module(f"{__name__}.{name}")) for name in names}
+
+
+def _check(ctx: Context, mod) -> tuple[dict, list[dict]]:
+    """``mod.check(ctx)``, or the "not-applicable" record of a claim stated for the paper's model alone."""
+    return mod.check(ctx) if applies(ctx, mod) else not_applicable(ctx, mod)
 
 
 def check_all(ctx: Context, progress: bool | None = None, done: dict | None = None) -> tuple[list[dict], list[dict]]:
@@ -70,7 +75,7 @@ def check_all(ctx: Context, progress: bool | None = None, done: dict | None = No
     with Progress(len(MODULES), "verify", enabled=progress) as bar:
         for mod in modules():
             name = mod.__name__.rsplit(".", 1)[1]
-            c, errs = done[name] if name in done else mod.check(ctx)
+            c, errs = done[name] if name in done else _check(ctx, mod)
             if c["verdict"] not in VERDICTS:
                 raise ValueError(f"{name}: verdict {c['verdict']!r} not in {VERDICTS}")
             declared = getattr(mod, "ERRATA", None)  # a module without ERRATA is flagged by the registry test

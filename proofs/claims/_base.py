@@ -13,6 +13,7 @@ from ..evidence import Evidence, fmt, num
 from ..numbering import label_number, numbering, paper_text
 
 __all__ = ["Context", "claim", "record", "erratum", "precondition", "VERDICTS", "VERDICT_MEANING", "HEADLINE_MAX",
+           "PAPER_OUTPUTS", "applies", "not_applicable",
            "Evidence", "fmt", "num"]
 
 #: the verdict vocabulary, defined once (claims.json "verdicts" and the table at the top of claims.md render it).
@@ -26,7 +27,11 @@ VERDICT_MEANING = {
                             "are named)",
     "fails": "false as printed: a verified counterexample is given (a corrected form, when one holds, is stated "
              "separately under 'corrected form' and used by the toolkit)",
+    "not-applicable": "not checked: the claim is stated for another model (the paper's y~ = [gap, rel_speed, v, a] "
+                      "and its Table I); the reason is given, no verdict is invented",
 }
+#: the outputs the paper's model-specific claims are stated for (a module's PAPER_MODEL_ONLY says why it needs them)
+PAPER_OUTPUTS = ("gap", "rel_speed", "v", "a")
 #: the allowed verdicts of a claim
 VERDICTS = tuple(VERDICT_MEANING)
 #: longest one-line headline of a claim (the verdict table of claims.md)
@@ -170,12 +175,28 @@ def claim(ctx: Context, label: str, verdict: str, statement: str, summary: str, 
         raise ValueError(f"verdict must be one of {VERDICTS}; got {verdict!r}")
     if not headline or len(headline) > HEADLINE_MAX:
         raise ValueError(f"{label}: headline must have 1..{HEADLINE_MAX} characters; got {len(headline)}: {headline!r}")
-    if verdict != "holds" and (corrected is None or set(corrected) != {"holds", "form"}):
+    if verdict not in ("holds", "not-applicable") and (corrected is None or set(corrected) != {"holds", "form"}):
         raise ValueError(f"{label}: verdict {verdict!r} needs corrected = {{'holds': ..., 'form': ...}}; "
                          f"got {corrected!r}")
     return {"id": label, "number": ctx.number(label), "verdict": verdict, "headline": headline,
             "corrected": corrected, "statement": statement, "summary": summary, "evidence": evidence,
             "preconditions": preconditions}
+
+
+def applies(ctx: Context, mod) -> bool:
+    """Whether claim module ``mod`` is checked for ``ctx.model``: always, unless the module declares
+    ``PAPER_MODEL_ONLY`` (the reason) and the model does not measure :data:`PAPER_OUTPUTS`."""
+    return not getattr(mod, "PAPER_MODEL_ONLY", None) or tuple(ctx.model.outputs) == PAPER_OUTPUTS
+
+
+def not_applicable(ctx: Context, mod) -> tuple[dict, list[dict]]:
+    """The record of a claim not checked for ``ctx.model`` (verdict "not-applicable", the module's reason)."""
+    why = mod.PAPER_MODEL_ONLY
+    head = f"Not checked for {ctx.model.name}: stated for y~ = [gap, rel_speed, v, a]."
+    return claim(ctx, mod.LABEL, "not-applicable", mod.STATEMENT,
+                 f"Not checked: model {ctx.model.name!r} measures {list(ctx.model.outputs)}, and {why}",
+                 {"model": ctx.model.name, "outputs": list(ctx.model.outputs), "stated_for": list(PAPER_OUTPUTS),
+                  "reason": why}, [], head), []
 
 
 def record(ctx: Context, mod) -> tuple[dict, list[dict]]:

@@ -34,6 +34,10 @@ __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "DesignEvidence", "deri
 
 LABEL = "sec:design"
 
+#: why the claim is checked only for the paper's y~ = [gap, rel_speed, v, a] (verdict "not-applicable" else)
+PAPER_MODEL_ONLY = ('Sec. V chooses h = 3, T_y = [e2 e1 e3 e4] among the p! (p+1) designs of that 4-output model '
+                    "(this model's own chosen design is in design_space.json)")
+
 STATEMENT = ("The chosen design h = 3, T_y = [e2 e1 e3 e4] (y1 = relative velocity) satisfies ass:polesE, ass:polesF "
              "and ass:rank inherently and makes the largest possible class of attacks quantifiable; the number of "
              "designs is p! (p+1) (footnote: 'p+1!').")

@@ -32,6 +32,9 @@ __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "TableEvidence", "deriv
 
 LABEL = "tab:param"
 
+#: why the claim is checked only for the paper's y~ = [gap, rel_speed, v, a] (verdict "not-applicable" else)
+PAPER_MODEL_ONLY = ('Table I gives the parameters of the 4-output model (per-channel vectors of length 4)')
+
 STATEMENT = "Table I lists the parameters used in the simulations of Sec. VI."
 
 #: where the toolkit applies the result: the shipped parameter file (with its departures) and its loader

@@ -55,6 +55,10 @@ __all__ = ["LABEL", "STATEMENT", "APPLIED_IN", "ERRATA", "UndetectableEvidence",
 
 LABEL = "thm:undetectable"
 
+#: why the claim is checked only for the paper's y~ = [gap, rel_speed, v, a] (verdict "not-applicable" else)
+PAPER_MODEL_ONLY = ('the theorem is stated for the design y1 = y~(2), h = 3 of the 4-output model (Delta_(3) = '
+                    'Delta_(4) = 0 are its v_i and a_i)')
+
 STATEMENT = ("For the design y_{i,1} = y~(2) (h = 3), equivalent: 1) the attack is stealthy; 2) nu_fil is "
              "unchanged for all t; 3) Delta_(1) = -tau_hat Delta y1'' - Delta y1', dDelta_(2)/dt = -Delta y1, "
              "Delta_(3) = Delta_(4) = 0.")

@@ -1,11 +1,11 @@
 """examples/no_accel.toml through every command (issue 11): a car without its acceleration sensor.
 
 Covered: enumerate -> design -> codegen (from the design file, same --out) -> the bundle's ``make check``
-(compiled C, self-test and the example replay, p = 3), and the commands whose compiled loop is written for
-y~ = [gap, rel_speed, v, a], verify (the paper's claims are stated for that model)
-and report (which runs them all) refuse before computing, with exit 2 and the reason.
+(compiled C, self-test and the example replay, p = 3), and ``report`` validates every step for this sensor set
+(its run is not tested here: ~8 min).
 CPU cost: one 24-design enumeration (~1 s), one bundle (~3 s), one C build.
-``simulate``, ``faults`` and ``attack`` run for this sensor set: tests/simulation/test_sensor_subset.py.
+``simulate``, ``faults`` and ``attack`` run for this sensor set: tests/simulation/test_sensor_subset.py;
+``verify``: tests/proofs/test_claims_applicability.py.
 """
 
 from __future__ import annotations
@@ -58,15 +58,17 @@ def test_bundle_builds_and_passes_make_check(flow, tmp_path):
     assert "#define SMO_P 3" in (b / "smo_design.h").read_text()
 
 
-@pytest.mark.parametrize("argv", [["verify"], ["report"]])
-def test_closed_loop_commands_refuse_the_sensor_set_before_computing(argv, tmp_path, capsys):
-    out = tmp_path / "o"
-    assert main([*argv, "--params", str(NO_ACCEL), "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "measures ['gap', 'rel_speed', 'v']" in err
-    assert ("takes exactly y~ = ['gap', 'rel_speed', 'v', 'a']" in err
-            or (argv[0] in ("verify", "report") and "the paper's claims are stated for y~" in err))
-    assert not out.exists() or not any(p for p in out.iterdir() if not p.name.startswith("."))
+def test_report_validates_every_step_for_the_sensor_set(tmp_path):
+    """Every step of ``report`` (enumerate, verify, codegen, simulate, faults, attack, options) now accepts this
+    sensor set before computing.  Not run here: the full report takes ~8 min (no option shortens its steps);
+    each command is run for no_accel by tests/simulation/test_sensor_subset.py and
+    tests/proofs/test_claims_applicability.py."""
+    from platoon_smo.cli import build_parser
+    from platoon_smo.report import validate
+
+    args = build_parser().parse_args(["report", "--params", str(NO_ACCEL), "--out", str(tmp_path / "o")])
+    validate(args)  # raises ParameterError (exit 2) on a step that refuses the sensor set
+    assert args.provenance["design"]["order"] == [2, 1, 3]
 
 
 def test_unknown_sensor_is_rejected_by_codegen(tmp_path, capsys):
