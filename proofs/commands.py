@@ -22,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 #: the outputs the paper's claims are stated for; a claim stated for them alone is "not-applicable" to another
 #: sensor set of the two-car model (proofs/claims/_base.py PAPER_MODEL_ONLY)
-from .claims._base import PAPER_OUTPUTS  # noqa: E402
+#: (the same tuple as platoon_smo.proofs.claims._base.PAPER_OUTPUTS, tested; not imported: the CLI stays light)
+PAPER_OUTPUTS = ("gap", "rel_speed", "v", "a")
 
 
 def validate(args) -> None:

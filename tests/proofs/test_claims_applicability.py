@@ -21,7 +21,9 @@ PAPER_ONLY = {"sec:design", "thm:undetectable", "tab:param"}
 def test_the_paper_only_claims_declare_their_reason():
     only = {m.LABEL for m in modules() if getattr(m, "PAPER_MODEL_ONLY", None)}
     assert only == PAPER_ONLY
-    assert "not-applicable" in VERDICT_MEANING and PAPER_OUTPUTS == ("gap", "rel_speed", "v", "a")
+    from platoon_smo.proofs.commands import PAPER_OUTPUTS as CLI_OUTPUTS
+
+    assert "not-applicable" in VERDICT_MEANING and PAPER_OUTPUTS == CLI_OUTPUTS == ("gap", "rel_speed", "v", "a")
 
 
 @pytest.fixture(scope="module")
