@@ -33,7 +33,7 @@ from platoon_smo.common.numbers import readable, show, show_text
 
 from .options import STABILISED_DIR
 
-__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "STEPS", "LANES", "AFTER", "index_markdown"]
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "STEPS", "LANES", "AFTER", "QUICK", "index_markdown"]
 
 HELP = "regenerate all of reports/ (design space, claims, codegen bundle, simulations, attacks) and its index"
 
@@ -57,6 +57,15 @@ LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1), (2, 3, 4, 5, 6, 7))
 AFTER: tuple[int, ...] = (8,)
 
 
+#: --quick: the extra arguments of each step for a smoke run of the whole pipeline on short horizons (a
+#: parameter file or model checked end to end in about a minute; not the committed reports/)
+QUICK: dict[str, list[str]] = {
+    "simulate": ["--t-end", "20", "--healthy-seeds", "1"],
+    "faults": ["--seeds", "1", "--healthy", "3", "--healthy-t-end", "5"],
+    "attack": ["--window", "8"],
+}
+
+
 #: steps that take --design (the report passes its own --design to them, issue 11)
 DESIGNED = frozenset({"codegen", "simulate", "faults", "attack"})
 
@@ -73,13 +82,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--design", default=None, metavar="ORDER:H|FILE",
                    help="the design of every step that takes one (codegen, simulate, faults, attack; option (b)'s "
                         "steps take its ORDER:H); default the chosen design of the parameters' model")
+    p.add_argument("--quick", action="store_true",
+                   help="a smoke run of every step on short horizons (simulate 20 s, one fault seed, an 8 s attack "
+                        "window): checks a parameter file or model end to end in about a minute; needs an --out "
+                        "other than reports/")
 
 
 def _with_design(args) -> list[tuple[str, list[str]]]:
-    """STEPS with ``--design ORDER:H`` of the report's design added to the steps of DESIGNED (none without --design)."""
+    """STEPS with ``--design ORDER:H`` of the report's design added to the steps of DESIGNED (none without --design),
+    and the :data:`QUICK` arguments with ``--quick``."""
     model = [] if getattr(args, "model", None) is None else ["--model", str(Path(args.model).resolve())]
+    quick = getattr(args, "quick", False)
+    steps = [(n, (QUICK.get(n, []) if quick else []) + extra) for n, extra in STEPS]
     if getattr(args, "design", None) is None:
-        return [(n, extra + model) for n, extra in STEPS]
+        return [(n, extra + model) for n, extra in steps]
     from platoon_smo.codegen.design import choose_from_args
 
     c = choose_from_args(args)
@@ -88,7 +104,7 @@ def _with_design(args) -> list[tuple[str, list[str]]]:
         raise ParameterError(f"--design {args.design}: the report's design must be deploy 'paper' (option (b) is "
                              f"derived from it in {STABILISED_DIR}/); the file is deploy {c.deploy!r}")
     lbl = ",".join(map(str, c.order)) + f":{c.h}"
-    return [(n, extra + model + (["--design", lbl] if n in DESIGNED else [])) for n, extra in STEPS]
+    return [(n, extra + model + (["--design", lbl] if n in DESIGNED else [])) for n, extra in steps]
 
 
 def _steps(args):
@@ -112,6 +128,10 @@ def validate(args) -> None:
 
     from .cli import validate_args
 
+    if getattr(args, "quick", False) and Path(args.out).resolve() == (Path.cwd() / "reports").resolve():
+        from platoon_smo.common.errors import ParameterError
+        raise ParameterError(f"--quick writes a smoke-test report on short horizons; --out {args.out} would replace "
+                             "the committed reports/: give another --out DIR")
     for _, sub in _steps(args):
         validate_args(sub)
     args.provenance = provenance(choose_from_args(args))

@@ -533,7 +533,8 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
         y = [top if v is None else v for v in res[m]]
         ax.plot(GAP_LENGTHS, y, mk, label=m + (" (at the top: latched)" if m == "legacy" else ""))
     ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"proven bound {bound:g} s (policy)")
-    ax.text(GAP_LENGTHS[0], top, "latched", va="bottom", fontsize=8)
+    if any(v is None for m in MODES for v in res[m]):  # the top row means "latched" only when something latched
+        ax.text(GAP_LENGTHS[0], top, "latched", va="bottom", fontsize=8)
     ax.set_xscale("log")
     ax.set_xlabel("length of the data gap [s]")
     ax.set_ylabel("time to clear after the gap [s]")

@@ -1,8 +1,8 @@
 """examples/no_accel.toml through every command (issue 11): a car without its acceleration sensor.
 
 Covered: enumerate -> design -> codegen (from the design file, same --out) -> the bundle's ``make check``
-(compiled C, self-test and the example replay, p = 3), and ``report`` validates every step for this sensor set
-(its run is not tested here: ~8 min).
+(compiled C, self-test and the example replay, p = 3), and ``report --quick`` runs every step for this sensor
+set (short horizons: about 70 s of CPU, slow-marked; CI runs it).
 CPU cost: one 24-design enumeration (~1 s), one bundle (~3 s), one C build.
 ``simulate``, ``faults`` and ``attack`` run for this sensor set: tests/simulation/test_sensor_subset.py;
 ``verify``: tests/proofs/test_claims_applicability.py.
@@ -69,6 +69,34 @@ def test_report_validates_every_step_for_the_sensor_set(tmp_path):
     args = build_parser().parse_args(["report", "--params", str(NO_ACCEL), "--out", str(tmp_path / "o")])
     validate(args)  # raises ParameterError (exit 2) on a step that refuses the sensor set
     assert args.provenance["design"]["order"] == [2, 1, 3]
+
+
+@pytest.mark.slow
+def test_quick_report_runs_every_step_for_the_sensor_set(tmp_path):
+    """enumerate -> verify -> codegen -> simulate -> faults -> attack (both options) -> options -> the index, for
+    the three-sensor model, on the short horizons of ``report --quick``; every output names the same design."""
+    out = tmp_path / "r"
+    assert main(["report", "--quick", "--jobs", "1", "--params", str(NO_ACCEL), "--out", str(out)]) == 0
+    for f in ["README.md", "claims.json", "design_space.json", "codegen.json", "faults.json", "attack_summary.json",
+              "options.json", "deploy_stabilised/faults.json", "deploy_stabilised/attack_summary.json",
+              *(f"sim_{s}.json" for s in ("healthy", "quantifiable", "stealthy", "nonstealthy"))]:
+        assert (out / f).is_file(), f
+    for f in ["codegen.json", "faults.json", "attack_summary.json", "sim_healthy.json"]:
+        prov = json.loads((out / f).read_text())["provenance"]
+        assert prov["design"]["model"] == "cacc2[gap,rel_speed,v]", f
+        assert (prov["design"]["order"], prov["design"]["h"]) == ([2, 1, 3], 2), f
+    claims = json.loads((out / "claims.json").read_text())["claims"]
+    verdicts = [c["verdict"] for c in claims]
+    assert "not-applicable" in verdicts and set(verdicts) - {"not-applicable"}  # some checked, some not
+    assert all("Not checked" in c["headline"] for c in claims if c["verdict"] == "not-applicable")
+
+
+def test_quick_report_refuses_to_replace_the_committed_reports(tmp_path, monkeypatch, capsys):
+    """--quick into ./reports would replace the committed reports with a smoke run: exit 2, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["report", "--quick", "--params", str(NO_ACCEL)]) == 2
+    assert "--quick" in capsys.readouterr().err
+    assert not (tmp_path / "reports").exists()
 
 
 def test_unknown_sensor_is_rejected_by_codegen(tmp_path, capsys):
