@@ -4,24 +4,30 @@
 #   make check      replay example_input.csv and print the alarms
 #   make selftest   build and run smo_selftest (every API function and error path)
 #   make sanitize   smo_selftest and the example built with -fsanitize=address,undefined, and run
+#   make native     OPT-IN: libsmo_native.so and libsmo_native.a built with -O3 -march=native for this
+#                   machine only (not portable); bit-identical results (-ffp-contract=off: no fused
+#                   multiply-add, which would round differently)
 #   make clean
 #
 # Every file is compiled with -std=c99 -O2 -Wall -Wextra -Werror.  CasADi's generated
 # boilerplate (smo_generated.c only) needs, by name:
 #   -Wno-unused-parameter   the generated functions take iw, w, mem they may not use
 # Nothing else is silenced, and the hand-written files get no exemption at all.
+# -fno-semantic-interposition (position-independent objects): calls inside libsmo.so bind to its own
+# functions directly instead of through the PLT; no symbol of the library is meant to be interposed.
 
 CC ?= cc
 STRICT = -std=c99 -O2 -Wall -Wextra -Werror
 GEN_SILENCE = -Wno-unused-parameter
-PIC = -fPIC
+PIC = -fPIC -fno-semantic-interposition
+NATIVE = -std=c99 -O3 -march=native -ffp-contract=off -Wall -Wextra -Werror
 SAN = -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all -g
 LDLIBS = -lm
 EXAMPLE_TRANSIENT ?= 0.5
 
 OBJS = smo_generated.o smo_api.o
 
-.PHONY: all check selftest sanitize clean
+.PHONY: all check selftest sanitize native clean
 
 all: libsmo.a libsmo.so smo_replay
 
@@ -51,6 +57,23 @@ smo_selftest: smo_selftest.c smo_api.h smo_design.h libsmo.a
 selftest: smo_selftest
 	./smo_selftest
 
+NATIVE_OBJS = smo_generated_native.o smo_api_native.o
+
+smo_generated_native.o: smo_generated.c smo_generated.h
+	$(CC) $(NATIVE) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
+
+smo_api_native.o: smo_api.c smo_api.h smo_design.h smo_generated.h
+	$(CC) $(NATIVE) $(PIC) -c smo_api.c -o $@
+
+libsmo_native.a: $(NATIVE_OBJS)
+	rm -f $@
+	ar rcs $@ $(NATIVE_OBJS)
+
+libsmo_native.so: $(NATIVE_OBJS)
+	$(CC) -shared -o $@ $(NATIVE_OBJS) $(LDLIBS)
+
+native: libsmo_native.a libsmo_native.so
+
 SAN_OBJS = smo_generated_san.o smo_api_san.o
 
 smo_generated_san.o: smo_generated.c smo_generated.h
@@ -70,4 +93,4 @@ sanitize: smo_selftest_san smo_replay_san
 	./smo_replay_san example_input.csv $(EXAMPLE_TRANSIENT)
 
 clean:
-	rm -f *.o libsmo.a libsmo.so smo_replay smo_replay_san smo_selftest smo_selftest_san
+	rm -f *.o libsmo.a libsmo.so libsmo_native.a libsmo_native.so smo_replay smo_replay_san smo_selftest smo_selftest_san

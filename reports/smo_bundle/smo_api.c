@@ -3,7 +3,7 @@
  *
  * No dynamic allocation, no global mutable state: the generated functions are called with
  * pointer arrays and work buffers on the stack (one smo_work, sized from the generated *_SZ_*
- * macros of all six functions and checked against their *_work() functions at init).
+ * macros of all seven functions and checked against their *_work() functions at init).
  */
 #include <math.h>
 #include <string.h>
@@ -18,17 +18,18 @@
 #define GEN_COAST SMO_SYM(gen_coast)
 #define GEN_RESID SMO_SYM(gen_resid)
 #define GEN_CORRECT SMO_SYM(gen_correct)
+#define GEN_PRE SMO_SYM(gen_pre)
 #define GEN_SZ(f, what) SMO_CAT(f, what)
 
 #define SMO_MAX2(a, b) ((a) > (b) ? (a) : (b))
-#define SMO_MAX6(what)                                                                              \
+#define SMO_MAX7(what)                                                                              \
     SMO_MAX2(SMO_MAX2(SMO_MAX2(GEN_SZ(GEN_STEP, what), GEN_SZ(GEN_INIT, what)),                     \
                       SMO_MAX2(GEN_SZ(GEN_GUESS, what), GEN_SZ(GEN_COAST, what))),                  \
-             SMO_MAX2(GEN_SZ(GEN_RESID, what), GEN_SZ(GEN_CORRECT, what)))
-#define SMO_SZ_ARG SMO_MAX6(_SZ_ARG)
-#define SMO_SZ_RES SMO_MAX6(_SZ_RES)
-#define SMO_SZ_IW SMO_MAX6(_SZ_IW)
-#define SMO_SZ_W SMO_MAX6(_SZ_W)
+             SMO_MAX2(SMO_MAX2(GEN_SZ(GEN_RESID, what), GEN_SZ(GEN_CORRECT, what)), GEN_SZ(GEN_PRE, what)))
+#define SMO_SZ_ARG SMO_MAX7(_SZ_ARG)
+#define SMO_SZ_RES SMO_MAX7(_SZ_RES)
+#define SMO_SZ_IW SMO_MAX7(_SZ_IW)
+#define SMO_SZ_W SMO_MAX7(_SZ_W)
 
 /* work buffers of one call of a generated function (on the caller's stack) */
 typedef struct {
@@ -55,13 +56,15 @@ typedef struct {
 /* nu_fil and the thresholds may exceed rho by round-off only */
 #define SMO_NUFIL_RTOL 1e-9
 
-static int smo_all_finite(const double *x, int n) {
+/* one finiteness accumulation instead of a branch per entry: x - x is +0 for a finite x and NaN for
+ * +-Inf or NaN, and NaN propagates through the sum (IEEE 754; the bundle never uses -ffast-math) */
+static double smo_finite_acc(double acc, const double *x, int n) {
     int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) return 0;
-    }
-    return 1;
+    for (i = 0; i < n; ++i) acc += x[i] - x[i];
+    return acc;
 }
+
+static int smo_all_finite(const double *x, int n) { return smo_finite_acc(0.0, x, n) == 0.0; }
 
 static int smo_check_one_work(int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *)) {
     casadi_int a = 0, r = 0, iw = 0, w = 0;
@@ -77,6 +80,7 @@ static int smo_check_work(void) {
     if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_COAST, _work));
     if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_RESID, _work));
     if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_CORRECT, _work));
+    if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_PRE, _work));
     return rc;
 }
 
@@ -165,15 +169,24 @@ static void smo_pack(const smo_config *cfg, double par[SMO_NPAR]) {
     par[SMO_PAR_MODE] = (double)cfg->threshold_mode;
 }
 
+/* the step's subexpressions of par alone (exp(A_nu,jj t_bar_j), ...), once per configuration instead of
+ * every sample: the generated step reads them from pre (codegen.bundle.split_parametric, bit-identical) */
+static int smo_precompute(const double par[SMO_NPAR], double pre[]) {
+    smo_work wk;
+    wk.arg[0] = par;
+    wk.res[0] = pre;
+    return SMO_CALL(GEN_PRE, wk) ? SMO_ERR_GENERATED : SMO_OK;
+}
+
 /* SMO_OK, SMO_ERR_NONFINITE or SMO_ERR_IMPLAUSIBLE for one sample (u_a may be NULL: y only) */
 static int smo_classify(const smo_config *cfg, const double *u_a, const double *y) {
     int j, bad = SMO_OK;
+    /* non-finite anywhere wins over implausible anywhere */
+    if (smo_finite_acc(u_a ? smo_finite_acc(0.0, u_a, SMO_NU) : 0.0, y, SMO_P) != 0.0) return SMO_ERR_NONFINITE;
     for (j = 0; u_a && j < SMO_NU; ++j) {
-        if (!isfinite(u_a[j])) return SMO_ERR_NONFINITE;
         if (u_a[j] < cfg->u_lo[j] || u_a[j] > cfg->u_hi[j]) bad = SMO_ERR_IMPLAUSIBLE;
     }
     for (j = 0; j < SMO_P; ++j) {
-        if (!isfinite(y[j])) return SMO_ERR_NONFINITE;
         if (y[j] < cfg->y_lo[j] || y[j] > cfg->y_hi[j]) bad = SMO_ERR_IMPLAUSIBLE;
     }
     return bad;
@@ -245,7 +258,7 @@ static int smo_reinit(smo_state *st, const double y_meas[]) {
     return SMO_OK;
 }
 
-static void smo_begin(smo_state *st, const smo_config *cfg) {
+static int smo_begin(smo_state *st, const smo_config *cfg) {
     memset(st, 0, sizeof *st);
     st->magic = SMO_STATE_MAGIC;
     st->version = SMO_STATE_VERSION;
@@ -253,6 +266,7 @@ static void smo_begin(smo_state *st, const smo_config *cfg) {
     st->k_trust = -1;
     smo_copy_config(&st->cfg, cfg);
     smo_pack(&st->cfg, st->par);
+    return smo_precompute(st->par, st->pre);
 }
 
 int smo_init(smo_state *st, const smo_config *cfg, const double xtilde0[SMO_NXT], const double z0[]) {
@@ -264,7 +278,8 @@ int smo_init(smo_state *st, const smo_config *cfg, const double xtilde0[SMO_NXT]
     rc = smo_check_work();
     if (rc != SMO_OK) return rc;
     if (!smo_all_finite(xtilde0, SMO_NXT) || (SMO_H > 0 && !smo_all_finite(z0, SMO_H))) return SMO_ERR_NONFINITE;
-    smo_begin(&tmp, cfg);
+    rc = smo_begin(&tmp, cfg);
+    if (rc != SMO_OK) return rc;
     rc = smo_load_initial(&tmp, xtilde0, z0);
     if (rc != SMO_OK) return rc;
     tmp.phase = SMO_PHASE_NORMAL;
@@ -282,7 +297,8 @@ int smo_init_from_measurement(smo_state *st, const smo_config *cfg, const double
     if (rc != SMO_OK) return rc;
     rc = smo_classify(cfg, 0, y_meas);
     if (rc != SMO_OK) return rc;
-    smo_begin(&tmp, cfg);
+    rc = smo_begin(&tmp, cfg);
+    if (rc != SMO_OK) return rc;
     rc = smo_reinit(&tmp, y_meas);
     if (rc != SMO_OK) return rc;
     memcpy(st, &tmp, sizeof tmp);
@@ -320,6 +336,7 @@ static int smo_step_core(smo_state *st, const double u_a[], const double y_meas[
     wk.arg[SMO_IN_U_A] = u_a;
     wk.arg[SMO_IN_Y_MEAS] = y_meas;
     wk.arg[SMO_IN_PAR] = st->par;
+    wk.arg[SMO_IN_PRE] = st->pre;
     for (j = 0; j < SMO_N_OUT; ++j) wk.res[j] = 0;
     wk.res[SMO_OUT_S_NEXT] = s_next;
     wk.res[SMO_OUT_EV_NEXT] = ev_next;
@@ -336,7 +353,7 @@ static int smo_step_core(smo_state *st, const double u_a[], const double y_meas[
         wk.res[SMO_OUT_XHAT] = o.xhat;
     }
     if (SMO_CALL(GEN_STEP, wk)) return SMO_ERR_GENERATED;
-    if (!smo_all_finite(s_next, SMO_NS) || !smo_all_finite(ev_next, SMO_NEV)) return SMO_ERR_NUMERIC;
+    if (smo_finite_acc(smo_finite_acc(0.0, s_next, SMO_NS), ev_next, SMO_NEV) != 0.0) return SMO_ERR_NUMERIC;
     memcpy(st->s, s_next, sizeof s_next);
     memcpy(st->ev, ev_next, sizeof ev_next);
     if (out) {
@@ -542,34 +559,30 @@ int smo_request_resync(smo_state *st) {
     return SMO_OK;
 }
 
-int smo_run(smo_state *st, long n, const double *u_a, const double *y_meas, smo_output *out,
-            long *n_done) {
+/* the loop of smo_run and smo_run_update: `step` on each sample until the first failure */
+static int smo_run_with(int (*step)(smo_state *, const double *, const double *, smo_output *), smo_state *st,
+                        long n, const double *u_a, const double *y_meas, smo_output *out, long *n_done) {
     long k;
     int rc = SMO_OK;
     if (n_done) *n_done = 0;
     if (!st || (n > 0 && (!u_a || !y_meas))) return SMO_ERR_NULL;
     if (n < 0) return SMO_ERR_ARG;
     for (k = 0; k < n; ++k) {
-        rc = smo_step(st, u_a + SMO_NU * k, y_meas + SMO_P * k, out ? out + k : 0);
+        rc = step(st, u_a + SMO_NU * k, y_meas + SMO_P * k, out ? out + k : 0);
         if (rc != SMO_OK) break;
         if (n_done) *n_done = k + 1;
     }
     return rc;
 }
 
+int smo_run(smo_state *st, long n, const double *u_a, const double *y_meas, smo_output *out,
+            long *n_done) {
+    return smo_run_with(smo_step, st, n, u_a, y_meas, out, n_done);
+}
+
 int smo_run_update(smo_state *st, long n, const double *u_a, const double *y_meas, smo_output *out,
                    long *n_done) {
-    long k;
-    int rc = SMO_OK;
-    if (n_done) *n_done = 0;
-    if (!st || (n > 0 && (!u_a || !y_meas))) return SMO_ERR_NULL;
-    if (n < 0) return SMO_ERR_ARG;
-    for (k = 0; k < n; ++k) {
-        rc = smo_update(st, u_a + SMO_NU * k, y_meas + SMO_P * k, out ? out + k : 0);
-        if (rc != SMO_OK) break;
-        if (n_done) *n_done = k + 1;
-    }
-    return rc;
+    return smo_run_with(smo_update, st, n, u_a, y_meas, out, n_done);
 }
 
 /* ---- validation and checkpoints --------------------------------------------------------------- */
@@ -600,7 +613,7 @@ static int smo_check_vectors(const smo_config *cfg, const double s[], const doub
 }
 
 int smo_check_state(const smo_state *st) {
-    double par[SMO_NPAR];
+    double par[SMO_NPAR], pre[SMO_NPRE_DIM];
     int j;
     if (!st) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
@@ -608,6 +621,8 @@ int smo_check_state(const smo_state *st) {
     memset(par, 0, sizeof par);
     smo_pack(&st->cfg, par);
     if (memcmp(par, st->par, sizeof par) != 0) return SMO_ERR_CHECKPOINT;
+    memset(pre, 0, sizeof pre);
+    if (smo_precompute(par, pre) != SMO_OK || memcmp(pre, st->pre, sizeof pre) != 0) return SMO_ERR_CHECKPOINT;
     if (st->k < 0 || st->k > SMO_K_MAX || st->ev[SMO_EV_K] != (double)st->k) return SMO_ERR_CHECKPOINT;
     if (smo_check_vectors(&st->cfg, st->s, st->ev) != SMO_OK) return SMO_ERR_CHECKPOINT;
     if (st->phase < SMO_PHASE_NORMAL || st->phase > SMO_PHASE_PENDING) return SMO_ERR_CHECKPOINT;

@@ -16,6 +16,10 @@
  *   u_a[SMO_NU]      = [u_{i-1} as received over the network, u_i of car i itself]   [m/s^2]
  *   y_meas[SMO_P]    = the measurements y~ of car i in y~ order (attacked or not):
  *                      SMO_Y_NAMES, units SMO_Y_UNITS (see smo_design.h / README)
+ * Names and indices (README "Channel names"): every array index counts from 0; measurements are named by
+ * the model's outputs (SMO_Y_NAMES), the channels of y = [y1; z] (y, e_y, nu, nu_fil, threshold*, rho,
+ * bits of alarm_mask) by SMO_Y_CHANNEL_NAMES ("z_" marks a filtered one), the attack estimate entries
+ * Delta_u, Delta_<measurement>.
  *
  * smo_update -- the deployable step with the fault policy (README "Fault policy"): any sample is
  *   accepted; an unusable one (NaN, +-Inf, or outside the plausibility limits of smo_config) is
@@ -124,6 +128,9 @@ typedef struct {
                            * (unusable until it changes); 0 = off (default: sensors may hold values) */
 } smo_config;
 
+/* length of smo_state.pre: SMO_NPRE (smo_design.h), at least 1 (C99 has no empty arrays) */
+#define SMO_NPRE_DIM (SMO_NPRE > 0 ? SMO_NPRE : 1)
+
 /* The whole observer state.  Plain data, no pointers, padding zeroed: equal states compare equal
  * with memcmp.  Checkpoint it with smo_save / smo_restore (validated, checksummed). */
 typedef struct {
@@ -140,6 +147,7 @@ typedef struct {
     int32_t gap_soft;     /* the gap began while armed: a short one may end in a soft resync */
     smo_config cfg;
     double par[SMO_NPAR]; /* cfg packed for the generated code */
+    double pre[SMO_NPRE_DIM]; /* the step's subexpressions of par alone (smo_gen_pre at init) */
     double s[SMO_NS];     /* [z (H); x_T hat (NX); nu_fil (P)] */
     double ev[SMO_NEV];   /* [k; last sign; k start; thr_hi0; thr_lo0; thr_hi; thr_lo] (P each) */
     double acc[SMO_P];    /* residual sum of the window (y~ order) */

@@ -7,9 +7,9 @@
 #include <math.h> /* INFINITY */
 
 #define SMO_PREFIX smo_   /* every exported symbol: smo_api.h SMO_SYM(name) */
-#define SMO_DESIGN_ID 0xa4323658u /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
+#define SMO_DESIGN_ID 0x6296166du /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
 #define SMO_STATE_MAGIC 0x534d4f53u
-#define SMO_STATE_VERSION 2
+#define SMO_STATE_VERSION 3
 #define SMO_P 4          /* outputs y = [y1; z] */
 #define SMO_H 3          /* filtered outputs z */
 #define SMO_NX 9         /* x_T = [x1; x2] */
@@ -19,6 +19,7 @@
 #define SMO_NS 16
 #define SMO_NEV 25
 #define SMO_NPAR 15
+#define SMO_NPRE 13      /* subexpressions of par alone (smo_gen_pre, smo_state.pre) */
 #define SMO_DT 0.0001
 #define SMO_METHOD "rk4"
 #define SMO_ORDER "2,1,3,4"
@@ -45,6 +46,7 @@
 #define SMO_IN_U_A 2
 #define SMO_IN_Y_MEAS 3
 #define SMO_IN_PAR 4
+#define SMO_IN_PRE 5
 #define SMO_OUT_S_NEXT 0
 #define SMO_OUT_EV_NEXT 1
 #define SMO_OUT_T 2
@@ -57,7 +59,7 @@
 #define SMO_OUT_ESTIMATE 9
 #define SMO_OUT_ALARM 10
 #define SMO_OUT_XHAT 11
-#define SMO_N_IN 5
+#define SMO_N_IN 6
 #define SMO_N_OUT 12
 
 /* default configuration (smo_default_config) */

@@ -31,7 +31,7 @@ const casadi_int* smo_gen_step_sparsity_in(casadi_int i);
 const casadi_int* smo_gen_step_sparsity_out(casadi_int i);
 int smo_gen_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int smo_gen_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define smo_gen_step_SZ_ARG 5
+#define smo_gen_step_SZ_ARG 6
 #define smo_gen_step_SZ_RES 12
 #define smo_gen_step_SZ_IW 0
 #define smo_gen_step_SZ_W 0
@@ -125,6 +125,24 @@ int smo_gen_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define smo_gen_correct_SZ_RES 1
 #define smo_gen_correct_SZ_IW 0
 #define smo_gen_correct_SZ_W 0
+int smo_gen_pre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int smo_gen_pre_checkout(void);
+void smo_gen_pre_release(int mem);
+void smo_gen_pre_incref(void);
+void smo_gen_pre_decref(void);
+casadi_int smo_gen_pre_n_in(void);
+casadi_int smo_gen_pre_n_out(void);
+casadi_real smo_gen_pre_default_in(casadi_int i);
+const char* smo_gen_pre_name_in(casadi_int i);
+const char* smo_gen_pre_name_out(casadi_int i);
+const casadi_int* smo_gen_pre_sparsity_in(casadi_int i);
+const casadi_int* smo_gen_pre_sparsity_out(casadi_int i);
+int smo_gen_pre_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int smo_gen_pre_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define smo_gen_pre_SZ_ARG 1
+#define smo_gen_pre_SZ_RES 1
+#define smo_gen_pre_SZ_IW 0
+#define smo_gen_pre_SZ_W 0
 void smo__casadi_version(int* major, int* minor, int* patch);
 int smo__casadi_int_size(void);
 int smo__casadi_real_size(void);
