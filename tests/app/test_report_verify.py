@@ -231,15 +231,13 @@ def test_report_failing_lane_step_raises_its_error(tmp_path):
 
 @pytest.mark.slow
 def test_verify_in_two_processes_writes_what_one_process_writes(report_dir, tmp_path):
-    """`verify --jobs 2` (proofs.verify.SIDE_MODULES in a spawned worker; the report's verify on two or more
-    CPUs) against `verify --jobs 1`: claims and design space byte for byte."""
-    import os
+    """`verify --jobs 2` (proofs.verify.SIDE_MODULES in a spawned worker) against `verify --jobs 1` (the report's
+    verify: app.report.STEPS runs it with --jobs 1 beside the other lane): claims and design space byte for byte."""
+    from platoon_smo.report import STEPS
 
-    one = tmp_path / "v1"
-    assert main(["verify", "--jobs", "1", "--out", str(one)]) == 0
-    two = report_dir  # its verify ran with the default --jobs, 2 on two or more CPUs
-    if (os.cpu_count() or 1) < 2:
-        two = tmp_path / "v2"
-        assert main(["verify", "--jobs", "2", "--out", str(two)]) == 0
+    assert ("verify", ["--jobs", "1"]) in STEPS  # so report_dir holds the one-process result
+    one = report_dir
+    two = tmp_path / "v2"
+    assert main(["verify", "--jobs", "2", "--out", str(two)]) == 0
     for f in ("claims.json", "claims.md", "design_space.json", "design_space.md"):
         assert (two / f).read_bytes() == (one / f).read_bytes(), f
