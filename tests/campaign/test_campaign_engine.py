@@ -244,6 +244,21 @@ def test_the_reports_index_quotes_a_campaign_in_its_folder(one_worker, tmp_path)
     assert "## Campaign" in md and f"{far['k']} of {far['n']} runs" in md and "campaign/campaign.md" in md
 
 
+def test_a_staged_report_quotes_the_campaign_of_its_final_folder(one_worker, tmp_path):
+    """`report` writes its index inside a staging directory; the campaign it quotes is in the final --out
+    (a report run once had an index without the campaign that sat beside it)."""
+    import shutil
+
+    from platoon_smo.report import index_markdown
+
+    final, staging = tmp_path / "reports", tmp_path / "reports" / ".platoon-smo-run-x"
+    staging.mkdir(parents=True)
+    shutil.copytree(one_worker, final / "campaign")
+    assert "## Campaign" not in index_markdown(staging)
+    md = index_markdown(staging, final)
+    assert "## Campaign" in md and "--out reports/campaign" in md
+
+
 def test_measurement_start_is_the_bundles_guess_from_the_first_sample(build_dir):
     """start = "measurement": x~(0) = C~^+ (y~(0) - c~) reproduces the first (noisy) measurement; the run differs
     from the true-state start only through that start."""
