@@ -5,11 +5,11 @@ each into the same directory, then writes ``README.md``, an index that links eve
 quotes the headline results from the JSON.  Nothing here computes a result of its own: it only
 calls the layers below.
 
-The steps form two lanes that share no file (:data:`LANES`): [enumerate -> verify] and
-[codegen -> simulate -> attack].  With ``--jobs 2`` (the default on a machine with two or more
-CPUs) the second lane runs in a child process beside the first; every step writes the same files
-as in the serial order, and the steps' own output is printed in step order.  ``--jobs 1`` runs
-the steps one after the other.
+The steps form two lanes that share no file (:data:`LANES`): [enumerate -> verify -> option (b)'s
+faults -> option (b)'s attack] and [codegen -> simulate -> faults -> attack].  With ``--jobs 2`` (the
+default on a machine with two or more CPUs) the second lane runs in a child process beside the first;
+every step writes the same files as in the serial order, and the steps' own output is printed in step
+order.  ``--jobs 1`` runs the steps one after the other.
 
 The index also quotes the campaign in ``campaign/`` when it is there (``platoon-smo campaign`` makes it,
 ``report`` does not).
@@ -51,8 +51,10 @@ STEPS: list[tuple[str, list[str]]] = [
 ]
 
 
-#: indices into STEPS of the two lanes: no step of one reads a file the other writes
-LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1), (2, 3, 4, 5, 6, 7))
+#: indices into STEPS of the two lanes: no step of one reads a file the other writes.  Option (b)'s fault matrix
+#: and attacks (their own folder, STABILISED_DIR) run beside option (a)'s: the two fault matrices are most of the
+#: report's time (166 s and 185 s of 415 s in one lane before, issue 13), so each lane gets one
+LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1, 5, 7), (2, 3, 4, 6))
 #: indices into STEPS that read what both lanes wrote (run after them, in turn)
 AFTER: tuple[int, ...] = (8,)
 
