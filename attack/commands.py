@@ -110,7 +110,7 @@ def _class_texts(nd, choice, spec, thr, tc, sim, note, say) -> tuple[dict, dict[
     doc["provenance"] = provenance(choice)
     files = {f"attack_{spec.cls}.csv": program_csv(cr, cr.best)}
     if rs is not None:
-        files[f"attack_{spec.cls}_resim.csv"] = resim_csv(rs)
+        files[f"attack_{spec.cls}_resim.csv"] = resim_csv(rs, nd)
     files[f"attack_{spec.cls}.json"] = dumps_json(doc)  # what write_json writes
     h = doc["harm"]
     harm = (f"crash at {h['crash_time']:g} s, closing speed {h['closing_speed_at_crash']:.4g} m/s"

@@ -32,8 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from platoon_smo.common.channels import channel_names, csv_column
 from platoon_smo.common.errors import ModelError, ParameterError
 from platoon_smo.designer.numeric import NumericDesign
+from platoon_smo.simulation.loop import MEASUREMENTS
 from platoon_smo.simulation.plant import zoh
 
 __all__ = ["CLASSES", "Generator", "AttackModel", "Discrete", "generator", "build_model", "discretise",
@@ -42,9 +44,10 @@ __all__ = ["CLASSES", "Generator", "AttackModel", "Discrete", "generator", "buil
 #: the attack classes of Sec. III-B (def:stealthy, def:quantifiable, def:nonstealthy)
 CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 
-#: the injections on u and on the four measurements [gap, rel_speed, v, a] of the loop (columns attack_u,
-#: attack_y1 .. attack_y4 of ``simulate``); a measurement the model does not have is never attacked here
-ATTACK_NAMES = ("attack_u", "attack_y1", "attack_y2", "attack_y3", "attack_y4")
+#: the injections on u and on the four measurements [gap, rel_speed, v, a] of the loop (the columns attack_u,
+#: attack_gap, attack_rel_speed, attack_v, attack_a of ``simulate``, platoon_smo.common.channels.csv_column);
+#: a measurement the model does not have is never attacked here
+ATTACK_NAMES = tuple(csv_column("attack", m) for m in ("u",) + MEASUREMENTS)
 
 
 #: the four measurements [gap, rel_speed, v, a] as rows over x~ = [p_prev, v_prev, a_prev, p, v, a]
@@ -304,7 +307,8 @@ def build_model(nd: NumericDesign, cls: str) -> AttackModel:
                "nu_eq": (Ceq, Deq), "nu_fil": (Cnu, z(p)), "u": (u_C, z(1)),
                "e1": (np.eye(nx)[i_e1:i_nu], z(n1))}
     names = (("p_prev", "v_prev", "a_prev", "p", "v", "a", "u", "one") + tuple(f"e1_{k + 1}" for k in range(n1))
-             + tuple(f"nu_fil_{k + 1}" for k in range(p)) + gen.g_names)
+             + tuple(csv_column("nu_fil", c) for c in channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2))
+             + gen.g_names)
     X0 = np.zeros(nx)
     ini = P.initial
     X0[:6] = [ini["p_prev"], ini["v_prev"], ini["a_prev"], ini["p"], ini["v"], ini["a"]]

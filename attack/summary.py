@@ -10,19 +10,22 @@ import io
 
 import numpy as np
 
-from platoon_smo.common.channels import channel_names
+from platoon_smo.common.channels import channel_names, csv_column
 from platoon_smo.common.numbers import REPORT_SIG, fmt, readable, rnd, show
 
 from .envelope import envelope_json
 from .model import ATTACK_NAMES
 from .program import ClassResult
 
-__all__ = ["program_csv", "resim_csv", "class_summary", "markdown", "SIM_COLUMNS"]
+__all__ = ["program_csv", "program_columns", "program_renamed_from", "resim_csv", "class_summary", "markdown"]
 
-#: columns of ``simulate``'s DIR/sim_<scenario>.csv (issue 5)
-SIM_COLUMNS = (("t", "gap", "rel_speed") + ATTACK_NAMES + tuple(f"nu_fil_{j}" for j in range(1, 5))
-               + tuple(f"threshold_{j}" for j in range(1, 5)) + ("alarm",)
-               + tuple(f"estimate_{j}" for j in range(1, 5)))
+
+def program_columns(nd) -> tuple[str, ...]:
+    """Columns of attack_<class>.csv for the design ``nd``: t, the attacks, gap, rel_speed, then nu_fil, nu_eq
+    and threshold per channel of y (:func:`platoon_smo.common.channels.csv_column`)."""
+    chan = channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2)
+    return (("t",) + ATTACK_NAMES + ("gap", "rel_speed")
+            + tuple(csv_column(q, c) for q in ("nu_fil", "nu_eq", "threshold") for c in chan))
 
 
 def _r(x):
@@ -41,12 +44,21 @@ def _csv(header, rows: np.ndarray, ints=()) -> str:
     return buf.getvalue()
 
 
+def program_renamed_from(nd) -> dict[str, str]:
+    """{column name of attack_<class>.csv before the rename (attack_yk, nu_fil_k, nu_eq_k, threshold_k with
+    k = index + 1): its name now}."""
+    chan = channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2)
+    out = {f"attack_y{j}": a for j, a in enumerate(ATTACK_NAMES[1:], start=1)}
+    out.update({f"{q}_{k + 1}": csv_column(q, c) for q in ("nu_fil", "nu_eq", "threshold") for k, c in enumerate(chan)})
+    return out
+
+
 def program_csv(cr: ClassResult, sol) -> str:
     """The optimal attack at the program's samples up to the event, with the program's predictions.
 
-    Columns: t, attack_u, attack_y1..4 (y~ order; right limits, the last row the left limit),
-    gap, rel_speed (true, predicted), nu_fil_1..4, nu_eq_1..4 (y order, predicted),
-    threshold_1..4 (the bound the program enforced: threshold_fraction x envelope).
+    Columns (:func:`program_columns`): t, attack_u, attack_gap, attack_rel_speed, attack_v, attack_a (right
+    limits, the last row the left limit), gap, rel_speed (true, predicted), nu_fil_<channel>, nu_eq_<channel>
+    (y order, predicted), threshold_<channel> (the bound the program enforced: threshold_fraction x envelope).
     """
     m, spec = cr.disc.model, cr.spec
     k = sol.k
@@ -56,15 +68,13 @@ def program_csv(cr: ClassResult, sol) -> str:
     att = m.out("attack", Xs, Ws)
     cols = [t[:, None], att, m.out("gap", Xs, Ws), m.out("rel_speed", Xs, Ws), m.out("nu_fil", Xs, Ws),
             m.out("nu_eq", Xs, Ws), np.repeat((cr.threshold * spec.threshold_fraction)[None, :], k + 1, axis=0)]
-    p = m.nd.p
-    header = (("t",) + ATTACK_NAMES + ("gap", "rel_speed") + tuple(f"nu_fil_{j}" for j in range(1, p + 1))
-              + tuple(f"nu_eq_{j}" for j in range(1, p + 1)) + tuple(f"threshold_{j}" for j in range(1, p + 1)))
-    return _csv(header, np.hstack(cols))
+    return _csv(program_columns(m.nd), np.hstack(cols))
 
 
-def resim_csv(rs, every: float | None = None) -> str:
-    """The re-simulation written by ``simulate``'s own writer (:func:`platoon_smo.simulation.run.csv_text`):
-    same columns, decimation (one row every ``every`` s, default its CSV_EVERY) and number format."""
+def resim_csv(rs, nd, every: float | None = None) -> str:
+    """The re-simulation of an attack on the design ``nd``, written by ``simulate``'s own writer
+    (:func:`platoon_smo.simulation.run.csv_text`): same columns, decimation (one row every ``every`` s, default
+    its CSV_EVERY) and number format."""
     from types import SimpleNamespace
 
     from platoon_smo.simulation.run import CSV_EVERY as SIM_EVERY
@@ -72,7 +82,7 @@ def resim_csv(rs, every: float | None = None) -> str:
 
     dt = rs.result.dt
     n = max(1, int(round((SIM_EVERY if every is None else every) / dt)))
-    return csv_text(rs.result, SimpleNamespace(inputs=rs.inputs), n)
+    return csv_text(rs.result, SimpleNamespace(inputs=rs.inputs), n, nd)
 
 
 def _harm(cr: ClassResult) -> dict:
@@ -116,9 +126,19 @@ def class_summary(cr: ClassResult, tc, rs=None, hand=None, resim_note: str | Non
         },
         "threshold_envelope": envelope_json(tc),
         "harm": _harm(cr),
+        "csv": {"file": f"attack_{spec.cls}.csv", "columns": list(program_columns(nd)),
+                "renamed_from": program_renamed_from(nd),
+                "note": ("every column is named <quantity>_<signal> (platoon_smo.common.channels.csv_column); "
+                         "'renamed_from' maps the numbered names of files written before the rename (attack_yk, "
+                         "nu_fil_k, nu_eq_k, threshold_k, k = index + 1) to these; 'resim' (if re-simulated): "
+                         "attack_<class>_resim.csv, in the columns of simulate's sim_<scenario>.csv")},
     }
     if rs is not None:
+        from platoon_smo.simulation.run import design_csv_columns, renamed_from
+
         doc["resimulation"] = {"done": True, **_round_tree(rs.metrics), "model_error": _round_tree(rs.model_error)}
+        doc["csv"]["resim"] = {"file": f"attack_{spec.cls}_resim.csv", "columns": design_csv_columns(nd),
+                               "renamed_from": renamed_from(nd)}
     else:
         doc["resimulation"] = {"done": False, "reason": resim_note or "not run"}
     doc["handcrafted"] = _round_tree(hand) if hand is not None else None

@@ -7,15 +7,21 @@ The scheme (also the table "Channel names" of codegen/c/README.md):
   is named by the measurement it comes from, ``z_`` in front for a filtered one: ``rel_speed``, ``z_gap``, ...;
 * an **attack** Delta = [Delta u; Delta y2] is ``Delta_u`` and ``Delta_<measurement>`` (estimates likewise);
 * indices, where an array needs them, count from **0** (C order) in every document; the paper's 1-based
-  y~(j) appears only next to a name, as "y~(j)" in the paper's notation.
+  y~(j) appears only next to a name, as "y~(j)" in the paper's notation;
+* a **CSV column** is ``<quantity>_<name>`` (:func:`csv_column`): ``attack_gap``, ``nu_fil_z_gap``,
+  ``threshold_rel_speed``, ``estimate_Delta_u``, ...; never a number in place of the name.  Its description
+  (with the unit) is :func:`describe_column`.
 
-:func:`channel_names`, :func:`delta_names` and :func:`math_label` are the one implementation; everything that
-names a channel calls them.
+:func:`channel_names`, :func:`delta_names`, :func:`csv_column` and :func:`math_label` are the one
+implementation; everything that names a channel calls them.
 """
 
 from __future__ import annotations
 
-__all__ = ["channel_names", "delta_names", "math_label", "unit", "injection_unit", "UNITS", "MATH"]
+from .errors import ParameterError
+
+__all__ = ["channel_names", "delta_names", "math_label", "unit", "injection_unit", "csv_column", "describe_column",
+           "UNITS", "MATH", "CSV_QUANTITIES"]
 
 #: unit of each measurement and input (plain text; figures use :func:`unit` with ``math=True``)
 UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2", "u": "m/s^2", "u_prev": "m/s^2"}
@@ -81,3 +87,61 @@ def math_label(name: str) -> str:
         base = name[2:]
         return "$z(" + MATH.get(base, r"\mathrm{" + base.replace("_", r"\_") + "}") + ")$"
     return "$" + MATH.get(name, r"\mathrm{" + name.replace("_", r"\_") + "}") + "$"
+
+
+#: the per-signal quantities of the CSV files: quantity -> (what it is, "signal" or "injection": the unit of
+#: the name itself (:func:`unit`) or of the output injection on it (:func:`injection_unit`))
+CSV_QUANTITIES = {
+    "attack": ("injected attack on", "signal"),
+    "nu_fil": ("EOI nu_fil (filtered output injection, eq. (EOI)) on channel", "injection"),
+    "nu_eq": ("equivalent output injection nu_eq on channel", "injection"),
+    "threshold": ("upper threshold of nu_fil (thm:threshold) on channel", "injection"),
+    "threshold_lo": ("lower threshold of nu_fil (thm:threshold, mirrored) on channel", "injection"),
+    "estimate": ("attack estimate Delta_hat = -G^+ nu_fil (thm:attack_est) of", "signal"),
+}
+
+
+def csv_column(quantity: str, name: str) -> str:
+    """The CSV column of ``quantity`` (a key of :data:`CSV_QUANTITIES`, or a measurement of a platoon's link or
+    car) on the signal ``name`` (a measurement, channel, ``Delta_*``, or ``link<j>``/``car<c>``).
+
+    >>> csv_column("nu_fil", "z_gap"), csv_column("attack", "rel_speed"), csv_column("estimate", "Delta_u")
+    ('nu_fil_z_gap', 'attack_rel_speed', 'estimate_Delta_u')
+    >>> csv_column("gap", "link1")
+    'gap_link1'
+
+    Raises
+    ------
+    ParameterError
+        If ``name`` is empty or a bare number (columns are named, never numbered), or ``quantity`` is empty.
+    """
+    q, n = str(quantity), str(name)
+    if not q or not q.replace("_", "").isalnum():
+        raise ParameterError(f"CSV quantity must be a name such as 'nu_fil'; got {quantity!r}")
+    if not n or n.isdigit() or n.lstrip("y").isdigit():
+        raise ParameterError(f"CSV column of {q!r} must be named by its signal (e.g. 'z_gap'), not numbered; "
+                             f"got {name!r}")
+    return f"{q}_{n}"
+
+
+def describe_column(quantity: str, name: str) -> str:
+    """One line describing the CSV column :func:`csv_column` ``(quantity, name)``, its unit in brackets.
+
+    >>> describe_column("nu_fil", "z_gap")
+    'EOI nu_fil (filtered output injection, eq. (EOI)) on channel z_gap [m/s]'
+    >>> describe_column("attack", "u")
+    'injected attack on the received u_{i-1} [m/s^2]'
+    >>> describe_column("estimate", "Delta_v")
+    'attack estimate Delta_hat = -G^+ nu_fil (thm:attack_est) of Delta_v [m/s]'
+
+    Raises
+    ------
+    ParameterError
+        If ``quantity`` is not a key of :data:`CSV_QUANTITIES`.
+    """
+    if quantity not in CSV_QUANTITIES:
+        raise ParameterError(f"unknown CSV quantity {quantity!r}; expected one of {sorted(CSV_QUANTITIES)}")
+    what, kind = CSV_QUANTITIES[quantity]
+    u = injection_unit(name) if kind == "injection" else unit(name)
+    sig = "the received u_{i-1}" if (quantity, name) == ("attack", "u") else name
+    return f"{what} {sig} [{u}]"

@@ -2,23 +2,31 @@
 
 Files (``DIR``):
 
-* ``sim_<scenario>.csv``: columns ``t, gap, rel_speed, attack_u, attack_y1..attack_y4, nu_fil_1..4,
-  threshold_1..4, alarm, estimate_1..4`` (the issue's list, in that order), followed by the additive
-  ``threshold_lo_1..4`` (the lower threshold of `thm:threshold`'s mirror construction; the alarm uses
-  both).  nu_fil, thresholds in y order (chosen design: rel_speed, z_gap, z_v, z_a), estimates in the
-  order of Delta = [Delta u; Delta y2].  Decimated: one row every ``csv_every`` seconds (sample values
-  at that instant), except ``alarm``, which is 1 if any sample since the previous row raised it.
+* ``sim_<scenario>.csv``: columns ``t, gap, rel_speed`` (true values), ``attack_u, attack_gap,
+  attack_rel_speed, attack_v, attack_a`` (the injected attack on the received u_{i-1} and on each of the
+  loop's four measurements), ``nu_fil_<channel>``, ``threshold_<channel>``, ``alarm``,
+  ``estimate_<Delta>``, then the additive ``threshold_lo_<channel>`` (the lower threshold of
+  `thm:threshold`'s mirror construction; the alarm uses both), in that order (:func:`csv_columns`).
+  Channels in y order (chosen design: ``rel_speed, z_gap, z_v, z_a``), estimates in the order of
+  Delta = [Delta u; Delta y2] (``Delta_u, Delta_gap, Delta_v, Delta_a``): every name is
+  :func:`platoon_smo.common.channels.csv_column` of the design's channel and attack names, so another
+  sensor set has other (or fewer) channel columns, named the same way.  Decimated: one row every
+  ``csv_every`` seconds (sample values at that instant), except ``alarm``, which is 1 if any sample since
+  the previous row raised it.
 * ``sim_<scenario>.json``: summary (first alarm, crash, final estimates, checks with margins, errata
   candidates), floats rounded to 12 significant digits, no timings: identical on every run.
   ``all_pass`` is three-valued (:func:`all_pass`): true when every check passes, false when one fails,
   null when none fails but some check is undecided (``pass`` null: "undecidable" estimate claims or a
   "vacuous" detection check), listed in ``undecided_checks``; a null is not a pass.
 * ``sim_stealthy_reference.csv``: the imitated world of the stealthy scenario, same format.
-* ``sim_<scenario>_links.csv`` (``vehicles`` > 2): every link's gap and relative speed and every car's speed
-  and acceleration at the CSV rate (:func:`links_csv_text`).
+* ``sim_<scenario>_links.csv`` (``vehicles`` > 2): every link's gap and relative speed (``gap_link<j>``,
+  ``rel_speed_link<j>``) and every car's speed and acceleration (``v_car<c>``, ``a_car<c>``) at the CSV rate
+  (:func:`links_csv_text`).
 
-Channels are named by :mod:`platoon_smo.common.channels` in the JSON; the numbered CSV columns (the issue's
-list) carry the suffix index + 1, and the JSON's ``csv.column_names`` names each.
+The JSON's ``csv.columns`` lists the columns, ``csv.column_names`` describes each (with its unit), and
+``csv.renamed_from`` maps every column name of the files written before the rename (``attack_y1..4``,
+``nu_fil_k``, ``threshold_k``, ``threshold_lo_k``, ``estimate_k`` with k = index + 1; ``gap_j``, ``v_c``, ...
+in the links CSV) to its name now, for readers of old files.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from platoon_smo.common.channels import channel_names, delta_names
+from platoon_smo.common.channels import channel_names, csv_column, delta_names, describe_column
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
 from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
@@ -49,23 +57,63 @@ from .scenarios import (
     stealthy_variant_inputs,
 )
 
-__all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "links_csv_text", "links_csv_columns",
-           "CSV_COLUMNS", "HEALTHY_SEEDS",
-           "CSV_EVERY", "rounded"]
+__all__ = ["Outcome", "simulate", "all_pass", "write_csv", "csv_text", "csv_columns", "design_csv_columns",
+           "column_descriptions", "renamed_from", "links_csv_text", "links_csv_columns", "links_renamed_from",
+           "CSV_COLUMNS", "HEALTHY_SEEDS", "CSV_EVERY", "rounded"]
+
+#: the plain columns of sim_<scenario>.csv (not per channel): name -> description
+_PLAIN = {"t": "time [s]", "gap": "true gap p_{i-1} - p_i - L of the recorded link [m]",
+          "rel_speed": "true relative speed v_{i-1} - v_i of the recorded link [m/s]",
+          "alarm": "1 if the detector raised an alarm at any sample since the previous row, else 0 [1]"}
 
 
+def csv_columns(outputs, y1, y2) -> tuple[list[str], list[str]]:
+    """(the columns, the additive ``threshold_lo_<channel>`` that follow them) of sim_<scenario>.csv for the
+    design y1, y2 (1-based indices into ``outputs``); the ``attack_*`` columns are always u and the loop's four
+    measurements :data:`~platoon_smo.simulation.loop.MEASUREMENTS`.
 
-def csv_columns(p: int = 4, n_delta: int = 4) -> tuple[list[str], list[str]]:
-    """(the issue's columns, the additive ``threshold_lo_*``) for an observer of p outputs and 1+h = n_delta
-    estimates; ``attack_y1..4`` are always the four measurements [gap, rel_speed, v, a] of the loop."""
-    main = (["t", "gap", "rel_speed", "attack_u"] + [f"attack_y{c}" for c in range(1, 5)]
-            + [f"nu_fil_{c}" for c in range(1, p + 1)] + [f"threshold_{c}" for c in range(1, p + 1)] + ["alarm"]
-            + [f"estimate_{c}" for c in range(1, n_delta + 1)])
-    return main, [f"threshold_lo_{c}" for c in range(1, p + 1)]
+    >>> csv_columns(["gap", "rel_speed", "v"], [2], [1, 3])[0][3:]  # doctest: +NORMALIZE_WHITESPACE
+    ['attack_u', 'attack_gap', 'attack_rel_speed', 'attack_v', 'attack_a', 'nu_fil_rel_speed', 'nu_fil_z_gap',
+     'nu_fil_z_v', 'threshold_rel_speed', 'threshold_z_gap', 'threshold_z_v', 'alarm', 'estimate_Delta_u',
+     'estimate_Delta_gap', 'estimate_Delta_v']
+    """
+    chan, delta = channel_names(outputs, y1, y2), delta_names(outputs, y2)
+    main = (["t", "gap", "rel_speed"] + [csv_column("attack", m) for m in ("u",) + MEASUREMENTS]
+            + [csv_column("nu_fil", c) for c in chan] + [csv_column("threshold", c) for c in chan] + ["alarm"]
+            + [csv_column("estimate", d) for d in delta])
+    return main, [csv_column("threshold_lo", c) for c in chan]
 
 
-#: the issue's columns, in order, for the paper's y~ (p = 4, h = 3); ``threshold_lo_1..4`` follow them
-CSV_COLUMNS, _EXTRA_COLUMNS = csv_columns()
+def design_csv_columns(nd: NumericDesign) -> list[str]:
+    """Every column of sim_<scenario>.csv for the design ``nd``, in file order (:func:`csv_columns`)."""
+    return sum(csv_columns(nd.model.outputs, nd.ext.y1, nd.ext.y2), [])
+
+
+def column_descriptions(nd: NumericDesign) -> dict[str, str]:
+    """{column of sim_<scenario>.csv: what it is, with its unit} (:func:`~platoon_smo.common.channels.describe_column`)."""
+    outs = list(nd.model.outputs)
+    per = ([("attack", m) for m in ("u",) + MEASUREMENTS]
+           + [(q, c) for q in ("nu_fil", "threshold", "threshold_lo")
+              for c in channel_names(outs, nd.ext.y1, nd.ext.y2)]
+           + [("estimate", d) for d in delta_names(outs, nd.ext.y2)])
+    desc = dict(_PLAIN) | {csv_column(q, n): describe_column(q, n) for q, n in per}
+    return {c: desc[c] for c in design_csv_columns(nd)}
+
+
+def renamed_from(nd: NumericDesign) -> dict[str, str]:
+    """{column name of the files written before the rename: its name now} for the design ``nd`` (the old
+    names numbered the channel, attack and estimate columns by index + 1)."""
+    outs = list(nd.model.outputs)
+    out = {f"attack_y{j + 1}": csv_column("attack", m) for j, m in enumerate(MEASUREMENTS)}
+    for k, c in enumerate(channel_names(outs, nd.ext.y1, nd.ext.y2)):
+        out.update({f"{q}_{k + 1}": csv_column(q, c) for q in ("nu_fil", "threshold", "threshold_lo")})
+    out.update({f"estimate_{k + 1}": csv_column("estimate", d) for k, d in enumerate(delta_names(outs, nd.ext.y2))})
+    return out
+
+
+#: the columns, in order, for Sec. V's chosen design of Table 1's model (order 2134, h = 3);
+#: ``threshold_lo_<channel>`` follow them
+CSV_COLUMNS, _EXTRA_COLUMNS = csv_columns(MEASUREMENTS, (2,), (1, 3, 4))
 #: seconds between CSV rows (decimation of the dt-rate record)
 CSV_EVERY = 0.05
 #: number of seeds of the healthy no-false-alarm check (seed, seed + 1, ...)
@@ -124,10 +172,19 @@ def _rows(res: LoopResult, sc: Scenario | None, every: int) -> np.ndarray:
     return np.column_stack([c if c.ndim == 2 else c[:, None] for c in cols])
 
 
-def csv_text(res: LoopResult, sc: Scenario | None, every: int) -> str:
-    """The CSV of one run (see the module docstring), REPORT_SIG significant digits."""
+def csv_text(res: LoopResult, sc: Scenario | None, every: int, nd: NumericDesign) -> str:
+    """The CSV of one run of the design ``nd`` (see the module docstring), REPORT_SIG significant digits.
+
+    Raises
+    ------
+    ParameterError
+        If the run's channels or estimates do not match the design's.
+    """
+    main, extra = csv_columns(nd.model.outputs, nd.ext.y1, nd.ext.y2)
+    if res.nu_fil.shape[1] != len(extra) or res.estimate.shape[1] != 1 + nd.h:
+        raise ParameterError(f"the run has {res.nu_fil.shape[1]} channels and {res.estimate.shape[1]} estimates, "
+                             f"its design {len(extra)} and {1 + nd.h}: not a run of this design")
     rows = _rows(res, sc, every)
-    main, extra = csv_columns(res.nu_fil.shape[1], res.estimate.shape[1])
     buf = io.StringIO()
     buf.write(",".join(main + extra) + "\n")
     alarm_col = main.index("alarm")
@@ -136,23 +193,22 @@ def csv_text(res: LoopResult, sc: Scenario | None, every: int) -> str:
     return buf.getvalue()
 
 
-def _column_names(nd: NumericDesign) -> dict[str, str]:
-    """{numbered CSV column: the name of its signal} (measurements, channels and attacks by name)."""
-    outs = list(nd.model.outputs)
-    chan = channel_names(outs, nd.ext.y1, nd.ext.y2)
-    out = {f"attack_y{j + 1}": f"attack on {o}" for j, o in enumerate(MEASUREMENTS)}  # the loop's four
-    for k, c in enumerate(chan):
-        out.update({f"nu_fil_{k + 1}": f"nu_fil {c}", f"threshold_{k + 1}": f"threshold {c}",
-                    f"threshold_lo_{k + 1}": f"threshold_lo {c}"})
-    out.update({f"estimate_{k + 1}": f"estimate {d}" for k, d in enumerate(delta_names(outs, nd.ext.y2))})
-    return out
-
-
 def links_csv_columns(n: int) -> list[str]:
-    """Columns of sim_<scenario>_links.csv for ``n`` vehicles: t, gap_j and rel_speed_j of links j = 1..n-1,
-    v_c and a_c of cars c = 0..n-1."""
-    return (["t"] + [f"gap_{j}" for j in range(1, n)] + [f"rel_speed_{j}" for j in range(1, n)]
-            + [f"v_{c}" for c in range(n)] + [f"a_{c}" for c in range(n)])
+    """Columns of sim_<scenario>_links.csv for ``n`` vehicles: t, gap_link<j> and rel_speed_link<j> of links
+    j = 1..n-1, v_car<c> and a_car<c> of cars c = 0..n-1.
+
+    >>> links_csv_columns(2)
+    ['t', 'gap_link1', 'rel_speed_link1', 'v_car0', 'v_car1', 'a_car0', 'a_car1']
+    """
+    return (["t"] + [csv_column(q, f"link{j}") for q in ("gap", "rel_speed") for j in range(1, n)]
+            + [csv_column(q, f"car{c}") for q in ("v", "a") for c in range(n)])
+
+
+def links_renamed_from(n: int) -> dict[str, str]:
+    """{column name of sim_<scenario>_links.csv before the rename (gap_j, rel_speed_j, v_c, a_c): its name now}."""
+    old = ([f"{q}_{j}" for q in ("gap", "rel_speed") for j in range(1, n)]
+           + [f"{q}_{c}" for q in ("v", "a") for c in range(n)])
+    return dict(zip(old, links_csv_columns(n)[1:]))
 
 
 def links_csv_text(res: LoopResult, L: float) -> str:
@@ -165,9 +221,9 @@ def links_csv_text(res: LoopResult, L: float) -> str:
     return ",".join(links_csv_columns(n)) + "\n" + "".join(",".join(fmt(v) for v in r) + "\n" for r in rows)
 
 
-def write_csv(path: Path, res: LoopResult, sc: Scenario | None, every: int) -> Path:
+def write_csv(path: Path, res: LoopResult, sc: Scenario | None, every: int, nd: NumericDesign) -> Path:
     """Write :func:`csv_text` atomically."""
-    return atomic_write_text(path, csv_text(res, sc, every))
+    return atomic_write_text(path, csv_text(res, sc, every, nd))
 
 
 def _link_table(res: LoopResult) -> list[dict]:
@@ -333,13 +389,15 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
             "undecided_checks": sorted(k for k, c in checks.items() if c["pass"] is None),
             "errata_candidates": _errata(nm, checks, csv_name),
             "csv": {"file": csv_name, "every_s": csv_every, "rows": len(range(0, K, every)),
-                    "columns": sum(csv_columns(nd.p, 1 + nd.h), []),
+                    "columns": design_csv_columns(nd),
                     "note": (f"decimated from dt = {dt:g} s to one row every {csv_every:g} s (sample values); "
-                             "alarm = 1 if any sample since the previous row raised it; threshold_k is the "
-                             "upper, threshold_lo_k the lower threshold; the suffix k of nu_fil_k, threshold_k, "
-                             "threshold_lo_k, estimate_k and attack_yk is 1 + the index: 'column_names' "
-                             "gives each its name (platoon_smo.common.channels)"),
-                    "column_names": _column_names(nd)},
+                             "alarm = 1 if any sample since the previous row raised it; threshold_<channel> is "
+                             "the upper, threshold_lo_<channel> the lower threshold; every column is named "
+                             "<quantity>_<signal> by platoon_smo.common.channels.csv_column, 'column_names' "
+                             "describes each with its unit; 'renamed_from' maps the numbered names of files "
+                             "written before the rename (attack_yk, nu_fil_k, threshold_k, threshold_lo_k, "
+                             "estimate_k, k = index + 1) to these"),
+                    "column_names": column_descriptions(nd), "renamed_from": renamed_from(nd)},
             "backend": res.backend,
         }
         if rows != tuple(range(len(MEASUREMENTS))):  # another sensor set: what the observer does not read
@@ -348,9 +406,12 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
             summary["links"] = _link_table(res)
             summary["links_csv"] = {"file": f"sim_{nm}_links.csv", "every_s": csv_every,
                                     "columns": links_csv_columns(vehicles),
-                                    "note": "every link j = 1..N-1 (car j follows car j-1; gap_j [m], "
-                                            "rel_speed_j = v_(j-1) - v_j [m/s], true values) and every car "
-                                            "c = 0..N-1 (v_c [m/s], a_c [m/s^2]); car 0 leads"}
+                                    "note": "every link j = 1..N-1 (car j follows car j-1; gap_link<j> [m], "
+                                            "rel_speed_link<j> = v_(j-1) - v_j [m/s], true values) and every car "
+                                            "c = 0..N-1 (v_car<c> [m/s], a_car<c> [m/s^2]); car 0 leads; "
+                                            "'renamed_from' maps the names of files written before the rename "
+                                            "(gap_j, rel_speed_j, v_c, a_c) to these",
+                                    "renamed_from": links_renamed_from(vehicles)}
         if nm == "stealthy":
             summary["reference_csv"] = "sim_stealthy_reference.csv"
             summary["stealth_atol"] = STEALTH_ATOL
@@ -358,11 +419,11 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
         outcomes[nm] = Outcome(sc, res, checks, rounded(summary))
         if out is not None:
             out = Path(out)
-            write_csv(out / csv_name, res, sc, every)
+            write_csv(out / csv_name, res, sc, every, nd)
             if vehicles > 2:
                 atomic_write_text(out / f"sim_{nm}_links.csv", links_csv_text(res, float(P.L)))
             if nm == "stealthy":
-                write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every)
+                write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every, nd)
             write_json(out / f"sim_{nm}.json", outcomes[nm].summary)
     return outcomes
 

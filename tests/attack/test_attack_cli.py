@@ -52,7 +52,9 @@ def test_program_only_run_writes_deterministic_files(tmp_path):
     assert doc["program"]["statuses"] == ["optimal"]
     assert doc["program"]["verification"]["passed"] is True
     header = (a / "attack_quantifiable.csv").read_text().splitlines()[0].split(",")
-    assert header[:6] == ["t", "attack_u", "attack_y1", "attack_y2", "attack_y3", "attack_y4"]
+    assert header[:6] == ["t", "attack_u", "attack_gap", "attack_rel_speed", "attack_v", "attack_a"]
+    assert header[8:12] == ["nu_fil_rel_speed", "nu_fil_z_gap", "nu_fil_z_v", "nu_fil_z_a"]
+    assert doc["csv"]["columns"] == header
     # quantifiable: no attack on the relative speed (ass:noH)
     rows = np.loadtxt(a / "attack_quantifiable.csv", delimiter=",", skiprows=1)
     assert np.all(rows[:, 3] == 0.0)

@@ -28,8 +28,8 @@ def _steady(nd, cls, w, T=40.0, dt=0.05):
     return m, X, W
 
 
-def test_constant_delta_u_gives_minus_d_on_nu_fil_1(nd):
-    # finding 7 of the brief (hand-derived): constant Delta_u = d -> e_aprev -> d, nu_fil_1 -> -d
+def test_constant_delta_u_gives_minus_d_on_nu_fil_rel_speed(nd):
+    # finding 7 of the brief (hand-derived): constant Delta_u = d -> e_aprev -> d, nu_fil on rel_speed -> -d
     d = 0.7
     m, X, W = _steady(nd, "quantifiable", [d, 0, 0, 0])
     nu = m.out("nu_fil", X[-1:], W[-1:])[0]

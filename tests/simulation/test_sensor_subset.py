@@ -107,23 +107,31 @@ def test_simulate_all_runs_for_no_accel(tmp_path):
         assert reads["noise_bound"]["a"] == 0.0 and reads["noise_bound"]["rel_speed"] == 0.3
         assert len(doc["checks"]["no_false_alarm" if nm == "healthy" else "undetected"]["channels"]) == 3
         head = (out / f"sim_{nm}.csv").read_text().splitlines()[0].split(",")
-        assert head.count("attack_y4") == 1 and "nu_fil_3" in head and "nu_fil_4" not in head
+        assert head.count("attack_a") == 1 and "nu_fil_z_v" in head and "nu_fil_z_a" not in head
+        assert head == doc["csv"]["columns"] and head[-3:] == ["threshold_lo_rel_speed", "threshold_lo_z_gap",
+                                                               "threshold_lo_z_v"]
     assert "estimates_3_correct" in json.loads((out / "sim_nonstealthy.json").read_text())["checks"]
 
 
-def _sha(p: Path) -> str:
-    return hashlib.sha256(p.read_bytes()).hexdigest()
+def _header_and_body_sha(p: Path, renamed: dict[str, str]) -> tuple[list[str], str]:
+    """A CSV's header (old numbered names mapped through ``renamed``) and the SHA-256 of its rows."""
+    head, body = p.read_bytes().split(b"\n", 1)
+    return [renamed.get(c, c) for c in head.decode().split(",")], hashlib.sha256(body).hexdigest()
 
 
 @pytest.mark.slow
 @needs_cc
 def test_table1_simulate_is_byte_identical_to_the_committed_csv(tmp_path):
-    """The 4-output path: the full Table 1 run (60 s, 4 scenarios) writes the committed reports/sim_*.csv."""
+    """The 4-output path: the full Table 1 run (60 s, 4 scenarios) writes the committed reports/sim_*.csv: every
+    row byte for byte, and the header the committed one (if the committed files predate the column rename, its
+    numbered names mapped through the JSON's csv.renamed_from)."""
     out = tmp_path / "t1"
     assert main(["simulate", "--scenario", "all", "--out", str(out)]) == 0
     names = sorted(p.name for p in (ROOT / "reports").glob("sim_*.csv"))
     assert len(names) == 5
-    assert {n: _sha(out / n) for n in names} == {n: _sha(ROOT / "reports" / n) for n in names}
+    renamed = json.loads((out / "sim_healthy.json").read_text())["csv"]["renamed_from"]
+    assert {n: _header_and_body_sha(out / n, {}) for n in names} == {
+        n: _header_and_body_sha(ROOT / "reports" / n, renamed) for n in names}
 
 
 @needs_cc
@@ -187,6 +195,6 @@ def test_attack_all_classes_for_no_accel_agree_with_the_compiled_loop(tmp_path):
         assert len(me["max_abs_nu_fil_error"]) == 3 and max(me["max_abs_nu_fil_error"]) < 1e-2, cls
         assert me["max_abs_gap_error"] < 1e-2, cls
         head = (out / f"attack_{cls}.csv").read_text().splitlines()[0].split(",")
-        assert head[:6] == ["t", "attack_u", "attack_y1", "attack_y2", "attack_y3", "attack_y4"]
+        assert head[:6] == ["t", "attack_u", "attack_gap", "attack_rel_speed", "attack_v", "attack_a"]
         col = [float(r.split(",")[5]) for r in (out / f"attack_{cls}.csv").read_text().splitlines()[1:]]
         assert max(map(abs, col)) == 0.0, cls  # a_i: not an output of the model, not attacked by these programs

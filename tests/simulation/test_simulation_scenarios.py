@@ -88,6 +88,7 @@ def test_files_and_csv_columns(full):
         head = (out / f"sim_{name}.csv").read_text().splitlines()[0].split(",")
         assert head[:len(CSV_COLUMNS)] == CSV_COLUMNS
         doc = json.loads((out / f"sim_{name}.json").read_text())
+        assert doc["csv"]["columns"] == head and sorted(doc["csv"]["column_names"]) == sorted(head)
         assert {"first_alarm_time", "crash", "final_estimates", "checks"} <= set(doc)
     assert (out / "sim_stealthy_reference.csv").exists()
     total = sum(p.stat().st_size for p in out.iterdir())
@@ -158,8 +159,8 @@ def test_vehicles_n_writes_every_link(tmp_path, build, capsys):
     assert {"sim_quantifiable_links.csv", "fig_links_quantifiable.png"} <= names
     lines = (tmp_path / "sim_quantifiable_links.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header == (["t", "gap_1", "gap_2", "gap_3", "rel_speed_1", "rel_speed_2", "rel_speed_3"]
-                      + [f"v_{c}" for c in range(4)] + [f"a_{c}" for c in range(4)])
+    assert header == (["t", "gap_link1", "gap_link2", "gap_link3", "rel_speed_link1", "rel_speed_link2",
+                       "rel_speed_link3"] + [f"v_car{c}" for c in range(4)] + [f"a_car{c}" for c in range(4)])
     rows = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
     doc = json.loads((tmp_path / "sim_quantifiable.json").read_text())
     assert doc["links_csv"]["columns"] == header and len(doc["links"]) == 3
