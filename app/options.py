@@ -25,6 +25,7 @@ from pathlib import Path
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
 from platoon_smo.common.numbers import readable
+from platoon_smo.common.outputs import final_path
 
 __all__ = ["HELP", "add_arguments", "outputs", "run", "tradeoff", "markdown", "STABILISED_DIR", "FILES"]
 
@@ -187,9 +188,14 @@ def markdown(doc: dict) -> str:
 
 
 def run(args) -> int:
-    """Write DIR/options.json and DIR/options.md from the reports in DIR."""
-    doc = tradeoff(args.out)
+    """Write DIR/options.json and DIR/options.md from the reports in DIR.
+
+    The reports are read where they are: in the staging directory when ``report`` runs this step (the steps
+    before wrote them there), else in the final DIR (a run of its own stages only what it writes).
+    """
+    src = args.out if (Path(args.out) / "claims.json").exists() else final_path(args, args.out)
+    doc = tradeoff(src)
     write_json(args.out / "options.json", doc)
     atomic_write_text(args.out / "options.md", markdown(doc))
-    print(f"options: wrote {args.out / 'options.json'} and options.md")
+    print(f"options: wrote {final_path(args, args.out / 'options.json')} and options.md")
     return 0

@@ -349,14 +349,21 @@ class _NoTTY(io.TextIOBase):
         return False
 
 
-def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params, capture: bool):
-    """Run step k (1-based) of ``total``; returns (status, its stdout if captured, seconds)."""
+def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params, capture: bool,
+              final: Path | None = None):
+    """Run step k (1-based) of ``total`` into ``out`` (the report's staging directory, which becomes ``final``);
+    returns (status, its stdout if captured, seconds).  The step's messages name ``final``, not the stage."""
+    from platoon_smo.common.outputs import final_path
+
     from .cli import build_parser
 
     argv = _argv(name, extra, out, params)
-    print(f"[{k}/{total}] platoon-smo {' '.join(argv)}", file=sys.stderr, flush=True)
+    shown = argv if final is None else _argv(name, extra, final, params)
+    print(f"[{k}/{total}] platoon-smo {' '.join(shown)}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     sub = build_parser({name}).parse_args(argv)
+    if final is not None:  # what final_path(sub, ...) shows: the step's --out after the report's commit
+        sub.final_out = final_path(argparse.Namespace(out=Path(out), final_out=Path(final)), Path(sub.out))
     from platoon_smo.designer.params import set_model_override
 
     set_model_override(getattr(sub, "model", None))  # a lane in its own process gets the report's --model too
@@ -383,7 +390,7 @@ def _die_with_parent() -> None:
         pass
 
 
-def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn) -> None:
+def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn, final: Path | None = None) -> None:
     """Run the steps of one lane in a child process and send [(index, status or exception, stdout)].
 
     The lane stops at the first step that fails, as the serial report does.
@@ -397,7 +404,8 @@ def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn) -> None:
             buf = io.StringIO()
             try:
                 with contextlib.redirect_stdout(buf):
-                    status, _, _ = _run_step(i + 1, len(steps), name, extra, out, params, capture=False)
+                    status, _, _ = _run_step(i + 1, len(steps), name, extra, out, params, capture=False,
+                                             final=final)
             except Exception as exc:  # re-raised by the parent, in step order
                 done.append((i, exc, buf.getvalue()))
                 break
@@ -409,18 +417,18 @@ def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn) -> None:
         conn.close()
 
 
-def _serial(steps, out: Path, params, only: tuple[int, ...] | None = None) -> int:
+def _serial(steps, out: Path, params, only: tuple[int, ...] | None = None, final: Path | None = None) -> int:
     for k, (name, extra) in enumerate(steps, 1):
         if only is not None and k - 1 not in only:
             continue
-        status, _, _ = _run_step(k, len(steps), name, extra, out, params, capture=False)
+        status, _, _ = _run_step(k, len(steps), name, extra, out, params, capture=False, final=final)
         if status != 0:
             print(f"report: step {name} failed with status {status}", file=sys.stderr)
             return status
     return 0
 
 
-def _parallel(steps, lanes, out: Path, params) -> int:
+def _parallel(steps, lanes, out: Path, params, final: Path | None = None) -> int:
     """Lane 2 in a child process, lane 1 here; stdout of the steps in step order, the first failure wins.
 
     A failing step of lane 1 stops lane 2 too (the child is terminated), as it would never have
@@ -433,7 +441,7 @@ def _parallel(steps, lanes, out: Path, params) -> int:
           "(2 processes; --jobs 1 runs them in turn)", file=sys.stderr, flush=True)
     ctx = mp.get_context("spawn")
     recv, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_run_lane, args=(steps, second, out, params, send), name="platoon-smo report lane 2")
+    child = ctx.Process(target=_run_lane, args=(steps, second, out, params, send, final), name="platoon-smo report lane 2")
     child.start()
     send.close()
     mine: list[tuple[int, object, str]] = []
@@ -443,7 +451,7 @@ def _parallel(steps, lanes, out: Path, params) -> int:
         for i in first:
             name, extra = steps[i]
             try:
-                status, text, _ = _run_step(i + 1, len(steps), name, extra, out, params, capture=True)
+                status, text, _ = _run_step(i + 1, len(steps), name, extra, out, params, capture=True, final=final)
             except Exception as exc:
                 mine.append((i, exc, ""))
                 break
@@ -491,12 +499,13 @@ def run(args) -> int:
     jobs = getattr(args, "jobs", 1)
     steps = _with_design(args)
     lanes = tuple(i for i in range(len(steps)) if i not in AFTER)
+    final = final_path(args, out)
     if jobs == 2:
-        status = _parallel(steps, LANES, out, args.params)
+        status = _parallel(steps, LANES, out, args.params, final)
         if status == 0:
-            status = _serial(steps, out, args.params, only=AFTER)
+            status = _serial(steps, out, args.params, only=AFTER, final=final)
     else:
-        status = _serial(steps, out, args.params, only=lanes + AFTER)
+        status = _serial(steps, out, args.params, only=lanes + AFTER, final=final)
     if status != 0:
         return status
     atomic_write_text(out / "README.md", index_markdown(out, final_path(args, out)))

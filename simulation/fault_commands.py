@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from platoon_smo.common.outputs import final_path
+
 __all__ = ["HELP", "add_arguments", "outputs", "validate", "run"]
 
 HELP = "fault-injection matrix: gaps, NaN bursts, freezes, restarts, restores, spikes, step attacks (C in the loop)"
@@ -100,5 +102,6 @@ def run(args) -> int:
     print(f"faults: design {list(nd.order)}, h = {nd.h}, deploy {nd.deploy}; {len(res['cases'])} cases x {args.seeds} seeds; "
           + (f"healthy {args.healthy}: legacy {hc['legacy']['latched']} latched / {hc['legacy']['with_alarm']} "
              f"with an alarm, policy {hc['policy']['latched']} / {hc['policy']['with_alarm']}; " if hc else "")
-          + f"0 latched (policy): {t['zero_latched_false_alarms_policy']}; wrote {args.out}/faults.json, faults.md")
+          + f"0 latched (policy): {t['zero_latched_false_alarms_policy']}; "
+            f"wrote {final_path(args, args.out)}/faults.json, faults.md")
     return 0

@@ -73,3 +73,14 @@ def test_a_missing_report_names_the_file_and_the_command(reports):
     (reports / STABILISED_DIR / "faults.json").unlink()
     with pytest.raises(ParameterError, match=r"deploy_stabilised/faults.json is missing: run 'platoon-smo report'"):
         tradeoff(reports)
+
+
+def test_options_on_its_own_reads_the_final_folder_and_names_it(reports, capsys):
+    """A run of its own stages only what it writes: it reads the reports in --out itself (not the empty staging
+    directory) and names --out, not the staging directory, in its message."""
+    from platoon_smo.cli import main
+
+    assert main(["options", "--out", str(reports)]) == 0
+    said = capsys.readouterr().out
+    assert f"options: wrote {reports / 'options.json'} and options.md" in said and ".platoon-smo-run-" not in said
+    assert json.loads((reports / "options.json").read_text()) == tradeoff(reports)

@@ -219,6 +219,22 @@ def test_report_two_lanes_write_what_the_serial_order_writes(tmp_path, capsys):
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
 
 
+def test_report_steps_name_the_final_folder_not_the_staging_directory(tmp_path, capfd):
+    """The report runs its steps in a staging directory inside the final --out: every line a step prints (its
+    argv, its 'wrote ...', in either lane) names the final folder."""
+    from platoon_smo.report import _parallel
+
+    final = tmp_path / "final"
+    stage = final / ".platoon-smo-run-x"
+    stage.mkdir(parents=True)
+    assert _parallel([("codegen", []), ("enumerate", [])], ((1,), (0,)), stage, None, final) == 0
+    said = capfd.readouterr()  # the child lane writes to the file descriptors
+    assert (stage / "codegen.json").is_file() and (stage / "design_space.json").is_file()
+    assert ".platoon-smo-run-x" not in said.out + said.err, said
+    assert f"codegen --out {final}" in said.err and f"enumerate --out {final}" in said.err
+    assert f"wrote {final}/smo_bundle" in said.out and f"wrote {final / 'design_space.json'}" in said.out
+
+
 def test_report_failing_lane_step_raises_its_error(tmp_path):
     """A step that refuses its arguments in the child lane: the parent re-raises its error (the CLI maps it to 2)."""
     from platoon_smo.common.errors import ParameterError

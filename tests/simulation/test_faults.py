@@ -144,6 +144,8 @@ def test_cli_faults_writes_the_files(tmp_path, capsys):
     assert {r["case"] for r in res["cases"]} == {"healthy", "gap_0.5s", "spike_u_prev_1e+300"}
     gap = next(r for r in res["cases"] if r["case"] == "gap_0.5s")
     assert gap["legacy"]["latched_runs"] == 1 and gap["policy"]["latched_runs"] == 0
+    said = capsys.readouterr().out  # the final --out, not the staging directory the files were written in
+    assert f"wrote {tmp_path}/faults.json, faults.md" in said and ".platoon-smo-run-" not in said
 
 
 def test_cli_faults_rejects_unknown_cases(tmp_path, capsys):
