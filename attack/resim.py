@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.common.numbers import REPORT_SIG, rnd
 from platoon_smo.designer.numeric import NumericDesign
 from platoon_smo.simulation.loop import to_measurements
@@ -85,6 +85,12 @@ def loop_metrics(res, t_from: float, t_transient: float, k_event: int | None = N
     fc = int(res.first_crash[0])
     k_end = fc if fc >= 0 else (t.size - 1 if k_event is None else int(k_event))
     sel = (t >= max(t_from, t_transient)) & (np.arange(t.size) <= k_end)
+    if not sel.any():
+        why = "crashes" if fc >= 0 else "ends"
+        raise SignalError(f"the re-simulated run {why} at {k_end * res.dt:.6g} s, before the detector is judged "
+                          f"(from max(start, t_transient) = {max(t_from, t_transient):.6g} s): there is nothing to "
+                          "verify; choose --start and --window so that the attack runs past that time, or pass "
+                          "--no-resim")
     up = (res.threshold[sel] - res.nu_fil[sel]).min(axis=0)
     lo = (res.nu_fil[sel] - res.threshold_lo[sel]).min(axis=0)
     per = np.minimum(up, lo)
