@@ -60,7 +60,7 @@ def build_library(bundle_dir: str | Path, target: str = "libsmo.so") -> Path:
     return d / target
 
 
-def _structs(dims, npre: int = 1):
+def _structs(dims, npre: int = 1, exp_rows: int = 0):
     P, H, NX, NXT, ND, NS, NEV, NPAR, NU, _version = dims
     dbl, i32, i64, u32 = C.c_double, C.c_int, C.c_int64, C.c_uint32
 
@@ -73,7 +73,8 @@ def _structs(dims, npre: int = 1):
     class State(C.Structure):
         _fields_ = [("magic", u32), ("version", u32), ("design_id", u32), ("checksum", u32), ("k", i64),
                     ("k_trust", i64), ("k_phase_end", i64), ("gap", i64), ("n_acc", i64), ("phase", C.c_int32),
-                    ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("pre", dbl * max(npre, 1)), ("s", dbl * NS),
+                    ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("pre", dbl * max(npre, 1)),
+                    ("exp_tab", dbl * (2 * P) * exp_rows), ("s", dbl * NS),
                     ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU), ("y_prev", dbl * P),
                     ("n_same", i64 * P)]
 
@@ -105,13 +106,21 @@ def _prefix_of(lib_path: Path) -> str:
     return str(_design_json(lib_path).get("prefix", "smo_"))
 
 
-def _npre_of(lib_path: Path, lib, dims) -> int:
-    """Length of smo_state.pre: design.json's dims.npre, else what the state's size leaves for it."""
-    npre = _design_json(lib_path).get("dims", {}).get("npre")
+#: rows of smo_state.exp_tab when design.json does not say (codegen.bundle.EXP_ROWS; state version >= 4)
+_EXP_ROWS = 32
+
+
+def _npre_of(lib_path: Path, lib, dims) -> tuple[int, int]:
+    """Length of smo_state.pre and rows of smo_state.exp_tab: design.json's dims.npre and dims.exp_rows, else
+    the default rows (none before state version 4) and what the state's size leaves for pre."""
+    d = _design_json(lib_path).get("dims", {})
+    npre, rows = d.get("npre"), d.get("exp_rows")
+    if not (isinstance(rows, int) and rows >= 0):
+        rows = _EXP_ROWS if dims[9] >= 4 else 0
     if isinstance(npre, int) and npre >= 0:
-        return npre
-    base = C.sizeof(_structs(dims, 1)[2]) - C.sizeof(C.c_double)
-    return max((int(lib.smo_sizeof_state()) - base) // C.sizeof(C.c_double), 1)
+        return npre, rows
+    base = C.sizeof(_structs(dims, 1, rows)[2]) - C.sizeof(C.c_double)
+    return max((int(lib.smo_sizeof_state()) - base) // C.sizeof(C.c_double), 1), rows
 
 
 class _Lib:
@@ -168,8 +177,8 @@ class Observer:
         self.p, self.h, self.nx, self.nxt, self.ndelta, self.ns, self.nev, self.npar, self.nu, self.version = self.dims
         for fn in ("smo_sizeof_state", "smo_sizeof_config", "smo_sizeof_output"):
             getattr(lib, fn).restype = C.c_size_t
-        self.npre = _npre_of(self.path, lib, self.dims)
-        self.Config, self.Output, self.State = _structs(self.dims, self.npre)
+        self.npre, self.exp_rows = _npre_of(self.path, lib, self.dims)
+        self.Config, self.Output, self.State = _structs(self.dims, self.npre, self.exp_rows)
         if (lib.smo_sizeof_config() != C.sizeof(self.Config) or lib.smo_sizeof_output() != C.sizeof(self.Output)
                 or lib.smo_sizeof_state() != C.sizeof(self.State)):
             raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: config "

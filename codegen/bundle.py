@@ -34,7 +34,7 @@ from .trust import Limits, TrustPolicy, build_policy_functions, physical_limits,
 
 __all__ = ["BundleConfig", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
            "default_transient", "example_recording", "ERRATA", "THRESHOLD_SOURCES", "STATE_VERSION",
-           "STATE_MAGIC", "check_prefix", "split_parametric", "c_functions"]
+           "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions"]
 
 #: hand-written files copied from codegen/c (README.md and Makefile are filled in)
 TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "smo_selftest.c", "Makefile", "README.md")
@@ -49,9 +49,15 @@ ERRATA = ("thm:attack_est/sign", "tab:param/A_nu", "thm:threshold/recursion", "t
 THRESHOLD_SOURCES = ("trust", "ideal")
 
 #: layout version of smo_state (checkpoints of another version are rejected) and its magic number 'SMOS'
-#: (3: smo_state.pre, the step's subexpressions of the configuration alone, issue 13)
-STATE_VERSION = 3
+#: (3: smo_state.pre, the step's subexpressions of the configuration alone, issue 13;
+#: 4: smo_state.exp_tab, the event logic's exponentials of a period of n = 0..EXP_ROWS-1 samples, issue 13)
+STATE_VERSION = 4
 STATE_MAGIC = 0x534D4F53
+
+#: rows n = 0..EXP_ROWS-1 of smo_state.exp_tab (smo_gen_exp tabulated once per configuration; a longer
+#: period since the last sign change of nu_j is evaluated on demand).  On the example recording the
+#: periods are at most 22 samples; bench/bench_pipeline.py --rows c_step measured 16 / 32 / 64 rows.
+EXP_ROWS = 32
 
 #: length [s], attack time [s] and attack size [m/s^2 on y~(4)] of the synthetic example recording
 _EXAMPLE = {"t_end": 3.0, "t_attack": 1.5, "attack_a": 2.0, "noise_fraction": 0.1, "transient": 0.5}
@@ -176,7 +182,7 @@ def _macros(prefix: str, names, items) -> list[str]:
 
 def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig, ideal: BundleConfig,
                    lim: Limits, pol: TrustPolicy, prefix: str, design_id: int, deploy: dict | None = None,
-                   npre: int = 0) -> str:
+                   npre: int = 0, step_inputs: tuple[str, ...] = STEP_INPUTS + ("ex", "pre")) -> str:
     L = layout(nd)
     outs = nd.model.outputs
     ss, es = L.s_slices(), L.ev_slices()
@@ -203,6 +209,7 @@ def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig,
         f"#define SMO_NEV {L.nev}",
         f"#define SMO_NPAR {L.npar}",
         f"#define SMO_NPRE {npre}      /* subexpressions of par alone (smo_gen_pre, smo_state.pre) */",
+        f"#define SMO_EXP_ROWS {EXP_ROWS} /* smo_state.exp_tab: smo_gen_exp at n = 0..SMO_EXP_ROWS-1 */",
         f"#define SMO_DT {dt!r}",
         f'#define SMO_METHOD "{method}"',
         f'#define SMO_ORDER "{",".join(str(j) for j in nd.order)}"',
@@ -217,10 +224,10 @@ def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig,
         f"#define SMO_EV_KSTART {es['k_start'].start}", f"#define SMO_EV_HI0 {es['thr_hi0'].start}",
         f"#define SMO_EV_LO0 {es['thr_lo0'].start}", f"#define SMO_EV_HI {es['thr_hi'].start}",
         f"#define SMO_EV_LO {es['thr_lo'].start}",
-        "", "/* argument and result indices of the generated step (codegen.observer.STEP_INPUTS/OUTPUTS) */",
-        *_macros("SMO_IN_", STEP_INPUTS + ("pre",), range(len(STEP_INPUTS) + 1)),
+        "", "/* argument and result indices of the generated step (codegen.observer.STEP_INPUTS/OUTPUTS, + ex, pre) */",
+        *_macros("SMO_IN_", step_inputs, range(len(step_inputs))),
         *_macros("SMO_OUT_", STEP_OUTPUTS, range(len(STEP_OUTPUTS))),
-        f"#define SMO_N_IN {len(STEP_INPUTS) + 1}", f"#define SMO_N_OUT {len(STEP_OUTPUTS)}",
+        f"#define SMO_N_IN {len(step_inputs)}", f"#define SMO_N_OUT {len(STEP_OUTPUTS)}",
         "", "/* default configuration (smo_default_config) */",
         f"#define SMO_DEFAULT_RHO {_c_array(cfg.rho)}",
         f"#define SMO_DEFAULT_RATIO {_c_array(cfg.ratio)}",
@@ -326,14 +333,15 @@ def split_parametric(step: ca.Function) -> tuple[ca.Function, ca.Function]:
 
     * ``smo_gen_pre(par) -> pre``: those subexpressions (equal ones once), evaluated by smo_init into
       ``smo_state.pre``;
-    * ``smo_gen_step(s, ev, u_a, y_meas, par, pre) -> (the outputs of the step)``: the rest of the step.
+    * ``smo_gen_step(<the step's inputs>, pre) -> (the outputs of the step)``: the rest of the step (with
+      ``c_form``: ``(s, ev, u_a, y_meas, par, ex, pre)``).
 
     The same operations on the same operands in the same order: the composition is bit-identical to
     ``step`` (tests/codegen/test_codegen_speed.py compares them bit for bit).
     """
     xs = step.sx_in()
     outs = step.call(xs)
-    par = xs[STEP_INPUTS.index("par")]
+    par = xs[step.name_in().index("par")]
     flat = ca.vertcat(*[ca.vec(o) for o in outs])
     expr, syms, pars = ca.extract_parametric(flat, par)
     unique: dict[str, int] = {}
@@ -356,7 +364,15 @@ def split_parametric(step: ca.Function) -> tuple[ca.Function, ca.Function]:
 
 
 def c_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function]:
-    """The functions as code-generated: ``smo_gen_step`` split by :func:`split_parametric`, plus ``smo_gen_pre``."""
+    """The functions as code-generated: ``smo_gen_step`` split by :func:`split_parametric`, plus ``smo_gen_pre``.
+
+    ``funcs`` is :func:`platoon_smo.codegen.observer.build_functions` with ``c_form=True`` (the step takes
+    the event logic's exponentials as its input ``ex``; ``smo_gen_exp`` computes them): the C API tabulates
+    ``smo_gen_exp`` (smo_state.exp_tab) and reads a row per channel instead of 2p exp() per sample.
+    """
+    if "smo_gen_exp" not in funcs or "ex" not in funcs["smo_gen_step"].name_in():
+        raise ParameterError("c_functions needs build_functions(..., c_form=True): the C API passes the "
+                             "tabulated exponentials (smo_gen_exp) to the step")
     out = dict(funcs)
     out["smo_gen_step"], out["smo_gen_pre"] = split_parametric(funcs["smo_gen_step"])
     return out
@@ -477,14 +493,15 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
     use_pol = thresholds == "trust" and constants is None
     cfg = default_config(nd, threshold_mode, t_transient, epsilon, constants=pol.constants, dt=dt) if use_pol \
         else ideal
-    funcs = dict(build_functions(nd, dt, method))
+    funcs = dict(build_functions(nd, dt, method, c_form=True))
     funcs.update(build_policy_functions(nd, pol, dt, method))
     gain, info = estimate_gain(nd)
     cfuncs = c_functions(funcs)
     files: dict[str, bytes] = dict(_generate_casadi(cfuncs, prefix))
     design_id = zlib.crc32(files["smo_generated.c"]) & 0xFFFFFFFF
     files["smo_design.h"] = _design_header(nd, dt, method, cfg, ideal, lim, pol, prefix, design_id,
-                                           deploy, int(cfuncs["smo_gen_pre"].numel_out(0))).encode()
+                                           deploy, int(cfuncs["smo_gen_pre"].numel_out(0)),
+                                           tuple(cfuncs["smo_gen_step"].name_in())).encode()
     values = _readme_values(nd, dt, method, cfg, info, pol.constants if use_pol else tc)
     values.update(_policy_values(pol, lim, nd, prefix, thresholds, ideal))
     for name in TEMPLATE_FILES:
@@ -504,7 +521,8 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         "dt": _r(dt), "method": method, "prefix": prefix, "design_id": f"0x{design_id:08x}",
         "state_version": STATE_VERSION,
         "dims": {"p": L.p, "h": L.h, "n": L.n, "n_tilde": L.n_tilde, "n_delta": L.n_delta, "ns": L.ns,
-                 "nev": L.nev, "npar": L.npar, "npre": int(cfuncs["smo_gen_pre"].numel_out(0))},
+                 "nev": L.nev, "npar": L.npar, "npre": int(cfuncs["smo_gen_pre"].numel_out(0)),
+                 "exp_rows": EXP_ROWS},
         "work": {nm: {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()), "sz_iw": int(f.sz_iw()),
                       "sz_w": int(f.sz_w()), "n_instructions": int(f.n_instructions())}
                  for nm, f in cfuncs.items()},

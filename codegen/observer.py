@@ -49,7 +49,7 @@ import sympy as sp
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.designer.numeric import NumericDesign
 
-__all__ = ["Layout", "layout", "build_functions", "estimate_gain", "initial_guess_matrix",
+__all__ = ["Layout", "layout", "build_functions", "period_exps", "estimate_gain", "initial_guess_matrix",
            "THRESHOLD_MODES", "METHODS", "STEP_INPUTS", "STEP_OUTPUTS", "FUNCTION_NAMES"]
 
 #: integration schemes of the continuous states
@@ -199,7 +199,21 @@ def _dm(M: np.ndarray) -> ca.DM:
     return ca.DM(np.asarray(M, dtype=float))
 
 
-def build_functions(nd: NumericDesign, dt: float, method: str = "rk4") -> dict[str, ca.Function]:
+def period_exps(n, ratio_j, a: float, dt: float):
+    """e^{a t~} and e^{a t_+} of `thm:threshold` for a period of n samples (t_- = n dt, t_+ = ratio t_-).
+
+    The one expression of both the reference step (n = k - k_start_j) and ``smo_gen_exp`` (n an input):
+    the same operations in the same order, so the two give the same bits for every integer n < 2^53
+    (k - k_start is then exact in doubles).
+    """
+    d = n * dt  # length of the period that just ended
+    tw = ratio_j * d  # worst-case length of the coming period of the opposite sign
+    tt = d + tw
+    return ca.exp(a * tt), ca.exp(a * tw)
+
+
+def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
+                    c_form: bool = False) -> dict[str, ca.Function]:
     """The three SX functions that are code-generated.
 
     Parameters
@@ -208,15 +222,24 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4") -> dict[s
     dt : float
         Sample time [s], > 0 and finite.
     method : "euler" or "rk4"
+    c_form : bool
+        False (default): the reference form (the oracle of tests/codegen).  True: the form the C API runs
+        (issue 13): the step takes the exponentials of `thm:threshold`'s event logic as a last input
+        ``ex`` = [e^{a t~}; e^{a t_+}] (2p, of the period of n_j = k - k_start_j samples that ends at t_k),
+        and the dict also holds ``smo_gen_exp(n, par) -> ex``, built from the same expression
+        (:func:`period_exps`), which the C API tabulates for n = 0..EXP_ROWS-1 once per configuration
+        (``codegen.bundle.EXP_ROWS``).  ``step(..., par, smo_gen_exp(k - k_start, par))`` equals the
+        reference step bit for bit.
 
     Returns
     -------
     dict name -> casadi.Function
-        ``smo_gen_step(s, ev, u_a, y_meas, par) -> (s_next, ev_next, t, y, e_y, nu, nu_fil, thr_hi,
+        ``smo_gen_step(s, ev, u_a, y_meas, par[, ex]) -> (s_next, ev_next, t, y, e_y, nu, nu_fil, thr_hi,
         thr_lo, estimate, alarm, xhat)``;
         ``smo_gen_init(xt0, z0, par) -> (s0, ev0)``: x_T(0) = T [x~(0); z(0)], nu_fil(0) = 0,
         thresholds +-rho;
-        ``smo_gen_guess(y_meas) -> (xt0, z0)``: x~(0) = C~^+ (y~ - c~), z(0) = y2.
+        ``smo_gen_guess(y_meas) -> (xt0, z0)``: x~(0) = C~^+ (y~ - c~), z(0) = y2;
+        with ``c_form``: ``smo_gen_exp(n, par) -> ex``.
     """
     if method not in METHODS:
         raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
@@ -291,18 +314,18 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4") -> dict[s
     hi0, lo0 = ev[es["thr_hi0"]], ev[es["thr_lo0"]]
     hi, lo = ev[es["thr_hi"]], ev[es["thr_lo"]]
     new = {nm: [] for nm in ("last", "kst", "hi0", "lo0", "hi", "lo")}
+    ex = ca.SX.sym("ex", 2 * p) if c_form else None
     for j in range(p):
         sg = ca.sign(nu[j])
         changed = ca.logic_and(sg != 0, sg != last[j])
         flip = ca.logic_and(changed, last[j] != 0)
         to_pos = ca.logic_and(flip, sg > 0)
         to_neg = ca.logic_and(flip, sg < 0)
-        d = (k - kst[j]) * dt  # length of the period that just ended
-        tw = ratio[j] * d  # worst-case length of the coming period of the opposite sign
-        tt = d + tw
         a = float(a_nu[j])
-        e_tt = ca.exp(a * tt)
-        e_tw = ca.exp(a * tw)
+        if c_form:
+            e_tt, e_tw = ex[j], ex[p + j]
+        else:
+            e_tt, e_tw = period_exps(k - kst[j], ratio[j], a, dt)
         e_b = ca.exp(a * t_bar[j])
         K = (1 - 2 * e_tw + e_tt) * rho[j]
         base_hi = ca.if_else(mode == 0, hi[j], hi0[j])
@@ -327,9 +350,9 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4") -> dict[s
                          for j in range(p)])
     estimate = ca.mtimes(_dm(gain), nf0)
 
-    step = ca.Function("smo_gen_step", [s, ev, u_a, y_meas, par],
+    step = ca.Function("smo_gen_step", [s, ev, u_a, y_meas, par] + ([ex] if c_form else []),
                        [s_next, ev_next, t, y0, e_y0, nu, nf0, thr_hi, thr_lo, estimate, alarm, xhat0],
-                       list(STEP_INPUTS), list(STEP_OUTPUTS))
+                       list(STEP_INPUTS) + (["ex"] if c_form else []), list(STEP_OUTPUTS))
 
     xt0 = ca.SX.sym("xt0", L.n_tilde)
     zz0 = ca.SX.sym("z0", h)
@@ -344,4 +367,11 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4") -> dict[s
     xt_guess = ca.mtimes(_dm(Cp), ym - _dm(_c_tilde(nd).reshape(-1, 1)))
     z_guess = ca.vertcat(*[ym[j] for j in order[p - h:]]) if h else ca.SX(0, 1)
     guess = ca.Function("smo_gen_guess", [ym], [xt_guess, z_guess], ["y_meas"], ["xt0", "z0"])
-    return {"smo_gen_step": step, "smo_gen_init": init, "smo_gen_guess": guess}
+    out = {"smo_gen_step": step, "smo_gen_init": init, "smo_gen_guess": guess}
+    if c_form:
+        nn = ca.SX.sym("n", p)
+        parx = ca.SX.sym("par", L.npar)
+        pairs = [period_exps(nn[j], parx[ps["ratio"]][j], float(a_nu[j]), dt) for j in range(p)]
+        ex_expr = ca.vertcat(*[e for e, _ in pairs], *[e for _, e in pairs])
+        out["smo_gen_exp"] = ca.Function("smo_gen_exp", [nn, parx], [ex_expr], ["n", "par"], ["ex"])
+    return out

@@ -148,6 +148,8 @@ typedef struct {
     smo_config cfg;
     double par[SMO_NPAR]; /* cfg packed for the generated code */
     double pre[SMO_NPRE_DIM]; /* the step's subexpressions of par alone (smo_gen_pre at init) */
+    double exp_tab[SMO_EXP_ROWS][2 * SMO_P]; /* row n: [e^{a t~}; e^{a t_+}] of thm:threshold for a period of
+                                              * n samples (smo_gen_exp at init; longer ones on demand) */
     double s[SMO_NS];     /* [z (H); x_T hat (NX); nu_fil (P)] */
     double ev[SMO_NEV];   /* [k; last sign; k start; thr_hi0; thr_lo0; thr_hi; thr_lo] (P each) */
     double acc[SMO_P];    /* residual sum of the window (y~ order) */
