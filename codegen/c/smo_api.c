@@ -365,12 +365,17 @@ static void smo_mask(const smo_output *o, int *any, int *mask) {
 /* the generated step on validated input; commits only a finite result */
 static int smo_step_core(smo_state *st, const double u_a[], const double y_meas[], smo_output *out) {
     smo_work wk;
-    double s_next[SMO_NS], ev_next[SMO_NEV], alarm[SMO_P], ev_in[SMO_NEV], ex[2 * SMO_P];
+    double s_next[SMO_NS], ev_next[SMO_NEV], alarm[SMO_P], ev_fix[SMO_NEV], ex[2 * SMO_P];
+    const double *ev_in = st->ev;
     smo_output o;
     int j;
     if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
-    memcpy(ev_in, st->ev, sizeof ev_in);
-    ev_in[SMO_EV_K] = (double)st->k; /* the integer counter is authoritative */
+    if (st->ev[SMO_EV_K] != (double)st->k) {
+        /* the integer counter is authoritative (every API path keeps ev[SMO_EV_K] equal to it) */
+        memcpy(ev_fix, st->ev, sizeof ev_fix);
+        ev_fix[SMO_EV_K] = (double)st->k;
+        ev_in = ev_fix;
+    }
     if (smo_period_exps(st, ev_in, ex) != SMO_OK) return SMO_ERR_GENERATED;
     if (out) memset(&o, 0, sizeof o);
     wk.arg[SMO_IN_S] = st->s;

@@ -287,3 +287,22 @@ def test_restored_checkpoint_continues_bit_for_bit(bundle, step, lib):
     cs, cev = b.get_internal()
     assert np.array_equal(out["nu_fil"], nu_fil)
     assert np.array_equal(cs, s) and np.array_equal(cev, ev)
+
+
+def test_integer_counter_is_authoritative_over_ev(bundle, step):
+    """smo_step reads ev in place unless ev[k] disagrees with the integer counter (memory corruption): then
+    the step runs on a copy with ev[k] = k, as before, and the stored ev is left as it was on failure."""
+    obs = Observer(bundle / "libsmo.so")
+    U, Y = _recording(bundle, 200)
+    obs.init(y_meas=Y[0])
+    obs.run(U[:100], Y[:100])
+    par = obs.par()
+    s, ev = obs.get_internal()
+    live = obs.State.from_buffer(obs._state)
+    assert live.k == 100 and live.ev[0] == 100.0
+    live.ev[0] = 7.0  # corrupt the mirror only
+    out = obs.step(U[100], Y[100])
+    r = dict(zip(step.name_out(), _outs(step, s, ev, U[100], Y[100], par)))
+    cs, cev = obs.get_internal()
+    assert np.array_equal(cs, r["s_next"]) and np.array_equal(cev, r["ev_next"])
+    assert np.array_equal(out["nu_fil"], r["nu_fil"]) and live.k == 101
