@@ -36,8 +36,11 @@ from .plant import Platoon
 __all__ = ["CompiledLoop", "PolicyTrace", "POLICY_STARTS", "build_driver", "compile_with_bundle", "default_build_root", "CFLAGS",
            "observer_initial_state"]
 
-#: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE)
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+#: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE).
+#: -fno-semantic-interposition (as the bundle's Makefile): calls inside a file to its own exported functions
+#: (CasADi's casadi_sign, casadi_fmax, ...) are inlined instead of going through the PLT; nothing in the
+#: library is meant to be interposed, and the results are bit-identical (issue 13, bench_pipeline closed_loop)
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fno-semantic-interposition", "-shared", "-Wall", "-Wextra", "-Werror",
           "-Wno-unused-parameter")  # the one warning CasADi's generated file needs silenced (as in the bundle)
 
 _DRIVER_C = Path(__file__).with_name("sim_driver.c")
