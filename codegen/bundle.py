@@ -55,8 +55,10 @@ STATE_VERSION = 4
 STATE_MAGIC = 0x534D4F53
 
 #: rows n = 0..EXP_ROWS-1 of smo_state.exp_tab (smo_gen_exp tabulated once per configuration; a longer
-#: period since the last sign change of nu_j is evaluated on demand).  On the example recording the
-#: periods are at most 22 samples; bench/bench_pipeline.py --rows c_step measured 16 / 32 / 64 rows.
+#: period since the last sign change of nu_j is evaluated on demand, 2p exp() as before).  Measured with a
+#: counter in smo_period_exps: the longest period is 22 samples on the example recording (16 rows would leave
+#: 11 % of its samples to the on-demand path) and 18 in the paper's healthy 60 s closed loop (n >= 16 in
+#: 5e-6 of the channel-samples); 32 rows (2 KB of smo_state) cover both.
 EXP_ROWS = 32
 
 #: length [s], attack time [s] and attack size [m/s^2 on y~(4)] of the synthetic example recording

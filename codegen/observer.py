@@ -73,6 +73,7 @@ class Layout:
     s   = [z (h); xhat = x_T (n); nu_fil (p)]                     continuous states
     ev  = [k; last_sign (p); k_start (p); thr_hi0 (p); thr_lo0 (p); thr_hi (p); thr_lo (p)]
     par = [rho (p); ratio (p); t_bar (p); epsilon; t_transient; mode]
+    ex  = [e^{a t~} (p); e^{a t_+} (p)]   (the C form only: build_functions(..., c_form=True))
     """
 
     p: int  #: outputs y = [y1; z]

@@ -188,7 +188,8 @@ int smo_default_config(smo_config *cfg);
 int smo_check_config(const smo_config *cfg);
 
 /* Start the observer at a TRUSTED physical state estimate xtilde0[SMO_NXT] (SMO_XTILDE_NAMES) and
- * the input filter state z0[SMO_H]; nu_fil(0) = 0, thresholds +-rho, k = 0, phase NORMAL. */
+ * the input filter state z0[SMO_H]; nu_fil(0) = 0, thresholds +-rho, k = 0, phase NORMAL.  Both inits
+ * also compute what the step needs of the configuration alone: par, pre and exp_tab (smo_state). */
 int smo_init(smo_state *st, const smo_config *cfg, const double xtilde0[SMO_NXT], const double z0[]);
 
 /* Start from one measurement (a trust point at k = 0): x~(0) = C~^+ (y~ - c~), z(0) = y2 of y_meas;
