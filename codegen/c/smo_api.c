@@ -377,7 +377,11 @@ static int smo_step_core(smo_state *st, const double u_a[], const double y_meas[
         ev_in = ev_fix;
     }
     if (smo_period_exps(st, ev_in, ex) != SMO_OK) return SMO_ERR_GENERATED;
-    if (out) memset(&o, 0, sizeof o);
+    if (out) { /* the generated step writes every double of o (dense outputs); the rest is set below */
+        o.alarm = 0;
+        o.alarm_mask = 0;
+        o.events = 0;
+    }
     wk.arg[SMO_IN_S] = st->s;
     wk.arg[SMO_IN_EV] = ev_in;
     wk.arg[SMO_IN_U_A] = u_a;
