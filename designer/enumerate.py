@@ -121,9 +121,25 @@ def _vals_key(vals) -> frozenset:
 
 @lru_cache(maxsize=4096)
 def _num_cached(M: sp.ImmutableMatrix, vals_key: frozenset) -> np.ndarray:
-    out = np.array(M.xreplace(dict(vals_key)).evalf(), dtype=float).reshape(M.shape)
+    # np.array(M.xreplace(vals).evalf(), dtype=float) entry by entry: float(e.xreplace(vals).evalf()) of
+    # each entry, memoised by entry (the blocks of the members of every design share most of their entries)
+    vals = None
+    flat = []
+    for e in M:
+        key = (e, vals_key)
+        v = _ENTRY_VALUES.get(key)
+        if v is None:
+            if vals is None:
+                vals = dict(vals_key)
+            v = _ENTRY_VALUES[key] = float(e.xreplace(vals).evalf())
+        flat.append(v)
+    out = np.array(flat, dtype=float).reshape(M.shape)
     out.setflags(write=False)
     return out
+
+
+#: (entry, parameter values) -> float(entry.xreplace(values).evalf())
+_ENTRY_VALUES: dict = {}
 
 
 def _num(M: sp.Matrix, vals) -> np.ndarray:
@@ -263,6 +279,7 @@ def clear_caches() -> None:
     transform.clear_caches()
     _extend.cache_clear()
     _NUMERIC_CACHE.clear()
+    _ENTRY_VALUES.clear()
     _SPACES.clear()
     for f in (_num_cached, _poly_coeffs_at, _rank_of):
         f.cache_clear()

@@ -111,7 +111,8 @@ def _assemble(blocks: list[list[sp.MatrixBase]]) -> sp.ImmutableMatrix:
         for i in range(brow[0].rows):
             for L in lists:
                 flat += L[i]
-    return sp.ImmutableMatrix(len(flat) // cols if cols else sum(r[0].rows for r in blocks), cols, flat)
+    # copy=False: the entries are sympy objects already (no sympify pass); the same matrix otherwise
+    return sp.ImmutableMatrix(len(flat) // cols if cols else sum(r[0].rows for r in blocks), cols, flat, copy=False)
 
 
 def _block_diag(M1: sp.MatrixBase, M2: sp.MatrixBase) -> sp.ImmutableMatrix:

@@ -155,7 +155,7 @@ def _to_matrix(M: DomainMatrix) -> sp.ImmutableMatrix:
     key = (rows, cols, tuple(flat))
     out = _MATRICES.get(key)
     if out is None:
-        out = _MATRICES[key] = sp.ImmutableMatrix(rows, cols, flat)
+        out = _MATRICES[key] = sp.ImmutableMatrix(rows, cols, flat, copy=False)  # sympy entries: no sympify pass
     return out
 
 

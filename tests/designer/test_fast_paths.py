@@ -104,3 +104,31 @@ def test_generic_rank_matches_sympy_rank():
     a, b = sp.symbols("a b", positive=True)
     for M in (sp.Matrix([[a, 1], [a**2, a]]), sp.Matrix([[a, b], [1, 1 / a]]), sp.zeros(2, 3), sp.eye(3)):
         assert assumptions.generic_rank(M) == M.rank(simplify=True)
+
+
+def test_numeric_blocks_memoised_by_entry_equal_matrix_evalf():
+    """enumerate._num (entries memoised by (entry, values)) equals np.array(M.xreplace(vals).evalf(), float)
+    bit for bit; other parameter values give other numbers (the memo is keyed by content)."""
+    import numpy as np
+
+    from platoon_smo.designer import enumerate as en
+    from platoon_smo.designer.model import parameter_values
+    from platoon_smo.designer.params import load_params
+
+    model = cacc2()
+    vals = parameter_values(model, load_params())
+    other = {k: v * 2 for k, v in vals.items()}
+    n = 0
+    for ext in _designs(model, [(2, 1, 3, 4), (4, 3, 2, 1)]):
+        for t in list(selection_family(ext))[:2] + [min_norm(ext)]:
+            for M in (t.A11, t.E1, t.A21, t.F1, t.F2):
+                want = np.array(M.xreplace(vals).evalf(), dtype=float).reshape(M.shape)
+                got = en._num(M, vals)
+                assert got.shape == want.shape and got.tobytes() == want.tobytes()
+                want2 = np.array(M.xreplace(other).evalf(), dtype=float).reshape(M.shape)
+                assert en._num(M, other).tobytes() == want2.tobytes()
+                n += M.rows * M.cols
+    assert n > 100
+    sym = sorted(vals, key=str)[0]
+    M = sp.ImmutableMatrix([[sym]])
+    assert en._num(M, vals)[0, 0] != en._num(M, other)[0, 0]
