@@ -40,8 +40,6 @@ from functools import lru_cache
 
 import numpy as np
 import sympy as sp
-from scipy.integrate import cumulative_trapezoid
-from scipy.signal import lsim
 from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.common.errors import ModelError, ParameterError, SignalError
@@ -240,7 +238,22 @@ def physical_generator(cls: StealthyClass) -> list[dict]:
     list of dict
         "free" (channel name of w), "Delta" ((1+h, 1) Matrix), "Delta_y1" ((p-h, 1) Matrix),
         "channels" ({"Delta_u": e(s), <output name>: e(s), ...} in y~ order: injection = e(s) W(s)).
+        Derived once per class (``stealthy_classes``, ``describe`` and `thm:undetectable` all ask for it); every
+        call returns fresh dicts and matrices.
     """
+    return [{"free": free, "Delta": sp.Matrix(D), "Delta_y1": sp.Matrix(Y), "channels": dict(ch)}
+            for free, D, Y, ch in _physical_cached(cls)]
+
+
+@lru_cache(maxsize=None)
+def _physical_cached(cls: StealthyClass) -> tuple:
+    """:func:`physical_generator` of ``cls`` as (free, D, Y, channel items) with immutable matrices."""
+    return tuple((g["free"], sp.ImmutableMatrix(g["Delta"]), sp.ImmutableMatrix(g["Delta_y1"]),
+                  tuple(g["channels"].items())) for g in _physical_generator(cls))
+
+
+def _physical_generator(cls: StealthyClass) -> list[dict]:
+    """:func:`physical_generator`, derived."""
     ext = cls.ext
     dn, yn = _channel_names(ext)
     r = ext.p - ext.h
@@ -264,7 +277,23 @@ def physical_generator(cls: StealthyClass) -> list[dict]:
 
 
 def _laurent(expr: sp.Expr) -> dict[int, sp.Expr] | None:
-    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s."""
+    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s.
+
+    Memoised by expression (``describe`` reads every channel twice, and the designs share most channels).
+    """
+    key = sp.sympify(expr)
+    if key not in _LAURENT:
+        _LAURENT[key] = _laurent_terms(key)
+    out = _LAURENT[key]
+    return None if out is None else dict(out)
+
+
+#: expression -> its Laurent terms (:func:`_laurent`)
+_LAURENT: dict = {}
+
+
+def _laurent_terms(expr: sp.Expr) -> dict[int, sp.Expr] | None:
+    """:func:`_laurent`, computed."""
     num_, den = sp.fraction(sp.cancel(sp.sympify(expr)))
     Q = sp.Poly(den, s)
     if len(Q.terms()) != 1:
@@ -462,8 +491,12 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
         raise SignalError("t must be a finite, strictly increasing array of at least 2 samples")
     derivs = [_as_2d("Delta_y1", Delta_y1, r, N), _as_2d("dDelta_y1", dDelta_y1, r, N),
               _as_2d("ddDelta_y1", ddDelta_y1, r, N)]
-    integ = (_as_2d("int_Delta_y1", int_Delta_y1, r, N) if int_Delta_y1 is not None
-             else cumulative_trapezoid(derivs[0], t, axis=1, initial=0.0))
+    if int_Delta_y1 is not None:
+        integ = _as_2d("int_Delta_y1", int_Delta_y1, r, N)
+    else:  # scipy.integrate and scipy.signal are imported here: verify never takes this path (~0.5 s of imports)
+        from scipy.integrate import cumulative_trapezoid
+
+        integ = cumulative_trapezoid(derivs[0], t, axis=1, initial=0.0)
     cls = stealthy_class(ext, variant)
     vals = parameter_values(model, params)
 
@@ -488,6 +521,8 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
             else:  # general strictly proper filter from zero initial state
                 nn = [float(c) for c in num_p.all_coeffs()]
                 dd = [float(c) for c in den_p.all_coeffs()]
+                from scipy.signal import lsim
+
                 sig += lsim((nn, dd), derivs[0][j], t)[1]
         return sig
 

@@ -86,3 +86,44 @@ def test_error_simulation_with_hoisted_terms_is_bit_identical(ctx):
         e1, e2 = e1 + dt * de1, e2 + dt * de2
     for k, v in (("e1", e1), ("e2", e2), ("nu_fil", nf)):
         assert np.array_equal(got[k], v), k
+
+
+def test_physical_generator_memoised_per_class_returns_fresh_copies():
+    """stealthy.physical_generator is derived once per class: equal to the derivation, fresh dicts and matrices
+    on every call (a caller's edit does not leak), and another class gives its own generator (the two designs
+    share the physical class but not its coordinates Delta)."""
+    from platoon_smo.designer.extended import extend
+    from platoon_smo.designer.model import cacc2
+    from platoon_smo.proofs import stealthy
+
+    model = cacc2()
+    a = stealthy.stealthy_class(extend(model, (2, 1, 3, 4), 3), "true")
+    b = stealthy.stealthy_class(extend(model, (1, 2, 3, 4), 1), "true")
+    for cls in (a, b):
+        want = stealthy._physical_generator(cls)
+        got = stealthy.physical_generator(cls)
+        assert [(g["free"], g["Delta"], g["Delta_y1"], g["channels"]) for g in got] == \
+            [(g["free"], g["Delta"], g["Delta_y1"], g["channels"]) for g in want]
+        got[0]["Delta"][0, 0] = 12345
+        got[0]["channels"]["Delta_u"] = 0
+        again = stealthy.physical_generator(cls)
+        assert again[0]["Delta"] == want[0]["Delta"] and again[0]["channels"] == want[0]["channels"]
+    ga, gb = stealthy.physical_generator(a), stealthy.physical_generator(b)
+    assert [g["Delta"] for g in ga] != [g["Delta"] for g in gb]  # h = 3 against h = 1: 4 against 2 rows
+
+
+def test_laurent_memoised_by_expression():
+    """stealthy._laurent: memoised terms equal the computation, callers get their own dict, other expressions
+    other terms (None for a non-Laurent expression)."""
+    from platoon_smo.proofs import stealthy
+
+    s = stealthy.s
+    tau = sp.Symbol("tau", positive=True)
+    for e in (tau * s ** 2 + s, 1 / s, 3 / s ** 2 - s, 1 / (s + 1)):
+        assert stealthy._laurent(e) == stealthy._laurent_terms(e)
+        got = stealthy._laurent(e)
+        if got is not None:
+            got[99] = 1
+            assert 99 not in stealthy._laurent(e)
+    assert stealthy._laurent(tau * s ** 2 + s) == {2: tau, 1: 1}
+    assert stealthy._laurent(1 / (s + 1)) is None
