@@ -52,7 +52,7 @@ from .laplace import inverse_laplace, resolvent, s, t
 
 __all__ = ["StealthyClass", "stealthy_class", "stealthy_attack", "stealthy_classes", "VARIANTS", "THEOREM_DESIGN",
            "s", "plant_matrices", "output_residual", "substitution_check", "physical_generator", "describe",
-           "same_class", "theorem_ext"]
+           "stealthy_entries", "same_class", "theorem_ext"]
 
 #: "true": the attacker knows tau_{i-1} (physically stealthy); "nominal": tau_hat as printed.
 VARIANTS = ("true", "nominal")
@@ -360,7 +360,7 @@ def same_class(a: dict, b: dict) -> bool:
     return DomainMatrix.from_Matrix(M).to_field().rank() == 1
 
 
-def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
+def stealthy_classes(space, general: dict, variant: str = "true", entries: dict | None = None) -> list[dict]:
     """The stealthy class of every design whose observer exists, and whether its attacks are estimated.
 
     Criterion: the observer exists, i.e. ``ass:polesE`` holds for some T
@@ -375,6 +375,8 @@ def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
     general : {(order, h): entry} of the general family (e.g. ``Context.general_decided``, which has
         ass:rank decided as `lem:equivalent` decides it)
     variant : "true" (default) or "nominal" (:func:`plant_matrices`)
+    entries : {(order, h): entry} of :func:`stealthy_entries` derived elsewhere (another process, the same
+        space and variant); designs it lacks are derived here
 
     Returns
     -------
@@ -385,23 +387,42 @@ def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
         Every design is derived directly (about 3 s for all 120; no mapping between orderings needed).
     """
     designs = sorted(space.designs, key=lambda d: (d.h, tuple(d.order)))
-    ref_ext = theorem_ext(space.model)
-    ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
+    derived = dict(entries) if entries is not None else {}
     out = []
     for d in designs:
-        g = general[(tuple(d.order), d.h)]
+        key = (tuple(d.order), d.h)
+        g = general[key]
         if g["ass:polesE"] is not True:
             continue
         fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]),
                    "general" if g["all"] is True else None)
+        if key not in derived:
+            derived.update(stealthy_entries(space, variant, [d]))
+        entry = dict(derived[key])
+        entry.update({"description": entry.pop("description"), "criterion": fam, "quantified": g["all"],
+                      "free": entry.pop("free"), "same_class_as_theorem_design": entry.pop("same_class_as_theorem_design")})
+        out.append(entry)
+    return out
+
+
+def stealthy_entries(space, variant: str = "true", designs=None) -> dict:
+    """{(order, h): entry} of :func:`stealthy_classes` before the general family selects and labels them.
+
+    The entry is :meth:`StealthyClass.to_json` plus "description", "free" and "same_class_as_theorem_design";
+    it depends only on the design (not on T), so another process can derive it (``verify --jobs 2``).
+    ``designs``: default every design of ``space``.
+    """
+    ref_ext = theorem_ext(space.model)
+    ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
+    out = {}
+    for d in (space.designs if designs is None else designs):
         cls = stealthy_class(d.ext, variant)
         gens = physical_generator(cls)
         entry = cls.to_json()
         same = len(gens) == len(ref) == 1 and same_class(gens[0], ref[0])
-        entry.update({"description": describe(cls), "criterion": fam, "quantified": g["all"],
-                      "free": [x["free"] for x in gens],
+        entry.update({"description": describe(cls), "free": [x["free"] for x in gens],
                       "same_class_as_theorem_design": bool(same)})
-        out.append(entry)
+        out[(tuple(d.order), d.h)] = entry
     return out
 
 

@@ -32,13 +32,20 @@ def general_family_decided(ctx: Context) -> dict:
 
 #: claim modules a two-process verify checks in the second process: none of them reads ctx.general,
 #: and together they take about half of the work (the general-T family, lem:equivalent, the all-time
-#: thresholds and the stealthy classes of every design stay in the first)
+#: thresholds and thm:attack_est stay in the first).  The second process also derives the stealthy class of
+#: every design for the document's "stealthy" list (stealthy.stealthy_entries): thm:undetectable derives
+#: them all there anyway; the first only selects and labels them with the general family
 SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_attack_est", "lem_undetectable", "thm_undetectable")
 
 
-def _side_checks(params_path, names) -> dict:
-    """check_modules in a spawned worker, on a Context of its own loaded from the same parameter file."""
-    return check_modules(Context.load(params_path, progress=False), names)
+def _side_checks(params_path, names) -> tuple[dict, dict]:
+    """check_modules in a spawned worker, on a Context of its own loaded from the same parameter file, and the
+    stealthy entries of every design (stealthy.stealthy_entries)."""
+    from .stealthy import stealthy_entries
+
+    ctx = Context.load(params_path, progress=False)
+    done = check_modules(ctx, names)
+    return done, stealthy_entries(ctx.space)
 
 
 def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, params_path=None) -> dict:
@@ -61,8 +68,10 @@ def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, p
         with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
             fut = pool.submit(_side_checks, params_path, SIDE_MODULES)
             done = check_modules(ctx, [m for m in MODULES if m not in SIDE_MODULES])
-            stealthy = stealthy_classes(ctx.space, general_family_decided(ctx))
-            done.update(fut.result())
+            general = general_family_decided(ctx)
+            side, entries = fut.result()
+            done.update(side)
+            stealthy = stealthy_classes(ctx.space, general, entries=entries)
     claims, errata = check_all(ctx, progress, done=done)
     if done is None:
         stealthy = stealthy_classes(ctx.space, general_family_decided(ctx))

@@ -61,7 +61,8 @@ class Context:
         return cls(params, model_for(params), paper_text(), progress)
 
     def __repr__(self) -> str:
-        done = [k for k in ("space", "general", "rank_decisions", "general_decided", "nd", "tc") if k in self.__dict__]
+        done = [k for k in ("space", "general", "rank_decisions", "general_decided", "nd", "tc", "horizon_ok")
+                if k in self.__dict__]
         return f"Context(model={self.model.name!r}, params={self.params.source!r}, computed={done})"
 
     @cached_property
@@ -139,6 +140,16 @@ class Context:
         """platoon_smo.proofs.bounds.ThresholdConstants of the chosen design at the default horizon."""
         from ..bounds import threshold_constants
         return threshold_constants(self.nd)
+
+    @cached_property
+    def horizon_ok(self) -> float:
+        """Longest horizon [s] of valid healthy bounds of the chosen design (bounds.max_valid_horizon of :attr:`nd`).
+
+        `prop:err_bounds`, `thm:threshold` and `thm:threshold-all-time` all report it (a bisection of about 40
+        quadratures): computed once per Context.
+        """
+        from ..bounds import max_valid_horizon
+        return max_valid_horizon(self.nd)
 
     @cached_property
     def stabilised(self):

@@ -18,7 +18,7 @@ import sympy as sp
 from platoon_smo.common.numbers import show
 from platoon_smo.designer.assumptions import pair_poles
 
-from ..bounds import e1_bound, max_valid_horizon, threshold_constants
+from ..bounds import e1_bound, threshold_constants
 from ..derive import reachability_rate
 from ._base import Context, Evidence, erratum, fmt, num, precondition, record
 
@@ -190,7 +190,7 @@ def derive(ctx: Context) -> ErrBoundsEvidence:
     # every bound grows.  The corrected bound's slope between 20 s and 40 s is recorded as illustration.
     drive = sp.Matrix.hstack(sp.Matrix(t.A12) * sp.Matrix(t.ext.D), sp.Matrix(t.E1))
     wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
-    horizon_ok = max_valid_horizon(nd)
+    horizon_ok = ctx.horizon_ok  # max_valid_horizon(nd), once per Context
     return ErrBoundsEvidence(
         witness=tuple(t.witness), order=tuple(nd.order), det=sp.factor(A11.det()),
         eig={str(k): v for k, v in A11.eigenvals().items()}, noise_poles=pair_poles(A11, drive),

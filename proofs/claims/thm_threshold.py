@@ -17,7 +17,6 @@ import sympy as sp
 
 from platoon_smo.common.numbers import show
 
-from ..bounds import max_valid_horizon
 from ..derive import threshold_recursion
 from ._base import Context, Evidence, erratum, num, precondition, record
 
@@ -152,7 +151,7 @@ def derive(ctx: Context) -> ThresholdEvidence:
     return ThresholdEvidence(
         rec=rec, gap=gap, conservative=sp.simplify(gap - want) == 0, tc=tc,
         from_zero_printed=(1 - np.exp(anu * tb)) * r, from_zero_reach=(1 - np.exp(anu * tbm)) * r,
-        horizon_ok=max_valid_horizon(nd), witness=tuple(wit.witness), polesE=wit.polesE, fixed_points=fp,
+        horizon_ok=ctx.horizon_ok, witness=tuple(wit.witness), polesE=wit.polesE, fixed_points=fp,
         fixed_points_num=fp_num, number_err_bounds=ctx.number("prop:err_bounds"))
 
 

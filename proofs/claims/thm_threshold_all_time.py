@@ -23,7 +23,6 @@ import sympy as sp
 from platoon_smo.common.numbers import show
 from platoon_smo.designer.assumptions import observed_poles
 
-from ..bounds import max_valid_horizon
 from ..evidence import Evidence
 from ..trust import (
     _j,
@@ -167,7 +166,7 @@ def _compute(ctx: Context):
     conflict_p = ramp_conflict(t, vals, ramp)
     conflict_b = ramp_conflict(sd.nd.transformed, vals, ramp)
     printed = printed_poles_without_trust(t, vals)
-    horizon_p = max_valid_horizon(nd)
+    horizon_p = ctx.horizon_ok  # max_valid_horizon(nd), once per Context
     chans = channel_names(t)
     bad_p = [c for c in chans if st_p[c] != "all time"]
     bad_b = [c for c in chans if st_b[c] != "all time"]

@@ -330,7 +330,7 @@ def _with_A11(ctx, lam):
     nd = ctx.nd
     t = dataclasses.replace(nd.transformed, A11=sp.ImmutableMatrix(-lam * sp.eye(nd.transformed.n1)))
     nd2 = dataclasses.replace(nd, A11=-lam * np.eye(nd.A11.shape[0]), transformed=t)
-    return NS(nd=nd2, tc=ctx.tc, chosen=ctx.chosen, number=ctx.number)
+    return NS(nd=nd2, tc=ctx.tc, chosen=ctx.chosen, number=ctx.number, horizon_ok=max_valid_horizon(nd2))
 
 
 def test_err_bounds_verdict_follows_its_facts(ctx, monkeypatch):

@@ -127,3 +127,12 @@ def test_laurent_memoised_by_expression():
             assert 99 not in stealthy._laurent(e)
     assert stealthy._laurent(tau * s ** 2 + s) == {2: tau, 1: 1}
     assert stealthy._laurent(1 / (s + 1)) is None
+
+
+def test_context_horizon_ok_is_the_bisection_of_its_design(ctx):
+    """Context.horizon_ok (shared by prop:err_bounds, thm:threshold and thm:threshold-all-time) is
+    bounds.max_valid_horizon of the Context's own design, computed once."""
+    from platoon_smo.proofs.bounds import max_valid_horizon
+
+    assert ctx.horizon_ok == max_valid_horizon(ctx.nd)
+    assert "horizon_ok" in ctx.__dict__ and "horizon_ok" in repr(ctx)
