@@ -58,7 +58,10 @@ def _dms(*Ms) -> tuple[DomainMatrix, ...]:
         for e in flat:
             syms |= _symbols_of(e)
         K = _field_of(frozenset(syms))
-        elems = [_element(K, e) for e in flat]
+        memo = _ELEMENTS.get(K)  # one memo per field: K is hashed once per call, not once per entry
+        if memo is None:
+            memo = _ELEMENTS[K] = {}
+        elems = [_element(K, e, memo) for e in flat]
     except _NotRationalFunction:
         return _dms_constructed(Ms, flat)
     out, k = [], 0
@@ -104,12 +107,12 @@ def _field_of(syms: frozenset):
     return K
 
 
-def _element(K, e):
-    key = (K, e)
-    out = _ELEMENTS.get(key)
+def _element(K, e, memo: dict):
+    """K.from_sympy(e), memoised in ``memo`` (the memo of K in _ELEMENTS)."""
+    out = memo.get(e)
     if out is None:
         try:
-            out = _ELEMENTS[key] = K.from_sympy(e)
+            out = memo[e] = K.from_sympy(e)
         except CoercionFailed as exc:
             raise _NotRationalFunction(e) from exc
     return out

@@ -120,14 +120,14 @@ def _to_K(M, K: Domain) -> DomainMatrix:
     """
     rows, cols = M.shape
     d: dict[int, dict[int, object]] = {}
+    memo = _per_domain(_FROM_SYMPY, K)
     for (i, j), e in M.todok().items():
-        key = (K, e)
-        v = _FROM_SYMPY.get(key)
+        v = memo.get(e)
         if v is None:
             if e.has(sp.Float):
                 raise _NotInField(e)
             try:
-                v = _FROM_SYMPY[key] = K.from_sympy(e)
+                v = memo[e] = K.from_sympy(e)
             except CoercionFailed as exc:
                 raise _NotInField(e) from exc
         if v:
@@ -135,12 +135,21 @@ def _to_K(M, K: Domain) -> DomainMatrix:
     return DomainMatrix(d, (rows, cols), K)
 
 
+def _per_domain(memo: dict, K) -> dict:
+    """The memo of one domain (or ring) inside ``memo``: hashing K once per matrix, not once per entry
+    (a domain's hash is not cached by sympy and costs more than the entry's)."""
+    out = memo.get(K)
+    if out is None:
+        out = memo[K] = {}
+    return out
+
+
 def _to_sympy(K: Domain, v) -> sp.Expr:
     """K.to_sympy, memoised by value (the same few entries recur in every T A_e T^-1)."""
-    key = (K, v)
-    e = _SYMPY_OF.get(key)
+    memo = _per_domain(_SYMPY_OF, K)
+    e = memo.get(v)
     if e is None:
-        e = _SYMPY_OF[key] = K.to_sympy(v)
+        e = memo[v] = K.to_sympy(v)
     return e
 
 
@@ -149,9 +158,13 @@ def _to_matrix(M: DomainMatrix) -> sp.ImmutableMatrix:
     rows, cols = M.shape
     flat = [sp.S.Zero] * (rows * cols)
     K = M.domain
+    memo = _per_domain(_SYMPY_OF, K)
     for i, row in M.to_sdm().items():
         for j, v in row.items():
-            flat[i * cols + j] = _to_sympy(K, v)
+            e = memo.get(v)
+            if e is None:
+                e = memo[v] = K.to_sympy(v)
+            flat[i * cols + j] = e
     key = (rows, cols, tuple(flat))
     out = _MATRICES.get(key)
     if out is None:
@@ -194,10 +207,10 @@ def _ring_of(K: Domain) -> Domain:
 
 def _ground(ring, c: int):
     """The constant polynomial c of ``ring`` (memoised)."""
-    key = (ring, c)
-    out = _GROUND.get(key)
+    memo = _per_domain(_GROUND, ring)
+    out = memo.get(c)
     if out is None:
-        out = _GROUND[key] = ring.ground_new(c)
+        out = memo[c] = ring.ground_new(c)
     return out
 
 
