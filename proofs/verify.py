@@ -38,12 +38,29 @@ def general_family_decided(ctx: Context) -> dict:
 SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_attack_est", "lem_undetectable", "thm_undetectable")
 
 
-def _side_checks(params_path, names) -> tuple[dict, dict]:
+def _warm() -> None:
+    """The second process's imports (the claim modules and what they import), while the first enumerates."""
+    from .claims import modules
+
+    modules()
+
+
+def _side_checks(params_path, names, space=None) -> tuple[dict, dict]:
     """check_modules in a spawned worker, on a Context of its own loaded from the same parameter file, and the
-    stealthy entries of every design (stealthy.stealthy_entries)."""
+    stealthy entries of every design (stealthy.stealthy_entries).
+
+    ``space``: the first process's design space of the same model and parameters (pickled: about 0.1 MB), used
+    as the Context's own (the enumeration is not repeated); its content is what this Context would compute.
+    """
     from .stealthy import stealthy_entries
 
     ctx = Context.load(params_path, progress=False)
+    if space is not None:
+        if space.model != ctx.model or space.params_source != ctx.params.source:
+            raise ValueError(f"the design space handed to the second process is of model {space.model.name!r}, "
+                             f"params {space.params_source!r}; its Context has {ctx.model.name!r}, "
+                             f"{ctx.params.source!r}")
+        ctx.design_space = space
     done = check_modules(ctx, names)
     return done, stealthy_entries(ctx.space)
 
@@ -52,8 +69,9 @@ def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, p
     """The claims.json document: {"claims", "errata", "stealthy", ...} (deterministic).
 
     ``jobs=2`` checks :data:`SIDE_MODULES` in a second (spawned) process on a Context loaded from
-    ``params_path`` (the file ``ctx`` was loaded from; None: Table 1) while this one checks the others;
-    the document is the same as with ``jobs=1`` (every module reads only its Context).
+    ``params_path`` (the file ``ctx`` was loaded from; None: Table 1) and given this process's design space
+    (enumerated once, while the worker imports), while this one checks the others; the document is the same
+    as with ``jobs=1`` (every module reads only its Context).
     """
     from .claims import MODULES
     from .stealthy import stealthy_classes
@@ -66,7 +84,10 @@ def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, p
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
-            fut = pool.submit(_side_checks, params_path, SIDE_MODULES)
+            warm = pool.submit(_warm)  # the worker starts and imports while this process enumerates
+            space = ctx.space  # enumerated once: the worker gets this one
+            fut = pool.submit(_side_checks, params_path, SIDE_MODULES, space)
+            warm.result()
             done = check_modules(ctx, [m for m in MODULES if m not in SIDE_MODULES])
             general = general_family_decided(ctx)
             side, entries = fut.result()

@@ -136,3 +136,20 @@ def test_context_horizon_ok_is_the_bisection_of_its_design(ctx):
 
     assert ctx.horizon_ok == max_valid_horizon(ctx.nd)
     assert "horizon_ok" in ctx.__dict__ and "horizon_ok" in repr(ctx)
+
+
+def test_second_process_refuses_a_design_space_of_other_parameters():
+    """verify --jobs 2 hands its design space to the second process, which checks it is of its own model and
+    parameter file before using it (a space of another model is refused, naming both)."""
+    from pathlib import Path
+
+    from platoon_smo.designer.enumerate import design_space
+    from platoon_smo.designer.model import model_for
+    from platoon_smo.designer.params import load_params
+    from platoon_smo.proofs.verify import _side_checks
+
+    no_accel = Path(__file__).resolve().parents[2] / "examples" / "no_accel.toml"
+    params = load_params(no_accel)
+    space = design_space(model_for(params), params)
+    with pytest.raises(ValueError, match="design space handed to the second process"):
+        _side_checks(None, (), space)
