@@ -64,6 +64,9 @@ def lmi_injection(A: np.ndarray, C: np.ndarray, alpha: float = ALPHA, eps: float
 
     Solves  P >= I,  A^T P + P A - C^T Y^T - Y C + 2 alpha P <= -eps I,  minimise ||Y||_F + tr P,
     K = P^-1 Y.  The status must be in :data:`ACCEPTED` and the eigenvalues of A - K C are re-checked.
+    Solved once per process for the same content of A, C, alpha and eps (the general-T search meets the same
+    output-injection problem in many designs: 30 calls, 14 distinct, for Table 1); every call returns a fresh
+    array, and a failure is raised again.
 
     Raises
     ------
@@ -76,6 +79,26 @@ def lmi_injection(A: np.ndarray, C: np.ndarray, alpha: float = ALPHA, eps: float
     >>> bool(np.all(np.linalg.eigvals(np.array([[0, 1], [0, 0]]) - K @ [[1, 0]]).real < 0))
     True
     """
+    A, C = np.asarray(A, dtype=float), np.asarray(C, dtype=float)
+    key = (A.shape, A.tobytes(), C.shape, C.tobytes(), float(alpha), float(eps))
+    hit = _LMI.get(key)
+    if hit is None:
+        try:
+            hit = _lmi_solve(A, C, alpha, eps)
+        except SolverFailed as exc:
+            hit = exc
+        _LMI[key] = hit
+    if isinstance(hit, SolverFailed):
+        raise SolverFailed(str(hit))
+    return hit.copy()
+
+
+#: solved output-injection problems of this process: content key -> K, or the SolverFailed it raised
+_LMI: dict = {}
+
+
+def _lmi_solve(A: np.ndarray, C: np.ndarray, alpha: float, eps: float) -> np.ndarray:
+    """:func:`lmi_injection`, solved."""
     import cvxpy as cp
 
     n, p = A.shape[0], C.shape[0]

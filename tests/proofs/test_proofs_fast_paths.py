@@ -153,3 +153,25 @@ def test_second_process_refuses_a_design_space_of_other_parameters():
     space = design_space(model_for(params), params)
     with pytest.raises(ValueError, match="design space handed to the second process"):
         _side_checks(None, (), space)
+
+
+def test_lmi_injection_memoised_by_content():
+    """general_T.lmi_injection solves each (A, C, alpha, eps) once per process: the same content gives the same
+    K as a fresh solve (a copy: editing it does not leak), other content another K, a failure is raised again."""
+    from platoon_smo.common.errors import SolverFailed
+    from platoon_smo.proofs import general_T
+
+    A, C = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[1.0, 0.0]])
+    K1 = general_T.lmi_injection(A, C)
+    assert np.array_equal(K1, general_T._lmi_solve(A, C, general_T.ALPHA, 1e-3))
+    K1[0, 0] = 1e9
+    K2 = general_T.lmi_injection(A.copy(), C.copy())
+    assert K2[0, 0] != 1e9 and np.array_equal(K2, general_T._lmi_solve(A, C, general_T.ALPHA, 1e-3))
+    K3 = general_T.lmi_injection(A, C, alpha=2.0)
+    assert not np.array_equal(K3, K2)
+    assert np.max(np.linalg.eigvals(A - K3 @ C).real) <= -1.0
+    K4 = general_T.lmi_injection(np.array([[0.0, 2.0], [0.0, 0.0]]), C)
+    assert not np.array_equal(K4, K2)
+    for _ in range(2):
+        with pytest.raises(SolverFailed):
+            general_T.lmi_injection(np.array([[1.0]]), np.array([[0.0]]))
