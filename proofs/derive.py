@@ -234,36 +234,38 @@ def simulate_error_system(nd, Delta: np.ndarray, t_end: float = 8.0, dt: float =
     A12, A22s, A22ms, H = nd.A12, nd.A22s, nd.A22 - nd.A22s, nd.H
     rho, Anu = nd.rho, np.diag(nd.A_nu)
     dy1 = np.full(H.shape[1], Delta_y1)
-    e1 = np.zeros(A11.shape[0])
-    e2 = np.zeros(A21.shape[0])
-    nf = np.zeros(A21.shape[0])
+    n1, p = A11.shape[0], A21.shape[0]
+    e = np.zeros(n1 + p)  # e = [e1; e2]: e1 and e2 are views, so that elementwise steps run once on both
+    e1, e2 = e[:n1], e[n1:]
+    nf = np.zeros(p)
     steps = int(round(t_end / dt))
     # loop-invariant terms computed once, and every step written into preallocated arrays: the same
-    # floating-point operations, in the same order, as
+    # floating-point operations, in the same order for every element, as
     #   ey = e2 - H dy1;  nu = -rho sgn(ey);  de1 = A11 e1 + A12 H dy1 - F1 Delta;
     #   de2 = A21 e1 + A22s e2 + A22ms H dy1 - F2 Delta + nu;  nf += dt Anu (nf - nu);  e += dt de
+    # (an elementwise operation on [x1; x2] is the same operation on x1 and on x2: bit-identical)
     Hdy1 = H @ dy1
-    A12Hdy1, F1D, A22msHdy1, F2D = A12 @ Hdy1, F1 @ Delta, A22ms @ Hdy1, F2 @ Delta
+    plus = np.concatenate([A12 @ Hdy1, A22ms @ Hdy1])  # [A12 H dy1; A22ms H dy1]
+    minus = np.concatenate([F1 @ Delta, F2 @ Delta])  # [F1 Delta; F2 Delta]
     neg_rho, dtAnu = -rho, dt * Anu
-    ey, nu, de1, de2, tmp, dnf = (np.empty_like(x) for x in (e2, e2, e1, e2, e2, nf))
+    de = np.empty_like(e)
+    de1, de2 = de[:n1], de[n1:]
+    ey, nu, tmp, dnf = (np.empty_like(x) for x in (e2, e2, e2, nf))
     for _ in range(steps):
         np.subtract(e2, Hdy1, out=ey)
         np.multiply(neg_rho, np.sign(ey, out=nu), out=nu)
         np.matmul(A11, e1, out=de1)
-        de1 += A12Hdy1
-        de1 -= F1D
         np.matmul(A21, e1, out=de2)
         de2 += np.matmul(A22s, e2, out=tmp)
-        de2 += A22msHdy1
-        de2 -= F2D
+        de += plus
+        de -= minus
         de2 += nu
         np.subtract(nf, nu, out=dnf)
         np.multiply(dtAnu, dnf, out=dnf)
         nf += dnf
-        de1 *= dt
-        de2 *= dt
-        e1 += de1
-        e2 += de2
+        de *= dt
+        e += de
+    e1, e2 = e1.copy(), e2.copy()
     return {"e1": e1, "e2": e2, "nu_fil": nf, "t_end": t_end, "dt": dt}
 
 
