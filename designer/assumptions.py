@@ -85,7 +85,7 @@ def clear_caches() -> None:
     _SYMBOLS.clear()
     _ELEMENTS.clear()
     for f in (_field_of, _numerator_factors, _can_vanish, _pinv_cached, _hurwitz_cached, _roots_cached,
-              _charpoly_poles, _pair_poles_cached, _rank_check_cached):
+              _charpoly_poles, _pair_poles_cached, _rank_check_cached, _controllable_cached):
         f.cache_clear()
 
 
@@ -219,12 +219,22 @@ def _degenerate_values(factors) -> list[tuple[dict, str]]:
 
 
 def controllable_subspace(A: sp.Matrix, B: sp.Matrix) -> tuple[sp.Matrix, list[sp.Expr]]:
-    """A basis of the controllable subspace of (A, B) and the pivot factors of its Krylov matrix."""
+    """A basis of the controllable subspace of (A, B) and the pivot factors of its Krylov matrix.
+
+    Computed once per content of (A, B) (the trust analysis asks for the same pair once per output channel
+    and state coordinate); every call returns a fresh matrix and list.
+    """
+    Q, factors = _controllable_cached(sp.ImmutableMatrix(A), sp.ImmutableMatrix(B))
+    return sp.Matrix(Q), list(factors)
+
+
+@lru_cache(maxsize=1024)
+def _controllable_cached(A: sp.ImmutableMatrix, B: sp.ImmutableMatrix) -> tuple[sp.ImmutableMatrix, tuple]:
     n = A.rows
     if B.cols == 0 or n == 0:
-        return sp.zeros(n, 0), []
+        return sp.ImmutableMatrix(sp.zeros(n, 0)), ()
     dQ, factors = _controllable_dm(*_dms(A, B))
-    return (dQ.to_Matrix() if dQ.shape[1] else sp.zeros(n, 0)), factors
+    return sp.ImmutableMatrix(dQ.to_Matrix() if dQ.shape[1] else sp.zeros(n, 0)), tuple(factors)
 
 
 def _controllable_dm(dA: DomainMatrix, dB: DomainMatrix) -> tuple[DomainMatrix, list[sp.Expr]]:

@@ -132,3 +132,20 @@ def test_numeric_blocks_memoised_by_entry_equal_matrix_evalf():
     sym = sorted(vals, key=str)[0]
     M = sp.ImmutableMatrix([[sym]])
     assert en._num(M, vals)[0, 0] != en._num(M, other)[0, 0]
+
+
+def test_controllable_subspace_memoised_by_content():
+    """assumptions.controllable_subspace is computed once per content of (A, B): the same basis and factors as
+    the Krylov route, a fresh matrix on every call (editing it does not leak), another B another subspace."""
+    a = sp.Symbol("a", positive=True)
+    A = sp.Matrix([[-a, 1, 0], [0, -1, 0], [0, 0, 2]])
+    for B, dim in ((sp.Matrix([0, 1, 0]), 2), (sp.Matrix([0, 0, 1]), 1), (sp.Matrix([[1, 0], [0, 0], [0, 1]]), 2)):
+        dQ, factors = assumptions._controllable_dm(*assumptions._dms(A, B))
+        Q, f = assumptions.controllable_subspace(A, B)
+        assert Q == dQ.to_Matrix() and f == factors and Q.cols == dim
+        Q[0, 0] = 12345
+        f.append("x")
+        Q2, f2 = assumptions.controllable_subspace(sp.ImmutableMatrix(A), B)
+        assert Q2 == dQ.to_Matrix() and f2 == factors
+    assert assumptions.controllable_subspace(A, sp.Matrix([0, 1, 0]))[0] != \
+        assumptions.controllable_subspace(A, sp.Matrix([0, 0, 1]))[0]
