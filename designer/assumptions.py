@@ -24,7 +24,7 @@ from sympy.polys.polyerrors import CoercionFailed
 
 __all__ = ["PairPoles", "RankCheck", "pair_poles", "rank_check", "is_hurwitz_poly",
            "controllable_subspace", "pinv", "generic_rank", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL",
-           "observed_poles"]
+           "observed_poles", "text"]
 
 #: relative tolerance of the numeric cross-checks: singular values (rank decisions) and the
 #: coefficients of the characteristic polynomial of A on its controllable subspace.  Coefficients,
@@ -84,6 +84,7 @@ def clear_caches() -> None:
     """Forget every memoised conversion and cached result of this module (for benchmarks)."""
     _SYMBOLS.clear()
     _ELEMENTS.clear()
+    _TEXT.clear()
     for f in (_field_of, _numerator_factors, _can_vanish, _pinv_cached, _hurwitz_cached, _roots_cached,
               _charpoly_poles, _pair_poles_cached, _rank_check_cached, _controllable_cached):
         f.cache_clear()
@@ -370,6 +371,19 @@ def _roots_cached(factor: sp.Expr) -> tuple[sp.Expr, ...]:
 
 
 # --------------------------------------------------------------------------- results
+#: expression -> str(expression) (:func:`text`)
+_TEXT: dict = {}
+
+
+def text(e) -> str:
+    """str(e), memoised by expression: the members of every design print the same few poles again and again
+    (sympy's printer is deterministic, so the memo changes no character)."""
+    out = _TEXT.get(e)
+    if out is None:
+        out = _TEXT[e] = str(e)
+    return out
+
+
 @dataclass
 class PairPoles:
     """Poles of the pair (A, B): the eigenvalues of A restricted to its controllable subspace from B."""
@@ -382,8 +396,8 @@ class PairPoles:
 
     def to_json(self) -> dict:
         """Exact expressions as strings."""
-        return {"holds": self.verdict, "poles": [str(p) for p in self.poles], "dim": self.dim,
-                "conditions": [str(c) for c in self.conditions], "degenerate": self.degenerate}
+        return {"holds": self.verdict, "poles": [text(p) for p in self.poles], "dim": self.dim,
+                "conditions": [text(c) for c in self.conditions], "degenerate": self.degenerate}
 
 
 @dataclass

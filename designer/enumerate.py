@@ -20,7 +20,7 @@ import sympy as sp
 
 from platoon_smo.common.progress import Progress
 
-from .assumptions import NUMERIC_RTOL, generic_rank, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s
+from .assumptions import NUMERIC_RTOL, generic_rank, numeric_pair_poles, numeric_rank, pair_poles, rank_check, s, text
 from .extended import ExtendedSystem, HasDesign, extend
 from .model import LinearModel, parameter_values
 from .transform import FAMILIES, Transformed, min_norm, selection_family
@@ -98,7 +98,7 @@ class DesignResult(HasDesign):
         sig = []
         for fam in FAMILIES:
             v = self.family_verdict(fam)
-            poles = tuple(sorted({tuple(str(p) for p in m.polesE.poles) for m in self.members[fam]}))
+            poles = tuple(sorted({tuple(text(p) for p in m.polesE.poles) for m in self.members[fam]}))
             ranks = tuple(sorted({m.rank.rank for m in self.members[fam]}))
             sig.append((fam, tuple(sorted(v.items())), poles, ranks))
         return tuple(sig)

@@ -149,3 +149,12 @@ def test_controllable_subspace_memoised_by_content():
         assert Q2 == dQ.to_Matrix() and f2 == factors
     assert assumptions.controllable_subspace(A, sp.Matrix([0, 1, 0]))[0] != \
         assumptions.controllable_subspace(A, sp.Matrix([0, 0, 1]))[0]
+
+
+def test_text_memoised_by_expression():
+    """assumptions.text is str() memoised by expression: the same characters as str, other expressions other text."""
+    a, b = sp.symbols("a b", positive=True)
+    exprs = [-a / (a + b), -1 / a, sp.Integer(-3), (a - b) / 2, -a / (a + b)]
+    for e in exprs:
+        assert assumptions.text(e) == str(e)
+    assert assumptions.text(-a / (a + b)) != assumptions.text(-b / (a + b))
