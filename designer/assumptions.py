@@ -24,7 +24,7 @@ from sympy.polys.polyerrors import CoercionFailed
 
 __all__ = ["PairPoles", "RankCheck", "pair_poles", "rank_check", "is_hurwitz_poly",
            "controllable_subspace", "pinv", "generic_rank", "numeric_pair_poles", "numeric_rank", "NUMERIC_RTOL",
-           "observed_poles"]
+           "observed_poles", "text"]
 
 #: relative tolerance of the numeric cross-checks: singular values (rank decisions) and the
 #: coefficients of the characteristic polynomial of A on its controllable subspace.  Coefficients,
@@ -58,7 +58,10 @@ def _dms(*Ms) -> tuple[DomainMatrix, ...]:
         for e in flat:
             syms |= _symbols_of(e)
         K = _field_of(frozenset(syms))
-        elems = [_element(K, e) for e in flat]
+        memo = _ELEMENTS.get(K)  # one memo per field: K is hashed once per call, not once per entry
+        if memo is None:
+            memo = _ELEMENTS[K] = {}
+        elems = [_element(K, e, memo) for e in flat]
     except _NotRationalFunction:
         return _dms_constructed(Ms, flat)
     out, k = [], 0
@@ -81,8 +84,9 @@ def clear_caches() -> None:
     """Forget every memoised conversion and cached result of this module (for benchmarks)."""
     _SYMBOLS.clear()
     _ELEMENTS.clear()
+    _TEXT.clear()
     for f in (_field_of, _numerator_factors, _can_vanish, _pinv_cached, _hurwitz_cached, _roots_cached,
-              _charpoly_poles, _pair_poles_cached, _rank_check_cached):
+              _charpoly_poles, _pair_poles_cached, _rank_check_cached, _controllable_cached):
         f.cache_clear()
 
 
@@ -104,12 +108,12 @@ def _field_of(syms: frozenset):
     return K
 
 
-def _element(K, e):
-    key = (K, e)
-    out = _ELEMENTS.get(key)
+def _element(K, e, memo: dict):
+    """K.from_sympy(e), memoised in ``memo`` (the memo of K in _ELEMENTS)."""
+    out = memo.get(e)
     if out is None:
         try:
-            out = _ELEMENTS[key] = K.from_sympy(e)
+            out = memo[e] = K.from_sympy(e)
         except CoercionFailed as exc:
             raise _NotRationalFunction(e) from exc
     return out
@@ -216,12 +220,22 @@ def _degenerate_values(factors) -> list[tuple[dict, str]]:
 
 
 def controllable_subspace(A: sp.Matrix, B: sp.Matrix) -> tuple[sp.Matrix, list[sp.Expr]]:
-    """A basis of the controllable subspace of (A, B) and the pivot factors of its Krylov matrix."""
+    """A basis of the controllable subspace of (A, B) and the pivot factors of its Krylov matrix.
+
+    Computed once per content of (A, B) (the trust analysis asks for the same pair once per output channel
+    and state coordinate); every call returns a fresh matrix and list.
+    """
+    Q, factors = _controllable_cached(sp.ImmutableMatrix(A), sp.ImmutableMatrix(B))
+    return sp.Matrix(Q), list(factors)
+
+
+@lru_cache(maxsize=1024)
+def _controllable_cached(A: sp.ImmutableMatrix, B: sp.ImmutableMatrix) -> tuple[sp.ImmutableMatrix, tuple]:
     n = A.rows
     if B.cols == 0 or n == 0:
-        return sp.zeros(n, 0), []
+        return sp.ImmutableMatrix(sp.zeros(n, 0)), ()
     dQ, factors = _controllable_dm(*_dms(A, B))
-    return (dQ.to_Matrix() if dQ.shape[1] else sp.zeros(n, 0)), factors
+    return sp.ImmutableMatrix(dQ.to_Matrix() if dQ.shape[1] else sp.zeros(n, 0)), tuple(factors)
 
 
 def _controllable_dm(dA: DomainMatrix, dB: DomainMatrix) -> tuple[DomainMatrix, list[sp.Expr]]:
@@ -357,6 +371,19 @@ def _roots_cached(factor: sp.Expr) -> tuple[sp.Expr, ...]:
 
 
 # --------------------------------------------------------------------------- results
+#: expression -> str(expression) (:func:`text`)
+_TEXT: dict = {}
+
+
+def text(e) -> str:
+    """str(e), memoised by expression: the members of every design print the same few poles again and again
+    (sympy's printer is deterministic, so the memo changes no character)."""
+    out = _TEXT.get(e)
+    if out is None:
+        out = _TEXT[e] = str(e)
+    return out
+
+
 @dataclass
 class PairPoles:
     """Poles of the pair (A, B): the eigenvalues of A restricted to its controllable subspace from B."""
@@ -369,8 +396,8 @@ class PairPoles:
 
     def to_json(self) -> dict:
         """Exact expressions as strings."""
-        return {"holds": self.verdict, "poles": [str(p) for p in self.poles], "dim": self.dim,
-                "conditions": [str(c) for c in self.conditions], "degenerate": self.degenerate}
+        return {"holds": self.verdict, "poles": [text(p) for p in self.poles], "dim": self.dim,
+                "conditions": [text(c) for c in self.conditions], "degenerate": self.degenerate}
 
 
 @dataclass

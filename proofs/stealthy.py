@@ -40,8 +40,6 @@ from functools import lru_cache
 
 import numpy as np
 import sympy as sp
-from scipy.integrate import cumulative_trapezoid
-from scipy.signal import lsim
 from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.common.errors import ModelError, ParameterError, SignalError
@@ -54,7 +52,7 @@ from .laplace import inverse_laplace, resolvent, s, t
 
 __all__ = ["StealthyClass", "stealthy_class", "stealthy_attack", "stealthy_classes", "VARIANTS", "THEOREM_DESIGN",
            "s", "plant_matrices", "output_residual", "substitution_check", "physical_generator", "describe",
-           "same_class", "theorem_ext"]
+           "stealthy_entries", "same_class", "theorem_ext"]
 
 #: "true": the attacker knows tau_{i-1} (physically stealthy); "nominal": tau_hat as printed.
 VARIANTS = ("true", "nominal")
@@ -240,7 +238,22 @@ def physical_generator(cls: StealthyClass) -> list[dict]:
     list of dict
         "free" (channel name of w), "Delta" ((1+h, 1) Matrix), "Delta_y1" ((p-h, 1) Matrix),
         "channels" ({"Delta_u": e(s), <output name>: e(s), ...} in y~ order: injection = e(s) W(s)).
+        Derived once per class (``stealthy_classes``, ``describe`` and `thm:undetectable` all ask for it); every
+        call returns fresh dicts and matrices.
     """
+    return [{"free": free, "Delta": sp.Matrix(D), "Delta_y1": sp.Matrix(Y), "channels": dict(ch)}
+            for free, D, Y, ch in _physical_cached(cls)]
+
+
+@lru_cache(maxsize=None)
+def _physical_cached(cls: StealthyClass) -> tuple:
+    """:func:`physical_generator` of ``cls`` as (free, D, Y, channel items) with immutable matrices."""
+    return tuple((g["free"], sp.ImmutableMatrix(g["Delta"]), sp.ImmutableMatrix(g["Delta_y1"]),
+                  tuple(g["channels"].items())) for g in _physical_generator(cls))
+
+
+def _physical_generator(cls: StealthyClass) -> list[dict]:
+    """:func:`physical_generator`, derived."""
     ext = cls.ext
     dn, yn = _channel_names(ext)
     r = ext.p - ext.h
@@ -264,7 +277,23 @@ def physical_generator(cls: StealthyClass) -> list[dict]:
 
 
 def _laurent(expr: sp.Expr) -> dict[int, sp.Expr] | None:
-    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s."""
+    """{k: c_k} with expr = sum c_k s^k, or None when expr is not a Laurent polynomial in s.
+
+    Memoised by expression (``describe`` reads every channel twice, and the designs share most channels).
+    """
+    key = sp.sympify(expr)
+    if key not in _LAURENT:
+        _LAURENT[key] = _laurent_terms(key)
+    out = _LAURENT[key]
+    return None if out is None else dict(out)
+
+
+#: expression -> its Laurent terms (:func:`_laurent`)
+_LAURENT: dict = {}
+
+
+def _laurent_terms(expr: sp.Expr) -> dict[int, sp.Expr] | None:
+    """:func:`_laurent`, computed."""
     num_, den = sp.fraction(sp.cancel(sp.sympify(expr)))
     Q = sp.Poly(den, s)
     if len(Q.terms()) != 1:
@@ -331,7 +360,7 @@ def same_class(a: dict, b: dict) -> bool:
     return DomainMatrix.from_Matrix(M).to_field().rank() == 1
 
 
-def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
+def stealthy_classes(space, general: dict, variant: str = "true", entries: dict | None = None) -> list[dict]:
     """The stealthy class of every design whose observer exists, and whether its attacks are estimated.
 
     Criterion: the observer exists, i.e. ``ass:polesE`` holds for some T
@@ -346,6 +375,8 @@ def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
     general : {(order, h): entry} of the general family (e.g. ``Context.general_decided``, which has
         ass:rank decided as `lem:equivalent` decides it)
     variant : "true" (default) or "nominal" (:func:`plant_matrices`)
+    entries : {(order, h): entry} of :func:`stealthy_entries` derived elsewhere (another process, the same
+        space and variant); designs it lacks are derived here
 
     Returns
     -------
@@ -356,23 +387,42 @@ def stealthy_classes(space, general: dict, variant: str = "true") -> list[dict]:
         Every design is derived directly (about 3 s for all 120; no mapping between orderings needed).
     """
     designs = sorted(space.designs, key=lambda d: (d.h, tuple(d.order)))
-    ref_ext = theorem_ext(space.model)
-    ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
+    derived = dict(entries) if entries is not None else {}
     out = []
     for d in designs:
-        g = general[(tuple(d.order), d.h)]
+        key = (tuple(d.order), d.h)
+        g = general[key]
         if g["ass:polesE"] is not True:
             continue
         fam = next((f for f in ("selection", "min_norm") if d.family_verdict(f)["all"]),
                    "general" if g["all"] is True else None)
+        if key not in derived:
+            derived.update(stealthy_entries(space, variant, [d]))
+        entry = dict(derived[key])
+        entry.update({"description": entry.pop("description"), "criterion": fam, "quantified": g["all"],
+                      "free": entry.pop("free"), "same_class_as_theorem_design": entry.pop("same_class_as_theorem_design")})
+        out.append(entry)
+    return out
+
+
+def stealthy_entries(space, variant: str = "true", designs=None) -> dict:
+    """{(order, h): entry} of :func:`stealthy_classes` before the general family selects and labels them.
+
+    The entry is :meth:`StealthyClass.to_json` plus "description", "free" and "same_class_as_theorem_design";
+    it depends only on the design (not on T), so another process can derive it (``verify --jobs 2``).
+    ``designs``: default every design of ``space``.
+    """
+    ref_ext = theorem_ext(space.model)
+    ref = physical_generator(stealthy_class(ref_ext, variant)) if ref_ext is not None else []
+    out = {}
+    for d in (space.designs if designs is None else designs):
         cls = stealthy_class(d.ext, variant)
         gens = physical_generator(cls)
         entry = cls.to_json()
         same = len(gens) == len(ref) == 1 and same_class(gens[0], ref[0])
-        entry.update({"description": describe(cls), "criterion": fam, "quantified": g["all"],
-                      "free": [x["free"] for x in gens],
+        entry.update({"description": describe(cls), "free": [x["free"] for x in gens],
                       "same_class_as_theorem_design": bool(same)})
-        out.append(entry)
+        out[(tuple(d.order), d.h)] = entry
     return out
 
 
@@ -462,8 +512,12 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
         raise SignalError("t must be a finite, strictly increasing array of at least 2 samples")
     derivs = [_as_2d("Delta_y1", Delta_y1, r, N), _as_2d("dDelta_y1", dDelta_y1, r, N),
               _as_2d("ddDelta_y1", ddDelta_y1, r, N)]
-    integ = (_as_2d("int_Delta_y1", int_Delta_y1, r, N) if int_Delta_y1 is not None
-             else cumulative_trapezoid(derivs[0], t, axis=1, initial=0.0))
+    if int_Delta_y1 is not None:
+        integ = _as_2d("int_Delta_y1", int_Delta_y1, r, N)
+    else:  # scipy.integrate and scipy.signal are imported here: verify never takes this path (~0.5 s of imports)
+        from scipy.integrate import cumulative_trapezoid
+
+        integ = cumulative_trapezoid(derivs[0], t, axis=1, initial=0.0)
     cls = stealthy_class(ext, variant)
     vals = parameter_values(model, params)
 
@@ -488,6 +542,8 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
             else:  # general strictly proper filter from zero initial state
                 nn = [float(c) for c in num_p.all_coeffs()]
                 dd = [float(c) for c in den_p.all_coeffs()]
+                from scipy.signal import lsim
+
                 sig += lsim((nn, dd), derivs[0][j], t)[1]
         return sig
 

@@ -32,21 +32,47 @@ def general_family_decided(ctx: Context) -> dict:
 
 #: claim modules a two-process verify checks in the second process: none of them reads ctx.general,
 #: and together they take about half of the work (the general-T family, lem:equivalent, the all-time
-#: thresholds and the stealthy classes of every design stay in the first)
-SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_attack_est", "lem_undetectable", "thm_undetectable")
+#: thresholds, lem:attack_est and thm:attack_est stay in the first; measured by CPU of each process's share).
+#: The second process also derives the stealthy class of every design for the document's "stealthy" list
+#: (stealthy.stealthy_entries): thm:undetectable derives them all there anyway; the first only selects and
+#: labels them with the general family
+SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_undetectable", "thm_undetectable")
 
 
-def _side_checks(params_path, names) -> dict:
-    """check_modules in a spawned worker, on a Context of its own loaded from the same parameter file."""
-    return check_modules(Context.load(params_path, progress=False), names)
+def _warm() -> None:
+    """The second process's imports (the claim modules and what they import), while the first enumerates."""
+    from .claims import modules
+
+    modules()
+
+
+def _side_checks(params_path, names, space=None) -> tuple[dict, dict]:
+    """check_modules in a spawned worker, on a Context of its own loaded from the same parameter file, and the
+    stealthy entries of every design (stealthy.stealthy_entries).
+
+    ``space``: the first process's design space of the same model and parameters (pickled: about 0.1 MB), used
+    as the Context's own (the enumeration is not repeated); its content is what this Context would compute.
+    """
+    from .stealthy import stealthy_entries
+
+    ctx = Context.load(params_path, progress=False)
+    if space is not None:
+        if space.model != ctx.model or space.params_source != ctx.params.source:
+            raise ValueError(f"the design space handed to the second process is of model {space.model.name!r}, "
+                             f"params {space.params_source!r}; its Context has {ctx.model.name!r}, "
+                             f"{ctx.params.source!r}")
+        ctx.design_space = space
+    done = check_modules(ctx, names)
+    return done, stealthy_entries(ctx.space)
 
 
 def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, params_path=None) -> dict:
     """The claims.json document: {"claims", "errata", "stealthy", ...} (deterministic).
 
     ``jobs=2`` checks :data:`SIDE_MODULES` in a second (spawned) process on a Context loaded from
-    ``params_path`` (the file ``ctx`` was loaded from; None: Table 1) while this one checks the others;
-    the document is the same as with ``jobs=1`` (every module reads only its Context).
+    ``params_path`` (the file ``ctx`` was loaded from; None: Table 1) and given this process's design space
+    (enumerated once, while the worker imports), while this one checks the others; the document is the same
+    as with ``jobs=1`` (every module reads only its Context).
     """
     from .claims import MODULES
     from .stealthy import stealthy_classes
@@ -59,10 +85,15 @@ def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, p
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
-            fut = pool.submit(_side_checks, params_path, SIDE_MODULES)
+            warm = pool.submit(_warm)  # the worker starts and imports while this process enumerates
+            space = ctx.space  # enumerated once: the worker gets this one
+            fut = pool.submit(_side_checks, params_path, SIDE_MODULES, space)
+            warm.result()
             done = check_modules(ctx, [m for m in MODULES if m not in SIDE_MODULES])
-            stealthy = stealthy_classes(ctx.space, general_family_decided(ctx))
-            done.update(fut.result())
+            general = general_family_decided(ctx)
+            side, entries = fut.result()
+            done.update(side)
+            stealthy = stealthy_classes(ctx.space, general, entries=entries)
     claims, errata = check_all(ctx, progress, done=done)
     if done is None:
         stealthy = stealthy_classes(ctx.space, general_family_decided(ctx))
