@@ -64,21 +64,37 @@ class _Deprecated(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
-def _class_remote(params_path, model_path, design, deploy, alpha, spec, progress: bool, resim: bool, note):
-    """One class in a worker process, start to end: :func:`_class_texts` on the worker's own design (the same
-    --params, --model, --design, --deploy, --alpha), programs and compiled loop (loaded from the cache the main
-    process filled).
+def _warm_up(resim: bool) -> None:
+    """The imports of :func:`_class_remote`, done in the worker while the main process chooses the design."""
+    import platoon_smo.codegen.design  # noqa: F401
+    import platoon_smo.designer.numeric  # noqa: F401
+    import platoon_smo.proofs.bounds  # noqa: F401
+
+    from . import envelope, program, summary  # noqa: F401
+    if resim:
+        from . import resim as _resim  # noqa: F401
+
+
+def _class_remote(params_path, model_path, choice, spec, progress: bool, resim: bool, note, tmpdir):
+    """One class in a worker process, start to end: :func:`_class_texts` on the design the main process chose
+    (``choice``, a DesignChoice: the worker does not enumerate the design space again), built from the same
+    --params and --model, with its own programs and compiled loop (loaded from the cache the main process
+    filled); temporary files go to the main process's private directory ``tmpdir``.
 
     Each class builds its own programs (a fresh cvxpy problem and Clarabel solver), so a class solved
     here gives bit for bit what it gives in the main process."""
-    from platoon_smo.codegen.design import build, choose
+    import tempfile
+
+    from platoon_smo.codegen.design import build
     from platoon_smo.designer.params import load_params, set_model_override
 
     from .envelope import threshold_envelope
 
+    if tmpdir is not None:
+        tempfile.tempdir = tmpdir
+        os.environ["TMPDIR"] = tmpdir
     set_model_override(model_path)
     params = load_params(params_path)
-    choice = choose(params, design, deploy, alpha)
     b = build(choice, params)
     sim = None
     if resim:
@@ -86,6 +102,32 @@ def _class_remote(params_path, model_path, design, deploy, alpha, spec, progress
         sim = simulator(b.nd)
     say = (lambda s: print(s, flush=True)) if progress else (lambda s: None)
     return _class_texts(b.nd, choice, spec, threshold_envelope(b.constants), b.constants, sim, note, say)
+
+
+#: the worker of --jobs 2, started by :func:`validate` (before the design is chosen) and taken by :func:`run`:
+#: {id(args): ProcessPoolExecutor}
+_POOLS: dict = {}
+
+
+def _start_worker(args):
+    """Start the worker process of --jobs 2 (``--class all``) and its imports, so that they overlap the
+    main process's design choice; None when the run is serial."""
+    if getattr(args, "jobs", 1) != 2 or len(_classes(args.attack_class)) < 2:
+        return None
+    pool = _POOLS.get(id(args))
+    if pool is None:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = _POOLS[id(args)] = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        pool.submit(_warm_up, not args.no_resim)
+    return pool
+
+
+def _stop_worker(args) -> None:
+    pool = _POOLS.pop(id(args), None)
+    if pool is not None:
+        pool.shutdown(cancel_futures=True)
 
 
 def _class_texts(nd, choice, spec, thr, tc, sim, note, say) -> tuple[dict, dict[str, str], str]:
@@ -178,17 +220,33 @@ def validate(args) -> None:
     from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
 
     require_loop_outputs(params, "attack", subset=True)
-
-    args.provenance = provenance(choose_from_args(args, params))
     if not args.no_resim:
         K = (start + args.horizon + TAIL) / params.dt
         V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --window {args.horizon:g} s at dt = {params.dt:g} s: "
                        "the re-simulation in the C loop (samples)",
                        "choose an earlier --start, or --no-resim (common.limits.MAX_SAMPLES)", bytes_each=SAMPLE_BYTES)
+    _start_worker(args)  # its start-up beside the design choice (which enumerates the design space)
+    try:
+        args.provenance = provenance(choose_from_args(args, params))
+    except BaseException:
+        _stop_worker(args)
+        raise
 
 
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
+    validate(args)  # idempotent; the CLI has called it before staging the run
+    pool = _start_worker(args)  # started by validate: the worker of --jobs 2, or None
+    _POOLS.pop(id(args), None)
+    try:
+        return _run(args, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+
+
+def _run(args, pool) -> int:
+    """:func:`run` with the worker ``pool`` of --jobs 2 (None: every class here)."""
     from platoon_smo.codegen.design import build, choose_from_args, provenance
     from platoon_smo.common.io import atomic_write_text, write_json
     from platoon_smo.designer.params import load_params
@@ -197,7 +255,6 @@ def run(args) -> int:
     from .program import ProgramSpec
     from .summary import markdown
 
-    validate(args)  # idempotent; the CLI has called it before staging the run
     name = args.attack_class
     classes = _classes(name)
     params = load_params(args.params)
@@ -216,31 +273,24 @@ def run(args) -> int:
         sim = simulator(nd)
     else:
         note = "skipped (--no-resim)"
-    remote, pool = {}, None
-    if getattr(args, "jobs", 1) == 2 and len(specs) > 1:  # the last class beside the others
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+    remote = {}
+    if pool is not None:  # the last class beside the others, on the design chosen here
+        import tempfile
 
         from platoon_smo.designer.params import model_override
 
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
-        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, model_override(), getattr(args, "design", None),
-                                            getattr(args, "deploy", None), getattr(args, "alpha", None), specs[-1],
-                                            not quiet, sim is not None, note)
+        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, model_override(), choice, specs[-1],
+                                            not quiet, sim is not None, note, tempfile.gettempdir())
     docs = []
-    try:
-        for spec in specs:
-            if spec.cls in remote:
-                doc, files, line = remote[spec.cls].result()
-            else:
-                doc, files, line = _class_texts(nd, choice, spec, thr, tc, sim, note, say)
-            for fname, text in files.items():  # the order and the bytes of the serial run
-                atomic_write_text(args.out / fname, text)
-            print(line)
-            docs.append(doc)
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+    for spec in specs:
+        if spec.cls in remote:
+            doc, files, line = remote[spec.cls].result()
+        else:
+            doc, files, line = _class_texts(nd, choice, spec, thr, tc, sim, note, say)
+        for fname, text in files.items():  # the order and the bytes of the serial run
+            atomic_write_text(args.out / fname, text)
+        print(line)
+        docs.append(doc)
     if name == "all":
         write_json(args.out / "attack_summary.json", {"classes": docs, "provenance": provenance(choice)})
         atomic_write_text(args.out / "attack_summary.md", markdown(docs))
