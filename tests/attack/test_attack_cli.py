@@ -130,3 +130,40 @@ def test_handcrafted_attack_is_the_simulate_run(tmp_path, build_env):
     shorter = handcrafted(sim, "quantifiable", float(sim_doc["attack_onset"]), t_end=15.0)
     # a shorter healthy run leaves at least as much room: steps at least as large (the sizing depends on it)
     assert all(a >= b for a, b in zip(shorter["max_abs_Delta"], hand["max_abs_Delta"]))
+
+
+def test_worker_class_uses_the_given_choice_without_enumerating(monkeypatch):
+    """The class of the --jobs 2 worker is built from the main process's DesignChoice: the design space (120
+    designs, exact) is not enumerated a second time, and the texts equal those of the main process."""
+    from platoon_smo.attack import commands
+    from platoon_smo.attack.envelope import threshold_envelope
+    from platoon_smo.attack.program import ProgramSpec
+    from platoon_smo.codegen.design import build, choose
+    from platoon_smo.designer import enumerate as en
+    from platoon_smo.designer.params import load_params
+
+    params = load_params(None)
+    choice = choose(params)
+    b = build(choice, params)
+    spec = ProgramSpec("nonstealthy", horizon=2.0, start=1.0)
+    here = commands._class_texts(b.nd, choice, spec, threshold_envelope(b.constants), b.constants, None, "n",
+                                 lambda s: None)
+
+    def refuse(*a, **k):
+        raise AssertionError("the worker enumerated the design space")
+
+    monkeypatch.setattr(en, "design_space", refuse)
+    monkeypatch.setattr(en, "enumerate_designs", refuse)
+    there = commands._class_remote(None, None, choice, spec, False, False, "n", None)
+    assert there[1] == here[1] and there[0] == here[0]
+
+
+def test_a_bad_design_stops_the_worker_started_by_validate(tmp_path, capsys):
+    """validate starts the --jobs 2 worker before choosing the design; a design it refuses stops it (exit 2)."""
+    from platoon_smo.attack import commands
+
+    out = tmp_path / "out"
+    assert main(["attack", "--class", "all", "--window", "2", "--start", "1", "--no-resim", "--jobs", "2",
+                 "--design", "1134:3", "--out", str(out)]) == 2
+    assert "ORDER must be a permutation" in capsys.readouterr().err
+    assert commands._POOLS == {} and not out.exists()
