@@ -13,8 +13,10 @@ bench/out/bench_attack.json. Asserts nothing; not part of reports/.
 Why the target is not met by solving the LPs in parallel: Clarabel (through cvxpy's solver cache)
 returns bit-different solutions for the first solve of a problem (a new solver) and for later ones
 (an updated solver), and an updated solver keeps the settings of an earlier retry; a worker process
-would need to replay the serial history to reproduce the serial results exactly.  The column
-``fresh = updated`` shows it on one LP.
+would need to reproduce both to give the serial results exactly.  The column ``fresh = updated`` shows
+the first on one LP.  The column ``history-free`` shows what a worker would not need: an updated solve
+of the last sample gives the same bits after the solves of samples N/4 and N/2 as after the solve of
+N/2 alone (the data of the earlier solves leave no trace; only "fresh or updated" and the settings do).
 """
 
 from __future__ import annotations
@@ -53,6 +55,12 @@ def main(argv=None) -> int:
         disc = discretise(build_model(nd, cls), spec.dt)
         progs = AttackPrograms(disc, healthy_start(disc, spec), spec, thr)
         fresh = progs.solve("min_gap", spec.N)  # compile once (a new Clarabel solver)
+        hist = []  # the last sample on an updated solver, after different earlier data
+        for ks in ((spec.N // 4, spec.N // 2), (spec.N // 2,)):
+            p2 = AttackPrograms(disc, healthy_start(disc, spec), spec, thr)
+            for k in ks:
+                p2.solve("min_gap", max(1, k))
+            hist.append(p2.solve("min_gap", spec.N).W)
         best = float("inf")
         for _ in range(a.repeat):
             t0 = time.perf_counter()
@@ -61,6 +69,7 @@ def main(argv=None) -> int:
         row = {"class": cls, "LPs_in_search": len(cr.sweep), "search_s": round(t_search, 3),
                "search_cpu_s": round(c_search, 3), "target_s": 1.5,
                "fresh_equals_updated": bool(np.array_equal(fresh.W, sol.W)),
+               "updated_history_free": bool(np.array_equal(hist[0], hist[1]) and np.array_equal(hist[0], sol.W)),
                "one_LP_clarabel_s": round(best, 4), "one_LP_value_clarabel": sol.value,
                "variables": int(sum(v.size for v in progs.p_gap.variables())),
                "constraints": int(sum(c.size for c in progs.p_gap.constraints))}
@@ -81,11 +90,12 @@ def main(argv=None) -> int:
     (out / "bench_attack.json").write_text(json.dumps({"horizon": a.horizon, "dt": a.dt, "rows": rows},
                                                       indent=1, sort_keys=True) + "\n")
     print(f"\n{'class':<14}{'LPs':>5}{'search [s]':>12}{'CPU [s]':>9}{'target':>8}{'1 LP Clarabel [s]':>19}"
-          f"{'1 LP HiGHS [s]':>16}  fresh = updated")
+          f"{'1 LP HiGHS [s]':>16}  fresh = updated  history-free")
     for r in rows:
         print(f"{r['class']:<14}{r['LPs_in_search']:>5}{r['search_s']:>12.2f}{r['search_cpu_s']:>9.2f}"
               f"{'<= 1.5':>8}{r['one_LP_clarabel_s']:>19.4f}{r.get('one_LP_highs_s', float('nan')):>16.4f}"
-              f"  {'yes' if r['fresh_equals_updated'] else 'no (bits differ)'}")
+              f"  {'yes' if r['fresh_equals_updated'] else 'no (bits differ)':<15}  "
+              f"{'yes' if r['updated_history_free'] else 'no (bits differ)'}")
     return 0
 
 
