@@ -14,7 +14,7 @@ __all__ = ["CLASSES", "build_model", "discretise", "generator", "threshold_envel
            "solve_class"]
 
 _WHERE = {"threshold_envelope": ".envelope", "CLASSES": ".model", "build_model": ".model",
-          "discretise": ".model", "generator": ".model", "ProgramSpec": ".program", "solve_class": ".program"}
+          "discretise": ".model", "generator": ".model", "ProgramSpec": ".spec", "solve_class": ".program"}
 
 
 def __getattr__(name: str):

@@ -25,7 +25,7 @@ CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--class NAME, --window S, --step S and the program's settings (--horizon, --dt: deprecated aliases)."""
-    from .program import ProgramSpec
+    from .spec import ProgramSpec  # not .program: the parser does not import cvxpy
 
     d = ProgramSpec("quantifiable")
     p.add_argument("--class", dest="attack_class", required=True, metavar="NAME",
@@ -47,8 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b): all-time thresholds), --alpha
     p.add_argument("--jobs", type=int, choices=(1, 2), default=2 if (os.cpu_count() or 1) >= 2 else 1,
-                   metavar="N", help="with --class all, 2 solves the last class in a second process beside the "
-                                     "others (the same programs, the same results); default 2 with two or more CPUs")
+                   metavar="N", help="with --class all, 2 solves the first classes in a second process beside the "
+                                     "last one (the same programs, the same results); default 2 with two or more CPUs")
 
 
 class _Deprecated(argparse.Action):
@@ -75,11 +75,12 @@ def _warm_up(resim: bool) -> None:
         from . import resim as _resim  # noqa: F401
 
 
-def _class_remote(params_path, model_path, choice, spec, progress: bool, resim: bool, note, tmpdir):
-    """One class in a worker process, start to end: :func:`_class_texts` on the design the main process chose
-    (``choice``, a DesignChoice: the worker does not enumerate the design space again), built from the same
-    --params and --model, with its own programs and compiled loop (loaded from the cache the main process
-    filled); temporary files go to the main process's private directory ``tmpdir``.
+def _class_remote(params_path, model_path, choice, specs, progress: bool, resim: bool, note, tmpdir) -> list:
+    """Classes in a worker process, one after the other, start to end: :func:`_class_texts` of each spec in
+    ``specs`` on the design the main process chose (``choice``, a DesignChoice: the worker does not enumerate
+    the design space again), built from the same --params and --model, with its own programs and compiled
+    loop (loaded from the cache the main process filled); temporary files go to the main process's private
+    directory ``tmpdir``.  Returns the (document, texts, line) of each spec, in order.
 
     Each class builds its own programs (a fresh cvxpy problem and Clarabel solver), so a class solved
     here gives bit for bit what it gives in the main process."""
@@ -101,7 +102,8 @@ def _class_remote(params_path, model_path, choice, spec, progress: bool, resim: 
         from .resim import simulator
         sim = simulator(b.nd)
     say = (lambda s: print(s, flush=True)) if progress else (lambda s: None)
-    return _class_texts(b.nd, choice, spec, threshold_envelope(b.constants), b.constants, sim, note, say)
+    thr = threshold_envelope(b.constants)
+    return [_class_texts(b.nd, choice, spec, thr, b.constants, sim, note, say) for spec in specs]
 
 
 #: the worker of --jobs 2, started by :func:`validate` (before the design is chosen) and taken by :func:`run`:
@@ -200,8 +202,7 @@ def validate(args) -> None:
     from platoon_smo.common.errors import ParameterError
     from platoon_smo.designer.params import load_params
 
-    from .program import ProgramSpec
-    from .resim import TAIL
+    from .spec import TAIL, ProgramSpec  # not .program, .resim: the checks do not import cvxpy
 
     name = args.attack_class
     if name not in CLASS_CHOICES:
@@ -252,7 +253,7 @@ def _run(args, pool) -> int:
     from platoon_smo.designer.params import load_params
 
     from .envelope import threshold_envelope
-    from .program import ProgramSpec
+    from .spec import ProgramSpec
     from .summary import markdown
 
     name = args.attack_class
@@ -273,21 +274,25 @@ def _run(args, pool) -> int:
         sim = simulator(nd)
     else:
         note = "skipped (--no-resim)"
-    remote = {}
-    if pool is not None:  # the last class beside the others, on the design chosen here
+    # --jobs 2: the worker solves the first classes (quantifiable, stealthy), this process the last one
+    # (nonstealthy, about as many LPs of twice the cost): the worker imported the solver stack while this
+    # process chose the design; this one imports it now
+    remote = specs[:-1] if pool is not None else []
+    fut = None
+    if remote:
         import tempfile
 
         from platoon_smo.designer.params import model_override
 
-        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, model_override(), choice, specs[-1],
-                                            not quiet, sim is not None, note, tempfile.gettempdir())
+        fut = pool.submit(_class_remote, args.params, model_override(), choice, remote, not quiet, sim is not None,
+                          note, tempfile.gettempdir())
+    done = {spec.cls: _class_texts(nd, choice, spec, thr, tc, sim, note, say) for spec in specs if spec not in remote}
+    if fut is not None:
+        done.update(zip((spec.cls for spec in remote), fut.result()))
     docs = []
-    for spec in specs:
-        if spec.cls in remote:
-            doc, files, line = remote[spec.cls].result()
-        else:
-            doc, files, line = _class_texts(nd, choice, spec, thr, tc, sim, note, say)
-        for fname, text in files.items():  # the order and the bytes of the serial run
+    for spec in specs:  # the order and the bytes of the serial run
+        doc, files, line = done[spec.cls]
+        for fname, text in files.items():
             atomic_write_text(args.out / fname, text)
         print(line)
         docs.append(doc)

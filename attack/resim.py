@@ -24,6 +24,7 @@ from platoon_smo.simulation.loop import to_measurements
 
 from .program import ClassResult, Solution
 from .signals import attack_on_grid
+from .spec import TAIL as _TAIL
 
 __all__ = ["Resim", "resimulate", "handcrafted", "loop_metrics", "simulator", "TAIL"]
 
@@ -102,8 +103,9 @@ def loop_metrics(res, t_from: float, t_transient: float, k_event: int | None = N
             "from_time": _r(max(t_from, t_transient))}
 
 
-#: seconds simulated past the event sample, so a crash at the event is seen despite sampling
-TAIL = 0.5
+#: seconds simulated past the event sample, so a crash at the event is seen despite sampling (defined in
+#: :mod:`.spec`, where the command's checks read it without importing the solver stack)
+TAIL = _TAIL
 
 
 def _extended(cr: ClassResult, sol: Solution, tail_steps: int) -> tuple[np.ndarray, np.ndarray]:

@@ -59,7 +59,7 @@ def test_program_only_run_writes_deterministic_files(tmp_path):
 
 
 def test_all_classes_in_two_processes_write_what_one_process_writes(tmp_path):
-    """--jobs 2 solves the last class in a spawned worker: every file equal, byte for byte, to --jobs 1."""
+    """--jobs 2 solves the first classes in a spawned worker: every file equal, byte for byte, to --jobs 1."""
     argv = ["attack", "--class", "all", "--horizon", "2", "--start", "1", "--no-resim"]
     a, b = tmp_path / "serial", tmp_path / "parallel"
     assert main([*argv, "--jobs", "1", "--out", str(a)]) == 0
@@ -154,8 +154,8 @@ def test_worker_class_uses_the_given_choice_without_enumerating(monkeypatch):
 
     monkeypatch.setattr(en, "design_space", refuse)
     monkeypatch.setattr(en, "enumerate_designs", refuse)
-    there = commands._class_remote(None, None, choice, spec, False, False, "n", None)
-    assert there[1] == here[1] and there[0] == here[0]
+    there = commands._class_remote(None, None, choice, [spec], False, False, "n", None)
+    assert len(there) == 1 and there[0][1] == here[1] and there[0][0] == here[0]
 
 
 def test_a_bad_design_stops_the_worker_started_by_validate(tmp_path, capsys):
@@ -167,3 +167,19 @@ def test_a_bad_design_stops_the_worker_started_by_validate(tmp_path, capsys):
                  "--design", "1134:3", "--out", str(out)]) == 2
     assert "ORDER must be a permutation" in capsys.readouterr().err
     assert commands._POOLS == {} and not out.exists()
+
+
+def test_parser_and_checks_do_not_import_the_solver_stack(tmp_path):
+    """The attack command's parser and validate import neither cvxpy nor the simulation stack: with --jobs 2
+    the worker imports cvxpy while this process chooses the design, and bad input fails without it."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom platoon_smo.cli import build_parser\nfrom platoon_smo.attack import commands\n"
+            f"a = build_parser().parse_args(['attack', '--class', 'all', '--jobs', '1', '--out', {str(tmp_path)!r}])\n"
+            "commands.validate(a)\n"
+            "print(sorted(m for m in ('cvxpy', 'clarabel', 'platoon_smo.attack.program', 'platoon_smo.attack.resim')"
+            " if m in sys.modules))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "[]"
