@@ -107,27 +107,33 @@ def _class_remote(params_path, model_path, choice, specs, progress: bool, resim:
 
 
 #: the worker of --jobs 2, started by :func:`validate` (before the design is chosen) and taken by :func:`run`:
-#: {id(args): ProcessPoolExecutor}
+#: {id(args): (weak reference to args, ProcessPoolExecutor)}
 _POOLS: dict = {}
 
 
 def _start_worker(args):
     """Start the worker process of --jobs 2 (``--class all``) and its imports, so that they overlap the
-    main process's design choice; None when the run is serial."""
+    main process's design choice; None when the run is serial.  Idempotent for one ``args``."""
     if getattr(args, "jobs", 1) != 2 or len(_classes(args.attack_class)) < 2:
         return None
-    pool = _POOLS.get(id(args))
+    owner, pool = _POOLS.get(id(args), (None, None))
+    if pool is not None and owner() is not args:  # left by a run validated but never run, whose args had this id
+        _POOLS.pop(id(args))
+        pool.shutdown(wait=False, cancel_futures=True)
+        pool = None
     if pool is None:
         import multiprocessing as mp
+        import weakref
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = _POOLS[id(args)] = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        _POOLS[id(args)] = (weakref.ref(args), pool)
         pool.submit(_warm_up, not args.no_resim)
     return pool
 
 
 def _stop_worker(args) -> None:
-    pool = _POOLS.pop(id(args), None)
+    owner, pool = _POOLS.pop(id(args), (None, None))
     if pool is not None:
         pool.shutdown(cancel_futures=True)
 

@@ -183,3 +183,29 @@ def test_parser_and_checks_do_not_import_the_solver_stack(tmp_path):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip() == "[]"
+
+
+def test_a_worker_left_by_a_run_never_run_is_not_taken_by_another():
+    """A run validated but never run (the CLI refused its --out) leaves its worker; a later run whose args
+    happen to have the same id() gets a worker of its own, and the old one is shut down."""
+    import argparse
+
+    from platoon_smo.attack import commands
+
+    a = argparse.Namespace(jobs=2, attack_class="all", no_resim=True)
+    first = commands._start_worker(a)
+    assert commands._start_worker(a) is first  # idempotent for one run (validate, then run)
+    b = argparse.Namespace(jobs=2, attack_class="all", no_resim=True)
+    import weakref
+
+    commands._POOLS[id(b)] = (weakref.ref(a), first)  # as if b had a's id
+    try:
+        second = commands._start_worker(b)
+        assert second is not first and commands._POOLS[id(b)][1] is second
+        assert commands._start_worker(argparse.Namespace(jobs=1, attack_class="all", no_resim=True)) is None
+        assert commands._start_worker(argparse.Namespace(jobs=2, attack_class="stealthy", no_resim=True)) is None
+    finally:
+        commands._stop_worker(a)
+        commands._stop_worker(b)
+        first.shutdown()
+    assert commands._POOLS == {}
