@@ -133,9 +133,19 @@ def _start_worker(args):
 
 
 def _stop_worker(args) -> None:
+    """Stop the worker of a run that ends before it was taken by :func:`run` (the choice failed, a signal)."""
     owner, pool = _POOLS.pop(id(args), (None, None))
     if pool is not None:
-        pool.shutdown(cancel_futures=True)
+        _abort(pool)
+
+
+def _abort(pool) -> None:
+    """End the worker now, whatever it is doing (a signal or a failure here): waiting for the classes it
+    solves would delay the exit by seconds; it writes nothing the run keeps (its texts come back by pickle,
+    its temporaries are in this process's private directory)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):  # no public way before Python 3.14
+        proc.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _class_texts(nd, choice, spec, thr, tc, sim, note, say) -> tuple[dict, dict[str, str], str]:
@@ -246,10 +256,14 @@ def run(args) -> int:
     pool = _start_worker(args)  # started by validate: the worker of --jobs 2, or None
     _POOLS.pop(id(args), None)
     try:
-        return _run(args, pool)
-    finally:
+        status = _run(args, pool)
+    except BaseException:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            _abort(pool)
+        raise
+    if pool is not None:
+        pool.shutdown()
+    return status
 
 
 def _run(args, pool) -> int:

@@ -209,3 +209,23 @@ def test_a_worker_left_by_a_run_never_run_is_not_taken_by_another():
         commands._stop_worker(b)
         first.shutdown()
     assert commands._POOLS == {}
+
+
+def test_abort_ends_the_worker_without_waiting_for_its_task():
+    """A signal or a failure in the main process ends the --jobs 2 worker at once: its task (here a 30 s sleep,
+    in the run the classes it solves) does not complete, and the worker process is gone."""
+    import multiprocessing as mp
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from platoon_smo.attack import commands
+
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+    fut = pool.submit(time.sleep, 30)
+    while not fut.running():
+        time.sleep(0.05)
+    procs = list(pool._processes.values())
+    commands._abort(pool)
+    assert fut.done() and isinstance(fut.exception(timeout=0), BrokenProcessPool)
+    assert procs and not any(p.is_alive() for p in procs)
