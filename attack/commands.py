@@ -25,7 +25,7 @@ CLASS_CHOICES = ("quantifiable", "stealthy", "nonstealthy", "all")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--class NAME, --window S, --step S and the program's settings (--horizon, --dt: deprecated aliases)."""
-    from .program import ProgramSpec
+    from .spec import ProgramSpec  # not .program: the parser does not import cvxpy
 
     d = ProgramSpec("quantifiable")
     p.add_argument("--class", dest="attack_class", required=True, metavar="NAME",
@@ -47,8 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b): all-time thresholds), --alpha
     p.add_argument("--jobs", type=int, choices=(1, 2), default=2 if (os.cpu_count() or 1) >= 2 else 1,
-                   metavar="N", help="with --class all, 2 solves the last class in a second process beside the "
-                                     "others (the same programs, the same results); default 2 with two or more CPUs")
+                   metavar="N", help="with --class all, 2 solves the first classes in a second process beside the "
+                                     "last one (the same programs, the same results); default 2 with two or more CPUs")
 
 
 class _Deprecated(argparse.Action):
@@ -64,28 +64,88 @@ class _Deprecated(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
-def _class_remote(params_path, model_path, design, deploy, alpha, spec, progress: bool, resim: bool, note):
-    """One class in a worker process, start to end: :func:`_class_texts` on the worker's own design (the same
-    --params, --model, --design, --deploy, --alpha), programs and compiled loop (loaded from the cache the main
-    process filled).
+def _warm_up(resim: bool) -> None:
+    """The imports of :func:`_class_remote`, done in the worker while the main process chooses the design."""
+    import platoon_smo.codegen.design  # noqa: F401
+    import platoon_smo.designer.numeric  # noqa: F401
+    import platoon_smo.proofs.bounds  # noqa: F401
+
+    from . import envelope, program, summary  # noqa: F401
+    if resim:
+        from . import resim as _resim  # noqa: F401
+
+
+def _class_remote(params_path, model_path, choice, specs, progress: bool, resim: bool, note, tmpdir) -> list:
+    """Classes in a worker process, one after the other, start to end: :func:`_class_texts` of each spec in
+    ``specs`` on the design the main process chose (``choice``, a DesignChoice: the worker does not enumerate
+    the design space again), built from the same --params and --model, with its own programs and compiled
+    loop (loaded from the cache the main process filled); temporary files go to the main process's private
+    directory ``tmpdir``.  Returns the (document, texts, line) of each spec, in order.
 
     Each class builds its own programs (a fresh cvxpy problem and Clarabel solver), so a class solved
     here gives bit for bit what it gives in the main process."""
-    from platoon_smo.codegen.design import build, choose
+    import tempfile
+
+    from platoon_smo.codegen.design import build
     from platoon_smo.designer.params import load_params, set_model_override
 
     from .envelope import threshold_envelope
 
+    if tmpdir is not None:
+        tempfile.tempdir = tmpdir
+        os.environ["TMPDIR"] = tmpdir
     set_model_override(model_path)
     params = load_params(params_path)
-    choice = choose(params, design, deploy, alpha)
     b = build(choice, params)
     sim = None
     if resim:
         from .resim import simulator
         sim = simulator(b.nd)
     say = (lambda s: print(s, flush=True)) if progress else (lambda s: None)
-    return _class_texts(b.nd, choice, spec, threshold_envelope(b.constants), b.constants, sim, note, say)
+    thr = threshold_envelope(b.constants)
+    return [_class_texts(b.nd, choice, spec, thr, b.constants, sim, note, say) for spec in specs]
+
+
+#: the worker of --jobs 2, started by :func:`validate` (before the design is chosen) and taken by :func:`run`:
+#: {id(args): (weak reference to args, ProcessPoolExecutor)}
+_POOLS: dict = {}
+
+
+def _start_worker(args):
+    """Start the worker process of --jobs 2 (``--class all``) and its imports, so that they overlap the
+    main process's design choice; None when the run is serial.  Idempotent for one ``args``."""
+    if getattr(args, "jobs", 1) != 2 or len(_classes(args.attack_class)) < 2:
+        return None
+    owner, pool = _POOLS.get(id(args), (None, None))
+    if pool is not None and owner() is not args:  # left by a run validated but never run, whose args had this id
+        _POOLS.pop(id(args))
+        pool.shutdown(wait=False, cancel_futures=True)
+        pool = None
+    if pool is None:
+        import multiprocessing as mp
+        import weakref
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        _POOLS[id(args)] = (weakref.ref(args), pool)
+        pool.submit(_warm_up, not args.no_resim)
+    return pool
+
+
+def _stop_worker(args) -> None:
+    """Stop the worker of a run that ends before it was taken by :func:`run` (the choice failed, a signal)."""
+    owner, pool = _POOLS.pop(id(args), (None, None))
+    if pool is not None:
+        _abort(pool)
+
+
+def _abort(pool) -> None:
+    """End the worker now, whatever it is doing (a signal or a failure here): waiting for the classes it
+    solves would delay the exit by seconds; it writes nothing the run keeps (its texts come back by pickle,
+    its temporaries are in this process's private directory)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):  # no public way before Python 3.14
+        proc.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _class_texts(nd, choice, spec, thr, tc, sim, note, say) -> tuple[dict, dict[str, str], str]:
@@ -158,8 +218,7 @@ def validate(args) -> None:
     from platoon_smo.common.errors import ParameterError
     from platoon_smo.designer.params import load_params
 
-    from .program import ProgramSpec
-    from .resim import TAIL
+    from .spec import TAIL, ProgramSpec  # not .program, .resim: the checks do not import cvxpy
 
     name = args.attack_class
     if name not in CLASS_CHOICES:
@@ -178,26 +237,45 @@ def validate(args) -> None:
     from platoon_smo.codegen.design import choose_from_args, provenance, require_loop_outputs
 
     require_loop_outputs(params, "attack", subset=True)
-
-    args.provenance = provenance(choose_from_args(args, params))
     if not args.no_resim:
         K = (start + args.horizon + TAIL) / params.dt
         V.within_limit(K, MAX_SAMPLES, f"--start {start:g} s + --window {args.horizon:g} s at dt = {params.dt:g} s: "
                        "the re-simulation in the C loop (samples)",
                        "choose an earlier --start, or --no-resim (common.limits.MAX_SAMPLES)", bytes_each=SAMPLE_BYTES)
+    _start_worker(args)  # its start-up beside the design choice (which enumerates the design space)
+    try:
+        args.provenance = provenance(choose_from_args(args, params))
+    except BaseException:
+        _stop_worker(args)
+        raise
 
 
 def run(args) -> int:
     """Write DIR/attack_<class>.csv, attack_<class>_resim.csv, attack_<class>.json and attack_summary.{json,md}."""
+    validate(args)  # idempotent; the CLI has called it before staging the run
+    pool = _start_worker(args)  # started by validate: the worker of --jobs 2, or None
+    _POOLS.pop(id(args), None)
+    try:
+        status = _run(args, pool)
+    except BaseException:
+        if pool is not None:
+            _abort(pool)
+        raise
+    if pool is not None:
+        pool.shutdown()
+    return status
+
+
+def _run(args, pool) -> int:
+    """:func:`run` with the worker ``pool`` of --jobs 2 (None: every class here)."""
     from platoon_smo.codegen.design import build, choose_from_args, provenance
     from platoon_smo.common.io import atomic_write_text, write_json
     from platoon_smo.designer.params import load_params
 
     from .envelope import threshold_envelope
-    from .program import ProgramSpec
+    from .spec import ProgramSpec
     from .summary import markdown
 
-    validate(args)  # idempotent; the CLI has called it before staging the run
     name = args.attack_class
     classes = _classes(name)
     params = load_params(args.params)
@@ -216,31 +294,28 @@ def run(args) -> int:
         sim = simulator(nd)
     else:
         note = "skipped (--no-resim)"
-    remote, pool = {}, None
-    if getattr(args, "jobs", 1) == 2 and len(specs) > 1:  # the last class beside the others
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+    # --jobs 2: the worker solves the first classes (quantifiable, stealthy), this process the last one
+    # (nonstealthy, about as many LPs of twice the cost): the worker imported the solver stack while this
+    # process chose the design; this one imports it now
+    remote = specs[:-1] if pool is not None else []
+    fut = None
+    if remote:
+        import tempfile
 
         from platoon_smo.designer.params import model_override
 
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
-        remote[specs[-1].cls] = pool.submit(_class_remote, args.params, model_override(), getattr(args, "design", None),
-                                            getattr(args, "deploy", None), getattr(args, "alpha", None), specs[-1],
-                                            not quiet, sim is not None, note)
+        fut = pool.submit(_class_remote, args.params, model_override(), choice, remote, not quiet, sim is not None,
+                          note, tempfile.gettempdir())
+    done = {spec.cls: _class_texts(nd, choice, spec, thr, tc, sim, note, say) for spec in specs if spec not in remote}
+    if fut is not None:
+        done.update(zip((spec.cls for spec in remote), fut.result()))
     docs = []
-    try:
-        for spec in specs:
-            if spec.cls in remote:
-                doc, files, line = remote[spec.cls].result()
-            else:
-                doc, files, line = _class_texts(nd, choice, spec, thr, tc, sim, note, say)
-            for fname, text in files.items():  # the order and the bytes of the serial run
-                atomic_write_text(args.out / fname, text)
-            print(line)
-            docs.append(doc)
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+    for spec in specs:  # the order and the bytes of the serial run
+        doc, files, line = done[spec.cls]
+        for fname, text in files.items():
+            atomic_write_text(args.out / fname, text)
+        print(line)
+        docs.append(doc)
     if name == "all":
         write_json(args.out / "attack_summary.json", {"classes": docs, "provenance": provenance(choice)})
         atomic_write_text(args.out / "attack_summary.md", markdown(docs))

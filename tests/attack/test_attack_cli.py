@@ -61,7 +61,7 @@ def test_program_only_run_writes_deterministic_files(tmp_path):
 
 
 def test_all_classes_in_two_processes_write_what_one_process_writes(tmp_path):
-    """--jobs 2 solves the last class in a spawned worker: every file equal, byte for byte, to --jobs 1."""
+    """--jobs 2 solves the first classes in a spawned worker: every file equal, byte for byte, to --jobs 1."""
     argv = ["attack", "--class", "all", "--horizon", "2", "--start", "1", "--no-resim"]
     a, b = tmp_path / "serial", tmp_path / "parallel"
     assert main([*argv, "--jobs", "1", "--out", str(a)]) == 0
@@ -132,3 +132,102 @@ def test_handcrafted_attack_is_the_simulate_run(tmp_path, build_env):
     shorter = handcrafted(sim, "quantifiable", float(sim_doc["attack_onset"]), t_end=15.0)
     # a shorter healthy run leaves at least as much room: steps at least as large (the sizing depends on it)
     assert all(a >= b for a, b in zip(shorter["max_abs_Delta"], hand["max_abs_Delta"]))
+
+
+def test_worker_class_uses_the_given_choice_without_enumerating(monkeypatch):
+    """The class of the --jobs 2 worker is built from the main process's DesignChoice: the design space (120
+    designs, exact) is not enumerated a second time, and the texts equal those of the main process."""
+    from platoon_smo.attack import commands
+    from platoon_smo.attack.envelope import threshold_envelope
+    from platoon_smo.attack.program import ProgramSpec
+    from platoon_smo.codegen.design import build, choose
+    from platoon_smo.designer import enumerate as en
+    from platoon_smo.designer.params import load_params
+
+    params = load_params(None)
+    choice = choose(params)
+    b = build(choice, params)
+    spec = ProgramSpec("nonstealthy", horizon=2.0, start=1.0)
+    here = commands._class_texts(b.nd, choice, spec, threshold_envelope(b.constants), b.constants, None, "n",
+                                 lambda s: None)
+
+    def refuse(*a, **k):
+        raise AssertionError("the worker enumerated the design space")
+
+    monkeypatch.setattr(en, "design_space", refuse)
+    monkeypatch.setattr(en, "enumerate_designs", refuse)
+    there = commands._class_remote(None, None, choice, [spec], False, False, "n", None)
+    assert len(there) == 1 and there[0][1] == here[1] and there[0][0] == here[0]
+
+
+def test_a_bad_design_stops_the_worker_started_by_validate(tmp_path, capsys):
+    """validate starts the --jobs 2 worker before choosing the design; a design it refuses stops it (exit 2)."""
+    from platoon_smo.attack import commands
+
+    out = tmp_path / "out"
+    assert main(["attack", "--class", "all", "--window", "2", "--start", "1", "--no-resim", "--jobs", "2",
+                 "--design", "1134:3", "--out", str(out)]) == 2
+    assert "ORDER must be a permutation" in capsys.readouterr().err
+    assert commands._POOLS == {} and not out.exists()
+
+
+def test_parser_and_checks_do_not_import_the_solver_stack(tmp_path):
+    """The attack command's parser and validate import neither cvxpy nor the simulation stack: with --jobs 2
+    the worker imports cvxpy while this process chooses the design, and bad input fails without it."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom platoon_smo.cli import build_parser\nfrom platoon_smo.attack import commands\n"
+            f"a = build_parser().parse_args(['attack', '--class', 'all', '--jobs', '1', '--out', {str(tmp_path)!r}])\n"
+            "commands.validate(a)\n"
+            "print(sorted(m for m in ('cvxpy', 'clarabel', 'platoon_smo.attack.program', 'platoon_smo.attack.resim')"
+            " if m in sys.modules))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "[]"
+
+
+def test_a_worker_left_by_a_run_never_run_is_not_taken_by_another():
+    """A run validated but never run (the CLI refused its --out) leaves its worker; a later run whose args
+    happen to have the same id() gets a worker of its own, and the old one is shut down."""
+    import argparse
+
+    from platoon_smo.attack import commands
+
+    a = argparse.Namespace(jobs=2, attack_class="all", no_resim=True)
+    first = commands._start_worker(a)
+    assert commands._start_worker(a) is first  # idempotent for one run (validate, then run)
+    b = argparse.Namespace(jobs=2, attack_class="all", no_resim=True)
+    import weakref
+
+    commands._POOLS[id(b)] = (weakref.ref(a), first)  # as if b had a's id
+    try:
+        second = commands._start_worker(b)
+        assert second is not first and commands._POOLS[id(b)][1] is second
+        assert commands._start_worker(argparse.Namespace(jobs=1, attack_class="all", no_resim=True)) is None
+        assert commands._start_worker(argparse.Namespace(jobs=2, attack_class="stealthy", no_resim=True)) is None
+    finally:
+        commands._stop_worker(a)
+        commands._stop_worker(b)
+        first.shutdown()
+    assert commands._POOLS == {}
+
+
+def test_abort_ends_the_worker_without_waiting_for_its_task():
+    """A signal or a failure in the main process ends the --jobs 2 worker at once: its task (here a 30 s sleep,
+    in the run the classes it solves) does not complete, and the worker process is gone."""
+    import multiprocessing as mp
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from platoon_smo.attack import commands
+
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+    fut = pool.submit(time.sleep, 30)
+    while not fut.running():
+        time.sleep(0.05)
+    procs = list(pool._processes.values())
+    commands._abort(pool)
+    assert fut.done() and isinstance(fut.exception(timeout=0), BrokenProcessPool)
+    assert procs and not any(p.is_alive() for p in procs)
