@@ -90,8 +90,7 @@ def loop_metrics(res, t_from: float, t_transient: float, k_event: int | None = N
         why = "crashes" if fc >= 0 else "ends"
         raise SignalError(f"the re-simulated run {why} at {k_end * res.dt:.6g} s, before the detector is judged "
                           f"(from max(start, t_transient) = {max(t_from, t_transient):.6g} s): there is nothing to "
-                          "verify; choose --start and --window so that the attack runs past that time, or pass "
-                          "--no-resim")
+                          "verify; the attack must run past that time")
     up = (res.threshold[sel] - res.nu_fil[sel]).min(axis=0)
     lo = (res.nu_fil[sel] - res.threshold_lo[sel]).min(axis=0)
     per = np.minimum(up, lo)

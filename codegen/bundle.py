@@ -24,7 +24,7 @@ import numpy as np
 import sympy as sp
 
 from platoon_smo.common.channels import channel_names, delta_names, unit
-from platoon_smo.common.errors import ParameterError
+from platoon_smo.common.errors import ModelError, ParameterError
 from platoon_smo.common.io import atomic_write_bytes, dumps_json
 from platoon_smo.common.numbers import EXACT_SIG, fmt, rnd, show
 from platoon_smo.designer.numeric import NumericDesign
@@ -377,6 +377,11 @@ def c_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function]:
                              "tabulated exponentials (smo_gen_exp) to the step")
     out = dict(funcs)
     out["smo_gen_step"], out["smo_gen_pre"] = split_parametric(funcs["smo_gen_step"])
+    step = out["smo_gen_step"]
+    sparse = [step.name_out(i) for i in range(step.n_out()) if not step.sparsity_out(i).is_dense()]
+    if sparse:  # smo_step_core does not zero its smo_output: it relies on the step writing every double
+        raise ModelError(f"the generated step has sparse outputs {sparse}: the C API (smo_step_core) expects "
+                         "every output dense, since it does not zero smo_output before the step")
     return out
 
 
@@ -609,4 +614,5 @@ def _policy_values(pol: TrustPolicy, lim: Limits, nd: NumericDesign, prefix: str
         "SHORT_HOLD_S": repr(_r(pol.hold_after_short_gap)), "TRUST_MODES": str(pol.V.shape[1]),
         "SHORT_WHY": why, "TRUST_TABLE": rows, "LIMIT_TABLE": lims,
         "SHORT_BOUND_S": repr(_r(rep.get("short_gap_bound_s", pol.n_short * pol.dt))),
+        "STATE_VERSION": str(STATE_VERSION), "EXP_ROWS": str(EXP_ROWS),
     }

@@ -37,6 +37,13 @@ TABLE1 = ["t", "gap", "rel_speed", "attack_u", "attack_gap", "attack_rel_speed",
           "threshold_lo_rel_speed", "threshold_lo_z_gap", "threshold_lo_z_v", "threshold_lo_z_a"]
 
 
+#: examples/no_accel.toml's chosen design (213:2), spelled out as well
+NO_ACCEL_SIM = ["t", "gap", "rel_speed", "attack_u", "attack_gap", "attack_rel_speed", "attack_v", "attack_a",
+                "nu_fil_rel_speed", "nu_fil_z_gap", "nu_fil_z_v", "threshold_rel_speed", "threshold_z_gap",
+                "threshold_z_v", "alarm", "estimate_Delta_u", "estimate_Delta_gap", "estimate_Delta_v",
+                "threshold_lo_rel_speed", "threshold_lo_z_gap", "threshold_lo_z_v"]
+
+
 def expected_sim(outputs, order, h) -> list[str]:
     """sim_<scenario>.csv's columns from the design (order, h) through platoon_smo.common.channels alone."""
     p = len(order)
@@ -136,7 +143,7 @@ def test_no_accel_has_its_own_channel_columns(build_env, tmp_path):
     doc = json.loads((out / "sim_healthy.json").read_text())
     assert doc["design"]["order"] == [2, 1, 3] and doc["design"]["h"] == 2
     head = _header(out / "sim_healthy.csv")
-    assert head == expected_sim(("gap", "rel_speed", "v"), (2, 1, 3), 2) == doc["csv"]["columns"]
+    assert head == expected_sim(("gap", "rel_speed", "v"), (2, 1, 3), 2) == doc["csv"]["columns"] == NO_ACCEL_SIM
     assert "nu_fil_z_v" in head and "nu_fil_z_a" not in head and "attack_a" in head  # the loop's a, not read
     _assert_named(head, doc["csv"]["renamed_from"], "no_accel")
     assert "nu_fil_4" not in doc["csv"]["renamed_from"] and doc["csv"]["renamed_from"]["estimate_3"] == "estimate_Delta_v"

@@ -159,7 +159,9 @@ def test_c_step_equals_casadi_step_bit_for_bit(nd, step, lib, mode, eps):
         for rk, ck in (("nu_fil", "nu_fil"), ("thr_hi", "threshold"), ("thr_lo", "threshold_lo"),
                        ("estimate", "estimate"), ("xhat", "xhat"), ("e_y", "e_y"), ("nu", "nu")):
             assert np.array_equal(np.atleast_1d(c[ck]), r[rk]), f"sample {i}: {rk}"
-    assert n_numeric < 30
+    # at most a tenth of the 300 random samples may be the refused NaN case, so that the bit-for-bit
+    # comparison above still covers most of them (the seed gives a handful)
+    assert n_numeric <= 300 // 10, n_numeric
 
 
 def _fnv(b: bytes, n: int) -> int:
