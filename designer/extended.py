@@ -141,7 +141,64 @@ def extend(model: LinearModel, order, h: int) -> ExtendedSystem:
 
 @lru_cache(maxsize=1024)
 def _extend(model: LinearModel, order: tuple[int, ...], h: int) -> ExtendedSystem:
-    """:func:`extend`, once per (model, order, h): ExtendedSystem is immutable."""
+    """:func:`extend`, once per (model, order, h): ExtendedSystem is immutable.
+
+    The blocks are assembled from the model's entries directly (flat lists, one ImmutableMatrix each):
+    T_y C picks rows of C, and -A_f C_2 = diag(f_j) C_2 scales them, the same expressions as the matrix
+    algebra of :func:`_extend_reference` (tested on every design) without its products and copies.
+    """
+    p = model.p
+    if sorted(order) != list(range(1, p + 1)):
+        raise ModelError(f"order must be a permutation of 1..{p}; got {list(order)}")
+    if not 0 <= h <= p:
+        raise ModelError(f"h must be in 0..{p}; got {h}")
+    im = sp.ImmutableMatrix
+    zero, one = sp.S.Zero, sp.S.One
+    n0, n = model.n0, model.n0 + h
+    C = model.C.tolist()
+    Cy = [C[j - 1] for j in order]  # T_y C: row k is row order[k] of C
+    gains = [filter_gain(j) for j in order[p - h:]]  # -A_f = diag(f_j) of the filtered channels
+    T_y = [[one if c == j - 1 else zero for c in range(p)] for j in order]
+
+    def flat(rows):
+        return [e for r in rows for e in r]
+
+    def mat(nr, nc, rows) -> sp.ImmutableMatrix:
+        return im(nr, nc, flat(rows), copy=False)  # sympy entries: no sympify pass
+
+    def blk(M: sp.MatrixBase) -> sp.ImmutableMatrix:  # [[M, 0], [0, -A_f]]
+        if not h:
+            return M if isinstance(M, sp.ImmutableMatrix) else im(M)
+        k = M.cols
+        rows = [r + [zero] * h for r in M.tolist()]
+        rows += [[zero] * k + [gains[i] if c == i else zero for c in range(h)] for i in range(h)]
+        return mat(M.rows + h, k + h, rows)
+
+    if h:  # [[A, 0], [-A_f C_2, A_f]]
+        rows = [r + [zero] * h for r in model.A.tolist()]
+        rows += [[g * e for e in Cy[p - h + i]] + [-gains[i] if c == i else zero for c in range(h)]
+                 for i, g in enumerate(gains)]
+        A_e = mat(n, n, rows)
+        A_f = mat(h, h, [[-gains[i] if c == i else zero for c in range(h)] for i in range(h)])
+    else:
+        A_e = model.A if isinstance(model.A, sp.ImmutableMatrix) else im(model.A)
+        A_f = im(sp.zeros(0, 0))
+    C_e = mat(p, n, [r + [zero] * h for r in Cy[: p - h]]
+              + [[zero] * n0 + [one if c == i else zero for c in range(h)] for i in range(h)])
+    # as the reference builds it (vstack): an all-zero c keeps the domain of model.c, not ZZ
+    c = im(sp.Matrix.vstack(model.c.extract([j - 1 for j in order[: p - h]], [0]), sp.zeros(h, 1)))
+    D = mat(p, p - h, [[one if c == i else zero for c in range(p - h)] for i in range(p - h)]
+            + [[zero] * (p - h)] * h)
+    ext = ExtendedSystem(model, order, h, mat(p, p, T_y), A_f, A_e, blk(model.B), blk(model.E),
+                         blk(model.F), C_e, c, D, D)
+    if ext.C_e.shape != (p, ext.n):
+        raise ModelError(f"C_e must be ({p}, {ext.n}); got {ext.C_e.shape}")  # pragma: no cover
+    return ext
+
+
+def _extend_reference(model: LinearModel, order: tuple[int, ...], h: int) -> ExtendedSystem:
+    """:func:`_extend` by sympy matrix algebra (T_y C, sp.diag, -A_f C_2): the reference the tests
+    compare the fast path with."""
     p = model.p
     if sorted(order) != list(range(1, p + 1)):
         raise ModelError(f"order must be a permutation of 1..{p}; got {list(order)}")

@@ -158,3 +158,25 @@ def test_text_memoised_by_expression():
     for e in exprs:
         assert assumptions.text(e) == str(e)
     assert assumptions.text(-a / (a + b)) != assumptions.text(-b / (a + b))
+
+
+@pytest.mark.parametrize("model", [cacc2(), cacc2_no_accel()], ids=lambda m: m.name)
+def test_extended_system_assembled_from_entries_equals_the_matrix_algebra(model):
+    """extended._extend (rows picked and scaled from the model's entries) against _extend_reference
+    (T_y C, sp.diag, -A_f C_2) on every design: equal matrices, the same expressions (srepr) and the
+    same internal domain (an all-zero c of the reference is EXRAW, not ZZ)."""
+    from dataclasses import fields
+
+    from platoon_smo.designer.extended import _extend, _extend_reference
+
+    for h in range(model.p + 1):
+        for order in permutations(range(1, model.p + 1)):
+            fast, ref = _extend(model, order, h), _extend_reference(model, order, h)
+            for f in fields(fast):
+                a, b = getattr(fast, f.name), getattr(ref, f.name)
+                if isinstance(b, sp.MatrixBase):
+                    assert type(a) is type(b) and a.shape == b.shape and a == b, (order, h, f.name)
+                    assert [sp.srepr(e) for e in a] == [sp.srepr(e) for e in b], (order, h, f.name)
+                    assert a._rep.domain == b._rep.domain, (order, h, f.name)
+                else:
+                    assert a == b, (order, h, f.name)
