@@ -97,7 +97,7 @@ def clear_caches() -> None:
     """Forget every memoised conversion and cached family of this module (for benchmarks)."""
     for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND):
         d.clear()
-    for f in (_field, _ring_of, _ext_dms, _selection_family, _min_norm):
+    for f in (_field, _ring_of, _ext_dms, _selections, _selection_family, _min_norm):
         f.cache_clear()
 
 
@@ -398,26 +398,40 @@ def selection_family(ext: ExtendedSystem) -> Iterator[Transformed]:
 
 
 @lru_cache(maxsize=256)
+def _selections(C_e: sp.ImmutableMatrix) -> tuple[tuple[tuple[int, ...], tuple[int, ...], dict, dict], ...]:
+    """Every admissible selection for this C_e: (I, J, CJ^-1, -CJ^-1 C_I) for x1 = x_I, T = [S_I; C_e].
+
+    Cached by the content of C_e: designs with the same ordered y1 and h share C_e (the order of y2 does
+    not enter it), so the 11 k determinant tests and the inverses over QQ are done once per C_e, not
+    once per design.  The SDM rows returned are shared: callers copy them (:func:`_selection_family`).
+    """
+    p, n = C_e.shape
+    n1 = n - p
+    dC = _dm_exact(C_e)
+    prow = list(range(p))
+    nonsingular = _nonsingular_test(C_e)
+    out = []
+    for idx in combinations(range(n), n1):
+        rest = tuple(j for j in range(n) if j not in idx)
+        if not nonsingular(rest):  # det T = +-det(C_e[:, rest])
+            continue
+        # x_I = x1 and C_J x_J + C_I x_I = x2 give T^-1 in closed form:
+        # T^-1[I, :] = [I 0], T^-1[J, :] = [-CJ^-1 C_I, CJ^-1]
+        dCJi = dC.extract(prow, list(rest)).inv()
+        lower = (-(dCJi * dC.extract(prow, list(idx)))).to_sdm()
+        out.append((idx, rest, dCJi.to_sdm(), lower))
+    return tuple(out)
+
+
+@lru_cache(maxsize=256)
 def _selection_family(ext: ExtendedSystem) -> tuple[Transformed, ...]:
     n1, n, p = ext.n - ext.p, ext.n, ext.p
     names = ext.state_names
     dC = _dm_exact(ext.C_e)
     F = dC.domain
-    prow = list(range(p))
-    nonsingular = _nonsingular_test(ext.C_e)
     want = DomainMatrix({i: {n1 + i: F.one} for i in range(p)}, (p, n), F)
     out = []
-    for idx in combinations(range(n), n1):
-        rest = [j for j in range(n) if j not in idx]
-        if not nonsingular(rest):  # det T = +-det(C_e[:, rest])
-            continue
-        dCJ = dC.extract(prow, rest)
-        # x_I = x1 and C_J x_J + C_I x_I = x2 give T^-1 in closed form:
-        # T^-1[I, :] = [I 0], T^-1[J, :] = [-CJ^-1 C_I, CJ^-1]
-        dCJi = dCJ.inv()
-        CJi = dCJi.to_sdm()
-        CIm = dC.extract(prow, list(idx))
-        lower = (-(dCJi * CIm)).to_sdm()
+    for idx, rest, CJi, lower in _selections(ext.C_e):
         T: dict[int, dict[int, object]] = {r: {j: F.one} for r, j in enumerate(idx)}
         for i, row in dC.to_sdm().items():
             T[n1 + i] = dict(row)

@@ -12,6 +12,7 @@ from itertools import permutations
 
 import pytest
 import sympy as sp
+from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.common.errors import ModelError
 from platoon_smo.designer import assumptions, transform
@@ -180,3 +181,30 @@ def test_extended_system_assembled_from_entries_equals_the_matrix_algebra(model)
                     assert a._rep.domain == b._rep.domain, (order, h, f.name)
                 else:
                     assert a == b, (order, h, f.name)
+
+
+def test_selections_cached_by_the_content_of_C_e():
+    """transform._selections is keyed by C_e's content: equal content (fresh objects, designs that differ
+    only in the order of y2) gives the same selections; another C_e gives its own; every entry is exact
+    (CJ^-1 CJ = I over QQ)."""
+    transform.clear_caches()
+    m = cacc2()
+    a, b = extend(m, (2, 1, 3, 4), 3), extend(m, (2, 4, 3, 1), 3)  # same y1 = (2,), y2 reordered
+    assert a.C_e == b.C_e and a.C_e is not b.C_e
+    sa = transform._selections(a.C_e)
+    sb = transform._selections(sp.ImmutableMatrix(b.C_e.tolist()))
+    assert sa == sb and transform._selections.cache_info().hits == 1
+    c = extend(m, (1, 2, 3, 4), 3)  # y1 = (1,): another C_e
+    sc = transform._selections(c.C_e)
+    assert c.C_e != a.C_e and sc != sa
+    other = sp.ImmutableMatrix([[2 * e for e in r] for r in a.C_e.tolist()])
+    s2 = transform._selections(other)  # scaled C_e: same admissible sets, inverses halved
+    assert [x[:2] for x in s2] == [x[:2] for x in sa] and s2 != sa
+    dC = transform._dm_exact(a.C_e)
+    for idx, rest, CJi, lower in sa:
+        inv = DomainMatrix(dict(CJi), (a.p, a.p), dC.domain)
+        assert inv * dC.extract(list(range(a.p)), list(rest)) == DomainMatrix.eye(a.p, dC.domain)
+    # the members of the two designs are built from fresh copies: each equals the reference
+    for ext in (a, b):
+        for t in selection_family(ext):
+            _same(t, transform._blocks_reference(ext, t.T, t.Tinv, t.family, t.witness))
