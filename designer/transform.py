@@ -91,11 +91,15 @@ _FROM_SYMPY: dict = {}
 _SYMPY_OF: dict = {}
 _MATRICES: dict = {}
 _GROUND: dict = {}
+#: lcm(d, q) and d / q of denominators in :func:`_split`, by (d, q) per ring: A_e of every design has
+#: the same few denominators (products of the model's parameters and the f_j)
+_LCMS: dict = {}
+_QUOS: dict = {}
 
 
 def clear_caches() -> None:
     """Forget every memoised conversion and cached family of this module (for benchmarks)."""
-    for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND):
+    for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND, _LCMS, _QUOS):
         d.clear()
     for f in (_field, _ring_of, _ext_dms, _selections, _selection_family, _min_norm):
         f.cache_clear()
@@ -190,12 +194,28 @@ def _split(M: DomainMatrix, K: Domain) -> tuple[DomainMatrix, object]:
         return DomainMatrix(rows, M.shape, R), _ground(ring, den)
     one = ring.one
     d = one
+    lcms, quos = _per_domain(_LCMS, ring), _per_domain(_QUOS, ring)
     for row in sdm.values():
         for v in row.values():
-            if v.denom != one and v.denom != d:
-                d = d.lcm(v.denom)
-    rows = {i: {j: v.numer * d.exquo(v.denom) if v.denom != d else v.numer for j, v in row.items()}
-            for i, row in sdm.items()}
+            q = v.denom
+            if q != one and q != d:
+                key = (d, q)
+                nd = lcms.get(key)
+                if nd is None:
+                    nd = lcms[key] = d.lcm(q)
+                d = nd
+
+    def scaled(v):
+        q = v.denom
+        if q == d:
+            return v.numer
+        key = (d, q)
+        c = quos.get(key)
+        if c is None:
+            c = quos[key] = d.exquo(q)
+        return v.numer * c
+
+    rows = {i: {j: scaled(v) for j, v in row.items()} for i, row in sdm.items()}
     return DomainMatrix(rows, M.shape, R), d
 
 

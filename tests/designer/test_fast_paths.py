@@ -208,3 +208,33 @@ def test_selections_cached_by_the_content_of_C_e():
     for ext in (a, b):
         for t in selection_family(ext):
             _same(t, transform._blocks_reference(ext, t.T, t.Tinv, t.family, t.witness))
+
+
+
+def test_split_denominators_memoised_by_value():
+    """transform._split memoises lcm(d, q) and d / q by the pair of polynomials: for matrices with
+    other denominators (another content) the result is still N / d = M entry by entry with d the lcm,
+    and a repeated call gives equal, freshly built matrices."""
+    transform.clear_caches()
+    m = cacc2()
+    K = transform._field(m)
+    syms = {str(g): g for g in K.symbols}
+    tau, r = syms["tau_i"], syms["r_tau"]
+    cases = [sp.Matrix([[1 / tau, 1], [2 / (tau * r), 0]]), sp.Matrix([[1 / r, 3 / tau], [0, 1 / (r + tau)]]),
+             sp.Matrix([[1 / tau, 1], [2 / (tau * r), 0]])]
+    out = []
+    for M in cases:
+        dM = transform._to_K(M, K)
+        N, d = transform._split(dM, K)
+        ring = K.field.ring
+        lcm = ring.one
+        for v in dM.to_sdm().values():
+            for e in v.values():
+                lcm = lcm.lcm(e.denom)
+        assert d == lcm
+        back = DomainMatrix({i: {j: K.field.new(v, d) for j, v in row.items()} for i, row in N.to_sdm().items()},
+                            N.shape, K)
+        assert back.to_Matrix() == M.applyfunc(sp.cancel)
+        out.append((N, d))
+    assert out[0][0] == out[2][0] and out[0][0] is not out[2][0] and out[0][1] == out[2][1]
+    assert out[1][1] != out[0][1]
