@@ -157,18 +157,29 @@ def _to_sympy(K: Domain, v) -> sp.Expr:
     return e
 
 
-def _to_matrix(M: DomainMatrix) -> sp.ImmutableMatrix:
-    """A DomainMatrix over K as an ImmutableMatrix (only the nonzero entries are converted)."""
-    rows, cols = M.shape
+def _to_matrix(M: DomainMatrix, r0: int = 0, r1: int | None = None, c0: int = 0,
+               c1: int | None = None) -> sp.ImmutableMatrix:
+    """Rows r0..r1-1, columns c0..c1-1 of a DomainMatrix over K as an ImmutableMatrix (default: all).
+
+    Read from the sparse rows directly (no extract) and only the nonzero entries are converted.
+    """
+    nr, nc = M.shape
+    r1 = nr if r1 is None else r1
+    c1 = nc if c1 is None else c1
+    rows, cols = r1 - r0, c1 - c0
     flat = [sp.S.Zero] * (rows * cols)
     K = M.domain
     memo = _per_domain(_SYMPY_OF, K)
     for i, row in M.to_sdm().items():
+        if not r0 <= i < r1:
+            continue
+        base = (i - r0) * cols - c0
         for j, v in row.items():
-            e = memo.get(v)
-            if e is None:
-                e = memo[v] = K.to_sympy(v)
-            flat[i * cols + j] = e
+            if c0 <= j < c1:
+                e = memo.get(v)
+                if e is None:
+                    e = memo[v] = K.to_sympy(v)
+                flat[base + j] = e
     key = (rows, cols, tuple(flat))
     out = _MATRICES.get(key)
     if out is None:
@@ -296,28 +307,29 @@ def _blocks_dm(ext: ExtendedSystem, dT: DomainMatrix, dTi: DomainMatrix, T, Tinv
         want = DomainMatrix({i: {n1 + i: K.one} for i in range(p)}, (p, n), K)
         if check != want:
             raise ModelError(f"T does not satisfy C_e T^-1 = [0 I_p]; got C_e T^-1 = {check.to_Matrix().tolist()}")
-        TA = _product(K, sT, X.A, sTi)
-        TB, TE, TF = (_product(K, sT, sM) for sM in X.BEF_split)
+        # each of T A_e T^-1, T B_e, ... as (rows x1, rows x2): (matrix, first row, last row + 1) twice
+        TA, TB, TE, TF = (((M, 0, n1), (M, n1, n)) for M in
+                          [_product(K, sT, X.A, sTi)] + [_product(K, sT, sM) for sM in X.BEF_split])
     else:
         rows = list(selected)
         NP, dP = X.A[0] * sTi[0], X.A[1] * sTi[1]  # A_e T^-1 = NP / dP
-        top = _product(K, (NP.extract(rows, list(range(n))), dP))
-        TA = top.vstack(_product(K, X.C, (NP, dP)))
-        TB, TE, TF = (M.extract(rows, list(range(M.shape[1]))).vstack(CM) for M, CM in zip(X.BEF, X.C_BEF))
-    top, bot, left, right = list(range(n1)), list(range(n1, n)), list(range(n1)), list(range(n1, n))
+        TA = ((_product(K, (NP.extract(rows, list(range(n))), dP)), 0, n1), (_product(K, X.C, (NP, dP)), 0, p))
+        TB, TE, TF = (((M.extract(rows, list(range(M.shape[1]))), 0, n1), (CM, 0, p))
+                      for M, CM in zip(X.BEF, X.C_BEF))
 
-    def blk(M: DomainMatrix, rows, cols) -> sp.ImmutableMatrix:
-        if not rows or not cols:
-            return sp.ImmutableMatrix(sp.zeros(len(rows), len(cols)))
-        return _to_matrix(M.extract(rows, cols))
+    def blk(part, c0: int, c1: int | None = None) -> sp.ImmutableMatrix:
+        M, r0, r1 = part
+        c1 = M.shape[1] if c1 is None else c1
+        if r1 == r0 or c1 == c0:
+            return sp.ImmutableMatrix(sp.zeros(r1 - r0, c1 - c0))
+        return _to_matrix(M, r0, r1, c0, c1)
 
-    ub, ue, uf = (list(range(M.shape[1])) for M in (TB, TE, TF))
     T = T if isinstance(T, sp.ImmutableMatrix) else sp.ImmutableMatrix(T)
     Tinv = Tinv if isinstance(Tinv, sp.ImmutableMatrix) else sp.ImmutableMatrix(Tinv)
     return Transformed(
         ext, family, tuple(witness), T, Tinv,
-        blk(TA, top, left), blk(TA, top, right), blk(TA, bot, left), blk(TA, bot, right),
-        blk(TB, top, ub), blk(TB, bot, ub), blk(TE, top, ue), blk(TE, bot, ue), blk(TF, top, uf), blk(TF, bot, uf))
+        blk(TA[0], 0, n1), blk(TA[0], n1, n), blk(TA[1], 0, n1), blk(TA[1], n1, n),
+        blk(TB[0], 0), blk(TB[1], 0), blk(TE[0], 0), blk(TE[1], 0), blk(TF[0], 0), blk(TF[1], 0))
 
 
 def _blocks_reference(ext: ExtendedSystem, T: sp.Matrix, Tinv: sp.Matrix, family: str, witness) -> Transformed:
