@@ -423,13 +423,30 @@ def _poles_core(A: sp.Matrix, B: sp.Matrix):
     dim = dQ.shape[1]
     if dim == 0:
         return True, [], 0, [], factors
-    QtQ = dQ.transpose() * dQ
-    Ac = QtQ.inv() * dQ.transpose() * dA * dQ
+    Ac = _restriction(dA, dQ)
     # the expression of sympy's Matrix.charpoly(s) (PurePoly over the matrix's domain), from the
     # DomainMatrix directly
     cp_expr = sp.PurePoly(Ac.charpoly(), s, domain=Ac.domain).as_expr()
     verdict, poles, conditions = _charpoly_poles(cp_expr)
     return verdict, list(poles), dim, list(conditions), factors
+
+
+def _restriction(dA: DomainMatrix, dQ: DomainMatrix) -> DomainMatrix:
+    """A restricted to the A-invariant span of Q's columns: the unique Ac with A Q = Q Ac.
+
+    Solved on dim independent rows R of Q (the pivots of rref(Q^T)): Ac = Q_R^-1 (A Q)_R, the same
+    exact matrix as (Q^T Q)^-1 Q^T A Q (:func:`_restriction_reference`, tested) without the products
+    of high degree in Q^T Q.
+    """
+    _, rows = dQ.transpose().rref()
+    rows = list(rows)
+    cols = list(range(dQ.shape[1]))
+    return dQ.extract(rows, cols).inv() * (dA.extract(rows, list(range(dA.shape[1]))) * dQ)
+
+
+def _restriction_reference(dA: DomainMatrix, dQ: DomainMatrix) -> DomainMatrix:
+    """(Q^T Q)^-1 Q^T A Q: the least-squares form of :func:`_restriction`."""
+    return (dQ.transpose() * dQ).inv() * dQ.transpose() * dA * dQ
 
 
 @lru_cache(maxsize=4096)

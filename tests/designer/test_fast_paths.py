@@ -238,3 +238,29 @@ def test_split_denominators_memoised_by_value():
         out.append((N, d))
     assert out[0][0] == out[2][0] and out[0][0] is not out[2][0] and out[0][1] == out[2][1]
     assert out[1][1] != out[0][1]
+
+
+@pytest.mark.parametrize("model", [cacc2(), cacc2_no_accel()], ids=lambda m: m.name)
+def test_restriction_to_the_controllable_subspace_equals_the_least_squares_form(model):
+    """assumptions._restriction (Ac = Q_R^-1 (A Q)_R on independent rows R of Q) equals
+    (Q^T Q)^-1 Q^T A Q element for element, for every pair (A11, E1) and (A11, F1) of every member."""
+    pairs = {}
+    for ext in _designs(model):
+        for t in list(selection_family(ext)) + [min_norm(ext)]:
+            for B in (t.E1, t.F1):
+                pairs[(t.A11, B)] = None
+    checked = 0
+    for A, B in pairs:
+        if A.rows == 0 or B.cols == 0:
+            continue
+        dA, dB = assumptions._dms(A, B)
+        dQ, _ = assumptions._controllable_dm(dA, dB)
+        if dQ.shape[1] == 0:
+            continue
+        fast, ref = assumptions._restriction(dA, dQ), assumptions._restriction_reference(dA, dQ)
+        assert fast.domain == ref.domain and fast.shape == ref.shape
+        for u_row, v_row in zip(fast.to_list(), ref.to_list()):
+            for u, v in zip(u_row, v_row):
+                assert (u.numer, u.denom) == (v.numer, v.denom)
+        checked += 1
+    assert checked > 5
