@@ -91,13 +91,17 @@ _FROM_SYMPY: dict = {}
 _SYMPY_OF: dict = {}
 _MATRICES: dict = {}
 _GROUND: dict = {}
+#: lcm(d, q) and d / q of denominators in :func:`_split`, by (d, q) per ring: A_e of every design has
+#: the same few denominators (products of the model's parameters and the f_j)
+_LCMS: dict = {}
+_QUOS: dict = {}
 
 
 def clear_caches() -> None:
     """Forget every memoised conversion and cached family of this module (for benchmarks)."""
-    for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND):
+    for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND, _LCMS, _QUOS):
         d.clear()
-    for f in (_field, _ring_of, _ext_dms, _selection_family, _min_norm):
+    for f in (_field, _ring_of, _ext_dms, _selections, _selection_family, _min_norm):
         f.cache_clear()
 
 
@@ -153,18 +157,29 @@ def _to_sympy(K: Domain, v) -> sp.Expr:
     return e
 
 
-def _to_matrix(M: DomainMatrix) -> sp.ImmutableMatrix:
-    """A DomainMatrix over K as an ImmutableMatrix (only the nonzero entries are converted)."""
-    rows, cols = M.shape
+def _to_matrix(M: DomainMatrix, r0: int = 0, r1: int | None = None, c0: int = 0,
+               c1: int | None = None) -> sp.ImmutableMatrix:
+    """Rows r0..r1-1, columns c0..c1-1 of a DomainMatrix over K as an ImmutableMatrix (default: all).
+
+    Read from the sparse rows directly (no extract) and only the nonzero entries are converted.
+    """
+    nr, nc = M.shape
+    r1 = nr if r1 is None else r1
+    c1 = nc if c1 is None else c1
+    rows, cols = r1 - r0, c1 - c0
     flat = [sp.S.Zero] * (rows * cols)
     K = M.domain
     memo = _per_domain(_SYMPY_OF, K)
     for i, row in M.to_sdm().items():
+        if not r0 <= i < r1:
+            continue
+        base = (i - r0) * cols - c0
         for j, v in row.items():
-            e = memo.get(v)
-            if e is None:
-                e = memo[v] = K.to_sympy(v)
-            flat[i * cols + j] = e
+            if c0 <= j < c1:
+                e = memo.get(v)
+                if e is None:
+                    e = memo[v] = K.to_sympy(v)
+                flat[base + j] = e
     key = (rows, cols, tuple(flat))
     out = _MATRICES.get(key)
     if out is None:
@@ -190,12 +205,28 @@ def _split(M: DomainMatrix, K: Domain) -> tuple[DomainMatrix, object]:
         return DomainMatrix(rows, M.shape, R), _ground(ring, den)
     one = ring.one
     d = one
+    lcms, quos = _per_domain(_LCMS, ring), _per_domain(_QUOS, ring)
     for row in sdm.values():
         for v in row.values():
-            if v.denom != one and v.denom != d:
-                d = d.lcm(v.denom)
-    rows = {i: {j: v.numer * d.exquo(v.denom) if v.denom != d else v.numer for j, v in row.items()}
-            for i, row in sdm.items()}
+            q = v.denom
+            if q != one and q != d:
+                key = (d, q)
+                nd = lcms.get(key)
+                if nd is None:
+                    nd = lcms[key] = d.lcm(q)
+                d = nd
+
+    def scaled(v):
+        q = v.denom
+        if q == d:
+            return v.numer
+        key = (d, q)
+        c = quos.get(key)
+        if c is None:
+            c = quos[key] = d.exquo(q)
+        return v.numer * c
+
+    rows = {i: {j: scaled(v) for j, v in row.items()} for i, row in sdm.items()}
     return DomainMatrix(rows, M.shape, R), d
 
 
@@ -276,28 +307,29 @@ def _blocks_dm(ext: ExtendedSystem, dT: DomainMatrix, dTi: DomainMatrix, T, Tinv
         want = DomainMatrix({i: {n1 + i: K.one} for i in range(p)}, (p, n), K)
         if check != want:
             raise ModelError(f"T does not satisfy C_e T^-1 = [0 I_p]; got C_e T^-1 = {check.to_Matrix().tolist()}")
-        TA = _product(K, sT, X.A, sTi)
-        TB, TE, TF = (_product(K, sT, sM) for sM in X.BEF_split)
+        # each of T A_e T^-1, T B_e, ... as (rows x1, rows x2): (matrix, first row, last row + 1) twice
+        TA, TB, TE, TF = (((M, 0, n1), (M, n1, n)) for M in
+                          [_product(K, sT, X.A, sTi)] + [_product(K, sT, sM) for sM in X.BEF_split])
     else:
         rows = list(selected)
         NP, dP = X.A[0] * sTi[0], X.A[1] * sTi[1]  # A_e T^-1 = NP / dP
-        top = _product(K, (NP.extract(rows, list(range(n))), dP))
-        TA = top.vstack(_product(K, X.C, (NP, dP)))
-        TB, TE, TF = (M.extract(rows, list(range(M.shape[1]))).vstack(CM) for M, CM in zip(X.BEF, X.C_BEF))
-    top, bot, left, right = list(range(n1)), list(range(n1, n)), list(range(n1)), list(range(n1, n))
+        TA = ((_product(K, (NP.extract(rows, list(range(n))), dP)), 0, n1), (_product(K, X.C, (NP, dP)), 0, p))
+        TB, TE, TF = (((M.extract(rows, list(range(M.shape[1]))), 0, n1), (CM, 0, p))
+                      for M, CM in zip(X.BEF, X.C_BEF))
 
-    def blk(M: DomainMatrix, rows, cols) -> sp.ImmutableMatrix:
-        if not rows or not cols:
-            return sp.ImmutableMatrix(sp.zeros(len(rows), len(cols)))
-        return _to_matrix(M.extract(rows, cols))
+    def blk(part, c0: int, c1: int | None = None) -> sp.ImmutableMatrix:
+        M, r0, r1 = part
+        c1 = M.shape[1] if c1 is None else c1
+        if r1 == r0 or c1 == c0:
+            return sp.ImmutableMatrix(sp.zeros(r1 - r0, c1 - c0))
+        return _to_matrix(M, r0, r1, c0, c1)
 
-    ub, ue, uf = (list(range(M.shape[1])) for M in (TB, TE, TF))
     T = T if isinstance(T, sp.ImmutableMatrix) else sp.ImmutableMatrix(T)
     Tinv = Tinv if isinstance(Tinv, sp.ImmutableMatrix) else sp.ImmutableMatrix(Tinv)
     return Transformed(
         ext, family, tuple(witness), T, Tinv,
-        blk(TA, top, left), blk(TA, top, right), blk(TA, bot, left), blk(TA, bot, right),
-        blk(TB, top, ub), blk(TB, bot, ub), blk(TE, top, ue), blk(TE, bot, ue), blk(TF, top, uf), blk(TF, bot, uf))
+        blk(TA[0], 0, n1), blk(TA[0], n1, n), blk(TA[1], 0, n1), blk(TA[1], n1, n),
+        blk(TB[0], 0), blk(TB[1], 0), blk(TE[0], 0), blk(TE[1], 0), blk(TF[0], 0), blk(TF[1], 0))
 
 
 def _blocks_reference(ext: ExtendedSystem, T: sp.Matrix, Tinv: sp.Matrix, family: str, witness) -> Transformed:
@@ -398,26 +430,40 @@ def selection_family(ext: ExtendedSystem) -> Iterator[Transformed]:
 
 
 @lru_cache(maxsize=256)
+def _selections(C_e: sp.ImmutableMatrix) -> tuple[tuple[tuple[int, ...], tuple[int, ...], dict, dict], ...]:
+    """Every admissible selection for this C_e: (I, J, CJ^-1, -CJ^-1 C_I) for x1 = x_I, T = [S_I; C_e].
+
+    Cached by the content of C_e: designs with the same ordered y1 and h share C_e (the order of y2 does
+    not enter it), so the 11 k determinant tests and the inverses over QQ are done once per C_e, not
+    once per design.  The SDM rows returned are shared: callers copy them (:func:`_selection_family`).
+    """
+    p, n = C_e.shape
+    n1 = n - p
+    dC = _dm_exact(C_e)
+    prow = list(range(p))
+    nonsingular = _nonsingular_test(C_e)
+    out = []
+    for idx in combinations(range(n), n1):
+        rest = tuple(j for j in range(n) if j not in idx)
+        if not nonsingular(rest):  # det T = +-det(C_e[:, rest])
+            continue
+        # x_I = x1 and C_J x_J + C_I x_I = x2 give T^-1 in closed form:
+        # T^-1[I, :] = [I 0], T^-1[J, :] = [-CJ^-1 C_I, CJ^-1]
+        dCJi = dC.extract(prow, list(rest)).inv()
+        lower = (-(dCJi * dC.extract(prow, list(idx)))).to_sdm()
+        out.append((idx, rest, dCJi.to_sdm(), lower))
+    return tuple(out)
+
+
+@lru_cache(maxsize=256)
 def _selection_family(ext: ExtendedSystem) -> tuple[Transformed, ...]:
     n1, n, p = ext.n - ext.p, ext.n, ext.p
     names = ext.state_names
     dC = _dm_exact(ext.C_e)
     F = dC.domain
-    prow = list(range(p))
-    nonsingular = _nonsingular_test(ext.C_e)
     want = DomainMatrix({i: {n1 + i: F.one} for i in range(p)}, (p, n), F)
     out = []
-    for idx in combinations(range(n), n1):
-        rest = [j for j in range(n) if j not in idx]
-        if not nonsingular(rest):  # det T = +-det(C_e[:, rest])
-            continue
-        dCJ = dC.extract(prow, rest)
-        # x_I = x1 and C_J x_J + C_I x_I = x2 give T^-1 in closed form:
-        # T^-1[I, :] = [I 0], T^-1[J, :] = [-CJ^-1 C_I, CJ^-1]
-        dCJi = dCJ.inv()
-        CJi = dCJi.to_sdm()
-        CIm = dC.extract(prow, list(idx))
-        lower = (-(dCJi * CIm)).to_sdm()
+    for idx, rest, CJi, lower in _selections(ext.C_e):
         T: dict[int, dict[int, object]] = {r: {j: F.one} for r, j in enumerate(idx)}
         for i, row in dC.to_sdm().items():
             T[n1 + i] = dict(row)

@@ -12,6 +12,7 @@ from itertools import permutations
 
 import pytest
 import sympy as sp
+from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.common.errors import ModelError
 from platoon_smo.designer import assumptions, transform
@@ -158,3 +159,108 @@ def test_text_memoised_by_expression():
     for e in exprs:
         assert assumptions.text(e) == str(e)
     assert assumptions.text(-a / (a + b)) != assumptions.text(-b / (a + b))
+
+
+@pytest.mark.parametrize("model", [cacc2(), cacc2_no_accel()], ids=lambda m: m.name)
+def test_extended_system_assembled_from_entries_equals_the_matrix_algebra(model):
+    """extended._extend (rows picked and scaled from the model's entries) against _extend_reference
+    (T_y C, sp.diag, -A_f C_2) on every design: equal matrices, the same expressions (srepr) and the
+    same internal domain (an all-zero c of the reference is EXRAW, not ZZ)."""
+    from dataclasses import fields
+
+    from platoon_smo.designer.extended import _extend, _extend_reference
+
+    for h in range(model.p + 1):
+        for order in permutations(range(1, model.p + 1)):
+            fast, ref = _extend(model, order, h), _extend_reference(model, order, h)
+            for f in fields(fast):
+                a, b = getattr(fast, f.name), getattr(ref, f.name)
+                if isinstance(b, sp.MatrixBase):
+                    assert type(a) is type(b) and a.shape == b.shape and a == b, (order, h, f.name)
+                    assert [sp.srepr(e) for e in a] == [sp.srepr(e) for e in b], (order, h, f.name)
+                    assert a._rep.domain == b._rep.domain, (order, h, f.name)
+                else:
+                    assert a == b, (order, h, f.name)
+
+
+def test_selections_cached_by_the_content_of_C_e():
+    """transform._selections is keyed by C_e's content: equal content (fresh objects, designs that differ
+    only in the order of y2) gives the same selections; another C_e gives its own; every entry is exact
+    (CJ^-1 CJ = I over QQ)."""
+    transform.clear_caches()
+    m = cacc2()
+    a, b = extend(m, (2, 1, 3, 4), 3), extend(m, (2, 4, 3, 1), 3)  # same y1 = (2,), y2 reordered
+    assert a.C_e == b.C_e and a.C_e is not b.C_e
+    sa = transform._selections(a.C_e)
+    sb = transform._selections(sp.ImmutableMatrix(b.C_e.tolist()))
+    assert sa == sb and transform._selections.cache_info().hits == 1
+    c = extend(m, (1, 2, 3, 4), 3)  # y1 = (1,): another C_e
+    sc = transform._selections(c.C_e)
+    assert c.C_e != a.C_e and sc != sa
+    other = sp.ImmutableMatrix([[2 * e for e in r] for r in a.C_e.tolist()])
+    s2 = transform._selections(other)  # scaled C_e: same admissible sets, inverses halved
+    assert [x[:2] for x in s2] == [x[:2] for x in sa] and s2 != sa
+    dC = transform._dm_exact(a.C_e)
+    for idx, rest, CJi, lower in sa:
+        inv = DomainMatrix(dict(CJi), (a.p, a.p), dC.domain)
+        assert inv * dC.extract(list(range(a.p)), list(rest)) == DomainMatrix.eye(a.p, dC.domain)
+    # the members of the two designs are built from fresh copies: each equals the reference
+    for ext in (a, b):
+        for t in selection_family(ext):
+            _same(t, transform._blocks_reference(ext, t.T, t.Tinv, t.family, t.witness))
+
+
+
+def test_split_denominators_memoised_by_value():
+    """transform._split memoises lcm(d, q) and d / q by the pair of polynomials: for matrices with
+    other denominators (another content) the result is still N / d = M entry by entry with d the lcm,
+    and a repeated call gives equal, freshly built matrices."""
+    transform.clear_caches()
+    m = cacc2()
+    K = transform._field(m)
+    syms = {str(g): g for g in K.symbols}
+    tau, r = syms["tau_i"], syms["r_tau"]
+    cases = [sp.Matrix([[1 / tau, 1], [2 / (tau * r), 0]]), sp.Matrix([[1 / r, 3 / tau], [0, 1 / (r + tau)]]),
+             sp.Matrix([[1 / tau, 1], [2 / (tau * r), 0]])]
+    out = []
+    for M in cases:
+        dM = transform._to_K(M, K)
+        N, d = transform._split(dM, K)
+        ring = K.field.ring
+        lcm = ring.one
+        for v in dM.to_sdm().values():
+            for e in v.values():
+                lcm = lcm.lcm(e.denom)
+        assert d == lcm
+        back = DomainMatrix({i: {j: K.field.new(v, d) for j, v in row.items()} for i, row in N.to_sdm().items()},
+                            N.shape, K)
+        assert back.to_Matrix() == M.applyfunc(sp.cancel)
+        out.append((N, d))
+    assert out[0][0] == out[2][0] and out[0][0] is not out[2][0] and out[0][1] == out[2][1]
+    assert out[1][1] != out[0][1]
+
+
+@pytest.mark.parametrize("model", [cacc2(), cacc2_no_accel()], ids=lambda m: m.name)
+def test_restriction_to_the_controllable_subspace_equals_the_least_squares_form(model):
+    """assumptions._restriction (Ac = Q_R^-1 (A Q)_R on independent rows R of Q) equals
+    (Q^T Q)^-1 Q^T A Q element for element, for every pair (A11, E1) and (A11, F1) of every member."""
+    pairs = {}
+    for ext in _designs(model):
+        for t in list(selection_family(ext)) + [min_norm(ext)]:
+            for B in (t.E1, t.F1):
+                pairs[(t.A11, B)] = None
+    checked = 0
+    for A, B in pairs:
+        if A.rows == 0 or B.cols == 0:
+            continue
+        dA, dB = assumptions._dms(A, B)
+        dQ, _ = assumptions._controllable_dm(dA, dB)
+        if dQ.shape[1] == 0:
+            continue
+        fast, ref = assumptions._restriction(dA, dQ), assumptions._restriction_reference(dA, dQ)
+        assert fast.domain == ref.domain and fast.shape == ref.shape
+        for u_row, v_row in zip(fast.to_list(), ref.to_list()):
+            for u, v in zip(u_row, v_row):
+                assert (u.numer, u.denom) == (v.numer, v.denom)
+        checked += 1
+    assert checked > 5
