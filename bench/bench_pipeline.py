@@ -22,7 +22,9 @@ table gives the median over the repetitions (min or best in brackets), the targe
 whether the new figure meets it.  Outputs of the two trees are compared: the files of a command
 (``diff``, manifest.json excepted: it records the arguments), and for c_step / closed_loop a SHA-256 of
 the outputs and the final state (bit for bit).  ``report`` and ``tests`` are not in the default rows (they
-take minutes).  Asserts nothing; writes bench/out/bench_pipeline.json.
+take minutes).  Both trees are byte-compiled first (as ``pip install`` does), so that a machine with
+PYTHONDONTWRITEBYTECODE set does not count a compile of every imported module in each run.  Asserts nothing;
+writes bench/out/bench_pipeline.json.
 """
 
 from __future__ import annotations
@@ -153,6 +155,22 @@ def _argv(row: str, out: Path, side: str) -> list[str]:
     raise ValueError(row)
 
 
+def _compile_bytecode(trees) -> None:
+    """Byte-compile every side's package once, as ``pip install`` does: with PYTHONDONTWRITEBYTECODE set (as on
+    some CI machines) each run would otherwise compile the ~100 modules it imports again (about 0.1 s CPU), a cost
+    an installed package never pays.  Both sides alike; ``None`` is the working tree's package folders."""
+    import tomllib
+
+    for tree in trees:
+        if tree is None:
+            dirs = sorted({ROOT / d for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                           ["package-dir"].values()})
+        else:
+            dirs = [tree]
+        subprocess.run([sys.executable, "-m", "compileall", "-q", *map(str, dirs)], check=True,
+                       stdout=subprocess.DEVNULL)
+
+
 def _readme_pytest_args(root: Path) -> list[str]:
     """The arguments of ``python -m pytest`` in the README's test command (what CI runs, see .ci/run)."""
     text = (root / "README.md").read_text()
@@ -232,6 +250,7 @@ def main(argv=None) -> int:
     work = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
     trees = {k: materialise(r, work / "trees") for k, r in revs.items()
              if any((row in C_ROWS) == (k == "c") for row in rows)}
+    _compile_bytecode([*trees.values(), None])
     load0 = os.getloadavg()
     print(f"old = {revs['cmd'][:12]} (command rows), {revs['c'][:12]} ({', '.join(C_ROWS)}); new = working tree "
           f"{ROOT}; cpus = {os.cpu_count()}; load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True)

@@ -40,8 +40,9 @@ __all__ = ["CompiledLoop", "PolicyTrace", "POLICY_STARTS", "build_driver", "comp
 #: -fno-semantic-interposition (as the bundle's Makefile): calls inside a file to its own exported functions
 #: (CasADi's casadi_sign, casadi_fmax, ...) are inlined instead of going through the PLT; nothing in the
 #: library is meant to be interposed, and the results are bit-identical (issue 13, bench_pipeline closed_loop)
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fno-semantic-interposition", "-shared", "-Wall", "-Wextra", "-Werror",
-          "-Wno-unused-parameter")  # the one warning CasADi's generated file needs silenced (as in the bundle)
+#: -O3 -ffp-contract=off as the bundle's Makefile (faster, no result changed; no fused multiply-add on any compiler)
+CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-fPIC", "-fno-semantic-interposition", "-shared", "-Wall",
+          "-Wextra", "-Werror", "-Wno-unused-parameter")  # -Wno-unused-parameter: CasADi's generated file
 
 _DRIVER_C = Path(__file__).with_name("sim_driver.c")
 #: the recording buffers (platoon_smo.simulation.loop.recording_buffers) in the order sim_run takes them
