@@ -9,7 +9,10 @@
 #                   multiply-add, which would round differently)
 #   make clean
 #
-# Every file is compiled with -std=c99 -O2 -Wall -Wextra -Werror.  CasADi's generated
+# Every file is compiled with -std=c99 -O3 -ffp-contract=off -Wall -Wextra -Werror: portable C99 (no
+# -march); -O3 changes no result (no -ffast-math; measured about 12 % more steps/s than -O2, issue 13), and
+# -ffp-contract=off keeps any compiler (clang contracts by default) on a machine with FMA from fusing a
+# multiply-add, which would round differently from the reference.  CasADi's generated
 # boilerplate (smo_generated.c only) needs, by name:
 #   -Wno-unused-parameter   the generated functions take iw, w, mem they may not use
 # Nothing else is silenced, and the hand-written files get no exemption at all.
@@ -17,7 +20,7 @@
 # functions directly instead of through the PLT; no symbol of the library is meant to be interposed.
 
 CC ?= cc
-STRICT = -std=c99 -O2 -Wall -Wextra -Werror
+STRICT = -std=c99 -O3 -ffp-contract=off -Wall -Wextra -Werror
 GEN_SILENCE = -Wno-unused-parameter
 PIC = -fPIC -fno-semantic-interposition
 NATIVE = -std=c99 -O3 -march=native -ffp-contract=off -Wall -Wextra -Werror

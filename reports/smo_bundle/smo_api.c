@@ -3,7 +3,7 @@
  *
  * No dynamic allocation, no global mutable state: the generated functions are called with
  * pointer arrays and work buffers on the stack (one smo_work, sized from the generated *_SZ_*
- * macros of all seven functions and checked against their *_work() functions at init).
+ * macros of all eight functions and checked against their *_work() functions at init).
  */
 #include <math.h>
 #include <string.h>
@@ -19,17 +19,19 @@
 #define GEN_RESID SMO_SYM(gen_resid)
 #define GEN_CORRECT SMO_SYM(gen_correct)
 #define GEN_PRE SMO_SYM(gen_pre)
+#define GEN_EXP SMO_SYM(gen_exp)
 #define GEN_SZ(f, what) SMO_CAT(f, what)
 
 #define SMO_MAX2(a, b) ((a) > (b) ? (a) : (b))
-#define SMO_MAX7(what)                                                                              \
+#define SMO_MAX8(what)                                                                              \
     SMO_MAX2(SMO_MAX2(SMO_MAX2(GEN_SZ(GEN_STEP, what), GEN_SZ(GEN_INIT, what)),                     \
                       SMO_MAX2(GEN_SZ(GEN_GUESS, what), GEN_SZ(GEN_COAST, what))),                  \
-             SMO_MAX2(SMO_MAX2(GEN_SZ(GEN_RESID, what), GEN_SZ(GEN_CORRECT, what)), GEN_SZ(GEN_PRE, what)))
-#define SMO_SZ_ARG SMO_MAX7(_SZ_ARG)
-#define SMO_SZ_RES SMO_MAX7(_SZ_RES)
-#define SMO_SZ_IW SMO_MAX7(_SZ_IW)
-#define SMO_SZ_W SMO_MAX7(_SZ_W)
+             SMO_MAX2(SMO_MAX2(GEN_SZ(GEN_RESID, what), GEN_SZ(GEN_CORRECT, what)),                 \
+                      SMO_MAX2(GEN_SZ(GEN_PRE, what), GEN_SZ(GEN_EXP, what))))
+#define SMO_SZ_ARG SMO_MAX8(_SZ_ARG)
+#define SMO_SZ_RES SMO_MAX8(_SZ_RES)
+#define SMO_SZ_IW SMO_MAX8(_SZ_IW)
+#define SMO_SZ_W SMO_MAX8(_SZ_W)
 
 /* work buffers of one call of a generated function (on the caller's stack) */
 typedef struct {
@@ -81,6 +83,7 @@ static int smo_check_work(void) {
     if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_RESID, _work));
     if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_CORRECT, _work));
     if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_PRE, _work));
+    if (rc == SMO_OK) rc = smo_check_one_work(GEN_SZ(GEN_EXP, _work));
     return rc;
 }
 
@@ -169,13 +172,51 @@ static void smo_pack(const smo_config *cfg, double par[SMO_NPAR]) {
     par[SMO_PAR_MODE] = (double)cfg->threshold_mode;
 }
 
-/* the step's subexpressions of par alone (exp(A_nu,jj t_bar_j), ...), once per configuration instead of
- * every sample: the generated step reads them from pre (codegen.bundle.split_parametric, bit-identical) */
-static int smo_precompute(const double par[SMO_NPAR], double pre[]) {
+/* what the step needs of par alone, once per configuration instead of every sample (bit-identical):
+ * pre, its subexpressions of par (exp(A_nu,jj t_bar_j), ...; codegen.bundle.split_parametric), and
+ * tab, the event logic's exponentials of a period of n = 0..SMO_EXP_ROWS-1 samples (smo_gen_exp) */
+static int smo_precompute(const double par[SMO_NPAR], double pre[], double tab[][2 * SMO_P]) {
     smo_work wk;
+    double n[SMO_P];
+    int i, j;
     wk.arg[0] = par;
     wk.res[0] = pre;
-    return SMO_CALL(GEN_PRE, wk) ? SMO_ERR_GENERATED : SMO_OK;
+    if (SMO_CALL(GEN_PRE, wk)) return SMO_ERR_GENERATED;
+    for (i = 0; i < SMO_EXP_ROWS; ++i) {
+        for (j = 0; j < SMO_P; ++j) n[j] = (double)i;
+        wk.arg[0] = n;
+        wk.arg[1] = par;
+        wk.res[0] = tab[i];
+        if (SMO_CALL(GEN_EXP, wk)) return SMO_ERR_GENERATED;
+    }
+    return SMO_OK;
+}
+
+/* ex = [e^{a t~}; e^{a t_+}] of thm:threshold for the period of n_j = k - k_start_j samples that ends at t_k
+ * (ev[SMO_EV_K] = k): row n_j of exp_tab, or smo_gen_exp for all channels when one period is longer.
+ * k - k_start is exact in doubles (integers below 2^53), so a row and the generated function agree bit for
+ * bit with the exponentials the unsplit step computes (codegen.observer.period_exps). */
+static int smo_period_exps(const smo_state *st, const double ev[], double ex[2 * SMO_P]) {
+    double n[SMO_P];
+    int j, far = 0;
+    for (j = 0; j < SMO_P; ++j) {
+        n[j] = ev[SMO_EV_K] - ev[SMO_EV_KSTART + j];
+        if (n[j] >= 0.0 && n[j] < (double)SMO_EXP_ROWS) {
+            const double *row = st->exp_tab[(int)n[j]];
+            ex[j] = row[j];
+            ex[SMO_P + j] = row[SMO_P + j];
+        } else {
+            far = 1; /* NaN too */
+        }
+    }
+    if (far) {
+        smo_work wk;
+        wk.arg[0] = n;
+        wk.arg[1] = st->par;
+        wk.res[0] = ex;
+        if (SMO_CALL(GEN_EXP, wk)) return SMO_ERR_GENERATED;
+    }
+    return SMO_OK;
 }
 
 /* SMO_OK, SMO_ERR_NONFINITE or SMO_ERR_IMPLAUSIBLE for one sample (u_a may be NULL: y only) */
@@ -266,7 +307,7 @@ static int smo_begin(smo_state *st, const smo_config *cfg) {
     st->k_trust = -1;
     smo_copy_config(&st->cfg, cfg);
     smo_pack(&st->cfg, st->par);
-    return smo_precompute(st->par, st->pre);
+    return smo_precompute(st->par, st->pre, st->exp_tab);
 }
 
 int smo_init(smo_state *st, const smo_config *cfg, const double xtilde0[SMO_NXT], const double z0[]) {
@@ -324,18 +365,29 @@ static void smo_mask(const smo_output *o, int *any, int *mask) {
 /* the generated step on validated input; commits only a finite result */
 static int smo_step_core(smo_state *st, const double u_a[], const double y_meas[], smo_output *out) {
     smo_work wk;
-    double s_next[SMO_NS], ev_next[SMO_NEV], alarm[SMO_P], ev_in[SMO_NEV];
+    double s_next[SMO_NS], ev_next[SMO_NEV], alarm[SMO_P], ev_fix[SMO_NEV], ex[2 * SMO_P];
+    const double *ev_in = st->ev;
     smo_output o;
     int j;
     if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
-    memcpy(ev_in, st->ev, sizeof ev_in);
-    ev_in[SMO_EV_K] = (double)st->k; /* the integer counter is authoritative */
-    memset(&o, 0, sizeof o);
+    if (st->ev[SMO_EV_K] != (double)st->k) {
+        /* the integer counter is authoritative (every API path keeps ev[SMO_EV_K] equal to it) */
+        memcpy(ev_fix, st->ev, sizeof ev_fix);
+        ev_fix[SMO_EV_K] = (double)st->k;
+        ev_in = ev_fix;
+    }
+    if (smo_period_exps(st, ev_in, ex) != SMO_OK) return SMO_ERR_GENERATED;
+    if (out) { /* the generated step writes every double of o (dense outputs); the rest is set below */
+        o.alarm = 0;
+        o.alarm_mask = 0;
+        o.events = 0;
+    }
     wk.arg[SMO_IN_S] = st->s;
     wk.arg[SMO_IN_EV] = ev_in;
     wk.arg[SMO_IN_U_A] = u_a;
     wk.arg[SMO_IN_Y_MEAS] = y_meas;
     wk.arg[SMO_IN_PAR] = st->par;
+    wk.arg[SMO_IN_EX] = ex;
     wk.arg[SMO_IN_PRE] = st->pre;
     for (j = 0; j < SMO_N_OUT; ++j) wk.res[j] = 0;
     wk.res[SMO_OUT_S_NEXT] = s_next;
@@ -613,7 +665,7 @@ static int smo_check_vectors(const smo_config *cfg, const double s[], const doub
 }
 
 int smo_check_state(const smo_state *st) {
-    double par[SMO_NPAR], pre[SMO_NPRE_DIM];
+    double par[SMO_NPAR], pre[SMO_NPRE_DIM], tab[SMO_EXP_ROWS][2 * SMO_P];
     int j;
     if (!st) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
@@ -622,7 +674,9 @@ int smo_check_state(const smo_state *st) {
     smo_pack(&st->cfg, par);
     if (memcmp(par, st->par, sizeof par) != 0) return SMO_ERR_CHECKPOINT;
     memset(pre, 0, sizeof pre);
-    if (smo_precompute(par, pre) != SMO_OK || memcmp(pre, st->pre, sizeof pre) != 0) return SMO_ERR_CHECKPOINT;
+    if (smo_precompute(par, pre, tab) != SMO_OK || memcmp(pre, st->pre, sizeof pre) != 0 ||
+        memcmp(tab, st->exp_tab, sizeof tab) != 0)
+        return SMO_ERR_CHECKPOINT;
     if (st->k < 0 || st->k > SMO_K_MAX || st->ev[SMO_EV_K] != (double)st->k) return SMO_ERR_CHECKPOINT;
     if (smo_check_vectors(&st->cfg, st->s, st->ev) != SMO_OK) return SMO_ERR_CHECKPOINT;
     if (st->phase < SMO_PHASE_NORMAL || st->phase > SMO_PHASE_PENDING) return SMO_ERR_CHECKPOINT;

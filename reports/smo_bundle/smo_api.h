@@ -148,6 +148,8 @@ typedef struct {
     smo_config cfg;
     double par[SMO_NPAR]; /* cfg packed for the generated code */
     double pre[SMO_NPRE_DIM]; /* the step's subexpressions of par alone (smo_gen_pre at init) */
+    double exp_tab[SMO_EXP_ROWS][2 * SMO_P]; /* row n: [e^{a t~}; e^{a t_+}] of thm:threshold for a period of
+                                              * n samples (smo_gen_exp at init; longer ones on demand) */
     double s[SMO_NS];     /* [z (H); x_T hat (NX); nu_fil (P)] */
     double ev[SMO_NEV];   /* [k; last sign; k start; thr_hi0; thr_lo0; thr_hi; thr_lo] (P each) */
     double acc[SMO_P];    /* residual sum of the window (y~ order) */
@@ -186,7 +188,8 @@ int smo_default_config(smo_config *cfg);
 int smo_check_config(const smo_config *cfg);
 
 /* Start the observer at a TRUSTED physical state estimate xtilde0[SMO_NXT] (SMO_XTILDE_NAMES) and
- * the input filter state z0[SMO_H]; nu_fil(0) = 0, thresholds +-rho, k = 0, phase NORMAL. */
+ * the input filter state z0[SMO_H]; nu_fil(0) = 0, thresholds +-rho, k = 0, phase NORMAL.  Both inits
+ * also compute what the step needs of the configuration alone: par, pre and exp_tab (smo_state). */
 int smo_init(smo_state *st, const smo_config *cfg, const double xtilde0[SMO_NXT], const double z0[]);
 
 /* Start from one measurement (a trust point at k = 0): x~(0) = C~^+ (y~ - c~), z(0) = y2 of y_meas;

@@ -7,9 +7,9 @@
 #include <math.h> /* INFINITY */
 
 #define SMO_PREFIX smo_   /* every exported symbol: smo_api.h SMO_SYM(name) */
-#define SMO_DESIGN_ID 0x6296166du /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
+#define SMO_DESIGN_ID 0xb22e1b18u /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
 #define SMO_STATE_MAGIC 0x534d4f53u
-#define SMO_STATE_VERSION 3
+#define SMO_STATE_VERSION 4
 #define SMO_P 4          /* outputs y = [y1; z] */
 #define SMO_H 3          /* filtered outputs z */
 #define SMO_NX 9         /* x_T = [x1; x2] */
@@ -20,6 +20,7 @@
 #define SMO_NEV 25
 #define SMO_NPAR 15
 #define SMO_NPRE 13      /* subexpressions of par alone (smo_gen_pre, smo_state.pre) */
+#define SMO_EXP_ROWS 32 /* smo_state.exp_tab: smo_gen_exp at n = 0..SMO_EXP_ROWS-1 */
 #define SMO_DT 0.0001
 #define SMO_METHOD "rk4"
 #define SMO_ORDER "2,1,3,4"
@@ -40,13 +41,14 @@
 #define SMO_EV_HI 17
 #define SMO_EV_LO 21
 
-/* argument and result indices of the generated step (codegen.observer.STEP_INPUTS/OUTPUTS) */
+/* argument and result indices of the generated step (codegen.observer.STEP_INPUTS/OUTPUTS, + ex, pre) */
 #define SMO_IN_S 0
 #define SMO_IN_EV 1
 #define SMO_IN_U_A 2
 #define SMO_IN_Y_MEAS 3
 #define SMO_IN_PAR 4
-#define SMO_IN_PRE 5
+#define SMO_IN_EX 5
+#define SMO_IN_PRE 6
 #define SMO_OUT_S_NEXT 0
 #define SMO_OUT_EV_NEXT 1
 #define SMO_OUT_T 2
@@ -59,7 +61,7 @@
 #define SMO_OUT_ESTIMATE 9
 #define SMO_OUT_ALARM 10
 #define SMO_OUT_XHAT 11
-#define SMO_N_IN 6
+#define SMO_N_IN 7
 #define SMO_N_OUT 12
 
 /* default configuration (smo_default_config) */

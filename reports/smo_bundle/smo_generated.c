@@ -36,10 +36,12 @@ extern "C" {
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -99,20 +101,21 @@ static const casadi_int casadi_s1[3] = {25, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {4, 1, 1};
 static const casadi_int casadi_s4[3] = {15, 1, 1};
-static const casadi_int casadi_s5[3] = {13, 1, 1};
-static const casadi_int casadi_s6[3] = {1, 1, 1};
-static const casadi_int casadi_s7[3] = {9, 1, 1};
-static const casadi_int casadi_s8[3] = {6, 1, 1};
-static const casadi_int casadi_s9[3] = {3, 1, 1};
+static const casadi_int casadi_s5[3] = {8, 1, 1};
+static const casadi_int casadi_s6[3] = {13, 1, 1};
+static const casadi_int casadi_s7[3] = {1, 1, 1};
+static const casadi_int casadi_s8[3] = {9, 1, 1};
+static const casadi_int casadi_s9[3] = {6, 1, 1};
+static const casadi_int casadi_s10[3] = {3, 1, 1};
 
-/* smo_gen_step:(s[16],ev[25],u_a[2],y_meas[4],par[15],pre[13])->(s_next[16],ev_next[25],t,y[4],e_y[4],nu[4],nu_fil[4],thr_hi[4],thr_lo[4],estimate[4],alarm[4],xhat[9]) */
+/* smo_gen_step:(s[16],ev[25],u_a[2],y_meas[4],par[15],ex[8],pre[13])->(s_next[16],ev_next[25],t,y[4],e_y[4],nu[4],nu_fil[4],thr_hi[4],thr_lo[4],estimate[4],alarm[4],xhat[9]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
-  casadi_real a60, a61;
+  casadi_real a60;
   a00=arg[0]? arg[0][0] : 0;
   a01=1.6666666666666667e-05;
   a02=-5.;
@@ -199,16 +202,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a25=(a24-a22);
   a25=(a25-a20);
   a20=arg[4]? arg[4][0] : 0;
-  a26=arg[5]? arg[5][1] : 0;
+  a26=arg[6]? arg[6][1] : 0;
   a27=(a17-a19);
-  a28=arg[5]? arg[5][0] : 0;
+  a28=arg[6]? arg[6][0] : 0;
   a29=(a27/a28);
   a30=-1.;
   a29=casadi_fmax(a29,a30);
   a31=1.;
   a29=casadi_fmin(a29,a31);
   a29=(a26?a29:0);
-  a32=arg[5]? arg[5][2] : 0;
+  a32=arg[6]? arg[6][2] : 0;
   a33=casadi_sign(a27);
   a33=(a32?a33:0);
   a29=(a29+a33);
@@ -659,255 +662,227 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[1]!=0) res[1][5]=a11;
   a11=(a07?a01:0);
   a08=(!a07);
-  a04=arg[1]? arg[1][6] : 0;
-  a08=(a08?a04:0);
+  a38=arg[1]? arg[1][6] : 0;
+  a08=(a08?a38:0);
   a11=(a11+a08);
   if (res[1]!=0) res[1][6]=a11;
   a11=(a28?a01:0);
   a08=(!a28);
-  a43=arg[1]? arg[1][7] : 0;
-  a08=(a08?a43:0);
+  a38=arg[1]? arg[1][7] : 0;
+  a08=(a08?a38:0);
   a11=(a11+a08);
   if (res[1]!=0) res[1][7]=a11;
   a11=(a13?a01:0);
   a08=(!a13);
-  a49=arg[1]? arg[1][8] : 0;
-  a08=(a08?a49:0);
+  a38=arg[1]? arg[1][8] : 0;
+  a08=(a08?a38:0);
   a11=(a11+a08);
   if (res[1]!=0) res[1][8]=a11;
   a46=(a46!=a21);
   a52=(a52&&a46);
   a46=(a21<a44);
   a46=(a52&&a46);
-  a38=(a01-a38);
-  a38=(a48*a38);
-  a11=arg[4]? arg[4][4] : 0;
-  a11=(a11*a38);
-  a38=(a38+a11);
-  a38=(-a38);
-  a38=exp(a38);
-  a08=arg[5]? arg[5][3] : 0;
-  a41=arg[1]? arg[1][17] : 0;
-  a45=(a08?a41:0);
-  a35=arg[5]? arg[5][4] : 0;
-  a54=arg[1]? arg[1][9] : 0;
-  a55=(a35?a54:0);
-  a45=(a45+a55);
-  a45=(a38*a45);
-  a11=(-a11);
-  a11=exp(a11);
-  a11=(2.*a11);
-  a11=(a31-a11);
-  a11=(a11+a38);
-  a11=(a11*a20);
-  a45=(a45+a11);
-  a20=(a46?a45:0);
-  a55=(!a46);
-  a55=(a55?a54:0);
-  a20=(a20+a55);
+  a11=arg[5]? arg[5][0] : 0;
+  a08=arg[6]? arg[6][3] : 0;
+  a38=arg[1]? arg[1][17] : 0;
+  a04=(a08?a38:0);
+  a43=arg[6]? arg[6][4] : 0;
+  a49=arg[1]? arg[1][9] : 0;
+  a41=(a43?a49:0);
+  a04=(a04+a41);
+  a04=(a11*a04);
+  a41=arg[5]? arg[5][4] : 0;
+  a41=(2.*a41);
+  a41=(a31-a41);
+  a41=(a41+a11);
+  a41=(a41*a20);
+  a04=(a04+a41);
+  a20=(a46?a04:0);
+  a45=(!a46);
+  a45=(a45?a49:0);
+  a20=(a20+a45);
   if (res[1]!=0) res[1][9]=a20;
   a32=(a32!=a21);
   a07=(a07&&a32);
   a32=(a21<a39);
   a32=(a07&&a32);
-  a04=(a01-a04);
-  a04=(a48*a04);
-  a20=arg[4]? arg[4][5] : 0;
-  a20=(a20*a04);
-  a04=(a04+a20);
-  a04=(-a04);
-  a04=exp(a04);
-  a55=arg[1]? arg[1][18] : 0;
-  a54=(a08?a55:0);
-  a56=arg[1]? arg[1][10] : 0;
-  a57=(a35?a56:0);
-  a54=(a54+a57);
-  a54=(a04*a54);
-  a20=(-a20);
-  a20=exp(a20);
-  a20=(2.*a20);
-  a20=(a31-a20);
-  a20=(a20+a04);
-  a20=(a20*a36);
+  a20=arg[5]? arg[5][1] : 0;
+  a45=arg[1]? arg[1][18] : 0;
+  a49=(a08?a45:0);
+  a35=arg[1]? arg[1][10] : 0;
+  a54=(a43?a35:0);
+  a49=(a49+a54);
+  a49=(a20*a49);
+  a54=arg[5]? arg[5][5] : 0;
+  a54=(2.*a54);
+  a54=(a31-a54);
   a54=(a54+a20);
-  a36=(a32?a54:0);
-  a57=(!a32);
-  a57=(a57?a56:0);
-  a36=(a36+a57);
+  a54=(a54*a36);
+  a49=(a49+a54);
+  a36=(a32?a49:0);
+  a55=(!a32);
+  a55=(a55?a35:0);
+  a36=(a36+a55);
   if (res[1]!=0) res[1][10]=a36;
   a30=(a30!=a21);
   a28=(a28&&a30);
   a30=(a21<a15);
   a30=(a28&&a30);
-  a43=(a01-a43);
-  a43=(a48*a43);
-  a36=arg[4]? arg[4][6] : 0;
-  a36=(a36*a43);
-  a43=(a43+a36);
-  a43=(-a43);
-  a43=exp(a43);
-  a57=arg[1]? arg[1][19] : 0;
-  a56=(a08?a57:0);
-  a58=arg[1]? arg[1][11] : 0;
-  a59=(a35?a58:0);
-  a56=(a56+a59);
-  a56=(a43*a56);
-  a36=(-a36);
-  a36=exp(a36);
-  a36=(2.*a36);
-  a36=(a31-a36);
-  a36=(a36+a43);
-  a36=(a36*a34);
-  a56=(a56+a36);
-  a34=(a30?a56:0);
-  a59=(!a30);
-  a59=(a59?a58:0);
-  a34=(a34+a59);
+  a36=arg[5]? arg[5][2] : 0;
+  a55=arg[1]? arg[1][19] : 0;
+  a35=(a08?a55:0);
+  a56=arg[1]? arg[1][11] : 0;
+  a57=(a43?a56:0);
+  a35=(a35+a57);
+  a35=(a36*a35);
+  a57=arg[5]? arg[5][6] : 0;
+  a57=(2.*a57);
+  a57=(a31-a57);
+  a57=(a57+a36);
+  a57=(a57*a34);
+  a35=(a35+a57);
+  a34=(a30?a35:0);
+  a58=(!a30);
+  a58=(a58?a56:0);
+  a34=(a34+a58);
   if (res[1]!=0) res[1][11]=a34;
   a18=(a18!=a21);
   a13=(a13&&a18);
   a18=(a21<a23);
   a18=(a13&&a18);
-  a49=(a01-a49);
-  a49=(a48*a49);
-  a34=arg[4]? arg[4][7] : 0;
-  a34=(a34*a49);
-  a49=(a49+a34);
-  a49=(-a49);
-  a49=exp(a49);
-  a59=arg[1]? arg[1][20] : 0;
-  a58=(a08?a59:0);
-  a60=arg[1]? arg[1][12] : 0;
-  a61=(a35?a60:0);
-  a58=(a58+a61);
-  a58=(a49*a58);
-  a34=(-a34);
-  a34=exp(a34);
-  a34=(2.*a34);
-  a31=(a31-a34);
-  a31=(a31+a49);
+  a34=arg[5]? arg[5][3] : 0;
+  a58=arg[1]? arg[1][20] : 0;
+  a56=(a08?a58:0);
+  a59=arg[1]? arg[1][12] : 0;
+  a60=(a43?a59:0);
+  a56=(a56+a60);
+  a56=(a34*a56);
+  a60=arg[5]? arg[5][7] : 0;
+  a60=(2.*a60);
+  a31=(a31-a60);
+  a31=(a31+a34);
   a31=(a31*a40);
-  a58=(a58+a31);
-  a40=(a18?a58:0);
-  a34=(!a18);
-  a34=(a34?a60:0);
-  a40=(a40+a34);
+  a56=(a56+a31);
+  a40=(a18?a56:0);
+  a60=(!a18);
+  a60=(a60?a59:0);
+  a40=(a40+a60);
   if (res[1]!=0) res[1][12]=a40;
   a44=(a44<a21);
   a52=(a52&&a44);
   a44=arg[1]? arg[1][21] : 0;
   a40=(a08?a44:0);
-  a34=arg[1]? arg[1][13] : 0;
-  a60=(a35?a34:0);
-  a40=(a40+a60);
-  a38=(a38*a40);
-  a38=(a38-a11);
-  a11=(a52?a38:0);
+  a60=arg[1]? arg[1][13] : 0;
+  a59=(a43?a60:0);
+  a40=(a40+a59);
+  a11=(a11*a40);
+  a11=(a11-a41);
+  a41=(a52?a11:0);
   a40=(!a52);
-  a40=(a40?a34:0);
-  a11=(a11+a40);
-  if (res[1]!=0) res[1][13]=a11;
+  a40=(a40?a60:0);
+  a41=(a41+a40);
+  if (res[1]!=0) res[1][13]=a41;
   a39=(a39<a21);
   a07=(a07&&a39);
   a39=arg[1]? arg[1][22] : 0;
-  a11=(a08?a39:0);
+  a41=(a08?a39:0);
   a40=arg[1]? arg[1][14] : 0;
-  a34=(a35?a40:0);
-  a11=(a11+a34);
-  a04=(a04*a11);
-  a04=(a04-a20);
-  a20=(a07?a04:0);
-  a11=(!a07);
-  a11=(a11?a40:0);
-  a20=(a20+a11);
-  if (res[1]!=0) res[1][14]=a20;
+  a60=(a43?a40:0);
+  a41=(a41+a60);
+  a20=(a20*a41);
+  a20=(a20-a54);
+  a54=(a07?a20:0);
+  a41=(!a07);
+  a41=(a41?a40:0);
+  a54=(a54+a41);
+  if (res[1]!=0) res[1][14]=a54;
   a15=(a15<a21);
   a28=(a28&&a15);
   a15=arg[1]? arg[1][23] : 0;
-  a20=(a08?a15:0);
-  a11=arg[1]? arg[1][15] : 0;
-  a40=(a35?a11:0);
-  a20=(a20+a40);
-  a43=(a43*a20);
-  a43=(a43-a36);
-  a36=(a28?a43:0);
-  a20=(!a28);
-  a20=(a20?a11:0);
-  a36=(a36+a20);
-  if (res[1]!=0) res[1][15]=a36;
+  a54=(a08?a15:0);
+  a41=arg[1]? arg[1][15] : 0;
+  a40=(a43?a41:0);
+  a54=(a54+a40);
+  a36=(a36*a54);
+  a36=(a36-a57);
+  a57=(a28?a36:0);
+  a54=(!a28);
+  a54=(a54?a41:0);
+  a57=(a57+a54);
+  if (res[1]!=0) res[1][15]=a57;
   a23=(a23<a21);
   a13=(a13&&a23);
   a23=arg[1]? arg[1][24] : 0;
   a08=(a08?a23:0);
   a21=arg[1]? arg[1][16] : 0;
-  a35=(a35?a21:0);
-  a08=(a08+a35);
-  a49=(a49*a08);
-  a49=(a49-a31);
-  a31=(a13?a49:0);
+  a43=(a43?a21:0);
+  a08=(a08+a43);
+  a34=(a34*a08);
+  a34=(a34-a31);
+  a31=(a13?a34:0);
   a08=(!a13);
   a08=(a08?a21:0);
   a31=(a31+a08);
   if (res[1]!=0) res[1][16]=a31;
-  a31=arg[5]? arg[5][5] : 0;
-  a45=(a31*a45);
-  a08=arg[5]? arg[5][6] : 0;
-  a45=(a45+a08);
-  a45=(a46?a45:0);
+  a31=arg[6]? arg[6][5] : 0;
+  a04=(a31*a04);
+  a08=arg[6]? arg[6][6] : 0;
+  a04=(a04+a08);
+  a04=(a46?a04:0);
   a46=(!a46);
-  a46=(a46?a41:0);
-  a45=(a45+a46);
-  if (res[1]!=0) res[1][17]=a45;
-  a46=arg[5]? arg[5][7] : 0;
-  a54=(a46*a54);
-  a41=arg[5]? arg[5][8] : 0;
-  a54=(a54+a41);
-  a54=(a32?a54:0);
+  a46=(a46?a38:0);
+  a04=(a04+a46);
+  if (res[1]!=0) res[1][17]=a04;
+  a46=arg[6]? arg[6][7] : 0;
+  a49=(a46*a49);
+  a38=arg[6]? arg[6][8] : 0;
+  a49=(a49+a38);
+  a49=(a32?a49:0);
   a32=(!a32);
-  a32=(a32?a55:0);
-  a54=(a54+a32);
-  if (res[1]!=0) res[1][18]=a54;
-  a32=arg[5]? arg[5][9] : 0;
-  a56=(a32*a56);
-  a55=arg[5]? arg[5][10] : 0;
-  a56=(a56+a55);
-  a56=(a30?a56:0);
+  a32=(a32?a45:0);
+  a49=(a49+a32);
+  if (res[1]!=0) res[1][18]=a49;
+  a32=arg[6]? arg[6][9] : 0;
+  a35=(a32*a35);
+  a45=arg[6]? arg[6][10] : 0;
+  a35=(a35+a45);
+  a35=(a30?a35:0);
   a30=(!a30);
-  a30=(a30?a57:0);
-  a56=(a56+a30);
-  if (res[1]!=0) res[1][19]=a56;
-  a30=arg[5]? arg[5][11] : 0;
-  a58=(a30*a58);
-  a57=arg[5]? arg[5][12] : 0;
-  a58=(a58+a57);
-  a58=(a18?a58:0);
+  a30=(a30?a55:0);
+  a35=(a35+a30);
+  if (res[1]!=0) res[1][19]=a35;
+  a30=arg[6]? arg[6][11] : 0;
+  a56=(a30*a56);
+  a55=arg[6]? arg[6][12] : 0;
+  a56=(a56+a55);
+  a56=(a18?a56:0);
   a18=(!a18);
-  a18=(a18?a59:0);
-  a58=(a58+a18);
-  if (res[1]!=0) res[1][20]=a58;
-  a31=(a31*a38);
+  a18=(a18?a58:0);
+  a56=(a56+a18);
+  if (res[1]!=0) res[1][20]=a56;
+  a31=(a31*a11);
   a31=(a31-a08);
   a31=(a52?a31:0);
   a52=(!a52);
   a52=(a52?a44:0);
   a31=(a31+a52);
   if (res[1]!=0) res[1][21]=a31;
-  a46=(a46*a04);
-  a46=(a46-a41);
+  a46=(a46*a20);
+  a46=(a46-a38);
   a46=(a07?a46:0);
   a07=(!a07);
   a07=(a07?a39:0);
   a46=(a46+a07);
   if (res[1]!=0) res[1][22]=a46;
-  a32=(a32*a43);
-  a32=(a32-a55);
+  a32=(a32*a36);
+  a32=(a32-a45);
   a32=(a28?a32:0);
   a28=(!a28);
   a28=(a28?a15:0);
   a32=(a32+a28);
   if (res[1]!=0) res[1][23]=a32;
-  a30=(a30*a49);
-  a30=(a30-a57);
+  a30=(a30*a34);
+  a30=(a30-a55);
   a30=(a13?a30:0);
   a13=(!a13);
   a13=(a13?a23:0);
@@ -931,10 +906,10 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[6]!=0) res[6][1]=a50;
   if (res[6]!=0) res[6][2]=a10;
   if (res[6]!=0) res[6][3]=a02;
-  if (res[7]!=0) res[7][0]=a45;
-  if (res[7]!=0) res[7][1]=a54;
-  if (res[7]!=0) res[7][2]=a56;
-  if (res[7]!=0) res[7][3]=a58;
+  if (res[7]!=0) res[7][0]=a04;
+  if (res[7]!=0) res[7][1]=a49;
+  if (res[7]!=0) res[7][2]=a35;
+  if (res[7]!=0) res[7][3]=a56;
   if (res[8]!=0) res[8][0]=a31;
   if (res[8]!=0) res[8][1]=a46;
   if (res[8]!=0) res[8][2]=a32;
@@ -950,25 +925,25 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[9]!=0) res[9][3]=a26;
   a26=arg[4]? arg[4][13] : 0;
   a26=(a26<=a48);
-  a45=(a45<a51);
+  a04=(a04<a51);
   a51=(a51<a31);
-  a45=(a45||a51);
-  a45=(a26&&a45);
-  if (res[10]!=0) res[10][0]=a45;
-  a54=(a54<a50);
+  a04=(a04||a51);
+  a04=(a26&&a04);
+  if (res[10]!=0) res[10][0]=a04;
+  a49=(a49<a50);
   a50=(a50<a46);
-  a54=(a54||a50);
-  a54=(a26&&a54);
-  if (res[10]!=0) res[10][1]=a54;
-  a56=(a56<a10);
+  a49=(a49||a50);
+  a49=(a26&&a49);
+  if (res[10]!=0) res[10][1]=a49;
+  a35=(a35<a10);
   a10=(a10<a32);
-  a56=(a56||a10);
-  a56=(a26&&a56);
-  if (res[10]!=0) res[10][2]=a56;
-  a58=(a58<a02);
+  a35=(a35||a10);
+  a35=(a26&&a35);
+  if (res[10]!=0) res[10][2]=a35;
+  a56=(a56<a02);
   a02=(a02<a30);
-  a58=(a58||a02);
-  a26=(a26&&a58);
+  a56=(a56||a02);
+  a26=(a26&&a56);
   if (res[10]!=0) res[10][3]=a26;
   if (res[11]!=0) res[11][0]=a16;
   if (res[11]!=0) res[11][1]=a24;
@@ -999,7 +974,7 @@ CASADI_SYMBOL_EXPORT void smo_gen_step_incref(void) {
 CASADI_SYMBOL_EXPORT void smo_gen_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int smo_gen_step_n_in(void) { return 6;}
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_step_n_in(void) { return 7;}
 
 CASADI_SYMBOL_EXPORT casadi_int smo_gen_step_n_out(void) { return 12;}
 
@@ -1016,7 +991,8 @@ CASADI_SYMBOL_EXPORT const char* smo_gen_step_name_in(casadi_int i) {
     case 2: return "u_a";
     case 3: return "y_meas";
     case 4: return "par";
-    case 5: return "pre";
+    case 5: return "ex";
+    case 6: return "pre";
     default: return 0;
   }
 }
@@ -1047,6 +1023,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_step_sparsity_in(casadi_int i) {
     case 3: return casadi_s3;
     case 4: return casadi_s4;
     case 5: return casadi_s5;
+    case 6: return casadi_s6;
     default: return 0;
   }
 }
@@ -1055,7 +1032,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
-    case 2: return casadi_s6;
+    case 2: return casadi_s7;
     case 3: return casadi_s3;
     case 4: return casadi_s3;
     case 5: return casadi_s3;
@@ -1064,13 +1041,13 @@ CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_step_sparsity_out(casadi_int i) {
     case 8: return casadi_s3;
     case 9: return casadi_s3;
     case 10: return casadi_s3;
-    case 11: return casadi_s7;
+    case 11: return casadi_s8;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6;
+  if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1078,7 +1055,7 @@ CASADI_SYMBOL_EXPORT int smo_gen_step_work(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -1201,8 +1178,8 @@ CASADI_SYMBOL_EXPORT const char* smo_gen_init_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_init_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s9;
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     default: return 0;
   }
@@ -1310,8 +1287,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_guess_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_guess_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s9;
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
     default: return 0;
   }
 }
@@ -1332,8 +1309,132 @@ CASADI_SYMBOL_EXPORT int smo_gen_guess_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* smo_gen_coast:(s[16],u_a[2])->(s_next[16]) */
+/* smo_gen_exp:(n[4],par[15])->(ex[8]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4;
+  a0=1.0000000000000000e-04;
+  a1=arg[0]? arg[0][0] : 0;
+  a1=(a0*a1);
+  a2=arg[1]? arg[1][4] : 0;
+  a2=(a2*a1);
+  a1=(a1+a2);
+  a1=(-a1);
+  a1=exp(a1);
+  if (res[0]!=0) res[0][0]=a1;
+  a1=arg[0]? arg[0][1] : 0;
+  a1=(a0*a1);
+  a3=arg[1]? arg[1][5] : 0;
+  a3=(a3*a1);
+  a1=(a1+a3);
+  a1=(-a1);
+  a1=exp(a1);
+  if (res[0]!=0) res[0][1]=a1;
+  a1=arg[0]? arg[0][2] : 0;
+  a1=(a0*a1);
+  a4=arg[1]? arg[1][6] : 0;
+  a4=(a4*a1);
+  a1=(a1+a4);
+  a1=(-a1);
+  a1=exp(a1);
+  if (res[0]!=0) res[0][2]=a1;
+  a1=arg[0]? arg[0][3] : 0;
+  a0=(a0*a1);
+  a1=arg[1]? arg[1][7] : 0;
+  a1=(a1*a0);
+  a0=(a0+a1);
+  a0=(-a0);
+  a0=exp(a0);
+  if (res[0]!=0) res[0][3]=a0;
+  a2=(-a2);
+  a2=exp(a2);
+  if (res[0]!=0) res[0][4]=a2;
+  a3=(-a3);
+  a3=exp(a3);
+  if (res[0]!=0) res[0][5]=a3;
+  a4=(-a4);
+  a4=exp(a4);
+  if (res[0]!=0) res[0][6]=a4;
+  a1=(-a1);
+  a1=exp(a1);
+  if (res[0]!=0) res[0][7]=a1;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_exp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_exp_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_exp_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_exp_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void smo_gen_exp_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_exp_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int smo_gen_exp_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real smo_gen_exp_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_exp_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "n";
+    case 1: return "par";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* smo_gen_exp_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "ex";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_exp_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_exp_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_exp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int smo_gen_exp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* smo_gen_coast:(s[16],u_a[2])->(s_next[16]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -1711,7 +1812,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_coast(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_coast_checkout(void) {
@@ -1784,7 +1885,7 @@ CASADI_SYMBOL_EXPORT int smo_gen_coast_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* smo_gen_resid:(s[16],y_meas[4])->(r[4]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=arg[1]? arg[1][0] : 0;
   a1=arg[0]? arg[0][3] : 0;
@@ -1810,7 +1911,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_resid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_resid_checkout(void) {
@@ -1883,7 +1984,7 @@ CASADI_SYMBOL_EXPORT int smo_gen_resid_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* smo_gen_correct:(s[16],r_bar[4])->(s_next[16]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -1967,7 +2068,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_correct_checkout(void) {
@@ -2040,7 +2141,7 @@ CASADI_SYMBOL_EXPORT int smo_gen_correct_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* smo_gen_pre:(par[15])->(pre[13]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4;
   a0=0.;
   a1=arg[0]? arg[0][12] : 0;
@@ -2096,7 +2197,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_pre(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int smo_gen_pre_checkout(void) {
@@ -2145,7 +2246,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_pre_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* smo_gen_pre_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s6;
     default: return 0;
   }
 }

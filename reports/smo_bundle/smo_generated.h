@@ -31,7 +31,7 @@ const casadi_int* smo_gen_step_sparsity_in(casadi_int i);
 const casadi_int* smo_gen_step_sparsity_out(casadi_int i);
 int smo_gen_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int smo_gen_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define smo_gen_step_SZ_ARG 6
+#define smo_gen_step_SZ_ARG 7
 #define smo_gen_step_SZ_RES 12
 #define smo_gen_step_SZ_IW 0
 #define smo_gen_step_SZ_W 0
@@ -71,6 +71,24 @@ int smo_gen_guess_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define smo_gen_guess_SZ_RES 2
 #define smo_gen_guess_SZ_IW 0
 #define smo_gen_guess_SZ_W 0
+int smo_gen_exp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int smo_gen_exp_checkout(void);
+void smo_gen_exp_release(int mem);
+void smo_gen_exp_incref(void);
+void smo_gen_exp_decref(void);
+casadi_int smo_gen_exp_n_in(void);
+casadi_int smo_gen_exp_n_out(void);
+casadi_real smo_gen_exp_default_in(casadi_int i);
+const char* smo_gen_exp_name_in(casadi_int i);
+const char* smo_gen_exp_name_out(casadi_int i);
+const casadi_int* smo_gen_exp_sparsity_in(casadi_int i);
+const casadi_int* smo_gen_exp_sparsity_out(casadi_int i);
+int smo_gen_exp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int smo_gen_exp_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define smo_gen_exp_SZ_ARG 2
+#define smo_gen_exp_SZ_RES 1
+#define smo_gen_exp_SZ_IW 0
+#define smo_gen_exp_SZ_W 0
 int smo_gen_coast(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int smo_gen_coast_checkout(void);
 void smo_gen_coast_release(int mem);
