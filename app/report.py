@@ -378,9 +378,14 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
     return status, buf.getvalue(), dt
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(parent: int | None = None) -> None:
     """Linux: the lane gets SIGKILL when the report process dies (a killed report leaves no orphan lane
-    computing into its staging directory, holding its pipes).  Elsewhere a no-op."""
+    computing into its staging directory, holding its pipes).  Elsewhere a no-op.
+
+    The death signal is armed only from here on: a report killed while this child was still starting (spawn,
+    imports) would leave it running its whole lane.  So the child also checks that its parent ``parent`` is
+    still the report, and ends at once if it is not (issue 12's SIGKILL test found this once enumerate got
+    fast enough for the kill to land during the child's start)."""
     if not sys.platform.startswith("linux"):
         return
     import ctypes
@@ -390,14 +395,17 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover - not glibc
         pass
+    if parent is not None and os.getppid() != parent:
+        os._exit(128 + int(signal.SIGKILL))  # the report died before the death signal was armed
 
 
-def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn, final: Path | None = None) -> None:
+def _run_lane(steps, lane: tuple[int, ...], out: Path, params, conn, final: Path | None = None,
+              parent: int | None = None) -> None:
     """Run the steps of one lane in a child process and send [(index, status or exception, stdout)].
 
-    The lane stops at the first step that fails, as the serial report does.
+    The lane stops at the first step that fails, as the serial report does.  ``parent``: the report's pid.
     """
-    _die_with_parent()
+    _die_with_parent(parent)
     sys.stderr = _NoTTY(sys.__stderr__)
     done = []
     try:
@@ -443,7 +451,8 @@ def _parallel(steps, lanes, out: Path, params, final: Path | None = None) -> int
           "(2 processes; --jobs 1 runs them in turn)", file=sys.stderr, flush=True)
     ctx = mp.get_context("spawn")
     recv, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_run_lane, args=(steps, second, out, params, send, final), name="platoon-smo report lane 2")
+    child = ctx.Process(target=_run_lane, args=(steps, second, out, params, send, final, os.getpid()),
+                        name="platoon-smo report lane 2")
     child.start()
     send.close()
     mine: list[tuple[int, object, str]] = []

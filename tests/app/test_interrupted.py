@@ -32,10 +32,19 @@ def _ours(d: Path) -> list[str]:
     return sorted(n for n in os.listdir(d) if "platoon-smo" in n) if d.is_dir() else []
 
 
+def _sigint_default() -> None:
+    """In the child before exec: SIGINT back to its default action.  A test runner started in the background
+    by a non-interactive shell (``cmd &``) ignores SIGINT, every child inherits that, and a Python that starts
+    with SIGINT ignored keeps ignoring it, as it should: ``nohup platoon-smo report &`` means it.  The tests
+    below are about a report that receives SIGINT, so they start it as a terminal would."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_report(tmp_path: Path, out: Path, wait_for_file: bool):
     """`platoon-smo report --out out` in a subprocess, returned once it computes inside its staging dir."""
     p = subprocess.Popen([sys.executable, "-m", "platoon_smo.cli", "report", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(tmp_path))
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(tmp_path),
+                         preexec_fn=_sigint_default)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and p.poll() is None:
         stages = [out / n for n in _ours(out) if n.startswith(".platoon-smo-run-")] if out.is_dir() else []
