@@ -312,6 +312,15 @@ def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: fl
     return lib, lib_path, summary
 
 
+_COMMON_H = Path(__file__).with_name("sim_common.h")
+
+
+def driver_headers(nd: NumericDesign) -> dict[str, str]:
+    """The build-time headers of both drivers (sim_driver.c, fault_driver.c): ``sim_rows.h`` of the design and
+    ``sim_common.h`` (the noise and the raw step's configuration they share), name -> text."""
+    return {"sim_rows.h": rows_header(nd), "sim_common.h": _COMMON_H.read_text(encoding="utf-8")}
+
+
 def rows_header(nd: NumericDesign) -> str:
     """sim_rows.h: SIM_OBS_ROWS, the rows of [gap, rel_speed, v, a] the observer reads (:func:`.loop.observer_rows`)."""
     rows = observer_rows(nd)
@@ -339,6 +348,6 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method
     lib, lib_path, summary = compile_with_bundle(nd, _DRIVER_C, "libsimloop.so", dt, method, build_root, cc,
-                                                 extra_files={"sim_rows.h": rows_header(nd)})
+                                                 extra_files=driver_headers(nd))
     _declare(lib)
     return CompiledLoop(lib, lib_path, nd, dt, method, summary)

@@ -21,6 +21,7 @@
 
 #include "smo_api.h"
 #include "sim_rows.h"
+#include "sim_common.h"
 
 #if SMO_P < 1 || SMO_P > 4 || SMO_NDELTA > 4
 #error "the loop measures four signals: the detector reads 1..4 of them and estimates at most 4 attacks"
@@ -63,23 +64,6 @@ typedef struct {
 int fd_sizeof_state(void) { return (int)sizeof(smo_state); }
 int fd_sizeof_metrics(void) { return (int)sizeof(fd_metrics); }
 
-static uint64_t fd_mix(uint64_t z) {
-    z ^= z >> 30;
-    z *= 0xBF58476D1CE4E5B9ULL;
-    z ^= z >> 27;
-    z *= 0x94D049BB133111EBULL;
-    z ^= z >> 31;
-    return z;
-}
-
-/* noise.py / sim_driver.c: one link (n_links = 1, j = 0) */
-static double fd_noise(uint64_t key, long k, int c, double bar) {
-    uint64_t idx = ((uint64_t)k) * 4u + (uint64_t)c;
-    uint64_t z = fd_mix(key + idx * 0x9E3779B97F4A7C15ULL);
-    double u = (double)(z >> 11) * (1.0 / 9007199254740992.0);
-    return bar * (2.0 * u - 1.0);
-}
-
 static void fd_reset_after(fd_metrics *m) {
     int c;
     for (c = 0; c < 4; ++c) {
@@ -116,19 +100,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
     memset(yfrz, 0, sizeof yfrz);
     smo_default_config(&cfg);
     if (n_stuck >= 0) cfg.n_stuck = n_stuck;
-    if (mode == FD_LEGACY) {
-        static const double ratio[SMO_P] = SMO_IDEAL_RATIO, t_bar[SMO_P] = SMO_IDEAL_T_BAR;
-        memcpy(cfg.ratio, ratio, sizeof ratio);
-        memcpy(cfg.t_bar, t_bar, sizeof t_bar);
-        for (c = 0; c < SMO_NU; ++c) {
-            cfg.u_lo[c] = -INFINITY;
-            cfg.u_hi[c] = INFINITY;
-        }
-        for (c = 0; c < SMO_P; ++c) {
-            cfg.y_lo[c] = -INFINITY;
-            cfg.y_hi[c] = INFINITY;
-        }
-    }
+    if (mode == FD_LEGACY) sim_legacy_config(&cfg); /* as sim_run (sim_common.h) */
     memcpy(s, s0, sizeof s);
     started = 0;
     for (k = 0; k < K; ++k) {
@@ -138,7 +110,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
         y[1] = rel;
         y[2] = sj[1];
         y[3] = sj[2];
-        for (c = 0; c < 4; ++c) y[c] += fd_noise(key, k, c, zeta_bar[c]);
+        for (c = 0; c < 4; ++c) y[c] += sim_noise(key, (uint64_t)k, 1, 0, c, zeta_bar[c]); /* one link, hold 1 */
         ur = sp[3] + d[k];
         if (atk_ch >= 0 && k >= k_atk) {
             if (atk_ch < 4) y[atk_ch] += atk_amp;

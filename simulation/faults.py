@@ -254,12 +254,12 @@ class FaultRig:
 def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = None, build_root=None,
               bundle_kwargs: dict | None = None) -> FaultRig:
     """Generate the bundle of ``nd`` (any option), build the fault driver with it (cached), load it."""
-    from .driver import compile_with_bundle, rows_header
+    from .driver import compile_with_bundle, driver_headers
 
     dt = float(nd.params.dt if dt is None else dt)
     lib, path, summary = compile_with_bundle(nd, _DRIVER_C, "libfaults.so", dt, method, build_root,
                                              bundle_kwargs=bundle_kwargs,
-                                             extra_files={"sim_rows.h": rows_header(nd)})
+                                             extra_files=driver_headers(nd))
     v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
     lib.fd_run.restype = i
     lib.fd_run.argtypes = [L, v, v, v, d, d, d, ctypes.c_uint64, v, v, i, d, L, i, L, L, i, d, L, i, i, v, v, v, v,

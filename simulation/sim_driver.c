@@ -8,7 +8,7 @@
  *   smo_step(link j, [u_recv_j, u_j], y_obs_j),  y_obs_j = y~_j[SIM_OBS_ROWS]: the model's outputs, in its order
  *   e = y~(1) - (r + h_ref y~(3)), de = y~(2) - h_ref y~(4)     (Ploeg controller, Sec. II-A)
  *   s_j <- Ad_j s_j + Bd_j [e, de, u_recv_j, d_j]                (exact ZOH step, plant.py)
- * The noise is the counter-based splitmix64 of codegen/simulation/noise.py (bit-identical).
+ * The noise is the counter-based splitmix64 of codegen/simulation/noise.py (bit-identical, sim_common.h).
  * The controller reads all four measurements; the observer only the rows SIM_OBS_ROWS (sim_rows.h, written
  * at build time from the model's output names by driver.py; {0, 1, 2, 3} for the paper's y~).  Its arrays
  * (nu_fil, thresholds) have SMO_P columns, the estimate SMO_NDELTA.
@@ -20,6 +20,7 @@
 
 #include "smo_api.h"
 #include "sim_rows.h"
+#include "sim_common.h"
 
 #if SMO_P < 1 || SMO_P > 4
 #error "the closed loop measures four signals: the observer reads 1..4 of them"
@@ -28,24 +29,6 @@ static const int sim_rows[SMO_P] = SIM_OBS_ROWS;
 
 #define SIM_OK 0
 #define SIM_ERR_ARG (-101)
-
-static uint64_t sim_mix(uint64_t z) {
-    z ^= z >> 30;
-    z *= 0xBF58476D1CE4E5B9ULL;
-    z ^= z >> 27;
-    z *= 0x94D049BB133111EBULL;
-    z ^= z >> 31;
-    return z;
-}
-
-/* kq = k / hold, the index of sample k's hold block: computed once per sample by the caller, not per
- * noise value (a 64-bit division; issue 13) */
-static double sim_noise(uint64_t key, uint64_t kq, int n_links, int j, int c, double bar) {
-    uint64_t idx = (kq * (uint64_t)n_links + (uint64_t)j) * 4u + (uint64_t)c;
-    uint64_t z = sim_mix(key + idx * 0x9E3779B97F4A7C15ULL);
-    double u = (double)(z >> 11) * (1.0 / 9007199254740992.0);
-    return bar * (2.0 * u - 1.0);
-}
 
 int sim_sizeof_state(void) { return (int)sizeof(smo_state); }
 
@@ -189,26 +172,12 @@ int sim_run(int n, long K, int link, int d_car, int decimate,
             double *rel_out, double *pair_out, double *states_out,
             long *first_alarm, long *first_crash, double *crash_rel, double *min_gap, long *k_fail) {
     smo_config cfg;
-    int j, c, rc;
+    int j, rc;
     if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
         decimate < 1 || hold < 1 || SMO_NU != 2)
         return SIM_ERR_ARG;
     smo_default_config(&cfg);
-    {
-        /* the observer starts at the TRUE state here (the paper's setting, e1(0) = 0): the thresholds of
-         * that case, and no plausibility limits (the study explores attacks and crashes beyond them) */
-        static const double ratio[SMO_P] = SMO_IDEAL_RATIO, t_bar[SMO_P] = SMO_IDEAL_T_BAR;
-        memcpy(cfg.ratio, ratio, sizeof ratio);
-        memcpy(cfg.t_bar, t_bar, sizeof t_bar);
-        for (c = 0; c < SMO_NU; ++c) {
-            cfg.u_lo[c] = -INFINITY;
-            cfg.u_hi[c] = INFINITY;
-        }
-        for (c = 0; c < SMO_P; ++c) {
-            cfg.y_lo[c] = -INFINITY;
-            cfg.y_hi[c] = INFINITY;
-        }
-    }
+    sim_legacy_config(&cfg); /* the true-state thresholds, no plausibility limits (sim_common.h) */
     if (!use_defaults) {
         cfg.t_transient = t_transient;
         cfg.threshold_mode = threshold_mode;
