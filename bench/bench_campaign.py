@@ -1,7 +1,7 @@
 """Benchmark of the campaign engine (platoon-smo campaign), side by side in one run.
 
 1. The bare compiled loop of the detector the campaign runs (deploy "paper": the bundle's fault policy,
-   ``CompiledLoop.run_policy``) on healthy runs (BLAS single-threaded, as on a worker), and next to it the
+   ``CompiledLoop.run(detector="policy")``) on healthy runs (BLAS single-threaded, as on a worker), and next to it the
    raw step of ``platoon-smo simulate`` (``CompiledLoop.run``, deploy "legacy"): what the policy costs.
 2. A worker's runs without Dask: ``platoon_smo.campaign.worker.run_one`` (world, attack, loop, outcomes)
    for the same runs, timed in interleaved pairs with 1. (the machine's load drifts), so that the median
@@ -128,7 +128,7 @@ def main() -> int:
         pl = build_platoon(world, int(r["vehicles"]), ws.dt)
         inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), int(r["seed"]), world.zeta_bar, float(r["leader"]))
         t0 = time.perf_counter()
-        entry.loop.run_policy(pl, inp, start=r["start"])  # the detector of deploy "paper" (the spec's)
+        entry.loop.run(pl, inp, detector="policy", start=r["start"])  # the detector of deploy "paper" (the spec's)
         bare.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         entry.loop.run(pl, inp)  # the raw step (deploy "legacy", platoon-smo simulate)
@@ -185,7 +185,7 @@ def main() -> int:
     print()
     print(f"one run: {a.t_end:g} s drive, {K} samples, 2 cars, chunk = {spec.chunk}, {n_runs} runs")
     print(f"{'':44s} {'s/run':>8s} {'runs/s':>8s} {'vs bare':>8s}")
-    print(f"{'bare compiled loop, policy (run_policy)':44s} {bare_s:8.3f} {1 / bare_s:8.2f} {'1.00':>8s}")
+    print(f"{'bare compiled loop, policy detector':44s} {bare_s:8.3f} {1 / bare_s:8.2f} {'1.00':>8s}")
     print(f"{'bare compiled loop, raw step (run)':44s} {raw_s:8.3f} {1 / raw_s:8.2f} {raw_s / bare_s:8.2f}")
     print(f"{'worker run_one, no Dask':44s} {direct_s:8.3f} {1 / direct_s:8.2f} {ratio:8.2f}  (median of "
           f"{len(healthy)} interleaved pairs)")

@@ -7,7 +7,7 @@
     :func:`platoon_smo.designer.numeric.numeric_design` gives it) run through the bundle's fault
     policy ``smo_update`` with its default configuration (thresholds of a measurement start,
     plausibility limits, trust-point window and hold): the deployed detector
-    (:meth:`platoon_smo.simulation.driver.CompiledLoop.run_policy`);
+    (:meth:`platoon_smo.simulation.driver.CompiledLoop.run` with ``detector="policy"``);
   - ``"stabilised"`` (option (b)): the stabilised T = T_K T_0 of
     :func:`platoon_smo.proofs.stabilised.stabilised_design`, its bundle's all-time thresholds, the
     same policy;
@@ -140,7 +140,7 @@ def run_with_fault(loop, platoon, inputs, fault: str, initial=None, detector: st
     if fault == BUILTIN_FAULT:
         if detector != "legacy":
             raise ParameterError("run_with_fault runs the raw step; the policy's plain run is "
-                                 "CompiledLoop.run_policy")
+                                 "CompiledLoop.run(detector='policy')")
         return loop.run(platoon, inputs, initial=initial)
     fn, _, why = _hook(FAULT_HOOK)
     if fn is None:

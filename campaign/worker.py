@@ -18,7 +18,7 @@ One run (:func:`run_one`):
    setting: observer at the true state, the e1(0) = 0 thresholds), whatever detector then replays it;
 3. the compiled loop (or the fault hook, :mod:`.plugins`) with the detector of the run's deploy option
    (:data:`platoon_smo.campaign.plugins.DETECTORS`): the bundle's fault policy ``smo_update``
-   (:meth:`~platoon_smo.simulation.driver.CompiledLoop.run_policy`, options "paper" and "stabilised": the
+   (:meth:`~platoon_smo.simulation.driver.CompiledLoop.run` with ``detector="policy"``, options "paper" and "stabilised": the
    deployed detector) or the raw ``smo_step`` of ``platoon-smo simulate`` (option "legacy"); the observer
    started at the true state (start "true") or from the first measurement as the deployed bundle's
    ``smo_init_from_measurement`` (start "measurement"; the policy does it in C, the legacy loop from
@@ -343,7 +343,8 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
         trace = None
         if plugins.uses_policy(row["deploy"]) and row["fault"] == plugins.BUILTIN_FAULT:
             t0 = time.perf_counter()
-            res, trace = entry.loop.run_policy(platoon, inputs, start=row["start"])
+            res = entry.loop.run(platoon, inputs, detector="policy", start=row["start"])
+            trace = res.policy
         else:
             initial = measurement_start(entry, platoon, inputs) if row["start"] == "measurement" else None
             t0 = time.perf_counter()

@@ -8,11 +8,16 @@ cache; the compiler's identity is part of the hash, and a cached library is load
 build).  The default build root is ``build/simulation`` of the repository (gitignored) or
 ``$PLATOON_SMO_BUILD``; tests pass a temporary directory.  :meth:`CompiledLoop.run` runs all K samples
 of all N cars in one C call (:mod:`.loop` documents the sample).
+
+The C interface is ``sim_run(&inputs, observers, &buffers, &counters)``: three structs mirrored here by
+:class:`SimInputs`, :class:`SimBuffers` and :class:`SimCounters`, checked against the library's layout table
+(:func:`check_layout`) when it is loaded; its own error codes are :class:`SimStatus`.
 """
 
 from __future__ import annotations
 
 import ctypes
+import enum
 import hashlib
 import os
 import shutil
@@ -33,21 +38,19 @@ from .loop import MEASUREMENTS, LoopInputs, LoopResult, observer_initial_state, 
 from .noise import seed_key
 from .plant import Platoon
 
-__all__ = ["CompiledLoop", "PolicyTrace", "POLICY_STARTS", "build_driver", "compile_with_bundle", "default_build_root", "CFLAGS",
-           "observer_initial_state"]
+__all__ = ["CompiledLoop", "PolicyTrace", "DETECTORS", "POLICY_STARTS", "SimStatus", "SimInputs", "SimBuffers",
+           "SimCounters", "check_layout", "check_status", "build_driver", "compile_with_bundle", "default_build_root",
+           "CFLAGS", "observer_initial_state"]
 
 #: compiler flags of the driver library (no -ffast-math: the noise and the stealthy comparison need IEEE).
 #: -fno-semantic-interposition (as the bundle's Makefile): calls inside a file to its own exported functions
 #: (CasADi's casadi_sign, casadi_fmax, ...) are inlined instead of going through the PLT; nothing in the
-#: library is meant to be interposed, and the results are bit-identical (issue 13, bench_pipeline closed_loop)
+#: library is meant to be interposed, and the results are bit-identical (bench_pipeline closed_loop)
 #: -O3 -ffp-contract=off as the bundle's Makefile (faster, no result changed; no fused multiply-add on any compiler)
 CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-fPIC", "-fno-semantic-interposition", "-shared", "-Wall",
           "-Wextra", "-Werror", "-Wno-unused-parameter")  # -Wno-unused-parameter: CasADi's generated file
 
 _DRIVER_C = Path(__file__).with_name("sim_driver.c")
-#: the recording buffers (platoon_smo.simulation.loop.recording_buffers) in the order sim_run takes them
-_RECORDED = ("y_meas", "u_recv", "nu_fil", "threshold", "threshold_lo", "alarm", "estimate", "gap", "rel_speed",
-             "pair", "states", "first_alarm", "first_crash", "crash_rel_speed", "min_gap")
 _SOURCES = ("smo_generated.c", "smo_api.c")
 
 
@@ -85,35 +88,79 @@ class CompiledLoop:
         return {"rho": d["rho"], "ratio": ideal.get("ratio", d["ratio"]), "t_bar": ideal.get("t_bar", d["t_bar"]),
                 "epsilon": d["epsilon"], "t_transient": d["t_transient"], "threshold_mode": d["threshold_mode"]}
 
-    def run(self, platoon: Platoon, inputs: LoopInputs, t_transient: float | None = None,
-            threshold_mode: str | None = None, epsilon: float | None = None, initial=None) -> LoopResult:
-        """All K samples of the closed loop in C.  None keeps the bundle's default configuration.
+    def run(self, platoon: Platoon, inputs: LoopInputs, detector: str = "legacy", start: str = "true",
+            initial=None, t_transient: float | None = None, threshold_mode: str | None = None,
+            epsilon: float | None = None) -> LoopResult:
+        """All K samples of the closed loop in C, one ``sim_run`` call.  None keeps the detector's configuration.
 
-        ``initial`` = (xt0 (N-1, 6), z0 (N-1, h)) starts each link's observer there (e.g. from a first
-        measurement, as the bundle's ``smo_init_from_measurement``); None: at the true state
-        (:func:`.loop.observer_initial_state`).
+        ``detector`` (:data:`DETECTORS`): "legacy", the raw ``smo_step`` with the thresholds of an observer
+        started at the true state and no plausibility limits (what ``platoon-smo simulate`` runs,
+        :attr:`observer_config`); "policy", the DEPLOYED detector: the bundle's fault policy (``smo_update``)
+        with its default configuration (thresholds, plausibility limits, trust-point window and hold), as the
+        fault matrix's ``policy`` mode (``fault_driver.c``).  Its result's ``policy`` is the
+        :class:`PolicyTrace` (when it was armed; its ``alarm`` is 0 while not).
+
+        ``start`` (:data:`POLICY_STARTS`): "true", each link's observer at the true state
+        (:func:`.loop.observer_initial_state`) or at ``initial`` = (xt0 (N-1, 6), z0 (N-1, h)) if given (e.g.
+        from a first measurement, as the bundle's ``smo_init_from_measurement``); "measurement" (policy only):
+        from its first usable measurement, as a deployed car does.
 
         Raises
         ------
         SignalError
-            On bad inputs, or when the observer reports an error (the code and the sample are named).
+            On bad inputs, a bad ``detector`` or ``start``, or when the observer reports an error (the code
+            and the sample are named).
         """
         from platoon_smo.codegen.observer import THRESHOLD_MODES
 
+        if detector not in DETECTORS:
+            raise SignalError(f"detector must be one of {list(DETECTORS)}; got {detector!r}")
+        if start not in POLICY_STARTS or (start == "measurement" and detector != "policy"):
+            raise SignalError(f"start must be one of {list(POLICY_STARTS) if detector == 'policy' else ['true']} "
+                              f"with detector {detector!r}; got {start!r}")
+        if initial is not None and detector != "legacy":
+            raise SignalError("initial is the legacy detector's start; the policy starts with start='measurement'")
         if abs(platoon.dt - self.dt) > 1e-15 * max(1.0, self.dt):
             raise SignalError(f"the platoon is discretised at dt = {platoon.dt!r} but the observer at {self.dt!r}")
         N = platoon.n
         inputs.validate(N)
-        K, link, M = inputs.n_steps, inputs.link, inputs.decimate
-        nl = N - 1
+        K, M, nl = inputs.n_steps, inputs.decimate, N - 1
+        xt0, z0 = self._starts(platoon, initial, start == "true")
+        cfg = self.bundle_summary["default_config"]
+        c = np.ascontiguousarray  # every array stays referenced here while the C runs
+        arrays = {"Ad": c(platoon.Ad), "Bd": c(platoon.Bd), "s0": c(platoon.s0),
+                  "zeta_bar": c(inputs.zeta_bar, dtype=float), "delta_u": c(inputs.delta_u),
+                  "delta_y": c(inputs.delta_y), "d": c(inputs.d), "xt0": xt0, "z0": z0}
+        ins = _struct(
+            SimInputs, n=N, K=K, link=inputs.link, d_car=inputs.d_car, decimate=M, detector=DETECTORS[detector],
+            start=POLICY_STARTS[start], L=platoon.L, r=platoon.r, h_ref=platoon.h_ref,
+            key=seed_key(inputs.seed), hold=inputs.hold,
+            use_defaults=int(t_transient is None and threshold_mode is None and epsilon is None),
+            t_transient=float(cfg["t_transient"] if t_transient is None else t_transient),
+            threshold_mode=THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode],
+            epsilon=float(cfg["epsilon"] if epsilon is None else epsilon),
+            **arrays)
+        o = recording_buffers(K, N, M, self.nd.p, 1 + self.nd.h)  # the C loop writes every entry (markers too)
+        trace = PolicyTrace(np.zeros(K, dtype=np.uint8), np.zeros(nl, dtype=np.int64), np.zeros(nl, dtype=np.int64))
+        rec = _struct(SimBuffers, armed=trace.armed, **{k: o[k] for k, _ in SimBuffers._fields_ if k != "armed"})
+        cnt = _struct(SimCounters, n_unusable=trace.n_unusable, n_trust=trace.n_trust,
+                      **{k: o[k] for k, _ in SimCounters._fields_ if k not in _TRACE_COUNTERS})
+        obs = ctypes.create_string_buffer(self.lib.sim_sizeof(3) * nl)
+        rc = self.lib.sim_run(ctypes.byref(ins), ctypes.cast(obs, ctypes.c_void_p), ctypes.byref(rec),
+                              ctypes.byref(cnt))
+        if rc != SimStatus.OK:
+            what = self.lib.sim_strerror(rc) or self.lib.smo_strerror(rc)
+            loop = "the compiled loop" + (" (policy)" if detector == "policy" else "")
+            raise SignalError(f"{loop} failed with code {rc} ({what.decode()}) at sample {cnt.k_fail}")
+        return LoopResult(platoon.dt, M, **o, link=inputs.link, backend="c",
+                          policy=trace if detector == "policy" else None)
+
+    def _starts(self, platoon: Platoon, initial, true_state: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(xt0 (N-1, 6), z0 (N-1, max(h, 1))) of the observers: ``initial``, the true state, or zeros (unused)."""
+        nl = platoon.n - 1
         xt0 = np.zeros((nl, 6))
         z0 = np.zeros((nl, max(self.nd.h, 1)))
-        if initial is None:
-            for j in range(1, N):
-                a, b = observer_initial_state(self.nd, platoon, j)
-                xt0[j - 1] = a
-                z0[j - 1, :self.nd.h] = b
-        else:  # an explicit start (campaign's start = "measurement")
+        if initial is not None:  # an explicit start (campaign's start = "measurement")
             a, b = (np.asarray(v, dtype=float) for v in initial)
             finite = bool(np.all(np.isfinite(a)) and np.all(np.isfinite(b)))
             if a.shape != (nl, 6) or b.shape != (nl, self.nd.h) or not finite:
@@ -121,102 +168,111 @@ class CompiledLoop:
                                   f"{a.shape} and {b.shape}")
             xt0[:] = a
             z0[:, :self.nd.h] = b
-        use_defaults = t_transient is None and threshold_mode is None and epsilon is None
-        cfg = self.bundle_summary["default_config"]
-        tt = float(cfg["t_transient"] if t_transient is None else t_transient)
-        mode = THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode]
-        eps = float(cfg["epsilon"] if epsilon is None else epsilon)
-        obs = ctypes.create_string_buffer(self.lib.sim_sizeof_state() * nl)
-        o = recording_buffers(K, N, M, self.nd.p, 1 + self.nd.h)  # the C loop writes every entry (markers too)
-        k_fail = ctypes.c_long(0)
-        c = np.ascontiguousarray
-        arrs = [c(platoon.Ad), c(platoon.Bd), c(platoon.s0)]
-        ins = [c(inputs.zeta_bar, dtype=float), c(inputs.delta_u), c(inputs.delta_y), c(inputs.d), c(xt0), c(z0)]
-        P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
-        rc = self.lib.sim_run(
-            N, K, link, inputs.d_car, M, P(arrs[0]), P(arrs[1]), P(arrs[2]),
-            ctypes.c_double(platoon.L), ctypes.c_double(platoon.r), ctypes.c_double(platoon.h_ref),
-            ctypes.c_uint64(seed_key(inputs.seed)), ctypes.c_long(inputs.hold), P(ins[0]),
-            P(ins[1]), P(ins[2]), P(ins[3]), P(ins[4]), P(ins[5]),
-            ctypes.c_double(tt), ctypes.c_int(mode), ctypes.c_double(eps), ctypes.c_int(int(use_defaults)),
-            ctypes.cast(obs, ctypes.c_void_p), *(P(o[k]) for k in _RECORDED), ctypes.byref(k_fail))
-        if rc != 0:
-            what = "bad driver arguments" if rc == -101 else self.lib.smo_strerror(rc).decode()
-            raise SignalError(f"the compiled loop failed with code {rc} ({what}) at sample {k_fail.value}")
-        return LoopResult(platoon.dt, M, **o, link=link, backend="c")
-
-
-    def run_policy(self, platoon: Platoon, inputs: LoopInputs, start: str = "measurement",
-                   t_transient: float | None = None, threshold_mode: str | None = None,
-                   epsilon: float | None = None) -> tuple[LoopResult, PolicyTrace]:
-        """All K samples of the closed loop in C with the DEPLOYED detector on every link: the bundle's
-        fault policy (``smo_update``) with its default configuration (thresholds, plausibility limits,
-        trust-point window and hold), as the fault matrix's ``policy`` mode (``fault_driver.c``).
-
-        ``start`` = "measurement": each observer starts from its first usable measurement
-        (``smo_init_from_measurement``, as a deployed car does); "true": at the true state
-        (:func:`.loop.observer_initial_state`, ``smo_init``).  :meth:`run` (the raw ``smo_step``, what
-        ``platoon-smo simulate`` runs) is unchanged.  The LoopResult's ``alarm`` is the policy's decision
-        (0 while it is not armed); the :class:`PolicyTrace` says when it was armed.
-
-        Raises
-        ------
-        SignalError
-            On bad inputs, a bad ``start``, or when the observer reports an error (code and sample named).
-        """
-        from platoon_smo.codegen.observer import THRESHOLD_MODES
-
-        if start not in POLICY_STARTS:
-            raise SignalError(f"start must be one of {list(POLICY_STARTS)}; got {start!r}")
-        if abs(platoon.dt - self.dt) > 1e-15 * max(1.0, self.dt):
-            raise SignalError(f"the platoon is discretised at dt = {platoon.dt!r} but the observer at {self.dt!r}")
-        N = platoon.n
-        inputs.validate(N)
-        K, link, M = inputs.n_steps, inputs.link, inputs.decimate
-        nl = N - 1
-        xt0 = np.zeros((nl, 6))
-        z0 = np.zeros((nl, max(self.nd.h, 1)))
-        if start == "true":
-            for j in range(1, N):
+        elif true_state:
+            for j in range(1, platoon.n):
                 a, b = observer_initial_state(self.nd, platoon, j)
                 xt0[j - 1] = a
                 z0[j - 1, :self.nd.h] = b
-        use_defaults = t_transient is None and threshold_mode is None and epsilon is None
-        cfg = self.bundle_summary["default_config"]
-        tt = float(cfg["t_transient"] if t_transient is None else t_transient)
-        mode = THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode]
-        eps = float(cfg["epsilon"] if epsilon is None else epsilon)
-        obs = ctypes.create_string_buffer(self.lib.sim_sizeof_state() * nl)
-        o = recording_buffers(K, N, M, self.nd.p, 1 + self.nd.h)
-        armed = np.zeros(K, dtype=np.uint8)
-        n_unusable = np.zeros(nl, dtype=np.int64)
-        n_trust = np.zeros(nl, dtype=np.int64)
-        k_fail = ctypes.c_long(0)
-        c = np.ascontiguousarray
-        arrs = [c(platoon.Ad), c(platoon.Bd), c(platoon.s0)]
-        ins = [c(inputs.zeta_bar, dtype=float), c(inputs.delta_u), c(inputs.delta_y), c(inputs.d), c(xt0), c(z0)]
-        P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
-        rc = self.lib.sim_run_policy(
-            N, K, link, inputs.d_car, M, P(arrs[0]), P(arrs[1]), P(arrs[2]),
-            ctypes.c_double(platoon.L), ctypes.c_double(platoon.r), ctypes.c_double(platoon.h_ref),
-            ctypes.c_uint64(seed_key(inputs.seed)), ctypes.c_long(inputs.hold), P(ins[0]),
-            P(ins[1]), P(ins[2]), P(ins[3]), P(ins[4]), P(ins[5]), ctypes.c_int(POLICY_STARTS[start]),
-            ctypes.c_double(tt), ctypes.c_int(mode), ctypes.c_double(eps), ctypes.c_int(int(use_defaults)),
-            ctypes.cast(obs, ctypes.c_void_p), *(P(o[k]) for k in _RECORDED), P(armed), P(n_unusable),
-            P(n_trust), ctypes.byref(k_fail))
-        if rc != 0:
-            what = "bad driver arguments" if rc == -101 else self.lib.smo_strerror(rc).decode()
-            raise SignalError(f"the compiled loop (policy) failed with code {rc} ({what}) at sample {k_fail.value}")
-        return LoopResult(platoon.dt, M, **o, link=link, backend="c"), PolicyTrace(armed, n_unusable, n_trust)
+        return xt0, z0
 
 
-#: observer starts of :meth:`CompiledLoop.run_policy` -> sim_run_policy's ``start``
+#: detectors of :meth:`CompiledLoop.run` -> sim_inputs.detector (SIM_LEGACY, SIM_POLICY)
+DETECTORS = {"legacy": 0, "policy": 1}
+#: observer starts of :meth:`CompiledLoop.run` -> sim_inputs.start (SIM_START_STATE, SIM_START_MEASUREMENT)
 POLICY_STARTS = {"true": 0, "measurement": 1}
+
+
+class SimStatus(enum.IntEnum):
+    """The drivers' own return codes (sim_common.h's SIM_OK, SIM_ERR_*; :func:`check_status` checks the library
+    has a message for each and no more when it loads); any other nonzero code is the bundle's (smo_strerror)."""
+
+    OK = 0
+    ERR_INPUTS = -101
+    ERR_CARS = -102
+    ERR_SAMPLES = -103
+    ERR_LINK = -104
+    ERR_D_CAR = -105
+    ERR_DECIMATE = -106
+    ERR_DETECTOR = -107
+    ERR_START = -108
+    ERR_ATTACK = -109
+    ERR_FAULT = -110
+
+
+_D, _U8, _L = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_ubyte), ctypes.POINTER(ctypes.c_long)
+_I, _LONG, _F = ctypes.c_int, ctypes.c_long, ctypes.c_double
+
+
+def _struct(S: type[ctypes.Structure], **values) -> ctypes.Structure:
+    """An ``S`` with the given fields; an array (C-contiguous, kept alive by the caller) becomes a pointer of
+    the type its field declares."""
+    types = dict(S._fields_)
+    return S(**{k: np.ascontiguousarray(v).ctypes.data_as(types[k]) if isinstance(v, np.ndarray) else v
+                for k, v in values.items()})
+
+
+class SimInputs(ctypes.Structure):
+    """sim_inputs of sim_driver.c, field by field (what one run reads; the C file documents each field)."""
+
+    _fields_ = [("n", _I), ("K", _LONG), ("link", _I), ("d_car", _I), ("decimate", _I), ("detector", _I),
+                ("start", _I), ("Ad", _D), ("Bd", _D), ("s0", _D), ("L", _F), ("r", _F), ("h_ref", _F),
+                ("key", ctypes.c_uint64), ("hold", _LONG), ("zeta_bar", _D), ("delta_u", _D), ("delta_y", _D),
+                ("d", _D), ("xt0", _D), ("z0", _D), ("use_defaults", _I), ("t_transient", _F),
+                ("threshold_mode", _I), ("epsilon", _F)]
+
+
+class SimBuffers(ctypes.Structure):
+    """sim_buffers of sim_driver.c: the records, named as the :class:`.loop.LoopResult` field they fill
+    (``armed``: :class:`PolicyTrace`)."""
+
+    _fields_ = [("y_meas", _D), ("u_recv", _D), ("nu_fil", _D), ("threshold", _D), ("threshold_lo", _D),
+                ("alarm", _U8), ("estimate", _D), ("gap", _D), ("rel_speed", _D), ("pair", _D), ("states", _D),
+                ("armed", _U8)]
+
+
+class SimCounters(ctypes.Structure):
+    """sim_counters of sim_driver.c: per link (LoopResult's markers, PolicyTrace's counts), then k_fail."""
+
+    _fields_ = [("first_alarm", _L), ("first_crash", _L), ("crash_rel_speed", _D), ("min_gap", _D),
+                ("n_unusable", _L), ("n_trust", _L), ("k_fail", _LONG)]
+
+
+#: the counters that go to the PolicyTrace, not the LoopResult
+_TRACE_COUNTERS = ("n_unusable", "n_trust", "k_fail")
+
+
+def check_layout(lib: ctypes.CDLL, prefix: str, structs: dict[int, type[ctypes.Structure]]) -> None:
+    """Compare the ctypes mirrors ``structs`` (number in the C layout table -> Structure) with the library's
+    table (``<prefix>_layout``: name, offset and size of every field, in order) and sizes (``<prefix>_sizeof``).
+
+    Raises
+    ------
+    ModelError
+        Naming the first field that differs (a field added, removed, renamed, reordered or retyped on one side).
+    """
+    layout, sizeof = getattr(lib, prefix + "_layout"), getattr(lib, prefix + "_sizeof")
+    layout.restype = ctypes.c_char_p
+    layout.argtypes = [_I, ctypes.POINTER(_I), ctypes.POINTER(_LONG), ctypes.POINTER(_LONG)]
+    sizeof.restype, sizeof.argtypes = _LONG, [_I]
+    c_side: dict[int, list] = {w: [] for w in structs}
+    w, off, size = _I(), _LONG(), _LONG()
+    i = 0
+    while (name := layout(i, ctypes.byref(w), ctypes.byref(off), ctypes.byref(size))) is not None:
+        c_side.setdefault(w.value, []).append((name.decode(), off.value, size.value))
+        i += 1
+    for which, S in structs.items():
+        mine = [(f[0], getattr(S, f[0]).offset, getattr(S, f[0]).size) for f in S._fields_]
+        if mine != c_side[which] or sizeof(which) != ctypes.sizeof(S):
+            diff = next((f"{a} against C's {b}" for a, b in zip(mine, c_side[which]) if a != b),
+                        f"{len(mine)} fields of {ctypes.sizeof(S)} bytes against C's {len(c_side[which])} of "
+                        f"{sizeof(which)}")
+            raise ModelError(f"{S.__name__} does not mirror its C struct in {prefix}_layout: (name, offset, size) "
+                             f"{diff}")
 
 
 @dataclass
 class PolicyTrace:
-    """What :meth:`CompiledLoop.run_policy` adds to the LoopResult: ``armed`` (K,) uint8 of the monitored
+    """What the policy detector adds to the LoopResult (its ``policy``): ``armed`` (K,) uint8 of the monitored
     link (1: phase NORMAL, the alarm is the detector's decision), and per link (N-1,) the samples the policy
     bridged (``n_unusable``) and its trust points (``n_trust``, the first start included)."""
 
@@ -230,16 +286,24 @@ class PolicyTrace:
 
 
 def _declare(lib: ctypes.CDLL) -> None:
-    v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
-    lib.sim_run.restype = i
-    lib.sim_run.argtypes = ([i, L, i, i, i, v, v, v, d, d, d, ctypes.c_uint64, L, v, v, v, v, v, v, d, i, d, i, v]
-                            + [v] * 16)
-    lib.sim_run_policy.restype = i
-    lib.sim_run_policy.argtypes = ([i, L, i, i, i, v, v, v, d, d, d, ctypes.c_uint64, L, v, v, v, v, v, v, i, d, i,
-                                    d, i, v] + [v] * 19)
-    lib.sim_sizeof_state.restype = i
+    """Argument types of the library's entry points, and the check of its structs and codes against the mirrors."""
+    lib.sim_run.restype = _I
+    lib.sim_run.argtypes = [ctypes.POINTER(SimInputs), ctypes.c_void_p, ctypes.POINTER(SimBuffers),
+                            ctypes.POINTER(SimCounters)]
+    lib.sim_strerror.restype = ctypes.c_char_p
+    lib.sim_strerror.argtypes = [_I]
     lib.smo_strerror.restype = ctypes.c_char_p
-    lib.smo_strerror.argtypes = [i]
+    lib.smo_strerror.argtypes = [_I]
+    check_layout(lib, "sim", {0: SimInputs, 1: SimBuffers, 2: SimCounters})
+    check_status(lib)
+
+
+def check_status(lib: ctypes.CDLL) -> None:
+    """Every :class:`SimStatus` has a message in the library's sim_strerror, and the code past the last has none."""
+    lib.sim_strerror.restype, lib.sim_strerror.argtypes = ctypes.c_char_p, [_I]
+    missing = [s.name for s in SimStatus if lib.sim_strerror(s.value) is None]
+    if missing or lib.sim_strerror(min(SimStatus) - 1) is not None:
+        raise ModelError(f"SimStatus does not mirror sim_common.h's codes (no message for {missing}, or C has more)")
 
 
 def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: float | None = None,

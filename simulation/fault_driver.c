@@ -4,8 +4,8 @@
  * controller on the attacked noisy measurements), a step attack on the link, and faults on the
  * DETECTOR's data path (acquisition: the controller keeps its own sensor values, so every fault case of
  * one seed shares the plant trajectory).  The detector runs the bundle's fault policy (smo_update) or,
- * for the before/after comparison, the pre-issue-9 use of the raw step (mode FD_LEGACY: smo_step, the
- * e1(0) = 0 thresholds, no plausibility limits, unusable samples skipped as the old README said).
+ * for the before/after comparison, the use of the raw step the fault policy replaced (mode FD_LEGACY:
+ * smo_step, the e1(0) = 0 thresholds, no plausibility limits, unusable samples skipped).
  * Metrics are accumulated on the fly; an optional decimated trace feeds the figures.
  *
  * Sample k (t_k = k dt): y~ = [gap, rel, v_1, a_1](s_k) + zeta~(k) + attack; u_recv = u_0 + d_0(k) + attack;
@@ -16,6 +16,7 @@
  * No dynamic allocation; the caller passes every array.
  */
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -28,9 +29,6 @@
 #endif
 static const int fd_rows[SMO_P] = SIM_OBS_ROWS;
 
-#define FD_OK 0
-#define FD_ERR_ARG (-101)
-
 #define FD_POLICY 0
 #define FD_LEGACY 1
 
@@ -42,27 +40,72 @@ static const int fd_rows[SMO_P] = SIM_OBS_ROWS;
 #define FD_RESTART 4 /* the detector restarts at k0: a new state from the measurement */
 #define FD_RESTORE 5 /* a checkpoint saved at k0 - n is restored at k0 (corrupt if value != 0) */
 
-typedef struct {
-    long n_alarm;            /* alarm samples (whole run) */
-    long n_alarm_after;      /* alarm samples at k >= k_eval */
-    long k_last_alarm;       /* -1: none */
-    long k_first_alarm_eval; /* first alarm at k >= k_eval, -1: none */
-    long k_last_rearm;       /* last re-arm (policy) or last sample the detector resumed (legacy) */
-    long n_unusable;
-    long n_trust;
-    long n_numeric;          /* legacy: steps refused as non-finite (a wedged state) */
-    long n_held;             /* samples not armed at k >= k_eval */
-    long restore_rc;         /* smo_restore's code (FD_RESTORE) */
-    long k_tight;            /* first sample after the last re-arm with every finite threshold within twice
-                              * its value just before the fault (sensitivity back), -1: never */
-    double max_abs_nu_fil[4];   /* after the last re-arm (or k_eval for legacy) */
-    double max_ratio[4];        /* max nu_fil / thr_hi or nu_fil / thr_lo (same sign), after it */
-    double estimate_final[4];
-    double estimate_mean_last[4]; /* mean over the last second */
-} fd_metrics;
+/* X(type, name): what one recording reads (the interface of fd_run, mirrored by faults.py's _FdInputs) */
+#define FD_INPUTS(X)                                                                                         \
+    X(long, K)                  /* samples, >= 1 */                                                          \
+    X(const double *, Ad)       /* (2, 4, 4) exact ZOH per car */                                           \
+    X(const double *, Bd)       /* (2, 4, 4) */                                                              \
+    X(const double *, s0)       /* (2, 4) */                                                                 \
+    X(double, L)                /* standstill distance; Ploeg controller r, h_ref */                        \
+    X(double, r)                                                                                             \
+    X(double, h_ref)                                                                                         \
+    X(uint64_t, key)            /* the noise's key */                                                       \
+    X(const double *, zeta_bar) /* (4,) */                                                                   \
+    X(const double *, d)        /* (K,) engine input of the leader (manoeuvre) */                           \
+    X(int, atk_ch)              /* attacked channel: 0..3 on y~, 4 on u_prev, -1 none */                    \
+    X(double, atk_amp)          /* its size, from sample k_atk on */                                        \
+    X(long, k_atk)                                                                                           \
+    X(int, kind)                /* the detector-side fault FD_*, from k0 for n samples */                   \
+    X(long, k0)                                                                                              \
+    X(long, n)                                                                                               \
+    X(int, mask)                /* bits 0..1 u_a, 2..5 y~: the fields it hits */                            \
+    X(double, value)            /* FD_SPIKE: the value; FD_RESTORE: corrupt the checkpoint if != 0 */       \
+    X(long, k_eval)             /* the sample after which the run is judged (the fault's end, the attack) */ \
+    X(int, mode)                /* FD_POLICY or FD_LEGACY */                                                \
+    X(int, n_stuck)             /* >= 0 overrides cfg.n_stuck; -1: the bundle's */                          \
+    X(long, every)              /* the trace's period in samples; 0: no trace */
 
-int fd_sizeof_state(void) { return (int)sizeof(smo_state); }
-int fd_sizeof_metrics(void) { return (int)sizeof(fd_metrics); }
+/* X(type, name): the metrics, accumulated on the fly (mirrored by faults.py's _Metrics) */
+#define FD_METRICS(X)                                                                                        \
+    X(long, n_alarm, )          /* alarm samples (whole run) */                                             \
+    X(long, n_alarm_after, )    /* alarm samples at k >= k_eval */                                          \
+    X(long, k_last_alarm, )     /* -1: none */                                                               \
+    X(long, k_first_alarm_eval, ) /* first alarm at k >= k_eval, -1: none */                                  \
+    X(long, k_last_rearm, )     /* last re-arm (policy) or last sample the detector resumed (legacy) */     \
+    X(long, n_unusable, )                                                                                    \
+    X(long, n_trust, )                                                                                       \
+    X(long, n_numeric, )        /* legacy: steps refused as non-finite (a wedged state) */                  \
+    X(long, n_held, )           /* samples not armed at k >= k_eval */                                      \
+    X(long, restore_rc, )       /* smo_restore's code (FD_RESTORE) */                                       \
+    X(long, k_tight, )          /* first sample after the last re-arm with every finite threshold within   \
+                                 * twice its value just before the fault (sensitivity back), -1: never */   \
+    X(double, max_abs_nu_fil, [4]) /* after the last re-arm (or k_eval for legacy) */                         \
+    X(double, max_ratio, [4])   /* max nu_fil / thr_hi or nu_fil / thr_lo (same sign), after it */          \
+    X(double, estimate_final, [4])                                                                           \
+    X(double, estimate_mean_last, [4]) /* mean over the last second */
+
+#define FD_DECLARE(type, name) type name;
+#define FD_DECLARE_N(type, name, dims) type name dims;
+typedef struct { FD_INPUTS(FD_DECLARE) } fd_inputs;
+typedef struct { FD_METRICS(FD_DECLARE_N) } fd_metrics;
+#undef FD_DECLARE
+#undef FD_DECLARE_N
+
+/* the layout table fd_layout reads: one row per field of fd_inputs (0) and fd_metrics (1) */
+#define FD_ROW_IN(type, name) {0, #name, offsetof(fd_inputs, name), sizeof(type)},
+#define FD_ROW_M(type, name, dims) {1, #name, offsetof(fd_metrics, name), sizeof(((fd_metrics *)0)->name)},
+static const sim_field fd_fields[] = {FD_INPUTS(FD_ROW_IN) FD_METRICS(FD_ROW_M)};
+
+/* field i of the layout table (its struct, offset and size); its name, NULL past the last */
+const char *fd_layout(int i, int *which, long *offset, long *size) {
+    return sim_field_row(fd_fields, (int)(sizeof fd_fields / sizeof fd_fields[0]), i, which, offset, size);
+}
+
+/* sizeof fd_inputs (0), fd_metrics (1), smo_state (2); -1 for another */
+long fd_sizeof(int which) {
+    static const size_t sizes[] = {sizeof(fd_inputs), sizeof(fd_metrics), sizeof(smo_state)};
+    return which >= 0 && which < 3 ? (long)sizes[which] : -1;
+}
 
 static void fd_reset_after(fd_metrics *m) {
     int c;
@@ -73,25 +116,28 @@ static void fd_reset_after(fd_metrics *m) {
 }
 
 /*
- * Ad, Bd: (2, 4, 4) exact ZOH per car, s0: (2, 4); d: (K,) engine input of the leader (manoeuvre);
- * attack: channel atk_ch (0..3 on y~, 4 on u_prev, -1 none) of size atk_amp from k_atk;
- * fault: kind, k0, n, mask (bits 0..1 u_a, 2..5 y~), value; k_eval: the sample after which the run is
- * judged (the fault's end or the attack's onset); n_stuck >= 0 overrides cfg.n_stuck (-1: the bundle's).
- * trace: (K / every, 1 + 4 * 4 + 3) or NULL.
+ * One recording (fd_inputs documents the inputs); st and ckpt: the detector's state and checkpoint;
+ * trace: (K / every, 1 + 4 * 4 + 3) or NULL.  SIM_OK, a SIM_ERR_* code (sim_common.h) or the first failing
+ * smo_* code.
  */
-int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double L, double r, double h_ref,
-           uint64_t key, const double *zeta_bar, const double *d, int atk_ch, double atk_amp, long k_atk,
-           int kind, long k0, long n, int mask, double value, long k_eval, int mode, int n_stuck, smo_state *st,
-           smo_state *ckpt, fd_metrics *m, double *trace, long every) {
+int fd_run(const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m, double *trace) {
+    const long K = in->K, k_atk = in->k_atk, k0 = in->k0, n = in->n, k_eval = in->k_eval, every = in->every;
+    const double *Ad = in->Ad, *Bd = in->Bd, *zeta_bar = in->zeta_bar, *d = in->d;
+    const double L = in->L, r = in->r, h_ref = in->h_ref, atk_amp = in->atk_amp, value = in->value;
+    const int atk_ch = in->atk_ch, kind = in->kind, mask = in->mask, mode = in->mode;
+    const uint64_t key = in->key;
     smo_config cfg;
     smo_output o;
     double s[8], sn[4], y[4], yd[4], yo[SMO_P], yfrz[6], ud[2], w[4], ur;
     double sum_est[4], thr_pre[4];
     long k, n_last = 0;
     int i, c, rc, armed, started;
-    if (K < 1 || n < 0 || every < 0 || atk_ch < -1 || atk_ch > 4 || SMO_NU != 2 ||
-        (mode != FD_POLICY && mode != FD_LEGACY))
-        return FD_ERR_ARG;
+    if (SMO_NU != 2) return SIM_ERR_INPUTS;
+    if (K < 1) return SIM_ERR_SAMPLES;
+    if (n < 0) return SIM_ERR_FAULT;
+    if (every < 0) return SIM_ERR_DECIMATE;
+    if (atk_ch < -1 || atk_ch > 4) return SIM_ERR_ATTACK;
+    if (mode != FD_POLICY && mode != FD_LEGACY) return SIM_ERR_DETECTOR;
     memset(m, 0, sizeof *m);
     m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = m->k_tight = -1;
     for (c = 0; c < 4; ++c) thr_pre[c] = INFINITY;
@@ -99,9 +145,9 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
     memset(sum_est, 0, sizeof sum_est);
     memset(yfrz, 0, sizeof yfrz);
     smo_default_config(&cfg);
-    if (n_stuck >= 0) cfg.n_stuck = n_stuck;
+    if (in->n_stuck >= 0) cfg.n_stuck = in->n_stuck;
     if (mode == FD_LEGACY) sim_legacy_config(&cfg); /* as sim_run (sim_common.h) */
-    memcpy(s, s0, sizeof s);
+    memcpy(s, in->s0, sizeof s);
     started = 0;
     for (k = 0; k < K; ++k) {
         const double *sp = s, *sj = s + 4;
@@ -152,7 +198,7 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
                         if (rc != SMO_OK) return rc;
                     }
                 } else {
-                    memcpy(st, ckpt, sizeof *st); /* before issue 9: smo_set_internal accepted it as is */
+                    memcpy(st, ckpt, sizeof *st); /* the legacy use: smo_set_internal accepted it as is */
                     st->checksum = 0;
                     m->restore_rc = SMO_OK;
                 }
@@ -263,5 +309,5 @@ int fd_run(long K, const double *Ad, const double *Bd, const double *s0, double 
         memcpy(s, sn, sizeof sn);
     }
     for (c = 0; c < SMO_NDELTA; ++c) m->estimate_mean_last[c] = n_last ? sum_est[c] / (double)n_last : NAN;
-    return FD_OK;
+    return SIM_OK;
 }

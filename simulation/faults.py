@@ -67,7 +67,21 @@ _EST_WINDOW = 15.0
 _DETECT_S = 2.0
 
 
+_D, _I, _L = ctypes.POINTER(ctypes.c_double), ctypes.c_int, ctypes.c_long
+
+
+class _FdInputs(ctypes.Structure):
+    """fd_inputs of fault_driver.c, field by field (checked against its layout table when the rig loads)."""
+
+    _fields_ = [("K", _L), ("Ad", _D), ("Bd", _D), ("s0", _D), ("L", ctypes.c_double), ("r", ctypes.c_double),
+                ("h_ref", ctypes.c_double), ("key", ctypes.c_uint64), ("zeta_bar", _D), ("d", _D), ("atk_ch", _I),
+                ("atk_amp", ctypes.c_double), ("k_atk", _L), ("kind", _I), ("k0", _L), ("n", _L), ("mask", _I),
+                ("value", ctypes.c_double), ("k_eval", _L), ("mode", _I), ("n_stuck", _I), ("every", _L)]
+
+
 class _Metrics(ctypes.Structure):
+    """fd_metrics of fault_driver.c, field by field."""
+
     _fields_ = [("n_alarm", ctypes.c_long), ("n_alarm_after", ctypes.c_long), ("k_last_alarm", ctypes.c_long),
                 ("k_first_alarm_eval", ctypes.c_long), ("k_last_rearm", ctypes.c_long),
                 ("n_unusable", ctypes.c_long), ("n_trust", ctypes.c_long), ("n_numeric", ctypes.c_long),
@@ -189,10 +203,8 @@ class FaultRig:
 
     def __post_init__(self):
         self.platoon = build_platoon(self.nd.params, 2, self.dt)
-        self.state = ctypes.create_string_buffer(self.lib.fd_sizeof_state())
-        self.ckpt = ctypes.create_string_buffer(self.lib.fd_sizeof_state())
-        if self.lib.fd_sizeof_metrics() != ctypes.sizeof(_Metrics):
-            raise SignalError("fault_driver.c and faults.py disagree on fd_metrics")
+        self.state = ctypes.create_string_buffer(self.lib.fd_sizeof(2))
+        self.ckpt = ctypes.create_string_buffer(self.lib.fd_sizeof(2))
 
     @property
     def policy(self) -> dict:
@@ -222,14 +234,14 @@ class FaultRig:
         tr = None
         if trace_every:
             tr = np.zeros(((K - 1) // trace_every + 1, 20))
-        P = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+        P = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         Ad, Bd, s0 = (np.ascontiguousarray(a) for a in (pl.Ad, pl.Bd, pl.s0))
         k_atk = int(round((case.t0 if case.t_attack is None else case.t_attack) / dt))
-        rc = self.lib.fd_run(K, P(Ad), P(Bd), P(s0), pl.L, pl.r, pl.h_ref, ctypes.c_uint64(seed_key(seed)),
-                             P(zb), P(d), atk, float(case.amplitude), k_atk, KINDS[case.kind], k0, n, mask,
-                             float(case.value), k_eval, MODES[mode], int(case.n_stuck), self.state, self.ckpt,
-                             ctypes.byref(m),
-                             P(tr) if tr is not None else None, int(trace_every))
+        ins = _FdInputs(K, P(Ad), P(Bd), P(s0), pl.L, pl.r, pl.h_ref, seed_key(seed), P(zb), P(d), atk,
+                        float(case.amplitude), k_atk, KINDS[case.kind], k0, n, mask, float(case.value), k_eval,
+                        MODES[mode], int(case.n_stuck), int(trace_every))
+        rc = self.lib.fd_run(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m),
+                             P(tr) if tr is not None else None)
         if rc != 0:
             raise SignalError(f"fault_driver failed with code {rc} on case {case.name!r} ({mode}, seed {seed})")
         n_latch = int(round(_LATCH_S / dt))
@@ -254,18 +266,16 @@ class FaultRig:
 def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = None, build_root=None,
               bundle_kwargs: dict | None = None) -> FaultRig:
     """Generate the bundle of ``nd`` (any option), build the fault driver with it (cached), load it."""
-    from .driver import compile_with_bundle, driver_headers
+    from .driver import check_layout, compile_with_bundle, driver_headers
 
     dt = float(nd.params.dt if dt is None else dt)
     lib, path, summary = compile_with_bundle(nd, _DRIVER_C, "libfaults.so", dt, method, build_root,
                                              bundle_kwargs=bundle_kwargs,
                                              extra_files=driver_headers(nd))
-    v, d, i, L = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_long
-    lib.fd_run.restype = i
-    lib.fd_run.argtypes = [L, v, v, v, d, d, d, ctypes.c_uint64, v, v, i, d, L, i, L, L, i, d, L, i, i, v, v, v, v,
-                           L]
-    lib.fd_sizeof_state.restype = i
-    lib.fd_sizeof_metrics.restype = i
+    v = ctypes.c_void_p
+    lib.fd_run.restype = ctypes.c_int
+    lib.fd_run.argtypes = [ctypes.POINTER(_FdInputs), v, v, ctypes.POINTER(_Metrics), ctypes.POINTER(ctypes.c_double)]
+    check_layout(lib, "fd", {0: _FdInputs, 1: _Metrics})
     return FaultRig(lib, path, nd, dt, summary)
 
 

@@ -98,6 +98,7 @@ class LoopResult:
     Decimated (every ``decimate`` samples, from k = 0): ``states`` (M, N, 4) = [p, v, a, u] per car.
     Per link, full rate: ``first_alarm`` (N-1,) sample index or -1, ``first_crash`` (N-1,) sample index
     of the first gap <= 0 or -1, ``crash_rel_speed`` (N-1,), ``min_gap`` (N-1,).
+    ``policy``: what the compiled loop's policy detector adds (armed, bridged samples, trust points).
     """
 
     dt: float
@@ -120,6 +121,8 @@ class LoopResult:
     link: int = 1
     backend: str = "numpy"
     extra: dict = field(default_factory=dict)
+    #: the policy detector's PolicyTrace (platoon_smo.simulation.driver), None for the raw step
+    policy: object | None = None
 
     @property
     def t(self) -> np.ndarray:

@@ -1,10 +1,61 @@
 /*
- * sim_common.h -- what the two closed loops (sim_driver.c, fault_driver.c) share: the measurement noise
- * and the configuration the raw smo_step runs with.  Written next to each driver at build time
- * (platoon_smo.simulation.driver.driver_headers), after smo_api.h.
+ * sim_common.h -- what the two closed loops (sim_driver.c, fault_driver.c) share: their error codes, the
+ * layout table their Python mirrors are checked against, the measurement noise and the configuration the
+ * raw smo_step runs with.  Written next to each driver at build time
+ * (platoon_smo.simulation.driver.driver_headers), after smo_api.h and <stddef.h>; one driver per library
+ * includes it, so sim_strerror is defined (and exported) here.
  */
 #ifndef SIM_COMMON_H
 #define SIM_COMMON_H
+
+/* the drivers' own codes, below the smo_* codes of smo_api.h (mirrored by driver.py's SimStatus) */
+enum {
+    SIM_OK = 0,
+    SIM_ERR_INPUTS = -101,   /* the bundle does not take the loop's two inputs [u_recv, u] */
+    SIM_ERR_CARS = -102,     /* the number of cars is not in 2..SIM_MAX_CARS */
+    SIM_ERR_SAMPLES = -103,  /* the number of samples is below 1 */
+    SIM_ERR_LINK = -104,     /* the monitored link is not in 1..N-1 */
+    SIM_ERR_D_CAR = -105,    /* the disturbed car is not -1 or in 0..N-1 */
+    SIM_ERR_DECIMATE = -106, /* decimate, hold or a trace's every is below its least value */
+    SIM_ERR_DETECTOR = -107, /* an unknown detector (mode) */
+    SIM_ERR_START = -108,    /* an unknown observer start, or one its detector does not take */
+    SIM_ERR_ATTACK = -109,   /* the attacked channel is not -1 or in 0..4 */
+    SIM_ERR_FAULT = -110     /* a fault's length is negative */
+};
+
+/* the message of a SIM_ERR_* code, NULL for another (the smo_* codes: smo_strerror) */
+const char *sim_strerror(int code) {
+    switch (code) {
+    case SIM_OK: return "no error";
+    case SIM_ERR_INPUTS: return "the bundle does not take the loop's two inputs [u_recv, u]";
+    case SIM_ERR_CARS: return "the number of cars is out of range";
+    case SIM_ERR_SAMPLES: return "the number of samples is below 1";
+    case SIM_ERR_LINK: return "the monitored link is not in 1..N-1";
+    case SIM_ERR_D_CAR: return "the disturbed car is not -1 or a car";
+    case SIM_ERR_DECIMATE: return "decimate, hold or the trace's period is below 1";
+    case SIM_ERR_DETECTOR: return "unknown detector";
+    case SIM_ERR_START: return "unknown observer start, or one the detector does not take";
+    case SIM_ERR_ATTACK: return "the attacked channel is not -1 or 0..4";
+    case SIM_ERR_FAULT: return "a fault's length is negative";
+    default: return NULL;
+    }
+}
+
+/* one row of a driver's layout table: field `name` of its struct number `which` (offsetof, sizeof) */
+typedef struct {
+    int which;
+    const char *name;
+    size_t offset, size;
+} sim_field;
+
+/* row i of a table of n rows into (*which, *offset, *size); its name, NULL past the last */
+static const char *sim_field_row(const sim_field *t, int n, int i, int *which, long *offset, long *size) {
+    if (i < 0 || i >= n) return NULL;
+    *which = t[i].which;
+    *offset = (long)t[i].offset;
+    *size = (long)t[i].size;
+    return t[i].name;
+}
 
 /* splitmix64's finaliser: the counter-based noise of codegen/simulation/noise.py, bit-identical */
 static uint64_t sim_mix(uint64_t z) {
@@ -17,7 +68,7 @@ static uint64_t sim_mix(uint64_t z) {
 }
 
 /* noise value c of link j (0-based, of n_links) in hold block kq = k / hold, uniform in [-bar, bar];
- * kq is computed once per sample by the caller, not per value (a 64-bit division; issue 13) */
+ * kq is computed once per sample by the caller, not per value (a 64-bit division) */
 static double sim_noise(uint64_t key, uint64_t kq, int n_links, int j, int c, double bar) {
     uint64_t idx = (kq * (uint64_t)n_links + (uint64_t)j) * 4u + (uint64_t)c;
     uint64_t z = sim_mix(key + idx * 0x9E3779B97F4A7C15ULL);

@@ -2,19 +2,34 @@
  * sim_driver.c -- the closed loop of a string of N cars, every follower running the generated
  * observer and detector (smo_api.h) on its predecessor; one call runs all K samples.
  *
- * Sample k (t_k = k dt), link j = car j observing car j-1 (j = 1..N-1), as codegen/simulation/loop.py:
+ * Sample k (t_k = k dt), link j = car j observing car j-1 (j = 1..N-1), as platoon_smo/simulation/loop.py:
  *   y~_j     = [p_{j-1} - p_j - L, v_{j-1} - v_j, v_j, a_j] + zeta~_j(k) (+ delta_y(k) on link `link`)
  *   u_recv_j = u_{j-1} + d_{j-1}(k)                              (+ delta_u(k) on link `link`)
- *   smo_step(link j, [u_recv_j, u_j], y_obs_j),  y_obs_j = y~_j[SIM_OBS_ROWS]: the model's outputs, in its order
+ *   the detector of link j on ([u_recv_j, u_j], y_obs_j),  y_obs_j = y~_j[SIM_OBS_ROWS]: the model's outputs
  *   e = y~(1) - (r + h_ref y~(3)), de = y~(2) - h_ref y~(4)     (Ploeg controller, Sec. II-A)
  *   s_j <- Ad_j s_j + Bd_j [e, de, u_recv_j, d_j]                (exact ZOH step, plant.py)
- * The noise is the counter-based splitmix64 of codegen/simulation/noise.py (bit-identical, sim_common.h).
+ * The noise is the counter-based splitmix64 of platoon_smo/simulation/noise.py (bit-identical, sim_common.h).
  * The controller reads all four measurements; the observer only the rows SIM_OBS_ROWS (sim_rows.h, written
  * at build time from the model's output names by driver.py; {0, 1, 2, 3} for the paper's y~).  Its arrays
  * (nu_fil, thresholds) have SMO_P columns, the estimate SMO_NDELTA.
- * No dynamic allocation: the caller passes the N-1 observer states and every output array.
+ *
+ * The detector of every link is one of two (sim_inputs.detector):
+ *   SIM_LEGACY: the raw smo_step with the e1(0) = 0 thresholds and no plausibility limits (what
+ *               `platoon-smo simulate` runs; sim_common.h's sim_legacy_config), started at (xt0, z0);
+ *   SIM_POLICY: the DEPLOYED fault policy smo_update with the bundle's default configuration (its thresholds,
+ *               plausibility limits, trust-point window and hold), as fault_driver.c's FD_POLICY; started at
+ *               (xt0, z0) (start SIM_START_STATE) or from each link's first usable measurement (start
+ *               SIM_START_MEASUREMENT: smo_init_from_measurement, a sample the limits refuse is skipped and the
+ *               next one tried, then the policy's window and hold before it arms).
+ *
+ * The interface is three structs (mirrored field by field by ctypes.Structure in driver.py; sim_layout lets
+ * the binding check the mirror when it loads the library): sim_inputs (what a run reads), sim_buffers (the
+ * monitored link's records, full rate, and the decimated states of all cars) and sim_counters (per link).
+ * Each is declared once, as an X-macro list, so that a new field is one line; the layout table comes from
+ * the same list.  No dynamic allocation: the caller passes the N-1 observer states and every array.
  */
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -27,231 +42,283 @@
 #endif
 static const int sim_rows[SMO_P] = SIM_OBS_ROWS;
 
-#define SIM_OK 0
-#define SIM_ERR_ARG (-101)
+/* the most cars one run takes (the loop's state lives on the stack) */
+#define SIM_MAX_CARS 1024
 
-int sim_sizeof_state(void) { return (int)sizeof(smo_state); }
+/* sim_inputs.detector */
+#define SIM_LEGACY 0
+#define SIM_POLICY 1
+/* sim_inputs.start */
+#define SIM_START_STATE 0
+#define SIM_START_MEASUREMENT 1
 
-/* sim_loop -- the one closed loop behind sim_run and sim_run_policy.  The plant, the noise, the measurements,
- * the received input and the controller are the same code for both; they differ only in the observer call:
- * policy = 0: the raw smo_step (every observer already initialised by the caller);
- * policy = 1: the deployed fault policy smo_update; an observer whose started[] is 0 starts from its first
- *             usable measurement (smo_init_from_measurement); armed_out / n_unusable / n_trust are written. */
-static int sim_loop(int policy, const smo_config *cfg, int n, long K, int link, int d_car,
-                    int decimate, const double *Ad, const double *Bd, const double *s0,
-                    double L, double r, double h_ref, uint64_t key, long hold, const double *zeta_bar,
-                    const double *delta_u, const double *delta_y, const double *d, smo_state *obs,
-                    unsigned char *started,
-                    double *y_meas_out, double *u_recv_out, double *nu_fil_out, double *thr_out,
-                    double *thr_lo_out, unsigned char *alarm_out, double *est_out, double *gap_out,
-                    double *rel_out, double *pair_out, double *states_out,
-                    long *first_alarm, long *first_crash, double *crash_rel, double *min_gap,
-                    unsigned char *armed_out, long *n_unusable, long *n_trust, long *k_fail) {
+/* X(type, name): what one run reads.  Arrays are row-major and owned by the caller. */
+#define SIM_INPUTS(X)                                                                                        \
+    X(int, n)                   /* cars N, 2..SIM_MAX_CARS (car 0 leads) */                                 \
+    X(long, K)                  /* samples, >= 1 */                                                          \
+    X(int, link)                /* the attacked and monitored link, 1..N-1 */                               \
+    X(int, d_car)               /* the car whose engine input gets d, -1: none */                           \
+    X(int, decimate)            /* samples between rows of states, >= 1 */                                  \
+    X(int, detector)            /* SIM_LEGACY or SIM_POLICY */                                              \
+    X(int, start)               /* SIM_START_STATE (both detectors) or SIM_START_MEASUREMENT (policy) */    \
+    X(const double *, Ad)       /* (N, 4, 4) exact ZOH per car */                                           \
+    X(const double *, Bd)       /* (N, 4, 4) */                                                              \
+    X(const double *, s0)       /* (N, 4) [p, v, a, u] at t_0 */                                            \
+    X(double, L)                /* standstill distance [m] */                                               \
+    X(double, r)                /* Ploeg controller: r and h_ref */                                         \
+    X(double, h_ref)                                                                                         \
+    X(uint64_t, key)            /* the noise's key (noise.py seed_key) */                                   \
+    X(long, hold)               /* samples one noise value is held, >= 1 */                                 \
+    X(const double *, zeta_bar) /* (4,) noise bound of each measurement */                                  \
+    X(const double *, delta_u)  /* (K,) attack on the received u of the link */                             \
+    X(const double *, delta_y)  /* (K, 4) attack on its measurements */                                     \
+    X(const double *, d)        /* (K,) engine input of car d_car */                                        \
+    X(const double *, xt0)      /* (N-1, SMO_NXT) observer start (SIM_START_STATE) */                       \
+    X(const double *, z0)       /* (N-1, max(SMO_H, 1)) */                                                   \
+    X(int, use_defaults)        /* 1: the detector's configuration as it is; 0: the three below replace */  \
+    X(double, t_transient)      /* its t_transient, threshold_mode and epsilon */                           \
+    X(int, threshold_mode)                                                                                   \
+    X(double, epsilon)
+
+/* X(type, name): the records, each named as the LoopResult field (or PolicyTrace field) it becomes */
+#define SIM_BUFFERS(X)                                                                                       \
+    X(double *, y_meas)         /* (K, 4) the link's attacked noisy measurements */                         \
+    X(double *, u_recv)         /* (K,) the input it received */                                            \
+    X(double *, nu_fil)         /* (K, SMO_P) */                                                             \
+    X(double *, threshold)      /* (K, SMO_P) upper thresholds */                                           \
+    X(double *, threshold_lo)   /* (K, SMO_P) lower thresholds */                                           \
+    X(unsigned char *, alarm)   /* (K,) the detector's alarm */                                             \
+    X(double *, estimate)       /* (K, SMO_NDELTA) */                                                        \
+    X(double *, gap)            /* (K,) true gap and relative speed of the link */                          \
+    X(double *, rel_speed)                                                                                   \
+    X(double *, pair)           /* (K, 2, 4) states of cars link-1 and link at t_k */                       \
+    X(double *, states)         /* ((K-1)/decimate + 1, N, 4) every car, every decimate samples */          \
+    X(unsigned char *, armed)   /* (K,) SIM_POLICY: 1 while the policy is in phase NORMAL (else unused) */
+
+/* X(type, name): per link (N-1 entries each, written from the start), then the failing sample */
+#define SIM_COUNTERS(X)                                                                                      \
+    X(long *, first_alarm)      /* first alarm sample, -1: none */                                          \
+    X(long *, first_crash)      /* first sample with gap <= 0, -1: none */                                  \
+    X(double *, crash_rel_speed) /* relative speed at that sample */                                        \
+    X(double *, min_gap)                                                                                     \
+    X(long *, n_unusable)       /* SIM_POLICY: samples the policy bridged */                                \
+    X(long *, n_trust)          /* SIM_POLICY: trust points taken (the first start included) */             \
+    X(long, k_fail)             /* written: the sample of a failing smo_* call, -1 otherwise */
+
+#define SIM_DECLARE(type, name) type name;
+typedef struct { SIM_INPUTS(SIM_DECLARE) } sim_inputs;
+typedef struct { SIM_BUFFERS(SIM_DECLARE) } sim_buffers;
+typedef struct { SIM_COUNTERS(SIM_DECLARE) } sim_counters;
+#undef SIM_DECLARE
+
+/* the layout table sim_layout reads: one row per field of the three structs */
+#define SIM_ROW_IN(type, name) {0, #name, offsetof(sim_inputs, name), sizeof(type)},
+#define SIM_ROW_BUF(type, name) {1, #name, offsetof(sim_buffers, name), sizeof(type)},
+#define SIM_ROW_CNT(type, name) {2, #name, offsetof(sim_counters, name), sizeof(type)},
+static const sim_field sim_fields[] = {SIM_INPUTS(SIM_ROW_IN) SIM_BUFFERS(SIM_ROW_BUF) SIM_COUNTERS(SIM_ROW_CNT)};
+
+/* sizeof the struct `which` (0 sim_inputs, 1 sim_buffers, 2 sim_counters, 3 smo_state), -1 for another */
+long sim_sizeof(int which) {
+    static const size_t sizes[] = {sizeof(sim_inputs), sizeof(sim_buffers), sizeof(sim_counters), sizeof(smo_state)};
+    return which >= 0 && which < 4 ? (long)sizes[which] : -1;
+}
+
+/* field i of the layout table (its struct, offset and size); its name, NULL past the last */
+const char *sim_layout(int i, int *which, long *offset, long *size) {
+    return sim_field_row(sim_fields, (int)(sizeof sim_fields / sizeof sim_fields[0]), i, which, offset, size);
+}
+
+/* the first input out of range, SIM_OK if none */
+static int sim_check(const sim_inputs *in) {
+    if (SMO_NU != 2) return SIM_ERR_INPUTS;
+    if (in->n < 2 || in->n > SIM_MAX_CARS) return SIM_ERR_CARS;
+    if (in->K < 1) return SIM_ERR_SAMPLES;
+    if (in->link < 1 || in->link > in->n - 1) return SIM_ERR_LINK;
+    if (in->d_car < -1 || in->d_car > in->n - 1) return SIM_ERR_D_CAR;
+    if (in->decimate < 1 || in->hold < 1) return SIM_ERR_DECIMATE;
+    if (in->detector != SIM_LEGACY && in->detector != SIM_POLICY) return SIM_ERR_DETECTOR;
+    if (in->start != SIM_START_STATE && (in->start != SIM_START_MEASUREMENT || in->detector != SIM_POLICY))
+        return SIM_ERR_START;
+    return SIM_OK;
+}
+
+/* one run in progress: the capsule every step of the loop takes */
+typedef struct {
+    const sim_inputs *in;
+    smo_config cfg;
+    smo_state *obs;                      /* N-1 observers */
+    unsigned char started[SIM_MAX_CARS]; /* per link: the observer has a state */
+    sim_buffers *rec;
+    sim_counters *cnt;
+} sim_capsule;
+
+/* one link at one sample */
+typedef struct {
+    double y[4];     /* the measurements y~ the controller reads (noise and attack included) */
+    double yo[SMO_P]; /* the observer's rows of them */
+    double ua[2];    /* [u_recv, u_j] */
+    double ur, gap, rel;
     smo_output o;
-    double s[4 * 1024], sn[4];
-    double y[4], yo[SMO_P], ua[2], w[4], ur;
-    int j, c, i, rc, armed = 0;
+    int armed;       /* SIM_POLICY: phase NORMAL (the alarm is the decision) */
+} sim_sample;
+
+/* the observer of link j (0-based) on the sample, by the run's detector: SMO_OK or the failing smo_* code */
+static int sim_observe(sim_capsule *cap, int j, sim_sample *x) {
+    smo_state *st = &cap->obs[j];
+    sim_counters *cnt = cap->cnt;
+    int rc;
+    if (cap->in->detector == SIM_LEGACY) return smo_step(st, x->ua, x->yo, &x->o);
+    memset(&x->o, 0, sizeof x->o);
+    x->armed = 0;
+    if (!cap->started[j]) {
+        rc = smo_init_from_measurement(st, &cap->cfg, x->yo);
+        if (rc == SMO_OK) {
+            cap->started[j] = 1;
+            cnt->n_trust[j] += 1;
+        } else if (rc != SMO_ERR_NONFINITE && rc != SMO_ERR_IMPLAUSIBLE) {
+            return rc;
+        } else {
+            cnt->n_unusable[j] += 1;
+        }
+    }
+    if (cap->started[j]) {
+        rc = smo_update(st, x->ua, x->yo, &x->o);
+        if (rc != SMO_OK) return rc;
+        if (x->o.events & SMO_EVENT_UNUSABLE) cnt->n_unusable[j] += 1;
+        if (x->o.events & SMO_EVENT_TRUST_POINT) cnt->n_trust[j] += 1;
+        x->armed = x->o.phase == SMO_PHASE_NORMAL;
+    }
+    return SMO_OK;
+}
+
+/* sample k of the monitored link into the records */
+static void sim_record(sim_capsule *cap, long k, const sim_sample *x) {
+    sim_buffers *rec = cap->rec;
+    memcpy(rec->y_meas + 4 * k, x->y, sizeof x->y);
+    rec->u_recv[k] = x->ur;
+    memcpy(rec->nu_fil + SMO_P * k, x->o.nu_fil, sizeof(double) * SMO_P);
+    memcpy(rec->threshold + SMO_P * k, x->o.threshold, sizeof(double) * SMO_P);
+    memcpy(rec->threshold_lo + SMO_P * k, x->o.threshold_lo, sizeof(double) * SMO_P);
+    memcpy(rec->estimate + SMO_NDELTA * k, x->o.estimate, sizeof(double) * SMO_NDELTA);
+    rec->alarm[k] = (unsigned char)x->o.alarm;
+    if (cap->in->detector == SIM_POLICY) rec->armed[k] = (unsigned char)x->armed;
+    rec->gap[k] = x->gap;
+    rec->rel_speed[k] = x->rel;
+}
+
+/* the exact ZOH step of car j (its 4x4 blocks of Ad, Bd) from state sj with the held input w into sn */
+static void sim_advance(const sim_inputs *in, int j, const double *sj, const double *w, double *sn) {
+    int i;
+    for (i = 0; i < 4; ++i) {
+        const double *a = in->Ad + 16 * j + 4 * i, *b = in->Bd + 16 * j + 4 * i;
+        sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] +
+                b[0] * w[0] + b[1] * w[1] + b[2] * w[2] + b[3] * w[3];
+    }
+}
+
+/* all K samples; every observer already started (or, SIM_POLICY, waiting for a usable measurement) */
+static int sim_loop(sim_capsule *cap) {
+    const sim_inputs *in = cap->in;
+    sim_counters *cnt = cap->cnt;
+    const int n = in->n, link = in->link, d_car = in->d_car, decimate = in->decimate;
+    const long K = in->K, hold = in->hold;
+    const double L = in->L, r = in->r, h_ref = in->h_ref, *d = in->d, *zeta_bar = in->zeta_bar;
+    sim_sample x;
+    double s[4 * SIM_MAX_CARS], sn[4], w[4];
+    double *y = x.y;
+    int j, c, i, rc;
     long k;
     uint64_t kq;
-    memcpy(s, s0, sizeof(double) * 4 * (size_t)n);
+    x.armed = 0;
+    memcpy(s, in->s0, sizeof(double) * 4 * (size_t)n);
     for (k = 0; k < K; ++k) {
         kq = (uint64_t)(k / hold);
-        if (k % decimate == 0) memcpy(states_out + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
-        memcpy(pair_out + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
+        if (k % decimate == 0) memcpy(cap->rec->states + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
+        memcpy(cap->rec->pair + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
         /* followers from the back, so every car still sees its predecessor's state at t_k */
         for (j = n - 1; j >= 1; --j) {
             const double *sp = s + 4 * (j - 1), *sj = s + 4 * j;
-            double gap = sp[0] - sj[0] - L, rel = sp[1] - sj[1];
-            y[0] = gap;
-            y[1] = rel;
+            x.gap = sp[0] - sj[0] - L;
+            x.rel = sp[1] - sj[1];
+            y[0] = x.gap;
+            y[1] = x.rel;
             y[2] = sj[1];
             y[3] = sj[2];
-            for (c = 0; c < 4; ++c) y[c] += sim_noise(key, kq, n - 1, j - 1, c, zeta_bar[c]);
-            ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
+            for (c = 0; c < 4; ++c) y[c] += sim_noise(in->key, kq, n - 1, j - 1, c, zeta_bar[c]);
+            x.ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
             if (j == link) {
-                for (c = 0; c < 4; ++c) y[c] += delta_y[4 * k + c];
-                ur += delta_u[k];
+                for (c = 0; c < 4; ++c) y[c] += in->delta_y[4 * k + c];
+                x.ur += in->delta_u[k];
             }
-            if (gap < min_gap[j - 1]) min_gap[j - 1] = gap;
-            if (gap <= 0.0 && first_crash[j - 1] < 0) {
-                first_crash[j - 1] = k;
-                crash_rel[j - 1] = rel;
+            if (x.gap < cnt->min_gap[j - 1]) cnt->min_gap[j - 1] = x.gap;
+            if (x.gap <= 0.0 && cnt->first_crash[j - 1] < 0) {
+                cnt->first_crash[j - 1] = k;
+                cnt->crash_rel_speed[j - 1] = x.rel;
             }
-            ua[0] = ur;
-            ua[1] = sj[3];
-            for (c = 0; c < SMO_P; ++c) yo[c] = y[sim_rows[c]];
-            if (!policy) {
-                rc = smo_step(&obs[j - 1], ua, yo, &o);
-                if (rc != SMO_OK) {
-                    *k_fail = k;
-                    return rc;
-                }
-            } else {
-                memset(&o, 0, sizeof o);
-                armed = 0;
-                if (!started[j - 1]) {
-                    rc = smo_init_from_measurement(&obs[j - 1], cfg, yo);
-                    if (rc == SMO_OK) {
-                        started[j - 1] = 1;
-                        n_trust[j - 1] += 1;
-                    } else if (rc != SMO_ERR_NONFINITE && rc != SMO_ERR_IMPLAUSIBLE) {
-                        *k_fail = k;
-                        return rc;
-                    } else {
-                        n_unusable[j - 1] += 1;
-                    }
-                }
-                if (started[j - 1]) {
-                    rc = smo_update(&obs[j - 1], ua, yo, &o);
-                    if (rc != SMO_OK) {
-                        *k_fail = k;
-                        return rc;
-                    }
-                    if (o.events & SMO_EVENT_UNUSABLE) n_unusable[j - 1] += 1;
-                    if (o.events & SMO_EVENT_TRUST_POINT) n_trust[j - 1] += 1;
-                    armed = o.phase == SMO_PHASE_NORMAL;
-                }
+            x.ua[0] = x.ur;
+            x.ua[1] = sj[3];
+            for (c = 0; c < SMO_P; ++c) x.yo[c] = y[sim_rows[c]];
+            rc = sim_observe(cap, j - 1, &x);
+            if (rc != SMO_OK) {
+                cnt->k_fail = k;
+                return rc;
             }
-            if (o.alarm && first_alarm[j - 1] < 0) first_alarm[j - 1] = k;
-            if (j == link) {
-                memcpy(y_meas_out + 4 * k, y, sizeof y);
-                u_recv_out[k] = ur;
-                memcpy(nu_fil_out + SMO_P * k, o.nu_fil, sizeof(double) * SMO_P);
-                memcpy(thr_out + SMO_P * k, o.threshold, sizeof(double) * SMO_P);
-                memcpy(thr_lo_out + SMO_P * k, o.threshold_lo, sizeof(double) * SMO_P);
-                memcpy(est_out + SMO_NDELTA * k, o.estimate, sizeof(double) * SMO_NDELTA);
-                alarm_out[k] = (unsigned char)o.alarm;
-                if (policy) armed_out[k] = (unsigned char)armed;
-                gap_out[k] = gap;
-                rel_out[k] = rel;
-            }
-            /* exact ZOH step of car j with [e, de, u_recv, d] held */
+            if (x.o.alarm && cnt->first_alarm[j - 1] < 0) cnt->first_alarm[j - 1] = k;
+            if (j == link) sim_record(cap, k, &x);
+            /* car j with [e, de, u_recv, d] held */
             w[0] = y[0] - (r + h_ref * y[2]);
             w[1] = y[1] - h_ref * y[3];
-            w[2] = ur;
+            w[2] = x.ur;
             w[3] = (d_car == j ? d[k] : 0.0);
-            for (i = 0; i < 4; ++i) {
-                const double *a = Ad + 16 * j + 4 * i, *b = Bd + 16 * j + 4 * i;
-                sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] +
-                        b[0] * w[0] + b[1] * w[1] + b[2] * w[2] + b[3] * w[3];
-            }
+            sim_advance(in, j, sj, w, sn);
             memcpy(s + 4 * j, sn, sizeof sn);
         }
         /* the leader (car 0): no controller, engine input u_0 + d_0 */
-        w[0] = w[1] = w[2] = 0.0;
         w[3] = (d_car == 0 ? d[k] : 0.0);
         for (i = 0; i < 4; ++i) {
-            const double *a = Ad + 4 * i, *b = Bd + 4 * i;
+            const double *a = in->Ad + 4 * i, *b = in->Bd + 4 * i;
             sn[i] = a[0] * s[0] + a[1] * s[1] + a[2] * s[2] + a[3] * s[3] + b[3] * w[3];
         }
         memcpy(s, sn, sizeof sn);
     }
-    *k_fail = -1;
+    cnt->k_fail = -1;
     return SIM_OK;
 }
 
-/* the per-link bookkeeping both entry points start from */
-static void sim_reset_link(int j, long *first_alarm, long *first_crash, double *crash_rel, double *min_gap) {
-    first_alarm[j] = -1;
-    first_crash[j] = -1;
-    crash_rel[j] = 0.0;
-    min_gap[j] = INFINITY;
-}
-
-/* Returns SIM_OK, SIM_ERR_ARG, or the first negative smo_* code (with *k_fail the sample). */
-int sim_run(int n, long K, int link, int d_car, int decimate,
-            const double *Ad, const double *Bd, const double *s0,
-            double L, double r, double h_ref,
-            uint64_t key, long hold, const double *zeta_bar,
-            const double *delta_u, const double *delta_y, const double *d,
-            const double *xt0, const double *z0,
-            double t_transient, int threshold_mode, double epsilon, int use_defaults,
-            smo_state *obs,
-            double *y_meas_out, double *u_recv_out, double *nu_fil_out, double *thr_out,
-            double *thr_lo_out, unsigned char *alarm_out, double *est_out, double *gap_out,
-            double *rel_out, double *pair_out, double *states_out,
-            long *first_alarm, long *first_crash, double *crash_rel, double *min_gap, long *k_fail) {
-    smo_config cfg;
-    int j, rc;
-    if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
-        decimate < 1 || hold < 1 || SMO_NU != 2)
-        return SIM_ERR_ARG;
-    smo_default_config(&cfg);
-    sim_legacy_config(&cfg); /* the true-state thresholds, no plausibility limits (sim_common.h) */
-    if (!use_defaults) {
-        cfg.t_transient = t_transient;
-        cfg.threshold_mode = threshold_mode;
-        cfg.epsilon = epsilon;
-    }
-    for (j = 1; j < n; ++j) {
-        rc = smo_init(&obs[j - 1], &cfg, xt0 + (j - 1) * SMO_NXT, z0 + (j - 1) * (SMO_H > 0 ? SMO_H : 1));
-        if (rc != SMO_OK) {
-            *k_fail = -1;
-            return rc;
-        }
-        sim_reset_link(j - 1, first_alarm, first_crash, crash_rel, min_gap);
-    }
-    return sim_loop(0, &cfg, n, K, link, d_car, decimate, Ad, Bd, s0, L, r, h_ref, key, hold, zeta_bar,
-                    delta_u, delta_y, d, obs, 0, y_meas_out, u_recv_out, nu_fil_out, thr_out, thr_lo_out,
-                    alarm_out, est_out, gap_out, rel_out, pair_out, states_out, first_alarm, first_crash,
-                    crash_rel, min_gap, 0, 0, 0, k_fail);
-}
-
 /*
- * sim_run_policy -- the same closed loop with the DEPLOYED detector: every link runs the bundle's fault
- * policy (smo_update, codegen/c/smo_api.c) with the bundle's default configuration (its thresholds, its
- * plausibility limits, the trust-point window and hold), as simulation/fault_driver.c does in mode
- * FD_POLICY.  sim_run above (the raw smo_step with the e1(0) = 0 thresholds and no limits, what
- * `platoon-smo simulate` runs) shares the loop (sim_loop) and differs only in the observer call.
- *
- * start = 0: each observer starts at (xt0, z0) (smo_init, armed from t_transient on);
- * start = 1: from its first usable measurement y~ (smo_init_from_measurement, noise and attack included;
- *            a sample the limits refuse is skipped and the next one tried), then the policy's window and
- *            hold before it arms.
- * Extra outputs: armed_out (K,) of the monitored link (1: phase NORMAL, out->alarm is the decision);
- * n_unusable / n_trust (N-1,) per link: samples the policy bridged, trust points it took (the first included).
+ * sim_run -- the one entry: all K samples of the closed loop with the detector in->detector on every link.
+ * Returns SIM_OK, a SIM_ERR_* code (sim_common.h; nothing written but cnt->k_fail = -1), or the first failing
+ * smo_* code (cnt->k_fail its sample; -1 when an observer failed to start).
  */
-int sim_run_policy(int n, long K, int link, int d_car, int decimate,
-                   const double *Ad, const double *Bd, const double *s0,
-                   double L, double r, double h_ref,
-                   uint64_t key, long hold, const double *zeta_bar,
-                   const double *delta_u, const double *delta_y, const double *d,
-                   const double *xt0, const double *z0, int start,
-                   double t_transient, int threshold_mode, double epsilon, int use_defaults,
-                   smo_state *obs,
-                   double *y_meas_out, double *u_recv_out, double *nu_fil_out, double *thr_out,
-                   double *thr_lo_out, unsigned char *alarm_out, double *est_out, double *gap_out,
-                   double *rel_out, double *pair_out, double *states_out,
-                   long *first_alarm, long *first_crash, double *crash_rel, double *min_gap,
-                   unsigned char *armed_out, long *n_unusable, long *n_trust, long *k_fail) {
-    smo_config cfg;
-    unsigned char started[1024];
-    int j, rc;
-    if (n < 2 || n > 1024 || K < 1 || link < 1 || link > n - 1 || d_car < -1 || d_car > n - 1 ||
-        decimate < 1 || hold < 1 || (start != 0 && start != 1) || SMO_NU != 2)
-        return SIM_ERR_ARG;
-    smo_default_config(&cfg); /* the deployed configuration, limits included */
-    if (!use_defaults) {
-        cfg.t_transient = t_transient;
-        cfg.threshold_mode = threshold_mode;
-        cfg.epsilon = epsilon;
+int sim_run(const sim_inputs *in, smo_state *obs, sim_buffers *rec, sim_counters *cnt) {
+    sim_capsule cap;
+    int j, rc = sim_check(in);
+    cnt->k_fail = -1;
+    if (rc != SIM_OK) return rc;
+    cap.in = in;
+    cap.obs = obs;
+    cap.rec = rec;
+    cap.cnt = cnt;
+    smo_default_config(&cap.cfg); /* SIM_POLICY: the deployed configuration, limits included */
+    if (in->detector == SIM_LEGACY) sim_legacy_config(&cap.cfg); /* the true-state thresholds, no limits */
+    if (!in->use_defaults) {
+        cap.cfg.t_transient = in->t_transient;
+        cap.cfg.threshold_mode = in->threshold_mode;
+        cap.cfg.epsilon = in->epsilon;
     }
-    for (j = 1; j < n; ++j) {
-        started[j - 1] = 0;
-        if (start == 0) {
-            rc = smo_init(&obs[j - 1], &cfg, xt0 + (j - 1) * SMO_NXT, z0 + (j - 1) * (SMO_H > 0 ? SMO_H : 1));
-            if (rc != SMO_OK) {
-                *k_fail = -1;
-                return rc;
-            }
-            started[j - 1] = 1;
+    for (j = 0; j < in->n - 1; ++j) {
+        cap.started[j] = 0;
+        if (in->start == SIM_START_STATE) {
+            rc = smo_init(&obs[j], &cap.cfg, in->xt0 + j * SMO_NXT, in->z0 + j * (SMO_H > 0 ? SMO_H : 1));
+            if (rc != SMO_OK) return rc;
+            cap.started[j] = 1;
         }
-        sim_reset_link(j - 1, first_alarm, first_crash, crash_rel, min_gap);
-        n_unusable[j - 1] = 0;
-        n_trust[j - 1] = 0;
+        cnt->first_alarm[j] = -1;
+        cnt->first_crash[j] = -1;
+        cnt->crash_rel_speed[j] = 0.0;
+        cnt->min_gap[j] = INFINITY;
+        cnt->n_unusable[j] = 0;
+        cnt->n_trust[j] = 0;
     }
-    return sim_loop(1, &cfg, n, K, link, d_car, decimate, Ad, Bd, s0, L, r, h_ref, key, hold, zeta_bar,
-                    delta_u, delta_y, d, obs, started, y_meas_out, u_recv_out, nu_fil_out, thr_out, thr_lo_out,
-                    alarm_out, est_out, gap_out, rel_out, pair_out, states_out, first_alarm, first_crash,
-                    crash_rel, min_gap, armed_out, n_unusable, n_trust, k_fail);
+    return sim_loop(&cap);
 }

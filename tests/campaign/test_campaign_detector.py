@@ -47,7 +47,7 @@ def test_the_policy_raises_no_latched_alarm_where_the_raw_step_did(seed, leader,
 
 
 def test_legacy_is_the_raw_loop_of_simulate_and_paper_its_policy(build_dir):
-    """Outcomes of the two options equal measure() of CompiledLoop.run and .run_policy on the same inputs."""
+    """Outcomes of the two options equal measure() of CompiledLoop.run with either detector on the same inputs."""
     P = load_params()
     ws = WorkerSpec(params_fields(P), P.dt, P.method, 8.0, 1, str(build_dir))
     row = _row(P, start="true", seed=3)
@@ -60,7 +60,8 @@ def test_legacy_is_the_raw_loop_of_simulate_and_paper_its_policy(build_dir):
     K = ws.n_steps
     inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), 3, w.zeta_bar, row["leader"])
     raw = measure(e.loop.run(pl, inp), np.nan, e.t_transient, 1)
-    res, tr = e.loop.run_policy(pl, inp, start="true")
+    res = e.loop.run(pl, inp, detector="policy")
+    tr = res.policy
     pol = measure(res, np.nan, e.t_transient, 1, tr)
     a, b = run_one(ws, {**row, "deploy": "legacy"})[0], run_one(ws, {**row, "deploy": "paper"})[0]
     for k in ("min_margin", "margin_1", "margin_4", "min_gap", "alarm"):

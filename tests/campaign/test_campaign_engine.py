@@ -188,7 +188,8 @@ def test_an_unreachable_scheduler_exits_2_and_writes_nothing(spec_path, tmp_path
 
 def test_reference_run_is_the_papers_single_run(one_worker, build_dir):
     """The quantifiable reference row equals Sec. VI's construction run directly through the simulation layer,
-    with the deploy option "paper"'s detector: the bundle's fault policy (run_policy), started at the true state."""
+    with the deploy option "paper"'s detector: the bundle's fault policy (CompiledLoop.run with
+    detector="policy"), started at the true state."""
     from platoon_smo.designer.numeric import numeric_design
     from platoon_smo.designer.params import load_params
     from platoon_smo.simulation.driver import build_driver
@@ -203,8 +204,8 @@ def test_reference_run_is_the_papers_single_run(one_worker, build_dir):
     sc = build_scenario("quantifiable", ctx)
     import dataclasses
 
-    res, _ = loop.run_policy(pl, dataclasses.replace(sc.inputs, delta_u=2.5 * sc.inputs.delta_u,
-                                                     delta_y=2.5 * sc.inputs.delta_y), start="true")
+    res = loop.run(pl, dataclasses.replace(sc.inputs, delta_u=2.5 * sc.inputs.delta_u,
+                                           delta_y=2.5 * sc.inputs.delta_y), detector="policy")
     t = pq.read_table(one_worker / "runs.parquet").to_pydict()
     i = next(i for i in range(N_RUNS) if t["role"][i] == "reference" and t["attack"][i] == "quantifiable")
     al = np.flatnonzero(res.alarm)

@@ -80,6 +80,6 @@ def test_build_driver_rebuilds_over_a_planted_library(tmp_path, capsys):
     again = build_driver(nd, build_root=tmp_path)
     assert not marker.exists(), "the planted library's constructor ran"
     assert "ignoring the cached" in capsys.readouterr().err
-    assert again.path == first.path and again.lib.sim_sizeof_state() > 1
+    assert again.path == first.path and again.lib.sim_sizeof(3) > 1
     assert verify(again.path, again.path.parent.name) is None
     assert [n for n in os.listdir(again.path.parent) if n.startswith(".")] == []  # no build temporaries

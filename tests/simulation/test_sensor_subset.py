@@ -90,7 +90,8 @@ def test_compiled_loop_matches_numpy_loop_for_three_outputs(na, tmp_path):
     r0 = loop.run(pl, LoopInputs(K, 2, inp.delta_u, dy0, 1, inp.d, 4, 1, inp.zeta_bar, 50))
     assert np.max(np.abs(r0.gap - rc.gap)) > 1e-6
     # ... and the policy loop (campaign) takes the 3-output bundle too
-    rp, trace = loop.run_policy(pl, inp, start="true")
+    rp = loop.run(pl, inp, detector="policy")
+    trace = rp.policy
     assert rp.nu_fil.shape == (K, 3) and trace.armed.shape == (K,)
 
 
