@@ -27,6 +27,7 @@ Examples
 
 from __future__ import annotations
 
+from importlib import metadata as _metadata
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,7 +39,10 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["load_params", "enumerate_designs", "evaluate_design", "numeric_design", "to_statespace",
            "generate_bundle", "simulate", "__version__"]
 
-__version__ = "0.2.0"
+try:  # the one place the version is written is pyproject.toml
+    __version__ = _metadata.version("platoon-smo")
+except _metadata.PackageNotFoundError:  # a source tree imported without being installed (bench/_baseline.py)
+    __version__ = "0+unknown"
 
 
 def load_params(path: str | Path | None = None) -> Params:

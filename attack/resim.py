@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from platoon_smo.common.errors import ParameterError, SignalError
-from platoon_smo.common.numbers import REPORT_SIG, rnd
+from platoon_smo.common.numbers import rnd_floats as _r
 from platoon_smo.designer.numeric import NumericDesign
 from platoon_smo.simulation.loop import to_measurements
 
@@ -39,14 +39,6 @@ class Resim:
     metrics: dict
     noiseless: object | None = None  #: LoopResult of the same attack without noise
     model_error: dict | None = None  #: predicted vs simulated nu_fil (noiseless run)
-
-
-def _r(x):
-    if x is None:
-        return None
-    if isinstance(x, (list, tuple, np.ndarray)):
-        return [_r(v) for v in np.asarray(x, dtype=float).tolist()]
-    return rnd(x, REPORT_SIG)
 
 
 class simulator:  # noqa: N801 - a small cache object, used like a function

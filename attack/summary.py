@@ -11,7 +11,8 @@ import io
 import numpy as np
 
 from platoon_smo.common.channels import channel_names, csv_column
-from platoon_smo.common.numbers import REPORT_SIG, fmt, readable, rnd, show
+from platoon_smo.common.numbers import fmt, readable, show
+from platoon_smo.common.numbers import rnd_floats as _r
 
 from .envelope import envelope_json
 from .model import ATTACK_NAMES
@@ -26,14 +27,6 @@ def program_columns(nd) -> tuple[str, ...]:
     chan = channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2)
     return (("t",) + ATTACK_NAMES + ("gap", "rel_speed")
             + tuple(csv_column(q, c) for q in ("nu_fil", "nu_eq", "threshold") for c in chan))
-
-
-def _r(x):
-    if x is None:
-        return None
-    if isinstance(x, (list, tuple, np.ndarray)):
-        return [_r(v) for v in np.asarray(x, dtype=float).tolist()]
-    return rnd(x, REPORT_SIG)
 
 
 def _csv(header, rows: np.ndarray, ints=()) -> str:

@@ -66,9 +66,11 @@ from pathlib import Path
 
 import numpy as np
 
+from platoon_smo.common.channels import UNITS
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import dumps_json
 from platoon_smo.designer.params import Params, load_params
+from platoon_smo.simulation.noise import GOLDEN, splitmix64
 
 from . import plugins
 
@@ -83,7 +85,7 @@ CLASSES = ("healthy", "step", "quantifiable", "stealthy", "nonstealthy")
 SEC6_CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 #: step channels -> ("y", column of y~) or ("u", None) for the received u_{i-1}
 CHANNELS = {"gap": ("y", 0), "rel_speed": ("y", 1), "v": ("y", 2), "a": ("y", 3), "u_prev": ("u", None)}
-CHANNEL_UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2", "u_prev": "m/s^2"}
+CHANNEL_UNITS = {c: UNITS[c] for c in CHANNELS}
 #: the sweep axes, outermost first in a grid (runs sharing a compiled loop stay together)
 AXES = ("design", "deploy", "start", "tau", "vehicles", "fault", "leader", "r_tau", "noise")
 #: observer starts: at the true state (as platoon-smo simulate) or from the first measurement (as the
@@ -608,18 +610,7 @@ def _default_chunk(cells, K: int, doe: str) -> int:
     return int(min(_MAX_CHUNK, max(1, by_cost, by_parts)))
 
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-
-
-def _mix(z: np.ndarray) -> np.ndarray:
-    """splitmix64 finaliser on uint64 arrays (as platoon_smo.simulation.noise)."""
-    z = z.copy()
-    z ^= z >> np.uint64(30)
-    z *= np.uint64(0xBF58476D1CE4E5B9)
-    z ^= z >> np.uint64(27)
-    z *= np.uint64(0x94D049BB133111EB)
-    z ^= z >> np.uint64(31)
-    return z
+_GOLDEN = np.uint64(GOLDEN)
 
 
 def derive_seeds(campaign_seed: int, run_index) -> np.ndarray:
@@ -631,7 +622,7 @@ def derive_seeds(campaign_seed: int, run_index) -> np.ndarray:
     key = np.random.SeedSequence(int(campaign_seed)).generate_state(1, np.uint64)[0]
     idx = np.asarray(run_index, dtype=np.uint64)
     with np.errstate(over="ignore"):
-        z = _mix(key + (idx + np.uint64(1)) * _GOLDEN)
+        z = splitmix64(key + (idx + np.uint64(1)) * _GOLDEN)
     return (z >> np.uint64(1)).astype(np.int64)
 
 

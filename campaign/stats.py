@@ -25,6 +25,8 @@ import math
 
 import numpy as np
 
+from platoon_smo.common import channels
+
 from . import plugins
 
 __all__ = ["clopper_pearson", "proportion", "quantiles", "sig", "rounded", "aggregate", "channel_names",
@@ -34,7 +36,6 @@ __all__ = ["clopper_pearson", "proportion", "quantiles", "sig", "rounded", "aggr
 DIGITS = 6
 #: the quantile levels reported
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
-_NAMES = {1: "gap", 2: "rel_speed", 3: "v", 4: "a"}
 
 
 def sig(x, digits: int = DIGITS):
@@ -99,11 +100,13 @@ def quantiles(x) -> dict | None:
 
 
 def channel_names(design: str) -> list[str]:
-    """Names of the y channels of a design ``ORDER:H`` (margin_1..4): y1 plain, the filtered y2 as z_*."""
+    """Names of the y channels of a design ``ORDER:H`` (margin_1..4) of the loop's four measurements: y1
+    plain, the filtered y2 as z_* (:func:`platoon_smo.common.channels.channel_names`)."""
+    from platoon_smo.simulation.loop import MEASUREMENTS
+
     order_s, h_s = design.split(":")
     order, h = [int(c) for c in order_s], int(h_s)
-    p = len(order)
-    return [(_NAMES.get(j, f"y{j}") if k < p - h else "z_" + _NAMES.get(j, f"y{j}")) for k, j in enumerate(order)]
+    return channels.channel_names(MEASUREMENTS, order[:len(order) - h], order[len(order) - h:])
 
 
 def _groups(cols: dict, mask: np.ndarray, keys: tuple[str, ...]):

@@ -13,15 +13,16 @@ The scheme (also the table "Channel names" of codegen/c/README.md):
   (with the unit) is :func:`describe_column`.
 
 :func:`channel_names`, :func:`delta_names`, :func:`csv_column` and :func:`math_label` are the one
-implementation; everything that names a channel calls them.
+implementation; everything that names a channel calls them.  :func:`paper_channel_names` is the paper's numbered
+notation (``y~(2)``, ``z_1``), kept where design_space.json has always used it (the general family's K columns).
 """
 
 from __future__ import annotations
 
 from .errors import ParameterError
 
-__all__ = ["channel_names", "delta_names", "math_label", "unit", "injection_unit", "csv_column", "describe_column",
-           "UNITS", "MATH", "CSV_QUANTITIES"]
+__all__ = ["channel_names", "paper_channel_names", "delta_names", "math_label", "unit", "injection_unit", "csv_column",
+           "describe_column", "UNITS", "MATH", "CSV_QUANTITIES"]
 
 #: unit of each measurement and input (plain text; figures use :func:`unit` with ``math=True``)
 UNITS = {"gap": "m", "rel_speed": "m/s", "v": "m/s", "a": "m/s^2", "u": "m/s^2", "u_prev": "m/s^2"}
@@ -38,6 +39,15 @@ def channel_names(outputs, y1, y2) -> list[str]:
     """
     outs = list(outputs)
     return [outs[j - 1] for j in y1] + ["z_" + outs[j - 1] for j in y2]
+
+
+def paper_channel_names(y1, y2) -> list[str]:
+    """The channels of y = [y1; z] in the paper's numbered notation: ``y~(j)`` for y1, ``z_j`` for y2 (1-based j).
+
+    >>> paper_channel_names([2], [1, 3, 4])
+    ['y~(2)', 'z_1', 'z_3', 'z_4']
+    """
+    return [f"y~({j})" for j in y1] + [f"z_{j}" for j in y2]
 
 
 def delta_names(outputs, y2) -> list[str]:

@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 import re
 
-__all__ = ["EXACT_SIG", "REPORT_SIG", "TEXT_SIG", "REPORT_RTOL", "MISSING", "rnd", "round_floats", "fmt", "show",
-           "show_text", "readable"]
+__all__ = ["EXACT_SIG", "REPORT_SIG", "TEXT_SIG", "REPORT_RTOL", "MISSING", "rnd", "rnd_floats", "round_floats", "fmt",
+           "show", "show_text", "readable"]
 
 #: significant digits of values derived from the exact design
 EXACT_SIG = 12
@@ -46,6 +46,22 @@ def rnd(x, sig: int = EXACT_SIG) -> float | None:
     if not math.isfinite(x):
         return None
     return float(f"{x:.{sig}g}") + 0.0
+
+
+def rnd_floats(x, sig: int = REPORT_SIG):
+    """``x`` (a number, a nested sequence or an array of numbers) as floats rounded by :func:`rnd`, lists for
+    sequences; None stays None.  Unlike :func:`round_floats`, integers become floats (a numerical result).
+
+    >>> rnd_floats(1 / 3), rnd_floats([1, 2.0000001, float("inf")]), rnd_floats(None)
+    (0.333333, [1.0, 2.0, None], None)
+    """
+    if x is None:
+        return None
+    if isinstance(x, (list, tuple)) or hasattr(x, "tolist") and getattr(x, "ndim", 0) > 0:
+        import numpy as np
+
+        return [rnd_floats(v, sig) for v in np.asarray(x, dtype=float).tolist()]
+    return rnd(x, sig)
 
 
 def round_floats(obj, sig: int = REPORT_SIG):

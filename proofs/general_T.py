@@ -33,6 +33,7 @@ from itertools import combinations
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.channels import paper_channel_names
 from platoon_smo.common.errors import SolverFailed
 from platoon_smo.designer.assumptions import is_hurwitz_poly, pair_poles, rank_check, s
 from platoon_smo.designer.extended import ExtendedSystem, extend
@@ -213,7 +214,8 @@ def verify_K(blocks: dict, K: sp.Matrix, required_rank: int) -> dict:
 
 
 def _channel_names(ext: ExtendedSystem) -> list[str]:
-    return [f"y~({j})" for j in ext.y1] + [f"z_{j}" for j in ext.y2]
+    """The columns of K in the paper's numbered notation (:func:`platoon_smo.common.channels.paper_channel_names`)."""
+    return paper_channel_names(ext.y1, ext.y2)
 
 
 def _bases(ext: ExtendedSystem) -> list[Transformed]:

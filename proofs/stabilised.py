@@ -32,6 +32,7 @@ from fractions import Fraction
 import numpy as np
 import sympy as sp
 
+from platoon_smo.common.channels import channel_names
 from platoon_smo.common.errors import SolverFailed
 from platoon_smo.designer.assumptions import is_hurwitz_poly, observed_poles, pair_poles, s
 from platoon_smo.designer.model import parameter_values
@@ -202,20 +203,15 @@ class StabilisedDesign:
 
     def to_json(self) -> dict:
         """Exact T, K and the facts (JSON)."""
+        chan = channel_names(self.nd.model.outputs, self.nd.ext.y1, self.nd.ext.y2)
         return {"order": list(self.order), "h": self.h, "alpha": self.alpha, "keep_undriven": self.keep_undriven,
                 "T_0": {"family": self.base.family, "x1": list(self.base.witness)},
-                "K": _mtxt(self.K), "K_columns": channel_names_of(self.nd), "T": _mtxt(self.T),
+                "K": _mtxt(self.K), "K_columns": chan, "T": _mtxt(self.T),
                 "verification": self.verification, "trust_modes": self.modes.to_json(),
                 "attacks": self.attacks.to_json(), "all_time_bounds": self.horizon.to_json(),
                 "status": self.status, "lmi": self.lmi,
                 "ic_certificate": None if self.ic_certificate is None else {
                     "alpha": str(self.ic_certificate.alpha), "verified_exactly": self.ic_certificate.verify()}}
-
-
-def channel_names_of(nd: NumericDesign) -> list[str]:
-    """Names of the sliding channels y = [y1; z] of a numeric design."""
-    outs = nd.model.outputs
-    return [outs[j - 1] for j in nd.ext.y1] + ["z_" + outs[j - 1] for j in nd.ext.y2]
 
 
 def stabilised_design(order=CHOSEN[0], h: int = CHOSEN[1], params: Params | None = None, alpha: float = ALPHA,

@@ -43,7 +43,9 @@ import sympy as sp
 from scipy.linalg import expm, solve_continuous_lyapunov
 from sympy.polys.matrices import DomainMatrix
 
+from platoon_smo.common import channels
 from platoon_smo.common.errors import ModelError, SolverFailed
+from platoon_smo.common.numbers import EXACT_SIG, rnd
 from platoon_smo.designer.assumptions import controllable_subspace, is_hurwitz_poly, pair_poles, pinv, s
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.numeric import NumericDesign
@@ -169,9 +171,8 @@ def attack_names(t: Transformed) -> list[str]:
 
 
 def channel_names(t: Transformed) -> list[str]:
-    """Names of the sliding channels y = [y1; z]."""
-    outs = t.ext.model.outputs
-    return [outs[j - 1] for j in t.ext.y1] + ["z_" + outs[j - 1] for j in t.ext.y2]
+    """Names of the sliding channels y = [y1; z] (:func:`platoon_smo.common.channels.channel_names`)."""
+    return channels.channel_names(t.ext.model.outputs, t.ext.y1, t.ext.y2)
 
 
 # --------------------------------------------------------------------------- trust-dependent modes
@@ -621,12 +622,13 @@ class ChannelBound:
 
 
 def _j(x):
+    """A grid value for JSON: integers kept, +-inf as text, others by :func:`platoon_smo.common.numbers.rnd`."""
     if isinstance(x, (int, np.integer)):
         return int(x)
     x = float(x)
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
-    return float(f"{x:.12g}")
+    return rnd(x, EXACT_SIG)
 
 
 def minimal_realisation(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:

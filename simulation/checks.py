@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from platoon_smo.common.channels import channel_names
-from platoon_smo.common.numbers import REPORT_SIG, rnd
+from platoon_smo.common.numbers import rnd_floats as _r
 from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import LoopResult
@@ -62,12 +62,6 @@ def bound_matrix(nd: NumericDesign) -> np.ndarray:
 def estimate_bound(nd: NumericDesign) -> np.ndarray:
     """|G^+ (A21 A11^+ |E1| + |E2|)| eta_bar, the bound of `thm:attack_est` on |Delta_hat - Delta|."""
     return np.abs(bound_matrix(nd)) @ nd.eta_bar
-
-
-def _r(x):
-    if isinstance(x, (list, tuple, np.ndarray)):
-        return [_r(v) for v in np.asarray(x, dtype=float).tolist()]
-    return rnd(x, REPORT_SIG)
 
 
 def _vacuous(res: LoopResult, sel: np.ndarray, rho: np.ndarray) -> np.ndarray:

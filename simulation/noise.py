@@ -18,7 +18,7 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 
-__all__ = ["noise_block", "seed_key", "GOLDEN", "MASK64"]
+__all__ = ["noise_block", "seed_key", "splitmix64", "GOLDEN", "MASK64"]
 
 MASK64 = (1 << 64) - 1
 GOLDEN = 0x9E3779B97F4A7C15
@@ -28,11 +28,12 @@ def seed_key(seed: int) -> int:
     """The 64-bit key of a seed (splitmix64 of the seed, so nearby seeds give unrelated streams)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ParameterError(f"the noise seed must be an integer >= 0; got {seed!r}")
-    return int(_mix(np.array([int(seed) & MASK64], dtype=np.uint64))[0])
+    return int(splitmix64(np.array([int(seed) & MASK64], dtype=np.uint64))[0])
 
 
-def _mix(z: np.ndarray) -> np.ndarray:
-    """splitmix64 finaliser on uint64 arrays (wrapping arithmetic)."""
+def splitmix64(z: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser on uint64 arrays (wrapping arithmetic), a new array: the one implementation in
+    Python (sim_common.h's sim_mix is the C one; the campaign's run seeds use it too)."""
     z = z.copy()
     z ^= z >> np.uint64(30)
     z *= np.uint64(0xBF58476D1CE4E5B9)
@@ -64,6 +65,6 @@ def noise_block(seed: int, k0: int, k1: int, n_links: int, zeta_bar, hold: int =
     c = np.arange(4, dtype=np.uint64)[None, None, :]
     idx = (k * np.uint64(n_links) + j) * np.uint64(4) + c
     with np.errstate(over="ignore"):
-        z = _mix(key + idx * np.uint64(GOLDEN))
+        z = splitmix64(key + idx * np.uint64(GOLDEN))
     u = (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
     return zb * (2.0 * u - 1.0)

@@ -19,7 +19,7 @@ SETUP = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools
 #: subpackage -> layer; anything else under platoon_smo is the top layer
 LAYERS = {"common": 0, "designer": 1, "proofs": 2, "codegen": 3, "simulation": 4, "attack": 5, "campaign": 6}
 TOP = 7
-#: the generic names the installed package must never claim (issue 10)
+#: the generic names the installed package must never claim
 BARE = {"designer", "proofs", "codegen", "simulation", "attack", "campaign", "common", "app"}
 
 
@@ -85,6 +85,14 @@ def test_no_upward_import(module, path):
     assert not bad, "\n".join(bad)
 
 
+def test_common_imports_no_other_layer():
+    """common is below every layer: none of its modules imports designer, ..., the CLI (lazily or not)."""
+    common = [(m, p) for m, p in SOURCES if layer_of(m) == 0]
+    assert len(common) >= 10
+    up = [(m, t) for m, p in common for t, _ in _imports(m, p) if (layer_of(t) or 0) > 0]
+    assert not up, up
+
+
 def test_layer_of_examples():
     assert layer_of("platoon_smo.common.errors") == 0
     assert layer_of("platoon_smo.attack.program") == 5
@@ -104,7 +112,5 @@ def test_tests_mirror_the_layout():
     """tests/<layer>/ for each layer folder, and no test file left at the top of tests/."""
     tests = ROOT / "tests"
     for sub in LAYERS:
-        if sub == "common":
-            continue
         assert (tests / sub).is_dir(), sub
     assert not sorted(p.name for p in tests.glob("test_*.py"))

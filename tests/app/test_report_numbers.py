@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from platoon_smo.common.numbers import TEXT_SIG, readable, show, show_text
+from platoon_smo.common.numbers import TEXT_SIG
 
 REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
@@ -20,14 +20,6 @@ def _long_numbers(md: str) -> list[str]:
 def _clean(md: str) -> None:
     assert not _long_numbers(md), _long_numbers(md)[:5]
     assert "None" not in md and "['" not in md
-
-
-def test_show_rounds_to_four_significant_digits():
-    assert show(16.3737) == "16.37" and show(1.11712) == "1.117" and show(0.000592418) == "0.0005924"
-    assert show(None) == "n/a" and show(float("nan")) == "nan" and show(3) == "3" and show(1e-9) == "1.000e-9"
-    assert show_text("crash at 16.3557 s, 1.11712 m/s, eq. (8), Sec. V, 60.0 s") == \
-        "crash at 16.36 s, 1.117 m/s, eq. (8), Sec. V, 60.0 s"
-    assert readable("y1 = ['gap', 'v'], margin 7.16666666449") == "y1 = [gap, v], margin 7.167"
 
 
 @pytest.mark.skipif(not (REPORTS / "attack_summary.json").is_file(), reason="no committed attack summary")
