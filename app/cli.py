@@ -1,11 +1,14 @@
 """The ``platoon-smo`` console script: a thin argparse layer over the library.
 
-Each subcommand lives in the layer it belongs to, as a module with ``HELP``,
+Each subcommand lives in the layer it belongs to, as a module that declares it with ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``, and optionally ``validate(args)`` (argument
 checks that need the parameters, run before anything is computed), ``outputs(args)`` (the names it
 writes, checked against what --out holds before anything is computed), ``WRITES = False`` (it writes
 nothing), ``STAGED = False`` (it writes atomically into --out itself and resumes from what is there)
-and ``SEEDED = True`` (its outputs depend on the noise seed); this file only registers them.
+and ``SEEDED = True`` (its outputs depend on the noise seed).  This file only registers them
+(:data:`COMMANDS`, name -> module) and reads each declaration into a :class:`Command` (:func:`command`),
+which checks it: a missing or mistyped attribute, or a module attribute that is a near miss of one
+(``WRITE = False``, ``Seeded``, ``output``), is an error instead of a silently kept default.
 
 Every run of a writing command (:func:`main`):
 
@@ -26,14 +29,18 @@ need --out DIR or --force.
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import re
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
 
-__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args", "refuse_mixed"]
+__all__ = ["main", "build_parser", "COMMANDS", "Command", "command", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS",
+           "validate_args", "refuse_mixed"]
 
 DEFAULT_OUT = Path("reports")
 #: commands that may replace a non-empty ./reports without --out or --force
@@ -57,6 +64,86 @@ COMMANDS: dict[str, str] = {
 #: exit statuses
 EXIT_BAD_INPUT, EXIT_FAILED, EXIT_SIGINT = 2, 1, 130
 
+#: the declaration of a command: module attribute -> (Command field, required, type)
+PROTOCOL: dict[str, tuple[str, bool, type]] = {
+    "HELP": ("help", True, str),
+    "add_arguments": ("add_arguments", True, Callable),
+    "run": ("run", True, Callable),
+    "validate": ("validate", False, Callable),
+    "outputs": ("outputs", False, Callable),
+    "WRITES": ("writes", False, bool),
+    "STAGED": ("staged", False, bool),
+    "SEEDED": ("seeded", False, bool),
+}
+_KIND_TEXT = {Callable: "a callable", str: "a non-empty str", bool: "True or False"}
+#: how alike (difflib ratio, case folded) a module attribute must be to a protocol name to count as its misspelling
+NEAR_MISS = 0.8
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand as its module declares it (see the module docstring); fields checked on construction."""
+
+    name: str
+    module: str
+    help: str
+    add_arguments: Callable
+    run: Callable
+    validate: Callable | None = None
+    outputs: Callable | None = None
+    writes: bool = True
+    staged: bool = True
+    seeded: bool = False
+
+    def __post_init__(self):
+        for attr, (fname, required, kind) in PROTOCOL.items():
+            v = getattr(self, fname)
+            if v is None and not required:
+                continue
+            ok = callable(v) if kind is Callable else isinstance(v, kind)
+            if not ok or (kind is str and not v.strip()):
+                raise TypeError(f"command {self.name!r} ({self.module}): {attr} must be "
+                                f"{_KIND_TEXT.get(kind, kind.__name__)}; got {v!r}")
+
+    @classmethod
+    def from_module(cls, name: str, module: str) -> Command:
+        """Read the declaration of ``module``.
+
+        Raises
+        ------
+        TypeError
+            If a required attribute is missing, one has the wrong type, or a public module attribute is a near
+            miss of a protocol name (a misspelling that would otherwise leave the default in force).
+        """
+        mod = importlib.import_module(module)
+        names = {k.lower(): k for k in PROTOCOL}
+        for k in vars(mod):
+            if k in PROTOCOL or k.startswith("_"):
+                continue
+            close = difflib.get_close_matches(k.lower(), list(names), n=1, cutoff=NEAR_MISS)
+            if close:
+                raise TypeError(f"command {name!r} ({module}) declares {k!r}: did you mean {names[close[0]]!r}? "
+                                f"(the command protocol is {sorted(PROTOCOL)})")
+        missing = [k for k, (_, required, _) in PROTOCOL.items() if required and not hasattr(mod, k)]
+        if missing:
+            raise TypeError(f"command {name!r} ({module}) does not declare {missing}")
+        return cls(name, module, **{f: getattr(mod, k) for k, (f, _, _) in PROTOCOL.items() if hasattr(mod, k)})
+
+    def output_names(self, args) -> list[str]:
+        """The names a run with ``args`` writes (empty when the command does not say)."""
+        return list(self.outputs(args)) if self.outputs is not None else []
+
+
+_LOADED: dict[tuple[str, str], Command] = {}
+
+
+def command(name: str) -> Command:
+    """The :class:`Command` registered as ``name`` in :data:`COMMANDS` (its module imported and checked once)."""
+    key = (name, COMMANDS[name])
+    if key not in _LOADED:
+        _LOADED[key] = Command.from_module(*key)
+    return _LOADED[key]
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
@@ -65,15 +152,6 @@ class _Parser(argparse.ArgumentParser):
         if m and m.group(2).startswith(m.group(1) + " "):  # our validators name the option already
             message = m.group(2)
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _out_arg(text: str) -> Path:
-    from platoon_smo.common.validate import out_path
-
-    try:
-        return out_path(text)
-    except ParameterError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
@@ -86,26 +164,28 @@ def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
         numerical stack); None adds all.  The others get only ``--params``/``--out`` and their help
         line, so ``platoon-smo --help`` imports nothing heavy.
     """
+    from platoon_smo.common.validate import argtype, out_path
+
     ap = _Parser(prog="platoon-smo",
                  description="Design, verify, generate and simulate SMO attack detectors for CACC platoons.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    for name, modname in COMMANDS.items():
-        mod = importlib.import_module(modname)
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+    for name in COMMANDS:
+        cmd = command(name)
+        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
         p.add_argument("--params", type=Path, default=None, metavar="FILE",
                        help="parameter file (TOML); default: Table 1 shipped with the package")
         p.add_argument("--model", type=Path, default=None, metavar="FILE",
                        help="model file (TOML: states, inputs, outputs, A, B, E, F, C, c over named positive "
                             "parameters); replaces the parameter file's model")
-        p.add_argument("--out", type=_out_arg, default=None, metavar="DIR",
+        p.add_argument("--out", type=argtype(out_path, "--out"), default=None, metavar="DIR",
                        help="output directory (default: reports/; when it holds files, only 'report' "
                             "replaces them without --force)")
-        if getattr(mod, "WRITES", True):
+        if cmd.writes:
             p.add_argument("--force", action="store_true",
                            help="write into ./reports even when --out is not given and it holds files")
         if full is None or name in full:
-            mod.add_arguments(p)
-        p.set_defaults(func=mod.run)
+            cmd.add_arguments(p)
+        p.set_defaults(func=cmd.run)
     return ap
 
 
@@ -119,8 +199,7 @@ def _resolve_out(args) -> None:
     explicit = args.out is not None
     if not explicit:
         args.out = DEFAULT_OUT
-    writes = getattr(importlib.import_module(COMMANDS[args.command]), "WRITES", True)
-    if explicit or not writes:
+    if explicit or not command(args.command).writes:
         return
     try:
         held = args.out.is_dir() and any(not e.name.startswith(".") for e in args.out.iterdir())
@@ -160,9 +239,9 @@ def validate_args(args) -> None:
     if args.params is not None:
         check_input_file(args.params, "parameter file")
     load_params(args.params)
-    mod = importlib.import_module(COMMANDS[args.command])
-    if hasattr(mod, "validate"):
-        mod.validate(args)
+    cmd = command(args.command)
+    if cmd.validate is not None:
+        cmd.validate(args)
 
 
 def _jsonable(v):
@@ -189,7 +268,7 @@ def run_record(args) -> dict:
     from platoon_smo.common.validate import read_input_file
     from platoon_smo.designer.params import default_params_path
 
-    mod = importlib.import_module(COMMANDS[args.command])
+    cmd = command(args.command)
     skip = {"func", "out", "final_out", "command", "params", "force", "committed", "provenance"}
     options = {k: _jsonable(v) for k, v in sorted(vars(args).items()) if k not in skip}
     pfile = default_params_path() if args.params is None else Path(args.params)
@@ -198,9 +277,9 @@ def run_record(args) -> dict:
            "params": {"file": pfile.name, "path": None if args.params is None else str(args.params),
                       "sha256": hashlib.sha256(data).hexdigest()},
            "design": getattr(args, "design", None) or "default"}
-    if getattr(args, "provenance", None) is not None:  # the resolved design and canonical params hash (issue 11)
+    if getattr(args, "provenance", None) is not None:  # the resolved design and canonical params hash
         rec["provenance"] = args.provenance
-    if getattr(mod, "SEEDED", False) or args.command == "report":
+    if cmd.seeded or args.command == "report":
         s = getattr(args, "seed", None)
         if s is None:
             s = tomllib.loads(data.decode("utf-8")).get("simulation", {}).get("seed")
@@ -289,18 +368,18 @@ def _run(args) -> int:
     from platoon_smo.common.validate import check_targets, output_dir
     from platoon_smo.designer.params import set_model_override
 
-    mod = importlib.import_module(COMMANDS[args.command])
+    cmd = command(args.command)
     set_model_override(_model_file(args))
     _resolve_out(args)
-    if not getattr(mod, "WRITES", True):
+    if not cmd.writes:
         return args.func(args)
     output_dir(args.out)
     validate_args(args)
-    if not getattr(mod, "STAGED", True):  # it writes atomically, chunk by chunk, into --out itself (campaign)
+    if not cmd.staged:  # it writes atomically, chunk by chunk, into --out itself (campaign)
         return args.func(args)
-    if hasattr(mod, "outputs"):
-        check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
-    refuse_mixed(args.out, getattr(args, "provenance", None), list(getattr(mod, "outputs", lambda a: [])(args)))
+    if cmd.outputs is not None:
+        check_targets(args.out, cmd.output_names(args) + ["manifest.json"])
+    refuse_mixed(args.out, getattr(args, "provenance", None), cmd.output_names(args))
     state = check(args.out)
     for p in state.problems:
         _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")

@@ -141,9 +141,7 @@ def validate(args) -> None:
 
 def outputs(args) -> list[str]:
     """What a run writes into --out: the outputs of every step and the index."""
-    import importlib
-
-    from .cli import COMMANDS
+    from .cli import command
 
     names = ["README.md"]
     for _, sub in _steps(args):
@@ -151,8 +149,7 @@ def outputs(args) -> list[str]:
             rel = Path(sub.out).relative_to(args.out).as_posix() + "/"
             names += [rel] if rel not in names else []
             continue
-        mod = importlib.import_module(COMMANDS[sub.command])
-        names += [n for n in getattr(mod, "outputs", lambda a: [])(sub) if n not in names]
+        names += [n for n in command(sub.command).output_names(sub) if n not in names]
     return names
 
 
