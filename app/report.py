@@ -53,7 +53,7 @@ STEPS: list[tuple[str, list[str]]] = [
 
 #: indices into STEPS of the two lanes: no step of one reads a file the other writes.  Option (b)'s fault matrix
 #: and attacks (their own folder, STABILISED_DIR) run beside option (a)'s: the two fault matrices are most of the
-#: report's time (166 s and 185 s of 415 s in one lane before, issue 13), so each lane gets one
+#: report's time (166 s and 185 s of 415 s when they shared one lane), so each lane gets one
 LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1, 5, 7), (2, 3, 4, 6))
 #: indices into STEPS that read what both lanes wrote (run after them, in turn)
 AFTER: tuple[int, ...] = (8,)
@@ -68,7 +68,7 @@ QUICK: dict[str, list[str]] = {
 }
 
 
-#: steps that take --design (the report passes its own --design to them, issue 11)
+#: steps that take --design (the report passes its own --design to them)
 DESIGNED = frozenset({"codegen", "simulate", "faults", "attack"})
 
 
@@ -259,7 +259,7 @@ def index_markdown(out: Path, final: Path | None = None) -> str:
             L.append(f"| `{c.get('id')}` | {c.get('number')} | **{c.get('verdict')}** | {summary} |")
         L += ["", f"{len(cl.get('errata', []))} errata: see [claims.md](claims.md) · [claims.json](claims.json)", ""]
     opt = out / "options.md"
-    if opt.is_file():  # the trade-off table of issue 9, as platoon-smo options wrote it
+    if opt.is_file():  # the deployment options' trade-off table, as platoon-smo options wrote it
         table = [ln for ln in opt.read_text().splitlines() if ln.startswith("|")]
         L += ["## Deployment options (option x property)", "", *table, "",
               "Which to deploy and why: [options.md](options.md) · [options.json](options.json); the "
@@ -381,8 +381,8 @@ def _die_with_parent(parent: int | None = None) -> None:
 
     The death signal is armed only from here on: a report killed while this child was still starting (spawn,
     imports) would leave it running its whole lane.  So the child also checks that its parent ``parent`` is
-    still the report, and ends at once if it is not (issue 12's SIGKILL test found this once enumerate got
-    fast enough for the kill to land during the child's start)."""
+    still the report, and ends at once if it is not (a SIGKILL can land during the child's start once
+    enumerate is fast)."""
     if not sys.platform.startswith("linux"):
         return
     import ctypes

@@ -1,4 +1,4 @@
-"""Re-simulation of an optimal attack with the generated C observer in the closed loop (issue 5's loop).
+"""Re-simulation of an optimal attack with the generated C observer in the compiled closed loop.
 
 The program assumed ideal sliding, a noiseless observer and the threshold at its envelope; here the
 same attack (exact between program samples, :mod:`.signals`) is injected into the compiled loop of

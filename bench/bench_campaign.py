@@ -194,7 +194,7 @@ def main() -> int:
     for name, e in results["engines"].items():
         print(f"{name:44s} {e['runs_per_s']:8.2f} {e['runs_per_s_end_to_end']:8.2f} "
               f"{100 * e['scheduling_overhead']:8.1f} {1e3 * e['per_task_overhead_s']:8.1f} {e['load_after']:>16s}"
-              f"  {'< 5 %' if e['scheduling_overhead'] < 0.05 else '>= 5 % (issue 14 target: < 5 %)'}")
+              f"  {'< 5 %' if e['scheduling_overhead'] < 0.05 else '>= 5 % (target: < 5 %)'}")
     x = results["extrapolation_1e6"]
     print()
     print(f"10^6 runs: {x['core_hours']:.1f} worker-thread hours ({x['per_run_per_thread_s']:.3f} s per run and "

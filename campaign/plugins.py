@@ -1,4 +1,5 @@
-"""The two seams through which the campaign reaches work of issue 9 that may not have landed yet.
+"""The two seams through which the campaign reaches the deployment options and the fault
+injection it does not define itself.
 
 * **Deployment options** (sweep axis ``deploy``), i.e. which detector runs.  Three are built in
   (:data:`DETECTORS`), the options of ``platoon-smo options`` (app/options.py):
@@ -12,8 +13,8 @@
     :func:`platoon_smo.proofs.stabilised.stabilised_design`, its bundle's all-time thresholds, the
     same policy;
   - ``"legacy"``: the paper's T through the raw step ``smo_step`` with the e1(0) = 0 thresholds and
-    no plausibility limits, what ``platoon-smo simulate`` runs (and the campaign ran before: issue 9's
-    latched false alarms from a measurement start).
+    no plausibility limits, what ``platoon-smo simulate`` runs (it latches false alarms from a measurement
+    start).
 
   Any other option is resolved by :data:`DEPLOY_HOOK`, ``deployed_design(nd: NumericDesign, option:
   str) -> NumericDesign`` and runs through the policy: the compiled loop is then built from the
@@ -21,7 +22,7 @@
   own library).  A module may list its options in ``DEPLOY_OPTIONS``.
 * **Faults** (sweep axis ``fault``).  ``"none"`` is built in.  Any other name is run by
   :data:`FAULT_HOOK`, ``run_with_fault(loop: CompiledLoop, platoon: Platoon, inputs: LoopInputs,
-  fault: str, initial=None) -> LoopResult`` (the fault-injection matrix of issue 9 owns what each
+  fault: str, initial=None) -> LoopResult`` (the fault-injection matrix owns what each
   fault is and when it strikes; ``initial``, given only for ``start = "measurement"``, is the
   observers' initial state as :meth:`~platoon_smo.simulation.driver.CompiledLoop.run` takes it).  A
   module may list its faults in ``FAULTS``.
@@ -78,7 +79,7 @@ def check_deploy(where: str, option: str) -> None:
     fn, mod, why = _hook(DEPLOY_HOOK)
     if fn is None:
         raise ParameterError(f"{where} = {option!r} needs {DEPLOY_HOOK[0]}.{DEPLOY_HOOK[1]}(nd, option) "
-                             f"(issue 9's deployment options): {why}; available here: {sorted(DETECTORS)}")
+                             f"(the deployment options): {why}; available here: {sorted(DETECTORS)}")
     known = getattr(mod, "DEPLOY_OPTIONS", None)
     if known is not None and option not in known:
         raise ParameterError(f"{where} must be one of {sorted(set(known) | set(DETECTORS))}; got {option!r}")
@@ -91,7 +92,7 @@ def check_fault(where: str, name: str) -> None:
     fn, mod, why = _hook(FAULT_HOOK)
     if fn is None:
         raise ParameterError(f"{where} = {name!r} needs {FAULT_HOOK[0]}.{FAULT_HOOK[1]}(loop, platoon, inputs, "
-                             f"fault) (issue 9's fault-injection matrix): {why}; available here: "
+                             f"fault) (the fault-injection matrix): {why}; available here: "
                              f"[{BUILTIN_FAULT!r}]")
     known = getattr(mod, "FAULTS", None)
     if known is not None and name not in known:

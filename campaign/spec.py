@@ -26,11 +26,11 @@ The file (``examples/campaign_small.toml`` is a worked example)::
                                    # constant speed, where eta~ = (r_tau - 1)(u_0 - a_0) = 0: r_tau has no effect
     design = ["2134:3"]            # detector designs, ORDER:H as in `codegen --design`
     start = "true"                 # observer start: "true" state (as simulate) or "measurement" (as the
-                                   # bundle's smo_init_from_measurement, issue 9's latched false alarms)
+                                   # bundle's smo_init_from_measurement: the raw step latches false alarms)
     deploy = ["paper"]             # the detector (campaign/plugins.py DETECTORS): "paper" = option (a), the
                                    # deployed bundle (paper's T, fault policy smo_update); "stabilised" =
                                    # option (b); "legacy" = the raw smo_step of platoon-smo simulate
-    fault = ["none"]               # faults of the fault-injection matrix (issue 9)
+    fault = ["none"]               # faults of the fault-injection matrix
 
     [[attack]]
     class = "healthy"              # healthy | step | quantifiable | stealthy | nonstealthy

@@ -55,7 +55,7 @@ __all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world
 OUTCOME_COLUMNS = {
     "alarm": "bool",  #: any alarm on the monitored link (the detector holds alarms for t < t_transient)
     "first_alarm": "f8",  #: time of the first alarm sample [s]
-    "alarm_at_end": "bool",  #: the alarm is still raised at the last sample (a latched alarm, issue 9)
+    "alarm_at_end": "bool",  #: the alarm is still raised at the last sample (a latched alarm)
     "alarm_fraction": "f8",  #: share of the samples at t >= t_transient with the alarm raised
     "alarm_before_onset": "bool",  #: an alarm at some t < onset (attack runs)
     "detected": "bool",  #: an alarm at some t >= onset (attack runs)

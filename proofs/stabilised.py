@@ -1,4 +1,4 @@
-"""Option (b) of issue 9: a stabilised T = T_K T_0 whose trust-dependent modes forget initial errors.
+"""Option (b) of the all-time threshold analysis: a stabilised T = T_K T_0 whose trust-dependent modes forget initial errors.
 
 Symbols: T_0 the paper's witness T of a design (selection family); T_K = [[I, -K], [0, I]] T_0, so
 A11 -> A11 - K A21, E1 -> E1 - K E2, F1 -> F1 - K F2 (platoon_smo.designer.transform.general_T); O the

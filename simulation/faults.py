@@ -1,4 +1,4 @@
-"""The fault-injection matrix of issue 9, with the generated detector in the loop (``fault_driver.c``).
+"""The fault-injection matrix, with the generated detector in the loop (``fault_driver.c``).
 
 Every recording is the closed loop of two cars (the leader manoeuvring with seeded sinusoidal engine
 inputs, noise uniform at Table 1's bounds zeta_bar, one new value per sample), run in C together with the
@@ -6,7 +6,7 @@ bundle's detector.  Two ways to run the detector are compared on the same record
 
 * ``policy``: the deployed use, ``smo_update`` (the fault policy of :mod:`platoon_smo.codegen.trust`: trust
   points, the residual window, the proven hold, plausibility limits) with the bundle's default thresholds;
-* ``legacy``: the pre-issue-9 use, ``smo_step`` with the e1(0) = 0 thresholds, no plausibility limits, an
+* ``legacy``: the use the fault policy replaced, ``smo_step`` with the e1(0) = 0 thresholds, no plausibility limits, an
   unusable sample skipped (the old README's advice), a checkpoint written back as it is.
 
 Faults act on the detector's data path (acquisition); the controller keeps its own sensor values, so all

@@ -1,6 +1,6 @@
 """Which detector a campaign runs (platoon_smo.campaign.plugins.DETECTORS): the deploy option "paper" is the
 deployed bundle (the paper's T through the fault policy smo_update), "legacy" the raw smo_step that
-``platoon-smo simulate`` runs; a measurement start latches false alarms in the raw step (issue 9) and not in
+``platoon-smo simulate`` runs; a measurement start latches false alarms in the raw step and not in
 the policy."""
 
 import json
@@ -39,7 +39,7 @@ def test_the_policy_raises_no_latched_alarm_where_the_raw_step_did(seed, leader,
     raw = run_one(ws, {**row, "deploy": "legacy"})[0]
     pol = run_one(ws, {**row, "deploy": "paper"})[0]
     assert raw["error"] == pol["error"] == ""
-    assert raw["alarm_at_end"] and raw["min_margin"] < 0  # issue 9's latched false alarm
+    assert raw["alarm_at_end"] and raw["min_margin"] < 0  # the raw step's latched false alarm
     assert not pol["alarm"] and pol["min_margin"] > 0
     assert pol["trust_points"] == 1 and pol["unusable"] == 0  # one start from the measurement, nothing bridged
     assert pol["armed_at"] == pytest.approx(5.0)  # the window + hold (0.65 s) ends before t_transient

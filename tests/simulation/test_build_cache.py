@@ -1,5 +1,5 @@
-"""The build cache loads only libraries it built (issue 12: a planted libsimloop.so was loaded and its
-constructor ran).  A library whose constructor writes a marker file shows whether it was loaded."""
+"""The build cache loads only libraries it built (a planted libsimloop.so is not loaded, its constructor
+never runs).  A library whose constructor writes a marker file shows whether it was loaded."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The closed loop with another sensor set (issue 11): examples/no_accel.toml, y~ = [gap, rel_speed, v].
+"""The closed loop with another sensor set: examples/no_accel.toml, y~ = [gap, rel_speed, v].
 
 The controller reads the four measurements, the observer only its model's outputs (row selection
 platoon_smo.simulation.loop.observer_rows, compiled into the driver as SIM_OBS_ROWS).  Checked here:

@@ -1,5 +1,5 @@
-"""sim_driver.c draws each noise value from the hold block k / hold computed once per sample (issue 13):
-the measured y~ is still the true output plus platoon_smo.simulation.noise's value, bit for bit."""
+"""sim_driver.c draws each noise value from the hold block k / hold, computed once per sample: the measured
+y~ is the true output plus platoon_smo.simulation.noise's value, bit for bit, for any hold and link."""
 
 from __future__ import annotations
 
