@@ -115,199 +115,284 @@ static void fd_reset_after(fd_metrics *m) {
     }
 }
 
+/* one recording in progress: the capsule every step of the loop takes */
+typedef struct {
+    const fd_inputs *in;
+    smo_config cfg;
+    smo_state *st, *ckpt;
+    fd_metrics *m;
+    double *trace;
+    double s[8];        /* [p, v, a, u] of car 0 and car 1 */
+    double yfrz[6];     /* FD_FREEZE: the detector's sample at k0 (u_a, y~) */
+    double sum_est[4];  /* the estimates summed over the last second (armed samples) */
+    double thr_pre[4];  /* the tighter of the two thresholds just before the fault, per channel */
+    long n_last;
+    int started;        /* the detector has a state */
+} fd_capsule;
+
+/* sample k */
+typedef struct {
+    double y[4];     /* the measurements the controller reads (noise and attack included) */
+    double ur;       /* the received u_0 */
+    double yd[4], ud[2], yo[SMO_P]; /* the detector's copy after its fault; the rows it reads */
+    double gap;
+    smo_output o;
+    int armed;       /* the detector's alarm is its decision */
+} fd_sample;
+
+/* the measurements and the received input at t_k, attack included */
+static void fd_measure(const fd_capsule *cap, long k, fd_sample *x) {
+    const fd_inputs *in = cap->in;
+    const double *sp = cap->s, *sj = cap->s + 4;
+    int c;
+    x->gap = sp[0] - sj[0] - in->L;
+    x->y[0] = x->gap;
+    x->y[1] = sp[1] - sj[1];
+    x->y[2] = sj[1];
+    x->y[3] = sj[2];
+    for (c = 0; c < 4; ++c) x->y[c] += sim_noise(in->key, (uint64_t)k, 1, 0, c, in->zeta_bar[c]); /* one link, hold 1 */
+    x->ur = sp[3] + in->d[k];
+    if (in->atk_ch >= 0 && k >= in->k_atk) {
+        if (in->atk_ch < 4) x->y[in->atk_ch] += in->atk_amp;
+        else x->ur += in->atk_amp;
+    }
+}
+
+/* the detector's copy of the sample, after the detector-side fault */
+static void fd_detector_sample(fd_capsule *cap, long k, fd_sample *x) {
+    const fd_inputs *in = cap->in;
+    const int kind = in->kind;
+    int c;
+    x->ud[0] = x->ur;
+    x->ud[1] = cap->s[4 + 3];
+    memcpy(x->yd, x->y, sizeof x->y);
+    if (kind == FD_FREEZE && k == in->k0) {
+        memcpy(cap->yfrz, x->ud, sizeof x->ud);
+        memcpy(cap->yfrz + 2, x->y, sizeof x->y);
+    }
+    if ((kind == FD_NAN || kind == FD_FREEZE || kind == FD_SPIKE) && k >= in->k0 && k < in->k0 + in->n) {
+        for (c = 0; c < 6; ++c) {
+            double *f = c < 2 ? &x->ud[c] : &x->yd[c - 2];
+            if (!(in->mask & (1 << c))) continue;
+            if (kind == FD_NAN) *f = NAN;
+            else if (kind == FD_FREEZE) *f = cap->yfrz[c];
+            else *f = in->value;
+        }
+    }
+    for (c = 0; c < SMO_P; ++c) x->yo[c] = x->yd[fd_rows[c]];
+}
+
+/* FD_RESTART: a new state from k0's measurement; FD_RESTORE: the checkpoint saved at k0 - n written back at k0 */
+static int fd_restart_restore(fd_capsule *cap, long k) {
+    const fd_inputs *in = cap->in;
+    smo_state *st = cap->st, *ckpt = cap->ckpt;
+    int rc;
+    if (in->kind == FD_RESTART && k == in->k0) cap->started = 0;
+    if (in->kind != FD_RESTORE || !st || !ckpt || !cap->started) return SMO_OK;
+    if (k == in->k0 - in->n) {
+        rc = smo_save(st, ckpt);
+        if (rc != SMO_OK) return rc;
+        if (in->value != 0.0) { /* corrupt counter (what used to wedge every later step) */
+            ckpt->k = -1;
+            ckpt->ev[SMO_EV_K] = -1.0;
+        }
+    }
+    if (k == in->k0) {
+        if (in->mode == FD_POLICY) {
+            cap->m->restore_rc = smo_restore(st, ckpt);
+            if (cap->m->restore_rc != SMO_OK) {
+                rc = smo_request_resync(st); /* the README: a rejected checkpoint -> a trust point */
+                if (rc != SMO_OK) return rc;
+            }
+        } else {
+            memcpy(st, ckpt, sizeof *st); /* the legacy use: smo_set_internal accepted it as is */
+            st->checksum = 0;
+            cap->m->restore_rc = SMO_OK;
+        }
+    }
+    return SMO_OK;
+}
+
+/* the detector on the sample (a start from the measurement first if it has no state): SMO_OK or the failing code */
+static int fd_detect(fd_capsule *cap, long k, fd_sample *x) {
+    fd_metrics *m = cap->m;
+    smo_output *o = &x->o;
+    int rc;
+    memset(o, 0, sizeof *o);
+    x->armed = 0;
+    if (!cap->started) {
+        rc = smo_init_from_measurement(cap->st, &cap->cfg, x->yo);
+        if (rc == SMO_OK) {
+            cap->started = 1;
+            m->n_trust += 1;
+            if (cap->in->mode == FD_LEGACY) m->k_last_rearm = k;
+        } else if (rc != SMO_ERR_NONFINITE && rc != SMO_ERR_IMPLAUSIBLE) {
+            return rc;
+        }
+    }
+    if (!cap->started) return SMO_OK;
+    if (cap->in->mode == FD_POLICY) {
+        rc = smo_update(cap->st, x->ud, x->yo, o);
+        if (rc != SMO_OK) return rc;
+        if (o->events & SMO_EVENT_UNUSABLE) m->n_unusable += 1;
+        if (o->events & SMO_EVENT_TRUST_POINT) m->n_trust += 1;
+        if (o->events & SMO_EVENT_REARMED) {
+            m->k_last_rearm = k;
+            m->k_tight = -1;
+            fd_reset_after(m);
+        }
+        x->armed = o->phase == SMO_PHASE_NORMAL;
+        return SMO_OK;
+    }
+    rc = smo_step(cap->st, x->ud, x->yo, o);
+    if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE) {
+        m->n_unusable += 1; /* skipped: state untouched, no output */
+    } else if (rc == SMO_ERR_NUMERIC) {
+        m->n_numeric += 1; /* the legacy use aborts here; counted to see how long it lasts */
+    } else if (rc != SMO_OK) {
+        return rc;
+    } else {
+        x->armed = (double)k * SMO_DT >= cap->cfg.t_transient;
+    }
+    return SMO_OK;
+}
+
+/* the metrics of sample k */
+static void fd_account(fd_capsule *cap, long k, const fd_sample *x) {
+    const fd_inputs *in = cap->in;
+    const smo_output *o = &x->o;
+    fd_metrics *m = cap->m;
+    const int judged = in->mode == FD_LEGACY || m->k_last_rearm >= 0; /* policy: only after a re-arm */
+    int c;
+    if (x->armed && k == in->k0 - 1) {
+        for (c = 0; c < SMO_P; ++c) cap->thr_pre[c] = fmin(o->threshold[c], -o->threshold_lo[c]);
+    }
+    if (x->armed && k >= in->k_eval && m->k_tight < 0 && judged) {
+        int tight = 1;
+        for (c = 0; c < SMO_P; ++c) {
+            const double t = cap->thr_pre[c];
+            if (t < cap->cfg.rho[c] && (o->threshold[c] > 2.0 * t || -o->threshold_lo[c] > 2.0 * t)) tight = 0;
+        }
+        if (tight) m->k_tight = k;
+    }
+    if (!x->armed) {
+        if (k >= in->k_eval && cap->started) m->n_held += 1;
+        return;
+    }
+    if (o->alarm) {
+        m->n_alarm += 1;
+        m->k_last_alarm = k;
+        if (k >= in->k_eval) {
+            m->n_alarm_after += 1;
+            if (m->k_first_alarm_eval < 0) m->k_first_alarm_eval = k;
+        }
+    }
+    if (k >= in->k_eval && judged) {
+        for (c = 0; c < SMO_P; ++c) {
+            double a = fabs(o->nu_fil[c]), q;
+            if (a > m->max_abs_nu_fil[c]) m->max_abs_nu_fil[c] = a;
+            q = o->nu_fil[c] >= 0 ? o->nu_fil[c] / o->threshold[c] : o->nu_fil[c] / o->threshold_lo[c];
+            if (q > m->max_ratio[c]) m->max_ratio[c] = q;
+        }
+    }
+    if (k >= in->K - (long)(1.0 / SMO_DT + 0.5)) {
+        for (c = 0; c < SMO_NDELTA; ++c) cap->sum_est[c] += o->estimate[c];
+        cap->n_last += 1;
+    }
+    memcpy(m->estimate_final, o->estimate, sizeof o->estimate);
+}
+
+/* the decimated trace row of sample k (an alarm anywhere in a row's samples marks it) */
+static void fd_trace(const fd_capsule *cap, long k, const fd_sample *x) {
+    const long every = cap->in->every;
+    const smo_output *o = &x->o;
+    int c;
+    if (!cap->trace || every <= 0) return;
+    if (k % every == 0) {
+        double *row = cap->trace + (k / every) * 20;
+        row[0] = (double)k * SMO_DT;
+        for (c = 0; c < SMO_P; ++c) {
+            row[1 + c] = o->nu_fil[c];
+            row[5 + c] = o->threshold[c];
+            row[9 + c] = o->threshold_lo[c];
+        }
+        for (c = 0; c < SMO_NDELTA; ++c) row[13 + c] = o->estimate[c];
+        row[17] = (double)(x->armed && o->alarm);
+        row[18] = cap->started ? (double)(cap->in->mode == FD_POLICY ? o->phase : (x->armed ? 0 : 4)) : 5.0;
+        row[19] = x->gap;
+    }
+    if (x->armed && o->alarm) cap->trace[(k / every) * 20 + 17] = 1.0;
+}
+
+/* the controller of car 1 on its own (attacked, noisy) sensor values; the exact ZOH of both cars */
+static void fd_advance(fd_capsule *cap, long k, const fd_sample *x) {
+    const fd_inputs *in = cap->in;
+    double *s = cap->s, *sj = cap->s + 4, sn[4], w[4];
+    int i;
+    w[0] = x->y[0] - (in->r + in->h_ref * x->y[2]);
+    w[1] = x->y[1] - in->h_ref * x->y[3];
+    w[2] = x->ur;
+    w[3] = 0.0;
+    for (i = 0; i < 4; ++i) {
+        const double *a = in->Ad + 16 + 4 * i, *b = in->Bd + 16 + 4 * i;
+        sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] + b[0] * w[0] + b[1] * w[1] +
+                b[2] * w[2] + b[3] * w[3];
+    }
+    memcpy(s + 4, sn, sizeof sn);
+    for (i = 0; i < 4; ++i) {
+        const double *a = in->Ad + 4 * i, *b = in->Bd + 4 * i;
+        sn[i] = a[0] * s[0] + a[1] * s[1] + a[2] * s[2] + a[3] * s[3] + b[3] * in->d[k];
+    }
+    memcpy(s, sn, sizeof sn);
+}
+
+/* the first input out of range, SIM_OK if none */
+static int fd_check(const fd_inputs *in) {
+    if (SMO_NU != 2) return SIM_ERR_INPUTS;
+    if (in->K < 1) return SIM_ERR_SAMPLES;
+    if (in->n < 0) return SIM_ERR_FAULT;
+    if (in->every < 0) return SIM_ERR_DECIMATE;
+    if (in->atk_ch < -1 || in->atk_ch > 4) return SIM_ERR_ATTACK;
+    if (in->mode != FD_POLICY && in->mode != FD_LEGACY) return SIM_ERR_DETECTOR;
+    return SIM_OK;
+}
+
 /*
  * One recording (fd_inputs documents the inputs); st and ckpt: the detector's state and checkpoint;
  * trace: (K / every, 1 + 4 * 4 + 3) or NULL.  SIM_OK, a SIM_ERR_* code (sim_common.h) or the first failing
  * smo_* code.
  */
 int fd_run(const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m, double *trace) {
-    const long K = in->K, k_atk = in->k_atk, k0 = in->k0, n = in->n, k_eval = in->k_eval, every = in->every;
-    const double *Ad = in->Ad, *Bd = in->Bd, *zeta_bar = in->zeta_bar, *d = in->d;
-    const double L = in->L, r = in->r, h_ref = in->h_ref, atk_amp = in->atk_amp, value = in->value;
-    const int atk_ch = in->atk_ch, kind = in->kind, mask = in->mask, mode = in->mode;
-    const uint64_t key = in->key;
-    smo_config cfg;
-    smo_output o;
-    double s[8], sn[4], y[4], yd[4], yo[SMO_P], yfrz[6], ud[2], w[4], ur;
-    double sum_est[4], thr_pre[4];
-    long k, n_last = 0;
-    int i, c, rc, armed, started;
-    if (SMO_NU != 2) return SIM_ERR_INPUTS;
-    if (K < 1) return SIM_ERR_SAMPLES;
-    if (n < 0) return SIM_ERR_FAULT;
-    if (every < 0) return SIM_ERR_DECIMATE;
-    if (atk_ch < -1 || atk_ch > 4) return SIM_ERR_ATTACK;
-    if (mode != FD_POLICY && mode != FD_LEGACY) return SIM_ERR_DETECTOR;
+    fd_capsule cap;
+    fd_sample x;
+    long k;
+    int c, rc = fd_check(in);
+    if (rc != SIM_OK) return rc;
+    memset(&cap, 0, sizeof cap);
+    cap.in = in;
+    cap.st = st;
+    cap.ckpt = ckpt;
+    cap.m = m;
+    cap.trace = trace;
     memset(m, 0, sizeof *m);
     m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = m->k_tight = -1;
-    for (c = 0; c < 4; ++c) thr_pre[c] = INFINITY;
+    for (c = 0; c < 4; ++c) cap.thr_pre[c] = INFINITY;
     fd_reset_after(m);
-    memset(sum_est, 0, sizeof sum_est);
-    memset(yfrz, 0, sizeof yfrz);
-    smo_default_config(&cfg);
-    if (in->n_stuck >= 0) cfg.n_stuck = in->n_stuck;
-    if (mode == FD_LEGACY) sim_legacy_config(&cfg); /* as sim_run (sim_common.h) */
-    memcpy(s, in->s0, sizeof s);
-    started = 0;
-    for (k = 0; k < K; ++k) {
-        const double *sp = s, *sj = s + 4;
-        double gap = sp[0] - sj[0] - L, rel = sp[1] - sj[1];
-        y[0] = gap;
-        y[1] = rel;
-        y[2] = sj[1];
-        y[3] = sj[2];
-        for (c = 0; c < 4; ++c) y[c] += sim_noise(key, (uint64_t)k, 1, 0, c, zeta_bar[c]); /* one link, hold 1 */
-        ur = sp[3] + d[k];
-        if (atk_ch >= 0 && k >= k_atk) {
-            if (atk_ch < 4) y[atk_ch] += atk_amp;
-            else ur += atk_amp;
-        }
-        /* the detector's copy of the sample, after the detector-side fault */
-        ud[0] = ur;
-        ud[1] = sj[3];
-        memcpy(yd, y, sizeof y);
-        if (kind == FD_FREEZE && k == k0) {
-            memcpy(yfrz, ud, sizeof ud);
-            memcpy(yfrz + 2, y, sizeof y);
-        }
-        if ((kind == FD_NAN || kind == FD_FREEZE || kind == FD_SPIKE) && k >= k0 && k < k0 + n) {
-            for (c = 0; c < 6; ++c) {
-                double *f = c < 2 ? &ud[c] : &yd[c - 2];
-                if (!(mask & (1 << c))) continue;
-                if (kind == FD_NAN) *f = NAN;
-                else if (kind == FD_FREEZE) *f = yfrz[c];
-                else *f = value;
-            }
-        }
-        for (c = 0; c < SMO_P; ++c) yo[c] = yd[fd_rows[c]];
-        if (kind == FD_RESTART && k == k0) started = 0;
-        if (kind == FD_RESTORE && st && ckpt) {
-            if (k == k0 - n && started) {
-                rc = smo_save(st, ckpt);
-                if (rc != SMO_OK) return rc;
-                if (value != 0.0) { /* corrupt counter (what used to wedge every later step) */
-                    ckpt->k = -1;
-                    ckpt->ev[SMO_EV_K] = -1.0;
-                }
-            }
-            if (k == k0 && started) {
-                if (mode == FD_POLICY) {
-                    m->restore_rc = smo_restore(st, ckpt);
-                    if (m->restore_rc != SMO_OK) {
-                        rc = smo_request_resync(st); /* the README: a rejected checkpoint -> a trust point */
-                        if (rc != SMO_OK) return rc;
-                    }
-                } else {
-                    memcpy(st, ckpt, sizeof *st); /* the legacy use: smo_set_internal accepted it as is */
-                    st->checksum = 0;
-                    m->restore_rc = SMO_OK;
-                }
-            }
-        }
-        memset(&o, 0, sizeof o);
-        armed = 0;
-        if (!started) {
-            rc = smo_init_from_measurement(st, &cfg, yo);
-            if (rc == SMO_OK) {
-                started = 1;
-                m->n_trust += 1;
-                if (mode == FD_LEGACY) m->k_last_rearm = k;
-            } else if (rc != SMO_ERR_NONFINITE && rc != SMO_ERR_IMPLAUSIBLE) {
-                return rc;
-            }
-        }
-        if (started) {
-            if (mode == FD_POLICY) {
-                rc = smo_update(st, ud, yo, &o);
-                if (rc != SMO_OK) return rc;
-                if (o.events & SMO_EVENT_UNUSABLE) m->n_unusable += 1;
-                if (o.events & SMO_EVENT_TRUST_POINT) m->n_trust += 1;
-                if (o.events & SMO_EVENT_REARMED) {
-                    m->k_last_rearm = k;
-                    m->k_tight = -1;
-                    fd_reset_after(m);
-                }
-                armed = o.phase == SMO_PHASE_NORMAL;
-            } else {
-                rc = smo_step(st, ud, yo, &o);
-                if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE) {
-                    m->n_unusable += 1; /* skipped: state untouched, no output */
-                } else if (rc == SMO_ERR_NUMERIC) {
-                    m->n_numeric += 1; /* the old README: abort; counted here to see how long it lasts */
-                } else if (rc != SMO_OK) {
-                    return rc;
-                } else {
-                    armed = (double)k * SMO_DT >= cfg.t_transient;
-                }
-            }
-        }
-        if (armed && k == k0 - 1) {
-            for (c = 0; c < SMO_P; ++c) thr_pre[c] = fmin(o.threshold[c], -o.threshold_lo[c]);
-        }
-        if (armed && k >= k_eval && m->k_tight < 0 && (mode == FD_LEGACY || m->k_last_rearm >= 0)) {
-            int tight = 1;
-            for (c = 0; c < SMO_P; ++c) {
-                if (thr_pre[c] < cfg.rho[c] && (o.threshold[c] > 2.0 * thr_pre[c] || -o.threshold_lo[c] > 2.0 * thr_pre[c]))
-                    tight = 0;
-            }
-            if (tight) m->k_tight = k;
-        }
-        if (armed) {
-            if (o.alarm) {
-                m->n_alarm += 1;
-                m->k_last_alarm = k;
-                if (k >= k_eval) {
-                    m->n_alarm_after += 1;
-                    if (m->k_first_alarm_eval < 0) m->k_first_alarm_eval = k;
-                }
-            }
-            if (k >= k_eval && (mode == FD_LEGACY || m->k_last_rearm >= 0)) {
-                for (c = 0; c < SMO_P; ++c) {
-                    double a = fabs(o.nu_fil[c]), q;
-                    if (a > m->max_abs_nu_fil[c]) m->max_abs_nu_fil[c] = a;
-                    q = o.nu_fil[c] >= 0 ? o.nu_fil[c] / o.threshold[c] : o.nu_fil[c] / o.threshold_lo[c];
-                    if (q > m->max_ratio[c]) m->max_ratio[c] = q;
-                }
-            }
-            if (k >= K - (long)(1.0 / SMO_DT + 0.5)) {
-                for (c = 0; c < SMO_NDELTA; ++c) sum_est[c] += o.estimate[c];
-                n_last += 1;
-            }
-            memcpy(m->estimate_final, o.estimate, sizeof o.estimate);
-        } else if (k >= k_eval && started) {
-            m->n_held += 1;
-        }
-        if (trace && every > 0 && k % every == 0) {
-            double *row = trace + (k / every) * 20;
-            row[0] = (double)k * SMO_DT;
-            for (c = 0; c < SMO_P; ++c) {
-                row[1 + c] = o.nu_fil[c];
-                row[5 + c] = o.threshold[c];
-                row[9 + c] = o.threshold_lo[c];
-            }
-            for (c = 0; c < SMO_NDELTA; ++c) row[13 + c] = o.estimate[c];
-            row[17] = (double)(armed && o.alarm);
-            row[18] = started ? (double)(mode == FD_POLICY ? o.phase : (armed ? 0 : 4)) : 5.0;
-            row[19] = gap;
-        }
-        if (trace && every > 0 && armed && o.alarm) trace[(k / every) * 20 + 17] = 1.0;
-        /* controller of car 1 on its own (attacked, noisy) sensor values; exact ZOH of both cars */
-        w[0] = y[0] - (r + h_ref * y[2]);
-        w[1] = y[1] - h_ref * y[3];
-        w[2] = ur;
-        w[3] = 0.0;
-        for (i = 0; i < 4; ++i) {
-            const double *a = Ad + 16 + 4 * i, *b = Bd + 16 + 4 * i;
-            sn[i] = a[0] * sj[0] + a[1] * sj[1] + a[2] * sj[2] + a[3] * sj[3] + b[0] * w[0] + b[1] * w[1] +
-                    b[2] * w[2] + b[3] * w[3];
-        }
-        memcpy(s + 4, sn, sizeof sn);
-        for (i = 0; i < 4; ++i) {
-            const double *a = Ad + 4 * i, *b = Bd + 4 * i;
-            sn[i] = a[0] * s[0] + a[1] * s[1] + a[2] * s[2] + a[3] * s[3] + b[3] * d[k];
-        }
-        memcpy(s, sn, sizeof sn);
+    smo_default_config(&cap.cfg);
+    if (in->n_stuck >= 0) cap.cfg.n_stuck = in->n_stuck;
+    if (in->mode == FD_LEGACY) sim_legacy_config(&cap.cfg); /* as sim_run's legacy detector (sim_common.h) */
+    memcpy(cap.s, in->s0, sizeof cap.s);
+    for (k = 0; k < in->K; ++k) {
+        fd_measure(&cap, k, &x);
+        fd_detector_sample(&cap, k, &x);
+        rc = fd_restart_restore(&cap, k);
+        if (rc != SMO_OK) return rc;
+        rc = fd_detect(&cap, k, &x);
+        if (rc != SMO_OK) return rc;
+        fd_account(&cap, k, &x);
+        fd_trace(&cap, k, &x);
+        fd_advance(&cap, k, &x);
     }
-    for (c = 0; c < SMO_NDELTA; ++c) m->estimate_mean_last[c] = n_last ? sum_est[c] / (double)n_last : NAN;
+    for (c = 0; c < SMO_NDELTA; ++c) m->estimate_mean_last[c] = cap.n_last ? cap.sum_est[c] / (double)cap.n_last : NAN;
     return SIM_OK;
 }
