@@ -21,11 +21,10 @@ Definitions (runs whose ``error`` is empty; reference runs are reported apart, n
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from platoon_smo.common import channels
+from platoon_smo.common.numbers import rnd, round_json
 
 from . import plugins
 
@@ -39,28 +38,14 @@ QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
 def sig(x, digits: int = DIGITS):
-    """``x`` rounded to ``digits`` significant digits; None for non-finite values."""
-    x = float(x)
-    if not math.isfinite(x):
-        return None
-    return float(f"{x:.{digits}g}") + 0.0
+    """``x`` rounded to ``digits`` significant digits; None for non-finite values
+    (:func:`platoon_smo.common.numbers.rnd`)."""
+    return rnd(x, digits)
 
 
 def rounded(obj, digits: int = DIGITS):
-    """JSON-ready copy with every float rounded by :func:`sig`."""
-    if isinstance(obj, dict):
-        return {str(k): rounded(v, digits) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [rounded(v, digits) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return rounded(obj.tolist(), digits)
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return sig(obj, digits)
-    return obj
+    """JSON-ready copy with every float rounded to ``digits`` (:func:`platoon_smo.common.numbers.round_json`)."""
+    return round_json(obj, digits)
 
 
 def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float] | None:
@@ -143,26 +128,22 @@ def _noise_groups(noise: np.ndarray):
     return out
 
 
-def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
-    """The content of campaign.json (floats not yet rounded) from the run table ``cols`` (numpy columns)."""
-    from .spec import CHANNEL_UNITS
-
-    ok = cols["error"] == ""
-    sample = (cols["role"] == "sample") & ok
-    ref = (cols["role"] == "reference") & ok
-    healthy = cols["class"] == "healthy"
-    n = cols["run"].size
+def _runs(cols: dict, spec, ok: np.ndarray) -> dict:
+    """How many runs of each role and attack ran, and the errors."""
     by_class = {}
     for cell in spec.cells:
         m = cols["cell"] == cell.index
         by_class[cell.name] = {"class": cell.cls, "runs": int(np.sum(m & (cols["role"] == "sample"))),
                                "reference": int(np.sum(m & (cols["role"] == "reference"))),
                                "errors": int(np.sum(m & ~ok))}
-    runs = {"total": int(n), "sample": int(np.sum(cols["role"] == "sample")),
+    return {"total": int(cols["run"].size), "sample": int(np.sum(cols["role"] == "sample")),
             "reference": int(np.sum(cols["role"] == "reference")), "errors": int(np.sum(~ok)), "by_attack": by_class,
             "error_messages": sorted(set(cols["error"][~ok].tolist()))[:20]}
-    # false alarms
-    h_all = sample & healthy
+
+
+def _false_alarms(cols: dict, h_all: np.ndarray) -> dict:
+    """The false-alarm rate of the healthy sample runs ``h_all``: pooled, by noise level and by variant."""
+    n = cols["run"].size
     policy = np.array([plugins.uses_policy(d) for d in cols["deploy"]], dtype=bool) if n else np.zeros(0, bool)
     # the pooled rate is the deployed detector's: the legacy raw step's runs (a comparison) only in by_variant,
     # unless the campaign ran nothing else
@@ -193,7 +174,11 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
         rec["armed_at"] = quantiles(cols["armed_at"][ix])
         rec["unusable_runs"] = int(np.sum(cols["unusable"][ix] > 0))
         far["by_variant"].append(rec)
-    # the paper's single runs (nominal point)
+    return far
+
+
+def _reference_runs(cols: dict, ref: np.ndarray) -> tuple[list[dict], dict]:
+    """The paper's single runs (nominal point), as a list and by their group key."""
     reference = []
     ref_index = {}
     for k, ix in _groups(cols, ref, _GROUP):
@@ -207,7 +192,13 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
                     "min_margin": cols["min_margin"][i]})
         reference.append(rec)
         ref_index[k] = rec
-    # detection and harm per (attack, magnitude, onset, design, deploy, fault)
+    return reference, ref_index
+
+
+def _detection_and_harm(cols: dict, sample: np.ndarray, ref_index: dict) -> tuple[list[dict], list[dict]]:
+    """Detection and harm per (attack, magnitude, onset, design, deploy, fault) of the sample runs."""
+    from .spec import CHANNEL_UNITS
+
     detection, harm = [], []
     for k, ix in _groups(cols, sample, _GROUP):
         base = dict(zip(_GROUP, k))
@@ -239,30 +230,47 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
                                                                    "closing_speed", "min_gap")}})
             detection.append(drec)
         harm.append(hrec)
+    return detection, harm
+
+
+#: campaign.json's definitions of its terms
+DEFINITIONS = {
+    "false_alarm": "healthy run with any alarm on the monitored link; latched: still raised at the end",
+    "detected": "alarm at some t >= onset on the monitored link",
+    "detection_delay": "first alarm at t >= onset minus onset [s]; only runs without an alarm before "
+                       "the onset",
+    "crash": "true gap of the monitored link <= 0; closing_speed = v_i - v_{i-1} at that sample [m/s]",
+    "min_margin": "min over t >= t_transient and the 4 channels of min(thr_hi - nu_fil, nu_fil - thr_lo)",
+    "ci95": "Clopper-Pearson exact binomial interval (scipy.stats.beta)",
+    "reference": "the paper's single run: params file's r_tau, tau, seed, noise at its bound, link + 1 "
+                 "cars, no fault, observer started at the true state",
+    "start": "true: the observer starts at the true state (as platoon-smo simulate); measurement: from "
+             "the first noisy measurement, as the bundle's smo_init_from_measurement",
+    "deploy": "the detector that ran (see detectors): paper = option (a), the paper's T through the "
+              "bundle's fault policy smo_update (the deployed detector); stabilised = option (b), the "
+              "stabilised T through the same policy; legacy = the raw smo_step with the e1(0) = 0 "
+              "thresholds and no plausibility limits (as platoon-smo simulate)",
+    "armed_at": "first sample at t >= t_transient with the monitored link's detector armed [s]: the "
+                "policy holds its alarm through the trust-point window and hold after a measurement "
+                "start and after a gap (legacy: t_transient); the margins of a policy run count its "
+                "armed samples only",
+}
+
+
+def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
+    """The content of campaign.json (floats not yet rounded) from the run table ``cols`` (numpy columns)."""
+    ok = cols["error"] == ""
+    sample = (cols["role"] == "sample") & ok
+    ref = (cols["role"] == "reference") & ok
+    healthy = cols["class"] == "healthy"
+    runs = _runs(cols, spec, ok)
+    far = _false_alarms(cols, sample & healthy)
+    reference, ref_index = _reference_runs(cols, ref)
+    detection, harm = _detection_and_harm(cols, sample, ref_index)
     designs = sorted(set(cols["design"].tolist()))
     detectors = {d: plugins.detector(d) for d in sorted(set(cols["deploy"].tolist()))}
     return {"name": spec.name, "spec_hash": spec.hash, "spec": spec.normalized, "versions": versions,
-            "builds": builds, "detectors": detectors, "runs": runs, "false_alarm_rate": far, "detection": detection, "harm": harm,
-            "reference_runs": reference,
+            "builds": builds, "detectors": detectors, "runs": runs, "false_alarm_rate": far, "detection": detection,
+            "harm": harm, "reference_runs": reference,
             "margin_channels": {d: channel_names(d) for d in designs},
-            "definitions": {
-                "false_alarm": "healthy run with any alarm on the monitored link; latched: still raised at the end",
-                "detected": "alarm at some t >= onset on the monitored link",
-                "detection_delay": "first alarm at t >= onset minus onset [s]; only runs without an alarm before "
-                                   "the onset",
-                "crash": "true gap of the monitored link <= 0; closing_speed = v_i - v_{i-1} at that sample [m/s]",
-                "min_margin": "min over t >= t_transient and the 4 channels of min(thr_hi - nu_fil, nu_fil - thr_lo)",
-                "ci95": "Clopper-Pearson exact binomial interval (scipy.stats.beta)",
-                "reference": "the paper's single run: params file's r_tau, tau, seed, noise at its bound, link + 1 "
-                             "cars, no fault, observer started at the true state",
-                "start": "true: the observer starts at the true state (as platoon-smo simulate); measurement: from "
-                         "the first noisy measurement, as the bundle's smo_init_from_measurement",
-                "deploy": "the detector that ran (see detectors): paper = option (a), the paper's T through the "
-                          "bundle's fault policy smo_update (the deployed detector); stabilised = option (b), the "
-                          "stabilised T through the same policy; legacy = the raw smo_step with the e1(0) = 0 "
-                          "thresholds and no plausibility limits (as platoon-smo simulate)",
-                "armed_at": "first sample at t >= t_transient with the monitored link's detector armed [s]: the "
-                            "policy holds its alarm through the trust-point window and hold after a measurement "
-                            "start and after a gap (legacy: t_transient); the margins of a policy run count its "
-                            "armed samples only",
-            }}
+            "definitions": dict(DEFINITIONS)}

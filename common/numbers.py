@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 import re
 
-__all__ = ["EXACT_SIG", "REPORT_SIG", "TEXT_SIG", "REPORT_RTOL", "MISSING", "rnd", "rnd_floats", "round_floats", "fmt",
-           "show", "show_text", "readable"]
+__all__ = ["EXACT_SIG", "REPORT_SIG", "TEXT_SIG", "REPORT_RTOL", "MISSING", "rnd", "rnd_floats", "round_floats", "round_json",
+           "fmt", "show", "show_text", "readable"]
 
 #: significant digits of values derived from the exact design
 EXACT_SIG = 12
@@ -82,6 +82,32 @@ def round_floats(obj, sig: int = REPORT_SIG):
         return round_floats(obj.item(), sig)
     if hasattr(obj, "tolist"):  # numpy array
         return round_floats(obj.tolist(), sig)
+    return obj
+
+
+def round_json(obj, sig: int = REPORT_SIG):
+    """A JSON-ready copy: dict keys as strings, sequences and arrays as lists, numpy booleans and integers as
+    Python ones, floats by :func:`rnd` (non-finite -> None); anything else kept.  (:func:`round_floats` keeps
+    the keys as they are.)
+
+    >>> import numpy as np
+    >>> round_json({1: np.array([1 / 3, np.inf]), "n": np.int64(2), "b": np.bool_(True)})
+    {'1': [0.333333, None], 'n': 2, 'b': True}
+    """
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): round_json(v, sig) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [round_json(v, sig) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return round_json(obj.tolist(), sig)
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return rnd(obj, sig)
     return obj
 
 

@@ -40,7 +40,7 @@ import numpy as np
 from platoon_smo.common.channels import channel_names, csv_column, delta_names, describe_column
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_text, write_json
-from platoon_smo.common.numbers import REPORT_SIG, fmt, rnd
+from platoon_smo.common.numbers import REPORT_SIG, fmt, round_json
 from platoon_smo.designer.numeric import NumericDesign, numeric_design
 from platoon_smo.designer.params import Params, load_params
 
@@ -129,20 +129,9 @@ _CLAIMS = {
 
 
 def rounded(obj):
-    """JSON-ready copy: numpy -> lists, floats to 12 significant digits, non-finite -> None."""
-    if isinstance(obj, dict):
-        return {str(k): rounded(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [rounded(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return rounded(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return rnd(obj, REPORT_SIG)
-    return obj
+    """JSON-ready copy: numpy -> lists, floats to REPORT_SIG significant digits, non-finite -> None
+    (:func:`platoon_smo.common.numbers.round_json`)."""
+    return round_json(obj, REPORT_SIG)
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from platoon_smo.common.numbers import REPORT_SIG, readable, rnd, rnd_floats, round_floats, show, show_text
+from platoon_smo.common.numbers import REPORT_SIG, readable, rnd, rnd_floats, round_floats, round_json, show, show_text
 
 
 def test_show_rounds_to_four_significant_digits():
@@ -35,3 +35,27 @@ def test_rnd_floats_is_the_local_helpers_it_replaced():
 def test_rnd_floats_makes_floats_where_round_floats_keeps_integers():
     assert rnd_floats([1, 2]) == [1.0, 2.0] and isinstance(rnd_floats(3), float)
     assert round_floats([1, 2]) == [1, 2] and isinstance(round_floats(3), int)
+
+
+def _local_json_rounding(obj, digits=REPORT_SIG):
+    """The copy simulation/run.py and campaign/stats.py each had before round_json."""
+    if isinstance(obj, dict):
+        return {str(k): _local_json_rounding(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_local_json_rounding(v, digits) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _local_json_rounding(obj.tolist(), digits)
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return rnd(obj, digits)
+    return obj
+
+
+def test_round_json_is_the_copies_it_replaced():
+    obj = {1: np.array([1 / 3, np.inf, -0.0]), "n": np.int64(2), "b": np.bool_(True), "t": (1, 2.5, None, "x"),
+           "nested": [{"q": np.float32(0.1)}, np.array(3.0), np.arange(3)], (1, 2): "key"}
+    for digits in (REPORT_SIG, 3, 12):
+        assert repr(round_json(obj, digits)) == repr(_local_json_rounding(obj, digits))
