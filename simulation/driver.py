@@ -204,11 +204,13 @@ _I, _LONG, _F = ctypes.c_int, ctypes.c_long, ctypes.c_double
 
 
 def _struct(S: type[ctypes.Structure], **values) -> ctypes.Structure:
-    """An ``S`` with the given fields; an array (C-contiguous, kept alive by the caller) becomes a pointer of
-    the type its field declares."""
+    """An ``S`` with the given fields; an array becomes a pointer of the type its field declares (the caller
+    keeps the array alive while the C runs; a copy made here would not be, so a non-contiguous one is refused)."""
     types = dict(S._fields_)
-    return S(**{k: np.ascontiguousarray(v).ctypes.data_as(types[k]) if isinstance(v, np.ndarray) else v
-                for k, v in values.items()})
+    for k, v in values.items():
+        if isinstance(v, np.ndarray) and not v.flags.c_contiguous:
+            raise ValueError(f"{S.__name__}.{k}: the array must be C-contiguous")
+    return S(**{k: v.ctypes.data_as(types[k]) if isinstance(v, np.ndarray) else v for k, v in values.items()})
 
 
 class SimInputs(ctypes.Structure):
