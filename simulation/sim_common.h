@@ -57,7 +57,7 @@ static const char *sim_field_row(const sim_field *t, int n, int i, int *which, l
     return t[i].name;
 }
 
-/* splitmix64's finaliser: the counter-based noise of codegen/simulation/noise.py, bit-identical */
+/* splitmix64's finaliser: the counter-based noise of simulation/noise.py (splitmix64), bit-identical */
 static uint64_t sim_mix(uint64_t z) {
     z ^= z >> 30;
     z *= 0xBF58476D1CE4E5B9ULL;

@@ -2,13 +2,13 @@
  * sim_driver.c -- the closed loop of a string of N cars, every follower running the generated
  * observer and detector (smo_api.h) on its predecessor; one call runs all K samples.
  *
- * Sample k (t_k = k dt), link j = car j observing car j-1 (j = 1..N-1), as platoon_smo/simulation/loop.py:
+ * Sample k (t_k = k dt), link j = car j observing car j-1 (j = 1..N-1), as simulation/loop.py:
  *   y~_j     = [p_{j-1} - p_j - L, v_{j-1} - v_j, v_j, a_j] + zeta~_j(k) (+ delta_y(k) on link `link`)
  *   u_recv_j = u_{j-1} + d_{j-1}(k)                              (+ delta_u(k) on link `link`)
  *   the detector of link j on ([u_recv_j, u_j], y_obs_j),  y_obs_j = y~_j[SIM_OBS_ROWS]: the model's outputs
  *   e = y~(1) - (r + h_ref y~(3)), de = y~(2) - h_ref y~(4)     (Ploeg controller, Sec. II-A)
  *   s_j <- Ad_j s_j + Bd_j [e, de, u_recv_j, d_j]                (exact ZOH step, plant.py)
- * The noise is the counter-based splitmix64 of platoon_smo/simulation/noise.py (bit-identical, sim_common.h).
+ * The noise is the counter-based splitmix64 of simulation/noise.py (bit-identical, sim_common.h).
  * The controller reads all four measurements; the observer only the rows SIM_OBS_ROWS (sim_rows.h, written
  * at build time from the model's output names by driver.py; {0, 1, 2, 3} for the paper's y~).  Its arrays
  * (nu_fil, thresholds) have SMO_P columns, the estimate SMO_NDELTA.
