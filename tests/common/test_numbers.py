@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from platoon_smo.common.numbers import REPORT_SIG, readable, rnd, rnd_floats, round_floats, round_json, show, show_text
+from platoon_smo.common.numbers import REPORT_SIG, readable, rnd_floats, round_floats, round_json, show, show_text
 
 
 def test_show_rounds_to_four_significant_digits():
@@ -15,21 +15,15 @@ def test_show_rounds_to_four_significant_digits():
 
 
 
-def _local_rounding(x):
-    """The helper attack/resim.py, attack/summary.py and simulation/checks.py each had before rnd_floats."""
-    if x is None:
-        return None
-    if isinstance(x, (list, tuple, np.ndarray)):
-        return [_local_rounding(v) for v in np.asarray(x, dtype=float).tolist()]
-    return rnd(x, REPORT_SIG)
-
-
-def test_rnd_floats_is_the_local_helpers_it_replaced():
+def test_rnd_floats_gives_floats_rounded_to_report_sig_and_none_for_non_finite():
+    """The rounding of numerical results in the attack, resim and check JSON (these values were the local
+    helpers' outputs when they were replaced)."""
     values = [None, 3, -0.0, 1 / 3, np.float64(2.0000001), float("nan"), [1, 2.5, float("inf")], (0.1 + 0.2,),
               np.arange(3), np.array([[1e-9, 2 / 3], [np.nan, -1.0]]), [[1, 2], [3, 4.123456789]]]
-    for v in values:
-        got, want = rnd_floats(v), _local_rounding(v)
-        assert repr(got) == repr(want), v  # repr: the same types too (3.0, not 3)
+    want = [None, 3.0, 0.0, 0.333333, 2.0, None, [1.0, 2.5, None], [0.3], [0.0, 1.0, 2.0],
+            [[1e-09, 0.666667], [None, -1.0]], [[1.0, 2.0], [3.0, 4.12346]]]
+    for v, w in zip(values, want):
+        assert repr(rnd_floats(v)) == repr(w), v  # repr: the same types too (3.0, not 3)
 
 
 def test_rnd_floats_makes_floats_where_round_floats_keeps_integers():
@@ -37,25 +31,14 @@ def test_rnd_floats_makes_floats_where_round_floats_keeps_integers():
     assert round_floats([1, 2]) == [1, 2] and isinstance(round_floats(3), int)
 
 
-def _local_json_rounding(obj, digits=REPORT_SIG):
-    """The copy simulation/run.py and campaign/stats.py each had before round_json."""
-    if isinstance(obj, dict):
-        return {str(k): _local_json_rounding(v, digits) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_local_json_rounding(v, digits) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _local_json_rounding(obj.tolist(), digits)
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return rnd(obj, digits)
-    return obj
-
-
-def test_round_json_is_the_copies_it_replaced():
+def test_round_json_makes_keys_strings_and_numpy_scalars_python_ones():
+    """The JSON rounding of simulate, faults and the campaign (these values were the copies' outputs when
+    round_json replaced them)."""
     obj = {1: np.array([1 / 3, np.inf, -0.0]), "n": np.int64(2), "b": np.bool_(True), "t": (1, 2.5, None, "x"),
            "nested": [{"q": np.float32(0.1)}, np.array(3.0), np.arange(3)], (1, 2): "key"}
-    for digits in (REPORT_SIG, 3, 12):
-        assert repr(round_json(obj, digits)) == repr(_local_json_rounding(obj, digits))
+    want = {"1": [0.333333, None, 0.0], "n": 2, "b": True, "t": [1, 2.5, None, "x"],
+            "nested": [{"q": 0.1}, 3.0, [0, 1, 2]], "(1, 2)": "key"}
+    got = round_json(obj)
+    assert repr(got) == repr(want)
+    assert type(got["n"]) is int and type(got["b"]) is bool
+    assert round_json(obj, 3)["1"] == [0.333, None, 0.0] and round_json({"x": 1 / 3}, REPORT_SIG) == {"x": 0.333333}
