@@ -1,6 +1,6 @@
 """Which detector a campaign runs (platoon_smo.campaign.plugins.DETECTORS): the deploy option "paper" is the
 deployed bundle (the paper's T through the fault policy smo_update), "legacy" the raw smo_step that
-``platoon-smo simulate`` runs; a measurement start latches false alarms in the raw step (issue 9) and not in
+``platoon-smo simulate`` runs; a measurement start latches false alarms in the raw step and not in
 the policy."""
 
 import json
@@ -39,7 +39,7 @@ def test_the_policy_raises_no_latched_alarm_where_the_raw_step_did(seed, leader,
     raw = run_one(ws, {**row, "deploy": "legacy"})[0]
     pol = run_one(ws, {**row, "deploy": "paper"})[0]
     assert raw["error"] == pol["error"] == ""
-    assert raw["alarm_at_end"] and raw["min_margin"] < 0  # issue 9's latched false alarm
+    assert raw["alarm_at_end"] and raw["min_margin"] < 0  # the raw step's latched false alarm
     assert not pol["alarm"] and pol["min_margin"] > 0
     assert pol["trust_points"] == 1 and pol["unusable"] == 0  # one start from the measurement, nothing bridged
     assert pol["armed_at"] == pytest.approx(5.0)  # the window + hold (0.65 s) ends before t_transient
@@ -47,7 +47,7 @@ def test_the_policy_raises_no_latched_alarm_where_the_raw_step_did(seed, leader,
 
 
 def test_legacy_is_the_raw_loop_of_simulate_and_paper_its_policy(build_dir):
-    """Outcomes of the two options equal measure() of CompiledLoop.run and .run_policy on the same inputs."""
+    """Outcomes of the two options equal measure() of CompiledLoop.run with either detector on the same inputs."""
     P = load_params()
     ws = WorkerSpec(params_fields(P), P.dt, P.method, 8.0, 1, str(build_dir))
     row = _row(P, start="true", seed=3)
@@ -60,7 +60,8 @@ def test_legacy_is_the_raw_loop_of_simulate_and_paper_its_policy(build_dir):
     K = ws.n_steps
     inp = _inputs(ws, np.zeros(K), np.zeros((K, 4)), 3, w.zeta_bar, row["leader"])
     raw = measure(e.loop.run(pl, inp), np.nan, e.t_transient, 1)
-    res, tr = e.loop.run_policy(pl, inp, start="true")
+    res = e.loop.run(pl, inp, detector="policy")
+    tr = res.policy
     pol = measure(res, np.nan, e.t_transient, 1, tr)
     a, b = run_one(ws, {**row, "deploy": "legacy"})[0], run_one(ws, {**row, "deploy": "paper"})[0]
     for k in ("min_margin", "margin_1", "margin_4", "min_gap", "alarm"):
