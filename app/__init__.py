@@ -36,7 +36,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from platoon_smo.designer.params import Params
 
 __all__ = ["load_params", "enumerate_designs", "evaluate_design", "numeric_design", "to_statespace",
-           "generate_bundle", "simulate", "__version__"]
+           "generate_bundle", "observer", "simulate", "__version__"]
 
 __version__ = "0.2.0"
 
@@ -226,6 +226,41 @@ def generate_bundle(out_dir: str | Path, nd: NumericDesign | None = None, **kw) 
     from platoon_smo.designer.numeric import numeric_design as _nd
 
     return write_bundle(nd or _nd(), out_dir, **kw)
+
+
+def observer(bundle: str | Path):
+    """The generated C of a deploy bundle, loaded through ctypes: one observer instance.
+
+    Parameters
+    ----------
+    bundle : str or Path
+        A bundle directory (``DIR/smo_bundle`` of ``platoon-smo codegen``, or of :func:`generate_bundle`;
+        built with ``make`` if needed) or its ``libsmo.so``.
+
+    Returns
+    -------
+    platoon_smo.codegen.binding.Observer
+        ``init(y_meas=...)`` (a trust point, as ``smo_init_from_measurement``), then
+        ``run_update(U, Y)``: a whole recording, U (n, 2) = [u_prev, u] and Y (n, p) = y~ in the bundle's
+        order, one row per dt, NaN for a missing value, through ``smo_update`` (the fault policy) in one C
+        loop (``smo_run_update``); it returns the fields of ``smo_output`` stacked (``alarm``,
+        ``alarm_mask``, ``phase``, ``events``, ``nu_fil``, ``threshold``, ``threshold_lo``, ``estimate``, ...).
+        ``run(U, Y)`` is the same through the raw ``smo_step`` (it stops at the first bad sample);
+        ``update`` / ``step`` take one sample.  ``platoon-smo detect`` resamples a car's log into U and Y.
+
+    Examples
+    --------
+    >>> import numpy as np, platoon_smo
+    >>> obs = platoon_smo.observer("/tmp/r/smo_bundle")          # doctest: +SKIP
+    >>> Y = np.tile([7.1, 0.0, 8.0, 0.0], (30000, 1)); U = np.zeros((30000, 2))  # 3 s at 10 kHz, at rest
+    >>> obs.init(y_meas=Y[0])                                     # doctest: +SKIP
+    >>> out = obs.run_update(U, Y)                                # doctest: +SKIP
+    >>> bool(out["alarm"].any()), int(out["phase"][-1])           # doctest: +SKIP
+    (False, 0)
+    """
+    from platoon_smo.codegen.binding import Observer
+
+    return Observer(bundle)
 
 
 def simulate(scenarios=("healthy",), params: Params | None = None, out: str | Path | None = None, **kw) -> dict:

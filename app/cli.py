@@ -45,6 +45,7 @@ COMMANDS: dict[str, str] = {
     "verify": "platoon_smo.proofs.commands",
     "design": "platoon_smo.codegen.design",
     "codegen": "platoon_smo.codegen.commands",
+    "detect": "platoon_smo.codegen.detect",
     "simulate": "platoon_smo.simulation.commands",
     "faults": "platoon_smo.simulation.fault_commands",
     "attack": "platoon_smo.attack.commands",

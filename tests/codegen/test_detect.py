@@ -1,0 +1,221 @@
+"""platoon-smo detect: a car's log (own names, units, rates, lost packets) through the deployed bundle."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from platoon_smo.cli import main
+from platoon_smo.codegen.drive_log import (
+    TIMEOUT_PERIODS,
+    TYPICAL_RATE,
+    ChannelSpec,
+    ColumnMap,
+    Stream,
+    column_map,
+    parse_unit,
+    resample,
+    sensor_streams,
+)
+from platoon_smo.common.errors import ParameterError
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+LOG, MAP = EXAMPLES / "drive_log.csv", EXAMPLES / "drive_map.toml"
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bundle")
+    assert main(["codegen", "--out", str(d)]) == 0
+    return d / "smo_bundle"
+
+
+def _detect(out: Path, log: Path, bundle: Path, *extra) -> dict:
+    assert main(["detect", str(log), "--bundle", str(bundle), "--out", str(out), *extra]) == 0
+    return json.loads((out / "detect.json").read_text())
+
+
+def _with_attack(src: Path, dst: Path, t_on_ms: float, add_g: float) -> Path:
+    """The example log with add_g [g] on the acceleration sensor from t_on_ms."""
+    with src.open(newline="") as f:
+        rows = list(csv.reader(f))
+    ta, a = rows[0].index("t_can_ms"), rows[0].index("long_accel_g")
+    for r in rows[1:]:
+        if r[a] and float(r[ta]) >= t_on_ms:
+            r[a] = f"{float(r[a]) + add_g:.4f}"
+    with dst.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    return dst
+
+
+@pytest.fixture(scope="module")
+def healthy(tmp_path_factory, bundle):
+    out = tmp_path_factory.mktemp("healthy")
+    return out, _detect(out, LOG, bundle, "--map", str(MAP))
+
+
+def test_example_log_goes_to_a_verdict_and_a_figure(healthy):
+    out, doc = healthy
+    assert doc["verdict"] == "no alarm" and doc["alarms"] == [] and doc["first_alarm_s"] is None
+    png = (out / "fig_detect.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert doc["design"]["label"] == "2134:3" and doc["design"]["deploy"] == "paper"
+    assert doc["bundle"]["design_id"].startswith("0x") and len(doc["bundle"]["smo_generated_c_sha256"]) == 64
+    head = (out / "detect.csv").read_text().splitlines()[0].split(",")
+    assert head[:5] == ["t", "phase", "alarm", "alarm_cause", "unusable"]
+    assert {"nu_fil_z_a", "threshold_z_a", "threshold_lo_z_a", "estimate_Delta_u", "gap", "u_prev"} <= set(head)
+
+
+def test_example_log_rates_units_and_lost_packets_are_reported(healthy):
+    _, doc = healthy
+    rep = doc["resampling"]["inputs"]
+    # examples/make_drive_log.py: radar 20 Hz, CAN 100 Hz, V2V 10 Hz, stamps jittered by +-1 ms
+    for name, rate in (("gap", 20), ("rel_speed", 20), ("v", 100), ("a", 100), ("u", 100), ("u_prev", 10)):
+        assert rep[name]["rate_hz"] == pytest.approx(rate, rel=0.01), name
+        assert 0 < rep[name]["jitter_max_s"] <= 0.002 + 1e-9 and not rep[name]["jitter_flagged"]
+    # 5 % of the V2V messages lost and a burst of 5 at 21.0 s (0.6 s without u_prev, timeout 0.3 s)
+    assert rep["u_prev"]["dropouts"] >= 5 and rep["u_prev"]["longest_interval_s"] == pytest.approx(0.6, abs=0.003)
+    assert rep["u_prev"]["stale_fraction"] == pytest.approx(0.3 / 30, rel=0.05)
+    assert rep["gap"]["dropouts"] == 0 and rep["v"]["stale_fraction"] == 0
+    # the missing u_prev goes to the fault policy: unusable samples, then a trust point at the end of the gap
+    assert doc["unusable_fraction"] == pytest.approx(0.3 / 30, rel=0.05)
+    assert doc["trust_points"][0]["why"].startswith("start")
+    assert [round(p["t_s"], 1) for p in doc["trust_points"][1:]] == [21.5]
+    # the values are in SI after conversion (cm, km/h, g): the gap starts near r + h_ref v = 7.1 m
+    first = (healthy[0] / "detect.csv").read_text().splitlines()[1].split(",")
+    cols = (healthy[0] / "detect.csv").read_text().splitlines()[0].split(",")
+    assert 6.5 < float(first[cols.index("gap")]) < 8.0 and 7.5 < float(first[cols.index("v")]) < 8.5
+
+
+def test_attack_on_the_acceleration_sensor_is_alarmed(tmp_path, bundle):
+    log = _with_attack(LOG, tmp_path / "attacked.csv", 15000.0, 0.2)  # +0.2 g = +1.96 m/s^2 from 15 s
+    doc = _detect(tmp_path / "out", log, bundle, "--map", str(MAP))
+    assert doc["verdict"].startswith("alarm")
+    first = doc["alarms"][0]
+    assert 15.0 <= first["start_s"] < 16.0 and "z_a" in first["channels"]
+
+
+def test_flags_give_the_same_verdict_as_the_map(tmp_path, bundle, healthy):
+    args = ["--column", "gap=radar_range_cm:cm", "--column", "rel_speed=radar_rate_kph:km/h",
+            "--column", "v=veh_speed_kph:km/h", "--column", "a=long_accel_g:g", "--column", "u=accel_cmd",
+            "--column", "u_prev=v2v_accel_cmd", "--time", "gap=t_radar_ms", "--time", "rel_speed=t_radar_ms",
+            "--time", "v=t_can_ms", "--time", "a=t_can_ms", "--time", "u=t_can_ms", "--time", "u_prev=t_v2v_ms",
+            "--time-unit", "ms"]
+    doc = _detect(tmp_path, LOG, bundle, *args)
+    ref = healthy[1]
+    assert doc["column_map"]["source"] == "flags"
+    for k in ("verdict", "alarms", "trust_points", "unusable_fraction", "armed_fraction", "final_estimates"):
+        assert doc[k] == ref[k], k
+
+
+def test_parquet_log_gives_the_same_result_as_csv(tmp_path, bundle, healthy):
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    cols = {h: [float(r[j]) if r[j] else None for r in rows[1:]] for j, h in enumerate(rows[0])}
+    pq.write_table(pa.table(cols), tmp_path / "drive.parquet")
+    doc = _detect(tmp_path / "out", tmp_path / "drive.parquet", bundle, "--map", str(MAP))
+    for k in ("verdict", "trust_points", "unusable_fraction", "final_estimates"):
+        assert doc[k] == healthy[1][k], k
+
+
+def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch, capsys, bundle):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_pyarrow(name, *a, **kw):
+        if name.startswith("pyarrow"):
+            raise ImportError(name)
+        return real(name, *a, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyarrow)
+    (tmp_path / "drive.parquet").write_bytes(b"PAR1")
+    rc = main(["detect", str(tmp_path / "drive.parquet"), "--bundle", str(bundle), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "pip install 'platoon-smo[campaign]'" in err[0]
+
+
+def _reordered(src: Path, dst: Path) -> Path:
+    lines = src.read_text().splitlines()
+    lines[100], lines[101] = lines[101], lines[100]  # two CAN messages swapped: its clock runs backwards
+    dst.write_text("\n".join(lines) + "\n")
+    return dst
+
+
+@pytest.mark.parametrize("case,expect", [
+    ("missing column", "has no column 'radar_range_cm' (the column of gap)"),
+    ("unknown unit", "unknown unit 'furlong/fortnight' for a speed"),
+    ("time runs backwards", "runs backwards"),
+])
+def test_bad_log_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, bundle, case, expect):
+    log, cmap = LOG, MAP
+    if case == "missing column":
+        log = tmp_path / "log.csv"
+        log.write_text(LOG.read_text().replace("radar_range_cm", "radar_dist", 1))
+    elif case == "unknown unit":
+        cmap = tmp_path / "map.toml"
+        cmap.write_text(MAP.read_text().replace('"km/h"', '"furlong/fortnight"', 1))
+    else:
+        log = _reordered(LOG, tmp_path / "log.csv")
+    out = tmp_path / "out"
+    rc = main(["detect", str(log), "--map", str(cmap), "--bundle", str(bundle), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and expect in err[0], err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_out_of_order_drop_keeps_the_newest_sample(tmp_path, bundle):
+    doc = _detect(tmp_path, _reordered(LOG, tmp_path / "log.csv"), bundle, "--map", str(MAP), "--out-of-order", "drop")
+    assert doc["resampling"]["inputs"]["v"]["out_of_order_dropped"] == 1
+
+
+# -- the resampling itself, on small hand-made streams --------------------------------------------------------
+
+def test_units_convert_to_si_and_unknown_ones_are_refused():
+    assert parse_unit("km/h", "speed", "v") == pytest.approx(1 / 3.6)
+    assert parse_unit("g", "acceleration", "a") == 9.80665  # standard gravity
+    assert parse_unit("cm", "length", "gap") == 0.01 and parse_unit("ms", "time", "t") == 1e-3
+    with pytest.raises(ParameterError, match="unknown unit 'km/h' for an acceleration"):
+        parse_unit("km/h", "acceleration", "a")
+
+
+def test_default_timeouts_are_three_periods_of_the_typical_rates():
+    m = column_map()
+    for name, ch in m.channels.items():
+        assert ch.timeout == pytest.approx(TIMEOUT_PERIODS / TYPICAL_RATE[name])
+    assert m.channels["u_prev"].timeout == pytest.approx(0.3) and m.channels["v"].timeout == pytest.approx(0.03)
+
+
+def test_sample_and_hold_tracks_age_and_a_stale_value_is_missing():
+    s = Stream("u_prev", np.array([0.0, 0.1, 0.2, 0.7]), np.array([1.0, 2.0, 3.0, 4.0]), {"timeout_s": 0.27})
+    r = resample({"u_prev": s}, 0.05)
+    v, age = r.values["u_prev"], r.age["u_prev"]
+    np.testing.assert_allclose(r.t, np.arange(15) * 0.05, atol=1e-12)
+    # held: 1 on [0, 0.1), 2 on [0.1, 0.2), 3 from 0.2 until older than 0.27 s (t > 0.47), then missing; 4 from 0.7
+    expect = [1, 1, 2, 2, 3, 3, 3, 3, 3, 3, np.nan, np.nan, np.nan, np.nan, 4]
+    np.testing.assert_array_equal(v, np.array(expect, dtype=float))
+    np.testing.assert_allclose(age[:5], [0, 0.05, 0, 0.05, 0], atol=1e-12)
+    assert r.report["inputs"]["u_prev"]["stale_fraction"] == pytest.approx(4 / 15)
+
+
+def test_duplicated_stamps_keep_the_last_row_and_jitter_is_flagged():
+    t = np.array([0.0, 0.1, 0.1, 0.2, 0.33, 0.4, 0.47, 0.6])
+    x = np.arange(t.size, dtype=float)
+    cmap = ColumnMap({"v": ChannelSpec("v", "x", "m/s", "t", 1.0)})
+    st = sensor_streams({"t": t, "x": x}, cmap)["v"]
+    assert st.report["duplicated_stamps"] == 1
+    np.testing.assert_array_equal(st.x, [0, 2, 3, 4, 5, 6, 7])  # the second row stamped 0.1 wins
+    assert st.report["jitter_flagged"]  # intervals 0.1, 0.1, 0.13, 0.07, 0.07, 0.13: rms 0.026 s > 10 % of 0.1 s
+
+
+def test_a_value_without_a_time_stamp_is_refused():
+    cmap = ColumnMap({"v": ChannelSpec("v", "x", "m/s", "t", 1.0)})
+    with pytest.raises(ParameterError, match="has a value but its time stamp 't' is empty"):
+        sensor_streams({"t": np.array([0.0, np.nan, 0.2]), "x": np.array([1.0, 2.0, 3.0])}, cmap)
