@@ -77,6 +77,16 @@ def _out_arg(text: str) -> Path:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _version() -> str:
+    """The installed distribution's version (package metadata)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("platoon-smo")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser, one subparser per entry of COMMANDS.
 
@@ -89,6 +99,7 @@ def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
     """
     ap = _Parser(prog="platoon-smo",
                  description="Design, verify, generate and simulate SMO attack detectors for CACC platoons.")
+    ap.add_argument("--version", action="version", version=f"platoon-smo {_version()}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for name, modname in COMMANDS.items():
         mod = importlib.import_module(modname)

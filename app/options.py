@@ -61,6 +61,26 @@ def _load(path: Path) -> dict:
         raise ParameterError(f"{path} is not valid JSON: {exc}") from None
 
 
+def _inputs(out: Path) -> dict[str, str]:
+    """Every report options reads, relative to ``out``, and the command that writes it there."""
+    o, b = str(out), str(out / STABILISED_DIR)
+    return {"claims.json": f"platoon-smo verify --out {o}",
+            "faults.json": f"platoon-smo faults --out {o}",
+            f"{STABILISED_DIR}/faults.json": f"platoon-smo faults --deploy stabilised --t-end 30 --out {b}",
+            "attack_summary.json": f"platoon-smo attack --class all --out {o}",
+            f"{STABILISED_DIR}/attack_summary.json": f"platoon-smo attack --class all --deploy stabilised --out {b}"}
+
+
+def _require_inputs(out: Path) -> None:
+    """Refuse, naming every missing report at once with the command that writes it."""
+    missing = {f: cmd for f, cmd in _inputs(out).items() if not (out / f).is_file()}
+    if missing:
+        n = len(missing)
+        raise ParameterError(f"{out} lacks {n} input{'s' if n > 1 else ''} of 'options': "
+                             + "; ".join(f"{f} (run '{cmd}')" for f, cmd in missing.items())
+                             + f"; or run them all with 'platoon-smo report --out {out}'")
+
+
 def _claim(claims: dict, label: str) -> dict:
     for c in claims["claims"]:
         if c["id"] == label:
@@ -108,6 +128,7 @@ def tradeoff(out: str | Path) -> dict:
         A source report is missing or malformed (the message names the file and the command that writes it).
     """
     out = Path(out)
+    _require_inputs(out)
     finding = _claim(_load(out / "claims.json"), "thm:threshold-all-time")["evidence"]
     fa, fb = _load(out / "faults.json"), _load(out / STABILISED_DIR / "faults.json")
     ha, hb = _load(out / "attack_summary.json"), _load(out / STABILISED_DIR / "attack_summary.json")

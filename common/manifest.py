@@ -41,7 +41,8 @@ from pathlib import Path
 from .io import write_json
 from .temps import TEMP_NAME
 
-__all__ = ["MANIFEST", "FORMAT", "sha256_file", "load", "update", "check", "DirState", "ManifestError"]
+__all__ = ["MANIFEST", "FORMAT", "sha256_file", "load", "update", "check", "DirState", "ManifestError",
+           "refuse_other_seed"]
 
 #: the manifest's file name in an output directory
 MANIFEST = "manifest.json"
@@ -216,3 +217,37 @@ def check(out: str | os.PathLike) -> DirState:
         st.problems.append(f"{_files(len(stray), 'is', 'are')} not {where} ({_names(stray)}); written by an "
                            "older version, by hand, or by an interrupted run")
     return st
+
+
+def refuse_other_seed(out: str | os.PathLike, seed, outputs, option: str = "--seed") -> None:
+    """Refuse, before anything is computed, a run of noise seed ``seed`` into a directory whose files of another
+    seed would stay beside its own (``outputs``: what the run rewrites; a trailing / covers a directory).
+
+    Runs recorded without a seed, and an unreadable manifest (reported as a problem of the directory), are not
+    compared.
+
+    Raises
+    ------
+    ParameterError
+        Naming the other run, its seed, the files that would stay and the two ways out.
+    """
+    from .errors import ParameterError
+
+    try:
+        doc = load(out)
+    except ManifestError:
+        return
+    if not doc or seed is None:
+        return
+    mine = {o for o in outputs if not o.endswith("/")}
+    dirs = [o for o in outputs if o.endswith("/")]
+    for k, r in enumerate(doc["runs"]):
+        other = r.get("seed")
+        if other is None or str(other) == str(seed):
+            continue
+        kept = sorted(f for f, e in doc["files"].items() if e.get("run") == k and f not in mine
+                      and not any(f.startswith(d) for d in dirs))
+        if kept:
+            raise ParameterError(f"--out {out} holds outputs of '{_run_label(r)}' made with seed {other} "
+                                 f"({_names(kept, 3)}); this run uses seed {seed}: one directory holds one seed; "
+                                 f"pass {option} {other}, or choose another --out")

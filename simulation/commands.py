@@ -35,8 +35,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--healthy-seeds", type=int, default=HEALTHY_SEEDS, metavar="K",
                    help=f"seeds of the healthy no-false-alarm check (default {HEALTHY_SEEDS})")
     p.add_argument("--strict", action="store_true",
-                   help="exit with status 3 when a check fails or is undecided (default: report it in the JSON, "
-                        "exit 0)")
+                   help="exit with status 3 when a check fails or is undecided (default: exit 0, a failed check "
+                        "named in one warning line on stderr and recorded in the JSON)")
     p.add_argument("--build-dir", default=None, metavar="DIR",
                    help="cache of the compiled loop (default $PLATOON_SMO_BUILD or build/simulation)")
     from platoon_smo.codegen.design import add_design_arguments
@@ -114,6 +114,10 @@ def validate(args) -> None:
     V.output_dir(V.out_path(str(root), "--build-dir"), "--build-dir" if args.build_dir is not None
                  else "the build cache ($PLATOON_SMO_BUILD or build/simulation)")
     args.provenance = provenance(_choice(args, params))
+    if getattr(args, "out", None) is not None:  # one seed per directory, refused before any work
+        from platoon_smo.common.manifest import refuse_other_seed
+
+        refuse_other_seed(args.out, seed, outputs(args))
 
 
 def _choice(args, params):
@@ -153,7 +157,7 @@ def run(args) -> int:
                         nd=nd, healthy_seeds=args.healthy_seeds)
     figs = write_figures(outcomes, nd, args.out)
     stamp_json([args.out / f"sim_{nm}.json" for nm in outcomes], provenance(choice))
-    bad = 0
+    bad, failures = 0, []
     for nm, o in outcomes.items():
         s = o.summary
         crash = s["crash"]
@@ -162,6 +166,7 @@ def run(args) -> int:
         failed = [k for k, c in s["checks"].items() if c["pass"] is False]
         undecided = [k for k, c in s["checks"].items() if c["pass"] is None]
         bad += len(failed) + (len(undecided) if args.strict else 0)
+        failures += [f"{nm}: {k}" for k in failed]
         verdict = ("all checks pass" if not failed and not undecided else
                    "; ".join(([f"FAILED: {', '.join(failed)}"] if failed else [])
                              + ([f"UNDECIDED: {', '.join(undecided)}"] if undecided else [])))
@@ -169,4 +174,11 @@ def run(args) -> int:
         print(f"{nm}: {alarm}, {crash_txt}; {verdict} -> {shown}")
     if figs:
         print("figures: " + ", ".join(str(final_path(args, p)) for p in figs))
+    if failures:  # a finding, not an error: one line on stderr, so that a pipe or a CI log shows it
+        import sys
+
+        print(f"platoon-smo simulate: warning: {len(failures)} check{'s' if len(failures) > 1 else ''} failed "
+              f"({', '.join(failures)}); the outputs are written, each check's margin is in sim_<scenario>.json; "
+              + ("exit status 3 (--strict)" if args.strict else "exit status 0 (--strict makes it 3)"),
+              file=sys.stderr, flush=True)
     return 3 if (bad and args.strict) else 0

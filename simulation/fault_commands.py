@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from platoon_smo.common.outputs import final_path
 
@@ -69,21 +70,16 @@ def validate(args) -> None:
 
     params = load_params(args.params)
     require_loop_outputs(params, "faults", subset=True)
-    args.provenance = provenance(choose_from_args(args, params))
-
-
-def run(args) -> int:
-    """Write DIR/faults.json, DIR/faults.md and the figures."""
-    from platoon_smo.codegen.design import build, choose_from_args, provenance
-    from platoon_smo.common.errors import ParameterError
-    from platoon_smo.common.io import stamp_json
-    from platoon_smo.designer.params import load_params
-
-    from .faults import build_rig, default_cases, write_matrix
-
-    params = load_params(args.params)
     choice = choose_from_args(args, params)
-    nd = build(choice, params).nd  # option (b): its bundle takes the all-time thresholds
+    args.provenance = provenance(choice)
+    _check_lengths(args, params, choice)
+
+
+def _selected_cases(args):
+    from platoon_smo.common.errors import ParameterError
+
+    from .faults import default_cases
+
     cases = default_cases()
     if args.cases:
         want = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -92,6 +88,51 @@ def run(args) -> int:
         if bad:
             raise ParameterError(f"unknown --cases {bad}; expected some of {sorted(known)}")
         cases = [c for c in cases if c.name in want]
+    return cases
+
+
+def _check_lengths(args, params, choice) -> None:
+    """Refuse, before any work, a --t-end too short for a fault case to end, re-arm and show no latch (exit 2).
+
+    A case needs its fault's end + the latch check + the detector's hold after a trust point (the bundle's
+    trust policy: 0.65 s for option (a), 5.0 s for option (b) at Table 1).
+    """
+    from platoon_smo.codegen.design import build
+    from platoon_smo.codegen.trust import trust_policy
+    from platoon_smo.common.errors import ParameterError
+
+    from .faults import _LATCH_S
+
+    cases = [c for c in _selected_cases(args) if not c.attack]
+    if not cases:
+        return
+    hold = float(trust_policy(build(choice, params).nd, params.dt).report["hold_after_trust_point_s"])
+    need = {c.name: c.t_end_fault + _LATCH_S + hold for c in cases}
+    short = sorted((n for n, t in need.items() if t > args.t_end), key=lambda n: -need[n])
+    if short:
+        worst = short[0]
+        c = next(x for x in cases if x.name == worst)
+        fix = math.ceil(need[worst] * 10 - 1e-9) / 10
+        deploy = "" if choice.deploy == "paper" else f" with --deploy {choice.deploy}"
+        raise ParameterError(f"--t-end {args.t_end:g} s is too short for {len(short)} fault case(s){deploy} "
+                             f"({', '.join(short[:4])}{', ...' if len(short) > 4 else ''}): {worst} needs "
+                             f"{need[worst]:.3g} s (fault until {c.t_end_fault:g} s + {_LATCH_S:g} s latch check + "
+                             f"{hold:.3g} s hold after a trust point); pass --t-end {fix:g}, or leave these cases "
+                             "out with --cases")
+
+
+def run(args) -> int:
+    """Write DIR/faults.json, DIR/faults.md and the figures."""
+    from platoon_smo.codegen.design import build, choose_from_args, provenance
+    from platoon_smo.common.io import stamp_json
+    from platoon_smo.designer.params import load_params
+
+    from .faults import build_rig, write_matrix
+
+    params = load_params(args.params)
+    choice = choose_from_args(args, params)
+    nd = build(choice, params).nd  # option (b): its bundle takes the all-time thresholds
+    cases = _selected_cases(args)
     rig = build_rig(nd, build_root=args.build_dir, bundle_kwargs={"thresholds": args.thresholds})
     args.out.mkdir(parents=True, exist_ok=True)
     res = write_matrix(rig, args.out, figures=not args.no_figures, cases=cases, seeds=tuple(range(args.seeds)),

@@ -71,8 +71,22 @@ def test_markdown_has_a_row_per_property_and_a_column_per_option(reports):
 
 def test_a_missing_report_names_the_file_and_the_command(reports):
     (reports / STABILISED_DIR / "faults.json").unlink()
-    with pytest.raises(ParameterError, match=r"deploy_stabilised/faults.json is missing: run 'platoon-smo report'"):
+    with pytest.raises(ParameterError, match=r"lacks 1 input of 'options': deploy_stabilised/faults.json \(run "
+                                             r"'platoon-smo faults --deploy stabilised --t-end 30 --out "):
         tradeoff(reports)
+
+
+def test_every_missing_report_is_named_in_one_message_with_its_command(tmp_path, capsys):
+    from platoon_smo.cli import main
+
+    (tmp_path / "claims.json").write_text("{}")
+    assert main(["options", "--out", str(tmp_path)]) == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error:" in ln]  # (a warning: unrecorded)
+    assert len(err) == 1 and "lacks 4 inputs" in err[0] and "claims.json (run" not in err[0]
+    for f, cmd in (("faults.json", "faults --out"), ("deploy_stabilised/faults.json", "faults --deploy stabilised"),
+                   ("attack_summary.json", "attack --class all --out"),
+                   ("deploy_stabilised/attack_summary.json", "attack --class all --deploy stabilised")):
+        assert f"{f} (run 'platoon-smo {cmd}" in err[0], f
 
 
 def test_options_on_its_own_reads_the_final_folder_and_names_it(reports, capsys):
