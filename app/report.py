@@ -370,7 +370,11 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
 
     set_model_override(getattr(sub, "model", None))  # a lane in its own process gets the report's --model too
     buf = io.StringIO()
-    with contextlib.redirect_stdout(buf) if capture else contextlib.nullcontext():
+    from platoon_smo.common.progress import Progress
+
+    with contextlib.redirect_stdout(buf) if capture else contextlib.nullcontext(), \
+            Progress(total, "report", enabled=not sys.stderr.isatty()) as beat:  # on a pipe: a line every 10 s
+        beat.done, beat.note = k - 1, f"step {name}"
         status = sub.func(sub)
     dt = time.monotonic() - t0
     if status == 0:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from platoon_smo.codegen.design import provenance
 from platoon_smo.common import validate as V
@@ -152,10 +153,16 @@ def run(args) -> int:
     choice = _choice(args, params)
     nd = build(choice, params).nd
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
-    outcomes = simulate(names, params=params, out=args.out, seed=args.seed, vehicles=args.vehicles,
-                        link=args.link, t_end=args.t_end, build_root=args.build_dir, csv_every=args.csv_every,
-                        nd=nd, healthy_seeds=args.healthy_seeds)
-    figs = write_figures(outcomes, nd, args.out)
+    from platoon_smo.common.progress import Progress
+
+    with Progress(2, "simulate", enabled=not sys.stderr.isatty()) as beat:  # on a pipe: a line every 10 s
+        beat.say(f"scenarios {', '.join(names)}")
+        outcomes = simulate(names, params=params, out=args.out, seed=args.seed, vehicles=args.vehicles,
+                            link=args.link, t_end=args.t_end, build_root=args.build_dir, csv_every=args.csv_every,
+                            nd=nd, healthy_seeds=args.healthy_seeds)
+        beat.update(1, note="figures")
+        figs = write_figures(outcomes, nd, args.out)
+        beat.update(1)
     stamp_json([args.out / f"sim_{nm}.json" for nm in outcomes], provenance(choice))
     bad, failures = 0, []
     for nm, o in outcomes.items():
@@ -175,8 +182,6 @@ def run(args) -> int:
     if figs:
         print("figures: " + ", ".join(str(final_path(args, p)) for p in figs))
     if failures:  # a finding, not an error: one line on stderr, so that a pipe or a CI log shows it
-        import sys
-
         print(f"platoon-smo simulate: warning: {len(failures)} check{'s' if len(failures) > 1 else ''} failed "
               f"({', '.join(failures)}); the outputs are written, each check's margin is in sim_<scenario>.json; "
               + ("exit status 3 (--strict)" if args.strict else "exit status 0 (--strict makes it 3)"),

@@ -135,8 +135,14 @@ def run(args) -> int:
     cases = _selected_cases(args)
     rig = build_rig(nd, build_root=args.build_dir, bundle_kwargs={"thresholds": args.thresholds})
     args.out.mkdir(parents=True, exist_ok=True)
-    res = write_matrix(rig, args.out, figures=not args.no_figures, cases=cases, seeds=tuple(range(args.seeds)),
-                       t_end=args.t_end, healthy=args.healthy, healthy_t_end=args.healthy_t_end)
+    from platoon_smo.common.progress import Progress
+
+    def step(name, mode):  # both modes of each case and healthy drive; then the figures' recordings
+        bar.update(1, note=f"{name} ({mode})") if mode else bar.say("the figures' recordings")
+
+    with Progress(2 * (len(cases) + args.healthy), "faults", eta=True) as bar:
+        res = write_matrix(rig, args.out, figures=not args.no_figures, cases=cases, seeds=tuple(range(args.seeds)),
+                           t_end=args.t_end, healthy=args.healthy, healthy_t_end=args.healthy_t_end, progress=step)
     stamp_json([args.out / "faults.json"], provenance(choice))
     t = res["targets"]
     hc = res["healthy"]

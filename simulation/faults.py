@@ -280,12 +280,20 @@ def _delta_index(nd: NumericDesign, channel: str) -> int | None:
     return 1 + list(nd.ext.y2).index(j) if j in nd.ext.y2 else None
 
 
-def healthy_counts(rig: FaultRig, n: int, t_end: float, first_seed: int = 0, modes=("legacy", "policy")) -> dict:
-    """False alarms over ``n`` healthy recordings (measurement-based start) per mode."""
+def healthy_counts(rig: FaultRig, n: int, t_end: float, first_seed: int = 0, modes=("legacy", "policy"),
+                   progress=None) -> dict:
+    """False alarms over ``n`` healthy recordings (measurement-based start) per mode; ``progress(name, mode)`` after each."""
     out = {}
     case = Case("healthy", "healthy")
+
+    def one(mode, s):
+        r = rig.run(case, mode, s, t_end)[0]
+        if progress:
+            progress("healthy", mode)
+        return r
+
     for mode in modes:
-        runs = [rig.run(case, mode, s, t_end)[0] for s in range(first_seed, first_seed + n)]
+        runs = [one(mode, s) for s in range(first_seed, first_seed + n)]
         alarmed = [r.seed for r in runs if r.alarm_samples > 0]
         latched = [r.seed for r in runs if r.latched]
         ratio = np.max([r.max_ratio for r in runs], axis=0)
@@ -317,7 +325,7 @@ def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, 
         rows.append({"case": c.name, "group": c.group, "kind": c.kind, "t0": c.t0, "duration": c.duration,
                      "fields": list(c.fields), "value": c.value, "attack": c.attack, "amplitude": c.amplitude,
                      "t_end": te, **per_mode})
-    counts = healthy_counts(rig, healthy, healthy_t_end) if healthy else {}
+    counts = healthy_counts(rig, healthy, healthy_t_end, progress=progress) if healthy else {}
     reads = {}
     if observer_rows(nd) != tuple(range(len(MEASUREMENTS))):  # another sensor set: say what the detector reads
         reads = {"observer_reads": {
@@ -552,6 +560,8 @@ def write_matrix(rig: FaultRig, out: Path, figures: bool = True, **kw) -> dict:
     write_json(out / "faults.json", res)
     atomic_write_text(out / "faults.md", _markdown(res))
     if figures:
+        if kw.get("progress"):
+            kw["progress"]("figures", None)
         _figures(rig, out, int(res["seeds"][0]), float(kw.get("t_end", 20.0)))
     return res
 

@@ -20,6 +20,11 @@ def test_version_is_the_installed_distributions_and_exits_0():
     assert proc.stdout.strip() == f"platoon-smo {metadata.version('platoon-smo')}"
 
 
+def _said(capsys) -> list[str]:
+    """stderr's lines but the progress lines (on a pipe, work beyond 10 s writes 'simulate: NN % ...')."""
+    return [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("simulate: ")]
+
+
 @pytest.fixture(scope="module")
 def coarse(tmp_path_factory):
     """Table 1 at dt = 0.01 s and t_end = 16 s: the quantifiable scenario's estimates do not converge."""
@@ -37,7 +42,7 @@ def test_a_failed_check_is_one_line_on_stderr_and_strict_exits_3(coarse, capsys)
     args = ["simulate", "--params", str(coarse / "params.toml"), "--scenario", "quantifiable", "--healthy-seeds", "1",
             "--out", str(out)]
     assert main(args + ["--strict"]) == 3
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _said(capsys)
     failed = [k for k, c in json.loads((out / "sim_quantifiable.json").read_text())["checks"].items()
               if c["pass"] is False]
     assert "estimates_converge" in failed
@@ -45,14 +50,14 @@ def test_a_failed_check_is_one_line_on_stderr_and_strict_exits_3(coarse, capsys)
     assert all(f"quantifiable: {k}" in err[0] for k in failed) and "exit status 3 (--strict)" in err[0]
     # without --strict: the same line, exit status 0 (a failed check is a finding; the outputs are complete)
     assert main(args) == 0
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _said(capsys)
     assert len(err) == 1 and "(--strict makes it 3)" in err[0]
     # another seed beside these files is refused before any work, naming the seed to pass (a run that rewrites
     # every file of the other seed replaces it: no mixture)
     other = ["simulate", "--params", str(coarse / "params.toml"), "--scenario", "healthy", "--healthy-seeds", "1",
              "--out", str(out), "--seed", "7"]
     assert main(other) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _said(capsys)
     assert len(err) == 1 and "made with seed 1" in err[0] and "this run uses seed 7" in err[0]
     assert "pass --seed 1, or choose another --out" in err[0]
 
