@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from platoon_smo.common.channels import injection_unit, math_label
+from platoon_smo.common.channels import math_label
 from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
 from platoon_smo.common.numbers import readable
@@ -487,6 +487,24 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+def _design_label(rig: FaultRig) -> str:
+    """``design 2134:3, deploy paper`` of the rig, for figure titles."""
+    nd = rig.nd
+    return f"design {''.join(map(str, nd.order))}:{nd.h}, deploy {getattr(nd, 'deploy', 'paper')}"
+
+
+#: plotted range of a channel's position in its threshold band (beyond it the curve is clipped, and says so)
+_BAND_CLIP = 8.0
+
+
+def _band(tr: np.ndarray, p: int) -> np.ndarray:
+    """(n, p) position of nu_fil in [threshold_lo, threshold]: -1 and +1 are the thresholds, |x| > 1 outside."""
+    nu, up, lo = tr[:, 1:1 + p], tr[:, 5:5 + p], tr[:, 9:9 + p]
+    half = (up - lo) / 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(half > 0, (nu - (up + lo) / 2) / np.where(half > 0, half, 1.0), np.nan)
+
+
 def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
     import matplotlib
 
@@ -494,41 +512,61 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
     import matplotlib.pyplot as plt
 
     ch = rig.summary["design"]["channels"]
-    j = ch.index("z_v") if "z_v" in ch else 0
+    p = len(ch)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     picks = [c for c in default_cases() if c.name in ("gap_0.5s", "spike_u_prev_1e+300", "restart")]
     every = max(1, int(round(1e-3 / rig.dt)))
-    fig, axes = plt.subplots(len(picks), 2, figsize=(11, 2.6 * len(picks)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(picks), 2, figsize=(11, 2.7 * len(picks) + 0.9), sharex=True, squeeze=False)
     for row, c in enumerate(picks):
+        traces = {mode: rig.run(c, mode, seed, t_end, trace_every=every)[1] for mode in ("legacy", "policy")}
+        t = traces["legacy"][:, 0]
+        sel = (t >= c.t0 - 2.0) & (t <= c.t_end_fault + 4.0)
+        peak = max(float(np.nanmax(np.abs(np.where(tr[sel, 18:19] != 0, np.nan, _band(tr[sel], p))), initial=0.0))
+                   for tr in traces.values())
+        lim = min(max(1.6, 1.15 * peak), _BAND_CLIP)  # one scale for both columns of a row
         for col, mode in enumerate(("legacy", "policy")):
-            ax = axes[row][col]
-            _, tr = rig.run(c, mode, seed, t_end, trace_every=every)
-            t = tr[:, 0]
-            sel = (t >= c.t0 - 2.0) & (t <= c.t_end_fault + 4.0)
-            held = tr[:, 18] != 0
-            ax.plot(t[sel], tr[sel, 1 + j], lw=0.8, label=r"$\nu_{\mathrm{fil}}$, " + math_label(ch[j]))
-            ax.plot(t[sel], np.where(held, np.nan, tr[:, 5 + j])[sel], "k--", lw=0.7, label="thresholds")
-            ax.plot(t[sel], np.where(held, np.nan, tr[:, 9 + j])[sel], "k--", lw=0.7)
-            ax.fill_between(t[sel], -1, 1, where=held[sel], color="0.85", transform=ax.get_xaxis_transform(),
-                            label="not armed")
-            al = tr[:, 17] > 0
-            if np.any(al[sel]):
-                ax.plot(t[sel][al[sel]], np.zeros(int(al[sel].sum())), "r|", ms=8, label="alarm (any channel)")
+            ax, tr = axes[row][col], traces[mode]
+            ts = tr[sel, 0]
+            held = tr[sel, 18] != 0
+            band = np.where(held[:, None], np.nan, _band(tr[sel], p))
+            for k in range(p):
+                ax.plot(ts, np.clip(band[:, k], -lim, lim), lw=0.9, color=colors[k % len(colors)],
+                        label=math_label(ch[k]) + f" ({ch[k]})")
+            ax.axhline(1.0, color="k", ls="--", lw=0.7, label="thresholds (upper, lower)")
+            ax.axhline(-1.0, color="k", ls="--", lw=0.7)
+            ax.fill_between(ts, 0, 1, where=held, color="0.85", transform=ax.get_xaxis_transform(),
+                            label="not armed (no alarm possible)")
             ax.axvspan(c.t0, max(c.t_end_fault, c.t0 + rig.dt), color="orange", alpha=0.3, label="fault")
-            pre = (t >= c.t0 - 1.0) & (t < c.t0) & ~held
-            thr_pre = float(np.max(tr[pre, 5 + j])) if pre.any() else 1.0
-            peak = float(np.nanmax(np.abs(tr[sel, 1 + j]), initial=0.0))
-            lim = max(2.5 * thr_pre, min(1.2 * peak, 6.0 * thr_pre))
+            al = tr[sel, 17] > 0
+            if al.any():  # the C output's alarm, and which of the plotted channels are outside their band then
+                out_ch = [ch[k] for k in range(p) if np.any(np.abs(band[al, k]) > 1)]
+                ax.fill_between(ts, 0.0, 0.06, where=al, color="r", transform=ax.get_xaxis_transform(), lw=0,
+                                label="alarm (C output)")
+                ax.text(0.99, 0.08, "alarm: " + (", ".join(out_ch) if out_ch else "a sample between two plotted"),
+                        transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="r")
+            if peak * 1.15 > lim:
+                ax.text(0.01, 0.97, f"clipped at $\\pm${lim:g}", transform=ax.transAxes, va="top", fontsize=7)
             ax.set_ylim(-lim, lim)
-            ax.set_title(f"{c.name}: {mode}", fontsize=9)
-            ax.set_ylabel(r"$\nu_{\mathrm{fil}}$, " + f"{math_label(ch[j])} [{injection_unit(ch[j], math=True)}]")
+            what = "legacy: raw smo_step, e1(0) = 0 thresholds" if mode == "legacy" else "policy: smo_update"
+            ax.set_title(f"{c.name} ({c.group}); {what}", fontsize=9)
+            if col == 0:
+                ax.set_ylabel(r"$\nu_{fil}$ in its threshold band" + "\n" + r"($\pm 1$ = threshold) [1]", fontsize=9)
             if row == len(picks) - 1:
                 ax.set_xlabel("$t$ [s]")
-    axes[0][0].legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    seen = {}
+    for ax in axes.flat:  # one legend entry per label of any panel (alarm and shading are not in every panel)
+        handles, labels = ax.get_legend_handles_labels()
+        for h, lab in zip(handles, labels):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=min(len(seen), 5), fontsize=8,
+               frameon=False)
+    fig.suptitle(f"Faults, legacy against the fault policy: each channel's EOI relative to its thresholds "
+                 f"({_design_label(rig)}, seed {seed})", fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     p1 = atomic_write_bytes(out / "fig_fault_alarm.png", _png(fig))
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig, ax = plt.subplots(figsize=(6.8, 4.0))
     bound = float(rig.policy["hold_after_trust_point_s"])
     res = {m: [] for m in MODES}
     for g in GAP_LENGTHS:
@@ -536,17 +574,29 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
         for m in MODES:
             r, _ = rig.run(c, m, seed, t_end)
             res[m].append(r.time_to_clear)
-    top = t_end - 10.0
-    for m, mk in (("legacy", "o-"), ("policy", "s-")):
-        y = [top if v is None else v for v in res[m]]
-        ax.plot(GAP_LENGTHS, y, mk, label=m + (" (at the top: latched)" if m == "legacy" else ""))
-    ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"proven bound {bound:g} s (policy)")
-    if any(v is None for m in MODES for v in res[m]):  # the top row means "latched" only when something latched
-        ax.text(GAP_LENGTHS[0], top, "latched", va="bottom", fontsize=8)
+    cleared = [v for m in MODES for v in res[m] if v is not None]
+    top = 1.25 * max(cleared + [bound])
+    latched_y = 1.12 * top  # a row of its own above the time axis: a latched alarm has no time to clear
+    for m, mk, color in (("legacy", "o", "tab:blue"), ("policy", "s", "tab:orange")):
+        y = np.array([np.nan if v is None else v for v in res[m]], dtype=float)
+        ax.plot(GAP_LENGTHS, y, mk + "-", color=color, label=m)
+        lat = [g for g, v in zip(GAP_LENGTHS, res[m]) if v is None]
+        if lat:
+            ax.plot(lat, [latched_y] * len(lat), "x", color=color, ms=8, mew=2,
+                    label=f"{m}: latched (not cleared by the end of the recording, t = {t_end:g} s)")
+    ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"proven bound {bound:.3g} s (policy)")
+    if any(v is None for m in MODES for v in res[m]):
+        ax.axhline(top, color="0.6", lw=0.6)
+        ax.set_ylim(-0.03 * top, 1.22 * top)
+        ticks = [tk for tk in ax.get_yticks() if 0 <= tk < top]
+        ax.set_yticks(ticks + [latched_y], [f"{tk:g}" for tk in ticks] + ["latched"])
+    else:
+        ax.set_ylim(-0.03 * top, top)
     ax.set_xscale("log")
-    ax.set_xlabel("length of the data gap [s]")
+    ax.set_xlabel("length of the data gap [s] (NaN on every input from 10 s)")
     ax.set_ylabel("time to clear after the gap [s]")
-    ax.legend(fontsize=8)
+    ax.set_title(f"Time to clear an alarm after a data gap ({_design_label(rig)}, seed {seed})", fontsize=9)
+    ax.legend(fontsize=7.5, loc="center right")
     fig.tight_layout()
     p2 = atomic_write_bytes(out / "fig_fault_clear.png", _png(fig))
     plt.close(fig)
