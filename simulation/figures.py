@@ -25,7 +25,7 @@ import numpy as np
 from platoon_smo.common.channels import channel_names, delta_names, injection_unit, math_label, unit
 from platoon_smo.common.io import atomic_write_bytes
 
-__all__ = ["write_figures", "figure_files", "links_figure_file", "link_signals", "FIGURE_FILES", "COLUMN_ORDER"]
+__all__ = ["write_figures", "design_text", "figure_files", "links_figure_file", "link_signals", "FIGURE_FILES", "COLUMN_ORDER"]
 
 COLUMN_ORDER = ("quantifiable", "nonstealthy", "stealthy")
 FIGURE_FILES = ("fig_estimates.png", "fig_eoi.png", "fig_platoon.png")
@@ -69,6 +69,11 @@ def _platoon_text(res) -> str:
     return f"N = {n} vehicles, attacked link {res.link} (car {res.link} behind car {res.link - 1})"
 
 
+def design_text(nd) -> str:
+    """``design 2134:3, deploy paper`` of a design, for figure titles (every figure names the design it shows)."""
+    return f"design {''.join(map(str, nd.order))}:{nd.h}, deploy {getattr(nd, 'deploy', 'paper')}"
+
+
 def write_figures(outcomes: dict, nd, out: Path) -> list[Path]:
     """Write the three figures for the attack scenarios among ``outcomes`` (names: :func:`figure_files`) and,
     for platoons of N > 2 vehicles, the all-links figure of every scenario; returns the paths."""
@@ -87,7 +92,8 @@ def write_figures(outcomes: dict, nd, out: Path) -> list[Path]:
     width = max(_COL_W * len(cols), _MIN_W)
     with plt.rc_context({"font.size": 8, "axes.titlesize": 9, "lines.linewidth": 1.0}):
         if cols:
-            platoon = _platoon_text(outcomes[cols[0]].result)
+            # simulate's loop runs the raw smo_step with the e1(0) = 0 thresholds, the observer started at the true state
+            platoon = f"{_platoon_text(outcomes[cols[0]].result)}\n{design_text(nd)} (raw smo_step)"
             # as Fig. 1: estimates
             nrow = 1 + nd.h
             fig, ax = plt.subplots(nrow, len(cols), figsize=(width, 1.7 * nrow), sharex=True, squeeze=False)
@@ -184,7 +190,7 @@ def write_figures(outcomes: dict, nd, out: Path) -> list[Path]:
         for nm, o in outcomes.items():
             res = o.result
             if res.states.ndim == 3 and res.states.shape[1] > 2:
-                paths.append(_links_figure(plt, nm, res, float(nd.params.L), out))
+                paths.append(_links_figure(plt, nm, res, float(nd.params.L), out, design_text(nd)))
     return paths
 
 
@@ -197,7 +203,7 @@ def link_signals(res, L: float) -> dict[str, np.ndarray]:
             "v": s[:, :, 1], "a": s[:, :, 2]}
 
 
-def _links_figure(plt, nm: str, res, L: float, out: Path) -> Path:
+def _links_figure(plt, nm: str, res, L: float, out: Path, design: str = "") -> Path:
     sig = link_signals(res, L)
     t, n = sig["t"], res.states.shape[1]
     fig, ax = plt.subplots(2, 1, figsize=(_MIN_W + 1.0, 5.0), sharex=True, squeeze=False)
@@ -218,7 +224,8 @@ def _links_figure(plt, nm: str, res, L: float, out: Path) -> Path:
     for a in ax[:, 0]:
         a.grid(alpha=0.3)
         a.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
-    fig.suptitle(f"{_TITLES.get(nm, nm)}: every link of the platoon\n{_platoon_text(res)}")
+    fig.suptitle(f"{_TITLES.get(nm, nm)}: every link of the platoon\n{_platoon_text(res)}"
+                 + (f"\n{design}" if design else ""))
     fig.tight_layout()
     path = atomic_write_bytes(out / links_figure_file(nm), _png(fig))
     plt.close(fig)
