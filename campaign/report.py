@@ -2,8 +2,10 @@
 
 * ``fig_detection.png``: detection probability against the attack magnitude, one panel per attack,
   with its Clopper-Pearson 95 % band; the paper's single run (nominal point) marked.
-* ``fig_harm.png``: the distributions of the smallest gap and of the closing speed at a crash, per
-  attack and magnitude (box: quartiles, whiskers: 5 % and 95 %).
+* ``fig_harm.png``: per attack and magnitude, the probability of contact (gap <= 0), the smallest gap with the
+  drive stopped at contact (the simulation has no collision model: the gap of a run in contact goes on below 0,
+  so it is clipped at 0, which for quantiles is exact) and the closing speed at contact (box: quartiles,
+  whiskers: 5 % and 95 %).
 * ``fig_false_alarm.png``: false-alarm rate against the noise level (fraction of zeta_bar), 95 % bars.
 """
 
@@ -191,6 +193,26 @@ def markdown(s: dict, command: str) -> str:
     return "\n".join(L)
 
 
+def _deploy_text(s: dict, deploys) -> str:
+    """``deploy paper ((a): smo_update (fault policy))`` for the deploy options named, from campaign.json's detectors."""
+    det = s.get("detectors") or {}
+    return ", ".join(f"deploy {d}" + (f" ({det[d].get('step')})" if d in det and det[d].get("step") else "")
+                     for d in sorted(set(deploys)))
+
+
+def _which(s: dict, records) -> tuple[str, bool]:
+    """(the design and deploy options of ``records`` for a title, whether they differ between records)."""
+    designs = sorted({str(r.get("design")) for r in records if r.get("design") is not None})
+    deploys = [r["deploy"] for r in records if r.get("deploy") is not None]
+    text = "design " + ", ".join(designs) if designs else "design (none recorded)"
+    return f"{text}; {_deploy_text(s, deploys)}" if deploys else text, len(designs) > 1 or len(set(deploys)) > 1
+
+
+def _clipped(q: dict, lo: float = 0.0) -> dict:
+    """Quantiles of max(x, lo): clipping is monotone, so each quantile of the clipped sample is the clipped quantile."""
+    return {k: (max(v, lo) if isinstance(v, (int, float)) and k != "n" else v) for k, v in q.items()}
+
+
 def _figures(s: dict, out: Path) -> list[Path]:
     import matplotlib
 
@@ -198,44 +220,82 @@ def _figures(s: dict, out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     paths = []
-    with plt.rc_context({"font.size": 8, "axes.titlesize": 9, "lines.linewidth": 1.2}):
-        # detection probability against magnitude
+    with plt.rc_context({"font.size": 8, "axes.titlesize": 9, "lines.linewidth": 1.2, "legend.fontsize": 8}):
+        # detection probability against magnitude; attacks run at a single magnitude share one categorical panel
         groups: dict = {}
         for r in s["detection"]:
             groups.setdefault((r["attack"], r["onset"], r["design"], r["deploy"], r["fault"], r["start"]), []).append(r)
-        keys = list(groups)
-        ncol = min(3, max(1, len(keys)))
-        nrow = max(1, -(-len(keys) // ncol))
-        fig, axs = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 2.4 * nrow), squeeze=False)
-        for a in axs.flat[len(keys):]:
+        which, multi = _which(s, s["detection"])
+        sweeps = [k for k in groups if len({r["magnitude"] for r in groups[k]}) > 1]
+        # an attack run at one magnitude joins the panel of a sweep of its class (stealthy_exact: stealthy)
+        joins: dict = {}
+        for k in [k for k in groups if k not in sweeps]:
+            cls = groups[k][0].get("class")
+            host = next((h for h in sweeps if groups[h][0].get("class") == cls and cls != "step" and h[1:] == k[1:]),
+                        None)
+            joins.setdefault(host, []).append(k)
+        singles = joins.pop(None, [])
+        npanel = len(sweeps) + (1 if singles else 0)
+        ncol = min(3, max(1, npanel))
+        nrow = max(1, -(-npanel // ncol))
+        fig, axs = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.6 * nrow + 0.8), squeeze=False)
+        for a in axs.flat[npanel:]:
             a.axis("off")
-        multi = len({k[1:] for k in keys}) > 1
-        for a, k in zip(axs.flat, keys):
-            rs = sorted(groups[k], key=lambda r: r["magnitude"])
-            x = [r["magnitude"] for r in rs]
+
+        def _name(k):
+            return k[0] + (f" ({k[2]}, {k[3]}, {k[4]}, {k[5]})" if multi else "")
+
+        def _draw(a, x, rs, xlabel, title):
             p = [r["probability"]["estimate"] for r in rs]
             lo = [r["probability"]["ci95"][0] for r in rs]
             hi = [r["probability"]["ci95"][1] for r in rs]
-            a.fill_between(x, lo, hi, color="tab:blue", alpha=0.25, lw=0, label="95 % CI")
+            if len(x) > 1 and not isinstance(x[0], str):
+                a.fill_between(x, lo, hi, color="tab:blue", alpha=0.25, lw=0, label="95 % Clopper-Pearson interval")
             a.errorbar(x, p, yerr=[[pi - li for pi, li in zip(p, lo)], [hi_ - pi for pi, hi_ in zip(p, hi)]],
-                       fmt="o-", color="tab:blue", ms=3, capsize=2, label="P(detect)")
-            nx = [r["magnitude"] for r in rs if r.get("nominal")]
-            ny = [1.0 if r["nominal"]["detected"] else 0.0 for r in rs if r.get("nominal")]
-            if nx:
-                a.plot(nx, ny, "x", color="tab:red", ms=6, label="paper's single run")
-            unit = rs[0].get("unit") or "× paper's"
-            a.set_xlabel(f"magnitude [{unit}]")
+                       fmt="o-" if not isinstance(x[0], str) else "o", color="tab:blue", ms=3, capsize=2,
+                       label="P(detect), its 95 % interval")
+            nom = [(xi, 1.0 if r["nominal"]["detected"] else 0.0) for xi, r in zip(x, rs) if r.get("nominal")]
+            if nom:
+                a.plot([n[0] for n in nom], [n[1] for n in nom], "x", color="tab:red", ms=6,
+                       label="the paper's single run (detected 1, not 0)")
+            a.set_xlabel(xlabel)
+            a.set_ylabel("P(detect) [1]")
             a.set_ylim(-0.05, 1.05)
-            a.set_title(k[0] + (f" ({k[2]}, {k[3]}, {k[4]}, {k[5]})" if multi else "") + f", onset {k[1]:g} s")
+            a.set_title(title)
             a.grid(alpha=0.3)
-        if keys:
-            axs.flat[0].legend(loc="best", fontsize=6)
-        fig.suptitle("Detection probability against attack magnitude")
-        fig.tight_layout()
+
+        for a, k in zip(axs.flat, sweeps):
+            rs = sorted(groups[k], key=lambda r: r["magnitude"])
+            unit = rs[0].get("unit") or "× paper's"
+            _draw(a, [r["magnitude"] for r in rs], rs, f"magnitude [{unit}]", f"{_name(k)}, onset {k[1]:g} s")
+            joined = []
+            for m, j in zip("sD^v", joins.get(k, [])):
+                r = groups[j][0]
+                pr = r["probability"]
+                joined.append(a.errorbar([r["magnitude"]], [pr["estimate"]], yerr=[[pr["estimate"] - pr["ci95"][0]],
+                              [pr["ci95"][1] - pr["estimate"]]], fmt=m, color="tab:green", ms=5, capsize=2,
+                              label=f"{_name(j)} (knowledge {r.get('knowledge')})"))
+            if joined:
+                a.legend(handles=joined, loc="center left", fontsize=7)
+        if singles:
+            a = axs.flat[len(sweeps)]
+            rs = [groups[k][0] for k in singles]
+            x = [f"{_name(k)}\n{r['magnitude']:g} {r.get('unit') or '× paper'}" for k, r in zip(singles, rs)]
+            onsets = sorted({k[1] for k in singles})
+            _draw(a, x, rs, "attack at its one magnitude",
+                  "one magnitude each" + (f", onset {onsets[0]:g} s" if len(onsets) == 1 else ""))
+            a.set_xlim(-0.6, len(x) - 0.4)
+        handles, labels = axs.flat[0].get_legend_handles_labels()
+        if singles and not sweeps:
+            handles, labels = axs.flat[len(sweeps)].get_legend_handles_labels()
+        if groups:
+            fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
+        fig.suptitle(f"Detection probability against attack magnitude\n{which}")
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         paths.append(atomic_write_bytes(out / FIGURES[0], _png(fig)))
         plt.close(fig)
         # false alarms against noise level
-        fig, a = plt.subplots(figsize=(4.5, 3.0))
+        fig, a = plt.subplots(figsize=(5.2, 3.4))
         rs = s["false_alarm_rate"]["by_noise"]
         if rs:
             x = [r["noise"] for r in rs]
@@ -244,41 +304,65 @@ def _figures(s: dict, out: Path) -> list[Path]:
             hi = [r["ci95"][1] - r["estimate"] for r in rs]
             a.errorbar(x, y, yerr=[lo, hi], fmt="o-", capsize=3, ms=4)
             for xi, r in zip(x, rs):
-                a.annotate(f"n={r['n']}", (xi, r["ci95"][1]), fontsize=6, ha="center", va="bottom")
-        a.set_xlabel("noise level (fraction of zeta_bar)")
-        a.set_ylabel("false-alarm rate per run")
+                a.annotate(f"n={r['n']}", (xi, r["ci95"][1]), fontsize=7, ha="center", va="bottom")
+            a.set_ylim(0, 1.15 * max([r["ci95"][1] for r in rs] + [1e-3]))
+        a.set_xlabel(r"noise level (fraction of $\bar\zeta$) [1]")
+        a.set_ylabel("false-alarm rate per run [1]\n(point: estimate; bar: 95 % interval)")
         a.set_xlim(-0.05, 1.05)
-        a.set_ylim(bottom=0)
         a.grid(alpha=0.3)
-        a.set_title("False alarms of healthy runs (95 % Clopper-Pearson)")
+        far_which = _which(s, s["false_alarm_rate"].get("by_variant") or [])[0]
+        deploys = s["false_alarm_rate"].get("deploy") or []
+        a.set_title("False alarms of healthy runs (Clopper-Pearson 95 %)\n"
+                    + (f"{far_which.split(';')[0]}; {_deploy_text(s, deploys)}" if deploys else far_which), fontsize=8)
         fig.tight_layout()
         paths.append(atomic_write_bytes(out / FIGURES[1], _png(fig)))
         plt.close(fig)
-        # harm distributions
+        # harm: crash probability, smallest gap with the drive stopped at contact, closing speed at contact
         hs = [r for r in s["harm"] if r["min_gap"] is not None]
-        fig, axs = plt.subplots(1, 2, figsize=(10, 0.28 * max(len(hs), 4) + 1.2), squeeze=False)
-        labels = [f"{r['attack']}" + ("" if r["magnitude"] is None else f" {r['magnitude']:g}") for r in hs]
-        for a, field, title in ((axs[0, 0], "min_gap", "smallest gap [m]"),
-                                (axs[0, 1], "closing_speed", "closing speed at the crash [m/s]")):
-            stats = []
-            for lab, r in zip(labels, hs):
+        hw, hmulti = _which(s, hs)
+        fig, axs = plt.subplots(1, 3, figsize=(12, 0.26 * max(len(hs), 4) + 1.6), sharey=True, squeeze=False,
+                                gridspec_kw={"width_ratios": [1, 1.4, 1.4]})
+        vary = [f for f in ("design", "deploy") if hmulti and len({r.get(f) for r in hs}) > 1]
+        labels = [f"{r['attack']}" + ("" if r["magnitude"] is None else f" {r['magnitude']:g}")
+                  + (f" ({', '.join(str(r.get(f)) for f in vary)})" if vary else "") + f" (n={r['n']})" for r in hs]
+        ypos = list(range(1, len(hs) + 1))
+        a = axs[0, 0]
+        for y, r in zip(ypos, hs):
+            c = r.get("crash")
+            if c:
+                a.errorbar([c["estimate"]], [y], xerr=[[c["estimate"] - c["ci95"][0]], [c["ci95"][1] - c["estimate"]]],
+                           fmt="o", color="tab:red" if c["k"] else "0.4", ms=3, capsize=2)
+        a.set_xlim(-0.05, 1.05)
+        a.set_xlabel("P(contact), 95 % interval [1]")
+        a.set_yticks(ypos, labels)
+        a.grid(alpha=0.3, axis="x")
+        for a, field in ((axs[0, 1], "min_gap"), (axs[0, 2], "closing_speed")):
+            stats, pos = [], []
+            for y, r in zip(ypos, hs):
                 q = r[field]
                 if q is None:
-                    stats.append({"label": lab, "med": float("nan"), "q1": float("nan"), "q3": float("nan"),
-                                  "whislo": float("nan"), "whishi": float("nan"), "fliers": []})
-                else:
-                    stats.append({"label": f"{lab} (n={q['n']})", "med": q["q50"], "q1": q["q25"], "q3": q["q75"],
-                                  "whislo": q["q05"], "whishi": q["q95"], "fliers": []})
+                    continue
+                q = _clipped(q) if field == "min_gap" else q
+                stats.append({"label": "", "med": q["q50"], "q1": q["q25"], "q3": q["q75"],
+                              "whislo": q["q05"], "whishi": q["q95"], "fliers": []})
+                pos.append(y)
+                if field == "closing_speed":
+                    a.annotate(f"{r['crash']['k']} of {r['crash']['n']} in contact", (q["q95"], y), xytext=(4, 0),
+                               textcoords="offset points", va="center", fontsize=6.5)
             if stats:
                 try:  # matplotlib >= 3.10; older releases spell it vert=False
-                    a.bxp(stats, orientation="horizontal", showfliers=False)
+                    a.bxp(stats, positions=pos, orientation="horizontal", showfliers=False, widths=0.6)
                 except TypeError:
-                    a.bxp(stats, vert=False, showfliers=False)
-            if field == "min_gap":
-                a.axvline(0.0, color="tab:red", lw=0.8)
-            a.set_xlabel(title)
+                    a.bxp(stats, positions=pos, vert=False, showfliers=False, widths=0.6)
+            a.set_yticks(ypos, labels)
             a.grid(alpha=0.3, axis="x")
-        fig.suptitle("Harm: box = quartiles, whiskers = 5 % and 95 % quantiles")
+        axs[0, 1].axvline(0.0, color="tab:red", lw=0.8)
+        axs[0, 1].set_xlabel("smallest gap before contact [m]\n(the drive stops at contact: gaps below 0 clipped to 0)")
+        axs[0, 2].set_xlabel("closing speed at contact $v_i - v_{i-1}$ [m/s]\n(the runs in contact only)")
+        top = max([r["closing_speed"]["q95"] for r in hs if r["closing_speed"]] + [1.0])
+        axs[0, 2].set_xlim(0, 1.45 * top)  # room for the "k of n in contact" notes
+        axs[0, 0].set_ylim(0.3, len(hs) + 0.7)
+        fig.suptitle(f"Harm per attack and magnitude (box: quartiles, whiskers: 5 % and 95 % quantiles)\n{hw}")
         fig.tight_layout()
         paths.append(atomic_write_bytes(out / FIGURES[2], _png(fig)))
         plt.close(fig)
