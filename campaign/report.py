@@ -227,12 +227,14 @@ def _figures(s: dict, out: Path) -> list[Path]:
             groups.setdefault((r["attack"], r["onset"], r["design"], r["deploy"], r["fault"], r["start"]), []).append(r)
         which, multi = _which(s, s["detection"])
         sweeps = [k for k in groups if len({r["magnitude"] for r in groups[k]}) > 1]
-        # an attack run at one magnitude joins the panel of a sweep of its class (stealthy_exact: stealthy)
+        # an attack run at one magnitude joins the panel of a sweep of its class (stealthy_exact: stealthy), else
+        # of the last sweep on the same magnitude axis (unit, onset, detector); a panel of its own only without one
         joins: dict = {}
         for k in [k for k in groups if k not in sweeps]:
-            cls = groups[k][0].get("class")
-            host = next((h for h in sweeps if groups[h][0].get("class") == cls and cls != "step" and h[1:] == k[1:]),
-                        None)
+            r0 = groups[k][0]
+            same = [h for h in sweeps if h[1:] == k[1:] and groups[h][0].get("unit") == r0.get("unit")]
+            host = next((h for h in same if groups[h][0].get("class") == r0.get("class") != "step"),
+                        same[-1] if same else None)
             joins.setdefault(host, []).append(k)
         singles = joins.pop(None, [])
         npanel = len(sweeps) + (1 if singles else 0)
@@ -267,14 +269,16 @@ def _figures(s: dict, out: Path) -> list[Path]:
         for a, k in zip(axs.flat, sweeps):
             rs = sorted(groups[k], key=lambda r: r["magnitude"])
             unit = rs[0].get("unit") or "× paper's"
-            _draw(a, [r["magnitude"] for r in rs], rs, f"magnitude [{unit}]", f"{_name(k)}, onset {k[1]:g} s")
+            guests = "".join(f" + {_name(j)}" for j in joins.get(k, []))
+            _draw(a, [r["magnitude"] for r in rs], rs, f"magnitude [{unit}]", f"{_name(k)}{guests}, onset {k[1]:g} s")
             joined = []
             for m, j in zip("sD^v", joins.get(k, [])):
                 r = groups[j][0]
                 pr = r["probability"]
                 joined.append(a.errorbar([r["magnitude"]], [pr["estimate"]], yerr=[[pr["estimate"] - pr["ci95"][0]],
                               [pr["ci95"][1] - pr["estimate"]]], fmt=m, color="tab:green", ms=5, capsize=2,
-                              label=f"{_name(j)} (knowledge {r.get('knowledge')})"))
+                              label=f"{_name(j)}" + (f" (knowledge {r['knowledge']})" if r.get("knowledge") else "")
+                              + " (one magnitude)"))
             if joined:
                 a.legend(handles=joined, loc="center left", fontsize=7)
         if singles:
