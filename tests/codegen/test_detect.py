@@ -219,3 +219,23 @@ def test_a_value_without_a_time_stamp_is_refused():
     cmap = ColumnMap({"v": ChannelSpec("v", "x", "m/s", "t", 1.0)})
     with pytest.raises(ParameterError, match="has a value but its time stamp 't' is empty"):
         sensor_streams({"t": np.array([0.0, np.nan, 0.2]), "x": np.array([1.0, 2.0, 3.0])}, cmap)
+
+
+def test_one_shared_time_column_gives_the_same_result_as_one_per_sensor(tmp_path, bundle, healthy):
+    """The example log rewritten with one time column t_ms (each row stamped by its own message's time)."""
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    head = rows[0]
+    times = [j for j, h in enumerate(head) if h.startswith("t_")]
+    keep = [j for j in range(len(head)) if j not in times]
+    out_rows = [["t_ms"] + [head[j] for j in keep]]
+    for r in rows[1:]:
+        out_rows.append([next(r[j] for j in times if r[j])] + [r[j] for j in keep])
+    with (tmp_path / "shared.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(out_rows)
+    cmap = "\n".join(ln for ln in MAP.read_text().splitlines() if not ln.startswith("time = "))
+    (tmp_path / "map.toml").write_text('time = "t_ms"\n' + cmap + "\n")
+    doc = _detect(tmp_path / "out", tmp_path / "shared.csv", bundle, "--map", str(tmp_path / "map.toml"))
+    assert {c["time"] for c in doc["column_map"]["channels"].values()} == {"t_ms"}
+    for k in ("verdict", "trust_points", "unusable_fraction", "final_estimates"):
+        assert doc[k] == healthy[1][k], k
