@@ -58,14 +58,22 @@ def outputs(args) -> list[str]:
 
 def run(args) -> int:
     """Write DIR/claims.json, DIR/claims.md, and DIR/design_space.{json,md} with the family "general"."""
+    import sys
+
     from platoon_smo.common.io import atomic_write_text, write_json
+    from platoon_smo.common.progress import Progress
     from platoon_smo.designer.summary import design_space_json, design_space_markdown
 
     from .claims import Context
     from .verify import claims_markdown, general_family_decided, verify_document
 
     ctx = Context.load(args.params, progress=None)
-    doc = verify_document(ctx, progress=None, jobs=getattr(args, "jobs", 1), params_path=args.params)
+    jobs = getattr(args, "jobs", 1)
+    # --jobs 2 checks most claims outside check_all's own bar: a line every 10 s on a pipe for the whole run
+    with Progress(1, "verify", enabled=jobs == 2 and not sys.stderr.isatty()) as beat:
+        beat.say(f"every claim of the paper, {jobs} processes")
+        doc = verify_document(ctx, progress=None if jobs == 1 else False, jobs=jobs, params_path=args.params)
+        beat.update(1)
     general = general_family_decided(ctx)
     # render everything before writing anything: a failure leaves the directory as it was
     from platoon_smo.designer.commands import provenance
