@@ -32,7 +32,7 @@ import numpy as np
 from platoon_smo.common.errors import ParameterError
 
 __all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "detect", "Detection", "FILES", "CSV_EVERY",
-           "MERGE_S", "read_drive"]
+           "MERGE_S", "CHUNK", "read_drive"]
 
 HELP = "run a recorded drive (CSV or Parquet log, any rates, units and column names) through the deployed bundle"
 
@@ -224,11 +224,18 @@ def _episodes(t: np.ndarray, alarm: np.ndarray, mask: np.ndarray, channels, dt: 
     return eps
 
 
-def detect(streams: dict, observer, channels, deltas, inputs) -> Detection:
+#: samples per call of run_update (the outputs of one call are ~330 B per sample; only the fields detect uses are
+#: kept, ~140 B per sample for the chosen design)
+CHUNK = 200_000
+_KEPT = ("alarm", "alarm_mask", "phase", "events", "nu_fil", "threshold", "threshold_lo", "estimate")
+
+
+def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK) -> Detection:
     """Resample the streams at the observer's dt and run them through ``observer.run_update``.
 
     The observer starts (``init(y_meas=...)``, a trust point) at the first grid sample where every input is
-    fresh and plausible, as ``smo_replay`` does, and that sample is its first update.
+    fresh and plausible, as ``smo_replay`` does, and that sample is its first update.  The recording goes to
+    the C loop ``chunk`` samples at a time (the state carries over: the outputs are those of one call).
 
     Raises
     ------
@@ -258,7 +265,13 @@ def detect(streams: dict, observer, channels, deltas, inputs) -> Detection:
         stale = {n: round(r["stale_fraction"], 3) for n, r in R.report["inputs"].items()}
         raise ParameterError(f"no sample of the log has every input fresh and plausible (stale fraction per input: "
                              f"{stale}); check the units, or raise the --timeout of the stale inputs")
-    out = observer.run_update(U[k0:], Y[k0:])
+    parts: dict = {f: [] for f in _KEPT}
+    for a in range(k0, len(R.t), max(int(chunk), 1)):
+        o = observer.run_update(U[a:a + chunk], Y[a:a + chunk])
+        for f in _KEPT:
+            parts[f].append(o[f])
+        del o
+    out = {f: np.concatenate(v) for f, v in parts.items()}
     t = R.t[k0:]
     dt = observer.dt
     alarm = out["alarm"].astype(bool)

@@ -390,7 +390,7 @@ def resample(streams: dict[str, Stream], dt: float, t0: float | None = None, t1:
     t1 = max(s.t[-1] for s in streams.values()) if t1 is None else float(t1)
     n = math.floor((t1 - t0) / dt + 1e-9) + 1
     within_limit(n, MAX_SAMPLES, f"the log's {t1 - t0:.6g} s at the bundle's dt = {dt:g} s (samples)",
-                 "cut the log, or use a bundle of a larger dt (platoon-smo codegen --dt)", bytes_each=200)
+                 "cut the log, or use a bundle of a larger dt (platoon-smo codegen --dt)", bytes_each=250)
     t = t0 + np.arange(max(n, 0)) * dt
     values, age, rep = {}, {}, {}
     for name, s in streams.items():

@@ -239,3 +239,22 @@ def test_one_shared_time_column_gives_the_same_result_as_one_per_sensor(tmp_path
     assert {c["time"] for c in doc["column_map"]["channels"].values()} == {"t_ms"}
     for k in ("verdict", "trust_points", "unusable_fraction", "final_estimates"):
         assert doc[k] == healthy[1][k], k
+
+
+def test_the_recording_in_chunks_gives_the_outputs_of_one_call(bundle):
+    """run_update over consecutive slices carries the state: the same outputs bit for bit as one call."""
+    from argparse import Namespace
+
+    from platoon_smo.codegen.binding import Observer
+    from platoon_smo.codegen.detect import detect as run_detect
+    from platoon_smo.codegen.detect import read_drive
+
+    inputs = ["gap", "rel_speed", "v", "a", "u_prev", "u"]
+    args = Namespace(map=MAP, column=[], time=[], timeout=[], time_unit=None, out_of_order=None, log=LOG)
+    _, streams = read_drive(args, inputs)
+    chans, deltas = ["rel_speed", "z_gap", "z_v", "z_a"], ["Delta_u", "Delta_gap", "Delta_v", "Delta_a"]
+    one = run_detect(streams, Observer(bundle), chans, deltas, inputs, chunk=10 ** 9)
+    many = run_detect(streams, Observer(bundle), chans, deltas, inputs, chunk=7919)
+    for f, a in one.out.items():
+        np.testing.assert_array_equal(many.out[f], a, err_msg=f)
+    assert one.summary == many.summary
