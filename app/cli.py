@@ -313,6 +313,12 @@ def _run(args) -> int:
     if hasattr(mod, "outputs"):
         check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
     refuse_mixed(args.out, getattr(args, "provenance", None), list(getattr(mod, "outputs", lambda a: [])(args)))
+    if getattr(mod, "SEEDED", False) and hasattr(args, "seed"):  # one noise seed per directory, as one design
+        from platoon_smo.common.manifest import refuse_other_seed
+        from platoon_smo.designer.params import load_params
+
+        seed = load_params(args.params).seed if args.seed is None else args.seed
+        refuse_other_seed(args.out, seed, list(getattr(mod, "outputs", lambda a: [])(args)))
     state = check(args.out)
     for p in state.problems:
         _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")

@@ -115,10 +115,6 @@ def validate(args) -> None:
     V.output_dir(V.out_path(str(root), "--build-dir"), "--build-dir" if args.build_dir is not None
                  else "the build cache ($PLATOON_SMO_BUILD or build/simulation)")
     args.provenance = provenance(_choice(args, params))
-    if getattr(args, "out", None) is not None:  # one seed per directory, refused before any work
-        from platoon_smo.common.manifest import refuse_other_seed
-
-        refuse_other_seed(args.out, seed, outputs(args))
 
 
 def _choice(args, params):
