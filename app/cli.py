@@ -52,6 +52,7 @@ COMMANDS: dict[str, str] = {
     "verify": "platoon_smo.proofs.commands",
     "design": "platoon_smo.codegen.design",
     "codegen": "platoon_smo.codegen.commands",
+    "detect": "platoon_smo.codegen.detect",
     "simulate": "platoon_smo.simulation.commands",
     "faults": "platoon_smo.simulation.fault_commands",
     "attack": "platoon_smo.attack.commands",
@@ -154,6 +155,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _version() -> str:
+    """The installed distribution's version (package metadata)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("platoon-smo")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser, one subparser per entry of COMMANDS.
 
@@ -168,6 +179,7 @@ def build_parser(full: set[str] | None = None) -> argparse.ArgumentParser:
 
     ap = _Parser(prog="platoon-smo",
                  description="Design, verify, generate and simulate SMO attack detectors for CACC platoons.")
+    ap.add_argument("--version", action="version", version=f"platoon-smo {_version()}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         cmd = command(name)
@@ -380,6 +392,12 @@ def _run(args) -> int:
     if cmd.outputs is not None:
         check_targets(args.out, cmd.output_names(args) + ["manifest.json"])
     refuse_mixed(args.out, getattr(args, "provenance", None), cmd.output_names(args))
+    if cmd.seeded and hasattr(args, "seed"):  # one noise seed per directory, as one design
+        from platoon_smo.common.manifest import refuse_other_seed
+        from platoon_smo.designer.params import load_params
+
+        seed = load_params(args.params).seed if args.seed is None else args.seed
+        refuse_other_seed(args.out, seed, cmd.output_names(args))
     state = check(args.out)
     for p in state.problems:
         _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")
