@@ -153,7 +153,7 @@ def choose(params, design: str | None = None, deploy: str | None = None, alpha: 
     sha = params_sha256(params)
     file_T = None
     if design is not None and not _ORDER_H.fullmatch(design):
-        doc = load_design_file(design)
+        doc = load_design_file(design, design_symbols(model))
         if doc["model"]["name"] != model.name:
             raise ParameterError(f"--design {design}: the file is a design of model {doc['model']['name']!r}; the "
                                  f"parameters choose model {model.name!r}")
@@ -373,17 +373,27 @@ _REQUIRED = {
 }
 
 
-def load_design_file(path) -> dict:
+def design_symbols(model) -> dict:
+    """The names a design file's exact T may use: the model's symbols and the filter gains f_j, with their assumptions."""
+    from platoon_smo.designer.model import filter_gain
+
+    syms = set(model.symbols) | {filter_gain(j) for j in range(1, model.p + 1)}
+    return {str(s): s for s in syms}
+
+
+def load_design_file(path, symbols: dict | None = None) -> dict:
     """Read and validate a design.json (the one loader).
+
+    The entries of T are read by :func:`platoon_smo.common.expr.parse_expr` (never evaluated as Python) over
+    ``symbols``, the model's declared symbols (name -> sympy Symbol, :func:`design_symbols`; default: none).
 
     Raises
     ------
     ParameterError
         Unreadable, not JSON, or a key missing or of the wrong kind (the message names the key); a T entry
-        that sympy cannot parse, T not square, or len(order) / h inconsistent with the model's outputs.
+        outside the expression grammar, T not square, or len(order) / h inconsistent with the model's outputs.
     """
-    import sympy as sp
-
+    from platoon_smo.common.expr import parse_expr
     from platoon_smo.common.validate import read_input_file
 
     p = Path(path)
@@ -402,13 +412,10 @@ def load_design_file(path) -> dict:
     n = len(doc["T"])
     if len(doc["T"][0]) != n:
         raise ParameterError(f"design file {str(p)!r}: key 'T' must be square; got {n} x {len(doc['T'][0])}")
-    for i, row in enumerate(doc["T"]):
+    symbols = dict(symbols or {})
+    for i, row in enumerate(doc["T"]):  # parsed, never evaluated: the file may come from anyone
         for j, x in enumerate(row):
-            try:
-                sp.sympify(x)
-            except (sp.SympifyError, SyntaxError, TypeError, ValueError) as exc:
-                raise ParameterError(f"design file {str(p)!r}: key 'T[{i}][{j}]' is not a sympy expression: "
-                                     f"{x!r} ({exc})") from None
+            parse_expr(x, symbols, f"design file {str(p)!r}: key 'T[{i}][{j}]'")
     pm = len(doc["model"]["outputs"])
     if len(doc["order"]) != pm:
         raise ParameterError(f"design file {str(p)!r}: key 'order' has {len(doc['order'])} entries for a model "

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 __all__ = ["MAX_PARAMS_BYTES", "MAX_SAMPLES", "SAMPLE_BYTES", "MAX_VEHICLES", "MAX_EXAMPLE_SAMPLES",
            "MAX_PROGRAM_STEPS", "MAX_START_STEPS", "MAX_HORIZON", "MAX_HEALTHY_SEEDS", "MAX_SEED",
-           "MIN_DT", "MAX_DT"]
+           "MIN_DT", "MAX_DT", "MAX_EXPR_CHARS", "MAX_EXPR_DEPTH", "MAX_EXPR_EXPONENT", "MAX_EXPR_BITS",
+           "MAX_EXPR_DECIMAL_EXPONENT", "MAX_DATA_DEPTH"]
 
 #: largest parameter file read (Table 1 is 2.6 kB); a bigger file, a device or a FIFO is refused unread
 MAX_PARAMS_BYTES = 1 << 20
@@ -50,3 +51,22 @@ MAX_SEED = 2 ** 63
 #: and below MIN_DT a second of simulation is a million samples
 MIN_DT = 1e-6
 MAX_DT = 0.1
+
+#: longest expression string of a data file (an entry of a model file, of a design file's exact T):
+#: Table 1's longest is 40 characters, the exact T's entries are short rationals
+MAX_EXPR_CHARS = 4096
+#: deepest nesting of parentheses, signs and powers in one expression (each level is one frame of the
+#: recursive-descent parser: far below Python's recursion limit)
+MAX_EXPR_DEPTH = 64
+#: largest |n| of an integer power x**n in an expression, also after sympy folds (x**a)**b into x**(a b):
+#: the model's matrices need squares; ``9**9**9**9`` would never finish
+MAX_EXPR_EXPONENT = 64
+#: largest exact number in an expression, in bits of its numerator or denominator (~1230 decimal digits),
+#: checked before each operation's result can grow past it
+MAX_EXPR_BITS = 4096
+#: largest |e| of a number's decimal exponent (``1e-400``); a float spans 1e-324 .. 1e308
+MAX_EXPR_DECIMAL_EXPONENT = 400
+
+#: deepest nesting of arrays and tables/objects in a JSON or TOML input file (a manifest has 4 levels, a
+#: campaign spec 3): a deeper one is refused before Python's recursion limit turns it into a traceback
+MAX_DATA_DEPTH = 64

@@ -19,6 +19,8 @@ Entries are numbers or strings of arithmetic (``+ - * / ** ^ ( )``) over the nam
 those of the parameter file, ``tau_prev``, ``tau`` (car i's, also ``tau_i``), ``r_tau``, ``L``, ``tau_hat``
 (= r_tau tau_prev), and those of ``[parameters]``.  An unknown symbol, a wrong shape, an unknown key or a
 non-positive parameter raises :class:`~platoon_smo.common.errors.ModelError` naming it (CLI exit 2).
+The strings are read by :func:`platoon_smo.common.expr.parse_expr`, never evaluated as Python: integer
+powers up to 64, numbers exact (``0.1`` is 1/10), every size bounded (:mod:`platoon_smo.common.limits`).
 
 A parameter file chooses the file with ``model = "path/to/model.toml"`` (relative to the parameter file);
 every command also takes ``--model FILE`` (it replaces the parameter file's ``model``).
@@ -35,6 +37,8 @@ from pathlib import Path
 import sympy as sp
 
 from platoon_smo.common.errors import ModelError
+from platoon_smo.common.expr import ExprError, parse_expr
+from platoon_smo.common.limits import MAX_EXPR_CHARS
 from platoon_smo.common.validate import read_input_file
 
 from .model import SYM, LinearModel
@@ -78,20 +82,19 @@ def _entry(x, where: str, symbols: dict) -> sp.Expr:
         if not math.isfinite(x):
             raise ModelError(f"{where} must be finite; got {x!r}")
         return sp.Rational(repr(x))
+    if isinstance(x, str) and len(x) > MAX_EXPR_CHARS:
+        raise ModelError(f"{where} must be an expression of at most {MAX_EXPR_CHARS} characters; got {len(x)}")
     if not isinstance(x, str) or not x.strip() or not _EXPR.fullmatch(x):
         raise ModelError(f"{where} must be a number or an arithmetic expression (+ - * / ^ ( ) over named "
                          f"parameters); got {x!r}")
-    unknown = sorted(set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", x)) - set(symbols))
+    unknown = sorted(set(re.findall(r"(?<![0-9.])[A-Za-z_][A-Za-z0-9_]*", x)) - set(symbols))
     if unknown:
         raise ModelError(f"{where} = {x!r}: unknown symbol {unknown[0]!r}; the named positive parameters are "
                          f"{sorted(symbols)} (add others under [parameters])")
     try:
-        e = sp.sympify(x.replace("^", "**"), locals=dict(symbols), rational=True)
-    except (sp.SympifyError, SyntaxError, TypeError, ValueError, ZeroDivisionError) as exc:
-        raise ModelError(f"{where} = {x!r} is not an arithmetic expression: {exc}") from None
-    if e.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
-        raise ModelError(f"{where} = {x!r} is not finite")
-    return sp.nsimplify(e, rational=True) if e.is_Float else e
+        return parse_expr(x, symbols, where)
+    except ExprError as exc:
+        raise ModelError(str(exc)) from None
 
 
 def _matrix(raw, key: str, rows: int | None, cols: int | None, symbols: dict) -> sp.Matrix:

@@ -62,7 +62,7 @@ def test_design_file_roundtrip_and_codegen_from_it_equals_order_h(design_dir, tm
     (lambda d: d.update(deploy="magic"), "key 'deploy' must be one of"),
     (lambda d: d.update(format=99), "key 'format' must be 1"),
     (lambda d: d["params"].update(sha256="xyz"), "key 'params' must be"),
-    (lambda d: d["T"][0].__setitem__(0, "1 +* 2"), r"key 'T\[0\]\[0\]' is not a sympy expression"),
+    (lambda d: d["T"][0].__setitem__(0, "1 +* 2"), r"key 'T\[0\]\[0\]': expected"),
     (lambda d: d.update(order=[2, 1, 3]), "key 'order' has 3 entries for a model with 4 outputs"),
 ])
 def test_bad_design_file_exits_2_naming_the_key(design_dir, tmp_path, capsys, edit, key):
