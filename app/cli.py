@@ -11,7 +11,8 @@ Every run of a writing command (:func:`main`):
 
 1. checks every argument, the parameter file and the output location (bad input: one line on
    stderr, exit status 2, nothing written), and refuses to put outputs of another design or other
-   parameters beside those --out holds (:func:`refuse_mixed`, from the runs' ``provenance``);
+   parameters beside those --out holds (:func:`platoon_smo.common.manifest.refuse_mixed`, from the runs'
+   ``provenance``; checked again under the folder's lock when the files move into place);
 2. writes into a staging directory inside --out, and moves the files into place only when the
    command succeeded (:class:`platoon_smo.common.outputs.StagedRun`), recording them in
    ``DIR/manifest.json``; a directory that does not match its manifest is reported first;
@@ -33,7 +34,7 @@ from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError, SignalError, SolverFailed
 
-__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args", "refuse_mixed"]
+__all__ = ["main", "build_parser", "COMMANDS", "DEFAULT_OUT", "DEFAULT_OUT_WRITERS", "validate_args"]
 
 DEFAULT_OUT = Path("reports")
 #: commands that may replace a non-empty ./reports without --out or --force
@@ -165,108 +166,14 @@ def validate_args(args) -> None:
         mod.validate(args)
 
 
-def _jsonable(v):
-    if isinstance(v, Path):
-        return str(v)
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    return str(v)
-
-
-#: distributions whose versions a manifest records
-_VERSIONED = ("platoon-smo", "numpy", "scipy", "sympy", "casadi", "cvxpy", "clarabel", "matplotlib")
-
-
 def run_record(args) -> dict:
-    """The manifest's record of a run: command, options, parameter file hash, seed, design, versions."""
-    import hashlib
-    import platform
-    import tomllib
-    from importlib import metadata
-
-    from platoon_smo.common.validate import read_input_file
+    """The manifest's record of this run (:func:`platoon_smo.common.manifest.run_record`)."""
+    from platoon_smo.common.manifest import run_record as record
     from platoon_smo.designer.params import default_params_path
 
     mod = importlib.import_module(COMMANDS[args.command])
-    skip = {"func", "out", "final_out", "command", "params", "force", "committed", "provenance"}
-    options = {k: _jsonable(v) for k, v in sorted(vars(args).items()) if k not in skip}
     pfile = default_params_path() if args.params is None else Path(args.params)
-    data = read_input_file(pfile, "parameter file")
-    rec = {"command": args.command, "options": options,
-           "params": {"file": pfile.name, "path": None if args.params is None else str(args.params),
-                      "sha256": hashlib.sha256(data).hexdigest()},
-           "design": getattr(args, "design", None) or "default"}
-    if getattr(args, "provenance", None) is not None:  # the resolved design and canonical params hash (issue 11)
-        rec["provenance"] = args.provenance
-    if getattr(mod, "SEEDED", False) or args.command == "report":
-        s = getattr(args, "seed", None)
-        if s is None:
-            s = tomllib.loads(data.decode("utf-8")).get("simulation", {}).get("seed")
-        rec["seed"] = s
-    versions = {"python": platform.python_version()}
-    for dist in _VERSIONED:
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            versions[dist] = None
-    rec["versions"] = versions
-    return rec
-
-
-def _describe_design(d) -> str:
-    if not d:
-        return "no design"
-    return (f"design {''.join(map(str, d['order']))}:{d['h']}" + ("" if d["deploy"] == "paper" else f" ({d['deploy']})")
-            + f" of model {d['model']}")
-
-
-def refuse_mixed(out: Path, prov: dict | None, outputs: list[str]) -> None:
-    """Refuse a run whose design or parameters differ from those of a run whose files stay in ``out``.
-
-    ``prov`` is the run's provenance ({"design": ref or None, "params_sha256"}); a recorded run whose every
-    file this run rewrites (``outputs``; a trailing / covers a directory) is replaced, not mixed.  Runs recorded
-    without a provenance (older versions) are not compared.
-
-    Raises
-    ------
-    ParameterError
-        Naming the other run, its design or parameters, and the files that would stay.
-    """
-    from platoon_smo.common.manifest import ManifestError, load
-
-    if prov is None:
-        return
-    try:
-        doc = load(out)
-    except ManifestError:
-        return  # reported as a problem of the directory before the run
-    if not doc:
-        return
-    mine = [o for o in outputs if not o.endswith("/")]
-    dirs = [o for o in outputs if o.endswith("/")]
-    for k, r in enumerate(doc["runs"]):
-        other = r.get("provenance")
-        if not isinstance(other, dict):
-            continue
-        kept = sorted(f for f, e in doc["files"].items() if e["run"] == k and f not in mine
-                      and not any(f.startswith(d) for d in dirs))
-        if not kept:
-            continue
-        shown = ", ".join(kept[:3]) + (", ..." if len(kept) > 3 else "")
-        if other.get("params_sha256") != prov.get("params_sha256"):
-            raise ParameterError(f"--out {out} holds outputs of '{r.get('command')}' made with other parameters "
-                                 f"(sha256 {str(other.get('params_sha256'))[:12]}..., here "
-                                 f"{str(prov.get('params_sha256'))[:12]}...: {shown}); one directory holds one "
-                                 "parameter set: choose another --out")
-        a, b = other.get("design"), prov.get("design")
-        if a is not None and b is not None and a != b:
-            raise ParameterError(f"--out {out} holds outputs of '{r.get('command')}' for {_describe_design(a)} "
-                                 f"({shown}); this run is for {_describe_design(b)}: one directory holds one design; "
-                                 f"pass --design {''.join(map(str, a['order']))}:{a['h']}"
-                                 + ("" if a["deploy"] == "paper" else f" --deploy {a['deploy']}")
-                                 + " (or the design.json of that run), or choose another --out")
+    return record(args, pfile, seeded=getattr(mod, "SEEDED", False) or args.command == "report")
 
 
 def _say(args, kind: str, text: str) -> None:
@@ -284,7 +191,7 @@ def _execute(args) -> int:
 
 
 def _run(args) -> int:
-    from platoon_smo.common.manifest import check
+    from platoon_smo.common.manifest import check, refuse_mixed
     from platoon_smo.common.outputs import StagedRun, private_tempdir
     from platoon_smo.common.validate import check_targets, output_dir
     from platoon_smo.designer.params import set_model_override
@@ -300,7 +207,8 @@ def _run(args) -> int:
         return args.func(args)
     if hasattr(mod, "outputs"):
         check_targets(args.out, list(mod.outputs(args)) + ["manifest.json"])
-    refuse_mixed(args.out, getattr(args, "provenance", None), list(getattr(mod, "outputs", lambda a: [])(args)))
+    prov, names = getattr(args, "provenance", None), list(getattr(mod, "outputs", lambda a: [])(args))
+    refuse_mixed(args.out, prov, names)
     state = check(args.out)
     for p in state.problems:
         _say(args, "warning", f"{args.out}/ {p} (see 'platoon-smo check --out {args.out}')")
@@ -316,7 +224,8 @@ def _run(args) -> int:
         finally:
             args.out = final
         if status in (0, 3):  # 3: checks failed (a finding): the outputs are complete
-            run.commit(run_record(args))
+            # under the folder's lock: a run that committed meanwhile (another design) is refused too
+            run.commit(run_record(args), recheck=lambda doc: refuse_mixed(final, prov, names, doc))
             args.committed = True
     return status
 

@@ -19,7 +19,7 @@ the matrix); **(a)** the paper's T with the trust-point policy (``smo_update``, 
 from __future__ import annotations
 
 import argparse
-import json
+from contextlib import contextmanager
 from pathlib import Path
 
 from platoon_smo.common.errors import ParameterError
@@ -52,13 +52,30 @@ def outputs(args) -> list[str]:
 
 
 def _load(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
+    """A report JSON of the layers below, read as untrusted input: a regular file, bounded, a JSON object."""
+    from platoon_smo.common.limits import MAX_REPORT_JSON_BYTES
+    from platoon_smo.common.validate import read_json_file
+
+    if not path.exists() and not path.is_symlink():
         raise ParameterError(f"{path} is missing: run 'platoon-smo report' (or the command that writes it) "
                              "first") from None
-    except ValueError as exc:
-        raise ParameterError(f"{path} is not valid JSON: {exc}") from None
+    doc = read_json_file(path, "report", limit=MAX_REPORT_JSON_BYTES)
+    if not isinstance(doc, dict):
+        raise ParameterError(f"{path} must hold a JSON object; got {type(doc).__name__}: regenerate it with "
+                             "'platoon-smo report'")
+    return doc
+
+
+@contextmanager
+def _reading(path: Path, writer: str):
+    """A report whose content is not what ``writer`` writes: one line naming it, never a traceback."""
+    try:
+        yield
+    except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:
+        if isinstance(exc, ParameterError):
+            raise
+        raise ParameterError(f"{path} does not hold what '{writer}' writes ({type(exc).__name__}: {str(exc)[:80]}); "
+                             f"regenerate it with 'platoon-smo {writer}'") from None
 
 
 def _claim(claims: dict, label: str) -> dict:
@@ -108,26 +125,32 @@ def tradeoff(out: str | Path) -> dict:
         A source report is missing or malformed (the message names the file and the command that writes it).
     """
     out = Path(out)
-    finding = _claim(_load(out / "claims.json"), "thm:threshold-all-time")["evidence"]
-    fa, fb = _load(out / "faults.json"), _load(out / STABILISED_DIR / "faults.json")
-    ha, hb = _load(out / "attack_summary.json"), _load(out / STABILISED_DIR / "attack_summary.json")
-    trust = {"a": finding["paper_T"], "b": finding["option_b"]}
+    paths = {"claims": out / "claims.json", "fa": out / "faults.json", "fb": out / STABILISED_DIR / "faults.json",
+             "ha": out / "attack_summary.json", "hb": out / STABILISED_DIR / "attack_summary.json"}
+    docs = {k: _load(p) for k, p in paths.items()}
+    with _reading(paths["claims"], "verify"):
+        finding = _claim(docs["claims"], "thm:threshold-all-time")["evidence"]
+        trust = {"a": finding["paper_T"], "b": finding["option_b"]}
     table = {}
     for opt in OPTIONS:
         src = trust["b" if opt == "b" else "a"]
-        axes = src["attacks"]["axes"]
-        faults = _fault_props(fb if opt == "b" else fa, "policy" if opt != "legacy" else "legacy")
-        table[opt] = {
-            "name": _NAMES[opt],
-            "rank_G": src["attacks"]["rank_G"],
-            "estimated": [k for k, v in axes.items() if v["quantifiable"] and not v["trust_relative"]],
-            "estimated_only_from_a_trusted_start": [k for k, v in axes.items() if v["trust_relative"]],
-            "not_estimated": [k for k, v in axes.items() if not v["quantifiable"]],
-            "threshold_status": src["status"],
-            "all_time_on_every_channel": all(s == "all time" for s in src["status"].values()),
-            **faults,
-            "worst_undetected_harm": _harm(hb if opt == "b" else ha),
-        }
+        fk, hk = ("fb", "hb") if opt == "b" else ("fa", "ha")
+        with _reading(paths["claims"], "verify"):
+            axes = src["attacks"]["axes"]
+            entry = {
+                "name": _NAMES[opt],
+                "rank_G": src["attacks"]["rank_G"],
+                "estimated": [k for k, v in axes.items() if v["quantifiable"] and not v["trust_relative"]],
+                "estimated_only_from_a_trusted_start": [k for k, v in axes.items() if v["trust_relative"]],
+                "not_estimated": [k for k, v in axes.items() if not v["quantifiable"]],
+                "threshold_status": src["status"],
+                "all_time_on_every_channel": all(s == "all time" for s in src["status"].values()),
+            }
+        with _reading(paths[fk], "faults"):
+            entry.update(_fault_props(docs[fk], "policy" if opt != "legacy" else "legacy"))
+        with _reading(paths[hk], "attack"):
+            entry["worst_undetected_harm"] = _harm(docs[hk])
+        table[opt] = entry
     return {"options": table, "channels": list(trust["a"]["status"]),
             "sources": ["claims.json (thm:threshold-all-time)", "faults.json", f"{STABILISED_DIR}/faults.json",
                         "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json"],

@@ -26,6 +26,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="cache of the compiled loop on the workers (default $PLATOON_SMO_BUILD or build/simulation)")
 
 
+def _kept(out: Path) -> str:
+    """What an interrupted campaign left in ``out``, said truthfully (parts/ is gone once the runs are merged)."""
+    from .store import MANIFEST, PARTS, RUNS
+
+    if (out / PARTS).is_dir() and any((out / PARTS).glob("part-*.parquet")):
+        return f"the chunks already in {out / PARTS} are kept: re-run the same command to compute the rest"
+    if (out / RUNS).is_file():
+        return (f"every run is in {out / RUNS}; re-run the same command to write the summary and the figures "
+                "(nothing is computed again)")
+    if (out / MANIFEST).is_file():
+        return "no chunk was finished; re-run the same command to start again"
+    return f"nothing was written to {out}"
+
+
 def run(args) -> int:
     """Run or resume the campaign into --out; print what was computed and the headline numbers.
 
@@ -44,13 +58,12 @@ def run(args) -> int:
     from .spec import load_spec
 
     spec = load_spec(args.spec, params_path=args.params)
-    text = args.spec.read_text()
+    text = spec.text  # the bytes load_spec read (a regular file, bounded, read once)
     try:
         res = run_campaign(spec, args.out, text, scheduler=args.scheduler, workers=args.workers,
                            build_dir=args.build_dir)
     except KeyboardInterrupt:
-        print(f"platoon-smo campaign: interrupted; the chunks already in {args.out / 'parts'} are kept: re-run the "
-              "same command to compute the rest", file=sys.stderr)
+        print(f"platoon-smo campaign: interrupted; {_kept(args.out)}", file=sys.stderr)
         return 130
     s = res.summary
     far = s["false_alarm_rate"]

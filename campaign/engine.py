@@ -132,6 +132,33 @@ def local_cluster(workers: int, tcp: bool = False):
 
 
 @contextmanager
+def _signals_deferred():
+    """SIGINT, SIGTERM and SIGHUP that arrive within the block are delivered after it, never inside it.
+
+    The cluster's shutdown runs under it: a KeyboardInterrupt inside ``cluster.close()`` left Dask's threads
+    running into the interpreter's finalisation (exit -6, "Python runtime state: finalizing") or escaped
+    main() (exit -2).  Python runs signal handlers in the main thread whichever thread the kernel picks,
+    so the handlers are replaced (a signal mask of the main thread alone would not do).
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    sigs = [s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None]
+    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    for s in dict.fromkeys(pending):  # once each, to the handlers in force again
+        signal.raise_signal(s)
+
+
+@contextmanager
 def _client(scheduler: str | None, workers: int):
     from dask.distributed import Client
 
@@ -148,7 +175,8 @@ def _client(scheduler: str | None, workers: int):
                                      f"`dask worker {scheduler}`") from None
             yield client
         finally:
-            client.close()
+            with _signals_deferred():
+                client.close()
         return
     cluster = local_cluster(workers)
     client = Client(cluster)
@@ -156,8 +184,9 @@ def _client(scheduler: str | None, workers: int):
         with _blas_restored():  # the workers limit BLAS to one thread: give the caller its own limits back
             yield client
     finally:
-        client.close()
-        cluster.close()
+        with _signals_deferred():  # a shutdown that is interrupted leaves threads behind
+            client.close()
+            cluster.close()
 
 
 @contextmanager
@@ -212,29 +241,31 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str, scheduler:
         raise ParameterError(f"--workers must be an integer in 1..512; got {workers!r}")
     out = Path(out)
     store = Store(out, spec.hash, spec.name)
-    store.check()
-    prepare(spec)
-    table = plan(spec)
-    n = int(table["run"].size)
-    ranges = chunk_ranges(n, spec.chunk)
-    done, invalid = store.done(ranges, table) if (out / "manifest.json").exists() else (set(), [])
-    todo = [c for c in range(len(ranges)) if c not in done]
-    ws = worker_spec(spec, build_dir)
-    comp_s = loop_s = cluster_s = 0.0
-    threads = 0
-    if todo:
-        with _client(scheduler, workers) as client:  # connect before writing anything
+    with store.locked():  # one campaign per folder at a time: a second one is refused (exit 2)
+        store.check()
+        prepare(spec)
+        table = plan(spec)
+        n = int(table["run"].size)
+        ranges = chunk_ranges(n, spec.chunk)
+        done, invalid = store.done(ranges, table) if (out / "manifest.json").exists() else (set(), [])
+        todo = [c for c in range(len(ranges)) if c not in done]
+        ws = worker_spec(spec, build_dir)
+        comp_s = loop_s = cluster_s = 0.0
+        threads = 0
+        if todo:
+            with _client(scheduler, workers) as client:  # connect before writing anything
+                store.init(spec.normalized, spec_text)
+                threads = sum(client.nthreads().values())
+                comp_s, loop_s, cluster_s = _compute(client, ws, table, ranges, todo, store, progress)
+        else:
             store.init(spec.normalized, spec_text)
-            threads = sum(client.nthreads().values())
-            comp_s, loop_s, cluster_s = _compute(client, ws, table, ranges, todo, store, progress)
-    else:
-        store.init(spec.normalized, spec_text)
-    t = store.assemble(len(ranges), n)
-    cols = {k: _numpy(t.column(k)) for k in t.column_names}
-    builds = sorted({b for b in cols["build"].tolist() if b})
-    summary = rounded(aggregate(cols, spec, versions(), builds))
-    write_json(out / "campaign.json", summary)
-    write_report(summary, out, command or f"platoon-smo campaign {spec.source} --out DIR", figures=figures)
+        t = store.assemble(len(ranges), n)
+        cols = {k: _numpy(t.column(k)) for k in t.column_names}
+        builds = sorted({b for b in cols["build"].tolist() if b})
+        summary = rounded(aggregate(cols, spec, versions(), builds))
+        write_json(out / "campaign.json", summary)
+        write_report(summary, out, command or f"platoon-smo campaign {spec.source} --out DIR", figures=figures)
+        store.record_files()  # 'platoon-smo check' compares the outputs with these hashes
     return CampaignResult(out, n, len(ranges), len(todo), len(done), len(invalid), time.perf_counter() - t_start,
                           cluster_s, comp_s, loop_s, threads, summary)
 

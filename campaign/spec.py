@@ -60,7 +60,6 @@ import dataclasses
 import hashlib
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,7 +67,9 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import dumps_json
-from platoon_smo.designer.params import Params, load_params
+from platoon_smo.common.limits import MAX_ATTACK_MAGNITUDE, MAX_DT, MAX_SPEC_BYTES, MIN_DT
+from platoon_smo.common.validate import parse_toml, read_input_file
+from platoon_smo.designer.params import RANGES, Params, load_params
 
 from . import plugins
 
@@ -179,6 +180,7 @@ class CampaignSpec:
     cells: tuple[AttackCell, ...] = dataclasses.field(repr=False)
     normalized: dict = dataclasses.field(repr=False)
     hash: str = ""
+    text: str = dataclasses.field(default="", repr=False)  #: the spec file's text (copied to DIR/spec.toml)
 
     @property
     def n_steps(self) -> int:
@@ -302,8 +304,10 @@ def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
             return x
         if name == "tau":
             x = _number(w, x)
-            if not x > 0:
-                raise ParameterError(f"{w} (car i's engine time constant) must be > 0 s; got {x!r}")
+            lo_tau, hi_tau = RANGES[("vehicle", "tau")][:2]
+            if not lo_tau <= x <= hi_tau:
+                raise ParameterError(f"{w} (car i's engine time constant) must be in [{lo_tau:g}, {hi_tau:g}] s "
+                                     f"(the range of [vehicle].tau); got {x!r}")
             return x
         if name == "vehicles":
             return _int(w, x, link + 1, 1024)
@@ -427,14 +431,18 @@ def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
     seed = _int("[campaign].seed", c["seed"], 0, 2**63 - 1)
     doe = _str("[campaign].doe", c["doe"], DOES)
     dt = _number("[campaign].dt", c["dt"]) if "dt" in c else P.dt
-    if not 0 < dt <= 0.1:
-        raise ParameterError(f"[campaign].dt must be in (0, 0.1] s; got {dt!r}")
+    if not MIN_DT <= dt <= MAX_DT:  # the parameter file's own range ([simulation].dt)
+        raise ParameterError(f"[campaign].dt must be in [{MIN_DT:g}, {MAX_DT:g}] s (the range of [simulation].dt: "
+                             f"the SMO needs a small step; below {MIN_DT:g} s a second is a million samples); "
+                             f"got {dt!r}")
     from platoon_smo.codegen.observer import METHODS
 
     method = _str("[campaign].method", c["method"], sorted(METHODS)) if "method" in c else P.method
     t_end = _number("[campaign].t_end", c["t_end"]) if "t_end" in c else P.t_end
-    if not t_end > 0:
-        raise ParameterError(f"[campaign].t_end must be > 0 s; got {t_end!r}")
+    lo_t, hi_t = RANGES[("simulation", "t_end")][:2]
+    if not lo_t <= t_end <= hi_t:
+        raise ParameterError(f"[campaign].t_end must be in [{lo_t:g}, {hi_t:g}] s (the range of "
+                             f"[simulation].t_end); got {t_end!r}")
     K = int(round(t_end / dt))
     if K < 2:
         raise ParameterError(f"[campaign].t_end = {t_end!r} s is less than two samples of dt = {dt!r} s")
@@ -488,15 +496,18 @@ def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
 
                 def mag(wj, x):
                     x = _number(wj, x)
-                    if x == 0:
-                        raise ParameterError(f"{wj} must be non-zero (a zero step is the healthy class); got {x!r}")
+                    if x == 0 or abs(x) > MAX_ATTACK_MAGNITUDE:
+                        raise ParameterError(f"{wj} must be non-zero (a zero step is the healthy class) and of size "
+                                             f"at most {MAX_ATTACK_MAGNITUDE:g} {CHANNEL_UNITS[channel]} (the limit "
+                                             f"MAX_ATTACK_MAGNITUDE); got {x!r}")
                     return x
             else:
                 def mag(wj, x):
                     x = _number(wj, x)
-                    if not x > 0:
+                    if not 0 < x <= MAX_ATTACK_MAGNITUDE:
                         raise ParameterError(f"{wj} scales Sec. VI's {cls} attack (1 = the paper's) and must be "
-                                             f"> 0; got {x!r}")
+                                             f"in (0, {MAX_ATTACK_MAGNITUDE:g}] (the limit MAX_ATTACK_MAGNITUDE); "
+                                             f"got {x!r}")
                     return x
             mags = _numbers(f"{w}.magnitude", a.get("magnitude", 1.0), mag)
 
@@ -555,19 +566,14 @@ def load_spec(path: str | Path, params_path: str | Path | None = None) -> Campai
         If the file is unreadable, not TOML, or any key is missing, unknown or out of range.
     """
     p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"campaign spec {str(p)!r} is not a readable file")
-    if p.stat().st_size > 1_000_000:
-        raise ParameterError(f"campaign spec {str(p)!r} is larger than 1 MB; a spec is a short TOML file")
+    data = read_input_file(p, "campaign spec", limit=MAX_SPEC_BYTES)  # a regular file, read without blocking
     try:
-        text = p.read_bytes().decode("utf-8")
-        raw = tomllib.loads(text)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read campaign spec {str(p)!r}: {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"campaign spec {str(p)!r} is not valid TOML: {exc}") from exc
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"cannot read campaign spec {str(p)!r}: {exc}") from None
+    raw = parse_toml(text, f"campaign spec {str(p)!r}")  # nesting bounded: never a RecursionError
     try:
-        return parse_spec(raw, p.name, p.parent, params_path)
+        return dataclasses.replace(parse_spec(raw, p.name, p.parent, params_path), text=text)
     except ParameterError as exc:
         raise ParameterError(f"{p.name}: {exc}") from None
 

@@ -13,19 +13,35 @@ directory that holds another campaign (another spec hash), or other files, is re
 from __future__ import annotations
 
 import io
-import json
+import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
+from platoon_smo.common.limits import MAX_MANIFEST_BYTES
+from platoon_smo.common.validate import read_json_file
 
-__all__ = ["Store", "to_arrow", "MANIFEST", "PARTS", "RUNS"]
+__all__ = ["Store", "to_arrow", "MANIFEST", "PARTS", "RUNS", "SPEC_COPY", "OUTPUTS", "is_campaign_folder",
+           "check_folder"]
 
 MANIFEST = "manifest.json"
 PARTS = "parts"
 RUNS = "runs.parquet"
+#: the copy of the spec as given
+SPEC_COPY = "spec.toml"
+#: what a complete campaign folder holds besides its manifest (the figures: campaign/report.py FIGURES)
+OUTPUTS = (RUNS, SPEC_COPY, "campaign.json", "campaign.md", "fig_detection.png", "fig_false_alarm.png", "fig_harm.png")
+
+
+def _read_manifest(path: Path) -> dict:
+    """A campaign manifest, read as untrusted input (regular file, bounded size and nesting)."""
+    m = read_json_file(path, "campaign manifest", limit=MAX_MANIFEST_BYTES)
+    if not (isinstance(m, dict) and isinstance(m.get("spec_hash"), str)):
+        raise ParameterError(f"campaign manifest {str(path)!r} is not an object with a 'spec_hash'")
+    return m
 
 
 def to_arrow(columns: dict, metadata: dict | None = None):
@@ -62,6 +78,7 @@ class Store:
         self.hash = spec_hash
         self.name = name
         self.parts = self.out / PARTS
+        self.counts: dict = {}
 
     def check(self) -> str:
         """"new" or "resume"; raises ParameterError (nothing written) if the directory holds anything else."""
@@ -78,19 +95,19 @@ class Store:
                 raise ParameterError(f"--out {str(o)!r} cannot be created: {str(parent)!r} is not a directory")
             return "new"
         man = o / MANIFEST
-        if man.exists():
+        if os.path.lexists(man):
             try:
-                m = json.loads(man.read_text())
-                other = m["spec_hash"]
-            except (OSError, ValueError, KeyError, TypeError) as exc:
-                raise ParameterError(f"{str(man)!r} is unreadable ({exc}); it cannot tell which spec made the "
-                                     f"parts in {str(o)!r}: give a new --out or delete the directory") from None
+                m = _read_manifest(man)
+            except ParameterError as exc:
+                raise ParameterError(f"{exc}; it cannot tell which spec made the parts in {str(o)!r}: give a new "
+                                     "--out or delete the directory") from None
+            other = m["spec_hash"]
             if other != self.hash:
                 raise ParameterError(f"{str(o)!r} holds campaign {m.get('name', '?')!r} with spec hash {other}, "
                                      f"not this spec's {self.hash}: a different spec cannot resume it; give a new "
                                      f"--out (or delete the directory)")
             return "resume"
-        if any(o.iterdir()):
+        if any(not e.name.startswith(".") for e in o.iterdir()):
             raise ParameterError(f"--out {str(o)!r} is not empty and holds no campaign ({MANIFEST} missing): "
                                  f"give a new or empty directory, e.g. {str(o / 'campaign')!r}")
         return "new"
@@ -102,9 +119,60 @@ class Store:
             for f in d.glob(".*.tmp"):
                 f.unlink(missing_ok=True)
         c = normalized["campaign"]
-        write_json(self.out / MANIFEST, {"format": 1, "spec_hash": self.hash, "name": self.name,
-                                         "runs": c["runs"], "chunk": c["chunk"]})
-        atomic_write_text(self.out / "spec.toml", spec_text)
+        self.counts = {"runs": c["runs"], "chunk": c["chunk"]}
+        write_json(self.out / MANIFEST, {"format": 1, "spec_hash": self.hash, "name": self.name, **self.counts})
+        atomic_write_text(self.out / SPEC_COPY, spec_text)
+
+    def record_files(self) -> None:
+        """Record the sha256 of every output in the manifest, once the campaign is complete ('check' compares them)."""
+        from platoon_smo.common.manifest import sha256_file
+
+        files = {n: sha256_file(self.out / n) for n in OUTPUTS if (self.out / n).is_file()}
+        write_json(self.out / MANIFEST, {"format": 1, "spec_hash": self.hash, "name": self.name, **self.counts,
+                                         "files": files})
+
+    @contextmanager
+    def locked(self):
+        """Hold the campaign folder for this process: created if missing, locked with ``flock``; a second
+        campaign into the same folder at the same time is refused (exit 2), never interleaved.
+
+        A folder this call created is removed again if the campaign fails before writing anything into it.
+        """
+        import fcntl
+
+        created, q = [], self.out.absolute()
+        while not os.path.lexists(q):
+            created.append(q)
+            q = q.parent
+        try:
+            for d in reversed(created):
+                os.mkdir(d)
+            fd = os.open(self.out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0))
+        except OSError as exc:
+            self._remove_created(created)
+            raise ParameterError(f"--out {str(self.out)!r}: cannot write there: {exc.strerror or exc}") from None
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise ParameterError(f"--out {str(self.out)!r}: another campaign is writing into this folder now; "
+                                     "wait for it to finish (then re-run to resume or reuse it), or give another "
+                                     "--out") from None
+            try:
+                yield self
+            except BaseException:
+                self._remove_created(created)
+                raise
+        finally:
+            os.close(fd)
+
+    @staticmethod
+    def _remove_created(created) -> None:
+        for d in created:  # innermost first; stops at the first that is not empty
+            try:
+                os.rmdir(d)
+            except OSError:
+                break
 
     def part_path(self, c: int) -> Path:
         """File of chunk ``c``."""
@@ -213,3 +281,88 @@ class Store:
             for f in self.parts.iterdir():
                 f.unlink(missing_ok=True)
             self.parts.rmdir()
+
+
+# ------------------------------------------------------------------ 'platoon-smo check' of a campaign folder
+
+def is_campaign_folder(out: str | Path) -> bool:
+    """``out/manifest.json`` is a campaign's (it names a spec hash), not a staged run's."""
+    try:
+        _read_manifest(Path(out) / MANIFEST)
+        return True
+    except ParameterError:
+        return False
+
+
+def check_folder(out: str | Path):
+    """What ``platoon-smo check`` finds in a campaign folder (a :class:`~platoon_smo.common.manifest.DirState`).
+
+    Problems: an unreadable manifest; a campaign not finished (``parts/`` left, ``runs.parquet`` missing or
+    not holding the manifest's runs of its spec hash); ``campaign.json`` of another spec or run count; an
+    output missing, or changed since the campaign recorded its sha256; a file the campaign does not write.
+    A manifest without file hashes (written by an older version) is checked for all but the hashes (noted).
+    """
+    from platoon_smo.common.manifest import DirState, sha256_file
+    from platoon_smo.common.temps import TEMP_NAME
+
+    o = Path(out)
+    st = DirState()
+    try:
+        m = _read_manifest(o / MANIFEST)
+    except ParameterError as exc:
+        st.problems.append(str(exc))
+        return st
+    runs, h = m.get("runs"), m["spec_hash"]
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 0:
+        st.problems.append(f"{MANIFEST}: 'runs' must be the campaign's number of runs; got {runs!r}")
+        return st
+    store = Store(o, h, str(m.get("name", "")))
+    if not store._complete_runs(runs):
+        if store.parts.is_dir():
+            n = sum(1 for p in store.parts.glob("part-*.parquet"))
+            st.problems.append(f"the campaign is not finished: {n} chunk files in {PARTS}/ and no complete {RUNS}; "
+                               f"re-run the same 'platoon-smo campaign SPEC --out {o}' to compute the rest")
+        elif (o / RUNS).exists():
+            st.problems.append(f"{RUNS} does not hold runs 0..{runs - 1} of spec hash {h}")
+        else:
+            st.problems.append(f"{RUNS} is missing")
+    try:
+        summary = read_json_file(o / "campaign.json", "campaign.json", limit=MAX_MANIFEST_BYTES)
+        r = summary.get("runs") if isinstance(summary, dict) else None
+        total = r.get("total") if isinstance(r, dict) else None
+        if not isinstance(summary, dict) or summary.get("spec_hash") != h or total != runs:
+            st.problems.append(f"campaign.json is not the summary of this campaign (spec hash {h}, {runs} runs)")
+    except ParameterError as exc:
+        if (o / "campaign.json").exists() or not st.problems:
+            st.problems.append(str(exc))
+    files = m.get("files")
+    present = [n for n in OUTPUTS if os.path.lexists(o / n)]
+    expected = [n for n in OUTPUTS if n in files] if isinstance(files, dict) else list(OUTPUTS)
+    missing = [n for n in expected if n not in present and n != RUNS]
+    if missing and not st.problems:
+        st.problems.append(f"{len(missing)} of the campaign's outputs missing ({', '.join(missing)})")
+    if isinstance(files, dict):
+        changed = []
+        for n, want in sorted(files.items()):
+            if n not in OUTPUTS:
+                st.problems.append(f"{MANIFEST} records {n!r}, which a campaign does not write")
+                continue
+            try:
+                if not (o / n).is_file() or (o / n).is_symlink() or sha256_file(o / n) != want:
+                    changed.append(n)
+            except OSError:
+                changed.append(n)
+        if changed:
+            st.problems.append(f"{len(changed)} file(s) differ from {MANIFEST} ({', '.join(changed)}): changed after "
+                               "the campaign wrote them")
+        st.recorded = len(files)
+    elif not st.problems:
+        st.notes.append(f"{MANIFEST} records no file hashes (a campaign of an older version): the outputs are "
+                        "complete, their contents are not compared")
+        st.recorded = len(present)
+    known = set(OUTPUTS) | {MANIFEST, PARTS}
+    stray = sorted(e.name for e in os.scandir(o) if not e.name.startswith(".") and e.name not in known
+                   and not TEMP_NAME.match(e.name))
+    if stray:
+        st.problems.append(f"{len(stray)} file(s) a campaign does not write ({', '.join(stray[:4])})")
+    return st

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ParameterError
+from platoon_smo.common.limits import MAX_ALPHA, MAX_DESIGN_BYTES
 from platoon_smo.designer.advice import design_label as _label
 from platoon_smo.designer.advice import no_design_message
 
@@ -41,8 +42,8 @@ KIND = "platoon-smo design"
 DESIGN_FILE = "design.json"
 #: deployment options (issue 9): the paper's witness T, or option (b), the stabilised T = T_K T_0
 DEPLOY = ("paper", "stabilised")
-#: largest design file read
-_MAX_BYTES = 4 << 20
+#: largest design file read (:data:`~platoon_smo.common.limits.MAX_DESIGN_BYTES`)
+_MAX_BYTES = MAX_DESIGN_BYTES
 
 _ORDER_H = re.compile(r"\s*[0-9](?:\s*,?\s*[0-9])*\s*:\s*[0-9]+\s*")
 
@@ -115,8 +116,9 @@ def _positive_float(name):
             v = float(s)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0; got {s!r}")
+        if not (math.isfinite(v) and 0 < v <= MAX_ALPHA):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number in (0, {MAX_ALPHA:g}] 1/s (the limit "
+                                             f"MAX_ALPHA); got {s!r}")
         return v
     return conv
 
@@ -366,7 +368,7 @@ _REQUIRED = {
     "h": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0, "an integer >= 0"),
     "deploy": (lambda v: v in DEPLOY, f"one of {list(DEPLOY)}"),
     "alpha": (lambda v: v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
-                                      and math.isfinite(v) and v > 0), "null or a number > 0"),
+                                      and math.isfinite(v) and 0 < v <= MAX_ALPHA), f"null or a number in (0, {MAX_ALPHA:g}]"),
     "T": (_is_matrix_of_str, "a square matrix of sympy strings"),
     "numeric": (lambda v: isinstance(v, dict), "an object"),
     "threshold_constants": (lambda v: isinstance(v, dict), "an object"),
@@ -394,14 +396,11 @@ def load_design_file(path, symbols: dict | None = None) -> dict:
         outside the expression grammar, T not square, or len(order) / h inconsistent with the model's outputs.
     """
     from platoon_smo.common.expr import parse_expr
-    from platoon_smo.common.validate import read_input_file
+    from platoon_smo.common.validate import parse_json, read_input_file
 
     p = Path(path)
     data = read_input_file(p, "design file", limit=_MAX_BYTES)
-    try:
-        doc = json.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ParameterError(f"design file {str(p)!r} is not JSON: {exc}") from None
+    doc = parse_json(data, f"design file {str(p)!r}")  # nesting bounded: never a RecursionError
     if not isinstance(doc, dict):
         raise ParameterError(f"design file {str(p)!r} must hold a JSON object; got {type(doc).__name__}")
     for key, (ok, want) in _REQUIRED.items():

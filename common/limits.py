@@ -11,7 +11,8 @@ from __future__ import annotations
 __all__ = ["MAX_PARAMS_BYTES", "MAX_SAMPLES", "SAMPLE_BYTES", "MAX_VEHICLES", "MAX_EXAMPLE_SAMPLES",
            "MAX_PROGRAM_STEPS", "MAX_START_STEPS", "MAX_HORIZON", "MAX_HEALTHY_SEEDS", "MAX_SEED",
            "MIN_DT", "MAX_DT", "MAX_EXPR_CHARS", "MAX_EXPR_DEPTH", "MAX_EXPR_EXPONENT", "MAX_EXPR_BITS",
-           "MAX_EXPR_DECIMAL_EXPONENT", "MAX_DATA_DEPTH"]
+           "MAX_EXPR_DECIMAL_EXPONENT", "MAX_DATA_DEPTH", "MAX_ALPHA", "MAX_MANIFEST_BYTES",
+           "MAX_DESIGN_BYTES", "MAX_REPORT_JSON_BYTES", "MAX_SPEC_BYTES", "MAX_ATTACK_MAGNITUDE"]
 
 #: largest parameter file read (Table 1 is 2.6 kB); a bigger file, a device or a FIFO is refused unread
 MAX_PARAMS_BYTES = 1 << 20
@@ -70,3 +71,20 @@ MAX_EXPR_DECIMAL_EXPONENT = 400
 #: deepest nesting of arrays and tables/objects in a JSON or TOML input file (a manifest has 4 levels, a
 #: campaign spec 3): a deeper one is refused before Python's recursion limit turns it into a traceback
 MAX_DATA_DEPTH = 64
+
+#: largest decay rate alpha [1/s] of option (b)'s stabilised modes (``--alpha``, a design file's ``alpha``):
+#: 1e3 /s is solved and verified (the default is 1); 1e308 overflowed the LMI's data to inf
+MAX_ALPHA = 1e3
+
+#: largest manifest.json read (a report's manifest is ~20 kB, a campaign's ~1 kB)
+MAX_MANIFEST_BYTES = 16 << 20
+#: largest design.json read (the chosen design's is ~15 kB)
+MAX_DESIGN_BYTES = 4 << 20
+#: largest result JSON a later command reads back (claims.json ~1 MB, attack_summary.json, faults.json)
+MAX_REPORT_JSON_BYTES = 64 << 20
+#: largest campaign spec read (the paper's campaign is 5 kB)
+MAX_SPEC_BYTES = 1 << 20
+#: largest |magnitude| of a campaign attack: a step in its channel's unit (m, m/s, m/s^2) or the scale of
+#: Sec. VI's constructions (1 = the paper's); the bounds of [bounds] go to 1e6 too.  1e308 overflowed
+#: the figures to inf after the data were written
+MAX_ATTACK_MAGNITUDE = 1e6

@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import ParameterError
-from .manifest import MANIFEST, sha256_file, update
+from .manifest import MANIFEST, ManifestError, load, sha256_file, update
 from .temps import TEMP_NAME, reap_stale, temp_prefix
 from .validate import check_targets
 
@@ -184,8 +184,12 @@ class StagedRun:
                     found.append((Path(root) / n).relative_to(self.stage).as_posix())
         return sorted(found)
 
-    def commit(self, record: dict) -> list[str]:
+    def commit(self, record: dict, recheck=None) -> list[str]:
         """Move the staged files into ``out`` and record them, with ``record``, in the manifest.
+
+        ``recheck(manifest)`` (the manifest as it is now, or None) runs under the folder's lock before
+        anything moves: it raises to refuse the commit (another run committed meanwhile).  The lock is
+        held until the manifest is written.
 
         Returns
         -------
@@ -203,6 +207,12 @@ class StagedRun:
         hashes = {rel: sha256_file(self.stage / rel) for rel in files}
         with signals_held(), _locked(self.out):  # one commit at a time per directory (the manifest is shared)
             check_targets(self.out, files + [MANIFEST], self.name)
+            if recheck is not None:
+                try:
+                    current = load(self.out)
+                except ManifestError:
+                    current = None
+                recheck(current)
             for rel in files:
                 dst = self.out / rel
                 dst.parent.mkdir(parents=True, exist_ok=True)

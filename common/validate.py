@@ -11,7 +11,8 @@ what was expected (the CLI turns it into one line and exit status 2, and writes 
   pseudo-filesystem, not a dangling symlink, not an existing non-directory, writable) and
   :func:`check_targets` (an output name that exists as the wrong kind of entry);
 * files: :func:`read_input_file` (a regular file of bounded size, opened without blocking: a FIFO or
-  ``/dev/zero`` is refused unread);
+  ``/dev/zero`` is refused unread), :func:`read_json_file` and :func:`read_toml_file` (the same, parsed,
+  nested at most :data:`~platoon_smo.common.limits.MAX_DATA_DEPTH` deep: never a RecursionError);
 * argparse: :func:`argtype` wraps any of these as an argparse ``type=``.
 
 Examples
@@ -31,16 +32,18 @@ platoon_smo.common.errors.ParameterError: --seed must be an integer in [0, 2**63
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import stat
 from pathlib import Path
 
 from .errors import ParameterError
-from .limits import MAX_PARAMS_BYTES, MAX_SEED
+from .limits import MAX_DATA_DEPTH, MAX_PARAMS_BYTES, MAX_SEED
 
 __all__ = ["number", "integer", "seed", "within_limit", "output_dir", "out_path", "check_targets",
-           "read_input_file", "check_input_file", "argtype", "human_bytes", "PSEUDO_FS"]
+           "read_input_file", "check_input_file", "argtype", "parse_json", "parse_toml", "read_json_file",
+           "read_toml_file", "data_depth", "human_bytes", "PSEUDO_FS"]
 
 #: directories under which nothing is written: kernel interfaces, not storage
 PSEUDO_FS = ("/proc", "/sys", "/dev")
@@ -357,6 +360,80 @@ def read_input_file(path, what: str = "parameter file", limit: int = MAX_PARAMS_
     if n > limit:
         raise ParameterError(f"cannot read {what} {str(p)!r}: it grew beyond the limit {limit} bytes while read")
     return b"".join(chunks)
+
+
+def data_depth(obj, limit: int = MAX_DATA_DEPTH) -> int:
+    """How deep lists and dicts nest in ``obj`` (a scalar: 0), counted without recursion; stops past ``limit``."""
+    deepest, stack = 0, [(obj, 1)]
+    while stack:
+        x, d = stack.pop()
+        if isinstance(x, (list, tuple, dict)):
+            deepest = max(deepest, d)
+            if d > limit:
+                return d
+            stack.extend((v, d + 1) for v in (x.values() if isinstance(x, dict) else x))
+    return deepest
+
+
+def _check_depth(doc, what: str):
+    if data_depth(doc) > MAX_DATA_DEPTH:
+        raise ParameterError(f"{what} nests arrays or tables more than {MAX_DATA_DEPTH} deep (the limit "
+                             "MAX_DATA_DEPTH); a file of platoon-smo nests a few levels")
+    return doc
+
+
+def parse_json(data: bytes | str, what: str):
+    """``data`` as JSON; ``what`` names the file for the message (e.g. ``"design file 'd.json'"``).
+
+    Raises
+    ------
+    ParameterError
+        Not UTF-8, not JSON, or nested more than :data:`~platoon_smo.common.limits.MAX_DATA_DEPTH` deep
+        (``[[[...]]]`` 100 000 deep is refused, never a RecursionError).
+    """
+    try:
+        text = data.decode("utf-8") if isinstance(data, bytes) else data
+        doc = json.loads(text)
+    except RecursionError:
+        raise ParameterError(f"{what} nests arrays or objects more than {MAX_DATA_DEPTH} deep (the limit "
+                             "MAX_DATA_DEPTH)") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{what} is not UTF-8 text: {exc}") from None
+    except ValueError as exc:
+        raise ParameterError(f"{what} is not JSON: {exc}") from None
+    return _check_depth(doc, what)
+
+
+def parse_toml(text: str, what: str) -> dict:
+    """``text`` as TOML, like :func:`parse_json` (nesting bounded, never a RecursionError)."""
+    import tomllib
+
+    try:
+        return _check_depth(tomllib.loads(text), what)
+    except RecursionError:
+        raise ParameterError(f"{what} nests arrays or tables more than {MAX_DATA_DEPTH} deep (the limit "
+                             "MAX_DATA_DEPTH)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{what} is not valid TOML: {exc}") from None
+    except ValueError as exc:  # an integer of more digits than Python converts
+        raise ParameterError(f"{what} is not valid TOML: {exc}") from None
+
+
+def read_json_file(path, what: str, limit: int = MAX_PARAMS_BYTES):
+    """:func:`read_input_file` then :func:`parse_json`: a regular file, read without blocking, bounded in size and depth."""
+    p = Path(path)
+    return parse_json(read_input_file(p, what, limit), f"{what} {str(p)!r}")
+
+
+def read_toml_file(path, what: str, limit: int = MAX_PARAMS_BYTES) -> dict:
+    """:func:`read_input_file` then :func:`parse_toml`."""
+    p = Path(path)
+    data = read_input_file(p, what, limit)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"cannot read {what} {str(p)!r}: {exc}") from None
+    return parse_toml(text, f"{what} {str(p)!r}")
 
 
 def argtype(fn, name: str, **kw):

@@ -31,15 +31,14 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import tomllib
 from pathlib import Path
 
 import sympy as sp
 
-from platoon_smo.common.errors import ModelError
+from platoon_smo.common.errors import ModelError, ParameterError
 from platoon_smo.common.expr import ExprError, parse_expr
 from platoon_smo.common.limits import MAX_EXPR_CHARS
-from platoon_smo.common.validate import read_input_file
+from platoon_smo.common.validate import read_input_file, read_toml_file
 
 from .model import SYM, LinearModel
 
@@ -123,13 +122,9 @@ def load_model_file(path) -> LinearModel:
     """
     p = Path(path)
     try:
-        raw = tomllib.loads(read_input_file(p, "model file").decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ModelError(f"model file {str(p)!r}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelError(f"model file {str(p)!r} is not valid TOML: {exc}") from None
-    except Exception as exc:  # ParameterError of read_input_file: unreadable, too large, not a file
-        raise ModelError(str(exc).replace("design file", "model file")) from None
+        raw = read_toml_file(p, "model file")  # a regular file, bounded in size and nesting
+    except ParameterError as exc:  # unreadable, too large, not a file, not TOML, nested too deeply
+        raise ModelError(str(exc)) from None
     try:
         return _build(raw)
     except ModelError as exc:

@@ -8,7 +8,6 @@ found and what was expected; the CLI turns it into exit status 2.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -18,7 +17,7 @@ import sympy as sp
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.limits import MAX_DT, MAX_SEED, MIN_DT
-from platoon_smo.common.validate import read_input_file
+from platoon_smo.common.validate import parse_toml, read_input_file
 
 __all__ = ["Params", "load_params", "default_params_path", "params_sha256", "set_model_override", "model_override",
            "SCHEMA", "RANGES", "STABLE_STEP"]
@@ -302,10 +301,7 @@ def load_params(path: str | Path | None = None) -> Params:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ParameterError(f"cannot read parameter file {str(p)!r}: {exc}") from exc
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"parameter file {str(p)!r} is not valid TOML: {exc}") from exc
+    raw = parse_toml(text, f"parameter file {str(p)!r}")  # nesting bounded: never a RecursionError
     try:
         params = _parse(raw, p.name)
         params = _with_model_file(params, p)

@@ -187,12 +187,24 @@ def test_progress_bar_has_an_eta_on_a_terminal_and_is_quiet_on_a_pipe():
         assert ("ETA" in st.text and "10/10" in st.text) if tty else st.text == ""
 
 
-def test_ctrl_c_keeps_the_parts_and_exits_130(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("left, said", [
+    ({}, "nothing was written"),
+    ({"manifest.json": "{}"}, "no chunk was finished; re-run the same command"),
+    ({"manifest.json": "{}", "parts/part-000000.parquet": "x"}, "the chunks already in"),
+    ({"manifest.json": "{}", "runs.parquet": "x"}, "every run is in"),  # merged: parts/ is gone
+])
+def test_ctrl_c_exits_130_and_says_what_is_kept(tmp_path, monkeypatch, capsys, left, said):
     from platoon_smo.campaign import engine
 
+    out = tmp_path / "out"
+
     def interrupted(*a, **k):
+        for name, text in left.items():
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            (out / name).write_text(text)
         raise KeyboardInterrupt
 
     monkeypatch.setattr(engine, "run_campaign", interrupted)
-    assert main(["campaign", str(_spec(GOOD, tmp_path)), "--out", str(tmp_path / "out")]) == 130
-    assert "re-run the same command" in capsys.readouterr().err
+    assert main(["campaign", str(_spec(GOOD, tmp_path)), "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert said in err and ("parts" in err) == ("parts/part-000000.parquet" in left), err
