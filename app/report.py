@@ -157,10 +157,15 @@ def outputs(args) -> list[str]:
 
 
 def _load(path: Path):
+    """A JSON object the run wrote, or None (missing, not a regular file, not an object)."""
+    from platoon_smo.common.limits import MAX_REPORT_JSON_BYTES
+    from platoon_smo.common.validate import read_json_file
+
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
+        doc = read_json_file(path, "report", limit=MAX_REPORT_JSON_BYTES)
+    except ValueError:  # ParameterError: missing, a FIFO, too large, not JSON, nested too deeply
         return None
+    return doc if isinstance(doc, dict) else None
 
 
 def _describe(name: str) -> str:

@@ -21,8 +21,8 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text, write_json
-from platoon_smo.common.limits import MAX_MANIFEST_BYTES
-from platoon_smo.common.validate import read_json_file
+from platoon_smo.common.limits import MAX_MANIFEST_BYTES, MAX_RUNS_TABLE_BYTES
+from platoon_smo.common.validate import check_input_file, read_json_file
 
 __all__ = ["Store", "to_arrow", "MANIFEST", "PARTS", "RUNS", "SPEC_COPY", "OUTPUTS", "is_campaign_folder",
            "check_folder"]
@@ -60,6 +60,14 @@ def to_arrow(columns: dict, metadata: dict | None = None):
     if metadata:
         t = t.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
     return t
+
+
+def _table(p: Path, columns=None):
+    """A parquet file of the campaign folder, checked to be a regular file first (a FIFO would block the read)."""
+    import pyarrow.parquet as pq
+
+    check_input_file(p, "campaign run table", MAX_RUNS_TABLE_BYTES, follow_symlinks=False)
+    return pq.read_table(p, columns=columns)
 
 
 def _parquet_bytes(table) -> bytes:
@@ -179,11 +187,10 @@ class Store:
         return self.parts / f"part-{c:06d}.parquet"
 
     def _valid(self, c: int, lo: int, hi: int, plan: dict | None) -> bool:
-        import pyarrow.parquet as pq
 
         p = self.part_path(c)
         try:
-            t = pq.read_table(p)
+            t = _table(p)
             meta = t.schema.metadata or {}
             runs = t.column("run").to_numpy()
             if not (meta.get(b"spec_hash", b"").decode() == self.hash and runs.shape == (hi - lo,)
@@ -198,13 +205,12 @@ class Store:
 
     def _complete_runs(self, n_runs: int) -> bool:
         """DIR/runs.parquet is readable, of this spec, and holds runs 0..n_runs-1 in order."""
-        import pyarrow.parquet as pq
 
         p = self.out / RUNS
         if not p.exists():
             return False
         try:
-            t = pq.read_table(p, columns=["run"])
+            t = _table(p, columns=["run"])
             meta = t.schema.metadata or {}
             runs = t.column("run").to_numpy()
         except Exception:  # noqa: BLE001 - an unreadable runs.parquet is rebuilt
@@ -249,18 +255,17 @@ class Store:
             same design (the code changed between an interrupted run and its resumption).
         """
         import pyarrow as pa
-        import pyarrow.parquet as pq
 
         present = all(self.part_path(c).exists() for c in range(n_chunks))
         if not present and self._complete_runs(n_runs):
             self._remove_parts()
-            return pq.read_table(self.out / RUNS)
+            return _table(self.out / RUNS)
         tables = []
         for c in range(n_chunks):
             p = self.part_path(c)
             if not p.exists():
                 raise ParameterError(f"part {p.name} is missing; re-run the same command to compute it")
-            tables.append(pq.read_table(p).replace_schema_metadata(None))
+            tables.append(_table(p).replace_schema_metadata(None))
         t = pa.concat_tables(tables) if tables else None
         keys = {}
         for d, dep, tau, b in zip(t.column("design").to_pylist(), t.column("deploy").to_pylist(),
@@ -274,7 +279,7 @@ class Store:
         t = t.replace_schema_metadata({"spec_hash": self.hash, "name": self.name})
         atomic_write_bytes(self.out / RUNS, _parquet_bytes(t))
         self._remove_parts()  # runs.parquet now holds every run
-        return pq.read_table(self.out / RUNS)
+        return _table(self.out / RUNS)
 
     def _remove_parts(self) -> None:
         if self.parts.is_dir():

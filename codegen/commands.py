@@ -63,20 +63,22 @@ def _positive(name):
     return conv
 
 
-def _nonneg(name):
+def _nonneg(name, hi: float, why: str):
     def conv(s: str) -> float:
         try:
             v = float(s)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (math.isfinite(v) and v >= 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= 0; got {s!r}")
+        if not (math.isfinite(v) and 0 <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number in [0, {hi:g}] ({why}); got {s!r}")
         return v
     return conv
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S, --prefix, --thresholds."""
+    from platoon_smo.designer.params import RANGES
+
     from .design import add_design_arguments
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy, --alpha
@@ -86,9 +88,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fixed-step integration; default [simulation].method")
     p.add_argument("--threshold-mode", choices=("once", "printed"), default="once",
                    help="thm:threshold recursion: band margin applied once (default) or as printed")
-    p.add_argument("--transient", type=_nonneg("--transient"), default=None, metavar="S",
+    p.add_argument("--transient", type=_nonneg("--transient", MAX_HORIZON, "s, the limit MAX_HORIZON"), default=None,
+                   metavar="S",
                    help="alarm suppressed for t < S; default 5 / min|A_nu|")
-    p.add_argument("--epsilon", type=_nonneg("--epsilon"), default=None, metavar="E",
+    p.add_argument("--epsilon", type=_nonneg("--epsilon", RANGES[("simulation", "boundary_layer")][1],
+                                             "the range of [simulation].boundary_layer"), default=None, metavar="E",
                    help="boundary layer sat(e/E); 0 = sgn; default [simulation].boundary_layer")
     p.add_argument("--horizon", type=_positive("--horizon"), default=None, metavar="S",
                    help=f"validity horizon of the e1 bound [s], at most {MAX_HORIZON:g}; default [simulation].t_end "

@@ -29,9 +29,11 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .errors import ModelError
+from .errors import ModelError, ParameterError
 from .io import atomic_write_text
+from .limits import MAX_LIBRARY_BYTES
 from .temps import temp_prefix
+from .validate import read_input_file
 
 __all__ = ["record", "load_verified", "verify", "compiler_identity", "SIDECAR_SUFFIX"]
 
@@ -96,14 +98,16 @@ def verify(lib: str | os.PathLike, key: str, data: bytes | None = None) -> str |
         why = _unsafe(os.lstat(side), "its sidecar")
         if why:
             return why
-        meta = json.loads(side.read_text())
+        meta = json.loads(read_input_file(side, "sidecar", 1 << 16, follow_symlinks=False))
         if not isinstance(meta, dict) or meta.get("key") != key:
             return f"its sidecar names another key ({meta.get('key') if isinstance(meta, dict) else meta!r})"
-        if hashlib.sha256(lib.read_bytes() if data is None else data).hexdigest() != meta.get("sha256"):
+        if data is None:
+            data = read_input_file(lib, "the cached library", MAX_LIBRARY_BYTES, follow_symlinks=False)
+        if hashlib.sha256(data).hexdigest() != meta.get("sha256"):
             return "its SHA-256 differs from the one recorded after the build"
     except FileNotFoundError:
         return "it does not exist"
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError) as exc:  # ParameterError is a ValueError: not a regular file, too large
         return f"it cannot be checked ({exc})"
     return None
 
@@ -124,15 +128,10 @@ def load_verified(lib: str | os.PathLike, key: str) -> tuple[ctypes.CDLL | None,
     lib = Path(lib)
     if not os.path.lexists(lib):
         return None, "it does not exist"
-    try:
-        fd = os.open(lib, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOFOLLOW", 0))
-    except OSError as exc:
-        return None, f"it cannot be opened ({exc.strerror or exc})"
-    try:
-        with os.fdopen(fd, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        return None, f"it cannot be read ({exc.strerror or exc})"
+    try:  # a regular file (not a FIFO: opened without blocking, never followed through a symlink), bounded
+        data = read_input_file(lib, "the cached library", MAX_LIBRARY_BYTES, follow_symlinks=False)
+    except ParameterError as exc:
+        return None, str(exc).split(": ", 1)[-1]
     why = verify(lib, key, data)
     if why is not None:
         return None, why

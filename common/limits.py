@@ -12,7 +12,8 @@ __all__ = ["MAX_PARAMS_BYTES", "MAX_SAMPLES", "SAMPLE_BYTES", "MAX_VEHICLES", "M
            "MAX_PROGRAM_STEPS", "MAX_START_STEPS", "MAX_HORIZON", "MAX_HEALTHY_SEEDS", "MAX_SEED",
            "MIN_DT", "MAX_DT", "MAX_EXPR_CHARS", "MAX_EXPR_DEPTH", "MAX_EXPR_EXPONENT", "MAX_EXPR_BITS",
            "MAX_EXPR_DECIMAL_EXPONENT", "MAX_DATA_DEPTH", "MAX_ALPHA", "MAX_MANIFEST_BYTES",
-           "MAX_DESIGN_BYTES", "MAX_REPORT_JSON_BYTES", "MAX_SPEC_BYTES", "MAX_ATTACK_MAGNITUDE"]
+           "MAX_DESIGN_BYTES", "MAX_REPORT_JSON_BYTES", "MAX_SPEC_BYTES", "MAX_ATTACK_MAGNITUDE",
+           "MAX_FAULT_SEEDS", "MAX_FAULT_HEALTHY", "MAX_FAULT_SAMPLES", "MAX_LIBRARY_BYTES", "MAX_RUNS_TABLE_BYTES"]
 
 #: largest parameter file read (Table 1 is 2.6 kB); a bigger file, a device or a FIFO is refused unread
 MAX_PARAMS_BYTES = 1 << 20
@@ -88,3 +89,16 @@ MAX_SPEC_BYTES = 1 << 20
 #: Sec. VI's constructions (1 = the paper's); the bounds of [bounds] go to 1e6 too.  1e308 overflowed
 #: the figures to inf after the data were written
 MAX_ATTACK_MAGNITUDE = 1e6
+
+#: most seeds per case of the fault-injection matrix (``faults --seeds``; the report runs 3)
+MAX_FAULT_SEEDS = 1000
+#: most healthy recordings of the fault matrix (``faults --healthy``; the report runs 1000)
+MAX_FAULT_HEALTHY = 100_000
+#: most samples of one fault matrix, cases x seeds x t_end / dt + healthy x healthy_t_end / dt (the report's is
+#: ~2e8, about a minute of the compiled loop; this is ~50 times that)
+MAX_FAULT_SAMPLES = 10_000_000_000
+
+#: largest cached compiled library loaded (libsimloop.so is ~100 kB); a bigger one, a FIFO or a device is rebuilt
+MAX_LIBRARY_BYTES = 256 << 20
+#: largest campaign run table read (runs.parquet or a part; ~40 B a run compressed, 5e6 runs at most)
+MAX_RUNS_TABLE_BYTES = 4 << 30

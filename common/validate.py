@@ -301,8 +301,11 @@ def check_targets(out: Path, names, name: str = "--out") -> None:
                                      f"{_kind(st.st_mode)}; move it away or choose another --out")
 
 
-def check_input_file(path, what: str = "parameter file", limit: int = MAX_PARAMS_BYTES) -> Path:
+def check_input_file(path, what: str = "parameter file", limit: int = MAX_PARAMS_BYTES, *,
+                     follow_symlinks: bool = True) -> Path:
     """Check (stat only, nothing is opened) that ``path`` is a regular file of at most ``limit`` bytes.
+
+    ``follow_symlinks=False``: a symlink itself is refused (``lstat``).
 
     Raises
     ------
@@ -311,7 +314,7 @@ def check_input_file(path, what: str = "parameter file", limit: int = MAX_PARAMS
     """
     p = Path(path)
     try:
-        st = os.stat(p)
+        st = os.stat(p) if follow_symlinks else os.lstat(p)
     except OSError as exc:
         raise ParameterError(f"cannot read {what} {str(p)!r}: {exc.strerror or exc}") from None
     _check_stat(p, st, what, limit)
@@ -326,20 +329,24 @@ def _check_stat(p: Path, st: os.stat_result, what: str, limit: int) -> None:
                              f"more than the limit {limit} ({human_bytes(limit)})")
 
 
-def read_input_file(path, what: str = "parameter file", limit: int = MAX_PARAMS_BYTES) -> bytes:
+def read_input_file(path, what: str = "parameter file", limit: int = MAX_PARAMS_BYTES, *,
+                    follow_symlinks: bool = True) -> bytes:
     """The bytes of a small input file, read without blocking and without reading past ``limit``.
 
     The file is checked with ``stat`` before it is opened (a device is never opened), opened with
     ``O_NONBLOCK`` (a FIFO without a writer does not hang), checked again with ``fstat`` (the entry
-    cannot be swapped in between), and read up to ``limit + 1`` bytes.
+    cannot be swapped in between), and read up to ``limit + 1`` bytes.  ``follow_symlinks=False``: a
+    symlink is refused (``lstat``, ``O_NOFOLLOW``).
 
     Raises
     ------
     ParameterError
         Missing, unreadable, not a regular file, or larger than ``limit``.
     """
-    p = check_input_file(path, what, limit)
+    p = check_input_file(path, what, limit, follow_symlinks=follow_symlinks)
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+    if not follow_symlinks:
+        flags |= getattr(os, "O_NOFOLLOW", 0)
     try:
         fd = os.open(p, flags)
     except OSError as exc:

@@ -69,7 +69,40 @@ def validate(args) -> None:
 
     params = load_params(args.params)
     require_loop_outputs(params, "faults", subset=True)
+    _check_work(args, params.dt)
     args.provenance = provenance(choose_from_args(args, params))
+
+
+def _check_work(args, dt: float) -> None:
+    """--cases names cases of the matrix (at least one), and the matrix's work is within the limits of
+    platoon_smo.common.limits (counts and samples), before anything is built."""
+    from platoon_smo.common.errors import ParameterError
+    from platoon_smo.common.limits import MAX_FAULT_HEALTHY, MAX_FAULT_SAMPLES, MAX_FAULT_SEEDS, MAX_SAMPLES
+    from platoon_smo.common.validate import within_limit
+
+    from .faults import default_cases
+
+    known = [c.name for c in default_cases()]
+    n_cases = len(known)
+    if args.cases is not None:
+        want = [c.strip() for c in args.cases.split(",") if c.strip()]
+        if not want:  # "" or ",,,": not "every case"
+            raise ParameterError(f"--cases must name at least one case (leave it out for all); got {args.cases!r}; "
+                                 f"the cases are {known}")
+        bad = [c for c in want if c not in known]
+        if bad:
+            raise ParameterError(f"unknown --cases {bad}; expected some of {sorted(known)}")
+        n_cases = len(set(want))
+    within_limit(args.seeds, MAX_FAULT_SEEDS, f"--seeds {args.seeds}: the seeds per case", "the limit MAX_FAULT_SEEDS")
+    within_limit(args.healthy, MAX_FAULT_HEALTHY, f"--healthy {args.healthy}: the healthy recordings",
+                 "the limit MAX_FAULT_HEALTHY")
+    for name, t in (("--t-end", args.t_end), ("--healthy-t-end", args.healthy_t_end)):
+        within_limit(t / dt, MAX_SAMPLES, f"{name} {t:g} s at dt = {dt:g} s: the samples of one recording",
+                     "shorten it")
+    total = (n_cases * args.seeds * args.t_end + args.healthy * args.healthy_t_end) / dt
+    within_limit(total, MAX_FAULT_SAMPLES, f"the fault matrix ({n_cases} cases x {args.seeds} seeds x {args.t_end:g} s, "
+                 f"{args.healthy} healthy x {args.healthy_t_end:g} s at dt = {dt:g} s): its samples",
+                 "fewer seeds, --healthy or shorter recordings (the limit MAX_FAULT_SAMPLES)")
 
 
 def run(args) -> int:
