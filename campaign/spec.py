@@ -393,15 +393,26 @@ def _sweep(where: str, raw, doe: str, P: Params, link: int, base: dict | None) -
 
 # -------------------------------------------------------------------------------------------- parsing
 
-def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
-               params_path: str | Path | None = None) -> CampaignSpec:
-    """Validate a parsed TOML spec (see the module docstring); ``params_path`` is the CLI's --params.
+@dataclass(frozen=True)
+class _Campaign:
+    """The validated [campaign] table (and the parameters it names), what the attacks are parsed against."""
 
-    Raises
-    ------
-    ParameterError
-        Naming the key, the value and what was expected.
-    """
+    P: Params
+    seed: int
+    doe: str
+    dt: float
+    method: str
+    t_end: float
+    K: int  #: samples per run
+    link: int
+    name: str
+    count_key: str  #: "samples" (sampled) or "seeds" (grid)
+    other: str  #: the count key that does not apply
+    default_count: int | None
+
+
+def _campaign_table(raw: dict, source: str, base_dir: Path | None, params_path) -> _Campaign:
+    """The top-level keys and the [campaign] table: parameters, seed, doe, dt, method, t_end, link, name, count."""
     for k in raw:
         if k not in _TOP:
             raise ParameterError(f"unknown key {k!r} at top level; expected {sorted(_TOP)}")
@@ -456,105 +467,129 @@ def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
         raise ParameterError(f"[campaign].{other} does not apply to doe = {doe!r} (use {count_key}); "
                              f"got {other} = {c[other]!r}")
     default_count = _int(f"[campaign].{count_key}", c[count_key], 1, MAX_RUNS) if count_key in c else None
-    base = _sweep("[sweep]", raw.get("sweep", {}), doe, P, link, None)
-    # attacks
+    return _Campaign(P, seed, doe, dt, method, t_end, K, link, name, count_key, other, default_count)
+
+
+def _magnitudes(w: str, a: dict, cls: str, channel: str) -> tuple[float, ...]:
+    """An attack's magnitudes: a step's non-zero signed size, or the positive scale of a Sec. VI construction."""
+    if cls == "step":
+        if "magnitude" not in a:
+            raise ParameterError(f"missing key {w}.magnitude (the step size in "
+                                 f"{CHANNEL_UNITS[channel]}, a number or a list)")
+
+        def mag(wj, x):
+            x = _number(wj, x)
+            if x == 0 or abs(x) > MAX_ATTACK_MAGNITUDE:
+                raise ParameterError(f"{wj} must be non-zero (a zero step is the healthy class) and of size "
+                                     f"at most {MAX_ATTACK_MAGNITUDE:g} {CHANNEL_UNITS[channel]} (the limit "
+                                     f"MAX_ATTACK_MAGNITUDE); got {x!r}")
+            return x
+    else:
+        def mag(wj, x):
+            x = _number(wj, x)
+            if not 0 < x <= MAX_ATTACK_MAGNITUDE:
+                raise ParameterError(f"{wj} scales Sec. VI's {cls} attack (1 = the paper's) and must be "
+                                     f"in (0, {MAX_ATTACK_MAGNITUDE:g}] (the limit MAX_ATTACK_MAGNITUDE); "
+                                     f"got {x!r}")
+            return x
+    return _numbers(f"{w}.magnitude", a.get("magnitude", 1.0), mag)
+
+
+def _attack(i: int, a: dict, cp: _Campaign, base: dict, names: set) -> AttackCell:
+    """One [[attack]] table as an AttackCell (its class, channel, magnitudes, onsets, knowledge, count, sweep);
+    its name is added to ``names`` (the names of the attacks before it)."""
+    w = f"attack[{i}]"
+    for k in a:
+        if k not in _ATTACK_KEYS:
+            raise ParameterError(f"unknown key {w}.{k}; expected one of {sorted(_ATTACK_KEYS)}")
+    if "class" not in a:
+        raise ParameterError(f"missing key {w}.class (one of {list(CLASSES)})")
+    cls = _str(f"{w}.class", a["class"], CLASSES)
+    channel = ""
+    if cls == "step":
+        if "channel" not in a:
+            raise ParameterError(f"missing key {w}.channel (one of {list(CHANNELS)}) for a step attack")
+        channel = _str(f"{w}.channel", a["channel"], list(CHANNELS))
+    elif "channel" in a:
+        raise ParameterError(f"{w}.channel applies to class = 'step' only; got channel = {a['channel']!r} "
+                             f"for class {cls!r}")
+    nm = _str(f"{w}.name", a["name"]) if "name" in a else (f"step_{channel}" if cls == "step" else cls)
+    if nm in names:
+        raise ParameterError(f"{w}.name: two attacks are named {nm!r}; give each a distinct name")
+    names.add(nm)
+    if cls == "healthy":
+        for k in ("magnitude", "onset", "knowledge"):
+            if k in a:
+                raise ParameterError(f"{w}.{k} does not apply to class = 'healthy'; got {a[k]!r}")
+        mags, onsets, knowledge = (), (), ""
+    else:
+        mags = _magnitudes(w, a, cls, channel)
+
+        def onset(wj, x):
+            x = _number(wj, x)
+            if not 0.0 <= x < cp.t_end:
+                raise ParameterError(f"{wj} must be in [0, t_end = {cp.t_end:g}) s; got {x!r}")
+            return x
+        onsets = _numbers(f"{w}.onset", a.get("onset", T_ON), onset)
+        if cls in SEC6_CLASSES:
+            knowledge = _str(f"{w}.knowledge", a["knowledge"], KNOWLEDGE) if "knowledge" in a else "nominal"
+        elif "knowledge" in a:
+            raise ParameterError(f"{w}.knowledge applies to Sec. VI's classes {list(SEC6_CLASSES)} only; "
+                                 f"got {a['knowledge']!r} for class {cls!r}")
+        else:
+            knowledge = ""
+    if cp.other in a:
+        raise ParameterError(f"{w}.{cp.other} does not apply to doe = {cp.doe!r} (use {cp.count_key}); "
+                             f"got {a[cp.other]!r}")
+    if cp.count_key in a:
+        count = _int(f"{w}.{cp.count_key}", a[cp.count_key], 1, MAX_RUNS)
+    elif cp.default_count is not None:
+        count = cp.default_count
+    else:
+        raise ParameterError(f"missing key {cp.count_key}: give [campaign].{cp.count_key} or {w}.{cp.count_key} "
+                             f"(runs per magnitude and onset)")
+    axes = _sweep(f"{w}.sweep", a.get("sweep", {}), cp.doe, cp.P, cp.link, base)
+    return AttackCell(i, nm, cls, channel, mags, onsets, knowledge, count, axes)
+
+
+def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
+               params_path: str | Path | None = None) -> CampaignSpec:
+    """Validate a parsed TOML spec (see the module docstring); ``params_path`` is the CLI's --params.
+
+    Raises
+    ------
+    ParameterError
+        Naming the key, the value and what was expected.
+    """
+    cp = _campaign_table(raw, source, base_dir, params_path)
+    base = _sweep("[sweep]", raw.get("sweep", {}), cp.doe, cp.P, cp.link, None)
     atk = raw.get("attack")
     if not isinstance(atk, list) or not atk or not all(isinstance(a, dict) for a in atk):
         raise ParameterError(f"the spec needs at least one [[attack]] table (class one of {list(CLASSES)}); "
                              f"got {atk!r}")
-    cells, names = [], set()
-    for i, a in enumerate(atk):
-        w = f"attack[{i}]"
-        for k in a:
-            if k not in _ATTACK_KEYS:
-                raise ParameterError(f"unknown key {w}.{k}; expected one of {sorted(_ATTACK_KEYS)}")
-        if "class" not in a:
-            raise ParameterError(f"missing key {w}.class (one of {list(CLASSES)})")
-        cls = _str(f"{w}.class", a["class"], CLASSES)
-        channel = ""
-        if cls == "step":
-            if "channel" not in a:
-                raise ParameterError(f"missing key {w}.channel (one of {list(CHANNELS)}) for a step attack")
-            channel = _str(f"{w}.channel", a["channel"], list(CHANNELS))
-        elif "channel" in a:
-            raise ParameterError(f"{w}.channel applies to class = 'step' only; got channel = {a['channel']!r} "
-                                 f"for class {cls!r}")
-        nm = _str(f"{w}.name", a["name"]) if "name" in a else (f"step_{channel}" if cls == "step" else cls)
-        if nm in names:
-            raise ParameterError(f"{w}.name: two attacks are named {nm!r}; give each a distinct name")
-        names.add(nm)
-        if cls == "healthy":
-            for k in ("magnitude", "onset", "knowledge"):
-                if k in a:
-                    raise ParameterError(f"{w}.{k} does not apply to class = 'healthy'; got {a[k]!r}")
-            mags, onsets, knowledge = (), (), ""
-        else:
-            if cls == "step":
-                if "magnitude" not in a:
-                    raise ParameterError(f"missing key {w}.magnitude (the step size in "
-                                         f"{CHANNEL_UNITS[channel]}, a number or a list)")
-
-                def mag(wj, x):
-                    x = _number(wj, x)
-                    if x == 0 or abs(x) > MAX_ATTACK_MAGNITUDE:
-                        raise ParameterError(f"{wj} must be non-zero (a zero step is the healthy class) and of size "
-                                             f"at most {MAX_ATTACK_MAGNITUDE:g} {CHANNEL_UNITS[channel]} (the limit "
-                                             f"MAX_ATTACK_MAGNITUDE); got {x!r}")
-                    return x
-            else:
-                def mag(wj, x):
-                    x = _number(wj, x)
-                    if not 0 < x <= MAX_ATTACK_MAGNITUDE:
-                        raise ParameterError(f"{wj} scales Sec. VI's {cls} attack (1 = the paper's) and must be "
-                                             f"in (0, {MAX_ATTACK_MAGNITUDE:g}] (the limit MAX_ATTACK_MAGNITUDE); "
-                                             f"got {x!r}")
-                    return x
-            mags = _numbers(f"{w}.magnitude", a.get("magnitude", 1.0), mag)
-
-            def onset(wj, x):
-                x = _number(wj, x)
-                if not 0.0 <= x < t_end:
-                    raise ParameterError(f"{wj} must be in [0, t_end = {t_end:g}) s; got {x!r}")
-                return x
-            onsets = _numbers(f"{w}.onset", a.get("onset", T_ON), onset)
-            if cls in SEC6_CLASSES:
-                knowledge = _str(f"{w}.knowledge", a["knowledge"], KNOWLEDGE) if "knowledge" in a else "nominal"
-            elif "knowledge" in a:
-                raise ParameterError(f"{w}.knowledge applies to Sec. VI's classes {list(SEC6_CLASSES)} only; "
-                                     f"got {a['knowledge']!r} for class {cls!r}")
-            else:
-                knowledge = ""
-        if other in a:
-            raise ParameterError(f"{w}.{other} does not apply to doe = {doe!r} (use {count_key}); got {a[other]!r}")
-        if count_key in a:
-            count = _int(f"{w}.{count_key}", a[count_key], 1, MAX_RUNS)
-        elif default_count is not None:
-            count = default_count
-        else:
-            raise ParameterError(f"missing key {count_key}: give [campaign].{count_key} or {w}.{count_key} "
-                                 f"(runs per magnitude and onset)")
-        axes = _sweep(f"{w}.sweep", a.get("sweep", {}), doe, P, link, base)
-        cells.append(AttackCell(i, nm, cls, channel, mags, onsets, knowledge, count, axes))
-    spec_cells = tuple(cells)
-    n_runs = _count_runs(spec_cells, doe)
+    names: set = set()
+    spec_cells = tuple(_attack(i, a, cp, base, names) for i, a in enumerate(atk))
+    n_runs = _count_runs(spec_cells, cp.doe)
     if n_runs > MAX_RUNS:
         raise ParameterError(f"the spec plans {n_runs} runs, more than the {MAX_RUNS} one campaign may hold; "
                              f"reduce samples/seeds or the sweep")
+    c = raw["campaign"]
     if "chunk" in c:
         chunk = _int("[campaign].chunk", c["chunk"], 1, _MAX_CHUNK)
     else:
-        chunk = _default_chunk(spec_cells, K, doe)
+        chunk = _default_chunk(spec_cells, cp.K, cp.doe)
     normalized = {
         # 2: deploy "paper" runs the fault policy (smo_update); "legacy" is the raw step format 1 ran
         "format": 2,
-        "campaign": {"name": name, "seed": seed, "doe": doe, "t_end": t_end, "dt": dt, "method": method,
-                     "link": link, "chunk": chunk, "runs": n_runs},
-        "params": {"source": P.source, "values": params_fields(P)},
+        "campaign": {"name": cp.name, "seed": cp.seed, "doe": cp.doe, "t_end": cp.t_end, "dt": cp.dt,
+                     "method": cp.method, "link": cp.link, "chunk": chunk, "runs": n_runs},
+        "params": {"source": cp.P.source, "values": params_fields(cp.P)},
         "attacks": [cell.to_json() for cell in spec_cells],
     }
     hashed = {**normalized, "campaign": {k: v for k, v in normalized["campaign"].items() if k != "name"}}
     h = hashlib.sha256(dumps_json(hashed).encode()).hexdigest()[:16]  # the name (file stem) is a label only
-    return CampaignSpec(source, name, seed, doe, t_end, dt, method, link, chunk, P, spec_cells, normalized, h)
+    return CampaignSpec(source, cp.name, cp.seed, cp.doe, cp.t_end, cp.dt, cp.method, cp.link, chunk, cp.P,
+                        spec_cells, normalized, h)
 
 
 def load_spec(path: str | Path, params_path: str | Path | None = None) -> CampaignSpec:

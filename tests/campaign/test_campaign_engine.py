@@ -289,3 +289,63 @@ def test_measurement_start_is_the_bundles_guess_from_the_first_sample(build_dir)
     b, _ = run_one(ws, {**row, "start": "measurement"})
     assert a["min_gap"] == b["min_gap"]  # the plant does not see the observer's start ...
     assert a["margin_1"] != b["margin_1"]  # ... the EOI does
+
+
+def _copy(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_check_passes_on_a_complete_campaign_and_names_what_changed(one_worker, tmp_path, capsys):
+    out = _copy(one_worker, tmp_path / "c")
+    assert main(["check", "--out", str(out)]) == 0
+    assert "a complete campaign, all as recorded" in capsys.readouterr().out
+    (out / "campaign.md").write_text("edited")
+    assert main(["check", "--out", str(out)]) == 3
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert len(printed) == 1 and "differ from manifest.json (campaign.md)" in printed[0], printed
+    (out / "notes.txt").write_text("by hand")
+    assert main(["check", "--out", str(out)]) == 3
+    assert "a campaign does not write (notes.txt)" in capsys.readouterr().out
+
+
+def test_check_of_an_unfinished_campaign_says_how_to_finish_it(one_worker, tmp_path, capsys):
+    out = _copy(one_worker, tmp_path / "c")
+    (out / "runs.parquet").unlink()
+    (out / "parts").mkdir()
+    (out / "parts" / "part-000000.parquet").write_bytes(b"x")
+    assert main(["check", "--out", str(out)]) == 3
+    assert "not finished: 1 chunk files in parts/" in capsys.readouterr().out
+
+
+def test_a_second_campaign_into_a_folder_being_written_is_refused(one_worker, spec_path, build_dir, tmp_path, capsys):
+    out = _copy(one_worker, tmp_path / "c")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with store_mod.Store(out, "x").locked():  # another campaign holds the folder (flock: any open file description)
+        assert main(["campaign", str(spec_path), "--out", str(out), "--build-dir", str(build_dir)]) == 2
+    assert "another campaign is writing into this folder now" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    fresh = tmp_path / "new" / "campaign"
+    with store_mod.Store(tmp_path / "other", "x").locked():
+        pass
+    with pytest.raises(Exception):  # noqa: B017 - a failure before anything is written removes the folder it made
+        with store_mod.Store(fresh, "x").locked():
+            raise RuntimeError("prepare failed")
+    assert not (tmp_path / "new").exists()
+
+
+def test_signals_during_the_clusters_shutdown_are_delivered_after_it():
+    import os
+    import signal
+
+    from platoon_smo.campaign.engine import _signals_deferred
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with _signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)  # inside: held back
+            reached.append("the rest of the shutdown ran")
+    assert reached == ["the rest of the shutdown ran"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
