@@ -89,12 +89,14 @@ def _structs(dims, npre: int = 1, exp_rows: int = 0):
 
 def _design_json(lib_path: Path) -> dict:
     """design.json next to the library ({} if absent or unreadable)."""
-    import json
+
+    from platoon_smo.common.limits import MAX_DESIGN_BYTES
+    from platoon_smo.common.validate import read_json_file
 
     f = lib_path.parent / "design.json"
     if f.is_file():
         try:
-            d = json.loads(f.read_text(encoding="utf-8"))
+            d = read_json_file(f, "design file", limit=MAX_DESIGN_BYTES)  # regular, bounded, not too deep
             return d if isinstance(d, dict) else {}
         except (OSError, ValueError):
             return {}
@@ -169,6 +171,10 @@ class Observer:
             path = build_library(path)
         self.path = path.resolve()
         self.prefix = _prefix_of(self.path) if prefix is None else prefix
+        from platoon_smo.common.limits import MAX_LIBRARY_BYTES
+        from platoon_smo.common.validate import check_input_file
+
+        check_input_file(self.path, "bundle library", MAX_LIBRARY_BYTES)  # dlopen of a FIFO would block
         self.cdll = C.CDLL(str(self.path))
         self.lib = lib = _Lib(self.cdll, self.prefix)
         dims = (C.c_int * 10)()

@@ -411,16 +411,21 @@ def load_design_file(path, symbols: dict | None = None) -> dict:
     n = len(doc["T"])
     if len(doc["T"][0]) != n:
         raise ParameterError(f"design file {str(p)!r}: key 'T' must be square; got {n} x {len(doc['T'][0])}")
-    symbols = dict(symbols or {})
-    for i, row in enumerate(doc["T"]):  # parsed, never evaluated: the file may come from anyone
-        for j, x in enumerate(row):
-            parse_expr(x, symbols, f"design file {str(p)!r}: key 'T[{i}][{j}]'")
     pm = len(doc["model"]["outputs"])
     if len(doc["order"]) != pm:
         raise ParameterError(f"design file {str(p)!r}: key 'order' has {len(doc['order'])} entries for a model "
                              f"with {pm} outputs")
     if doc["h"] > pm:
         raise ParameterError(f"design file {str(p)!r}: key 'h' must be in 0..{pm}; got {doc['h']}")
+    states = doc["model"].get("states")
+    if isinstance(states, list) and n != len(states) + doc["h"]:  # checked before any entry is parsed
+        raise ParameterError(f"design file {str(p)!r}: key 'T' must be {len(states) + doc['h']} x "
+                             f"{len(states) + doc['h']} (the model's {len(states)} states and h = {doc['h']} "
+                             f"filter states); got {n} x {n}")
+    symbols = dict(symbols or {})
+    for i, row in enumerate(doc["T"]):  # parsed, never evaluated: the file may come from anyone
+        for j, x in enumerate(row):
+            parse_expr(x, symbols, f"design file {str(p)!r}: key 'T[{i}][{j}]'")
     if doc["deploy"] == "paper" and doc["alpha"] is not None:
         raise ParameterError(f"design file {str(p)!r}: key 'alpha' must be null for deploy 'paper'")
     return doc

@@ -67,11 +67,14 @@ def stamp_json(paths, provenance: dict, key: str = "provenance") -> None:
 
     The values already in the file are written back unrounded (they were rounded when first written).
     """
+    from .limits import MAX_REPORT_JSON_BYTES
+    from .validate import read_json_file
+
     for p in paths:
         p = Path(p)
         if not p.is_file():
             continue
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        doc = read_json_file(p, "output", limit=MAX_REPORT_JSON_BYTES)
         if isinstance(doc, dict):
             doc[key] = provenance
             write_json(p, doc, sig=None)
