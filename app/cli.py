@@ -235,7 +235,24 @@ def main(argv: list[str] | None = None) -> int:
 
     0 success; 1 a solver failed or the system refused (disk full, ...); 2 bad input (nothing
     written); 3 a check failed (``simulate --strict``, ``check``); 130 SIGINT; 128 + N another signal N (143 SIGTERM).
+
+    As the console script (``argv`` None) the process ends after it: a second Ctrl-C while the message of
+    the first is printed still exits 130, and one during Python's shutdown (Dask's exit handlers) is
+    ignored, so that it can neither turn the status into -2 nor print a traceback.
     """
+    if argv is not None:
+        return _main(argv)
+    import signal
+
+    try:
+        status = _main(None)
+    except KeyboardInterrupt:
+        status = EXIT_SIGINT
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the process exits now
+    return status
+
+
+def _main(argv: list[str] | None) -> int:
     from platoon_smo.common.outputs import Terminated, signals_as_exceptions
 
     argv = sys.argv[1:] if argv is None else list(argv)

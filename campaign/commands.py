@@ -30,11 +30,11 @@ def _kept(out: Path) -> str:
     """What an interrupted campaign left in ``out``, said truthfully (parts/ is gone once the runs are merged)."""
     from .store import MANIFEST, PARTS, RUNS
 
-    if (out / PARTS).is_dir() and any((out / PARTS).glob("part-*.parquet")):
-        return f"the chunks already in {out / PARTS} are kept: re-run the same command to compute the rest"
-    if (out / RUNS).is_file():
+    if (out / RUNS).is_file():  # written atomically once every chunk is in (then parts/ is removed)
         return (f"every run is in {out / RUNS}; re-run the same command to write the summary and the figures "
                 "(nothing is computed again)")
+    if (out / PARTS).is_dir() and any((out / PARTS).glob("part-*.parquet")):
+        return f"the chunks already in {out / PARTS} are kept: re-run the same command to compute the rest"
     if (out / MANIFEST).is_file():
         return "no chunk was finished; re-run the same command to start again"
     return f"nothing was written to {out}"

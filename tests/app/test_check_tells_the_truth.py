@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from platoon_smo.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,3 +61,29 @@ def test_the_committed_campaign_folder_passes_check(capsys):
     assert main(["check", "--out", str(ROOT / "reports" / "campaign")]) == 0
     out = capsys.readouterr().out
     assert "complete campaign" in out and "differ" not in out
+
+
+def test_the_console_script_exits_130_on_a_second_ctrl_c_and_ignores_one_during_shutdown(monkeypatch):
+    """A second SIGINT while the first one's message is printed, or during Python's shutdown (Dask's exit
+    handlers), made a campaign exit -2 or print a traceback: as the console script, main() returns 130 and
+    leaves SIGINT ignored for the rest of the process."""
+    import signal
+
+    from platoon_smo import cli
+
+    def interrupted_twice(argv):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise KeyboardInterrupt from None  # the second Ctrl-C, inside the first one's handler
+
+    monkeypatch.setattr(cli, "_main", interrupted_twice)
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        assert cli.main() == 130
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)
+    with pytest.raises(KeyboardInterrupt):  # called with arguments (tests, other programs): nothing is swallowed
+        cli.main(["check"])
+    assert signal.getsignal(signal.SIGINT) is old
