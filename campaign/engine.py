@@ -30,6 +30,7 @@ import numpy as np
 
 from platoon_smo.common.errors import AssumptionViolated, ModelError, ParameterError
 from platoon_smo.common.io import write_json
+from platoon_smo.common.limits import MAX_CAMPAIGN_WORKERS
 from platoon_smo.common.progress import Progress
 
 from .report import write_report
@@ -237,8 +238,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str, scheduler:
         raise ParameterError("--workers sets the size of the local cluster; with --scheduler the cluster's own "
                              "workers run the chunks (give one or the other)")
     workers = _default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 512:
-        raise ParameterError(f"--workers must be an integer in 1..512; got {workers!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_CAMPAIGN_WORKERS:
+        raise ParameterError(f"--workers must be an integer in 1..{MAX_CAMPAIGN_WORKERS}; got {workers!r}")
     out = Path(out)
     store = Store(out, spec.hash, spec.name)
     with store.locked():  # one campaign per folder at a time: a second one is refused (exit 2)

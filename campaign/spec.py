@@ -67,7 +67,8 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.io import dumps_json
-from platoon_smo.common.limits import MAX_ATTACK_MAGNITUDE, MAX_DT, MAX_SPEC_BYTES, MIN_DT
+from platoon_smo.common.limits import MAX_ATTACK_MAGNITUDE, MAX_CAMPAIGN_RUNS, MAX_DT, MAX_SPEC_BYTES, MIN_DT
+from platoon_smo.common.limits import MAX_SAMPLES as LIMIT_SAMPLES
 from platoon_smo.common.validate import parse_toml, read_input_file
 from platoon_smo.designer.params import RANGES, Params, load_params
 
@@ -94,10 +95,10 @@ DOES = ("grid", "sampled")
 KNOWLEDGE = ("nominal", "exact")
 #: Sec. VI's attack onset [s] (platoon_smo.simulation.scenarios.T_ON), the default onset
 T_ON = 10.0
-#: largest number of runs one spec may plan (the run table is held in memory: ~200 B a run)
-MAX_RUNS = 5_000_000
-#: largest number of samples a run may have (platoon_smo.simulation.commands.MAX_SAMPLES)
-MAX_SAMPLES = 20_000_000
+#: largest number of runs one spec may plan (:data:`platoon_smo.common.limits.MAX_CAMPAIGN_RUNS`)
+MAX_RUNS = MAX_CAMPAIGN_RUNS
+#: largest number of samples a run may have (:data:`platoon_smo.common.limits.MAX_SAMPLES`)
+MAX_SAMPLES = LIMIT_SAMPLES
 #: cost model of the default chunk size: seconds per sample and link of the compiled loop (measured
 #: with bench/bench_simulation.py, ~0.25 s per 600 000 samples, rounded up); a constant, so that the
 #: chunk layout (and so resuming) depends on the spec alone, never on the machine

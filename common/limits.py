@@ -13,7 +13,8 @@ __all__ = ["MAX_PARAMS_BYTES", "MAX_SAMPLES", "SAMPLE_BYTES", "MAX_VEHICLES", "M
            "MIN_DT", "MAX_DT", "MAX_EXPR_CHARS", "MAX_EXPR_DEPTH", "MAX_EXPR_EXPONENT", "MAX_EXPR_BITS",
            "MAX_EXPR_DECIMAL_EXPONENT", "MAX_DATA_DEPTH", "MAX_ALPHA", "MAX_MANIFEST_BYTES",
            "MAX_DESIGN_BYTES", "MAX_REPORT_JSON_BYTES", "MAX_SPEC_BYTES", "MAX_ATTACK_MAGNITUDE",
-           "MAX_FAULT_SEEDS", "MAX_FAULT_HEALTHY", "MAX_FAULT_SAMPLES", "MAX_LIBRARY_BYTES", "MAX_RUNS_TABLE_BYTES"]
+           "MAX_FAULT_SEEDS", "MAX_FAULT_HEALTHY", "MAX_FAULT_SAMPLES", "MAX_LIBRARY_BYTES", "MAX_RUNS_TABLE_BYTES",
+           "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_WORKERS"]
 
 #: largest parameter file read (Table 1 is 2.6 kB); a bigger file, a device or a FIFO is refused unread
 MAX_PARAMS_BYTES = 1 << 20
@@ -102,3 +103,8 @@ MAX_FAULT_SAMPLES = 10_000_000_000
 MAX_LIBRARY_BYTES = 256 << 20
 #: largest campaign run table read (runs.parquet or a part; ~40 B a run compressed, 5e6 runs at most)
 MAX_RUNS_TABLE_BYTES = 4 << 30
+
+#: largest number of runs one campaign spec may plan (the run table is held in memory: ~200 B a run)
+MAX_CAMPAIGN_RUNS = 5_000_000
+#: most workers of a campaign's local cluster (``--workers``; one single-threaded worker per CPU by default)
+MAX_CAMPAIGN_WORKERS = 512
