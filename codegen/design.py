@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ParameterError
+from platoon_smo.common.limits import MAX_ALPHA, MAX_DESIGN_BYTES
 from platoon_smo.designer.advice import design_label as _label
 from platoon_smo.designer.advice import no_design_message
 
@@ -41,8 +42,8 @@ KIND = "platoon-smo design"
 DESIGN_FILE = "design.json"
 #: deployment options (issue 9): the paper's witness T, or option (b), the stabilised T = T_K T_0
 DEPLOY = ("paper", "stabilised")
-#: largest design file read
-_MAX_BYTES = 4 << 20
+#: largest design file read (:data:`~platoon_smo.common.limits.MAX_DESIGN_BYTES`)
+_MAX_BYTES = MAX_DESIGN_BYTES
 
 _ORDER_H = re.compile(r"\s*[0-9](?:\s*,?\s*[0-9])*\s*:\s*[0-9]+\s*")
 
@@ -115,8 +116,9 @@ def _positive_float(name):
             v = float(s)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0; got {s!r}")
+        if not (math.isfinite(v) and 0 < v <= MAX_ALPHA):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number in (0, {MAX_ALPHA:g}] 1/s (the limit "
+                                             f"MAX_ALPHA); got {s!r}")
         return v
     return conv
 
@@ -153,7 +155,7 @@ def choose(params, design: str | None = None, deploy: str | None = None, alpha: 
     sha = params_sha256(params)
     file_T = None
     if design is not None and not _ORDER_H.fullmatch(design):
-        doc = load_design_file(design)
+        doc = load_design_file(design, design_symbols(model))
         if doc["model"]["name"] != model.name:
             raise ParameterError(f"--design {design}: the file is a design of model {doc['model']['name']!r}; the "
                                  f"parameters choose model {model.name!r}")
@@ -366,32 +368,39 @@ _REQUIRED = {
     "h": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0, "an integer >= 0"),
     "deploy": (lambda v: v in DEPLOY, f"one of {list(DEPLOY)}"),
     "alpha": (lambda v: v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
-                                      and math.isfinite(v) and v > 0), "null or a number > 0"),
+                                      and math.isfinite(v) and 0 < v <= MAX_ALPHA), f"null or a number in (0, {MAX_ALPHA:g}]"),
     "T": (_is_matrix_of_str, "a square matrix of sympy strings"),
     "numeric": (lambda v: isinstance(v, dict), "an object"),
     "threshold_constants": (lambda v: isinstance(v, dict), "an object"),
 }
 
 
-def load_design_file(path) -> dict:
+def design_symbols(model) -> dict:
+    """The names a design file's exact T may use: the model's symbols and the filter gains f_j, with their assumptions."""
+    from platoon_smo.designer.model import filter_gain
+
+    syms = set(model.symbols) | {filter_gain(j) for j in range(1, model.p + 1)}
+    return {str(s): s for s in syms}
+
+
+def load_design_file(path, symbols: dict | None = None) -> dict:
     """Read and validate a design.json (the one loader).
+
+    The entries of T are read by :func:`platoon_smo.common.expr.parse_expr` (never evaluated as Python) over
+    ``symbols``, the model's declared symbols (name -> sympy Symbol, :func:`design_symbols`; default: none).
 
     Raises
     ------
     ParameterError
         Unreadable, not JSON, or a key missing or of the wrong kind (the message names the key); a T entry
-        that sympy cannot parse, T not square, or len(order) / h inconsistent with the model's outputs.
+        outside the expression grammar, T not square, or len(order) / h inconsistent with the model's outputs.
     """
-    import sympy as sp
-
-    from platoon_smo.common.validate import read_input_file
+    from platoon_smo.common.expr import parse_expr
+    from platoon_smo.common.validate import parse_json, read_input_file
 
     p = Path(path)
     data = read_input_file(p, "design file", limit=_MAX_BYTES)
-    try:
-        doc = json.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ParameterError(f"design file {str(p)!r} is not JSON: {exc}") from None
+    doc = parse_json(data, f"design file {str(p)!r}")  # nesting bounded: never a RecursionError
     if not isinstance(doc, dict):
         raise ParameterError(f"design file {str(p)!r} must hold a JSON object; got {type(doc).__name__}")
     for key, (ok, want) in _REQUIRED.items():
@@ -402,19 +411,21 @@ def load_design_file(path) -> dict:
     n = len(doc["T"])
     if len(doc["T"][0]) != n:
         raise ParameterError(f"design file {str(p)!r}: key 'T' must be square; got {n} x {len(doc['T'][0])}")
-    for i, row in enumerate(doc["T"]):
-        for j, x in enumerate(row):
-            try:
-                sp.sympify(x)
-            except (sp.SympifyError, SyntaxError, TypeError, ValueError) as exc:
-                raise ParameterError(f"design file {str(p)!r}: key 'T[{i}][{j}]' is not a sympy expression: "
-                                     f"{x!r} ({exc})") from None
     pm = len(doc["model"]["outputs"])
     if len(doc["order"]) != pm:
         raise ParameterError(f"design file {str(p)!r}: key 'order' has {len(doc['order'])} entries for a model "
                              f"with {pm} outputs")
     if doc["h"] > pm:
         raise ParameterError(f"design file {str(p)!r}: key 'h' must be in 0..{pm}; got {doc['h']}")
+    states = doc["model"].get("states")
+    if isinstance(states, list) and n != len(states) + doc["h"]:  # checked before any entry is parsed
+        raise ParameterError(f"design file {str(p)!r}: key 'T' must be {len(states) + doc['h']} x "
+                             f"{len(states) + doc['h']} (the model's {len(states)} states and h = {doc['h']} "
+                             f"filter states); got {n} x {n}")
+    symbols = dict(symbols or {})
+    for i, row in enumerate(doc["T"]):  # parsed, never evaluated: the file may come from anyone
+        for j, x in enumerate(row):
+            parse_expr(x, symbols, f"design file {str(p)!r}: key 'T[{i}][{j}]'")
     if doc["deploy"] == "paper" and doc["alpha"] is not None:
         raise ParameterError(f"design file {str(p)!r}: key 'alpha' must be null for deploy 'paper'")
     return doc

@@ -10,7 +10,11 @@ from __future__ import annotations
 
 __all__ = ["MAX_PARAMS_BYTES", "MAX_SAMPLES", "SAMPLE_BYTES", "MAX_VEHICLES", "MAX_EXAMPLE_SAMPLES",
            "MAX_PROGRAM_STEPS", "MAX_START_STEPS", "MAX_HORIZON", "MAX_HEALTHY_SEEDS", "MAX_SEED",
-           "MIN_DT", "MAX_DT"]
+           "MIN_DT", "MAX_DT", "MAX_EXPR_CHARS", "MAX_EXPR_DEPTH", "MAX_EXPR_EXPONENT", "MAX_EXPR_BITS",
+           "MAX_EXPR_DECIMAL_EXPONENT", "MAX_DATA_DEPTH", "MAX_ALPHA", "MAX_MANIFEST_BYTES",
+           "MAX_DESIGN_BYTES", "MAX_REPORT_JSON_BYTES", "MAX_SPEC_BYTES", "MAX_ATTACK_MAGNITUDE",
+           "MAX_FAULT_SEEDS", "MAX_FAULT_HEALTHY", "MAX_FAULT_SAMPLES", "MAX_LIBRARY_BYTES", "MAX_RUNS_TABLE_BYTES",
+           "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_WORKERS"]
 
 #: largest parameter file read (Table 1 is 2.6 kB); a bigger file, a device or a FIFO is refused unread
 MAX_PARAMS_BYTES = 1 << 20
@@ -50,3 +54,57 @@ MAX_SEED = 2 ** 63
 #: and below MIN_DT a second of simulation is a million samples
 MIN_DT = 1e-6
 MAX_DT = 0.1
+
+#: longest expression string of a data file (an entry of a model file, of a design file's exact T):
+#: Table 1's longest is 40 characters, the exact T's entries are short rationals
+MAX_EXPR_CHARS = 4096
+#: deepest nesting of parentheses, signs and powers in one expression (each level is one frame of the
+#: recursive-descent parser: far below Python's recursion limit)
+MAX_EXPR_DEPTH = 64
+#: largest |n| of an integer power x**n in an expression, also after sympy folds (x**a)**b into x**(a b):
+#: the model's matrices need squares; ``9**9**9**9`` would never finish
+MAX_EXPR_EXPONENT = 64
+#: largest exact number in an expression, in bits of its numerator or denominator (~1230 decimal digits),
+#: checked before each operation's result can grow past it
+MAX_EXPR_BITS = 4096
+#: largest |e| of a number's decimal exponent (``1e-400``); a float spans 1e-324 .. 1e308
+MAX_EXPR_DECIMAL_EXPONENT = 400
+
+#: deepest nesting of arrays and tables/objects in a JSON or TOML input file (a manifest has 4 levels, a
+#: campaign spec 3): a deeper one is refused before Python's recursion limit turns it into a traceback
+MAX_DATA_DEPTH = 64
+
+#: largest decay rate alpha [1/s] of option (b)'s stabilised modes (``--alpha``, a design file's ``alpha``):
+#: 1e3 /s is solved and verified (the default is 1); 1e308 overflowed the LMI's data to inf
+MAX_ALPHA = 1e3
+
+#: largest manifest.json read (a report's manifest is ~20 kB, a campaign's ~1 kB)
+MAX_MANIFEST_BYTES = 16 << 20
+#: largest design.json read (the chosen design's is ~15 kB)
+MAX_DESIGN_BYTES = 4 << 20
+#: largest result JSON a later command reads back (claims.json ~1 MB, attack_summary.json, faults.json)
+MAX_REPORT_JSON_BYTES = 64 << 20
+#: largest campaign spec read (the paper's campaign is 5 kB)
+MAX_SPEC_BYTES = 1 << 20
+#: largest |magnitude| of a campaign attack: a step in its channel's unit (m, m/s, m/s^2) or the scale of
+#: Sec. VI's constructions (1 = the paper's); the bounds of [bounds] go to 1e6 too.  1e308 overflowed
+#: the figures to inf after the data were written
+MAX_ATTACK_MAGNITUDE = 1e6
+
+#: most seeds per case of the fault-injection matrix (``faults --seeds``; the report runs 3)
+MAX_FAULT_SEEDS = 1000
+#: most healthy recordings of the fault matrix (``faults --healthy``; the report runs 1000)
+MAX_FAULT_HEALTHY = 100_000
+#: most samples of one fault matrix, cases x seeds x t_end / dt + healthy x healthy_t_end / dt (the report's is
+#: ~2e8, about a minute of the compiled loop; this is ~50 times that)
+MAX_FAULT_SAMPLES = 10_000_000_000
+
+#: largest cached compiled library loaded (libsimloop.so is ~100 kB); a bigger one, a FIFO or a device is rebuilt
+MAX_LIBRARY_BYTES = 256 << 20
+#: largest campaign run table read (runs.parquet or a part; ~40 B a run compressed, 5e6 runs at most)
+MAX_RUNS_TABLE_BYTES = 4 << 30
+
+#: largest number of runs one campaign spec may plan (the run table is held in memory: ~200 B a run)
+MAX_CAMPAIGN_RUNS = 5_000_000
+#: most workers of a campaign's local cluster (``--workers``; one single-threaded worker per CPU by default)
+MAX_CAMPAIGN_WORKERS = 512
