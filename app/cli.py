@@ -136,15 +136,10 @@ class Command:
         return list(self.outputs(args)) if self.outputs is not None else []
 
 
-_LOADED: dict[tuple[str, str], Command] = {}
-
-
 def command(name: str) -> Command:
-    """The :class:`Command` registered as ``name`` in :data:`COMMANDS` (its module imported and checked once)."""
-    key = (name, COMMANDS[name])
-    if key not in _LOADED:
-        _LOADED[key] = Command.from_module(*key)
-    return _LOADED[key]
+    """The :class:`Command` registered as ``name`` in :data:`COMMANDS`, read from its module at each call (the
+    import is cached by Python; reading the attributes again keeps a patched or reloaded module in force)."""
+    return Command.from_module(name, COMMANDS[name])
 
 
 class _Parser(argparse.ArgumentParser):

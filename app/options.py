@@ -90,6 +90,9 @@ def _inputs(out: Path) -> dict[str, str]:
 
 def _require_inputs(out: Path) -> None:
     """Refuse, naming every missing report at once with the command that writes it."""
+    for f in _inputs(out):  # present but not a regular file (a FIFO, a device): refused unread, by name
+        if ((out / f).exists() or (out / f).is_symlink()) and not (out / f).is_file():
+            _load(out / f)
     missing = {f: cmd for f, cmd in _inputs(out).items() if not (out / f).is_file()}
     if missing:
         n = len(missing)

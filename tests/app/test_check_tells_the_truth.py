@@ -51,9 +51,6 @@ def test_a_run_of_another_design_that_committed_meanwhile_is_refused_at_commit(t
 
     monkeypatch.setattr(design_cmd, "run", run_while_another_commits)
     monkeypatch.setattr(design_cmd, "outputs", lambda args: ["design_other.json"])  # writes other files
-    from platoon_smo import cli
-
-    monkeypatch.setattr(cli, "_LOADED", {})  # the registry reads the patched module again
     assert main(["design", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "holds outputs of 'design' for design 2314:2" in err and "this run is for design 2134:3" in err
