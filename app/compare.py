@@ -64,8 +64,11 @@ RULES: list[tuple[str, str]] = [
     ("design_space.md", "bytes"),
     ("smo_bundle/*", "bytes"),
     ("attack_*_resim.csv", "shape"),
+    ("*/attack_*_resim.csv", "shape"),
     ("attack_*.csv", "shape"),
+    ("*/attack_*.csv", "shape"),
     ("attack_*.json", "attack"),
+    ("*/attack_*.json", "attack"),  # another deployment's (deploy_stabilised/): LP results all the same
     ("*.md", "masked"),
     ("*", "numbers"),
 ]

@@ -27,6 +27,7 @@ from platoon_smo.common.channels import channel_names, delta_names, unit
 from platoon_smo.common.errors import ModelError, ParameterError
 from platoon_smo.common.io import atomic_write_bytes, dumps_json
 from platoon_smo.common.numbers import EXACT_SIG, fmt, rnd, show
+from platoon_smo.common.portable import DPS, mv
 from platoon_smo.designer.numeric import NumericDesign
 
 from .observer import METHODS, STEP_INPUTS, STEP_OUTPUTS, THRESHOLD_MODES, build_functions, estimate_gain, layout
@@ -63,6 +64,22 @@ EXP_ROWS = 32
 
 #: length [s], attack time [s] and attack size [m/s^2 on y~(4)] of the synthetic example recording
 _EXAMPLE = {"t_end": 3.0, "t_attack": 1.5, "attack_a": 2.0, "noise_fraction": 0.1, "transient": 0.5}
+
+
+def _sin(x: float) -> float:
+    """sin x correctly rounded (DPS digits, then one rounding): the libm's sin may differ in its last bit by CPU."""
+    import mpmath
+
+    with mpmath.workdps(DPS):
+        return float(mpmath.sin(mpmath.mpf(x)))
+
+
+def _log(x: float) -> float:
+    """log x correctly rounded, as :func:`_sin`."""
+    import mpmath
+
+    with mpmath.workdps(DPS):
+        return float(mpmath.log(mpmath.mpf(x)))
 
 
 def _r(x: float):
@@ -284,17 +301,17 @@ def example_recording(nd: NumericDesign, dt: float, t_end: float = _EXAMPLE["t_e
     ia_prev = nd.model.states.index("a_prev") if "a_prev" in nd.model.states else None
     for k in range(n):
         t = k * dt
-        y = C @ x + ct + noise_fraction * zb * rng.uniform(-1.0, 1.0, nd.p)
+        y = mv(C, x) + ct + noise_fraction * zb * rng.uniform(-1.0, 1.0, nd.p)
         if t >= t_attack:
             y[-1] += attack_a
-        u_prev = 0.5 * math.sin(0.5 * t)
+        u_prev = 0.5 * _sin(0.5 * t)
         gap, rel = y[0], y[1] if nd.p > 1 else 0.0
         v = y[2] if nd.p > 2 else 0.0
         u = u_prev + prm.kp * (gap - prm.r - prm.h_ref * v) + prm.kd * rel
         rows[k] = np.concatenate([[t, u_prev, u], y])
         a_prev = x[ia_prev] if ia_prev is not None else 0.0
         eta = (prm.r_tau - 1.0) * (u_prev - a_prev)
-        x = x + dt * (A @ x + B @ np.array([u_prev, u]) + E[:, 0] * eta)
+        x = x + dt * (mv(A, x) + mv(B, np.array([u_prev, u])) + E[:, 0] * eta)
     if not np.all(np.isfinite(rows)):  # a diverging loop (e.g. huge gains at a large dt) must not ship NaN rows
         k = int(np.argmax(~np.all(np.isfinite(rows), axis=1)))
         raise ParameterError(f"the example recording diverges (non-finite from t = {k * dt:g} s) with dt = {dt!r} s, "
@@ -591,7 +608,7 @@ def _policy_values(pol: TrustPolicy, lim: Limits, nd: NumericDesign, prefix: str
         if not pol.sliding[j]:
             return "-"
         hs = nd.rho[j] * (cfg_ratio[j] - 1) / (cfg_ratio[j] + 1)
-        return "-" if hs <= 0 else f"{_r(math.log((nd.rho[j] - hs) / hs) / a[j]):.3g}"
+        return "-" if hs <= 0 else f"{_r(_log((nd.rho[j] - hs) / hs) / a[j]):.3g}"
 
     rows = "\n".join(
         f"| {j} | `{c}` | {show(pol.w_a21[j])} | {'yes' if pol.sliding[j] else 'no (threshold +-rho)'} | "

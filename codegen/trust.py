@@ -62,14 +62,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm, schur
 
 from platoon_smo.common.errors import ModelError, ParameterError
+from platoon_smo.common.portable import DPS, expm, mm, mv, to_float
 from platoon_smo.designer.numeric import NumericDesign
 
 __all__ = ["TrustPolicy", "Limits", "trust_policy", "build_policy_functions", "POLICY_FUNCTIONS", "physical_limits",
            "PHYSICAL", "WINDOW_S", "GRID",
-           "SUBSPACE_RTOL", "STABLE_TOL", "CONVERGED_RTOL", "HOLD_TIME_CONSTANTS", "SHORT_GAP_MAX_S",
+           "STABLE_TOL", "CONVERGED_RTOL", "HOLD_TIME_CONSTANTS", "SHORT_GAP_MAX_S",
            "QUAD_ATOL"]
 
 #: physical ranges behind the plausibility limits (our choice; Table 1 has none): |a|, |u| <= 10 m/s^2
@@ -80,8 +80,6 @@ PHYSICAL = {"a_max": 10.0, "v_max": 70.0, "gap_max": 250.0}
 WINDOW_S = 0.1
 #: grid points of the sup over tau (as proofs.bounds._SUP_GRID)
 GRID = 2001
-#: relative tolerance of the subspace decisions (rank of the observability matrix, of V)
-SUBSPACE_RTOL = 1e-9
 #: an eigenvalue of A11 with Re > -STABLE_TOL is not asymptotically stable (a trust mode candidate)
 STABLE_TOL = 1e-9
 #: relative tolerance of 'a soft resync does not widen w'
@@ -203,34 +201,52 @@ class TrustPolicy:
 
 
 # ----------------------------------------------------------------------------------------------------
-def _model(nd: NumericDesign):
+# Every constant below is computed so that it is the same on every CPU (platoon_smo.common.portable): the
+# subspaces, the correction gain K_corr, T^-1 and the rates of A11 exactly (Rationals at the parameter values,
+# rounded to doubles once); the matrix exponentials at high precision, rounded once; the bound arithmetic that
+# follows with IEEE operations in a fixed order (mm, mv), no BLAS or LAPACK.
+def _model_exact(nd: NumericDesign):
+    """C~ and c~ of eq. (car_model) at the parameter values, exact."""
     import sympy as sp
 
     from platoon_smo.designer.model import parameter_values
-    from platoon_smo.designer.numeric import _f
 
     vals = parameter_values(nd.model, nd.params)
-    C = _f(sp.Matrix(nd.model.C).subs(vals))
-    c = _f(sp.Matrix(nd.model.c).subs(vals)).reshape(-1)
-    return C, c
+    return sp.Matrix(nd.model.C).xreplace(vals), sp.Matrix(nd.model.c).xreplace(vals)
 
 
-def _orth(A: np.ndarray, rtol: float = SUBSPACE_RTOL) -> np.ndarray:
-    """Orthonormal basis of range(A) (SVD, relative rank tolerance)."""
-    if A.size == 0:
-        return np.zeros((A.shape[0], 0))
-    U, s, _ = np.linalg.svd(A, full_matrices=False)
-    r = int(np.sum(s > rtol * max(1.0, s[0] if s.size else 0.0)))
-    return U[:, :r]
+def _model(nd: NumericDesign):
+    """C~ and c~ as doubles (each entry rounded once)."""
+    C, c = _model_exact(nd)
+    return to_float(C), to_float(c).reshape(-1)
 
 
-def _null(A: np.ndarray, n: int, rtol: float = SUBSPACE_RTOL) -> np.ndarray:
-    """Orthonormal basis of null(A) (A has n columns)."""
-    if A.size == 0:
-        return np.eye(n)
-    _, s, Vt = np.linalg.svd(A, full_matrices=True)
-    r = int(np.sum(s > rtol * max(1.0, s[0] if s.size else 0.0)))
-    return Vt[r:].T
+def _exact(M):
+    """A float matrix of exact origin or a sympy matrix -> a sympy matrix of Rationals (nsimplify per entry)."""
+    import sympy as sp
+
+    return sp.Matrix(M).applyfunc(sp.nsimplify)
+
+
+def _exact_T_inv(nd: NumericDesign):
+    """S = T^-1 restricted to x~ (rows of x~), exact at the parameter values."""
+    import sympy as sp
+
+    from platoon_smo.designer.model import parameter_values
+
+    T = _exact(sp.Matrix(nd.transformed.T).xreplace(parameter_values(nd.model, nd.params)))
+    return T.inv()[: nd.model.n0, :]
+
+
+def _orthonormal(B):
+    """Orthonormal columns (Gram-Schmidt, exact) spanning the columns of the exact matrix B; a canonical basis
+    when B is (the rref nullspace basis is), so the bounds below, taken in these coordinates, are too."""
+    import sympy as sp
+
+    if B.cols == 0:
+        return sp.zeros(B.rows, 0)
+    cols = sp.GramSchmidt([B[:, k] for k in range(B.cols)], orthonormal=True)
+    return sp.Matrix.hstack(*cols)
 
 
 def _vanloan(A: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -241,6 +257,10 @@ def _vanloan(A: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
     Mx[:m, m:] = np.eye(m)
     E = expm(Mx * t)
     return E[:m, :m], E[:m, m:]
+
+
+#: powers of e^{A D} per block of the Riemann sums, and the re-anchoring period (cells) of their products
+_BLOCK, _ANCHOR = 250, 5000
 
 
 def _abs_int(Om: np.ndarray, A: np.ndarray, G: np.ndarray, t: float, cells: int | None = None) -> np.ndarray:
@@ -257,14 +277,21 @@ def _abs_int(Om: np.ndarray, A: np.ndarray, G: np.ndarray, t: float, cells: int 
     D = t / n
     ED = expm(A * D)
     Mc = expm(np.abs(A) * D)
+    # |Om e^{A k D}| summed over k < n, by blocks of _BLOCK powers of e^{A D}
+    pw = [np.eye(A.shape[0])]
+    for _ in range(_BLOCK - 1):
+        pw.append(mm(pw[-1], ED))
+    pw = np.array(pw)
+    jump = mm(pw[-1], ED)
     acc = np.zeros((rows, A.shape[0]))
     R = Om.copy()
-    for k in range(n):
-        if k and k % 5000 == 0:
-            R = Om @ expm(A * (k * D))  # re-anchor: no round-off accumulation over long horizons
-        acc += np.abs(R)
-        R = R @ ED
-    return D * acc @ Mc @ np.abs(G)
+    for k0 in range(0, n, _BLOCK):
+        if k0 and k0 % _ANCHOR == 0:
+            R = mm(Om, expm(A * (k0 * D)))  # re-anchor: no round-off accumulation over long horizons
+        nb = min(_BLOCK, n - k0)
+        acc += np.abs(mm(R, pw[:nb])).sum(axis=0)
+        R = mm(R, jump)
+    return mm(mm(D * acc, Mc), np.abs(G))
 
 
 def _expm_grid(A: np.ndarray, t0: float, t1: float, m: int) -> np.ndarray:
@@ -273,36 +300,118 @@ def _expm_grid(A: np.ndarray, t0: float, t1: float, m: int) -> np.ndarray:
     out = np.empty((m,) + A.shape)
     step = expm(A * (ts[1] - ts[0])) if m > 1 else np.eye(A.shape[0])
     for k, t in enumerate(ts):
-        out[k] = expm(A * t) if k % 200 == 0 else out[k - 1] @ step
+        out[k] = expm(A * t) if k % 200 == 0 else mm(out[k - 1], step)
     return out
 
 
 def _decays(Om: np.ndarray, A: np.ndarray, G: np.ndarray, t: float) -> bool:
     """|Om e^{A t} G| <= QUAD_ATOL: the integrand of the forced bound has decayed by t (it converges)."""
-    return bool(np.all(np.abs(Om @ expm(A * t) @ G) <= QUAD_ATOL))
+    return bool(np.all(np.abs(mm(mm(Om, expm(A * t)), G)) <= QUAD_ATOL))
 
 
-def _decompose(nd: NumericDesign, C: np.ndarray):
-    """U (dropped: never seen by e2, A21 or y~), its complement Q1 in x1, and the trust modes V."""
+@dataclass(frozen=True)
+class _Subspaces:
+    """The exact linear algebra of the policy (sympy, Rationals at the parameter values) and its doubles."""
+
+    S: np.ndarray  #: (n0, n) T^-1 restricted to x~ (x~ = S x_T)
+    U1: np.ndarray  #: (n1, u) orthonormal basis of U (x1 directions never seen by e2, A21 or y~)
+    Q1: np.ndarray  #: (n1, r1) orthonormal basis of U^perp in x1 (Gram-Schmidt of the rref basis)
+    V: np.ndarray  #: (n1, m) orthonormal basis of the trust modes
+    K_corr: np.ndarray  #: (n1, p) V (W M V)^+ W, exact then rounded
+    M: np.ndarray  #: (p, n1) C~ S_1
+    N2: np.ndarray  #: (p, p) C~ S_2
+    Cp: np.ndarray  #: (p, n0) C~^+
+    null_C: np.ndarray  #: (n0, k) orthonormal basis of null(C~) (B_n), only the directions seen later
+    sigma: float  #: slowest decay rate of the stable modes of A11 (inf: none)
+
+
+def _cu_subspace(A11):
+    """Exact basis of the generalised eigenspace of A11 for its eigenvalues with Re > -STABLE_TOL, and the
+    slowest decay rate of the others (a double from DPS-digit roots).
+
+    The characteristic polynomial is factored over Q; the subspace is the kernel of the product of the
+    factors (to their multiplicity) whose roots are all not asymptotically stable, evaluated at A11.
+
+    Raises
+    ------
+    ModelError
+        If an irreducible factor has roots on both sides of Re = -STABLE_TOL (no rational basis exists).
+    """
+    import sympy as sp
+
+    n1 = A11.rows
+    _, factors = A11.charpoly().factor_list()
+    keep = sp.eye(n1)
+    sigma = math.inf
+    for poly, k in factors:
+        f = poly.as_expr()
+        re = [sp.re(r) for r in poly.nroots(n=DPS)]
+        cu = [x > -STABLE_TOL for x in re]
+        if all(cu):
+            fA = sp.zeros(n1, n1)
+            for i, a in enumerate(reversed(poly.all_coeffs())):
+                fA += a * A11 ** i
+            keep = keep * fA ** k
+        elif not any(cu):
+            sigma = min(sigma, float(min(-x for x in re)))
+        else:
+            raise ModelError(f"the eigenvalues of A11 that are roots of {f} lie on both sides of Re = {-STABLE_TOL:g}: "
+                             "the trust modes have no exact (rational) basis for this design")
+    return keep.nullspace(), sigma
+
+
+def _subspaces(nd: NumericDesign) -> _Subspaces:
+    """U, Q1, the trust modes V, K_corr and the rest of the policy's linear algebra, exactly (module docstring)."""
+    import sympy as sp
+
+    from platoon_smo.designer.model import parameter_values
+
     n, p = nd.n, nd.p
-    n1 = n - p
-    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
-    S = np.linalg.inv(nd.T)[: nd.model.n0, :]
-    Cobs = np.vstack([np.hstack([np.zeros((p, n1)), np.eye(p)]), C @ S])
-    Om = np.vstack([Cobs @ np.linalg.matrix_power(A, i) for i in range(n)])
-    U = _null(Om, n)
-    if U.shape[1] and np.abs(U[n1:]).max() > 1e-9:  # pragma: no cover - [0 I] is part of Cobs
+    n1, n0 = n - p, nd.model.n0
+    vals = parameter_values(nd.model, nd.params)
+    blk = {k: _exact(sp.Matrix(getattr(nd.transformed, k)).xreplace(vals)) for k in ("A11", "A12", "A21", "A22")}
+    A = sp.Matrix.vstack(sp.Matrix.hstack(blk["A11"], blk["A12"]), sp.Matrix.hstack(blk["A21"], blk["A22"]))
+    T = _exact(sp.Matrix(nd.transformed.T).xreplace(vals))
+    C = _exact(_model_exact(nd)[0])
+    S = _exact_T_inv(nd)
+    Cobs = sp.Matrix.vstack(sp.Matrix.hstack(sp.zeros(p, n1), sp.eye(p)), C * S)
+    Om = sp.Matrix.vstack(*[Cobs * A ** i for i in range(n)])
+    Ub = Om.nullspace()
+    U = sp.Matrix.hstack(*Ub) if Ub else sp.zeros(n, 0)
+    if U.cols and any(x != 0 for x in U[n1:, :]):  # pragma: no cover - [0 I] is part of Cobs
         raise ModelError("the unobservable subspace has x2 components")
-    U1 = U[:n1]
-    Q1 = _null(U1.T, n1) if U1.shape[1] else np.eye(n1)
-    # center-unstable invariant subspace of A11 (sorted real Schur form)
+    U1 = U[:n1, :]
+    # projector onto U^perp in x1 (exact, basis-free) and a canonical orthonormal basis of U^perp
+    P_perp = sp.eye(n1) - U1 * (U1.T * U1).inv() * U1.T if U1.cols else sp.eye(n1)
+    Qb = U1.T.nullspace() if U1.cols else [sp.eye(n1)[:, k] for k in range(n1)]
+    Q1 = _orthonormal(sp.Matrix.hstack(*Qb)) if Qb else sp.zeros(n1, 0)
+    # trust modes: the not asymptotically stable modes of A11, projected onto U^perp
     if n1:
-        _, Z, sdim = schur(nd.A11, output="real", sort=lambda re, im: re > -STABLE_TOL)
-        Wcu = Z[:, :sdim]
+        Wcu, sigma = _cu_subspace(blk["A11"])
     else:
-        Wcu = np.zeros((0, 0))
-    V = _orth(Q1 @ (Q1.T @ Wcu)) if Wcu.size else np.zeros((n1, 0))
-    return A, S, U1, Q1, V
+        Wcu, sigma = [], math.inf
+    Vb = (P_perp * sp.Matrix.hstack(*Wcu)).columnspace() if Wcu else []
+    Vb = sp.Matrix.hstack(*Vb) if Vb else sp.zeros(n1, 0)
+    M = C * S[:, :n1]
+    N2 = C * S[:, n1:]
+    zb = nd.params.exact("zeta_bar")
+    Wt = sp.diag(*[1 / z if z > 0 else sp.Integer(10) ** 12 for z in zb])
+    if Vb.cols:
+        X = Wt * M * Vb
+        K = Vb * (X.T * X).inv() * X.T * Wt if X.rank() == X.cols else Vb * X.pinv() * Wt
+    else:
+        K = sp.zeros(n1, p)
+    # the part of x~ one measurement cannot see: an orthogonal (rational) basis of null(C~), kept where its
+    # e1 image is seen (not in U: exact test), then normalised
+    T1x = T[:n1, :n0]
+    Nb = C.nullspace()
+    Nb = sp.GramSchmidt(Nb) if Nb else []
+    seen = [v for v in Nb if any(x != 0 for x in P_perp * (-T1x * v))]
+    null_C = sp.Matrix.hstack(*[v / sp.sqrt((v.T * v)[0, 0]) for v in seen]) if seen else sp.zeros(n0, 0)
+    return _Subspaces(S=to_float(S), U1=to_float(_orthonormal(U1)) if U1.cols else np.zeros((n1, 0)),
+                      Q1=to_float(Q1), V=to_float(_orthonormal(Vb)) if Vb.cols else np.zeros((n1, 0)),
+                      K_corr=to_float(K), M=to_float(M), N2=to_float(N2), Cp=to_float(C.pinv()),
+                      null_C=to_float(null_C) if seen else np.zeros((n0, 0)), sigma=sigma)
 
 
 _CACHE: dict = {}
@@ -372,7 +481,9 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     n, p = nd.n, nd.p
     n1, n0 = n - p, nd.model.n0
     C, _ = _model(nd)
-    A, S, U1, Q1, V = _decompose(nd, C)
+    sub = _subspaces(nd)
+    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
+    S, Q1, V, K_corr, M, N2 = sub.S, sub.Q1, sub.V, sub.K_corr, sub.M, sub.N2
     m = V.shape[1]
     y1i = [j - 1 for j in nd.ext.y1]
     y2i = [j - 1 for j in nd.ext.y2]
@@ -380,21 +491,15 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     P2 = np.eye(p)[y2i]
     zb = np.asarray(nd.params.zeta_bar, float)
     eb = float(nd.params.eta_tilde_bar)
-    M = C @ S[:, :n1]
-    N2 = C @ S[:, n1:]
-    Wt = np.diag(1.0 / np.maximum(zb, 1e-12))
-    K_corr = V @ np.linalg.pinv(Wt @ M @ V) @ Wt if m else np.zeros((n1, p))
     W = int(round(window_s / dt)) if m else 0
-    G1 = nd.A12 @ nd.D @ P1 - nd.E1[:, 1:] @ P2  # zeta~ (y~ order) -> de1/dt
+    G1 = mm(mm(nd.A12, nd.D), P1) - mm(nd.E1[:, 1:], P2)  # zeta~ (y~ order) -> de1/dt
     Geta = -nd.E1[:, :1]  # eta~ -> de1/dt
     rho = nd.rho
     band = 2.0 * rho * dt  # |e_y| while sliding, one sample of chattering
-    fixed = np.abs(nd.A22 @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar  # rho condition, e1-free part
+    fixed = mv(np.abs(mm(nd.A22, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar)  # rho condition, e1-free
 
     # --- the stable modes and the hold -----------------------------------------------------------------
-    eig = np.linalg.eigvals(nd.A11) if n1 else np.zeros(0)
-    stable = eig[eig.real < -STABLE_TOL]
-    sigma = float(np.min(-stable.real)) if stable.size else math.inf
+    sigma = sub.sigma
     t_hold = (HOLD_TIME_CONSTANTS / sigma if math.isfinite(sigma) else 0.0) if hold_s is None else float(hold_s)
     if not (math.isfinite(t_hold) and t_hold >= 0):
         raise ParameterError(f"hold must be a finite number >= 0 s; got {hold_s!r}")
@@ -403,55 +508,48 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
 
     # --- sources of e1 right after the correction (full re-initialisation) ------------------------------
     Phi, Psi = _vanloan(nd.A11, dt)
-    Cp = np.linalg.pinv(C)
+    Cp = sub.Cp
     T1x = nd.T[:n1, :n0]
-    null_C = _null(C, n0)  # B_n
-    null_C[np.abs(null_C) < SUBSPACE_RTOL] = 0.0  # round-off only: 0 * inf must not make NaN below
-    with np.errstate(invalid="ignore"):
+    null_C = sub.null_C  # B_n, only the directions whose e1 image is seen (not in U; exact)
+    with np.errstate(invalid="ignore"):  # an exact 0 entry times an infinite range counts 0
         xi_bar = (np.where(np.abs(null_C.T) > 0, np.abs(null_C.T) * lim.x_range, 0.0).sum(axis=1)
                   if null_C.shape[1] else np.zeros(0))
-    # drop the null directions whose e1 image lies in U (never seen): exact up to SUBSPACE_RTOL
-    Bx = -T1x @ null_C
-    keep = []
-    for k in range(Bx.shape[1]):
-        vis = np.linalg.norm(Q1.T @ Bx[:, k])
-        if vis > SUBSPACE_RTOL * max(1.0, np.linalg.norm(Bx[:, k])):
-            if not math.isfinite(xi_bar[k]):
-                raise ModelError(f"the part of x~ that one measurement cannot see (direction "
-                                 f"{null_C[:, k].round(6).tolist()} of x~) is observed later but has no finite "
-                                 "physical range: no finite trust box")
-            keep.append(k)
-    Bx, xi_bar = Bx[:, keep], xi_bar[keep]
-    C0 = T1x @ Cp  # zeta~(0) -> e1(0)
+    for k in range(null_C.shape[1]):
+        if not math.isfinite(xi_bar[k]):
+            raise ModelError(f"the part of x~ that one measurement cannot see (direction "
+                             f"{null_C[:, k].round(6).tolist()} of x~) is observed later but has no finite "
+                             "physical range: no finite trust box")
+    Bx = -mm(T1x, null_C)
+    C0 = mm(T1x, Cp)  # zeta~(0) -> e1(0)
 
     # window maps
     Phis = [np.eye(n1)]
     for _ in range(W + 1):
-        Phis.append(Phis[-1] @ Phi)
+        Phis.append(mm(Phis[-1], Phi))
     Ls = [np.zeros((n1, n1))]
     for j in range(W + 1):
         Ls.append(Ls[-1] + Phis[j])
-    KM = K_corr @ M
+    KM = mm(K_corr, M)
     invW = 1.0 / W if W else 0.0
-    F0 = Phis[W + 1] - invW * KM @ Phi @ Ls[W]
+    F0 = Phis[W + 1] - mm(mm(invW * KM, Phi), Ls[W])
 
     def F(i):
-        return Phis[W - i] - invW * KM @ Ls[W - i]
+        return Phis[W - i] - mm(invW * KM, Ls[W - i])
 
     cols, bounds, labels = [], [], []
     for i in range(W + 1):
         Fi = F(i)
-        cz = Fi @ Psi @ G1
+        cz = mm(mm(Fi, Psi), G1)
         if i >= 1:
-            cz = cz + invW * K_corr @ (np.eye(p) - N2 @ nd.D @ P1)
+            cz = cz + mm(invW * K_corr, np.eye(p) - mm(mm(N2, nd.D), P1))
         cols.append(cz)
         bounds.append(zb)
         labels += [("zeta", i, c) for c in range(p)]
-        cols.append(Fi @ Psi @ Geta)
+        cols.append(mm(mm(Fi, Psi), Geta))
         bounds.append([eb])
         labels.append(("eta", i, 0))
         if i >= 1:
-            cols.append(-invW * K_corr @ N2)
+            cols.append(mm(-invW * K_corr, N2))
             bounds.append(band)
             labels += [("e_y", i, c) for c in range(p)]
     C_win = np.hstack(cols)
@@ -467,33 +565,33 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
         """(GRID, rows): |Om e^{A11 tau} Cs| bs for every tau of the grid (chunked)."""
         out = np.empty((len(taus), Om.shape[0]))
         for a in range(0, len(taus), 64):
-            R = np.einsum("ij,gjk->gik", Om, exps[a:a + 64]) @ Cs
-            out[a:a + 64] = np.abs(R) @ bs
+            R = mm(mm(Om, exps[a:a + 64]), Cs)
+            out[a:a + 64] = mv(np.abs(R), bs)
         return out
 
-    forced_H = _abs_int(nd.A21, nd.A11, Gf, H) @ bf
+    forced_H = mv(_abs_int(nd.A21, nd.A11, Gf, H), bf)
     decayed = np.array([_decays(nd.A21[j:j + 1], nd.A11, Gf, H) for j in range(p)])
     win_a21 = free_terms(C_win, b_win, nd.A21)  # the window's own noise, common to both kinds of resync
-    w_full = np.max(win_a21 + free_terms(np.hstack([F0 @ C0, F0 @ Bx]), np.concatenate([zb, xi_bar]), nd.A21),
+    w_full = np.max(win_a21 + free_terms(np.hstack([mm(F0, C0), mm(F0, Bx)]), np.concatenate([zb, xi_bar]), nd.A21),
                     axis=0) + forced_H
     # box of e1 in Q1 coordinates after the hold (start box of a short gap); a full re-initialisation:
     # zeta~(0) also enters e1(0) (as a separate source: |a| + |b| >= |a + b|, an upper bound)
-    C_full = np.hstack([C_win, F0 @ C0, F0 @ Bx])
+    C_full = np.hstack([C_win, mm(F0, C0), mm(F0, Bx)])
     b_full = np.concatenate([b_win, zb, xi_bar])
     labels += [("zeta0", 0, c) for c in range(p)] + [("xi", 0, k) for k in range(Bx.shape[1])]
-    beta1 = np.max(free_terms(C_full, b_full, Q1.T), axis=0) + _abs_int(Q1.T, nd.A11, Gf, H) @ bf
+    beta1 = np.max(free_terms(C_full, b_full, Q1.T), axis=0) + mv(_abs_int(Q1.T, nd.A11, Gf, H), bf)
     # through the window after a re-initialisation (sliding needed for the residual of the y1 channels)
     t_win = np.linspace(0.0, (W + 1) * dt, 51)
     pre = np.zeros(p)
     Cpre = np.hstack([C0, Bx])
     bpre = np.concatenate([zb, xi_bar])
     for t in t_win:
-        pre = np.maximum(pre, np.abs(nd.A21 @ expm(nd.A11 * t) @ Cpre) @ bpre)
-    pre = pre + _abs_int(nd.A21, nd.A11, Gf, (W + 1) * dt) @ bf
+        pre = np.maximum(pre, mv(np.abs(mm(mm(nd.A21, expm(nd.A11 * t)), Cpre)), bpre))
+    pre = pre + mv(_abs_int(nd.A21, nd.A11, Gf, (W + 1) * dt), bf)
     window_sliding = rho > pre + fixed
 
     # --- short gaps: coast, reach, window ----------------------------------------------------------------
-    FQ = np.array([np.abs(nd.A21 @ E @ F0 @ Q1) for E in exps])  # (GRID, p, r1)
+    FQ = np.abs(mm(mm(nd.A21, exps), mm(F0, Q1)))  # (GRID, p, r1)
     n_short, n_reach, short_info = _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf,
                                               dt, W, N2, win_a21, FQ, forced_H, w_full, t_hold)
     w_soft = short_info.pop("w_soft", None)
@@ -506,20 +604,20 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     w = w_full if w_soft is None else np.maximum(w_full, w_soft)
     rhs = w + fixed
     sliding = rho > rhs
-    e2_bar0 = nd.D @ nd.zeta1_bar
+    e2_bar0 = mv(nd.D, nd.zeta1_bar)
     A22ms = nd.A22 - nd.A22s
-    ww = w + np.abs(nd.A22s) @ e2_bar0 + np.abs(A22ms @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar
+    ww = w + mv(np.abs(nd.A22s), e2_bar0) + mv(np.abs(mm(A22ms, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar)
     e2dot_bar = rho + ww
     e2dot_under = rho - ww
     with np.errstate(divide="ignore"):
         t_bar_max = np.where(e2_bar0 == 0, 0.0, np.where(e2dot_under > 0, 2 * e2_bar0 / np.where(
             e2dot_under > 0, e2dot_under, 1.0), np.inf))
-    e1_tilde = np.abs(Q1) @ beta1
+    e1_tilde = mv(np.abs(Q1), beta1)
     hc = rho_condition(nd, np.zeros(n1), attack=False)
     hc.update({"holds": bool(np.all(sliding)), "margin": [float(f"{x:.12g}") for x in rho - rhs],
                "rhs": [float(f"{x:.12g}") for x in rhs]})
     ac = dict(hc)
-    rhs_a = rhs + np.abs(nd.F2) @ nd.Delta_bar
+    rhs_a = rhs + mv(np.abs(nd.F2), nd.Delta_bar)
     ac.update({"holds": bool(np.all(rho > rhs_a)), "margin": [float(f"{x:.12g}") for x in rho - rhs_a],
                "rhs": [float(f"{x:.12g}") for x in rhs_a], "attack_included": True})
     tc = ThresholdConstants(
@@ -546,7 +644,7 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     return TrustPolicy(dt=dt, n_window=W, n_hold=n_hold, n_short=n_short, n_reach=n_reach, V=V, K_corr=K_corr,
                        M=M, Q1=Q1, w_a21=w, rhs=rhs, sliding=sliding, all_time=all_time,
                        window_sliding=window_sliding, constants=tc, horizon=H, report=report,
-                       sources={"C_full": C_full, "b_full": b_full, "labels": labels, "null_C": null_C[:, keep],
+                       sources={"C_full": C_full, "b_full": b_full, "labels": labels, "null_C": null_C,
                                 "t_hold": t_hold, "forced_H": forced_H})
 
 
@@ -572,33 +670,34 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
     Qf[n1:, r1:] = np.eye(p)
     E = np.vstack([nd.E1, nd.E2])
     B = np.vstack([nd.B1, nd.B2])
-    Ac = A - E[:, 1:] @ P2 @ C @ S
-    Ar = Qf.T @ Ac @ Qf
-    Gc = Qf.T @ np.hstack([-E[:, :1], B[:, :2]])
+    Ac = A - mm(mm(mm(E[:, 1:], P2), C), S)
+    Ar = mm(mm(Qf.T, Ac), Qf)
+    Gc = mm(Qf.T, np.hstack([-E[:, :1], B[:, :2]]))
     bc = np.concatenate([[float(nd.params.eta_tilde_bar)], lim.u_hi - lim.u_lo])
-    beta0 = np.concatenate([beta1, np.abs(nd.D) @ nd.zeta1_bar + band])
+    beta0 = np.concatenate([beta1, mv(np.abs(nd.D), nd.zeta1_bar) + band])
     healthy = rho > w_full + fixed
     need = healthy | (np.abs(N2).sum(axis=0) > 0)
     info = {"short_gap_channels_checked": need.tolist()}
     if not np.all(np.isfinite(bc)) or not np.all(np.isfinite(beta0)):
         info.update({"n_short": 0, "why": "infinite input range or start box"})
         return 0, 0, info
-    A21r = nd.A21 @ Q1
-    Ao = Q1.T @ nd.A11 @ Q1
+    A21r = mm(nd.A21, Q1)
+    Ao = mm(mm(Q1.T, nd.A11), Q1)
     E_o = _expm_grid(Ao, 0.0, 1.0, 101)
-    forced_1 = _abs_int(nd.A21, nd.A11, Gf, 1.0) @ bf
+    forced_1 = mv(_abs_int(nd.A21, nd.A11, Gf, 1.0), bf)
     tolw = 1e-12 + CONVERGED_RTOL * np.abs(w_full)
 
     def evaluate(g):
         Eg = expm(Ar * g)
-        forced = _abs_int(np.eye(r1 + p), Ar, Gc, g, cells=max(20, int(round(g / dt)))) @ bc
-        b1 = (np.abs(Eg) @ beta0 + forced)[:r1]
+        forced = mv(_abs_int(np.eye(r1 + p), Ar, Gc, g, cells=max(20, int(round(g / dt)))), bc)
+        b1 = (mv(np.abs(Eg), beta0) + forced)[:r1]
         # e_y = e2 - D zeta_1 with zeta constant over the gap (erratum prop:err_bounds/zeta_dot, as the
         # healthy bounds): e_y(g) = [e^{A_r g} (eps_y(0) + [0; D zeta_1])]_2 - D zeta_1 + forced
         Dz = np.zeros((r1 + p, nd.D.shape[1]))
         Dz[r1:] = nd.D
-        ey = (np.abs(Eg) @ np.concatenate([beta1, band]) + np.abs(Eg @ Dz - Dz) @ nd.zeta1_bar + forced)[r1:]
-        pre = np.max([np.abs(A21r @ Et) @ b1 for Et in E_o], axis=0) + forced_1
+        ey = (mv(np.abs(Eg), np.concatenate([beta1, band])) + mv(np.abs(mm(Eg, Dz) - Dz), nd.zeta1_bar)
+              + forced)[r1:]
+        pre = np.max(mv(np.abs(mm(A21r, E_o)), b1), axis=0) + forced_1
         rhs = pre + fixed
         if not np.all(rho[need] > rhs[need]):
             return False, math.inf, None, "rho condition"
@@ -607,9 +706,9 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
             return False, t_r, None, "reaching time > 1 s"
         n_r = int(math.ceil(t_r / dt - 1e-9))
         # box at the start of the window: sup over the reaching time (e1 follows the healthy dynamics)
-        bstart = np.max([np.abs(expm(Ao * t)) @ b1 for t in np.linspace(0.0, n_r * dt, 21)], axis=0) \
-            + _abs_int(Q1.T, nd.A11, Gf, n_r * dt) @ bf
-        w_soft = np.max(win_a21 + FQ @ bstart, axis=0) + forced_H
+        bstart = np.max([mv(np.abs(expm(Ao * t)), b1) for t in np.linspace(0.0, n_r * dt, 21)], axis=0) \
+            + mv(_abs_int(Q1.T, nd.A11, Gf, n_r * dt), bf)
+        w_soft = np.max(win_a21 + mv(FQ, bstart), axis=0) + forced_H
         if np.any(w_soft[healthy] > w_full[healthy] + tolw[healthy]):
             return False, t_r, w_soft, "soft resync would widen the thresholds"
         return True, t_r, w_soft, ""
@@ -658,8 +757,7 @@ def build_policy_functions(nd: NumericDesign, pol: TrustPolicy, dt: float, metho
     n1 = n - p
     ss = L.s_slices()
     C, c = _model(nd)
-    S = np.linalg.inv(nd.T)[: nd.model.n0, :]
-    CS = C @ S
+    CS = to_float(_exact(_model_exact(nd)[0]) * _exact_T_inv(nd))
     A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
     B = np.vstack([nd.B1, nd.B2])
     a_nu = np.diag(nd.A_nu)

@@ -36,10 +36,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import quad_vec
-from scipy.linalg import expm
 
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.common.numbers import rnd
+from platoon_smo.common.portable import expm, mm, mv
 from platoon_smo.designer.numeric import NumericDesign
 
 __all__ = ["ThresholdConstants", "threshold_constants", "abs_expm_integral", "e1_bound",
@@ -95,13 +95,15 @@ def abs_expm_integral(A: np.ndarray, t: float) -> np.ndarray:
     """int_0^t |e^{A s}| ds (elementwise absolute value).
 
     Exact (Van Loan: expm([[A, I], [0, 0]] t) has int_0^t e^{A s} ds in its upper right block)
-    when A is Metzler, because then e^{A s} >= 0.  Otherwise adaptive quadrature with absolute
-    tolerance :data:`QUAD_EPSABS`, its error estimate added (an upper bound).
+    when A is Metzler, because then e^{A s} >= 0; the exponential is platoon_smo.common.portable's, so the
+    result is the same on every CPU.  Otherwise adaptive quadrature with absolute tolerance
+    :data:`QUAD_EPSABS`, its error estimate added (an upper bound; scipy's quad_vec, whose last bits may move
+    with the CPU).
 
     Examples
     --------
-    >>> float(abs_expm_integral(np.array([[-1.0]]), 1.0)[0, 0])   # 1 - e^-1
-    0.6321205588285577
+    >>> round(float(abs_expm_integral(np.array([[-1.0]]), 1.0)[0, 0]), 15)   # 1 - e^-1
+    0.632120558828558
     """
     A = np.asarray(A, dtype=float)
     m = A.shape[0]
@@ -130,11 +132,11 @@ def e1_bound(nd: NumericDesign, horizon: float, e1_0: np.ndarray | None = None) 
         raise ParameterError(f"e1_0 must have shape ({n1},); got {e1_0.shape}")
     if not np.all(np.isfinite(e1_0)):
         raise ParameterError(f"e1_0 must be finite; got {e1_0.tolist()}")
-    drive = np.abs(nd.A12 @ nd.D) @ nd.zeta1_bar + np.abs(nd.E1) @ nd.eta_bar
-    forced = abs_expm_integral(nd.A11, horizon) @ drive
+    drive = mv(np.abs(mm(nd.A12, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E1), nd.eta_bar)
+    forced = mv(abs_expm_integral(nd.A11, horizon), drive)
     if np.any(e1_0):
         ts = np.linspace(0.0, horizon, _SUP_GRID)
-        free = np.max([np.abs(expm(nd.A11 * t)) @ np.abs(e1_0) for t in ts], axis=0)
+        free = np.max([mv(np.abs(expm(nd.A11 * t)), np.abs(e1_0)) for t in ts], axis=0)
     else:
         free = np.zeros(n1)
     return free + forced
@@ -146,9 +148,9 @@ def rho_condition(nd: NumericDesign, e1_tilde: np.ndarray, attack: bool) -> dict
     rho > |A21| e1_tilde + |A22 D| zeta1_bar + |E2| eta_bar (+ |F2| Delta_bar when ``attack``).
     ``margin`` = rho - rhs (positive where it holds).
     """
-    rhs = np.abs(nd.A21) @ e1_tilde + np.abs(nd.A22 @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar
+    rhs = mv(np.abs(nd.A21), e1_tilde) + mv(np.abs(mm(nd.A22, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar)
     if attack:
-        rhs = rhs + np.abs(nd.F2) @ nd.Delta_bar
+        rhs = rhs + mv(np.abs(nd.F2), nd.Delta_bar)
     margin = nd.rho - rhs
     return {"holds": bool(np.all(margin > 0)), "margin": [rnd(m) for m in margin],
             "rhs": [rnd(r) for r in rhs], "attack_included": bool(attack)}
@@ -182,10 +184,10 @@ def threshold_constants(nd: NumericDesign, horizon: float | None = None,
         raise ParameterError(f"horizon must be finite and > 0 s; got {horizon!r}")
     p, h = nd.p, nd.h
     e1_tilde = e1_bound(nd, horizon, e1_0)
-    e2_bar0 = nd.D @ nd.zeta1_bar  # zeta1_bar on y1 channels, 0 on z
+    e2_bar0 = mv(nd.D, nd.zeta1_bar)  # zeta1_bar on y1 channels, 0 on z
     A22ms = nd.A22 - nd.A22s
-    w = (np.abs(nd.A21) @ e1_tilde + np.abs(nd.A22s) @ e2_bar0 + np.abs(A22ms @ nd.D) @ nd.zeta1_bar
-         + np.abs(nd.E2) @ nd.eta_bar)
+    w = (mv(np.abs(nd.A21), e1_tilde) + mv(np.abs(nd.A22s), e2_bar0) + mv(np.abs(mm(A22ms, nd.D)), nd.zeta1_bar)
+         + mv(np.abs(nd.E2), nd.eta_bar))
     e2dot_bar = nd.rho + w
     e2dot_under = nd.rho - w  # erratum prop:err_bounds/e2dot_lower: printed +|A21| e1_lower
     t_bar = 2 * e2_bar0 / e2dot_bar

@@ -40,10 +40,10 @@ from fractions import Fraction
 
 import numpy as np
 import sympy as sp
-from scipy.linalg import expm, solve_continuous_lyapunov
 from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.common.errors import ModelError, SolverFailed
+from platoon_smo.common.portable import DPS, expm, mm, mv, to_float
 from platoon_smo.designer.assumptions import controllable_subspace, is_hurwitz_poly, pair_poles, pinv, s
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.numeric import NumericDesign
@@ -63,6 +63,8 @@ FLOAT_SAFETY = 1e-9
 GRID_STEPS = 20000
 #: the grid ends where the certified tail e^{-alpha s} has fallen by this many decades
 TAIL_DECADES = 10
+#: ln 10, correctly rounded
+_LN10 = 2.302585092994046
 
 
 # --------------------------------------------------------------------------- exact linear algebra
@@ -571,15 +573,15 @@ def lyapunov_certificate(A: sp.Matrix, alpha: float | None = None, fraction: flo
     A = sp.Matrix(A)
     if A.rows == 0:
         return LyapunovCertificate(A, sp.zeros(0, 0), sp.Integer(1))
-    An = np.array(A.evalf(), dtype=float)
-    margin = -float(np.max(np.linalg.eigvals(An).real))
+    # the margin from the roots of the characteristic polynomial (DPS digits) and P from the Lyapunov equation
+    # solved exactly: the certificate is the same on every CPU
+    margin = -float(max(sp.re(r) for r in A.charpoly().nroots(n=DPS)))
     if not margin > 0:
         raise SolverFailed(f"A is not Hurwitz: max Re eig = {-margin:.6g}")
     a = _rat(fraction * margin if alpha is None else alpha, 10 ** 4)
     if not 0 < a < margin:
         raise SolverFailed(f"alpha = {a} must be in (0, {margin:.6g})")
-    Pn = solve_continuous_lyapunov((An + float(a) * np.eye(A.rows)).T, -np.eye(A.rows))
-    Pn = (Pn + Pn.T) / 2
+    Pn = to_float(_lyapunov_exact(A + a * sp.eye(A.rows)))
     scale = float(np.max(np.abs(Pn)))
     P = sp.Matrix(A.rows, A.rows, lambda i, j: _rat(Pn[i, j] / scale) * _rat(scale, 10 ** 6))
     P = (P + P.T) / 2
@@ -587,6 +589,17 @@ def lyapunov_certificate(A: sp.Matrix, alpha: float | None = None, fraction: flo
     if not cert.verify():
         raise SolverFailed(f"Lyapunov certificate failed its exact check (alpha = {a})")  # pragma: no cover
     return cert
+
+
+def _lyapunov_exact(A: sp.Matrix) -> sp.Matrix:
+    """The symmetric P with A^T P + P A = -I, exactly (A Hurwitz and rational: a unique rational solution)."""
+    m = A.rows
+    # vec(A^T P + P A) = (I (x) A^T + A^T (x) I) vec(P), column-major vec
+    K = sp.kronecker_product(sp.eye(m), A.T) + sp.kronecker_product(A.T, sp.eye(m))
+    rhs = -sp.eye(m).reshape(m * m, 1)
+    vecP = DomainMatrix.from_Matrix(K).to_field().lu_solve(DomainMatrix.from_Matrix(rhs).to_field()).to_Matrix()
+    P = sp.Matrix(m, m, lambda i, j: vecP[j * m + i])
+    return (P + P.T) / 2
 
 
 def _qform_sqrt(v: sp.Matrix, M: sp.Matrix) -> float:
@@ -653,26 +666,52 @@ def _grid_states(A: np.ndarray, B: np.ndarray, delta: float, steps: int, block: 
     pw = np.empty((block,) + A.shape)
     pw[0] = np.eye(A.shape[0])
     for j in range(1, block):
-        pw[j] = Phi @ pw[j - 1]
-    jump = Phi @ pw[-1]
+        pw[j] = mm(Phi, pw[j - 1])
+    jump = mm(Phi, pw[-1])
     out = np.empty((steps,) + B.shape)
     X = B.copy()
     for k0 in range(0, steps, block):
         n = min(block, steps - k0)
-        out[k0:k0 + n] = pw[:n] @ X
-        X = jump @ X
+        out[k0:k0 + n] = mm(pw[:n], X)
+        X = mm(jump, X)
     return out
 
 
 def _float_minimal(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, dim: int):
-    """The minimal realisation in orthonormal float coordinates (for the grid; c e^{A s} B is basis-free)."""
+    """The minimal realisation in orthonormal float coordinates (for the grid; c e^{A s} B is basis-free).
+
+    Its state space is W = C ∩ N^perp (C the controllable subspace, N its unobservable part, A-invariant), found
+    exactly; an exact Gram-Schmidt basis of W is rounded once and A, B, c are compressed onto it with IEEE
+    operations in a fixed order, so the floats are the same on every CPU.
+    """
     Q, _ = controllable_subspace(A, B)
-    Qf, _r = np.linalg.qr(np.array(Q.evalf(), dtype=float))
-    Af, Bf, cf = (np.array(sp.Matrix(M).evalf(), dtype=float) for M in (A, B, c))
-    Ac, Bc, cc = Qf.T @ Af @ Qf, Qf.T @ Bf, cf @ Qf
-    Ob = np.vstack([cc @ np.linalg.matrix_power(Ac, k) for k in range(Ac.shape[0])])
-    V = np.linalg.svd(Ob)[2][:dim, :]
-    return V @ Ac @ V.T, V @ Bc, (cc @ V.T).reshape(-1)
+    Ob = sp.Matrix.vstack(*[c * A ** k * Q for k in range(Q.cols)])
+    Nq = Ob.nullspace()  # unobservable part, in the coordinates of Q
+    Wq = (sp.Matrix.hstack(*[Q * v for v in Nq]).T * Q).nullspace() if Nq else [sp.eye(Q.cols)[:, k]
+                                                                              for k in range(Q.cols)]
+    if len(Wq) != dim:  # pragma: no cover - minimal_realisation found the same dimension
+        raise ModelError(f"minimal realisation: dimension {len(Wq)} against {dim}")
+    W = to_float(sp.Matrix.hstack(*sp.GramSchmidt([Q * v for v in Wq], orthonormal=True)))
+    Af, Bf, cf = (to_float(sp.Matrix(M)) for M in (A, B, c))
+    return mm(mm(W.T, Af), W), mm(W.T, Bf), mm(cf, W).reshape(-1)
+
+
+def _norm2_up(M: np.ndarray) -> float:
+    """The 2-norm of a float matrix, rounded up: sqrt of the largest root of the exact characteristic polynomial of
+    M^T M (M's doubles taken as Rationals), DPS digits (no LAPACK: the same on every CPU)."""
+    if M.size == 0:
+        return 0.0
+    Mr = sp.Matrix(M.shape[0], M.shape[1], lambda i, j: sp.Rational(float(M[i, j])))
+    top = max(sp.re(r) for r in (Mr.T * Mr).charpoly().nroots(n=DPS))
+    return math.nextafter(float(sp.sqrt(max(top, 0)).evalf(DPS)), math.inf)
+
+
+def _exp(x: float) -> float:
+    """e^x correctly rounded (DPS digits): the libm's exp may differ in its last bit by CPU."""
+    import mpmath
+
+    with mpmath.workdps(DPS):
+        return float(mpmath.exp(mpmath.mpf(x)))
 
 
 def l1_bound(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, d_bar, steps: int = GRID_STEPS) -> ChannelBound:
@@ -697,14 +736,14 @@ def l1_bound(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, d_bar, steps: int = GRID_
     a = float(cert.alpha)
     kap_c = _qform_sqrt(cm.T, cert.P.inv())  # ||c||_{P^-1}
     bP = [_qform_sqrt(Bm[:, k], cert.P) for k in range(Bm.cols)]
-    s_end = TAIL_DECADES * math.log(10.0) / a
+    s_end = TAIL_DECADES * _LN10 / a
     delta = s_end / steps
     An, Bn, cn = _float_minimal(A, B, c, Am.rows)
-    cAn = cn @ An
-    nA, nc = float(np.linalg.norm(An, 2)), float(np.linalg.norm(cn))
+    cAn = (cn[:, None] * An).sum(axis=0)
+    nA, nc = _norm2_up(An), float(np.sqrt((cn * cn).sum()))
     Xs = _grid_states(An, Bn, delta, steps)  # (steps, m, ncols): x_k = e^{A s_k} B
-    a0, a1 = np.einsum("i,kij->kj", cn, Xs), np.einsum("i,kij->kj", cAn, Xs)
-    xn = np.linalg.norm(Xs, axis=1)
+    a0, a1 = (cn[None, :, None] * Xs).sum(axis=1), (cAn[None, :, None] * Xs).sum(axis=1)
+    xn = np.sqrt((Xs * Xs).sum(axis=1))
     # on [s_k, s_k + delta]: c e^{A tau} x_k = a0 + a1 tau + r(tau),
     # |r| <= ||c|| (||A|| tau)^2 / 2 e^{||A|| tau} ||x_k||
     b_ = a0 + a1 * delta
@@ -712,12 +751,13 @@ def l1_bound(A: sp.Matrix, B: sp.Matrix, c: sp.Matrix, d_bar, steps: int = GRID_
     with np.errstate(divide="ignore", invalid="ignore"):
         lin = np.where(same, delta * np.abs(a0 + b_) / 2, (a0 ** 2 + b_ ** 2) / (2 * np.abs(a1)))
     head = lin.sum(axis=0)
-    slack = (nc * nA ** 2 * math.exp(nA * delta) * delta ** 3 / 6) * xn.sum(axis=0)
-    tail = np.array([kap_c * bk * math.exp(-a * s_end) / a for bk in bP])
+    slack = (nc * nA ** 2 * _exp(nA * delta) * delta ** 3 / 6) * xn.sum(axis=0)
+    tail = np.array([kap_c * bk * _exp(-a * s_end) / a for bk in bP])
     per = (head + slack + tail) * (1 + FLOAT_SAFETY) + FLOAT_SAFETY * np.array([kap_c * bk / a for bk in bP])
-    bound = float(np.dot(per, d_bar))
-    grid = {"s_end": s_end, "steps": steps, "delta": delta, "head": float(np.dot(head, d_bar)),
-            "taylor_remainder": float(np.dot(slack, d_bar)), "tail": float(np.dot(tail, d_bar)),
+    d_bar = np.asarray(d_bar, dtype=float)
+    bound = float((per * d_bar).sum())  # a fixed order of additions (np.dot may use BLAS)
+    grid = {"s_end": s_end, "steps": steps, "delta": delta, "head": float((head * d_bar).sum()),
+            "taylor_remainder": float((slack * d_bar).sum()), "tail": float((tail * d_bar).sum()),
             "norm_A": nA, "kappa_c": kap_c}
     return ChannelBound(True, bound, poles, Am.rows, [float(x) for x in per], cert, grid)
 
@@ -796,9 +836,9 @@ def all_time_constants(nd: NumericDesign, ih: InfiniteHorizon | None = None) -> 
     """
     ih = ih or infinite_horizon(nd)
     a21 = ih.bound()
-    e2_bar0 = nd.D @ nd.zeta1_bar
+    e2_bar0 = mv(nd.D, nd.zeta1_bar)
     A22ms = nd.A22 - nd.A22s
-    w = (a21 + np.abs(nd.A22s) @ e2_bar0 + np.abs(A22ms @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar)
+    w = (a21 + mv(np.abs(nd.A22s), e2_bar0) + mv(np.abs(mm(A22ms, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar))
     e2dot_bar = nd.rho + w
     e2dot_under = nd.rho - w
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -807,9 +847,9 @@ def all_time_constants(nd: NumericDesign, ih: InfiniteHorizon | None = None) -> 
             e2dot_under > 0, e2dot_under, 1.0), np.inf))
 
     def cond(attack: bool) -> dict:
-        rhs = a21 + np.abs(nd.A22 @ nd.D) @ nd.zeta1_bar + np.abs(nd.E2) @ nd.eta_bar
+        rhs = a21 + mv(np.abs(mm(nd.A22, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar)
         if attack:
-            rhs = rhs + np.abs(nd.F2) @ nd.Delta_bar
+            rhs = rhs + mv(np.abs(nd.F2), nd.Delta_bar)
         margin = nd.rho - rhs
         return {"holds": bool(np.all(margin > 0)), "margin": [_j(m) for m in margin], "rhs": [_j(r) for r in rhs],
                 "attack_included": attack}
