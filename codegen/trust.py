@@ -345,7 +345,7 @@ def _cu_subspace(A11):
     sigma = math.inf
     for poly, k in factors:
         f = poly.as_expr()
-        re = [sp.re(r) for r in poly.nroots(n=DPS)]
+        re = [sp.re(r) for r in poly.nroots(n=DPS, maxsteps=500)]
         cu = [x > -STABLE_TOL for x in re]
         if all(cu):
             fA = sp.zeros(n1, n1)

@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["DPS", "mm", "mv", "expm", "to_float", "rational", "rationals"]
+__all__ = ["DPS", "mm", "mv", "expm", "to_float", "rational", "rationals", "max_real_root"]
 
 #: decimal digits of the high-precision evaluations (far beyond the 17 of a double: rounding once is exact
 #: to within half an ulp, except for a value within 1e-40 of a rounding boundary)
@@ -140,3 +140,26 @@ def rational(x):
 def rationals(a) -> list:
     """:func:`rational` of every entry of a vector."""
     return [rational(v) for v in np.asarray(a, dtype=float).reshape(-1)]
+
+
+def max_real_root(poly) -> float:
+    """The largest real part of the roots of a polynomial with rational coefficients (a sympy Poly), from
+    :data:`DPS`-digit roots of its irreducible factors (square-free, so the root finder converges), as a double.
+
+    >>> import sympy as sp
+    >>> x = sp.Symbol("x")
+    >>> max_real_root(sp.Poly((x + 1) ** 2 * (x ** 2 + 2 * x + 5), x))
+    -1.0
+    """
+    import sympy as sp
+
+    _, factors = poly.factor_list()
+    best = None
+    for f, _k in factors:
+        if f.degree() <= 0:
+            continue
+        top = max(sp.re(r) for r in f.nroots(n=DPS, maxsteps=500))
+        best = top if best is None or top > best else best
+    if best is None:
+        raise ValueError(f"max_real_root: {poly} has no roots")
+    return float(best)

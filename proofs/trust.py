@@ -43,7 +43,7 @@ import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
 from platoon_smo.common.errors import ModelError, SolverFailed
-from platoon_smo.common.portable import DPS, expm, mm, mv, to_float
+from platoon_smo.common.portable import DPS, expm, max_real_root, mm, mv, to_float
 from platoon_smo.designer.assumptions import controllable_subspace, is_hurwitz_poly, pair_poles, pinv, s
 from platoon_smo.designer.model import parameter_values
 from platoon_smo.designer.numeric import NumericDesign
@@ -575,7 +575,7 @@ def lyapunov_certificate(A: sp.Matrix, alpha: float | None = None, fraction: flo
         return LyapunovCertificate(A, sp.zeros(0, 0), sp.Integer(1))
     # the margin from the roots of the characteristic polynomial (DPS digits) and P from the Lyapunov equation
     # solved exactly: the certificate is the same on every CPU
-    margin = -float(max(sp.re(r) for r in A.charpoly().nroots(n=DPS)))
+    margin = -max_real_root(A.charpoly())
     if not margin > 0:
         raise SolverFailed(f"A is not Hurwitz: max Re eig = {-margin:.6g}")
     a = _rat(fraction * margin if alpha is None else alpha, 10 ** 4)
@@ -702,8 +702,8 @@ def _norm2_up(M: np.ndarray) -> float:
     if M.size == 0:
         return 0.0
     Mr = sp.Matrix(M.shape[0], M.shape[1], lambda i, j: sp.Rational(float(M[i, j])))
-    top = max(sp.re(r) for r in (Mr.T * Mr).charpoly().nroots(n=DPS))
-    return math.nextafter(float(sp.sqrt(max(top, 0)).evalf(DPS)), math.inf)
+    top = max_real_root((Mr.T * Mr).charpoly())  # a double within half an ulp: one ulp more, and the sqrt's
+    return math.nextafter(math.nextafter(math.sqrt(max(top, 0.0)), math.inf), math.inf)
 
 
 def _exp(x: float) -> float:
