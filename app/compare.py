@@ -59,6 +59,7 @@ RULES: list[tuple[str, str]] = [
     ("manifest.json", "manifest"),
     ("smo_bundle/smo_generated.*", "casadi"),
     ("smo_bundle/design.json", "casadi"),
+    ("smo_bundle/smo_design.h", "casadi"),  # SMO_DESIGN_ID is the CRC-32 of smo_generated.c
     ("codegen.json", "casadi"),
     ("design_space.json", "bytes"),
     ("design_space.md", "bytes"),
