@@ -33,7 +33,7 @@ from platoon_smo.designer.numeric import NumericDesign
 from .observer import METHODS, STEP_INPUTS, STEP_OUTPUTS, THRESHOLD_MODES, build_functions, estimate_gain, layout
 from .trust import Limits, TrustPolicy, build_policy_functions, physical_limits, trust_policy
 
-__all__ = ["BundleConfig", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
+__all__ = ["BundleConfig", "BundleOptions", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
            "default_transient", "example_recording", "ERRATA", "THRESHOLD_SOURCES", "STATE_VERSION",
            "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions"]
 
@@ -457,50 +457,84 @@ def _deploy_readme(deploy: dict, chan: list[str]) -> str:
             f"(transient EOI), and its estimate tends to 0.\n")
 
 
-def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None, method: str | None = None,
-                 threshold_mode: str = "once", t_transient: float | None = None, epsilon: float | None = None,
-                 horizon: float | None = None, example: bool = True, prefix: str = "smo_",
-                 thresholds: str = "trust", limits: Limits | None = None, window: float | None = None,
-                 hold: float | None = None, constants=None, deploy: dict | None = None) -> dict:
+@dataclass(frozen=True)
+class BundleOptions:
+    """How :func:`write_bundle` builds a bundle; checked when made (the message names the value).
+
+    Raises
+    ------
+    ParameterError
+        On a bad dt, method, threshold mode, threshold source or prefix.
+    """
+
+    dt: float | None = None  #: sample time [s]; default ``[simulation].dt`` of the parameters
+    method: str | None = None  #: "euler" | "rk4"; default ``[simulation].method``
+    #: "once" (default) or "printed", see :mod:`platoon_smo.codegen.observer`
+    threshold_mode: str = "once"
+    t_transient: float | None = None  #: alarm transient of the raw smo_step [s]; default :func:`default_transient`
+    epsilon: float | None = None  #: boundary layer; default ``[simulation].boundary_layer``
+    #: validity horizon [s] of the e1 bounds (after a trust point); default ``[simulation].t_end``
+    horizon: float | None = None
+    example: bool = True  #: write example_input.csv (synthetic recording) for ``make check``
+    prefix: str = "smo_"  #: C symbol prefix of every exported function (acados-style model name)
+    #: "trust" (default: constants of the trust-point policy, :mod:`.trust`) or "ideal" (e1(0) = 0, observer
+    #: started at the true state, as `prop:err_bounds` assumes)
+    thresholds: str = "trust"
+    limits: Limits | None = None  #: plausibility limits; default :func:`platoon_smo.codegen.trust.physical_limits`
+    window: float | None = None  #: residual window after a trust point [s]; default :mod:`.trust`'s
+    hold: float | None = None  #: hold after a trust point [s]; default :mod:`.trust`'s
+    #: ThresholdConstants to use instead of the above (e.g. the all-time ones of
+    #: platoon_smo.proofs.trust.all_time_constants for option (b)); they then set the default configuration
+    constants: object = None
+    #: record of a deployment option other than the paper's T ("option", "T", "K", ...): written to design.json
+    #: under "deploy", into smo_design.h's comment and as a README section; None: the paper's T
+    deploy: dict | None = None
+
+    def __post_init__(self):
+        if self.dt is not None:
+            try:
+                dt = float(self.dt)
+            except (TypeError, ValueError):
+                dt = math.nan
+            if not (math.isfinite(dt) and dt > 0):
+                raise ParameterError(f"--dt must be a finite number > 0 s; got {self.dt!r}")
+        if self.method is not None and self.method not in METHODS:
+            raise ParameterError(f"method must be one of {list(METHODS)}; got {self.method!r}")
+        if self.thresholds not in THRESHOLD_SOURCES:
+            raise ParameterError(f"thresholds must be one of {list(THRESHOLD_SOURCES)}; got {self.thresholds!r}")
+        check_prefix(self.prefix)
+        if self.threshold_mode not in THRESHOLD_MODES:
+            raise ParameterError(f"threshold mode must be one of {sorted(THRESHOLD_MODES)}; "
+                                 f"got {self.threshold_mode!r}")
+
+
+def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions | None = None, **kw) -> dict:
     """Write the deploy bundle of one design into ``out_dir``; return its summary (design.json).
 
     Parameters
     ----------
     nd : NumericDesign (any T: the paper's selection, a stabilised T_K T_0, ...)
     out_dir : directory (created)
-    dt, method : sample time [s] and "euler" | "rk4"; default ``[simulation]`` of the parameters
-    threshold_mode : "once" (default) or "printed", see :mod:`platoon_smo.codegen.observer`
-    t_transient : alarm transient of the raw smo_step [s]; default :func:`default_transient`
-    epsilon : boundary layer; default ``[simulation].boundary_layer``
-    horizon : validity horizon [s] of the e1 bounds (after a trust point); default ``[simulation].t_end``
-    example : write example_input.csv (synthetic recording) for ``make check``
-    prefix : C symbol prefix of every exported function (acados-style model name), default ``smo_``
-    thresholds : "trust" (default: constants of the trust-point policy, :mod:`.trust`) or "ideal"
-        (e1(0) = 0, observer started at the true state, as `prop:err_bounds` assumes)
-    limits : plausibility limits; default :func:`platoon_smo.codegen.trust.physical_limits`
-    window, hold : residual window and hold after a trust point [s]; default :mod:`.trust`'s
-    constants : ThresholdConstants to use instead of the above (e.g. the all-time ones of
-        platoon_smo.proofs.trust.all_time_constants for option (b)); they then set the default configuration
-    deploy : record of a deployment option other than the paper's T ("option", "T", "K", ...): written to
-        design.json under "deploy", into smo_design.h's comment and as a README section.  None (default):
-        the paper's T, output unchanged.
+    options : :class:`BundleOptions`; or its fields as keyword arguments (``write_bundle(nd, d, dt=1e-3)``)
 
     Raises
     ------
     ParameterError
-        On a bad dt, method, mode, transient, epsilon, prefix or threshold source (the message names the value).
+        On a bad option (the message names the value), or options and keyword arguments both given.
     """
     from platoon_smo.proofs.bounds import threshold_constants
 
-    dt = float(nd.params.dt if dt is None else dt)
-    method = nd.params.method if method is None else method
+    if options is not None and kw:
+        raise ParameterError(f"write_bundle: pass options or keyword arguments, not both; got {sorted(kw)}")
+    o = options if options is not None else BundleOptions(**kw)
+    dt = float(nd.params.dt if o.dt is None else o.dt)
+    method = nd.params.method if o.method is None else o.method
     if not (math.isfinite(dt) and dt > 0):
         raise ParameterError(f"--dt must be a finite number > 0 s; got {dt!r}")
     if method not in METHODS:
         raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
-    if thresholds not in THRESHOLD_SOURCES:
-        raise ParameterError(f"thresholds must be one of {list(THRESHOLD_SOURCES)}; got {thresholds!r}")
-    prefix = check_prefix(prefix)
+    threshold_mode, t_transient, epsilon, horizon = o.threshold_mode, o.t_transient, o.epsilon, o.horizon
+    prefix, thresholds, constants, deploy = o.prefix, o.thresholds, o.constants, o.deploy
     out = Path(out_dir)
     if constants is None and getattr(nd, "deploy", "paper") == "stabilised":
         # option (b) (issue 9): its thresholds hold for all time, whoever builds the bundle (simulate, faults,
@@ -509,9 +543,9 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
 
         constants = all_time_constants(nd)
     tc = threshold_constants(nd, horizon) if constants is None else constants
-    lim = limits or physical_limits(nd)
-    kw = {} if window is None else {"window_s": float(window)}
-    pol = trust_policy(nd, dt, horizon, limits=lim, hold_s=hold, **kw)
+    lim = o.limits or physical_limits(nd)
+    win = {} if o.window is None else {"window_s": float(o.window)}
+    pol = trust_policy(nd, dt, horizon, limits=lim, hold_s=o.hold, **win)
     ideal = default_config(nd, threshold_mode, t_transient, epsilon, constants=tc, dt=dt)
     # explicit constants (option (b): valid for all time) set the configuration; else the policy's
     use_pol = thresholds == "trust" and constants is None
@@ -533,7 +567,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         if name == "README.md" and deploy is not None:
             text += _deploy_readme(deploy, _channel_names(nd))
         files[name] = text.encode()
-    if example:
+    if o.example:
         files["example_input.csv"] = _csv(nd, example_recording(nd, dt)).encode()
     step = funcs["smo_gen_step"]
     L = layout(nd)
@@ -565,7 +599,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
         "estimate": {"gain_minus_G_pinv": _rl(gain), "G": _rl(info["G"]), "G_pinv_form": _rl(info["G_pinv_form"]),
                      "forms_agree": info["forms_agree"], "rank": info["rank"], "rank_needed": info["rank_needed"]},
         "errata": list(ERRATA),
-        "n_steps_example": int(round(_EXAMPLE["t_end"] / dt)) if example else 0,
+        "n_steps_example": int(round(_EXAMPLE["t_end"] / dt)) if o.example else 0,
         "step_count_nodes": int(step.n_nodes()),
     }
     if deploy is not None:

@@ -317,8 +317,12 @@ def design_document(b: Built, params) -> dict:
 
     nd, c = b.nd, b.choice
     t = nd.transformed
-    A11p = np.linalg.pinv(nd.A11) if nd.A11.size else np.zeros((0, 0))
-    G = (nd.A21 @ A11p @ nd.F1 if nd.A11.size else 0) - nd.F2  # ass:rank's G = A21 A11^+ F1 - F2
+    from platoon_smo.common.portable import to_float
+    from platoon_smo.proofs.rank import G_matrix
+
+    from .observer import _exact_blocks
+
+    G = to_float(G_matrix(**_exact_blocks(nd)))  # ass:rank's G = A21 A11^+ F1 - F2, exact, rounded once
     numeric = {k: _num(getattr(nd, k)) for k in ("A11", "A12", "A21", "A22", "B1", "B2", "E1", "E2", "F1", "F2",
                                                  "D", "H", "A_f", "c", "c2", "Delta_bar", "eta_bar", "zeta1_bar")}
     numeric.update({"G": _num(G), "rho": _num(nd.rho), "A22s": _num(np.diag(nd.A22s)),

@@ -445,6 +445,66 @@ def trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, win
     return _CACHE[key]
 
 
+@dataclass(frozen=True)
+class _Setup:
+    """What every step of the policy's proof shares: the design sampled at dt, its exact subspaces, the window
+    and hold lengths and the bounds of the sources (module docstring for the symbols)."""
+
+    nd: NumericDesign
+    lim: Limits
+    sub: _Subspaces  #: S, Q1, V, K_corr, M, N2, C~^+, B_n, sigma (exact, rounded once)
+    dt: float
+    H: float  #: horizon [s]
+    W: int  #: window samples
+    n_hold: int
+    t_hold: float  #: n_hold dt [s]
+    A: np.ndarray  #: (n, n) [[A11, A12], [A21, A22]]
+    C: np.ndarray  #: (p, n0) C~
+    P1: np.ndarray  #: selects the y1 entries of y~
+    P2: np.ndarray  #: selects the y2 entries of y~
+    zb: np.ndarray  #: (p,) zeta_bar
+    eb: float  #: eta_tilde_bar
+    G1: np.ndarray  #: zeta~ (y~ order) -> de1/dt
+    Geta: np.ndarray  #: eta~ -> de1/dt
+    band: np.ndarray  #: (p,) |e_y| while sliding, one sample of chattering
+    fixed: np.ndarray  #: (p,) the e1-free part of the rho condition
+
+    @property
+    def Gf(self) -> np.ndarray:
+        """[G1, G_eta]: the forced sources of de1/dt."""
+        return np.hstack([self.G1, self.Geta])
+
+    @property
+    def bf(self) -> np.ndarray:
+        """Their bounds [zeta_bar; eta_bar]."""
+        return np.concatenate([self.zb, [self.eb]])
+
+
+@dataclass(frozen=True)
+class _Window:
+    """e1 right after the window correction of a re-initialisation, as a linear map of its sources."""
+
+    Psi: np.ndarray  #: int_0^dt e^{A11 s} ds
+    C0: np.ndarray  #: zeta~(0) -> e1(0)
+    Bx: np.ndarray  #: the part of x~ one sample cannot see -> e1(0)
+    xi_bar: np.ndarray  #: its bound
+    F0: np.ndarray  #: e1(0) -> e1 after the correction
+    C_win: np.ndarray  #: the window's own sources (noise, uncertainty, chattering) -> e1 after the correction
+    b_win: np.ndarray  #: their bounds
+    labels: tuple  #: (kind, sample, column) of every column of C_win
+
+
+@dataclass(frozen=True)
+class _AfterHold:
+    """The sups over tau in [t_hold, horizon] after a full re-initialisation (what a short gap is compared with)."""
+
+    beta1: np.ndarray  #: box of e1 in Q1 coordinates after the hold
+    win_a21: np.ndarray  #: (GRID, p) the window's own noise seen by A21
+    FQ: np.ndarray  #: (GRID, p, r1) |A21 e^{A11 tau} F0 Q1|
+    forced_H: np.ndarray  #: (p,) forced part of |A21 e1| at the horizon
+    w_full: np.ndarray  #: (p,) sup |A21 e1| after a full resync
+
+
 def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, window_s: float = WINDOW_S,
                   limits: Limits | None = None, hold_s: float | None = None) -> TrustPolicy:
     """Derive the trust-point policy and its threshold constants for ``nd`` sampled at ``dt``.
@@ -467,8 +527,46 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
         If the state that one sample cannot see enters the observed errors with an infinite range
         (no finite trust box exists).
     """
-    from platoon_smo.proofs.bounds import ThresholdConstants, rho_condition
+    s = _setup(nd, dt, horizon, window_s, limits, hold_s)
+    win = _window(s)
+    ah, extra = _after_hold(s, win)
+    n_short, n_reach, short_info = _short_gap(s, ah)
+    w_soft = short_info.pop("w_soft", None)
+    W, n_hold = s.W, s.n_hold
+    if n_short and (n_reach + W + n_hold) >= (1 + W + n_hold):
+        # coasting would not re-arm the detector sooner than a trust point: every gap is long
+        short_info.update({"n_short_bound": n_short, "short_gap_bound_s": n_short * s.dt, "n_short": 0,
+                           "short_gap_s": 0.0, "n_reach": 0, "reach_s": 0.0,
+                           "why": "a soft resync after the longest short gap re-arms no sooner than a trust point"})
+        n_short, n_reach, w_soft = 0, 0, None
+    w = ah.w_full if w_soft is None else np.maximum(ah.w_full, w_soft)
+    tc, rhs, sliding = _constants(s, w, ah.beta1)
+    # the free part is a sup over [t_hold, horizon] that has settled (stable modes decayed, trust modes
+    # constant); the forced part is the one that can grow with the horizon
+    all_time = sliding & extra["decayed"]
+    sub, sigma = s.sub, s.sub.sigma
+    report = {
+        "trust_modes": int(sub.V.shape[1]), "V": sub.V.round(12).tolist(), "K_corr": sub.K_corr.round(12).tolist(),
+        "window_s": W * s.dt, "hold_s": s.t_hold, "n_window": W, "n_hold": n_hold,
+        "hold_after_trust_point_s": (1 + W + n_hold) * s.dt,
+        "slowest_stable_rate": sigma if math.isfinite(sigma) else None,
+        "w_a21": w.tolist(), "w_a21_full_resync": ah.w_full.tolist(), "rho_condition_rhs": rhs.tolist(),
+        "sliding": sliding.tolist(), "all_time": all_time.tolist(),
+        "window_sliding": extra["window_sliding"].tolist(),
+        "forced_horizon": ah.forced_H.tolist(), "forced_decayed_by_horizon": extra["decayed"].tolist(),
+        "invisible_state_bound": win.xi_bar.tolist(), "horizon_s": s.H, "dt": s.dt,
+        "limits": s.lim.as_dict(), **short_info,
+    }
+    return TrustPolicy(dt=s.dt, n_window=W, n_hold=n_hold, n_short=n_short, n_reach=n_reach, V=sub.V,
+                       K_corr=sub.K_corr, M=sub.M, Q1=sub.Q1, w_a21=w, rhs=rhs, sliding=sliding, all_time=all_time,
+                       window_sliding=extra["window_sliding"], constants=tc, horizon=s.H, report=report,
+                       sources={"C_full": extra["C_full"], "b_full": extra["b_full"], "labels": extra["labels"],
+                                "null_C": sub.null_C, "t_hold": s.t_hold, "forced_H": ah.forced_H})
 
+
+def _setup(nd: NumericDesign, dt: float, horizon: float | None, window_s: float, limits: Limits | None,
+           hold_s: float | None) -> _Setup:
+    """Check the arguments; the exact subspaces, the window, the stable modes and the hold."""
     dt = float(dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ParameterError(f"dt must be a finite number > 0 s; got {dt!r}")
@@ -478,50 +576,41 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     if not (math.isfinite(window_s) and window_s >= 0):
         raise ParameterError(f"window must be a finite number >= 0 s; got {window_s!r}")
     lim = limits or physical_limits(nd)
-    n, p = nd.n, nd.p
-    n1, n0 = n - p, nd.model.n0
+    p = nd.p
     C, _ = _model(nd)
     sub = _subspaces(nd)
-    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
-    S, Q1, V, K_corr, M, N2 = sub.S, sub.Q1, sub.V, sub.K_corr, sub.M, sub.N2
-    m = V.shape[1]
-    y1i = [j - 1 for j in nd.ext.y1]
-    y2i = [j - 1 for j in nd.ext.y2]
-    P1 = np.eye(p)[y1i]
-    P2 = np.eye(p)[y2i]
-    zb = np.asarray(nd.params.zeta_bar, float)
-    eb = float(nd.params.eta_tilde_bar)
-    W = int(round(window_s / dt)) if m else 0
-    G1 = mm(mm(nd.A12, nd.D), P1) - mm(nd.E1[:, 1:], P2)  # zeta~ (y~ order) -> de1/dt
-    Geta = -nd.E1[:, :1]  # eta~ -> de1/dt
-    rho = nd.rho
-    band = 2.0 * rho * dt  # |e_y| while sliding, one sample of chattering
-    fixed = mv(np.abs(mm(nd.A22, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar)  # rho condition, e1-free
-
+    P1 = np.eye(p)[[j - 1 for j in nd.ext.y1]]
+    P2 = np.eye(p)[[j - 1 for j in nd.ext.y2]]
+    W = int(round(window_s / dt)) if sub.V.shape[1] else 0
     # --- the stable modes and the hold -----------------------------------------------------------------
     sigma = sub.sigma
     t_hold = (HOLD_TIME_CONSTANTS / sigma if math.isfinite(sigma) else 0.0) if hold_s is None else float(hold_s)
     if not (math.isfinite(t_hold) and t_hold >= 0):
         raise ParameterError(f"hold must be a finite number >= 0 s; got {hold_s!r}")
     n_hold = int(math.ceil(t_hold / dt - 1e-9))
-    t_hold = n_hold * dt
+    return _Setup(
+        nd=nd, lim=lim, sub=sub, dt=dt, H=H, W=W, n_hold=n_hold, t_hold=n_hold * dt,
+        A=np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]]), C=C, P1=P1, P2=P2,
+        zb=np.asarray(nd.params.zeta_bar, float), eb=float(nd.params.eta_tilde_bar),
+        G1=mm(mm(nd.A12, nd.D), P1) - mm(nd.E1[:, 1:], P2), Geta=-nd.E1[:, :1], band=2.0 * nd.rho * dt,
+        fixed=mv(np.abs(mm(nd.A22, nd.D)), nd.zeta1_bar) + mv(np.abs(nd.E2), nd.eta_bar))
 
-    # --- sources of e1 right after the correction (full re-initialisation) ------------------------------
-    Phi, Psi = _vanloan(nd.A11, dt)
-    Cp = sub.Cp
+
+def _window(s: _Setup) -> _Window:
+    """Sources of e1 right after the correction (full re-initialisation) and the window maps."""
+    nd, sub, W, p = s.nd, s.sub, s.W, s.nd.p
+    n1, n0 = nd.n - p, nd.model.n0
+    Phi, Psi = _vanloan(nd.A11, s.dt)
     T1x = nd.T[:n1, :n0]
     null_C = sub.null_C  # B_n, only the directions whose e1 image is seen (not in U; exact)
     with np.errstate(invalid="ignore"):  # an exact 0 entry times an infinite range counts 0
-        xi_bar = (np.where(np.abs(null_C.T) > 0, np.abs(null_C.T) * lim.x_range, 0.0).sum(axis=1)
+        xi_bar = (np.where(np.abs(null_C.T) > 0, np.abs(null_C.T) * s.lim.x_range, 0.0).sum(axis=1)
                   if null_C.shape[1] else np.zeros(0))
     for k in range(null_C.shape[1]):
         if not math.isfinite(xi_bar[k]):
             raise ModelError(f"the part of x~ that one measurement cannot see (direction "
                              f"{null_C[:, k].round(6).tolist()} of x~) is observed later but has no finite "
                              "physical range: no finite trust box")
-    Bx = -mm(T1x, null_C)
-    C0 = mm(T1x, Cp)  # zeta~(0) -> e1(0)
-
     # window maps
     Phis = [np.eye(n1)]
     for _ in range(W + 1):
@@ -529,80 +618,76 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     Ls = [np.zeros((n1, n1))]
     for j in range(W + 1):
         Ls.append(Ls[-1] + Phis[j])
-    KM = mm(K_corr, M)
+    K_corr, N2 = sub.K_corr, sub.N2
+    KM = mm(K_corr, sub.M)
     invW = 1.0 / W if W else 0.0
     F0 = Phis[W + 1] - mm(mm(invW * KM, Phi), Ls[W])
-
-    def F(i):
-        return Phis[W - i] - mm(invW * KM, Ls[W - i])
-
     cols, bounds, labels = [], [], []
     for i in range(W + 1):
-        Fi = F(i)
-        cz = mm(mm(Fi, Psi), G1)
+        Fi = Phis[W - i] - mm(invW * KM, Ls[W - i])
+        cz = mm(mm(Fi, Psi), s.G1)
         if i >= 1:
-            cz = cz + mm(invW * K_corr, np.eye(p) - mm(mm(N2, nd.D), P1))
+            cz = cz + mm(invW * K_corr, np.eye(p) - mm(mm(N2, nd.D), s.P1))
         cols.append(cz)
-        bounds.append(zb)
+        bounds.append(s.zb)
         labels += [("zeta", i, c) for c in range(p)]
-        cols.append(mm(mm(Fi, Psi), Geta))
-        bounds.append([eb])
+        cols.append(mm(mm(Fi, Psi), s.Geta))
+        bounds.append([s.eb])
         labels.append(("eta", i, 0))
         if i >= 1:
             cols.append(mm(-invW * K_corr, N2))
-            bounds.append(band)
+            bounds.append(s.band)
             labels += [("e_y", i, c) for c in range(p)]
-    C_win = np.hstack(cols)
-    b_win = np.concatenate([np.asarray(b, float) for b in bounds])
+    return _Window(Psi=Psi, C0=mm(T1x, sub.Cp), Bx=-mm(T1x, null_C), xi_bar=xi_bar, F0=F0, C_win=np.hstack(cols),
+                   b_win=np.concatenate([np.asarray(b, float) for b in bounds]), labels=tuple(labels))
 
-    # --- sup over tau after the hold ------------------------------------------------------------------
-    taus = np.linspace(t_hold, H, GRID)
-    Gf = np.hstack([G1, Geta])
-    bf = np.concatenate([zb, [eb]])
-    exps = _expm_grid(nd.A11, t_hold, H, GRID)  # (GRID, n1, n1)
+
+def _after_hold(s: _Setup, win: _Window) -> tuple[_AfterHold, dict]:
+    """The sups over tau after the hold; also (dict) the channels whose forced bound decays, sliding through
+    the window, and the proof's full source map (C_full, b_full, labels)."""
+    nd, p = s.nd, s.nd.p
+    Q1, H, Gf, bf = s.sub.Q1, s.H, s.Gf, s.bf
+    exps = _expm_grid(nd.A11, s.t_hold, H, GRID)  # (GRID, n1, n1)
 
     def free_terms(Cs, bs, Om):
         """(GRID, rows): |Om e^{A11 tau} Cs| bs for every tau of the grid (chunked)."""
-        out = np.empty((len(taus), Om.shape[0]))
-        for a in range(0, len(taus), 64):
+        out = np.empty((GRID, Om.shape[0]))
+        for a in range(0, GRID, 64):
             R = mm(mm(Om, exps[a:a + 64]), Cs)
             out[a:a + 64] = mv(np.abs(R), bs)
         return out
 
+    F0, C0, Bx = win.F0, win.C0, win.Bx
     forced_H = mv(_abs_int(nd.A21, nd.A11, Gf, H), bf)
     decayed = np.array([_decays(nd.A21[j:j + 1], nd.A11, Gf, H) for j in range(p)])
-    win_a21 = free_terms(C_win, b_win, nd.A21)  # the window's own noise, common to both kinds of resync
-    w_full = np.max(win_a21 + free_terms(np.hstack([mm(F0, C0), mm(F0, Bx)]), np.concatenate([zb, xi_bar]), nd.A21),
-                    axis=0) + forced_H
+    win_a21 = free_terms(win.C_win, win.b_win, nd.A21)  # the window's own noise, common to both kinds of resync
+    w_full = np.max(win_a21 + free_terms(np.hstack([mm(F0, C0), mm(F0, Bx)]), np.concatenate([s.zb, win.xi_bar]),
+                                         nd.A21), axis=0) + forced_H
     # box of e1 in Q1 coordinates after the hold (start box of a short gap); a full re-initialisation:
     # zeta~(0) also enters e1(0) (as a separate source: |a| + |b| >= |a + b|, an upper bound)
-    C_full = np.hstack([C_win, mm(F0, C0), mm(F0, Bx)])
-    b_full = np.concatenate([b_win, zb, xi_bar])
-    labels += [("zeta0", 0, c) for c in range(p)] + [("xi", 0, k) for k in range(Bx.shape[1])]
+    C_full = np.hstack([win.C_win, mm(F0, C0), mm(F0, Bx)])
+    b_full = np.concatenate([win.b_win, s.zb, win.xi_bar])
+    labels = list(win.labels) + [("zeta0", 0, c) for c in range(p)] + [("xi", 0, k) for k in range(Bx.shape[1])]
     beta1 = np.max(free_terms(C_full, b_full, Q1.T), axis=0) + mv(_abs_int(Q1.T, nd.A11, Gf, H), bf)
     # through the window after a re-initialisation (sliding needed for the residual of the y1 channels)
-    t_win = np.linspace(0.0, (W + 1) * dt, 51)
     pre = np.zeros(p)
     Cpre = np.hstack([C0, Bx])
-    bpre = np.concatenate([zb, xi_bar])
-    for t in t_win:
+    bpre = np.concatenate([s.zb, win.xi_bar])
+    for t in np.linspace(0.0, (s.W + 1) * s.dt, 51):
         pre = np.maximum(pre, mv(np.abs(mm(mm(nd.A21, expm(nd.A11 * t)), Cpre)), bpre))
-    pre = pre + mv(_abs_int(nd.A21, nd.A11, Gf, (W + 1) * dt), bf)
-    window_sliding = rho > pre + fixed
-
-    # --- short gaps: coast, reach, window ----------------------------------------------------------------
+    pre = pre + mv(_abs_int(nd.A21, nd.A11, Gf, (s.W + 1) * s.dt), bf)
     FQ = np.abs(mm(mm(nd.A21, exps), mm(F0, Q1)))  # (GRID, p, r1)
-    n_short, n_reach, short_info = _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf,
-                                              dt, W, N2, win_a21, FQ, forced_H, w_full, t_hold)
-    w_soft = short_info.pop("w_soft", None)
-    if n_short and (n_reach + W + n_hold) >= (1 + W + n_hold):
-        # coasting would not re-arm the detector sooner than a trust point: every gap is long
-        short_info.update({"n_short_bound": n_short, "short_gap_bound_s": n_short * dt, "n_short": 0,
-                           "short_gap_s": 0.0, "n_reach": 0, "reach_s": 0.0,
-                           "why": "a soft resync after the longest short gap re-arms no sooner than a trust point"})
-        n_short, n_reach, w_soft = 0, 0, None
-    w = w_full if w_soft is None else np.maximum(w_full, w_soft)
-    rhs = w + fixed
+    ah = _AfterHold(beta1=beta1, win_a21=win_a21, FQ=FQ, forced_H=forced_H, w_full=w_full)
+    return ah, {"decayed": decayed, "window_sliding": nd.rho > pre + s.fixed, "C_full": C_full, "b_full": b_full,
+                "labels": labels}
+
+
+def _constants(s: _Setup, w: np.ndarray, beta1: np.ndarray):
+    """The constants of `thm:threshold` from w = sup |A21 e1| after the hold: (ThresholdConstants, rhs, sliding)."""
+    from platoon_smo.proofs.bounds import ThresholdConstants, rho_condition
+
+    nd, rho = s.nd, s.nd.rho
+    rhs = w + s.fixed
     sliding = rho > rhs
     e2_bar0 = mv(nd.D, nd.zeta1_bar)
     A22ms = nd.A22 - nd.A22s
@@ -612,8 +697,8 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
     with np.errstate(divide="ignore"):
         t_bar_max = np.where(e2_bar0 == 0, 0.0, np.where(e2dot_under > 0, 2 * e2_bar0 / np.where(
             e2dot_under > 0, e2dot_under, 1.0), np.inf))
-    e1_tilde = mv(np.abs(Q1), beta1)
-    hc = rho_condition(nd, np.zeros(n1), attack=False)
+    e1_tilde = mv(np.abs(s.sub.Q1), beta1)
+    hc = rho_condition(nd, np.zeros(nd.n - nd.p), attack=False)
     hc.update({"holds": bool(np.all(sliding)), "margin": [float(f"{x:.12g}") for x in rho - rhs],
                "rhs": [float(f"{x:.12g}") for x in rhs]})
     ac = dict(hc)
@@ -622,34 +707,42 @@ def _trust_policy(nd: NumericDesign, dt: float, horizon: float | None = None, wi
                "rhs": [float(f"{x:.12g}") for x in rhs_a], "attack_included": True})
     tc = ThresholdConstants(
         rho=rho.copy(), A_nu=np.diag(nd.A_nu).copy(), e2_bar0=e2_bar0, e2dot_bar=e2dot_bar,
-        e2dot_under=e2dot_under, t_bar=2 * e2_bar0 / e2dot_bar, e1_tilde=e1_tilde, horizon=H,
+        e2dot_under=e2dot_under, t_bar=2 * e2_bar0 / e2dot_bar, e1_tilde=e1_tilde, horizon=s.H,
         rho_condition=ac, errata=("prop:err_bounds/e1_bound", "prop:err_bounds/e2dot_lower",
                                   "prop:err_bounds/dims", "prop:err_bounds/zeta_dot", "prop:err_bounds/e1_0"),
         rho_condition_healthy=hc, w=ww, sliding_guaranteed=e2dot_under > 0,
         metzler=False, t_bar_max=t_bar_max)
-    # the free part is a sup over [t_hold, horizon] that has settled (stable modes decayed, trust modes
-    # constant); the forced part is the one that can grow with the horizon
-    all_time = sliding & decayed
-    report = {
-        "trust_modes": int(m), "V": V.round(12).tolist(), "K_corr": K_corr.round(12).tolist(),
-        "window_s": W * dt, "hold_s": t_hold, "n_window": W, "n_hold": n_hold,
-        "hold_after_trust_point_s": (1 + W + n_hold) * dt,
-        "slowest_stable_rate": sigma if math.isfinite(sigma) else None,
-        "w_a21": w.tolist(), "w_a21_full_resync": w_full.tolist(), "rho_condition_rhs": rhs.tolist(),
-        "sliding": sliding.tolist(), "all_time": all_time.tolist(), "window_sliding": window_sliding.tolist(),
-        "forced_horizon": forced_H.tolist(), "forced_decayed_by_horizon": decayed.tolist(),
-        "invisible_state_bound": xi_bar.tolist(), "horizon_s": H, "dt": dt,
-        "limits": lim.as_dict(), **short_info,
-    }
-    return TrustPolicy(dt=dt, n_window=W, n_hold=n_hold, n_short=n_short, n_reach=n_reach, V=V, K_corr=K_corr,
-                       M=M, Q1=Q1, w_a21=w, rhs=rhs, sliding=sliding, all_time=all_time,
-                       window_sliding=window_sliding, constants=tc, horizon=H, report=report,
-                       sources={"C_full": C_full, "b_full": b_full, "labels": labels, "null_C": null_C,
-                                "t_hold": t_hold, "forced_H": forced_H})
+    return tc, rhs, sliding
 
 
-def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W, N2, win_a21, FQ, forced_H,
-               w_full, t_hold):
+def _coast(s: _Setup):
+    """(A_r, G, b) of the coast error dynamics in the coordinates [Q1^T e1; e2] (:func:`_short_gap`)."""
+    nd, Q1 = s.nd, s.sub.Q1
+    n, p = nd.n, nd.p
+    n1, r1 = n - p, Q1.shape[1]
+    Qf = np.zeros((n, r1 + p))
+    Qf[:n1, :r1] = Q1
+    Qf[n1:, r1:] = np.eye(p)
+    E = np.vstack([nd.E1, nd.E2])
+    B = np.vstack([nd.B1, nd.B2])
+    Ac = s.A - mm(mm(mm(E[:, 1:], s.P2), s.C), s.sub.S)
+    Ar = mm(mm(Qf.T, Ac), Qf)
+    Gc = mm(Qf.T, np.hstack([-E[:, :1], B[:, :2]]))
+    return Ar, Gc, np.concatenate([[float(nd.params.eta_tilde_bar)], s.lim.u_hi - s.lim.u_lo])
+
+
+def _longest(ok, hi: int) -> int:
+    """The largest k in [1, hi] with ok(k), by bisection (ok(1) holds; ok is taken as monotone)."""
+    lo = 1
+    if ok(hi):
+        return hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def _short_gap(s: _Setup, ah: _AfterHold):
     """The longest coast (unusable samples, inputs held, nu = 0) that a soft resync recovers from.
 
     Coast error dynamics (the z filter is fed the prediction, so zeta_2 is replaced by the prediction error
@@ -662,20 +755,14 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
     than a full resync does, so that short gaps do not widen the thresholds.
     Returns (n_short, n_reach, info with the post-window w of a soft resync).
     """
-    n, p = nd.n, nd.p
-    n1 = n - p
-    r1 = Q1.shape[1]
-    Qf = np.zeros((n, r1 + p))
-    Qf[:n1, :r1] = Q1
-    Qf[n1:, r1:] = np.eye(p)
-    E = np.vstack([nd.E1, nd.E2])
-    B = np.vstack([nd.B1, nd.B2])
-    Ac = A - mm(mm(mm(E[:, 1:], P2), C), S)
-    Ar = mm(mm(Qf.T, Ac), Qf)
-    Gc = mm(Qf.T, np.hstack([-E[:, :1], B[:, :2]]))
-    bc = np.concatenate([[float(nd.params.eta_tilde_bar)], lim.u_hi - lim.u_lo])
-    beta0 = np.concatenate([beta1, mv(np.abs(nd.D), nd.zeta1_bar) + band])
-    healthy = rho > w_full + fixed
+    nd, dt, W = s.nd, s.dt, s.W
+    Q1, N2 = s.sub.Q1, s.sub.N2
+    p, r1 = nd.p, Q1.shape[1]
+    Ar, Gc, bc = _coast(s)
+    beta1, w_full = ah.beta1, ah.w_full
+    beta0 = np.concatenate([beta1, mv(np.abs(nd.D), nd.zeta1_bar) + s.band])
+    rho = nd.rho
+    healthy = rho > w_full + s.fixed
     need = healthy | (np.abs(N2).sum(axis=0) > 0)
     info = {"short_gap_channels_checked": need.tolist()}
     if not np.all(np.isfinite(bc)) or not np.all(np.isfinite(beta0)):
@@ -684,6 +771,7 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
     A21r = mm(nd.A21, Q1)
     Ao = mm(mm(Q1.T, nd.A11), Q1)
     E_o = _expm_grid(Ao, 0.0, 1.0, 101)
+    Gf, bf = s.Gf, s.bf
     forced_1 = mv(_abs_int(nd.A21, nd.A11, Gf, 1.0), bf)
     tolw = 1e-12 + CONVERGED_RTOL * np.abs(w_full)
 
@@ -695,10 +783,10 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
         # healthy bounds): e_y(g) = [e^{A_r g} (eps_y(0) + [0; D zeta_1])]_2 - D zeta_1 + forced
         Dz = np.zeros((r1 + p, nd.D.shape[1]))
         Dz[r1:] = nd.D
-        ey = (mv(np.abs(Eg), np.concatenate([beta1, band])) + mv(np.abs(mm(Eg, Dz) - Dz), nd.zeta1_bar)
+        ey = (mv(np.abs(Eg), np.concatenate([beta1, s.band])) + mv(np.abs(mm(Eg, Dz) - Dz), nd.zeta1_bar)
               + forced)[r1:]
         pre = np.max(mv(np.abs(mm(A21r, E_o)), b1), axis=0) + forced_1
-        rhs = pre + fixed
+        rhs = pre + s.fixed
         if not np.all(rho[need] > rhs[need]):
             return False, math.inf, None, "rho condition"
         t_r = float(np.max(np.where(need, ey / np.where(rho > rhs, rho - rhs, 1.0), 0.0)))
@@ -708,7 +796,7 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
         # box at the start of the window: sup over the reaching time (e1 follows the healthy dynamics)
         bstart = np.max([mv(np.abs(expm(Ao * t)), b1) for t in np.linspace(0.0, n_r * dt, 21)], axis=0) \
             + mv(_abs_int(Q1.T, nd.A11, Gf, n_r * dt), bf)
-        w_soft = np.max(win_a21 + mv(FQ, bstart), axis=0) + forced_H
+        w_soft = np.max(ah.win_a21 + mv(ah.FQ, bstart), axis=0) + ah.forced_H
         if np.any(w_soft[healthy] > w_full[healthy] + tolw[healthy]):
             return False, t_r, w_soft, "soft resync would widen the thresholds"
         return True, t_r, w_soft, ""
@@ -717,18 +805,12 @@ def _short_gap(nd, A, S, C, Q1, P2, lim, beta1, band, fixed, rho, Gf, bf, dt, W,
     if not ok1:
         info.update({"n_short": 0, "n_reach": 0, "why": f"one coasted sample already fails: {why}"})
         return 0, 0, info
-    lo, hi = 1, max(1, int(SHORT_GAP_MAX_S / dt))
-    if evaluate(hi * dt)[0]:
-        lo = hi
-    else:
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            lo, hi = (mid, hi) if evaluate(mid * dt)[0] else (lo, mid)
+    lo = _longest(lambda k: evaluate(k * dt)[0], max(1, int(SHORT_GAP_MAX_S / dt)))
     _, t_r, w_soft, _ = evaluate(lo * dt)
     why_not = evaluate((lo + 1) * dt)[3]
     n_reach = int(math.ceil(t_r / dt - 1e-9))
     info.update({"n_short": int(lo), "short_gap_s": lo * dt, "n_reach": n_reach, "reach_s": n_reach * dt,
-                 "hold_after_short_gap_s": (n_reach + W) * dt + t_hold, "w_soft": w_soft,
+                 "hold_after_short_gap_s": (n_reach + W) * dt + s.t_hold, "w_soft": w_soft,
                  "w_a21_soft_resync": w_soft.tolist(), "coast_du_bound": bc[1:].tolist(),
                  "longer_gap_fails_by": why_not})
     return int(lo), n_reach, info
