@@ -59,13 +59,17 @@ RULES: list[tuple[str, str]] = [
     ("manifest.json", "manifest"),
     ("smo_bundle/smo_generated.*", "casadi"),
     ("smo_bundle/design.json", "casadi"),
+    ("smo_bundle/smo_design.h", "casadi"),  # SMO_DESIGN_ID is the CRC-32 of smo_generated.c
     ("codegen.json", "casadi"),
     ("design_space.json", "bytes"),
     ("design_space.md", "bytes"),
     ("smo_bundle/*", "bytes"),
     ("attack_*_resim.csv", "shape"),
+    ("*/attack_*_resim.csv", "shape"),
     ("attack_*.csv", "shape"),
+    ("*/attack_*.csv", "shape"),
     ("attack_*.json", "attack"),
+    ("*/attack_*.json", "attack"),  # another deployment's (deploy_stabilised/): LP results all the same
     ("*.md", "masked"),
     ("*", "numbers"),
 ]
