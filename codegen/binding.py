@@ -249,8 +249,8 @@ class Observer:
         if rc != 0:
             raise ParameterError(f"configuration rejected by smo_check_config ({ERROR_CODES.get(rc, rc)}): "
                                  f"{ {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()} } "
-                                 "(rho > 0, ratio >= 1, t_bar >= 0, epsilon >= 0, t_transient >= 0, lo < hi, "
-                                 "sample counts >= 0 expected)")
+                                 "(0 < rho <= SMO_RHO_MAX = 1e9 / (1 + 1e-9), ratio >= 1, t_bar >= 0, epsilon >= 0, "
+                                 "t_transient >= 0, lo < hi, sample counts >= 0 expected)")
         return cfg
 
     def _check(self, rc: int, what: str):

@@ -53,10 +53,6 @@ typedef struct {
 
 /* the counter stays exact in the double ev[SMO_EV_K] of the generated code */
 #define SMO_K_MAX 9007199254740991LL /* 2^53 - 1 */
-/* a state entry beyond this is a corrupt checkpoint (positions of 10^6 km) */
-#define SMO_STATE_ABS_MAX 1e9
-/* nu_fil and the thresholds may exceed rho by round-off only */
-#define SMO_NUFIL_RTOL 1e-9
 
 /* one finiteness accumulation instead of a branch per entry: x - x is +0 for a finite x and NaN for
  * +-Inf or NaN, and NaN propagates through the sum (IEEE 754; the bundle never uses -ffast-math) */
@@ -67,6 +63,13 @@ static double smo_finite_acc(double acc, const double *x, int n) {
 }
 
 static int smo_all_finite(const double *x, int n) { return smo_finite_acc(0.0, x, n) == 0.0; }
+
+/* every entry finite and within the state bound SMO_STATE_ABS_MAX (a NaN fails the comparison too) */
+static int smo_in_range(const double *x, int n) {
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) ok &= fabs(x[i]) <= SMO_STATE_ABS_MAX;
+    return ok;
+}
 
 static int smo_check_one_work(int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *)) {
     casadi_int a = 0, r = 0, iw = 0, w = 0;
@@ -128,7 +131,7 @@ int smo_check_config(const smo_config *cfg) {
     int j;
     if (!cfg) return SMO_ERR_NULL;
     for (j = 0; j < SMO_P; ++j) {
-        if (!(isfinite(cfg->rho[j]) && cfg->rho[j] > 0.0)) return SMO_ERR_CONFIG;
+        if (!(cfg->rho[j] > 0.0 && cfg->rho[j] <= SMO_RHO_MAX)) return SMO_ERR_CONFIG; /* NaN, Inf fail too */
         if (!(cfg->ratio[j] >= 1.0)) return SMO_ERR_CONFIG;  /* NaN fails too; +Inf allowed */
         if (!(cfg->t_bar[j] >= 0.0)) return SMO_ERR_CONFIG;  /* NaN fails too; +Inf allowed */
     }
@@ -258,7 +261,7 @@ static int smo_load_initial(smo_state *st, const double xtilde0[], const double 
     wk.res[0] = s;
     wk.res[1] = ev;
     if (SMO_CALL(GEN_INIT, wk)) return SMO_ERR_GENERATED;
-    if (!smo_all_finite(s, SMO_NS) || !smo_all_finite(ev, SMO_NEV)) return SMO_ERR_NUMERIC;
+    if (!smo_in_range(s, SMO_NS) || !smo_all_finite(ev, SMO_NEV)) return SMO_ERR_NUMERIC;
     ev[SMO_EV_K] = (double)st->k;
     for (j = 0; j < SMO_P; ++j) ev[SMO_EV_KSTART + j] = (double)st->k;
     memcpy(st->s, s, sizeof s);
@@ -405,7 +408,7 @@ static int smo_step_core(smo_state *st, const double u_a[], const double y_meas[
         wk.res[SMO_OUT_XHAT] = o.xhat;
     }
     if (SMO_CALL(GEN_STEP, wk)) return SMO_ERR_GENERATED;
-    if (smo_finite_acc(smo_finite_acc(0.0, s_next, SMO_NS), ev_next, SMO_NEV) != 0.0) return SMO_ERR_NUMERIC;
+    if (!smo_in_range(s_next, SMO_NS) || !smo_all_finite(ev_next, SMO_NEV)) return SMO_ERR_NUMERIC;
     memcpy(st->s, s_next, sizeof s_next);
     memcpy(st->ev, ev_next, sizeof ev_next);
     if (out) {
@@ -442,7 +445,7 @@ static int smo_coast(smo_state *st) {
     wk.arg[1] = st->u_last;
     wk.res[0] = s_next;
     if (SMO_CALL(GEN_COAST, wk)) return SMO_ERR_GENERATED;
-    if (!smo_all_finite(s_next, SMO_NS)) return SMO_ERR_NUMERIC;
+    if (!smo_in_range(s_next, SMO_NS)) return SMO_ERR_NUMERIC;
     memcpy(st->s, s_next, sizeof s_next);
     return SMO_OK;
 }
@@ -469,16 +472,12 @@ static void smo_report_unusable(const smo_state *st, int events, smo_output *out
     memcpy(out, &o, sizeof o);
 }
 
-int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_P], smo_output *out) {
-    smo_work wk;
-    smo_output o;
-    double r[SMO_P], rbar[SMO_P], s_next[SMO_NS];
-    int rc, j, events = 0, phase_at_sample, armed;
-    if (!st || !u_a || !y_meas) return SMO_ERR_NULL;
-    if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
-    if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
-    rc = smo_classify(&st->cfg, u_a, y_meas);
-    /* stuck sensors: a y~ channel bit-identical for cfg.n_stuck samples (NaN never equals) */
+/* ---- smo_update, one named step each ------------------------------------------------------------- */
+
+/* stuck detection: a y~ channel bit-identical for cfg.n_stuck samples (NaN never equals) makes a usable
+ * sample unusable.  Updates the counters (whatever becomes of the sample) and returns the classification. */
+static int smo_detect_stuck(smo_state *st, const double y_meas[], int rc, int *events) {
+    int j;
     for (j = 0; j < SMO_P; ++j) {
         if (y_meas[j] == st->y_prev[j]) {
             st->n_same[j] += 1;
@@ -488,70 +487,69 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
         }
         if (st->cfg.n_stuck > 0 && st->n_same[j] >= st->cfg.n_stuck && rc == SMO_OK) {
             rc = SMO_ERR_IMPLAUSIBLE;
-            events |= SMO_EVENT_STUCK;
+            *events |= SMO_EVENT_STUCK;
         }
     }
-    if (rc != SMO_OK) {
-        /* unusable sample: bridge it */
-        events |= SMO_EVENT_UNUSABLE | (rc == SMO_ERR_NONFINITE ? SMO_EVENT_NONFINITE : SMO_EVENT_IMPLAUSIBLE);
-        if (st->phase != SMO_PHASE_COAST && st->phase != SMO_PHASE_PENDING) {
-            st->gap_soft = st->phase == SMO_PHASE_NORMAL;
-            st->phase = SMO_PHASE_COAST;
-            st->gap = 0;
-        }
-        if (st->phase == SMO_PHASE_COAST) {
-            if (st->gap_soft && st->gap < st->cfg.n_short) {
-                rc = smo_coast(st);
-                if (rc != SMO_OK) st->gap_soft = 0; /* cannot coast: the gap ends in a trust point */
-            } else {
-                st->gap_soft = 0; /* long gap: no blind dead-reckoning; a trust point follows */
-            }
-            st->gap += 1;
-        }
-        if (out) smo_report_unusable(st, events, out);
-        st->k += 1;
-        st->ev[SMO_EV_K] = (double)st->k;
-        return SMO_OK;
+    return rc;
+}
+
+/* bridging an unusable sample: it opens or extends a gap; a short gap that began while armed is coasted */
+static void smo_bridge(smo_state *st, int events, smo_output *out) {
+    if (st->phase != SMO_PHASE_COAST && st->phase != SMO_PHASE_PENDING) {
+        st->gap_soft = st->phase == SMO_PHASE_NORMAL;
+        st->phase = SMO_PHASE_COAST;
+        st->gap = 0;
     }
-    /* usable sample: end of a gap, pending trust point */
     if (st->phase == SMO_PHASE_COAST) {
-        if (st->gap_soft && st->gap <= st->cfg.n_short) {
-            st->phase = SMO_PHASE_REACH;
-            st->k_phase_end = st->k + st->cfg.n_reach;
-            st->gap = 0;
+        if (st->gap_soft && st->gap < st->cfg.n_short) {
+            if (smo_coast(st) != SMO_OK) st->gap_soft = 0; /* cannot coast: the gap ends in a trust point */
         } else {
-            st->phase = SMO_PHASE_PENDING;
+            st->gap_soft = 0; /* long gap: no blind dead-reckoning; a trust point follows */
         }
+        st->gap += 1;
     }
-    if (st->phase == SMO_PHASE_PENDING) {
-        rc = smo_reinit(st, y_meas);
-        if (rc != SMO_OK) return rc;
-        events |= SMO_EVENT_TRUST_POINT;
+    if (out) smo_report_unusable(st, events, out);
+    st->k += 1;
+    st->ev[SMO_EV_K] = (double)st->k;
+}
+
+/* ending a gap at a usable sample: a short soft gap waits the reaching time, a long one is a trust point */
+static void smo_end_gap(smo_state *st) {
+    if (st->phase != SMO_PHASE_COAST) return;
+    if (st->gap_soft && st->gap <= st->cfg.n_short) {
+        st->phase = SMO_PHASE_REACH;
+        st->k_phase_end = st->k + st->cfg.n_reach;
+        st->gap = 0;
+    } else {
+        st->phase = SMO_PHASE_PENDING;
     }
-    /* the window's residual at t_k (before the update); the trust-point sample itself has r = 0 */
-    if (st->phase == SMO_PHASE_WINDOW && st->k > st->k_trust) {
-        wk.arg[0] = st->s;
-        wk.arg[1] = y_meas;
-        wk.res[0] = r;
-        if (SMO_CALL(GEN_RESID, wk)) return SMO_ERR_GENERATED;
-        if (smo_all_finite(r, SMO_P)) {
-            for (j = 0; j < SMO_P; ++j) st->acc[j] += r[j];
-            st->n_acc += 1;
-        }
+}
+
+/* the window's residual at t_k (before the update); the trust-point sample itself has r = 0.  A residual
+ * that would take the sum out of the state bound (or is not finite) is not counted. */
+static int smo_window_residual(smo_state *st, const double y_meas[]) {
+    smo_work wk;
+    double r[SMO_P];
+    int j;
+    if (st->phase != SMO_PHASE_WINDOW || st->k <= st->k_trust) return SMO_OK;
+    wk.arg[0] = st->s;
+    wk.arg[1] = y_meas;
+    wk.res[0] = r;
+    if (SMO_CALL(GEN_RESID, wk)) return SMO_ERR_GENERATED;
+    for (j = 0; j < SMO_P; ++j) r[j] += st->acc[j];
+    if (smo_in_range(r, SMO_P)) {
+        memcpy(st->acc, r, sizeof r);
+        st->n_acc += 1;
     }
-    phase_at_sample = st->phase;
-    rc = smo_step_core(st, u_a, y_meas, &o);
-    if (rc == SMO_ERR_NUMERIC) {
-        /* never wedge: a trust point from this sample, then the step once more */
-        rc = smo_reinit(st, y_meas);
-        if (rc != SMO_OK) return rc;
-        events |= SMO_EVENT_NUMERIC | SMO_EVENT_TRUST_POINT;
-        phase_at_sample = st->phase;
-        rc = smo_step_core(st, u_a, y_meas, &o);
-    }
-    if (rc != SMO_OK) return rc;
-    memcpy(st->u_last, u_a, sizeof st->u_last);
-    /* phase transitions, after the update to t_{k+1} */
+    return SMO_OK;
+}
+
+/* phase transitions, after the update to t_{k+1}: REACH -> WINDOW (or HOLD), WINDOW -> HOLD with the
+ * correction of the trust modes, HOLD -> NORMAL with the thresholds restarted at +-rho */
+static int smo_transitions(smo_state *st, int *events) {
+    smo_work wk;
+    double rbar[SMO_P], s_next[SMO_NS];
+    int j;
     if (st->phase == SMO_PHASE_REACH && st->k >= st->k_phase_end) {
         memset(st->acc, 0, sizeof st->acc);
         st->n_acc = 0;
@@ -569,15 +567,103 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
         wk.arg[1] = rbar;
         wk.res[0] = s_next;
         if (SMO_CALL(GEN_CORRECT, wk)) return SMO_ERR_GENERATED;
-        if (smo_all_finite(s_next, SMO_NS)) memcpy(st->s, s_next, sizeof s_next);
-        events |= SMO_EVENT_CORRECTION;
+        if (smo_in_range(s_next, SMO_NS)) memcpy(st->s, s_next, sizeof s_next);
+        *events |= SMO_EVENT_CORRECTION;
         st->phase = SMO_PHASE_HOLD;
         st->k_phase_end = st->k + st->cfg.n_hold;
     }
     if (st->phase == SMO_PHASE_HOLD && st->k >= st->k_phase_end) {
         smo_reset_events(st);
         st->phase = SMO_PHASE_NORMAL;
-        events |= SMO_EVENT_REARMED;
+        *events |= SMO_EVENT_REARMED;
+    }
+    return SMO_OK;
+}
+
+/* a usable sample in any phase: ending a gap, a pending trust point, the window residual, the step and
+ * the phase transitions.  Leaves st partly updated on failure: smo_use_sample runs it on a copy. */
+static int smo_use_in_phase(smo_state *st, const double u_a[], const double y_meas[], smo_output *o, int *events,
+                            int *phase_at_sample) {
+    int rc;
+    smo_end_gap(st);
+    if (st->phase == SMO_PHASE_PENDING) {
+        rc = smo_reinit(st, y_meas);
+        if (rc != SMO_OK) return rc;
+        *events |= SMO_EVENT_TRUST_POINT;
+    }
+    rc = smo_window_residual(st, y_meas);
+    if (rc != SMO_OK) return rc;
+    *phase_at_sample = st->phase;
+    rc = smo_step_core(st, u_a, y_meas, o);
+    if (rc != SMO_OK) return rc;
+    memcpy(st->u_last, u_a, sizeof st->u_last);
+    return smo_transitions(st, events);
+}
+
+/* a numeric fault (the step would leave the state range): a trust point from this sample, then the step
+ * once more, on a copy of st */
+static int smo_numeric_retry(smo_state *st, const double u_a[], const double y_meas[], smo_output *o,
+                             int *events, int *phase_at_sample) {
+    smo_state tmp;
+    int rc, ev = SMO_EVENT_NUMERIC | SMO_EVENT_TRUST_POINT;
+    memcpy(&tmp, st, sizeof tmp);
+    rc = smo_reinit(&tmp, y_meas);
+    if (rc != SMO_OK) return rc;
+    *phase_at_sample = tmp.phase;
+    rc = smo_step_core(&tmp, u_a, y_meas, o);
+    if (rc != SMO_OK) return rc;
+    memcpy(tmp.u_last, u_a, sizeof tmp.u_last);
+    rc = smo_transitions(&tmp, &ev);
+    if (rc != SMO_OK) return rc;
+    memcpy(st, &tmp, sizeof tmp);
+    *events |= ev;
+    return SMO_OK;
+}
+
+/* a usable sample, all or nothing: SMO_OK with st advanced, or an error with st untouched.  Armed (the
+ * common case) only the step changes the state, and it commits only a result in range; in the other
+ * phases the sample runs on a copy. */
+static int smo_use_sample(smo_state *st, const double u_a[], const double y_meas[], smo_output *o, int *events,
+                          int *phase_at_sample) {
+    int rc;
+    *phase_at_sample = st->phase;
+    if (st->phase == SMO_PHASE_NORMAL) {
+        rc = smo_step_core(st, u_a, y_meas, o);
+        if (rc == SMO_OK) {
+            memcpy(st->u_last, u_a, sizeof st->u_last);
+            return SMO_OK;
+        }
+    } else {
+        smo_state tmp;
+        int ev = *events;
+        memcpy(&tmp, st, sizeof tmp);
+        rc = smo_use_in_phase(&tmp, u_a, y_meas, o, &ev, phase_at_sample);
+        if (rc == SMO_OK) {
+            memcpy(st, &tmp, sizeof tmp);
+            *events = ev;
+            return SMO_OK;
+        }
+    }
+    return smo_numeric_retry(st, u_a, y_meas, o, events, phase_at_sample);
+}
+
+int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_P], smo_output *out) {
+    smo_output o;
+    int rc, events = 0, phase_at_sample, armed;
+    if (!st || !u_a || !y_meas) return SMO_ERR_NULL;
+    if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
+    if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
+    /* from here on every sample is accepted: no error return follows */
+    rc = smo_detect_stuck(st, y_meas, smo_classify(&st->cfg, u_a, y_meas), &events);
+    if (rc == SMO_OK) {
+        rc = smo_use_sample(st, u_a, y_meas, &o, &events, &phase_at_sample);
+        if (rc != SMO_OK) events |= SMO_EVENT_NUMERIC; /* not even a trust point keeps the state in range */
+    } else {
+        events |= rc == SMO_ERR_NONFINITE ? SMO_EVENT_NONFINITE : SMO_EVENT_IMPLAUSIBLE;
+    }
+    if (rc != SMO_OK) {
+        smo_bridge(st, events | SMO_EVENT_UNUSABLE, out);
+        return SMO_OK;
     }
     if (out) {
         armed = phase_at_sample == SMO_PHASE_NORMAL;
@@ -762,7 +848,7 @@ const char *smo_strerror(int code) {
     case SMO_ERR_NONFINITE: return "non-finite input (NaN or +-Inf); state left untouched";
     case SMO_ERR_CONFIG: return "configuration out of range";
     case SMO_ERR_WORK: return "generated work sizes exceed the compiled buffers";
-    case SMO_ERR_NUMERIC: return "the update produced a non-finite value; state left untouched";
+    case SMO_ERR_NUMERIC: return "the result would be non-finite or beyond SMO_STATE_ABS_MAX; state left untouched";
     case SMO_ERR_GENERATED: return "the generated function reported failure";
     case SMO_ERR_ARG: return "negative size argument, or the sample counter is exhausted";
     case SMO_ERR_IMPLAUSIBLE: return "input outside the plausibility limits; state left untouched";

@@ -114,7 +114,7 @@ int main(int argc, char **argv) {
         }
         if (!started) {
             rc = smo_init_from_measurement(&st, &cfg, v + 1 + SMO_NU);
-            if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE) {
+            if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
                 ++n_unusable;
                 continue; /* wait for the first usable row */
             }

@@ -180,6 +180,33 @@ int main(void) {
     CHECK(smo_request_resync(&b) == SMO_OK && b.phase == SMO_PHASE_PENDING, "request resync");
     CHECK(smo_update(NULL, u, y, &out) == SMO_ERR_NULL, "update NULL");
 
+    /* no plausibility limits (+-INFINITY): huge finite inputs are numeric faults, never an invalid state */
+    bad = cfg;
+    for (j = 0; j < SMO_NU; ++j) bad.u_lo[j] = -INFINITY, bad.u_hi[j] = INFINITY;
+    for (j = 0; j < SMO_P; ++j) bad.y_lo[j] = -INFINITY, bad.y_hi[j] = INFINITY;
+    CHECK(smo_init_from_measurement(&b, &bad, Y) == SMO_OK, "init without limits");
+    CHECK(smo_run_update(&b, NSTEP, U, Y, 0, &done) == SMO_OK, "run_update without limits");
+    for (j = 0; j < SMO_P; ++j) y[j] = Y[j];
+    for (j = 0; j < SMO_NU; ++j) u[j] = U[j];
+    u[0] = 1e308;
+    snap = b;
+    CHECK(smo_step(&b, u, y, &out) == SMO_ERR_NUMERIC && memcmp(&snap, &b, sizeof b) == 0,
+          "raw step: 1e308 without limits is a numeric fault, state untouched");
+    CHECK(smo_update(&b, u, y, &out) == SMO_OK && (out.events & SMO_EVENT_NUMERIC) &&
+              (out.events & SMO_EVENT_UNUSABLE) && smo_check_state(&b) == SMO_OK,
+          "1e308 without limits bridged, state valid");
+    u[0] = U[0];
+    y[0] = 1e300;
+    CHECK(smo_update(&b, u, y, &out) == SMO_OK && (out.events & SMO_EVENT_UNUSABLE) && smo_check_state(&b) == SMO_OK,
+          "1e300 without limits bridged, state valid");
+    snap = b;
+    CHECK(smo_resync(&b, y) == SMO_ERR_NUMERIC && memcmp(&snap, &b, sizeof b) == 0, "resync from 1e300 refused");
+    CHECK(smo_save(&b, &ckpt2) == SMO_OK, "saveable after huge inputs");
+    bad.rho[0] = SMO_RHO_MAX;
+    CHECK(smo_check_config(&bad) == SMO_OK, "rho at SMO_RHO_MAX accepted");
+    bad.rho[0] = 2.0 * SMO_RHO_MAX;
+    CHECK(smo_check_config(&bad) == SMO_ERR_CONFIG, "rho beyond SMO_RHO_MAX refused");
+
     smo_dims(dims);
     CHECK(dims[0] == SMO_P && dims[5] == SMO_NS && dims[8] == SMO_NU && dims[9] == SMO_STATE_VERSION, "dims");
     CHECK(smo_sizeof_state() == sizeof(smo_state) && smo_sizeof_output() == sizeof(smo_output), "sizes");

@@ -82,7 +82,8 @@ def test_limits_are_derived_from_the_parameters(nd, bundle):
 def test_limits_can_be_configured_and_bad_ones_are_rejected(bundle):
     obs = Observer(bundle)
     obs.init(y_meas=Y0, u_hi=[np.inf, np.inf], u_lo=[-np.inf, -np.inf])
-    assert obs.step_code([1e300, 0.0], Y0) == 0  # limits off: accepted (the pre-issue-9 behaviour)
+    assert obs.step_code([1e3, 0.0], Y0) == 0  # limits off: accepted
+    assert obs.step_code([1e300, 0.0], Y0) == -5  # SMO_ERR_NUMERIC: the result would leave the state bound
     with pytest.raises(ParameterError, match="rejected"):
         obs.init(y_meas=Y0, y_lo=[1.0, -1, -1, -1], y_hi=[1.0, 1, 1, 1])
 
