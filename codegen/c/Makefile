@@ -4,6 +4,7 @@
 #   make check      replay example_input.csv and print the alarms
 #   make selftest   build and run smo_selftest (every API function and error path)
 #   make sanitize   smo_selftest and the example built with -fsanitize=address,undefined, and run
+#   make libsmo_san.a  the library objects of `make sanitize` as an archive (for fuzz harnesses)
 #   make native     OPT-IN: libsmo_native.so and libsmo_native.a built with -O3 -march=native for this
 #                   machine only (not portable); bit-identical results (-ffp-contract=off: no fused
 #                   multiply-add, which would round differently)
@@ -91,9 +92,14 @@ smo_replay_san: smo_replay.c $(SAN_OBJS)
 smo_selftest_san: smo_selftest.c $(SAN_OBJS)
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) smo_selftest.c $(SAN_OBJS) $(LDLIBS) -o $@
 
+# the objects `make sanitize` runs, as one archive (the fuzz harnesses of the platoon-smo repository link it)
+libsmo_san.a: $(SAN_OBJS)
+	rm -f $@
+	ar rcs $@ $(SAN_OBJS)
+
 sanitize: smo_selftest_san smo_replay_san
 	./smo_selftest_san
 	./smo_replay_san example_input.csv $(EXAMPLE_TRANSIENT)
 
 clean:
-	rm -f *.o libsmo.a libsmo.so libsmo_native.a libsmo_native.so smo_replay smo_replay_san smo_selftest smo_selftest_san
+	rm -f *.o libsmo.a libsmo.so libsmo_san.a libsmo_native.a libsmo_native.so smo_replay smo_replay_san smo_selftest smo_selftest_san
