@@ -37,7 +37,10 @@ __all__ = ["BundleConfig", "default_config", "write_bundle", "TEMPLATE_FILES", "
            "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions"]
 
 #: hand-written files copied from codegen/c (README.md and Makefile are filled in)
-TEMPLATE_FILES = ("smo_api.h", "smo_api.c", "smo_replay.c", "smo_selftest.c", "Makefile", "README.md")
+TEMPLATE_FILES = ("smo_api.h", "smo_internal.h", "smo_api.c", "smo_policy.c", "smo_checkpoint.c", "smo_replay.c",
+                  "smo_selftest.c", "Makefile", "README.md")
+#: the C sources of the library (what a program linking the bundle compiles; the Makefile's OBJS)
+LIBRARY_SOURCES = ("smo_generated.c", "smo_api.c", "smo_policy.c", "smo_checkpoint.c")
 #: files the bundle writes besides the templates
 GENERATED_FILES = ("smo_generated.c", "smo_generated.h", "smo_design.h", "example_input.csv", "design.json")
 

@@ -48,7 +48,6 @@ _DRIVER_C = Path(__file__).with_name("sim_driver.c")
 #: the recording buffers (platoon_smo.simulation.loop.recording_buffers) in the order sim_run takes them
 _RECORDED = ("y_meas", "u_recv", "nu_fil", "threshold", "threshold_lo", "alarm", "estimate", "gap", "rel_speed",
              "pair", "states", "first_alarm", "first_crash", "crash_rel_speed", "min_gap")
-_SOURCES = ("smo_generated.c", "smo_api.c")
 
 
 def default_build_root() -> Path:
@@ -264,7 +263,7 @@ def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: fl
         If no C compiler is found, the build fails (the compiler's message is included), or a library just
         built does not verify.
     """
-    from platoon_smo.codegen.bundle import write_bundle
+    from platoon_smo.codegen.bundle import LIBRARY_SOURCES, write_bundle
 
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method
@@ -298,7 +297,7 @@ def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: fl
                 shutil.copy(driver_c, work / driver_c.name)
                 out = work / lib_name
                 cmd = [cc, *CFLAGS, "-I", str(work), str(work / driver_c.name),
-                       *[str(work / s) for s in _SOURCES], "-o", str(out), "-lm"]
+                       *[str(work / s) for s in LIBRARY_SOURCES], "-o", str(out), "-lm"]
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
                     raise ModelError(f"building {driver_c.name} failed ({' '.join(cmd)}):\n{proc.stderr}")

@@ -10,6 +10,8 @@
 #                   multiply-add, which would round differently)
 #   make clean
 #
+# GNU make (static pattern rules build the objects of LIB_SRC).
+#
 # Every file is compiled with -std=c99 -O3 -ffp-contract=off -Wall -Wextra -Werror: portable C99 (no
 # -march); -O3 changes no result (no -ffast-math; measured about 12 % more steps/s than -O2, issue 13), and
 # -ffp-contract=off keeps any compiler (clang contracts by default) on a machine with FMA from fusing a
@@ -29,7 +31,11 @@ SAN = -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover
 LDLIBS = -lm
 EXAMPLE_TRANSIENT ?= @EXAMPLE_TRANSIENT@
 
-OBJS = smo_generated.o smo_api.o
+# the hand-written library sources (smo_internal.h is what they share); a new one is added here and to
+# LIBRARY_SOURCES in codegen/bundle.py
+LIB_SRC = smo_api.c smo_policy.c smo_checkpoint.c
+HDRS = smo_api.h smo_internal.h smo_design.h smo_generated.h
+OBJS = smo_generated.o $(LIB_SRC:.c=.o)
 
 .PHONY: all check selftest sanitize native clean
 
@@ -38,8 +44,8 @@ all: libsmo.a libsmo.so smo_replay
 smo_generated.o: smo_generated.c smo_generated.h
 	$(CC) $(STRICT) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
 
-smo_api.o: smo_api.c smo_api.h smo_design.h smo_generated.h
-	$(CC) $(STRICT) $(PIC) -c smo_api.c -o $@
+$(LIB_SRC:.c=.o): %.o: %.c $(HDRS)
+	$(CC) $(STRICT) $(PIC) -c $< -o $@
 
 libsmo.a: $(OBJS)
 	rm -f $@
@@ -61,13 +67,13 @@ smo_selftest: smo_selftest.c smo_api.h smo_design.h libsmo.a
 selftest: smo_selftest
 	./smo_selftest
 
-NATIVE_OBJS = smo_generated_native.o smo_api_native.o
+NATIVE_OBJS = smo_generated_native.o $(LIB_SRC:.c=_native.o)
 
 smo_generated_native.o: smo_generated.c smo_generated.h
 	$(CC) $(NATIVE) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
 
-smo_api_native.o: smo_api.c smo_api.h smo_design.h smo_generated.h
-	$(CC) $(NATIVE) $(PIC) -c smo_api.c -o $@
+$(LIB_SRC:.c=_native.o): %_native.o: %.c $(HDRS)
+	$(CC) $(NATIVE) $(PIC) -c $< -o $@
 
 libsmo_native.a: $(NATIVE_OBJS)
 	rm -f $@
@@ -78,13 +84,13 @@ libsmo_native.so: $(NATIVE_OBJS)
 
 native: libsmo_native.a libsmo_native.so
 
-SAN_OBJS = smo_generated_san.o smo_api_san.o
+SAN_OBJS = smo_generated_san.o $(LIB_SRC:.c=_san.o)
 
 smo_generated_san.o: smo_generated.c smo_generated.h
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(GEN_SILENCE) $(SAN) -c smo_generated.c -o $@
 
-smo_api_san.o: smo_api.c smo_api.h smo_design.h smo_generated.h
-	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) -c smo_api.c -o $@
+$(LIB_SRC:.c=_san.o): %_san.o: %.c $(HDRS)
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) -c $< -o $@
 
 smo_replay_san: smo_replay.c $(SAN_OBJS)
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) smo_replay.c $(SAN_OBJS) $(LDLIBS) -o $@

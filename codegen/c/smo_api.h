@@ -38,8 +38,10 @@
  *   [y1; y2] = T_y y~, runs the input filter z, the SMO, the EOI, the threshold event logic, the alarm
  *   (after cfg.t_transient) and the attack estimate Delta_hat = -G^+ nu_fil, fills *out with the values
  *   at t_k and advances the state to t_{k+1}.  A non-finite input returns SMO_ERR_NONFINITE, one outside
- *   the plausibility limits SMO_ERR_IMPLAUSIBLE, a step whose result would leave the state bound
- *   SMO_ERR_NUMERIC; all leave the state and *out untouched.
+ *   the plausibility limits SMO_ERR_IMPLAUSIBLE, a non-finite result SMO_ERR_NUMERIC; all leave the state
+ *   and *out untouched.  The raw step has no state bound: it commits any finite result, so without
+ *   plausibility limits a huge input can leave a state that smo_check_state and smo_save refuse (the
+ *   paper's detector as it is, e.g. for comparisons; deploy smo_update).
  *
  * Every error return of every function leaves *st (and a checkpoint's target) untouched.
  */
@@ -89,15 +91,16 @@ extern "C" {
 #define SMO_ERR_NONFINITE (-2)   /* an input is NaN or +-Inf; state untouched */
 #define SMO_ERR_CONFIG (-3)      /* smo_config out of range (see smo_config) */
 #define SMO_ERR_WORK (-4)        /* generated work sizes exceed the compiled buffers */
-#define SMO_ERR_NUMERIC (-5)     /* the result would be non-finite or beyond SMO_STATE_ABS_MAX; state untouched */
+#define SMO_ERR_NUMERIC (-5)     /* the result would be non-finite (or beyond SMO_STATE_ABS_MAX); state untouched */
 #define SMO_ERR_GENERATED (-6)   /* the generated function reported failure */
 #define SMO_ERR_ARG (-7)         /* a size argument is negative, or the sample counter is exhausted */
 #define SMO_ERR_IMPLAUSIBLE (-8) /* a finite input outside the plausibility limits; state untouched */
 #define SMO_ERR_CHECKPOINT (-9)  /* state or checkpoint invalid (uninitialised, corrupt, other design) */
 
 /* ---- bounds of the state (smo_check_state) and of the configuration (smo_check_config) ---------- */
-#define SMO_STATE_ABS_MAX 1e9 /* |every entry of s|, |acc| <= this (positions of 10^6 km); a step, trust
-                               * point, coast or correction whose result leaves it is a numeric fault */
+#define SMO_STATE_ABS_MAX 1e9 /* |every entry of s|, |acc| <= this (positions of 10^6 km); an init, a
+                               * trust point, or smo_update's step, coast or correction whose result
+                               * leaves it is a numeric fault */
 #define SMO_NUFIL_RTOL 1e-9   /* nu_fil and the thresholds may exceed rho by this relative round-off only */
 /* rho[j] <= SMO_RHO_MAX: nu_fil is part of s and reaches up to rho (1 + SMO_NUFIL_RTOL), so a larger
  * rho would let a healthy trajectory leave the state bound (unsaveable, then bridged as numeric faults) */

@@ -189,9 +189,6 @@ int main(void) {
     for (j = 0; j < SMO_P; ++j) y[j] = Y[j];
     for (j = 0; j < SMO_NU; ++j) u[j] = U[j];
     u[0] = 1e308;
-    snap = b;
-    CHECK(smo_step(&b, u, y, &out) == SMO_ERR_NUMERIC && memcmp(&snap, &b, sizeof b) == 0,
-          "raw step: 1e308 without limits is a numeric fault, state untouched");
     CHECK(smo_update(&b, u, y, &out) == SMO_OK && (out.events & SMO_EVENT_NUMERIC) &&
               (out.events & SMO_EVENT_UNUSABLE) && smo_check_state(&b) == SMO_OK,
           "1e308 without limits bridged, state valid");

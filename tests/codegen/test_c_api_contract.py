@@ -166,11 +166,17 @@ def test_every_error_return_leaves_the_state_unchanged(bundle):
         assert rc == code and same, what
     for val, code in ((np.nan, -2), (1e300, -5)):  # no limits: 1e300 is a numeric fault, NaN non-finite
         yb, ybp = arr(np.where(np.arange(4) == 0, val, Y0))
-        for what, call in (("step", lambda: lib.smo_step(st, up, ybp, C.byref(out))),
-                           ("resync", lambda: lib.smo_resync(st, ybp)),
-                           ("init_from_measurement", lambda: lib.smo_init_from_measurement(st, C.byref(cfg), ybp))):
+        calls = [("resync", lambda: lib.smo_resync(st, ybp)),
+                 ("init_from_measurement", lambda: lib.smo_init_from_measurement(st, C.byref(cfg), ybp))]
+        if code == -2:
+            calls.append(("step", lambda: lib.smo_step(st, up, ybp, C.byref(out))))
+        for what, call in calls:
             rc, same = _state_after_error(obs, call)
             assert rc == code and same, f"{what} with y[0] = {val}"
+    xt, xtp = arr(np.full(obs.dims[3], 1e300))  # a trusted initial state beyond the bound
+    z0, z0p = arr(np.zeros(obs.dims[1]))
+    rc, same = _state_after_error(obs, lambda: lib.smo_init(st, C.byref(cfg), xtp, z0p))
+    assert rc == -5 and same
     # the counter exhausted: smo_update and smo_step refuse with SMO_ERR_ARG
     s, ev = obs.get_internal()
     ev[0] = 2.0 ** 53 - 1
@@ -186,6 +192,15 @@ def test_every_error_return_leaves_the_state_unchanged(bundle):
     assert rc == -9 and bytes(blank) == bytes(len(obs._state))
     with pytest.raises(SignalError):
         obs.step([0.0, 0.0], [np.nan, 0, 0, 0])
+
+
+def test_the_raw_step_has_no_state_bound_and_the_policy_step_has(bundle):
+    """smo_step is the paper's detector as it is: a finite result is committed even beyond SMO_STATE_ABS_MAX
+    (documented; the fault study's legacy mode relies on it), while smo_update bridges the same sample."""
+    raw, pol = _armed(bundle, **NO_LIMITS), _armed(bundle, **NO_LIMITS)
+    assert raw.step_code([1e300, 0.0], Y0) == 0 and not _valid(raw)
+    out = pol.update([1e300, 0.0], Y0)
+    assert out["events"] & EVENTS["numeric"] and _valid(pol)
 
 
 def _random_config(rng, default):

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from platoon_smo.codegen.binding import EVENTS, PHASES, Observer
-from platoon_smo.codegen.bundle import write_bundle
+from platoon_smo.codegen.bundle import LIBRARY_SOURCES, write_bundle
 from platoon_smo.codegen.observer import layout
 from platoon_smo.codegen.trust import physical_limits
 from platoon_smo.common.errors import ParameterError, SignalError
@@ -82,8 +82,7 @@ def test_limits_are_derived_from_the_parameters(nd, bundle):
 def test_limits_can_be_configured_and_bad_ones_are_rejected(bundle):
     obs = Observer(bundle)
     obs.init(y_meas=Y0, u_hi=[np.inf, np.inf], u_lo=[-np.inf, -np.inf])
-    assert obs.step_code([1e3, 0.0], Y0) == 0  # limits off: accepted
-    assert obs.step_code([1e300, 0.0], Y0) == -5  # SMO_ERR_NUMERIC: the result would leave the state bound
+    assert obs.step_code([1e300, 0.0], Y0) == 0  # limits off: accepted (the pre-issue-9 behaviour)
     with pytest.raises(ParameterError, match="rejected"):
         obs.init(y_meas=Y0, y_lo=[1.0, -1, -1, -1], y_hi=[1.0, 1, 1, 1])
 
@@ -349,8 +348,8 @@ def _two_bundles(tmp_path, prefix_a, prefix_b, nd_b):
     objs = []
     for tag, d in (("a", da), ("b", db)):
         (tmp_path / f"wrap_{tag}.c").write_text(_WRAP.replace("@N@", tag))
-        for src, extra in ((d / "smo_generated.c", ["-Wno-unused-parameter"]), (d / "smo_api.c", []),
-                           (tmp_path / f"wrap_{tag}.c", [])):
+        srcs = [(d / s, ["-Wno-unused-parameter"] if s == "smo_generated.c" else []) for s in LIBRARY_SOURCES]
+        for src, extra in (*srcs, (tmp_path / f"wrap_{tag}.c", [])):
             o = tmp_path / f"{tag}_{src.stem}.o"
             proc = subprocess.run(cc + extra + ["-I", str(d), "-c", str(src), "-o", str(o)], capture_output=True,
                                   text=True)
