@@ -13,7 +13,7 @@
 # GNU make (static pattern rules build the objects of LIB_SRC).
 #
 # Every file is compiled with -std=c99 -O3 -ffp-contract=off -Wall -Wextra -Werror: portable C99 (no
-# -march); -O3 changes no result (no -ffast-math; measured about 12 % more steps/s than -O2, issue 13), and
+# -march); -O3 changes no result (no -ffast-math; measured about 12 % more steps/s than -O2), and
 # -ffp-contract=off keeps any compiler (clang contracts by default) on a machine with FMA from fusing a
 # multiply-add, which would round differently from the reference.  CasADi's generated
 # boilerplate (smo_generated.c only) needs, by name:

@@ -189,148 +189,194 @@ static void print_channels(FILE *out, int mask) {
     }
 }
 
+/* one replay: the file, the observer and what has been counted so far */
+typedef struct {
+    const char *file;
+    int raw;
+    const smo_config *cfg;
+    FILE *out, *err;
+    reader r;
+    columns cols;
+    smo_state st;
+    smo_output o;
+    double t_first, t_prev, first_alarm;
+    long n, n_alarm, n_unusable, n_trust, gap_len;
+    int started, have_t, in_gap, prev_mask;
+} replay;
+
+static void print_banner(const replay *rp) {
+    fprintf(rp->out, "smo_replay: design %s, h = %d, dt = %g s, method %s, %s\n", SMO_ORDER, SMO_H, SMO_DT, SMO_METHOD,
+            rp->raw ? "raw smo_step (unusable rows skipped)" : "fault policy smo_update");
+    if (!rp->raw) {
+        fprintf(rp->out, "policy: window %d samples, hold %d, short gap <= %d (reach %d); the raw transient %g s is "
+                "unused\n", rp->cfg->n_window, rp->cfg->n_hold, rp->cfg->n_short, rp->cfg->n_reach,
+                rp->cfg->t_transient);
+    } else {
+        fprintf(rp->out, "raw: alarm transient %g s\n", rp->cfg->t_transient);
+    }
+}
+
+/* one data row into v[]: numbers by the header's names, a finite t one dt after the previous row's;
+ * 0, or 2 after one line on err */
+static int read_row(replay *rp, double v[NCOL]) {
+    const char *file = rp->file;
+    long line = rp->r.lineno;
+    if (!parse_row(rp->r.line, &rp->cols, v)) {
+        fprintf(rp->err, "%s: '%s' line %ld: expected %d comma-separated numbers in the header's column order (nan "
+                "allowed)\n", PROG, file, line, NCOL);
+        return 2;
+    }
+    if (!isfinite(v[0])) {
+        fprintf(rp->err, "%s: '%s' line %ld: t = %g is not a finite time\n", PROG, file, line, v[0]);
+        return 2;
+    }
+    if (rp->have_t && !(fabs((v[0] - rp->t_prev) - SMO_DT) <= REPLAY_DT_RTOL * SMO_DT)) {
+        fprintf(rp->err, "%s: '%s' line %ld: t steps by %.9g s from the previous row, but this bundle runs at dt = %g "
+                "s (tolerance %g %%: one row per sample period, none missing or repeated); use `platoon-smo detect` "
+                "for a log at another rate or with jitter\n", PROG, file, line, v[0] - rp->t_prev, SMO_DT,
+                100.0 * REPLAY_DT_RTOL);
+        return 2;
+    }
+    if (!rp->have_t) rp->t_first = v[0];
+    rp->have_t = 1;
+    rp->t_prev = v[0];
+    return 0;
+}
+
+/* the observer on one row: 0 (rp->o is the sample's output), -1 (row not observed), or 1 after one line */
+static int observe_row(replay *rp, const double v[NCOL]) {
+    int rc;
+    if (!rp->started) {
+        rc = smo_init_from_measurement(&rp->st, rp->cfg, v + 1 + SMO_NU);
+        if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
+            ++rp->n_unusable;
+            return -1; /* wait for the first usable row */
+        }
+        if (rc != SMO_OK) {
+            fprintf(rp->err, "%s: '%s' line %ld: init failed: %s\n", PROG, rp->file, rp->r.lineno, smo_strerror(rc));
+            return 1;
+        }
+        rp->started = 1;
+        ++rp->n_trust;
+        if (!rp->raw) fprintf(rp->out, "t=%.6f  trust point (start)\n", v[0]);
+    }
+    if (rp->raw) {
+        rc = smo_step(&rp->st, v + 1, v + 1 + SMO_NU, &rp->o);
+        if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
+            fprintf(rp->out, "t=%.6f  sample skipped: %s\n", v[0], smo_strerror(rc));
+            ++rp->n_unusable;
+            return -1;
+        }
+    } else {
+        rc = smo_update(&rp->st, v + 1, v + 1 + SMO_NU, &rp->o);
+    }
+    if (rc != SMO_OK) {
+        fprintf(rp->err, "%s: '%s' line %ld: %s\n", PROG, rp->file, rp->r.lineno, smo_strerror(rc));
+        return 1;
+    }
+    return 0;
+}
+
+/* the lines of one observed sample at the row's time t: gaps, trust points, re-arming, alarms */
+static void report_sample(replay *rp, double t) {
+    const smo_output *o = &rp->o;
+    int j;
+    ++rp->n;
+    if (o->events & SMO_EVENT_UNUSABLE) {
+        ++rp->n_unusable;
+        rp->in_gap = 1;
+        ++rp->gap_len;
+    } else if (rp->in_gap) {
+        fprintf(rp->out, "t=%.6f  gap of %ld unusable sample%s ended\n", t, rp->gap_len, rp->gap_len == 1 ? "" : "s");
+        rp->in_gap = 0;
+        rp->gap_len = 0;
+    }
+    if (o->events & SMO_EVENT_TRUST_POINT) {
+        ++rp->n_trust;
+        fprintf(rp->out, "t=%.6f  trust point: re-initialised from this sample%s\n", t,
+                (o->events & SMO_EVENT_NUMERIC) ? " (numeric fault)" : "");
+    }
+    if (o->events & SMO_EVENT_REARMED) fprintf(rp->out, "t=%.6f  re-armed (thresholds restart at +-rho)\n", t);
+    if (o->alarm) {
+        ++rp->n_alarm;
+        if (rp->first_alarm < 0) rp->first_alarm = t;
+    }
+    if (o->alarm_mask != rp->prev_mask) {
+        if (o->alarm_mask) {
+            fprintf(rp->out, "t=%.6f  ALARM on channels ", t);
+            print_channels(rp->out, o->alarm_mask);
+            fprintf(rp->out, "  nu_fil=[");
+            for (j = 0; j < SMO_P; ++j) fprintf(rp->out, "%s%.4g", j ? " " : "", o->nu_fil[j]);
+            fprintf(rp->out, "]\n");
+        } else {
+            fprintf(rp->out, "t=%.6f  alarm cleared\n", t);
+        }
+        rp->prev_mask = o->alarm_mask;
+    }
+}
+
+/* after the last line: a refusal of a file without rows (2), or the summary (0) */
+static int finish(const replay *rp) {
+    int j;
+    if (ferror(rp->r.fp)) {
+        fprintf(rp->err, "%s: '%s' line %ld: read error (not a regular file?)\n", PROG, rp->file, rp->r.lineno + 1);
+        return 2;
+    }
+    if (rp->r.lineno == 0) {
+        fprintf(rp->err, "%s: '%s' is empty (expected a header line)\n", PROG, rp->file);
+        return 2;
+    }
+    if (!rp->started) {
+        fprintf(rp->err, "%s: '%s' has no usable data rows\n", PROG, rp->file);
+        return 2;
+    }
+    fprintf(rp->out, "samples: %ld (t = %.6f .. %.6f s); alarm samples: %ld; unusable samples: %ld; trust points: "
+            "%ld; first alarm: ", rp->n, rp->t_first, rp->t_prev, rp->n_alarm, rp->n_unusable, rp->n_trust);
+    if (rp->first_alarm < 0) fprintf(rp->out, "none\n");
+    else fprintf(rp->out, "%.6f s\n", rp->first_alarm);
+    fprintf(rp->out, "final estimate Delta_hat = [");
+    for (j = 0; j < SMO_NDELTA; ++j) fprintf(rp->out, "%s%.6g", j ? " " : "", rp->o.estimate[j]);
+    fprintf(rp->out, "]\n");
+    return 0;
+}
+
 /* the replay of one open file: the exit status of smo_replay (messages on out and err) */
 int replay_stream(FILE *fp, const char *file, int raw, const smo_config *cfg, FILE *out, FILE *err);
 
 int replay_stream(FILE *fp, const char *file, int raw, const smo_config *cfg, FILE *out, FILE *err) {
-    static reader r; /* static: 4 kB off the stack; replay_stream is not reentrant */
-    columns cols;
-    double v[NCOL], t_prev = 0.0, t_first = 0.0;
-    smo_state st;
-    smo_output o;
-    long n = 0, n_alarm = 0, n_unusable = 0, n_trust = 0, gap_len = 0;
-    int rc, prev_mask = 0, j, started = 0, have_t = 0, in_gap = 0;
-    double first_alarm = -1.0;
-
-    memset(&o, 0, sizeof o);
-    memset(&st, 0, sizeof st);
-    r.fp = fp;
-    r.lineno = 0;
-    expected_names(&cols);
-    for (;;) {
-        rc = read_line(&r);
+    static replay rp; /* static: 8 kB off the stack; replay_stream is not reentrant */
+    double v[NCOL];
+    int rc;
+    memset(&rp, 0, sizeof rp);
+    rp.file = file;
+    rp.raw = raw;
+    rp.cfg = cfg;
+    rp.out = out;
+    rp.err = err;
+    rp.r.fp = fp;
+    rp.first_alarm = -1.0;
+    expected_names(&rp.cols);
+    while ((rc = read_line(&rp.r)) != READ_EOF) {
         if (rc == READ_LONG) {
             fprintf(err, "%s: '%s' line %ld: longer than %d bytes (not a row of this CSV format)\n", PROG, file,
-                    r.lineno, REPLAY_LINE_MAX - 1);
+                    rp.r.lineno, REPLAY_LINE_MAX - 1);
             return 2;
         }
         if (rc == READ_NUL) {
-            fprintf(err, "%s: '%s' line %ld: contains a NUL byte (not a text CSV file)\n", PROG, file, r.lineno);
+            fprintf(err, "%s: '%s' line %ld: contains a NUL byte (not a text CSV file)\n", PROG, file, rp.r.lineno);
             return 2;
         }
-        if (rc == READ_EOF) break;
-        if (r.lineno == 1) {
-            if (!parse_header(&r, &cols, file, err)) return 2;
-            fprintf(out, "smo_replay: design %s, h = %d, dt = %g s, method %s, %s\n", SMO_ORDER, SMO_H, SMO_DT,
-                    SMO_METHOD, raw ? "raw smo_step (unusable rows skipped)" : "fault policy smo_update");
-            if (!raw) {
-                fprintf(out, "policy: window %d samples, hold %d, short gap <= %d (reach %d); the raw transient %g s "
-                        "is unused\n", cfg->n_window, cfg->n_hold, cfg->n_short, cfg->n_reach, cfg->t_transient);
-            } else {
-                fprintf(out, "raw: alarm transient %g s\n", cfg->t_transient);
-            }
+        if (rp.r.lineno == 1) {
+            if (!parse_header(&rp.r, &rp.cols, file, err)) return 2;
+            print_banner(&rp);
             continue;
         }
-        if (!parse_row(r.line, &cols, v)) {
-            fprintf(err, "%s: '%s' line %ld: expected %d comma-separated numbers in the header's column order (nan "
-                    "allowed)\n", PROG, file, r.lineno, NCOL);
-            return 2;
-        }
-        if (!isfinite(v[0])) {
-            fprintf(err, "%s: '%s' line %ld: t = %g is not a finite time\n", PROG, file, r.lineno, v[0]);
-            return 2;
-        }
-        if (have_t && !(fabs((v[0] - t_prev) - SMO_DT) <= REPLAY_DT_RTOL * SMO_DT)) {
-            fprintf(err, "%s: '%s' line %ld: t steps by %.9g s from the previous row, but this bundle runs at dt = %g "
-                    "s (tolerance %g %%: one row per sample period, none missing or repeated); use `platoon-smo "
-                    "detect` for a log at another rate or with jitter\n", PROG, file, r.lineno, v[0] - t_prev,
-                    SMO_DT, 100.0 * REPLAY_DT_RTOL);
-            return 2;
-        }
-        if (!have_t) t_first = v[0];
-        have_t = 1;
-        t_prev = v[0];
-        if (!started) {
-            rc = smo_init_from_measurement(&st, cfg, v + 1 + SMO_NU);
-            if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
-                ++n_unusable;
-                continue; /* wait for the first usable row */
-            }
-            if (rc != SMO_OK) {
-                fprintf(err, "%s: '%s' line %ld: init failed: %s\n", PROG, file, r.lineno, smo_strerror(rc));
-                return 1;
-            }
-            started = 1;
-            ++n_trust;
-            if (!raw) fprintf(out, "t=%.6f  trust point (start)\n", v[0]);
-        }
-        if (raw) {
-            rc = smo_step(&st, v + 1, v + 1 + SMO_NU, &o);
-            if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
-                fprintf(out, "t=%.6f  sample skipped: %s\n", v[0], smo_strerror(rc));
-                ++n_unusable;
-                continue;
-            }
-        } else {
-            rc = smo_update(&st, v + 1, v + 1 + SMO_NU, &o);
-        }
-        if (rc != SMO_OK) {
-            fprintf(err, "%s: '%s' line %ld: %s\n", PROG, file, r.lineno, smo_strerror(rc));
-            return 1;
-        }
-        ++n;
-        if (o.events & SMO_EVENT_UNUSABLE) {
-            ++n_unusable;
-            in_gap = 1;
-            ++gap_len;
-        } else if (in_gap) {
-            fprintf(out, "t=%.6f  gap of %ld unusable sample%s ended\n", v[0], gap_len, gap_len == 1 ? "" : "s");
-            in_gap = 0;
-            gap_len = 0;
-        }
-        if (o.events & SMO_EVENT_TRUST_POINT) {
-            ++n_trust;
-            fprintf(out, "t=%.6f  trust point: re-initialised from this sample%s\n", v[0],
-                    (o.events & SMO_EVENT_NUMERIC) ? " (numeric fault)" : "");
-        }
-        if (o.events & SMO_EVENT_REARMED) fprintf(out, "t=%.6f  re-armed (thresholds restart at +-rho)\n", v[0]);
-        if (o.alarm) {
-            ++n_alarm;
-            if (first_alarm < 0) first_alarm = v[0];
-        }
-        if (o.alarm_mask != prev_mask) {
-            if (o.alarm_mask) {
-                fprintf(out, "t=%.6f  ALARM on channels ", v[0]);
-                print_channels(out, o.alarm_mask);
-                fprintf(out, "  nu_fil=[");
-                for (j = 0; j < SMO_P; ++j) fprintf(out, "%s%.4g", j ? " " : "", o.nu_fil[j]);
-                fprintf(out, "]\n");
-            } else {
-                fprintf(out, "t=%.6f  alarm cleared\n", v[0]);
-            }
-            prev_mask = o.alarm_mask;
-        }
+        if (read_row(&rp, v) != 0) return 2;
+        rc = observe_row(&rp, v);
+        if (rc > 0) return rc;
+        if (rc == 0) report_sample(&rp, v[0]);
     }
-    if (ferror(fp)) {
-        fprintf(err, "%s: '%s' line %ld: read error (not a regular file?)\n", PROG, file, r.lineno + 1);
-        return 2;
-    }
-    if (r.lineno == 0) {
-        fprintf(err, "%s: '%s' is empty (expected a header line)\n", PROG, file);
-        return 2;
-    }
-    if (!started) {
-        fprintf(err, "%s: '%s' has no usable data rows\n", PROG, file);
-        return 2;
-    }
-    fprintf(out, "samples: %ld (t = %.6f .. %.6f s); alarm samples: %ld; unusable samples: %ld; trust points: %ld; "
-            "first alarm: ", n, t_first, t_prev, n_alarm, n_unusable, n_trust);
-    if (first_alarm < 0) fprintf(out, "none\n");
-    else fprintf(out, "%.6f s\n", first_alarm);
-    fprintf(out, "final estimate Delta_hat = [");
-    for (j = 0; j < SMO_NDELTA; ++j) fprintf(out, "%s%.6g", j ? " " : "", o.estimate[j]);
-    fprintf(out, "]\n");
-    return 0;
+    return finish(&rp);
 }
 
 #ifndef SMO_REPLAY_NO_MAIN
