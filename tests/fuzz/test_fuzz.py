@@ -34,13 +34,26 @@ pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc
                                 reason="needs make and a C compiler")
 
 
+def _sanitizers_work(tmp: Path) -> str:
+    """'' if cc builds and runs a program with -fsanitize=address,undefined, else why not."""
+    (tmp / "probe.c").write_text("int main(void) { return 0; }\n")
+    exe = tmp / "probe"
+    proc = subprocess.run(["cc", "-fsanitize=address,undefined", str(tmp / "probe.c"), "-o", str(exe)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        return proc.stderr.strip()[:300]
+    run = subprocess.run([str(exe)], capture_output=True, text=True, env=ENV)
+    return "" if run.returncode == 0 else f"a sanitized program does not run: {run.stderr.strip()[:300]}"
+
+
 @pytest.fixture(scope="module")
 def harnesses(tmp_path_factory):
     d = tmp_path_factory.mktemp("fuzz")
+    why = _sanitizers_work(d)
+    if why:
+        pytest.skip(f"the compiler cannot build with -fsanitize=address,undefined (make sanitize): {why}")
     write_bundle(numeric_design(), d, dt=1e-3, method="euler", example=False)  # the corpus is at dt = 0.001 s
     proc = subprocess.run(["make", "-s", "-C", str(HERE), f"BUNDLE={d}", "all"], capture_output=True, text=True)
-    if proc.returncode != 0 and ("asan" in proc.stderr.lower() or "sanitize" in proc.stderr.lower()):
-        pytest.skip(f"the compiler cannot build with -fsanitize=address,undefined: {proc.stderr.strip()[:300]}")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return d / "fuzz"
 
