@@ -111,7 +111,7 @@ static int is_number(const char *p, size_t len) {
 
 /* the header line: every expected name once, in any order; 1, or 0 after one line on err */
 static int parse_header(const reader *r, columns *c, const char *file, FILE *err) {
-    const char *p = r->line;
+    const char *p = strncmp(r->line, "\xEF\xBB\xBF", 3) == 0 ? r->line + 3 : r->line; /* a UTF-8 BOM (spreadsheets) */
     int seen[NCOL], i, j, n = 0;
     memset(seen, 0, sizeof seen);
     for (;;) {

@@ -190,6 +190,15 @@ def test_crlf_line_endings_and_blanks_around_fields_are_accepted(bundle, example
     assert crlf.returncode == 0 and crlf.stdout == same.stdout
 
 
+def test_a_utf8_byte_order_mark_before_the_header_is_ignored(bundle, example, tmp_path):
+    header, rows, _ = example
+    same = _replay(bundle, _write(tmp_path / "a.csv", header, rows))
+    p = _write(tmp_path / "bom.csv", header, rows)
+    p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
+    bom = _replay(bundle, p)
+    assert bom.returncode == 0 and bom.stdout == same.stdout
+
+
 def test_an_empty_file_and_a_header_alone_are_refused(bundle, example, tmp_path):
     header, _, _ = example
     p = tmp_path / "empty.csv"
