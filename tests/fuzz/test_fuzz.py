@@ -86,7 +86,7 @@ def test_the_corpus_files_are_what_their_names_say(harnesses, tmp_path):
     """The replay corpus holds one file per refusal of the reader, and valid files it reads to the end."""
     replay = harnesses.parent / "smo_replay"
     subprocess.run(["make", "-s", "-C", str(harnesses.parent), "smo_replay"], check=True, capture_output=True)
-    expect = {"valid.csv": 0, "reordered.csv": 0, "nan_gap.csv": 0, "crlf_blanks.csv": 0, "wrong_rate.csv": 2,
+    expect = {"valid.csv": 0, "bom.csv": 0, "reordered.csv": 0, "nan_gap.csv": 0, "crlf_blanks.csv": 0, "wrong_rate.csv": 2,
               "no_header.csv": 2, "renamed.csv": 2, "long_line.csv": 2, "nul.csv": 2, "header_only.csv": 2,
               "empty.csv": 2}
     assert sorted(p.name for p in (HERE / "corpus" / "replay").iterdir()) == sorted(expect)
