@@ -43,7 +43,8 @@
  *   plausibility limits a huge input can leave a state that smo_check_state and smo_save refuse (the
  *   paper's detector as it is, e.g. for comparisons; deploy smo_update).
  *
- * Every error return of every function leaves *st (and a checkpoint's target) untouched.
+ * Every error return of every function leaves *st untouched (smo_run / smo_run_update: as the samples
+ * before the failing one, *n_done, left it).
  */
 #ifndef SMO_API_H
 #define SMO_API_H
