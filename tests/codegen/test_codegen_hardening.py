@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from platoon_smo.codegen.binding import EVENTS, PHASES, Observer
-from platoon_smo.codegen.bundle import write_bundle
+from platoon_smo.codegen.bundle import LIBRARY_SOURCES, write_bundle
 from platoon_smo.codegen.observer import layout
 from platoon_smo.codegen.trust import physical_limits
 from platoon_smo.common.errors import ParameterError, SignalError
@@ -348,8 +348,8 @@ def _two_bundles(tmp_path, prefix_a, prefix_b, nd_b):
     objs = []
     for tag, d in (("a", da), ("b", db)):
         (tmp_path / f"wrap_{tag}.c").write_text(_WRAP.replace("@N@", tag))
-        for src, extra in ((d / "smo_generated.c", ["-Wno-unused-parameter"]), (d / "smo_api.c", []),
-                           (tmp_path / f"wrap_{tag}.c", [])):
+        srcs = [(d / s, ["-Wno-unused-parameter"] if s == "smo_generated.c" else []) for s in LIBRARY_SOURCES]
+        for src, extra in (*srcs, (tmp_path / f"wrap_{tag}.c", [])):
             o = tmp_path / f"{tag}_{src.stem}.o"
             proc = subprocess.run(cc + extra + ["-I", str(d), "-c", str(src), "-o", str(o)], capture_output=True,
                                   text=True)
