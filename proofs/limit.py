@@ -425,7 +425,8 @@ class _Window:
     k_on: int
 
 
-def _window(params, grid: Grid, drive: Drive, direction: str, size: float, truth_ratio: float) -> _Window:
+def _window(params, grid: Grid, drive: Drive, direction: str, size: float, truth_ratio: float,
+            shape: str = "step") -> _Window:
     if direction not in DIRECTIONS:
         raise ParameterError(f"attack direction must be one of {list(DIRECTIONS)}; got {direction!r}")
     if not np.isfinite(size):
@@ -443,10 +444,15 @@ def _window(params, grid: Grid, drive: Drive, direction: str, size: float, truth
     X = _simulate(dm, x0, u_all)[k_w:]
     u = u_all[k_w:].copy()
     att = np.zeros((K + 1, len(_OUT)))
+    prof = np.full(K + 1 - grid.k_on, float(size))
+    if shape == "ramp":  # size per second from the onset
+        prof = float(size) * np.arange(K + 1 - grid.k_on) * h
+    elif shape != "step":
+        raise ParameterError(f"attack shape must be 'step' or 'ramp'; got {shape!r}")
     if direction == "u_prev":
-        u[grid.k_on:] += size
+        u[grid.k_on:] += prof[:K - grid.k_on]
     else:
-        att[grid.k_on:, _OUT.index(direction)] = size
+        att[grid.k_on:, _OUT.index(direction)] = prof
     return _Window(x_true=X, u_recv=u, attack=att, k_on=grid.k_on)
 
 
@@ -587,7 +593,8 @@ class LimitResult:
 
 
 def limit(params, direction: str, size: float, uncertainty: str = "paper", grid: Grid = Grid(),
-          drive: Drive = Drive(), seeds=(), noise_level: float = 1.0, truth_ratio: float | None = None) -> LimitResult:
+          drive: Drive = Drive(), seeds=(), noise_level: float = 1.0, truth_ratio: float | None = None,
+          shape: str = "step") -> LimitResult:
     """The information limit of a step of ``size`` on ``direction`` beginning at ``drive.t_onset``.
 
     Returns detectable? (any zero-false-alarm detector, worst-case noise and uncertainty, on the grid's
@@ -595,6 +602,8 @@ def limit(params, direction: str, size: float, uncertainty: str = "paper", grid:
     cannot be healthy, worst case; an upper bound for 10 kHz data) and, with ``seeds``, the typical delay
     (the same for seeded noise uniform at ``noise_level`` * zeta_bar, Table 1's true leader).  ``truth_ratio``:
     the true leader's time constant is tau_hat / truth_ratio (default params.r_tau: Table 1's tau_{i-1}).
+    ``shape`` "ramp": the attack grows at ``size`` per second from the onset instead (no exact verdict).
+    ``grid.t_pre = 0`` puts the onset at the start of the data: a bias present from the start.
     Every LP's Clarabel status is counted in ``solver`` (all "Solved" unless something failed).
     """
     if uncertainty not in UNCERTAINTY:
@@ -607,13 +616,13 @@ def limit(params, direction: str, size: float, uncertainty: str = "paper", grid:
     statuses: dict[str, int] = {}
     # worst case: the truth is the model's own leader (paper: eta~ = 0, the explanation gets 2 eta_bar) or
     # Table 1's (structured); noise enters as the difference set 2 zeta_bar
-    win = _window(params, grid, drive, direction, size, 1.0 if uncertainty == "paper" else r_true)
+    win = _window(params, grid, drive, direction, size, 1.0 if uncertainty == "paper" else r_true, shape)
     n_det, det = _first_detection(params, win, grid, None, 2 * zeta, uncertainty, 2 * eta, statuses)
     detectable = True if n_det is not None else (False if det.get("at_t_max") is False else None)
     gdelay = None if n_det is None else round((n_det - 1) * grid.h, 12)
     typical = None
     if seeds:
-        win_t = _window(params, grid, drive, direction, size, r_true)
+        win_t = _window(params, grid, drive, direction, size, r_true, shape)
         delays = []
         for s in seeds:
             rng = np.random.default_rng(int(s))
@@ -625,8 +634,9 @@ def limit(params, direction: str, size: float, uncertainty: str = "paper", grid:
                    "median": float(np.median(got)) if got else None, "min": min(got) if got else None,
                    "max": max(got) if got else None}
     return LimitResult(direction=direction, size=float(size), uncertainty=uncertainty, detectable=detectable,
-                       guaranteed_delay=gdelay, typical_delay=typical, exact=exact_verdict(params, direction, size,
-                                                                                          uncertainty),
+                       guaranteed_delay=gdelay, typical_delay=typical,
+                       exact=exact_verdict(params, direction, size, uncertainty) if shape == "step" and grid.t_pre > 0
+                       else None,
                        solver=statuses, grid={"h": grid.h, "t_pre": grid.t_pre, "t_max": grid.t_max},
                        detail=det)
 
@@ -713,3 +723,78 @@ def exact_verdict(params, direction: str, size, uncertainty: str) -> dict | None
                     "argument": f"F = -E: |Delta u| <= 2 eta_bar = {float(bound):g} m/s^2 is an eta~ step"}
         return {"detectable": None, "threshold": float(bound), "argument": "above 2 eta_bar: decided by the LP"}
     return None
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the table
+
+
+#: the step sizes of the campaign (examples/campaign_paper.toml, one [[attack]] class "step" per channel; a test
+#: checks they agree) and the target sizes a deployed alarm is asked to detect
+CAMPAIGN_SIZES = {"u_prev": (0.25, 0.5, 1.0, 2.0), "gap": (0.5, 1.0, 2.0, 5.0), "rel_speed": (0.1, 0.25, 0.5, 1.0),
+                  "v": (0.05, 0.1, 0.25, 0.5), "a": (0.1, 0.25, 0.5, 1.0)}
+TARGET_SIZES = {"u_prev": 1.0, "gap": 2.0, "rel_speed": 0.5, "v": 0.5, "a": 1.0}
+#: the seeds of the typical delay
+SEEDS = (1, 2, 3, 4, 5)
+
+
+def limit_table(params, grid: Grid = QUICK_GRID, seeds=SEEDS, sizes=None, uncertainties=UNCERTAINTY,
+                drive: Drive = Drive(), progress=None) -> list[dict]:
+    """Rows attack | size | detectable? | guaranteed delay | typical delay for every uncertainty model and size.
+
+    ``sizes``: {direction: sizes} (default :data:`CAMPAIGN_SIZES`, the targets among them marked "target").
+    """
+    sizes = CAMPAIGN_SIZES if sizes is None else sizes
+    rows = []
+    for unc in uncertainties:
+        for d in DIRECTIONS:
+            for s in sizes.get(d, ()):
+                r = limit(params, d, s, unc, grid=grid, drive=drive, seeds=seeds)
+                row = r.row()
+                row["target"] = TARGET_SIZES.get(d) == s
+                rows.append(row)
+                if progress:
+                    progress(row)
+    return rows
+
+
+def undetectable_classes(params, grid: Grid = QUICK_GRID) -> list[dict]:
+    """The attacks no zero-false-alarm detector can see, each with its argument and, where one applies, the LP's
+    verdict on an instance (worst-case noise; both uncertainty models unless said)."""
+    zeta = dict(zip(_OUT, (float(x) for x in params.zeta_bar)))
+    eta = float(params.eta_tilde_bar)
+    offs = offset_channels(params)
+    start = Grid(h=grid.h, t_pre=0.0, t_max=grid.t_max)
+    out = []
+
+    def lp(direction, size, unc, g=grid, shape="step"):
+        r = limit(params, direction, size, unc, grid=g, shape=shape)
+        return {"uncertainty": unc, "attack": direction, "size": size, "shape": shape, "detectable": r.detectable,
+                "guaranteed_delay_s": r.guaranteed_delay, "solver": r.solver, "t_pre": g.t_pre, "t_max": g.t_max}
+
+    for ch in offs:
+        out.append({"class": f"bias on {ch} present from the start", "sizes": "any",
+                    "argument": f"a constant offset of {ch} is another initial state (offset_channels)",
+                    "instances": [lp(ch, 40 * zeta[ch], u, start) for u in UNCERTAINTY]})
+    for ch in _OUT:
+        k = 4 if ch in offs else 2
+        out.append({"class": f"step on {ch} mid-drive", "sizes": f"|size| <= {k} zeta_bar = {k * zeta[ch]:g} "
+                    f"{UNITS[ch]}", "argument": closed_form_measurement(params, ch, k * zeta[ch])["argument"],
+                    "instances": [lp(ch, 0.95 * k * zeta[ch], u) for u in UNCERTAINTY]})
+    out.append({"class": "step on u_prev (paper's uncertainty model)",
+                "sizes": f"|size| <= 2 eta_bar = {2 * eta:g} m/s^2",
+                "argument": "F = -E: the step is an eta~ step of the same size (exact_verdict)",
+                "instances": [lp("u_prev", 2 * eta, "paper")]})
+    out.append({"class": "ramp on gap mid-drive (paper's uncertainty model)",
+                "sizes": f"|rate| <= 2 zeta_bar[rel_speed] = {2 * zeta['rel_speed']:g} m/s",
+                "argument": "a healthy leader that drifts away: eta~ moves v_{i-1} by the rate, which the rel_speed "
+                            "noise band hides; the gap then grows without bound (the structured model pins the "
+                            "leader's acceleration: detected)",
+                "instances": [lp("gap", 0.9 * 2 * zeta["rel_speed"], u, shape="ramp") for u in UNCERTAINTY]})
+    out.append({"class": "gap and rel_speed moved together as a leader trajectory (paper's uncertainty model)",
+                "sizes": "(s, ds/dt) with |tau_hat s^(3) + s^(2)| <= 2 eta_bar",
+                "argument": "exactly a healthy leader driven by another admissible eta~ (the stealthy class of "
+                            "Sec. VI in the noise-free limit); not an LP instance here"})
+    out.append({"class": "shift of both absolute positions", "sizes": "any",
+                "argument": "p_{i-1} and p_i are not measured: a common shift is unobservable (and harmless)"})
+    return out
