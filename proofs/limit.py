@@ -63,7 +63,8 @@ from platoon_smo.common.errors import ParameterError
 
 __all__ = ["DIRECTIONS", "UNITS", "UNCERTAINTY", "Grid", "Drive", "LimitResult", "limit", "explain_margin",
            "discrete_model", "closed_form_measurement", "offset_channels", "exact_verdict", "RHO_TOL", "QUICK_GRID",
-           "LEADER_LAG_BOUND"]
+           "LEADER_LAG_BOUND", "limit_table", "undetectable_classes", "healthy_witness",
+           "CAMPAIGN_SIZES", "TARGET_SIZES", "SEEDS"]
 
 #: the attack directions: the received u_{i-1} and each measurement of y~ (eq. (full_CACC_model))
 DIRECTIONS = ("u_prev", "gap", "rel_speed", "v", "a")
@@ -354,7 +355,7 @@ def explain_margin(x_true: np.ndarray, offset: np.ndarray, u_recv: np.ndarray, z
     up = sps.hstack([-Cs, pad_mid, -zcol])
     lo = sps.hstack([Cs, pad_mid, -zcol])
     dd = d.reshape(-1)
-    A_parts, b_parts = [up, lo], [dd, -dd]
+    A_parts, b_parts = [up, lo], [-dd, dd]
     # bounds on eta, boxes, cell boxes (two-sided)
     def bounds(o, cnt, bound_vec):
         if cnt == 0:
@@ -798,3 +799,31 @@ def undetectable_classes(params, grid: Grid = QUICK_GRID) -> list[dict]:
     out.append({"class": "shift of both absolute positions", "sizes": "any",
                 "argument": "p_{i-1} and p_i are not measured: a common shift is unobservable (and harmless)"})
     return out
+
+
+def healthy_witness(params, direction: str, size: float, uncertainty: str = "paper", grid: Grid = QUICK_GRID,
+                    r_tau: float | None = None, shape: str = "step") -> dict:
+    """A healthy world that explains the attacked data (worst-case noise) over the whole window, replayed.
+
+    Solves the LP without the non-held box (eta~ held per sample: a real signal) and, for the structured model,
+    at the leader rate ``r_tau`` (default Table 1's), then re-simulates the explanation from its x'_0 and eta~
+    alone and returns ``max_ratio`` = max_k,j |C x_k + attack_k - C x'_k|_j / (2 zeta_bar_j): <= 1 means
+    that healthy world (initial state x'_0, eta~, noise within zeta_bar) produces the attacked data.
+    """
+    zeta, eta = _bounds(params)
+    r = float(params.r_tau) if r_tau is None else float(r_tau)
+    win = _window(params, grid, Drive(), direction, size, 1.0 if uncertainty == "paper" else float(params.r_tau),
+                  shape)
+    dm = discrete_model(params, grid.h, 1.0 if uncertainty == "paper" else r)
+    ex = Explanation(dm, eta_bound=2 * eta if uncertainty == "paper" else 0.0)
+    rho, status, xp, eta_seq = explain_margin(win.x_true, win.attack, win.u_recv, 2 * zeta, ex, want_witness=True)
+    if xp is None:
+        return {"rho": rho, "status": status, "max_ratio": None}
+    Xr = np.empty_like(win.x_true)
+    Xr[0] = xp[0]
+    for k in range(len(win.u_recv)):
+        Xr[k + 1] = dm.Phi @ Xr[k] + dm.Gu * win.u_recv[k] + dm.Ge * eta_seq[k]
+    resid = win.x_true @ dm.C.T + win.attack - Xr @ dm.C.T
+    ratio = float(np.max(np.abs(resid) / (2 * zeta)))
+    return {"rho": rho, "status": status, "max_ratio": ratio, "max_eta": float(np.max(np.abs(eta_seq), initial=0.0)),
+            "eta_bound": 2 * eta if uncertainty == "paper" else 0.0}
