@@ -120,8 +120,9 @@ class Grid:
         return int(round(self.t_max / self.h))
 
 
-#: the grid verify uses (a coarse one: a few seconds for the whole table)
-QUICK_GRID = Grid(h=0.05, t_pre=1.0, t_max=6.0)
+#: the grid of the table in claims.json: 20 Hz (a radar's rate; the CAN channels are faster: an upper bound), 2 s of
+#: healthy drive before the onset, 6 s searched after it
+QUICK_GRID = Grid(h=0.05, t_pre=2.0, t_max=6.0)
 
 
 @dataclass(frozen=True)
@@ -827,3 +828,182 @@ def healthy_witness(params, direction: str, size: float, uncertainty: str = "pap
     ratio = float(np.max(np.abs(resid) / (2 * zeta)))
     return {"rho": rho, "status": status, "max_ratio": ratio, "max_eta": float(np.max(np.abs(eta_seq), initial=0.0)),
             "eta_bound": 2 * eta if uncertainty == "paper" else 0.0}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the claims.json section (cached: the full table is ~1 minute of LPs)
+
+#: bump when a change of this module changes the section (the cache key holds it)
+LIMIT_VERSION = 1
+#: the committed section for Table 1 (``python -m platoon_smo.proofs.limit --write-cache`` rewrites it)
+CACHE_NAME = "limit_table1.json"
+
+
+def _cache_key(params, grid: Grid, seeds) -> dict:
+    from platoon_smo.designer.params import params_sha256
+
+    return {"version": LIMIT_VERSION, "params_sha256": params_sha256(params),
+            "grid": {"h": grid.h, "t_pre": grid.t_pre, "t_max": grid.t_max}, "seeds": list(seeds)}
+
+
+def _findings(rows: list[dict], params) -> list[str]:
+    """Sentences read from the rows (generated)."""
+    out = []
+    by = {(r["uncertainty"], r["attack"], r["size"]): r for r in rows}
+    eta2 = 2 * float(params.eta_tilde_bar)
+    up = [r for r in rows if r["attack"] == "u_prev" and r["uncertainty"] == "paper"]
+    hidden = [r["size"] for r in up if r["detectable"] is False]
+    if hidden:
+        out.append(f"Paper's uncertainty model: no zero-false-alarm detector can see a u_prev step of "
+                   f"{', '.join(f'{s:.4g}' for s in hidden)} m/s^2 under the worst case (F = -E: a step of at most "
+                   f"2 eta_bar = {eta2:.4g} m/s^2 is an eta~ step; every campaign size is within it).")
+    st = [r for r in rows if r["attack"] == "u_prev" and r["uncertainty"] == "structured" and r["detectable"]]
+    if st:
+        out.append("Structured model (unknown constant tau_{i-1}): every u_prev step tried is detectable; guaranteed "
+                   "delay " + ", ".join(f"{r['guaranteed_delay_s']:.4g} s at {r['size']:.4g}" for r in st)
+                   + " m/s^2 (on the cruise drive the leader's acceleration is pinned to its received input).")
+    for d, s in TARGET_SIZES.items():
+        for unc in UNCERTAINTY:
+            r = by.get((unc, d, s))
+            if r is not None and r["detectable"] is False:
+                out.append(f"Target {d} >= {s:.4g} {UNITS[d]} ({unc} model): not detectable under worst-case noise "
+                           f"({(r.get('exact') or {}).get('argument', 'LP')}); a guarantee is impossible there, "
+                           f"only a statistical detection (typical delay "
+                           f"{_typ_text(r['typical_delay_s'])}).")
+    return out
+
+
+def _typ_text(t) -> str:
+    if not t:
+        return "n/a"
+    if t["median"] is None:
+        return f"none of {len(t['seeds'])} seeds"
+    return f"{t['median']:.4g} s [{t['min']:.4g}, {t['max']:.4g}], {t['detected']} of {len(t['seeds'])} seeds"
+
+
+def compute_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS, progress=None) -> dict:
+    """The "information_limit" section of claims.json, computed (about a minute for Table 1)."""
+    from platoon_smo.common.numbers import REPORT_SIG, round_floats
+
+    try:
+        _exact_model(params)
+    except ParameterError as exc:
+        return {"applicable": False, "reason": str(exc)}
+    rows = limit_table(params, grid=grid, seeds=seeds, progress=progress)
+    sec = {
+        "applicable": True,
+        "key": _cache_key(params, grid, seeds),
+        "method": ("set membership over a window: a step is detectable once no healthy explanation (some "
+                   "initial state, |zeta_j| <= zeta_bar_j, the leader's admissible uncertainty) fits the data; "
+                   "worst case by the difference sets (2 zeta_bar, 2 eta_bar); an LP per window (Clarabel, status "
+                   "counted per row); the structured model's r_tau interval by bisection with a certified "
+                   "sensitivity bound per cell (proofs/limit.py)"),
+        "discretisation": (f"data at h = {grid.h:.4g} s from {grid.t_pre:.4g} s before the onset to {grid.t_max:.4g} s "
+                           "after; a detector reading the 1e-4 s samples reads these, so every delay is an upper "
+                           "bound for 10 kHz data; an 'undetectable' verdict holds for this grid and window, and at "
+                           "any rate where an exact argument ('exact') says so. Exact model (sympy), exp(A h) at 40 "
+                           "digits rounded once; non-held eta~ admitted as an outer box"),
+        "drive": "cruise: the leader's u_{i-1} = 0 (the paper's constant speed), onset at 10 s",
+        "typical": (f"noise uniform on [-zeta_bar, zeta_bar] (the campaign's distribution at its bound), a fresh "
+                    f"value every sample, seeds {list(seeds)}; Table 1's true leader (tau_{{i-1}} = "
+                    f"{float(params.tau_prev):.4g} s)"),
+        "assumptions": [f"structured model: |u_{{i-1}} - a_{{i-1}}| <= {LEADER_LAG_BOUND:.4g} m/s^2 at the window's "
+                        "start (used only to clear cells of r_tau)",
+                        "car i's own dynamics exact and its input known (it cancels)"],
+        "offset_channels": list(offset_channels(params)),
+        "rows": rows,
+        "undetectable": undetectable_classes(params, grid),
+    }
+    sec["findings"] = _findings(rows, params)
+    return round_floats(sec, REPORT_SIG)
+
+
+def information_limit_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> dict:
+    """The section of claims.json: the committed cache when its key matches (parameters, grid, seeds, version),
+    else computed with a progress line per row on stderr."""
+    import json
+    import sys
+    from importlib import resources
+
+    key = _cache_key(params, grid, seeds)
+    try:
+        cached = json.loads((resources.files("platoon_smo.proofs") / "data" / CACHE_NAME).read_text())
+    except (OSError, ValueError):
+        cached = None
+    if cached is not None and cached.get("key") == key:
+        return cached
+    print("information limit: no cached table for these parameters; computing it (about a minute of LPs)",
+          file=sys.stderr, flush=True)
+    return compute_section(params, grid, seeds, progress=lambda r: print(
+        f"  limit {r['uncertainty']} {r['attack']} {r['size']:.4g}: detectable {r['detectable']}", file=sys.stderr,
+        flush=True))
+
+
+def _cell(x) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool):
+        return "yes" if x else "**no**"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x).replace("|", "\\|")
+
+
+def limit_markdown(sec: dict) -> list[str]:
+    """The "Information limit" section of claims.md."""
+    L = ["", '<a id="information-limit"></a>', "", "## Information limit", ""]
+    if not sec.get("applicable", False):
+        return L + [f"Not computed: {sec.get('reason', 'not applicable')}."]
+    L += ["What ANY detector with zero false alarms can see of a step attack that begins mid-drive, and how soon: "
+          "the yardstick of an alarm. " + sec["method"] + ".", "",
+          f"*Discretisation.* {sec['discretisation']}.", "", f"*Drive.* {sec['drive']}. *Typical delay.* "
+          f"{sec['typical']}.", "", "*Assumptions.* " + "; ".join(sec["assumptions"]) + ".", ""]
+    for f in sec["findings"]:
+        L.append(f"- {f}")
+    for unc in UNCERTAINTY:
+        title = {"paper": "paper's model: arbitrary |eta~| <= eta_bar",
+                 "structured": "structured model: unknown constant tau_{i-1} in the r_tau interval"}[unc]
+        L += ["", f"**{title}**", "",
+              "| attack | size | detectable? | guaranteed delay [s] | typical delay [s] median [min, max] (detected) "
+              "| exact argument | LPs (status) |", "|---|---|---|---|---|---|---|"]
+        for r in sec["rows"]:
+            if r["uncertainty"] != unc:
+                continue
+            t = r["typical_delay_s"]
+            typ = "n/a" if not t else ("none" if t["median"] is None else
+                                       f"{t['median']:.4g} [{t['min']:.4g}, {t['max']:.4g}] ({t['detected']}/"
+                                       f"{len(t['seeds'])})")
+            ex = (r.get("exact") or {}).get("argument", "")
+            st = ", ".join(f"{v} {k}" for k, v in sorted(r["solver"].items()))
+            size = f"{r['size']:.4g} {r['unit']}" + (" (target)" if r.get("target") else "")
+            L.append(f"| {r['attack']} | {size} | {_cell(r['detectable'])} | {_cell(r['guaranteed_delay_s'])} | "
+                     f"{typ} | {_cell(ex)} | {st} |")
+    L += ["", "**Attacks no detector can see** (worst-case noise)", "",
+          "| class | sizes | why | LP instance |", "|---|---|---|---|"]
+    for c in sec["undetectable"]:
+        inst = "; ".join(f"{i['uncertainty']}: {i['attack']} {i['shape']} {i['size']:.4g}, t_pre {i['t_pre']:.4g} s: "
+                         f"detectable {_cell(i['detectable'])}" for i in c.get("instances", [])) or "n/a"
+        L.append(f"| {_cell(c['class'])} | {_cell(c['sizes'])} | {_cell(c['argument'])} | {inst} |")
+    return L
+
+
+def main(argv=None) -> int:
+    """``python -m platoon_smo.proofs.limit --write-cache``: recompute Table 1's section into proofs/data."""
+    import argparse
+    from pathlib import Path
+
+    from platoon_smo.common.io import write_json
+    from platoon_smo.designer.params import load_params
+
+    ap = argparse.ArgumentParser(description="the information limit's table for Table 1")
+    ap.add_argument("--write-cache", action="store_true", help="rewrite proofs/data/" + CACHE_NAME)
+    args = ap.parse_args(argv)
+    sec = compute_section(load_params(), progress=lambda r: print(
+        f"{r['uncertainty']} {r['attack']} {r['size']:.4g}: {r['detectable']} {r['guaranteed_delay_s']}", flush=True))
+    if args.write_cache:
+        write_json(Path(__file__).resolve().parent / "data" / CACHE_NAME, sec)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

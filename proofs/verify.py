@@ -75,6 +75,7 @@ def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, p
     as with ``jobs=1`` (every module reads only its Context).
     """
     from .claims import MODULES
+    from .limit import information_limit_section
     from .stealthy import stealthy_classes
 
     if jobs not in (1, 2):
@@ -106,6 +107,7 @@ def verify_document(ctx: Context, progress: bool | None = None, jobs: int = 1, p
         "claims": claims,
         "errata": errata,
         "stealthy": stealthy,
+        "information_limit": information_limit_section(ctx.params),  # proofs/limit.py (cached for Table 1)
     }
 
 
@@ -229,4 +231,8 @@ def claims_markdown(doc: dict) -> str:
         for d in st:
             L.append(f"| {_cell(d.get('order'))} | {_cell(d.get('h'))} | {_cell(d.get('Delta_y1', ''))} | "
                      f"{_cell(d.get('rank_G'))} | {_cell(d.get('description', ''))} |")
+    if doc.get("information_limit"):
+        from .limit import limit_markdown
+
+        L += limit_markdown(doc["information_limit"])
     return "\n".join(L) + "\n"

@@ -113,3 +113,26 @@ def test_bad_input_fails_loudly(kw, text):
 def test_grid_refuses_a_window_too_long():
     with pytest.raises(ParameterError, match="samples"):
         L.Grid(h=1e-4, t_pre=2.0, t_max=10.0)
+
+
+def test_the_committed_table_is_what_the_lps_give_today():
+    """proofs/data/limit_table1.json is the cache verify reads: its key is Table 1's, and rows recomputed now equal
+    it (a change of the LPs without ``python -m platoon_smo.proofs.limit --write-cache`` fails here)."""
+    import json
+    from importlib import resources
+
+    from platoon_smo.common.numbers import REPORT_SIG, round_floats
+
+    sec = json.loads((resources.files("platoon_smo.proofs") / "data" / L.CACHE_NAME).read_text())
+    assert sec["key"] == L._cache_key(P, L.QUICK_GRID, L.SEEDS)
+    assert L.information_limit_section(P) == sec  # the cache, read
+    rows = {(r["uncertainty"], r["attack"], r["size"]): r for r in sec["rows"]}
+    assert len(rows) == 2 * sum(len(v) for v in L.CAMPAIGN_SIZES.values())
+    for unc, d, s in [("paper", "u_prev", 2.0), ("paper", "gap", 1.0), ("structured", "u_prev", 1.0),
+                      ("structured", "rel_speed", 1.0)]:
+        row = L.limit(P, d, s, unc, grid=L.QUICK_GRID, seeds=L.SEEDS).row()
+        row["target"] = L.TARGET_SIZES.get(d) == s
+        assert json.loads(json.dumps(round_floats(row, REPORT_SIG))) == rows[(unc, d, s)]
+    md = "\n".join(L.limit_markdown(sec))
+    assert "## Information limit" in md and md.count("| attack | size | detectable? |") == 2
+    assert "None" not in md
