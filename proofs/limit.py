@@ -35,7 +35,8 @@ between samples (ZOH: exact for the received u_{i-1}, a 10 Hz message held, and 
 uncertainty eta~(t) of the paper's model is an arbitrary signal, not a held one: over one sample its effect
 on the state is Gamma_E * mean(eta~) plus a remainder bounded componentwise by 2 eta_bar int |phi(s) -
 Gamma_E / h| ds (phi(s) = exp(A (h - s)) E), and the LP admits that remainder as a free box (a superset of
-the healthy explanations: "detectable" verdicts stay sound).  Car i's own dynamics are exact and its input u_i
+the healthy explanations: "detectable" verdicts stay sound); an "undetectable" verdict needs a witness with a held
+eta~ (a real signal), and a window between the two is "undecided".  Car i's own dynamics are exact and its input u_i
 is known to it: it enters the data and every explanation alike and cancels; the LPs set it to 0.
 
 Worst case and typical
@@ -485,10 +486,17 @@ def _verdict(rho: float, status: str = "Solved") -> bool | None:
 def _decide(params, win, n_att, noise, zb, uncertainty, eta_b, statuses) -> tuple[bool | None, dict]:
     """Is the window of n_att attacked samples inconsistent with every healthy explanation?  (verdict, detail)."""
     if uncertainty == "paper":
+        # the outer LP (eta~ any signal: held part + remainder box) decides "detectable"; "undetectable" needs
+        # the inner LP (eta~ held per sample: a real signal, so a real healthy world); between: undecided
         dm = discrete_model(params, _H[0], 1)
         rho, st = _rho(params, win, n_att, noise, zb, Explanation(dm, eta_bound=eta_b, eta_box=True))
         statuses[st] = statuses.get(st, 0) + 1
-        return _verdict(rho, st), {"rho": rho}
+        v = _verdict(rho, st)
+        if v is True:
+            return True, {"rho": rho}
+        rho_in, st = _rho(params, win, n_att, noise, zb, Explanation(dm, eta_bound=eta_b, eta_box=False))
+        statuses[st] = statuses.get(st, 0) + 1
+        return (False if _verdict(rho_in, st) is False else None), {"rho": rho, "rho_held_eta": rho_in}
     lo, hi = (float(x) for x in params.r_tau_bounds)
     K = win.k_on + n_att - 1
     cells = [(lo, hi)]
@@ -834,7 +842,7 @@ def healthy_witness(params, direction: str, size: float, uncertainty: str = "pap
 # the claims.json section (cached: the full table is ~1 minute of LPs)
 
 #: bump when a change of this module changes the section (the cache key holds it)
-LIMIT_VERSION = 1
+LIMIT_VERSION = 2
 #: the committed section for Table 1 (``python -m platoon_smo.proofs.limit --write-cache`` rewrites it)
 CACHE_NAME = "limit_table1.json"
 
@@ -939,6 +947,11 @@ def information_limit_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> d
         flush=True))
 
 
+def _yes(x) -> str:
+    """A verdict cell: yes, **no**, or undecided (the grid's outer and inner LPs disagree)."""
+    return "undecided" if x is None else _cell(x)
+
+
 def _cell(x) -> str:
     if x is None:
         return "n/a"
@@ -976,13 +989,13 @@ def limit_markdown(sec: dict) -> list[str]:
             ex = (r.get("exact") or {}).get("argument", "")
             st = ", ".join(f"{v} {k}" for k, v in sorted(r["solver"].items()))
             size = f"{r['size']:.4g} {r['unit']}" + (" (target)" if r.get("target") else "")
-            L.append(f"| {r['attack']} | {size} | {_cell(r['detectable'])} | {_cell(r['guaranteed_delay_s'])} | "
+            L.append(f"| {r['attack']} | {size} | {_yes(r['detectable'])} | {_cell(r['guaranteed_delay_s'])} | "
                      f"{typ} | {_cell(ex)} | {st} |")
     L += ["", "**Attacks no detector can see** (worst-case noise)", "",
           "| class | sizes | why | LP instance |", "|---|---|---|---|"]
     for c in sec["undetectable"]:
         inst = "; ".join(f"{i['uncertainty']}: {i['attack']} {i['shape']} {i['size']:.4g}, t_pre {i['t_pre']:.4g} s: "
-                         f"detectable {_cell(i['detectable'])}" for i in c.get("instances", [])) or "n/a"
+                         f"detectable {_yes(i['detectable'])}" for i in c.get("instances", [])) or "n/a"
         L.append(f"| {_cell(c['class'])} | {_cell(c['sizes'])} | {_cell(c['argument'])} | {inst} |")
     return L
 
