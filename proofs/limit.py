@@ -26,9 +26,12 @@ Discretisation
 The data are taken at the sampling period ``h`` of a :class:`Grid` (a realistic sensor rate, e.g. 50 Hz),
 not at the bundle's dt = 1e-4 s.  A detector that reads every 1e-4 s sample also reads these, and a healthy
 explanation of all samples is one of the subset: data inconsistent at the grid's samples are inconsistent at
-10 kHz, so every delay found here is an upper bound on the 10 kHz limit (the onset sits on a grid sample).
-The converse does not hold: a step the grid calls undetectable may be detectable from denser data; the exact
-continuous-time arguments (:func:`undetectable_classes`) say which verdicts hold at any rate.  The model is
+10 kHz, so every delay found here is an upper bound on the 10 kHz limit (the onset sits on a grid sample;
+an onset between samples adds at most h).  The worst case ranges over the true noise and, for the paper's
+model, the true eta~; the true leader of the structured model is Table 1's (``truth_ratio``), which on the
+cruise drive (the leader at rest in acceleration) is no restriction: the truth is then the same for every
+r_tau.  The converse does not hold: a step the grid calls undetectable may be detectable from denser data; the
+exact continuous-time arguments (:func:`exact_verdict`) say which verdicts hold at any rate.  The model is
 exact sympy (designer.model.cacc2 at the parameters' Rationals); Phi = exp(A h) and the input integrals are
 computed from the Rationals with mpmath at 40 digits and rounded to float once.  The known inputs are held
 between samples (ZOH: exact for the received u_{i-1}, a 10 Hz message held, and for the attack's step).  The
@@ -933,6 +936,10 @@ def information_limit_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> d
     import sys
     from importlib import resources
 
+    try:
+        _exact_model(params)
+    except ParameterError as exc:
+        return {"applicable": False, "reason": str(exc)}
     key = _cache_key(params, grid, seeds)
     try:
         cached = json.loads((resources.files("platoon_smo.proofs") / "data" / CACHE_NAME).read_text())
