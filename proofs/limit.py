@@ -185,8 +185,8 @@ def _exact_model(params):
 
     model = model_for(params)
     if model.states != ("p_prev", "v_prev", "a_prev", "p", "v", "a") or tuple(model.outputs) != _OUT:
-        raise ParameterError(f"the information limit is computed for the two-car model with y~ = {list(_OUT)}; "
-                             f"got {model.name!r} with outputs {list(model.outputs)}")
+        raise ParameterError(f"the information limit is computed for the two-car model with y~ = [{', '.join(_OUT)}]; "
+                             f"got {model.name!r} with outputs [{', '.join(model.outputs)}]")
     vals = parameter_values(model, params)
     A, B, E, C = (sp.Matrix(getattr(model, n)).subs(vals) for n in ("A", "B", "E", "C"))
     lead = A[:3, :3]
