@@ -1,0 +1,647 @@
+"""Finite-memory parity residuals: a certified alarm for the attack directions the SMO cannot see.
+
+Each residual is a linear functional of a sliding window of the measurements and of the known inputs
+(u_i and the received u_{i-1}) that cancels the unknown state exactly, so its healthy value is a sum of
+noise, uncertainty and input-holding terms over a window of finite length, bounded for all time by the
+exact L1 gains of those terms (nothing integrates forever).
+
+Sampling.  The bundle runs at dt.  The residual works on *blocks* of D consecutive bundle samples (a
+residual period Ts = D dt, e.g. 10 ms): per block it keeps the block mean of the measurements y~ and the
+exact effect of the block's inputs (held over each dt, as the bundle's own step assumes) on the state at
+the block's end (delta_x) and on the block mean (delta_y).  A window is N blocks.  With X_n the (reduced)
+state at the start of block n::
+
+    X_{n+1} = Phi_D X_n + delta_x_n,      ybar_n - c = Cbar X_n + delta_y_n + zeta_n
+
+and the residual::
+
+    r = sum_n w_n (ybar_n - c - delta_y_n) - sum_n v_n delta_x_n,    v_j = sum_{n>j} w_n Cbar Phi_D^{n-1-j}
+
+equals sum_n w_n Cbar Phi_D^n X_0 + (noise, uncertainty) terms; ``W O = 0`` (O the window's observability
+matrix, rows Cbar Phi_D^n) cancels the state exactly.
+
+Exactness.  The state is the observable part of the paper's model (:func:`reduced_model`, exact over QQ).
+Phi_dt = e^{A dt} and the held-input matrix have entries in QQ[xi, psi], xi = e^{-dt/tau_i},
+psi = e^{-dt/tau_hat_{i-1}} (the only exponentials of the model).  A residual is W = [W_free, W_dep]:
+the LP gives W_free; W_dep = -W_free O_free O_dep^{-1} makes W O = 0 an identity of rational functions of
+(xi, psi), so it holds at the actual values.  The deployed coefficients are that construction evaluated
+with mpmath (:data:`MP_DPS` digits) and rounded once to doubles (no LAPACK in a generated constant); the
+test suite runs the same construction in the exact field QQ(xi, psi) at a small window and checks that
+the residual of a healthy noise-free trajectory is 0 for a symbolic initial state.
+
+Threshold (for all time), per residual::
+
+    thr = sum_{n,c} |w_{n,c}| zeta_bar_c                                   (noise, exact L1)
+        + sum_j G_j (eta_j + jump_prev) + G_own jump_own + roundoff         (uncertainty, input holding)
+
+G_j is the L1 norm over block j of the residual's kernel for an input on the u_{i-1} channel (which is
+where eta~ enters: E = B_hat_{i-1}, and F = -E, so a u_{i-1} attack enters like -eta~): the sum over the
+block's dt-intervals of |integral of the kernel| plus dt^2 sup|kernel'| per interval (a sign change inside
+an interval costs at most that).  eta_j bounds |eta~| over block j:
+
+- ``paper``: eta_j = eta_bar (ass:bound, any |eta~| <= eta_bar);
+- ``structured`` (default): eta~ = (r_tau - 1)(u_{i-1} - a_{i-1}) with r_tau in ``r_tau_bounds``, and
+  a_{i-1} the leader's lag of u_{i-1} (time constant tau_{i-1} = tau_hat / r_tau <= tau_max), so over the
+  block |u_{i-1} - a_{i-1}| <= range of u_{i-1} over the block and the T_mem before it
+  + e^{-T_mem / tau_max} (max |u_{i-1}| + a_max); eta_j = min(eta_bar, delta_bar that bound), with
+  delta_bar = max |r_tau - 1|.  Computed from the received u_{i-1} (the healthy hypothesis).
+
+Input holding: between two bundle samples the applied input may differ from the held sample by at most
+``jump`` (|du/dt| <= J: jump = J dt; a V2V message held for T_hold needs J T_hold).
+
+Each residual is designed by an LP (cvxpy + Clarabel, status checked) for one attack direction (a step on
+u_prev, gap, rel_speed, v or a): maximal response to a unit step present in the last ``lag`` blocks,
+subject to W O = 0 and (design) threshold <= 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import mpmath as mp
+import numpy as np
+import sympy as sp
+
+from platoon_smo.common.errors import ParameterError
+
+__all__ = ["ReducedModel", "reduced_model", "Discretisation", "discretise", "Window", "window", "ResidualDesign",
+           "design_residual", "design_all", "DIRECTIONS", "DEFAULT_TARGETS", "MP_DPS", "residual_of_trajectory",
+           "structured_eta_bound", "ResidualBank", "bank_tables", "full_model", "cancel_dependent",
+           "dependent_rows", "finish_design", "Target"]
+
+#: working precision of the deployed coefficients [decimal digits]; each constant is rounded to a double once
+MP_DPS = 40
+
+#: attack directions: name -> ("input", column) or ("output", channel of y~)
+DIRECTIONS = {"u_prev": ("input", 0), "gap": ("output", 0), "rel_speed": ("output", 1), "v": ("output", 2),
+              "a": ("output", 3)}
+
+
+@dataclass(frozen=True)
+class Target:
+    """The design point of one residual: window N blocks, response maximised for a step in the last ``lag`` blocks."""
+
+    direction: str  #: attack direction (key of DIRECTIONS)
+    n_blocks: int  #: window length N [blocks]
+    lag: int  #: the response is maximised for a step present in the last L blocks, for every L in [lag, lag_hi]
+    lag_hi: int  #: (the alarm then lasts from lag to lag_hi blocks after the onset)
+    eta_nominal: float = 0.01  #: |eta~| assumed by the design LP (the deployed threshold uses the online bound)
+
+
+#: the default bank at Ts = 10 ms (residual windows 0.3 to 2 s)
+DEFAULT_TARGETS = (Target("u_prev", 150, 70, 149), Target("gap", 100, 10, 99), Target("rel_speed", 200, 150, 199),
+                   Target("v", 40, 10, 39), Target("a", 30, 5, 29))
+
+
+# ---- the model --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReducedModel:
+    """The observable part of the paper's model at the parameters, exact over QQ: x_r = R x~."""
+
+    R: sp.Matrix  #: (r, n0) rows spanning the observable subspace's dual (x_r = R x~)
+    A: sp.Matrix  #: A_r with R A_hat = A_r R
+    B: sp.Matrix  #: B_r = R B_hat (columns u_prev, u)
+    E: sp.Matrix  #: E_r = R E (eta~ direction; equals the u_prev column)
+    C: sp.Matrix  #: C_r with C = C_r R
+    c: sp.Matrix  #: c~ (constant output offset)
+    tau: sp.Rational  #: tau_i (own, known)
+    tau_hat: sp.Rational  #: tau_hat_{i-1} (nominal of the leader)
+    outputs: tuple[str, ...]
+
+    @property
+    def nx(self) -> int:
+        """Dimension of the reduced state."""
+        return self.A.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of measurements."""
+        return self.C.shape[0]
+
+
+def reduced_model(params) -> ReducedModel:
+    """The observable reduction (R, A_r, B_r, E_r, C_r) of the paper's model at ``params``, exact.
+
+    Raises ParameterError for a model without the two inputs (u_prev, u) and E equal to the u_prev column.
+    """
+    from platoon_smo.designer.model import SYM, model_for, parameter_values
+
+    model = model_for(params)
+    vals = parameter_values(model, params)
+    A, B, E, C, c = (sp.Matrix(getattr(model, k).subs(vals)) for k in ("A", "B", "E", "C", "c"))
+    if tuple(model.inputs) != ("u_prev", "u") or E != B[:, 0]:
+        raise ParameterError(f"residuals need a model with inputs (u_prev, u) and E = the u_prev column of B; "
+                             f"model {model.name!r} has inputs {list(model.inputs)}")
+    n0 = A.shape[0]
+    obs = sp.Matrix.vstack(*[C * A ** k for k in range(n0)])
+    rows = []
+    basis = sp.zeros(0, n0)
+    for i in range(obs.shape[0]):
+        cand = sp.Matrix.vstack(basis, obs[i, :])
+        if cand.rank() > basis.shape[0]:
+            basis = cand
+            rows.append(i)
+    R = basis
+    # A_r: R A = A_r R; R has full row rank, so A_r = R A R^T (R R^T)^-1
+    RRt_inv = (R * R.T).inv()
+    Ar = R * A * R.T * RRt_inv
+    Cr = C * R.T * RRt_inv
+    if R * A != Ar * R or C != Cr * R:
+        raise ParameterError("observable reduction failed: the observable subspace is not A-invariant")
+    return ReducedModel(R, Ar, R * B, R * E, Cr, c, sp.nsimplify(vals[SYM.tau]),
+                        sp.nsimplify(vals[SYM.tau_prev] * vals[SYM.r_tau]), tuple(model.outputs))
+
+
+def full_model(params) -> ReducedModel:
+    """The paper's model itself (R = I, all six states) in the same container, for the exactness test."""
+    rm = reduced_model(params)
+    from platoon_smo.designer.model import model_for, parameter_values
+
+    model = model_for(params)
+    vals = parameter_values(model, params)
+    A, B, E, C, c = (sp.Matrix(getattr(model, k).subs(vals)) for k in ("A", "B", "E", "C", "c"))
+    return ReducedModel(sp.eye(A.shape[0]), A, B, E, C, c, rm.tau, rm.tau_hat, rm.outputs)
+
+
+# ---- arithmetic over QQ(xi, psi) or mpmath ------------------------------------------------------------
+class _Field:
+    """Minimal matrix arithmetic over one scalar type (an exact fraction field or mpmath numbers)."""
+
+    def __init__(self, zero, one, conv):
+        self.zero, self.one, self.conv = zero, one, conv
+
+    def mat(self, M) -> list[list]:
+        return [[self.conv(M[i, j]) for j in range(M.shape[1])] for i in range(M.shape[0])]
+
+    def zeros(self, r, c):
+        return [[self.zero for _ in range(c)] for _ in range(r)]
+
+    def eye(self, n):
+        return [[self.one if i == j else self.zero for j in range(n)] for i in range(n)]
+
+    def mul(self, X, Y):
+        cols = list(zip(*Y))
+        return [[_dot(row, col, self.zero) for col in cols] for row in X]
+
+    def add(self, X, Y):
+        return [[a + b for a, b in zip(rx, ry)] for rx, ry in zip(X, Y)]
+
+    def scale(self, X, s):
+        return [[a * s for a in r] for r in X]
+
+
+def _dot(a, b, zero):
+    s = zero
+    for x, y in zip(a, b):
+        if x and y:
+            s = s + x * y
+    return s
+
+
+XI, PSI = sp.symbols("xi psi", positive=True)
+
+
+@lru_cache(maxsize=8)
+def _exact_field(extra: tuple = ()):
+    """QQ(xi, psi, *extra): the exact field of the discretisation (extra: e.g. a symbolic initial state)."""
+    return sp.QQ.frac_field(XI, PSI, *extra)
+
+
+def _to_xi_psi(expr, dt, tau, tau_hat):
+    """An expression in exp(q) atoms (q rational) as a polynomial in xi = e^{-dt/tau}, psi = e^{-dt/tau_hat}."""
+    expr = sp.expand(expr)
+    rep = {}
+    for at in expr.atoms(sp.exp):
+        q = sp.nsimplify(at.args[0])
+        k1, k2 = q / (-dt / tau), q / (-dt / tau_hat)
+        if k1.is_integer and k1 >= 0:
+            rep[at] = XI ** int(k1)
+        elif k2.is_integer and k2 >= 0:
+            rep[at] = PSI ** int(k2)
+        else:
+            raise ParameterError(f"unexpected exponential {at} in the discretisation")
+    return sp.expand(expr.xreplace(rep))
+
+
+@dataclass(frozen=True)
+class Discretisation:
+    """Phi_dt = e^{A dt} and the held-input matrix Gamma_dt = int_0^dt e^{A s} ds B, entries in QQ[xi, psi]."""
+
+    Phi: sp.Matrix  #: polynomial entries in XI, PSI
+    Gamma: sp.Matrix
+    dt: sp.Rational
+    xi: float  #: e^{-dt/tau_i} (for the record)
+    psi: float  #: e^{-dt/tau_hat}
+
+
+def discretise(rm: ReducedModel, dt) -> Discretisation:
+    """Exact ZOH discretisation at dt (sympy matrix exponential of the augmented matrix [[A, B], [0, 0]])."""
+    dt = sp.nsimplify(dt)
+    n, m = rm.nx, rm.B.shape[1]
+    M = sp.zeros(n + m, n + m)
+    M[:n, :n] = rm.A
+    M[:n, n:] = rm.B
+    Ex = (M * dt).exp()
+    conv = sp.Matrix(n + m, n + m, lambda i, j: _to_xi_psi(Ex[i, j], dt, rm.tau, rm.tau_hat))
+    return Discretisation(conv[:n, :n], conv[:n, n:], dt, float(sp.exp(-dt / rm.tau)), float(sp.exp(-dt / rm.tau_hat)))
+
+
+def _field_exact(extra: tuple = ()):
+    K = _exact_field(tuple(extra))
+    return _Field(K.zero, K.one, lambda e: K.from_sympy(sp.nsimplify(e)))
+
+
+def _field_mp(disc: Discretisation, rm: ReducedModel):
+    xi = mp.exp(-mp.mpf(disc.dt.p) / disc.dt.q / (mp.mpf(rm.tau.p) / rm.tau.q))
+    psi = mp.exp(-mp.mpf(disc.dt.p) / disc.dt.q / (mp.mpf(rm.tau_hat.p) / rm.tau_hat.q))
+
+    def conv(e):
+        e = sp.nsimplify(e)
+        if e.is_Rational:
+            return mp.mpf(e.p) / e.q
+        poly = sp.Poly(e, XI, PSI)
+        s = mp.mpf(0)
+        for (i, j), co in poly.terms():
+            s += (mp.mpf(co.p) / co.q) * xi ** i * psi ** j
+        return s
+
+    return _Field(mp.mpf(0), mp.mpf(1), conv)
+
+
+# ---- the window -------------------------------------------------------------------------------------------
+@dataclass
+class Window:
+    """Block-level matrices of a window of N blocks of D samples, in one arithmetic (exact or mpmath)."""
+
+    F: _Field = field(repr=False)
+    D: int
+    N: int
+    PhiD: list  #: Phi_dt^D
+    Cbar: list  #: block mean output matrix (1/D) sum_m C Phi_dt^m
+    Gx: list  #: Gx[m] (nx x nu): effect of the input held over sample m of a block on the state at the block's end
+    Gy: list  #: Gy[m] (p x nu): ... on the block mean of the output
+    O: list  # noqa: E741  (N p) x nx observability matrix, row (n, c) = Cbar Phi_D^n row c
+    PhiD_pows: list  #: Phi_D^n, n = 0..N-1
+    nx: int
+    p: int
+    nu: int
+    Phi_dt: list = field(repr=False, default=None)
+    Gamma_dt: list = field(repr=False, default=None)
+
+
+def window(rm: ReducedModel, disc: Discretisation, D: int, N: int, exact: bool = False, extra: tuple = ()) -> Window:
+    """The block-level matrices of a window (exact in QQ(xi, psi, *extra) or at MP_DPS digits)."""
+    if D < 1 or N < 2:
+        raise ParameterError(f"a residual window needs D >= 1 samples per block and N >= 2 blocks; got D={D}, N={N}")
+    with mp.workdps(MP_DPS):
+        F = _field_exact(extra) if exact else _field_mp(disc, rm)
+        Phi = F.mat(disc.Phi)
+        Gam = F.mat(disc.Gamma)
+        C = F.mat(rm.C)
+        nx, p, nu = rm.nx, rm.p, rm.B.shape[1]
+        pows = [F.eye(nx)]
+        for _ in range(D):
+            pows.append(F.mul(pows[-1], Phi))
+        invD = F.conv(sp.Rational(1, D))
+        Cbar = F.zeros(p, nx)
+        for m in range(D):
+            Cbar = F.add(Cbar, F.mul(C, pows[m]))
+        Cbar = F.scale(Cbar, invD)
+        Gx = [F.mul(pows[D - 1 - m], Gam) for m in range(D)]
+        # Gy[m] = (1/D) sum_{m' = m+1}^{D-1} C Phi^{m'-1-m} Gamma = (1/D) S_{D-2-m}, S_k = sum_{j<=k} C Phi^j Gamma
+        S, acc = [], F.zeros(p, nu)
+        for j in range(D - 1):
+            acc = F.add(acc, F.mul(C, F.mul(pows[j], Gam)))
+            S.append(acc)
+        Gy = [F.scale(S[D - 2 - m], invD) if m <= D - 2 else F.zeros(p, nu) for m in range(D)]
+        PhiD = pows[D]
+        Dp = [F.eye(nx)]
+        for _ in range(N - 1):
+            Dp.append(F.mul(Dp[-1], PhiD))
+        O = []  # noqa: E741
+        for n in range(N):
+            O.extend(F.mul(Cbar, Dp[n]))
+    return Window(F, D, N, PhiD, Cbar, Gx, Gy, O, Dp, nx, p, nu, Phi, Gam)
+
+
+def _v_of_w(win: Window, W) -> list:
+    """v_j = sum_{n>j} w_n Cbar Phi_D^{n-1-j} (rows of length nx), W a list of N rows of length p."""
+    F = win.F
+    v = [[F.zero] * win.nx for _ in range(win.N)]
+    # backward recursion: u_j = sum_{n>j} w_n Cbar Phi_D^{n-1-j};  u_{N-1} = 0, u_{j} = w_{j+1} Cbar + u_{j+1} Phi_D
+    for j in range(win.N - 2, -1, -1):
+        a = F.mul([W[j + 1]], win.Cbar)[0]
+        b = F.mul([v[j + 1]], win.PhiD)[0]
+        v[j] = [x + y for x, y in zip(a, b)]
+    return v
+
+
+def cancel_dependent(win: Window, W_free: dict, dep_rows: list[tuple[int, int]]) -> list:
+    """W with the entries at dep_rows solved so that W O = 0 (exactly in the window's arithmetic).
+
+    W_free maps (n, c) -> value for the other entries (missing ones are 0).
+    """
+    F = win.F
+    p = win.p
+    rows = [win.O[n * p + c] for n, c in dep_rows]
+    # b = - sum_free w O_free  (1 x nx)
+    b = [F.zero] * win.nx
+    for (n, c), w in W_free.items():
+        if (n, c) in dep_rows or not w:
+            continue
+        r = win.O[n * p + c]
+        b = [bb - w * x for bb, x in zip(b, r)]
+    sol = _solve_left(F, rows, b)
+    W = [[F.zero] * p for _ in range(win.N)]
+    for (n, c), w in W_free.items():
+        W[n][c] = w
+    for (n, c), s in zip(dep_rows, sol):
+        W[n][c] = s
+    return W
+
+
+def _solve_left(F: _Field, rows: list, b: list) -> list:
+    """x with sum_i x_i rows[i] = b (rows square and invertible), Gauss-Jordan in the field."""
+    n = len(rows)
+    # transpose system: M^T x = b, M^T[k][i] = rows[i][k]
+    A = [[rows[i][k] for i in range(n)] + [b[k]] for k in range(n)]
+    for col in range(n):
+        piv = None
+        best = None
+        for r in range(col, n):
+            if A[r][col]:
+                if best is None:
+                    piv = r
+                    best = A[r][col]
+                    if not isinstance(best, mp.mpf):
+                        break
+                elif abs(A[r][col]) > abs(best):
+                    piv, best = r, A[r][col]
+        if piv is None:
+            raise ParameterError("the dependent rows of the window's observability matrix are singular")
+        A[col], A[piv] = A[piv], A[col]
+        inv = F.one / A[col][col]
+        A[col] = [x * inv for x in A[col]]
+        for r in range(n):
+            if r != col and A[r][col]:
+                f = A[r][col]
+                A[r] = [x - f * y for x, y in zip(A[r], A[col])]
+    return [A[k][n] for k in range(n)]
+
+
+def dependent_rows(win: Window) -> list[tuple[int, int]]:
+    """nx entries (n, c) of W whose rows of O are independent, taken from the newest blocks (greedy elimination in
+    the window's arithmetic; a pivot counts if it is nonzero, or above 1e-20 of the row at MP_DPS digits)."""
+    chosen = []
+    reduced = []  # (pivot column, row) of the rows chosen so far, in echelon form
+    exact = not isinstance(win.F.zero, mp.mpf)
+    for n in range(win.N - 1, -1, -1):
+        for c in range(win.p):
+            r = list(win.O[n * win.p + c])
+            for col, piv in reduced:
+                if r[col]:
+                    f = r[col] / piv[col]
+                    r = [x - f * y for x, y in zip(r, piv)]
+            mags = [x for x in r if x] if exact else [abs(x) for x in r]
+            big = max(mags) if mags else 0
+            ok = bool(mags) if exact else big > mp.mpf(10) ** -20 * max(abs(x) for x in win.O[n * win.p + c])
+            if ok:
+                col = next(i for i, x in enumerate(r) if x and (exact or abs(x) == big))
+                reduced.append((col, r))
+                chosen.append((n, c))
+            if len(chosen) == win.nx:
+                return chosen
+    raise ParameterError(f"the window of {win.N} blocks does not observe the state (rank {len(chosen)} < {win.nx})")
+
+
+def residual_of_trajectory(win: Window, W, ybar: list, dx: list, dy: list, c: list):
+    """r = sum_n w_n (ybar_n - c - delta_y_n) - sum_n v_n delta_x_n (window's arithmetic)."""
+    F = win.F
+    v = _v_of_w(win, W)
+    r = F.zero
+    for n in range(win.N):
+        for k in range(win.p):
+            r = r + W[n][k] * (ybar[n][k] - c[k] - dy[n][k])
+        for k in range(win.nx):
+            r = r - v[n][k] * dx[n][k]
+    return r
+
+
+def structured_eta_bound(u_prev_samples: np.ndarray, delta_bar: float, eta_bar: float, tail: float) -> float:
+    """|eta~| bound over a block from the received u_{i-1} over the block and the memory before it."""
+    u = np.asarray(u_prev_samples, dtype=float)
+    return min(eta_bar, delta_bar * (float(u.max() - u.min()) + tail))
+
+
+# ---- the design -------------------------------------------------------------------------------------------
+@dataclass
+class ResidualDesign:
+    """One designed residual: coefficients (doubles, rounded once from MP_DPS digits) and its threshold terms."""
+
+    direction: str
+    N: int
+    lag: int
+    W: np.ndarray  #: (N, p) weights of the block means
+    V: np.ndarray  #: (N, nx) weights of the blocks' input effects delta_x
+    G_prev: np.ndarray  #: (N,) L1 of the u_{i-1}-channel kernel over block j (eta~ and the u_{i-1} holding)
+    G_own: float  #: L1 of the u_i-channel kernel over the window (u_i holding)
+    noise_gain: float  #: sum |w_{n,c}| zeta_bar_c
+    response: np.ndarray  #: (N+1,) response to a unit step present in the last L blocks, L = 0..N
+    lp_status: str
+    lp_value: float
+    cancel_check: float  #: max |W O| / max|W| |O| at MP_DPS digits (the construction's exactness, numerically)
+    kernel_prev: np.ndarray = field(repr=False, default=None)  #: (N, D) u_{i-1} kernel per dt-interval
+
+    def threshold(self, eta_blocks, jump_prev: float, jump_own: float, roundoff: float = 0.0) -> float:
+        """The certified threshold for given per-block |eta~| bounds (oldest block first)."""
+        eta = np.broadcast_to(np.asarray(eta_blocks, dtype=float), (self.N,))
+        return float(self.noise_gain + self.G_prev @ (eta + jump_prev) + self.G_own * jump_own + roundoff)
+
+
+def _float_window(win: Window):
+    """Float64 copies of the window's matrices for the LP."""
+    f = lambda X: np.array([[float(x) for x in r] for r in X])  # noqa: E731
+    return (f(win.O), f(win.Cbar), f(win.PhiD), np.array([f(g) for g in win.Gx]), np.array([f(g) for g in win.Gy]))
+
+
+def _lin_v(win, PhiD, Cbar):
+    """The linear map W (N p,) -> v (N nx,) as a matrix."""
+    N, p, nx = win.N, win.p, win.nx
+    M = np.zeros((N * nx, N * p))
+    # v_j = sum_{n>j} w_n Cbar PhiD^{n-1-j}
+    P = [np.eye(nx)]
+    for _ in range(N):
+        P.append(P[-1] @ PhiD)
+    for j in range(N):
+        for n in range(j + 1, N):
+            M[j * nx:(j + 1) * nx, n * p:(n + 1) * p] = (Cbar @ P[n - 1 - j]).T
+    return M
+
+
+def design_residual(rm: ReducedModel, disc: Discretisation, D: int, target: Target, zeta_bar, jump=(0.0, 0.0),
+                    win: Window | None = None) -> ResidualDesign:
+    """LP design of one residual (cvxpy + Clarabel); raises ParameterError unless the LP is solved optimally."""
+    import cvxpy as cp
+
+    if target.direction not in DIRECTIONS:
+        raise ParameterError(f"unknown attack direction {target.direction!r}; expected one of {list(DIRECTIONS)}")
+    if not 1 <= target.lag <= target.lag_hi <= target.n_blocks:
+        raise ParameterError(f"lags must satisfy 1 <= lag <= lag_hi <= N = {target.n_blocks}; got "
+                             f"[{target.lag}, {target.lag_hi}]")
+    win = win or window(rm, disc, D, target.n_blocks)
+    N, p = win.N, win.p
+    O, Cbar, PhiD, Gx, Gy = _float_window(win)  # noqa: E741
+    Mv = _lin_v(win, PhiD, Cbar)
+    zb = np.asarray(zeta_bar, dtype=float)
+    # block-summed kernels of the two input channels: kappa_j = w_j . sum_m Gy_m + v_j . sum_m Gx_m
+    sGy, sGx = Gy.sum(axis=0), Gx.sum(axis=0)  # (p, nu), (nx, nu)
+    Kw = np.zeros((2, N, N * p))
+    for ch in range(2):
+        Kv = np.kron(np.eye(N), sGx[:, ch][None, :]) @ Mv
+        Kw[ch] = np.kron(np.eye(N), sGy[:, ch][None, :]) + Kv
+    kind, col = DIRECTIONS[target.direction]
+    S = []
+    for L in range(target.lag, target.lag_hi + 1):
+        if kind == "output":
+            s = np.zeros(N * p)
+            for n in range(N - L, N):
+                s[n * p + col] = 1.0
+        else:
+            s = -Kw[0][N - L:].sum(axis=0)
+        S.append(s)
+    S = np.array(S)
+    w = cp.Variable(N * p)
+    t = cp.Variable()
+    thr = (cp.sum(cp.multiply(np.tile(zb, N), cp.abs(w))) + (target.eta_nominal + jump[0]) * cp.norm1(Kw[0] @ w)
+           + jump[1] * cp.norm1(Kw[1] @ w))
+    prob = cp.Problem(cp.Maximize(t), [O.T @ w == 0, thr <= 1, S @ w >= t])
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status != cp.OPTIMAL:
+        raise ParameterError(f"residual LP for {target.direction!r} (N={N}, lags [{target.lag}, {target.lag_hi}]) ended "
+                             f"with status {prob.status!r}")
+    w_lp = np.asarray(w.value).reshape(N, p)
+    return finish_design(rm, disc, win, target, w_lp, zb, str(prob.status), float(prob.value))
+
+
+def finish_design(rm, disc, win: Window, target: Target, w_lp: np.ndarray, zb, status="given", value=float("nan")):
+    """Exact cancellation (W_dep from W_free at MP_DPS digits), then the threshold terms of the final W."""
+    N, p, nx, D = win.N, win.p, win.nx, win.D
+    dep = dependent_rows(win)
+    with mp.workdps(MP_DPS):
+        F = win.F
+        W_free = {(n, c): mp.mpf(float(w_lp[n, c])) for n in range(N) for c in range(p)}
+        W = cancel_dependent(win, W_free, dep)
+        v = _v_of_w(win, W)
+        # cancellation, numerically at MP_DPS digits
+        worst = mp.mpf(0)
+        scale = max(abs(x) for r in W for x in r) * max(abs(x) for r in win.O for x in r)
+        for k in range(nx):
+            s = F.zero
+            for n in range(N):
+                for c in range(p):
+                    s += W[n][c] * win.O[n * p + c][k]
+            worst = max(worst, abs(s))
+        cancel = float(worst / scale)
+        # per dt-interval kernels of both input channels
+        kern = np.zeros((2, N, D))
+        for j in range(N):
+            for m in range(D):
+                for ch in range(2):
+                    a = _dot([W[j][c] for c in range(p)], [win.Gy[m][c][ch] for c in range(p)], F.zero)
+                    b = _dot(v[j], [win.Gx[m][k][ch] for k in range(nx)], F.zero)
+                    kern[ch, j, m] = float(a + b)
+        # slack for a sign change of the kernel inside a dt-interval: dt^2 sup |kernel'| per interval.  The kernel of
+        # an input on channel ch at time s is w . (block mean of C e^{A (t - s)} B_ch) + v . e^{A (t_end - s)} B_ch,
+        # its derivative bounded entrywise with |e^{A s}| <= e^{|A| s} (the series): per block
+        # |w| . |C| M_ch + |v| . M_ch, M_ch = e^{|A| Ts} |A B_ch| (mpmath, a design margin, not a deployed constant)
+        Ts = disc.dt * D
+        absA = mp.matrix([[abs(mp.mpf(sp.nsimplify(x).p) / sp.nsimplify(x).q) for x in row] for row in rm.A.tolist()])
+        AB = rm.A * rm.B
+        absAB = mp.matrix([[abs(mp.mpf(sp.nsimplify(x).p) / sp.nsimplify(x).q) for x in row] for row in AB.tolist()])
+        M = mp.expm(absA * (mp.mpf(Ts.p) / Ts.q)) * absAB
+        Mf = np.array([[float(M[i, j]) for j in range(M.cols)] for i in range(M.rows)])
+        Cabs = np.abs(np.array(rm.C, dtype=float))
+        Wf = np.array([[float(x) for x in r] for r in W])
+        Vf = np.array([[float(x) for x in r] for r in v])
+        dt = float(disc.dt)
+        slack = np.array([(np.abs(Wf) @ (Cabs @ Mf[:, ch]) + np.abs(Vf) @ Mf[:, ch]) * dt * dt * D * (1 + 1e-9)
+                          for ch in range(2)])
+    G_prev = np.abs(kern[0]).sum(axis=1) + slack[0]
+    G_own = float(np.abs(kern[1]).sum() + slack[1].sum())
+    noise = float((np.abs(Wf) * zb[None, :]).sum())
+    kind, col = DIRECTIONS[target.direction]
+    resp = np.zeros(N + 1)
+    for L in range(N + 1):
+        if kind == "output":
+            resp[L] = Wf[N - L:, col].sum()
+        else:
+            resp[L] = -kern[0][N - L:].sum()
+    return ResidualDesign(target.direction, N, target.lag, Wf, Vf, G_prev, G_own, noise, resp, status, value, cancel,
+                          kern[0])
+
+
+@dataclass
+class ResidualBank:
+    """All residuals of one bundle and the block-level input taps they share."""
+
+    D: int
+    dt: float
+    designs: list
+    Gx: np.ndarray  #: (D, nx, nu)
+    Gy: np.ndarray  #: (D, p, nu)
+    c: np.ndarray  #: (p,) output offset
+    zeta_bar: np.ndarray
+    eta_bar: float
+    delta_bar: float
+    tau_max: float
+    a_max: float
+    t_mem: float
+    jump: tuple
+    roundoff: np.ndarray  #: per residual
+
+    @property
+    def n_max(self) -> int:
+        """Longest window [blocks]."""
+        return max(d.N for d in self.designs)
+
+
+def design_all(params, D: int = 100, targets=DEFAULT_TARGETS, jerk: float = 50.0, a_max: float = 10.0,
+               t_mem: float = 1.0, progress=None) -> ResidualBank:
+    """The default bank: one residual per attack direction at Ts = D dt."""
+    rm = reduced_model(params)
+    dt = sp.nsimplify(repr(float(params.dt)))
+    disc = discretise(rm, dt)
+    zb = np.asarray(params.zeta_bar, dtype=float)
+    jump = (jerk * float(dt), jerk * float(dt))
+    designs = []
+    wins = {}
+    for t in targets:
+        if progress:
+            progress(f"residual {t.direction}: window {t.n_blocks} blocks of {D} samples, LP")
+        win = wins.get(t.n_blocks) or window(rm, disc, D, t.n_blocks)
+        wins[t.n_blocks] = win
+        designs.append(design_residual(rm, disc, D, t, zb, jump, win=win))
+    win = wins[max(wins)]
+    with mp.workdps(MP_DPS):
+        Gx = np.array([[[float(x) for x in r] for r in g] for g in win.Gx])
+        Gy = np.array([[[float(x) for x in r] for r in g] for g in win.Gy])
+    lo, hi = params.r_tau_bounds
+    delta_bar = max(abs(lo - 1.0), abs(hi - 1.0))
+    tau_max = float(rm.tau_hat) / lo
+    # round-off of the C evaluation: |fl(sum) - sum| <= n u sum |terms| (n terms, u = 2^-53), with the terms
+    # bounded by the plausibility ranges (|y| <= 300, |delta| <= 1): a generous constant per residual
+    u = 2.0 ** -53
+    ro = []
+    for d in designs:
+        n_terms = d.N * (rm.p + rm.nx)
+        ro.append(4 * n_terms * u * (np.abs(d.W).sum() * 300.0 + np.abs(d.V).sum() * 10.0))
+    return ResidualBank(D, float(dt), designs, Gx, Gy, np.array(rm.c, dtype=float).ravel(), zb,
+                        float(params.eta_tilde_bar), delta_bar, tau_max, a_max, t_mem, jump, np.array(ro))
+
+
+def bank_tables(bank: ResidualBank) -> dict:
+    """Everything the C residual needs, as plain numbers (for the generated header)."""
+    return {"D": bank.D, "n": [d.N for d in bank.designs], "names": [d.direction for d in bank.designs]}
+
+
