@@ -444,7 +444,8 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
                  threshold_mode: str = "once", t_transient: float | None = None, epsilon: float | None = None,
                  horizon: float | None = None, example: bool = True, prefix: str = "smo_",
                  thresholds: str = "trust", limits: Limits | None = None, window: float | None = None,
-                 hold: float | None = None, constants=None, deploy: dict | None = None) -> dict:
+                 hold: float | None = None, constants=None, deploy: dict | None = None, residuals: bool = False,
+                 residual_eta: str = "structured") -> dict:
     """Write the deploy bundle of one design into ``out_dir``; return its summary (design.json).
 
     Parameters
@@ -553,6 +554,13 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
     }
     if deploy is not None:
         summary["deploy"] = deploy
+    if residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
+        from .residual import residual_files
+
+        res_files, summary["residuals"] = residual_files(nd.params, dt, residual_eta, D=max(1, round(0.01 / dt)))
+        files.update(res_files)
+        files["smo_design.h"] = files["smo_design.h"].replace(b"#endif /* SMO_DESIGN_H */",
+                                                              b"#define SMO_RESIDUALS 1\n\n#endif /* SMO_DESIGN_H */")
     files["design.json"] = dumps_json(summary, EXACT_SIG).encode()
     summary["files"] = {nm: hashlib.sha256(b).hexdigest() for nm, b in sorted(files.items())}
     for nm, data in sorted(files.items()):

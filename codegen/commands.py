@@ -98,6 +98,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="C symbol prefix of every exported function (two bundles link into one binary); default smo_")
     p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
                    help="default thresholds: from the trust-point policy (default) or e1(0) = 0 as the paper")
+    p.add_argument("--residuals", choices=("on", "off"), default="off",
+                   help="add the finite-memory parity residuals (codegen.residual: alarms on u_prev, gap, rel_speed, "
+                        "v, a with thresholds valid for all time) to the bundle; default off")
+    p.add_argument("--residual-eta", choices=("structured", "paper"), default="structured",
+                   help="uncertainty model of the residuals' thresholds: eta~ = (r_tau - 1)(u_prev - a_prev) bounded "
+                        "from the received u_prev (default), or the paper's |eta~| <= eta_bar")
 
 def outputs(args) -> list[str]:
     """What a run writes into --out (a trailing / marks a directory)."""
@@ -167,7 +173,9 @@ def run(args) -> int:
     summary = write_bundle(nd, out, dt=dt, method=args.method, threshold_mode=args.threshold_mode,
                            t_transient=args.transient, epsilon=args.epsilon, horizon=args.horizon,
                            constants=constants, deploy=record, prefix=getattr(args, "prefix", "smo_"),
-                           thresholds=getattr(args, "thresholds", "trust"))
+                           thresholds=getattr(args, "thresholds", "trust"),
+                           residuals=getattr(args, "residuals", "off") == "on",
+                           residual_eta=getattr(args, "residual_eta", "structured"))
     summary["bundle_dir"] = BUNDLE_DIR
     summary["provenance"] = provenance(choice)
     write_json(args.out / SUMMARY_FILE, summary, EXACT_SIG)

@@ -28,7 +28,9 @@ SAN = -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover
 LDLIBS = -lm
 EXAMPLE_TRANSIENT ?= @EXAMPLE_TRANSIENT@
 
-OBJS = smo_generated.o smo_api.o
+# the residuals (codegen --residuals on) add smo_residual.c; without it the bundle is the SMO alone
+RES_SRC = $(wildcard smo_residual.c)
+OBJS = smo_generated.o smo_api.o $(RES_SRC:.c=.o)
 
 .PHONY: all check selftest sanitize native clean
 
@@ -37,8 +39,11 @@ all: libsmo.a libsmo.so smo_replay
 smo_generated.o: smo_generated.c smo_generated.h
 	$(CC) $(STRICT) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
 
-smo_api.o: smo_api.c smo_api.h smo_design.h smo_generated.h
+smo_api.o: smo_api.c smo_api.h smo_design.h smo_generated.h $(RES_SRC:.c=.h)
 	$(CC) $(STRICT) $(PIC) -c smo_api.c -o $@
+
+smo_residual.o: smo_residual.c smo_residual.h smo_residual_design.h smo_residual_tables.h smo_api.h smo_design.h
+	$(CC) $(STRICT) $(PIC) -c smo_residual.c -o $@
 
 libsmo.a: $(OBJS)
 	rm -f $@
@@ -60,7 +65,10 @@ smo_selftest: smo_selftest.c smo_api.h smo_design.h libsmo.a
 selftest: smo_selftest
 	./smo_selftest
 
-NATIVE_OBJS = smo_generated_native.o smo_api_native.o
+NATIVE_OBJS = smo_generated_native.o smo_api_native.o $(RES_SRC:.c=_native.o)
+
+smo_residual_native.o: smo_residual.c smo_residual.h smo_residual_design.h smo_residual_tables.h smo_api.h smo_design.h
+	$(CC) $(NATIVE) $(PIC) -c smo_residual.c -o $@
 
 smo_generated_native.o: smo_generated.c smo_generated.h
 	$(CC) $(NATIVE) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
@@ -77,7 +85,10 @@ libsmo_native.so: $(NATIVE_OBJS)
 
 native: libsmo_native.a libsmo_native.so
 
-SAN_OBJS = smo_generated_san.o smo_api_san.o
+SAN_OBJS = smo_generated_san.o smo_api_san.o $(RES_SRC:.c=_san.o)
+
+smo_residual_san.o: smo_residual.c smo_residual.h smo_residual_design.h smo_residual_tables.h smo_api.h smo_design.h
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) -c smo_residual.c -o $@
 
 smo_generated_san.o: smo_generated.c smo_generated.h
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(GEN_SILENCE) $(SAN) -c smo_generated.c -o $@

@@ -509,6 +509,10 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
             st->gap += 1;
         }
         if (out) smo_report_unusable(st, events, out);
+#if SMO_RESIDUALS /* residual hook: an unusable sample leaves the window */
+        smo_res_reset(&st->res);
+        if (out) smo_res_report(&st->res, out->residual, out->residual_threshold, &out->residual_armed, &j);
+#endif
         st->k += 1;
         st->ev[SMO_EV_K] = (double)st->k;
         return SMO_OK;
@@ -551,6 +555,9 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
     }
     if (rc != SMO_OK) return rc;
     memcpy(st->u_last, u_a, sizeof st->u_last);
+#if SMO_RESIDUALS /* residual hook: the usable sample enters the residuals' window */
+    smo_res_sample(&st->res, u_a, y_meas);
+#endif
     /* phase transitions, after the update to t_{k+1} */
     if (st->phase == SMO_PHASE_REACH && st->k >= st->k_phase_end) {
         memset(st->acc, 0, sizeof st->acc);
@@ -585,6 +592,17 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
         o.events = events;
         o.alarm = armed ? o.alarm_raw : 0;
         o.alarm_mask = armed ? o.alarm_mask_raw : 0;
+#if SMO_RESIDUALS /* residual hook: the residuals' alarm bits (armed by their own full window) */
+        {
+            int rmask;
+            smo_res_report(&st->res, o.residual, o.residual_threshold, &o.residual_armed, &rmask);
+            o.residual_pad = 0;
+            o.alarm_mask |= rmask;
+            o.alarm_mask_raw |= rmask;
+            o.alarm = o.alarm_mask != 0;
+            o.alarm_raw = o.alarm_mask_raw != 0;
+        }
+#endif
         memcpy(out, &o, sizeof o);
     }
     return SMO_OK;
@@ -608,6 +626,9 @@ int smo_request_resync(smo_state *st) {
     if (!st) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     st->phase = SMO_PHASE_PENDING;
+#if SMO_RESIDUALS /* residual hook: a resync (e.g. restarted sensors) leaves the window */
+    smo_res_reset(&st->res);
+#endif
     return SMO_OK;
 }
 
@@ -691,6 +712,9 @@ int smo_check_state(const smo_state *st) {
         if (fabs(st->acc[j]) > SMO_STATE_ABS_MAX) return SMO_ERR_CHECKPOINT;
         if (st->n_same[j] < 0 || st->n_same[j] > st->k + 1) return SMO_ERR_CHECKPOINT;
     }
+#if SMO_RESIDUALS /* residual hook */
+    if (smo_res_check(&st->res) != 0) return SMO_ERR_CHECKPOINT;
+#endif
     return SMO_OK;
 }
 
@@ -727,6 +751,9 @@ int smo_restore(smo_state *st, const smo_state *ckpt) {
     if (smo_check_state(&tmp) != SMO_OK) return SMO_ERR_CHECKPOINT;
     if (smo_check_work() != SMO_OK) return SMO_ERR_CHECKPOINT;
     tmp.phase = SMO_PHASE_PENDING; /* the time since the checkpoint is unknown: trust point next */
+#if SMO_RESIDUALS /* residual hook: ... and the residuals re-arm (their window is not continuous with it) */
+    smo_res_reset(&tmp.res);
+#endif
     tmp.gap = 0;
     tmp.gap_soft = 0;
     memcpy(st, &tmp, sizeof tmp);

@@ -128,6 +128,14 @@ typedef struct {
                            * (unusable until it changes); 0 = off (default: sensors may hold values) */
 } smo_config;
 
+/* ---- residual hook (codegen --residuals on; smo_residual.h): state in smo_state.res, outputs and alarm bits ---- */
+#ifndef SMO_RESIDUALS
+#define SMO_RESIDUALS 0
+#endif
+#if SMO_RESIDUALS
+#include "smo_residual.h"
+#endif
+
 /* length of smo_state.pre: SMO_NPRE (smo_design.h), at least 1 (C99 has no empty arrays) */
 #define SMO_NPRE_DIM (SMO_NPRE > 0 ? SMO_NPRE : 1)
 
@@ -156,6 +164,9 @@ typedef struct {
     double u_last[SMO_NU]; /* last usable u_a (held while coasting) */
     double y_prev[SMO_P];  /* last finite value of each y~ channel (stuck detection) */
     int64_t n_same[SMO_P]; /* consecutive samples equal to y_prev */
+#if SMO_RESIDUALS /* residual hook */
+    smo_residual_state res; /* the residuals' window (smo_residual.h); saved with the state, reset on restore */
+#endif
 } smo_state;
 
 /* Everything the observer says about sample t_k.  Channel order is y = [y1; z] = T_y order
@@ -178,6 +189,12 @@ typedef struct {
     int alarm_mask_raw;
     int phase;                     /* SMO_PHASE_* while this sample was processed */
     int events;                    /* SMO_EVENT_* bits */
+#if SMO_RESIDUALS /* residual hook: alarm_mask bit SMO_ALARM_RES_SHIFT + r (SMO_ALARM_RES_*) is residual r */
+    int residual_armed;                       /* bit r: the window of residual r is full */
+    int residual_pad;                         /* 0 */
+    double residual[SMO_RES_N];               /* residual r at the last block end (NaN while not armed) */
+    double residual_threshold[SMO_RES_N];     /* its certified threshold (NaN while not armed) */
+#endif
 } smo_output;
 
 /* Fill cfg with the defaults derived at generation (SMO_DEFAULT_* in smo_design.h).

@@ -17,6 +17,7 @@
  * Prints one line per alarm onset and end, per gap and per trust point, then a summary; exit
  * status 0 on success, 1 on a read or observer error (the message names the line), 2 on bad usage.
  */
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -53,6 +54,17 @@ static void print_channels(int mask) {
             first = 0;
         }
     }
+#if SMO_RESIDUALS /* residual hook: the residuals' bits by name */
+    {
+        static const char *const rnames[SMO_RES_N] = SMO_RES_NAMES;
+        for (j = 0; j < SMO_RES_N; ++j) {
+            if (mask & SMO_ALARM_RES(j)) {
+                printf("%sresidual_%s", first ? "" : ",", rnames[j]);
+                first = 0;
+            }
+        }
+    }
+#endif
 }
 
 int main(int argc, char **argv) {
@@ -169,7 +181,14 @@ int main(int argc, char **argv) {
                 print_channels(out.alarm_mask);
                 printf("  nu_fil=[");
                 for (j = 0; j < SMO_P; ++j) printf("%s%.4g", j ? " " : "", out.nu_fil[j]);
-                printf("]\n");
+                printf("]");
+#if SMO_RESIDUALS /* residual hook: |r| against its threshold, per residual that alarms */
+                for (j = 0; j < SMO_RES_N; ++j) {
+                    if (out.alarm_mask & SMO_ALARM_RES(j))
+                        printf("  |r_%d|=%.4g > %.4g", j, fabs(out.residual[j]), out.residual_threshold[j]);
+                }
+#endif
+                printf("\n");
             } else {
                 printf("t=%.6f  alarm cleared\n", out.t);
             }

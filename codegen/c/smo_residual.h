@@ -1,0 +1,66 @@
+/*
+ * smo_residual.h -- finite-memory parity residuals next to the SMO (internal header of the bundle).
+ *
+ * Compiled in only when the bundle was generated with `platoon-smo codegen --residuals on` (smo_design.h then
+ * defines SMO_RESIDUALS 1).  smo_update calls smo_res_sample once per usable sample and ORs the residual
+ * alarm bits (SMO_ALARM_RES_*, from bit SMO_ALARM_RES_SHIFT) into out->alarm_mask; an unusable sample,
+ * smo_restore and smo_request_resync reset the window (smo_res_reset).  The residual state lives in
+ * smo_state.res (plain data, zeroed = reset), so smo_save / smo_restore carry it and smo_check_state
+ * validates it; a restored state re-arms the residuals (window cleared: the time since the checkpoint is
+ * unknown, so its blocks are not continuous with the next sample).
+ *
+ * Each residual r is a linear functional of the last SMO_RES_LEN[r] blocks of SMO_RES_D samples (block means
+ * of y~, the exact effect of the held inputs) that cancels the unknown state exactly (codegen/residual.py);
+ * its threshold is the exact L1 gain of the noise plus the uncertainty bound of each block, valid for all time.
+ */
+#ifndef SMO_RESIDUAL_H
+#define SMO_RESIDUAL_H
+
+#include <stdint.h>
+
+#include "smo_design.h"
+#include "smo_residual_design.h"
+
+/* bit of residual r in smo_output.alarm_mask (the SMO's channels keep bits 0 .. SMO_P-1) */
+#define SMO_ALARM_RES_SHIFT 16
+#define SMO_ALARM_RES(r) (1 << (SMO_ALARM_RES_SHIFT + (r)))
+#define SMO_ALARM_RES_ALL (((1 << SMO_RES_N) - 1) << SMO_ALARM_RES_SHIFT)
+
+/* per block in the ring: [e = ybar - c - delta_y (SMO_P); delta_x (SMO_RES_NX); |eta~| bound of the block] */
+#define SMO_RES_STRIDE (SMO_P + SMO_RES_NX + 1)
+
+typedef struct {
+    int64_t n_in_block; /* samples accumulated in the current block, 0 .. SMO_RES_D-1 */
+    int64_t n_valid;    /* consecutive complete blocks in the ring since the last reset (capped at SMO_RES_NMAX) */
+    int64_t head;       /* ring index of the next block */
+    int64_t n_mem;      /* consecutive blocks in the u_{i-1} range memory (capped at SMO_RES_NMEM) */
+    int64_t mem_head;   /* index of the next block in mem */
+    double ysum[SMO_P]; /* sum of y~ over the current block */
+    double bx[SMO_RES_NX]; /* the current block's input effect on the state at its end */
+    double by[SMO_P];      /* ... on its mean output */
+    double umin, umax;     /* range of the received u_{i-1} over the current block */
+    double ring[SMO_RES_NMAX][SMO_RES_STRIDE];
+    double mem[SMO_RES_NMEM][2]; /* [min, max] of u_{i-1} per block */
+    double r[SMO_RES_N];         /* the residuals at the last block end (0 until armed) */
+    double thr[SMO_RES_N];       /* their thresholds */
+    int32_t mask;  /* bit r: |r| > thr at the last block end (residual r armed) */
+    int32_t armed; /* bit r: the window of residual r is full */
+} smo_residual_state;
+
+#define smo_res_reset SMO_SYM(res_reset)
+#define smo_res_sample SMO_SYM(res_sample)
+#define smo_res_check SMO_SYM(res_check)
+#define smo_res_report SMO_SYM(res_report)
+
+/* the window empty (a gap, a restart, a restored checkpoint); the zeroed struct is the reset state */
+void smo_res_reset(smo_residual_state *rs);
+/* one usable sample (finite, plausible): accumulate; at a block end evaluate every armed residual */
+void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P]);
+/* 0 if the state is consistent (counts in range, finite and bounded entries), else -1 */
+int smo_res_check(const smo_residual_state *rs);
+/* the values at the last block end: residuals and thresholds (NaN while not armed), armed bits, alarm bits
+ * already shifted into the alarm_mask position */
+void smo_res_report(const smo_residual_state *rs, double r[SMO_RES_N], double thr[SMO_RES_N], int *armed,
+                    int *mask);
+
+#endif /* SMO_RESIDUAL_H */
