@@ -1,0 +1,150 @@
+"""The residual bundle (``write_bundle(residuals=True)``): builds clean, alarms by name, follows the fault policy.
+
+One bundle is generated per module (the LPs take a few seconds); the default bundle has no residual file.
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from platoon_smo.codegen.bundle import write_bundle
+from platoon_smo.designer.numeric import numeric_design
+
+pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None, reason="needs make and cc")
+
+SMO_ERR_CHECKPOINT = -9
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    d = tmp_path_factory.mktemp("res") / "smo_bundle"
+    summary = write_bundle(numeric_design(), d, residuals=True)
+    subprocess.run(["make", "-s", "-C", str(d), "libsmo.so", "smo_replay"], check=True, capture_output=True)
+    return d, summary
+
+
+class _Lib:
+    def __init__(self, d, names):
+        self.lib = lib = C.CDLL(str(d / "libsmo.so"))
+        dims = (C.c_int * 10)()
+        lib.smo_dims(dims)
+        P, NX, ND = dims[0], dims[2], dims[4]
+        dbl, i32, i64 = C.c_double, C.c_int, C.c_int64
+        n = len(names)
+        self.Output = type("Output", (C.Structure,), {"_fields_": [
+            ("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),
+            ("threshold", dbl * P), ("threshold_lo", dbl * P), ("estimate", dbl * ND), ("xhat", dbl * NX),
+            ("k", i64), ("alarm", i32), ("alarm_mask", i32), ("alarm_raw", i32), ("alarm_mask_raw", i32),
+            ("phase", i32), ("events", i32), ("residual_armed", i32), ("residual_pad", i32),
+            ("residual", dbl * n), ("residual_threshold", dbl * n)]})
+        lib.smo_sizeof_output.restype = C.c_size_t
+        lib.smo_sizeof_state.restype = C.c_size_t
+        lib.smo_sizeof_config.restype = C.c_size_t
+        assert lib.smo_sizeof_output() == C.sizeof(self.Output)
+        vp = C.c_void_p
+        lib.smo_update.argtypes = [vp, vp, vp, vp]
+        lib.smo_init_from_measurement.argtypes = [vp, vp, vp]
+        self.cfg = C.create_string_buffer(lib.smo_sizeof_config())
+        lib.smo_default_config(self.cfg)
+        self.st = C.create_string_buffer(lib.smo_sizeof_state())
+
+    def start(self, y0):
+        assert self.lib.smo_init_from_measurement(self.st, self.cfg, np.ascontiguousarray(y0).ctypes.data) == 0
+
+    def step(self, u, y):
+        o = self.Output()
+        rc = self.lib.smo_update(self.st, np.ascontiguousarray(u, dtype=float).ctypes.data,
+                                 np.ascontiguousarray(y, dtype=float).ctypes.data, C.addressof(o))
+        assert rc == 0
+        return o
+
+
+def _example(d):
+    data = np.loadtxt(d / "example_input.csv", delimiter=",", skiprows=1)
+    return data[:, 1:3], data[:, 3:7]
+
+
+def test_default_bundle_has_no_residual_files(tmp_path):
+    write_bundle(numeric_design(), tmp_path / "b")
+    assert not list((tmp_path / "b").glob("smo_residual*"))
+    assert b"SMO_RESIDUALS" not in (tmp_path / "b" / "smo_design.h").read_bytes()
+
+
+def test_residual_bundle_builds_werror_clean_and_sanitize_clean(bundle):
+    d, summary = bundle
+    assert [r["name"] for r in summary["residuals"]["residuals"]] == ["u_prev", "gap", "rel_speed", "v", "a"]
+    assert all(r["lp_status"] == "optimal" for r in summary["residuals"]["residuals"])
+    proc = subprocess.run(["make", "-s", "-C", str(d), "sanitize"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "smo_selftest: passed (0 failures)" in proc.stdout
+
+
+def test_replay_names_the_residual_that_alarms_and_none_before_the_attack(bundle):
+    d, _ = bundle
+    proc = subprocess.run([str(d / "smo_replay"), str(d / "example_input.csv")], capture_output=True, text=True)
+    alarms = [ln for ln in proc.stdout.splitlines() if "ALARM" in ln]
+    assert alarms, proc.stdout
+    t_first = float(alarms[0].split()[0].removeprefix("t="))
+    assert 1.5 <= t_first <= 1.52  # the example's +2 m/s^2 on a from 1.5 s: the first block end after it
+    assert "residual_a" in alarms[0] and "|r_4|=" in alarms[0]
+
+
+def test_a_nan_leaves_the_window_and_each_residual_rearms_after_its_window(bundle):
+    d, summary = bundle
+    names = [r["name"] for r in summary["residuals"]["residuals"]]
+    lens = [r["window_blocks"] for r in summary["residuals"]["residuals"]]
+    D = summary["residuals"]["block_samples"]
+    lib = _Lib(d, names)
+    u, y = _example(d)
+    k_attack = 15000  # the example is healthy before 1.5 s
+    lib.start(y[0])
+    k_nan = 3 * D + 17
+    armed_at = {}
+    for k in range(len(u)):
+        yk = y[k].copy()
+        if k == k_nan:
+            yk[1] = np.nan
+        o = lib.step(u[k], yk)
+        assert k >= k_attack or o.alarm_mask >> 16 == 0, f"residual alarm on healthy data at sample {k}"
+        if k == k_nan:
+            assert o.residual_armed == 0
+            assert np.isnan(o.residual[0])
+        for r in range(len(names)):
+            if k > k_nan and (o.residual_armed >> r) & 1 and r not in armed_at:
+                armed_at[r] = k
+    for r, n in enumerate(lens):
+        # blocks restart at the first usable sample after the NaN; armed at the end of the n-th block
+        assert armed_at[r] == k_nan + n * D, (names[r], armed_at.get(r))
+
+
+def test_restore_rearms_the_residuals_and_a_corrupt_residual_state_is_refused(bundle):
+    d, summary = bundle
+    names = [r["name"] for r in summary["residuals"]["residuals"]]
+    lib = _Lib(d, names)
+    u, y = _example(d)
+    lib.start(y[0])
+    for k in range(4000):
+        o = lib.step(u[k], y[k])
+    assert o.residual_armed != 0  # the short windows are full after 0.4 s
+    ckpt = C.create_string_buffer(len(lib.st))
+    assert lib.lib.smo_save(lib.st, ckpt) == 0
+    assert lib.lib.smo_restore(lib.st, ckpt) == 0
+    o = lib.step(u[4000], y[4000])
+    assert o.residual_armed == 0  # the residuals' window was cleared by the restore
+    # a live state whose residual block counter is out of range fails smo_check_state (and so smo_save)
+    res = summary["residuals"]
+    nmax = max(r["window_blocks"] for r in res["residuals"])
+    nmem = round(res["t_mem"] / res["Ts"])
+    n_res = 5 * 8 + 8 * (4 + 5 + 4 + 2) + 8 * nmax * 10 + 8 * nmem * 2 + 8 * 10 + 8  # sizeof(smo_residual_state)
+    assert lib.lib.smo_check_state(lib.st) == 0
+    raw = bytearray(lib.st.raw)
+    off = len(raw) - n_res  # smo_state.res is the last field; n_in_block its first
+    raw[off:off + 8] = (10 ** 6).to_bytes(8, "little")
+    bad = C.create_string_buffer(bytes(raw), len(raw))
+    assert lib.lib.smo_check_state(bad) == SMO_ERR_CHECKPOINT
+    assert lib.lib.smo_save(bad, ckpt) == SMO_ERR_CHECKPOINT
