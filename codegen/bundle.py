@@ -555,10 +555,11 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, dt: float | None = None
     if deploy is not None:
         summary["deploy"] = deploy
     if residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
-        from .residual import residual_files
+        from .residual import residual_files, residual_readme
 
         res_files, summary["residuals"] = residual_files(nd.params, dt, residual_eta, D=max(1, round(0.01 / dt)))
         files.update(res_files)
+        files["README.md"] += residual_readme(summary["residuals"]).encode()
         files["smo_design.h"] = files["smo_design.h"].replace(b"#endif /* SMO_DESIGN_H */",
                                                               b"#define SMO_RESIDUALS 1\n\n#endif /* SMO_DESIGN_H */")
     files["design.json"] = dumps_json(summary, EXACT_SIG).encode()

@@ -726,3 +726,51 @@ def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFA
                     "response_per_unit_step_at_lag": float(d.response[d.lag])}
                    for r, d in enumerate(bank.designs)]}
     return files, summary
+
+
+_HEADER = ("| r | residual (LP design for a step on) | alarm bit | window [blocks] | re-arm after a gap [s] | noise L1 | "
+           "G (eta gain) | threshold without eta | response to a unit step |\n|---|---|---|---|---|---|---|---|---|")
+
+
+def residual_readme(summary: dict) -> str:
+    """The section appended to a residual bundle's README.md: the residuals of this bundle and their numbers."""
+    rs = summary["residuals"]
+    Ts = summary["Ts"]
+    rows = "\n".join(
+        f"| {r} | `{x['name']}` | `SMO_ALARM_RES_{x['name'].upper()}` (bit {x['bit']}) | {x['window_blocks']} "
+        f"({x['window_s']:.3g} s) | {x['rearm_s']:.3g} | {x['noise_l1']:.4g} | {x['eta_gain']:.4g} | "
+        f"{x['threshold_const']:.4g} | {x['response_per_unit_step_at_lag']:.4g} after {x['lags'][0] * Ts:.3g} s |"
+        for r, x in enumerate(rs))
+    eta = ("structured: per block min(eta_bar, delta_bar (range of the received u_prev over the block and the "
+           f"{summary['t_mem']:g} s before it + 2 jump + e^(-h Ts / tau_max) (max |u_prev| + jump + a_max))), "
+           f"delta_bar = {summary['delta_bar']:.4g}, tau_max = {summary['tau_max']:.4g} s, a_max = "
+           f"{summary['a_max']:g} m/s^2" if summary["eta_model"] == "structured"
+           else f"the paper's |eta~| <= eta_bar = {summary['eta_bar']:g} m/s^2 on every block")
+    return f"""
+## Parity residuals (this bundle: `codegen --residuals on`)
+
+{len(rs)} finite-memory residuals run next to the SMO inside `smo_update` (`smo_residual.c`, tables in
+`smo_residual_tables.h`, design in `codegen/residual.py`).  Each is a linear functional of the last N blocks of
+{summary['block_samples']} samples (Ts = {Ts:g} s: block means of y~ and the exact effect of the held inputs) that
+cancels the unknown state exactly, so its healthy value is bounded **for all time** by
+
+    threshold = noise L1 (sum |w| zeta_bar, exact) + sum_j G_j (eta_j + jump_prev) + G_own jump_own + round-off
+
+with eta_j the |eta~| bound of block j ({eta}); jump = {summary['jump'][0]:g} m/s^2 is the largest change of an
+input between two bundle samples (|du/dt| <= {summary['jump'][0] / (Ts / summary['block_samples']):g} m/s^3; a
+u_prev message held for T_hold needs a jump of |du/dt| T_hold instead: regenerate).  `out.alarm_mask` bit
+16 + r is residual r while |r| > threshold at its last block end; `out.alarm` is any bit (SMO channels and
+residuals); `out.residual`, `out.residual_threshold` give the values (NaN while not armed), `out.residual_armed`
+bit r says its window is full.  The SMO's bits and phases are unchanged.
+
+{_HEADER}
+{rows}
+
+A step of size S on the residual's direction raises its alarm (typical noise) once S times the response exceeds
+the threshold; the worst-case noise can take up to the threshold away, so S >= 2 threshold / response is
+detected for every admissible noise.  **Fault policy**: an unusable sample (NaN, implausible, stuck), a
+`smo_request_resync` and a `smo_restore` empty the window; each residual re-arms after its window of usable
+samples (column "re-arm").  The residual state is part of `smo_state` (`res`): `smo_save` stores it,
+`smo_check_state` validates it, `smo_restore` clears it (re-arm, as the SMO's trust point).  Alarms of
+the raw `smo_step` do not include the residuals.
+"""
