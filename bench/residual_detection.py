@@ -133,6 +133,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=10, help="seeds per attack step (default 10)")
     ap.add_argument("--healthy-seeds", type=int, default=24, help="healthy seeds at the noise bound (default 24)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
+    ap.add_argument("--cost-only", action="store_true", help="only the cost (one healthy recording)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the cost measurement (default 3)")
     args = ap.parse_args(argv)
     params = load_params()
     nd = numeric_design(params=params)
@@ -148,6 +150,14 @@ def main(argv=None) -> int:
     res_mask = sum(1 << (RES_SHIFT + r) for r in range(len(names)))
     smo_mask = (1 << on.P) - 1
     results = {"residuals": summary["residuals"], "detection": [], "healthy": [], "cost": {}}
+
+    if args.cost_only:
+        K = int(round(60.0 / dt))
+        u, y = record(loop, platoon, params, nd, K, 1, 1.0)
+        _cost(off, on, u, y, args.rounds, results)
+        if args.out:
+            args.out.write_text(json.dumps(results, indent=1, default=float))
+        return 0
 
     # ---- detection ----
     K = int(round(20.0 / dt))
@@ -229,22 +239,27 @@ def main(argv=None) -> int:
                                    "max_ratio": ratio})
         print(f"| {kind} | {n} | {nr} | {ns} | {ratio:.3f} |", flush=True)
 
-    # ---- cost ----
-    print("\ncost: smo_run_update without outputs, 60 s healthy recording (600 000 samples), best of 3 interleaved")
-    best = {"off": np.inf, "on": np.inf}
-    for _ in range(3):
-        for nm, b in (("off", off), ("on", on)):
-            b.start(keep_y[0])
-            t0 = time.perf_counter()
-            b.run(keep_u, keep_y, chunk=len(keep_u), outputs=False)
-            best[nm] = min(best[nm], (time.perf_counter() - t0) / len(keep_u) * 1e9)
-    results["cost"] = {"ns_per_step_smo": best["off"], "ns_per_step_smo_and_residuals": best["on"],
-                       "ratio": best["on"] / best["off"]}
-    print(f"| bundle | ns/step |\n|---|---|\n| SMO alone (default) | {best['off']:.0f} |\n"
-          f"| SMO + residuals | {best['on']:.0f} |\n| ratio | {best['on'] / best['off']:.2f} |")
+    _cost(off, on, keep_u, keep_y, args.rounds, results)
     if args.out:
         args.out.write_text(json.dumps(results, indent=1, default=float))
     return 0
+
+
+def _cost(off: Bundle, on: Bundle, u, y, rounds: int, results: dict) -> None:
+    """smo_run_update without outputs over the recording, both bundles interleaved, best of ``rounds``."""
+    print(f"\ncost: smo_run_update without outputs, {len(u)} samples of a healthy recording, best of {rounds} "
+          "interleaved rounds")
+    best = {"off": np.inf, "on": np.inf}
+    for _ in range(rounds):
+        for nm, b in (("off", off), ("on", on)):
+            b.start(y[0])
+            t0 = time.perf_counter()
+            b.run(u, y, chunk=len(u), outputs=False)
+            best[nm] = min(best[nm], (time.perf_counter() - t0) / len(u) * 1e9)
+    results["cost"] = {"ns_per_step_smo": best["off"], "ns_per_step_smo_and_residuals": best["on"],
+                       "ratio": best["on"] / best["off"], "rounds": rounds}
+    print(f"| bundle | ns/step |\n|---|---|\n| SMO alone (default) | {best['off']:.0f} |\n"
+          f"| SMO + residuals | {best['on']:.0f} |\n| ratio | {best['on'] / best['off']:.2f} |")
 
 
 def _max_ratio(b: Bundle, u, y, nres: int) -> float:

@@ -525,13 +525,29 @@ def design_residual(rm: ReducedModel, disc: Discretisation, D: int, target: Targ
     return finish_design(rm, disc, win, target, w_lp, zb, str(prob.status), float(prob.value))
 
 
+#: the LP's weights are rounded to this many significant digits, and entries below FREE_ZERO of the largest set to 0,
+#: before the exact construction: a solver's last bits (which may differ between CPUs) do not reach a generated
+#: constant; the thresholds are computed for the rounded W, so they stay exact
+FREE_DIGITS = 9
+FREE_ZERO = 1e-8
+
+
+def _rounded_free(w_lp: np.ndarray) -> dict:
+    """(n, c) -> the LP weight rounded to FREE_DIGITS significant digits (decimal text), tiny ones 0."""
+    big = float(np.abs(w_lp).max())
+    out = {}
+    for (n, c), x in np.ndenumerate(w_lp):
+        out[(n, c)] = "0" if abs(x) < FREE_ZERO * big else f"{float(x):.{FREE_DIGITS}g}"
+    return out
+
+
 def finish_design(rm, disc, win: Window, target: Target, w_lp: np.ndarray, zb, status="given", value=float("nan")):
     """Exact cancellation (W_dep from W_free at MP_DPS digits), then the threshold terms of the final W."""
     N, p, nx, D = win.N, win.p, win.nx, win.D
     dep = dependent_rows(win)
     with mp.workdps(MP_DPS):
         F = win.F
-        W_free = {(n, c): mp.mpf(float(w_lp[n, c])) for n in range(N) for c in range(p)}
+        W_free = {(n, c): mp.mpf(x) for (n, c), x in _rounded_free(w_lp).items()}
         W = cancel_dependent(win, W_free, dep)
         v = _v_of_w(win, W)
         # cancellation, numerically at MP_DPS digits
