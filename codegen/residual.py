@@ -22,12 +22,13 @@ matrix, rows Cbar Phi_D^n) cancels the state exactly.
 
 Exactness.  The state is the observable part of the paper's model (:func:`reduced_model`, exact over QQ).
 Phi_dt = e^{A dt} and the held-input matrix have entries in QQ[xi, psi], xi = e^{-dt/tau_i},
-psi = e^{-dt/tau_hat_{i-1}} (the only exponentials of the model).  A residual is W = [W_free, W_dep]:
-the LP gives W_free; W_dep = -W_free O_free O_dep^{-1} makes W O = 0 an identity of rational functions of
-(xi, psi), so it holds at the actual values.  The deployed coefficients are that construction evaluated
-with mpmath (:data:`MP_DPS` digits) and rounded once to doubles (no LAPACK in a generated constant); the
-test suite runs the same construction in the exact field QQ(xi, psi) at a small window and checks that
-the residual of a healthy noise-free trajectory is 0 for a symbolic initial state.
+psi = e^{-dt/tau_hat_{i-1}} (the only exponentials of the model).  The LP's W, rounded, keeps all entries but
+nx well-conditioned ones (:func:`dependent_rows`), which are solved from the others: W_dep = -W_free O_free
+O_dep^{-1} makes W O = 0 an identity of rational functions of (xi, psi), so it holds at the actual values.
+The deployed coefficients are that construction evaluated with mpmath (:data:`MP_DPS` digits) and rounded
+once to doubles (no LAPACK in a generated constant); the test suite runs the same construction in the exact
+field QQ(xi, psi) at a small window and checks that the residual of a healthy noise-free trajectory is 0 for
+a symbolic initial state.
 
 Threshold (for all time), per residual::
 
@@ -392,28 +393,33 @@ def _solve_left(F: _Field, rows: list, b: list) -> list:
 
 
 def dependent_rows(win: Window) -> list[tuple[int, int]]:
-    """nx entries (n, c) of W whose rows of O are independent, taken from the newest blocks (greedy elimination in
-    the window's arithmetic; a pivot counts if it is nonzero, or above 1e-20 of the row at MP_DPS digits)."""
-    chosen = []
-    reduced = []  # (pivot column, row) of the rows chosen so far, in echelon form
-    exact = not isinstance(win.F.zero, mp.mpf)
-    for n in range(win.N - 1, -1, -1):
-        for c in range(win.p):
-            r = list(win.O[n * win.p + c])
-            for col, piv in reduced:
-                if r[col]:
-                    f = r[col] / piv[col]
-                    r = [x - f * y for x, y in zip(r, piv)]
-            mags = [x for x in r if x] if exact else [abs(x) for x in r]
-            big = max(mags) if mags else 0
-            ok = bool(mags) if exact else big > mp.mpf(10) ** -20 * max(abs(x) for x in win.O[n * win.p + c])
-            if ok:
-                col = next(i for i, x in enumerate(r) if x and (exact or abs(x) == big))
-                reduced.append((col, r))
-                chosen.append((n, c))
-            if len(chosen) == win.nx:
-                return chosen
-    raise ParameterError(f"the window of {win.N} blocks does not observe the state (rank {len(chosen)} < {win.nx})")
+    """nx entries (n, c) of W whose rows of O are well conditioned: pivoted Gram-Schmidt over the rows of O (the
+    row with the largest part orthogonal to those chosen, relative to its norm), at MP_DPS digits.  ``win`` must be
+    an mpmath window (the indices then serve the exact window of the same D, N too)."""
+    if not isinstance(win.F.zero, mp.mpf):
+        raise ParameterError("dependent_rows needs the mpmath window (the same D and N as the exact one)")
+    with mp.workdps(MP_DPS):
+        rows = [[x for x in r] for r in win.O]
+        norms = [mp.sqrt(sum(x * x for x in r)) for r in rows]
+        basis, chosen = [], []
+        for _ in range(win.nx):
+            best, best_i, best_v = mp.mpf(0), None, None
+            for i, r in enumerate(rows):
+                if norms[i] == 0 or (i // win.p, i % win.p) in chosen:
+                    continue
+                v = list(r)
+                for q in basis:
+                    d = sum(x * y for x, y in zip(v, q))
+                    v = [x - d * y for x, y in zip(v, q)]
+                nv = mp.sqrt(sum(x * x for x in v))
+                if nv / norms[i] > best:
+                    best, best_i, best_v = nv / norms[i], i, [x / nv for x in v]
+            if best_i is None or best < mp.mpf(10) ** -20:
+                raise ParameterError(f"the window of {win.N} blocks does not observe the state (rank {len(chosen)} < "
+                                     f"{win.nx})")
+            basis.append(best_v)
+            chosen.append((best_i // win.p, best_i % win.p))
+    return chosen
 
 
 def residual_of_trajectory(win: Window, W, ybar: list, dx: list, dy: list, c: list):
@@ -544,11 +550,10 @@ def _rounded_free(w_lp: np.ndarray) -> dict:
 def finish_design(rm, disc, win: Window, target: Target, w_lp: np.ndarray, zb, status="given", value=float("nan")):
     """Exact cancellation (W_dep from W_free at MP_DPS digits), then the threshold terms of the final W."""
     N, p, nx, D = win.N, win.p, win.nx, win.D
-    dep = dependent_rows(win)
     with mp.workdps(MP_DPS):
         F = win.F
-        W_free = {(n, c): mp.mpf(x) for (n, c), x in _rounded_free(w_lp).items()}
-        W = cancel_dependent(win, W_free, dep)
+        W_r = {(n, c): mp.mpf(x) for (n, c), x in _rounded_free(w_lp).items()}
+        W = cancel_dependent(win, W_r, dependent_rows(win))
         v = _v_of_w(win, W)
         # cancellation, numerically at MP_DPS digits
         worst = mp.mpf(0)

@@ -19,8 +19,10 @@ def exact_setup():
     full = R.full_model(params)
     dt = sp.Rational(1, 10000)
     x0 = sp.symbols("x0_1:7")
-    win = R.window(rm, R.discretise(rm, dt), D_SMALL, N_SMALL, exact=True, extra=x0)
-    return params, rm, full, dt, x0, win
+    disc = R.discretise(rm, dt)
+    win = R.window(rm, disc, D_SMALL, N_SMALL, exact=True, extra=x0)
+    dep = R.dependent_rows(R.window(rm, disc, D_SMALL, N_SMALL))  # chosen at MP_DPS digits, as for a deployed W
+    return params, rm, full, dt, x0, win, dep
 
 
 def _pattern_w(win):
@@ -64,8 +66,8 @@ def _inputs(n):
 
 
 def test_residual_of_a_healthy_noise_free_trajectory_is_exactly_zero_for_a_symbolic_initial_state(exact_setup):
-    params, rm, full, dt, x0, win = exact_setup
-    W = R.cancel_dependent(win, _pattern_w(win), R.dependent_rows(win))
+    params, rm, full, dt, x0, win, dep = exact_setup
+    W = R.cancel_dependent(win, _pattern_w(win), dep)
     ybar, dx, dy, c = _healthy_blocks(full, dt, x0, win, _inputs(win.N * win.D))
     r = R.residual_of_trajectory(win, W, ybar, dx, dy, c)
     assert r == win.F.zero
@@ -75,8 +77,8 @@ def test_residual_of_a_healthy_noise_free_trajectory_is_exactly_zero_for_a_symbo
 
 
 def test_a_non_cancelling_residual_is_caught(exact_setup):
-    params, rm, full, dt, x0, win = exact_setup
-    W = R.cancel_dependent(win, _pattern_w(win), R.dependent_rows(win))
+    params, rm, full, dt, x0, win, dep = exact_setup
+    W = R.cancel_dependent(win, _pattern_w(win), dep)
     W[1][2] = W[1][2] + win.F.conv(sp.Rational(1, 1000))  # break the cancellation by one entry
     ybar, dx, dy, c = _healthy_blocks(full, dt, x0, win, [(0, 0)] * (win.N * win.D))
     r = R.residual_of_trajectory(win, W, ybar, dx, dy, c)
@@ -86,8 +88,8 @@ def test_a_non_cancelling_residual_is_caught(exact_setup):
 
 def test_a_wrong_input_term_is_caught(exact_setup):
     """The known-input term must be subtracted with the taps of the model: a residual without it is not 0."""
-    params, rm, full, dt, x0, win = exact_setup
-    W = R.cancel_dependent(win, _pattern_w(win), R.dependent_rows(win))
+    params, rm, full, dt, x0, win, dep = exact_setup
+    W = R.cancel_dependent(win, _pattern_w(win), dep)
     ybar, dx, dy, c = _healthy_blocks(full, dt, x0, win, _inputs(win.N * win.D))
     zero_dx = [[win.F.zero] * win.nx for _ in dx]
     assert R.residual_of_trajectory(win, W, ybar, zero_dx, dy, c) != win.F.zero
@@ -107,6 +109,8 @@ def test_deployed_construction_cancels_the_state_at_working_precision(deployed):
     params, d = deployed
     assert d.lp_status == "optimal"
     assert d.cancel_check < 1e-30  # W O / (|W| |O|) at MP_DPS = 40 digits; doubles then round each entry once
+    # the exact construction (dependent entries solved from the rounded LP weights) keeps the LP's threshold budget
+    assert d.threshold(0.01, 5e-3, 5e-3) <= 1.001
 
 
 def test_noise_threshold_is_the_exact_l1_gain_so_a_smaller_one_is_exceeded_by_admissible_noise(deployed):
