@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import ctypes as C
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -135,11 +136,21 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     ap.add_argument("--cost-only", action="store_true", help="only the cost (one healthy recording)")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the cost measurement (default 3)")
+    ap.add_argument("--keep", type=Path, default=None, help="copy the two bundles into this directory")
     args = ap.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="residual_bench_"))
+    try:
+        return _main(args, tmp)
+    finally:
+        if args.keep:
+            shutil.copytree(tmp, args.keep, dirs_exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _main(args, tmp: Path) -> int:
     params = load_params()
     nd = numeric_design(params=params)
     dt = params.dt
-    tmp = Path(tempfile.mkdtemp(prefix="residual_bench_"))
     print("building bundles (off, on) ...", flush=True)
     write_bundle(nd, tmp / "off", example=True)
     summary = write_bundle(nd, tmp / "on", example=True, residuals=True)
