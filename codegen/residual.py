@@ -75,9 +75,20 @@ __all__ = ["ReducedModel", "reduced_model", "Discretisation", "discretise", "Win
 #: working precision of the deployed coefficients [decimal digits]; each constant is rounded to a double once
 MP_DPS = 40
 
-#: attack directions: name -> ("input", column) or ("output", channel of y~)
-DIRECTIONS = {"u_prev": ("input", 0), "gap": ("output", 0), "rel_speed": ("output", 1), "v": ("output", 2),
-              "a": ("output", 3)}
+#: attack directions: name -> ("input", column of u_a) or ("output", the measurement's name in the model)
+DIRECTIONS = {"u_prev": ("input", 0), "gap": ("output", "gap"), "rel_speed": ("output", "rel_speed"),
+              "v": ("output", "v"), "a": ("output", "a")}
+
+
+def _direction(rm: ReducedModel, direction: str) -> tuple[str, int]:
+    """(kind, index): the u_a column, or the channel of y~ of the named measurement in this model."""
+    kind, where = DIRECTIONS[direction]
+    if kind == "input":
+        return kind, where
+    if where not in rm.outputs:
+        raise ParameterError(f"attack direction {direction!r} needs the measurement {where!r}; the model measures "
+                             f"{list(rm.outputs)}")
+    return kind, rm.outputs.index(where)
 
 
 @dataclass(frozen=True)
@@ -459,6 +470,7 @@ class ResidualDesign:
     lp_value: float
     cancel_check: float  #: max |W O| / max|W| |O| at MP_DPS digits (the construction's exactness, numerically)
     kernel_prev: np.ndarray = field(repr=False, default=None)  #: (N, D) u_{i-1} kernel per dt-interval
+    lag_hi: int = 0  #: the design's longest lag [blocks]
 
     def threshold(self, eta_blocks, jump_prev: float, jump_own: float, roundoff: float = 0.0) -> float:
         """The certified threshold for given per-block |eta~| bounds (oldest block first)."""
@@ -507,7 +519,7 @@ def design_residual(rm: ReducedModel, disc: Discretisation, D: int, target: Targ
     for ch in range(2):
         Kv = np.kron(np.eye(N), sGx[:, ch][None, :]) @ Mv
         Kw[ch] = np.kron(np.eye(N), sGy[:, ch][None, :]) + Kv
-    kind, col = DIRECTIONS[target.direction]
+    kind, col = _direction(rm, target.direction)
     S = []
     for L in range(target.lag, target.lag_hi + 1):
         if kind == "output":
@@ -592,7 +604,7 @@ def finish_design(rm, disc, win: Window, target: Target, w_lp: np.ndarray, zb, s
     G_prev = np.abs(kern[0]).sum(axis=1) + slack[0]
     G_own = float(np.abs(kern[1]).sum() + slack[1].sum())
     noise = float((np.abs(Wf) * zb[None, :]).sum())
-    kind, col = DIRECTIONS[target.direction]
+    kind, col = _direction(rm, target.direction)
     resp = np.zeros(N + 1)
     for L in range(N + 1):
         if kind == "output":
@@ -600,7 +612,7 @@ def finish_design(rm, disc, win: Window, target: Target, w_lp: np.ndarray, zb, s
         else:
             resp[L] = -kern[0][N - L:].sum()
     return ResidualDesign(target.direction, N, target.lag, Wf, Vf, G_prev, G_own, noise, resp, status, value, cancel,
-                          kern[0])
+                          kern[0], target.lag_hi)
 
 
 @dataclass
@@ -638,6 +650,8 @@ def design_all(params, D: int = 100, targets=DEFAULT_TARGETS, jerk: float = 50.0
     jump = (jerk * float(dt), jerk * float(dt))
     designs = []
     wins = {}
+    # a direction on a measurement the model does not have is left out (e.g. no a sensor: no residual for a)
+    targets = [t for t in targets if DIRECTIONS[t.direction][0] == "input" or DIRECTIONS[t.direction][1] in rm.outputs]
     for t in targets:
         if progress:
             progress(f"residual {t.direction}: window {t.n_blocks} blocks of {D} samples, LP")
@@ -740,8 +754,7 @@ def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFA
                "delta_bar": bank.delta_bar, "tau_max": bank.tau_max, "a_max": bank.a_max, "t_mem": bank.t_mem,
                "jump": list(bank.jump), "residuals": [
                    {"name": d.direction, "bit": 16 + r, "window_blocks": d.N, "window_s": d.N * bank.dt * D,
-                    "rearm_s": d.N * bank.dt * D, "lags": [d.lag, int(DEFAULT_TARGETS[r].lag_hi) if targets is
-                                                             DEFAULT_TARGETS else None],
+                    "rearm_s": d.N * bank.dt * D, "lags": [d.lag, d.lag_hi],
                     "noise_l1": d.noise_gain, "eta_gain": float(d.G_prev.sum()), "u_own_gain": d.G_own,
                     "threshold_const": thr0[r], "lp_status": d.lp_status, "cancel_check": d.cancel_check,
                     "response_per_unit_step_at_lag": float(d.response[d.lag])}
