@@ -148,3 +148,23 @@ def test_restore_rearms_the_residuals_and_a_corrupt_residual_state_is_refused(bu
     bad = C.create_string_buffer(bytes(raw), len(raw))
     assert lib.lib.smo_check_state(bad) == SMO_ERR_CHECKPOINT
     assert lib.lib.smo_save(bad, ckpt) == SMO_ERR_CHECKPOINT
+
+
+def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle):
+    """u_prev constant: every block's |eta~| bound is delta_bar (2 jump + e^{-h Ts / tau_max} (jump + a_max)), h the
+    blocks of memory; once the memory is full the C threshold equals threshold_const + eta_gain * that bound."""
+    d, summary = bundle
+    res = summary["residuals"]
+    names = [r["name"] for r in res["residuals"]]
+    lib = _Lib(d, names)
+    u, y = _example(d)
+    u = u.copy()
+    u[:, 0] = 0.0  # the leader cruises (the example's other inputs and measurements are kept)
+    lib.start(y[0])
+    for k in range(2 * len(u)):  # 6 s: every window and the 1 s memory are full at the end
+        o = lib.step(u[k % len(u)], y[k % len(u)])
+    n_mem = round(res["t_mem"] / res["Ts"])
+    jump = res["jump"][0]
+    eta = res["delta_bar"] * (2 * jump + np.exp(-(n_mem - 1) * res["Ts"] / res["tau_max"]) * (jump + res["a_max"]))
+    for r, x in enumerate(res["residuals"]):
+        assert o.residual_threshold[r] == pytest.approx(x["threshold_const"] + x["eta_gain"] * eta, rel=1e-9)
