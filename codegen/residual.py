@@ -69,8 +69,8 @@ from platoon_smo.common.errors import ParameterError
 
 __all__ = ["ReducedModel", "reduced_model", "Discretisation", "discretise", "Window", "window", "ResidualDesign",
            "design_residual", "design_all", "DIRECTIONS", "DEFAULT_TARGETS", "MP_DPS", "residual_of_trajectory",
-           "structured_eta_bound", "ResidualBank", "bank_tables", "full_model", "cancel_dependent",
-           "dependent_rows", "finish_design", "Target"]
+           "ResidualBank", "full_model", "cancel_dependent",
+           "dependent_rows", "finish_design", "Target", "residual_files", "residual_readme"]
 
 #: working precision of the deployed coefficients [decimal digits]; each constant is rounded to a double once
 MP_DPS = 40
@@ -446,12 +446,6 @@ def residual_of_trajectory(win: Window, W, ybar: list, dx: list, dy: list, c: li
     return r
 
 
-def structured_eta_bound(u_prev_samples: np.ndarray, delta_bar: float, eta_bar: float, tail: float) -> float:
-    """|eta~| bound over a block from the received u_{i-1} over the block and the memory before it."""
-    u = np.asarray(u_prev_samples, dtype=float)
-    return min(eta_bar, delta_bar * (float(u.max() - u.min()) + tail))
-
-
 # ---- the design -------------------------------------------------------------------------------------------
 @dataclass
 class ResidualDesign:
@@ -674,13 +668,6 @@ def design_all(params, D: int = 100, targets=DEFAULT_TARGETS, jerk: float = 50.0
         ro.append(4 * n_terms * u * (np.abs(d.W).sum() * 300.0 + np.abs(d.V).sum() * 10.0))
     return ResidualBank(D, float(dt), designs, Gx, Gy, np.array(rm.c, dtype=float).ravel(), zb,
                         float(params.eta_tilde_bar), delta_bar, tau_max, a_max, t_mem, jump, np.array(ro))
-
-
-def bank_tables(bank: ResidualBank) -> dict:
-    """Everything the C residual needs, as plain numbers (for the generated header)."""
-    return {"D": bank.D, "n": [d.N for d in bank.designs], "names": [d.direction for d in bank.designs]}
-
-
 
 
 # ---- the C tables -----------------------------------------------------------------------------------------
