@@ -492,6 +492,10 @@ class BundleOptions:
     #: record of a deployment option other than the paper's T ("option", "T", "K", ...): written to design.json
     #: under "deploy", into smo_design.h's comment and as a README section; None: the paper's T
     deploy: dict | None = None
+    #: add the finite-memory residual alarms of :mod:`.residual` (smo_residual.c, SMO_RESIDUALS 1)
+    residuals: bool = False
+    #: the residuals' leader-uncertainty model: "structured" (eta~ = (r_tau - 1)(u_{i-1} - a_{i-1})) or "paper"
+    residual_eta: str = "structured"
 
     def __post_init__(self):
         if self.dt is not None:
@@ -506,6 +510,10 @@ class BundleOptions:
         if self.thresholds not in THRESHOLD_SOURCES:
             raise ParameterError(f"thresholds must be one of {list(THRESHOLD_SOURCES)}; got {self.thresholds!r}")
         check_prefix(self.prefix)
+        if not isinstance(self.residuals, bool):
+            raise ParameterError(f"residuals must be True or False; got {self.residuals!r}")
+        if self.residual_eta not in ("structured", "paper"):
+            raise ParameterError(f"residual_eta must be 'structured' or 'paper'; got {self.residual_eta!r}")
         if self.threshold_mode not in THRESHOLD_MODES:
             raise ParameterError(f"threshold mode must be one of {sorted(THRESHOLD_MODES)}; "
                                  f"got {self.threshold_mode!r}")
@@ -607,6 +615,14 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
     }
     if deploy is not None:
         summary["deploy"] = deploy
+    if o.residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
+        from .residual import residual_files, residual_readme
+
+        res_files, summary["residuals"] = residual_files(nd.params, dt, o.residual_eta, D=max(1, round(0.01 / dt)))
+        files.update(res_files)
+        files["README.md"] += residual_readme(summary["residuals"]).encode()
+        files["smo_design.h"] = files["smo_design.h"].replace(b"#endif /* SMO_DESIGN_H */",
+                                                              b"#define SMO_RESIDUALS 1\n\n#endif /* SMO_DESIGN_H */")
     files["design.json"] = dumps_json(summary, EXACT_SIG).encode()
     summary["files"] = {nm: hashlib.sha256(b).hexdigest() for nm, b in sorted(files.items())}
     for nm, data in sorted(files.items()):

@@ -33,8 +33,9 @@ EXAMPLE_TRANSIENT ?= @EXAMPLE_TRANSIENT@
 
 # the hand-written library sources (smo_internal.h is what they share); a new one is added here and to
 # LIBRARY_SOURCES in codegen/bundle.py
-LIB_SRC = smo_api.c smo_policy.c smo_checkpoint.c
-HDRS = smo_api.h smo_internal.h smo_design.h smo_generated.h
+# the residuals (codegen --residuals on) add smo_residual.c and its headers; without it the bundle is the SMO alone
+LIB_SRC = smo_api.c smo_policy.c smo_checkpoint.c $(wildcard smo_residual.c)
+HDRS = smo_api.h smo_internal.h smo_design.h smo_generated.h $(wildcard smo_residual*.h)
 OBJS = smo_generated.o $(LIB_SRC:.c=.o)
 
 .PHONY: all check selftest sanitize native clean
@@ -46,6 +47,7 @@ smo_generated.o: smo_generated.c smo_generated.h
 
 $(LIB_SRC:.c=.o): %.o: %.c $(HDRS)
 	$(CC) $(STRICT) $(PIC) -c $< -o $@
+
 
 libsmo.a: $(OBJS)
 	rm -f $@

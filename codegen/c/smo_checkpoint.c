@@ -57,6 +57,9 @@ int smo_check_state(const smo_state *st) {
         if (fabs(st->acc[j]) > SMO_STATE_ABS_MAX) return SMO_ERR_CHECKPOINT;
         if (st->n_same[j] < 0 || st->n_same[j] > st->k + 1) return SMO_ERR_CHECKPOINT;
     }
+#if SMO_RESIDUALS /* residual hook */
+    if (smo_res_check(&st->res) != 0) return SMO_ERR_CHECKPOINT;
+#endif
     return SMO_OK;
 }
 
@@ -93,6 +96,9 @@ int smo_restore(smo_state *st, const smo_state *ckpt) {
     if (smo_check_state(&tmp) != SMO_OK) return SMO_ERR_CHECKPOINT;
     if (smo_check_work() != SMO_OK) return SMO_ERR_CHECKPOINT;
     tmp.phase = SMO_PHASE_PENDING; /* the time since the checkpoint is unknown: trust point next */
+#if SMO_RESIDUALS /* residual hook: ... and the residuals re-arm (their window is not continuous with it) */
+    smo_res_reset(&tmp.res);
+#endif
     tmp.gap = 0;
     tmp.gap_soft = 0;
     memcpy(st, &tmp, sizeof tmp);

@@ -232,14 +232,36 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
     }
     if (rc != SMO_OK) {
         smo_bridge(st, events | SMO_EVENT_UNUSABLE, out);
+#if SMO_RESIDUALS /* residual hook: an unusable sample leaves the window */
+        smo_res_reset(&st->res);
+        if (out) {
+            int rmask;
+            smo_res_report(&st->res, out->residual, out->residual_threshold, &out->residual_armed, &rmask);
+            out->residual_pad = 0;
+        }
+#endif
         return SMO_OK;
     }
+#if SMO_RESIDUALS /* residual hook: the usable sample enters the residuals' window */
+    smo_res_sample(&st->res, u_a, y_meas);
+#endif
     if (out) {
         armed = phase_at_sample == SMO_PHASE_NORMAL;
         o.phase = phase_at_sample;
         o.events = events;
         o.alarm = armed ? o.alarm_raw : 0;
         o.alarm_mask = armed ? o.alarm_mask_raw : 0;
+#if SMO_RESIDUALS /* residual hook: the residuals' alarm bits (armed by their own full window) */
+        {
+            int rmask;
+            smo_res_report(&st->res, o.residual, o.residual_threshold, &o.residual_armed, &rmask);
+            o.residual_pad = 0;
+            o.alarm_mask |= rmask;
+            o.alarm_mask_raw |= rmask;
+            o.alarm = o.alarm_mask != 0;
+            o.alarm_raw = o.alarm_mask_raw != 0;
+        }
+#endif
         memcpy(out, &o, sizeof o);
     }
     return SMO_OK;
@@ -263,5 +285,8 @@ int smo_request_resync(smo_state *st) {
     if (!st) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     st->phase = SMO_PHASE_PENDING;
+#if SMO_RESIDUALS /* residual hook: a resync (e.g. restarted sensors) leaves the window */
+    smo_res_reset(&st->res);
+#endif
     return SMO_OK;
 }

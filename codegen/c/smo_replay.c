@@ -187,6 +187,17 @@ static void print_channels(FILE *out, int mask) {
             first = 0;
         }
     }
+#if SMO_RESIDUALS /* residual hook: the residuals' bits by name */
+    {
+        static const char *const rnames[SMO_RES_N] = SMO_RES_NAMES;
+        for (j = 0; j < SMO_RES_N; ++j) {
+            if (mask & SMO_ALARM_RES(j)) {
+                fprintf(out, "%sresidual_%s", first ? "" : ",", rnames[j]);
+                first = 0;
+            }
+        }
+    }
+#endif
 }
 
 /* one replay: the file, the observer and what has been counted so far */
@@ -307,7 +318,14 @@ static void report_sample(replay *rp, double t) {
             print_channels(rp->out, o->alarm_mask);
             fprintf(rp->out, "  nu_fil=[");
             for (j = 0; j < SMO_P; ++j) fprintf(rp->out, "%s%.4g", j ? " " : "", o->nu_fil[j]);
-            fprintf(rp->out, "]\n");
+            fprintf(rp->out, "]");
+#if SMO_RESIDUALS /* residual hook: |r| against its threshold, per residual that alarms */
+            for (j = 0; j < SMO_RES_N; ++j) {
+                if (o->alarm_mask & SMO_ALARM_RES(j))
+                    fprintf(rp->out, "  |r_%d|=%.4g > %.4g", j, fabs(o->residual[j]), o->residual_threshold[j]);
+            }
+#endif
+            fprintf(rp->out, "\n");
         } else {
             fprintf(rp->out, "t=%.6f  alarm cleared\n", t);
         }
