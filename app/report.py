@@ -297,7 +297,7 @@ def index_markdown(out: Path, final: Path | None = None) -> str:
               "[fig_platoon.png](fig_platoon.png)", "", "![platoon](fig_platoon.png)", ""]
     at = _load(out / "attack_summary.json")
     if at:
-        L += ["## Worst-case undetected attacks (cvxpy + Clarabel)", "",
+        L += ["## Worst-case undetected attacks (linear programs, re-simulated in the C loop)", "",
               "| class | optimal: crash [s] / closing speed [m/s] | re-simulated in C: undetected, margin | "
               "paper's hand-crafted attack: crash [s] / closing speed / min gap [m] |", "|---|---|---|---|"]
         for c in at.get("classes", []):

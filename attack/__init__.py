@@ -2,7 +2,8 @@
 
 :mod:`.model` builds the linear platoon + sliding-observer error + EOI model and the attack generator of
 each class; :mod:`.envelope` fixes the threshold at its healthy steady envelope (`thm:threshold`);
-:mod:`.program` writes and solves the linear programs (cvxpy + Clarabel) and re-verifies them.
+:mod:`.program` writes the linear programs and re-verifies their solutions; :mod:`.sparse` solves them by
+HiGHS (the default), :class:`.program.AttackPrograms` by cvxpy + Clarabel (the reference path).
 The names below are imported on first use, so that ``import platoon_smo.attack`` stays cheap.
 """
 

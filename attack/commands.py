@@ -43,6 +43,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold-fraction", type=float, default=d.threshold_fraction, metavar="F",
                    help=f"share of the threshold envelope the attack may use (default {d.threshold_fraction:g})")
     p.add_argument("--no-resim", action="store_true", help="skip the re-simulation in the compiled loop")
+    from .spec import SOLVERS
+
+    p.add_argument("--solver", default=d.solver, metavar="NAME",
+                   help=f"the path that solves the programs: {', '.join(SOLVERS)} (default {d.solver}: "
+                        "the same programs in sparse form, cut at the event sample, by HiGHS's simplex; clarabel: "
+                        "the reference path, cvxpy + Clarabel over the whole window, several times slower)")
     from platoon_smo.codegen.design import add_design_arguments
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b): all-time thresholds), --alpha
@@ -82,8 +88,8 @@ def _class_remote(params_path, model_path, choice, specs, progress: bool, resim:
     loop (loaded from the cache the main process filled); temporary files go to the main process's private
     directory ``tmpdir``.  Returns the (document, texts, line) of each spec, in order.
 
-    Each class builds its own programs (a fresh cvxpy problem and Clarabel solver), so a class solved
-    here gives bit for bit what it gives in the main process."""
+    Each class builds its own programs (a fresh HiGHS model, or cvxpy problem and Clarabel solver), so a class
+    solved here gives bit for bit what it gives in the main process."""
     import tempfile
 
     from platoon_smo.codegen.design import build
@@ -195,6 +201,13 @@ def outputs(args) -> list[str]:
     return files
 
 
+def _solver(args) -> str:
+    """--solver (the default of ProgramSpec for arguments made without it)."""
+    from .spec import ProgramSpec
+
+    return getattr(args, "solver", None) or ProgramSpec.solver
+
+
 def _start(args) -> float:
     if args.start is not None:
         return args.start
@@ -211,7 +224,7 @@ def validate(args) -> None:
     Raises
     ------
     ParameterError
-        An unknown class, a bad horizon, dt, start or fraction, more than MAX_STEPS program steps, a
+        An unknown class or solver, a bad horizon, dt, start or fraction, more than MAX_STEPS program steps, a
         healthy run before the start longer than MAX_START_STEPS steps, or (with the re-simulation) a
         closed-loop run longer than MAX_SAMPLES samples (the message names the value).
     """
@@ -229,7 +242,8 @@ def validate(args) -> None:
                              "to every LP); shorten --window or raise --step")
     start = _start(args)
     for c in _classes(name):
-        ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
+        ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction,
+                    solver=_solver(args))
     V.within_limit(start / args.dt, MAX_START_STEPS,
                    f"--start {start:g} s at --step {args.dt:g} s: the healthy run before the attack (start / step)",
                    "choose an earlier --start or a larger --step (common.limits.MAX_START_STEPS)", bytes_each=100)
@@ -280,8 +294,8 @@ def _run(args, pool) -> int:
     classes = _classes(name)
     params = load_params(args.params)
     start = _start(args)
-    specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction)
-             for c in classes]
+    specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction,
+                         solver=_solver(args)) for c in classes]
     choice = choose_from_args(args, params)
     b = build(choice, params)
     nd, tc = b.nd, b.constants  # option (b): the all-time thresholds (issue 9)

@@ -1,4 +1,6 @@
-"""Worst-case undetected attacks: one linear program per event sample, in cvxpy, solved by Clarabel.
+"""Worst-case undetected attacks: one linear program per event sample, in cvxpy solved by Clarabel (the reference
+path, ``ProgramSpec(solver="clarabel")``) or as the same program in sparse form solved by HiGHS
+(:mod:`platoon_smo.attack.sparse`, the default).
 
 Symbols: Delta = [Delta_u; Delta_y2], Delta_y1, nu_eq, nu_fil (EOI), rho, Delta_bar, nu_bar_inf (the
 threshold envelope of :mod:`platoon_smo.attack.envelope`); gap and rel_speed are the true ones.
@@ -31,7 +33,6 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 
-import cvxpy as cp
 import numpy as np
 
 from platoon_smo.common.errors import ParameterError, SolverFailed
@@ -44,9 +45,9 @@ __all__ = ["ProgramSpec", "Solution", "ClassResult", "AttackPrograms", "solve_cl
            "VERIFY_RTOL", "VERIFY_ATOL", "attack_bounds", "CLARABEL_ATTEMPTS", "healthy_start"]
 
 #: solver statuses accepted as a solution (anything else raises SolverFailed)
-ACCEPTED = frozenset({cp.OPTIMAL})
+ACCEPTED = frozenset({"optimal"})  # cvxpy.OPTIMAL (cvxpy is imported by the reference path only)
 #: statuses accepted for a crash program (no crash possible at that sample)
-ACCEPTED_CRASH = frozenset({cp.OPTIMAL, cp.INFEASIBLE})
+ACCEPTED_CRASH = frozenset({"optimal", "infeasible"})  # cvxpy.OPTIMAL, cvxpy.INFEASIBLE
 #: Clarabel settings tried in turn: the defaults, then a larger static regularisation (the stealthy
 #: programs are degenerate -- nu_eq is nearly independent of the attack -- and the default
 #: factorisation can stall at NumericalError a few digits short of the optimum), then no equilibration
@@ -102,63 +103,40 @@ class ClassResult:
         return self.crash if self.crash is not None else self.min_gap
 
 
-class AttackPrograms:
-    """The two parametrised LPs of one class (compiled once, re-solved for each event sample k)."""
+class _ProgramsBase:
+    """What the two paths share: the bounds of one class, the clearance, the re-verification of a solution."""
 
     def __init__(self, disc: Discrete, X_start: np.ndarray, spec: ProgramSpec, threshold: np.ndarray):
-        m = disc.model
-        nd = m.nd
-        N, nx, nw, p = spec.N, m.nx, m.nw, nd.p
-        self.disc, self.spec, self.N = disc, spec, N
+        nd = disc.model.nd
+        self.disc, self.spec, self.N = disc, spec, spec.N
         self.thr = np.asarray(threshold, float) * spec.threshold_fraction
         self.slide = spec.slide_fraction * nd.rho
         self.bars = attack_bounds(nd)
         self.X_start = np.asarray(X_start, float)
-        X = cp.Variable((N + 1, nx), name="X")
-        W = cp.Variable((N, nw), name="w")
-        self.X, self.W = X, W
 
-        def out(name, Xs):
-            C, D = m.outputs[name]
-            return Xs @ C.T + W @ D.T
+    def _check_k(self, k: int) -> None:
+        if not 1 <= k <= self.N:
+            raise ParameterError(f"event sample k must be in 1..{self.N}; got {k}")
 
-        cons = [X[0] == self.X_start, X[1:] == X[:-1] @ disc.Ad.T + W @ disc.Bd.T]
-        for Xs in (X[:-1], X[1:]):
-            a = out("attack", Xs)
-            cons += [a <= self.bars[None, :], -a <= self.bars[None, :]]
-        self.Thr = cp.Parameter((N + 1, p), nonneg=True, name="threshold")
-        self.Slide = cp.Parameter((N, p), nonneg=True, name="slide")
-        nu = X @ m.outputs["nu_fil"][0].T
-        cons += [nu <= self.Thr, -nu <= self.Thr]
-        for Xs in (X[:-1], X[1:]):
-            q = out("nu_eq", Xs)
-            cons += [q <= self.Slide, -q <= self.Slide]
-        gap = (X @ m.outputs["gap"][0].T)[:, 0]
-        rel = (X @ m.outputs["rel_speed"][0].T)[:, 0]
-        self.c = cp.Parameter(N + 1, name="select")
-        self.mask = cp.Parameter(N + 1, nonneg=True, name="before")
-        self.clear = cp.Parameter(N + 1, nonneg=True, name="clearance")
-        self.p_gap = cp.Problem(cp.Minimize(self.c @ gap), cons)
-        self.p_crash = cp.Problem(cp.Minimize(self.c @ rel),
-                                  cons + [cp.multiply(self.mask, gap) >= self.clear, self.c @ gap <= 0])
+    def _finish(self, objective: str, k: int, W: np.ndarray, status: str, solver_val: float, settings: dict
+                ) -> Solution:
+        """Re-simulate and re-verify the inputs W the solver returned (``solver_val``: its objective, harm sign).
 
-    def _set(self, k: int) -> None:
-        N, p = self.N, self.thr.size
-        if not 1 <= k <= N:
-            raise ParameterError(f"event sample k must be in 1..{N}; got {k}")
-        T = np.full((N + 1, p), _OFF)
-        T[: k + 1] = self.thr
-        S = np.full((N, p), _OFF)
-        S[:k] = self.slide
-        self.Thr.value = T
-        self.Slide.value = S
-        c = np.zeros(N + 1)
-        c[k] = 1.0
-        self.c.value = c
-        mask = np.zeros(N + 1)
-        mask[:k] = 1.0
-        self.mask.value = mask
-        self.clear.value = self._clearance(k)
+        Raises
+        ------
+        SolverFailed
+            The re-verification fails, or the re-simulated objective differs from the solver's.
+        """
+        X, ver = self.verify(W, k, objective)
+        val = X[k] @ self.disc.model.outputs["gap" if objective == "min_gap" else "rel_speed"][0][0]
+        if objective == "crash_speed":
+            val = -val
+        ver["objective_solver"] = float(solver_val)
+        ver["solver_settings"] = dict(settings)
+        if abs(val - solver_val) > VERIFY_ATOL + VERIFY_RTOL * max(1.0, abs(val)) * 10:
+            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: status {status!r} but the "
+                               f"re-simulated objective {val!r} differs from the solver's {solver_val!r}")
+        return Solution(objective, k, float(val), status, W, X, ver)
 
     def _clearance(self, k: int) -> np.ndarray:
         """Lower bound on gap_j for j < k in the crash program: clearance until the window, then 0."""
@@ -167,49 +145,6 @@ class AttackPrograms:
         if kw > 0:
             cl[:kw] = self.spec.clearance
         return cl
-
-    def solve(self, objective: str, k: int) -> Solution | None:
-        """Solve the ``min_gap`` or ``crash_speed`` program for event sample k.
-
-        Returns None for an infeasible crash program (no crash at k).
-
-        Raises
-        ------
-        SolverFailed
-            Status outside the accepted set, or the re-verification fails.
-        """
-        self._set(k)
-        prob = self.p_gap if objective == "min_gap" else self.p_crash
-        accepted = ACCEPTED if objective == "min_gap" else ACCEPTED_CRASH
-        tried = []
-        for settings in CLARABEL_ATTEMPTS:
-            try:
-                with warnings.catch_warnings():  # the status is checked explicitly below
-                    warnings.simplefilter("ignore", UserWarning)
-                    prob.solve(solver=cp.CLARABEL, **settings)
-            except cp.error.SolverError as exc:
-                tried.append((settings, f"SolverError: {exc}"))
-                continue
-            tried.append((settings, prob.status))
-            if prob.status in accepted:
-                break
-        else:
-            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: no Clarabel attempt returned a status in "
-                               f"{sorted(accepted)}: {tried}")
-        if prob.status == cp.INFEASIBLE:
-            return None
-        W = np.asarray(self.W.value, float)
-        X, ver = self.verify(W, k, objective)
-        val = X[k] @ self.disc.model.outputs["gap" if objective == "min_gap" else "rel_speed"][0][0]
-        if objective == "crash_speed":
-            val = -val
-        solver_val = prob.value if objective == "min_gap" else -prob.value
-        ver["objective_solver"] = float(solver_val)
-        ver["clarabel_settings"] = dict(tried[-1][0])
-        if abs(val - solver_val) > VERIFY_ATOL + VERIFY_RTOL * max(1.0, abs(val)) * 10:
-            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: status {prob.status!r} but the "
-                               f"re-simulated objective {val!r} differs from the solver's {solver_val!r}")
-        return Solution(objective, k, float(val), prob.status, W, X, ver)
 
     def verify(self, W: np.ndarray, k: int, objective: str) -> tuple[np.ndarray, dict]:
         """Re-simulate W with numpy and recompute every constraint's worst violation up to sample k.
@@ -250,6 +185,99 @@ class AttackPrograms:
             raise SolverFailed(f"{self.spec.cls} {objective} k={k}: solver reported optimal but the "
                                f"re-simulated solution violates constraints: {rows}")
         return X, ver
+
+
+
+class AttackPrograms(_ProgramsBase):
+    """The two parametrised LPs of one class in cvxpy (compiled once, re-solved for each event sample k by
+    Clarabel): the reference path."""
+
+    def __init__(self, disc: Discrete, X_start: np.ndarray, spec: ProgramSpec, threshold: np.ndarray):
+        import cvxpy as cp
+
+        super().__init__(disc, X_start, spec, threshold)
+        m = disc.model
+        N, nx, nw, p = spec.N, m.nx, m.nw, m.nd.p
+        X = cp.Variable((N + 1, nx), name="X")
+        W = cp.Variable((N, nw), name="w")
+        self.X, self.W = X, W
+
+        def out(name, Xs):
+            C, D = m.outputs[name]
+            return Xs @ C.T + W @ D.T
+
+        cons = [X[0] == self.X_start, X[1:] == X[:-1] @ disc.Ad.T + W @ disc.Bd.T]
+        for Xs in (X[:-1], X[1:]):
+            a = out("attack", Xs)
+            cons += [a <= self.bars[None, :], -a <= self.bars[None, :]]
+        self.Thr = cp.Parameter((N + 1, p), nonneg=True, name="threshold")
+        self.Slide = cp.Parameter((N, p), nonneg=True, name="slide")
+        nu = X @ m.outputs["nu_fil"][0].T
+        cons += [nu <= self.Thr, -nu <= self.Thr]
+        for Xs in (X[:-1], X[1:]):
+            q = out("nu_eq", Xs)
+            cons += [q <= self.Slide, -q <= self.Slide]
+        gap = (X @ m.outputs["gap"][0].T)[:, 0]
+        rel = (X @ m.outputs["rel_speed"][0].T)[:, 0]
+        self.c = cp.Parameter(N + 1, name="select")
+        self.mask = cp.Parameter(N + 1, nonneg=True, name="before")
+        self.clear = cp.Parameter(N + 1, nonneg=True, name="clearance")
+        self.p_gap = cp.Problem(cp.Minimize(self.c @ gap), cons)
+        self.p_crash = cp.Problem(cp.Minimize(self.c @ rel),
+                                  cons + [cp.multiply(self.mask, gap) >= self.clear, self.c @ gap <= 0])
+
+    def _set(self, k: int) -> None:
+        N, p = self.N, self.thr.size
+        self._check_k(k)
+        T = np.full((N + 1, p), _OFF)
+        T[: k + 1] = self.thr
+        S = np.full((N, p), _OFF)
+        S[:k] = self.slide
+        self.Thr.value = T
+        self.Slide.value = S
+        c = np.zeros(N + 1)
+        c[k] = 1.0
+        self.c.value = c
+        mask = np.zeros(N + 1)
+        mask[:k] = 1.0
+        self.mask.value = mask
+        self.clear.value = self._clearance(k)
+
+    def solve(self, objective: str, k: int) -> Solution | None:
+        """Solve the ``min_gap`` or ``crash_speed`` program for event sample k.
+
+        Returns None for an infeasible crash program (no crash at k).
+
+        Raises
+        ------
+        SolverFailed
+            Status outside the accepted set, or the re-verification fails.
+        """
+        import cvxpy as cp
+
+        self._set(k)
+        prob = self.p_gap if objective == "min_gap" else self.p_crash
+        accepted = ACCEPTED if objective == "min_gap" else ACCEPTED_CRASH
+        tried = []
+        for settings in CLARABEL_ATTEMPTS:
+            try:
+                with warnings.catch_warnings():  # the status is checked explicitly below
+                    warnings.simplefilter("ignore", UserWarning)
+                    prob.solve(solver=cp.CLARABEL, **settings)
+            except cp.error.SolverError as exc:
+                tried.append((settings, f"SolverError: {exc}"))
+                continue
+            tried.append((settings, prob.status))
+            if prob.status in accepted:
+                break
+        else:
+            raise SolverFailed(f"{self.spec.cls} {objective} k={k}: no Clarabel attempt returned a status in "
+                               f"{sorted(accepted)}: {tried}")
+        if prob.status == cp.INFEASIBLE:
+            return None
+        W = np.asarray(self.W.value, float)
+        solver_val = prob.value if objective == "min_gap" else -prob.value
+        return self._finish(objective, k, W, prob.status, solver_val, {"solver": "clarabel", **tried[-1][0]})
 
 
 def healthy_start(disc: Discrete, spec: ProgramSpec) -> np.ndarray:
@@ -302,7 +330,12 @@ def solve_class(nd: NumericDesign, spec: ProgramSpec, threshold: np.ndarray, pro
     model = build_model(nd, spec.cls)
     disc = discretise(model, spec.dt)
     X_start = healthy_start(disc, spec)
-    progs = AttackPrograms(disc, X_start, spec, threshold)
+    if spec.solver == "highs":
+        from .sparse import HighsPrograms
+
+        progs = HighsPrograms(disc, X_start, spec, threshold)
+    else:
+        progs = AttackPrograms(disc, X_start, spec, threshold)
     N = spec.N
     step = max(1, int(round(spec.sweep / spec.dt)))
     sweep = []

@@ -14,7 +14,13 @@ from platoon_smo.common.errors import ParameterError
 
 from .model import CLASSES
 
-__all__ = ["ProgramSpec", "TAIL"]
+__all__ = ["ProgramSpec", "TAIL", "SOLVERS"]
+
+#: the paths that solve the programs (``ProgramSpec.solver``) and the name each writes into the outputs:
+#: ``highs``, the sparse programs cut at the event sample (platoon_smo.attack.sparse, the default, several times
+#: faster); ``clarabel``, the full-horizon programs in cvxpy (platoon_smo.attack.program.AttackPrograms, the
+#: reference path the tests compare it with)
+SOLVERS = {"highs": "HiGHS dual simplex (sparse LP cut at the event sample)", "clarabel": "cvxpy + Clarabel"}
 
 #: seconds the re-simulation runs past the event sample (:data:`platoon_smo.attack.resim.TAIL`)
 TAIL = 0.5
@@ -37,6 +43,8 @@ class ProgramSpec:
         event sample (and gap >= 0 until the event), so the crash happens at the event and not at an
         earlier grazing contact (which noise would turn into one)
     clearance_window : see ``clearance`` [s]
+    solver : the path that solves the programs, a key of :data:`SOLVERS` (the same optima, within the
+        solvers' tolerances)
 
     The defaults leave 10 % of the threshold and of rho for what the program does not model (noise,
     chattering, the sampled loop): with ``threshold_fraction = 1`` the re-simulated optimum of the
@@ -52,10 +60,13 @@ class ProgramSpec:
     sweep: float = 2.0
     clearance: float = 0.5
     clearance_window: float = 1.0
+    solver: str = "highs"
 
     def __post_init__(self):
         if self.cls not in CLASSES:
             raise ParameterError(f"attack class must be one of {list(CLASSES)}; got {self.cls!r}")
+        if self.solver not in SOLVERS:
+            raise ParameterError(f"solver must be one of {list(SOLVERS)}; got {self.solver!r}")
         for key in ("horizon", "dt", "sweep"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):

@@ -16,6 +16,7 @@ from platoon_smo.common.numbers import REPORT_SIG, fmt, readable, rnd, show
 from .envelope import envelope_json
 from .model import ATTACK_NAMES
 from .program import ClassResult
+from .spec import SOLVERS
 
 __all__ = ["program_csv", "program_columns", "program_renamed_from", "resim_csv", "class_summary", "markdown"]
 
@@ -117,7 +118,7 @@ def class_summary(cr: ClassResult, tc, rs=None, hand=None, resim_note: str | Non
             "clearance": _r(spec.clearance), "clearance_window": _r(spec.clearance_window),
             "decision_inputs": list(m.gen.w_names), "generator_states": list(m.gen.g_names),
             "threshold_used": _r(cr.threshold * spec.threshold_fraction),
-            "solver": "cvxpy + Clarabel", "n_programs": len(cr.sweep),
+            "solver": SOLVERS[spec.solver], "n_programs": len(cr.sweep),
             "statuses": sorted({s[2] for s in cr.sweep}),
             "event_samples": [{"objective": o, "time": _r(spec.start + k * spec.dt), "status": st, "value": _r(v)}
                               for o, k, st, v in cr.sweep],
