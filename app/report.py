@@ -5,7 +5,7 @@ each into the same directory, then writes ``README.md``, an index that links eve
 quotes the headline results from the JSON.  Nothing here computes a result of its own: it only
 calls the layers below.
 
-The steps form two lanes that share no file (:data:`LANES`): [enumerate -> verify -> option (b)'s
+The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> option (b)'s
 faults -> option (b)'s attack] and [codegen -> simulate -> faults -> attack].  With ``--jobs 2`` (the
 default on a machine with two or more CPUs) the second lane runs in a child process beside the first;
 every step writes the same files as in the serial order, and the steps' own output is printed in step
@@ -33,9 +33,15 @@ from platoon_smo.common.numbers import readable, show, show_text
 
 from .options import STABILISED_DIR
 
-__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "STEPS", "LANES", "AFTER", "QUICK", "index_markdown"]
+__all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "STEPS", "LANE_STEPS", "AFTER_STEPS", "LANES", "AFTER",
+           "QUICK", "REPORT_HEALTHY", "step_id", "index_markdown"]
 
 HELP = "regenerate all of reports/ (design space, claims, codegen bundle, simulations, attacks) and its index"
+
+#: healthy drives per mode of the report's fault matrices: what the per-case comparison needs (the false-alarm
+#: statistic is the campaign's, 12 000 healthy runs, which faults.md quotes beside this count); ``faults --healthy
+#: 1000`` gives the full matrix
+REPORT_HEALTHY = 100
 
 #: (subcommand, extra arguments), in the order of the data flow
 STEPS: list[tuple[str, list[str]]] = [
@@ -43,20 +49,43 @@ STEPS: list[tuple[str, list[str]]] = [
     ("verify", ["--jobs", "1"]),  # the report's --jobs runs the lanes side by side: a step adds no process
     ("codegen", []),
     ("simulate", ["--scenario", "all"]),
-    ("faults", []),
-    ("faults", ["--deploy", "stabilised", "--t-end", "30", "--out", "{out}/" + STABILISED_DIR]),  # its hold is longer
+    ("faults", ["--healthy", str(REPORT_HEALTHY)]),
+    ("faults", ["--healthy", str(REPORT_HEALTHY), "--deploy", "stabilised", "--t-end", "30",  # its hold is longer
+                "--out", "{out}/" + STABILISED_DIR]),
     ("attack", ["--class", "all", "--jobs", "1"]),
     ("attack", ["--class", "all", "--jobs", "1", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
     ("options", []),
 ]
 
 
-#: indices into STEPS of the two lanes: no step of one reads a file the other writes.  Option (b)'s fault matrix
-#: and attacks (their own folder, STABILISED_DIR) run beside option (a)'s: the two fault matrices are most of the
-#: report's time (166 s and 185 s of 415 s in one lane before, issue 13), so each lane gets one
-LANES: tuple[tuple[int, ...], tuple[int, ...]] = ((0, 1, 5, 7), (2, 3, 4, 6))
-#: indices into STEPS that read what both lanes wrote (run after them, in turn)
-AFTER: tuple[int, ...] = (8,)
+def step_id(name: str, extra: list[str]) -> str:
+    """The name of a step in :data:`LANE_STEPS`: its subcommand, ``:stabilised`` for option (b)'s."""
+    return name + (":stabilised" if "stabilised" in extra and "--deploy" in extra else "")
+
+
+#: the two lanes by step: no step of one reads a file the other writes.  Option (b)'s fault matrix and attacks (their
+#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify (the longest step) and option
+#: (b)'s steps in one, the C bundle, the simulations and option (a)'s steps in the other
+LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
+    ("enumerate", "verify", "faults:stabilised", "attack:stabilised"),
+    ("codegen", "simulate", "faults", "attack"),
+)
+#: the steps that read what both lanes wrote (run after them, in turn)
+AFTER_STEPS: tuple[str, ...] = ("options",)
+
+
+def _indices(names) -> tuple[int, ...]:
+    """Indices into STEPS of the steps ``names`` (each exactly once)."""
+    ids = [step_id(n, extra) for n, extra in STEPS]
+    missing = [n for n in names if ids.count(n) != 1]
+    if missing:
+        raise ModelError(f"report: steps {missing} are not exactly one step of STEPS ({ids})")
+    return tuple(ids.index(n) for n in names)
+
+
+#: LANE_STEPS and AFTER_STEPS as indices into STEPS (what the runner iterates)
+LANES: tuple[tuple[int, ...], tuple[int, ...]] = tuple(_indices(lane) for lane in LANE_STEPS)
+AFTER: tuple[int, ...] = _indices(AFTER_STEPS)
 
 
 #: --quick: the extra arguments of each step for a smoke run of the whole pipeline on short horizons (a
@@ -95,7 +124,7 @@ def _with_design(args) -> list[tuple[str, list[str]]]:
     and the :data:`QUICK` arguments with ``--quick``."""
     model = [] if getattr(args, "model", None) is None else ["--model", str(Path(args.model).resolve())]
     quick = getattr(args, "quick", False)
-    steps = [(n, (QUICK.get(n, []) if quick else []) + extra) for n, extra in STEPS]
+    steps = [(n, extra + (QUICK.get(n, []) if quick else [])) for n, extra in STEPS]  # QUICK's last: it overrides
     if getattr(args, "design", None) is None:
         return [(n, extra + model) for n, extra in steps]
     from platoon_smo.codegen.design import choose_from_args

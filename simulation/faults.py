@@ -408,7 +408,29 @@ def _fmt(x, nd=3):
     return str(x)
 
 
-def _markdown(res: dict) -> str:
+def _campaign_false_alarms(out: Path) -> dict | None:
+    """The campaign's pooled false-alarm rate (``false_alarm_rate`` of campaign/campaign.json in ``out`` or up to two
+    folders above it: a run's staging directory, option (b)'s folder of the report; as ``platoon-smo campaign``
+    writes it; None without one): the statistic the matrix's healthy count is not."""
+    for f in (d / "campaign" / "campaign.json" for d in (out, out.parent, out.parent.parent)):
+        if f.is_file():
+            import json
+
+            far = json.loads(f.read_text()).get("false_alarm_rate") or {}
+            return {k: far.get(k) for k in ("k", "n", "estimate", "ci95")}
+    return None
+
+
+def _own_interval(k: int, n: int) -> str:
+    """k of n with its Clopper-Pearson 95 % interval (the campaign's rule, platoon_smo.campaign.stats)."""
+    from scipy.stats import beta
+
+    lo = 0.0 if k == 0 else float(beta.ppf(0.025, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(0.975, k + 1, n - k))
+    return f"{k} of {n} [{lo:.3g}, {hi:.3g}]"
+
+
+def _markdown(res: dict, campaign: dict | None = None) -> str:
     ch = res["design"]["channels"]
     pol = res["policy"]
     lines = [
@@ -426,6 +448,16 @@ def _markdown(res: dict) -> str:
     for mode, c in res["healthy"].items():
         lines.append(f"| {mode} | {c['recordings']} | {c['t_end']} | {c['with_alarm']} | {c['latched']} | "
                      + ", ".join(f"{ch[j]} {_fmt(v)}" for j, v in enumerate(c["max_ratio_per_channel"])) + " |")
+    if res["healthy"]:
+        own = "; ".join(f"{mode} {_own_interval(c['with_alarm'], c['recordings'])}" for mode, c in res["healthy"].items())
+        if campaign:
+            lo, hi = campaign.get("ci95") or [None, None]
+            far = (f"the campaign's: {campaign.get('k')} of {campaign.get('n')} healthy runs [{lo}, {hi}] "
+                   "(campaign/campaign.json)")
+        else:
+            far = "the campaign's: not in this folder (`platoon-smo campaign` writes campaign/campaign.json)"
+        lines += ["", f"False-alarm rate with an alarm (95 % Clopper-Pearson): these drives' {own}; {far}.  The "
+                  "healthy drives here are what the per-case comparison needs; the statistic is the campaign's."]
     lines += ["", "## Faults", "",
               "time to clear: from the end of the fault until the detector is armed and silent for the rest "
               "of the run (policy: the re-arming after the hold; \"latched\": an alarm in the last second).  "
@@ -550,7 +582,7 @@ def write_matrix(rig: FaultRig, out: Path, figures: bool = True, **kw) -> dict:
     res = run_matrix(rig, **kw)
     out = Path(out)
     write_json(out / "faults.json", res)
-    atomic_write_text(out / "faults.md", _markdown(res))
+    atomic_write_text(out / "faults.md", _markdown(res, _campaign_false_alarms(out)))
     if figures:
         _figures(rig, out, int(res["seeds"][0]), float(kw.get("t_end", 20.0)))
     return res

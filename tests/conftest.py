@@ -1,4 +1,4 @@
-"""Shared fixtures: the enumeration is computed once per test session (it takes seconds)."""
+"""Shared fixtures: the enumeration once per test session (it takes seconds), the report once per test run."""
 
 import pytest
 
@@ -46,11 +46,31 @@ def doc(ctx):
 
 @pytest.fixture(scope="session")
 def report_dir(tmp_path_factory):
-    """One `platoon-smo report` (Table 1, two lanes) into a temporary directory, run once per session and
-    read by the end-to-end test and the two-process verify test (tests/app/test_report_verify.py; with
-    pytest-xdist's --dist loadfile they share one worker)."""
+    """One `platoon-smo report` (Table 1, two lanes) for the whole test run, read by every test that checks the
+    report's files (the end-to-end comparison with reports/, the two-process verify test, the byte-for-byte
+    simulate and fault-matrix tests).  With pytest-xdist the workers share it: the first to need it runs it under a
+    file lock in the run's common temporary directory, the others wait and read it.  The committed campaign
+    (reports/campaign/, which `report` does not make) is copied in first, as in reports/, so that faults.md quotes
+    it as the committed one does."""
+    import fcntl
+    import os
+    import shutil
+    from pathlib import Path
+
     from platoon_smo.cli import main
 
-    out = tmp_path_factory.mktemp("report") / "r"
-    assert main(["report", "--out", str(out)]) == 0
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    out = shared / "shared_report" / "r"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = out.parent / "done"
+    with open(out.parent / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if not done.exists():
+            shutil.rmtree(out, ignore_errors=True)
+            campaign = Path(__file__).resolve().parents[1] / "reports" / "campaign"
+            if campaign.is_dir():
+                shutil.copytree(campaign, out / "campaign")
+            assert main(["report", "--out", str(out)]) == 0
+            done.write_text("ok\n")
     return out

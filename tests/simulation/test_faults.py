@@ -90,6 +90,7 @@ def test_measurement_start_latches_without_the_policy(rig):
     assert new.alarm_samples == 0 and max(new.max_ratio) < 1.0
 
 
+@pytest.mark.slow  # a small false-alarm count: the statistic is the campaign's (12 000 healthy runs)
 def test_healthy_short_drives_have_no_alarm(rig):
     rows = [rig.run(Case("healthy", "healthy"), "policy", s, 3.0)[0] for s in range(20)]
     assert sum(r.alarm_samples for r in rows) == 0

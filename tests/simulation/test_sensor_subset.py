@@ -121,12 +121,12 @@ def _header_and_body_sha(p: Path, renamed: dict[str, str]) -> tuple[list[str], s
 
 @pytest.mark.slow
 @needs_cc
-def test_table1_simulate_is_byte_identical_to_the_committed_csv(tmp_path):
-    """The 4-output path: the full Table 1 run (60 s, 4 scenarios) writes the committed reports/sim_*.csv: every
-    row byte for byte, and the header the committed one (if the committed files predate the column rename, its
-    numbered names mapped through the JSON's csv.renamed_from)."""
-    out = tmp_path / "t1"
-    assert main(["simulate", "--scenario", "all", "--out", str(out)]) == 0
+def test_table1_simulate_is_byte_identical_to_the_committed_csv(report_dir):
+    """The 4-output path: the full Table 1 run (60 s, 4 scenarios, the report's simulate step, shared with the
+    end-to-end test) writes the committed reports/sim_*.csv: every row byte for byte, and the header the committed
+    one (if the committed files predate the column rename, its numbered names mapped through the JSON's
+    csv.renamed_from)."""
+    out = report_dir
     names = sorted(p.name for p in (ROOT / "reports").glob("sim_*.csv"))
     assert len(names) == 5
     renamed = json.loads((out / "sim_healthy.json").read_text())["csv"]["renamed_from"]
@@ -155,15 +155,12 @@ def test_faults_runs_for_no_accel(tmp_path):
 
 @pytest.mark.slow
 @needs_cc
-def test_table1_faults_is_byte_identical_to_the_committed_report(tmp_path):
-    """The 4-output path of ``faults``: with the report's options (app/report.py) the committed faults.json."""
+def test_table1_faults_is_byte_identical_to_the_committed_report(report_dir):
+    """The 4-output path of ``faults``: the report's fault matrix (shared with the end-to-end test) has the
+    committed faults.json's cases, every number of every case identical."""
     committed = json.loads((ROOT / "reports" / "faults.json").read_text())
-    out = tmp_path / "f"
-    cases = ",".join(r["case"] for r in committed["cases"][:6])
-    assert main(["faults", "--seeds", str(len(committed["seeds"])), "--healthy", "0", "--cases", cases,
-                 "--no-figures", "--out", str(out)]) == 0
-    mine = json.loads((out / "faults.json").read_text())
-    assert mine["cases"] == committed["cases"][:6]
+    mine = json.loads((report_dir / "faults.json").read_text())
+    assert mine["cases"] == committed["cases"]
 
 
 def test_attack_model_moves_the_design_channels_onto_the_four_measurements(na, params):
