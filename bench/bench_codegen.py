@@ -4,7 +4,8 @@
 
 Measures, for the chosen design (or --design ORDER:H):
   1. the generated C in a C loop (smo_run through one ctypes call), with and without outputs;
-  2. the step with the fault policy (smo_run_update: plausibility checks, stuck tracking, phases), no outputs;
+  2. the step with the fault policy, smo_update (looped by smo_run_update: plausibility checks, stuck tracking,
+     phases), no outputs (C_STEPS: the C steps timed side by side; a further detector step is one more row);
   3. the pre-hardening step (smo_api.c/.h of git revision --old-rev, default the commit before the
      hardening, compiled against the same generated code), no outputs;
   4. the numpy reference (platoon_smo.codegen.reference), one Python call per step;
@@ -16,8 +17,10 @@ from __future__ import annotations
 
 import argparse
 import ctypes as C
+import os
 import platform
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -73,6 +76,29 @@ def _timeit(fn, min_seconds: float) -> tuple[int, float]:
             return steps, dt
 
 
+def _pass_rates(fn, min_seconds: float) -> tuple[int, float, float, float]:
+    """Time single passes of fn() (steps per call) until min_seconds have passed: (steps, seconds, median rate,
+    best rate).  The median is the figure to judge (the target is on it); the best shows the machine's noise."""
+    rates, steps, t_all = [], 0, time.perf_counter()
+    while True:
+        t0 = time.perf_counter()
+        k = fn()
+        dt = time.perf_counter() - t0
+        rates.append(k / dt)
+        steps += k
+        if time.perf_counter() - t_all >= min_seconds and len(rates) >= 5:
+            return steps, time.perf_counter() - t_all, statistics.median(rates), max(rates)
+
+
+#: the C steps timed as a C loop over the example recording, no outputs: (row label, the loop's function in the
+#: bundle's library).  smo_run loops the observer step (smo_step), smo_run_update the deployable step with the
+#: fault policy (smo_update).  A further detector step goes here as one more (label, loop function) row.
+C_STEPS = [
+    ("C loop (smo_run), no outputs", "smo_run"),
+    ("policy step smo_update (C loop smo_run_update), no outputs", "smo_run_update"),
+]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--design", default=None, metavar="ORDER:H")
@@ -99,20 +125,18 @@ def main(argv=None) -> int:
         dp = C.POINTER(C.c_double)
         Up, Yp = U.ctypes.data_as(dp), Y.ctypes.data_as(dp)
 
-        def c_loop_no_out():
-            rc = obs.lib.smo_run(obs._state, n, Up, Yp, None, None)
-            if rc:
-                raise RuntimeError(rc)
-            return n
+        def c_loop(func):
+            """A pass of the C loop ``func`` over the recording, on its own state (initialised as obs)."""
+            o = Observer(tmp)
+            o.init(y_meas=Y[0])
+            loop = getattr(o.lib, func)
 
-        pol = Observer(tmp)
-        pol.init(y_meas=Y[0])
-
-        def c_policy_no_out():
-            rc = pol.lib.smo_run_update(pol._state, n, Up, Yp, None, None)
-            if rc:
-                raise RuntimeError(rc)
-            return n
+            def run():
+                rc = loop(o._state, n, Up, Yp, None, None)
+                if rc:
+                    raise RuntimeError(f"{func} returned {rc}")
+                return n
+            return run
 
         old_path = _old_library(Path(tmp), args.old_rev, build_functions(nd, args.dt, args.method))
         old_fn = None
@@ -155,25 +179,26 @@ def main(argv=None) -> int:
             return m
 
         rows_out = []
-        impls = [("C loop (smo_run), outputs to numpy", c_loop_out),
-                 ("C loop (smo_run), no outputs", c_loop_no_out),
-                 ("policy (smo_run_update), no outputs", c_policy_no_out)]
+        impls = [("C loop (smo_run), outputs to numpy", c_loop_out)]
+        impls += [(label, c_loop(func)) for label, func in C_STEPS]
         if old_fn is not None:
             impls.append((f"pre-hardening smo_run ({args.old_rev}), no outputs", old_fn))
         impls += [("numpy reference, per step", numpy_ref),
                   ("CasADi Function call from Python, per step", casadi_py)]
         for name, fn in impls:
             fn()  # warm-up
-            steps, sec = _timeit(fn, args.seconds)
-            rows_out.append((name, steps, sec, steps / sec))
+            steps, sec, med, best = _pass_rates(fn, args.seconds)
+            rows_out.append((name, steps, sec, med, best))
         ops = f.n_instructions()
     c_rate = rows_out[1][3]
     print(f"observer step, design {list(nd.order)}, h = {nd.h}, dt = {args.dt} s, {args.method}; "
           f"{ops} CasADi instructions per step; {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}")
-    print(f"{'implementation':52s} {'steps':>10s} {'seconds':>8s} {'steps/s':>12s} {'vs C':>8s}")
-    for name, steps, sec, rate in rows_out:
-        print(f"{name:52s} {steps:10d} {sec:8.3f} {rate:12.4g} {c_rate / rate:7.2f}x")
+          f"python {platform.python_version()}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(f"{'implementation':60s} {'steps':>10s} {'seconds':>8s} {'median steps/s':>15s} {'best':>10s} {'vs C':>8s}")
+    for name, steps, sec, med, best in rows_out:
+        print(f"{name:60s} {steps:10d} {sec:8.3f} {med:15.4g} {best:10.4g} {c_rate / med:7.2f}x")
+    print("(steps/s of single passes over the recording: the median is the figure, the best the least disturbed pass; "
+          f"target of smo_run >= 8e6 on the median: {'met' if c_rate >= 8e6 else 'not met'} here)")
     if old_fn is None:
         print(f"(pre-hardening step not measured: git or revision {args.old_rev} unavailable)")
     return 0

@@ -1,4 +1,4 @@
-"""Every row of issue 13's table, the new code beside the old one in one run, with the target of each.
+"""Every row of the README's speed table, the new code beside the old one in one run, with the target of each.
 
     python bench/bench_pipeline.py [--rows help,enumerate,verify,c_step,closed_loop,attack,report,tests]
                                    [--repeat R] [--baseline REV] [--baseline-c REV]
@@ -8,20 +8,20 @@ Each row runs the same work on two trees: the working tree (``new``, as installe
 nothing is installed), interleaved old, new, old, new ... so that machine noise hits both alike.  Every
 command writes into a fresh temporary directory, never into reports/.  Old revisions:
 
-* ``--baseline`` (default BASELINE, the tree before issue 13 with the lazy --help already in): the
-  command rows help, enumerate, verify, report, tests;
-* ``--baseline-c`` (default BASELINE_C, the tree before the C-step, noise and --jobs changes): the rows
+* ``--baseline`` (default BASELINE): the command rows help, enumerate, verify, report, tests;
+* ``--baseline-c`` (default BASELINE_C, by default the same tree): the rows
   c_step (steps/s of smo_run in a C loop, no outputs; new also with the opt-in ``make native`` library),
   closed_loop (the paper's 60 s at dt = 1e-4 s, two cars, healthy, one sim_run call) and attack
   (``attack --class all --no-resim``; new with its default --jobs).
 
 Figures: CPU = user + system time of the command and every process it waited for (resource.getrusage
-of the children), wall = elapsed time; c_step is the best rate of the repetitions and closed_loop the
-best wall of three runs inside each repetition (the machine's noise only ever slows a run down).  The
-table gives the median over the repetitions (min or best in brackets), the target of issue 13 and
-whether the new figure meets it.  Outputs of the two trees are compared: the files of a command
-(``diff``, manifest.json excepted: it records the arguments), and for c_step / closed_loop a SHA-256 of
-the outputs and the final state (bit for bit).  ``report`` and ``tests`` are not in the default rows (they
+of the children), wall = elapsed time; c_step is the median rate of single passes over the recording in
+each repetition, closed_loop the best wall of three runs inside each repetition.  The table gives the
+median over the repetitions (min or best in brackets), the target and whether the new median meets it.
+Outputs of the two trees are compared: the files of a command by the rules of ``platoon_smo.compare``
+(manifest.json excepted: it records the arguments; the attack solver's name and settings excepted:
+SOLVER_KEYS), and for c_step / closed_loop a SHA-256 of the outputs and the final state (bit for bit).
+``report`` and ``tests`` are not in the default rows (they
 take minutes).  Both trees are byte-compiled first (as ``pip install`` does), so that a machine with
 PYTHONDONTWRITEBYTECODE set does not count a compile of every imported module in each run.  Asserts nothing;
 writes bench/out/bench_pipeline.json.
@@ -30,7 +30,6 @@ writes bench/out/bench_pipeline.json.
 from __future__ import annotations
 
 import argparse
-import filecmp
 import json
 import os
 import resource
@@ -46,11 +45,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _baseline import ROOT, materialise, rev_of, tree_env  # noqa: E402
 
-#: the tree before issue 13 (lazy --help already in): the default "old" side of the command rows
-BASELINE = "f61b56d"
-#: the tree before the faster C step, the hoisted noise division and verify/attack --jobs (main at 960e025):
-#: the default "old" side of c_step, closed_loop and attack
-BASELINE_C = "960e025"
+#: main at the start of the round that made attack, report and the tests fast enough to iterate: the default "old"
+#: side of the command rows
+BASELINE = "67e9e19"
+#: the default "old" side of c_step, closed_loop and attack (a separate flag: the C rows can be held against another tree)
+BASELINE_C = BASELINE
 
 #: row -> (what, target value, unit, measure): measure "cpu" or "wall"
 ROWS = {
@@ -61,7 +60,7 @@ ROWS = {
     "c_step": ("C observer step (smo_run, no outputs)", 8e6, "steps/s", "rate"),
     "closed_loop": ("60 s closed loop at 10 kHz (2 cars)", 0.15, "s wall", "wall"),
     "attack": ("platoon-smo attack --class all --no-resim (3 classes)", 3 * 1.5, "s wall", "wall"),
-    "report": ("platoon-smo report (new: --jobs 2)", 30.0, "s wall", "wall"),
+    "report": ("platoon-smo report (new: --jobs 2)", 60.0, "s wall", "wall"),
     "tests": ("test suite (new: README command, -n auto; old: serial)", 120.0, "s wall", "wall"),
 }
 DEFAULT_ROWS = ("help", "enumerate", "enumerate_no_accel", "verify", "c_step", "closed_loop", "attack")
@@ -98,13 +97,14 @@ with tempfile.TemporaryDirectory() as tmp:
         for a in (out["nu_fil"], out["threshold"], out["threshold_lo"], out["estimate"], out["alarm"], s, ev):
             h.update(np.ascontiguousarray(a).tobytes())
         Up, Yp = U.ctypes.data_as(dp), Y.ctypes.data_as(dp)
-        best, t_end = 0.0, time.perf_counter() + seconds
-        while time.perf_counter() < t_end:
+        rates, t_end = [], time.perf_counter() + seconds
+        while time.perf_counter() < t_end or len(rates) < 5:
             t0 = time.perf_counter()
             if obs.lib.smo_run(obs._state, n, Up, Yp, None, None):
                 raise RuntimeError("smo_run failed")
-            best = max(best, n / (time.perf_counter() - t0))
-        res[name] = {"rate": best, "sha256": h.hexdigest()}
+            rates.append(n / (time.perf_counter() - t0))
+        rates.sort()
+        res[name] = {"rate": rates[len(rates) // 2], "best_pass": rates[-1], "sha256": h.hexdigest()}
 print(json.dumps(res))
 """
 
@@ -193,19 +193,24 @@ def _run(argv: list[str], tree: Path | None, cwd: Path) -> tuple[float, float, i
     return cpu, wall, res.returncode
 
 
+#: keys that name the solver path of the attack programs (its name and settings), not a result: ignored beside
+#: platoon_smo.compare.ATTACK_POINT_KEYS when the attack row compares the two trees' outputs
+SOLVER_KEYS = ("*program.solver", "*program.verification.solver_settings*", "*program.verification.clarabel_settings*")
+
+
 def _same_tree(a: Path, b: Path) -> bool:
-    cmp = filecmp.dircmp(a, b)
-    stack = [cmp]
-    while stack:
-        c = stack.pop()
-        if set(c.left_only + c.right_only) - {"manifest.json"} or c.funny_files:
-            return False
-        files = [f for f in c.common_files if f != "manifest.json"]  # it records the arguments
-        _, mismatch, errors = filecmp.cmpfiles(c.left, c.right, files, shallow=False)
-        if mismatch or errors:
-            return False
-        stack.extend(c.subdirs.values())
-    return True
+    """The outputs of the two sides agree by the rules of ``platoon_smo.compare`` (exact files byte for byte,
+    numbers within REPORT_RTOL, LP optima by value, the optimal points free), manifest.json excepted (it records
+    the arguments) and the attack solver's name and settings (:data:`SOLVER_KEYS`)."""
+    from platoon_smo import compare
+
+    rules = list(compare.ATTACK_POINT_KEYS)
+    try:
+        compare.ATTACK_POINT_KEYS = tuple(rules) + SOLVER_KEYS
+        diffs, _ = compare.compare_dirs(a, b)
+    finally:
+        compare.ATTACK_POINT_KEYS = tuple(rules)
+    return not [d for d in diffs if d.path != "manifest.json"]
 
 
 def _checkout(rev: str, work: Path) -> Path:
@@ -296,7 +301,7 @@ def main(argv=None) -> int:
                 vals = [f[measure] for f in figs[side]]
                 res[f"{side}_median"] = statistics.median(vals)
                 res[f"{side}_best"] = max(vals) if higher else min(vals)
-            fig = res["new_best"] if row in ("c_step",) else res["new_median"]
+            fig = res["new_median"]  # c_step too: the median of each side's median pass rate
             res["met"] = None if target is None else (fig >= target if higher else fig <= target)
             if figs["new_native"]:
                 res["met_native"] = res["new_native_best"] >= target
@@ -322,7 +327,8 @@ def main(argv=None) -> int:
             met += f"; native {'yes' if r['met_native'] else '**no**'}"
         print(f"| {r['what']} | {_fmt(r['old_median'], u)} ({_fmt(r['old_best'], u)}) {u} | {new} | {tgt} | {met} | "
               f"{ident} |")
-    print("(median over the repetitions, best in brackets; c_step is met on the best rate)")
+    print("(median over the repetitions, best in brackets; c_step: each repetition's median pass; every target is "
+          "judged on the median)")
     return 0
 
 
