@@ -314,7 +314,7 @@ def main(argv=None) -> int:
     (outdir / "bench_pipeline.json").write_text(json.dumps({"baselines": revs, "rows": results, "load": [load0, load1]},
                                                            indent=1, sort_keys=True) + "\n")
     print(f"\nload average at the end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs")
-    print("\n| row | old | new | target | met | outputs identical |\n|---|---|---|---|---|---|")
+    print("\n| row | old | new | target | met | outputs agree (platoon_smo.compare) |\n|---|---|---|---|---|---|")
     for r in results:
         u = r["unit"]
         tgt = "-" if r["target"] is None else (f">= {r['target']:.3g} {u}" if r["measure"] == "rate"
