@@ -15,8 +15,9 @@ path) in an exact form that HiGHS solves quickly:
 * the variables are the deviations D_j = X_j - Xh_j from the healthy run Xh_{j+1} = Ad Xh_j from the same start
   (D_0 = 0, D_{j+1} = Ad D_j + Bd w_j): an affine change of variables, so the same program, whose states stay
   small where X holds positions of hundreds of metres (the simplex's tolerances are absolute);
-* every two-sided bound -b <= a <= b is one ranged row, D_0 is fixed by its column bounds, a row of Delta that
-  is identically zero is left out;
+* every two-sided bound -b <= a <= b is one ranged row; D_0 = 0 and the deviations of the states the attack
+  cannot move (the leader, the constant: exactly 0 by the structure of Ad and Bd) are not columns; a row of Delta
+  that is identically zero is left out;
 * one model per class: for each event sample only the row bounds and the costs change, and HiGHS's dual simplex
   starts from the basis of the previous program (the programs of neighbouring samples share most of it).  The
   solves of a class happen in one order (:func:`platoon_smo.attack.program.solve_class`), single-threaded, so a
@@ -139,17 +140,21 @@ class HighsPrograms(_ProgramsBase):
             self._lo[r], self._hi[r] = np.tile(-bars, N), np.tile(bars, N)
         self._p, self._nx, self._nw, self._ncol, self._nX = p, nx, nw, ncol, nX
         lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = ncol, nrow
-        cl, cu = np.full(ncol, -np.inf), np.full(ncol, np.inf)
-        cl[:nx] = cu[:nx] = 0.0  # D_0 = 0
-        fixed = np.flatnonzero(~_reachable(disc.Ad, disc.Bd))  # states the attack cannot move (the leader, "one")
-        cl[:nX].reshape(N + 1, nx)[:, fixed] = 0.0
-        cu[:nX].reshape(N + 1, nx)[:, fixed] = 0.0
-        lp.col_cost_, lp.col_lower_, lp.col_upper_ = np.zeros(ncol), cl, cu
+        # the columns of the LP: every w, and the deviations the attack can move (D_0 = 0 and the states the attack
+        # cannot move, the leader and the constant, stay exactly 0: left out, their rows keep what the others give)
+        keep = np.ones(ncol, bool)
+        keep[:nx] = False
+        keep[:nX].reshape(N + 1, nx)[:, ~_reachable(disc.Ad, disc.Bd)] = False
+        self._keep = np.flatnonzero(keep)
+        A = A[:, self._keep].tocsc()
+        A.sort_indices()
+        nc = self._keep.size
+        lp.num_col_, lp.num_row_ = nc, nrow
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = np.zeros(nc), np.full(nc, -np.inf), np.full(nc, np.inf)
         lp.row_lower_, lp.row_upper_ = self._lo, self._hi
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
         lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
-        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = ncol, nrow
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = nc, nrow
         self._lp = lp
         self._h = None  # the warm HiGHS instance, made at the first solve
 
@@ -192,7 +197,8 @@ class HighsPrograms(_ProgramsBase):
         import highspy
 
         self._check_k(k)
-        lo, hi, cost = self._bounds(objective, k)
+        lo, hi, cost_full = self._bounds(objective, k)
+        cost = cost_full[self._keep]
         MS = highspy.HighsModelStatus
         nrow, ncol = lo.size, cost.size
         tried, failure = [], None
@@ -215,10 +221,11 @@ class HighsPrograms(_ProgramsBase):
                 return None
             if st != MS.kOptimal:
                 continue
-            x = np.asarray(h.getSolution().col_value, float)
+            x = np.zeros(self._ncol)
+            x[self._keep] = h.getSolution().col_value
             W = x[self._nX:].reshape(self.N, self._nw)
             value = float(h.getInfo().objective_function_value)
-            value += float(cost[:self._nX] @ self._Xh.ravel())  # the healthy run's part of the objective
+            value += float(cost_full[:self._nX] @ self._Xh.ravel())  # the healthy run's part of the objective
             try:
                 return self._finish(objective, k, W, "optimal", value if objective == "min_gap" else -value,
                                     {"solver": "highs", **settings})
