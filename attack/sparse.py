@@ -1,5 +1,5 @@
-"""The attack programs as one sparse LP per class, cut at the event sample, solved by HiGHS's dual simplex
-from the previous basis (the fast path).
+"""The attack programs as one sparse LP per class, cut at the event sample, solved by HiGHS's simplex from the
+previous basis (the fast path).
 
 Symbols as in :mod:`platoon_smo.attack.program`: X_j (states), w_j (held inputs), g_j (the attack generator's
 states, the last ng entries of X_j), Delta = Ca g + Da w (the attacks), nu_eq, nu_fil, gap, rel_speed.
@@ -18,8 +18,8 @@ path) in an exact form that HiGHS solves quickly:
 * every two-sided bound -b <= a <= b is one ranged row; D_0 = 0 and the deviations of the states the attack
   cannot move (the leader, the constant: exactly 0 by the structure of Ad and Bd) are not columns; a row of Delta
   that is identically zero is left out;
-* one model per class: for each event sample only the row bounds and the costs change, and HiGHS's dual simplex
-  starts from the basis of the previous program (the programs of neighbouring samples share most of it).  The
+* one model per class: for each event sample only the row bounds and the costs change, and HiGHS's simplex
+  (:data:`WARM`) starts from the basis of the previous program (the programs of neighbouring samples share most of it).  The
   solves of a class happen in one order (:func:`platoon_smo.attack.program.solve_class`), single-threaded, so a
   class gives the same solution in any process.
 
@@ -202,10 +202,11 @@ class HighsPrograms(_ProgramsBase):
         MS = highspy.HighsModelStatus
         nrow, ncol = lo.size, cost.size
         tried, failure = [], None
-        for settings in ({"warm_start": True}, *HIGHS_ATTEMPTS):
+        warm = WARM.get(self.spec.cls, _DUAL)
+        for settings in ({"warm_start": True, **warm}, *HIGHS_ATTEMPTS):
             if "warm_start" in settings:
                 if self._h is None:
-                    self._h = _highs(self._lp, WARM.get(self.spec.cls, _DUAL))
+                    self._h = _highs(self._lp, warm)
                 h = self._h
                 h.changeRowsBounds(nrow, np.arange(nrow, dtype=np.int32), lo, hi)
                 h.changeColsCost(ncol, np.arange(ncol, dtype=np.int32), cost)
@@ -228,7 +229,7 @@ class HighsPrograms(_ProgramsBase):
             value += float(cost_full[:self._nX] @ self._Xh.ravel())  # the healthy run's part of the objective
             try:
                 return self._finish(objective, k, W, "optimal", value if objective == "min_gap" else -value,
-                                    {"solver": "highs", **settings})
+                                    {"solver": "highs", "highs_options": dict(settings)})
             except SolverFailed as exc:  # an optimal basis whose solution misses the re-verification: next attempt
                 failure = exc
                 tried[-1] = (settings, f"optimal, re-verification failed: {exc}")

@@ -20,7 +20,7 @@ __all__ = ["ProgramSpec", "TAIL", "SOLVERS"]
 #: ``highs``, the sparse programs cut at the event sample (platoon_smo.attack.sparse, the default, several times
 #: faster); ``clarabel``, the full-horizon programs in cvxpy (platoon_smo.attack.program.AttackPrograms, the
 #: reference path the tests compare it with)
-SOLVERS = {"highs": "HiGHS dual simplex (sparse LP cut at the event sample)", "clarabel": "cvxpy + Clarabel"}
+SOLVERS = {"highs": "HiGHS simplex, warm-started (sparse LP cut at the event sample)", "clarabel": "cvxpy + Clarabel"}
 
 #: seconds the re-simulation runs past the event sample (:data:`platoon_smo.attack.resim.TAIL`)
 TAIL = 0.5
