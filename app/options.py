@@ -1,4 +1,4 @@
-"""``platoon-smo options``: the deployment options of issue 9 side by side (option x property).
+"""``platoon-smo options``: the deployment options (paper T, stabilised T) side by side (option x property).
 
 Reads what the layers below wrote, computes nothing of its own:
 

@@ -58,7 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 class _Deprecated(argparse.Action):
-    """An old spelling of an option: sets the same value, with a warning naming the new spelling (issue 11)."""
+    """An old spelling of an option: sets the same value, with a warning naming the new spelling."""
 
     def __init__(self, option_strings, dest, new: str, **kw):
         self.new = new
@@ -298,7 +298,7 @@ def _run(args, pool) -> int:
                          solver=_solver(args)) for c in classes]
     choice = choose_from_args(args, params)
     b = build(choice, params)
-    nd, tc = b.nd, b.constants  # option (b): the all-time thresholds (issue 9)
+    nd, tc = b.nd, b.constants  # option (b): the all-time thresholds
     thr = threshold_envelope(tc)
     quiet = not sys.stdout.isatty()
     say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))

@@ -1,4 +1,4 @@
-"""platoon_smo.campaign: detection statistics at scale, on Dask (issue 14).
+"""platoon_smo.campaign: detection statistics at scale, on Dask.
 
 Layer 6 of platoon-smo, above the attack layer (it may use every layer below; only the top, the CLI
 and ``report``, uses it).  A campaign is a TOML spec of sweeps (seeds, parameters within their
@@ -8,7 +8,7 @@ faults) run through the simulation layer's compiled C loop, chunk by chunk on a 
 probability and harm with exact intervals), ``DIR/campaign.md`` and figures.
 
 Modules: :mod:`.spec` (the spec, its validation and the run plan), :mod:`.plugins` (the seams to
-issue 9's deployment options and fault matrix), :mod:`.worker` (one chunk of runs on a worker),
+the deployment options and the fault matrix), :mod:`.worker` (one chunk of runs on a worker),
 :mod:`.store` (the part files, resuming, runs.parquet), :mod:`.stats` (Clopper-Pearson intervals,
 quantiles, campaign.json), :mod:`.report` (campaign.md, figures), :mod:`.engine` (the Dask engine),
 :mod:`.commands` (``platoon-smo campaign``).

@@ -116,7 +116,7 @@ def markdown(s: dict, command: str) -> str:
          f"- Each run: {c['t_end']:g} s at dt = {c['dt']:g} s ({c['method']}), the generated C observer in the loop, "
          f"attack and monitoring on link {c['link']}; the observer starts at the true state (as "
          "`platoon-smo simulate`) unless a row says start `measurement` (as the bundle's "
-         "`smo_init_from_measurement`, from which issue 9 found the raw step to latch false alarms).",
+         "`smo_init_from_measurement`, from which the raw step latches false alarms).",
          "- Detector (deploy option): " + "; ".join(f"`{k}` = {v['option']}, {v['T']}, {v['step']}, {v['config']}"
                                                    for k, v in sorted(s.get("detectors", {}).items())) + ".",
          "- Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(s["versions"].items())) + ".", "",

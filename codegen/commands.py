@@ -23,7 +23,7 @@ HELP = "generate the C observer and detector (CasADi) and write the deploy bundl
 #: the bundle goes to DIR/BUNDLE_DIR, its summary to DIR/SUMMARY_FILE
 BUNDLE_DIR = "smo_bundle"
 SUMMARY_FILE = "codegen.json"
-#: deployment options of --deploy (issue 9): the paper's T, or option (b) (platoon_smo.proofs.stabilised)
+#: deployment options of --deploy: the paper's T, or option (b) (platoon_smo.proofs.stabilised)
 DEPLOY = ("paper", "stabilised")
 
 

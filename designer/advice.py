@@ -1,4 +1,4 @@
-"""Advice when no design is admissible: which measurement must be added for one to exist (issue 11)."""
+"""Advice when no design is admissible: which measurement must be added for one to exist."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """A model in a TOML file: states, inputs, outputs and the matrices of eq. (full_CACC_model) as expressions.
 
-The ``ss(A, B, C, D)`` habit without Python to write (issue 11)::
+The ``ss(A, B, C, D)`` habit without Python to write::
 
     name = "my_cacc"
     states = ["p_prev", "v_prev", "a_prev", "p", "v", "a"]

@@ -30,7 +30,7 @@ from .transform import Transformed, min_norm, selection_family, transform
 __all__ = ["NumericDesign", "numeric_design", "CHOSEN", "DEPLOY_OPTIONS"]
 
 #: what ``NumericDesign.deploy`` may say: the paper's witness T, an explicit T handed in, the
-#: stabilised T = T_K T_0 of platoon_smo.proofs.stabilised (option (b) of issue 9)
+#: stabilised T = T_K T_0 of platoon_smo.proofs.stabilised (option (b))
 DEPLOY_OPTIONS = ("paper", "explicit", "stabilised")
 
 #: the detector design of Sec. V, as derived by platoon_smo.designer.enumerate.choose_design (tested)

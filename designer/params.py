@@ -218,7 +218,7 @@ def params_sha256(params: Params) -> str:
     """The hex SHA-256 of the parameter values, canonical: sorted keys, floats by repr, no comments or source name.
 
     Two files that differ only in comments, layout or name hash the same; a different value, sensor set or
-    model does not.  Output JSONs and design.json record it (issue 11).
+    model does not.  Output JSONs and design.json record it.
     """
     import dataclasses
     import hashlib

@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="cache of the compiled loop (default $PLATOON_SMO_BUILD or build/simulation)")
     from platoon_smo.codegen.design import add_design_arguments
 
-    add_design_arguments(p, deploy=False)  # --design ORDER:H|FILE (issue 11)
+    add_design_arguments(p, deploy=False)  # --design ORDER:H|FILE
 
 
 def outputs(args) -> list[str]:

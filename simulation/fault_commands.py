@@ -1,4 +1,4 @@
-"""The ``faults`` subcommand (simulation layer): issue 9's fault-injection matrix, the generated C in the loop."""
+"""The ``faults`` subcommand (simulation layer): the fault-injection matrix, the generated C in the loop."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the bundle's default thresholds for the policy mode (default trust)")
     from platoon_smo.codegen.design import add_design_arguments
 
-    add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b)), --alpha (issue 11)
+    add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b)), --alpha
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
 

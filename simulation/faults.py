@@ -61,7 +61,7 @@ FAULT_FILES = ("faults.json", "faults.md", "fig_fault_alarm.png", "fig_fault_cle
 
 #: seconds at the end of a run that decide "latched"
 _LATCH_S = 1.0
-#: estimate criterion of the issue: within 20 % by the end of a 15 s window
+#: estimate criterion of a step attack: within 20 % by the end of a 15 s window
 _EST_RTOL = 0.2
 _EST_WINDOW = 15.0
 _DETECT_S = 2.0
@@ -124,7 +124,7 @@ class Case:
 
 
 def default_cases(t_fault: float = 10.0, t_attack: float = 5.0) -> list[Case]:
-    """The issue's matrix: NaN bursts, gaps, freezes, a restart, restores, spikes and step attacks."""
+    """The matrix: NaN bursts, gaps, freezes, a restart, restores, spikes and step attacks."""
     ys = ("gap", "rel_speed", "v", "a")
     cases = [Case("healthy", "healthy")]
     for g in (0.01, 0.1, 0.5, 1.0, 5.0):
@@ -401,7 +401,8 @@ def _summarise(nd, c: Case, res: list[CaseResult]) -> dict:
 
 
 def _targets(rows, counts) -> dict:
-    """The issue's targets, evaluated (policy mode)."""
+    """The matrix's targets, evaluated (policy mode): no latched false alarm, every step attack detected within
+    _DETECT_S or estimated within _EST_RTOL."""
     faults = [r for r in rows if not r["attack"]]
     attacks = [r for r in rows if r["attack"]]
     return {

@@ -31,7 +31,7 @@ __all__ = ["MODULES", "modules", "check_all", "check_modules", "Context", "VERDI
 MODULES: tuple[str, ...] = (
     "prop_err_bounds",    # Lemma 1
     "thm_threshold",      # Theorem 1
-    "thm_threshold_all_time",  # thm:threshold with prop:err_bounds for all time (issue 9: trust, option (b))
+    "thm_threshold_all_time",  # thm:threshold with prop:err_bounds for all time (trust points, option (b))
     "lem_attack_est",     # Lemma 2
     "lem_equivalent",     # Lemma 3
     "thm_attack_est",     # Theorem 2

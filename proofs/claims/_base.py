@@ -153,7 +153,7 @@ class Context:
 
     @cached_property
     def stabilised(self):
-        """Option (b) of issue 9 for the chosen design (platoon_smo.proofs.stabilised.stabilised_design)."""
+        """Option (b), the stabilised T = T_K T_0, for the chosen design (platoon_smo.proofs.stabilised.stabilised_design)."""
         from ..stabilised import stabilised_design
         return stabilised_design(self.chosen.order, self.chosen.h, self.params)
 

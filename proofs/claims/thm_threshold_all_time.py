@@ -1,4 +1,4 @@
-"""All-time thresholds (issue 9): does `thm:threshold`, with the bounds of `prop:err_bounds`, hold for all time?
+"""All-time thresholds: does `thm:threshold`, with the bounds of `prop:err_bounds`, hold for all time?
 
 Symbols: A11, A21, E1, E2, F1, F2 of eq. (SMO_system); e1 = x1_hat - x1; G the EOI final value per unit constant
 attack (platoon_smo.proofs.trust.eoi_final_value_G); T_K = [[I, -K], [0, I]] T_0.
