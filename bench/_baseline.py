@@ -1,6 +1,6 @@
 """The code of another git revision, importable as ``platoon_smo`` beside the working tree's.
 
-The benches of issue 13 time the new path beside the old one in one run: :func:`materialise`
+The benches time a new path beside the old one in one run: :func:`materialise`
 exports a revision (``git archive``) and lays its folders out as the ``platoon_smo`` package,
 following ``[tool.setuptools.package-dir]`` of that revision's pyproject.toml;
 :func:`run_python` runs a snippet with either tree first on ``sys.path``.  Nothing is installed.

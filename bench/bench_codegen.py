@@ -40,7 +40,8 @@ from platoon_smo.designer.numeric import CHOSEN, numeric_design  # noqa: E402
 
 __all__ = ["main"]
 
-#: the last commit before the C API was hardened (issue 9): its smo_api.c/.h are the "old" step
+#: the last commit before the C API was hardened (plausibility limits, validated checkpoints, the fault policy):
+#: its smo_api.c/.h are the "old" step
 OLD_REV = "8784d36"
 _REPO = Path(__file__).resolve().parents[1]
 

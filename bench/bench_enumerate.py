@@ -7,7 +7,7 @@ Cases: the exact enumeration alone, with the numeric cross-check at Table 1's va
 runs in a fresh interpreter (cold caches, no import time in the figure) on two trees: the working
 tree (new) and the revision ``--baseline`` (old, exported by bench/_baseline.py), interleaved.  The
 figure is the CPU time of ``enumerate_designs`` (time.process_time); the design_space.json text
-of the two trees is compared.  Target (issue 13): the whole command <= 2 s CPU, see
+of the two trees is compared.  Target: the whole command <= 2 s CPU, see
 bench/bench_pipeline.py for that row.  Asserts nothing.
 """
 

@@ -1,6 +1,6 @@
-"""Reproduce issue 9's failures of the deployed detector with the bundle's own API (ctypes binding).
+"""Reproduce the failures of the raw use of the bundle (no fault policy) with the bundle's own API (ctypes binding).
 
-    python bench/repro_issue9.py [--t-end S] [--healthy N] [--out DIR]
+    python bench/repro_raw_bundle_failures.py [--t-end S] [--healthy N] [--out DIR]
 
 Uses only what an integrator has: the bundle built by ``write_bundle`` at Table 1's dt, the binding's
 ``Observer.init(y_meas=...)`` (``smo_init_from_measurement``), ``Observer.run`` (``smo_run``) and
@@ -13,9 +13,9 @@ Mechanism printed for the healthy runs: the latched alarm is on z_v, and it happ
 dead-reckoned v mode starts with |e_v(0) + e_a(0)/10| above threshold_v / 5 (A21 sees e_v with gain 5, the
 v mode of A11 is an integrator: nu_fil(z_v) -> -5 (e_v(0) + e_a(0) tau) and never decays).
 This is a script, not a test: it asserts nothing.  On the hardened bundle it configures the observer as
-the pre-issue-9 bundle was (the e1(0) = 0 thresholds of design.json's ``ideal_config``, no plausibility
-limits) and keeps using the raw step, so it reproduces the same failures; ``platoon-smo faults`` compares
-that use with the fault policy (``smo_update``).
+the bundle was before the fault policy (the legacy mode: the e1(0) = 0 thresholds of design.json's
+``ideal_config``, no plausibility limits) and keeps using the raw step, so it reproduces the same failures;
+``platoon-smo faults`` compares that use with the fault policy (``smo_update``).
 """
 
 from __future__ import annotations
