@@ -1,4 +1,4 @@
-"""Bad input never reaches a traceback (issue 12): each case of the review, and its neighbours.
+"""Bad input never reaches a traceback: each case, and its neighbours.
 
 Every case asserts the contract of the README: exit status 2, one line on stderr that names the
 value and what was expected, and nothing written (the output directory is not created, or is left

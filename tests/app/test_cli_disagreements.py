@@ -1,4 +1,4 @@
-"""Issue 11's small CLI disagreements: --strict on undecided checks, attack's --window/--step, bare commands."""
+"""Small CLI disagreements, one behaviour each: --strict on undecided checks, attack's --window/--step, bare commands."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""One set of channel names in every CSV the toolkit writes (issue 11): the columns are
+"""One set of channel names in every CSV the toolkit writes: the columns are
 ``<quantity>_<signal>`` of platoon_smo.common.channels, never numbered, and the JSON maps the numbered names of
 older files to them (``csv.renamed_from``).
 

@@ -1,4 +1,4 @@
-"""Interrupted runs (issue 12): SIGINT and SIGTERM exit with one line, SIGKILL leaves nothing the next
+"""Interrupted runs: SIGINT and SIGTERM exit with one line, SIGKILL leaves nothing the next
 run does not remove, a run's outputs move into place together or not at all, and a partial or mixed
 set of outputs is detected by the manifest (a later command warns, ``platoon-smo check`` exits 3)."""
 

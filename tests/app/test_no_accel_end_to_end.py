@@ -1,4 +1,4 @@
-"""examples/no_accel.toml through every command (issue 11): a car without its acceleration sensor.
+"""examples/no_accel.toml through every command: a car without its acceleration sensor.
 
 Covered: enumerate -> design -> codegen (from the design file, same --out) -> the bundle's ``make check``
 (compiled C, self-test and the example replay, p = 3), and ``report --quick`` runs every step for this sensor

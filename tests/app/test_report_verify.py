@@ -16,10 +16,10 @@ from platoon_smo.proofs.verify import anchor, claims_markdown
 
 REPORTS = Path(__file__).resolve().parents[2] / "reports"
 
-#: every claim the proofs issue names, by label
+#: every claim of the paper the proofs layer checks, by label
 LABELS = {"prop:err_bounds", "thm:threshold", "lem:attack_est", "lem:equivalent", "thm:attack_est",
           "thm:obsdesign", "lem:undetectable", "thm:undetectable", "sec:design", "tab:param",
-          "thm:threshold-all-time"}  # the all-time finding of issue 9 (proofs/claims/thm_threshold_all_time.py)
+          "thm:threshold-all-time"}  # the all-time thresholds (proofs/claims/thm_threshold_all_time.py)
 
 
 def test_numbering_counts_each_environment_separately():

@@ -1,7 +1,7 @@
 """The generated C (built with the bundle's Makefile) against the independent numpy reference.
 
 Tolerance: 1e-12 relative to the magnitude of each output vector (rtol=1e-12, atol=1e-12 * max|ref|,
-floor 1e-300), the issue's requirement.  Also: non-finite input leaves the state untouched,
+floor 1e-300).  Also: non-finite input leaves the state untouched,
 reentrancy, the Makefile's example, and the C under -fsanitize=address,undefined.
 """
 

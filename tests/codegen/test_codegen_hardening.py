@@ -1,8 +1,9 @@
-"""The hardened C API (issue 9): plausibility limits, the integer counter, validated checkpoints, zeroed
+"""The hardened C API: plausibility limits, the integer counter, validated checkpoints, zeroed
 padding, the prefix (two bundles in one binary), and the fault policy's mechanics (smo_update).
 
-Each test feeds the C through the ctypes binding or a small C program and states what the pre-issue-9
-code did where that is the point (those cases fail on it: see bench/repro_issue9.py).
+Each test feeds the C through the ctypes binding or a small C program and states what the raw
+use of the bundle (no limits, no validation: the legacy mode) does where that is the point
+(see bench/repro_raw_bundle_failures.py).
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ def test_limits_are_derived_from_the_parameters(nd, bundle):
 def test_limits_can_be_configured_and_bad_ones_are_rejected(bundle):
     obs = Observer(bundle)
     obs.init(y_meas=Y0, u_hi=[np.inf, np.inf], u_lo=[-np.inf, -np.inf])
-    assert obs.step_code([1e300, 0.0], Y0) == 0  # limits off: accepted (the pre-issue-9 behaviour)
+    assert obs.step_code([1e300, 0.0], Y0) == 0  # limits off: accepted (the legacy mode's behaviour)
     with pytest.raises(ParameterError, match="rejected"):
         obs.init(y_meas=Y0, y_lo=[1.0, -1, -1, -1], y_hi=[1.0, 1, 1, 1])
 
@@ -143,7 +144,7 @@ CORRUPTIONS = ["k=-1", "k=0.5", "k=1e300", "k=2^53", "sign=2", "k_start>k", "k_s
 
 @pytest.mark.parametrize("what", CORRUPTIONS)
 def test_set_internal_rejects_corrupt_vectors_and_later_steps_run(bundle, what):
-    """Before issue 9 k = -1, 0.5 or 1e300 was accepted and every later step failed (SMO_ERR_NUMERIC)."""
+    """k = -1, 0.5 or 1e300 is refused; accepted, every later step would fail (SMO_ERR_NUMERIC)."""
     obs = Observer(bundle)
     obs.init(y_meas=Y0)
     U, Y = _drive(300)

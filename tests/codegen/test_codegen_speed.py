@@ -1,4 +1,4 @@
-"""The faster C step (issue 13) computes exactly what the step of codegen.observer computes.
+"""The faster C step computes exactly what the step of codegen.observer computes.
 
 The speed changes: the step's subexpressions of the configuration alone (exp(A_nu,jj t_bar_j), ...) are
 computed once per configuration (codegen.bundle.split_parametric, smo_state.pre), so are the event logic's

@@ -1,4 +1,4 @@
-"""`codegen --deploy stabilised` (issue 9, option (b)): the bundle of the stabilised T builds, its C agrees with
+"""`codegen --deploy stabilised` (option (b)): the bundle of the stabilised T builds, its C agrees with
 the numpy reference, its record is exact, its default thresholds are the all-time ones; the paper's bundle is
 unchanged.  Tolerance as tests/codegen/test_codegen_c.py: 1e-12 relative to the magnitude of each output."""
 

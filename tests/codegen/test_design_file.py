@@ -1,4 +1,4 @@
-"""design.json (issue 11): one writer, one validating loader, --design FILE in every command, no mixed --out."""
+"""design.json: one writer, one validating loader, --design FILE in every command, no mixed --out."""
 
 from __future__ import annotations
 
@@ -119,7 +119,7 @@ def test_file_T_must_equal_the_recomputed_one(design_dir, tmp_path):
 
 
 def test_mixing_designs_in_one_out_is_refused(tmp_path, capsys):
-    """The issue's reproduction: codegen --design 2314:2 --out D && simulate --scenario healthy --out D."""
+    """Two commands into one --out: codegen --design 2314:2 --out D && simulate --scenario healthy --out D."""
     d = tmp_path / "D"
     assert main(["codegen", "--design", "2314:2", "--out", str(d)]) == 0
     capsys.readouterr()

@@ -1,4 +1,4 @@
-"""The fast exact paths of the designer (issue 13) against their references, value and print alike.
+"""The fast exact paths of the designer against their references, value and print alike.
 
 The enumeration's output is compared byte for byte with the committed reports by the end-to-end
 test; these tests pin the pieces: every block of eq. (SMO_system) of the one-field products equals,

@@ -1,4 +1,4 @@
-"""A model in a TOML file (issue 11): loaded, validated, usable through the parameter file or --model FILE."""
+"""A model in a TOML file: loaded, validated, usable through the parameter file or --model FILE."""
 
 from __future__ import annotations
 

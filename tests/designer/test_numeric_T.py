@@ -1,4 +1,4 @@
-"""numeric_design with an explicit exact T (issue 9, option (b)): validation, and agreement with the witness path."""
+"""numeric_design with an explicit exact T (option (b), the stabilised T): validation, and agreement with the witness path."""
 
 import numpy as np
 import pytest

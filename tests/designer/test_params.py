@@ -101,7 +101,7 @@ def test_bad_sensor_list(tmp_path, value, match):
 
 
 def test_unknown_sensor_is_rejected_when_the_file_is_loaded(tmp_path):
-    """Issue 11: an unknown sensor is bad input of the parameter file (every command exits 2 before computing)."""
+    """An unknown sensor is bad input of the parameter file (every command exits 2 before computing)."""
     with pytest.raises(ParameterError, match=r"sensors: sensors must be distinct outputs of model 'cacc2'.*'lidar'"):
         load_params(write(tmp_path, replace('model = "cacc2"', 'model = "cacc2"\nsensors = ["gap", "lidar"]')))
 

@@ -1,4 +1,4 @@
-"""Short reprs of the big result objects (issue 10: repr(NumericDesign) was 13,623 characters)."""
+"""Short reprs of the big result objects (at most MAX_REPR characters, no matrices)."""
 
 import pytest
 

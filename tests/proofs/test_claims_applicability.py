@@ -1,4 +1,4 @@
-"""verify for another sensor set (issue 11): claims stated for the paper's y~ = [gap, rel_speed, v, a] alone are
+"""verify for another sensor set: claims stated for the paper's y~ = [gap, rel_speed, v, a] alone are
 "not-applicable" with their reason, the others are checked for the model.  examples/no_accel.toml
 (y~ = [gap, rel_speed, v]).  CPU cost: one verify of the 24-design space (~15 s)."""
 

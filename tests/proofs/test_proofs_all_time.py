@@ -1,4 +1,4 @@
-"""The claim thm:threshold-all-time (issue 9): verdict from its facts, root cause, T-free proofs, erratum."""
+"""The claim thm:threshold-all-time: verdict from its facts, root cause, T-free proofs, erratum."""
 
 from __future__ import annotations
 

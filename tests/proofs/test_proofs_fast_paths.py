@@ -1,4 +1,4 @@
-"""The faster exact paths of the proofs layer (issue 13) against the paths they replace.
+"""The faster exact paths of the proofs layer against the paths they replace.
 
 claims.json is compared with the committed report by the end-to-end test; these tests pin the pieces:
 the final-value operator of rational matrices over QQ(s) equals the symbolic route entry for entry

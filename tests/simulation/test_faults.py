@@ -1,8 +1,8 @@
-"""The fault-injection matrix on SHORT recordings (issue 9): every case of the matrix, policy vs legacy.
+"""The fault-injection matrix on SHORT recordings: every case of the matrix, policy vs legacy.
 
 The same C driver as ``platoon-smo faults`` (simulation/fault_driver.c), at Table 1's dt, with the faults a
 little after the initial trust point (the matrix puts them at 10 s).  The legacy rows are the failures
-of the pre-issue-9 bundle that the policy must remove: those assertions fail on the old code path.
+of the raw use of the bundle (no fault policy) that the policy removes: those assertions fail without it.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def test_policy_recovers_from_every_fault(rig, case):
         assert r.trust_points == 2  # the start, and the fault
 
 
-#: what the pre-issue-9 use of the bundle did on the same recording (issue 9's list)
+#: what the raw use of the bundle before the fault policy (the legacy mode) does on the same recording
 LEGACY_FAILS = {"gap_0.5s": "latched", "gap_5s": "latched", "nan_v_0.5s": "latched",
                 "spike_u_prev_1e+50": "latched", "spike_u_prev_1e+300": "latched", "spike_v_1e+300": "latched",
                 "restore_stale_2s": "latched", "restore_corrupt": "wedged"}
@@ -81,7 +81,7 @@ def test_legacy_fails_where_the_policy_does_not(rig, name):
 
 
 def test_measurement_start_latches_without_the_policy(rig):
-    """Seed 8: |e_v(0) + tau e_a(0)| = 0.0381 > threshold_v / 5 (bench/repro_issue9.py): the raw detector
+    """Seed 8: |e_v(0) + tau e_a(0)| = 0.0381 > threshold_v / 5 (bench/repro_raw_bundle_failures.py): the raw detector
     with the e1(0) = 0 thresholds latches on z_v; the policy does not alarm at all."""
     c = Case("healthy", "healthy")
     old, _ = rig.run(c, "legacy", 8, 7.0)
