@@ -53,8 +53,8 @@ ERRATA = ("thm:attack_est/sign", "tab:param/A_nu", "thm:threshold/recursion", "t
 THRESHOLD_SOURCES = ("trust", "ideal")
 
 #: layout version of smo_state (checkpoints of another version are rejected) and its magic number 'SMOS'
-#: (3: smo_state.pre, the step's subexpressions of the configuration alone, issue 13;
-#: 4: smo_state.exp_tab, the event logic's exponentials of a period of n = 0..EXP_ROWS-1 samples, issue 13)
+#: (3: smo_state.pre, the step's subexpressions of the configuration alone;
+#: 4: smo_state.exp_tab, the event logic's exponentials of a period of n = 0..EXP_ROWS-1 samples)
 STATE_VERSION = 4
 STATE_MAGIC = 0x534D4F53
 
@@ -348,7 +348,7 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
 
 
 def split_parametric(step: ca.Function) -> tuple[ca.Function, ca.Function]:
-    """The step with its subexpressions of ``par`` alone computed once per configuration (issue 13).
+    """The step with its subexpressions of ``par`` alone computed once per configuration.
 
     exp(A_nu,jj t_bar_j) of `thm:threshold`, (1 - exp(A_nu,jj t_bar_j)) rho_j, the mode and boundary-layer
     tests depend on the configuration only, not on the sample.  ``casadi.extract_parametric`` lifts them out:
@@ -548,7 +548,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
     prefix, thresholds, constants, deploy = o.prefix, o.thresholds, o.constants, o.deploy
     out = Path(out_dir)
     if constants is None and getattr(nd, "deploy", "paper") == "stabilised":
-        # option (b) (issue 9): its thresholds hold for all time, whoever builds the bundle (simulate, faults,
+        # option (b), the stabilised T: its thresholds hold for all time, whoever builds the bundle (simulate, faults,
         # attack re-simulation), not only `codegen --deploy stabilised`
         from platoon_smo.proofs.trust import all_time_constants
 

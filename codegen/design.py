@@ -1,4 +1,4 @@
-"""The design as an artifact: ``design.json``, its one writer and its one loader (issue 11).
+"""The design as an artifact: ``design.json``, its one writer and its one loader.
 
 A design is the choice (model, T_y order, h, deployment option) at given parameters.  Every command after
 ``enumerate`` takes it the same way (:func:`add_design_arguments`): ``--design ORDER:H``, ``--design FILE``
@@ -40,7 +40,7 @@ FORMAT = 1
 KIND = "platoon-smo design"
 #: the file ``platoon-smo design`` writes into --out
 DESIGN_FILE = "design.json"
-#: deployment options (issue 9): the paper's witness T, or option (b), the stabilised T = T_K T_0
+#: deployment options: the paper's witness T, or option (b), the stabilised T = T_K T_0
 DEPLOY = ("paper", "stabilised")
 #: largest design file read (:data:`~platoon_smo.common.limits.MAX_DESIGN_BYTES`)
 _MAX_BYTES = MAX_DESIGN_BYTES
@@ -332,7 +332,7 @@ def design_document(b: Built, params) -> dict:
     y_names = [nd.model.outputs[j - 1] for j in nd.ext.y1] + ["z_" + nd.model.outputs[j - 1] for j in nd.ext.y2]
     return {
         "format": FORMAT, "kind": KIND,
-        "about": "a design of platoon-smo: pass it to any command as --design FILE (issue 11)",
+        "about": "a design of platoon-smo: pass it to any command as --design FILE",
         "model": {"name": nd.model.name, "states": list(nd.model.states), "outputs": list(nd.model.outputs),
                   "p": nd.p},
         "params": {"source": getattr(params, "source", ""), "sha256": c.params_sha256},

@@ -224,8 +224,8 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
         Sample time [s], > 0 and finite.
     method : "euler" or "rk4"
     c_form : bool
-        False (default): the reference form (the oracle of tests/codegen).  True: the form the C API runs
-        (issue 13): the step takes the exponentials of `thm:threshold`'s event logic as a last input
+        False (default): the reference form (the oracle of tests/codegen).  True: the form the C API runs:
+        the step takes the exponentials of `thm:threshold`'s event logic as a last input
         ``ex`` = [e^{a t~}; e^{a t_+}] (2p, of the period of n_j = k - k_start_j samples that ends at t_k),
         and the dict also holds ``smo_gen_exp(n, par) -> ex``, built from the same expression
         (:func:`period_exps`), which the C API tabulates for n = 0..EXP_ROWS-1 once per configuration

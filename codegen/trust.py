@@ -1,4 +1,4 @@
-"""The trust-point policy of the deployed detector and its proven constants (issue 9, option (a)).
+"""The trust-point policy of the deployed detector and its proven constants (option (a), the paper's T).
 
 Symbols (paper -> code): A11, A12, A21, A22, A22^s (``A22s``), E1, E2, D, rho, A_nu as in eq.
 (SMO_system), (SMO), (EOI); e1 = x1_hat - x1, e2 = x2_hat - x2, e_y = e2 - D zeta_1 (healthy);

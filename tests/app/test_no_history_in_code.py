@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = re.compile(r"\bissues?[ _-]?#?[0-9]", re.IGNORECASE)
 
 #: files whose references are still being rewritten by their owner; empty this set as they are cleared
-PENDING_REWRITE = {"codegen/trust.py", "codegen/bundle.py", "codegen/observer.py", "codegen/design.py"}
+PENDING_REWRITE: set[str] = set()
 
 #: folders never scanned when the tree is not a git checkout (generated or installed files)
 _UNTRACKED = {".git", "build", "dist", ".venv", "venv", "__pycache__", ".pytest_cache", ".ruff_cache"}
