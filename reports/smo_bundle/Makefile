@@ -4,13 +4,16 @@
 #   make check      replay example_input.csv and print the alarms
 #   make selftest   build and run smo_selftest (every API function and error path)
 #   make sanitize   smo_selftest and the example built with -fsanitize=address,undefined, and run
+#   make libsmo_san.a  the library objects of `make sanitize` as an archive (for fuzz harnesses)
 #   make native     OPT-IN: libsmo_native.so and libsmo_native.a built with -O3 -march=native for this
 #                   machine only (not portable); bit-identical results (-ffp-contract=off: no fused
 #                   multiply-add, which would round differently)
 #   make clean
 #
+# GNU make (static pattern rules build the objects of LIB_SRC).
+#
 # Every file is compiled with -std=c99 -O3 -ffp-contract=off -Wall -Wextra -Werror: portable C99 (no
-# -march); -O3 changes no result (no -ffast-math; measured about 12 % more steps/s than -O2, issue 13), and
+# -march); -O3 changes no result (no -ffast-math; measured about 12 % more steps/s than -O2), and
 # -ffp-contract=off keeps any compiler (clang contracts by default) on a machine with FMA from fusing a
 # multiply-add, which would round differently from the reference.  CasADi's generated
 # boilerplate (smo_generated.c only) needs, by name:
@@ -28,7 +31,12 @@ SAN = -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover
 LDLIBS = -lm
 EXAMPLE_TRANSIENT ?= 0.5
 
-OBJS = smo_generated.o smo_api.o
+# the hand-written library sources (smo_internal.h is what they share); a new one is added here and to
+# LIBRARY_SOURCES in codegen/bundle.py
+# the residuals (codegen --residuals on) add smo_residual.c and its headers; without it the bundle is the SMO alone
+LIB_SRC = smo_api.c smo_policy.c smo_checkpoint.c $(wildcard smo_residual.c)
+HDRS = smo_api.h smo_internal.h smo_design.h smo_generated.h $(wildcard smo_residual*.h)
+OBJS = smo_generated.o $(LIB_SRC:.c=.o)
 
 .PHONY: all check selftest sanitize native clean
 
@@ -37,8 +45,9 @@ all: libsmo.a libsmo.so smo_replay
 smo_generated.o: smo_generated.c smo_generated.h
 	$(CC) $(STRICT) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
 
-smo_api.o: smo_api.c smo_api.h smo_design.h smo_generated.h
-	$(CC) $(STRICT) $(PIC) -c smo_api.c -o $@
+$(LIB_SRC:.c=.o): %.o: %.c $(HDRS)
+	$(CC) $(STRICT) $(PIC) -c $< -o $@
+
 
 libsmo.a: $(OBJS)
 	rm -f $@
@@ -60,13 +69,13 @@ smo_selftest: smo_selftest.c smo_api.h smo_design.h libsmo.a
 selftest: smo_selftest
 	./smo_selftest
 
-NATIVE_OBJS = smo_generated_native.o smo_api_native.o
+NATIVE_OBJS = smo_generated_native.o $(LIB_SRC:.c=_native.o)
 
 smo_generated_native.o: smo_generated.c smo_generated.h
 	$(CC) $(NATIVE) $(GEN_SILENCE) $(PIC) -c smo_generated.c -o $@
 
-smo_api_native.o: smo_api.c smo_api.h smo_design.h smo_generated.h
-	$(CC) $(NATIVE) $(PIC) -c smo_api.c -o $@
+$(LIB_SRC:.c=_native.o): %_native.o: %.c $(HDRS)
+	$(CC) $(NATIVE) $(PIC) -c $< -o $@
 
 libsmo_native.a: $(NATIVE_OBJS)
 	rm -f $@
@@ -77,13 +86,13 @@ libsmo_native.so: $(NATIVE_OBJS)
 
 native: libsmo_native.a libsmo_native.so
 
-SAN_OBJS = smo_generated_san.o smo_api_san.o
+SAN_OBJS = smo_generated_san.o $(LIB_SRC:.c=_san.o)
 
 smo_generated_san.o: smo_generated.c smo_generated.h
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(GEN_SILENCE) $(SAN) -c smo_generated.c -o $@
 
-smo_api_san.o: smo_api.c smo_api.h smo_design.h smo_generated.h
-	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) -c smo_api.c -o $@
+$(LIB_SRC:.c=_san.o): %_san.o: %.c $(HDRS)
+	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) -c $< -o $@
 
 smo_replay_san: smo_replay.c $(SAN_OBJS)
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) smo_replay.c $(SAN_OBJS) $(LDLIBS) -o $@
@@ -91,9 +100,14 @@ smo_replay_san: smo_replay.c $(SAN_OBJS)
 smo_selftest_san: smo_selftest.c $(SAN_OBJS)
 	$(CC) -std=c99 -O1 -Wall -Wextra -Werror $(SAN) smo_selftest.c $(SAN_OBJS) $(LDLIBS) -o $@
 
+# the objects `make sanitize` runs, as one archive (the fuzz harnesses of the platoon-smo repository link it)
+libsmo_san.a: $(SAN_OBJS)
+	rm -f $@
+	ar rcs $@ $(SAN_OBJS)
+
 sanitize: smo_selftest_san smo_replay_san
 	./smo_selftest_san
 	./smo_replay_san example_input.csv $(EXAMPLE_TRANSIENT)
 
 clean:
-	rm -f *.o libsmo.a libsmo.so libsmo_native.a libsmo_native.so smo_replay smo_replay_san smo_selftest smo_selftest_san
+	rm -f *.o libsmo.a libsmo.so libsmo_san.a libsmo_native.a libsmo_native.so smo_replay smo_replay_san smo_selftest smo_selftest_san

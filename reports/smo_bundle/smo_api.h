@@ -26,13 +26,25 @@
  *   bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
  *   from the measurement, a residual-averaging window that corrects the dead-reckoned modes, and an
  *   alarm hold of proven length).  out->alarm is the detector's decision; out->phase says whether it
- *   is armed.  It fails only on NULL pointers or an uninitialised state.
+ *   is armed.  A sample whose step would leave the state bound (a non-finite result, or an entry beyond
+ *   SMO_STATE_ABS_MAX: possible only with wide or no plausibility limits, e.g. an input of 1e300) is a
+ *   numeric fault: a trust point from it, or, if that fails too, the sample is bridged like a NaN
+ *   (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  So under every configuration smo_check_config accepts,
+ *   the state after smo_update passes smo_check_state and smo_save.  It fails only on NULL pointers
+ *   (SMO_ERR_NULL), an uninitialised state (SMO_ERR_CHECKPOINT) or an exhausted counter (SMO_ERR_ARG),
+ *   and then leaves the state untouched.
  *
  * smo_step -- the raw step of the paper (eq. (SMO), (EOI), thm:threshold, thm:attack_est): forms
  *   [y1; y2] = T_y y~, runs the input filter z, the SMO, the EOI, the threshold event logic, the alarm
  *   (after cfg.t_transient) and the attack estimate Delta_hat = -G^+ nu_fil, fills *out with the values
  *   at t_k and advances the state to t_{k+1}.  A non-finite input returns SMO_ERR_NONFINITE, one outside
- *   the plausibility limits SMO_ERR_IMPLAUSIBLE; both leave the state and *out untouched.
+ *   the plausibility limits SMO_ERR_IMPLAUSIBLE, a non-finite result SMO_ERR_NUMERIC; all leave the state
+ *   and *out untouched.  The raw step has no state bound: it commits any finite result, so without
+ *   plausibility limits a huge input can leave a state that smo_check_state and smo_save refuse (the
+ *   paper's detector as it is, e.g. for comparisons; deploy smo_update).
+ *
+ * Every error return of every function leaves *st untouched (smo_run / smo_run_update: as the samples
+ * before the failing one, *n_done, left it).
  */
 #ifndef SMO_API_H
 #define SMO_API_H
@@ -80,11 +92,20 @@ extern "C" {
 #define SMO_ERR_NONFINITE (-2)   /* an input is NaN or +-Inf; state untouched */
 #define SMO_ERR_CONFIG (-3)      /* smo_config out of range (see smo_config) */
 #define SMO_ERR_WORK (-4)        /* generated work sizes exceed the compiled buffers */
-#define SMO_ERR_NUMERIC (-5)     /* the update produced a non-finite value; state untouched */
+#define SMO_ERR_NUMERIC (-5)     /* the result would be non-finite (or beyond SMO_STATE_ABS_MAX); state untouched */
 #define SMO_ERR_GENERATED (-6)   /* the generated function reported failure */
 #define SMO_ERR_ARG (-7)         /* a size argument is negative, or the sample counter is exhausted */
 #define SMO_ERR_IMPLAUSIBLE (-8) /* a finite input outside the plausibility limits; state untouched */
 #define SMO_ERR_CHECKPOINT (-9)  /* state or checkpoint invalid (uninitialised, corrupt, other design) */
+
+/* ---- bounds of the state (smo_check_state) and of the configuration (smo_check_config) ---------- */
+#define SMO_STATE_ABS_MAX 1e9 /* |every entry of s|, |acc| <= this (positions of 10^6 km); an init, a
+                               * trust point, or smo_update's step, coast or correction whose result
+                               * leaves it is a numeric fault */
+#define SMO_NUFIL_RTOL 1e-9   /* nu_fil and the thresholds may exceed rho by this relative round-off only */
+/* rho[j] <= SMO_RHO_MAX: nu_fil is part of s and reaches up to rho (1 + SMO_NUFIL_RTOL), so a larger
+ * rho would let a healthy trajectory leave the state bound (unsaveable, then bridged as numeric faults) */
+#define SMO_RHO_MAX (SMO_STATE_ABS_MAX / (1.0 + SMO_NUFIL_RTOL))
 
 /* ---- threshold recursion (thm:threshold), see README ------------------------------------- */
 #define SMO_THRESHOLD_PRINTED 0 /* base = nu_bar_fil(t_{2k-2}), as printed (margin compounds) */
@@ -104,13 +125,14 @@ extern "C" {
 #define SMO_EVENT_TRUST_POINT 8  /* the observer was re-initialised from this sample */
 #define SMO_EVENT_CORRECTION 16  /* the window correction was applied after this sample */
 #define SMO_EVENT_REARMED 32     /* the hold ended after this sample; thresholds restarted at +-rho */
-#define SMO_EVENT_NUMERIC 64     /* the step produced a non-finite value: trust point instead */
+#define SMO_EVENT_NUMERIC 64     /* the step would leave the state bound: trust point instead (bridged if
+                                  * that fails too: with SMO_EVENT_UNUSABLE) */
 #define SMO_EVENT_STUCK 128      /* ... unusable because a y~ channel is stuck (cfg.n_stuck) */
 
 /* Runtime configuration, copied into the state by smo_init.  smo_default_config fills the values
  * derived at generation (codegen.trust / proofs.bounds of the design; README). */
 typedef struct {
-    double rho[SMO_P];    /* sliding gain per channel of y, > 0                [units of y / s] */
+    double rho[SMO_P];    /* sliding gain per channel of y, in (0, SMO_RHO_MAX]   [units of y / s] */
     double ratio[SMO_P];  /* e2dot_bar / e2dot_under, >= 1; +INFINITY = no guarantee (thr = +-rho) */
     double t_bar[SMO_P];  /* band-crossing margin of thm:threshold, >= 0 (may be +INFINITY) [s] */
     double epsilon;       /* boundary layer: nu = -rho sat(e_y/epsilon); 0 = -rho sgn(e_y)   */
@@ -127,6 +149,14 @@ typedef struct {
     int n_stuck;          /* smo_update: a y~ channel bit-identical for this many samples is stuck
                            * (unusable until it changes); 0 = off (default: sensors may hold values) */
 } smo_config;
+
+/* ---- residual hook (codegen --residuals on; smo_residual.h): state in smo_state.res, outputs and alarm bits ---- */
+#ifndef SMO_RESIDUALS
+#define SMO_RESIDUALS 0
+#endif
+#if SMO_RESIDUALS
+#include "smo_residual.h"
+#endif
 
 /* length of smo_state.pre: SMO_NPRE (smo_design.h), at least 1 (C99 has no empty arrays) */
 #define SMO_NPRE_DIM (SMO_NPRE > 0 ? SMO_NPRE : 1)
@@ -156,6 +186,9 @@ typedef struct {
     double u_last[SMO_NU]; /* last usable u_a (held while coasting) */
     double y_prev[SMO_P];  /* last finite value of each y~ channel (stuck detection) */
     int64_t n_same[SMO_P]; /* consecutive samples equal to y_prev */
+#if SMO_RESIDUALS /* residual hook */
+    smo_residual_state res; /* the residuals' window (smo_residual.h); saved with the state, reset on restore */
+#endif
 } smo_state;
 
 /* Everything the observer says about sample t_k.  Channel order is y = [y1; z] = T_y order
@@ -178,6 +211,12 @@ typedef struct {
     int alarm_mask_raw;
     int phase;                     /* SMO_PHASE_* while this sample was processed */
     int events;                    /* SMO_EVENT_* bits */
+#if SMO_RESIDUALS /* residual hook: alarm_mask bit SMO_ALARM_RES_SHIFT + r (SMO_ALARM_RES_*) is residual r */
+    int residual_armed;                       /* bit r: the window of residual r is full */
+    int residual_pad;                         /* 0 */
+    double residual[SMO_RES_N];               /* residual r at the last block end (NaN while not armed) */
+    double residual_threshold[SMO_RES_N];     /* its certified threshold (NaN while not armed) */
+#endif
 } smo_output;
 
 /* Fill cfg with the defaults derived at generation (SMO_DEFAULT_* in smo_design.h).
@@ -193,7 +232,8 @@ int smo_check_config(const smo_config *cfg);
 int smo_init(smo_state *st, const smo_config *cfg, const double xtilde0[SMO_NXT], const double z0[]);
 
 /* Start from one measurement (a trust point at k = 0): x~(0) = C~^+ (y~ - c~), z(0) = y2 of y_meas;
- * smo_update then runs the window and the hold.  SMO_ERR_IMPLAUSIBLE past the limits. */
+ * smo_update then runs the window and the hold.  SMO_ERR_IMPLAUSIBLE past the limits, SMO_ERR_NUMERIC if
+ * the initial state would leave the state bound (both: st untouched; wait for the next sample). */
 int smo_init_from_measurement(smo_state *st, const smo_config *cfg, const double y_meas[SMO_P]);
 
 /* The raw step (see the header comment).  out may be NULL (state advanced, nothing reported). */
@@ -204,7 +244,8 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
 
 /* A trust point now: re-initialise from y_meas (usable: finite and plausible) keeping the
  * configuration and the counter; smo_update then runs the window and the hold.  Call it before
- * passing the same sample to smo_update.  SMO_ERR_NONFINITE / SMO_ERR_IMPLAUSIBLE leave st untouched. */
+ * passing the same sample to smo_update.  SMO_ERR_NONFINITE / SMO_ERR_IMPLAUSIBLE / SMO_ERR_NUMERIC leave
+ * st untouched. */
 int smo_resync(smo_state *st, const double y_meas[SMO_P]);
 
 /* Make the next usable sample of smo_update a trust point (e.g. after a restart of the sensors). */

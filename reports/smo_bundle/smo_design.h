@@ -7,7 +7,7 @@
 #include <math.h> /* INFINITY */
 
 #define SMO_PREFIX smo_   /* every exported symbol: smo_api.h SMO_SYM(name) */
-#define SMO_DESIGN_ID 0xb22e1b18u /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
+#define SMO_DESIGN_ID 0xc4d93244u /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
 #define SMO_STATE_MAGIC 0x534d4f53u
 #define SMO_STATE_VERSION 4
 #define SMO_P 4          /* outputs y = [y1; z] */
@@ -66,8 +66,8 @@
 
 /* default configuration (smo_default_config) */
 #define SMO_DEFAULT_RHO {11.0, 11.5, 11.0, 11.0}
-#define SMO_DEFAULT_RATIO {1.3587682245943564, INFINITY, 1.0652206716328747, 1.1465773675299742}
-#define SMO_DEFAULT_T_BAR {0.06460179613385586, INFINITY, 0.00021304413432657494, 0.00022931547350599484}
+#define SMO_DEFAULT_RATIO {1.3587682245943573, INFINITY, 1.0652206716328743, 1.1465773675299742}
+#define SMO_DEFAULT_T_BAR {0.06460179613385589, INFINITY, 0.00021304413432657486, 0.00022931547350599484}
 #define SMO_DEFAULT_EPSILON 0.0
 #define SMO_DEFAULT_T_TRANSIENT 5.0
 #define SMO_DEFAULT_THRESHOLD_MODE 1 /* once */

@@ -26,12 +26,13 @@ static smo_state a, b, snap, ckpt, ckpt2;
 static smo_output out, keep, outs[NSTEP];
 static double U[NSTEP * SMO_NU], Y[NSTEP * SMO_P];
 
-int main(void) {
-    double xt0[SMO_NXT], z0[SMO_H + 1], y[SMO_P], u[SMO_NU];
-    double s[SMO_NS], ev[SMO_NEV], s2[SMO_NS], ev2[SMO_NEV];
-    int dims[SMO_NDIMS], j, k, rc, saw;
-    long done = -1;
+/* shared by the checks below, in the order main runs them */
+static double xt0[SMO_NXT], z0[SMO_H + 1], y[SMO_P], u[SMO_NU];
+static double s[SMO_NS], ev[SMO_NEV], s2[SMO_NS], ev2[SMO_NEV];
+static long done = -1;
 
+/* the configuration and the initialisations */
+static void check_config_and_init(void) {
     memset(xt0, 0, sizeof xt0);
     memset(z0, 0, sizeof z0);
     CHECK(smo_default_config(NULL) == SMO_ERR_NULL, "default config NULL");
@@ -61,8 +62,11 @@ int main(void) {
     CHECK(smo_init(&a, &cfg, xt0, z0) == SMO_ERR_NONFINITE, "non-finite xtilde0");
     xt0[0] = 0.0;
     CHECK(smo_init(&a, &cfg, xt0, z0) == SMO_OK, "init");
+}
 
-    /* padding zeroed: two inits of the same data compare equal */
+/* padding zeroed: two inits of the same data compare equal */
+static void check_padding_and_runs(void) {
+    int j, k;
     memset(&b, 0xa5, sizeof b);
     CHECK(smo_init(&b, &cfg, xt0, z0) == SMO_OK && memcmp(&a, &b, sizeof a) == 0, "equal states memcmp-equal");
 
@@ -76,8 +80,11 @@ int main(void) {
     CHECK(smo_run(&b, NSTEP, U, Y, NULL, NULL) == SMO_OK, "run without outputs");
     CHECK(smo_run(&b, -1, U, Y, NULL, &done) == SMO_ERR_ARG, "negative n");
     CHECK(fabs(outs[NSTEP - 1].t - (NSTEP - 1) * SMO_DT) <= 1e-12 && outs[NSTEP - 1].k == NSTEP - 1, "time stamps");
+}
 
-    /* non-finite and implausible input: error code, state and output untouched */
+/* non-finite and implausible input: error code, state and output untouched */
+static void check_bad_input(void) {
+    int j;
     for (j = 0; j < SMO_P; ++j) y[j] = Y[j];
     for (j = 0; j < SMO_NU; ++j) u[j] = U[j];
     memcpy(&snap, &a, sizeof a);
@@ -97,8 +104,11 @@ int main(void) {
     CHECK(memcmp(&snap, &a, sizeof a) == 0, "state untouched on error");
     CHECK(memcmp(&keep, &out, sizeof out) == 0, "output untouched on error");
     CHECK(smo_step(&a, NULL, y, &out) == SMO_ERR_NULL, "NULL input");
+}
 
-    /* checkpoint round trip; a copied state continues identically */
+/* checkpoint round trip; a copied state continues identically */
+static void check_internals(void) {
+    int rc;
     CHECK(smo_get_internal(&a, s, ev) == SMO_OK, "get internal");
     CHECK(smo_set_internal(&b, s, ev) == SMO_OK, "set internal");
     memcpy(s2, s, sizeof s);
@@ -130,8 +140,11 @@ int main(void) {
     CHECK(rc == SMO_OK, "step");
     memcpy(&keep, &out, sizeof out);
     CHECK(smo_step(&snap, u, y, &out) == SMO_OK && memcmp(&keep, &out, sizeof out) == 0, "copy is independent");
+}
 
-    /* save / restore: checksum, corrupt checkpoints never reach the state */
+/* save / restore: checksum, corrupt checkpoints never reach the state */
+static void check_save_restore(void) {
+    int rc;
     CHECK(smo_save(&a, &ckpt) == SMO_OK, "save");
     CHECK(smo_check_state(&a) == SMO_OK, "live state valid");
     memset(&b, 0, sizeof b);
@@ -155,8 +168,11 @@ int main(void) {
           "bad checkpoint leaves the state untouched");
     rc = smo_update(&b, u, y, &out);
     CHECK(rc == SMO_OK && (out.events & SMO_EVENT_TRUST_POINT) && out.alarm == 0, "trust point after restore");
+}
 
-    /* the policy step: every sample accepted, bad ones bridged, re-armed after the proven hold */
+/* the policy step: every sample accepted, bad ones bridged, re-armed after the proven hold */
+static void check_policy(void) {
+    int k, saw;
     CHECK(smo_init_from_measurement(&b, &cfg, Y) == SMO_OK, "init from measurement (policy)");
     CHECK(smo_run_update(&b, NSTEP, U, Y, outs, &done) == SMO_OK && done == NSTEP, "run_update");
     CHECK(outs[0].phase != SMO_PHASE_NORMAL && outs[0].alarm == 0, "held after the initial trust point");
@@ -179,14 +195,56 @@ int main(void) {
     y[1] = Y[1];
     CHECK(smo_request_resync(&b) == SMO_OK && b.phase == SMO_PHASE_PENDING, "request resync");
     CHECK(smo_update(NULL, u, y, &out) == SMO_ERR_NULL, "update NULL");
+}
 
+/* no plausibility limits (+-INFINITY): huge finite inputs are numeric faults, never an invalid state */
+static void check_no_limits(void) {
+    int j;
+    bad = cfg;
+    for (j = 0; j < SMO_NU; ++j) bad.u_lo[j] = -INFINITY, bad.u_hi[j] = INFINITY;
+    for (j = 0; j < SMO_P; ++j) bad.y_lo[j] = -INFINITY, bad.y_hi[j] = INFINITY;
+    CHECK(smo_init_from_measurement(&b, &bad, Y) == SMO_OK, "init without limits");
+    CHECK(smo_run_update(&b, NSTEP, U, Y, 0, &done) == SMO_OK, "run_update without limits");
+    for (j = 0; j < SMO_P; ++j) y[j] = Y[j];
+    for (j = 0; j < SMO_NU; ++j) u[j] = U[j];
+    u[0] = 1e308;
+    CHECK(smo_update(&b, u, y, &out) == SMO_OK && (out.events & SMO_EVENT_NUMERIC) &&
+              (out.events & SMO_EVENT_UNUSABLE) && smo_check_state(&b) == SMO_OK,
+          "1e308 without limits bridged, state valid");
+    u[0] = U[0];
+    y[0] = 1e300;
+    CHECK(smo_update(&b, u, y, &out) == SMO_OK && (out.events & SMO_EVENT_UNUSABLE) && smo_check_state(&b) == SMO_OK,
+          "1e300 without limits bridged, state valid");
+    snap = b;
+    CHECK(smo_resync(&b, y) == SMO_ERR_NUMERIC && memcmp(&snap, &b, sizeof b) == 0, "resync from 1e300 refused");
+    CHECK(smo_save(&b, &ckpt2) == SMO_OK, "saveable after huge inputs");
+    bad.rho[0] = SMO_RHO_MAX;
+    CHECK(smo_check_config(&bad) == SMO_OK, "rho at SMO_RHO_MAX accepted");
+    bad.rho[0] = 2.0 * SMO_RHO_MAX;
+    CHECK(smo_check_config(&bad) == SMO_ERR_CONFIG, "rho beyond SMO_RHO_MAX refused");
+
+}
+
+/* introspection and error strings */
+static void check_introspection(void) {
+    int dims[SMO_NDIMS];
     smo_dims(dims);
     CHECK(dims[0] == SMO_P && dims[5] == SMO_NS && dims[8] == SMO_NU && dims[9] == SMO_STATE_VERSION, "dims");
     CHECK(smo_sizeof_state() == sizeof(smo_state) && smo_sizeof_output() == sizeof(smo_output), "sizes");
     CHECK(smo_sample_time() == SMO_DT, "sample time");
     CHECK(strcmp(smo_strerror(SMO_ERR_NONFINITE), smo_strerror(12345)) != 0, "strerror");
     CHECK(strcmp(smo_strerror(SMO_ERR_IMPLAUSIBLE), smo_strerror(SMO_ERR_CHECKPOINT)) != 0, "strerror new codes");
+}
 
+int main(void) {
+    check_config_and_init();
+    check_padding_and_runs();
+    check_bad_input();
+    check_internals();
+    check_save_restore();
+    check_policy();
+    check_no_limits();
+    check_introspection();
     printf("smo_selftest: %s (%d failure%s)\n", failures ? "FAILED" : "passed", failures, failures == 1 ? "" : "s");
     return failures ? 1 : 0;
 }
