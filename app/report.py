@@ -254,7 +254,7 @@ def _campaign_section(out: Path) -> list[str]:
     L = ["## Campaign: detection statistics at scale (Dask)", "",
          f"- `{cp.get('name')}` (spec hash `{cp.get('spec_hash')}`): {runs.get('total')} runs of the C loop "
          f"({runs.get('reference')} at the nominal point), made by `platoon-smo campaign "
-         f"examples/{cp.get('name')}.toml --out {out.name}/campaign`.",
+         f"examples/{cp.get('name')}.toml --out DIR/campaign` (DIR: the folder of this index).",
          "- Detectors (deploy option): " + "; ".join(f"`{k}` = {v.get('step')}, {v.get('T')}"
                                                      for k, v in sorted((cp.get("detectors") or {}).items())) + ".",
          f"- False alarms of healthy runs (95 % Clopper-Pearson), per healthy attack (the pooled rate mixes their "
