@@ -2,7 +2,8 @@
 
 Reads what the layers below wrote, computes nothing of its own:
 
-* ``claims.json`` -- the finding ``thm:threshold-all-time`` (platoon_smo.proofs.claims.thm_threshold_all_time):
+* ``claims.json`` -- its ``information_limit`` section (platoon_smo.proofs.limit: what any detector can see,
+  the yardstick beside the options) and the finding ``thm:threshold-all-time`` (platoon_smo.proofs.claims.thm_threshold_all_time):
   per option, which attack directions are estimated (rank G), which only relative to a trusted start, and
   whether each channel's threshold holds for all time;
 * ``faults.json`` and ``deploy_stabilised/faults.json`` -- the fault-injection matrix with the generated C
@@ -27,7 +28,8 @@ from platoon_smo.common.io import atomic_write_text, write_json
 from platoon_smo.common.numbers import readable
 from platoon_smo.common.outputs import final_path
 
-__all__ = ["HELP", "add_arguments", "outputs", "run", "tradeoff", "markdown", "STABILISED_DIR", "FILES"]
+__all__ = ["HELP", "add_arguments", "outputs", "run", "tradeoff", "markdown", "information_limit", "STABILISED_DIR",
+           "FILES"]
 
 HELP = "the deployment options of the chosen design side by side (reads claims, faults and attack reports)"
 
@@ -139,6 +141,25 @@ def _harm(attacks: dict) -> dict:
     return out
 
 
+def information_limit(claims: dict) -> list[dict] | None:
+    """What ANY detector with zero false alarms can see (claims.json's ``information_limit``, proofs/limit.py).
+
+    One row per attack direction and size: detectable? and the guaranteed delay [s] under each uncertainty
+    model ("paper": any |eta~| <= eta_bar; "structured": an unknown constant tau_{i-1}), and the typical delay
+    (median over the campaign's noise seeds) under the structured model.  None when claims.json has no
+    computed section (a model the limit does not apply to)."""
+    sec = claims.get("information_limit")
+    if not sec or not sec.get("applicable"):
+        return None
+    rows: dict[tuple, dict] = {}
+    for r in sec["rows"]:
+        key = (r["attack"], r["size"])
+        row = rows.setdefault(key, {"attack": r["attack"], "size": r["size"], "unit": r["unit"]})
+        row[r["uncertainty"]] = {"detectable": r["detectable"], "guaranteed_delay_s": r["guaranteed_delay_s"],
+                                 "typical_delay_s": (r.get("typical_delay_s") or {}).get("median")}
+    return [rows[k] for k in sorted(rows, key=lambda k: (k[0], k[1]))]
+
+
 def tradeoff(out: str | Path) -> dict:
     """The option x property table as data (see the module docstring for the sources).
 
@@ -175,8 +196,11 @@ def tradeoff(out: str | Path) -> dict:
         with _reading(paths[hk], "attack"):
             entry["worst_undetected_harm"] = _harm(docs[hk])
         table[opt] = entry
-    return {"options": table, "channels": list(trust["a"]["status"]),
-            "sources": ["claims.json (thm:threshold-all-time)", "faults.json", f"{STABILISED_DIR}/faults.json",
+    with _reading(paths["claims"], "verify"):
+        limit = information_limit(docs["claims"])
+    return {"options": table, "channels": list(trust["a"]["status"]), "information_limit": limit,
+            "sources": ["claims.json (thm:threshold-all-time, information_limit)", "faults.json",
+                        f"{STABILISED_DIR}/faults.json",
                         "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json"],
             "default_rule": ("the default bundle is option (a): it keeps the paper's design and every attack "
                              "direction it estimates, and its trust-point policy clears every fault; option (b) is "
@@ -195,6 +219,36 @@ def _cell(x) -> str:
     if isinstance(x, (list, tuple)):
         return ", ".join(map(str, x)) if x else "none"
     return str(x)
+
+
+def _limit_markdown(rows: list[dict] | None) -> list[str]:
+    """The information limit beside the options: what a detector at the limit would alarm, and how soon."""
+    if not rows:
+        return []
+
+    def cell(r, unc, key):
+        e = r.get(unc)
+        if e is None:
+            return "—"
+        if key == "detectable":
+            return _cell(e["detectable"])
+        if key == "typical_delay_s":  # measured under the campaign's noise, whatever the guarantee
+            return "not detected" if e[key] is None else _cell(e[key])
+        return _cell(e[key]) if e["detectable"] else "never"
+
+    L = ["", "## The information limit (any detector)", "",
+         "What ANY detector with zero false alarms can see of a step that begins mid-drive, from "
+         "[claims.md](claims.md#information-limit): the yardstick for the rows above. A size the limit calls "
+         "detectable but no option alarms is detection coverage the data hold and the paper's observer does not "
+         "use. \"never\" is proven: under worst-case admissible noise no detector can alarm it without false alarms; "
+         "the typical delay is that of the limit's own test under the campaign's noise (5 seeds).", "",
+         "| attack | size | detectable? paper's model / structured | guaranteed delay [s] paper's model / "
+         "structured | typical delay [s] (structured, median) |", "|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['attack']} | {r['size']:.4g} {r['unit']} | {cell(r, 'paper', 'detectable')} / "
+                 f"{cell(r, 'structured', 'detectable')} | {cell(r, 'paper', 'guaranteed_delay_s')} / "
+                 f"{cell(r, 'structured', 'guaranteed_delay_s')} | {cell(r, 'structured', 'typical_delay_s')} |")
+    return L
 
 
 def markdown(doc: dict) -> str:
@@ -228,6 +282,7 @@ def markdown(doc: dict) -> str:
     for k in classes:
         row(f"worst undetected {k} attack: closing speed at crash [m/s]",
             lambda o, k=k: (o["worst_undetected_harm"].get(k) or {}).get("closing_speed_at_crash"))
+    L += _limit_markdown(doc.get("information_limit"))
     L += ["", f"Default: {doc['default_rule']}.", "",
           "Sources: " + ", ".join(f"`{s}`" for s in doc["sources"]) + ". The legacy and (a) columns share the "
           "paper's T, so their attack synthesis is the same; (b)'s is re-run against its own thresholds.", ""]

@@ -98,3 +98,32 @@ def test_options_on_its_own_reads_the_final_folder_and_names_it(reports, capsys)
     said = capsys.readouterr().out
     assert f"options: wrote {reports / 'options.json'} and options.md" in said and ".platoon-smo-run-" not in said
     assert json.loads((reports / "options.json").read_text()) == tradeoff(reports)
+
+
+def _limit_row(attack, size, unc, detectable, delay, typical):
+    return {"attack": attack, "size": size, "unit": "m/s^2", "uncertainty": unc, "detectable": detectable,
+            "guaranteed_delay_s": delay, "typical_delay_s": {"median": typical}}
+
+
+def test_the_information_limit_stands_beside_the_options(reports):
+    claims = json.loads((reports / "claims.json").read_text())
+    claims["information_limit"] = {"applicable": True, "rows": [
+        _limit_row("u_prev", 1.0, "paper", False, None, None),
+        _limit_row("u_prev", 1.0, "structured", True, 1.05, 0.3),
+        _limit_row("a", 0.1, "structured", False, None, None)]}
+    (reports / "claims.json").write_text(json.dumps(claims))
+    doc = tradeoff(reports)
+    assert doc["information_limit"] == [
+        {"attack": "a", "size": 0.1, "unit": "m/s^2",
+         "structured": {"detectable": False, "guaranteed_delay_s": None, "typical_delay_s": None}},
+        {"attack": "u_prev", "size": 1.0, "unit": "m/s^2",
+         "paper": {"detectable": False, "guaranteed_delay_s": None, "typical_delay_s": None},
+         "structured": {"detectable": True, "guaranteed_delay_s": 1.05, "typical_delay_s": 0.3}}]
+    md = markdown(doc)
+    assert "| u_prev | 1 m/s^2 | no / yes | never / 1.05 | 0.3 |" in md
+    assert "| a | 0.1 m/s^2 | — / no | — / never | not detected |" in md
+
+
+def test_no_limit_section_without_a_computed_limit(reports):
+    assert tradeoff(reports)["information_limit"] is None
+    assert "information limit" not in markdown(tradeoff(reports))
