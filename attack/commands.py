@@ -320,9 +320,20 @@ def _run(args, pool) -> int:
 
         fut = pool.submit(_class_remote, args.params, model_override(), choice, remote, not quiet, sim is not None,
                           note, tempfile.gettempdir())
-    done = {spec.cls: _class_texts(nd, choice, spec, thr, tc, sim, note, say) for spec in specs if spec not in remote}
-    if fut is not None:
-        done.update(zip((spec.cls for spec in remote), fut.result()))
+    from platoon_smo.common.progress import Progress
+
+    with Progress(len(specs), "attack", enabled=quiet) as beat:  # on a pipe: a line every 10 s
+        done = {}
+        for spec in specs:
+            if spec in remote:
+                continue
+            beat.say(f"class {spec.cls}" + (f" (and {', '.join(r.cls for r in remote)} in the worker)" if remote else ""))
+            done[spec.cls] = _class_texts(nd, choice, spec, thr, tc, sim, note, say)
+            beat.update()
+        if fut is not None:
+            beat.say(f"waiting for {', '.join(r.cls for r in remote)} in the worker")
+            done.update(zip((spec.cls for spec in remote), fut.result()))
+            beat.update(len(remote))
     docs = []
     for spec in specs:  # the order and the bytes of the serial run
         doc, files, line = done[spec.cls]
