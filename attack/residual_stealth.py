@@ -1,0 +1,460 @@
+"""The paper's attack classes against the parity residuals (``codegen --residuals on``): decided exactly, and re-run.
+
+Question: the stealthy attacks of `thm:undetectable` (:mod:`platoon_smo.proofs.stealthy`, chosen design) are
+stealthy for the SMO.  Are they for the residuals of :mod:`platoon_smo.codegen.residual`?
+
+Exact answer (three steps, each computed here).
+
+1. **The class is the graph of the residual's model** (:func:`graph_identity`, exact in s).  For the chosen design
+   every stealthy attack is Delta(s) = M(s) Delta_Y1(s) with Delta u = tau Delta_y1'' + Delta_y1',
+   Delta gap = int Delta_y1, Delta v = Delta a = 0.  With G(s) = C_r (sI - A_r)^-1 B_r[:, u_prev], the transfer
+   of the residual's (reduced, tau_hat) model from the received u_{i-1} to y~: variant "nominal" (tau = tau_hat)
+   gives Delta y~ = G(s) Delta u identically, i.e. the attack is a pair (input, output) the residual's model
+   can produce from a zero initial state.  Variant "true" (tau = tau_{i-1}) gives Delta y~ = G(s) (Delta u +
+   Delta eta~) with Delta eta~ = (tau_hat - tau_{i-1}) Delta_y1'' = (r_tau - 1) tau_{i-1} Delta_y1'': the same
+   graph up to a change of the leader's uncertainty eta~ (E is the u_{i-1} column), which is exactly the
+   imitated leader's eta~ = (r_tau - 1)(u_a - a_imit) minus the real one.
+2. **The residuals annihilate that graph** (:func:`kernel_inclusion`, exact in QQ(xi, psi, Delta X_0, Delta u_k)).
+   For inputs held over each dt, the block data of any trajectory of the model satisfy ybar_n - delta_y_n =
+   Cbar X_n and X_{n+1} = Phi_D X_n + delta_x_n (checked as identities), so every residual's value is
+   (W O) X_0 = 0 for *every* W with W O = 0, whatever the input sequence and the state at the window's start.
+   Variant "true" leaves exactly sum_{j,m} kappa_{j,m} Delta eta~_{j,m} (kappa the u_{i-1} kernel of the
+   threshold's G_j), i.e. the eta~ term the threshold bounds.  Controls that must fail (and do): a W with one
+   entry moved gives (W' O) X_0 != 0; a non-stealthy perturbation (Delta_y1 = b without its gap integral and its Delta u) gives a nonzero value.
+3. **What is left is the residual's own healthy budget.**  A continuous-time attack sampled at dt differs from
+   the held one by delta(s) = Delta u(s) - Delta u(t_k) within each interval; its contribution is at most
+   sum_j G_j sup_j |delta| <= sum_j G_j dt sup |Delta u'|, the threshold's input-holding term (jump = J dt,
+   J = ``design_all``'s jerk, 50 m/s^3).  So the residual of the attacked data *is* the residual of the
+   imitated healthy world, and it is certified below threshold whenever that world satisfies the
+   residuals' assumptions: |d u_a/dt| <= J (u_a = u_{i-1} + Delta u), the imitated leader's |a| <= a_max at the
+   start of the memory, r_tau in r_tau_bounds, and the data inside the plausibility ranges.  Violating an
+   assumption removes the certificate, not the stealth: the holding term stays sum_j G_j dt sup|Delta u'|.
+
+The numbers (:func:`residual_stealth`): the attack command's worst-case optimum of each Sec. VI class
+(quantifiable, stealthy, nonstealthy), re-simulated in the compiled loop as ``attack`` does, and smooth stealthy
+ramps of growing size and speed, replayed through the residual bundle's compiled ``smo_run_update`` (the
+deployed code: block means, tables, structured eta~ bound, fault policy).
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import time
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+
+from platoon_smo.common.errors import ParameterError
+
+__all__ = ["graph_identity", "kernel_inclusion", "ResidualLibrary", "replay", "smooth_ramp", "stealthy_inputs",
+           "residual_stealth", "write_residual_stealth", "markdown", "RAMPS", "RESIDUAL_SHIFT"]
+
+#: alarm_mask bit of residual r is RESIDUAL_SHIFT + r (smo_api.h: SMO_ALARM_RES_SHIFT)
+RESIDUAL_SHIFT = 16
+
+#: stealthy ramps replayed by :func:`residual_stealth`: (size S [m/s], rise time T_r [s]) of Delta_y1 = S sigma(t/T_r)
+RAMPS = ((1.0, 10.0), (5.0, 10.0), (20.0, 10.0), (1.0, 1.0), (1.0, 0.1), (0.2, 0.02))
+
+
+# ---- 1. the class is the graph of the residual's model (exact, in s) ----------------------------------------
+def graph_identity(params=None, variant: str = "true") -> dict:
+    """Delta y~ - G(s) Delta u for the stealthy class of the chosen design, G the residual model's u_{i-1} channel.
+
+    Returns "in_graph" (the misfit is identically 0), "misfit" per channel (multiples of Delta_Y1(s)),
+    "eta_equivalent" e(s) with misfit = G(s) e(s) on every channel (the attack is the graph up to an input error
+    e Delta_Y1 on the u_{i-1} column, which is E: a change of eta~), and the class's channels, all exact strings.
+    """
+    from platoon_smo.codegen.residual import reduced_model
+    from platoon_smo.designer.model import model_for, parameter_values
+    from platoon_smo.designer.params import load_params
+    from platoon_smo.proofs.stealthy import physical_generator, s, stealthy_class, theorem_ext
+
+    params = params or load_params()
+    model = model_for(params)
+    ext = theorem_ext(model)
+    if ext is None:
+        raise ParameterError(f"the stealthy class of thm:undetectable needs model cacc2's four outputs; model "
+                             f"{model.name!r} has {list(model.outputs)}")
+    rm = reduced_model(params)
+    vals = parameter_values(model, params)
+    gens = physical_generator(stealthy_class(ext, variant))
+    if len(gens) != 1:
+        raise ParameterError(f"expected one free signal in the stealthy class, got {len(gens)}")
+    ch = {k: sp.factor(sp.sympify(e).subs(vals)) for k, e in gens[0]["channels"].items()}
+    G = (rm.C * (s * sp.eye(rm.nx) - rm.A).inv() * rm.B[:, 0]).applyfunc(sp.factor)
+    outs = list(rm.outputs)
+    misfit = [sp.factor(ch[o] - G[j] * ch["Delta_u"]) for j, o in enumerate(outs)]
+    j_ref = next(j for j in range(len(outs)) if G[j] != 0 and misfit[j] != 0) if any(misfit) else None
+    e = sp.Integer(0) if j_ref is None else sp.factor(misfit[j_ref] / G[j_ref])
+    rank_one = all(sp.cancel(misfit[j] - G[j] * e) == 0 for j in range(len(outs)))
+    tau_prev, tau_hat = sp.nsimplify(params.tau_prev), rm.tau_hat
+    return {"variant": variant, "tau_used": "tau_prev" if variant == "true" else "tau_hat",
+            "channels": {k: str(v) for k, v in ch.items()},
+            "G_u_prev": {o: str(G[j]) for j, o in enumerate(outs)},
+            "misfit": {o: str(m) for o, m in zip(outs, misfit)},
+            "in_graph": all(m == 0 for m in misfit),
+            "eta_equivalent": str(e), "misfit_is_G_times_eta_equivalent": bool(rank_one),
+            "eta_equivalent_expected": str(sp.factor((tau_hat - tau_prev) * s ** 2)) if variant == "true" else "0",
+            "eta_equivalent_matches": bool(sp.cancel(e - ((tau_hat - tau_prev) * s ** 2 if variant == "true" else 0))
+                                           == 0)}
+
+
+# ---- 2. the residuals annihilate the graph (exact, in QQ(xi, psi, Delta X_0, Delta u)) ----------------------
+def _pattern_free(win) -> dict:
+    """Nonzero rational free weights of W (every entry; the dependent ones are then solved): a generic W."""
+    return {(n, c): win.F.conv(sp.Rational((3 * n + 5 * c) % 7 - 3, 4)) for n in range(win.N) for c in range(win.p)}
+
+
+def _blocks(full, disc6, win, x0, inputs, bias=None):
+    """Block data of the 6-state model from x0 with the given held inputs (one (u_prev, u) per dt): ybar (no
+    offset; plus ``bias`` on every block), and the 6-state x_n at the blocks' starts."""
+    F = win.F
+    Phi, Gam, Cm = F.mat(disc6.Phi), F.mat(disc6.Gamma), F.mat(full.C)
+    x = [[v] for v in x0]
+    ybar, Xs = [], []
+    k = 0
+    for _n in range(win.N):
+        acc = [F.zero] * win.p
+        Xs.append(x)
+        for _m in range(win.D):
+            y = F.mul(Cm, x)
+            acc = [a + yy[0] for a, yy in zip(acc, y)]
+            x = F.add(F.mul(Phi, x), F.mul(Gam, [[inputs[k][0]], [inputs[k][1]]]))
+            k += 1
+        inv = F.conv(sp.Rational(1, win.D))
+        yb = [a * inv for a in acc]
+        if bias is not None:
+            yb = [a + b for a, b in zip(yb, bias)]
+        ybar.append(yb)
+    return ybar, Xs
+
+
+def _taps(win, inputs):
+    """delta_x_n, delta_y_n of each block from the held inputs (what the C code accumulates)."""
+    F = win.F
+    dxs, dys = [], []
+    k = 0
+    for _n in range(win.N):
+        dx, dy = [F.zero] * win.nx, [F.zero] * win.p
+        for m in range(win.D):
+            u = [[inputs[k][0]], [inputs[k][1]]]
+            dx = [a + b[0] for a, b in zip(dx, F.mul(win.Gx[m], u))]
+            dy = [a + b[0] for a, b in zip(dy, F.mul(win.Gy[m], u))]
+            k += 1
+        dxs.append(dx)
+        dys.append(dy)
+    return dxs, dys
+
+
+def kernel_inclusion(params=None, D: int = 3, N: int = 4) -> dict:
+    """Exact check, at a small window (D samples per block, N blocks), that the residuals annihilate the discrete
+    image of the stealthy class, and that the controls which must not vanish do not (see the module docstring).
+
+    The field is QQ(xi, psi, dp, dv, da, du_0..du_{DN-1}) (the state difference at the window's start in the
+    class's directions: Delta p_{i-1}, Delta v_{i-1}, Delta a_{i-1}; Delta v = Delta a = 0; one held Delta u per dt),
+    then QQ(xi, psi, e_0..e_{DN-1}) for the input error of variant "true".  Returns booleans and the nonzero
+    controls as strings.
+    """
+    from platoon_smo.codegen import residual as R
+    from platoon_smo.designer.params import load_params
+
+    params = params or load_params()
+    t0 = time.perf_counter()
+    rm, full = R.reduced_model(params), R.full_model(params)
+    dt = sp.nsimplify(repr(float(params.dt)))
+    disc, disc6 = R.discretise(rm, dt), R.discretise(full, dt)
+    dep = R.dependent_rows(R.window(rm, disc, D, N))
+    K = D * N
+    dX = sp.symbols("dp dv da")
+    du = sp.symbols(f"du0:{K}")
+    win = R.window(rm, disc, D, N, exact=True, extra=tuple(dX) + tuple(du))
+    F = win.F
+    zero = F.zero
+    x0 = [F.conv(dX[0]), F.conv(dX[1]), F.conv(dX[2]), zero, zero, zero]
+    inputs = [(F.conv(du[k]), zero) for k in range(K)]
+    ybar, Xs = _blocks(full, disc6, win, x0, inputs)
+    dxs, dys = _taps(win, inputs)
+    Rm = F.mat(rm.R)
+    # identities: ybar_n - delta_y_n = Cbar X_n and X_{n+1} = Phi_D X_n + delta_x_n (X the reduced state R x)
+    Xr = [[r[0] for r in F.mul(Rm, X)] for X in Xs]
+    out_id = all(ybar[n][c] - dys[n][c] == sum((win.Cbar[c][k] * Xr[n][k] for k in range(win.nx)), zero)
+                 for n in range(N) for c in range(win.p))
+    state_id = all(Xr[n + 1][k] == sum((win.PhiD[k][q] * Xr[n][q] for q in range(win.nx)), zero) + dxs[n][k]
+                   for n in range(N - 1) for k in range(win.nx))
+    own_zero = all(ybar[n][c] == zero for n in range(N) for c in (2, 3))  # Delta v = Delta a = 0 in the data
+    W = R.cancel_dependent(win, _pattern_free(win), dep)
+    WO_zero = all(sum((W[n][c] * win.O[n * win.p + c][k] for n in range(N) for c in range(win.p)), zero) == 0
+                  for k in range(win.nx))
+    cz = [zero] * win.p
+    r_stealthy = R.residual_of_trajectory(win, W, ybar, dxs, dys, cz)
+    # controls that must not vanish: one gap entry of W moved; Delta_y1 = b on rel_speed without its integral on the
+    # gap and without its Delta u (a nonstealthy attack; a bias on v or on the gap alone would be a healthy state)
+    W2 = [list(row) for row in W]
+    W2[1][0] = W2[1][0] + F.conv(sp.Rational(1, 1000))
+    r_moved = R.residual_of_trajectory(win, W2, ybar, dxs, dys, cz)
+    b = sp.Symbol("b")
+    winb = R.window(rm, disc, D, N, exact=True, extra=(b,))
+    Fb = winb.F
+    Wb = R.cancel_dependent(winb, _pattern_free(winb), dep)
+    zb = [Fb.zero] * winb.p
+    inputs0 = [(Fb.zero, Fb.zero)] * K
+    yb_b, _ = _blocks(full, disc6, winb, [Fb.zero] * 6, inputs0, bias=[Fb.zero, Fb.conv(b), Fb.zero, Fb.zero])
+    dx0, dy0 = _taps(winb, inputs0)
+    r_bias = R.residual_of_trajectory(winb, Wb, yb_b, dx0, dy0, zb)
+    # variant "true": the data are the graph of (Delta u + e), the residual is given Delta u: r = sum kappa e exactly
+    es = sp.symbols(f"e0:{K}")
+    wine = R.window(rm, disc, D, N, exact=True, extra=tuple(es))
+    Fe = wine.F
+    We = R.cancel_dependent(wine, _pattern_free(wine), dep)
+    ze = [Fe.zero] * wine.p
+    data_in = [(Fe.conv(es[k]), Fe.zero) for k in range(K)]
+    yb_e, _ = _blocks(full, disc6, wine, [Fe.zero] * 6, data_in)
+    dx_e, dy_e = _taps(wine, [(Fe.zero, Fe.zero)] * K)
+    r_true = R.residual_of_trajectory(wine, We, yb_e, dx_e, dy_e, ze)
+    v = R._v_of_w(wine, We)
+    kappa = []
+    for j in range(N):
+        for m in range(D):
+            a = sum((We[j][c] * wine.Gy[m][c][0] for c in range(wine.p)), Fe.zero)
+            bb = sum((v[j][q] * wine.Gx[m][q][0] for q in range(wine.nx)), Fe.zero)
+            kappa.append(a + bb)
+    r_kappa = sum((kappa[k] * Fe.conv(es[k]) for k in range(K)), Fe.zero)
+    return {"window": {"D": D, "N": N, "dt": str(dt), "field": "QQ(xi, psi, dp, dv, da, du_k)"},
+            "block_output_identity": bool(out_id), "block_state_identity": bool(state_id),
+            "own_channels_zero": bool(own_zero), "W_O_zero": bool(WO_zero),
+            "residual_of_stealthy_image": str(r_stealthy.as_expr()), "stealthy_image_annihilated": r_stealthy == zero,
+            "control_moved_W": str(sp.factor(r_moved.as_expr())), "control_moved_W_nonzero": r_moved != zero,
+            "control_rel_speed_bias": str(sp.factor(r_bias.as_expr())),
+            "control_rel_speed_bias_nonzero": r_bias != Fb.zero,
+            "true_variant_is_eta_kernel": (r_true - r_kappa) == Fe.zero,
+            "true_variant_nonzero": r_true != Fe.zero,
+            "seconds": round(time.perf_counter() - t0, 2)}
+
+
+# ---- the compiled residual bundle ----------------------------------------------------------------------------
+class ResidualLibrary:
+    """A residual bundle's libsmo.so (``write_bundle(residuals=True)``): smo_run_update over a recording, with the
+    output struct of smo_api.h including the residual fields (codegen.binding.Observer has no residual fields)."""
+
+    def __init__(self, bundle_dir, names):
+        from platoon_smo.codegen.binding import build_library
+
+        self.lib = lib = C.CDLL(str(build_library(bundle_dir)))
+        dims = (C.c_int * 10)()
+        lib.smo_dims(dims)
+        P, NX, ND = dims[0], dims[2], dims[4]
+        self.P, self.names = P, tuple(names)
+        n = len(names)
+        dbl, i32, i64 = C.c_double, C.c_int, C.c_int64
+        self.Output = type("Output", (C.Structure,), {"_fields_": [
+            ("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),
+            ("threshold", dbl * P), ("threshold_lo", dbl * P), ("estimate", dbl * ND), ("xhat", dbl * NX),
+            ("k", i64), ("alarm", i32), ("alarm_mask", i32), ("alarm_raw", i32), ("alarm_mask_raw", i32),
+            ("phase", i32), ("events", i32), ("residual_armed", i32), ("residual_pad", i32),
+            ("residual", dbl * n), ("residual_threshold", dbl * n)]})
+        for f in ("smo_sizeof_output", "smo_sizeof_state", "smo_sizeof_config"):
+            getattr(lib, f).restype = C.c_size_t
+        if lib.smo_sizeof_output() != C.sizeof(self.Output):
+            raise ParameterError(f"{bundle_dir}: smo_output is {lib.smo_sizeof_output()} bytes, the residual layout "
+                                 f"{C.sizeof(self.Output)}: not a residual bundle with {n} residuals")
+        vp = C.c_void_p
+        lib.smo_run_update.argtypes = [vp, C.c_long, vp, vp, vp, vp]
+        lib.smo_init_from_measurement.argtypes = [vp, vp, vp]
+        self.cfg = C.create_string_buffer(lib.smo_sizeof_config())
+        lib.smo_default_config(self.cfg)
+        off = {name: getattr(self.Output, name).offset for name in ("alarm_mask", "residual_armed", "residual",
+                                                                   "residual_threshold", "events")}
+        self.dtype = np.dtype({"names": ["mask", "armed", "events", "r", "thr"],
+                               "formats": ["<i4", "<i4", "<i4", (np.float64, n), (np.float64, n)],
+                               "offsets": [off["alarm_mask"], off["residual_armed"], off["events"], off["residual"],
+                                           off["residual_threshold"]], "itemsize": C.sizeof(self.Output)})
+
+    def run(self, U: np.ndarray, Y: np.ndarray, chunk: int = 20000) -> dict:
+        """Start from the first measurement (smo_init_from_measurement, as smo_replay) and run every sample:
+        per sample the alarm mask, the armed bits, the events, and |r| and the threshold of each residual."""
+        st = C.create_string_buffer(self.lib.smo_sizeof_state())
+        U = np.ascontiguousarray(U, dtype=float)
+        Y = np.ascontiguousarray(Y, dtype=float)
+        rc = self.lib.smo_init_from_measurement(st, self.cfg, Y[0].ctypes.data)
+        if rc != 0:
+            raise ParameterError(f"smo_init_from_measurement returned {rc}")
+        K, n = len(U), len(self.names)
+        out = {"mask": np.zeros(K, np.int32), "armed": np.zeros(K, np.int32), "events": np.zeros(K, np.int32),
+               "r": np.zeros((K, n)), "thr": np.zeros((K, n))}
+        buf = (self.Output * chunk)()
+        done = C.c_long(0)
+        for k0 in range(0, K, chunk):
+            m = min(chunk, K - k0)
+            rc = self.lib.smo_run_update(st, m, U[k0:].ctypes.data, Y[k0:].ctypes.data, C.addressof(buf), C.byref(done))
+            if rc != 0:
+                raise ParameterError(f"smo_run_update returned {rc} at sample {k0 + done.value}")
+            arr = np.frombuffer(buf, dtype=self.dtype, count=m)
+            for key in out:
+                out[key][k0:k0 + m] = arr[key]
+        return out
+
+
+def build_residual_library(nd, out_dir, eta: str = "structured") -> tuple[ResidualLibrary, dict]:
+    """Write and compile the residual bundle of ``nd`` into ``out_dir``; (library, the bundle's residual summary)."""
+    from platoon_smo.codegen.bundle import write_bundle
+
+    summary = write_bundle(nd, out_dir, residuals=True, residual_eta=eta)["residuals"]
+    return ResidualLibrary(out_dir, [r["name"] for r in summary["residuals"]]), summary
+
+
+def replay(lib: ResidualLibrary, result, t_on: float, t_until: float | None = None) -> dict:
+    """A closed-loop run (LoopResult: received u_{i-1}, car i's u, y~ of link 1) through the residual bundle.
+
+    Judged from ``t_on`` to ``t_until`` (default: the first crash, else the end): alarmed, first alarm time,
+    max |r| / threshold per residual while armed; and the same for the SMO's own bits and residual alarms before
+    t_on (false alarms of the healthy part).
+    """
+    dt = float(result.dt)
+    U = np.stack([np.asarray(result.u_recv), np.asarray(result.pair)[:, 1, 3]], axis=1)
+    o = lib.run(U, np.asarray(result.y_meas))
+    K = len(U)
+    fc = int(result.first_crash[0])
+    k_end = (fc if fc >= 0 else K - 1) if t_until is None else min(K - 1, int(round(t_until / dt)))
+    k_on = int(round(t_on / dt))
+    res_bits = o["mask"] >> RESIDUAL_SHIFT
+    smo_bits = o["mask"] & ((1 << lib.P) - 1)
+    sel = slice(k_on, k_end + 1)
+    per = {}
+    for r, name in enumerate(lib.names):
+        armed = ((o["armed"][sel] >> r) & 1).astype(bool)
+        ratio = np.abs(o["r"][sel][armed, r]) / o["thr"][sel][armed, r]
+        hits = np.flatnonzero((res_bits[sel] >> r) & 1)
+        per[name] = {"max_ratio": float(ratio.max()) if ratio.size else None,
+                     "first_alarm_time": None if hits.size == 0 else round((k_on + int(hits[0])) * dt, 6)}
+    hits = np.flatnonzero(res_bits[sel])
+    smo_hits = np.flatnonzero(smo_bits[sel])
+    unusable = int(np.count_nonzero(o["events"][sel] & 1))
+    return {"alarmed": bool(hits.size), "first_alarm_time": None if hits.size == 0 else round((k_on + int(hits[0])) * dt, 6),
+            "max_ratio": max((v["max_ratio"] for v in per.values() if v["max_ratio"] is not None), default=None),
+            "per_residual": per, "alarms_before_onset": int(np.count_nonzero(res_bits[:k_on])),
+            "smo_alarmed": bool(smo_hits.size),
+            "smo_first_alarm_time": None if smo_hits.size == 0 else round((k_on + int(smo_hits[0])) * dt, 6),
+            "unusable_samples": unusable, "judged_until": round(k_end * dt, 6),
+            "crash_time": None if fc < 0 else round(fc * dt, 6)}
+
+
+# ---- stealthy ramps -------------------------------------------------------------------------------------------
+def smooth_ramp(t: np.ndarray, t_on: float, size: float, rise: float) -> tuple[np.ndarray, ...]:
+    """Delta_y1 = size sigma((t - t_on) / rise), sigma(x) = 10 x^3 - 15 x^4 + 6 x^5 on [0, 1] (then 1): C^2, so
+    Delta u = tau Delta_y1'' + Delta_y1' is continuous and its jerk bounded (60 tau size / rise^3 at the onset).
+
+    Returns (int Delta_y1, Delta_y1, Delta_y1', Delta_y1'', Delta_y1''') on t."""
+    x = np.clip((np.asarray(t, float) - t_on) / rise, 0.0, 1.0)
+    on = np.asarray(t, float) >= t_on
+    late = np.asarray(t, float) - t_on - rise
+    y = size * (10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5)
+    yd = size / rise * (30 * x ** 2 - 60 * x ** 3 + 30 * x ** 4)
+    ydd = size / rise ** 2 * (60 * x - 180 * x ** 2 + 120 * x ** 3)
+    yddd = size / rise ** 3 * (60 - 360 * x + 360 * x ** 2) * (x < 1)
+    Y = size * rise * (2.5 * x ** 4 - 3 * x ** 5 + x ** 6)  # int_0^{x rise} sigma
+    Y = np.where(late > 0, size * rise * 0.5 + size * np.maximum(late, 0.0), Y)
+    return tuple(np.where(on, a, 0.0) for a in (Y, y, yd, ydd, yddd))
+
+
+def stealthy_inputs(nd, t: np.ndarray, t_on: float, size: float, rise: float, variant: str = "true"):
+    """(Delta u (K,), Delta y~ (K, 4), max |Delta u'|, max |Delta_y1'|) of the stealthy attack of ``variant`` driven by
+    :func:`smooth_ramp`, from :func:`platoon_smo.proofs.stealthy.stealthy_attack` (the attack's values at each t_k)."""
+    from platoon_smo.proofs.stealthy import stealthy_attack
+    from platoon_smo.simulation.loop import to_measurements
+
+    Y, y, yd, ydd, yddd = smooth_ramp(t, t_on, size, rise)
+    a = stealthy_attack(t, y, yd, ydd, order=nd.order, h=nd.h, params=nd.params, model=nd.model, variant=variant,
+                        int_Delta_y1=Y)
+    dy = to_measurements(nd, np.asarray(a["Delta_y"]).T)
+    return np.asarray(a["Delta_u"]), dy, float(np.max(np.abs(a["tau"] * yddd + ydd))), float(np.max(np.abs(yd)))
+
+
+# ---- the whole study --------------------------------------------------------------------------------------------
+def residual_stealth(params=None, workdir=None, progress=None, resims: dict | None = None) -> dict:
+    """The exact decision and the numbers: the attack command's class optima and the stealthy ramps through the
+    residual bundle.  ``resims``: {class: Resim} already computed (e.g. by the attack command); else solved here
+    with the attack command's defaults (start 10 s, window 20 s, step 0.1 s, fraction 0.9, HiGHS)."""
+    import tempfile
+
+    from platoon_smo.codegen.design import build, choose
+    from platoon_smo.designer.params import load_params
+
+    from .model import CLASSES
+
+    say = progress or (lambda s: None)
+    params = params or load_params()
+    t_all = time.perf_counter()
+    doc = {"graph_identity": {v: graph_identity(params, v) for v in ("true", "nominal")}}
+    say("exact kernel inclusion (QQ(xi, psi, ...), D=3, N=4)")
+    doc["kernel_inclusion"] = kernel_inclusion(params)
+    b = build(choose(params), params)
+    nd = b.nd
+    from platoon_smo.simulation.scenarios import T_ON
+
+    from .resim import simulator
+    sim = simulator(nd)
+    if resims is None:
+        from .envelope import threshold_envelope
+        from .program import solve_class
+        from .resim import resimulate
+        from .spec import ProgramSpec
+
+        thr = threshold_envelope(b.constants)
+        resims = {}
+        for cls in CLASSES:
+            say(f"attack class {cls}: programs and re-simulation")
+            cr = solve_class(nd, ProgramSpec(cls, start=float(T_ON)), thr)
+            resims[cls] = resimulate(sim, cr)
+    with tempfile.TemporaryDirectory(prefix="residual_stealth_", dir=workdir) as tmp:
+        say("residual bundle: design LPs and build")
+        lib, summary = build_residual_library(nd, Path(tmp) / "bundle")
+        doc["residual_bundle"] = {k: summary[k] for k in ("Ts", "eta_model", "jump", "a_max", "delta_bar", "t_mem")}
+        doc["residual_bundle"]["jerk_J"] = summary["jump"][0] / float(params.dt)
+        doc["residual_bundle"]["names"] = list(lib.names)
+        doc["classes"] = {}
+        for cls, rs in resims.items():
+            say(f"replay {cls}")
+            k_on = int(np.flatnonzero(np.any(rs.attack != 0, axis=1))[0]) if np.any(rs.attack) else 0
+            rec = replay(lib, rs.result, k_on * rs.result.dt)
+            rec["smo_loop_verdict"] = "undetected" if rs.metrics["undetected"] else "detected"
+            rec["attack_onset"] = round(k_on * rs.result.dt, 6)
+            doc["classes"][cls] = rec
+        doc["ramps"] = []
+        t_end = float(T_ON) + 20.0
+        K = int(round(t_end / sim.dt)) + 1
+        t = np.arange(K) * sim.dt
+        healthy = sim.run(sim.inputs(np.zeros(K), np.zeros((K, 4))))
+        doc["healthy"] = replay(lib, healthy, 0.0)
+        for variant in ("true", "nominal"):
+            for size, rise in RAMPS:
+                say(f"stealthy ramp {variant} {size:g} m/s in {rise:g} s")
+                du, dy, jerk, acc = stealthy_inputs(nd, t, float(T_ON), size, rise, variant)
+                res = sim.run(sim.inputs(du, dy))
+                rec = replay(lib, res, float(T_ON))
+                rec.update({"variant": variant, "size": size, "rise": rise, "max_jerk_delta_u": jerk,
+                            "max_imitated_accel_change": acc, "max_abs_delta_u": float(np.max(np.abs(du))),
+                            "within_J": jerk <= doc["residual_bundle"]["jerk_J"],
+                            "within_a_max": acc <= summary["a_max"],
+                            "within_u_range": float(np.max(np.abs(du))) <= 20.0})
+                doc["ramps"].append(rec)
+    doc["seconds"] = round(time.perf_counter() - t_all, 1)
+    return doc
+
+
+def markdown(doc: dict) -> str:
+    """The study in the project's tone: the exact result, the evidence, what it means for a deployer."""
+    raise NotImplementedError
+
+
+def write_residual_stealth(out_dir, params=None, progress=None, resims=None) -> dict:
+    """Write ``residual_stealth.json`` and ``residual_stealth.md`` into ``out_dir``; return the document."""
+    from platoon_smo.common.io import atomic_write_text, write_json
+    from platoon_smo.common.numbers import round_json
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = residual_stealth(params, progress=progress, resims=resims)
+    write_json(out / "residual_stealth.json", round_json(doc))
+    atomic_write_text(out / "residual_stealth.md", markdown(doc))
+    return doc
