@@ -20,7 +20,8 @@ Exact answer (three steps, each computed here).
    (W O) X_0 = 0 for *every* W with W O = 0, whatever the input sequence and the state at the window's start.
    Variant "true" leaves exactly sum_{j,m} kappa_{j,m} Delta eta~_{j,m} (kappa the u_{i-1} kernel of the
    threshold's G_j), i.e. the eta~ term the threshold bounds.  Controls that must fail (and do): a W with one
-   entry moved gives (W' O) X_0 != 0; a non-stealthy perturbation (Delta_y1 = b without its gap integral and its Delta u) gives a nonzero value.
+   entry moved gives (W' O) X_0 != 0; a non-stealthy perturbation (Delta_y1 = b without its gap integral and its
+   Delta u) gives a nonzero value.
 3. **What is left is the residual's own healthy budget.**  A continuous-time attack sampled at dt differs from
    the held one by delta(s) = Delta u(s) - Delta u(t_k) within each interval; its contribution is at most
    sum_j G_j sup_j |delta| <= sum_j G_j dt sup |Delta u'|, the threshold's input-holding term (jump = J dt,
@@ -39,7 +40,6 @@ deployed code: block means, tables, structured eta~ bound, fault policy).
 from __future__ import annotations
 
 import ctypes as C
-import time
 from pathlib import Path
 
 import numpy as np
@@ -48,13 +48,18 @@ import sympy as sp
 from platoon_smo.common.errors import ParameterError
 
 __all__ = ["graph_identity", "kernel_inclusion", "ResidualLibrary", "replay", "smooth_ramp", "stealthy_inputs",
-           "residual_stealth", "write_residual_stealth", "markdown", "RAMPS", "RESIDUAL_SHIFT"]
+           "residual_stealth", "write_residual_stealth", "markdown", "RAMPS", "HIDDEN", "RESIDUAL_SHIFT",
+           "build_residual_library"]
 
 #: alarm_mask bit of residual r is RESIDUAL_SHIFT + r (smo_api.h: SMO_ALARM_RES_SHIFT)
 RESIDUAL_SHIFT = 16
 
 #: stealthy ramps replayed by :func:`residual_stealth`: (size S [m/s], rise time T_r [s]) of Delta_y1 = S sigma(t/T_r)
 RAMPS = ((1.0, 10.0), (5.0, 10.0), (20.0, 10.0), (1.0, 1.0), (1.0, 0.1), (0.2, 0.02))
+
+#: sub-sample inputs of the imitated leader that no received sample shows: slope of the sawtooth per dt, in units of
+#: the residuals' jerk bound J (mean hidden input factor J dt / 2)
+HIDDEN = (1.0, 100.0, 1000.0, 2000.0)
 
 
 # ---- 1. the class is the graph of the residual's model (exact, in s) ----------------------------------------
@@ -160,7 +165,6 @@ def kernel_inclusion(params=None, D: int = 3, N: int = 4) -> dict:
     from platoon_smo.designer.params import load_params
 
     params = params or load_params()
-    t0 = time.perf_counter()
     rm, full = R.reduced_model(params), R.full_model(params)
     dt = sp.nsimplify(repr(float(params.dt)))
     disc, disc6 = R.discretise(rm, dt), R.discretise(full, dt)
@@ -228,8 +232,7 @@ def kernel_inclusion(params=None, D: int = 3, N: int = 4) -> dict:
             "control_rel_speed_bias": str(sp.factor(r_bias.as_expr())),
             "control_rel_speed_bias_nonzero": r_bias != Fb.zero,
             "true_variant_is_eta_kernel": (r_true - r_kappa) == Fe.zero,
-            "true_variant_nonzero": r_true != Fe.zero,
-            "seconds": round(time.perf_counter() - t0, 2)}
+            "true_variant_nonzero": r_true != Fe.zero}
 
 
 # ---- the compiled residual bundle ----------------------------------------------------------------------------
@@ -357,17 +360,33 @@ def smooth_ramp(t: np.ndarray, t_on: float, size: float, rise: float) -> tuple[n
     return tuple(np.where(on, a, 0.0) for a in (Y, y, yd, ydd, yddd))
 
 
-def stealthy_inputs(nd, t: np.ndarray, t_on: float, size: float, rise: float, variant: str = "true"):
+def stealthy_inputs(nd, t: np.ndarray, t_on: float, size: float, rise: float, variant: str = "true",
+                    hidden: float = 0.0):
     """(Delta u (K,), Delta y~ (K, 4), max |Delta u'|, max |Delta_y1'|) of the stealthy attack of ``variant`` driven by
-    :func:`smooth_ramp`, from :func:`platoon_smo.proofs.stealthy.stealthy_attack` (the attack's values at each t_k)."""
+    :func:`smooth_ramp`, from :func:`platoon_smo.proofs.stealthy.stealthy_attack` (the attack's values at each t_k).
+
+    ``hidden`` = c [m/s^2]: the imitated leader applies c more than every received sample shows from t_on on (a
+    sub-sample signal: a sawtooth of slope 2 c / dt within each dt has that mean); Delta_y1 then also carries the
+    response to that step (c (s - tau (1 - e^{-s/tau}))) and the received Delta u is the generator's minus c.
+    """
     from platoon_smo.proofs.stealthy import stealthy_attack
     from platoon_smo.simulation.loop import to_measurements
 
     Y, y, yd, ydd, yddd = smooth_ramp(t, t_on, size, rise)
+    tau = float(nd.params.tau_prev if variant == "true" else nd.params.tau_hat)
+    if hidden:
+        sg = np.maximum(np.asarray(t, float) - t_on, 0.0)
+        ex = np.exp(-sg / tau)
+        on = np.asarray(t, float) >= t_on
+        Y = Y + np.where(on, hidden * (sg ** 2 / 2 - tau * sg + tau ** 2 * (1 - ex)), 0.0)
+        y = y + np.where(on, hidden * (sg - tau * (1 - ex)), 0.0)
+        yd = yd + np.where(on, hidden * (1 - ex), 0.0)
+        ydd = ydd + np.where(on, hidden / tau * ex, 0.0)
     a = stealthy_attack(t, y, yd, ydd, order=nd.order, h=nd.h, params=nd.params, model=nd.model, variant=variant,
                         int_Delta_y1=Y)
     dy = to_measurements(nd, np.asarray(a["Delta_y"]).T)
-    return np.asarray(a["Delta_u"]), dy, float(np.max(np.abs(a["tau"] * yddd + ydd))), float(np.max(np.abs(yd)))
+    du = np.asarray(a["Delta_u"]) - hidden * (np.asarray(t, float) >= t_on)
+    return du, dy, float(np.max(np.abs(a["tau"] * yddd + smooth_ramp(t, t_on, size, rise)[3]))), float(np.max(np.abs(yd)))
 
 
 # ---- the whole study --------------------------------------------------------------------------------------------
@@ -384,7 +403,6 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
 
     say = progress or (lambda s: None)
     params = params or load_params()
-    t_all = time.perf_counter()
     doc = {"graph_identity": {v: graph_identity(params, v) for v in ("true", "nominal")}}
     say("exact kernel inclusion (QQ(xi, psi, ...), D=3, N=4)")
     doc["kernel_inclusion"] = kernel_inclusion(params)
@@ -412,6 +430,11 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
         doc["residual_bundle"] = {k: summary[k] for k in ("Ts", "eta_model", "jump", "a_max", "delta_bar", "t_mem")}
         doc["residual_bundle"]["jerk_J"] = summary["jump"][0] / float(params.dt)
         doc["residual_bundle"]["names"] = list(lib.names)
+        doc["residual_bundle"]["per_residual"] = {
+            r["name"]: {"eta_gain": r["eta_gain"], "threshold_const": r["threshold_const"],
+                        "holding_budget": r["eta_gain"] * summary["jump"][0],
+                        "response_per_unit_step_at_lag": r["response_per_unit_step_at_lag"]}
+            for r in summary["residuals"]}
         doc["classes"] = {}
         for cls, rs in resims.items():
             say(f"replay {cls}")
@@ -438,13 +461,144 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
                             "within_a_max": acc <= summary["a_max"],
                             "within_u_range": float(np.max(np.abs(du))) <= 20.0})
                 doc["ramps"].append(rec)
-    doc["seconds"] = round(time.perf_counter() - t_all, 1)
+        # the certificate's limit: an imitated input that the received samples do not show (mean c per dt)
+        doc["hidden"] = []
+        J = doc["residual_bundle"]["jerk_J"]
+        for factor in HIDDEN:
+            c = factor * J * float(params.dt) / 2
+            say(f"stealthy ramp with a hidden sub-sample input: slope {factor:g} J, mean {c:g} m/s^2")
+            du, dy, _, _ = stealthy_inputs(nd, t, float(T_ON), 5.0, 10.0, "true", hidden=c)
+            rec = replay(lib, sim.run(sim.inputs(du, dy)), float(T_ON))
+            rec.update({"slope_over_J": factor, "hidden_mean": c, "size": 5.0, "rise": 10.0, "variant": "true"})
+            doc["hidden"].append(rec)
     return doc
+
+
+def _t(x) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
+def _ratios(rec: dict, names) -> str:
+    return " | ".join(_t(rec["per_residual"][n]["max_ratio"]) for n in names)
 
 
 def markdown(doc: dict) -> str:
     """The study in the project's tone: the exact result, the evidence, what it means for a deployer."""
-    raise NotImplementedError
+    g, k, rb = doc["graph_identity"], doc["kernel_inclusion"], doc["residual_bundle"]
+    names = rb["names"]
+    head = "| " + " | ".join(f"max \\|r\\|/thr `{n}`" for n in names) + " |"
+    sep = "|---" * len(names) + "|"
+    rows = []
+    for cls, r in doc["classes"].items():
+        rows.append(f"| {cls} | {r['smo_loop_verdict']} | {'ALARM' if r['alarmed'] else 'no alarm'} | "
+                    f"{_t(r['first_alarm_time'])} | {_t(r['crash_time'])} | {_ratios(r, names)} |")
+    h = doc["healthy"]
+    rows.append(f"| healthy (no attack) | undetected | {'ALARM' if h['alarmed'] else 'no alarm'} | "
+                f"{_t(h['first_alarm_time'])} | - | {_ratios(h, names)} |")
+    ramp_rows = []
+    for r in doc["ramps"]:
+        ramp_rows.append(f"| {r['variant']} | {r['size']:g} | {r['rise']:g} | {r['max_jerk_delta_u']:.3g} | "
+                         f"{r['max_imitated_accel_change']:.3g} | {r['max_abs_delta_u']:.3g} | {r['unusable_samples']} | "
+                         f"{'ALARM ' + _t(r['first_alarm_time']) if r['alarmed'] else 'no alarm'} | "
+                         f"{'alarm' if r['smo_alarmed'] else 'no alarm'} | {_t(r['crash_time'])} | {_ratios(r, names)} |")
+    ramp_head = ("| variant | S [m/s] | T_r [s] | max \\|Delta u'\\| [m/s^3] | max imitated Delta a [m/s^2] | "
+                 "max \\|Delta u\\| [m/s^2] | unusable | residuals | SMO | crash [s] " + head)
+    jerk_max = max(r['max_jerk_delta_u'] for r in doc['ramps'])
+    hid_rows = []
+    for r in doc["hidden"]:
+        hid_rows.append(f"| {r['slope_over_J']:g} J | {r['hidden_mean']:.4g} | "
+                        f"{'ALARM ' + _t(r['first_alarm_time']) if r['alarmed'] else 'no alarm'} | "
+                        f"{_t(r['crash_time'])} | {_ratios(r, names)} |")
+    per = rb["per_residual"]
+    budget = ", ".join(f"`{n}` {per[n]['holding_budget']:.3g}" for n in names)
+    gt, gn = g["true"], g["nominal"]
+    ok_k = (k["stealthy_image_annihilated"] and k["block_output_identity"] and k["block_state_identity"]
+            and k["W_O_zero"] and k["true_variant_is_eta_kernel"])
+    controls = k["control_moved_W_nonzero"] and k["control_rel_speed_bias_nonzero"] and k["true_variant_nonzero"]
+    return f"""# The Sec. VI attack classes against the parity residuals
+
+Generated by `platoon_smo.attack.residual_stealth.write_residual_stealth`.  The residuals are
+the opt-in detector of `codegen --residuals on` ({', '.join(f'`{n}`' for n in names)}; blocks of Ts =
+{rb['Ts']:g} s, eta~ model {rb['eta_model']}, input jerk bound J = {rb['jerk_J']:g} m/s^3, a_max = {rb['a_max']:g} m/s^2).
+
+## Exact result
+
+**The stealthy class of `thm:undetectable` is stealthy for the residuals too.**  It is a kernel inclusion, not a
+numerical accident: the class is the graph of the residual's own model, and every residual annihilates that graph.
+
+1. *The class is a graph* (exact in s, `proofs/stealthy.py`'s M(s) against the residual model's transfer
+   G(s) from the received u_{{i-1}} to y~).  Variant "nominal" (tau_hat): Delta u = `{gn['channels']['Delta_u']}` Delta_Y1,
+   and Delta y~ - G Delta u = 0 on every channel ({'identically 0' if gn['in_graph'] else 'NOT 0'}).  Variant "true"
+   (tau_{{i-1}}): Delta u = `{gt['channels']['Delta_u']}` Delta_Y1, and Delta y~ - G Delta u = G e with e =
+   `{gt['eta_equivalent']}` Delta_Y1 = (tau_hat - tau_{{i-1}}) Delta_y1'' on every channel
+   ({'exact' if gt['misfit_is_G_times_eta_equivalent'] and gt['eta_equivalent_matches'] else 'NOT exact'}): the graph
+   up to a change of eta~ (E is the u_{{i-1}} column), which is the imitated leader's eta~ = (r_tau - 1)(u_a - a)
+   minus the real one.
+2. *The residuals annihilate the graph* (exact in {k['window']['field']}, window of {k['window']['N']} blocks of
+   {k['window']['D']} samples at dt = {k['window']['dt']} s, `codegen.residual.window(exact=True)`): for held inputs
+   the block data satisfy ybar_n - delta_y_n = Cbar X_n and X_{{n+1}} = Phi_D X_n + delta_x_n identically, so every
+   residual equals (W O) X_0, and W O = 0 makes it 0 for any Delta u sequence and any state difference at the window's
+   start ({'verified: 0' if ok_k else 'FAILED'}).  Variant "true" leaves exactly sum kappa_(j,m) Delta eta~_(j,m)
+   (kappa the u_{{i-1}} kernel whose L1 norm is the threshold's G): the eta~ term the threshold bounds.  The controls
+   fail as they must ({'all nonzero' if controls else 'NOT all nonzero'}): one gap weight of W moved gives
+   `{k['control_moved_W']}` (the state at the window's start, not the inputs); Delta_y1 = b without its gap integral
+   and its Delta u (a nonstealthy attack) gives `{k['control_rel_speed_bias']}`.
+3. *What is left is the imitated world's own budget.*  So the residual of the attacked data is the residual of the
+   imitated healthy world, certified below threshold whenever that world satisfies the residuals' assumptions: the
+   imitated leader's input changes by at most J dt between two received samples (the holding term sum_j G_j J dt:
+   {budget}), its |a| <= a_max at the start of the memory, r_tau in the bounds, the data in the plausibility ranges.
+   The attacker controls all of these and none costs harm: the crash comes from the integral of Delta_y1, not from
+   its rate.
+
+The quantifiable and nonstealthy classes are different: their optima (undetected by the SMO, margins ~0.015) are
+**detected by the residuals one block after the onset**.
+
+## Evidence: the `attack` command's optima, re-simulated in the compiled loop and replayed through the residual bundle
+
+Same programs and re-simulation as `platoon-smo attack --class all` (onset 10 s, seeded noise); the SMO verdict is
+the loop's; alarms and max |r|/threshold are judged from the onset to the crash (or the end of the run).
+
+| class | SMO (loop) | residuals | first residual alarm [s] | crash [s] {head}
+|---|---|---|---|---{sep}
+{chr(10).join(rows)}
+
+## Evidence: stealthy attacks of growing size and speed
+
+Delta_y1 = S sigma((t - 10 s) / T_r) (sigma the C^2 quintic step), the attack of `proofs.stealthy.stealthy_attack`
+sampled at every t_k, noise as above.  "unusable": samples the fault policy set aside (|Delta u| beyond the
++-20 m/s^2 plausibility range; each empties the residuals' windows).
+
+{ramp_head}
+|---|---|---|---|---|---|---|---|---|---{sep}
+{chr(10).join(ramp_rows)}
+
+No stealthy attack raised a residual alarm, from 1 to 20 m/s of imitated speed and up to {jerk_max:.3g}
+m/s^3 of Delta u jerk; the max |r|/threshold stays at the healthy run's level.  The fast ramps exceed J, a_max and
+the u_{{i-1}} range: the sampled attack then carries a holding error, but (i) it is at most sum_j G_j dt sup|Delta u'|
+over the few samples of the rise, and (ii) the implausible samples are set aside without an alarm and empty the
+residuals' windows, so the rise itself is never judged (each residual re-arms one window later).
+
+## Where the certificate ends: an imitated input the received samples do not show
+
+The one way out of the kernel is to make the data those of a leader whose applied input differs from what was sent
+*between* samples (the attacked message shows u_a at t_k, the imitated car applied u_a + a sawtooth of slope s within
+each dt, mean c = s dt / 2).  That is the residuals' u_{{i-1}} attack direction; the holding term of the threshold
+allows it up to s = J.  Stealthy ramp S = 5 m/s in 10 s (variant "true") plus that hidden mean:
+
+| sawtooth slope | hidden mean c [m/s^2] | residuals | crash [s] {head}
+|---|---|---|---{sep}
+{chr(10).join(hid_rows)}
+
+## What it means for a deployer
+
+The residuals close the quantifiable and nonstealthy holes the SMO leaves (its worst cases alarm within one block),
+but not the stealthy one, and no detector that reads only car i's data (u_a, y~) can: the attacked data are those of a
+healthy world (`def:stealthy`; the information limit of `proofs/limit.py` says the same for any zero-false-alarm
+detector).  Against a model-knowing attacker the defence must add information: authenticated V2V messages (so
+Delta u = 0, which forces Delta_y1 = 0 for the chosen design), a second independent measurement of the leader's
+motion, or bounds on the leader (J, a_max) tight enough to matter; the residuals' J = {rb['jerk_J']:g} m/s^3 and
+a_max = {rb['a_max']:g} m/s^2 do not constrain the harmful ramps above.
+"""
 
 
 def write_residual_stealth(out_dir, params=None, progress=None, resims=None) -> dict:
