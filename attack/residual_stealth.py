@@ -49,7 +49,7 @@ from platoon_smo.common.errors import ParameterError
 
 __all__ = ["graph_identity", "kernel_inclusion", "ResidualLibrary", "replay", "smooth_ramp", "stealthy_inputs",
            "residual_stealth", "write_residual_stealth", "markdown", "RAMPS", "HIDDEN", "RESIDUAL_SHIFT",
-           "build_residual_library"]
+           "build_residual_library", "pure_response"]
 
 #: alarm_mask bit of residual r is RESIDUAL_SHIFT + r (smo_api.h: SMO_ALARM_RES_SHIFT)
 RESIDUAL_SHIFT = 16
@@ -389,6 +389,74 @@ def stealthy_inputs(nd, t: np.ndarray, t_on: float, size: float, rise: float, va
     return du, dy, float(np.max(np.abs(a["tau"] * yddd + smooth_ramp(t, t_on, size, rise)[3]))), float(np.max(np.abs(yd)))
 
 
+def _zoh_graph(params, du: np.ndarray) -> np.ndarray:
+    """y~ - c~ (K, p) of the residual's (reduced, tau_hat) model from a zero state, Delta u held over each dt on the
+    u_{i-1} column: the discrete image of the stealthy class, at the bundle's rate (scipy expm, doubles)."""
+    from scipy.linalg import expm
+
+    from platoon_smo.codegen.residual import reduced_model
+
+    rm = reduced_model(params)
+    A, B, Cm = (np.array(M, dtype=float) for M in (rm.A, rm.B[:, 0], rm.C))
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = A, B.ravel()
+    E = expm(M * float(params.dt))
+    Phi, Gam = E[:n, :n], E[:n, n]
+    x = np.zeros(n)
+    y = np.zeros((len(du), Cm.shape[0]))
+    for k, u in enumerate(du):
+        y[k] = Cm @ x
+        x = Phi @ x + Gam * u
+    return y
+
+
+def pure_response(lib: ResidualLibrary, summary: dict, nd, size: float = 20.0, rise: float = 10.0,
+                  t_on: float = 2.5, t_end: float = 17.5) -> dict:
+    """The residuals' response to the attack's data alone (no healthy part, no noise) at the deployed scale.
+
+    Linearity makes r(attacked) = r(healthy world) + r(Delta); this is r(Delta) in the compiled bundle (doubles):
+    "zoh": the discrete image (Delta u held, Delta y~ of the residual's model), exactly 0 up to round-off;
+    "sampled nominal": the continuous attack of variant "nominal" sampled at t_k (the holding error only), against
+    its bound sum_j G_j dt max|Delta u'|; "sampled true": variant "true" (the change of eta~ and the holding error),
+    against sum_j G_j ((r_tau - 1) tau_{i-1} max|Delta_y1''| + dt max|Delta u'|).  Started at 0 with the offset c~ added
+    (plausible data); onset after the longest window has filled.
+    """
+    from platoon_smo.codegen.residual import reduced_model
+
+    params = nd.params
+    rm = reduced_model(params)
+    c = np.array(rm.c, dtype=float).ravel()
+    dt = float(params.dt)
+    K = int(round(t_end / dt)) + 1
+    t = np.arange(K) * dt
+    gains = {r["name"]: r["eta_gain"] for r in summary["residuals"]}
+    thr0 = {r["name"]: r["threshold_const"] for r in summary["residuals"]}
+    _, _, _, ydd, _ = smooth_ramp(t, t_on, size, rise)
+    out = {}
+    for case in ("zoh", "sampled nominal", "sampled true"):
+        variant = "true" if case == "sampled true" else "nominal"
+        du, dy, jerk, _ = stealthy_inputs(nd, t, t_on, size, rise, variant)
+        if case == "zoh":
+            dy = _zoh_graph(params, du)
+        U = np.stack([du, np.zeros(K)], axis=1)
+        o = lib.run(U, dy + c[None, :])
+        k_on = int(round(t_on / dt))
+        per = {}
+        for r, name in enumerate(lib.names):
+            armed = ((o["armed"][k_on:] >> r) & 1).astype(bool)
+            big = float(np.max(np.abs(o["r"][k_on:][armed, r]))) if armed.any() else None
+            eta = (float(params.r_tau) - 1) * float(params.tau_prev) * float(np.max(np.abs(ydd))) if variant == "true" \
+                else 0.0
+            bound = 0.0 if case == "zoh" else gains[name] * (eta + dt * jerk)
+            per[name] = {"max_abs_r": big, "over_threshold_const": None if big is None else big / thr0[name],
+                         "bound": bound}
+        out[case] = {"size": size, "rise": rise, "max_jerk_delta_u": jerk, "per_residual": per,
+                     "within_bound": all(v["max_abs_r"] is None or v["max_abs_r"] <= v["bound"] + 1e-9 * thr0[n]
+                                         for n, v in per.items())}
+    return out
+
+
 # ---- the whole study --------------------------------------------------------------------------------------------
 def residual_stealth(params=None, workdir=None, progress=None, resims: dict | None = None) -> dict:
     """The exact decision and the numbers: the attack command's class optima and the stealthy ramps through the
@@ -461,6 +529,8 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
                             "within_a_max": acc <= summary["a_max"],
                             "within_u_range": float(np.max(np.abs(du))) <= 20.0})
                 doc["ramps"].append(rec)
+        say("the attack's data alone through the residuals (noise-free, deployed scale)")
+        doc["pure_response"] = pure_response(lib, summary, nd)
         # the certificate's limit: an imitated input that the received samples do not show (mean c per dt)
         doc["hidden"] = []
         J = doc["residual_bundle"]["jerk_J"]
@@ -504,6 +574,12 @@ def markdown(doc: dict) -> str:
     ramp_head = ("| variant | S [m/s] | T_r [s] | max \\|Delta u'\\| [m/s^3] | max imitated Delta a [m/s^2] | "
                  "max \\|Delta u\\| [m/s^2] | unusable | residuals | SMO | crash [s] " + head)
     jerk_max = max(r['max_jerk_delta_u'] for r in doc['ramps'])
+    pure = doc["pure_response"]
+    p0 = next(iter(pure.values()))
+    pure_rows = [f"| {case} | " + " | ".join(f"{_t(v['per_residual'][n]['max_abs_r'])} ({_t(v['per_residual'][n]['bound'])})"
+                                            for n in names) + f" | {'yes' if v['within_bound'] else 'NO'} |"
+                 for case, v in pure.items()]
+    pure_head = "| data | " + " | ".join(f"`{n}`" for n in names) + " | within the bound |"
     hid_rows = []
     for r in doc["hidden"]:
         hid_rows.append(f"| {r['slope_over_J']:g} J | {r['hidden_mean']:.4g} | "
@@ -561,6 +637,19 @@ the loop's; alarms and max |r|/threshold are judged from the onset to the crash 
 | class | SMO (loop) | residuals | first residual alarm [s] | crash [s] {head}
 |---|---|---|---|---{sep}
 {chr(10).join(rows)}
+
+## Evidence: the attack's data alone at the deployed scale
+
+Linearity gives r(attacked) = r(imitated world) = r(real world) + r(Delta).  r(Delta) in the compiled bundle
+(doubles, no noise, no healthy part; Delta_y1 = {p0['size']:g} m/s in {p0['rise']:g} s from 2.5 s to 17.5 s, so Delta gap
+reaches about {p0['size'] * (15 - p0['rise'] / 2):.3g} m): max |r| after the onset, in parentheses the bound (0 for the
+discrete image, which leaves only the double round-off of W O = 0; sum_j G_j dt max|Delta u'| for
+the sampled "nominal" attack, the holding error; plus sum_j G_j (r_tau - 1) tau_{{i-1}} max|Delta_y1''| for "true",
+the change of eta~).  Thresholds are about 1.
+
+{pure_head}
+|---{"|---" * len(names)}|---|
+{chr(10).join(pure_rows)}
 
 ## Evidence: stealthy attacks of growing size and speed
 

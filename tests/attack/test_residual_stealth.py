@@ -116,3 +116,14 @@ def test_a_hidden_input_beyond_the_jerk_bound_is_seen_by_the_u_prev_residual(bun
     rec = _run(bundle, du, dy)
     assert rec["alarmed"]
     assert rec["per_residual"]["u_prev"]["max_ratio"] > 1.0
+
+
+@needs_cc
+def test_the_compiled_residuals_cancel_the_discrete_stealthy_image_to_round_off(bundle):
+    nd, sim, lib, summary = bundle
+    pr = RS.pure_response(lib, summary, nd, size=1.0, rise=1.0)
+    for name, v in pr["zoh"]["per_residual"].items():
+        assert v["max_abs_r"] < 1e-9, name  # thresholds are about 1: double round-off of W O = 0 only
+    assert pr["sampled nominal"]["within_bound"] and pr["sampled true"]["within_bound"]
+    # the true variant is not in the residual's graph: its eta~ term is far above round-off
+    assert pr["sampled true"]["per_residual"]["u_prev"]["max_abs_r"] > 1e-3
