@@ -419,7 +419,8 @@ def pure_response(lib: ResidualLibrary, summary: dict, nd, size: float = 20.0, r
     "zoh": the discrete image (Delta u held, Delta y~ of the residual's model), exactly 0 up to round-off;
     "sampled nominal": the continuous attack of variant "nominal" sampled at t_k (the holding error only), against
     its bound sum_j G_j dt max|Delta u'|; "sampled true": variant "true" (the change of eta~ and the holding error),
-    against sum_j G_j ((r_tau - 1) tau_{i-1} max|Delta_y1''| + dt max|Delta u'|).  Started at 0 with the offset c~ added
+    against sum_j G_j ((r_tau - 1) tau_{i-1} max|Delta_y1''| + dt max|Delta u'|); "no lag model": the same data with
+    Delta u = Delta_y1' (an attacker who ignores the leader's lag), e = tau_hat Delta_y1''.  Started at 0 with the offset c~ added
     (plausible data); onset after the longest window has filled.
     """
     from platoon_smo.codegen.residual import reduced_model
@@ -432,13 +433,18 @@ def pure_response(lib: ResidualLibrary, summary: dict, nd, size: float = 20.0, r
     t = np.arange(K) * dt
     gains = {r["name"]: r["eta_gain"] for r in summary["residuals"]}
     thr0 = {r["name"]: r["threshold_const"] for r in summary["residuals"]}
-    _, _, _, ydd, _ = smooth_ramp(t, t_on, size, rise)
     out = {}
-    for case in ("zoh", "sampled nominal", "sampled true"):
+    _, _, yd, ydd, yddd = smooth_ramp(t, t_on, size, rise)
+    tau_hat = float(params.tau_prev) * float(params.r_tau)
+    for case in ("zoh", "sampled nominal", "sampled true", "no lag model"):
         variant = "true" if case == "sampled true" else "nominal"
         du, dy, jerk, _ = stealthy_inputs(nd, t, t_on, size, rise, variant)
         if case == "zoh":
             dy = _zoh_graph(params, du)
+        if case == "no lag model":  # Delta u = Delta_y1' (an attacker without tau): e = tau_hat Delta_y1''
+            du, jerk = yd.copy(), float(np.max(np.abs(ydd)))
+        e_max = {"sampled true": (tau_hat - float(params.tau_prev)) * float(np.max(np.abs(ydd))),
+                 "no lag model": tau_hat * float(np.max(np.abs(ydd)))}.get(case, 0.0)
         U = np.stack([du, np.zeros(K)], axis=1)
         o = lib.run(U, dy + c[None, :])
         k_on = int(round(t_on / dt))
@@ -446,9 +452,7 @@ def pure_response(lib: ResidualLibrary, summary: dict, nd, size: float = 20.0, r
         for r, name in enumerate(lib.names):
             armed = ((o["armed"][k_on:] >> r) & 1).astype(bool)
             big = float(np.max(np.abs(o["r"][k_on:][armed, r]))) if armed.any() else None
-            eta = (float(params.r_tau) - 1) * float(params.tau_prev) * float(np.max(np.abs(ydd))) if variant == "true" \
-                else 0.0
-            bound = 0.0 if case == "zoh" else gains[name] * (eta + dt * jerk)
+            bound = 0.0 if case == "zoh" else gains[name] * (abs(e_max) + dt * jerk)
             per[name] = {"max_abs_r": big, "over_threshold_const": None if big is None else big / thr0[name],
                          "bound": bound}
         out[case] = {"size": size, "rise": rise, "max_jerk_delta_u": jerk, "per_residual": per,
@@ -532,6 +536,7 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
                 doc["ramps"].append(rec)
         say("the attack's data alone through the residuals (noise-free, deployed scale)")
         doc["pure_response"] = pure_response(lib, summary, nd)
+        doc["pure_response_fast"] = pure_response(lib, summary, nd, size=5.0, rise=1.0)
         # the certificate's limit: an imitated input that the received samples do not show (mean c per dt)
         doc["hidden"] = []
         J = doc["residual_bundle"]["jerk_J"]
@@ -575,12 +580,12 @@ def markdown(doc: dict) -> str:
     ramp_head = ("| variant | S [m/s] | T_r [s] | max \\|Delta u'\\| [m/s^3] | max imitated Delta a [m/s^2] | "
                  "max \\|Delta u\\| [m/s^2] | unusable | residuals | SMO | crash [s] " + head)
     jerk_max = max(r['max_jerk_delta_u'] for r in doc['ramps'])
-    pure = doc["pure_response"]
-    p0 = next(iter(pure.values()))
-    pure_rows = [f"| {case} | " + " | ".join(f"{_t(v['per_residual'][n]['max_abs_r'])} ({_t(v['per_residual'][n]['bound'])})"
-                                            for n in names) + f" | {'yes' if v['within_bound'] else 'NO'} |"
-                 for case, v in pure.items()]
-    pure_head = "| data | " + " | ".join(f"`{n}`" for n in names) + " | within the bound |"
+    p0 = next(iter(doc["pure_response"].values()))
+    pure_rows = [f"| {v['size']:g} m/s in {v['rise']:g} s | {case} | "
+                 + " | ".join(f"{_t(v['per_residual'][n]['max_abs_r'])} ({_t(v['per_residual'][n]['bound'])})"
+                              for n in names) + f" | {'yes' if v['within_bound'] else 'NO'} |"
+                 for key in ("pure_response", "pure_response_fast") for case, v in doc[key].items()]
+    pure_head = "| Delta_y1 | data | " + " | ".join(f"`{n}`" for n in names) + " | within the bound |"
     hid_rows = []
     for r in doc["hidden"]:
         hid_rows.append(f"| {r['slope_over_J']:g} J | {r['hidden_mean']:.4g} | "
@@ -653,14 +658,17 @@ the loop's; alarms and max |r|/threshold are judged from the onset to the crash 
 ## Evidence: the attack's data alone at the deployed scale
 
 Linearity gives r(attacked) = r(imitated world) = r(real world) + r(Delta).  r(Delta) in the compiled bundle
-(doubles, no noise, no healthy part; Delta_y1 = {p0['size']:g} m/s in {p0['rise']:g} s from 2.5 s to 17.5 s, so Delta gap
-reaches about {p0['size'] * (15 - p0['rise'] / 2):.3g} m): max |r| after the onset, in parentheses the bound (0 for the
-discrete image, which leaves only the double round-off of W O = 0; sum_j G_j dt max|Delta u'| for
-the sampled "nominal" attack, the holding error; plus sum_j G_j (r_tau - 1) tau_{{i-1}} max|Delta_y1''| for "true",
-the change of eta~).  Thresholds are about 1.
+(doubles, no noise, no healthy part; Delta_y1 from 2.5 s to 17.5 s: {p0['size']:g} m/s in {p0['rise']:g} s makes
+Delta gap reach about {p0['size'] * (15 - p0['rise'] / 2):.3g} m): max |r| after the onset, in parentheses the bound
+(0 for the discrete image "zoh", which leaves only the double round-off of W O = 0; sum_j G_j dt max|Delta u'| for
+the sampled "nominal" attack, the holding error; plus sum_j G_j |e| with the input error e = (tau_hat - tau_{{i-1}})
+Delta_y1'' for "true", the change of eta~, and e = tau_hat Delta_y1'' for an attacker who ignores the leader's lag,
+Delta u = Delta_y1' ("no lag model"; Sec. VI says a stealthy attack needs "perfect model knowledge").  The
+thresholds' constant part is about 1 (the online eta~ part adds G_j eta_j): the slow ramp stays far below it even
+without any model of the leader's lag; the fast one without it does not (its eta~ part then decides).
 
 {pure_head}
-|---{"|---" * len(names)}|---|
+|---|---{"|---" * len(names)}|---|
 {chr(10).join(pure_rows)}
 
 ## Evidence: stealthy attacks of growing size and speed
