@@ -28,8 +28,11 @@ Exact answer (three steps, each computed here).
    J = ``design_all``'s jerk, 50 m/s^3).  So the residual of the attacked data *is* the residual of the
    imitated healthy world, and it is certified below threshold whenever that world satisfies the
    residuals' assumptions: |d u_a/dt| <= J (u_a = u_{i-1} + Delta u), the imitated leader's |a| <= a_max at the
-   start of the memory, r_tau in r_tau_bounds, and the data inside the plausibility ranges.  Violating an
-   assumption removes the certificate, not the stealth: the holding term stays sum_j G_j dt sup|Delta u'|.
+   start of the memory, r_tau in r_tau_bounds, and the data inside the plausibility ranges.  A sampled attack
+   beyond J only adds its holding term, sum_j G_j dt sup|Delta u'| over the samples where it is beyond; the data
+   leave the kernel only when the imitated leader applies, between samples, an input the received samples do not
+   show (a sub-sample signal: the residuals' u_{i-1} direction), which the u_prev residual sees once its mean is
+   a few m/s^2 (:data:`HIDDEN`, the last table of ``residual_stealth.md``).
 
 The numbers (:func:`residual_stealth`): the attack command's worst-case optimum of each Sec. VI class
 (quantifiable, stealthy, nonstealthy), re-simulated in the compiled loop as ``attack`` does, and smooth stealthy
@@ -40,6 +43,7 @@ deployed code: block means, tables, structured eta~ bound, fault policy).
 from __future__ import annotations
 
 import ctypes as C
+import json
 from pathlib import Path
 
 import numpy as np
@@ -502,6 +506,9 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
         doc["residual_bundle"] = {k: summary[k] for k in ("Ts", "eta_model", "jump", "a_max", "delta_bar", "t_mem")}
         doc["residual_bundle"]["jerk_J"] = summary["jump"][0] / float(params.dt)
         doc["residual_bundle"]["names"] = list(lib.names)
+        cfg = json.loads((Path(tmp) / "bundle" / "design.json").read_text())["default_config"]
+        u_hi = float(min(abs(cfg["u_lo"][0]), abs(cfg["u_hi"][0])))
+        doc["residual_bundle"]["u_prev_plausible"] = [cfg["u_lo"][0], cfg["u_hi"][0]]
         doc["residual_bundle"]["per_residual"] = {
             r["name"]: {"eta_gain": r["eta_gain"], "threshold_const": r["threshold_const"],
                         "holding_budget": r["eta_gain"] * summary["jump"][0],
@@ -532,7 +539,7 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
                             "max_imitated_accel_change": acc, "max_abs_delta_u": float(np.max(np.abs(du))),
                             "within_J": jerk <= doc["residual_bundle"]["jerk_J"],
                             "within_a_max": acc <= summary["a_max"],
-                            "within_u_range": float(np.max(np.abs(du))) <= 20.0})
+                            "within_u_range": float(np.max(np.abs(du))) <= u_hi})
                 doc["ramps"].append(rec)
         say("the attack's data alone through the residuals (noise-free, deployed scale)")
         doc["pure_response"] = pure_response(lib, summary, nd)
@@ -674,8 +681,8 @@ without any model of the leader's lag; the fast one without it does not (its eta
 ## Evidence: stealthy attacks of growing size and speed
 
 Delta_y1 = S sigma((t - 10 s) / T_r) (sigma the C^2 quintic step), the attack of `proofs.stealthy.stealthy_attack`
-sampled at every t_k, noise as above.  "unusable": samples the fault policy set aside (|Delta u| beyond the
-+-20 m/s^2 plausibility range; each empties the residuals' windows).
+sampled at every t_k, noise as above.  "unusable": samples the fault policy set aside (u_a beyond the plausibility
+range {rb['u_prev_plausible']} m/s^2; each empties the residuals' windows).
 
 {ramp_head}
 |---|---|---|---|---|---|---|---|---|---{sep}
