@@ -57,6 +57,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "platoon_smo.simulation.commands",
     "faults": "platoon_smo.simulation.fault_commands",
     "attack": "platoon_smo.attack.commands",
+    "residuals": "platoon_smo.attack.residual_commands",
     "campaign": "platoon_smo.campaign.commands",
     "report": "platoon_smo.report",
     "check": "platoon_smo.check",

@@ -6,7 +6,7 @@ quotes the headline results from the JSON.  Nothing here computes a result of it
 calls the layers below.
 
 The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> option (b)'s
-faults -> option (b)'s attack] and [codegen -> simulate -> faults -> attack].  With ``--jobs 2`` (the
+faults -> option (b)'s attack] and [codegen -> simulate -> faults -> attack -> residuals].  With ``--jobs 2`` (the
 default on a machine with two or more CPUs) the second lane runs in a child process beside the first;
 every step writes the same files as in the serial order, and the steps' own output is printed in step
 order.  ``--jobs 1`` runs the steps one after the other.
@@ -54,6 +54,7 @@ STEPS: list[tuple[str, list[str]]] = [
                 "--out", "{out}/" + STABILISED_DIR]),
     ("attack", ["--class", "all", "--jobs", "1"]),
     ("attack", ["--class", "all", "--jobs", "1", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
+    ("residuals", []),  # the attack classes against the opt-in parity residuals (about 25 s CPU)
     ("options", []),
 ]
 
@@ -68,7 +69,7 @@ def step_id(name: str, extra: list[str]) -> str:
 #: (b)'s steps in one, the C bundle, the simulations and option (a)'s steps in the other
 LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
     ("enumerate", "verify", "faults:stabilised", "attack:stabilised"),
-    ("codegen", "simulate", "faults", "attack"),
+    ("codegen", "simulate", "faults", "attack", "residuals"),
 )
 #: the steps that read what both lanes wrote (run after them, in turn)
 AFTER_STEPS: tuple[str, ...] = ("options",)

@@ -466,6 +466,90 @@ def pure_response(lib: ResidualLibrary, summary: dict, nd, size: float = 20.0, r
 
 
 # ---- the whole study --------------------------------------------------------------------------------------------
+def _class_resims(b, sim, say) -> dict:
+    """{class: Resim}: the attack command's programs (its defaults) for every class, re-simulated in the C loop."""
+    from platoon_smo.simulation.scenarios import T_ON
+
+    from .envelope import threshold_envelope
+    from .model import CLASSES
+    from .program import solve_class
+    from .resim import resimulate
+    from .spec import ProgramSpec
+
+    thr = threshold_envelope(b.constants)
+    resims = {}
+    for cls in CLASSES:
+        say(f"attack class {cls}: programs and re-simulation")
+        cr = solve_class(b.nd, ProgramSpec(cls, start=float(T_ON)), thr)
+        resims[cls] = resimulate(sim, cr)
+    return resims
+
+
+def _bundle_record(params, lib: ResidualLibrary, summary: dict, bundle_dir: Path) -> dict:
+    """What the study records of the residual bundle: blocks, eta~ model, J, a_max, the plausibility range, per
+    residual its eta gain, constant threshold part and holding budget."""
+    rec = {k: summary[k] for k in ("Ts", "eta_model", "jump", "a_max", "delta_bar", "t_mem")}
+    rec["jerk_J"] = summary["jump"][0] / float(params.dt)
+    rec["names"] = list(lib.names)
+    cfg = json.loads((bundle_dir / "design.json").read_text())["default_config"]
+    rec["u_prev_plausible"] = [cfg["u_lo"][0], cfg["u_hi"][0]]
+    rec["per_residual"] = {
+        r["name"]: {"eta_gain": r["eta_gain"], "threshold_const": r["threshold_const"],
+                    "holding_budget": r["eta_gain"] * summary["jump"][0],
+                    "response_per_unit_step_at_lag": r["response_per_unit_step_at_lag"]}
+        for r in summary["residuals"]}
+    return rec
+
+
+def _replay_classes(lib: ResidualLibrary, resims: dict, say) -> dict:
+    """Each class optimum's closed-loop run through the residual bundle, judged from the attack's onset."""
+    out = {}
+    for cls, rs in resims.items():
+        say(f"replay {cls}")
+        k_on = int(np.flatnonzero(np.any(rs.attack != 0, axis=1))[0]) if np.any(rs.attack) else 0
+        rec = replay(lib, rs.result, k_on * rs.result.dt)
+        rec["smo_loop_verdict"] = "undetected" if rs.metrics["undetected"] else "detected"
+        rec["smo_threshold_margin"] = rs.metrics["threshold_margin"]
+        rec["attack_onset"] = round(k_on * rs.result.dt, 6)
+        out[cls] = rec
+    return out
+
+
+def _replay_ramps(lib: ResidualLibrary, nd, sim, t: np.ndarray, bundle: dict, a_max: float, say) -> list:
+    """The stealthy ramps of :data:`RAMPS` (both variants) in the closed loop, through the residual bundle."""
+    from platoon_smo.simulation.scenarios import T_ON
+
+    u_hi = float(min(abs(bundle["u_prev_plausible"][0]), abs(bundle["u_prev_plausible"][1])))
+    ramps = []
+    for variant in ("true", "nominal"):
+        for size, rise in RAMPS:
+            say(f"stealthy ramp {variant} {size:g} m/s in {rise:g} s")
+            du, dy, jerk, acc = stealthy_inputs(nd, t, float(T_ON), size, rise, variant)
+            rec = replay(lib, sim.run(sim.inputs(du, dy)), float(T_ON))
+            rec.update({"variant": variant, "size": size, "rise": rise, "max_jerk_delta_u": jerk,
+                        "max_imitated_accel_change": acc, "max_abs_delta_u": float(np.max(np.abs(du))),
+                        "within_J": jerk <= bundle["jerk_J"], "within_a_max": acc <= a_max,
+                        "within_u_range": float(np.max(np.abs(du))) <= u_hi})
+            ramps.append(rec)
+    return ramps
+
+
+def _replay_hidden(lib: ResidualLibrary, nd, sim, t: np.ndarray, J: float, dt: float, say) -> list:
+    """The certificate's limit: a stealthy ramp plus an imitated input the received samples do not show (mean c
+    per dt, slopes :data:`HIDDEN` times J)."""
+    from platoon_smo.simulation.scenarios import T_ON
+
+    hidden = []
+    for factor in HIDDEN:
+        c = factor * J * dt / 2
+        say(f"stealthy ramp with a hidden sub-sample input: slope {factor:g} J, mean {c:g} m/s^2")
+        du, dy, _, _ = stealthy_inputs(nd, t, float(T_ON), 5.0, 10.0, "true", hidden=c)
+        rec = replay(lib, sim.run(sim.inputs(du, dy)), float(T_ON))
+        rec.update({"slope_over_J": factor, "hidden_mean": c, "size": 5.0, "rise": 10.0, "variant": "true"})
+        hidden.append(rec)
+    return hidden
+
+
 def residual_stealth(params=None, workdir=None, progress=None, resims: dict | None = None) -> dict:
     """The exact decision and the numbers: the attack command's class optima and the stealthy ramps through the
     residual bundle.  ``resims``: {class: Resim} already computed (e.g. by the attack command); else solved here
@@ -474,86 +558,33 @@ def residual_stealth(params=None, workdir=None, progress=None, resims: dict | No
 
     from platoon_smo.codegen.design import build, choose
     from platoon_smo.designer.params import load_params
+    from platoon_smo.simulation.scenarios import T_ON
 
-    from .model import CLASSES
+    from .resim import simulator
 
     say = progress or (lambda s: None)
     params = params or load_params()
-    doc = {"graph_identity": {v: graph_identity(params, v) for v in ("true", "nominal")}}
+    doc = {"applicable": True, "graph_identity": {v: graph_identity(params, v) for v in ("true", "nominal")}}
     say("exact kernel inclusion (QQ(xi, psi, ...), D=3, N=4)")
     doc["kernel_inclusion"] = kernel_inclusion(params)
     b = build(choose(params), params)
     nd = b.nd
-    from platoon_smo.simulation.scenarios import T_ON
-
-    from .resim import simulator
     sim = simulator(nd)
     if resims is None:
-        from .envelope import threshold_envelope
-        from .program import solve_class
-        from .resim import resimulate
-        from .spec import ProgramSpec
-
-        thr = threshold_envelope(b.constants)
-        resims = {}
-        for cls in CLASSES:
-            say(f"attack class {cls}: programs and re-simulation")
-            cr = solve_class(nd, ProgramSpec(cls, start=float(T_ON)), thr)
-            resims[cls] = resimulate(sim, cr)
+        resims = _class_resims(b, sim, say)
     with tempfile.TemporaryDirectory(prefix="residual_stealth_", dir=workdir) as tmp:
         say("residual bundle: design LPs and build")
         lib, summary = build_residual_library(nd, Path(tmp) / "bundle")
-        doc["residual_bundle"] = {k: summary[k] for k in ("Ts", "eta_model", "jump", "a_max", "delta_bar", "t_mem")}
-        doc["residual_bundle"]["jerk_J"] = summary["jump"][0] / float(params.dt)
-        doc["residual_bundle"]["names"] = list(lib.names)
-        cfg = json.loads((Path(tmp) / "bundle" / "design.json").read_text())["default_config"]
-        u_hi = float(min(abs(cfg["u_lo"][0]), abs(cfg["u_hi"][0])))
-        doc["residual_bundle"]["u_prev_plausible"] = [cfg["u_lo"][0], cfg["u_hi"][0]]
-        doc["residual_bundle"]["per_residual"] = {
-            r["name"]: {"eta_gain": r["eta_gain"], "threshold_const": r["threshold_const"],
-                        "holding_budget": r["eta_gain"] * summary["jump"][0],
-                        "response_per_unit_step_at_lag": r["response_per_unit_step_at_lag"]}
-            for r in summary["residuals"]}
-        doc["classes"] = {}
-        for cls, rs in resims.items():
-            say(f"replay {cls}")
-            k_on = int(np.flatnonzero(np.any(rs.attack != 0, axis=1))[0]) if np.any(rs.attack) else 0
-            rec = replay(lib, rs.result, k_on * rs.result.dt)
-            rec["smo_loop_verdict"] = "undetected" if rs.metrics["undetected"] else "detected"
-            rec["smo_threshold_margin"] = rs.metrics["threshold_margin"]
-            rec["attack_onset"] = round(k_on * rs.result.dt, 6)
-            doc["classes"][cls] = rec
-        doc["ramps"] = []
-        t_end = float(T_ON) + 20.0
-        K = int(round(t_end / sim.dt)) + 1
+        doc["residual_bundle"] = _bundle_record(params, lib, summary, Path(tmp) / "bundle")
+        doc["classes"] = _replay_classes(lib, resims, say)
+        K = int(round((float(T_ON) + 20.0) / sim.dt)) + 1
         t = np.arange(K) * sim.dt
-        healthy = sim.run(sim.inputs(np.zeros(K), np.zeros((K, 4))))
-        doc["healthy"] = replay(lib, healthy, 0.0)
-        for variant in ("true", "nominal"):
-            for size, rise in RAMPS:
-                say(f"stealthy ramp {variant} {size:g} m/s in {rise:g} s")
-                du, dy, jerk, acc = stealthy_inputs(nd, t, float(T_ON), size, rise, variant)
-                res = sim.run(sim.inputs(du, dy))
-                rec = replay(lib, res, float(T_ON))
-                rec.update({"variant": variant, "size": size, "rise": rise, "max_jerk_delta_u": jerk,
-                            "max_imitated_accel_change": acc, "max_abs_delta_u": float(np.max(np.abs(du))),
-                            "within_J": jerk <= doc["residual_bundle"]["jerk_J"],
-                            "within_a_max": acc <= summary["a_max"],
-                            "within_u_range": float(np.max(np.abs(du))) <= u_hi})
-                doc["ramps"].append(rec)
+        doc["healthy"] = replay(lib, sim.run(sim.inputs(np.zeros(K), np.zeros((K, 4)))), 0.0)
+        doc["ramps"] = _replay_ramps(lib, nd, sim, t, doc["residual_bundle"], summary["a_max"], say)
         say("the attack's data alone through the residuals (noise-free, deployed scale)")
         doc["pure_response"] = pure_response(lib, summary, nd)
         doc["pure_response_fast"] = pure_response(lib, summary, nd, size=5.0, rise=1.0)
-        # the certificate's limit: an imitated input that the received samples do not show (mean c per dt)
-        doc["hidden"] = []
-        J = doc["residual_bundle"]["jerk_J"]
-        for factor in HIDDEN:
-            c = factor * J * float(params.dt) / 2
-            say(f"stealthy ramp with a hidden sub-sample input: slope {factor:g} J, mean {c:g} m/s^2")
-            du, dy, _, _ = stealthy_inputs(nd, t, float(T_ON), 5.0, 10.0, "true", hidden=c)
-            rec = replay(lib, sim.run(sim.inputs(du, dy)), float(T_ON))
-            rec.update({"slope_over_J": factor, "hidden_mean": c, "size": 5.0, "rise": 10.0, "variant": "true"})
-            doc["hidden"].append(rec)
+        doc["hidden"] = _replay_hidden(lib, nd, sim, t, doc["residual_bundle"]["jerk_J"], float(params.dt), say)
     return doc
 
 
@@ -565,41 +596,38 @@ def _ratios(rec: dict, names) -> str:
     return " | ".join(_t(rec["per_residual"][n]["max_ratio"]) for n in names)
 
 
-def markdown(doc: dict) -> str:
-    """The study in the project's tone: the exact result, the evidence, what it means for a deployer."""
-    g, k, rb = doc["graph_identity"], doc["kernel_inclusion"], doc["residual_bundle"]
-    names = rb["names"]
+def _md_tables(doc: dict) -> dict:
+    """The rows of the Markdown tables (classes, ramps, pure response, hidden input) and their headers."""
+    names = doc["residual_bundle"]["names"]
     head = "| " + " | ".join(f"max \\|r\\|/thr `{n}`" for n in names) + " |"
-    sep = "|---" * len(names) + "|"
-    rows = []
-    for cls, r in doc["classes"].items():
-        rows.append(f"| {cls} | {r['smo_loop_verdict']} | {'ALARM' if r['alarmed'] else 'no alarm'} | "
-                    f"{_t(r['first_alarm_time'])} | {_t(r['crash_time'])} | {_ratios(r, names)} |")
+    rows = [f"| {cls} | {r['smo_loop_verdict']} | {'ALARM' if r['alarmed'] else 'no alarm'} | "
+            f"{_t(r['first_alarm_time'])} | {_t(r['crash_time'])} | {_ratios(r, names)} |"
+            for cls, r in doc["classes"].items()]
     h = doc["healthy"]
     rows.append(f"| healthy (no attack) | undetected | {'ALARM' if h['alarmed'] else 'no alarm'} | "
                 f"{_t(h['first_alarm_time'])} | - | {_ratios(h, names)} |")
-    ramp_rows = []
-    for r in doc["ramps"]:
-        ramp_rows.append(f"| {r['variant']} | {r['size']:g} | {r['rise']:g} | {r['max_jerk_delta_u']:.3g} | "
-                         f"{r['max_imitated_accel_change']:.3g} | {r['max_abs_delta_u']:.3g} | {r['unusable_samples']} | "
-                         f"{'ALARM ' + _t(r['first_alarm_time']) if r['alarmed'] else 'no alarm'} | "
-                         f"{'alarm' if r['smo_alarmed'] else 'no alarm'} | {_t(r['crash_time'])} | {_ratios(r, names)} |")
-    ramp_head = ("| variant | S [m/s] | T_r [s] | max \\|Delta u'\\| [m/s^3] | max imitated Delta a [m/s^2] | "
-                 "max \\|Delta u\\| [m/s^2] | unusable | residuals | SMO | crash [s] " + head)
-    jerk_max = max(r['max_jerk_delta_u'] for r in doc['ramps'])
-    p0 = next(iter(doc["pure_response"].values()))
+    ramp_rows = [f"| {r['variant']} | {r['size']:g} | {r['rise']:g} | {r['max_jerk_delta_u']:.3g} | "
+                 f"{r['max_imitated_accel_change']:.3g} | {r['max_abs_delta_u']:.3g} | {r['unusable_samples']} | "
+                 f"{'ALARM ' + _t(r['first_alarm_time']) if r['alarmed'] else 'no alarm'} | "
+                 f"{'alarm' if r['smo_alarmed'] else 'no alarm'} | {_t(r['crash_time'])} | {_ratios(r, names)} |"
+                 for r in doc["ramps"]]
     pure_rows = [f"| {v['size']:g} m/s in {v['rise']:g} s | {case} | "
                  + " | ".join(f"{_t(v['per_residual'][n]['max_abs_r'])} ({_t(v['per_residual'][n]['bound'])})"
                               for n in names) + f" | {'yes' if v['within_bound'] else 'NO'} |"
                  for key in ("pure_response", "pure_response_fast") for case, v in doc[key].items()]
-    pure_head = "| Delta_y1 | data | " + " | ".join(f"`{n}`" for n in names) + " | within the bound |"
-    hid_rows = []
-    for r in doc["hidden"]:
-        hid_rows.append(f"| {r['slope_over_J']:g} J | {r['hidden_mean']:.4g} | "
-                        f"{'ALARM ' + _t(r['first_alarm_time']) if r['alarmed'] else 'no alarm'} | "
-                        f"{_t(r['crash_time'])} | {_ratios(r, names)} |")
-    per = rb["per_residual"]
-    budget = ", ".join(f"`{n}` {per[n]['holding_budget']:.3g}" for n in names)
+    hid_rows = [f"| {r['slope_over_J']:g} J | {r['hidden_mean']:.4g} | "
+                f"{'ALARM ' + _t(r['first_alarm_time']) if r['alarmed'] else 'no alarm'} | "
+                f"{_t(r['crash_time'])} | {_ratios(r, names)} |" for r in doc["hidden"]]
+    return {"names": names, "head": head, "sep": "|---" * len(names) + "|", "rows": rows, "ramp_rows": ramp_rows,
+            "ramp_head": ("| variant | S [m/s] | T_r [s] | max \\|Delta u'\\| [m/s^3] | max imitated Delta a [m/s^2] | "
+                          "max \\|Delta u\\| [m/s^2] | unusable | residuals | SMO | crash [s] " + head),
+            "pure_rows": pure_rows, "pure_head": "| Delta_y1 | data | " + " | ".join(f"`{n}`" for n in names)
+            + " | within the bound |", "hid_rows": hid_rows}
+
+
+def _md_verdicts(doc: dict) -> dict:
+    """Whether every step of the exact decision held, what the residuals caught, and the sentences saying so."""
+    g, k, rb = doc["graph_identity"], doc["kernel_inclusion"], doc["residual_bundle"]
     gt, gn = g["true"], g["nominal"]
     ok_k = (k["stealthy_image_annihilated"] and k["block_output_identity"] and k["block_state_identity"]
             and k["W_O_zero"] and k["true_variant_is_eta_kernel"])
@@ -617,6 +645,16 @@ def markdown(doc: dict) -> str:
                     f"{', '.join(caught) or 'none'}"
                     + (f" **within {max(delays):.3g} s of the onset** ({max(delays) / rb['Ts']:.3g} blocks)" if delays
                        else "") + f", and miss {', '.join(missed) or 'none'}.")
+    per = rb["per_residual"]
+    return {"ok_k": ok_k, "controls": controls, "verdict": verdict, "caught": caught, "delays": delays,
+            "classes_line": classes_line,
+            "budget": ", ".join(f"`{n}` {per[n]['holding_budget']:.3g}" for n in rb["names"])}
+
+
+def _md_exact(doc: dict, v: dict) -> str:
+    """The title, the setting and the exact result (three steps)."""
+    g, k, rb = doc["graph_identity"], doc["kernel_inclusion"], doc["residual_bundle"]
+    gt, gn, names = g["true"], g["nominal"], rb["names"]
     return f"""# The Sec. VI attack classes against the parity residuals
 
 Generated by `platoon_smo.attack.residual_stealth.write_residual_stealth`.  The residuals are
@@ -625,7 +663,7 @@ the opt-in detector of `codegen --residuals on` ({', '.join(f'`{n}`' for n in na
 
 ## Exact result
 
-{verdict}
+{v['verdict']}
 
 1. *The class is a graph* (exact in s, `proofs/stealthy.py`'s M(s) against the residual model's transfer
    G(s) from the received u_{{i-1}} to y~).  Variant "nominal" (tau_hat): Delta u = `{gn['channels']['Delta_u']}` Delta_Y1,
@@ -639,28 +677,36 @@ the opt-in detector of `codegen --residuals on` ({', '.join(f'`{n}`' for n in na
    {k['window']['D']} samples at dt = {k['window']['dt']} s, `codegen.residual.window(exact=True)`): for held inputs
    the block data satisfy ybar_n - delta_y_n = Cbar X_n and X_{{n+1}} = Phi_D X_n + delta_x_n identically, so every
    residual equals (W O) X_0, and W O = 0 makes it 0 for any Delta u sequence and any state difference at the window's
-   start ({'verified: 0' if ok_k else 'FAILED'}).  Variant "true" leaves exactly sum kappa_(j,m) Delta eta~_(j,m)
+   start ({'verified: 0' if v['ok_k'] else 'FAILED'}).  Variant "true" leaves exactly sum kappa_(j,m) Delta eta~_(j,m)
    (kappa the u_{{i-1}} kernel whose L1 norm is the threshold's G): the eta~ term the threshold bounds.  The controls
-   fail as they must ({'all nonzero' if controls else 'NOT all nonzero'}): one gap weight of W moved gives
+   fail as they must ({'all nonzero' if v['controls'] else 'NOT all nonzero'}): one gap weight of W moved gives
    `{k['control_moved_W']}` (the state at the window's start, not the inputs); Delta_y1 = b without its gap integral
    and its Delta u (a nonstealthy attack) gives `{k['control_rel_speed_bias']}`.
 3. *What is left is the imitated world's own budget.*  So the residual of the attacked data is the residual of the
    imitated healthy world, certified below threshold whenever that world satisfies the residuals' assumptions: the
    imitated leader's input changes by at most J dt between two received samples (the holding term sum_j G_j J dt:
-   {budget}), its |a| <= a_max at the start of the memory, r_tau in the bounds, the data in the plausibility ranges.
+   {v['budget']}), its |a| <= a_max at the start of the memory, r_tau in the bounds, the data in the plausibility ranges.
    The attacker controls all of these and none costs harm: the crash comes from the integral of Delta_y1, not from
    its rate.
 
-{classes_line}
+{v['classes_line']}
+"""
 
+
+def _md_evidence(doc: dict, T: dict) -> str:
+    """The three evidence sections: the class optima, the attack's data alone, the stealthy ramps."""
+    names, rb = T["names"], doc["residual_bundle"]
+    p0 = next(iter(doc["pure_response"].values()))
+    jerk_max = max(r['max_jerk_delta_u'] for r in doc['ramps'])
+    return f"""
 ## Evidence: the `attack` command's optima, re-simulated in the compiled loop and replayed through the residual bundle
 
 Same programs and re-simulation as `platoon-smo attack --class all` (onset 10 s, seeded noise); the SMO verdict is
 the loop's; alarms and max |r|/threshold are judged from the onset to the crash (or the end of the run).
 
-| class | SMO (loop) | residuals | first residual alarm [s] | crash [s] {head}
-|---|---|---|---|---{sep}
-{chr(10).join(rows)}
+| class | SMO (loop) | residuals | first residual alarm [s] | crash [s] {T['head']}
+|---|---|---|---|---{T['sep']}
+{chr(10).join(T['rows'])}
 
 ## Evidence: the attack's data alone at the deployed scale
 
@@ -674,9 +720,9 @@ Delta u = Delta_y1' ("no lag model"; Sec. VI says a stealthy attack needs "perfe
 thresholds' constant part is about 1 (the online eta~ part adds G_j eta_j): the slow ramp stays far below it even
 without any model of the leader's lag; the fast one without it does not (its eta~ part then decides).
 
-{pure_head}
+{T['pure_head']}
 |---|---{"|---" * len(names)}|---|
-{chr(10).join(pure_rows)}
+{chr(10).join(T['pure_rows'])}
 
 ## Evidence: stealthy attacks of growing size and speed
 
@@ -684,16 +730,22 @@ Delta_y1 = S sigma((t - 10 s) / T_r) (sigma the C^2 quintic step), the attack of
 sampled at every t_k, noise as above.  "unusable": samples the fault policy set aside (u_a beyond the plausibility
 range {rb['u_prev_plausible']} m/s^2; each empties the residuals' windows).
 
-{ramp_head}
-|---|---|---|---|---|---|---|---|---|---{sep}
-{chr(10).join(ramp_rows)}
+{T['ramp_head']}
+|---|---|---|---|---|---|---|---|---|---{T['sep']}
+{chr(10).join(T['ramp_rows'])}
 
 No stealthy attack raised a residual alarm, from 1 to 20 m/s of imitated speed and up to {jerk_max:.3g}
 m/s^3 of Delta u jerk; the max |r|/threshold stays at the healthy run's level.  The fast ramps exceed J, a_max and
 the u_{{i-1}} range: the sampled attack then carries a holding error, but (i) it is at most sum_j G_j dt sup|Delta u'|
 over the few samples of the rise, and (ii) the implausible samples are set aside without an alarm and empty the
 residuals' windows, so the rise itself is never judged (each residual re-arms one window later).
+"""
 
+
+def _md_limit(doc: dict, T: dict, v: dict) -> str:
+    """Where the certificate ends (a hidden sub-sample input) and what the result means for a deployer."""
+    rb, caught, delays = doc["residual_bundle"], v["caught"], v["delays"]
+    return f"""
 ## Where the certificate ends: an imitated input the received samples do not show
 
 The one way out of the kernel is to make the data those of a leader whose applied input differs from what was sent
@@ -701,9 +753,9 @@ The one way out of the kernel is to make the data those of a leader whose applie
 each dt, mean c = s dt / 2).  That is the residuals' u_{{i-1}} attack direction; the holding term of the threshold
 allows it up to s = J.  Stealthy ramp S = 5 m/s in 10 s (variant "true") plus that hidden mean:
 
-| sawtooth slope | hidden mean c [m/s^2] | residuals | crash [s] {head}
-|---|---|---|---{sep}
-{chr(10).join(hid_rows)}
+| sawtooth slope | hidden mean c [m/s^2] | residuals | crash [s] {T['head']}
+|---|---|---|---{T['sep']}
+{chr(10).join(T['hid_rows'])}
 
 ## What it means for a deployer
 
@@ -715,6 +767,12 @@ must add information: authenticated V2V messages (so Delta u = 0, which forces D
 design), a second independent measurement of the leader's motion, or bounds on the leader (J, a_max) tight enough
 to matter; the residuals' J = {rb['jerk_J']:g} m/s^3 and a_max = {rb['a_max']:g} m/s^2 do not constrain the harmful ramps above.
 """
+
+
+def markdown(doc: dict) -> str:
+    """The study in the project's tone: the exact result, the evidence, what it means for a deployer."""
+    T, v = _md_tables(doc), _md_verdicts(doc)
+    return _md_exact(doc, v) + _md_evidence(doc, T) + _md_limit(doc, T, v)
 
 
 def write_residual_stealth(out_dir, params=None, progress=None, resims=None) -> dict:

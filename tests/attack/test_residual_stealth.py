@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -127,3 +129,28 @@ def test_the_compiled_residuals_cancel_the_discrete_stealthy_image_to_round_off(
     assert pr["sampled nominal"]["within_bound"] and pr["sampled true"]["within_bound"]
     # the true variant is not in the residual's graph: its eta~ term is far above round-off
     assert pr["sampled true"]["per_residual"]["u_prev"]["max_abs_r"] > 1e-3
+
+
+def test_residuals_command_says_not_computed_for_a_model_without_the_four_outputs(tmp_path, capsys):
+    from platoon_smo.cli import main
+
+    root = Path(__file__).resolve().parents[2]
+    assert main(["residuals", "--params", str(root / "examples" / "no_accel.toml"), "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "residual_stealth.json").read_text())
+    assert doc["applicable"] is False and "four outputs" in doc["reason"]
+    assert "Not computed:" in (tmp_path / "residual_stealth.md").read_text()
+
+
+@pytest.mark.slow
+def test_residuals_command_writes_the_study_and_its_verdicts_follow_the_data(tmp_path):
+    from platoon_smo.attack.residual_stealth import markdown
+    from platoon_smo.cli import main
+
+    assert main(["residuals", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "residual_stealth.json").read_text())
+    md = (tmp_path / "residual_stealth.md").read_text()
+    assert doc["applicable"] and doc["kernel_inclusion"]["stealthy_image_annihilated"]
+    assert "is stealthy for the residuals too" in md
+    # the verdict is computed, not written: a failed step of the decision turns it into NOT established
+    doc["kernel_inclusion"]["W_O_zero"] = False
+    assert "**NOT established**" in markdown(doc) and "stealthy for the residuals too" not in markdown(doc)
