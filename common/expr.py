@@ -20,7 +20,8 @@ Symbol); ``/`` of two numbers is a Rational.  Everything is bounded by a named l
 signs and powers (:data:`~.limits.MAX_EXPR_DEPTH`), the size of an exponent
 (:data:`~.limits.MAX_EXPR_EXPONENT`, also of a power in the result, e.g. ``(x^9)^9``), the exponent of
 a number's decimal notation (:data:`~.limits.MAX_EXPR_DECIMAL_EXPONENT`) and the size of every exact
-number (:data:`~.limits.MAX_EXPR_BITS`, checked before a power is computed).  Anything else (a call,
+number (:data:`~.limits.MAX_EXPR_BITS`, over every coefficient and exponent of the base, checked before a power
+is computed, as the folded exponent is).  Anything else (a call,
 an attribute, a subscript, a string, a lambda, an unknown name, a division by zero) raises
 :class:`ExprError` naming what was expected and where.
 
@@ -80,12 +81,33 @@ def _tokens(text: str) -> list[tuple[str, str, int]]:
 
 
 def _bits(x) -> int:
-    """Bits of the largest of the numerator and denominator of an exact number."""
+    """Bits of the largest numerator or denominator of any exact number in ``x`` (its coefficients and its
+    exponents too: ``2*tau`` has 2 bits, so its 64th power is refused before sympy multiplies the coefficient out).
+
+    >>> import sympy as sp
+    >>> _bits(sp.Rational(3, 1024)), _bits(2**64 * sp.Symbol("t") ** 3)
+    (11, 65)
+    """
     import sympy as sp
 
     if isinstance(x, sp.Rational):
         return max(int(x.p).bit_length(), int(x.q).bit_length())
-    return 0
+    if not isinstance(x, sp.Basic):
+        return 0
+    return max((max(int(a.p).bit_length(), int(a.q).bit_length()) for a in x.atoms(sp.Rational)), default=0)
+
+
+def _folded_exponent(base, n: int) -> int:
+    """The largest |integer exponent| a power inside ``base`` reaches in ``base ** n`` (sympy folds (x^a)^n into
+    x^(a n)); |n| for a base without powers."""
+    import sympy as sp
+
+    worst = abs(n)
+    if isinstance(base, sp.Basic):
+        for node in sp.preorder_traversal(base):
+            if node.is_Pow and node.exp.is_Integer:
+                worst = max(worst, abs(int(node.exp) * n))
+    return worst
 
 
 class _Parser:
@@ -196,9 +218,13 @@ class _Parser:
         n = int(exp)
         if base.is_zero and n < 0:
             raise ExprError(f"expected a non-zero base for the negative exponent at {at}; got 0**{n}")
-        if _bits(base) * abs(n) > MAX_EXPR_BITS:
+        if _bits(base) * abs(n) > MAX_EXPR_BITS:  # every number of the base, not only a numeric base
             raise ExprError(f"expected numbers of at most {MAX_EXPR_BITS} bits; the power at {at} (from character "
                             f"{start + 1}) would have about {_bits(base) * abs(n)}")
+        if _folded_exponent(base, n) > MAX_EXPR_EXPONENT:  # refused before sympy folds and multiplies it out
+            raise ExprError(f"expected integer exponents of absolute value at most {MAX_EXPR_EXPONENT}; the power at "
+                            f"{at} (from character {start + 1}) folds into an exponent of "
+                            f"{_folded_exponent(base, n)}")
         e = base ** exp
         return self.sized(e, start)
 

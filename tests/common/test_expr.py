@@ -97,7 +97,10 @@ def test_declared_symbols_keep_their_assumptions():
     ("2**65", "at most 64"),
     ("2**tau", "not an integer"),
     ("2**(1/2)", "not an integer"),
-    ("(tau**60)**60", "folds into tau_i**3600"),
+    ("(tau**60)**60", "folds into an exponent of 3600"),
+    ("(((((2*tau)^64)^64)^64)^64)^64", "at most 4096 bits"),  # a coefficient inside the base, multiplied out
+    ("-1/tau + 0*((((((2*tau)^64)^64)^64)^64)^64)^64", "at most 4096 bits"),
+    ("((tau+1)^64)^64", "folds into an exponent of 4096"),
     ("tau**64*tau**64", "folds into tau_i**128"),
     ("((2**64)**64)**64", "at most 4096 bits"),
     ("1e99999999", "decimal exponent"),
