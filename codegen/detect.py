@@ -234,7 +234,7 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     """Resample the streams at the observer's dt and run them through ``observer.run_update``.
 
     The observer starts (``init(y_meas=...)``, a trust point) at the first grid sample where every input is
-    fresh and plausible, as ``smo_replay`` does, and that sample is its first update.  The recording goes to
+    fresh and inside the bundle's plausibility ranges (u_i and u_{i-1} too), as ``smo_replay`` does, and that sample is its first update.  The recording goes to
     the C loop ``chunk`` samples at a time (the state carries over: the outputs are those of one call).
 
     Raises
@@ -252,13 +252,16 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     ys, us = [n for n in inputs if n not in ("u_prev", "u")], ["u_prev", "u"]
     Y = np.column_stack([R.values[n] for n in ys])
     U = np.column_stack([R.values[n] for n in us])
-    fresh = np.flatnonzero(np.isfinite(Y).all(axis=1) & np.isfinite(U).all(axis=1))
+    cfg = observer.default_config()  # the plausibility ranges smo_update applies (NaN compares False: refused)
+    with np.errstate(invalid="ignore"):
+        usable = (((Y >= cfg["y_lo"]) & (Y <= cfg["y_hi"])).all(axis=1)
+                  & ((U >= cfg["u_lo"]) & (U <= cfg["u_hi"])).all(axis=1))
     k0 = None
-    for k in fresh[:10000]:
+    for k in np.flatnonzero(usable):  # the first fresh and plausible sample, however late in the log
         try:
             observer.init(y_meas=Y[k])
         except SignalError:
-            continue  # implausible: wait, as smo_replay does
+            continue  # refused by the C after all: wait, as smo_replay does
         k0 = int(k)
         break
     if k0 is None:

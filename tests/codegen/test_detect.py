@@ -258,3 +258,19 @@ def test_the_recording_in_chunks_gives_the_outputs_of_one_call(bundle):
     for f, a in one.out.items():
         np.testing.assert_array_equal(many.out[f], a, err_msg=f)
     assert one.summary == many.summary
+
+
+def test_the_observer_starts_at_the_first_plausible_sample_however_late(tmp_path, bundle, healthy):
+    """A log that opens with 1.2 s of an implausible range (300 m, beyond the bundle's y_hi) starts the observer
+    at the first plausible sample, as smo_replay does, instead of giving up after the first second."""
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    tr, g = rows[0].index("t_radar_ms"), rows[0].index("radar_range_cm")
+    for r in rows[1:]:
+        if r[g] and float(r[tr]) < 1200.0:
+            r[g] = "30000"
+    far = tmp_path / "far_start.csv"
+    with far.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    doc = _detect(tmp_path / "out", far, bundle, "--map", str(MAP))
+    assert 1.2 <= doc["trust_points"][0]["t_s"] < 1.3, doc["trust_points"][0]
