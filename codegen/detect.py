@@ -165,6 +165,10 @@ def _bundle_doc(d: Path) -> dict:
         doc["design"]["y_tilde"], doc["design"]["channels"], doc["dt"]  # noqa: B018
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ParameterError(f"--bundle {str(d)!r}: its design.json is unreadable or incomplete ({exc})") from None
+    if doc.get("residuals"):  # its smo_output and smo_state carry the residuals' fields, which the binding lacks
+        raise ParameterError(f"--bundle {str(d)!r} was written with 'codegen --residuals on': detect runs bundles "
+                             "without the parity residuals (the binding does not carry their fields); pass a bundle "
+                             "of 'platoon-smo codegen' without --residuals")
     return doc
 
 

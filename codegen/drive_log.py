@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -185,13 +184,9 @@ def load_column_map(path, needed=INPUTS) -> tuple[dict, dict]:
     ParameterError
         An unreadable or malformed file, an unknown key or input.
     """
-    from platoon_smo.common.validate import read_input_file
+    from platoon_smo.common.validate import read_toml_file
 
-    data = read_input_file(path, "column map")
-    try:
-        doc = tomllib.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ParameterError(f"column map {str(path)!r} is not valid TOML: {exc}") from None
+    doc = read_toml_file(path, "column map")  # bounded size and nesting, one-line errors
     entries, top = {}, {}
     for k, v in doc.items():
         if isinstance(v, dict):
@@ -223,7 +218,23 @@ def read_log(path) -> dict[str, np.ndarray]:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ParameterError(f"log {str(p)!r} is not UTF-8 text (a CSV with a header line): {exc}") from None
-    rows = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text))
+    try:
+        return _csv_columns(p, reader)
+    except csv.Error as exc:  # a field over csv.field_size_limit(), an unterminated quote: named by line
+        raise ParameterError(f"log {str(p)!r} line {reader.line_num}: not a CSV this reader takes ({exc})") from None
+
+
+def _number(cell: str) -> float:
+    """A CSV cell as a float: a decimal or ``nan``/``inf`` as float() reads them, but no ``1_0`` (float() takes
+    Python's digit separators, a log does not mean them)."""
+    if "_" in cell:
+        raise ValueError(cell)
+    return float(cell)
+
+
+def _csv_columns(p: Path, rows) -> dict[str, np.ndarray]:
+    """The header and the numeric columns of a CSV reader (see :func:`read_log`)."""
     header = next(rows, None)
     if not header or not any(h.strip() for h in header):
         raise ParameterError(f"log {str(p)!r} is empty: expected a header line naming the columns")
@@ -243,7 +254,7 @@ def read_log(path) -> dict[str, np.ndarray]:
                 cols[j].append(math.nan)
                 continue
             try:
-                cols[j].append(float(c))
+                cols[j].append(_number(c))
             except ValueError:
                 raise ParameterError(f"log {str(p)!r} line {i}, column {names[j]!r}: {cell!r} is not a number "
                                      "(an empty cell or nan marks a missing value)") from None

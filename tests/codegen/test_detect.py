@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -274,3 +275,39 @@ def test_the_observer_starts_at_the_first_plausible_sample_however_late(tmp_path
         csv.writer(f).writerows(rows)
     doc = _detect(tmp_path / "out", far, bundle, "--map", str(MAP))
     assert 1.2 <= doc["trust_points"][0]["t_s"] < 1.3, doc["trust_points"][0]
+
+
+@pytest.mark.parametrize("kind", ["deep", "bigint", "bigfield", "underscore"])
+def test_hostile_map_or_log_is_refused_in_one_line(tmp_path, capsys, bundle, kind):
+    log, extra = LOG, ["--map", str(MAP)]
+    if kind == "deep":
+        (tmp_path / "m.toml").write_text("time = " + "[" * 5000 + "]" * 5000 + "\n")
+        extra, needle = ["--map", str(tmp_path / "m.toml")], "deep"
+    elif kind == "bigint":
+        (tmp_path / "m.toml").write_text("time = " + "9" * 5000 + "\n")
+        extra, needle = ["--map", str(tmp_path / "m.toml")], "not valid TOML"
+    elif kind == "bigfield":
+        log = tmp_path / "big.csv"
+        log.write_text(LOG.read_text().replace("\n", "\n" + '"' + "1" * 200_000 + '"' + ",,,,,,,,\n", 1))
+        needle = "line 2: not a CSV"
+    else:
+        log = tmp_path / "u.csv"
+        lines = LOG.read_text().splitlines()
+        lines[1] = lines[1].replace("749", "7_49", 1)
+        log.write_text("\n".join(lines) + "\n")
+        needle = "'7_49' is not a number"
+    rc = main(["detect", str(log), "--bundle", str(bundle), "--out", str(tmp_path / "o"), *extra])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "o" / "detect.json").exists()
+
+
+def test_a_residual_bundle_is_refused_in_one_line_before_any_work(tmp_path, capsys, bundle):
+    res = tmp_path / "res"
+    shutil.copytree(bundle, res)
+    doc = json.loads((res / "design.json").read_text())
+    doc["residuals"] = {"residuals": [{"name": "u_prev"}]}  # what codegen --residuals on records
+    (res / "design.json").write_text(json.dumps(doc))
+    rc = main(["detect", str(LOG), "--map", str(MAP), "--bundle", str(res), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--residuals on" in err and len(err.splitlines()) == 1, err
