@@ -119,7 +119,8 @@ def load(out: str | os.PathLike) -> dict | None:
     if not os.path.lexists(p):
         return None
     try:
-        data = read_input_file(p, MANIFEST, limit=_MAX_BYTES)  # a FIFO or a device is refused unread
+        data = read_input_file(p, MANIFEST, limit=_MAX_BYTES, follow_symlinks=False)  # a FIFO, a device or a
+        # symlink (which could lead out of the folder) is refused unread
     except ParameterError as exc:
         raise ManifestError(f"{MANIFEST} is unreadable: {str(exc).split(': ', 1)[-1]}") from None
     try:

@@ -52,9 +52,10 @@ distribution as simulation/noise.py, not the same numbers), the true leader is T
 explanation needs |data - C x'| <= zeta_bar: the delay of the optimal zero-false-alarm detector on that drive.
 
 Every LP minimises rho, the smallest scale of the noise bound that explains the data (rho <= 1: a healthy
-explanation exists); it is always feasible, so its status must be "Solved", and the verdict keeps a margin:
-detectable needs rho > 1 + RHO_TOL, undetectable rho <= 1 - RHO_TOL... within the band the verdict is
-"undecided".
+explanation exists); it is always feasible, so its status must be "Solved" or "AlmostSolved" (an optimum at
+Clarabel's reduced tolerances), and the verdict keeps a margin: detectable needs rho > 1 + RHO_TOL, undetectable
+rho <= 1 - RHO_TOL (ALMOST_TOL instead of RHO_TOL for an "AlmostSolved" LP); within the band the verdict is
+"undecided".  Every status is counted in the row.
 """
 
 from __future__ import annotations

@@ -87,3 +87,23 @@ def test_the_console_script_exits_130_on_a_second_ctrl_c_and_ignores_one_during_
     with pytest.raises(KeyboardInterrupt):  # called with arguments (tests, other programs): nothing is swallowed
         cli.main(["check"])
     assert signal.getsignal(signal.SIGINT) is old
+
+
+def test_a_symlinked_manifest_is_not_followed_out_of_the_folder(tmp_path, capsys):
+    """check reads only files inside DIR: a manifest.json that is a symlink (to a valid manifest elsewhere) is
+    refused unread, not checked against the folder it points to."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "codegen.json").write_text("{}")
+    from platoon_smo.common.manifest import sha256_file
+
+    (elsewhere / "manifest.json").write_text(json.dumps({
+        "format": 1, "runs": [{"command": "codegen", "provenance": {"params_sha256": "a" * 64}}],
+        "files": {"codegen.json": {"run": 0, "sha256": sha256_file(elsewhere / "codegen.json")}}}))
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "codegen.json").write_text("{}")
+    (d / "manifest.json").symlink_to(elsewhere / "manifest.json")
+    rc = main(["check", "--out", str(d)])
+    out = capsys.readouterr()
+    assert rc != 0 and "manifest.json" in (out.out + out.err)
