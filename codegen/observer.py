@@ -242,22 +242,42 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
         ``smo_gen_guess(y_meas) -> (xt0, z0)``: x~(0) = C~^+ (y~ - c~), z(0) = y2;
         with ``c_form``: ``smo_gen_exp(n, par) -> ex``.
     """
-    if method not in METHODS:
-        raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
-    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-        raise ParameterError(f"dt must be a finite number > 0 s; got {dt!r}")
-    dt = float(dt)
+    dt = _checked_step(method, dt)
     L = layout(nd)
-    p, h, n = L.p, L.h, L.n
-    order = [j - 1 for j in nd.order]
-    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
-    B = np.vstack([nd.B1, nd.B2])
-    Lgain = np.vstack([nd.A12, nd.A22 - nd.A22s])  # gain of e_y in eq. (SMO)
+    A, B, Lgain = _flow_matrices(nd)
     a_nu = np.diag(nd.A_nu)
     if np.any(a_nu >= 0):
         raise ParameterError(f"A_nu must be negative definite (eq. (EOI)); got diagonal {a_nu.tolist()}")
     gain, _ = estimate_gain(nd)
+    out = {"smo_gen_step": _step_function(nd, L, dt, method, c_form, (A, B, Lgain, a_nu, gain)),
+           "smo_gen_init": _init_function(nd, L), "smo_gen_guess": _guess_function(nd, L)}
+    if c_form:
+        out["smo_gen_exp"] = _exp_function(L, a_nu, dt)
+    return out
 
+
+def _checked_step(method: str, dt: float) -> float:
+    """The sample time dt as a float, after checking it and the integration method."""
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
+    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be a finite number > 0 s; got {dt!r}")
+    return float(dt)
+
+
+def _flow_matrices(nd: NumericDesign) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A, B and the gain [A12; A22 - A22s] of e_y in eq. (SMO), in the coordinates x_T."""
+    A = np.block([[nd.A11, nd.A12], [nd.A21, nd.A22]])
+    B = np.vstack([nd.B1, nd.B2])
+    Lgain = np.vstack([nd.A12, nd.A22 - nd.A22s])  # gain of e_y in eq. (SMO)
+    return A, B, Lgain
+
+
+def _step_function(nd: NumericDesign, L: Layout, dt: float, method: str, c_form: bool, mats) -> ca.Function:
+    """smo_gen_step: one sample of eq. (SMO) and eq. (EOI), the event logic of thm:threshold and the alarm."""
+    A, B, Lgain, a_nu, gain = mats
+    p, h, n = L.p, L.h, L.n
+    order = [j - 1 for j in nd.order]
     s = ca.SX.sym("s", L.ns)
     ev = ca.SX.sym("ev", L.nev)
     u_a = ca.SX.sym("u_a", 2)
@@ -265,11 +285,8 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
     par = ca.SX.sym("par", L.npar)
     ss, es, ps = L.s_slices(), L.ev_slices(), L.par_slices()
     rho = par[ps["rho"]]
-    ratio = par[ps["ratio"]]
-    t_bar = par[ps["t_bar"]]
     eps = par[ps["epsilon"]][0]
     t_tr = par[ps["t_transient"]][0]
-    mode = par[ps["mode"]][0]
 
     y_ord = ca.vertcat(*[y_meas[j] for j in order])
     y1m = y_ord[: p - h]
@@ -299,23 +316,44 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
         dnf = _dm(a_nu.reshape(-1, 1)) * (nf - nu)
         return ca.vertcat(dz, dx, dnf)
 
-    if method == "euler":
-        s_next = s + dt * f(s)
-    else:
-        k1 = f(s)
-        k2 = f(s + (dt / 2) * k1)
-        k3 = f(s + (dt / 2) * k2)
-        k4 = f(s + dt * k3)
-        s_next = s + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    s_next = _integrate(f, s, dt, method)
+    ex = ca.SX.sym("ex", 2 * p) if c_form else None
+    ev_next, thr_hi, thr_lo = _threshold_events(ev, es, par[ps["mode"]][0], nu, rho, par[ps["ratio"]],
+                                                par[ps["t_bar"]], a_nu, dt, ex)
+    t = ev[0] * dt
+    active = t >= t_tr
+    alarm = ca.vertcat(*[ca.logic_and(active, ca.logic_or(nf0[j] > thr_hi[j], nf0[j] < thr_lo[j]))
+                         for j in range(p)])
+    estimate = ca.mtimes(_dm(gain), nf0)
+    return ca.Function("smo_gen_step", [s, ev, u_a, y_meas, par] + ([ex] if c_form else []),
+                       [s_next, ev_next, t, y0, e_y0, nu, nf0, thr_hi, thr_lo, estimate, alarm, xhat0],
+                       list(STEP_INPUTS) + (["ex"] if c_form else []), list(STEP_OUTPUTS))
 
-    # --- event logic of thm:threshold, per channel ----------------------------------------------
+
+def _integrate(f, s, dt: float, method: str):
+    """s after one sample dt of ds/dt = f(s): explicit Euler or the classical RK4."""
+    if method == "euler":
+        return s + dt * f(s)
+    k1 = f(s)
+    k2 = f(s + (dt / 2) * k1)
+    k3 = f(s + (dt / 2) * k2)
+    k4 = f(s + dt * k3)
+    return s + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _threshold_events(ev, es, mode, nu, rho, ratio, t_bar, a_nu, dt: float, ex):
+    """The event logic of thm:threshold, per channel: ev_next and the thresholds thr_hi, thr_lo at t_k.
+
+    At a sign flip of nu_j the threshold of the new sign restarts from e^{a t~} times its base plus K; ``ex``
+    holds the exponentials of the period (the C form), or None to compute them here (:func:`period_exps`).
+    """
+    p = nu.shape[0]
     k = ev[0]
     last = ev[es["last_sign"]]
     kst = ev[es["k_start"]]
     hi0, lo0 = ev[es["thr_hi0"]], ev[es["thr_lo0"]]
     hi, lo = ev[es["thr_hi"]], ev[es["thr_lo"]]
     new = {nm: [] for nm in ("last", "kst", "hi0", "lo0", "hi", "lo")}
-    ex = ca.SX.sym("ex", 2 * p) if c_form else None
     for j in range(p):
         sg = ca.sign(nu[j])
         changed = ca.logic_and(sg != 0, sg != last[j])
@@ -323,7 +361,7 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
         to_pos = ca.logic_and(flip, sg > 0)
         to_neg = ca.logic_and(flip, sg < 0)
         a = float(a_nu[j])
-        if c_form:
+        if ex is not None:
             e_tt, e_tw = ex[j], ex[p + j]
         else:
             e_tt, e_tw = period_exps(k - kst[j], ratio[j], a, dt)
@@ -345,34 +383,37 @@ def build_functions(nd: NumericDesign, dt: float, method: str = "rk4",
     thr_lo = ca.vertcat(*new["lo"])
     ev_next = ca.vertcat(k + 1, ca.vertcat(*new["last"]), ca.vertcat(*new["kst"]), ca.vertcat(*new["hi0"]),
                          ca.vertcat(*new["lo0"]), thr_hi, thr_lo)
-    t = k * dt
-    active = t >= t_tr
-    alarm = ca.vertcat(*[ca.logic_and(active, ca.logic_or(nf0[j] > thr_hi[j], nf0[j] < thr_lo[j]))
-                         for j in range(p)])
-    estimate = ca.mtimes(_dm(gain), nf0)
+    return ev_next, thr_hi, thr_lo
 
-    step = ca.Function("smo_gen_step", [s, ev, u_a, y_meas, par] + ([ex] if c_form else []),
-                       [s_next, ev_next, t, y0, e_y0, nu, nf0, thr_hi, thr_lo, estimate, alarm, xhat0],
-                       list(STEP_INPUTS) + (["ex"] if c_form else []), list(STEP_OUTPUTS))
 
+def _init_function(nd: NumericDesign, L: Layout) -> ca.Function:
+    """smo_gen_init: x_T(0) = T [x~(0); z(0)], nu_fil(0) = 0 and the thresholds at +-rho."""
+    p, h = L.p, L.h
     xt0 = ca.SX.sym("xt0", L.n_tilde)
     zz0 = ca.SX.sym("z0", h)
     par0 = ca.SX.sym("par", L.npar)
-    rho0 = par0[ps["rho"]]
+    rho0 = par0[L.par_slices()["rho"]]
     s_init = ca.vertcat(zz0, ca.mtimes(_dm(nd.T), ca.vertcat(xt0, zz0)), ca.SX.zeros(p))
     ev_init = ca.vertcat(ca.SX(0), ca.SX.zeros(p), ca.SX.zeros(p), rho0, -rho0, rho0, -rho0)
-    init = ca.Function("smo_gen_init", [xt0, zz0, par0], [s_init, ev_init], ["xt0", "z0", "par"], ["s0", "ev0"])
+    return ca.Function("smo_gen_init", [xt0, zz0, par0], [s_init, ev_init], ["xt0", "z0", "par"], ["s0", "ev0"])
 
+
+def _guess_function(nd: NumericDesign, L: Layout) -> ca.Function:
+    """smo_gen_guess: x~(0) = C~^+ (y~ - c~) and z(0) = y2 from one measurement."""
+    p, h = L.p, L.h
+    order = [j - 1 for j in nd.order]
     ym = ca.SX.sym("y_meas", p)
     Cp = initial_guess_matrix(nd)
     xt_guess = ca.mtimes(_dm(Cp), ym - _dm(_c_tilde(nd).reshape(-1, 1)))
     z_guess = ca.vertcat(*[ym[j] for j in order[p - h:]]) if h else ca.SX(0, 1)
-    guess = ca.Function("smo_gen_guess", [ym], [xt_guess, z_guess], ["y_meas"], ["xt0", "z0"])
-    out = {"smo_gen_step": step, "smo_gen_init": init, "smo_gen_guess": guess}
-    if c_form:
-        nn = ca.SX.sym("n", p)
-        parx = ca.SX.sym("par", L.npar)
-        pairs = [period_exps(nn[j], parx[ps["ratio"]][j], float(a_nu[j]), dt) for j in range(p)]
-        ex_expr = ca.vertcat(*[e for e, _ in pairs], *[e for _, e in pairs])
-        out["smo_gen_exp"] = ca.Function("smo_gen_exp", [nn, parx], [ex_expr], ["n", "par"], ["ex"])
-    return out
+    return ca.Function("smo_gen_guess", [ym], [xt_guess, z_guess], ["y_meas"], ["xt0", "z0"])
+
+
+def _exp_function(L: Layout, a_nu: np.ndarray, dt: float) -> ca.Function:
+    """smo_gen_exp(n, par) -> ex: the exponentials of :func:`period_exps`, which the C API tabulates."""
+    nn = ca.SX.sym("n", L.p)
+    parx = ca.SX.sym("par", L.npar)
+    ps = L.par_slices()
+    pairs = [period_exps(nn[j], parx[ps["ratio"]][j], float(a_nu[j]), dt) for j in range(L.p)]
+    ex_expr = ca.vertcat(*[e for e, _ in pairs], *[e for _, e in pairs])
+    return ca.Function("smo_gen_exp", [nn, parx], [ex_expr], ["n", "par"], ["ex"])
