@@ -323,15 +323,7 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
     dt = float(P.dt if dt is None else dt)
     t_end = float(P.t_end if t_end is None else t_end)
     seed = int(P.seed if seed is None else seed)
-    if not (np.isfinite(t_end) and t_end > T_ON + 5.0):
-        raise ParameterError(f"t_end must exceed the attack onset {T_ON:g} s by at least 5 s; got {t_end!r}")
-    if isinstance(vehicles, bool) or not isinstance(vehicles, (int, np.integer)) or vehicles < 2:
-        raise ParameterError(f"--vehicles must be an integer >= 2; got {vehicles!r}")
-    if isinstance(link, bool) or not isinstance(link, (int, np.integer)) or not 1 <= link <= vehicles - 1:
-        raise ParameterError(f"--link must be in 1..{vehicles - 1} for {vehicles} vehicles; got {link!r}")
-    every = int(round(csv_every / dt))
-    if every < 1 or abs(every * dt - csv_every) > 1e-9 * csv_every:
-        raise ParameterError(f"csv_every must be a positive multiple of dt = {dt:g} s; got {csv_every!r}")
+    every = _checked_run(t_end, vehicles, link, csv_every, dt)
     platoon = build_platoon(P, vehicles, dt)
     loop = build_driver(nd, dt, P.method, build_root)
     K = int(round(t_end / dt))
@@ -347,74 +339,110 @@ def simulate(names, params: Params | None = None, out: Path | None = None, seed:
         res.extra["t_on"] = ctx.t_on
         checks = check_scenario(nm, nd, res, sc.delta, t_tr, healthy=healthy, reference=sc.reference)
         if nm == "healthy":
-            per_seed = []
-            for s in range(seed, seed + healthy_seeds):
-                r = healthy if s == seed else run(replace_seed(ctx.inputs(), s))
-                c = check_scenario("healthy", nd, r, sc.delta, t_tr)["no_false_alarm"]
-                per_seed.append({"seed": s, "pass": c["pass"], "margin": c["margin"],
-                                 "margin_per_channel": c["margin_per_channel"],
-                                 "vacuous_channels": c["vacuous_channels"],
-                                 "first_alarm_time": c["first_alarm_time"]})
-            margins = [p["margin"] for p in per_seed if p["margin"] is not None]
-            checks["no_false_alarm_over_seeds"] = {
-                "pass": all_pass({p["seed"]: p for p in per_seed}),
-                "margin": min(margins) if margins else None,
-                "seeds": per_seed, "what": f"no_false_alarm for seeds {seed}..{seed + healthy_seeds - 1}"}
-        csv_name = f"sim_{nm}.csv"
-        fa = int(res.first_alarm[link - 1])
-        summary = {
-            "scenario": nm, "description": sc.description,
-            "design": {"order": list(nd.order), "h": nd.h,  # names: platoon_smo.common.channels
-                       "channels_y": channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2),
-                       "delta": delta_names(nd.model.outputs, nd.ext.y2)},
-            "params": P.source, "dt": dt, "t_end": t_end, "method": P.method, "seed": seed,
-            "vehicles": vehicles, "link": link, "attack_onset": ctx.t_on,
-            "observer_config": loop.observer_config,
-            "first_alarm_time": None if fa < 0 else fa * dt,
-            "crash": crash_info(res),
-            "final_estimates": res.estimate[-1], "final_attack": sc.delta[-1],
-            "attack": sc.meta, "checks": checks,
-            "all_pass": all_pass(checks),
-            "undecided_checks": sorted(k for k, c in checks.items() if c["pass"] is None),
-            "errata_candidates": _errata(nm, checks, csv_name),
-            "csv": {"file": csv_name, "every_s": csv_every, "rows": len(range(0, K, every)),
-                    "columns": design_csv_columns(nd),
-                    "note": (f"decimated from dt = {dt:g} s to one row every {csv_every:g} s (sample values); "
-                             "alarm = 1 if any sample since the previous row raised it; threshold_<channel> is "
-                             "the upper, threshold_lo_<channel> the lower threshold; every column is named "
-                             "<quantity>_<signal> by platoon_smo.common.channels.csv_column, 'column_names' "
-                             "describes each with its unit; 'renamed_from' maps the numbered names of files "
-                             "written before the rename (attack_yk, nu_fil_k, threshold_k, threshold_lo_k, "
-                             "estimate_k, k = index + 1) to these"),
-                    "column_names": column_descriptions(nd), "renamed_from": renamed_from(nd)},
-            "backend": res.backend,
-        }
+            checks["no_false_alarm_over_seeds"] = _healthy_over_seeds(ctx, sc, healthy, t_tr, healthy_seeds)
+        summary = _summary(nm, sc, res, checks, ctx, loop, dt=dt, t_end=t_end, vehicles=vehicles, csv_every=csv_every)
         if rows != tuple(range(len(MEASUREMENTS))):  # another sensor set: what the observer does not read
             summary["observer_reads"] = _observer_reads(nd, sc)
         if vehicles > 2:
             summary["links"] = _link_table(res)
-            summary["links_csv"] = {"file": f"sim_{nm}_links.csv", "every_s": csv_every,
-                                    "columns": links_csv_columns(vehicles),
-                                    "note": "every link j = 1..N-1 (car j follows car j-1; gap_link<j> [m], "
-                                            "rel_speed_link<j> = v_(j-1) - v_j [m/s], true values) and every car "
-                                            "c = 0..N-1 (v_car<c> [m/s], a_car<c> [m/s^2]); car 0 leads; "
-                                            "'renamed_from' maps the names of files written before the rename "
-                                            "(gap_j, rel_speed_j, v_c, a_c) to these",
-                                    "renamed_from": links_renamed_from(vehicles)}
+            summary["links_csv"] = _links_csv_meta(nm, vehicles, csv_every)
         if nm == "stealthy":
             summary["reference_csv"] = "sim_stealthy_reference.csv"
             summary["stealth_atol"] = STEALTH_ATOL
             summary["generator_variants"] = _stealthy_variants(ctx, sc.reference)
         outcomes[nm] = Outcome(sc, res, checks, rounded(summary))
         if out is not None:
-            out = Path(out)
-            write_csv(out / csv_name, res, sc, every, nd)
-            if vehicles > 2:
-                atomic_write_text(out / f"sim_{nm}_links.csv", links_csv_text(res, float(P.L)))
-            if nm == "stealthy":
-                write_csv(out / "sim_stealthy_reference.csv", sc.reference, None, every, nd)
-            write_json(out / f"sim_{nm}.json", outcomes[nm].summary)
+            _write_scenario(Path(out), nm, outcomes[nm], ctx, vehicles)
     return outcomes
+
+
+def _checked_run(t_end: float, vehicles, link, csv_every: float, dt: float) -> int:
+    """The samples between CSV rows, after checking the horizon, the platoon size, the link and the decimation."""
+    if not (np.isfinite(t_end) and t_end > T_ON + 5.0):
+        raise ParameterError(f"t_end must exceed the attack onset {T_ON:g} s by at least 5 s; got {t_end!r}")
+    if isinstance(vehicles, bool) or not isinstance(vehicles, (int, np.integer)) or vehicles < 2:
+        raise ParameterError(f"--vehicles must be an integer >= 2; got {vehicles!r}")
+    if isinstance(link, bool) or not isinstance(link, (int, np.integer)) or not 1 <= link <= vehicles - 1:
+        raise ParameterError(f"--link must be in 1..{vehicles - 1} for {vehicles} vehicles; got {link!r}")
+    every = int(round(csv_every / dt))
+    if every < 1 or abs(every * dt - csv_every) > 1e-9 * csv_every:
+        raise ParameterError(f"csv_every must be a positive multiple of dt = {dt:g} s; got {csv_every!r}")
+    return every
+
+
+def _healthy_over_seeds(ctx: SimContext, sc: Scenario, healthy: LoopResult, t_tr: float, healthy_seeds: int) -> dict:
+    """The check no_false_alarm_over_seeds: no_false_alarm of the healthy run for ``healthy_seeds`` seeds."""
+    seed = ctx.seed
+    per_seed = []
+    for s in range(seed, seed + healthy_seeds):
+        r = healthy if s == seed else ctx.run(replace_seed(ctx.inputs(), s))
+        c = check_scenario("healthy", ctx.nd, r, sc.delta, t_tr)["no_false_alarm"]
+        per_seed.append({"seed": s, "pass": c["pass"], "margin": c["margin"],
+                         "margin_per_channel": c["margin_per_channel"],
+                         "vacuous_channels": c["vacuous_channels"],
+                         "first_alarm_time": c["first_alarm_time"]})
+    margins = [p["margin"] for p in per_seed if p["margin"] is not None]
+    return {"pass": all_pass({p["seed"]: p for p in per_seed}),
+            "margin": min(margins) if margins else None,
+            "seeds": per_seed, "what": f"no_false_alarm for seeds {seed}..{seed + healthy_seeds - 1}"}
+
+
+def _summary(nm: str, sc: Scenario, res: LoopResult, checks: dict, ctx: SimContext, loop, *, dt: float,
+             t_end: float, vehicles, csv_every: float) -> dict:
+    """sim_<scenario>.json before rounding: the run, its first alarm, crash, estimates, checks and CSV columns."""
+    nd, P = ctx.nd, ctx.params
+    csv_name = f"sim_{nm}.csv"
+    fa = int(res.first_alarm[ctx.link - 1])
+    return {
+        "scenario": nm, "description": sc.description,
+        "design": {"order": list(nd.order), "h": nd.h,  # names: platoon_smo.common.channels
+                   "channels_y": channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2),
+                   "delta": delta_names(nd.model.outputs, nd.ext.y2)},
+        "params": P.source, "dt": dt, "t_end": t_end, "method": P.method, "seed": ctx.seed,
+        "vehicles": vehicles, "link": ctx.link, "attack_onset": ctx.t_on,
+        "observer_config": loop.observer_config,
+        "first_alarm_time": None if fa < 0 else fa * dt,
+        "crash": crash_info(res),
+        "final_estimates": res.estimate[-1], "final_attack": sc.delta[-1],
+        "attack": sc.meta, "checks": checks,
+        "all_pass": all_pass(checks),
+        "undecided_checks": sorted(k for k, c in checks.items() if c["pass"] is None),
+        "errata_candidates": _errata(nm, checks, csv_name),
+        "csv": {"file": csv_name, "every_s": csv_every, "rows": len(range(0, ctx.n_steps, ctx.decimate)),
+                "columns": design_csv_columns(nd),
+                "note": (f"decimated from dt = {dt:g} s to one row every {csv_every:g} s (sample values); "
+                         "alarm = 1 if any sample since the previous row raised it; threshold_<channel> is "
+                         "the upper, threshold_lo_<channel> the lower threshold; every column is named "
+                         "<quantity>_<signal> by platoon_smo.common.channels.csv_column, 'column_names' "
+                         "describes each with its unit; 'renamed_from' maps the numbered names of files "
+                         "written before the rename (attack_yk, nu_fil_k, threshold_k, threshold_lo_k, "
+                         "estimate_k, k = index + 1) to these"),
+                "column_names": column_descriptions(nd), "renamed_from": renamed_from(nd)},
+        "backend": res.backend,
+    }
+
+
+def _links_csv_meta(nm: str, vehicles: int, csv_every: float) -> dict:
+    """The summary's ``links_csv`` entry: the file of every link and car of a platoon of more than two cars."""
+    return {"file": f"sim_{nm}_links.csv", "every_s": csv_every,
+            "columns": links_csv_columns(vehicles),
+            "note": "every link j = 1..N-1 (car j follows car j-1; gap_link<j> [m], "
+                    "rel_speed_link<j> = v_(j-1) - v_j [m/s], true values) and every car "
+                    "c = 0..N-1 (v_car<c> [m/s], a_car<c> [m/s^2]); car 0 leads; "
+                    "'renamed_from' maps the names of files written before the rename "
+                    "(gap_j, rel_speed_j, v_c, a_c) to these",
+            "renamed_from": links_renamed_from(vehicles)}
+
+
+def _write_scenario(out: Path, nm: str, o: Outcome, ctx: SimContext, vehicles) -> None:
+    """The files of one scenario in ``out``: its CSV (and links CSV, stealthy reference) and its JSON."""
+    every, nd = ctx.decimate, ctx.nd
+    write_csv(out / f"sim_{nm}.csv", o.result, o.scenario, every, nd)
+    if vehicles > 2:
+        atomic_write_text(out / f"sim_{nm}_links.csv", links_csv_text(o.result, float(ctx.params.L)))
+    if nm == "stealthy":
+        write_csv(out / "sim_stealthy_reference.csv", o.scenario.reference, None, every, nd)
+    write_json(out / f"sim_{nm}.json", o.summary)
 
 
 def _observer_reads(nd: NumericDesign, sc: Scenario) -> dict:
