@@ -85,113 +85,135 @@ def write_figures(outcomes: dict, nd, out: Path) -> list[Path]:
     out = Path(out)
     paths = []
     cols = [nm for nm in COLUMN_ORDER if nm in outcomes]
-    outs = list(nd.model.outputs)
-    chan = channel_names(outs, nd.ext.y1, nd.ext.y2)
-    dnames = delta_names(outs, nd.ext.y2)
     files = figure_files(cols)
-    width = max(_COL_W * len(cols), _MIN_W)
     with plt.rc_context({"font.size": 8, "axes.titlesize": 9, "lines.linewidth": 1.0}):
         if cols:
             # simulate's loop runs the raw smo_step with the e1(0) = 0 thresholds, the observer started at the true state
             platoon = f"{_platoon_text(outcomes[cols[0]].result)}\n{design_text(nd)} (raw smo_step)"
-            # as Fig. 1: estimates
-            nrow = 1 + nd.h
-            fig, ax = plt.subplots(nrow, len(cols), figsize=(width, 1.7 * nrow), sharex=True, squeeze=False)
-            for c, nm in enumerate(cols):
-                o = outcomes[nm]
-                res = o.result
-                step = max(1, int(round(_EVERY_S / res.dt)))
-                t = res.t[::step]
-                for r in range(nrow):
-                    a = ax[r, c]
-                    a.plot(t, o.scenario.delta[::step, r], color="k", label=r"attack $\Delta$")
-                    a.plot(t, res.estimate[::step, r], color="tab:red", alpha=0.8,
-                           label=r"estimate $-G^{+}\nu_{\mathrm{fil}}$")
-                    a.set_ylabel(f"{math_label(dnames[r])} [{unit(dnames[r], math=True)}]")
-                    a.grid(alpha=0.3)
-                    if r == 0:
-                        a.set_title(_TITLES[nm])
-                    if r == nrow - 1:
-                        a.set_xlabel("$t$ [s]")
-            ax[0, 0].legend(loc="best", fontsize=7)
-            fig.suptitle(f"Applied attacks and their estimates\n{platoon}")
-            fig.tight_layout()
-            paths.append(atomic_write_bytes(out / files[0], _png(fig)))
-            plt.close(fig)
-            # as Fig. 2: EOI and thresholds
-            fig, ax = plt.subplots(nd.p, len(cols), figsize=(width, 1.7 * nd.p), sharex=True, squeeze=False)
-            for c, nm in enumerate(cols):
-                res = outcomes[nm].result
-                step = max(1, int(round(_EVERY_S / res.dt)))
-                t = res.t[::step]
-                for r in range(nd.p):
-                    a = ax[r, c]
-                    a.plot(t, res.threshold[::step, r], color="tab:gray", lw=0.8, label="thresholds")
-                    a.plot(t, res.threshold_lo[::step, r], color="tab:gray", lw=0.8)
-                    a.plot(t, res.nu_fil[::step, r], color="tab:blue", label=r"$\nu_{\mathrm{fil}}$")
-                    alarm = np.flatnonzero(res.alarm)
-                    if alarm.size:
-                        a.axvline(alarm[0] * res.dt, color="tab:red", ls="--", lw=0.8, label="first alarm")
-                    hi = max(float(np.max(np.abs(res.nu_fil[res.t >= 5.0, r]), initial=0.0)) * 3,
-                             float(np.min(res.threshold[res.t >= 5.0, r], initial=np.inf)) * 1.5)
-                    if np.isfinite(hi) and hi > 0:
-                        a.set_ylim(-hi, hi)
-                    a.set_ylabel(f"$\\nu_{{\\mathrm{{fil}}}}$, {math_label(chan[r])}\n[{injection_unit(chan[r], math=True)}]")
-                    a.grid(alpha=0.3)
-                    if r == 0:
-                        a.set_title(_TITLES[nm] + ("" if not alarm.size else " (alarm)"))
-                        a.legend(loc="upper right", fontsize=7)
-                    if r == nd.p - 1:
-                        a.set_xlabel("$t$ [s]")
-            fig.suptitle(f"EOI and the thresholds of Theorem 1 per channel\n{platoon}")
-            fig.tight_layout()
-            paths.append(atomic_write_bytes(out / files[1], _png(fig)))
-            plt.close(fig)
-            # as Fig. 3: platoon response
-            fig, ax = plt.subplots(3, len(cols), figsize=(width, 5.4), sharex=True, squeeze=False)
-            for c, nm in enumerate(cols):
-                o = outcomes[nm]
-                res = o.result
-                step = max(1, int(round(_EVERY_S / res.dt)))
-                t = res.t[::step]
-                h = o.scenario.healthy
-                ax[0, c].plot(t, res.gap[::step], color="k", label="gap $d_i$")
-                if h is not None:
-                    ax[0, c].plot(t, h.gap[::step], color="tab:gray", ls=":", label="healthy run")
-                ax[0, c].axhline(0.0, color="tab:red", lw=0.6, label="$d_i = 0$ (contact)")
-                ax[0, c].set_ylabel("$d_i$ [m]")
-                ax[1, c].plot(t, res.rel_speed[::step], color="k", label="$v_{i-1} - v_i$")
-                ax[1, c].axhline(0.0, color="tab:gray", lw=0.6, label="zero")
-                ax[1, c].set_ylabel("$v_{i-1} - v_i$ [m/s]")
-                ax[2, c].plot(t, res.pair[::step, 0, 1], color="tab:blue", label="$v_{i-1}$")
-                ax[2, c].plot(t, res.pair[::step, 1, 1], color="tab:orange", label="$v_i$")
-                ax[2, c].set_ylabel("speed [m/s]")
-                ax[2, c].set_xlabel("$t$ [s]")
-                k = int(res.first_crash[res.link - 1])
-                title = _TITLES[nm]
-                if k >= 0:
-                    title += f": crash at {k * res.dt:.1f} s, {abs(res.crash_rel_speed[res.link - 1]):.2f} m/s"
-                    for r in range(3):
-                        ax[r, c].axvline(k * res.dt, color="tab:red", ls="--", lw=0.8, label="crash")
-                    g = res.gap
-                    lo = float(np.min(g[: k + int(5.0 / res.dt)]))
-                    ax[0, c].set_ylim(min(lo, -1.0) * 1.1, float(np.max(g)) * 1.2 + 1)
-                else:
-                    title += ": no crash"
-                ax[0, c].set_title(title)
-                for r in range(3):
-                    ax[r, c].grid(alpha=0.3)
-                    if c == 0:
-                        ax[r, c].legend(loc="best", fontsize=7)
-            fig.suptitle(f"Platoon response (no collision model after a crash)\n{platoon}")
-            fig.tight_layout()
-            paths.append(atomic_write_bytes(out / files[2], _png(fig)))
-            plt.close(fig)
+            paths.append(_estimates_figure(plt, outcomes, cols, nd, platoon, out / files[0]))
+            paths.append(_eoi_figure(plt, outcomes, cols, nd, platoon, out / files[1]))
+            paths.append(_response_figure(plt, outcomes, cols, platoon, out / files[2]))
         for nm, o in outcomes.items():
             res = o.result
             if res.states.ndim == 3 and res.states.shape[1] > 2:
                 paths.append(_links_figure(plt, nm, res, float(nd.params.L), out, design_text(nd)))
     return paths
+
+
+def _width(cols) -> float:
+    """The width of a figure with one column per scenario [in]."""
+    return max(_COL_W * len(cols), _MIN_W)
+
+
+def _estimates_figure(plt, outcomes: dict, cols: list, nd, platoon: str, path: Path) -> Path:
+    """As Fig. 1: each applied attack Delta and its estimate -G^+ nu_fil, one row per entry of Delta."""
+    dnames = delta_names(list(nd.model.outputs), nd.ext.y2)
+    nrow = 1 + nd.h
+    fig, ax = plt.subplots(nrow, len(cols), figsize=(_width(cols), 1.7 * nrow), sharex=True, squeeze=False)
+    for c, nm in enumerate(cols):
+        o = outcomes[nm]
+        res = o.result
+        step = max(1, int(round(_EVERY_S / res.dt)))
+        t = res.t[::step]
+        for r in range(nrow):
+            a = ax[r, c]
+            a.plot(t, o.scenario.delta[::step, r], color="k", label=r"attack $\Delta$")
+            a.plot(t, res.estimate[::step, r], color="tab:red", alpha=0.8,
+                   label=r"estimate $-G^{+}\nu_{\mathrm{fil}}$")
+            a.set_ylabel(f"{math_label(dnames[r])} [{unit(dnames[r], math=True)}]")
+            a.grid(alpha=0.3)
+            if r == 0:
+                a.set_title(_TITLES[nm])
+            if r == nrow - 1:
+                a.set_xlabel("$t$ [s]")
+    ax[0, 0].legend(loc="best", fontsize=7)
+    fig.suptitle(f"Applied attacks and their estimates\n{platoon}")
+    fig.tight_layout()
+    written = atomic_write_bytes(path, _png(fig))
+    plt.close(fig)
+    return written
+
+
+def _eoi_figure(plt, outcomes: dict, cols: list, nd, platoon: str, path: Path) -> Path:
+    """As Fig. 2: the EOI nu_fil and the thresholds of Theorem 1, one row per channel of y, the first alarm marked."""
+    chan = channel_names(list(nd.model.outputs), nd.ext.y1, nd.ext.y2)
+    fig, ax = plt.subplots(nd.p, len(cols), figsize=(_width(cols), 1.7 * nd.p), sharex=True, squeeze=False)
+    for c, nm in enumerate(cols):
+        res = outcomes[nm].result
+        step = max(1, int(round(_EVERY_S / res.dt)))
+        t = res.t[::step]
+        for r in range(nd.p):
+            a = ax[r, c]
+            a.plot(t, res.threshold[::step, r], color="tab:gray", lw=0.8, label="thresholds")
+            a.plot(t, res.threshold_lo[::step, r], color="tab:gray", lw=0.8)
+            a.plot(t, res.nu_fil[::step, r], color="tab:blue", label=r"$\nu_{\mathrm{fil}}$")
+            alarm = np.flatnonzero(res.alarm)
+            if alarm.size:
+                a.axvline(alarm[0] * res.dt, color="tab:red", ls="--", lw=0.8, label="first alarm")
+            hi = max(float(np.max(np.abs(res.nu_fil[res.t >= 5.0, r]), initial=0.0)) * 3,
+                     float(np.min(res.threshold[res.t >= 5.0, r], initial=np.inf)) * 1.5)
+            if np.isfinite(hi) and hi > 0:
+                a.set_ylim(-hi, hi)
+            a.set_ylabel(f"$\\nu_{{\\mathrm{{fil}}}}$, {math_label(chan[r])}\n[{injection_unit(chan[r], math=True)}]")
+            a.grid(alpha=0.3)
+            if r == 0:
+                a.set_title(_TITLES[nm] + ("" if not alarm.size else " (alarm)"))
+                a.legend(loc="upper right", fontsize=7)
+            if r == nd.p - 1:
+                a.set_xlabel("$t$ [s]")
+    fig.suptitle(f"EOI and the thresholds of Theorem 1 per channel\n{platoon}")
+    fig.tight_layout()
+    written = atomic_write_bytes(path, _png(fig))
+    plt.close(fig)
+    return written
+
+
+def _response_column(ax, c: int, nm: str, o) -> None:
+    """Column ``c`` of Fig. 3: the gap d_i (and the healthy run's), v_{i-1} - v_i and both speeds, a crash marked."""
+    res = o.result
+    step = max(1, int(round(_EVERY_S / res.dt)))
+    t = res.t[::step]
+    h = o.scenario.healthy
+    ax[0, c].plot(t, res.gap[::step], color="k", label="gap $d_i$")
+    if h is not None:
+        ax[0, c].plot(t, h.gap[::step], color="tab:gray", ls=":", label="healthy run")
+    ax[0, c].axhline(0.0, color="tab:red", lw=0.6, label="$d_i = 0$ (contact)")
+    ax[0, c].set_ylabel("$d_i$ [m]")
+    ax[1, c].plot(t, res.rel_speed[::step], color="k", label="$v_{i-1} - v_i$")
+    ax[1, c].axhline(0.0, color="tab:gray", lw=0.6, label="zero")
+    ax[1, c].set_ylabel("$v_{i-1} - v_i$ [m/s]")
+    ax[2, c].plot(t, res.pair[::step, 0, 1], color="tab:blue", label="$v_{i-1}$")
+    ax[2, c].plot(t, res.pair[::step, 1, 1], color="tab:orange", label="$v_i$")
+    ax[2, c].set_ylabel("speed [m/s]")
+    ax[2, c].set_xlabel("$t$ [s]")
+    k = int(res.first_crash[res.link - 1])
+    title = _TITLES[nm]
+    if k >= 0:
+        title += f": crash at {k * res.dt:.1f} s, {abs(res.crash_rel_speed[res.link - 1]):.2f} m/s"
+        for r in range(3):
+            ax[r, c].axvline(k * res.dt, color="tab:red", ls="--", lw=0.8, label="crash")
+        g = res.gap
+        lo = float(np.min(g[: k + int(5.0 / res.dt)]))
+        ax[0, c].set_ylim(min(lo, -1.0) * 1.1, float(np.max(g)) * 1.2 + 1)
+    else:
+        title += ": no crash"
+    ax[0, c].set_title(title)
+    for r in range(3):
+        ax[r, c].grid(alpha=0.3)
+        if c == 0:
+            ax[r, c].legend(loc="best", fontsize=7)
+
+
+def _response_figure(plt, outcomes: dict, cols: list, platoon: str, path: Path) -> Path:
+    """As Fig. 3: the platoon's response to each scenario (no collision model after a crash)."""
+    fig, ax = plt.subplots(3, len(cols), figsize=(_width(cols), 5.4), sharex=True, squeeze=False)
+    for c, nm in enumerate(cols):
+        _response_column(ax, c, nm, outcomes[nm])
+    fig.suptitle(f"Platoon response (no collision model after a crash)\n{platoon}")
+    fig.tight_layout()
+    written = atomic_write_bytes(path, _png(fig))
+    plt.close(fig)
+    return written
 
 
 def link_signals(res, L: float) -> dict[str, np.ndarray]:
