@@ -549,11 +549,17 @@ def _band(tr: np.ndarray, p: int) -> np.ndarray:
 
 
 def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
+    """fig_fault_alarm.png and fig_fault_clear.png of the fault matrix, written into ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return [_alarm_figure(plt, rig, out, seed, t_end), _clear_figure(plt, rig, out, seed, t_end)]
+
+
+def _alarm_figure(plt, rig: FaultRig, out: Path, seed: int, t_end: float) -> Path:
+    """fig_fault_alarm.png: per picked fault, each channel's EOI in its threshold band, legacy beside the policy."""
     ch = rig.summary["design"]["channels"]
     p = len(ch)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -568,30 +574,8 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
                    for tr in traces.values())
         lim = min(max(1.6, 1.15 * peak), _BAND_CLIP)  # one scale for both columns of a row
         for col, mode in enumerate(("legacy", "policy")):
-            ax, tr = axes[row][col], traces[mode]
-            ts = tr[sel, 0]
-            held = tr[sel, 18] != 0
-            band = np.where(held[:, None], np.nan, _band(tr[sel], p))
-            for k in range(p):
-                ax.plot(ts, np.clip(band[:, k], -lim, lim), lw=0.9, color=colors[k % len(colors)],
-                        label=math_label(ch[k]) + f" ({ch[k]})")
-            ax.axhline(1.0, color="k", ls="--", lw=0.7, label="thresholds (upper, lower)")
-            ax.axhline(-1.0, color="k", ls="--", lw=0.7)
-            ax.fill_between(ts, 0, 1, where=held, color="0.85", transform=ax.get_xaxis_transform(),
-                            label="not armed (no alarm possible)")
-            ax.axvspan(c.t0, max(c.t_end_fault, c.t0 + rig.dt), color="orange", alpha=0.3, label="fault")
-            al = tr[sel, 17] > 0
-            if al.any():  # the C output's alarm, and which of the plotted channels are outside their band then
-                out_ch = [ch[k] for k in range(p) if np.any(np.abs(band[al, k]) > 1)]
-                ax.fill_between(ts, 0.0, 0.06, where=al, color="r", transform=ax.get_xaxis_transform(), lw=0,
-                                label="alarm (C output)")
-                ax.text(0.99, 0.08, "alarm: " + (", ".join(out_ch) if out_ch else "a sample between two plotted"),
-                        transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="r")
-            if peak * 1.15 > lim:
-                ax.text(0.01, 0.97, f"clipped at $\\pm${lim:g}", transform=ax.transAxes, va="top", fontsize=7)
-            ax.set_ylim(-lim, lim)
-            what = "legacy: raw smo_step, e1(0) = 0 thresholds" if mode == "legacy" else "policy: smo_update"
-            ax.set_title(f"{c.name} ({c.group}); {what}", fontsize=9)
+            ax = axes[row][col]
+            _band_panel(ax, rig, c, traces[mode], sel, mode, ch, colors, lim, peak)
             if col == 0:
                 ax.set_ylabel(r"$\nu_{fil}$ in its threshold band" + "\n" + r"($\pm 1$ = threshold) [1]", fontsize=9)
             if row == len(picks) - 1:
@@ -606,9 +590,42 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
     fig.suptitle(f"Faults, legacy against the fault policy: each channel's EOI relative to its thresholds "
                  f"({_design_label(rig)}, seed {seed})", fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    p1 = atomic_write_bytes(out / "fig_fault_alarm.png", _png(fig))
+    path = atomic_write_bytes(out / "fig_fault_alarm.png", _png(fig))
     plt.close(fig)
+    return path
 
+
+def _band_panel(ax, rig: FaultRig, c: Case, tr: np.ndarray, sel, mode: str, ch, colors, lim: float,
+                peak: float) -> None:
+    """One panel of fig_fault_alarm.png: the band positions of one mode's trace around a fault, its alarm marked."""
+    p = len(ch)
+    ts = tr[sel, 0]
+    held = tr[sel, 18] != 0
+    band = np.where(held[:, None], np.nan, _band(tr[sel], p))
+    for k in range(p):
+        ax.plot(ts, np.clip(band[:, k], -lim, lim), lw=0.9, color=colors[k % len(colors)],
+                label=math_label(ch[k]) + f" ({ch[k]})")
+    ax.axhline(1.0, color="k", ls="--", lw=0.7, label="thresholds (upper, lower)")
+    ax.axhline(-1.0, color="k", ls="--", lw=0.7)
+    ax.fill_between(ts, 0, 1, where=held, color="0.85", transform=ax.get_xaxis_transform(),
+                    label="not armed (no alarm possible)")
+    ax.axvspan(c.t0, max(c.t_end_fault, c.t0 + rig.dt), color="orange", alpha=0.3, label="fault")
+    al = tr[sel, 17] > 0
+    if al.any():  # the C output's alarm, and which of the plotted channels are outside their band then
+        out_ch = [ch[k] for k in range(p) if np.any(np.abs(band[al, k]) > 1)]
+        ax.fill_between(ts, 0.0, 0.06, where=al, color="r", transform=ax.get_xaxis_transform(), lw=0,
+                        label="alarm (C output)")
+        ax.text(0.99, 0.08, "alarm: " + (", ".join(out_ch) if out_ch else "a sample between two plotted"),
+                transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="r")
+    if peak * 1.15 > lim:
+        ax.text(0.01, 0.97, f"clipped at $\\pm${lim:g}", transform=ax.transAxes, va="top", fontsize=7)
+    ax.set_ylim(-lim, lim)
+    what = "legacy: raw smo_step, e1(0) = 0 thresholds" if mode == "legacy" else "policy: smo_update"
+    ax.set_title(f"{c.name} ({c.group}); {what}", fontsize=9)
+
+
+def _clear_figure(plt, rig: FaultRig, out: Path, seed: int, t_end: float) -> Path:
+    """fig_fault_clear.png: the time to clear an alarm after a data gap against the gap's length, per mode."""
     fig, ax = plt.subplots(figsize=(6.8, 4.0))
     bound = float(rig.policy["hold_after_trust_point_s"])
     res = {m: [] for m in MODES}
@@ -641,9 +658,9 @@ def _figures(rig: FaultRig, out: Path, seed: int, t_end: float) -> list[Path]:
     ax.set_title(f"Time to clear an alarm after a data gap ({_design_label(rig)}, seed {seed})", fontsize=9)
     ax.legend(fontsize=7.5, loc="center right")
     fig.tight_layout()
-    p2 = atomic_write_bytes(out / "fig_fault_clear.png", _png(fig))
+    path = atomic_write_bytes(out / "fig_fault_clear.png", _png(fig))
     plt.close(fig)
-    return [p1, p2]
+    return path
 
 
 def write_matrix(rig: FaultRig, out: Path, figures: bool = True, **kw) -> dict:
