@@ -266,32 +266,42 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
     if [nd.model.outputs[j - 1] for j in nd.ext.y1] != ["rel_speed"]:
         raise AssumptionViolated(f"the {name} scenario follows thm:undetectable, stated for y1 = y~(2) "
                                  f"(relative speed); this design has y1 = y~{list(nd.ext.y1)}")
-    rel = nd.model.outputs.index("rel_speed")  # per-channel vectors (Delta_y_bar) follow the model's outputs
-    t = ctx.t
     if name == "nonstealthy":
-        dq, qmeta = _quantifiable_delta(ctx, healthy)
-        delta = zero_delta.copy()
-        delta[:, 2:] = dq[:, 2:]  # Delta(1) = Delta(2) = 0; Delta(3), Delta(4) as in quantifiable
-        used = np.abs(eoi_gain(nd) @ delta[-1])
-        room = np.maximum(qmeta["room"] - used, 0.0)
-        horizon = float(t[-1] - ctx.t_on) if t[-1] > ctx.t_on else 1.0
-        best = None
-        for om in np.logspace(-1.5, 1.0, 26):
-            peak = sine_response_peak(nd, float(om), horizon)
-            ok = peak > 1e-12
-            amp = float(np.min(FRACTION * room[ok] / peak[ok])) if np.any(ok) else 0.0
-            amp = min(amp, float(ctx.params.Delta_y_bar[rel]))
-            if best is None or amp > best[1]:
-                best = (float(om), amp, peak)
-        om, amp, peak = best
-        y1 = sinusoid(t, ctx.t_on, amp, om)
-        du, dy = _delta_to_y(nd, delta, y1[:, None])
-        meta = {"omega": om, "amplitude_y1": amp, "unit_peak_nu_fil": peak, "room_left": room,
-                "fraction": FRACTION, "steps": qmeta["amplitude"]}
-        return Scenario(name, "sinusoidal Delta y1 on the relative speed, Delta(1) = Delta(2) = 0, "
-                              "Delta(3), Delta(4) as in quantifiable", ctx.inputs(du, dy), delta,
-                        y1[:, None], meta, healthy=healthy)
-    # stealthy
+        return _nonstealthy_scenario(ctx, healthy, zero_delta)
+    return _stealthy_scenario(ctx, healthy)
+
+
+def _nonstealthy_scenario(ctx: SimContext, healthy: LoopResult, zero_delta: np.ndarray) -> Scenario:
+    """The non-stealthy scenario: the quantifiable Delta(3), Delta(4) and the largest sinusoid Delta y1 the EOI has room for."""
+    nd, t = ctx.nd, ctx.t
+    rel = nd.model.outputs.index("rel_speed")  # per-channel vectors (Delta_y_bar) follow the model's outputs
+    dq, qmeta = _quantifiable_delta(ctx, healthy)
+    delta = zero_delta.copy()
+    delta[:, 2:] = dq[:, 2:]  # Delta(1) = Delta(2) = 0; Delta(3), Delta(4) as in quantifiable
+    used = np.abs(eoi_gain(nd) @ delta[-1])
+    room = np.maximum(qmeta["room"] - used, 0.0)
+    horizon = float(t[-1] - ctx.t_on) if t[-1] > ctx.t_on else 1.0
+    best = None
+    for om in np.logspace(-1.5, 1.0, 26):
+        peak = sine_response_peak(nd, float(om), horizon)
+        ok = peak > 1e-12
+        amp = float(np.min(FRACTION * room[ok] / peak[ok])) if np.any(ok) else 0.0
+        amp = min(amp, float(ctx.params.Delta_y_bar[rel]))
+        if best is None or amp > best[1]:
+            best = (float(om), amp, peak)
+    om, amp, peak = best
+    y1 = sinusoid(t, ctx.t_on, amp, om)
+    du, dy = _delta_to_y(nd, delta, y1[:, None])
+    meta = {"omega": om, "amplitude_y1": amp, "unit_peak_nu_fil": peak, "room_left": room,
+            "fraction": FRACTION, "steps": qmeta["amplitude"]}
+    return Scenario("nonstealthy", "sinusoidal Delta y1 on the relative speed, Delta(1) = Delta(2) = 0, "
+                                   "Delta(3), Delta(4) as in quantifiable", ctx.inputs(du, dy), delta,
+                    y1[:, None], meta, healthy=healthy)
+
+
+def _stealthy_scenario(ctx: SimContext, healthy: LoopResult) -> Scenario:
+    """The stealthy scenario of thm:undetectable: car j's data in a world where Delta y1 is a filtered ramp, less the healthy."""
+    nd, K, t = ctx.nd, ctx.n_steps, ctx.t
     j = ctx.link
     tau_prev = float(ctx.platoon.tau[j - 1])
     Y, y1, y1d, y1dd = filtered_ramp(t, ctx.t_on, STEALTHY_SLOPE, STEALTHY_T)
@@ -323,7 +333,7 @@ def build_scenario(name: str, ctx: SimContext, healthy: LoopResult | None = None
             "generator_vs_construction": gen_err,
             "exceeds_Delta_bar_from": None if over.size == 0 else float(t[over[0]])}
     meta.update(_proofs_generator_check(ctx.params, nd, t, Y, y1, y1d, y1dd, delta_u, dy))
-    return Scenario(name, "stealthy attack of thm:undetectable: Delta y1 a filtered ramp of positive slope",
+    return Scenario("stealthy", "stealthy attack of thm:undetectable: Delta y1 a filtered ramp of positive slope",
                     ctx.inputs(delta_u, dy), delta, dy[:, 1:2].copy(), meta, reference=ref,
                     reference_inputs=ref_inputs, healthy=healthy)
 
