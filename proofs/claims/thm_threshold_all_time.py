@@ -178,35 +178,9 @@ def _compute(ctx: Context):
     rank_bound = 1 + nd.h - ic.basis.cols
     keep_trusted = [c for c in chans if keep["status"][c] != "all time"]
     issue_TL = issue_T_L(ctx)
-    root = {
-        "A11_eigenvalues_at_params": eig, "A11_eigenvalues_symbolic": eig_sym,
-        "observed_eigenvalues": [str(x) for x in modes_p.observed],
-        "trust_dependent_eigenvalues": [str(x) for x in modes_p.trust_dependent],
-        "trust_dependent_modes": modes_p.names["left"], "trust_dependent_modes_symbolic": modes_sym.names["left"],
-        "unobservable_directions": modes_p.to_json()["unobservable_basis"],
-        "driven_by_healthy_noise": [m for m in modes_p.names["left"] if m not in modes_p.names["undriven"]],
-        "undriven": modes_p.names["undriven"],
-        "issue_claim": "A11 has eigenvalues 0, 0, 0 and A21 sees two of them (the gap p_{i-1} - p_i and v_i)",
-        "issue_claim_confirmed": (eig.get("0") == 3 and len(modes_p.trust_dependent) == 2
-                                  and modes_p.names["left"][0] in ("-p + p_prev", "p_prev - p")),
-        "precisely": "the second observed zero mode is v + tau_i a (v once the a transient has decayed); the third "
-                     "zero eigenvalue (the common shift p_prev + p) is unobservable and never reaches the EOI"}
-    refute = {"issue": "rank G drops from 4 to 3 for a T_L that stabilises", "exact_rank_G_every_trust_free_T_at_most":
-              rank_bound, "exact_rank_G_option_b": att_b.rank,
-              "why_3": "codegen.observer.estimate_gain fell back to the printed A21 A11^+ F1 - F2 when ass:polesF "
-                       "fails (the unobservable zero of A11 - K A21 is excited by -K F2); that form is not the EOI's "
-                       "final value (erratum ass:rank/basis); with the observed final value it is 2"}
-    wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
-    pre = [
-        precondition("polesE_paper_T", "ass:polesE (paper's T, selection witness)", wit.polesE.verdict,
-                     f"x1 = {list(t.witness)}; poles of (A11, E1) = {[str(p) for p in wit.polesE.poles]}"),
-        precondition("K_verified", "option (b) K verified exactly", bool(sd.verification["ok"]),
-                     f"decay {sd.verification['stabilised_part_decay']}; observed ass:polesE "
-                     f"{sd.verification['ass:polesE_observed']}"),
-        precondition("certificates_verified", "Lyapunov certificates of the all-time bounds verified exactly "
-                     "(Sylvester)", all(b.certificate is None or b.certificate.verify() for b in ih_p.A21e1 + ih_b.A21e1),
-                     "platoon_smo.proofs.trust.l1_bound"),
-    ]
+    root = _root_cause(eig, eig_sym, modes_p, modes_sym)
+    refute = _rank_3_refuted(rank_bound, att_b)
+    pre = _preconditions(ctx, t, sd, ih_p, ih_b)
     evidence = {
         "root_cause": root,
         "paper_T": paper, "paper_T_finite_horizon_s": _j(horizon_p),
@@ -219,28 +193,7 @@ def _compute(ctx: Context):
         "ramp_conflict_paper_T": conflict_p, "ramp_conflict_option_b": conflict_b,
         "printed_polesE_polesF_without_trust": printed,
         "issue_rank_3_refuted": {**refute, "issue_T_L_reproduced": issue_TL},
-        "proofs": {
-            "no_trust_free_T_quantifies": (
-                f"{ic_dirs}: a constant attack d in the span {ic.to_json()['basis']} gives, for all t, the output of "
-                f"the initial change x0 {ic.to_json()['witnesses_x0']} (C_e x0 = 0, F_e d - A_e x0 unobservable). The "
-                "EOI is a function of the output, so for a T with no trust-dependent mode (every initial error "
-                "decays in the EOI) the EOI of d tends to the healthy one: G d = 0. Hence rank G <= "
-                f"1 + h - {ic.basis.cols} = {rank_bound} for every such T, and {ic_dirs} are never quantifiable "
-                "without a trusted initial condition."),
-            "no_trust_free_T_quantifies_gap": (
-                "constant noise c on y1 = rel_speed gives the output of the initial change delta0 (v_prev + c) plus "
-                "the ramp attack c t on the gap sensor (T-free, exact: ramp_equivalent_noise). For any T with "
-                "G e_gap != 0 (gap attacks quantifiable) the ramp part of the EOI grows like G e_gap c t; so either "
-                "the initial change delta0 does not decay in the EOI (an untrusted start drives it without bound) "
-                "or the admissible constant noise c = zeta1_bar drives the EOI without bound from a trusted start. "
-                "Either way the channels of G e_gap have no all-time threshold without a trusted start. For the "
-                f"paper's T: {conflict_p}."),
-            "printed_polesE_fails_for_every_trust_free_T": (
-                "for a T without trust-dependent modes the only non-Hurwitz eigenvalue of A11 - K A21 is the simple "
-                "unobservable 0 (right eigenvector w = common shift); its left eigenvector l (l w != 0) must satisfy "
-                "l A11 = kappa A21 and l E1 = kappa E2 (resp. F): every solution has l w = 0 "
-                f"({printed['ass:polesE']['l_w'] if printed.get('applies') else 'n/a'}), so the printed ass:polesE and "
-                "ass:polesF fail for every such T, although the modes A21 sees are all stable")},
+        "proofs": _proofs(ic, ic_dirs, rank_bound, conflict_p, printed),
     }
     summary = (
         f"Root cause confirmed exactly: A11 of the paper's T has eigenvalues {eig}; A21 sees two of the three zeros, "
@@ -256,7 +209,82 @@ def _compute(ctx: Context):
         f"Keeping the undriven trust-dependent mode gives rank {sd3.attacks.rank} ({q_3}) with {keep_trusted} all "
         f"time only from a trusted start. The rank 3 once reported for a pole-placed T_L is refuted: exactly "
         f"{issue_TL['rank_G_final_value']} (the 3 is the printed A11^+ form, {issue_TL['rank_printed_pinv_form']}).")
-    errata = [erratum(
+    errata = [_polesE_erratum(ctx, printed, stab, sd)]
+    return AllTimeEvidence(facts=evidence, pre=tuple(pre), paper_not_all_time=tuple(bad_p),
+                           option_b_not_all_time=tuple(bad_b), summary_text=summary, errata_list=tuple(errata),
+                           number=f"{ctx.number('thm:threshold')} with {ctx.number('prop:err_bounds')}, for all time")
+
+
+def _root_cause(eig: dict, eig_sym: dict, modes_p, modes_sym) -> dict:
+    """The root cause of the finite horizon: A11's zero eigenvalues and which of them A21 sees (paper's T)."""
+    return {
+        "A11_eigenvalues_at_params": eig, "A11_eigenvalues_symbolic": eig_sym,
+        "observed_eigenvalues": [str(x) for x in modes_p.observed],
+        "trust_dependent_eigenvalues": [str(x) for x in modes_p.trust_dependent],
+        "trust_dependent_modes": modes_p.names["left"], "trust_dependent_modes_symbolic": modes_sym.names["left"],
+        "unobservable_directions": modes_p.to_json()["unobservable_basis"],
+        "driven_by_healthy_noise": [m for m in modes_p.names["left"] if m not in modes_p.names["undriven"]],
+        "undriven": modes_p.names["undriven"],
+        "issue_claim": "A11 has eigenvalues 0, 0, 0 and A21 sees two of them (the gap p_{i-1} - p_i and v_i)",
+        "issue_claim_confirmed": (eig.get("0") == 3 and len(modes_p.trust_dependent) == 2
+                                  and modes_p.names["left"][0] in ("-p + p_prev", "p_prev - p")),
+        "precisely": "the second observed zero mode is v + tau_i a (v once the a transient has decayed); the third "
+                     "zero eigenvalue (the common shift p_prev + p) is unobservable and never reaches the EOI"}
+
+
+def _rank_3_refuted(rank_bound: int, att_b) -> dict:
+    """Why the rank 3 once reported for a pole-placed T_L is not the rank of G."""
+    return {"issue": "rank G drops from 4 to 3 for a T_L that stabilises",
+            "exact_rank_G_every_trust_free_T_at_most": rank_bound, "exact_rank_G_option_b": att_b.rank,
+            "why_3": "codegen.observer.estimate_gain fell back to the printed A21 A11^+ F1 - F2 when ass:polesF "
+                     "fails (the unobservable zero of A11 - K A21 is excited by -K F2); that form is not the EOI's "
+                     "final value (erratum ass:rank/basis); with the observed final value it is 2"}
+
+
+def _preconditions(ctx: Context, t, sd, ih_p, ih_b) -> list:
+    """The preconditions: ass:polesE of the paper's T, option (b)'s K and the Lyapunov certificates, all exact."""
+    wit = next(m for m in ctx.chosen.members["selection"] if tuple(m.witness) == tuple(t.witness))
+    return [
+        precondition("polesE_paper_T", "ass:polesE (paper's T, selection witness)", wit.polesE.verdict,
+                     f"x1 = {list(t.witness)}; poles of (A11, E1) = {[str(p) for p in wit.polesE.poles]}"),
+        precondition("K_verified", "option (b) K verified exactly", bool(sd.verification["ok"]),
+                     f"decay {sd.verification['stabilised_part_decay']}; observed ass:polesE "
+                     f"{sd.verification['ass:polesE_observed']}"),
+        precondition("certificates_verified", "Lyapunov certificates of the all-time bounds verified exactly "
+                     "(Sylvester)", all(b.certificate is None or b.certificate.verify() for b in ih_p.A21e1 + ih_b.A21e1),
+                     "platoon_smo.proofs.trust.l1_bound"),
+    ]
+
+
+def _proofs(ic, ic_dirs: list, rank_bound: int, conflict_p, printed: dict) -> dict:
+    """The three arguments that no trust-free T does better (rank G, the gap's ramp, the printed ass:polesE)."""
+    return {
+        "no_trust_free_T_quantifies": (
+            f"{ic_dirs}: a constant attack d in the span {ic.to_json()['basis']} gives, for all t, the output of "
+            f"the initial change x0 {ic.to_json()['witnesses_x0']} (C_e x0 = 0, F_e d - A_e x0 unobservable). The "
+            "EOI is a function of the output, so for a T with no trust-dependent mode (every initial error "
+            "decays in the EOI) the EOI of d tends to the healthy one: G d = 0. Hence rank G <= "
+            f"1 + h - {ic.basis.cols} = {rank_bound} for every such T, and {ic_dirs} are never quantifiable "
+            "without a trusted initial condition."),
+        "no_trust_free_T_quantifies_gap": (
+            "constant noise c on y1 = rel_speed gives the output of the initial change delta0 (v_prev + c) plus "
+            "the ramp attack c t on the gap sensor (T-free, exact: ramp_equivalent_noise). For any T with "
+            "G e_gap != 0 (gap attacks quantifiable) the ramp part of the EOI grows like G e_gap c t; so either "
+            "the initial change delta0 does not decay in the EOI (an untrusted start drives it without bound) "
+            "or the admissible constant noise c = zeta1_bar drives the EOI without bound from a trusted start. "
+            "Either way the channels of G e_gap have no all-time threshold without a trusted start. For the "
+            f"paper's T: {conflict_p}."),
+        "printed_polesE_fails_for_every_trust_free_T": (
+            "for a T without trust-dependent modes the only non-Hurwitz eigenvalue of A11 - K A21 is the simple "
+            "unobservable 0 (right eigenvector w = common shift); its left eigenvector l (l w != 0) must satisfy "
+            "l A11 = kappa A21 and l E1 = kappa E2 (resp. F): every solution has l w = 0 "
+            f"({printed['ass:polesE']['l_w'] if printed.get('applies') else 'n/a'}), so the printed ass:polesE and "
+            "ass:polesF fail for every such T, although the modes A21 sees are all stable")}
+
+
+def _polesE_erratum(ctx: Context, printed: dict, stab: dict, sd):
+    """Erratum ass:polesE/observable: the part of (A11, E1) and (A11, F1) that A21 sees is what the bounds need."""
+    return erratum(
         "ass:polesE/observable", f"ass:polesE ({ctx.number('ass:polesE')}) and ass:polesF ({ctx.number('ass:polesF')}) "
                                  "as hypotheses of prop:err_bounds, thm:threshold and thm:attack_est",
         "all poles of the pair (A11, E1) (resp. (A11, F1)) in C^-",
@@ -267,10 +295,7 @@ def _compute(ctx: Context):
         f"(the unobservable common-shift zero is excited; the left-eigenvector equations force l w = 0: "
         f"{printed.get('ass:polesE', {}).get('l_w')}), yet option (b)'s T has finite all-time bounds "
         f"{stab['all_time_bound_A21_e1']} on every channel and observed poles "
-        f"{sd.verification['ass:polesE_observed_poles']}")]
-    return AllTimeEvidence(facts=evidence, pre=tuple(pre), paper_not_all_time=tuple(bad_p),
-                           option_b_not_all_time=tuple(bad_b), summary_text=summary, errata_list=tuple(errata),
-                           number=f"{ctx.number('thm:threshold')} with {ctx.number('prop:err_bounds')}, for all time")
+        f"{sd.verification['ass:polesE_observed_poles']}")
 
 
 @dataclass(frozen=True, repr=False)
