@@ -506,6 +506,36 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
     p, r = ext.p, ext.p - ext.h
     if r == 0:
         raise ModelError("design has no y1 (h = p): stealthy attacks are the kernel, not driven by Delta_y1")
+    t, derivs, integ = _checked_signals(t, Delta_y1, dDelta_y1, ddDelta_y1, int_Delta_y1, r)
+    cls = stealthy_class(ext, variant)
+    vals = parameter_values(model, params)
+
+    def apply(expr: sp.Expr, j: int) -> np.ndarray:
+        """Time-domain action of expr(s) on Delta_y1[j]: derivatives, integral, or a filter."""
+        return _time_action(expr, vals, j, t, derivs, integ, ic_atol)
+
+    _check_compatibility(cls, ext, apply, derivs, compat_rtol)
+    q = cls.M.rows
+    out = np.zeros((q, t.size))
+    for i in range(q):
+        for j in range(r):
+            if cls.M[i, j] != 0:
+                out[i] += apply(cls.M[i, j], j)
+    Delta_y = np.zeros((p, t.size))
+    for k, jj in enumerate(ext.y1):
+        Delta_y[jj - 1] = derivs[0][k]
+    for k, jj in enumerate(ext.y2):
+        Delta_y[jj - 1] = out[1 + k]
+    tau_used = "tau_prev" if variant == "true" else "tau_hat"
+    tau_val = params.tau_prev if variant == "true" else params.tau_hat
+    return {"t": t, "Delta_u": out[0].copy(), "Delta_y": Delta_y, "Delta": out, "variant": variant,
+            "tau_used": tau_used, "tau": float(tau_val),
+            "formulas": [[str(sp.factor(x)) for x in cls.M.row(i)] for i in range(q)],
+            "compat": [[str(x) for x in cls.compat.row(i)] for i in range(cls.compat.rows)]}
+
+
+def _checked_signals(t, Delta_y1, dDelta_y1, ddDelta_y1, int_Delta_y1, r: int):
+    """(t, [Delta_y1, its two derivatives], int_0^t Delta_y1) as float arrays, after checking shapes and values."""
     t = np.asarray(t, dtype=float).reshape(-1)
     N = t.size
     if N < 2 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
@@ -518,35 +548,40 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
         from scipy.integrate import cumulative_trapezoid
 
         integ = cumulative_trapezoid(derivs[0], t, axis=1, initial=0.0)
-    cls = stealthy_class(ext, variant)
-    vals = parameter_values(model, params)
+    return t, derivs, integ
 
-    def apply(expr: sp.Expr, j: int) -> np.ndarray:
-        """Time-domain action of expr(s) on Delta_y1[j]: derivatives, integral, or a filter."""
-        coeffs, rem, den = _split(sp.sympify(expr).subs(vals))
-        sig = np.zeros(N)
-        if len(coeffs) > 3:
-            raise SignalError(f"generator entry {expr} needs derivative order {len(coeffs) - 1} > 2")
-        for k, c in enumerate(coeffs):
-            if c:
-                for kk in range(k):
-                    if abs(derivs[kk][j][0]) > ic_atol:
-                        raise SignalError(
-                            f"derivative {kk} of Delta_y1[{j}] must be 0 at t[0] (dx(0) = 0); "
-                            f"got {derivs[kk][j][0]!r}")
-                sig += c * derivs[k][j]
-        if rem != 0:
-            num_p, den_p = sp.Poly(rem, s), sp.Poly(den, s)
-            if den_p.degree() == 1 and den_p.eval(0) == 0 and num_p.degree() == 0:
-                sig += float(num_p.LC() / den_p.LC()) * integ[j]
-            else:  # general strictly proper filter from zero initial state
-                nn = [float(c) for c in num_p.all_coeffs()]
-                dd = [float(c) for c in den_p.all_coeffs()]
-                from scipy.signal import lsim
 
-                sig += lsim((nn, dd), derivs[0][j], t)[1]
-        return sig
+def _time_action(expr: sp.Expr, vals: dict, j: int, t: np.ndarray, derivs: list, integ: np.ndarray,
+                 ic_atol: float) -> np.ndarray:
+    """Time-domain action of expr(s) at the parameter values ``vals`` on Delta_y1[j]: derivatives, integral, or a filter."""
+    coeffs, rem, den = _split(sp.sympify(expr).subs(vals))
+    sig = np.zeros(t.size)
+    if len(coeffs) > 3:
+        raise SignalError(f"generator entry {expr} needs derivative order {len(coeffs) - 1} > 2")
+    for k, c in enumerate(coeffs):
+        if c:
+            for kk in range(k):
+                if abs(derivs[kk][j][0]) > ic_atol:
+                    raise SignalError(
+                        f"derivative {kk} of Delta_y1[{j}] must be 0 at t[0] (dx(0) = 0); "
+                        f"got {derivs[kk][j][0]!r}")
+            sig += c * derivs[k][j]
+    if rem != 0:
+        num_p, den_p = sp.Poly(rem, s), sp.Poly(den, s)
+        if den_p.degree() == 1 and den_p.eval(0) == 0 and num_p.degree() == 0:
+            sig += float(num_p.LC() / den_p.LC()) * integ[j]
+        else:  # general strictly proper filter from zero initial state
+            nn = [float(c) for c in num_p.all_coeffs()]
+            dd = [float(c) for c in den_p.all_coeffs()]
+            from scipy.signal import lsim
 
+            sig += lsim((nn, dd), derivs[0][j], t)[1]
+    return sig
+
+
+def _check_compatibility(cls, ext, apply, derivs: list, compat_rtol: float) -> None:
+    """Raise SignalError unless every compatibility condition compat * Delta_Y1(s) = 0 holds to compat_rtol."""
+    r = ext.p - ext.h
     scale = max(1.0, float(np.max(np.abs(derivs[0]))))
     for row in range(cls.compat.rows):
         res = sum(apply(cls.compat[row, j], j) for j in range(r))
@@ -555,20 +590,3 @@ def stealthy_attack(t, Delta_y1, dDelta_y1, ddDelta_y1, order=CHOSEN[0], h: int 
             raise SignalError(f"Delta_y1 violates the compatibility condition {list(cls.compat.row(row))} "
                               f"* Delta_Y1(s) = 0 of design {list(ext.order)}, h={ext.h} (stealthy attacks "
                               f"need it): residual {worst:.3g} > {compat_rtol:g} * {scale:.3g}")
-    q = cls.M.rows
-    out = np.zeros((q, N))
-    for i in range(q):
-        for j in range(r):
-            if cls.M[i, j] != 0:
-                out[i] += apply(cls.M[i, j], j)
-    Delta_y = np.zeros((p, N))
-    for k, jj in enumerate(ext.y1):
-        Delta_y[jj - 1] = derivs[0][k]
-    for k, jj in enumerate(ext.y2):
-        Delta_y[jj - 1] = out[1 + k]
-    tau_used = "tau_prev" if variant == "true" else "tau_hat"
-    tau_val = params.tau_prev if variant == "true" else params.tau_hat
-    return {"t": t, "Delta_u": out[0].copy(), "Delta_y": Delta_y, "Delta": out, "variant": variant,
-            "tau_used": tau_used, "tau": float(tau_val),
-            "formulas": [[str(sp.factor(x)) for x in cls.M.row(i)] for i in range(q)],
-            "compat": [[str(x) for x in cls.compat.row(i)] for i in range(cls.compat.rows)]}
