@@ -533,8 +533,6 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
     ParameterError
         On a bad option (the message names the value), or options and keyword arguments both given.
     """
-    from platoon_smo.proofs.bounds import threshold_constants
-
     if options is not None and kw:
         raise ParameterError(f"write_bundle: pass options or keyword arguments, not both; got {sorted(kw)}")
     o = options if options is not None else BundleOptions(**kw)
@@ -544,50 +542,78 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
         raise ParameterError(f"--dt must be a finite number > 0 s; got {dt!r}")
     if method not in METHODS:
         raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
-    threshold_mode, t_transient, epsilon, horizon = o.threshold_mode, o.t_transient, o.epsilon, o.horizon
-    prefix, thresholds, constants, deploy = o.prefix, o.thresholds, o.constants, o.deploy
     out = Path(out_dir)
+    tc, lim, pol, ideal, cfg, use_pol = _configurations(nd, o, dt)
+    funcs = dict(build_functions(nd, dt, method, c_form=True))
+    funcs.update(build_policy_functions(nd, pol, dt, method))
+    gain, info = estimate_gain(nd)
+    cfuncs = c_functions(funcs)
+    files: dict[str, bytes] = dict(_generate_casadi(cfuncs, o.prefix))
+    design_id = zlib.crc32(files["smo_generated.c"]) & 0xFFFFFFFF
+    files["smo_design.h"] = _design_header(nd, dt, method, cfg, ideal, lim, pol, o.prefix, design_id,
+                                           o.deploy, int(cfuncs["smo_gen_pre"].numel_out(0)),
+                                           tuple(cfuncs["smo_gen_step"].name_in())).encode()
+    values = _readme_values(nd, dt, method, cfg, info, pol.constants if use_pol else tc)
+    values.update(_policy_values(pol, lim, nd, o.prefix, o.thresholds, ideal))
+    for name in TEMPLATE_FILES:
+        text = _fill(_template(name), values)
+        if name == "README.md" and o.deploy is not None:
+            text += _deploy_readme(o.deploy, _channel_names(nd))
+        files[name] = text.encode()
+    if o.example:
+        files["example_input.csv"] = _csv(nd, example_recording(nd, dt)).encode()
+    summary = _summary(nd, o, dt, method, design_id, cfuncs, funcs["smo_gen_step"], (cfg, ideal, lim, pol),
+                       pol.constants if use_pol else tc, gain, info)
+    if o.deploy is not None:
+        summary["deploy"] = o.deploy
+    if o.residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
+        from .residual import residual_files, residual_readme
+
+        res_files, summary["residuals"] = residual_files(nd.params, dt, o.residual_eta, D=max(1, round(0.01 / dt)))
+        files.update(res_files)
+        files["README.md"] += residual_readme(summary["residuals"]).encode()
+        files["smo_design.h"] = files["smo_design.h"].replace(b"#endif /* SMO_DESIGN_H */",
+                                                              b"#define SMO_RESIDUALS 1\n\n#endif /* SMO_DESIGN_H */")
+    files["design.json"] = dumps_json(summary, EXACT_SIG).encode()
+    summary["files"] = {nm: hashlib.sha256(b).hexdigest() for nm, b in sorted(files.items())}
+    for nm, data in sorted(files.items()):
+        atomic_write_bytes(out / nm, data)
+    return summary
+
+
+def _configurations(nd: NumericDesign, o: BundleOptions, dt: float):
+    """A bundle's constants, limits, policy, ideal and default configurations, whether the policy's is the default."""
+    from platoon_smo.proofs.bounds import threshold_constants
+
+    constants = o.constants
     if constants is None and getattr(nd, "deploy", "paper") == "stabilised":
         # option (b), the stabilised T: its thresholds hold for all time, whoever builds the bundle (simulate, faults,
         # attack re-simulation), not only `codegen --deploy stabilised`
         from platoon_smo.proofs.trust import all_time_constants
 
         constants = all_time_constants(nd)
-    tc = threshold_constants(nd, horizon) if constants is None else constants
+    tc = threshold_constants(nd, o.horizon) if constants is None else constants
     lim = o.limits or physical_limits(nd)
     win = {} if o.window is None else {"window_s": float(o.window)}
-    pol = trust_policy(nd, dt, horizon, limits=lim, hold_s=o.hold, **win)
-    ideal = default_config(nd, threshold_mode, t_transient, epsilon, constants=tc, dt=dt)
+    pol = trust_policy(nd, dt, o.horizon, limits=lim, hold_s=o.hold, **win)
+    ideal = default_config(nd, o.threshold_mode, o.t_transient, o.epsilon, constants=tc, dt=dt)
     # explicit constants (option (b): valid for all time) set the configuration; else the policy's
-    use_pol = thresholds == "trust" and constants is None
-    cfg = default_config(nd, threshold_mode, t_transient, epsilon, constants=pol.constants, dt=dt) if use_pol \
+    use_pol = o.thresholds == "trust" and constants is None
+    cfg = default_config(nd, o.threshold_mode, o.t_transient, o.epsilon, constants=pol.constants, dt=dt) if use_pol \
         else ideal
-    funcs = dict(build_functions(nd, dt, method, c_form=True))
-    funcs.update(build_policy_functions(nd, pol, dt, method))
-    gain, info = estimate_gain(nd)
-    cfuncs = c_functions(funcs)
-    files: dict[str, bytes] = dict(_generate_casadi(cfuncs, prefix))
-    design_id = zlib.crc32(files["smo_generated.c"]) & 0xFFFFFFFF
-    files["smo_design.h"] = _design_header(nd, dt, method, cfg, ideal, lim, pol, prefix, design_id,
-                                           deploy, int(cfuncs["smo_gen_pre"].numel_out(0)),
-                                           tuple(cfuncs["smo_gen_step"].name_in())).encode()
-    values = _readme_values(nd, dt, method, cfg, info, pol.constants if use_pol else tc)
-    values.update(_policy_values(pol, lim, nd, prefix, thresholds, ideal))
-    for name in TEMPLATE_FILES:
-        text = _fill(_template(name), values)
-        if name == "README.md" and deploy is not None:
-            text += _deploy_readme(deploy, _channel_names(nd))
-        files[name] = text.encode()
-    if o.example:
-        files["example_input.csv"] = _csv(nd, example_recording(nd, dt)).encode()
-    step = funcs["smo_gen_step"]
+    return tc, lim, pol, ideal, cfg, use_pol
+
+
+def _summary(nd: NumericDesign, o: BundleOptions, dt: float, method: str, design_id: int, cfuncs: dict, step,
+             configs: tuple, ctc, gain, info: dict) -> dict:
+    """design.json without its file hashes: the design, dimensions, work sizes, configurations, constants, estimate."""
+    cfg, ideal, lim, pol = configs
     L = layout(nd)
-    ctc = pol.constants if use_pol else tc
-    summary = {
+    return {
         "design": {"order": list(nd.order), "h": nd.h, "witness": list(nd.transformed.witness),
                    "channels": _channel_names(nd), "y_tilde": list(nd.model.outputs),
                    "x_tilde": list(nd.model.states)},
-        "dt": _r(dt), "method": method, "prefix": prefix, "design_id": f"0x{design_id:08x}",
+        "dt": _r(dt), "method": method, "prefix": o.prefix, "design_id": f"0x{design_id:08x}",
         "state_version": STATE_VERSION,
         "dims": {"p": L.p, "h": L.h, "n": L.n, "n_tilde": L.n_tilde, "n_delta": L.n_delta, "ns": L.ns,
                  "nev": L.nev, "npar": L.npar, "npre": int(cfuncs["smo_gen_pre"].numel_out(0)),
@@ -595,7 +621,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
         "work": {nm: {"sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()), "sz_iw": int(f.sz_iw()),
                       "sz_w": int(f.sz_w()), "n_instructions": int(f.n_instructions())}
                  for nm, f in cfuncs.items()},
-        "thresholds": thresholds,
+        "thresholds": o.thresholds,
         "default_config": {"rho": _rl(cfg.rho), "ratio": _rl(cfg.ratio), "t_bar": _rl(cfg.t_bar),
                            "epsilon": _r(cfg.epsilon), "t_transient": _r(cfg.t_transient),
                            "threshold_mode": cfg.threshold_mode, "u_lo": _rl(lim.u_lo), "u_hi": _rl(lim.u_hi),
@@ -613,21 +639,6 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
         "n_steps_example": int(round(_EXAMPLE["t_end"] / dt)) if o.example else 0,
         "step_count_nodes": int(step.n_nodes()),
     }
-    if deploy is not None:
-        summary["deploy"] = deploy
-    if o.residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
-        from .residual import residual_files, residual_readme
-
-        res_files, summary["residuals"] = residual_files(nd.params, dt, o.residual_eta, D=max(1, round(0.01 / dt)))
-        files.update(res_files)
-        files["README.md"] += residual_readme(summary["residuals"]).encode()
-        files["smo_design.h"] = files["smo_design.h"].replace(b"#endif /* SMO_DESIGN_H */",
-                                                              b"#define SMO_RESIDUALS 1\n\n#endif /* SMO_DESIGN_H */")
-    files["design.json"] = dumps_json(summary, EXACT_SIG).encode()
-    summary["files"] = {nm: hashlib.sha256(b).hexdigest() for nm, b in sorted(files.items())}
-    for nm, data in sorted(files.items()):
-        atomic_write_bytes(out / nm, data)
-    return summary
 
 
 def _json_clean(obj):
