@@ -304,27 +304,75 @@ def explain_margin(x_true: np.ndarray, offset: np.ndarray, u_recv: np.ndarray, z
     dm = ex.dm
     K1, n = x_true.shape
     K = K1 - 1
-    p = dm.C.shape[0]
     forcing = x_true[:-1] @ dm.Phi.T + np.outer(u_recv, dm.Gu) - x_true[1:]
-    use_eta = ex.eta_bound > 0
-    box_idx = []
-    if use_eta and ex.eta_box:
-        box_idx = [i for i in range(n) if dm.box[i] > 0]
-    cell_idx = [0, 1] if ex.cell is not None else []  # p_{i-1}, v_{i-1}
-    # variable layout
-    nx = n * K1
-    o_eta = nx
-    n_eta = K if use_eta else 0
-    o_box = o_eta + n_eta
-    n_box = K * len(box_idx)
-    o_cell = o_box + n_box
-    n_cell = K * len(cell_idx)
-    o_rho = o_cell + n_cell
-    nv = o_rho + 1
+    v = _Variables.of(ex, n, K)
+    Aeq, b_eq = _dynamics_rows(dm, v, forcing, n, K)
+    A_ineq, b_ineq = _margin_rows(ex, v, offset, zb, K)
+    A = sps.vstack([Aeq, A_ineq]).tocsc()
+    b = np.concatenate([b_eq, b_ineq])
+    q = np.zeros(v.nv)
+    q[v.o_rho] = 1.0
+    P = sps.csc_matrix((v.nv, v.nv))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(P, q, A, b, [clarabel.ZeroConeT(n * K), clarabel.NonnegativeConeT(len(b_ineq))],
+                                    settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    if status not in _ACCEPTED:
+        return (float("nan"), status) + ((None, None) if want_witness else ())
+    rho = float(sol.x[v.o_rho])
+    if not want_witness:
+        return rho, status
+    x = np.asarray(sol.x)
+    xp = x_true + x[:v.nx].reshape(K1, n)
+    eta = x[v.o_eta:v.o_eta + v.n_eta] if v.use_eta else np.zeros(K)
+    return rho, status, xp, eta
+
+
+@dataclass(frozen=True)
+class _Variables:
+    """The variables of explain_margin's LP, in this order: delta (K+1 states), eta, boxes, cell boxes, rho."""
+
+    use_eta: bool
+    box_idx: list  #: the states with a free box (eta_box)
+    cell_idx: list  #: the states of the cell box: p_{i-1}, v_{i-1}
+    nx: int
+    o_eta: int
+    n_eta: int
+    o_box: int
+    n_box: int
+    o_cell: int
+    n_cell: int
+    o_rho: int
+    nv: int
+
+    @classmethod
+    def of(cls, ex: Explanation, n: int, K: int) -> _Variables:
+        """The layout of the LP for an explanation ``ex`` of K samples of an n-state model."""
+        use_eta = ex.eta_bound > 0
+        box_idx = []
+        if use_eta and ex.eta_box:
+            box_idx = [i for i in range(n) if ex.dm.box[i] > 0]
+        cell_idx = [0, 1] if ex.cell is not None else []  # p_{i-1}, v_{i-1}
+        nx = n * (K + 1)
+        o_eta = nx
+        n_eta = K if use_eta else 0
+        o_box = o_eta + n_eta
+        n_box = K * len(box_idx)
+        o_cell = o_box + n_box
+        n_cell = K * len(cell_idx)
+        o_rho = o_cell + n_cell
+        return cls(use_eta, box_idx, cell_idx, nx, o_eta, n_eta, o_box, n_box, o_cell, n_cell, o_rho, o_rho + 1)
+
+
+def _dynamics_rows(dm: Discrete, v: _Variables, forcing: np.ndarray, n: int, K: int):
+    """(Aeq, b_eq) of x'_{k+1} - Phi x'_k - Ge eta_k - box_i e_ki - cell terms = Gu u_k, in the deviation delta."""
+    import scipy.sparse as sps
+
     rows_eq, cols_eq, vals_eq = [], [], []
     b_eq = np.zeros(n * K)
     I_k = np.arange(K)
-    # x'_{k+1} - Phi x'_k - Ge eta_k - box_i e_ki - cell terms = Gu u_k
     for i in range(n):
         r = I_k * n + i
         rows_eq += [r]
@@ -335,70 +383,59 @@ def explain_margin(x_true: np.ndarray, offset: np.ndarray, u_recv: np.ndarray, z
                 rows_eq += [r]
                 cols_eq += [I_k * n + j]
                 vals_eq += [np.full(K, -dm.Phi[i, j])]
-        if use_eta and dm.Ge[i] != 0:
+        if v.use_eta and dm.Ge[i] != 0:
             rows_eq += [r]
-            cols_eq += [o_eta + I_k]
+            cols_eq += [v.o_eta + I_k]
             vals_eq += [np.full(K, -dm.Ge[i])]
-        if i in box_idx:
-            m = box_idx.index(i)
+        if i in v.box_idx:
+            m = v.box_idx.index(i)
             rows_eq += [r]
-            cols_eq += [o_box + I_k * len(box_idx) + m]
+            cols_eq += [v.o_box + I_k * len(v.box_idx) + m]
             vals_eq += [np.full(K, -1.0)]
-        if i in cell_idx:
-            m = cell_idx.index(i)
+        if i in v.cell_idx:
+            m = v.cell_idx.index(i)
             rows_eq += [r]
-            cols_eq += [o_cell + I_k * len(cell_idx) + m]
+            cols_eq += [v.o_cell + I_k * len(v.cell_idx) + m]
             vals_eq += [np.full(K, -1.0)]
         b_eq[r] = forcing[:, i]
     Aeq = sps.csr_matrix((np.concatenate(vals_eq), (np.concatenate(rows_eq), np.concatenate(cols_eq))),
-                         shape=(n * K, nv))
-    # |offset_k - C delta_k| <= rho zb
+                         shape=(n * K, v.nv))
+    return Aeq, b_eq
+
+
+def _margin_rows(ex: Explanation, v: _Variables, offset: np.ndarray, zb: np.ndarray, K: int):
+    """(A_ineq, b_ineq) of |offset_k - C delta_k| <= rho zb and the two-sided bounds on eta, boxes and cell boxes."""
+    import scipy.sparse as sps
+
+    dm = ex.dm
+    K1 = K + 1
+    p = dm.C.shape[0]
     d = offset  # (K+1, p)
     Cs = sps.kron(sps.identity(K1), sps.csr_matrix(dm.C))  # (p K1, n K1)
     zcol = sps.csr_matrix(np.tile(zb, K1)[:, None])
-    pad_mid = sps.csr_matrix((p * K1, nv - nx - 1))
+    pad_mid = sps.csr_matrix((p * K1, v.nv - v.nx - 1))
     up = sps.hstack([-Cs, pad_mid, -zcol])
     lo = sps.hstack([Cs, pad_mid, -zcol])
     dd = d.reshape(-1)
     A_parts, b_parts = [up, lo], [-dd, dd]
-    # bounds on eta, boxes, cell boxes (two-sided)
+
     def bounds(o, cnt, bound_vec):
+        """Rows -bound <= the cnt variables from offset o <= bound."""
         if cnt == 0:
             return
-        S = sps.csr_matrix((np.ones(cnt), (np.arange(cnt), o + np.arange(cnt))), shape=(cnt, nv))
+        S = sps.csr_matrix((np.ones(cnt), (np.arange(cnt), o + np.arange(cnt))), shape=(cnt, v.nv))
         A_parts.extend([S, -S])
         b_parts.extend([bound_vec, bound_vec])
 
-    if use_eta:
-        bounds(o_eta, n_eta, np.full(n_eta, ex.eta_bound))
-    if box_idx:
-        bounds(o_box, n_box, np.tile(np.array([dm.box[i] * ex.eta_bound for i in box_idx]), K))
+    if v.use_eta:
+        bounds(v.o_eta, v.n_eta, np.full(v.n_eta, ex.eta_bound))
+    if v.box_idx:
+        bounds(v.o_box, v.n_box, np.tile(np.array([dm.box[i] * ex.eta_bound for i in v.box_idx]), K))
     if ex.cell is not None:
         W = np.asarray(ex.cell, dtype=float)[:K]  # per sample: the bound on the acceleration difference
         box2 = (W[:, None] * np.array([dm.h * dm.h / 2, dm.h])).reshape(-1)  # its effect on (p, v) over a sample
-        bounds(o_cell, n_cell, box2)
-    A_ineq = sps.vstack(A_parts).tocsc()
-    b_ineq = np.concatenate(b_parts)
-    A = sps.vstack([Aeq, A_ineq]).tocsc()
-    b = np.concatenate([b_eq, b_ineq])
-    q = np.zeros(nv)
-    q[o_rho] = 1.0
-    P = sps.csc_matrix((nv, nv))
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    solver = clarabel.DefaultSolver(P, q, A, b, [clarabel.ZeroConeT(n * K), clarabel.NonnegativeConeT(len(b_ineq))],
-                                    settings)
-    sol = solver.solve()
-    status = str(sol.status)
-    if status not in _ACCEPTED:
-        return (float("nan"), status) + ((None, None) if want_witness else ())
-    rho = float(sol.x[o_rho])
-    if not want_witness:
-        return rho, status
-    x = np.asarray(sol.x)
-    xp = x_true + x[:nx].reshape(K1, n)
-    eta = x[o_eta:o_eta + n_eta] if use_eta else np.zeros(K)
-    return rho, status, xp, eta
+        bounds(v.o_cell, v.n_cell, box2)
+    return sps.vstack(A_parts).tocsc(), np.concatenate(b_parts)
 
 
 #: Clarabel statuses whose solution is used: "AlmostSolved" is an optimum at the reduced tolerances (about
