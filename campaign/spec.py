@@ -279,54 +279,10 @@ def params_from_fields(d: dict) -> Params:
 
 def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
     """Parse one sweep axis and check its values against their declared bounds."""
-    lo_r, hi_r = P.r_tau_bounds
 
     def check_value(w, x):
-        if name == "r_tau":
-            x = _number(w, x)
-            if not lo_r <= x <= hi_r:
-                raise ParameterError(f"{w} must lie within [vehicle].r_tau_bounds = {[lo_r, hi_r]} "
-                                     f"(ass:sys_uncertainty); got {x!r}")
-            return x
-        if name == "noise":
-            x = _number(w, x)
-            if not 0.0 <= x <= 1.0:
-                raise ParameterError(f"{w} is a fraction of [bounds].zeta_bar and must lie in [0, 1] "
-                                     f"(ass:bound: the noise is bounded by zeta_bar); got {x!r}")
-            return x
-        if name == "leader":
-            x = _number(w, x)
-            # |u_0 - a_0| <= leader * omega * tau_{i-1} for u_0 = leader sin(omega t) from rest (tau da/dt = u - a),
-            # so |eta~| = |r_tau - 1| |u_0 - a_0| stays within [bounds].eta_tilde_bar (ass:bound) if:
-            omega = 2 * math.pi / LEADER_PERIOD
-            worst = max(abs(lo_r - 1), abs(hi_r - 1)) * x * omega * (P.r_tau * P.tau_prev / lo_r)
-            if x < 0 or worst > P.eta_tilde_bar:
-                raise ParameterError(f"{w} is the amplitude [m/s^2] of the leader's input u_0 = A sin(2 pi t / "
-                                     f"{LEADER_PERIOD:g} s) and must be >= 0 with |r_tau - 1| A omega tau_(i-1) <= "
-                                     f"[bounds].eta_tilde_bar = {P.eta_tilde_bar:g} (ass:bound); got {x!r}")
-            return x
-        if name == "tau":
-            x = _number(w, x)
-            lo_tau, hi_tau = RANGES[("vehicle", "tau")][:2]
-            if not lo_tau <= x <= hi_tau:
-                raise ParameterError(f"{w} (car i's engine time constant) must be in [{lo_tau:g}, {hi_tau:g}] s "
-                                     f"(the range of [vehicle].tau); got {x!r}")
-            return x
-        if name == "vehicles":
-            return _int(w, x, link + 1, 1024)
-        if name == "design":
-            return parse_design(w, x, P.p)
-        if name == "deploy":
-            x = _str(w, x)
-            plugins.check_deploy(w, x)
-            return x
-        if name == "start":
-            return _str(w, x, STARTS)
-        if name == "fault":
-            x = _str(w, x)
-            plugins.check_fault(w, x)
-            return x
-        raise AssertionError(name)  # pragma: no cover
+        """One value of the axis, checked against its bounds."""
+        return _axis_value(name, w, x, P, link)
 
     if isinstance(v, dict) and name != "design":
         keys = set(v)
@@ -335,27 +291,7 @@ def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
             if not isinstance(vals, list) or not vals:
                 raise ParameterError(f"{where}.values must be a non-empty list; got {vals!r}")
         elif keys in ({"range"}, {"range", "levels"}):
-            if name not in _CONTINUOUS:
-                raise ParameterError(f"{where}: only {list(_CONTINUOUS)} take a range; {name} takes a value "
-                                     f"or a list of values" + (" (each tau is a design of its own, built once "
-                                                               "per worker)" if name == "tau" else "")
-                                     + f"; got {v!r}")
-            r = v["range"]
-            if not isinstance(r, list) or len(r) != 2:
-                raise ParameterError(f"{where}.range must be [lo, hi]; got {r!r}")
-            lo, hi = check_value(f"{where}.range[0]", r[0]), check_value(f"{where}.range[1]", r[1])
-            if not lo < hi:
-                raise ParameterError(f"{where}.range must have lo < hi; got {r!r}")
-            levels = None
-            if doe == "grid":
-                if "levels" not in v:
-                    raise ParameterError(f"{where}: a range in a grid needs levels = N (N >= 2 evenly spaced "
-                                         f"points), or give values; got {v!r}")
-                levels = _int(f"{where}.levels", v["levels"], 2, 1000)
-            elif "levels" in v:
-                raise ParameterError(f"{where}.levels applies to doe = 'grid' only (a sampled range is drawn "
-                                     f"uniformly); got {v!r}")
-            return Axis(name, range=(lo, hi), levels=levels)
+            return _range_axis(where, name, v, doe, check_value)
         else:
             raise ParameterError(f"{where} must be a value, a list, {{values = [...]}} or {{range = [lo, hi]}}; "
                                  f"got {v!r}")
@@ -367,6 +303,81 @@ def _axis(where: str, name: str, v, doe: str, P: Params, link: int) -> Axis:
     if len(set(out)) != len(out):
         raise ParameterError(f"{where} must not repeat a value; got {v!r}")
     return Axis(name, values=out)
+
+
+def _range_axis(where: str, name: str, v: dict, doe: str, check_value) -> Axis:
+    """A continuous axis given as {range = [lo, hi]} (with levels = N in a grid), its ends checked."""
+    if name not in _CONTINUOUS:
+        raise ParameterError(f"{where}: only {list(_CONTINUOUS)} take a range; {name} takes a value "
+                             f"or a list of values" + (" (each tau is a design of its own, built once "
+                                                       "per worker)" if name == "tau" else "")
+                             + f"; got {v!r}")
+    r = v["range"]
+    if not isinstance(r, list) or len(r) != 2:
+        raise ParameterError(f"{where}.range must be [lo, hi]; got {r!r}")
+    lo, hi = check_value(f"{where}.range[0]", r[0]), check_value(f"{where}.range[1]", r[1])
+    if not lo < hi:
+        raise ParameterError(f"{where}.range must have lo < hi; got {r!r}")
+    levels = None
+    if doe == "grid":
+        if "levels" not in v:
+            raise ParameterError(f"{where}: a range in a grid needs levels = N (N >= 2 evenly spaced "
+                                 f"points), or give values; got {v!r}")
+        levels = _int(f"{where}.levels", v["levels"], 2, 1000)
+    elif "levels" in v:
+        raise ParameterError(f"{where}.levels applies to doe = 'grid' only (a sampled range is drawn "
+                             f"uniformly); got {v!r}")
+    return Axis(name, range=(lo, hi), levels=levels)
+
+
+def _axis_value(name: str, w: str, x, P: Params, link: int):
+    """The value ``x`` (named ``w`` in messages) of the sweep axis ``name``, checked against its declared bounds."""
+    lo_r, hi_r = P.r_tau_bounds
+    if name == "r_tau":
+        x = _number(w, x)
+        if not lo_r <= x <= hi_r:
+            raise ParameterError(f"{w} must lie within [vehicle].r_tau_bounds = {[lo_r, hi_r]} "
+                                 f"(ass:sys_uncertainty); got {x!r}")
+        return x
+    if name == "noise":
+        x = _number(w, x)
+        if not 0.0 <= x <= 1.0:
+            raise ParameterError(f"{w} is a fraction of [bounds].zeta_bar and must lie in [0, 1] "
+                                 f"(ass:bound: the noise is bounded by zeta_bar); got {x!r}")
+        return x
+    if name == "leader":
+        x = _number(w, x)
+        # |u_0 - a_0| <= leader * omega * tau_{i-1} for u_0 = leader sin(omega t) from rest (tau da/dt = u - a),
+        # so |eta~| = |r_tau - 1| |u_0 - a_0| stays within [bounds].eta_tilde_bar (ass:bound) if:
+        omega = 2 * math.pi / LEADER_PERIOD
+        worst = max(abs(lo_r - 1), abs(hi_r - 1)) * x * omega * (P.r_tau * P.tau_prev / lo_r)
+        if x < 0 or worst > P.eta_tilde_bar:
+            raise ParameterError(f"{w} is the amplitude [m/s^2] of the leader's input u_0 = A sin(2 pi t / "
+                                 f"{LEADER_PERIOD:g} s) and must be >= 0 with |r_tau - 1| A omega tau_(i-1) <= "
+                                 f"[bounds].eta_tilde_bar = {P.eta_tilde_bar:g} (ass:bound); got {x!r}")
+        return x
+    if name == "tau":
+        x = _number(w, x)
+        lo_tau, hi_tau = RANGES[("vehicle", "tau")][:2]
+        if not lo_tau <= x <= hi_tau:
+            raise ParameterError(f"{w} (car i's engine time constant) must be in [{lo_tau:g}, {hi_tau:g}] s "
+                                 f"(the range of [vehicle].tau); got {x!r}")
+        return x
+    if name == "vehicles":
+        return _int(w, x, link + 1, 1024)
+    if name == "design":
+        return parse_design(w, x, P.p)
+    if name == "deploy":
+        x = _str(w, x)
+        plugins.check_deploy(w, x)
+        return x
+    if name == "start":
+        return _str(w, x, STARTS)
+    if name == "fault":
+        x = _str(w, x)
+        plugins.check_fault(w, x)
+        return x
+    raise AssertionError(name)  # pragma: no cover
 
 
 def _default_axes(P: Params) -> dict:
