@@ -84,6 +84,7 @@ def _scheduler(tmp: Path):
 
 
 def main() -> int:
+    """Time the bare loop, run_one and the campaign engines; print the table and write the JSON."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=48, help="sampled runs per attack (two attacks)")
     ap.add_argument("--t-end", type=float, default=30.0, help="horizon of each run [s]")
@@ -92,19 +93,9 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("out") / "bench_campaign.json")
     a = ap.parse_args()
 
-    from platoon_smo.campaign.engine import run_campaign
     from platoon_smo.campaign.spec import load_spec, params_fields, plan
-    from platoon_smo.campaign.worker import (
-        WorkerSpec,
-        _inputs,
-        clear_cache,
-        loop_for,
-        run_one,
-        single_threaded_blas,
-        world_params,
-    )
+    from platoon_smo.campaign.worker import WorkerSpec, loop_for, single_threaded_blas
     from platoon_smo.designer.params import load_params
-    from platoon_smo.simulation.plant import build_platoon
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
     build = tmp / "build"
@@ -118,9 +109,28 @@ def main() -> int:
     single_threaded_blas()  # as on a worker
     entry = loop_for(ws, "2134:3", "paper", P.tau)  # builds the library once
     K = ws.n_steps
-    # bare loop and run_one interleaved on the same healthy runs (the machine's load drifts: pairs, not means)
     rows = [{k: v[i] for k, v in table.items()} for i in range(n_runs)]
     healthy = [r for r in rows if r["class"] == "healthy"][: max(a.repeat, 3)]
+    results, ratio = _loop_pairs(ws, entry, healthy)
+    results.update({"runs": n_runs, "t_end": a.t_end, "samples_per_run": K, "chunk": spec.chunk, "engines": {},
+                    "load_before": _load()})
+    print(f"load average before: {results['load_before']} (2 cores shared)")
+    results["engines"] = _engines(spec, spec_path, tmp, build, n_runs)
+    results["extrapolation_1e6"] = _extrapolation(results["engines"], n_runs)
+    _print_results(results, ratio, a.t_end, K, spec.chunk, n_runs)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+    print(f"-> {a.out}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+def _loop_pairs(ws, entry, healthy: list) -> tuple[dict, float]:
+    """The bare loop (policy, raw step) and run_one interleaved on the same healthy runs, and their median ratio."""
+    from platoon_smo.campaign.worker import _inputs, run_one, world_params
+    from platoon_smo.simulation.plant import build_platoon
+
+    K = ws.n_steps
     run_one(ws, healthy[0])  # warm
     bare, raw, direct, inside = [], [], [], []
     for r in healthy:
@@ -139,15 +149,20 @@ def main() -> int:
         inside.append(s_in)
     bare_s, raw_s, direct_s, loop_in = (float(np.median(x)) for x in (bare, raw, direct, inside))
     ratio = float(np.median(np.array(direct) / np.array(bare)))
-    results = {"runs": n_runs, "t_end": a.t_end, "samples_per_run": K, "chunk": spec.chunk,
-               "bare_loop_s": bare_s, "bare_raw_step_loop_s": raw_s,
-               "policy_vs_raw_step": float(np.median(np.array(bare) / np.array(raw))),
-               "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
-               "overhead_vs_bare": ratio - 1.0, "pairs": len(healthy), "engines": {}, "load_before": _load()}
-    print(f"load average before: {results['load_before']} (2 cores shared)")
+    return {"bare_loop_s": bare_s, "bare_raw_step_loop_s": raw_s,
+            "policy_vs_raw_step": float(np.median(np.array(bare) / np.array(raw))),
+            "run_one_s": direct_s, "loop_inside_run_one_s": loop_in,
+            "overhead_vs_bare": ratio - 1.0, "pairs": len(healthy)}, ratio
+
+
+def _engines(spec, spec_path: Path, tmp: Path, build: Path, n_runs: int) -> dict:
+    """The campaign through each engine (local cluster of 1 and 2 workers, a scheduler process): its timings."""
+    from platoon_smo.campaign.engine import run_campaign
+    from platoon_smo.campaign.worker import clear_cache
+
     engines = [("local, 1 worker", {"workers": 1}), ("local, 2 workers", {"workers": 2}),
                ("scheduler + 1 worker process (127.0.0.1)", None)]
-    procs = []
+    results, procs = {}, []
     try:
         for name, kw in engines:
             clear_cache()
@@ -160,7 +175,7 @@ def main() -> int:
             total = time.perf_counter() - t0
             th = max(res.threads, 1)
             eff = res.compute_seconds / (res.cluster_seconds * th)
-            results["engines"][name] = {
+            results[name] = {
                 "threads": th, "cluster_s": res.cluster_seconds, "total_s": total,
                 "runs_per_s": n_runs / res.cluster_seconds, "runs_per_s_end_to_end": n_runs / total,
                 "compute_s": res.compute_seconds, "scheduling_overhead": 1.0 - eff,
@@ -174,21 +189,31 @@ def main() -> int:
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
-    per_run_thread = min(e["cluster_s"] * e["threads"] / n_runs for e in results["engines"].values())
-    pq_bytes = max(e["runs_parquet_bytes"] for e in results["engines"].values()) / n_runs
-    results["extrapolation_1e6"] = {
+    return results
+
+
+def _extrapolation(engines: dict, n_runs: int) -> dict:
+    """10^6 runs: time per worker thread and on 1 and 2 workers, and the size of runs.parquet."""
+    per_run_thread = min(e["cluster_s"] * e["threads"] / n_runs for e in engines.values())
+    pq_bytes = max(e["runs_parquet_bytes"] for e in engines.values()) / n_runs
+    return {
         "per_run_per_thread_s": per_run_thread,
-        "hours_on_1_worker": 1e6 / results["engines"]["local, 1 worker"]["runs_per_s"] / 3600,
-        "hours_on_2_workers": 1e6 / results["engines"]["local, 2 workers"]["runs_per_s"] / 3600,
+        "hours_on_1_worker": 1e6 / engines["local, 1 worker"]["runs_per_s"] / 3600,
+        "hours_on_2_workers": 1e6 / engines["local, 2 workers"]["runs_per_s"] / 3600,
         "core_hours": 1e6 * per_run_thread / 3600,
         "runs_parquet_MB": 1e6 * pq_bytes / 1e6, "run_table_MB": 1e6 * 18 * 8 / 1e6}
+
+
+def _print_results(results: dict, ratio: float, t_end: float, K: int, chunk: int, n_runs: int) -> None:
+    """The table of the loop, run_one and the engines, and the extrapolation."""
+    bare_s, raw_s, direct_s = results["bare_loop_s"], results["bare_raw_step_loop_s"], results["run_one_s"]
     print()
-    print(f"one run: {a.t_end:g} s drive, {K} samples, 2 cars, chunk = {spec.chunk}, {n_runs} runs")
+    print(f"one run: {t_end:g} s drive, {K} samples, 2 cars, chunk = {chunk}, {n_runs} runs")
     print(f"{'':44s} {'s/run':>8s} {'runs/s':>8s} {'vs bare':>8s}")
     print(f"{'bare compiled loop, policy detector':44s} {bare_s:8.3f} {1 / bare_s:8.2f} {'1.00':>8s}")
     print(f"{'bare compiled loop, raw step (run)':44s} {raw_s:8.3f} {1 / raw_s:8.2f} {raw_s / bare_s:8.2f}")
     print(f"{'worker run_one, no Dask':44s} {direct_s:8.3f} {1 / direct_s:8.2f} {ratio:8.2f}  (median of "
-          f"{len(healthy)} interleaved pairs)")
+          f"{results['pairs']} interleaved pairs)")
     print()
     print(f"{'engine':44s} {'runs/s':>8s} {'e2e':>8s} {'sched %':>8s} {'ms/task':>8s} {'load':>16s}")
     for name, e in results["engines"].items():
@@ -200,11 +225,6 @@ def main() -> int:
     print(f"10^6 runs: {x['core_hours']:.1f} worker-thread hours ({x['per_run_per_thread_s']:.3f} s per run and "
           f"thread); {x['hours_on_1_worker']:.1f} h on 1 worker, {x['hours_on_2_workers']:.1f} h on 2; "
           f"runs.parquet ~{x['runs_parquet_MB']:.0f} MB, run table in memory ~{x['run_table_MB']:.0f} MB")
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
-    print(f"-> {a.out}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    return 0
 
 
 if __name__ == "__main__":

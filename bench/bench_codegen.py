@@ -101,6 +101,7 @@ C_STEPS = [
 
 
 def main(argv=None) -> int:
+    """Time every implementation of the step on the bundle's example recording and print the table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--design", default=None, metavar="ORDER:H")
     ap.add_argument("--dt", type=float, default=1e-4)
@@ -125,63 +126,12 @@ def main(argv=None) -> int:
 
         dp = C.POINTER(C.c_double)
         Up, Yp = U.ctypes.data_as(dp), Y.ctypes.data_as(dp)
-
-        def c_loop(func):
-            """A pass of the C loop ``func`` over the recording, on its own state (initialised as obs)."""
-            o = Observer(tmp)
-            o.init(y_meas=Y[0])
-            loop = getattr(o.lib, func)
-
-            def run():
-                rc = loop(o._state, n, Up, Yp, None, None)
-                if rc:
-                    raise RuntimeError(f"{func} returned {rc}")
-                return n
-            return run
-
         old_path = _old_library(Path(tmp), args.old_rev, build_functions(nd, args.dt, args.method))
-        old_fn = None
-        if old_path is not None:
-            old = C.CDLL(str(old_path))
-            old.smo_sizeof_state.restype = old.smo_sizeof_config.restype = C.c_size_t
-            ost = C.create_string_buffer(int(old.smo_sizeof_state()))
-            ocfg = C.create_string_buffer(int(old.smo_sizeof_config()))
-            old.smo_default_config(ocfg)
-            if old.smo_init_from_measurement(ost, ocfg, Yp) != 0:
-                raise RuntimeError("old smo_init_from_measurement failed")
-
-            def old_fn():
-                rc = old.smo_run(ost, C.c_long(n), Up, Yp, None, None)
-                if rc:
-                    raise RuntimeError(rc)
-                return n
-
-        ref = ReferenceObserver(nd, args.dt, args.method)
-        par = obs.par()
-        s, ev = ref.init(*ref.guess(Y[0]), par)
-        state = {"s": s, "ev": ev, "k": 0}
-        m = 500
-
-        def numpy_ref():
-            for _ in range(m):
-                k = state["k"] % n
-                r = ref.step(state["s"], state["ev"], U[k], Y[k], par)
-                state["s"], state["ev"], state["k"] = r["s_next"], r["ev_next"], state["k"] + 1
-            return m
-
-        f = build_functions(nd, args.dt, args.method)["smo_gen_step"]
-        cs = {"s": s.copy(), "ev": ev.copy(), "k": 0}
-
-        def casadi_py():
-            for _ in range(m):
-                k = cs["k"] % n
-                r = f(cs["s"], cs["ev"], U[k], Y[k], par)
-                cs["s"], cs["ev"], cs["k"] = np.asarray(r[0]).ravel(), np.asarray(r[1]).ravel(), cs["k"] + 1
-            return m
-
+        old_fn = None if old_path is None else _old_step(old_path, n, Up, Yp)
+        numpy_ref, casadi_py, f = _python_steps(nd, args.dt, args.method, obs.par(), U, Y)
         rows_out = []
         impls = [("C loop (smo_run), outputs to numpy", c_loop_out)]
-        impls += [(label, c_loop(func)) for label, func in C_STEPS]
+        impls += [(label, _c_loop(tmp, func, Y[0], n, Up, Yp)) for label, func in C_STEPS]
         if old_fn is not None:
             impls.append((f"pre-hardening smo_run ({args.old_rev}), no outputs", old_fn))
         impls += [("numpy reference, per step", numpy_ref),
@@ -191,6 +141,71 @@ def main(argv=None) -> int:
             steps, sec, med, best = _pass_rates(fn, args.seconds)
             rows_out.append((name, steps, sec, med, best))
         ops = f.n_instructions()
+    _print_table(rows_out, nd, args, ops, old_fn is not None)
+    return 0
+
+
+def _c_loop(tmp, func: str, y0, n: int, Up, Yp):
+    """A pass of the C loop ``func`` over the recording, on its own state (initialised as obs)."""
+    o = Observer(tmp)
+    o.init(y_meas=y0)
+    loop = getattr(o.lib, func)
+
+    def run():
+        rc = loop(o._state, n, Up, Yp, None, None)
+        if rc:
+            raise RuntimeError(f"{func} returned {rc}")
+        return n
+    return run
+
+
+def _old_step(old_path: Path, n: int, Up, Yp):
+    """A pass of the pre-hardening smo_run over the recording, on a state started from the first measurement."""
+    old = C.CDLL(str(old_path))
+    old.smo_sizeof_state.restype = old.smo_sizeof_config.restype = C.c_size_t
+    ost = C.create_string_buffer(int(old.smo_sizeof_state()))
+    ocfg = C.create_string_buffer(int(old.smo_sizeof_config()))
+    old.smo_default_config(ocfg)
+    if old.smo_init_from_measurement(ost, ocfg, Yp) != 0:
+        raise RuntimeError("old smo_init_from_measurement failed")
+
+    def old_fn():
+        rc = old.smo_run(ost, C.c_long(n), Up, Yp, None, None)
+        if rc:
+            raise RuntimeError(rc)
+        return n
+    return old_fn
+
+
+def _python_steps(nd, dt: float, method: str, par, U, Y):
+    """(numpy reference, CasADi Function call, the CasADi step): 500 steps per call from Python, each on its state."""
+    n = len(U)
+    ref = ReferenceObserver(nd, dt, method)
+    s, ev = ref.init(*ref.guess(Y[0]), par)
+    state = {"s": s, "ev": ev, "k": 0}
+    m = 500
+
+    def numpy_ref():
+        for _ in range(m):
+            k = state["k"] % n
+            r = ref.step(state["s"], state["ev"], U[k], Y[k], par)
+            state["s"], state["ev"], state["k"] = r["s_next"], r["ev_next"], state["k"] + 1
+        return m
+
+    f = build_functions(nd, dt, method)["smo_gen_step"]
+    cs = {"s": s.copy(), "ev": ev.copy(), "k": 0}
+
+    def casadi_py():
+        for _ in range(m):
+            k = cs["k"] % n
+            r = f(cs["s"], cs["ev"], U[k], Y[k], par)
+            cs["s"], cs["ev"], cs["k"] = np.asarray(r[0]).ravel(), np.asarray(r[1]).ravel(), cs["k"] + 1
+        return m
+    return numpy_ref, casadi_py, f
+
+
+def _print_table(rows_out: list, nd, args, ops: int, old_measured: bool) -> None:
+    """The table of steps per second of each implementation, relative to the C loop."""
     c_rate = rows_out[1][3]
     print(f"observer step, design {list(nd.order)}, h = {nd.h}, dt = {args.dt} s, {args.method}; "
           f"{ops} CasADi instructions per step; {platform.processor() or platform.machine()}, "
@@ -200,9 +215,8 @@ def main(argv=None) -> int:
         print(f"{name:60s} {steps:10d} {sec:8.3f} {med:15.4g} {best:10.4g} {c_rate / med:7.2f}x")
     print("(steps/s of single passes over the recording: the median is the figure, the best the least disturbed pass; "
           f"target of smo_run >= 8e6 on the median: {'met' if c_rate >= 8e6 else 'not met'} here)")
-    if old_fn is None:
+    if not old_measured:
         print(f"(pre-hardening step not measured: git or revision {args.old_rev} unavailable)")
-    return 0
 
 
 if __name__ == "__main__":

@@ -238,6 +238,7 @@ def _fmt(x: float, unit: str) -> str:
 
 
 def main(argv=None) -> int:
+    """Measure every row asked for, old beside new, write bench/out/bench_pipeline.json and print the table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", default=",".join(DEFAULT_ROWS),
                     help=f"comma-separated rows out of {', '.join(ROWS)} (default: {','.join(DEFAULT_ROWS)})")
@@ -262,50 +263,7 @@ def main(argv=None) -> int:
     results = []
     try:
         for row in rows:
-            what, target, unit, measure = ROWS[row]
-            kind = "c" if row in C_ROWS else "cmd"
-            rev, old_tree = revs[kind], trees[kind]
-            n = 1 if row == "tests" else a.repeat
-            figs = {"old": [], "new": [], "new_native": []}
-            same = None
-            for rep in range(n):
-                if row in ("c_step", "closed_loop"):
-                    got = {side: _snippet(row, tree, a.c_seconds) for side, tree in (("old", old_tree), ("new", None))}
-                    for side in ("old", "new"):
-                        for variant, f in got[side].items():
-                            key = side if variant == "portable" else f"{side}_{variant}"
-                            if key in figs:
-                                figs[key].append(f)
-                            print(f"  {row:<19} {key}: {_fmt(f[measure], unit)} {unit}", flush=True)
-                    hashes = {f["sha256"] for g in got.values() for f in g.values()}
-                    s = len(hashes) == 1
-                    same = s if same is None else (same and s)
-                    continue
-                outs = {}
-                for side, tree in (("old", old_tree), ("new", None)):
-                    out = work / f"{row}_{side}_{rep}"
-                    cwd = _checkout(rev, work) if (row == "tests" and side == "old") else ROOT
-                    cpu, wall, rc = _run(_argv(row, out, side), tree, cwd)
-                    figs[side].append({"cpu": cpu, "wall": wall, "rc": rc})
-                    outs[side] = out
-                    print(f"  {row:<19} {side}: {cpu:7.2f} s CPU {wall:7.2f} s wall (exit {rc})", flush=True)
-                if outs["old"].exists() and outs["new"].exists():
-                    s = _same_tree(outs["old"], outs["new"])
-                    same = s if same is None else (same and s)
-                for o in outs.values():
-                    shutil.rmtree(o, ignore_errors=True)
-            higher = measure == "rate"
-            res = {"row": row, "what": what, "measure": measure, "unit": unit, "target": target, "baseline": rev,
-                   "outputs_identical": same, "runs": figs}
-            for side in [sd for sd in figs if figs[sd]]:
-                vals = [f[measure] for f in figs[side]]
-                res[f"{side}_median"] = statistics.median(vals)
-                res[f"{side}_best"] = max(vals) if higher else min(vals)
-            fig = res["new_median"]  # c_step too: the median of each side's median pass rate
-            res["met"] = None if target is None else (fig >= target if higher else fig <= target)
-            if figs["new_native"]:
-                res["met_native"] = res["new_native_best"] >= target
-            results.append(res)
+            results.append(_measure_row(row, a, revs, trees, work))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     load1 = os.getloadavg()
@@ -314,6 +272,70 @@ def main(argv=None) -> int:
     (outdir / "bench_pipeline.json").write_text(json.dumps({"baselines": revs, "rows": results, "load": [load0, load1]},
                                                            indent=1, sort_keys=True) + "\n")
     print(f"\nload average at the end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs")
+    _print_table(results)
+    return 0
+
+
+def _measure_row(row: str, a, revs: dict, trees: dict, work: Path) -> dict:
+    """One row of the table: its repetitions on both sides, their medians and bests, and whether it met its target."""
+    what, target, unit, measure = ROWS[row]
+    kind = "c" if row in C_ROWS else "cmd"
+    rev, old_tree = revs[kind], trees[kind]
+    n = 1 if row == "tests" else a.repeat
+    figs = {"old": [], "new": [], "new_native": []}
+    same = None
+    for rep in range(n):
+        if row in ("c_step", "closed_loop"):
+            s = _snippet_repetition(row, old_tree, a.c_seconds, figs, measure, unit)
+        else:
+            s = _command_repetition(row, rev, old_tree, work, rep, figs)
+        if s is not None:
+            same = s if same is None else (same and s)
+    higher = measure == "rate"
+    res = {"row": row, "what": what, "measure": measure, "unit": unit, "target": target, "baseline": rev,
+           "outputs_identical": same, "runs": figs}
+    for side in [sd for sd in figs if figs[sd]]:
+        vals = [f[measure] for f in figs[side]]
+        res[f"{side}_median"] = statistics.median(vals)
+        res[f"{side}_best"] = max(vals) if higher else min(vals)
+    fig = res["new_median"]  # c_step too: the median of each side's median pass rate
+    res["met"] = None if target is None else (fig >= target if higher else fig <= target)
+    if figs["new_native"]:
+        res["met_native"] = res["new_native_best"] >= target
+    return res
+
+
+def _snippet_repetition(row: str, old_tree, seconds: float, figs: dict, measure: str, unit: str) -> bool:
+    """One repetition of a C row (c_step, closed_loop) on both sides; whether every library computed the same."""
+    got = {side: _snippet(row, tree, seconds) for side, tree in (("old", old_tree), ("new", None))}
+    for side in ("old", "new"):
+        for variant, f in got[side].items():
+            key = side if variant == "portable" else f"{side}_{variant}"
+            if key in figs:
+                figs[key].append(f)
+            print(f"  {row:<19} {key}: {_fmt(f[measure], unit)} {unit}", flush=True)
+    hashes = {f["sha256"] for g in got.values() for f in g.values()}
+    return len(hashes) == 1
+
+
+def _command_repetition(row: str, rev: str, old_tree, work: Path, rep: int, figs: dict) -> bool | None:
+    """One repetition of a command row on both sides; whether their outputs agree (None when one side wrote none)."""
+    outs = {}
+    for side, tree in (("old", old_tree), ("new", None)):
+        out = work / f"{row}_{side}_{rep}"
+        cwd = _checkout(rev, work) if (row == "tests" and side == "old") else ROOT
+        cpu, wall, rc = _run(_argv(row, out, side), tree, cwd)
+        figs[side].append({"cpu": cpu, "wall": wall, "rc": rc})
+        outs[side] = out
+        print(f"  {row:<19} {side}: {cpu:7.2f} s CPU {wall:7.2f} s wall (exit {rc})", flush=True)
+    same = _same_tree(outs["old"], outs["new"]) if outs["old"].exists() and outs["new"].exists() else None
+    for o in outs.values():
+        shutil.rmtree(o, ignore_errors=True)
+    return same
+
+
+def _print_table(results: list) -> None:
+    """The Markdown table of the rows: old and new (median, best), target, met, outputs agree."""
     print("\n| row | old | new | target | met | outputs agree (platoon_smo.compare) |\n|---|---|---|---|---|---|")
     for r in results:
         u = r["unit"]
@@ -329,7 +351,6 @@ def main(argv=None) -> int:
               f"{ident} |")
     print("(median over the repetitions, best in brackets; c_step: each repetition's median pass; every target is "
           "judged on the median)")
-    return 0
 
 
 if __name__ == "__main__":

@@ -70,6 +70,7 @@ def _control_system(nd, pl, cfg):
 
 
 def main() -> int:
+    """Time the compiled loop, the numpy loop, python-control and the N-car scaling; write the JSON."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--numpy-seconds", type=float, default=1.0, help="horizon of the numpy loop [s]")
     ap.add_argument("--control-seconds", type=float, default=0.2, help="horizon of python-control [s]")
@@ -77,12 +78,10 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("out") / "bench_simulation.json")
     a = ap.parse_args()
 
-    from platoon_smo.codegen.bundle import default_config
     from platoon_smo.designer.numeric import numeric_design
     from platoon_smo.designer.params import load_params
     from platoon_smo.simulation.driver import build_driver
-    from platoon_smo.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
-    from platoon_smo.simulation.noise import noise_block
+    from platoon_smo.simulation.loop import LoopInputs
 
     P = load_params()
     nd = numeric_design(params=P)
@@ -105,51 +104,74 @@ def main() -> int:
         print(f"compiled loop  : {P.t_end:g} s at dt={dt:g} ({K} samples) in {t_c:.3f} s "
               f"-> {K / t_c:,.0f} samples/s")
 
-        Kn = int(round(a.numpy_seconds / dt))
-        t_n, res_n = _best(lambda: run_numpy(pl, inputs(Kn), ReferenceLinkObserver.factory(nd, pl)), 1)
-        dn = float(np.max(np.abs(res_n.nu_fil - res_c.nu_fil[:Kn])))
-        dg = float(np.max(np.abs(res_n.gap - res_c.gap[:Kn])))
-        rows["numpy"] = {"horizon_s": a.numpy_seconds, "samples": Kn, "seconds": t_n, "samples_per_s": Kn / t_n,
-                         "extrapolated_60s_s": t_n / Kn * K, "max_diff_nu_fil_vs_compiled": dn,
-                         "max_diff_gap_vs_compiled": dg}
-        print(f"numpy loop     : {a.numpy_seconds:g} s ({Kn} samples) in {t_n:.2f} s -> {Kn / t_n:,.0f} samples/s; "
-              f"60 s would take ~{t_n / Kn * K:.0f} s ({t_n / Kn * K / t_c:.0f}x the compiled loop); "
-              f"max |diff| vs compiled: nu_fil {dn:.1e}, gap {dg:.1e}")
-
-        try:
-            import control
-
-            Kc = int(round(a.control_seconds / dt))
-            sys_, x0 = _control_system(nd, pl, default_config(nd))
-            T = np.arange(Kc) * dt
-            U = np.zeros((10, Kc))
-            U[:4] = noise_block(P.seed, 0, Kc, 1, zb)[:, 0].T
-            t_p, resp = _best(lambda: control.input_output_response(sys_, T, U, x0), 1)
-            dp = float(np.max(np.abs(np.asarray(resp.outputs).T - res_c.nu_fil[:Kc])))
-            rows["python_control"] = {"version": control.__version__, "horizon_s": a.control_seconds, "samples": Kc,
-                                      "seconds": t_p, "samples_per_s": Kc / t_p, "extrapolated_60s_s": t_p / Kc * K,
-                                      "max_diff_nu_fil_vs_compiled": dp,
-                                      "note": "discrete-time nlsys (dt = 1e-4); continuous-time cannot express the loop"}
-            print(f"python-control : {a.control_seconds:g} s ({Kc} samples) in {t_p:.2f} s -> {Kc / t_p:,.0f} samples/s; "
-                  f"60 s would take ~{t_p / Kc * K:.0f} s; max |diff nu_fil| vs compiled {dp:.1e}")
-        except ImportError as exc:
-            rows["python_control"] = {"error": f"python-control not installed: {exc}"}
-            print("python-control : not installed")
-
-        Ks = int(round(a.scaling_seconds / dt))
-        scaling = []
-        print(f"scaling ({a.scaling_seconds:g} s, {Ks} samples):")
-        for N in (2, 5, 10, 20, 50, 100):
-            plN = build_platoon(P, N)
-            tN, _ = _best(lambda: loop.run(plN, inputs(Ks)), 1)
-            per = tN / (Ks * (N - 1))
-            scaling.append({"vehicles": N, "seconds": tN, "ns_per_sample_per_follower": per * 1e9})
-            print(f"  N = {N:3d}: {tN:7.3f} s   {per * 1e9:6.0f} ns per sample per follower")
-        rows["scaling"] = {"horizon_s": a.scaling_seconds, "samples": Ks, "runs": scaling}
+        rows["numpy"] = _numpy_row(nd, pl, inputs, a.numpy_seconds, res_c, K, t_c)
+        rows["python_control"] = _control_row(nd, pl, P, a.control_seconds, res_c, K)
+        rows["scaling"] = _scaling_rows(loop, P, inputs, a.scaling_seconds)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(rows, indent=1, sort_keys=True) + "\n")
     print(f"wrote {a.out}")
     return 0
+
+
+def _numpy_row(nd, pl, inputs, seconds: float, res_c, K: int, t_c: float) -> dict:
+    """The numpy loop over ``seconds``: its rate, its 60 s extrapolation and its difference from the compiled loop."""
+    from platoon_smo.simulation.loop import ReferenceLinkObserver, run_numpy
+
+    dt = pl.dt
+    Kn = int(round(seconds / dt))
+    t_n, res_n = _best(lambda: run_numpy(pl, inputs(Kn), ReferenceLinkObserver.factory(nd, pl)), 1)
+    dn = float(np.max(np.abs(res_n.nu_fil - res_c.nu_fil[:Kn])))
+    dg = float(np.max(np.abs(res_n.gap - res_c.gap[:Kn])))
+    print(f"numpy loop     : {seconds:g} s ({Kn} samples) in {t_n:.2f} s -> {Kn / t_n:,.0f} samples/s; "
+          f"60 s would take ~{t_n / Kn * K:.0f} s ({t_n / Kn * K / t_c:.0f}x the compiled loop); "
+          f"max |diff| vs compiled: nu_fil {dn:.1e}, gap {dg:.1e}")
+    return {"horizon_s": seconds, "samples": Kn, "seconds": t_n, "samples_per_s": Kn / t_n,
+            "extrapolated_60s_s": t_n / Kn * K, "max_diff_nu_fil_vs_compiled": dn,
+            "max_diff_gap_vs_compiled": dg}
+
+
+def _control_row(nd, pl, P, seconds: float, res_c, K: int) -> dict:
+    """python-control's discrete-time nlsys over ``seconds`` (or why it was not measured)."""
+    from platoon_smo.codegen.bundle import default_config
+    from platoon_smo.simulation.noise import noise_block
+
+    dt = pl.dt
+    zb = np.array(P.zeta_bar)
+    try:
+        import control
+
+        Kc = int(round(seconds / dt))
+        sys_, x0 = _control_system(nd, pl, default_config(nd))
+        T = np.arange(Kc) * dt
+        U = np.zeros((10, Kc))
+        U[:4] = noise_block(P.seed, 0, Kc, 1, zb)[:, 0].T
+        t_p, resp = _best(lambda: control.input_output_response(sys_, T, U, x0), 1)
+        dp = float(np.max(np.abs(np.asarray(resp.outputs).T - res_c.nu_fil[:Kc])))
+        print(f"python-control : {seconds:g} s ({Kc} samples) in {t_p:.2f} s -> {Kc / t_p:,.0f} samples/s; "
+              f"60 s would take ~{t_p / Kc * K:.0f} s; max |diff nu_fil| vs compiled {dp:.1e}")
+        return {"version": control.__version__, "horizon_s": seconds, "samples": Kc,
+                "seconds": t_p, "samples_per_s": Kc / t_p, "extrapolated_60s_s": t_p / Kc * K,
+                "max_diff_nu_fil_vs_compiled": dp,
+                "note": "discrete-time nlsys (dt = 1e-4); continuous-time cannot express the loop"}
+    except ImportError as exc:
+        print("python-control : not installed")
+        return {"error": f"python-control not installed: {exc}"}
+
+
+def _scaling_rows(loop, P, inputs, seconds: float) -> dict:
+    """The compiled loop over ``seconds`` for platoons of 2 to 100 cars: ns per sample and follower."""
+    from platoon_smo.simulation.plant import build_platoon
+
+    Ks = int(round(seconds / P.dt))
+    scaling = []
+    print(f"scaling ({seconds:g} s, {Ks} samples):")
+    for N in (2, 5, 10, 20, 50, 100):
+        plN = build_platoon(P, N)
+        tN, _ = _best(lambda: loop.run(plN, inputs(Ks)), 1)
+        per = tN / (Ks * (N - 1))
+        scaling.append({"vehicles": N, "seconds": tN, "ns_per_sample_per_follower": per * 1e9})
+        print(f"  N = {N:3d}: {tN:7.3f} s   {per * 1e9:6.0f} ns per sample per follower")
+    return {"horizon_s": seconds, "samples": Ks, "runs": scaling}
 
 
 if __name__ == "__main__":
