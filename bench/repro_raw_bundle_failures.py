@@ -51,6 +51,7 @@ def _leader(seed: int, t: np.ndarray) -> np.ndarray:
 
 
 def main(argv=None) -> int:
+    """Build the bundle, configure it as before the fault policy, and print each case's line."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=40.0)
     ap.add_argument("--healthy", type=int, default=100, help="healthy recordings (12 s each)")
@@ -75,25 +76,45 @@ def main(argv=None) -> int:
                   "u_lo": [-inf, -inf], "u_hi": [inf, inf], "y_lo": [-inf] * 4, "y_hi": [inf] * 4}
     init = obs.init
     obs.init = lambda **kw: init(**kw, **legacy)
+    rig = _Rig(P, dt, plat, loop, obs, zb)
+    _healthy_starts(rig, args.healthy)
+    U, Y, r = rig.record(3, args.t_end)
+    _faults(rig, U, Y, r)
+    _step_attacks(rig, args.t_end, len(U))
+    _corrupt_checkpoints(rig, U, Y)
+    return 0
 
-    def record(seed, t_end, du=None, dy=None):
+
+class _Rig:
+    """The closed loop that records, the bundle's observer configured as before the fault policy, and Table 1."""
+
+    def __init__(self, P, dt: float, plat, loop, obs, zb: np.ndarray):
+        self.P, self.dt, self.plat, self.loop, self.obs, self.zb = P, dt, plat, loop, obs, zb
+
+    def record(self, seed, t_end, du=None, dy=None):
+        """(U, Y, result) of a closed-loop recording: the inputs [u_recv, u_i] and the measurements the observer reads."""
+        dt = self.dt
         K = int(round(t_end / dt))
         t = np.arange(K) * dt
         inp = LoopInputs(K, 1, np.zeros(K) if du is None else du(t), np.zeros((K, 4)) if dy is None else dy(t),
-                         0, _leader(seed, t), seed, 1, zb, 1000)
-        r = loop.run(plat, inp)
+                         0, _leader(seed, t), seed, 1, self.zb, 1000)
+        r = self.loop.run(self.plat, inp)
         return np.stack([r.u_recv, r.pair[:, 1, 3]], 1), r.y_meas.copy(), r
 
-    def line(name, o, n_end=10_000):
+    def line(self, name, o, n_end=10_000):
+        """Print a case's alarm samples, last alarm, whether it latched, and the final |nu_fil|."""
         al = o["alarm"].astype(bool)
-        last = np.flatnonzero(al)[-1] * dt if al.any() else None
+        last = np.flatnonzero(al)[-1] * self.dt if al.any() else None
         print(f"{name:30s} alarm samples {int(al.sum()):7d}  last alarm {last}  latched {bool(al[-n_end:].any())}  "
               f"max|nu_fil| over the last 5 s {np.abs(o['nu_fil'][-50_000:]).max(0).round(3).tolist()}")
 
-    # 1. healthy, measurement-based start
+
+def _healthy_starts(rig: _Rig, n: int) -> None:
+    """1. Healthy 12 s recordings from smo_init_from_measurement: how many latch, and the e_v(0) + tau e_a(0) split."""
+    obs, P = rig.obs, rig.P
     latched, sep = 0, []
-    for s in range(args.healthy):
-        U, Y, r = record(s, 12.0)
+    for s in range(n):
+        U, Y, r = rig.record(s, 12.0)
         obs.init(y_meas=Y[0])
         o = obs.run(U, Y)
         lat = bool(o["alarm"][-10_000:].any())
@@ -103,35 +124,42 @@ def main(argv=None) -> int:
         sep.append((lat, abs(ev0 + ea0 * P.tau), sorted(set(np.unique(o["alarm_mask"][o["alarm"] > 0]).tolist()))))
     lat_m = [x[1] for x in sep if x[0]]
     ok_m = [x[1] for x in sep if not x[0]]
-    print(f"healthy 12 s, smo_init_from_measurement: {latched} of {args.healthy} latch an alarm; "
+    print(f"healthy 12 s, smo_init_from_measurement: {latched} of {n} latch an alarm; "
           f"alarm masks {sorted({m for x in sep for m in x[2]})}; |e_v(0)+tau e_a(0)| latched >= "
           f"{min(lat_m) if lat_m else None}, not latched <= {max(ok_m) if ok_m else None}; threshold_v/5 = "
           f"{o['threshold'][-1][2] / 5:.4f}")
-    # 2. faults on one 40 s drive (seed 3)
-    U, Y, r = record(3, args.t_end)
+
+
+def _faults(rig: _Rig, U: np.ndarray, Y: np.ndarray, r) -> None:
+    """2. Faults on one drive (seed 3) from 20 s: skipped NaN gaps, a sensor freeze, spikes on u_prev."""
+    obs, dt, P = rig.obs, rig.dt, rig.P
     K = len(U)
     k0 = int(20 / dt)
     obs.init(y_meas=Y[0])
-    line("healthy (seed 3)", obs.run(U, Y))
+    rig.line("healthy (seed 3)", obs.run(U, Y))
     for g in (0.01, 0.1, 0.5, 1.0, 5.0):
         keep = np.ones(K, bool)
         keep[k0:k0 + int(round(g / dt))] = False
         obs.init(y_meas=Y[0])
-        line(f"NaN gap {g} s, skipped", obs.run(U[keep], Y[keep]))
+        rig.line(f"NaN gap {g} s, skipped", obs.run(U[keep], Y[keep]))
     Yf = Y.copy()
     Yf[k0:k0 + int(1 / dt)] = Y[k0]
     obs.init(y_meas=Y[0])
-    line("sensor freeze 1 s", obs.run(U, Yf))
+    rig.line("sensor freeze 1 s", obs.run(U, Yf))
     for sp in (1e3, 1e50, 1e300):
         Us = U.copy()
         Us[k0, 0] = sp
         obs.init(y_meas=Y[0])
         o = obs.run(Us, Y)
-        line(f"u_prev spike {sp:g}", o)
+        rig.line(f"u_prev spike {sp:g}", o)
         xh = o["xhat"][-1]
         err = xh[0] - xh[2] - P.L - r.gap[-1]
         print(f"{'':30s} final z_gap-mode error {err:.4g} m, max |xhat| {np.abs(o['xhat']).max():.3g}")
-    # 3. step attacks from 20 s, closed loop
+
+
+def _step_attacks(rig: _Rig, t_end: float, K: int) -> None:
+    """3. Step attacks from 20 s on each measurement and on u_prev, closed loop: first alarm and final estimate."""
+    obs, dt = rig.obs, rig.dt
     t = np.arange(K) * dt
     for name, col, amp in (("gap +2 m", 0, 2.0), ("rel_speed +0.5 m/s", 1, 0.5), ("v -0.5 m/s", 2, -0.5),
                            ("a -1 m/s^2", 3, -1.0), ("u_prev +1 m/s^2", None, 1.0)):
@@ -141,13 +169,17 @@ def main(argv=None) -> int:
                 d[tt >= 20, col] = amp
             return d
         du = (lambda tt, amp=amp: np.where(tt >= 20, amp, 0.0)) if col is None else None
-        Ua, Ya, _ = record(3, args.t_end, du=du, dy=dy)
+        Ua, Ya, _ = rig.record(3, t_end, du=du, dy=dy)
         obs.init(y_meas=Ya[0])
         o = obs.run(Ua, Ya)
         fa = np.flatnonzero(o["alarm"].astype(bool) & (t >= 20))
         print(f"step attack {name:20s} first alarm after onset {None if not fa.size else round(fa[0] * dt - 20, 4)} s; "
               f"final estimate Delta_hat {o['estimate'][-1].round(3).tolist()}")
-    # 4. checkpoints with a corrupt counter
+
+
+def _corrupt_checkpoints(rig: _Rig, U: np.ndarray, Y: np.ndarray) -> None:
+    """4. Checkpoints with a corrupt sample counter: whether set_internal accepts them and later steps run."""
+    obs = rig.obs
     obs.init(y_meas=Y[0])
     obs.run(U[:1000], Y[:1000])
     s, ev = obs.get_internal()
@@ -166,7 +198,6 @@ def main(argv=None) -> int:
         except Exception as exc:  # noqa: BLE001
             acc, after = f"rejected ({exc})", ""
         print(f"set_internal with counter k = {bad:g}: {acc}; {after}")
-    return 0
 
 
 if __name__ == "__main__":

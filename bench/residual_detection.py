@@ -148,6 +148,7 @@ def main(argv=None) -> int:
 
 
 def _main(args, tmp: Path) -> int:
+    """Build both bundles, then measure detection, false alarms and cost (or the cost alone)."""
     params = load_params()
     nd = numeric_design(params=params)
     dt = params.dt
@@ -158,8 +159,7 @@ def _main(args, tmp: Path) -> int:
     off, on = Bundle(tmp / "off"), Bundle(tmp / "on", names)
     loop = build_driver(nd)
     platoon = build_platoon(params)
-    res_mask = sum(1 << (RES_SHIFT + r) for r in range(len(names)))
-    smo_mask = (1 << on.P) - 1
+    rig = _Rig(loop, platoon, params, nd, on, names)
     results = {"residuals": summary["residuals"], "detection": [], "healthy": [], "cost": {}}
 
     if args.cost_only:
@@ -170,52 +170,77 @@ def _main(args, tmp: Path) -> int:
             args.out.write_text(json.dumps(results, indent=1, default=float))
         return 0
 
-    # ---- detection ----
+    results["detection"] = _detection(rig, args.seeds)
+    results["healthy"], keep_u, keep_y = _false_alarms(rig, args.healthy_seeds)
+    _cost(off, on, keep_u, keep_y, args.rounds, results)
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=1, default=float))
+    return 0
+
+
+class _Rig:
+    """The compiled loop that records, the residual bundle that replays, and the alarm bits of each detector."""
+
+    def __init__(self, loop, platoon, params, nd, on: Bundle, names: list):
+        self.loop, self.platoon, self.params, self.nd, self.on, self.names = loop, platoon, params, nd, on, names
+        self.res_mask = sum(1 << (RES_SHIFT + r) for r in range(len(names)))
+        self.smo_mask = (1 << on.P) - 1
+
+    def record(self, K, seed, noise, du=None, dy=None, leader=0.0):
+        """(u, y) of a closed-loop recording (:func:`record`)."""
+        return record(self.loop, self.platoon, self.params, self.nd, K, seed, noise, du, dy, leader=leader)
+
+
+def _detection(rig: _Rig, seeds: int) -> list[dict]:
+    """Steps at ONSET of each of STEPS: P(detect) and delay of the residuals and the SMO; prints the table."""
+    dt = rig.params.dt
     K = int(round(20.0 / dt))
     k_on = int(round(ONSET / dt))
     print("\ndetection: step at 10 s, noise uniform at zeta_bar; delay of the first alarm after the onset [s]")
     print("| attack | size | runs | residual P(detect) | residual delay median [min, max] | by residual | "
           "SMO P(detect) | SMO delay median | alarms before onset |")
     print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
     for direction, size in STEPS:
         delays, smo_delays, pre, which = [], [], 0, {}
-        for seed in range(1, args.seeds + 1):
+        for seed in range(1, seeds + 1):
             du = np.zeros(K)
             dy = np.zeros((K, 4))
             if direction == "u_prev":
                 du[k_on:] = size
             else:
                 dy[k_on:, COLS[direction]] = size
-            u, y = record(loop, platoon, params, nd, K, seed, 1.0, du, dy)
-            on.start(y[0])
-            m = on.run(u, y)
-            if np.any(m[:k_on] & res_mask):
+            u, y = rig.record(K, seed, 1.0, du, dy)
+            rig.on.start(y[0])
+            m = rig.on.run(u, y)
+            if np.any(m[:k_on] & rig.res_mask):
                 pre += 1
-            kr = first(m & res_mask, k_on)
-            ks = first(m & smo_mask, k_on)
+            kr = first(m & rig.res_mask, k_on)
+            ks = first(m & rig.smo_mask, k_on)
             if kr is not None:
                 delays.append(kr * dt)
                 bits = int(m[k_on + kr]) >> RES_SHIFT
-                for r, nm in enumerate(names):
+                for r, nm in enumerate(rig.names):
                     if bits >> r & 1:
                         which[nm] = which.get(nm, 0) + 1
             if ks is not None:
                 smo_delays.append(ks * dt)
-        n = args.seeds
-        row = {"attack": direction, "size": size, "runs": n, "residual_detected": len(delays),
-               "residual_delay": delays, "smo_detected": len(smo_delays), "smo_delay": smo_delays,
-               "pre_onset_alarms": pre, "first_bits": which}
-        results["detection"].append(row)
+        n = seeds
+        rows.append({"attack": direction, "size": size, "runs": n, "residual_detected": len(delays),
+                     "residual_delay": delays, "smo_detected": len(smo_delays), "smo_delay": smo_delays,
+                     "pre_onset_alarms": pre, "first_bits": which})
         dl = (f"{np.median(delays):.3g} [{min(delays):.3g}, {max(delays):.3g}]" if delays else "-")
         sd = f"{np.median(smo_delays):.3g}" if smo_delays else "-"
         print(f"| {direction} | {size:g} | {n} | {len(delays)}/{n} | {dl} | "
               f"{', '.join(f'{k} {v}' for k, v in sorted(which.items()))} | {len(smo_delays)}/{n} | {sd} | {pre} |",
               flush=True)
+    return rows
 
-    # ---- false alarms ----
-    K = int(round(60.0 / dt))
+
+def _healthy_cases(nd, params, healthy_seeds: int) -> list[tuple]:
+    """The healthy kinds (kind, seed, noise, offset, leader): noise at the bounds, a leader manoeuvre, biased noise."""
     zb = measurement_zeta_bar(nd, params.zeta_bar)
-    cases = [("uniform at bound", s, 1.0, None, 0.0) for s in range(1, args.healthy_seeds + 1)]
+    cases = [("uniform at bound", s, 1.0, None, 0.0) for s in range(1, healthy_seeds + 1)]
     cases += [("uniform at bound, leader 1 m/s^2 sine", s, 1.0, None, 1.0) for s in range(1, 7)]
     for c in range(4):
         for sgn in (+1, -1):
@@ -226,34 +251,37 @@ def _main(args, tmp: Path) -> int:
         cases.append((f"offset {'+' if sgn > 0 else '-'}zeta_bar on all", 1, 0.0, sgn * zb, 0.0))
         cases.append((f"offset {'+' if sgn > 0 else '-'}zeta_bar/2 on all + uniform zeta_bar/2", 2, 0.5,
                       sgn * zb / 2, 0.0))
+    return cases
+
+
+def _false_alarms(rig: _Rig, healthy_seeds: int):
+    """60 s healthy runs of each kind: the alarms of the residuals and the SMO; (rows, u and y of the first run)."""
+    K = int(round(60.0 / rig.params.dt))
+    cases = _healthy_cases(rig.nd, rig.params, healthy_seeds)
     print("\nfalse alarms: 60 s healthy runs (alarm at any sample after the start)")
     print("| healthy kind | runs | residual alarms | SMO alarms | largest |r|/thr |")
     print("|---|---|---|---|---|")
     agg = {}
     keep_u = keep_y = None
     for kind, seed, noise, offset, leader in cases:
-        u, y = record(loop, platoon, params, nd, K, seed, noise, leader=leader)
+        u, y = rig.record(K, seed, noise, leader=leader)
         if offset is not None:
             y = y + offset[None, :]
         if keep_u is None:
             keep_u, keep_y = u, y
-        on.start(y[0])
-        m = on.run(u, y)
-        ratio = _max_ratio(on, u, y, len(names))
+        rig.on.start(y[0])
+        m = rig.on.run(u, y)
+        ratio = _max_ratio(rig.on, u, y, len(rig.names))
         a = agg.setdefault(kind, [0, 0, 0, 0.0])
         a[0] += 1
-        a[1] += int(np.any(m & res_mask))
-        a[2] += int(np.any(m & smo_mask))
+        a[1] += int(np.any(m & rig.res_mask))
+        a[2] += int(np.any(m & rig.smo_mask))
         a[3] = max(a[3], ratio)
+    rows = []
     for kind, (n, nr, ns, ratio) in agg.items():
-        results["healthy"].append({"kind": kind, "runs": n, "residual_alarms": nr, "smo_alarms": ns,
-                                   "max_ratio": ratio})
+        rows.append({"kind": kind, "runs": n, "residual_alarms": nr, "smo_alarms": ns, "max_ratio": ratio})
         print(f"| {kind} | {n} | {nr} | {ns} | {ratio:.3f} |", flush=True)
-
-    _cost(off, on, keep_u, keep_y, args.rounds, results)
-    if args.out:
-        args.out.write_text(json.dumps(results, indent=1, default=float))
-    return 0
+    return rows, keep_u, keep_y
 
 
 def _cost(off: Bundle, on: Bundle, u, y, rounds: int, results: dict) -> None:
