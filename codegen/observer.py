@@ -275,7 +275,7 @@ def _flow_matrices(nd: NumericDesign) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def _step_function(nd: NumericDesign, L: Layout, dt: float, method: str, c_form: bool, mats) -> ca.Function:
     """smo_gen_step: one sample of eq. (SMO) and eq. (EOI), the event logic of thm:threshold and the alarm."""
-    A, B, Lgain, a_nu, gain = mats
+    A, B, Lgain, a_nu, gain = mats  # eq. (SMO)'s A, B and gain of e_y; the diagonal of A_nu; -G^+
     p, h, n = L.p, L.h, L.n
     order = [j - 1 for j in nd.order]
     s = ca.SX.sym("s", L.ns)
