@@ -203,6 +203,8 @@ def _describe(name: str) -> str:
         "sim_": "closed-loop simulation",
         "fig_": "figure",
         "attack_": "worst-case undetected attack",
+        "residual_stealth": "the attack classes against the parity residuals (exact kernel decision, replays)",
+        "options": "the deployment options side by side, with the information limit",
         MANIFEST: "the files of each run with their sha256, the command, parameters and package versions",
     }
     for k, v in table.items():
@@ -280,6 +282,7 @@ def index_markdown(out: Path, final: Path | None = None) -> str:
     L += _simulations_section(out)
     at = _load(out / "attack_summary.json")
     L += _attacks_section(at)
+    L += _residuals_section(out)
     L += _campaign_section(out if final is None else Path(final))
     findings = _findings(out, at)
     if findings:
@@ -384,6 +387,22 @@ def _attacks_section(at: dict | None) -> list[str]:
                 "crash time and speed; the closing speed here is v_i - v_(i-1) > 0, the relative speed there "
                 "v_(i-1) - v_i < 0.", "",
                 "- [attack_summary.md](attack_summary.md) · [attack_summary.json](attack_summary.json)", ""]
+
+
+def _residuals_section(out: Path) -> list[str]:
+    """The index's "attack classes against the parity residuals" section from residual_stealth.json."""
+    rs = _load(out / "residual_stealth.json")
+    if not rs or not rs.get("applicable"):
+        return []
+    k = rs.get("kernel_inclusion") or {}
+    caught = [c for c, r in (rs.get("classes") or {}).items() if r.get("alarmed")]
+    missed = [c for c, r in (rs.get("classes") or {}).items() if not r.get("alarmed")]
+    kernel = "yes (exact)" if k.get("stealthy_image_annihilated") and k.get("W_O_zero") else "**not established**"
+    return ["## The attack classes against the parity residuals (opt-in, `codegen --residuals on`)", "",
+            f"- The stealthy class of `thm:undetectable` is in the residuals' kernel: {kernel}.",
+            f"- Worst-case optima (re-simulated in the C loop) the residuals alarm: {', '.join(caught) or 'none'}; "
+            f"they miss: {', '.join(missed) or 'none'}.",
+            "- [residual_stealth.md](residual_stealth.md) · [residual_stealth.json](residual_stealth.json)", ""]
 
 
 def _files_section(out: Path) -> list[str]:

@@ -201,6 +201,25 @@ def kernel_inclusion(params=None, D: int = 3, N: int = 4) -> dict:
     W2 = [list(row) for row in W]
     W2[1][0] = W2[1][0] + F.conv(sp.Rational(1, 1000))
     r_moved = R.residual_of_trajectory(win, W2, ybar, dxs, dys, cz)
+    r_bias, bias_zero = _bias_control(rm, full, disc, disc6, D, N, dep)
+    r_true, r_kappa, e_zero = _true_variant(rm, full, disc, disc6, D, N, dep)
+    return {"window": {"D": D, "N": N, "dt": str(dt), "field": "QQ(xi, psi, dp, dv, da, du_k)"},
+            "block_output_identity": bool(out_id), "block_state_identity": bool(state_id),
+            "own_channels_zero": bool(own_zero), "W_O_zero": bool(WO_zero),
+            "residual_of_stealthy_image": str(r_stealthy.as_expr()), "stealthy_image_annihilated": r_stealthy == zero,
+            "control_moved_W": str(sp.factor(r_moved.as_expr())), "control_moved_W_nonzero": r_moved != zero,
+            "control_rel_speed_bias": str(sp.factor(r_bias.as_expr())),
+            "control_rel_speed_bias_nonzero": r_bias != bias_zero,
+            "true_variant_is_eta_kernel": (r_true - r_kappa) == e_zero,
+            "true_variant_nonzero": r_true != e_zero}
+
+
+def _bias_control(rm, full, disc, disc6, D: int, N: int, dep) -> tuple:
+    """The control that must not vanish: Delta_y1 = b on rel_speed without its gap integral and its Delta u (a
+    nonstealthy attack), over QQ(xi, psi, b); (its residual, the field's zero)."""
+    from platoon_smo.codegen import residual as R
+
+    K = D * N
     b = sp.Symbol("b")
     winb = R.window(rm, disc, D, N, exact=True, extra=(b,))
     Fb = winb.F
@@ -209,8 +228,15 @@ def kernel_inclusion(params=None, D: int = 3, N: int = 4) -> dict:
     inputs0 = [(Fb.zero, Fb.zero)] * K
     yb_b, _ = _blocks(full, disc6, winb, [Fb.zero] * 6, inputs0, bias=[Fb.zero, Fb.conv(b), Fb.zero, Fb.zero])
     dx0, dy0 = _taps(winb, inputs0)
-    r_bias = R.residual_of_trajectory(winb, Wb, yb_b, dx0, dy0, zb)
-    # variant "true": the data are the graph of (Delta u + e), the residual is given Delta u: r = sum kappa e exactly
+    return R.residual_of_trajectory(winb, Wb, yb_b, dx0, dy0, zb), Fb.zero
+
+
+def _true_variant(rm, full, disc, disc6, D: int, N: int, dep) -> tuple:
+    """Variant "true": the data are the graph of (Delta u + e) and the residual is given Delta u, over
+    QQ(xi, psi, e_0..e_{DN-1}); (its residual, sum kappa_k e_k with kappa the u_{i-1} kernel, the field's zero)."""
+    from platoon_smo.codegen import residual as R
+
+    K = D * N
     es = sp.symbols(f"e0:{K}")
     wine = R.window(rm, disc, D, N, exact=True, extra=tuple(es))
     Fe = wine.F
@@ -227,16 +253,7 @@ def kernel_inclusion(params=None, D: int = 3, N: int = 4) -> dict:
             a = sum((We[j][c] * wine.Gy[m][c][0] for c in range(wine.p)), Fe.zero)
             bb = sum((v[j][q] * wine.Gx[m][q][0] for q in range(wine.nx)), Fe.zero)
             kappa.append(a + bb)
-    r_kappa = sum((kappa[k] * Fe.conv(es[k]) for k in range(K)), Fe.zero)
-    return {"window": {"D": D, "N": N, "dt": str(dt), "field": "QQ(xi, psi, dp, dv, da, du_k)"},
-            "block_output_identity": bool(out_id), "block_state_identity": bool(state_id),
-            "own_channels_zero": bool(own_zero), "W_O_zero": bool(WO_zero),
-            "residual_of_stealthy_image": str(r_stealthy.as_expr()), "stealthy_image_annihilated": r_stealthy == zero,
-            "control_moved_W": str(sp.factor(r_moved.as_expr())), "control_moved_W_nonzero": r_moved != zero,
-            "control_rel_speed_bias": str(sp.factor(r_bias.as_expr())),
-            "control_rel_speed_bias_nonzero": r_bias != Fb.zero,
-            "true_variant_is_eta_kernel": (r_true - r_kappa) == Fe.zero,
-            "true_variant_nonzero": r_true != Fe.zero}
+    return r_true, sum((kappa[k] * Fe.conv(es[k]) for k in range(K)), Fe.zero), Fe.zero
 
 
 # ---- the compiled residual bundle ----------------------------------------------------------------------------
