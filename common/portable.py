@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["DPS", "mm", "mv", "expm", "to_float", "rational", "rationals", "max_real_root"]
+__all__ = ["DPS", "mm", "mv", "expm", "zoh", "exp", "to_float", "rational", "rationals", "max_real_root"]
 
 #: decimal digits of the high-precision evaluations (far beyond the 17 of a double: rounding once is exact
 #: to within half an ulp, except for a value within 1e-40 of a rounding boundary)
@@ -50,8 +50,12 @@ def mm(A, B) -> np.ndarray:
 
 
 def mv(A, x) -> np.ndarray:
-    """A x for a vector x (A may carry leading dimensions): the products summed along the row by numpy's
-    pairwise summation, a fixed order of additions (no BLAS)."""
+    """A x for a vector x (A may carry leading dimensions; a vector A gives the dot product): the products
+    summed along the row by numpy's pairwise summation, a fixed order of additions (no BLAS).
+
+    >>> mv(np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([1.0, -1.0])).tolist(), float(mv(np.ones(3), np.ones(3)))
+    ([-1.0, -1.0], 3.0)
+    """
     A = np.asarray(A, dtype=float)
     x = np.asarray(x, dtype=float)
     if A.shape[-1] != x.shape[0]:
@@ -95,6 +99,41 @@ def expm(A) -> np.ndarray:
     if not np.all(np.isfinite(A)):
         raise ValueError("expm needs a finite matrix")
     return np.frombuffer(_expm_cached(A.shape, A.tobytes()), dtype=float).reshape(A.shape).copy()
+
+
+def zoh(A, B, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The zero-order-hold discretisation (Ad, Bd) of dx/dt = A x + B u at step ``dt``, from
+    :func:`expm` of the augmented matrix: e^{[[A, B], [0, 0]] dt} = [[Ad, Bd], [0, I]] (Van Loan).
+
+    >>> Ad, Bd = zoh(np.array([[0.0]]), np.array([[1.0]]), 0.5)   # integrator: Ad = 1, Bd = dt
+    >>> float(Ad[0, 0]), float(Bd[0, 0])
+    (1.0, 0.5)
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n, m = B.shape
+    if A.shape != (n, n):
+        raise ValueError(f"zoh: shapes {A.shape} and {B.shape} do not align")
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = expm(M * float(dt))
+    return E[:n, :n].copy(), E[:n, n:].copy()
+
+
+def exp(x) -> np.ndarray:
+    """e^x of every entry of a float array (or a number), evaluated at :data:`DPS` digits by mpmath and rounded
+    once: the same bits on every CPU, where numpy's and the libm's exp pick an implementation per CPU.
+
+    >>> exp(np.array([0.0, 1.0])).tolist()
+    [1.0, 2.718281828459045]
+    """
+    import mpmath
+
+    a = np.asarray(x, dtype=float)
+    with mpmath.workdps(DPS):
+        vals = [float(mpmath.exp(mpmath.mpf(float(v)))) for v in a.reshape(-1)]
+    return np.array(vals, dtype=float).reshape(a.shape)
 
 
 def to_float(M) -> np.ndarray:
