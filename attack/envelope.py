@@ -35,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from platoon_smo.common.numbers import rnd
+from platoon_smo.common.portable import exp
 
 __all__ = ["threshold_envelope", "fixed_point", "envelope_json"]
 
@@ -50,8 +51,8 @@ def fixed_point(rho: float, a_nu: float, t_minus: float, ratio: float) -> float:
     ratio : t_+ / t_- = e2dot_bar / e2dot_under (>= 1)
     """
     tp = ratio * t_minus
-    beta = np.exp(a_nu * (t_minus + tp))
-    gamma = np.exp(a_nu * tp)
+    beta = float(exp(a_nu * (t_minus + tp)))
+    gamma = float(exp(a_nu * tp))
     return float(rho * (1 - 2 * gamma + beta) / (1 - beta))
 
 
@@ -61,7 +62,7 @@ def threshold_envelope(tc) -> np.ndarray:
     a = np.asarray(tc.A_nu, float)
     w = (np.asarray(tc.e2dot_bar, float) - np.asarray(tc.e2dot_under, float)) / 2.0
     nu0 = np.where(np.asarray(tc.e2dot_under) > 0, np.minimum(w, rho), rho)
-    al = np.exp(a * np.asarray(tc.t_bar, float))
+    al = exp(a * np.asarray(tc.t_bar, float))  # mpmath's, rounded once: numpy's exp depends on the CPU
     return al * nu0 + (1 - al) * rho
 
 

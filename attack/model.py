@@ -22,8 +22,10 @@ and eta~ = (r_tau - 1)(u_{i-1} - a_{i-1}) with the true u_{i-1} (zeta_2 = 0: noi
 Every signal is linear in the state X = [x~ (6); u_i; 1; e1 (n-p); nu_fil (p); g] of one LTI system
 whose input w (held constant between samples) parametrises the attack of one class through the
 attack generator g (:class:`Generator`).  :func:`discretise` gives the exact zero-order-hold
-discretisation (scipy ``expm`` of the augmented matrix, platoon_smo.simulation.plant.zoh), so the programs are
-exact at the samples.
+discretisation (platoon_smo.common.portable.zoh: the exponential of the augmented matrix), so the programs are
+exact at the samples.  Every number here is computed without BLAS or LAPACK (portable ``mm``, ``mv``,
+``expm``: IEEE operations in a fixed order), so the programs' data, and with them the solvers' optimal points,
+are the same on every CPU.
 """
 
 from __future__ import annotations
@@ -34,9 +36,9 @@ import numpy as np
 
 from platoon_smo.common.channels import channel_names, csv_column
 from platoon_smo.common.errors import ModelError, ParameterError
+from platoon_smo.common.portable import mm, mv, zoh
 from platoon_smo.designer.numeric import NumericDesign
 from platoon_smo.simulation.loop import MEASUREMENTS
-from platoon_smo.simulation.plant import zoh
 
 __all__ = ["CLASSES", "Generator", "AttackModel", "Discrete", "generator", "build_model", "discretise",
            "ATTACK_NAMES"]
@@ -196,7 +198,128 @@ class AttackModel:
     def out(self, name: str, X: np.ndarray, W: np.ndarray) -> np.ndarray:
         """Output ``name`` at rows of X (k, nx) with inputs W (k, nw)."""
         C, D = self.outputs[name]
-        return X @ C.T + W @ D.T
+        return mm(X, C.T) + mm(W, D.T)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where each part of X = [x~ (6); u_i; 1; e1 (n-p); nu_fil (p); g] starts."""
+
+    n1: int  #: n - p, the length of e1
+    p: int  #: the number of channels of y
+    ng: int  #: the generator's states
+    nw: int  #: the decision inputs
+    i_x: int = 0
+    i_u: int = 6
+    i_one: int = 7
+    i_e1: int = 8
+
+    @property
+    def i_nu(self) -> int:
+        """First index of nu_fil."""
+        return self.i_e1 + self.n1
+
+    @property
+    def i_g(self) -> int:
+        """First index of the generator's states g."""
+        return self.i_nu + self.p
+
+    @property
+    def nx(self) -> int:
+        """Number of states."""
+        return self.i_g + self.ng
+
+
+@dataclass(frozen=True)
+class _Maps:
+    """The linear maps on [X; w] the blocks of the model are made of (rows over X, then over w)."""
+
+    Csym: np.ndarray  #: (4, 6) the four measurements [gap, rel_speed, v, a] over x~
+    ctil: np.ndarray  #: (4,) their constant c~
+    Ca: np.ndarray  #: (1+4, nx) attacks [Delta_u; the four measurements]
+    Da: np.ndarray  #: (1+4, nw)
+    Cy: np.ndarray  #: (4, nx) the attacked measurements y~a = C x~ + c~ + Delta_y~
+    Dy: np.ndarray  #: (4, nw)
+
+
+def _maps(nd: NumericDesign, gen: Generator, rows, lay: _Layout) -> _Maps:
+    """The measurements the controller reads (the model's rows, the kinematics for the others) and the attack maps
+    moved onto the four measurements."""
+    from platoon_smo.simulation.loop import MEASUREMENTS
+
+    if nd.model.C.free_symbols != set():  # pragma: no cover - cacc2's C is numeric
+        raise ModelError("C must be numeric")
+    Cmod = np.array(nd.model.C.subs({}).evalf(), dtype=float)
+    Csym = np.array(_KINEMATICS, dtype=float)
+    Csym[list(rows)] = Cmod
+    ctil = np.array([-nd.params.L, 0.0, 0.0, 0.0])
+    nx, nw, na = lay.nx, lay.nw, 1 + len(MEASUREMENTS)
+    Cm = np.zeros((1 + nd.p, nx))  # rows Delta_u, then the model's outputs (y~ order)
+    Cm[:, lay.i_g:] = gen.Ca
+    Ca, Da = np.zeros((na, nx)), np.zeros((na, nw))
+    Ca[[0, *(1 + r for r in rows)]] = Cm
+    Da[[0, *(1 + r for r in rows)]] = gen.Da
+    Cy = np.zeros((len(MEASUREMENTS), nx))
+    Cy[:, lay.i_x:lay.i_x + 6] = Csym
+    Cy[:, lay.i_one] = ctil
+    Cy += Ca[1:]
+    return _Maps(Csym, ctil, Ca, Da, Cy, Da[1:])
+
+
+def _platoon(nd: NumericDesign, mp: _Maps, lay: _Layout, A: np.ndarray, B: np.ndarray) -> None:
+    """Fill in the leader (constant speed, u_{i-1} = 0, true tau_{i-1}), the follower and the Ploeg controller on
+    the attacked data (u_received = 0 + Delta_u)."""
+    P = nd.params
+    tp, t, hr, i_u = P.tau_prev, P.tau, P.h_ref, lay.i_u
+    A[0, 1] = 1.0
+    A[1, 2] = 1.0
+    A[2, 2] = -1.0 / tp
+    A[3, 4] = 1.0
+    A[4, 5] = 1.0
+    A[5, 5] = -1.0 / t
+    A[5, i_u] = 1.0 / t
+    Cy, Dy = mp.Cy, mp.Dy
+    e_row = Cy[0] - P.h_ref * Cy[2]
+    e_row[lay.i_one] -= P.r
+    e_D = Dy[0] - hr * Dy[2]
+    de_row = Cy[1] - hr * Cy[3]
+    de_D = Dy[1] - hr * Dy[3]
+    A[i_u] += P.kp * e_row + P.kd * de_row + mp.Ca[0] / hr
+    A[i_u, i_u] += -1.0 / hr
+    B[i_u] += P.kp * e_D + P.kd * de_D + mp.Da[0] / hr
+
+
+def _observer(nd: NumericDesign, gen: Generator, rows, mp: _Maps, lay: _Layout, A: np.ndarray, B: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fill in the sliding error e1 and the EOI nu_fil (eqs. (SMO_err_dyn), (EOI)); return (CD, DD, Ceq, Deq), the
+    maps of Delta = [Delta_u; Delta_y2] and of nu_eq.  Every product is :func:`~platoon_smo.common.portable.mm`'s
+    (no BLAS: the same bits on every CPU)."""
+    p, h, nx, nw = nd.p, nd.h, lay.nx, lay.nw
+    i_e1, i_nu, i_g = lay.i_e1, lay.i_nu, lay.i_g
+    Ca, Da = mp.Ca, mp.Da
+    y1 = [j - 1 for j in nd.ext.y1]
+    y2 = [j - 1 for j in nd.ext.y2]
+    CD = np.vstack([Ca[0]] + [Ca[1 + rows[j]] for j in y2])
+    DD = np.vstack([Da[0]] + [Da[1 + rows[j]] for j in y2])
+    Cy1 = np.vstack([Ca[1 + rows[j]] for j in y1]) if y1 else np.zeros((0, nx))
+    Dy1 = np.vstack([Da[1 + rows[j]] for j in y1]) if y1 else np.zeros((0, nw))
+    Cdy1 = np.zeros((p - h, nx))
+    Cdy1[:, i_g:] = gen.Cd
+    Ddy1 = gen.Dd
+    Ceta = np.zeros((1 + h, nx))
+    Ceta[0, 2] = -(nd.params.r_tau - 1.0)  # eta~ = (r_tau - 1)(u_{i-1} - a_{i-1}), u_{i-1} = 0
+    A12H, A22H = mm(nd.A12, nd.H), mm(nd.A22, nd.H)
+    A[i_e1:i_nu, i_e1:i_nu] += nd.A11
+    A[i_e1:i_nu] += mm(A12H, Cy1) - mm(nd.F1, CD) - mm(nd.E1, Ceta)
+    B[i_e1:i_nu] += mm(A12H, Dy1) - mm(nd.F1, DD)
+    Ceq = mm(nd.H, Cdy1) - mm(A22H, Cy1) + mm(nd.F2, CD) + mm(nd.E2, Ceta)
+    Ceq[:, i_e1:i_nu] -= nd.A21
+    Deq = mm(nd.H, Ddy1) - mm(A22H, Dy1) + mm(nd.F2, DD)
+    Anu = nd.A_nu
+    A[i_nu:i_g] += -mm(Anu, Ceq)
+    A[i_nu:i_g, i_nu:i_g] += Anu
+    B[i_nu:i_g] += -mm(Anu, Deq)
+    return CD, DD, Ceq, Deq
 
 
 def build_model(nd: NumericDesign, cls: str) -> AttackModel:
@@ -214,105 +337,35 @@ def build_model(nd: NumericDesign, cls: str) -> AttackModel:
                          f"got model {nd.model.name!r}")
     rows = observer_rows(nd)  # ModelError: an output the loop does not measure
     gen = generator(nd, cls)
-    P = nd.params
-    p, h = nd.p, nd.h
-    n1 = nd.A11.shape[0]
-    ng, nw = gen.ng, gen.nw
-    i_x, i_u, i_one = 0, 6, 7
-    i_e1 = 8
-    i_nu = i_e1 + n1
-    i_g = i_nu + p
-    nx = i_g + ng
-    Cmod = np.array(nd.model.C.subs({}).evalf(), dtype=float) if nd.model.C.free_symbols == set() else None
-    if Cmod is None:  # pragma: no cover - cacc2's C is numeric
-        raise ModelError("C must be numeric")
-    # the four measurements the controller reads: the model's rows, the kinematics for the others
-    Csym = np.array(_KINEMATICS, dtype=float)
-    Csym[list(rows)] = Cmod
-    ctil = np.array([-P.L, 0.0, 0.0, 0.0])
-    # attack maps on [X; w]: rows Delta_u, then the model's outputs (y~ order), moved onto the four measurements
-    Cm = np.zeros((1 + p, nx))
-    Cm[:, i_g:] = gen.Ca
-    Ca = np.zeros((1 + len(MEASUREMENTS), nx))
-    Da = np.zeros((1 + len(MEASUREMENTS), nw))
-    Ca[[0, *(1 + r for r in rows)]] = Cm
-    Da[[0, *(1 + r for r in rows)]] = gen.Da
-    # y~a = C x~ + c~ + Delta_y~ (the four measurements)
-    Cy = np.zeros((len(MEASUREMENTS), nx))
-    Cy[:, i_x:i_x + 6] = Csym
-    Cy[:, i_one] = ctil
-    Cy += Ca[1:]
-    Dy = Da[1:]
-    A = np.zeros((nx, nx))
-    B = np.zeros((nx, nw))
-    tp, t, hr = P.tau_prev, P.tau, P.h_ref
-    # leader: constant speed, u_{i-1} = 0, true tau_{i-1}
-    A[0, 1] = 1.0
-    A[1, 2] = 1.0
-    A[2, 2] = -1.0 / tp
-    # follower
-    A[3, 4] = 1.0
-    A[4, 5] = 1.0
-    A[5, 5] = -1.0 / t
-    A[5, i_u] = 1.0 / t
-    # Ploeg controller on attacked data; u_received = 0 + Delta_u
-    e_row = Cy[0] - P.h_ref * Cy[2]
-    e_row = e_row.copy()
-    e_row[i_one] -= P.r
-    e_D = Dy[0] - hr * Dy[2]
-    de_row = Cy[1] - hr * Cy[3]
-    de_D = Dy[1] - hr * Dy[3]
-    A[i_u] += P.kp * e_row + P.kd * de_row + Ca[0] / hr
-    A[i_u, i_u] += -1.0 / hr
-    B[i_u] += P.kp * e_D + P.kd * de_D + Da[0] / hr
-    # design quantities: Delta = [Delta_u; Delta_y2], Delta_y1, dDelta_y1/dt, eta = [eta~; 0]
-    y1 = [j - 1 for j in nd.ext.y1]
-    y2 = [j - 1 for j in nd.ext.y2]
-    CD = np.vstack([Ca[0]] + [Ca[1 + rows[j]] for j in y2])
-    DD = np.vstack([Da[0]] + [Da[1 + rows[j]] for j in y2])
-    Cy1 = np.vstack([Ca[1 + rows[j]] for j in y1]) if y1 else np.zeros((0, nx))
-    Dy1 = np.vstack([Da[1 + rows[j]] for j in y1]) if y1 else np.zeros((0, nw))
-    Cdy1 = np.zeros((p - h, nx))
-    Cdy1[:, i_g:] = gen.Cd
-    Ddy1 = gen.Dd
-    Ceta = np.zeros((1 + h, nx))
-    Ceta[0, 2] = -(P.r_tau - 1.0)  # eta~ = (r_tau - 1)(u_{i-1} - a_{i-1}), u_{i-1} = 0
-    # e1
-    A[i_e1:i_nu, i_e1:i_nu] += nd.A11
-    A[i_e1:i_nu] += nd.A12 @ nd.H @ Cy1 - nd.F1 @ CD - nd.E1 @ Ceta
-    B[i_e1:i_nu] += nd.A12 @ nd.H @ Dy1 - nd.F1 @ DD
-    # nu_eq
-    Ceq = nd.H @ Cdy1 - nd.A22 @ nd.H @ Cy1 + nd.F2 @ CD + nd.E2 @ Ceta
-    Ceq[:, i_e1:i_nu] -= nd.A21
-    Deq = nd.H @ Ddy1 - nd.A22 @ nd.H @ Dy1 + nd.F2 @ DD
-    # EOI
-    Anu = nd.A_nu
-    A[i_nu:i_g] += -Anu @ Ceq
-    A[i_nu:i_g, i_nu:i_g] += Anu
-    B[i_nu:i_g] += -Anu @ Deq
-    # generator
-    A[i_g:, i_g:] = gen.Ag
-    B[i_g:] = gen.Bg
+    p = nd.p
+    lay = _Layout(nd.A11.shape[0], p, gen.ng, gen.nw)
+    nx, nw, n1 = lay.nx, lay.nw, lay.n1
+    mp = _maps(nd, gen, rows, lay)
+    A, B = np.zeros((nx, nx)), np.zeros((nx, nw))
+    _platoon(nd, mp, lay, A, B)
+    CD, DD, Ceq, Deq = _observer(nd, gen, rows, mp, lay, A, B)
+    A[lay.i_g:, lay.i_g:] = gen.Ag
+    B[lay.i_g:] = gen.Bg
     Cnu = np.zeros((p, nx))
-    Cnu[:, i_nu:i_g] = np.eye(p)
+    Cnu[:, lay.i_nu:lay.i_g] = np.eye(p)
     gap_C = np.zeros((1, nx))
-    gap_C[0, :6] = Csym[0]
-    gap_C[0, i_one] = ctil[0]
+    gap_C[0, :6] = mp.Csym[0]
+    gap_C[0, lay.i_one] = mp.ctil[0]
     rel_C = np.zeros((1, nx))
-    rel_C[0, :6] = Csym[1]
+    rel_C[0, :6] = mp.Csym[1]
     u_C = np.zeros((1, nx))
-    u_C[0, i_u] = 1.0
+    u_C[0, lay.i_u] = 1.0
     z = lambda m: np.zeros((m, nw))  # noqa: E731
-    outputs = {"gap": (gap_C, z(1)), "rel_speed": (rel_C, z(1)), "attack": (Ca, Da), "Delta": (CD, DD),
+    outputs = {"gap": (gap_C, z(1)), "rel_speed": (rel_C, z(1)), "attack": (mp.Ca, mp.Da), "Delta": (CD, DD),
                "nu_eq": (Ceq, Deq), "nu_fil": (Cnu, z(p)), "u": (u_C, z(1)),
-               "e1": (np.eye(nx)[i_e1:i_nu], z(n1))}
+               "e1": (np.eye(nx)[lay.i_e1:lay.i_nu], z(n1))}
     names = (("p_prev", "v_prev", "a_prev", "p", "v", "a", "u", "one") + tuple(f"e1_{k + 1}" for k in range(n1))
              + tuple(csv_column("nu_fil", c) for c in channel_names(nd.model.outputs, nd.ext.y1, nd.ext.y2))
              + gen.g_names)
     X0 = np.zeros(nx)
-    ini = P.initial
+    ini = nd.params.initial
     X0[:6] = [ini["p_prev"], ini["v_prev"], ini["a_prev"], ini["p"], ini["v"], ini["a"]]
-    X0[i_one] = 1.0
+    X0[lay.i_one] = 1.0
     return AttackModel(nd, gen, A, B, outputs, names, X0)
 
 
@@ -326,11 +379,16 @@ class Discrete:
     Bd: np.ndarray
 
     def simulate(self, X0: np.ndarray, W: np.ndarray) -> np.ndarray:
-        """States at samples 0..N for inputs W (N, nw)."""
-        X = np.empty((W.shape[0] + 1, self.model.nx))
+        """States at samples 0..N for inputs W (N, nw), X_{k+1} = [Ad Bd] [X_k; w_k] by
+        :func:`~platoon_smo.common.portable.mv` (a fixed order of IEEE operations: the same bits on every CPU)."""
+        nx = self.model.nx
+        AB = np.ascontiguousarray(np.hstack([self.Ad, self.Bd]))
+        Z = np.empty(nx + W.shape[1])
+        X = np.empty((W.shape[0] + 1, nx))
         X[0] = X0
         for k in range(W.shape[0]):
-            X[k + 1] = self.Ad @ X[k] + self.Bd @ W[k]
+            Z[:nx], Z[nx:] = X[k], W[k]
+            X[k + 1] = mv(AB, Z)
         return X
 
 
@@ -344,5 +402,5 @@ def discretise(model: AttackModel, dt: float) -> Discrete:
     """
     if not (np.isfinite(dt) and dt > 0):
         raise ParameterError(f"program step dt must be finite and > 0 s; got {dt!r}")
-    Ad, Bd = zoh(model.A, model.B, dt)
+    Ad, Bd = zoh(model.A, model.B, dt)  # BLAS-free: the same bits on every CPU
     return Discrete(model, float(dt), Ad, Bd)

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from platoon_smo.common.errors import ParameterError, SolverFailed
+from platoon_smo.common.portable import mm, mv
 from platoon_smo.designer.numeric import NumericDesign
 
 from .model import Discrete, build_model, discretise
@@ -128,7 +129,7 @@ class _ProgramsBase:
             The re-verification fails, or the re-simulated objective differs from the solver's.
         """
         X, ver = self.verify(W, k, objective)
-        val = X[k] @ self.disc.model.outputs["gap" if objective == "min_gap" else "rel_speed"][0][0]
+        val = mv(X[k], self.disc.model.outputs["gap" if objective == "min_gap" else "rel_speed"][0][0])
         if objective == "crash_speed":
             val = -val
         ver["objective_solver"] = float(solver_val)
@@ -168,9 +169,9 @@ class _ProgramsBase:
         for lim, Xs in (("right", X[:-1]), ("left", X[1:])):
             ok &= check(f"attack_{lim}", m.out("attack", Xs, W), self.bars[None, :])
             ok &= check(f"nu_eq_{lim}", m.out("nu_eq", Xs, W)[:k], self.slide[None, :])
-        nu = X[: k + 1] @ m.outputs["nu_fil"][0].T
+        nu = mm(X[: k + 1], m.outputs["nu_fil"][0].T)
         ok &= check("nu_fil", nu, self.thr[None, :])
-        gap = X @ m.outputs["gap"][0][0]
+        gap = mv(X, m.outputs["gap"][0][0])
         if objective == "crash_speed":
             rows["gap_before"] = float(np.max(self._clearance(k)[:k] - gap[:k])) if k else None
             rows["gap_at"] = float(gap[k])

@@ -19,6 +19,7 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.common.numbers import rnd_floats as _r
+from platoon_smo.common.portable import mm, mv
 from platoon_smo.designer.numeric import NumericDesign
 from platoon_smo.simulation.loop import to_measurements
 
@@ -157,10 +158,10 @@ def resimulate(sim: simulator, cr: ClassResult, sol: Solution | None = None, see
     step = int(round(cr.disc.dt / sim.dt))
     k0 = int(round(cr.spec.start / sim.dt))
     idx = k0 + step * np.arange(sol.k + 1)
-    pred = sol.X[: sol.k + 1] @ m.outputs["nu_fil"][0].T
+    pred = mm(sol.X[: sol.k + 1], m.outputs["nu_fil"][0].T)
     got = quiet.nu_fil[idx]
     err = np.abs(pred - got).max(axis=0)
-    gap_pred = sol.X[: sol.k + 1] @ m.outputs["gap"][0][0]
+    gap_pred = mv(sol.X[: sol.k + 1], m.outputs["gap"][0][0])
     gap_err = float(np.max(np.abs(gap_pred - quiet.gap[idx])))
     model_error = {"max_abs_nu_fil_error": _r(err), "max_abs_gap_error": _r(gap_err),
                    "what": "program prediction at its samples vs the noiseless compiled loop"}

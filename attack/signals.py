@@ -2,7 +2,8 @@
 
 The program holds its decision w_k over [t_k, t_k + dt]; the attack generator dg/dt = Ag g + Bg w is
 linear, so g(t_k + s) = e^{Ag s} g_k + int_0^s e^{Ag r} dr Bg w_k exactly, and the injections
-[Delta_u; Delta_y~] = Ca g + Da w (:class:`platoon_smo.attack.model.Generator`).
+[Delta_u; Delta_y~] = Ca g + Da w (:class:`platoon_smo.attack.model.Generator`).  The exponentials and products
+are platoon_smo.common.portable's (no BLAS or LAPACK: the same bits on every CPU).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from platoon_smo.common.errors import ParameterError
-from platoon_smo.simulation.plant import zoh
+from platoon_smo.common.portable import mm, zoh
 
 from .model import Discrete
 
@@ -56,8 +57,8 @@ def attack_on_grid(disc: Discrete, X: np.ndarray, W: np.ndarray, dt_fine: float,
     for m in range(M):
         if ng:
             Phi, Gam = zoh(gen.Ag, gen.Bg, m * dt_fine) if m else (np.eye(ng), np.zeros_like(gen.Bg))
-            g = G @ Phi.T + Wk @ Gam.T
-            out[:, m] = g @ gen.Ca.T + Wk @ gen.Da.T
+            g = mm(G, Phi.T) + mm(Wk, Gam.T)
+            out[:, m] = mm(g, gen.Ca.T) + mm(Wk, gen.Da.T)
         else:
-            out[:, m] = Wk @ gen.Da.T
+            out[:, m] = mm(Wk, gen.Da.T)
     return out.reshape(N * M, -1)

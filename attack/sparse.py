@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from platoon_smo.common.errors import SolverFailed
+from platoon_smo.common.portable import mv
 
 from .program import Solution, _ProgramsBase
 from .spec import SOLVERS
@@ -226,7 +227,7 @@ class HighsPrograms(_ProgramsBase):
             x[self._keep] = h.getSolution().col_value
             W = x[self._nX:].reshape(self.N, self._nw)
             value = float(h.getInfo().objective_function_value)
-            value += float(cost_full[:self._nX] @ self._Xh.ravel())  # the healthy run's part of the objective
+            value += float(mv(cost_full[:self._nX], self._Xh.ravel()))  # the healthy run's part of the objective
             try:
                 return self._finish(objective, k, W, "optimal", value if objective == "min_gap" else -value,
                                     {"solver": "highs", "highs_options": dict(settings)})
