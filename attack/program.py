@@ -306,6 +306,59 @@ def _refine(evaluate, kb: int, step: int, lo: int, hi: int, better) -> int:
     return kb
 
 
+def _programs(disc: Discrete, X_start: np.ndarray, spec: ProgramSpec, threshold: np.ndarray):
+    """The programs of one class on the path ``spec.solver``: HiGHS's sparse LP or the cvxpy reference."""
+    if spec.solver == "highs":
+        from .sparse import HighsPrograms
+
+        return HighsPrograms(disc, X_start, spec, threshold)
+    return AttackPrograms(disc, X_start, spec, threshold)
+
+
+class _Sweep:
+    """The solves of one class, each event sample's program solved once, recorded in the order solved."""
+
+    def __init__(self, progs):
+        self.progs = progs
+        self.sweep: list = []  #: [(objective, k, status, value)]
+        self.gap: dict[int, Solution] = {}
+        self.crash: dict[int, Solution | None] = {}
+
+    def gap_at(self, k: int) -> Solution:
+        """The min-gap program at event sample k."""
+        if k not in self.gap:
+            s = self.gap[k] = self.progs.solve("min_gap", k)
+            self.sweep.append(("min_gap", k, s.status, s.value))
+        return self.gap[k]
+
+    def crash_at(self, k: int) -> Solution | None:
+        """The crash-speed program at event sample k (None: no crash at k)."""
+        if k not in self.crash:
+            s = self.crash[k] = self.progs.solve("crash_speed", k)
+            self.sweep.append(("crash_speed", k, "infeasible" if s is None else s.status,
+                               None if s is None else s.value))
+        return self.crash[k]
+
+
+def _crash_better(a: Solution | None, b: Solution | None) -> bool:
+    """a is a crash, and a faster one than b (or b none)."""
+    return a is not None and (b is None or a.value > b.value)
+
+
+def _first_crash(sw: _Sweep, grid: list[int], first: int) -> int:
+    """The first event sample with min gap <= 0, by bisection between the last grid sample without a crash and
+    ``first``, the first with one (assumes min_gap(k) changes sign once there)."""
+    lo = max([k for k in grid if k < first] or [0])
+    hi = first
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if sw.gap_at(mid).value <= 0:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def solve_class(nd: NumericDesign, spec: ProgramSpec, threshold: np.ndarray, progress=None) -> ClassResult:
     """Solve the programs of one class over a grid of event samples and keep the worst case.
 
@@ -322,75 +375,36 @@ def solve_class(nd: NumericDesign, spec: ProgramSpec, threshold: np.ndarray, pro
        at the first grid sample where a crash (gap <= 0) is possible.  Without a crash, the best grid
        sample is refined by a local search at sample resolution (:func:`_refine`): harm = min gap.
     2. With a crash: the first crash sample is located by bisection between the last grid sample
-       without and the first with a crash (assumes min_gap(k) changes sign once there), then
-       ``crash_speed`` is solved on the grid from it to the horizon and refined locally: harm = the
-       largest closing speed at contact.  The grid and local search make the result the best over the
-       samples visited (a valid attack; a lower bound on the worst case over all k).
+       without and the first with a crash (:func:`_first_crash`), then ``crash_speed`` is solved on the
+       grid from it to the horizon and refined locally: harm = the largest closing speed at contact.  The
+       grid and local search make the result the best over the samples visited (a valid attack; a lower
+       bound on the worst case over all k).
     """
     say = progress or (lambda s: None)
-    model = build_model(nd, spec.cls)
-    disc = discretise(model, spec.dt)
+    disc = discretise(build_model(nd, spec.cls), spec.dt)
     X_start = healthy_start(disc, spec)
-    if spec.solver == "highs":
-        from .sparse import HighsPrograms
-
-        progs = HighsPrograms(disc, X_start, spec, threshold)
-    else:
-        progs = AttackPrograms(disc, X_start, spec, threshold)
+    sw = _Sweep(_programs(disc, X_start, spec, threshold))
+    thr = np.asarray(threshold, float)
     N = spec.N
     step = max(1, int(round(spec.sweep / spec.dt)))
-    sweep = []
-    gap_sols: dict[int, Solution] = {}
-
-    def gap_at(k):
-        if k not in gap_sols:
-            gap_sols[k] = progs.solve("min_gap", k)
-            sweep.append(("min_gap", k, gap_sols[k].status, gap_sols[k].value))
-        return gap_sols[k]
-
     grid = _grid(N, step)
-    first = None
-    for k in grid:
-        if gap_at(k).value <= 0:
-            first = k
-            break
+    first = next((k for k in grid if sw.gap_at(k).value <= 0), None)
     if first is None:
-        kb = min(grid, key=lambda k: gap_sols[k].value)
-        kb = _refine(gap_at, kb, step, 1, N, lambda a, b: a.value < b.value)
-        say(f"{spec.cls}: no crash within the horizon; min gap {gap_sols[kb].value:.4g} m")
-        return ClassResult(spec, np.asarray(threshold, float), disc, X_start, gap_sols[kb], None, None, sweep)
-    lo = max([k for k in grid if k < first] or [0])
-    hi = first
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if gap_at(mid).value <= 0:
-            hi = mid
-        else:
-            lo = mid
-    first = hi
+        kb = min(grid, key=lambda k: sw.gap[k].value)
+        kb = _refine(sw.gap_at, kb, step, 1, N, lambda a, b: a.value < b.value)
+        say(f"{spec.cls}: no crash within the horizon; min gap {sw.gap[kb].value:.4g} m")
+        return ClassResult(spec, thr, disc, X_start, sw.gap[kb], None, None, sw.sweep)
+    first = _first_crash(sw, grid, first)
     say(f"{spec.cls}: first possible crash at {first * spec.dt:.4g} s after the attack start")
-    crash_sols: dict[int, Solution | None] = {}
-
-    def crash_at(k):
-        if k not in crash_sols:
-            crash_sols[k] = progs.solve("crash_speed", k)
-            s = crash_sols[k]
-            sweep.append(("crash_speed", k, "infeasible" if s is None else s.status,
-                          None if s is None else s.value))
-        return crash_sols[k]
-
-    def crash_better(a, b):
-        return a is not None and (b is None or a.value > b.value)
-
     cgrid = [first] + [k for k in grid if k > first]
     for k in cgrid:
-        crash_at(k)
-    feas = [k for k in cgrid if crash_sols[k] is not None]
+        sw.crash_at(k)
+    feas = [k for k in cgrid if sw.crash[k] is not None]
     if feas:
-        kb = max(feas, key=lambda k: crash_sols[k].value)
-        _refine(crash_at, kb, step, first, N, crash_better)
-    say(f"{spec.cls}: crash-speed sweep done ({len(crash_sols)} programs)")
-    cands = [s for s in crash_sols.values() if s is not None]
+        kb = max(feas, key=lambda k: sw.crash[k].value)
+        _refine(sw.crash_at, kb, step, first, N, _crash_better)
+    say(f"{spec.cls}: crash-speed sweep done ({len(sw.crash)} programs)")
+    cands = [s for s in sw.crash.values() if s is not None]
     best_crash = max(cands, key=lambda s: (s.value, -s.k)) if cands else None
-    best_gap = min(gap_sols.values(), key=lambda s: (s.value, s.k))
-    return ClassResult(spec, np.asarray(threshold, float), disc, X_start, best_gap, best_crash, first, sweep)
+    best_gap = min(sw.gap.values(), key=lambda s: (s.value, s.k))
+    return ClassResult(spec, thr, disc, X_start, best_gap, best_crash, first, sw.sweep)
