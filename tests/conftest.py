@@ -1,4 +1,5 @@
-"""Shared fixtures: the enumeration once per test session (it takes seconds), the report once per test run."""
+"""Shared fixtures: the enumeration once per test session (it takes seconds), the report once per test run, the
+LAPACK perturbation harness."""
 
 import pytest
 
@@ -74,3 +75,108 @@ def report_dir(tmp_path_factory):
             assert main(["report", "--out", str(out)]) == 0
             done.write_text("ok\n")
     return out
+
+
+#: relative change of every result of a perturbed LAPACK call (a kernel's own round-off is about 1e-16)
+LAPACK_PERTURBATION = 1e-13
+#: the LAPACK-backed calls of numpy and scipy the perturbation harness replaces (module attribute names; also every
+#: name a platoon_smo module bound to one of them)
+LAPACK_NUMPY_CALLS = ("pinv", "inv", "solve", "svd", "eig", "eigvals", "eigh", "eigvalsh", "lstsq", "matrix_power",
+                      "qr", "norm", "det", "cholesky")
+LAPACK_SCIPY_CALLS = ("expm", "schur", "orth", "null_space", "solve", "inv", "pinv", "svd", "eig", "eigvals", "qr",
+                      "solve_continuous_lyapunov", "lstsq", "lu_factor", "lu_solve", "cholesky")
+
+#: a fresh interpreter: argv[1] = eps, argv[2], argv[3] = the calls, argv[4] = JSON list of CLI argument lists run
+#: in turn by platoon_smo.cli.main (exit status 0 each) after every listed call returns results times (1 + eps)
+_LAPACK_HARNESS = r'''
+import functools, importlib, json, pkgutil, sys
+import numpy as np
+import scipy.linalg
+
+eps = float(sys.argv[1])
+numpy_calls, scipy_calls = sys.argv[2].split(","), sys.argv[3].split(",")
+
+
+def bump(x):
+    if isinstance(x, np.ndarray) and x.dtype.kind in "fc":
+        return x * (1 + eps)
+    if isinstance(x, (float, np.floating)):
+        return type(x)(x * (1 + eps))
+    if isinstance(x, tuple):
+        items = [bump(v) for v in x]
+        return type(x)(*items) if hasattr(x, "_fields") else tuple(items)
+    return x
+
+
+def wrap(f):
+    @functools.wraps(f)
+    def g(*a, **k):
+        return bump(f(*a, **k))
+    return g
+
+
+import platoon_smo
+from platoon_smo import cli
+
+if eps:
+    for m in pkgutil.walk_packages(platoon_smo.__path__, "platoon_smo."):
+        try:  # every module, so that every name bound by "from scipy.linalg import ..." is found
+            importlib.import_module(m.name)
+        except ImportError:  # an optional extra that is not installed
+            pass
+    swap = {}
+    for mod, names in ((np.linalg, numpy_calls), (scipy.linalg, scipy_calls)):
+        for n in names:
+            f = getattr(mod, n)
+            swap[id(f)] = w = wrap(f)
+            setattr(mod, n, w)
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("platoon_smo"):
+            for k, v in list(vars(mod).items()):
+                if id(v) in swap:
+                    setattr(mod, k, swap[id(v)])
+# PROBE
+for argv in json.loads(sys.argv[4]):
+    rc = cli.main(argv)
+    if rc:
+        sys.exit(rc)
+'''
+
+
+class LapackPerturbed:
+    """Runs commands of the CLI in a fresh interpreter with every LAPACK-backed call of numpy and scipy that the
+    package can reach replaced by one whose floating-point results are multiplied by (1 + eps)."""
+
+    eps = LAPACK_PERTURBATION
+
+    def _cmd(self, code: str, eps: float, argvs: list) -> list[str]:
+        import json
+        import sys
+
+        return [sys.executable, "-c", code, repr(eps), ",".join(LAPACK_NUMPY_CALLS), ",".join(LAPACK_SCIPY_CALLS),
+                json.dumps([[str(a) for a in argv] for argv in argvs])]
+
+    def run(self, argvs: list, eps: float, env: dict | None = None, timeout: float = 1800) -> None:
+        """Run each argument list of ``argvs`` through platoon_smo.cli.main (environment: os.environ updated by
+        ``env``); every one must exit 0."""
+        import os
+        import subprocess
+
+        r = subprocess.run(self._cmd(_LAPACK_HARNESS, eps, argvs), capture_output=True, text=True, timeout=timeout,
+                           env={**os.environ, **(env or {})})
+        assert r.returncode == 0, r.stderr[-3000:]
+
+    def probe(self, code: str, eps: float) -> str:
+        """The standard output of Python ``code`` run in the harness after the replacement (no command)."""
+        import subprocess
+
+        r = subprocess.run(self._cmd(_LAPACK_HARNESS.replace("# PROBE", code), eps, []), capture_output=True,
+                           text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        return r.stdout
+
+
+@pytest.fixture(scope="session")
+def lapack_perturbed():
+    """:class:`LapackPerturbed`: the harness of the tests that nothing written depends on LAPACK's last bits."""
+    return LapackPerturbed()
