@@ -266,7 +266,7 @@ def _maps(nd: NumericDesign, gen: Generator, rows, lay: _Layout) -> _Maps:
     return _Maps(Csym, ctil, Ca, Da, Cy, Da[1:])
 
 
-def _platoon(nd: NumericDesign, mp: _Maps, lay: _Layout, A: np.ndarray, B: np.ndarray) -> None:
+def _platoon(nd: NumericDesign, maps: _Maps, lay: _Layout, A: np.ndarray, B: np.ndarray) -> None:
     """Fill in the leader (constant speed, u_{i-1} = 0, true tau_{i-1}), the follower and the Ploeg controller on
     the attacked data (u_received = 0 + Delta_u)."""
     P = nd.params
@@ -278,25 +278,25 @@ def _platoon(nd: NumericDesign, mp: _Maps, lay: _Layout, A: np.ndarray, B: np.nd
     A[4, 5] = 1.0
     A[5, 5] = -1.0 / t
     A[5, i_u] = 1.0 / t
-    Cy, Dy = mp.Cy, mp.Dy
+    Cy, Dy = maps.Cy, maps.Dy
     e_row = Cy[0] - P.h_ref * Cy[2]
     e_row[lay.i_one] -= P.r
     e_D = Dy[0] - hr * Dy[2]
     de_row = Cy[1] - hr * Cy[3]
     de_D = Dy[1] - hr * Dy[3]
-    A[i_u] += P.kp * e_row + P.kd * de_row + mp.Ca[0] / hr
+    A[i_u] += P.kp * e_row + P.kd * de_row + maps.Ca[0] / hr
     A[i_u, i_u] += -1.0 / hr
-    B[i_u] += P.kp * e_D + P.kd * de_D + mp.Da[0] / hr
+    B[i_u] += P.kp * e_D + P.kd * de_D + maps.Da[0] / hr
 
 
-def _observer(nd: NumericDesign, gen: Generator, rows, mp: _Maps, lay: _Layout, A: np.ndarray, B: np.ndarray
+def _observer(nd: NumericDesign, gen: Generator, rows, maps: _Maps, lay: _Layout, A: np.ndarray, B: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Fill in the sliding error e1 and the EOI nu_fil (eqs. (SMO_err_dyn), (EOI)); return (CD, DD, Ceq, Deq), the
     maps of Delta = [Delta_u; Delta_y2] and of nu_eq.  Every product is :func:`~platoon_smo.common.portable.mm`'s
     (no BLAS: the same bits on every CPU)."""
     p, h, nx, nw = nd.p, nd.h, lay.nx, lay.nw
     i_e1, i_nu, i_g = lay.i_e1, lay.i_nu, lay.i_g
-    Ca, Da = mp.Ca, mp.Da
+    Ca, Da = maps.Ca, maps.Da
     y1 = [j - 1 for j in nd.ext.y1]
     y2 = [j - 1 for j in nd.ext.y2]
     CD = np.vstack([Ca[0]] + [Ca[1 + rows[j]] for j in y2])
@@ -340,23 +340,23 @@ def build_model(nd: NumericDesign, cls: str) -> AttackModel:
     p = nd.p
     lay = _Layout(nd.A11.shape[0], p, gen.ng, gen.nw)
     nx, nw, n1 = lay.nx, lay.nw, lay.n1
-    mp = _maps(nd, gen, rows, lay)
+    maps = _maps(nd, gen, rows, lay)
     A, B = np.zeros((nx, nx)), np.zeros((nx, nw))
-    _platoon(nd, mp, lay, A, B)
-    CD, DD, Ceq, Deq = _observer(nd, gen, rows, mp, lay, A, B)
+    _platoon(nd, maps, lay, A, B)
+    CD, DD, Ceq, Deq = _observer(nd, gen, rows, maps, lay, A, B)
     A[lay.i_g:, lay.i_g:] = gen.Ag
     B[lay.i_g:] = gen.Bg
     Cnu = np.zeros((p, nx))
     Cnu[:, lay.i_nu:lay.i_g] = np.eye(p)
     gap_C = np.zeros((1, nx))
-    gap_C[0, :6] = mp.Csym[0]
-    gap_C[0, lay.i_one] = mp.ctil[0]
+    gap_C[0, :6] = maps.Csym[0]
+    gap_C[0, lay.i_one] = maps.ctil[0]
     rel_C = np.zeros((1, nx))
-    rel_C[0, :6] = mp.Csym[1]
+    rel_C[0, :6] = maps.Csym[1]
     u_C = np.zeros((1, nx))
     u_C[0, lay.i_u] = 1.0
     z = lambda m: np.zeros((m, nw))  # noqa: E731
-    outputs = {"gap": (gap_C, z(1)), "rel_speed": (rel_C, z(1)), "attack": (mp.Ca, mp.Da), "Delta": (CD, DD),
+    outputs = {"gap": (gap_C, z(1)), "rel_speed": (rel_C, z(1)), "attack": (maps.Ca, maps.Da), "Delta": (CD, DD),
                "nu_eq": (Ceq, Deq), "nu_fil": (Cnu, z(p)), "u": (u_C, z(1)),
                "e1": (np.eye(nx)[lay.i_e1:lay.i_nu], z(n1))}
     names = (("p_prev", "v_prev", "a_prev", "p", "v", "a", "u", "one") + tuple(f"e1_{k + 1}" for k in range(n1))
