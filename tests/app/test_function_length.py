@@ -28,7 +28,7 @@ C_GLOBS = ("codegen/c/*.c", "simulation/*.c", "tests/fuzz/*.c")
 GENERATED_C = {"smo_generated.c"}
 
 #: (file, function) still being split by their owner; empty this set as they are cleared
-PENDING_SPLIT: set[tuple[str, str]] = {("attack/model.py", "build_model"), ("attack/program.py", "solve_class")}
+PENDING_SPLIT: set[tuple[str, str]] = set()
 
 
 def long_python_functions(source: str, max_lines: int = MAX_LINES) -> list[tuple[str, int, int]]:
