@@ -238,8 +238,9 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     """Resample the streams at the observer's dt and run them through ``observer.run_update``.
 
     The observer starts (``init(y_meas=...)``, a trust point) at the first grid sample where every input is
-    fresh and inside the bundle's plausibility ranges (u_i and u_{i-1} too), as ``smo_replay`` does, and that sample is its first update.  The recording goes to
-    the C loop ``chunk`` samples at a time (the state carries over: the outputs are those of one call).
+    fresh and inside the bundle's plausibility ranges (u_i and u_{i-1} too), as ``smo_replay`` does, and that
+    sample is its first update.  The recording goes to the C loop ``chunk`` samples at a time (the state carries
+    over: the outputs are those of one call).
 
     Raises
     ------
