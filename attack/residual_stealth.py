@@ -412,23 +412,20 @@ def stealthy_inputs(nd, t: np.ndarray, t_on: float, size: float, rise: float, va
 
 def _zoh_graph(params, du: np.ndarray) -> np.ndarray:
     """y~ - c~ (K, p) of the residual's (reduced, tau_hat) model from a zero state, Delta u held over each dt on the
-    u_{i-1} column: the discrete image of the stealthy class, at the bundle's rate (scipy expm, doubles)."""
-    from scipy.linalg import expm
-
+    u_{i-1} column: the discrete image of the stealthy class, at the bundle's rate (doubles, without BLAS or LAPACK:
+    :mod:`platoon_smo.common.portable`, so the round-off it leaves is the same on every CPU)."""
     from platoon_smo.codegen.residual import reduced_model
+    from platoon_smo.common.portable import mv, zoh
 
     rm = reduced_model(params)
     A, B, Cm = (np.array(M, dtype=float) for M in (rm.A, rm.B[:, 0], rm.C))
-    n = A.shape[0]
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n] = A, B.ravel()
-    E = expm(M * float(params.dt))
-    Phi, Gam = E[:n, :n], E[:n, n]
-    x = np.zeros(n)
+    Phi, Gam = zoh(A, B.reshape(-1, 1), float(params.dt))
+    Gam = Gam[:, 0]
+    x = np.zeros(A.shape[0])
     y = np.zeros((len(du), Cm.shape[0]))
     for k, u in enumerate(du):
-        y[k] = Cm @ x
-        x = Phi @ x + Gam * u
+        y[k] = mv(Cm, x)
+        x = mv(Phi, x) + Gam * u
     return y
 
 
