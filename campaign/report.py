@@ -106,7 +106,7 @@ def markdown(s: dict, command: str) -> str:
     L += ["", "![false alarms](fig_false_alarm.png)", "", "## Findings", "",
           "Read from the tables of this file (generated; every number is in campaign.json).", ""]
     L += [f"- {x}" for x in findings(s)]
-    L += _md_detection(s, multi) + _md_harm(s, multi) + _md_reference_runs(s, multi)
+    L += _md_detection(s, multi) + _md_limit(s) + _md_harm(s, multi) + _md_reference_runs(s, multi)
     if s["runs"]["errors"]:
         L += ["", "## Runs the loop refused", ""] + [f"- `{m}`" for m in s["runs"]["error_messages"]]
     L += ["", "## Definitions", ""] + [f"- **{k}**: {v}" for k, v in sorted(s["definitions"].items())]
@@ -452,3 +452,59 @@ def write_report(s: dict, out: str | Path, command: str, figures: bool = True) -
     out = Path(out)
     paths = [atomic_write_text(out / "campaign.md", markdown(s, command))]
     return paths + (_figures(s, out) if figures else [])
+
+
+def information_limit(params, detection: list[dict]) -> dict:
+    """The information limit (:func:`platoon_smo.proofs.limit.cached_section`) at the campaign's step attacks:
+    per (channel, magnitude) of a ``step_*`` row, detectable? and the guaranteed delay under the paper's and the
+    structured uncertainty model.  Only the committed table is read (nothing is computed); for other parameters
+    the result says so."""
+    from platoon_smo.proofs.limit import cached_section
+
+    sec = cached_section(params)
+    if sec is None or not sec.get("applicable"):
+        return {"available": False, "reason": "the committed limit table (proofs/data/) is for other parameters: "
+                                              "see 'platoon-smo verify' (claims.md, Information limit)"}
+    by = {(r["uncertainty"], r["attack"], float(r["size"])): r for r in sec["rows"]}
+    rows = []
+    for key in sorted({(d["channel"], float(d["magnitude"]), d.get("unit")) for d in detection
+                       if d.get("class") == "step" and d.get("channel")}):
+        ch, size, unit = key
+        row = {"channel": ch, "magnitude": size, "unit": unit}
+        for unc in ("paper", "structured"):
+            r = by.get((unc, ch, size))
+            row[unc] = None if r is None else {"detectable": r["detectable"],
+                                               "guaranteed_delay_s": r["guaranteed_delay_s"]}
+        rows.append(row)
+    return {"available": True, "rows": rows}
+
+
+def _md_limit(s: dict) -> list[str]:
+    """The section "Information limit": what any zero-false-alarm detector can see of the campaign's steps."""
+    lim = s.get("information_limit")
+    if not lim:
+        return []
+    L = ["", "## Information limit at these steps", ""]
+    if not lim.get("available"):
+        return L + [f"Not shown: {lim.get('reason')}."]
+    L += ["What ANY detector with zero false alarms can see of each step (from `claims.md`, section Information "
+          "limit): under worst-case admissible noise, detectable? and the guaranteed delay, for the paper's "
+          "|eta~| <= eta_bar and for an unknown constant tau_{i-1} (structured). Compare with P(detect) and the "
+          "delay above: a step the limit calls detectable and this campaign's detector misses is coverage the data "
+          "hold; \"never\" is proven undetectable in the worst case (a detector may still see it statistically).",
+          "", "| step | magnitude | detectable? paper / structured | guaranteed delay [s] paper / structured |",
+          "|---|---|---|---|"]
+
+    def cell(e, key):
+        if e is None:
+            return "–"
+        if key == "detectable":
+            return {True: "yes", False: "no", None: "undecided"}[e["detectable"]]
+        return _f(e["guaranteed_delay_s"]) if e["detectable"] else "never"
+
+    for r in lim["rows"]:
+        unit = f" {r['unit']}" if r.get("unit") else ""
+        L.append(f"| step_{r['channel']} | {_f(r['magnitude'])}{unit} | {cell(r['paper'], 'detectable')} / "
+                 f"{cell(r['structured'], 'detectable')} | {cell(r['paper'], 'delay')} / "
+                 f"{cell(r['structured'], 'delay')} |")
+    return L

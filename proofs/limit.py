@@ -69,7 +69,7 @@ from platoon_smo.common.errors import ParameterError
 __all__ = ["DIRECTIONS", "UNITS", "UNCERTAINTY", "Grid", "Drive", "LimitResult", "limit", "explain_margin",
            "discrete_model", "closed_form_measurement", "offset_channels", "exact_verdict", "RHO_TOL", "QUICK_GRID",
            "LEADER_LAG_BOUND", "limit_table", "undetectable_classes", "healthy_witness",
-           "CAMPAIGN_SIZES", "TARGET_SIZES", "SEEDS"]
+           "CAMPAIGN_SIZES", "TARGET_SIZES", "SEEDS", "cached_section"]
 
 #: the attack directions: the received u_{i-1} and each measurement of y~ (eq. (full_CACC_model))
 DIRECTIONS = ("u_prev", "gap", "rel_speed", "v", "a")
@@ -967,23 +967,30 @@ def compute_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS, progress=None)
     return round_floats(sec, REPORT_SIG)
 
 
+def cached_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> dict | None:
+    """The committed table (``proofs/data/``) when it was made for these parameters, grid and seeds; else None
+    (nothing is computed: for readers, such as the campaign's report, that must not spend a minute of LPs)."""
+    import json
+    from importlib import resources
+
+    try:
+        cached = json.loads((resources.files("platoon_smo.proofs") / "data" / CACHE_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    return cached if cached.get("key") == _cache_key(params, grid, seeds) else None
+
+
 def information_limit_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> dict:
     """The section of claims.json: the committed cache when its key matches (parameters, grid, seeds, version),
     else computed with a progress line per row on stderr."""
-    import json
     import sys
-    from importlib import resources
 
     try:
         _exact_model(params)
     except ParameterError as exc:
         return {"applicable": False, "reason": str(exc)}
-    key = _cache_key(params, grid, seeds)
-    try:
-        cached = json.loads((resources.files("platoon_smo.proofs") / "data" / CACHE_NAME).read_text())
-    except (OSError, ValueError):
-        cached = None
-    if cached is not None and cached.get("key") == key:
+    cached = cached_section(params, grid, seeds)
+    if cached is not None:
         return cached
     print("information limit: no cached table for these parameters; computing it (about a minute of LPs)",
           file=sys.stderr, flush=True)

@@ -257,7 +257,7 @@ def test_a_staged_report_quotes_the_campaign_of_its_final_folder(one_worker, tmp
     shutil.copytree(one_worker, final / "campaign")
     assert "## Campaign" not in index_markdown(staging)
     md = index_markdown(staging, final)
-    assert "## Campaign" in md and "--out reports/campaign" in md
+    assert "## Campaign" in md and "--out DIR/campaign` (DIR: the folder of this index)" in md
 
 
 def test_measurement_start_is_the_bundles_guess_from_the_first_sample(build_dir):
