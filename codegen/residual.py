@@ -792,6 +792,7 @@ the threshold; the worst-case noise can take up to the threshold away, so S >= 2
 detected for every admissible noise.  **Fault policy**: an unusable sample (NaN, implausible, stuck), a
 `smo_request_resync` and a `smo_restore` empty the window; each residual re-arms after its window of usable
 samples (column "re-arm").  The residual state is part of `smo_state` (`res`): `smo_save` stores it,
-`smo_check_state` validates it, `smo_restore` clears it (re-arm, as the SMO's trust point).  Alarms of
-the raw `smo_step` do not include the residuals.
+`smo_check_state` validates it, `smo_restore` clears it (re-arm, as the SMO's trust point).  The raw
+`smo_step` runs no residuals: its `out.residual_armed` is 0, `out.residual` and `out.residual_threshold` are
+NaN, and it empties their window.
 """

@@ -37,11 +37,13 @@
  * smo_step -- the raw step of the paper (eq. (SMO), (EOI), thm:threshold, thm:attack_est): forms
  *   [y1; y2] = T_y y~, runs the input filter z, the SMO, the EOI, the threshold event logic, the alarm
  *   (after cfg.t_transient) and the attack estimate Delta_hat = -G^+ nu_fil, fills *out with the values
- *   at t_k and advances the state to t_{k+1}.  A non-finite input returns SMO_ERR_NONFINITE, one outside
- *   the plausibility limits SMO_ERR_IMPLAUSIBLE, a non-finite result SMO_ERR_NUMERIC; all leave the state
- *   and *out untouched.  The raw step has no state bound: it commits any finite result, so without
- *   plausibility limits a huge input can leave a state that smo_check_state and smo_save refuse (the
- *   paper's detector as it is, e.g. for comparisons; deploy smo_update).
+ *   at t_k and advances the state to t_{k+1}.  A residual bundle's residuals do not run in it: *out reports
+ *   them not armed (residual_armed 0, residual and residual_threshold NaN), and their window empties (a sample
+ *   they do not see breaks it; a later smo_update re-arms each after its window).  A non-finite input returns
+ *   SMO_ERR_NONFINITE, one outside the plausibility limits SMO_ERR_IMPLAUSIBLE, a non-finite result
+ *   SMO_ERR_NUMERIC; all leave the state and *out untouched.  The raw step has no state bound: it commits
+ *   any finite result, so without plausibility limits a huge input can leave a state that smo_check_state
+ *   and smo_save refuse (the paper's detector as it is, e.g. for comparisons; deploy smo_update).
  *
  * Every error return of every function leaves *st untouched (smo_run / smo_run_update: as the samples
  * before the failing one, *n_done, left it).
@@ -212,6 +214,7 @@ typedef struct {
     int phase;                     /* SMO_PHASE_* while this sample was processed */
     int events;                    /* SMO_EVENT_* bits */
 #if SMO_RESIDUALS /* residual hook: alarm_mask bit SMO_ALARM_RES_SHIFT + r (SMO_ALARM_RES_*) is residual r */
+    /* smo_update only: the raw smo_step runs no residuals and reports none (armed 0, residual and threshold NaN) */
     int residual_armed;                       /* bit r: the window of residual r is full */
     int residual_pad;                         /* 0 */
     double residual[SMO_RES_N];               /* residual r at the last block end (NaN while not armed) */

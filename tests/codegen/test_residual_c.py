@@ -168,3 +168,125 @@ def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle):
     eta = res["delta_bar"] * (2 * jump + np.exp(-(n_mem - 1) * res["Ts"] / res["tau_max"]) * (jump + res["a_max"]))
     for r, x in enumerate(res["residuals"]):
         assert o.residual_threshold[r] == pytest.approx(x["threshold_const"] + x["eta_gain"] * eta, rel=1e-9)
+
+
+# a C driver of the residual bundle through its headers (the configuration without limits, the raw step with a
+# dirty stack); prints key=value lines
+_DRIVER = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "smo_api.h"
+static smo_config cfg;
+static smo_state st, ck;
+static smo_output o;
+static const double Y0[SMO_P] = {7.45, 0.0, 8.0, 0.0};
+static int argc_seen;
+__attribute__((noinline)) static unsigned char dirty(void) {
+    volatile unsigned char buf[1 << 16];
+    int i;
+    for (i = 0; i < (1 << 16); ++i) buf[i] = 0x41;
+    return buf[argc_seen];
+}
+static void no_limits(void) {
+    int j;
+    for (j = 0; j < SMO_NU; ++j) cfg.u_lo[j] = -INFINITY, cfg.u_hi[j] = INFINITY;
+    for (j = 0; j < SMO_P; ++j) cfg.y_lo[j] = -INFINITY, cfg.y_hi[j] = INFINITY;
+}
+static int all_nan(const double *x) {
+    int j, ok = 1;
+    for (j = 0; j < SMO_RES_N; ++j) ok &= isnan(x[j]) != 0;
+    return ok;
+}
+int main(int argc, char **argv) {
+    const int all = (1 << SMO_RES_N) - 1;
+    double u[SMO_NU] = {0.0, 0.0}, y[SMO_P];
+    long k, n_bad = 0, rearmed = -1, sat_alarm = 0, sat_quiet = 0;
+    int j;
+    argc_seen = argc - 1;
+    smo_default_config(&cfg);
+    if (strcmp(argv[1], "raw") == 0) { /* the raw step's output on a dirty stack */
+        smo_init_from_measurement(&st, &cfg, Y0);
+        memset(&o, 0x41, sizeof o);
+        if (dirty() != 0x41) return 1;
+        printf("rc=%d\n", smo_step(&st, u, Y0, &o));
+        printf("armed=%d pad=%d nan=%d\n", o.residual_armed, o.residual_pad,
+               all_nan(o.residual) && all_nan(o.residual_threshold));
+        return 0;
+    }
+    if (strcmp(argv[1], "raw_in_window") == 0) { /* armed residuals, one raw step, one policy step */
+        smo_init_from_measurement(&st, &cfg, Y0);
+        for (k = 0; k < 3 * SMO_RES_NMAX * SMO_RES_D && o.residual_armed != all; ++k) smo_update(&st, u, Y0, &o);
+        printf("armed_before=%d\n", o.residual_armed == all);
+        smo_step(&st, u, Y0, &o);
+        smo_update(&st, u, Y0, &o);
+        printf("armed_after=%d\n", o.residual_armed);
+        return 0;
+    }
+    /* "wide CH VALUE K0 N K_END": no limits; field CH (0..P-1: y~, P..P+NU-1: u_a) is VALUE for K0 <= k < K0+N
+     * (CH = -1: the reviewer's case, y~[0] = 5e7 with u_a alternating 0 and +-1e7) */
+    {
+        const int ch = atoi(argv[2]);
+        const double value = atof(argv[3]);
+        const long k0 = atol(argv[4]), n = atol(argv[5]), k_end = atol(argv[6]);
+        no_limits();
+        smo_init_from_measurement(&st, &cfg, Y0);
+        for (k = 0; k < k_end; ++k) {
+            const int on = k >= k0 && k < k0 + n;
+            memcpy(y, Y0, sizeof y);
+            u[0] = u[1] = 0.0;
+            if (on && ch < 0) {
+                y[0] = value;
+                if (k % 2) u[0] = 1e7, u[1] = -1e7;
+            } else if (on) {
+                if (ch < SMO_P) y[ch] = value;
+                else u[ch - SMO_P] = value;
+            }
+            if (smo_update(&st, u, y, &o) != SMO_OK || smo_check_state(&st) != SMO_OK) ++n_bad;
+            if (k >= k0 + n && rearmed < 0 && o.residual_armed == all) rearmed = k;
+            for (j = 0; j < SMO_RES_N; ++j) {
+                /* saturated at the residuals' bound SMO_RES_ABS_MAX = SMO_STATE_ABS_MAX */
+                if (((o.residual_armed >> j) & 1) && fabs(o.residual[j]) == SMO_STATE_ABS_MAX) {
+                    if (o.alarm_mask & SMO_ALARM_RES(j)) ++sat_alarm;
+                    else ++sat_quiet;
+                }
+            }
+        }
+        printf("bad=%ld save=%d rearmed=%ld sat_alarm=%ld sat_quiet=%ld\n", n_bad, smo_save(&st, &ck), rearmed,
+               sat_alarm, sat_quiet);
+    }
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def driver(bundle, tmp_path_factory):
+    d, _ = bundle
+    subprocess.run(["make", "-s", "-C", str(d), "libsmo.a"], check=True, capture_output=True)
+    tmp = tmp_path_factory.mktemp("res_driver")
+    (tmp / "driver.c").write_text(_DRIVER)
+    exe = tmp / "driver"
+    proc = subprocess.run(["cc", "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-I", str(d), str(tmp / "driver.c"),
+                           str(d / "libsmo.a"), "-lm", "-o", str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+    def run(*args):
+        out = subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, check=True).stdout
+        return {k: float(v) for k, v in (kv.split("=") for kv in out.split())}
+
+    return run
+
+
+def test_the_raw_step_reports_no_residuals_instead_of_stack_bytes(driver):
+    """smo_step runs no residuals: its output says not armed (0) with NaN values, whatever was on the stack."""
+    got = driver("raw")
+    assert got == {"rc": 0, "armed": 0, "pad": 0, "nan": 1}
+
+
+def test_a_raw_step_empties_the_residuals_window(driver):
+    """A sample the residuals do not see breaks their blocks: after smo_step the next smo_update is not armed."""
+    got = driver("raw_in_window")
+    assert got == {"armed_before": 1, "armed_after": 0}
+
