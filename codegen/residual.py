@@ -767,6 +767,7 @@ def residual_readme(summary: dict) -> str:
            f"delta_bar = {summary['delta_bar']:.4g}, tau_max = {summary['tau_max']:.4g} s, a_max = "
            f"{summary['a_max']:g} m/s^2" if summary["eta_model"] == "structured"
            else f"the paper's |eta~| <= eta_bar = {summary['eta_bar']:g} m/s^2 on every block")
+    D = summary["block_samples"]
     return f"""
 ## Parity residuals (this bundle: `codegen --residuals on`)
 
@@ -794,5 +795,10 @@ detected for every admissible noise.  **Fault policy**: an unusable sample (NaN,
 samples (column "re-arm").  The residual state is part of `smo_state` (`res`): `smo_save` stores it,
 `smo_check_state` validates it, `smo_restore` clears it (re-arm, as the SMO's trust point).  The raw
 `smo_step` runs no residuals: its `out.residual_armed` is 0, `out.residual` and `out.residual_threshold` are
-NaN, and it empties their window.
+NaN, and it empties their window.  **State bound**: every entry of the residual state stays within
+`SMO_RES_ABS_MAX` (= `SMO_STATE_ABS_MAX`, 1e9), so under every configuration `smo_check_config` accepts the
+state after `smo_update` stays valid and saveable.  Without plausibility limits a usable sample that would take
+a block sum beyond it (y~ of about 1e9 / {D} over a block of {D} samples), an input effect or the u_prev
+range empties the window as a NaN does (the SMO uses the sample); a residual beyond it is
+reported saturated at +-1e9 and its alarm compares the exact value.
 """

@@ -29,10 +29,11 @@
  *   is armed.  A sample whose step would leave the state bound (a non-finite result, or an entry beyond
  *   SMO_STATE_ABS_MAX: possible only with wide or no plausibility limits, e.g. an input of 1e300) is a
  *   numeric fault: a trust point from it, or, if that fails too, the sample is bridged like a NaN
- *   (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  So under every configuration smo_check_config accepts,
- *   the state after smo_update passes smo_check_state and smo_save.  It fails only on NULL pointers
- *   (SMO_ERR_NULL), an uninitialised state (SMO_ERR_CHECKPOINT) or an exhausted counter (SMO_ERR_ARG),
- *   and then leaves the state untouched.
+ *   (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  A residual bundle's residuals keep their own state within
+ *   the same bound (smo_residual.h: a sample that would leave it empties their window).  So under every
+ *   configuration smo_check_config accepts, the state after smo_update passes smo_check_state and smo_save.
+ *   It fails only on NULL pointers (SMO_ERR_NULL), an uninitialised state (SMO_ERR_CHECKPOINT) or an
+ *   exhausted counter (SMO_ERR_ARG), and then leaves the state untouched.
  *
  * smo_step -- the raw step of the paper (eq. (SMO), (EOI), thm:threshold, thm:attack_est): forms
  *   [y1; y2] = T_y y~, runs the input filter z, the SMO, the EOI, the threshold event logic, the alarm

@@ -34,12 +34,34 @@ static double smo_res_eta(const smo_residual_state *rs) {
 #endif
 }
 
+/* every entry within the residual state's bound (a NaN fails too) */
+static int smo_res_bounded(const double *x, long n) {
+    long i;
+    for (i = 0; i < n; ++i) {
+        if (!(fabs(x[i]) <= SMO_RES_ABS_MAX)) return 0;
+    }
+    return 1;
+}
+
+/* x clamped to +-SMO_RES_ABS_MAX (never NaN here: sums of products of bounded entries and finite weights) */
+static double smo_res_saturate(double x) {
+    return x > SMO_RES_ABS_MAX ? SMO_RES_ABS_MAX : (x < -SMO_RES_ABS_MAX ? -SMO_RES_ABS_MAX : x);
+}
+
+/* the block just completed enters the ring, then every residual whose window is full is evaluated; a block
+ * whose entry would leave the bound empties the window instead (smo_residual.h) */
 static void smo_res_block_end(smo_residual_state *rs) {
+    double entry[SMO_P + SMO_RES_NX];
     double *slot = rs->ring[rs->head];
     int j, r;
     int64_t n;
-    for (j = 0; j < SMO_P; ++j) slot[j] = rs->ysum[j] / (double)SMO_RES_D - smo_res_c[j] - rs->by[j];
-    for (j = 0; j < SMO_RES_NX; ++j) slot[SMO_P + j] = rs->bx[j];
+    for (j = 0; j < SMO_P; ++j) entry[j] = rs->ysum[j] / (double)SMO_RES_D - smo_res_c[j] - rs->by[j];
+    for (j = 0; j < SMO_RES_NX; ++j) entry[SMO_P + j] = rs->bx[j];
+    if (!smo_res_bounded(entry, SMO_P + SMO_RES_NX)) {
+        smo_res_reset(rs);
+        return;
+    }
+    memcpy(slot, entry, sizeof entry);
     rs->mem[rs->mem_head][0] = rs->umin;
     rs->mem[rs->mem_head][1] = rs->umax;
     rs->mem_head = (rs->mem_head + 1) % SMO_RES_NMEM;
@@ -65,8 +87,8 @@ static void smo_res_block_end(smo_residual_state *rs) {
             for (j = 0; j < SMO_RES_NX; ++j) acc -= v[n * SMO_RES_NX + j] * b[SMO_P + j];
             thr += g[n] * b[SMO_P + SMO_RES_NX];
         }
-        rs->r[r] = acc;
-        rs->thr[r] = thr;
+        rs->r[r] = smo_res_saturate(acc); /* stored and reported within the bound; the alarm uses the exact ones */
+        rs->thr[r] = smo_res_saturate(thr);
         rs->armed |= 1 << r;
         if (!(fabs(acc) <= thr)) rs->mask |= 1 << r; /* NaN alarms too (cannot happen on usable samples) */
     }
@@ -78,22 +100,23 @@ static void smo_res_block_end(smo_residual_state *rs) {
 
 void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P]) {
     const double *gx = smo_res_gx[rs->n_in_block], *gy = smo_res_gy[rs->n_in_block];
+    double ysum[SMO_P], bx[SMO_RES_NX], by[SMO_P];
     int j;
-    for (j = 0; j < SMO_P; ++j) rs->ysum[j] += y_meas[j];
-    for (j = 0; j < SMO_RES_NX; ++j) rs->bx[j] += gx[2 * j] * u_a[0] + gx[2 * j + 1] * u_a[1];
-    for (j = 0; j < SMO_P; ++j) rs->by[j] += gy[2 * j] * u_a[0] + gy[2 * j + 1] * u_a[1];
+    for (j = 0; j < SMO_P; ++j) ysum[j] = rs->ysum[j] + y_meas[j];
+    for (j = 0; j < SMO_RES_NX; ++j) bx[j] = rs->bx[j] + (gx[2 * j] * u_a[0] + gx[2 * j + 1] * u_a[1]);
+    for (j = 0; j < SMO_P; ++j) by[j] = rs->by[j] + (gy[2 * j] * u_a[0] + gy[2 * j + 1] * u_a[1]);
+    if (!smo_res_bounded(ysum, SMO_P) || !smo_res_bounded(bx, SMO_RES_NX) || !smo_res_bounded(by, SMO_P) ||
+        !smo_res_bounded(u_a, 1)) {
+        smo_res_reset(rs); /* unusable for the residuals: the window empties, as after a NaN */
+        return;
+    }
+    memcpy(rs->ysum, ysum, sizeof ysum);
+    memcpy(rs->bx, bx, sizeof bx);
+    memcpy(rs->by, by, sizeof by);
     if (rs->n_in_block == 0 || u_a[0] < rs->umin) rs->umin = u_a[0];
     if (rs->n_in_block == 0 || u_a[0] > rs->umax) rs->umax = u_a[0];
     rs->n_in_block += 1;
     if (rs->n_in_block == SMO_RES_D) smo_res_block_end(rs);
-}
-
-static int smo_res_finite(const double *x, long n) {
-    long i;
-    for (i = 0; i < n; ++i) {
-        if (!(fabs(x[i]) <= 1e9)) return 0; /* NaN fails too */
-    }
-    return 1;
 }
 
 int smo_res_check(const smo_residual_state *rs) {
@@ -103,11 +126,11 @@ int smo_res_check(const smo_residual_state *rs) {
         return -1;
     if ((rs->mask & ~((1 << SMO_RES_N) - 1)) || (rs->armed & ~((1 << SMO_RES_N) - 1)) || (rs->mask & ~rs->armed))
         return -1;
-    if (!smo_res_finite(rs->ysum, SMO_P) || !smo_res_finite(rs->bx, SMO_RES_NX) || !smo_res_finite(rs->by, SMO_P) ||
-        !smo_res_finite(&rs->umin, 1) || !smo_res_finite(&rs->umax, 1) ||
-        !smo_res_finite(&rs->ring[0][0], (long)SMO_RES_NMAX * SMO_RES_STRIDE) ||
-        !smo_res_finite(&rs->mem[0][0], 2L * SMO_RES_NMEM) || !smo_res_finite(rs->r, SMO_RES_N) ||
-        !smo_res_finite(rs->thr, SMO_RES_N))
+    if (!smo_res_bounded(rs->ysum, SMO_P) || !smo_res_bounded(rs->bx, SMO_RES_NX) || !smo_res_bounded(rs->by, SMO_P) ||
+        !smo_res_bounded(&rs->umin, 1) || !smo_res_bounded(&rs->umax, 1) ||
+        !smo_res_bounded(&rs->ring[0][0], (long)SMO_RES_NMAX * SMO_RES_STRIDE) ||
+        !smo_res_bounded(&rs->mem[0][0], 2L * SMO_RES_NMEM) || !smo_res_bounded(rs->r, SMO_RES_N) ||
+        !smo_res_bounded(rs->thr, SMO_RES_N))
         return -1;
     return 0;
 }

@@ -12,6 +12,15 @@
  * Each residual r is a linear functional of the last SMO_RES_LEN[r] blocks of SMO_RES_D samples (block means
  * of y~, the exact effect of the held inputs) that cancels the unknown state exactly (codegen/residual.py);
  * its threshold is the exact L1 gain of the noise plus the uncertainty bound of each block, valid for all time.
+ *
+ * State bound: every entry of smo_residual_state (block sums, input effects, the u_{i-1} range, the ring, the
+ * residuals and thresholds) stays within +-SMO_RES_ABS_MAX, which smo_res_check (and so smo_check_state and
+ * smo_save) requires.  A usable sample that would take a block sum, an input effect or the u_{i-1} range beyond
+ * it, or complete a block whose ring entry would (possible only with wide or no plausibility limits: y~ of
+ * about SMO_RES_ABS_MAX / SMO_RES_D summed over a block, e.g. 5e7 at SMO_RES_D = 100), is unusable for the
+ * residuals: their window empties as after a NaN (the SMO uses the sample as usual), and each residual re-arms
+ * after its window of usable samples.  A residual or threshold beyond the bound is stored and reported
+ * saturated at +-SMO_RES_ABS_MAX; its alarm bit compares the exact values.
  */
 #ifndef SMO_RESIDUAL_H
 #define SMO_RESIDUAL_H
@@ -25,6 +34,9 @@
 #define SMO_ALARM_RES_SHIFT 16
 #define SMO_ALARM_RES(r) (1 << (SMO_ALARM_RES_SHIFT + (r)))
 #define SMO_ALARM_RES_ALL (((1 << SMO_RES_N) - 1) << SMO_ALARM_RES_SHIFT)
+
+/* bound of every entry of smo_residual_state (the SMO's state bound, smo_api.h) */
+#define SMO_RES_ABS_MAX SMO_STATE_ABS_MAX
 
 /* per block in the ring: [e = ybar - c - delta_y (SMO_P); delta_x (SMO_RES_NX); |eta~| bound of the block] */
 #define SMO_RES_STRIDE (SMO_P + SMO_RES_NX + 1)
@@ -54,9 +66,10 @@ typedef struct {
 
 /* the window empty (a gap, a restart, a restored checkpoint); the zeroed struct is the reset state */
 void smo_res_reset(smo_residual_state *rs);
-/* one usable sample (finite, plausible): accumulate; at a block end evaluate every armed residual */
+/* one usable sample (finite, plausible): accumulate; at a block end evaluate every armed residual (a sample
+ * the state bound refuses empties the window instead) */
 void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P]);
-/* 0 if the state is consistent (counts in range, finite and bounded entries), else -1 */
+/* 0 if the state is consistent (counts in range, every entry within +-SMO_RES_ABS_MAX), else -1 */
 int smo_res_check(const smo_residual_state *rs);
 /* the values at the last block end: residuals and thresholds (NaN while not armed), armed bits, alarm bits
  * already shifted into the alarm_mask position */

@@ -290,3 +290,29 @@ def test_a_raw_step_empties_the_residuals_window(driver):
     got = driver("raw_in_window")
     assert got == {"armed_before": 1, "armed_after": 0}
 
+
+def _rearm_samples(summary):
+    res = summary["residuals"]
+    return max(r["window_blocks"] for r in res["residuals"]) * res["block_samples"]
+
+
+@pytest.mark.parametrize("ch, value, n", [(-1, 5e7, 150), (0, 5e7, 150), (2, -3e8, 40), (0, 2e9, 1)])
+def test_huge_measurements_without_limits_keep_the_state_valid_and_the_residuals_rearm(bundle, driver, ch, value, n):
+    """No plausibility limits: y~ = 5e7 summed over a block of 100 samples leaves the state bound.  The contract
+    of smo_api.h holds (state valid after every smo_update, saveable): such a sample empties the residuals' window
+    and each residual re-arms after its window once the samples are plausible again."""
+    _, summary = bundle
+    k0 = 1000
+    window = _rearm_samples(summary)
+    got = driver("wide", ch, value, k0, n, k0 + n + window + 2 * summary["residuals"]["block_samples"])
+    assert got["bad"] == 0 and got["save"] == 0, got
+    assert 0 <= got["rearmed"] - (k0 + n) <= window + summary["residuals"]["block_samples"], got
+
+
+def test_a_residual_beyond_the_bound_is_reported_saturated_and_still_alarms(bundle, driver):
+    """u_i = 1e9 for 1000 samples (the SMO accepts it): residuals beyond SMO_RES_ABS_MAX are stored at +-1e9, the
+    state stays valid, and their alarm bits compare the exact values."""
+    _, summary = bundle
+    got = driver("wide", 5, 1e9, 25_000, 1000, 40_000)
+    assert got["bad"] == 0 and got["save"] == 0, got
+    assert got["sat_alarm"] > 0 and got["sat_quiet"] == 0, got
