@@ -266,7 +266,9 @@ int smo_run_update(smo_state *st, long n, const double *u_a, const double *y_mea
 /* Copy the internal vectors out / in (tests, low-level checkpointing).  set validates them like
  * smo_check_state (counter a non-negative integer below 2^53, signs in {-1,0,1}, event starts in
  * [0, k], thresholds and nu_fil within +-rho, |s| <= SMO_STATE_ABS_MAX): SMO_ERR_NONFINITE or
- * SMO_ERR_CHECKPOINT leave st untouched; the counter k follows ev[SMO_EV_K]. */
+ * SMO_ERR_CHECKPOINT leave st untouched; the counter k follows ev[SMO_EV_K], and the policy's counts that
+ * depend on it (k_trust, gap, k_phase_end, n_same) are clamped to the new k, so that the state still passes
+ * smo_check_state and smo_save. */
 int smo_get_internal(const smo_state *st, double s[SMO_NS], double ev[SMO_NEV]);
 int smo_set_internal(smo_state *st, const double s[SMO_NS], const double ev[SMO_NEV]);
 

@@ -234,3 +234,23 @@ def test_random_legal_configurations_and_hostile_inputs_keep_the_contract(bundle
             obs.update(U[k], Y[k])
             assert _valid(obs), f"configuration {case}: state invalid after sample {k} (u={U[k]}, y={Y[k]})"
         obs.save()
+
+
+@pytest.mark.parametrize("k_new", [0, 3, 49])
+def test_set_internal_lowering_the_counter_keeps_a_valid_state(bundle, k_new):
+    """50 samples of a constant y~ count 50 equal samples per channel (stuck detection); smo_set_internal with a
+    lower counter clamps that count with the other counter-bound fields, so smo_check_state and smo_save accept
+    the state, and the observer runs on."""
+    obs = Observer(bundle)
+    obs.init(y_meas=Y0)
+    for _ in range(50):
+        obs.update([0.0, 0.0], Y0)
+    assert min(obs.state().n_same) == 50
+    s, ev = obs.get_internal()
+    ev[0] = float(k_new)
+    ev[1 + obs.p:1 + 2 * obs.p] = 0.0  # the event starts within [0, k]
+    obs.set_internal(s, ev)
+    assert obs.state().k == k_new and _valid(obs)
+    obs.save()
+    obs.update([0.0, 0.0], Y0)
+    assert _valid(obs)
