@@ -8,8 +8,10 @@
  *   - The header names the columns t, u_prev, u and the measurements SMO_Y_NAMES (units SMO_Y_UNITS),
  *     each once, in any order: the rows are read by these names.  Any other name is refused.
  *   - t [s]: finite; each row's t exceeds the previous one's by SMO_DT within REPLAY_DT_RTOL (1 %) of
- *     SMO_DT (one row per sample period: no repeated, missing or out-of-order rows).  A log at another
- *     rate, with jitter or with its own column names goes through `platoon-smo detect` instead.
+ *     SMO_DT (one row per sample period: no repeated, missing or out-of-order rows), and the k-th row after
+ *     the first is within the same tolerance of t_first + k SMO_DT (no drift: rows at 1.0099 SMO_DT pass the
+ *     first rule, but 2000 of them span 0.2019 s where the observer runs 0.2 s).  A log at another rate,
+ *     with jitter or with its own column names goes through `platoon-smo detect` instead.
  *   - u_prev is the input u_{i-1} as received, u the input u_i of car i.  Any field but t may be NaN (a
  *     missing value).
  *   - A line has at most REPLAY_LINE_MAX - 1 bytes before its newline and no NUL byte.
@@ -34,7 +36,7 @@
 #include "smo_api.h"
 
 #define REPLAY_LINE_MAX 4096 /* bytes of a line, its newline included */
-#define REPLAY_DT_RTOL 0.01  /* |t_k - t_{k-1} - SMO_DT| <= REPLAY_DT_RTOL * SMO_DT */
+#define REPLAY_DT_RTOL 0.01  /* |t_k - t_{k-1} - SMO_DT| and |t_k - t_0 - k SMO_DT| <= REPLAY_DT_RTOL * SMO_DT */
 #define REPLAY_NAME_MAX 64   /* bytes of a column name as expected (longer names are refused) */
 #define NCOL (1 + SMO_NU + SMO_P)
 #define PROG "smo_replay"
@@ -212,6 +214,7 @@ typedef struct {
     smo_output o;
     double t_first, t_prev, first_alarm;
     long n, n_alarm, n_unusable, n_trust, gap_len;
+    long n_rows; /* data rows read so far: the next row's index k after the first */
     int started, have_t, in_gap, prev_mask;
 } replay;
 
@@ -227,11 +230,12 @@ static void print_banner(const replay *rp) {
     }
 }
 
-/* one data row into v[]: numbers by the header's names, a finite t one dt after the previous row's;
- * 0, or 2 after one line on err */
+/* one data row into v[]: numbers by the header's names, a finite t one dt after the previous row's and k dt
+ * after the first row's; 0, or 2 after one line on err */
 static int read_row(replay *rp, double v[NCOL]) {
     const char *file = rp->file;
     long line = rp->r.lineno;
+    double drift;
     if (!parse_row(rp->r.line, &rp->cols, v)) {
         fprintf(rp->err, "%s: '%s' line %ld: expected %d comma-separated numbers in the header's column order (nan "
                 "allowed)\n", PROG, file, line, NCOL);
@@ -248,9 +252,18 @@ static int read_row(replay *rp, double v[NCOL]) {
                 100.0 * REPLAY_DT_RTOL);
         return 2;
     }
+    drift = rp->have_t ? (v[0] - rp->t_first) - (double)rp->n_rows * SMO_DT : 0.0;
+    if (!(fabs(drift) <= REPLAY_DT_RTOL * SMO_DT)) {
+        fprintf(rp->err, "%s: '%s' line %ld: t = %.9g s is %.9g s off the first row's t + %ld dt (dt = %g s, "
+                "tolerance %g %% of dt: the rows drift from one per sample period); use `platoon-smo detect` for a "
+                "log at another rate or with jitter\n", PROG, file, line, v[0], drift, rp->n_rows, SMO_DT,
+                100.0 * REPLAY_DT_RTOL);
+        return 2;
+    }
     if (!rp->have_t) rp->t_first = v[0];
     rp->have_t = 1;
     rp->t_prev = v[0];
+    rp->n_rows += 1;
     return 0;
 }
 

@@ -140,6 +140,19 @@ def test_a_step_within_the_stated_tolerance_is_accepted(bundle, example, tmp_pat
     assert "t=5.0" in proc.stdout.decode()  # events are reported at the file's t
 
 
+@pytest.mark.parametrize("factor, line", [(1.0099, 4), (1.0006, 19), (0.9994, 19)])
+def test_a_log_whose_steps_pass_but_whose_times_drift_is_refused_naming_detect(bundle, example, tmp_path, factor,
+                                                                                line):
+    """Every step of 1.0099 dt is within 1 % of dt, but 2000 such rows span 0.2019 s while the observer runs
+    0.2 s.  The k-th row after the first must be within the same 1 % of dt of t_first + k dt: the first row past
+    it (k = 2 at 1.0099 dt; k = 17 at 1.0006 dt, 0.0102 dt off) is refused."""
+    header, rows, dt = example
+    drifting = [[repr(5.0 + k * dt * factor)] + r[1:] for k, r in enumerate(rows)]
+    err = _refused(_replay(bundle, _write(tmp_path / "drift.csv", header, drifting)), line, "platoon-smo detect",
+                   f"+ {line - 2} dt", f"dt = {dt:g} s", "1 %")
+    assert "steps by" not in err  # each step is within the tolerance: the drift is what is refused
+
+
 @pytest.mark.parametrize("edit, line", [("drop", 401), ("repeat", 401), ("swap", 401), ("nan_t", 401)])
 def test_missing_repeated_or_unordered_rows_are_refused(bundle, example, tmp_path, edit, line):
     header, rows, _ = example
