@@ -26,10 +26,11 @@
  *   bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
  *   from the measurement, a residual-averaging window that corrects the dead-reckoned modes, and an
  *   alarm hold of proven length).  out->alarm is the detector's decision; out->phase says whether it
- *   is armed.  A sample whose step would leave the state bound (a non-finite result, or an entry beyond
- *   SMO_STATE_ABS_MAX: possible only with wide or no plausibility limits, e.g. an input of 1e300) is a
- *   numeric fault: a trust point from it, or, if that fails too, the sample is bridged like a NaN
- *   (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  A residual bundle's residuals keep their own state within
+ *   is armed.  A sample whose step, window residual sum or window correction would leave the state bound
+ *   (a non-finite result, or an entry beyond SMO_STATE_ABS_MAX: possible only with wide or no plausibility
+ *   limits, e.g. an input of 1e300) is a numeric fault: a trust point from it (so a window whose sum cannot
+ *   take the sample restarts from it instead of waiting for ever), or, if that fails too, the sample is
+ *   bridged like a NaN (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  A residual bundle's residuals keep their own state within
  *   the same bound (smo_residual.h: a sample that would leave it empties their window).  So under every
  *   configuration smo_check_config accepts, the state after smo_update passes smo_check_state and smo_save.
  *   It fails only on NULL pointers (SMO_ERR_NULL), an uninitialised state (SMO_ERR_CHECKPOINT) or an
@@ -103,8 +104,8 @@ extern "C" {
 
 /* ---- bounds of the state (smo_check_state) and of the configuration (smo_check_config) ---------- */
 #define SMO_STATE_ABS_MAX 1e9 /* |every entry of s|, |acc| <= this (positions of 10^6 km); an init, a
-                               * trust point, or smo_update's step, coast or correction whose result
-                               * leaves it is a numeric fault */
+                               * trust point, or smo_update's step, coast, window sum or correction whose
+                               * result leaves it is a numeric fault */
 #define SMO_NUFIL_RTOL 1e-9   /* nu_fil and the thresholds may exceed rho by this relative round-off only */
 /* rho[j] <= SMO_RHO_MAX: nu_fil is part of s and reaches up to rho (1 + SMO_NUFIL_RTOL), so a larger
  * rho would let a healthy trajectory leave the state bound (unsaveable, then bridged as numeric faults) */
@@ -126,10 +127,11 @@ extern "C" {
 #define SMO_EVENT_NONFINITE 2    /* ... because a field is NaN or +-Inf */
 #define SMO_EVENT_IMPLAUSIBLE 4  /* ... because a field is outside the plausibility limits */
 #define SMO_EVENT_TRUST_POINT 8  /* the observer was re-initialised from this sample */
-#define SMO_EVENT_CORRECTION 16  /* the window correction was applied after this sample */
+#define SMO_EVENT_CORRECTION 16  /* the window correction was applied after this sample (one that would leave
+                                  * the state bound is not: SMO_EVENT_NUMERIC, a trust point instead) */
 #define SMO_EVENT_REARMED 32     /* the hold ended after this sample; thresholds restarted at +-rho */
-#define SMO_EVENT_NUMERIC 64     /* the step would leave the state bound: trust point instead (bridged if
-                                  * that fails too: with SMO_EVENT_UNUSABLE) */
+#define SMO_EVENT_NUMERIC 64     /* the step, window sum or correction would leave the state bound: trust
+                                  * point instead (bridged if that fails too: with SMO_EVENT_UNUSABLE) */
 #define SMO_EVENT_STUCK 128      /* ... unusable because a y~ channel is stuck (cfg.n_stuck) */
 
 /* Runtime configuration, copied into the state by smo_init.  smo_default_config fills the values
