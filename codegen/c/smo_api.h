@@ -29,7 +29,7 @@
  *   is armed.  A sample whose step, window residual sum or window correction would leave the state bound
  *   (a non-finite result, or an entry beyond SMO_STATE_ABS_MAX: possible only with wide or no plausibility
  *   limits, e.g. an input of 1e300) is a numeric fault: a trust point from it (so a window whose sum cannot
- *   take the sample restarts from it instead of waiting for ever), or, if that fails too, the sample is
+ *   take the sample restarts from it instead of leaving it out of its mean), or, if that fails too, the sample is
  *   bridged like a NaN (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  A residual bundle's residuals keep their own state within
  *   the same bound (smo_residual.h: a sample that would leave it empties their window).  So under every
  *   configuration smo_check_config accepts, the state after smo_update passes smo_check_state and smo_save.

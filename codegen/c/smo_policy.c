@@ -95,7 +95,7 @@ static void smo_end_gap(smo_state *st) {
 
 /* the window's residual at t_k (before the update); the trust-point sample itself has r = 0.  A residual
  * that would take the sum out of the state bound (or is not finite) is a numeric fault, SMO_ERR_NUMERIC: a
- * trust point from this sample (not counting it could leave the window unfinished for ever). */
+ * trust point from this sample (never a residual silently left out of the window's mean). */
 static int smo_window_residual(smo_state *st, const double y_meas[]) {
     smo_work wk;
     double r[SMO_P];

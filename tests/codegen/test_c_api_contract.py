@@ -254,3 +254,25 @@ def test_set_internal_lowering_the_counter_keeps_a_valid_state(bundle, k_new):
     obs.save()
     obs.update([0.0, 0.0], Y0)
     assert _valid(obs)
+
+
+def test_a_window_whose_residual_sum_would_leave_the_bound_restarts_from_the_sample(bundle):
+    """Without limits, a trust-point window fed a = 5e8 (half the state bound): the window's residual sum
+    would leave the bound.  Each time, that is a numeric fault and a trust point from the sample (never a
+    residual silently left out of the window's mean, never a correction reported that was not applied).
+    While the input stays that far from the model the window restarts; once it is plausible again, the
+    window ends and the detector re-arms."""
+    obs = Observer(bundle)
+    obs.init(y_meas=Y0, **NO_LIMITS)
+    c = obs.default_config()
+    n_bad = 300
+    U, Y = _drive(n_bad + c["n_window"] + c["n_hold"] + 200, seed=4)
+    Y[:n_bad, 3] += 5e8
+    res = obs.run_update(U, Y)
+    ph, ev = res["phase"], res["events"]
+    numeric = (ev & EVENTS["numeric"]) != 0
+    assert numeric[:n_bad].sum() >= 2 and np.all(ev[numeric] & EVENTS["trust_point"])
+    assert not np.any(ev[:n_bad] & EVENTS["correction"]) and np.all(ph[:n_bad] == PHASES["window"])
+    assert ph[-1] == PHASES["normal"] and np.any(ev[n_bad:] & EVENTS["correction"])
+    assert _valid(obs)
+    obs.save()
