@@ -49,7 +49,7 @@ import sympy as sp
 from platoon_smo.common.errors import ParameterError
 from platoon_smo.designer.numeric import NumericDesign
 
-__all__ = ["Layout", "layout", "build_functions", "period_exps", "estimate_gain", "initial_guess_matrix",
+__all__ = ["Layout", "layout", "build_functions", "integrate", "period_exps", "estimate_gain", "initial_guess_matrix",
            "THRESHOLD_MODES", "METHODS", "STEP_INPUTS", "STEP_OUTPUTS", "FUNCTION_NAMES"]
 
 #: integration schemes of the continuous states
@@ -316,7 +316,7 @@ def _step_function(nd: NumericDesign, L: Layout, dt: float, method: str, c_form:
         dnf = _dm(a_nu.reshape(-1, 1)) * (nf - nu)
         return ca.vertcat(dz, dx, dnf)
 
-    s_next = _integrate(f, s, dt, method)
+    s_next = integrate(f, s, dt, method)
     ex = ca.SX.sym("ex", 2 * p) if c_form else None
     ev_next, thr_hi, thr_lo = _threshold_events(ev, es, par[ps["mode"]][0], nu, rho, par[ps["ratio"]],
                                                 par[ps["t_bar"]], a_nu, dt, ex)
@@ -330,8 +330,9 @@ def _step_function(nd: NumericDesign, L: Layout, dt: float, method: str, c_form:
                        list(STEP_INPUTS) + (["ex"] if c_form else []), list(STEP_OUTPUTS))
 
 
-def _integrate(f, s, dt: float, method: str):
-    """s after one sample dt of ds/dt = f(s): explicit Euler or the classical RK4."""
+def integrate(f, s, dt: float, method: str):
+    """s after one sample dt of ds/dt = f(s): explicit Euler or the classical RK4 (the one integrator of the
+    generated step and of the policy's coast)."""
     if method == "euler":
         return s + dt * f(s)
     k1 = f(s)

@@ -830,7 +830,7 @@ def build_policy_functions(nd: NumericDesign, pol: TrustPolicy, dt: float, metho
     """
     import casadi as ca
 
-    from .observer import METHODS, layout
+    from .observer import METHODS, integrate, layout
 
     if method not in METHODS:
         raise ParameterError(f"method must be one of {list(METHODS)}; got {method!r}")
@@ -862,14 +862,7 @@ def build_policy_functions(nd: NumericDesign, pol: TrustPolicy, dt: float, metho
         dx = ca.mtimes(dm(A), xhat) + ca.mtimes(dm(B), u)
         return ca.vertcat(dz, dx, dm(a_nu.reshape(-1, 1)) * nf)
 
-    if method == "euler":
-        s_next = s + dt * f(s)
-    else:
-        k1 = f(s)
-        k2 = f(s + (dt / 2) * k1)
-        k3 = f(s + (dt / 2) * k2)
-        k4 = f(s + dt * k3)
-        s_next = s + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    s_next = integrate(f, s, dt, method)
     coast = ca.Function("smo_gen_coast", [s, u_a], [s_next], ["s", "u_a"], ["s_next"])
     resid = ca.Function("smo_gen_resid", [s, y_meas], [y_meas - yhat(s)], ["s", "y_meas"], ["r"])
     dx1 = ca.mtimes(dm(pol.K_corr), r_bar) if n1 else ca.SX(0, 1)
