@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import re
 
 from platoon_smo.common import validate as V
@@ -51,30 +50,6 @@ def parse_design(text: str, p: int) -> tuple[tuple[int, ...], int]:
     return order, h
 
 
-def _positive(name):
-    def conv(s: str) -> float:
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0; got {s!r}")
-        return v
-    return conv
-
-
-def _nonneg(name, hi: float, why: str):
-    def conv(s: str) -> float:
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (math.isfinite(v) and 0 <= v <= hi):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number in [0, {hi:g}] ({why}); got {s!r}")
-        return v
-    return conv
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--design ORDER:H, --dt S, --method, --threshold-mode, --transient S, --epsilon E, --horizon S, --prefix, --thresholds."""
     from platoon_smo.designer.params import RANGES
@@ -82,19 +57,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from .design import add_design_arguments
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy, --alpha
-    p.add_argument("--dt", type=_positive("--dt"), default=None, metavar="S",
+    p.add_argument("--dt", type=V.argtype(V.number, "--dt", lo=0, lo_open=True, unit="s"), default=None, metavar="S",
                    help="sample time [s]; default [simulation].dt of the parameters")
     p.add_argument("--method", choices=("euler", "rk4"), default=None,
                    help="fixed-step integration; default [simulation].method")
     p.add_argument("--threshold-mode", choices=("once", "printed"), default="once",
                    help="thm:threshold recursion: band margin applied once (default) or as printed")
-    p.add_argument("--transient", type=_nonneg("--transient", MAX_HORIZON, "s, the limit MAX_HORIZON"), default=None,
-                   metavar="S",
+    p.add_argument("--transient", type=V.argtype(V.number, "--transient", lo=0, hi=MAX_HORIZON, unit="s",
+                                                 why="the limit MAX_HORIZON"), default=None, metavar="S",
                    help="alarm suppressed for t < S; default 5 / min|A_nu|")
-    p.add_argument("--epsilon", type=_nonneg("--epsilon", RANGES[("simulation", "boundary_layer")][1],
-                                             "the range of [simulation].boundary_layer"), default=None, metavar="E",
+    p.add_argument("--epsilon", type=V.argtype(V.number, "--epsilon", lo=0, hi=RANGES[("simulation", "boundary_layer")][1],
+                                            why="the range of [simulation].boundary_layer"), default=None, metavar="E",
                    help="boundary layer sat(e/E); 0 = sgn; default [simulation].boundary_layer")
-    p.add_argument("--horizon", type=_positive("--horizon"), default=None, metavar="S",
+    p.add_argument("--horizon", type=V.argtype(V.number, "--horizon", lo=0, lo_open=True, unit="s"), default=None, metavar="S",
                    help=f"validity horizon of the e1 bound [s], at most {MAX_HORIZON:g}; default [simulation].t_end "
                         "(paper only)")
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from platoon_smo.common.errors import AssumptionViolated, ParameterError
 from platoon_smo.common.limits import MAX_ALPHA, MAX_DESIGN_BYTES
+from platoon_smo.common.validate import argtype, number
 from platoon_smo.designer.advice import design_label as _label
 from platoon_smo.designer.advice import no_design_message
 
@@ -105,22 +106,10 @@ def add_design_arguments(p: argparse.ArgumentParser, deploy: bool = True) -> Non
         p.add_argument("--deploy", choices=DEPLOY, default=None,
                        help="which T: the paper's witness (default), or the stabilised T = T_K T_0 of option (b) "
                             "(no trust-dependent mode; all-time thresholds); default the design file's, else paper")
-        p.add_argument("--alpha", type=_positive_float("--alpha"), default=None, metavar="A",
+        p.add_argument("--alpha", type=argtype(number, "--alpha", lo=0, hi=MAX_ALPHA, lo_open=True, unit="1/s",
+                                        why="the limit MAX_ALPHA"), default=None, metavar="A",
                        help="decay rate [1/s] of the stabilised modes (--deploy stabilised); default "
                             "platoon_smo.proofs.stabilised.ALPHA")
-
-
-def _positive_float(name):
-    def conv(s: str) -> float:
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (math.isfinite(v) and 0 < v <= MAX_ALPHA):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number in (0, {MAX_ALPHA:g}] 1/s (the limit "
-                                             f"MAX_ALPHA); got {s!r}")
-        return v
-    return conv
 
 
 def _admissible_list(space, k: int = 3) -> str:

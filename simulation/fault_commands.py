@@ -6,45 +6,22 @@ import argparse
 import math
 
 from platoon_smo.common.outputs import final_path
+from platoon_smo.common.validate import argtype, integer, number
 
 __all__ = ["HELP", "add_arguments", "outputs", "validate", "run"]
 
 HELP = "fault-injection matrix: gaps, NaN bursts, freezes, restarts, restores, spikes, step attacks (C in the loop)"
 
 
-def _count(name, lo):
-    def conv(s: str) -> int:
-        try:
-            v = int(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer; got {s!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}; got {s!r}")
-        return v
-    return conv
-
-
-def _seconds(name, lo):
-    def conv(s: str) -> float:
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number; got {s!r}") from None
-        if not (v == v and v != float("inf") and v >= lo):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= {lo}; got {s!r}")
-        return v
-    return conv
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--design ORDER:H, --seeds N, --t-end S, --healthy N, --healthy-t-end S, --cases NAME,..., --no-figures."""
-    p.add_argument("--seeds", type=_count("--seeds", 1), default=3, metavar="N",
+    p.add_argument("--seeds", type=argtype(integer, "--seeds", lo=1), default=3, metavar="N",
                    help="seeds per fault case, worst case reported (default 3)")
-    p.add_argument("--t-end", type=_seconds("--t-end", 12.0), default=20.0, metavar="S",
+    p.add_argument("--t-end", type=argtype(number, "--t-end", lo=12.0, unit="s"), default=20.0, metavar="S",
                    help="length of a fault recording [s] (faults at 10 s; default 20)")
-    p.add_argument("--healthy", type=_count("--healthy", 0), default=1000, metavar="N",
+    p.add_argument("--healthy", type=argtype(integer, "--healthy", lo=0), default=1000, metavar="N",
                    help="healthy recordings with a measurement-based start (default 1000)")
-    p.add_argument("--healthy-t-end", type=_seconds("--healthy-t-end", 1.0), default=20.0, metavar="S",
+    p.add_argument("--healthy-t-end", type=argtype(number, "--healthy-t-end", lo=1.0, unit="s"), default=20.0, metavar="S",
                    help="length of a healthy recording [s] (default 20)")
     p.add_argument("--cases", default=None, metavar="NAME,...", help="run only these cases (default: all)")
     p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
