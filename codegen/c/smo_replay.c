@@ -17,11 +17,13 @@
  *   - A line has at most REPLAY_LINE_MAX - 1 bytes before its newline and no NUL byte.
  * Each of these is checked; a file that breaks one is refused with one line naming its line number.
  *
- * The policy (README "Fault policy"): the observer starts at the first usable row
- * (smo_init_from_measurement, a trust point); every later row goes to smo_update, which bridges NaN or
- * implausible samples, turns gaps into trust points and holds the alarm for the proven transient.  --raw
- * replays with smo_step instead (the paper's detector, unusable rows skipped, T_TRANSIENT overriding the
- * raw alarm transient); it is there to compare.
+ * The policy (README "Fault policy"): the observer starts at the first usable row, one whose u_prev, u and
+ * y~ are all finite and within the configuration's plausibility limits (smo_init_from_measurement from its
+ * y~, a trust point; that row is then the first smo_update, so its u_a is used as any sample's, never in the
+ * initial state).  Rows before it are counted unusable and not observed.  Every later row goes to
+ * smo_update, which bridges NaN or implausible samples (u_a or y~), turns gaps into trust points and holds
+ * the alarm for the proven transient.  --raw replays with smo_step instead (the paper's detector, the same
+ * start, unusable rows skipped, T_TRANSIENT overriding the raw alarm transient); it is there to compare.
  *
  * Prints one line per alarm onset and end, per gap and per trust point (at the row's t), then a summary.
  * Exit status 0 on success, 1 on an observer error, 2 on bad usage or a refused file (one line on stderr).
@@ -267,10 +269,26 @@ static int read_row(replay *rp, double v[NCOL]) {
     return 0;
 }
 
-/* the observer on one row: 0 (rp->o is the sample's output), -1 (row not observed), or 1 after one line */
+/* u_a finite and within cfg's limits: the test smo_update applies to the inputs (smo_init_from_measurement
+ * reads y~ alone, so the start checks u_a here) */
+static int inputs_usable(const smo_config *cfg, const double u_a[SMO_NU]) {
+    int j;
+    for (j = 0; j < SMO_NU; ++j) {
+        if (!isfinite(u_a[j]) || u_a[j] < cfg->u_lo[j] || u_a[j] > cfg->u_hi[j]) return 0;
+    }
+    return 1;
+}
+
+/* the observer on one row: 0 (rp->o is the sample's output), -1 (row not observed), or 1 after one line.
+ * The start is the first row that smo_update would use: u_a usable and y~ accepted by
+ * smo_init_from_measurement; a row before it is counted unusable and not observed. */
 static int observe_row(replay *rp, const double v[NCOL]) {
     int rc;
     if (!rp->started) {
+        if (!inputs_usable(rp->cfg, v + 1)) {
+            ++rp->n_unusable;
+            return -1; /* an unusable u_a: not a start (its trust point would be bridged at once) */
+        }
         rc = smo_init_from_measurement(&rp->st, rp->cfg, v + 1 + SMO_NU);
         if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
             ++rp->n_unusable;

@@ -221,3 +221,42 @@ def test_an_empty_file_and_a_header_alone_are_refused(bundle, example, tmp_path)
     p.write_text(",".join(header) + "\n")
     proc = _replay(bundle, p)
     assert proc.returncode == 2 and "no usable data rows" in proc.stderr.decode()
+
+
+def _u_limits(bundle):
+    cfg = json.loads((bundle / "design.json").read_text())["default_config"]
+    return cfg["u_lo"], cfg["u_hi"]
+
+
+@pytest.mark.parametrize("raw", [False, True])
+def test_the_replay_starts_at_the_first_row_whose_inputs_u_are_usable_too(bundle, example, tmp_path, raw):
+    """Rows whose y~ is plausible but whose u_a is NaN or outside the bundle's u limits are not a start: the
+    observer starts at the first row that smo_update would use (u_a and y~ usable), so the replay from there is
+    that of the file without those rows, and no trust point is reported at a row the policy rejects."""
+    header, rows, dt = example
+    lo, hi = _u_limits(bundle)
+    rows = [list(r) for r in rows]
+    rows[0][1] = "nan"                 # u_prev missing
+    rows[1][2] = repr(hi[1] * 2 + 1)   # u beyond u_hi
+    rows[2][1] = repr(lo[0] * 2 - 1)   # u_prev below u_lo
+    extra = ["--raw"] if raw else []
+    bad = _replay(bundle, _write(tmp_path / "bad_u.csv", header, rows), *extra)
+    cut = _replay(bundle, _write(tmp_path / "cut.csv", header, rows[3:]), *extra)
+    out, ref = bad.stdout.decode(), cut.stdout.decode()
+    assert bad.returncode == 0 and cut.returncode == 0, bad.stderr.decode() + cut.stderr.decode()
+    events = [ln for ln in out.splitlines() if ln.startswith(("t=", "final estimate"))]
+    assert events == [ln for ln in ref.splitlines() if ln.startswith(("t=", "final estimate"))]
+    assert f"samples: {len(rows) - 3} " in out and "unusable samples: 3;" in out and "trust points: 1;" in out
+    if not raw:
+        assert events[0] == f"t={float(rows[3][0]):.6f}  trust point (start)", events[:3]
+
+
+def test_an_unusable_u_after_the_start_goes_to_the_fault_policy(bundle, example, tmp_path):
+    """After the start a NaN u_prev is a sample smo_update bridges: a gap of one sample, then a trust point."""
+    header, rows, _ = example
+    rows = [list(r) for r in rows]
+    rows[10][1] = "nan"
+    out = _replay(bundle, _write(tmp_path / "later.csv", header, rows)).stdout.decode()
+    assert f"t={float(rows[11][0]):.6f}  gap of 1 unusable sample ended" in out
+    assert f"t={float(rows[11][0]):.6f}  trust point: re-initialised from this sample" in out
+    assert f"samples: {len(rows)} " in out and "unusable samples: 1;" in out and "trust points: 2;" in out
