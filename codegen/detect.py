@@ -8,12 +8,13 @@ bundle's ``smo_update`` with its default configuration, as a car runs it).  The 
 (one written by ``platoon-smo codegen``), or, without it, the bundle of ``--design`` / ``--deploy``
 generated for this run.  It writes
 
-* ``detect.csv``: one row every ``--csv-every`` seconds: ``t`` (the log's clock), ``phase`` (the
-  detector's phase at that sample), ``alarm`` (1 if any sample since the previous row raised it),
-  ``alarm_cause`` (the channels that did, joined by ``+``), ``unusable`` (1 if a sample since the previous
-  row was missing or implausible), the inputs as resampled (SI), then ``nu_fil_<channel>``,
-  ``threshold_<channel>``, ``threshold_lo_<channel>`` and ``estimate_<Delta>`` (names of
-  :mod:`platoon_smo.common.channels`);
+* ``detect.csv``: one row every ``--csv-every`` seconds, and a last row at the last sample when the drive does
+  not end on that period; every row is one sample of the grid: ``t`` (the log's clock), ``phase``, the inputs
+  as resampled (SI), then ``nu_fil_<channel>``, ``threshold_<channel>``, ``threshold_lo_<channel>`` and
+  ``estimate_<Delta>`` (names of :mod:`platoon_smo.common.channels`) are that sample's; ``alarm`` (1 if any
+  sample after the previous row, up to and including this one, raised it), ``alarm_cause`` (the channels that
+  did, joined by ``+``) and ``unusable`` (1 if such a sample was missing or implausible) are an OR over those
+  samples, so a row never carries an alarm of a sample later than its t;
 * ``detect.json``: the verdict, the alarms (start, end, channels), the trust points, the unusable and
   unarmed fractions, the design and the bundle's ids, the column map and the resampling report;
 * ``fig_detect.png``: the drive, each channel's EOI with its thresholds, the alarms and the phases shaded.
@@ -83,7 +84,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "default the bundle of --design/--deploy, generated for this run")
     add_design_arguments(p)
     p.add_argument("--csv-every", type=float, default=CSV_EVERY, metavar="S",
-                   help=f"seconds between rows of detect.csv (default {CSV_EVERY:g})")
+                   help=f"seconds between rows of detect.csv (default {CSV_EVERY:g}); the last sample has a row too")
 
 
 def outputs(args) -> list[str]:
@@ -322,8 +323,11 @@ def _csv(det: Detection, every_s: float, inputs) -> str:
     every = max(1, int(round(every_s / dt)))
     n = len(t)
     rows = np.arange(0, n, every)
-    # the OR of alarm, its mask and unusable over the samples since the previous row (the row's own included)
-    seg = np.minimum(np.searchsorted(rows, np.arange(n), side="left"), len(rows) - 1)
+    if rows[-1] != n - 1:  # the samples after the last full period are a row of their own, at the last sample
+        rows = np.r_[rows, n - 1]
+    # the OR of alarm, its mask and unusable over the samples since the previous row (the row's own included):
+    # sample i goes to the first row at or after it, never to a row before its t
+    seg = np.searchsorted(rows, np.arange(n), side="left")
     alarm = np.zeros(len(rows), dtype=bool)
     mask = np.zeros(len(rows), dtype=np.int64)
     unus = np.zeros(len(rows), dtype=bool)

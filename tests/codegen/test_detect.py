@@ -311,3 +311,41 @@ def test_a_residual_bundle_is_refused_in_one_line_before_any_work(tmp_path, caps
     rc = main(["detect", str(LOG), "--map", str(MAP), "--bundle", str(res), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--residuals on" in err and len(err.splitlines()) == 1, err
+
+
+def _synthetic(n: int, dt: float, alarm_at=(), unusable_at=()):
+    """A Detection of n samples (two channels, one input) whose alarms and unusable samples are placed by hand."""
+    from platoon_smo.codegen.detect import Detection
+    from platoon_smo.codegen.drive_log import Resampled
+
+    t = 5.0 + np.arange(n) * dt
+    out = {"alarm": np.zeros(n, dtype=np.int32), "alarm_mask": np.zeros(n, dtype=np.int32),
+           "events": np.zeros(n, dtype=np.int32), "phase": np.zeros(n, dtype=np.int32),
+           "nu_fil": np.arange(2 * n, dtype=float).reshape(n, 2), "threshold": np.ones((n, 2)),
+           "threshold_lo": -np.ones((n, 2)), "estimate": np.zeros((n, 1))}
+    for k in alarm_at:
+        out["alarm"][k], out["alarm_mask"][k] = 1, 0b10
+    for k in unusable_at:
+        out["events"][k] |= 1
+    res = Resampled(t, {"v": np.arange(n, dtype=float)}, {"v": np.zeros(n)}, {})
+    return Detection(res, out, 0, ["c0", "c1"], ["Delta_u"], {"dt": dt})
+
+
+@pytest.mark.parametrize("n", [25, 21, 30, 31])
+def test_every_row_of_detect_csv_is_a_sample_and_the_last_sample_has_its_own_row(n):
+    """Rows every 10 samples; the samples after the last full period (21..n-1) are a row of their own, at the
+    last sample, not folded into the row before them (whose t precedes the alarm it would carry)."""
+    from platoon_smo.codegen.detect import _csv
+
+    dt = 1e-3
+    det = _synthetic(n, dt, alarm_at=[n - 1], unusable_at=[n - 2])
+    rows = list(csv.DictReader(_csv(det, 10 * dt, ["v"]).splitlines()))
+    ks = [int(r["v"]) for r in rows]  # the input v is the sample's index: which sample each row shows
+    assert ks == sorted(set(list(range(0, n, 10)) + [n - 1])), ks
+    for r, k in zip(rows, ks):
+        assert float(r["t"]) == pytest.approx(5.0 + k * dt, abs=1e-12) and float(r["nu_fil_c0"]) == 2 * k
+    # the alarm of the last sample is in the last row, at its t, and in no earlier row
+    assert [r["alarm"] for r in rows] == ["0"] * (len(rows) - 1) + ["1"] and rows[-1]["alarm_cause"] == "c1"
+    # the unusable sample n-2 is in the row that covers it: the last row, or the one at n-2 when that is a row
+    covers = next(i for i, k in enumerate(ks) if k >= n - 2)
+    assert [i for i, r in enumerate(rows) if r["unusable"] == "1"] == [covers]
