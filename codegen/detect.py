@@ -16,7 +16,9 @@ generated for this run.  It writes
   did, joined by ``+``) and ``unusable`` (1 if such a sample was missing or implausible) are an OR over those
   samples, so a row never carries an alarm of a sample later than its t;
 * ``detect.json``: the verdict, the alarms (start, end, channels), the trust points, the unusable and
-  unarmed fractions, the design and the bundle's ids, the column map and the resampling report;
+  unarmed fractions, the design and the bundle's ids, the column map and the resampling report (per input,
+  with ``inf_cells`` and ``nan_cells``: the cells that read as inf/-inf or nan, which are no sample, counted
+  apart from the empty ones; each input with any is also named in a warning line on stderr);
 * ``fig_detect.png``: the drive, each channel's EOI with its thresholds, the alarms and the phases shaded.
 """
 
@@ -443,6 +445,24 @@ def _bundle_for_run(args, params, tmp: Path) -> tuple[Path, dict, str]:
     return tmp, doc, choice.deploy
 
 
+def _warn_streams(streams: dict, err) -> None:
+    """One warning line on err per input whose timeout is below its interval, and per input with non-finite
+    cells (inf, -inf, nan: not samples, the value before them is held up to the timeout)."""
+    for name, s in streams.items():
+        r = s.report
+        if r["timeout_below_interval"]:
+            print(f"detect: warning: {name} ({r['column']!r}) comes every {r['median_interval_s']:.3g} s, longer than "
+                  f"its timeout {r['timeout_s']:.3g} s: most of its samples count as missing; pass --timeout "
+                  f"{name}=S", file=err)
+        n_inf, n_nan = r["inf_cells"], r["nan_cells"]
+        if n_inf or n_nan:
+            first = r["first_nonfinite_s"]
+            print(f"detect: warning: {name} ({r['column']!r}) has {n_inf + n_nan} non-finite cell(s) (inf or -inf: "
+                  f"{n_inf}, nan: {n_nan}" + (f"; the first at t = {first:.6g} s" if first is not None else "")
+                  + f"): none is a sample, the value before each is held up to its timeout {r['timeout_s']:.3g} s; "
+                  f"counted in detect.json resampling.inputs.{name}.inf_cells/nan_cells", file=err)
+
+
 def run(args) -> int:
     """Write detect.csv, detect.json and fig_detect.png into --out; print the verdict in one line."""
     import hashlib
@@ -458,12 +478,7 @@ def run(args) -> int:
     params = load_params(args.params)
     needed = _bundle_inputs(args)
     cmap, streams = read_drive(args, needed)
-    for name, s in streams.items():
-        r = s.report
-        if r["timeout_below_interval"]:
-            print(f"detect: warning: {name} ({r['column']!r}) comes every {r['median_interval_s']:.3g} s, longer than "
-                  f"its timeout {r['timeout_s']:.3g} s: most of its samples count as missing; pass --timeout "
-                  f"{name}=S", file=sys.stderr)
+    _warn_streams(streams, sys.stderr)
     with tempfile.TemporaryDirectory(prefix="detect-bundle-") as tmp:
         bdir, doc, deploy = _bundle_for_run(args, params, Path(tmp))
         obs = Observer(bdir)

@@ -31,7 +31,8 @@ import numpy as np
 from platoon_smo.common.errors import ParameterError
 
 __all__ = ["INPUTS", "KIND", "UNITS", "TYPICAL_RATE", "TIMEOUT_PERIODS", "JITTER_FLAG", "MAX_LOG_BYTES",
-           "ChannelSpec", "ColumnMap", "load_column_map", "column_map", "read_log", "Stream", "sensor_streams",
+           "ChannelSpec", "ColumnMap", "load_column_map", "column_map", "read_log", "LogColumns", "Stream",
+           "sensor_streams",
            "Resampled", "resample", "parse_unit"]
 
 #: the bundle's inputs a log may carry: the measurements y~ of the two-car model and u_a = [u_prev, u]
@@ -199,8 +200,22 @@ def load_column_map(path, needed=INPUTS) -> tuple[dict, dict]:
     return entries, top
 
 
-def read_log(path) -> dict[str, np.ndarray]:
-    """The columns of a CSV or Parquet log as float arrays (an empty cell or ``nan``: NaN, no sample).
+class LogColumns(dict):
+    """The columns of a log by name (float arrays; None for a non-numeric Parquet column), and which cells read
+    as NaN from a value: ``nan_cells[column]`` marks the ``nan`` cells of a CSV and the NaN values of Parquet
+    (a bool array, for the columns that have any), apart from the empty cells and Parquet nulls, which are
+    NaN too but hold no value (an absent sample)."""
+
+    def __init__(self, cols: dict, nan_cells: dict | None = None):
+        super().__init__(cols)
+        self.nan_cells = dict(nan_cells or {})
+
+
+def read_log(path) -> LogColumns:
+    """The columns of a CSV or Parquet log as float arrays (an empty cell, a null or ``nan``: NaN, no sample;
+    ``inf``/``-inf`` as float() reads them).  Which NaN came from a ``nan`` cell is kept apart
+    (:class:`LogColumns`), so that :func:`sensor_streams` counts the non-finite cells separately from the
+    absent ones.
 
     Raises
     ------
@@ -243,6 +258,7 @@ def _csv_columns(p: Path, rows) -> dict[str, np.ndarray]:
     if dup:
         raise ParameterError(f"log {str(p)!r}: the header names column {dup[0]!r} twice")
     cols: list[list[float]] = [[] for _ in names]
+    nan_at: list[list[int]] = [[] for _ in names]  # per column, the rows of its cells that read as nan
     for i, row in enumerate(rows, start=2):
         if not row:
             continue
@@ -254,17 +270,26 @@ def _csv_columns(p: Path, rows) -> dict[str, np.ndarray]:
                 cols[j].append(math.nan)
                 continue
             try:
-                cols[j].append(_number(c))
+                x = _number(c)
             except ValueError:
                 raise ParameterError(f"log {str(p)!r} line {i}, column {names[j]!r}: {cell!r} is not a number "
                                      "(an empty cell or nan marks a missing value)") from None
+            if x != x:
+                nan_at[j].append(len(cols[j]))
+            cols[j].append(x)
     if not cols[0]:
         raise ParameterError(f"log {str(p)!r} has a header but no data rows")
-    return {n: np.asarray(c, dtype=float) for n, c in zip(names, cols)}
+    marks = {}
+    for n, at, c in zip(names, nan_at, cols):
+        if at:
+            marks[n] = np.zeros(len(c), dtype=bool)
+            marks[n][at] = True
+    return LogColumns({n: np.asarray(c, dtype=float) for n, c in zip(names, cols)}, marks)
 
 
-def _read_parquet(p: Path) -> dict[str, np.ndarray]:
+def _read_parquet(p: Path) -> LogColumns:
     try:
+        import pyarrow.compute as pc
         import pyarrow.parquet as pq
     except ImportError:
         raise ParameterError(f"reading the Parquet log {str(p)!r} needs pyarrow: pip install "
@@ -276,15 +301,19 @@ def _read_parquet(p: Path) -> dict[str, np.ndarray]:
         table = pq.read_table(p)
     except Exception as exc:  # pyarrow raises its own ArrowInvalid, OSError, ...
         raise ParameterError(f"cannot read the Parquet log {str(p)!r}: {exc}") from None
-    out = {}
+    out, marks = {}, {}
     for name in table.column_names:
         try:
             out[name] = np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float)
         except (TypeError, ValueError):
             out[name] = None  # not numeric: refused only if the map uses it
+            continue
+        nan = np.isnan(out[name]) & ~np.asarray(pc.is_null(table.column(name)), dtype=bool)  # NaN, not null
+        if nan.any():
+            marks[name] = nan
     if table.num_rows == 0:
         raise ParameterError(f"the Parquet log {str(p)!r} has no rows")
-    return out
+    return LogColumns(out, marks)
 
 
 @dataclass
@@ -308,15 +337,31 @@ def _column(cols: dict, name: str, what: str, log: str) -> np.ndarray:
     return a
 
 
+def _nonfinite(cols, spec: ChannelSpec, x: np.ndarray, t: np.ndarray) -> dict:
+    """The non-finite cells of one input's value column (x in SI, t its stamps in s): ``inf_cells`` (inf or
+    -inf as read, or beyond the float range once in SI), ``nan_cells`` (``nan`` cells, :class:`LogColumns`) and
+    the stamp of the first of them, ``first_nonfinite_s`` (None without one, or when none has a finite stamp)."""
+    nan = getattr(cols, "nan_cells", {}).get(spec.column)
+    nan = np.zeros(x.shape, dtype=bool) if nan is None else nan
+    inf = np.isinf(x)
+    bad = np.flatnonzero(inf | nan)
+    bad = bad[np.isfinite(t[bad])]
+    return {"inf_cells": int(inf.sum()), "nan_cells": int(nan.sum()),
+            "first_nonfinite_s": float(t[bad[0]]) if bad.size else None}
+
+
 def sensor_streams(cols: dict[str, np.ndarray], cmap: ColumnMap, log: str = "log") -> dict[str, Stream]:
     """Each mapped input as a :class:`Stream`: its rows with a value, stamps checked, values in SI.
 
-    A row whose value cell is empty (NaN) carries no sample of that input.  Stamps that go backwards are
+    A row whose value cell is empty (NaN) carries no sample of that input; nor does a non-finite cell (``nan``,
+    ``inf``, ``-inf``, or a value beyond the float range in SI), which is counted apart (``inf_cells``,
+    ``nan_cells``, ``first_nonfinite_s``: :func:`_nonfinite`): the value held before it stays until its
+    timeout, as for an absent sample, but the report says the sensor sent an unusable value.  Stamps that go backwards are
     refused (``out_of_order = "refuse"``), or the samples older than the last one kept are dropped
     (``"drop"``); a repeated stamp keeps the last row.  ``report`` holds, per input: samples, the median
     interval and rate, the rms and largest jitter of the regular intervals (within 1.5 periods), whether
     the jitter is flagged (:data:`JITTER_FLAG`), dropouts (intervals beyond 1.5 periods, and the samples
-    they lost), out-of-order and duplicated stamps.
+    they lost), out-of-order and duplicated stamps, and the non-finite cells.
 
     Raises
     ------
@@ -327,8 +372,10 @@ def sensor_streams(cols: dict[str, np.ndarray], cmap: ColumnMap, log: str = "log
     tf = UNITS["time"][cmap.time_unit]
     out = {}
     for name, spec in cmap.channels.items():
-        x = _column(cols, spec.column, f"the column of {name}", log) * spec.factor
-        t = _column(cols, spec.time, f"the time column of {name}", log) * tf
+        with np.errstate(over="ignore"):  # a value beyond the float range in SI is inf: counted by _nonfinite
+            x = _column(cols, spec.column, f"the column of {name}", log) * spec.factor
+            t = _column(cols, spec.time, f"the time column of {name}", log) * tf
+        cells = _nonfinite(cols, spec, x, t)
         has = np.isfinite(x)
         rows = np.flatnonzero(has)
         bad = rows[~np.isfinite(t[rows])]
@@ -372,7 +419,7 @@ def sensor_streams(cols: dict[str, np.ndarray], cmap: ColumnMap, log: str = "log
             "dropouts": int(long_.size), "lost_samples_estimated": lost,
             "longest_interval_s": float(d.max()), "out_of_order_dropped": n_dropped,
             "duplicated_stamps": int(dup.size), "timeout_s": spec.timeout,
-            "timeout_below_interval": bool(spec.timeout < med)})
+            "timeout_below_interval": bool(spec.timeout < med), **cells})
     return out
 
 

@@ -349,3 +349,72 @@ def test_every_row_of_detect_csv_is_a_sample_and_the_last_sample_has_its_own_row
     # the unusable sample n-2 is in the row that covers it: the last row, or the one at n-2 when that is a row
     covers = next(i for i, k in enumerate(ks) if k >= n - 2)
     assert [i for i, r in enumerate(rows) if r["unusable"] == "1"] == [covers]
+
+
+def _cells_log(tmp_path, cells):
+    """A shared-clock CSV log of the six inputs at 100 Hz for 1 s, with v's cells at rows 10, 11, ... replaced."""
+    lines = ["t,gap,rel_speed,v,a,u_prev,u"]
+    for k in range(100):
+        v = cells[k - 10] if 10 <= k < 10 + len(cells) else "20.0"
+        lines.append(f"{k / 100:.2f},10.0,0.0,{v},0.0,0.0,0.0")
+    p = tmp_path / "cells.csv"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_non_finite_cells_are_counted_apart_from_absent_ones(tmp_path):
+    """inf, -inf and a value whose SI conversion overflows are counted as inf cells, nan as nan cells; an empty
+    cell is an absent sample and counted as neither; none of them is a sample."""
+    from platoon_smo.codegen.drive_log import read_log
+
+    p = _cells_log(tmp_path, ["inf", "-inf", "nan", "", "NaN", "1e308", "-Infinity"])
+    cmap = column_map({"v": {"unit": "km/h"}, "gap": {"unit": "km"}})
+    s = sensor_streams(read_log(p), cmap, str(p))
+    r = s["v"].report
+    assert (r["inf_cells"], r["nan_cells"], r["samples"]) == (3, 2, 94), r  # 1e308 km/h is finite in SI
+    assert r["first_nonfinite_s"] == pytest.approx(0.10)
+    assert (s["gap"].report["inf_cells"], s["gap"].report["nan_cells"], s["gap"].report["first_nonfinite_s"]) \
+        == (0, 0, None)
+    big = _cells_log(tmp_path, ["1e306"])  # 1e306 km is 1e309 m: overflows to inf in SI
+    s = sensor_streams(read_log(big), column_map({"gap": {"unit": "km", "column": "v"}}, needed=["gap"]), str(big))
+    assert (s["gap"].report["inf_cells"], s["gap"].report["samples"]) == (1, 99)
+
+
+def test_non_finite_cells_of_a_parquet_log_are_counted_and_nulls_are_absent(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    from platoon_smo.codegen.drive_log import read_log
+
+    n = 50
+    v = [20.0] * n
+    v[3], v[4], v[5], v[6] = float("inf"), float("nan"), None, float("-inf")
+    cols = {"t": [k / 100 for k in range(n)], "v": v}
+    pq.write_table(pa.table(cols), tmp_path / "log.parquet")
+    s = sensor_streams(read_log(tmp_path / "log.parquet"), column_map(needed=["v"]), "log.parquet")
+    r = s["v"].report
+    assert (r["inf_cells"], r["nan_cells"], r["samples"]) == (2, 1, n - 4), r
+
+
+def test_detect_reports_non_finite_cells_in_json_and_warns_on_stderr(tmp_path, capsys, bundle):
+    """The example log with inf in 3 radar cells and nan in 2: detect.json counts them per input and one warning
+    line names the input, its column and the counts; the other inputs report zero."""
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    g = rows[0].index("radar_range_cm")
+    filled = [i for i, r in enumerate(rows) if i > 0 and r[g]]
+    for i, cell in zip(filled[100:105], ["inf", "-inf", "inf", "nan", "nan"]):
+        rows[i][g] = cell
+    log = tmp_path / "inf.csv"
+    with log.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    capsys.readouterr()
+    doc = _detect(tmp_path / "out", log, bundle, "--map", str(MAP))
+    err = capsys.readouterr().err
+    inputs = doc["resampling"]["inputs"]
+    assert (inputs["gap"]["inf_cells"], inputs["gap"]["nan_cells"]) == (3, 2), inputs["gap"]
+    assert all(r["inf_cells"] == 0 and r["nan_cells"] == 0 for n, r in inputs.items() if n != "gap")
+    warn = [ln for ln in err.splitlines() if "non-finite" in ln]
+    assert len(warn) == 1 and "gap ('radar_range_cm')" in warn[0] and "inf or -inf: 3" in warn[0] \
+        and "nan: 2" in warn[0], err
+    assert "stale_fraction" in inputs["gap"] and "dropouts" in inputs["gap"]  # the existing keys stay
