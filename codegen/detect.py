@@ -242,8 +242,10 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
 
     The observer starts (``init(y_meas=...)``, a trust point) at the first grid sample where every input is
     fresh and inside the bundle's plausibility ranges (u_i and u_{i-1} too), as ``smo_replay`` does, and that
-    sample is its first update.  The recording goes to the C loop ``chunk`` samples at a time (the state carries
-    over: the outputs are those of one call).
+    sample is its first update: the initial state comes from its y~ alone, its u_a is that update's input (never
+    part of the initial state), and an unusable u_a later goes to ``smo_update``'s fault policy (bridged).
+    The recording goes to the C loop ``chunk`` samples at a time (the state carries over: the outputs are
+    those of one call).
 
     Raises
     ------

@@ -418,3 +418,21 @@ def test_detect_reports_non_finite_cells_in_json_and_warns_on_stderr(tmp_path, c
     assert len(warn) == 1 and "gap ('radar_range_cm')" in warn[0] and "inf or -inf: 3" in warn[0] \
         and "nan: 2" in warn[0], err
     assert "stale_fraction" in inputs["gap"] and "dropouts" in inputs["gap"]  # the existing keys stay
+
+
+def test_the_observer_does_not_start_on_a_sample_whose_u_is_implausible(tmp_path, bundle):
+    """As smo_replay: the start needs u_prev and u usable too (smo_init_from_measurement reads y~ alone, so a start
+    on such a sample would be bridged at once); a V2V u_prev beyond the bundle's u_hi for the first 1.2 s moves
+    the start past it."""
+    hi = json.loads((bundle / "design.json").read_text())["default_config"]["u_hi"][0]
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    tv, u = rows[0].index("t_v2v_ms"), rows[0].index("v2v_accel_cmd")
+    for r in rows[1:]:
+        if r[u] and float(r[tv]) < 1200.0:
+            r[u] = repr(2 * hi + 1)
+    bad = tmp_path / "bad_u.csv"
+    with bad.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    doc = _detect(tmp_path / "out", bad, bundle, "--map", str(MAP))
+    assert 1.2 <= doc["trust_points"][0]["t_s"] < 1.3, doc["trust_points"][0]
