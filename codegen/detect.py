@@ -8,14 +8,17 @@ bundle's ``smo_update`` with its default configuration, as a car runs it).  The 
 (one written by ``platoon-smo codegen``), or, without it, the bundle of ``--design`` / ``--deploy``
 generated for this run.  It writes
 
-* ``detect.csv``: one row every ``--csv-every`` seconds: ``t`` (the log's clock), ``phase`` (the
-  detector's phase at that sample), ``alarm`` (1 if any sample since the previous row raised it),
-  ``alarm_cause`` (the channels that did, joined by ``+``), ``unusable`` (1 if a sample since the previous
-  row was missing or implausible), the inputs as resampled (SI), then ``nu_fil_<channel>``,
-  ``threshold_<channel>``, ``threshold_lo_<channel>`` and ``estimate_<Delta>`` (names of
-  :mod:`platoon_smo.common.channels`);
+* ``detect.csv``: one row every ``--csv-every`` seconds, and a last row at the last sample when the drive does
+  not end on that period; every row is one sample of the grid: ``t`` (the log's clock), ``phase``, the inputs
+  as resampled (SI), then ``nu_fil_<channel>``, ``threshold_<channel>``, ``threshold_lo_<channel>`` and
+  ``estimate_<Delta>`` (names of :mod:`platoon_smo.common.channels`) are that sample's; ``alarm`` (1 if any
+  sample after the previous row, up to and including this one, raised it), ``alarm_cause`` (the channels that
+  did, joined by ``+``) and ``unusable`` (1 if such a sample was missing or implausible) are an OR over those
+  samples, so a row never carries an alarm of a sample later than its t;
 * ``detect.json``: the verdict, the alarms (start, end, channels), the trust points, the unusable and
-  unarmed fractions, the design and the bundle's ids, the column map and the resampling report;
+  unarmed fractions, the design and the bundle's ids, the column map and the resampling report (per input,
+  with ``inf_cells`` and ``nan_cells``: the cells that read as inf/-inf or nan, which are no sample, counted
+  apart from the empty ones; each input with any is also named in a warning line on stderr);
 * ``fig_detect.png``: the drive, each channel's EOI with its thresholds, the alarms and the phases shaded.
 """
 
@@ -83,7 +86,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "default the bundle of --design/--deploy, generated for this run")
     add_design_arguments(p)
     p.add_argument("--csv-every", type=float, default=CSV_EVERY, metavar="S",
-                   help=f"seconds between rows of detect.csv (default {CSV_EVERY:g})")
+                   help=f"seconds between rows of detect.csv (default {CSV_EVERY:g}); the last sample has a row too")
 
 
 def outputs(args) -> list[str]:
@@ -239,8 +242,10 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
 
     The observer starts (``init(y_meas=...)``, a trust point) at the first grid sample where every input is
     fresh and inside the bundle's plausibility ranges (u_i and u_{i-1} too), as ``smo_replay`` does, and that
-    sample is its first update.  The recording goes to the C loop ``chunk`` samples at a time (the state carries
-    over: the outputs are those of one call).
+    sample is its first update: the initial state comes from its y~ alone, its u_a is that update's input (never
+    part of the initial state), and an unusable u_a later goes to ``smo_update``'s fault policy (bridged).
+    The recording goes to the C loop ``chunk`` samples at a time (the state carries over: the outputs are
+    those of one call).
 
     Raises
     ------
@@ -322,8 +327,11 @@ def _csv(det: Detection, every_s: float, inputs) -> str:
     every = max(1, int(round(every_s / dt)))
     n = len(t)
     rows = np.arange(0, n, every)
-    # the OR of alarm, its mask and unusable over the samples since the previous row (the row's own included)
-    seg = np.minimum(np.searchsorted(rows, np.arange(n), side="left"), len(rows) - 1)
+    if rows[-1] != n - 1:  # the samples after the last full period are a row of their own, at the last sample
+        rows = np.r_[rows, n - 1]
+    # the OR of alarm, its mask and unusable over the samples since the previous row (the row's own included):
+    # sample i goes to the first row at or after it, never to a row before its t
+    seg = np.searchsorted(rows, np.arange(n), side="left")
     alarm = np.zeros(len(rows), dtype=bool)
     mask = np.zeros(len(rows), dtype=np.int64)
     unus = np.zeros(len(rows), dtype=bool)
@@ -439,6 +447,24 @@ def _bundle_for_run(args, params, tmp: Path) -> tuple[Path, dict, str]:
     return tmp, doc, choice.deploy
 
 
+def _warn_streams(streams: dict, err) -> None:
+    """One warning line on err per input whose timeout is below its interval, and per input with non-finite
+    cells (inf, -inf, nan: not samples, the value before them is held up to the timeout)."""
+    for name, s in streams.items():
+        r = s.report
+        if r["timeout_below_interval"]:
+            print(f"detect: warning: {name} ({r['column']!r}) comes every {r['median_interval_s']:.3g} s, longer than "
+                  f"its timeout {r['timeout_s']:.3g} s: most of its samples count as missing; pass --timeout "
+                  f"{name}=S", file=err)
+        n_inf, n_nan = r["inf_cells"], r["nan_cells"]
+        if n_inf or n_nan:
+            first = r["first_nonfinite_s"]
+            print(f"detect: warning: {name} ({r['column']!r}) has {n_inf + n_nan} non-finite cell(s) (inf or -inf: "
+                  f"{n_inf}, nan: {n_nan}" + (f"; the first at t = {first:.6g} s" if first is not None else "")
+                  + f"): none is a sample, the value before each is held up to its timeout {r['timeout_s']:.3g} s; "
+                  f"counted in detect.json resampling.inputs.{name}.inf_cells/nan_cells", file=err)
+
+
 def run(args) -> int:
     """Write detect.csv, detect.json and fig_detect.png into --out; print the verdict in one line."""
     import hashlib
@@ -454,12 +480,7 @@ def run(args) -> int:
     params = load_params(args.params)
     needed = _bundle_inputs(args)
     cmap, streams = read_drive(args, needed)
-    for name, s in streams.items():
-        r = s.report
-        if r["timeout_below_interval"]:
-            print(f"detect: warning: {name} ({r['column']!r}) comes every {r['median_interval_s']:.3g} s, longer than "
-                  f"its timeout {r['timeout_s']:.3g} s: most of its samples count as missing; pass --timeout "
-                  f"{name}=S", file=sys.stderr)
+    _warn_streams(streams, sys.stderr)
     with tempfile.TemporaryDirectory(prefix="detect-bundle-") as tmp:
         bdir, doc, deploy = _bundle_for_run(args, params, Path(tmp))
         obs = Observer(bdir)

@@ -311,3 +311,128 @@ def test_a_residual_bundle_is_refused_in_one_line_before_any_work(tmp_path, caps
     rc = main(["detect", str(LOG), "--map", str(MAP), "--bundle", str(res), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--residuals on" in err and len(err.splitlines()) == 1, err
+
+
+def _synthetic(n: int, dt: float, alarm_at=(), unusable_at=()):
+    """A Detection of n samples (two channels, one input) whose alarms and unusable samples are placed by hand."""
+    from platoon_smo.codegen.detect import Detection
+    from platoon_smo.codegen.drive_log import Resampled
+
+    t = 5.0 + np.arange(n) * dt
+    out = {"alarm": np.zeros(n, dtype=np.int32), "alarm_mask": np.zeros(n, dtype=np.int32),
+           "events": np.zeros(n, dtype=np.int32), "phase": np.zeros(n, dtype=np.int32),
+           "nu_fil": np.arange(2 * n, dtype=float).reshape(n, 2), "threshold": np.ones((n, 2)),
+           "threshold_lo": -np.ones((n, 2)), "estimate": np.zeros((n, 1))}
+    for k in alarm_at:
+        out["alarm"][k], out["alarm_mask"][k] = 1, 0b10
+    for k in unusable_at:
+        out["events"][k] |= 1
+    res = Resampled(t, {"v": np.arange(n, dtype=float)}, {"v": np.zeros(n)}, {})
+    return Detection(res, out, 0, ["c0", "c1"], ["Delta_u"], {"dt": dt})
+
+
+@pytest.mark.parametrize("n", [25, 21, 30, 31])
+def test_every_row_of_detect_csv_is_a_sample_and_the_last_sample_has_its_own_row(n):
+    """Rows every 10 samples; the samples after the last full period (21..n-1) are a row of their own, at the
+    last sample, not folded into the row before them (whose t precedes the alarm it would carry)."""
+    from platoon_smo.codegen.detect import _csv
+
+    dt = 1e-3
+    det = _synthetic(n, dt, alarm_at=[n - 1], unusable_at=[n - 2])
+    rows = list(csv.DictReader(_csv(det, 10 * dt, ["v"]).splitlines()))
+    ks = [int(r["v"]) for r in rows]  # the input v is the sample's index: which sample each row shows
+    assert ks == sorted(set(list(range(0, n, 10)) + [n - 1])), ks
+    for r, k in zip(rows, ks):
+        assert float(r["t"]) == pytest.approx(5.0 + k * dt, abs=1e-12) and float(r["nu_fil_c0"]) == 2 * k
+    # the alarm of the last sample is in the last row, at its t, and in no earlier row
+    assert [r["alarm"] for r in rows] == ["0"] * (len(rows) - 1) + ["1"] and rows[-1]["alarm_cause"] == "c1"
+    # the unusable sample n-2 is in the row that covers it: the last row, or the one at n-2 when that is a row
+    covers = next(i for i, k in enumerate(ks) if k >= n - 2)
+    assert [i for i, r in enumerate(rows) if r["unusable"] == "1"] == [covers]
+
+
+def _cells_log(tmp_path, cells):
+    """A shared-clock CSV log of the six inputs at 100 Hz for 1 s, with v's cells at rows 10, 11, ... replaced."""
+    lines = ["t,gap,rel_speed,v,a,u_prev,u"]
+    for k in range(100):
+        v = cells[k - 10] if 10 <= k < 10 + len(cells) else "20.0"
+        lines.append(f"{k / 100:.2f},10.0,0.0,{v},0.0,0.0,0.0")
+    p = tmp_path / "cells.csv"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_non_finite_cells_are_counted_apart_from_absent_ones(tmp_path):
+    """inf, -inf and a value whose SI conversion overflows are counted as inf cells, nan as nan cells; an empty
+    cell is an absent sample and counted as neither; none of them is a sample."""
+    from platoon_smo.codegen.drive_log import read_log
+
+    p = _cells_log(tmp_path, ["inf", "-inf", "nan", "", "NaN", "1e308", "-Infinity"])
+    cmap = column_map({"v": {"unit": "km/h"}, "gap": {"unit": "km"}})
+    s = sensor_streams(read_log(p), cmap, str(p))
+    r = s["v"].report
+    assert (r["inf_cells"], r["nan_cells"], r["samples"]) == (3, 2, 94), r  # 1e308 km/h is finite in SI
+    assert r["first_nonfinite_s"] == pytest.approx(0.10)
+    assert (s["gap"].report["inf_cells"], s["gap"].report["nan_cells"], s["gap"].report["first_nonfinite_s"]) \
+        == (0, 0, None)
+    big = _cells_log(tmp_path, ["1e306"])  # 1e306 km is 1e309 m: overflows to inf in SI
+    s = sensor_streams(read_log(big), column_map({"gap": {"unit": "km", "column": "v"}}, needed=["gap"]), str(big))
+    assert (s["gap"].report["inf_cells"], s["gap"].report["samples"]) == (1, 99)
+
+
+def test_non_finite_cells_of_a_parquet_log_are_counted_and_nulls_are_absent(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    from platoon_smo.codegen.drive_log import read_log
+
+    n = 50
+    v = [20.0] * n
+    v[3], v[4], v[5], v[6] = float("inf"), float("nan"), None, float("-inf")
+    cols = {"t": [k / 100 for k in range(n)], "v": v}
+    pq.write_table(pa.table(cols), tmp_path / "log.parquet")
+    s = sensor_streams(read_log(tmp_path / "log.parquet"), column_map(needed=["v"]), "log.parquet")
+    r = s["v"].report
+    assert (r["inf_cells"], r["nan_cells"], r["samples"]) == (2, 1, n - 4), r
+
+
+def test_detect_reports_non_finite_cells_in_json_and_warns_on_stderr(tmp_path, capsys, bundle):
+    """The example log with inf in 3 radar cells and nan in 2: detect.json counts them per input and one warning
+    line names the input, its column and the counts; the other inputs report zero."""
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    g = rows[0].index("radar_range_cm")
+    filled = [i for i, r in enumerate(rows) if i > 0 and r[g]]
+    for i, cell in zip(filled[100:105], ["inf", "-inf", "inf", "nan", "nan"]):
+        rows[i][g] = cell
+    log = tmp_path / "inf.csv"
+    with log.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    capsys.readouterr()
+    doc = _detect(tmp_path / "out", log, bundle, "--map", str(MAP))
+    err = capsys.readouterr().err
+    inputs = doc["resampling"]["inputs"]
+    assert (inputs["gap"]["inf_cells"], inputs["gap"]["nan_cells"]) == (3, 2), inputs["gap"]
+    assert all(r["inf_cells"] == 0 and r["nan_cells"] == 0 for n, r in inputs.items() if n != "gap")
+    warn = [ln for ln in err.splitlines() if "non-finite" in ln]
+    assert len(warn) == 1 and "gap ('radar_range_cm')" in warn[0] and "inf or -inf: 3" in warn[0] \
+        and "nan: 2" in warn[0], err
+    assert "stale_fraction" in inputs["gap"] and "dropouts" in inputs["gap"]  # the existing keys stay
+
+
+def test_the_observer_does_not_start_on_a_sample_whose_u_is_implausible(tmp_path, bundle):
+    """As smo_replay: the start needs u_prev and u usable too (smo_init_from_measurement reads y~ alone, so a start
+    on such a sample would be bridged at once); a V2V u_prev beyond the bundle's u_hi for the first 1.2 s moves
+    the start past it."""
+    hi = json.loads((bundle / "design.json").read_text())["default_config"]["u_hi"][0]
+    with LOG.open(newline="") as f:
+        rows = list(csv.reader(f))
+    tv, u = rows[0].index("t_v2v_ms"), rows[0].index("v2v_accel_cmd")
+    for r in rows[1:]:
+        if r[u] and float(r[tv]) < 1200.0:
+            r[u] = repr(2 * hi + 1)
+    bad = tmp_path / "bad_u.csv"
+    with bad.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    doc = _detect(tmp_path / "out", bad, bundle, "--map", str(MAP))
+    assert 1.2 <= doc["trust_points"][0]["t_s"] < 1.3, doc["trust_points"][0]
