@@ -299,6 +299,12 @@ def is_campaign_folder(out: str | Path) -> bool:
         return False
 
 
+def _have_pyarrow() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("pyarrow") is not None
+
+
 def check_folder(out: str | Path):
     """What ``platoon-smo check`` finds in a campaign folder (a :class:`~platoon_smo.common.manifest.DirState`).
 
@@ -322,7 +328,10 @@ def check_folder(out: str | Path):
         st.problems.append(f"{MANIFEST}: 'runs' must be the campaign's number of runs; got {runs!r}")
         return st
     store = Store(o, h, str(m.get("name", "")))
-    if not store._complete_runs(runs):
+    if (o / RUNS).exists() and not _have_pyarrow():
+        st.notes.append(f"{RUNS} was not read (reading it needs pyarrow: pip install 'platoon-smo[campaign]'); "
+                        "its bytes are checked against the manifest's sha256")
+    elif not store._complete_runs(runs):
         if store.parts.is_dir():
             n = sum(1 for p in store.parts.glob("part-*.parquet"))
             st.problems.append(f"the campaign is not finished: {n} chunk files in {PARTS}/ and no complete {RUNS}; "

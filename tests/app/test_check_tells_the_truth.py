@@ -63,6 +63,28 @@ def test_the_committed_campaign_folder_passes_check(capsys):
     assert "complete campaign" in out and "differ" not in out
 
 
+def test_check_of_a_campaign_without_pyarrow_says_so_and_still_checks_the_hashes(tmp_path, capsys, monkeypatch):
+    """Without pyarrow (the main install has no [campaign] extra) check cannot read runs.parquet: it says so in
+    a note instead of claiming the file does not hold the runs, and the manifest's sha256 still catches an edit."""
+    import shutil
+
+    from platoon_smo.campaign import store
+
+    monkeypatch.setattr(store, "_have_pyarrow", lambda: False)
+    camp = tmp_path / "campaign"
+    shutil.copytree(ROOT / "reports" / "campaign", camp)
+    assert main(["check", "--out", str(camp)]) == 0
+    out = capsys.readouterr().out
+    assert "runs.parquet was not read (reading it needs pyarrow" in out and "does not hold runs" not in out
+    with open(camp / "runs.parquet", "r+b") as f:
+        f.seek(100)
+        b = f.read(1)
+        f.seek(100)
+        f.write(bytes([b[0] ^ 1]))
+    assert main(["check", "--out", str(camp)]) == 3
+    assert "runs.parquet" in capsys.readouterr().out
+
+
 def test_the_console_script_exits_130_on_a_second_ctrl_c_and_ignores_one_during_shutdown(monkeypatch):
     """A second SIGINT while the first one's message is printed, or during Python's shutdown (Dask's exit
     handlers), made a campaign exit -2 or print a traceback: as the console script, main() returns 130 and
