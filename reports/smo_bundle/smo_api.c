@@ -355,6 +355,14 @@ int smo_step_core(smo_state *st, const double u_a[], const double y_meas[], smo_
             }
         }
         smo_mask(&o, &o.alarm_raw, &o.alarm_mask_raw);
+#if SMO_RESIDUALS /* residual hook: the step alone has no residuals (smo_update reports them over these) */
+        for (j = 0; j < SMO_RES_N; ++j) {
+            o.residual[j] = NAN;
+            o.residual_threshold[j] = NAN;
+        }
+        o.residual_armed = 0;
+        o.residual_pad = 0;
+#endif
         memcpy(out, &o, sizeof o);
     }
     st->k += 1;
@@ -368,7 +376,11 @@ int smo_step(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_P]
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     rc = smo_classify(&st->cfg, u_a, y_meas);
     if (rc != SMO_OK) return rc;
-    return smo_step_core(st, u_a, y_meas, out, DBL_MAX); /* the raw step: any finite result */
+    rc = smo_step_core(st, u_a, y_meas, out, DBL_MAX); /* the raw step: any finite result */
+#if SMO_RESIDUALS /* residual hook: a sample the residuals do not see breaks their window (zeroed: already empty) */
+    if (rc == SMO_OK && (st->res.n_in_block | st->res.n_valid | st->res.n_mem) != 0) smo_res_reset(&st->res);
+#endif
+    return rc;
 }
 
 /* the loop of smo_run and smo_run_update: `step` on each sample until the first failure */

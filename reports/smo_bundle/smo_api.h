@@ -26,22 +26,26 @@
  *   bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
  *   from the measurement, a residual-averaging window that corrects the dead-reckoned modes, and an
  *   alarm hold of proven length).  out->alarm is the detector's decision; out->phase says whether it
- *   is armed.  A sample whose step would leave the state bound (a non-finite result, or an entry beyond
- *   SMO_STATE_ABS_MAX: possible only with wide or no plausibility limits, e.g. an input of 1e300) is a
- *   numeric fault: a trust point from it, or, if that fails too, the sample is bridged like a NaN
- *   (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  So under every configuration smo_check_config accepts,
- *   the state after smo_update passes smo_check_state and smo_save.  It fails only on NULL pointers
- *   (SMO_ERR_NULL), an uninitialised state (SMO_ERR_CHECKPOINT) or an exhausted counter (SMO_ERR_ARG),
- *   and then leaves the state untouched.
+ *   is armed.  A sample whose step, window residual sum or window correction would leave the state bound
+ *   (a non-finite result, or an entry beyond SMO_STATE_ABS_MAX: possible only with wide or no plausibility
+ *   limits, e.g. an input of 1e300) is a numeric fault: a trust point from it (so a window whose sum cannot
+ *   take the sample restarts from it instead of leaving it out of its mean), or, if that fails too, the sample is
+ *   bridged like a NaN (SMO_EVENT_NUMERIC | SMO_EVENT_UNUSABLE).  A residual bundle's residuals keep their own state within
+ *   the same bound (smo_residual.h: a sample that would leave it empties their window).  So under every
+ *   configuration smo_check_config accepts, the state after smo_update passes smo_check_state and smo_save.
+ *   It fails only on NULL pointers (SMO_ERR_NULL), an uninitialised state (SMO_ERR_CHECKPOINT) or an
+ *   exhausted counter (SMO_ERR_ARG), and then leaves the state untouched.
  *
  * smo_step -- the raw step of the paper (eq. (SMO), (EOI), thm:threshold, thm:attack_est): forms
  *   [y1; y2] = T_y y~, runs the input filter z, the SMO, the EOI, the threshold event logic, the alarm
  *   (after cfg.t_transient) and the attack estimate Delta_hat = -G^+ nu_fil, fills *out with the values
- *   at t_k and advances the state to t_{k+1}.  A non-finite input returns SMO_ERR_NONFINITE, one outside
- *   the plausibility limits SMO_ERR_IMPLAUSIBLE, a non-finite result SMO_ERR_NUMERIC; all leave the state
- *   and *out untouched.  The raw step has no state bound: it commits any finite result, so without
- *   plausibility limits a huge input can leave a state that smo_check_state and smo_save refuse (the
- *   paper's detector as it is, e.g. for comparisons; deploy smo_update).
+ *   at t_k and advances the state to t_{k+1}.  A residual bundle's residuals do not run in it: *out reports
+ *   them not armed (residual_armed 0, residual and residual_threshold NaN), and their window empties (a sample
+ *   they do not see breaks it; a later smo_update re-arms each after its window).  A non-finite input returns
+ *   SMO_ERR_NONFINITE, one outside the plausibility limits SMO_ERR_IMPLAUSIBLE, a non-finite result
+ *   SMO_ERR_NUMERIC; all leave the state and *out untouched.  The raw step has no state bound: it commits
+ *   any finite result, so without plausibility limits a huge input can leave a state that smo_check_state
+ *   and smo_save refuse (the paper's detector as it is, e.g. for comparisons; deploy smo_update).
  *
  * Every error return of every function leaves *st untouched (smo_run / smo_run_update: as the samples
  * before the failing one, *n_done, left it).
@@ -100,8 +104,8 @@ extern "C" {
 
 /* ---- bounds of the state (smo_check_state) and of the configuration (smo_check_config) ---------- */
 #define SMO_STATE_ABS_MAX 1e9 /* |every entry of s|, |acc| <= this (positions of 10^6 km); an init, a
-                               * trust point, or smo_update's step, coast or correction whose result
-                               * leaves it is a numeric fault */
+                               * trust point, or smo_update's step, coast, window sum or correction whose
+                               * result leaves it is a numeric fault */
 #define SMO_NUFIL_RTOL 1e-9   /* nu_fil and the thresholds may exceed rho by this relative round-off only */
 /* rho[j] <= SMO_RHO_MAX: nu_fil is part of s and reaches up to rho (1 + SMO_NUFIL_RTOL), so a larger
  * rho would let a healthy trajectory leave the state bound (unsaveable, then bridged as numeric faults) */
@@ -123,10 +127,11 @@ extern "C" {
 #define SMO_EVENT_NONFINITE 2    /* ... because a field is NaN or +-Inf */
 #define SMO_EVENT_IMPLAUSIBLE 4  /* ... because a field is outside the plausibility limits */
 #define SMO_EVENT_TRUST_POINT 8  /* the observer was re-initialised from this sample */
-#define SMO_EVENT_CORRECTION 16  /* the window correction was applied after this sample */
+#define SMO_EVENT_CORRECTION 16  /* the window correction was applied after this sample (one that would leave
+                                  * the state bound is not: SMO_EVENT_NUMERIC, a trust point instead) */
 #define SMO_EVENT_REARMED 32     /* the hold ended after this sample; thresholds restarted at +-rho */
-#define SMO_EVENT_NUMERIC 64     /* the step would leave the state bound: trust point instead (bridged if
-                                  * that fails too: with SMO_EVENT_UNUSABLE) */
+#define SMO_EVENT_NUMERIC 64     /* the step, window sum or correction would leave the state bound: trust
+                                  * point instead (bridged if that fails too: with SMO_EVENT_UNUSABLE) */
 #define SMO_EVENT_STUCK 128      /* ... unusable because a y~ channel is stuck (cfg.n_stuck) */
 
 /* Runtime configuration, copied into the state by smo_init.  smo_default_config fills the values
@@ -212,6 +217,7 @@ typedef struct {
     int phase;                     /* SMO_PHASE_* while this sample was processed */
     int events;                    /* SMO_EVENT_* bits */
 #if SMO_RESIDUALS /* residual hook: alarm_mask bit SMO_ALARM_RES_SHIFT + r (SMO_ALARM_RES_*) is residual r */
+    /* smo_update only: the raw smo_step runs no residuals and reports none (armed 0, residual and threshold NaN) */
     int residual_armed;                       /* bit r: the window of residual r is full */
     int residual_pad;                         /* 0 */
     double residual[SMO_RES_N];               /* residual r at the last block end (NaN while not armed) */
@@ -262,7 +268,9 @@ int smo_run_update(smo_state *st, long n, const double *u_a, const double *y_mea
 /* Copy the internal vectors out / in (tests, low-level checkpointing).  set validates them like
  * smo_check_state (counter a non-negative integer below 2^53, signs in {-1,0,1}, event starts in
  * [0, k], thresholds and nu_fil within +-rho, |s| <= SMO_STATE_ABS_MAX): SMO_ERR_NONFINITE or
- * SMO_ERR_CHECKPOINT leave st untouched; the counter k follows ev[SMO_EV_K]. */
+ * SMO_ERR_CHECKPOINT leave st untouched; the counter k follows ev[SMO_EV_K], and the policy's counts that
+ * depend on it (k_trust, gap, k_phase_end, n_same) are clamped to the new k, so that the state still passes
+ * smo_check_state and smo_save. */
 int smo_get_internal(const smo_state *st, double s[SMO_NS], double ev[SMO_NEV]);
 int smo_set_internal(smo_state *st, const double s[SMO_NS], const double ev[SMO_NEV]);
 

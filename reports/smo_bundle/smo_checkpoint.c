@@ -113,7 +113,7 @@ int smo_get_internal(const smo_state *st, double s[SMO_NS], double ev[SMO_NEV]) 
 }
 
 int smo_set_internal(smo_state *st, const double s[SMO_NS], const double ev[SMO_NEV]) {
-    int rc;
+    int rc, j;
     if (!st || !s || !ev) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     rc = smo_check_vectors(&st->cfg, s, ev);
@@ -124,5 +124,8 @@ int smo_set_internal(smo_state *st, const double s[SMO_NS], const double ev[SMO_
     if (st->k_trust > st->k) st->k_trust = st->k;
     if (st->gap > st->k) st->gap = st->k;
     if (st->k_phase_end > st->k + 1 + (int64_t)st->cfg.n_hold + st->cfg.n_reach) st->k_phase_end = st->k;
+    for (j = 0; j < SMO_P; ++j) {
+        if (st->n_same[j] > st->k) st->n_same[j] = st->k; /* no more equal samples than the counter has seen */
+    }
     return SMO_OK;
 }

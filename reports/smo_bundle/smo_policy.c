@@ -94,7 +94,8 @@ static void smo_end_gap(smo_state *st) {
 }
 
 /* the window's residual at t_k (before the update); the trust-point sample itself has r = 0.  A residual
- * that would take the sum out of the state bound (or is not finite) is not counted. */
+ * that would take the sum out of the state bound (or is not finite) is a numeric fault, SMO_ERR_NUMERIC: a
+ * trust point from this sample (never a residual silently left out of the window's mean). */
 static int smo_window_residual(smo_state *st, const double y_meas[]) {
     smo_work wk;
     double r[SMO_P];
@@ -105,15 +106,16 @@ static int smo_window_residual(smo_state *st, const double y_meas[]) {
     wk.res[0] = r;
     if (SMO_CALL(GEN_RESID, wk)) return SMO_ERR_GENERATED;
     for (j = 0; j < SMO_P; ++j) r[j] += st->acc[j];
-    if (smo_in_range(r, SMO_P)) {
-        memcpy(st->acc, r, sizeof r);
-        st->n_acc += 1;
-    }
+    if (!smo_in_range(r, SMO_P)) return SMO_ERR_NUMERIC;
+    memcpy(st->acc, r, sizeof r);
+    st->n_acc += 1;
     return SMO_OK;
 }
 
 /* phase transitions, after the update to t_{k+1}: REACH -> WINDOW (or HOLD), WINDOW -> HOLD with the
- * correction of the trust modes, HOLD -> NORMAL with the thresholds restarted at +-rho */
+ * correction of the trust modes, HOLD -> NORMAL with the thresholds restarted at +-rho.  A correction whose
+ * result would leave the state bound is a numeric fault (SMO_ERR_NUMERIC: a trust point from this sample);
+ * only the WINDOW phase can fail, and it runs on a copy (smo_use_sample). */
 static int smo_transitions(smo_state *st, int *events) {
     smo_work wk;
     double rbar[SMO_P], s_next[SMO_NS];
@@ -135,7 +137,8 @@ static int smo_transitions(smo_state *st, int *events) {
         wk.arg[1] = rbar;
         wk.res[0] = s_next;
         if (SMO_CALL(GEN_CORRECT, wk)) return SMO_ERR_GENERATED;
-        if (smo_in_range(s_next, SMO_NS)) memcpy(st->s, s_next, sizeof s_next);
+        if (!smo_in_range(s_next, SMO_NS)) return SMO_ERR_NUMERIC;
+        memcpy(st->s, s_next, sizeof s_next);
         *events |= SMO_EVENT_CORRECTION;
         st->phase = SMO_PHASE_HOLD;
         st->k_phase_end = st->k + st->cfg.n_hold;

@@ -8,18 +8,22 @@
  *   - The header names the columns t, u_prev, u and the measurements SMO_Y_NAMES (units SMO_Y_UNITS),
  *     each once, in any order: the rows are read by these names.  Any other name is refused.
  *   - t [s]: finite; each row's t exceeds the previous one's by SMO_DT within REPLAY_DT_RTOL (1 %) of
- *     SMO_DT (one row per sample period: no repeated, missing or out-of-order rows).  A log at another
- *     rate, with jitter or with its own column names goes through `platoon-smo detect` instead.
+ *     SMO_DT (one row per sample period: no repeated, missing or out-of-order rows), and the k-th row after
+ *     the first is within the same tolerance of t_first + k SMO_DT (no drift: rows at 1.0099 SMO_DT pass the
+ *     first rule, but 2000 of them span 0.2019 s where the observer runs 0.2 s).  A log at another rate,
+ *     with jitter or with its own column names goes through `platoon-smo detect` instead.
  *   - u_prev is the input u_{i-1} as received, u the input u_i of car i.  Any field but t may be NaN (a
  *     missing value).
  *   - A line has at most REPLAY_LINE_MAX - 1 bytes before its newline and no NUL byte.
  * Each of these is checked; a file that breaks one is refused with one line naming its line number.
  *
- * The policy (README "Fault policy"): the observer starts at the first usable row
- * (smo_init_from_measurement, a trust point); every later row goes to smo_update, which bridges NaN or
- * implausible samples, turns gaps into trust points and holds the alarm for the proven transient.  --raw
- * replays with smo_step instead (the paper's detector, unusable rows skipped, T_TRANSIENT overriding the
- * raw alarm transient); it is there to compare.
+ * The policy (README "Fault policy"): the observer starts at the first usable row, one whose u_prev, u and
+ * y~ are all finite and within the configuration's plausibility limits (smo_init_from_measurement from its
+ * y~, a trust point; that row is then the first smo_update, so its u_a is used as any sample's, never in the
+ * initial state).  Rows before it are counted unusable and not observed.  Every later row goes to
+ * smo_update, which bridges NaN or implausible samples (u_a or y~), turns gaps into trust points and holds
+ * the alarm for the proven transient.  --raw replays with smo_step instead (the paper's detector, the same
+ * start, unusable rows skipped, T_TRANSIENT overriding the raw alarm transient); it is there to compare.
  *
  * Prints one line per alarm onset and end, per gap and per trust point (at the row's t), then a summary.
  * Exit status 0 on success, 1 on an observer error, 2 on bad usage or a refused file (one line on stderr).
@@ -34,7 +38,7 @@
 #include "smo_api.h"
 
 #define REPLAY_LINE_MAX 4096 /* bytes of a line, its newline included */
-#define REPLAY_DT_RTOL 0.01  /* |t_k - t_{k-1} - SMO_DT| <= REPLAY_DT_RTOL * SMO_DT */
+#define REPLAY_DT_RTOL 0.01  /* |t_k - t_{k-1} - SMO_DT| and |t_k - t_0 - k SMO_DT| <= REPLAY_DT_RTOL * SMO_DT */
 #define REPLAY_NAME_MAX 64   /* bytes of a column name as expected (longer names are refused) */
 #define NCOL (1 + SMO_NU + SMO_P)
 #define PROG "smo_replay"
@@ -212,6 +216,7 @@ typedef struct {
     smo_output o;
     double t_first, t_prev, first_alarm;
     long n, n_alarm, n_unusable, n_trust, gap_len;
+    long n_rows; /* data rows read so far: the next row's index k after the first */
     int started, have_t, in_gap, prev_mask;
 } replay;
 
@@ -227,11 +232,12 @@ static void print_banner(const replay *rp) {
     }
 }
 
-/* one data row into v[]: numbers by the header's names, a finite t one dt after the previous row's;
- * 0, or 2 after one line on err */
+/* one data row into v[]: numbers by the header's names, a finite t one dt after the previous row's and k dt
+ * after the first row's; 0, or 2 after one line on err */
 static int read_row(replay *rp, double v[NCOL]) {
     const char *file = rp->file;
     long line = rp->r.lineno;
+    double drift;
     if (!parse_row(rp->r.line, &rp->cols, v)) {
         fprintf(rp->err, "%s: '%s' line %ld: expected %d comma-separated numbers in the header's column order (nan "
                 "allowed)\n", PROG, file, line, NCOL);
@@ -248,16 +254,41 @@ static int read_row(replay *rp, double v[NCOL]) {
                 100.0 * REPLAY_DT_RTOL);
         return 2;
     }
+    drift = rp->have_t ? (v[0] - rp->t_first) - (double)rp->n_rows * SMO_DT : 0.0;
+    if (!(fabs(drift) <= REPLAY_DT_RTOL * SMO_DT)) {
+        fprintf(rp->err, "%s: '%s' line %ld: t = %.9g s is %.9g s off the first row's t + %ld dt (dt = %g s, "
+                "tolerance %g %% of dt: the rows drift from one per sample period); use `platoon-smo detect` for a "
+                "log at another rate or with jitter\n", PROG, file, line, v[0], drift, rp->n_rows, SMO_DT,
+                100.0 * REPLAY_DT_RTOL);
+        return 2;
+    }
     if (!rp->have_t) rp->t_first = v[0];
     rp->have_t = 1;
     rp->t_prev = v[0];
+    rp->n_rows += 1;
     return 0;
 }
 
-/* the observer on one row: 0 (rp->o is the sample's output), -1 (row not observed), or 1 after one line */
+/* u_a finite and within cfg's limits: the test smo_update applies to the inputs (smo_init_from_measurement
+ * reads y~ alone, so the start checks u_a here) */
+static int inputs_usable(const smo_config *cfg, const double u_a[SMO_NU]) {
+    int j;
+    for (j = 0; j < SMO_NU; ++j) {
+        if (!isfinite(u_a[j]) || u_a[j] < cfg->u_lo[j] || u_a[j] > cfg->u_hi[j]) return 0;
+    }
+    return 1;
+}
+
+/* the observer on one row: 0 (rp->o is the sample's output), -1 (row not observed), or 1 after one line.
+ * The start is the first row that smo_update would use: u_a usable and y~ accepted by
+ * smo_init_from_measurement; a row before it is counted unusable and not observed. */
 static int observe_row(replay *rp, const double v[NCOL]) {
     int rc;
     if (!rp->started) {
+        if (!inputs_usable(rp->cfg, v + 1)) {
+            ++rp->n_unusable;
+            return -1; /* an unusable u_a: not a start (its trust point would be bridged at once) */
+        }
         rc = smo_init_from_measurement(&rp->st, rp->cfg, v + 1 + SMO_NU);
         if (rc == SMO_ERR_NONFINITE || rc == SMO_ERR_IMPLAUSIBLE || rc == SMO_ERR_NUMERIC) {
             ++rp->n_unusable;
