@@ -6,12 +6,20 @@ so several observers of the same library run independently (the C code has no gl
 The symbols carry the bundle's prefix (``design.json`` next to the library, default ``smo_``).
 Symbols follow :mod:`platoon_smo.codegen.observer` (nu, nu_fil, rho,
 thresholds of `thm:threshold`, estimate of `thm:attack_est`).
+
+A bundle of ``codegen --residuals on`` (``SMO_RESIDUALS 1``) has a longer ``smo_output`` and ``smo_state``: the
+binding reads its residuals' dimensions from ``smo_residual_design.h`` next to the library (cross-checked with
+``design.json``), mirrors the extra fields, and returns ``residual`` and ``residual_threshold`` (R per sample) and
+``residual_armed`` (:data:`RESIDUAL_FIELDS`); ``alarm_mask`` bit ``RESIDUAL_SHIFT + r`` is residual r.  Every
+mirror is checked against the library's ``smo_sizeof_*`` at load: a mismatch raises :class:`BuildFailed`.
 """
 
 from __future__ import annotations
 
 import ctypes as C
+import re
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +27,7 @@ import numpy as np
 from platoon_smo.common.errors import ParameterError, SignalError
 
 __all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS", "PHASES", "EVENTS",
-           "CONFIG_FIELDS"]
+           "CONFIG_FIELDS", "RESIDUAL_FIELDS", "RESIDUAL_SHIFT", "ResidualLayout", "residual_layout"]
 
 #: error codes of smo_api.h
 ERROR_CODES = {0: "SMO_OK", -1: "SMO_ERR_NULL", -2: "SMO_ERR_NONFINITE", -3: "SMO_ERR_CONFIG",
@@ -29,7 +37,12 @@ ERROR_CODES = {0: "SMO_OK", -1: "SMO_ERR_NULL", -2: "SMO_ERR_NONFINITE", -3: "SM
 #: fields of smo_output, in order
 OUTPUT_FIELDS = ("t", "y", "e_y", "nu", "nu_fil", "threshold", "threshold_lo", "estimate", "xhat", "k",
                  "alarm", "alarm_mask", "alarm_raw", "alarm_mask_raw", "phase", "events")
-_SCALAR_FIELDS = ("t", "k", "alarm", "alarm_mask", "alarm_raw", "alarm_mask_raw", "phase", "events")
+_SCALAR_FIELDS = ("t", "k", "alarm", "alarm_mask", "alarm_raw", "alarm_mask_raw", "phase", "events",
+                  "residual_armed")
+#: fields a residual bundle's smo_output adds (returned by step/update/run/run_update; residual_pad is not)
+RESIDUAL_FIELDS = ("residual_armed", "residual", "residual_threshold")
+#: bit of residual 0 in alarm_mask (SMO_ALARM_RES_SHIFT of smo_residual.h)
+RESIDUAL_SHIFT = 16
 
 #: SMO_PHASE_* of smo_api.h
 PHASES = {"normal": 0, "coast": 1, "reach": 2, "window": 3, "hold": 4, "pending": 5}
@@ -60,9 +73,26 @@ def build_library(bundle_dir: str | Path, target: str = "libsmo.so") -> Path:
     return d / target
 
 
-def _structs(dims, npre: int = 1, exp_rows: int = 0):
+def _res_struct(P: int, res: ResidualLayout):
+    """smo_residual_state of smo_residual.h for these dimensions."""
+    dbl, i32, i64 = C.c_double, C.c_int32, C.c_int64
+
+    class ResidualState(C.Structure):
+        _fields_ = [("n_in_block", i64), ("n_valid", i64), ("head", i64), ("n_mem", i64), ("mem_head", i64),
+                    ("ysum", dbl * P), ("bx", dbl * res.nx), ("by", dbl * P), ("umin", dbl), ("umax", dbl),
+                    ("ring", dbl * (P + res.nx + 1) * res.nmax), ("mem", dbl * 2 * res.nmem),
+                    ("r", dbl * res.n), ("thr", dbl * res.n), ("mask", i32), ("armed", i32)]
+
+    return ResidualState
+
+
+def _structs(dims, npre: int = 1, exp_rows: int = 0, res: ResidualLayout | None = None):
+    """(Config, Output, State) mirrors of smo_api.h; ``res``: the residual hook's fields (SMO_RESIDUALS 1)."""
     P, H, NX, NXT, ND, NS, NEV, NPAR, NU, _version = dims
     dbl, i32, i64, u32 = C.c_double, C.c_int, C.c_int64, C.c_uint32
+    res_state = [("res", _res_struct(P, res))] if res is not None else []
+    res_out = ([("residual_armed", i32), ("residual_pad", i32), ("residual", dbl * res.n),
+                ("residual_threshold", dbl * res.n)] if res is not None else [])
 
     class Config(C.Structure):
         _fields_ = [("rho", dbl * P), ("ratio", dbl * P), ("t_bar", dbl * P), ("epsilon", dbl),
@@ -76,13 +106,13 @@ def _structs(dims, npre: int = 1, exp_rows: int = 0):
                     ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("pre", dbl * max(npre, 1)),
                     ("exp_tab", dbl * (2 * P) * exp_rows), ("s", dbl * NS),
                     ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU), ("y_prev", dbl * P),
-                    ("n_same", i64 * P)]
+                    ("n_same", i64 * P)] + res_state
 
     class Output(C.Structure):
         _fields_ = [("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),
                     ("threshold", dbl * P), ("threshold_lo", dbl * P), ("estimate", dbl * ND),
                     ("xhat", dbl * NX), ("k", i64), ("alarm", i32), ("alarm_mask", i32), ("alarm_raw", i32),
-                    ("alarm_mask_raw", i32), ("phase", i32), ("events", i32)]
+                    ("alarm_mask_raw", i32), ("phase", i32), ("events", i32)] + res_out
 
     return Config, Output, State
 
@@ -108,11 +138,84 @@ def _prefix_of(lib_path: Path) -> str:
     return str(_design_json(lib_path).get("prefix", "smo_"))
 
 
+@dataclass(frozen=True)
+class ResidualLayout:
+    """The residual hook of a bundle (smo_residual_design.h): names in bit order and the state's dimensions."""
+
+    names: tuple[str, ...]  #: SMO_RES_NAMES: residual r alarms on alarm_mask bit RESIDUAL_SHIFT + r
+    nx: int  #: SMO_RES_NX
+    nmax: int  #: SMO_RES_NMAX (ring length)
+    nmem: int  #: SMO_RES_NMEM (u_{i-1} range memory)
+    source: str  #: the header it was read from
+
+    @property
+    def n(self) -> int:
+        """SMO_RES_N."""
+        return len(self.names)
+
+
+_DEFINE = re.compile(r"^[ \t]*#[ \t]*define[ \t]+(\w+)[ \t]+(.*?)[ \t]*(?:/\*.*)?$", re.M)
+
+
+def _defines(f: Path) -> dict[str, str]:
+    """The object-like #define NAME VALUE lines of a header (comments after the value dropped)."""
+    from platoon_smo.common.limits import MAX_DESIGN_BYTES
+    from platoon_smo.common.validate import check_input_file
+
+    check_input_file(f, "bundle header", MAX_DESIGN_BYTES)
+    return {m.group(1): m.group(2) for m in _DEFINE.finditer(f.read_text(encoding="utf-8", errors="replace"))}
+
+
+def residual_layout(lib_path: str | Path) -> ResidualLayout | None:
+    """The residual hook of the bundle next to ``lib_path``, or None for a bundle without residuals.
+
+    Read from smo_design.h (``SMO_RESIDUALS``) and smo_residual_design.h, the headers the library was compiled
+    from; without smo_design.h, design.json's ``residuals`` says whether there are any.  The names are checked
+    against design.json's ``residuals.residuals[].name`` when it records them.
+
+    Raises
+    ------
+    BuildFailed
+        A residual bundle whose smo_residual_design.h is missing or incomplete, or whose names disagree with
+        design.json's.
+    """
+    d = Path(lib_path).parent
+    doc = _design_json(Path(lib_path)).get("residuals")
+    design_h, res_h = d / "smo_design.h", d / "smo_residual_design.h"
+    if design_h.is_file():
+        on = _defines(design_h).get("SMO_RESIDUALS", "0").strip() not in ("0", "")
+    else:
+        on = bool(doc)
+    if not on:
+        return None
+    if not res_h.is_file():
+        raise BuildFailed(f"{str(d)!r} is a residual bundle (SMO_RESIDUALS 1 / design.json 'residuals') but has no "
+                          "smo_residual_design.h: the binding reads the residuals' dimensions from it; expected the "
+                          "whole bundle directory of 'platoon-smo codegen --residuals on'")
+    defs = _defines(res_h)
+    try:
+        n, nx, nmax, nmem = (int(defs[k]) for k in ("SMO_RES_N", "SMO_RES_NX", "SMO_RES_NMAX", "SMO_RES_NMEM"))
+        names = tuple(re.findall(r'"([^"]*)"', defs["SMO_RES_NAMES"]))
+    except (KeyError, ValueError) as exc:
+        raise BuildFailed(f"{str(res_h)!r}: expected integer SMO_RES_N, SMO_RES_NX, SMO_RES_NMAX, SMO_RES_NMEM and "
+                          f"SMO_RES_NAMES {{\"name\", ...}}; {exc!r} is missing or not an integer") from None
+    if len(names) != n or n < 1 or min(nx, nmax, nmem) < 0:
+        raise BuildFailed(f"{str(res_h)!r}: SMO_RES_N = {n} but SMO_RES_NAMES has {len(names)} names {list(names)} "
+                          f"(SMO_RES_NX = {nx}, SMO_RES_NMAX = {nmax}, SMO_RES_NMEM = {nmem}); expected N >= 1 names")
+    recorded = doc.get("residuals") if isinstance(doc, dict) else None
+    if isinstance(recorded, list):
+        rec = tuple(str(r.get("name")) if isinstance(r, dict) else repr(r) for r in recorded)
+        if rec != names:
+            raise BuildFailed(f"{str(d)!r}: smo_residual_design.h names the residuals {list(names)} but design.json "
+                              f"records {list(rec)}; expected the same residuals in the same order (a mixed bundle?)")
+    return ResidualLayout(names, nx, nmax, nmem, str(res_h))
+
+
 #: rows of smo_state.exp_tab when design.json does not say (codegen.bundle.EXP_ROWS; state version >= 4)
 _EXP_ROWS = 32
 
 
-def _npre_of(lib_path: Path, lib, dims) -> tuple[int, int]:
+def _npre_of(lib_path: Path, lib, dims, res: ResidualLayout | None = None) -> tuple[int, int]:
     """Length of smo_state.pre and rows of smo_state.exp_tab: design.json's dims.npre and dims.exp_rows, else
     the default rows (none before state version 4) and what the state's size leaves for pre."""
     d = _design_json(lib_path).get("dims", {})
@@ -121,7 +224,7 @@ def _npre_of(lib_path: Path, lib, dims) -> tuple[int, int]:
         rows = _EXP_ROWS if dims[9] >= 4 else 0
     if isinstance(npre, int) and npre >= 0:
         return npre, rows
-    base = C.sizeof(_structs(dims, 1, rows)[2]) - C.sizeof(C.c_double)
+    base = C.sizeof(_structs(dims, 1, rows, res)[2]) - C.sizeof(C.c_double)
     return max((int(lib.smo_sizeof_state()) - base) // C.sizeof(C.c_double), 1), rows
 
 
@@ -183,14 +286,13 @@ class Observer:
         self.p, self.h, self.nx, self.nxt, self.ndelta, self.ns, self.nev, self.npar, self.nu, self.version = self.dims
         for fn in ("smo_sizeof_state", "smo_sizeof_config", "smo_sizeof_output"):
             getattr(lib, fn).restype = C.c_size_t
-        self.npre, self.exp_rows = _npre_of(self.path, lib, self.dims)
-        self.Config, self.Output, self.State = _structs(self.dims, self.npre, self.exp_rows)
-        if (lib.smo_sizeof_config() != C.sizeof(self.Config) or lib.smo_sizeof_output() != C.sizeof(self.Output)
-                or lib.smo_sizeof_state() != C.sizeof(self.State)):
-            raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: config "
-                              f"{lib.smo_sizeof_config()} vs {C.sizeof(self.Config)}, output "
-                              f"{lib.smo_sizeof_output()} vs {C.sizeof(self.Output)}, state "
-                              f"{lib.smo_sizeof_state()} vs {C.sizeof(self.State)} bytes")
+        #: the residual hook (codegen --residuals on), None without; residual_names in alarm_mask bit order
+        self.residuals = residual_layout(self.path)
+        self.residual_names = self.residuals.names if self.residuals is not None else ()
+        self.output_fields = OUTPUT_FIELDS + (RESIDUAL_FIELDS if self.residuals is not None else ())
+        self.npre, self.exp_rows = _npre_of(self.path, lib, self.dims, self.residuals)
+        self.Config, self.Output, self.State = _structs(self.dims, self.npre, self.exp_rows, self.residuals)
+        self._check_layout()
         lib.smo_sample_time.restype = C.c_double
         lib.smo_strerror.restype = C.c_char_p
         lib.smo_strerror.argtypes = [C.c_int]
@@ -213,6 +315,21 @@ class Observer:
         lib.smo_check_state.argtypes = [C.c_void_p]
         lib.smo_check_config.argtypes = [C.POINTER(self.Config)]
         lib.smo_default_config.argtypes = [C.POINTER(self.Config)]
+
+    def _check_layout(self) -> None:
+        """The library's struct sizes against the mirrors: BuildFailed on any difference."""
+        lib = self.lib
+        sizes = {"config": (lib.smo_sizeof_config(), C.sizeof(self.Config)),
+                 "output": (lib.smo_sizeof_output(), C.sizeof(self.Output)),
+                 "state": (lib.smo_sizeof_state(), C.sizeof(self.State))}
+        if all(c == m for c, m in sizes.values()):
+            return
+        res = (f"{self.residuals.n} residuals {list(self.residuals.names)} (from {self.residuals.source})"
+               if self.residuals is not None else "no residuals (no SMO_RESIDUALS 1 in smo_design.h next to it)")
+        raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: "
+                          + ", ".join(f"{k} {c} vs {m}" for k, (c, m) in sizes.items())
+                          + f" bytes (the library's sizeof vs the mirror's); the mirror has {res}: expected the "
+                          "library built from the headers next to it (rebuild it with make)")
 
     # -- configuration --------------------------------------------------------------------------
     def default_config(self) -> dict:
@@ -292,7 +409,7 @@ class Observer:
 
     def _out_dict(self, o) -> dict:
         return {f: (np.array(getattr(o, f)[:]) if f not in _SCALAR_FIELDS else getattr(o, f))
-                for f in OUTPUT_FIELDS}
+                for f in self.output_fields}
 
     def step(self, u_a, y_meas) -> dict:
         """One sample; returns the smo_output fields.  Non-finite input raises SignalError, state untouched."""
@@ -360,7 +477,11 @@ class Observer:
         return self._run("smo_run", U, Y)
 
     def run_update(self, U, Y) -> dict:
-        """Loop smo_update (the fault policy) over the rows of U (n, 2) and Y (n, p) in C (NaN allowed)."""
+        """Loop smo_update (the fault policy) over the rows of U (n, 2) and Y (n, p) in C (NaN allowed).
+
+        A residual bundle's outputs add ``residual`` and ``residual_threshold`` (n, R; NaN while not armed) and
+        ``residual_armed`` (n,): bit r says residual r's window is full (:attr:`residual_names` in bit order).
+        """
         return self._run("smo_run_update", U, Y)
 
     def _run(self, fn: str, U, Y) -> dict:
@@ -374,7 +495,7 @@ class Observer:
         done = C.c_long(0)
         rc = getattr(self.lib, fn)(self._state, n, _ptr(U), _ptr(Y), out, C.byref(done))
         arr = np.frombuffer(out, dtype=np.dtype(self.Output), count=n) if n else None
-        res = {f: (np.array(arr[f]) if n else np.zeros((0,))) for f in OUTPUT_FIELDS}
+        res = {f: (np.array(arr[f]) if n else np.zeros((0,))) for f in self.output_fields}
         if rc != 0:
             msg = self.lib.smo_strerror(rc).decode()
             raise SignalError(f"{fn} stopped at sample {done.value} of {n}: {ERROR_CODES.get(rc, rc)} ({msg})")
