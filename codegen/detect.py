@@ -5,8 +5,8 @@ names, units and clocks (:mod:`.drive_log`), resamples every input to the bundle
 (a value older than its channel's timeout is missing: NaN, bridged by the fault policy), and runs the
 generated C through :meth:`platoon_smo.codegen.binding.Observer.run_update` (``smo_run_update``: the
 bundle's ``smo_update`` with its default configuration, as a car runs it).  The bundle is ``--bundle DIR``
-(one written by ``platoon-smo codegen``), or, without it, the bundle of ``--design`` / ``--deploy``
-generated for this run.  It writes
+(one written by ``platoon-smo codegen``, with or without ``--residuals on``), or, without it, the bundle of
+``--design`` / ``--deploy`` generated for this run (``--residuals on`` adds the parity residuals to it).  It writes
 
 * ``detect.csv``: one row every ``--csv-every`` seconds, and a last row at the last sample when the drive does
   not end on that period; every row is one sample of the grid: ``t`` (the log's clock), ``phase``, the inputs
@@ -14,12 +14,16 @@ generated for this run.  It writes
   ``estimate_<Delta>`` (names of :mod:`platoon_smo.common.channels`) are that sample's; ``alarm`` (1 if any
   sample after the previous row, up to and including this one, raised it), ``alarm_cause`` (the channels that
   did, joined by ``+``) and ``unusable`` (1 if such a sample was missing or implausible) are an OR over those
-  samples, so a row never carries an alarm of a sample later than its t;
-* ``detect.json``: the verdict, the alarms (start, end, channels), the trust points, the unusable and
-  unarmed fractions, the design and the bundle's ids, the column map and the resampling report (per input,
-  with ``inf_cells`` and ``nan_cells``: the cells that read as inf/-inf or nan, which are no sample, counted
-  apart from the empty ones; each input with any is also named in a warning line on stderr);
-* ``fig_detect.png``: the drive, each channel's EOI with its thresholds, the alarms and the phases shaded.
+  samples, so a row never carries an alarm of a sample later than its t; a residual bundle adds
+  ``residual_<name>`` and ``residual_threshold_<name>`` per residual (that sample's values, NaN while not armed),
+  and its residual alarms are causes ``residual_<name>`` as ``smo_replay`` prints them;
+* ``detect.json``: the verdict, the alarms (start, end, channels; causes: the channels and the residuals), the
+  residuals (None without; per residual its bit, first alarm, armed fraction, largest |r| / threshold), the trust
+  points, the unusable and unarmed fractions, the design and the bundle's ids, the column map and the resampling
+  report (per input, with ``inf_cells`` and ``nan_cells``: the cells that read as inf/-inf or nan, which are no
+  sample, counted apart from the empty ones; each input with any is also named in a warning line on stderr);
+* ``fig_detect.png``: the drive, each channel's EOI with its thresholds, the alarms and the phases shaded; a residual
+  bundle adds one panel of |r| / threshold per residual (alarm above 1).
 """
 
 from __future__ import annotations
@@ -59,7 +63,8 @@ def _pairs(what: str):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """LOG, --map, --column, --time, --time-unit, --timeout, --out-of-order, --bundle, --design/--deploy, --csv-every."""
+    """LOG, --map, --column, --time, --time-unit, --timeout, --out-of-order, --bundle, --design/--deploy, --residuals,
+    --csv-every."""
     from .design import add_design_arguments
     from .drive_log import INPUTS, TIMEOUT_PERIODS, TYPICAL_RATE
 
@@ -85,6 +90,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the deploy bundle to run (a smo_bundle/ of 'platoon-smo codegen'; built with make); "
                         "default the bundle of --design/--deploy, generated for this run")
     add_design_arguments(p)
+    p.add_argument("--residuals", choices=("on", "off"), default=None,
+                   help="add the finite-memory parity residuals to the bundle generated for this run (as 'codegen "
+                        "--residuals on'; default off); a --bundle has them when it was written with them")
     p.add_argument("--csv-every", type=float, default=CSV_EVERY, metavar="S",
                    help=f"seconds between rows of detect.csv (default {CSV_EVERY:g}); the last sample has a row too")
 
@@ -168,10 +176,6 @@ def _bundle_doc(d: Path) -> dict:
         doc["design"]["y_tilde"], doc["design"]["channels"], doc["dt"]  # noqa: B018
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ParameterError(f"--bundle {str(d)!r}: its design.json is unreadable or incomplete ({exc})") from None
-    if doc.get("residuals"):  # its smo_output and smo_state carry the residuals' fields, which the binding lacks
-        raise ParameterError(f"--bundle {str(d)!r} was written with 'codegen --residuals on': detect runs bundles "
-                             "without the parity residuals (the binding does not carry their fields); pass a bundle "
-                             "of 'platoon-smo codegen' without --residuals")
     return doc
 
 
@@ -189,8 +193,10 @@ def validate(args) -> None:
 
     if not (math.isfinite(args.csv_every) and args.csv_every > 0):
         raise ParameterError(f"--csv-every must be a finite number of seconds > 0; got {args.csv_every!r}")
-    if args.bundle is not None and any(getattr(args, k) is not None for k in ("design", "deploy", "alpha")):
-        raise ParameterError("--bundle runs the bundle as it was generated; leave out --design, --deploy and --alpha")
+    if args.bundle is not None and any(getattr(args, k, None) is not None
+                                       for k in ("design", "deploy", "alpha", "residuals")):
+        raise ParameterError("--bundle runs the bundle as it was generated (with its residuals if it was written with "
+                             "'codegen --residuals on'); leave out --design, --deploy, --alpha and --residuals")
     needed = _bundle_inputs(args)
     read_drive(args, needed)
     if args.bundle is None:
@@ -200,9 +206,16 @@ def validate(args) -> None:
 class Detection:
     """The outcome of one drive: the resampled inputs, the bundle's outputs, the summary."""
 
-    def __init__(self, resampled, out: dict, k0: int, channels, deltas, summary: dict):
+    def __init__(self, resampled, out: dict, k0: int, channels, deltas, summary: dict, residuals=()):
         self.resampled, self.out, self.k0 = resampled, out, k0
         self.channels, self.deltas, self.summary = list(channels), list(deltas), summary
+        #: the bundle's residuals in alarm_mask bit order (RESIDUAL_SHIFT + r); () without
+        self.residuals = list(residuals)
+
+    @property
+    def causes(self) -> list[str]:
+        """The name of every alarm_mask bit that can be set, by bit: the channels, then ``residual_<name>``."""
+        return causes(self.channels, self.residuals)
 
     @property
     def t(self) -> np.ndarray:
@@ -214,7 +227,24 @@ class Detection:
         return f"Detection({s['verdict']!r}, alarms={len(s['alarms'])}, samples={s['samples']})"
 
 
-def _episodes(t: np.ndarray, alarm: np.ndarray, mask: np.ndarray, channels, dt: float) -> list[dict]:
+def causes(channels, residuals=()) -> list[str]:
+    """Name of each alarm_mask bit as ``smo_replay`` prints it: channel j for bit j, ``residual_<name>`` for bit
+    RESIDUAL_SHIFT + r (so [channels..., residual names...], bits given by :func:`_cause_bits`)."""
+    return list(channels) + [f"residual_{n}" for n in residuals]
+
+
+def _cause_bits(channels, residuals=()) -> list[int]:
+    from .binding import RESIDUAL_SHIFT
+
+    return list(range(len(channels))) + [RESIDUAL_SHIFT + r for r in range(len(residuals))]
+
+
+def _named(mask: int, channels, residuals=()) -> list[str]:
+    """The causes whose alarm_mask bit is set in ``mask``."""
+    return [c for c, b in zip(causes(channels, residuals), _cause_bits(channels, residuals)) if mask >> b & 1]
+
+
+def _episodes(t: np.ndarray, alarm: np.ndarray, mask: np.ndarray, channels, dt: float, residuals=()) -> list[dict]:
     on = np.flatnonzero(alarm)
     if on.size == 0:
         return []
@@ -227,6 +257,7 @@ def _episodes(t: np.ndarray, alarm: np.ndarray, mask: np.ndarray, channels, dt: 
         eps.append({"start_s": float(t[a]), "end_s": float(t[b] + dt), "duration_s": float((b - a + 1) * dt),
                     "alarm_samples": int(alarm[a:b + 1].sum()),
                     "channels": [c for j, c in enumerate(channels) if m >> j & 1],
+                    "causes": _named(m, channels, residuals),
                     "latched_to_end": bool(b == len(t) - 1)})
     return eps
 
@@ -235,6 +266,8 @@ def _episodes(t: np.ndarray, alarm: np.ndarray, mask: np.ndarray, channels, dt: 
 #: kept, ~140 B per sample for the chosen design)
 CHUNK = 200_000
 _KEPT = ("alarm", "alarm_mask", "phase", "events", "nu_fil", "threshold", "threshold_lo", "estimate")
+#: ... and of a residual bundle (binding.RESIDUAL_FIELDS)
+_RES_KEPT = ("residual", "residual_threshold", "residual_armed")
 
 
 def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK) -> Detection:
@@ -278,19 +311,14 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
         stale = {n: round(r["stale_fraction"], 3) for n, r in R.report["inputs"].items()}
         raise ParameterError(f"no sample of the log has every input fresh and plausible (stale fraction per input: "
                              f"{stale}); check the units, or raise the --timeout of the stale inputs")
-    parts: dict = {f: [] for f in _KEPT}
-    for a in range(k0, len(R.t), max(int(chunk), 1)):
-        o = observer.run_update(U[a:a + chunk], Y[a:a + chunk])
-        for f in _KEPT:
-            parts[f].append(o[f])
-        del o
-    out = {f: np.concatenate(v) for f, v in parts.items()}
+    rnames = list(getattr(observer, "residual_names", ()))
+    out = _run_chunks(observer, U[k0:], Y[k0:], chunk, _KEPT + (_RES_KEPT if rnames else ()))
     t = R.t[k0:]
     dt = observer.dt
     alarm = out["alarm"].astype(bool)
     events = out["events"].astype(int)
     phase = out["phase"].astype(int)
-    eps = _episodes(t, alarm, out["alarm_mask"].astype(int), channels, dt)
+    eps = _episodes(t, alarm, out["alarm_mask"].astype(int), channels, dt, rnames)
     unusable = (events & EVENTS["unusable"]) != 0
     tp = np.flatnonzero((events & EVENTS["trust_point"]) != 0)
     trust = [{"t_s": float(t[0]), "why": "start (smo_init_from_measurement)"}] + [
@@ -310,12 +338,43 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
         "unusable_fraction": float(unusable.mean()), "armed_fraction": float(armed.mean()),
         "phase_fractions": {nm: float((phase == v).mean()) for nm, v in PHASES.items()},
         "final_estimates": {d: float(out["estimate"][-1, j]) for j, d in enumerate(deltas)},
+        "residuals": _residual_summary(t, out, rnames) if rnames else None,
         "resampling": dict(R.report, started_at_s=float(t[0]),
                            note="sample-and-hold at the bundle's dt; a held value older than its input's timeout "
                                 "is missing (NaN: the fault policy bridges it); the observer starts at the first "
                                 "sample where every input is fresh and plausible"),
     }
-    return Detection(R, out, k0, channels, deltas, summary)
+    return Detection(R, out, k0, channels, deltas, summary, rnames)
+
+
+def _run_chunks(observer, U: np.ndarray, Y: np.ndarray, chunk: int, kept) -> dict:
+    """``observer.run_update`` over U, Y ``chunk`` rows at a time (the state carries over); the fields ``kept``."""
+    parts: dict = {f: [] for f in kept}
+    for a in range(0, len(U), max(int(chunk), 1)):
+        o = observer.run_update(U[a:a + chunk], Y[a:a + chunk])
+        for f in kept:
+            parts[f].append(o[f])
+        del o
+    return {f: np.concatenate(v) for f, v in parts.items()}
+
+
+def _residual_summary(t: np.ndarray, out: dict, names) -> dict:
+    """Per residual: its cause name and alarm_mask bit, its first alarm, armed fraction and largest |r| / threshold."""
+    from .binding import RESIDUAL_SHIFT
+
+    mask, armed = out["alarm_mask"].astype(np.int64), out["residual_armed"].astype(np.int64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.abs(out["residual"]) / out["residual_threshold"]  # NaN while not armed
+    per = {}
+    for r, name in enumerate(names):
+        on = np.flatnonzero(mask >> (RESIDUAL_SHIFT + r) & 1)
+        ok = np.isfinite(ratio[:, r])
+        per[name] = {"cause": f"residual_{name}", "bit": RESIDUAL_SHIFT + r,
+                     "first_alarm_s": float(t[on[0]]) if on.size else None, "alarm_samples": int(on.size),
+                     "armed_fraction": float((armed >> r & 1).mean()),
+                     "max_ratio": float(ratio[ok, r].max()) if ok.any() else None}
+    return {"names": list(names), "note": "residual r alarms on alarm_mask bit 16 + r while |r| > its threshold at "
+            "its last block end (smo_update); ratio = |r| / threshold, NaN while not armed", "per_residual": per}
 
 
 def _csv(det: Detection, every_s: float, inputs) -> str:
@@ -338,17 +397,20 @@ def _csv(det: Detection, every_s: float, inputs) -> str:
     np.logical_or.at(alarm, seg, out["alarm"].astype(bool))
     np.bitwise_or.at(mask, seg, out["alarm_mask"].astype(np.int64))
     np.logical_or.at(unus, seg, (out["events"].astype(int) & 1) != 0)
-    chans, deltas = det.channels, det.deltas
+    chans, deltas, res = det.channels, det.deltas, det.residuals
     head = (["t", "phase", "alarm", "alarm_cause", "unusable"] + list(inputs)
             + [csv_column("nu_fil", c) for c in chans] + [csv_column("threshold", c) for c in chans]
-            + [csv_column("threshold_lo", c) for c in chans] + [csv_column("estimate", d) for d in deltas])
+            + [csv_column("threshold_lo", c) for c in chans] + [csv_column("estimate", d) for d in deltas]
+            + [f"residual_{r}" for r in res] + [f"residual_threshold_{r}" for r in res])
     vals = [det.resampled.values[nm][det.k0:] for nm in inputs]
     buf = io.StringIO()
     buf.write(",".join(head) + "\n")
     for i, k in enumerate(rows):
-        cause = "+".join(c for j, c in enumerate(chans) if mask[i] >> j & 1)
+        cause = "+".join(_named(int(mask[i]), chans, res))
         num = ([v[k] for v in vals] + list(out["nu_fil"][k]) + list(out["threshold"][k])
                + list(out["threshold_lo"][k]) + list(out["estimate"][k]))
+        if res:
+            num += list(out["residual"][k]) + list(out["residual_threshold"][k])
         buf.write(",".join([fmt(t[k]), _PHASE_NAMES.get(int(out["phase"][k]), "?"), str(int(alarm[i])), cause,
                             str(int(unus[i]))] + ["nan" if not np.isfinite(x) else fmt(x) for x in num]) + "\n")
     return buf.getvalue()
@@ -377,8 +439,8 @@ def figure(det: Detection, title: str) -> bytes:
     t, out, dt = det.t, det.out, det.summary["dt"]
     step = max(1, int(round(0.005 / dt)))  # plotted every 5 ms
     idx = np.arange(0, len(t), step)
-    p = len(det.channels)
-    fig, axes = plt.subplots(p + 1, 1, figsize=(9, 1.9 * (p + 1) + 0.6), sharex=True)
+    n_ax = len(det.channels) + 1 + bool(det.residuals)
+    fig, axes = plt.subplots(n_ax, 1, figsize=(9, 1.9 * n_ax + 0.6), sharex=True)
     unarmed = _spans(t, out["phase"].astype(int) != PHASES["normal"], dt)
     missing = _spans(t, (out["events"].astype(int) & 1) != 0, dt)
     alarms = _spans(t, out["alarm"].astype(bool), dt)
@@ -422,6 +484,8 @@ def figure(det: Detection, title: str) -> bytes:
                 Patch(color="0.85", label="not armed (trust point's window, hold)"),
                 Patch(color="tab:orange", alpha=0.35, label="input missing (coast)"),
                 Patch(color="tab:red", alpha=0.25, label="alarm")]
+    if det.residuals:
+        _residual_panel(axes[-1], t[idx], det.out, idx, det.residuals)
     axes[-1].set_xlabel("t [s] (the log's clock)")
     fig.legend(handles=handles, loc="lower center", fontsize=8, ncol=5, frameon=False)
     fig.suptitle(title, fontsize=10)
@@ -430,6 +494,20 @@ def figure(det: Detection, title: str) -> bytes:
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
+
+
+def _residual_panel(ax, t: np.ndarray, out: dict, idx: np.ndarray, names) -> None:
+    """|r| / threshold of each residual (gaps while not armed) and the alarm level 1."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.abs(out["residual"][idx]) / out["residual_threshold"][idx]
+    for r, name in enumerate(names):
+        ax.plot(t, ratio[:, r], lw=0.6, label=f"residual_{name}")
+    ax.axhline(1.0, color="tab:red", lw=1, ls="--", label="threshold (alarm above 1)")
+    top = float(np.nanmax(ratio)) if np.isfinite(ratio).any() else 1.0
+    ax.set_ylim(0.0, max(1.6, 1.1 * top))
+    ax.set_ylabel("parity residuals\n|r| / threshold")
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=7, ncol=min(len(names) + 1, 6), frameon=False,
+              borderaxespad=0.1)
 
 
 def _bundle_for_run(args, params, tmp: Path) -> tuple[Path, dict, str]:
@@ -443,7 +521,8 @@ def _bundle_for_run(args, params, tmp: Path) -> tuple[Path, dict, str]:
     choice = choose_from_args(args, params)
     b = build(choice, params)
     constants = b.constants if choice.deploy == "stabilised" else None
-    doc = write_bundle(b.nd, tmp, constants=constants, deploy=b.record)
+    residuals = getattr(args, "residuals", None) == "on"  # default off
+    doc = write_bundle(b.nd, tmp, constants=constants, deploy=b.record, residuals=residuals)
     return tmp, doc, choice.deploy
 
 
@@ -487,6 +566,9 @@ def run(args) -> int:
         channels = list(doc["design"]["channels"])
         deltas = ["Delta_u"] + ["Delta_" + c[2:] for c in channels if c.startswith("z_")]
         det = detect(streams, obs, channels, deltas, needed)
+        if list(obs.residual_names) != [r["name"] for r in (doc.get("residuals") or {}).get("residuals", [])]:
+            raise ParameterError(f"the bundle's library has the residuals {list(obs.residual_names)} but its "
+                                 f"design.json records {doc.get('residuals')!r}; expected the same (rebuild it)")
         gen_sha = hashlib.sha256((bdir / "smo_generated.c").read_bytes()).hexdigest()
     label = "".join(map(str, doc["design"]["order"])) + f":{doc['design']['h']}"
     s = det.summary
@@ -497,7 +579,8 @@ def run(args) -> int:
         "bundle": {"source": str(args.bundle) if args.bundle is not None else "generated for this run",
                    "design_id": doc.get("design_id"), "smo_generated_c_sha256": gen_sha, "dt": doc.get("dt"),
                    "method": doc.get("method"), "thresholds": doc.get("thresholds"),
-                   "configuration": "the bundle's default (smo_default_config)"},
+                   "configuration": "the bundle's default (smo_default_config)",
+                   "residuals": list(det.residuals)},
         "csv": {"file": "detect.csv", "every_s": args.csv_every},
         "figure": "fig_detect.png",
     })
@@ -511,7 +594,7 @@ def run(args) -> int:
     first = s["alarms"][0] if s["alarms"] else None
     flagged = [n for n, r in s["resampling"]["inputs"].items() if r["jitter_flagged"]]
     print(f"detect: {Path(args.log).name}: {s['verdict']}"
-          + (f", {len(s['alarms'])} alarm(s), the first at {first['start_s']:.3f} s on {'+'.join(first['channels'])}"
+          + (f", {len(s['alarms'])} alarm(s), the first at {first['start_s']:.3f} s on {'+'.join(first['causes'])}"
              if first else "")
           + f"; armed {100 * s['armed_fraction']:.1f} % of {s['duration_s']:.1f} s, unusable "
           f"{100 * s['unusable_fraction']:.2f} %, {len(s['trust_points'])} trust point(s)"
