@@ -27,7 +27,7 @@ import numpy as np
 from platoon_smo.common.errors import ParameterError, SignalError
 
 __all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS", "PHASES", "EVENTS",
-           "CONFIG_FIELDS", "RESIDUAL_FIELDS", "RESIDUAL_SHIFT", "ResidualLayout", "residual_layout"]
+           "CONFIG_FIELDS", "LayoutMismatch", "RESIDUAL_FIELDS", "RESIDUAL_SHIFT", "ResidualLayout", "residual_layout"]
 
 #: error codes of smo_api.h
 ERROR_CODES = {0: "SMO_OK", -1: "SMO_ERR_NULL", -2: "SMO_ERR_NONFINITE", -3: "SMO_ERR_CONFIG",
@@ -60,6 +60,10 @@ _MODES = {"printed": 0, "once": 1}
 
 class BuildFailed(RuntimeError):
     """``make`` failed on a bundle; the message carries its output."""
+
+
+class LayoutMismatch(BuildFailed):
+    """The library's structs differ from the binding's mirrors (or the bundle's headers disagree): one line."""
 
 
 def build_library(bundle_dir: str | Path, target: str = "libsmo.so") -> Path:
@@ -175,7 +179,7 @@ def residual_layout(lib_path: str | Path) -> ResidualLayout | None:
 
     Raises
     ------
-    BuildFailed
+    LayoutMismatch
         A residual bundle whose smo_residual_design.h is missing or incomplete, or whose names disagree with
         design.json's.
     """
@@ -189,7 +193,7 @@ def residual_layout(lib_path: str | Path) -> ResidualLayout | None:
     if not on:
         return None
     if not res_h.is_file():
-        raise BuildFailed(f"{str(d)!r} is a residual bundle (SMO_RESIDUALS 1 / design.json 'residuals') but has no "
+        raise LayoutMismatch(f"{str(d)!r} is a residual bundle (SMO_RESIDUALS 1 / design.json 'residuals') but has no "
                           "smo_residual_design.h: the binding reads the residuals' dimensions from it; expected the "
                           "whole bundle directory of 'platoon-smo codegen --residuals on'")
     defs = _defines(res_h)
@@ -197,16 +201,16 @@ def residual_layout(lib_path: str | Path) -> ResidualLayout | None:
         n, nx, nmax, nmem = (int(defs[k]) for k in ("SMO_RES_N", "SMO_RES_NX", "SMO_RES_NMAX", "SMO_RES_NMEM"))
         names = tuple(re.findall(r'"([^"]*)"', defs["SMO_RES_NAMES"]))
     except (KeyError, ValueError) as exc:
-        raise BuildFailed(f"{str(res_h)!r}: expected integer SMO_RES_N, SMO_RES_NX, SMO_RES_NMAX, SMO_RES_NMEM and "
+        raise LayoutMismatch(f"{str(res_h)!r}: expected integer SMO_RES_N, SMO_RES_NX, SMO_RES_NMAX, SMO_RES_NMEM and "
                           f"SMO_RES_NAMES {{\"name\", ...}}; {exc!r} is missing or not an integer") from None
     if len(names) != n or n < 1 or min(nx, nmax, nmem) < 0:
-        raise BuildFailed(f"{str(res_h)!r}: SMO_RES_N = {n} but SMO_RES_NAMES has {len(names)} names {list(names)} "
+        raise LayoutMismatch(f"{str(res_h)!r}: SMO_RES_N = {n} but SMO_RES_NAMES has {len(names)} names {list(names)} "
                           f"(SMO_RES_NX = {nx}, SMO_RES_NMAX = {nmax}, SMO_RES_NMEM = {nmem}); expected N >= 1 names")
     recorded = doc.get("residuals") if isinstance(doc, dict) else None
     if isinstance(recorded, list):
         rec = tuple(str(r.get("name")) if isinstance(r, dict) else repr(r) for r in recorded)
         if rec != names:
-            raise BuildFailed(f"{str(d)!r}: smo_residual_design.h names the residuals {list(names)} but design.json "
+            raise LayoutMismatch(f"{str(d)!r}: smo_residual_design.h names the residuals {list(names)} but design.json "
                               f"records {list(rec)}; expected the same residuals in the same order (a mixed bundle?)")
     return ResidualLayout(names, nx, nmax, nmem, str(res_h))
 
@@ -326,7 +330,7 @@ class Observer:
             return
         res = (f"{self.residuals.n} residuals {list(self.residuals.names)} (from {self.residuals.source})"
                if self.residuals is not None else "no residuals (no SMO_RESIDUALS 1 in smo_design.h next to it)")
-        raise BuildFailed(f"struct layout mismatch between {self.path} and the binding: "
+        raise LayoutMismatch(f"struct layout mismatch between {self.path} and the binding: "
                           + ", ".join(f"{k} {c} vs {m}" for k, (c, m) in sizes.items())
                           + f" bytes (the library's sizeof vs the mirror's); the mirror has {res}: expected the "
                           "library built from the headers next to it (rebuild it with make)")

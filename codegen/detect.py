@@ -554,7 +554,7 @@ def run(args) -> int:
     from platoon_smo.common.outputs import final_path
     from platoon_smo.designer.params import load_params
 
-    from .binding import Observer
+    from .binding import LayoutMismatch, Observer
 
     params = load_params(args.params)
     needed = _bundle_inputs(args)
@@ -562,7 +562,10 @@ def run(args) -> int:
     _warn_streams(streams, sys.stderr)
     with tempfile.TemporaryDirectory(prefix="detect-bundle-") as tmp:
         bdir, doc, deploy = _bundle_for_run(args, params, Path(tmp))
-        obs = Observer(bdir)
+        try:
+            obs = Observer(bdir)
+        except LayoutMismatch as exc:  # headers, design.json and library of the bundle disagree: bad input
+            raise ParameterError(f"bundle {str(bdir)!r}: {exc}") from None
         channels = list(doc["design"]["channels"])
         deltas = ["Delta_u"] + ["Delta_" + c[2:] for c in channels if c.startswith("z_")]
         det = detect(streams, obs, channels, deltas, needed)
