@@ -302,7 +302,82 @@ def test_hostile_map_or_log_is_refused_in_one_line(tmp_path, capsys, bundle, kin
     assert not (tmp_path / "o" / "detect.json").exists()
 
 
-def test_a_residual_bundle_is_refused_in_one_line_before_any_work(tmp_path, capsys, bundle):
+@pytest.fixture(scope="module")
+def res_bundle(tmp_path_factory):
+    """A bundle of 'codegen --residuals on' (the default design), as a car would deploy it."""
+    d = tmp_path_factory.mktemp("res_bundle")
+    assert main(["codegen", "--residuals", "on", "--out", str(d)]) == 0
+    return d / "smo_bundle"
+
+
+def _with_u_prev_step(src: Path, dst: Path, t_on_ms: float, add: float) -> Path:
+    """The example log with add [m/s^2] on the received u_{i-1} (V2V) from t_on_ms."""
+    with src.open(newline="") as f:
+        rows = list(csv.reader(f))
+    tv, u = rows[0].index("t_v2v_ms"), rows[0].index("v2v_accel_cmd")
+    for r in rows[1:]:
+        if r[u] and float(r[tv]) >= t_on_ms:
+            r[u] = f"{float(r[u]) + add:.4f}"
+    with dst.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    return dst
+
+
+def test_residuals_on_the_healthy_drive_raise_no_alarm_and_keep_the_smo_s_outputs(tmp_path, healthy):
+    """detect --residuals on (its own bundle with the residuals): no alarm on the example; the SMO's keys are those
+    of the bundle without residuals (the residuals add bits, never change the SMO's), and the residual columns and
+    keys are added."""
+    out = tmp_path / "out"
+    assert main(["detect", str(LOG), "--map", str(MAP), "--residuals", "on", "--out", str(out)]) == 0
+    doc = json.loads((out / "detect.json").read_text())
+    ref_out, ref = healthy
+    assert doc["verdict"] == "no alarm" and doc["alarms"] == []
+    for k in ("trust_points", "unusable_fraction", "armed_fraction", "final_estimates", "phase_fractions"):
+        assert doc[k] == ref[k], k
+    names = doc["residuals"]["names"]
+    assert names == doc["bundle"]["residuals"] and "u_prev" in names and ref["residuals"] is None
+    for name, r in doc["residuals"]["per_residual"].items():
+        assert r["first_alarm_s"] is None and r["alarm_samples"] == 0 and r["max_ratio"] <= 1.0, (name, r)
+        assert r["armed_fraction"] > 0.5 and r["cause"] == f"residual_{name}"
+    head = (out / "detect.csv").read_text().splitlines()[0].split(",")
+    ref_head = (ref_out / "detect.csv").read_text().splitlines()[0].split(",")
+    assert head == ref_head + [f"residual_{n}" for n in names] + [f"residual_threshold_{n}" for n in names]
+    rows = list(csv.DictReader((out / "detect.csv").read_text().splitlines()))
+    armed = [r for r in rows if r["residual_u_prev"] != "nan"]
+    assert armed and all(abs(float(r["residual_u_prev"])) <= float(r["residual_threshold_u_prev"]) for r in armed)
+    # the figure has one panel more (|r| / threshold): taller by one panel's 1.9 in at 110 dpi
+    height = [int.from_bytes((d / "fig_detect.png").read_bytes()[20:24], "big") for d in (out, ref_out)]
+    assert height[0] - height[1] == pytest.approx(1.9 * 110, abs=2), height
+
+
+def test_a_step_on_u_prev_raises_the_u_prev_residual_by_name(tmp_path, res_bundle):
+    """+2 m/s^2 on the received u_{i-1} from 15 s: invisible to the SMO's channels (E = the u_prev column), the
+    u_prev residual alarms within its design lag (70 blocks of 10 ms) and names itself as smo_replay does."""
+    log = _with_u_prev_step(LOG, tmp_path / "u_prev.csv", 15000.0, 2.0)
+    doc = _detect(tmp_path / "out", log, res_bundle, "--map", str(MAP))
+    assert doc["verdict"].startswith("alarm")
+    first = doc["alarms"][0]
+    assert 15.0 <= first["start_s"] <= 15.0 + 0.7 + 0.1, first  # the V2V messages come every 0.1 s
+    assert "residual_u_prev" in first["causes"] and set(first["channels"]) <= set(first["causes"])
+    per = doc["residuals"]["per_residual"]["u_prev"]
+    assert per["first_alarm_s"] == first["start_s"] and per["max_ratio"] > 1.0
+    rows = list(csv.DictReader((tmp_path / "out" / "detect.csv").read_text().splitlines()))
+    assert all(r["alarm"] == "0" for r in rows if float(r["t"]) < 15.0)
+    named = [r for r in rows if "residual_u_prev" in r["alarm_cause"].split("+")]
+    assert named and float(named[0]["t"]) == pytest.approx(first["start_s"], abs=0.011)
+    k = next(i for i, r in enumerate(rows) if r is named[0])
+    assert abs(float(rows[k]["residual_u_prev"])) > float(rows[k]["residual_threshold_u_prev"])
+
+
+def test_residuals_flag_with_a_bundle_is_refused_in_one_line(tmp_path, capsys, res_bundle):
+    rc = main(["detect", str(LOG), "--map", str(MAP), "--bundle", str(res_bundle), "--residuals", "on",
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--residuals" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "o" / "detect.json").exists()
+
+
+def test_a_bundle_whose_design_json_claims_residuals_its_library_lacks_is_refused(tmp_path, capsys, bundle):
     res = tmp_path / "res"
     shutil.copytree(bundle, res)
     doc = json.loads((res / "design.json").read_text())
@@ -310,7 +385,8 @@ def test_a_residual_bundle_is_refused_in_one_line_before_any_work(tmp_path, caps
     (res / "design.json").write_text(json.dumps(doc))
     rc = main(["detect", str(LOG), "--map", str(MAP), "--bundle", str(res), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "--residuals on" in err and len(err.splitlines()) == 1, err
+    assert rc == 2 and "'u_prev'" in err and "residuals" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "o" / "detect.json").exists()
 
 
 def _synthetic(n: int, dt: float, alarm_at=(), unusable_at=()):
