@@ -42,7 +42,6 @@ deployed code: block means, tables, structured eta~ bound, fault policy).
 
 from __future__ import annotations
 
-import ctypes as C
 import json
 from pathlib import Path
 
@@ -258,65 +257,30 @@ def _true_variant(rm, full, disc, disc6, D: int, N: int, dep) -> tuple:
 
 # ---- the compiled residual bundle ----------------------------------------------------------------------------
 class ResidualLibrary:
-    """A residual bundle's libsmo.so (``write_bundle(residuals=True)``): smo_run_update over a recording, with the
-    output struct of smo_api.h including the residual fields (codegen.binding.Observer has no residual fields)."""
+    """A residual bundle's libsmo.so (``write_bundle(residuals=True)``) through the binding
+    (:class:`platoon_smo.codegen.binding.Observer`, which mirrors the residual fields): smo_run_update over a
+    recording from a measurement start."""
 
     def __init__(self, bundle_dir, names):
-        from platoon_smo.codegen.binding import build_library
+        from platoon_smo.codegen.binding import Observer
 
-        self.lib = lib = C.CDLL(str(build_library(bundle_dir)))
-        dims = (C.c_int * 10)()
-        lib.smo_dims(dims)
-        P, NX, ND = dims[0], dims[2], dims[4]
-        self.P, self.names = P, tuple(names)
-        n = len(names)
-        dbl, i32, i64 = C.c_double, C.c_int, C.c_int64
-        self.Output = type("Output", (C.Structure,), {"_fields_": [
-            ("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),
-            ("threshold", dbl * P), ("threshold_lo", dbl * P), ("estimate", dbl * ND), ("xhat", dbl * NX),
-            ("k", i64), ("alarm", i32), ("alarm_mask", i32), ("alarm_raw", i32), ("alarm_mask_raw", i32),
-            ("phase", i32), ("events", i32), ("residual_armed", i32), ("residual_pad", i32),
-            ("residual", dbl * n), ("residual_threshold", dbl * n)]})
-        for f in ("smo_sizeof_output", "smo_sizeof_state", "smo_sizeof_config"):
-            getattr(lib, f).restype = C.c_size_t
-        if lib.smo_sizeof_output() != C.sizeof(self.Output):
-            raise ParameterError(f"{bundle_dir}: smo_output is {lib.smo_sizeof_output()} bytes, the residual layout "
-                                 f"{C.sizeof(self.Output)}: not a residual bundle with {n} residuals")
-        vp = C.c_void_p
-        lib.smo_run_update.argtypes = [vp, C.c_long, vp, vp, vp, vp]
-        lib.smo_init_from_measurement.argtypes = [vp, vp, vp]
-        self.cfg = C.create_string_buffer(lib.smo_sizeof_config())
-        lib.smo_default_config(self.cfg)
-        off = {name: getattr(self.Output, name).offset for name in ("alarm_mask", "residual_armed", "residual",
-                                                                   "residual_threshold", "events")}
-        self.dtype = np.dtype({"names": ["mask", "armed", "events", "r", "thr"],
-                               "formats": ["<i4", "<i4", "<i4", (np.float64, n), (np.float64, n)],
-                               "offsets": [off["alarm_mask"], off["residual_armed"], off["events"], off["residual"],
-                                           off["residual_threshold"]], "itemsize": C.sizeof(self.Output)})
+        self.obs = Observer(bundle_dir)
+        self.P, self.names = self.obs.p, tuple(names)
+        if tuple(self.obs.residual_names) != self.names:
+            raise ParameterError(f"{bundle_dir}: the bundle's residuals are {list(self.obs.residual_names)}, "
+                                 f"expected {list(self.names)}")
 
     def run(self, U: np.ndarray, Y: np.ndarray, chunk: int = 20000) -> dict:
         """Start from the first measurement (smo_init_from_measurement, as smo_replay) and run every sample:
         per sample the alarm mask, the armed bits, the events, and |r| and the threshold of each residual."""
-        st = C.create_string_buffer(self.lib.smo_sizeof_state())
         U = np.ascontiguousarray(U, dtype=float)
         Y = np.ascontiguousarray(Y, dtype=float)
-        rc = self.lib.smo_init_from_measurement(st, self.cfg, Y[0].ctypes.data)
-        if rc != 0:
-            raise ParameterError(f"smo_init_from_measurement returned {rc}")
-        K, n = len(U), len(self.names)
-        out = {"mask": np.zeros(K, np.int32), "armed": np.zeros(K, np.int32), "events": np.zeros(K, np.int32),
-               "r": np.zeros((K, n)), "thr": np.zeros((K, n))}
-        buf = (self.Output * chunk)()
-        done = C.c_long(0)
-        for k0 in range(0, K, chunk):
-            m = min(chunk, K - k0)
-            rc = self.lib.smo_run_update(st, m, U[k0:].ctypes.data, Y[k0:].ctypes.data, C.addressof(buf), C.byref(done))
-            if rc != 0:
-                raise ParameterError(f"smo_run_update returned {rc} at sample {k0 + done.value}")
-            arr = np.frombuffer(buf, dtype=self.dtype, count=m)
-            for key in out:
-                out[key][k0:k0 + m] = arr[key]
-        return out
+        self.obs.init(y_meas=Y[0])
+        parts = [self.obs.run_update(U[k0:k0 + chunk], Y[k0:k0 + chunk]) for k0 in range(0, len(U), chunk)]
+        cat = {k: np.concatenate([q[k] for q in parts]) for k in ("alarm_mask", "residual_armed", "events",
+                                                                    "residual", "residual_threshold")}
+        return {"mask": cat["alarm_mask"].astype(np.int32), "armed": cat["residual_armed"].astype(np.int32),
+                "events": cat["events"].astype(np.int32), "r": cat["residual"], "thr": cat["residual_threshold"]}
 
 
 def build_residual_library(nd, out_dir, eta: str = "structured") -> tuple[ResidualLibrary, dict]:
