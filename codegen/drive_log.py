@@ -240,7 +240,7 @@ def read_log(path) -> LogColumns:
         raise ParameterError(f"log {str(p)!r} line {reader.line_num}: not a CSV this reader takes ({exc})") from None
 
 
-def _number(cell: str) -> float:
+def _cell_number(cell: str) -> float:
     """A CSV cell as a float: a decimal or ``nan``/``inf`` as float() reads them, but no ``1_0`` (float() takes
     Python's digit separators, a log does not mean them)."""
     if "_" in cell:
@@ -270,7 +270,7 @@ def _csv_columns(p: Path, rows) -> dict[str, np.ndarray]:
                 cols[j].append(math.nan)
                 continue
             try:
-                x = _number(c)
+                x = _cell_number(c)
             except ValueError:
                 raise ParameterError(f"log {str(p)!r} line {i}, column {names[j]!r}: {cell!r} is not a number "
                                      "(an empty cell or nan marks a missing value)") from None

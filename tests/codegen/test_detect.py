@@ -512,3 +512,15 @@ def test_the_observer_does_not_start_on_a_sample_whose_u_is_implausible(tmp_path
         csv.writer(f).writerows(rows)
     doc = _detect(tmp_path / "out", bad, bundle, "--map", str(MAP))
     assert 1.2 <= doc["trust_points"][0]["t_s"] < 1.3, doc["trust_points"][0]
+
+
+def test_a_timeout_longer_than_the_v2v_burst_bridges_it_without_a_trust_point(tmp_path, bundle):
+    """--timeout u_prev=1.0: the 0.6 s V2V burst of the example stays within u_prev's timeout, so the held value
+    is fresh throughout and the only trust point is the start (with the default 0.3 s the burst ends in one)."""
+    doc = _detect(tmp_path / "o", LOG, bundle, "--map", str(MAP), "--timeout", "u_prev=1.0")
+    assert [p["why"].split()[0] for p in doc["trust_points"]] == ["start"], doc["trust_points"]
+    m = column_map({"u_prev": {"timeout": 1.0}, "v": {"timeout": 0.05}})
+    assert m.channels["u_prev"].timeout == 1.0 and m.channels["v"].timeout == pytest.approx(0.05)
+    for bad in (0, -1.0, float("nan"), True, "0.05"):
+        with pytest.raises(ParameterError, match="timeout of u_prev"):
+            column_map({"u_prev": {"timeout": bad}})
