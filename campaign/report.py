@@ -459,12 +459,12 @@ def information_limit(params, detection: list[dict]) -> dict:
     per (channel, magnitude) of a ``step_*`` row, detectable? and the guaranteed delay under the paper's and the
     structured uncertainty model.  Only the committed table is read (nothing is computed); for other parameters
     the result says so."""
-    from platoon_smo.proofs.limit import cached_section
+    from platoon_smo.proofs.limit import lookup_cached
 
-    sec = cached_section(params)
+    sec, why = lookup_cached(params)
     if sec is None or not sec.get("applicable"):
-        return {"available": False, "reason": "the committed limit table (proofs/data/) is for other parameters: "
-                                              "see 'platoon-smo verify' (claims.md, Information limit)"}
+        why = why or "the limit does not apply to this model"
+        return {"available": False, "reason": f"{why}: see 'platoon-smo verify' (claims.md, Information limit)"}
     by = {(r["uncertainty"], r["attack"], float(r["size"])): r for r in sec["rows"]}
     rows = []
     for key in sorted({(d["channel"], float(d["magnitude"]), d.get("unit")) for d in detection
@@ -473,10 +473,12 @@ def information_limit(params, detection: list[dict]) -> dict:
         row = {"channel": ch, "magnitude": size, "unit": unit}
         for unc in ("paper", "structured"):
             r = by.get((unc, ch, size))
-            row[unc] = None if r is None else {"detectable": r["detectable"],
-                                               "guaranteed_delay_s": r["guaranteed_delay_s"]}
+            row[unc] = None if r is None else {
+                "detectable": r["detectable"], "guaranteed_delay_s": r["guaranteed_delay_s"],
+                "proven_undetectable": bool((r.get("exact") or {}).get("detectable") is False),
+                "typical_delay_s": (r.get("typical_delay_s") or {}).get("median")}
         rows.append(row)
-    return {"available": True, "rows": rows}
+    return {"available": True, "drive": sec.get("drive"), "rows": rows}
 
 
 def _md_limit(s: dict) -> list[str]:
@@ -487,24 +489,34 @@ def _md_limit(s: dict) -> list[str]:
     L = ["", "## Information limit at these steps", ""]
     if not lim.get("available"):
         return L + [f"Not shown: {lim.get('reason')}."]
+    drive = f" Drive of the limit: {lim['drive']}." if lim.get("drive") else ""
     L += ["What ANY detector with zero false alarms can see of each step (from `claims.md`, section Information "
           "limit): under worst-case admissible noise, detectable? and the guaranteed delay, for the paper's "
-          "|eta~| <= eta_bar and for an unknown constant tau_{i-1} (structured). Compare with P(detect) and the "
-          "delay above: a step the limit calls detectable and this campaign's detector misses is coverage the data "
-          "hold; \"never\" is proven undetectable in the worst case (a detector may still see it statistically).",
-          "", "| step | magnitude | detectable? paper / structured | guaranteed delay [s] paper / structured |",
-          "|---|---|---|---|"]
+          "|eta~| <= eta_bar and for an unknown constant tau_{i-1} (structured); beside it the limit's typical delay "
+          "(median over its seeds, noise uniform at the bounds). Compare with P(detect) and the delay above: a step "
+          "the limit calls detectable and this campaign's detector misses is coverage the data hold. \"never\": "
+          "proven undetectable in the worst case by an exact argument; \"not in window\": no healthy explanation "
+          "was ruled out within the limit's grid and window; \"undecided\": the LPs disagree; \"–\": the size is "
+          "not in the limit's table. A detector may still see an undetectable step statistically." + drive,
+          "", "| step | magnitude | detectable? paper / structured | guaranteed delay [s] paper / structured | "
+          "typical delay [s] paper / structured |", "|---|---|---|---|---|"]
 
     def cell(e, key):
         if e is None:
             return "–"
         if key == "detectable":
             return {True: "yes", False: "no", None: "undecided"}[e["detectable"]]
-        return _f(e["guaranteed_delay_s"]) if e["detectable"] else "never"
+        if key == "typical":
+            return "none" if e.get("typical_delay_s") is None else _f(e["typical_delay_s"])
+        if e["detectable"] is None:
+            return "undecided"
+        if e["detectable"]:
+            return _f(e["guaranteed_delay_s"])
+        return "never" if e.get("proven_undetectable") else "not in window"
 
     for r in lim["rows"]:
         unit = f" {r['unit']}" if r.get("unit") else ""
         L.append(f"| step_{r['channel']} | {_f(r['magnitude'])}{unit} | {cell(r['paper'], 'detectable')} / "
                  f"{cell(r['structured'], 'detectable')} | {cell(r['paper'], 'delay')} / "
-                 f"{cell(r['structured'], 'delay')} |")
+                 f"{cell(r['structured'], 'delay')} | {cell(r['paper'], 'typical')} / {cell(r['structured'], 'typical')} |")
     return L

@@ -69,7 +69,7 @@ from platoon_smo.common.errors import ParameterError
 __all__ = ["DIRECTIONS", "UNITS", "UNCERTAINTY", "Grid", "Drive", "LimitResult", "limit", "explain_margin",
            "discrete_model", "closed_form_measurement", "offset_channels", "exact_verdict", "RHO_TOL", "QUICK_GRID",
            "LEADER_LAG_BOUND", "limit_table", "undetectable_classes", "healthy_witness",
-           "CAMPAIGN_SIZES", "TARGET_SIZES", "SEEDS", "cached_section"]
+           "CAMPAIGN_SIZES", "TARGET_SIZES", "SEEDS", "cached_section", "lookup_cached"]
 
 #: the attack directions: the received u_{i-1} and each measurement of y~ (eq. (full_CACC_model))
 DIRECTIONS = ("u_prev", "gap", "rel_speed", "v", "a")
@@ -967,17 +967,30 @@ def compute_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS, progress=None)
     return round_floats(sec, REPORT_SIG)
 
 
-def cached_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> dict | None:
-    """The committed table (``proofs/data/``) when it was made for these parameters, grid and seeds; else None
-    (nothing is computed: for readers, such as the campaign's report, that must not spend a minute of LPs)."""
+def lookup_cached(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> tuple[dict | None, str]:
+    """(the committed table of ``proofs/data/``, "") when it was made for these parameters, grid and seeds;
+    else (None, why not: missing, unreadable, or made for other parameters).  Nothing is computed."""
     import json
     from importlib import resources
 
+    where = f"proofs/data/{CACHE_NAME}"
     try:
         cached = json.loads((resources.files("platoon_smo.proofs") / "data" / CACHE_NAME).read_text())
-    except (OSError, ValueError):
-        return None
-    return cached if cached.get("key") == _cache_key(params, grid, seeds) else None
+    except OSError as exc:
+        return None, f"the committed limit table {where} cannot be read ({exc.strerror or exc})"
+    except ValueError as exc:
+        return None, f"the committed limit table {where} is not valid JSON ({exc})"
+    if not isinstance(cached, dict) or not isinstance(cached.get("rows"), list):
+        return None, f"the committed limit table {where} is not a limit section (no rows)"
+    if cached.get("key") != _cache_key(params, grid, seeds):
+        return None, f"the committed limit table {where} is for other parameters, grid or seeds"
+    return cached, ""
+
+
+def cached_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> dict | None:
+    """The committed table (``proofs/data/``) when it was made for these parameters, grid and seeds; else None
+    (nothing is computed: for readers, such as the campaign's report, that must not spend a minute of LPs)."""
+    return lookup_cached(params, grid, seeds)[0]
 
 
 def information_limit_section(params, grid: Grid = QUICK_GRID, seeds=SEEDS) -> dict:
