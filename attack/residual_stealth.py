@@ -275,10 +275,11 @@ class ResidualLibrary:
         per sample the alarm mask, the armed bits, the events, and |r| and the threshold of each residual."""
         U = np.ascontiguousarray(U, dtype=float)
         Y = np.ascontiguousarray(Y, dtype=float)
+        from platoon_smo.codegen.binding import run_update_fields
+
         self.obs.init(y_meas=Y[0])
-        parts = [self.obs.run_update(U[k0:k0 + chunk], Y[k0:k0 + chunk]) for k0 in range(0, len(U), chunk)]
-        cat = {k: np.concatenate([q[k] for q in parts]) for k in ("alarm_mask", "residual_armed", "events",
-                                                                    "residual", "residual_threshold")}
+        cat = run_update_fields(self.obs, U, Y, chunk, ("alarm_mask", "residual_armed", "events", "residual",
+                                                        "residual_threshold"))
         return {"mask": cat["alarm_mask"].astype(np.int32), "armed": cat["residual_armed"].astype(np.int32),
                 "events": cat["events"].astype(np.int32), "r": cat["residual"], "thr": cat["residual_threshold"]}
 

@@ -329,8 +329,10 @@ def check_folder(out: str | Path):
         return st
     store = Store(o, h, str(m.get("name", "")))
     if (o / RUNS).exists() and not _have_pyarrow():
+        hashed = isinstance(m.get("files"), dict) and RUNS in m["files"]
         st.notes.append(f"{RUNS} was not read (reading it needs pyarrow: pip install 'platoon-smo[campaign]'); "
-                        "its bytes are checked against the manifest's sha256")
+                        + ("its bytes are checked against the manifest's sha256" if hashed else
+                           "and the manifest records no sha256 of it: its contents are not checked"))
     elif not store._complete_runs(runs):
         if store.parts.is_dir():
             n = sum(1 for p in store.parts.glob("part-*.parquet"))

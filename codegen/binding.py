@@ -27,7 +27,8 @@ import numpy as np
 from platoon_smo.common.errors import ParameterError, SignalError
 
 __all__ = ["Observer", "build_library", "BuildFailed", "ERROR_CODES", "OUTPUT_FIELDS", "PHASES", "EVENTS",
-           "CONFIG_FIELDS", "LayoutMismatch", "RESIDUAL_FIELDS", "RESIDUAL_SHIFT", "ResidualLayout", "residual_layout"]
+           "CONFIG_FIELDS", "LayoutMismatch", "RESIDUAL_FIELDS", "RESIDUAL_SHIFT", "ResidualLayout", "residual_layout",
+           "run_update_fields"]
 
 #: error codes of smo_api.h
 ERROR_CODES = {0: "SMO_OK", -1: "SMO_ERR_NULL", -2: "SMO_ERR_NONFINITE", -3: "SMO_ERR_CONFIG",
@@ -170,6 +171,15 @@ def _defines(f: Path) -> dict[str, str]:
     return {m.group(1): m.group(2) for m in _DEFINE.finditer(f.read_text(encoding="utf-8", errors="replace"))}
 
 
+def _check_shift(h: Path) -> None:
+    """smo_residual.h puts residual 0 on alarm_mask bit RESIDUAL_SHIFT, as the mirror reads it (a size check
+    cannot see a moved bit)."""
+    shift = _defines(h).get("SMO_ALARM_RES_SHIFT") if h.is_file() else None
+    if shift is None or shift.strip() != str(RESIDUAL_SHIFT):
+        raise LayoutMismatch(f"{str(h)!r}: expected '#define SMO_ALARM_RES_SHIFT {RESIDUAL_SHIFT}' (the bit of residual 0 "
+                             f"in alarm_mask, as the binding reads it); got {shift!r}")
+
+
 def residual_layout(lib_path: str | Path) -> ResidualLayout | None:
     """The residual hook of the bundle next to ``lib_path``, or None for a bundle without residuals.
 
@@ -206,6 +216,7 @@ def residual_layout(lib_path: str | Path) -> ResidualLayout | None:
     if len(names) != n or n < 1 or min(nx, nmax, nmem) < 0:
         raise LayoutMismatch(f"{str(res_h)!r}: SMO_RES_N = {n} but SMO_RES_NAMES has {len(names)} names {list(names)} "
                           f"(SMO_RES_NX = {nx}, SMO_RES_NMAX = {nmax}, SMO_RES_NMEM = {nmem}); expected N >= 1 names")
+    _check_shift(d / "smo_residual.h")
     recorded = doc.get("residuals") if isinstance(doc, dict) else None
     if isinstance(recorded, list):
         rec = tuple(str(r.get("name")) if isinstance(r, dict) else repr(r) for r in recorded)
@@ -528,3 +539,15 @@ class Observer:
         d = self._cfg_dict(self.state().cfg)
         return np.concatenate([d["rho"], d["ratio"], d["t_bar"],
                                [d["epsilon"], d["t_transient"], _MODES[d["threshold_mode"]]]])
+
+
+def run_update_fields(observer: Observer, U, Y, chunk: int, kept) -> dict:
+    """``observer.run_update`` over U, Y ``chunk`` rows at a time (the state carries over), keeping only the
+    fields ``kept``: a long recording without every output field of every sample in memory at once."""
+    parts: dict = {f: [] for f in kept}
+    for a in range(0, len(U), max(int(chunk), 1)):
+        o = observer.run_update(U[a:a + chunk], Y[a:a + chunk])
+        for f in kept:
+            parts[f].append(o[f])
+        del o
+    return {f: np.concatenate(v) for f, v in parts.items()}

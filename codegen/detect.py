@@ -288,7 +288,7 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     """
     from platoon_smo.common.errors import SignalError
 
-    from .binding import EVENTS, PHASES
+    from .binding import EVENTS, PHASES, run_update_fields
     from .drive_log import resample
 
     R = resample(streams, observer.dt)
@@ -312,7 +312,7 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
         raise ParameterError(f"no sample of the log has every input fresh and plausible (stale fraction per input: "
                              f"{stale}); check the units, or raise the --timeout of the stale inputs")
     rnames = list(getattr(observer, "residual_names", ()))
-    out = _run_chunks(observer, U[k0:], Y[k0:], chunk, _KEPT + (_RES_KEPT if rnames else ()))
+    out = run_update_fields(observer, U[k0:], Y[k0:], chunk, _KEPT + (_RES_KEPT if rnames else ()))
     t = R.t[k0:]
     dt = observer.dt
     alarm = out["alarm"].astype(bool)
@@ -345,17 +345,6 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
                                 "sample where every input is fresh and plausible"),
     }
     return Detection(R, out, k0, channels, deltas, summary, rnames)
-
-
-def _run_chunks(observer, U: np.ndarray, Y: np.ndarray, chunk: int, kept) -> dict:
-    """``observer.run_update`` over U, Y ``chunk`` rows at a time (the state carries over); the fields ``kept``."""
-    parts: dict = {f: [] for f in kept}
-    for a in range(0, len(U), max(int(chunk), 1)):
-        o = observer.run_update(U[a:a + chunk], Y[a:a + chunk])
-        for f in kept:
-            parts[f].append(o[f])
-        del o
-    return {f: np.concatenate(v) for f, v in parts.items()}
 
 
 def _residual_summary(t: np.ndarray, out: dict, names) -> dict:

@@ -16,8 +16,8 @@
  * State bound: every entry of smo_residual_state (block sums, input effects, the u_{i-1} range, the ring, the
  * residuals and thresholds) stays within +-SMO_RES_ABS_MAX, which smo_res_check (and so smo_check_state and
  * smo_save) requires.  A usable sample that would take a block sum, an input effect or the u_{i-1} range beyond
- * it, or complete a block whose ring entry would (possible only with wide or no plausibility limits: y~ of
- * about SMO_RES_ABS_MAX / SMO_RES_D summed over a block, e.g. 5e7 at SMO_RES_D = 100), is unusable for the
+ * it, or complete a block whose ring entry would (possible only with wide or no plausibility limits: y~
+ * beyond about SMO_RES_ABS_MAX / SMO_RES_D summed over a block, 1e7 at SMO_RES_D = 100), is unusable for the
  * residuals: their window empties as after a NaN (the SMO uses the sample as usual), and each residual re-arms
  * after its window of usable samples.  A residual or threshold beyond the bound is stored and reported
  * saturated at +-SMO_RES_ABS_MAX; its alarm bit compares the exact values.

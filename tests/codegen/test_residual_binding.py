@@ -171,8 +171,16 @@ def test_headers_that_disagree_with_design_json_are_refused(bundle, tmp_path):
     import json
 
     d, _ = bundle
-    for f in ("libsmo.so", "smo_design.h", "smo_residual_design.h"):
+    for f in ("libsmo.so", "smo_design.h", "smo_residual_design.h", "smo_residual.h"):
         shutil.copy(d / f, tmp_path / f)
+    shutil.copy(d / "design.json", tmp_path / "design.json")
+    Observer(tmp_path / "libsmo.so")  # the copy as it is loads
+    h = tmp_path / "smo_residual.h"
+    text = h.read_text()
+    h.write_text(text.replace("#define SMO_ALARM_RES_SHIFT 16", "#define SMO_ALARM_RES_SHIFT 20"))
+    with pytest.raises(LayoutMismatch, match="expected '#define SMO_ALARM_RES_SHIFT 16'"):
+        Observer(tmp_path / "libsmo.so")  # a moved alarm bit: the struct sizes agree, the bits would not
+    h.write_text(text)
     doc = json.loads((d / "design.json").read_text())
     doc["residuals"]["residuals"] = doc["residuals"]["residuals"][::-1]
     (tmp_path / "design.json").write_text(json.dumps(doc))
