@@ -33,10 +33,12 @@ import io
 import json
 import math
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from platoon_smo.common.errors import ParameterError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "detect", "Detection", "FILES", "CSV_EVERY",
            "MERGE_S", "CHUNK", "read_drive"]
@@ -245,6 +247,8 @@ def _named(mask: int, channels, residuals=()) -> list[str]:
 
 
 def _episodes(t: np.ndarray, alarm: np.ndarray, mask: np.ndarray, channels, dt: float, residuals=()) -> list[dict]:
+    import numpy as np
+
     on = np.flatnonzero(alarm)
     if on.size == 0:
         return []
@@ -286,6 +290,8 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
         No grid sample has every input fresh and plausible (the timeouts are too short for the log's rates,
         or an input never reports).
     """
+    import numpy as np
+
     from platoon_smo.common.errors import SignalError
 
     from .binding import EVENTS, PHASES, run_update_fields
@@ -349,6 +355,8 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
 
 def _residual_summary(t: np.ndarray, out: dict, names) -> dict:
     """Per residual: its cause name and alarm_mask bit, its first alarm, armed fraction and largest |r| / threshold."""
+    import numpy as np
+
     from .binding import RESIDUAL_SHIFT
 
     mask, armed = out["alarm_mask"].astype(np.int64), out["residual_armed"].astype(np.int64)
@@ -367,6 +375,8 @@ def _residual_summary(t: np.ndarray, out: dict, names) -> dict:
 
 
 def _csv(det: Detection, every_s: float, inputs) -> str:
+    import numpy as np
+
     from platoon_smo.common.channels import csv_column
     from platoon_smo.common.numbers import fmt
 
@@ -407,6 +417,8 @@ def _csv(det: Detection, every_s: float, inputs) -> str:
 
 def _spans(t: np.ndarray, flag: np.ndarray, dt: float):
     """(start, end) of the runs of True in flag."""
+    import numpy as np
+
     f = np.r_[False, flag, False].astype(np.int8)
     d = np.diff(f)
     a, b = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
@@ -416,6 +428,7 @@ def _spans(t: np.ndarray, flag: np.ndarray, dt: float):
 def figure(det: Detection, title: str) -> bytes:
     """PNG of the drive: gap and speeds, each channel's EOI with its thresholds; alarms and phases shaded."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -487,6 +500,8 @@ def figure(det: Detection, title: str) -> bytes:
 
 def _residual_panel(ax, t: np.ndarray, out: dict, idx: np.ndarray, names) -> None:
     """|r| / threshold of each residual (gaps while not armed) and the alarm level 1."""
+    import numpy as np
+
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.abs(out["residual"][idx]) / out["residual_threshold"][idx]
     for r, name in enumerate(names):

@@ -50,6 +50,6 @@ def test_import_is_lazy():
     import sys
 
     code = ("import sys, platoon_smo, platoon_smo.cli as c; c.build_parser(set()); "
-            "print(sorted(m for m in ('sympy', 'casadi', 'cvxpy', 'scipy', 'matplotlib') if m in sys.modules))")
+            "print(sorted(m for m in ('numpy', 'sympy', 'casadi', 'cvxpy', 'scipy', 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
