@@ -34,28 +34,21 @@ from platoon_smo.codegen.bundle import write_bundle  # noqa: E402
 from platoon_smo.designer.numeric import numeric_design  # noqa: E402
 from platoon_smo.designer.params import load_params  # noqa: E402
 from platoon_smo.simulation.driver import build_driver  # noqa: E402
+from platoon_smo.simulation.faults import leader_profile  # noqa: E402
 from platoon_smo.simulation.loop import LoopInputs  # noqa: E402
 from platoon_smo.simulation.plant import build_platoon  # noqa: E402
 
 __all__ = ["main"]
 
 
-def _leader(seed: int, t: np.ndarray) -> np.ndarray:
-    """Three seeded sinusoids (0.2..0.8 m/s^2, 0.1..1 rad/s) on the leader's engine, zero at t = 0."""
-    rng = np.random.default_rng(seed)
-    d = np.zeros_like(t)
-    for _ in range(3):
-        A, w, ph = rng.uniform(0.2, 0.8), rng.uniform(0.1, 1.0), rng.uniform(0, 2 * np.pi)
-        d += A * np.sin(w * t + ph) - A * np.sin(ph)
-    return d
-
-
 def main(argv=None) -> int:
     """Build the bundle, configure it as before the fault policy, and print each case's line."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--t-end", type=float, default=40.0)
+    ap.add_argument("--t-end", type=float, default=40.0, help="recording length [s], at least 25 (faults from 20 s)")
     ap.add_argument("--healthy", type=int, default=100, help="healthy recordings (12 s each)")
     args = ap.parse_args(argv)
+    if not args.t_end >= 25.0:  # the gap and freeze cases start at 20 s and last up to 5 s
+        ap.error(f"--t-end must be >= 25 s (the fault cases start at 20 s and last up to 5 s); got {args.t_end!r}")
     P = load_params()
     nd = numeric_design(params=P)
     dt = P.dt
@@ -97,7 +90,7 @@ class _Rig:
         K = int(round(t_end / dt))
         t = np.arange(K) * dt
         inp = LoopInputs(K, 1, np.zeros(K) if du is None else du(t), np.zeros((K, 4)) if dy is None else dy(t),
-                         0, _leader(seed, t), seed, 1, self.zb, 1000)
+                         0, leader_profile(seed, t), seed, 1, self.zb, 1000)
         r = self.loop.run(self.plat, inp)
         return np.stack([r.u_recv, r.pair[:, 1, 3]], 1), r.y_meas.copy(), r
 
