@@ -10,11 +10,17 @@ Reads what the layers below wrote, computes nothing of its own:
   in the loop (platoon_smo.simulation.faults): latched false alarms, time to clear after each fault,
   detection delay and estimate of each step attack;
 * ``attack_summary.json`` and ``deploy_stabilised/attack_summary.json`` -- the worst-case undetected harm
-  of each attack class, re-synthesised against each option (platoon_smo.attack).
+  of each attack class, re-synthesised against each option (platoon_smo.attack);
+* ``deploy_residuals/faults.json`` and ``residual_stealth.json`` -- option (c): the fault matrix of the bundle
+  with the parity residuals (``faults --residuals on``), and each attack class replayed against those
+  residuals (platoon_smo.attack.residual_stealth: which of the SMO's worst-case undetected attacks the residuals
+  alarm, and when).
 
 The options: **(legacy)** today's bundle, the paper's T without the fault policy (the ``legacy`` mode of
 the matrix); **(a)** the paper's T with the trust-point policy (``smo_update``, the default bundle);
-**(b)** the stabilised T = T_K T_0 of platoon_smo.proofs.stabilised with its all-time thresholds.
+**(b)** the stabilised T = T_K T_0 of platoon_smo.proofs.stabilised with its all-time thresholds; **(c)** option
+(a) with the finite-memory parity residuals of platoon_smo.codegen.residual in the bundle (``codegen --residuals
+on``), whose alarms have all-time thresholds.
 """
 
 from __future__ import annotations
@@ -29,19 +35,22 @@ from platoon_smo.common.numbers import readable
 from platoon_smo.common.outputs import final_path
 
 __all__ = ["HELP", "add_arguments", "outputs", "run", "tradeoff", "markdown", "information_limit", "STABILISED_DIR",
-           "FILES"]
+           "RESIDUALS_DIR", "FILES"]
 
 HELP = "the deployment options of the chosen design side by side (reads claims, faults and attack reports)"
 
 #: where ``report`` writes the option-(b) runs of faults and attack, inside --out
 STABILISED_DIR = "deploy_stabilised"
+#: where ``report`` writes option (c)'s fault matrix (the bundle with the parity residuals), inside --out
+RESIDUALS_DIR = "deploy_residuals"
 #: what this command writes
 FILES = ("options.json", "options.md")
 
-OPTIONS = ("legacy", "a", "b")
+OPTIONS = ("legacy", "a", "b", "c")
 _NAMES = {"legacy": "paper's T, no fault policy (the first bundle)",
           "a": "(a) paper's T + trust-point policy (default bundle)",
-          "b": "(b) stabilised T = T_K T_0, all-time thresholds"}
+          "b": "(b) stabilised T = T_K T_0, all-time thresholds",
+          "c": "(c) option (a) + finite-memory parity residuals"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -87,7 +96,9 @@ def _inputs(out: Path) -> dict[str, str]:
             "faults.json": f"platoon-smo faults --out {o}",
             f"{STABILISED_DIR}/faults.json": f"platoon-smo faults --deploy stabilised --t-end 30 --out {b}",
             "attack_summary.json": f"platoon-smo attack --class all --out {o}",
-            f"{STABILISED_DIR}/attack_summary.json": f"platoon-smo attack --class all --deploy stabilised --out {b}"}
+            f"{STABILISED_DIR}/attack_summary.json": f"platoon-smo attack --class all --deploy stabilised --out {b}",
+            f"{RESIDUALS_DIR}/faults.json": f"platoon-smo faults --residuals on --out {out / RESIDUALS_DIR}",
+            "residual_stealth.json": f"platoon-smo residuals --out {o}"}
 
 
 def _require_inputs(out: Path) -> None:
@@ -141,6 +152,26 @@ def _harm(attacks: dict) -> dict:
     return out
 
 
+def _residual_harm(harm: dict, stealth: dict) -> dict:
+    """Option (c)'s worst undetected harm: option (a)'s, except the classes whose worst case the residuals alarm
+    (residual_stealth.json: the class's attack replayed against the bundle with the residuals)."""
+    out = {}
+    for cls, h in harm.items():
+        rep = (stealth.get("classes") or {}).get(cls) or {}
+        if rep.get("alarmed"):
+            out[cls] = {**h, "alarmed_by_residuals_at": rep["first_alarm_time"], "attack_onset": rep["attack_onset"]}
+        else:
+            out[cls] = dict(h)
+    return out
+
+
+def _residual_props(stealth: dict) -> dict:
+    """The residuals of option (c)'s bundle: their names and the time each needs to re-arm after a gap."""
+    rb = stealth["residual_bundle"]
+    return {"residuals": list(rb["names"]),
+            "residual_rearm_s": {k: v.get("rearm_s") for k, v in rb["per_residual"].items()}}
+
+
 def information_limit(claims: dict) -> list[dict] | None:
     """What ANY detector with zero false alarms can see (claims.json's ``information_limit``, proofs/limit.py).
 
@@ -171,7 +202,8 @@ def tradeoff(out: str | Path) -> dict:
     out = Path(out)
     _require_inputs(out)
     paths = {"claims": out / "claims.json", "fa": out / "faults.json", "fb": out / STABILISED_DIR / "faults.json",
-             "ha": out / "attack_summary.json", "hb": out / STABILISED_DIR / "attack_summary.json"}
+             "ha": out / "attack_summary.json", "hb": out / STABILISED_DIR / "attack_summary.json",
+             "fc": out / RESIDUALS_DIR / "faults.json", "hc": out / "residual_stealth.json"}
     docs = {k: _load(p) for k, p in paths.items()}
     with _reading(paths["claims"], "verify"):
         finding = _claim(docs["claims"], "thm:threshold-all-time")["evidence"]
@@ -179,7 +211,7 @@ def tradeoff(out: str | Path) -> dict:
     table = {}
     for opt in OPTIONS:
         src = trust["b" if opt == "b" else "a"]
-        fk, hk = ("fb", "hb") if opt == "b" else ("fa", "ha")
+        fk, hk = {"b": ("fb", "hb"), "c": ("fc", "ha")}.get(opt, ("fa", "ha"))
         with _reading(paths["claims"], "verify"):
             axes = src["attacks"]["axes"]
             entry = {
@@ -195,13 +227,18 @@ def tradeoff(out: str | Path) -> dict:
             entry.update(_fault_props(docs[fk], "policy" if opt != "legacy" else "legacy"))
         with _reading(paths[hk], "attack"):
             entry["worst_undetected_harm"] = _harm(docs[hk])
+        if opt == "c":
+            with _reading(paths["hc"], "residuals"):
+                entry["worst_undetected_harm"] = _residual_harm(entry["worst_undetected_harm"], docs["hc"])
+                entry.update(_residual_props(docs["hc"]))
         table[opt] = entry
     with _reading(paths["claims"], "verify"):
         limit = information_limit(docs["claims"])
     return {"options": table, "channels": list(trust["a"]["status"]), "information_limit": limit,
             "sources": ["claims.json (thm:threshold-all-time, information_limit)", "faults.json",
                         f"{STABILISED_DIR}/faults.json",
-                        "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json"],
+                        "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json",
+                        f"{RESIDUALS_DIR}/faults.json", "residual_stealth.json"],
             "default_rule": ("the default bundle is option (a): it keeps the paper's design and every attack "
                              "direction it estimates, and its trust-point policy clears every fault; option (b) is "
                              "the choice where no trusted start can be had (every channel all time, but constant "
@@ -219,6 +256,15 @@ def _cell(x) -> str:
     if isinstance(x, (list, tuple)):
         return ", ".join(map(str, x)) if x else "none"
     return str(x)
+
+
+def _harm_cell(o: dict, cls: str):
+    """The worst undetected harm of a class, or when the residuals alarm that worst case."""
+    h = o["worst_undetected_harm"].get(cls) or {}
+    if h.get("alarmed_by_residuals_at") is not None:
+        return (f"alarmed by the residuals {h['alarmed_by_residuals_at'] - h['attack_onset']:.2g} s after the onset "
+                f"(the SMO alone: {_cell(h.get('closing_speed_at_crash'))})")
+    return h.get("closing_speed_at_crash")
 
 
 def _limit_markdown(rows: list[dict] | None) -> list[str]:
@@ -280,12 +326,16 @@ def markdown(doc: dict) -> str:
             lambda o, k=k: f"{_cell(o['detection_delay'].get(k))} / {_cell(o['estimated_within_20pct'].get(k))}")
     classes = sorted({k for o in t.values() for k in o["worst_undetected_harm"]})
     for k in classes:
-        row(f"worst undetected {k} attack: closing speed at crash [m/s]",
-            lambda o, k=k: (o["worst_undetected_harm"].get(k) or {}).get("closing_speed_at_crash"))
+        row(f"worst undetected {k} attack: closing speed at crash [m/s]", lambda o, k=k: _harm_cell(o, k))
+    row("parity residuals (all-time thresholds)", lambda o: o.get("residuals"))
+    row("residual re-arm after a gap [s], longest",
+        lambda o: max(o["residual_rearm_s"].values()) if o.get("residual_rearm_s") else None)
     L += _limit_markdown(doc.get("information_limit"))
     L += ["", f"Default: {doc['default_rule']}.", "",
           "Sources: " + ", ".join(f"`{s}`" for s in doc["sources"]) + ". The legacy and (a) columns share the "
-          "paper's T, so their attack synthesis is the same; (b)'s is re-run against its own thresholds.", ""]
+          "paper's T, so their attack synthesis is the same; (b)'s is re-run against its own thresholds; (c)'s "
+          "SMO is (a)'s, and each class's worst case for (a) is replayed against its residuals "
+          "([residual_stealth.md](residual_stealth.md)).", ""]
     return readable("\n".join(L))  # 4 significant digits, no Python reprs
 
 

@@ -31,7 +31,7 @@ from platoon_smo.common.io import atomic_write_text
 from platoon_smo.common.manifest import MANIFEST
 from platoon_smo.common.numbers import readable, show, show_text
 
-from .options import STABILISED_DIR
+from .options import RESIDUALS_DIR, STABILISED_DIR
 
 __all__ = ["HELP", "add_arguments", "validate", "outputs", "run", "STEPS", "LANE_STEPS", "AFTER_STEPS", "LANES", "AFTER",
            "QUICK", "REPORT_HEALTHY", "step_id", "index_markdown"]
@@ -52,6 +52,8 @@ STEPS: list[tuple[str, list[str]]] = [
     ("faults", ["--healthy", str(REPORT_HEALTHY)]),
     ("faults", ["--healthy", str(REPORT_HEALTHY), "--deploy", "stabilised", "--t-end", "30",  # its hold is longer
                 "--out", "{out}/" + STABILISED_DIR]),
+    ("faults", ["--healthy", str(REPORT_HEALTHY), "--residuals", "on", "--no-figures",  # option (c)
+                "--out", "{out}/" + RESIDUALS_DIR]),
     ("attack", ["--class", "all", "--jobs", "1"]),
     ("attack", ["--class", "all", "--jobs", "1", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
     ("residuals", []),  # the attack classes against the opt-in parity residuals (about 25 s CPU)
@@ -60,15 +62,19 @@ STEPS: list[tuple[str, list[str]]] = [
 
 
 def step_id(name: str, extra: list[str]) -> str:
-    """The name of a step in :data:`LANE_STEPS`: its subcommand, ``:stabilised`` for option (b)'s."""
-    return name + (":stabilised" if "stabilised" in extra and "--deploy" in extra else "")
+    """The name of a step in :data:`LANE_STEPS`: its subcommand, ``:stabilised`` for option (b)'s, ``:residuals``
+    for option (c)'s."""
+    if "stabilised" in extra and "--deploy" in extra:
+        return name + ":stabilised"
+    return name + (":residuals" if "--residuals" in extra else "")
 
 
 #: the two lanes by step: no step of one reads a file the other writes.  Option (b)'s fault matrix and attacks (their
 #: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify (the longest step) and option
-#: (b)'s steps in one, the C bundle, the simulations and option (a)'s steps in the other
+#: (b)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in one, the C bundle, the simulations and option (a)'s
+#: steps in the other
 LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
-    ("enumerate", "verify", "faults:stabilised", "attack:stabilised"),
+    ("enumerate", "verify", "faults:stabilised", "attack:stabilised", "faults:residuals"),
     ("codegen", "simulate", "faults", "attack", "residuals"),
 )
 #: the steps that read what both lanes wrote (run after them, in turn)
@@ -327,7 +333,8 @@ def _options_section(out: Path) -> list[str]:
     table = [ln for ln in opt.read_text().splitlines() if ln.startswith("|")]
     return ["## Deployment options (option x property)", "", *table, "",
             "Which to deploy and why: [options.md](options.md) · [options.json](options.json); the "
-            "option-(b) fault matrix and attacks are in [deploy_stabilised/](deploy_stabilised/).", ""]
+            "option-(b) fault matrix and attacks are in [deploy_stabilised/](deploy_stabilised/), option (c)'s fault "
+            "matrix in [deploy_residuals/](deploy_residuals/).", ""]
 
 
 def _codegen_section(out: Path) -> list[str]:

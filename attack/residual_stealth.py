@@ -466,7 +466,7 @@ def _class_resims(b, sim, say) -> dict:
 
 def _bundle_record(params, lib: ResidualLibrary, summary: dict, bundle_dir: Path) -> dict:
     """What the study records of the residual bundle: blocks, eta~ model, J, a_max, the plausibility range, per
-    residual its eta gain, constant threshold part and holding budget."""
+    residual its eta gain, constant threshold part, holding budget and re-arm time after a gap [s]."""
     rec = {k: summary[k] for k in ("Ts", "eta_model", "jump", "a_max", "delta_bar", "t_mem")}
     rec["jerk_J"] = summary["jump"][0] / float(params.dt)
     rec["names"] = list(lib.names)
@@ -475,7 +475,7 @@ def _bundle_record(params, lib: ResidualLibrary, summary: dict, bundle_dir: Path
     rec["per_residual"] = {
         r["name"]: {"eta_gain": r["eta_gain"], "threshold_const": r["threshold_const"],
                     "holding_budget": r["eta_gain"] * summary["jump"][0],
-                    "response_per_unit_step_at_lag": r["response_per_unit_step_at_lag"]}
+                    "response_per_unit_step_at_lag": r["response_per_unit_step_at_lag"], "rearm_s": r["rearm_s"]}
         for r in summary["residuals"]}
     return rec
 

@@ -12,6 +12,9 @@ injection it does not define itself.
   - ``"stabilised"`` (option (b)): the stabilised T = T_K T_0 of
     :func:`platoon_smo.proofs.stabilised.stabilised_design`, its bundle's all-time thresholds, the
     same policy;
+  - ``"residuals"`` (option (c)): option (a) with the finite-memory parity residuals of
+    :mod:`platoon_smo.codegen.residual` compiled into the bundle (``codegen --residuals on``): their
+    all-time alarm bits join the policy's alarm;
   - ``"legacy"``: the paper's T through the raw step ``smo_step`` with the e1(0) = 0 thresholds and
     no plausibility limits, what ``platoon-smo simulate`` runs (it latches false alarms from a measurement
     start).
@@ -37,14 +40,17 @@ import importlib
 
 from platoon_smo.common.errors import ParameterError
 
-__all__ = ["DEPLOY_HOOK", "FAULT_HOOK", "BUILTIN_DEPLOY", "BUILTIN_FAULT", "DETECTORS", "check_deploy",
-           "check_fault", "deployed_design", "design_for", "detector", "uses_policy", "run_with_fault"]
+__all__ = ["DEPLOY_HOOK", "FAULT_HOOK", "BUILTIN_DEPLOY", "BUILTIN_FAULT", "DETECTORS", "RESIDUAL_DEPLOY", "check_deploy",
+           "check_fault", "deployed_design", "design_for", "detector", "uses_policy", "uses_residuals",
+           "run_with_fault"]
 
 #: (module, function) that turns a numeric design into a deployment option's design
 DEPLOY_HOOK = ("platoon_smo.codegen.deploy", "deployed_design")
 #: (module, function) that runs the compiled loop with a fault injected
 FAULT_HOOK = ("platoon_smo.simulation.faults", "run_with_fault")
 BUILTIN_DEPLOY = "paper"
+#: the option whose bundle adds the parity residuals to option (a)
+RESIDUAL_DEPLOY = "residuals"
 #: the built-in deployment options -> the detector each runs (recorded in campaign.json "detectors")
 DETECTORS = {
     "paper": {"option": "(a)", "T": "paper's selection (numeric_design)", "step": "smo_update (fault policy)",
@@ -53,6 +59,9 @@ DETECTORS = {
     "stabilised": {"option": "(b)", "T": "stabilised T = T_K T_0 (platoon_smo.proofs.stabilised)",
                    "step": "smo_update (fault policy)",
                    "config": "bundle default: all-time thresholds, plausibility limits, trust-point window and hold"},
+    "residuals": {"option": "(c)", "T": "paper's selection (numeric_design)",
+                  "step": "smo_update (fault policy) + finite-memory parity residuals (smo_residual.c)",
+                  "config": "bundle default, residuals' structured uncertainty model (all-time thresholds)"},
     "legacy": {"option": "legacy", "T": "paper's selection (numeric_design)", "step": "smo_step (raw step)",
                "config": "e1(0) = 0 thresholds, no plausibility limits (as platoon-smo simulate)"},
 }
@@ -104,6 +113,11 @@ def uses_policy(option: str) -> bool:
     return option != "legacy"
 
 
+def uses_residuals(option: str) -> bool:
+    """True if the option's bundle carries the parity residuals (option (c), "residuals")."""
+    return option == RESIDUAL_DEPLOY
+
+
 def detector(option: str) -> dict:
     """What campaign.json records of the detector an option runs."""
     if option in DETECTORS:
@@ -124,8 +138,8 @@ def design_for(order: tuple, h: int, params, option: str):
 
 
 def deployed_design(nd, option: str):
-    """The numeric design of a deployment option ("paper", "legacy": ``nd`` itself)."""
-    if option in (BUILTIN_DEPLOY, "legacy"):
+    """The numeric design of a deployment option ("paper", "residuals", "legacy": ``nd`` itself)."""
+    if option in (BUILTIN_DEPLOY, RESIDUAL_DEPLOY, "legacy"):
         return nd
     fn, _, why = _hook(DEPLOY_HOOK)
     if fn is None:

@@ -183,7 +183,7 @@ def loop_for(ws: WorkerSpec, design: str, deploy: str, tau: float) -> LoopEntry:
             P = dataclasses.replace(params_from_fields(ws.params), tau=float(tau))
             order_s, h_s = design.split(":")
             nd = plugins.design_for(tuple(int(c) for c in order_s), int(h_s), P, deploy)
-            loop = build_driver(nd, ws.dt, ws.method, ws.build_dir)
+            loop = build_driver(nd, ws.dt, ws.method, ws.build_dir, residuals=plugins.uses_residuals(deploy))
             tt = float(loop.bundle_summary["default_config"]["t_transient"])
             e = LoopEntry(key, P, nd, loop, tt, loop.path.parent.name)
             _LOOPS[key] = e

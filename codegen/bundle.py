@@ -34,6 +34,7 @@ from .observer import METHODS, STEP_INPUTS, STEP_OUTPUTS, THRESHOLD_MODES, build
 from .trust import Limits, TrustPolicy, build_policy_functions, physical_limits, trust_policy
 
 __all__ = ["BundleConfig", "BundleOptions", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
+           "RESIDUAL_SOURCES",
            "default_transient", "example_recording", "ERRATA", "THRESHOLD_SOURCES", "STATE_VERSION",
            "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions"]
 
@@ -42,6 +43,8 @@ TEMPLATE_FILES = ("smo_api.h", "smo_internal.h", "smo_api.c", "smo_policy.c", "s
                   "smo_selftest.c", "Makefile", "README.md")
 #: the C sources of the library (what a program linking the bundle compiles; the Makefile's OBJS)
 LIBRARY_SOURCES = ("smo_generated.c", "smo_api.c", "smo_policy.c", "smo_checkpoint.c")
+#: what a residual bundle (``residuals=True``) compiles besides LIBRARY_SOURCES
+RESIDUAL_SOURCES = ("smo_residual.c",)
 #: files the bundle writes besides the templates
 GENERATED_FILES = ("smo_generated.c", "smo_generated.h", "smo_design.h", "example_input.csv", "design.json")
 
@@ -567,9 +570,9 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
     if o.deploy is not None:
         summary["deploy"] = o.deploy
     if o.residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
-        from .residual import residual_files, residual_readme
+        from .residual import block_samples, residual_files, residual_readme
 
-        res_files, summary["residuals"] = residual_files(nd.params, dt, o.residual_eta, D=max(1, round(0.01 / dt)))
+        res_files, summary["residuals"] = residual_files(nd.params, dt, o.residual_eta, D=block_samples(dt))
         files.update(res_files)
         files["README.md"] += residual_readme(summary["residuals"]).encode()
         files["smo_design.h"] = files["smo_design.h"].replace(b"#endif /* SMO_DESIGN_H */",

@@ -70,7 +70,8 @@ from platoon_smo.common.errors import ParameterError
 __all__ = ["ReducedModel", "reduced_model", "Discretisation", "discretise", "Window", "window", "ResidualDesign",
            "design_residual", "design_all", "DIRECTIONS", "DEFAULT_TARGETS", "MP_DPS", "residual_of_trajectory",
            "ResidualBank", "full_model", "cancel_dependent",
-           "dependent_rows", "finish_design", "Target", "residual_files", "residual_readme"]
+           "dependent_rows", "finish_design", "Target", "residual_files", "residual_readme", "BLOCK_S", "block_samples",
+           "longest_window_s"]
 
 #: working precision of the deployed coefficients [decimal digits]; each constant is rounded to a double once
 MP_DPS = 40
@@ -105,6 +106,20 @@ class Target:
 #: the default bank at Ts = 10 ms (residual windows 0.3 to 2 s)
 DEFAULT_TARGETS = (Target("u_prev", 150, 70, 149), Target("gap", 100, 10, 99), Target("rel_speed", 200, 150, 199),
                    Target("v", 40, 10, 39), Target("a", 30, 5, 29))
+
+
+#: the residual period Ts [s]: a block is the bundle samples of 10 ms
+BLOCK_S = 0.01
+
+
+def block_samples(dt: float) -> int:
+    """Bundle samples per residual block, D = round(BLOCK_S / dt) (at least 1)."""
+    return max(1, round(BLOCK_S / float(dt)))
+
+
+def longest_window_s(dt: float, targets=DEFAULT_TARGETS) -> float:
+    """The longest residual window [s] at the bundle's dt: the time a residual needs to re-arm after a gap."""
+    return max(t.n_blocks for t in targets) * block_samples(dt) * float(dt)
 
 
 # ---- the model --------------------------------------------------------------------------------------------

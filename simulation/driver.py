@@ -329,7 +329,7 @@ def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: fl
         If no C compiler is found, the build fails (the compiler's message is included), or a library just
         built does not verify.
     """
-    from platoon_smo.codegen.bundle import LIBRARY_SOURCES, write_bundle
+    from platoon_smo.codegen.bundle import LIBRARY_SOURCES, RESIDUAL_SOURCES, write_bundle
 
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method
@@ -362,8 +362,9 @@ def compile_with_bundle(nd: NumericDesign, driver_c: Path, lib_name: str, dt: fl
                     shutil.copy(Path(tmp) / name, work / name)
                 shutil.copy(driver_c, work / driver_c.name)
                 out = work / lib_name
+                sources = [*LIBRARY_SOURCES, *(RESIDUAL_SOURCES if (work / RESIDUAL_SOURCES[0]).exists() else ())]
                 cmd = [cc, *CFLAGS, "-I", str(work), str(work / driver_c.name),
-                       *[str(work / s) for s in LIBRARY_SOURCES], "-o", str(out), "-lm"]
+                       *[str(work / s) for s in sources], "-o", str(out), "-lm"]
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
                     raise ModelError(f"building {driver_c.name} failed ({' '.join(cmd)}):\n{proc.stderr}")
@@ -395,7 +396,8 @@ def rows_header(nd: NumericDesign) -> str:
 
 
 def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None = None,
-                 build_root: str | Path | None = None, cc: str | None = None) -> CompiledLoop:
+                 build_root: str | Path | None = None, cc: str | None = None,
+                 residuals: bool = False) -> CompiledLoop:
     """Generate the observer bundle, build (or reuse) the driver library, and load it.
 
     Parameters
@@ -404,6 +406,8 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
     dt, method : sample time and integration scheme of the observer; default the [simulation] table
     build_root : cache directory; default :func:`default_build_root`
     cc : C compiler; default $CC or gcc
+    residuals : build the bundle with the finite-memory parity residuals (``codegen --residuals on``): their
+        alarm bits join the policy's alarm (detector "policy" only; the raw step has no residuals)
 
     Raises
     ------
@@ -413,6 +417,7 @@ def build_driver(nd: NumericDesign, dt: float | None = None, method: str | None 
     dt = float(nd.params.dt if dt is None else dt)
     method = nd.params.method if method is None else method
     lib, lib_path, summary = compile_with_bundle(nd, _DRIVER_C, "libsimloop.so", dt, method, build_root, cc,
+                                                 bundle_kwargs={"residuals": True} if residuals else None,
                                                  extra_files=driver_headers(nd))
     _declare(lib)
     return CompiledLoop(lib, lib_path, nd, dt, method, summary)

@@ -29,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from platoon_smo.codegen.design import add_design_arguments
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b)), --alpha
+    p.add_argument("--residuals", choices=("on", "off"), default="off",
+                   help="build the bundle with the finite-memory parity residuals (codegen --residuals on): their "
+                        "alarms count in every case (default off)")
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
 
@@ -117,6 +120,10 @@ def _check_lengths(args, params, choice) -> None:
     if not cases:
         return
     hold = float(trust_policy(build(choice, params).nd, params.dt).report["hold_after_trust_point_s"])
+    if getattr(args, "residuals", "off") == "on":  # the residuals re-arm once their longest window is full again
+        from platoon_smo.codegen.residual import longest_window_s
+
+        hold = max(hold, longest_window_s(params.dt))
     need = {c.name: c.t_end_fault + _LATCH_S + hold for c in cases}
     short = sorted((n for n, t in need.items() if t > args.t_end), key=lambda n: -need[n])
     if short:
@@ -124,11 +131,12 @@ def _check_lengths(args, params, choice) -> None:
         c = next(x for x in cases if x.name == worst)
         fix = math.ceil(need[worst] * 10 - 1e-9) / 10
         deploy = "" if choice.deploy == "paper" else f" with --deploy {choice.deploy}"
+        deploy += " with --residuals on" if getattr(args, "residuals", "off") == "on" else ""
         raise ParameterError(f"--t-end {args.t_end:g} s is too short for {len(short)} fault case(s){deploy} "
                              f"({', '.join(short[:4])}{', ...' if len(short) > 4 else ''}): {worst} needs "
                              f"{need[worst]:.3g} s (fault until {c.t_end_fault:g} s + {_LATCH_S:g} s latch check + "
-                             f"{hold:.3g} s hold after a trust point); pass --t-end {fix:g}, or leave these cases "
-                             "out with --cases")
+                             f"{hold:.3g} s hold after a trust point or residual window); pass --t-end {fix:g}, or leave "
+                             "these cases out with --cases")
 
 
 def run(args) -> int:
@@ -143,7 +151,8 @@ def run(args) -> int:
     choice = choose_from_args(args, params)
     nd = build(choice, params).nd  # option (b): its bundle takes the all-time thresholds
     cases = _selected_cases(args)
-    rig = build_rig(nd, build_root=args.build_dir, bundle_kwargs={"thresholds": args.thresholds})
+    rig = build_rig(nd, build_root=args.build_dir,
+                    bundle_kwargs={"thresholds": args.thresholds, "residuals": args.residuals == "on"})
     args.out.mkdir(parents=True, exist_ok=True)
     from platoon_smo.common.progress import Progress
 

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from platoon_smo.common.errors import ParameterError
-from platoon_smo.options import STABILISED_DIR, markdown, tradeoff
+from platoon_smo.options import RESIDUALS_DIR, STABILISED_DIR, markdown, tradeoff
 
 CH = ["rel_speed", "z_gap", "z_v", "z_a"]
 
@@ -46,7 +46,17 @@ def reports(tmp_path):
     (tmp_path / STABILISED_DIR / "faults.json").write_text(json.dumps(_faults(0, 0, 0.3, 0.4)))
     (tmp_path / "attack_summary.json").write_text(json.dumps(_attacks(4.66)))
     (tmp_path / STABILISED_DIR / "attack_summary.json").write_text(json.dumps(_attacks(5.89)))
+    (tmp_path / RESIDUALS_DIR).mkdir()
+    (tmp_path / RESIDUALS_DIR / "faults.json").write_text(json.dumps(_faults(0, 0, 0.7, 0.05)))
+    (tmp_path / "residual_stealth.json").write_text(json.dumps(_stealth()))
     return tmp_path
+
+
+def _stealth():
+    per = {"eta_gain": 1.0, "threshold_const": 1.0, "holding_budget": 0.0, "response_per_unit_step_at_lag": 1.0}
+    return {"classes": {"quantifiable": {"alarmed": True, "first_alarm_time": 10.01, "attack_onset": 10.0}},
+            "residual_bundle": {"names": ["u_prev", "gap"], "per_residual": {"u_prev": {**per, "rearm_s": 1.5},
+                                                                             "gap": {**per, "rearm_s": 1.0}}}}
 
 
 def test_each_column_reads_its_own_option(reports):
@@ -64,9 +74,25 @@ def test_each_column_reads_its_own_option(reports):
 
 def test_markdown_has_a_row_per_property_and_a_column_per_option(reports):
     md = markdown(tradeoff(reports))
-    assert "| threshold on z_gap | finite horizon only | finite horizon only | all time |" in md
-    assert "| latched false alarms, healthy drives (measurement start) | 5 of 1000 | 0 of 1000 | 0 of 1000 |" in md
-    assert "| step_gap: detection delay [s] / estimated within 20 % | — / no | 0.1 / no | 0.4 / no |" in md
+    assert "| threshold on z_gap | finite horizon only | finite horizon only | all time | finite horizon only |" in md
+    assert ("| latched false alarms, healthy drives (measurement start) | 5 of 1000 | 0 of 1000 | 0 of 1000 | "
+            "0 of 1000 |") in md
+    assert "| step_gap: detection delay [s] / estimated within 20 % | — / no | 0.1 / no | 0.4 / no | 0.05 / no |" in md
+
+
+def test_option_c_reads_its_fault_matrix_and_the_residuals_replay_of_the_worst_cases(reports):
+    """(c) shares (a)'s T and attack synthesis; its fault matrix is the residual bundle's, and a class whose worst
+    case the residuals alarm is shown as alarmed, with (a)'s harm beside it."""
+    doc = tradeoff(reports)
+    c = doc["options"]["c"]
+    assert c["detection_delay"] == {"step_gap": 0.05} and c["estimated"] == doc["options"]["a"]["estimated"]
+    assert c["worst_undetected_harm"]["quantifiable"]["alarmed_by_residuals_at"] == 10.01
+    assert c["residuals"] == ["u_prev", "gap"] and c["residual_rearm_s"] == {"u_prev": 1.5, "gap": 1.0}
+    md = markdown(doc)
+    assert ("| worst undetected quantifiable attack: closing speed at crash [m/s] | 4.66 | 4.66 | 5.89 | alarmed by "
+            "the residuals 0.01 s after the onset (the SMO alone: 4.66) |") in md
+    assert "| residual re-arm after a gap [s], longest | — | — | — | 1.5 |" in md
+    assert "deploy_residuals" not in doc["options"]["a"].get("name", "")
 
 
 def test_a_missing_report_names_the_file_and_the_command(reports):
@@ -82,10 +108,11 @@ def test_every_missing_report_is_named_in_one_message_with_its_command(tmp_path,
     (tmp_path / "claims.json").write_text("{}")
     assert main(["options", "--out", str(tmp_path)]) == 2
     err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error:" in ln]  # (a warning: unrecorded)
-    assert len(err) == 1 and "lacks 4 inputs" in err[0] and "claims.json (run" not in err[0]
+    assert len(err) == 1 and "lacks 6 inputs" in err[0] and "claims.json (run" not in err[0]
     for f, cmd in (("faults.json", "faults --out"), ("deploy_stabilised/faults.json", "faults --deploy stabilised"),
                    ("attack_summary.json", "attack --class all --out"),
-                   ("deploy_stabilised/attack_summary.json", "attack --class all --deploy stabilised")):
+                   ("deploy_stabilised/attack_summary.json", "attack --class all --deploy stabilised"),
+                   ("deploy_residuals/faults.json", "faults --residuals on"), ("residual_stealth.json", "residuals")):
         assert f"{f} (run 'platoon-smo {cmd}" in err[0], f
 
 

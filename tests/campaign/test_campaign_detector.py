@@ -86,3 +86,19 @@ def test_campaign_json_names_the_detector_of_each_deploy_option(tmp_path, build_
     raw = next(r for r in s["false_alarm_rate"]["by_variant"] if r["deploy"] == "legacy")
     assert f"the raw step latched {raw['latched']['k']} of {raw['latched']['n']}" in md
     assert s["false_alarm_rate"]["deploy"] == ["paper"]  # the pooled rate is the deployed detector's
+
+
+def test_the_residual_option_alarms_the_network_attack_the_paper_option_misses(build_dir):
+    """Deploy option "residuals" (option (c)) is option (a) with the parity residuals in its bundle: a 1 m/s^2
+    step on the received u_{i-1} from 10 s is missed by (a) and alarmed by (c) within 2 s, and the healthy drive
+    of the same world stays silent in both (the plant is the same: the detector does not act on it)."""
+    P = load_params()
+    ws = WorkerSpec(params_fields(P), P.dt, P.method, 16.0, 1, str(build_dir))
+    attack = _row(P, **{"class": "step", "channel": "u_prev", "magnitude": 1.0, "onset": 10.0, "seed": 4})
+    a, c = (run_one(ws, {**attack, "deploy": dep})[0] for dep in ("paper", "residuals"))
+    assert a["error"] == c["error"] == ""
+    assert not a["detected"] and c["detected"] and not c["alarm_before_onset"]
+    assert 0 < c["detection_delay"] < 2.0
+    assert a["min_gap"] == c["min_gap"] and a["build"] != c["build"]
+    healthy = _row(P, seed=4)
+    assert not any(run_one(ws, {**healthy, "deploy": dep})[0]["alarm"] for dep in ("paper", "residuals"))
