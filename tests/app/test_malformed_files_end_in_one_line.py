@@ -154,8 +154,9 @@ def test_stabilised_alpha_out_of_range_is_refused(tmp_path, capsys, alpha):
 def _reports(tmp_path: Path) -> Path:
     out = tmp_path / "r"
     (out / "deploy_stabilised").mkdir(parents=True)
+    (out / "deploy_residuals").mkdir(parents=True)
     for name in ("claims.json", "faults.json", "attack_summary.json", "deploy_stabilised/faults.json",
-                 "deploy_stabilised/attack_summary.json"):
+                 "deploy_stabilised/attack_summary.json", "deploy_residuals/faults.json", "residual_stealth.json"):
         shutil.copy(ROOT / "reports" / name, out / name)
     return out
 

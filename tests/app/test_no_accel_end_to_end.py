@@ -79,6 +79,7 @@ def test_quick_report_runs_every_step_for_the_sensor_set(tmp_path):
     assert main(["report", "--quick", "--jobs", "1", "--params", str(NO_ACCEL), "--out", str(out)]) == 0
     for f in ["README.md", "claims.json", "design_space.json", "codegen.json", "faults.json", "attack_summary.json",
               "options.json", "deploy_stabilised/faults.json", "deploy_stabilised/attack_summary.json",
+              "deploy_residuals/faults.json", "residual_stealth.json",
               *(f"sim_{s}.json" for s in ("healthy", "quantifiable", "stealthy", "nonstealthy"))]:
         assert (out / f).is_file(), f
     for f in ["codegen.json", "faults.json", "attack_summary.json", "sim_healthy.json"]:
