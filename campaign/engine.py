@@ -33,7 +33,7 @@ from platoon_smo.common.io import write_json
 from platoon_smo.common.limits import MAX_CAMPAIGN_WORKERS
 from platoon_smo.common.progress import Progress
 
-from .report import information_limit, write_report
+from .report import information_limit, targets, write_report
 from .spec import INPUT_COLUMNS, SEC6_CLASSES, CampaignSpec, chunk_ranges, params_fields, plan
 from .stats import aggregate, rounded
 from .store import Store
@@ -265,6 +265,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str, scheduler:
         builds = sorted({b for b in cols["build"].tolist() if b})
         summary = rounded(aggregate(cols, spec, versions(), builds))
         summary["information_limit"] = information_limit(spec.params, summary["detection"])  # the yardstick
+        summary["targets"] = targets(summary)  # the detection-coverage issue's targets, judged
         write_json(out / "campaign.json", summary)
         write_report(summary, out, command or f"platoon-smo campaign {spec.source} --out DIR", figures=figures)
         store.record_files()  # 'platoon-smo check' compares the outputs with these hashes

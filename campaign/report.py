@@ -16,7 +16,8 @@ from pathlib import Path
 
 from platoon_smo.common.io import atomic_write_bytes, atomic_write_text
 
-__all__ = ["write_report", "markdown", "findings", "FIGURES", "DETECT_P"]
+__all__ = ["write_report", "markdown", "findings", "FIGURES", "DETECT_P", "targets", "TARGET_SIZES",
+           "TARGET_P"]
 
 FIGURES = ("fig_detection.png", "fig_false_alarm.png", "fig_harm.png")
 
@@ -106,7 +107,7 @@ def markdown(s: dict, command: str) -> str:
     L += ["", "![false alarms](fig_false_alarm.png)", "", "## Findings", "",
           "Read from the tables of this file (generated; every number is in campaign.json).", ""]
     L += [f"- {x}" for x in findings(s)]
-    L += _md_detection(s, multi) + _md_limit(s) + _md_harm(s, multi) + _md_reference_runs(s, multi)
+    L += _md_detection(s, multi) + _md_limit(s) + _md_targets(s) + _md_harm(s, multi) + _md_reference_runs(s, multi)
     if s["runs"]["errors"]:
         L += ["", "## Runs the loop refused", ""] + [f"- `{m}`" for m in s["runs"]["error_messages"]]
     L += ["", "## Definitions", ""] + [f"- **{k}**: {v}" for k, v in sorted(s["definitions"].items())]
@@ -519,4 +520,98 @@ def _md_limit(s: dict) -> list[str]:
         L.append(f"| step_{r['channel']} | {_f(r['magnitude'])}{unit} | {cell(r['paper'], 'detectable')} / "
                  f"{cell(r['structured'], 'detectable')} | {cell(r['paper'], 'delay')} / "
                  f"{cell(r['structured'], 'delay')} | {cell(r['paper'], 'typical')} / {cell(r['structured'], 'typical')} |")
+    return L
+
+
+#: the issue's target step sizes: a step at least this large must be alarmed within TARGET_DELAY_S with
+#: P(detect) >= TARGET_P (lower end of the 95 % interval), at the Table 1 noise bounds
+TARGET_SIZES = {"u_prev": 1.0, "gap": 2.0, "rel_speed": 0.5, "v": 0.5, "a": 1.0}
+#: the share of runs a target needs (lower end of the Clopper-Pearson interval)
+TARGET_P = 0.95
+#: the resolution of the limit's delays (its data grid h): a limit of "0+" is read as one grid step
+LIMIT_GRID_S = 0.05
+#: healthy runs the zero-false-alarm target needs
+TARGET_HEALTHY_RUNS = 10_000
+
+
+def _limit_entry(s: dict, ch: str, size: float) -> dict | None:
+    lim = s.get("information_limit") or {}
+    for r in lim.get("rows") or []:
+        if r["channel"] == ch and float(r["magnitude"]) == float(size):
+            return r.get("structured")
+    return None
+
+
+def _target_row(s: dict, d: dict) -> dict:
+    """One step row judged against the targets: the limit's verdict, the delay bound, P(detect within 2 s)."""
+    from .stats import TARGET_DELAY_S
+
+    ch, size = d["channel"], float(d["magnitude"])
+    lim = _limit_entry(s, ch, size)
+    row = {"attack": d["attack"], "channel": ch, "magnitude": size, "unit": d.get("unit"), "deploy": d["deploy"],
+           "n": d["n"], "limit_detectable": None if lim is None else lim["detectable"],
+           "limit_delay_s": None if lim is None else lim["guaranteed_delay_s"],
+           "p_detect": d["probability"], "p_within": d.get("detected_within_target"),
+           "delay_q50": (d.get("delay") or {}).get("q50"), "delay_q95": (d.get("delay") or {}).get("q95")}
+    if lim is not None and lim["detectable"] is False:
+        row.update(kind="undetectable", met=None, bound_s=None)  # nothing may be claimed
+        return row
+    limit_bound = None if lim is None or lim["guaranteed_delay_s"] is None else 2 * max(lim["guaranteed_delay_s"],
+                                                                                        LIMIT_GRID_S)
+    is_target = size >= TARGET_SIZES.get(ch, float("inf"))
+    bound = limit_bound
+    if is_target:
+        bound = TARGET_DELAY_S if limit_bound is None else min(limit_bound, TARGET_DELAY_S)
+    ok_delay = bound is None or (row["delay_q95"] is not None and row["delay_q95"] <= bound)
+    ok_p = not is_target or (row["p_within"] is not None and row["p_within"]["ci95"][0] >= TARGET_P)
+    ok_detect = d["probability"]["ci95"][0] >= TARGET_P if is_target else d["probability"]["k"] > 0
+    row.update(kind="target" if is_target else "detectable", bound_s=bound, met=bool(ok_delay and ok_p and ok_detect))
+    return row
+
+
+def targets(s: dict) -> dict:
+    """The issue's targets judged on this campaign (campaign.json "targets"): zero false alarms over the healthy
+    runs with their Clopper-Pearson bound, every step the limit calls detectable alarmed (q95 delay <= 2x the
+    limit's guaranteed delay, a "0+" limit read as one grid step), the target sizes alarmed within 2 s with
+    P >= 0.95 (lower CI), u_prev at 1 m/s^2 detected before the crash in >= 95 % of runs.  Rows where the limit
+    proves a size undetectable claim nothing."""
+    far = s["false_alarm_rate"]
+    rows = [_target_row(s, d) for d in s["detection"] if d.get("class") == "step" and d.get("channel")]
+    crash = [{"deploy": d["deploy"], "attack": d["attack"], "n": d["n"], "p": d.get("detected_before_crash")}
+             for d in s["detection"] if d.get("class") == "step" and d.get("channel") == "u_prev"
+             and float(d["magnitude"]) == TARGET_SIZES["u_prev"]]
+    return {"false_alarms": {"k": far["k"], "n": far["n"], "ci95": far["ci95"],
+                             "met": far["k"] == 0 and far["n"] >= TARGET_HEALTHY_RUNS},
+            "steps": rows,
+            "u_prev_before_crash": [dict(c, met=c["p"] is not None and c["p"]["estimate"] >= TARGET_P) for c in crash]}
+
+
+def _md_targets(s: dict) -> list[str]:
+    """The section "Targets": each target of the detection-coverage issue, measured, met or not."""
+    t = s.get("targets")
+    if not t:
+        return []
+    fa = t["false_alarms"]
+    L = ["", "## Targets", "",
+         f"- **Zero false alarms over >= {TARGET_HEALTHY_RUNS} healthy runs**: {fa['k']} of {fa['n']} "
+         f"(95 % upper bound {_f(fa['ci95'][1])}): {'met' if fa['met'] else 'not met'}."]
+    for c in t["u_prev_before_crash"]:
+        p = c["p"]
+        L.append(f"- **u_prev 1 m/s^2 detected before the crash in >= 95 % of runs** (`{c['deploy']}`, "
+                 f"{c['attack']}): {_ci(p) if p else '–'}: {'met' if c['met'] else 'not met'}.")
+    L += ["", "Steps: a size the limit (structured model) proves undetectable claims nothing; a detectable size "
+          "needs an alarm (a target size: P(detect) and P(detect within 2 s) >= 0.95 at the lower end of the 95 % "
+          "interval) and a q95 delay <= the bound (2x the limit's guaranteed delay, a \"0+\" limit read as one "
+          f"{LIMIT_GRID_S:g} s grid step; at most 2 s for a target size).", "",
+          "| step | magnitude | detector | runs | limit | bound [s] | P(detect) [95 % CI] | P(within 2 s) | "
+          "delay q50 / q95 [s] | met |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in t["steps"]:
+        unit = f" {r['unit']}" if r.get("unit") else ""
+        lim = {True: "detectable", False: "undetectable", None: "–"}[r["limit_detectable"]]
+        met = {True: "yes", False: "**no**", None: "nothing claimed"}[r["met"]]
+        within = "–" if r["p_within"] is None else _ci(r["p_within"])
+        L.append(f"| {r['attack']} | {_f(r['magnitude'])}{unit} | {r['deploy']} | {r['n']} | {lim} | "
+                 f"{_f(r['bound_s']) if r['bound_s'] is not None else '–'} | {_ci(r['p_detect'])} | {within} | "
+                 f"{_f(r['delay_q50']) if r['delay_q50'] is not None else '–'} / "
+                 f"{_f(r['delay_q95']) if r['delay_q95'] is not None else '–'} | {met} |")
     return L

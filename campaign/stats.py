@@ -29,6 +29,7 @@ from platoon_smo.common.numbers import rnd, round_json
 from . import plugins
 
 __all__ = ["clopper_pearson", "proportion", "quantiles", "sig", "rounded", "aggregate", "channel_names",
+           "TARGET_DELAY_S",
            "DIGITS", "QUANTILES"]
 
 #: significant digits of every float in campaign.json
@@ -195,6 +196,14 @@ def _reference_runs(cols: dict, ref: np.ndarray) -> tuple[list[dict], dict]:
     return reference, ref_index
 
 
+def _before_crash(cols: dict, ix: np.ndarray, det: np.ndarray, crash: np.ndarray) -> np.ndarray:
+    """Runs whose first alarm after the onset came before the crash (or that did not crash): a detection that
+    still lets the car act."""
+    alarm_t = cols["onset"][ix] + cols["detection_delay"][ix]
+    with np.errstate(invalid="ignore"):
+        return det & (~crash | (alarm_t < cols["crash_time"][ix]))
+
+
 def _detection_and_harm(cols: dict, sample: np.ndarray, ref_index: dict) -> tuple[list[dict], list[dict]]:
     """Detection and harm per (attack, magnitude, onset, design, deploy, fault) of the sample runs."""
     from .spec import CHANNEL_UNITS
@@ -225,6 +234,8 @@ def _detection_and_harm(cols: dict, sample: np.ndarray, ref_index: dict) -> tupl
                          "alarm_before_onset": int(np.sum(cols["alarm_before_onset"][ix])),
                          "delay": quantiles(cols["detection_delay"][ix]),
                          "crash": proportion(crash), "undetected_crash": proportion(crash & ~det),
+                         "detected_before_crash": proportion(_before_crash(cols, ix, det, crash)),
+                         "detected_within_target": proportion(det & (cols["detection_delay"][ix] <= TARGET_DELAY_S)),
                          "nominal": None if nominal is None else {x: nominal[x] for x in
                                                                   ("detected", "detection_delay", "crash",
                                                                    "closing_speed", "min_gap")}})
@@ -234,11 +245,16 @@ def _detection_and_harm(cols: dict, sample: np.ndarray, ref_index: dict) -> tupl
 
 
 #: campaign.json's definitions of its terms
+#: the issue's delay target for the target step sizes [s] (campaign.md "Targets")
+TARGET_DELAY_S = 2.0
+
 DEFINITIONS = {
     "false_alarm": "healthy run with any alarm on the monitored link; latched: still raised at the end",
     "detected": "alarm at some t >= onset on the monitored link",
     "detection_delay": "first alarm at t >= onset minus onset [s]; only runs without an alarm before "
                        "the onset",
+    "detected_before_crash": "detected, and the first alarm at t >= onset came before the crash (or no crash)",
+    "detected_within_target": "detected with a delay <= TARGET_DELAY_S = 2 s",
     "crash": "true gap of the monitored link <= 0; closing_speed = v_i - v_{i-1} at that sample [m/s]",
     "min_margin": "min over t >= t_transient and the 4 channels of min(thr_hi - nu_fil, nu_fil - thr_lo)",
     "ci95": "Clopper-Pearson exact binomial interval (scipy.stats.beta)",
@@ -248,7 +264,8 @@ DEFINITIONS = {
              "the first noisy measurement, as the bundle's smo_init_from_measurement",
     "deploy": "the detector that ran (see detectors): paper = option (a), the paper's T through the "
               "bundle's fault policy smo_update (the deployed detector); stabilised = option (b), the "
-              "stabilised T through the same policy; legacy = the raw smo_step with the e1(0) = 0 "
+              "stabilised T through the same policy; residuals = option (c), option (a) with the finite-memory "
+              "parity residuals in the bundle; legacy = the raw smo_step with the e1(0) = 0 "
               "thresholds and no plausibility limits (as platoon-smo simulate)",
     "armed_at": "first sample at t >= t_transient with the monitored link's detector armed [s]: the "
                 "policy holds its alarm through the trust-point window and hold after a measurement "
