@@ -31,6 +31,13 @@ The file (``examples/campaign_small.toml`` is a worked example)::
                                    # deployed bundle (paper's T, fault policy smo_update); "stabilised" =
                                    # option (b); "legacy" = the raw smo_step of platoon-smo simulate
     fault = ["none"]               # faults of the fault-injection matrix
+    leader_profile = "sine"        # car 0's drive: "sine" (the `leader` amplitude above), "hard_brake"
+                                   # (-4..-6 m/s^2 for 1..3 s from 25 m/s, jerk-limited; t_end >= 15 s),
+                                   # "city" / "highway" / "wltc" (WLTC class 3b with stops, from standstill)
+    noise_shape = "uniform"        # the monitored link's noise: "uniform" (as above), or a deterministic
+                                   # "offset" | "drift" | "sine" (period 5..60 s) | "mixed" shape of up to
+    noise_shape_fraction = 0.5     # f * noise * zeta_bar plus uniform noise on (1 - f) of it: inside the bound
+    noise_channel = "all"          # the shaped measurement: all | gap | rel_speed | v | a
 
     [[attack]]
     class = "healthy"              # healthy | step | quantifiable | stealthy | nonstealthy
@@ -73,6 +80,7 @@ from platoon_smo.common.limits import MAX_SAMPLES as LIMIT_SAMPLES
 from platoon_smo.common.validate import parse_toml, read_input_file
 from platoon_smo.designer.params import RANGES, Params, load_params
 from platoon_smo.simulation.noise import GOLDEN, splitmix64
+from platoon_smo.simulation.profiles import LEADER_PROFILES, NOISE_CHANNELS, NOISE_SHAPES, check_leader_profile
 
 from . import plugins
 
@@ -80,7 +88,7 @@ __all__ = ["CampaignSpec", "AttackCell", "Axis", "load_spec", "parse_spec", "pla
            "chunk_ranges", "params_fields", "params_from_fields", "design_label", "parse_design",
            "CLASSES", "SEC6_CLASSES", "CHANNELS", "CHANNEL_UNITS", "AXES", "DOES", "KNOWLEDGE",
            "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD", "STARTS",
-           "INPUT_COLUMNS"]
+           "INPUT_COLUMNS", "PROFILE_AXES", "PROFILE_DEFAULTS"]
 
 #: attack classes: no attack, a step on one channel, and Sec. VI's three constructions
 CLASSES = ("healthy", "step", "quantifiable", "stealthy", "nonstealthy")
@@ -88,8 +96,24 @@ SEC6_CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 #: step channels -> ("y", column of y~) or ("u", None) for the received u_{i-1}
 CHANNELS = {"gap": ("y", 0), "rel_speed": ("y", 1), "v": ("y", 2), "a": ("y", 3), "u_prev": ("u", None)}
 CHANNEL_UNITS = {c: UNITS[c] for c in CHANNELS}
+#: realistic healthy inputs (issue 19 item 3): noise shapes and the leader's drive --------------------------
+#: the sweep axes of platoon_smo.simulation.profiles, after the others (so a spec that leaves them at their
+#: defaults plans the same runs, and hashes the same: :meth:`AttackCell.to_json` leaves default ones out):
+#:   leader_profile = "sine" | "hard_brake" | "city" | "highway" | "wltc"   car 0's drive ("sine": the
+#:       `leader` amplitude; the others take leader = 0, start the platoon at their own speed and need no
+#:       more: a hard brake 4-6 m/s^2 for 1-3 s from 25 m/s, t_end >= 15 s; city / highway / wltc: WLTC
+#:       class 3b phases with stops, from a standstill, repeated past their 1022 / 777 / 1800 s)
+#:   noise_shape = "uniform" | "offset" | "drift" | "sine" | "mixed"   the monitored link's noise: a
+#:       deterministic shape up to noise_shape_fraction * the run's bound (noise * zeta_bar) plus uniform
+#:       noise on the rest, so it stays inside the bound ("uniform": today's, the fraction ignored)
+#:   noise_channel = "all" | "gap" | "rel_speed" | "v" | "a"   the shaped measurement(s)
+#:   noise_shape_fraction = 0 .. 1   f, the shape's share of the bound (a value, a list or a range)
+PROFILE_DEFAULTS = {"leader_profile": "sine", "noise_shape": "uniform", "noise_channel": "all",
+                    "noise_shape_fraction": 0.5}
+PROFILE_AXES = tuple(PROFILE_DEFAULTS)
+_STRING_AXES = ("design", "deploy", "start", "fault", "leader_profile", "noise_shape", "noise_channel")
 #: the sweep axes, outermost first in a grid (runs sharing a compiled loop stay together)
-AXES = ("design", "deploy", "start", "tau", "vehicles", "fault", "leader", "r_tau", "noise")
+AXES = ("design", "deploy", "start", "tau", "vehicles", "fault", "leader", "r_tau", "noise") + PROFILE_AXES
 #: observer starts: at the true state (as platoon-smo simulate) or from the first measurement (as the
 #: bundle's smo_init_from_measurement: x~(0) = C~^+ (y~(0) - c~), z(0) = y2(0), noise included)
 STARTS = ("true", "measurement")
@@ -114,9 +138,39 @@ _MAX_CHUNK = 4096
 _TOP = {"campaign", "sweep", "attack"}
 _CAMPAIGN_KEYS = {"seed", "doe", "samples", "seeds", "t_end", "dt", "method", "link", "chunk", "params", "name"}
 _ATTACK_KEYS = {"class", "name", "channel", "magnitude", "onset", "knowledge", "samples", "seeds", "sweep"}
-_CONTINUOUS = ("r_tau", "noise", "leader")
+_CONTINUOUS = ("r_tau", "noise", "leader", "noise_shape_fraction")
 #: period [s] of the leader's manoeuvre u_0(t) = leader * sin(2 pi t / LEADER_PERIOD)
 LEADER_PERIOD = 20.0
+
+
+# ---------------------------------------------- realistic healthy inputs (issue 19 item 3): the axes' checks
+
+
+def _profile_axis_value(name: str, w: str, x):
+    """One value of a profile axis (named ``w`` in messages), checked."""
+    if name == "noise_shape_fraction":
+        x = _number(w, x)
+        if not 0.0 <= x <= 1.0:
+            raise ParameterError(f"{w} is the noise shape's share of the bound and must lie in [0, 1]; got {x!r}")
+        return x
+    choices = {"leader_profile": LEADER_PROFILES, "noise_shape": NOISE_SHAPES, "noise_channel": NOISE_CHANNELS}
+    return _str(w, x, choices[name])
+
+
+def _profile_axis_default(name: str, axis) -> bool:
+    """A profile axis left at its default (left out of the spec hash: old specs keep theirs)."""
+    return name in PROFILE_DEFAULTS and axis.values == (PROFILE_DEFAULTS[name],)
+
+
+def _check_profile_cell(w: str, axes: dict, t_end: float) -> None:
+    """A non-sine leader profile with a non-zero `leader` amplitude, or a hard brake longer than t_end: refused."""
+    lead = axes["leader"]
+    amps = lead.values if lead.values is not None else lead.range
+    for prof in axes["leader_profile"].values:
+        try:
+            check_leader_profile(prof, t_end, max(abs(a) for a in amps))
+        except ParameterError as exc:
+            raise ParameterError(f"{w}: leader_profile = {prof!r}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -163,7 +217,7 @@ class AttackCell:
         """Normalised form (part of the spec hash)."""
         return {"name": self.name, "class": self.cls, "channel": self.channel, "magnitude": list(self.magnitudes),
                 "onset": list(self.onsets), "knowledge": self.knowledge, "count": self.count,
-                "sweep": {a: self.axes[a].to_json() for a in AXES}}
+                "sweep": {a: self.axes[a].to_json() for a in AXES if not _profile_axis_default(a, self.axes[a])}}
 
 
 @dataclass(frozen=True)
@@ -356,6 +410,8 @@ def _axis_value(name: str, w: str, x, P: Params, link: int):
                                  f"{LEADER_PERIOD:g} s) and must be >= 0 with |r_tau - 1| A omega tau_(i-1) <= "
                                  f"[bounds].eta_tilde_bar = {P.eta_tilde_bar:g} (ass:bound); got {x!r}")
         return x
+    if name in PROFILE_AXES:
+        return _profile_axis_value(name, w, x)
     if name == "tau":
         x = _number(w, x)
         lo_tau, hi_tau = RANGES[("vehicle", "tau")][:2]
@@ -385,7 +441,7 @@ def _default_axes(P: Params) -> dict:
 
     return {"design": design_label(*CHOSEN), "deploy": "paper", "start": "true", "tau": P.tau, "vehicles": None,
             "fault": "none",
-            "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0}
+            "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0, **PROFILE_DEFAULTS}
 
 
 def _sweep(where: str, raw, doe: str, P: Params, link: int, base: dict | None) -> dict:
@@ -563,6 +619,7 @@ def _attack(i: int, a: dict, cp: _Campaign, base: dict, names: set) -> AttackCel
         raise ParameterError(f"missing key {cp.count_key}: give [campaign].{cp.count_key} or {w}.{cp.count_key} "
                              f"(runs per magnitude and onset)")
     axes = _sweep(f"{w}.sweep", a.get("sweep", {}), cp.doe, cp.P, cp.link, base)
+    _check_profile_cell(w, axes, cp.t_end)
     return AttackCell(i, nm, cls, channel, mags, onsets, knowledge, count, axes)
 
 
@@ -681,7 +738,7 @@ def derive_seeds(campaign_seed: int, run_index) -> np.ndarray:
 
 #: input columns of the run table, in order
 INPUT_COLUMNS = ("run", "role", "cell", "attack", "class", "channel", "magnitude", "onset", "knowledge", "design",
-                 "deploy", "start", "fault", "tau", "vehicles", "leader", "r_tau", "noise", "seed")
+                 "deploy", "start", "fault", "tau", "vehicles", "leader", "r_tau", "noise", "seed") + PROFILE_AXES
 
 
 def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
@@ -706,7 +763,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
         cols["onset"].append(np.broadcast_to(np.asarray(on, float), (n,)).copy())
         for a in AXES:
             v = axes_vals[a]
-            dtype = object if a in ("design", "deploy", "start", "fault") else (np.int32 if a == "vehicles" else float)
+            dtype = object if a in _STRING_AXES else (np.int32 if a == "vehicles" else float)
             arr = np.empty(n, dtype=dtype)
             arr[:] = v
             cols[a].append(arr)
@@ -722,7 +779,8 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 for m, o in mag_onsets(cell):
                     add(cell, 1, m, o, {"design": d, "deploy": dep, "start": "true", "tau": P.tau,
                                         "vehicles": spec.link + 1,
-                                        "fault": "none", "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0},
+                                        "fault": "none", "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0,
+                                        **PROFILE_DEFAULTS},
                         "reference")
     n_ref = sum(len(x) for x in cols["role"])
     for cell in spec.cells:
@@ -734,7 +792,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 n = len(combos) * cell.count
                 idx = np.repeat(np.arange(len(combos)), cell.count)
                 vals = {a: np.array([combos[i][k] for i in idx], dtype=object) for k, a in enumerate(AXES)}
-                vals = {a: (v.astype(float) if a in ("tau", "leader", "r_tau", "noise") else
+                vals = {a: (v.astype(float) if a in ("tau", "leader", "r_tau", "noise", "noise_shape_fraction") else
                             v.astype(np.int32) if a == "vehicles" else v) for a, v in vals.items()}
                 add(cell, n, m, o, vals, "sample")
         else:
@@ -745,7 +803,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 ax = cell.axes[a]
                 if ax.values is not None:
                     pick = rng.integers(0, len(ax.values), size=n) if len(ax.values) > 1 else np.zeros(n, int)
-                    arr = np.empty(n, dtype=object if a in ("design", "deploy", "start", "fault") else
+                    arr = np.empty(n, dtype=object if a in _STRING_AXES else
                                    (np.int32 if a == "vehicles" else float))
                     arr[:] = [ax.values[i] for i in pick]
                     vals[a] = arr

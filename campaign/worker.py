@@ -46,7 +46,7 @@ from platoon_smo.common.errors import SignalError
 from platoon_smo.common.io import dumps_json
 
 from . import plugins
-from .spec import CHANNELS, LEADER_PERIOD, params_from_fields
+from .spec import CHANNELS, LEADER_PERIOD, PROFILE_DEFAULTS, params_from_fields
 
 __all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world_params", "run_one", "run_chunk",
            "measure", "measurement_start", "OUTCOME_COLUMNS", "clear_cache"]
@@ -209,6 +209,39 @@ def _inputs(ws: WorkerSpec, du, dy, seed: int, zeta_bar, leader: float = 0.0):
     return LoopInputs(K, ws.link, du, dy, -1, np.zeros(K), int(seed), 1, np.asarray(zeta_bar, float), K)
 
 
+# ---------------------------------------------- realistic healthy inputs (issue 19 item 3): noise shapes, leader
+
+def _profile_knobs(row: dict) -> dict:
+    """The run's profile axes (:data:`platoon_smo.campaign.spec.PROFILE_AXES`; a row without them: defaults)."""
+    return {k: row.get(k, v) for k, v in PROFILE_DEFAULTS.items()}
+
+
+def _profile_platoon(row: dict, platoon):
+    """The platoon at the leader profile's starting speed (``sine``: as built, Table 1's start)."""
+    from platoon_smo.simulation.profiles import initial_speed, platoon_at_speed
+
+    v0 = initial_speed(_profile_knobs(row)["leader_profile"])
+    return platoon if v0 is None else platoon_at_speed(platoon, v0)
+
+
+def _profile_inputs(ws: WorkerSpec, row: dict, platoon, du, dy, seed: int, zeta_bar):
+    """LoopInputs of one run with its noise shape (added to ``dy`` in place, the uniform part's bound reduced)
+    and its leader profile (car 0's d); the profile axes at their defaults: exactly :func:`_inputs`."""
+    from platoon_smo.simulation.loop import LoopInputs
+    from platoon_smo.simulation.profiles import apply_noise_shape, leader_drive
+
+    kn = _profile_knobs(row)
+    zb = np.asarray(zeta_bar, float)
+    if kn["noise_shape"] != "uniform":
+        zb = apply_noise_shape(dy, kn["noise_shape"], kn["noise_channel"], float(kn["noise_shape_fraction"]), zb,
+                               ws.dt, seed)
+    if kn["leader_profile"] == "sine":
+        return _inputs(ws, du, dy, seed, zb, float(row["leader"]))
+    K = ws.n_steps
+    d = leader_drive(kn["leader_profile"], platoon, K, seed).d
+    return LoopInputs(K, ws.link, du, dy, 0, d, int(seed), 1, zb, K)
+
+
 def _context(ws: WorkerSpec, entry: LoopEntry, world, platoon, seed: int, onset: float):
     from platoon_smo.simulation.scenarios import SimContext
 
@@ -317,7 +350,7 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
 
     entry = loop_for(ws, row["design"], row["deploy"], row["tau"])
     world = world_params(entry, row["r_tau"], row["noise"])
-    platoon = build_platoon(world, int(row["vehicles"]), ws.dt)
+    platoon = _profile_platoon(row, build_platoon(world, int(row["vehicles"]), ws.dt))
     K = ws.n_steps
     cls, onset, m, seed = row["class"], float(row["onset"]), float(row["magnitude"]), int(row["seed"])
     t = np.arange(K) * ws.dt
@@ -339,7 +372,7 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
 
                 sc = build_scenario(cls, _context(ws, entry, world, platoon, seed, onset))
                 du, dy = m * sc.inputs.delta_u, m * sc.inputs.delta_y
-        inputs = _inputs(ws, du, dy, seed, world.zeta_bar, float(row["leader"]))
+        inputs = _profile_inputs(ws, row, platoon, du, dy, seed, world.zeta_bar)
         trace = None
         if plugins.uses_policy(row["deploy"]) and row["fault"] == plugins.BUILTIN_FAULT:
             t0 = time.perf_counter()
