@@ -26,7 +26,10 @@ One run (:func:`run_one`):
    manoeuvre (``leader`` > 0) is car 0's engine input d = leader sin(2 pi t / 20 s), added to the
    run after the attack is built (Sec. VI's constructions assume the paper's constant-speed leader;
    the loop is linear, so the stealthy construction, a difference of two worlds with the same
-   leader, stays exact);
+   leader, stays exact); the profile axes (:func:`_profile_inputs`, :mod:`platoon_smo.simulation.profiles`):
+   a noise shape inside the bound on the monitored link (through delta_y, the uniform part's bound reduced
+   to match), and a leader profile other than "sine" (car 0's d, the platoon started at its speed before
+   the attack is built);
 4. the outcomes (:data:`OUTCOME_COLUMNS`, :func:`measure`).
 """
 
