@@ -88,3 +88,15 @@ def test_a_braking_shaped_run_stays_silent(ws):
     P, w = ws
     o = run_one(w, _row(P, leader=0.0, leader_profile="hard_brake", noise_shape="sine", noise_channel="gap"))[0]
     assert o["error"] == "" and not o["alarm"] and not o["crash"] and o["min_margin"] > 0
+
+
+@pytest.mark.slow
+def test_a_twenty_minute_city_drive_runs(ws):
+    """'For all time': 1200 s of the WLTC city phases (stops included, repeated after 1022 s) with mixed noise
+    at Table 1's dt (12 M samples: ~25 s and ~4.1 GB peak on the reference machine, the full-rate records)."""
+    from platoon_smo.campaign.worker import WorkerSpec, run_one
+
+    P, w = ws
+    long = WorkerSpec(w.params, w.dt, w.method, 1200.0, 1, w.build_dir)
+    o = run_one(long, _row(P, seed=5, leader=0.0, leader_profile="city", noise_shape="mixed"))[0]
+    assert o["error"] == "" and not o["alarm"] and not o["crash"] and o["min_gap"] > 0.5
