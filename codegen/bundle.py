@@ -460,6 +460,44 @@ def _deploy_readme(deploy: dict, chan: list[str]) -> str:
             f"(transient EOI), and its estimate tends to 0.\n")
 
 
+def estimate_interval(nd: NumericDesign, dt: float) -> dict:
+    """design.json's ``estimate_interval`` (platoon_smo.proofs.estimate_interval), with the sampled sgn step's
+    chattering band |e_y| <= 2 rho dt (as codegen.trust) as the e_y bound."""
+    from platoon_smo.proofs.estimate_interval import interval_summary
+
+    return interval_summary(nd, [2 * float(r) * dt for r in nd.rho])
+
+
+def _estimate_readme(ei: dict) -> str:
+    """The README section: what Delta_hat means while its certified interval holds, and the alarm decision."""
+    lines = []
+    for name, c in ei["components"].items():
+        start = "" if c["estimated"] == "estimated" else (
+            f" (from a trusted start: a constant `{name}` attack present at the last trust point is absorbed "
+            f"there and reads 0)" if "trusted" in c["estimated"] else " (not estimated: -(I - G^+ G) Delta remains)")
+        if c["kind"] == "all time":
+            what = (f"`{name}` means Delta({name}) within +-{show(c['bound_total'])} for all time{start}; an alarm "
+                    f"|Delta_hat| > {show(c['bound_total'])} is certified" if c["alarm_certified"] else
+                    f"`{name}` means Delta({name}) within +-{show(c['bound_total'])}{start}, plus the constant bias "
+                    f"G^+ W_y eps1(t0) of the error left at the last trust point: no alarm is taken from it")
+        elif c["kind"] == "grows linearly":
+            what = (f"`{name}` has no all-time interval: |Delta_hat - Delta| <= {show(c['c0_total'])} + "
+                    f"{show(c['c1_per_s'])} (t - t0) with t0 the last trust point (admissible constant noise makes "
+                    f"it grow by {show(c['c1_per_s'])} per second), so no alarm is taken from it")
+        else:
+            what = f"`{name}` has no certified interval: no alarm is taken from it"
+        dup = f" (it is a multiple of nu_fil of `{c['duplicates_channel']}`: that channel's alarm already covers it)" \
+            if c["duplicates_channel"] else ""
+        lines.append(f"* Delta_hat for {what}{dup}.")
+    return ("\n## What Delta_hat means (certified intervals)\n\n"
+            "For a constant attack Delta and admissible noise (any signals within zeta_bar, eta_bar), with the SMO in "
+            f"its sliding mode (|e_y| <= {show(ei['e_y_bar'])}, the sampled chattering band 2 rho dt), after the "
+            "transient of the last trust point (design.json `estimate_interval`, platoon_smo.proofs.estimate_interval; "
+            "the bounds are the L1 norms of the error system's impulse responses, certified):\n\n"
+            + "\n".join(lines) + "\n\nOutside the sliding mode |Delta_hat| stays below |G^+| rho (nu_fil is a "
+            "low-pass of nu = -rho sgn(e_y)).\n")
+
+
 @dataclass(frozen=True)
 class BundleOptions:
     """How :func:`write_bundle` builds a bundle; checked when made (the message names the value).
@@ -566,6 +604,8 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
                        pol.constants if use_pol else tc, gain, info)
     if o.deploy is not None:
         summary["deploy"] = o.deploy
+    summary["estimate_interval"] = _json_clean(estimate_interval(nd, dt))
+    files["README.md"] += _estimate_readme(summary["estimate_interval"]).encode()
     if o.residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
         from .residual import residual_files, residual_readme
 
