@@ -475,7 +475,10 @@ def _estimate_readme(ei: dict) -> str:
         start = "" if c["estimated"] == "estimated" else (
             f" (from a trusted start: a constant `{name}` attack present at the last trust point is absorbed "
             f"there and reads 0)" if "trusted" in c["estimated"] else " (not estimated: -(I - G^+ G) Delta remains)")
-        if c["kind"] == "all time":
+        if c["estimated"] == "not estimated":
+            what = (f"`{name}` does not estimate Delta({name}) (rank G): a constant attack leaves -(I - G^+ G) Delta in "
+                    f"it (noise part within +-{show(c['bound_total'])}), so no alarm is taken from it")
+        elif c["kind"] == "all time":
             what = (f"`{name}` means Delta({name}) within +-{show(c['bound_total'])} for all time{start}; an alarm "
                     f"|Delta_hat| > {show(c['bound_total'])} is certified" if c["alarm_certified"] else
                     f"`{name}` means Delta({name}) within +-{show(c['bound_total'])}{start}, plus the constant bias "
@@ -483,7 +486,7 @@ def _estimate_readme(ei: dict) -> str:
         elif c["kind"] == "grows linearly":
             what = (f"`{name}` has no all-time interval: |Delta_hat - Delta| <= {show(c['c0_total'])} + "
                     f"{show(c['c1_per_s'])} (t - t0) with t0 the last trust point (admissible constant noise makes "
-                    f"it grow by {show(c['c1_per_s'])} per second), so no alarm is taken from it")
+                    f"it grow by {show(c['c1_per_s'])} {unit(name)} per second), so no alarm is taken from it")
         else:
             what = f"`{name}` has no certified interval: no alarm is taken from it"
         dup = f" (it is a multiple of nu_fil of `{c['duplicates_channel']}`: that channel's alarm already covers it)" \

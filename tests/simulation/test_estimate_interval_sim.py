@@ -97,3 +97,12 @@ def test_a_600_s_drive_stays_inside(rig):
     for bias, noise in ((np.asarray(P.zeta_bar, float), False), (np.zeros(4), True)):
         est, t = _run(rig, 600.0, bias, noise=noise)
         _inside(est, t, rig[3])
+
+
+def test_the_bundle_records_the_interval(rig):
+    """design.json carries estimate_interval (what this file checks against), the README says what it means."""
+    s = rig[1].bundle_summary["estimate_interval"]
+    assert s["alarm_certified"] == ["u_prev", "a"] and s["components"]["gap"]["kind"] == "grows linearly"
+    readme = (rig[1].path.parent / "bundle" / "README.md")
+    if readme.is_file():
+        assert "Delta_hat for `gap` has no all-time interval" in readme.read_text()
