@@ -49,12 +49,12 @@ RESIDUAL_SHIFT = 16
 PHASES = {"normal": 0, "coast": 1, "reach": 2, "window": 3, "hold": 4, "pending": 5}
 #: SMO_EVENT_* bits of smo_api.h
 EVENTS = {"unusable": 1, "nonfinite": 2, "implausible": 4, "trust_point": 8, "correction": 16, "rearmed": 32,
-          "numeric": 64, "stuck": 128}
+          "numeric": 64, "stuck": 128, "bridged": 256}
 #: fields of smo_config (dict keys of Observer.default_config)
 CONFIG_FIELDS = ("rho", "ratio", "t_bar", "epsilon", "t_transient", "u_lo", "u_hi", "y_lo", "y_hi",
-                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach", "n_stuck")
+                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach", "n_stuck", "n_bridge")
 _VEC = {"rho": "p", "ratio": "p", "t_bar": "p", "u_lo": "nu", "u_hi": "nu", "y_lo": "p", "y_hi": "p"}
-_INT = ("n_window", "n_hold", "n_short", "n_reach", "n_stuck")
+_INT = ("n_window", "n_hold", "n_short", "n_reach", "n_stuck", "n_bridge")
 
 _MODES = {"printed": 0, "once": 1}
 
@@ -84,6 +84,7 @@ def _res_struct(P: int, res: ResidualLayout):
 
     class ResidualState(C.Structure):
         _fields_ = [("n_in_block", i64), ("n_valid", i64), ("head", i64), ("n_mem", i64), ("mem_head", i64),
+                    ("age_max", i64),
                     ("ysum", dbl * P), ("bx", dbl * res.nx), ("by", dbl * P), ("umin", dbl), ("umax", dbl),
                     ("ring", dbl * (P + res.nx + 1) * res.nmax), ("mem", dbl * 2 * res.nmem),
                     ("r", dbl * res.n), ("thr", dbl * res.n), ("mask", i32), ("armed", i32)]
@@ -103,7 +104,7 @@ def _structs(dims, npre: int = 1, exp_rows: int = 0, res: ResidualLayout | None 
         _fields_ = [("rho", dbl * P), ("ratio", dbl * P), ("t_bar", dbl * P), ("epsilon", dbl),
                     ("t_transient", dbl), ("u_lo", dbl * NU), ("u_hi", dbl * NU), ("y_lo", dbl * P),
                     ("y_hi", dbl * P), ("threshold_mode", i32), ("n_window", i32), ("n_hold", i32),
-                    ("n_short", i32), ("n_reach", i32), ("n_stuck", i32)]
+                    ("n_short", i32), ("n_reach", i32), ("n_stuck", i32), ("n_bridge", i32)]
 
     class State(C.Structure):
         _fields_ = [("magic", u32), ("version", u32), ("design_id", u32), ("checksum", u32), ("k", i64),
@@ -111,7 +112,7 @@ def _structs(dims, npre: int = 1, exp_rows: int = 0, res: ResidualLayout | None 
                     ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("pre", dbl * max(npre, 1)),
                     ("exp_tab", dbl * (2 * P) * exp_rows), ("s", dbl * NS),
                     ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU), ("y_prev", dbl * P),
-                    ("n_same", i64 * P)] + res_state
+                    ("n_same", i64 * P), ("u_prev_ref", dbl), ("u_age", i64)] + res_state
 
     class Output(C.Structure):
         _fields_ = [("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),

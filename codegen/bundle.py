@@ -35,7 +35,7 @@ from .trust import Limits, TrustPolicy, build_policy_functions, physical_limits,
 
 __all__ = ["BundleConfig", "BundleOptions", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
            "default_transient", "example_recording", "ERRATA", "THRESHOLD_SOURCES", "STATE_VERSION",
-           "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions"]
+           "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions", "bridge_samples", "BRIDGE_S", "BRIDGE_MAX_S"]
 
 #: hand-written files copied from codegen/c (README.md and Makefile are filled in)
 TEMPLATE_FILES = ("smo_api.h", "smo_internal.h", "smo_api.c", "smo_policy.c", "smo_checkpoint.c", "smo_replay.c",
@@ -54,9 +54,20 @@ THRESHOLD_SOURCES = ("trust", "ideal")
 
 #: layout version of smo_state (checkpoints of another version are rejected) and its magic number 'SMOS'
 #: (3: smo_state.pre, the step's subexpressions of the configuration alone;
-#: 4: smo_state.exp_tab, the event logic's exponentials of a period of n = 0..EXP_ROWS-1 samples)
-STATE_VERSION = 4
+#: 4: smo_state.exp_tab, the event logic's exponentials of a period of n = 0..EXP_ROWS-1 samples;
+#: 5: cfg.n_bridge, smo_state.u_prev_ref / u_age and the residuals' age_max: lost-message bridging)
+STATE_VERSION = 5
 STATE_MAGIC = 0x534D4F53
+#: default bridge of a lost u_(i-1) message (cfg.n_bridge, smo_policy.c) and its largest value [s]: at the
+#: residuals' jerk bound J = 50 m/s^3 the prediction error bound J T_bridge is 25 m/s^2 at 0.5 s, 50 at 1 s
+BRIDGE_S = 0.5
+BRIDGE_MAX_S = 1.0
+
+
+def bridge_samples(dt: float, seconds: float = BRIDGE_S) -> int:
+    """cfg.n_bridge for ``seconds`` at the sample time ``dt`` (rounded, at least 1)."""
+    return max(1, int(round(seconds / float(dt))))
+
 
 #: rows n = 0..EXP_ROWS-1 of smo_state.exp_tab (smo_gen_exp tabulated once per configuration; a longer
 #: period since the last sign change of nu_j is evaluated on demand, 2p exp() as before).  Measured with a
@@ -266,6 +277,8 @@ def _design_header(nd: NumericDesign, dt: float, method: str, cfg: BundleConfig,
         f"#define SMO_DEFAULT_N_SHORT {pol.n_short} /* {pol.n_short * dt:.6g} s */",
         f"#define SMO_DEFAULT_N_REACH {pol.n_reach} /* {pol.n_reach * dt:.6g} s */",
         "#define SMO_DEFAULT_N_STUCK 0 /* off: the sensors' refresh rate is not in the parameters */",
+        f"#define SMO_DEFAULT_N_BRIDGE {bridge_samples(dt)} /* {BRIDGE_S:g} s: a lost u_(i-1) is predicted this long */",
+        f"#define SMO_N_BRIDGE_MAX {bridge_samples(dt, BRIDGE_MAX_S)} /* {BRIDGE_MAX_S:g} s, the longest cfg.n_bridge */",
         "/* thresholds for an observer started at the TRUE state (e1(0) = 0, the paper's setting; simulation) */",
         f"#define SMO_IDEAL_RATIO {_c_array(ideal.ratio)}",
         f"#define SMO_IDEAL_T_BAR {_c_array(ideal.t_bar)}",
@@ -626,7 +639,8 @@ def _summary(nd: NumericDesign, o: BundleOptions, dt: float, method: str, design
                            "epsilon": _r(cfg.epsilon), "t_transient": _r(cfg.t_transient),
                            "threshold_mode": cfg.threshold_mode, "u_lo": _rl(lim.u_lo), "u_hi": _rl(lim.u_hi),
                            "y_lo": _rl(lim.y_lo), "y_hi": _rl(lim.y_hi), "n_window": pol.n_window,
-                           "n_hold": pol.n_hold, "n_short": pol.n_short, "n_reach": pol.n_reach, "n_stuck": 0},
+                           "n_hold": pol.n_hold, "n_short": pol.n_short, "n_reach": pol.n_reach, "n_stuck": 0,
+                           "n_bridge": bridge_samples(dt)},
         "ideal_config": {"ratio": _rl(ideal.ratio), "t_bar": _rl(ideal.t_bar)},
         "threshold_constants": {"e2_bar0": _rl(ctc.e2_bar0), "e2dot_bar": _rl(ctc.e2dot_bar),
                                 "e2dot_under": _rl(ctc.e2dot_under), "t_bar_printed": _rl(ctc.t_bar),

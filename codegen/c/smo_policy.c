@@ -1,7 +1,8 @@
 /*
  * smo_policy.c -- the fault policy (README "Fault policy"): smo_update as named steps, called in order
- * by the public function (stuck detection, bridging an unusable sample, ending a gap, the window residual,
- * the step, the phase transitions), and the explicit trust points smo_resync / smo_request_resync.
+ * by the public function (the lost-message prediction of u_{i-1}, stuck detection, bridging an unusable
+ * sample, ending a gap, the window residual, the step, the phase transitions), and the explicit trust points
+ * smo_resync / smo_request_resync.
  */
 #include "smo_internal.h"
 
@@ -59,6 +60,31 @@ static int smo_detect_stuck(smo_state *st, const double y_meas[], int rc, int *e
         }
     }
     return rc;
+}
+
+/* lost-message bridging (README "Lost messages"): the age of u_{i-1} and, for a non-finite one, its prediction.
+ * u_use = u_a, except a non-finite u_{i-1} no older than cfg.n_bridge samples, which becomes the last finite
+ * u_{i-1} (zero-order hold: what a receiver holding the last message passes).  The age counts the samples since
+ * u_{i-1} last changed value, a non-finite or a bit-identical one alike, so passing NaN for a lost message and
+ * passing the held value give the same u_use and the same age up to n_bridge; then a non-finite one has no
+ * prediction (age n_bridge + 1: unusable as before) and a bit-identical one stays usable at age n_bridge (a
+ * stream held longer than the bridge is outside the bound: pass NaN).  Updated for every sample. */
+static void smo_predict_uprev(smo_state *st, const double u_a[], double u_use[], int *events) {
+    const int64_t none = (int64_t)st->cfg.n_bridge + 1;
+    const double x = u_a[0];
+    memcpy(u_use, u_a, SMO_NU * sizeof u_a[0]);
+    if (isfinite(x) && !(x == st->u_prev_ref)) { /* a new value (the first one too: the reference is NaN) */
+        st->u_prev_ref = x;
+        st->u_age = 0;
+    } else if (isfinite(x)) { /* bit-identical to the reference: a held message */
+        st->u_age = st->u_age + 1 < st->cfg.n_bridge ? st->u_age + 1 : st->cfg.n_bridge;
+    } else { /* lost: predicted while young enough */
+        st->u_age = st->u_age + 1 < none ? st->u_age + 1 : none;
+        if (st->u_age < none) {
+            u_use[0] = st->u_prev_ref; /* finite: a reference exists whenever u_age <= n_bridge */
+            *events |= SMO_EVENT_BRIDGED;
+        }
+    }
 }
 
 /* bridging an unusable sample: it opens or extends a gap; a short gap that began while armed is coasted */
@@ -221,14 +247,16 @@ static int smo_use_sample(smo_state *st, const double u_a[], const double y_meas
 
 int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_P], smo_output *out) {
     smo_output o;
+    double u_use[SMO_NU];
     int rc, events = 0, phase_at_sample, armed;
     if (!st || !u_a || !y_meas) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
     /* from here on every sample is accepted: no error return follows */
-    rc = smo_detect_stuck(st, y_meas, smo_classify(&st->cfg, u_a, y_meas), &events);
+    smo_predict_uprev(st, u_a, u_use, &events);
+    rc = smo_detect_stuck(st, y_meas, smo_classify(&st->cfg, u_use, y_meas), &events);
     if (rc == SMO_OK) {
-        rc = smo_use_sample(st, u_a, y_meas, &o, &events, &phase_at_sample);
+        rc = smo_use_sample(st, u_use, y_meas, &o, &events, &phase_at_sample);
         if (rc != SMO_OK) events |= SMO_EVENT_NUMERIC; /* not even a trust point keeps the state in range */
     } else {
         events |= rc == SMO_ERR_NONFINITE ? SMO_EVENT_NONFINITE : SMO_EVENT_IMPLAUSIBLE;
@@ -246,7 +274,7 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
         return SMO_OK;
     }
 #if SMO_RESIDUALS /* residual hook: the usable sample enters the residuals' window */
-    smo_res_sample(&st->res, u_a, y_meas);
+    smo_res_sample(&st->res, u_use, y_meas, st->u_age);
 #endif
     if (out) {
         armed = phase_at_sample == SMO_PHASE_NORMAL;

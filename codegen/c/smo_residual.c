@@ -66,7 +66,9 @@ static void smo_res_block_end(smo_residual_state *rs) {
     rs->mem[rs->mem_head][1] = rs->umax;
     rs->mem_head = (rs->mem_head + 1) % SMO_RES_NMEM;
     if (rs->n_mem < SMO_RES_NMEM) rs->n_mem += 1;
-    slot[SMO_P + SMO_RES_NX] = smo_res_eta(rs);
+    /* the block's uncertainty bound: |eta~| plus the held u_{i-1}'s extra change, J dt age_max beyond the J dt of
+     * smo_res_thr0 (a held or predicted u_{i-1} of age a is within J dt (1 + a) of the applied one) */
+    slot[SMO_P + SMO_RES_NX] = smo_res_eta(rs) + SMO_RES_JUMP_PREV * (double)rs->age_max;
     rs->head = (rs->head + 1) % SMO_RES_NMAX;
     if (rs->n_valid < SMO_RES_NMAX) rs->n_valid += 1;
     rs->mask = 0;
@@ -93,28 +95,32 @@ static void smo_res_block_end(smo_residual_state *rs) {
         if (!(fabs(acc) <= thr)) rs->mask |= 1 << r; /* NaN alarms too (cannot happen on usable samples) */
     }
     rs->n_in_block = 0;
+    rs->age_max = 0;
     memset(rs->ysum, 0, sizeof rs->ysum);
     memset(rs->bx, 0, sizeof rs->bx);
     memset(rs->by, 0, sizeof rs->by);
 }
 
-void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P]) {
+void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P], int64_t age) {
     const double *gx = smo_res_gx[rs->n_in_block], *gy = smo_res_gy[rs->n_in_block];
+    /* the applied u_{i-1} lies in u_a[0] +- J dt age (+ the J dt within the interval that smo_res_eta adds) */
+    const double widen = SMO_RES_JUMP_PREV * (double)age, ulo = u_a[0] - widen, uhi = u_a[0] + widen;
     double ysum[SMO_P], bx[SMO_RES_NX], by[SMO_P];
     int j;
     for (j = 0; j < SMO_P; ++j) ysum[j] = rs->ysum[j] + y_meas[j];
     for (j = 0; j < SMO_RES_NX; ++j) bx[j] = rs->bx[j] + (gx[2 * j] * u_a[0] + gx[2 * j + 1] * u_a[1]);
     for (j = 0; j < SMO_P; ++j) by[j] = rs->by[j] + (gy[2 * j] * u_a[0] + gy[2 * j + 1] * u_a[1]);
     if (!smo_res_bounded(ysum, SMO_P) || !smo_res_bounded(bx, SMO_RES_NX) || !smo_res_bounded(by, SMO_P) ||
-        !smo_res_bounded(u_a, 1)) {
+        !smo_res_bounded(&ulo, 1) || !smo_res_bounded(&uhi, 1)) {
         smo_res_reset(rs); /* unusable for the residuals: the window empties, as after a NaN */
         return;
     }
     memcpy(rs->ysum, ysum, sizeof ysum);
     memcpy(rs->bx, bx, sizeof bx);
     memcpy(rs->by, by, sizeof by);
-    if (rs->n_in_block == 0 || u_a[0] < rs->umin) rs->umin = u_a[0];
-    if (rs->n_in_block == 0 || u_a[0] > rs->umax) rs->umax = u_a[0];
+    if (rs->n_in_block == 0 || ulo < rs->umin) rs->umin = ulo;
+    if (rs->n_in_block == 0 || uhi > rs->umax) rs->umax = uhi;
+    if (rs->n_in_block == 0 || age > rs->age_max) rs->age_max = age;
     rs->n_in_block += 1;
     if (rs->n_in_block == SMO_RES_D) smo_res_block_end(rs);
 }
@@ -122,7 +128,7 @@ void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const doub
 int smo_res_check(const smo_residual_state *rs) {
     if (rs->n_in_block < 0 || rs->n_in_block >= SMO_RES_D || rs->n_valid < 0 || rs->n_valid > SMO_RES_NMAX ||
         rs->head < 0 || rs->head >= SMO_RES_NMAX || rs->n_mem < 0 || rs->n_mem > SMO_RES_NMEM || rs->mem_head < 0 ||
-        rs->mem_head >= SMO_RES_NMEM)
+        rs->mem_head >= SMO_RES_NMEM || rs->age_max < 0 || rs->age_max > SMO_N_BRIDGE_MAX)
         return -1;
     if ((rs->mask & ~((1 << SMO_RES_N) - 1)) || (rs->armed & ~((1 << SMO_RES_N) - 1)) || (rs->mask & ~rs->armed))
         return -1;

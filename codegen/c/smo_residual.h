@@ -47,6 +47,7 @@ typedef struct {
     int64_t head;       /* ring index of the next block */
     int64_t n_mem;      /* consecutive blocks in the u_{i-1} range memory (capped at SMO_RES_NMEM) */
     int64_t mem_head;   /* index of the next block in mem */
+    int64_t age_max;    /* largest u_{i-1} age (smo_state.u_age) over the current block, 0 .. SMO_N_BRIDGE_MAX */
     double ysum[SMO_P]; /* sum of y~ over the current block */
     double bx[SMO_RES_NX]; /* the current block's input effect on the state at its end */
     double by[SMO_P];      /* ... on its mean output */
@@ -67,8 +68,10 @@ typedef struct {
 /* the window empty (a gap, a restart, a restored checkpoint); the zeroed struct is the reset state */
 void smo_res_reset(smo_residual_state *rs);
 /* one usable sample (finite, plausible): accumulate; at a block end evaluate every armed residual (a sample
- * the state bound refuses empties the window instead) */
-void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P]);
+ * the state bound refuses empties the window instead).  age: samples since u_{i-1} last changed value
+ * (smo_state.u_age, <= cfg.n_bridge): the applied u_{i-1} is within SMO_RES_JUMP_PREV (1 + age) of u_a[0] over
+ * this sample's interval, which the block's input-holding term and its |eta~| bound take in (README). */
+void smo_res_sample(smo_residual_state *rs, const double u_a[SMO_NU], const double y_meas[SMO_P], int64_t age);
 /* 0 if the state is consistent (counts in range, every entry within +-SMO_RES_ABS_MAX), else -1 */
 int smo_res_check(const smo_residual_state *rs);
 /* the values at the last block end: residuals and thresholds (NaN while not armed), armed bits, alarm bits
