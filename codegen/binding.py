@@ -112,7 +112,7 @@ def _structs(dims, npre: int = 1, exp_rows: int = 0, res: ResidualLayout | None 
                     ("gap_soft", C.c_int32), ("cfg", Config), ("par", dbl * NPAR), ("pre", dbl * max(npre, 1)),
                     ("exp_tab", dbl * (2 * P) * exp_rows), ("s", dbl * NS),
                     ("ev", dbl * NEV), ("acc", dbl * P), ("u_last", dbl * NU), ("y_prev", dbl * P),
-                    ("n_same", i64 * P), ("u_prev_ref", dbl), ("u_age", i64)] + res_state
+                    ("n_same", i64 * P), ("u_prev_ref", dbl), ("u_age", i64), ("u_lost", i64)] + res_state
 
     class Output(C.Structure):
         _fields_ = [("t", dbl), ("y", dbl * P), ("e_y", dbl * P), ("nu", dbl * P), ("nu_fil", dbl * P),

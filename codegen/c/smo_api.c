@@ -251,7 +251,6 @@ static int smo_begin(smo_state *st, const smo_config *cfg) {
     st->k_trust = -1;
     smo_copy_config(&st->cfg, cfg);
     st->u_prev_ref = NAN; /* no u_{i-1} received yet: nothing to predict a lost one from */
-    st->u_age = (int64_t)st->cfg.n_bridge + 1;
     smo_pack(&st->cfg, st->par);
     return smo_precompute(st->par, st->pre, st->exp_tab);
 }

@@ -197,8 +197,10 @@ typedef struct {
     double y_prev[SMO_P];  /* last finite value of each y~ channel (stuck detection) */
     int64_t n_same[SMO_P]; /* consecutive samples equal to y_prev */
     double u_prev_ref;     /* last finite u_{i-1} received (the prediction of a lost one); NaN: none yet */
-    int64_t u_age;         /* samples since u_{i-1} last changed value (a non-finite or bit-identical one
-                            * counts), 0 .. cfg.n_bridge + 1; n_bridge + 1: no prediction (too old or none) */
+    int64_t u_age;         /* samples since u_{i-1} last changed value (a predicted or bit-identical one
+                            * counts), 0 .. cfg.n_bridge */
+    int64_t u_lost;        /* consecutive non-finite u_{i-1}, 0 .. cfg.n_bridge + 1 (beyond n_bridge: none
+                            * predicted, the sample is unusable) */
 #if SMO_RESIDUALS /* residual hook */
     smo_residual_state res; /* the residuals' window (smo_residual.h); saved with the state, reset on restore */
 #endif
@@ -278,8 +280,8 @@ int smo_run_update(smo_state *st, long n, const double *u_a, const double *y_mea
  * [0, k], thresholds and nu_fil within +-rho, |s| <= SMO_STATE_ABS_MAX): SMO_ERR_NONFINITE or
  * SMO_ERR_CHECKPOINT leave st untouched; the counter k follows ev[SMO_EV_K], and the policy's counts that
  * depend on it (k_trust, gap, k_phase_end, n_same) are clamped to the new k, so that the state still passes
- * smo_check_state and smo_save (the u_{i-1} age u_age and the residuals' age_max are bounded by cfg.n_bridge,
- * not by k: they are left as they are). */
+ * smo_check_state and smo_save (the u_{i-1} counts u_age, u_lost and the residuals' age_max are bounded by
+ * cfg.n_bridge, not by k: they are left as they are). */
 int smo_get_internal(const smo_state *st, double s[SMO_NS], double ev[SMO_NEV]);
 int smo_set_internal(smo_state *st, const double s[SMO_NS], const double ev[SMO_NEV]);
 
