@@ -35,7 +35,8 @@ from .trust import Limits, TrustPolicy, build_policy_functions, physical_limits,
 
 __all__ = ["BundleConfig", "BundleOptions", "default_config", "write_bundle", "TEMPLATE_FILES", "GENERATED_FILES",
            "default_transient", "example_recording", "ERRATA", "THRESHOLD_SOURCES", "STATE_VERSION",
-           "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions", "bridge_samples", "BRIDGE_S", "BRIDGE_MAX_S"]
+           "STATE_MAGIC", "EXP_ROWS", "check_prefix", "split_parametric", "c_functions", "bridge_samples", "BRIDGE_S",
+           "BRIDGE_MAX_S"]
 
 #: hand-written files copied from codegen/c (README.md and Makefile are filled in)
 TEMPLATE_FILES = ("smo_api.h", "smo_internal.h", "smo_api.c", "smo_policy.c", "smo_checkpoint.c", "smo_replay.c",
@@ -703,7 +704,8 @@ def _policy_values(pol: TrustPolicy, lim: Limits, nd: NumericDesign, prefix: str
         why = ""
     return {
         "PREFIX": prefix, "THRESHOLDS": thresholds, "N_WINDOW": str(pol.n_window), "N_HOLD": str(pol.n_hold),
-        "N_SHORT": str(pol.n_short), "N_REACH": str(pol.n_reach),
+        "N_SHORT": str(pol.n_short), "N_REACH": str(pol.n_reach), "N_BRIDGE": str(bridge_samples(pol.dt)),
+        "BRIDGE_S": repr(_r(bridge_samples(pol.dt) * pol.dt)),
         "WINDOW_S": repr(_r(pol.n_window * pol.dt)), "HOLD_S": repr(_r(pol.n_hold * pol.dt)),
         "TRUST_HOLD_S": repr(_r(pol.hold_after_trust_point)), "SHORT_S": repr(_r(pol.n_short * pol.dt)),
         "SHORT_HOLD_S": repr(_r(pol.hold_after_short_gap)), "TRUST_MODES": str(pol.V.shape[1]),

@@ -48,7 +48,13 @@ an interval costs at most that).  eta_j bounds |eta~| over block j:
   delta_bar = max |r_tau - 1|.  Computed from the received u_{i-1} (the healthy hypothesis).
 
 Input holding: between two bundle samples the applied input may differ from the held sample by at most
-``jump`` (|du/dt| <= J: jump = J dt; a V2V message held for T_hold needs J T_hold).
+``jump`` (|du/dt| <= J: jump = J dt; a V2V message held for T_hold needs J T_hold).  The bundle's lost-message
+bridging (smo_policy.c, cfg.n_bridge) makes that hold explicit: with ``age`` the samples since u_{i-1} last
+changed value (a NaN predicted by the last value and a bit-identical repeat alike, at most n_bridge), the
+applied u_{i-1} is within J dt (1 + age) of the value used, so the C adds G_j J dt age_max_j per block j to
+the constant threshold (age_max_j the largest age in the block) and widens the block's u_{i-1} range by
+J dt age for the structured eta_j; at age 0 (a u_{i-1} that changes every sample) the threshold is the
+formula above.
 
 Each residual is designed by an LP (cvxpy + Clarabel, status checked) for one attack direction (a step on
 u_prev, gap, rel_speed, v or a): maximal response to a unit step present in the last ``lag`` blocks,
@@ -779,8 +785,10 @@ cancels the unknown state exactly, so its healthy value is bounded **for all tim
     threshold = noise L1 (sum |w| zeta_bar, exact) + sum_j G_j (eta_j + jump_prev) + G_own jump_own + round-off
 
 with eta_j the |eta~| bound of block j ({eta}); jump = {summary['jump'][0]:g} m/s^2 is the largest change of an
-input between two bundle samples (|du/dt| <= {summary['jump'][0] / (Ts / summary['block_samples']):g} m/s^3; a
-u_prev message held for T_hold needs a jump of |du/dt| T_hold instead: regenerate).  `out.alarm_mask` bit
+input between two bundle samples (|du/dt| <= {summary['jump'][0] / (Ts / summary['block_samples']):g} m/s^3).  A
+u_prev held or predicted for `age` samples (a lost message within `cfg.n_bridge`, or a bit-identical repeat: the
+samples since it last changed value) is within jump (1 + age) of the applied one: the block's jump_prev term uses
+the block's largest age, and its u_prev range for eta_j is widened by jump age.  `out.alarm_mask` bit
 16 + r is residual r while |r| > threshold at its last block end; `out.alarm` is any bit (SMO channels and
 residuals); `out.residual`, `out.residual_threshold` give the values (NaN while not armed), `out.residual_armed`
 bit r says its window is full.  The SMO's bits and phases are unchanged.
@@ -790,7 +798,8 @@ bit r says its window is full.  The SMO's bits and phases are unchanged.
 
 A step of size S on the residual's direction raises its alarm (typical noise) once S times the response exceeds
 the threshold; the worst-case noise can take up to the threshold away, so S >= 2 threshold / response is
-detected for every admissible noise.  **Fault policy**: an unusable sample (NaN, implausible, stuck), a
+detected for every admissible noise.  **Fault policy**: a lost u_prev within `cfg.n_bridge` is predicted and
+stays in the window (README "Lost V2V message"); an unusable sample (NaN, implausible, stuck), a
 `smo_request_resync` and a `smo_restore` empty the window; each residual re-arms after its window of usable
 samples (column "re-arm").  The residual state is part of `smo_state` (`res`): `smo_save` stores it,
 `smo_check_state` validates it, `smo_restore` clears it (re-arm, as the SMO's trust point).  The raw

@@ -22,8 +22,9 @@
  * Delta_u, Delta_<measurement>.
  *
  * smo_update -- the deployable step with the fault policy (README "Fault policy"): any sample is
- *   accepted; an unusable one (NaN, +-Inf, or outside the plausibility limits of smo_config) is
- *   bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
+ *   accepted; a lost u_{i-1} (NaN / +-Inf) is predicted by the last finite one for up to cfg.n_bridge
+ *   samples in a row (SMO_EVENT_BRIDGED: the sample stays usable; README "Lost V2V message"); an unusable
+ *   one (NaN, +-Inf, or outside the plausibility limits of smo_config) is bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
  *   from the measurement, a residual-averaging window that corrects the dead-reckoned modes, and an
  *   alarm hold of proven length).  out->alarm is the detector's decision; out->phase says whether it
  *   is armed.  A sample whose step, window residual sum or window correction would leave the state bound
