@@ -150,24 +150,30 @@ def test_restore_rearms_the_residuals_and_a_corrupt_residual_state_is_refused(bu
     assert lib.lib.smo_save(bad, ckpt) == SMO_ERR_CHECKPOINT
 
 
-def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle):
+@pytest.mark.parametrize("bridging", [False, True])
+def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle, bridging):
     """u_prev constant: every block's |eta~| bound is delta_bar (2 jump + e^{-h Ts / tau_max} (jump + a_max)), h the
-    blocks of memory; once the memory is full the C threshold equals threshold_const + eta_gain * that bound."""
+    blocks of memory; once the memory is full the C threshold equals threshold_const + eta_gain * that bound.
+    With lost-message bridging on (the default n_bridge) a constant u_prev reads as held: its age is n_bridge, each
+    block adds jump n_bridge and the u_prev range widened by jump n_bridge caps the |eta~| bound at eta_bar."""
+    from platoon_smo.codegen.binding import Observer
+
     d, summary = bundle
     res = summary["residuals"]
-    names = [r["name"] for r in res["residuals"]]
-    lib = _Lib(d, names)
     u, y = _example(d)
     u = u.copy()
     u[:, 0] = 0.0  # the leader cruises (the example's other inputs and measurements are kept)
-    lib.start(y[0])
-    for k in range(2 * len(u)):  # 6 s: every window and the 1 s memory are full at the end
-        o = lib.step(u[k % len(u)], y[k % len(u)])
+    obs = Observer(d)
+    obs.init(y_meas=y[0], **({} if bridging else {"n_bridge": 0}))
+    nb = obs.default_config()["n_bridge"] if bridging else 0
+    out = obs.run_update(np.vstack([u, u]), np.vstack([y, y]))  # 6 s: every window and the 1 s memory are full
     n_mem = round(res["t_mem"] / res["Ts"])
     jump = res["jump"][0]
-    eta = res["delta_bar"] * (2 * jump + np.exp(-(n_mem - 1) * res["Ts"] / res["tau_max"]) * (jump + res["a_max"]))
+    tail = np.exp(-(n_mem - 1) * res["Ts"] / res["tau_max"])
+    eta = res["delta_bar"] * (2 * jump * nb + 2 * jump + tail * (jump * nb + jump + res["a_max"]))
+    eta = min(eta, res["eta_bar"]) + jump * nb
     for r, x in enumerate(res["residuals"]):
-        assert o.residual_threshold[r] == pytest.approx(x["threshold_const"] + x["eta_gain"] * eta, rel=1e-9)
+        assert out["residual_threshold"][-1, r] == pytest.approx(x["threshold_const"] + x["eta_gain"] * eta, rel=1e-9)
 
 
 # a C driver of the residual bundle through its headers (the configuration without limits, the raw step with a
