@@ -241,7 +241,7 @@ def test_a_gap_ends_in_a_trust_point_and_nan_fields_are_reported(bundle):
     obs.init(y_meas=Y0)
     U, Y = _drive(3000)
     Y[1000:1100, 2] = np.nan
-    U[1100:1150, 0] = np.inf
+    U[1100:1150, 1] = np.inf  # own u_i: a lost u_{i-1} would be bridged by its prediction (test_bridge.py)
     out = obs.run_update(U, Y)
     unusable = out["events"] & EVENTS["unusable"] > 0
     assert np.flatnonzero(unusable).tolist() == list(range(1000, 1150))

@@ -251,11 +251,20 @@ def test_the_replay_starts_at_the_first_row_whose_inputs_u_are_usable_too(bundle
         assert events[0] == f"t={float(rows[3][0]):.6f}  trust point (start)", events[:3]
 
 
-def test_an_unusable_u_after_the_start_goes_to_the_fault_policy(bundle, example, tmp_path):
-    """After the start a NaN u_prev is a sample smo_update bridges: a gap of one sample, then a trust point."""
+def test_a_lost_u_prev_after_the_start_is_predicted(bundle, example, tmp_path):
+    """After the start a NaN u_prev is a lost message: predicted by the last one (cfg.n_bridge), no gap."""
     header, rows, _ = example
     rows = [list(r) for r in rows]
     rows[10][1] = "nan"
+    out = _replay(bundle, _write(tmp_path / "lost.csv", header, rows)).stdout.decode()
+    assert "gap of" not in out and "unusable samples: 0;" in out and "bridged u_prev samples: 1;" in out
+
+
+def test_an_unusable_u_after_the_start_goes_to_the_fault_policy(bundle, example, tmp_path):
+    """After the start a NaN own u is a sample smo_update bridges: a gap of one sample, then a trust point."""
+    header, rows, _ = example
+    rows = [list(r) for r in rows]
+    rows[10][2] = "nan"
     out = _replay(bundle, _write(tmp_path / "later.csv", header, rows)).stdout.decode()
     assert f"t={float(rows[11][0]):.6f}  gap of 1 unusable sample ended" in out
     assert f"t={float(rows[11][0]):.6f}  trust point: re-initialised from this sample" in out
