@@ -52,9 +52,9 @@ EVENTS = {"unusable": 1, "nonfinite": 2, "implausible": 4, "trust_point": 8, "co
           "numeric": 64, "stuck": 128, "bridged": 256}
 #: fields of smo_config (dict keys of Observer.default_config)
 CONFIG_FIELDS = ("rho", "ratio", "t_bar", "epsilon", "t_transient", "u_lo", "u_hi", "y_lo", "y_hi",
-                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach", "n_stuck", "n_bridge")
+                 "threshold_mode", "n_window", "n_hold", "n_short", "n_reach", "n_stuck", "n_bridge", "n_age")
 _VEC = {"rho": "p", "ratio": "p", "t_bar": "p", "u_lo": "nu", "u_hi": "nu", "y_lo": "p", "y_hi": "p"}
-_INT = ("n_window", "n_hold", "n_short", "n_reach", "n_stuck", "n_bridge")
+_INT = ("n_window", "n_hold", "n_short", "n_reach", "n_stuck", "n_bridge", "n_age")
 
 _MODES = {"printed": 0, "once": 1}
 
@@ -104,7 +104,8 @@ def _structs(dims, npre: int = 1, exp_rows: int = 0, res: ResidualLayout | None 
         _fields_ = [("rho", dbl * P), ("ratio", dbl * P), ("t_bar", dbl * P), ("epsilon", dbl),
                     ("t_transient", dbl), ("u_lo", dbl * NU), ("u_hi", dbl * NU), ("y_lo", dbl * P),
                     ("y_hi", dbl * P), ("threshold_mode", i32), ("n_window", i32), ("n_hold", i32),
-                    ("n_short", i32), ("n_reach", i32), ("n_stuck", i32), ("n_bridge", i32)]
+                    ("n_short", i32), ("n_reach", i32), ("n_stuck", i32), ("n_bridge", i32),
+                    ("n_age", i32)]
 
     class State(C.Structure):
         _fields_ = [("magic", u32), ("version", u32), ("design_id", u32), ("checksum", u32), ("k", i64),

@@ -641,7 +641,7 @@ def _summary(nd: NumericDesign, o: BundleOptions, dt: float, method: str, design
                            "threshold_mode": cfg.threshold_mode, "u_lo": _rl(lim.u_lo), "u_hi": _rl(lim.u_hi),
                            "y_lo": _rl(lim.y_lo), "y_hi": _rl(lim.y_hi), "n_window": pol.n_window,
                            "n_hold": pol.n_hold, "n_short": pol.n_short, "n_reach": pol.n_reach, "n_stuck": 0,
-                           "n_bridge": bridge_samples(dt)},
+                           "n_bridge": bridge_samples(dt), "n_age": 0},
         "ideal_config": {"ratio": _rl(ideal.ratio), "t_bar": _rl(ideal.t_bar)},
         "threshold_constants": {"e2_bar0": _rl(ctc.e2_bar0), "e2dot_bar": _rl(ctc.e2dot_bar),
                                 "e2dot_under": _rl(ctc.e2dot_under), "t_bar_printed": _rl(ctc.t_bar),

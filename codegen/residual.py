@@ -50,7 +50,8 @@ an interval costs at most that).  eta_j bounds |eta~| over block j:
 Input holding: between two bundle samples the applied input may differ from the held sample by at most
 ``jump`` (|du/dt| <= J: jump = J dt; a V2V message held for T_hold needs J T_hold).  The bundle's lost-message
 bridging (smo_policy.c, cfg.n_bridge) makes that hold explicit: with ``age`` the samples since u_{i-1} last
-changed value (a NaN predicted by the last value and a bit-identical repeat alike, at most n_bridge), the
+changed value (a NaN predicted by the last value and a bit-identical repeat alike, at most cfg.n_age: 0 by
+default, when every u_{i-1} is taken as fresh), the
 applied u_{i-1} is within J dt (1 + age) of the value used, so the C adds G_j J dt age_max_j per block j to
 the constant threshold (age_max_j the largest age in the block) and widens the block's u_{i-1} range by
 J dt age for the structured eta_j; at age 0 (a u_{i-1} that changes every sample) the threshold is the
@@ -787,8 +788,9 @@ cancels the unknown state exactly, so its healthy value is bounded **for all tim
 with eta_j the |eta~| bound of block j ({eta}); jump = {summary['jump'][0]:g} m/s^2 is the largest change of an
 input between two bundle samples (|du/dt| <= {summary['jump'][0] / (Ts / summary['block_samples']):g} m/s^3).  A
 u_prev held or predicted for `age` samples (a lost message within `cfg.n_bridge`, or a bit-identical repeat: the
-samples since it last changed value) is within jump (1 + age) of the applied one: the block's jump_prev term uses
-the block's largest age, and its u_prev range for eta_j is widened by jump age.  `out.alarm_mask` bit
+samples since it last changed value, capped at `cfg.n_age`, 0 by default: every u_prev taken as fresh, so a held
+V2V stream is outside this bound unless n_age covers its period) is within jump (1 + age) of the applied one: the
+block's jump_prev term uses the block's largest age, and its u_prev range for eta_j is widened by jump age.  `out.alarm_mask` bit
 16 + r is residual r while |r| > threshold at its last block end; `out.alarm` is any bit (SMO channels and
 residuals); `out.residual`, `out.residual_threshold` give the values (NaN while not armed), `out.residual_armed`
 bit r says its window is full.  The SMO's bits and phases are unchanged.

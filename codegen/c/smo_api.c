@@ -54,6 +54,7 @@ int smo_default_config(smo_config *cfg) {
     cfg->n_reach = SMO_DEFAULT_N_REACH;
     cfg->n_stuck = SMO_DEFAULT_N_STUCK;
     cfg->n_bridge = SMO_DEFAULT_N_BRIDGE;
+    cfg->n_age = 0;
     return SMO_OK;
 }
 
@@ -83,6 +84,7 @@ int smo_check_config(const smo_config *cfg) {
     if (cfg->n_window < 0 || cfg->n_hold < 0 || cfg->n_short < 0 || cfg->n_reach < 0 || cfg->n_stuck < 0)
         return SMO_ERR_CONFIG;
     if (cfg->n_bridge < 0 || cfg->n_bridge > SMO_N_BRIDGE_MAX) return SMO_ERR_CONFIG;
+    if (cfg->n_age < 0 || cfg->n_age > SMO_N_BRIDGE_MAX) return SMO_ERR_CONFIG;
     return SMO_OK;
 }
 
@@ -105,6 +107,7 @@ static void smo_copy_config(smo_config *dst, const smo_config *src) {
     dst->n_reach = src->n_reach;
     dst->n_stuck = src->n_stuck;
     dst->n_bridge = src->n_bridge;
+    dst->n_age = src->n_age;
 }
 
 void smo_pack(const smo_config *cfg, double par[SMO_NPAR]) {

@@ -159,6 +159,10 @@ typedef struct {
     int n_bridge;         /* smo_update: a non-finite u_{i-1} (lost message) is predicted by the last finite
                            * u_{i-1} while that is at most n_bridge samples old; 0 = off (every lost message
                            * is an unusable sample); 0 <= n_bridge <= SMO_N_BRIDGE_MAX (smo_design.h)        */
+    int n_age;            /* residuals: the longest age of a held or predicted u_{i-1} their thresholds cover
+                           * (J dt (1 + age), age = samples since u_{i-1} last changed, capped at n_age); 0 =
+                           * every u_{i-1} taken as fresh (the default: a held V2V stream is then outside the
+                           * residuals' bound); 0 <= n_age <= SMO_N_BRIDGE_MAX                              */
 } smo_config;
 
 /* ---- residual hook (codegen --residuals on; smo_residual.h): state in smo_state.res, outputs and alarm bits ---- */

@@ -65,19 +65,19 @@ static int smo_detect_stuck(smo_state *st, const double y_meas[], int rc, int *e
 /* lost-message bridging (README "Lost messages"): the age of u_{i-1} and, for a non-finite one, its prediction.
  * u_use = u_a, except a non-finite u_{i-1} within cfg.n_bridge consecutive non-finite ones, which becomes the last
  * finite u_{i-1} (zero-order hold: what a receiver holding the last message passes).  The age counts the samples
- * since u_{i-1} last changed value, a non-finite and a bit-identical one alike (capped at n_bridge), so passing
- * NaN for a lost message and passing the held value give the same u_use and the same age for up to n_bridge
- * lost samples in a row; a longer run of non-finite ones has no prediction (unusable as before) while a
- * bit-identical value stays usable at age n_bridge (a stream held longer than the bridge is outside the bound
- * J dt (1 + age): pass NaN).  Updated for every sample, usable or not. */
+ * since u_{i-1} last changed value, a non-finite and a bit-identical one alike, capped at cfg.n_age (the hold the
+ * residual thresholds cover, J dt (1 + age); 0 by default: every u_{i-1} is taken as fresh), so passing NaN for
+ * a lost message and passing the held value give the same u_use and the same age for up to n_bridge lost
+ * samples in a row; a longer run of non-finite ones has no prediction (unusable as before).  Updated for every
+ * sample, usable or not. */
 static void smo_predict_uprev(smo_state *st, const double u_a[], double u_use[], int *events) {
-    const int64_t nb = st->cfg.n_bridge;
+    const int64_t nb = st->cfg.n_bridge, na = st->cfg.n_age;
     const double x = u_a[0];
     memcpy(u_use, u_a, SMO_NU * sizeof u_a[0]);
     if (isfinite(x)) {
         st->u_lost = 0;
         if (x == st->u_prev_ref) {
-            st->u_age = st->u_age < nb ? st->u_age + 1 : nb; /* a held message */
+            st->u_age = st->u_age < na ? st->u_age + 1 : na; /* a held message */
         } else { /* a new value (the first one too: the reference starts as NaN) */
             st->u_prev_ref = x;
             st->u_age = 0;
@@ -86,7 +86,7 @@ static void smo_predict_uprev(smo_state *st, const double u_a[], double u_use[],
     }
     st->u_lost = st->u_lost <= nb ? st->u_lost + 1 : nb + 1;
     if (st->u_lost <= nb && isfinite(st->u_prev_ref)) { /* lost: predicted by the last finite one */
-        st->u_age = st->u_age < nb ? st->u_age + 1 : nb;
+        st->u_age = st->u_age < na ? st->u_age + 1 : na;
         u_use[0] = st->u_prev_ref;
         *events |= SMO_EVENT_BRIDGED;
     }

@@ -137,7 +137,8 @@ def _triangle(slope, amp):
 
 
 def test_the_threshold_takes_the_age_and_covers_a_held_input_of_high_jerk(rig):
-    """u_{i-1} of jerk 0.9 J held for T_bridge: healthy with the age term, alarms without it (n_bridge = 0)."""
+    """u_{i-1} of jerk 0.9 J held for T_bridge: healthy with the age term (cfg.n_age = T_bridge), alarms without it
+    (n_age = 0, the default: every u_{i-1} taken as fresh, a held stream outside the bound)."""
     J = rig["summary"]["residuals"]["jump"][0] / rig["params"].dt
     nb = bridge_samples(rig["params"].dt)
     u, y = _record(rig, 6.0, leader=_triangle(0.9 * J, 2.0))
@@ -145,27 +146,30 @@ def test_the_threshold_takes_the_age_and_covers_a_held_input_of_high_jerk(rig):
     # the bound itself: the applied u_{i-1} is within J dt (1 + age) of the held value
     age = np.arange(len(u)) % nb
     assert (np.abs(u[:, 0] - hold[:, 0]) <= J * rig["params"].dt * (1 + age)).all()
-    fresh, held, nan_out = _run(rig, u, y), _run(rig, hold, y), _run(rig, nan, y)
+    fresh, held, nan_out = _run(rig, u, y, n_age=nb), _run(rig, hold, y, n_age=nb), _run(rig, nan, y, n_age=nb)
     assert np.array_equal(held["alarm_mask"], nan_out["alarm_mask"])
     armed = (fresh["residual_armed"] & held["residual_armed"] & 1) != 0
     assert armed.any()
     # the u_prev residual's threshold grows with the age (and is the same threshold for fresh samples otherwise)
     assert (held["residual_threshold"][armed, 0] > fresh["residual_threshold"][armed, 0] + 1.0).all()
     assert not (held["alarm_mask"] >> 16).any() and not (fresh["alarm_mask"] >> 16).any()
-    mutant = _run(rig, hold, y, n_bridge=0)  # a held value never ages: the old threshold J dt
+    mutant = _run(rig, hold, y)  # the default n_age = 0: a held value never ages, the threshold J dt
     assert (mutant["alarm_mask"] >> 16).any()
+    assert np.array_equal(mutant["alarm_mask"], _run(rig, nan, y)["alarm_mask"])  # NaN and hold still agree
 
 
 def test_config_checkpoint_and_set_internal_cover_the_bridge(rig):
     obs = Observer(rig["dir"])
     nb = bridge_samples(rig["params"].dt)
     assert obs.default_config()["n_bridge"] == nb
+    assert obs.default_config()["n_age"] == 0
     for bad in (-1, bridge_samples(rig["params"].dt, 1.0) + 1):
-        with pytest.raises(Exception):
-            obs.init(y_meas=np.zeros(4) + 1.0, n_bridge=bad)
+        for key in ("n_bridge", "n_age"):
+            with pytest.raises(Exception):
+                obs.init(y_meas=np.zeros(4) + 1.0, **{key: bad})
     u, y = _record(rig, 1.0)
     hold, nan, _ = _v2v(u, 0.2, 2)
-    obs.init(y_meas=y[0])
+    obs.init(y_meas=y[0], n_age=nb)
     obs.run_update(nan[:7550], y[:7550])
     st = obs.state()
     assert 0 < st.u_age <= nb and st.u_lost > 0 and np.isfinite(st.u_prev_ref) and st.res.age_max > 0
@@ -181,7 +185,7 @@ def test_config_checkpoint_and_set_internal_cover_the_bridge(rig):
     # a corrupt count is refused by the checkpoint's validation
     for field, value in (("u_age", nb + 1), ("u_lost", nb + 2), ("u_prev_ref", np.inf)):
         bad = Observer(rig["dir"])
-        bad.init(y_meas=y[0])
+        bad.init(y_meas=y[0], n_age=nb)
         bad.run_update(nan[:100], y[:100])
         st = bad.state()
         setattr(st, field, value)

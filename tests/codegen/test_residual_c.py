@@ -150,12 +150,13 @@ def test_restore_rearms_the_residuals_and_a_corrupt_residual_state_is_refused(bu
     assert lib.lib.smo_save(bad, ckpt) == SMO_ERR_CHECKPOINT
 
 
-@pytest.mark.parametrize("bridging", [False, True])
-def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle, bridging):
+@pytest.mark.parametrize("aging", [False, True])
+def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle, aging):
     """u_prev constant: every block's |eta~| bound is delta_bar (2 jump + e^{-h Ts / tau_max} (jump + a_max)), h the
     blocks of memory; once the memory is full the C threshold equals threshold_const + eta_gain * that bound.
-    With lost-message bridging on (the default n_bridge) a constant u_prev reads as held: its age is n_bridge, each
-    block adds jump n_bridge and the u_prev range widened by jump n_bridge caps the |eta~| bound at eta_bar."""
+    With the residuals' hold bound on (cfg.n_age = n_bridge; the default n_age = 0 takes every u_prev as fresh) a
+    constant u_prev reads as held: its age is n_age, each block adds jump n_age and the u_prev range widened by
+    jump n_age caps the |eta~| bound at eta_bar."""
     from platoon_smo.codegen.binding import Observer
 
     d, summary = bundle
@@ -164,8 +165,8 @@ def test_threshold_in_c_is_the_designed_one_for_a_cruising_leader(bundle, bridgi
     u = u.copy()
     u[:, 0] = 0.0  # the leader cruises (the example's other inputs and measurements are kept)
     obs = Observer(d)
-    obs.init(y_meas=y[0], **({} if bridging else {"n_bridge": 0}))
-    nb = obs.default_config()["n_bridge"] if bridging else 0
+    nb = obs.default_config()["n_bridge"] if aging else 0
+    obs.init(y_meas=y[0], n_age=nb)
     out = obs.run_update(np.vstack([u, u]), np.vstack([y, y]))  # 6 s: every window and the 1 s memory are full
     n_mem = round(res["t_mem"] / res["Ts"])
     jump = res["jump"][0]
