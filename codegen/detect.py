@@ -326,6 +326,7 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     phase = out["phase"].astype(int)
     eps = _episodes(t, alarm, out["alarm_mask"].astype(int), channels, dt, rnames)
     unusable = (events & EVENTS["unusable"]) != 0
+    bridged = (events & EVENTS["bridged"]) != 0  # a lost u_prev predicted by the last message (cfg.n_bridge)
     tp = np.flatnonzero((events & EVENTS["trust_point"]) != 0)
     trust = [{"t_s": float(t[0]), "why": "start (smo_init_from_measurement)"}] + [
         {"t_s": float(t[k]), "why": "the end of a long gap" if k > 0 and unusable[k - 1]
@@ -341,7 +342,8 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
         "duration_s": float(n * dt), "first_alarm_s": eps[0]["start_s"] if eps else None,
         "alarms": eps, "alarm_fraction": float(alarm.mean()), "merge_s": MERGE_S,
         "trust_points": trust,
-        "unusable_fraction": float(unusable.mean()), "armed_fraction": float(armed.mean()),
+        "unusable_fraction": float(unusable.mean()), "bridged_fraction": float(bridged.mean()),
+        "armed_fraction": float(armed.mean()),
         "phase_fractions": {nm: float((phase == v).mean()) for nm, v in PHASES.items()},
         "final_estimates": {d: float(out["estimate"][-1, j]) for j, d in enumerate(deltas)},
         "residuals": _residual_summary(t, out, rnames) if rnames else None,
@@ -604,7 +606,8 @@ def run(args) -> int:
           + (f", {len(s['alarms'])} alarm(s), the first at {first['start_s']:.3f} s on {'+'.join(first['causes'])}"
              if first else "")
           + f"; armed {100 * s['armed_fraction']:.1f} % of {s['duration_s']:.1f} s, unusable "
-          f"{100 * s['unusable_fraction']:.2f} %, {len(s['trust_points'])} trust point(s)"
+          f"{100 * s['unusable_fraction']:.2f} %, u_prev bridged {100 * s['bridged_fraction']:.2f} %, "
+          f"{len(s['trust_points'])} trust point(s)"
           + (f"; jitter flagged on {', '.join(flagged)}" if flagged else "")
           + f"; design {label} ({deploy}); wrote {final_path(args, args.out)}/"
           + "{detect.csv,detect.json,fig_detect.png}")

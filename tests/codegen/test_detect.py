@@ -82,10 +82,10 @@ def test_example_log_rates_units_and_lost_packets_are_reported(healthy):
     assert rep["u_prev"]["dropouts"] >= 5 and rep["u_prev"]["longest_interval_s"] == pytest.approx(0.6, abs=0.003)
     assert rep["u_prev"]["stale_fraction"] == pytest.approx(0.3 / 30, rel=0.05)
     assert rep["gap"]["dropouts"] == 0 and rep["v"]["stale_fraction"] == 0
-    # the missing u_prev goes to the fault policy: unusable samples, then a trust point at the end of the gap
-    assert doc["unusable_fraction"] == pytest.approx(0.3 / 30, rel=0.05)
-    assert doc["trust_points"][0]["why"].startswith("start")
-    assert [round(p["t_s"], 1) for p in doc["trust_points"][1:]] == [21.5]
+    # the missing u_prev goes to the fault policy: its 0.3 s after the timeout are within the bridge (0.5 s), so
+    # they are predicted by the last message (bridged), not unusable, and no trust point follows the start
+    assert doc["bridged_fraction"] == pytest.approx(0.3 / 30, rel=0.05) and doc["unusable_fraction"] == 0
+    assert doc["trust_points"][0]["why"].startswith("start") and len(doc["trust_points"]) == 1
     # the values are in SI after conversion (cm, km/h, g): the gap starts near r + h_ref v = 7.1 m
     first = (healthy[0] / "detect.csv").read_text().splitlines()[1].split(",")
     cols = (healthy[0] / "detect.csv").read_text().splitlines()[0].split(",")
