@@ -35,7 +35,7 @@ from platoon_smo.common.temps import reap_stale, temp_prefix
 from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import MEASUREMENTS, LoopInputs, LoopResult, observer_initial_state, observer_rows, recording_buffers
-from .noise import seed_key
+from .noise import loss_key, seed_key
 from .plant import Platoon
 
 __all__ = ["CompiledLoop", "PolicyTrace", "DETECTORS", "POLICY_STARTS", "SimStatus", "SimInputs", "SimBuffers",
@@ -117,6 +117,9 @@ class CompiledLoop:
         if start not in POLICY_STARTS or (start == "measurement" and detector != "policy"):
             raise SignalError(f"start must be one of {list(POLICY_STARTS) if detector == 'policy' else ['true']} "
                               f"with detector {detector!r}; got {start!r}")
+        if inputs.lost == "nan" and detector != "policy":
+            raise SignalError("lost V2V messages as NaN (lost='nan') need the policy detector: the raw step "
+                              "refuses a non-finite input")
         if initial is not None and detector != "legacy":
             raise SignalError("initial is the legacy detector's start; the policy starts with start='measurement'")
         if abs(platoon.dt - self.dt) > 1e-15 * max(1.0, self.dt):
@@ -129,7 +132,8 @@ class CompiledLoop:
         c = np.ascontiguousarray  # every array stays referenced here while the C runs
         arrays = {"Ad": c(platoon.Ad), "Bd": c(platoon.Bd), "s0": c(platoon.s0),
                   "zeta_bar": c(inputs.zeta_bar, dtype=float), "delta_u": c(inputs.delta_u),
-                  "delta_y": c(inputs.delta_y), "d": c(inputs.d), "xt0": xt0, "z0": z0}
+                  "delta_y": c(inputs.delta_y), "d": c(inputs.d), "xt0": xt0, "z0": z0,
+                  "n_hold_y": c(inputs.n_hold_y, dtype=np.int64)}
         ins = _struct(
             SimInputs, n=N, K=K, link=inputs.link, d_car=inputs.d_car, decimate=M, detector=DETECTORS[detector],
             start=POLICY_STARTS[start], L=platoon.L, r=platoon.r, h_ref=platoon.h_ref,
@@ -138,11 +142,13 @@ class CompiledLoop:
             t_transient=float(cfg["t_transient"] if t_transient is None else t_transient),
             threshold_mode=THRESHOLD_MODES[cfg["threshold_mode"] if threshold_mode is None else threshold_mode],
             epsilon=float(cfg["epsilon"] if epsilon is None else epsilon),
-            **arrays)
+            n_hold_u=int(inputs.n_hold_u), loss=float(inputs.loss), loss_key=loss_key(inputs.seed),
+            lost_nan=int(inputs.lost == "nan"), **arrays)
         o = recording_buffers(K, N, M, self.nd.p, 1 + self.nd.h)  # the C loop writes every entry (markers too)
         trace = PolicyTrace(np.zeros(K, dtype=np.uint8), np.zeros(nl, dtype=np.int64), np.zeros(nl, dtype=np.int64))
         rec = _struct(SimBuffers, armed=trace.armed, **{k: o[k] for k, _ in SimBuffers._fields_ if k != "armed"})
-        cnt = _struct(SimCounters, n_unusable=trace.n_unusable, n_trust=trace.n_trust,
+        n_lost = np.zeros(nl, dtype=np.int64)
+        cnt = _struct(SimCounters, n_unusable=trace.n_unusable, n_trust=trace.n_trust, n_lost=n_lost,
                       **{k: o[k] for k, _ in SimCounters._fields_ if k not in _TRACE_COUNTERS})
         obs = ctypes.create_string_buffer(self.lib.sim_sizeof(3) * nl)
         rc = self.lib.sim_run(ctypes.byref(ins), ctypes.cast(obs, ctypes.c_void_p), ctypes.byref(rec),
@@ -151,7 +157,7 @@ class CompiledLoop:
             what = self.lib.sim_strerror(rc) or self.lib.smo_strerror(rc)
             loop = "the compiled loop" + (" (policy)" if detector == "policy" else "")
             raise SignalError(f"{loop} failed with code {rc} ({what.decode()}) at sample {cnt.k_fail}")
-        return LoopResult(platoon.dt, M, **o, link=inputs.link, backend="c",
+        return LoopResult(platoon.dt, M, **o, link=inputs.link, backend="c", extra={"n_lost": n_lost},
                           policy=trace if detector == "policy" else None)
 
     def _starts(self, platoon: Platoon, initial, true_state: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -196,6 +202,7 @@ class SimStatus(enum.IntEnum):
     ERR_START = -108
     ERR_ATTACK = -109
     ERR_FAULT = -110
+    ERR_LOSS = -111
 
 
 _D, _U8, _L = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_ubyte), ctypes.POINTER(ctypes.c_long)
@@ -219,7 +226,8 @@ class SimInputs(ctypes.Structure):
                 ("start", _I), ("Ad", _D), ("Bd", _D), ("s0", _D), ("L", _F), ("r", _F), ("h_ref", _F),
                 ("key", ctypes.c_uint64), ("hold", _LONG), ("zeta_bar", _D), ("delta_u", _D), ("delta_y", _D),
                 ("d", _D), ("xt0", _D), ("z0", _D), ("use_defaults", _I), ("t_transient", _F),
-                ("threshold_mode", _I), ("epsilon", _F)]
+                ("threshold_mode", _I), ("epsilon", _F), ("n_hold_y", _L), ("n_hold_u", _LONG), ("loss", _F),
+                ("loss_key", ctypes.c_uint64), ("lost_nan", _I)]
 
 
 class SimBuffers(ctypes.Structure):
@@ -235,11 +243,11 @@ class SimCounters(ctypes.Structure):
     """sim_counters of sim_driver.c: per link (LoopResult's markers, PolicyTrace's counts), then k_fail."""
 
     _fields_ = [("first_alarm", _L), ("first_crash", _L), ("crash_rel_speed", _D), ("min_gap", _D),
-                ("n_unusable", _L), ("n_trust", _L), ("k_fail", _LONG)]
+                ("n_unusable", _L), ("n_trust", _L), ("n_lost", _L), ("k_fail", _LONG)]
 
 
-#: the counters that go to the PolicyTrace, not the LoopResult
-_TRACE_COUNTERS = ("n_unusable", "n_trust", "k_fail")
+#: the counters that go to the PolicyTrace, not the LoopResult (n_lost: LoopResult.extra["n_lost"])
+_TRACE_COUNTERS = ("n_unusable", "n_trust", "n_lost", "k_fail")
 
 
 def check_layout(lib: ctypes.CDLL, prefix: str, structs: dict[int, type[ctypes.Structure]]) -> None:

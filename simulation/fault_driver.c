@@ -8,7 +8,8 @@
  * smo_step, the e1(0) = 0 thresholds, no plausibility limits, unusable samples skipped).
  * Metrics are accumulated on the fly; an optional decimated trace feeds the figures.
  *
- * Sample k (t_k = k dt): y~ = [gap, rel, v_1, a_1](s_k) + zeta~(k) + attack; u_recv = u_0 + d_0(k) + attack;
+ * Sample k (t_k = k dt): y~ = [gap, rel, v_1, a_1](s_k) + zeta~(k) + attack; u_recv = u_0 + d_0(k) + attack,
+ * each held at its sensor rate (n_hold_y, n_hold_u; a lost V2V message held, or NaN to the detector: lost_nan);
  * the detector sees (u_recv, u_1, y~) after the detector-side fault of that sample, and reads the rows
  * SIM_OBS_ROWS of y~ (sim_rows.h, its model's outputs in its order; all four for Table 1).  Per-channel
  * metrics and the trace fill SMO_P (nu_fil, thresholds) and SMO_NDELTA (estimate) entries of their 4; the
@@ -63,7 +64,12 @@ static const int fd_rows[SMO_P] = SIM_OBS_ROWS;
     X(long, k_eval)             /* the sample after which the run is judged (the fault's end, the attack) */ \
     X(int, mode)                /* FD_POLICY or FD_LEGACY */                                                \
     X(int, n_stuck)             /* >= 0 overrides cfg.n_stuck; -1: the bundle's */                          \
-    X(long, every)              /* the trace's period in samples; 0: no trace */
+    X(long, every)              /* the trace's period in samples; 0: no trace */                            \
+    X(const long *, n_hold_y)   /* (4,) samples between refreshes of each measurement, >= 1 (sim_driver.c) */ \
+    X(long, n_hold_u)           /* samples between V2V messages u_0, >= 1 */                                \
+    X(double, loss)             /* probability that a message (not the first) is lost, in [0, 1] */         \
+    X(uint64_t, loss_key)       /* the loss draws' key (noise.py loss_key) */                              \
+    X(int, lost_nan)            /* 1: the detector gets NaN until the next message; 0: the last one held */
 
 /* X(type, name): the metrics, accumulated on the fly (mirrored by faults.py's _Metrics) */
 #define FD_METRICS(X)                                                                                        \
@@ -77,6 +83,7 @@ static const int fd_rows[SMO_P] = SIM_OBS_ROWS;
     X(long, n_numeric, )        /* legacy: steps refused as non-finite (a wedged state) */                  \
     X(long, n_held, )           /* samples not armed at k >= k_eval */                                      \
     X(long, restore_rc, )       /* smo_restore's code (FD_RESTORE) */                                       \
+    X(long, n_lost, )           /* V2V messages lost */                                                     \
     X(long, k_tight, )          /* first sample after the last re-arm with every finite threshold within   \
                                  * twice its value just before the fault (sensitivity back), -1: never */   \
     X(double, max_abs_nu_fil, [4]) /* after the last re-arm (or k_eval for legacy) */                         \
@@ -128,34 +135,53 @@ typedef struct {
     double thr_pre[4];  /* the tighter of the two thresholds just before the fault, per channel */
     long n_last;
     int started;        /* the detector has a state */
+    sim_clock ck;       /* sensor rates: which measurements and messages refresh at this sample */
+    double yh[4], uh;   /* the held measurements and the last message received */
+    int lost;           /* the message of this hold interval was lost */
 } fd_capsule;
 
 /* sample k */
 typedef struct {
     double y[4];     /* the measurements the controller reads (noise and attack included) */
-    double ur;       /* the received u_0 */
+    double ur;       /* the received u_0 the controller reads (the last message) */
+    double uo;       /* the one the detector reads (NaN while the message is lost, lost_nan) */
     double yd[4], ud[2], yo[SMO_P]; /* the detector's copy after its fault; the rows it reads */
     double gap;
     smo_output o;
     int armed;       /* the detector's alarm is its decision */
 } fd_sample;
 
-/* the measurements and the received input at t_k, attack included */
-static void fd_measure(const fd_capsule *cap, long k, fd_sample *x) {
+/* the measurements and the received input at t_k, attack included, after the sensor rates (sim_driver.c's
+ * sim_measure: a channel refreshes on its clock, a message every n_hold_u samples unless lost) */
+static void fd_measure(fd_capsule *cap, long k, fd_sample *x) {
     const fd_inputs *in = cap->in;
     const double *sp = cap->s, *sj = cap->s + 4;
+    const int atk = in->atk_ch >= 0 && k >= in->k_atk;
+    double y[4];
     int c;
+    sim_clock_tick(&cap->ck, in->n_hold_y, in->n_hold_u);
     x->gap = sp[0] - sj[0] - in->L;
-    x->y[0] = x->gap;
-    x->y[1] = sp[1] - sj[1];
-    x->y[2] = sj[1];
-    x->y[3] = sj[2];
-    for (c = 0; c < 4; ++c) x->y[c] += sim_noise(in->key, (uint64_t)k, 1, 0, c, in->zeta_bar[c]); /* one link, hold 1 */
-    x->ur = sp[3] + in->d[k];
-    if (in->atk_ch >= 0 && k >= in->k_atk) {
-        if (in->atk_ch < 4) x->y[in->atk_ch] += in->atk_amp;
-        else x->ur += in->atk_amp;
+    y[0] = x->gap;
+    y[1] = sp[1] - sj[1];
+    y[2] = sj[1];
+    y[3] = sj[2];
+    for (c = 0; c < 4; ++c) {
+        if (!cap->ck.fresh[c]) continue;
+        cap->yh[c] = y[c] + sim_noise(in->key, (uint64_t)k, 1, 0, c, in->zeta_bar[c]); /* one link, noise hold 1 */
+        if (atk && in->atk_ch == c) cap->yh[c] += in->atk_amp;
     }
+    memcpy(x->y, cap->yh, sizeof x->y);
+    if (cap->ck.fresh_u) {
+        cap->lost = in->loss > 0.0 && cap->ck.m > 0 && sim_loss_draw(in->loss_key, cap->ck.m, 1, 0) < in->loss;
+        if (cap->lost) {
+            cap->m->n_lost += 1;
+        } else {
+            cap->uh = sp[3] + in->d[k];
+            if (atk && in->atk_ch == 4) cap->uh += in->atk_amp;
+        }
+    }
+    x->ur = cap->uh;
+    x->uo = in->lost_nan && cap->lost ? NAN : x->ur;
 }
 
 /* the detector's copy of the sample, after the detector-side fault */
@@ -163,7 +189,7 @@ static void fd_detector_sample(fd_capsule *cap, long k, fd_sample *x) {
     const fd_inputs *in = cap->in;
     const int kind = in->kind;
     int c;
-    x->ud[0] = x->ur;
+    x->ud[0] = x->uo;
     x->ud[1] = cap->s[4 + 3];
     memcpy(x->yd, x->y, sizeof x->y);
     if (kind == FD_FREEZE && k == in->k0) {
@@ -348,12 +374,17 @@ static void fd_advance(fd_capsule *cap, long k, const fd_sample *x) {
 
 /* the first input out of range, SIM_OK if none */
 static int fd_check(const fd_inputs *in) {
+    int c;
     if (SMO_NU != 2) return SIM_ERR_INPUTS;
     if (in->K < 1) return SIM_ERR_SAMPLES;
     if (in->n < 0) return SIM_ERR_FAULT;
     if (in->every < 0) return SIM_ERR_DECIMATE;
     if (in->atk_ch < -1 || in->atk_ch > 4) return SIM_ERR_ATTACK;
     if (in->mode != FD_POLICY && in->mode != FD_LEGACY) return SIM_ERR_DETECTOR;
+    if (in->n_hold_u < 1) return SIM_ERR_DECIMATE;
+    for (c = 0; c < 4; ++c)
+        if (in->n_hold_y[c] < 1) return SIM_ERR_DECIMATE;
+    if (!(in->loss >= 0.0 && in->loss <= 1.0)) return SIM_ERR_LOSS;
     return SIM_OK;
 }
 
@@ -382,6 +413,7 @@ int fd_run(const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m, d
     if (in->n_stuck >= 0) cap.cfg.n_stuck = in->n_stuck;
     if (in->mode == FD_LEGACY) sim_legacy_config(&cap.cfg); /* as sim_run's legacy detector (sim_common.h) */
     memcpy(cap.s, in->s0, sizeof cap.s);
+    sim_clock_start(&cap.ck);
     for (k = 0; k < in->K; ++k) {
         fd_measure(&cap, k, &x);
         fd_detector_sample(&cap, k, &x);

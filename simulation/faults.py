@@ -36,8 +36,9 @@ from platoon_smo.common.numbers import readable
 from platoon_smo.designer.numeric import NumericDesign
 
 from .loop import MEASUREMENTS, measurement_zeta_bar, observer_rows
-from .noise import seed_key
+from .noise import loss_key, seed_key
 from .plant import build_platoon
+from .rates import SensorRates
 from .run import rounded
 
 __all__ = ["Case", "CaseResult", "FaultRig", "build_rig", "default_cases", "leader_profile", "run_matrix",
@@ -76,7 +77,9 @@ class _FdInputs(ctypes.Structure):
     _fields_ = [("K", _L), ("Ad", _D), ("Bd", _D), ("s0", _D), ("L", ctypes.c_double), ("r", ctypes.c_double),
                 ("h_ref", ctypes.c_double), ("key", ctypes.c_uint64), ("zeta_bar", _D), ("d", _D), ("atk_ch", _I),
                 ("atk_amp", ctypes.c_double), ("k_atk", _L), ("kind", _I), ("k0", _L), ("n", _L), ("mask", _I),
-                ("value", ctypes.c_double), ("k_eval", _L), ("mode", _I), ("n_stuck", _I), ("every", _L)]
+                ("value", ctypes.c_double), ("k_eval", _L), ("mode", _I), ("n_stuck", _I), ("every", _L),
+                ("n_hold_y", ctypes.POINTER(ctypes.c_long)), ("n_hold_u", _L), ("loss", ctypes.c_double),
+                ("loss_key", ctypes.c_uint64), ("lost_nan", _I)]
 
 
 class _Metrics(ctypes.Structure):
@@ -85,7 +88,8 @@ class _Metrics(ctypes.Structure):
     _fields_ = [("n_alarm", ctypes.c_long), ("n_alarm_after", ctypes.c_long), ("k_last_alarm", ctypes.c_long),
                 ("k_first_alarm_eval", ctypes.c_long), ("k_last_rearm", ctypes.c_long),
                 ("n_unusable", ctypes.c_long), ("n_trust", ctypes.c_long), ("n_numeric", ctypes.c_long),
-                ("n_held", ctypes.c_long), ("restore_rc", ctypes.c_long), ("k_tight", ctypes.c_long),
+                ("n_held", ctypes.c_long), ("restore_rc", ctypes.c_long), ("n_lost", ctypes.c_long),
+                ("k_tight", ctypes.c_long),
                 ("max_abs_nu_fil", ctypes.c_double * 4), ("max_ratio", ctypes.c_double * 4),
                 ("estimate_final", ctypes.c_double * 4), ("estimate_mean_last", ctypes.c_double * 4)]
 
@@ -200,6 +204,8 @@ class FaultRig:
     nd: NumericDesign
     dt: float
     summary: dict
+    #: the sensor rates and V2V loss of every recording (default: every sample, nothing lost)
+    rates: SensorRates = field(default_factory=SensorRates)
 
     def __post_init__(self):
         self.platoon = build_platoon(self.nd.params, 2, self.dt)
@@ -237,9 +243,13 @@ class FaultRig:
         P = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         Ad, Bd, s0 = (np.ascontiguousarray(a) for a in (pl.Ad, pl.Bd, pl.s0))
         k_atk = int(round((case.t0 if case.t_attack is None else case.t_attack) / dt))
+        hs = self.rates.holds(dt)
+        n_hold_y = np.ascontiguousarray(hs["n_hold_y"], dtype=np.int64)
         ins = _FdInputs(K, P(Ad), P(Bd), P(s0), pl.L, pl.r, pl.h_ref, seed_key(seed), P(zb), P(d), atk,
                         float(case.amplitude), k_atk, KINDS[case.kind], k0, n, mask, float(case.value), k_eval,
-                        MODES[mode], int(case.n_stuck), int(trace_every))
+                        MODES[mode], int(case.n_stuck), int(trace_every),
+                        n_hold_y.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), hs["n_hold_u"], hs["loss"],
+                        loss_key(seed), int(hs["lost"] == "nan"))
         rc = self.lib.fd_run(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m),
                              P(tr) if tr is not None else None)
         if rc != 0:
@@ -260,6 +270,8 @@ class FaultRig:
         res = CaseResult(case.name, mode, seed, t_end, bool(latched), int(m.n_alarm), int(m.n_alarm_after), ttc,
                          delay, list(m.max_abs_nu_fil)[:p], list(m.max_ratio)[:p], list(m.estimate_mean_last)[:nd_],
                          int(m.n_unusable), int(m.n_trust), int(m.n_numeric), int(m.restore_rc), tts)
+        if not self.rates.default:
+            res.extra["lost_messages"] = int(m.n_lost)
         return res, tr
 
 

@@ -22,11 +22,16 @@ import numpy as np
 from platoon_smo.common.errors import ModelError, SignalError
 from platoon_smo.designer.numeric import NumericDesign
 
-from .noise import noise_block
+from .noise import loss_draws, noise_block
 from .plant import Platoon
+from .rates import LOST_MODES as _LOST_MODES
 
 __all__ = ["LoopInputs", "LoopResult", "run_numpy", "MONITOR_FIELDS", "observer_initial_state",
-           "ReferenceLinkObserver", "MEASUREMENTS", "observer_rows", "to_measurements", "measurement_zeta_bar"]
+           "ReferenceLinkObserver", "MEASUREMENTS", "observer_rows", "to_measurements", "measurement_zeta_bar",
+           "LOST_MODES", "SampleHold"]
+
+#: what the observer gets while a V2V message is lost: the last message held, or NaN (the controller holds)
+LOST_MODES = _LOST_MODES
 
 #: the four measurements of every follower in the loop, in the order of y_meas and delta_y
 MEASUREMENTS = ("gap", "rel_speed", "v", "a")
@@ -50,6 +55,13 @@ class LoopInputs:
     d : (K,) that input (the imitated world of the stealthy scenario)
     seed, hold, zeta_bar : noise (:mod:`.noise`); zeta_bar (4,) per measurement (:func:`measurement_zeta_bar`)
     decimate : samples between rows of the decimated per-car record
+    n_hold_y : (4,) samples between refreshes of each measurement (sample-and-hold, every link, from k = 0):
+        the value at a refresh sample (truth + noise + attack) reaches the observer and the controller until
+        the next; 1 = every sample
+    n_hold_u : samples between the V2V messages u_{j-1} (every link)
+    loss : probability that a message (never the first) is lost, i.i.d. and seeded (:func:`.noise.loss_draws`)
+    lost : :data:`LOST_MODES`: while the last message is lost the observer gets it held ("hold") or NaN
+        ("nan", the policy detector only); the controller always holds the last message received
     """
 
     n_steps: int
@@ -62,6 +74,28 @@ class LoopInputs:
     hold: int
     zeta_bar: np.ndarray
     decimate: int = 100
+    n_hold_y: tuple = (1, 1, 1, 1)
+    n_hold_u: int = 1
+    loss: float = 0.0
+    lost: str = "hold"
+
+    @property
+    def rates_default(self) -> bool:
+        """Every measurement and message refreshed every sample, nothing lost: the loop without rates."""
+        return tuple(self.n_hold_y) == (1, 1, 1, 1) and self.n_hold_u == 1 and self.loss == 0.0
+
+    def _validate_rates(self) -> None:
+        hy = tuple(self.n_hold_y)
+        if len(hy) != 4 or not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1
+                                   for h in hy):
+            raise SignalError(f"n_hold_y must be 4 integers >= 1 (samples per refresh of {list(MEASUREMENTS)}); "
+                              f"got {self.n_hold_y!r}")
+        if isinstance(self.n_hold_u, bool) or not isinstance(self.n_hold_u, (int, np.integer)) or self.n_hold_u < 1:
+            raise SignalError(f"n_hold_u must be an integer >= 1 (samples per V2V message); got {self.n_hold_u!r}")
+        if not 0.0 <= self.loss <= 1.0:
+            raise SignalError(f"loss must be a probability in [0, 1]; got {self.loss!r}")
+        if self.lost not in LOST_MODES:
+            raise SignalError(f"lost must be one of {list(LOST_MODES)}; got {self.lost!r}")
 
     def validate(self, n_cars: int) -> None:
         """Raise SignalError naming the first bad field."""
@@ -85,6 +119,38 @@ class LoopInputs:
         if zb.shape != (len(MEASUREMENTS),):
             raise SignalError(f"zeta_bar must have one bound per measurement {list(MEASUREMENTS)}; got shape "
                               f"{zb.shape} (measurement_zeta_bar maps a model's per-channel vector)")
+        self._validate_rates()
+
+
+class SampleHold:
+    """The sensor rates and the V2V loss of :func:`run_numpy`, every link (sim_driver.c's sim_measure in numpy).
+
+    :meth:`apply` takes the fresh (N-1, 4) measurements and (N-1,) received inputs of sample k and returns
+    the held ones: (y the observer and the controller read, u the controller reads, u the observer reads).
+    ``n_lost`` (N-1,) counts the lost messages.
+    """
+
+    def __init__(self, inputs: LoopInputs, n_links: int):
+        self.inp = inputs
+        self.y = np.zeros((n_links, 4))
+        self.u = np.zeros(n_links)
+        self.lost = np.zeros(n_links, dtype=bool)
+        self.n_lost = np.zeros(n_links, dtype=np.int64)
+        self.hy = np.asarray(inputs.n_hold_y, dtype=np.int64)
+        n_msg = (inputs.n_steps - 1) // inputs.n_hold_u + 1
+        self.draws = loss_draws(inputs.seed, 0, n_msg, n_links) if inputs.loss > 0 else None
+
+    def apply(self, k: int, y: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The held (y, u for the controller, u for the observer) of sample k from its fresh values."""
+        fresh = k % self.hy == 0
+        self.y[:, fresh] = y[:, fresh]
+        if k % self.inp.n_hold_u == 0:
+            m = k // self.inp.n_hold_u
+            self.lost[:] = False if self.draws is None or m == 0 else self.draws[m] < self.inp.loss
+            self.n_lost += self.lost
+            self.u[~self.lost] = u[~self.lost]
+        u_obs = np.where(self.lost, np.nan, self.u) if self.inp.lost == "nan" else self.u
+        return self.y.copy(), self.u.copy(), u_obs
 
 
 @dataclass
@@ -178,6 +244,7 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
     w = np.zeros((N, 4))
     dvec = np.zeros(N)
     chunk = 4096
+    holds = None if inputs.rates_default else SampleHold(inputs, N - 1)
     for k in range(K):
         if k % chunk == 0:
             zeta = noise_block(inputs.seed, k, min(K, k + chunk), N - 1, inputs.zeta_bar, inputs.hold)
@@ -192,8 +259,11 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
         y[link - 1] += inputs.delta_y[k]
         u_recv = s[:-1, 3] + dvec[:-1]
         u_recv[link - 1] += inputs.delta_u[k]
+        u_obs = u_recv
+        if holds is not None:
+            y, u_recv, u_obs = holds.apply(k, y, u_recv)
         for j in range(1, N):
-            o = obs[j - 1].step(np.array([u_recv[j - 1], s[j, 3]]), y[j - 1])
+            o = obs[j - 1].step(np.array([u_obs[j - 1], s[j, 3]]), y[j - 1])
             if o["alarm"] and first_alarm[j - 1] < 0:
                 first_alarm[j - 1] = k
             if j == link:
@@ -208,7 +278,7 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
         first_crash[newc] = k
         crash_rel[newc] = y_true[newc, 1]
         out["y_meas"][k] = y[link - 1]
-        u_recv_rec[k] = u_recv[link - 1]
+        u_recv_rec[k] = u_obs[link - 1]
         gap_rec[k] = y_true[link - 1, 0]
         rel_rec[k] = y_true[link - 1, 1]
         e, de = platoon.controller_inputs(y)
@@ -217,7 +287,8 @@ def run_numpy(platoon: Platoon, inputs: LoopInputs, make_observer) -> LoopResult
         w[1:, 2] = u_recv
         w[:, 3] = dvec
         s = np.einsum("nij,nj->ni", platoon.Ad, s) + np.einsum("nij,nj->ni", platoon.Bd, w)
-    return LoopResult(platoon.dt, M, **out, link=link)
+    n_lost = holds.n_lost if holds is not None else np.zeros(N - 1, dtype=np.int64)
+    return LoopResult(platoon.dt, M, **out, link=link, extra={"n_lost": n_lost})
 
 
 def observer_rows(nd: NumericDesign) -> tuple[int, ...]:

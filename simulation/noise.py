@@ -10,6 +10,11 @@ compiled loop, the numpy loop and the imitated world of the stealthy scenario al
 noise without storing N x 600 000 x 4 numbers.  Each value is uniform on [-zeta_bar, zeta_bar)
 (zero mean, bounded by zeta_bar as `ass:bound` needs).  ``hold`` samples share one value (a sensor that
 refreshes every ``hold * dt`` seconds); the default 1 draws a new value every sample.
+
+The V2V packet loss is counter based the same way, on a key of its own (:func:`loss_key`): message m of
+link j is lost if ``splitmix64(loss_key + (m * n_links + j) * golden) / 2^64 < loss`` (:func:`loss_draws`;
+sim_common.h's sim_loss_draw), so the loss sequence is a pure function of (seed, m, j) and independent of
+the noise.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import numpy as np
 
 from platoon_smo.common.errors import ParameterError
 
-__all__ = ["noise_block", "seed_key", "splitmix64", "GOLDEN", "MASK64"]
+__all__ = ["noise_block", "seed_key", "splitmix64", "loss_key", "loss_draws", "GOLDEN", "MASK64", "LOSS_SALT"]
 
 MASK64 = (1 << 64) - 1
 GOLDEN = 0x9E3779B97F4A7C15
@@ -68,3 +73,24 @@ def noise_block(seed: int, k0: int, k1: int, n_links: int, zeta_bar, hold: int =
         z = splitmix64(key + idx * np.uint64(GOLDEN))
     u = (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
     return zb * (2.0 * u - 1.0)
+
+
+#: what :func:`loss_key` mixes into the noise key, so that the loss draws are a stream of their own
+LOSS_SALT = 0x10557A11C0FFEE01
+
+
+def loss_key(seed: int) -> int:
+    """The 64-bit key of the V2V loss draws of a seed: splitmix64(seed_key(seed) ^ LOSS_SALT)."""
+    z = np.array([seed_key(seed) ^ LOSS_SALT], dtype=np.uint64)
+    return int(splitmix64(z)[0])
+
+
+def loss_draws(seed: int, m0: int, m1: int, n_links: int) -> np.ndarray:
+    """(m1 - m0, n_links) uniform draws in [0, 1) of messages m0 <= m < m1 of every link (53 bits); a message
+    is lost if its draw is below the loss probability (the loops never lose message 0)."""
+    key = np.uint64(loss_key(seed))
+    m = np.arange(m0, m1, dtype=np.uint64)[:, None]
+    j = np.arange(n_links, dtype=np.uint64)[None, :]
+    with np.errstate(over="ignore"):
+        z = splitmix64(key + (m * np.uint64(n_links) + j) * np.uint64(GOLDEN))
+    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)

@@ -20,7 +20,8 @@ enum {
     SIM_ERR_DETECTOR = -107, /* an unknown detector (mode) */
     SIM_ERR_START = -108,    /* an unknown observer start, or one its detector does not take */
     SIM_ERR_ATTACK = -109,   /* the attacked channel is not -1 or in 0..4 */
-    SIM_ERR_FAULT = -110     /* a fault's length is negative */
+    SIM_ERR_FAULT = -110,    /* a fault's length is negative */
+    SIM_ERR_LOSS = -111      /* a V2V loss outside [0, 1], or lost messages as NaN without the fault policy */
 };
 
 /* the message of a SIM_ERR_* code, NULL for another (the smo_* codes: smo_strerror) */
@@ -37,6 +38,7 @@ const char *sim_strerror(int code) {
     case SIM_ERR_START: return "unknown observer start, or one the detector does not take";
     case SIM_ERR_ATTACK: return "the attacked channel is not -1 or 0..4";
     case SIM_ERR_FAULT: return "a fault's length is negative";
+    case SIM_ERR_LOSS: return "the V2V loss is not in [0, 1], or lost messages as NaN without the fault policy";
     default: return NULL;
     }
 }
@@ -74,6 +76,39 @@ static double sim_noise(uint64_t key, uint64_t kq, int n_links, int j, int c, do
     uint64_t z = sim_mix(key + idx * 0x9E3779B97F4A7C15ULL);
     double u = (double)(z >> 11) * (1.0 / 9007199254740992.0);
     return bar * (2.0 * u - 1.0);
+}
+
+/* the V2V loss draw of message m of link j (0-based, of n_links): uniform in [0, 1) on 53 bits, a pure
+ * function of (loss_key, m, j) as simulation/noise.py's loss_draws; message m is lost if the draw < loss */
+static double sim_loss_draw(uint64_t loss_key, uint64_t m, int n_links, int j) {
+    uint64_t idx = m * (uint64_t)n_links + (uint64_t)j;
+    return (double)(sim_mix(loss_key + idx * 0x9E3779B97F4A7C15ULL) >> 11) * (1.0 / 9007199254740992.0);
+}
+
+/* sample-and-hold of one run: which of the 4 measurements refresh at this sample (countdowns, no division) */
+typedef struct {
+    long left[4];  /* samples until channel c refreshes (0: this sample) */
+    long left_u;   /* samples until the next V2V message */
+    uint64_t m;    /* index of the V2V message of this sample (fresh_u), of the last one otherwise */
+    uint64_t n_msg; /* messages so far */
+    int fresh[4], fresh_u;
+} sim_clock;
+
+/* the clock at sample 0: every channel and the first message fresh */
+static void sim_clock_start(sim_clock *ck) {
+    memset(ck, 0, sizeof *ck);
+}
+
+/* this sample's refresh flags from the countdowns, then the countdowns advanced to the next sample */
+static void sim_clock_tick(sim_clock *ck, const long *n_hold_y, long n_hold_u) {
+    int c;
+    for (c = 0; c < 4; ++c) {
+        ck->fresh[c] = ck->left[c] == 0;
+        ck->left[c] = (ck->left[c] == 0 ? n_hold_y[c] : ck->left[c]) - 1;
+    }
+    ck->fresh_u = ck->left_u == 0;
+    if (ck->fresh_u) ck->m = ck->n_msg++;
+    ck->left_u = (ck->left_u == 0 ? n_hold_u : ck->left_u) - 1;
 }
 
 /* the raw smo_step's configuration in the studies (simulate, the fault matrix's legacy mode): the observer

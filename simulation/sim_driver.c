@@ -9,6 +9,12 @@
  *   e = y~(1) - (r + h_ref y~(3)), de = y~(2) - h_ref y~(4)     (Ploeg controller, Sec. II-A)
  *   s_j <- Ad_j s_j + Bd_j [e, de, u_recv_j, d_j]                (exact ZOH step, plant.py)
  * The noise is the counter-based splitmix64 of simulation/noise.py (bit-identical, sim_common.h).
+ * Sensor rates (sample-and-hold, every link): measurement c of y~_j refreshes every n_hold_y[c] samples (from
+ * k = 0) with its value at that sample (truth + noise + attack), held in between for the observer AND the
+ * controller; u_recv_j is a V2V message every n_hold_u samples, each (but the first) lost with probability
+ * `loss` (sim_loss_draw, counter-based and seeded as the noise): the last message received stays held for
+ * the controller, and for the observer too unless lost_nan (then NaN until the next message arrives).
+ * All holds 1 and loss 0 is the loop without rates, bit for bit.
  * The controller reads all four measurements; the observer only the rows SIM_OBS_ROWS (sim_rows.h, written
  * at build time from the model's output names by driver.py; {0, 1, 2, 3} for the paper's y~).  Its arrays
  * (nu_fil, thresholds) have SMO_P columns, the estimate SMO_NDELTA.
@@ -78,7 +84,12 @@ static const int sim_rows[SMO_P] = SIM_OBS_ROWS;
     X(int, use_defaults)        /* 1: the detector's configuration as it is; 0: the three below replace */  \
     X(double, t_transient)      /* its t_transient, threshold_mode and epsilon */                           \
     X(int, threshold_mode)                                                                                   \
-    X(double, epsilon)
+    X(double, epsilon)                                                                                       \
+    X(const long *, n_hold_y)   /* (4,) samples between refreshes of each measurement, >= 1 (1: every one) */ \
+    X(long, n_hold_u)           /* samples between V2V messages u_{j-1}, >= 1 */                             \
+    X(double, loss)             /* probability that a message (not the first) is lost, in [0, 1] */         \
+    X(uint64_t, loss_key)       /* the loss draws' key (noise.py loss_key) */                              \
+    X(int, lost_nan)            /* 1: the observer gets NaN until the next message (SIM_POLICY); 0: held */
 
 /* X(type, name): the records, each named as the LoopResult field (or PolicyTrace field) it becomes */
 #define SIM_BUFFERS(X)                                                                                       \
@@ -103,6 +114,7 @@ static const int sim_rows[SMO_P] = SIM_OBS_ROWS;
     X(double *, min_gap)                                                                                     \
     X(long *, n_unusable)       /* SIM_POLICY: samples the policy bridged */                                \
     X(long *, n_trust)          /* SIM_POLICY: trust points taken (the first start included) */             \
+    X(long *, n_lost)           /* V2V messages lost */                                                     \
     X(long, k_fail)             /* written: the sample of a failing smo_* call, -1 otherwise */
 
 #define SIM_DECLARE(type, name) type name;
@@ -130,12 +142,16 @@ const char *sim_layout(int i, int *which, long *offset, long *size) {
 
 /* the first input out of range, SIM_OK if none */
 static int sim_check(const sim_inputs *in) {
+    int c;
     if (SMO_NU != 2) return SIM_ERR_INPUTS;
     if (in->n < 2 || in->n > SIM_MAX_CARS) return SIM_ERR_CARS;
     if (in->K < 1) return SIM_ERR_SAMPLES;
     if (in->link < 1 || in->link > in->n - 1) return SIM_ERR_LINK;
     if (in->d_car < -1 || in->d_car > in->n - 1) return SIM_ERR_D_CAR;
-    if (in->decimate < 1 || in->hold < 1) return SIM_ERR_DECIMATE;
+    if (in->decimate < 1 || in->hold < 1 || in->n_hold_u < 1) return SIM_ERR_DECIMATE;
+    for (c = 0; c < 4; ++c)
+        if (in->n_hold_y[c] < 1) return SIM_ERR_DECIMATE;
+    if (!(in->loss >= 0.0 && in->loss <= 1.0) || (in->lost_nan && in->detector != SIM_POLICY)) return SIM_ERR_LOSS;
     if (in->detector != SIM_LEGACY && in->detector != SIM_POLICY) return SIM_ERR_DETECTOR;
     if (in->start != SIM_START_STATE && (in->start != SIM_START_MEASUREMENT || in->detector != SIM_POLICY))
         return SIM_ERR_START;
@@ -150,14 +166,18 @@ typedef struct {
     unsigned char started[SIM_MAX_CARS]; /* per link: the observer has a state */
     sim_buffers *rec;
     sim_counters *cnt;
+    sim_clock ck;                        /* which measurements and messages refresh at this sample */
+    double yh[4 * SIM_MAX_CARS];         /* per link: the held measurements (noise and attack included) */
+    double uh[SIM_MAX_CARS];             /* per link: the last message received */
+    unsigned char lost[SIM_MAX_CARS];    /* per link: the message of this hold interval was lost */
 } sim_capsule;
 
 /* one link at one sample */
 typedef struct {
     double y[4];     /* the measurements y~ the controller reads (noise and attack included) */
     double yo[SMO_P]; /* the observer's rows of them */
-    double ua[2];    /* [u_recv, u_j] */
-    double ur, gap, rel;
+    double ua[2];    /* [u_recv, u_j] the observer reads (u_recv NaN while a lost message, lost_nan) */
+    double ur, gap, rel; /* ur: the u_recv the controller reads (the last message received) */
     smo_output o;
     int armed;       /* SIM_POLICY: phase NORMAL (the alarm is the decision) */
 } sim_sample;
@@ -195,7 +215,7 @@ static int sim_observe(sim_capsule *cap, int j, sim_sample *x) {
 static void sim_record(sim_capsule *cap, long k, const sim_sample *x) {
     sim_buffers *rec = cap->rec;
     memcpy(rec->y_meas + 4 * k, x->y, sizeof x->y);
-    rec->u_recv[k] = x->ur;
+    rec->u_recv[k] = x->ua[0]; /* what the observer received (NaN while a message is lost, lost_nan) */
     memcpy(rec->nu_fil + SMO_P * k, x->o.nu_fil, sizeof(double) * SMO_P);
     memcpy(rec->threshold + SMO_P * k, x->o.threshold, sizeof(double) * SMO_P);
     memcpy(rec->threshold_lo + SMO_P * k, x->o.threshold_lo, sizeof(double) * SMO_P);
@@ -216,16 +236,46 @@ static void sim_advance(const sim_inputs *in, int j, const double *sj, const dou
     }
 }
 
+/* the held measurements and message of link j (1-based) at sample k: a channel refreshes (true value, noise
+ * and attack at k) on its clock, a message arrives every n_hold_u samples unless lost (held: the last one) */
+static void sim_measure(sim_capsule *cap, long k, int j, const double *s, uint64_t kq, sim_sample *x) {
+    const sim_inputs *in = cap->in;
+    const double *sp = s + 4 * (j - 1), *sj = s + 4 * j, truth[4] = {sp[0] - sj[0] - in->L, sp[1] - sj[1], sj[1], sj[2]};
+    double *yh = cap->yh + 4 * (j - 1);
+    int c;
+    x->gap = truth[0];
+    x->rel = truth[1];
+    for (c = 0; c < 4; ++c) {
+        if (!cap->ck.fresh[c]) continue;
+        yh[c] = truth[c] + sim_noise(in->key, kq, in->n - 1, j - 1, c, in->zeta_bar[c]);
+        if (j == in->link) yh[c] += in->delta_y[4 * k + c];
+    }
+    memcpy(x->y, yh, sizeof x->y);
+    if (cap->ck.fresh_u) {
+        cap->lost[j - 1] = in->loss > 0.0 && cap->ck.m > 0 &&
+                           sim_loss_draw(in->loss_key, cap->ck.m, in->n - 1, j - 1) < in->loss;
+        if (cap->lost[j - 1]) {
+            cap->cnt->n_lost[j - 1] += 1;
+        } else {
+            cap->uh[j - 1] = sp[3] + (in->d_car == j - 1 ? in->d[k] : 0.0);
+            if (j == in->link) cap->uh[j - 1] += in->delta_u[k];
+        }
+    }
+    x->ur = cap->uh[j - 1];
+    x->ua[0] = in->lost_nan && cap->lost[j - 1] ? NAN : x->ur;
+    x->ua[1] = sj[3];
+}
+
 /* all K samples; every observer already started (or, SIM_POLICY, waiting for a usable measurement) */
 static int sim_loop(sim_capsule *cap) {
     const sim_inputs *in = cap->in;
     sim_counters *cnt = cap->cnt;
     const int n = in->n, link = in->link, d_car = in->d_car, decimate = in->decimate;
     const long K = in->K, hold = in->hold;
-    const double L = in->L, r = in->r, h_ref = in->h_ref, *d = in->d, *zeta_bar = in->zeta_bar;
+    const double r = in->r, h_ref = in->h_ref, *d = in->d;
     sim_sample x;
     double s[4 * SIM_MAX_CARS], sn[4], w[4];
-    double *y = x.y;
+    const double *y = x.y;
     int j, c, i, rc;
     long k;
     uint64_t kq;
@@ -233,30 +283,18 @@ static int sim_loop(sim_capsule *cap) {
     memcpy(s, in->s0, sizeof(double) * 4 * (size_t)n);
     for (k = 0; k < K; ++k) {
         kq = (uint64_t)(k / hold);
+        sim_clock_tick(&cap->ck, in->n_hold_y, in->n_hold_u);
         if (k % decimate == 0) memcpy(cap->rec->states + (k / decimate) * 4 * n, s, sizeof(double) * 4 * (size_t)n);
         memcpy(cap->rec->pair + k * 8, s + 4 * (link - 1), sizeof(double) * 8);
         /* followers from the back, so every car still sees its predecessor's state at t_k */
         for (j = n - 1; j >= 1; --j) {
-            const double *sp = s + 4 * (j - 1), *sj = s + 4 * j;
-            x.gap = sp[0] - sj[0] - L;
-            x.rel = sp[1] - sj[1];
-            y[0] = x.gap;
-            y[1] = x.rel;
-            y[2] = sj[1];
-            y[3] = sj[2];
-            for (c = 0; c < 4; ++c) y[c] += sim_noise(in->key, kq, n - 1, j - 1, c, zeta_bar[c]);
-            x.ur = sp[3] + (d_car == j - 1 ? d[k] : 0.0);
-            if (j == link) {
-                for (c = 0; c < 4; ++c) y[c] += in->delta_y[4 * k + c];
-                x.ur += in->delta_u[k];
-            }
+            const double *sj = s + 4 * j;
+            sim_measure(cap, k, j, s, kq, &x);
             if (x.gap < cnt->min_gap[j - 1]) cnt->min_gap[j - 1] = x.gap;
             if (x.gap <= 0.0 && cnt->first_crash[j - 1] < 0) {
                 cnt->first_crash[j - 1] = k;
                 cnt->crash_rel_speed[j - 1] = x.rel;
             }
-            x.ua[0] = x.ur;
-            x.ua[1] = sj[3];
             for (c = 0; c < SMO_P; ++c) x.yo[c] = y[sim_rows[c]];
             rc = sim_observe(cap, j - 1, &x);
             if (rc != SMO_OK) {
@@ -319,6 +357,9 @@ int sim_run(const sim_inputs *in, smo_state *obs, sim_buffers *rec, sim_counters
         cnt->min_gap[j] = INFINITY;
         cnt->n_unusable[j] = 0;
         cnt->n_trust[j] = 0;
+        cnt->n_lost[j] = 0;
+        cap.lost[j] = 0;
     }
+    sim_clock_start(&cap.ck);
     return sim_loop(&cap);
 }
