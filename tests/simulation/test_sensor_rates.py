@@ -1,0 +1,146 @@
+"""Sensor rates (sample-and-hold per measurement) and seeded V2V packet loss in the closed loops.
+
+The held values are compared bit for bit (the same double operations at the refresh sample); the compiled
+loop against the numpy loop with the tolerance of tests/simulation/test_simulation.py (atol 1e-9 in m, m/s).
+The measured loss rate is checked against a binomial tolerance: 5 standard deviations of the count.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from platoon_smo.common.errors import ParameterError, SignalError
+from platoon_smo.designer.numeric import numeric_design
+from platoon_smo.simulation.driver import build_driver
+from platoon_smo.simulation.loop import LoopInputs, ReferenceLinkObserver, run_numpy
+from platoon_smo.simulation.noise import loss_draws, noise_block
+from platoon_smo.simulation.plant import build_platoon
+from platoon_smo.simulation.rates import SensorRates, hold_samples
+
+needs_cc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+ZB = np.array([0.15, 0.3, 0.03, 0.15])
+HOLDS = dict(n_hold_y=(5, 5, 2, 2), n_hold_u=10, loss=0.2)
+
+
+@pytest.fixture(scope="module")
+def nd(params):
+    return numeric_design(params=params)
+
+
+@pytest.fixture(scope="module")
+def loop(nd, tmp_path_factory):
+    return build_driver(nd, build_root=tmp_path_factory.mktemp("ratesbuild"))
+
+
+def _inputs(K, link=1, seed=4, **kw):
+    t = np.arange(K) * 1e-4
+    dy = np.zeros((K, 4))
+    dy[:, 0] = np.where(t > 0.1, 0.3, 0.0)
+    return LoopInputs(K, link, np.where(t > 0.05, 0.7, 0.0), dy, 0, 0.3 * np.sin(5 * t), seed, 1, ZB, 50, **kw)
+
+
+def _true_y(pl, pair):
+    s = pair
+    return np.column_stack([s[:, 0, 0] - s[:, 1, 0] - pl.L, s[:, 0, 1] - s[:, 1, 1], s[:, 1, 1], s[:, 1, 2]])
+
+
+@needs_cc
+def test_held_channel_is_its_refresh_sample_until_the_next(params, loop):
+    pl = build_platoon(params, 3)
+    K = 2000
+    inp = _inputs(K, link=2, **HOLDS)
+    r = loop.run(pl, inp)
+    fresh = _true_y(pl, r.pair) + noise_block(4, 0, K, 2, ZB)[:, 1] + inp.delta_y
+    k = np.arange(K)
+    for c, n in enumerate(HOLDS["n_hold_y"]):
+        src = k - k % n  # the refresh sample every sample holds
+        assert np.array_equal(r.y_meas[:, c], fresh[src, c]), c
+    # u_recv: the last message received (held through a loss), constant between messages
+    u_true = r.pair[:, 0, 3] + inp.delta_u
+    m = k // 10
+    lost = np.zeros(m[-1] + 1, bool)
+    lost[1:] = loss_draws(4, 1, m[-1] + 1, 2)[:, 1] < 0.2
+    last = np.maximum.accumulate(np.where(~lost, np.arange(lost.size), 0))  # last message not lost
+    assert np.array_equal(r.u_recv, u_true[10 * last[m]])
+    assert r.extra["n_lost"][1] == np.count_nonzero(lost)
+
+
+@needs_cc
+def test_all_holds_one_is_the_loop_without_rates(params, loop):
+    pl = build_platoon(params, 3)
+    a = loop.run(pl, _inputs(1500, link=2))
+    b = loop.run(pl, _inputs(1500, link=2, n_hold_y=(1, 1, 1, 1), n_hold_u=1, loss=0.0))
+    for f in ("y_meas", "u_recv", "nu_fil", "states", "pair", "alarm"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+@needs_cc
+@pytest.mark.parametrize("n, link", [(2, 1), (3, 2)])
+def test_compiled_loop_with_rates_matches_numpy_loop(params, nd, loop, n, link):
+    pl = build_platoon(params, n)
+    inp = _inputs(3000, link, **HOLDS)
+    rc = loop.run(pl, inp)
+    rn = run_numpy(pl, inp, ReferenceLinkObserver.factory(nd, pl))
+    for f in ("y_meas", "u_recv", "gap", "pair", "states", "nu_fil", "threshold", "estimate"):
+        assert_allclose(getattr(rc, f), getattr(rn, f), rtol=0, atol=1e-9, err_msg=f)
+    assert np.array_equal(rc.alarm, rn.alarm)
+    assert np.array_equal(rc.extra["n_lost"], rn.extra["n_lost"])
+
+
+@needs_cc
+def test_loss_is_seeded_and_at_its_rate(params, loop):
+    pl = build_platoon(params, 4)
+    K, loss = 20000, 0.2
+    r1 = loop.run(pl, _inputs(K, seed=9, n_hold_u=10, loss=loss))
+    r2 = loop.run(pl, _inputs(K, seed=9, n_hold_u=10, loss=loss))
+    r3 = loop.run(pl, _inputs(K, seed=10, n_hold_u=10, loss=loss))
+    assert np.array_equal(r1.extra["n_lost"], r2.extra["n_lost"]) and np.array_equal(r1.u_recv, r2.u_recv)
+    assert not np.array_equal(r1.u_recv, r3.u_recv)
+    n_msg = 3 * ((K - 1) // 10)  # 3 links; message 0 is never lost
+    lost = int(r1.extra["n_lost"].sum())
+    assert abs(lost - loss * n_msg) <= 5 * np.sqrt(n_msg * loss * (1 - loss)), (lost, n_msg)
+
+
+@needs_cc
+def test_nan_mode_reaches_the_observer_not_the_controller(params, loop):
+    pl = build_platoon(params, 3)
+    K = 6000
+    held = loop.run(pl, _inputs(K, link=2, **HOLDS), detector="policy")
+    nan = loop.run(pl, _inputs(K, link=2, lost="nan", **HOLDS), detector="policy")
+    for f in ("pair", "states", "gap", "y_meas"):  # the plant (and so the controller's inputs) is the same
+        assert np.array_equal(getattr(held, f), getattr(nan, f)), f
+    gone = np.isnan(nan.u_recv)
+    assert gone.any() and not np.isnan(held.u_recv).any()
+    assert np.array_equal(nan.u_recv[~gone], held.u_recv[~gone])
+    assert np.count_nonzero(gone) == 10 * nan.extra["n_lost"][1]  # each lost message: its 10 samples
+    assert nan.policy.n_unusable[1] >= np.count_nonzero(gone)
+
+
+@needs_cc
+def test_nan_mode_needs_the_policy(params, loop):
+    with pytest.raises(SignalError, match="policy"):
+        loop.run(build_platoon(params, 2), _inputs(100, lost="nan", loss=0.5))
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(n_hold_y=(1, 0, 1, 1)), "n_hold_y"), (dict(n_hold_u=0), "n_hold_u"), (dict(loss=1.5), "loss"),
+    (dict(lost="drop"), "lost")])
+def test_loop_inputs_refuse_bad_rates(kw, match):
+    with pytest.raises(SignalError, match=match):
+        _inputs(10, **kw).validate(2)
+
+
+def test_rates_to_holds_and_refusals():
+    assert SensorRates(25.0, 100.0, 10.0, 0.1).holds(1e-4) == {
+        "n_hold_y": (400, 400, 100, 100), "n_hold_u": 1000, "loss": 0.1, "lost": "hold"}
+    assert SensorRates().holds(1e-4)["n_hold_y"] == (1, 1, 1, 1) and SensorRates().default
+    for hz, match in ((30.0, "not an integer number of samples"), (2e4, "faster than"), (0.5, "at least"),
+                      (float("nan"), "finite")):
+        with pytest.raises(ParameterError, match=match):
+            hold_samples("radar_hz", hz, 1e-4)
+    with pytest.raises(ParameterError, match="v2v_loss"):
+        SensorRates(v2v_loss=1.0).check()
