@@ -34,7 +34,7 @@ from platoon_smo.common.limits import MAX_CAMPAIGN_WORKERS
 from platoon_smo.common.progress import Progress
 
 from .report import information_limit, write_report
-from .spec import INPUT_COLUMNS, SEC6_CLASSES, CampaignSpec, chunk_ranges, params_fields, plan
+from .spec import SEC6_CLASSES, CampaignSpec, chunk_ranges, params_fields, plan
 from .stats import aggregate, rounded
 from .store import Store
 from .worker import WorkerSpec, run_chunk
@@ -292,7 +292,7 @@ def _compute(client, ws: WorkerSpec, table: dict, ranges, todo, store: Store, pr
         if c is None:
             return False
         lo, hi = ranges[c]
-        fut = client.submit(run_chunk, ws, {k: table[k][lo:hi] for k in INPUT_COLUMNS}, pure=False)
+        fut = client.submit(run_chunk, ws, {k: v[lo:hi] for k, v in table.items()}, pure=False)
         owner[fut.key] = c
         ac.add(fut)
         return True
@@ -308,7 +308,7 @@ def _compute(client, ws: WorkerSpec, table: dict, ranges, todo, store: Store, pr
             c = owner.pop(fut.key)
             r = fut.result()
             lo, hi = ranges[c]
-            cols = {k: table[k][lo:hi] for k in INPUT_COLUMNS}
+            cols = {k: v[lo:hi] for k, v in table.items()}
             cols.update(r["columns"])
             store.write_part(c, cols)
             comp_s += r["seconds"]

@@ -106,7 +106,8 @@ def markdown(s: dict, command: str) -> str:
     L += ["", "![false alarms](fig_false_alarm.png)", "", "## Findings", "",
           "Read from the tables of this file (generated; every number is in campaign.json).", ""]
     L += [f"- {x}" for x in findings(s)]
-    L += _md_detection(s, multi) + _md_limit(s) + _md_harm(s, multi) + _md_reference_runs(s, multi)
+    L += _md_detection(s, multi) + _md_limit(s) + _md_harm(s, multi) + _md_blind_time(s)
+    L += _md_reference_runs(s, multi)
     if s["runs"]["errors"]:
         L += ["", "## Runs the loop refused", ""] + [f"- `{m}`" for m in s["runs"]["error_messages"]]
     L += ["", "## Definitions", ""] + [f"- **{k}**: {v}" for k, v in sorted(s["definitions"].items())]
@@ -131,6 +132,26 @@ def _md_header(s: dict, command: str) -> list[str]:
             "- Detector (deploy option): " + "; ".join(f"`{k}` = {v['option']}, {v['T']}, {v['step']}, {v['config']}"
                                                       for k, v in sorted(s.get("detectors", {}).items())) + ".",
             "- Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(s["versions"].items())) + ".", ""]
+
+
+def _md_blind_time(s: dict) -> list[str]:
+    """The section "Blind time against V2V loss" (a spec sweeping v2v_loss only)."""
+    if not s.get("blind_time"):
+        return []
+    L = ["", "## Blind time against V2V loss", "",
+         "Sample runs by V2V loss rate and what a lost message gives the detector (the controller always holds "
+         "the last message); blind fraction: share of the samples after t_transient with the monitored link's "
+         "detector not armed.", "",
+         "| loss rate | lost mode | runs | mean blind fraction | mean lost messages | false alarms (healthy) |",
+         "|---|---|---|---|---|---|"]
+    for r in s["blind_time"]:
+        lab = (_f(r["v2v_loss"]) if "v2v_loss_bin" not in r
+               else f"[{_f(r['v2v_loss_bin'][0])}, {_f(r['v2v_loss_bin'][1])}]")
+        fa = r["false_alarms"]
+        far = f"{fa['k']} of {fa['n']} ({_ci(fa)})" if fa["n"] else "–"
+        L.append(f"| {lab} | {r['v2v_lost']} | {r['runs']} | {_f(r['blind_fraction'])} | "
+                 f"{_f(r['lost_messages'])} | {far} |")
+    return L
 
 
 def _md_false_alarms(s: dict) -> list[str]:

@@ -31,6 +31,16 @@ The file (``examples/campaign_small.toml`` is a worked example)::
                                    # deployed bundle (paper's T, fault policy smo_update); "stabilised" =
                                    # option (b); "legacy" = the raw smo_step of platoon-smo simulate
     fault = ["none"]               # faults of the fault-injection matrix
+    # sensor rates (sample-and-hold on every link, simulation/rates.py); 0 = every sample (the default, the
+    # loop without rates); a rate must be an integer number of samples of dt and at most 1/dt
+    radar_hz = 0.0                 # Hz, gap and rel_speed (a radar: 10-25 typical); a value list only
+    can_hz = 0.0                   # Hz, v and a (the CAN bus: 50-100 typical); a value list only
+    v2v_hz = 0.0                   # Hz, the received u_{i-1} (V2V: 10 typical); a value list only
+    v2v_loss = 0.0                 # probability in [0, 0.99] that a V2V message is lost (0.1-0.3 typical),
+                                   # i.i.d. and seeded per run; takes a range
+    v2v_lost = "hold"              # what the observer gets while a message is lost: "hold" (the last one)
+                                   # or "nan" (the fault policy bridges it; deploy "legacy" refuses it); the
+                                   # controller always holds the last message received
 
     [[attack]]
     class = "healthy"              # healthy | step | quantifiable | stealthy | nonstealthy
@@ -80,7 +90,7 @@ __all__ = ["CampaignSpec", "AttackCell", "Axis", "load_spec", "parse_spec", "pla
            "chunk_ranges", "params_fields", "params_from_fields", "design_label", "parse_design",
            "CLASSES", "SEC6_CLASSES", "CHANNELS", "CHANNEL_UNITS", "AXES", "DOES", "KNOWLEDGE",
            "MAX_RUNS", "MAX_SAMPLES", "RUN_COST_S", "CHUNK_TARGET_S", "MAX_PARTS", "T_ON", "LEADER_PERIOD", "STARTS",
-           "INPUT_COLUMNS"]
+           "INPUT_COLUMNS", "RATE_AXES", "RATE_DEFAULTS", "input_columns"]
 
 #: attack classes: no attack, a step on one channel, and Sec. VI's three constructions
 CLASSES = ("healthy", "step", "quantifiable", "stealthy", "nonstealthy")
@@ -89,7 +99,14 @@ SEC6_CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 CHANNELS = {"gap": ("y", 0), "rel_speed": ("y", 1), "v": ("y", 2), "a": ("y", 3), "u_prev": ("u", None)}
 CHANNEL_UNITS = {c: UNITS[c] for c in CHANNELS}
 #: the sweep axes, outermost first in a grid (runs sharing a compiled loop stay together)
-AXES = ("design", "deploy", "start", "tau", "vehicles", "fault", "leader", "r_tau", "noise")
+AXES = ("design", "deploy", "start", "tau", "vehicles", "fault", "leader", "r_tau", "noise", "radar_hz", "can_hz",
+        "v2v_hz", "v2v_loss", "v2v_lost")
+#: the sensor-rate axes (simulation/rates.py): at their defaults (:data:`RATE_DEFAULTS`) they leave a spec's
+#: hash, its run table and its outcome columns as they were without them
+RATE_AXES = ("radar_hz", "can_hz", "v2v_hz", "v2v_loss", "v2v_lost")
+RATE_DEFAULTS = {"radar_hz": 0.0, "can_hz": 0.0, "v2v_hz": 0.0, "v2v_loss": 0.0, "v2v_lost": "hold"}
+#: the axes whose values are strings
+_STRING_AXES = ("design", "deploy", "start", "fault", "v2v_lost")
 #: observer starts: at the true state (as platoon-smo simulate) or from the first measurement (as the
 #: bundle's smo_init_from_measurement: x~(0) = C~^+ (y~(0) - c~), z(0) = y2(0), noise included)
 STARTS = ("true", "measurement")
@@ -114,7 +131,7 @@ _MAX_CHUNK = 4096
 _TOP = {"campaign", "sweep", "attack"}
 _CAMPAIGN_KEYS = {"seed", "doe", "samples", "seeds", "t_end", "dt", "method", "link", "chunk", "params", "name"}
 _ATTACK_KEYS = {"class", "name", "channel", "magnitude", "onset", "knowledge", "samples", "seeds", "sweep"}
-_CONTINUOUS = ("r_tau", "noise", "leader")
+_CONTINUOUS = ("r_tau", "noise", "leader", "v2v_loss")
 #: period [s] of the leader's manoeuvre u_0(t) = leader * sin(2 pi t / LEADER_PERIOD)
 LEADER_PERIOD = 20.0
 
@@ -163,7 +180,17 @@ class AttackCell:
         """Normalised form (part of the spec hash)."""
         return {"name": self.name, "class": self.cls, "channel": self.channel, "magnitude": list(self.magnitudes),
                 "onset": list(self.onsets), "knowledge": self.knowledge, "count": self.count,
-                "sweep": {a: self.axes[a].to_json() for a in AXES}}
+                "sweep": {a: self.axes[a].to_json() for a in AXES if not _default_rate(self.axes[a])}}
+
+    @property
+    def uses_rates(self) -> bool:
+        """Some sensor-rate axis is off its default (the run table then has the rate columns)."""
+        return any(not _default_rate(self.axes[a]) for a in RATE_AXES)
+
+
+def _default_rate(ax: Axis) -> bool:
+    """A sensor-rate axis at its single default value (left out of the spec hash: specs without rates keep it)."""
+    return ax.name in RATE_AXES and ax.values == (RATE_DEFAULTS[ax.name],)
 
 
 @dataclass(frozen=True)
@@ -377,7 +404,40 @@ def _axis_value(name: str, w: str, x, P: Params, link: int):
         x = _str(w, x)
         plugins.check_fault(w, x)
         return x
+    return _rate_value(name, w, x)
+
+
+def _rate_value(name: str, w: str, x):
+    """A value of a sensor-rate axis (the rates' sample counts are checked against dt by :func:`_check_rates`)."""
+    from platoon_smo.simulation.rates import LOST_MODES, MAX_LOSS
+
+    if name == "v2v_lost":
+        return _str(w, x, LOST_MODES)
+    x = _number(w, x)
+    if name == "v2v_loss":
+        if not 0.0 <= x <= MAX_LOSS:
+            raise ParameterError(f"{w} is the probability that a V2V message is lost and must be in "
+                                 f"[0, {MAX_LOSS:g}] (0.1-0.3 typical); got {x!r}")
+        return x
+    if name in ("radar_hz", "can_hz", "v2v_hz"):
+        if x < 0:
+            raise ParameterError(f"{w} is a sensor rate in Hz and must be 0 (every sample) or positive; got {x!r}")
+        return x
     raise AssertionError(name)  # pragma: no cover
+
+
+def _check_rates(where: str, axes: dict, dt: float) -> None:
+    """Every rate an integer number of samples of dt and at most 1/dt; NaN messages only with the fault policy."""
+    from platoon_smo.simulation.rates import hold_samples
+
+    for a in ("radar_hz", "can_hz", "v2v_hz"):
+        for j, hz in enumerate(axes[a].values):
+            hold_samples(f"{where}.{a}" + (f"[{j}]" if len(axes[a].values) > 1 else ""), hz, dt)
+    raw = [d for d in axes["deploy"].values if not plugins.uses_policy(d)]
+    if "nan" in axes["v2v_lost"].values and raw:
+        raise ParameterError(f"{where}.v2v_lost = 'nan' passes a lost V2V message to the detector as NaN, which "
+                             f"only the fault policy bridges; deploy {raw} runs the raw smo_step (use "
+                             f"v2v_lost = 'hold' there, or a deploy option with the policy)")  # pragma: no cover
 
 
 def _default_axes(P: Params) -> dict:
@@ -385,7 +445,7 @@ def _default_axes(P: Params) -> dict:
 
     return {"design": design_label(*CHOSEN), "deploy": "paper", "start": "true", "tau": P.tau, "vehicles": None,
             "fault": "none",
-            "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0}
+            "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0, **RATE_DEFAULTS}
 
 
 def _sweep(where: str, raw, doe: str, P: Params, link: int, base: dict | None) -> dict:
@@ -563,6 +623,7 @@ def _attack(i: int, a: dict, cp: _Campaign, base: dict, names: set) -> AttackCel
         raise ParameterError(f"missing key {cp.count_key}: give [campaign].{cp.count_key} or {w}.{cp.count_key} "
                              f"(runs per magnitude and onset)")
     axes = _sweep(f"{w}.sweep", a.get("sweep", {}), cp.doe, cp.P, cp.link, base)
+    _check_rates(f"{w}.sweep" if "sweep" in a else "[sweep]", axes, cp.dt)
     return AttackCell(i, nm, cls, channel, mags, onsets, knowledge, count, axes)
 
 
@@ -577,6 +638,7 @@ def parse_spec(raw: dict, source: str = "<spec>", base_dir: Path | None = None,
     """
     cp = _campaign_table(raw, source, base_dir, params_path)
     base = _sweep("[sweep]", raw.get("sweep", {}), cp.doe, cp.P, cp.link, None)
+    _check_rates("[sweep]", base, cp.dt)
     atk = raw.get("attack")
     if not isinstance(atk, list) or not atk or not all(isinstance(a, dict) for a in atk):
         raise ParameterError(f"the spec needs at least one [[attack]] table (class one of {list(CLASSES)}); "
@@ -684,6 +746,11 @@ INPUT_COLUMNS = ("run", "role", "cell", "attack", "class", "channel", "magnitude
                  "deploy", "start", "fault", "tau", "vehicles", "leader", "r_tau", "noise", "seed")
 
 
+def input_columns(spec: CampaignSpec) -> tuple[str, ...]:
+    """The run table's columns: :data:`INPUT_COLUMNS`, then the sensor-rate axes if a cell sets one."""
+    return INPUT_COLUMNS + (RATE_AXES if any(c.uses_rates for c in spec.cells) else ())
+
+
 def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
     """The run table: one entry per run, columns :data:`INPUT_COLUMNS` (numpy arrays, strings as object).
 
@@ -693,7 +760,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
     spec hash), so that part files of the old plan are never resumed as the new one's.
     """
     P = spec.params
-    cols: dict[str, list] = {k: [] for k in INPUT_COLUMNS if k not in ("run", "seed")}
+    cols: dict[str, list] = {k: [] for k in INPUT_COLUMNS + RATE_AXES if k not in ("run", "seed")}
 
     def add(cell, n, mag, on, axes_vals, role):
         cols["role"].append(np.full(n, role, dtype=object))
@@ -706,7 +773,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
         cols["onset"].append(np.broadcast_to(np.asarray(on, float), (n,)).copy())
         for a in AXES:
             v = axes_vals[a]
-            dtype = object if a in ("design", "deploy", "start", "fault") else (np.int32 if a == "vehicles" else float)
+            dtype = object if a in _STRING_AXES else (np.int32 if a == "vehicles" else float)
             arr = np.empty(n, dtype=dtype)
             arr[:] = v
             cols[a].append(arr)
@@ -722,7 +789,8 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 for m, o in mag_onsets(cell):
                     add(cell, 1, m, o, {"design": d, "deploy": dep, "start": "true", "tau": P.tau,
                                         "vehicles": spec.link + 1,
-                                        "fault": "none", "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0},
+                                        "fault": "none", "leader": 0.0, "r_tau": P.r_tau, "noise": 1.0,
+                                        **RATE_DEFAULTS},
                         "reference")
     n_ref = sum(len(x) for x in cols["role"])
     for cell in spec.cells:
@@ -734,7 +802,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 n = len(combos) * cell.count
                 idx = np.repeat(np.arange(len(combos)), cell.count)
                 vals = {a: np.array([combos[i][k] for i in idx], dtype=object) for k, a in enumerate(AXES)}
-                vals = {a: (v.astype(float) if a in ("tau", "leader", "r_tau", "noise") else
+                vals = {a: (v.astype(float) if a not in _STRING_AXES + ("vehicles",) else
                             v.astype(np.int32) if a == "vehicles" else v) for a, v in vals.items()}
                 add(cell, n, m, o, vals, "sample")
         else:
@@ -745,7 +813,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
                 ax = cell.axes[a]
                 if ax.values is not None:
                     pick = rng.integers(0, len(ax.values), size=n) if len(ax.values) > 1 else np.zeros(n, int)
-                    arr = np.empty(n, dtype=object if a in ("design", "deploy", "start", "fault") else
+                    arr = np.empty(n, dtype=object if a in _STRING_AXES else
                                    (np.int32 if a == "vehicles" else float))
                     arr[:] = [ax.values[i] for i in pick]
                     vals[a] = arr
@@ -761,7 +829,7 @@ def plan(spec: CampaignSpec) -> dict[str, np.ndarray]:
     seeds = derive_seeds(spec.seed, table["run"])
     seeds[:n_ref] = P.seed  # the paper's single runs keep the params file's seed
     table["seed"] = seeds
-    return {k: table[k] for k in INPUT_COLUMNS}
+    return {k: table[k] for k in input_columns(spec)}
 
 
 def chunk_ranges(n_runs: int, chunk: int) -> list[tuple[int, int]]:

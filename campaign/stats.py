@@ -115,16 +115,41 @@ def _key(v):
 _GROUP = ("attack", "magnitude", "onset", "design", "deploy", "fault", "start")
 
 
-def _noise_groups(noise: np.ndarray):
-    """Distinct noise levels (at most 12), else five bins of width 0.2 on [0, 1]."""
+def _noise_groups(noise: np.ndarray, name: str = "noise", top: float = 1.0):
+    """Distinct levels of ``name`` (at most 12), else five bins of equal width on [0, top]."""
     levels = np.unique(noise)
     if levels.size <= 12:
-        return [({"noise": float(lv)}, noise == lv) for lv in levels]
-    edges = np.linspace(0.0, 1.0, 6)
+        return [({name: float(lv)}, noise == lv) for lv in levels]
+    edges = np.linspace(0.0, top, 6)
     out = []
     for a, b in zip(edges[:-1], edges[1:]):
-        m = (noise >= a) & ((noise < b) if b < 1.0 else (noise <= b))
-        out.append(({"noise": float((a + b) / 2), "noise_bin": [float(a), float(b)]}, m))
+        m = (noise >= a) & ((noise < b) if b < top else (noise <= b))
+        out.append(({name: float((a + b) / 2), f"{name}_bin": [float(a), float(b)]}, m))
+    return out
+
+
+def sweeps_loss(spec) -> bool:
+    """Some attack of the spec sweeps v2v_loss (a range or more than one value)."""
+    return any(c.axes["v2v_loss"].values is None or len(c.axes["v2v_loss"].values) > 1 for c in spec.cells)
+
+
+def _blind_time(cols: dict, sample: np.ndarray, healthy: np.ndarray) -> list[dict]:
+    """Blind time against the V2V loss: per loss level (binned as the noise) and lost mode, the sample runs,
+    their mean blind fraction and lost messages, and the false alarms of the healthy ones among them."""
+    out = []
+    loss = cols["v2v_loss"]
+    top = float(np.max(loss[sample])) if np.any(sample) else 1.0
+    for lab, m in _noise_groups(loss[sample], "v2v_loss", max(top, 1e-12)):
+        ix = np.flatnonzero(sample)[m]
+        for mode in sorted(set(cols["v2v_lost"][ix].tolist())):
+            jx = ix[cols["v2v_lost"][ix] == mode]
+            h = jx[healthy[jx]]
+            rec = dict(lab)
+            rec.update({"v2v_lost": mode, "runs": int(jx.size),
+                        "blind_fraction": float(np.mean(cols["blind_fraction"][jx])),
+                        "lost_messages": float(np.mean(cols["lost_messages"][jx])),
+                        "false_alarms": proportion(cols["alarm"][h])})
+            out.append(rec)
     return out
 
 
@@ -269,8 +294,14 @@ def aggregate(cols: dict, spec, versions: dict, builds: list[str]) -> dict:
     detection, harm = _detection_and_harm(cols, sample, ref_index)
     designs = sorted(set(cols["design"].tolist()))
     detectors = {d: plugins.detector(d) for d in sorted(set(cols["deploy"].tolist()))}
-    return {"name": spec.name, "spec_hash": spec.hash, "spec": spec.normalized, "versions": versions,
-            "builds": builds, "detectors": detectors, "runs": runs, "false_alarm_rate": far, "detection": detection,
-            "harm": harm, "reference_runs": reference,
-            "margin_channels": {d: channel_names(d) for d in designs},
-            "definitions": dict(DEFINITIONS)}
+    out = {"name": spec.name, "spec_hash": spec.hash, "spec": spec.normalized, "versions": versions,
+           "builds": builds, "detectors": detectors, "runs": runs, "false_alarm_rate": far, "detection": detection,
+           "harm": harm, "reference_runs": reference,
+           "margin_channels": {d: channel_names(d) for d in designs},
+           "definitions": dict(DEFINITIONS)}
+    if "blind_fraction" in cols and sweeps_loss(spec):
+        out["blind_time"] = _blind_time(cols, sample, healthy)
+        out["definitions"]["blind_fraction"] = (
+            "share of the samples at t >= t_transient with the monitored link's detector not armed (the "
+            "policy's phase is not NORMAL: a lost V2V message bridged, a trust-point window or hold); legacy 0")
+    return out

@@ -46,10 +46,10 @@ from platoon_smo.common.errors import SignalError
 from platoon_smo.common.io import dumps_json
 
 from . import plugins
-from .spec import CHANNELS, LEADER_PERIOD, params_from_fields
+from .spec import CHANNELS, LEADER_PERIOD, RATE_AXES, params_from_fields
 
 __all__ = ["WorkerSpec", "LoopEntry", "loop_for", "single_threaded_blas", "world_params", "run_one", "run_chunk",
-           "measure", "measurement_start", "OUTCOME_COLUMNS", "clear_cache"]
+           "measure", "measurement_start", "OUTCOME_COLUMNS", "RATE_OUTCOME_COLUMNS", "clear_cache", "run_rates"]
 
 #: outcome columns -> dtype ("f8" NaN where undefined, "bool", "str")
 OUTCOME_COLUMNS = {
@@ -77,6 +77,13 @@ OUTCOME_COLUMNS = {
     "trust_points": "f8",  #: trust points of the monitored link's policy, its first start included (legacy: 0)
     "build": "str",  #: content key of the compiled loop that ran (platoon_smo.simulation.driver)
     "error": "str",  #: "" or the SignalError of a run the loop refused
+}
+
+#: the outcome columns a campaign with sensor rates adds (:data:`platoon_smo.campaign.spec.RATE_AXES`)
+RATE_OUTCOME_COLUMNS = {
+    "blind_fraction": "f8",  #: share of the samples at t >= t_transient with the monitored link's detector not
+    #: armed (policy: not in phase NORMAL; legacy: 0); the blind time of a lost V2V message, a gap, a hold
+    "lost_messages": "f8",  #: V2V messages of the monitored link lost
 }
 
 
@@ -198,15 +205,25 @@ def world_params(entry: LoopEntry, r_tau: float, noise: float):
                                zeta_bar=tuple(float(noise) * z for z in P.zeta_bar))
 
 
-def _inputs(ws: WorkerSpec, du, dy, seed: int, zeta_bar, leader: float = 0.0):
-    """LoopInputs of one run; ``leader`` > 0 adds the leader's manoeuvre as car 0's engine input d."""
+def run_rates(row: dict):
+    """The run's :class:`~platoon_smo.simulation.rates.SensorRates` (the defaults where the table has no rates)."""
+    from platoon_smo.simulation.rates import SensorRates
+
+    kw = {a: row[a] for a in RATE_AXES if a in row}
+    return SensorRates(**{a: (str(v) if a == "v2v_lost" else float(v)) for a, v in kw.items()})
+
+
+def _inputs(ws: WorkerSpec, du, dy, seed: int, zeta_bar, leader: float = 0.0, rates=None):
+    """LoopInputs of one run; ``leader`` > 0 adds the leader's manoeuvre as car 0's engine input d; ``rates``
+    (a SensorRates) the sensor rates and V2V loss (None: every sample)."""
     from platoon_smo.simulation.loop import LoopInputs
 
     K = ws.n_steps
+    hs = {} if rates is None or rates.default else rates.holds(ws.dt)
     if leader:
         d = float(leader) * np.sin(2 * np.pi * np.arange(K) * ws.dt / LEADER_PERIOD)
-        return LoopInputs(K, ws.link, du, dy, 0, d, int(seed), 1, np.asarray(zeta_bar, float), K)
-    return LoopInputs(K, ws.link, du, dy, -1, np.zeros(K), int(seed), 1, np.asarray(zeta_bar, float), K)
+        return LoopInputs(K, ws.link, du, dy, 0, d, int(seed), 1, np.asarray(zeta_bar, float), K, **hs)
+    return LoopInputs(K, ws.link, du, dy, -1, np.zeros(K), int(seed), 1, np.asarray(zeta_bar, float), K, **hs)
 
 
 def _context(ws: WorkerSpec, entry: LoopEntry, world, platoon, seed: int, onset: float):
@@ -339,7 +356,7 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
 
                 sc = build_scenario(cls, _context(ws, entry, world, platoon, seed, onset))
                 du, dy = m * sc.inputs.delta_u, m * sc.inputs.delta_y
-        inputs = _inputs(ws, du, dy, seed, world.zeta_bar, float(row["leader"]))
+        inputs = _inputs(ws, du, dy, seed, world.zeta_bar, float(row["leader"]), run_rates(row))
         trace = None
         if plugins.uses_policy(row["deploy"]) and row["fault"] == plugins.BUILTIN_FAULT:
             t0 = time.perf_counter()
@@ -352,12 +369,22 @@ def run_one(ws: WorkerSpec, row: dict) -> tuple[dict, float]:
                                          detector="policy" if plugins.uses_policy(row["deploy"]) else "legacy")
         loop_s = time.perf_counter() - t0
     except SignalError as exc:
-        out = {k: (False if v == "bool" else "" if v == "str" else float("nan")) for k, v in OUTCOME_COLUMNS.items()}
+        out = {k: (False if v == "bool" else "" if v == "str" else float("nan"))
+               for k, v in {**OUTCOME_COLUMNS, **RATE_OUTCOME_COLUMNS}.items()}
         out["build"], out["error"] = entry.build, str(exc)
         return out, 0.0
     out = measure(res, onset, entry.t_transient, ws.link, trace)
+    out.update(_blind(res, entry.t_transient, ws.link, trace))
     out["build"], out["error"] = entry.build, ""
     return out, loop_s
+
+
+def _blind(res, t_transient: float, link: int, trace) -> dict:
+    """:data:`RATE_OUTCOME_COLUMNS` of one run: the blind share after t_transient and the lost messages."""
+    k_tr = min(int(np.ceil(t_transient / res.dt - 1e-9)), res.alarm.size - 1)
+    blind = 0.0 if trace is None else float(1.0 - np.count_nonzero(trace.armed[k_tr:]) / (res.alarm.size - k_tr))
+    lost = res.extra.get("n_lost")
+    return {"blind_fraction": blind, "lost_messages": float(lost[link - 1]) if lost is not None else 0.0}
 
 
 def run_chunk(ws: WorkerSpec, rows: dict) -> dict:
@@ -369,14 +396,15 @@ def run_chunk(ws: WorkerSpec, rows: dict) -> dict:
     t0 = time.perf_counter()
     single_threaded_blas()
     n = len(rows["run"])
-    cols = {k: [] for k in OUTCOME_COLUMNS}
+    kinds = {**OUTCOME_COLUMNS, **(RATE_OUTCOME_COLUMNS if "v2v_loss" in rows else {})}
+    cols = {k: [] for k in kinds}
     loop_s = 0.0
     for i in range(n):
         o, s = run_one(ws, {k: v[i] for k, v in rows.items()})
         loop_s += s
-        for k in OUTCOME_COLUMNS:
+        for k in kinds:
             cols[k].append(o[k])
     out = {}
-    for k, kind in OUTCOME_COLUMNS.items():
+    for k, kind in kinds.items():
         out[k] = np.array(cols[k], dtype=bool if kind == "bool" else object if kind == "str" else np.float64)
     return {"columns": out, "seconds": time.perf_counter() - t0, "loop_seconds": loop_s, "pid": os.getpid()}
