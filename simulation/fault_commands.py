@@ -29,8 +29,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from platoon_smo.codegen.design import add_design_arguments
 
     add_design_arguments(p)  # --design ORDER:H|FILE, --deploy paper|stabilised (option (b)), --alpha
+    _add_rate_arguments(p)
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
+
+
+def _add_rate_arguments(p: argparse.ArgumentParser) -> None:
+    """--radar-hz, --can-hz, --v2v-hz, --v2v-loss, --v2v-lost: the sensor rates (simulation/rates.py)."""
+    for opt, what, typical in (("--radar-hz", "gap and rel_speed (a radar)", "10-25"),
+                               ("--can-hz", "v and a (the CAN bus)", "50-100"),
+                               ("--v2v-hz", "the received u_0 (V2V)", "10")):
+        p.add_argument(opt, type=argtype(number, opt, lo=0.0, unit="Hz"), default=0.0, metavar="HZ",
+                       help=f"rate of {what}, held between updates; {typical} Hz typical; an integer number of "
+                            f"samples of dt (default 0: every sample)")
+    p.add_argument("--v2v-loss", type=argtype(number, "--v2v-loss", lo=0.0, hi=0.99), default=0.0, metavar="P",
+                   help="probability that a V2V message is lost, i.i.d. and seeded (0.1-0.3 typical; default 0)")
+    p.add_argument("--v2v-lost", choices=("hold", "nan"), default="hold",
+                   help="what the detector gets while a message is lost: the last one held, or NaN (default hold); "
+                        "the controller always holds the last message")
+
+
+def rates_of(args):
+    """The SensorRates of the command line, its rates checked against dt (ParameterError naming the option; the
+    loss and the lost mode are bounded by argparse)."""
+    from .rates import SensorRates, hold_samples
+
+    r = SensorRates(args.radar_hz, args.can_hz, args.v2v_hz, args.v2v_loss, args.v2v_lost)
+    for opt, hz in (("--radar-hz", r.radar_hz), ("--can-hz", r.can_hz), ("--v2v-hz", r.v2v_hz)):
+        hold_samples(opt, hz, args.dt)
+    return r.check()
 
 
 def outputs(args) -> list[str]:
@@ -48,6 +75,8 @@ def validate(args) -> None:
     params = load_params(args.params)
     require_loop_outputs(params, "faults", subset=True)
     _check_work(args, params.dt)
+    args.dt = params.dt
+    rates_of(args)
     choice = choose_from_args(args, params)
     args.provenance = provenance(choice)
     _check_lengths(args, params, choice)
@@ -144,6 +173,8 @@ def run(args) -> int:
     nd = build(choice, params).nd  # option (b): its bundle takes the all-time thresholds
     cases = _selected_cases(args)
     rig = build_rig(nd, build_root=args.build_dir, bundle_kwargs={"thresholds": args.thresholds})
+    args.dt = params.dt
+    rig.rates = rates_of(args)
     args.out.mkdir(parents=True, exist_ok=True)
     from platoon_smo.common.progress import Progress
 

@@ -22,6 +22,7 @@ around three faults, legacy vs policy) and ``fig_fault_clear.png`` (time to clea
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import io
 import math
 from dataclasses import dataclass, field, replace
@@ -356,6 +357,9 @@ def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, 
             "note": "faults and attacks act on the four measurements; the controller reads all four, the detector "
                     "only its model's outputs (a case on another measurement reaches the controller alone); a "
                     "measurement outside the model has no zeta_bar in the parameters: noise-free (0)"}}
+    if not rig.rates.default:  # the loop without rates writes what it always wrote
+        reads["sensor_rates"] = {**dataclasses.asdict(rig.rates), **rig.rates.holds(rig.dt),
+                                 "note": "sample-and-hold per channel; the first V2V message is never lost"}
     return rounded({**reads,
         "design": {"order": list(nd.order), "h": nd.h, "channels": rig.summary["design"]["channels"],
                    "witness": list(nd.transformed.witness)},

@@ -144,3 +144,36 @@ def test_rates_to_holds_and_refusals():
             hold_samples("radar_hz", hz, 1e-4)
     with pytest.raises(ParameterError, match="v2v_loss"):
         SensorRates(v2v_loss=1.0).check()
+
+
+# ---- the fault driver ----------------------------------------------------------------------------
+
+@needs_cc
+def test_fault_rig_takes_the_rates(nd, tmp_path_factory):
+    from platoon_smo.simulation.faults import Case, build_rig
+
+    rig = build_rig(nd, build_root=tmp_path_factory.mktemp("fdrates"))
+    case = Case("healthy", "healthy")
+    base, tr0 = rig.run(case, "policy", 1, 12.0, trace_every=100)
+    assert "lost_messages" not in base.extra
+    rig.rates = SensorRates(20.0, 100.0, 10.0, 0.3, "hold")
+    held, tr1 = rig.run(case, "policy", 1, 12.0, trace_every=100)
+    again, _ = rig.run(case, "policy", 1, 12.0)
+    assert held.extra["lost_messages"] == again.extra["lost_messages"] > 0
+    n_msg = 12 * 10 - 1
+    assert abs(held.extra["lost_messages"] - 0.3 * n_msg) <= 5 * np.sqrt(n_msg * 0.3 * 0.7)
+    assert not np.array_equal(tr0, tr1)
+    rig.rates = SensorRates(20.0, 100.0, 10.0, 0.3, "nan")
+    nan, tr2 = rig.run(case, "policy", 1, 12.0, trace_every=100)
+    assert nan.unusable >= 1000 * nan.extra["lost_messages"] - 1000  # each lost message: 1000 samples bridged
+    assert np.array_equal(tr1[:, 19], tr2[:, 19])  # the gap: the plant does not see the detector's NaN
+
+
+def test_faults_cli_refuses_a_rate_off_the_sample_grid(tmp_path, capsys):
+    from platoon_smo.cli import main
+
+    out = tmp_path / "out"
+    assert main(["faults", "--radar-hz", "30", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--radar-hz = 30 Hz is not an integer number of samples" in err and len(err.splitlines()) == 1
+    assert not out.exists()
