@@ -19,8 +19,7 @@ def test_defaults_keep_the_committed_campaign_hash_and_plan():
     spec = load_spec("reports/campaign/spec.toml")
     assert spec.hash == "d877974c71747e99"  # reports/campaign/manifest.json's
     t = plan(spec)
-    for k, v in PROFILE_DEFAULTS.items():
-        assert set(t[k].tolist()) == {v}
+    assert not set(PROFILE_DEFAULTS) & set(t)  # the run table keeps its columns (runs.parquet stays readable)
     assert all(k not in c["sweep"] for c in spec.normalized["attacks"] for k in PROFILE_AXES)
 
 
