@@ -84,9 +84,10 @@ def _res_struct(P: int, res: ResidualLayout):
 
     class ResidualState(C.Structure):
         _fields_ = [("n_in_block", i64), ("n_valid", i64), ("head", i64), ("n_mem", i64), ("mem_head", i64),
-                    ("age_max", i64),
+                    ("age_max", i64), ("y_age", i64 * P), ("y_age_max", i64 * P), ("y_seen", i32), ("y_pad", i32),
+                    ("y_last", dbl * P), ("agesum", dbl * P), ("yabs", dbl * P), ("u1min", dbl), ("u1max", dbl),
                     ("ysum", dbl * P), ("bx", dbl * res.nx), ("by", dbl * P), ("umin", dbl), ("umax", dbl),
-                    ("ring", dbl * (P + res.nx + 1) * res.nmax), ("mem", dbl * 2 * res.nmem),
+                    ("ring", dbl * (P + res.nx + 1 + P) * res.nmax), ("mem", dbl * (4 + 2 * P) * res.nmem),
                     ("r", dbl * res.n), ("thr", dbl * res.n), ("mask", i32), ("armed", i32)]
 
     return ResidualState

@@ -57,6 +57,19 @@ the constant threshold (age_max_j the largest age in the block) and widens the b
 J dt age for the structured eta_j; at age 0 (a u_{i-1} that changes every sample) the threshold is the
 formula above.
 
+Measurement holding (smo_residual.c ``smo_res_hold_bounds``): a sensor held between its updates (radar
+10-25 Hz, CAN 50-100 Hz at the bundle's 10 kHz) is admissible noise plus the change of the true output since
+the update.  With age_c the samples since y~_c last changed value (a bit-identical repeat is a held value; its
+age is the cap T_mem until the channel has changed once after a reset), the block mean's holding error is at most
+h_{n,c} = R_c dt (sum of the block's ages) / D, R_c a bound of |dy_c/dt| over the memory from the data under the
+healthy model: |a_i| <= max |a~| + zeta_a + R_a agemax_a dt (capped at a_max), R_a = |u_i - a_i| / tau_i with
+|u_i - a_i| bounded like |u_{i-1} - a_{i-1}| above but from the own u_i and tau_i (exact), |a_{i-1}| <=
+max |u_{i-1}| + its lag bound (capped at a_max); R_v = |a_i|, R_rs = |a_{i-1}| + |a_i|, R_gap = max |rel_speed~| +
+zeta_rs + R_rs agemax_rs dt.  The threshold adds sum_{n,c} |w_{n,c}| h_{n,c}: 0 for fresh samples (every one new),
+so the formula above is unchanged for them.  Without the term a hard brake with CAN at 50 Hz raises false alarms
+on the a residual (tests/codegen/test_residual_hold.py); with it the residuals keep their steps (a 1 m/s^2 u_prev
+step on radar 20 Hz / CAN 100 Hz / V2V 10 Hz data: alarmed 0.66 s after the onset).
+
 Each residual is designed by an LP (cvxpy + Clarabel, status checked) for one attack direction (a step on
 u_prev, gap, rel_speed, v or a): maximal response to a unit step present in the last ``lag`` blocks,
 subject to W O = 0 and (design) threshold <= 1.
@@ -649,6 +662,8 @@ class ResidualBank:
     t_mem: float
     jump: tuple
     roundoff: np.ndarray  #: per residual
+    tau_own: sp.Rational = sp.Rational(1, 10)  #: tau_i, the own engine's time constant (exact; the hold bound of a)
+    outputs: tuple = ("gap", "rel_speed", "v", "a")  #: the measurements in y~ order
 
     @property
     def n_max(self) -> int:
@@ -689,10 +704,15 @@ def design_all(params, D: int = 100, targets=DEFAULT_TARGETS, jerk: float = 50.0
         n_terms = d.N * (rm.p + rm.nx)
         ro.append(4 * n_terms * u * (np.abs(d.W).sum() * 300.0 + np.abs(d.V).sum() * 10.0))
     return ResidualBank(D, float(dt), designs, Gx, Gy, np.array(rm.c, dtype=float).ravel(), zb,
-                        float(params.eta_tilde_bar), delta_bar, tau_max, a_max, t_mem, jump, np.array(ro))
+                        float(params.eta_tilde_bar), delta_bar, tau_max, a_max, t_mem, jump, np.array(ro),
+                        sp.Rational(rm.tau), tuple(rm.outputs))
 
 
 # ---- the C tables -----------------------------------------------------------------------------------------
+#: |rel_speed| bound [m/s] the gap's hold bound takes when the model has no rel_speed sensor
+V_MAX = 70.0
+
+
 def _c_list(values, per_line: int = 4) -> str:
     vals = [repr(float(x)) if math.isfinite(float(x)) else "0.0" for x in values]
     lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
@@ -713,6 +733,8 @@ def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFA
     with mp.workdps(MP_DPS):
         Ts = mp.mpf(sp.nsimplify(repr(bank.dt)).p) / sp.nsimplify(repr(bank.dt)).q * D
         tail = [float(mp.exp(-h * Ts / mp.mpf(repr(bank.tau_max)))) for h in range(n_mem)]
+        tau_own = mp.mpf(bank.tau_own.p) / bank.tau_own.q
+        tail_own = [float(mp.exp(-h * Ts / tau_own)) for h in range(n_mem)]
     thr0 = [d.noise_gain + float(d.G_prev.sum()) * bank.jump[0] + d.G_own * bank.jump[1] + ro
             for d, ro in zip(bank.designs, bank.roundoff)]
     offs = np.concatenate([[0], np.cumsum([d.N for d in bank.designs])[:-1]]).astype(int)
@@ -730,6 +752,11 @@ def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFA
         f"#define SMO_RES_A_MAX {bank.a_max!r} /* m/s^2, |a_{{i-1}}| at the start of the memory (physical range) */",
         f"#define SMO_RES_JUMP_PREV {bank.jump[0]!r} /* m/s^2, |u_{{i-1}}(t) - held sample| within dt */",
         f"#define SMO_RES_JUMP_OWN {bank.jump[1]!r} /* m/s^2, |u_i(t) - held sample| within dt */",
+        f"#define SMO_RES_TAU_OWN {float(bank.tau_own)!r} /* s, tau_i: a_i lags u_i (the hold bound of a) */",
+        f"#define SMO_RES_AGE_CAP {n_mem * D} /* samples: the longest measurement hold the bound counts (T_mem) */",
+        f"#define SMO_RES_V_MAX {V_MAX!r} /* m/s, |rel_speed| without a rel_speed sensor (the gap's hold bound) */",
+        *[f"#define SMO_RES_CH_{tag} {bank.outputs.index(nm) if nm in bank.outputs else -1} /* y~ index of {nm} */"
+          for tag, nm in (("GAP", "gap"), ("RS", "rel_speed"), ("V", "v"), ("A", "a"))],
         "#define SMO_RES_NAMES {" + ", ".join(f'"{n}"' for n in names) + "}",
         *[f"#define SMO_ALARM_RES_{n.upper()} (1 << ({16 + r}))" for r, n in enumerate(names)],
         "", "#endif /* SMO_RESIDUAL_DESIGN_H */", ""])
@@ -749,6 +776,10 @@ def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFA
         f"static const double smo_res_c[SMO_P] = {_c_list(bank.c)};",
         "/* e^(-h Ts / tau_max), h = 0 .. SMO_RES_NMEM-1 */",
         f"static const double smo_res_tail[SMO_RES_NMEM] = {_c_list(tail)};",
+        "/* e^(-h Ts / tau_i), h = 0 .. SMO_RES_NMEM-1 (the own engine lag) */",
+        f"static const double smo_res_tail_own[SMO_RES_NMEM] = {_c_list(tail_own)};",
+        "/* zeta_bar of each measurement (y~ order) */",
+        f"static const double smo_res_zb[SMO_P] = {_c_list(bank.zeta_bar)};",
         "/* taps of sample m of a block: [delta_x_j += gx[m][2j] u_prev + gx[m][2j+1] u] */",
         f"static const double smo_res_gx[SMO_RES_D][2 * SMO_RES_NX] = {{{', '.join(_c_list(r) for r in gx)}}};",
         f"static const double smo_res_gy[SMO_RES_D][2 * SMO_P] = {{{', '.join(_c_list(r) for r in gy)}}};",
@@ -799,13 +830,20 @@ def residual_readme(summary: dict) -> str:
 cancels the unknown state exactly, so its healthy value is bounded **for all time** by
 
     threshold = noise L1 (sum |w| zeta_bar, exact) + sum_j G_j (eta_j + jump_prev) + G_own jump_own + round-off
+              + sum_(n,c) |w_(n,c)| h_(n,c)   (measurement holding: 0 for samples that are all new)
 
 with eta_j the |eta~| bound of block j ({eta}); jump = {summary['jump'][0]:g} m/s^2 is the largest change of an
 input between two bundle samples (|du/dt| <= {summary['jump'][0] / (Ts / summary['block_samples']):g} m/s^3).  A
 u_prev held or predicted for `age` samples (a lost message within `cfg.n_bridge`, or a bit-identical repeat: the
 samples since it last changed value, capped at `cfg.n_age`, 0 by default: every u_prev taken as fresh, so a held
 V2V stream is outside this bound unless n_age covers its period) is within jump (1 + age) of the applied one: the
-block's jump_prev term uses the block's largest age, and its u_prev range for eta_j is widened by jump age.  `out.alarm_mask` bit
+block's jump_prev term uses the block's largest age, and its u_prev range for eta_j is widened by jump age.
+**Held measurements** (a radar at 10-25 Hz, CAN at 50-100 Hz fed at the bundle's dt): a measurement that repeats
+bit for bit is taken as held; h_(n,c) bounds block n's holding error of channel c, R_c (ages of the block) dt / D
+with R_c a bound of |dy_c/dt| from the data under the healthy model (rel_speed for gap, |a_{{i-1}}| + |a_i| for
+rel_speed, |a_i| for v, |u_i - a_i| / tau_i for a; codegen/residual.py), so a held sensor is inside the
+certificate, at the price of a larger threshold while the data move fast (a hard brake) and a value held since
+before a reset counted as held for T_mem.  A sensor held longer than T_mem (1 s) is outside it.  `out.alarm_mask` bit
 16 + r is residual r while |r| > threshold at its last block end; `out.alarm` is any bit (SMO channels and
 residuals); `out.residual`, `out.residual_threshold` give the values (NaN while not armed), `out.residual_armed`
 bit r says its window is full.  The SMO's bits and phases are unchanged.

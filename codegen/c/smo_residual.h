@@ -11,7 +11,9 @@
  *
  * Each residual r is a linear functional of the last SMO_RES_LEN[r] blocks of SMO_RES_D samples (block means
  * of y~, the exact effect of the held inputs) that cancels the unknown state exactly (codegen/residual.py);
- * its threshold is the exact L1 gain of the noise plus the uncertainty bound of each block, valid for all time.
+ * its threshold is the exact L1 gain of the noise plus the uncertainty bound of each block and the bound of each
+ * block's measurement-holding error (a sensor held between its updates: smo_residual.c smo_res_hold_bounds), valid
+ * for all time.
  *
  * State bound: every entry of smo_residual_state (block sums, input effects, the u_{i-1} range, the ring, the
  * residuals and thresholds) stays within +-SMO_RES_ABS_MAX, which smo_res_check (and so smo_check_state and
@@ -38,8 +40,13 @@
 /* bound of every entry of smo_residual_state (the SMO's state bound, smo_api.h) */
 #define SMO_RES_ABS_MAX SMO_STATE_ABS_MAX
 
-/* per block in the ring: [e = ybar - c - delta_y (SMO_P); delta_x (SMO_RES_NX); |eta~| bound of the block] */
-#define SMO_RES_STRIDE (SMO_P + SMO_RES_NX + 1)
+/* per block in the ring: [e = ybar - c - delta_y (SMO_P); delta_x (SMO_RES_NX); |eta~| bound of the block;
+ * the bound of the block mean's measurement-holding error per channel (SMO_P)] */
+#define SMO_RES_STRIDE (SMO_P + SMO_RES_NX + 1 + SMO_P)
+/* index of the holding bounds in a ring entry */
+#define SMO_RES_HOLD (SMO_P + SMO_RES_NX + 1)
+/* per block in the memory: [min, max of u_{i-1}; min, max of u_i; max |y~_c| (SMO_P); largest age of y~_c (SMO_P)] */
+#define SMO_RES_MEMW (4 + 2 * SMO_P)
 
 typedef struct {
     int64_t n_in_block; /* samples accumulated in the current block, 0 .. SMO_RES_D-1 */
@@ -48,12 +55,20 @@ typedef struct {
     int64_t n_mem;      /* consecutive blocks in the u_{i-1} range memory (capped at SMO_RES_NMEM) */
     int64_t mem_head;   /* index of the next block in mem */
     int64_t age_max;    /* largest u_{i-1} age (smo_state.u_age) over the current block, 0 .. SMO_N_BRIDGE_MAX */
+    int64_t y_age[SMO_P];   /* samples since y~_c last changed value (a held measurement), 0 .. SMO_RES_AGE_CAP */
+    int64_t y_age_max[SMO_P]; /* largest y_age over the current block (SMO_RES_AGE_CAP while not yet known) */
+    int32_t y_seen;     /* bit c: y~_c changed value since the last reset (before that its age is unknown: the cap) */
+    int32_t y_pad;
+    double y_last[SMO_P];   /* the last value of y~_c */
+    double agesum[SMO_P];   /* sum of y~_c's ages over the current block (the cap while unknown) */
+    double yabs[SMO_P];     /* max |y~_c| over the current block */
+    double u1min, u1max;    /* range of the own u_i over the current block */
     double ysum[SMO_P]; /* sum of y~ over the current block */
     double bx[SMO_RES_NX]; /* the current block's input effect on the state at its end */
     double by[SMO_P];      /* ... on its mean output */
     double umin, umax;     /* range of the received u_{i-1} over the current block */
     double ring[SMO_RES_NMAX][SMO_RES_STRIDE];
-    double mem[SMO_RES_NMEM][2]; /* [min, max] of u_{i-1} per block */
+    double mem[SMO_RES_NMEM][SMO_RES_MEMW]; /* per block: SMO_RES_MEMW */
     double r[SMO_RES_N];         /* the residuals at the last block end (0 until armed) */
     double thr[SMO_RES_N];       /* their thresholds */
     int32_t mask;  /* bit r: |r| > thr at the last block end (residual r armed) */

@@ -137,13 +137,11 @@ def test_restore_rearms_the_residuals_and_a_corrupt_residual_state_is_refused(bu
     o = lib.step(u[4000], y[4000])
     assert o.residual_armed == 0  # the residuals' window was cleared by the restore
     # a live state whose residual block counter is out of range fails smo_check_state (and so smo_save)
-    res = summary["residuals"]
-    nmax = max(r["window_blocks"] for r in res["residuals"])
-    nmem = round(res["t_mem"] / res["Ts"])
-    n_res = 5 * 8 + 8 * (4 + 5 + 4 + 2) + 8 * nmax * 10 + 8 * nmem * 2 + 8 * 10 + 8  # sizeof(smo_residual_state)
+    from platoon_smo.codegen.binding import Observer
+
     assert lib.lib.smo_check_state(lib.st) == 0
     raw = bytearray(lib.st.raw)
-    off = len(raw) - n_res  # smo_state.res is the last field; n_in_block its first
+    off = Observer(d).State.res.offset  # smo_state.res (the binding's mirror, checked against C's sizeof); n_in_block first
     raw[off:off + 8] = (10 ** 6).to_bytes(8, "little")
     bad = C.create_string_buffer(bytes(raw), len(raw))
     assert lib.lib.smo_check_state(bad) == SMO_ERR_CHECKPOINT
@@ -256,7 +254,9 @@ int main(int argc, char **argv) {
                 /* saturated at the residuals' bound SMO_RES_ABS_MAX = SMO_STATE_ABS_MAX */
                 if (((o.residual_armed >> j) & 1) && fabs(o.residual[j]) == SMO_STATE_ABS_MAX) {
                     if (o.alarm_mask & SMO_ALARM_RES(j)) ++sat_alarm;
-                    else ++sat_quiet;
+                    else if (o.residual_threshold[j] < SMO_STATE_ABS_MAX) ++sat_quiet; /* a threshold within the
+                        bound below a residual beyond it: must alarm (a threshold beyond it may exceed the residual:
+                        a constant y~ reads as held, and u_i = 1e9 bounds |da_i/dt| by ~1e10) */
                 }
             }
         }
@@ -318,7 +318,8 @@ def test_huge_measurements_without_limits_keep_the_state_valid_and_the_residuals
 
 def test_a_residual_beyond_the_bound_is_reported_saturated_and_still_alarms(bundle, driver):
     """u_i = 1e9 for 1000 samples (the SMO accepts it): residuals beyond SMO_RES_ABS_MAX are stored at +-1e9, the
-    state stays valid, and their alarm bits compare the exact values."""
+    state stays valid, and their alarm bits compare the exact values (a residual beyond the bound alarms whenever its
+    threshold is within it)."""
     _, summary = bundle
     got = driver("wide", 5, 1e9, 25_000, 1000, 40_000)
     assert got["bad"] == 0 and got["save"] == 0, got
