@@ -33,6 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="build the bundle with the finite-memory parity residuals (codegen --residuals on): their "
                         "alarms count in every case (default off)")
     _add_rate_arguments(p)
+    _add_profile_arguments(p)
     p.add_argument("--no-figures", action="store_true", help="skip the two figures")
     p.add_argument("--build-dir", default=None, metavar="DIR", help="cache of the compiled driver")
 
@@ -50,6 +51,27 @@ def _add_rate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--v2v-lost", choices=("hold", "nan"), default="hold",
                    help="what the detector gets while a message is lost: the last one held, or NaN (default hold); "
                         "the controller always holds the last message")
+
+
+def _add_profile_arguments(p: argparse.ArgumentParser) -> None:
+    """--leader-profile, --noise-shape, --noise-channel, --noise-fraction: the recordings' drive and noise shape."""
+    from .profiles import LEADER_PROFILES, NOISE_CHANNELS, NOISE_SHAPES
+
+    p.add_argument("--leader-profile", choices=("default",) + tuple(x for x in LEADER_PROFILES if x != "sine"),
+                   default="default", help="the leader's drive: the matrix's seeded sinusoids (default), a hard brake "
+                                           "(-4..-6 m/s^2 for 1-3 s from 25 m/s) or a WLTC class 3b phase with stops")
+    p.add_argument("--noise-shape", choices=NOISE_SHAPES, default="uniform",
+                   help="the noise: uniform at zeta_bar (default), or a constant offset, a slow drift, a sinusoid or "
+                        "all three of up to --noise-fraction of zeta_bar plus uniform noise on the rest (inside the bound)")
+    p.add_argument("--noise-channel", choices=NOISE_CHANNELS, default="all", help="the shaped measurement(s)")
+    p.add_argument("--noise-fraction", type=argtype(number, "--noise-fraction", lo=0.0, hi=1.0), default=0.5,
+                   metavar="F", help="the shape's share of zeta_bar, 0..1 (default 0.5)")
+
+
+def profile_of(args) -> dict:
+    """FaultRig.profile of the command line."""
+    return {"leader_profile": args.leader_profile, "noise_shape": args.noise_shape,
+            "noise_channel": args.noise_channel, "noise_shape_fraction": float(args.noise_fraction)}
 
 
 def rates_of(args):
@@ -184,6 +206,7 @@ def run(args) -> int:
                     bundle_kwargs={"thresholds": args.thresholds, "residuals": args.residuals == "on"})
     args.dt = params.dt
     rig.rates = rates_of(args)
+    rig.profile = profile_of(args)
     args.out.mkdir(parents=True, exist_ok=True)
     from platoon_smo.common.progress import Progress
 

@@ -69,7 +69,8 @@ static const int fd_rows[SMO_P] = SIM_OBS_ROWS;
     X(long, n_hold_u)           /* samples between V2V messages u_0, >= 1 */                                \
     X(double, loss)             /* probability that a message (not the first) is lost, in [0, 1] */         \
     X(uint64_t, loss_key)       /* the loss draws' key (noise.py loss_key) */                              \
-    X(int, lost_nan)            /* 1: the detector gets NaN until the next message; 0: the last one held */
+    X(int, lost_nan)            /* 1: the detector gets NaN until the next message; 0: the last one held */  \
+    X(const double *, dy)       /* (K, 4) added to the measurements (a noise shape inside the bound), NULL: 0 */
 
 /* X(type, name): the metrics, accumulated on the fly (mirrored by faults.py's _Metrics) */
 #define FD_METRICS(X)                                                                                        \
@@ -168,6 +169,7 @@ static void fd_measure(fd_capsule *cap, long k, fd_sample *x) {
     for (c = 0; c < 4; ++c) {
         if (!cap->ck.fresh[c]) continue;
         cap->yh[c] = y[c] + sim_noise(in->key, (uint64_t)k, 1, 0, c, in->zeta_bar[c]); /* one link, noise hold 1 */
+        if (in->dy) cap->yh[c] += in->dy[4 * k + c];
         if (atk && in->atk_ch == c) cap->yh[c] += in->atk_amp;
     }
     memcpy(x->y, cap->yh, sizeof x->y);

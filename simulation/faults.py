@@ -43,10 +43,16 @@ from .rates import SensorRates
 from .run import rounded
 
 __all__ = ["Case", "CaseResult", "FaultRig", "build_rig", "default_cases", "leader_profile", "run_matrix",
-           "write_matrix", "healthy_counts", "MODES", "KINDS", "ATTACK_CHANNELS", "FIELDS", "GAP_LENGTHS",
+           "write_matrix", "healthy_counts", "FAULT_PROFILE_DEFAULTS", "MODES", "KINDS", "ATTACK_CHANNELS", "FIELDS",
+           "GAP_LENGTHS",
            "FAULT_FILES"]
 
 _DRIVER_C = Path(__file__).with_name("fault_driver.c")
+
+#: the recordings' drive and noise (FaultRig.profile): "default" = the matrix's seeded sinusoids from Table 1's start;
+#: otherwise a profile of simulation.profiles (hard_brake, city, highway, wltc) and a noise shape inside the bound
+FAULT_PROFILE_DEFAULTS = {"leader_profile": "default", "noise_shape": "uniform", "noise_channel": "all",
+                          "noise_shape_fraction": 0.5}
 
 #: detector modes of fault_driver.c
 MODES = {"policy": 0, "legacy": 1}
@@ -80,7 +86,7 @@ class _FdInputs(ctypes.Structure):
                 ("atk_amp", ctypes.c_double), ("k_atk", _L), ("kind", _I), ("k0", _L), ("n", _L), ("mask", _I),
                 ("value", ctypes.c_double), ("k_eval", _L), ("mode", _I), ("n_stuck", _I), ("every", _L),
                 ("n_hold_y", ctypes.POINTER(ctypes.c_long)), ("n_hold_u", _L), ("loss", ctypes.c_double),
-                ("loss_key", ctypes.c_uint64), ("lost_nan", _I)]
+                ("loss_key", ctypes.c_uint64), ("lost_nan", _I), ("dy", _D)]
 
 
 class _Metrics(ctypes.Structure):
@@ -207,6 +213,9 @@ class FaultRig:
     summary: dict
     #: the sensor rates and V2V loss of every recording (default: every sample, nothing lost)
     rates: SensorRates = field(default_factory=SensorRates)
+    #: the leader's drive and the noise shape of every recording (simulation.profiles; default: the matrix's
+    #: seeded sinusoids from Table 1's start, uniform noise)
+    profile: dict = field(default_factory=lambda: dict(FAULT_PROFILE_DEFAULTS))
 
     def __post_init__(self):
         self.platoon = build_platoon(self.nd.params, 2, self.dt)
@@ -218,6 +227,26 @@ class FaultRig:
         """The bundle's trust-point policy report (design.json)."""
         return self.summary["trust_policy"]
 
+    def _world(self, K: int, seed: int):
+        """(platoon, the leader's d, zeta_bar of the uniform part, the noise shape dy (K, 4) or None) of a recording:
+        the matrix's seeded sinusoids and uniform noise by default, else :attr:`profile`'s drive and shape."""
+        from .profiles import apply_noise_shape, initial_speed, leader_drive, platoon_at_speed
+
+        zb = np.ascontiguousarray(measurement_zeta_bar(self.nd, self.nd.params.zeta_bar))  # (4,): 0 off the model
+        prof = self.profile
+        if prof["leader_profile"] == "default":
+            pl, d = self.platoon, np.ascontiguousarray(leader_profile(seed, np.arange(K) * self.dt))
+        else:
+            v0 = initial_speed(prof["leader_profile"])
+            pl = self.platoon if v0 is None else platoon_at_speed(self.platoon, v0)
+            d = np.ascontiguousarray(leader_drive(prof["leader_profile"], pl, K, seed).d)
+        if prof["noise_shape"] == "uniform":
+            return pl, d, zb, None
+        dy = np.zeros((K, 4))
+        zb = np.ascontiguousarray(apply_noise_shape(dy, prof["noise_shape"], prof["noise_channel"],
+                                                    float(prof["noise_shape_fraction"]), zb, self.dt, seed))
+        return pl, d, zb, dy
+
     def run(self, case: Case, mode: str, seed: int, t_end: float, trace_every: int = 0):
         """One recording; returns (CaseResult, trace or None)."""
         if mode not in MODES:
@@ -226,10 +255,7 @@ class FaultRig:
         K = int(round(t_end / dt))
         if K < 10 or not math.isfinite(t_end):
             raise ParameterError(f"t_end must be a finite number of seconds >= 10 dt; got {t_end!r}")
-        t = np.arange(K) * dt
-        d = np.ascontiguousarray(leader_profile(seed, t))
-        pl = self.platoon
-        zb = np.ascontiguousarray(measurement_zeta_bar(self.nd, self.nd.params.zeta_bar))  # (4,): 0 off the model
+        pl, d, zb, dy = self._world(K, seed)
         k0 = int(round(case.t0 / dt))
         n = max(1, int(round(case.duration / dt))) if case.kind in ("nan", "freeze", "spike", "restore") else 0
         mask = 0
@@ -250,7 +276,7 @@ class FaultRig:
                         float(case.amplitude), k_atk, KINDS[case.kind], k0, n, mask, float(case.value), k_eval,
                         MODES[mode], int(case.n_stuck), int(trace_every),
                         n_hold_y.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), hs["n_hold_u"], hs["loss"],
-                        loss_key(seed), int(hs["lost"] == "nan"))
+                        loss_key(seed), int(hs["lost"] == "nan"), P(dy) if dy is not None else None)
         rc = self.lib.fd_run(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m),
                              P(tr) if tr is not None else None)
         if rc != 0:
@@ -360,6 +386,9 @@ def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, 
     if not rig.rates.default:  # the loop without rates writes what it always wrote
         reads["sensor_rates"] = {**dataclasses.asdict(rig.rates), **rig.rates.holds(rig.dt),
                                  "note": "sample-and-hold per channel; the first V2V message is never lost"}
+    if rig.profile != FAULT_PROFILE_DEFAULTS:  # likewise the matrix's own drive and noise
+        reads["profile"] = dict(rig.profile, note="simulation.profiles: the leader's drive from its own start, the "
+                                                  "noise shape inside zeta_bar (uniform noise on the rest)")
     return rounded({**reads,
         "design": {"order": list(nd.order), "h": nd.h, "channels": rig.summary["design"]["channels"],
                    "witness": list(nd.transformed.witness)},

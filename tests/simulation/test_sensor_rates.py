@@ -7,6 +7,7 @@ The measured loss rate is checked against a binomial tolerance: 5 standard devia
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -180,3 +181,40 @@ def test_faults_cli_refuses_a_rate_off_the_sample_grid(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "--radar-hz = 30 Hz is not an integer number of samples" in err and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+@needs_cc
+def test_fault_rig_takes_a_leader_profile_and_a_noise_shape(nd, tmp_path_factory):
+    """faults --leader-profile / --noise-shape: the default leaves the recording bit for bit; a hard brake moves the
+    plant (the gap record of the trace); a noise offset inside the bound raises no alarm."""
+    from platoon_smo.simulation.faults import FAULT_PROFILE_DEFAULTS, Case, build_rig
+
+    rig = build_rig(nd, build_root=tmp_path_factory.mktemp("fdprof"))
+    case = Case("healthy", "healthy")
+    base, tr0 = rig.run(case, "policy", 1, 12.0, trace_every=100)
+    rig.profile = dict(FAULT_PROFILE_DEFAULTS)
+    again, tr1 = rig.run(case, "policy", 1, 12.0, trace_every=100)
+    assert np.array_equal(tr0, tr1) and base == again
+    rig.profile = dict(FAULT_PROFILE_DEFAULTS, leader_profile="hard_brake")
+    _, tr2 = rig.run(case, "policy", 1, 20.0, trace_every=100)
+    assert not np.allclose(tr2[:120, 19], tr0[:120, 19])
+    rig.profile = dict(FAULT_PROFILE_DEFAULTS, noise_shape="offset", noise_channel="gap", noise_shape_fraction=0.8)
+    shaped, tr3 = rig.run(case, "policy", 1, 12.0, trace_every=100)
+    # the shape is on the sensor: the controller reads it too, so the gap follows a biased measurement (0.8 of
+    # zeta_bar = 0.12 m at most) and the detector stays silent
+    assert not np.array_equal(tr3, tr0) and np.max(np.abs(tr3[:, 19] - tr0[:, 19])) < 0.5
+    assert not shaped.latched and shaped.alarm_samples == 0
+
+
+def test_faults_cli_takes_the_profile_knobs(tmp_path, capsys):
+    from platoon_smo.cli import main
+
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:  # an argparse refusal: exit 2, one line naming the option
+        main(["faults", "--noise-fraction", "1.5", "--out", str(out)])
+    assert exc.value.code == 2 and "--noise-fraction must be a finite number in [0, 1]" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["faults", "--cases", "healthy", "--seeds", "1", "--healthy", "0", "--t-end", "12", "--no-figures",
+                 "--leader-profile", "hard_brake", "--noise-shape", "drift", "--out", str(out)]) == 0
+    doc = json.loads((out / "faults.json").read_text())
+    assert doc["profile"]["leader_profile"] == "hard_brake" and doc["profile"]["noise_shape"] == "drift"
