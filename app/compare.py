@@ -78,7 +78,11 @@ RULES: list[tuple[str, str]] = [
 #: the index section that quotes it); compared only if the new run has them
 EXTERNAL: dict[str, tuple[str, str]] = {
     "campaign": ("made by `platoon-smo campaign examples/campaign_paper.toml --out reports/campaign`, not by "
-                 "`platoon-smo report`; its determinism is checked by tests/campaign", "## Campaign"),
+                 "`platoon-smo report`; its determinism is checked by tests/campaign", "## Campaign `campaign/`"),
+    **{d: (f"made by `platoon-smo campaign examples/{spec}.toml --out reports/{d}`, not by `platoon-smo report`",
+           f"## Campaign `{d}/`")
+       for d, spec in (("campaign_realistic", "campaign_realistic"), ("campaign_residuals", "campaign_residuals"),
+                       ("campaign_long", "campaign_long"))},
 }
 
 _SKIP_REASONS = {".png": "PNG bytes depend on the matplotlib/freetype build",

@@ -248,10 +248,24 @@ def _findings(out: Path, attacks: dict | None) -> list[str]:
     return F
 
 
+#: the campaign folders the index quotes when they are there (each written by ``platoon-smo campaign
+#: examples/<spec>.toml --out reports/<folder>``, not by ``report``: they take tens of minutes)
+CAMPAIGN_DIRS = {"campaign": "the paper's detector at scale (option (a), the paper's drive)",
+                 "campaign_realistic": "option (a) under realistic healthy inputs",
+                 "campaign_residuals": "option (c), the default bundle with the parity residuals",
+                 "campaign_long": "20-minute drives of option (a)"}
+
+
 def _campaign_section(out: Path) -> list[str]:
-    """The campaign of ``out/campaign/`` (written by ``platoon-smo campaign examples/campaign_paper.toml
-    --out reports/campaign``, not by ``report``: it takes tens of minutes), quoted from its campaign.json."""
-    cp = _load(out / "campaign" / "campaign.json")
+    """One section per campaign folder of :data:`CAMPAIGN_DIRS` under ``out``, quoted from its campaign.json."""
+    L: list[str] = []
+    for folder, what in CAMPAIGN_DIRS.items():
+        L += _one_campaign(out, folder, what)
+    return L
+
+
+def _one_campaign(out: Path, folder: str, what: str) -> list[str]:
+    cp = _load(out / folder / "campaign.json")
     if not cp:
         return []
     far, runs = cp.get("false_alarm_rate") or {}, cp.get("runs") or {}
@@ -260,19 +274,26 @@ def _campaign_section(out: Path) -> list[str]:
         lo, hi = (r.get("ci95") or [None, None])
         return f"{r.get('k')} of {r.get('n')} runs: {r.get('estimate')} [{lo}, {hi}]"
 
-    L = ["## Campaign: detection statistics at scale (Dask)", "",
+    L = [f"## Campaign `{folder}/`: {what}", "",
          f"- `{cp.get('name')}` (spec hash `{cp.get('spec_hash')}`): {runs.get('total')} runs of the C loop "
          f"({runs.get('reference')} at the nominal point), made by `platoon-smo campaign "
-         f"examples/{cp.get('name')}.toml --out DIR/campaign` (DIR: the folder of this index).",
+         f"examples/{cp.get('name')}.toml --out DIR/{folder}` (DIR: the folder of this index).",
          "- Detectors (deploy option): " + "; ".join(f"`{k}` = {v.get('step')}, {v.get('T')}"
                                                      for k, v in sorted((cp.get("detectors") or {}).items())) + ".",
          f"- False alarms of healthy runs (95 % Clopper-Pearson), per healthy attack (the pooled rate mixes their "
          f"conditions: {ci(far)}):"]
     L += [f"  - {r.get('attack')} (`{r.get('deploy')}`, start {r.get('start')}): {ci(r)}; latched "
           f"{(r.get('latched') or {}).get('k')}" for r in far.get("by_variant") or []]
-    L += ["- [campaign/campaign.md](campaign/campaign.md) (detection probability of each attack against its size, "
-          "harm, the paper's single runs) · [campaign/campaign.json](campaign/campaign.json)", "",
-          "![detection](campaign/fig_detection.png)", ""]
+    t = cp.get("targets") or {}
+    if t.get("steps"):
+        met = [r for r in t["steps"] if r.get("met") is True]
+        missed = [f"{r['attack']} {r['magnitude']}" for r in t["steps"] if r.get("met") is False]
+        L.append(f"- Targets (campaign.md \"Targets\"): {len(met)} step rows met, {len(missed)} not"
+                 + (f" ({', '.join(missed)})" if missed else "") + "; zero false alarms over >= 10^4 healthy runs: "
+                 + ("met" if (t.get("false_alarms") or {}).get("met") else "not met") + ".")
+    L += [f"- [{folder}/campaign.md]({folder}/campaign.md) · [{folder}/campaign.json]({folder}/campaign.json)", ""]
+    if (out / folder / "fig_detection.png").is_file() and cp.get("detection"):
+        L += [f"![detection]({folder}/fig_detection.png)", ""]
     return L
 
 

@@ -9,7 +9,7 @@ from platoon_smo.compare import EXTERNAL, compare_dirs
 
 REPORTS = Path(__file__).resolve().parents[2] / "reports"
 INDEX = "# platoon-smo reports\n\nintro 1 2 3\n\n## Simulations\n\n- t = 1.5 s\n\n{campaign}## Findings\n\n- x\n"
-CAMPAIGN = "## Campaign: detection statistics at scale (Dask)\n\n- 15787 runs: 0 of 10000 [0, 0.0003]\n\n"
+CAMPAIGN = "## Campaign `campaign/`: the paper's detector at scale\n\n- 15787 runs: 0 of 10000 [0, 0.0003]\n\n"
 
 
 def _dirs(tmp_path):
