@@ -154,3 +154,20 @@ def test_the_information_limit_stands_beside_the_options(reports):
 def test_no_limit_section_without_a_computed_limit(reports):
     assert tradeoff(reports)["information_limit"] is None
     assert "information limit" not in markdown(tradeoff(reports))
+
+
+def test_the_default_is_the_option_the_table_shows_best(reports):
+    """No latched false alarm first, then the most attack cases meeting their target, ties to the earlier option;
+    the rule's text carries the numbers it chose by."""
+    doc = tradeoff(reports)
+    assert doc["default"] == "a"  # (a), (b), (c) tie in the fixture: the earliest
+    fc = json.loads((reports / RESIDUALS_DIR / "faults.json").read_text())
+    fc["cases"].append({"case": "step_u_prev", "attack": "u_prev", "legacy": {},
+                        "policy": {"detection_delay_max": 1.2, "estimated_within_20pct": True, "meets_target": True}})
+    (reports / RESIDUALS_DIR / "faults.json").write_text(json.dumps(fc))
+    doc = tradeoff(reports)
+    assert doc["default"] == "c" and "(c) 2 of 2 attack cases meet their target" in doc["default_rule"]
+    fc["healthy"]["policy"]["latched"] = 1  # a latched false alarm disqualifies it
+    (reports / RESIDUALS_DIR / "faults.json").write_text(json.dumps(fc))
+    assert tradeoff(reports)["default"] == "a"
+    assert "Default: the default bundle is option (a)" in markdown(tradeoff(reports))
