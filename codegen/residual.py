@@ -719,6 +719,21 @@ def _c_list(values, per_line: int = 4) -> str:
     return "{\n    " + ",\n    ".join(lines) + "}"
 
 
+#: the banks designed in this process, by (parameters, D, targets): a second bundle of the same design (a test, the
+#: campaign's workers, the report's steps) reuses the LPs instead of solving them again
+_BANKS: dict = {}
+
+
+def _bank(params, D: int, targets: tuple, progress=None) -> ResidualBank:
+    """:func:`design_all` at (params, D, targets), once per process (at most 4 kept)."""
+    key = (repr(params), D, targets)
+    if key not in _BANKS:
+        if len(_BANKS) >= 4:
+            _BANKS.pop(next(iter(_BANKS)))
+        _BANKS[key] = design_all(params, D=D, targets=targets, progress=progress)
+    return _BANKS[key]
+
+
 def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFAULT_TARGETS, D: int = 100,
                    progress=None) -> tuple[dict[str, bytes], dict]:
     """The generated smo_residual_design.h and smo_residual_tables.h, the hand-written smo_residual.c/.h, and a
@@ -728,7 +743,7 @@ def residual_files(params, dt: float, eta_mode: str = "structured", targets=DEFA
 
     if eta_mode not in ("structured", "paper"):
         raise ParameterError(f"residual eta model must be 'structured' or 'paper'; got {eta_mode!r}")
-    bank = design_all(dataclasses.replace(params, dt=float(dt)), D=D, targets=targets, progress=progress)
+    bank = _bank(dataclasses.replace(params, dt=float(dt)), D, tuple(targets), progress)
     n_mem = int(round(bank.t_mem / (bank.dt * D)))
     with mp.workdps(MP_DPS):
         Ts = mp.mpf(sp.nsimplify(repr(bank.dt)).p) / sp.nsimplify(repr(bank.dt)).q * D

@@ -30,8 +30,9 @@ LOG, MAP = EXAMPLES / "drive_log.csv", EXAMPLES / "drive_map.toml"
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory):
+    """Option (a)'s bundle (the SMO and its fault policy; the default bundle adds the residuals: res_bundle)."""
     d = tmp_path_factory.mktemp("bundle")
-    assert main(["codegen", "--out", str(d)]) == 0
+    assert main(["codegen", "--residuals", "off", "--out", str(d)]) == 0
     return d / "smo_bundle"
 
 
@@ -304,9 +305,9 @@ def test_hostile_map_or_log_is_refused_in_one_line(tmp_path, capsys, bundle, kin
 
 @pytest.fixture(scope="module")
 def res_bundle(tmp_path_factory):
-    """A bundle of 'codegen --residuals on' (the default design), as a car would deploy it."""
+    """The default bundle of 'codegen' (option (c), with the residuals), as a car would deploy it."""
     d = tmp_path_factory.mktemp("res_bundle")
-    assert main(["codegen", "--residuals", "on", "--out", str(d)]) == 0
+    assert main(["codegen", "--out", str(d)]) == 0
     return d / "smo_bundle"
 
 
