@@ -620,6 +620,8 @@ def _md_targets(s: dict) -> list[str]:
         p = c["p"]
         L.append(f"- **u_prev 1 m/s^2 detected before the crash in >= 95 % of runs** (`{c['deploy']}`, "
                  f"{c['attack']}): {_ci(p) if p else '–'}: {'met' if c['met'] else 'not met'}.")
+    if not t["steps"]:
+        return L + ["", "No step attacks in this campaign: the detection targets are judged where its spec has them."]
     L += ["", "Steps: a size the limit (structured model) proves undetectable claims nothing; a detectable size "
           "needs an alarm (a target size: P(detect) and P(detect within 2 s) >= 0.95 at the lower end of the 95 % "
           "interval) and a q95 delay <= the bound (2x the limit's guaranteed delay, a \"0+\" limit read as one "
