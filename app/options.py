@@ -239,37 +239,11 @@ def tradeoff(out: str | Path) -> dict:
                         f"{STABILISED_DIR}/faults.json",
                         "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json",
                         f"{RESIDUALS_DIR}/faults.json", "residual_stealth.json"],
-            "default": _default_option(table),
-            "default_rule": _default_rule(table)}
-
-
-#: the options the default can be (the legacy bundle has no fault policy)
-_CANDIDATES = ("a", "b", "c")
-
-
-def _score(o: dict) -> tuple:
-    """How an option ranks for the default: no latched false alarm (healthy drives and fault runs), then the attack
-    cases of the fault matrix that meet their target, then the attack directions it estimates."""
-    clean = (o["latched_healthy"] or 0) == 0 and o["latched_fault_runs"] == 0
-    return (clean, sum(bool(v) for v in o["meets_target"].values()), len(o["estimated"]))
-
-
-def _default_option(table: dict) -> str:
-    """The option the table shows best (:func:`_score`; ties go to the earlier of (a), (b), (c))."""
-    return max(_CANDIDATES, key=lambda k: (_score(table[k]), -_CANDIDATES.index(k)))
-
-
-def _default_rule(table: dict) -> str:
-    """Why :func:`_default_option` chose its option, from the table's own numbers."""
-    best = _default_option(table)
-    parts = []
-    for k in _CANDIDATES:
-        o = table[k]
-        met = sum(bool(v) for v in o["meets_target"].values())
-        parts.append(f"({k}) {met} of {len(o['meets_target'])} attack cases meet their target, "
-                     f"{(o['latched_healthy'] or 0) + o['latched_fault_runs']} latched false alarms")
-    return (f"the default bundle is option ({best}), the one with no latched false alarm and the most attack cases "
-            f"of the fault matrix meeting their target (then the most directions estimated): " + "; ".join(parts))
+            "default_rule": ("the default bundle is option (a): it keeps the paper's design and every attack "
+                             "direction it estimates, and its trust-point policy clears every fault; option (b) is "
+                             "the choice where no trusted start can be had (every channel all time, but constant "
+                             "gap and v attacks are neither estimated nor, in the fault matrix, detected: they equal "
+                             "an initial error, which option (b) forgets by construction)")}
 
 
 def _cell(x) -> str:

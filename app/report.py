@@ -56,7 +56,7 @@ STEPS: list[tuple[str, list[str]]] = [
                 "--out", "{out}/" + RESIDUALS_DIR]),
     ("attack", ["--class", "all", "--jobs", "1"]),
     ("attack", ["--class", "all", "--jobs", "1", "--deploy", "stabilised", "--out", "{out}/" + STABILISED_DIR]),
-    ("residuals", []),  # the attack classes against the parity residuals of the default bundle (about 25 s CPU)
+    ("residuals", []),  # the attack classes against the opt-in parity residuals (about 25 s CPU)
     ("options", []),
 ]
 
@@ -426,7 +426,7 @@ def _residuals_section(out: Path) -> list[str]:
     caught = [c for c, r in (rs.get("classes") or {}).items() if r.get("alarmed")]
     missed = [c for c, r in (rs.get("classes") or {}).items() if not r.get("alarmed")]
     kernel = "yes (exact)" if k.get("stealthy_image_annihilated") and k.get("W_O_zero") else "**not established**"
-    return ["## The attack classes against the parity residuals (the default bundle's, option (c))", "",
+    return ["## The attack classes against the parity residuals (opt-in, `codegen --residuals on`)", "",
             f"- The stealthy class of `thm:undetectable` is in the residuals' kernel: {kernel}.",
             f"- Worst-case optima (re-simulated in the C loop) the residuals alarm: {', '.join(caught) or 'none'}; "
             f"they miss: {', '.join(missed) or 'none'}.",

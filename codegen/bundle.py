@@ -626,7 +626,7 @@ def write_bundle(nd: NumericDesign, out_dir: str | Path, options: BundleOptions 
         summary["deploy"] = o.deploy
     summary["estimate_interval"] = _json_clean(estimate_interval(nd, dt))
     files["README.md"] += _estimate_readme(summary["estimate_interval"]).encode()
-    if o.residuals:  # codegen.residual (the CLI's default, option (c)): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
+    if o.residuals:  # codegen.residual (opt-in): its C files, SMO_RESIDUALS 1 in smo_design.h, its summary
         from .residual import block_samples, residual_files, residual_readme
 
         res_files, summary["residuals"] = residual_files(nd.params, dt, o.residual_eta, D=block_samples(dt))

@@ -77,10 +77,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="C symbol prefix of every exported function (two bundles link into one binary); default smo_")
     p.add_argument("--thresholds", choices=("trust", "ideal"), default="trust",
                    help="default thresholds: from the trust-point policy (default) or e1(0) = 0 as the paper")
-    p.add_argument("--residuals", choices=("on", "off"), default="on",
-                   help="the finite-memory parity residuals (codegen.residual: alarms on u_prev, gap, rel_speed, v, a "
-                        "with thresholds valid for all time) in the bundle: on (default, option (c)), off (option (a): "
-                        "the SMO and its fault policy alone)")
+    p.add_argument("--residuals", choices=("on", "off"), default="off",
+                   help="add the finite-memory parity residuals (codegen.residual: alarms on u_prev, gap, rel_speed, "
+                        "v, a with thresholds valid for all time) to the bundle; default off")
     p.add_argument("--residual-eta", choices=("structured", "paper"), default="structured",
                    help="uncertainty model of the residuals' thresholds: eta~ = (r_tau - 1)(u_prev - a_prev) bounded "
                         "from the received u_prev (default), or the paper's |eta~| <= eta_bar")

@@ -5,8 +5,8 @@ names, units and clocks (:mod:`.drive_log`), resamples every input to the bundle
 (a value older than its channel's timeout is missing: NaN, bridged by the fault policy), and runs the
 generated C through :meth:`platoon_smo.codegen.binding.Observer.run_update` (``smo_run_update``: the
 bundle's ``smo_update`` with its default configuration, as a car runs it).  The bundle is ``--bundle DIR``
-(one written by ``platoon-smo codegen``, with its parity residuals unless ``--residuals off``), or, without it, the
-bundle of ``--design`` / ``--deploy`` generated for this run (with the parity residuals unless ``--residuals off``).  It writes
+(one written by ``platoon-smo codegen``, with or without ``--residuals on``), or, without it, the bundle of
+``--design`` / ``--deploy`` generated for this run (``--residuals on`` adds the parity residuals to it).  It writes
 
 * ``detect.csv``: one row every ``--csv-every`` seconds, and a last row at the last sample when the drive does
   not end on that period; every row is one sample of the grid: ``t`` (the log's clock), ``phase``, the inputs
@@ -93,8 +93,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "default the bundle of --design/--deploy, generated for this run")
     add_design_arguments(p)
     p.add_argument("--residuals", choices=("on", "off"), default=None,
-                   help="the finite-memory parity residuals in the bundle generated for this run (as 'codegen "
-                        "--residuals'; default on); a --bundle has them when it was written with them")
+                   help="add the finite-memory parity residuals to the bundle generated for this run (as 'codegen "
+                        "--residuals on'; default off); a --bundle has them when it was written with them")
     p.add_argument("--csv-every", type=float, default=CSV_EVERY, metavar="S",
                    help=f"seconds between rows of detect.csv (default {CSV_EVERY:g}); the last sample has a row too")
 
@@ -527,7 +527,7 @@ def _bundle_for_run(args, params, tmp: Path) -> tuple[Path, dict, str]:
     choice = choose_from_args(args, params)
     b = build(choice, params)
     constants = b.constants if choice.deploy == "stabilised" else None
-    residuals = getattr(args, "residuals", None) != "off"  # default on (option (c), the default bundle)
+    residuals = getattr(args, "residuals", None) == "on"  # default off
     doc = write_bundle(b.nd, tmp, constants=constants, deploy=b.record, residuals=residuals)
     return tmp, doc, choice.deploy
 
