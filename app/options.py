@@ -191,7 +191,7 @@ def information_limit(claims: dict) -> list[dict] | None:
     return [rows[k] for k in sorted(rows, key=lambda k: (k[0], k[1]))]
 
 
-def tradeoff(out: str | Path) -> dict:
+def tradeoff(out: str | Path, campaigns: str | Path | None = None) -> dict:
     """The option x property table as data (see the module docstring for the sources).
 
     Raises
@@ -200,6 +200,7 @@ def tradeoff(out: str | Path) -> dict:
         A source report is missing or malformed (the message names the file and the command that writes it).
     """
     out = Path(out)
+    camp = out if campaigns is None else Path(campaigns)  # the campaign folders (not written by 'report')
     _require_inputs(out)
     paths = {"claims": out / "claims.json", "fa": out / "faults.json", "fb": out / STABILISED_DIR / "faults.json",
              "ha": out / "attack_summary.json", "hb": out / STABILISED_DIR / "attack_summary.json",
@@ -227,6 +228,7 @@ def tradeoff(out: str | Path) -> dict:
             entry.update(_fault_props(docs[fk], "policy" if opt != "legacy" else "legacy"))
         with _reading(paths[hk], "attack"):
             entry["worst_undetected_harm"] = _harm(docs[hk])
+        entry["realistic_false_alarms"] = _realistic_far(camp, opt)
         if opt == "c":
             with _reading(paths["hc"], "residuals"):
                 entry["worst_undetected_harm"] = _residual_harm(entry["worst_undetected_harm"], docs["hc"])
@@ -239,11 +241,55 @@ def tradeoff(out: str | Path) -> dict:
                         f"{STABILISED_DIR}/faults.json",
                         "attack_summary.json", f"{STABILISED_DIR}/attack_summary.json",
                         f"{RESIDUALS_DIR}/faults.json", "residual_stealth.json"],
-            "default_rule": ("the default bundle is option (a): it keeps the paper's design and every attack "
-                             "direction it estimates, and its trust-point policy clears every fault; option (b) is "
-                             "the choice where no trusted start can be had (every channel all time, but constant "
-                             "gap and v attacks are neither estimated nor, in the fault matrix, detected: they equal "
-                             "an initial error, which option (b) forgets by construction)")}
+            "default": _default_option(table),
+            "default_rule": _default_rule(table)}
+
+
+#: the options the default can be (the legacy bundle has no fault policy)
+_CANDIDATES = ("a", "b", "c")
+#: the campaign folders (next to the reports, made by 'platoon-smo campaign') that measure an option's false alarms
+#: under the realistic healthy inputs: option -> folder
+REALISTIC = {"a": "campaign_realistic", "c": "campaign_residuals"}
+
+
+def _realistic_far(out: Path, opt: str) -> dict | None:
+    """An option's false-alarm rate over its realistic-input campaign (k, n, ci95), None when not measured."""
+    folder = REALISTIC.get(opt)
+    if folder is None or not (out / folder / "campaign.json").is_file():
+        return None
+    far = _load(out / folder / "campaign.json").get("false_alarm_rate") or {}
+    return {"k": far.get("k"), "n": far.get("n"), "ci95": far.get("ci95"), "campaign": folder}
+
+
+def _score(o: dict) -> tuple:
+    """How an option ranks for the default: no latched false alarm in the fault matrix (healthy drives and fault
+    runs); then the fewest false alarms under the realistic inputs (an option not measured there ranks last); then
+    the attack cases of the fault matrix that meet their target; then the attack directions it estimates."""
+    clean = (o["latched_healthy"] or 0) == 0 and o["latched_fault_runs"] == 0
+    far = o.get("realistic_false_alarms")
+    rate = far["k"] / far["n"] if far and far.get("n") else float("inf")
+    return (clean, -rate, sum(bool(v) for v in o["meets_target"].values()), len(o["estimated"]))
+
+
+def _default_option(table: dict) -> str:
+    """The option the table shows best (:func:`_score`; ties go to the earlier of (a), (b), (c))."""
+    return max(_CANDIDATES, key=lambda k: (_score(table[k]), -_CANDIDATES.index(k)))
+
+
+def _default_rule(table: dict) -> str:
+    """Why :func:`_default_option` chose its option, from the table's own numbers."""
+    best = _default_option(table)
+    parts = []
+    for k in _CANDIDATES:
+        o = table[k]
+        met = sum(bool(v) for v in o["meets_target"].values())
+        far = o.get("realistic_false_alarms")
+        fa = f"{far['k']} of {far['n']} realistic healthy runs with an alarm" if far else "not measured on realistic inputs"
+        parts.append(f"({k}) {(o['latched_healthy'] or 0) + o['latched_fault_runs']} latched false alarms, {fa}, "
+                     f"{met} of {len(o['meets_target'])} attack cases meeting their target")
+    return (f"the table's best is option ({best}): no latched false alarm in the fault matrix first, then the fewest "
+            f"false alarms under the realistic inputs, then the most attack cases meeting their target: "
+            + "; ".join(parts))
 
 
 def _cell(x) -> str:
@@ -327,6 +373,9 @@ def markdown(doc: dict) -> str:
     classes = sorted({k for o in t.values() for k in o["worst_undetected_harm"]})
     for k in classes:
         row(f"worst undetected {k} attack: closing speed at crash [m/s]", lambda o, k=k: _harm_cell(o, k))
+    row("false alarms under realistic inputs (campaign)", lambda o: None if not o.get("realistic_false_alarms") else
+        f"{o['realistic_false_alarms']['k']} of {o['realistic_false_alarms']['n']} "
+        f"(`{o['realistic_false_alarms']['campaign']}/`)")
     row("parity residuals (all-time thresholds)", lambda o: o.get("residuals"))
     row("residual re-arm after a gap [s], longest",
         lambda o: max(o["residual_rearm_s"].values()) if o.get("residual_rearm_s") else None)
@@ -346,7 +395,7 @@ def run(args) -> int:
     before wrote them there), else in the final DIR (a run of its own stages only what it writes).
     """
     src = args.out if (Path(args.out) / "claims.json").exists() else final_path(args, args.out)
-    doc = tradeoff(src)
+    doc = tradeoff(src, campaigns=final_path(args, args.out))
     write_json(args.out / "options.json", doc)
     atomic_write_text(args.out / "options.md", markdown(doc))
     print(f"options: wrote {final_path(args, args.out / 'options.json')} and options.md")

@@ -157,8 +157,9 @@ def test_no_limit_section_without_a_computed_limit(reports):
 
 
 def test_the_default_is_the_option_the_table_shows_best(reports):
-    """No latched false alarm first, then the most attack cases meeting their target, ties to the earlier option;
-    the rule's text carries the numbers it chose by."""
+    """No latched false alarm first, then the fewest false alarms over the realistic-input campaigns (an option not
+    measured there ranks last), then the most attack cases meeting their target, ties to the earlier option; the
+    rule's text carries the numbers it chose by."""
     doc = tradeoff(reports)
     assert doc["default"] == "a"  # (a), (b), (c) tie in the fixture: the earliest
     fc = json.loads((reports / RESIDUALS_DIR / "faults.json").read_text())
@@ -166,8 +167,17 @@ def test_the_default_is_the_option_the_table_shows_best(reports):
                         "policy": {"detection_delay_max": 1.2, "estimated_within_20pct": True, "meets_target": True}})
     (reports / RESIDUALS_DIR / "faults.json").write_text(json.dumps(fc))
     doc = tradeoff(reports)
-    assert doc["default"] == "c" and "(c) 2 of 2 attack cases meet their target" in doc["default_rule"]
-    fc["healthy"]["policy"]["latched"] = 1  # a latched false alarm disqualifies it
+    assert doc["default"] == "c" and "(c) 0 latched false alarms, not measured on realistic inputs, 2 of 2" in \
+        doc["default_rule"]
+    for folder, k in (("campaign_realistic", 13), ("campaign_residuals", 210)):  # measured: (c) alarms more often
+        (reports / folder).mkdir()
+        (reports / folder / "campaign.json").write_text(json.dumps(
+            {"false_alarm_rate": {"k": k, "n": 10500, "ci95": [0.0, 0.03]}}))
+    doc = tradeoff(reports)
+    assert doc["default"] == "a" and "(a) 0 latched false alarms, 13 of 10500 realistic healthy runs" in \
+        doc["default_rule"]
+    assert "| false alarms under realistic inputs (campaign) | — | 13 of 10500 (`campaign_realistic/`) | — |" in \
+        markdown(doc)
+    fc["healthy"]["policy"]["latched"] = 1  # a latched false alarm disqualifies (c) whatever else
     (reports / RESIDUALS_DIR / "faults.json").write_text(json.dumps(fc))
     assert tradeoff(reports)["default"] == "a"
-    assert "Default: the default bundle is option (a)" in markdown(tradeoff(reports))

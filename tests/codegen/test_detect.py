@@ -305,9 +305,9 @@ def test_hostile_map_or_log_is_refused_in_one_line(tmp_path, capsys, bundle, kin
 
 @pytest.fixture(scope="module")
 def res_bundle(tmp_path_factory):
-    """The default bundle of 'codegen' (option (c), with the residuals), as a car would deploy it."""
+    """A bundle of 'codegen --residuals on' (option (c)), as a car would deploy it."""
     d = tmp_path_factory.mktemp("res_bundle")
-    assert main(["codegen", "--out", str(d)]) == 0
+    assert main(["codegen", "--residuals", "on", "--out", str(d)]) == 0
     return d / "smo_bundle"
 
 
