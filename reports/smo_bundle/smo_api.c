@@ -53,6 +53,8 @@ int smo_default_config(smo_config *cfg) {
     cfg->n_short = SMO_DEFAULT_N_SHORT;
     cfg->n_reach = SMO_DEFAULT_N_REACH;
     cfg->n_stuck = SMO_DEFAULT_N_STUCK;
+    cfg->n_bridge = SMO_DEFAULT_N_BRIDGE;
+    cfg->n_age = 0;
     return SMO_OK;
 }
 
@@ -81,6 +83,8 @@ int smo_check_config(const smo_config *cfg) {
         return SMO_ERR_CONFIG;
     if (cfg->n_window < 0 || cfg->n_hold < 0 || cfg->n_short < 0 || cfg->n_reach < 0 || cfg->n_stuck < 0)
         return SMO_ERR_CONFIG;
+    if (cfg->n_bridge < 0 || cfg->n_bridge > SMO_N_BRIDGE_MAX) return SMO_ERR_CONFIG;
+    if (cfg->n_age < 0 || cfg->n_age > SMO_N_BRIDGE_MAX) return SMO_ERR_CONFIG;
     return SMO_OK;
 }
 
@@ -102,6 +106,8 @@ static void smo_copy_config(smo_config *dst, const smo_config *src) {
     dst->n_short = src->n_short;
     dst->n_reach = src->n_reach;
     dst->n_stuck = src->n_stuck;
+    dst->n_bridge = src->n_bridge;
+    dst->n_age = src->n_age;
 }
 
 void smo_pack(const smo_config *cfg, double par[SMO_NPAR]) {
@@ -247,6 +253,7 @@ static int smo_begin(smo_state *st, const smo_config *cfg) {
     st->design_id = SMO_DESIGN_ID;
     st->k_trust = -1;
     smo_copy_config(&st->cfg, cfg);
+    st->u_prev_ref = NAN; /* no u_{i-1} received yet: nothing to predict a lost one from */
     smo_pack(&st->cfg, st->par);
     return smo_precompute(st->par, st->pre, st->exp_tab);
 }

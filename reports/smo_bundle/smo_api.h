@@ -22,8 +22,9 @@
  * Delta_u, Delta_<measurement>.
  *
  * smo_update -- the deployable step with the fault policy (README "Fault policy"): any sample is
- *   accepted; an unusable one (NaN, +-Inf, or outside the plausibility limits of smo_config) is
- *   bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
+ *   accepted; a lost u_{i-1} (NaN / +-Inf) is predicted by the last finite one for up to cfg.n_bridge
+ *   samples in a row (SMO_EVENT_BRIDGED: the sample stays usable; README "Lost V2V message"); an unusable
+ *   one (NaN, +-Inf, or outside the plausibility limits of smo_config) is bridged; gaps, restarts and restored checkpoints go through a trust point (re-initialisation
  *   from the measurement, a residual-averaging window that corrects the dead-reckoned modes, and an
  *   alarm hold of proven length).  out->alarm is the detector's decision; out->phase says whether it
  *   is armed.  A sample whose step, window residual sum or window correction would leave the state bound
@@ -133,6 +134,8 @@ extern "C" {
 #define SMO_EVENT_NUMERIC 64     /* the step, window sum or correction would leave the state bound: trust
                                   * point instead (bridged if that fails too: with SMO_EVENT_UNUSABLE) */
 #define SMO_EVENT_STUCK 128      /* ... unusable because a y~ channel is stuck (cfg.n_stuck) */
+#define SMO_EVENT_BRIDGED 256    /* u_{i-1} was NaN / +-Inf (a lost V2V message) and was replaced by its
+                                  * prediction, the last finite u_{i-1} (cfg.n_bridge; README "Lost messages") */
 
 /* Runtime configuration, copied into the state by smo_init.  smo_default_config fills the values
  * derived at generation (codegen.trust / proofs.bounds of the design; README). */
@@ -153,6 +156,13 @@ typedef struct {
     int n_reach;          /* smo_update: samples held after a short gap (reaching time), >= 0    */
     int n_stuck;          /* smo_update: a y~ channel bit-identical for this many samples is stuck
                            * (unusable until it changes); 0 = off (default: sensors may hold values) */
+    int n_bridge;         /* smo_update: a non-finite u_{i-1} (lost message) is predicted by the last finite
+                           * u_{i-1} while that is at most n_bridge samples old; 0 = off (every lost message
+                           * is an unusable sample); 0 <= n_bridge <= SMO_N_BRIDGE_MAX (smo_design.h)        */
+    int n_age;            /* residuals: the longest age of a held or predicted u_{i-1} their thresholds cover
+                           * (J dt (1 + age), age = samples since u_{i-1} last changed, capped at n_age); 0 =
+                           * every u_{i-1} taken as fresh (the default: a held V2V stream is then outside the
+                           * residuals' bound); 0 <= n_age <= SMO_N_BRIDGE_MAX                              */
 } smo_config;
 
 /* ---- residual hook (codegen --residuals on; smo_residual.h): state in smo_state.res, outputs and alarm bits ---- */
@@ -191,6 +201,11 @@ typedef struct {
     double u_last[SMO_NU]; /* last usable u_a (held while coasting) */
     double y_prev[SMO_P];  /* last finite value of each y~ channel (stuck detection) */
     int64_t n_same[SMO_P]; /* consecutive samples equal to y_prev */
+    double u_prev_ref;     /* last finite u_{i-1} received (the prediction of a lost one); NaN: none yet */
+    int64_t u_age;         /* samples since u_{i-1} last changed value (a predicted or bit-identical one
+                            * counts), 0 .. cfg.n_bridge */
+    int64_t u_lost;        /* consecutive non-finite u_{i-1}, 0 .. cfg.n_bridge + 1 (beyond n_bridge: none
+                            * predicted, the sample is unusable) */
 #if SMO_RESIDUALS /* residual hook */
     smo_residual_state res; /* the residuals' window (smo_residual.h); saved with the state, reset on restore */
 #endif
@@ -270,7 +285,8 @@ int smo_run_update(smo_state *st, long n, const double *u_a, const double *y_mea
  * [0, k], thresholds and nu_fil within +-rho, |s| <= SMO_STATE_ABS_MAX): SMO_ERR_NONFINITE or
  * SMO_ERR_CHECKPOINT leave st untouched; the counter k follows ev[SMO_EV_K], and the policy's counts that
  * depend on it (k_trust, gap, k_phase_end, n_same) are clamped to the new k, so that the state still passes
- * smo_check_state and smo_save. */
+ * smo_check_state and smo_save (the u_{i-1} counts u_age, u_lost and the residuals' age_max are bounded by
+ * cfg.n_bridge, not by k: they are left as they are). */
 int smo_get_internal(const smo_state *st, double s[SMO_NS], double ev[SMO_NEV]);
 int smo_set_internal(smo_state *st, const double s[SMO_NS], const double ev[SMO_NEV]);
 

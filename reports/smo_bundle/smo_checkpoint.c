@@ -57,8 +57,12 @@ int smo_check_state(const smo_state *st) {
         if (fabs(st->acc[j]) > SMO_STATE_ABS_MAX) return SMO_ERR_CHECKPOINT;
         if (st->n_same[j] < 0 || st->n_same[j] > st->k + 1) return SMO_ERR_CHECKPOINT;
     }
+    /* lost-message bridging: the reference is a finite u_{i-1} or NaN (none yet), the counts within their caps */
+    if (isinf(st->u_prev_ref) || st->u_age < 0 || st->u_age > st->cfg.n_age || st->u_lost < 0 ||
+        st->u_lost > (int64_t)st->cfg.n_bridge + 1)
+        return SMO_ERR_CHECKPOINT;
 #if SMO_RESIDUALS /* residual hook */
-    if (smo_res_check(&st->res) != 0) return SMO_ERR_CHECKPOINT;
+    if (smo_res_check(&st->res) != 0 || st->res.age_max > st->cfg.n_age) return SMO_ERR_CHECKPOINT;
 #endif
     return SMO_OK;
 }
@@ -101,6 +105,9 @@ int smo_restore(smo_state *st, const smo_state *ckpt) {
 #endif
     tmp.gap = 0;
     tmp.gap_soft = 0;
+    tmp.u_prev_ref = NAN; /* ... and the last message is of unknown age: no prediction from it */
+    tmp.u_age = 0;
+    tmp.u_lost = 0;
     memcpy(st, &tmp, sizeof tmp);
     return SMO_OK;
 }

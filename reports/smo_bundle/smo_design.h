@@ -9,7 +9,7 @@
 #define SMO_PREFIX smo_   /* every exported symbol: smo_api.h SMO_SYM(name) */
 #define SMO_DESIGN_ID 0xc4d93244u /* CRC-32 of smo_generated.c: checkpoints of other bundles fail */
 #define SMO_STATE_MAGIC 0x534d4f53u
-#define SMO_STATE_VERSION 4
+#define SMO_STATE_VERSION 5
 #define SMO_P 4          /* outputs y = [y1; z] */
 #define SMO_H 3          /* filtered outputs z */
 #define SMO_NX 9         /* x_T = [x1; x2] */
@@ -80,6 +80,8 @@
 #define SMO_DEFAULT_N_SHORT 0 /* 0 s */
 #define SMO_DEFAULT_N_REACH 0 /* 0 s */
 #define SMO_DEFAULT_N_STUCK 0 /* off: the sensors' refresh rate is not in the parameters */
+#define SMO_DEFAULT_N_BRIDGE 5000 /* 0.5 s: a lost u_(i-1) is predicted this long */
+#define SMO_N_BRIDGE_MAX 10000 /* 1 s, the longest cfg.n_bridge */
 /* thresholds for an observer started at the TRUE state (e1(0) = 0, the paper's setting; simulation) */
 #define SMO_IDEAL_RATIO {1.3404255319148934, INFINITY, 1.0276497695852536, 1.146341463414634}
 #define SMO_IDEAL_T_BAR {0.06409787234042552, INFINITY, 0.00020552995391705071, 0.00022926829268292683}

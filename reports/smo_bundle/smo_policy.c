@@ -1,7 +1,8 @@
 /*
  * smo_policy.c -- the fault policy (README "Fault policy"): smo_update as named steps, called in order
- * by the public function (stuck detection, bridging an unusable sample, ending a gap, the window residual,
- * the step, the phase transitions), and the explicit trust points smo_resync / smo_request_resync.
+ * by the public function (the lost-message prediction of u_{i-1}, stuck detection, bridging an unusable
+ * sample, ending a gap, the window residual, the step, the phase transitions), and the explicit trust points
+ * smo_resync / smo_request_resync.
  */
 #include "smo_internal.h"
 
@@ -59,6 +60,36 @@ static int smo_detect_stuck(smo_state *st, const double y_meas[], int rc, int *e
         }
     }
     return rc;
+}
+
+/* lost-message bridging (README "Lost messages"): the age of u_{i-1} and, for a non-finite one, its prediction.
+ * u_use = u_a, except a non-finite u_{i-1} within cfg.n_bridge consecutive non-finite ones, which becomes the last
+ * finite u_{i-1} (zero-order hold: what a receiver holding the last message passes).  The age counts the samples
+ * since u_{i-1} last changed value, a non-finite and a bit-identical one alike, capped at cfg.n_age (the hold the
+ * residual thresholds cover, J dt (1 + age); 0 by default: every u_{i-1} is taken as fresh), so passing NaN for
+ * a lost message and passing the held value give the same u_use and the same age for up to n_bridge lost
+ * samples in a row; a longer run of non-finite ones has no prediction (unusable as before).  Updated for every
+ * sample, usable or not. */
+static void smo_predict_uprev(smo_state *st, const double u_a[], double u_use[], int *events) {
+    const int64_t nb = st->cfg.n_bridge, na = st->cfg.n_age;
+    const double x = u_a[0];
+    memcpy(u_use, u_a, SMO_NU * sizeof u_a[0]);
+    if (isfinite(x)) {
+        st->u_lost = 0;
+        if (x == st->u_prev_ref) {
+            st->u_age = st->u_age < na ? st->u_age + 1 : na; /* a held message */
+        } else { /* a new value (the first one too: the reference starts as NaN) */
+            st->u_prev_ref = x;
+            st->u_age = 0;
+        }
+        return;
+    }
+    st->u_lost = st->u_lost <= nb ? st->u_lost + 1 : nb + 1;
+    if (st->u_lost <= nb && isfinite(st->u_prev_ref)) { /* lost: predicted by the last finite one */
+        st->u_age = st->u_age < na ? st->u_age + 1 : na;
+        u_use[0] = st->u_prev_ref;
+        *events |= SMO_EVENT_BRIDGED;
+    }
 }
 
 /* bridging an unusable sample: it opens or extends a gap; a short gap that began while armed is coasted */
@@ -221,14 +252,16 @@ static int smo_use_sample(smo_state *st, const double u_a[], const double y_meas
 
 int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_P], smo_output *out) {
     smo_output o;
+    double u_use[SMO_NU];
     int rc, events = 0, phase_at_sample, armed;
     if (!st || !u_a || !y_meas) return SMO_ERR_NULL;
     if (!smo_live(st)) return SMO_ERR_CHECKPOINT;
     if (st->k >= SMO_K_MAX) return SMO_ERR_ARG;
     /* from here on every sample is accepted: no error return follows */
-    rc = smo_detect_stuck(st, y_meas, smo_classify(&st->cfg, u_a, y_meas), &events);
+    smo_predict_uprev(st, u_a, u_use, &events);
+    rc = smo_detect_stuck(st, y_meas, smo_classify(&st->cfg, u_use, y_meas), &events);
     if (rc == SMO_OK) {
-        rc = smo_use_sample(st, u_a, y_meas, &o, &events, &phase_at_sample);
+        rc = smo_use_sample(st, u_use, y_meas, &o, &events, &phase_at_sample);
         if (rc != SMO_OK) events |= SMO_EVENT_NUMERIC; /* not even a trust point keeps the state in range */
     } else {
         events |= rc == SMO_ERR_NONFINITE ? SMO_EVENT_NONFINITE : SMO_EVENT_IMPLAUSIBLE;
@@ -246,7 +279,7 @@ int smo_update(smo_state *st, const double u_a[SMO_NU], const double y_meas[SMO_
         return SMO_OK;
     }
 #if SMO_RESIDUALS /* residual hook: the usable sample enters the residuals' window */
-    smo_res_sample(&st->res, u_a, y_meas);
+    smo_res_sample(&st->res, u_use, y_meas, st->u_age);
 #endif
     if (out) {
         armed = phase_at_sample == SMO_PHASE_NORMAL;

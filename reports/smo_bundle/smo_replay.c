@@ -215,7 +215,7 @@ typedef struct {
     smo_state st;
     smo_output o;
     double t_first, t_prev, first_alarm;
-    long n, n_alarm, n_unusable, n_trust, gap_len;
+    long n, n_alarm, n_unusable, n_trust, gap_len, n_bridged;
     long n_rows; /* data rows read so far: the next row's index k after the first */
     int started, have_t, in_gap, prev_mask;
 } replay;
@@ -333,6 +333,7 @@ static void report_sample(replay *rp, double t) {
         rp->in_gap = 0;
         rp->gap_len = 0;
     }
+    if (o->events & SMO_EVENT_BRIDGED) ++rp->n_bridged; /* a lost u_{i-1} predicted (cfg.n_bridge) */
     if (o->events & SMO_EVENT_TRUST_POINT) {
         ++rp->n_trust;
         fprintf(rp->out, "t=%.6f  trust point: re-initialised from this sample%s\n", t,
@@ -380,7 +381,8 @@ static int finish(const replay *rp) {
         return 2;
     }
     fprintf(rp->out, "samples: %ld (t = %.6f .. %.6f s); alarm samples: %ld; unusable samples: %ld; trust points: "
-            "%ld; first alarm: ", rp->n, rp->t_first, rp->t_prev, rp->n_alarm, rp->n_unusable, rp->n_trust);
+            "%ld; bridged u_prev samples: %ld; first alarm: ", rp->n, rp->t_first, rp->t_prev, rp->n_alarm,
+            rp->n_unusable, rp->n_trust, rp->n_bridged);
     if (rp->first_alarm < 0) fprintf(rp->out, "none\n");
     else fprintf(rp->out, "%.6f s\n", rp->first_alarm);
     fprintf(rp->out, "final estimate Delta_hat = [");
