@@ -166,7 +166,10 @@ def _residual_harm(harm: dict, stealth: dict) -> dict:
 
 
 def _residual_props(stealth: dict) -> dict:
-    """The residuals of option (c)'s bundle: their names and the time each needs to re-arm after a gap."""
+    """The residuals of option (c)'s bundle: their names and the time each needs to re-arm after a gap (none when
+    the study does not apply to the model: residual_stealth.json then records why)."""
+    if not stealth.get("applicable"):
+        return {"residuals": None, "residual_rearm_s": None}
     rb = stealth["residual_bundle"]
     return {"residuals": list(rb["names"]),
             "residual_rearm_s": {k: v.get("rearm_s") for k, v in rb["per_residual"].items()}}

@@ -74,7 +74,7 @@ def step_id(name: str, extra: list[str]) -> str:
 #: (b)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in one, the C bundle, the simulations and option (a)'s
 #: steps in the other
 LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
-    ("enumerate", "verify", "faults:stabilised", "attack:stabilised", "faults:residuals"),
+    ("enumerate", "verify", "faults:stabilised", "faults:residuals", "attack:stabilised"),
     ("codegen", "simulate", "faults", "attack", "residuals"),
 )
 #: the steps that read what both lanes wrote (run after them, in turn)

@@ -1,4 +1,4 @@
-"""Blind time of the detector against the V2V loss rate, with lost-message bridging on and off (issue 19).
+"""Blind time of the detector against the V2V loss rate, with lost-message bridging on and off.
 
     /work/venv/bin/python bench/bridge_blind_time.py [--t-end 60] [--seed 1] [--losses 0,5,10,20,30]
 

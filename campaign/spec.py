@@ -106,7 +106,7 @@ SEC6_CLASSES = ("quantifiable", "stealthy", "nonstealthy")
 #: step channels -> ("y", column of y~) or ("u", None) for the received u_{i-1}
 CHANNELS = {"gap": ("y", 0), "rel_speed": ("y", 1), "v": ("y", 2), "a": ("y", 3), "u_prev": ("u", None)}
 CHANNEL_UNITS = {c: UNITS[c] for c in CHANNELS}
-#: realistic healthy inputs (issue 19 item 3): noise shapes and the leader's drive --------------------------
+#: realistic healthy inputs: noise shapes and the leader's drive -----------------------------------------------
 #: the sweep axes of platoon_smo.simulation.profiles, after the others (so a spec that leaves them at their
 #: defaults plans the same runs, and hashes the same: :meth:`AttackCell.to_json` leaves default ones out):
 #:   leader_profile = "sine" | "hard_brake" | "city" | "highway" | "wltc"   car 0's drive ("sine": the
@@ -160,7 +160,7 @@ _CONTINUOUS = ("r_tau", "noise", "leader", "noise_shape_fraction", "v2v_loss")
 LEADER_PERIOD = 20.0
 
 
-# ---------------------------------------------- realistic healthy inputs (issue 19 item 3): the axes' checks
+# ---------------------------------------------- realistic healthy inputs: the axes' checks
 
 
 def _profile_axis_value(name: str, w: str, x):

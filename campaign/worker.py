@@ -229,7 +229,7 @@ def _inputs(ws: WorkerSpec, du, dy, seed: int, zeta_bar, leader: float = 0.0, ra
     return LoopInputs(K, ws.link, du, dy, -1, np.zeros(K), int(seed), 1, np.asarray(zeta_bar, float), K, **hs)
 
 
-# ---------------------------------------------- realistic healthy inputs (issue 19 item 3): noise shapes, leader
+# ---------------------------------------------- realistic healthy inputs: noise shapes, leader
 
 def _profile_knobs(row: dict) -> dict:
     """The run's profile axes (:data:`platoon_smo.campaign.spec.PROFILE_AXES`; a row without them: defaults)."""

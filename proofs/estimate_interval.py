@@ -1,4 +1,4 @@
-"""Certified intervals of the attack estimate Delta_hat = -G^+ nu_fil (issue 19, item 2).
+"""Certified intervals of the attack estimate Delta_hat = -G^+ nu_fil.
 
 Symbols (paper -> code): A11, A12, A21, A22, A22^s, E1, E2, F1, F2, D of eq. (SMO_system) for the deployed T;
 A_nu of eq. (EOI); G = -A21 (sI - A11)^-1 F1 - F2 at s = 0 (platoon_smo.proofs.trust.eoi_final_value_G),

@@ -1,6 +1,6 @@
 """Realistic healthy inputs: noise inside the bound that is not white, the leader's manoeuvres and drive cycles.
 
-These are conditions under which the deployed detector must stay silent (issue 19, item 3).
+These are conditions under which the deployed detector must stay silent.
 
 Noise shapes (:func:`apply_noise_shape`).  On the shaped channels c (one of :data:`MEASUREMENTS`, or all four)
 the measurement noise of the monitored link becomes

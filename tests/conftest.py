@@ -50,9 +50,9 @@ def report_dir(tmp_path_factory):
     """One `platoon-smo report` (Table 1, two lanes) for the whole test run, read by every test that checks the
     report's files (the end-to-end comparison with reports/, the two-process verify test, the byte-for-byte
     simulate and fault-matrix tests).  With pytest-xdist the workers share it: the first to need it runs it under a
-    file lock in the run's common temporary directory, the others wait and read it.  The committed campaign
-    (reports/campaign/, which `report` does not make) is copied in first, as in reports/, so that faults.md quotes
-    it as the committed one does."""
+    file lock in the run's common temporary directory, the others wait and read it.  The committed campaigns
+    (reports/campaign*/, which `report` does not make) are copied in first, as in reports/, so that faults.md and
+    options.md quote them as the committed ones do."""
     import fcntl
     import os
     import shutil
@@ -69,9 +69,12 @@ def report_dir(tmp_path_factory):
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         if not done.exists():
             shutil.rmtree(out, ignore_errors=True)
-            campaign = Path(__file__).resolve().parents[1] / "reports" / "campaign"
-            if campaign.is_dir():
-                shutil.copytree(campaign, out / "campaign")
+            from platoon_smo.report import CAMPAIGN_DIRS
+
+            for folder in CAMPAIGN_DIRS:  # the committed campaigns (options.md reads the realistic ones)
+                campaign = Path(__file__).resolve().parents[1] / "reports" / folder
+                if campaign.is_dir():
+                    shutil.copytree(campaign, out / folder)
             assert main(["report", "--out", str(out)]) == 0
             done.write_text("ok\n")
     return out

@@ -54,7 +54,8 @@ def reports(tmp_path):
 
 def _stealth():
     per = {"eta_gain": 1.0, "threshold_const": 1.0, "holding_budget": 0.0, "response_per_unit_step_at_lag": 1.0}
-    return {"classes": {"quantifiable": {"alarmed": True, "first_alarm_time": 10.01, "attack_onset": 10.0}},
+    return {"applicable": True,
+            "classes": {"quantifiable": {"alarmed": True, "first_alarm_time": 10.01, "attack_onset": 10.0}},
             "residual_bundle": {"names": ["u_prev", "gap"], "per_residual": {"u_prev": {**per, "rearm_s": 1.5},
                                                                              "gap": {**per, "rearm_s": 1.0}}}}
 

@@ -1,4 +1,4 @@
-"""Lost-message bridging (issue 19): a non-finite u_{i-1} is predicted by the last finite one for cfg.n_bridge samples.
+"""Lost-message bridging: a non-finite u_{i-1} is predicted by the last finite one for cfg.n_bridge samples.
 
 Drives come from the simulation's compiled closed loop (link 1, noise at Table 1's bounds), replayed through a
 residual bundle's ``smo_update`` by the binding.  V2V at 10 Hz: a message every 1000 samples of dt = 1e-4 s,
