@@ -39,14 +39,9 @@ MSG = 1000  #: samples between 10 Hz messages at dt = 1e-4 s
 
 def v2v(u: np.ndarray, loss: float, rng: np.random.Generator, period: int = MSG) -> tuple[np.ndarray, np.ndarray]:
     """(hold, nan) inputs of u_a: u_{i-1} sent every ``period`` samples, each lost with probability ``loss``."""
-    k_msg = np.arange(0, len(u), period)
-    got = k_msg[(rng.random(k_msg.size) >= loss) | (k_msg == 0)]
-    src = got[np.searchsorted(got, np.arange(len(u)), side="right") - 1]
-    hold, nan = u.copy(), u.copy()
-    hold[:, 0] = u[src, 0]
-    nan[:, 0] = np.nan
-    nan[got, 0] = u[got, 0]
-    return hold, nan
+    from platoon_smo.simulation.rates import v2v_inputs
+
+    return v2v_inputs(u, loss, rng, period)[:2]
 
 
 def _record(params, nd, t_end: float, seed: int):

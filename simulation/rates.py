@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from platoon_smo.common.errors import ParameterError
 
-__all__ = ["SensorRates", "hold_samples", "RATE_RANGES", "LOST_MODES", "MAX_LOSS"]
+__all__ = ["SensorRates", "hold_samples", "v2v_inputs", "RATE_RANGES", "LOST_MODES", "MAX_LOSS"]
 
 #: what the observer gets while a V2V message is lost (:data:`platoon_smo.simulation.loop.LOST_MODES`)
 LOST_MODES = ("hold", "nan")
@@ -86,3 +86,21 @@ class SensorRates:
     def default(self) -> bool:
         """Every sample, nothing lost, lost messages held: the loop without rates."""
         return self == SensorRates()
+
+
+def v2v_inputs(u, loss: float, rng, period: int):
+    """A recorded u_a (n, 2) as a receiver of 10 Hz-style V2V messages would pass it: u_{i-1} sent every ``period``
+    samples, each message but the first lost with probability ``loss`` (draws from ``rng``, one per message).
+
+    Returns (hold, nan, got): u_a with a lost message's samples holding the last one received, the same with them
+    NaN, and the sample indices of the messages received."""
+    import numpy as np
+
+    k_msg = np.arange(0, len(u), period)
+    got = k_msg[(rng.random(k_msg.size) >= loss) | (k_msg == 0)]
+    src = got[np.searchsorted(got, np.arange(len(u)), side="right") - 1]
+    hold, nan = u.copy(), u.copy()
+    hold[:, 0] = u[src, 0]
+    nan[:, 0] = np.nan
+    nan[got, 0] = u[got, 0]
+    return hold, nan, got

@@ -53,16 +53,10 @@ def _record(rig, T, attack=0.0, leader=None):
 
 
 def _v2v(u, loss, seed, period=MSG):
-    """(hold, nan) inputs: u_{i-1} sent every ``period`` samples, each message lost with probability ``loss``."""
-    rng = np.random.default_rng(seed)
-    k_msg = np.arange(0, len(u), period)
-    got = k_msg[(rng.random(k_msg.size) >= loss) | (k_msg == 0)]
-    src = got[np.searchsorted(got, np.arange(len(u)), side="right") - 1]
-    hold, nan = u.copy(), u.copy()
-    hold[:, 0] = u[src, 0]
-    nan[:, 0] = np.nan
-    nan[got, 0] = u[got, 0]
-    return hold, nan, got
+    """(hold, nan, got) inputs: u_{i-1} sent every ``period`` samples, each message lost with probability ``loss``."""
+    from platoon_smo.simulation.rates import v2v_inputs
+
+    return v2v_inputs(u, loss, np.random.default_rng(seed), period)
 
 
 def _run(rig, U, Y, **cfg):
