@@ -86,6 +86,7 @@ import numpy as np
 import sympy as sp
 
 from platoon_smo.common.errors import ParameterError
+from platoon_smo.proofs.v2v_hold import JERK_BOUND
 
 __all__ = ["ReducedModel", "reduced_model", "Discretisation", "discretise", "Window", "window", "ResidualDesign",
            "design_residual", "design_all", "DIRECTIONS", "DEFAULT_TARGETS", "MP_DPS", "residual_of_trajectory",
@@ -671,7 +672,7 @@ class ResidualBank:
         return max(d.N for d in self.designs)
 
 
-def design_all(params, D: int = 100, targets=DEFAULT_TARGETS, jerk: float = 50.0, a_max: float = 10.0,
+def design_all(params, D: int = 100, targets=DEFAULT_TARGETS, jerk: float = float(JERK_BOUND), a_max: float = 10.0,
                t_mem: float = 1.0, progress=None) -> ResidualBank:
     """The default bank: one residual per attack direction at Ts = D dt."""
     rm = reduced_model(params)
@@ -858,6 +859,11 @@ u_prev held or predicted for `age` samples (a lost message within `cfg.n_bridge`
 samples since it last changed value, capped at `cfg.n_age`, 0 by default: every u_prev taken as fresh, so a held
 V2V stream is outside this bound unless n_age covers its period) is within jump (1 + age) of the applied one: the
 block's jump_prev term uses the block's largest age, and its u_prev range for eta_j is widened by jump age.
+**Held V2V messages** (one every T s, the receiver holding the last): set `cfg.n_age = cfg.n_bridge`, so that every
+held or bridged u_prev is inside the bound.  The u_prev residual then loses its steps on held data, and no detector
+could keep them: with the true u_{{i-1}} free to move at J between messages, a u_prev step of less than J T / 4
+(1.25 m/s^2 at 10 Hz and J = 50 m/s^3) is a healthy u_{{i-1}} that dips between the messages (`proofs/v2v_hold.py`;
+claims.md, Information limit).
 **Held measurements** (a radar at 10-25 Hz, CAN at 50-100 Hz fed at the bundle's dt): a measurement that repeats
 bit for bit is taken as held; h_(n,c) bounds block n's holding error of channel c, R_c (ages of the block) dt / D
 with R_c a bound of |dy_c/dt| from the data under the healthy model (rel_speed for gap, |a_{{i-1}}| + |a_i| for

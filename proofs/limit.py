@@ -836,6 +836,7 @@ def undetectable_classes(params, grid: Grid = QUICK_GRID) -> list[dict]:
                 "sizes": f"|size| <= 2 eta_bar = {2 * eta:g} m/s^2",
                 "argument": "F = -E: the step is an eta~ step of the same size (exact_verdict)",
                 "instances": [lp("u_prev", 2 * eta, "paper")]})
+    out.append(_v2v_hold_class(params))
     out.append({"class": "ramp on gap mid-drive (paper's uncertainty model)",
                 "sizes": f"|rate| <= 2 zeta_bar[rel_speed] = {2 * zeta['rel_speed']:g} m/s",
                 "argument": "a healthy leader that drifts away: eta~ moves v_{i-1} by the rate, which the rel_speed "
@@ -849,6 +850,28 @@ def undetectable_classes(params, grid: Grid = QUICK_GRID) -> list[dict]:
     out.append({"class": "shift of both absolute positions", "sizes": "any",
                 "argument": "p_{i-1} and p_i are not measured: a common shift is unobservable (and harmless)"})
     return out
+
+
+def _v2v_hold_class(params) -> dict:
+    """The u_prev steps a V2V hold hides (proofs/v2v_hold.py), with the witness of each campaign size below the
+    bound (both uncertainty models: the leader is the same in both worlds)."""
+    from platoon_smo.proofs import v2v_hold
+
+    up = v2v_hold.hidden_up_to()
+    inst = []
+    for s in CAMPAIGN_SIZES["u_prev"]:
+        v = v2v_hold.verdict(params, s)
+        inst.append({"uncertainty": "both", "attack": "u_prev", "size": s, "shape": "step, V2V held",
+                     "detectable": v["detectable"],  # the witness's noise ratio to 3 digits (it comes from an LP)
+                     "ratio": None if v["ratio"] is None else float(f"{v['ratio']:.3g}"),
+                     "on_orbit": v["orbit_error"] is not None and v["orbit_error"] <= v2v_hold.ORBIT_TOL,
+                     "t_pre": float(v2v_hold.V2V_PERIOD), "t_max": None})
+    return {"class": f"step on u_prev under a V2V hold ({1 / float(v2v_hold.V2V_PERIOD):g} Hz messages, "
+                     f"|du_(i-1)/dt| <= {float(v2v_hold.JERK_BOUND):g} m/s^3)",
+            "sizes": f"|size| < J T / 4 = {float(up):g} m/s^2",
+            "argument": v2v_hold.verdict(params, 0.0)["argument"] + "; the witness: an LP over the dips of the "
+                        "first periods, then a periodic orbit, re-simulated inside the noise",
+            "instances": inst}
 
 
 def healthy_witness(params, direction: str, size: float, uncertainty: str = "paper", grid: Grid = QUICK_GRID,
@@ -883,7 +906,7 @@ def healthy_witness(params, direction: str, size: float, uncertainty: str = "pap
 # the claims.json section (cached: the full table is ~1 minute of LPs)
 
 #: bump when a change of this module changes the section (the cache key holds it)
-LIMIT_VERSION = 2
+LIMIT_VERSION = 3
 #: the committed section for Table 1 (``python -m platoon_smo.proofs.limit --write-cache`` rewrites it)
 CACHE_NAME = "limit_table1.json"
 
@@ -911,6 +934,15 @@ def _findings(rows: list[dict], params) -> list[str]:
         out.append("Structured model (unknown constant tau_{i-1}): every u_prev step tried is detectable; guaranteed "
                    "delay " + ", ".join(f"{r['guaranteed_delay_s']:.4g} s at {r['size']:.4g}" for r in st)
                    + " m/s^2 (on the cruise drive the leader's acceleration is pinned to its received input).")
+    from platoon_smo.proofs import v2v_hold
+
+    up = float(v2v_hold.hidden_up_to())
+    if TARGET_SIZES["u_prev"] < up:
+        out.append(f"Target u_prev >= {TARGET_SIZES['u_prev']:.4g} m/s^2 with V2V messages at "
+                   f"{1 / float(v2v_hold.V2V_PERIOD):g} Hz held between them: not detectable by any zero-false-alarm "
+                   f"detector while the true u_(i-1) may move at {float(v2v_hold.JERK_BOUND):g} m/s^3 between "
+                   f"messages (a step of less than J T / 4 = {up:.4g} m/s^2 is a healthy u_(i-1) that dips between "
+                   f"them); the rows above assume u_(i-1) received at every sample.")
     for d, s in TARGET_SIZES.items():
         for unc in UNCERTAINTY:
             r = by.get((unc, d, s))
@@ -1059,10 +1091,18 @@ def limit_markdown(sec: dict) -> list[str]:
     L += ["", "**Attacks no detector can see** (worst-case noise)", "",
           "| class | sizes | why | LP instance |", "|---|---|---|---|"]
     for c in sec["undetectable"]:
-        inst = "; ".join(f"{i['uncertainty']}: {i['attack']} {i['shape']} {i['size']:.4g}, t_pre {i['t_pre']:.4g} s: "
-                         f"detectable {_yes(i['detectable'])}" for i in c.get("instances", [])) or "n/a"
+        inst = "; ".join(_instance_text(i) for i in c.get("instances", [])) or "n/a"
         L.append(f"| {_cell(c['class'])} | {_cell(c['sizes'])} | {_cell(c['argument'])} | {inst} |")
     return L
+
+
+def _instance_text(i: dict) -> str:
+    """One LP instance of an undetectable class: its verdict, and for a re-simulated witness its noise ratio."""
+    if "ratio" in i:
+        w = "no witness" if i["ratio"] is None else f"witness at {i['ratio']:.3g} of the noise bound"
+        return f"{i['attack']} {i['shape']} {i['size']:.4g}: detectable {_yes(i['detectable'])} ({w})"
+    return (f"{i['uncertainty']}: {i['attack']} {i['shape']} {i['size']:.4g}, t_pre {i['t_pre']:.4g} s: "
+            f"detectable {_yes(i['detectable'])}")
 
 
 def main(argv=None) -> int:
