@@ -413,6 +413,10 @@ int fd_run(const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m, d
     fd_reset_after(m);
     smo_default_config(&cap.cfg);
     if (in->n_stuck >= 0) cap.cfg.n_stuck = in->n_stuck;
+    /* a held V2V stream (a message every n_hold_u > 1 samples): its integrator covers every held or bridged
+     * u_{i-1} by the residuals' input-holding bound up to the bridge (cfg.n_age = cfg.n_bridge; the bundle
+     * README, "Held V2V messages"); without residuals n_age changes nothing */
+    if (in->n_hold_u > 1) cap.cfg.n_age = cap.cfg.n_bridge;
     if (in->mode == FD_LEGACY) sim_legacy_config(&cap.cfg); /* as sim_run's legacy detector (sim_common.h) */
     memcpy(cap.s, in->s0, sizeof cap.s);
     sim_clock_start(&cap.ck);

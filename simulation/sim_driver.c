@@ -339,6 +339,10 @@ int sim_run(const sim_inputs *in, smo_state *obs, sim_buffers *rec, sim_counters
     cap.cnt = cnt;
     smo_default_config(&cap.cfg); /* SIM_POLICY: the deployed configuration, limits included */
     if (in->detector == SIM_LEGACY) sim_legacy_config(&cap.cfg); /* the true-state thresholds, no limits */
+    /* a held V2V stream (a message every n_hold_u > 1 samples): its integrator covers every held or bridged
+     * u_{i-1} by the residuals' input-holding bound up to the bridge (cfg.n_age = cfg.n_bridge; the bundle
+     * README, "Held V2V messages"); without residuals n_age changes nothing */
+    if (in->n_hold_u > 1) cap.cfg.n_age = cap.cfg.n_bridge;
     if (!in->use_defaults) {
         cap.cfg.t_transient = in->t_transient;
         cap.cfg.threshold_mode = in->threshold_mode;

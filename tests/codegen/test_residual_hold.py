@@ -52,8 +52,9 @@ def mutant(world, tmp_path_factory):
     return mut / "libsmo.so"
 
 
-def _drive(world, T: float, rates, noise: float = 1.0, seed: int = 3):
-    """A hard-braking leader (simulation.profiles), 2 cars: (U, Y held at ``rates``, Y true) at the bundle's dt."""
+def _drive(world, T: float, rates, noise: float = 1.0, seed: int = 3, loop=None, **run_kw):
+    """A hard-braking leader (simulation.profiles), 2 cars: (U, Y held at ``rates``, Y true) at the bundle's dt
+    (``loop``, ``run_kw``: another compiled loop and its run's detector; ``runs["held_alarm"]`` its alarms)."""
     from platoon_smo.simulation.loop import LoopInputs, measurement_zeta_bar
     from platoon_smo.simulation.plant import build_platoon
     from platoon_smo.simulation.profiles import initial_speed, leader_drive, platoon_at_speed
@@ -67,8 +68,10 @@ def _drive(world, T: float, rates, noise: float = 1.0, seed: int = 3):
     runs = {}
     for name, r in (("held", rates), ("fresh", None)):
         hs = {} if r is None else SensorRates(*r).holds(dt)
-        res = world["loop"].run(pl, LoopInputs(K, 1, np.zeros(K), np.zeros((K, 4)), 0, d, seed, 1, zb, K, **hs))
+        res = (loop or world["loop"]).run(pl, LoopInputs(K, 1, np.zeros(K), np.zeros((K, 4)), 0, d, seed, 1, zb, K,
+                                                         **hs), **run_kw)
         runs[name] = (np.column_stack([res.u_recv, res.pair[:, 1, 3]]), res.y_meas.copy())
+        runs[name + "_alarm"] = res.alarm.copy()
         # the true outputs of the same run (the controller reads the held values too: its own trajectory)
         runs[name + "_true"] = np.column_stack([res.gap, res.rel_speed, res.pair[:, 1, 1], res.pair[:, 1, 2]])
     return runs
@@ -127,3 +130,29 @@ def test_fresh_samples_pay_nothing(world, mutant):
     assert np.array_equal(fresh["residual_threshold"][k:], _residual_run(mutant, *runs["fresh"])["residual_threshold"][k:])
     held = _residual_run(world["dir"], *runs["held"])
     assert np.all(held["residual_threshold"][-1] > fresh["residual_threshold"][-1])
+
+
+def _residual_run_cfg(lib, U, Y, **cfg):
+    obs = Observer(lib)
+    obs.init(y_meas=Y[0], **cfg)
+    return run_update_fields(obs, U, Y, 100_000, ["alarm", "alarm_mask"])
+
+
+def test_held_v2v_is_inside_the_bound_with_n_age(world, tmp_path_factory):
+    """V2V at 10 Hz held through a hard brake (radar 20 Hz, CAN 100 Hz, seed 6): with cfg.n_age = cfg.n_bridge (the
+    integrator's setting for held messages) the residuals stay silent; with n_age = 0 (every u_prev taken as fresh)
+    the u_prev residual alarms.  The closed loop with a held V2V stream runs the first: its alarms are the replay's."""
+    from platoon_smo.codegen.bundle import bridge_samples
+    from platoon_smo.simulation.driver import build_driver
+
+    loop = build_driver(world["nd"], build_root=tmp_path_factory.mktemp("hold_v2v_build"), residuals=True)
+    runs = _drive(world, 20.0, (20.0, 100.0, 10.0), seed=6, loop=loop, detector="policy", start="measurement")
+    U, Y = runs["held"]
+    nb = bridge_samples(world["nd"].params.dt)
+    covered = _residual_run_cfg(world["dir"], U, Y, n_age=nb)
+    assert not (covered["alarm_mask"] >> 16).any()
+    fresh = _residual_run_cfg(world["dir"], U, Y, n_age=0)
+    names = Observer(world["dir"]).residuals.names
+    assert (fresh["alarm_mask"] >> (16 + names.index("u_prev")) & 1).any()
+    assert np.array_equal(runs["held_alarm"].astype(bool), covered["alarm"].astype(bool))
+    assert not np.array_equal(runs["held_alarm"].astype(bool), fresh["alarm"].astype(bool))  # the rule is in force
