@@ -563,14 +563,39 @@ def _limit_entry(s: dict, ch: str, size: float) -> dict | None:
     return None
 
 
+def _v2v_hidden(s: dict, attack: str, ch: str, size: float) -> float | None:
+    """J T / 4 [m/s^2] when ``attack`` is a u_prev step on held V2V messages (every run of its sweep at a
+    v2v_hz > 0; T from the fastest rate) and ``size`` is below it (proofs/v2v_hold.py: no zero-false-alarm detector
+    sees it); else None."""
+    from fractions import Fraction
+
+    from platoon_smo.proofs.v2v_hold import hidden_up_to
+
+    if ch != "u_prev":
+        return None
+    for a in (s.get("spec") or {}).get("attacks", []):
+        if a.get("name") != attack:
+            continue
+        ax = (a.get("sweep") or {}).get("v2v_hz") or {}
+        rates = ax.get("values") or ax.get("range") or []
+        if not rates or min(float(r) for r in rates) <= 0:
+            return None
+        up = hidden_up_to(1 / Fraction(repr(max(float(r) for r in rates))))
+        return float(up) if Fraction(repr(abs(size))) < up else None
+    return None
+
+
 def _target_row(s: dict, d: dict) -> dict:
     """One step row judged against the targets: the limit's verdict, the delay bound, P(detect within 2 s)."""
     from .stats import TARGET_DELAY_S
 
     ch, size = d["channel"], float(d["magnitude"])
     lim = _limit_entry(s, ch, size)
+    hidden = _v2v_hidden(s, d["attack"], ch, size)
+    if hidden is not None:  # the row of the limit assumes u_prev at every sample: a V2V hold hides this size
+        lim = {"detectable": False, "guaranteed_delay_s": None}
     row = {"attack": d["attack"], "channel": ch, "magnitude": size, "unit": d.get("unit"), "deploy": d["deploy"],
-           "n": d["n"], "limit_detectable": None if lim is None else lim["detectable"],
+           "n": d["n"], "limit_detectable": None if lim is None else lim["detectable"], "v2v_hidden_up_to": hidden,
            "limit_delay_s": None if lim is None else lim["guaranteed_delay_s"],
            "p_detect": d["probability"], "p_within": d.get("detected_within_target"),
            "delay_q50": (d.get("delay") or {}).get("q50"), "delay_q95": (d.get("delay") or {}).get("q95")}
@@ -601,10 +626,13 @@ def targets(s: dict) -> dict:
     crash = [{"deploy": d["deploy"], "attack": d["attack"], "n": d["n"], "p": d.get("detected_before_crash")}
              for d in s["detection"] if d.get("class") == "step" and d.get("channel") == "u_prev"
              and float(d["magnitude"]) == TARGET_SIZES["u_prev"]]
+    for c in crash:  # on held V2V the size is below J T / 4: no detector sees it, nothing is claimed
+        c["v2v_hidden_up_to"] = _v2v_hidden(s, c["attack"], "u_prev", TARGET_SIZES["u_prev"])
+        c["met"] = None if c["v2v_hidden_up_to"] is not None else (c["p"] is not None
+                                                                   and c["p"]["estimate"] >= TARGET_P)
     return {"false_alarms": {"k": far["k"], "n": far["n"], "ci95": far["ci95"],
                              "met": far["k"] == 0 and far["n"] >= TARGET_HEALTHY_RUNS},
-            "steps": rows,
-            "u_prev_before_crash": [dict(c, met=c["p"] is not None and c["p"]["estimate"] >= TARGET_P) for c in crash]}
+            "steps": rows, "u_prev_before_crash": crash}
 
 
 def _md_targets(s: dict) -> list[str]:
@@ -618,8 +646,11 @@ def _md_targets(s: dict) -> list[str]:
          f"(95 % upper bound {_f(fa['ci95'][1])}): {'met' if fa['met'] else 'not met'}."]
     for c in t["u_prev_before_crash"]:
         p = c["p"]
+        verdict = {True: "met", False: "not met", None: "nothing claimed: on held V2V messages no zero-false-alarm "
+                   f"detector sees a u_prev step below J T / 4 = {_f(c.get('v2v_hidden_up_to'))} m/s^2 (claims.md, "
+                   "Information limit)"}[c["met"]]
         L.append(f"- **u_prev 1 m/s^2 detected before the crash in >= 95 % of runs** (`{c['deploy']}`, "
-                 f"{c['attack']}): {_ci(p) if p else '–'}: {'met' if c['met'] else 'not met'}.")
+                 f"{c['attack']}): {_ci(p) if p else '–'}: {verdict}.")
     if not t["steps"]:
         return L + ["", "No step attacks in this campaign: the detection targets are judged where its spec has them."]
     L += ["", "Steps: a size the limit (structured model) proves undetectable claims nothing; a detectable size "
@@ -631,6 +662,8 @@ def _md_targets(s: dict) -> list[str]:
     for r in t["steps"]:
         unit = f" {r['unit']}" if r.get("unit") else ""
         lim = {True: "detectable", False: "undetectable", None: "–"}[r["limit_detectable"]]
+        if r.get("v2v_hidden_up_to") is not None:
+            lim = f"undetectable (V2V hold: below {_f(r['v2v_hidden_up_to'])})"
         met = {True: "yes", False: "**no**", None: "nothing claimed"}[r["met"]]
         within = "–" if r["p_within"] is None else _ci(r["p_within"])
         L.append(f"| {r['attack']} | {_f(r['magnitude'])}{unit} | {r['deploy']} | {r['n']} | {lim} | "
