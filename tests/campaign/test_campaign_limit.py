@@ -73,3 +73,25 @@ def test_a_missing_or_foreign_table_is_named_not_computed(monkeypatch):
         assert not lim["available"] and why in lim["reason"], lim
         assert "Not shown: the committed limit table" in "\n".join(R._md_limit({"information_limit": lim}))
     monkeypatch.setattr(resources, "files", real)
+
+
+def _spec_with(name, v2v):
+    sweep = {} if v2v is None else {"v2v_hz": {"values": v2v}}
+    return {"spec": {"attacks": [{"name": name, "sweep": sweep}]}}
+
+
+def test_a_held_v2v_stream_hides_u_prev_steps_below_j_t_over_4():
+    """On held V2V messages at 10 Hz a u_prev step below 1.25 m/s^2 is judged undetectable (nothing claimed); the
+    same step on u_prev at every sample, a faster stream, or another channel keeps the limit's row."""
+    assert R._v2v_hidden(_spec_with("s", [10.0]), "s", "u_prev", 1.0) == 1.25
+    assert R._v2v_hidden(_spec_with("s", [10.0]), "s", "u_prev", 2.0) is None
+    assert R._v2v_hidden(_spec_with("s", [10.0, 20.0]), "s", "u_prev", 1.0) is None  # 20 Hz: below 0.625 only
+    assert R._v2v_hidden(_spec_with("s", None), "s", "u_prev", 1.0) is None
+    assert R._v2v_hidden(_spec_with("s", [0.0, 10.0]), "s", "u_prev", 1.0) is None  # some runs at every sample
+    assert R._v2v_hidden(_spec_with("s", [10.0]), "s", "gap", 1.0) is None
+    s = {**_spec_with("step_u_prev_v2v", [10.0]), "information_limit": {"rows": [
+        {"channel": "u_prev", "magnitude": 1.0, "structured": {"detectable": True, "guaranteed_delay_s": 1.05}}]}}
+    d = {"attack": "step_u_prev_v2v", "channel": "u_prev", "magnitude": 1.0, "unit": "m/s^2", "deploy": "residuals",
+         "n": 10, "probability": {"k": 0, "ci95": [0.0, 0.3]}, "detected_within_target": None, "delay": None}
+    row = R._target_row(s, d)
+    assert row["kind"] == "undetectable" and row["met"] is None and row["v2v_hidden_up_to"] == 1.25
