@@ -274,6 +274,19 @@ _KEPT = ("alarm", "alarm_mask", "phase", "events", "nu_fil", "threshold", "thres
 _RES_KEPT = ("residual", "residual_threshold", "residual_armed")
 
 
+#: the observer's configuration in detect.json; with a held V2V stream the note after it
+CONFIG_NOTE = "the bundle's default (smo_default_config)"
+HELD_NOTE = (", with cfg.n_age = cfg.n_bridge: u_prev comes as V2V messages held between them (the bundle README, "
+             "\"Held V2V messages\")")
+
+
+def held_v2v(report: dict, dt: float) -> bool:
+    """u_prev arrives slower than the bundle's dt (its median rate in the resampling report below 1 / (2 dt)): the
+    resampled stream holds each message, so the residuals' input-holding bound must cover it (cfg.n_age)."""
+    rate = ((report.get("inputs") or {}).get("u_prev") or {}).get("rate_hz")
+    return rate is not None and rate < 0.5 / dt
+
+
 def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK) -> Detection:
     """Resample the streams at the observer's dt and run them through ``observer.run_update``.
 
@@ -305,10 +318,12 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     with np.errstate(invalid="ignore"):
         usable = (((Y >= cfg["y_lo"]) & (Y <= cfg["y_hi"])).all(axis=1)
                   & ((U >= cfg["u_lo"]) & (U <= cfg["u_hi"])).all(axis=1))
+    held = held_v2v(R.report, observer.dt)
+    over = {"n_age": int(cfg["n_bridge"])} if held else {}  # a held V2V stream: every held u_prev in the bound
     k0 = None
     for k in np.flatnonzero(usable):  # the first fresh and plausible sample, however late in the log
         try:
-            observer.init(y_meas=Y[k])
+            observer.init(y_meas=Y[k], **over)
         except SignalError:
             continue  # refused by the C after all: wait, as smo_replay does
         k0 = int(k)
@@ -343,6 +358,7 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
         "alarms": eps, "alarm_fraction": float(alarm.mean()), "merge_s": MERGE_S,
         "trust_points": trust,
         "unusable_fraction": float(unusable.mean()), "bridged_fraction": float(bridged.mean()),
+        "configuration": CONFIG_NOTE + (HELD_NOTE if held else ""),
         "armed_fraction": float(armed.mean()),
         "phase_fractions": {nm: float((phase == v).mean()) for nm, v in PHASES.items()},
         "final_estimates": {d: float(out["estimate"][-1, j]) for j, d in enumerate(deltas)},
@@ -588,7 +604,7 @@ def run(args) -> int:
         "bundle": {"source": str(args.bundle) if args.bundle is not None else "generated for this run",
                    "design_id": doc.get("design_id"), "smo_generated_c_sha256": gen_sha, "dt": doc.get("dt"),
                    "method": doc.get("method"), "thresholds": doc.get("thresholds"),
-                   "configuration": "the bundle's default (smo_default_config)",
+                   "configuration": s.pop("configuration"),
                    "residuals": list(det.residuals)},
         "csv": {"file": "detect.csv", "every_s": args.csv_every},
         "figure": "fig_detect.png",

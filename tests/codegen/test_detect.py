@@ -352,20 +352,23 @@ def test_residuals_on_the_healthy_drive_raise_no_alarm_and_keep_the_smo_s_output
 
 
 def test_a_step_on_u_prev_raises_the_u_prev_residual_by_name(tmp_path, res_bundle):
-    """+2 m/s^2 on the received u_{i-1} from 15 s: invisible to the SMO's channels (E = the u_prev column), the
-    u_prev residual alarms within its design lag (70 blocks of 10 ms) and names itself as smo_replay does."""
-    log = _with_u_prev_step(LOG, tmp_path / "u_prev.csv", 15000.0, 2.0)
+    """+6 m/s^2 on the received u_{i-1} from 15 s: the example's V2V comes at 10 Hz, so detect covers the held messages
+    (cfg.n_age = cfg.n_bridge, said in detect.json), at the price of the u_prev residual's small steps (below J T / 4
+    = 1.25 m/s^2 no detector sees one; +2 m/s^2 stays under its threshold on held messages); the u_prev residual
+    alarms within its design lag (70 blocks of 10 ms) and names itself as smo_replay does."""
+    log = _with_u_prev_step(LOG, tmp_path / "u_prev.csv", 15000.0, 6.0)
     doc = _detect(tmp_path / "out", log, res_bundle, "--map", str(MAP))
+    assert "cfg.n_age = cfg.n_bridge" in doc["bundle"]["configuration"]
     assert doc["verdict"].startswith("alarm")
     first = doc["alarms"][0]
     assert 15.0 <= first["start_s"] <= 15.0 + 0.7 + 0.1, first  # the V2V messages come every 0.1 s
     assert "residual_u_prev" in first["causes"] and set(first["channels"]) <= set(first["causes"])
     per = doc["residuals"]["per_residual"]["u_prev"]
-    assert per["first_alarm_s"] == first["start_s"] and per["max_ratio"] > 1.0
+    assert first["start_s"] <= per["first_alarm_s"] <= first["end_s"] and per["max_ratio"] > 1.0
     rows = list(csv.DictReader((tmp_path / "out" / "detect.csv").read_text().splitlines()))
     assert all(r["alarm"] == "0" for r in rows if float(r["t"]) < 15.0)
     named = [r for r in rows if "residual_u_prev" in r["alarm_cause"].split("+")]
-    assert named and float(named[0]["t"]) == pytest.approx(first["start_s"], abs=0.011)
+    assert named and float(named[0]["t"]) == pytest.approx(per["first_alarm_s"], abs=0.011)
     k = next(i for i, r in enumerate(rows) if r is named[0])
     assert abs(float(rows[k]["residual_u_prev"])) > float(rows[k]["residual_threshold_u_prev"])
 
