@@ -467,6 +467,14 @@ class _NoTTY(io.TextIOBase):
         return False
 
 
+def _cpu_seconds() -> float:
+    """CPU seconds (user + system) of this process and of the children it waited for (a step's compiler runs)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params, capture: bool,
               final: Path | None = None):
     """Run step k (1-based) of ``total`` into ``out`` (the report's staging directory, which becomes ``final``);
@@ -478,7 +486,7 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
     argv = _argv(name, extra, out, params)
     shown = argv if final is None else _argv(name, extra, final, params)
     print(f"[{k}/{total}] platoon-smo {' '.join(shown)}", file=sys.stderr, flush=True)
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), _cpu_seconds()
     sub = build_parser({name}).parse_args(argv)
     if final is not None:  # what final_path(sub, ...) shows: the step's --out after the report's commit
         sub.final_out = final_path(argparse.Namespace(out=Path(out), final_out=Path(final)), Path(sub.out))
@@ -494,7 +502,8 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
         status = sub.func(sub)
     dt = time.monotonic() - t0
     if status == 0:
-        print(f"      {name} done in {dt:.1f} s", file=sys.stderr, flush=True)
+        print(f"      {step_id(name, extra)} done in {dt:.1f} s wall, {_cpu_seconds() - c0:.1f} s CPU",
+              file=sys.stderr, flush=True)
     return status, buf.getvalue(), dt
 
 

@@ -109,9 +109,12 @@ const char *fd_layout(int i, int *which, long *offset, long *size) {
     return sim_field_row(fd_fields, (int)(sizeof fd_fields / sizeof fd_fields[0]), i, which, offset, size);
 }
 
-/* sizeof fd_inputs (0), fd_metrics (1), smo_state (2); -1 for another */
+static long fd_snapshot_size(void);
+
+/* sizeof fd_inputs (0), fd_metrics (1), smo_state (2), fd_snapshot (3); -1 for another */
 long fd_sizeof(int which) {
     static const size_t sizes[] = {sizeof(fd_inputs), sizeof(fd_metrics), sizeof(smo_state)};
+    if (which == 3) return fd_snapshot_size();
     return which >= 0 && which < 3 ? (long)sizes[which] : -1;
 }
 
@@ -390,6 +393,62 @@ static int fd_check(const fd_inputs *in) {
     return SIM_OK;
 }
 
+/* a recording stopped before sample k: what fd_resume continues from (plain data; the capsule's pointers are set
+ * again on resume) */
+typedef struct {
+    fd_capsule cap;
+    smo_state st, ckpt;
+    fd_metrics m;
+    long k;
+} fd_snapshot;
+
+/* a recording at sample 0 in cap (its inputs checked by the caller) */
+static void fd_begin(fd_capsule *cap, const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m,
+                     double *trace) {
+    int c;
+    memset(cap, 0, sizeof *cap);
+    cap->in = in;
+    cap->st = st;
+    cap->ckpt = ckpt;
+    cap->m = m;
+    cap->trace = trace;
+    memset(m, 0, sizeof *m);
+    m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = m->k_tight = -1;
+    for (c = 0; c < 4; ++c) cap->thr_pre[c] = INFINITY;
+    fd_reset_after(m);
+    smo_default_config(&cap->cfg);
+    if (in->n_stuck >= 0) cap->cfg.n_stuck = in->n_stuck;
+    if (in->mode == FD_LEGACY) sim_legacy_config(&cap->cfg); /* as sim_run's legacy detector (sim_common.h) */
+    memcpy(cap->s, in->s0, sizeof cap->s);
+    sim_clock_start(&cap->ck);
+}
+
+/* samples k_from .. k_to - 1: SMO_OK or the first failing smo_* code */
+static int fd_span(fd_capsule *cap, long k_from, long k_to) {
+    fd_sample x;
+    long k;
+    int rc;
+    for (k = k_from; k < k_to; ++k) {
+        fd_measure(cap, k, &x);
+        fd_detector_sample(cap, k, &x);
+        rc = fd_restart_restore(cap, k);
+        if (rc != SMO_OK) return rc;
+        rc = fd_detect(cap, k, &x);
+        if (rc != SMO_OK) return rc;
+        fd_account(cap, k, &x);
+        fd_trace(cap, k, &x);
+        fd_advance(cap, k, &x);
+    }
+    return SMO_OK;
+}
+
+/* the metrics that need the whole run */
+static void fd_finish(fd_capsule *cap) {
+    int c;
+    for (c = 0; c < SMO_NDELTA; ++c)
+        cap->m->estimate_mean_last[c] = cap->n_last ? cap->sum_est[c] / (double)cap->n_last : NAN;
+}
+
 /*
  * One recording (fd_inputs documents the inputs); st and ckpt: the detector's state and checkpoint;
  * trace: (K / every, 1 + 4 * 4 + 3) or NULL.  SIM_OK, a SIM_ERR_* code (sim_common.h) or the first failing
@@ -397,36 +456,53 @@ static int fd_check(const fd_inputs *in) {
  */
 int fd_run(const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m, double *trace) {
     fd_capsule cap;
-    fd_sample x;
-    long k;
-    int c, rc = fd_check(in);
+    int rc = fd_check(in);
     if (rc != SIM_OK) return rc;
-    memset(&cap, 0, sizeof cap);
+    fd_begin(&cap, in, st, ckpt, m, trace);
+    rc = fd_span(&cap, 0, in->K);
+    if (rc != SMO_OK) return rc;
+    fd_finish(&cap);
+    return SIM_OK;
+}
+
+/*
+ * The samples 0 .. k_stop - 1 of a recording (as fd_run, no trace), stopped into snap.  Recordings whose inputs
+ * act alike before k_stop (the fault, the attack and the samples that judge the run all come later; the same
+ * K, mode, n_stuck and world) continue from it with fd_resume as fd_run would have computed them.
+ */
+int fd_prefix(const fd_inputs *in, fd_snapshot *snap, long k_stop) {
+    int rc = fd_check(in);
+    if (rc != SIM_OK) return rc;
+    if (k_stop < 0 || k_stop > in->K) return SIM_ERR_SAMPLES;
+    memset(snap, 0, sizeof *snap);
+    fd_begin(&snap->cap, in, &snap->st, &snap->ckpt, &snap->m, NULL);
+    rc = fd_span(&snap->cap, 0, k_stop);
+    if (rc != SMO_OK) return rc;
+    snap->k = k_stop;
+    return SIM_OK;
+}
+
+/* fd_run of a recording from the snapshot of its first samples (fd_prefix), no trace */
+int fd_resume(const fd_inputs *in, smo_state *st, smo_state *ckpt, fd_metrics *m, const fd_snapshot *snap) {
+    fd_capsule cap;
+    int rc = fd_check(in);
+    if (rc != SIM_OK) return rc;
+    if (snap->k < 0 || snap->k > in->K) return SIM_ERR_SAMPLES;
+    cap = snap->cap;
     cap.in = in;
     cap.st = st;
     cap.ckpt = ckpt;
     cap.m = m;
-    cap.trace = trace;
-    memset(m, 0, sizeof *m);
-    m->k_last_alarm = m->k_first_alarm_eval = m->k_last_rearm = m->k_tight = -1;
-    for (c = 0; c < 4; ++c) cap.thr_pre[c] = INFINITY;
-    fd_reset_after(m);
-    smo_default_config(&cap.cfg);
-    if (in->n_stuck >= 0) cap.cfg.n_stuck = in->n_stuck;
-    if (in->mode == FD_LEGACY) sim_legacy_config(&cap.cfg); /* as sim_run's legacy detector (sim_common.h) */
-    memcpy(cap.s, in->s0, sizeof cap.s);
-    sim_clock_start(&cap.ck);
-    for (k = 0; k < in->K; ++k) {
-        fd_measure(&cap, k, &x);
-        fd_detector_sample(&cap, k, &x);
-        rc = fd_restart_restore(&cap, k);
-        if (rc != SMO_OK) return rc;
-        rc = fd_detect(&cap, k, &x);
-        if (rc != SMO_OK) return rc;
-        fd_account(&cap, k, &x);
-        fd_trace(&cap, k, &x);
-        fd_advance(&cap, k, &x);
-    }
-    for (c = 0; c < SMO_NDELTA; ++c) m->estimate_mean_last[c] = cap.n_last ? cap.sum_est[c] / (double)cap.n_last : NAN;
+    cap.trace = NULL;
+    memcpy(st, &snap->st, sizeof *st);
+    memcpy(ckpt, &snap->ckpt, sizeof *ckpt);
+    memcpy(m, &snap->m, sizeof *m);
+    rc = fd_span(&cap, snap->k, in->K);
+    if (rc != SMO_OK) return rc;
+    fd_finish(&cap);
     return SIM_OK;
+}
+
+static long fd_snapshot_size(void) {
+    return (long)sizeof(fd_snapshot);
 }

@@ -21,6 +21,7 @@ around three faults, legacy vs policy) and ``fig_fault_clear.png`` (time to clea
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import dataclasses
 import io
@@ -73,6 +74,33 @@ _LATCH_S = 1.0
 _EST_RTOL = 0.2
 _EST_WINDOW = 15.0
 _DETECT_S = 2.0
+
+
+#: FaultRig.run_shared: the worlds (leader drive, noise shape), snapshots and results a rig keeps at most, and the
+#: fewest shared first samples worth a snapshot
+_MAX_WORLDS = 8
+_MAX_SNAPSHOTS = 64
+_MAX_RESULTS = 4096
+_MIN_SHARED_SAMPLES = 1000
+
+
+def _fault_samples(case: "Case", dt: float) -> int:
+    """The samples of the case's fault (fd_inputs.n): a burst, a freeze, a spike, the checkpoint's age; else 0."""
+    return max(1, int(round(case.duration / dt))) if case.kind in ("nan", "freeze", "spike", "restore") else 0
+
+
+def _split_sample(case: "Case", dt: float, K: int) -> int:
+    """The first sample at which the case's inputs act in fault_driver.c: the sample before the fault (where the
+    thresholds before it are taken), the fault's end (the run is judged from there), the attack's onset, and the
+    checkpoint a restore writes back (saved n samples before the fault).  Before it, the recording is the one of
+    any case with the same length, mode, n_stuck and world."""
+    k0 = int(round(case.t0 / dt))
+    first = [k0 - 1, int(round(case.t_end_fault / dt)), K]
+    if case.attack:
+        first.append(int(round((case.t0 if case.t_attack is None else case.t_attack) / dt)))
+    if case.kind == "restore":
+        first.append(k0 - _fault_samples(case, dt))
+    return min(first)
 
 
 _D, _I, _L = ctypes.POINTER(ctypes.c_double), ctypes.c_int, ctypes.c_long
@@ -221,11 +249,29 @@ class FaultRig:
         self.platoon = build_platoon(self.nd.params, 2, self.dt)
         self.state = ctypes.create_string_buffer(self.lib.fd_sizeof(2))
         self.ckpt = ctypes.create_string_buffer(self.lib.fd_sizeof(2))
+        #: what :meth:`run_shared` reuses within this rig (never on disk): the recordings' worlds, the snapshots of
+        #: their shared first samples (fd_prefix) and the results, each keyed by everything that determines it
+        self._worlds: dict = {}
+        self._snapshots: dict = {}
+        self._results: dict = {}
 
     @property
     def policy(self) -> dict:
         """The bundle's trust-point policy report (design.json)."""
         return self.summary["trust_policy"]
+
+    def _world_key(self) -> str:
+        """What every recording of this rig shares besides its case, mode, seed and length (rates and profile)."""
+        return repr((self.rates, sorted(self.profile.items())))
+
+    def _shared_world(self, K: int, seed: int):
+        """:meth:`_world`, computed once per (K, seed, rates and profile) for the last few."""
+        key = (K, seed, self._world_key())
+        if key not in self._worlds:
+            if len(self._worlds) >= _MAX_WORLDS:
+                self._worlds.pop(next(iter(self._worlds)))
+            self._worlds[key] = self._world(K, seed)
+        return self._worlds[key]
 
     def _world(self, K: int, seed: int):
         """(platoon, the leader's d, zeta_bar of the uniform part, the noise shape dy (K, 4) or None) of a recording:
@@ -249,24 +295,68 @@ class FaultRig:
 
     def run(self, case: Case, mode: str, seed: int, t_end: float, trace_every: int = 0):
         """One recording; returns (CaseResult, trace or None)."""
+        K, ins, keep = self._inputs(case, mode, seed, t_end, trace_every, self._world)
+        m = _Metrics()
+        tr = None
+        if trace_every:
+            tr = np.zeros(((K - 1) // trace_every + 1, 20))
+        P = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
+        rc = self.lib.fd_run(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m),
+                             P(tr) if tr is not None else None)
+        del keep  # the arrays ins points into lived until here
+        return self._result(case, mode, seed, t_end, K, rc, m), tr
+
+    def run_shared(self, case: Case, mode: str, seed: int, t_end: float) -> CaseResult:
+        """:meth:`run` without a trace, the same result, computed once per rig: a recording asked for again is
+        the first one's result, and the samples before its fault (or attack) come from the snapshot of a
+        recording whose inputs act alike until then (:func:`_split_sample`; fd_prefix, fd_resume)."""
+        key = (case, mode, seed, float(t_end), self._world_key())
+        if key in self._results:
+            return copy.deepcopy(self._results[key])
+        K, ins, keep = self._inputs(case, mode, seed, t_end, 0, self._shared_world)
+        m = _Metrics()
+        k_split = _split_sample(case, self.dt, K)
+        if k_split < _MIN_SHARED_SAMPLES:
+            rc = self.lib.fd_run(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m), None)
+        else:
+            snap = self._snapshot(ins, (mode, seed, K, int(case.n_stuck), k_split, self._world_key()), k_split)
+            rc = self.lib.fd_resume(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m), snap)
+        del keep
+        res = self._result(case, mode, seed, t_end, K, rc, m)
+        if len(self._results) >= _MAX_RESULTS:
+            self._results.pop(next(iter(self._results)))
+        self._results[key] = copy.deepcopy(res)
+        return res
+
+    def _snapshot(self, ins, key: tuple, k_split: int):
+        """The state before sample ``k_split`` of the recordings of ``key`` (fd_prefix of ``ins``), once per rig."""
+        if key not in self._snapshots:
+            if len(self._snapshots) >= _MAX_SNAPSHOTS:
+                self._snapshots.pop(next(iter(self._snapshots)))
+            snap = ctypes.create_string_buffer(self.lib.fd_sizeof(3))
+            rc = self.lib.fd_prefix(ctypes.byref(ins), snap, k_split)
+            if rc != 0:
+                raise SignalError(f"fault_driver failed with code {rc} on the first {k_split} samples of "
+                                  f"{key[:3]}")
+            self._snapshots[key] = snap
+        return self._snapshots[key]
+
+    def _inputs(self, case: Case, mode: str, seed: int, t_end: float, trace_every: int, world):
+        """(K, the fd_inputs of the recording, the arrays they point into) with the world ``world(K, seed)``."""
         if mode not in MODES:
             raise ParameterError(f"mode must be one of {sorted(MODES)}; got {mode!r}")
         dt = self.dt
         K = int(round(t_end / dt))
         if K < 10 or not math.isfinite(t_end):
             raise ParameterError(f"t_end must be a finite number of seconds >= 10 dt; got {t_end!r}")
-        pl, d, zb, dy = self._world(K, seed)
+        pl, d, zb, dy = world(K, seed)
         k0 = int(round(case.t0 / dt))
-        n = max(1, int(round(case.duration / dt))) if case.kind in ("nan", "freeze", "spike", "restore") else 0
+        n = _fault_samples(case, dt)
         mask = 0
         for f in case.fields:
             mask |= 1 << FIELDS[f]
         k_eval = int(round(case.t_end_fault / dt))
         atk = ATTACK_CHANNELS[case.attack] if case.attack else -1
-        m = _Metrics()
-        tr = None
-        if trace_every:
-            tr = np.zeros(((K - 1) // trace_every + 1, 20))
         P = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         Ad, Bd, s0 = (np.ascontiguousarray(a) for a in (pl.Ad, pl.Bd, pl.s0))
         k_atk = int(round((case.t0 if case.t_attack is None else case.t_attack) / dt))
@@ -277,10 +367,14 @@ class FaultRig:
                         MODES[mode], int(case.n_stuck), int(trace_every),
                         n_hold_y.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), hs["n_hold_u"], hs["loss"],
                         loss_key(seed), int(hs["lost"] == "nan"), P(dy) if dy is not None else None)
-        rc = self.lib.fd_run(ctypes.byref(ins), self.state, self.ckpt, ctypes.byref(m),
-                             P(tr) if tr is not None else None)
+        return K, ins, (Ad, Bd, s0, zb, d, dy, n_hold_y)
+
+    def _result(self, case: Case, mode: str, seed: int, t_end: float, K: int, rc: int, m) -> CaseResult:
+        """The CaseResult of a recording from fd_run's (or fd_resume's) return code and metrics."""
+        dt = self.dt
         if rc != 0:
             raise SignalError(f"fault_driver failed with code {rc} on case {case.name!r} ({mode}, seed {seed})")
+        k_eval = int(round(case.t_end_fault / dt))
         n_latch = int(round(_LATCH_S / dt))
         latched = m.k_last_alarm >= K - n_latch if not case.attack else False
         if case.attack:
@@ -299,7 +393,7 @@ class FaultRig:
                          int(m.n_unusable), int(m.n_trust), int(m.n_numeric), int(m.restore_rc), tts)
         if not self.rates.default:
             res.extra["lost_messages"] = int(m.n_lost)
-        return res, tr
+        return res
 
 
 def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = None, build_root=None,
@@ -314,6 +408,9 @@ def build_rig(nd: NumericDesign, dt: float | None = None, method: str | None = N
     v = ctypes.c_void_p
     lib.fd_run.restype = ctypes.c_int
     lib.fd_run.argtypes = [ctypes.POINTER(_FdInputs), v, v, ctypes.POINTER(_Metrics), ctypes.POINTER(ctypes.c_double)]
+    lib.fd_prefix.restype = lib.fd_resume.restype = ctypes.c_int
+    lib.fd_prefix.argtypes = [ctypes.POINTER(_FdInputs), v, ctypes.c_long]
+    lib.fd_resume.argtypes = [ctypes.POINTER(_FdInputs), v, v, ctypes.POINTER(_Metrics), v]
     check_layout(lib, "fd", {0: _FdInputs, 1: _Metrics})
     return FaultRig(lib, path, nd, dt, summary)
 
@@ -336,13 +433,17 @@ def healthy_counts(rig: FaultRig, n: int, t_end: float, first_seed: int = 0, mod
     case = Case("healthy", "healthy")
 
     def one(mode, s):
-        r = rig.run(case, mode, s, t_end)[0]
+        r = rig.run_shared(case, mode, s, t_end)
         if progress:
             progress("healthy", mode)
         return r
 
+    by_mode = {mode: [] for mode in modes}
+    for s in range(first_seed, first_seed + n):  # a seed's modes in turn: they share its world (rig.run_shared)
+        for mode in modes:
+            by_mode[mode].append(one(mode, s))
     for mode in modes:
-        runs = [one(mode, s) for s in range(first_seed, first_seed + n)]
+        runs = by_mode[mode]
         alarmed = [r.seed for r in runs if r.alarm_samples > 0]
         latched = [r.seed for r in runs if r.latched]
         ratio = np.max([r.max_ratio for r in runs], axis=0)
@@ -367,7 +468,7 @@ def run_matrix(rig: FaultRig, cases=None, seeds=(0, 1, 2), t_end: float = 20.0, 
             raise ParameterError(f"t_end {te} s is too short for case {c.name} (fault until {c.t_end_fault} s)")
         per_mode = {}
         for mode in MODES:
-            res = [rig.run(c, mode, s, te)[0] for s in seeds]
+            res = [rig.run_shared(c, mode, s, te) for s in seeds]
             per_mode[mode] = _summarise(nd, c, res)
             if progress:
                 progress(c.name, mode)
@@ -677,7 +778,7 @@ def _clear_figure(plt, rig: FaultRig, out: Path, seed: int, t_end: float) -> Pat
     for g in GAP_LENGTHS:
         c = Case(f"gap_{g:g}s", "data gap", "nan", 10.0, g, tuple(FIELDS))
         for m in MODES:
-            r, _ = rig.run(c, m, seed, t_end)
+            r = rig.run_shared(c, m, seed, t_end)  # the matrix's own recording when it ran this one
             res[m].append(r.time_to_clear)
     cleared = [v for m in MODES for v in res[m] if v is not None]
     top = 1.25 * max(cleared + [bound])

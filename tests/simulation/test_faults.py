@@ -162,3 +162,24 @@ def test_matrix_is_deterministic(rig):
     b, _ = rig.run(c, "policy", SEED, _t_end(c))
     assert a.as_dict() == b.as_dict()
     assert np.isfinite(a.estimate).all()
+
+
+def test_shared_first_samples_give_the_full_recordings(rig):
+    """run_shared (the matrix's path: the samples before a fault from a snapshot of a recording that acts alike
+    until then, fd_prefix / fd_resume) gives every case of the matrix exactly what a whole fd_run gives."""
+    from platoon_smo.common.errors import SignalError
+    from platoon_smo.simulation.faults import _split_sample
+
+    cases = [_short(c) for c in default_cases()]
+    split = [c for c in cases if _split_sample(c, rig.dt, int(round(_t_end(c) / rig.dt))) >= 1000]
+    assert len(split) > len(cases) // 2  # most cases start from a snapshot
+    for c in cases:
+        for mode in ("legacy", "policy"):
+            try:
+                whole, _ = rig.run(c, mode, SEED, _t_end(c))
+            except SignalError as exc:  # the legacy restore of a checkpoint never saved (shortened case)
+                with pytest.raises(SignalError, match=str(exc).split(" on case")[0]):
+                    rig.run_shared(c, mode, SEED, _t_end(c))
+                continue
+            assert rig.run_shared(c, mode, SEED, _t_end(c)).as_dict() == whole.as_dict(), (c.name, mode)
+            assert rig.run_shared(c, mode, SEED, _t_end(c)).as_dict() == whole.as_dict(), (c.name, mode)  # kept
