@@ -642,6 +642,11 @@ def _window(s: _Setup) -> _Window:
                    b_win=np.concatenate([np.asarray(b, float) for b in bounds]), labels=tuple(labels))
 
 
+#: grid points per chunk of _after_hold's free terms: a chunk's products (chunk x rows x the thousands of source
+#: columns) stay in the cache (64 took four times as long); every entry is the same IEEE sequence at any chunk size
+_FREE_CHUNK = 4
+
+
 def _after_hold(s: _Setup, win: _Window) -> tuple[_AfterHold, dict]:
     """The sups over tau after the hold; also (dict) the channels whose forced bound decays, sliding through
     the window, and the proof's full source map (C_full, b_full, labels)."""
@@ -650,11 +655,11 @@ def _after_hold(s: _Setup, win: _Window) -> tuple[_AfterHold, dict]:
     exps = _expm_grid(nd.A11, s.t_hold, H, GRID)  # (GRID, n1, n1)
 
     def free_terms(Cs, bs, Om):
-        """(GRID, rows): |Om e^{A11 tau} Cs| bs for every tau of the grid (chunked)."""
+        """(GRID, rows): |Om e^{A11 tau} Cs| bs for every tau of the grid (in chunks of _FREE_CHUNK)."""
         out = np.empty((GRID, Om.shape[0]))
-        for a in range(0, GRID, 64):
-            R = mm(mm(Om, exps[a:a + 64]), Cs)
-            out[a:a + 64] = mv(np.abs(R), bs)
+        for a in range(0, GRID, _FREE_CHUNK):
+            R = mm(mm(Om, exps[a:a + _FREE_CHUNK]), Cs)
+            out[a:a + _FREE_CHUNK] = mv(np.abs(R), bs)
         return out
 
     F0, C0, Bx = win.F0, win.C0, win.Bx

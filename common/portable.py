@@ -44,8 +44,10 @@ def mm(A, B) -> np.ndarray:
         raise ValueError(f"mm: shapes {A.shape} and {B.shape} do not align")
     shape = np.broadcast_shapes(A.shape[:-2], B.shape[:-2]) + (A.shape[-2], B.shape[-1])
     out = np.zeros(shape)
-    for j in range(k):  # out += A[:, j] B[j, :], one rank-1 update at a time
-        out = out + A[..., :, j:j + 1] * B[..., j:j + 1, :]
+    term = np.empty(shape)
+    for j in range(k):  # out += A[:, j] B[j, :], one rank-1 update at a time (in place: the same operations)
+        np.multiply(A[..., :, j:j + 1], B[..., j:j + 1, :], out=term)
+        out += term
     return out
 
 
