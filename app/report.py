@@ -6,7 +6,7 @@ quotes the headline results from the JSON.  Nothing here computes a result of it
 calls the layers below.
 
 The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> option (b)'s
-faults -> option (b)'s attack] and [codegen -> simulate -> faults -> attack -> residuals].  With ``--jobs 2`` (the
+faults -> option (b)'s attack] and [codegen -> simulate -> faults -> option (c)'s faults -> attack -> residuals].  With ``--jobs 2`` (the
 default on a machine with two or more CPUs) the second lane runs in a child process beside the first;
 every step writes the same files as in the serial order, and the steps' own output is printed in step
 order.  ``--jobs 1`` runs the steps one after the other.
@@ -70,12 +70,13 @@ def step_id(name: str, extra: list[str]) -> str:
 
 
 #: the two lanes by step: no step of one reads a file the other writes.  Option (b)'s fault matrix and attacks (their
-#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify (the longest step) and option
-#: (b)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in one, the C bundle, the simulations and option (a)'s
-#: steps in the other
+#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify and option (b)'s steps in
+#: one, the C bundle, the simulations, option (a)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in the other,
+#: where the residuals' study follows it in the same process and reuses its residual design (the LPs, about 9 s CPU);
+#: the two lanes then take about as long (the longest steps are the three fault matrices)
 LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
-    ("enumerate", "verify", "faults:stabilised", "faults:residuals", "attack:stabilised"),
-    ("codegen", "simulate", "faults", "attack", "residuals"),
+    ("enumerate", "verify", "faults:stabilised", "attack:stabilised"),
+    ("codegen", "simulate", "faults", "faults:residuals", "attack", "residuals"),
 )
 #: the steps that read what both lanes wrote (run after them, in turn)
 AFTER_STEPS: tuple[str, ...] = ("options",)

@@ -189,17 +189,19 @@ def test_compare_dirs_catches_a_changed_number(tmp_path):
 
 
 def test_report_lanes_cover_every_step_once_in_data_flow_order():
-    from platoon_smo.report import AFTER, LANES, STEPS
+    from platoon_smo.report import AFTER, LANES, STEPS, step_id
 
     flat = [i for lane in LANES for i in lane] + list(AFTER)
     assert sorted(flat) == list(range(len(STEPS)))
     assert all(list(lane) == sorted(lane) for lane in LANES)
     names = [[STEPS[i][0] for i in lane] for lane in LANES]
-    assert names == [["enumerate", "verify", "faults", "faults", "attack"],
-                     ["codegen", "simulate", "faults", "attack", "residuals"]]
-    # option (b)'s two steps and option (c)'s fault matrix in the lane without option (a)'s, each in its own folder
-    assert all({"--deploy", "--residuals"} & set(STEPS[i][1]) for i in LANES[0][2:])
-    assert not any({"--deploy", "--residuals"} & set(STEPS[i][1]) for i in LANES[1])
+    assert names == [["enumerate", "verify", "faults", "attack"],
+                     ["codegen", "simulate", "faults", "faults", "attack", "residuals"]]
+    # option (b)'s two steps in the lane without option (a)'s, in their own folder; option (c)'s fault matrix in the
+    # lane of the residuals' study (one process: the residual design is made once)
+    assert all("--deploy" in STEPS[i][1] for i in LANES[0][2:])
+    assert not any("--deploy" in STEPS[i][1] for i in LANES[1])
+    assert [step_id(*STEPS[i]) for i in LANES[1]].index("faults:residuals") < names[1].index("residuals")
     assert [STEPS[i][0] for i in AFTER] == ["options"]  # it reads both lanes' reports
 
 
