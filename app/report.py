@@ -5,8 +5,8 @@ each into the same directory, then writes ``README.md``, an index that links eve
 quotes the headline results from the JSON.  Nothing here computes a result of its own: it only
 calls the layers below.
 
-The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> option (b)'s
-faults -> option (b)'s attack] and [codegen -> simulate -> faults -> option (c)'s faults -> attack -> residuals].  With ``--jobs 2`` (the
+The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> simulate -> option (b)'s
+faults -> option (b)'s attack] and [codegen -> faults -> option (c)'s faults -> attack -> residuals].  With ``--jobs 2`` (the
 default on a machine with two or more CPUs) the second lane runs in a child process beside the first;
 every step writes the same files as in the serial order, and the steps' own output is printed in step
 order.  ``--jobs 1`` runs the steps one after the other.
@@ -70,13 +70,13 @@ def step_id(name: str, extra: list[str]) -> str:
 
 
 #: the two lanes by step: no step of one reads a file the other writes.  Option (b)'s fault matrix and attacks (their
-#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify and option (b)'s steps in
-#: one, the C bundle, the simulations, option (a)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in the other,
+#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify, the simulations and option
+#: (b)'s steps in one, the C bundle, option (a)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in the other,
 #: where the residuals' study follows it in the same process and reuses its residual design (the LPs, about 9 s CPU);
 #: the two lanes then take about as long (the longest steps are the three fault matrices)
 LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
-    ("enumerate", "verify", "faults:stabilised", "attack:stabilised"),
-    ("codegen", "simulate", "faults", "faults:residuals", "attack", "residuals"),
+    ("enumerate", "verify", "simulate", "faults:stabilised", "attack:stabilised"),
+    ("codegen", "faults", "faults:residuals", "attack", "residuals"),
 )
 #: the steps that read what both lanes wrote (run after them, in turn)
 AFTER_STEPS: tuple[str, ...] = ("options",)
@@ -116,8 +116,9 @@ def _default_jobs() -> int:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--jobs N: 2 runs the two lanes of LANES in parallel, 1 runs every step in turn."""
     p.add_argument("--jobs", type=int, choices=(1, 2), default=_default_jobs(), metavar="N",
-                   help="1: run the steps one after the other; 2: run [enumerate, verify] beside "
-                        "[codegen, simulate, attack] in two processes (default: 2 with two or more CPUs)")
+                   help="1: run the steps one after the other; 2: run [enumerate, verify, simulate, option (b)'s "
+                        "steps] beside [codegen, faults, option (c)'s faults, attack, residuals] in two processes "
+                        "(default: 2 with two or more CPUs)")
     p.add_argument("--design", default=None, metavar="ORDER:H|FILE",
                    help="the design of every step that takes one (codegen, simulate, faults, attack; option (b)'s "
                         "steps take its ORDER:H); default the chosen design of the parameters' model")

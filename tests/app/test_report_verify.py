@@ -195,11 +195,11 @@ def test_report_lanes_cover_every_step_once_in_data_flow_order():
     assert sorted(flat) == list(range(len(STEPS)))
     assert all(list(lane) == sorted(lane) for lane in LANES)
     names = [[STEPS[i][0] for i in lane] for lane in LANES]
-    assert names == [["enumerate", "verify", "faults", "attack"],
-                     ["codegen", "simulate", "faults", "faults", "attack", "residuals"]]
+    assert names == [["enumerate", "verify", "simulate", "faults", "attack"],
+                     ["codegen", "faults", "faults", "attack", "residuals"]]
     # option (b)'s two steps in the lane without option (a)'s, in their own folder; option (c)'s fault matrix in the
     # lane of the residuals' study (one process: the residual design is made once)
-    assert all("--deploy" in STEPS[i][1] for i in LANES[0][2:])
+    assert all("--deploy" in STEPS[i][1] for i in LANES[0][3:])
     assert not any("--deploy" in STEPS[i][1] for i in LANES[1])
     assert [step_id(*STEPS[i]) for i in LANES[1]].index("faults:residuals") < names[1].index("residuals")
     assert [STEPS[i][0] for i in AFTER] == ["options"]  # it reads both lanes' reports
