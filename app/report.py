@@ -5,8 +5,8 @@ each into the same directory, then writes ``README.md``, an index that links eve
 quotes the headline results from the JSON.  Nothing here computes a result of its own: it only
 calls the layers below.
 
-The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> option (b)'s
-faults -> option (b)'s attack] and [codegen -> simulate -> faults -> attack -> residuals].  With ``--jobs 2`` (the
+The steps form two lanes that share no file (:data:`LANE_STEPS`): [enumerate -> verify -> simulate -> option (b)'s
+faults -> option (b)'s attack] and [codegen -> faults -> option (c)'s faults -> attack -> residuals].  With ``--jobs 2`` (the
 default on a machine with two or more CPUs) the second lane runs in a child process beside the first;
 every step writes the same files as in the serial order, and the steps' own output is printed in step
 order.  ``--jobs 1`` runs the steps one after the other.
@@ -70,12 +70,13 @@ def step_id(name: str, extra: list[str]) -> str:
 
 
 #: the two lanes by step: no step of one reads a file the other writes.  Option (b)'s fault matrix and attacks (their
-#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify (the longest step) and option
-#: (b)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in one, the C bundle, the simulations and option (a)'s
-#: steps in the other
+#: own folder, STABILISED_DIR) run beside option (a)'s, one of each in each lane: verify, the simulations and option
+#: (b)'s steps in one, the C bundle, option (a)'s steps and option (c)'s fault matrix (RESIDUALS_DIR) in the other,
+#: where the residuals' study follows it in the same process and reuses its residual design (the LPs, about 9 s CPU);
+#: the two lanes then take about as long (the longest steps are the three fault matrices)
 LANE_STEPS: tuple[tuple[str, ...], tuple[str, ...]] = (
-    ("enumerate", "verify", "faults:stabilised", "faults:residuals", "attack:stabilised"),
-    ("codegen", "simulate", "faults", "attack", "residuals"),
+    ("enumerate", "verify", "simulate", "faults:stabilised", "attack:stabilised"),
+    ("codegen", "faults", "faults:residuals", "attack", "residuals"),
 )
 #: the steps that read what both lanes wrote (run after them, in turn)
 AFTER_STEPS: tuple[str, ...] = ("options",)
@@ -115,8 +116,9 @@ def _default_jobs() -> int:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """--jobs N: 2 runs the two lanes of LANES in parallel, 1 runs every step in turn."""
     p.add_argument("--jobs", type=int, choices=(1, 2), default=_default_jobs(), metavar="N",
-                   help="1: run the steps one after the other; 2: run [enumerate, verify] beside "
-                        "[codegen, simulate, attack] in two processes (default: 2 with two or more CPUs)")
+                   help="1: run the steps one after the other; 2: run [enumerate, verify, simulate, option (b)'s "
+                        "steps] beside [codegen, faults, option (c)'s faults, attack, residuals] in two processes "
+                        "(default: 2 with two or more CPUs)")
     p.add_argument("--design", default=None, metavar="ORDER:H|FILE",
                    help="the design of every step that takes one (codegen, simulate, faults, attack; option (b)'s "
                         "steps take its ORDER:H); default the chosen design of the parameters' model")
@@ -467,6 +469,14 @@ class _NoTTY(io.TextIOBase):
         return False
 
 
+def _cpu_seconds() -> float:
+    """CPU seconds (user + system) of this process and of the children it waited for (a step's compiler runs)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params, capture: bool,
               final: Path | None = None):
     """Run step k (1-based) of ``total`` into ``out`` (the report's staging directory, which becomes ``final``);
@@ -478,7 +488,7 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
     argv = _argv(name, extra, out, params)
     shown = argv if final is None else _argv(name, extra, final, params)
     print(f"[{k}/{total}] platoon-smo {' '.join(shown)}", file=sys.stderr, flush=True)
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), _cpu_seconds()
     sub = build_parser({name}).parse_args(argv)
     if final is not None:  # what final_path(sub, ...) shows: the step's --out after the report's commit
         sub.final_out = final_path(argparse.Namespace(out=Path(out), final_out=Path(final)), Path(sub.out))
@@ -494,7 +504,8 @@ def _run_step(k: int, total: int, name: str, extra: list[str], out: Path, params
         status = sub.func(sub)
     dt = time.monotonic() - t0
     if status == 0:
-        print(f"      {name} done in {dt:.1f} s", file=sys.stderr, flush=True)
+        print(f"      {step_id(name, extra)} done in {dt:.1f} s wall, {_cpu_seconds() - c0:.1f} s CPU",
+              file=sys.stderr, flush=True)
     return status, buf.getvalue(), dt
 
 
