@@ -27,7 +27,7 @@ from sympy.polys.polyerrors import CoercionFailed
 
 from platoon_smo.common.errors import ModelError
 
-from .extended import ExtendedSystem
+from .extended import ExtendedSystem, extend
 from .model import filter_gain
 
 __all__ = ["Transformed", "transform", "selection_family", "min_norm", "general_T", "FAMILIES"]
@@ -455,8 +455,46 @@ def _selections(C_e: sp.ImmutableMatrix) -> tuple[tuple[tuple[int, ...], tuple[i
     return tuple(out)
 
 
+# --------------------------------------------------------------------------- designs that differ in the order of y1
+# Two designs with the same h and the same ordered y2 whose y1 differ only in order have C_e' = Pi C_e (Pi a
+# permutation of the first p - h rows) and the same A_e, B_e, E_e, F_e.  For either family T' = diag(I, Pi) T:
+# the selection family picks the same coordinate sets S (det C_e'[:, J] = +-det C_e[:, J]) and C_J'^-1 =
+# C_J^-1 Pi^T; the min-norm family has null(C_e') = null(C_e) with the same basis (the reduced row echelon form
+# does not depend on the order of the rows) and C_e'^T (C_e' C_e'^T)^-1 = C_e^T (C_e C_e^T)^-1 Pi^T.  So every
+# block of eq. (SMO_system) of the one is a permutation of the other's rows or columns, the same exact entries:
+# the families are computed once, for y1 in ascending order, and permuted for the other orders.
+
+def _sorted_twin(ext: ExtendedSystem) -> tuple[ExtendedSystem, list[int]] | None:
+    """(the design with y1 ascending, same h and y2; rows) with C_e of ``ext`` = C_e of the twin's rows ``rows``;
+    None when y1 is ascending already."""
+    y1 = list(ext.y1)
+    asc = sorted(y1)
+    if y1 == asc:
+        return None
+    twin = extend(ext.model, tuple(asc) + tuple(ext.y2), ext.h)
+    return twin, [asc.index(j) for j in y1] + list(range(len(y1), ext.p))
+
+
+def _permuted(ext: ExtendedSystem, t: Transformed, rows: list[int]) -> Transformed:
+    """The member of ``ext`` with T' = diag(I, Pi) T from the twin's member ``t`` (x2' = Pi x2: x2'[k] = x2[rows[k]])."""
+    n1, n = t.n1, t.ext.n
+    r = list(range(n1)) + [n1 + k for k in rows]
+    every = list(range(n))
+
+    def rows_of(M: sp.ImmutableMatrix) -> sp.ImmutableMatrix:
+        return M.extract(rows, list(range(M.cols))) if M.rows else M
+
+    return Transformed(
+        ext, t.family, t.witness, t.T.extract(r, every), t.Tinv.extract(every, r),
+        t.A11, t.A12.extract(list(range(n1)), rows) if n1 else t.A12, rows_of(t.A21),
+        t.A22.extract(rows, rows), t.B1, rows_of(t.B2), t.E1, rows_of(t.E2), t.F1, rows_of(t.F2))
+
+
 @lru_cache(maxsize=256)
 def _selection_family(ext: ExtendedSystem) -> tuple[Transformed, ...]:
+    twin = _sorted_twin(ext)
+    if twin is not None:
+        return tuple(_permuted(ext, t, twin[1]) for t in _selection_family(twin[0]))
     n1, n, p = ext.n - ext.p, ext.n, ext.p
     names = ext.state_names
     dC = _dm_exact(ext.C_e)
@@ -489,6 +527,9 @@ def min_norm(ext: ExtendedSystem) -> Transformed:
 
 @lru_cache(maxsize=256)
 def _min_norm(ext: ExtendedSystem) -> Transformed:
+    twin = _sorted_twin(ext)
+    if twin is not None:
+        return _permuted(ext, _min_norm(twin[0]), twin[1])
     dC = _dm_exact(ext.C_e)
     N = _nullspace(dC)
     R = dC.transpose() * (dC * dC.transpose()).inv()
