@@ -280,6 +280,16 @@ def run(args) -> int:
     return status
 
 
+def _submit(pool, args, choice, remote, quiet: bool, resim: bool, note):
+    """The worker's share of the classes (:func:`_class_remote`), submitted to ``pool``: its future."""
+    import tempfile
+
+    from platoon_smo.designer.params import model_override
+
+    return pool.submit(_class_remote, args.params, model_override(), choice, remote, not quiet, resim, note,
+                       tempfile.gettempdir())
+
+
 def _run(args, pool) -> int:
     """:func:`run` with the worker ``pool`` of --jobs 2 (None: every class here)."""
     from platoon_smo.codegen.design import build, choose_from_args, provenance
@@ -297,29 +307,25 @@ def _run(args, pool) -> int:
     specs = [ProgramSpec(c, horizon=args.horizon, dt=args.dt, start=start, threshold_fraction=args.threshold_fraction,
                          solver=_solver(args)) for c in classes]
     choice = choose_from_args(args, params)
+    quiet = not sys.stdout.isatty()
+    say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
+    note = "skipped (--no-resim)" if args.no_resim else None
+    # --jobs 2: the worker solves the first classes (quantifiable, stealthy), this process the last one
+    # (nonstealthy, about as many LPs of twice the cost): the worker imported the solver stack while this
+    # process chose the design; this one imports it now.  Without the re-simulation the worker starts as soon
+    # as the design is chosen (it builds the design itself); with it, once this process has compiled the loop
+    # the worker loads from the cache
+    remote = specs[:-1] if pool is not None else []
+    fut = _submit(pool, args, choice, remote, quiet, False, note) if remote and args.no_resim else None
     b = build(choice, params)
     nd, tc = b.nd, b.constants  # option (b): the all-time thresholds
     thr = threshold_envelope(tc)
-    quiet = not sys.stdout.isatty()
-    say = (lambda s: None) if quiet else (lambda s: print(s, flush=True))
-    sim, note = None, None
+    sim = None
     if not args.no_resim:
         from .resim import simulator
         sim = simulator(nd)
-    else:
-        note = "skipped (--no-resim)"
-    # --jobs 2: the worker solves the first classes (quantifiable, stealthy), this process the last one
-    # (nonstealthy, about as many LPs of twice the cost): the worker imported the solver stack while this
-    # process chose the design; this one imports it now
-    remote = specs[:-1] if pool is not None else []
-    fut = None
-    if remote:
-        import tempfile
-
-        from platoon_smo.designer.params import model_override
-
-        fut = pool.submit(_class_remote, args.params, model_override(), choice, remote, not quiet, sim is not None,
-                          note, tempfile.gettempdir())
+    if remote and fut is None:
+        fut = _submit(pool, args, choice, remote, quiet, sim is not None, note)
     from platoon_smo.common.progress import Progress
 
     with Progress(len(specs), "attack", enabled=quiet) as beat:  # on a pipe: a line every 10 s

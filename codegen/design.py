@@ -134,7 +134,7 @@ def choose(params, design: str | None = None, deploy: str | None = None, alpha: 
         No design of the model is admissible (the message names the measurement to add), or ORDER:H names
         a design whose observer does not exist (the message names admissible ones).
     """
-    from platoon_smo.designer.enumerate import design_space
+    from platoon_smo.designer.enumerate import chosen_design, design_space
     from platoon_smo.designer.model import model_for
     from platoon_smo.designer.params import params_sha256
 
@@ -165,12 +165,13 @@ def choose(params, design: str | None = None, deploy: str | None = None, alpha: 
             raise ParameterError(f"--deploy must be one of {list(DEPLOY)}; got {deploy!r}")
         if deploy == "paper" and alpha is not None:
             raise ParameterError(f"--alpha {alpha!r} applies only to --deploy stabilised")
-        space = design_space(model, params, progress=False)
-        if design is None:
-            if space.chosen is None:
+        if design is None:  # the rule's first admissible design: no need for the whole design space
+            chosen = chosen_design(model)
+            if chosen is None:
                 raise AssumptionViolated(no_design_message(model, params))
-            order, h, source = tuple(space.chosen.order), space.chosen.h, "default"
+            order, h, source = tuple(chosen.order), chosen.h, "default"
         else:
+            space = design_space(model, params, progress=False)
             order, h = parse_design(design, model.p)
             source = design
             d = space.get(order, h)

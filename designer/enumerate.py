@@ -26,7 +26,8 @@ from .model import LinearModel, parameter_values
 from .transform import FAMILIES, Transformed, min_norm, selection_family
 
 __all__ = ["MemberResult", "DesignResult", "DesignSpace", "evaluate_member", "evaluate_design",
-           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS", "clear_caches", "design_space"]
+           "enumerate_designs", "choose_design", "ordering_classes", "ASSUMPTIONS", "clear_caches", "design_space",
+           "chosen_design"]
 
 ASSUMPTIONS = ("ass:polesE", "ass:polesF", "ass:rank")
 
@@ -266,6 +267,28 @@ def choose_design(designs: list[DesignResult]) -> DesignResult | None:
     return sorted(ok, key=lambda d: (-d.h, d.order))[0]
 
 
+def chosen_design(model: LinearModel) -> DesignResult | None:
+    """``design_space(model).chosen`` without the whole design space: :func:`choose_design` takes the first
+    admissible design in the order (-h, order), so the designs are evaluated in that order (exactly, without the
+    numeric cross-check, which no verdict reads) until the first admissible one.
+
+    The design space of ``model`` computed in this process, when there is one, answers at once.  Cached per model.
+    """
+    for (m, _, _), space in _SPACES.items():
+        if m == model:
+            return space.chosen
+    if model not in _CHOSEN:
+        p = model.p
+        todo = ((order, h) for h in range(p, -1, -1) for order in sorted(permutations(range(1, p + 1))))
+        _CHOSEN[model] = next((d for d in (evaluate_design(model, o, h) for o, h in todo)
+                               if any(d.family_verdict(f)["all"] for f in FAMILIES)), None)
+    return _CHOSEN[model]
+
+
+#: :func:`chosen_design` by model
+_CHOSEN: dict = {}
+
+
 def clear_caches() -> None:
     """Forget every cache of the designer's exact checks (benchmarks time cold runs with it).
 
@@ -281,6 +304,7 @@ def clear_caches() -> None:
     _NUMERIC_CACHE.clear()
     _ENTRY_VALUES.clear()
     _SPACES.clear()
+    _CHOSEN.clear()
     for f in (_num_cached, _poly_coeffs_at, _rank_of):
         f.cache_clear()
 

@@ -95,11 +95,14 @@ _GROUND: dict = {}
 #: the same few denominators (products of the model's parameters and the f_j)
 _LCMS: dict = {}
 _QUOS: dict = {}
+#: field.new(numerator, denominator) of :func:`_product`, by the pair, per field: the products of every member T
+#: of every design have about 50 distinct entries among 4 000
+_CANCELLED: dict = {}
 
 
 def clear_caches() -> None:
     """Forget every memoised conversion and cached family of this module (for benchmarks)."""
-    for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND, _LCMS, _QUOS):
+    for d in (_FROM_SYMPY, _SYMPY_OF, _MATRICES, _GROUND, _LCMS, _QUOS, _CANCELLED):
         d.clear()
     for f in (_field, _ring_of, _ext_dms, _selections, _selection_family, _min_norm):
         f.cache_clear()
@@ -256,7 +259,16 @@ def _product(K: Domain, *parts) -> DomainMatrix:
     for Nm, dm in parts[1:]:
         N, d = N * Nm, d * dm
     field = K.field
-    rows = {i: {j: field.new(v, d) for j, v in row.items()} for i, row in N.to_sdm().items()}
+    memo = _per_domain(_CANCELLED, K)
+
+    def cancelled(v):
+        key = (v, d)
+        out = memo.get(key)
+        if out is None:
+            out = memo[key] = field.new(v, d)
+        return out
+
+    rows = {i: {j: cancelled(v) for j, v in row.items()} for i, row in N.to_sdm().items()}
     return DomainMatrix(rows, N.shape, K)
 
 

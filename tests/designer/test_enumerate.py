@@ -1,8 +1,16 @@
 """The design space: 120 designs, ordering invariance, the chosen design, a second model by hand."""
 
 
-from platoon_smo.designer.enumerate import ASSUMPTIONS, choose_design, evaluate_design, ordering_classes
-from platoon_smo.designer.model import cacc2, cacc2_printed
+from platoon_smo.designer.enumerate import (
+    ASSUMPTIONS,
+    choose_design,
+    chosen_design,
+    clear_caches,
+    enumerate_designs,
+    evaluate_design,
+    ordering_classes,
+)
+from platoon_smo.designer.model import cacc2, cacc2_no_accel, cacc2_printed
 from platoon_smo.designer.summary import design_space_json, design_space_markdown
 
 
@@ -21,6 +29,21 @@ def test_chosen_design_is_derived_by_the_rule(space):
     chosen = choose_design(space.designs)
     assert (chosen.order, chosen.h) == ((2, 1, 3, 4), 3)  # paper, Sec. V
     assert chosen.witness("selection")["all"] == ["p_prev", "a_prev", "p", "v", "a"]
+
+
+def test_chosen_design_without_the_design_space_is_the_rules_choice():
+    """chosen_design evaluates designs in the rule's order up to the first admissible one: the design the whole
+    space chooses, for the paper's model and for one without the acceleration sensor (none admissible there or
+    another h: whatever the space says)."""
+    for model in (cacc2(), cacc2_no_accel()):
+        clear_caches()
+        lazy = chosen_design(model)
+        full = enumerate_designs(model).chosen
+        assert (lazy is None) == (full is None)
+        if full is not None:
+            assert (lazy.order, lazy.h) == (full.order, full.h)
+            assert lazy.witness("selection") == full.witness("selection")
+    clear_caches()
 
 
 def test_chosen_design_poles(space):

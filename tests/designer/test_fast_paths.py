@@ -50,6 +50,25 @@ def test_one_field_blocks_equal_the_reference_products(name, orders):
     assert n > 40
 
 
+def test_designs_whose_y1_is_reordered_have_the_permuted_blocks_of_the_direct_computation(monkeypatch):
+    """The families of a design with y1 not ascending are its twin's (y1 ascending) with rows and columns permuted;
+    every member equals, expression for expression, the one computed directly for that design."""
+    model = cacc2()
+    exts = [extend(model, order, h) for h in (0, 1, 2) for order in [(4, 3, 2, 1), (3, 1, 4, 2), (2, 1, 4, 3)]]
+    transform.clear_caches()
+    via_twin = [list(selection_family(e)) + [min_norm(e)] for e in exts]
+    assert all(transform._sorted_twin(e) is not None for e in exts)
+    transform.clear_caches()
+    monkeypatch.setattr(transform, "_sorted_twin", lambda ext: None)
+    for e, members in zip(exts, via_twin):
+        direct = list(selection_family(e)) + [min_norm(e)]
+        assert len(direct) == len(members)
+        for t, r in zip(members, direct):
+            assert t.ext == r.ext
+            _same(t, r)
+    transform.clear_caches()
+
+
 def test_general_T_blocks_equal_the_reference():
     ext = extend(cacc2(), (2, 1, 3, 4), 3)
     base = next(selection_family(ext))
