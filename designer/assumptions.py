@@ -85,6 +85,7 @@ def clear_caches() -> None:
     _SYMBOLS.clear()
     _ELEMENTS.clear()
     _TEXT.clear()
+    _RANKS.clear()
     for f in (_field_of, _numerator_factors, _can_vanish, _pinv_cached, _hurwitz_cached, _roots_cached,
               _charpoly_poles, _pair_poles_cached, _rank_check_cached, _controllable_cached):
         f.cache_clear()
@@ -263,7 +264,21 @@ def generic_rank(M: sp.Matrix) -> int:
     """
     if M.rows == 0 or M.cols == 0:
         return 0
-    return int(_dm(M).rank())
+    dm = _dm(M)
+    K = dm.domain
+    if not (K.is_QQ or K.is_ZZ or (K.is_FractionField and (K.domain.is_ZZ or K.domain.is_QQ))):
+        return int(dm.rank())  # floats or algebraic numbers: elimination in the given row order, no memo
+    # exact entries: the rank does not depend on the order of the rows (designs that differ in the order of
+    # y1 have row-permuted matrices), so it is memoised by the rows as a multiset
+    key = (K, M.cols, tuple(sorted(map(tuple, M.tolist()), key=hash)))
+    out = _RANKS.get(key)
+    if out is None:
+        out = _RANKS[key] = int(dm.rank())
+    return out
+
+
+#: generic_rank of exact matrices, by (field, columns, rows sorted by hash)
+_RANKS: dict = {}
 
 
 def pinv(A: sp.Matrix) -> sp.Matrix:

@@ -32,8 +32,20 @@ KEY_MAX = 48
 def fmt(x) -> str:
     """Deterministic string of an exact expression or matrix (entries factored)."""
     if isinstance(x, sp.MatrixBase):
-        return str([[str(sp.factor(e)) for e in x.row(i)] for i in range(x.rows)])
+        return str([[_factored(e) for e in row] for row in x.tolist()])
     return str(x)
+
+
+#: expression -> str(sp.factor(expression)) (:func:`fmt`): the matrices of every design's evidence share most of
+#: their entries (0, 1, the filter gains, the model's few quotients)
+_FACTORED: dict = {}
+
+
+def _factored(e) -> str:
+    out = _FACTORED.get(e)
+    if out is None:
+        out = _FACTORED[e] = str(sp.factor(e))
+    return out
 
 
 def num(x, digits: int = 12):

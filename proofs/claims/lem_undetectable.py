@@ -20,6 +20,7 @@ import sys
 from dataclasses import dataclass
 
 import sympy as sp
+from sympy.polys.constructor import construct_domain
 
 from platoon_smo.designer.extended import ExtendedSystem
 
@@ -44,6 +45,15 @@ ERRATA = ()
 
 def _vec(name: str, k: int) -> sp.Matrix:
     return sp.Matrix(sp.symbols(f"{name}1:{k + 1}")) if k else sp.zeros(0, 1)
+
+
+def _vanishes(e: sp.Expr) -> bool:
+    """``sp.cancel(e) == 0`` for a rational function with rational coefficients, decided in its field (the element is
+    0 there iff its numerator is the zero polynomial), without cancel's expression rewriting; anything else by cancel."""
+    K, (v,) = construct_domain([e], field=True)
+    if K.is_QQ or K.is_ZZ or (K.is_FractionField and (K.domain.is_ZZ or K.domain.is_QQ)):
+        return not v
+    return sp.cancel(e) == 0
 
 
 def output_difference(ext: ExtendedSystem, plant: str = "nominal", vals: dict | None = None) -> dict:
@@ -79,16 +89,19 @@ def output_difference(ext: ExtendedSystem, plant: str = "nominal", vals: dict | 
     noise_syms = list(Z1) + list(Eta) + list(U) + list(x0)
     x2diff = CR * F * Dl  # x2(Delta) - x2(0) = C_e (x(Delta) - x(0))
     proof = x2diff + (H * DY if p - h else sp.zeros(p, 1))
-    every = noise_syms + list(Dl) + list(DY)
 
     def is_zero(M: sp.Matrix) -> bool:
-        """M is linear in the symbols: zero iff its constant part and every coefficient cancel to 0."""
-        parts = [M.subs({x: 0 for x in every})] + [M.diff(x) for x in every]
-        return all(sp.cancel(e) == 0 for P in parts for e in P)
+        """Every entry, a rational function of s, the parameters and the symbols, cancels to 0 (cancel is a complete
+        zero test of rational functions; for M linear in the symbols it is the test that its constant part and every
+        coefficient vanish)."""
+        return all(_vanishes(e) for e in M)
 
-    return {"plant": plant, "difference": noisy.applyfunc(sp.cancel),
+    difference = noisy.applyfunc(sp.cancel)
+    # the reduced form p/q (coprime p, q) of a rational function holds a symbol iff the function depends on it
+    noise = set(noise_syms)
+    return {"plant": plant, "difference": difference,
             "equal": is_zero(noisy - clean),
-            "noise_free": all(sp.cancel(e) == 0 for x in noise_syms for e in noisy.diff(x)),
+            "noise_free": not any(e.free_symbols & noise for e in difference),
             "proof_form": is_zero(noisy - proof)}
 
 

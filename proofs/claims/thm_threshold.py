@@ -56,9 +56,12 @@ def recursion_fixed_points() -> dict:
     printed = sp.solve(sp.Eq(x, th * (beta * x + (1 - 2 * gamma + beta) * rho) + (1 - th) * rho), x)[0]
     nu0 = sp.solve(sp.Eq(x, beta * x + (1 - 2 * gamma + beta) * rho), x)[0]
     once = th * nu0 + (1 - th) * rho
+    # once / rho = theta nu0 / rho + (1 - theta) with theta free of t_m: its limit is theta lim(nu0 / rho) + 1 - theta
+    # (the limit of the whole quotient is the same value, found by a far longer Gruntz expansion)
+    once_limit = th * sp.limit(nu0 / rho, tm, 0, "+") + (1 - th)
     return {"printed": sp.simplify(printed / rho), "once": sp.simplify(once / rho),
             "printed_limit_fast_switching": sp.limit(printed / rho, tm, 0, "+"),
-            "once_limit_fast_switching": sp.simplify(sp.limit(once / rho, tm, 0, "+")),
+            "once_limit_fast_switching": sp.simplify(once_limit),
             "symbols": (a, tm, r, tb, rho)}
 
 
