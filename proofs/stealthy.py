@@ -118,10 +118,17 @@ def _factor(e: sp.Expr) -> sp.Expr:
 
 
 @lru_cache(maxsize=None)
+def _resolvent_dm(A: sp.ImmutableMatrix) -> DomainMatrix:
+    """(sI - A)^-1 over the field of its entries, once per content of A: the designs that differ only in the order of
+    y1 share A_e (about half of the 120)."""
+    return DomainMatrix.from_Matrix(s * sp.eye(A.rows) - A).to_field().inv()
+
+
+@lru_cache(maxsize=None)
 def _class_cached(ext: ExtendedSystem, variant: str) -> StealthyClass:
     A, F = plant_matrices(ext, variant)
-    n, p, h = ext.n, ext.p, ext.h
-    dX = DomainMatrix.from_Matrix(s * sp.eye(n) - A).to_field().inv()
+    p, h = ext.p, ext.h
+    dX = _resolvent_dm(sp.ImmutableMatrix(A))
     # G = C_e (sI - A)^-1 F over the field of (sI - A)^-1, each entry factored (canonical form)
     dC, dF = (DomainMatrix.from_Matrix(sp.Matrix(M)).convert_to(dX.domain) for M in (ext.C_e, F))
     G = (dC * dX * dF).to_Matrix().applyfunc(_factor)

@@ -32,11 +32,11 @@ def general_family_decided(ctx: Context) -> dict:
 
 #: claim modules a two-process verify checks in the second process: none of them reads ctx.general,
 #: and together they take about half of the work (the general-T family, lem:equivalent, the all-time
-#: thresholds, lem:attack_est and thm:attack_est stay in the first; measured by CPU of each process's share).
+#: thresholds and thm:attack_est stay in the first; measured by CPU of each process's share, both running).
 #: The second process also derives the stealthy class of every design for the document's "stealthy" list
 #: (stealthy.stealthy_entries): thm:undetectable derives them all there anyway; the first only selects and
 #: labels them with the general family
-SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_undetectable", "thm_undetectable")
+SIDE_MODULES = ("prop_err_bounds", "thm_threshold", "lem_attack_est", "lem_undetectable", "thm_undetectable")
 
 
 def _warm() -> None:
