@@ -280,9 +280,21 @@ def chosen_design(model: LinearModel) -> DesignResult | None:
     if model not in _CHOSEN:
         p = model.p
         todo = ((order, h) for h in range(p, -1, -1) for order in sorted(permutations(range(1, p + 1))))
-        _CHOSEN[model] = next((d for d in (evaluate_design(model, o, h) for o, h in todo)
-                               if any(d.family_verdict(f)["all"] for f in FAMILIES)), None)
+        first = next(((o, h) for o, h in todo if _admissible(model, o, h)), None)
+        _CHOSEN[model] = None if first is None else evaluate_design(model, *first)
     return _CHOSEN[model]
+
+
+def _admissible(model: LinearModel, order, h: int) -> bool:
+    """``any(evaluate_design(model, order, h).family_verdict(f)["all"] for f in FAMILIES)``: some member T of a
+    family satisfies the three assumptions, each member's checks taken in turn and left at the first that fails
+    (the same exact checks, by the same cached functions)."""
+    ext = extend(model, order, h)
+    for t in list(selection_family(ext)) + [min_norm(ext)]:
+        if (pair_poles(t.A11, t.E1).verdict is True and pair_poles(t.A11, t.F1).verdict is True
+                and rank_check(t.A11, t.A21, t.F1, t.F2, _rank_Fe(t.ext)).verdict is True):
+            return True
+    return False
 
 
 #: :func:`chosen_design` by model
