@@ -174,23 +174,52 @@ def _poly_coeffs_at(poles: tuple, vals_key: frozenset) -> np.ndarray:
     return out
 
 
+def _numeric_poles(A11: sp.ImmutableMatrix, E1: sp.ImmutableMatrix, pe, vals_key: frozenset) -> tuple[int, bool, bool]:
+    """(number of numeric poles of (A11, E1), their polynomial's coefficients agree with the exact poles', all in the
+    open left half-plane) at the parameter values; once per content of (A11, E1) (``pe`` is pair_poles(A11, E1)):
+    designs that differ in the order of y1 share A11 and E1."""
+    key = (A11, E1, vals_key)
+    hit = _POLES_AT.get(key)
+    if hit is None:
+        vals = dict(vals_key)
+        lam = numeric_pair_poles(_num(A11, vals), _num(E1, vals))
+        sym_c = _poly_coeffs_at(tuple(pe.poles), vals_key)
+        num_c = np.poly(lam) if lam.size else np.array([1.0])
+        coeff_err = (float(np.max(np.abs(sym_c - num_c) / (1 + np.abs(sym_c)))) if len(sym_c) == len(num_c)
+                     else float("inf"))
+        stable = bool(np.all(lam.real < -NUMERIC_RTOL)) if lam.size else True
+        hit = _POLES_AT[key] = (int(len(lam)), coeff_err < NUMERIC_RTOL, stable)
+    return hit
+
+
+def _pinv_at(A11: sp.ImmutableMatrix, vals_key: frozenset, A11n: np.ndarray) -> np.ndarray:
+    """np.linalg.pinv(A11n, rcond=NUMERIC_RTOL) of A11n = A11 at the values, once per content of A11."""
+    key = (A11, vals_key)
+    out = _PINV_AT.get(key)
+    if out is None:
+        out = _PINV_AT[key] = np.linalg.pinv(A11n, rcond=NUMERIC_RTOL)
+        out.setflags(write=False)
+    return out
+
+
+#: _numeric_poles and _pinv_at by their keys
+_POLES_AT: dict = {}
+_PINV_AT: dict = {}
+
+
 def _numeric_compute(t: Transformed, pe, rk, vals) -> dict:
-    A11, E1 = _num(t.A11, vals), _num(t.E1, vals)
-    lam = numeric_pair_poles(A11, E1)
-    sym_c = _poly_coeffs_at(tuple(pe.poles), _vals_key(vals))
-    num_c = np.poly(lam) if lam.size else np.array([1.0])
-    coeff_err = float(np.max(np.abs(sym_c - num_c) / (1 + np.abs(sym_c)))) if len(sym_c) == len(num_c) else float("inf")
-    stable = bool(np.all(lam.real < -NUMERIC_RTOL)) if lam.size else True
+    A11 = _num(t.A11, vals)
+    n_lam, coeff_ok, stable = _numeric_poles(t.A11, t.E1, pe, _vals_key(vals))
     if t.A11.rows:
-        G = _num(t.A21, vals) @ np.linalg.pinv(A11, rcond=NUMERIC_RTOL) @ _num(t.F1, vals) - _num(t.F2, vals)
+        G = _num(t.A21, vals) @ _pinv_at(t.A11, _vals_key(vals), A11) @ _num(t.F1, vals) - _num(t.F2, vals)
     else:
         G = -_num(t.F2, vals)
     nrank = numeric_rank(G)
-    agrees = (len(lam) == pe.dim and coeff_err < NUMERIC_RTOL and nrank == rk.rank
+    agrees = (n_lam == pe.dim and coeff_ok and nrank == rk.rank
               and (pe.verdict is None or stable == pe.verdict))
     # the error itself is round-off (it moves with the LAPACK build), so only its verdict against
     # the named tolerance is reported: committed reports carry no machine-dependent digits
-    return {"agrees": bool(agrees), "dim": int(len(lam)), "rank": nrank, "rtol": NUMERIC_RTOL}
+    return {"agrees": bool(agrees), "dim": n_lam, "rank": nrank, "rtol": NUMERIC_RTOL}
 
 
 def evaluate_member(t: Transformed, vals=None) -> MemberResult:
@@ -317,6 +346,8 @@ def clear_caches() -> None:
     _ENTRY_VALUES.clear()
     _SPACES.clear()
     _CHOSEN.clear()
+    _POLES_AT.clear()
+    _PINV_AT.clear()
     for f in (_num_cached, _poly_coeffs_at, _rank_of):
         f.cache_clear()
 
