@@ -1,6 +1,8 @@
 """Shared fixtures: the enumeration once per test session (it takes seconds), the report once per test run, the
 LAPACK perturbation harness."""
 
+from pathlib import Path
+
 import pytest
 
 from platoon_smo.designer.enumerate import enumerate_designs
@@ -46,6 +48,65 @@ def doc(ctx):
 
 
 @pytest.fixture(scope="session")
+def build_root(tmp_path_factory):
+    """One cache of the compiled loops for the test process (simulation.driver's build cache: keyed by the bundle's
+    files, the driver source, the compiler command and identity, and a library is loaded only after its sidecar
+    verified it), so that a loop of the same design, dt and method is compiled once per process, not once per test
+    module.  Tests of the cache itself (a planted library, a FIFO, an interrupted build) keep their own root."""
+    return tmp_path_factory.getbasetemp() / "build_cache"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _one_build_cache(build_root):
+    """$PLATOON_SMO_BUILD = :func:`build_root` for the whole session: the commands the tests run (simulate, faults,
+    attack's re-simulation, report, campaign) build into it, never into the repository's build/simulation, and
+    reuse what another test built.  A test that sets its own (monkeypatch.setenv) gets it back afterwards."""
+    import os
+
+    old = os.environ.get("PLATOON_SMO_BUILD")
+    os.environ["PLATOON_SMO_BUILD"] = str(build_root)
+    yield
+    if old is None:
+        os.environ.pop("PLATOON_SMO_BUILD", None)
+    else:
+        os.environ["PLATOON_SMO_BUILD"] = old
+
+
+@pytest.fixture(scope="session")
+def built_bundle(tmp_path_factory):
+    """``build(dest, nd, targets, **write_bundle_kwargs)``: write the C bundle of ``nd`` into ``dest`` (as
+    platoon_smo.codegen.bundle.write_bundle, whose summary it returns) and run ``make -s <targets>`` there.  A
+    bundle whose files are byte for byte one built before in this process is not compiled again: its build is
+    kept in a cache keyed by the files' SHA-256, ``make`` runs there (adding only the targets not yet made), and
+    the whole directory is copied into ``dest`` with its timestamps, so a later ``make`` in ``dest`` finds it up
+    to date.  Every caller gets its own copy (tests may change their bundle)."""
+    import hashlib
+    import shutil
+    import subprocess
+
+    from platoon_smo.codegen.bundle import write_bundle
+
+    root = tmp_path_factory.getbasetemp() / "bundle_cache"
+
+    def build(dest, nd, targets=(), **kwargs):
+        dest = Path(dest)
+        summary = write_bundle(nd, dest, **kwargs)
+        h = hashlib.sha256()
+        for f in sorted(p for p in dest.rglob("*") if p.is_file()):
+            h.update(f.relative_to(dest).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        cached = root / h.hexdigest()[:20]
+        if not cached.is_dir():
+            shutil.copytree(dest, cached)
+        proc = subprocess.run(["make", "-s", "-C", str(cached), *targets], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        shutil.rmtree(dest)
+        shutil.copytree(cached, dest)  # copy2: the timestamps too
+        return summary
+
+    return build
+
+
+@pytest.fixture(scope="session")
 def report_dir(tmp_path_factory):
     """One `platoon-smo report` (Table 1, two lanes) for the whole test run, read by every test that checks the
     report's files (the end-to-end comparison with reports/, the two-process verify test, the byte-for-byte
@@ -56,7 +117,6 @@ def report_dir(tmp_path_factory):
     import fcntl
     import os
     import shutil
-    from pathlib import Path
 
     from platoon_smo.cli import main
 

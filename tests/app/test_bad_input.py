@@ -54,8 +54,8 @@ def params_file(tmp_path, old: str, new: str) -> Path:
 
 
 @pytest.fixture(autouse=True)
-def _build_cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("PLATOON_SMO_BUILD", str(tmp_path_factory.getbasetemp() / "bad_input_build"))
+def _build_cache(build_root, monkeypatch):
+    monkeypatch.setenv("PLATOON_SMO_BUILD", str(build_root))
 
 
 # --- arguments whose consequences do not fit (sizes computed before anything is allocated) -----------

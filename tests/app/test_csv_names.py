@@ -78,8 +78,8 @@ def _assert_named(header: list[str], renamed: dict[str, str], what: str) -> None
 
 
 @pytest.fixture(scope="module")
-def build_env(tmp_path_factory):
-    root = tmp_path_factory.getbasetemp() / "csv_names_build"
+def build_env(build_root):
+    root = build_root  # the session's cache of compiled loops
     mp = pytest.MonkeyPatch()
     mp.setenv("PLATOON_SMO_BUILD", str(root))
     yield root

@@ -9,11 +9,10 @@ from platoon_smo.cli import main
 
 
 @pytest.fixture
-def build_env(tmp_path_factory, monkeypatch):
-    """Build the C loop in a temporary cache (never in the repository)."""
-    root = tmp_path_factory.getbasetemp() / "attack_build"
-    monkeypatch.setenv("PLATOON_SMO_BUILD", str(root))
-    return root
+def build_env(build_root, monkeypatch):
+    """Build the C loop in the session's temporary cache (never in the repository)."""
+    monkeypatch.setenv("PLATOON_SMO_BUILD", str(build_root))
+    return build_root
 
 
 @pytest.mark.parametrize("argv, match", [

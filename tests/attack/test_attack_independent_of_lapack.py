@@ -17,6 +17,7 @@ out byte-identical:
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -34,7 +35,7 @@ def _files(root: Path) -> dict[str, bytes]:
 def _runs(tmp_path_factory, lapack_perturbed, deploy: str, resim: bool) -> tuple[dict, dict]:
     """The files of the plain run and of the other one (other kernel; LAPACK perturbed without the re-simulation)."""
     base = tmp_path_factory.mktemp(f"attack_lapack_{deploy}")
-    env = {"PLATOON_SMO_BUILD": str(tmp_path_factory.getbasetemp() / "attack_build")}  # the C loop, built once
+    env = {"PLATOON_SMO_BUILD": os.environ["PLATOON_SMO_BUILD"]}  # the session's C loops (tests/conftest.py)
     argv = ["attack", "--class", "all", "--window", WINDOW, "--jobs", "1", "--deploy", deploy]
     argv += [] if resim else ["--no-resim"]
     lapack_perturbed.run([argv + ["--out", base / "plain"]], 0.0, env=env)

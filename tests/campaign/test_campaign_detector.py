@@ -19,8 +19,8 @@ LATCHING = ((8, 0.86, 1.11), (18, 0.49, 1.18))
 
 
 @pytest.fixture(scope="module")
-def build_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("detector_build")
+def build_dir(build_root):
+    return build_root
 
 
 def _row(P, **kw):

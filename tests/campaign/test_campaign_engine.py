@@ -46,8 +46,8 @@ N_CHUNKS = 5
 
 
 @pytest.fixture(scope="module")
-def build_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("campaign_build")
+def build_dir(build_root):
+    return build_root
 
 
 @pytest.fixture(scope="module")

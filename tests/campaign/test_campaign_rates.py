@@ -2,6 +2,7 @@
 run table as they were, and a tiny campaign sweeping v2v_loss writes the blind-time table."""
 
 import json
+import os
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -61,7 +62,7 @@ def test_a_campaign_sweeping_the_loss_tabulates_the_blind_time(tmp_path):
              'v2v_lost = ["hold", "nan"]')
     out = tmp_path / "out"
     assert main(["campaign", str(_spec(tmp_path, sweep)), "--out", str(out), "--workers", "1",
-                 "--build-dir", str(tmp_path / "build")]) == 0
+                 "--build-dir", os.environ["PLATOON_SMO_BUILD"]]) == 0
     s = json.loads((out / "campaign.json").read_text())
     assert s["runs"]["errors"] == 0
     rows = {(r["v2v_loss"], r["v2v_lost"]): r for r in s["blind_time"]}

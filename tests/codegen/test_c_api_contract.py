@@ -12,13 +12,11 @@ from __future__ import annotations
 import ctypes as C
 import re
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
 
 from platoon_smo.codegen.binding import EVENTS, PHASES, Observer
-from platoon_smo.codegen.bundle import write_bundle
 from platoon_smo.common.errors import ParameterError, SignalError
 from platoon_smo.designer.numeric import numeric_design
 
@@ -32,11 +30,9 @@ HUGE = [1e308, -1e308, np.finfo(float).max, 1e300, -1e200, 1e20, 1e12]
 
 
 @pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
+def bundle(tmp_path_factory, built_bundle):
     d = tmp_path_factory.mktemp("contract")
-    write_bundle(numeric_design(), d, dt=DT, method="euler", example=False)
-    proc = subprocess.run(["make", "-s", "-C", str(d), "libsmo.so"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    built_bundle(d, numeric_design(), ["libsmo.so"], dt=DT, method="euler", example=False)
     return d
 
 

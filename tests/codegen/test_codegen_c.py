@@ -39,13 +39,11 @@ def nd():
 
 
 @pytest.fixture(scope="module")
-def bundles(nd, tmp_path_factory):
+def bundles(nd, tmp_path_factory, built_bundle):
     out = {}
     for name, (dt, method) in BUNDLES.items():
         d = tmp_path_factory.mktemp(f"bundle_{name}")
-        write_bundle(nd, d, dt=dt, method=method, example=(name == "rk4"))
-        proc = subprocess.run(["make", "-s", "-C", str(d)], capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
+        built_bundle(d, nd, ["all"], dt=dt, method=method, example=(name == "rk4"))
         out[name] = d
     return out
 

@@ -35,11 +35,9 @@ def nd():
 
 
 @pytest.fixture(scope="module")
-def bundle(nd, tmp_path_factory):
+def bundle(nd, tmp_path_factory, built_bundle):
     d = tmp_path_factory.mktemp("hard")
-    write_bundle(nd, d, dt=DT, method="euler", example=False)
-    proc = subprocess.run(["make", "-s", "-C", str(d), "libsmo.so"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    built_bundle(d, nd, ["libsmo.so"], dt=DT, method="euler", example=False)
     return d
 
 

@@ -16,13 +16,12 @@ from __future__ import annotations
 import ctypes as C
 import math
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
 
 from platoon_smo.codegen.binding import Observer
-from platoon_smo.codegen.bundle import EXP_ROWS, c_functions, split_parametric, write_bundle
+from platoon_smo.codegen.bundle import EXP_ROWS, c_functions, split_parametric
 from platoon_smo.codegen.observer import build_functions, layout
 from platoon_smo.common.errors import SignalError
 from platoon_smo.designer.numeric import numeric_design
@@ -45,11 +44,9 @@ def step(nd):
 
 
 @pytest.fixture(scope="module")
-def bundle(nd, tmp_path_factory):
+def bundle(nd, tmp_path_factory, built_bundle):
     d = tmp_path_factory.mktemp("bundle_speed")
-    write_bundle(nd, d, dt=DT, method=METHOD)
-    proc = subprocess.run(["make", "-s", "-C", str(d), "libsmo.so", "native"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    built_bundle(d, nd, ["libsmo.so", "native"], dt=DT, method=METHOD)
     return d
 
 

@@ -14,7 +14,6 @@ import subprocess
 import numpy as np
 import pytest
 
-from platoon_smo.codegen.bundle import write_bundle
 from platoon_smo.designer.numeric import numeric_design
 
 pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
@@ -22,11 +21,9 @@ pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc
 
 
 @pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
+def bundle(tmp_path_factory, built_bundle):
     d = tmp_path_factory.mktemp("replay")
-    write_bundle(numeric_design(), d, dt=1e-3, method="euler", example=True)
-    proc = subprocess.run(["make", "-s", "-C", str(d), "smo_replay"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    built_bundle(d, numeric_design(), ["smo_replay"], dt=1e-3, method="euler", example=True)
     return d
 
 

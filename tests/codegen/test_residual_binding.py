@@ -23,11 +23,9 @@ pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc
 
 
 @pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
+def bundle(tmp_path_factory, built_bundle):
     d = tmp_path_factory.mktemp("resbind") / "smo_bundle"
-    summary = write_bundle(numeric_design(), d, residuals=True)
-    subprocess.run(["make", "-s", "-C", str(d), "libsmo.so", "libsmo.a", "smo_replay"], check=True,
-                   capture_output=True)
+    summary = built_bundle(d, numeric_design(), ["libsmo.so", "libsmo.a", "smo_replay"], residuals=True)
     return d, summary
 
 

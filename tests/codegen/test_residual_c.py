@@ -21,10 +21,9 @@ SMO_ERR_CHECKPOINT = -9
 
 
 @pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
+def bundle(tmp_path_factory, built_bundle):
     d = tmp_path_factory.mktemp("res") / "smo_bundle"
-    summary = write_bundle(numeric_design(), d, residuals=True)
-    subprocess.run(["make", "-s", "-C", str(d), "libsmo.so", "smo_replay"], check=True, capture_output=True)
+    summary = built_bundle(d, numeric_design(), ["libsmo.so", "smo_replay"], residuals=True)
     return d, summary
 
 

@@ -25,7 +25,7 @@ HOLD_LINE = "            for (j = 0; j < SMO_P; ++j) thr += fabs(w[n * SMO_P + j
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory):
+def world(tmp_path_factory, build_root):
     """The residual bundle, the closed loop of the paper's design and its parameters."""
     from platoon_smo.codegen.bundle import write_bundle
     from platoon_smo.designer.numeric import numeric_design
@@ -34,7 +34,7 @@ def world(tmp_path_factory):
     nd = numeric_design()
     d = tmp_path_factory.mktemp("hold") / "bundle"
     write_bundle(nd, d, residuals=True)
-    loop = build_driver(nd, build_root=tmp_path_factory.mktemp("hold_build"))
+    loop = build_driver(nd, build_root=build_root)
     return {"nd": nd, "dir": d, "loop": loop}
 
 

@@ -17,10 +17,15 @@ from platoon_smo.simulation.plant import build_platoon
 ZB = np.array([0.15, 0.3, 0.03, 0.15])
 
 
+@pytest.fixture(scope="module")
+def loop(params, build_root):
+    """The compiled loop of Table 1's design, generated and loaded once for the parametrisations below."""
+    return build_driver(numeric_design(params=params), build_root=build_root)
+
+
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 @pytest.mark.parametrize("n, link, hold", [(2, 1, 1), (2, 1, 3), (4, 2, 7), (4, 3, 10)])
-def test_compiled_noise_is_the_numpy_noise_bit_for_bit(params, tmp_path_factory, n, link, hold):
-    loop = build_driver(numeric_design(params=params), build_root=tmp_path_factory.mktemp("noise_build"))
+def test_compiled_noise_is_the_numpy_noise_bit_for_bit(params, loop, n, link, hold):
     pl = build_platoon(params, n)
     K = 400
     inp = LoopInputs(K, link, np.zeros(K), np.zeros((K, 4)), -1, np.zeros(K), 11, hold, ZB, 10)

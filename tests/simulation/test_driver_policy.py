@@ -16,9 +16,9 @@ from platoon_smo.simulation.plant import build_platoon
 
 
 @pytest.fixture(scope="module")
-def rig(tmp_path_factory):
+def rig(build_root):
     P = load_params()
-    loop = build_driver(numeric_design(params=P), build_root=tmp_path_factory.mktemp("policy_build"))
+    loop = build_driver(numeric_design(params=P), build_root=build_root)
     return P, loop, build_platoon(P, 3)
 
 

@@ -17,10 +17,10 @@ NAMES = ("u_prev", "gap", "v", "a")  # Delta order; measurements (gap, rel_speed
 
 
 @pytest.fixture(scope="module")
-def rig(tmp_path_factory):
+def rig(build_root):
     P = load_params()
     nd = numeric_design(params=P)
-    loop = build_driver(nd, build_root=tmp_path_factory.mktemp("interval_build"))
+    loop = build_driver(nd, build_root=build_root)
     return P, loop, build_platoon(P, 2), estimate_interval(nd, P.dt)["components"]
 
 

@@ -26,8 +26,8 @@ SEED = 3
 
 
 @pytest.fixture(scope="module")
-def rig(tmp_path_factory):
-    return build_rig(numeric_design(), build_root=tmp_path_factory.mktemp("faults_build"))
+def rig(build_root):
+    return build_rig(numeric_design(), build_root=build_root)
 
 
 def _short(c: Case) -> Case:
@@ -129,12 +129,12 @@ def test_an_attack_present_at_a_trust_point_is_absorbed(rig):
     assert abs(r.estimate[idx]) < 0.2 * 2.0
 
 
-def test_cli_faults_writes_the_files(tmp_path, capsys):
+def test_cli_faults_writes_the_files(tmp_path, capsys, build_root):
     from platoon_smo.cli import main
 
     rc = main(["faults", "--out", str(tmp_path), "--healthy", "2", "--healthy-t-end", "2", "--seeds", "1",
                "--t-end", "13", "--cases", "healthy,gap_0.5s,spike_u_prev_1e+300", "--build-dir",
-               str(tmp_path / "build")])
+               str(build_root)])
     assert rc == 0
     for f in ("faults.json", "faults.md", "fig_fault_alarm.png", "fig_fault_clear.png"):
         assert (tmp_path / f).is_file()

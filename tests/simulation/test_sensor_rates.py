@@ -33,8 +33,8 @@ def nd(params):
 
 
 @pytest.fixture(scope="module")
-def loop(nd, tmp_path_factory):
-    return build_driver(nd, build_root=tmp_path_factory.mktemp("ratesbuild"))
+def loop(nd, build_root):
+    return build_driver(nd, build_root=build_root)
 
 
 def _inputs(K, link=1, seed=4, **kw):
@@ -152,10 +152,10 @@ def test_rates_to_holds_and_refusals():
 # ---- the fault driver ----------------------------------------------------------------------------
 
 @needs_cc
-def test_fault_rig_takes_the_rates(nd, tmp_path_factory):
+def test_fault_rig_takes_the_rates(nd, build_root):
     from platoon_smo.simulation.faults import Case, build_rig
 
-    rig = build_rig(nd, build_root=tmp_path_factory.mktemp("fdrates"))
+    rig = build_rig(nd, build_root=build_root)
     case = Case("healthy", "healthy")
     base, tr0 = rig.run(case, "policy", 1, 12.0, trace_every=100)
     assert "lost_messages" not in base.extra
@@ -184,12 +184,12 @@ def test_faults_cli_refuses_a_rate_off_the_sample_grid(tmp_path, capsys):
 
 
 @needs_cc
-def test_fault_rig_takes_a_leader_profile_and_a_noise_shape(nd, tmp_path_factory):
+def test_fault_rig_takes_a_leader_profile_and_a_noise_shape(nd, build_root):
     """faults --leader-profile / --noise-shape: the default leaves the recording bit for bit; a hard brake moves the
     plant (the gap record of the trace); a noise offset inside the bound raises no alarm."""
     from platoon_smo.simulation.faults import FAULT_PROFILE_DEFAULTS, Case, build_rig
 
-    rig = build_rig(nd, build_root=tmp_path_factory.mktemp("fdprof"))
+    rig = build_rig(nd, build_root=build_root)
     case = Case("healthy", "healthy")
     base, tr0 = rig.run(case, "policy", 1, 12.0, trace_every=100)
     rig.profile = dict(FAULT_PROFILE_DEFAULTS)

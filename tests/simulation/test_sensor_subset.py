@@ -64,9 +64,9 @@ def test_rows_refuse_an_output_the_loop_does_not_measure():
 
 
 @needs_cc
-def test_compiled_loop_matches_numpy_loop_for_three_outputs(na, tmp_path):
+def test_compiled_loop_matches_numpy_loop_for_three_outputs(na, build_root):
     P, nd = na
-    loop = build_driver(nd, build_root=tmp_path)
+    loop = build_driver(nd, build_root=build_root)
     pl = build_platoon(P, 3)
     K = 3000
     t = np.arange(K) * P.dt

@@ -41,8 +41,8 @@ def nd(params):
 
 
 @pytest.fixture(scope="module")
-def loop(nd, tmp_path_factory):
-    return build_driver(nd, build_root=tmp_path_factory.mktemp("simbuild"))
+def loop(nd, build_root):
+    return build_driver(nd, build_root=build_root)
 
 
 # ---- plant -------------------------------------------------------------------------------------

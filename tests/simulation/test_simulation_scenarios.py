@@ -27,8 +27,8 @@ _EXPECTED_CHECKS = {
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    return tmp_path_factory.mktemp("simbuild")
+def build(build_root):
+    return build_root
 
 
 @pytest.fixture(scope="module")
