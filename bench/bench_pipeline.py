@@ -33,6 +33,7 @@ import argparse
 import json
 import os
 import resource
+import shlex
 import shutil
 import statistics
 import subprocess
@@ -61,7 +62,7 @@ ROWS = {
     "closed_loop": ("60 s closed loop at 10 kHz (2 cars)", 0.15, "s wall", "wall"),
     "attack": ("platoon-smo attack --class all --no-resim (3 classes)", 3 * 1.5, "s wall", "wall"),
     "report": ("platoon-smo report (new: --jobs 2)", 60.0, "s wall", "wall"),
-    "tests": ("test suite (new: README command, -n auto; old: serial)", 120.0, "s wall", "wall"),
+    "tests": ("test suite: the README command's pytest part, on both trees", 120.0, "s wall", "wall"),
 }
 DEFAULT_ROWS = ("help", "enumerate", "enumerate_no_accel", "verify", "c_step", "closed_loop", "attack")
 #: rows measured against --baseline-c
@@ -150,7 +151,7 @@ def _argv(row: str, out: Path, side: str) -> list[str]:
     if row == "report":
         return py + ["report", "--out", str(out)] + (["--jobs", "2"] if side == "new" else [])
     if row == "tests":
-        args = _readme_pytest_args(ROOT) if side == "new" else ["-q"]
+        args = _readme_pytest_args(ROOT)  # the same command on both trees (old: its own tests and markers)
         return [sys.executable, "-m", "pytest", *args, "-p", "no:cacheprovider"]
     raise ValueError(row)
 
@@ -176,7 +177,7 @@ def _readme_pytest_args(root: Path) -> list[str]:
     text = (root / "README.md").read_text()
     block = text.split("<!-- test-command -->", 1)[1].split("<!-- /test-command -->", 1)[0]
     cmd = [ln for ln in block.splitlines() if "-m pytest" in ln][-1]
-    return cmd.split("-m pytest", 1)[1].split("&&")[0].split()
+    return shlex.split(cmd.split("-m pytest", 1)[1].split("&&")[0])  # -m "not slow" is one argument
 
 
 def _run(argv: list[str], tree: Path | None, cwd: Path) -> tuple[float, float, int]:
