@@ -34,6 +34,7 @@ def bundles(tmp_path_factory, lapack_perturbed):
     return _files(base / "plain"), _files(base / "perturbed")
 
 
+@pytest.mark.slow  # end-to-end runs: codegen of both deploy options in fresh interpreters, LAPACK perturbed
 def test_every_file_of_both_bundles_is_byte_identical_with_lapack_perturbed(bundles):
     plain, perturbed = bundles
     assert sorted(plain) == sorted(perturbed)

@@ -30,8 +30,9 @@ SEED = int(os.environ.get("SMO_FUZZ_SEED", "1"))
 ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1", "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1",
        "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
 
-pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
-                                reason="needs make and a C compiler")
+pytestmark = [pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                                 reason="needs make and a C compiler"),
+              pytest.mark.slow]  # the harnesses are the bundle built with the address and undefined sanitizers
 
 
 def _sanitizers_work(tmp: Path) -> str:

@@ -33,6 +33,7 @@ def doc(tmp_path_factory):
     return json.loads((out / "claims.json").read_text()), (out / "claims.md").read_text()
 
 
+@pytest.mark.slow  # an end-to-end run: verify of the 3-sensor set
 def test_verify_reports_paper_only_claims_as_not_applicable(doc):
     d, md = doc
     assert d["model"] == "cacc2[gap,rel_speed,v]" and len(d["claims"]) == len(MODULES)

@@ -95,6 +95,7 @@ def test_compiled_loop_matches_numpy_loop_for_three_outputs(na, build_root):
     assert rp.nu_fil.shape == (K, 3) and trace.armed.shape == (K,)
 
 
+@pytest.mark.slow  # an end-to-end run: simulate, every scenario at full length, for the 3-sensor set
 @needs_cc
 def test_simulate_all_runs_for_no_accel(tmp_path):
     out = tmp_path / "o"
@@ -180,6 +181,7 @@ def test_attack_model_moves_the_design_channels_onto_the_four_measurements(na, p
     assert attack_bounds(numeric_design(params=params)).tolist() == [10.0, *params.Delta_y_bar]
 
 
+@pytest.mark.slow  # an end-to-end run: attack with its re-simulations in the C loop, for the 3-sensor set
 @needs_cc
 def test_attack_all_classes_for_no_accel_agree_with_the_compiled_loop(tmp_path):
     """The LPs of the three classes on the 3-output design, re-simulated in the compiled loop: the program's
