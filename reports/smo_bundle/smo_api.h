@@ -162,7 +162,8 @@ typedef struct {
     int n_age;            /* residuals: the longest age of a held or predicted u_{i-1} their thresholds cover
                            * (J dt (1 + age), age = samples since u_{i-1} last changed, capped at n_age); 0 =
                            * every u_{i-1} taken as fresh (the default: a held V2V stream is then outside the
-                           * residuals' bound); 0 <= n_age <= SMO_N_BRIDGE_MAX                              */
+                           * residuals' bound; set n_age = n_bridge for held messages, README "Held V2V
+                           * messages"); 0 <= n_age <= SMO_N_BRIDGE_MAX                                       */
 } smo_config;
 
 /* ---- residual hook (codegen --residuals on; smo_residual.h): state in smo_state.res, outputs and alarm bits ---- */
