@@ -287,6 +287,22 @@ def held_v2v(report: dict, dt: float) -> bool:
     return rate is not None and rate < 0.5 / dt
 
 
+def _start(observer, Y, usable, config: dict) -> int | None:
+    """Start the observer at the first fresh and plausible sample, however late in the log, that the C accepts
+    (``init(y_meas=...)`` with ``config``); its index, or None when there is none."""
+    import numpy as np
+
+    from platoon_smo.common.errors import SignalError
+
+    for k in np.flatnonzero(usable):
+        try:
+            observer.init(y_meas=Y[k], **config)
+        except SignalError:
+            continue  # refused by the C after all: wait, as smo_replay does
+        return int(k)
+    return None
+
+
 def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK) -> Detection:
     """Resample the streams at the observer's dt and run them through ``observer.run_update``.
 
@@ -305,8 +321,6 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
     """
     import numpy as np
 
-    from platoon_smo.common.errors import SignalError
-
     from .binding import EVENTS, PHASES, run_update_fields
     from .drive_log import resample
 
@@ -320,14 +334,7 @@ def detect(streams: dict, observer, channels, deltas, inputs, chunk: int = CHUNK
                   & ((U >= cfg["u_lo"]) & (U <= cfg["u_hi"])).all(axis=1))
     held = held_v2v(R.report, observer.dt)
     over = {"n_age": int(cfg["n_bridge"])} if held else {}  # a held V2V stream: every held u_prev in the bound
-    k0 = None
-    for k in np.flatnonzero(usable):  # the first fresh and plausible sample, however late in the log
-        try:
-            observer.init(y_meas=Y[k], **over)
-        except SignalError:
-            continue  # refused by the C after all: wait, as smo_replay does
-        k0 = int(k)
-        break
+    k0 = _start(observer, Y, usable, over)
     if k0 is None:
         stale = {n: round(r["stale_fraction"], 3) for n, r in R.report["inputs"].items()}
         raise ParameterError(f"no sample of the log has every input fresh and plausible (stale fraction per input: "
