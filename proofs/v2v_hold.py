@@ -23,8 +23,9 @@ The orbit needs D = 2 S <= J T / 2, i.e. |S| <= J T / 4, and reaching it needs a
 i.e. |S| < J T / 4: a step of at least J T / 4 is not decided by this argument.  The proof is the solved LP
 (status checked) re-simulated exactly (the lag driven by a piecewise-linear z: closed-form first-order hold),
 its largest ratio within the noise and its end state on the orbit within :data:`ORBIT_TOL`.  The structured
-model's leader (a constant unknown tau_{i-1}) is the same in both worlds, so the argument holds for both
-uncertainty models (the paper's already hides every u_prev step of at most 2 eta_bar).
+model's leader (a constant unknown tau_{i-1}) is the same in both worlds, so the argument holds for it; under the
+paper's model the healthy world's eta~ = (r_tau - 1)(u' - a') moves by at most max|r_tau - 1| 2 S (0.5 m/s^2 at
+S = 1.25), inside eta_bar on the cruise drive, and that model already hides every u_prev step of at most 2 eta_bar.
 """
 
 from __future__ import annotations
