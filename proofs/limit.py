@@ -869,7 +869,7 @@ def _v2v_hold_class(params) -> dict:
     return {"class": f"step on u_prev under a V2V hold ({1 / float(v2v_hold.V2V_PERIOD):g} Hz messages, "
                      f"|du_(i-1)/dt| <= {float(v2v_hold.JERK_BOUND):g} m/s^3)",
             "sizes": f"|size| < J T / 4 = {float(up):g} m/s^2",
-            "argument": v2v_hold.verdict(params, 0.0)["argument"] + "; the witness: an LP over the dips of the "
+            "argument": v2v_hold.argument() + "; the witness: an LP over the dips of the "
                         "first periods, then a periodic orbit, re-simulated inside the noise",
             "instances": inst}
 

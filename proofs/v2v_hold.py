@@ -152,6 +152,11 @@ def verdict(params, size, period=V2V_PERIOD, jerk=JERK_BOUND) -> dict:
     ok = w["ratio"] is not None and w["ratio"] <= 1 - RATIO_TOL and w["orbit_error"] <= ORBIT_TOL
     return {"detectable": False if ok else None, "hidden_up_to": float(up), "period_s": float(period),
             "jerk": float(jerk), "ratio": w["ratio"], "orbit_error": w["orbit_error"], "status": w["status"],
-            "argument": (f"V2V every {float(period):g} s held, |du_(i-1)/dt| <= {float(jerk):g} m/s^3: a healthy "
-                         f"u_(i-1) that dips between the messages hides a step of less than J T / 4 = "
-                         f"{float(up):g} m/s^2 (proofs/v2v_hold.py)")}
+            "argument": argument(period, jerk)}
+
+
+def argument(period=V2V_PERIOD, jerk=JERK_BOUND) -> str:
+    """The argument in one sentence (no LP: the class's text)."""
+    return (f"V2V every {float(period):g} s held, |du_(i-1)/dt| <= {float(jerk):g} m/s^3: a healthy u_(i-1) that "
+            f"dips between the messages hides a step of less than J T / 4 = {float(hidden_up_to(period, jerk)):g} "
+            "m/s^2 (proofs/v2v_hold.py)")
